@@ -1,0 +1,21 @@
+//! The kernel sources, embedded at compile time and flattened into one
+//! program with `#line` markers so compiler messages name the real file.
+
+const FILES: &[(&str, &str)] = &[
+    ("common/types.h", include_str!("../../../kernels-cl/common/types.h")),
+    ("common/pss_math.h", include_str!("../../../kernels-cl/common/pss_math.h")),
+    ("predictor.cl", include_str!("../../../kernels-cl/predictor.cl")),
+    ("corrector.cl", include_str!("../../../kernels-cl/corrector.cl")),
+    ("layout.cl", include_str!("../../../kernels-cl/layout.cl")),
+];
+
+/// The whole program: every file of `kernels-cl/` in dependency order.
+pub fn program_source() -> String {
+    let mut s = String::new();
+    for (name, text) in FILES {
+        s.push_str(&format!("#line 1 \"kernels-cl/{name}\"\n"));
+        s.push_str(text);
+        s.push('\n');
+    }
+    s
+}

@@ -1,0 +1,184 @@
+//! Twin of `kernels-cl/common/pss_math.h`.
+
+use crate::Params;
+use glam::{IVec3, Vec3};
+
+/// Symmetric 3x3 matrix: xx, xy, xz, yy, yz, zz.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Sym3 {
+    pub xx: f32,
+    pub xy: f32,
+    pub xz: f32,
+    pub yy: f32,
+    pub yz: f32,
+    pub zz: f32,
+}
+
+impl Sym3 {
+    pub fn add_outer(&mut self, d: Vec3, w: f32) {
+        self.xx += w * d.x * d.x;
+        self.xy += w * d.x * d.y;
+        self.xz += w * d.x * d.z;
+        self.yy += w * d.y * d.y;
+        self.yz += w * d.y * d.z;
+        self.zz += w * d.z * d.z;
+    }
+}
+
+/// Orthonormal tangents of a unit normal (Duff et al. 2017).
+pub fn frame_tangents(n: Vec3) -> (Vec3, Vec3) {
+    let sgn = if n.z >= 0.0 { 1.0 } else { -1.0 };
+    let a = -1.0 / (sgn + n.z);
+    let b = n.x * n.y * a;
+    (
+        Vec3::new(1.0 + sgn * n.x * n.x * a, sgn * b, -sgn * n.x),
+        Vec3::new(b, sgn + n.y * n.y * a, -n.y),
+    )
+}
+
+pub const INV_POWER_STEPS: usize = 8;
+
+/// Smallest eigenvector of `c` by the inverse power method (adjugate of the
+/// shifted matrix), started from and oriented like `prev`.
+pub fn inverse_power(c: Sym3, prev: Vec3) -> Option<Vec3> {
+    let tr = c.xx + c.yy + c.zz;
+    if !(tr > 0.0) || !tr.is_finite() {
+        return None;
+    }
+    let s = 1e-6 * tr;
+    let (a, d, f) = (c.xx + s, c.yy + s, c.zz + s);
+    let (b, e, cc) = (c.xy, c.yz, c.xz);
+    let i00 = d * f - e * e;
+    let i01 = cc * e - b * f;
+    let i02 = b * e - cc * d;
+    let i11 = a * f - cc * cc;
+    let i12 = b * cc - a * e;
+    let i22 = a * d - b * b;
+    let mut x = prev;
+    for _ in 0..INV_POWER_STEPS {
+        let y = Vec3::new(
+            i00 * x.x + i01 * x.y + i02 * x.z,
+            i01 * x.x + i11 * x.y + i12 * x.z,
+            i02 * x.x + i12 * x.y + i22 * x.z,
+        );
+        let len = y.dot(y).sqrt();
+        if !(len > 0.0) || !len.is_finite() {
+            return None;
+        }
+        x = y / len;
+    }
+    if x.dot(prev) < 0.0 {
+        x = -x;
+    }
+    Some(x)
+}
+
+/// Normal equations of `g(x,y) = A x^2 + B y^2 + C xy + D` (coordinates
+/// scaled by 1/h); `m` is the upper triangle of the 4x4 matrix, row-major.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Poly4 {
+    pub m: [f32; 10],
+    pub r: [f32; 4],
+}
+
+impl Poly4 {
+    pub fn add(&mut self, x: f32, y: f32, z: f32, w: f32) {
+        let a = [x * x, y * y, x * y, 1.0];
+        let mut k = 0;
+        for i in 0..4 {
+            for j in i..4 {
+                self.m[k] += w * a[i] * a[j];
+                k += 1;
+            }
+            self.r[i] += w * z * a[i];
+        }
+    }
+
+    /// Cholesky solve with a small ridge: `(A, B, C, D)` in scaled units.
+    pub fn solve(&self) -> Option<[f32; 4]> {
+        let ridge = 1e-6 * (self.m[0] + self.m[4] + self.m[7] + self.m[9]);
+        let mut a = [[0f32; 4]; 4];
+        let mut k = 0;
+        for i in 0..4 {
+            for j in i..4 {
+                a[i][j] = self.m[k];
+                a[j][i] = self.m[k];
+                k += 1;
+            }
+            a[i][i] += ridge;
+        }
+        let mut l = [[0f32; 4]; 4];
+        for j in 0..4 {
+            let mut s = a[j][j];
+            for q in 0..j {
+                s -= l[j][q] * l[j][q];
+            }
+            if !(s > 0.0) {
+                return None;
+            }
+            let ljj = s.sqrt();
+            l[j][j] = ljj;
+            for i in j + 1..4 {
+                let mut t = a[i][j];
+                for q in 0..j {
+                    t -= l[i][q] * l[j][q];
+                }
+                l[i][j] = t / ljj;
+            }
+        }
+        let mut y = [0f32; 4];
+        for i in 0..4 {
+            let mut t = self.r[i];
+            for q in 0..i {
+                t -= l[i][q] * y[q];
+            }
+            y[i] = t / l[i][i];
+        }
+        let mut coef = [0f32; 4];
+        for i in (0..4).rev() {
+            let mut t = y[i];
+            for q in i + 1..4 {
+                t -= l[q][i] * coef[q];
+            }
+            coef[i] = t / l[i][i];
+        }
+        coef.iter().all(|c| c.is_finite()).then_some(coef)
+    }
+}
+
+pub fn spacing(p: &Params) -> Vec3 {
+    Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2])
+}
+
+pub fn dims(p: &Params) -> IVec3 {
+    IVec3::new(p.dims[0], p.dims[1], p.dims[2])
+}
+
+/// Voxel index box that holds the ball `|p - c| < rad`, clamped to the volume.
+pub fn ball_box(c: Vec3, rad: f32, p: &Params) -> (IVec3, IVec3) {
+    let sp = spacing(p);
+    let d = dims(p);
+    let a = ((c - rad) / sp).floor();
+    let b = ((c + rad) / sp).ceil();
+    let lo = a.max(Vec3::splat(-1.0)).as_ivec3().max(IVec3::ZERO);
+    let hi = b.min(d.as_vec3()).as_ivec3().min(d - 1);
+    (lo, hi)
+}
+
+#[inline]
+pub fn voxel_pos(i: i32, j: i32, k: i32, p: &Params) -> Vec3 {
+    Vec3::new(
+        i as f32 * p.spacing[0],
+        j as f32 * p.spacing[1],
+        k as f32 * p.spacing[2],
+    )
+}
+
+#[inline]
+pub fn voxel_index(i: i32, j: i32, k: i32, p: &Params) -> usize {
+    (k as usize * p.dims[1] as usize + j as usize) * p.dims[0] as usize + i as usize
+}
+
+pub(crate) fn xyz(v: [f32; 4]) -> Vec3 {
+    Vec3::new(v[0], v[1], v[2])
+}

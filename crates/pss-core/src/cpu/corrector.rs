@@ -1,0 +1,228 @@
+//! Twin of `kernels-cl/corrector.cl`: MLS with mixed weights, Brent's method
+//! with derivatives on E(t), covariance normal (ALGORITHM.md section 4).
+
+use super::common::{ball_box, inverse_power, voxel_index, voxel_pos, xyz, Sym3};
+use super::predictor::fit_poly;
+use crate::Params;
+use glam::{IVec3, Vec3};
+use rayon::prelude::*;
+
+/// `E(t)` and `E'(t)` over the fixed neighbourhood of `s`.
+pub fn energy(w: &[f32], p: &Params, s: Vec3, n: Vec3, lo: IVec3, hi: IVec3, t: f32) -> (f32, f32) {
+    let rho2 = p.rho * p.rho;
+    let inv_h2 = 1.0 / (p.h * p.h);
+    let (a1, a2) = (p.a1, 1.0 - p.a1);
+    let (mut e, mut de) = (0.0f32, 0.0f32);
+    for k in lo.z..=hi.z {
+        for j in lo.y..=hi.y {
+            for i in lo.x..=hi.x {
+                let wi = w[voxel_index(i, j, k, p)];
+                if !(wi > 0.0) {
+                    continue;
+                }
+                let d = voxel_pos(i, j, k, p) - s;
+                let dd = d.dot(d);
+                if dd >= rho2 {
+                    continue;
+                }
+                let z = d.dot(n);
+                let delta = z - t;
+                let dist2 = dd - 2.0 * t * z + t * t;
+                let q3 = a2 * (-dist2 * inv_h2).exp();
+                let q = a1 * wi + q3;
+                e += delta * delta * q;
+                de += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
+            }
+        }
+    }
+    (e, de)
+}
+
+pub const DBRENT_ITMAX: usize = 32;
+
+/// Brent's method with derivatives (Numerical Recipes 10.3) on
+/// `[lo_t, hi_t]`, started at `x0`, absolute tolerance `tol`.
+#[allow(clippy::too_many_arguments)]
+pub fn dbrent(
+    w: &[f32],
+    p: &Params,
+    s: Vec3,
+    n: Vec3,
+    lo: IVec3,
+    hi: IVec3,
+    lo_t: f32,
+    x0: f32,
+    hi_t: f32,
+    tol: f32,
+) -> f32 {
+    let f = |t: f32| energy(w, p, s, n, lo, hi, t);
+    let (mut a, mut b) = (lo_t, hi_t);
+    let (mut x, mut v, mut wv) = (x0, x0, x0);
+    let (fx0, dx0) = f(x);
+    let (mut fx, mut fw, mut fv) = (fx0, fx0, fx0);
+    let (mut dx, mut dw, mut dv) = (dx0, dx0, dx0);
+    let (mut d, mut e) = (0.0f32, 0.0f32);
+    for _ in 0..DBRENT_ITMAX {
+        let xm = 0.5 * (a + b);
+        let (tol1, tol2) = (tol, 2.0 * tol);
+        if (x - xm).abs() <= tol2 - 0.5 * (b - a) {
+            break;
+        }
+        if e.abs() > tol1 {
+            let mut d1 = 2.0 * (b - a);
+            let mut d2 = d1;
+            if dw != dx {
+                d1 = (wv - x) * dx / (dx - dw);
+            }
+            if dv != dx {
+                d2 = (v - x) * dx / (dx - dv);
+            }
+            let (u1, u2) = (x + d1, x + d2);
+            let ok1 = (a - u1) * (u1 - b) > 0.0 && dx * d1 <= 0.0;
+            let ok2 = (a - u2) * (u2 - b) > 0.0 && dx * d2 <= 0.0;
+            let olde = e;
+            e = d;
+            if ok1 || ok2 {
+                d = if ok1 && ok2 {
+                    if d1.abs() < d2.abs() {
+                        d1
+                    } else {
+                        d2
+                    }
+                } else if ok1 {
+                    d1
+                } else {
+                    d2
+                };
+                if d.abs() <= (0.5 * olde).abs() {
+                    let u = x + d;
+                    if u - a < tol2 || b - u < tol2 {
+                        d = tol1.copysign(xm - x);
+                    }
+                } else {
+                    e = if dx >= 0.0 { a - x } else { b - x };
+                    d = 0.5 * e;
+                }
+            } else {
+                e = if dx >= 0.0 { a - x } else { b - x };
+                d = 0.5 * e;
+            }
+        } else {
+            e = if dx >= 0.0 { a - x } else { b - x };
+            d = 0.5 * e;
+        }
+        let u;
+        let (fu, du);
+        if d.abs() >= tol1 {
+            u = x + d;
+            (fu, du) = f(u);
+        } else {
+            u = x + tol1.copysign(d);
+            (fu, du) = f(u);
+            if fu > fx {
+                break;
+            }
+        }
+        if fu <= fx {
+            if u >= x {
+                a = x;
+            } else {
+                b = x;
+            }
+            (v, fv, dv) = (wv, fw, dw);
+            (wv, fw, dw) = (x, fx, dx);
+            (x, fx, dx) = (u, fu, du);
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || wv == x {
+                (v, fv, dv) = (wv, fw, dw);
+                (wv, fw, dw) = (u, fu, du);
+            } else if fu < fv || v == x || v == wv {
+                (v, fv, dv) = (u, fu, du);
+            }
+        }
+    }
+    let _ = fv;
+    x
+}
+
+/// Corrects one predictor point `s` with normal `n0`: returns `(point, n)`.
+pub fn correct_one(w: &[f32], p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
+    let (lo, hi) = ball_box(s, p.rho, p);
+    let rho2 = p.rho * p.rho;
+    let inv_h2 = 1.0 / (p.h * p.h);
+    let (a1, a2) = (p.a1, 1.0 - p.a1);
+    let mut n = n0;
+    let mut t = 0.0f32;
+    let mut c = s;
+    for _ in 0..p.corr_iters {
+        let t_new = dbrent(w, p, s, n, lo, hi, -p.b, 0.0, p.b, p.eps_t);
+        c = s + t_new * n;
+        let mut cov = Sym3::default();
+        let mut count = 0;
+        for k in lo.z..=hi.z {
+            for j in lo.y..=hi.y {
+                for i in lo.x..=hi.x {
+                    let wi = w[voxel_index(i, j, k, p)];
+                    if !(wi > 0.0) {
+                        continue;
+                    }
+                    let pos = voxel_pos(i, j, k, p);
+                    let ds = pos - s;
+                    if ds.dot(ds) >= rho2 {
+                        continue;
+                    }
+                    let d = pos - c;
+                    let q = a1 * wi + a2 * (-d.dot(d) * inv_h2).exp();
+                    cov.add_outer(d, q);
+                    count += 1;
+                }
+            }
+        }
+        if count < p.min_neighbours {
+            return None;
+        }
+        n = inverse_power(cov, n)?;
+        let dt = (t_new - t).abs();
+        t = t_new;
+        if dt < p.eps_t {
+            break;
+        }
+    }
+    // Decision (ARCHITECTURE.md): the final polynomial uses the volume weights q alone.
+    let dpoly = fit_poly(w, p, c, n, 1.0)?;
+    let out = c + dpoly * n;
+    (out.is_finite() && (out - s).length() <= p.rho).then_some((out, n))
+}
+
+/// Same contract as the `corrector` kernel (see [`super::predictor::predictor`]).
+pub fn corrector(
+    w: &[f32],
+    p: &Params,
+    pos: &[[f32; 4]],
+    nrm: &[[f32; 4]],
+    out_p: &mut [[f32; 4]],
+    out_n: &mut [[f32; 4]],
+) {
+    out_p
+        .par_iter_mut()
+        .zip(out_n.par_iter_mut())
+        .enumerate()
+        .for_each(|(gid, (op, on))| {
+            let s = xyz(pos[gid]);
+            match correct_one(w, p, s, xyz(nrm[gid])) {
+                Some((q, n)) => {
+                    *op = [q.x, q.y, q.z, (q - s).length()];
+                    *on = [n.x, n.y, n.z, 1.0];
+                }
+                None => {
+                    *op = [s.x, s.y, s.z, 0.0];
+                    *on = [0.0; 4];
+                }
+            }
+        });
+}

@@ -1,0 +1,12 @@
+//! CPU reference twins of the kernels in `kernels-cl/`.
+//!
+//! Each file mirrors one kernel file: same function names, same loop shape,
+//! float32 arithmetic, so the two read side by side and the parity tests can
+//! compare them item by item.
+
+pub mod common;
+pub mod corrector;
+pub mod predictor;
+
+pub use corrector::{correct_one, corrector};
+pub use predictor::{predict_one, predictor};

@@ -1,0 +1,19 @@
+//! Point set surface numerics shared by every backend.
+//!
+//! - [`Volume`]: a scalar grid in world coordinates (x fastest in memory).
+//! - [`weights`]: Sobel gradient, the weights q1/q2 and candidate selection.
+//! - [`cpu`]: the CPU reference twins of the OpenCL kernels.
+//! - [`synth`]: analytic volumes with exact surfaces.
+//! - [`mc`]: marching-cubes edge vertices, the classic baseline.
+
+pub mod cpu;
+pub mod mc;
+mod params;
+mod points;
+pub mod synth;
+mod volume;
+pub mod weights;
+
+pub use params::{params_layout, Params};
+pub use points::PointSet;
+pub use volume::{DType, Volume};

@@ -1,0 +1,48 @@
+//! Parameters shared with the kernels.
+
+/// Per-run parameters of the predictor and corrector kernels.
+///
+/// Keep in sync with `kernels-cl/common/types.h`; the test `layout_params`
+/// compares sizeof and every field offset on each OpenCL device.
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Params {
+    /// nx, ny, nz, 0 (voxels).
+    pub dims: [i32; 4],
+    /// sx, sy, sz, 0 (world units).
+    pub spacing: [f32; 4],
+    /// Smoothing length `h` (world units).
+    pub h: f32,
+    /// Neighbourhood radius `rho` (world units).
+    pub rho: f32,
+    /// Corrector weight mix `a1` (`a2 = 1 - a1`).
+    pub a1: f32,
+    /// Corrector search half-interval `b` (world units).
+    pub b: f32,
+    /// Convergence bound on `t` (world units).
+    pub eps_t: f32,
+    /// Predictor iterations.
+    pub pred_iters: i32,
+    /// Corrector iterations.
+    pub corr_iters: i32,
+    /// Fewer neighbours than this make a neighbourhood degenerate.
+    pub min_neighbours: i32,
+}
+
+/// Field offsets in the order `kernels-cl/layout.cl` writes them, after sizeof.
+pub fn params_layout() -> [i32; 11] {
+    use std::mem::{offset_of, size_of};
+    [
+        size_of::<Params>() as i32,
+        offset_of!(Params, dims) as i32,
+        offset_of!(Params, spacing) as i32,
+        offset_of!(Params, h) as i32,
+        offset_of!(Params, rho) as i32,
+        offset_of!(Params, a1) as i32,
+        offset_of!(Params, b) as i32,
+        offset_of!(Params, eps_t) as i32,
+        offset_of!(Params, pred_iters) as i32,
+        offset_of!(Params, corr_iters) as i32,
+        offset_of!(Params, min_neighbours) as i32,
+    ]
+}

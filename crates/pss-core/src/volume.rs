@@ -1,0 +1,173 @@
+/// Sample type of a volume as stored in its file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DType {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+}
+
+impl DType {
+    pub const ALL: [DType; 8] = [
+        DType::I8,
+        DType::U8,
+        DType::I16,
+        DType::U16,
+        DType::I32,
+        DType::U32,
+        DType::F32,
+        DType::F64,
+    ];
+
+    pub fn size(self) -> usize {
+        match self {
+            DType::I8 | DType::U8 => 1,
+            DType::I16 | DType::U16 => 2,
+            DType::I32 | DType::U32 | DType::F32 => 4,
+            DType::F64 => 8,
+        }
+    }
+
+    /// Short name as used by `--dtype` and raw file names (`u8`, `f32`, ...).
+    pub fn short(self) -> &'static str {
+        match self {
+            DType::I8 => "i8",
+            DType::U8 => "u8",
+            DType::I16 => "i16",
+            DType::U16 => "u16",
+            DType::I32 => "i32",
+            DType::U32 => "u32",
+            DType::F32 => "f32",
+            DType::F64 => "f64",
+        }
+    }
+
+    /// Accepts short names and the long ones in raw file names (`uint8`, `float32`, ...).
+    pub fn parse(s: &str) -> Option<DType> {
+        Some(match s.to_ascii_lowercase().as_str() {
+            "i8" | "int8" | "sint8" => DType::I8,
+            "u8" | "uint8" | "uchar" => DType::U8,
+            "i16" | "int16" | "sint16" | "short" => DType::I16,
+            "u16" | "uint16" | "ushort" => DType::U16,
+            "i32" | "int32" | "sint32" | "int" => DType::I32,
+            "u32" | "uint32" | "uint" => DType::U32,
+            "f32" | "float" | "float32" => DType::F32,
+            "f64" | "double" | "float64" => DType::F64,
+            _ => return None,
+        })
+    }
+
+    /// Decodes `bytes` (exactly `n * size`) into f32 values.
+    pub fn decode(self, bytes: &[u8], big_endian: bool, out: &mut Vec<f32>) {
+        macro_rules! go {
+            ($t:ty, $n:expr) => {
+                out.extend(bytes.chunks_exact($n).map(|c| {
+                    let a: [u8; $n] = c.try_into().unwrap();
+                    (if big_endian { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f32
+                }))
+            };
+        }
+        match self {
+            DType::I8 => out.extend(bytes.iter().map(|&b| b as i8 as f32)),
+            DType::U8 => out.extend(bytes.iter().map(|&b| b as f32)),
+            DType::I16 => go!(i16, 2),
+            DType::U16 => go!(u16, 2),
+            DType::I32 => go!(i32, 4),
+            DType::U32 => go!(u32, 4),
+            DType::F32 => go!(f32, 4),
+            DType::F64 => go!(f64, 8),
+        }
+    }
+
+    /// Encodes one value (rounded and clamped for integer types).
+    pub fn encode(self, v: f32, big_endian: bool, out: &mut Vec<u8>) {
+        macro_rules! put {
+            ($x:expr) => {
+                if big_endian {
+                    out.extend_from_slice(&$x.to_be_bytes())
+                } else {
+                    out.extend_from_slice(&$x.to_le_bytes())
+                }
+            };
+        }
+        let r = v.round();
+        match self {
+            DType::I8 => put!((r.clamp(-128.0, 127.0)) as i8),
+            DType::U8 => put!((r.clamp(0.0, 255.0)) as u8),
+            DType::I16 => put!((r.clamp(-32768.0, 32767.0)) as i16),
+            DType::U16 => put!((r.clamp(0.0, 65535.0)) as u16),
+            DType::I32 => put!((r as f64).clamp(i32::MIN as f64, i32::MAX as f64) as i32),
+            DType::U32 => put!((r as f64).clamp(0.0, u32::MAX as f64) as u32),
+            DType::F32 => put!(v),
+            DType::F64 => put!(v as f64),
+        }
+    }
+}
+
+/// A scalar volume. Voxel `(i, j, k)` lies at `origin + (i sx, j sy, k sz)`
+/// in world units and is stored at `(k ny + j) nx + i` (x fastest).
+#[derive(Clone, Debug)]
+pub struct Volume {
+    pub dims: [usize; 3],
+    pub spacing: [f64; 3],
+    pub origin: [f64; 3],
+    pub data: Vec<f32>,
+    /// The type the samples had in the file.
+    pub dtype: DType,
+}
+
+impl Volume {
+    pub fn len(&self) -> usize {
+        self.dims[0] * self.dims[1] * self.dims[2]
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    #[inline]
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        (k * self.dims[1] + j) * self.dims[0] + i
+    }
+
+    /// Minimum and maximum over the finite samples; `None` when there are none.
+    pub fn value_range(&self) -> Option<(f32, f32)> {
+        let (lo, hi) = self
+            .data
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        (lo <= hi).then_some((lo, hi))
+    }
+
+    /// Samples that are NaN or infinite: treated as missing everywhere.
+    pub fn missing_count(&self) -> usize {
+        self.data.iter().filter(|v| !v.is_finite()).count()
+    }
+
+    /// Reverses the samples along `axis` (used to make negative spacings positive).
+    pub fn flip_axis(&mut self, axis: usize) {
+        let [nx, ny, nz] = self.dims;
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let (mut i2, mut j2, mut k2) = (i, j, k);
+                    match axis {
+                        0 => i2 = nx - 1 - i,
+                        1 => j2 = ny - 1 - j,
+                        _ => k2 = nz - 1 - k,
+                    }
+                    let a = self.index(i, j, k);
+                    let b = self.index(i2, j2, k2);
+                    if a < b {
+                        self.data.swap(a, b);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,139 @@
+//! Volume weights and candidate selection (ALGORITHM.md section 2).
+//!
+//! Every voxel gets one weight: `q1` (iso mode) or `q2` (gradient mode) when it
+//! passes the candidate test, 0 otherwise and for missing (NaN) samples. The
+//! kernels read only this weight volume: a voxel with weight 0 is not a
+//! neighbour. Candidates are the voxels with a weight, with the direction of
+//! decreasing value (outward for bright objects) as their first normal.
+
+use crate::Volume;
+use rayon::prelude::*;
+
+/// Which surface to extract.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Surface {
+    /// The iso-surface `f = value`: weight `q1 = exp(-(v - f)^2 / k^2)`,
+    /// candidates `|v - f| < tau`.
+    Iso { value: f32, k: f32, tau: f32 },
+    /// High gradient magnitude: `q2 = (|grad f| / max |grad f|)^2`,
+    /// candidates `q2 > tau`.
+    Gradient { tau: f32 },
+}
+
+/// The weight volume and the compacted candidates.
+pub struct Weights {
+    /// One weight per voxel, same layout as the volume.
+    pub w: Vec<f32>,
+    /// Candidate positions relative to the volume origin (world units), `.w = 0`.
+    pub pos: Vec<[f32; 4]>,
+    /// Unit initial normals (`-grad f / |grad f|`), `.w = 0`.
+    pub nrm: Vec<[f32; 4]>,
+    /// Candidates skipped because their gradient vanishes.
+    pub zero_gradient: usize,
+}
+
+/// Sobel gradient at voxel `(i, j, k)` in value units per world unit:
+/// derivative `[-1, 0, 1]` along the axis, smoothing `[1, 2, 1]` across,
+/// normalised to a central difference. Borders replicate; missing samples
+/// take the centre value.
+pub fn sobel_gradient(vol: &Volume, i: usize, j: usize, k: usize) -> [f32; 3] {
+    let [nx, ny, nz] = vol.dims;
+    let c = vol.data[vol.index(i, j, k)];
+    let at = |di: i64, dj: i64, dk: i64| -> f32 {
+        let ii = (i as i64 + di).clamp(0, nx as i64 - 1) as usize;
+        let jj = (j as i64 + dj).clamp(0, ny as i64 - 1) as usize;
+        let kk = (k as i64 + dk).clamp(0, nz as i64 - 1) as usize;
+        let v = vol.data[vol.index(ii, jj, kk)];
+        if v.is_finite() {
+            v
+        } else {
+            c
+        }
+    };
+    const S: [f32; 3] = [1.0, 2.0, 1.0];
+    let mut g = [0f32; 3];
+    for a in -1i64..=1 {
+        for b in -1i64..=1 {
+            let s = S[(a + 1) as usize] * S[(b + 1) as usize];
+            g[0] += s * (at(1, a, b) - at(-1, a, b));
+            g[1] += s * (at(a, 1, b) - at(a, -1, b));
+            g[2] += s * (at(a, b, 1) - at(a, b, -1));
+        }
+    }
+    // sum of the smoothing weights is 16; central difference spans 2 spacings
+    [
+        g[0] / (32.0 * vol.spacing[0] as f32),
+        g[1] / (32.0 * vol.spacing[1] as f32),
+        g[2] / (32.0 * vol.spacing[2] as f32),
+    ]
+}
+
+fn norm3(g: [f32; 3]) -> f32 {
+    (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()
+}
+
+/// Computes the weight volume and the candidates.
+pub fn compute(vol: &Volume, surface: Surface) -> Weights {
+    let [nx, ny, _] = vol.dims;
+    let w: Vec<f32> = match surface {
+        Surface::Iso { value, k, tau } => vol
+            .data
+            .par_iter()
+            .map(|&f| {
+                let d = value - f;
+                if f.is_finite() && d.abs() < tau {
+                    (-(d * d) / (k * k)).exp()
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+        Surface::Gradient { tau } => {
+            let mag: Vec<f32> = (0..vol.len())
+                .into_par_iter()
+                .map(|idx| {
+                    if !vol.data[idx].is_finite() {
+                        return 0.0;
+                    }
+                    let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                    norm3(sobel_gradient(vol, i, j, k))
+                })
+                .collect();
+            let max = mag.iter().cloned().fold(0.0f32, f32::max);
+            mag.into_par_iter()
+                .map(|m| {
+                    let q2 = if max > 0.0 { (m / max) * (m / max) } else { 0.0 };
+                    if q2 > tau {
+                        q2
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        }
+    };
+    let sp = vol.spacing;
+    let found: Vec<Option<([f32; 4], [f32; 4])>> = w
+        .par_iter()
+        .enumerate()
+        .filter(|(_, &wi)| wi > 0.0)
+        .map(|(idx, _)| {
+            let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+            let g = sobel_gradient(vol, i, j, k);
+            let len = norm3(g);
+            if !(len > 0.0) || !len.is_finite() {
+                return None;
+            }
+            let p = [
+                (i as f64 * sp[0]) as f32,
+                (j as f64 * sp[1]) as f32,
+                (k as f64 * sp[2]) as f32,
+                0.0,
+            ];
+            Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, 0.0]))
+        })
+        .collect();
+    let zero_gradient = found.iter().filter(|f| f.is_none()).count();
+    let (pos, nrm) = found.into_iter().flatten().unzip();
+    Weights { w, pos, nrm, zero_gradient }
+}

@@ -1,0 +1,168 @@
+//! Reading volumes and writing points.
+//!
+//! Readers: [`nrrd`] (attached `.nrrd`, detached `.nhdr`; raw, gzip, ascii),
+//! [`nifti`] (NIfTI-1 `.nii`, `.nii.gz`), [`raw`] (headerless, described by
+//! flags or by a name like `engine_256x256x128_uint8.raw`). Every error is an
+//! [`InputError`] naming the file and the problem; sizes in a header are
+//! checked against the data and the available memory before allocating.
+//!
+//! Writers: [`ply`] (binary splat PLY) and [`gltf`] (glTF 2.0 points), both
+//! through [`atomic`] so a failure leaves no file behind.
+
+pub mod atomic;
+pub mod gltf;
+pub mod nifti;
+pub mod nrrd;
+pub mod ply;
+pub mod raw;
+
+use pss_core::Volume;
+use std::path::{Path, PathBuf};
+
+/// Bad input: one line naming the file and the problem.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {msg}", path.display())]
+pub struct InputError {
+    pub path: PathBuf,
+    pub msg: String,
+}
+
+impl InputError {
+    pub fn new(path: &Path, msg: impl Into<String>) -> InputError {
+        InputError { path: path.to_path_buf(), msg: msg.into() }
+    }
+}
+
+/// Any failure to write an output file.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {msg}", path.display())]
+pub struct WriteError {
+    pub path: PathBuf,
+    pub msg: String,
+}
+
+/// Reads a volume, choosing the reader by the file name: `.nrrd`/`.nhdr`,
+/// `.nii`/`.nii.gz`, otherwise raw (flags or a name with dims and type).
+pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, InputError> {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_lowercase()).unwrap_or_default();
+    if !path.exists() {
+        return Err(InputError::new(path, "no such file"));
+    }
+    if raw_opts.dims.is_some() {
+        raw::read(path, raw_opts)
+    } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        nrrd::read(path)
+    } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        nifti::read(path)
+    } else {
+        raw::read(path, raw_opts)
+    }
+}
+
+/// Bytes of memory available now (MemAvailable), when the system says.
+pub fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Checks dims before anything is allocated: the voxel count must not
+/// overflow, and the decoded volume (f32) plus the raw samples must fit.
+pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<usize, InputError> {
+    if dims.iter().any(|&d| d == 0) {
+        return Err(InputError::new(path, format!("dims {}x{}x{} contain a zero", dims[0], dims[1], dims[2])));
+    }
+    let count = dims[0]
+        .checked_mul(dims[1])
+        .and_then(|c| c.checked_mul(dims[2]))
+        .filter(|c| c.checked_mul(8).is_some())
+        .ok_or_else(|| {
+            InputError::new(path, format!("dims {}x{}x{} overflow the voxel count", dims[0], dims[1], dims[2]))
+        })?;
+    let need = count as u128 * (4 + sample_size) as u128;
+    if let Some(avail) = available_memory() {
+        if need > avail as u128 {
+            return Err(InputError::new(
+                path,
+                format!(
+                    "dims {}x{}x{} need {} MiB but only {} MiB of memory is available",
+                    dims[0],
+                    dims[1],
+                    dims[2],
+                    need >> 20,
+                    avail >> 20
+                ),
+            ));
+        }
+    }
+    Ok(count)
+}
+
+/// Reads exactly `want` bytes from a gzip stream, with errors that say
+/// whether the stream ended early or holds more than the header says.
+pub fn gunzip_exact(path: &Path, compressed: &[u8], want: usize) -> Result<Vec<u8>, InputError> {
+    use std::io::Read;
+    let mut dec = flate2::read::MultiGzDecoder::new(compressed);
+    let mut out = vec![0u8; want];
+    let mut got = 0;
+    while got < want {
+        match dec.read(&mut out[got..]) {
+            Ok(0) => {
+                return Err(InputError::new(
+                    path,
+                    format!("gzip stream ends early: {got} of {want} bytes the header describes"),
+                ))
+            }
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+                return Err(InputError::new(path, format!("gzip stream ends early after {got} of {want} bytes")))
+            }
+            Err(e) => return Err(InputError::new(path, format!("corrupt gzip data: {e}"))),
+        }
+    }
+    let mut extra = [0u8; 1];
+    match dec.read(&mut extra) {
+        Ok(0) => Ok(out),
+        Ok(_) => Err(InputError::new(path, format!("gzip data holds more than the {want} bytes the header describes"))),
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+            Err(InputError::new(path, "gzip stream ends early (truncated trailer)"))
+        }
+        Err(e) => Err(InputError::new(path, format!("corrupt gzip data: {e}"))),
+    }
+}
+
+/// Makes spacings positive by flipping axes: a column `(-s)` along axis `a`
+/// becomes `+s` with the data reversed and the origin moved to the far end.
+pub fn normalise_axes(vol: &mut Volume, signed_spacing: [f64; 3]) {
+    for a in 0..3 {
+        if signed_spacing[a] < 0.0 {
+            vol.flip_axis(a);
+            vol.origin[a] += (vol.dims[a] - 1) as f64 * signed_spacing[a];
+        }
+        vol.spacing[a] = signed_spacing[a].abs();
+    }
+}
+
+/// Checks a 3x3 direction matrix (column `a` = world step of index axis `a`)
+/// is axis-aligned; returns the signed spacing per axis.
+pub fn axis_aligned(path: &Path, cols: [[f64; 3]; 3]) -> Result<[f64; 3], InputError> {
+    let mut out = [0.0; 3];
+    for a in 0..3 {
+        let c = cols[a];
+        let len = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        if !(len > 0.0) || !len.is_finite() {
+            return Err(InputError::new(path, format!("axis {a} has a zero or invalid direction {c:?}")));
+        }
+        for b in 0..3 {
+            if b != a && c[b].abs() > 1e-6 * len {
+                return Err(InputError::new(
+                    path,
+                    format!("axis {a} direction {c:?} is not axis-aligned (rotated or permuted volumes are not supported)"),
+                ));
+            }
+        }
+        out[a] = c[a];
+    }
+    Ok(out)
+}

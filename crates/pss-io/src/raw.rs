@@ -1,0 +1,76 @@
+//! Headerless raw volumes: described by flags, or by a file name such as
+//! `engine_256x256x128_uint8.raw` (dims `NxNxN` and a type token, in any
+//! order among the `_`-separated parts). `.gz` is decompressed.
+
+use crate::{check_dims, gunzip_exact, InputError};
+use pss_core::{DType, Volume};
+use std::path::Path;
+
+/// What the raw reader needs to know; flags override the file name.
+#[derive(Clone, Debug, Default)]
+pub struct RawOptions {
+    pub dims: Option<[usize; 3]>,
+    pub dtype: Option<DType>,
+    pub spacing: Option<[f64; 3]>,
+    pub origin: Option<[f64; 3]>,
+    pub big_endian: bool,
+}
+
+/// Dims and type from a name like `engine_256x256x128_uint8.raw`.
+pub fn from_name(path: &Path) -> (Option<[usize; 3]>, Option<DType>) {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let stem = name.split('.').next().unwrap_or("");
+    let mut dims = None;
+    let mut dtype = None;
+    for tok in stem.split(['_', '-']) {
+        let parts: Vec<&str> = tok.split('x').collect();
+        if parts.len() == 3 {
+            if let (Ok(a), Ok(b), Ok(c)) = (parts[0].parse(), parts[1].parse(), parts[2].parse()) {
+                dims = Some([a, b, c]);
+                continue;
+            }
+        }
+        if let Some(t) = DType::parse(tok) {
+            dtype = Some(t);
+        }
+    }
+    (dims, dtype)
+}
+
+/// Reads a raw volume.
+pub fn read(path: &Path, opts: &RawOptions) -> Result<Volume, InputError> {
+    let (name_dims, name_type) = from_name(path);
+    let dims = opts.dims.or(name_dims).ok_or_else(|| {
+        InputError::new(
+            path,
+            "unknown format: not .nrrd/.nhdr/.nii/.nii.gz, and no dims for a raw volume (give --dims X,Y,Z --dtype T, or a name like vol_256x256x128_uint8.raw)",
+        )
+    })?;
+    let dtype = opts.dtype.or(name_type).ok_or_else(|| {
+        InputError::new(path, "raw volume without a sample type (give --dtype u8|i8|u16|i16|u32|i32|f32|f64)")
+    })?;
+    let count = check_dims(path, dims, dtype.size())?;
+    let want = count * dtype.size();
+    let file = std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    let body = if file.starts_with(&[0x1f, 0x8b]) { gunzip_exact(path, &file, want)? } else { file };
+    if body.len() != want {
+        return Err(InputError::new(
+            path,
+            format!(
+                "{} bytes of data, but {}x{}x{} {} samples need {want}",
+                body.len(),
+                dims[0],
+                dims[1],
+                dims[2],
+                dtype.short()
+            ),
+        ));
+    }
+    let mut data = Vec::with_capacity(count);
+    dtype.decode(&body, opts.big_endian, &mut data);
+    let spacing = opts.spacing.unwrap_or([1.0; 3]);
+    if spacing.iter().any(|s| !(*s > 0.0) || !s.is_finite()) {
+        return Err(InputError::new(path, format!("spacing {spacing:?} must be positive")));
+    }
+    Ok(Volume { dims, spacing, origin: opts.origin.unwrap_or([0.0; 3]), data, dtype })
+}

@@ -1,0 +1,11 @@
+//! The extraction pipeline (ALGORITHM.md sections 2-4): weights and
+//! candidates on the host, then the `predictor` and `corrector` stages on the
+//! chosen [`Backend`] (an OpenCL device or the CPU reference twins).
+
+mod backend;
+mod extract;
+pub use extract::resolve;
+
+pub use backend::{Backend, BackendChoice};
+pub use extract::{extract, ExtractError, ExtractOptions, Extraction, Stage, Stats, SurfaceOpt};
+pub use pss_cl::ClError;

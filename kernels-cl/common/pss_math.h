@@ -1,0 +1,127 @@
+// Geometry building blocks shared by the kernels (ALGORITHM.md section 1).
+// CPU twins: crates/pss-core/src/cpu/common.rs, same names and shapes.
+#ifndef PSS_MATH_H
+#define PSS_MATH_H
+
+// Symmetric 3x3 matrix: xx, xy, xz, yy, yz, zz.
+typedef struct { float xx, xy, xz, yy, yz, zz; } Sym3;
+
+inline Sym3 sym3_zero(void) { Sym3 c = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f}; return c; }
+
+inline void sym3_add_outer(Sym3* c, float3 d, float w) {
+    c->xx += w * d.x * d.x; c->xy += w * d.x * d.y; c->xz += w * d.x * d.z;
+    c->yy += w * d.y * d.y; c->yz += w * d.y * d.z; c->zz += w * d.z * d.z;
+}
+
+// Orthonormal tangents of a unit normal (Duff et al. 2017).
+inline void frame_tangents(float3 n, float3* u, float3* v) {
+    float sgn = n.z >= 0.f ? 1.f : -1.f;
+    float a = -1.f / (sgn + n.z);
+    float b = n.x * n.y * a;
+    *u = (float3)(1.f + sgn * n.x * n.x * a, sgn * b, -sgn * n.x);
+    *v = (float3)(b, sgn + n.y * n.y * a, -n.y);
+}
+
+// Smallest eigenvector of c by the inverse power method, started from (and
+// oriented like) `prev`. Each step multiplies by the adjugate of the shifted
+// matrix, which is the inverse up to a scale. Returns 0 when degenerate.
+#define INV_POWER_STEPS 8
+inline int inverse_power(Sym3 c, float3 prev, float3* out) {
+    float tr = c.xx + c.yy + c.zz;
+    if (!(tr > 0.f) || !isfinite(tr)) return 0;
+    float s = 1e-6f * tr;
+    float a = c.xx + s, d = c.yy + s, f = c.zz + s;
+    float b = c.xy, e = c.yz, cc = c.xz;
+    // adjugate of [[a b cc][b d e][cc e f]] (symmetric)
+    float i00 = d * f - e * e, i01 = cc * e - b * f, i02 = b * e - cc * d;
+    float i11 = a * f - cc * cc, i12 = b * cc - a * e, i22 = a * d - b * b;
+    float3 x = prev;
+    for (int k = 0; k < INV_POWER_STEPS; ++k) {
+        float3 y = (float3)(i00 * x.x + i01 * x.y + i02 * x.z,
+                            i01 * x.x + i11 * x.y + i12 * x.z,
+                            i02 * x.x + i12 * x.y + i22 * x.z);
+        float len = sqrt(dot(y, y));
+        if (!(len > 0.f) || !isfinite(len)) return 0;
+        x = y / len;
+    }
+    if (dot(x, prev) < 0.f) x = -x;
+    *out = x;
+    return 1;
+}
+
+// Normal equations of g(x,y) = A x^2 + B y^2 + C xy + D, in coordinates
+// scaled by 1/h: m is the upper triangle of the 4x4 matrix, row-major.
+typedef struct { float m[10]; float r[4]; } Poly4;
+
+inline Poly4 poly4_zero(void) {
+    Poly4 p;
+    for (int i = 0; i < 10; ++i) p.m[i] = 0.f;
+    for (int i = 0; i < 4; ++i) p.r[i] = 0.f;
+    return p;
+}
+
+inline void poly4_add(Poly4* p, float x, float y, float z, float w) {
+    float a[4] = {x * x, y * y, x * y, 1.f};
+    int k = 0;
+    for (int i = 0; i < 4; ++i) {
+        for (int j = i; j < 4; ++j) { p->m[k] += w * a[i] * a[j]; ++k; }
+        p->r[i] += w * z * a[i];
+    }
+}
+
+// Cholesky solve with a small ridge; coef = (A, B, C, D) in scaled units.
+// Returns 0 when the system is not positive definite.
+inline int poly4_solve(Poly4 p, float* coef) {
+    float l[4][4];
+    float ridge = 1e-6f * (p.m[0] + p.m[4] + p.m[7] + p.m[9]);
+    int k = 0;
+    float a[4][4];
+    for (int i = 0; i < 4; ++i) {
+        for (int j = i; j < 4; ++j) { a[i][j] = p.m[k]; a[j][i] = p.m[k]; ++k; }
+        a[i][i] += ridge;
+    }
+    for (int j = 0; j < 4; ++j) {
+        float s = a[j][j];
+        for (int q = 0; q < j; ++q) s -= l[j][q] * l[j][q];
+        if (!(s > 0.f)) return 0;
+        float ljj = sqrt(s);
+        l[j][j] = ljj;
+        for (int i = j + 1; i < 4; ++i) {
+            float t = a[i][j];
+            for (int q = 0; q < j; ++q) t -= l[i][q] * l[j][q];
+            l[i][j] = t / ljj;
+        }
+    }
+    float y[4];
+    for (int i = 0; i < 4; ++i) {
+        float t = p.r[i];
+        for (int q = 0; q < i; ++q) t -= l[i][q] * y[q];
+        y[i] = t / l[i][i];
+    }
+    for (int i = 3; i >= 0; --i) {
+        float t = y[i];
+        for (int q = i + 1; q < 4; ++q) t -= l[q][i] * coef[q];
+        coef[i] = t / l[i][i];
+    }
+    for (int i = 0; i < 4; ++i) if (!isfinite(coef[i])) return 0;
+    return 1;
+}
+
+// Voxel index box that holds the ball |p - c| < rad, clamped to the volume.
+inline void ball_box(float3 c, float rad, __constant const Params* P, int3* lo, int3* hi) {
+    float3 sp = P->spacing.xyz;
+    float3 a = floor((c - rad) / sp);
+    float3 b = ceil((c + rad) / sp);
+    *lo = max(convert_int3(max(a, (float3)(-1.f))), (int3)(0));
+    *hi = min(convert_int3(min(b, convert_float3(P->dims.xyz))), P->dims.xyz - 1);
+}
+
+inline float3 voxel_pos(int i, int j, int k, __constant const Params* P) {
+    return (float3)((float)i * P->spacing.x, (float)j * P->spacing.y, (float)k * P->spacing.z);
+}
+
+inline size_t voxel_index(int i, int j, int k, __constant const Params* P) {
+    return ((size_t)k * (size_t)P->dims.y + (size_t)j) * (size_t)P->dims.x + (size_t)i;
+}
+
+#endif

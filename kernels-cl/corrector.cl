@@ -1,0 +1,167 @@
+// Corrector (ALGORITHM.md section 4): MLS with mixed weights
+// Q_i(t) = a1 q_i + a2 exp(-|p_i - (s + t n)|^2 / h^2), E(t) minimised by
+// Brent's method with derivatives, then the covariance normal about the plane
+// point, iterated; finally the local polynomial. Neighbours stay those of the
+// ball of radius rho around the predictor's point s.
+// CPU twin: crates/pss-core/src/cpu/corrector.rs. Needs fit_poly from predictor.cl.
+
+// E(t) and E'(t) over the fixed neighbourhood of s.
+inline float2 energy(__global const float* w, __constant const Params* P,
+                     float3 s, float3 n, int3 lo, int3 hi, float t) {
+    float rho2 = P->rho * P->rho;
+    float inv_h2 = 1.f / (P->h * P->h);
+    float a1 = P->a1, a2 = 1.f - P->a1;
+    float e = 0.f, de = 0.f;
+    for (int k = lo.z; k <= hi.z; ++k)
+    for (int j = lo.y; j <= hi.y; ++j)
+    for (int i = lo.x; i <= hi.x; ++i) {
+        float wi = w[voxel_index(i, j, k, P)];
+        if (!(wi > 0.f)) continue;
+        float3 d = voxel_pos(i, j, k, P) - s;
+        float dd = dot(d, d);
+        if (dd >= rho2) continue;
+        float z = dot(d, n);
+        float delta = z - t;
+        float dist2 = dd - 2.f * t * z + t * t;
+        float q3 = a2 * exp(-dist2 * inv_h2);
+        float q = a1 * wi + q3;
+        e += delta * delta * q;
+        de += 2.f * delta * (q3 * delta * delta * inv_h2 - q);
+    }
+    return (float2)(e, de);
+}
+
+#define DBRENT_ITMAX 32
+
+// Brent's method with derivatives (Numerical Recipes 10.3) on [lo_t, hi_t],
+// started at x0, absolute tolerance tol.
+inline float dbrent(__global const float* w, __constant const Params* P,
+                    float3 s, float3 n, int3 lo, int3 hi,
+                    float lo_t, float x0, float hi_t, float tol) {
+    float a = lo_t, b = hi_t;
+    float x = x0, v = x0, wv = x0;
+    float2 fx2 = energy(w, P, s, n, lo, hi, x);
+    float fx = fx2.x, fw = fx, fv = fx;
+    float dx = fx2.y, dw = dx, dv = dx;
+    float d = 0.f, e = 0.f;
+    for (int iter = 0; iter < DBRENT_ITMAX; ++iter) {
+        float xm = 0.5f * (a + b);
+        float tol1 = tol, tol2 = 2.f * tol;
+        if (fabs(x - xm) <= tol2 - 0.5f * (b - a)) break;
+        if (fabs(e) > tol1) {
+            float d1 = 2.f * (b - a), d2 = d1;
+            if (dw != dx) d1 = (wv - x) * dx / (dx - dw);
+            if (dv != dx) d2 = (v - x) * dx / (dx - dv);
+            float u1 = x + d1, u2 = x + d2;
+            int ok1 = (a - u1) * (u1 - b) > 0.f && dx * d1 <= 0.f;
+            int ok2 = (a - u2) * (u2 - b) > 0.f && dx * d2 <= 0.f;
+            float olde = e;
+            e = d;
+            if (ok1 || ok2) {
+                if (ok1 && ok2) d = fabs(d1) < fabs(d2) ? d1 : d2;
+                else d = ok1 ? d1 : d2;
+                if (fabs(d) <= fabs(0.5f * olde)) {
+                    float u = x + d;
+                    if (u - a < tol2 || b - u < tol2) d = copysign(tol1, xm - x);
+                } else {
+                    e = dx >= 0.f ? a - x : b - x;
+                    d = 0.5f * e;
+                }
+            } else {
+                e = dx >= 0.f ? a - x : b - x;
+                d = 0.5f * e;
+            }
+        } else {
+            e = dx >= 0.f ? a - x : b - x;
+            d = 0.5f * e;
+        }
+        float u;
+        float2 fu2;
+        if (fabs(d) >= tol1) {
+            u = x + d;
+            fu2 = energy(w, P, s, n, lo, hi, u);
+        } else {
+            u = x + copysign(tol1, d);
+            fu2 = energy(w, P, s, n, lo, hi, u);
+            if (fu2.x > fx) break;
+        }
+        float fu = fu2.x, du = fu2.y;
+        if (fu <= fx) {
+            if (u >= x) a = x; else b = x;
+            v = wv; fv = fw; dv = dw;
+            wv = x; fw = fx; dw = dx;
+            x = u; fx = fu; dx = du;
+        } else {
+            if (u < x) a = u; else b = u;
+            if (fu <= fw || wv == x) {
+                v = wv; fv = fw; dv = dw;
+                wv = u; fw = fu; dw = du;
+            } else if (fu < fv || v == x || v == wv) {
+                v = u; fv = fu; dv = du;
+            }
+        }
+    }
+    return x;
+}
+
+inline int correct_one(__global const float* w, __constant const Params* P,
+                       float3 s, float3 n0, float3* p_out, float3* n_out) {
+    int3 lo, hi;
+    ball_box(s, P->rho, P, &lo, &hi);
+    float rho2 = P->rho * P->rho;
+    float inv_h2 = 1.f / (P->h * P->h);
+    float a1 = P->a1, a2 = 1.f - P->a1;
+    float3 n = n0;
+    float t = 0.f;
+    float3 c = s;
+    for (int it = 0; it < P->corr_iters; ++it) {
+        float t_new = dbrent(w, P, s, n, lo, hi, -P->b, 0.f, P->b, P->eps_t);
+        c = s + t_new * n;
+        Sym3 cov = sym3_zero();
+        int count = 0;
+        for (int k = lo.z; k <= hi.z; ++k)
+        for (int j = lo.y; j <= hi.y; ++j)
+        for (int i = lo.x; i <= hi.x; ++i) {
+            float wi = w[voxel_index(i, j, k, P)];
+            if (!(wi > 0.f)) continue;
+            float3 p = voxel_pos(i, j, k, P);
+            float3 ds = p - s;
+            if (dot(ds, ds) >= rho2) continue;
+            float3 d = p - c;
+            float q = a1 * wi + a2 * exp(-dot(d, d) * inv_h2);
+            sym3_add_outer(&cov, d, q);
+            ++count;
+        }
+        if (count < P->min_neighbours) return 0;
+        float3 n_new;
+        if (!inverse_power(cov, n, &n_new)) return 0;
+        n = n_new;
+        float dt = fabs(t_new - t);
+        t = t_new;
+        if (dt < P->eps_t) break;
+    }
+    float dpoly;
+    // Decision (ARCHITECTURE.md): the final polynomial uses the volume weights q alone.
+    if (!fit_poly(w, P, c, n, 1.f, &dpoly)) return 0;
+    float3 p = c + dpoly * n;
+    if (!all(isfinite(p)) || length(p - s) > P->rho) return 0;
+    *p_out = p;
+    *n_out = n;
+    return 1;
+}
+
+__kernel void corrector(__global const float* w, __constant const Params* P,
+                        __global const float4* pos, __global const float4* nrm,
+                        __global float4* out_p, __global float4* out_n, uint count) {
+    uint gid = get_global_id(0);
+    if (gid >= count) return;
+    float3 s = pos[gid].xyz;
+    float3 p, n;
+    if (correct_one(w, P, s, nrm[gid].xyz, &p, &n)) {
+        out_p[gid] = (float4)(p, length(p - s));
+        out_n[gid] = (float4)(n, 1.f);
+    } else {
+        out_p[gid] = (float4)(s, 0.f);
+        out_n[gid] = (float4)(0.f);
+    }
+}

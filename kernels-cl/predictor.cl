@@ -1,0 +1,112 @@
+// Predictor (ALGORITHM.md section 3): WLS plane + covariance normal, then a
+// local polynomial, per candidate voxel. CPU twin: crates/pss-core/src/cpu/predictor.rs.
+//
+// w      weight per voxel (q1 or q2 for candidates, 0 otherwise or for NaN)
+// pos    candidate positions r (world units relative to the volume origin)
+// nrm    initial unit normals (from the gradient)
+// out_p  projected point P(r); .w = distance moved |P(r) - r|
+// out_n  unit normal at P(r); .w = 1 when valid, 0 when dropped
+
+// Fits g in the frame (q, n) over the ball of radius rho around q with the
+// voxel weights; writes D. Shared by predictor and corrector via `a1 == 1`.
+inline int fit_poly(__global const float* w, __constant const Params* P,
+                    float3 q, float3 n, float a1, float* d_out) {
+    float3 u, v;
+    frame_tangents(n, &u, &v);
+    int3 lo, hi;
+    ball_box(q, P->rho, P, &lo, &hi);
+    float rho2 = P->rho * P->rho;
+    float inv_h = 1.f / P->h;
+    float inv_h2 = inv_h * inv_h;
+    float a2 = 1.f - a1;
+    Poly4 acc = poly4_zero();
+    int count = 0;
+    for (int k = lo.z; k <= hi.z; ++k)
+    for (int j = lo.y; j <= hi.y; ++j)
+    for (int i = lo.x; i <= hi.x; ++i) {
+        float wi = w[voxel_index(i, j, k, P)];
+        if (!(wi > 0.f)) continue;
+        float3 d = voxel_pos(i, j, k, P) - q;
+        float dd = dot(d, d);
+        if (dd >= rho2) continue;
+        float qw = a1 * wi + a2 * exp(-dd * inv_h2);
+        poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), qw);
+        ++count;
+    }
+    if (count < P->min_neighbours) return 0;
+    float coef[4];
+    if (!poly4_solve(acc, coef)) return 0;
+    *d_out = coef[3];
+    return 1;
+}
+
+inline int predict_one(__global const float* w, __constant const Params* P,
+                       float3 r, float3 n0, float3* p_out, float3* n_out) {
+    float3 n = n0;
+    float t = 0.f;
+    float rho2 = P->rho * P->rho;
+    for (int it = 0; it < P->pred_iters; ++it) {
+        float3 q = r + t * n;
+        int3 lo, hi;
+        ball_box(q, P->rho, P, &lo, &hi);
+        float sw = 0.f;
+        float3 s1 = (float3)(0.f);
+        Sym3 s2 = sym3_zero();
+        int count = 0;
+        for (int k = lo.z; k <= hi.z; ++k)
+        for (int j = lo.y; j <= hi.y; ++j)
+        for (int i = lo.x; i <= hi.x; ++i) {
+            float wi = w[voxel_index(i, j, k, P)];
+            if (!(wi > 0.f)) continue;
+            float3 p = voxel_pos(i, j, k, P);
+            float3 dq = p - q;
+            if (dot(dq, dq) >= rho2) continue;
+            float3 d = p - r;
+            sw += wi;
+            s1 += wi * d;
+            sym3_add_outer(&s2, d, wi);
+            ++count;
+        }
+        if (count < P->min_neighbours || !(sw > 0.f)) return 0;
+        float t_new = dot(n, s1) / sw;
+        // covariance about q_new = r + t_new n from the raw moments about r
+        float3 e = t_new * n;
+        Sym3 c;
+        c.xx = s2.xx - 2.f * s1.x * e.x + sw * e.x * e.x;
+        c.yy = s2.yy - 2.f * s1.y * e.y + sw * e.y * e.y;
+        c.zz = s2.zz - 2.f * s1.z * e.z + sw * e.z * e.z;
+        c.xy = s2.xy - s1.x * e.y - e.x * s1.y + sw * e.x * e.y;
+        c.xz = s2.xz - s1.x * e.z - e.x * s1.z + sw * e.x * e.z;
+        c.yz = s2.yz - s1.y * e.z - e.y * s1.z + sw * e.y * e.z;
+        float3 n_new;
+        if (!inverse_power(c, n, &n_new)) return 0;
+        float dt = fabs(t_new - t);
+        t = t_new;
+        n = n_new;
+        if (dt < P->eps_t) break;
+    }
+    float3 q = r + t * n;
+    float dpoly;
+    if (!fit_poly(w, P, q, n, 1.f, &dpoly)) return 0;
+    float3 p = q + dpoly * n;
+    if (!all(isfinite(p)) || length(p - r) > P->rho) return 0;
+    *p_out = p;
+    *n_out = n;
+    return 1;
+}
+
+__kernel void predictor(__global const float* w, __constant const Params* P,
+                        __global const float4* pos, __global const float4* nrm,
+                        __global float4* out_p, __global float4* out_n, uint count) {
+    uint gid = get_global_id(0);
+    if (gid >= count) return;
+    float3 r = pos[gid].xyz;
+    float3 p, n;
+    if (predict_one(w, P, r, nrm[gid].xyz, &p, &n)) {
+        out_p[gid] = (float4)(p, length(p - r));
+        out_n[gid] = (float4)(n, 1.f);
+    } else {
+        out_p[gid] = (float4)(r, 0.f);
+        out_n[gid] = (float4)(0.f);
+    }
+}

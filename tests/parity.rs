@@ -1,0 +1,114 @@
+//! Parity of every kernel with its CPU twin, on every OpenCL device found.
+//! Fails (does not skip) when no OpenCL platform exists.
+
+use pss::{ExtractOptions, SurfaceOpt};
+use pss_cl::stages::{self, VolumeStages};
+use pss_core::synth::{Shape, Spec};
+use pss_core::weights;
+use pss_core::{cpu, params_layout, Params};
+use pss_tests::runtimes;
+
+/// Weights, candidates and params for a small noisy, anisotropic torus.
+fn case() -> (Params, weights::Weights) {
+    let spec = Spec { noise: 0.05, seed: 11, spacing: [1.0, 1.25, 0.8], dims: [40, 34, 44], ..Spec::cube(Shape::Torus, 40) };
+    let vol = spec.sample();
+    let opts = ExtractOptions { surface: SurfaceOpt::Iso(127.5), ..ExtractOptions::iso(127.5) };
+    let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
+    (params, weights::compute(&vol, surface))
+}
+
+/// Compares two stage outputs item by item and reports the worst item.
+fn compare(
+    name: &str,
+    device: &str,
+    h: f32,
+    (cp, cn): (&[[f32; 4]], &[[f32; 4]]),
+    (gp, gn): (&[[f32; 4]], &[[f32; 4]]),
+) {
+    let n = cp.len();
+    let mut flag_mismatch = 0;
+    let mut worst = (0.0f32, 0usize);
+    let mut errs = Vec::new();
+    for i in 0..n {
+        if cn[i][3] != gn[i][3] {
+            flag_mismatch += 1;
+            continue;
+        }
+        if cn[i][3] == 0.0 {
+            continue;
+        }
+        let dp = (0..3).map(|a| (cp[i][a] - gp[i][a]).powi(2)).sum::<f32>().sqrt() / h;
+        let dn = (0..3).map(|a| (cn[i][a] - gn[i][a]).powi(2)).sum::<f32>().sqrt();
+        assert!(!dp.is_nan() && !dn.is_nan(), "{name} on {device}: NaN at item {i}: cpu {:?} gpu {:?}", cp[i], gp[i]);
+        let e = dp.max(dn);
+        errs.push(e);
+        if e > worst.0 {
+            worst = (e, i);
+        }
+    }
+    let (e, i) = worst;
+    let loose = errs.iter().filter(|&&x| x > 1e-3).count();
+    eprintln!("{name} on {device}: {n} items, {flag_mismatch} validity mismatches, {loose} beyond 1e-3, worst {e:.2e} at {i}");
+    assert!(
+        flag_mismatch * 1000 <= n,
+        "{name} on {device}: {flag_mismatch} of {n} items valid on one side only (tolerance 0.1%)"
+    );
+    // float rounding may send Brent's search down another branch on a flat
+    // E(t) now and then: bound how often, and how far
+    assert!(loose * 200 <= n, "{name} on {device}: {loose} of {n} items differ by more than 1e-3 (tolerance 0.5%)");
+    assert!(
+        e <= 5e-2,
+        "{name} on {device}: item {i}: cpu p {:?} n {:?} vs opencl p {:?} n {:?}: {e:.2e} > 5e-2 (position in h, normal in radians)",
+        cp[i],
+        cn[i],
+        gp[i],
+        gn[i]
+    );
+}
+
+#[test]
+fn layout_params() {
+    for rt in runtimes() {
+        let dev = stages::layout(&rt).unwrap();
+        assert_eq!(dev, params_layout(), "Params layout differs on {}: device {dev:?} host {:?}", rt.info.label(), params_layout());
+    }
+}
+
+#[test]
+fn parity_predictor() {
+    let (params, w) = case();
+    let n = w.pos.len().min(stages::CHUNK);
+    let mut cp = vec![[0f32; 4]; n];
+    let mut cn = vec![[0f32; 4]; n];
+    cpu::predictor(&w.w, &params, &w.pos[..n], &w.nrm[..n], &mut cp, &mut cn);
+    assert!(cn.iter().filter(|m| m[3] == 1.0).count() * 10 > n * 9, "most predictor items must be valid");
+    for rt in runtimes() {
+        let st = VolumeStages::new(&rt, &params, &w.w).unwrap();
+        let mut gp = vec![[0f32; 4]; n];
+        let mut gn = vec![[0f32; 4]; n];
+        st.predictor(&w.pos[..n], &w.nrm[..n], &mut gp, &mut gn).unwrap();
+        compare("predictor", &rt.info.label(), params.h, (&cp, &cn), (&gp, &gn));
+    }
+}
+
+#[test]
+fn parity_corrector() {
+    let (params, w) = case();
+    let n = w.pos.len().min(stages::CHUNK);
+    // the corrector starts from the CPU predictor's points, for both sides
+    let mut sp = vec![[0f32; 4]; n];
+    let mut sn = vec![[0f32; 4]; n];
+    cpu::predictor(&w.w, &params, &w.pos[..n], &w.nrm[..n], &mut sp, &mut sn);
+    let (sp, sn): (Vec<_>, Vec<_>) = sp.into_iter().zip(sn).filter(|(_, m)| m[3] == 1.0).unzip();
+    let n = sp.len();
+    let mut cp = vec![[0f32; 4]; n];
+    let mut cn = vec![[0f32; 4]; n];
+    cpu::corrector(&w.w, &params, &sp, &sn, &mut cp, &mut cn);
+    for rt in runtimes() {
+        let st = VolumeStages::new(&rt, &params, &w.w).unwrap();
+        let mut gp = vec![[0f32; 4]; n];
+        let mut gn = vec![[0f32; 4]; n];
+        st.corrector(&sp, &sn, &mut gp, &mut gn).unwrap();
+        compare("corrector", &rt.info.label(), params.h, (&cp, &cn), (&gp, &gn));
+    }
+}

@@ -1,0 +1,49 @@
+//! Helpers shared by the integration tests: error metrics against analytic
+//! surfaces, and the OpenCL runtimes that every parity test runs on.
+
+use pss_core::synth::Spec;
+use pss_core::PointSet;
+
+/// RMS and p95 of |signed distance| (in voxel units of `unit`) and the p95
+/// normal angle error (degrees) of `pts` against the analytic surface of
+/// `spec`. Positions are world coordinates with the volume origin at 0.
+pub fn errors(spec: &Spec, pts: &PointSet, unit: f64) -> (f64, f64, f64) {
+    let mut d2 = 0.0;
+    let mut dists = Vec::with_capacity(pts.len());
+    let mut angles = Vec::with_capacity(pts.len());
+    for (p, n) in pts.pos.iter().zip(&pts.nrm) {
+        let q = [p[0] as f64, p[1] as f64, p[2] as f64];
+        let d = spec.signed_distance(q).unwrap() / unit;
+        d2 += d * d;
+        dists.push(d.abs());
+        let t = spec.true_normal(q).unwrap();
+        let c = (t[0] * n[0] as f64 + t[1] * n[1] as f64 + t[2] * n[2] as f64).clamp(-1.0, 1.0);
+        angles.push(c.acos().to_degrees());
+    }
+    let rms = (d2 / pts.len().max(1) as f64).sqrt();
+    (rms, percentile(&mut dists, 0.95), percentile(&mut angles, 0.95))
+}
+
+/// RMS distance (voxel units) of bare points to the analytic surface.
+pub fn rms_of(spec: &Spec, pts: &[[f64; 3]], unit: f64) -> f64 {
+    let s: f64 = pts.iter().map(|p| (spec.signed_distance(*p).unwrap() / unit).powi(2)).sum();
+    (s / pts.len().max(1) as f64).sqrt()
+}
+
+pub fn percentile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Every OpenCL device, each with its program built. Fails (never skips) when
+/// there is no platform: the tests need PoCL or a GPU driver.
+pub fn runtimes() -> Vec<pss_cl::Runtime> {
+    match pss_cl::Runtime::all() {
+        Ok(r) if !r.is_empty() => r,
+        Ok(_) => panic!("no OpenCL device found: install pocl-opencl-icd (scripts/test does)"),
+        Err(e) => panic!("OpenCL required for this test: {e}"),
+    }
+}
