@@ -78,7 +78,7 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         let mut h = vec![0u8; HDR];
         flate2::read::MultiGzDecoder::new(&file[..])
             .read_exact(&mut h)
-            .map_err(|_| InputError::new(path, "gzip stream ends before the end of the NIfTI header"))?;
+            .map_err(|_| InputError::new(path, "gzip stream ends early, inside the NIfTI header"))?;
         h
     } else {
         if file.len() < HDR {

@@ -213,7 +213,9 @@ pub fn resolve(vol: &Volume, opts: &ExtractOptions) -> Result<(Params, Surface, 
         dims: [vol.dims[0] as i32, vol.dims[1] as i32, vol.dims[2] as i32, 0],
         spacing: [vol.spacing[0] as f32, vol.spacing[1] as f32, vol.spacing[2] as f32, 0.0],
         h: h as f32,
-        rho: rho as f32,
+        // shrunk by 5e-6 (relative) so that voxels at exactly rho, which the
+        // lattice makes common, are outside at every scale, not by rounding
+        rho: (rho * (1.0 - 5e-6)) as f32,
         a1: opts.a1 as f32,
         b: (0.75 * h) as f32,
         eps_t: (1e-4 * h) as f32,

@@ -1,0 +1,94 @@
+//! `pss bench extract`: candidates per second of the predictor and of
+//! predictor + corrector, OpenCL against the CPU reference, in one process.
+
+use crate::cmd::{BackendArgs, BackendArg};
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use pss::{Backend, ExtractOptions, Stage};
+use pss_core::synth::{Shape, Spec};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    what: BenchWhat,
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// Volume extraction throughput.
+    Extract(ExtractBench),
+}
+
+#[derive(Args)]
+struct ExtractBench {
+    /// Real volume to measure with its iso-value (e.g. data/cache/mni152_t1_197x233x189_u8.nii.gz).
+    #[arg(long)]
+    volume: Option<PathBuf>,
+    /// Iso-value for --volume.
+    #[arg(long, default_value_t = 90.0)]
+    iso: f64,
+    /// Size of the synthetic torus.
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    /// Repetitions per measurement (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+    /// Skip the CPU reference (it is slow on big volumes).
+    #[arg(long)]
+    no_cpu: bool,
+    #[arg(long)]
+    device: Option<String>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+pub fn run(a: BenchArgs) -> Result<()> {
+    let BenchWhat::Extract(b) = a.what;
+    let mut cases: Vec<(String, pss_core::Volume, f64)> = Vec::new();
+    if let Some(p) = &b.volume {
+        cases.push((p.display().to_string(), pss_io::read_volume(p, &Default::default())?, b.iso));
+    }
+    cases.push((format!("synthetic torus {}^3", b.size), Spec::cube(Shape::Torus, b.size).sample(), 127.5));
+    let mut backends = vec![BackendArgs { backend: BackendArg::Opencl, device: b.device.clone() }.open()?];
+    if !b.no_cpu {
+        backends.push(Backend::Cpu);
+    }
+    println!("| volume | backend | candidates | predictor cand/s | predictor+corrector cand/s |");
+    println!("|---|---|---|---|---|");
+    for (name, vol, iso) in &cases {
+        let mut rates = Vec::new();
+        for be in &backends {
+            let mut r = [0.0f64; 2];
+            let mut cand = 0;
+            for (s, stage) in [Stage::Predictor, Stage::Corrector].into_iter().enumerate() {
+                let mut o = ExtractOptions::iso(*iso);
+                o.stage = stage;
+                let mut times = Vec::new();
+                for _ in 0..b.repeat.max(1) {
+                    let t = Instant::now();
+                    let e = pss::extract(vol, &o, be, &|_, _, _| {})?;
+                    let st = &e.stats;
+                    times.push(st.seconds.predictor + st.seconds.corrector);
+                    cand = st.candidates;
+                    let _ = t;
+                }
+                r[s] = cand as f64 / median(times);
+            }
+            println!("| {name} | {} | {cand} | {:.0} | {:.0} |", be.device(), r[0], r[1]);
+            rates.push(r);
+        }
+        if rates.len() == 2 {
+            println!(
+                "| {name} | ratio OpenCL / CPU | | {:.2}x | {:.2}x |",
+                rates[0][0] / rates[1][0],
+                rates[0][1] / rates[1][1]
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,364 @@
+use crate::UserError;
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use pss::{Backend, BackendChoice, ExtractOptions, Stage, SurfaceOpt};
+use pss_core::synth::{Shape, Spec};
+use pss_core::{DType, Volume};
+use pss_io::raw::RawOptions;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn user(msg: impl Into<String>) -> anyhow::Error {
+    UserError(msg.into()).into()
+}
+
+fn parse3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
+    let v: Vec<T> = s.split(',').map(|x| x.trim().parse::<T>()).collect::<Result<_, _>>().map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))?;
+    v.try_into().map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))
+}
+
+fn parse_dtype(s: &str) -> Result<DType, String> {
+    DType::parse(s).ok_or_else(|| format!("unknown type {s:?} (u8, i8, u16, i16, u32, i32, f32, f64)"))
+}
+
+/// How to read a headerless raw volume (ignored for NRRD and NIfTI).
+#[derive(Args, Clone, Debug, Default)]
+pub struct RawArgs {
+    /// Raw volume dims X,Y,Z (x fastest in memory).
+    #[arg(long, value_parser = parse3::<usize>, value_name = "X,Y,Z")]
+    dims: Option<[usize; 3]>,
+    /// Raw sample type: u8|i8|u16|i16|u32|i32|f32|f64.
+    #[arg(long, value_parser = parse_dtype)]
+    dtype: Option<DType>,
+    /// Raw voxel spacing (world units).
+    #[arg(long, value_parser = parse3::<f64>, value_name = "SX,SY,SZ")]
+    spacing: Option<[f64; 3]>,
+    /// Raw volume origin (world units).
+    #[arg(long, value_parser = parse3::<f64>, value_name = "X,Y,Z", allow_hyphen_values = true)]
+    origin: Option<[f64; 3]>,
+    /// Raw byte order.
+    #[arg(long, value_enum, default_value = "little")]
+    endian: Endian,
+}
+
+#[derive(Clone, Copy, Debug, Default, ValueEnum)]
+enum Endian {
+    #[default]
+    Little,
+    Big,
+}
+
+impl RawArgs {
+    fn options(&self) -> RawOptions {
+        RawOptions {
+            dims: self.dims,
+            dtype: self.dtype,
+            spacing: self.spacing,
+            origin: self.origin,
+            big_endian: matches!(self.endian, Endian::Big),
+        }
+    }
+}
+
+fn read(path: &Path, raw: &RawArgs) -> Result<Volume> {
+    Ok(pss_io::read_volume(path, &raw.options())?)
+}
+
+pub fn devices() -> Result<()> {
+    let n = pss_cl::probe();
+    if n == 0 {
+        println!("no OpenCL platform found (install pocl-opencl-icd, or a GPU driver's OpenCL ICD)");
+        return Ok(());
+    }
+    for (i, (_, _, d)) in pss_cl::devices().into_iter().enumerate() {
+        println!(
+            "[{i}] {} | {} | {} | {} compute units | {} MiB global, {} MiB max allocation",
+            d.platform,
+            d.name,
+            d.version,
+            d.compute_units,
+            d.global_mem >> 20,
+            d.max_alloc >> 20
+        );
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct InfoArgs {
+    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, raw).
+    input: PathBuf,
+    #[command(flatten)]
+    raw: RawArgs,
+}
+
+pub fn info(a: InfoArgs) -> Result<()> {
+    let v = read(&a.input, &a.raw)?;
+    let (lo, hi) = v.value_range().unwrap_or((f32::NAN, f32::NAN));
+    println!("file:    {}", a.input.display());
+    println!("dims:    {} x {} x {} ({} voxels)", v.dims[0], v.dims[1], v.dims[2], v.len());
+    println!("spacing: {} {} {}", v.spacing[0], v.spacing[1], v.spacing[2]);
+    println!("origin:  {} {} {}", v.origin[0], v.origin[1], v.origin[2]);
+    println!("type:    {}", v.dtype.short());
+    println!("range:   [{lo}, {hi}]");
+    let missing = v.missing_count();
+    if missing > 0 {
+        println!("missing: {missing} NaN/Inf voxels");
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct SynthArgs {
+    /// sphere | torus | bucky | marschner-lobb
+    shape: String,
+    /// Output volume: .nrrd (gzip), .nhdr (+ .raw), .nii or .nii.gz.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Voxels per axis.
+    #[arg(long, default_value_t = 64)]
+    size: usize,
+    /// Gaussian noise, standard deviation as a fraction of the value range (0.08 = 8%).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Voxel spacing.
+    #[arg(long, value_parser = parse3::<f64>, default_value = "1,1,1", value_name = "SX,SY,SZ")]
+    spacing: [f64; 3],
+    /// Stored type (u8 by default; f32 keeps the noise unquantised).
+    #[arg(long, value_parser = parse_dtype, default_value = "u8")]
+    dtype: DType,
+}
+
+pub fn synth(a: SynthArgs) -> Result<()> {
+    let shape = Shape::parse(&a.shape).ok_or_else(|| user(format!("unknown shape {:?} (sphere, torus, bucky, marschner-lobb)", a.shape)))?;
+    if !(4..=2048).contains(&a.size) {
+        return Err(user(format!("--size {} must lie in [4, 2048]", a.size)));
+    }
+    if !(a.noise >= 0.0 && a.noise.is_finite()) {
+        return Err(user("--noise must be a non-negative fraction of the range"));
+    }
+    let spec = Spec { shape, dims: [a.size; 3], spacing: a.spacing, noise: a.noise, seed: a.seed, dtype: a.dtype };
+    let vol = spec.sample();
+    write_volume(&a.output, &vol, a.dtype)?;
+    eprintln!("wrote {} ({}^3 {} {:?}, iso-value {})", a.output.display(), a.size, a.dtype.short(), shape, shape.iso());
+    Ok(())
+}
+
+fn write_volume(path: &Path, vol: &Volume, dtype: DType) -> Result<()> {
+    let name = path.to_string_lossy().to_lowercase();
+    if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        pss_io::nifti::write(path, vol, dtype, false)?;
+    } else if name.ends_with(".nhdr") {
+        let data = path.with_extension("raw");
+        pss_io::nrrd::write(path, vol, dtype, pss_io::nrrd::Encoding::Raw, false, Some(&data))?;
+    } else if name.ends_with(".nrrd") {
+        pss_io::nrrd::write(path, vol, dtype, pss_io::nrrd::Encoding::Gzip, false, None)?;
+    } else {
+        return Err(user(format!("{}: output must end in .nrrd, .nhdr, .nii or .nii.gz", path.display())));
+    }
+    Ok(())
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum BackendArg {
+    Auto,
+    Opencl,
+    Cpu,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum StageArg {
+    Predictor,
+    Corrector,
+}
+
+/// Where the kernels run.
+#[derive(Args, Clone, Debug)]
+pub struct BackendArgs {
+    /// auto: OpenCL when a platform exists, else the CPU reference.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: BackendArg,
+    /// Use the first OpenCL device whose "platform / name" contains this.
+    #[arg(long)]
+    pub device: Option<String>,
+}
+
+impl BackendArgs {
+    pub fn open(&self) -> Result<Backend> {
+        let choice = match self.backend {
+            BackendArg::Auto => BackendChoice::Auto,
+            BackendArg::Opencl => BackendChoice::OpenCl,
+            BackendArg::Cpu => BackendChoice::Cpu,
+        };
+        let (b, notice) = Backend::open(choice, self.device.as_deref()).map_err(|e| match e {
+            pss::ClError::NoDevice(_) | pss::ClError::NoPlatform => user(e.to_string()),
+            e => anyhow::Error::new(e),
+        })?;
+        if let Some(n) = notice {
+            eprintln!("pss: {n}");
+        }
+        Ok(b)
+    }
+}
+
+/// The PSS parameters (ALGORITHM.md section 7).
+#[derive(Args, Clone, Debug)]
+pub struct PssArgs {
+    /// Extract the iso-surface f = V.
+    #[arg(long, value_name = "V", allow_hyphen_values = true, conflicts_with = "gradient")]
+    pub iso: Option<f64>,
+    /// Extract the surfaces of high gradient magnitude instead.
+    #[arg(long)]
+    pub gradient: bool,
+    /// Gradient mode: candidates have q2 = (|grad f| / max)^2 above this.
+    #[arg(long, default_value_t = 0.5, requires = "gradient")]
+    pub threshold: f64,
+    /// predictor: stop after the WLS predictor; corrector: predictor then MLS corrector.
+    #[arg(long, value_enum, default_value = "corrector")]
+    pub stage: StageArg,
+    /// Smoothing length h in voxels [default: 2].
+    #[arg(long)]
+    pub h: Option<f64>,
+    /// Neighbourhood radius rho in voxels [default: 2h].
+    #[arg(long)]
+    pub radius: Option<f64>,
+    /// Iso weight width k in value units [default: 15% of the value range].
+    #[arg(long)]
+    pub k: Option<f64>,
+    /// Candidate band |V - f| < tau in value units [default: k].
+    #[arg(long)]
+    pub tau: Option<f64>,
+    /// Corrector weight mix a1 (a2 = 1 - a1).
+    #[arg(long, default_value_t = 0.5)]
+    pub a1: f64,
+    /// Predictor iterations.
+    #[arg(long, default_value_t = 4)]
+    pub iters: u32,
+    /// Corrector iterations.
+    #[arg(long, default_value_t = 3)]
+    pub corr_iters: u32,
+    /// --h and --radius are in world units instead of voxels.
+    #[arg(long)]
+    pub world: bool,
+}
+
+impl PssArgs {
+    pub fn options(&self) -> Result<ExtractOptions> {
+        let surface = match (self.iso, self.gradient) {
+            (Some(v), false) => SurfaceOpt::Iso(v),
+            (None, true) => SurfaceOpt::Gradient(Some(self.threshold)),
+            _ => return Err(user("give --iso V or --gradient")),
+        };
+        Ok(ExtractOptions {
+            surface,
+            stage: match self.stage {
+                StageArg::Predictor => Stage::Predictor,
+                StageArg::Corrector => Stage::Corrector,
+            },
+            h: self.h,
+            radius: self.radius,
+            k: self.k,
+            tau: self.tau,
+            a1: self.a1,
+            pred_iters: self.iters,
+            corr_iters: self.corr_iters,
+            world_units: self.world,
+        })
+    }
+}
+
+#[derive(Args)]
+pub struct ExtractArgs {
+    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, raw).
+    input: PathBuf,
+    /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin).
+    #[arg(short, long)]
+    output: PathBuf,
+    #[command(flatten)]
+    pss: PssArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Write statistics (counts, seconds per stage, device) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+    #[command(flatten)]
+    raw: RawArgs,
+}
+
+fn check_output(path: &Path) -> Result<()> {
+    let name = path.to_string_lossy().to_lowercase();
+    if !(name.ends_with(".ply") || name.ends_with(".glb") || name.ends_with(".gltf")) {
+        return Err(user(format!("{}: output must end in .ply, .glb or .gltf", path.display())));
+    }
+    Ok(())
+}
+
+/// Writes points by extension.
+pub fn write_points(path: &Path, pts: &pss_core::PointSet) -> Result<()> {
+    let name = path.to_string_lossy().to_lowercase();
+    if name.ends_with(".ply") {
+        pss_io::ply::write(path, pts)?;
+    } else {
+        pss_io::gltf::write(path, pts)?;
+    }
+    Ok(())
+}
+
+fn progress_bar() -> ProgressBar {
+    let pb = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+    pb.set_style(ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} ({eta})").unwrap().progress_chars("=> "));
+    pb
+}
+
+pub fn extract(a: ExtractArgs) -> Result<()> {
+    check_output(&a.output)?;
+    let opts = a.pss.options()?;
+    let backend = a.backend.open()?;
+    let t = Instant::now();
+    let vol = read(&a.input, &a.raw)?;
+    let read_s = t.elapsed().as_secs_f64();
+    let missing = vol.missing_count();
+    if missing > 0 {
+        eprintln!("pss: {}: {missing} NaN/Inf voxels treated as missing", a.input.display());
+    }
+    let pb = progress_bar();
+    let progress = |stage: &str, done: usize, total: usize| {
+        pb.set_message(stage.to_string());
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    };
+    let result = pss::extract(&vol, &opts, &backend, &progress).map_err(|e| {
+        let user_err = e.is_user_error();
+        let msg = format!("{}: {e}", a.input.display());
+        if user_err {
+            user(msg)
+        } else {
+            anyhow::Error::new(e).context(format!("extracting {}", a.input.display()))
+        }
+    })?;
+    pb.finish_and_clear();
+    let mut stats = result.stats;
+    stats.input = a.input.display().to_string();
+    stats.seconds.read = read_s;
+    let t = Instant::now();
+    write_points(&a.output, &result.points)?;
+    stats.seconds.write = t.elapsed().as_secs_f64();
+    if let Some(s) = &a.stats {
+        let text = serde_json::to_string_pretty(&stats)?;
+        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;
+    }
+    eprintln!(
+        "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
+        stats.output_points,
+        a.output.display(),
+        stats.candidates,
+        stats.dropped,
+        stats.backend,
+        stats.device,
+        stats.seconds.read + stats.seconds.weights + stats.seconds.predictor + stats.seconds.corrector + stats.seconds.write
+    );
+    Ok(())
+}
