@@ -1,0 +1,127 @@
+//! The `pss` binary end to end: outputs, statistics, exit codes, and that bad
+//! input leaves one line on stderr, exit code 2 and no output file.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn pss(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pss")).args(args).output().unwrap()
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pss-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+/// Runs, expects exit code 2, one stderr line naming `file`, and no `out`.
+fn bad(args: &[&str], file: &str, phrase: &str, out: &Path) {
+    let o = pss(args);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: exit code, stderr {e}");
+    assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: one line, got {e}");
+    assert!(e.contains(file) && e.contains(phrase), "{args:?}: {e:?} should name {file:?} and say {phrase:?}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!out.exists(), "{args:?}: left an output file");
+}
+
+#[test]
+fn synth_then_extract_to_ply_and_glb_with_stats() {
+    let d = dir("demo");
+    let vol = d.join("sphere.nrrd");
+    let o = pss(&["synth", "sphere", "-o", s(&vol), "--size", "40", "--noise", "0.05"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for (out, backend) in [("s.ply", "cpu"), ("s.glb", "opencl"), ("s.gltf", "auto")] {
+        let out = d.join(out);
+        let stats = d.join("stats.json");
+        let o = pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "--backend", backend, "--stats", s(&stats)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let st: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+        let n = st["output_points"].as_u64().unwrap();
+        assert!(n > 1000, "{st}");
+        assert_eq!(st["candidates"].as_u64().unwrap(), n + st["dropped"].as_u64().unwrap());
+        for k in ["read", "weights", "predictor", "corrector", "write"] {
+            assert!(st["seconds"][k].as_f64().unwrap() >= 0.0, "{k}");
+        }
+        assert_eq!(st["backend"], if backend == "cpu" { "cpu" } else { "opencl" });
+        if out.extension().unwrap() == "ply" {
+            let bytes = std::fs::read(&out).unwrap();
+            let head = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+            assert_eq!(bytes.len() - head, n as usize * 32, "8 floats per vertex");
+            let floats: Vec<f32> = bytes[head..].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+            assert!(floats.iter().all(|f| f.is_finite()), "no NaN or Inf in the output");
+        }
+    }
+}
+
+#[test]
+fn bad_input_exits_2_with_one_line_and_no_output() {
+    let d = dir("bad");
+    let out = d.join("out.ply");
+    let o = |p: &Path| s(p).to_string();
+    // missing file
+    let missing = d.join("missing.nrrd");
+    bad(&["extract", &o(&missing), "--iso", "1", "-o", &o(&out)], "missing.nrrd", "no such file", &out);
+    // truncated NRRD
+    let vol = d.join("v.nrrd");
+    assert!(pss(&["synth", "torus", "-o", &o(&vol), "--size", "24"]).status.success());
+    let gz = std::fs::read(&vol).unwrap();
+    let cut = d.join("cut.nrrd");
+    std::fs::write(&cut, &gz[..gz.len() - 40]).unwrap();
+    bad(&["extract", &o(&cut), "--iso", "100", "-o", &o(&out)], "cut.nrrd", "ends early", &out);
+    // iso-value outside the range
+    bad(&["extract", &o(&vol), "--iso", "300", "-o", &o(&out)], "v.nrrd", "outside the data range [0, ", &out);
+    // no candidates
+    bad(&["extract", &o(&vol), "--iso", "127.5", "--tau", "1e-6", "-o", &o(&out)], "v.nrrd", "no candidate", &out);
+    // unknown output format
+    let txt = d.join("out.txt");
+    bad(&["extract", &o(&vol), "--iso", "100", "-o", &o(&txt)], "out.txt", "must end in", &txt);
+    // header that disagrees with the data
+    let lie = d.join("lie.nrrd");
+    std::fs::write(&lie, b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 10 10 10\nencoding: raw\n\n0123456789").unwrap();
+    bad(&["extract", &o(&lie), "--iso", "1", "-o", &o(&out)], "lie.nrrd", "truncated", &out);
+    // a raw file without dims
+    let raw = d.join("mystery.raw");
+    std::fs::write(&raw, [0u8; 64]).unwrap();
+    bad(&["info", &o(&raw)], "mystery.raw", "unknown format", &out);
+}
+
+#[test]
+fn nan_voxels_are_missing_and_counted() {
+    let d = dir("nan");
+    let n = 24usize;
+    let mut body = Vec::new();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let r = (((i as f32 - 11.5).powi(2) + (j as f32 - 11.5).powi(2) + (k as f32 - 11.5).powi(2)) as f32).sqrt();
+                let v = if i == 3 && j % 2 == 0 { f32::NAN } else { 100.0 * (1.0 - ((r - 7.0) / 2.0).tanh()) };
+                body.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+    let vol = d.join(format!("ball_{n}x{n}x{n}_f32.raw"));
+    std::fs::write(&vol, &body).unwrap();
+    let out = d.join("ball.ply");
+    let stats = d.join("st.json");
+    let o = pss(&["extract", s(&vol), "--iso", "100", "-o", s(&out), "--stats", s(&stats)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&format!("{} NaN", n * n / 2)), "{}", stderr(&o));
+    let st: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(st["missing_voxels"].as_u64().unwrap() as usize, n * n / 2);
+}
+
+#[test]
+fn devices_lists_something_or_says_none() {
+    let o = pss(&["devices"]);
+    assert!(o.status.success());
+    assert!(!o.stdout.is_empty());
+}
