@@ -274,9 +274,9 @@ impl PssArgs {
 pub struct ExtractArgs {
     /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, raw).
     input: PathBuf,
-    /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin).
-    #[arg(short, long)]
-    output: PathBuf,
+    /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin); repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
     #[command(flatten)]
     pss: PssArgs,
     #[command(flatten)]
@@ -284,6 +284,9 @@ pub struct ExtractArgs {
     /// Write statistics (counts, seconds per stage, device) as JSON.
     #[arg(long, value_name = "FILE.json")]
     stats: Option<PathBuf>,
+    /// Also write a shaded front view of the points as PNG.
+    #[arg(long, value_name = "FILE.png")]
+    preview: Option<PathBuf>,
     #[command(flatten)]
     raw: RawArgs,
 }
@@ -314,7 +317,14 @@ fn progress_bar() -> ProgressBar {
 }
 
 pub fn extract(a: ExtractArgs) -> Result<()> {
-    check_output(&a.output)?;
+    for o in &a.output {
+        check_output(o)?;
+    }
+    if let Some(p) = &a.preview {
+        if !p.to_string_lossy().to_lowercase().ends_with(".png") {
+            return Err(user(format!("{}: --preview must end in .png", p.display())));
+        }
+    }
     let opts = a.pss.options()?;
     let backend = a.backend.open()?;
     let t = Instant::now();
@@ -344,8 +354,13 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     stats.input = a.input.display().to_string();
     stats.seconds.read = read_s;
     let t = Instant::now();
-    write_points(&a.output, &result.points)?;
+    for o in &a.output {
+        write_points(o, &result.points)?;
+    }
     stats.seconds.write = t.elapsed().as_secs_f64();
+    if let Some(p) = &a.preview {
+        pss_io::preview::write_png(p, &result.points, 768)?;
+    }
     if let Some(s) = &a.stats {
         let text = serde_json::to_string_pretty(&stats)?;
         pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;
@@ -353,7 +368,7 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     eprintln!(
         "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
         stats.output_points,
-        a.output.display(),
+        a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
         stats.candidates,
         stats.dropped,
         stats.backend,

@@ -6,14 +6,16 @@
 //! [`InputError`] naming the file and the problem; sizes in a header are
 //! checked against the data and the available memory before allocating.
 //!
-//! Writers: [`ply`] (binary splat PLY) and [`gltf`] (glTF 2.0 points), both
-//! through [`atomic`] so a failure leaves no file behind.
+//! Writers: [`ply`] (binary splat PLY), [`gltf`] (glTF 2.0 points) and
+//! [`preview`] (a shaded PNG of the splats), all through [`atomic`] so a
+//! failure leaves no file behind.
 
 pub mod atomic;
 pub mod gltf;
 pub mod nifti;
 pub mod nrrd;
 pub mod ply;
+pub mod preview;
 pub mod raw;
 
 use pss_core::Volume;
