@@ -69,6 +69,9 @@ inline int predict_one(__global const float* w, __constant const Params* P,
         }
         if (count < P->min_neighbours || !(sw > 0.f)) return 0;
         float t_new = dot(n, s1) / sw;
+        // the plane must stay inside the neighbourhood (this also bounds the
+        // halo that bricks need: every voxel read lies within 2 rho of r)
+        if (!(fabs(t_new) <= P->rho)) return 0;
         // covariance about q_new = r + t_new n from the raw moments about r
         float3 e = t_new * n;
         Sym3 c;

@@ -243,6 +243,21 @@ pub struct PssArgs {
     /// --h and --radius are in world units instead of voxels.
     #[arg(long)]
     pub world: bool,
+    /// Device memory for the volume's weights (bytes; K, M, G suffixes); larger
+    /// volumes are processed in bricks [default: half the device memory].
+    #[arg(long, value_parser = parse_bytes, value_name = "BYTES")]
+    pub max_memory: Option<u64>,
+}
+
+fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (num, mul) = match t.char_indices().last() {
+        Some((i, 'K' | 'k')) => (&t[..i], 1u64 << 10),
+        Some((i, 'M' | 'm')) => (&t[..i], 1 << 20),
+        Some((i, 'G' | 'g')) => (&t[..i], 1 << 30),
+        _ => (t, 1),
+    };
+    num.parse::<u64>().ok().and_then(|n| n.checked_mul(mul)).ok_or_else(|| format!("expected bytes like 512M, got {s:?}"))
 }
 
 impl PssArgs {
@@ -266,6 +281,7 @@ impl PssArgs {
             pred_iters: self.iters,
             corr_iters: self.corr_iters,
             world_units: self.world,
+            max_memory: self.max_memory,
         })
     }
 }

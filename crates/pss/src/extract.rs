@@ -44,6 +44,10 @@ pub struct ExtractOptions {
     pub corr_iters: u32,
     /// `h` and `radius` are in world units.
     pub world_units: bool,
+    /// Bytes of device memory the weight volume may take; bigger volumes are
+    /// processed in z slabs ("bricks") with a halo. Default: half the
+    /// device's global memory, at most its largest allocation (CPU: no limit).
+    pub max_memory: Option<u64>,
 }
 
 impl ExtractOptions {
@@ -59,6 +63,7 @@ impl ExtractOptions {
             pred_iters: 4,
             corr_iters: 3,
             world_units: false,
+            max_memory: None,
         }
     }
 }
@@ -71,6 +76,8 @@ pub enum ExtractError {
     NoData,
     #[error("no candidate voxels found (try another --iso, a wider --tau, or a lower --threshold)")]
     NoCandidates,
+    #[error("a brick of {need} bytes (one slice plus a halo of {halo} slices each side) exceeds the memory limit of {limit} bytes")]
+    BrickTooLarge { need: u64, halo: usize, limit: u64 },
     #[error("{0}")]
     BadOption(String),
     #[error(transparent)]
@@ -108,6 +115,8 @@ pub struct Stats {
     pub dropped_corrector: usize,
     pub dropped: usize,
     pub output_points: usize,
+    /// z slabs the volume was processed in (1 when it fit at once).
+    pub bricks: usize,
     /// Movement threshold for the two counts below (1e-3 h, world units).
     pub eps: f64,
     pub moved_predictor: usize,
@@ -226,6 +235,44 @@ pub fn resolve(vol: &Volume, opts: &ExtractOptions) -> Result<(Params, Surface, 
     Ok((params, surface, [h, rho, k, tau]))
 }
 
+/// One z slab: the slices whose candidates it projects (`core`) and the
+/// slices it uploads (`slab`: the core plus a halo that holds every voxel
+/// the kernels may read for those candidates).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Brick {
+    pub core: (usize, usize),
+    pub slab: (usize, usize),
+}
+
+/// Splits the volume into z slabs whose weights fit the memory limit.
+pub fn plan_bricks(vol: &Volume, params: &Params, backend: &Backend, max_memory: Option<u64>) -> Result<Vec<Brick>, ExtractError> {
+    let nz = vol.dims[2];
+    let plane = (vol.dims[0] * vol.dims[1]) as u64;
+    let limit = max_memory.or(match backend {
+        Backend::OpenCl(rt) => Some((rt.info.global_mem / 2).min(rt.info.max_alloc)),
+        Backend::Cpu => None,
+    });
+    let Some(limit) = limit else { return Ok(vec![Brick { core: (0, nz), slab: (0, nz) }]) };
+    if plane * nz as u64 * 4 <= limit {
+        return Ok(vec![Brick { core: (0, nz), slab: (0, nz) }]);
+    }
+    // every voxel a candidate's stages read lies within 2 rho + b of it (see predictor.cl)
+    let halo = ((2.0 * params.rho as f64 + params.b as f64) / vol.spacing[2]).ceil() as usize + 1;
+    let slices = (limit / (4 * plane)) as usize;
+    if slices < 2 * halo + 1 {
+        return Err(ExtractError::BrickTooLarge { need: (2 * halo as u64 + 1) * plane * 4, halo, limit });
+    }
+    let core = slices - 2 * halo;
+    let mut out = Vec::new();
+    let mut k = 0;
+    while k < nz {
+        let end = (k + core).min(nz);
+        out.push(Brick { core: (k, end), slab: (k.saturating_sub(halo), (end + halo).min(nz)) });
+        k = end;
+    }
+    Ok(out)
+}
+
 /// Extracts the point set surface of `vol`.
 pub fn extract(
     vol: &Volume,
@@ -262,26 +309,48 @@ pub fn extract(
         return Err(ExtractError::NoCandidates);
     }
 
-    let stages = match backend {
-        Backend::OpenCl(rt) => Some(VolumeStages::new(rt, &params, &wts.w)?),
-        Backend::Cpu => None,
-    };
-    let t = Instant::now();
-    let (p, n) = run_stage(backend, stages.as_ref(), Stage::Predictor, &wts.w, &params, &wts.pos, &wts.nrm, progress)?;
-    let (mut p, mut n) = compact(p, n);
-    stats.seconds.predictor = t.elapsed().as_secs_f64();
-    stats.dropped_predictor = wts.pos.len() - p.len();
+    let plan = plan_bricks(vol, &params, backend, opts.max_memory)?;
+    stats.bricks = plan.len();
     let eps = stats.eps as f32;
-    stats.moved_predictor = p.iter().filter(|q| q[3] > eps).count();
-
-    if opts.stage == Stage::Corrector {
+    let plane = vol.dims[0] * vol.dims[1];
+    let sz = vol.spacing[2];
+    let mut p: Vec<[f32; 4]> = Vec::with_capacity(wts.pos.len());
+    let mut n: Vec<[f32; 4]> = Vec::with_capacity(wts.pos.len());
+    for &Brick { core, slab } in &plan {
+        // candidates are in voxel order, so a core's are one contiguous run
+        let k_of = |q: &[f32; 4]| (q[2] as f64 / sz).round() as usize;
+        let first = wts.pos.partition_point(|q| k_of(q) < core.0);
+        let last = wts.pos.partition_point(|q| k_of(q) < core.1);
+        if first == last {
+            continue;
+        }
+        let shift = (slab.0 as f64 * sz) as f32;
+        let local = |v: &[[f32; 4]]| -> Vec<[f32; 4]> { v.iter().map(|q| [q[0], q[1], q[2] - shift, q[3]]).collect() };
+        let (pos, nrm) = if plan.len() == 1 { (wts.pos[first..last].to_vec(), wts.nrm[first..last].to_vec()) } else { (local(&wts.pos[first..last]), wts.nrm[first..last].to_vec()) };
+        let w = &wts.w[slab.0 * plane..slab.1 * plane];
+        let mut bp = params;
+        bp.dims[2] = (slab.1 - slab.0) as i32;
+        let stages = match backend {
+            Backend::OpenCl(rt) => Some(VolumeStages::new(rt, &bp, w)?),
+            Backend::Cpu => None,
+        };
         let t = Instant::now();
-        let before = p.len();
-        let (cp, cn) = run_stage(backend, stages.as_ref(), Stage::Corrector, &wts.w, &params, &p, &n, progress)?;
-        (p, n) = compact(cp, cn);
-        stats.seconds.corrector = t.elapsed().as_secs_f64();
-        stats.dropped_corrector = before - p.len();
-        stats.moved_corrector = p.iter().filter(|q| q[3] > eps).count();
+        let (pp, pn) = run_stage(backend, stages.as_ref(), Stage::Predictor, w, &bp, &pos, &nrm, progress)?;
+        let (mut bpp, mut bpn) = compact(pp, pn);
+        stats.seconds.predictor += t.elapsed().as_secs_f64();
+        stats.dropped_predictor += pos.len() - bpp.len();
+        stats.moved_predictor += bpp.iter().filter(|q| q[3] > eps).count();
+        if opts.stage == Stage::Corrector {
+            let t = Instant::now();
+            let before = bpp.len();
+            let (cp, cn) = run_stage(backend, stages.as_ref(), Stage::Corrector, w, &bp, &bpp, &bpn, progress)?;
+            (bpp, bpn) = compact(cp, cn);
+            stats.seconds.corrector += t.elapsed().as_secs_f64();
+            stats.dropped_corrector += before - bpp.len();
+            stats.moved_corrector += bpp.iter().filter(|q| q[3] > eps).count();
+        }
+        p.extend(bpp.into_iter().map(|q| [q[0], q[1], q[2] + shift, q[3]]));
+        n.extend(bpn);
     }
     stats.dropped = stats.dropped_predictor + stats.dropped_corrector;
     stats.output_points = p.len();

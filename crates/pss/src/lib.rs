@@ -4,7 +4,7 @@
 
 mod backend;
 mod extract;
-pub use extract::resolve;
+pub use extract::{plan_bricks, resolve, Brick};
 
 pub use backend::{Backend, BackendChoice};
 pub use extract::{extract, ExtractError, ExtractOptions, Extraction, Stage, Stats, SurfaceOpt};

@@ -77,6 +77,11 @@ pub fn predict_one(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Ve
             return None;
         }
         let t_new = n.dot(s1) / sw;
+        // the plane must stay inside the neighbourhood (this also bounds the
+        // halo that bricks need: every voxel read lies within 2 rho of r)
+        if !(t_new.abs() <= p.rho) {
+            return None;
+        }
         // covariance about q_new = r + t_new n from the raw moments about r
         let e = t_new * n;
         let c = Sym3 {
