@@ -5,21 +5,59 @@
 // ball of radius rho around the predictor's point s.
 // CPU twin: crates/pss-core/src/cpu/corrector.rs. Needs fit_poly from predictor.cl.
 
-// E(t) and E'(t) over the fixed neighbourhood of s.
-inline float2 energy(__global const float* w, __constant const Params* P,
-                     float3 s, float3 n, int3 lo, int3 hi, float t) {
+// The fixed neighbourhood of s: gathered once into private memory as
+// (p - s, weight) when it has at most MAX_NB voxels (count >= 0), otherwise
+// scanned from the volume each time (count = -1). Both visit the voxels in
+// the same order, so the sums are the same either way.
+#define MAX_NB 192
+
+inline int gather(__global const float* w, __constant const Params* P,
+                  float3 s, int3 lo, int3 hi, float4* nb) {
     float rho2 = P->rho * P->rho;
-    float inv_h2 = 1.f / (P->h * P->h);
-    float a1 = P->a1, a2 = 1.f - P->a1;
-    float e = 0.f, de = 0.f;
+    int count = 0;
     for (int k = lo.z; k <= hi.z; ++k)
     for (int j = lo.y; j <= hi.y; ++j)
     for (int i = lo.x; i <= hi.x; ++i) {
         float wi = w[voxel_index(i, j, k, P)];
         if (!(wi > 0.f)) continue;
         float3 d = voxel_pos(i, j, k, P) - s;
+        if (dot(d, d) >= rho2) continue;
+        if (count == MAX_NB) return -1;
+        nb[count++] = (float4)(d, wi);
+    }
+    return count;
+}
+
+// Runs BODY with D = p_i - s and WI = q_i for every neighbour of s.
+#define FOR_NEIGHBOURS(D, WI, BODY)                                          \
+    if (count >= 0) {                                                        \
+        for (int m_ = 0; m_ < count; ++m_) {                                 \
+            float3 D = nb[m_].xyz;                                           \
+            float WI = nb[m_].w;                                             \
+            BODY                                                             \
+        }                                                                    \
+    } else {                                                                 \
+        float rho2_ = P->rho * P->rho;                                       \
+        for (int k_ = lo.z; k_ <= hi.z; ++k_)                                \
+        for (int j_ = lo.y; j_ <= hi.y; ++j_)                                \
+        for (int i_ = lo.x; i_ <= hi.x; ++i_) {                              \
+            float WI = w[voxel_index(i_, j_, k_, P)];                        \
+            if (!(WI > 0.f)) continue;                                       \
+            float3 D = voxel_pos(i_, j_, k_, P) - s;                         \
+            if (dot(D, D) >= rho2_) continue;                                \
+            BODY                                                             \
+        }                                                                    \
+    }
+
+// E(t) and E'(t) over the fixed neighbourhood of s.
+inline float2 energy(__global const float* w, __constant const Params* P,
+                     float3 s, float3 n, int3 lo, int3 hi,
+                     const float4* nb, int count, float t) {
+    float inv_h2 = 1.f / (P->h * P->h);
+    float a1 = P->a1, a2 = 1.f - P->a1;
+    float e = 0.f, de = 0.f;
+    FOR_NEIGHBOURS(d, wi, {
         float dd = dot(d, d);
-        if (dd >= rho2) continue;
         float z = dot(d, n);
         float delta = z - t;
         float dist2 = dd - 2.f * t * z + t * t;
@@ -27,7 +65,7 @@ inline float2 energy(__global const float* w, __constant const Params* P,
         float q = a1 * wi + q3;
         e += delta * delta * q;
         de += 2.f * delta * (q3 * delta * delta * inv_h2 - q);
-    }
+    })
     return (float2)(e, de);
 }
 
@@ -37,10 +75,11 @@ inline float2 energy(__global const float* w, __constant const Params* P,
 // started at x0, absolute tolerance tol.
 inline float dbrent(__global const float* w, __constant const Params* P,
                     float3 s, float3 n, int3 lo, int3 hi,
+                    const float4* nb, int count,
                     float lo_t, float x0, float hi_t, float tol) {
     float a = lo_t, b = hi_t;
     float x = x0, v = x0, wv = x0;
-    float2 fx2 = energy(w, P, s, n, lo, hi, x);
+    float2 fx2 = energy(w, P, s, n, lo, hi, nb, count, x);
     float fx = fx2.x, fw = fx, fv = fx;
     float dx = fx2.y, dw = dx, dv = dx;
     float d = 0.f, e = 0.f;
@@ -79,10 +118,10 @@ inline float dbrent(__global const float* w, __constant const Params* P,
         float2 fu2;
         if (fabs(d) >= tol1) {
             u = x + d;
-            fu2 = energy(w, P, s, n, lo, hi, u);
+            fu2 = energy(w, P, s, n, lo, hi, nb, count, u);
         } else {
             u = x + copysign(tol1, d);
-            fu2 = energy(w, P, s, n, lo, hi, u);
+            fu2 = energy(w, P, s, n, lo, hi, nb, count, u);
             if (fu2.x > fx) break;
         }
         float fu = fu2.x, du = fu2.y;
@@ -108,31 +147,26 @@ inline int correct_one(__global const float* w, __constant const Params* P,
                        float3 s, float3 n0, float3* p_out, float3* n_out) {
     int3 lo, hi;
     ball_box(s, P->rho, P, &lo, &hi);
-    float rho2 = P->rho * P->rho;
+    float4 nb[MAX_NB];
+    int count = gather(w, P, s, lo, hi, nb);
     float inv_h2 = 1.f / (P->h * P->h);
     float a1 = P->a1, a2 = 1.f - P->a1;
     float3 n = n0;
     float t = 0.f;
     float3 c = s;
     for (int it = 0; it < P->corr_iters; ++it) {
-        float t_new = dbrent(w, P, s, n, lo, hi, -P->b, 0.f, P->b, P->eps_t);
+        float t_new = dbrent(w, P, s, n, lo, hi, nb, count, -P->b, 0.f, P->b, P->eps_t);
         c = s + t_new * n;
+        float3 e = t_new * n;
         Sym3 cov = sym3_zero();
-        int count = 0;
-        for (int k = lo.z; k <= hi.z; ++k)
-        for (int j = lo.y; j <= hi.y; ++j)
-        for (int i = lo.x; i <= hi.x; ++i) {
-            float wi = w[voxel_index(i, j, k, P)];
-            if (!(wi > 0.f)) continue;
-            float3 p = voxel_pos(i, j, k, P);
-            float3 ds = p - s;
-            if (dot(ds, ds) >= rho2) continue;
-            float3 d = p - c;
+        int used = 0;
+        FOR_NEIGHBOURS(ds, wi, {
+            float3 d = ds - e;
             float q = a1 * wi + a2 * exp(-dot(d, d) * inv_h2);
             sym3_add_outer(&cov, d, q);
-            ++count;
-        }
-        if (count < P->min_neighbours) return 0;
+            ++used;
+        })
+        if (used < P->min_neighbours) return 0;
         float3 n_new;
         if (!inverse_power(cov, n, &n_new)) return 0;
         n = n_new;

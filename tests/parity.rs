@@ -10,9 +10,13 @@ use pss_tests::runtimes;
 
 /// Weights, candidates and params for a small noisy, anisotropic torus.
 fn case() -> (Params, weights::Weights) {
+    case_with(None)
+}
+
+fn case_with(h: Option<f64>) -> (Params, weights::Weights) {
     let spec = Spec { noise: 0.05, seed: 11, spacing: [1.0, 1.25, 0.8], dims: [40, 34, 44], ..Spec::cube(Shape::Torus, 40) };
     let vol = spec.sample();
-    let opts = ExtractOptions { surface: SurfaceOpt::Iso(127.5), ..ExtractOptions::iso(127.5) };
+    let opts = ExtractOptions { surface: SurfaceOpt::Iso(127.5), h, ..ExtractOptions::iso(127.5) };
     let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
     (params, weights::compute(&vol, surface))
 }
@@ -93,7 +97,25 @@ fn parity_predictor() {
 
 #[test]
 fn parity_corrector() {
-    let (params, w) = case();
+    corrector_case(case());
+}
+
+/// Neighbourhoods too big to gather into private memory: the scanning path.
+#[test]
+fn parity_corrector_large_neighbourhoods() {
+    let (params, w) = case_with(Some(5.0));
+    let scanned = w.pos.iter().take(400).filter(|q| {
+        let s = glam::Vec3::new(q[0], q[1], q[2]);
+        let (lo, hi) = pss_core::cpu::common::ball_box(s, params.rho, &params);
+        let mut nb = [glam::Vec4::ZERO; cpu::corrector::MAX_NB];
+        cpu::corrector::gather(&w.w, &params, s, lo, hi, &mut nb) < 0
+    });
+    let scanned = scanned.count();
+    assert!(scanned > 100, "the case must exercise the scanning path ({scanned} of 400 scanned)");
+    corrector_case((params, w));
+}
+
+fn corrector_case((params, w): (Params, weights::Weights)) {
     let n = w.pos.len().min(stages::CHUNK);
     // the corrector starts from the CPU predictor's points, for both sides
     let mut sp = vec![[0f32; 4]; n];

@@ -1,6 +1,9 @@
 // Types shared between host and kernels.
 // Keep in sync with crates/pss-core/src/params.rs (`Params`); the test
 // `layout_params` checks sizeof and every field offset on each device.
+// Host twins do not fuse multiply-adds; neither may the kernels, for parity.
+#pragma OPENCL FP_CONTRACT OFF
+
 #ifndef PSS_TYPES_H
 #define PSS_TYPES_H
 

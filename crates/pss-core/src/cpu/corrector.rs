@@ -4,15 +4,17 @@
 use super::common::{ball_box, inverse_power, voxel_index, voxel_pos, xyz, Sym3};
 use super::predictor::fit_poly;
 use crate::Params;
-use glam::{IVec3, Vec3};
+use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
 
-/// `E(t)` and `E'(t)` over the fixed neighbourhood of `s`.
-pub fn energy(w: &[f32], p: &Params, s: Vec3, n: Vec3, lo: IVec3, hi: IVec3, t: f32) -> (f32, f32) {
+/// Most neighbours gathered into private memory (`MAX_NB` in corrector.cl).
+pub const MAX_NB: usize = 192;
+
+/// Gathers the neighbourhood of `s` as `(p - s, weight)`; `-1` when it has
+/// more than [`MAX_NB`] voxels (then [`for_neighbours`] scans the volume).
+pub fn gather(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &mut [Vec4; MAX_NB]) -> i32 {
     let rho2 = p.rho * p.rho;
-    let inv_h2 = 1.0 / (p.h * p.h);
-    let (a1, a2) = (p.a1, 1.0 - p.a1);
-    let (mut e, mut de) = (0.0f32, 0.0f32);
+    let mut count = 0;
     for k in lo.z..=hi.z {
         for j in lo.y..=hi.y {
             for i in lo.x..=hi.x {
@@ -21,20 +23,64 @@ pub fn energy(w: &[f32], p: &Params, s: Vec3, n: Vec3, lo: IVec3, hi: IVec3, t: 
                     continue;
                 }
                 let d = voxel_pos(i, j, k, p) - s;
-                let dd = d.dot(d);
-                if dd >= rho2 {
+                if d.dot(d) >= rho2 {
                     continue;
                 }
-                let z = d.dot(n);
-                let delta = z - t;
-                let dist2 = dd - 2.0 * t * z + t * t;
-                let q3 = a2 * (-dist2 * inv_h2).exp();
-                let q = a1 * wi + q3;
-                e += delta * delta * q;
-                de += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
+                if count == MAX_NB {
+                    return -1;
+                }
+                nb[count] = d.extend(wi);
+                count += 1;
             }
         }
     }
+    count as i32
+}
+
+/// Twin of the `FOR_NEIGHBOURS` macro: `f(p_i - s, q_i)` for every neighbour, in scan order.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn for_neighbours(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &[Vec4; MAX_NB], count: i32, mut f: impl FnMut(Vec3, f32)) {
+    if count >= 0 {
+        for m in &nb[..count as usize] {
+            f(m.truncate(), m.w);
+        }
+    } else {
+        let rho2 = p.rho * p.rho;
+        for k in lo.z..=hi.z {
+            for j in lo.y..=hi.y {
+                for i in lo.x..=hi.x {
+                    let wi = w[voxel_index(i, j, k, p)];
+                    if !(wi > 0.0) {
+                        continue;
+                    }
+                    let d = voxel_pos(i, j, k, p) - s;
+                    if d.dot(d) >= rho2 {
+                        continue;
+                    }
+                    f(d, wi);
+                }
+            }
+        }
+    }
+}
+
+/// `E(t)` and `E'(t)` over the fixed neighbourhood of `s`.
+#[allow(clippy::too_many_arguments)]
+pub fn energy(w: &[f32], p: &Params, s: Vec3, n: Vec3, lo: IVec3, hi: IVec3, nb: &[Vec4; MAX_NB], count: i32, t: f32) -> (f32, f32) {
+    let inv_h2 = 1.0 / (p.h * p.h);
+    let (a1, a2) = (p.a1, 1.0 - p.a1);
+    let (mut e, mut de) = (0.0f32, 0.0f32);
+    for_neighbours(w, p, s, lo, hi, nb, count, |d, wi| {
+        let dd = d.dot(d);
+        let z = d.dot(n);
+        let delta = z - t;
+        let dist2 = dd - 2.0 * t * z + t * t;
+        let q3 = a2 * (-dist2 * inv_h2).exp();
+        let q = a1 * wi + q3;
+        e += delta * delta * q;
+        de += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
+    });
     (e, de)
 }
 
@@ -50,12 +96,14 @@ pub fn dbrent(
     n: Vec3,
     lo: IVec3,
     hi: IVec3,
+    nb: &[Vec4; MAX_NB],
+    count: i32,
     lo_t: f32,
     x0: f32,
     hi_t: f32,
     tol: f32,
 ) -> f32 {
-    let f = |t: f32| energy(w, p, s, n, lo, hi, t);
+    let f = |t: f32| energy(w, p, s, n, lo, hi, nb, count, t);
     let (mut a, mut b) = (lo_t, hi_t);
     let (mut x, mut v, mut wv) = (x0, x0, x0);
     let (fx0, dx0) = f(x);
@@ -153,37 +201,26 @@ pub fn dbrent(
 /// Corrects one predictor point `s` with normal `n0`: returns `(point, n)`.
 pub fn correct_one(w: &[f32], p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
     let (lo, hi) = ball_box(s, p.rho, p);
-    let rho2 = p.rho * p.rho;
+    let mut nb = [Vec4::ZERO; MAX_NB];
+    let count = gather(w, p, s, lo, hi, &mut nb);
     let inv_h2 = 1.0 / (p.h * p.h);
     let (a1, a2) = (p.a1, 1.0 - p.a1);
     let mut n = n0;
     let mut t = 0.0f32;
     let mut c = s;
     for _ in 0..p.corr_iters {
-        let t_new = dbrent(w, p, s, n, lo, hi, -p.b, 0.0, p.b, p.eps_t);
+        let t_new = dbrent(w, p, s, n, lo, hi, &nb, count, -p.b, 0.0, p.b, p.eps_t);
         c = s + t_new * n;
+        let e = t_new * n;
         let mut cov = Sym3::default();
-        let mut count = 0;
-        for k in lo.z..=hi.z {
-            for j in lo.y..=hi.y {
-                for i in lo.x..=hi.x {
-                    let wi = w[voxel_index(i, j, k, p)];
-                    if !(wi > 0.0) {
-                        continue;
-                    }
-                    let pos = voxel_pos(i, j, k, p);
-                    let ds = pos - s;
-                    if ds.dot(ds) >= rho2 {
-                        continue;
-                    }
-                    let d = pos - c;
-                    let q = a1 * wi + a2 * (-d.dot(d) * inv_h2).exp();
-                    cov.add_outer(d, q);
-                    count += 1;
-                }
-            }
-        }
-        if count < p.min_neighbours {
+        let mut used = 0;
+        for_neighbours(w, p, s, lo, hi, &nb, count, |ds, wi| {
+            let d = ds - e;
+            let q = a1 * wi + a2 * (-d.dot(d) * inv_h2).exp();
+            cov.add_outer(d, q);
+            used += 1;
+        });
+        if used < p.min_neighbours {
             return None;
         }
         n = inverse_power(cov, n)?;
