@@ -122,3 +122,18 @@ fn anisotropic_spacing_keeps_the_accuracy() {
         assert!(rms <= 0.1 && p95n <= 10.0, "anisotropic on {}: rms {rms} normal p95 {p95n}", backend.device());
     }
 }
+
+#[test]
+fn gradient_mode_finds_the_steepest_shell() {
+    // the tanh profile is steepest exactly on the sphere
+    let spec = Spec::cube(Shape::Sphere, 48);
+    let vol = spec.sample();
+    for backend in backends() {
+        let mut o = ExtractOptions::iso(0.0);
+        o.surface = pss::SurfaceOpt::Gradient(None);
+        let pts = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap().points;
+        let (rms, _, p95n) = errors(&spec, &pts, 1.0);
+        eprintln!("gradient mode on {}: {} points, rms {rms:.4}, normal p95 {p95n:.2}", backend.device(), pts.len());
+        assert!(pts.len() > 1000 && rms <= 0.1 && p95n <= 10.0, "rms {rms} p95n {p95n}");
+    }
+}
