@@ -34,12 +34,13 @@ PY
     mv "$out.part" "$out"
     ;;
   horse)
-    out="$cache/horse_48485v.ply.bz2"
+    out="$cache/horse_48485v.ply"
     [ -s "$out" ] && continue
     echo "fetching Georgia Tech horse (Debian libpetsc3.18-dev-examples)" >&2
     apt_download libpetsc3.18-dev-examples=3.18.5+dfsg1-1
     dpkg --fsys-tarfile "$work"/libpetsc3.18-dev-examples_*.deb \
-      | tar -xO ./usr/share/petsc/3.18/share/petsc/datafiles/meshes/horse.ply.bz2 > "$out.part"
+      | tar -xO ./usr/share/petsc/3.18/share/petsc/datafiles/meshes/horse.ply.bz2 \
+      | python3 -c "import bz2, sys; sys.stdout.buffer.write(bz2.decompress(sys.stdin.buffer.read()))" > "$out.part"
     mv "$out.part" "$out"
     ;;
   dragon)

@@ -16,3 +16,16 @@ __kernel void layout(__global int* out) {
     out[9] = (int)((char*)&s.corr_iters - base);
     out[10] = (int)((char*)&s.min_neighbours - base);
 }
+
+__kernel void layout_cloud(__global int* out) {
+    if (get_global_id(0) != 0) return;
+    CloudParams s;
+    char* base = (char*)&s;
+    out[0] = (int)sizeof(CloudParams);
+    out[1] = (int)((char*)&s.origin - base);
+    out[2] = (int)((char*)&s.dims - base);
+    out[3] = (int)((char*)&s.h - base);
+    out[4] = (int)((char*)&s.rho - base);
+    out[5] = (int)((char*)&s.iterations - base);
+    out[6] = (int)((char*)&s.min_neighbours - base);
+}

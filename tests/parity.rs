@@ -73,7 +73,7 @@ fn compare(
 #[test]
 fn layout_params() {
     for rt in runtimes() {
-        let dev = stages::layout(&rt).unwrap();
+        let dev = stages::layout::<11>(&rt, "layout").unwrap();
         assert_eq!(dev, params_layout(), "Params layout differs on {}: device {dev:?} host {:?}", rt.info.label(), params_layout());
     }
 }

@@ -393,3 +393,83 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     );
     Ok(())
 }
+
+#[derive(Args)]
+pub struct ProjectArgs {
+    /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz.
+    input: PathBuf,
+    /// Output points: .ply, .glb or .gltf; repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    /// Smoothing length h in world units [default: 2.5x the mean sample spacing].
+    #[arg(long)]
+    h: Option<f64>,
+    /// Range query radius rho in world units [default: 2h].
+    #[arg(long)]
+    radius: Option<f64>,
+    /// Projection iterations.
+    #[arg(long, default_value_t = 2)]
+    iterations: u32,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Write statistics as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+    /// Also write a shaded front view of the points as PNG.
+    #[arg(long, value_name = "FILE.png")]
+    preview: Option<PathBuf>,
+}
+
+pub fn project(a: ProjectArgs) -> Result<()> {
+    for o in &a.output {
+        check_output(o)?;
+    }
+    let backend = a.backend.open()?;
+    let t = Instant::now();
+    let cloud = pss_io::cloud::read(&a.input)?;
+    let read_s = t.elapsed().as_secs_f64();
+    if cloud.dropped_nan > 0 {
+        eprintln!("pss: {}: {} points with NaN coordinates dropped", a.input.display(), cloud.dropped_nan);
+    }
+    let opts = pss::project::ProjectOptions { h: a.h, radius: a.radius, iterations: a.iterations };
+    let pb = progress_bar();
+    let progress = |stage: &str, done: usize, total: usize| {
+        pb.set_message(stage.to_string());
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    };
+    let result = pss::project::project(&cloud, &opts, &backend, &progress).map_err(|e| {
+        if e.is_user_error() {
+            user(format!("{}: {e}", a.input.display()))
+        } else {
+            anyhow::Error::new(e).context(format!("projecting {}", a.input.display()))
+        }
+    })?;
+    pb.finish_and_clear();
+    let mut stats = result.stats;
+    stats.input = a.input.display().to_string();
+    stats.seconds.read = read_s;
+    let t = Instant::now();
+    for o in &a.output {
+        write_points(o, &result.points)?;
+    }
+    stats.seconds.write = t.elapsed().as_secs_f64();
+    if let Some(p) = &a.preview {
+        pss_io::preview::write_png(p, &result.points, 768)?;
+    }
+    if let Some(s) = &a.stats {
+        let text = serde_json::to_string_pretty(&stats)?;
+        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;
+    }
+    eprintln!(
+        "wrote {} projected points to {} ({} dropped, h {:.4}, {} on {}, {:.2} s)",
+        stats.output_points,
+        a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
+        stats.dropped,
+        stats.h,
+        stats.backend,
+        stats.device,
+        stats.seconds.read + stats.seconds.grid + stats.seconds.project + stats.seconds.write
+    );
+    Ok(())
+}

@@ -23,6 +23,8 @@ enum Command {
     Synth(cmd::SynthArgs),
     /// Project the voxels near a surface onto its point set surface.
     Extract(cmd::ExtractArgs),
+    /// Move every point of a cloud onto its point set surface (MLS projection).
+    Project(cmd::ProjectArgs),
     /// Measure throughput (candidates per second), OpenCL against the CPU reference.
     Bench(bench::BenchArgs),
 }
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         Command::Info(a) => cmd::info(a),
         Command::Synth(a) => cmd::synth(a),
         Command::Extract(a) => cmd::extract(a),
+        Command::Project(a) => cmd::project(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

@@ -125,3 +125,36 @@ fn devices_lists_something_or_says_none() {
     assert!(o.status.success());
     assert!(!o.stdout.is_empty());
 }
+
+#[test]
+fn project_a_cloud_and_refuse_bad_ones() {
+    let d = dir("project");
+    let xyz = d.join("sphere.xyz");
+    let mut text = String::new();
+    let n = 3000;
+    for i in 0..n {
+        let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+        let r = (1.0 - y * y).sqrt();
+        let t = 2.399963 * i as f64;
+        text.push_str(&format!("{} {} {}\n", r * t.cos(), y, r * t.sin()));
+    }
+    text.push_str("nan 0 0\n");
+    std::fs::write(&xyz, text).unwrap();
+    let out = d.join("p.glb");
+    let stats = d.join("p.json");
+    let o = pss(&["project", s(&xyz), "-o", s(&out), "--stats", s(&stats)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("1 points with NaN"), "{}", stderr(&o));
+    let st: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(st["output_points"].as_u64().unwrap() + st["dropped"].as_u64().unwrap(), n as u64);
+    assert_eq!(st["dropped_nan"], 1);
+    // too few points, a missing file, a bad file: exit 2, one line, no output
+    let tiny = d.join("tiny.xyz");
+    std::fs::write(&tiny, "0 0 0\n1 0 0\n0 1 0\n").unwrap();
+    let out2 = d.join("q.ply");
+    bad(&["project", s(&tiny), "-o", s(&out2)], "tiny.xyz", "at least 10", &out2);
+    bad(&["project", s(&d.join("none.ply")), "-o", s(&out2)], "none.ply", "no such file", &out2);
+    let same = d.join("same.xyz");
+    std::fs::write(&same, "1 1 1\n".repeat(20)).unwrap();
+    bad(&["project", s(&same), "-o", s(&out2)], "same.xyz", "coincide", &out2);
+}

@@ -20,4 +20,15 @@ typedef struct {
     int    min_neighbours;  // fewer neighbours than this: degenerate
 } Params;                   // 64 bytes
 
+// Point-cloud kernels: the uniform grid and the PSS parameters.
+// Keep in sync with crates/pss-core/src/params.rs (`CloudParams`).
+typedef struct {
+    float4 origin;          // grid origin xyz (world units), w = cell size
+    int4   dims;            // cells per axis, 0
+    float  h;               // smoothing length (world units)
+    float  rho;             // range query radius (world units)
+    int    iterations;      // projection iterations
+    int    min_neighbours;  // fewer neighbours than this: degenerate
+} CloudParams;              // 48 bytes
+
 #endif

@@ -6,6 +6,7 @@ const FILES: &[(&str, &str)] = &[
     ("common/pss_math.h", include_str!("../../../kernels-cl/common/pss_math.h")),
     ("predictor.cl", include_str!("../../../kernels-cl/predictor.cl")),
     ("corrector.cl", include_str!("../../../kernels-cl/corrector.cl")),
+    ("project.cl", include_str!("../../../kernels-cl/project.cl")),
     ("layout.cl", include_str!("../../../kernels-cl/layout.cl")),
 ];
 

@@ -7,6 +7,7 @@
 //! - [`mc`]: marching-cubes edge vertices, the classic baseline.
 
 pub mod cpu;
+pub mod grid;
 pub mod mc;
 mod params;
 mod points;
@@ -14,6 +15,6 @@ pub mod synth;
 mod volume;
 pub mod weights;
 
-pub use params::{params_layout, Params};
-pub use points::PointSet;
+pub use params::{cloud_params_layout, params_layout, CloudParams, Params};
+pub use points::{Cloud, PointSet};
 pub use volume::{DType, Volume};

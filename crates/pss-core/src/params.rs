@@ -46,3 +46,37 @@ pub fn params_layout() -> [i32; 11] {
         offset_of!(Params, min_neighbours) as i32,
     ]
 }
+
+/// Parameters of the point-cloud kernels: the uniform grid and the PSS.
+///
+/// Keep in sync with `kernels-cl/common/types.h`; checked by `layout_cloud_params`.
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct CloudParams {
+    /// Grid origin xyz (world units), w = cell size.
+    pub origin: [f32; 4],
+    /// Cells per axis, 0.
+    pub dims: [i32; 4],
+    /// Smoothing length `h` (world units).
+    pub h: f32,
+    /// Range query radius `rho` (world units).
+    pub rho: f32,
+    /// Projection iterations.
+    pub iterations: i32,
+    /// Fewer neighbours than this make a neighbourhood degenerate.
+    pub min_neighbours: i32,
+}
+
+/// `sizeof(CloudParams)` and its field offsets, as `layout_cloud` writes them.
+pub fn cloud_params_layout() -> [i32; 7] {
+    use std::mem::{offset_of, size_of};
+    [
+        size_of::<CloudParams>() as i32,
+        offset_of!(CloudParams, origin) as i32,
+        offset_of!(CloudParams, dims) as i32,
+        offset_of!(CloudParams, h) as i32,
+        offset_of!(CloudParams, rho) as i32,
+        offset_of!(CloudParams, iterations) as i32,
+        offset_of!(CloudParams, min_neighbours) as i32,
+    ]
+}

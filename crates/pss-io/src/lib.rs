@@ -11,6 +11,7 @@
 //! failure leaves no file behind.
 
 pub mod atomic;
+pub mod cloud;
 pub mod gltf;
 pub mod nifti;
 pub mod nrrd;

@@ -4,6 +4,7 @@
 
 mod backend;
 mod extract;
+pub mod project;
 pub use extract::{plan_bricks, resolve, Brick};
 
 pub use backend::{Backend, BackendChoice};

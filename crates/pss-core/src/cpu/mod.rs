@@ -7,6 +7,8 @@
 pub mod common;
 pub mod corrector;
 pub mod predictor;
+pub mod project;
 
 pub use corrector::{correct_one, corrector};
 pub use predictor::{predict_one, predictor};
+pub use project::{project, project_one};

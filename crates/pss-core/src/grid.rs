@@ -1,0 +1,125 @@
+//! The uniform grid over a point cloud that the cloud kernels share for range
+//! queries (and, later, for walking rays). Points are sorted by cell (counting
+//! sort): cell `c` holds `pts[start[c]..start[c + 1]]`.
+//!
+//! Extents are robust: the box spans the 0.1 to 99.9 percentiles of each axis
+//! plus a margin of one query radius, and points outside it are stored in the
+//! border cells they clamp to. A query clamps its cell range the same way, so
+//! it still finds every point within its radius, and one far outlier cannot
+//! blow up the cell count. The cell count is also capped (at `2 n`, at least
+//! 32^3), growing the cell size when needed.
+//! Memory: 16 bytes per point (sorted float4) + 4 bytes per cell.
+
+use rayon::prelude::*;
+
+#[derive(Clone, Debug)]
+pub struct Grid {
+    pub origin: [f32; 3],
+    pub cell: f32,
+    pub dims: [i32; 3],
+    /// `cells + 1` offsets into `pts`.
+    pub start: Vec<u32>,
+    /// Points sorted by cell, `.w` = index of the point in the input.
+    pub pts: Vec<[f32; 4]>,
+}
+
+fn percentile(mut v: Vec<f32>, q: f64) -> f32 {
+    let k = (((v.len() - 1) as f64) * q).round() as usize;
+    *v.select_nth_unstable_by(k, |a, b| a.partial_cmp(b).unwrap()).1
+}
+
+impl Grid {
+    /// Builds a grid with cells of about `cell` (grown to respect the cap),
+    /// extents padded by `margin`. Positions must be finite.
+    pub fn build(pos: &[[f32; 3]], cell: f32, margin: f32) -> Grid {
+        let n = pos.len().max(1);
+        let mut lo = [0f32; 3];
+        let mut hi = [0f32; 3];
+        for a in 0..3 {
+            let axis: Vec<f32> = pos.iter().map(|p| p[a]).collect();
+            if axis.is_empty() {
+                continue;
+            }
+            let (l, h) = if axis.len() > 1000 { (percentile(axis.clone(), 0.001), percentile(axis, 0.999)) } else {
+                axis.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)))
+            };
+            lo[a] = l - margin;
+            hi[a] = h + margin;
+        }
+        let max_cells = (2 * n).max(32 * 32 * 32) as f64;
+        let mut cell = cell.max(1e-30) as f64;
+        let count = |c: f64| -> f64 { (0..3).map(|a| (((hi[a] - lo[a]) as f64 / c).ceil()).max(1.0)).product() };
+        while count(cell) > max_cells {
+            cell *= 1.25;
+        }
+        let dims = [0, 1, 2].map(|a| (((hi[a] - lo[a]) as f64 / cell).ceil().max(1.0)) as i32);
+        let mut g = Grid { origin: lo, cell: cell as f32, dims, start: Vec::new(), pts: Vec::new() };
+        let cells: Vec<u32> = pos.par_iter().map(|p| g.cell_index(g.cell_of(*p))).collect();
+        let ncell = (dims[0] as usize) * (dims[1] as usize) * (dims[2] as usize);
+        let mut start = vec![0u32; ncell + 1];
+        for &c in &cells {
+            start[c as usize + 1] += 1;
+        }
+        for c in 0..ncell {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut pts = vec![[0f32; 4]; pos.len()];
+        for (i, &c) in cells.iter().enumerate() {
+            let k = &mut fill[c as usize];
+            let p = pos[i];
+            pts[*k as usize] = [p[0], p[1], p[2], f32::from_bits(i as u32)];
+            *k += 1;
+        }
+        g.start = start;
+        g.pts = pts;
+        g
+    }
+
+    /// The cell of a position, clamped to the grid.
+    pub fn cell_of(&self, p: [f32; 3]) -> [i32; 3] {
+        [0, 1, 2].map(|a| (((p[a] - self.origin[a]) / self.cell).floor().clamp(0.0, (self.dims[a] - 1) as f32)) as i32)
+    }
+
+    pub fn cell_index(&self, c: [i32; 3]) -> u32 {
+        ((c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]) as u32
+    }
+
+    /// Index in the input of a sorted point (stored in `.w` as bits).
+    pub fn input_index(p: &[f32; 4]) -> usize {
+        p[3].to_bits() as usize
+    }
+
+    pub fn cells(&self) -> usize {
+        self.start.len() - 1
+    }
+
+    /// Bytes the grid takes (device and host alike).
+    pub fn bytes(&self) -> usize {
+        self.pts.len() * 16 + self.start.len() * 4
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_point_is_in_its_cell_and_an_outlier_does_not_explode() {
+        let mut pos: Vec<[f32; 3]> = (0..5000).map(|i| {
+            let a = i as f32 * 0.01;
+            [a.cos(), a.sin(), (i % 50) as f32 * 0.02]
+        }).collect();
+        pos.push([1e9, -1e9, 1e9]);
+        let g = Grid::build(&pos, 0.05, 0.1);
+        assert!(g.cells() <= 2 * pos.len().max(32 * 32 * 32), "{} cells", g.cells());
+        assert!(g.cell < 0.2, "cell {} grew because of the outlier", g.cell);
+        assert_eq!(g.pts.len(), pos.len());
+        for c in 0..g.cells() {
+            for p in &g.pts[g.start[c] as usize..g.start[c + 1] as usize] {
+                assert_eq!(g.cell_index(g.cell_of([p[0], p[1], p[2]])) as usize, c);
+                assert_eq!(pos[Grid::input_index(p)], [p[0], p[1], p[2]]);
+            }
+        }
+    }
+}

@@ -1,0 +1,263 @@
+//! `pss project`: every point of a cloud moved onto the cloud's PSS
+//! (ALGORITHM.md section 6, steps 2-3 iterated), on the chosen backend, with
+//! range queries on the uniform grid.
+
+use crate::Backend;
+use pss_cl::stages::{CloudStages, CHUNK};
+use pss_cl::ClError;
+use pss_core::grid::Grid;
+use pss_core::{cpu, Cloud, CloudParams, PointSet};
+use serde::Serialize;
+use std::time::Instant;
+
+/// Default `h` in mean sample spacings. ALGORITHM.md starts from 2; on a
+/// noisy sphere (noise 0.4 spacing) 2 reduces the RMS distance 2.8x, 2.5
+/// reduces it 3.6x and 3 by 4.4x (measured with `pss project`), so 2.5 keeps
+/// features of 5 spacings while removing most noise.
+pub const H_PER_SPACING: f64 = 2.5;
+
+/// Fewest points a cloud needs for a surface.
+pub const MIN_POINTS: usize = 10;
+
+#[derive(Clone, Debug)]
+pub struct ProjectOptions {
+    /// Smoothing length in world units; default [`H_PER_SPACING`] x the mean sample spacing.
+    pub h: Option<f64>,
+    /// Range query radius in world units; default 2h.
+    pub radius: Option<f64>,
+    /// Projection iterations; default 2.
+    pub iterations: u32,
+}
+
+impl Default for ProjectOptions {
+    fn default() -> Self {
+        ProjectOptions { h: None, radius: None, iterations: 2 }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProjectError {
+    #[error("the cloud has {0} points; a surface needs at least {MIN_POINTS}")]
+    TooFewPoints(usize),
+    #[error("all points coincide: no sample spacing to derive h from (give --h)")]
+    NoSpacing,
+    #[error("{0}")]
+    BadOption(String),
+    #[error(transparent)]
+    Cl(#[from] ClError),
+}
+
+impl ProjectError {
+    pub fn is_user_error(&self) -> bool {
+        !matches!(self, ProjectError::Cl(_))
+    }
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ProjectSeconds {
+    pub read: f64,
+    pub grid: f64,
+    pub project: f64,
+    pub write: f64,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ProjectStats {
+    pub input: String,
+    pub input_points: usize,
+    pub dropped_nan: usize,
+    pub dropped: usize,
+    pub output_points: usize,
+    pub mean_spacing: f64,
+    pub h: f64,
+    pub rho: f64,
+    pub iterations: u32,
+    pub grid_cells: usize,
+    pub grid_cell_size: f64,
+    pub grid_bytes: usize,
+    pub seconds: ProjectSeconds,
+    pub backend: String,
+    pub device: String,
+}
+
+pub struct Projection {
+    pub points: PointSet,
+    pub stats: ProjectStats,
+}
+
+/// Neighbours behind the spacing estimate of [`mean_spacing`].
+const SPACING_K: usize = 8;
+
+/// The mean sample spacing `s` of a surface cloud, from the local density:
+/// with `r_k` the distance to the k-th nearest distinct neighbour (k = 8),
+/// a surface sampled at density `1/s^2` has `pi r_k^2 = k s^2`, so
+/// `s = r_k sqrt(pi / k)`. The median over up to 2,000 evenly spread points.
+/// Unlike the nearest-neighbour distance it is not shrunk by noise.
+/// `None` when all points coincide.
+pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
+    let n = pos.len();
+    if n < 2 {
+        return None;
+    }
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in pos {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let ext: Vec<f64> = (0..3).map(|a| (hi[a] - lo[a]) as f64).collect();
+    let diag = (ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]).sqrt();
+    if !(diag > 0.0) {
+        return None;
+    }
+    // a surface-like density guess for the cell, refined by the search
+    let cell = (diag / (n as f64).sqrt()).max(diag * 1e-6) as f32;
+    let grid = Grid::build(pos, cell, 0.0);
+    let step = (n / 2000).max(1);
+    let mut d: Vec<f64> = Vec::new();
+    for i in (0..n).step_by(step) {
+        let p = pos[i];
+        let c = grid.cell_of(p);
+        let mut best: Vec<f64> = Vec::with_capacity(64);
+        let mut ring = 1;
+        loop {
+            for cz in (c[2] - ring).max(0)..=(c[2] + ring).min(grid.dims[2] - 1) {
+                for cy in (c[1] - ring).max(0)..=(c[1] + ring).min(grid.dims[1] - 1) {
+                    for cx in (c[0] - ring).max(0)..=(c[0] + ring).min(grid.dims[0] - 1) {
+                        let k = grid.cell_index([cx, cy, cz]) as usize;
+                        for q in &grid.pts[grid.start[k] as usize..grid.start[k + 1] as usize] {
+                            let dd: f64 = (0..3).map(|a| (q[a] as f64 - p[a] as f64).powi(2)).sum();
+                            if dd > 0.0 {
+                                best.push(dd);
+                            }
+                        }
+                    }
+                }
+            }
+            // every point within ring * cell has been seen
+            let kth = if best.len() >= SPACING_K {
+                best.select_nth_unstable_by(SPACING_K - 1, |a, b| a.partial_cmp(b).unwrap());
+                Some(best[SPACING_K - 1].sqrt())
+            } else {
+                None
+            };
+            let exhausted = ring as i64 > grid.dims.iter().map(|&x| x as i64).max().unwrap();
+            if let Some(r) = kth.filter(|&r| r <= ring as f64 * grid.cell as f64) {
+                d.push(r * (std::f64::consts::PI / SPACING_K as f64).sqrt());
+                break;
+            }
+            if exhausted {
+                break;
+            }
+            best.clear();
+            ring *= 2;
+        }
+    }
+    if d.is_empty() {
+        return None;
+    }
+    d.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    Some(d[d.len() / 2])
+}
+
+/// Projects every point of `cloud` onto its PSS.
+pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress: &dyn Fn(&str, usize, usize)) -> Result<Projection, ProjectError> {
+    let n = cloud.len();
+    if n < MIN_POINTS {
+        return Err(ProjectError::TooFewPoints(n));
+    }
+    let t = Instant::now();
+    let spacing = mean_spacing(&cloud.pos);
+    let h = match (opts.h, spacing) {
+        (Some(h), _) => h,
+        (None, Some(s)) => H_PER_SPACING * s,
+        (None, None) => return Err(ProjectError::NoSpacing),
+    };
+    let rho = opts.radius.unwrap_or(2.0 * h);
+    if !(h > 0.0 && h.is_finite() && rho > 0.0 && rho.is_finite()) {
+        return Err(ProjectError::BadOption(format!("h ({h}) and radius ({rho}) must be positive")));
+    }
+    let grid = Grid::build(&cloud.pos, h as f32, rho as f32);
+    let params = CloudParams {
+        origin: [grid.origin[0], grid.origin[1], grid.origin[2], grid.cell],
+        dims: [grid.dims[0], grid.dims[1], grid.dims[2], 0],
+        h: h as f32,
+        rho: rho as f32,
+        iterations: opts.iterations as i32,
+        min_neighbours: 8,
+    };
+    let grid_s = t.elapsed().as_secs_f64();
+
+    // orientation hints: the input's normals, else away from the centroid
+    let mut centroid = [0f64; 3];
+    for p in &cloud.pos {
+        for a in 0..3 {
+            centroid[a] += p[a] as f64 / n as f64;
+        }
+    }
+    let pos: Vec<[f32; 4]> = cloud.pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+    let hint: Vec<[f32; 4]> = (0..n)
+        .map(|i| {
+            let given = cloud.nrm.as_ref().map(|v| v[i]).filter(|m| m.iter().any(|&x| x != 0.0));
+            let h = given.unwrap_or_else(|| {
+                let d = [0, 1, 2].map(|a| (cloud.pos[i][a] as f64 - centroid[a]) as f32);
+                let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                if l > 0.0 {
+                    d.map(|x| x / l)
+                } else {
+                    [0.0; 3]
+                }
+            });
+            [h[0], h[1], h[2], 0.0]
+        })
+        .collect();
+
+    let t = Instant::now();
+    let stages = match backend {
+        Backend::OpenCl(rt) => Some(CloudStages::new(rt, &params, &grid.pts, &grid.start)?),
+        Backend::Cpu => None,
+    };
+    let mut out_p = vec![[0f32; 4]; n];
+    let mut out_n = vec![[0f32; 4]; n];
+    let mut done = 0;
+    while done < n {
+        let end = (done + CHUNK).min(n);
+        let r = done..end;
+        match &stages {
+            Some(s) => s.project(&pos[r.clone()], &hint[r.clone()], &mut out_p[r.clone()], &mut out_n[r])?,
+            None => cpu::project(&grid.pts, &grid.start, &params, &pos[r.clone()], &hint[r.clone()], &mut out_p[r.clone()], &mut out_n[r]),
+        }
+        done = end;
+        progress("project", done, n);
+    }
+    let project_s = t.elapsed().as_secs_f64();
+    let radius = spacing.unwrap_or(h / 2.0) as f32;
+    let mut points = PointSet::default();
+    for (p, m) in out_p.iter().zip(&out_n) {
+        if m[3] == 1.0 {
+            points.pos.push([p[0], p[1], p[2]]);
+            points.nrm.push([m[0], m[1], m[2]]);
+            points.radius.push(radius);
+            points.quality.push(p[3]);
+        }
+    }
+    let stats = ProjectStats {
+        input_points: n + cloud.dropped_nan,
+        dropped_nan: cloud.dropped_nan,
+        dropped: n - points.len(),
+        output_points: points.len(),
+        mean_spacing: spacing.unwrap_or(f64::NAN),
+        h,
+        rho,
+        iterations: opts.iterations,
+        grid_cells: grid.cells(),
+        grid_cell_size: grid.cell as f64,
+        grid_bytes: grid.bytes(),
+        seconds: ProjectSeconds { grid: grid_s, project: project_s, ..Default::default() },
+        backend: backend.kind().into(),
+        device: backend.device(),
+        ..Default::default()
+    };
+    Ok(Projection { points, stats })
+}
