@@ -29,3 +29,20 @@ __kernel void layout_cloud(__global int* out) {
     out[5] = (int)((char*)&s.iterations - base);
     out[6] = (int)((char*)&s.min_neighbours - base);
 }
+
+__kernel void layout_render(__global int* out) {
+    if (get_global_id(0) != 0) return;
+    RenderParams s;
+    char* base = (char*)&s;
+    out[0] = (int)sizeof(RenderParams);
+    out[1] = (int)((char*)&s.eye - base);
+    out[2] = (int)((char*)&s.u - base);
+    out[3] = (int)((char*)&s.v - base);
+    out[4] = (int)((char*)&s.w - base);
+    out[5] = (int)((char*)&s.light - base);
+    out[6] = (int)((char*)&s.size - base);
+    out[7] = (int)((char*)&s.b - base);
+    out[8] = (int)((char*)&s.eps_hit - base);
+    out[9] = (int)((char*)&s.reflectivity - base);
+    out[10] = (int)((char*)&s.pad - base);
+}

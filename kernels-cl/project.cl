@@ -35,32 +35,43 @@
         }                                                                            \
     }
 
+// The local PSS fit at r (section 6, steps 2-3): the q3-weighted covariance
+// of the range query gives the normal n (started from and oriented like
+// n_prev), then the WLS polynomial in the frame (r, n) gives coef = (A, B,
+// C, D) in coordinates scaled by 1/h. Returns 0 when degenerate.
+inline int local_fit(__global const float4* pts, __global const uint* start,
+                     __constant const CloudParams* G, float3 r, float3 n_prev,
+                     float3* n_out, float* coef) {
+    float inv_h2 = 1.f / (G->h * G->h);
+    float inv_h = 1.f / G->h;
+    Sym3 cov = sym3_zero();
+    int count = 0;
+    FOR_RANGE(r, d, dd, {
+        sym3_add_outer(&cov, d, exp(-dd * inv_h2));
+        ++count;
+    })
+    if (count < G->min_neighbours) return 0;
+    float3 n;
+    if (!inverse_power(cov, n_prev, &n)) return 0;
+    float3 u, v;
+    frame_tangents(n, &u, &v);
+    Poly4 acc = poly4_zero();
+    FOR_RANGE(r, d, dd, {
+        poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), exp(-dd * inv_h2));
+    })
+    if (!poly4_solve(acc, coef)) return 0;
+    *n_out = n;
+    return 1;
+}
+
 inline int project_one(__global const float4* pts, __global const uint* start,
                        __constant const CloudParams* G, float3 r0, float3 hint,
                        float3* p_out, float3* n_out) {
-    float inv_h2 = 1.f / (G->h * G->h);
-    float inv_h = 1.f / G->h;
     float3 r = r0;
     float3 n = dot(hint, hint) > 0.f ? hint : (float3)(0.f, 0.f, 1.f);
     for (int it = 0; it < G->iterations; ++it) {
-        Sym3 cov = sym3_zero();
-        int count = 0;
-        FOR_RANGE(r, d, dd, {
-            sym3_add_outer(&cov, d, exp(-dd * inv_h2));
-            ++count;
-        })
-        if (count < G->min_neighbours) return 0;
-        float3 n_new;
-        if (!inverse_power(cov, n, &n_new)) return 0;
-        n = n_new;
-        float3 u, v;
-        frame_tangents(n, &u, &v);
-        Poly4 acc = poly4_zero();
-        FOR_RANGE(r, d, dd, {
-            poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), exp(-dd * inv_h2));
-        })
         float coef[4];
-        if (!poly4_solve(acc, coef)) return 0;
+        if (!local_fit(pts, start, G, r, n, &n, coef)) return 0;
         r = r + coef[3] * n;
     }
     if (!all(isfinite(r)) || length(r - r0) > G->rho) return 0;

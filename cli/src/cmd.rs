@@ -473,3 +473,143 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     );
     Ok(())
 }
+
+fn parse_size(s: &str) -> Result<[u32; 2], String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WxH, got {s:?}"))?;
+    let w: u32 = w.trim().parse().map_err(|_| format!("bad width in {s:?}"))?;
+    let h: u32 = h.trim().parse().map_err(|_| format!("bad height in {s:?}"))?;
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(format!("size {s:?} must be between 1x1 and 16384x16384"));
+    }
+    Ok([w, h])
+}
+
+#[derive(Args)]
+pub struct RenderArgs {
+    /// Point cloud (.ply, .off, .obj, .xyz, optionally .gz).
+    input: PathBuf,
+    /// Output image (.png).
+    #[arg(short, long)]
+    output: PathBuf,
+    #[arg(long, value_parser = parse_size, default_value = "512x512", value_name = "WxH")]
+    size: [u32; 2],
+    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    eye: Option<[f32; 3]>,
+    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    target: Option<[f32; 3]>,
+    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    up: Option<[f32; 3]>,
+    /// Vertical field of view in degrees.
+    #[arg(long, default_value_t = 40.0)]
+    fov: f32,
+    /// Iterations of the ray-PSS intersection (section 6).
+    #[arg(long, default_value_t = 2)]
+    iterations: u32,
+    /// One reflection bounce.
+    #[arg(long)]
+    reflect: bool,
+    /// Shadow rays toward the light.
+    #[arg(long)]
+    shadows: bool,
+    /// Point light position [default: above and left of the camera].
+    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    light: Option<[f32; 3]>,
+    /// Write the primary hits as PLY: x y z nx ny nz px py.
+    #[arg(long, value_name = "HITS.ply")]
+    hits: Option<PathBuf>,
+    /// Smoothing length h in world units [default: 2.5x the mean sample spacing].
+    #[arg(long)]
+    h: Option<f64>,
+    /// Range query radius rho in world units [default: 2h].
+    #[arg(long)]
+    radius: Option<f64>,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Write statistics (rays per second, fps, hits) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+}
+
+pub fn render(a: RenderArgs) -> Result<()> {
+    if !a.output.to_string_lossy().to_lowercase().ends_with(".png") {
+        return Err(user(format!("{}: output must end in .png", a.output.display())));
+    }
+    let lower = a.input.to_string_lossy().to_lowercase();
+    if [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"].iter().any(|e| lower.ends_with(e)) {
+        return Err(user(format!(
+            "{}: ray casting volumes is not implemented yet; run `pss extract` and render its .ply",
+            a.input.display()
+        )));
+    }
+    if !(a.fov > 0.0 && a.fov < 180.0) {
+        return Err(user(format!("--fov {} must lie in (0, 180)", a.fov)));
+    }
+    let backend = a.backend.open()?;
+    let cloud = pss_io::cloud::read(&a.input)?;
+    if cloud.dropped_nan > 0 {
+        eprintln!("pss: {}: {} points with NaN coordinates dropped", a.input.display(), cloud.dropped_nan);
+    }
+    let opts = pss::render::RenderOptions { h: a.h, radius: a.radius, iterations: a.iterations };
+    let wrap = |e: pss::project::ProjectError| {
+        if e.is_user_error() {
+            user(format!("{}: {e}", a.input.display()))
+        } else {
+            anyhow::Error::new(e).context(format!("rendering {}", a.input.display()))
+        }
+    };
+    let mut prep = pss::render::prepare(&cloud, &opts, &backend).map_err(wrap)?;
+    let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
+    if let Some(e) = a.eye {
+        view.eye = e;
+    }
+    if let Some(t) = a.target {
+        view.target = t;
+    }
+    if let Some(u) = a.up {
+        view.up = u;
+    }
+    if let Some(l) = a.light {
+        view.light = l;
+    }
+    view.reflect = a.reflect;
+    view.shadows = a.shadows;
+    let pb = progress_bar();
+    let progress = |stage: &str, done: usize, total: usize| {
+        pb.set_message(stage.to_string());
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    };
+    let frame = prep.render(&view, &progress).map_err(wrap)?;
+    pb.finish_and_clear();
+    pss_io::preview::write_rgba_png(&a.output, a.size[0], a.size[1], &frame.rgba)?;
+    if let Some(h) = &a.hits {
+        let w = a.size[0] as usize;
+        let hits: Vec<([f32; 3], [f32; 3], [i32; 2])> = frame
+            .hit_p
+            .iter()
+            .zip(&frame.hit_n)
+            .enumerate()
+            .filter(|(_, (p, _))| p[3] == 1.0)
+            .map(|(k, (p, n))| ([p[0], p[1], p[2]], [n[0], n[1], n[2]], [(k % w) as i32, (k / w) as i32]))
+            .collect();
+        pss_io::ply::write_hits(h, &hits)?;
+    }
+    let mut stats = prep.stats.clone();
+    stats.input = a.input.display().to_string();
+    if let Some(s) = &a.stats {
+        let text = serde_json::to_string_pretty(&stats)?;
+        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;
+    }
+    eprintln!(
+        "wrote {} ({}x{}, {} hits, {:.3} s per frame, {:.0} rays/s, {} on {})",
+        a.output.display(),
+        a.size[0],
+        a.size[1],
+        stats.hits,
+        stats.frame_seconds,
+        stats.primary_rays_per_second,
+        stats.backend,
+        stats.device
+    );
+    Ok(())
+}

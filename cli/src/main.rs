@@ -25,6 +25,8 @@ enum Command {
     Extract(cmd::ExtractArgs),
     /// Move every point of a cloud onto its point set surface (MLS projection).
     Project(cmd::ProjectArgs),
+    /// Ray trace the point set surface of a cloud to a PNG.
+    Render(cmd::RenderArgs),
     /// Measure throughput (candidates per second), OpenCL against the CPU reference.
     Bench(bench::BenchArgs),
 }
@@ -49,6 +51,7 @@ fn main() -> ExitCode {
         Command::Synth(a) => cmd::synth(a),
         Command::Extract(a) => cmd::extract(a),
         Command::Project(a) => cmd::project(a),
+        Command::Render(a) => cmd::render(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

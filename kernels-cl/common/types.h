@@ -31,4 +31,19 @@ typedef struct {
     int    min_neighbours;  // fewer neighbours than this: degenerate
 } CloudParams;              // 48 bytes
 
+// Ray tracing: camera, light and the ray-surface parameters.
+// Keep in sync with crates/pss-core/src/params.rs (`RenderParams`).
+typedef struct {
+    float4 eye;             // xyz, w = tan(fov / 2)
+    float4 u;               // camera right, w = W / H
+    float4 v;               // camera up
+    float4 w;               // camera forward
+    float4 light;           // point light xyz
+    int4   size;            // W, H, flags (1 reflect, 2 shadows), max restarts
+    float  b;               // ball radius of the samples' polynomials
+    float  eps_hit;         // |D| below this: the ray point is on the PSS
+    float  reflectivity;    // share of the reflected colour
+    int    pad;
+} RenderParams;             // 112 bytes
+
 #endif

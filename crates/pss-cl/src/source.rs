@@ -7,6 +7,7 @@ const FILES: &[(&str, &str)] = &[
     ("predictor.cl", include_str!("../../../kernels-cl/predictor.cl")),
     ("corrector.cl", include_str!("../../../kernels-cl/corrector.cl")),
     ("project.cl", include_str!("../../../kernels-cl/project.cl")),
+    ("render.cl", include_str!("../../../kernels-cl/render.cl")),
     ("layout.cl", include_str!("../../../kernels-cl/layout.cl")),
 ];
 

@@ -3,7 +3,7 @@
 
 use crate::{ClError, Runtime, LOCAL_SIZE};
 use ocl::{flags, Buffer, Kernel};
-use pss_core::{CloudParams, Params};
+use pss_core::{CloudParams, Params, RenderParams};
 
 /// Items per kernel launch: bounds the device buffers for the points and
 /// lets the caller report progress between launches.
@@ -160,6 +160,178 @@ impl<'r> CloudStages<'r> {
     /// Runs the `project` kernel on at most [`CHUNK`] items.
     pub fn project(&self, pos: &[[f32; 4]], hint: &[[f32; 4]], out_p: &mut [[f32; 4]], out_n: &mut [[f32; 4]]) -> Result<(), ClError> {
         run_chunk(self.rt, &self.project, 7, (&self.pos, &self.hint, &self.out_p, &self.out_n), pos, hint, out_p, out_n)
+    }
+}
+
+/// A cloud prepared for ray tracing on one device: grid, ball grid, colours,
+/// and the per-sample frames (computed by `point_frame` or uploaded).
+pub struct RenderStages<'r> {
+    rt: &'r Runtime,
+    n: usize,
+    cloud: Buffer<u32>,
+    render_params: Buffer<u32>,
+    pts: Buffer<f32>,
+    start: Buffer<u32>,
+    balls: Buffer<u32>,
+    ball_start: Buffer<u32>,
+    colors: Buffer<u32>,
+    frame_n: Buffer<f32>,
+    frame_c: Buffer<f32>,
+    image: Buffer<u32>,
+    hit_p: Buffer<f32>,
+    hit_n: Buffer<f32>,
+    render: Kernel,
+}
+
+impl<'r> RenderStages<'r> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        rt: &'r Runtime,
+        g: &CloudParams,
+        pts: &[[f32; 4]],
+        start: &[u32],
+        balls: &[u32],
+        ball_start: &[u32],
+        colors: &[u32],
+    ) -> Result<Self, ClError> {
+        let e = rt.err();
+        let q = rt.queue.clone();
+        let ro = flags::MEM_READ_ONLY;
+        let u32s = |data: &[u32], fl| {
+            let d: &[u32] = if data.is_empty() { &[0] } else { data };
+            Buffer::<u32>::builder().queue(q.clone()).flags(fl).len(d.len()).copy_host_slice(d).build()
+        };
+        let f32s = |data: &[f32], fl| {
+            let d: &[f32] = if data.is_empty() { &[0.0; 4] } else { data };
+            Buffer::<f32>::builder().queue(q.clone()).flags(fl).len(d.len()).copy_host_slice(d).build()
+        };
+        let n = pts.len();
+        let cloud = u32s(bytemuck::cast_slice(std::slice::from_ref(g)), ro).map_err(&e)?;
+        let render_params = u32s(&[0u32; 28], ro).map_err(&e)?;
+        let pts_b = f32s(bytemuck::cast_slice(pts), ro).map_err(&e)?;
+        let start_b = u32s(start, ro).map_err(&e)?;
+        let balls_b = u32s(balls, ro).map_err(&e)?;
+        let ball_start_b = u32s(ball_start, ro).map_err(&e)?;
+        let colors_b = u32s(colors, ro).map_err(&e)?;
+        let frames = || Buffer::<f32>::builder().queue(q.clone()).flags(flags::MEM_READ_WRITE).len(4 * n.max(1)).build();
+        let frame_n = frames().map_err(&e)?;
+        let frame_c = frames().map_err(&e)?;
+        let image = Buffer::<u32>::builder().queue(q.clone()).flags(flags::MEM_WRITE_ONLY).len(CHUNK).build().map_err(&e)?;
+        let hits = || Buffer::<f32>::builder().queue(q.clone()).flags(flags::MEM_WRITE_ONLY).len(4 * CHUNK).build();
+        let hit_p = hits().map_err(&e)?;
+        let hit_n = hits().map_err(&e)?;
+        let render = Kernel::builder()
+            .program(&rt.program)
+            .name("render")
+            .queue(q.clone())
+            .global_work_size(CHUNK)
+            .local_work_size(LOCAL_SIZE)
+            .arg(&pts_b)
+            .arg(&start_b)
+            .arg(&balls_b)
+            .arg(&ball_start_b)
+            .arg(&frame_n)
+            .arg(&frame_c)
+            .arg(&colors_b)
+            .arg(&cloud)
+            .arg(&render_params)
+            .arg(&image)
+            .arg(&hit_p)
+            .arg(&hit_n)
+            .arg(0u32)
+            .arg(0u32)
+            .build()
+            .map_err(&e)?;
+        Ok(RenderStages {
+            rt,
+            n,
+            cloud,
+            render_params,
+            pts: pts_b,
+            start: start_b,
+            balls: balls_b,
+            ball_start: ball_start_b,
+            colors: colors_b,
+            frame_n,
+            frame_c,
+            image,
+            hit_p,
+            hit_n,
+            render,
+        })
+    }
+
+    /// Runs `point_frame` over every sample (the frames stay on the device)
+    /// and returns copies of them.
+    pub fn point_frame(&self, hint: &[[f32; 4]]) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
+        let e = self.rt.err();
+        let n = self.n;
+        assert_eq!(hint.len(), n);
+        let mut fnv = vec![[0f32; 4]; n];
+        let mut fc = vec![[0f32; 4]; n];
+        if n == 0 {
+            return Ok((fnv, fc));
+        }
+        let q = self.rt.queue.clone();
+        let hint_b = Buffer::<f32>::builder().queue(q.clone()).flags(flags::MEM_READ_ONLY).len(4 * n).copy_host_slice(bytemuck::cast_slice(hint)).build().map_err(&e)?;
+        let k = Kernel::builder()
+            .program(&self.rt.program)
+            .name("point_frame")
+            .queue(q)
+            .global_work_size(n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE)
+            .local_work_size(LOCAL_SIZE)
+            .arg(&self.pts)
+            .arg(&self.start)
+            .arg(&self.cloud)
+            .arg(&hint_b)
+            .arg(&self.frame_n)
+            .arg(&self.frame_c)
+            .arg(n as u32)
+            .build()
+            .map_err(&e)?;
+        // SAFETY: n items read n hints and points and write n frames; the rest return at once.
+        unsafe { k.enq().map_err(&e)? };
+        self.frame_n.read(bytemuck::cast_slice_mut(&mut fnv[..])).enq().map_err(&e)?;
+        self.frame_c.read(bytemuck::cast_slice_mut(&mut fc[..])).enq().map_err(&e)?;
+        Ok((fnv, fc))
+    }
+
+    /// Uploads frames computed elsewhere (the CPU twin, in parity tests).
+    pub fn set_frames(&self, frame_n: &[[f32; 4]], frame_c: &[[f32; 4]]) -> Result<(), ClError> {
+        let e = self.rt.err();
+        assert!(frame_n.len() == self.n && frame_c.len() == self.n);
+        if self.n > 0 {
+            self.frame_n.write(bytemuck::cast_slice(frame_n)).enq().map_err(&e)?;
+            self.frame_c.write(bytemuck::cast_slice(frame_c)).enq().map_err(&e)?;
+        }
+        Ok(())
+    }
+
+    /// Sets the camera and light for the following [`Self::render`] calls.
+    pub fn set_view(&self, r: &RenderParams) -> Result<(), ClError> {
+        let e = self.rt.err();
+        self.render_params.write(bytemuck::cast_slice(std::slice::from_ref(r))).enq().map_err(&e)?;
+        Ok(())
+    }
+
+    /// Runs `render` on pixels `first..first + image.len()` (at most [`CHUNK`]).
+    pub fn render(&self, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) -> Result<(), ClError> {
+        let n = image.len();
+        assert!(n <= CHUNK && hit_p.len() == n && hit_n.len() == n);
+        if n == 0 {
+            return Ok(());
+        }
+        let e = self.rt.err();
+        self.render.set_arg(12, first).map_err(&e)?;
+        self.render.set_arg(13, n as u32).map_err(&e)?;
+        let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
+        // SAFETY: n items write n pixels and hits into buffers of CHUNK >= n.
+        unsafe { self.render.cmd().global_work_size(global).local_work_size(LOCAL_SIZE).enq().map_err(&e)? };
+        self.image.read(&mut image[..]).len(n).enq().map_err(&e)?;
+        self.hit_p.read(bytemuck::cast_slice_mut(hit_p)).len(4 * n).enq().map_err(&e)?;
+        self.hit_n.read(bytemuck::cast_slice_mut(hit_n)).len(4 * n).enq().map_err(&e)?;
+        let _ = (&self.balls, &self.ball_start, &self.colors);
+        Ok(())
     }
 }
 

@@ -100,6 +100,59 @@ impl Grid {
     }
 }
 
+/// The same cells as a [`Grid`], each listing every sample whose ball of
+/// radius `b` overlaps it (indices into the grid's sorted points), so a ray
+/// walking the cells meets every ball it can hit. Memory: 4 bytes per
+/// registration (about 8 per point when `b < cell`) + 4 per cell.
+#[derive(Clone, Debug)]
+pub struct BallGrid {
+    pub start: Vec<u32>,
+    pub balls: Vec<u32>,
+}
+
+impl BallGrid {
+    pub fn build(grid: &Grid, b: f32) -> BallGrid {
+        let range = |p: &[f32; 4]| {
+            let lo = grid.cell_of([p[0] - b, p[1] - b, p[2] - b]);
+            let hi = grid.cell_of([p[0] + b, p[1] + b, p[2] + b]);
+            (lo, hi)
+        };
+        let mut start = vec![0u32; grid.cells() + 1];
+        for p in &grid.pts {
+            let (lo, hi) = range(p);
+            for z in lo[2]..=hi[2] {
+                for y in lo[1]..=hi[1] {
+                    for x in lo[0]..=hi[0] {
+                        start[grid.cell_index([x, y, z]) as usize + 1] += 1;
+                    }
+                }
+            }
+        }
+        for c in 0..grid.cells() {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut balls = vec![0u32; *start.last().unwrap() as usize];
+        for (i, p) in grid.pts.iter().enumerate() {
+            let (lo, hi) = range(p);
+            for z in lo[2]..=hi[2] {
+                for y in lo[1]..=hi[1] {
+                    for x in lo[0]..=hi[0] {
+                        let k = &mut fill[grid.cell_index([x, y, z]) as usize];
+                        balls[*k as usize] = i as u32;
+                        *k += 1;
+                    }
+                }
+            }
+        }
+        BallGrid { start, balls }
+    }
+
+    pub fn bytes(&self) -> usize {
+        4 * (self.start.len() + self.balls.len())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

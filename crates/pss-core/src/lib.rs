@@ -15,6 +15,6 @@ pub mod synth;
 mod volume;
 pub mod weights;
 
-pub use params::{cloud_params_layout, params_layout, CloudParams, Params};
+pub use params::{cloud_params_layout, params_layout, render_params_layout, CloudParams, Params, RenderParams, REFLECT, SHADOWS};
 pub use points::{Cloud, PointSet};
 pub use volume::{DType, Volume};

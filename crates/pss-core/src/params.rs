@@ -80,3 +80,51 @@ pub fn cloud_params_layout() -> [i32; 7] {
         offset_of!(CloudParams, min_neighbours) as i32,
     ]
 }
+
+/// Camera, light and ray-surface parameters of the ray tracer.
+///
+/// Keep in sync with `kernels-cl/common/types.h`; checked by `layout_render_params`.
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct RenderParams {
+    /// Eye xyz, w = tan(fov / 2).
+    pub eye: [f32; 4],
+    /// Camera right, w = W / H.
+    pub u: [f32; 4],
+    /// Camera up.
+    pub v: [f32; 4],
+    /// Camera forward.
+    pub w: [f32; 4],
+    /// Point light xyz.
+    pub light: [f32; 4],
+    /// W, H, flags (1 reflect, 2 shadows), most restarts of step 1 per ray.
+    pub size: [i32; 4],
+    /// Ball radius `b` of the samples' polynomials.
+    pub b: f32,
+    /// `|D|` below this: the ray point lies on the PSS.
+    pub eps_hit: f32,
+    /// Share of the reflected colour.
+    pub reflectivity: f32,
+    pub pad: i32,
+}
+
+pub const REFLECT: i32 = 1;
+pub const SHADOWS: i32 = 2;
+
+/// `sizeof(RenderParams)` and its field offsets, as `layout_render` writes them.
+pub fn render_params_layout() -> [i32; 11] {
+    use std::mem::{offset_of, size_of};
+    [
+        size_of::<RenderParams>() as i32,
+        offset_of!(RenderParams, eye) as i32,
+        offset_of!(RenderParams, u) as i32,
+        offset_of!(RenderParams, v) as i32,
+        offset_of!(RenderParams, w) as i32,
+        offset_of!(RenderParams, light) as i32,
+        offset_of!(RenderParams, size) as i32,
+        offset_of!(RenderParams, b) as i32,
+        offset_of!(RenderParams, eps_hit) as i32,
+        offset_of!(RenderParams, reflectivity) as i32,
+        offset_of!(RenderParams, pad) as i32,
+    ]
+}

@@ -32,3 +32,28 @@ pub fn write(path: &Path, pts: &PointSet) -> Result<(), WriteError> {
         Ok(())
     })
 }
+
+/// Writes ray hits: vertex `x y z nx ny nz` (float) and the pixel `px py`
+/// (int), binary little-endian, atomically.
+pub fn write_hits(path: &Path, hits: &[([f32; 3], [f32; 3], [i32; 2])]) -> Result<(), WriteError> {
+    write_atomic(path, |w| {
+        write!(
+            w,
+            "ply\nformat binary_little_endian 1.0\ncomment ray hits written by pss {}\nelement vertex {}\n\
+             property float x\nproperty float y\nproperty float z\n\
+             property float nx\nproperty float ny\nproperty float nz\n\
+             property int px\nproperty int py\nend_header\n",
+            env!("CARGO_PKG_VERSION"),
+            hits.len()
+        )?;
+        for (p, n, px) in hits {
+            for v in p.iter().chain(n) {
+                w.write_all(&v.to_le_bytes())?;
+            }
+            for v in px {
+                w.write_all(&v.to_le_bytes())?;
+            }
+        }
+        Ok(())
+    })
+}

@@ -58,3 +58,11 @@ pub fn write_png(path: &Path, pts: &PointSet, size: u32) -> Result<(), WriteErro
         img.write_to(w, image::ImageFormat::Png).map_err(|e| std::io::Error::other(e.to_string()))
     })
 }
+
+/// Writes packed RGBA pixels (`r | g << 8 | b << 16 | a << 24`, top row
+/// first) as a PNG, atomically.
+pub fn write_rgba_png(path: &Path, width: u32, height: u32, rgba: &[u32]) -> Result<(), WriteError> {
+    let bytes: Vec<u8> = rgba.iter().flat_map(|p| p.to_le_bytes()).collect();
+    let img = image::RgbaImage::from_raw(width, height, bytes).ok_or_else(|| WriteError { path: path.to_path_buf(), msg: "image size mismatch".into() })?;
+    write_atomic(path, |w| img.write_to(w, image::ImageFormat::Png).map_err(|e| std::io::Error::other(e.to_string())))
+}

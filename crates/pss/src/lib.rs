@@ -5,6 +5,7 @@
 mod backend;
 mod extract;
 pub mod project;
+pub mod render;
 pub use extract::{plan_bricks, resolve, Brick};
 
 pub use backend::{Backend, BackendChoice};

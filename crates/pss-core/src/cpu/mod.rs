@@ -8,6 +8,7 @@ pub mod common;
 pub mod corrector;
 pub mod predictor;
 pub mod project;
+pub mod render;
 
 pub use corrector::{correct_one, corrector};
 pub use predictor::{predict_one, predictor};

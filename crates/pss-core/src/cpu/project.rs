@@ -31,29 +31,36 @@ pub fn for_range(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r: Vec3, mut 
     }
 }
 
-/// Projects `r0` (orientation `hint`, zero for none): returns `(point, n)`.
-pub fn project_one(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r0: Vec3, hint: Vec3) -> Option<(Vec3, Vec3)> {
+/// The local PSS fit at `r`: normal (started from `n_prev`) and polynomial
+/// coefficients `(A, B, C, D)` in coordinates scaled by 1/h.
+pub fn local_fit(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r: Vec3, n_prev: Vec3) -> Option<(Vec3, [f32; 4])> {
     let inv_h2 = 1.0 / (g.h * g.h);
     let inv_h = 1.0 / g.h;
+    let mut cov = Sym3::default();
+    let mut count = 0;
+    for_range(pts, start, g, r, |d, dd| {
+        cov.add_outer(d, (-dd * inv_h2).exp());
+        count += 1;
+    });
+    if count < g.min_neighbours {
+        return None;
+    }
+    let n = inverse_power(cov, n_prev)?;
+    let (u, v) = frame_tangents(n);
+    let mut acc = Poly4::default();
+    for_range(pts, start, g, r, |d, dd| {
+        acc.add(d.dot(u) * inv_h, d.dot(v) * inv_h, d.dot(n), (-dd * inv_h2).exp());
+    });
+    Some((n, acc.solve()?))
+}
+
+/// Projects `r0` (orientation `hint`, zero for none): returns `(point, n)`.
+pub fn project_one(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r0: Vec3, hint: Vec3) -> Option<(Vec3, Vec3)> {
     let mut r = r0;
     let mut n = if hint.dot(hint) > 0.0 { hint } else { Vec3::Z };
     for _ in 0..g.iterations {
-        let mut cov = Sym3::default();
-        let mut count = 0;
-        for_range(pts, start, g, r, |d, dd| {
-            cov.add_outer(d, (-dd * inv_h2).exp());
-            count += 1;
-        });
-        if count < g.min_neighbours {
-            return None;
-        }
-        n = inverse_power(cov, n)?;
-        let (u, v) = frame_tangents(n);
-        let mut acc = Poly4::default();
-        for_range(pts, start, g, r, |d, dd| {
-            acc.add(d.dot(u) * inv_h, d.dot(v) * inv_h, d.dot(n), (-dd * inv_h2).exp());
-        });
-        let coef = acc.solve()?;
+        let (m, coef) = local_fit(pts, start, g, r, n)?;
+        n = m;
         r += coef[3] * n;
     }
     if !r.is_finite() || (r - r0).length() > g.rho {

@@ -1,0 +1,280 @@
+//! `pss render`: ray tracing a cloud's PSS (ALGORITHM.md section 6) with the
+//! uniform grid, on the chosen backend.
+
+use crate::project::{mean_spacing, ProjectError, H_PER_SPACING, MIN_POINTS};
+use crate::Backend;
+use pss_cl::stages::{RenderStages, CHUNK};
+use pss_core::cpu::render::{self as cpu_render, Scene};
+use pss_core::grid::{BallGrid, Grid};
+use pss_core::{cpu, Cloud, CloudParams, RenderParams, REFLECT, SHADOWS};
+use serde::Serialize;
+use std::time::Instant;
+
+/// Colour of samples without one (a warm light grey).
+pub const DEFAULT_COLOR: [u8; 3] = [217, 209, 191];
+
+#[derive(Clone, Debug)]
+pub struct View {
+    pub width: u32,
+    pub height: u32,
+    pub eye: [f32; 3],
+    pub target: [f32; 3],
+    pub up: [f32; 3],
+    /// Vertical field of view, degrees.
+    pub fov: f32,
+    pub light: [f32; 3],
+    pub reflect: bool,
+    pub shadows: bool,
+}
+
+impl View {
+    /// The camera: w = normalize(target - eye), u = normalize(w x up),
+    /// v = u x w; pixel (i, j) looks along normalize(w + x u + y v).
+    pub fn params(&self, cloud: &CloudParams, max_restarts: i32) -> RenderParams {
+        let sub = |a: [f32; 3], b: [f32; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let cross = |a: [f32; 3], b: [f32; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+        let norm = |a: [f32; 3]| {
+            let l = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+            [a[0] / l, a[1] / l, a[2] / l]
+        };
+        let w = norm(sub(self.target, self.eye));
+        let u = norm(cross(w, self.up));
+        let v = cross(u, w);
+        let mut flags = 0;
+        if self.reflect {
+            flags |= REFLECT;
+        }
+        if self.shadows {
+            flags |= SHADOWS;
+        }
+        RenderParams {
+            eye: [self.eye[0], self.eye[1], self.eye[2], (self.fov.to_radians() / 2.0).tan()],
+            u: [u[0], u[1], u[2], self.width as f32 / self.height as f32],
+            v: [v[0], v[1], v[2], 0.0],
+            w: [w[0], w[1], w[2], 0.0],
+            light: [self.light[0], self.light[1], self.light[2], 0.0],
+            size: [self.width as i32, self.height as i32, flags, max_restarts],
+            b: 0.75 * cloud.h,
+            eps_hit: 1e-3 * cloud.h,
+            reflectivity: 0.35,
+            pad: 0,
+        }
+    }
+}
+
+/// A view that frames the bounding box of `pos` from -Y (Z up), with the
+/// light above and to the left of the camera.
+pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in pos {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+    let r = 0.5 * ((0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>()).sqrt();
+    let vertical = fov.to_radians() / 2.0;
+    let horizontal = (vertical.tan() * width as f32 / height as f32).atan();
+    let half = vertical.min(horizontal);
+    let dist = 1.05 * r / half.sin();
+    let dir = [0.0, -0.94, 0.34];
+    let eye = [0, 1, 2].map(|a| c[a] + dir[a] * dist);
+    let light = [c[0] - 1.5 * r, c[1] - 3.0 * r, c[2] + 3.0 * r];
+    View { width, height, eye, target: c, up: [0.0, 0.0, 1.0], fov, light, reflect: false, shadows: false }
+}
+
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    /// Smoothing length in world units; default 2.5x the mean spacing.
+    pub h: Option<f64>,
+    pub radius: Option<f64>,
+    /// Iterations of section 6 per ray; default 2.
+    pub iterations: u32,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions { h: None, radius: None, iterations: 2 }
+    }
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RenderStats {
+    pub input: String,
+    pub points: usize,
+    pub dropped_frames: usize,
+    pub h: f64,
+    pub rho: f64,
+    pub iterations: u32,
+    pub width: u32,
+    pub height: u32,
+    pub reflect: bool,
+    pub shadows: bool,
+    pub grid_cells: usize,
+    pub grid_cell_size: f64,
+    pub memory_bytes: usize,
+    pub hits: usize,
+    pub mean_iterations: f64,
+    pub prepare_seconds: f64,
+    pub frame_seconds: f64,
+    pub primary_rays_per_second: f64,
+    pub fps: f64,
+    pub backend: String,
+    pub device: String,
+}
+
+/// A cloud ready for rendering: grids, frames, colours, uploaded once.
+pub struct Prepared<'b> {
+    pub grid: Grid,
+    pub balls: BallGrid,
+    pub frame_n: Vec<[f32; 4]>,
+    pub frame_c: Vec<[f32; 4]>,
+    pub colors: Vec<u32>,
+    pub params: CloudParams,
+    backend: &'b Backend,
+    stages: Option<RenderStages<'b>>,
+    pub stats: RenderStats,
+}
+
+/// One rendered frame: RGBA pixels (row-major, top row first) and per
+/// pixel the hit (`.w` = 1) and its normal (`.w` = iterations used).
+pub struct Frame {
+    pub rgba: Vec<u32>,
+    pub hit_p: Vec<[f32; 4]>,
+    pub hit_n: Vec<[f32; 4]>,
+    pub seconds: f64,
+}
+
+/// Builds the grids and the per-sample frames (`point_frame`).
+pub fn prepare<'b>(cloud: &Cloud, opts: &RenderOptions, backend: &'b Backend) -> Result<Prepared<'b>, ProjectError> {
+    let n = cloud.len();
+    if n < MIN_POINTS {
+        return Err(ProjectError::TooFewPoints(n));
+    }
+    let t = Instant::now();
+    let h = match (opts.h, mean_spacing(&cloud.pos)) {
+        (Some(h), _) => h,
+        (None, Some(s)) => H_PER_SPACING * s,
+        (None, None) => return Err(ProjectError::NoSpacing),
+    };
+    let rho = opts.radius.unwrap_or(2.0 * h);
+    if !(h > 0.0 && h.is_finite() && rho > 0.0 && rho.is_finite()) {
+        return Err(ProjectError::BadOption(format!("h ({h}) and radius ({rho}) must be positive")));
+    }
+    let grid = Grid::build(&cloud.pos, h as f32, rho as f32);
+    let params = CloudParams {
+        origin: [grid.origin[0], grid.origin[1], grid.origin[2], grid.cell],
+        dims: [grid.dims[0], grid.dims[1], grid.dims[2], 0],
+        h: h as f32,
+        rho: rho as f32,
+        iterations: opts.iterations as i32,
+        min_neighbours: 8,
+    };
+    let balls = BallGrid::build(&grid, 0.75 * h as f32);
+    let mut centroid = [0f64; 3];
+    for p in &cloud.pos {
+        for a in 0..3 {
+            centroid[a] += p[a] as f64 / n as f64;
+        }
+    }
+    let mut hint = Vec::with_capacity(n);
+    let mut colors = Vec::with_capacity(n);
+    for p in &grid.pts {
+        let i = Grid::input_index(p);
+        let given = cloud.nrm.as_ref().map(|v| v[i]).filter(|m| m.iter().any(|&x| x != 0.0));
+        let hv = given.unwrap_or_else(|| {
+            let d = [0, 1, 2].map(|a| (p[a] as f64 - centroid[a]) as f32);
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if l > 0.0 {
+                d.map(|x| x / l)
+            } else {
+                [0.0; 3]
+            }
+        });
+        hint.push([hv[0], hv[1], hv[2], 0.0]);
+        let c = cloud.color.as_ref().map(|v| v[i]).unwrap_or(DEFAULT_COLOR);
+        colors.push(c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16 | 255 << 24);
+    }
+    let (stages, frame_n, frame_c) = match backend {
+        Backend::OpenCl(rt) => {
+            let st = RenderStages::new(rt, &params, &grid.pts, &grid.start, &balls.balls, &balls.start, &colors)?;
+            let (fnv, fc) = st.point_frame(&hint)?;
+            (Some(st), fnv, fc)
+        }
+        Backend::Cpu => {
+            let mut fnv = vec![[0f32; 4]; n];
+            let mut fc = vec![[0f32; 4]; n];
+            cpu::render::point_frame(&grid.pts, &grid.start, &params, &hint, &mut fnv, &mut fc);
+            (None, fnv, fc)
+        }
+    };
+    let stats = RenderStats {
+        points: n,
+        dropped_frames: frame_n.iter().filter(|f| f[3] != 1.0).count(),
+        h,
+        rho,
+        iterations: opts.iterations,
+        grid_cells: grid.cells(),
+        grid_cell_size: grid.cell as f64,
+        memory_bytes: grid.bytes() + balls.bytes() + 36 * n,
+        prepare_seconds: t.elapsed().as_secs_f64(),
+        backend: backend.kind().into(),
+        device: backend.device(),
+        ..Default::default()
+    };
+    Ok(Prepared { grid, balls, frame_n, frame_c, colors, params, backend, stages, stats })
+}
+
+/// Most times step 1 restarts past a point per ray.
+pub const MAX_RESTARTS: i32 = 8;
+
+impl Prepared<'_> {
+    /// Renders one frame.
+    pub fn render(&mut self, view: &View, progress: &dyn Fn(&str, usize, usize)) -> Result<Frame, ProjectError> {
+        let r = view.params(&self.params, MAX_RESTARTS);
+        let total = (view.width * view.height) as usize;
+        let mut rgba = vec![0u32; total];
+        let mut hit_p = vec![[0f32; 4]; total];
+        let mut hit_n = vec![[0f32; 4]; total];
+        let t = Instant::now();
+        if let Some(st) = &self.stages {
+            st.set_view(&r)?;
+        }
+        let scene = Scene {
+            pts: &self.grid.pts,
+            start: &self.grid.start,
+            balls: &self.balls.balls,
+            ball_start: &self.balls.start,
+            frame_n: &self.frame_n,
+            frame_c: &self.frame_c,
+            colors: &self.colors,
+            g: &self.params,
+            r: &r,
+        };
+        let mut done = 0;
+        while done < total {
+            let end = (done + CHUNK).min(total);
+            let rg = done..end;
+            match &self.stages {
+                Some(st) => st.render(done as u32, &mut rgba[rg.clone()], &mut hit_p[rg.clone()], &mut hit_n[rg])?,
+                None => cpu_render::render(&scene, done as u32, &mut rgba[rg.clone()], &mut hit_p[rg.clone()], &mut hit_n[rg]),
+            }
+            done = end;
+            progress("render", done, total);
+        }
+        let seconds = t.elapsed().as_secs_f64();
+        let hits: Vec<&[f32; 4]> = hit_n.iter().zip(&hit_p).filter(|(_, p)| p[3] == 1.0).map(|(n, _)| n).collect();
+        self.stats.hits = hits.len();
+        self.stats.mean_iterations = hits.iter().map(|n| n[3] as f64).sum::<f64>() / hits.len().max(1) as f64;
+        self.stats.width = view.width;
+        self.stats.height = view.height;
+        self.stats.reflect = view.reflect;
+        self.stats.shadows = view.shadows;
+        self.stats.frame_seconds = seconds;
+        self.stats.primary_rays_per_second = total as f64 / seconds;
+        self.stats.fps = 1.0 / seconds;
+        let _ = self.backend;
+        Ok(Frame { rgba, hit_p, hit_n, seconds })
+    }
+}
