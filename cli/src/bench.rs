@@ -19,6 +19,70 @@ pub struct BenchArgs {
 enum BenchWhat {
     /// Volume extraction throughput.
     Extract(ExtractBench),
+    /// Ray tracing: primary rays per second and fps at 512x512.
+    Render(RenderBench),
+}
+
+#[derive(Args)]
+struct RenderBench {
+    /// Clouds to render [default: the horse and the dragon res2 from data/cache].
+    clouds: Vec<PathBuf>,
+    #[arg(long, default_value_t = 512)]
+    size: u32,
+    /// Frames per measurement (after one warm-up frame); the median is reported.
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+    /// Skip the CPU reference.
+    #[arg(long)]
+    no_cpu: bool,
+    #[arg(long)]
+    device: Option<String>,
+}
+
+fn bench_render(b: RenderBench) -> Result<()> {
+    let clouds = if b.clouds.is_empty() {
+        vec![PathBuf::from("data/cache/horse_48485v.ply"), PathBuf::from("data/cache/dragon_vrip_res2_100250v.ply.gz")]
+    } else {
+        b.clouds.clone()
+    };
+    let mut backends = vec![BackendArgs { backend: BackendArg::Opencl, device: b.device.clone() }.open()?];
+    if !b.no_cpu {
+        backends.push(Backend::Cpu);
+    }
+    println!("| cloud | points | backend | iterations | secondary rays | hits | primary rays/s | fps |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for path in &clouds {
+        let cloud = pss_io::cloud::read(path)?;
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        for be in &backends {
+            for iterations in [2u32, 3] {
+                let opts = pss::render::RenderOptions { iterations, ..Default::default() };
+                let mut prep = pss::render::prepare(&cloud, &opts, be).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+                for secondary in [false, true] {
+                    let mut view = pss::render::frame_box(&cloud.pos, b.size, b.size, 30.0);
+                    view.reflect = secondary;
+                    view.shadows = secondary;
+                    prep.render(&view, &|_, _, _| {}).map_err(|e| anyhow::anyhow!("{e}"))?;
+                    let mut times = Vec::new();
+                    for _ in 0..b.repeat.max(1) {
+                        times.push(prep.render(&view, &|_, _, _| {}).map_err(|e| anyhow::anyhow!("{e}"))?.seconds);
+                    }
+                    let t = median(times);
+                    let rays = (b.size * b.size) as f64;
+                    println!(
+                        "| {name} | {} | {} | {iterations} | {} | {} | {:.0} | {:.2} |",
+                        cloud.len(),
+                        be.device(),
+                        if secondary { "reflection + shadow" } else { "none" },
+                        prep.stats.hits,
+                        rays / t,
+                        1.0 / t
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -48,7 +112,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
-    let BenchWhat::Extract(b) = a.what;
+    let b = match a.what {
+        BenchWhat::Extract(b) => b,
+        BenchWhat::Render(r) => return bench_render(r),
+    };
     let mut cases: Vec<(String, pss_core::Volume, f64)> = Vec::new();
     if let Some(p) = &b.volume {
         cases.push((p.display().to_string(), pss_io::read_volume(p, &Default::default())?, b.iso));
