@@ -36,78 +36,260 @@ fn ray_sphere(o: [f64; 3], d: [f64; 3], c: [f64; 3], r: f64) -> Option<f64> {
     (disc >= 0.0).then(|| -b - disc.sqrt())
 }
 
-#[test]
-fn sphere_coverage_distance_and_normals() {
-    let (r, c) = (1.0, [0.2, 0.1, -0.3]);
-    let n = 20_000;
-    let spacing = (4.0 * std::f64::consts::PI / n as f64).sqrt();
-    let cloud = sphere_cloud(n, r, c, 0.1 * spacing);
+/// Analytic test surfaces, centred at the origin before the scene transform.
+#[derive(Clone, Copy, Debug)]
+enum Shape {
+    Sphere,
+    /// Semi-axes 1, 0.7, 0.5.
+    Ellipsoid,
+    /// Major radius 1, minor 0.4, around z.
+    Torus,
+}
+
+const AXES: [f64; 3] = [1.0, 0.7, 0.5];
+
+impl Shape {
+    /// Samples with spacing about `spacing` and Gaussian noise `sigma`.
+    fn cloud(self, spacing: f64, sigma: f64) -> Vec<[f64; 3]> {
+        let mut out = Vec::new();
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        let noise = |i: usize, a: usize| sigma * pss_core::synth::gaussian(23, (3 * i + a) as u64);
+        match self {
+            Shape::Sphere | Shape::Ellipsoid => {
+                let area = if matches!(self, Shape::Sphere) { 4.0 * std::f64::consts::PI } else { 4.0 * std::f64::consts::PI * 0.62 };
+                let n = (area / (spacing * spacing)) as usize;
+                for i in 0..n {
+                    let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                    let s = (1.0 - y * y).sqrt();
+                    let th = golden * i as f64;
+                    let d = [s * th.cos(), y, s * th.sin()];
+                    let k = if matches!(self, Shape::Sphere) { [1.0; 3] } else { AXES };
+                    out.push([0, 1, 2].map(|a| k[a] * d[a] + noise(i, a)));
+                }
+            }
+            Shape::Torus => {
+                let (big, small) = (1.0, 0.4);
+                let n = (4.0 * std::f64::consts::PI.powi(2) * big * small / (spacing * spacing)) as usize;
+                let mut i = 0;
+                let mut k = 0u64;
+                while i < n {
+                    k += 1;
+                    let u = 2.0 * std::f64::consts::PI * ((k as f64 * 0.618_033_988_75) % 1.0);
+                    let v = 2.0 * std::f64::consts::PI * ((k as f64 * 0.754_877_666_2) % 1.0);
+                    // keep points with probability proportional to the area element
+                    let keep = (pss_core::synth::gaussian(5, k).abs() * 1e6) % 1.0;
+                    if keep > (big + small * v.cos()) / (big + small) {
+                        continue;
+                    }
+                    let p = [(big + small * v.cos()) * u.cos(), (big + small * v.cos()) * u.sin(), small * v.sin()];
+                    out.push([0, 1, 2].map(|a| p[a] + noise(i, a)));
+                    i += 1;
+                }
+            }
+        }
+        out
+    }
+
+    fn sdf(self, p: [f64; 3]) -> f64 {
+        match self {
+            Shape::Sphere => (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 1.0,
+            Shape::Ellipsoid => {
+                // not exact away from the surface; used only near it for the distance metric
+                let q = [p[0] / AXES[0], p[1] / AXES[1], p[2] / AXES[2]];
+                let k0 = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+                let g = [p[0] / (AXES[0] * AXES[0]), p[1] / (AXES[1] * AXES[1]), p[2] / (AXES[2] * AXES[2])];
+                let k1 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+                k0 * (k0 - 1.0) / k1
+            }
+            Shape::Torus => {
+                let q = (p[0] * p[0] + p[1] * p[1]).sqrt() - 1.0;
+                (q * q + p[2] * p[2]).sqrt() - 0.4
+            }
+        }
+    }
+
+    fn normal(self, p: [f64; 3]) -> [f64; 3] {
+        let e = 1e-6;
+        let mut g = [0.0; 3];
+        for a in 0..3 {
+            let (mut lo, mut hi) = (p, p);
+            lo[a] -= e;
+            hi[a] += e;
+            g[a] = self.sdf(hi) - self.sdf(lo);
+        }
+        let l = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+        g.map(|x| x / l)
+    }
+
+    /// First analytic hit of a ray (local frame).
+    fn intersect(self, o: [f64; 3], d: [f64; 3]) -> Option<f64> {
+        match self {
+            Shape::Sphere | Shape::Ellipsoid => {
+                let k = if matches!(self, Shape::Sphere) { [1.0; 3] } else { AXES };
+                let (o, d) = ([0, 1, 2].map(|a| o[a] / k[a]), [0, 1, 2].map(|a| d[a] / k[a]));
+                let a = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let b = o[0] * d[0] + o[1] * d[1] + o[2] * d[2];
+                let c = o[0] * o[0] + o[1] * o[1] + o[2] * o[2] - 1.0;
+                let disc = b * b - a * c;
+                (disc >= 0.0).then(|| (-b - disc.sqrt()) / a)
+            }
+            Shape::Torus => {
+                // sphere tracing with the exact signed distance
+                let mut s = 0.0;
+                for _ in 0..400 {
+                    let p = [o[0] + s * d[0], o[1] + s * d[1], o[2] + s * d[2]];
+                    let dist = self.sdf(p);
+                    if dist < 1e-9 {
+                        return Some(s);
+                    }
+                    s += dist;
+                    if s > 100.0 {
+                        break;
+                    }
+                }
+                None
+            }
+        }
+    }
+}
+
+/// A rotation (about an oblique axis) and a scale applied to cloud and camera alike.
+#[derive(Clone, Copy)]
+struct Xf {
+    rot: [[f64; 3]; 3],
+    scale: f64,
+    shift: [f64; 3],
+}
+
+impl Xf {
+    fn new(angle_deg: f64, scale: f64) -> Xf {
+        let (x, y, z) = (0.48, -0.6, 0.64);
+        let l = (x * x + y * y + z * z as f64).sqrt();
+        let (x, y, z) = (x / l, y / l, z / l);
+        let (s, c) = angle_deg.to_radians().sin_cos();
+        let t = 1.0 - c;
+        let rot = [
+            [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+            [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+            [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+        ];
+        Xf { rot, scale, shift: [0.7 * scale, -0.2 * scale, 0.4 * scale] }
+    }
+    fn dir(&self, v: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|r| self.rot[r][0] * v[0] + self.rot[r][1] * v[1] + self.rot[r][2] * v[2])
+    }
+    fn point(&self, v: [f64; 3]) -> [f64; 3] {
+        let r = self.dir(v);
+        [0, 1, 2].map(|a| self.scale * r[a] + self.shift[a])
+    }
+    /// World to the shape's frame.
+    fn inv_point(&self, w: [f64; 3]) -> [f64; 3] {
+        let q = [0, 1, 2].map(|a| (w[a] - self.shift[a]) / self.scale);
+        [0, 1, 2].map(|c| self.rot[0][c] * q[0] + self.rot[1][c] * q[1] + self.rot[2][c] * q[2])
+    }
+    fn inv_dir(&self, w: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|c| self.rot[0][c] * w[0] + self.rot[1][c] * w[1] + self.rot[2][c] * w[2])
+    }
+}
+
+fn f32x3(v: [f64; 3]) -> [f32; 3] {
+    v.map(|x| x as f32)
+}
+
+/// Renders `shape` under `xf` and checks coverage, false hits, distance and normals.
+fn check_shape(shape: Shape, xf: Xf, backend: &Backend) -> (f64, f64) {
+    let spacing = 0.04;
+    let mut cloud = Cloud::default();
+    for p in shape.cloud(spacing, 0.1 * spacing) {
+        cloud.push(f32x3(xf.point(p)), None, None);
+    }
     let (w, h) = (96u32, 96u32);
     let view = View {
         width: w,
         height: h,
-        eye: [c[0] as f32, (c[1] - 4.0) as f32, (c[2] + 0.5) as f32],
-        target: [c[0] as f32, c[1] as f32, c[2] as f32],
-        up: [0.0, 0.0, 1.0],
+        eye: f32x3(xf.point([0.3, -4.0, 1.6])),
+        target: f32x3(xf.point([0.0; 3])),
+        up: f32x3(xf.dir([0.0, 0.0, 1.0])),
         fov: 40.0,
-        light: [-3.0, -5.0, 4.0],
+        light: f32x3(xf.point([-3.0, -5.0, 4.0])),
         reflect: false,
         shadows: false,
     };
-    for backend in backends() {
-        let dev = backend.device();
-        let mut prep = prepare(&cloud, &RenderOptions::default(), &backend).unwrap();
-        let hh = prep.stats.h;
-        let rp = view.params(&prep.params, pss::render::MAX_RESTARTS);
-        let frame = prep.render(&view, &|_, _, _| {}).unwrap();
-        // the analytic image
-        let hit = |pix: u32| {
+    let dev = backend.device();
+    let mut prep = prepare(&cloud, &RenderOptions::default(), backend).unwrap();
+    let hh = prep.stats.h / xf.scale;
+    let rp = view.params(&prep.params, pss::render::MAX_RESTARTS);
+    let frame = prep.render(&view, &|_, _, _| {}).unwrap();
+    let truth: Vec<bool> = (0..w * h)
+        .map(|pix| {
             let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
-            ray_sphere([o.x as f64, o.y as f64, o.z as f64], [d.x as f64, d.y as f64, d.z as f64], c, r)
-        };
-        let truth: Vec<bool> = (0..w * h).map(|p| hit(p).is_some()).collect();
-        let band = |p: u32| {
-            let (i, j) = ((p % w) as i64, (p / w) as i64);
-            (-1..=1).any(|dj| (-1..=1).any(|di| {
+            let (o, d) = (xf.inv_point([o.x as f64, o.y as f64, o.z as f64]), xf.inv_dir([d.x as f64, d.y as f64, d.z as f64]));
+            shape.intersect(o, d).is_some()
+        })
+        .collect();
+    let band = |p: u32| {
+        let (i, j) = ((p % w) as i64, (p / w) as i64);
+        (-1..=1).any(|dj| {
+            (-1..=1).any(|di| {
                 let (x, y) = (i + di, j + dj);
                 x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && truth[(y * w as i64 + x) as usize] != truth[p as usize]
-            }))
-        };
-        let (mut inside, mut covered, mut false_hits) = (0, 0, 0);
-        let mut d2 = 0.0;
-        let mut angles = Vec::new();
-        for p in 0..w * h {
-            let got = frame.hit_p[p as usize][3] == 1.0;
-            if band(p) {
-                continue;
-            }
-            if truth[p as usize] {
-                inside += 1;
-                if got {
-                    covered += 1;
-                }
-            } else if got {
-                false_hits += 1;
-            }
-            if got {
-                let q = frame.hit_p[p as usize];
-                let m = frame.hit_n[p as usize];
-                assert!(q.iter().chain(&m).all(|x| x.is_finite()), "NaN at pixel {p}");
-                let v = [q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]];
-                let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-                d2 += (len - r).powi(2);
-                let cosang = (v[0] * m[0] as f64 + v[1] * m[1] as f64 + v[2] * m[2] as f64) / len;
-                angles.push(cosang.clamp(-1.0, 1.0).acos().to_degrees());
-            }
+            })
+        })
+    };
+    let (mut inside, mut covered, mut false_hits) = (0, 0, 0);
+    let mut d2 = 0.0;
+    let mut angles = Vec::new();
+    for p in 0..w * h {
+        let got = frame.hit_p[p as usize][3] == 1.0;
+        if band(p) {
+            continue;
         }
-        let rms = (d2 / covered.max(1) as f64).sqrt() / hh;
-        angles.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        let p95 = angles[(angles.len() - 1) * 95 / 100];
-        eprintln!("sphere on {dev}: {covered}/{inside} covered, {false_hits} false hits, rms {rms:.4} h, normal p95 {p95:.2} deg, iterations {:.2}", prep.stats.mean_iterations);
-        assert!(covered * 100 >= inside * 99, "{dev}: {covered} of {inside} pixels hit");
-        assert_eq!(false_hits, 0, "{dev}: hits where the analytic ray misses");
-        assert!(rms <= 0.1, "{dev}: rms {rms} h");
-        assert!(p95 <= 5.0, "{dev}: normal p95 {p95}");
+        if truth[p as usize] {
+            inside += 1;
+            covered += got as usize;
+        } else if got {
+            false_hits += 1;
+        }
+        if got {
+            let q = frame.hit_p[p as usize];
+            let m = frame.hit_n[p as usize];
+            assert!(q.iter().chain(&m).all(|x| x.is_finite()), "NaN at pixel {p}");
+            let local = xf.inv_point([q[0] as f64, q[1] as f64, q[2] as f64]);
+            d2 += shape.sdf(local).powi(2);
+            let t = shape.normal(local);
+            let mn = xf.inv_dir([m[0] as f64, m[1] as f64, m[2] as f64]);
+            let cosang = (t[0] * mn[0] + t[1] * mn[1] + t[2] * mn[2]).abs();
+            angles.push(cosang.clamp(-1.0, 1.0).acos().to_degrees());
+        }
+    }
+    let rms = (d2 / covered.max(1) as f64).sqrt() / hh;
+    angles.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let p95 = angles[(angles.len() - 1) * 95 / 100];
+    eprintln!("{shape:?} scale {} on {dev}: {covered}/{inside} covered, {false_hits} false hits, rms {rms:.4} h, normal p95 {p95:.2} deg", xf.scale);
+    assert!(covered * 100 >= inside * 99, "{shape:?} on {dev}: {covered} of {inside} pixels hit");
+    assert_eq!(false_hits, 0, "{shape:?} on {dev}: hits where the analytic ray misses");
+    assert!(rms <= 0.1, "{shape:?} on {dev}: rms {rms} h");
+    assert!(p95 <= 5.0, "{shape:?} on {dev}: normal p95 {p95}");
+    (rms, p95)
+}
+
+#[test]
+fn sphere_ellipsoid_torus_coverage_distance_and_normals() {
+    for backend in backends() {
+        for shape in [Shape::Sphere, Shape::Ellipsoid, Shape::Torus] {
+            check_shape(shape, Xf::new(0.0, 1.0), &backend);
+        }
+    }
+}
+
+#[test]
+fn the_same_under_rotation_and_scaling() {
+    for backend in backends() {
+        let base = check_shape(Shape::Torus, Xf::new(0.0, 1.0), &backend);
+        for xf in [Xf::new(37.0, 1.0), Xf::new(37.0, 1e3), Xf::new(-71.0, 1e-3)] {
+            let got = check_shape(Shape::Torus, xf, &backend);
+            assert!((got.0 - base.0).abs() < 0.02 && (got.1 - base.1).abs() < 1.0, "{got:?} vs {base:?}");
+        }
     }
 }
 
