@@ -423,3 +423,154 @@ fn real_clouds_render_without_nan_and_cover_their_silhouette() {
         }
     }
 }
+
+/// Fibonacci points of a sphere with outward normals and one colour.
+fn coloured_sphere(cloud: &mut Cloud, n: usize, r: f64, c: [f64; 3], rgb: [u8; 3]) {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    for i in 0..n {
+        let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+        let s = (1.0 - y * y).sqrt();
+        let th = golden * i as f64;
+        let d = [s * th.cos(), y, s * th.sin()];
+        cloud.push(f32x3([0, 1, 2].map(|a| c[a] + r * d[a])), Some(f32x3(d)), Some(rgb));
+    }
+}
+
+fn new_cloud() -> Cloud {
+    Cloud { nrm: Some(Vec::new()), color: Some(Vec::new()), ..Default::default() }
+}
+
+fn sphere_hit(o: [f64; 3], d: [f64; 3], c: [f64; 3], r: f64) -> Option<(f64, f64)> {
+    // (hit distance, closest approach of the ray line to the centre)
+    let e = [o[0] - c[0], o[1] - c[1], o[2] - c[2]];
+    let b = e[0] * d[0] + e[1] * d[1] + e[2] * d[2];
+    let ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+    let closest = (ee - b * b).max(0.0).sqrt();
+    let disc = b * b - (ee - r * r);
+    if disc < 0.0 || -b - disc.sqrt() <= 0.0 {
+        return None;
+    }
+    Some((-b - disc.sqrt(), closest))
+}
+
+#[test]
+fn a_mirror_sphere_shows_the_red_one_where_the_analytic_reflection_says() {
+    // grey sphere A at the origin, red sphere B beside and in front of it
+    let (ca, ra, cb, rb) = ([0.0, 0.0, 0.0], 1.0, [1.6, -1.2, 0.0], 0.6);
+    let mut cloud = new_cloud();
+    coloured_sphere(&mut cloud, 9000, ra, ca, [180, 180, 180]);
+    coloured_sphere(&mut cloud, 3300, rb, cb, [255, 0, 0]);
+    let view = View {
+        width: 96,
+        height: 96,
+        eye: [-0.8, -5.0, 0.4],
+        target: [0.0, 0.0, 0.0],
+        up: [0.0, 0.0, 1.0],
+        fov: 30.0,
+        light: [-4.0, -6.0, 5.0],
+        reflect: true,
+        shadows: false,
+    };
+    for backend in backends() {
+        let dev = backend.device();
+        let mut prep = prepare(&cloud, &RenderOptions::default(), &backend).unwrap();
+        let rp = view.params(&prep.params, pss::render::MAX_RESTARTS);
+        let frame = prep.render(&view, &|_, _, _| {}).unwrap();
+        let (mut shows, mut should_show, mut clean, mut should_be_clean) = (0, 0, 0, 0);
+        for pix in 0..view.width * view.height {
+            let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
+            let (o, d) = ([o.x as f64, o.y as f64, o.z as f64], [d.x as f64, d.y as f64, d.z as f64]);
+            // primary rays that clearly hit A and clearly miss B
+            let Some((s, closest)) = sphere_hit(o, d, ca, ra) else { continue };
+            if closest > 0.9 * ra || sphere_hit(o, d, cb, rb * 1.2).is_some_and(|(sb, _)| sb < s) {
+                continue;
+            }
+            let p = [0, 1, 2].map(|a| o[a] + s * d[a]);
+            let n = [0, 1, 2].map(|a| (p[a] - ca[a]) / ra);
+            let dn = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+            let rd = [0, 1, 2].map(|a| d[a] - 2.0 * dn * n[a]);
+            let rgba = frame.rgba[pix as usize].to_le_bytes();
+            let redness = rgba[0] as i32 - rgba[1] as i32;
+            match sphere_hit(p, rd, cb, rb) {
+                Some((_, closest)) if closest < 0.8 * rb => {
+                    should_show += 1;
+                    shows += (redness > 12) as usize;
+                }
+                _ if sphere_hit(p, rd, cb, 1.25 * rb).is_none() => {
+                    should_be_clean += 1;
+                    clean += (redness.abs() <= 2) as usize;
+                }
+                _ => {}
+            }
+        }
+        eprintln!("mirror on {dev}: red shown in {shows}/{should_show}, absent in {clean}/{should_be_clean}");
+        assert!(should_show > 30 && should_be_clean > 500, "the scene must test both cases");
+        assert!(shows * 100 >= should_show * 97, "{dev}: {shows} of {should_show}");
+        assert!(clean * 100 >= should_be_clean * 99, "{dev}: {clean} of {should_be_clean}");
+    }
+}
+
+#[test]
+fn a_sphere_casts_its_analytic_shadow_on_a_plane() {
+    let mut cloud = new_cloud();
+    let step = 0.04;
+    let k = (3.0 / step) as i32;
+    for j in -k..=k {
+        for i in -k..=k {
+            cloud.push([i as f32 * step as f32, j as f32 * step as f32, 0.0], Some([0.0, 0.0, 1.0]), Some([200, 200, 200]));
+        }
+    }
+    let (cs, rs) = ([0.2, 0.3, 1.0], 0.5);
+    coloured_sphere(&mut cloud, 2000, rs, cs, [200, 200, 200]);
+    let light = [1.0, -1.5, 5.0];
+    let view = View {
+        width: 96,
+        height: 96,
+        eye: [0.0, -4.5, 4.0],
+        target: [0.0, 0.0, 0.0],
+        up: [0.0, 0.0, 1.0],
+        fov: 40.0,
+        light: f32x3(light),
+        reflect: false,
+        shadows: true,
+    };
+    for backend in backends() {
+        let dev = backend.device();
+        let mut prep = prepare(&cloud, &RenderOptions::default(), &backend).unwrap();
+        let rp = view.params(&prep.params, pss::render::MAX_RESTARTS);
+        let frame = prep.render(&view, &|_, _, _| {}).unwrap();
+        let (mut dark, mut shadowed, mut bright, mut lit) = (0, 0, 0, 0);
+        for pix in 0..view.width * view.height {
+            let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
+            let (o, d) = ([o.x as f64, o.y as f64, o.z as f64], [d.x as f64, d.y as f64, d.z as f64]);
+            if d[2] >= 0.0 {
+                continue;
+            }
+            let s = -o[2] / d[2];
+            let p = [o[0] + s * d[0], o[1] + s * d[1], 0.0];
+            if p[0].abs() > 2.5 || p[1].abs() > 2.5 || sphere_hit(o, d, cs, rs * 1.1).is_some() {
+                continue;
+            }
+            let l = [light[0] - p[0], light[1] - p[1], light[2] - p[2]];
+            let ll = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
+            let l = l.map(|x| x / ll);
+            let g = frame.rgba[pix as usize].to_le_bytes()[1] as i32;
+            // away from the penumbra of the discrete surface: 10% margins
+            match sphere_hit(p, l, cs, rs) {
+                Some((_, closest)) if closest < 0.9 * rs => {
+                    shadowed += 1;
+                    dark += (g <= (0.15f64 * 200.0) as i32 + 2) as usize;
+                }
+                None if sphere_hit(p, l, cs, 1.1 * rs).is_none() => {
+                    lit += 1;
+                    bright += (g > 80) as usize;
+                }
+                _ => {}
+            }
+        }
+        eprintln!("shadow on {dev}: dark {dark}/{shadowed}, bright {bright}/{lit}");
+        assert!(shadowed > 50 && lit > 1000, "the scene must test both cases");
+        assert!(dark * 100 >= shadowed * 99, "{dev}: {dark} of {shadowed} shadowed pixels dark");
+        assert!(bright * 100 >= lit * 99, "{dev}: {bright} of {lit} lit pixels bright");
+    }
+}
