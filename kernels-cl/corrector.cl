@@ -174,10 +174,10 @@ inline int correct_one(__global const float* w, __constant const Params* P,
         t = t_new;
         if (dt < P->eps_t) break;
     }
-    float dpoly;
+    float coef[4];
     // Decision (ARCHITECTURE.md): the final polynomial uses the volume weights q alone.
-    if (!fit_poly(w, P, c, n, 1.f, &dpoly)) return 0;
-    float3 p = c + dpoly * n;
+    if (!fit_poly(w, P, c, n, 1.f, coef)) return 0;
+    float3 p = c + coef[3] * n;
     if (!all(isfinite(p)) || length(p - s) > P->rho) return 0;
     *p_out = p;
     *n_out = n;

@@ -7,10 +7,11 @@
 // out_p  projected point P(r); .w = distance moved |P(r) - r|
 // out_n  unit normal at P(r); .w = 1 when valid, 0 when dropped
 
-// Fits g in the frame (q, n) over the ball of radius rho around q with the
-// voxel weights; writes D. Shared by predictor and corrector via `a1 == 1`.
+// Fits g in the frame (q, n) over the ball of radius rho around q with
+// weights a1 q_i + (1 - a1) q3; writes coef = (A, B, C, D), x and y scaled
+// by 1/h. Shared by the predictor, the corrector and the volume ray caster.
 inline int fit_poly(__global const float* w, __constant const Params* P,
-                    float3 q, float3 n, float a1, float* d_out) {
+                    float3 q, float3 n, float a1, float* coef) {
     float3 u, v;
     frame_tangents(n, &u, &v);
     int3 lo, hi;
@@ -34,14 +35,13 @@ inline int fit_poly(__global const float* w, __constant const Params* P,
         ++count;
     }
     if (count < P->min_neighbours) return 0;
-    float coef[4];
-    if (!poly4_solve(acc, coef)) return 0;
-    *d_out = coef[3];
-    return 1;
+    return poly4_solve(acc, coef);
 }
 
-inline int predict_one(__global const float* w, __constant const Params* P,
-                       float3 r, float3 n0, float3* p_out, float3* n_out) {
+// The predictor's frame for r: plane point q, normal n and the polynomial
+// coefficients in the frame (q, n).
+inline int predict_frame(__global const float* w, __constant const Params* P,
+                         float3 r, float3 n0, float3* q_out, float3* n_out, float* coef) {
     float3 n = n0;
     float t = 0.f;
     float rho2 = P->rho * P->rho;
@@ -89,9 +89,18 @@ inline int predict_one(__global const float* w, __constant const Params* P,
         if (dt < P->eps_t) break;
     }
     float3 q = r + t * n;
-    float dpoly;
-    if (!fit_poly(w, P, q, n, 1.f, &dpoly)) return 0;
-    float3 p = q + dpoly * n;
+    if (!fit_poly(w, P, q, n, 1.f, coef)) return 0;
+    *q_out = q;
+    *n_out = n;
+    return 1;
+}
+
+inline int predict_one(__global const float* w, __constant const Params* P,
+                       float3 r, float3 n0, float3* p_out, float3* n_out) {
+    float3 q, n;
+    float coef[4];
+    if (!predict_frame(w, P, r, n0, &q, &n, coef)) return 0;
+    float3 p = q + coef[3] * n;
     if (!all(isfinite(p)) || length(p - r) > P->rho) return 0;
     *p_out = p;
     *n_out = n;

@@ -174,6 +174,15 @@ inline float3 albedo(__global const uint* colors, int i) {
     return (float3)((float)(c & 255u), (float)((c >> 8) & 255u), (float)((c >> 16) & 255u)) / 255.f;
 }
 
+// Phong with a point light; n faces the viewer; `lit` 0 in shadow.
+inline float3 phong(float3 base, float3 p, float3 n, float3 d, float3 light, float lit) {
+    float3 l = normalize(light - p);
+    float diff = fmax(dot(n, l), 0.f);
+    float3 h = normalize(l - d);
+    float spec = diff > 0.f ? pown(fmax(dot(n, h), 0.f), 32) : 0.f;
+    return base * (0.15f + 0.85f * diff * lit) + (float3)(0.25f * spec * lit);
+}
+
 // Phong with a point light, two-sided; the shadow ray (when asked) is traced
 // with the full projection.
 inline float3 shade(__global const float4* pts, __global const uint* start,
@@ -182,20 +191,16 @@ inline float3 shade(__global const float4* pts, __global const uint* start,
                     __global const uint* colors,
                     __constant const CloudParams* G, __constant const RenderParams* R,
                     float3 p, float3 n, float3 d, int i) {
-    float3 base = albedo(colors, i);
     float3 to_l = R->light.xyz - p;
     float dist = length(to_l);
     float3 l = to_l / dist;
-    float diff = fmax(dot(n, l), 0.f);
-    float3 h = normalize(l - d);
-    float spec = diff > 0.f ? pown(fmax(dot(n, h), 0.f), 32) : 0.f;
     float lit = 1.f;
-    if ((R->size.z & 2) && diff > 0.f) {
+    if ((R->size.z & 2) && dot(n, l) > 0.f) {
         float s; float3 m; int it;
         float off = 0.5f * R->b;
         if (trace_ray(pts, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, l, 0.f, dist, &s, &m, &it) >= 0) lit = 0.f;
     }
-    return base * (0.15f + 0.85f * diff * lit) + (float3)(0.25f * spec * lit);
+    return phong(albedo(colors, i), p, n, d, R->light.xyz, lit);
 }
 
 __kernel void render(__global const float4* pts, __global const uint* start,

@@ -517,12 +517,24 @@ pub struct RenderArgs {
     /// Write the primary hits as PLY: x y z nx ny nz px py.
     #[arg(long, value_name = "HITS.ply")]
     hits: Option<PathBuf>,
-    /// Smoothing length h in world units [default: 2.5x the mean sample spacing].
+    /// Smoothing length h: clouds in world units [default: 2.5x the mean
+    /// sample spacing]; volumes in voxels [default: 2].
     #[arg(long)]
     h: Option<f64>,
-    /// Range query radius rho in world units [default: 2h].
+    /// Range query radius rho (units as --h) [default: 2h].
     #[arg(long)]
     radius: Option<f64>,
+    /// Volumes: ray cast the PSS of the iso-surface f = V.
+    #[arg(long, value_name = "V", allow_hyphen_values = true)]
+    iso: Option<f64>,
+    /// Volumes: iso weight width k in value units [default: 15% of the range].
+    #[arg(long)]
+    k: Option<f64>,
+    /// Volumes: candidate band |V - f| < tau [default: k].
+    #[arg(long)]
+    tau: Option<f64>,
+    #[command(flatten)]
+    raw: RawArgs,
     #[command(flatten)]
     backend: BackendArgs,
     /// Write statistics (rays per second, fps, hits) as JSON.
@@ -535,14 +547,15 @@ pub fn render(a: RenderArgs) -> Result<()> {
         return Err(user(format!("{}: output must end in .png", a.output.display())));
     }
     let lower = a.input.to_string_lossy().to_lowercase();
-    if [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"].iter().any(|e| lower.ends_with(e)) {
-        return Err(user(format!(
-            "{}: ray casting volumes is not implemented yet; run `pss extract` and render its .ply",
-            a.input.display()
-        )));
-    }
+    let is_volume = a.raw.dims.is_some() || [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"].iter().any(|e| lower.ends_with(e));
     if !(a.fov > 0.0 && a.fov < 180.0) {
         return Err(user(format!("--fov {} must lie in (0, 180)", a.fov)));
+    }
+    if is_volume {
+        return render_volume(a);
+    }
+    if a.iso.is_some() {
+        return Err(user(format!("{}: --iso is for volumes; this is read as a point cloud", a.input.display())));
     }
     let backend = a.backend.open()?;
     let cloud = pss_io::cloud::read(&a.input)?;
@@ -559,6 +572,21 @@ pub fn render(a: RenderArgs) -> Result<()> {
     };
     let mut prep = pss::render::prepare(&cloud, &opts, &backend).map_err(wrap)?;
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
+    apply_camera(&a, &mut view);
+    let pb = progress_bar();
+    let progress = |stage: &str, done: usize, total: usize| {
+        pb.set_message(stage.to_string());
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    };
+    let frame = prep.render(&view, &progress).map_err(wrap)?;
+    pb.finish_and_clear();
+    let mut stats = prep.stats.clone();
+    stats.input = a.input.display().to_string();
+    finish_render(&a, &frame, &stats)
+}
+
+fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) {
     if let Some(e) = a.eye {
         view.eye = e;
     }
@@ -573,14 +601,45 @@ pub fn render(a: RenderArgs) -> Result<()> {
     }
     view.reflect = a.reflect;
     view.shadows = a.shadows;
+}
+
+fn render_volume(a: RenderArgs) -> Result<()> {
+    let iso = a.iso.ok_or_else(|| user(format!("{}: ray casting a volume needs --iso V", a.input.display())))?;
+    if a.reflect || a.shadows {
+        return Err(user("--reflect and --shadows apply to point clouds; volumes are ray cast with the predictor and Phong shading"));
+    }
+    let backend = a.backend.open()?;
+    let vol = read(&a.input, &a.raw)?;
+    let mut opts = ExtractOptions::iso(iso);
+    opts.h = a.h;
+    opts.radius = a.radius;
+    opts.k = a.k;
+    opts.tau = a.tau;
+    let o = vol.origin;
+    let corners: Vec<[f32; 3]> = (0..8)
+        .map(|c| [0, 1, 2].map(|ax| (o[ax] + if c >> ax & 1 == 1 { (vol.dims[ax] - 1) as f64 * vol.spacing[ax] } else { 0.0 }) as f32))
+        .collect();
+    let mut view = pss::render::frame_box(&corners, a.size[0], a.size[1], a.fov);
+    apply_camera(&a, &mut view);
     let pb = progress_bar();
     let progress = |stage: &str, done: usize, total: usize| {
         pb.set_message(stage.to_string());
         pb.set_length(total as u64);
         pb.set_position(done as u64);
     };
-    let frame = prep.render(&view, &progress).map_err(wrap)?;
+    let (frame, mut stats) = pss::render::raycast_volume(&vol, &opts, &view, &backend, &progress).map_err(|e| {
+        if e.is_user_error() {
+            user(format!("{}: {e}", a.input.display()))
+        } else {
+            anyhow::Error::new(e).context(format!("ray casting {}", a.input.display()))
+        }
+    })?;
     pb.finish_and_clear();
+    stats.input = a.input.display().to_string();
+    finish_render(&a, &frame, &stats)
+}
+
+fn finish_render(a: &RenderArgs, frame: &pss::render::Frame, stats: &pss::render::RenderStats) -> Result<()> {
     pss_io::preview::write_rgba_png(&a.output, a.size[0], a.size[1], &frame.rgba)?;
     if let Some(h) = &a.hits {
         let w = a.size[0] as usize;
@@ -594,8 +653,6 @@ pub fn render(a: RenderArgs) -> Result<()> {
             .collect();
         pss_io::ply::write_hits(h, &hits)?;
     }
-    let mut stats = prep.stats.clone();
-    stats.input = a.input.display().to_string();
     if let Some(s) = &a.stats {
         let text = serde_json::to_string_pretty(&stats)?;
         pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;

@@ -8,6 +8,7 @@ const FILES: &[(&str, &str)] = &[
     ("corrector.cl", include_str!("../../../kernels-cl/corrector.cl")),
     ("project.cl", include_str!("../../../kernels-cl/project.cl")),
     ("render.cl", include_str!("../../../kernels-cl/render.cl")),
+    ("raycast.cl", include_str!("../../../kernels-cl/raycast.cl")),
     ("layout.cl", include_str!("../../../kernels-cl/layout.cl")),
 ];
 

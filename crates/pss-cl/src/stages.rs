@@ -335,6 +335,83 @@ impl<'r> RenderStages<'r> {
     }
 }
 
+/// A volume's samples and weights on one device, for the `raycast` kernel.
+pub struct VolumeCast<'r> {
+    rt: &'r Runtime,
+    _params: Buffer<u32>,
+    _values: Buffer<f32>,
+    _weights: Buffer<f32>,
+    render_params: Buffer<u32>,
+    image: Buffer<u32>,
+    hit_p: Buffer<f32>,
+    hit_n: Buffer<f32>,
+    raycast: Kernel,
+}
+
+impl<'r> VolumeCast<'r> {
+    pub fn new(rt: &'r Runtime, params: &Params, values: &[f32], weights: &[f32], iso: f32, tau: f32) -> Result<Self, ClError> {
+        let e = rt.err();
+        let q = rt.queue.clone();
+        let ro = flags::MEM_READ_ONLY;
+        let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(params));
+        let params = Buffer::<u32>::builder().queue(q.clone()).flags(ro).len(words.len()).copy_host_slice(words).build().map_err(&e)?;
+        let vol = |d: &[f32]| Buffer::<f32>::builder().queue(q.clone()).flags(ro).len(d.len().max(1)).copy_host_slice(if d.is_empty() { &[0.0] } else { d }).build();
+        let values = vol(values).map_err(&e)?;
+        let weights = vol(weights).map_err(&e)?;
+        let render_params = Buffer::<u32>::builder().queue(q.clone()).flags(ro).len(28).build().map_err(&e)?;
+        let image = Buffer::<u32>::builder().queue(q.clone()).flags(flags::MEM_WRITE_ONLY).len(CHUNK).build().map_err(&e)?;
+        let hits = || Buffer::<f32>::builder().queue(q.clone()).flags(flags::MEM_WRITE_ONLY).len(4 * CHUNK).build();
+        let hit_p = hits().map_err(&e)?;
+        let hit_n = hits().map_err(&e)?;
+        let raycast = Kernel::builder()
+            .program(&rt.program)
+            .name("raycast")
+            .queue(q.clone())
+            .global_work_size(CHUNK)
+            .local_work_size(LOCAL_SIZE)
+            .arg(&values)
+            .arg(&weights)
+            .arg(&params)
+            .arg(&render_params)
+            .arg(iso)
+            .arg(tau)
+            .arg(&image)
+            .arg(&hit_p)
+            .arg(&hit_n)
+            .arg(0u32)
+            .arg(0u32)
+            .build()
+            .map_err(&e)?;
+        Ok(VolumeCast { rt, _params: params, _values: values, _weights: weights, render_params, image, hit_p, hit_n, raycast })
+    }
+
+    /// Sets the camera (volume-origin coordinates) for the following casts.
+    pub fn set_view(&self, r: &RenderParams) -> Result<(), ClError> {
+        let e = self.rt.err();
+        self.render_params.write(bytemuck::cast_slice(std::slice::from_ref(r))).enq().map_err(&e)?;
+        Ok(())
+    }
+
+    /// Runs `raycast` on pixels `first..first + image.len()` (at most [`CHUNK`]).
+    pub fn raycast(&self, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) -> Result<(), ClError> {
+        let n = image.len();
+        assert!(n <= CHUNK && hit_p.len() == n && hit_n.len() == n);
+        if n == 0 {
+            return Ok(());
+        }
+        let e = self.rt.err();
+        self.raycast.set_arg(9, first).map_err(&e)?;
+        self.raycast.set_arg(10, n as u32).map_err(&e)?;
+        let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
+        // SAFETY: n items write n pixels and hits into buffers of CHUNK >= n.
+        unsafe { self.raycast.cmd().global_work_size(global).local_work_size(LOCAL_SIZE).enq().map_err(&e)? };
+        self.image.read(&mut image[..]).len(n).enq().map_err(&e)?;
+        self.hit_p.read(bytemuck::cast_slice_mut(hit_p)).len(4 * n).enq().map_err(&e)?;
+        self.hit_n.read(bytemuck::cast_slice_mut(hit_n)).len(4 * n).enq().map_err(&e)?;
+        Ok(())
+    }
+}
+
 /// Writes two float4 inputs, runs `kernel` on `n` items (its count argument
 /// at `count_arg`), reads two float4 outputs.
 #[allow(clippy::too_many_arguments)]

@@ -3,7 +3,7 @@
 //! chosen [`Backend`] (an OpenCL device or the CPU reference twins).
 
 mod backend;
-mod extract;
+pub mod extract;
 pub mod project;
 pub mod render;
 pub use extract::{plan_bricks, resolve, Brick};

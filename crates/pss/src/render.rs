@@ -278,3 +278,76 @@ impl Prepared<'_> {
         Ok(Frame { rgba, hit_p, hit_n, seconds })
     }
 }
+
+/// Ray casts the PSS of a volume (section 5) with the extraction's weights
+/// and predictor. `view` is in world coordinates; hits come back in world
+/// coordinates too.
+pub fn raycast_volume(
+    vol: &pss_core::Volume,
+    opts: &crate::ExtractOptions,
+    view: &View,
+    backend: &Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Frame, RenderStats), crate::ExtractError> {
+    let (params, surface, [h, rho, _k, tau]) = crate::extract::resolve(vol, opts)?;
+    let iso = match surface {
+        pss_core::weights::Surface::Iso { value, .. } => value,
+        _ => return Err(crate::ExtractError::BadOption("ray casting needs --iso".into())),
+    };
+    let t = Instant::now();
+    let wts = pss_core::weights::compute(vol, surface);
+    let o = vol.origin;
+    let local = |p: [f32; 3]| [0, 1, 2].map(|a| (p[a] as f64 - o[a]) as f32);
+    let lv = View { eye: local(view.eye), target: local(view.target), light: local(view.light), ..view.clone() };
+    let cloud_like = CloudParams { h: params.h, ..Default::default() };
+    let rp = lv.params(&cloud_like, MAX_RESTARTS);
+    let prepare_seconds = t.elapsed().as_secs_f64();
+    let total = (view.width * view.height) as usize;
+    let mut rgba = vec![0u32; total];
+    let mut hit_p = vec![[0f32; 4]; total];
+    let mut hit_n = vec![[0f32; 4]; total];
+    let cast = match backend {
+        Backend::OpenCl(rt) => {
+            let c = pss_cl::stages::VolumeCast::new(rt, &params, &vol.data, &wts.w, iso, tau as f32)?;
+            c.set_view(&rp)?;
+            Some(c)
+        }
+        Backend::Cpu => None,
+    };
+    let t = Instant::now();
+    let mut done = 0;
+    while done < total {
+        let end = (done + CHUNK).min(total);
+        let rg = done..end;
+        match &cast {
+            Some(c) => c.raycast(done as u32, &mut rgba[rg.clone()], &mut hit_p[rg.clone()], &mut hit_n[rg])?,
+            None => pss_core::cpu::raycast::raycast(&vol.data, &wts.w, &params, &rp, iso, tau as f32, done as u32, &mut rgba[rg.clone()], &mut hit_p[rg.clone()], &mut hit_n[rg]),
+        }
+        done = end;
+        progress("raycast", done, total);
+    }
+    let seconds = t.elapsed().as_secs_f64();
+    for p in hit_p.iter_mut().filter(|p| p[3] == 1.0) {
+        for a in 0..3 {
+            p[a] = (p[a] as f64 + o[a]) as f32;
+        }
+    }
+    let hits: Vec<&[f32; 4]> = hit_n.iter().zip(&hit_p).filter(|(_, p)| p[3] == 1.0).map(|(n, _)| n).collect();
+    let stats = RenderStats {
+        points: wts.pos.len(),
+        h,
+        rho,
+        width: view.width,
+        height: view.height,
+        hits: hits.len(),
+        mean_iterations: hits.iter().map(|n| n[3] as f64).sum::<f64>() / hits.len().max(1) as f64,
+        prepare_seconds,
+        frame_seconds: seconds,
+        primary_rays_per_second: total as f64 / seconds,
+        fps: 1.0 / seconds,
+        backend: backend.kind().into(),
+        device: backend.device(),
+        ..Default::default()
+    };
+    Ok((Frame { rgba, hit_p, hit_n, seconds }, stats))
+}

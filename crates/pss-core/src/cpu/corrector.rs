@@ -231,8 +231,7 @@ pub fn correct_one(w: &[f32], p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Ve
         }
     }
     // Decision (ARCHITECTURE.md): the final polynomial uses the volume weights q alone.
-    let dpoly = fit_poly(w, p, c, n, 1.0)?;
-    let out = c + dpoly * n;
+    let out = c + fit_poly(w, p, c, n, 1.0)?[3] * n;
     (out.is_finite() && (out - s).length() <= p.rho).then_some((out, n))
 }
 

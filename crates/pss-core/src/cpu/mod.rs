@@ -8,6 +8,7 @@ pub mod common;
 pub mod corrector;
 pub mod predictor;
 pub mod project;
+pub mod raycast;
 pub mod render;
 
 pub use corrector::{correct_one, corrector};

@@ -7,8 +7,8 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 /// Fits `g` in the frame `(q, n)` over the ball of radius `rho` around `q`
-/// with weights `a1 w_i + (1 - a1) q3`; returns `D`.
-pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<f32> {
+/// with weights `a1 w_i + (1 - a1) q3`; returns `(A, B, C, D)`, x and y scaled by 1/h.
+pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32; 4]> {
     let (u, v) = frame_tangents(n);
     let (lo, hi) = ball_box(q, p.rho, p);
     let rho2 = p.rho * p.rho;
@@ -38,11 +38,11 @@ pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<f32>
     if count < p.min_neighbours {
         return None;
     }
-    acc.solve().map(|c| c[3])
+    acc.solve()
 }
 
-/// Projects one candidate `r` with initial normal `n0`: returns `(P(r), n)`.
-pub fn predict_one(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
+/// The predictor's frame for `r`: plane point `q`, normal `n`, polynomial coefficients.
+pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Vec3, [f32; 4])> {
     let mut n = n0;
     let mut t = 0.0f32;
     let rho2 = p.rho * p.rho;
@@ -101,8 +101,13 @@ pub fn predict_one(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Ve
         }
     }
     let q = r + t * n;
-    let dpoly = fit_poly(w, p, q, n, 1.0)?;
-    let out = q + dpoly * n;
+    Some((q, n, fit_poly(w, p, q, n, 1.0)?))
+}
+
+/// Projects one candidate `r` with initial normal `n0`: returns `(P(r), n)`.
+pub fn predict_one(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
+    let (q, n, coef) = predict_frame(w, p, r, n0)?;
+    let out = q + coef[3] * n;
     (out.is_finite() && (out - r).length() <= p.rho).then_some((out, n))
 }
 

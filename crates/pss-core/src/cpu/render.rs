@@ -215,23 +215,28 @@ fn albedo(colors: &[u32], i: usize) -> Vec3 {
     Vec3::new((c & 255) as f32, ((c >> 8) & 255) as f32, ((c >> 16) & 255) as f32) / 255.0
 }
 
-/// Phong with a point light, two-sided, with the shadow ray when asked.
-pub fn shade(sc: &Scene, p: Vec3, n: Vec3, d: Vec3, i: usize) -> Vec3 {
-    let base = albedo(sc.colors, i);
-    let to_l = xyz(sc.r.light) - p;
-    let dist = to_l.length();
-    let l = to_l / dist;
+/// Phong with a point light; `n` faces the viewer; `lit` 0 in shadow.
+pub fn phong(base: Vec3, p: Vec3, n: Vec3, d: Vec3, light: Vec3, lit: f32) -> Vec3 {
+    let l = (light - p).normalize();
     let diff = n.dot(l).max(0.0);
     let h = (l - d).normalize();
     let spec = if diff > 0.0 { n.dot(h).max(0.0).powi(32) } else { 0.0 };
+    base * (0.15 + 0.85 * diff * lit) + Vec3::splat(0.25 * spec * lit)
+}
+
+/// Phong with a point light, two-sided, with the shadow ray when asked.
+pub fn shade(sc: &Scene, p: Vec3, n: Vec3, d: Vec3, i: usize) -> Vec3 {
+    let to_l = xyz(sc.r.light) - p;
+    let dist = to_l.length();
+    let l = to_l / dist;
     let mut lit = 1.0;
-    if sc.r.size[2] & 2 != 0 && diff > 0.0 {
+    if sc.r.size[2] & 2 != 0 && n.dot(l) > 0.0 {
         let off = 0.5 * sc.r.b;
         if trace_ray(sc, p + off * n, l, 0.0, dist).is_some() {
             lit = 0.0;
         }
     }
-    base * (0.15 + 0.85 * diff * lit) + Vec3::splat(0.25 * spec * lit)
+    phong(albedo(sc.colors, i), p, n, d, xyz(sc.r.light), lit)
 }
 
 /// The camera ray of pixel `pix` (i from the left, j from the top).

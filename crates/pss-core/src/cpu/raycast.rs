@@ -1,0 +1,159 @@
+//! Twin of `kernels-cl/raycast.cl`: ray casting a volume's PSS.
+
+use super::common::{voxel_index, xyz};
+use super::predictor::predict_frame;
+use super::render::{phong, pack_rgba, ray_poly, camera_ray};
+use crate::{Params, RenderParams};
+use glam::{IVec3, Vec3, Vec4};
+use rayon::prelude::*;
+
+pub const RAYCAST_REFINE: i32 = 8;
+
+/// Trilinear value at `r`; NaN outside or missing.
+pub fn trilinear(f: &[f32], p: &Params, r: Vec3) -> f32 {
+    let sp = Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
+    let dims = IVec3::new(p.dims[0], p.dims[1], p.dims[2]);
+    let g = r / sp;
+    let top = (dims - 1).as_vec3();
+    if g.cmplt(Vec3::ZERO).any() || g.cmpgt(top).any() {
+        return f32::NAN;
+    }
+    let i0 = g.floor().as_ivec3().clamp(IVec3::ZERO, (dims - 2).max(IVec3::ZERO));
+    let i1 = (i0 + 1).min(dims - 1);
+    let t = g - i0.as_vec3();
+    let at = |i: i32, j: i32, k: i32| f[voxel_index(i, j, k, p)];
+    let (c000, c100) = (at(i0.x, i0.y, i0.z), at(i1.x, i0.y, i0.z));
+    let (c010, c110) = (at(i0.x, i1.y, i0.z), at(i1.x, i1.y, i0.z));
+    let (c001, c101) = (at(i0.x, i0.y, i1.z), at(i1.x, i0.y, i1.z));
+    let (c011, c111) = (at(i0.x, i1.y, i1.z), at(i1.x, i1.y, i1.z));
+    let (c00, c10) = (c000 + t.x * (c100 - c000), c010 + t.x * (c110 - c010));
+    let (c01, c11) = (c001 + t.x * (c101 - c001), c011 + t.x * (c111 - c011));
+    let (c0, c1) = (c00 + t.y * (c10 - c00), c01 + t.y * (c11 - c01));
+    c0 + t.z * (c1 - c0)
+}
+
+/// Unit direction of decreasing value at `r`; zero when flat or undefined.
+pub fn down_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {
+    let sp = Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
+    let g = Vec3::new(
+        trilinear(f, p, r + Vec3::new(0.5 * sp.x, 0.0, 0.0)) - trilinear(f, p, r - Vec3::new(0.5 * sp.x, 0.0, 0.0)),
+        trilinear(f, p, r + Vec3::new(0.0, 0.5 * sp.y, 0.0)) - trilinear(f, p, r - Vec3::new(0.0, 0.5 * sp.y, 0.0)),
+        trilinear(f, p, r + Vec3::new(0.0, 0.0, 0.5 * sp.z)) - trilinear(f, p, r - Vec3::new(0.0, 0.0, 0.5 * sp.z)),
+    ) / sp;
+    let len = g.length();
+    if !(len > 0.0) || !len.is_finite() {
+        return Vec3::ZERO;
+    }
+    -g / len
+}
+
+/// First hit of the ray: `(s, n facing the origin, iterations)`.
+#[allow(clippy::too_many_arguments)]
+pub fn raycast_one(f: &[f32], w: &[f32], p: &Params, r: &RenderParams, iso: f32, tau: f32, o: Vec3, d: Vec3) -> Option<(f32, Vec3, i32)> {
+    let top = (IVec3::new(p.dims[0], p.dims[1], p.dims[2]) - 1).as_vec3() * Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
+    let inv = Vec3::ONE / d;
+    let (ta, tb) = (-o * inv, (top - o) * inv);
+    let (lo3, hi3) = (ta.min(tb), ta.max(tb));
+    let t0 = lo3.x.max(lo3.y).max(lo3.z).max(0.0);
+    let t1 = hi3.x.min(hi3.y).min(hi3.z);
+    if !(t0 <= t1) {
+        return None;
+    }
+    let step = r.b;
+    let inv_h = 1.0 / p.h;
+    let (mut prev, mut s_prev) = (f32::NAN, t0);
+    let mut s = t0;
+    while s <= t1 {
+        let v = trilinear(f, p, o + s * d);
+        if v.is_nan() {
+            prev = f32::NAN;
+            s += step;
+            continue;
+        }
+        let cand = (iso - v).abs() < tau;
+        let cross = !prev.is_nan() && (prev - iso) * (v - iso) < 0.0;
+        if cand || cross {
+            let mut sr = if cross && !cand { s_prev + (s - s_prev) * (prev - iso) / (prev - v) } else { s };
+            let mut s_back = f32::INFINITY;
+            let (mut s_lo, mut s_hi) = (f32::INFINITY, f32::NEG_INFINITY);
+            let mut cos_nd = 1.0f32;
+            let mut it = 0;
+            while it < RAYCAST_REFINE {
+                let rr = o + sr * d;
+                let n0 = down_gradient(f, p, rr);
+                if n0.dot(n0) == 0.0 {
+                    break;
+                }
+                let Some((q, mut n, coef)) = predict_frame(w, p, rr, n0) else { break };
+                let g = q + coef[3] * n;
+                if (g - rr).length() <= r.eps_hit {
+                    if n.dot(d) > 0.0 {
+                        n = -n;
+                    }
+                    return Some((sr, n, it + 1));
+                }
+                let s_new = ray_poly(o, d, q, n, Vec4::from_array(coef), inv_h, sr - step);
+                if !((s_new - sr).abs() <= step) {
+                    break;
+                }
+                // a ray point that stops moving or returns to where it was
+                // two steps ago (a 2-cycle straddling the surface)
+                let still = (s_new - sr).abs() <= r.eps_hit;
+                let cycle = (s_new - s_back).abs() <= r.eps_hit;
+                if still || cycle {
+                    if n.dot(d) > 0.0 {
+                        n = -n;
+                    }
+                    return Some((if still { s_new } else { 0.5 * (s_new + sr) }, n, it + 1));
+                }
+                s_back = sr;
+                sr = s_new;
+                if 2 * it >= RAYCAST_REFINE {
+                    s_lo = s_lo.min(sr);
+                    s_hi = s_hi.max(sr);
+                }
+                cos_nd = n.dot(d).abs();
+                it += 1;
+            }
+            // a longer cycle that stays within 0.05 h of the surface (measured
+            // along its normal): its middle is the hit
+            if it == RAYCAST_REFINE && (s_hi - s_lo) * cos_nd.max(0.2) <= 0.05 * p.h {
+                let rr = o + 0.5 * (s_lo + s_hi) * d;
+                let n0 = down_gradient(f, p, rr);
+                if n0.dot(n0) > 0.0 {
+                    if let Some((_, mut n, _)) = predict_frame(w, p, rr, n0) {
+                        if n.dot(d) > 0.0 {
+                            n = -n;
+                        }
+                        return Some((0.5 * (s_lo + s_hi), n, it));
+                    }
+                }
+            }
+        }
+        prev = v;
+        s_prev = s;
+        s += step;
+    }
+    None
+}
+
+/// Same contract as the `raycast` kernel: pixels `first..first + image.len()`.
+#[allow(clippy::too_many_arguments)]
+pub fn raycast(f: &[f32], w: &[f32], p: &Params, r: &RenderParams, iso: f32, tau: f32, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) {
+    image.par_iter_mut().zip(hit_p.par_iter_mut()).zip(hit_n.par_iter_mut()).enumerate().for_each(|(gid, ((im, hp), hn))| {
+        let (o, d) = camera_ray(r, first + gid as u32);
+        match raycast_one(f, w, p, r, iso, tau, o, d) {
+            Some((s, n, it)) => {
+                let q = o + s * d;
+                *im = pack_rgba(phong(Vec3::new(0.85, 0.82, 0.75), q, n, d, xyz(r.light), 1.0), 1.0);
+                *hp = [q.x, q.y, q.z, 1.0];
+                *hn = [n.x, n.y, n.z, it as f32];
+            }
+            None => {
+                *im = 0;
+                *hp = [0.0; 4];
+                *hn = [0.0; 4];
+            }
+        }
+    });
+}

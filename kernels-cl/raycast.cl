@@ -1,0 +1,152 @@
+// Ray casting the PSS of a volume (ALGORITHM.md section 5): march each ray
+// with step b = 0.75 h; at a sample that passes the candidate test
+// (trilinear value within tau of the iso-value), or where the value crosses
+// the iso-value between two samples (so thin bands are not stepped over),
+// project the point with the predictor; accept it when the projection moves
+// it less than eps_hit, else intersect the ray with the local polynomial and,
+// inside the ball of radius b, project again, until the ray point stops
+// moving (by less than eps_hit). The first hit is the visible one.
+// CPU twin: crates/pss-core/src/cpu/raycast.rs.
+
+#define RAYCAST_REFINE 8
+
+// Trilinear value at r (world units from the origin); NAN outside or missing.
+inline float trilinear(__global const float* f, __constant const Params* P, float3 r) {
+    float3 g = r / P->spacing.xyz;
+    float3 top = convert_float3(P->dims.xyz - 1);
+    if (any(g < (float3)(0.f)) || any(g > top)) return NAN;
+    int3 i0 = clamp(convert_int3(floor(g)), (int3)(0), max(P->dims.xyz - 2, (int3)(0)));
+    int3 i1 = min(i0 + 1, P->dims.xyz - 1);
+    float3 t = g - convert_float3(i0);
+    float c000 = f[voxel_index(i0.x, i0.y, i0.z, P)], c100 = f[voxel_index(i1.x, i0.y, i0.z, P)];
+    float c010 = f[voxel_index(i0.x, i1.y, i0.z, P)], c110 = f[voxel_index(i1.x, i1.y, i0.z, P)];
+    float c001 = f[voxel_index(i0.x, i0.y, i1.z, P)], c101 = f[voxel_index(i1.x, i0.y, i1.z, P)];
+    float c011 = f[voxel_index(i0.x, i1.y, i1.z, P)], c111 = f[voxel_index(i1.x, i1.y, i1.z, P)];
+    float c00 = c000 + t.x * (c100 - c000), c10 = c010 + t.x * (c110 - c010);
+    float c01 = c001 + t.x * (c101 - c001), c11 = c011 + t.x * (c111 - c011);
+    float c0 = c00 + t.y * (c10 - c00), c1 = c01 + t.y * (c11 - c01);
+    return c0 + t.z * (c1 - c0);
+}
+
+// Unit direction of decreasing value at r (central differences of the
+// trilinear field, half a spacing each way); 0 when flat or undefined.
+inline float3 down_gradient(__global const float* f, __constant const Params* P, float3 r) {
+    float3 sp = P->spacing.xyz;
+    float3 g = (float3)(
+        trilinear(f, P, r + (float3)(0.5f * sp.x, 0.f, 0.f)) - trilinear(f, P, r - (float3)(0.5f * sp.x, 0.f, 0.f)),
+        trilinear(f, P, r + (float3)(0.f, 0.5f * sp.y, 0.f)) - trilinear(f, P, r - (float3)(0.f, 0.5f * sp.y, 0.f)),
+        trilinear(f, P, r + (float3)(0.f, 0.f, 0.5f * sp.z)) - trilinear(f, P, r - (float3)(0.f, 0.f, 0.5f * sp.z))) / sp;
+    float len = length(g);
+    if (!(len > 0.f) || !isfinite(len)) return (float3)(0.f);
+    return -g / len;
+}
+
+inline int raycast_one(__global const float* f, __global const float* w,
+                       __constant const Params* P, __constant const RenderParams* R,
+                       float iso, float tau, float3 o, float3 d,
+                       float* s_out, float3* n_out, int* iters_out) {
+    float3 top = convert_float3(P->dims.xyz - 1) * P->spacing.xyz;
+    float3 inv = 1.f / d;
+    float3 ta = -o * inv, tb = (top - o) * inv;
+    float3 lo3 = fmin(ta, tb), hi3 = fmax(ta, tb);
+    float t0 = fmax(fmax(fmax(lo3.x, lo3.y), lo3.z), 0.f);
+    float t1 = fmin(fmin(hi3.x, hi3.y), hi3.z);
+    if (!(t0 <= t1)) return 0;
+    float step = R->b;
+    float inv_h = 1.f / P->h;
+    float prev = NAN, s_prev = t0;
+    for (float s = t0; s <= t1; s += step) {
+        float v = trilinear(f, P, o + s * d);
+        if (isnan(v)) { prev = NAN; continue; }
+        int cand = fabs(iso - v) < tau;
+        int cross = !isnan(prev) && (prev - iso) * (v - iso) < 0.f;
+        if (cand || cross) {
+            float sr = cross && !cand ? s_prev + (s - s_prev) * (prev - iso) / (prev - v) : s;
+            float s_back = INFINITY;
+            float s_lo = INFINITY, s_hi = -INFINITY;
+            float cos_nd = 1.f;
+            int it = 0;
+            for (; it < RAYCAST_REFINE; ++it) {
+                float3 r = o + sr * d;
+                float3 n0 = down_gradient(f, P, r);
+                if (dot(n0, n0) == 0.f) break;
+                float3 q, n;
+                float coef[4];
+                if (!predict_frame(w, P, r, n0, &q, &n, coef)) break;
+                float3 g = q + coef[3] * n;
+                if (length(g - r) <= R->eps_hit) {
+                    if (dot(n, d) > 0.f) n = -n;
+                    *s_out = sr;
+                    *n_out = n;
+                    *iters_out = it + 1;
+                    return 1;
+                }
+                float s_new = ray_poly(o, d, q, n, (float4)(coef[0], coef[1], coef[2], coef[3]), inv_h, sr - step);
+                if (!(fabs(s_new - sr) <= step)) break;
+                // The predictor is not idempotent (its neighbourhood changes in
+                // steps as the point moves): a ray point that stops moving, or
+                // that returns to where it was two steps ago (a 2-cycle
+                // straddling the surface), is on the surface too.
+                int still = fabs(s_new - sr) <= R->eps_hit;
+                int cycle = fabs(s_new - s_back) <= R->eps_hit;
+                if (still || cycle) {
+                    if (dot(n, d) > 0.f) n = -n;
+                    *s_out = still ? s_new : 0.5f * (s_new + sr);
+                    *n_out = n;
+                    *iters_out = it + 1;
+                    return 1;
+                }
+                s_back = sr;
+                sr = s_new;
+                if (2 * it >= RAYCAST_REFINE) { s_lo = fmin(s_lo, sr); s_hi = fmax(s_hi, sr); }
+                cos_nd = fabs(dot(n, d));
+            }
+            // a longer cycle that stays within 0.05 h of the surface (measured
+            // along its normal): its middle is the hit
+            if (it == RAYCAST_REFINE && (s_hi - s_lo) * fmax(cos_nd, 0.2f) <= 0.05f * P->h) {
+                float3 r = o + 0.5f * (s_lo + s_hi) * d;
+                float3 q, n;
+                float coef[4];
+                float3 n0 = down_gradient(f, P, r);
+                if (dot(n0, n0) > 0.f && predict_frame(w, P, r, n0, &q, &n, coef)) {
+                    if (dot(n, d) > 0.f) n = -n;
+                    *s_out = 0.5f * (s_lo + s_hi);
+                    *n_out = n;
+                    *iters_out = it;
+                    return 1;
+                }
+            }
+        }
+        prev = v;
+        s_prev = s;
+    }
+    return 0;
+}
+
+__kernel void raycast(__global const float* f, __global const float* w,
+                      __constant const Params* P, __constant const RenderParams* R,
+                      float iso, float tau,
+                      __global uint* image, __global float4* hit_p, __global float4* hit_n,
+                      uint first, uint count) {
+    uint gid = get_global_id(0);
+    if (gid >= count) return;
+    uint pix = first + gid;
+    int W = R->size.x, H = R->size.y;
+    int pi = (int)(pix % (uint)W), pj = (int)(pix / (uint)W);
+    float x = (2.f * ((float)pi + 0.5f) / (float)W - 1.f) * R->eye.w * R->u.w;
+    float y = (1.f - 2.f * ((float)pj + 0.5f) / (float)H) * R->eye.w;
+    float3 o = R->eye.xyz;
+    float3 d = normalize(R->w.xyz + x * R->u.xyz + y * R->v.xyz);
+    float s; float3 n; int it;
+    if (!raycast_one(f, w, P, R, iso, tau, o, d, &s, &n, &it)) {
+        image[gid] = 0u;
+        hit_p[gid] = (float4)(0.f);
+        hit_n[gid] = (float4)(0.f);
+        return;
+    }
+    float3 p = o + s * d;
+    float3 col = phong((float3)(0.85f, 0.82f, 0.75f), p, n, d, R->light.xyz, 1.f);
+    image[gid] = pack_rgba(col, 1.f);
+    hit_p[gid] = (float4)(p, 1.f);
+    hit_n[gid] = (float4)(n, (float)it);
+}

@@ -1,0 +1,85 @@
+//! Ray casting volume PSS (section 5): an analytic sphere volume is covered
+//! away from its silhouette, hits lie on the sphere, normals are right; the
+//! kernel matches its CPU twin.
+
+use pss::render::{raycast_volume, View};
+use pss::{Backend, ExtractOptions};
+use pss_core::synth::{Shape, Spec};
+use pss_tests::runtimes;
+
+fn view(w: u32) -> View {
+    View {
+        width: w,
+        height: w,
+        eye: [23.5 + 10.0, 23.5 - 90.0, 23.5 + 30.0],
+        target: [23.5, 23.5, 23.5],
+        up: [0.0, 0.0, 1.0],
+        fov: 14.0,
+        light: [-50.0, -80.0, 100.0],
+        reflect: false,
+        shadows: false,
+    }
+}
+
+#[test]
+fn sphere_volume_coverage_distance_normals_and_parity() {
+    let spec = Spec::cube(Shape::Sphere, 48);
+    let vol = spec.sample();
+    let v = view(80);
+    let (c, r) = ([23.5f64; 3], 0.3 * 47.0);
+    let mut frames = Vec::new();
+    let mut backends = vec![Backend::Cpu];
+    backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
+    for backend in &backends {
+        let (frame, stats) = raycast_volume(&vol, &ExtractOptions::iso(127.5), &v, backend, &|_, _, _| {}).unwrap();
+        let rp = v.params(&pss_core::CloudParams { h: stats.h as f32, ..Default::default() }, 8);
+        let (mut inside, mut covered, mut false_hits) = (0, 0, 0);
+        let mut d2 = 0.0;
+        let mut worst_angle: f64 = 0.0;
+        let mut back = 0;
+        for pix in 0..v.width * v.height {
+            let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
+            let e = [o.x as f64 - c[0], o.y as f64 - c[1], o.z as f64 - c[2]];
+            let b = e[0] * d.x as f64 + e[1] * d.y as f64 + e[2] * d.z as f64;
+            let ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+            let closest = (ee - b * b).max(0.0).sqrt();
+            let got = frame.hit_p[pix as usize][3] == 1.0;
+            if closest < r - 1.0 {
+                inside += 1;
+                covered += got as usize;
+            } else if closest > r + 1.0 && got {
+                false_hits += 1;
+            }
+            // distances and normals away from the silhouette (grazing rays)
+            if got && closest < r - 1.0 {
+                let q = frame.hit_p[pix as usize];
+                let m = frame.hit_n[pix as usize];
+                let dv = [q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]];
+                let len = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
+                d2 += (len - r).powi(2);
+                let cosang = (dv[0] * m[0] as f64 + dv[1] * m[1] as f64 + dv[2] * m[2] as f64) / len;
+                worst_angle = worst_angle.max(cosang.clamp(-1.0, 1.0).acos().to_degrees());
+                back += (cosang < 0.0) as usize;
+            }
+        }
+        let rms = (d2 / covered.max(1) as f64).sqrt();
+        eprintln!("volume sphere on {}: {covered}/{inside} covered, {false_hits} false, rms {rms:.4} voxel, worst normal {worst_angle:.2} deg, {back} back-side hits, iterations {:.2}", backend.device(), stats.mean_iterations);
+        assert!(covered * 100 >= inside * 99, "{covered} of {inside}");
+        assert_eq!(false_hits, 0);
+        assert!(rms <= 0.1, "rms {rms} voxel");
+        assert!(worst_angle <= 10.0, "normal {worst_angle} deg");
+        frames.push(frame);
+    }
+    // parity: every device against the CPU twin
+    let cpu = &frames[0];
+    for (f, be) in frames.iter().zip(&backends).skip(1) {
+        let n = cpu.hit_p.len();
+        let mismatch = (0..n).filter(|&k| cpu.hit_p[k][3] != f.hit_p[k][3]).count();
+        let worst = (0..n)
+            .filter(|&k| cpu.hit_p[k][3] == 1.0 && f.hit_p[k][3] == 1.0)
+            .map(|k| (0..3).map(|a| (cpu.hit_p[k][a] - f.hit_p[k][a]).abs()).fold(0.0, f32::max))
+            .fold(0.0, f32::max);
+        eprintln!("raycast parity on {}: {mismatch} of {n} pixels differ in hit, worst {worst:.2e} voxel", be.device());
+        assert!(mismatch * 200 <= n && worst < 0.01, "{mismatch} mismatches, worst {worst}");
+    }
+}
