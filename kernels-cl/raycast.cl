@@ -130,13 +130,8 @@ __kernel void raycast(__global const float* f, __global const float* w,
                       uint first, uint count) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
-    uint pix = first + gid;
-    int W = R->size.x, H = R->size.y;
-    int pi = (int)(pix % (uint)W), pj = (int)(pix / (uint)W);
-    float x = (2.f * ((float)pi + 0.5f) / (float)W - 1.f) * R->eye.w * R->u.w;
-    float y = (1.f - 2.f * ((float)pj + 0.5f) / (float)H) * R->eye.w;
-    float3 o = R->eye.xyz;
-    float3 d = normalize(R->w.xyz + x * R->u.xyz + y * R->v.xyz);
+    float3 o, d;
+    camera_ray(R, first + gid, &o, &d);
     float s; float3 n; int it;
     if (!raycast_one(f, w, P, R, iso, tau, o, d, &s, &n, &it)) {
         image[gid] = 0u;

@@ -203,6 +203,16 @@ inline float3 shade(__global const float4* pts, __global const uint* start,
     return phong(albedo(colors, i), p, n, d, R->light.xyz, lit);
 }
 
+// The camera ray of pixel `pix` (i from the left, j from the top).
+inline void camera_ray(__constant const RenderParams* R, uint pix, float3* o, float3* d) {
+    int W = R->size.x, H = R->size.y;
+    int pi = (int)(pix % (uint)W), pj = (int)(pix / (uint)W);
+    float x = (2.f * ((float)pi + 0.5f) / (float)W - 1.f) * R->eye.w * R->u.w;
+    float y = (1.f - 2.f * ((float)pj + 0.5f) / (float)H) * R->eye.w;
+    *o = R->eye.xyz;
+    *d = normalize(R->w.xyz + x * R->u.xyz + y * R->v.xyz);
+}
+
 __kernel void render(__global const float4* pts, __global const uint* start,
                      __global const uint* balls, __global const uint* ball_start,
                      __global const float4* frame_n, __global const float4* frame_c,
@@ -212,13 +222,8 @@ __kernel void render(__global const float4* pts, __global const uint* start,
                      uint first, uint count) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
-    uint pix = first + gid;
-    int W = R->size.x, H = R->size.y;
-    int pi = (int)(pix % (uint)W), pj = (int)(pix / (uint)W);
-    float x = (2.f * ((float)pi + 0.5f) / (float)W - 1.f) * R->eye.w * R->u.w;
-    float y = (1.f - 2.f * ((float)pj + 0.5f) / (float)H) * R->eye.w;
-    float3 o = R->eye.xyz;
-    float3 d = normalize(R->w.xyz + x * R->u.xyz + y * R->v.xyz);
+    float3 o, d;
+    camera_ray(R, first + gid, &o, &d);
     float s; float3 n; int it;
     int i = trace_ray(pts, start, balls, ball_start, frame_n, frame_c, G, R, o, d, 0.f, INFINITY, &s, &n, &it);
     if (i < 0) {

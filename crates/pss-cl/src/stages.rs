@@ -316,22 +316,8 @@ impl<'r> RenderStages<'r> {
 
     /// Runs `render` on pixels `first..first + image.len()` (at most [`CHUNK`]).
     pub fn render(&self, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) -> Result<(), ClError> {
-        let n = image.len();
-        assert!(n <= CHUNK && hit_p.len() == n && hit_n.len() == n);
-        if n == 0 {
-            return Ok(());
-        }
-        let e = self.rt.err();
-        self.render.set_arg(12, first).map_err(&e)?;
-        self.render.set_arg(13, n as u32).map_err(&e)?;
-        let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
-        // SAFETY: n items write n pixels and hits into buffers of CHUNK >= n.
-        unsafe { self.render.cmd().global_work_size(global).local_work_size(LOCAL_SIZE).enq().map_err(&e)? };
-        self.image.read(&mut image[..]).len(n).enq().map_err(&e)?;
-        self.hit_p.read(bytemuck::cast_slice_mut(hit_p)).len(4 * n).enq().map_err(&e)?;
-        self.hit_n.read(bytemuck::cast_slice_mut(hit_n)).len(4 * n).enq().map_err(&e)?;
         let _ = (&self.balls, &self.ball_start, &self.colors);
-        Ok(())
+        run_pixels(self.rt, &self.render, 12, (&self.image, &self.hit_p, &self.hit_n), first, image, hit_p, hit_n)
     }
 }
 
@@ -394,22 +380,38 @@ impl<'r> VolumeCast<'r> {
 
     /// Runs `raycast` on pixels `first..first + image.len()` (at most [`CHUNK`]).
     pub fn raycast(&self, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) -> Result<(), ClError> {
-        let n = image.len();
-        assert!(n <= CHUNK && hit_p.len() == n && hit_n.len() == n);
-        if n == 0 {
-            return Ok(());
-        }
-        let e = self.rt.err();
-        self.raycast.set_arg(9, first).map_err(&e)?;
-        self.raycast.set_arg(10, n as u32).map_err(&e)?;
-        let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
-        // SAFETY: n items write n pixels and hits into buffers of CHUNK >= n.
-        unsafe { self.raycast.cmd().global_work_size(global).local_work_size(LOCAL_SIZE).enq().map_err(&e)? };
-        self.image.read(&mut image[..]).len(n).enq().map_err(&e)?;
-        self.hit_p.read(bytemuck::cast_slice_mut(hit_p)).len(4 * n).enq().map_err(&e)?;
-        self.hit_n.read(bytemuck::cast_slice_mut(hit_n)).len(4 * n).enq().map_err(&e)?;
-        Ok(())
+        run_pixels(self.rt, &self.raycast, 9, (&self.image, &self.hit_p, &self.hit_n), first, image, hit_p, hit_n)
     }
+}
+
+/// Runs a per-pixel kernel (its `first, count` arguments at `first_arg`,
+/// `first_arg + 1`) and reads back the colours and hits.
+#[allow(clippy::too_many_arguments)]
+fn run_pixels(
+    rt: &Runtime,
+    kernel: &Kernel,
+    first_arg: u32,
+    (b_image, b_hit_p, b_hit_n): (&Buffer<u32>, &Buffer<f32>, &Buffer<f32>),
+    first: u32,
+    image: &mut [u32],
+    hit_p: &mut [[f32; 4]],
+    hit_n: &mut [[f32; 4]],
+) -> Result<(), ClError> {
+    let n = image.len();
+    assert!(n <= CHUNK && hit_p.len() == n && hit_n.len() == n);
+    if n == 0 {
+        return Ok(());
+    }
+    let e = rt.err();
+    kernel.set_arg(first_arg, first).map_err(&e)?;
+    kernel.set_arg(first_arg + 1, n as u32).map_err(&e)?;
+    let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
+    // SAFETY: n items write n pixels and hits into buffers of CHUNK >= n.
+    unsafe { kernel.cmd().global_work_size(global).local_work_size(LOCAL_SIZE).enq().map_err(&e)? };
+    b_image.read(&mut image[..]).len(n).enq().map_err(&e)?;
+    b_hit_p.read(bytemuck::cast_slice_mut(hit_p)).len(4 * n).enq().map_err(&e)?;
+    b_hit_n.read(bytemuck::cast_slice_mut(hit_n)).len(4 * n).enq().map_err(&e)?;
+    Ok(())
 }
 
 /// Writes two float4 inputs, runs `kernel` on `n` items (its count argument

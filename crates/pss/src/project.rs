@@ -161,43 +161,56 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
     Some(d[d.len() / 2])
 }
 
-/// Projects every point of `cloud` onto its PSS.
-pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress: &dyn Fn(&str, usize, usize)) -> Result<Projection, ProjectError> {
-    let n = cloud.len();
-    if n < MIN_POINTS {
-        return Err(ProjectError::TooFewPoints(n));
-    }
-    let t = Instant::now();
-    let spacing = mean_spacing(&cloud.pos);
-    let h = match (opts.h, spacing) {
-        (Some(h), _) => h,
-        (None, Some(s)) => H_PER_SPACING * s,
-        (None, None) => return Err(ProjectError::NoSpacing),
-    };
-    let rho = opts.radius.unwrap_or(2.0 * h);
-    if !(h > 0.0 && h.is_finite() && rho > 0.0 && rho.is_finite()) {
-        return Err(ProjectError::BadOption(format!("h ({h}) and radius ({rho}) must be positive")));
-    }
-    let grid = Grid::build(&cloud.pos, h as f32, rho as f32);
-    let params = CloudParams {
-        origin: [grid.origin[0], grid.origin[1], grid.origin[2], grid.cell],
-        dims: [grid.dims[0], grid.dims[1], grid.dims[2], 0],
-        h: h as f32,
-        rho: rho as f32,
-        iterations: opts.iterations as i32,
-        min_neighbours: 8,
-    };
-    let grid_s = t.elapsed().as_secs_f64();
+/// What projection and rendering share: `h`, `rho`, the grid and the kernel parameters.
+pub struct CloudSetup {
+    pub spacing: Option<f64>,
+    pub h: f64,
+    pub rho: f64,
+    pub grid: Grid,
+    pub params: CloudParams,
+}
 
-    // orientation hints: the input's normals, else away from the centroid
+impl CloudSetup {
+    /// Checks the cloud's size, derives `h` (default [`H_PER_SPACING`] mean
+    /// spacings) and `rho` (default 2h), and builds the grid.
+    pub fn new(cloud: &Cloud, h: Option<f64>, radius: Option<f64>, iterations: u32) -> Result<CloudSetup, ProjectError> {
+        if cloud.len() < MIN_POINTS {
+            return Err(ProjectError::TooFewPoints(cloud.len()));
+        }
+        let spacing = mean_spacing(&cloud.pos);
+        let h = match (h, spacing) {
+            (Some(h), _) => h,
+            (None, Some(s)) => H_PER_SPACING * s,
+            (None, None) => return Err(ProjectError::NoSpacing),
+        };
+        let rho = radius.unwrap_or(2.0 * h);
+        if !(h > 0.0 && h.is_finite() && rho > 0.0 && rho.is_finite()) {
+            return Err(ProjectError::BadOption(format!("h ({h}) and radius ({rho}) must be positive")));
+        }
+        let grid = Grid::build(&cloud.pos, h as f32, rho as f32);
+        let params = CloudParams {
+            origin: [grid.origin[0], grid.origin[1], grid.origin[2], grid.cell],
+            dims: [grid.dims[0], grid.dims[1], grid.dims[2], 0],
+            h: h as f32,
+            rho: rho as f32,
+            iterations: iterations as i32,
+            min_neighbours: 8,
+        };
+        Ok(CloudSetup { spacing, h, rho, grid, params })
+    }
+}
+
+/// Orientation hints for the points `order` (input indices): the input's
+/// normals where it has them, else the direction away from the centroid.
+pub fn orientation_hints(cloud: &Cloud, order: impl Iterator<Item = usize>) -> Vec<[f32; 4]> {
+    let n = cloud.len();
     let mut centroid = [0f64; 3];
     for p in &cloud.pos {
         for a in 0..3 {
             centroid[a] += p[a] as f64 / n as f64;
         }
     }
-    let pos: Vec<[f32; 4]> = cloud.pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
-    let hint: Vec<[f32; 4]> = (0..n)
+    order
         .map(|i| {
             let given = cloud.nrm.as_ref().map(|v| v[i]).filter(|m| m.iter().any(|&x| x != 0.0));
             let h = given.unwrap_or_else(|| {
@@ -211,7 +224,18 @@ pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress
             });
             [h[0], h[1], h[2], 0.0]
         })
-        .collect();
+        .collect()
+}
+
+/// Projects every point of `cloud` onto its PSS.
+pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress: &dyn Fn(&str, usize, usize)) -> Result<Projection, ProjectError> {
+    let n = cloud.len();
+    let t = Instant::now();
+    let CloudSetup { spacing, h, rho, grid, params } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
+    let grid_s = t.elapsed().as_secs_f64();
+
+    let pos: Vec<[f32; 4]> = cloud.pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+    let hint = orientation_hints(cloud, 0..n);
 
     let t = Instant::now();
     let stages = match backend {

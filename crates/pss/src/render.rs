@@ -1,7 +1,7 @@
 //! `pss render`: ray tracing a cloud's PSS (ALGORITHM.md section 6) with the
 //! uniform grid, on the chosen backend.
 
-use crate::project::{mean_spacing, ProjectError, H_PER_SPACING, MIN_POINTS};
+use crate::project::{orientation_hints, CloudSetup, ProjectError};
 use crate::Backend;
 use pss_cl::stages::{RenderStages, CHUNK};
 use pss_core::cpu::render::{self as cpu_render, Scene};
@@ -149,53 +149,18 @@ pub struct Frame {
 /// Builds the grids and the per-sample frames (`point_frame`).
 pub fn prepare<'b>(cloud: &Cloud, opts: &RenderOptions, backend: &'b Backend) -> Result<Prepared<'b>, ProjectError> {
     let n = cloud.len();
-    if n < MIN_POINTS {
-        return Err(ProjectError::TooFewPoints(n));
-    }
     let t = Instant::now();
-    let h = match (opts.h, mean_spacing(&cloud.pos)) {
-        (Some(h), _) => h,
-        (None, Some(s)) => H_PER_SPACING * s,
-        (None, None) => return Err(ProjectError::NoSpacing),
-    };
-    let rho = opts.radius.unwrap_or(2.0 * h);
-    if !(h > 0.0 && h.is_finite() && rho > 0.0 && rho.is_finite()) {
-        return Err(ProjectError::BadOption(format!("h ({h}) and radius ({rho}) must be positive")));
-    }
-    let grid = Grid::build(&cloud.pos, h as f32, rho as f32);
-    let params = CloudParams {
-        origin: [grid.origin[0], grid.origin[1], grid.origin[2], grid.cell],
-        dims: [grid.dims[0], grid.dims[1], grid.dims[2], 0],
-        h: h as f32,
-        rho: rho as f32,
-        iterations: opts.iterations as i32,
-        min_neighbours: 8,
-    };
+    let CloudSetup { h, rho, grid, params, .. } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
     let balls = BallGrid::build(&grid, 0.75 * h as f32);
-    let mut centroid = [0f64; 3];
-    for p in &cloud.pos {
-        for a in 0..3 {
-            centroid[a] += p[a] as f64 / n as f64;
-        }
-    }
-    let mut hint = Vec::with_capacity(n);
-    let mut colors = Vec::with_capacity(n);
-    for p in &grid.pts {
-        let i = Grid::input_index(p);
-        let given = cloud.nrm.as_ref().map(|v| v[i]).filter(|m| m.iter().any(|&x| x != 0.0));
-        let hv = given.unwrap_or_else(|| {
-            let d = [0, 1, 2].map(|a| (p[a] as f64 - centroid[a]) as f32);
-            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            if l > 0.0 {
-                d.map(|x| x / l)
-            } else {
-                [0.0; 3]
-            }
-        });
-        hint.push([hv[0], hv[1], hv[2], 0.0]);
-        let c = cloud.color.as_ref().map(|v| v[i]).unwrap_or(DEFAULT_COLOR);
-        colors.push(c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16 | 255 << 24);
-    }
+    let hint = orientation_hints(cloud, grid.pts.iter().map(Grid::input_index));
+    let colors: Vec<u32> = grid
+        .pts
+        .iter()
+        .map(|p| {
+            let c = cloud.color.as_ref().map(|v| v[Grid::input_index(p)]).unwrap_or(DEFAULT_COLOR);
+            c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16 | 255 << 24
+        })
+        .collect();
     let (stages, frame_n, frame_c) = match backend {
         Backend::OpenCl(rt) => {
             let st = RenderStages::new(rt, &params, &grid.pts, &grid.start, &balls.balls, &balls.start, &colors)?;
