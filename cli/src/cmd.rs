@@ -356,7 +356,24 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
         pb.set_length(total as u64);
         pb.set_position(done as u64);
     };
-    let result = pss::extract(&vol, &opts, &backend, &progress).map_err(|e| {
+    // every output streams brick by brick; nothing appears unless all succeed
+    let mut sinks = a.output.iter().map(|o| pss_io::sink::open(o)).collect::<Result<Vec<_>, _>>()?;
+    let o = vol.origin;
+    let far = [0, 1, 2].map(|ax| (o[ax] + (vol.dims[ax] - 1) as f64 * vol.spacing[ax]) as f32);
+    let mut canvas = a.preview.as_ref().map(|_| pss_io::preview::Canvas::new(768, o.map(|x| x as f32), far));
+    let mut write_s = 0.0;
+    let result = pss::extract::extract_each(&vol, &opts, &backend, &progress, &mut |pts| {
+        let t = Instant::now();
+        for s in &mut sinks {
+            s.push(&pts)?;
+        }
+        if let Some(c) = &mut canvas {
+            c.draw(&pts);
+        }
+        write_s += t.elapsed().as_secs_f64();
+        Ok(())
+    });
+    let mut stats = result.map_err(|e| {
         let user_err = e.is_user_error();
         let msg = format!("{}: {e}", a.input.display());
         if user_err {
@@ -366,17 +383,16 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
         }
     })?;
     pb.finish_and_clear();
-    let mut stats = result.stats;
     stats.input = a.input.display().to_string();
     stats.seconds.read = read_s;
     let t = Instant::now();
-    for o in &a.output {
-        write_points(o, &result.points)?;
+    for s in sinks {
+        s.finish()?;
     }
-    stats.seconds.write = t.elapsed().as_secs_f64();
-    if let Some(p) = &a.preview {
-        pss_io::preview::write_png(p, &result.points, 768)?;
+    if let (Some(p), Some(c)) = (&a.preview, &canvas) {
+        c.save(p)?;
     }
+    stats.seconds.write = write_s + t.elapsed().as_secs_f64();
     if let Some(s) = &a.stats {
         let text = serde_json::to_string_pretty(&stats)?;
         pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;

@@ -158,3 +158,25 @@ fn project_a_cloud_and_refuse_bad_ones() {
     std::fs::write(&same, "1 1 1\n".repeat(20)).unwrap();
     bad(&["project", s(&same), "-o", s(&out2)], "same.xyz", "coincide", &out2);
 }
+
+#[test]
+fn bricked_extraction_streams_the_same_points() {
+    let d = dir("bricks");
+    let vol = d.join("t.nrrd");
+    assert!(pss(&["synth", "torus", "-o", s(&vol), "--size", "40"]).status.success());
+    let count = |p: &Path| {
+        let b = std::fs::read(p).unwrap();
+        let head = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        (b.len() - head) / 32
+    };
+    let (one, many) = (d.join("one.ply"), d.join("many.ply"));
+    let st = d.join("st.json");
+    assert!(pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&one)]).status.success());
+    let o = pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&many), "-o", s(&d.join("many.glb")), "--max-memory", "150K", "--stats", s(&st)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stats: serde_json::Value = serde_json::from_slice(&std::fs::read(&st).unwrap()).unwrap();
+    assert!(stats["bricks"].as_u64().unwrap() > 3, "{stats}");
+    assert_eq!(count(&one), count(&many));
+    let leftovers: Vec<_> = std::fs::read_dir(&d).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}

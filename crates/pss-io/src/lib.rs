@@ -18,6 +18,7 @@ pub mod nrrd;
 pub mod ply;
 pub mod preview;
 pub mod raw;
+pub mod sink;
 
 use pss_core::Volume;
 use std::path::{Path, PathBuf};

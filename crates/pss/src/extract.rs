@@ -82,12 +82,14 @@ pub enum ExtractError {
     BadOption(String),
     #[error(transparent)]
     Cl(#[from] ClError),
+    #[error(transparent)]
+    Write(#[from] pss_io::WriteError),
 }
 
 impl ExtractError {
     /// Errors caused by the input or the options (exit code 2).
     pub fn is_user_error(&self) -> bool {
-        !matches!(self, ExtractError::Cl(_))
+        !matches!(self, ExtractError::Cl(_) | ExtractError::Write(_))
     }
 }
 
@@ -273,13 +275,34 @@ pub fn plan_bricks(vol: &Volume, params: &Params, backend: &Backend, max_memory:
     Ok(out)
 }
 
-/// Extracts the point set surface of `vol`.
+/// Extracts the point set surface of `vol`, collecting the points.
 pub fn extract(
     vol: &Volume,
     opts: &ExtractOptions,
     backend: &Backend,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<Extraction, ExtractError> {
+    let mut points = PointSet::default();
+    let stats = extract_each(vol, opts, backend, progress, &mut |b: PointSet| {
+        points.pos.extend(b.pos);
+        points.nrm.extend(b.nrm);
+        points.radius.extend(b.radius);
+        points.quality.extend(b.quality);
+        Ok(())
+    })?;
+    Ok(Extraction { points, stats })
+}
+
+/// Extracts the point set surface of `vol`, handing the points of each brick
+/// to `emit` as soon as they are projected (in candidate order), so that
+/// large volumes stream to their outputs.
+pub fn extract_each(
+    vol: &Volume,
+    opts: &ExtractOptions,
+    backend: &Backend,
+    progress: &dyn Fn(&str, usize, usize),
+    emit: &mut dyn FnMut(PointSet) -> Result<(), ExtractError>,
+) -> Result<Stats, ExtractError> {
     if vol.dims.iter().any(|&d| d > i32::MAX as usize) {
         return Err(ExtractError::BadOption("volume dims exceed 2^31".into()));
     }
@@ -314,8 +337,8 @@ pub fn extract(
     let eps = stats.eps as f32;
     let plane = vol.dims[0] * vol.dims[1];
     let sz = vol.spacing[2];
-    let mut p: Vec<[f32; 4]> = Vec::with_capacity(wts.pos.len());
-    let mut n: Vec<[f32; 4]> = Vec::with_capacity(wts.pos.len());
+    let unit = (vol.spacing[0] * vol.spacing[1] * vol.spacing[2]).cbrt();
+    let o = vol.origin;
     for &Brick { core, slab } in &plan {
         // candidates are in voxel order, so a core's are one contiguous run
         let k_of = |q: &[f32; 4]| (q[2] as f64 / sz).round() as usize;
@@ -349,19 +372,15 @@ pub fn extract(
             stats.dropped_corrector += before - bpp.len();
             stats.moved_corrector += bpp.iter().filter(|q| q[3] > eps).count();
         }
-        p.extend(bpp.into_iter().map(|q| [q[0], q[1], q[2] + shift, q[3]]));
-        n.extend(bpn);
+        stats.output_points += bpp.len();
+        emit(PointSet {
+            pos: bpp.iter().map(|q| [(o[0] + q[0] as f64) as f32, (o[1] + q[1] as f64) as f32, (o[2] + (q[2] + shift) as f64) as f32]).collect(),
+            nrm: bpn.iter().map(|m| [m[0], m[1], m[2]]).collect(),
+            radius: vec![(0.75 * unit) as f32; bpp.len()],
+            quality: bpp.iter().map(|q| q[3]).collect(),
+        })?;
     }
     stats.dropped = stats.dropped_predictor + stats.dropped_corrector;
-    stats.output_points = p.len();
 
-    let unit = (vol.spacing[0] * vol.spacing[1] * vol.spacing[2]).cbrt();
-    let o = vol.origin;
-    let points = PointSet {
-        pos: p.iter().map(|q| [0, 1, 2].map(|a| (o[a] + q[a] as f64) as f32)).collect(),
-        nrm: n.iter().map(|m| [m[0], m[1], m[2]]).collect(),
-        radius: vec![(0.75 * unit) as f32; p.len()],
-        quality: p.iter().map(|q| q[3]).collect(),
-    };
-    Ok(Extraction { points, stats })
+    Ok(stats)
 }

@@ -1,0 +1,120 @@
+//! Streaming point output: writers take points a batch at a time (one brick
+//! of a volume, say) and keep only spool files on disk, never a second copy
+//! of all points in memory. `finish` assembles the final file beside the
+//! target and renames it; dropping an unfinished sink removes everything.
+
+use crate::WriteError;
+use pss_core::PointSet;
+use std::fs::File;
+use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+/// Where points go, batch by batch.
+pub trait PointSink {
+    fn push(&mut self, pts: &PointSet) -> Result<(), WriteError>;
+    /// Writes the file; nothing exists at the target before this succeeds.
+    fn finish(self: Box<Self>) -> Result<(), WriteError>;
+}
+
+/// Opens the sink for an output name: `.ply`, `.glb` or `.gltf`.
+pub fn open(path: &Path) -> Result<Box<dyn PointSink>, WriteError> {
+    let name = path.to_string_lossy().to_lowercase();
+    if name.ends_with(".ply") {
+        Ok(Box::new(crate::ply::PlySink::create(path)?))
+    } else if name.ends_with(".glb") || name.ends_with(".gltf") {
+        Ok(Box::new(crate::gltf::GltfSink::create(path)?))
+    } else {
+        Err(WriteError { path: path.to_path_buf(), msg: "output must end in .ply, .glb or .gltf".into() })
+    }
+}
+
+/// Named spool files beside a target, removed when dropped.
+pub struct Spool {
+    target: PathBuf,
+    files: Vec<(PathBuf, BufWriter<File>)>,
+}
+
+/// Read access to the spooled parts while the final file is written.
+pub struct Parts<'a> {
+    files: &'a mut [(PathBuf, BufWriter<File>)],
+}
+
+impl Parts<'_> {
+    /// Copies part `i` into `w`.
+    pub fn copy(&mut self, i: usize, w: &mut dyn Write) -> std::io::Result<()> {
+        let f = self.files[i].1.get_mut();
+        f.seek(SeekFrom::Start(0))?;
+        let mut buf = vec![0u8; 1 << 20];
+        loop {
+            let n = f.read(&mut buf)?;
+            if n == 0 {
+                return Ok(());
+            }
+            w.write_all(&buf[..n])?;
+        }
+    }
+}
+
+fn hidden(path: &Path, tag: &str) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    path.with_file_name(format!(".{name}.{tag}.tmp-{}", std::process::id()))
+}
+
+impl Spool {
+    pub fn new(target: &Path, parts: &[&str]) -> Result<Spool, WriteError> {
+        let mut files = Vec::new();
+        for p in parts {
+            let path = hidden(target, p);
+            let f = File::options()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(true)
+                .open(&path)
+                .map_err(|e| WriteError { path: target.to_path_buf(), msg: e.to_string() })?;
+            files.push((path, BufWriter::with_capacity(1 << 20, f)));
+        }
+        Ok(Spool { target: target.to_path_buf(), files })
+    }
+
+    fn err(&self, e: std::io::Error) -> WriteError {
+        WriteError { path: self.target.clone(), msg: e.to_string() }
+    }
+
+    pub fn append(&mut self, part: usize, bytes: &[u8]) -> Result<(), WriteError> {
+        let r = self.files[part].1.write_all(bytes);
+        r.map_err(|e| self.err(e))
+    }
+
+    /// Writes the target through `assemble` (given the parts), atomically.
+    pub fn finish<F>(self, assemble: F) -> Result<(), WriteError>
+    where
+        F: FnOnce(&mut BufWriter<File>, &mut Parts) -> std::io::Result<()>,
+    {
+        let target = self.target.clone();
+        self.finish_as(&target, assemble)
+    }
+
+    /// Like [`Self::finish`], into another file than the one named at creation.
+    pub fn finish_as<F>(mut self, target: &Path, assemble: F) -> Result<(), WriteError>
+    where
+        F: FnOnce(&mut BufWriter<File>, &mut Parts) -> std::io::Result<()>,
+    {
+        for (_, f) in &mut self.files {
+            let r = f.flush();
+            if let Err(e) = r {
+                return Err(WriteError { path: self.target.clone(), msg: e.to_string() });
+            }
+        }
+        let mut parts = Parts { files: &mut self.files };
+        crate::atomic::write_atomic(target, |w| assemble(w, &mut parts))
+    }
+}
+
+impl Drop for Spool {
+    fn drop(&mut self) {
+        for (p, _) in &self.files {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
