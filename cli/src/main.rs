@@ -44,6 +44,8 @@ impl std::fmt::Display for UserError {
 impl std::error::Error for UserError {}
 
 fn main() -> ExitCode {
+    // before any thread exists and before OpenCL is touched
+    pss_cl::tune_pocl();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Devices => cmd::devices(),

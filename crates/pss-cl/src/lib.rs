@@ -29,6 +29,18 @@ pub enum ClError {
     Ocl { device: String, msg: String },
 }
 
+/// Picks PoCL's work-group method for these kernels unless the user chose
+/// one: `loops` (work items run as plain loops) instead of the default
+/// `loopvec`, whose vectorisation across work items loses on their
+/// data-dependent loops (measured with PoCL 3.1 on 2 Skylake cores:
+/// `project` 3.4x faster, ray tracing and extraction the same within noise). Call it before any other thread
+/// starts (it sets an environment variable) and before the first OpenCL call.
+pub fn tune_pocl() {
+    if std::env::var_os("POCL_WORK_GROUP_METHOD").is_none() {
+        std::env::set_var("POCL_WORK_GROUP_METHOD", "loops");
+    }
+}
+
 /// Serialises platform and device enumeration: the ICD loader's first
 /// initialisation is not safe to race (seen with ocl-icd and PoCL).
 static ENUMERATE: std::sync::Mutex<()> = std::sync::Mutex::new(());

@@ -234,8 +234,12 @@ pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress
     let CloudSetup { spacing, h, rho, grid, params } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
     let grid_s = t.elapsed().as_secs_f64();
 
-    let pos: Vec<[f32; 4]> = cloud.pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
-    let hint = orientation_hints(cloud, 0..n);
+    // points go through the kernel in grid order, so that neighbouring work
+    // items read neighbouring cells (4x faster on PoCL than input order),
+    // and come back in input order
+    let order: Vec<usize> = grid.pts.iter().map(Grid::input_index).collect();
+    let pos: Vec<[f32; 4]> = grid.pts.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+    let hint = orientation_hints(cloud, order.iter().copied());
 
     let t = Instant::now();
     let stages = match backend {
@@ -257,8 +261,13 @@ pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress
     }
     let project_s = t.elapsed().as_secs_f64();
     let radius = spacing.unwrap_or(h / 2.0) as f32;
+    let mut back = vec![0usize; n];
+    for (k, &i) in order.iter().enumerate() {
+        back[i] = k;
+    }
     let mut points = PointSet::default();
-    for (p, m) in out_p.iter().zip(&out_n) {
+    for &k in &back {
+        let (p, m) = (&out_p[k], &out_n[k]);
         if m[3] == 1.0 {
             points.pos.push([p[0], p[1], p[2]]);
             points.nrm.push([m[0], m[1], m[2]]);
