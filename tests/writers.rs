@@ -21,6 +21,7 @@ fn points(n: usize) -> PointSet {
         p.nrm.push(nn);
         p.radius.push(0.75 + i as f32 * 1e-3);
         p.quality.push(i as f32 / 7.0);
+        p.color.push([(i % 256) as u8, (i * 7 % 256) as u8, 200]);
     }
     p
 }
@@ -71,7 +72,7 @@ fn check_gltf(path: &std::path::Path, pts: &PointSet) {
     let nrm: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
     assert!(nrm.iter().zip(&pts.nrm).all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)));
     let colors: Vec<[u8; 4]> = reader.read_colors(0).unwrap().into_rgba_u8().collect();
-    assert_eq!(colors, pts.normal_colors());
+    assert_eq!(colors, pts.rgba());
     // _RADIUS: a custom attribute, read from its accessor directly
     let acc = prim.attributes().find(|(s, _)| *s == gltf::Semantic::Extras("RADIUS".into())).unwrap().1;
     assert_eq!(acc.count(), pts.len());
@@ -98,7 +99,7 @@ fn glb_and_gltf_round_trip_bit_exact() {
     let pts = points(777);
     for name in ["p.glb", "p.gltf"] {
         let path = tmp(name);
-        pss_io::gltf::write(&path, &pts).unwrap();
+        pss_io::gltf::write(&path, &pts, pss_io::gltf::GltfKind::Points).unwrap();
         check_gltf(&path, &pts);
     }
     assert!(tmp("p.gltf").with_extension("bin").exists(), ".gltf writes its .bin beside it");

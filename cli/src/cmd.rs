@@ -304,7 +304,56 @@ pub struct ExtractArgs {
     #[arg(long, value_name = "FILE.png")]
     preview: Option<PathBuf>,
     #[command(flatten)]
+    out: OutputArgs,
+    #[command(flatten)]
     raw: RawArgs,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum PlyFormatArg {
+    /// x y z nx ny nz radius red green blue quality (MeshLab, CloudCompare)
+    Surfel,
+    /// 3D Gaussian Splatting layout, for splat viewers
+    #[value(name = "3dgs")]
+    Gaussian,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum SplatsArg {
+    /// glTF POINTS with POSITION, NORMAL, COLOR_0, _RADIUS
+    Points,
+    /// each point a hexagonal disc of its radius (triangles)
+    Discs,
+}
+
+/// How points are written (beyond the file extension).
+#[derive(Args, Clone, Debug)]
+pub struct OutputArgs {
+    /// PLY layout.
+    #[arg(long, value_enum, default_value = "surfel")]
+    format: PlyFormatArg,
+    /// glTF geometry.
+    #[arg(long, value_enum, default_value = "points")]
+    splats: SplatsArg,
+    /// ascii PLY instead of binary little-endian.
+    #[arg(long)]
+    ascii: bool,
+}
+
+impl OutputArgs {
+    pub fn format(&self) -> pss_io::sink::OutputFormat {
+        pss_io::sink::OutputFormat {
+            ply: match self.format {
+                PlyFormatArg::Surfel => pss_io::ply::PlyKind::Surfel,
+                PlyFormatArg::Gaussian => pss_io::ply::PlyKind::Gaussian,
+            },
+            ascii: self.ascii,
+            gltf: match self.splats {
+                SplatsArg::Points => pss_io::gltf::GltfKind::Points,
+                SplatsArg::Discs => pss_io::gltf::GltfKind::Discs,
+            },
+        }
+    }
 }
 
 fn check_output(path: &Path) -> Result<()> {
@@ -315,14 +364,14 @@ fn check_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes points by extension.
-pub fn write_points(path: &Path, pts: &pss_core::PointSet) -> Result<()> {
-    let name = path.to_string_lossy().to_lowercase();
-    if name.ends_with(".ply") {
-        pss_io::ply::write(path, pts)?;
-    } else {
-        pss_io::gltf::write(path, pts)?;
+/// Writes points by extension (and the output flags).
+pub fn write_points(path: &Path, pts: &pss_core::PointSet, out: &OutputArgs) -> Result<()> {
+    if let Some(r) = pss_io::text::write(path, pts) {
+        return Ok(r?);
     }
+    let mut sink = pss_io::sink::open(path, out.format())?;
+    sink.push(pts)?;
+    sink.finish()?;
     Ok(())
 }
 
@@ -357,7 +406,7 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
         pb.set_position(done as u64);
     };
     // every output streams brick by brick; nothing appears unless all succeed
-    let mut sinks = a.output.iter().map(|o| pss_io::sink::open(o)).collect::<Result<Vec<_>, _>>()?;
+    let mut sinks = a.output.iter().map(|o| pss_io::sink::open(o, a.out.format())).collect::<Result<Vec<_>, _>>()?;
     let o = vol.origin;
     let far = [0, 1, 2].map(|ax| (o[ax] + (vol.dims[ax] - 1) as f64 * vol.spacing[ax]) as f32);
     let mut canvas = a.preview.as_ref().map(|_| pss_io::preview::Canvas::new(768, o.map(|x| x as f32), far));
@@ -434,6 +483,8 @@ pub struct ProjectArgs {
     /// Also write a shaded front view of the points as PNG.
     #[arg(long, value_name = "FILE.png")]
     preview: Option<PathBuf>,
+    #[command(flatten)]
+    out: OutputArgs,
 }
 
 pub fn project(a: ProjectArgs) -> Result<()> {
@@ -467,7 +518,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     stats.seconds.read = read_s;
     let t = Instant::now();
     for o in &a.output {
-        write_points(o, &result.points)?;
+        write_points(o, &result.points, &a.out)?;
     }
     stats.seconds.write = t.elapsed().as_secs_f64();
     if let Some(p) = &a.preview {
@@ -683,6 +734,76 @@ fn finish_render(a: &RenderArgs, frame: &pss::render::Frame, stats: &pss::render
         stats.primary_rays_per_second,
         stats.backend,
         stats.device
+    );
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct ConvertArgs {
+    /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz, optionally .gz.
+    input: PathBuf,
+    /// .ply (surfel or --format 3dgs), .glb / .gltf (--splats points|discs), .xyz, .obj, .off; repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    #[command(flatten)]
+    out: OutputArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
+}
+
+fn check_convert_output(path: &Path) -> Result<()> {
+    let name = path.to_string_lossy().to_lowercase();
+    if [".ply", ".glb", ".gltf", ".xyz", ".obj", ".off"].iter().any(|e| name.ends_with(e)) {
+        Ok(())
+    } else {
+        Err(user(format!("{}: output must end in .ply, .glb, .gltf, .xyz, .obj or .off", path.display())))
+    }
+}
+
+/// Converts between point formats. Normals the input lacks are estimated by
+/// one local fit per point (positions unchanged); radii it lacks are the mean
+/// sample spacing; colours it lacks are a light grey.
+pub fn convert(a: ConvertArgs) -> Result<()> {
+    for o in &a.output {
+        check_convert_output(o)?;
+    }
+    let cloud = pss_io::cloud::read(&a.input)?;
+    if cloud.dropped_nan > 0 {
+        eprintln!("pss: {}: {} points with NaN coordinates dropped", a.input.display(), cloud.dropped_nan);
+    }
+    let needs_normals = cloud.nrm.as_ref().is_none_or(|v| v.iter().any(|n| n.iter().all(|&x| x == 0.0)));
+    let needs_radius = cloud.radius.as_ref().is_none_or(|v| v.iter().any(|&r| r <= 0.0));
+    let wrap = |e: pss::project::ProjectError| {
+        if e.is_user_error() {
+            user(format!("{}: {e}", a.input.display()))
+        } else {
+            anyhow::Error::new(e).context(format!("converting {}", a.input.display()))
+        }
+    };
+    let estimated = if needs_normals {
+        let backend = a.backend.open()?;
+        Some(pss::project::estimate_normals(&cloud, &backend).map_err(wrap)?)
+    } else {
+        None
+    };
+    let spacing = if needs_radius { pss::project::mean_spacing(&cloud.pos).unwrap_or(0.0) as f32 } else { 0.0 };
+    let n = cloud.len();
+    let mut pts = pss_core::PointSet::default();
+    for i in 0..n {
+        pts.pos.push(cloud.pos[i]);
+        let given = cloud.nrm.as_ref().map(|v| v[i]).filter(|m| m.iter().any(|&x| x != 0.0));
+        pts.nrm.push(given.or_else(|| estimated.as_ref().map(|e| e[i])).unwrap_or([0.0, 0.0, 1.0]));
+        pts.radius.push(cloud.radius.as_ref().map(|r| r[i]).filter(|&r| r > 0.0).unwrap_or(spacing));
+        pts.quality.push(0.0);
+        pts.color.push(cloud.color.as_ref().map_or(pss_core::DEFAULT_COLOR, |c| c[i]));
+    }
+    for o in &a.output {
+        write_points(o, &pts, &a.out)?;
+    }
+    eprintln!(
+        "wrote {n} points to {}{}",
+        a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
+        if needs_normals { " (normals estimated)" } else { "" }
     );
     Ok(())
 }

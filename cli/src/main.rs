@@ -27,6 +27,8 @@ enum Command {
     Project(cmd::ProjectArgs),
     /// Ray trace the point set surface of a cloud to a PNG.
     Render(cmd::RenderArgs),
+    /// Convert points between PLY (surfel, 3DGS), glTF (points, discs), XYZ, OBJ and OFF.
+    Convert(cmd::ConvertArgs),
     /// Measure throughput (candidates per second), OpenCL against the CPU reference.
     Bench(bench::BenchArgs),
 }
@@ -54,6 +56,7 @@ fn main() -> ExitCode {
         Command::Extract(a) => cmd::extract(a),
         Command::Project(a) => cmd::project(a),
         Command::Render(a) => cmd::render(a),
+        Command::Convert(a) => cmd::convert(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

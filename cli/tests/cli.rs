@@ -55,9 +55,12 @@ fn synth_then_extract_to_ply_and_glb_with_stats() {
         if out.extension().unwrap() == "ply" {
             let bytes = std::fs::read(&out).unwrap();
             let head = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
-            assert_eq!(bytes.len() - head, n as usize * 32, "8 floats per vertex");
-            let floats: Vec<f32> = bytes[head..].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
-            assert!(floats.iter().all(|f| f.is_finite()), "no NaN or Inf in the output");
+            assert_eq!(bytes.len() - head, n as usize * 35, "7 floats, 3 bytes, 1 float per vertex");
+            for rec in bytes[head..].chunks_exact(35) {
+                let f = |o: usize| f32::from_le_bytes(rec[o..o + 4].try_into().unwrap());
+                let floats = [0, 4, 8, 12, 16, 20, 24, 31].map(f);
+                assert!(floats.iter().all(|f| f.is_finite()), "no NaN or Inf in the output");
+            }
         }
     }
 }
@@ -167,7 +170,7 @@ fn bricked_extraction_streams_the_same_points() {
     let count = |p: &Path| {
         let b = std::fs::read(p).unwrap();
         let head = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
-        (b.len() - head) / 32
+        (b.len() - head) / 35
     };
     let (one, many) = (d.join("one.ply"), d.join("many.ply"));
     let st = d.join("st.json");
@@ -179,4 +182,41 @@ fn bricked_extraction_streams_the_same_points() {
     assert_eq!(count(&one), count(&many));
     let leftovers: Vec<_> = std::fs::read_dir(&d).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn convert_between_formats_keeps_count_and_estimates_missing_normals() {
+    let d = dir("convert");
+    let xyz = d.join("c.xyz");
+    let mut text = String::new();
+    for i in 0..400 {
+        let (x, y) = ((i % 20) as f64 * 0.1, (i / 20) as f64 * 0.1);
+        text.push_str(&format!("{x} {y} {}\n", 0.05 * (x * x + y * y)));
+    }
+    std::fs::write(&xyz, text).unwrap();
+    let outs = ["a.ply", "b.glb", "c.gltf", "d.xyz", "e.obj", "f.off"].map(|n| d.join(n));
+    let mut args = vec!["convert".to_string(), s(&xyz).to_string()];
+    for o in &outs {
+        args.push("-o".into());
+        args.push(s(o).into());
+    }
+    let o = pss(&args.iter().map(|a| a.as_str()).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("normals estimated"));
+    // the surfel PLY converts on, radius and colour kept, as 3DGS and discs
+    for (flags, out) in [(vec!["--format", "3dgs"], "g.ply"), (vec!["--splats", "discs"], "h.glb"), (vec!["--ascii"], "i.ply")] {
+        let mut a = vec!["convert", s(&outs[0]), "-o"];
+        let out = d.join(out);
+        a.push(s(&out));
+        a.extend(flags);
+        let o = pss(&a);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(!stderr(&o).contains("estimated"), "normals come from the surfel PLY");
+    }
+    let count = |p: &Path| String::from_utf8_lossy(&std::fs::read(p).unwrap()).lines().filter(|l| l.starts_with("v ")).count();
+    assert_eq!(count(&outs[4]), 400);
+    let bad = d.join("x.stl");
+    let o = pss(&["convert", s(&xyz), "-o", s(&bad)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!bad.exists());
 }

@@ -16,5 +16,5 @@ mod volume;
 pub mod weights;
 
 pub use params::{cloud_params_layout, params_layout, render_params_layout, CloudParams, Params, RenderParams, REFLECT, SHADOWS};
-pub use points::{Cloud, PointSet};
+pub use points::{Cloud, PointSet, DEFAULT_COLOR};
 pub use volume::{DType, Volume};

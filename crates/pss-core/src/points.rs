@@ -9,7 +9,12 @@ pub struct PointSet {
     pub radius: Vec<f32>,
     /// Distance the last stage moved the point.
     pub quality: Vec<f32>,
+    /// sRGB colour per point.
+    pub color: Vec<[u8; 3]>,
 }
+
+/// The colour of points that have none of their own (a warm light grey).
+pub const DEFAULT_COLOR: [u8; 3] = [217, 209, 191];
 
 impl PointSet {
     pub fn len(&self) -> usize {
@@ -33,15 +38,18 @@ impl PointSet {
         (!self.pos.is_empty()).then_some((lo, hi))
     }
 
-    /// A display colour per point: the normal mapped to RGB.
-    pub fn normal_colors(&self) -> Vec<[u8; 4]> {
-        self.nrm
-            .iter()
-            .map(|n| {
-                let c = |x: f32| ((x * 0.5 + 0.5).clamp(0.0, 1.0) * 255.0).round() as u8;
-                [c(n[0]), c(n[1]), c(n[2]), 255]
-            })
-            .collect()
+    /// The colours as RGBA (alpha 255), as glTF's COLOR_0 stores them.
+    pub fn rgba(&self) -> Vec<[u8; 4]> {
+        self.color.iter().map(|c| [c[0], c[1], c[2], 255]).collect()
+    }
+
+    /// Appends all points of `other`.
+    pub fn extend(&mut self, other: PointSet) {
+        self.pos.extend(other.pos);
+        self.nrm.extend(other.nrm);
+        self.radius.extend(other.radius);
+        self.quality.extend(other.quality);
+        self.color.extend(other.color);
     }
 }
 
@@ -53,6 +61,8 @@ pub struct Cloud {
     pub pos: Vec<[f32; 3]>,
     pub nrm: Option<Vec<[f32; 3]>>,
     pub color: Option<Vec<[u8; 3]>>,
+    /// Splat radii, when the file has them (a surfel PLY's `radius`).
+    pub radius: Option<Vec<f32>>,
     /// Points dropped while reading because a coordinate was NaN or infinite.
     pub dropped_nan: usize,
 }
@@ -69,6 +79,11 @@ impl Cloud {
     /// Appends one point, dropping (and counting) it when not finite.
     /// Normals that are not finite or zero are kept as zero (no hint).
     pub fn push(&mut self, p: [f32; 3], n: Option<[f32; 3]>, c: Option<[u8; 3]>) {
+        self.push_with_radius(p, n, c, None)
+    }
+
+    /// [`Self::push`] with a splat radius.
+    pub fn push_with_radius(&mut self, p: [f32; 3], n: Option<[f32; 3]>, c: Option<[u8; 3]>, r: Option<f32>) {
         if !p.iter().all(|x| x.is_finite()) {
             self.dropped_nan += 1;
             return;
@@ -80,6 +95,9 @@ impl Cloud {
         }
         if let (Some(v), Some(c)) = (self.color.as_mut(), c) {
             v.push(c);
+        }
+        if let (Some(v), Some(r)) = (self.radius.as_mut(), r) {
+            v.push(if r.is_finite() && r > 0.0 { r } else { 0.0 });
         }
     }
 }

@@ -280,7 +280,13 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
         _ => None,
     };
-    let mut cloud = Cloud { nrm: normal.map(|_| Vec::new()), color: color.map(|_| Vec::new()), ..Default::default() };
+    let radius = find("radius");
+    let mut cloud = Cloud {
+        nrm: normal.map(|_| Vec::new()),
+        color: color.map(|_| Vec::new()),
+        radius: radius.map(|_| Vec::new()),
+        ..Default::default()
+    };
     let nv = elements[vi].count;
     let scalar_record: Option<usize> = elements[vi].props.iter().map(|p| match p {
         Prop::Scalar(_, t) => Some(t.size()),
@@ -325,7 +331,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                     }
                 }
             }
-            push_vertex(&mut cloud, &vals, [ix, iy, iz], normal, color, &elements[vi].props, to_color);
+            push_vertex(&mut cloud, &vals, [ix, iy, iz], normal, color, radius, &elements[vi].props, to_color);
         }
     } else {
         let big = format == Format::Be;
@@ -357,7 +363,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                     }
                 }
                 if ei == vi {
-                    push_vertex(&mut cloud, &vals, [ix, iy, iz], normal, color, &e.props, to_color);
+                    push_vertex(&mut cloud, &vals, [ix, iy, iz], normal, color, radius, &e.props, to_color);
                 }
             }
         }
@@ -365,12 +371,14 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     Ok(cloud)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn push_vertex(
     cloud: &mut Cloud,
     vals: &[f64],
     xyz: [usize; 3],
     normal: Option<[usize; 3]>,
     color: Option<[usize; 3]>,
+    radius: Option<usize>,
     props: &[Prop],
     to_color: impl Fn(f64, Ty) -> u8,
 ) {
@@ -382,5 +390,5 @@ fn push_vertex(
             Prop::List(..) => 0,
         })
     });
-    cloud.push(p, n, c);
+    cloud.push_with_radius(p, n, c, radius.map(|i| vals[i] as f32));
 }

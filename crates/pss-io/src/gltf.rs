@@ -1,14 +1,20 @@
-//! glTF 2.0 point clouds: one primitive with `mode: 0` (POINTS), POSITION
-//! (with min/max), NORMAL, COLOR_0 (the normal as RGB) and `_RADIUS`.
+//! glTF 2.0 outputs, streamed through one spool file per buffer view:
+//! - **points**: one primitive with `mode: 0` (POINTS), POSITION (with
+//!   min/max), NORMAL, COLOR_0 (the points' colours) and `_RADIUS`;
+//! - **discs** (`--splats discs`): each point a hexagonal disc of its radius
+//!   (7 vertices, 6 triangles) in its tangent plane, indexed, with NORMAL and
+//!   COLOR_0 per vertex and a double-sided material, so any renderer shows a
+//!   closed-looking surface.
 //!
-//! Volumes and clouds are Z-up; glTF is Y-up. The points keep their world
-//! coordinates in the buffer and the node carries a rotation of -90 degrees
-//! about X, which maps +Z to +Y, so models stand upright in Blender.
+//! Volumes and clouds are Z-up; glTF is Y-up. The buffers keep world
+//! coordinates and the node carries a rotation of -90 degrees about X, which
+//! maps +Z to +Y, so models stand upright in Blender.
 
 use crate::atomic::write_atomic;
 use crate::sink::{PointSink, Spool};
 use crate::WriteError;
 use gltf_json as json;
+use json::accessor::{ComponentType, Type};
 use json::validation::Checked::Valid;
 use json::validation::USize64;
 use pss_core::PointSet;
@@ -19,64 +25,154 @@ use std::path::Path;
 /// Node rotation (x, y, z, w) taking Z-up to Y-up.
 pub const Z_UP_TO_Y_UP: [f32; 4] = [-std::f32::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f32::consts::FRAC_1_SQRT_2];
 
-/// Streams points into one spool file per attribute; `finish` writes the
-/// document and the binary buffer (attributes one after another).
+/// Rim vertices of a disc.
+pub const DISC_SIDES: usize = 6;
+
+/// Which glTF geometry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GltfKind {
+    Points,
+    Discs,
+}
+
+/// One vertex attribute as laid out in the buffer.
+struct Attr {
+    semantic: json::mesh::Semantic,
+    ct: ComponentType,
+    ty: Type,
+    normalized: bool,
+    elem: usize,
+}
+
+fn attrs(kind: GltfKind) -> Vec<Attr> {
+    use json::mesh::Semantic::*;
+    let mut v = vec![
+        Attr { semantic: Positions, ct: ComponentType::F32, ty: Type::Vec3, normalized: false, elem: 12 },
+        Attr { semantic: Normals, ct: ComponentType::F32, ty: Type::Vec3, normalized: false, elem: 12 },
+        Attr { semantic: Colors(0), ct: ComponentType::U8, ty: Type::Vec4, normalized: true, elem: 4 },
+    ];
+    if kind == GltfKind::Points {
+        v.push(Attr { semantic: Extras("RADIUS".into()), ct: ComponentType::F32, ty: Type::Scalar, normalized: false, elem: 4 });
+    }
+    v
+}
+
+/// Orthonormal tangents of a unit normal (Duff et al. 2017), `u x v = n`.
+fn tangents(n: [f32; 3]) -> ([f32; 3], [f32; 3]) {
+    let sgn = if n[2] >= 0.0 { 1.0 } else { -1.0 };
+    let a = -1.0 / (sgn + n[2]);
+    let b = n[0] * n[1] * a;
+    ([1.0 + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0]], [b, sgn + n[1] * n[1] * a, -n[1]])
+}
+
+/// Streams points into spool files (one per attribute, plus indices for
+/// discs); `finish` writes the document and the binary buffer.
 pub struct GltfSink {
     path: std::path::PathBuf,
+    kind: GltfKind,
     spool: Spool,
-    count: usize,
+    points: usize,
     lo: [f32; 3],
     hi: [f32; 3],
 }
 
 impl GltfSink {
-    pub fn create(path: &Path) -> Result<GltfSink, WriteError> {
-        Ok(GltfSink {
-            path: path.to_path_buf(),
-            spool: Spool::new(path, &["position", "normal", "color", "radius"])?,
-            count: 0,
-            lo: [f32::INFINITY; 3],
-            hi: [f32::NEG_INFINITY; 3],
-        })
+    pub fn create(path: &Path, kind: GltfKind) -> Result<GltfSink, WriteError> {
+        let names: &[&str] = match kind {
+            GltfKind::Points => &["position", "normal", "color", "radius"],
+            GltfKind::Discs => &["position", "normal", "color", "indices"],
+        };
+        Ok(GltfSink { path: path.to_path_buf(), kind, spool: Spool::new(path, names)?, points: 0, lo: [f32::INFINITY; 3], hi: [f32::NEG_INFINITY; 3] })
+    }
+
+    fn grow(&mut self, p: [f32; 3]) {
+        for a in 0..3 {
+            self.lo[a] = self.lo[a].min(p[a]);
+            self.hi[a] = self.hi[a].max(p[a]);
+        }
+    }
+
+    fn vertices(&self) -> usize {
+        match self.kind {
+            GltfKind::Points => self.points,
+            GltfKind::Discs => self.points * (DISC_SIDES + 1),
+        }
     }
 }
 
 impl PointSink for GltfSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
-        if let Some((lo, hi)) = pts.bounds() {
-            for a in 0..3 {
-                self.lo[a] = self.lo[a].min(lo[a]);
-                self.hi[a] = self.hi[a].max(hi[a]);
+        match self.kind {
+            GltfKind::Points => {
+                for p in &pts.pos {
+                    self.grow(*p);
+                }
+                self.spool.append(0, bytemuck::cast_slice(&pts.pos))?;
+                self.spool.append(1, bytemuck::cast_slice(&pts.nrm))?;
+                self.spool.append(2, bytemuck::cast_slice(&pts.rgba()))?;
+                self.spool.append(3, bytemuck::cast_slice(&pts.radius))?;
+            }
+            GltfKind::Discs => {
+                let k = DISC_SIDES + 1;
+                let mut pos = Vec::with_capacity(pts.len() * k);
+                let mut nrm = Vec::with_capacity(pts.len() * k);
+                let mut col = Vec::with_capacity(pts.len() * k);
+                let mut idx: Vec<u32> = Vec::with_capacity(pts.len() * 3 * DISC_SIDES);
+                for i in 0..pts.len() {
+                    let (c, n, r) = (pts.pos[i], pts.nrm[i], pts.radius[i]);
+                    let (u, v) = tangents(n);
+                    let base = ((self.points + i) * k) as u32;
+                    pos.push(c);
+                    for s in 0..DISC_SIDES {
+                        let th = 2.0 * std::f32::consts::PI * s as f32 / DISC_SIDES as f32;
+                        let (cs, sn) = (th.cos() * r, th.sin() * r);
+                        pos.push([0, 1, 2].map(|a| c[a] + cs * u[a] + sn * v[a]));
+                        idx.extend_from_slice(&[base, base + 1 + s as u32, base + 1 + ((s + 1) % DISC_SIDES) as u32]);
+                    }
+                    let rgba = [pts.color[i][0], pts.color[i][1], pts.color[i][2], 255];
+                    for _ in 0..k {
+                        nrm.push(n);
+                        col.push(rgba);
+                    }
+                }
+                for p in &pos {
+                    self.grow(*p);
+                }
+                self.spool.append(0, bytemuck::cast_slice(&pos))?;
+                self.spool.append(1, bytemuck::cast_slice(&nrm))?;
+                self.spool.append(2, bytemuck::cast_slice(&col))?;
+                self.spool.append(3, bytemuck::cast_slice(&idx))?;
             }
         }
-        self.count += pts.len();
-        self.spool.append(0, bytemuck::cast_slice(&pts.pos))?;
-        self.spool.append(1, bytemuck::cast_slice(&pts.nrm))?;
-        self.spool.append(2, bytemuck::cast_slice(&pts.normal_colors()))?;
-        self.spool.append(3, bytemuck::cast_slice(&pts.radius))
+        self.points += pts.len();
+        Ok(())
     }
 
     fn finish(self: Box<Self>) -> Result<(), WriteError> {
-        let GltfSink { path, spool, count, lo, hi } = *self;
+        let verts = self.vertices();
+        let indices = if self.kind == GltfKind::Discs { self.points * 3 * DISC_SIDES } else { 0 };
+        let GltfSink { path, kind, spool, lo, hi, .. } = *self;
         let err = |m: String| WriteError { path: path.clone(), msg: m };
-        let bounds = if count > 0 { (lo, hi) } else { ([0.0; 3], [0.0; 3]) };
-        let glb = path.extension().map(|e| e.eq_ignore_ascii_case("glb")).unwrap_or(false);
-        let bin_len = 32 * count;
-        let copy_all = |w: &mut std::io::BufWriter<std::fs::File>, parts: &mut crate::sink::Parts| -> std::io::Result<()> {
-            for i in 0..4 {
-                parts.copy(i, w)?;
+        let bounds = if verts > 0 { (lo, hi) } else { ([0.0; 3], [0.0; 3]) };
+        let attributes = attrs(kind);
+        let bin_len: usize = attributes.iter().map(|a| a.elem * verts).sum::<usize>() + 4 * indices;
+        let parts = attributes.len() + (indices > 0) as usize;
+        let copy_all = |w: &mut std::io::BufWriter<std::fs::File>, p: &mut crate::sink::Parts| -> std::io::Result<()> {
+            for i in 0..parts {
+                p.copy(i, w)?;
             }
             Ok(())
         };
+        let glb = path.extension().map(|e| e.eq_ignore_ascii_case("glb")).unwrap_or(false);
         if glb {
-            let root = document(count, bounds, None);
+            let root = document(kind, verts, indices, bounds, None);
             let mut json_bytes = json::serialize::to_vec(&root).map_err(|e| err(e.to_string()))?;
             while json_bytes.len() % 4 != 0 {
                 json_bytes.push(b' ');
             }
             let total = 12 + 8 + json_bytes.len() + 8 + bin_len;
             let total: u32 = total.try_into().map_err(|_| err("output exceeds the 4 GiB limit of binary glTF".into()))?;
-            spool.finish(|w, parts| {
+            spool.finish(|w, p| {
                 w.write_all(b"glTF")?;
                 w.write_all(&2u32.to_le_bytes())?;
                 w.write_all(&total.to_le_bytes())?;
@@ -85,12 +181,12 @@ impl PointSink for GltfSink {
                 w.write_all(&json_bytes)?;
                 w.write_all(&(bin_len as u32).to_le_bytes())?;
                 w.write_all(b"BIN\0")?;
-                copy_all(w, parts)
+                copy_all(w, p)
             })
         } else {
             let bin_path = path.with_extension("bin");
             let uri = bin_path.file_name().unwrap().to_string_lossy().to_string();
-            let root = document(count, bounds, Some(uri));
+            let root = document(kind, verts, indices, bounds, Some(uri));
             let text = json::serialize::to_string_pretty(&root).map_err(|e| err(e.to_string()))?;
             spool.finish_as(&bin_path, copy_all)?;
             write_atomic(&path, |w| w.write_all(text.as_bytes()))
@@ -98,68 +194,72 @@ impl PointSink for GltfSink {
     }
 }
 
-/// The document for `n` points laid out as position, normal, colour, radius.
-fn document(n: usize, (lo, hi): ([f32; 3], [f32; 3]), uri: Option<String>) -> json::Root {
-    let views = [(0, 12 * n), (12 * n, 12 * n), (24 * n, 4 * n), (28 * n, 4 * n)];
+/// The document: attributes one after another in the buffer, then indices.
+fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [f32; 3]), uri: Option<String>) -> json::Root {
+    let attributes = attrs(kind);
+    let bin_len: usize = attributes.iter().map(|a| a.elem * verts).sum::<usize>() + 4 * indices;
     let mut root = json::Root::default();
     root.asset.generator = Some(format!("pss {}", env!("CARGO_PKG_VERSION")));
-    let buffer = root.push(json::Buffer {
-        byte_length: USize64::from(32 * n),
-        extensions: Default::default(),
-        extras: Default::default(),
-        name: None,
-        uri,
-    });
-    let specs: [(json::accessor::ComponentType, json::accessor::Type, bool); 4] = [
-        (json::accessor::ComponentType::F32, json::accessor::Type::Vec3, false),
-        (json::accessor::ComponentType::F32, json::accessor::Type::Vec3, false),
-        (json::accessor::ComponentType::U8, json::accessor::Type::Vec4, true),
-        (json::accessor::ComponentType::F32, json::accessor::Type::Scalar, false),
-    ];
-    let mut accessors = Vec::new();
-    for (i, (off, len)) in views.iter().enumerate() {
+    let buffer = root.push(json::Buffer { byte_length: USize64::from(bin_len), extensions: Default::default(), extras: Default::default(), name: None, uri });
+    let mut offset = 0;
+    let mut push_accessor = |root: &mut json::Root, len: usize, count: usize, ct, ty, normalized, target, minmax: bool| {
         let view = root.push(json::buffer::View {
             buffer,
-            byte_length: USize64::from(*len),
-            byte_offset: Some(USize64::from(*off)),
+            byte_length: USize64::from(len),
+            byte_offset: Some(USize64::from(offset)),
             byte_stride: None,
             extensions: Default::default(),
             extras: Default::default(),
             name: None,
-            target: Some(Valid(json::buffer::Target::ArrayBuffer)),
+            target: Some(Valid(target)),
         });
-        let (ct, ty, normalized) = specs[i];
-        accessors.push(root.push(json::Accessor {
+        offset += len;
+        root.push(json::Accessor {
             buffer_view: Some(view),
             byte_offset: Some(USize64(0)),
-            count: USize64::from(n),
+            count: USize64::from(count),
             component_type: Valid(json::accessor::GenericComponentType(ct)),
             extensions: Default::default(),
             extras: Default::default(),
             type_: Valid(ty),
-            min: (i == 0).then(|| json::Value::from(lo.to_vec())),
-            max: (i == 0).then(|| json::Value::from(hi.to_vec())),
+            min: minmax.then(|| json::Value::from(lo.to_vec())),
+            max: minmax.then(|| json::Value::from(hi.to_vec())),
             name: None,
             normalized,
             sparse: None,
-        }));
+        })
+    };
+    let mut map = BTreeMap::new();
+    for (i, a) in attributes.iter().enumerate() {
+        let acc = push_accessor(&mut root, a.elem * verts, verts, a.ct, a.ty, a.normalized, json::buffer::Target::ArrayBuffer, i == 0);
+        map.insert(Valid(a.semantic.clone()), acc);
     }
-    let mut attributes = BTreeMap::new();
-    attributes.insert(Valid(json::mesh::Semantic::Positions), accessors[0]);
-    attributes.insert(Valid(json::mesh::Semantic::Normals), accessors[1]);
-    attributes.insert(Valid(json::mesh::Semantic::Colors(0)), accessors[2]);
-    attributes.insert(Valid(json::mesh::Semantic::Extras("RADIUS".into())), accessors[3]);
+    let idx = (indices > 0).then(|| {
+        push_accessor(&mut root, 4 * indices, indices, ComponentType::U32, Type::Scalar, false, json::buffer::Target::ElementArrayBuffer, false)
+    });
+    let material = (kind == GltfKind::Discs).then(|| {
+        root.push(json::Material {
+            double_sided: true,
+            name: Some("pss splat".into()),
+            pbr_metallic_roughness: json::material::PbrMetallicRoughness {
+                metallic_factor: json::material::StrengthFactor(0.0),
+                roughness_factor: json::material::StrengthFactor(0.8),
+                ..Default::default()
+            },
+            ..Default::default()
+        })
+    });
     let mesh = root.push(json::Mesh {
         extensions: Default::default(),
         extras: Default::default(),
-        name: Some("pss points".into()),
+        name: Some(if kind == GltfKind::Points { "pss points" } else { "pss splat discs" }.into()),
         primitives: vec![json::mesh::Primitive {
-            attributes,
+            attributes: map,
             extensions: Default::default(),
             extras: Default::default(),
-            indices: None,
-            material: None,
-            mode: Valid(json::mesh::Mode::Points),
+            indices: idx,
+            material,
+            mode: Valid(if kind == GltfKind::Points { json::mesh::Mode::Points } else { json::mesh::Mode::Triangles }),
             targets: None,
         }],
         weights: None,
@@ -176,8 +276,8 @@ fn document(n: usize, (lo, hi): ([f32; 3], [f32; 3]), uri: Option<String>) -> js
 }
 
 /// Writes `.glb` (binary) or `.gltf` with a `.bin` beside it, atomically.
-pub fn write(path: &Path, pts: &PointSet) -> Result<(), WriteError> {
-    let mut s = Box::new(GltfSink::create(path)?);
+pub fn write(path: &Path, pts: &PointSet, kind: GltfKind) -> Result<(), WriteError> {
+    let mut s = Box::new(GltfSink::create(path, kind)?);
     s.push(pts)?;
     s.finish()
 }

@@ -19,6 +19,7 @@ pub mod ply;
 pub mod preview;
 pub mod raw;
 pub mod sink;
+pub mod text;
 
 use pss_core::Volume;
 use std::path::{Path, PathBuf};

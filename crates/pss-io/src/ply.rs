@@ -1,5 +1,14 @@
-//! Splat PLY: binary little-endian, vertex `x y z nx ny nz radius quality`
-//! (float), as MeshLab and CloudCompare read surfels.
+//! PLY outputs, streamed through spool files:
+//! - **surfel** (default): vertex `x y z nx ny nz radius` (float), `red green
+//!   blue` (uchar), `quality` (float): the vcglib / MeshLab and CloudCompare
+//!   conventions; binary little-endian, or ascii.
+//! - **3dgs**: the 3D Gaussian Splatting layout that splat viewers read:
+//!   `x y z nx ny nz f_dc_0 f_dc_1 f_dc_2 opacity scale_0 scale_1 scale_2
+//!   rot_0 rot_1 rot_2 rot_3`, float32. Each splat is a disc of the point's
+//!   radius (scale = radius in the tangent plane, 2% of it along the normal),
+//!   stored as natural logs; opacity 0.99 stored as its logit; the rotation
+//!   takes +z to the normal, as a unit quaternion with w first; colour as the
+//!   degree-0 spherical harmonic `f_dc = (c - 0.5) / 0.28209479`.
 
 use crate::atomic::write_atomic;
 use crate::sink::{PointSink, Spool};
@@ -8,25 +17,111 @@ use pss_core::PointSet;
 use std::io::Write;
 use std::path::Path;
 
-/// Streams points into a spool file; the header (which needs the count) is
-/// written in front of them when finished, then the file is renamed.
+/// Which PLY layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlyKind {
+    Surfel,
+    Gaussian,
+}
+
+/// SH degree-0 basis constant of 3DGS.
+pub const SH_C0: f32 = 0.282_094_8;
+/// Opacity of every splat (stored as its logit).
+pub const SPLAT_OPACITY: f32 = 0.99;
+/// Splat thickness along the normal, as a fraction of the radius.
+pub const SPLAT_FLATNESS: f32 = 0.02;
+
+/// The unit quaternion (w, x, y, z) rotating +z onto the unit vector `n`.
+pub fn quat_z_to(n: [f32; 3]) -> [f32; 4] {
+    let w = 1.0 + n[2];
+    if w < 1e-6 {
+        return [0.0, 1.0, 0.0, 0.0];
+    }
+    let q = [w, -n[1], n[0], 0.0];
+    let l = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+    q.map(|x| x / l)
+}
+
+fn header(kind: PlyKind, ascii: bool, count: usize) -> String {
+    let props: &[&str] = match kind {
+        PlyKind::Surfel => &[
+            "float x", "float y", "float z", "float nx", "float ny", "float nz", "float radius", "uchar red", "uchar green",
+            "uchar blue", "float quality",
+        ],
+        PlyKind::Gaussian => &[
+            "float x", "float y", "float z", "float nx", "float ny", "float nz", "float f_dc_0", "float f_dc_1", "float f_dc_2",
+            "float opacity", "float scale_0", "float scale_1", "float scale_2", "float rot_0", "float rot_1", "float rot_2",
+            "float rot_3",
+        ],
+    };
+    let mut h = format!(
+        "ply\nformat {} 1.0\ncomment written by pss {}\nelement vertex {count}\n",
+        if ascii { "ascii" } else { "binary_little_endian" },
+        env!("CARGO_PKG_VERSION")
+    );
+    for p in props {
+        h.push_str(&format!("property {p}\n"));
+    }
+    h.push_str("end_header\n");
+    h
+}
+
+/// The float fields of one 3DGS record, in header order.
+pub fn gaussian_record(pts: &PointSet, i: usize) -> [f32; 17] {
+    let (p, n, c, r) = (pts.pos[i], pts.nrm[i], pts.color[i], pts.radius[i].max(1e-30));
+    let q = quat_z_to(n);
+    let dc = c.map(|x| (x as f32 / 255.0 - 0.5) / SH_C0);
+    let logit = (SPLAT_OPACITY / (1.0 - SPLAT_OPACITY)).ln();
+    [
+        p[0], p[1], p[2], n[0], n[1], n[2], dc[0], dc[1], dc[2], logit,
+        r.ln(), r.ln(), (SPLAT_FLATNESS * r).ln(), q[0], q[1], q[2], q[3],
+    ]
+}
+
+/// Streams points into a spool; the header (which needs the count) goes in
+/// front of them when finished, then the file is renamed into place.
 pub struct PlySink {
     spool: Spool,
     count: usize,
+    kind: PlyKind,
+    ascii: bool,
 }
 
 impl PlySink {
-    pub fn create(path: &Path) -> Result<PlySink, WriteError> {
-        Ok(PlySink { spool: Spool::new(path, &["vertices"])?, count: 0 })
+    pub fn create(path: &Path, kind: PlyKind, ascii: bool) -> Result<PlySink, WriteError> {
+        Ok(PlySink { spool: Spool::new(path, &["vertices"])?, count: 0, kind, ascii })
     }
 }
 
 impl PointSink for PlySink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
-        let mut buf = Vec::with_capacity(pts.len() * 32);
+        let mut buf: Vec<u8> = Vec::with_capacity(pts.len() * 68);
         for i in 0..pts.len() {
-            for v in pts.pos[i].iter().chain(&pts.nrm[i]).chain([&pts.radius[i], &pts.quality[i]]) {
-                buf.extend_from_slice(&v.to_le_bytes());
+            match (self.kind, self.ascii) {
+                (PlyKind::Surfel, false) => {
+                    for v in pts.pos[i].iter().chain(&pts.nrm[i]).chain([&pts.radius[i]]) {
+                        buf.extend_from_slice(&v.to_le_bytes());
+                    }
+                    buf.extend_from_slice(&pts.color[i]);
+                    buf.extend_from_slice(&pts.quality[i].to_le_bytes());
+                }
+                (PlyKind::Surfel, true) => {
+                    let (p, n, c) = (pts.pos[i], pts.nrm[i], pts.color[i]);
+                    let _ = writeln!(
+                        buf,
+                        "{:?} {:?} {:?} {:?} {:?} {:?} {:?} {} {} {} {:?}",
+                        p[0], p[1], p[2], n[0], n[1], n[2], pts.radius[i], c[0], c[1], c[2], pts.quality[i]
+                    );
+                }
+                (PlyKind::Gaussian, false) => {
+                    for v in gaussian_record(pts, i) {
+                        buf.extend_from_slice(&v.to_le_bytes());
+                    }
+                }
+                (PlyKind::Gaussian, true) => {
+                    let r = gaussian_record(pts, i).map(|v| format!("{v:?}"));
+                    let _ = writeln!(buf, "{}", r.join(" "));
+                }
             }
         }
         self.count += pts.len();
@@ -34,24 +129,17 @@ impl PointSink for PlySink {
     }
 
     fn finish(self: Box<Self>) -> Result<(), WriteError> {
-        let count = self.count;
+        let head = header(self.kind, self.ascii, self.count);
         self.spool.finish(|w, parts| {
-            write!(
-                w,
-                "ply\nformat binary_little_endian 1.0\ncomment written by pss {}\nelement vertex {count}\n\
-                 property float x\nproperty float y\nproperty float z\n\
-                 property float nx\nproperty float ny\nproperty float nz\n\
-                 property float radius\nproperty float quality\nend_header\n",
-                env!("CARGO_PKG_VERSION")
-            )?;
+            w.write_all(head.as_bytes())?;
             parts.copy(0, w)
         })
     }
 }
 
-/// Writes the points atomically.
+/// Writes a binary surfel PLY atomically.
 pub fn write(path: &Path, pts: &PointSet) -> Result<(), WriteError> {
-    let mut s = Box::new(PlySink::create(path)?);
+    let mut s = Box::new(PlySink::create(path, PlyKind::Surfel, false)?);
     s.push(pts)?;
     s.finish()
 }

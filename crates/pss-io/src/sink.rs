@@ -16,13 +16,30 @@ pub trait PointSink {
     fn finish(self: Box<Self>) -> Result<(), WriteError>;
 }
 
+/// How point outputs are written, beyond what the file name says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct OutputFormat {
+    /// PLY layout: surfels or 3D Gaussian splats.
+    pub ply: crate::ply::PlyKind,
+    /// ascii PLY instead of binary.
+    pub ascii: bool,
+    /// glTF geometry: points or splat discs.
+    pub gltf: crate::gltf::GltfKind,
+}
+
+impl Default for OutputFormat {
+    fn default() -> Self {
+        OutputFormat { ply: crate::ply::PlyKind::Surfel, ascii: false, gltf: crate::gltf::GltfKind::Points }
+    }
+}
+
 /// Opens the sink for an output name: `.ply`, `.glb` or `.gltf`.
-pub fn open(path: &Path) -> Result<Box<dyn PointSink>, WriteError> {
+pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, WriteError> {
     let name = path.to_string_lossy().to_lowercase();
     if name.ends_with(".ply") {
-        Ok(Box::new(crate::ply::PlySink::create(path)?))
+        Ok(Box::new(crate::ply::PlySink::create(path, format.ply, format.ascii)?))
     } else if name.ends_with(".glb") || name.ends_with(".gltf") {
-        Ok(Box::new(crate::gltf::GltfSink::create(path)?))
+        Ok(Box::new(crate::gltf::GltfSink::create(path, format.gltf)?))
     } else {
         Err(WriteError { path: path.to_path_buf(), msg: "output must end in .ply, .glb or .gltf".into() })
     }

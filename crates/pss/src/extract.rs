@@ -284,10 +284,7 @@ pub fn extract(
 ) -> Result<Extraction, ExtractError> {
     let mut points = PointSet::default();
     let stats = extract_each(vol, opts, backend, progress, &mut |b: PointSet| {
-        points.pos.extend(b.pos);
-        points.nrm.extend(b.nrm);
-        points.radius.extend(b.radius);
-        points.quality.extend(b.quality);
+        points.extend(b);
         Ok(())
     })?;
     Ok(Extraction { points, stats })
@@ -378,6 +375,7 @@ pub fn extract_each(
             nrm: bpn.iter().map(|m| [m[0], m[1], m[2]]).collect(),
             radius: vec![(0.75 * unit) as f32; bpp.len()],
             quality: bpp.iter().map(|q| q[3]).collect(),
+            color: vec![pss_core::DEFAULT_COLOR; bpp.len()],
         })?;
     }
     stats.dropped = stats.dropped_predictor + stats.dropped_corrector;

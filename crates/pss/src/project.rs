@@ -82,6 +82,8 @@ pub struct ProjectStats {
 
 pub struct Projection {
     pub points: PointSet,
+    /// The input index of each output point (dropped points are missing).
+    pub index: Vec<usize>,
     pub stats: ProjectStats,
 }
 
@@ -261,18 +263,22 @@ pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress
     }
     let project_s = t.elapsed().as_secs_f64();
     let radius = spacing.unwrap_or(h / 2.0) as f32;
+    let radius_of = |i: usize| cloud.radius.as_ref().map(|r| r[i]).filter(|&r| r > 0.0).unwrap_or(radius);
     let mut back = vec![0usize; n];
     for (k, &i) in order.iter().enumerate() {
         back[i] = k;
     }
     let mut points = PointSet::default();
-    for &k in &back {
+    let mut index = Vec::with_capacity(n);
+    for (i, &k) in back.iter().enumerate() {
         let (p, m) = (&out_p[k], &out_n[k]);
         if m[3] == 1.0 {
+            index.push(i);
             points.pos.push([p[0], p[1], p[2]]);
             points.nrm.push([m[0], m[1], m[2]]);
-            points.radius.push(radius);
+            points.radius.push(radius_of(i));
             points.quality.push(p[3]);
+            points.color.push(cloud.color.as_ref().map_or(pss_core::DEFAULT_COLOR, |c| c[i]));
         }
     }
     let stats = ProjectStats {
@@ -292,5 +298,17 @@ pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress
         device: backend.device(),
         ..Default::default()
     };
-    Ok(Projection { points, stats })
+    Ok(Projection { points, index, stats })
+}
+
+/// Normals by one local fit per point (positions unchanged), oriented like
+/// [`orientation_hints`]; points whose fit fails keep their hint.
+pub fn estimate_normals(cloud: &Cloud, backend: &Backend) -> Result<Vec<[f32; 3]>, ProjectError> {
+    let opts = ProjectOptions { iterations: 1, ..Default::default() };
+    let out = project(cloud, &opts, backend, &|_, _, _| {})?;
+    let mut normals: Vec<[f32; 3]> = orientation_hints(cloud, 0..cloud.len()).iter().map(|h| [h[0], h[1], h[2]]).collect();
+    for (k, &i) in out.index.iter().enumerate() {
+        normals[i] = out.points.nrm[k];
+    }
+    Ok(normals)
 }

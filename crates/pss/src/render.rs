@@ -10,8 +10,7 @@ use pss_core::{cpu, Cloud, CloudParams, RenderParams, REFLECT, SHADOWS};
 use serde::Serialize;
 use std::time::Instant;
 
-/// Colour of samples without one (a warm light grey).
-pub const DEFAULT_COLOR: [u8; 3] = [217, 209, 191];
+pub use pss_core::DEFAULT_COLOR;
 
 #[derive(Clone, Debug)]
 pub struct View {

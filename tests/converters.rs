@@ -1,0 +1,202 @@
+//! Converters and exporters: surfel PLY (binary and ascii) and 3DGS PLY read
+//! back with ply-rs, splat-disc geometry, and every glTF the writers produce
+//! passing the Khronos glTF-Validator with zero errors.
+
+use ply_rs::parser::Parser;
+use ply_rs::ply::{DefaultElement, Property};
+use pss_core::PointSet;
+use pss_io::gltf::{GltfKind, DISC_SIDES};
+use pss_io::ply::{PlyKind, SH_C0, SPLAT_FLATNESS, SPLAT_OPACITY};
+use pss_io::sink::{self, OutputFormat};
+use std::path::{Path, PathBuf};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pss-conv-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn points(n: usize) -> PointSet {
+    let mut p = PointSet::default();
+    for i in 0..n {
+        let a = i as f32 * 0.731;
+        let z = (i as f32 / n as f32) * 2.0 - 1.0;
+        let s = (1.0 - z * z).sqrt();
+        let nrm = [s * a.cos(), s * a.sin(), z];
+        p.pos.push([3.0 * nrm[0] + 1.0, 3.0 * nrm[1], 3.0 * nrm[2] - 2.0]);
+        p.nrm.push(nrm);
+        p.radius.push(0.05 + 1e-4 * i as f32);
+        p.quality.push(i as f32 * 1e-3);
+        p.color.push([(i * 3 % 256) as u8, (i * 11 % 256) as u8, (255 - i % 256) as u8]);
+    }
+    p
+}
+
+fn write(path: &Path, pts: &PointSet, f: OutputFormat) {
+    let mut s = sink::open(path, f).unwrap();
+    // two batches, as a bricked extraction streams them
+    let half = pts.len() / 2;
+    let part = |r: std::ops::Range<usize>| PointSet {
+        pos: pts.pos[r.clone()].to_vec(),
+        nrm: pts.nrm[r.clone()].to_vec(),
+        radius: pts.radius[r.clone()].to_vec(),
+        quality: pts.quality[r.clone()].to_vec(),
+        color: pts.color[r].to_vec(),
+    };
+    s.push(&part(0..half)).unwrap();
+    s.push(&part(half..pts.len())).unwrap();
+    s.finish().unwrap();
+}
+
+fn read_ply(path: &Path) -> Vec<DefaultElement> {
+    let mut f = std::fs::File::open(path).unwrap();
+    let ply = Parser::<DefaultElement>::new().read_ply(&mut f).unwrap();
+    ply.payload["vertex"].clone()
+}
+
+fn fl(e: &DefaultElement, k: &str) -> f32 {
+    match &e[k] {
+        Property::Float(x) => *x,
+        p => panic!("{k}: {p:?}"),
+    }
+}
+
+fn uc(e: &DefaultElement, k: &str) -> u8 {
+    match &e[k] {
+        Property::UChar(x) => *x,
+        p => panic!("{k}: {p:?}"),
+    }
+}
+
+#[test]
+fn surfel_ply_binary_and_ascii_round_trip_bit_exact() {
+    let pts = points(501);
+    for ascii in [false, true] {
+        let path = tmp(&format!("surfel_{ascii}.ply"));
+        write(&path, &pts, OutputFormat { ply: PlyKind::Surfel, ascii, ..Default::default() });
+        let v = read_ply(&path);
+        assert_eq!(v.len(), pts.len());
+        for (i, e) in v.iter().enumerate() {
+            let got = [fl(e, "x"), fl(e, "y"), fl(e, "z"), fl(e, "nx"), fl(e, "ny"), fl(e, "nz"), fl(e, "radius"), fl(e, "quality")];
+            let want = [pts.pos[i][0], pts.pos[i][1], pts.pos[i][2], pts.nrm[i][0], pts.nrm[i][1], pts.nrm[i][2], pts.radius[i], pts.quality[i]];
+            assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "ascii {ascii}, vertex {i}");
+            assert_eq!([uc(e, "red"), uc(e, "green"), uc(e, "blue")], pts.color[i]);
+        }
+    }
+}
+
+/// Rotates v by the unit quaternion (w, x, y, z).
+fn rotate(q: [f32; 4], v: [f32; 3]) -> [f32; 3] {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    let t = [2.0 * (y * v[2] - z * v[1]), 2.0 * (z * v[0] - x * v[2]), 2.0 * (x * v[1] - y * v[0])];
+    [
+        v[0] + w * t[0] + (y * t[2] - z * t[1]),
+        v[1] + w * t[1] + (z * t[0] - x * t[2]),
+        v[2] + w * t[2] + (x * t[1] - y * t[0]),
+    ]
+}
+
+#[test]
+fn gaussian_splat_ply_encodes_discs_of_the_point_radius() {
+    let pts = points(300);
+    let path = tmp("g.ply");
+    write(&path, &pts, OutputFormat { ply: PlyKind::Gaussian, ..Default::default() });
+    let v = read_ply(&path);
+    assert_eq!(v.len(), pts.len());
+    for (i, e) in v.iter().enumerate() {
+        assert_eq!([fl(e, "x"), fl(e, "y"), fl(e, "z")], pts.pos[i]);
+        let q = [fl(e, "rot_0"), fl(e, "rot_1"), fl(e, "rot_2"), fl(e, "rot_3")];
+        let qn = (q.iter().map(|x| x * x).sum::<f32>()).sqrt();
+        assert!((qn - 1.0).abs() < 1e-5, "unit quaternion");
+        let z = rotate(q, [0.0, 0.0, 1.0]);
+        let n = pts.nrm[i];
+        let dot = z[0] * n[0] + z[1] * n[1] + z[2] * n[2];
+        assert!(dot > 0.9999, "vertex {i}: the flat axis must be the normal ({z:?} vs {n:?})");
+        let s = [fl(e, "scale_0"), fl(e, "scale_1"), fl(e, "scale_2")].map(f32::exp);
+        assert!((s[0] / pts.radius[i] - 1.0).abs() < 1e-5 && (s[1] / pts.radius[i] - 1.0).abs() < 1e-5);
+        assert!((s[2] / (SPLAT_FLATNESS * pts.radius[i]) - 1.0).abs() < 1e-4);
+        let alpha = 1.0 / (1.0 + (-fl(e, "opacity")).exp());
+        assert!((alpha - SPLAT_OPACITY).abs() < 1e-5);
+        for (k, name) in ["f_dc_0", "f_dc_1", "f_dc_2"].iter().enumerate() {
+            let c = (fl(e, name) * SH_C0 + 0.5) * 255.0;
+            assert!((c - pts.color[i][k] as f32).abs() < 1e-2, "colour {k} of vertex {i}");
+        }
+    }
+}
+
+#[test]
+fn splat_discs_lie_in_the_tangent_plane_wound_along_the_normal() {
+    let pts = points(64);
+    let path = tmp("discs.glb");
+    write(&path, &pts, OutputFormat { gltf: GltfKind::Discs, ..Default::default() });
+    let (doc, buffers, _) = gltf::import(&path).unwrap();
+    let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+    assert_eq!(prim.mode(), gltf::mesh::Mode::Triangles);
+    assert!(prim.material().double_sided());
+    let r = prim.reader(|b| Some(&buffers[b.index()]));
+    let pos: Vec<[f32; 3]> = r.read_positions().unwrap().collect();
+    let nrm: Vec<[f32; 3]> = r.read_normals().unwrap().collect();
+    let idx: Vec<u32> = r.read_indices().unwrap().into_u32().collect();
+    let k = DISC_SIDES + 1;
+    assert_eq!(pos.len(), pts.len() * k);
+    assert_eq!(idx.len(), pts.len() * 3 * DISC_SIDES);
+    for t in idx.chunks(3) {
+        let (a, b, c) = (pos[t[0] as usize], pos[t[1] as usize], pos[t[2] as usize]);
+        let i = t[0] as usize / k;
+        let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+        let cr = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+        let n = pts.nrm[i];
+        assert!(cr[0] * n[0] + cr[1] * n[1] + cr[2] * n[2] > 0.0, "triangle {t:?} winds against the normal");
+        assert_eq!(nrm[t[1] as usize], n);
+        for &v in t {
+            let p = pos[v as usize];
+            let d = [p[0] - pts.pos[i][0], p[1] - pts.pos[i][1], p[2] - pts.pos[i][2]];
+            let along = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+            let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            assert!(along.abs() < 1e-5, "off the tangent plane");
+            assert!(v as usize % k == 0 || (len / pts.radius[i] - 1.0).abs() < 1e-4, "rim at the radius");
+        }
+    }
+}
+
+/// Runs the Khronos glTF-Validator (tools/gltf-validator) on the files.
+fn validate(files: &[PathBuf]) {
+    let tool = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/gltf-validator");
+    assert!(
+        tool.join("node_modules/gltf-validator").exists(),
+        "the glTF-Validator is not installed: run scripts/ensure-deps (scripts/test does)"
+    );
+    let out = std::process::Command::new("node")
+        .arg(tool.join("validate.mjs"))
+        .args(files)
+        .output()
+        .expect("node must be installed (scripts/ensure-deps installs it)");
+    let text = String::from_utf8_lossy(&out.stdout);
+    for line in text.lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(r["errors"], 0, "{line}");
+    }
+    assert_eq!(text.lines().count(), files.len(), "{text}");
+    assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn every_gltf_passes_the_khronos_validator() {
+    let pts = points(257);
+    let mut files = Vec::new();
+    for (kind, tag) in [(GltfKind::Points, "points"), (GltfKind::Discs, "discs")] {
+        for ext in ["glb", "gltf"] {
+            let p = tmp(&format!("v_{tag}.{ext}"));
+            write(&p, &pts, OutputFormat { gltf: kind, ..Default::default() });
+            files.push(p);
+        }
+    }
+    // and what the pipelines write: an extraction and a projection
+    let vol = pss_core::synth::Spec::cube(pss_core::synth::Shape::Torus, 32).sample();
+    let e = pss::extract(&vol, &pss::ExtractOptions::iso(127.5), &pss::Backend::Cpu, &|_, _, _| {}).unwrap();
+    let p = tmp("extract.glb");
+    pss_io::gltf::write(&p, &e.points, GltfKind::Points).unwrap();
+    files.push(p);
+    validate(&files);
+}
