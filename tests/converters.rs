@@ -198,5 +198,36 @@ fn every_gltf_passes_the_khronos_validator() {
     let p = tmp("extract.glb");
     pss_io::gltf::write(&p, &e.points, GltfKind::Points).unwrap();
     files.push(p);
+    // and the marching-cubes mesh
+    let m = pss_core::mesh::marching_cubes(&vol, 127.5);
+    for ext in ["glb", "gltf"] {
+        let p = tmp(&format!("mc.{ext}"));
+        pss_io::meshio::write_mesh(&p, &m).unwrap();
+        files.push(p);
+    }
     validate(&files);
+}
+
+#[test]
+fn mesh_files_read_back_with_their_counts() {
+    let vol = pss_core::synth::Spec::cube(pss_core::synth::Shape::Sphere, 28).sample();
+    let m = pss_core::mesh::marching_cubes(&vol, 127.5);
+    let ply = tmp("m.ply");
+    pss_io::meshio::write_mesh(&ply, &m).unwrap();
+    let mut f = std::fs::File::open(&ply).unwrap();
+    let doc = Parser::<DefaultElement>::new().read_ply(&mut f).unwrap();
+    assert_eq!(doc.payload["vertex"].len(), m.pos.len());
+    assert_eq!(doc.payload["face"].len(), m.tri.len());
+    let obj = tmp("m.obj");
+    pss_io::meshio::write_mesh(&obj, &m).unwrap();
+    let text = std::fs::read_to_string(&obj).unwrap();
+    assert_eq!(text.lines().filter(|l| l.starts_with("f ")).count(), m.tri.len());
+    assert_eq!(text.lines().filter(|l| l.starts_with("v ")).count(), m.pos.len());
+    let glb = tmp("m.glb");
+    pss_io::meshio::write_mesh(&glb, &m).unwrap();
+    let (d, buffers, _) = gltf::import(&glb).unwrap();
+    let prim = d.meshes().next().unwrap().primitives().next().unwrap();
+    let r = prim.reader(|b| Some(&buffers[b.index()]));
+    let idx: Vec<u32> = r.read_indices().unwrap().into_u32().collect();
+    assert_eq!(idx, m.tri.iter().flatten().copied().collect::<Vec<_>>());
 }

@@ -807,3 +807,55 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     );
     Ok(())
 }
+
+#[derive(Args)]
+pub struct MeshArgs {
+    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, raw).
+    input: PathBuf,
+    /// Output mesh: .glb, .gltf, .ply or .obj; repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    /// The classic marching-cubes mesh of the volume (the only mesher so far).
+    #[arg(long)]
+    marching_cubes: bool,
+    /// Iso-value.
+    #[arg(long, value_name = "V", allow_hyphen_values = true)]
+    iso: f64,
+    #[command(flatten)]
+    raw: RawArgs,
+}
+
+pub fn mesh(a: MeshArgs) -> Result<()> {
+    for o in &a.output {
+        let name = o.to_string_lossy().to_lowercase();
+        if ![".glb", ".gltf", ".ply", ".obj"].iter().any(|e| name.ends_with(e)) {
+            return Err(user(format!("{}: mesh output must end in .glb, .gltf, .ply or .obj", o.display())));
+        }
+    }
+    if !a.marching_cubes {
+        return Err(user("the PSS mesher (local Delaunay of the projected points) is not implemented yet: use --marching-cubes"));
+    }
+    let vol = read(&a.input, &a.raw)?;
+    let (lo, hi) = vol.value_range().ok_or_else(|| user(format!("{}: the volume has no finite samples", a.input.display())))?;
+    if !(a.iso > lo as f64 && a.iso < hi as f64) {
+        return Err(user(format!("{}: iso-value {} is outside the data range [{lo}, {hi}]", a.input.display(), a.iso)));
+    }
+    let t = Instant::now();
+    let m = pss_core::mesh::marching_cubes(&vol, a.iso as f32);
+    let mesh_s = t.elapsed().as_secs_f64();
+    let r = m.edge_report();
+    for o in &a.output {
+        pss_io::meshio::write_mesh(o, &m)?;
+    }
+    eprintln!(
+        "wrote {} vertices, {} triangles to {} ({:.2} s; {} boundary and {} non-manifold edges of {})",
+        m.pos.len(),
+        m.tri.len(),
+        a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
+        mesh_s,
+        r.boundary,
+        r.non_manifold,
+        r.edges
+    );
+    Ok(())
+}

@@ -27,6 +27,8 @@ enum Command {
     Project(cmd::ProjectArgs),
     /// Ray trace the point set surface of a cloud to a PNG.
     Render(cmd::RenderArgs),
+    /// Triangle mesh of a volume's iso-surface (marching cubes).
+    Mesh(cmd::MeshArgs),
     /// Convert points between PLY (surfel, 3DGS), glTF (points, discs), XYZ, OBJ and OFF.
     Convert(cmd::ConvertArgs),
     /// Measure throughput (candidates per second), OpenCL against the CPU reference.
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Command::Project(a) => cmd::project(a),
         Command::Render(a) => cmd::render(a),
         Command::Convert(a) => cmd::convert(a),
+        Command::Mesh(a) => cmd::mesh(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

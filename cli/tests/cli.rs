@@ -220,3 +220,22 @@ fn convert_between_formats_keeps_count_and_estimates_missing_normals() {
     assert_eq!(o.status.code(), Some(2));
     assert!(!bad.exists());
 }
+
+#[test]
+fn marching_cubes_mesh_command() {
+    let d = dir("mesh");
+    let vol = d.join("s.nrrd");
+    assert!(pss(&["synth", "sphere", "-o", s(&vol), "--size", "32"]).status.success());
+    let out = d.join("m.obj");
+    let o = pss(&["mesh", s(&vol), "--marching-cubes", "--iso", "127.5", "-o", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("0 boundary and 0 non-manifold"), "{}", stderr(&o));
+    let bad = d.join("n.obj");
+    bad_cmd(&["mesh", s(&vol), "--marching-cubes", "--iso", "999", "-o", s(&bad)], &bad);
+}
+
+fn bad_cmd(args: &[&str], out: &Path) {
+    let o = pss(args);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!out.exists());
+}

@@ -9,6 +9,7 @@
 pub mod cpu;
 pub mod grid;
 pub mod mc;
+pub mod mesh;
 mod params;
 mod points;
 pub mod synth;

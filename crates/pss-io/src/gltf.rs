@@ -33,6 +33,8 @@ pub const DISC_SIDES: usize = 6;
 pub enum GltfKind {
     Points,
     Discs,
+    /// A triangle mesh (`write_mesh`): POSITION, NORMAL, indices.
+    Mesh,
 }
 
 /// One vertex attribute as laid out in the buffer.
@@ -49,8 +51,10 @@ fn attrs(kind: GltfKind) -> Vec<Attr> {
     let mut v = vec![
         Attr { semantic: Positions, ct: ComponentType::F32, ty: Type::Vec3, normalized: false, elem: 12 },
         Attr { semantic: Normals, ct: ComponentType::F32, ty: Type::Vec3, normalized: false, elem: 12 },
-        Attr { semantic: Colors(0), ct: ComponentType::U8, ty: Type::Vec4, normalized: true, elem: 4 },
     ];
+    if kind != GltfKind::Mesh {
+        v.push(Attr { semantic: Colors(0), ct: ComponentType::U8, ty: Type::Vec4, normalized: true, elem: 4 });
+    }
     if kind == GltfKind::Points {
         v.push(Attr { semantic: Extras("RADIUS".into()), ct: ComponentType::F32, ty: Type::Scalar, normalized: false, elem: 4 });
     }
@@ -72,6 +76,7 @@ pub struct GltfSink {
     kind: GltfKind,
     spool: Spool,
     points: usize,
+    mesh_indices: usize,
     lo: [f32; 3],
     hi: [f32; 3],
 }
@@ -81,8 +86,9 @@ impl GltfSink {
         let names: &[&str] = match kind {
             GltfKind::Points => &["position", "normal", "color", "radius"],
             GltfKind::Discs => &["position", "normal", "color", "indices"],
+            GltfKind::Mesh => &["position", "normal", "indices"],
         };
-        Ok(GltfSink { path: path.to_path_buf(), kind, spool: Spool::new(path, names)?, points: 0, lo: [f32::INFINITY; 3], hi: [f32::NEG_INFINITY; 3] })
+        Ok(GltfSink { path: path.to_path_buf(), kind, spool: Spool::new(path, names)?, points: 0, mesh_indices: 0, lo: [f32::INFINITY; 3], hi: [f32::NEG_INFINITY; 3] })
     }
 
     fn grow(&mut self, p: [f32; 3]) {
@@ -94,8 +100,16 @@ impl GltfSink {
 
     fn vertices(&self) -> usize {
         match self.kind {
-            GltfKind::Points => self.points,
+            GltfKind::Points | GltfKind::Mesh => self.points,
             GltfKind::Discs => self.points * (DISC_SIDES + 1),
+        }
+    }
+
+    fn indices(&self) -> usize {
+        match self.kind {
+            GltfKind::Points => 0,
+            GltfKind::Discs => self.points * 3 * DISC_SIDES,
+            GltfKind::Mesh => self.mesh_indices,
         }
     }
 }
@@ -103,6 +117,7 @@ impl GltfSink {
 impl PointSink for GltfSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         match self.kind {
+            GltfKind::Mesh => return Err(WriteError { path: self.path.clone(), msg: "a mesh output takes a mesh, not points".into() }),
             GltfKind::Points => {
                 for p in &pts.pos {
                     self.grow(*p);
@@ -150,7 +165,7 @@ impl PointSink for GltfSink {
 
     fn finish(self: Box<Self>) -> Result<(), WriteError> {
         let verts = self.vertices();
-        let indices = if self.kind == GltfKind::Discs { self.points * 3 * DISC_SIDES } else { 0 };
+        let indices = self.indices();
         let GltfSink { path, kind, spool, lo, hi, .. } = *self;
         let err = |m: String| WriteError { path: path.clone(), msg: m };
         let bounds = if verts > 0 { (lo, hi) } else { ([0.0; 3], [0.0; 3]) };
@@ -237,10 +252,10 @@ fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [
     let idx = (indices > 0).then(|| {
         push_accessor(&mut root, 4 * indices, indices, ComponentType::U32, Type::Scalar, false, json::buffer::Target::ElementArrayBuffer, false)
     });
-    let material = (kind == GltfKind::Discs).then(|| {
+    let material = (kind != GltfKind::Points).then(|| {
         root.push(json::Material {
-            double_sided: true,
-            name: Some("pss splat".into()),
+            double_sided: kind == GltfKind::Discs,
+            name: Some(if kind == GltfKind::Discs { "pss splat" } else { "pss surface" }.into()),
             pbr_metallic_roughness: json::material::PbrMetallicRoughness {
                 metallic_factor: json::material::StrengthFactor(0.0),
                 roughness_factor: json::material::StrengthFactor(0.8),
@@ -252,7 +267,11 @@ fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [
     let mesh = root.push(json::Mesh {
         extensions: Default::default(),
         extras: Default::default(),
-        name: Some(if kind == GltfKind::Points { "pss points" } else { "pss splat discs" }.into()),
+        name: Some(match kind {
+            GltfKind::Points => "pss points",
+            GltfKind::Discs => "pss splat discs",
+            GltfKind::Mesh => "pss mesh",
+        }.into()),
         primitives: vec![json::mesh::Primitive {
             attributes: map,
             extensions: Default::default(),
@@ -279,5 +298,19 @@ fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [
 pub fn write(path: &Path, pts: &PointSet, kind: GltfKind) -> Result<(), WriteError> {
     let mut s = Box::new(GltfSink::create(path, kind)?);
     s.push(pts)?;
+    s.finish()
+}
+
+/// Writes a triangle mesh as `.glb` or `.gltf` (+ `.bin`), atomically.
+pub fn write_mesh(path: &Path, mesh: &pss_core::mesh::Mesh) -> Result<(), WriteError> {
+    let mut s = Box::new(GltfSink::create(path, GltfKind::Mesh)?);
+    for p in &mesh.pos {
+        s.grow(*p);
+    }
+    s.spool.append(0, bytemuck::cast_slice(&mesh.pos))?;
+    s.spool.append(1, bytemuck::cast_slice(&mesh.nrm))?;
+    s.spool.append(2, bytemuck::cast_slice(&mesh.tri))?;
+    s.points = mesh.pos.len();
+    s.mesh_indices = 3 * mesh.tri.len();
     s.finish()
 }

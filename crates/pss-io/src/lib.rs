@@ -13,6 +13,7 @@
 pub mod atomic;
 pub mod cloud;
 pub mod gltf;
+pub mod meshio;
 pub mod nifti;
 pub mod nrrd;
 pub mod ply;
