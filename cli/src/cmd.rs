@@ -810,19 +810,26 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
 
 #[derive(Args)]
 pub struct MeshArgs {
-    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, raw).
+    /// A volume (extracted first, with the extraction's flags) or a point
+    /// cloud (projected onto its PSS first).
     input: PathBuf,
     /// Output mesh: .glb, .gltf, .ply or .obj; repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
-    /// The classic marching-cubes mesh of the volume (the only mesher so far).
+    /// The classic marching-cubes mesh of a volume instead of the PSS mesh.
     #[arg(long)]
     marching_cubes: bool,
-    /// Iso-value.
-    #[arg(long, value_name = "V", allow_hyphen_values = true)]
-    iso: f64,
+    #[command(flatten)]
+    pss: PssArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
     #[command(flatten)]
     raw: RawArgs,
+}
+
+fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
+    let lower = p.to_string_lossy().to_lowercase();
+    raw.dims.is_some() || [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"].iter().any(|e| lower.ends_with(e))
 }
 
 pub fn mesh(a: MeshArgs) -> Result<()> {
@@ -832,30 +839,51 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             return Err(user(format!("{}: mesh output must end in .glb, .gltf, .ply or .obj", o.display())));
         }
     }
-    if !a.marching_cubes {
-        return Err(user("the PSS mesher (local Delaunay of the projected points) is not implemented yet: use --marching-cubes"));
-    }
-    let vol = read(&a.input, &a.raw)?;
-    let (lo, hi) = vol.value_range().ok_or_else(|| user(format!("{}: the volume has no finite samples", a.input.display())))?;
-    if !(a.iso > lo as f64 && a.iso < hi as f64) {
-        return Err(user(format!("{}: iso-value {} is outside the data range [{lo}, {hi}]", a.input.display(), a.iso)));
-    }
+    let volume = is_volume_name(&a.input, &a.raw);
     let t = Instant::now();
-    let m = pss_core::mesh::marching_cubes(&vol, a.iso as f32);
+    let m = if a.marching_cubes {
+        if !volume {
+            return Err(user(format!("{}: --marching-cubes needs a volume", a.input.display())));
+        }
+        let iso = a.pss.iso.ok_or_else(|| user("--marching-cubes needs --iso V"))?;
+        let vol = read(&a.input, &a.raw)?;
+        let (lo, hi) = vol.value_range().ok_or_else(|| user(format!("{}: the volume has no finite samples", a.input.display())))?;
+        if !(iso > lo as f64 && iso < hi as f64) {
+            return Err(user(format!("{}: iso-value {iso} is outside the data range [{lo}, {hi}]", a.input.display())));
+        }
+        pss_core::mesh::marching_cubes(&vol, iso as f32)
+    } else {
+        let backend = a.backend.open()?;
+        let pts = if volume {
+            let vol = read(&a.input, &a.raw)?;
+            let opts = a.pss.options()?;
+            pss::extract(&vol, &opts, &backend, &|_, _, _| {})
+                .map_err(|e| if e.is_user_error() { user(format!("{}: {e}", a.input.display())) } else { anyhow::Error::new(e) })?
+                .points
+        } else {
+            let cloud = pss_io::cloud::read(&a.input)?;
+            let opts = pss::project::ProjectOptions { h: a.pss.h, radius: a.pss.radius, iterations: 2 };
+            pss::project::project(&cloud, &opts, &backend, &|_, _, _| {})
+                .map_err(|e| if e.is_user_error() { user(format!("{}: {e}", a.input.display())) } else { anyhow::Error::new(e) })?
+                .points
+        };
+        pss::meshing::mesh_points(&pts).ok_or_else(|| user(format!("{}: the points have no spacing to mesh with", a.input.display())))?
+    };
     let mesh_s = t.elapsed().as_secs_f64();
     let r = m.edge_report();
     for o in &a.output {
         pss_io::meshio::write_mesh(o, &m)?;
     }
     eprintln!(
-        "wrote {} vertices, {} triangles to {} ({:.2} s; {} boundary and {} non-manifold edges of {})",
+        "wrote {} vertices, {} triangles to {} ({:.2} s; {} boundary and {} non-manifold edges of {}, {} with flipped orientation)",
         m.pos.len(),
         m.tri.len(),
         a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
         mesh_s,
         r.boundary,
         r.non_manifold,
-        r.edges
+        r.edges,
+        r.inconsistent
     );
     Ok(())
 }

@@ -239,3 +239,21 @@ fn bad_cmd(args: &[&str], out: &Path) {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!out.exists());
 }
+
+#[test]
+fn pss_mesh_of_a_volume_and_of_a_cloud() {
+    let d = dir("pssmesh");
+    let vol = d.join("t.nrrd");
+    assert!(pss(&["synth", "torus", "-o", s(&vol), "--size", "40"]).status.success());
+    let out = d.join("t.glb");
+    let o = pss(&["mesh", s(&vol), "--iso", "127.5", "-o", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains(" 0 boundary and 0 non-manifold"), "{}", stderr(&o));
+    let ply = d.join("t.ply");
+    assert!(pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&ply)]).status.success());
+    let out2 = d.join("c.obj");
+    let o = pss(&["mesh", s(&ply), "-o", s(&out2)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bad = d.join("x.obj");
+    bad_cmd(&["mesh", s(&ply), "--marching-cubes", "--iso", "1", "-o", s(&bad)], &bad);
+}

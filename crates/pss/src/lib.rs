@@ -3,6 +3,7 @@
 //! chosen [`Backend`] (an OpenCL device or the CPU reference twins).
 
 mod backend;
+pub mod meshing;
 pub mod extract;
 pub mod project;
 pub mod render;
