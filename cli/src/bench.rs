@@ -21,6 +21,84 @@ enum BenchWhat {
     Extract(ExtractBench),
     /// Ray tracing: primary rays per second and fps at 512x512.
     Render(RenderBench),
+    /// Export throughput per format, and meshing time against extraction time.
+    Export(ExportBench),
+}
+
+#[derive(Args)]
+struct ExportBench {
+    /// Cloud to export [default: the dragon res2].
+    #[arg(long, default_value = "data/cache/dragon_vrip_res2_100250v.ply.gz")]
+    cloud: PathBuf,
+    /// Volume for the meshing comparison [default: the MNI brain].
+    #[arg(long, default_value = "data/cache/mni152_t1_197x233x189_u8.nii.gz")]
+    volume: PathBuf,
+    #[arg(long, default_value_t = 90.0)]
+    iso: f64,
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+}
+
+fn bench_export(b: ExportBench) -> Result<()> {
+    use pss_io::gltf::GltfKind;
+    use pss_io::ply::PlyKind;
+    use pss_io::sink::OutputFormat;
+    let backend = BackendArgs { backend: BackendArg::Opencl, device: None }.open()?;
+    let cloud = pss_io::cloud::read(&b.cloud)?;
+    let pts = pss::project::project(&cloud, &Default::default(), &backend, &|_, _, _| {}).map_err(|e| anyhow::anyhow!("{e}"))?.points;
+    let dir = std::env::temp_dir().join(format!("pss-bench-export-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let formats: [(&str, &str, OutputFormat); 7] = [
+        ("surfel PLY", "a.ply", OutputFormat::default()),
+        ("surfel PLY ascii", "b.ply", OutputFormat { ascii: true, ..Default::default() }),
+        ("3DGS PLY", "c.ply", OutputFormat { ply: PlyKind::Gaussian, ..Default::default() }),
+        ("glTF points .glb", "d.glb", OutputFormat::default()),
+        ("glTF points .gltf", "e.gltf", OutputFormat::default()),
+        ("glTF splat discs .glb", "f.glb", OutputFormat { gltf: GltfKind::Discs, ..Default::default() }),
+        ("XYZ text", "g.xyz", OutputFormat::default()),
+    ];
+    println!("{}: {} points", b.cloud.display(), pts.len());
+    println!("| format | MB | points/s |");
+    println!("|---|---|---|");
+    for (name, file, f) in formats {
+        let path = dir.join(file);
+        let mut times = Vec::new();
+        for _ in 0..b.repeat.max(1) {
+            let t = Instant::now();
+            if let Some(r) = pss_io::text::write(&path, &pts) {
+                r?;
+            } else {
+                let mut s = pss_io::sink::open(&path, f)?;
+                s.push(&pts)?;
+                s.finish()?;
+            }
+            times.push(t.elapsed().as_secs_f64());
+        }
+        let mb = std::fs::metadata(&path)?.len() as f64 / 1e6;
+        println!("| {name} | {mb:.1} | {:.0} |", pts.len() as f64 / median(times));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let vol = pss_io::read_volume(&b.volume, &Default::default())?;
+    let mut o = ExtractOptions::iso(b.iso);
+    o.stage = Stage::Predictor;
+    let t = Instant::now();
+    let e = pss::extract(&vol, &o, &backend, &|_, _, _| {})?;
+    let extract_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let m = pss::meshing::mesh_points(&e.points).ok_or_else(|| anyhow::anyhow!("no spacing"))?;
+    let mesh_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let mc = pss_core::mesh::marching_cubes(&vol, b.iso as f32);
+    let mc_s = t.elapsed().as_secs_f64();
+    let (r, rc) = (m.edge_report(), mc.edge_report());
+    println!();
+    println!("{} at iso {} (extraction: predictor on {})", b.volume.display(), b.iso, backend.device());
+    println!("| step | seconds | ratio to extraction | triangles | boundary edges |");
+    println!("|---|---|---|---|---|");
+    println!("| pss extract --stage predictor | {extract_s:.3} | 1.00 | | |");
+    println!("| PSS mesh of those points | {mesh_s:.3} | {:.2} | {} | {:.2}% |", mesh_s / extract_s, m.tri.len(), 100.0 * r.boundary as f64 / r.edges as f64);
+    println!("| marching cubes of the volume | {mc_s:.3} | {:.2} | {} | {:.2}% |", mc_s / extract_s, mc.tri.len(), 100.0 * rc.boundary as f64 / rc.edges as f64);
+    Ok(())
 }
 
 #[derive(Args)]
@@ -115,6 +193,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let b = match a.what {
         BenchWhat::Extract(b) => b,
         BenchWhat::Render(r) => return bench_render(r),
+        BenchWhat::Export(e) => return bench_export(e),
     };
     let mut cases: Vec<(String, pss_core::Volume, f64)> = Vec::new();
     if let Some(p) = &b.volume {
