@@ -185,7 +185,7 @@ fn validate(files: &[PathBuf]) {
 fn every_gltf_passes_the_khronos_validator() {
     let pts = points(257);
     let mut files = Vec::new();
-    for (kind, tag) in [(GltfKind::Points, "points"), (GltfKind::Discs, "discs")] {
+    for (kind, tag) in [(GltfKind::Points, "points"), (GltfKind::Discs, "discs"), (GltfKind::Instanced, "instanced")] {
         for ext in ["glb", "gltf"] {
             let p = tmp(&format!("v_{tag}.{ext}"));
             write(&p, &pts, OutputFormat { gltf: kind, ..Default::default() });
@@ -230,4 +230,33 @@ fn mesh_files_read_back_with_their_counts() {
     let r = prim.reader(|b| Some(&buffers[b.index()]));
     let idx: Vec<u32> = r.read_indices().unwrap().into_u32().collect();
     assert_eq!(idx, m.tri.iter().flatten().copied().collect::<Vec<_>>());
+}
+
+#[test]
+fn instanced_discs_carry_one_transform_per_point() {
+    let pts = points(100);
+    let path = tmp("inst.gltf");
+    write(&path, &pts, OutputFormat { gltf: GltfKind::Instanced, ..Default::default() });
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(doc["extensionsUsed"][0], "EXT_mesh_gpu_instancing");
+    let inst = &doc["nodes"][0]["extensions"]["EXT_mesh_gpu_instancing"]["attributes"];
+    let bin = std::fs::read(path.with_extension("bin")).unwrap();
+    let read = |name: &str, comps: usize| -> Vec<f32> {
+        let acc = &doc["accessors"][inst[name].as_u64().unwrap() as usize];
+        assert_eq!(acc["count"].as_u64().unwrap() as usize, pts.len());
+        let view = &doc["bufferViews"][acc["bufferView"].as_u64().unwrap() as usize];
+        let off = view["byteOffset"].as_u64().unwrap() as usize;
+        bin[off..off + 4 * comps * pts.len()].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()
+    };
+    let t = read("TRANSLATION", 3);
+    let r = read("ROTATION", 4);
+    let s = read("SCALE", 3);
+    for i in 0..pts.len() {
+        assert_eq!(&t[3 * i..3 * i + 3], &pts.pos[i]);
+        assert_eq!(s[3 * i], pts.radius[i]);
+        let q = [r[4 * i + 3], r[4 * i], r[4 * i + 1], r[4 * i + 2]];
+        let z = rotate(q, [0.0, 0.0, 1.0]);
+        let n = pts.nrm[i];
+        assert!(z[0] * n[0] + z[1] * n[1] + z[2] * n[2] > 0.9999, "instance {i} faces {z:?}, not {n:?}");
+    }
 }

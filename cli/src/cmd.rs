@@ -324,6 +324,8 @@ pub enum SplatsArg {
     Points,
     /// each point a hexagonal disc of its radius (triangles)
     Discs,
+    /// one disc mesh instanced per point (EXT_mesh_gpu_instancing)
+    Instanced,
 }
 
 /// How points are written (beyond the file extension).
@@ -351,6 +353,7 @@ impl OutputArgs {
             gltf: match self.splats {
                 SplatsArg::Points => pss_io::gltf::GltfKind::Points,
                 SplatsArg::Discs => pss_io::gltf::GltfKind::Discs,
+                SplatsArg::Instanced => pss_io::gltf::GltfKind::Instanced,
             },
         }
     }

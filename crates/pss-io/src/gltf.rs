@@ -35,6 +35,9 @@ pub enum GltfKind {
     Discs,
     /// A triangle mesh (`write_mesh`): POSITION, NORMAL, indices.
     Mesh,
+    /// One disc mesh drawn once per point with `EXT_mesh_gpu_instancing`
+    /// (per-instance TRANSLATION, ROTATION, SCALE and `_COLOR_0`).
+    Instanced,
 }
 
 /// One vertex attribute as laid out in the buffer.
@@ -87,6 +90,7 @@ impl GltfSink {
             GltfKind::Points => &["position", "normal", "color", "radius"],
             GltfKind::Discs => &["position", "normal", "color", "indices"],
             GltfKind::Mesh => &["position", "normal", "indices"],
+            GltfKind::Instanced => &["translation", "rotation", "scale", "color"],
         };
         Ok(GltfSink { path: path.to_path_buf(), kind, spool: Spool::new(path, names)?, points: 0, mesh_indices: 0, lo: [f32::INFINITY; 3], hi: [f32::NEG_INFINITY; 3] })
     }
@@ -100,7 +104,7 @@ impl GltfSink {
 
     fn vertices(&self) -> usize {
         match self.kind {
-            GltfKind::Points | GltfKind::Mesh => self.points,
+            GltfKind::Points | GltfKind::Mesh | GltfKind::Instanced => self.points,
             GltfKind::Discs => self.points * (DISC_SIDES + 1),
         }
     }
@@ -110,6 +114,7 @@ impl GltfSink {
             GltfKind::Points => 0,
             GltfKind::Discs => self.points * 3 * DISC_SIDES,
             GltfKind::Mesh => self.mesh_indices,
+            GltfKind::Instanced => 0,
         }
     }
 }
@@ -118,6 +123,20 @@ impl PointSink for GltfSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         match self.kind {
             GltfKind::Mesh => return Err(WriteError { path: self.path.clone(), msg: "a mesh output takes a mesh, not points".into() }),
+            GltfKind::Instanced => {
+                for p in &pts.pos {
+                    self.grow(*p);
+                }
+                let rot: Vec<[f32; 4]> = pts.nrm.iter().map(|&n| {
+                    let q = crate::ply::quat_z_to(n);
+                    [q[1], q[2], q[3], q[0]]
+                }).collect();
+                let scale: Vec<[f32; 3]> = pts.radius.iter().map(|&r| [r, r, r]).collect();
+                self.spool.append(0, bytemuck::cast_slice(&pts.pos))?;
+                self.spool.append(1, bytemuck::cast_slice(&rot))?;
+                self.spool.append(2, bytemuck::cast_slice(&scale))?;
+                self.spool.append(3, bytemuck::cast_slice(&pts.rgba()))?;
+            }
             GltfKind::Points => {
                 for p in &pts.pos {
                     self.grow(*p);
@@ -164,6 +183,9 @@ impl PointSink for GltfSink {
     }
 
     fn finish(self: Box<Self>) -> Result<(), WriteError> {
+        if self.kind == GltfKind::Instanced {
+            return finish_instanced(*self);
+        }
         let verts = self.vertices();
         let indices = self.indices();
         let GltfSink { path, kind, spool, lo, hi, .. } = *self;
@@ -206,6 +228,140 @@ impl PointSink for GltfSink {
             spool.finish_as(&bin_path, copy_all)?;
             write_atomic(&path, |w| w.write_all(text.as_bytes()))
         }
+    }
+}
+
+/// The unit disc of the instanced variant: centre and rim in the XY plane,
+/// normal +Z, as (positions, indices).
+fn unit_disc() -> (Vec<[f32; 3]>, Vec<u32>) {
+    let mut pos = vec![[0.0f32; 3]];
+    let mut idx = Vec::new();
+    for s in 0..DISC_SIDES {
+        let th = 2.0 * std::f32::consts::PI * s as f32 / DISC_SIDES as f32;
+        pos.push([th.cos(), th.sin(), 0.0]);
+        idx.extend_from_slice(&[0, 1 + s as u32, 1 + ((s + 1) % DISC_SIDES) as u32]);
+    }
+    (pos, idx)
+}
+
+/// Writes the instanced variant: the disc's own buffer views first, then
+/// the per-instance streams from the spool.
+fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
+    let GltfSink { path, spool, points: n, .. } = sink;
+    let err = |m: String| WriteError { path: path.clone(), msg: m };
+    let (disc, idx) = unit_disc();
+    let nrm = vec![[0.0f32, 0.0, 1.0]; disc.len()];
+    let mut head: Vec<u8> = Vec::new();
+    head.extend_from_slice(bytemuck::cast_slice(&disc));
+    head.extend_from_slice(bytemuck::cast_slice(&nrm));
+    head.extend_from_slice(bytemuck::cast_slice(&idx));
+    let bin_len = head.len() + n * (12 + 16 + 12 + 4);
+    let glb = path.extension().map(|e| e.eq_ignore_ascii_case("glb")).unwrap_or(false);
+    let bin_path = path.with_extension("bin");
+    let uri = (!glb).then(|| bin_path.file_name().unwrap().to_string_lossy().to_string());
+
+    let mut root = json::Root::default();
+    root.asset.generator = Some(format!("pss {}", env!("CARGO_PKG_VERSION")));
+    root.extensions_used = vec!["EXT_mesh_gpu_instancing".into()];
+    let buffer = root.push(json::Buffer { byte_length: USize64::from(bin_len), extensions: Default::default(), extras: Default::default(), name: None, uri });
+    let mut offset = 0usize;
+    let mut acc = |root: &mut json::Root, len: usize, count: usize, ct, ty, normalized: bool, target: Option<json::buffer::Target>, minmax: Option<(Vec<f32>, Vec<f32>)>| {
+        let view = root.push(json::buffer::View {
+            buffer,
+            byte_length: USize64::from(len),
+            byte_offset: Some(USize64::from(offset)),
+            byte_stride: None,
+            extensions: Default::default(),
+            extras: Default::default(),
+            name: None,
+            target: target.map(Valid),
+        });
+        offset += len;
+        root.push(json::Accessor {
+            buffer_view: Some(view),
+            byte_offset: Some(USize64(0)),
+            count: USize64::from(count),
+            component_type: Valid(json::accessor::GenericComponentType(ct)),
+            extensions: Default::default(),
+            extras: Default::default(),
+            type_: Valid(ty),
+            min: minmax.as_ref().map(|m| json::Value::from(m.0.clone())),
+            max: minmax.map(|m| json::Value::from(m.1)),
+            name: None,
+            normalized,
+            sparse: None,
+        })
+    };
+    let lo: Vec<f32> = (0..3).map(|a| disc.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min)).collect();
+    let hi: Vec<f32> = (0..3).map(|a| disc.iter().map(|p| p[a]).fold(f32::NEG_INFINITY, f32::max)).collect();
+    let a_pos = acc(&mut root, 12 * disc.len(), disc.len(), ComponentType::F32, Type::Vec3, false, Some(json::buffer::Target::ArrayBuffer), Some((lo, hi)));
+    let a_nrm = acc(&mut root, 12 * disc.len(), disc.len(), ComponentType::F32, Type::Vec3, false, Some(json::buffer::Target::ArrayBuffer), None);
+    let a_idx = acc(&mut root, 4 * idx.len(), idx.len(), ComponentType::U32, Type::Scalar, false, Some(json::buffer::Target::ElementArrayBuffer), None);
+    let a_t = acc(&mut root, 12 * n, n, ComponentType::F32, Type::Vec3, false, None, None);
+    let a_r = acc(&mut root, 16 * n, n, ComponentType::F32, Type::Vec4, false, None, None);
+    let a_s = acc(&mut root, 12 * n, n, ComponentType::F32, Type::Vec3, false, None, None);
+    let a_c = acc(&mut root, 4 * n, n, ComponentType::U8, Type::Vec4, true, None, None);
+    let mut map = BTreeMap::new();
+    map.insert(Valid(json::mesh::Semantic::Positions), a_pos);
+    map.insert(Valid(json::mesh::Semantic::Normals), a_nrm);
+    let material = root.push(json::Material { double_sided: true, name: Some("pss splat".into()), ..Default::default() });
+    let mesh = root.push(json::Mesh {
+        extensions: Default::default(),
+        extras: Default::default(),
+        name: Some("pss splat disc".into()),
+        primitives: vec![json::mesh::Primitive {
+            attributes: map,
+            extensions: Default::default(),
+            extras: Default::default(),
+            indices: Some(a_idx),
+            material: Some(material),
+            mode: Valid(json::mesh::Mode::Triangles),
+            targets: None,
+        }],
+        weights: None,
+    });
+    let mut others = serde_json::Map::new();
+    others.insert(
+        "EXT_mesh_gpu_instancing".into(),
+        serde_json::json!({ "attributes": { "TRANSLATION": a_t.value(), "ROTATION": a_r.value(), "SCALE": a_s.value(), "_COLOR_0": a_c.value() } }),
+    );
+    let node = root.push(json::Node {
+        mesh: Some(mesh),
+        name: Some("pss instanced splats (Z-up to Y-up)".into()),
+        rotation: Some(json::scene::UnitQuaternion(Z_UP_TO_Y_UP)),
+        extensions: Some(json::extensions::scene::Node { others }),
+        ..Default::default()
+    });
+    let scene = root.push(json::Scene { extensions: Default::default(), extras: Default::default(), name: None, nodes: vec![node] });
+    root.scene = Some(scene);
+    let copy_all = |w: &mut std::io::BufWriter<std::fs::File>, p: &mut crate::sink::Parts| -> std::io::Result<()> {
+        w.write_all(&head)?;
+        for i in 0..4 {
+            p.copy(i, w)?;
+        }
+        Ok(())
+    };
+    if glb {
+        let mut json_bytes = json::serialize::to_vec(&root).map_err(|e| err(e.to_string()))?;
+        while json_bytes.len() % 4 != 0 {
+            json_bytes.push(b' ');
+        }
+        let total: u32 = (12 + 8 + json_bytes.len() + 8 + bin_len).try_into().map_err(|_| err("output exceeds the 4 GiB limit of binary glTF".into()))?;
+        spool.finish(|w, p| {
+            w.write_all(b"glTF")?;
+            w.write_all(&2u32.to_le_bytes())?;
+            w.write_all(&total.to_le_bytes())?;
+            w.write_all(&(json_bytes.len() as u32).to_le_bytes())?;
+            w.write_all(b"JSON")?;
+            w.write_all(&json_bytes)?;
+            w.write_all(&(bin_len as u32).to_le_bytes())?;
+            w.write_all(b"BIN\0")?;
+            copy_all(w, p)
+        })
+    } else {
+        let text = json::serialize::to_string_pretty(&root).map_err(|e| err(e.to_string()))?;
+        spool.finish_as(&bin_path, copy_all)?;
+        write_atomic(&path, |w| w.write_all(text.as_bytes()))
     }
 }
 
@@ -271,6 +427,7 @@ fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [
             GltfKind::Points => "pss points",
             GltfKind::Discs => "pss splat discs",
             GltfKind::Mesh => "pss mesh",
+            GltfKind::Instanced => "pss splat disc",
         }.into()),
         primitives: vec![json::mesh::Primitive {
             attributes: map,
