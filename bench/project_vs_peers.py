@@ -113,6 +113,38 @@ def run_cgal(points, spacing):
 
 CURRENT_SDF = None
 
+MESHLAB = """
+import sys, time, numpy as np, pymeshlab
+pts = np.load(sys.argv[1])
+ms = pymeshlab.MeshSet()
+ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pts))
+ms.compute_normal_for_point_clouds()
+t = time.perf_counter()
+getattr(ms, sys.argv[2])()
+dt = time.perf_counter() - t
+np.save(sys.argv[3], ms.current_mesh().vertex_matrix())
+print(dt)
+"""
+
+
+def run_meshlab(points, filt):
+    """MeshLab's MLS projections, in a child process: they have crashed."""
+    try:
+        import pymeshlab
+    except Exception as e:
+        return None, f"missing ({e.__class__.__name__})"
+    src, dst = os.path.join(TMP, "ml_in.npy"), os.path.join(TMP, "ml_out.npy")
+    np.save(src, points)
+    r = subprocess.run([sys.executable, "-c", MESHLAB, src, filt, dst], capture_output=True, text=True)
+    if r.returncode != 0:
+        sig = -r.returncode if r.returncode < 0 else r.returncode
+        from importlib.metadata import version
+
+        return None, f"crashed (exit {r.returncode}{', SIGSEGV' if sig in (11, 139) else ''}) in pymeshlab {version('pymeshlab')}"
+    q = np.load(dst)
+    dt = float(r.stdout.strip().splitlines()[-1])
+    return yield_result(None, q, dt, "default parameters"), None
+
 
 def yield_result(best, q, dt, setting):
     err = rms(CURRENT_SDF, q) if CURRENT_SDF else float("nan")
@@ -144,6 +176,14 @@ def main():
                 best = (e2, c2, s2, k)
         e2, c2, s2, k = best
         print(f"| {name} | {len(pts)} | 0.4 | pss project (best of h = 2.5, 4, 6 spacings) | h={k}x spacing | {before:.3e} | {e2:.3e} | {before / e2:.2f}x | {len(pts) / c2:.0f} | {pss_rate / (len(pts) / c2):.2f} |")
+        for filt in ("compute_mls_projection_apss", "compute_mls_projection_rimls"):
+            best, missing = run_meshlab(pts, filt)
+            tool = f"MeshLab {filt}"
+            if missing:
+                print(f"| {name} | {len(pts)} | 0.4 | {tool} | {missing} | | | | | |")
+            else:
+                err, dt, st, _ = best
+                print(f"| {name} | {len(pts)} | 0.4 | {tool} | {st} | {before:.3e} | {err:.3e} | {before / err:.2f}x | {len(pts) / dt:.0f} | {pss_rate / (len(pts) / dt):.2f} |")
         for tool, fn in (("Open3D smooth_mls", run_open3d), ("CGAL jet_smooth_point_set", run_cgal)):
             best, missing = fn(pts, spacing)
             if missing:
@@ -153,7 +193,6 @@ def main():
             print(f"| {name} | {len(pts)} | 0.4 | {tool} | {st} | {before:.3e} | {err:.3e} | {before / err:.2f}x | {len(pts) / dt:.0f} | {pss_rate / (len(pts) / dt):.2f} |")
     CURRENT_SDF = None
     for path in REAL:
-        import re
         from pathlib import Path
 
         st_path = os.path.join(TMP, "real.json")
