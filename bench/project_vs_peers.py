@@ -20,6 +20,8 @@ import numpy as np
 PSS = sys.argv[1]
 REAL = sys.argv[2:]
 TMP = tempfile.mkdtemp()
+# pss's surfel PLY record: x y z nx ny nz radius (float), rgb (uchar), quality
+SURFEL = np.dtype([("p", "<f4", 7), ("c", "u1", 3), ("q", "<f4")])
 
 
 def sphere(n, noise, seed=1):
@@ -68,7 +70,7 @@ def run_pss(points, h=None):
     st = json.load(open(stats))
     data = open(out, "rb").read()
     head = data.index(b"end_header\n") + 11
-    q = np.frombuffer(data[head:], dtype="<f4").reshape(-1, 8)[:, :3].astype(np.float64)
+    q = np.frombuffer(data[head:], dtype=SURFEL)["p"][:, :3].astype(np.float64)
     compute = st["seconds"]["grid"] + st["seconds"]["project"]
     return q, compute, wall, f"h={st['h']:.4g} ({st['device'].split('/')[-1].strip()})"
 
@@ -205,7 +207,7 @@ def main():
         # peers need the points: read them back from pss's own output order-free
         data = open(os.path.join(TMP, "real.ply"), "rb").read()
         head = data.index(b"end_header\n") + 11
-        pts = np.frombuffer(data[head:], dtype="<f4").reshape(-1, 8)[:, :3].astype(np.float64)
+        pts = np.frombuffer(data[head:], dtype=SURFEL)["p"][:, :3].astype(np.float64)
         spacing = st["mean_spacing"]
         for tool, fn in (("Open3D smooth_mls", run_open3d), ("CGAL jet_smooth_point_set", run_cgal)):
             best, missing = fn(pts, spacing)
