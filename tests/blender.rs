@@ -35,23 +35,48 @@ fn import(path: &Path) -> Vec<(String, usize, String, [f64; 3])> {
             let n = it.next().unwrap().parse().unwrap();
             let rest = it.next().unwrap();
             let (rot, dims) = rest.split_at(rest.find(") (").unwrap() + 1);
-            let d: Vec<f64> = dims.trim().trim_matches(|c| c == '(' || c == ')').split(',').map(|x| x.trim().parse().unwrap()).collect();
+            let d: Vec<f64> = dims
+                .trim()
+                .trim_matches(|c| c == '(' || c == ')')
+                .split(',')
+                .map(|x| x.trim().parse().unwrap())
+                .collect();
             (ty, n, rot.to_string(), [d[0], d[1], d[2]])
         })
         .collect();
-    assert!(!objs.is_empty(), "blender imported nothing from {}:\n{text}\n{}", path.display(), String::from_utf8_lossy(&out.stderr));
+    assert!(
+        !objs.is_empty(),
+        "blender imported nothing from {}:\n{text}\n{}",
+        path.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
     objs
 }
 
 #[test]
 fn blender_imports_points_discs_and_meshes_upright() {
     // a torus lying in the volume's xy plane: flat along z
-    let vol = pss_core::synth::Spec { dims: [40, 40, 24], ..pss_core::synth::Spec::cube(pss_core::synth::Shape::Torus, 40) }.sample();
-    let pts = pss::extract(&vol, &pss::ExtractOptions::iso(127.5), &pss::Backend::Cpu, &|_, _, _| {}).unwrap().points;
+    let vol = pss_core::synth::Spec {
+        dims: [40, 40, 24],
+        ..pss_core::synth::Spec::cube(pss_core::synth::Shape::Torus, 40)
+    }
+    .sample();
+    let pts = pss::extract(
+        &vol,
+        &pss::ExtractOptions::iso(127.5),
+        &pss::Backend::Cpu,
+        &|_, _, _| {},
+    )
+    .unwrap()
+    .points;
     let mesh = pss_core::mesh::marching_cubes(&vol, 127.5);
     let cases = [
         ("p.glb", pts.len(), Some(pss_io::gltf::GltfKind::Points)),
-        ("d.glb", pts.len() * (pss_io::gltf::DISC_SIDES + 1), Some(pss_io::gltf::GltfKind::Discs)),
+        (
+            "d.glb",
+            pts.len() * (pss_io::gltf::DISC_SIDES + 1),
+            Some(pss_io::gltf::GltfKind::Discs),
+        ),
         ("m.glb", mesh.pos.len(), None),
     ];
     for (name, want, kind) in cases {
@@ -67,6 +92,9 @@ fn blender_imports_points_discs_and_meshes_upright() {
         assert_eq!(ty, "MESH");
         assert_eq!(*n, want, "{name}: vertex count");
         // upright: Blender's height (its z) is the volume's z, the torus's thin axis
-        assert!(dims[2] < 0.6 * dims[0] && dims[2] < 0.6 * dims[1], "{name}: not upright, dimensions {dims:?}");
+        assert!(
+            dims[2] < 0.6 * dims[0] && dims[2] < 0.6 * dims[1],
+            "{name}: not upright, dimensions {dims:?}"
+        );
     }
 }

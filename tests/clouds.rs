@@ -31,20 +31,35 @@ fn ply_binary(big: bool) -> Vec<u8> {
     .into_bytes();
     for (i, p) in P.iter().enumerate() {
         for v in p {
-            b.extend_from_slice(&if big { v.to_be_bytes() } else { v.to_le_bytes() });
+            b.extend_from_slice(&if big {
+                v.to_be_bytes()
+            } else {
+                v.to_le_bytes()
+            });
         }
-        b.extend_from_slice(&if big { 0.5f64.to_be_bytes() } else { 0.5f64.to_le_bytes() });
+        b.extend_from_slice(&if big {
+            0.5f64.to_be_bytes()
+        } else {
+            0.5f64.to_le_bytes()
+        });
         b.extend_from_slice(&[10 * i as u8, 20, 30]);
     }
     b.push(3);
     for k in 0..3i32 {
-        b.extend_from_slice(&if big { k.to_be_bytes() } else { k.to_le_bytes() });
+        b.extend_from_slice(&if big {
+            k.to_be_bytes()
+        } else {
+            k.to_le_bytes()
+        });
     }
     b
 }
 
 fn check(path: &Path, normals: bool, colors: bool) {
-    for p in [path.to_path_buf(), PathBuf::from(format!("{}.gz", path.display()))] {
+    for p in [
+        path.to_path_buf(),
+        PathBuf::from(format!("{}.gz", path.display())),
+    ] {
         let c = read(&p).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(c.pos, P.to_vec(), "{}", p.display());
         assert_eq!(c.nrm.is_some(), normals, "{}", p.display());
@@ -63,15 +78,43 @@ fn every_format_and_its_gzip() {
     check(&write("a.ply", ascii.as_bytes()), true, false);
     let c = read(&tmp("a.ply")).unwrap();
     assert_eq!(c.nrm.unwrap()[1], [0.0, 0.0, 1.0], "normals are normalised");
-    check(&write("m.off", b"OFF\n3 1 0\n1 2 3\n-4.5 0.25 0.001\n7 8 -9\n3 0 1 2\n"), false, false);
-    check(&write("m.obj", b"# c\nv 1 2 3\nv -4.5 0.25 0.001\nv 7 8 -9\nf 1 2 3\n"), false, false);
-    check(&write("p.xyz", b"1 2 3 0 0 1\n-4.5 0.25 0.001 0 1 0\n7 8 -9 1 0 0\n"), true, false);
-    check(&write("q.xyz", b"1 2 3\n-4.5 0.25 0.001\n7,8,-9\n"), false, false);
+    check(
+        &write(
+            "m.off",
+            b"OFF\n3 1 0\n1 2 3\n-4.5 0.25 0.001\n7 8 -9\n3 0 1 2\n",
+        ),
+        false,
+        false,
+    );
+    check(
+        &write(
+            "m.obj",
+            b"# c\nv 1 2 3\nv -4.5 0.25 0.001\nv 7 8 -9\nf 1 2 3\n",
+        ),
+        false,
+        false,
+    );
+    check(
+        &write(
+            "p.xyz",
+            b"1 2 3 0 0 1\n-4.5 0.25 0.001 0 1 0\n7 8 -9 1 0 0\n",
+        ),
+        true,
+        false,
+    );
+    check(
+        &write("q.xyz", b"1 2 3\n-4.5 0.25 0.001\n7,8,-9\n"),
+        false,
+        false,
+    );
 }
 
 #[test]
 fn nan_points_are_dropped_and_counted() {
-    let p = write("nan.xyz", b"1 2 3\nnan 0 0\n-4.5 0.25 0.001\n0 inf 0\n7 8 -9\n");
+    let p = write(
+        "nan.xyz",
+        b"1 2 3\nnan 0 0\n-4.5 0.25 0.001\n0 inf 0\n7 8 -9\n",
+    );
     let c = read(&p).unwrap();
     assert_eq!(c.pos, P.to_vec());
     assert_eq!(c.dropped_nan, 2);
@@ -79,7 +122,10 @@ fn nan_points_are_dropped_and_counted() {
 
 fn err(path: &Path, phrase: &str) {
     let e = read(path).expect_err("must fail").to_string();
-    assert!(e.starts_with(&path.display().to_string()) && e.contains(phrase) && !e.contains('\n'), "{e:?} should say {phrase:?}");
+    assert!(
+        e.starts_with(&path.display().to_string()) && e.contains(phrase) && !e.contains('\n'),
+        "{e:?} should say {phrase:?}"
+    );
 }
 
 #[test]
@@ -92,7 +138,11 @@ fn bad_clouds_name_the_file_and_the_problem() {
     std::fs::write(&p, b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n").unwrap();
     err(&p, "truncated");
     let p = tmp("noxyz.ply");
-    std::fs::write(&p, b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n").unwrap();
+    std::fs::write(
+        &p,
+        b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n",
+    )
+    .unwrap();
     err(&p, "lack x, y or z");
     let p = tmp("fmt.ply");
     std::fs::write(&p, b"ply\nformat binary_middle_endian 1.0\nend_header\n").unwrap();
@@ -125,8 +175,16 @@ fn real_clouds() {
         ("kitten_5210p_normals.xyz", 5210, true, false),
     ] {
         let p = cache.join(name);
-        assert!(p.exists(), "{} missing: run data/fetch.sh (scripts/test does)", p.display());
+        assert!(
+            p.exists(),
+            "{} missing: run data/fetch.sh (scripts/test does)",
+            p.display()
+        );
         let c = read(&p).unwrap();
-        assert_eq!((c.len(), c.nrm.is_some(), c.color.is_some()), (n, normals, colors), "{name}");
+        assert_eq!(
+            (c.len(), c.nrm.is_some(), c.color.is_some()),
+            (n, normals, colors),
+            "{name}"
+        );
     }
 }

@@ -23,11 +23,16 @@ fn points(n: usize) -> PointSet {
         let z = (i as f32 / n as f32) * 2.0 - 1.0;
         let s = (1.0 - z * z).sqrt();
         let nrm = [s * a.cos(), s * a.sin(), z];
-        p.pos.push([3.0 * nrm[0] + 1.0, 3.0 * nrm[1], 3.0 * nrm[2] - 2.0]);
+        p.pos
+            .push([3.0 * nrm[0] + 1.0, 3.0 * nrm[1], 3.0 * nrm[2] - 2.0]);
         p.nrm.push(nrm);
         p.radius.push(0.05 + 1e-4 * i as f32);
         p.quality.push(i as f32 * 1e-3);
-        p.color.push([(i * 3 % 256) as u8, (i * 11 % 256) as u8, (255 - i % 256) as u8]);
+        p.color.push([
+            (i * 3 % 256) as u8,
+            (i * 11 % 256) as u8,
+            (255 - i % 256) as u8,
+        ]);
     }
     p
 }
@@ -73,13 +78,43 @@ fn surfel_ply_binary_and_ascii_round_trip_bit_exact() {
     let pts = points(501);
     for ascii in [false, true] {
         let path = tmp(&format!("surfel_{ascii}.ply"));
-        write(&path, &pts, OutputFormat { ply: PlyKind::Surfel, ascii, ..Default::default() });
+        write(
+            &path,
+            &pts,
+            OutputFormat {
+                ply: PlyKind::Surfel,
+                ascii,
+                ..Default::default()
+            },
+        );
         let v = read_ply(&path);
         assert_eq!(v.len(), pts.len());
         for (i, e) in v.iter().enumerate() {
-            let got = [fl(e, "x"), fl(e, "y"), fl(e, "z"), fl(e, "nx"), fl(e, "ny"), fl(e, "nz"), fl(e, "radius"), fl(e, "quality")];
-            let want = [pts.pos[i][0], pts.pos[i][1], pts.pos[i][2], pts.nrm[i][0], pts.nrm[i][1], pts.nrm[i][2], pts.radius[i], pts.quality[i]];
-            assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "ascii {ascii}, vertex {i}");
+            let got = [
+                fl(e, "x"),
+                fl(e, "y"),
+                fl(e, "z"),
+                fl(e, "nx"),
+                fl(e, "ny"),
+                fl(e, "nz"),
+                fl(e, "radius"),
+                fl(e, "quality"),
+            ];
+            let want = [
+                pts.pos[i][0],
+                pts.pos[i][1],
+                pts.pos[i][2],
+                pts.nrm[i][0],
+                pts.nrm[i][1],
+                pts.nrm[i][2],
+                pts.radius[i],
+                pts.quality[i],
+            ];
+            assert_eq!(
+                got.map(f32::to_bits),
+                want.map(f32::to_bits),
+                "ascii {ascii}, vertex {i}"
+            );
             assert_eq!([uc(e, "red"), uc(e, "green"), uc(e, "blue")], pts.color[i]);
         }
     }
@@ -88,7 +123,11 @@ fn surfel_ply_binary_and_ascii_round_trip_bit_exact() {
 /// Rotates v by the unit quaternion (w, x, y, z).
 fn rotate(q: [f32; 4], v: [f32; 3]) -> [f32; 3] {
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
-    let t = [2.0 * (y * v[2] - z * v[1]), 2.0 * (z * v[0] - x * v[2]), 2.0 * (x * v[1] - y * v[0])];
+    let t = [
+        2.0 * (y * v[2] - z * v[1]),
+        2.0 * (z * v[0] - x * v[2]),
+        2.0 * (x * v[1] - y * v[0]),
+    ];
     [
         v[0] + w * t[0] + (y * t[2] - z * t[1]),
         v[1] + w * t[1] + (z * t[0] - x * t[2]),
@@ -100,26 +139,46 @@ fn rotate(q: [f32; 4], v: [f32; 3]) -> [f32; 3] {
 fn gaussian_splat_ply_encodes_discs_of_the_point_radius() {
     let pts = points(300);
     let path = tmp("g.ply");
-    write(&path, &pts, OutputFormat { ply: PlyKind::Gaussian, ..Default::default() });
+    write(
+        &path,
+        &pts,
+        OutputFormat {
+            ply: PlyKind::Gaussian,
+            ..Default::default()
+        },
+    );
     let v = read_ply(&path);
     assert_eq!(v.len(), pts.len());
     for (i, e) in v.iter().enumerate() {
         assert_eq!([fl(e, "x"), fl(e, "y"), fl(e, "z")], pts.pos[i]);
-        let q = [fl(e, "rot_0"), fl(e, "rot_1"), fl(e, "rot_2"), fl(e, "rot_3")];
+        let q = [
+            fl(e, "rot_0"),
+            fl(e, "rot_1"),
+            fl(e, "rot_2"),
+            fl(e, "rot_3"),
+        ];
         let qn = (q.iter().map(|x| x * x).sum::<f32>()).sqrt();
         assert!((qn - 1.0).abs() < 1e-5, "unit quaternion");
         let z = rotate(q, [0.0, 0.0, 1.0]);
         let n = pts.nrm[i];
         let dot = z[0] * n[0] + z[1] * n[1] + z[2] * n[2];
-        assert!(dot > 0.9999, "vertex {i}: the flat axis must be the normal ({z:?} vs {n:?})");
+        assert!(
+            dot > 0.9999,
+            "vertex {i}: the flat axis must be the normal ({z:?} vs {n:?})"
+        );
         let s = [fl(e, "scale_0"), fl(e, "scale_1"), fl(e, "scale_2")].map(f32::exp);
-        assert!((s[0] / pts.radius[i] - 1.0).abs() < 1e-5 && (s[1] / pts.radius[i] - 1.0).abs() < 1e-5);
+        assert!(
+            (s[0] / pts.radius[i] - 1.0).abs() < 1e-5 && (s[1] / pts.radius[i] - 1.0).abs() < 1e-5
+        );
         assert!((s[2] / (SPLAT_FLATNESS * pts.radius[i]) - 1.0).abs() < 1e-4);
         let alpha = 1.0 / (1.0 + (-fl(e, "opacity")).exp());
         assert!((alpha - SPLAT_OPACITY).abs() < 1e-5);
         for (k, name) in ["f_dc_0", "f_dc_1", "f_dc_2"].iter().enumerate() {
             let c = (fl(e, name) * SH_C0 + 0.5) * 255.0;
-            assert!((c - pts.color[i][k] as f32).abs() < 1e-2, "colour {k} of vertex {i}");
+            assert!(
+                (c - pts.color[i][k] as f32).abs() < 1e-2,
+                "colour {k} of vertex {i}"
+            );
         }
     }
 }
@@ -128,7 +187,14 @@ fn gaussian_splat_ply_encodes_discs_of_the_point_radius() {
 fn splat_discs_lie_in_the_tangent_plane_wound_along_the_normal() {
     let pts = points(64);
     let path = tmp("discs.glb");
-    write(&path, &pts, OutputFormat { gltf: GltfKind::Discs, ..Default::default() });
+    write(
+        &path,
+        &pts,
+        OutputFormat {
+            gltf: GltfKind::Discs,
+            ..Default::default()
+        },
+    );
     let (doc, buffers, _) = gltf::import(&path).unwrap();
     let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
     assert_eq!(prim.mode(), gltf::mesh::Mode::Triangles);
@@ -145,17 +211,31 @@ fn splat_discs_lie_in_the_tangent_plane_wound_along_the_normal() {
         let i = t[0] as usize / k;
         let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
         let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-        let cr = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+        let cr = [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ];
         let n = pts.nrm[i];
-        assert!(cr[0] * n[0] + cr[1] * n[1] + cr[2] * n[2] > 0.0, "triangle {t:?} winds against the normal");
+        assert!(
+            cr[0] * n[0] + cr[1] * n[1] + cr[2] * n[2] > 0.0,
+            "triangle {t:?} winds against the normal"
+        );
         assert_eq!(nrm[t[1] as usize], n);
         for &v in t {
             let p = pos[v as usize];
-            let d = [p[0] - pts.pos[i][0], p[1] - pts.pos[i][1], p[2] - pts.pos[i][2]];
+            let d = [
+                p[0] - pts.pos[i][0],
+                p[1] - pts.pos[i][1],
+                p[2] - pts.pos[i][2],
+            ];
             let along = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
             let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             assert!(along.abs() < 1e-5, "off the tangent plane");
-            assert!(v as usize % k == 0 || (len / pts.radius[i] - 1.0).abs() < 1e-4, "rim at the radius");
+            assert!(
+                v as usize % k == 0 || (len / pts.radius[i] - 1.0).abs() < 1e-4,
+                "rim at the radius"
+            );
         }
     }
 }
@@ -178,23 +258,44 @@ fn validate(files: &[PathBuf]) {
         assert_eq!(r["errors"], 0, "{line}");
     }
     assert_eq!(text.lines().count(), files.len(), "{text}");
-    assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
 fn every_gltf_passes_the_khronos_validator() {
     let pts = points(257);
     let mut files = Vec::new();
-    for (kind, tag) in [(GltfKind::Points, "points"), (GltfKind::Discs, "discs"), (GltfKind::Instanced, "instanced")] {
+    for (kind, tag) in [
+        (GltfKind::Points, "points"),
+        (GltfKind::Discs, "discs"),
+        (GltfKind::Instanced, "instanced"),
+    ] {
         for ext in ["glb", "gltf"] {
             let p = tmp(&format!("v_{tag}.{ext}"));
-            write(&p, &pts, OutputFormat { gltf: kind, ..Default::default() });
+            write(
+                &p,
+                &pts,
+                OutputFormat {
+                    gltf: kind,
+                    ..Default::default()
+                },
+            );
             files.push(p);
         }
     }
     // and what the pipelines write: an extraction and a projection
     let vol = pss_core::synth::Spec::cube(pss_core::synth::Shape::Torus, 32).sample();
-    let e = pss::extract(&vol, &pss::ExtractOptions::iso(127.5), &pss::Backend::Cpu, &|_, _, _| {}).unwrap();
+    let e = pss::extract(
+        &vol,
+        &pss::ExtractOptions::iso(127.5),
+        &pss::Backend::Cpu,
+        &|_, _, _| {},
+    )
+    .unwrap();
     let p = tmp("extract.glb");
     pss_io::gltf::write(&p, &e.points, GltfKind::Points).unwrap();
     files.push(p);
@@ -221,8 +322,14 @@ fn mesh_files_read_back_with_their_counts() {
     let obj = tmp("m.obj");
     pss_io::meshio::write_mesh(&obj, &m).unwrap();
     let text = std::fs::read_to_string(&obj).unwrap();
-    assert_eq!(text.lines().filter(|l| l.starts_with("f ")).count(), m.tri.len());
-    assert_eq!(text.lines().filter(|l| l.starts_with("v ")).count(), m.pos.len());
+    assert_eq!(
+        text.lines().filter(|l| l.starts_with("f ")).count(),
+        m.tri.len()
+    );
+    assert_eq!(
+        text.lines().filter(|l| l.starts_with("v ")).count(),
+        m.pos.len()
+    );
     let glb = tmp("m.glb");
     pss_io::meshio::write_mesh(&glb, &m).unwrap();
     let (d, buffers, _) = gltf::import(&glb).unwrap();
@@ -236,7 +343,14 @@ fn mesh_files_read_back_with_their_counts() {
 fn instanced_discs_carry_one_transform_per_point() {
     let pts = points(100);
     let path = tmp("inst.gltf");
-    write(&path, &pts, OutputFormat { gltf: GltfKind::Instanced, ..Default::default() });
+    write(
+        &path,
+        &pts,
+        OutputFormat {
+            gltf: GltfKind::Instanced,
+            ..Default::default()
+        },
+    );
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
     assert_eq!(doc["extensionsUsed"][0], "EXT_mesh_gpu_instancing");
     let inst = &doc["nodes"][0]["extensions"]["EXT_mesh_gpu_instancing"]["attributes"];
@@ -246,7 +360,10 @@ fn instanced_discs_carry_one_transform_per_point() {
         assert_eq!(acc["count"].as_u64().unwrap() as usize, pts.len());
         let view = &doc["bufferViews"][acc["bufferView"].as_u64().unwrap() as usize];
         let off = view["byteOffset"].as_u64().unwrap() as usize;
-        bin[off..off + 4 * comps * pts.len()].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()
+        bin[off..off + 4 * comps * pts.len()]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect()
     };
     let t = read("TRANSLATION", 3);
     let r = read("ROTATION", 4);
@@ -257,6 +374,9 @@ fn instanced_discs_carry_one_transform_per_point() {
         let q = [r[4 * i + 3], r[4 * i], r[4 * i + 1], r[4 * i + 2]];
         let z = rotate(q, [0.0, 0.0, 1.0]);
         let n = pts.nrm[i];
-        assert!(z[0] * n[0] + z[1] * n[1] + z[2] * n[2] > 0.9999, "instance {i} faces {z:?}, not {n:?}");
+        assert!(
+            z[0] * n[0] + z[1] * n[1] + z[2] * n[2] > 0.9999,
+            "instance {i} faces {z:?}, not {n:?}"
+        );
     }
 }

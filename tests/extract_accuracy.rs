@@ -43,35 +43,70 @@ fn report(name: &str, spec: &Spec, backend: &Backend) -> [(f64, f64, f64); 2] {
 #[test]
 fn clean_sphere_and_torus() {
     for backend in backends() {
-    for shape in [Shape::Sphere, Shape::Torus] {
-        let spec = Spec::cube(shape, 48);
-        let [p, c] = report(&format!("{shape:?} on {}", backend.device()), &spec, &backend);
-        assert!(p.0 <= 0.1 && c.0 <= 0.1, "{shape:?}: rms predictor {} corrector {} > 0.1 voxel", p.0, c.0);
-        assert!(p.2 <= 10.0 && c.2 <= 10.0, "{shape:?}: normal p95 predictor {} corrector {} > 10 deg", p.2, c.2);
-    }
+        for shape in [Shape::Sphere, Shape::Torus] {
+            let spec = Spec::cube(shape, 48);
+            let [p, c] = report(
+                &format!("{shape:?} on {}", backend.device()),
+                &spec,
+                &backend,
+            );
+            assert!(
+                p.0 <= 0.1 && c.0 <= 0.1,
+                "{shape:?}: rms predictor {} corrector {} > 0.1 voxel",
+                p.0,
+                c.0
+            );
+            assert!(
+                p.2 <= 10.0 && c.2 <= 10.0,
+                "{shape:?}: normal p95 predictor {} corrector {} > 10 deg",
+                p.2,
+                c.2
+            );
+        }
     }
 }
 
 #[test]
 fn noisy_sphere_and_torus() {
     for backend in backends() {
-    for shape in [Shape::Sphere, Shape::Torus] {
-        let spec = Spec { noise: 0.08, seed: 3, ..Spec::cube(shape, 48) };
-        let vol = spec.sample();
-        let mcv = rms_of(&spec, &mc::edge_vertices(&vol, 127.5), 1.0);
-        let [p, c] = report(&format!("{shape:?} on {}", backend.device()), &spec, &backend);
-        assert!(c.0 <= 0.5 * mcv, "{shape:?}: corrector rms {} > half of marching cubes {mcv}", c.0);
-        assert!(c.0 <= p.0 * 1.02, "{shape:?}: corrector rms {} worse than predictor {}", c.0, p.0);
-        assert!(c.2 <= p.2 * 1.05, "{shape:?}: corrector normal p95 {} worse than predictor {}", c.2, p.2);
-    }
+        for shape in [Shape::Sphere, Shape::Torus] {
+            let spec = Spec {
+                noise: 0.08,
+                seed: 3,
+                ..Spec::cube(shape, 48)
+            };
+            let vol = spec.sample();
+            let mcv = rms_of(&spec, &mc::edge_vertices(&vol, 127.5), 1.0);
+            let [p, c] = report(
+                &format!("{shape:?} on {}", backend.device()),
+                &spec,
+                &backend,
+            );
+            assert!(
+                c.0 <= 0.5 * mcv,
+                "{shape:?}: corrector rms {} > half of marching cubes {mcv}",
+                c.0
+            );
+            assert!(
+                c.0 <= p.0 * 1.02,
+                "{shape:?}: corrector rms {} worse than predictor {}",
+                c.0,
+                p.0
+            );
+            assert!(
+                c.2 <= p.2 * 1.05,
+                "{shape:?}: corrector normal p95 {} worse than predictor {}",
+                c.2,
+                p.2
+            );
+        }
     }
 }
 
 /// Positions in voxel units of an extraction, in candidate order.
 fn voxel_points(vol: &Volume, backend: &Backend) -> Vec<[f64; 3]> {
     let pts = run(vol, Stage::Corrector, backend);
-    pts
-        .pos
+    pts.pos
         .iter()
         .map(|p| [0, 1, 2].map(|a| (p[a] as f64 - vol.origin[a]) / vol.spacing[a]))
         .collect()
@@ -79,7 +114,10 @@ fn voxel_points(vol: &Volume, backend: &Backend) -> Vec<[f64; 3]> {
 
 #[test]
 fn scaling_by_1e3_and_1e_minus_3_gives_the_same_voxel_points() {
-    let spec = Spec { noise: 0.04, ..Spec::cube(Shape::Torus, 40) };
+    let spec = Spec {
+        noise: 0.04,
+        ..Spec::cube(Shape::Torus, 40)
+    };
     let base = spec.sample();
     for backend in backends() {
         let want = voxel_points(&base, &backend);
@@ -97,14 +135,26 @@ fn scaling_by_1e3_and_1e_minus_3_gives_the_same_voxel_points() {
                 .collect();
             let worst = d.iter().cloned().fold(0.0, f64::max);
             let loose = d.iter().filter(|&&x| x > 1e-3).count();
-            eprintln!("scale {scale} on {dev}: worst {worst:.2e} voxel, {loose} of {} beyond 1e-3", d.len());
+            eprintln!(
+                "scale {scale} on {dev}: worst {worst:.2e} voxel, {loose} of {} beyond 1e-3",
+                d.len()
+            );
             if scale == 1024.0 {
                 // a power of two scales every float exactly: nothing may change but the origin's rounding
-                assert!(worst < 1e-4, "scale {scale} on {dev}: points differ by {worst} voxel");
+                assert!(
+                    worst < 1e-4,
+                    "scale {scale} on {dev}: points differ by {worst} voxel"
+                );
             } else {
                 // rounding may tip Brent's search on a flat E(t) for a rare point
-                assert!(loose * 200 <= d.len(), "scale {scale} on {dev}: {loose} points differ by > 1e-3 voxel");
-                assert!(worst < 0.05, "scale {scale} on {dev}: a point differs by {worst} voxel");
+                assert!(
+                    loose * 200 <= d.len(),
+                    "scale {scale} on {dev}: {loose} points differ by > 1e-3 voxel"
+                );
+                assert!(
+                    worst < 0.05,
+                    "scale {scale} on {dev}: a point differs by {worst} voxel"
+                );
             }
         }
     }
@@ -113,13 +163,24 @@ fn scaling_by_1e3_and_1e_minus_3_gives_the_same_voxel_points() {
 #[test]
 fn anisotropic_spacing_keeps_the_accuracy() {
     // the same sphere sampled 1 x 1 x 1.5 in world units: errors in units of the finest spacing
-    let spec = Spec { dims: [56, 56, 38], spacing: [1.0, 1.0, 1.5], ..Spec::cube(Shape::Sphere, 56) };
+    let spec = Spec {
+        dims: [56, 56, 38],
+        spacing: [1.0, 1.0, 1.5],
+        ..Spec::cube(Shape::Sphere, 56)
+    };
     for backend in backends() {
         let vol = spec.sample();
         let pts = run(&vol, Stage::Corrector, &backend);
         let (rms, _, p95n) = errors(&spec, &pts, 1.0);
-        eprintln!("anisotropic sphere on {}: rms {rms:.4} p95n {p95n:.2}", backend.device());
-        assert!(rms <= 0.1 && p95n <= 10.0, "anisotropic on {}: rms {rms} normal p95 {p95n}", backend.device());
+        eprintln!(
+            "anisotropic sphere on {}: rms {rms:.4} p95n {p95n:.2}",
+            backend.device()
+        );
+        assert!(
+            rms <= 0.1 && p95n <= 10.0,
+            "anisotropic on {}: rms {rms} normal p95 {p95n}",
+            backend.device()
+        );
     }
 }
 
@@ -133,7 +194,14 @@ fn gradient_mode_finds_the_steepest_shell() {
         o.surface = pss::SurfaceOpt::Gradient(None);
         let pts = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap().points;
         let (rms, _, p95n) = errors(&spec, &pts, 1.0);
-        eprintln!("gradient mode on {}: {} points, rms {rms:.4}, normal p95 {p95n:.2}", backend.device(), pts.len());
-        assert!(pts.len() > 1000 && rms <= 0.1 && p95n <= 10.0, "rms {rms} p95n {p95n}");
+        eprintln!(
+            "gradient mode on {}: {} points, rms {rms:.4}, normal p95 {p95n:.2}",
+            backend.device(),
+            pts.len()
+        );
+        assert!(
+            pts.len() > 1000 && rms <= 0.1 && p95n <= 10.0,
+            "rms {rms} p95n {p95n}"
+        );
     }
 }

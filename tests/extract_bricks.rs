@@ -1,13 +1,17 @@
 //! Bricking: a volume processed in tiny z slabs (forced by a memory limit)
 //! gives the same points as one brick, on every backend.
 
-use pss::{extract, plan_bricks, Backend, ExtractOptions, ExtractError};
+use pss::{extract, plan_bricks, Backend, ExtractError, ExtractOptions};
 use pss_core::synth::{Shape, Spec};
 use pss_tests::runtimes;
 
 #[test]
 fn tiny_bricks_give_the_same_points() {
-    let spec = Spec { noise: 0.05, dims: [40, 36, 48], ..Spec::cube(Shape::Torus, 40) };
+    let spec = Spec {
+        noise: 0.05,
+        dims: [40, 36, 48],
+        ..Spec::cube(Shape::Torus, 40)
+    };
     let vol = spec.sample();
     let mut backends = vec![Backend::Cpu];
     backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
@@ -19,20 +23,39 @@ fn tiny_bricks_give_the_same_points() {
         let mut o = ExtractOptions::iso(127.5);
         o.max_memory = Some(24 * 40 * 36 * 4);
         let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
-        assert!(bricked.stats.bricks >= 20, "{} bricks", bricked.stats.bricks);
+        assert!(
+            bricked.stats.bricks >= 20,
+            "{} bricks",
+            bricked.stats.bricks
+        );
         let (a, b) = (&whole.points, &bricked.points);
         assert_eq!(a.len(), b.len(), "on {dev}: point counts");
         let mut loose = 0;
         for i in 0..a.len() {
-            let d = (0..3).map(|k| (a.pos[i][k] - b.pos[i][k]).abs()).fold(0.0f32, f32::max);
-            let dn = (0..3).map(|k| (a.nrm[i][k] - b.nrm[i][k]).abs()).fold(0.0f32, f32::max);
-            assert!(d < 0.05 && dn < 0.05, "on {dev}: point {i} differs by {d} voxel, normal by {dn}");
+            let d = (0..3)
+                .map(|k| (a.pos[i][k] - b.pos[i][k]).abs())
+                .fold(0.0f32, f32::max);
+            let dn = (0..3)
+                .map(|k| (a.nrm[i][k] - b.nrm[i][k]).abs())
+                .fold(0.0f32, f32::max);
+            assert!(
+                d < 0.05 && dn < 0.05,
+                "on {dev}: point {i} differs by {d} voxel, normal by {dn}"
+            );
             if d > 1e-3 {
                 loose += 1;
             }
         }
-        assert!(loose * 200 <= a.len(), "on {dev}: {loose} of {} points differ by more than 1e-3 voxel", a.len());
-        eprintln!("{} bricks on {dev}: {} points, {loose} beyond 1e-3 voxel", bricked.stats.bricks, a.len());
+        assert!(
+            loose * 200 <= a.len(),
+            "on {dev}: {loose} of {} points differ by more than 1e-3 voxel",
+            a.len()
+        );
+        eprintln!(
+            "{} bricks on {dev}: {} points, {loose} beyond 1e-3 voxel",
+            bricked.stats.bricks,
+            a.len()
+        );
     }
 }
 
@@ -42,7 +65,9 @@ fn a_limit_below_one_brick_is_a_clear_error() {
     let mut o = ExtractOptions::iso(127.5);
     o.max_memory = Some(32 * 32 * 4 * 5);
     match extract(&vol, &o, &Backend::Cpu, &|_, _, _| {}) {
-        Err(e @ ExtractError::BrickTooLarge { .. }) => assert!(e.is_user_error() && e.to_string().contains("memory limit")),
+        Err(e @ ExtractError::BrickTooLarge { .. }) => {
+            assert!(e.is_user_error() && e.to_string().contains("memory limit"))
+        }
         Err(e) => panic!("unexpected error {e}"),
         Ok(_) => panic!("must fail"),
     }

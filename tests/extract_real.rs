@@ -9,23 +9,39 @@ use std::path::Path;
 
 #[test]
 fn mni_brain_extracts_on_every_backend() {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
-    assert!(p.exists(), "{} missing: run data/fetch.sh mni (scripts/test does)", p.display());
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    assert!(
+        p.exists(),
+        "{} missing: run data/fetch.sh mni (scripts/test does)",
+        p.display()
+    );
     let vol = pss_io::read_volume(&p, &RawOptions::default()).unwrap();
     let mut o = ExtractOptions::iso(90.0);
     o.stage = Stage::Predictor;
     let mut counts = Vec::new();
-    for backend in std::iter::once(Backend::Cpu).chain(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r)))) {
+    for backend in std::iter::once(Backend::Cpu)
+        .chain(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))))
+    {
         let e = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
         let pts = &e.points;
         assert!(pts.len() > 150_000, "{} points", pts.len());
-        assert!(e.stats.dropped * 100 < e.stats.candidates, "{} of {} dropped", e.stats.dropped, e.stats.candidates);
+        assert!(
+            e.stats.dropped * 100 < e.stats.candidates,
+            "{} of {} dropped",
+            e.stats.dropped,
+            e.stats.candidates
+        );
         let lo = vol.origin.map(|o| o as f32 - 1.0);
-        let hi = [0, 1, 2].map(|a| (vol.origin[a] + (vol.dims[a] - 1) as f64 * vol.spacing[a]) as f32 + 1.0);
+        let hi = [0, 1, 2]
+            .map(|a| (vol.origin[a] + (vol.dims[a] - 1) as f64 * vol.spacing[a]) as f32 + 1.0);
         let mut centre = [0f64; 3];
         for p in &pts.pos {
             assert!(p.iter().all(|x| x.is_finite()));
-            assert!((0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]), "{p:?} outside the volume");
+            assert!(
+                (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]),
+                "{p:?} outside the volume"
+            );
             for a in 0..3 {
                 centre[a] += p[a] as f64 / pts.len() as f64;
             }
@@ -35,13 +51,25 @@ fn mni_brain_extracts_on_every_backend() {
             .pos
             .iter()
             .zip(&pts.nrm)
-            .filter(|(p, n)| (0..3).map(|a| (p[a] as f64 - centre[a]) * n[a] as f64).sum::<f64>() > 0.0)
+            .filter(|(p, n)| {
+                (0..3)
+                    .map(|a| (p[a] as f64 - centre[a]) * n[a] as f64)
+                    .sum::<f64>()
+                    > 0.0
+            })
             .count();
-        assert!(outward * 10 > pts.len() * 6, "only {outward} of {} normals point outward", pts.len());
+        assert!(
+            outward * 10 > pts.len() * 6,
+            "only {outward} of {} normals point outward",
+            pts.len()
+        );
         counts.push((backend.device(), pts.len()));
     }
     let n0 = counts[0].1 as i64;
     for (dev, n) in &counts {
-        assert!((*n as i64 - n0).abs() * 1000 <= n0, "{dev}: {n} points vs {n0} on the CPU reference");
+        assert!(
+            (*n as i64 - n0).abs() * 1000 <= n0,
+            "{dev}: {n} points vs {n0} on the CPU reference"
+        );
     }
 }

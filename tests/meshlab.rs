@@ -14,13 +14,30 @@ fn tmp(name: &str) -> PathBuf {
 fn ply_and_obj_outputs_load_in_meshlab() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let python = root.join("target/test-venv/bin/python");
-    assert!(python.exists(), "pymeshlab is not installed: run scripts/ensure-deps (scripts/test does)");
+    assert!(
+        python.exists(),
+        "pymeshlab is not installed: run scripts/ensure-deps (scripts/test does)"
+    );
     let vol = pss_core::synth::Spec::cube(pss_core::synth::Shape::Torus, 32).sample();
-    let pts = pss::extract(&vol, &pss::ExtractOptions::iso(127.5), &pss::Backend::Cpu, &|_, _, _| {}).unwrap().points;
+    let pts = pss::extract(
+        &vol,
+        &pss::ExtractOptions::iso(127.5),
+        &pss::Backend::Cpu,
+        &|_, _, _| {},
+    )
+    .unwrap()
+    .points;
     let mut spec = Vec::new();
     for (name, ascii) in [("s.ply", false), ("a.ply", true)] {
         let p = tmp(name);
-        let mut s = pss_io::sink::open(&p, OutputFormat { ascii, ..Default::default() }).unwrap();
+        let mut s = pss_io::sink::open(
+            &p,
+            OutputFormat {
+                ascii,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         s.push(&pts).unwrap();
         s.finish().unwrap();
         spec.push(serde_json::json!({"file": p, "vertices": pts.len(), "faces": 0, "normals": true, "radius": pts.radius[0]}));
@@ -33,6 +50,15 @@ fn ply_and_obj_outputs_load_in_meshlab() {
     }
     let spec_path = tmp("spec.json");
     std::fs::write(&spec_path, serde_json::to_string(&spec).unwrap()).unwrap();
-    let out = std::process::Command::new(python).arg(root.join("tools/meshlab_check.py")).arg(&spec_path).output().unwrap();
-    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let out = std::process::Command::new(python)
+        .arg(root.join("tools/meshlab_check.py"))
+        .arg(&spec_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

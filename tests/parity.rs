@@ -14,9 +14,19 @@ fn case() -> (Params, weights::Weights) {
 }
 
 fn case_with(h: Option<f64>) -> (Params, weights::Weights) {
-    let spec = Spec { noise: 0.05, seed: 11, spacing: [1.0, 1.25, 0.8], dims: [40, 34, 44], ..Spec::cube(Shape::Torus, 40) };
+    let spec = Spec {
+        noise: 0.05,
+        seed: 11,
+        spacing: [1.0, 1.25, 0.8],
+        dims: [40, 34, 44],
+        ..Spec::cube(Shape::Torus, 40)
+    };
     let vol = spec.sample();
-    let opts = ExtractOptions { surface: SurfaceOpt::Iso(127.5), h, ..ExtractOptions::iso(127.5) };
+    let opts = ExtractOptions {
+        surface: SurfaceOpt::Iso(127.5),
+        h,
+        ..ExtractOptions::iso(127.5)
+    };
     let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
     (params, weights::compute(&vol, surface))
 }
@@ -41,9 +51,21 @@ fn compare(
         if cn[i][3] == 0.0 {
             continue;
         }
-        let dp = (0..3).map(|a| (cp[i][a] - gp[i][a]).powi(2)).sum::<f32>().sqrt() / h;
-        let dn = (0..3).map(|a| (cn[i][a] - gn[i][a]).powi(2)).sum::<f32>().sqrt();
-        assert!(!dp.is_nan() && !dn.is_nan(), "{name} on {device}: NaN at item {i}: cpu {:?} gpu {:?}", cp[i], gp[i]);
+        let dp = (0..3)
+            .map(|a| (cp[i][a] - gp[i][a]).powi(2))
+            .sum::<f32>()
+            .sqrt()
+            / h;
+        let dn = (0..3)
+            .map(|a| (cn[i][a] - gn[i][a]).powi(2))
+            .sum::<f32>()
+            .sqrt();
+        assert!(
+            !dp.is_nan() && !dn.is_nan(),
+            "{name} on {device}: NaN at item {i}: cpu {:?} gpu {:?}",
+            cp[i],
+            gp[i]
+        );
         let e = dp.max(dn);
         errs.push(e);
         if e > worst.0 {
@@ -59,7 +81,10 @@ fn compare(
     );
     // float rounding may send Brent's search down another branch on a flat
     // E(t) now and then: bound how often, and how far
-    assert!(loose * 200 <= n, "{name} on {device}: {loose} of {n} items differ by more than 1e-3 (tolerance 0.5%)");
+    assert!(
+        loose * 200 <= n,
+        "{name} on {device}: {loose} of {n} items differ by more than 1e-3 (tolerance 0.5%)"
+    );
     assert!(
         e <= 5e-2,
         "{name} on {device}: item {i}: cpu p {:?} n {:?} vs opencl p {:?} n {:?}: {e:.2e} > 5e-2 (position in h, normal in radians)",
@@ -74,7 +99,13 @@ fn compare(
 fn layout_params() {
     for rt in runtimes() {
         let dev = stages::layout::<11>(&rt, "layout").unwrap();
-        assert_eq!(dev, params_layout(), "Params layout differs on {}: device {dev:?} host {:?}", rt.info.label(), params_layout());
+        assert_eq!(
+            dev,
+            params_layout(),
+            "Params layout differs on {}: device {dev:?} host {:?}",
+            rt.info.label(),
+            params_layout()
+        );
     }
 }
 
@@ -85,13 +116,23 @@ fn parity_predictor() {
     let mut cp = vec![[0f32; 4]; n];
     let mut cn = vec![[0f32; 4]; n];
     cpu::predictor(&w.w, &params, &w.pos[..n], &w.nrm[..n], &mut cp, &mut cn);
-    assert!(cn.iter().filter(|m| m[3] == 1.0).count() * 10 > n * 9, "most predictor items must be valid");
+    assert!(
+        cn.iter().filter(|m| m[3] == 1.0).count() * 10 > n * 9,
+        "most predictor items must be valid"
+    );
     for rt in runtimes() {
         let st = VolumeStages::new(&rt, &params, &w.w).unwrap();
         let mut gp = vec![[0f32; 4]; n];
         let mut gn = vec![[0f32; 4]; n];
-        st.predictor(&w.pos[..n], &w.nrm[..n], &mut gp, &mut gn).unwrap();
-        compare("predictor", &rt.info.label(), params.h, (&cp, &cn), (&gp, &gn));
+        st.predictor(&w.pos[..n], &w.nrm[..n], &mut gp, &mut gn)
+            .unwrap();
+        compare(
+            "predictor",
+            &rt.info.label(),
+            params.h,
+            (&cp, &cn),
+            (&gp, &gn),
+        );
     }
 }
 
@@ -111,7 +152,10 @@ fn parity_corrector_large_neighbourhoods() {
         cpu::corrector::gather(&w.w, &params, s, lo, hi, &mut nb) < 0
     });
     let scanned = scanned.count();
-    assert!(scanned > 100, "the case must exercise the scanning path ({scanned} of 400 scanned)");
+    assert!(
+        scanned > 100,
+        "the case must exercise the scanning path ({scanned} of 400 scanned)"
+    );
     corrector_case((params, w));
 }
 
@@ -131,6 +175,12 @@ fn corrector_case((params, w): (Params, weights::Weights)) {
         let mut gp = vec![[0f32; 4]; n];
         let mut gn = vec![[0f32; 4]; n];
         st.corrector(&sp, &sn, &mut gp, &mut gn).unwrap();
-        compare("corrector", &rt.info.label(), params.h, (&cp, &cn), (&gp, &gn));
+        compare(
+            "corrector",
+            &rt.info.label(),
+            params.h,
+            (&cp, &cn),
+            (&gp, &gn),
+        );
     }
 }

@@ -10,7 +10,10 @@ use pss_tests::runtimes;
 /// Fibonacci points on a sphere of radius `r` at `c`, Gaussian noise `sigma`
 /// along random directions (seeded), unit normals.
 pub fn noisy_sphere(n: usize, r: f32, c: [f32; 3], sigma: f64, seed: u64) -> Cloud {
-    let mut cloud = Cloud { nrm: None, ..Default::default() };
+    let mut cloud = Cloud {
+        nrm: None,
+        ..Default::default()
+    };
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     for i in 0..n {
         let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
@@ -52,7 +55,13 @@ fn projection_reduces_noise_threefold_at_every_scale() {
         for backend in backends() {
             let out = project(&cloud, &ProjectOptions::default(), &backend, &|_, _, _| {}).unwrap();
             let after = rms(&out.points.pos, r, c);
-            let outward = out.points.pos.iter().zip(&out.points.nrm).filter(|(p, m)| (0..3).map(|a| (p[a] - c[a]) * m[a]).sum::<f32>() > 0.0).count();
+            let outward = out
+                .points
+                .pos
+                .iter()
+                .zip(&out.points.nrm)
+                .filter(|(p, m)| (0..3).map(|a| (p[a] - c[a]) * m[a]).sum::<f32>() > 0.0)
+                .count();
             eprintln!(
                 "scale {scale} on {}: rms {:.3e} -> {:.3e} ({:.1}x), h {:.3e}, {} dropped",
                 backend.device(),
@@ -62,25 +71,40 @@ fn projection_reduces_noise_threefold_at_every_scale() {
                 out.stats.h / scale as f64,
                 out.stats.dropped
             );
-            assert!(after * 3.0 <= before, "scale {scale}: rms {after} not 3x below {before}");
+            assert!(
+                after * 3.0 <= before,
+                "scale {scale}: rms {after} not 3x below {before}"
+            );
             assert_eq!(out.stats.dropped, 0);
-            assert_eq!(outward, out.points.len(), "normals orient away from the centroid");
+            assert_eq!(
+                outward,
+                out.points.len(),
+                "normals orient away from the centroid"
+            );
         }
     }
 }
 
 #[test]
 fn mean_spacing_of_a_regular_grid() {
-    let pos: Vec<[f32; 3]> = (0..400).map(|i| [(i % 20) as f32 * 0.5, (i / 20) as f32 * 0.5, 0.0]).collect();
+    let pos: Vec<[f32; 3]> = (0..400)
+        .map(|i| [(i % 20) as f32 * 0.5, (i / 20) as f32 * 0.5, 0.0])
+        .collect();
     let s = mean_spacing(&pos).unwrap();
     // the 8th neighbour of a square lattice point is at sqrt(2) spacings: 0.5 sqrt(2) sqrt(pi/8)
-    assert!((s - 0.5 * (std::f64::consts::PI / 4.0).sqrt()).abs() < 1e-6, "{s}");
+    assert!(
+        (s - 0.5 * (std::f64::consts::PI / 4.0).sqrt()).abs() < 1e-6,
+        "{s}"
+    );
     // on a noisy sphere, the estimate stays near the true spacing
     let cloud = noisy_sphere(20_000, 1.0, [0.0; 3], 0.01, 3);
     let truth = (4.0 * std::f64::consts::PI / 20_000.0).sqrt();
     let s = mean_spacing(&cloud.pos).unwrap();
     assert!((s / truth - 1.0).abs() < 0.15, "spacing {s} vs {truth}");
-    assert!(mean_spacing(&[[1.0, 2.0, 3.0]; 50]).is_none(), "coincident points have no spacing");
+    assert!(
+        mean_spacing(&[[1.0, 2.0, 3.0]; 50]).is_none(),
+        "coincident points have no spacing"
+    );
 }
 
 #[test]
@@ -97,25 +121,54 @@ fn parity_project() {
         min_neighbours: 8,
     };
     let pos: Vec<[f32; 4]> = cloud.pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
-    let hint: Vec<[f32; 4]> = cloud.pos.iter().map(|p| [p[0] / 2.0, p[1] / 2.0, p[2] / 2.0, 0.0]).collect();
+    let hint: Vec<[f32; 4]> = cloud
+        .pos
+        .iter()
+        .map(|p| [p[0] / 2.0, p[1] / 2.0, p[2] / 2.0, 0.0])
+        .collect();
     let n = pos.len();
     let (mut cp, mut cn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
-    cpu::project(&grid.pts, &grid.start, &params, &pos, &hint, &mut cp, &mut cn);
+    cpu::project(
+        &grid.pts,
+        &grid.start,
+        &params,
+        &pos,
+        &hint,
+        &mut cp,
+        &mut cn,
+    );
     for rt in runtimes() {
         let st = pss_cl::stages::CloudStages::new(&rt, &params, &grid.pts, &grid.start).unwrap();
         let (mut gp, mut gn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
         st.project(&pos, &hint, &mut gp, &mut gn).unwrap();
         let mut worst = (0f32, 0);
         for i in 0..n {
-            assert_eq!(cn[i][3], gn[i][3], "validity of item {i} on {}", rt.info.label());
-            let d = (0..3).map(|a| (cp[i][a] - gp[i][a]).abs().max((cn[i][a] - gn[i][a]).abs())).fold(0.0, f32::max);
+            assert_eq!(
+                cn[i][3],
+                gn[i][3],
+                "validity of item {i} on {}",
+                rt.info.label()
+            );
+            let d = (0..3)
+                .map(|a| (cp[i][a] - gp[i][a]).abs().max((cn[i][a] - gn[i][a]).abs()))
+                .fold(0.0, f32::max);
             if d > worst.0 {
                 worst = (d, i);
             }
         }
         let (d, i) = worst;
-        eprintln!("project on {}: {n} items, worst {d:.2e} at {i}", rt.info.label());
-        assert!(d <= 1e-3 * h, "item {i}: cpu {:?} {:?} vs opencl {:?} {:?}", cp[i], cn[i], gp[i], gn[i]);
+        eprintln!(
+            "project on {}: {n} items, worst {d:.2e} at {i}",
+            rt.info.label()
+        );
+        assert!(
+            d <= 1e-3 * h,
+            "item {i}: cpu {:?} {:?} vs opencl {:?} {:?}",
+            cp[i],
+            cn[i],
+            gp[i],
+            gn[i]
+        );
     }
 }
 
@@ -123,6 +176,11 @@ fn parity_project() {
 fn layout_cloud_params() {
     for rt in runtimes() {
         let dev = pss_cl::stages::layout::<7>(&rt, "layout_cloud").unwrap();
-        assert_eq!(dev, pss_core::cloud_params_layout(), "CloudParams layout differs on {}", rt.info.label());
+        assert_eq!(
+            dev,
+            pss_core::cloud_params_layout(),
+            "CloudParams layout differs on {}",
+            rt.info.label()
+        );
     }
 }

@@ -31,8 +31,21 @@ fn sphere_volume_coverage_distance_normals_and_parity() {
     let mut backends = vec![Backend::Cpu];
     backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
     for backend in &backends {
-        let (frame, stats) = raycast_volume(&vol, &ExtractOptions::iso(127.5), &v, backend, &|_, _, _| {}).unwrap();
-        let rp = v.params(&pss_core::CloudParams { h: stats.h as f32, ..Default::default() }, 8);
+        let (frame, stats) = raycast_volume(
+            &vol,
+            &ExtractOptions::iso(127.5),
+            &v,
+            backend,
+            &|_, _, _| {},
+        )
+        .unwrap();
+        let rp = v.params(
+            &pss_core::CloudParams {
+                h: stats.h as f32,
+                ..Default::default()
+            },
+            8,
+        );
         let (mut inside, mut covered, mut false_hits) = (0, 0, 0);
         let mut d2 = 0.0;
         let mut worst_angle: f64 = 0.0;
@@ -57,7 +70,8 @@ fn sphere_volume_coverage_distance_normals_and_parity() {
                 let dv = [q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]];
                 let len = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
                 d2 += (len - r).powi(2);
-                let cosang = (dv[0] * m[0] as f64 + dv[1] * m[1] as f64 + dv[2] * m[2] as f64) / len;
+                let cosang =
+                    (dv[0] * m[0] as f64 + dv[1] * m[1] as f64 + dv[2] * m[2] as f64) / len;
                 worst_angle = worst_angle.max(cosang.clamp(-1.0, 1.0).acos().to_degrees());
                 back += (cosang < 0.0) as usize;
             }
@@ -77,9 +91,19 @@ fn sphere_volume_coverage_distance_normals_and_parity() {
         let mismatch = (0..n).filter(|&k| cpu.hit_p[k][3] != f.hit_p[k][3]).count();
         let worst = (0..n)
             .filter(|&k| cpu.hit_p[k][3] == 1.0 && f.hit_p[k][3] == 1.0)
-            .map(|k| (0..3).map(|a| (cpu.hit_p[k][a] - f.hit_p[k][a]).abs()).fold(0.0, f32::max))
+            .map(|k| {
+                (0..3)
+                    .map(|a| (cpu.hit_p[k][a] - f.hit_p[k][a]).abs())
+                    .fold(0.0, f32::max)
+            })
             .fold(0.0, f32::max);
-        eprintln!("raycast parity on {}: {mismatch} of {n} pixels differ in hit, worst {worst:.2e} voxel", be.device());
-        assert!(mismatch * 200 <= n && worst < 0.01, "{mismatch} mismatches, worst {worst}");
+        eprintln!(
+            "raycast parity on {}: {mismatch} of {n} pixels differ in hit, worst {worst:.2e} voxel",
+            be.device()
+        );
+        assert!(
+            mismatch * 200 <= n && worst < 0.01,
+            "{mismatch} mismatches, worst {worst}"
+        );
     }
 }

@@ -17,22 +17,41 @@ fn tmp(name: &str) -> PathBuf {
 fn small() -> Volume {
     let dims = [5, 4, 3];
     let data = (0..60).map(|i| ((i * 7) % 121) as f32).collect();
-    Volume { dims, spacing: [0.5, 0.75, 2.0], origin: [-10.0, 3.5, 7.25], data, dtype: DType::U8 }
+    Volume {
+        dims,
+        spacing: [0.5, 0.75, 2.0],
+        origin: [-10.0, 3.5, 7.25],
+        data,
+        dtype: DType::U8,
+    }
 }
 
 fn same(a: &Volume, b: &Volume) {
     assert_eq!(a.dims, b.dims);
     assert_eq!(a.data, b.data);
     for i in 0..3 {
-        assert!((a.spacing[i] - b.spacing[i]).abs() < 1e-6, "spacing {:?} vs {:?}", a.spacing, b.spacing);
-        assert!((a.origin[i] - b.origin[i]).abs() < 1e-5, "origin {:?} vs {:?}", a.origin, b.origin);
+        assert!(
+            (a.spacing[i] - b.spacing[i]).abs() < 1e-6,
+            "spacing {:?} vs {:?}",
+            a.spacing,
+            b.spacing
+        );
+        assert!(
+            (a.origin[i] - b.origin[i]).abs() < 1e-5,
+            "origin {:?} vs {:?}",
+            a.origin,
+            b.origin
+        );
     }
 }
 
 fn err_of(path: &Path) -> String {
     let e = read_volume(path, &RawOptions::default()).expect_err("bad input must fail");
     let s = e.to_string();
-    assert!(s.starts_with(&path.display().to_string()), "error must name the file: {s}");
+    assert!(
+        s.starts_with(&path.display().to_string()),
+        "error must name the file: {s}"
+    );
     assert!(!s.contains('\n'), "one line: {s}");
     s
 }
@@ -57,7 +76,15 @@ fn nrrd_every_type_endian_encoding() {
 fn nrrd_detached_header() {
     let v = small();
     let p = tmp("det.nhdr");
-    nrrd::write(&p, &v, DType::I16, Encoding::Raw, true, Some(&tmp("det.raw"))).unwrap();
+    nrrd::write(
+        &p,
+        &v,
+        DType::I16,
+        Encoding::Raw,
+        true,
+        Some(&tmp("det.raw")),
+    )
+    .unwrap();
     same(&v, &read_volume(&p, &RawOptions::default()).unwrap());
 }
 
@@ -136,7 +163,13 @@ fn raw_with_flags_and_by_name() {
     }
     let p = tmp("plain.bin");
     std::fs::write(&p, &bytes).unwrap();
-    let o = RawOptions { dims: Some([5, 4, 3]), dtype: Some(DType::U16), spacing: Some([0.5, 0.75, 2.0]), origin: Some([-10.0, 3.5, 7.25]), big_endian: true };
+    let o = RawOptions {
+        dims: Some([5, 4, 3]),
+        dtype: Some(DType::U16),
+        spacing: Some([0.5, 0.75, 2.0]),
+        origin: Some([-10.0, 3.5, 7.25]),
+        big_endian: true,
+    };
     same(&v, &read_volume(&p, &o).unwrap());
     let mut le = Vec::new();
     for &x in &v.data {
@@ -165,11 +198,18 @@ fn bad_inputs_name_the_file_and_the_problem() {
     std::fs::write(&p, &b).unwrap();
     assert!(err_of(&p).contains("describe"));
 
-    let text = String::from_utf8_lossy(&bytes[..bytes.iter().position(|&c| c == b'\n').unwrap()]).to_string();
+    let text = String::from_utf8_lossy(&bytes[..bytes.iter().position(|&c| c == b'\n').unwrap()])
+        .to_string();
     assert!(text.starts_with("NRRD"));
-    let header = |sizes: &str, ty: &str, enc: &str| format!("NRRD0004\ntype: {ty}\ndimension: 3\nsizes: {sizes}\nencoding: {enc}\n\n");
+    let header = |sizes: &str, ty: &str, enc: &str| {
+        format!("NRRD0004\ntype: {ty}\ndimension: 3\nsizes: {sizes}\nencoding: {enc}\n\n")
+    };
     let p = tmp("overflow.nrrd");
-    std::fs::write(&p, header("4294967296 4294967296 4294967296", "uchar", "raw")).unwrap();
+    std::fs::write(
+        &p,
+        header("4294967296 4294967296 4294967296", "uchar", "raw"),
+    )
+    .unwrap();
     assert!(err_of(&p).contains("overflow"));
     let p = tmp("huge.nrrd");
     std::fs::write(&p, header("100000 100000 100000", "float", "raw")).unwrap();
@@ -224,8 +264,13 @@ fn bad_inputs_name_the_file_and_the_problem() {
 
 #[test]
 fn real_mni_brain() {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
-    assert!(p.exists(), "{} missing: run data/fetch.sh mni (scripts/test does)", p.display());
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    assert!(
+        p.exists(),
+        "{} missing: run data/fetch.sh mni (scripts/test does)",
+        p.display()
+    );
     let v = read_volume(&p, &RawOptions::default()).unwrap();
     assert_eq!(v.dims, [197, 233, 189]);
     assert_eq!(v.dtype, DType::U8);

@@ -21,7 +21,9 @@ fn sphere_cloud(n: usize, r: f64, c: [f64; 3], sigma: f64) -> Cloud {
         let s = (1.0 - y * y).sqrt();
         let th = golden * i as f64;
         let d = [s * th.cos(), y, s * th.sin()];
-        let p = [0, 1, 2].map(|a| (c[a] + r * d[a] + sigma * pss_core::synth::gaussian(17, (3 * i + a) as u64)) as f32);
+        let p = [0, 1, 2].map(|a| {
+            (c[a] + r * d[a] + sigma * pss_core::synth::gaussian(17, (3 * i + a) as u64)) as f32
+        });
         cloud.push(p, None, None);
     }
     cloud
@@ -56,20 +58,29 @@ impl Shape {
         let noise = |i: usize, a: usize| sigma * pss_core::synth::gaussian(23, (3 * i + a) as u64);
         match self {
             Shape::Sphere | Shape::Ellipsoid => {
-                let area = if matches!(self, Shape::Sphere) { 4.0 * std::f64::consts::PI } else { 4.0 * std::f64::consts::PI * 0.62 };
+                let area = if matches!(self, Shape::Sphere) {
+                    4.0 * std::f64::consts::PI
+                } else {
+                    4.0 * std::f64::consts::PI * 0.62
+                };
                 let n = (area / (spacing * spacing)) as usize;
                 for i in 0..n {
                     let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
                     let s = (1.0 - y * y).sqrt();
                     let th = golden * i as f64;
                     let d = [s * th.cos(), y, s * th.sin()];
-                    let k = if matches!(self, Shape::Sphere) { [1.0; 3] } else { AXES };
+                    let k = if matches!(self, Shape::Sphere) {
+                        [1.0; 3]
+                    } else {
+                        AXES
+                    };
                     out.push([0, 1, 2].map(|a| k[a] * d[a] + noise(i, a)));
                 }
             }
             Shape::Torus => {
                 let (big, small) = (1.0, 0.4);
-                let n = (4.0 * std::f64::consts::PI.powi(2) * big * small / (spacing * spacing)) as usize;
+                let n = (4.0 * std::f64::consts::PI.powi(2) * big * small / (spacing * spacing))
+                    as usize;
                 let mut i = 0;
                 let mut k = 0u64;
                 while i < n {
@@ -81,7 +92,11 @@ impl Shape {
                     if keep > (big + small * v.cos()) / (big + small) {
                         continue;
                     }
-                    let p = [(big + small * v.cos()) * u.cos(), (big + small * v.cos()) * u.sin(), small * v.sin()];
+                    let p = [
+                        (big + small * v.cos()) * u.cos(),
+                        (big + small * v.cos()) * u.sin(),
+                        small * v.sin(),
+                    ];
                     out.push([0, 1, 2].map(|a| p[a] + noise(i, a)));
                     i += 1;
                 }
@@ -97,7 +112,11 @@ impl Shape {
                 // not exact away from the surface; used only near it for the distance metric
                 let q = [p[0] / AXES[0], p[1] / AXES[1], p[2] / AXES[2]];
                 let k0 = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
-                let g = [p[0] / (AXES[0] * AXES[0]), p[1] / (AXES[1] * AXES[1]), p[2] / (AXES[2] * AXES[2])];
+                let g = [
+                    p[0] / (AXES[0] * AXES[0]),
+                    p[1] / (AXES[1] * AXES[1]),
+                    p[2] / (AXES[2] * AXES[2]),
+                ];
                 let k1 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
                 k0 * (k0 - 1.0) / k1
             }
@@ -125,8 +144,15 @@ impl Shape {
     fn intersect(self, o: [f64; 3], d: [f64; 3]) -> Option<f64> {
         match self {
             Shape::Sphere | Shape::Ellipsoid => {
-                let k = if matches!(self, Shape::Sphere) { [1.0; 3] } else { AXES };
-                let (o, d) = ([0, 1, 2].map(|a| o[a] / k[a]), [0, 1, 2].map(|a| d[a] / k[a]));
+                let k = if matches!(self, Shape::Sphere) {
+                    [1.0; 3]
+                } else {
+                    AXES
+                };
+                let (o, d) = (
+                    [0, 1, 2].map(|a| o[a] / k[a]),
+                    [0, 1, 2].map(|a| d[a] / k[a]),
+                );
                 let a = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                 let b = o[0] * d[0] + o[1] * d[1] + o[2] * d[2];
                 let c = o[0] * o[0] + o[1] * o[1] + o[2] * o[2] - 1.0;
@@ -173,7 +199,11 @@ impl Xf {
             [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
             [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
         ];
-        Xf { rot, scale, shift: [0.7 * scale, -0.2 * scale, 0.4 * scale] }
+        Xf {
+            rot,
+            scale,
+            shift: [0.7 * scale, -0.2 * scale, 0.4 * scale],
+        }
     }
     fn dir(&self, v: [f64; 3]) -> [f64; 3] {
         [0, 1, 2].map(|r| self.rot[r][0] * v[0] + self.rot[r][1] * v[1] + self.rot[r][2] * v[2])
@@ -223,7 +253,10 @@ fn check_shape(shape: Shape, xf: Xf, backend: &Backend) -> (f64, f64) {
     let truth: Vec<bool> = (0..w * h)
         .map(|pix| {
             let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
-            let (o, d) = (xf.inv_point([o.x as f64, o.y as f64, o.z as f64]), xf.inv_dir([d.x as f64, d.y as f64, d.z as f64]));
+            let (o, d) = (
+                xf.inv_point([o.x as f64, o.y as f64, o.z as f64]),
+                xf.inv_dir([d.x as f64, d.y as f64, d.z as f64]),
+            );
             shape.intersect(o, d).is_some()
         })
         .collect();
@@ -232,7 +265,11 @@ fn check_shape(shape: Shape, xf: Xf, backend: &Backend) -> (f64, f64) {
         (-1..=1).any(|dj| {
             (-1..=1).any(|di| {
                 let (x, y) = (i + di, j + dj);
-                x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && truth[(y * w as i64 + x) as usize] != truth[p as usize]
+                x >= 0
+                    && y >= 0
+                    && x < w as i64
+                    && y < h as i64
+                    && truth[(y * w as i64 + x) as usize] != truth[p as usize]
             })
         })
     };
@@ -253,7 +290,10 @@ fn check_shape(shape: Shape, xf: Xf, backend: &Backend) -> (f64, f64) {
         if got {
             let q = frame.hit_p[p as usize];
             let m = frame.hit_n[p as usize];
-            assert!(q.iter().chain(&m).all(|x| x.is_finite()), "NaN at pixel {p}");
+            assert!(
+                q.iter().chain(&m).all(|x| x.is_finite()),
+                "NaN at pixel {p}"
+            );
             let local = xf.inv_point([q[0] as f64, q[1] as f64, q[2] as f64]);
             d2 += shape.sdf(local).powi(2);
             let t = shape.normal(local);
@@ -266,8 +306,14 @@ fn check_shape(shape: Shape, xf: Xf, backend: &Backend) -> (f64, f64) {
     angles.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let p95 = angles[(angles.len() - 1) * 95 / 100];
     eprintln!("{shape:?} scale {} on {dev}: {covered}/{inside} covered, {false_hits} false hits, rms {rms:.4} h, normal p95 {p95:.2} deg", xf.scale);
-    assert!(covered * 100 >= inside * 99, "{shape:?} on {dev}: {covered} of {inside} pixels hit");
-    assert_eq!(false_hits, 0, "{shape:?} on {dev}: hits where the analytic ray misses");
+    assert!(
+        covered * 100 >= inside * 99,
+        "{shape:?} on {dev}: {covered} of {inside} pixels hit"
+    );
+    assert_eq!(
+        false_hits, 0,
+        "{shape:?} on {dev}: hits where the analytic ray misses"
+    );
     assert!(rms <= 0.1, "{shape:?} on {dev}: rms {rms} h");
     assert!(p95 <= 5.0, "{shape:?} on {dev}: normal p95 {p95}");
     (rms, p95)
@@ -288,7 +334,10 @@ fn the_same_under_rotation_and_scaling() {
         let base = check_shape(Shape::Torus, Xf::new(0.0, 1.0), &backend);
         for xf in [Xf::new(37.0, 1.0), Xf::new(37.0, 1e3), Xf::new(-71.0, 1e-3)] {
             let got = check_shape(Shape::Torus, xf, &backend);
-            assert!((got.0 - base.0).abs() < 0.02 && (got.1 - base.1).abs() < 1.0, "{got:?} vs {base:?}");
+            assert!(
+                (got.0 - base.0).abs() < 0.02 && (got.1 - base.1).abs() < 1.0,
+                "{got:?} vs {base:?}"
+            );
         }
     }
 }
@@ -326,19 +375,44 @@ fn parity_point_frame_and_render() {
     assert!(hp.iter().filter(|p| p[3] == 1.0).count() > n / 4);
     for rt in runtimes() {
         let dev = rt.info.label();
-        let st = pss_cl::stages::RenderStages::new(&rt, &cpu.params, &cpu.grid.pts, &cpu.grid.start, &cpu.balls.balls, &cpu.balls.start, &cpu.colors).unwrap();
+        let st = pss_cl::stages::RenderStages::new(
+            &rt,
+            &cpu.params,
+            &cpu.grid.pts,
+            &cpu.grid.start,
+            &cpu.balls.balls,
+            &cpu.balls.start,
+            &cpu.colors,
+        )
+        .unwrap();
         // point_frame on the device against the CPU frames
-        let hint: Vec<[f32; 4]> = cpu.grid.pts.iter().map(|p| {
-            let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            [p[0] / l, p[1] / l, p[2] / l, 0.0]
-        }).collect();
+        let hint: Vec<[f32; 4]> = cpu
+            .grid
+            .pts
+            .iter()
+            .map(|p| {
+                let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                [p[0] / l, p[1] / l, p[2] / l, 0.0]
+            })
+            .collect();
         let (gfn, gfc) = st.point_frame(&hint).unwrap();
         let h = cpu.params.h;
         for i in 0..cpu.frame_n.len() {
             assert_eq!(gfn[i][3], cpu.frame_n[i][3], "{dev}: frame {i} validity");
-            let dn = (0..3).map(|a| (gfn[i][a] - cpu.frame_n[i][a]).abs()).fold(0.0, f32::max);
-            let dc = (0..4).map(|a| (gfc[i][a] - cpu.frame_c[i][a]).abs()).fold(0.0, f32::max);
-            assert!(dn < 1e-4 && dc < 1e-4 * h.max(1.0), "{dev}: frame {i}: {:?} {:?} vs {:?} {:?}", gfn[i], gfc[i], cpu.frame_n[i], cpu.frame_c[i]);
+            let dn = (0..3)
+                .map(|a| (gfn[i][a] - cpu.frame_n[i][a]).abs())
+                .fold(0.0, f32::max);
+            let dc = (0..4)
+                .map(|a| (gfc[i][a] - cpu.frame_c[i][a]).abs())
+                .fold(0.0, f32::max);
+            assert!(
+                dn < 1e-4 && dc < 1e-4 * h.max(1.0),
+                "{dev}: frame {i}: {:?} {:?} vs {:?} {:?}",
+                gfn[i],
+                gfc[i],
+                cpu.frame_n[i],
+                cpu.frame_c[i]
+            );
         }
         // render with the CPU's frames so that only the ray kernel is compared
         st.set_frames(&cpu.frame_n, &cpu.frame_c).unwrap();
@@ -353,15 +427,26 @@ fn parity_point_frame_and_render() {
                 continue;
             }
             if hp[k][3] == 1.0 {
-                let d = (0..3).map(|a| (hp[k][a] - gp[k][a]).abs()).fold(0.0, f32::max) / h;
+                let d = (0..3)
+                    .map(|a| (hp[k][a] - gp[k][a]).abs())
+                    .fold(0.0, f32::max)
+                    / h;
                 worst = worst.max(d);
                 let channels = |c: u32| c.to_le_bytes();
                 let (a, b) = (channels(img[k]), channels(gi[k]));
-                assert!((0..4).all(|q| (a[q] as i32 - b[q] as i32).abs() <= 2), "{dev}: pixel {k} colour {a:?} vs {b:?}");
+                assert!(
+                    (0..4).all(|q| (a[q] as i32 - b[q] as i32).abs() <= 2),
+                    "{dev}: pixel {k} colour {a:?} vs {b:?}"
+                );
             }
         }
-        eprintln!("render on {dev}: {n} pixels, {mismatch} hit mismatches, worst hit {worst:.2e} h");
-        assert!(mismatch * 500 <= n, "{dev}: {mismatch} pixels hit on one side only");
+        eprintln!(
+            "render on {dev}: {n} pixels, {mismatch} hit mismatches, worst hit {worst:.2e} h"
+        );
+        assert!(
+            mismatch * 500 <= n,
+            "{dev}: {mismatch} pixels hit on one side only"
+        );
         assert!(worst < 1e-3, "{dev}: hits differ by {worst} h");
     }
 }
@@ -370,7 +455,12 @@ fn parity_point_frame_and_render() {
 fn layout_render_params() {
     for rt in runtimes() {
         let dev = pss_cl::stages::layout::<11>(&rt, "layout_render").unwrap();
-        assert_eq!(dev, pss_core::render_params_layout(), "RenderParams layout differs on {}", rt.info.label());
+        assert_eq!(
+            dev,
+            pss_core::render_params_layout(),
+            "RenderParams layout differs on {}",
+            rt.info.label()
+        );
     }
 }
 
@@ -379,7 +469,11 @@ fn real_clouds_render_without_nan_and_cover_their_silhouette() {
     let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache");
     for name in ["horse_48485v.ply", "dragon_vrip_res2_100250v.ply.gz"] {
         let p = cache.join(name);
-        assert!(p.exists(), "{} missing: run data/fetch.sh (scripts/test does)", p.display());
+        assert!(
+            p.exists(),
+            "{} missing: run data/fetch.sh (scripts/test does)",
+            p.display()
+        );
         let cloud = pss_io::cloud::read(&p).unwrap();
         let (w, h) = (160u32, 160u32);
         let view = pss::render::frame_box(&cloud.pos, w, h, 30.0);
@@ -388,7 +482,14 @@ fn real_clouds_render_without_nan_and_cover_their_silhouette() {
             let mut prep = prepare(&cloud, &RenderOptions::default(), &backend).unwrap();
             let rp = view.params(&prep.params, pss::render::MAX_RESTARTS);
             let frame = prep.render(&view, &|_, _, _| {}).unwrap();
-            assert!(frame.hit_p.iter().chain(&frame.hit_n).all(|v| v.iter().all(|x| x.is_finite())), "{name} on {dev}: NaN");
+            assert!(
+                frame
+                    .hit_p
+                    .iter()
+                    .chain(&frame.hit_n)
+                    .all(|v| v.iter().all(|x| x.is_finite())),
+                "{name} on {dev}: NaN"
+            );
             // the silhouette: pixels the samples project to, eroded by one pixel
             let (eye, wv, uv, vv) = (rp.eye, rp.w, rp.u, rp.v);
             let mut mask = vec![false; (w * h) as usize];
@@ -397,17 +498,26 @@ fn real_clouds_render_without_nan_and_cover_their_silhouette() {
                 let z = e[0] * wv[0] + e[1] * wv[1] + e[2] * wv[2];
                 let x = (e[0] * uv[0] + e[1] * uv[1] + e[2] * uv[2]) / z / (eye[3] * uv[3]);
                 let y = (e[0] * vv[0] + e[1] * vv[1] + e[2] * vv[2]) / z / eye[3];
-                let (i, j) = (((x + 1.0) / 2.0 * w as f32) as i64, ((1.0 - y) / 2.0 * h as f32) as i64);
+                let (i, j) = (
+                    ((x + 1.0) / 2.0 * w as f32) as i64,
+                    ((1.0 - y) / 2.0 * h as f32) as i64,
+                );
                 if i >= 0 && j >= 0 && i < w as i64 && j < h as i64 {
                     mask[(j * w as i64 + i) as usize] = true;
                 }
             }
             let inner = |k: usize| {
                 let (i, j) = ((k % w as usize) as i64, (k / w as usize) as i64);
-                (-1..=1).all(|dj| (-1..=1).all(|di| {
-                    let (x, y) = (i + di, j + dj);
-                    x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && mask[(y * w as i64 + x) as usize]
-                }))
+                (-1..=1).all(|dj| {
+                    (-1..=1).all(|di| {
+                        let (x, y) = (i + di, j + dj);
+                        x >= 0
+                            && y >= 0
+                            && x < w as i64
+                            && y < h as i64
+                            && mask[(y * w as i64 + x) as usize]
+                    })
+                })
             };
             let (mut total, mut hit) = (0, 0);
             for k in 0..(w * h) as usize {
@@ -418,8 +528,14 @@ fn real_clouds_render_without_nan_and_cover_their_silhouette() {
                     }
                 }
             }
-            eprintln!("{name} on {dev}: {hit} of {total} silhouette pixels hit ({:.1}%)", 100.0 * hit as f64 / total as f64);
-            assert!(total > 1000 && hit * 100 > total * 95, "{name} on {dev}: {hit} of {total}");
+            eprintln!(
+                "{name} on {dev}: {hit} of {total} silhouette pixels hit ({:.1}%)",
+                100.0 * hit as f64 / total as f64
+            );
+            assert!(
+                total > 1000 && hit * 100 > total * 95,
+                "{name} on {dev}: {hit} of {total}"
+            );
         }
     }
 }
@@ -432,12 +548,20 @@ fn coloured_sphere(cloud: &mut Cloud, n: usize, r: f64, c: [f64; 3], rgb: [u8; 3
         let s = (1.0 - y * y).sqrt();
         let th = golden * i as f64;
         let d = [s * th.cos(), y, s * th.sin()];
-        cloud.push(f32x3([0, 1, 2].map(|a| c[a] + r * d[a])), Some(f32x3(d)), Some(rgb));
+        cloud.push(
+            f32x3([0, 1, 2].map(|a| c[a] + r * d[a])),
+            Some(f32x3(d)),
+            Some(rgb),
+        );
     }
 }
 
 fn new_cloud() -> Cloud {
-    Cloud { nrm: Some(Vec::new()), color: Some(Vec::new()), ..Default::default() }
+    Cloud {
+        nrm: Some(Vec::new()),
+        color: Some(Vec::new()),
+        ..Default::default()
+    }
 }
 
 fn sphere_hit(o: [f64; 3], d: [f64; 3], c: [f64; 3], r: f64) -> Option<(f64, f64)> {
@@ -479,9 +603,14 @@ fn a_mirror_sphere_shows_the_red_one_where_the_analytic_reflection_says() {
         let (mut shows, mut should_show, mut clean, mut should_be_clean) = (0, 0, 0, 0);
         for pix in 0..view.width * view.height {
             let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
-            let (o, d) = ([o.x as f64, o.y as f64, o.z as f64], [d.x as f64, d.y as f64, d.z as f64]);
+            let (o, d) = (
+                [o.x as f64, o.y as f64, o.z as f64],
+                [d.x as f64, d.y as f64, d.z as f64],
+            );
             // primary rays that clearly hit A and clearly miss B
-            let Some((s, closest)) = sphere_hit(o, d, ca, ra) else { continue };
+            let Some((s, closest)) = sphere_hit(o, d, ca, ra) else {
+                continue;
+            };
             if closest > 0.9 * ra || sphere_hit(o, d, cb, rb * 1.2).is_some_and(|(sb, _)| sb < s) {
                 continue;
             }
@@ -504,9 +633,18 @@ fn a_mirror_sphere_shows_the_red_one_where_the_analytic_reflection_says() {
             }
         }
         eprintln!("mirror on {dev}: red shown in {shows}/{should_show}, absent in {clean}/{should_be_clean}");
-        assert!(should_show > 30 && should_be_clean > 500, "the scene must test both cases");
-        assert!(shows * 100 >= should_show * 97, "{dev}: {shows} of {should_show}");
-        assert!(clean * 100 >= should_be_clean * 99, "{dev}: {clean} of {should_be_clean}");
+        assert!(
+            should_show > 30 && should_be_clean > 500,
+            "the scene must test both cases"
+        );
+        assert!(
+            shows * 100 >= should_show * 97,
+            "{dev}: {shows} of {should_show}"
+        );
+        assert!(
+            clean * 100 >= should_be_clean * 99,
+            "{dev}: {clean} of {should_be_clean}"
+        );
     }
 }
 
@@ -517,7 +655,11 @@ fn a_sphere_casts_its_analytic_shadow_on_a_plane() {
     let k = (3.0 / step) as i32;
     for j in -k..=k {
         for i in -k..=k {
-            cloud.push([i as f32 * step as f32, j as f32 * step as f32, 0.0], Some([0.0, 0.0, 1.0]), Some([200, 200, 200]));
+            cloud.push(
+                [i as f32 * step as f32, j as f32 * step as f32, 0.0],
+                Some([0.0, 0.0, 1.0]),
+                Some([200, 200, 200]),
+            );
         }
     }
     let (cs, rs) = ([0.2, 0.3, 1.0], 0.5);
@@ -542,7 +684,10 @@ fn a_sphere_casts_its_analytic_shadow_on_a_plane() {
         let (mut dark, mut shadowed, mut bright, mut lit) = (0, 0, 0, 0);
         for pix in 0..view.width * view.height {
             let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
-            let (o, d) = ([o.x as f64, o.y as f64, o.z as f64], [d.x as f64, d.y as f64, d.z as f64]);
+            let (o, d) = (
+                [o.x as f64, o.y as f64, o.z as f64],
+                [d.x as f64, d.y as f64, d.z as f64],
+            );
             if d[2] >= 0.0 {
                 continue;
             }
@@ -569,8 +714,17 @@ fn a_sphere_casts_its_analytic_shadow_on_a_plane() {
             }
         }
         eprintln!("shadow on {dev}: dark {dark}/{shadowed}, bright {bright}/{lit}");
-        assert!(shadowed > 50 && lit > 1000, "the scene must test both cases");
-        assert!(dark * 100 >= shadowed * 99, "{dev}: {dark} of {shadowed} shadowed pixels dark");
-        assert!(bright * 100 >= lit * 99, "{dev}: {bright} of {lit} lit pixels bright");
+        assert!(
+            shadowed > 50 && lit > 1000,
+            "the scene must test both cases"
+        );
+        assert!(
+            dark * 100 >= shadowed * 99,
+            "{dev}: {dark} of {shadowed} shadowed pixels dark"
+        );
+        assert!(
+            bright * 100 >= lit * 99,
+            "{dev}: {bright} of {lit} lit pixels bright"
+        );
     }
 }

@@ -21,12 +21,19 @@ pub fn errors(spec: &Spec, pts: &PointSet, unit: f64) -> (f64, f64, f64) {
         angles.push(c.acos().to_degrees());
     }
     let rms = (d2 / pts.len().max(1) as f64).sqrt();
-    (rms, percentile(&mut dists, 0.95), percentile(&mut angles, 0.95))
+    (
+        rms,
+        percentile(&mut dists, 0.95),
+        percentile(&mut angles, 0.95),
+    )
 }
 
 /// RMS distance (voxel units) of bare points to the analytic surface.
 pub fn rms_of(spec: &Spec, pts: &[[f64; 3]], unit: f64) -> f64 {
-    let s: f64 = pts.iter().map(|p| (spec.signed_distance(*p).unwrap() / unit).powi(2)).sum();
+    let s: f64 = pts
+        .iter()
+        .map(|p| (spec.signed_distance(*p).unwrap() / unit).powi(2))
+        .sum();
     (s / pts.len().max(1) as f64).sqrt()
 }
 

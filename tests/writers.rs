@@ -7,7 +7,11 @@ use pss_core::PointSet;
 use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-writers-{}-{}", std::process::id(), name.replace(['.', '/'], "_")));
+    let d = std::env::temp_dir().join(format!(
+        "pss-writers-{}-{}",
+        std::process::id(),
+        name.replace(['.', '/'], "_")
+    ));
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
 }
@@ -16,7 +20,11 @@ fn points(n: usize) -> PointSet {
     let mut p = PointSet::default();
     for i in 0..n {
         let a = i as f32 * 0.37;
-        p.pos.push([a.cos() * 10.0 - 98.0, a.sin() * 10.0, i as f32 * 0.01 + 1e-7]);
+        p.pos.push([
+            a.cos() * 10.0 - 98.0,
+            a.sin() * 10.0,
+            i as f32 * 0.01 + 1e-7,
+        ]);
         let nn = [a.cos(), a.sin(), 0.0];
         p.nrm.push(nn);
         p.radius.push(0.75 + i as f32 * 1e-3);
@@ -44,9 +52,17 @@ fn ply_round_trip_bit_exact() {
     assert_eq!(v.len(), pts.len());
     for (i, e) in v.iter().enumerate() {
         let got = [float(&e["x"]), float(&e["y"]), float(&e["z"])];
-        assert_eq!(got.map(f32::to_bits), pts.pos[i].map(f32::to_bits), "vertex {i}");
+        assert_eq!(
+            got.map(f32::to_bits),
+            pts.pos[i].map(f32::to_bits),
+            "vertex {i}"
+        );
         let n = [float(&e["nx"]), float(&e["ny"]), float(&e["nz"])];
-        assert_eq!(n.map(f32::to_bits), pts.nrm[i].map(f32::to_bits), "normal {i}");
+        assert_eq!(
+            n.map(f32::to_bits),
+            pts.nrm[i].map(f32::to_bits),
+            "normal {i}"
+        );
         assert_eq!(float(&e["radius"]).to_bits(), pts.radius[i].to_bits());
         assert_eq!(float(&e["quality"]).to_bits(), pts.quality[i].to_bits());
     }
@@ -62,24 +78,49 @@ fn check_gltf(path: &std::path::Path, pts: &PointSet) {
     assert_eq!(pos.count(), pts.len());
     let (lo, hi) = pts.bounds().unwrap();
     let as_f32 = |v: serde_json::Value| -> Vec<u32> {
-        v.as_array().unwrap().iter().map(|x| (x.as_f64().unwrap() as f32).to_bits()).collect()
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| (x.as_f64().unwrap() as f32).to_bits())
+            .collect()
     };
-    assert_eq!(as_f32(pos.min().unwrap()), lo.map(f32::to_bits).to_vec(), "POSITION min");
-    assert_eq!(as_f32(pos.max().unwrap()), hi.map(f32::to_bits).to_vec(), "POSITION max");
+    assert_eq!(
+        as_f32(pos.min().unwrap()),
+        lo.map(f32::to_bits).to_vec(),
+        "POSITION min"
+    );
+    assert_eq!(
+        as_f32(pos.max().unwrap()),
+        hi.map(f32::to_bits).to_vec(),
+        "POSITION max"
+    );
     let reader = prim.reader(|b| Some(&buffers[b.index()]));
     let got: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
-    assert!(got.iter().zip(&pts.pos).all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)));
+    assert!(got
+        .iter()
+        .zip(&pts.pos)
+        .all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)));
     let nrm: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
-    assert!(nrm.iter().zip(&pts.nrm).all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)));
+    assert!(nrm
+        .iter()
+        .zip(&pts.nrm)
+        .all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)));
     let colors: Vec<[u8; 4]> = reader.read_colors(0).unwrap().into_rgba_u8().collect();
     assert_eq!(colors, pts.rgba());
     // _RADIUS: a custom attribute, read from its accessor directly
-    let acc = prim.attributes().find(|(s, _)| *s == gltf::Semantic::Extras("RADIUS".into())).unwrap().1;
+    let acc = prim
+        .attributes()
+        .find(|(s, _)| *s == gltf::Semantic::Extras("RADIUS".into()))
+        .unwrap()
+        .1;
     assert_eq!(acc.count(), pts.len());
     let view = acc.view().unwrap();
     let bytes = &buffers[view.buffer().index()][view.offset()..view.offset() + view.length()];
     let radius: &[f32] = bytemuck_cast(bytes);
-    assert!(radius.iter().zip(&pts.radius).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert!(radius
+        .iter()
+        .zip(&pts.radius)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
     // the node turns Z-up into Y-up
     let node = doc.nodes().next().unwrap();
     let (_, r, _) = node.transform().decomposed();
@@ -102,7 +143,10 @@ fn glb_and_gltf_round_trip_bit_exact() {
         pss_io::gltf::write(&path, &pts, pss_io::gltf::GltfKind::Points).unwrap();
         check_gltf(&path, &pts);
     }
-    assert!(tmp("p.gltf").with_extension("bin").exists(), ".gltf writes its .bin beside it");
+    assert!(
+        tmp("p.gltf").with_extension("bin").exists(),
+        ".gltf writes its .bin beside it"
+    );
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! `pss bench extract`: candidates per second of the predictor and of
 //! predictor + corrector, OpenCL against the CPU reference, in one process.
 
-use crate::cmd::{BackendArgs, BackendArg};
+use crate::cmd::{BackendArg, BackendArgs};
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use pss::{Backend, ExtractOptions, Stage};
@@ -43,18 +43,45 @@ fn bench_export(b: ExportBench) -> Result<()> {
     use pss_io::gltf::GltfKind;
     use pss_io::ply::PlyKind;
     use pss_io::sink::OutputFormat;
-    let backend = BackendArgs { backend: BackendArg::Opencl, device: None }.open()?;
+    let backend = BackendArgs {
+        backend: BackendArg::Opencl,
+        device: None,
+    }
+    .open()?;
     let cloud = pss_io::cloud::read(&b.cloud)?;
-    let pts = pss::project::project(&cloud, &Default::default(), &backend, &|_, _, _| {}).map_err(|e| anyhow::anyhow!("{e}"))?.points;
+    let pts = pss::project::project(&cloud, &Default::default(), &backend, &|_, _, _| {})
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .points;
     let dir = std::env::temp_dir().join(format!("pss-bench-export-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let formats: [(&str, &str, OutputFormat); 7] = [
         ("surfel PLY", "a.ply", OutputFormat::default()),
-        ("surfel PLY ascii", "b.ply", OutputFormat { ascii: true, ..Default::default() }),
-        ("3DGS PLY", "c.ply", OutputFormat { ply: PlyKind::Gaussian, ..Default::default() }),
+        (
+            "surfel PLY ascii",
+            "b.ply",
+            OutputFormat {
+                ascii: true,
+                ..Default::default()
+            },
+        ),
+        (
+            "3DGS PLY",
+            "c.ply",
+            OutputFormat {
+                ply: PlyKind::Gaussian,
+                ..Default::default()
+            },
+        ),
         ("glTF points .glb", "d.glb", OutputFormat::default()),
         ("glTF points .gltf", "e.gltf", OutputFormat::default()),
-        ("glTF splat discs .glb", "f.glb", OutputFormat { gltf: GltfKind::Discs, ..Default::default() }),
+        (
+            "glTF splat discs .glb",
+            "f.glb",
+            OutputFormat {
+                gltf: GltfKind::Discs,
+                ..Default::default()
+            },
+        ),
         ("XYZ text", "g.xyz", OutputFormat::default()),
     ];
     println!("{}: {} points", b.cloud.display(), pts.len());
@@ -75,7 +102,10 @@ fn bench_export(b: ExportBench) -> Result<()> {
             times.push(t.elapsed().as_secs_f64());
         }
         let mb = std::fs::metadata(&path)?.len() as f64 / 1e6;
-        println!("| {name} | {mb:.1} | {:.0} |", pts.len() as f64 / median(times));
+        println!(
+            "| {name} | {mb:.1} | {:.0} |",
+            pts.len() as f64 / median(times)
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
     let vol = pss_io::read_volume(&b.volume, &Default::default())?;
@@ -92,12 +122,27 @@ fn bench_export(b: ExportBench) -> Result<()> {
     let mc_s = t.elapsed().as_secs_f64();
     let (r, rc) = (m.edge_report(), mc.edge_report());
     println!();
-    println!("{} at iso {} (extraction: predictor on {})", b.volume.display(), b.iso, backend.device());
+    println!(
+        "{} at iso {} (extraction: predictor on {})",
+        b.volume.display(),
+        b.iso,
+        backend.device()
+    );
     println!("| step | seconds | ratio to extraction | triangles | boundary edges |");
     println!("|---|---|---|---|---|");
     println!("| pss extract --stage predictor | {extract_s:.3} | 1.00 | | |");
-    println!("| PSS mesh of those points | {mesh_s:.3} | {:.2} | {} | {:.2}% |", mesh_s / extract_s, m.tri.len(), 100.0 * r.boundary as f64 / r.edges as f64);
-    println!("| marching cubes of the volume | {mc_s:.3} | {:.2} | {} | {:.2}% |", mc_s / extract_s, mc.tri.len(), 100.0 * rc.boundary as f64 / rc.edges as f64);
+    println!(
+        "| PSS mesh of those points | {mesh_s:.3} | {:.2} | {} | {:.2}% |",
+        mesh_s / extract_s,
+        m.tri.len(),
+        100.0 * r.boundary as f64 / r.edges as f64
+    );
+    println!(
+        "| marching cubes of the volume | {mc_s:.3} | {:.2} | {} | {:.2}% |",
+        mc_s / extract_s,
+        mc.tri.len(),
+        100.0 * rc.boundary as f64 / rc.edges as f64
+    );
     Ok(())
 }
 
@@ -119,31 +164,49 @@ struct RenderBench {
 
 fn bench_render(b: RenderBench) -> Result<()> {
     let clouds = if b.clouds.is_empty() {
-        vec![PathBuf::from("data/cache/horse_48485v.ply"), PathBuf::from("data/cache/dragon_vrip_res2_100250v.ply.gz")]
+        vec![
+            PathBuf::from("data/cache/horse_48485v.ply"),
+            PathBuf::from("data/cache/dragon_vrip_res2_100250v.ply.gz"),
+        ]
     } else {
         b.clouds.clone()
     };
-    let mut backends = vec![BackendArgs { backend: BackendArg::Opencl, device: b.device.clone() }.open()?];
+    let mut backends = vec![BackendArgs {
+        backend: BackendArg::Opencl,
+        device: b.device.clone(),
+    }
+    .open()?];
     if !b.no_cpu {
         backends.push(Backend::Cpu);
     }
-    println!("| cloud | points | backend | iterations | secondary rays | hits | primary rays/s | fps |");
+    println!(
+        "| cloud | points | backend | iterations | secondary rays | hits | primary rays/s | fps |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for path in &clouds {
         let cloud = pss_io::cloud::read(path)?;
         let name = path.file_name().unwrap().to_string_lossy().to_string();
         for be in &backends {
             for iterations in [2u32, 3] {
-                let opts = pss::render::RenderOptions { iterations, ..Default::default() };
-                let mut prep = pss::render::prepare(&cloud, &opts, be).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+                let opts = pss::render::RenderOptions {
+                    iterations,
+                    ..Default::default()
+                };
+                let mut prep = pss::render::prepare(&cloud, &opts, be)
+                    .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
                 for secondary in [false, true] {
                     let mut view = pss::render::frame_box(&cloud.pos, b.size, b.size, 30.0);
                     view.reflect = secondary;
                     view.shadows = secondary;
-                    prep.render(&view, &|_, _, _| {}).map_err(|e| anyhow::anyhow!("{e}"))?;
+                    prep.render(&view, &|_, _, _| {})
+                        .map_err(|e| anyhow::anyhow!("{e}"))?;
                     let mut times = Vec::new();
                     for _ in 0..b.repeat.max(1) {
-                        times.push(prep.render(&view, &|_, _, _| {}).map_err(|e| anyhow::anyhow!("{e}"))?.seconds);
+                        times.push(
+                            prep.render(&view, &|_, _, _| {})
+                                .map_err(|e| anyhow::anyhow!("{e}"))?
+                                .seconds,
+                        );
                     }
                     let t = median(times);
                     let rays = (b.size * b.size) as f64;
@@ -151,7 +214,11 @@ fn bench_render(b: RenderBench) -> Result<()> {
                         "| {name} | {} | {} | {iterations} | {} | {} | {:.0} | {:.2} |",
                         cloud.len(),
                         be.device(),
-                        if secondary { "reflection + shadow" } else { "none" },
+                        if secondary {
+                            "reflection + shadow"
+                        } else {
+                            "none"
+                        },
                         prep.stats.hits,
                         rays / t,
                         1.0 / t
@@ -197,10 +264,22 @@ pub fn run(a: BenchArgs) -> Result<()> {
     };
     let mut cases: Vec<(String, pss_core::Volume, f64)> = Vec::new();
     if let Some(p) = &b.volume {
-        cases.push((p.display().to_string(), pss_io::read_volume(p, &Default::default())?, b.iso));
+        cases.push((
+            p.display().to_string(),
+            pss_io::read_volume(p, &Default::default())?,
+            b.iso,
+        ));
     }
-    cases.push((format!("synthetic torus {}^3", b.size), Spec::cube(Shape::Torus, b.size).sample(), 127.5));
-    let mut backends = vec![BackendArgs { backend: BackendArg::Opencl, device: b.device.clone() }.open()?];
+    cases.push((
+        format!("synthetic torus {}^3", b.size),
+        Spec::cube(Shape::Torus, b.size).sample(),
+        127.5,
+    ));
+    let mut backends = vec![BackendArgs {
+        backend: BackendArg::Opencl,
+        device: b.device.clone(),
+    }
+    .open()?];
     if !b.no_cpu {
         backends.push(Backend::Cpu);
     }
@@ -225,7 +304,12 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 }
                 r[s] = cand as f64 / median(times);
             }
-            println!("| {name} | {} | {cand} | {:.0} | {:.0} |", be.device(), r[0], r[1]);
+            println!(
+                "| {name} | {} | {cand} | {:.0} | {:.0} |",
+                be.device(),
+                r[0],
+                r[1]
+            );
             rates.push(r);
         }
         if rates.len() == 2 {

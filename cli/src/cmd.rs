@@ -14,12 +14,18 @@ fn user(msg: impl Into<String>) -> anyhow::Error {
 }
 
 fn parse3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
-    let v: Vec<T> = s.split(',').map(|x| x.trim().parse::<T>()).collect::<Result<_, _>>().map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))?;
-    v.try_into().map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))
+    let v: Vec<T> = s
+        .split(',')
+        .map(|x| x.trim().parse::<T>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))?;
+    v.try_into()
+        .map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))
 }
 
 fn parse_dtype(s: &str) -> Result<DType, String> {
-    DType::parse(s).ok_or_else(|| format!("unknown type {s:?} (u8, i8, u16, i16, u32, i32, f32, f64)"))
+    DType::parse(s)
+        .ok_or_else(|| format!("unknown type {s:?} (u8, i8, u16, i16, u32, i32, f32, f64)"))
 }
 
 /// How to read a headerless raw volume (ignored for NRRD and NIfTI).
@@ -68,7 +74,9 @@ fn read(path: &Path, raw: &RawArgs) -> Result<Volume> {
 pub fn devices() -> Result<()> {
     let n = pss_cl::probe();
     if n == 0 {
-        println!("no OpenCL platform found (install pocl-opencl-icd, or a GPU driver's OpenCL ICD)");
+        println!(
+            "no OpenCL platform found (install pocl-opencl-icd, or a GPU driver's OpenCL ICD)"
+        );
         return Ok(());
     }
     for (i, (_, _, d)) in pss_cl::devices().into_iter().enumerate() {
@@ -97,8 +105,17 @@ pub fn info(a: InfoArgs) -> Result<()> {
     let v = read(&a.input, &a.raw)?;
     let (lo, hi) = v.value_range().unwrap_or((f32::NAN, f32::NAN));
     println!("file:    {}", a.input.display());
-    println!("dims:    {} x {} x {} ({} voxels)", v.dims[0], v.dims[1], v.dims[2], v.len());
-    println!("spacing: {} {} {}", v.spacing[0], v.spacing[1], v.spacing[2]);
+    println!(
+        "dims:    {} x {} x {} ({} voxels)",
+        v.dims[0],
+        v.dims[1],
+        v.dims[2],
+        v.len()
+    );
+    println!(
+        "spacing: {} {} {}",
+        v.spacing[0], v.spacing[1], v.spacing[2]
+    );
     println!("origin:  {} {} {}", v.origin[0], v.origin[1], v.origin[2]);
     println!("type:    {}", v.dtype.short());
     println!("range:   [{lo}, {hi}]");
@@ -133,17 +150,36 @@ pub struct SynthArgs {
 }
 
 pub fn synth(a: SynthArgs) -> Result<()> {
-    let shape = Shape::parse(&a.shape).ok_or_else(|| user(format!("unknown shape {:?} (sphere, torus, bucky, marschner-lobb)", a.shape)))?;
+    let shape = Shape::parse(&a.shape).ok_or_else(|| {
+        user(format!(
+            "unknown shape {:?} (sphere, torus, bucky, marschner-lobb)",
+            a.shape
+        ))
+    })?;
     if !(4..=2048).contains(&a.size) {
         return Err(user(format!("--size {} must lie in [4, 2048]", a.size)));
     }
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(user("--noise must be a non-negative fraction of the range"));
     }
-    let spec = Spec { shape, dims: [a.size; 3], spacing: a.spacing, noise: a.noise, seed: a.seed, dtype: a.dtype };
+    let spec = Spec {
+        shape,
+        dims: [a.size; 3],
+        spacing: a.spacing,
+        noise: a.noise,
+        seed: a.seed,
+        dtype: a.dtype,
+    };
     let vol = spec.sample();
     write_volume(&a.output, &vol, a.dtype)?;
-    eprintln!("wrote {} ({}^3 {} {:?}, iso-value {})", a.output.display(), a.size, a.dtype.short(), shape, shape.iso());
+    eprintln!(
+        "wrote {} ({}^3 {} {:?}, iso-value {})",
+        a.output.display(),
+        a.size,
+        a.dtype.short(),
+        shape,
+        shape.iso()
+    );
     Ok(())
 }
 
@@ -153,11 +189,21 @@ fn write_volume(path: &Path, vol: &Volume, dtype: DType) -> Result<()> {
         pss_io::nifti::write(path, vol, dtype, false)?;
     } else if name.ends_with(".nhdr") {
         let data = path.with_extension("raw");
-        pss_io::nrrd::write(path, vol, dtype, pss_io::nrrd::Encoding::Raw, false, Some(&data))?;
+        pss_io::nrrd::write(
+            path,
+            vol,
+            dtype,
+            pss_io::nrrd::Encoding::Raw,
+            false,
+            Some(&data),
+        )?;
     } else if name.ends_with(".nrrd") {
         pss_io::nrrd::write(path, vol, dtype, pss_io::nrrd::Encoding::Gzip, false, None)?;
     } else {
-        return Err(user(format!("{}: output must end in .nrrd, .nhdr, .nii or .nii.gz", path.display())));
+        return Err(user(format!(
+            "{}: output must end in .nrrd, .nhdr, .nii or .nii.gz",
+            path.display()
+        )));
     }
     Ok(())
 }
@@ -208,7 +254,12 @@ impl BackendArgs {
 #[derive(Args, Clone, Debug)]
 pub struct PssArgs {
     /// Extract the iso-surface f = V.
-    #[arg(long, value_name = "V", allow_hyphen_values = true, conflicts_with = "gradient")]
+    #[arg(
+        long,
+        value_name = "V",
+        allow_hyphen_values = true,
+        conflicts_with = "gradient"
+    )]
     pub iso: Option<f64>,
     /// Extract the surfaces of high gradient magnitude instead.
     #[arg(long)]
@@ -257,7 +308,10 @@ fn parse_bytes(s: &str) -> Result<u64, String> {
         Some((i, 'G' | 'g')) => (&t[..i], 1 << 30),
         _ => (t, 1),
     };
-    num.parse::<u64>().ok().and_then(|n| n.checked_mul(mul)).ok_or_else(|| format!("expected bytes like 512M, got {s:?}"))
+    num.parse::<u64>()
+        .ok()
+        .and_then(|n| n.checked_mul(mul))
+        .ok_or_else(|| format!("expected bytes like 512M, got {s:?}"))
 }
 
 impl PssArgs {
@@ -362,7 +416,10 @@ impl OutputArgs {
 fn check_output(path: &Path) -> Result<()> {
     let name = path.to_string_lossy().to_lowercase();
     if !(name.ends_with(".ply") || name.ends_with(".glb") || name.ends_with(".gltf")) {
-        return Err(user(format!("{}: output must end in .ply, .glb or .gltf", path.display())));
+        return Err(user(format!(
+            "{}: output must end in .ply, .glb or .gltf",
+            path.display()
+        )));
     }
     Ok(())
 }
@@ -378,9 +435,22 @@ pub fn write_points(path: &Path, pts: &pss_core::PointSet, out: &OutputArgs) -> 
     Ok(())
 }
 
+/// The pipelines' progress callback, drawing on `pb`.
+fn report_to(pb: &ProgressBar) -> impl Fn(&str, usize, usize) + '_ {
+    move |stage: &str, done: usize, total: usize| {
+        pb.set_message(stage.to_string());
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    }
+}
+
 fn progress_bar() -> ProgressBar {
     let pb = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
-    pb.set_style(ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} ({eta})").unwrap().progress_chars("=> "));
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} ({eta})")
+            .unwrap()
+            .progress_chars("=> "),
+    );
     pb
 }
 
@@ -400,19 +470,25 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     let read_s = t.elapsed().as_secs_f64();
     let missing = vol.missing_count();
     if missing > 0 {
-        eprintln!("pss: {}: {missing} NaN/Inf voxels treated as missing", a.input.display());
+        eprintln!(
+            "pss: {}: {missing} NaN/Inf voxels treated as missing",
+            a.input.display()
+        );
     }
     let pb = progress_bar();
-    let progress = |stage: &str, done: usize, total: usize| {
-        pb.set_message(stage.to_string());
-        pb.set_length(total as u64);
-        pb.set_position(done as u64);
-    };
+    let progress = report_to(&pb);
     // every output streams brick by brick; nothing appears unless all succeed
-    let mut sinks = a.output.iter().map(|o| pss_io::sink::open(o, a.out.format())).collect::<Result<Vec<_>, _>>()?;
+    let mut sinks = a
+        .output
+        .iter()
+        .map(|o| pss_io::sink::open(o, a.out.format()))
+        .collect::<Result<Vec<_>, _>>()?;
     let o = vol.origin;
     let far = [0, 1, 2].map(|ax| (o[ax] + (vol.dims[ax] - 1) as f64 * vol.spacing[ax]) as f32);
-    let mut canvas = a.preview.as_ref().map(|_| pss_io::preview::Canvas::new(768, o.map(|x| x as f32), far));
+    let mut canvas = a
+        .preview
+        .as_ref()
+        .map(|_| pss_io::preview::Canvas::new(768, o.map(|x| x as f32), far));
     let mut write_s = 0.0;
     let result = pss::extract::extract_each(&vol, &opts, &backend, &progress, &mut |pts| {
         let t = Instant::now();
@@ -447,17 +523,26 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     stats.seconds.write = write_s + t.elapsed().as_secs_f64();
     if let Some(s) = &a.stats {
         let text = serde_json::to_string_pretty(&stats)?;
-        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;
+        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
+            .context("writing stats")?;
     }
     eprintln!(
         "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
         stats.output_points,
-        a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
+        a.output
+            .iter()
+            .map(|o| o.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" and "),
         stats.candidates,
         stats.dropped,
         stats.backend,
         stats.device,
-        stats.seconds.read + stats.seconds.weights + stats.seconds.predictor + stats.seconds.corrector + stats.seconds.write
+        stats.seconds.read
+            + stats.seconds.weights
+            + stats.seconds.predictor
+            + stats.seconds.corrector
+            + stats.seconds.write
     );
     Ok(())
 }
@@ -499,15 +584,19 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     let cloud = pss_io::cloud::read(&a.input)?;
     let read_s = t.elapsed().as_secs_f64();
     if cloud.dropped_nan > 0 {
-        eprintln!("pss: {}: {} points with NaN coordinates dropped", a.input.display(), cloud.dropped_nan);
+        eprintln!(
+            "pss: {}: {} points with NaN coordinates dropped",
+            a.input.display(),
+            cloud.dropped_nan
+        );
     }
-    let opts = pss::project::ProjectOptions { h: a.h, radius: a.radius, iterations: a.iterations };
-    let pb = progress_bar();
-    let progress = |stage: &str, done: usize, total: usize| {
-        pb.set_message(stage.to_string());
-        pb.set_length(total as u64);
-        pb.set_position(done as u64);
+    let opts = pss::project::ProjectOptions {
+        h: a.h,
+        radius: a.radius,
+        iterations: a.iterations,
     };
+    let pb = progress_bar();
+    let progress = report_to(&pb);
     let result = pss::project::project(&cloud, &opts, &backend, &progress).map_err(|e| {
         if e.is_user_error() {
             user(format!("{}: {e}", a.input.display()))
@@ -529,12 +618,17 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     }
     if let Some(s) = &a.stats {
         let text = serde_json::to_string_pretty(&stats)?;
-        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;
+        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
+            .context("writing stats")?;
     }
     eprintln!(
         "wrote {} projected points to {} ({} dropped, h {:.4}, {} on {}, {:.2} s)",
         stats.output_points,
-        a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
+        a.output
+            .iter()
+            .map(|o| o.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" and "),
         stats.dropped,
         stats.h,
         stats.backend,
@@ -545,9 +639,17 @@ pub fn project(a: ProjectArgs) -> Result<()> {
 }
 
 fn parse_size(s: &str) -> Result<[u32; 2], String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WxH, got {s:?}"))?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("bad width in {s:?}"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("bad height in {s:?}"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WxH, got {s:?}"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad width in {s:?}"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad height in {s:?}"))?;
     if w == 0 || h == 0 || w > 16384 || h > 16384 {
         return Err(format!("size {s:?} must be between 1x1 and 16384x16384"));
     }
@@ -614,10 +716,16 @@ pub struct RenderArgs {
 
 pub fn render(a: RenderArgs) -> Result<()> {
     if !a.output.to_string_lossy().to_lowercase().ends_with(".png") {
-        return Err(user(format!("{}: output must end in .png", a.output.display())));
+        return Err(user(format!(
+            "{}: output must end in .png",
+            a.output.display()
+        )));
     }
     let lower = a.input.to_string_lossy().to_lowercase();
-    let is_volume = a.raw.dims.is_some() || [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"].iter().any(|e| lower.ends_with(e));
+    let is_volume = a.raw.dims.is_some()
+        || [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"]
+            .iter()
+            .any(|e| lower.ends_with(e));
     if !(a.fov > 0.0 && a.fov < 180.0) {
         return Err(user(format!("--fov {} must lie in (0, 180)", a.fov)));
     }
@@ -625,14 +733,25 @@ pub fn render(a: RenderArgs) -> Result<()> {
         return render_volume(a);
     }
     if a.iso.is_some() {
-        return Err(user(format!("{}: --iso is for volumes; this is read as a point cloud", a.input.display())));
+        return Err(user(format!(
+            "{}: --iso is for volumes; this is read as a point cloud",
+            a.input.display()
+        )));
     }
     let backend = a.backend.open()?;
     let cloud = pss_io::cloud::read(&a.input)?;
     if cloud.dropped_nan > 0 {
-        eprintln!("pss: {}: {} points with NaN coordinates dropped", a.input.display(), cloud.dropped_nan);
+        eprintln!(
+            "pss: {}: {} points with NaN coordinates dropped",
+            a.input.display(),
+            cloud.dropped_nan
+        );
     }
-    let opts = pss::render::RenderOptions { h: a.h, radius: a.radius, iterations: a.iterations };
+    let opts = pss::render::RenderOptions {
+        h: a.h,
+        radius: a.radius,
+        iterations: a.iterations,
+    };
     let wrap = |e: pss::project::ProjectError| {
         if e.is_user_error() {
             user(format!("{}: {e}", a.input.display()))
@@ -644,11 +763,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view);
     let pb = progress_bar();
-    let progress = |stage: &str, done: usize, total: usize| {
-        pb.set_message(stage.to_string());
-        pb.set_length(total as u64);
-        pb.set_position(done as u64);
-    };
+    let progress = report_to(&pb);
     let frame = prep.render(&view, &progress).map_err(wrap)?;
     pb.finish_and_clear();
     let mut stats = prep.stats.clone();
@@ -674,7 +789,12 @@ fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) {
 }
 
 fn render_volume(a: RenderArgs) -> Result<()> {
-    let iso = a.iso.ok_or_else(|| user(format!("{}: ray casting a volume needs --iso V", a.input.display())))?;
+    let iso = a.iso.ok_or_else(|| {
+        user(format!(
+            "{}: ray casting a volume needs --iso V",
+            a.input.display()
+        ))
+    })?;
     if a.reflect || a.shadows {
         return Err(user("--reflect and --shadows apply to point clouds; volumes are ray cast with the predictor and Phong shading"));
     }
@@ -687,17 +807,23 @@ fn render_volume(a: RenderArgs) -> Result<()> {
     opts.tau = a.tau;
     let o = vol.origin;
     let corners: Vec<[f32; 3]> = (0..8)
-        .map(|c| [0, 1, 2].map(|ax| (o[ax] + if c >> ax & 1 == 1 { (vol.dims[ax] - 1) as f64 * vol.spacing[ax] } else { 0.0 }) as f32))
+        .map(|c| {
+            [0, 1, 2].map(|ax| {
+                (o[ax]
+                    + if c >> ax & 1 == 1 {
+                        (vol.dims[ax] - 1) as f64 * vol.spacing[ax]
+                    } else {
+                        0.0
+                    }) as f32
+            })
+        })
         .collect();
     let mut view = pss::render::frame_box(&corners, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view);
     let pb = progress_bar();
-    let progress = |stage: &str, done: usize, total: usize| {
-        pb.set_message(stage.to_string());
-        pb.set_length(total as u64);
-        pb.set_position(done as u64);
-    };
-    let (frame, mut stats) = pss::render::raycast_volume(&vol, &opts, &view, &backend, &progress).map_err(|e| {
+    let progress = report_to(&pb);
+    let (frame, mut stats) = pss::render::raycast_volume(&vol, &opts, &view, &backend, &progress)
+        .map_err(|e| {
         if e.is_user_error() {
             user(format!("{}: {e}", a.input.display()))
         } else {
@@ -709,7 +835,11 @@ fn render_volume(a: RenderArgs) -> Result<()> {
     finish_render(&a, &frame, &stats)
 }
 
-fn finish_render(a: &RenderArgs, frame: &pss::render::Frame, stats: &pss::render::RenderStats) -> Result<()> {
+fn finish_render(
+    a: &RenderArgs,
+    frame: &pss::render::Frame,
+    stats: &pss::render::RenderStats,
+) -> Result<()> {
     pss_io::preview::write_rgba_png(&a.output, a.size[0], a.size[1], &frame.rgba)?;
     if let Some(h) = &a.hits {
         let w = a.size[0] as usize;
@@ -719,13 +849,20 @@ fn finish_render(a: &RenderArgs, frame: &pss::render::Frame, stats: &pss::render
             .zip(&frame.hit_n)
             .enumerate()
             .filter(|(_, (p, _))| p[3] == 1.0)
-            .map(|(k, (p, n))| ([p[0], p[1], p[2]], [n[0], n[1], n[2]], [(k % w) as i32, (k / w) as i32]))
+            .map(|(k, (p, n))| {
+                (
+                    [p[0], p[1], p[2]],
+                    [n[0], n[1], n[2]],
+                    [(k % w) as i32, (k / w) as i32],
+                )
+            })
             .collect();
         pss_io::ply::write_hits(h, &hits)?;
     }
     if let Some(s) = &a.stats {
         let text = serde_json::to_string_pretty(&stats)?;
-        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes())).context("writing stats")?;
+        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
+            .context("writing stats")?;
     }
     eprintln!(
         "wrote {} ({}x{}, {} hits, {:.3} s per frame, {:.0} rays/s, {} on {})",
@@ -756,10 +893,16 @@ pub struct ConvertArgs {
 
 fn check_convert_output(path: &Path) -> Result<()> {
     let name = path.to_string_lossy().to_lowercase();
-    if [".ply", ".glb", ".gltf", ".xyz", ".obj", ".off"].iter().any(|e| name.ends_with(e)) {
+    if [".ply", ".glb", ".gltf", ".xyz", ".obj", ".off"]
+        .iter()
+        .any(|e| name.ends_with(e))
+    {
         Ok(())
     } else {
-        Err(user(format!("{}: output must end in .ply, .glb, .gltf, .xyz, .obj or .off", path.display())))
+        Err(user(format!(
+            "{}: output must end in .ply, .glb, .gltf, .xyz, .obj or .off",
+            path.display()
+        )))
     }
 }
 
@@ -772,10 +915,20 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     }
     let cloud = pss_io::cloud::read(&a.input)?;
     if cloud.dropped_nan > 0 {
-        eprintln!("pss: {}: {} points with NaN coordinates dropped", a.input.display(), cloud.dropped_nan);
+        eprintln!(
+            "pss: {}: {} points with NaN coordinates dropped",
+            a.input.display(),
+            cloud.dropped_nan
+        );
     }
-    let needs_normals = cloud.nrm.as_ref().is_none_or(|v| v.iter().any(|n| n.iter().all(|&x| x == 0.0)));
-    let needs_radius = cloud.radius.as_ref().is_none_or(|v| v.iter().any(|&r| r <= 0.0));
+    let needs_normals = cloud
+        .nrm
+        .as_ref()
+        .is_none_or(|v| v.iter().any(|n| n.iter().all(|&x| x == 0.0)));
+    let needs_radius = cloud
+        .radius
+        .as_ref()
+        .is_none_or(|v| v.iter().any(|&r| r <= 0.0));
     let wrap = |e: pss::project::ProjectError| {
         if e.is_user_error() {
             user(format!("{}: {e}", a.input.display()))
@@ -789,24 +942,56 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     } else {
         None
     };
-    let spacing = if needs_radius { pss::project::mean_spacing(&cloud.pos).unwrap_or(0.0) as f32 } else { 0.0 };
+    let spacing = if needs_radius {
+        pss::project::mean_spacing(&cloud.pos).unwrap_or(0.0) as f32
+    } else {
+        0.0
+    };
     let n = cloud.len();
     let mut pts = pss_core::PointSet::default();
     for i in 0..n {
         pts.pos.push(cloud.pos[i]);
-        let given = cloud.nrm.as_ref().map(|v| v[i]).filter(|m| m.iter().any(|&x| x != 0.0));
-        pts.nrm.push(given.or_else(|| estimated.as_ref().map(|e| e[i])).unwrap_or([0.0, 0.0, 1.0]));
-        pts.radius.push(cloud.radius.as_ref().map(|r| r[i]).filter(|&r| r > 0.0).unwrap_or(spacing));
+        let given = cloud
+            .nrm
+            .as_ref()
+            .map(|v| v[i])
+            .filter(|m| m.iter().any(|&x| x != 0.0));
+        pts.nrm.push(
+            given
+                .or_else(|| estimated.as_ref().map(|e| e[i]))
+                .unwrap_or([0.0, 0.0, 1.0]),
+        );
+        pts.radius.push(
+            cloud
+                .radius
+                .as_ref()
+                .map(|r| r[i])
+                .filter(|&r| r > 0.0)
+                .unwrap_or(spacing),
+        );
         pts.quality.push(0.0);
-        pts.color.push(cloud.color.as_ref().map_or(pss_core::DEFAULT_COLOR, |c| c[i]));
+        pts.color.push(
+            cloud
+                .color
+                .as_ref()
+                .map_or(pss_core::DEFAULT_COLOR, |c| c[i]),
+        );
     }
     for o in &a.output {
         write_points(o, &pts, &a.out)?;
     }
     eprintln!(
         "wrote {n} points to {}{}",
-        a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
-        if needs_normals { " (normals estimated)" } else { "" }
+        a.output
+            .iter()
+            .map(|o| o.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" and "),
+        if needs_normals {
+            " (normals estimated)"
+        } else {
+            ""
+        }
     );
     Ok(())
 }
@@ -832,27 +1017,50 @@ pub struct MeshArgs {
 
 fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
     let lower = p.to_string_lossy().to_lowercase();
-    raw.dims.is_some() || [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"].iter().any(|e| lower.ends_with(e))
+    raw.dims.is_some()
+        || [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"]
+            .iter()
+            .any(|e| lower.ends_with(e))
 }
 
 pub fn mesh(a: MeshArgs) -> Result<()> {
     for o in &a.output {
         let name = o.to_string_lossy().to_lowercase();
-        if ![".glb", ".gltf", ".ply", ".obj"].iter().any(|e| name.ends_with(e)) {
-            return Err(user(format!("{}: mesh output must end in .glb, .gltf, .ply or .obj", o.display())));
+        if ![".glb", ".gltf", ".ply", ".obj"]
+            .iter()
+            .any(|e| name.ends_with(e))
+        {
+            return Err(user(format!(
+                "{}: mesh output must end in .glb, .gltf, .ply or .obj",
+                o.display()
+            )));
         }
     }
     let volume = is_volume_name(&a.input, &a.raw);
     let t = Instant::now();
     let m = if a.marching_cubes {
         if !volume {
-            return Err(user(format!("{}: --marching-cubes needs a volume", a.input.display())));
+            return Err(user(format!(
+                "{}: --marching-cubes needs a volume",
+                a.input.display()
+            )));
         }
-        let iso = a.pss.iso.ok_or_else(|| user("--marching-cubes needs --iso V"))?;
+        let iso = a
+            .pss
+            .iso
+            .ok_or_else(|| user("--marching-cubes needs --iso V"))?;
         let vol = read(&a.input, &a.raw)?;
-        let (lo, hi) = vol.value_range().ok_or_else(|| user(format!("{}: the volume has no finite samples", a.input.display())))?;
+        let (lo, hi) = vol.value_range().ok_or_else(|| {
+            user(format!(
+                "{}: the volume has no finite samples",
+                a.input.display()
+            ))
+        })?;
         if !(iso > lo as f64 && iso < hi as f64) {
-            return Err(user(format!("{}: iso-value {iso} is outside the data range [{lo}, {hi}]", a.input.display())));
+            return Err(user(format!(
+                "{}: iso-value {iso} is outside the data range [{lo}, {hi}]",
+                a.input.display()
+            )));
         }
         pss_core::mesh::marching_cubes(&vol, iso as f32)
     } else {
@@ -861,16 +1069,37 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             let vol = read(&a.input, &a.raw)?;
             let opts = a.pss.options()?;
             pss::extract(&vol, &opts, &backend, &|_, _, _| {})
-                .map_err(|e| if e.is_user_error() { user(format!("{}: {e}", a.input.display())) } else { anyhow::Error::new(e) })?
+                .map_err(|e| {
+                    if e.is_user_error() {
+                        user(format!("{}: {e}", a.input.display()))
+                    } else {
+                        anyhow::Error::new(e)
+                    }
+                })?
                 .points
         } else {
             let cloud = pss_io::cloud::read(&a.input)?;
-            let opts = pss::project::ProjectOptions { h: a.pss.h, radius: a.pss.radius, iterations: 2 };
+            let opts = pss::project::ProjectOptions {
+                h: a.pss.h,
+                radius: a.pss.radius,
+                iterations: 2,
+            };
             pss::project::project(&cloud, &opts, &backend, &|_, _, _| {})
-                .map_err(|e| if e.is_user_error() { user(format!("{}: {e}", a.input.display())) } else { anyhow::Error::new(e) })?
+                .map_err(|e| {
+                    if e.is_user_error() {
+                        user(format!("{}: {e}", a.input.display()))
+                    } else {
+                        anyhow::Error::new(e)
+                    }
+                })?
                 .points
         };
-        pss::meshing::mesh_points(&pts).ok_or_else(|| user(format!("{}: the points have no spacing to mesh with", a.input.display())))?
+        pss::meshing::mesh_points(&pts).ok_or_else(|| {
+            user(format!(
+                "{}: the points have no spacing to mesh with",
+                a.input.display()
+            ))
+        })?
     };
     let mesh_s = t.elapsed().as_secs_f64();
     let r = m.edge_report();

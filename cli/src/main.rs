@@ -7,7 +7,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "pss", version, about = "Point set surfaces from volumes and point clouds, on OpenCL (PoCL or a GPU)")]
+#[command(
+    name = "pss",
+    version,
+    about = "Point set surfaces from volumes and point clouds, on OpenCL (PoCL or a GPU)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -66,7 +70,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("pss: {e:#}");
-            let user = e.chain().any(|c| c.is::<UserError>() || c.is::<pss_io::InputError>());
+            let user = e
+                .chain()
+                .any(|c| c.is::<UserError>() || c.is::<pss_io::InputError>());
             ExitCode::from(if user { 2 } else { 1 })
         }
     }

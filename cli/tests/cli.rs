@@ -5,7 +5,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn pss(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pss")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_pss"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn dir(name: &str) -> PathBuf {
@@ -27,8 +30,15 @@ fn bad(args: &[&str], file: &str, phrase: &str, out: &Path) {
     let o = pss(args);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{args:?}: exit code, stderr {e}");
-    assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: one line, got {e}");
-    assert!(e.contains(file) && e.contains(phrase), "{args:?}: {e:?} should name {file:?} and say {phrase:?}");
+    assert_eq!(
+        e.trim_end().lines().count(),
+        1,
+        "{args:?}: one line, got {e}"
+    );
+    assert!(
+        e.contains(file) && e.contains(phrase),
+        "{args:?}: {e:?} should name {file:?} and say {phrase:?}"
+    );
     assert!(!e.contains("panicked"), "{e}");
     assert!(!out.exists(), "{args:?}: left an output file");
 }
@@ -37,29 +47,67 @@ fn bad(args: &[&str], file: &str, phrase: &str, out: &Path) {
 fn synth_then_extract_to_ply_and_glb_with_stats() {
     let d = dir("demo");
     let vol = d.join("sphere.nrrd");
-    let o = pss(&["synth", "sphere", "-o", s(&vol), "--size", "40", "--noise", "0.05"]);
+    let o = pss(&[
+        "synth",
+        "sphere",
+        "-o",
+        s(&vol),
+        "--size",
+        "40",
+        "--noise",
+        "0.05",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     for (out, backend) in [("s.ply", "cpu"), ("s.glb", "opencl"), ("s.gltf", "auto")] {
         let out = d.join(out);
         let stats = d.join("stats.json");
-        let o = pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "--backend", backend, "--stats", s(&stats)]);
+        let o = pss(&[
+            "extract",
+            s(&vol),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&out),
+            "--backend",
+            backend,
+            "--stats",
+            s(&stats),
+        ]);
         assert!(o.status.success(), "{}", stderr(&o));
-        let st: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+        let st: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
         let n = st["output_points"].as_u64().unwrap();
         assert!(n > 1000, "{st}");
-        assert_eq!(st["candidates"].as_u64().unwrap(), n + st["dropped"].as_u64().unwrap());
+        assert_eq!(
+            st["candidates"].as_u64().unwrap(),
+            n + st["dropped"].as_u64().unwrap()
+        );
         for k in ["read", "weights", "predictor", "corrector", "write"] {
             assert!(st["seconds"][k].as_f64().unwrap() >= 0.0, "{k}");
         }
-        assert_eq!(st["backend"], if backend == "cpu" { "cpu" } else { "opencl" });
+        assert_eq!(
+            st["backend"],
+            if backend == "cpu" { "cpu" } else { "opencl" }
+        );
         if out.extension().unwrap() == "ply" {
             let bytes = std::fs::read(&out).unwrap();
-            let head = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
-            assert_eq!(bytes.len() - head, n as usize * 35, "7 floats, 3 bytes, 1 float per vertex");
+            let head = bytes
+                .windows(11)
+                .position(|w| w == b"end_header\n")
+                .unwrap()
+                + 11;
+            assert_eq!(
+                bytes.len() - head,
+                n as usize * 35,
+                "7 floats, 3 bytes, 1 float per vertex"
+            );
             for rec in bytes[head..].chunks_exact(35) {
                 let f = |o: usize| f32::from_le_bytes(rec[o..o + 4].try_into().unwrap());
                 let floats = [0, 4, 8, 12, 16, 20, 24, 31].map(f);
-                assert!(floats.iter().all(|f| f.is_finite()), "no NaN or Inf in the output");
+                assert!(
+                    floats.iter().all(|f| f.is_finite()),
+                    "no NaN or Inf in the output"
+                );
             }
         }
     }
@@ -72,25 +120,70 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
     let o = |p: &Path| s(p).to_string();
     // missing file
     let missing = d.join("missing.nrrd");
-    bad(&["extract", &o(&missing), "--iso", "1", "-o", &o(&out)], "missing.nrrd", "no such file", &out);
+    bad(
+        &["extract", &o(&missing), "--iso", "1", "-o", &o(&out)],
+        "missing.nrrd",
+        "no such file",
+        &out,
+    );
     // truncated NRRD
     let vol = d.join("v.nrrd");
-    assert!(pss(&["synth", "torus", "-o", &o(&vol), "--size", "24"]).status.success());
+    assert!(pss(&["synth", "torus", "-o", &o(&vol), "--size", "24"])
+        .status
+        .success());
     let gz = std::fs::read(&vol).unwrap();
     let cut = d.join("cut.nrrd");
     std::fs::write(&cut, &gz[..gz.len() - 40]).unwrap();
-    bad(&["extract", &o(&cut), "--iso", "100", "-o", &o(&out)], "cut.nrrd", "ends early", &out);
+    bad(
+        &["extract", &o(&cut), "--iso", "100", "-o", &o(&out)],
+        "cut.nrrd",
+        "ends early",
+        &out,
+    );
     // iso-value outside the range
-    bad(&["extract", &o(&vol), "--iso", "300", "-o", &o(&out)], "v.nrrd", "outside the data range [0, ", &out);
+    bad(
+        &["extract", &o(&vol), "--iso", "300", "-o", &o(&out)],
+        "v.nrrd",
+        "outside the data range [0, ",
+        &out,
+    );
     // no candidates
-    bad(&["extract", &o(&vol), "--iso", "127.5", "--tau", "1e-6", "-o", &o(&out)], "v.nrrd", "no candidate", &out);
+    bad(
+        &[
+            "extract",
+            &o(&vol),
+            "--iso",
+            "127.5",
+            "--tau",
+            "1e-6",
+            "-o",
+            &o(&out),
+        ],
+        "v.nrrd",
+        "no candidate",
+        &out,
+    );
     // unknown output format
     let txt = d.join("out.txt");
-    bad(&["extract", &o(&vol), "--iso", "100", "-o", &o(&txt)], "out.txt", "must end in", &txt);
+    bad(
+        &["extract", &o(&vol), "--iso", "100", "-o", &o(&txt)],
+        "out.txt",
+        "must end in",
+        &txt,
+    );
     // header that disagrees with the data
     let lie = d.join("lie.nrrd");
-    std::fs::write(&lie, b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 10 10 10\nencoding: raw\n\n0123456789").unwrap();
-    bad(&["extract", &o(&lie), "--iso", "1", "-o", &o(&out)], "lie.nrrd", "truncated", &out);
+    std::fs::write(
+        &lie,
+        b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 10 10 10\nencoding: raw\n\n0123456789",
+    )
+    .unwrap();
+    bad(
+        &["extract", &o(&lie), "--iso", "1", "-o", &o(&out)],
+        "lie.nrrd",
+        "truncated",
+        &out,
+    );
     // a raw file without dims
     let raw = d.join("mystery.raw");
     std::fs::write(&raw, [0u8; 64]).unwrap();
@@ -105,8 +198,15 @@ fn nan_voxels_are_missing_and_counted() {
     for k in 0..n {
         for j in 0..n {
             for i in 0..n {
-                let r = (((i as f32 - 11.5).powi(2) + (j as f32 - 11.5).powi(2) + (k as f32 - 11.5).powi(2)) as f32).sqrt();
-                let v = if i == 3 && j % 2 == 0 { f32::NAN } else { 100.0 * (1.0 - ((r - 7.0) / 2.0).tanh()) };
+                let r = (((i as f32 - 11.5).powi(2)
+                    + (j as f32 - 11.5).powi(2)
+                    + (k as f32 - 11.5).powi(2)) as f32)
+                    .sqrt();
+                let v = if i == 3 && j % 2 == 0 {
+                    f32::NAN
+                } else {
+                    100.0 * (1.0 - ((r - 7.0) / 2.0).tanh())
+                };
                 body.extend_from_slice(&v.to_le_bytes());
             }
         }
@@ -115,9 +215,22 @@ fn nan_voxels_are_missing_and_counted() {
     std::fs::write(&vol, &body).unwrap();
     let out = d.join("ball.ply");
     let stats = d.join("st.json");
-    let o = pss(&["extract", s(&vol), "--iso", "100", "-o", s(&out), "--stats", s(&stats)]);
+    let o = pss(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "100",
+        "-o",
+        s(&out),
+        "--stats",
+        s(&stats),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains(&format!("{} NaN", n * n / 2)), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("{} NaN", n * n / 2)),
+        "{}",
+        stderr(&o)
+    );
     let st: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
     assert_eq!(st["missing_voxels"].as_u64().unwrap() as usize, n * n / 2);
 }
@@ -149,24 +262,44 @@ fn project_a_cloud_and_refuse_bad_ones() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("1 points with NaN"), "{}", stderr(&o));
     let st: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
-    assert_eq!(st["output_points"].as_u64().unwrap() + st["dropped"].as_u64().unwrap(), n as u64);
+    assert_eq!(
+        st["output_points"].as_u64().unwrap() + st["dropped"].as_u64().unwrap(),
+        n as u64
+    );
     assert_eq!(st["dropped_nan"], 1);
     // too few points, a missing file, a bad file: exit 2, one line, no output
     let tiny = d.join("tiny.xyz");
     std::fs::write(&tiny, "0 0 0\n1 0 0\n0 1 0\n").unwrap();
     let out2 = d.join("q.ply");
-    bad(&["project", s(&tiny), "-o", s(&out2)], "tiny.xyz", "at least 10", &out2);
-    bad(&["project", s(&d.join("none.ply")), "-o", s(&out2)], "none.ply", "no such file", &out2);
+    bad(
+        &["project", s(&tiny), "-o", s(&out2)],
+        "tiny.xyz",
+        "at least 10",
+        &out2,
+    );
+    bad(
+        &["project", s(&d.join("none.ply")), "-o", s(&out2)],
+        "none.ply",
+        "no such file",
+        &out2,
+    );
     let same = d.join("same.xyz");
     std::fs::write(&same, "1 1 1\n".repeat(20)).unwrap();
-    bad(&["project", s(&same), "-o", s(&out2)], "same.xyz", "coincide", &out2);
+    bad(
+        &["project", s(&same), "-o", s(&out2)],
+        "same.xyz",
+        "coincide",
+        &out2,
+    );
 }
 
 #[test]
 fn bricked_extraction_streams_the_same_points() {
     let d = dir("bricks");
     let vol = d.join("t.nrrd");
-    assert!(pss(&["synth", "torus", "-o", s(&vol), "--size", "40"]).status.success());
+    assert!(pss(&["synth", "torus", "-o", s(&vol), "--size", "40"])
+        .status
+        .success());
     let count = |p: &Path| {
         let b = std::fs::read(p).unwrap();
         let head = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
@@ -174,13 +307,32 @@ fn bricked_extraction_streams_the_same_points() {
     };
     let (one, many) = (d.join("one.ply"), d.join("many.ply"));
     let st = d.join("st.json");
-    assert!(pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&one)]).status.success());
-    let o = pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&many), "-o", s(&d.join("many.glb")), "--max-memory", "150K", "--stats", s(&st)]);
+    assert!(pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&one)])
+        .status
+        .success());
+    let o = pss(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&many),
+        "-o",
+        s(&d.join("many.glb")),
+        "--max-memory",
+        "150K",
+        "--stats",
+        s(&st),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let stats: serde_json::Value = serde_json::from_slice(&std::fs::read(&st).unwrap()).unwrap();
     assert!(stats["bricks"].as_u64().unwrap() > 3, "{stats}");
     assert_eq!(count(&one), count(&many));
-    let leftovers: Vec<_> = std::fs::read_dir(&d).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(&d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
 
@@ -204,16 +356,28 @@ fn convert_between_formats_keeps_count_and_estimates_missing_normals() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("normals estimated"));
     // the surfel PLY converts on, radius and colour kept, as 3DGS and discs
-    for (flags, out) in [(vec!["--format", "3dgs"], "g.ply"), (vec!["--splats", "discs"], "h.glb"), (vec!["--ascii"], "i.ply")] {
+    for (flags, out) in [
+        (vec!["--format", "3dgs"], "g.ply"),
+        (vec!["--splats", "discs"], "h.glb"),
+        (vec!["--ascii"], "i.ply"),
+    ] {
         let mut a = vec!["convert", s(&outs[0]), "-o"];
         let out = d.join(out);
         a.push(s(&out));
         a.extend(flags);
         let o = pss(&a);
         assert!(o.status.success(), "{}", stderr(&o));
-        assert!(!stderr(&o).contains("estimated"), "normals come from the surfel PLY");
+        assert!(
+            !stderr(&o).contains("estimated"),
+            "normals come from the surfel PLY"
+        );
     }
-    let count = |p: &Path| String::from_utf8_lossy(&std::fs::read(p).unwrap()).lines().filter(|l| l.starts_with("v ")).count();
+    let count = |p: &Path| {
+        String::from_utf8_lossy(&std::fs::read(p).unwrap())
+            .lines()
+            .filter(|l| l.starts_with("v "))
+            .count()
+    };
     assert_eq!(count(&outs[4]), 400);
     let bad = d.join("x.stl");
     let o = pss(&["convert", s(&xyz), "-o", s(&bad)]);
@@ -225,13 +389,38 @@ fn convert_between_formats_keeps_count_and_estimates_missing_normals() {
 fn marching_cubes_mesh_command() {
     let d = dir("mesh");
     let vol = d.join("s.nrrd");
-    assert!(pss(&["synth", "sphere", "-o", s(&vol), "--size", "32"]).status.success());
+    assert!(pss(&["synth", "sphere", "-o", s(&vol), "--size", "32"])
+        .status
+        .success());
     let out = d.join("m.obj");
-    let o = pss(&["mesh", s(&vol), "--marching-cubes", "--iso", "127.5", "-o", s(&out)]);
+    let o = pss(&[
+        "mesh",
+        s(&vol),
+        "--marching-cubes",
+        "--iso",
+        "127.5",
+        "-o",
+        s(&out),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("0 boundary and 0 non-manifold"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("0 boundary and 0 non-manifold"),
+        "{}",
+        stderr(&o)
+    );
     let bad = d.join("n.obj");
-    bad_cmd(&["mesh", s(&vol), "--marching-cubes", "--iso", "999", "-o", s(&bad)], &bad);
+    bad_cmd(
+        &[
+            "mesh",
+            s(&vol),
+            "--marching-cubes",
+            "--iso",
+            "999",
+            "-o",
+            s(&bad),
+        ],
+        &bad,
+    );
 }
 
 fn bad_cmd(args: &[&str], out: &Path) {
@@ -244,16 +433,35 @@ fn bad_cmd(args: &[&str], out: &Path) {
 fn pss_mesh_of_a_volume_and_of_a_cloud() {
     let d = dir("pssmesh");
     let vol = d.join("t.nrrd");
-    assert!(pss(&["synth", "torus", "-o", s(&vol), "--size", "40"]).status.success());
+    assert!(pss(&["synth", "torus", "-o", s(&vol), "--size", "40"])
+        .status
+        .success());
     let out = d.join("t.glb");
     let o = pss(&["mesh", s(&vol), "--iso", "127.5", "-o", s(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains(" 0 boundary and 0 non-manifold"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(" 0 boundary and 0 non-manifold"),
+        "{}",
+        stderr(&o)
+    );
     let ply = d.join("t.ply");
-    assert!(pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&ply)]).status.success());
+    assert!(pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&ply)])
+        .status
+        .success());
     let out2 = d.join("c.obj");
     let o = pss(&["mesh", s(&ply), "-o", s(&out2)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let bad = d.join("x.obj");
-    bad_cmd(&["mesh", s(&ply), "--marching-cubes", "--iso", "1", "-o", s(&bad)], &bad);
+    bad_cmd(
+        &[
+            "mesh",
+            s(&ply),
+            "--marching-cubes",
+            "--iso",
+            "1",
+            "-o",
+            s(&bad),
+        ],
+        &bad,
+    );
 }

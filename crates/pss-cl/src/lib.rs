@@ -82,7 +82,10 @@ impl DeviceInfo {
 }
 
 fn ocl_err(device: &str) -> impl Fn(ocl::Error) -> ClError + '_ {
-    move |e| ClError::Ocl { device: device.to_string(), msg: e.to_string() }
+    move |e| ClError::Ocl {
+        device: device.to_string(),
+        msg: e.to_string(),
+    }
 }
 
 fn info(platform: &Platform, device: &Device) -> DeviceInfo {
@@ -148,7 +151,10 @@ impl Runtime {
         let want = filter.map(|f| f.to_lowercase());
         let (p, d, i) = all
             .into_iter()
-            .find(|(_, _, i)| want.as_ref().map_or(true, |f| i.label().to_lowercase().contains(f)))
+            .find(|(_, _, i)| {
+                want.as_ref()
+                    .map_or(true, |f| i.label().to_lowercase().contains(f))
+            })
             .ok_or_else(|| ClError::NoDevice(filter.unwrap_or("").to_string()))?;
         Runtime::on(p, d, i)
     }
@@ -159,20 +165,33 @@ impl Runtime {
         if all.is_empty() {
             return Err(ClError::NoPlatform);
         }
-        all.into_iter().map(|(p, d, i)| Runtime::on(p, d, i)).collect()
+        all.into_iter()
+            .map(|(p, d, i)| Runtime::on(p, d, i))
+            .collect()
     }
 
     fn on(p: Platform, d: Device, info: DeviceInfo) -> Result<Runtime, ClError> {
         let label = info.label();
-        let context = Context::builder().platform(p).devices(d).build().map_err(ocl_err(&label))?;
+        let context = Context::builder()
+            .platform(p)
+            .devices(d)
+            .build()
+            .map_err(ocl_err(&label))?;
         let queue = Queue::new(&context, d, None).map_err(ocl_err(&label))?;
         let program = Program::builder()
             .src(program_source())
             .devices(d)
             .cmplr_opt("-cl-std=CL1.2")
             .build(&context)
-            .map_err(|e| ClError::Build { device: label.clone(), log: e.to_string() })?;
-        Ok(Runtime { info, queue, program })
+            .map_err(|e| ClError::Build {
+                device: label.clone(),
+                log: e.to_string(),
+            })?;
+        Ok(Runtime {
+            info,
+            queue,
+            program,
+        })
     }
 
     pub(crate) fn err(&self) -> impl Fn(ocl::Error) -> ClError + '_ {
@@ -181,5 +200,8 @@ impl Runtime {
 }
 
 fn ocl_err_owned(device: String) -> impl Fn(ocl::Error) -> ClError {
-    move |e| ClError::Ocl { device: device.clone(), msg: e.to_string() }
+    move |e| ClError::Ocl {
+        device: device.clone(),
+        msg: e.to_string(),
+    }
 }

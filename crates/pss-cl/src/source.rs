@@ -2,10 +2,22 @@
 //! program with `#line` markers so compiler messages name the real file.
 
 const FILES: &[(&str, &str)] = &[
-    ("common/types.h", include_str!("../../../kernels-cl/common/types.h")),
-    ("common/pss_math.h", include_str!("../../../kernels-cl/common/pss_math.h")),
-    ("predictor.cl", include_str!("../../../kernels-cl/predictor.cl")),
-    ("corrector.cl", include_str!("../../../kernels-cl/corrector.cl")),
+    (
+        "common/types.h",
+        include_str!("../../../kernels-cl/common/types.h"),
+    ),
+    (
+        "common/pss_math.h",
+        include_str!("../../../kernels-cl/common/pss_math.h"),
+    ),
+    (
+        "predictor.cl",
+        include_str!("../../../kernels-cl/predictor.cl"),
+    ),
+    (
+        "corrector.cl",
+        include_str!("../../../kernels-cl/corrector.cl"),
+    ),
     ("project.cl", include_str!("../../../kernels-cl/project.cl")),
     ("render.cl", include_str!("../../../kernels-cl/render.cl")),
     ("raycast.cl", include_str!("../../../kernels-cl/raycast.cl")),

@@ -42,7 +42,13 @@ impl<'r> VolumeStages<'r> {
             .copy_host_slice(if weights.is_empty() { &[0.0] } else { weights })
             .build()
             .map_err(&e)?;
-        let points = |fl| Buffer::<f32>::builder().queue(q.clone()).flags(fl).len(4 * CHUNK).build();
+        let points = |fl| {
+            Buffer::<f32>::builder()
+                .queue(q.clone())
+                .flags(fl)
+                .len(4 * CHUNK)
+                .build()
+        };
         let pos = points(flags::MEM_READ_ONLY).map_err(&e)?;
         let nrm = points(flags::MEM_READ_ONLY).map_err(&e)?;
         let out_p = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
@@ -65,7 +71,17 @@ impl<'r> VolumeStages<'r> {
         };
         let predictor = kernel("predictor").map_err(&e)?;
         let corrector = kernel("corrector").map_err(&e)?;
-        Ok(VolumeStages { rt, params, weights, pos, nrm, out_p, out_n, predictor, corrector })
+        Ok(VolumeStages {
+            rt,
+            params,
+            weights,
+            pos,
+            nrm,
+            out_p,
+            out_n,
+            predictor,
+            corrector,
+        })
     }
 
     /// Runs the `predictor` kernel on at most [`CHUNK`] items.
@@ -99,7 +115,16 @@ impl<'r> VolumeStages<'r> {
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
         let _ = (&self.params, &self.weights);
-        run_chunk(self.rt, kernel, 6, (&self.pos, &self.nrm, &self.out_p, &self.out_n), pos, nrm, out_p, out_n)
+        run_chunk(
+            self.rt,
+            kernel,
+            6,
+            (&self.pos, &self.nrm, &self.out_p, &self.out_n),
+            pos,
+            nrm,
+            out_p,
+            out_n,
+        )
     }
 }
 
@@ -118,12 +143,23 @@ pub struct CloudStages<'r> {
 
 impl<'r> CloudStages<'r> {
     /// Uploads the sorted points (float4) and the cell offsets once.
-    pub fn new(rt: &'r Runtime, params: &CloudParams, pts: &[[f32; 4]], start: &[u32]) -> Result<Self, ClError> {
+    pub fn new(
+        rt: &'r Runtime,
+        params: &CloudParams,
+        pts: &[[f32; 4]],
+        start: &[u32],
+    ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
         let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(params));
         let ro = flags::MEM_READ_ONLY;
-        let params = Buffer::<u32>::builder().queue(q.clone()).flags(ro).len(words.len()).copy_host_slice(words).build().map_err(&e)?;
+        let params = Buffer::<u32>::builder()
+            .queue(q.clone())
+            .flags(ro)
+            .len(words.len())
+            .copy_host_slice(words)
+            .build()
+            .map_err(&e)?;
         let flat: &[f32] = bytemuck::cast_slice(pts);
         let pts_buf = Buffer::<f32>::builder()
             .queue(q.clone())
@@ -132,8 +168,20 @@ impl<'r> CloudStages<'r> {
             .copy_host_slice(if flat.is_empty() { &[0.0; 4] } else { flat })
             .build()
             .map_err(&e)?;
-        let start_buf = Buffer::<u32>::builder().queue(q.clone()).flags(ro).len(start.len()).copy_host_slice(start).build().map_err(&e)?;
-        let points = |fl| Buffer::<f32>::builder().queue(q.clone()).flags(fl).len(4 * CHUNK).build();
+        let start_buf = Buffer::<u32>::builder()
+            .queue(q.clone())
+            .flags(ro)
+            .len(start.len())
+            .copy_host_slice(start)
+            .build()
+            .map_err(&e)?;
+        let points = |fl| {
+            Buffer::<f32>::builder()
+                .queue(q.clone())
+                .flags(fl)
+                .len(4 * CHUNK)
+                .build()
+        };
         let pos = points(ro).map_err(&e)?;
         let hint = points(ro).map_err(&e)?;
         let out_p = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
@@ -154,12 +202,37 @@ impl<'r> CloudStages<'r> {
             .arg(0u32)
             .build()
             .map_err(&e)?;
-        Ok(CloudStages { rt, _params: params, _pts: pts_buf, _start: start_buf, pos, hint, out_p, out_n, project })
+        Ok(CloudStages {
+            rt,
+            _params: params,
+            _pts: pts_buf,
+            _start: start_buf,
+            pos,
+            hint,
+            out_p,
+            out_n,
+            project,
+        })
     }
 
     /// Runs the `project` kernel on at most [`CHUNK`] items.
-    pub fn project(&self, pos: &[[f32; 4]], hint: &[[f32; 4]], out_p: &mut [[f32; 4]], out_n: &mut [[f32; 4]]) -> Result<(), ClError> {
-        run_chunk(self.rt, &self.project, 7, (&self.pos, &self.hint, &self.out_p, &self.out_n), pos, hint, out_p, out_n)
+    pub fn project(
+        &self,
+        pos: &[[f32; 4]],
+        hint: &[[f32; 4]],
+        out_p: &mut [[f32; 4]],
+        out_n: &mut [[f32; 4]],
+    ) -> Result<(), ClError> {
+        run_chunk(
+            self.rt,
+            &self.project,
+            7,
+            (&self.pos, &self.hint, &self.out_p, &self.out_n),
+            pos,
+            hint,
+            out_p,
+            out_n,
+        )
     }
 }
 
@@ -199,11 +272,21 @@ impl<'r> RenderStages<'r> {
         let ro = flags::MEM_READ_ONLY;
         let u32s = |data: &[u32], fl| {
             let d: &[u32] = if data.is_empty() { &[0] } else { data };
-            Buffer::<u32>::builder().queue(q.clone()).flags(fl).len(d.len()).copy_host_slice(d).build()
+            Buffer::<u32>::builder()
+                .queue(q.clone())
+                .flags(fl)
+                .len(d.len())
+                .copy_host_slice(d)
+                .build()
         };
         let f32s = |data: &[f32], fl| {
             let d: &[f32] = if data.is_empty() { &[0.0; 4] } else { data };
-            Buffer::<f32>::builder().queue(q.clone()).flags(fl).len(d.len()).copy_host_slice(d).build()
+            Buffer::<f32>::builder()
+                .queue(q.clone())
+                .flags(fl)
+                .len(d.len())
+                .copy_host_slice(d)
+                .build()
         };
         let n = pts.len();
         let cloud = u32s(bytemuck::cast_slice(std::slice::from_ref(g)), ro).map_err(&e)?;
@@ -213,13 +296,16 @@ impl<'r> RenderStages<'r> {
         let balls_b = u32s(balls, ro).map_err(&e)?;
         let ball_start_b = u32s(ball_start, ro).map_err(&e)?;
         let colors_b = u32s(colors, ro).map_err(&e)?;
-        let frames = || Buffer::<f32>::builder().queue(q.clone()).flags(flags::MEM_READ_WRITE).len(4 * n.max(1)).build();
+        let frames = || {
+            Buffer::<f32>::builder()
+                .queue(q.clone())
+                .flags(flags::MEM_READ_WRITE)
+                .len(4 * n.max(1))
+                .build()
+        };
         let frame_n = frames().map_err(&e)?;
         let frame_c = frames().map_err(&e)?;
-        let image = Buffer::<u32>::builder().queue(q.clone()).flags(flags::MEM_WRITE_ONLY).len(CHUNK).build().map_err(&e)?;
-        let hits = || Buffer::<f32>::builder().queue(q.clone()).flags(flags::MEM_WRITE_ONLY).len(4 * CHUNK).build();
-        let hit_p = hits().map_err(&e)?;
-        let hit_n = hits().map_err(&e)?;
+        let (image, hit_p, hit_n) = pixel_buffers(&q).map_err(&e)?;
         let render = Kernel::builder()
             .program(&rt.program)
             .name("render")
@@ -263,7 +349,10 @@ impl<'r> RenderStages<'r> {
 
     /// Runs `point_frame` over every sample (the frames stay on the device)
     /// and returns copies of them.
-    pub fn point_frame(&self, hint: &[[f32; 4]]) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
+    pub fn point_frame(
+        &self,
+        hint: &[[f32; 4]],
+    ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
         let e = self.rt.err();
         let n = self.n;
         assert_eq!(hint.len(), n);
@@ -273,7 +362,13 @@ impl<'r> RenderStages<'r> {
             return Ok((fnv, fc));
         }
         let q = self.rt.queue.clone();
-        let hint_b = Buffer::<f32>::builder().queue(q.clone()).flags(flags::MEM_READ_ONLY).len(4 * n).copy_host_slice(bytemuck::cast_slice(hint)).build().map_err(&e)?;
+        let hint_b = Buffer::<f32>::builder()
+            .queue(q.clone())
+            .flags(flags::MEM_READ_ONLY)
+            .len(4 * n)
+            .copy_host_slice(bytemuck::cast_slice(hint))
+            .build()
+            .map_err(&e)?;
         let k = Kernel::builder()
             .program(&self.rt.program)
             .name("point_frame")
@@ -291,8 +386,14 @@ impl<'r> RenderStages<'r> {
             .map_err(&e)?;
         // SAFETY: n items read n hints and points and write n frames; the rest return at once.
         unsafe { k.enq().map_err(&e)? };
-        self.frame_n.read(bytemuck::cast_slice_mut(&mut fnv[..])).enq().map_err(&e)?;
-        self.frame_c.read(bytemuck::cast_slice_mut(&mut fc[..])).enq().map_err(&e)?;
+        self.frame_n
+            .read(bytemuck::cast_slice_mut(&mut fnv[..]))
+            .enq()
+            .map_err(&e)?;
+        self.frame_c
+            .read(bytemuck::cast_slice_mut(&mut fc[..]))
+            .enq()
+            .map_err(&e)?;
         Ok((fnv, fc))
     }
 
@@ -301,8 +402,14 @@ impl<'r> RenderStages<'r> {
         let e = self.rt.err();
         assert!(frame_n.len() == self.n && frame_c.len() == self.n);
         if self.n > 0 {
-            self.frame_n.write(bytemuck::cast_slice(frame_n)).enq().map_err(&e)?;
-            self.frame_c.write(bytemuck::cast_slice(frame_c)).enq().map_err(&e)?;
+            self.frame_n
+                .write(bytemuck::cast_slice(frame_n))
+                .enq()
+                .map_err(&e)?;
+            self.frame_c
+                .write(bytemuck::cast_slice(frame_c))
+                .enq()
+                .map_err(&e)?;
         }
         Ok(())
     }
@@ -310,14 +417,32 @@ impl<'r> RenderStages<'r> {
     /// Sets the camera and light for the following [`Self::render`] calls.
     pub fn set_view(&self, r: &RenderParams) -> Result<(), ClError> {
         let e = self.rt.err();
-        self.render_params.write(bytemuck::cast_slice(std::slice::from_ref(r))).enq().map_err(&e)?;
+        self.render_params
+            .write(bytemuck::cast_slice(std::slice::from_ref(r)))
+            .enq()
+            .map_err(&e)?;
         Ok(())
     }
 
     /// Runs `render` on pixels `first..first + image.len()` (at most [`CHUNK`]).
-    pub fn render(&self, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) -> Result<(), ClError> {
+    pub fn render(
+        &self,
+        first: u32,
+        image: &mut [u32],
+        hit_p: &mut [[f32; 4]],
+        hit_n: &mut [[f32; 4]],
+    ) -> Result<(), ClError> {
         let _ = (&self.balls, &self.ball_start, &self.colors);
-        run_pixels(self.rt, &self.render, 12, (&self.image, &self.hit_p, &self.hit_n), first, image, hit_p, hit_n)
+        run_pixels(
+            self.rt,
+            &self.render,
+            12,
+            (&self.image, &self.hit_p, &self.hit_n),
+            first,
+            image,
+            hit_p,
+            hit_n,
+        )
     }
 }
 
@@ -335,20 +460,42 @@ pub struct VolumeCast<'r> {
 }
 
 impl<'r> VolumeCast<'r> {
-    pub fn new(rt: &'r Runtime, params: &Params, values: &[f32], weights: &[f32], iso: f32, tau: f32) -> Result<Self, ClError> {
+    pub fn new(
+        rt: &'r Runtime,
+        params: &Params,
+        values: &[f32],
+        weights: &[f32],
+        iso: f32,
+        tau: f32,
+    ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
         let ro = flags::MEM_READ_ONLY;
         let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(params));
-        let params = Buffer::<u32>::builder().queue(q.clone()).flags(ro).len(words.len()).copy_host_slice(words).build().map_err(&e)?;
-        let vol = |d: &[f32]| Buffer::<f32>::builder().queue(q.clone()).flags(ro).len(d.len().max(1)).copy_host_slice(if d.is_empty() { &[0.0] } else { d }).build();
+        let params = Buffer::<u32>::builder()
+            .queue(q.clone())
+            .flags(ro)
+            .len(words.len())
+            .copy_host_slice(words)
+            .build()
+            .map_err(&e)?;
+        let vol = |d: &[f32]| {
+            Buffer::<f32>::builder()
+                .queue(q.clone())
+                .flags(ro)
+                .len(d.len().max(1))
+                .copy_host_slice(if d.is_empty() { &[0.0] } else { d })
+                .build()
+        };
         let values = vol(values).map_err(&e)?;
         let weights = vol(weights).map_err(&e)?;
-        let render_params = Buffer::<u32>::builder().queue(q.clone()).flags(ro).len(28).build().map_err(&e)?;
-        let image = Buffer::<u32>::builder().queue(q.clone()).flags(flags::MEM_WRITE_ONLY).len(CHUNK).build().map_err(&e)?;
-        let hits = || Buffer::<f32>::builder().queue(q.clone()).flags(flags::MEM_WRITE_ONLY).len(4 * CHUNK).build();
-        let hit_p = hits().map_err(&e)?;
-        let hit_n = hits().map_err(&e)?;
+        let render_params = Buffer::<u32>::builder()
+            .queue(q.clone())
+            .flags(ro)
+            .len(28)
+            .build()
+            .map_err(&e)?;
+        let (image, hit_p, hit_n) = pixel_buffers(&q).map_err(&e)?;
         let raycast = Kernel::builder()
             .program(&rt.program)
             .name("raycast")
@@ -368,20 +515,69 @@ impl<'r> VolumeCast<'r> {
             .arg(0u32)
             .build()
             .map_err(&e)?;
-        Ok(VolumeCast { rt, _params: params, _values: values, _weights: weights, render_params, image, hit_p, hit_n, raycast })
+        Ok(VolumeCast {
+            rt,
+            _params: params,
+            _values: values,
+            _weights: weights,
+            render_params,
+            image,
+            hit_p,
+            hit_n,
+            raycast,
+        })
     }
 
     /// Sets the camera (volume-origin coordinates) for the following casts.
     pub fn set_view(&self, r: &RenderParams) -> Result<(), ClError> {
         let e = self.rt.err();
-        self.render_params.write(bytemuck::cast_slice(std::slice::from_ref(r))).enq().map_err(&e)?;
+        self.render_params
+            .write(bytemuck::cast_slice(std::slice::from_ref(r)))
+            .enq()
+            .map_err(&e)?;
         Ok(())
     }
 
     /// Runs `raycast` on pixels `first..first + image.len()` (at most [`CHUNK`]).
-    pub fn raycast(&self, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) -> Result<(), ClError> {
-        run_pixels(self.rt, &self.raycast, 9, (&self.image, &self.hit_p, &self.hit_n), first, image, hit_p, hit_n)
+    pub fn raycast(
+        &self,
+        first: u32,
+        image: &mut [u32],
+        hit_p: &mut [[f32; 4]],
+        hit_n: &mut [[f32; 4]],
+    ) -> Result<(), ClError> {
+        run_pixels(
+            self.rt,
+            &self.raycast,
+            9,
+            (&self.image, &self.hit_p, &self.hit_n),
+            first,
+            image,
+            hit_p,
+            hit_n,
+        )
     }
+}
+
+/// The output buffers of a per-pixel kernel: colours and hits for a chunk.
+fn pixel_buffers(q: &ocl::Queue) -> ocl::Result<(Buffer<u32>, Buffer<f32>, Buffer<f32>)> {
+    let w = flags::MEM_WRITE_ONLY;
+    let image = Buffer::<u32>::builder()
+        .queue(q.clone())
+        .flags(w)
+        .len(CHUNK)
+        .build()?;
+    let hit_p = Buffer::<f32>::builder()
+        .queue(q.clone())
+        .flags(w)
+        .len(4 * CHUNK)
+        .build()?;
+    let hit_n = Buffer::<f32>::builder()
+        .queue(q.clone())
+        .flags(w)
+        .len(4 * CHUNK)
+        .build()?;
+    Ok((image, hit_p, hit_n))
 }
 
 /// Runs a per-pixel kernel (its `first, count` arguments at `first_arg`,
@@ -407,10 +603,25 @@ fn run_pixels(
     kernel.set_arg(first_arg + 1, n as u32).map_err(&e)?;
     let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
     // SAFETY: n items write n pixels and hits into buffers of CHUNK >= n.
-    unsafe { kernel.cmd().global_work_size(global).local_work_size(LOCAL_SIZE).enq().map_err(&e)? };
+    unsafe {
+        kernel
+            .cmd()
+            .global_work_size(global)
+            .local_work_size(LOCAL_SIZE)
+            .enq()
+            .map_err(&e)?
+    };
     b_image.read(&mut image[..]).len(n).enq().map_err(&e)?;
-    b_hit_p.read(bytemuck::cast_slice_mut(hit_p)).len(4 * n).enq().map_err(&e)?;
-    b_hit_n.read(bytemuck::cast_slice_mut(hit_n)).len(4 * n).enq().map_err(&e)?;
+    b_hit_p
+        .read(bytemuck::cast_slice_mut(hit_p))
+        .len(4 * n)
+        .enq()
+        .map_err(&e)?;
+    b_hit_n
+        .read(bytemuck::cast_slice_mut(hit_n))
+        .len(4 * n)
+        .enq()
+        .map_err(&e)?;
     Ok(())
 }
 
@@ -433,15 +644,38 @@ fn run_chunk(
         return Ok(());
     }
     let e = rt.err();
-    b_in0.write(bytemuck::cast_slice(in0)).len(4 * n).enq().map_err(&e)?;
-    b_in1.write(bytemuck::cast_slice(in1)).len(4 * n).enq().map_err(&e)?;
+    b_in0
+        .write(bytemuck::cast_slice(in0))
+        .len(4 * n)
+        .enq()
+        .map_err(&e)?;
+    b_in1
+        .write(bytemuck::cast_slice(in1))
+        .len(4 * n)
+        .enq()
+        .map_err(&e)?;
     kernel.set_arg(count_arg, n as u32).map_err(&e)?;
     let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
     // SAFETY: the kernel reads `n` items of the inputs and writes `n` of the
     // outputs, all of which hold CHUNK >= n items; items past n return at once.
-    unsafe { kernel.cmd().global_work_size(global).local_work_size(LOCAL_SIZE).enq().map_err(&e)? };
-    b_out0.read(bytemuck::cast_slice_mut(out0)).len(4 * n).enq().map_err(&e)?;
-    b_out1.read(bytemuck::cast_slice_mut(out1)).len(4 * n).enq().map_err(&e)?;
+    unsafe {
+        kernel
+            .cmd()
+            .global_work_size(global)
+            .local_work_size(LOCAL_SIZE)
+            .enq()
+            .map_err(&e)?
+    };
+    b_out0
+        .read(bytemuck::cast_slice_mut(out0))
+        .len(4 * n)
+        .enq()
+        .map_err(&e)?;
+    b_out1
+        .read(bytemuck::cast_slice_mut(out1))
+        .len(4 * n)
+        .enq()
+        .map_err(&e)?;
     Ok(())
 }
 
@@ -449,8 +683,19 @@ fn run_chunk(
 /// offsets of a shared struct as the device sees them.
 pub fn layout<const N: usize>(rt: &Runtime, kernel: &str) -> Result<[i32; N], ClError> {
     let e = rt.err();
-    let out = Buffer::<i32>::builder().queue(rt.queue.clone()).len(N).build().map_err(&e)?;
-    let k = Kernel::builder().program(&rt.program).name(kernel).queue(rt.queue.clone()).global_work_size(1).arg(&out).build().map_err(&e)?;
+    let out = Buffer::<i32>::builder()
+        .queue(rt.queue.clone())
+        .len(N)
+        .build()
+        .map_err(&e)?;
+    let k = Kernel::builder()
+        .program(&rt.program)
+        .name(kernel)
+        .queue(rt.queue.clone())
+        .global_work_size(1)
+        .arg(&out)
+        .build()
+        .map_err(&e)?;
     // SAFETY: one work item writes N ints into an N-int buffer.
     unsafe { k.enq().map_err(&e)? };
     let mut v = [0i32; N];

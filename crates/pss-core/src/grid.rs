@@ -25,7 +25,8 @@ pub struct Grid {
 
 fn percentile(mut v: Vec<f32>, q: f64) -> f32 {
     let k = (((v.len() - 1) as f64) * q).round() as usize;
-    *v.select_nth_unstable_by(k, |a, b| a.partial_cmp(b).unwrap()).1
+    *v.select_nth_unstable_by(k, |a, b| a.partial_cmp(b).unwrap())
+        .1
 }
 
 impl Grid {
@@ -40,21 +41,39 @@ impl Grid {
             if axis.is_empty() {
                 continue;
             }
-            let (l, h) = if axis.len() > 1000 { (percentile(axis.clone(), 0.001), percentile(axis, 0.999)) } else {
-                axis.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)))
+            let (l, h) = if axis.len() > 1000 {
+                (percentile(axis.clone(), 0.001), percentile(axis, 0.999))
+            } else {
+                axis.iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &x| {
+                        (l.min(x), h.max(x))
+                    })
             };
             lo[a] = l - margin;
             hi[a] = h + margin;
         }
         let max_cells = (2 * n).max(32 * 32 * 32) as f64;
         let mut cell = cell.max(1e-30) as f64;
-        let count = |c: f64| -> f64 { (0..3).map(|a| (((hi[a] - lo[a]) as f64 / c).ceil()).max(1.0)).product() };
+        let count = |c: f64| -> f64 {
+            (0..3)
+                .map(|a| (((hi[a] - lo[a]) as f64 / c).ceil()).max(1.0))
+                .product()
+        };
         while count(cell) > max_cells {
             cell *= 1.25;
         }
         let dims = [0, 1, 2].map(|a| (((hi[a] - lo[a]) as f64 / cell).ceil().max(1.0)) as i32);
-        let mut g = Grid { origin: lo, cell: cell as f32, dims, start: Vec::new(), pts: Vec::new() };
-        let cells: Vec<u32> = pos.par_iter().map(|p| g.cell_index(g.cell_of(*p))).collect();
+        let mut g = Grid {
+            origin: lo,
+            cell: cell as f32,
+            dims,
+            start: Vec::new(),
+            pts: Vec::new(),
+        };
+        let cells: Vec<u32> = pos
+            .par_iter()
+            .map(|p| g.cell_index(g.cell_of(*p)))
+            .collect();
         let ncell = (dims[0] as usize) * (dims[1] as usize) * (dims[2] as usize);
         let mut start = vec![0u32; ncell + 1];
         for &c in &cells {
@@ -78,7 +97,11 @@ impl Grid {
 
     /// The cell of a position, clamped to the grid.
     pub fn cell_of(&self, p: [f32; 3]) -> [i32; 3] {
-        [0, 1, 2].map(|a| (((p[a] - self.origin[a]) / self.cell).floor().clamp(0.0, (self.dims[a] - 1) as f32)) as i32)
+        [0, 1, 2].map(|a| {
+            (((p[a] - self.origin[a]) / self.cell)
+                .floor()
+                .clamp(0.0, (self.dims[a] - 1) as f32)) as i32
+        })
     }
 
     pub fn cell_index(&self, c: [i32; 3]) -> u32 {
@@ -159,13 +182,19 @@ mod tests {
 
     #[test]
     fn every_point_is_in_its_cell_and_an_outlier_does_not_explode() {
-        let mut pos: Vec<[f32; 3]> = (0..5000).map(|i| {
-            let a = i as f32 * 0.01;
-            [a.cos(), a.sin(), (i % 50) as f32 * 0.02]
-        }).collect();
+        let mut pos: Vec<[f32; 3]> = (0..5000)
+            .map(|i| {
+                let a = i as f32 * 0.01;
+                [a.cos(), a.sin(), (i % 50) as f32 * 0.02]
+            })
+            .collect();
         pos.push([1e9, -1e9, 1e9]);
         let g = Grid::build(&pos, 0.05, 0.1);
-        assert!(g.cells() <= 2 * pos.len().max(32 * 32 * 32), "{} cells", g.cells());
+        assert!(
+            g.cells() <= 2 * pos.len().max(32 * 32 * 32),
+            "{} cells",
+            g.cells()
+        );
         assert!(g.cell < 0.2, "cell {} grew because of the outlier", g.cell);
         assert_eq!(g.pts.len(), pos.len());
         for c in 0..g.cells() {

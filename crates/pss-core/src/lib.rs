@@ -16,6 +16,9 @@ pub mod synth;
 mod volume;
 pub mod weights;
 
-pub use params::{cloud_params_layout, params_layout, render_params_layout, CloudParams, Params, RenderParams, REFLECT, SHADOWS};
+pub use params::{
+    cloud_params_layout, params_layout, render_params_layout, CloudParams, Params, RenderParams,
+    REFLECT, SHADOWS,
+};
 pub use points::{Cloud, PointSet, DEFAULT_COLOR};
 pub use volume::{DType, Volume};

@@ -13,7 +13,11 @@ pub fn edge_vertices(vol: &Volume, iso: f32) -> Vec<[f64; 3]> {
         for j in 0..ny {
             for i in 0..nx {
                 let a = vol.data[vol.index(i, j, k)] - iso;
-                let neighbours = [(i + 1 < nx, (i + 1, j, k)), (j + 1 < ny, (i, j + 1, k)), (k + 1 < nz, (i, j, k + 1))];
+                let neighbours = [
+                    (i + 1 < nx, (i + 1, j, k)),
+                    (j + 1 < ny, (i, j + 1, k)),
+                    (k + 1 < nz, (i, j, k + 1)),
+                ];
                 for (axis, (ok, (i2, j2, k2))) in neighbours.into_iter().enumerate() {
                     if !ok {
                         continue;

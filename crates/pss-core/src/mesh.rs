@@ -40,9 +40,16 @@ impl Mesh {
         let non_manifold = undirected.values().filter(|&&c| c > 2).count();
         let flipped = undirected
             .iter()
-            .filter(|(&(a, b), &c)| c == 2 && (directed.get(&(a, b)) != Some(&1) || directed.get(&(b, a)) != Some(&1)))
+            .filter(|(&(a, b), &c)| {
+                c == 2 && (directed.get(&(a, b)) != Some(&1) || directed.get(&(b, a)) != Some(&1))
+            })
             .count();
-        EdgeReport { edges: undirected.len(), boundary, non_manifold, inconsistent: flipped }
+        EdgeReport {
+            edges: undirected.len(),
+            boundary,
+            non_manifold,
+            inconsistent: flipped,
+        }
     }
 }
 
@@ -58,7 +65,16 @@ pub struct EdgeReport {
     pub inconsistent: usize,
 }
 
-const CORNER: [[usize; 3]; 8] = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [0, 0, 1], [1, 0, 1], [0, 1, 1], [1, 1, 1]];
+const CORNER: [[usize; 3]; 8] = [
+    [0, 0, 0],
+    [1, 0, 0],
+    [0, 1, 0],
+    [1, 1, 0],
+    [0, 0, 1],
+    [1, 0, 1],
+    [0, 1, 1],
+    [1, 1, 1],
+];
 
 /// The corners of each cube face, counter-clockwise seen from outside.
 fn faces() -> [[usize; 4]; 6] {
@@ -86,7 +102,11 @@ fn faces() -> [[usize; 4]; 6] {
 /// Whether two cube edges (corner pairs) lie on a common cube face.
 fn share_face(e: (usize, usize), f: (usize, usize)) -> bool {
     (0..3).any(|axis| {
-        (0..2).any(|side| [e.0, e.1, f.0, f.1].iter().all(|&c| CORNER[c][axis] == side))
+        (0..2).any(|side| {
+            [e.0, e.1, f.0, f.1]
+                .iter()
+                .all(|&c| CORNER[c][axis] == side)
+        })
     })
 }
 
@@ -106,13 +126,18 @@ pub fn marching_cubes(vol: &Volume, iso: f32) -> Mesh {
         *ids.entry(key).or_insert_with(|| {
             let (fa, fb) = (vol.data[ia], vol.data[ib]);
             let t = ((iso - fa) / (fb - fa)).clamp(0.0, 1.0) as f64;
-            let p = [0, 1, 2].map(|k| (o[k] + (a[k] as f64 + t * (b[k] as f64 - a[k] as f64)) * sp[k]) as f32);
+            let p = [0, 1, 2]
+                .map(|k| (o[k] + (a[k] as f64 + t * (b[k] as f64 - a[k] as f64)) * sp[k]) as f32);
             let ga = crate::weights::sobel_gradient(vol, a[0], a[1], a[2]);
             let gb = crate::weights::sobel_gradient(vol, b[0], b[1], b[2]);
             let g = [0, 1, 2].map(|k| ga[k] + t as f32 * (gb[k] - ga[k]));
             let l = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
             mesh.pos.push(p);
-            mesh.nrm.push(if l > 0.0 { g.map(|x| -x / l) } else { [0.0, 0.0, 1.0] });
+            mesh.nrm.push(if l > 0.0 {
+                g.map(|x| -x / l)
+            } else {
+                [0.0, 0.0, 1.0]
+            });
             (mesh.pos.len() - 1) as u32
         })
     };
@@ -135,12 +160,22 @@ pub fn marching_cubes(vol: &Volume, iso: f32) -> Mesh {
                 let mut next: Vec<((usize, usize), (usize, usize))> = Vec::with_capacity(6);
                 for f in &faces {
                     let edge = |e: usize| (f[e], f[(e + 1) % 4]);
-                    let crossings: Vec<usize> = (0..4).filter(|&e| inside[f[e]] != inside[f[(e + 1) % 4]]).collect();
+                    let crossings: Vec<usize> = (0..4)
+                        .filter(|&e| inside[f[e]] != inside[f[(e + 1) % 4]])
+                        .collect();
                     if crossings.is_empty() {
                         continue;
                     }
-                    let exits: Vec<usize> = crossings.iter().copied().filter(|&e| inside[f[e]]).collect();
-                    let entries: Vec<usize> = crossings.iter().copied().filter(|&e| !inside[f[e]]).collect();
+                    let exits: Vec<usize> = crossings
+                        .iter()
+                        .copied()
+                        .filter(|&e| inside[f[e]])
+                        .collect();
+                    let entries: Vec<usize> = crossings
+                        .iter()
+                        .copied()
+                        .filter(|&e| !inside[f[e]])
+                        .collect();
                     let centre_inside = f.iter().map(|&c| val[c]).sum::<f32>() / 4.0 >= iso;
                     for &x in &exits {
                         // the entry that closes the stretch after (outside) or before (inside) this exit
@@ -170,16 +205,22 @@ pub fn marching_cubes(vol: &Volume, iso: f32) -> Mesh {
                             None => break,
                         }
                     }
-                    let vids: Vec<u32> = lp.iter().map(|&(a, b)| vertex(&mut mesh, at(a), at(b))).collect();
+                    let vids: Vec<u32> = lp
+                        .iter()
+                        .map(|&(a, b)| vertex(&mut mesh, at(a), at(b)))
+                        .collect();
                     let m = vids.len();
                     // a fan diagonal lying in a cube face could be drawn by the
                     // neighbouring cube too (non-manifold): fan from a vertex whose
                     // diagonals cross the cube's interior, else from the loop's centre
-                    let root = (0..m).find(|&r| (2..m.saturating_sub(1)).all(|k| !share_face(lp[r], lp[(r + k) % m])));
+                    let root = (0..m).find(|&r| {
+                        (2..m.saturating_sub(1)).all(|k| !share_face(lp[r], lp[(r + k) % m]))
+                    });
                     match root {
                         Some(r) => {
                             for t in 1..m.saturating_sub(1) {
-                                mesh.tri.push([vids[r], vids[(r + t + 1) % m], vids[(r + t) % m]]);
+                                mesh.tri
+                                    .push([vids[r], vids[(r + t + 1) % m], vids[(r + t) % m]]);
                             }
                         }
                         None => {
@@ -194,7 +235,11 @@ pub fn marching_cubes(vol: &Volume, iso: f32) -> Mesh {
                             }
                             let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
                             mesh.pos.push(p);
-                            mesh.nrm.push(if l > 0.0 { n.map(|x| x / l) } else { [0.0, 0.0, 1.0] });
+                            mesh.nrm.push(if l > 0.0 {
+                                n.map(|x| x / l)
+                            } else {
+                                [0.0, 0.0, 1.0]
+                            });
                             for t in 0..m {
                                 mesh.tri.push([c, vids[(t + 1) % m], vids[t]]);
                             }
@@ -218,22 +263,36 @@ mod tests {
         let m = marching_cubes(&vol, 127.5);
         let r = m.edge_report();
         assert!(m.tri.len() > 1000);
-        assert_eq!((r.boundary, r.non_manifold, r.inconsistent), (0, 0, 0), "{shape:?}: {r:?}");
+        assert_eq!(
+            (r.boundary, r.non_manifold, r.inconsistent),
+            (0, 0, 0),
+            "{shape:?}: {r:?}"
+        );
         // the triangles face the way the normals (to lower values) point
         let mut agree = 0;
         for t in &m.tri {
             let [a, b, c] = t.map(|i| m.pos[i as usize]);
             let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
             let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-            let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            let n = [
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            ];
             let area = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
             assert!(area > 0.0, "degenerate triangle {t:?}");
             let v = m.nrm[t[0] as usize];
             agree += (n[0] * v[0] + n[1] * v[1] + n[2] * v[2] > 0.0) as usize;
         }
-        assert!(agree * 100 >= m.tri.len() * 99, "{shape:?}: {agree} of {} triangles face along the normals", m.tri.len());
+        assert!(
+            agree * 100 >= m.tri.len() * 99,
+            "{shape:?}: {agree} of {} triangles face along the normals",
+            m.tri.len()
+        );
         for p in &m.pos {
-            let d = spec.signed_distance([p[0] as f64, p[1] as f64, p[2] as f64]).unwrap();
+            let d = spec
+                .signed_distance([p[0] as f64, p[1] as f64, p[2] as f64])
+                .unwrap();
             assert!(d.abs() < 0.1, "{shape:?}: vertex {p:?} is {d} voxels off");
         }
     }
@@ -246,16 +305,20 @@ mod tests {
 
     #[test]
     fn noisy_volumes_with_ambiguous_faces_stay_closed() {
-        let vol = Spec { noise: 0.3, seed: 4, ..Spec::cube(Shape::Torus, 24) }.sample();
+        let vol = Spec {
+            noise: 0.3,
+            seed: 4,
+            ..Spec::cube(Shape::Torus, 24)
+        }
+        .sample();
         let m = marching_cubes(&vol, 127.5);
         let r = m.edge_report();
         assert!(m.tri.len() > 1000);
         // the surface leaves the volume at its faces: only there may edges be open
         assert_eq!((r.non_manifold, r.inconsistent), (0, 0), "{r:?}");
         let [nx, ny, nz] = vol.dims;
-        let on_border = |p: [f32; 3]| {
-            (0..3).any(|a| p[a] <= 0.0 || p[a] >= ([nx, ny, nz][a] - 1) as f32)
-        };
+        let on_border =
+            |p: [f32; 3]| (0..3).any(|a| p[a] <= 0.0 || p[a] >= ([nx, ny, nz][a] - 1) as f32);
         let mut open = std::collections::HashMap::<(u32, u32), u32>::new();
         for t in &m.tri {
             for k in 0..3 {
@@ -265,7 +328,10 @@ mod tests {
         }
         for ((a, b), c) in open {
             if c == 1 {
-                assert!(on_border(m.pos[a as usize]) && on_border(m.pos[b as usize]), "open edge inside the volume");
+                assert!(
+                    on_border(m.pos[a as usize]) && on_border(m.pos[b as usize]),
+                    "open edge inside the volume"
+                );
             }
         }
     }

@@ -83,7 +83,13 @@ impl Cloud {
     }
 
     /// [`Self::push`] with a splat radius.
-    pub fn push_with_radius(&mut self, p: [f32; 3], n: Option<[f32; 3]>, c: Option<[u8; 3]>, r: Option<f32>) {
+    pub fn push_with_radius(
+        &mut self,
+        p: [f32; 3],
+        n: Option<[f32; 3]>,
+        c: Option<[u8; 3]>,
+        r: Option<f32>,
+    ) {
         if !p.iter().all(|x| x.is_finite()) {
             self.dropped_nan += 1;
             return;
@@ -91,7 +97,11 @@ impl Cloud {
         self.pos.push(p);
         if let (Some(v), Some(n)) = (self.nrm.as_mut(), n) {
             let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-            v.push(if len.is_finite() && len > 0.0 { n.map(|x| x / len) } else { [0.0; 3] });
+            v.push(if len.is_finite() && len > 0.0 {
+                n.map(|x| x / len)
+            } else {
+                [0.0; 3]
+            });
         }
         if let (Some(v), Some(c)) = (self.color.as_mut(), c) {
             v.push(c);

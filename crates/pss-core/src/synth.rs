@@ -53,7 +53,14 @@ pub struct Spec {
 
 impl Spec {
     pub fn cube(shape: Shape, n: usize) -> Spec {
-        Spec { shape, dims: [n; 3], spacing: [1.0; 3], noise: 0.0, seed: 1, dtype: DType::U8 }
+        Spec {
+            shape,
+            dims: [n; 3],
+            spacing: [1.0; 3],
+            noise: 0.0,
+            seed: 1,
+            dtype: DType::U8,
+        }
     }
 
     fn extent(&self) -> [f64; 3] {
@@ -128,7 +135,8 @@ impl Spec {
                 let pi = std::f64::consts::PI;
                 let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
                 let rho_r = (2.0 * pi * fm * (pi * r / 2.0).cos()).cos();
-                let v = (1.0 - (pi * x[2] / 2.0).sin() + alpha * (1.0 + rho_r)) / (2.0 * (1.0 + alpha));
+                let v =
+                    (1.0 - (pi * x[2] / 2.0).sin() + alpha * (1.0 + rho_r)) / (2.0 * (1.0 + alpha));
                 255.0 * v
             }
         }
@@ -151,7 +159,13 @@ impl Spec {
                 quantize(v, self.dtype)
             })
             .collect();
-        Volume { dims: self.dims, spacing: sp, origin: [0.0; 3], data, dtype: self.dtype }
+        Volume {
+            dims: self.dims,
+            spacing: sp,
+            origin: [0.0; 3],
+            data,
+            dtype: self.dtype,
+        }
     }
 }
 
@@ -187,7 +201,11 @@ pub fn gaussian(seed: u64, index: u64) -> f64 {
 /// The 60 vertices of a truncated icosahedron, scaled to unit circumradius.
 pub fn bucky_vertices() -> Vec<[f64; 3]> {
     let phi = (1.0 + 5f64.sqrt()) / 2.0;
-    let base = [[0.0, 1.0, 3.0 * phi], [1.0, 2.0 + phi, 2.0 * phi], [phi, 2.0, phi * phi * phi]];
+    let base = [
+        [0.0, 1.0, 3.0 * phi],
+        [1.0, 2.0 + phi, 2.0 * phi],
+        [phi, 2.0, phi * phi * phi],
+    ];
     let mut out: Vec<[f64; 3]> = Vec::new();
     for b in base {
         // the three even (cyclic) permutations, all sign combinations
@@ -195,7 +213,10 @@ pub fn bucky_vertices() -> Vec<[f64; 3]> {
             let p = [b[rot % 3], b[(rot + 1) % 3], b[(rot + 2) % 3]];
             for s in 0..8 {
                 let q = [0, 1, 2].map(|a| if s >> a & 1 == 1 { -p[a] } else { p[a] });
-                if !out.iter().any(|o| (0..3).all(|a| (o[a] - q[a]).abs() < 1e-9)) {
+                if !out
+                    .iter()
+                    .any(|o| (0..3).all(|a| (o[a] - q[a]).abs() < 1e-9))
+                {
                     out.push(q);
                 }
             }
@@ -221,7 +242,10 @@ mod tests {
 
     #[test]
     fn sphere_iso_surface_is_the_exact_surface() {
-        let s = Spec { dtype: DType::F32, ..Spec::cube(Shape::Sphere, 32) };
+        let s = Spec {
+            dtype: DType::F32,
+            ..Spec::cube(Shape::Sphere, 32)
+        };
         let e = s.extent();
         let p = [e[0] / 2.0 + 0.3 * s.scale(), e[1] / 2.0, e[2] / 2.0];
         assert!((s.value(p) - 127.5).abs() < 1e-9);

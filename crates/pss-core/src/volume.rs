@@ -67,7 +67,11 @@ impl DType {
             ($t:ty, $n:expr) => {
                 out.extend(bytes.chunks_exact($n).map(|c| {
                     let a: [u8; $n] = c.try_into().unwrap();
-                    (if big_endian { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f32
+                    (if big_endian {
+                        <$t>::from_be_bytes(a)
+                    } else {
+                        <$t>::from_le_bytes(a)
+                    }) as f32
                 }))
             };
         }
@@ -140,7 +144,9 @@ impl Volume {
             .data
             .iter()
             .filter(|v| v.is_finite())
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            });
         (lo <= hi).then_some((lo, hi))
     }
 

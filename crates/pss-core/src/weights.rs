@@ -102,7 +102,11 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
             let max = mag.iter().cloned().fold(0.0f32, f32::max);
             mag.into_par_iter()
                 .map(|m| {
-                    let q2 = if max > 0.0 { (m / max) * (m / max) } else { 0.0 };
+                    let q2 = if max > 0.0 {
+                        (m / max) * (m / max)
+                    } else {
+                        0.0
+                    };
                     if q2 > tau {
                         q2
                     } else {
@@ -135,5 +139,10 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
         .collect();
     let zero_gradient = found.iter().filter(|f| f.is_none()).count();
     let (pos, nrm) = found.into_iter().flatten().unzip();
-    Weights { w, pos, nrm, zero_gradient }
+    Weights {
+        w,
+        pos,
+        nrm,
+        zero_gradient,
+    }
 }

@@ -23,7 +23,12 @@ use std::io::Write;
 use std::path::Path;
 
 /// Node rotation (x, y, z, w) taking Z-up to Y-up.
-pub const Z_UP_TO_Y_UP: [f32; 4] = [-std::f32::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f32::consts::FRAC_1_SQRT_2];
+pub const Z_UP_TO_Y_UP: [f32; 4] = [
+    -std::f32::consts::FRAC_1_SQRT_2,
+    0.0,
+    0.0,
+    std::f32::consts::FRAC_1_SQRT_2,
+];
 
 /// Rim vertices of a disc.
 pub const DISC_SIDES: usize = 6;
@@ -52,14 +57,38 @@ struct Attr {
 fn attrs(kind: GltfKind) -> Vec<Attr> {
     use json::mesh::Semantic::*;
     let mut v = vec![
-        Attr { semantic: Positions, ct: ComponentType::F32, ty: Type::Vec3, normalized: false, elem: 12 },
-        Attr { semantic: Normals, ct: ComponentType::F32, ty: Type::Vec3, normalized: false, elem: 12 },
+        Attr {
+            semantic: Positions,
+            ct: ComponentType::F32,
+            ty: Type::Vec3,
+            normalized: false,
+            elem: 12,
+        },
+        Attr {
+            semantic: Normals,
+            ct: ComponentType::F32,
+            ty: Type::Vec3,
+            normalized: false,
+            elem: 12,
+        },
     ];
     if kind != GltfKind::Mesh {
-        v.push(Attr { semantic: Colors(0), ct: ComponentType::U8, ty: Type::Vec4, normalized: true, elem: 4 });
+        v.push(Attr {
+            semantic: Colors(0),
+            ct: ComponentType::U8,
+            ty: Type::Vec4,
+            normalized: true,
+            elem: 4,
+        });
     }
     if kind == GltfKind::Points {
-        v.push(Attr { semantic: Extras("RADIUS".into()), ct: ComponentType::F32, ty: Type::Scalar, normalized: false, elem: 4 });
+        v.push(Attr {
+            semantic: Extras("RADIUS".into()),
+            ct: ComponentType::F32,
+            ty: Type::Scalar,
+            normalized: false,
+            elem: 4,
+        });
     }
     v
 }
@@ -69,7 +98,10 @@ fn tangents(n: [f32; 3]) -> ([f32; 3], [f32; 3]) {
     let sgn = if n[2] >= 0.0 { 1.0 } else { -1.0 };
     let a = -1.0 / (sgn + n[2]);
     let b = n[0] * n[1] * a;
-    ([1.0 + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0]], [b, sgn + n[1] * n[1] * a, -n[1]])
+    (
+        [1.0 + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0]],
+        [b, sgn + n[1] * n[1] * a, -n[1]],
+    )
 }
 
 /// Streams points into spool files (one per attribute, plus indices for
@@ -92,7 +124,15 @@ impl GltfSink {
             GltfKind::Mesh => &["position", "normal", "indices"],
             GltfKind::Instanced => &["translation", "rotation", "scale", "color"],
         };
-        Ok(GltfSink { path: path.to_path_buf(), kind, spool: Spool::new(path, names)?, points: 0, mesh_indices: 0, lo: [f32::INFINITY; 3], hi: [f32::NEG_INFINITY; 3] })
+        Ok(GltfSink {
+            path: path.to_path_buf(),
+            kind,
+            spool: Spool::new(path, names)?,
+            points: 0,
+            mesh_indices: 0,
+            lo: [f32::INFINITY; 3],
+            hi: [f32::NEG_INFINITY; 3],
+        })
     }
 
     fn grow(&mut self, p: [f32; 3]) {
@@ -122,15 +162,24 @@ impl GltfSink {
 impl PointSink for GltfSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         match self.kind {
-            GltfKind::Mesh => return Err(WriteError { path: self.path.clone(), msg: "a mesh output takes a mesh, not points".into() }),
+            GltfKind::Mesh => {
+                return Err(WriteError {
+                    path: self.path.clone(),
+                    msg: "a mesh output takes a mesh, not points".into(),
+                })
+            }
             GltfKind::Instanced => {
                 for p in &pts.pos {
                     self.grow(*p);
                 }
-                let rot: Vec<[f32; 4]> = pts.nrm.iter().map(|&n| {
-                    let q = crate::ply::quat_z_to(n);
-                    [q[1], q[2], q[3], q[0]]
-                }).collect();
+                let rot: Vec<[f32; 4]> = pts
+                    .nrm
+                    .iter()
+                    .map(|&n| {
+                        let q = crate::ply::quat_z_to(n);
+                        [q[1], q[2], q[3], q[0]]
+                    })
+                    .collect();
                 let scale: Vec<[f32; 3]> = pts.radius.iter().map(|&r| [r, r, r]).collect();
                 self.spool.append(0, bytemuck::cast_slice(&pts.pos))?;
                 self.spool.append(1, bytemuck::cast_slice(&rot))?;
@@ -161,7 +210,11 @@ impl PointSink for GltfSink {
                         let th = 2.0 * std::f32::consts::PI * s as f32 / DISC_SIDES as f32;
                         let (cs, sn) = (th.cos() * r, th.sin() * r);
                         pos.push([0, 1, 2].map(|a| c[a] + cs * u[a] + sn * v[a]));
-                        idx.extend_from_slice(&[base, base + 1 + s as u32, base + 1 + ((s + 1) % DISC_SIDES) as u32]);
+                        idx.extend_from_slice(&[
+                            base,
+                            base + 1 + s as u32,
+                            base + 1 + ((s + 1) % DISC_SIDES) as u32,
+                        ]);
                     }
                     let rgba = [pts.color[i][0], pts.color[i][1], pts.color[i][2], 255];
                     for _ in 0..k {
@@ -188,46 +241,36 @@ impl PointSink for GltfSink {
         }
         let verts = self.vertices();
         let indices = self.indices();
-        let GltfSink { path, kind, spool, lo, hi, .. } = *self;
-        let err = |m: String| WriteError { path: path.clone(), msg: m };
-        let bounds = if verts > 0 { (lo, hi) } else { ([0.0; 3], [0.0; 3]) };
+        let GltfSink {
+            path,
+            kind,
+            spool,
+            lo,
+            hi,
+            ..
+        } = *self;
+        let bounds = if verts > 0 {
+            (lo, hi)
+        } else {
+            ([0.0; 3], [0.0; 3])
+        };
         let attributes = attrs(kind);
         let bin_len: usize = attributes.iter().map(|a| a.elem * verts).sum::<usize>() + 4 * indices;
         let parts = attributes.len() + (indices > 0) as usize;
-        let copy_all = |w: &mut std::io::BufWriter<std::fs::File>, p: &mut crate::sink::Parts| -> std::io::Result<()> {
+        let copy_all = |w: &mut std::io::BufWriter<std::fs::File>,
+                        p: &mut crate::sink::Parts|
+         -> std::io::Result<()> {
             for i in 0..parts {
                 p.copy(i, w)?;
             }
             Ok(())
         };
-        let glb = path.extension().map(|e| e.eq_ignore_ascii_case("glb")).unwrap_or(false);
-        if glb {
-            let root = document(kind, verts, indices, bounds, None);
-            let mut json_bytes = json::serialize::to_vec(&root).map_err(|e| err(e.to_string()))?;
-            while json_bytes.len() % 4 != 0 {
-                json_bytes.push(b' ');
-            }
-            let total = 12 + 8 + json_bytes.len() + 8 + bin_len;
-            let total: u32 = total.try_into().map_err(|_| err("output exceeds the 4 GiB limit of binary glTF".into()))?;
-            spool.finish(|w, p| {
-                w.write_all(b"glTF")?;
-                w.write_all(&2u32.to_le_bytes())?;
-                w.write_all(&total.to_le_bytes())?;
-                w.write_all(&(json_bytes.len() as u32).to_le_bytes())?;
-                w.write_all(b"JSON")?;
-                w.write_all(&json_bytes)?;
-                w.write_all(&(bin_len as u32).to_le_bytes())?;
-                w.write_all(b"BIN\0")?;
-                copy_all(w, p)
-            })
-        } else {
-            let bin_path = path.with_extension("bin");
-            let uri = bin_path.file_name().unwrap().to_string_lossy().to_string();
-            let root = document(kind, verts, indices, bounds, Some(uri));
-            let text = json::serialize::to_string_pretty(&root).map_err(|e| err(e.to_string()))?;
-            spool.finish_as(&bin_path, copy_all)?;
-            write_atomic(&path, |w| w.write_all(text.as_bytes()))
-        }
+        let glb = path
+            .extension()
+            .map(|e| e.eq_ignore_ascii_case("glb"))
+            .unwrap_or(false);
+        let root = document(kind, verts, indices, bounds, bin_uri(&path, glb));
+        emit(&path, spool, &root, bin_len, glb, copy_all)
     }
 }
 
@@ -247,8 +290,12 @@ fn unit_disc() -> (Vec<[f32; 3]>, Vec<u32>) {
 /// Writes the instanced variant: the disc's own buffer views first, then
 /// the per-instance streams from the spool.
 fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
-    let GltfSink { path, spool, points: n, .. } = sink;
-    let err = |m: String| WriteError { path: path.clone(), msg: m };
+    let GltfSink {
+        path,
+        spool,
+        points: n,
+        ..
+    } = sink;
     let (disc, idx) = unit_disc();
     let nrm = vec![[0.0f32, 0.0, 1.0]; disc.len()];
     let mut head: Vec<u8> = Vec::new();
@@ -256,16 +303,31 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     head.extend_from_slice(bytemuck::cast_slice(&nrm));
     head.extend_from_slice(bytemuck::cast_slice(&idx));
     let bin_len = head.len() + n * (12 + 16 + 12 + 4);
-    let glb = path.extension().map(|e| e.eq_ignore_ascii_case("glb")).unwrap_or(false);
-    let bin_path = path.with_extension("bin");
-    let uri = (!glb).then(|| bin_path.file_name().unwrap().to_string_lossy().to_string());
+    let glb = path
+        .extension()
+        .map(|e| e.eq_ignore_ascii_case("glb"))
+        .unwrap_or(false);
+    let uri = bin_uri(&path, glb);
 
     let mut root = json::Root::default();
     root.asset.generator = Some(format!("pss {}", env!("CARGO_PKG_VERSION")));
     root.extensions_used = vec!["EXT_mesh_gpu_instancing".into()];
-    let buffer = root.push(json::Buffer { byte_length: USize64::from(bin_len), extensions: Default::default(), extras: Default::default(), name: None, uri });
+    let buffer = root.push(json::Buffer {
+        byte_length: USize64::from(bin_len),
+        extensions: Default::default(),
+        extras: Default::default(),
+        name: None,
+        uri,
+    });
     let mut offset = 0usize;
-    let mut acc = |root: &mut json::Root, len: usize, count: usize, ct, ty, normalized: bool, target: Option<json::buffer::Target>, minmax: Option<(Vec<f32>, Vec<f32>)>| {
+    let mut acc = |root: &mut json::Root,
+                   len: usize,
+                   count: usize,
+                   ct,
+                   ty,
+                   normalized: bool,
+                   target: Option<json::buffer::Target>,
+                   minmax: Option<(Vec<f32>, Vec<f32>)>| {
         let view = root.push(json::buffer::View {
             buffer,
             byte_length: USize64::from(len),
@@ -292,19 +354,90 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
             sparse: None,
         })
     };
-    let lo: Vec<f32> = (0..3).map(|a| disc.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min)).collect();
-    let hi: Vec<f32> = (0..3).map(|a| disc.iter().map(|p| p[a]).fold(f32::NEG_INFINITY, f32::max)).collect();
-    let a_pos = acc(&mut root, 12 * disc.len(), disc.len(), ComponentType::F32, Type::Vec3, false, Some(json::buffer::Target::ArrayBuffer), Some((lo, hi)));
-    let a_nrm = acc(&mut root, 12 * disc.len(), disc.len(), ComponentType::F32, Type::Vec3, false, Some(json::buffer::Target::ArrayBuffer), None);
-    let a_idx = acc(&mut root, 4 * idx.len(), idx.len(), ComponentType::U32, Type::Scalar, false, Some(json::buffer::Target::ElementArrayBuffer), None);
-    let a_t = acc(&mut root, 12 * n, n, ComponentType::F32, Type::Vec3, false, None, None);
-    let a_r = acc(&mut root, 16 * n, n, ComponentType::F32, Type::Vec4, false, None, None);
-    let a_s = acc(&mut root, 12 * n, n, ComponentType::F32, Type::Vec3, false, None, None);
-    let a_c = acc(&mut root, 4 * n, n, ComponentType::U8, Type::Vec4, true, None, None);
+    let lo: Vec<f32> = (0..3)
+        .map(|a| disc.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min))
+        .collect();
+    let hi: Vec<f32> = (0..3)
+        .map(|a| disc.iter().map(|p| p[a]).fold(f32::NEG_INFINITY, f32::max))
+        .collect();
+    let a_pos = acc(
+        &mut root,
+        12 * disc.len(),
+        disc.len(),
+        ComponentType::F32,
+        Type::Vec3,
+        false,
+        Some(json::buffer::Target::ArrayBuffer),
+        Some((lo, hi)),
+    );
+    let a_nrm = acc(
+        &mut root,
+        12 * disc.len(),
+        disc.len(),
+        ComponentType::F32,
+        Type::Vec3,
+        false,
+        Some(json::buffer::Target::ArrayBuffer),
+        None,
+    );
+    let a_idx = acc(
+        &mut root,
+        4 * idx.len(),
+        idx.len(),
+        ComponentType::U32,
+        Type::Scalar,
+        false,
+        Some(json::buffer::Target::ElementArrayBuffer),
+        None,
+    );
+    let a_t = acc(
+        &mut root,
+        12 * n,
+        n,
+        ComponentType::F32,
+        Type::Vec3,
+        false,
+        None,
+        None,
+    );
+    let a_r = acc(
+        &mut root,
+        16 * n,
+        n,
+        ComponentType::F32,
+        Type::Vec4,
+        false,
+        None,
+        None,
+    );
+    let a_s = acc(
+        &mut root,
+        12 * n,
+        n,
+        ComponentType::F32,
+        Type::Vec3,
+        false,
+        None,
+        None,
+    );
+    let a_c = acc(
+        &mut root,
+        4 * n,
+        n,
+        ComponentType::U8,
+        Type::Vec4,
+        true,
+        None,
+        None,
+    );
     let mut map = BTreeMap::new();
     map.insert(Valid(json::mesh::Semantic::Positions), a_pos);
     map.insert(Valid(json::mesh::Semantic::Normals), a_nrm);
-    let material = root.push(json::Material { double_sided: true, name: Some("pss splat".into()), ..Default::default() });
+    let material = root.push(json::Material {
+        double_sided: true,
+        name: Some("pss splat".into()),
+        ..Default::default()
+    });
     let mesh = root.push(json::Mesh {
         extensions: Default::default(),
         extras: Default::default(),
@@ -332,21 +465,53 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
         extensions: Some(json::extensions::scene::Node { others }),
         ..Default::default()
     });
-    let scene = root.push(json::Scene { extensions: Default::default(), extras: Default::default(), name: None, nodes: vec![node] });
+    let scene = root.push(json::Scene {
+        extensions: Default::default(),
+        extras: Default::default(),
+        name: None,
+        nodes: vec![node],
+    });
     root.scene = Some(scene);
-    let copy_all = |w: &mut std::io::BufWriter<std::fs::File>, p: &mut crate::sink::Parts| -> std::io::Result<()> {
+    let copy_all = |w: &mut std::io::BufWriter<std::fs::File>,
+                    p: &mut crate::sink::Parts|
+     -> std::io::Result<()> {
         w.write_all(&head)?;
         for i in 0..4 {
             p.copy(i, w)?;
         }
         Ok(())
     };
+    emit(&path, spool, &root, bin_len, glb, copy_all)
+}
+
+/// Writes `root` with its binary buffer (`bin_len` bytes written by
+/// `copy_all` from the spool): one `.glb`, or `.gltf` plus its `.bin`.
+fn emit<F>(
+    path: &Path,
+    spool: Spool,
+    root: &json::Root,
+    bin_len: usize,
+    glb: bool,
+    copy_all: F,
+) -> Result<(), WriteError>
+where
+    F: FnOnce(
+        &mut std::io::BufWriter<std::fs::File>,
+        &mut crate::sink::Parts,
+    ) -> std::io::Result<()>,
+{
+    let err = |m: String| WriteError {
+        path: path.to_path_buf(),
+        msg: m,
+    };
     if glb {
-        let mut json_bytes = json::serialize::to_vec(&root).map_err(|e| err(e.to_string()))?;
+        let mut json_bytes = json::serialize::to_vec(root).map_err(|e| err(e.to_string()))?;
         while json_bytes.len() % 4 != 0 {
             json_bytes.push(b' ');
         }
-        let total: u32 = (12 + 8 + json_bytes.len() + 8 + bin_len).try_into().map_err(|_| err("output exceeds the 4 GiB limit of binary glTF".into()))?;
+        let total: u32 = (12 + 8 + json_bytes.len() + 8 + bin_len)
+            .try_into()
+            .map_err(|_| err("output exceeds the 4 GiB limit of binary glTF".into()))?;
         spool.finish(|w, p| {
             w.write_all(b"glTF")?;
             w.write_all(&2u32.to_le_bytes())?;
@@ -359,21 +524,51 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
             copy_all(w, p)
         })
     } else {
-        let text = json::serialize::to_string_pretty(&root).map_err(|e| err(e.to_string()))?;
-        spool.finish_as(&bin_path, copy_all)?;
-        write_atomic(&path, |w| w.write_all(text.as_bytes()))
+        let text = json::serialize::to_string_pretty(root).map_err(|e| err(e.to_string()))?;
+        spool.finish_as(&path.with_extension("bin"), copy_all)?;
+        write_atomic(path, |w| w.write_all(text.as_bytes()))
     }
 }
 
+/// The `uri` of the `.bin` beside a `.gltf`; none for a `.glb`.
+fn bin_uri(path: &Path, glb: bool) -> Option<String> {
+    (!glb).then(|| {
+        path.with_extension("bin")
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .to_string()
+    })
+}
+
 /// The document: attributes one after another in the buffer, then indices.
-fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [f32; 3]), uri: Option<String>) -> json::Root {
+fn document(
+    kind: GltfKind,
+    verts: usize,
+    indices: usize,
+    (lo, hi): ([f32; 3], [f32; 3]),
+    uri: Option<String>,
+) -> json::Root {
     let attributes = attrs(kind);
     let bin_len: usize = attributes.iter().map(|a| a.elem * verts).sum::<usize>() + 4 * indices;
     let mut root = json::Root::default();
     root.asset.generator = Some(format!("pss {}", env!("CARGO_PKG_VERSION")));
-    let buffer = root.push(json::Buffer { byte_length: USize64::from(bin_len), extensions: Default::default(), extras: Default::default(), name: None, uri });
+    let buffer = root.push(json::Buffer {
+        byte_length: USize64::from(bin_len),
+        extensions: Default::default(),
+        extras: Default::default(),
+        name: None,
+        uri,
+    });
     let mut offset = 0;
-    let mut push_accessor = |root: &mut json::Root, len: usize, count: usize, ct, ty, normalized, target, minmax: bool| {
+    let mut push_accessor = |root: &mut json::Root,
+                             len: usize,
+                             count: usize,
+                             ct,
+                             ty,
+                             normalized,
+                             target,
+                             minmax: bool| {
         let view = root.push(json::buffer::View {
             buffer,
             byte_length: USize64::from(len),
@@ -402,16 +597,41 @@ fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [
     };
     let mut map = BTreeMap::new();
     for (i, a) in attributes.iter().enumerate() {
-        let acc = push_accessor(&mut root, a.elem * verts, verts, a.ct, a.ty, a.normalized, json::buffer::Target::ArrayBuffer, i == 0);
+        let acc = push_accessor(
+            &mut root,
+            a.elem * verts,
+            verts,
+            a.ct,
+            a.ty,
+            a.normalized,
+            json::buffer::Target::ArrayBuffer,
+            i == 0,
+        );
         map.insert(Valid(a.semantic.clone()), acc);
     }
     let idx = (indices > 0).then(|| {
-        push_accessor(&mut root, 4 * indices, indices, ComponentType::U32, Type::Scalar, false, json::buffer::Target::ElementArrayBuffer, false)
+        push_accessor(
+            &mut root,
+            4 * indices,
+            indices,
+            ComponentType::U32,
+            Type::Scalar,
+            false,
+            json::buffer::Target::ElementArrayBuffer,
+            false,
+        )
     });
     let material = (kind != GltfKind::Points).then(|| {
         root.push(json::Material {
             double_sided: kind == GltfKind::Discs,
-            name: Some(if kind == GltfKind::Discs { "pss splat" } else { "pss surface" }.into()),
+            name: Some(
+                if kind == GltfKind::Discs {
+                    "pss splat"
+                } else {
+                    "pss surface"
+                }
+                .into(),
+            ),
             pbr_metallic_roughness: json::material::PbrMetallicRoughness {
                 metallic_factor: json::material::StrengthFactor(0.0),
                 roughness_factor: json::material::StrengthFactor(0.8),
@@ -423,19 +643,26 @@ fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [
     let mesh = root.push(json::Mesh {
         extensions: Default::default(),
         extras: Default::default(),
-        name: Some(match kind {
-            GltfKind::Points => "pss points",
-            GltfKind::Discs => "pss splat discs",
-            GltfKind::Mesh => "pss mesh",
-            GltfKind::Instanced => "pss splat disc",
-        }.into()),
+        name: Some(
+            match kind {
+                GltfKind::Points => "pss points",
+                GltfKind::Discs => "pss splat discs",
+                GltfKind::Mesh => "pss mesh",
+                GltfKind::Instanced => "pss splat disc",
+            }
+            .into(),
+        ),
         primitives: vec![json::mesh::Primitive {
             attributes: map,
             extensions: Default::default(),
             extras: Default::default(),
             indices: idx,
             material,
-            mode: Valid(if kind == GltfKind::Points { json::mesh::Mode::Points } else { json::mesh::Mode::Triangles }),
+            mode: Valid(if kind == GltfKind::Points {
+                json::mesh::Mode::Points
+            } else {
+                json::mesh::Mode::Triangles
+            }),
             targets: None,
         }],
         weights: None,
@@ -446,7 +673,12 @@ fn document(kind: GltfKind, verts: usize, indices: usize, (lo, hi): ([f32; 3], [
         rotation: Some(json::scene::UnitQuaternion(Z_UP_TO_Y_UP)),
         ..Default::default()
     });
-    let scene = root.push(json::Scene { extensions: Default::default(), extras: Default::default(), name: None, nodes: vec![node] });
+    let scene = root.push(json::Scene {
+        extensions: Default::default(),
+        extras: Default::default(),
+        name: None,
+        nodes: vec![node],
+    });
     root.scene = Some(scene);
     root
 }

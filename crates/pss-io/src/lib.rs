@@ -35,7 +35,10 @@ pub struct InputError {
 
 impl InputError {
     pub fn new(path: &Path, msg: impl Into<String>) -> InputError {
-        InputError { path: path.to_path_buf(), msg: msg.into() }
+        InputError {
+            path: path.to_path_buf(),
+            msg: msg.into(),
+        }
     }
 }
 
@@ -50,7 +53,10 @@ pub struct WriteError {
 /// Reads a volume, choosing the reader by the file name: `.nrrd`/`.nhdr`,
 /// `.nii`/`.nii.gz`, otherwise raw (flags or a name with dims and type).
 pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, InputError> {
-    let name = path.file_name().map(|n| n.to_string_lossy().to_lowercase()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
     if !path.exists() {
         return Err(InputError::new(path, "no such file"));
     }
@@ -77,14 +83,23 @@ pub fn available_memory() -> Option<u64> {
 /// overflow, and the decoded volume (f32) plus the raw samples must fit.
 pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<usize, InputError> {
     if dims.iter().any(|&d| d == 0) {
-        return Err(InputError::new(path, format!("dims {}x{}x{} contain a zero", dims[0], dims[1], dims[2])));
+        return Err(InputError::new(
+            path,
+            format!("dims {}x{}x{} contain a zero", dims[0], dims[1], dims[2]),
+        ));
     }
     let count = dims[0]
         .checked_mul(dims[1])
         .and_then(|c| c.checked_mul(dims[2]))
         .filter(|c| c.checked_mul(8).is_some())
         .ok_or_else(|| {
-            InputError::new(path, format!("dims {}x{}x{} overflow the voxel count", dims[0], dims[1], dims[2]))
+            InputError::new(
+                path,
+                format!(
+                    "dims {}x{}x{} overflow the voxel count",
+                    dims[0], dims[1], dims[2]
+                ),
+            )
         })?;
     let need = count as u128 * (4 + sample_size) as u128;
     if let Some(avail) = available_memory() {
@@ -122,7 +137,10 @@ pub fn gunzip_exact(path: &Path, compressed: &[u8], want: usize) -> Result<Vec<u
             }
             Ok(n) => got += n,
             Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-                return Err(InputError::new(path, format!("gzip stream ends early after {got} of {want} bytes")))
+                return Err(InputError::new(
+                    path,
+                    format!("gzip stream ends early after {got} of {want} bytes"),
+                ))
             }
             Err(e) => return Err(InputError::new(path, format!("corrupt gzip data: {e}"))),
         }
@@ -130,10 +148,14 @@ pub fn gunzip_exact(path: &Path, compressed: &[u8], want: usize) -> Result<Vec<u
     let mut extra = [0u8; 1];
     match dec.read(&mut extra) {
         Ok(0) => Ok(out),
-        Ok(_) => Err(InputError::new(path, format!("gzip data holds more than the {want} bytes the header describes"))),
-        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-            Err(InputError::new(path, "gzip stream ends early (truncated trailer)"))
-        }
+        Ok(_) => Err(InputError::new(
+            path,
+            format!("gzip data holds more than the {want} bytes the header describes"),
+        )),
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Err(InputError::new(
+            path,
+            "gzip stream ends early (truncated trailer)",
+        )),
         Err(e) => Err(InputError::new(path, format!("corrupt gzip data: {e}"))),
     }
 }
@@ -158,7 +180,10 @@ pub fn axis_aligned(path: &Path, cols: [[f64; 3]; 3]) -> Result<[f64; 3], InputE
         let c = cols[a];
         let len = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
         if !(len > 0.0) || !len.is_finite() {
-            return Err(InputError::new(path, format!("axis {a} has a zero or invalid direction {c:?}")));
+            return Err(InputError::new(
+                path,
+                format!("axis {a} has a zero or invalid direction {c:?}"),
+            ));
         }
         for b in 0..3 {
             if b != a && c[b].abs() > 1e-6 * len {

@@ -43,7 +43,11 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), WriteError> {
         return write_atomic(path, |w| {
             writeln!(w, "# written by pss {}", env!("CARGO_PKG_VERSION"))?;
             for (p, n) in mesh.pos.iter().zip(&mesh.nrm) {
-                writeln!(w, "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}", p[0], p[1], p[2], n[0], n[1], n[2])?;
+                writeln!(
+                    w,
+                    "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
+                    p[0], p[1], p[2], n[0], n[1], n[2]
+                )?;
             }
             for t in &mesh.tri {
                 let [a, b, c] = t.map(|i| i + 1);
@@ -52,5 +56,8 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), WriteError> {
             Ok(())
         });
     }
-    Err(WriteError { path: path.to_path_buf(), msg: "mesh output must end in .glb, .gltf, .ply or .obj".into() })
+    Err(WriteError {
+        path: path.to_path_buf(),
+        msg: "mesh output must end in .glb, .gltf, .ply or .obj".into(),
+    })
 }

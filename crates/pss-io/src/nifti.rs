@@ -64,13 +64,18 @@ impl Hdr<'_> {
     }
     fn f32(&self, o: usize) -> f64 {
         let a: [u8; 4] = self.b[o..o + 4].try_into().unwrap();
-        (if self.big { f32::from_be_bytes(a) } else { f32::from_le_bytes(a) }) as f64
+        (if self.big {
+            f32::from_be_bytes(a)
+        } else {
+            f32::from_le_bytes(a)
+        }) as f64
     }
 }
 
 /// Reads a NIfTI-1 volume.
 pub fn read(path: &Path) -> Result<Volume, InputError> {
-    let file = std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    let file =
+        std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
     let gz = file.starts_with(&[0x1f, 0x8b]);
     // the header first (decompressing only its 348 bytes), then the sizes it gives
     let head: Vec<u8> = if gz {
@@ -78,40 +83,74 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         let mut h = vec![0u8; HDR];
         flate2::read::MultiGzDecoder::new(&file[..])
             .read_exact(&mut h)
-            .map_err(|_| InputError::new(path, "gzip stream ends early, inside the NIfTI header"))?;
+            .map_err(|_| {
+                InputError::new(path, "gzip stream ends early, inside the NIfTI header")
+            })?;
         h
     } else {
         if file.len() < HDR {
-            return Err(InputError::new(path, format!("truncated: {} bytes, a NIfTI-1 header needs 348", file.len())));
+            return Err(InputError::new(
+                path,
+                format!(
+                    "truncated: {} bytes, a NIfTI-1 header needs 348",
+                    file.len()
+                ),
+            ));
         }
         file[..HDR].to_vec()
     };
-    let big = match (i32::from_le_bytes(head[0..4].try_into().unwrap()), i32::from_be_bytes(head[0..4].try_into().unwrap())) {
+    let big = match (
+        i32::from_le_bytes(head[0..4].try_into().unwrap()),
+        i32::from_be_bytes(head[0..4].try_into().unwrap()),
+    ) {
         (348, _) => false,
         (_, 348) => true,
-        _ => return Err(InputError::new(path, "not a NIfTI-1 file (sizeof_hdr is not 348)")),
+        _ => {
+            return Err(InputError::new(
+                path,
+                "not a NIfTI-1 file (sizeof_hdr is not 348)",
+            ))
+        }
     };
     let h = Hdr { b: &head, big };
     match &head[344..348] {
         b"n+1\0" => {}
-        b"ni1\0" => return Err(InputError::new(path, "NIfTI-1 pairs (.hdr/.img) are not supported; convert to a single .nii")),
+        b"ni1\0" => {
+            return Err(InputError::new(
+                path,
+                "NIfTI-1 pairs (.hdr/.img) are not supported; convert to a single .nii",
+            ))
+        }
         m => return Err(InputError::new(path, format!("bad NIfTI-1 magic {m:?}"))),
     }
     let ndim = h.i16(40);
     let d: Vec<i64> = (0..7).map(|i| h.i16(42 + 2 * i) as i64).collect();
     if !(3..=7).contains(&ndim) || d[3..ndim as usize].iter().any(|&x| x != 1) {
-        return Err(InputError::new(path, format!("only 3-D scalar volumes are supported (dim = {:?})", &d[..ndim.clamp(0, 7) as usize])));
+        return Err(InputError::new(
+            path,
+            format!(
+                "only 3-D scalar volumes are supported (dim = {:?})",
+                &d[..ndim.clamp(0, 7) as usize]
+            ),
+        ));
     }
     if d[..3].iter().any(|&x| x <= 0) {
-        return Err(InputError::new(path, format!("bad dims {}x{}x{}", d[0], d[1], d[2])));
+        return Err(InputError::new(
+            path,
+            format!("bad dims {}x{}x{}", d[0], d[1], d[2]),
+        ));
     }
     let dims = [d[0] as usize, d[1] as usize, d[2] as usize];
     let code = h.i16(70);
-    let dtype = dtype_of(code).ok_or_else(|| InputError::new(path, format!("unsupported NIfTI datatype code {code}")))?;
+    let dtype = dtype_of(code)
+        .ok_or_else(|| InputError::new(path, format!("unsupported NIfTI datatype code {code}")))?;
     let pixdim: Vec<f64> = (0..8).map(|i| h.f32(76 + 4 * i)).collect();
     let vox_offset = h.f32(108);
     if !(vox_offset >= HDR as f64) || vox_offset.fract() != 0.0 {
-        return Err(InputError::new(path, format!("bad vox_offset {vox_offset}")));
+        return Err(InputError::new(
+            path,
+            format!("bad vox_offset {vox_offset}"),
+        ));
     }
     let (slope, inter) = (h.f32(112), h.f32(116));
     let qform_code = h.i16(252);
@@ -141,45 +180,94 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         }
     }
 
-    let spacing_of = |i: usize| if pixdim[i] > 0.0 && pixdim[i].is_finite() { pixdim[i] } else { 1.0 };
+    let spacing_of = |i: usize| {
+        if pixdim[i] > 0.0 && pixdim[i].is_finite() {
+            pixdim[i]
+        } else {
+            1.0
+        }
+    };
     let (signed, origin) = if sform_code > 0 {
-        let rows: Vec<[f64; 4]> = (0..3).map(|r| [0, 1, 2, 3].map(|c| h.f32(280 + 16 * r + 4 * c))).collect();
+        let rows: Vec<[f64; 4]> = (0..3)
+            .map(|r| [0, 1, 2, 3].map(|c| h.f32(280 + 16 * r + 4 * c)))
+            .collect();
         let cols = [0, 1, 2].map(|c| [rows[0][c], rows[1][c], rows[2][c]]);
-        (axis_aligned(path, cols)?, [rows[0][3], rows[1][3], rows[2][3]])
+        (
+            axis_aligned(path, cols)?,
+            [rows[0][3], rows[1][3], rows[2][3]],
+        )
     } else if qform_code > 0 {
         let (b, c, dq) = (h.f32(256), h.f32(260), h.f32(264));
         let a = (1.0 - (b * b + c * c + dq * dq)).max(0.0).sqrt();
         let r = [
-            [a * a + b * b - c * c - dq * dq, 2.0 * (b * c - a * dq), 2.0 * (b * dq + a * c)],
-            [2.0 * (b * c + a * dq), a * a + c * c - b * b - dq * dq, 2.0 * (c * dq - a * b)],
-            [2.0 * (b * dq - a * c), 2.0 * (c * dq + a * b), a * a + dq * dq - c * c - b * b],
+            [
+                a * a + b * b - c * c - dq * dq,
+                2.0 * (b * c - a * dq),
+                2.0 * (b * dq + a * c),
+            ],
+            [
+                2.0 * (b * c + a * dq),
+                a * a + c * c - b * b - dq * dq,
+                2.0 * (c * dq - a * b),
+            ],
+            [
+                2.0 * (b * dq - a * c),
+                2.0 * (c * dq + a * b),
+                a * a + dq * dq - c * c - b * b,
+            ],
         ];
         let qfac = if pixdim[0] < 0.0 { -1.0 } else { 1.0 };
         let s = [spacing_of(1), spacing_of(2), qfac * spacing_of(3)];
         let cols = [0, 1, 2].map(|col| [0, 1, 2].map(|row| r[row][col] * s[col]));
-        (axis_aligned(path, cols)?, [h.f32(268), h.f32(272), h.f32(276)])
+        (
+            axis_aligned(path, cols)?,
+            [h.f32(268), h.f32(272), h.f32(276)],
+        )
     } else {
         ([spacing_of(1), spacing_of(2), spacing_of(3)], [0.0; 3])
     };
     let _ = h.i32(0);
-    let mut vol = Volume { dims, spacing: [1.0; 3], origin, data, dtype };
+    let mut vol = Volume {
+        dims,
+        spacing: [1.0; 3],
+        origin,
+        data,
+        dtype,
+    };
     normalise_axes(&mut vol, signed);
     Ok(vol)
 }
 
 /// Writes a single-file NIfTI-1 (`.nii`, or gzip when the name ends in `.gz`)
 /// with an axis-aligned sform; used by `pss synth` and the reader tests.
-pub fn write(path: &Path, vol: &Volume, dtype: DType, big_endian: bool) -> Result<(), crate::WriteError> {
+pub fn write(
+    path: &Path,
+    vol: &Volume,
+    dtype: DType,
+    big_endian: bool,
+) -> Result<(), crate::WriteError> {
     let mut h = vec![0u8; 352];
     let put_i16 = |h: &mut Vec<u8>, o: usize, v: i16| {
-        h[o..o + 2].copy_from_slice(&if big_endian { v.to_be_bytes() } else { v.to_le_bytes() })
+        h[o..o + 2].copy_from_slice(&if big_endian {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        })
     };
     let put_i32 = |h: &mut Vec<u8>, o: usize, v: i32| {
-        h[o..o + 4].copy_from_slice(&if big_endian { v.to_be_bytes() } else { v.to_le_bytes() })
+        h[o..o + 4].copy_from_slice(&if big_endian {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        })
     };
     let put_f32 = |h: &mut Vec<u8>, o: usize, v: f64| {
         let v = v as f32;
-        h[o..o + 4].copy_from_slice(&if big_endian { v.to_be_bytes() } else { v.to_le_bytes() })
+        h[o..o + 4].copy_from_slice(&if big_endian {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        })
     };
     put_i32(&mut h, 0, 348);
     put_i16(&mut h, 40, 3);

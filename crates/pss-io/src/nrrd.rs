@@ -11,7 +11,9 @@ fn nrrd_type(s: &str) -> Option<DType> {
     Some(match s.trim() {
         "signed char" | "int8" | "int8_t" => DType::I8,
         "uchar" | "unsigned char" | "uint8" | "uint8_t" => DType::U8,
-        "short" | "short int" | "signed short" | "signed short int" | "int16" | "int16_t" => DType::I16,
+        "short" | "short int" | "signed short" | "signed short int" | "int16" | "int16_t" => {
+            DType::I16
+        }
         "ushort" | "unsigned short" | "unsigned short int" | "uint16" | "uint16_t" => DType::U16,
         "int" | "signed int" | "int32" | "int32_t" => DType::I32,
         "uint" | "unsigned int" | "uint32" | "uint32_t" => DType::U32,
@@ -41,7 +43,12 @@ fn parse_vector(path: &Path, s: &str) -> Result<Option<[f64; 3]>, InputError> {
     }
     let inner = s.strip_prefix('(').and_then(|s| s.strip_suffix(')'));
     let bad = || InputError::new(path, format!("cannot parse vector {s:?}"));
-    let v: Vec<f64> = inner.ok_or_else(bad)?.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
+    let v: Vec<f64> = inner
+        .ok_or_else(bad)?
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad())?;
     if v.len() != 3 {
         return Err(InputError::new(path, format!("vector {s:?} is not 3-D")));
     }
@@ -50,7 +57,8 @@ fn parse_vector(path: &Path, s: &str) -> Result<Option<[f64; 3]>, InputError> {
 
 /// Reads an attached or detached NRRD volume.
 pub fn read(path: &Path) -> Result<Volume, InputError> {
-    let bytes = std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    let bytes =
+        std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
     if !bytes.starts_with(b"NRRD000") {
         return Err(InputError::new(path, "not a NRRD file (no NRRD000x magic)"));
     }
@@ -60,8 +68,14 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
     let mut first = true;
     let mut ended = false;
     while pos < bytes.len() {
-        let end = bytes[pos..].iter().position(|&b| b == b'\n').map(|e| pos + e).unwrap_or(bytes.len());
-        let line = String::from_utf8_lossy(&bytes[pos..end]).trim_end_matches('\r').to_string();
+        let end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map(|e| pos + e)
+            .unwrap_or(bytes.len());
+        let line = String::from_utf8_lossy(&bytes[pos..end])
+            .trim_end_matches('\r')
+            .to_string();
         pos = (end + 1).min(bytes.len());
         if first {
             first = false;
@@ -80,13 +94,22 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         fields.insert(k.trim().to_lowercase(), v.trim().to_string());
     }
     let get = |k: &str| fields.get(k).map(|s| s.as_str());
-    let need = |k: &str| get(k).ok_or_else(|| InputError::new(path, format!("header lacks the required field '{k}'")));
+    let need = |k: &str| {
+        get(k)
+            .ok_or_else(|| InputError::new(path, format!("header lacks the required field '{k}'")))
+    };
 
     let ty_s = need("type")?;
-    let dtype = nrrd_type(ty_s).ok_or_else(|| InputError::new(path, format!("unknown type {ty_s:?}")))?;
-    let dim: usize = need("dimension")?.parse().map_err(|_| InputError::new(path, "bad dimension"))?;
+    let dtype =
+        nrrd_type(ty_s).ok_or_else(|| InputError::new(path, format!("unknown type {ty_s:?}")))?;
+    let dim: usize = need("dimension")?
+        .parse()
+        .map_err(|_| InputError::new(path, "bad dimension"))?;
     if dim != 3 {
-        return Err(InputError::new(path, format!("only 3-D scalar volumes are supported (dimension {dim})")));
+        return Err(InputError::new(
+            path,
+            format!("only 3-D scalar volumes are supported (dimension {dim})"),
+        ));
     }
     let sizes: Vec<usize> = need("sizes")?
         .split_whitespace()
@@ -94,7 +117,10 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         .collect::<Result<_, _>>()
         .map_err(|_| InputError::new(path, "bad sizes"))?;
     if sizes.len() != 3 {
-        return Err(InputError::new(path, format!("sizes has {} entries for dimension 3", sizes.len())));
+        return Err(InputError::new(
+            path,
+            format!("sizes has {} entries for dimension 3", sizes.len()),
+        ));
     }
     let dims = [sizes[0], sizes[1], sizes[2]];
     let big_endian = match get("endian") {
@@ -110,10 +136,17 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         let parts: Vec<&str> = dirs.split_whitespace().collect();
         // vectors may contain spaces after commas: rejoin on ')'
         let joined: String = parts.join("");
-        let vecs: Vec<String> = joined.split_inclusive(')').map(|s| s.to_string()).filter(|s| !s.is_empty()).collect();
+        let vecs: Vec<String> = joined
+            .split_inclusive(')')
+            .map(|s| s.to_string())
+            .filter(|s| !s.is_empty())
+            .collect();
         let mut cols = [[0.0; 3]; 3];
         if vecs.len() != 3 {
-            return Err(InputError::new(path, format!("space directions {dirs:?} needs 3 vectors")));
+            return Err(InputError::new(
+                path,
+                format!("space directions {dirs:?} needs 3 vectors"),
+            ));
         }
         for a in 0..3 {
             cols[a] = parse_vector(path, &vecs[a])?
@@ -127,10 +160,17 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
             .collect::<Result<_, _>>()
             .map_err(|_| InputError::new(path, format!("bad spacings {sp:?}")))?;
         if v.len() != 3 {
-            return Err(InputError::new(path, format!("spacings {sp:?} needs 3 values")));
+            return Err(InputError::new(
+                path,
+                format!("spacings {sp:?} needs 3 values"),
+            ));
         }
         for a in 0..3 {
-            signed[a] = if v[a].is_finite() && v[a] != 0.0 { v[a] } else { 1.0 };
+            signed[a] = if v[a].is_finite() && v[a] != 0.0 {
+                v[a]
+            } else {
+                1.0
+            };
         }
     }
     if let Some(o) = get("space origin") {
@@ -144,32 +184,49 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
     let (data_path, data_bytes): (PathBuf, Vec<u8>) = match get("data file").or(get("datafile")) {
         Some(f) => {
             if f.starts_with("LIST") || f.contains('%') {
-                return Err(InputError::new(path, format!("multi-file data {f:?} is not supported")));
+                return Err(InputError::new(
+                    path,
+                    format!("multi-file data {f:?} is not supported"),
+                ));
             }
             let p = if Path::new(f).is_absolute() {
                 PathBuf::from(f)
             } else {
                 path.parent().unwrap_or(Path::new(".")).join(f)
             };
-            let b = std::fs::read(&p).map_err(|e| InputError::new(&p, format!("cannot read data file: {e}")))?;
+            let b = std::fs::read(&p)
+                .map_err(|e| InputError::new(&p, format!("cannot read data file: {e}")))?;
             (p, b)
         }
         None => {
             if !ended {
-                return Err(InputError::new(path, "header has no data file and no blank line before attached data"));
+                return Err(InputError::new(
+                    path,
+                    "header has no data file and no blank line before attached data",
+                ));
             }
             (path.to_path_buf(), bytes[pos..].to_vec())
         }
     };
     let mut data_slice: &[u8] = &data_bytes;
     if let Some(ls) = get("line skip").or(get("lineskip")) {
-        let n: usize = ls.parse().map_err(|_| InputError::new(path, "bad line skip"))?;
+        let n: usize = ls
+            .parse()
+            .map_err(|_| InputError::new(path, "bad line skip"))?;
         for _ in 0..n {
-            let e = data_slice.iter().position(|&b| b == b'\n').ok_or_else(|| InputError::new(&data_path, "line skip past the end of the data"))?;
+            let e = data_slice
+                .iter()
+                .position(|&b| b == b'\n')
+                .ok_or_else(|| InputError::new(&data_path, "line skip past the end of the data"))?;
             data_slice = &data_slice[e + 1..];
         }
     }
-    let byte_skip: i64 = get("byte skip").or(get("byteskip")).map(|s| s.parse()).transpose().map_err(|_| InputError::new(path, "bad byte skip"))?.unwrap_or(0);
+    let byte_skip: i64 = get("byte skip")
+        .or(get("byteskip"))
+        .map(|s| s.parse())
+        .transpose()
+        .map_err(|_| InputError::new(path, "bad byte skip"))?
+        .unwrap_or(0);
 
     let mut data = Vec::with_capacity(count);
     match encoding.as_str() {
@@ -192,7 +249,10 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
             if body.len() > want {
                 return Err(InputError::new(
                     &data_path,
-                    format!("data holds {} bytes but the header's sizes and type describe {want}", body.len()),
+                    format!(
+                        "data holds {} bytes but the header's sizes and type describe {want}",
+                        body.len()
+                    ),
                 ));
             }
             dtype.decode(body, big_endian, &mut data);
@@ -201,31 +261,59 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
             let raw = gunzip_exact(&data_path, data_slice, want)?;
             let skip = byte_skip.max(0) as usize;
             if skip != 0 {
-                return Err(InputError::new(path, "byte skip with gzip encoding is not supported"));
+                return Err(InputError::new(
+                    path,
+                    "byte skip with gzip encoding is not supported",
+                ));
             }
             dtype.decode(&raw, big_endian, &mut data);
         }
         "ascii" | "text" | "txt" => {
-            let text = std::str::from_utf8(data_slice).map_err(|_| InputError::new(&data_path, "ascii data is not text"))?;
+            let text = std::str::from_utf8(data_slice)
+                .map_err(|_| InputError::new(&data_path, "ascii data is not text"))?;
             for tok in text.split_whitespace() {
                 if data.len() == count {
-                    return Err(InputError::new(&data_path, format!("ascii data holds more than the {count} values of the header")));
+                    return Err(InputError::new(
+                        &data_path,
+                        format!("ascii data holds more than the {count} values of the header"),
+                    ));
                 }
-                data.push(tok.parse::<f64>().map_err(|_| InputError::new(&data_path, format!("bad ascii value {tok:?}")))? as f32);
+                data.push(
+                    tok.parse::<f64>().map_err(|_| {
+                        InputError::new(&data_path, format!("bad ascii value {tok:?}"))
+                    })? as f32,
+                );
             }
             if data.len() < count {
-                return Err(InputError::new(&data_path, format!("ascii data ends after {} of {count} values", data.len())));
+                return Err(InputError::new(
+                    &data_path,
+                    format!("ascii data ends after {} of {count} values", data.len()),
+                ));
             }
         }
-        e => return Err(InputError::new(path, format!("unsupported encoding {e:?} (use raw, gzip or ascii)"))),
+        e => {
+            return Err(InputError::new(
+                path,
+                format!("unsupported encoding {e:?} (use raw, gzip or ascii)"),
+            ))
+        }
     }
-    let mut vol = Volume { dims, spacing: [1.0; 3], origin, data, dtype };
+    let mut vol = Volume {
+        dims,
+        spacing: [1.0; 3],
+        origin,
+        data,
+        dtype,
+    };
     normalise_axes(&mut vol, signed);
     Ok(vol)
 }
 
 fn truncated(path: &Path, want: usize, got: usize) -> InputError {
-    InputError::new(path, format!("truncated: the header describes {want} bytes of data, the file has {got}"))
+    InputError::new(
+        path,
+        format!("truncated: the header describes {want} bytes of data, the file has {got}"),
+    )
 }
 
 /// How [`write`] stores the samples.
@@ -252,10 +340,13 @@ pub fn write(
     if encoding == Encoding::Gzip {
         use std::io::Write;
         let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-        enc.write_all(&body).and_then(|_| enc.finish()).map(|b| body = b).map_err(|e| crate::WriteError {
-            path: path.to_path_buf(),
-            msg: e.to_string(),
-        })?;
+        enc.write_all(&body)
+            .and_then(|_| enc.finish())
+            .map(|b| body = b)
+            .map_err(|e| crate::WriteError {
+                path: path.to_path_buf(),
+                msg: e.to_string(),
+            })?;
     }
     let [sx, sy, sz] = vol.spacing;
     let [ox, oy, oz] = vol.origin;

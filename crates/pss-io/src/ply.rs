@@ -45,18 +45,45 @@ pub fn quat_z_to(n: [f32; 3]) -> [f32; 4] {
 fn header(kind: PlyKind, ascii: bool, count: usize) -> String {
     let props: &[&str] = match kind {
         PlyKind::Surfel => &[
-            "float x", "float y", "float z", "float nx", "float ny", "float nz", "float radius", "uchar red", "uchar green",
-            "uchar blue", "float quality",
+            "float x",
+            "float y",
+            "float z",
+            "float nx",
+            "float ny",
+            "float nz",
+            "float radius",
+            "uchar red",
+            "uchar green",
+            "uchar blue",
+            "float quality",
         ],
         PlyKind::Gaussian => &[
-            "float x", "float y", "float z", "float nx", "float ny", "float nz", "float f_dc_0", "float f_dc_1", "float f_dc_2",
-            "float opacity", "float scale_0", "float scale_1", "float scale_2", "float rot_0", "float rot_1", "float rot_2",
+            "float x",
+            "float y",
+            "float z",
+            "float nx",
+            "float ny",
+            "float nz",
+            "float f_dc_0",
+            "float f_dc_1",
+            "float f_dc_2",
+            "float opacity",
+            "float scale_0",
+            "float scale_1",
+            "float scale_2",
+            "float rot_0",
+            "float rot_1",
+            "float rot_2",
             "float rot_3",
         ],
     };
     let mut h = format!(
         "ply\nformat {} 1.0\ncomment written by pss {}\nelement vertex {count}\n",
-        if ascii { "ascii" } else { "binary_little_endian" },
+        if ascii {
+            "ascii"
+        } else {
+            "binary_little_endian"
+        },
         env!("CARGO_PKG_VERSION")
     );
     for p in props {
@@ -68,13 +95,33 @@ fn header(kind: PlyKind, ascii: bool, count: usize) -> String {
 
 /// The float fields of one 3DGS record, in header order.
 pub fn gaussian_record(pts: &PointSet, i: usize) -> [f32; 17] {
-    let (p, n, c, r) = (pts.pos[i], pts.nrm[i], pts.color[i], pts.radius[i].max(1e-30));
+    let (p, n, c, r) = (
+        pts.pos[i],
+        pts.nrm[i],
+        pts.color[i],
+        pts.radius[i].max(1e-30),
+    );
     let q = quat_z_to(n);
     let dc = c.map(|x| (x as f32 / 255.0 - 0.5) / SH_C0);
     let logit = (SPLAT_OPACITY / (1.0 - SPLAT_OPACITY)).ln();
     [
-        p[0], p[1], p[2], n[0], n[1], n[2], dc[0], dc[1], dc[2], logit,
-        r.ln(), r.ln(), (SPLAT_FLATNESS * r).ln(), q[0], q[1], q[2], q[3],
+        p[0],
+        p[1],
+        p[2],
+        n[0],
+        n[1],
+        n[2],
+        dc[0],
+        dc[1],
+        dc[2],
+        logit,
+        r.ln(),
+        r.ln(),
+        (SPLAT_FLATNESS * r).ln(),
+        q[0],
+        q[1],
+        q[2],
+        q[3],
     ]
 }
 
@@ -89,7 +136,12 @@ pub struct PlySink {
 
 impl PlySink {
     pub fn create(path: &Path, kind: PlyKind, ascii: bool) -> Result<PlySink, WriteError> {
-        Ok(PlySink { spool: Spool::new(path, &["vertices"])?, count: 0, kind, ascii })
+        Ok(PlySink {
+            spool: Spool::new(path, &["vertices"])?,
+            count: 0,
+            kind,
+            ascii,
+        })
     }
 }
 
@@ -110,7 +162,17 @@ impl PointSink for PlySink {
                     let _ = writeln!(
                         buf,
                         "{:?} {:?} {:?} {:?} {:?} {:?} {:?} {} {} {} {:?}",
-                        p[0], p[1], p[2], n[0], n[1], n[2], pts.radius[i], c[0], c[1], c[2], pts.quality[i]
+                        p[0],
+                        p[1],
+                        p[2],
+                        n[0],
+                        n[1],
+                        n[2],
+                        pts.radius[i],
+                        c[0],
+                        c[1],
+                        c[2],
+                        pts.quality[i]
                     );
                 }
                 (PlyKind::Gaussian, false) => {

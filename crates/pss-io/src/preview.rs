@@ -50,9 +50,20 @@ impl Canvas {
             // two-sided Lambert plus ambient
             let lambert = (n[0] * light[0] + n[1] * light[1] + n[2] * light[2]).abs();
             let shade = (0.18 + 0.82 * lambert).min(1.0);
-            let c = [(235.0 * shade) as u8, (222.0 * shade) as u8, (200.0 * shade) as u8, 255];
-            let (x0, x1) = ((u - r).floor().max(0.0) as i64, (u + r).ceil().min(size as f32 - 1.0) as i64);
-            let (y0, y1) = ((v - r).floor().max(0.0) as i64, (v + r).ceil().min(size as f32 - 1.0) as i64);
+            let c = [
+                (235.0 * shade) as u8,
+                (222.0 * shade) as u8,
+                (200.0 * shade) as u8,
+                255,
+            ];
+            let (x0, x1) = (
+                (u - r).floor().max(0.0) as i64,
+                (u + r).ceil().min(size as f32 - 1.0) as i64,
+            );
+            let (y0, y1) = (
+                (v - r).floor().max(0.0) as i64,
+                (v + r).ceil().min(size as f32 - 1.0) as i64,
+            );
             for y in y0..=y1 {
                 for x in x0..=x1 {
                     let (dx, dy) = (x as f32 + 0.5 - u, y as f32 + 0.5 - v);
@@ -71,13 +82,19 @@ impl Canvas {
 
     /// Writes the PNG atomically.
     pub fn save(&self, path: &Path) -> Result<(), WriteError> {
-        write_atomic(path, |w| self.img.write_to(w, image::ImageFormat::Png).map_err(|e| std::io::Error::other(e.to_string())))
+        write_atomic(path, |w| {
+            self.img
+                .write_to(w, image::ImageFormat::Png)
+                .map_err(|e| std::io::Error::other(e.to_string()))
+        })
     }
 }
 
 /// Renders `pts` into a `size` x `size` RGBA image (transparent background).
 pub fn render(pts: &PointSet, size: u32) -> image::RgbaImage {
-    let Some((lo, hi)) = pts.bounds() else { return image::RgbaImage::new(size, size) };
+    let Some((lo, hi)) = pts.bounds() else {
+        return image::RgbaImage::new(size, size);
+    };
     let mut c = Canvas::new(size, lo, hi);
     c.draw(pts);
     c.img
@@ -87,14 +104,26 @@ pub fn render(pts: &PointSet, size: u32) -> image::RgbaImage {
 pub fn write_png(path: &Path, pts: &PointSet, size: u32) -> Result<(), WriteError> {
     let img = render(pts, size);
     write_atomic(path, |w| {
-        img.write_to(w, image::ImageFormat::Png).map_err(|e| std::io::Error::other(e.to_string()))
+        img.write_to(w, image::ImageFormat::Png)
+            .map_err(|e| std::io::Error::other(e.to_string()))
     })
 }
 
 /// Writes packed RGBA pixels (`r | g << 8 | b << 16 | a << 24`, top row
 /// first) as a PNG, atomically.
-pub fn write_rgba_png(path: &Path, width: u32, height: u32, rgba: &[u32]) -> Result<(), WriteError> {
+pub fn write_rgba_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    rgba: &[u32],
+) -> Result<(), WriteError> {
     let bytes: Vec<u8> = rgba.iter().flat_map(|p| p.to_le_bytes()).collect();
-    let img = image::RgbaImage::from_raw(width, height, bytes).ok_or_else(|| WriteError { path: path.to_path_buf(), msg: "image size mismatch".into() })?;
-    write_atomic(path, |w| img.write_to(w, image::ImageFormat::Png).map_err(|e| std::io::Error::other(e.to_string())))
+    let img = image::RgbaImage::from_raw(width, height, bytes).ok_or_else(|| WriteError {
+        path: path.to_path_buf(),
+        msg: "image size mismatch".into(),
+    })?;
+    write_atomic(path, |w| {
+        img.write_to(w, image::ImageFormat::Png)
+            .map_err(|e| std::io::Error::other(e.to_string()))
+    })
 }

@@ -18,7 +18,10 @@ pub struct RawOptions {
 
 /// Dims and type from a name like `engine_256x256x128_uint8.raw`.
 pub fn from_name(path: &Path) -> (Option<[usize; 3]>, Option<DType>) {
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
     let stem = name.split('.').next().unwrap_or("");
     let mut dims = None;
     let mut dtype = None;
@@ -47,12 +50,20 @@ pub fn read(path: &Path, opts: &RawOptions) -> Result<Volume, InputError> {
         )
     })?;
     let dtype = opts.dtype.or(name_type).ok_or_else(|| {
-        InputError::new(path, "raw volume without a sample type (give --dtype u8|i8|u16|i16|u32|i32|f32|f64)")
+        InputError::new(
+            path,
+            "raw volume without a sample type (give --dtype u8|i8|u16|i16|u32|i32|f32|f64)",
+        )
     })?;
     let count = check_dims(path, dims, dtype.size())?;
     let want = count * dtype.size();
-    let file = std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
-    let body = if file.starts_with(&[0x1f, 0x8b]) { gunzip_exact(path, &file, want)? } else { file };
+    let file =
+        std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    let body = if file.starts_with(&[0x1f, 0x8b]) {
+        gunzip_exact(path, &file, want)?
+    } else {
+        file
+    };
     if body.len() != want {
         return Err(InputError::new(
             path,
@@ -70,7 +81,16 @@ pub fn read(path: &Path, opts: &RawOptions) -> Result<Volume, InputError> {
     dtype.decode(&body, opts.big_endian, &mut data);
     let spacing = opts.spacing.unwrap_or([1.0; 3]);
     if spacing.iter().any(|s| !(*s > 0.0) || !s.is_finite()) {
-        return Err(InputError::new(path, format!("spacing {spacing:?} must be positive")));
+        return Err(InputError::new(
+            path,
+            format!("spacing {spacing:?} must be positive"),
+        ));
     }
-    Ok(Volume { dims, spacing, origin: opts.origin.unwrap_or([0.0; 3]), data, dtype })
+    Ok(Volume {
+        dims,
+        spacing,
+        origin: opts.origin.unwrap_or([0.0; 3]),
+        data,
+        dtype,
+    })
 }

@@ -29,7 +29,11 @@ pub struct OutputFormat {
 
 impl Default for OutputFormat {
     fn default() -> Self {
-        OutputFormat { ply: crate::ply::PlyKind::Surfel, ascii: false, gltf: crate::gltf::GltfKind::Points }
+        OutputFormat {
+            ply: crate::ply::PlyKind::Surfel,
+            ascii: false,
+            gltf: crate::gltf::GltfKind::Points,
+        }
     }
 }
 
@@ -37,11 +41,18 @@ impl Default for OutputFormat {
 pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, WriteError> {
     let name = path.to_string_lossy().to_lowercase();
     if name.ends_with(".ply") {
-        Ok(Box::new(crate::ply::PlySink::create(path, format.ply, format.ascii)?))
+        Ok(Box::new(crate::ply::PlySink::create(
+            path,
+            format.ply,
+            format.ascii,
+        )?))
     } else if name.ends_with(".glb") || name.ends_with(".gltf") {
         Ok(Box::new(crate::gltf::GltfSink::create(path, format.gltf)?))
     } else {
-        Err(WriteError { path: path.to_path_buf(), msg: "output must end in .ply, .glb or .gltf".into() })
+        Err(WriteError {
+            path: path.to_path_buf(),
+            msg: "output must end in .ply, .glb or .gltf".into(),
+        })
     }
 }
 
@@ -73,7 +84,10 @@ impl Parts<'_> {
 }
 
 fn hidden(path: &Path, tag: &str) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
     path.with_file_name(format!(".{name}.{tag}.tmp-{}", std::process::id()))
 }
 
@@ -88,14 +102,23 @@ impl Spool {
                 .create(true)
                 .truncate(true)
                 .open(&path)
-                .map_err(|e| WriteError { path: target.to_path_buf(), msg: e.to_string() })?;
+                .map_err(|e| WriteError {
+                    path: target.to_path_buf(),
+                    msg: e.to_string(),
+                })?;
             files.push((path, BufWriter::with_capacity(1 << 20, f)));
         }
-        Ok(Spool { target: target.to_path_buf(), files })
+        Ok(Spool {
+            target: target.to_path_buf(),
+            files,
+        })
     }
 
     fn err(&self, e: std::io::Error) -> WriteError {
-        WriteError { path: self.target.clone(), msg: e.to_string() }
+        WriteError {
+            path: self.target.clone(),
+            msg: e.to_string(),
+        }
     }
 
     pub fn append(&mut self, part: usize, bytes: &[u8]) -> Result<(), WriteError> {
@@ -120,10 +143,15 @@ impl Spool {
         for (_, f) in &mut self.files {
             let r = f.flush();
             if let Err(e) = r {
-                return Err(WriteError { path: self.target.clone(), msg: e.to_string() });
+                return Err(WriteError {
+                    path: self.target.clone(),
+                    msg: e.to_string(),
+                });
             }
         }
-        let mut parts = Parts { files: &mut self.files };
+        let mut parts = Parts {
+            files: &mut self.files,
+        };
         crate::atomic::write_atomic(target, |w| assemble(w, &mut parts))
     }
 }

@@ -29,8 +29,16 @@ pub fn write(path: &Path, pts: &PointSet) -> Option<Result<(), WriteError>> {
         for i in 0..pts.len() {
             let (p, n) = (pts.pos[i], pts.nrm[i]);
             match kind {
-                0 | 2 => writeln!(w, "{:?} {:?} {:?} {:?} {:?} {:?}", p[0], p[1], p[2], n[0], n[1], n[2])?,
-                _ => writeln!(w, "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}", p[0], p[1], p[2], n[0], n[1], n[2])?,
+                0 | 2 => writeln!(
+                    w,
+                    "{:?} {:?} {:?} {:?} {:?} {:?}",
+                    p[0], p[1], p[2], n[0], n[1], n[2]
+                )?,
+                _ => writeln!(
+                    w,
+                    "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
+                    p[0], p[1], p[2], n[0], n[1], n[2]
+                )?,
             }
         }
         Ok(())

@@ -19,7 +19,10 @@ pub enum Backend {
 impl Backend {
     /// Opens the backend; the string is a one-line notice for the user when
     /// `auto` fell back to the CPU.
-    pub fn open(choice: BackendChoice, device: Option<&str>) -> Result<(Backend, Option<String>), ClError> {
+    pub fn open(
+        choice: BackendChoice,
+        device: Option<&str>,
+    ) -> Result<(Backend, Option<String>), ClError> {
         match choice {
             BackendChoice::Cpu => Ok((Backend::Cpu, None)),
             BackendChoice::OpenCl => Ok((Backend::OpenCl(Box::new(Runtime::new(device)?)), None)),

@@ -74,7 +74,9 @@ pub enum ExtractError {
     IsoOutsideRange { value: f64, min: f32, max: f32 },
     #[error("the volume has no finite samples")]
     NoData,
-    #[error("no candidate voxels found (try another --iso, a wider --tau, or a lower --threshold)")]
+    #[error(
+        "no candidate voxels found (try another --iso, a wider --tau, or a lower --threshold)"
+    )]
     NoCandidates,
     #[error("a brick of {need} bytes (one slice plus a halo of {halo} slices each side) exceeds the memory limit of {limit} bytes")]
     BrickTooLarge { need: u64, halo: usize, limit: u64 },
@@ -163,16 +165,36 @@ fn run_stage(
         let r = done..end;
         match (backend, stages) {
             (Backend::OpenCl(_), Some(s)) => match which {
-                Stage::Predictor => s.predictor(&pos[r.clone()], &nrm[r.clone()], &mut out_p[r.clone()], &mut out_n[r])?,
-                Stage::Corrector => s.corrector(&pos[r.clone()], &nrm[r.clone()], &mut out_p[r.clone()], &mut out_n[r])?,
+                Stage::Predictor => s.predictor(
+                    &pos[r.clone()],
+                    &nrm[r.clone()],
+                    &mut out_p[r.clone()],
+                    &mut out_n[r],
+                )?,
+                Stage::Corrector => s.corrector(
+                    &pos[r.clone()],
+                    &nrm[r.clone()],
+                    &mut out_p[r.clone()],
+                    &mut out_n[r],
+                )?,
             },
             _ => match which {
-                Stage::Predictor => {
-                    cpu::predictor(w, params, &pos[r.clone()], &nrm[r.clone()], &mut out_p[r.clone()], &mut out_n[r])
-                }
-                Stage::Corrector => {
-                    cpu::corrector(w, params, &pos[r.clone()], &nrm[r.clone()], &mut out_p[r.clone()], &mut out_n[r])
-                }
+                Stage::Predictor => cpu::predictor(
+                    w,
+                    params,
+                    &pos[r.clone()],
+                    &nrm[r.clone()],
+                    &mut out_p[r.clone()],
+                    &mut out_n[r],
+                ),
+                Stage::Corrector => cpu::corrector(
+                    w,
+                    params,
+                    &pos[r.clone()],
+                    &nrm[r.clone()],
+                    &mut out_p[r.clone()],
+                    &mut out_n[r],
+                ),
             },
         }
         done = end;
@@ -187,7 +209,10 @@ fn compact(p: Vec<[f32; 4]>, n: Vec<[f32; 4]>) -> (Vec<[f32; 4]>, Vec<[f32; 4]>)
 }
 
 /// The parameters after defaults, in world units.
-pub fn resolve(vol: &Volume, opts: &ExtractOptions) -> Result<(Params, Surface, [f64; 4]), ExtractError> {
+pub fn resolve(
+    vol: &Volume,
+    opts: &ExtractOptions,
+) -> Result<(Params, Surface, [f64; 4]), ExtractError> {
     let (min, max) = vol.value_range().ok_or(ExtractError::NoData)?;
     let range = (max - min) as f64;
     let vox = (vol.spacing[0] * vol.spacing[1] * vol.spacing[2]).cbrt();
@@ -195,10 +220,15 @@ pub fn resolve(vol: &Volume, opts: &ExtractOptions) -> Result<(Params, Surface, 
     let h = opts.h.map(|h| h * unit).unwrap_or(2.0 * vox);
     let rho = opts.radius.map(|r| r * unit).unwrap_or(2.0 * h);
     if !(h > 0.0) || !h.is_finite() || !(rho > 0.0) || !rho.is_finite() {
-        return Err(ExtractError::BadOption(format!("h ({h}) and radius ({rho}) must be positive")));
+        return Err(ExtractError::BadOption(format!(
+            "h ({h}) and radius ({rho}) must be positive"
+        )));
     }
     if !(0.0..=1.0).contains(&opts.a1) {
-        return Err(ExtractError::BadOption(format!("--a1 {} must lie in [0, 1]", opts.a1)));
+        return Err(ExtractError::BadOption(format!(
+            "--a1 {} must lie in [0, 1]",
+            opts.a1
+        )));
     }
     let (surface, k, tau) = match opts.surface {
         SurfaceOpt::Iso(v) => {
@@ -208,21 +238,43 @@ pub fn resolve(vol: &Volume, opts: &ExtractOptions) -> Result<(Params, Surface, 
             let k = opts.k.unwrap_or(0.15 * range);
             let tau = opts.tau.unwrap_or(k);
             if !(k > 0.0) || !(tau > 0.0) {
-                return Err(ExtractError::BadOption(format!("k ({k}) and tau ({tau}) must be positive")));
+                return Err(ExtractError::BadOption(format!(
+                    "k ({k}) and tau ({tau}) must be positive"
+                )));
             }
-            (Surface::Iso { value: v as f32, k: k as f32, tau: tau as f32 }, k, tau)
+            (
+                Surface::Iso {
+                    value: v as f32,
+                    k: k as f32,
+                    tau: tau as f32,
+                },
+                k,
+                tau,
+            )
         }
         SurfaceOpt::Gradient(t) => {
             let tau = t.unwrap_or(0.5);
             if !(0.0..1.0).contains(&tau) {
-                return Err(ExtractError::BadOption(format!("--threshold {tau} must lie in [0, 1)")));
+                return Err(ExtractError::BadOption(format!(
+                    "--threshold {tau} must lie in [0, 1)"
+                )));
             }
             (Surface::Gradient { tau: tau as f32 }, 0.0, tau)
         }
     };
     let params = Params {
-        dims: [vol.dims[0] as i32, vol.dims[1] as i32, vol.dims[2] as i32, 0],
-        spacing: [vol.spacing[0] as f32, vol.spacing[1] as f32, vol.spacing[2] as f32, 0.0],
+        dims: [
+            vol.dims[0] as i32,
+            vol.dims[1] as i32,
+            vol.dims[2] as i32,
+            0,
+        ],
+        spacing: [
+            vol.spacing[0] as f32,
+            vol.spacing[1] as f32,
+            vol.spacing[2] as f32,
+            0.0,
+        ],
         h: h as f32,
         // shrunk by 5e-6 (relative) so that voxels at exactly rho, which the
         // lattice makes common, are outside at every scale, not by rounding
@@ -247,29 +299,49 @@ pub struct Brick {
 }
 
 /// Splits the volume into z slabs whose weights fit the memory limit.
-pub fn plan_bricks(vol: &Volume, params: &Params, backend: &Backend, max_memory: Option<u64>) -> Result<Vec<Brick>, ExtractError> {
+pub fn plan_bricks(
+    vol: &Volume,
+    params: &Params,
+    backend: &Backend,
+    max_memory: Option<u64>,
+) -> Result<Vec<Brick>, ExtractError> {
     let nz = vol.dims[2];
     let plane = (vol.dims[0] * vol.dims[1]) as u64;
     let limit = max_memory.or(match backend {
         Backend::OpenCl(rt) => Some((rt.info.global_mem / 2).min(rt.info.max_alloc)),
         Backend::Cpu => None,
     });
-    let Some(limit) = limit else { return Ok(vec![Brick { core: (0, nz), slab: (0, nz) }]) };
+    let Some(limit) = limit else {
+        return Ok(vec![Brick {
+            core: (0, nz),
+            slab: (0, nz),
+        }]);
+    };
     if plane * nz as u64 * 4 <= limit {
-        return Ok(vec![Brick { core: (0, nz), slab: (0, nz) }]);
+        return Ok(vec![Brick {
+            core: (0, nz),
+            slab: (0, nz),
+        }]);
     }
     // every voxel a candidate's stages read lies within 2 rho + b of it (see predictor.cl)
     let halo = ((2.0 * params.rho as f64 + params.b as f64) / vol.spacing[2]).ceil() as usize + 1;
     let slices = (limit / (4 * plane)) as usize;
     if slices < 2 * halo + 1 {
-        return Err(ExtractError::BrickTooLarge { need: (2 * halo as u64 + 1) * plane * 4, halo, limit });
+        return Err(ExtractError::BrickTooLarge {
+            need: (2 * halo as u64 + 1) * plane * 4,
+            halo,
+            limit,
+        });
     }
     let core = slices - 2 * halo;
     let mut out = Vec::new();
     let mut k = 0;
     while k < nz {
         let end = (k + core).min(nz);
-        out.push(Brick { core: (k, end), slab: (k.saturating_sub(halo), (end + halo).min(nz)) });
+        out.push(Brick {
+            core: (k, end),
+            slab: (k.saturating_sub(halo), (end + halo).min(nz)),
+        });
         k = end;
     }
     Ok(out)
@@ -345,8 +417,14 @@ pub fn extract_each(
             continue;
         }
         let shift = (slab.0 as f64 * sz) as f32;
-        let local = |v: &[[f32; 4]]| -> Vec<[f32; 4]> { v.iter().map(|q| [q[0], q[1], q[2] - shift, q[3]]).collect() };
-        let (pos, nrm) = if plan.len() == 1 { (wts.pos[first..last].to_vec(), wts.nrm[first..last].to_vec()) } else { (local(&wts.pos[first..last]), wts.nrm[first..last].to_vec()) };
+        let local = |v: &[[f32; 4]]| -> Vec<[f32; 4]> {
+            v.iter().map(|q| [q[0], q[1], q[2] - shift, q[3]]).collect()
+        };
+        let (pos, nrm) = if plan.len() == 1 {
+            (wts.pos[first..last].to_vec(), wts.nrm[first..last].to_vec())
+        } else {
+            (local(&wts.pos[first..last]), wts.nrm[first..last].to_vec())
+        };
         let w = &wts.w[slab.0 * plane..slab.1 * plane];
         let mut bp = params;
         bp.dims[2] = (slab.1 - slab.0) as i32;
@@ -355,7 +433,16 @@ pub fn extract_each(
             Backend::Cpu => None,
         };
         let t = Instant::now();
-        let (pp, pn) = run_stage(backend, stages.as_ref(), Stage::Predictor, w, &bp, &pos, &nrm, progress)?;
+        let (pp, pn) = run_stage(
+            backend,
+            stages.as_ref(),
+            Stage::Predictor,
+            w,
+            &bp,
+            &pos,
+            &nrm,
+            progress,
+        )?;
         let (mut bpp, mut bpn) = compact(pp, pn);
         stats.seconds.predictor += t.elapsed().as_secs_f64();
         stats.dropped_predictor += pos.len() - bpp.len();
@@ -363,7 +450,16 @@ pub fn extract_each(
         if opts.stage == Stage::Corrector {
             let t = Instant::now();
             let before = bpp.len();
-            let (cp, cn) = run_stage(backend, stages.as_ref(), Stage::Corrector, w, &bp, &bpp, &bpn, progress)?;
+            let (cp, cn) = run_stage(
+                backend,
+                stages.as_ref(),
+                Stage::Corrector,
+                w,
+                &bp,
+                &bpp,
+                &bpn,
+                progress,
+            )?;
             (bpp, bpn) = compact(cp, cn);
             stats.seconds.corrector += t.elapsed().as_secs_f64();
             stats.dropped_corrector += before - bpp.len();
@@ -371,7 +467,16 @@ pub fn extract_each(
         }
         stats.output_points += bpp.len();
         emit(PointSet {
-            pos: bpp.iter().map(|q| [(o[0] + q[0] as f64) as f32, (o[1] + q[1] as f64) as f32, (o[2] + (q[2] + shift) as f64) as f32]).collect(),
+            pos: bpp
+                .iter()
+                .map(|q| {
+                    [
+                        (o[0] + q[0] as f64) as f32,
+                        (o[1] + q[1] as f64) as f32,
+                        (o[2] + (q[2] + shift) as f64) as f32,
+                    ]
+                })
+                .collect(),
             nrm: bpn.iter().map(|m| [m[0], m[1], m[2]]).collect(),
             radius: vec![(0.75 * unit) as f32; bpp.len()],
             quality: bpp.iter().map(|q| q[3]).collect(),

@@ -3,8 +3,8 @@
 //! chosen [`Backend`] (an OpenCL device or the CPU reference twins).
 
 mod backend;
-pub mod meshing;
 pub mod extract;
+pub mod meshing;
 pub mod project;
 pub mod render;
 pub use extract::{plan_bricks, resolve, Brick};

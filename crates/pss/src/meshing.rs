@@ -22,7 +22,10 @@ fn tangents(n: [f32; 3]) -> ([f32; 3], [f32; 3]) {
     let sgn = if n[2] >= 0.0 { 1.0 } else { -1.0 };
     let a = -1.0 / (sgn + n[2]);
     let b = n[0] * n[1] * a;
-    ([1.0 + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0]], [b, sgn + n[1] * n[1] * a, -n[1]])
+    (
+        [1.0 + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0]],
+        [b, sgn + n[1] * n[1] * a, -n[1]],
+    )
 }
 
 fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
@@ -37,7 +40,10 @@ fn near(grid: &Grid, p: [f32; 3], radius: f32, out: &mut Vec<(f32, u32)>) {
     for z in lo[2]..=hi[2] {
         for y in lo[1]..=hi[1] {
             let row = grid.cell_index([lo[0], y, z]) as usize;
-            let (b, e) = (grid.start[row], grid.start[row + (hi[0] - lo[0]) as usize + 1]);
+            let (b, e) = (
+                grid.start[row],
+                grid.start[row + (hi[0] - lo[0]) as usize + 1],
+            );
             for k in b..e {
                 let q = grid.pts[k as usize];
                 let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);
@@ -98,7 +104,9 @@ pub fn mesh_points(pts: &PointSet) -> Option<Mesh> {
                 if j as usize != i && dot(nrm[j as usize], n) < 0.3 {
                     continue;
                 }
-                let Ok(h) = t.insert(Point2::new(dot(d, u) as f64, dot(d, v) as f64)) else { continue };
+                let Ok(h) = t.insert(Point2::new(dot(d, u) as f64, dot(d, v) as f64)) else {
+                    continue;
+                };
                 if h.index() == ids.len() {
                     ids.push(j);
                 }
@@ -140,17 +148,31 @@ pub fn mesh_points(pts: &PointSet) -> Option<Mesh> {
     // different diagonals), add the shortest such triangles that keep the
     // mesh manifold and consistently wound
     let perimeter = |t: &[u32; 3]| -> f32 {
-        (0..3).map(|k| {
-            let (p, q) = (pos[t[k] as usize], pos[t[(k + 1) % 3] as usize]);
-            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-        }).sum()
+        (0..3)
+            .map(|k| {
+                let (p, q) = (pos[t[k] as usize], pos[t[(k + 1) % 3] as usize]);
+                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+            })
+            .sum()
     };
-    second.sort_by(|a, b| perimeter(a).partial_cmp(&perimeter(b)).unwrap().then(a.cmp(b)));
-    third.sort_by(|a, b| perimeter(a).partial_cmp(&perimeter(b)).unwrap().then(a.cmp(b)));
+    second.sort_by(|a, b| {
+        perimeter(a)
+            .partial_cmp(&perimeter(b))
+            .unwrap()
+            .then(a.cmp(b))
+    });
+    third.sort_by(|a, b| {
+        perimeter(a)
+            .partial_cmp(&perimeter(b))
+            .unwrap()
+            .then(a.cmp(b))
+    });
     second.extend(third);
     let mut directed: std::collections::HashSet<(u32, u32)> = std::collections::HashSet::new();
     let mut uses: HashMap<(u32, u32), u8> = HashMap::new();
-    let add = |t: [u32; 3], directed: &mut std::collections::HashSet<(u32, u32)>, uses: &mut HashMap<(u32, u32), u8>| {
+    let add = |t: [u32; 3],
+               directed: &mut std::collections::HashSet<(u32, u32)>,
+               uses: &mut HashMap<(u32, u32), u8>| {
         for k in 0..3 {
             let (a, b) = (t[k], t[(k + 1) % 3]);
             directed.insert((a, b));
@@ -190,7 +212,10 @@ fn fill_small_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>) {
     }
     // the hole runs against its neighbours: boundary edge (a, b) gives hole edge b -> a
     let mut next: HashMap<u32, Vec<u32>> = HashMap::new();
-    for (&(a, b), _) in directed.iter().filter(|(&(a, b), _)| !directed.contains_key(&(b, a))) {
+    for (&(a, b), _) in directed
+        .iter()
+        .filter(|(&(a, b), _)| !directed.contains_key(&(b, a)))
+    {
         next.entry(b).or_default().push(a);
     }
     let mut done: std::collections::HashSet<u32> = std::collections::HashSet::new();
@@ -227,11 +252,13 @@ fn fill_small_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>) {
         }
         while lp.len() > 3 {
             let m = lp.len();
-            let k = (0..m).min_by(|&x, &y| {
-                let dx = d2(lp[(x + m - 1) % m], lp[(x + 1) % m]);
-                let dy = d2(lp[(y + m - 1) % m], lp[(y + 1) % m]);
-                dx.partial_cmp(&dy).unwrap()
-            }).unwrap();
+            let k = (0..m)
+                .min_by(|&x, &y| {
+                    let dx = d2(lp[(x + m - 1) % m], lp[(x + 1) % m]);
+                    let dy = d2(lp[(y + m - 1) % m], lp[(y + 1) % m]);
+                    dx.partial_cmp(&dy).unwrap()
+                })
+                .unwrap();
             tri.push([lp[(k + m - 1) % m], lp[k], lp[(k + 1) % m]]);
             lp.remove(k);
         }

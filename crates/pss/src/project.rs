@@ -31,7 +31,11 @@ pub struct ProjectOptions {
 
 impl Default for ProjectOptions {
     fn default() -> Self {
-        ProjectOptions { h: None, radius: None, iterations: 2 }
+        ProjectOptions {
+            h: None,
+            radius: None,
+            iterations: 2,
+        }
     }
 }
 
@@ -175,7 +179,12 @@ pub struct CloudSetup {
 impl CloudSetup {
     /// Checks the cloud's size, derives `h` (default [`H_PER_SPACING`] mean
     /// spacings) and `rho` (default 2h), and builds the grid.
-    pub fn new(cloud: &Cloud, h: Option<f64>, radius: Option<f64>, iterations: u32) -> Result<CloudSetup, ProjectError> {
+    pub fn new(
+        cloud: &Cloud,
+        h: Option<f64>,
+        radius: Option<f64>,
+        iterations: u32,
+    ) -> Result<CloudSetup, ProjectError> {
         if cloud.len() < MIN_POINTS {
             return Err(ProjectError::TooFewPoints(cloud.len()));
         }
@@ -187,7 +196,9 @@ impl CloudSetup {
         };
         let rho = radius.unwrap_or(2.0 * h);
         if !(h > 0.0 && h.is_finite() && rho > 0.0 && rho.is_finite()) {
-            return Err(ProjectError::BadOption(format!("h ({h}) and radius ({rho}) must be positive")));
+            return Err(ProjectError::BadOption(format!(
+                "h ({h}) and radius ({rho}) must be positive"
+            )));
         }
         let grid = Grid::build(&cloud.pos, h as f32, rho as f32);
         let params = CloudParams {
@@ -198,7 +209,13 @@ impl CloudSetup {
             iterations: iterations as i32,
             min_neighbours: 8,
         };
-        Ok(CloudSetup { spacing, h, rho, grid, params })
+        Ok(CloudSetup {
+            spacing,
+            h,
+            rho,
+            grid,
+            params,
+        })
     }
 }
 
@@ -214,7 +231,11 @@ pub fn orientation_hints(cloud: &Cloud, order: impl Iterator<Item = usize>) -> V
     }
     order
         .map(|i| {
-            let given = cloud.nrm.as_ref().map(|v| v[i]).filter(|m| m.iter().any(|&x| x != 0.0));
+            let given = cloud
+                .nrm
+                .as_ref()
+                .map(|v| v[i])
+                .filter(|m| m.iter().any(|&x| x != 0.0));
             let h = given.unwrap_or_else(|| {
                 let d = [0, 1, 2].map(|a| (cloud.pos[i][a] as f64 - centroid[a]) as f32);
                 let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
@@ -230,10 +251,21 @@ pub fn orientation_hints(cloud: &Cloud, order: impl Iterator<Item = usize>) -> V
 }
 
 /// Projects every point of `cloud` onto its PSS.
-pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress: &dyn Fn(&str, usize, usize)) -> Result<Projection, ProjectError> {
+pub fn project(
+    cloud: &Cloud,
+    opts: &ProjectOptions,
+    backend: &Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<Projection, ProjectError> {
     let n = cloud.len();
     let t = Instant::now();
-    let CloudSetup { spacing, h, rho, grid, params } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
+    let CloudSetup {
+        spacing,
+        h,
+        rho,
+        grid,
+        params,
+    } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
     let grid_s = t.elapsed().as_secs_f64();
 
     // points go through the kernel in grid order, so that neighbouring work
@@ -255,15 +287,35 @@ pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress
         let end = (done + CHUNK).min(n);
         let r = done..end;
         match &stages {
-            Some(s) => s.project(&pos[r.clone()], &hint[r.clone()], &mut out_p[r.clone()], &mut out_n[r])?,
-            None => cpu::project(&grid.pts, &grid.start, &params, &pos[r.clone()], &hint[r.clone()], &mut out_p[r.clone()], &mut out_n[r]),
+            Some(s) => s.project(
+                &pos[r.clone()],
+                &hint[r.clone()],
+                &mut out_p[r.clone()],
+                &mut out_n[r],
+            )?,
+            None => cpu::project(
+                &grid.pts,
+                &grid.start,
+                &params,
+                &pos[r.clone()],
+                &hint[r.clone()],
+                &mut out_p[r.clone()],
+                &mut out_n[r],
+            ),
         }
         done = end;
         progress("project", done, n);
     }
     let project_s = t.elapsed().as_secs_f64();
     let radius = spacing.unwrap_or(h / 2.0) as f32;
-    let radius_of = |i: usize| cloud.radius.as_ref().map(|r| r[i]).filter(|&r| r > 0.0).unwrap_or(radius);
+    let radius_of = |i: usize| {
+        cloud
+            .radius
+            .as_ref()
+            .map(|r| r[i])
+            .filter(|&r| r > 0.0)
+            .unwrap_or(radius)
+    };
     let mut back = vec![0usize; n];
     for (k, &i) in order.iter().enumerate() {
         back[i] = k;
@@ -278,7 +330,12 @@ pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress
             points.nrm.push([m[0], m[1], m[2]]);
             points.radius.push(radius_of(i));
             points.quality.push(p[3]);
-            points.color.push(cloud.color.as_ref().map_or(pss_core::DEFAULT_COLOR, |c| c[i]));
+            points.color.push(
+                cloud
+                    .color
+                    .as_ref()
+                    .map_or(pss_core::DEFAULT_COLOR, |c| c[i]),
+            );
         }
     }
     let stats = ProjectStats {
@@ -293,20 +350,34 @@ pub fn project(cloud: &Cloud, opts: &ProjectOptions, backend: &Backend, progress
         grid_cells: grid.cells(),
         grid_cell_size: grid.cell as f64,
         grid_bytes: grid.bytes(),
-        seconds: ProjectSeconds { grid: grid_s, project: project_s, ..Default::default() },
+        seconds: ProjectSeconds {
+            grid: grid_s,
+            project: project_s,
+            ..Default::default()
+        },
         backend: backend.kind().into(),
         device: backend.device(),
         ..Default::default()
     };
-    Ok(Projection { points, index, stats })
+    Ok(Projection {
+        points,
+        index,
+        stats,
+    })
 }
 
 /// Normals by one local fit per point (positions unchanged), oriented like
 /// [`orientation_hints`]; points whose fit fails keep their hint.
 pub fn estimate_normals(cloud: &Cloud, backend: &Backend) -> Result<Vec<[f32; 3]>, ProjectError> {
-    let opts = ProjectOptions { iterations: 1, ..Default::default() };
+    let opts = ProjectOptions {
+        iterations: 1,
+        ..Default::default()
+    };
     let out = project(cloud, &opts, backend, &|_, _, _| {})?;
-    let mut normals: Vec<[f32; 3]> = orientation_hints(cloud, 0..cloud.len()).iter().map(|h| [h[0], h[1], h[2]]).collect();
+    let mut normals: Vec<[f32; 3]> = orientation_hints(cloud, 0..cloud.len())
+        .iter()
+        .map(|h| [h[0], h[1], h[2]])
+        .collect();
     for (k, &i) in out.index.iter().enumerate() {
         normals[i] = out.points.nrm[k];
     }

@@ -31,7 +31,13 @@ impl View {
     /// v = u x w; pixel (i, j) looks along normalize(w + x u + y v).
     pub fn params(&self, cloud: &CloudParams, max_restarts: i32) -> RenderParams {
         let sub = |a: [f32; 3], b: [f32; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-        let cross = |a: [f32; 3], b: [f32; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+        let cross = |a: [f32; 3], b: [f32; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
         let norm = |a: [f32; 3]| {
             let l = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
             [a[0] / l, a[1] / l, a[2] / l]
@@ -47,7 +53,12 @@ impl View {
             flags |= SHADOWS;
         }
         RenderParams {
-            eye: [self.eye[0], self.eye[1], self.eye[2], (self.fov.to_radians() / 2.0).tan()],
+            eye: [
+                self.eye[0],
+                self.eye[1],
+                self.eye[2],
+                (self.fov.to_radians() / 2.0).tan(),
+            ],
             u: [u[0], u[1], u[2], self.width as f32 / self.height as f32],
             v: [v[0], v[1], v[2], 0.0],
             w: [w[0], w[1], w[2], 0.0],
@@ -80,7 +91,17 @@ pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
     let dir = [0.0, -0.94, 0.34];
     let eye = [0, 1, 2].map(|a| c[a] + dir[a] * dist);
     let light = [c[0] - 1.5 * r, c[1] - 3.0 * r, c[2] + 3.0 * r];
-    View { width, height, eye, target: c, up: [0.0, 0.0, 1.0], fov, light, reflect: false, shadows: false }
+    View {
+        width,
+        height,
+        eye,
+        target: c,
+        up: [0.0, 0.0, 1.0],
+        fov,
+        light,
+        reflect: false,
+        shadows: false,
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -94,7 +115,11 @@ pub struct RenderOptions {
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        RenderOptions { h: None, radius: None, iterations: 2 }
+        RenderOptions {
+            h: None,
+            radius: None,
+            iterations: 2,
+        }
     }
 }
 
@@ -146,23 +171,45 @@ pub struct Frame {
 }
 
 /// Builds the grids and the per-sample frames (`point_frame`).
-pub fn prepare<'b>(cloud: &Cloud, opts: &RenderOptions, backend: &'b Backend) -> Result<Prepared<'b>, ProjectError> {
+pub fn prepare<'b>(
+    cloud: &Cloud,
+    opts: &RenderOptions,
+    backend: &'b Backend,
+) -> Result<Prepared<'b>, ProjectError> {
     let n = cloud.len();
     let t = Instant::now();
-    let CloudSetup { h, rho, grid, params, .. } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
+    let CloudSetup {
+        h,
+        rho,
+        grid,
+        params,
+        ..
+    } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
     let balls = BallGrid::build(&grid, 0.75 * h as f32);
     let hint = orientation_hints(cloud, grid.pts.iter().map(Grid::input_index));
     let colors: Vec<u32> = grid
         .pts
         .iter()
         .map(|p| {
-            let c = cloud.color.as_ref().map(|v| v[Grid::input_index(p)]).unwrap_or(DEFAULT_COLOR);
+            let c = cloud
+                .color
+                .as_ref()
+                .map(|v| v[Grid::input_index(p)])
+                .unwrap_or(DEFAULT_COLOR);
             c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16 | 255 << 24
         })
         .collect();
     let (stages, frame_n, frame_c) = match backend {
         Backend::OpenCl(rt) => {
-            let st = RenderStages::new(rt, &params, &grid.pts, &grid.start, &balls.balls, &balls.start, &colors)?;
+            let st = RenderStages::new(
+                rt,
+                &params,
+                &grid.pts,
+                &grid.start,
+                &balls.balls,
+                &balls.start,
+                &colors,
+            )?;
             let (fnv, fc) = st.point_frame(&hint)?;
             (Some(st), fnv, fc)
         }
@@ -187,7 +234,17 @@ pub fn prepare<'b>(cloud: &Cloud, opts: &RenderOptions, backend: &'b Backend) ->
         device: backend.device(),
         ..Default::default()
     };
-    Ok(Prepared { grid, balls, frame_n, frame_c, colors, params, backend, stages, stats })
+    Ok(Prepared {
+        grid,
+        balls,
+        frame_n,
+        frame_c,
+        colors,
+        params,
+        backend,
+        stages,
+        stats,
+    })
 }
 
 /// Most times step 1 restarts past a point per ray.
@@ -195,7 +252,11 @@ pub const MAX_RESTARTS: i32 = 8;
 
 impl Prepared<'_> {
     /// Renders one frame.
-    pub fn render(&mut self, view: &View, progress: &dyn Fn(&str, usize, usize)) -> Result<Frame, ProjectError> {
+    pub fn render(
+        &mut self,
+        view: &View,
+        progress: &dyn Fn(&str, usize, usize),
+    ) -> Result<Frame, ProjectError> {
         let r = view.params(&self.params, MAX_RESTARTS);
         let total = (view.width * view.height) as usize;
         let mut rgba = vec![0u32; total];
@@ -221,16 +282,33 @@ impl Prepared<'_> {
             let end = (done + CHUNK).min(total);
             let rg = done..end;
             match &self.stages {
-                Some(st) => st.render(done as u32, &mut rgba[rg.clone()], &mut hit_p[rg.clone()], &mut hit_n[rg])?,
-                None => cpu_render::render(&scene, done as u32, &mut rgba[rg.clone()], &mut hit_p[rg.clone()], &mut hit_n[rg]),
+                Some(st) => st.render(
+                    done as u32,
+                    &mut rgba[rg.clone()],
+                    &mut hit_p[rg.clone()],
+                    &mut hit_n[rg],
+                )?,
+                None => cpu_render::render(
+                    &scene,
+                    done as u32,
+                    &mut rgba[rg.clone()],
+                    &mut hit_p[rg.clone()],
+                    &mut hit_n[rg],
+                ),
             }
             done = end;
             progress("render", done, total);
         }
         let seconds = t.elapsed().as_secs_f64();
-        let hits: Vec<&[f32; 4]> = hit_n.iter().zip(&hit_p).filter(|(_, p)| p[3] == 1.0).map(|(n, _)| n).collect();
+        let hits: Vec<&[f32; 4]> = hit_n
+            .iter()
+            .zip(&hit_p)
+            .filter(|(_, p)| p[3] == 1.0)
+            .map(|(n, _)| n)
+            .collect();
         self.stats.hits = hits.len();
-        self.stats.mean_iterations = hits.iter().map(|n| n[3] as f64).sum::<f64>() / hits.len().max(1) as f64;
+        self.stats.mean_iterations =
+            hits.iter().map(|n| n[3] as f64).sum::<f64>() / hits.len().max(1) as f64;
         self.stats.width = view.width;
         self.stats.height = view.height;
         self.stats.reflect = view.reflect;
@@ -239,7 +317,12 @@ impl Prepared<'_> {
         self.stats.primary_rays_per_second = total as f64 / seconds;
         self.stats.fps = 1.0 / seconds;
         let _ = self.backend;
-        Ok(Frame { rgba, hit_p, hit_n, seconds })
+        Ok(Frame {
+            rgba,
+            hit_p,
+            hit_n,
+            seconds,
+        })
     }
 }
 
@@ -256,14 +339,26 @@ pub fn raycast_volume(
     let (params, surface, [h, rho, _k, tau]) = crate::extract::resolve(vol, opts)?;
     let iso = match surface {
         pss_core::weights::Surface::Iso { value, .. } => value,
-        _ => return Err(crate::ExtractError::BadOption("ray casting needs --iso".into())),
+        _ => {
+            return Err(crate::ExtractError::BadOption(
+                "ray casting needs --iso".into(),
+            ))
+        }
     };
     let t = Instant::now();
     let wts = pss_core::weights::compute(vol, surface);
     let o = vol.origin;
     let local = |p: [f32; 3]| [0, 1, 2].map(|a| (p[a] as f64 - o[a]) as f32);
-    let lv = View { eye: local(view.eye), target: local(view.target), light: local(view.light), ..view.clone() };
-    let cloud_like = CloudParams { h: params.h, ..Default::default() };
+    let lv = View {
+        eye: local(view.eye),
+        target: local(view.target),
+        light: local(view.light),
+        ..view.clone()
+    };
+    let cloud_like = CloudParams {
+        h: params.h,
+        ..Default::default()
+    };
     let rp = lv.params(&cloud_like, MAX_RESTARTS);
     let prepare_seconds = t.elapsed().as_secs_f64();
     let total = (view.width * view.height) as usize;
@@ -272,7 +367,8 @@ pub fn raycast_volume(
     let mut hit_n = vec![[0f32; 4]; total];
     let cast = match backend {
         Backend::OpenCl(rt) => {
-            let c = pss_cl::stages::VolumeCast::new(rt, &params, &vol.data, &wts.w, iso, tau as f32)?;
+            let c =
+                pss_cl::stages::VolumeCast::new(rt, &params, &vol.data, &wts.w, iso, tau as f32)?;
             c.set_view(&rp)?;
             Some(c)
         }
@@ -284,8 +380,24 @@ pub fn raycast_volume(
         let end = (done + CHUNK).min(total);
         let rg = done..end;
         match &cast {
-            Some(c) => c.raycast(done as u32, &mut rgba[rg.clone()], &mut hit_p[rg.clone()], &mut hit_n[rg])?,
-            None => pss_core::cpu::raycast::raycast(&vol.data, &wts.w, &params, &rp, iso, tau as f32, done as u32, &mut rgba[rg.clone()], &mut hit_p[rg.clone()], &mut hit_n[rg]),
+            Some(c) => c.raycast(
+                done as u32,
+                &mut rgba[rg.clone()],
+                &mut hit_p[rg.clone()],
+                &mut hit_n[rg],
+            )?,
+            None => pss_core::cpu::raycast::raycast(
+                &vol.data,
+                &wts.w,
+                &params,
+                &rp,
+                iso,
+                tau as f32,
+                done as u32,
+                &mut rgba[rg.clone()],
+                &mut hit_p[rg.clone()],
+                &mut hit_n[rg],
+            ),
         }
         done = end;
         progress("raycast", done, total);
@@ -296,7 +408,12 @@ pub fn raycast_volume(
             p[a] = (p[a] as f64 + o[a]) as f32;
         }
     }
-    let hits: Vec<&[f32; 4]> = hit_n.iter().zip(&hit_p).filter(|(_, p)| p[3] == 1.0).map(|(n, _)| n).collect();
+    let hits: Vec<&[f32; 4]> = hit_n
+        .iter()
+        .zip(&hit_p)
+        .filter(|(_, p)| p[3] == 1.0)
+        .map(|(n, _)| n)
+        .collect();
     let stats = RenderStats {
         points: wts.pos.len(),
         h,
@@ -313,5 +430,13 @@ pub fn raycast_volume(
         device: backend.device(),
         ..Default::default()
     };
-    Ok((Frame { rgba, hit_p, hit_n, seconds }, stats))
+    Ok((
+        Frame {
+            rgba,
+            hit_p,
+            hit_n,
+            seconds,
+        },
+        stats,
+    ))
 }

@@ -12,7 +12,14 @@ pub const MAX_NB: usize = 192;
 
 /// Gathers the neighbourhood of `s` as `(p - s, weight)`; `-1` when it has
 /// more than [`MAX_NB`] voxels (then [`for_neighbours`] scans the volume).
-pub fn gather(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &mut [Vec4; MAX_NB]) -> i32 {
+pub fn gather(
+    w: &[f32],
+    p: &Params,
+    s: Vec3,
+    lo: IVec3,
+    hi: IVec3,
+    nb: &mut [Vec4; MAX_NB],
+) -> i32 {
     let rho2 = p.rho * p.rho;
     let mut count = 0;
     for k in lo.z..=hi.z {
@@ -40,7 +47,16 @@ pub fn gather(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &mut [Ve
 /// Twin of the `FOR_NEIGHBOURS` macro: `f(p_i - s, q_i)` for every neighbour, in scan order.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-pub fn for_neighbours(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &[Vec4; MAX_NB], count: i32, mut f: impl FnMut(Vec3, f32)) {
+pub fn for_neighbours(
+    w: &[f32],
+    p: &Params,
+    s: Vec3,
+    lo: IVec3,
+    hi: IVec3,
+    nb: &[Vec4; MAX_NB],
+    count: i32,
+    mut f: impl FnMut(Vec3, f32),
+) {
     if count >= 0 {
         for m in &nb[..count as usize] {
             f(m.truncate(), m.w);
@@ -67,7 +83,17 @@ pub fn for_neighbours(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: 
 
 /// `E(t)` and `E'(t)` over the fixed neighbourhood of `s`.
 #[allow(clippy::too_many_arguments)]
-pub fn energy(w: &[f32], p: &Params, s: Vec3, n: Vec3, lo: IVec3, hi: IVec3, nb: &[Vec4; MAX_NB], count: i32, t: f32) -> (f32, f32) {
+pub fn energy(
+    w: &[f32],
+    p: &Params,
+    s: Vec3,
+    n: Vec3,
+    lo: IVec3,
+    hi: IVec3,
+    nb: &[Vec4; MAX_NB],
+    count: i32,
+    t: f32,
+) -> (f32, f32) {
     let inv_h2 = 1.0 / (p.h * p.h);
     let (a1, a2) = (p.a1, 1.0 - p.a1);
     let (mut e, mut de) = (0.0f32, 0.0f32);

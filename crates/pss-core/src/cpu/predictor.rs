@@ -1,7 +1,9 @@
 //! Twin of `kernels-cl/predictor.cl`: WLS plane + covariance normal, then the
 //! local polynomial (ALGORITHM.md section 3).
 
-use super::common::{ball_box, frame_tangents, inverse_power, voxel_index, voxel_pos, xyz, Poly4, Sym3};
+use super::common::{
+    ball_box, frame_tangents, inverse_power, voxel_index, voxel_pos, xyz, Poly4, Sym3,
+};
 use crate::Params;
 use glam::Vec3;
 use rayon::prelude::*;

@@ -8,13 +8,27 @@ use rayon::prelude::*;
 
 /// Twin of `FOR_RANGE`: `f(p_j - r, |p_j - r|^2)` for every point within rho of `r`.
 #[inline]
-pub fn for_range(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r: Vec3, mut f: impl FnMut(Vec3, f32)) {
+pub fn for_range(
+    pts: &[[f32; 4]],
+    start: &[u32],
+    g: &CloudParams,
+    r: Vec3,
+    mut f: impl FnMut(Vec3, f32),
+) {
     let o = Vec3::new(g.origin[0], g.origin[1], g.origin[2]);
     let cell = g.origin[3];
     let rho2 = g.rho * g.rho;
     let top = IVec3::new(g.dims[0], g.dims[1], g.dims[2]) - 1;
-    let lo = ((r - g.rho - o) / cell).clamp(Vec3::splat(-1.0), Vec3::splat((1 << 30) as f32)).floor().as_ivec3().clamp(IVec3::ZERO, top);
-    let hi = ((r + g.rho - o) / cell).clamp(Vec3::splat(-1.0), Vec3::splat((1 << 30) as f32)).floor().as_ivec3().clamp(IVec3::ZERO, top);
+    let lo = ((r - g.rho - o) / cell)
+        .clamp(Vec3::splat(-1.0), Vec3::splat((1 << 30) as f32))
+        .floor()
+        .as_ivec3()
+        .clamp(IVec3::ZERO, top);
+    let hi = ((r + g.rho - o) / cell)
+        .clamp(Vec3::splat(-1.0), Vec3::splat((1 << 30) as f32))
+        .floor()
+        .as_ivec3()
+        .clamp(IVec3::ZERO, top);
     for cz in lo.z..=hi.z {
         for cy in lo.y..=hi.y {
             let row = ((cz * g.dims[1] + cy) * g.dims[0]) as usize;
@@ -33,7 +47,13 @@ pub fn for_range(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r: Vec3, mut 
 
 /// The local PSS fit at `r`: normal (started from `n_prev`) and polynomial
 /// coefficients `(A, B, C, D)` in coordinates scaled by 1/h.
-pub fn local_fit(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r: Vec3, n_prev: Vec3) -> Option<(Vec3, [f32; 4])> {
+pub fn local_fit(
+    pts: &[[f32; 4]],
+    start: &[u32],
+    g: &CloudParams,
+    r: Vec3,
+    n_prev: Vec3,
+) -> Option<(Vec3, [f32; 4])> {
     let inv_h2 = 1.0 / (g.h * g.h);
     let inv_h = 1.0 / g.h;
     let mut cov = Sym3::default();
@@ -49,13 +69,24 @@ pub fn local_fit(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r: Vec3, n_pr
     let (u, v) = frame_tangents(n);
     let mut acc = Poly4::default();
     for_range(pts, start, g, r, |d, dd| {
-        acc.add(d.dot(u) * inv_h, d.dot(v) * inv_h, d.dot(n), (-dd * inv_h2).exp());
+        acc.add(
+            d.dot(u) * inv_h,
+            d.dot(v) * inv_h,
+            d.dot(n),
+            (-dd * inv_h2).exp(),
+        );
     });
     Some((n, acc.solve()?))
 }
 
 /// Projects `r0` (orientation `hint`, zero for none): returns `(point, n)`.
-pub fn project_one(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, r0: Vec3, hint: Vec3) -> Option<(Vec3, Vec3)> {
+pub fn project_one(
+    pts: &[[f32; 4]],
+    start: &[u32],
+    g: &CloudParams,
+    r0: Vec3,
+    hint: Vec3,
+) -> Option<(Vec3, Vec3)> {
     let mut r = r0;
     let mut n = if hint.dot(hint) > 0.0 { hint } else { Vec3::Z };
     for _ in 0..g.iterations {
@@ -82,17 +113,21 @@ pub fn project(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    out_p.par_iter_mut().zip(out_n.par_iter_mut()).enumerate().for_each(|(gid, (op, on))| {
-        let r = xyz(pos[gid]);
-        match project_one(pts, start, g, r, xyz(hint[gid])) {
-            Some((q, n)) => {
-                *op = [q.x, q.y, q.z, (q - r).length()];
-                *on = [n.x, n.y, n.z, 1.0];
+    out_p
+        .par_iter_mut()
+        .zip(out_n.par_iter_mut())
+        .enumerate()
+        .for_each(|(gid, (op, on))| {
+            let r = xyz(pos[gid]);
+            match project_one(pts, start, g, r, xyz(hint[gid])) {
+                Some((q, n)) => {
+                    *op = [q.x, q.y, q.z, (q - r).length()];
+                    *on = [n.x, n.y, n.z, 1.0];
+                }
+                None => {
+                    *op = [r.x, r.y, r.z, 0.0];
+                    *on = [0.0; 4];
+                }
             }
-            None => {
-                *op = [r.x, r.y, r.z, 0.0];
-                *on = [0.0; 4];
-            }
-        }
-    });
+        });
 }

@@ -2,7 +2,7 @@
 
 use super::common::{voxel_index, xyz};
 use super::predictor::predict_frame;
-use super::render::{phong, pack_rgba, ray_poly, camera_ray};
+use super::render::{camera_ray, pack_rgba, phong, ray_poly};
 use crate::{Params, RenderParams};
 use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
@@ -18,7 +18,10 @@ pub fn trilinear(f: &[f32], p: &Params, r: Vec3) -> f32 {
     if g.cmplt(Vec3::ZERO).any() || g.cmpgt(top).any() {
         return f32::NAN;
     }
-    let i0 = g.floor().as_ivec3().clamp(IVec3::ZERO, (dims - 2).max(IVec3::ZERO));
+    let i0 = g
+        .floor()
+        .as_ivec3()
+        .clamp(IVec3::ZERO, (dims - 2).max(IVec3::ZERO));
     let i1 = (i0 + 1).min(dims - 1);
     let t = g - i0.as_vec3();
     let at = |i: i32, j: i32, k: i32| f[voxel_index(i, j, k, p)];
@@ -36,9 +39,12 @@ pub fn trilinear(f: &[f32], p: &Params, r: Vec3) -> f32 {
 pub fn down_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {
     let sp = Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
     let g = Vec3::new(
-        trilinear(f, p, r + Vec3::new(0.5 * sp.x, 0.0, 0.0)) - trilinear(f, p, r - Vec3::new(0.5 * sp.x, 0.0, 0.0)),
-        trilinear(f, p, r + Vec3::new(0.0, 0.5 * sp.y, 0.0)) - trilinear(f, p, r - Vec3::new(0.0, 0.5 * sp.y, 0.0)),
-        trilinear(f, p, r + Vec3::new(0.0, 0.0, 0.5 * sp.z)) - trilinear(f, p, r - Vec3::new(0.0, 0.0, 0.5 * sp.z)),
+        trilinear(f, p, r + Vec3::new(0.5 * sp.x, 0.0, 0.0))
+            - trilinear(f, p, r - Vec3::new(0.5 * sp.x, 0.0, 0.0)),
+        trilinear(f, p, r + Vec3::new(0.0, 0.5 * sp.y, 0.0))
+            - trilinear(f, p, r - Vec3::new(0.0, 0.5 * sp.y, 0.0)),
+        trilinear(f, p, r + Vec3::new(0.0, 0.0, 0.5 * sp.z))
+            - trilinear(f, p, r - Vec3::new(0.0, 0.0, 0.5 * sp.z)),
     ) / sp;
     let len = g.length();
     if !(len > 0.0) || !len.is_finite() {
@@ -49,8 +55,18 @@ pub fn down_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {
 
 /// First hit of the ray: `(s, n facing the origin, iterations)`.
 #[allow(clippy::too_many_arguments)]
-pub fn raycast_one(f: &[f32], w: &[f32], p: &Params, r: &RenderParams, iso: f32, tau: f32, o: Vec3, d: Vec3) -> Option<(f32, Vec3, i32)> {
-    let top = (IVec3::new(p.dims[0], p.dims[1], p.dims[2]) - 1).as_vec3() * Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
+pub fn raycast_one(
+    f: &[f32],
+    w: &[f32],
+    p: &Params,
+    r: &RenderParams,
+    iso: f32,
+    tau: f32,
+    o: Vec3,
+    d: Vec3,
+) -> Option<(f32, Vec3, i32)> {
+    let top = (IVec3::new(p.dims[0], p.dims[1], p.dims[2]) - 1).as_vec3()
+        * Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
     let inv = Vec3::ONE / d;
     let (ta, tb) = (-o * inv, (top - o) * inv);
     let (lo3, hi3) = (ta.min(tb), ta.max(tb));
@@ -73,7 +89,11 @@ pub fn raycast_one(f: &[f32], w: &[f32], p: &Params, r: &RenderParams, iso: f32,
         let cand = (iso - v).abs() < tau;
         let cross = !prev.is_nan() && (prev - iso) * (v - iso) < 0.0;
         if cand || cross {
-            let mut sr = if cross && !cand { s_prev + (s - s_prev) * (prev - iso) / (prev - v) } else { s };
+            let mut sr = if cross && !cand {
+                s_prev + (s - s_prev) * (prev - iso) / (prev - v)
+            } else {
+                s
+            };
             let mut s_back = f32::INFINITY;
             let (mut s_lo, mut s_hi) = (f32::INFINITY, f32::NEG_INFINITY);
             let mut cos_nd = 1.0f32;
@@ -84,7 +104,9 @@ pub fn raycast_one(f: &[f32], w: &[f32], p: &Params, r: &RenderParams, iso: f32,
                 if n0.dot(n0) == 0.0 {
                     break;
                 }
-                let Some((q, mut n, coef)) = predict_frame(w, p, rr, n0) else { break };
+                let Some((q, mut n, coef)) = predict_frame(w, p, rr, n0) else {
+                    break;
+                };
                 let g = q + coef[3] * n;
                 if (g - rr).length() <= r.eps_hit {
                     if n.dot(d) > 0.0 {
@@ -139,21 +161,40 @@ pub fn raycast_one(f: &[f32], w: &[f32], p: &Params, r: &RenderParams, iso: f32,
 
 /// Same contract as the `raycast` kernel: pixels `first..first + image.len()`.
 #[allow(clippy::too_many_arguments)]
-pub fn raycast(f: &[f32], w: &[f32], p: &Params, r: &RenderParams, iso: f32, tau: f32, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) {
-    image.par_iter_mut().zip(hit_p.par_iter_mut()).zip(hit_n.par_iter_mut()).enumerate().for_each(|(gid, ((im, hp), hn))| {
-        let (o, d) = camera_ray(r, first + gid as u32);
-        match raycast_one(f, w, p, r, iso, tau, o, d) {
-            Some((s, n, it)) => {
-                let q = o + s * d;
-                *im = pack_rgba(phong(Vec3::new(0.85, 0.82, 0.75), q, n, d, xyz(r.light), 1.0), 1.0);
-                *hp = [q.x, q.y, q.z, 1.0];
-                *hn = [n.x, n.y, n.z, it as f32];
+pub fn raycast(
+    f: &[f32],
+    w: &[f32],
+    p: &Params,
+    r: &RenderParams,
+    iso: f32,
+    tau: f32,
+    first: u32,
+    image: &mut [u32],
+    hit_p: &mut [[f32; 4]],
+    hit_n: &mut [[f32; 4]],
+) {
+    image
+        .par_iter_mut()
+        .zip(hit_p.par_iter_mut())
+        .zip(hit_n.par_iter_mut())
+        .enumerate()
+        .for_each(|(gid, ((im, hp), hn))| {
+            let (o, d) = camera_ray(r, first + gid as u32);
+            match raycast_one(f, w, p, r, iso, tau, o, d) {
+                Some((s, n, it)) => {
+                    let q = o + s * d;
+                    *im = pack_rgba(
+                        phong(Vec3::new(0.85, 0.82, 0.75), q, n, d, xyz(r.light), 1.0),
+                        1.0,
+                    );
+                    *hp = [q.x, q.y, q.z, 1.0];
+                    *hn = [n.x, n.y, n.z, it as f32];
+                }
+                None => {
+                    *im = 0;
+                    *hp = [0.0; 4];
+                    *hn = [0.0; 4];
+                }
             }
-            None => {
-                *im = 0;
-                *hp = [0.0; 4];
-                *hn = [0.0; 4];
-            }
-        }
-    });
+        });
 }

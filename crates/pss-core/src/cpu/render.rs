@@ -21,25 +21,42 @@ pub struct Scene<'a> {
     pub r: &'a RenderParams,
 }
 
-pub fn point_frame_one(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, p: Vec3, hint: Vec3) -> Option<(Vec3, [f32; 4])> {
+pub fn point_frame_one(
+    pts: &[[f32; 4]],
+    start: &[u32],
+    g: &CloudParams,
+    p: Vec3,
+    hint: Vec3,
+) -> Option<(Vec3, [f32; 4])> {
     let n0 = if hint.dot(hint) > 0.0 { hint } else { Vec3::Z };
     local_fit(pts, start, g, p, n0)
 }
 
 /// Same contract as the `point_frame` kernel.
-pub fn point_frame(pts: &[[f32; 4]], start: &[u32], g: &CloudParams, hint: &[[f32; 4]], frame_n: &mut [[f32; 4]], frame_c: &mut [[f32; 4]]) {
-    frame_n.par_iter_mut().zip(frame_c.par_iter_mut()).enumerate().for_each(|(gid, (fnv, fc))| {
-        match point_frame_one(pts, start, g, xyz(pts[gid]), xyz(hint[gid])) {
-            Some((n, c)) => {
-                *fnv = [n.x, n.y, n.z, 1.0];
-                *fc = c;
+pub fn point_frame(
+    pts: &[[f32; 4]],
+    start: &[u32],
+    g: &CloudParams,
+    hint: &[[f32; 4]],
+    frame_n: &mut [[f32; 4]],
+    frame_c: &mut [[f32; 4]],
+) {
+    frame_n
+        .par_iter_mut()
+        .zip(frame_c.par_iter_mut())
+        .enumerate()
+        .for_each(|(gid, (fnv, fc))| {
+            match point_frame_one(pts, start, g, xyz(pts[gid]), xyz(hint[gid])) {
+                Some((n, c)) => {
+                    *fnv = [n.x, n.y, n.z, 1.0];
+                    *fc = c;
+                }
+                None => {
+                    *fnv = [0.0; 4];
+                    *fc = [0.0; 4];
+                }
             }
-            None => {
-                *fnv = [0.0; 4];
-                *fc = [0.0; 4];
-            }
-        }
-    });
+        });
 }
 
 /// Smallest `s > s_min` where the ray meets the frame's polynomial; infinity when none.
@@ -102,9 +119,23 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
         return None;
     }
     let p = o + t0 * d;
-    let mut c = ((p - org) / cell).floor().as_ivec3().clamp(IVec3::ZERO, dims - 1);
-    let step = IVec3::new(if d.x > 0.0 { 1 } else { -1 }, if d.y > 0.0 { 1 } else { -1 }, if d.z > 0.0 { 1 } else { -1 });
-    let next = org + (c.as_vec3() + Vec3::new(sel(d.x > 0.0, 1.0, 0.0), sel(d.y > 0.0, 1.0, 0.0), sel(d.z > 0.0, 1.0, 0.0))) * cell;
+    let mut c = ((p - org) / cell)
+        .floor()
+        .as_ivec3()
+        .clamp(IVec3::ZERO, dims - 1);
+    let step = IVec3::new(
+        if d.x > 0.0 { 1 } else { -1 },
+        if d.y > 0.0 { 1 } else { -1 },
+        if d.z > 0.0 { 1 } else { -1 },
+    );
+    let next = org
+        + (c.as_vec3()
+            + Vec3::new(
+                sel(d.x > 0.0, 1.0, 0.0),
+                sel(d.y > 0.0, 1.0, 0.0),
+                sel(d.z > 0.0, 1.0, 0.0),
+            ))
+            * cell;
     let mut tmax = (next - o) * inv;
     let tdelta = (cell * inv).abs();
     let inv_h = 1.0 / g.h;
@@ -120,7 +151,15 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
                 continue;
             }
             let q = xyz(sc.pts[i]);
-            let s = ray_poly(o, d, q, xyz(fnv), Vec4::from_array(sc.frame_c[i]), inv_h, s_min);
+            let s = ray_poly(
+                o,
+                d,
+                q,
+                xyz(fnv),
+                Vec4::from_array(sc.frame_c[i]),
+                inv_h,
+                s_min,
+            );
             if !(s < best) || s > s_max {
                 continue;
             }
@@ -212,7 +251,11 @@ pub fn pack_rgba(c: Vec3, a: f32) -> u32 {
 
 fn albedo(colors: &[u32], i: usize) -> Vec3 {
     let c = colors[i];
-    Vec3::new((c & 255) as f32, ((c >> 8) & 255) as f32, ((c >> 16) & 255) as f32) / 255.0
+    Vec3::new(
+        (c & 255) as f32,
+        ((c >> 8) & 255) as f32,
+        ((c >> 16) & 255) as f32,
+    ) / 255.0
 }
 
 /// Phong with a point light; `n` faces the viewer; `lit` 0 in shadow.
@@ -220,7 +263,11 @@ pub fn phong(base: Vec3, p: Vec3, n: Vec3, d: Vec3, light: Vec3, lit: f32) -> Ve
     let l = (light - p).normalize();
     let diff = n.dot(l).max(0.0);
     let h = (l - d).normalize();
-    let spec = if diff > 0.0 { n.dot(h).max(0.0).powi(32) } else { 0.0 };
+    let spec = if diff > 0.0 {
+        n.dot(h).max(0.0).powi(32)
+    } else {
+        0.0
+    };
     base * (0.15 + 0.85 * diff * lit) + Vec3::splat(0.25 * spec * lit)
 }
 
@@ -266,12 +313,27 @@ pub fn render_one(sc: &Scene, pix: u32) -> (u32, [f32; 4], [f32; 4]) {
             col = col.lerp(c2, sc.r.reflectivity);
         }
     }
-    (pack_rgba(col, 1.0), [p.x, p.y, p.z, 1.0], [hit.n.x, hit.n.y, hit.n.z, hit.iters as f32])
+    (
+        pack_rgba(col, 1.0),
+        [p.x, p.y, p.z, 1.0],
+        [hit.n.x, hit.n.y, hit.n.z, hit.iters as f32],
+    )
 }
 
 /// Same contract as the `render` kernel: pixels `first..first + image.len()`.
-pub fn render(sc: &Scene, first: u32, image: &mut [u32], hit_p: &mut [[f32; 4]], hit_n: &mut [[f32; 4]]) {
-    image.par_iter_mut().zip(hit_p.par_iter_mut()).zip(hit_n.par_iter_mut()).enumerate().for_each(|(gid, ((im, hp), hn))| {
-        (*im, *hp, *hn) = render_one(sc, first + gid as u32);
-    });
+pub fn render(
+    sc: &Scene,
+    first: u32,
+    image: &mut [u32],
+    hit_p: &mut [[f32; 4]],
+    hit_n: &mut [[f32; 4]],
+) {
+    image
+        .par_iter_mut()
+        .zip(hit_p.par_iter_mut())
+        .zip(hit_n.par_iter_mut())
+        .enumerate()
+        .for_each(|(gid, ((im, hp), hn))| {
+            (*im, *hp, *hn) = render_one(sc, first + gid as u32);
+        });
 }
