@@ -184,3 +184,20 @@ fn corrector_case((params, w): (Params, weights::Weights)) {
         );
     }
 }
+
+#[test]
+fn a_build_error_names_the_device_and_shows_the_log() {
+    for rt in runtimes() {
+        let e = rt
+            .compile("__kernel void broken(__global float* x) { x[0] = undeclared_name; }")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(&rt.info.name), "{e}");
+        assert!(
+            e.contains("undeclared_name"),
+            "the compiler log must be in the error: {e}"
+        );
+        // and the embedded program itself builds
+        rt.compile(&pss_cl::program_source()).unwrap();
+    }
+}

@@ -194,6 +194,23 @@ impl Runtime {
         })
     }
 
+    /// Builds `src` on this device, as the kernels are built: errors carry
+    /// the compiler's log and the device's name.
+    pub fn compile(&self, src: &str) -> Result<(), ClError> {
+        let label = self.info.label();
+        let context = self.queue.context();
+        Program::builder()
+            .src(src)
+            .devices(self.queue.device())
+            .cmplr_opt("-cl-std=CL1.2")
+            .build(&context)
+            .map(|_| ())
+            .map_err(|e| ClError::Build {
+                device: label,
+                log: e.to_string(),
+            })
+    }
+
     pub(crate) fn err(&self) -> impl Fn(ocl::Error) -> ClError + '_ {
         ocl_err_owned(self.info.label())
     }

@@ -6,6 +6,10 @@
 //! - [`synth`]: analytic volumes with exact surfaces.
 //! - [`mc`]: marching-cubes edge vertices, the classic baseline.
 
+// The CPU twins mirror the kernels line by line: `!(x > 0.0)` is the
+// kernels' NaN-rejecting test and index loops keep the kernels' shape.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 pub mod cpu;
 pub mod grid;
 pub mod mc;
