@@ -72,8 +72,9 @@ impl View {
     }
 }
 
-/// A view that frames the bounding box of `pos` from -Y (Z up), with the
-/// light above and to the left of the camera.
+/// A view that frames the bounding box of `pos` from -Y and a little above
+/// (Z up): the nearest eye that sees all its corners; the light above and to
+/// the left of the camera.
 pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
     let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
     for p in pos {
@@ -84,12 +85,28 @@ pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
     }
     let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
     let r = 0.5 * ((0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>()).sqrt();
-    let vertical = fov.to_radians() / 2.0;
-    let horizontal = (vertical.tan() * width as f32 / height as f32).atan();
-    let half = vertical.min(horizontal);
-    let dist = 1.05 * r / half.sin();
-    let dir = [0.0, -0.94, 0.34];
-    let eye = [0, 1, 2].map(|a| c[a] + dir[a] * dist);
+    // the nearest eye, along `dir` from the centre, that sees all 8 box corners
+    let dir = [0.0f32, -0.94, 0.34];
+    let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+    let w = dir.map(|x| -x / l);
+    let u = {
+        let x = [w[1], -w[0], 0.0f32]; // w x (0, 0, 1)
+        let n = (x[0] * x[0] + x[1] * x[1]).sqrt();
+        x.map(|a| a / n)
+    };
+    let v = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+    let tan_v = (fov.to_radians() / 2.0).tan();
+    let tan_h = tan_v * width as f32 / height as f32;
+    let mut dist = 0.0f32;
+    for k in 0..8 {
+        let q = [0, 1, 2].map(|a| if k >> a & 1 == 1 { hi[a] } else { lo[a] });
+        let e = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
+        let dot = |a: [f32; 3]| a[0] * e[0] + a[1] * e[1] + a[2] * e[2];
+        let (x, y, z) = (dot(u), dot(v), dot(w));
+        dist = dist.max(x.abs() / tan_h - z).max(y.abs() / tan_v - z);
+    }
+    let dist = 1.05 * dist.max(1e-6 * r.max(1e-30));
+    let eye = [0, 1, 2].map(|a| c[a] - w[a] * dist);
     let light = [c[0] - 1.5 * r, c[1] - 3.0 * r, c[2] + 3.0 * r];
     View {
         width,
