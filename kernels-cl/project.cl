@@ -35,6 +35,9 @@
         }                                                                            \
     }
 
+// Neighbours a local fit keeps between its two passes.
+#define FIT_NB 160
+
 // The local PSS fit at r (section 6, steps 2-3): the q3-weighted covariance
 // of the range query gives the normal n (started from and oriented like
 // n_prev), then the WLS polynomial in the frame (r, n) gives coef = (A, B,
@@ -44,10 +47,15 @@ inline int local_fit(__global const float4* pts, __global const uint* start,
                      float3* n_out, float* coef) {
     float inv_h2 = 1.f / (G->h * G->h);
     float inv_h = 1.f / G->h;
+    // the first pass keeps (p - r, weight) of up to FIT_NB neighbours in
+    // private memory, so the second pass reads neither the grid nor exp again
+    float4 nb[FIT_NB];
     Sym3 cov = sym3_zero();
     int count = 0;
     FOR_RANGE(r, d, dd, {
-        sym3_add_outer(&cov, d, exp(-dd * inv_h2));
+        float wq = exp(-dd * inv_h2);
+        sym3_add_outer(&cov, d, wq);
+        if (count < FIT_NB) nb[count] = (float4)(d, wq);
         ++count;
     })
     if (count < G->min_neighbours) return 0;
@@ -56,9 +64,16 @@ inline int local_fit(__global const float4* pts, __global const uint* start,
     float3 u, v;
     frame_tangents(n, &u, &v);
     Poly4 acc = poly4_zero();
-    FOR_RANGE(r, d, dd, {
-        poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), exp(-dd * inv_h2));
-    })
+    if (count <= FIT_NB) {
+        for (int m = 0; m < count; ++m) {
+            float3 d = nb[m].xyz;
+            poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), nb[m].w);
+        }
+    } else {
+        FOR_RANGE(r, d, dd, {
+            poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), exp(-dd * inv_h2));
+        })
+    }
     if (!poly4_solve(acc, coef)) return 0;
     *n_out = n;
     return 1;

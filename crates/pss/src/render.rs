@@ -94,7 +94,11 @@ pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
         let n = (x[0] * x[0] + x[1] * x[1]).sqrt();
         x.map(|a| a / n)
     };
-    let v = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+    let v = [
+        u[1] * w[2] - u[2] * w[1],
+        u[2] * w[0] - u[0] * w[2],
+        u[0] * w[1] - u[1] * w[0],
+    ];
     let tan_v = (fov.to_radians() / 2.0).tan();
     let tan_h = tan_v * width as f32 / height as f32;
     let mut dist = 0.0f32;

@@ -3,7 +3,7 @@
 
 use super::common::{frame_tangents, inverse_power, xyz, Poly4, Sym3};
 use crate::CloudParams;
-use glam::{IVec3, Vec3};
+use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
 
 /// Twin of `FOR_RANGE`: `f(p_j - r, |p_j - r|^2)` for every point within rho of `r`.
@@ -45,6 +45,9 @@ pub fn for_range(
     }
 }
 
+/// Neighbours a local fit keeps between its two passes (`FIT_NB` in project.cl).
+pub const FIT_NB: usize = 160;
+
 /// The local PSS fit at `r`: normal (started from `n_prev`) and polynomial
 /// coefficients `(A, B, C, D)` in coordinates scaled by 1/h.
 pub fn local_fit(
@@ -56,26 +59,39 @@ pub fn local_fit(
 ) -> Option<(Vec3, [f32; 4])> {
     let inv_h2 = 1.0 / (g.h * g.h);
     let inv_h = 1.0 / g.h;
+    // the first pass keeps (p - r, weight) of up to FIT_NB neighbours
+    let mut nb = [Vec4::ZERO; FIT_NB];
     let mut cov = Sym3::default();
-    let mut count = 0;
+    let mut count = 0usize;
     for_range(pts, start, g, r, |d, dd| {
-        cov.add_outer(d, (-dd * inv_h2).exp());
+        let wq = (-dd * inv_h2).exp();
+        cov.add_outer(d, wq);
+        if count < FIT_NB {
+            nb[count] = d.extend(wq);
+        }
         count += 1;
     });
-    if count < g.min_neighbours {
+    if (count as i32) < g.min_neighbours {
         return None;
     }
     let n = inverse_power(cov, n_prev)?;
     let (u, v) = frame_tangents(n);
     let mut acc = Poly4::default();
-    for_range(pts, start, g, r, |d, dd| {
-        acc.add(
-            d.dot(u) * inv_h,
-            d.dot(v) * inv_h,
-            d.dot(n),
-            (-dd * inv_h2).exp(),
-        );
-    });
+    if count <= FIT_NB {
+        for m in &nb[..count] {
+            let d = m.truncate();
+            acc.add(d.dot(u) * inv_h, d.dot(v) * inv_h, d.dot(n), m.w);
+        }
+    } else {
+        for_range(pts, start, g, r, |d, dd| {
+            acc.add(
+                d.dot(u) * inv_h,
+                d.dot(v) * inv_h,
+                d.dot(n),
+                (-dd * inv_h2).exp(),
+            );
+        });
+    }
     Some((n, acc.solve()?))
 }
 
