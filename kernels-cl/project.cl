@@ -36,7 +36,7 @@
     }
 
 // Neighbours a local fit keeps between its two passes.
-#define FIT_NB 160
+#define FIT_NB 256
 
 // The local PSS fit at r (section 6, steps 2-3): the q3-weighted covariance
 // of the range query gives the normal n (started from and oriented like

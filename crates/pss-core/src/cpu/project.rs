@@ -46,7 +46,7 @@ pub fn for_range(
 }
 
 /// Neighbours a local fit keeps between its two passes (`FIT_NB` in project.cl).
-pub const FIT_NB: usize = 160;
+pub const FIT_NB: usize = 256;
 
 /// The local PSS fit at `r`: normal (started from `n_prev`) and polynomial
 /// coefficients `(A, B, C, D)` in coordinates scaled by 1/h.
