@@ -184,3 +184,49 @@ fn layout_cloud_params() {
         );
     }
 }
+
+#[test]
+fn parity_grid_build() {
+    let cloud = noisy_sphere(20_000, 1.0, [0.5, 0.0, -1.0], 0.01, 2);
+    let mut cloud_pos = cloud.pos.clone();
+    cloud_pos.push([1e6, -1e6, 3e6]); // a far outlier: clamped into a border cell
+    let host = Grid::build(&cloud_pos, 0.05, 0.1);
+    let params = CloudParams {
+        origin: [host.origin[0], host.origin[1], host.origin[2], host.cell],
+        dims: [host.dims[0], host.dims[1], host.dims[2], 0],
+        ..Default::default()
+    };
+    let pos: Vec<[f32; 4]> = cloud_pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+    // the CPU twin of the device build gives exactly the host grid
+    let mut cell_of = vec![0u32; pos.len()];
+    let mut counts = vec![0u32; host.cells()];
+    pss_core::cpu::grid::grid_count(&pos, &params, &mut cell_of, &mut counts);
+    let start = pss_core::cpu::grid::offsets(&counts);
+    let mut fill = start.clone();
+    let mut sorted = vec![[0f32; 4]; pos.len()];
+    pss_core::cpu::grid::grid_scatter(&pos, &cell_of, &mut fill, &mut sorted);
+    assert_eq!(start, host.start);
+    assert_eq!(
+        sorted
+            .iter()
+            .map(|p| p.map(f32::to_bits))
+            .collect::<Vec<_>>(),
+        host.pts
+            .iter()
+            .map(|p| p.map(f32::to_bits))
+            .collect::<Vec<_>>()
+    );
+    for rt in runtimes() {
+        let (dstart, dpts) = pss_cl::stages::build_grid(&rt, &params, &pos).unwrap();
+        assert_eq!(dstart, host.start, "cell offsets on {}", rt.info.label());
+        // the same points per cell; their order inside a cell follows the atomics
+        for c in 0..host.cells() {
+            let r = host.start[c] as usize..host.start[c + 1] as usize;
+            let mut a: Vec<u32> = host.pts[r.clone()].iter().map(|p| p[3].to_bits()).collect();
+            let mut b: Vec<u32> = dpts[r].iter().map(|p| p[3].to_bits()).collect();
+            a.sort_unstable();
+            b.sort_unstable();
+            assert_eq!(a, b, "cell {c} on {}", rt.info.label());
+        }
+    }
+}

@@ -23,6 +23,68 @@ enum BenchWhat {
     Render(RenderBench),
     /// Export throughput per format, and meshing time against extraction time.
     Export(ExportBench),
+    /// The uniform grid built on the host against on the OpenCL device.
+    Grid(GridBench),
+}
+
+#[derive(Args)]
+struct GridBench {
+    /// Cloud sizes (points on a noisy sphere).
+    #[arg(long, value_delimiter = ',', default_values_t = vec![100_000usize, 1_000_000, 4_000_000])]
+    sizes: Vec<usize>,
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+}
+
+fn bench_grid(b: GridBench) -> Result<()> {
+    use pss_core::grid::Grid;
+    let backend = BackendArgs {
+        backend: BackendArg::Opencl,
+        device: None,
+    }
+    .open()?;
+    let Backend::OpenCl(rt) = &backend else {
+        anyhow::bail!("no OpenCL device")
+    };
+    println!("device: {}", rt.info.label());
+    println!("| points | host build s | device build s (frame on host + count, scan, scatter) | host / device |");
+    println!("|---|---|---|---|");
+    for &n in &b.sizes {
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        let pos: Vec<[f32; 3]> = (0..n)
+            .map(|i| {
+                let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                let r = (1.0 - y * y).sqrt();
+                let t = golden * i as f64;
+                [(r * t.cos()) as f32, y as f32, (r * t.sin()) as f32]
+            })
+            .collect();
+        let cell = 2.5 * (4.0 * std::f32::consts::PI / n as f32).sqrt();
+        let mut host_t = Vec::new();
+        let mut dev_t = Vec::new();
+        for _ in 0..b.repeat.max(1) + 1 {
+            let t = Instant::now();
+            let g = Grid::build(&pos, cell, 2.0 * cell);
+            host_t.push(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            let f = Grid::frame(&pos, cell, 2.0 * cell);
+            let params = pss_core::CloudParams {
+                origin: [f.origin[0], f.origin[1], f.origin[2], f.cell],
+                dims: [f.dims[0], f.dims[1], f.dims[2], 0],
+                ..Default::default()
+            };
+            let p4: Vec<[f32; 4]> = pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+            let (start, _) = pss_cl::stages::build_grid(rt, &params, &p4)?;
+            dev_t.push(t.elapsed().as_secs_f64());
+            assert_eq!(start, g.start);
+        }
+        // the first round warms the kernel compiler
+        host_t.remove(0);
+        dev_t.remove(0);
+        let (h, d) = (median(host_t), median(dev_t));
+        println!("| {n} | {h:.4} | {d:.4} | {:.2} |", h / d);
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -261,6 +323,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         BenchWhat::Extract(b) => b,
         BenchWhat::Render(r) => return bench_render(r),
         BenchWhat::Export(e) => return bench_export(e),
+        BenchWhat::Grid(g) => return bench_grid(g),
     };
     let mut cases: Vec<(String, pss_core::Volume, f64)> = Vec::new();
     if let Some(p) = &b.volume {

@@ -21,6 +21,7 @@ const FILES: &[(&str, &str)] = &[
     ("project.cl", include_str!("../../../kernels-cl/project.cl")),
     ("render.cl", include_str!("../../../kernels-cl/render.cl")),
     ("raycast.cl", include_str!("../../../kernels-cl/raycast.cl")),
+    ("grid.cl", include_str!("../../../kernels-cl/grid.cl")),
     ("layout.cl", include_str!("../../../kernels-cl/layout.cl")),
 ];
 

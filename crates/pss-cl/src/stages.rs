@@ -559,6 +559,101 @@ impl<'r> VolumeCast<'r> {
     }
 }
 
+/// Builds a cloud's grid on the device: `grid_count`, an exclusive prefix
+/// sum on the host (one word per cell), `grid_scatter`. Returns the cell
+/// offsets and the sorted points (`.w` = input index bits).
+pub fn build_grid(
+    rt: &Runtime,
+    g: &CloudParams,
+    pos: &[[f32; 4]],
+) -> Result<(Vec<u32>, Vec<[f32; 4]>), ClError> {
+    let e = rt.err();
+    let q = rt.queue.clone();
+    let n = pos.len();
+    let cells = (g.dims[0] * g.dims[1] * g.dims[2]) as usize;
+    let ro = flags::MEM_READ_ONLY;
+    let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(g));
+    let params = Buffer::<u32>::builder()
+        .queue(q.clone())
+        .flags(ro)
+        .len(words.len())
+        .copy_host_slice(words)
+        .build()
+        .map_err(&e)?;
+    let flat: &[f32] = bytemuck::cast_slice(pos);
+    let pos_b = Buffer::<f32>::builder()
+        .queue(q.clone())
+        .flags(ro)
+        .len(flat.len().max(4))
+        .copy_host_slice(if flat.is_empty() { &[0.0; 4] } else { flat })
+        .build()
+        .map_err(&e)?;
+    let cell_of = Buffer::<u32>::builder()
+        .queue(q.clone())
+        .len(n.max(1))
+        .build()
+        .map_err(&e)?;
+    let counts = Buffer::<u32>::builder()
+        .queue(q.clone())
+        .len(cells.max(1))
+        .fill_val(0u32)
+        .build()
+        .map_err(&e)?;
+    let global = n.max(1).div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
+    let count = Kernel::builder()
+        .program(&rt.program)
+        .name("grid_count")
+        .queue(q.clone())
+        .global_work_size(global)
+        .local_work_size(LOCAL_SIZE)
+        .arg(&pos_b)
+        .arg(&params)
+        .arg(&cell_of)
+        .arg(&counts)
+        .arg(n as u32)
+        .build()
+        .map_err(&e)?;
+    // SAFETY: n items read n points and write n cells and counts[< cells].
+    unsafe { count.enq().map_err(&e)? };
+    let mut c = vec![0u32; cells.max(1)];
+    counts.read(&mut c[..]).enq().map_err(&e)?;
+    let start = pss_core::cpu::grid::offsets(&c[..cells]);
+    let fill = Buffer::<u32>::builder()
+        .queue(q.clone())
+        .len(cells.max(1))
+        .copy_host_slice(&start[..cells.max(1)])
+        .build()
+        .map_err(&e)?;
+    let sorted = Buffer::<f32>::builder()
+        .queue(q.clone())
+        .len(4 * n.max(1))
+        .build()
+        .map_err(&e)?;
+    let scatter = Kernel::builder()
+        .program(&rt.program)
+        .name("grid_scatter")
+        .queue(q.clone())
+        .global_work_size(global)
+        .local_work_size(LOCAL_SIZE)
+        .arg(&pos_b)
+        .arg(&cell_of)
+        .arg(&fill)
+        .arg(&sorted)
+        .arg(n as u32)
+        .build()
+        .map_err(&e)?;
+    // SAFETY: n items each take a distinct slot below n in `sorted`.
+    unsafe { scatter.enq().map_err(&e)? };
+    let mut out = vec![[0f32; 4]; n];
+    if n > 0 {
+        sorted
+            .read(bytemuck::cast_slice_mut(&mut out[..]))
+            .enq()
+            .map_err(&e)?;
+    }
+    Ok((start, out))
+}
+
 /// The output buffers of a per-pixel kernel: colours and hits for a chunk.
 fn pixel_buffers(q: &ocl::Queue) -> ocl::Result<(Buffer<u32>, Buffer<f32>, Buffer<f32>)> {
     let w = flags::MEM_WRITE_ONLY;

@@ -33,6 +33,13 @@ impl Grid {
     /// Builds a grid with cells of about `cell` (grown to respect the cap),
     /// extents padded by `margin`. Positions must be finite.
     pub fn build(pos: &[[f32; 3]], cell: f32, margin: f32) -> Grid {
+        let mut g = Grid::frame(pos, cell, margin);
+        g.fill(pos);
+        g
+    }
+
+    /// The grid's extents, cell size and dims for `pos`, without the points.
+    pub fn frame(pos: &[[f32; 3]], cell: f32, margin: f32) -> Grid {
         let n = pos.len().max(1);
         let mut lo = [0f32; 3];
         let mut hi = [0f32; 3];
@@ -63,13 +70,19 @@ impl Grid {
             cell *= 1.25;
         }
         let dims = [0, 1, 2].map(|a| (((hi[a] - lo[a]) as f64 / cell).ceil().max(1.0)) as i32);
-        let mut g = Grid {
+        Grid {
             origin: lo,
             cell: cell as f32,
             dims,
             start: Vec::new(),
             pts: Vec::new(),
-        };
+        }
+    }
+
+    /// Sorts `pos` into the cells (counting sort on the host).
+    pub fn fill(&mut self, pos: &[[f32; 3]]) {
+        let g = &*self;
+        let dims = g.dims;
         let cells: Vec<u32> = pos
             .par_iter()
             .map(|p| g.cell_index(g.cell_of(*p)))
@@ -90,9 +103,8 @@ impl Grid {
             pts[*k as usize] = [p[0], p[1], p[2], f32::from_bits(i as u32)];
             *k += 1;
         }
-        g.start = start;
-        g.pts = pts;
-        g
+        self.start = start;
+        self.pts = pts;
     }
 
     /// The cell of a position, clamped to the grid.

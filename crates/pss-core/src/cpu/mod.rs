@@ -6,6 +6,7 @@
 
 pub mod common;
 pub mod corrector;
+pub mod grid;
 pub mod predictor;
 pub mod project;
 pub mod raycast;
