@@ -9,6 +9,24 @@ use pss_core::{CloudParams, Params, RenderParams};
 /// lets the caller report progress between launches.
 pub const CHUNK: usize = 1 << 16;
 
+/// A read-only device copy of `data` (at least one element, so that empty
+/// inputs still make a valid buffer).
+fn upload<T: ocl::OclPrm + Default>(q: &ocl::Queue, data: &[T]) -> ocl::Result<Buffer<T>> {
+    let one = [T::default()];
+    let d = if data.is_empty() { &one[..] } else { data };
+    Buffer::<T>::builder()
+        .queue(q.clone())
+        .flags(flags::MEM_READ_ONLY)
+        .len(d.len())
+        .copy_host_slice(d)
+        .build()
+}
+
+/// A read-only device copy of a `#[repr(C)]` parameter struct, as words.
+fn upload_params<T: bytemuck::Pod>(q: &ocl::Queue, p: &T) -> ocl::Result<Buffer<u32>> {
+    upload(q, bytemuck::cast_slice::<T, u32>(std::slice::from_ref(p)))
+}
+
 /// A weight volume uploaded to one device, with the kernels that read it.
 pub struct VolumeStages<'r> {
     rt: &'r Runtime,
@@ -27,21 +45,8 @@ impl<'r> VolumeStages<'r> {
     pub fn new(rt: &'r Runtime, params: &Params, weights: &[f32]) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
-        let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(params));
-        let params = Buffer::<u32>::builder()
-            .queue(q.clone())
-            .flags(flags::MEM_READ_ONLY)
-            .len(words.len())
-            .copy_host_slice(words)
-            .build()
-            .map_err(&e)?;
-        let weights = Buffer::<f32>::builder()
-            .queue(q.clone())
-            .flags(flags::MEM_READ_ONLY)
-            .len(weights.len().max(1))
-            .copy_host_slice(if weights.is_empty() { &[0.0] } else { weights })
-            .build()
-            .map_err(&e)?;
+        let params = upload_params(&q, params).map_err(&e)?;
+        let weights = upload(&q, weights).map_err(&e)?;
         let points = |fl| {
             Buffer::<f32>::builder()
                 .queue(q.clone())
@@ -151,30 +156,11 @@ impl<'r> CloudStages<'r> {
     ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
-        let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(params));
         let ro = flags::MEM_READ_ONLY;
-        let params = Buffer::<u32>::builder()
-            .queue(q.clone())
-            .flags(ro)
-            .len(words.len())
-            .copy_host_slice(words)
-            .build()
-            .map_err(&e)?;
+        let params = upload_params(&q, params).map_err(&e)?;
         let flat: &[f32] = bytemuck::cast_slice(pts);
-        let pts_buf = Buffer::<f32>::builder()
-            .queue(q.clone())
-            .flags(ro)
-            .len(flat.len().max(4))
-            .copy_host_slice(if flat.is_empty() { &[0.0; 4] } else { flat })
-            .build()
-            .map_err(&e)?;
-        let start_buf = Buffer::<u32>::builder()
-            .queue(q.clone())
-            .flags(ro)
-            .len(start.len())
-            .copy_host_slice(start)
-            .build()
-            .map_err(&e)?;
+        let pts_buf = upload(&q, flat).map_err(&e)?;
+        let start_buf = upload(&q, start).map_err(&e)?;
         let points = |fl| {
             Buffer::<f32>::builder()
                 .queue(q.clone())
@@ -362,13 +348,7 @@ impl<'r> RenderStages<'r> {
             return Ok((fnv, fc));
         }
         let q = self.rt.queue.clone();
-        let hint_b = Buffer::<f32>::builder()
-            .queue(q.clone())
-            .flags(flags::MEM_READ_ONLY)
-            .len(4 * n)
-            .copy_host_slice(bytemuck::cast_slice(hint))
-            .build()
-            .map_err(&e)?;
+        let hint_b = upload::<f32>(&q, bytemuck::cast_slice(hint)).map_err(&e)?;
         let k = Kernel::builder()
             .program(&self.rt.program)
             .name("point_frame")
@@ -471,22 +451,8 @@ impl<'r> VolumeCast<'r> {
         let e = rt.err();
         let q = rt.queue.clone();
         let ro = flags::MEM_READ_ONLY;
-        let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(params));
-        let params = Buffer::<u32>::builder()
-            .queue(q.clone())
-            .flags(ro)
-            .len(words.len())
-            .copy_host_slice(words)
-            .build()
-            .map_err(&e)?;
-        let vol = |d: &[f32]| {
-            Buffer::<f32>::builder()
-                .queue(q.clone())
-                .flags(ro)
-                .len(d.len().max(1))
-                .copy_host_slice(if d.is_empty() { &[0.0] } else { d })
-                .build()
-        };
+        let params = upload_params(&q, params).map_err(&e)?;
+        let vol = |d: &[f32]| upload(&q, d);
         let values = vol(values).map_err(&e)?;
         let weights = vol(weights).map_err(&e)?;
         let render_params = Buffer::<u32>::builder()
@@ -571,23 +537,9 @@ pub fn build_grid(
     let q = rt.queue.clone();
     let n = pos.len();
     let cells = (g.dims[0] * g.dims[1] * g.dims[2]) as usize;
-    let ro = flags::MEM_READ_ONLY;
-    let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(g));
-    let params = Buffer::<u32>::builder()
-        .queue(q.clone())
-        .flags(ro)
-        .len(words.len())
-        .copy_host_slice(words)
-        .build()
-        .map_err(&e)?;
+    let params = upload_params(&q, g).map_err(&e)?;
     let flat: &[f32] = bytemuck::cast_slice(pos);
-    let pos_b = Buffer::<f32>::builder()
-        .queue(q.clone())
-        .flags(ro)
-        .len(flat.len().max(4))
-        .copy_host_slice(if flat.is_empty() { &[0.0; 4] } else { flat })
-        .build()
-        .map_err(&e)?;
+    let pos_b = upload(&q, flat).map_err(&e)?;
     let cell_of = Buffer::<u32>::builder()
         .queue(q.clone())
         .len(n.max(1))
