@@ -97,6 +97,10 @@ inline int first_hit(__global const float4* pts, __global const uint* balls, __g
             float4 fn = frame_n[i];
             if (fn.w != 1.f) continue;
             float3 q = pts[i].xyz;
+            // a ray that passes the ball by cannot meet its polynomial inside it
+            float3 eq = q - o;
+            float3 off = eq - dot(eq, d) * d;  // not |eq|^2 - along^2: that cancels
+            if (dot(off, off) > b2 * 1.0001f) continue;
             float s = ray_poly(o, d, q, fn.xyz, frame_c[i], inv_h, s_min);
             if (!(s < best) || s > s_max) continue;
             float3 e = o + s * d - q;

@@ -151,6 +151,12 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
                 continue;
             }
             let q = xyz(sc.pts[i]);
+            // a ray that passes the ball by cannot meet its polynomial inside it
+            let eq = q - o;
+            let off = eq - eq.dot(d) * d; // not |eq|^2 - along^2: that cancels
+            if off.dot(off) > b2 * 1.0001 {
+                continue;
+            }
             let s = ray_poly(
                 o,
                 d,
