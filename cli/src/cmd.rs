@@ -435,6 +435,25 @@ pub fn write_points(path: &Path, pts: &pss_core::PointSet, out: &OutputArgs) -> 
     Ok(())
 }
 
+/// Writes `--stats` JSON atomically, when asked for.
+fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<()> {
+    if let Some(s) = path {
+        let text = serde_json::to_string_pretty(stats)?;
+        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
+            .context("writing stats")?;
+    }
+    Ok(())
+}
+
+/// `a and b and c`, for the closing line of a command.
+fn names(paths: &[PathBuf]) -> String {
+    paths
+        .iter()
+        .map(|o| o.display().to_string())
+        .collect::<Vec<_>>()
+        .join(" and ")
+}
+
 /// The pipelines' progress callback, drawing on `pb`.
 fn report_to(pb: &ProgressBar) -> impl Fn(&str, usize, usize) + '_ {
     move |stage: &str, done: usize, total: usize| {
@@ -521,19 +540,11 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
         c.save(p)?;
     }
     stats.seconds.write = write_s + t.elapsed().as_secs_f64();
-    if let Some(s) = &a.stats {
-        let text = serde_json::to_string_pretty(&stats)?;
-        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
-            .context("writing stats")?;
-    }
+    write_stats(a.stats.as_deref(), &stats)?;
     eprintln!(
         "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
         stats.output_points,
-        a.output
-            .iter()
-            .map(|o| o.display().to_string())
-            .collect::<Vec<_>>()
-            .join(" and "),
+        names(&a.output),
         stats.candidates,
         stats.dropped,
         stats.backend,
@@ -616,19 +627,11 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     if let Some(p) = &a.preview {
         pss_io::preview::write_png(p, &result.points, 768)?;
     }
-    if let Some(s) = &a.stats {
-        let text = serde_json::to_string_pretty(&stats)?;
-        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
-            .context("writing stats")?;
-    }
+    write_stats(a.stats.as_deref(), &stats)?;
     eprintln!(
         "wrote {} projected points to {} ({} dropped, h {:.4}, {} on {}, {:.2} s)",
         stats.output_points,
-        a.output
-            .iter()
-            .map(|o| o.display().to_string())
-            .collect::<Vec<_>>()
-            .join(" and "),
+        names(&a.output),
         stats.dropped,
         stats.h,
         stats.backend,
@@ -859,11 +862,7 @@ fn finish_render(
             .collect();
         pss_io::ply::write_hits(h, &hits)?;
     }
-    if let Some(s) = &a.stats {
-        let text = serde_json::to_string_pretty(&stats)?;
-        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
-            .context("writing stats")?;
-    }
+    write_stats(a.stats.as_deref(), &stats)?;
     eprintln!(
         "wrote {} ({}x{}, {} hits, {:.3} s per frame, {:.0} rays/s, {} on {})",
         a.output.display(),
@@ -982,11 +981,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     }
     eprintln!(
         "wrote {n} points to {}{}",
-        a.output
-            .iter()
-            .map(|o| o.display().to_string())
-            .collect::<Vec<_>>()
-            .join(" and "),
+        names(&a.output),
         if needs_normals {
             " (normals estimated)"
         } else {
