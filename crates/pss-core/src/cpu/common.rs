@@ -182,3 +182,36 @@ pub fn voxel_index(i: i32, j: i32, k: i32, p: &Params) -> usize {
 pub(crate) fn xyz(v: [f32; 4]) -> Vec3 {
     Vec3::new(v[0], v[1], v[2])
 }
+
+/// Runs a per-point stage the way its kernel does: item `gid` moves
+/// `pos[gid]` with first normal `nrm[gid]`; `out_p.w` is the distance moved
+/// and `out_n.w` is 1 for a valid point, 0 (point kept, normal zero) for a
+/// dropped one. Shared by `predictor`, `corrector` and `project`.
+pub fn per_point<F>(
+    pos: &[[f32; 4]],
+    nrm: &[[f32; 4]],
+    out_p: &mut [[f32; 4]],
+    out_n: &mut [[f32; 4]],
+    one: F,
+) where
+    F: Fn(Vec3, Vec3) -> Option<(Vec3, Vec3)> + Sync,
+{
+    use rayon::prelude::*;
+    out_p
+        .par_iter_mut()
+        .zip(out_n.par_iter_mut())
+        .enumerate()
+        .for_each(|(gid, (op, on))| {
+            let r = xyz(pos[gid]);
+            match one(r, xyz(nrm[gid])) {
+                Some((q, n)) => {
+                    *op = [q.x, q.y, q.z, (q - r).length()];
+                    *on = [n.x, n.y, n.z, 1.0];
+                }
+                None => {
+                    *op = [r.x, r.y, r.z, 0.0];
+                    *on = [0.0; 4];
+                }
+            }
+        });
+}

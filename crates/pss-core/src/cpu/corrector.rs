@@ -1,11 +1,10 @@
 //! Twin of `kernels-cl/corrector.cl`: MLS with mixed weights, Brent's method
 //! with derivatives on E(t), covariance normal (ALGORITHM.md section 4).
 
-use super::common::{ball_box, inverse_power, voxel_index, voxel_pos, xyz, Sym3};
+use super::common::{ball_box, inverse_power, voxel_index, voxel_pos, Sym3};
 use super::predictor::fit_poly;
 use crate::Params;
 use glam::{IVec3, Vec3, Vec4};
-use rayon::prelude::*;
 
 /// Most neighbours gathered into private memory (`MAX_NB` in corrector.cl).
 pub const MAX_NB: usize = 192;
@@ -270,21 +269,5 @@ pub fn corrector(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    out_p
-        .par_iter_mut()
-        .zip(out_n.par_iter_mut())
-        .enumerate()
-        .for_each(|(gid, (op, on))| {
-            let s = xyz(pos[gid]);
-            match correct_one(w, p, s, xyz(nrm[gid])) {
-                Some((q, n)) => {
-                    *op = [q.x, q.y, q.z, (q - s).length()];
-                    *on = [n.x, n.y, n.z, 1.0];
-                }
-                None => {
-                    *op = [s.x, s.y, s.z, 0.0];
-                    *on = [0.0; 4];
-                }
-            }
-        });
+    super::common::per_point(pos, nrm, out_p, out_n, |r, n0| correct_one(w, p, r, n0))
 }

@@ -1,12 +1,9 @@
 //! Twin of `kernels-cl/predictor.cl`: WLS plane + covariance normal, then the
 //! local polynomial (ALGORITHM.md section 3).
 
-use super::common::{
-    ball_box, frame_tangents, inverse_power, voxel_index, voxel_pos, xyz, Poly4, Sym3,
-};
+use super::common::{ball_box, frame_tangents, inverse_power, voxel_index, voxel_pos, Poly4, Sym3};
 use crate::Params;
 use glam::Vec3;
-use rayon::prelude::*;
 
 /// Fits `g` in the frame `(q, n)` over the ball of radius `rho` around `q`
 /// with weights `a1 w_i + (1 - a1) q3`; returns `(A, B, C, D)`, x and y scaled by 1/h.
@@ -123,21 +120,5 @@ pub fn predictor(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    out_p
-        .par_iter_mut()
-        .zip(out_n.par_iter_mut())
-        .enumerate()
-        .for_each(|(gid, (op, on))| {
-            let r = xyz(pos[gid]);
-            match predict_one(w, p, r, xyz(nrm[gid])) {
-                Some((q, n)) => {
-                    *op = [q.x, q.y, q.z, (q - r).length()];
-                    *on = [n.x, n.y, n.z, 1.0];
-                }
-                None => {
-                    *op = [r.x, r.y, r.z, 0.0];
-                    *on = [0.0; 4];
-                }
-            }
-        });
+    super::common::per_point(pos, nrm, out_p, out_n, |r, n0| predict_one(w, p, r, n0))
 }

@@ -4,7 +4,6 @@
 use super::common::{frame_tangents, inverse_power, xyz, Poly4, Sym3};
 use crate::CloudParams;
 use glam::{IVec3, Vec3, Vec4};
-use rayon::prelude::*;
 
 /// Twin of `FOR_RANGE`: `f(p_j - r, |p_j - r|^2)` for every point within rho of `r`.
 #[inline]
@@ -129,21 +128,7 @@ pub fn project(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    out_p
-        .par_iter_mut()
-        .zip(out_n.par_iter_mut())
-        .enumerate()
-        .for_each(|(gid, (op, on))| {
-            let r = xyz(pos[gid]);
-            match project_one(pts, start, g, r, xyz(hint[gid])) {
-                Some((q, n)) => {
-                    *op = [q.x, q.y, q.z, (q - r).length()];
-                    *on = [n.x, n.y, n.z, 1.0];
-                }
-                None => {
-                    *op = [r.x, r.y, r.z, 0.0];
-                    *on = [0.0; 4];
-                }
-            }
-        });
+    super::common::per_point(pos, hint, out_p, out_n, |r, n0| {
+        project_one(pts, start, g, r, n0)
+    })
 }
