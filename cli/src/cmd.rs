@@ -435,6 +435,51 @@ pub fn write_points(path: &Path, pts: &pss_core::PointSet, out: &OutputArgs) -> 
     Ok(())
 }
 
+/// Pipeline errors that say whether the input or options caused them.
+trait Blame: std::error::Error + Send + Sync + 'static {
+    fn is_user_error(&self) -> bool;
+}
+
+impl Blame for pss::ExtractError {
+    fn is_user_error(&self) -> bool {
+        pss::ExtractError::is_user_error(self)
+    }
+}
+
+impl Blame for pss::project::ProjectError {
+    fn is_user_error(&self) -> bool {
+        pss::project::ProjectError::is_user_error(self)
+    }
+}
+
+/// Maps a pipeline error on `input`: the user's (exit 2, one line naming the
+/// file) or ours (with `doing` as context).
+fn blame<'a, E: Blame>(
+    input: &'a Path,
+    doing: &'static str,
+) -> impl FnOnce(E) -> anyhow::Error + 'a {
+    move |e| {
+        if e.is_user_error() {
+            user(format!("{}: {e}", input.display()))
+        } else {
+            anyhow::Error::new(e).context(format!("{doing} {}", input.display()))
+        }
+    }
+}
+
+/// Reads a point cloud, telling how many NaN points were dropped.
+fn read_cloud(path: &Path) -> Result<pss_core::Cloud> {
+    let cloud = pss_io::cloud::read(path)?;
+    if cloud.dropped_nan > 0 {
+        eprintln!(
+            "pss: {}: {} points with NaN coordinates dropped",
+            path.display(),
+            cloud.dropped_nan
+        );
+    }
+    Ok(cloud)
+}
+
 /// Writes `--stats` JSON atomically, when asked for.
 fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<()> {
     if let Some(s) = path {
@@ -520,15 +565,7 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
         write_s += t.elapsed().as_secs_f64();
         Ok(())
     });
-    let mut stats = result.map_err(|e| {
-        let user_err = e.is_user_error();
-        let msg = format!("{}: {e}", a.input.display());
-        if user_err {
-            user(msg)
-        } else {
-            anyhow::Error::new(e).context(format!("extracting {}", a.input.display()))
-        }
-    })?;
+    let mut stats = result.map_err(blame(&a.input, "extracting"))?;
     pb.finish_and_clear();
     stats.input = a.input.display().to_string();
     stats.seconds.read = read_s;
@@ -592,15 +629,8 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     }
     let backend = a.backend.open()?;
     let t = Instant::now();
-    let cloud = pss_io::cloud::read(&a.input)?;
+    let cloud = read_cloud(&a.input)?;
     let read_s = t.elapsed().as_secs_f64();
-    if cloud.dropped_nan > 0 {
-        eprintln!(
-            "pss: {}: {} points with NaN coordinates dropped",
-            a.input.display(),
-            cloud.dropped_nan
-        );
-    }
     let opts = pss::project::ProjectOptions {
         h: a.h,
         radius: a.radius,
@@ -608,13 +638,8 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     };
     let pb = progress_bar();
     let progress = report_to(&pb);
-    let result = pss::project::project(&cloud, &opts, &backend, &progress).map_err(|e| {
-        if e.is_user_error() {
-            user(format!("{}: {e}", a.input.display()))
-        } else {
-            anyhow::Error::new(e).context(format!("projecting {}", a.input.display()))
-        }
-    })?;
+    let result = pss::project::project(&cloud, &opts, &backend, &progress)
+        .map_err(blame(&a.input, "projecting"))?;
     pb.finish_and_clear();
     let mut stats = result.stats;
     stats.input = a.input.display().to_string();
@@ -742,32 +767,21 @@ pub fn render(a: RenderArgs) -> Result<()> {
         )));
     }
     let backend = a.backend.open()?;
-    let cloud = pss_io::cloud::read(&a.input)?;
-    if cloud.dropped_nan > 0 {
-        eprintln!(
-            "pss: {}: {} points with NaN coordinates dropped",
-            a.input.display(),
-            cloud.dropped_nan
-        );
-    }
+    let cloud = read_cloud(&a.input)?;
     let opts = pss::render::RenderOptions {
         h: a.h,
         radius: a.radius,
         iterations: a.iterations,
     };
-    let wrap = |e: pss::project::ProjectError| {
-        if e.is_user_error() {
-            user(format!("{}: {e}", a.input.display()))
-        } else {
-            anyhow::Error::new(e).context(format!("rendering {}", a.input.display()))
-        }
-    };
-    let mut prep = pss::render::prepare(&cloud, &opts, &backend).map_err(wrap)?;
+    let mut prep =
+        pss::render::prepare(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view);
     let pb = progress_bar();
     let progress = report_to(&pb);
-    let frame = prep.render(&view, &progress).map_err(wrap)?;
+    let frame = prep
+        .render(&view, &progress)
+        .map_err(blame(&a.input, "rendering"))?;
     pb.finish_and_clear();
     let mut stats = prep.stats.clone();
     stats.input = a.input.display().to_string();
@@ -826,13 +840,7 @@ fn render_volume(a: RenderArgs) -> Result<()> {
     let pb = progress_bar();
     let progress = report_to(&pb);
     let (frame, mut stats) = pss::render::raycast_volume(&vol, &opts, &view, &backend, &progress)
-        .map_err(|e| {
-        if e.is_user_error() {
-            user(format!("{}: {e}", a.input.display()))
-        } else {
-            anyhow::Error::new(e).context(format!("ray casting {}", a.input.display()))
-        }
-    })?;
+        .map_err(blame(&a.input, "ray casting"))?;
     pb.finish_and_clear();
     stats.input = a.input.display().to_string();
     finish_render(&a, &frame, &stats)
@@ -912,14 +920,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     for o in &a.output {
         check_convert_output(o)?;
     }
-    let cloud = pss_io::cloud::read(&a.input)?;
-    if cloud.dropped_nan > 0 {
-        eprintln!(
-            "pss: {}: {} points with NaN coordinates dropped",
-            a.input.display(),
-            cloud.dropped_nan
-        );
-    }
+    let cloud = read_cloud(&a.input)?;
     let needs_normals = cloud
         .nrm
         .as_ref()
@@ -928,16 +929,12 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
         .radius
         .as_ref()
         .is_none_or(|v| v.iter().any(|&r| r <= 0.0));
-    let wrap = |e: pss::project::ProjectError| {
-        if e.is_user_error() {
-            user(format!("{}: {e}", a.input.display()))
-        } else {
-            anyhow::Error::new(e).context(format!("converting {}", a.input.display()))
-        }
-    };
     let estimated = if needs_normals {
         let backend = a.backend.open()?;
-        Some(pss::project::estimate_normals(&cloud, &backend).map_err(wrap)?)
+        Some(
+            pss::project::estimate_normals(&cloud, &backend)
+                .map_err(blame(&a.input, "converting"))?,
+        )
     } else {
         None
     };
@@ -1064,29 +1061,17 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             let vol = read(&a.input, &a.raw)?;
             let opts = a.pss.options()?;
             pss::extract(&vol, &opts, &backend, &|_, _, _| {})
-                .map_err(|e| {
-                    if e.is_user_error() {
-                        user(format!("{}: {e}", a.input.display()))
-                    } else {
-                        anyhow::Error::new(e)
-                    }
-                })?
+                .map_err(blame(&a.input, "meshing"))?
                 .points
         } else {
-            let cloud = pss_io::cloud::read(&a.input)?;
+            let cloud = read_cloud(&a.input)?;
             let opts = pss::project::ProjectOptions {
                 h: a.pss.h,
                 radius: a.pss.radius,
                 iterations: 2,
             };
             pss::project::project(&cloud, &opts, &backend, &|_, _, _| {})
-                .map_err(|e| {
-                    if e.is_user_error() {
-                        user(format!("{}: {e}", a.input.display()))
-                    } else {
-                        anyhow::Error::new(e)
-                    }
-                })?
+                .map_err(blame(&a.input, "meshing"))?
                 .points
         };
         pss::meshing::mesh_points(&pts).ok_or_else(|| {
