@@ -22,6 +22,15 @@ fn upload<T: ocl::OclPrm + Default>(q: &ocl::Queue, data: &[T]) -> ocl::Result<B
         .build()
 }
 
+/// Overwrites a parameter buffer made by [`upload_params`].
+fn write_params<T: bytemuck::Pod>(rt: &Runtime, buf: &Buffer<u32>, p: &T) -> Result<(), ClError> {
+    let e = rt.err();
+    buf.write(bytemuck::cast_slice::<T, u32>(std::slice::from_ref(p)))
+        .enq()
+        .map_err(&e)?;
+    Ok(())
+}
+
 /// A read-only device copy of a `#[repr(C)]` parameter struct, as words.
 fn upload_params<T: bytemuck::Pod>(q: &ocl::Queue, p: &T) -> ocl::Result<Buffer<u32>> {
     upload(q, bytemuck::cast_slice::<T, u32>(std::slice::from_ref(p)))
@@ -396,12 +405,7 @@ impl<'r> RenderStages<'r> {
 
     /// Sets the camera and light for the following [`Self::render`] calls.
     pub fn set_view(&self, r: &RenderParams) -> Result<(), ClError> {
-        let e = self.rt.err();
-        self.render_params
-            .write(bytemuck::cast_slice(std::slice::from_ref(r)))
-            .enq()
-            .map_err(&e)?;
-        Ok(())
+        write_params(self.rt, &self.render_params, r)
     }
 
     /// Runs `render` on pixels `first..first + image.len()` (at most [`CHUNK`]).
@@ -496,12 +500,7 @@ impl<'r> VolumeCast<'r> {
 
     /// Sets the camera (volume-origin coordinates) for the following casts.
     pub fn set_view(&self, r: &RenderParams) -> Result<(), ClError> {
-        let e = self.rt.err();
-        self.render_params
-            .write(bytemuck::cast_slice(std::slice::from_ref(r)))
-            .enq()
-            .map_err(&e)?;
-        Ok(())
+        write_params(self.rt, &self.render_params, r)
     }
 
     /// Runs `raycast` on pixels `first..first + image.len()` (at most [`CHUNK`]).
