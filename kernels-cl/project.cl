@@ -4,89 +4,171 @@
 // the WLS polynomial in (r, n) gives the projection r + D n. This is the
 // operator MeshLab calls MLS projection. CPU twin: crates/pss-core/src/cpu/project.rs.
 //
-// pts     the cloud sorted by grid cell (.w unused)
-// start   cells + 1 offsets into pts
+// soa     the cloud sorted by grid cell, as three padded coordinate arrays
+//         (all x, then all y, then all z; each G->dims.w floats)
+// start   cells + 1 offsets into the arrays
 // pos     points to project
 // hint    orientation hints (input normals, or away from the centroid)
 // out_p   projected point; .w = distance moved
 // out_n   unit normal; .w = 1 when valid, 0 when dropped
+//
+// Range queries read LANES consecutive points of a cell row per step (one
+// work item, float8 arithmetic), so a CPU device runs them on its SIMD
+// units without vectorising across work items, which diverge here.
 
-// Runs BODY with D = p_j - r and DD = |D|^2 for every cloud point within rho of r.
-#define FOR_RANGE(R, D, DD, BODY)                                                    \
+#define LANES 8
+
+inline float3 cloud_point(__global const float* soa, __constant const CloudParams* G, uint i) {
+    uint s = (uint)G->dims.w;
+    return (float3)(soa[i], soa[s + i], soa[2u * s + i]);
+}
+
+// Sum of the lanes, in a fixed order: (v0 + v4) + (v2 + v6), (v1 + v5) + (v3 + v7).
+inline float lanes_sum(float8 v) {
+    float4 a = v.lo + v.hi;
+    float2 b = a.lo + a.hi;
+    return b.x + b.y;
+}
+
+// exp(x) for x <= 0, to ~4e-7 relative, and 0 below -64 ln 2 (-44.4):
+// 2^(x log2 e) as 2^k times the Cephes exp2f polynomial on [-1/2, 1/2],
+// evaluated by Estrin's scheme (short dependency chains). The cut keeps
+// every value normal: subnormal results (as the library exp gives for the
+// far lanes that the range test then drops) cost x86 a microcode assist per
+// lane. The library exp of float8 was half of the range query's time on
+// PoCL; this is a few vector instructions, and the CPU twin repeats it
+// operation by operation.
+inline float8 exp_neg(float8 x) {
+    float8 t = fmax(x * 1.44269504f, (float8)(-64.f));
+    int8 k = convert_int8_rte(t);
+    float8 f = t - convert_float8(k);
+    float8 f2 = f * f;
+    float8 f4 = f2 * f2;
+    float8 a = 1.f + 6.931472028550421e-1f * f;
+    float8 b = 2.402264791363012e-1f + 5.550332471162809e-2f * f;
+    float8 c = 9.618437357674640e-3f + 1.339887440266574e-3f * f;
+    float8 p = (a + f2 * b) + f4 * (c + f2 * 1.535336188319500e-4f);
+    return select(p * as_float8((k + 127) << 23), (float8)(0.f), k <= -64);
+}
+
+// Distance from c to the slab of cells k along one axis (the border slabs
+// reach to infinity: points outside the grid are stored in them).
+inline float slab_gap(float c, float o, float cell, int k, int top) {
+    float lo = k == 0 ? -INFINITY : o + (float)k * cell;
+    float hi = k == top ? INFINITY : o + (float)(k + 1) * cell;
+    return fmax(fmax(lo - c, c - hi), 0.f);
+}
+
+// Runs the body (the last argument) for LANES consecutive points of the cloud at a time, with
+// DX, DY, DZ = p_j - r and DD = |p_j - r|^2 (float8) and IN (int8, -1 for
+// the points within rho of r; DX, DY, DZ are 0 in the other lanes).
+#define FOR_RANGE(R, DX, DY, DZ, DD, IN, ...)                                        \
     {                                                                                \
         float3 o_ = G->origin.xyz;                                                   \
         float cell_ = G->origin.w;                                                   \
         float rho2_ = G->rho * G->rho;                                               \
+        uint s_ = (uint)G->dims.w;                                                   \
         int3 top_ = G->dims.xyz - 1;                                                 \
         int3 lo_ = clamp(convert_int3(floor(clamp((R - G->rho - o_) / cell_,         \
                          -1.f, (float)(1 << 30)))), (int3)(0), top_);                \
         int3 hi_ = clamp(convert_int3(floor(clamp((R + G->rho - o_) / cell_,         \
                          -1.f, (float)(1 << 30)))), (int3)(0), top_);                \
+        const int8 lane_ = (int8)(0, 1, 2, 3, 4, 5, 6, 7);                           \
+        float reach2_ = (G->rho * 1.0001f) * (G->rho * 1.0001f);                     \
         for (int cz_ = lo_.z; cz_ <= hi_.z; ++cz_)                                   \
         for (int cy_ = lo_.y; cy_ <= hi_.y; ++cy_) {                                 \
+            /* the part of the cell row within rho of R */                           \
+            float gz_ = slab_gap(R.z, o_.z, cell_, cz_, top_.z);                     \
+            float gy_ = slab_gap(R.y, o_.y, cell_, cy_, top_.y);                     \
+            float rest_ = reach2_ - gz_ * gz_ - gy_ * gy_;                           \
+            if (rest_ < 0.f) continue;                                               \
+            float wx_ = sqrt(rest_);                                                 \
+            int x0_ = clamp((int)floor(clamp((R.x - wx_ - o_.x) / cell_,             \
+                            -1.f, (float)(1 << 30))), lo_.x, hi_.x);                 \
+            int x1_ = clamp((int)floor(clamp((R.x + wx_ - o_.x) / cell_,             \
+                            -1.f, (float)(1 << 30))), lo_.x, hi_.x);                 \
             int row_ = (cz_ * G->dims.y + cy_) * G->dims.x;                          \
-            uint b_ = start[row_ + lo_.x], e_ = start[row_ + hi_.x + 1];             \
-            for (uint j_ = b_; j_ < e_; ++j_) {                                      \
-                float3 D = pts[j_].xyz - R;                                          \
-                float DD = dot(D, D);                                                \
-                if (DD >= rho2_) continue;                                           \
-                BODY                                                                 \
+            uint b_ = start[row_ + x0_], e_ = start[row_ + x1_ + 1];                 \
+            for (uint j_ = b_; j_ < e_; j_ += LANES) {                               \
+                float8 DX = vload8(0, soa + j_) - R.x;                               \
+                float8 DY = vload8(0, soa + s_ + j_) - R.y;                          \
+                float8 DZ = vload8(0, soa + 2u * s_ + j_) - R.z;                     \
+                float8 DD = DX * DX + DY * DY + DZ * DZ;                             \
+                int8 IN = (DD < (float8)(rho2_)) & (lane_ < (int8)((int)(e_ - j_))); \
+                DX = select((float8)(0.f), DX, IN);                                  \
+                DY = select((float8)(0.f), DY, IN);                                  \
+                DZ = select((float8)(0.f), DZ, IN);                                  \
+                __VA_ARGS__                                                          \
             }                                                                        \
         }                                                                            \
     }
 
-// Neighbours a local fit keeps between its two passes.
-#define FIT_NB 256
+// The normal equations of pss_math.h's Poly4, one per lane.
+typedef struct { float8 m[10]; float8 r[4]; } Poly4x8;
+
+inline void poly4x8_add(Poly4x8* p, float8 x, float8 y, float8 z, float8 w) {
+    float8 a[4] = {x * x, y * y, x * y, (float8)(1.f)};
+    int k = 0;
+    for (int i = 0; i < 4; ++i) {
+        for (int j = i; j < 4; ++j) { p->m[k] += w * a[i] * a[j]; ++k; }
+        p->r[i] += w * z * a[i];
+    }
+}
 
 // The local PSS fit at r (section 6, steps 2-3): the q3-weighted covariance
 // of the range query gives the normal n (started from and oriented like
 // n_prev), then the WLS polynomial in the frame (r, n) gives coef = (A, B,
-// C, D) in coordinates scaled by 1/h. Returns 0 when degenerate.
-inline int local_fit(__global const float4* pts, __global const uint* start,
+// C, D) in coordinates scaled by 1/h; both passes read the grid. Returns 0
+// when degenerate.
+inline int local_fit(__global const float* soa, __global const uint* start,
                      __constant const CloudParams* G, float3 r, float3 n_prev,
                      float3* n_out, float* coef) {
     float inv_h2 = 1.f / (G->h * G->h);
     float inv_h = 1.f / G->h;
-    // the first pass keeps (p - r, weight) of up to FIT_NB neighbours in
-    // private memory, so the second pass reads neither the grid nor exp again
-    float4 nb[FIT_NB];
-    Sym3 cov = sym3_zero();
-    int count = 0;
-    FOR_RANGE(r, d, dd, {
-        float wq = exp(-dd * inv_h2);
-        sym3_add_outer(&cov, d, wq);
-        if (count < FIT_NB) nb[count] = (float4)(d, wq);
-        ++count;
+    float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;
+    int8 inside = 0;
+    FOR_RANGE(r, dx, dy, dz, dd, in, {
+        float8 w = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
+        float8 wx = w * dx, wy = w * dy, wz = w * dz;
+        cxx += wx * dx; cxy += wx * dy; cxz += wx * dz;
+        cyy += wy * dy; cyz += wy * dz; czz += wz * dz;
+        inside -= in;
     })
+    int count = inside.s0 + inside.s1 + inside.s2 + inside.s3
+              + inside.s4 + inside.s5 + inside.s6 + inside.s7;
     if (count < G->min_neighbours) return 0;
+    Sym3 cov = {lanes_sum(cxx), lanes_sum(cxy), lanes_sum(cxz),
+                lanes_sum(cyy), lanes_sum(cyz), lanes_sum(czz)};
     float3 n;
     if (!inverse_power(cov, n_prev, &n)) return 0;
     float3 u, v;
     frame_tangents(n, &u, &v);
-    Poly4 acc = poly4_zero();
-    if (count <= FIT_NB) {
-        for (int m = 0; m < count; ++m) {
-            float3 d = nb[m].xyz;
-            poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), nb[m].w);
-        }
-    } else {
-        FOR_RANGE(r, d, dd, {
-            poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), exp(-dd * inv_h2));
-        })
-    }
-    if (!poly4_solve(acc, coef)) return 0;
+    Poly4x8 acc;
+    for (int i = 0; i < 10; ++i) acc.m[i] = 0.f;
+    for (int i = 0; i < 4; ++i) acc.r[i] = 0.f;
+    FOR_RANGE(r, dx, dy, dz, dd, in, {
+        float8 w = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
+        float8 x = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
+        float8 y = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
+        float8 z = dx * n.x + dy * n.y + dz * n.z;
+        poly4x8_add(&acc, x, y, z, w);
+    })
+    Poly4 sum;
+    for (int i = 0; i < 10; ++i) sum.m[i] = lanes_sum(acc.m[i]);
+    for (int i = 0; i < 4; ++i) sum.r[i] = lanes_sum(acc.r[i]);
+    if (!poly4_solve(sum, coef)) return 0;
     *n_out = n;
     return 1;
 }
 
-inline int project_one(__global const float4* pts, __global const uint* start,
+inline int project_one(__global const float* soa, __global const uint* start,
                        __constant const CloudParams* G, float3 r0, float3 hint,
                        float3* p_out, float3* n_out) {
     float3 r = r0;
     float3 n = dot(hint, hint) > 0.f ? hint : (float3)(0.f, 0.f, 1.f);
     for (int it = 0; it < G->iterations; ++it) {
         float coef[4];
-        if (!local_fit(pts, start, G, r, n, &n, coef)) return 0;
+        if (!local_fit(soa, start, G, r, n, &n, coef)) return 0;
         r = r + coef[3] * n;
     }
     if (!all(isfinite(r)) || length(r - r0) > G->rho) return 0;
@@ -97,7 +179,7 @@ inline int project_one(__global const float4* pts, __global const uint* start,
     return 1;
 }
 
-__kernel void project(__global const float4* pts, __global const uint* start,
+__kernel void project(__global const float* soa, __global const uint* start,
                       __constant const CloudParams* G,
                       __global const float4* pos, __global const float4* hint,
                       __global float4* out_p, __global float4* out_n, uint count) {
@@ -105,7 +187,7 @@ __kernel void project(__global const float4* pts, __global const uint* start,
     if (gid >= count) return;
     float3 r = pos[gid].xyz;
     float3 p, n;
-    if (project_one(pts, start, G, r, hint[gid].xyz, &p, &n)) {
+    if (project_one(soa, start, G, r, hint[gid].xyz, &p, &n)) {
         out_p[gid] = (float4)(p, length(p - r));
         out_n[gid] = (float4)(n, 1.f);
     } else {

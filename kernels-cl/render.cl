@@ -10,23 +10,23 @@
 //   inside their balls; steps 2-4 refine it with local fits at the ray
 //   point; secondary rays (reflection, shadow) get the same full treatment.
 
-inline int point_frame_one(__global const float4* pts, __global const uint* start,
+inline int point_frame_one(__global const float* soa, __global const uint* start,
                            __constant const CloudParams* G, float3 p, float3 hint,
                            float3* n_out, float* coef) {
     // the inverse power method orients n like its start, the hint, before
     // the polynomial is fitted in the frame of n
     float3 n0 = dot(hint, hint) > 0.f ? hint : (float3)(0.f, 0.f, 1.f);
-    return local_fit(pts, start, G, p, n0, n_out, coef);
+    return local_fit(soa, start, G, p, n0, n_out, coef);
 }
 
-__kernel void point_frame(__global const float4* pts, __global const uint* start,
+__kernel void point_frame(__global const float* soa, __global const uint* start,
                           __constant const CloudParams* G, __global const float4* hint,
                           __global float4* frame_n, __global float4* frame_c, uint count) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
     float3 n;
     float coef[4];
-    if (point_frame_one(pts, start, G, pts[gid].xyz, hint[gid].xyz, &n, coef)) {
+    if (point_frame_one(soa, start, G, cloud_point(soa, G, gid), hint[gid].xyz, &n, coef)) {
         frame_n[gid] = (float4)(n, 1.f);
         frame_c[gid] = (float4)(coef[0], coef[1], coef[2], coef[3]);
     } else {
@@ -66,7 +66,7 @@ inline float ray_poly(float3 o, float3 d, float3 q, float3 n, float4 c, float in
 }
 
 // Step 1: the nearest ball-bounded polynomial hit in (s_min, s_max) by 3D DDA.
-inline int first_hit(__global const float4* pts, __global const uint* balls, __global const uint* ball_start,
+inline int first_hit(__global const float* soa, __global const uint* balls, __global const uint* ball_start,
                      __global const float4* frame_n, __global const float4* frame_c,
                      __constant const CloudParams* G, __constant const RenderParams* R,
                      float3 o, float3 d, float s_min, float s_max, float* s_out) {
@@ -96,7 +96,7 @@ inline int first_hit(__global const float4* pts, __global const uint* balls, __g
             uint i = balls[k];
             float4 fn = frame_n[i];
             if (fn.w != 1.f) continue;
-            float3 q = pts[i].xyz;
+            float3 q = cloud_point(soa, G, i);
             // a ray that passes the ball by cannot meet its polynomial inside it
             float3 eq = q - o;
             float3 off = eq - dot(eq, d) * d;  // not |eq|^2 - along^2: that cancels
@@ -122,7 +122,7 @@ inline int first_hit(__global const float4* pts, __global const uint* balls, __g
 // The full intersection of section 6: step 1, then refinement by local fits.
 // Returns the sample index of the hit (or -1), its ray parameter, its normal
 // and the iterations used.
-inline int trace_ray(__global const float4* pts, __global const uint* start,
+inline int trace_ray(__global const float* soa, __global const uint* start,
                      __global const uint* balls, __global const uint* ball_start,
                      __global const float4* frame_n, __global const float4* frame_c,
                      __constant const CloudParams* G, __constant const RenderParams* R,
@@ -132,9 +132,9 @@ inline int trace_ray(__global const float4* pts, __global const uint* start,
     float b2 = R->b * R->b;
     for (int restart = 0; restart < R->size.w; ++restart) {
         float s;
-        int i = first_hit(pts, balls, ball_start, frame_n, frame_c, G, R, o, d, s_min, s_max, &s);
+        int i = first_hit(soa, balls, ball_start, frame_n, frame_c, G, R, o, d, s_min, s_max, &s);
         if (i < 0) return -1;
-        float3 q = pts[i].xyz;
+        float3 q = cloud_point(soa, G, i);
         float3 n = frame_n[i].xyz;
         int left = 0;
         int it = 0;
@@ -142,7 +142,7 @@ inline int trace_ray(__global const float4* pts, __global const uint* start,
             float3 r = o + s * d;
             float coef[4];
             float3 m;
-            if (!local_fit(pts, start, G, r, n, &m, coef)) { left = 1; break; }
+            if (!local_fit(soa, start, G, r, n, &m, coef)) { left = 1; break; }
             n = m;
             if (fabs(coef[3]) < R->eps_hit) { ++it; break; }
             float s_new = ray_poly(o, d, r, n, (float4)(coef[0], coef[1], coef[2], coef[3]), inv_h, s_min);
@@ -189,7 +189,7 @@ inline float3 phong(float3 base, float3 p, float3 n, float3 d, float3 light, flo
 
 // Phong with a point light, two-sided; the shadow ray (when asked) is traced
 // with the full projection.
-inline float3 shade(__global const float4* pts, __global const uint* start,
+inline float3 shade(__global const float* soa, __global const uint* start,
                     __global const uint* balls, __global const uint* ball_start,
                     __global const float4* frame_n, __global const float4* frame_c,
                     __global const uint* colors,
@@ -202,7 +202,7 @@ inline float3 shade(__global const float4* pts, __global const uint* start,
     if ((R->size.z & 2) && dot(n, l) > 0.f) {
         float s; float3 m; int it;
         float off = 0.5f * R->b;
-        if (trace_ray(pts, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, l, 0.f, dist, &s, &m, &it) >= 0) lit = 0.f;
+        if (trace_ray(soa, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, l, 0.f, dist, &s, &m, &it) >= 0) lit = 0.f;
     }
     return phong(albedo(colors, i), p, n, d, R->light.xyz, lit);
 }
@@ -217,7 +217,7 @@ inline void camera_ray(__constant const RenderParams* R, uint pix, float3* o, fl
     *d = normalize(R->w.xyz + x * R->u.xyz + y * R->v.xyz);
 }
 
-__kernel void render(__global const float4* pts, __global const uint* start,
+__kernel void render(__global const float* soa, __global const uint* start,
                      __global const uint* balls, __global const uint* ball_start,
                      __global const float4* frame_n, __global const float4* frame_c,
                      __global const uint* colors,
@@ -229,7 +229,7 @@ __kernel void render(__global const float4* pts, __global const uint* start,
     float3 o, d;
     camera_ray(R, first + gid, &o, &d);
     float s; float3 n; int it;
-    int i = trace_ray(pts, start, balls, ball_start, frame_n, frame_c, G, R, o, d, 0.f, INFINITY, &s, &n, &it);
+    int i = trace_ray(soa, start, balls, ball_start, frame_n, frame_c, G, R, o, d, 0.f, INFINITY, &s, &n, &it);
     if (i < 0) {
         image[gid] = 0u;
         hit_p[gid] = (float4)(0.f);
@@ -237,15 +237,15 @@ __kernel void render(__global const float4* pts, __global const uint* start,
         return;
     }
     float3 p = o + s * d;
-    float3 col = shade(pts, start, balls, ball_start, frame_n, frame_c, colors, G, R, p, n, d, i);
+    float3 col = shade(soa, start, balls, ball_start, frame_n, frame_c, colors, G, R, p, n, d, i);
     if (R->size.z & 1) {
         float3 rd = d - 2.f * dot(d, n) * n;
         float s2; float3 n2; int it2;
         float off = 0.5f * R->b;
-        int i2 = trace_ray(pts, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, rd, 0.f, INFINITY, &s2, &n2, &it2);
+        int i2 = trace_ray(soa, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, rd, 0.f, INFINITY, &s2, &n2, &it2);
         if (i2 >= 0) {
             float3 p2 = p + off * n + s2 * rd;
-            float3 c2 = shade(pts, start, balls, ball_start, frame_n, frame_c, colors, G, R, p2, n2, rd, i2);
+            float3 c2 = shade(soa, start, balls, ball_start, frame_n, frame_c, colors, G, R, p2, n2, rd, i2);
             col = mix(col, c2, R->reflectivity);
         }
     }

@@ -112,9 +112,15 @@ fn parity_project() {
     let cloud = noisy_sphere(6000, 2.0, [0.0; 3], 0.01, 9);
     let h = 2.0 * mean_spacing(&cloud.pos).unwrap() as f32;
     let grid = Grid::build(&cloud.pos, h, 2.0 * h);
+    let lanes = grid.lanes();
     let params = CloudParams {
         origin: [grid.origin[0], grid.origin[1], grid.origin[2], grid.cell],
-        dims: [grid.dims[0], grid.dims[1], grid.dims[2], 0],
+        dims: [
+            grid.dims[0],
+            grid.dims[1],
+            grid.dims[2],
+            pss_core::grid::lane_stride(grid.pts.len()) as i32,
+        ],
         h,
         rho: 2.0 * h,
         iterations: 3,
@@ -128,17 +134,9 @@ fn parity_project() {
         .collect();
     let n = pos.len();
     let (mut cp, mut cn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
-    cpu::project(
-        &grid.pts,
-        &grid.start,
-        &params,
-        &pos,
-        &hint,
-        &mut cp,
-        &mut cn,
-    );
+    cpu::project(&lanes, &grid.start, &params, &pos, &hint, &mut cp, &mut cn);
     for rt in runtimes() {
-        let st = pss_cl::stages::CloudStages::new(&rt, &params, &grid.pts, &grid.start).unwrap();
+        let st = pss_cl::stages::CloudStages::new(&rt, &params, &lanes, &grid.start).unwrap();
         let (mut gp, mut gn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
         st.project(&pos, &hint, &mut gp, &mut gn).unwrap();
         let mut worst = (0f32, 0);

@@ -29,15 +29,6 @@ fn sphere_cloud(n: usize, r: f64, c: [f64; 3], sigma: f64) -> Cloud {
     cloud
 }
 
-/// Analytic ray-sphere hit distance, if any.
-fn ray_sphere(o: [f64; 3], d: [f64; 3], c: [f64; 3], r: f64) -> Option<f64> {
-    let e = [o[0] - c[0], o[1] - c[1], o[2] - c[2]];
-    let b = e[0] * d[0] + e[1] * d[1] + e[2] * d[2];
-    let cc = e[0] * e[0] + e[1] * e[1] + e[2] * e[2] - r * r;
-    let disc = b * b - cc;
-    (disc >= 0.0).then(|| -b - disc.sqrt())
-}
-
 /// Analytic test surfaces, centred at the origin before the scene transform.
 #[derive(Clone, Copy, Debug)]
 enum Shape {
@@ -359,7 +350,7 @@ fn parity_point_frame_and_render() {
     let cpu = prepare(&cloud, &RenderOptions::default(), &Backend::Cpu).unwrap();
     let rp = view.params(&cpu.params, pss::render::MAX_RESTARTS);
     let scene = pss_core::cpu::render::Scene {
-        pts: &cpu.grid.pts,
+        soa: &cpu.lanes,
         start: &cpu.grid.start,
         balls: &cpu.balls.balls,
         ball_start: &cpu.balls.start,
@@ -378,7 +369,7 @@ fn parity_point_frame_and_render() {
         let st = pss_cl::stages::RenderStages::new(
             &rt,
             &cpu.params,
-            &cpu.grid.pts,
+            &cpu.lanes,
             &cpu.grid.start,
             &cpu.balls.balls,
             &cpu.balls.start,

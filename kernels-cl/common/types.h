@@ -24,7 +24,7 @@ typedef struct {
 // Keep in sync with crates/pss-core/src/params.rs (`CloudParams`).
 typedef struct {
     float4 origin;          // grid origin xyz (world units), w = cell size
-    int4   dims;            // cells per axis, 0
+    int4   dims;            // cells per axis, w = stride of the coordinate arrays
     float  h;               // smoothing length (world units)
     float  rho;             // range query radius (world units)
     int    iterations;      // projection iterations

@@ -146,7 +146,7 @@ impl<'r> VolumeStages<'r> {
 pub struct CloudStages<'r> {
     rt: &'r Runtime,
     _params: Buffer<u32>,
-    _pts: Buffer<f32>,
+    _soa: Buffer<f32>,
     _start: Buffer<u32>,
     pos: Buffer<f32>,
     hint: Buffer<f32>,
@@ -156,19 +156,18 @@ pub struct CloudStages<'r> {
 }
 
 impl<'r> CloudStages<'r> {
-    /// Uploads the sorted points (float4) and the cell offsets once.
+    /// Uploads the sorted points (as [`pss_core::grid::Grid::lanes`]) and the cell offsets once.
     pub fn new(
         rt: &'r Runtime,
         params: &CloudParams,
-        pts: &[[f32; 4]],
+        soa: &[f32],
         start: &[u32],
     ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
         let ro = flags::MEM_READ_ONLY;
         let params = upload_params(&q, params).map_err(&e)?;
-        let flat: &[f32] = bytemuck::cast_slice(pts);
-        let pts_buf = upload(&q, flat).map_err(&e)?;
+        let soa_buf = upload(&q, soa).map_err(&e)?;
         let start_buf = upload(&q, start).map_err(&e)?;
         let points = |fl| {
             Buffer::<f32>::builder()
@@ -187,7 +186,7 @@ impl<'r> CloudStages<'r> {
             .queue(q.clone())
             .global_work_size(CHUNK)
             .local_work_size(LOCAL_SIZE)
-            .arg(&pts_buf)
+            .arg(&soa_buf)
             .arg(&start_buf)
             .arg(&params)
             .arg(&pos)
@@ -200,7 +199,7 @@ impl<'r> CloudStages<'r> {
         Ok(CloudStages {
             rt,
             _params: params,
-            _pts: pts_buf,
+            _soa: soa_buf,
             _start: start_buf,
             pos,
             hint,
@@ -238,7 +237,7 @@ pub struct RenderStages<'r> {
     n: usize,
     cloud: Buffer<u32>,
     render_params: Buffer<u32>,
-    pts: Buffer<f32>,
+    soa: Buffer<f32>,
     start: Buffer<u32>,
     balls: Buffer<u32>,
     ball_start: Buffer<u32>,
@@ -256,7 +255,7 @@ impl<'r> RenderStages<'r> {
     pub fn new(
         rt: &'r Runtime,
         g: &CloudParams,
-        pts: &[[f32; 4]],
+        soa: &[f32],
         start: &[u32],
         balls: &[u32],
         ball_start: &[u32],
@@ -283,10 +282,10 @@ impl<'r> RenderStages<'r> {
                 .copy_host_slice(d)
                 .build()
         };
-        let n = pts.len();
+        let n = start.last().copied().unwrap_or(0) as usize;
         let cloud = u32s(bytemuck::cast_slice(std::slice::from_ref(g)), ro).map_err(&e)?;
         let render_params = u32s(&[0u32; 28], ro).map_err(&e)?;
-        let pts_b = f32s(bytemuck::cast_slice(pts), ro).map_err(&e)?;
+        let soa_b = f32s(soa, ro).map_err(&e)?;
         let start_b = u32s(start, ro).map_err(&e)?;
         let balls_b = u32s(balls, ro).map_err(&e)?;
         let ball_start_b = u32s(ball_start, ro).map_err(&e)?;
@@ -307,7 +306,7 @@ impl<'r> RenderStages<'r> {
             .queue(q.clone())
             .global_work_size(CHUNK)
             .local_work_size(LOCAL_SIZE)
-            .arg(&pts_b)
+            .arg(&soa_b)
             .arg(&start_b)
             .arg(&balls_b)
             .arg(&ball_start_b)
@@ -328,7 +327,7 @@ impl<'r> RenderStages<'r> {
             n,
             cloud,
             render_params,
-            pts: pts_b,
+            soa: soa_b,
             start: start_b,
             balls: balls_b,
             ball_start: ball_start_b,
@@ -364,7 +363,7 @@ impl<'r> RenderStages<'r> {
             .queue(q)
             .global_work_size(n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE)
             .local_work_size(LOCAL_SIZE)
-            .arg(&self.pts)
+            .arg(&self.soa)
             .arg(&self.start)
             .arg(&self.cloud)
             .arg(&hint_b)

@@ -8,7 +8,8 @@
 //! it still finds every point within its radius, and one far outlier cannot
 //! blow up the cell count. The cell count is also capped (at `2 n`, at least
 //! 32^3), growing the cell size when needed.
-//! Memory: 16 bytes per point (sorted float4) + 4 bytes per cell.
+//! Memory: 16 bytes per point (sorted float4) + 4 bytes per cell; the
+//! kernels read the sorted points as [`Grid::lanes`] (12 bytes per point).
 
 use rayon::prelude::*;
 
@@ -21,6 +22,15 @@ pub struct Grid {
     pub start: Vec<u32>,
     /// Points sorted by cell, `.w` = index of the point in the input.
     pub pts: Vec<[f32; 4]>,
+}
+
+/// Points a range query reads per step (`LANES` in project.cl).
+pub const LANES: usize = 8;
+
+/// Length of each coordinate array of [`Grid::lanes`] for `n` points: `n`
+/// rounded up to [`LANES`], plus one more step of padding.
+pub fn lane_stride(n: usize) -> usize {
+    n.div_ceil(LANES) * LANES + LANES
 }
 
 fn percentile(mut v: Vec<f32>, q: f64) -> f32 {
@@ -123,6 +133,20 @@ impl Grid {
     /// Index in the input of a sorted point (stored in `.w` as bits).
     pub fn input_index(p: &[f32; 4]) -> usize {
         p[3].to_bits() as usize
+    }
+
+    /// The sorted points as the range queries read them: all x, then all y,
+    /// then all z, each [`lane_stride`]`(n)` floats long (zero padded), so a
+    /// query can read [`LANES`] consecutive points from any offset.
+    pub fn lanes(&self) -> Vec<f32> {
+        let s = lane_stride(self.pts.len());
+        let mut out = vec![0f32; 3 * s];
+        for (i, p) in self.pts.iter().enumerate() {
+            for a in 0..3 {
+                out[a * s + i] = p[a];
+            }
+        }
+        out
     }
 
     pub fn cells(&self) -> usize {

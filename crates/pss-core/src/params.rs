@@ -55,7 +55,8 @@ pub fn params_layout() -> [i32; 11] {
 pub struct CloudParams {
     /// Grid origin xyz (world units), w = cell size.
     pub origin: [f32; 4],
-    /// Cells per axis, 0.
+    /// Cells per axis; w = the stride of the cloud's coordinate arrays
+    /// ([`crate::grid::lane_stride`] of the point count).
     pub dims: [i32; 4],
     /// Smoothing length `h` (world units).
     pub h: f32,

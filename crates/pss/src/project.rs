@@ -173,6 +173,8 @@ pub struct CloudSetup {
     pub h: f64,
     pub rho: f64,
     pub grid: Grid,
+    /// The grid's points as the kernels read them ([`Grid::lanes`]).
+    pub lanes: Vec<f32>,
     pub params: CloudParams,
 }
 
@@ -203,17 +205,24 @@ impl CloudSetup {
         let grid = Grid::build(&cloud.pos, h as f32, rho as f32);
         let params = CloudParams {
             origin: [grid.origin[0], grid.origin[1], grid.origin[2], grid.cell],
-            dims: [grid.dims[0], grid.dims[1], grid.dims[2], 0],
+            dims: [
+                grid.dims[0],
+                grid.dims[1],
+                grid.dims[2],
+                pss_core::grid::lane_stride(grid.pts.len()) as i32,
+            ],
             h: h as f32,
             rho: rho as f32,
             iterations: iterations as i32,
             min_neighbours: 8,
         };
+        let lanes = grid.lanes();
         Ok(CloudSetup {
             spacing,
             h,
             rho,
             grid,
+            lanes,
             params,
         })
     }
@@ -264,6 +273,7 @@ pub fn project(
         h,
         rho,
         grid,
+        lanes,
         params,
     } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
     let grid_s = t.elapsed().as_secs_f64();
@@ -277,7 +287,7 @@ pub fn project(
 
     let t = Instant::now();
     let stages = match backend {
-        Backend::OpenCl(rt) => Some(CloudStages::new(rt, &params, &grid.pts, &grid.start)?),
+        Backend::OpenCl(rt) => Some(CloudStages::new(rt, &params, &lanes, &grid.start)?),
         Backend::Cpu => None,
     };
     let mut out_p = vec![[0f32; 4]; n];
@@ -294,7 +304,7 @@ pub fn project(
                 &mut out_n[r],
             )?,
             None => cpu::project(
-                &grid.pts,
+                &lanes,
                 &grid.start,
                 &params,
                 &pos[r.clone()],

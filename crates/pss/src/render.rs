@@ -172,6 +172,8 @@ pub struct RenderStats {
 /// A cloud ready for rendering: grids, frames, colours, uploaded once.
 pub struct Prepared<'b> {
     pub grid: Grid,
+    /// The grid's points as the kernels read them ([`Grid::lanes`]).
+    pub lanes: Vec<f32>,
     pub balls: BallGrid,
     pub frame_n: Vec<[f32; 4]>,
     pub frame_c: Vec<[f32; 4]>,
@@ -203,6 +205,7 @@ pub fn prepare<'b>(
         h,
         rho,
         grid,
+        lanes,
         params,
         ..
     } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
@@ -225,7 +228,7 @@ pub fn prepare<'b>(
             let st = RenderStages::new(
                 rt,
                 &params,
-                &grid.pts,
+                &lanes,
                 &grid.start,
                 &balls.balls,
                 &balls.start,
@@ -237,7 +240,7 @@ pub fn prepare<'b>(
         Backend::Cpu => {
             let mut fnv = vec![[0f32; 4]; n];
             let mut fc = vec![[0f32; 4]; n];
-            cpu::render::point_frame(&grid.pts, &grid.start, &params, &hint, &mut fnv, &mut fc);
+            cpu::render::point_frame(&lanes, &grid.start, &params, &hint, &mut fnv, &mut fc);
             (None, fnv, fc)
         }
     };
@@ -249,7 +252,7 @@ pub fn prepare<'b>(
         iterations: opts.iterations,
         grid_cells: grid.cells(),
         grid_cell_size: grid.cell as f64,
-        memory_bytes: grid.bytes() + balls.bytes() + 36 * n,
+        memory_bytes: grid.bytes() + 4 * lanes.len() + balls.bytes() + 36 * n,
         prepare_seconds: t.elapsed().as_secs_f64(),
         backend: backend.kind().into(),
         device: backend.device(),
@@ -257,6 +260,7 @@ pub fn prepare<'b>(
     };
     Ok(Prepared {
         grid,
+        lanes,
         balls,
         frame_n,
         frame_c,
@@ -288,7 +292,7 @@ impl Prepared<'_> {
             st.set_view(&r)?;
         }
         let scene = Scene {
-            pts: &self.grid.pts,
+            soa: &self.lanes,
             start: &self.grid.start,
             balls: &self.balls.balls,
             ball_start: &self.balls.start,

@@ -2,7 +2,7 @@
 //! tracing of a cloud's PSS with the ball grid.
 
 use super::common::{frame_tangents, xyz};
-use super::project::local_fit;
+use super::project::{cloud_point, local_fit};
 use crate::{CloudParams, RenderParams};
 use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
@@ -10,7 +10,8 @@ use rayon::prelude::*;
 /// The cloud as the ray kernels see it (all arrays in grid-sorted order).
 #[derive(Clone, Copy)]
 pub struct Scene<'a> {
-    pub pts: &'a [[f32; 4]],
+    /// The cloud's coordinate arrays ([`crate::grid::Grid::lanes`]).
+    pub soa: &'a [f32],
     pub start: &'a [u32],
     pub balls: &'a [u32],
     pub ball_start: &'a [u32],
@@ -22,19 +23,19 @@ pub struct Scene<'a> {
 }
 
 pub fn point_frame_one(
-    pts: &[[f32; 4]],
+    soa: &[f32],
     start: &[u32],
     g: &CloudParams,
     p: Vec3,
     hint: Vec3,
 ) -> Option<(Vec3, [f32; 4])> {
     let n0 = if hint.dot(hint) > 0.0 { hint } else { Vec3::Z };
-    local_fit(pts, start, g, p, n0)
+    local_fit(soa, start, g, p, n0)
 }
 
 /// Same contract as the `point_frame` kernel.
 pub fn point_frame(
-    pts: &[[f32; 4]],
+    soa: &[f32],
     start: &[u32],
     g: &CloudParams,
     hint: &[[f32; 4]],
@@ -46,7 +47,7 @@ pub fn point_frame(
         .zip(frame_c.par_iter_mut())
         .enumerate()
         .for_each(|(gid, (fnv, fc))| {
-            match point_frame_one(pts, start, g, xyz(pts[gid]), xyz(hint[gid])) {
+            match point_frame_one(soa, start, g, cloud_point(soa, g, gid), xyz(hint[gid])) {
                 Some((n, c)) => {
                     *fnv = [n.x, n.y, n.z, 1.0];
                     *fc = c;
@@ -150,7 +151,7 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
             if fnv[3] != 1.0 {
                 continue;
             }
-            let q = xyz(sc.pts[i]);
+            let q = cloud_point(sc.soa, sc.g, i);
             // a ray that passes the ball by cannot meet its polynomial inside it
             let eq = q - o;
             let off = eq - eq.dot(d) * d; // not |eq|^2 - along^2: that cancels
@@ -214,13 +215,13 @@ pub fn trace_ray(sc: &Scene, o: Vec3, d: Vec3, mut s_min: f32, s_max: f32) -> Op
     let b2 = sc.r.b * sc.r.b;
     for _ in 0..sc.r.size[3] {
         let (i, mut s) = first_hit(sc, o, d, s_min, s_max)?;
-        let q = xyz(sc.pts[i]);
+        let q = cloud_point(sc.soa, sc.g, i);
         let mut n = xyz(sc.frame_n[i]);
         let mut left = false;
         let mut it = 0;
         while it < g.iterations {
             let r = o + s * d;
-            let Some((m, coef)) = local_fit(sc.pts, sc.start, g, r, n) else {
+            let Some((m, coef)) = local_fit(sc.soa, sc.start, g, r, n) else {
                 left = true;
                 break;
             };
