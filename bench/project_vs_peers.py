@@ -59,20 +59,28 @@ def rms(sdf, q):
     return float(np.sqrt(np.mean(sdf(q) ** 2)))
 
 
-def run_pss(points, h=None):
+def write_xyz(points):
     src = os.path.join(TMP, "in.xyz")
     np.savetxt(src, points, fmt="%.7f")
+    return src
+
+
+def run_pss(src, h=None, iterations=None, repeat=1):
+    """pss project on src: (points, median compute seconds, median wall seconds, setting)."""
     out, stats = os.path.join(TMP, "out.ply"), os.path.join(TMP, "st.json")
-    t = time.perf_counter()
-    extra = ["--h", str(h)] if h else []
-    subprocess.run([PSS, "project", src, "-o", out, "--stats", stats] + extra, check=True, capture_output=True)
-    wall = time.perf_counter() - t
-    st = json.load(open(stats))
+    extra = (["--h", str(h)] if h else []) + (["--iterations", str(iterations)] if iterations else [])
+    computes, walls = [], []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        subprocess.run([PSS, "project", src, "-o", out, "--stats", stats] + extra, check=True, capture_output=True)
+        walls.append(time.perf_counter() - t)
+        st = json.load(open(stats))
+        computes.append(st["seconds"]["grid"] + st["seconds"]["project"])
     data = open(out, "rb").read()
     head = data.index(b"end_header\n") + 11
     q = np.frombuffer(data[head:], dtype=SURFEL)["p"][:, :3].astype(np.float64)
-    compute = st["seconds"]["grid"] + st["seconds"]["project"]
-    return q, compute, wall, f"h={st['h']:.4g} ({st['device'].split('/')[-1].strip()})"
+    its = st["iterations"]
+    return q, float(np.median(computes)), float(np.median(walls)), f"h={st['h']:.4g}, {its} iteration{'s' if its > 1 else ''}"
 
 
 def run_open3d(points, spacing):
@@ -80,16 +88,21 @@ def run_open3d(points, spacing):
         import open3d as o3d
     except Exception as e:  # reported, not dropped
         return None, f"missing ({e.__class__.__name__})"
-    best = None
-    for k in (1.5, 2.5, 4.0):
+    def once(k):
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-        param = o3d.geometry.KDTreeSearchParamHybrid(radius=k * spacing, max_nn=100)
+        # max_nn above the ~pi k^2 points in the radius: the radius decides
+        param = o3d.geometry.KDTreeSearchParamHybrid(radius=k * spacing, max_nn=400)
         t = time.perf_counter()
         out = pc.smooth_mls(param)
-        dt = time.perf_counter() - t
-        best_key = yield_result(best, np.asarray(out.points), dt, f"radius={k}x spacing")
-        best = best_key
-    return best, None
+        return np.asarray(out.points), time.perf_counter() - t
+
+    best = None
+    for k in O3D_RADII if CURRENT_SDF else (2.5,):
+        q, dt = once(k)
+        best = yield_result(best, q, dt, f"radius={k}x spacing", k)
+    k = best[4]
+    times = [best[1]] + [once(k)[1] for _ in range(REPEAT - 1)]
+    return (best[0], float(np.median(times)), best[2], best[3]), None
 
 
 def run_cgal(points, spacing):
@@ -99,21 +112,30 @@ def run_cgal(points, spacing):
         from CGAL import CGAL_Point_set_processing_3 as psp
     except Exception as e:
         return None, f"missing ({e.__class__.__name__})"
-    best = None
-    for k in (12, 24, 48):
+    def once(k):
         ps = Point_set_3()
         for p in points:
             ps.insert(Point_3(float(p[0]), float(p[1]), float(p[2])))
         t = time.perf_counter()
         psp.jet_smooth_point_set(ps, k)
         dt = time.perf_counter() - t
-        pts = ps.points()
-        q = np.array([[p.x(), p.y(), p.z()] for p in pts])
-        best = yield_result(best, q, dt, f"k={k}")
-    return best, None
+        return np.array([[p.x(), p.y(), p.z()] for p in ps.points()]), dt
+
+    best = None
+    for k in CGAL_K if CURRENT_SDF else (12,):
+        q, dt = once(k)
+        best = yield_result(best, q, dt, f"k={k}", k)
+    k = best[4]
+    times = [best[1]] + [once(k)[1] for _ in range(REPEAT - 1)]
+    return (best[0], float(np.median(times)), best[2], best[3]), None
 
 
 CURRENT_SDF = None
+REPEAT = 3  # timings are medians of this many runs
+O3D_RADII = (1.5, 2.5, 4.0, 5.0, 6.0)  # in mean spacings
+CGAL_K = (12, 24, 48, 96)
+PSS_H = (2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)  # in mean spacings
+PSS_ITERATIONS = (1, 2)
 
 MESHLAB = """
 import sys, time, numpy as np, pymeshlab
@@ -148,9 +170,10 @@ def run_meshlab(points, filt):
     return yield_result(None, q, dt, "default parameters"), None
 
 
-def yield_result(best, q, dt, setting):
+def yield_result(best, q, dt, setting, key=None):
+    """The better of best and this run: the more accurate one on analytic clouds, else the faster."""
     err = rms(CURRENT_SDF, q) if CURRENT_SDF else float("nan")
-    cand = (err, dt, setting, q)
+    cand = (err, dt, setting, q, key)
     if best is None or (CURRENT_SDF and err < best[0]) or (not CURRENT_SDF and dt < best[1]):
         return cand
     return best
@@ -160,49 +183,84 @@ def main():
     global CURRENT_SDF
     cpu = subprocess.run(["sh", "-c", "grep -m1 'model name' /proc/cpuinfo | cut -d: -f2"], capture_output=True, text=True).stdout.strip()
     print(f"machine: {os.cpu_count()} cores, {cpu}")
-    print("| cloud | points | noise (spacings) | tool | setting | RMS before | RMS after | RMS ratio | points/s | pss default points/s over this |")
+    print("| cloud | points | noise (spacings) | tool | setting | RMS before | RMS after | RMS ratio | points/s | points/s over Open3D's best |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     cases = [("sphere", *sphere(100_000, 0.4)), ("torus", *torus(100_000, 0.4))]
+    summary = []
     for name, pts, sdf, spacing in cases:
         CURRENT_SDF = sdf
         before = rms(sdf, pts)
-        q, compute, wall, setting = run_pss(pts)
-        pss_rate = len(pts) / compute
-        print(f"| {name} | {len(pts)} | 0.4 | pss project (default) | {setting} | {before:.3e} | {rms(sdf, q):.3e} | {before / rms(sdf, q):.2f}x | {pss_rate:.0f} (whole command: {len(pts) / wall:.0f}) | 1.00 |")
-        # the same sweep the peers get: h in mean spacings
-        best = None
-        for k in (2.5, 4.0, 6.0):
-            q2, c2, _, s2 = run_pss(pts, k * spacing)
-            e2 = rms(sdf, q2)
-            if best is None or e2 < best[0]:
-                best = (e2, c2, s2, k)
-        e2, c2, s2, k = best
-        print(f"| {name} | {len(pts)} | 0.4 | pss project (best of h = 2.5, 4, 6 spacings) | h={k}x spacing | {before:.3e} | {e2:.3e} | {before / e2:.2f}x | {len(pts) / c2:.0f} | {pss_rate / (len(pts) / c2):.2f} |")
+        n = len(pts)
+        rows = []
+
+        def row(tool, setting, err=None, dt=None, extra=""):
+            rows.append((tool, setting, err, dt, extra))
+
+        peers = {}
         for filt in ("compute_mls_projection_apss", "compute_mls_projection_rimls"):
             best, missing = run_meshlab(pts, filt)
-            tool = f"MeshLab {filt}"
             if missing:
-                print(f"| {name} | {len(pts)} | 0.4 | {tool} | {missing} | | | | | |")
+                row(f"MeshLab {filt}", missing)
             else:
-                err, dt, st, _ = best
-                print(f"| {name} | {len(pts)} | 0.4 | {tool} | {st} | {before:.3e} | {err:.3e} | {before / err:.2f}x | {len(pts) / dt:.0f} | {pss_rate / (len(pts) / dt):.2f} |")
-        for tool, fn in (("Open3D smooth_mls", run_open3d), ("CGAL jet_smooth_point_set", run_cgal)):
+                peers[f"MeshLab {filt}"] = best
+                row(f"MeshLab {filt}", best[2], best[0], best[1])
+        for tool, fn, sweep in (("Open3D smooth_mls", run_open3d, f"best of radius {', '.join(map(str, O3D_RADII))} spacings"),
+                                ("CGAL jet_smooth_point_set", run_cgal, f"best of k = {', '.join(map(str, CGAL_K))}")):
             best, missing = fn(pts, spacing)
             if missing:
-                print(f"| {name} | {len(pts)} | 0.4 | {tool} | {missing} | | | | | |")
+                row(tool, missing)
                 continue
-            err, dt, st, _ = best
-            print(f"| {name} | {len(pts)} | 0.4 | {tool} | {st} | {before:.3e} | {err:.3e} | {before / err:.2f}x | {len(pts) / dt:.0f} | {pss_rate / (len(pts) / dt):.2f} |")
+            peers[tool] = best
+            row(f"{tool} ({sweep})", best[2], best[0], best[1])
+        src = write_xyz(pts)
+        q, compute, wall, setting = run_pss(src, repeat=REPEAT)
+        row("pss project (default)", setting, rms(sdf, q), compute, f" (whole command: {n / wall:.0f})")
+        # the sweep: every h (mean spacings) with 1 and 2 iterations
+        sweep = []
+        for k in PSS_H:
+            for it in PSS_ITERATIONS:
+                q2, c2, _, s2 = run_pss(src, k * spacing, it)
+                sweep.append((rms(sdf, q2), c2, f"h={k}x spacing, {it} iteration{'s' if it > 1 else ''}", k, it))
+        e, c, st, k, it = min(sweep)
+        _, c, _, _ = run_pss(src, k * spacing, it, repeat=REPEAT)
+        row(f"pss project (most accurate of h = {', '.join(map(str, PSS_H))} spacings x 1, 2 iterations)", st, e, c)
+        bar = min((p[0] for p in peers.values()), default=float("inf"))
+        better = [x for x in sweep if x[0] < bar]
+        if better:
+            e, c, st, k, it = min(better, key=lambda x: x[1])
+            _, c, _, _ = run_pss(src, k * spacing, it, repeat=REPEAT)
+            row("pss project (fastest setting more accurate than every peer)", st, e, c)
+            o3d = peers.get("Open3D smooth_mls")
+            summary.append((name, st, e, bar, (n / c) / (n / o3d[1]) if o3d else float("nan")))
+        else:
+            row("pss project (fastest setting more accurate than every peer)", "none in the sweep")
+            summary.append((name, "none", float("nan"), bar, float("nan")))
+        o3d_rate = n / peers["Open3D smooth_mls"][1] if "Open3D smooth_mls" in peers else None
+        for tool, setting, err, dt, extra in rows:
+            if err is None:
+                print(f"| {name} | {n} | 0.4 | {tool} | {setting} | | | | | |")
+                continue
+            rate = n / dt
+            ratio = f"{rate / o3d_rate:.2f}" if o3d_rate else ""
+            print(f"| {name} | {n} | 0.4 | {tool} | {setting} | {before:.3e} | {err:.3e} | {before / err:.2f}x | {rate:.0f}{extra} | {ratio} |")
+    print()
+    for name, st, e, bar, ratio in summary:
+        print(f"{name}: fastest pss setting more accurate than every peer: {st} (RMS {e:.3e} < {bar:.3e}), {ratio:.2f}x Open3D's points/s at its most accurate setting")
+    print()
+    print("| cloud | points | noise | tool | setting | | | | points/s | pss points/s over this |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     CURRENT_SDF = None
     for path in REAL:
         from pathlib import Path
 
         st_path = os.path.join(TMP, "real.json")
-        t = time.perf_counter()
-        subprocess.run([PSS, "project", path, "-o", os.path.join(TMP, "real.ply"), "--stats", st_path], check=True, capture_output=True)
-        st = json.load(open(st_path))
-        n = st["input_points"]
-        rate = n / (st["seconds"]["grid"] + st["seconds"]["project"])
+        rates = []
+        for _ in range(REPEAT):
+            subprocess.run([PSS, "project", path, "-o", os.path.join(TMP, "real.ply"), "--stats", st_path], check=True, capture_output=True)
+            st = json.load(open(st_path))
+            n = st["input_points"]
+            rates.append(n / (st["seconds"]["grid"] + st["seconds"]["project"]))
+        rate = float(np.median(rates))
         print(f"| {Path(path).name} | {n} | real | pss project | h={st['h']:.4g} | | | | {rate:.0f} | 1.00 |")
         # peers need the points: read them back from pss's own output order-free
         data = open(os.path.join(TMP, "real.ply"), "rb").read()

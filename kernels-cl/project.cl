@@ -40,8 +40,9 @@ inline float lanes_sum(float8 v) {
 // operation by operation.
 inline float8 exp_neg(float8 x) {
     float8 t = fmax(x * 1.44269504f, (float8)(-64.f));
-    int8 k = convert_int8_rte(t);
-    float8 f = t - convert_float8(k);
+    float8 kf = (t + 12582912.f) - 12582912.f;  // round to nearest, as the twin does
+    int8 k = convert_int8(kf);
+    float8 f = t - kf;
     float8 f2 = f * f;
     float8 f4 = f2 * f2;
     float8 a = 1.f + 6.931472028550421e-1f * f;

@@ -25,14 +25,16 @@ pub fn lanes_sum(v: &Lanes) -> f32 {
 }
 
 /// Twin of `FOR_RANGE`: `f(dx, dy, dz, dd, inside)` for [`LANES`]
-/// consecutive points at a time, `d = p_j - r` (zero outside the range).
+/// consecutive points at a time, with `d = p_j - r` and `inside` 1 for the
+/// points within rho of `r`, 0 for the others (whose `d` is zeroed). Written
+/// without branches per lane, so the compiler vectorises it like the kernel.
 #[inline]
 pub fn for_range(
     soa: &[f32],
     start: &[u32],
     g: &CloudParams,
     r: Vec3,
-    mut f: impl FnMut(&Lanes, &Lanes, &Lanes, &Lanes, &[bool; LANES]),
+    mut f: impl FnMut(&Lanes, &Lanes, &Lanes, &Lanes, &Lanes),
 ) {
     let o = Vec3::new(g.origin[0], g.origin[1], g.origin[2]);
     let cell = g.origin[3];
@@ -49,9 +51,6 @@ pub fn for_range(
         .floor()
         .as_ivec3()
         .clamp(IVec3::ZERO, top);
-    let (mut dx, mut dy, mut dz, mut dd) =
-        ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
-    let mut inside = [false; LANES];
     let reach2 = (g.rho * 1.0001) * (g.rho * 1.0001);
     let cell_x = |x: f32| {
         ((x - o.x) / cell)
@@ -73,14 +72,24 @@ pub fn for_range(
             let row = ((cz * g.dims[1] + cy) * g.dims[0]) as usize;
             let (b, e) = (start[row + x0] as usize, start[row + x1 + 1] as usize);
             for j in (b..e).step_by(LANES) {
+                let (xs, ys, zs) = (
+                    &soa[j..j + LANES],
+                    &soa[s + j..s + j + LANES],
+                    &soa[2 * s + j..2 * s + j + LANES],
+                );
+                let mut dx = [0f32; LANES];
+                let mut dy = [0f32; LANES];
+                let mut dz = [0f32; LANES];
+                let mut dd = [0f32; LANES];
+                let mut inside = [0f32; LANES];
                 for l in 0..LANES {
-                    let x = soa[j + l] - r.x;
-                    let y = soa[s + j + l] - r.y;
-                    let z = soa[2 * s + j + l] - r.z;
+                    let (x, y, z) = (xs[l] - r.x, ys[l] - r.y, zs[l] - r.z);
                     dd[l] = x * x + y * y + z * z;
-                    inside[l] = dd[l] < rho2 && j + l < e;
-                    let k = if inside[l] { 1.0 } else { 0.0 };
-                    (dx[l], dy[l], dz[l]) = (x * k, y * k, z * k);
+                    let m = dd[l] < rho2 && j + l < e;
+                    inside[l] = if m { 1.0 } else { 0.0 };
+                    dx[l] = x * inside[l];
+                    dy[l] = y * inside[l];
+                    dz[l] = z * inside[l];
                 }
                 f(&dx, &dy, &dz, &dd, &inside);
             }
@@ -96,6 +105,8 @@ pub struct Poly4x8 {
 }
 
 impl Poly4x8 {
+    /// [`Poly4::add`] in every lane.
+    #[inline]
     pub fn add(&mut self, x: &Lanes, y: &Lanes, z: &Lanes, w: &Lanes) {
         for l in 0..LANES {
             let a = [x[l] * x[l], y[l] * y[l], x[l] * y[l], 1.0];
@@ -123,7 +134,8 @@ impl Poly4x8 {
 #[inline]
 pub fn exp_neg(x: f32) -> f32 {
     let t = (x * 1.442_695_f32).max(-64.0);
-    let k = t.round_ties_even();
+    // round to nearest (even) by the 1.5 * 2^23 trick: no SSE4.1 needed
+    let k = (t + 12_582_912.0) - 12_582_912.0;
     let f = t - k;
     let f2 = f * f;
     let f4 = f2 * f2;
@@ -131,10 +143,12 @@ pub fn exp_neg(x: f32) -> f32 {
     let b = 2.402_264_8e-1 + 5.550_332_5e-2 * f;
     let c = 9.618_437e-3 + 1.339_887_4e-3 * f;
     let p = (a + f2 * b) + f4 * (c + f2 * 1.535_336_2e-4);
+    let v = p * f32::from_bits(((k as i32 + 127) << 23) as u32);
     if k <= -64.0 {
-        return 0.0;
+        0.0
+    } else {
+        v
     }
-    p * f32::from_bits(((k as i32 + 127) << 23) as u32)
 }
 
 /// Twin of `slab_gap`: distance from `c` to the slab of cells `k` along one
@@ -154,18 +168,6 @@ pub fn slab_gap(c: f32, o: f32, cell: f32, k: i32, top: i32) -> f32 {
     (lo - c).max(c - hi).max(0.0)
 }
 
-/// The q3 weights of a range-query step (0 outside the range).
-#[inline]
-fn weights(dd: &Lanes, inside: &[bool; LANES], inv_h2: f32) -> Lanes {
-    std::array::from_fn(|l| {
-        if inside[l] {
-            exp_neg(-dd[l] * inv_h2)
-        } else {
-            0.0
-        }
-    })
-}
-
 /// The local PSS fit at `r`: normal (started from `n_prev`) and polynomial
 /// coefficients `(A, B, C, D)` in coordinates scaled by 1/h.
 pub fn local_fit(
@@ -178,20 +180,21 @@ pub fn local_fit(
     let inv_h2 = 1.0 / (g.h * g.h);
     let inv_h = 1.0 / g.h;
     let mut c = [[0f32; LANES]; 6];
-    let mut count = 0i32;
-    for_range(soa, start, g, r, |dx, dy, dz, dd, inside| {
-        let w = weights(dd, inside, inv_h2);
+    let mut inside = [0f32; LANES];
+    for_range(soa, start, g, r, |dx, dy, dz, dd, m| {
         for l in 0..LANES {
-            let (wx, wy, wz) = (w[l] * dx[l], w[l] * dy[l], w[l] * dz[l]);
+            let w = exp_neg(-dd[l] * inv_h2) * m[l];
+            let (wx, wy, wz) = (w * dx[l], w * dy[l], w * dz[l]);
             c[0][l] += wx * dx[l];
             c[1][l] += wx * dy[l];
             c[2][l] += wx * dz[l];
             c[3][l] += wy * dy[l];
             c[4][l] += wy * dz[l];
             c[5][l] += wz * dz[l];
-            count += inside[l] as i32;
+            inside[l] += m[l];
         }
     });
+    let count = inside.iter().sum::<f32>() as i32;
     if count < g.min_neighbours {
         return None;
     }
@@ -207,11 +210,17 @@ pub fn local_fit(
     let n = inverse_power(cov, n_prev)?;
     let (u, v) = frame_tangents(n);
     let mut acc = Poly4x8::default();
-    for_range(soa, start, g, r, |dx, dy, dz, dd, inside| {
-        let w = weights(dd, inside, inv_h2);
-        let x: Lanes = std::array::from_fn(|l| (dx[l] * u.x + dy[l] * u.y + dz[l] * u.z) * inv_h);
-        let y: Lanes = std::array::from_fn(|l| (dx[l] * v.x + dy[l] * v.y + dz[l] * v.z) * inv_h);
-        let z: Lanes = std::array::from_fn(|l| dx[l] * n.x + dy[l] * n.y + dz[l] * n.z);
+    for_range(soa, start, g, r, |dx, dy, dz, dd, m| {
+        let mut x = [0f32; LANES];
+        let mut y = [0f32; LANES];
+        let mut z = [0f32; LANES];
+        let mut w = [0f32; LANES];
+        for l in 0..LANES {
+            x[l] = (dx[l] * u.x + dy[l] * u.y + dz[l] * u.z) * inv_h;
+            y[l] = (dx[l] * v.x + dy[l] * v.y + dz[l] * v.z) * inv_h;
+            z[l] = dx[l] * n.x + dy[l] * n.y + dz[l] * n.z;
+            w[l] = exp_neg(-dd[l] * inv_h2) * m[l];
+        }
         acc.add(&x, &y, &z, &w);
     });
     Some((n, acc.sum().solve()?))
