@@ -90,8 +90,11 @@ def run_open3d(points, spacing):
         return None, f"missing ({e.__class__.__name__})"
     def once(k):
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-        # max_nn above the ~pi k^2 points in the radius: the radius decides
-        param = o3d.geometry.KDTreeSearchParamHybrid(radius=k * spacing, max_nn=400)
+        # max_nn 1.5x the ~pi k^2 points in the radius: the radius decides, and
+        # the search does not pay for a needlessly long neighbour list (max_nn =
+        # 400 made it 6x slower at radius 4)
+        max_nn = int(1.5 * math.pi * k * k) + 10
+        param = o3d.geometry.KDTreeSearchParamHybrid(radius=k * spacing, max_nn=max_nn)
         t = time.perf_counter()
         out = pc.smooth_mls(param)
         return np.asarray(out.points), time.perf_counter() - t
@@ -225,10 +228,10 @@ def main():
         _, c, _, _ = run_pss(src, k * spacing, it, repeat=REPEAT)
         row(f"pss project (most accurate of h = {', '.join(map(str, PSS_H))} spacings x 1, 2 iterations)", st, e, c)
         bar = min((p[0] for p in peers.values()), default=float("inf"))
-        better = [x for x in sweep if x[0] < bar]
+        # every qualifying setting timed again (median of REPEAT): one run is too noisy to pick by
+        better = [(e, run_pss(src, k * spacing, it, repeat=REPEAT)[1], st, k, it) for e, _, st, k, it in sweep if e < bar]
         if better:
             e, c, st, k, it = min(better, key=lambda x: x[1])
-            _, c, _, _ = run_pss(src, k * spacing, it, repeat=REPEAT)
             row("pss project (fastest setting more accurate than every peer)", st, e, c)
             o3d = peers.get("Open3D smooth_mls")
             summary.append((name, st, e, bar, (n / c) / (n / o3d[1]) if o3d else float("nan")))
