@@ -201,3 +201,49 @@ fn a_build_error_names_the_device_and_shows_the_log() {
         rt.compile(&pss_cl::program_source()).unwrap();
     }
 }
+
+#[test]
+fn parity_fma_peak() {
+    // fma is correctly rounded on every OpenCL device and in Rust: bit-exact
+    let (items, rounds) = (1000, 300);
+    let mut want = vec![[0f32; 4]; items];
+    cpu::peak::fma_peak(&mut want, rounds);
+    assert!(
+        want.iter().flatten().all(|v| v.is_finite() && *v > 0.0),
+        "the chains stay finite"
+    );
+    for rt in runtimes() {
+        let (got, secs) = stages::fma_peak(&rt, items, rounds).unwrap();
+        assert!(secs > 0.0);
+        for i in 0..items {
+            assert_eq!(
+                got[i].map(f32::to_bits),
+                want[i].map(f32::to_bits),
+                "item {i} on {}",
+                rt.info.label()
+            );
+        }
+    }
+}
+
+#[test]
+fn flops_are_counted_through_the_twins() {
+    // the count is the kernel's: a fixed block per iteration and per voxel
+    let (params, w) = case();
+    let xyz = |v: [f32; 4]| glam::Vec3::new(v[0], v[1], v[2]);
+    let (_, one) =
+        cpu::flops::count(|| cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0])));
+    let (_, two) = cpu::flops::count(|| {
+        cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
+        cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
+    });
+    assert!(
+        one > cpu::flops::PRED_ITERATION + cpu::flops::FIT_POLY_FIXED,
+        "{one}"
+    );
+    assert_eq!(two, 2 * one);
+    // nothing is counted outside `count`
+    let (_, zero) = cpu::flops::count(|| ());
+    cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
+    assert_eq!(zero, 0);
+}

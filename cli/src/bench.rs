@@ -25,6 +25,30 @@ enum BenchWhat {
     Export(ExportBench),
     /// The uniform grid built on the host against on the OpenCL device.
     Grid(GridBench),
+    /// Draw a chart (JSON: title, x_label, y_label, log_x, log_y, series of
+    /// {name, points: [[x, y], ...], line}) as a PNG, for the report of `bench/all.sh`.
+    Plot(PlotArgs),
+    /// FLOPs per item counted from the kernels, achieved GFLOP/s, and the
+    /// device's float4 FMA peak measured by a micro-kernel, in one run.
+    Flops(crate::flops::FlopsBench),
+}
+
+#[derive(Args)]
+struct PlotArgs {
+    /// The chart, as JSON.
+    spec: PathBuf,
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+fn bench_plot(a: PlotArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&a.spec)
+        .map_err(|e| crate::UserError(format!("{}: {e}", a.spec.display())))?;
+    let chart: pss_io::plot::Chart = serde_json::from_str(&text)
+        .map_err(|e| crate::UserError(format!("{}: not a chart: {e}", a.spec.display())))?;
+    pss_io::plot::write_png(&a.output, &chart)?;
+    println!("wrote {}", a.output.display());
+    Ok(())
 }
 
 #[derive(Args)]
@@ -324,6 +348,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
         BenchWhat::Render(r) => return bench_render(r),
         BenchWhat::Export(e) => return bench_export(e),
         BenchWhat::Grid(g) => return bench_grid(g),
+        BenchWhat::Plot(p) => return bench_plot(p),
+        BenchWhat::Flops(f) => return crate::flops::run(f),
     };
     let mut cases: Vec<(String, pss_core::Volume, f64)> = Vec::new();
     if let Some(p) = &b.volume {

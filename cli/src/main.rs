@@ -2,6 +2,7 @@
 
 mod bench;
 mod cmd;
+mod flops;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

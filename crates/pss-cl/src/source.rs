@@ -23,6 +23,7 @@ const FILES: &[(&str, &str)] = &[
     ("raycast.cl", include_str!("../../../kernels-cl/raycast.cl")),
     ("grid.cl", include_str!("../../../kernels-cl/grid.cl")),
     ("layout.cl", include_str!("../../../kernels-cl/layout.cl")),
+    ("peak.cl", include_str!("../../../kernels-cl/peak.cl")),
 ];
 
 /// The whole program: every file of `kernels-cl/` in dependency order.

@@ -747,3 +747,41 @@ pub fn layout<const N: usize>(rt: &Runtime, kernel: &str) -> Result<[i32; N], Cl
     out.read(&mut v[..]).enq().map_err(&e)?;
     Ok(v)
 }
+
+/// Runs the `fma_peak` probe on `items` work items of `rounds` steps once
+/// (after a warm-up launch, which compiles it) and returns the outputs and
+/// the seconds of the timed launch.
+pub fn fma_peak(rt: &Runtime, items: usize, rounds: u32) -> Result<(Vec<[f32; 4]>, f64), ClError> {
+    let e = rt.err();
+    let q = rt.queue.clone();
+    let items = items.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
+    let out = Buffer::<f32>::builder()
+        .queue(q.clone())
+        .flags(flags::MEM_WRITE_ONLY)
+        .len(4 * items)
+        .build()
+        .map_err(&e)?;
+    let k = Kernel::builder()
+        .program(&rt.program)
+        .name("fma_peak")
+        .queue(q.clone())
+        .global_work_size(items)
+        .local_work_size(LOCAL_SIZE)
+        .arg(&out)
+        .arg(rounds)
+        .build()
+        .map_err(&e)?;
+    // SAFETY: every work item writes its own element of `out`, which holds `items`.
+    unsafe { k.cmd().global_work_size(LOCAL_SIZE).enq().map_err(&e)? };
+    q.finish().map_err(&e)?;
+    let t = std::time::Instant::now();
+    // SAFETY: as above.
+    unsafe { k.enq().map_err(&e)? };
+    q.finish().map_err(&e)?;
+    let secs = t.elapsed().as_secs_f64();
+    let mut host = vec![[0f32; 4]; items];
+    out.read(bytemuck::cast_slice_mut(&mut host[..]))
+        .enq()
+        .map_err(&e)?;
+    Ok((host, secs))
+}

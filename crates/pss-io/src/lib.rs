@@ -16,6 +16,7 @@ pub mod gltf;
 pub mod meshio;
 pub mod nifti;
 pub mod nrrd;
+pub mod plot;
 pub mod ply;
 pub mod preview;
 pub mod raw;

@@ -6,7 +6,9 @@
 
 pub mod common;
 pub mod corrector;
+pub mod flops;
 pub mod grid;
+pub mod peak;
 pub mod predictor;
 pub mod project;
 pub mod raycast;

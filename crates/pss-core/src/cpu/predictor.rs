@@ -2,6 +2,7 @@
 //! local polynomial (ALGORITHM.md section 3).
 
 use super::common::{ball_box, frame_tangents, inverse_power, voxel_index, voxel_pos, Poly4, Sym3};
+use super::flops::{self, add};
 use crate::Params;
 use glam::Vec3;
 
@@ -16,6 +17,7 @@ pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32
     let a2 = 1.0 - a1;
     let mut acc = Poly4::default();
     let mut count = 0;
+    add(flops::FIT_POLY_FIXED);
     for k in lo.z..=hi.z {
         for j in lo.y..=hi.y {
             for i in lo.x..=hi.x {
@@ -23,11 +25,13 @@ pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32
                 if !(wi > 0.0) {
                     continue;
                 }
+                add(flops::VOXEL_TEST);
                 let d = voxel_pos(i, j, k, p) - q;
                 let dd = d.dot(d);
                 if dd >= rho2 {
                     continue;
                 }
+                add(flops::FIT_POLY_VOXEL);
                 let qw = a1 * wi + a2 * (-dd * inv_h2).exp();
                 acc.add(d.dot(u) * inv_h, d.dot(v) * inv_h, d.dot(n), qw);
                 count += 1;
@@ -46,6 +50,7 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
     let mut t = 0.0f32;
     let rho2 = p.rho * p.rho;
     for _ in 0..p.pred_iters {
+        add(flops::PRED_ITERATION);
         let q = r + t * n;
         let (lo, hi) = ball_box(q, p.rho, p);
         let mut sw = 0.0f32;
@@ -59,11 +64,13 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
                     if !(wi > 0.0) {
                         continue;
                     }
+                    add(flops::VOXEL_TEST);
                     let pos = voxel_pos(i, j, k, p);
                     let dq = pos - q;
                     if dq.dot(dq) >= rho2 {
                         continue;
                     }
+                    add(flops::PRED_MOMENTS);
                     let d = pos - r;
                     sw += wi;
                     s1 += wi * d;
@@ -106,6 +113,7 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
 /// Projects one candidate `r` with initial normal `n0`: returns `(P(r), n)`.
 pub fn predict_one(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
     let (q, n, coef) = predict_frame(w, p, r, n0)?;
+    add(flops::PREDICT_ONE);
     let out = q + coef[3] * n;
     (out.is_finite() && (out - r).length() <= p.rho).then_some((out, n))
 }

@@ -2,6 +2,7 @@
 //! the PSS of a cloud, with range queries on the uniform grid.
 
 use super::common::{frame_tangents, inverse_power, Poly4, Sym3};
+use super::flops::{self, add};
 use crate::grid::LANES;
 use crate::CloudParams;
 use glam::{IVec3, Vec3};
@@ -51,6 +52,7 @@ pub fn for_range(
         .floor()
         .as_ivec3()
         .clamp(IVec3::ZERO, top);
+    add(flops::RANGE_SETUP);
     let reach2 = (g.rho * 1.0001) * (g.rho * 1.0001);
     let cell_x = |x: f32| {
         ((x - o.x) / cell)
@@ -64,9 +66,11 @@ pub fn for_range(
             let gz = slab_gap(r.z, o.z, cell, cz, top.z);
             let gy = slab_gap(r.y, o.y, cell, cy, top.y);
             let rest = reach2 - gz * gz - gy * gy;
+            add(flops::RANGE_ROW);
             if rest < 0.0 {
                 continue;
             }
+            add(flops::RANGE_ROW_SPAN);
             let wx = rest.sqrt();
             let (x0, x1) = (cell_x(r.x - wx), cell_x(r.x + wx));
             let row = ((cz * g.dims[1] + cy) * g.dims[0]) as usize;
@@ -91,6 +95,7 @@ pub fn for_range(
                     dy[l] = y * inside[l];
                     dz[l] = z * inside[l];
                 }
+                add(flops::RANGE_STEP);
                 f(&dx, &dy, &dz, &dd, &inside);
             }
         }
@@ -181,7 +186,9 @@ pub fn local_fit(
     let inv_h = 1.0 / g.h;
     let mut c = [[0f32; LANES]; 6];
     let mut inside = [0f32; LANES];
+    add(flops::FIT_FIXED);
     for_range(soa, start, g, r, |dx, dy, dz, dd, m| {
+        add(flops::FIT_PASS1_STEP);
         for l in 0..LANES {
             let w = exp_neg(-dd[l] * inv_h2) * m[l];
             let (wx, wy, wz) = (w * dx[l], w * dy[l], w * dz[l]);
@@ -211,6 +218,7 @@ pub fn local_fit(
     let (u, v) = frame_tangents(n);
     let mut acc = Poly4x8::default();
     for_range(soa, start, g, r, |dx, dy, dz, dd, m| {
+        add(flops::FIT_PASS2_STEP);
         let mut x = [0f32; LANES];
         let mut y = [0f32; LANES];
         let mut z = [0f32; LANES];
@@ -239,6 +247,7 @@ pub fn project_one(
     for _ in 0..g.iterations {
         let (m, coef) = local_fit(soa, start, g, r, n)?;
         n = m;
+        add(flops::PROJECT_STEP);
         r += coef[3] * n;
     }
     if !r.is_finite() || (r - r0).length() > g.rho {

@@ -2,6 +2,7 @@
 //! tracing of a cloud's PSS with the ball grid.
 
 use super::common::{frame_tangents, xyz};
+use super::flops::{self, add};
 use super::project::{cloud_point, local_fit};
 use crate::{CloudParams, RenderParams};
 use glam::{IVec3, Vec3, Vec4};
@@ -111,6 +112,7 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
     let cell = g.origin[3];
     let dims = IVec3::new(g.dims[0], g.dims[1], g.dims[2]);
     let top = org + dims.as_vec3() * cell;
+    add(flops::FIRST_HIT_SETUP);
     let inv = Vec3::ONE / d;
     let (ta, tb) = ((org - o) * inv, (top - o) * inv);
     let (tmin3, tmax3) = (ta.min(tb), ta.max(tb));
@@ -152,6 +154,7 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
                 continue;
             }
             let q = cloud_point(sc.soa, sc.g, i);
+            add(flops::BALL_TEST);
             // a ray that passes the ball by cannot meet its polynomial inside it
             let eq = q - o;
             let off = eq - eq.dot(d) * d; // not |eq|^2 - along^2: that cancels
@@ -167,9 +170,11 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
                 inv_h,
                 s_min,
             );
+            add(flops::RAY_POLY);
             if !(s < best) || s > s_max {
                 continue;
             }
+            add(flops::BALL_HIT);
             let e = o + s * d - q;
             if e.dot(e) >= b2 {
                 continue;
@@ -177,6 +182,7 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
             best = s;
             bi = Some(i);
         }
+        add(flops::DDA_STEP);
         let t_exit = tmax.x.min(tmax.y).min(tmax.z);
         if best <= t_exit || t_exit > t1 {
             break;
@@ -220,6 +226,7 @@ pub fn trace_ray(sc: &Scene, o: Vec3, d: Vec3, mut s_min: f32, s_max: f32) -> Op
         let mut left = false;
         let mut it = 0;
         while it < g.iterations {
+            add(flops::REFINE_STEP);
             let r = o + s * d;
             let Some((m, coef)) = local_fit(sc.soa, sc.start, g, r, n) else {
                 left = true;
@@ -231,6 +238,7 @@ pub fn trace_ray(sc: &Scene, o: Vec3, d: Vec3, mut s_min: f32, s_max: f32) -> Op
                 break;
             }
             let s_new = ray_poly(o, d, r, n, Vec4::from_array(coef), inv_h, s_min);
+            add(flops::RAY_POLY + flops::BALL_HIT);
             let e = o + s_new * d - q;
             if !(s_new <= s_max) || e.dot(e) >= b2 {
                 left = true;
@@ -280,6 +288,7 @@ pub fn phong(base: Vec3, p: Vec3, n: Vec3, d: Vec3, light: Vec3, lit: f32) -> Ve
 
 /// Phong with a point light, two-sided, with the shadow ray when asked.
 pub fn shade(sc: &Scene, p: Vec3, n: Vec3, d: Vec3, i: usize) -> Vec3 {
+    add(flops::SHADE);
     let to_l = xyz(sc.r.light) - p;
     let dist = to_l.length();
     let l = to_l / dist;
@@ -295,6 +304,7 @@ pub fn shade(sc: &Scene, p: Vec3, n: Vec3, d: Vec3, i: usize) -> Vec3 {
 
 /// The camera ray of pixel `pix` (i from the left, j from the top).
 pub fn camera_ray(r: &RenderParams, pix: u32) -> (Vec3, Vec3) {
+    add(flops::CAMERA_RAY);
     let (w, h) = (r.size[0], r.size[1]);
     let (pi, pj) = ((pix % w as u32) as i32, (pix / w as u32) as i32);
     let x = (2.0 * (pi as f32 + 0.5) / w as f32 - 1.0) * r.eye[3] * r.u[3];

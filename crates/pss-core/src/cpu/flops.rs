@@ -1,0 +1,103 @@
+//! FLOPs counted from the kernels, through their CPU twins: each twin adds,
+//! at the place where the kernel runs a block of code, the number of
+//! floating-point operations the kernel's source performs there (each add,
+//! subtract, multiply, divide, `fmin`/`fmax` and library `sqrt`/`exp` is one;
+//! comparisons, selects and integer work are not counted; a float8 step
+//! counts all 8 lanes, since the device executes them). The twins run the
+//! same blocks the same number of times as the kernels (the parity tests
+//! check that they compute the same), so a counted twin run gives the
+//! kernel's FLOPs per item. Counting is off unless [`count`] is running.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+static ON: AtomicBool = AtomicBool::new(false);
+static TOTAL: AtomicU64 = AtomicU64::new(0);
+
+/// Adds `n` operations when counting is on.
+#[inline(always)]
+pub fn add(n: u64) {
+    if ON.load(Ordering::Relaxed) {
+        TOTAL.fetch_add(n, Ordering::Relaxed);
+    }
+}
+
+/// Runs `f` with counting on; returns its result and the operations counted.
+/// Not reentrant: one count at a time in a process.
+pub fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    TOTAL.store(0, Ordering::SeqCst);
+    ON.store(true, Ordering::SeqCst);
+    let r = f();
+    ON.store(false, Ordering::SeqCst);
+    (r, TOTAL.swap(0, Ordering::SeqCst))
+}
+
+// pss_math.h
+/// `frame_tangents`: a, b, u, v.
+pub const FRAME_TANGENTS: u64 = 14;
+/// `inverse_power`: shift and adjugate (24), 8 steps of product, length and
+/// scale (24 each), the final orientation dot (5).
+pub const INVERSE_POWER: u64 = 24 + 8 * 24 + 5;
+/// `poly4_add`: 3 monomials, 10 matrix and 4 right-hand entries of 3 each.
+pub const POLY4_ADD: u64 = 3 + 10 * 3 + 4 * 3;
+/// `poly4_solve`: ridge (8), Cholesky (30), two triangular solves (16 each).
+pub const POLY4_SOLVE: u64 = 8 + 30 + 16 + 16;
+/// `ball_box`: two corners of 3 adds and 3 divides.
+pub const BALL_BOX: u64 = 12;
+
+// predictor.cl
+/// `predict_frame`, per iteration: q, ball_box, t_new, e, the moved
+/// covariance (39), inverse_power, dt.
+pub const PRED_ITERATION: u64 = 6 + BALL_BOX + 6 + 3 + 39 + INVERSE_POWER + 1;
+/// A voxel with weight > 0 in either loop: voxel_pos, offset, squared length.
+pub const VOXEL_TEST: u64 = 11;
+/// `predict_frame`, a voxel in the ball: d, sw, s1, the outer product.
+pub const PRED_MOMENTS: u64 = 3 + 1 + 6 + 18;
+/// `fit_poly` set-up: frame, ball_box, 1/h, 1/h^2, a2, and the solve.
+pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + BALL_BOX + 3 + POLY4_SOLVE;
+/// `fit_poly`, a voxel in the ball: weight (exp counted as one), 3 dots and
+/// 2 scalings, poly4_add.
+pub const FIT_POLY_VOXEL: u64 = 5 + 17 + POLY4_ADD;
+/// `predict_one`: p and |p - r|.
+pub const PREDICT_ONE: u64 = 12;
+
+// project.cl
+/// `FOR_RANGE` set-up: the cell box (12) and the reach (3).
+pub const RANGE_SETUP: u64 = 15;
+/// `FOR_RANGE`, per cell row: two slab gaps and the rest.
+pub const RANGE_ROW: u64 = 20;
+/// `FOR_RANGE`, per row that is not skipped: sqrt and the x cell range.
+pub const RANGE_ROW_SPAN: u64 = 9;
+/// `FOR_RANGE`, per float8 step: 8 lanes of offset (3) and squared length (5).
+pub const RANGE_STEP: u64 = 8 * 8;
+/// `exp_neg`: argument scale, clamp, rounding (2), fraction, the Estrin
+/// polynomial (16), the scale by 2^k.
+pub const EXP_NEG: u64 = 1 + 1 + 2 + 1 + 16 + 1;
+/// `local_fit` first pass, per step: 8 lanes of weight (1 + exp_neg), w d (3)
+/// and the covariance sums (12).
+pub const FIT_PASS1_STEP: u64 = 8 * (1 + EXP_NEG + 3 + 12);
+/// `local_fit` second pass, per step: 8 lanes of weight, x, y, z (17) and poly4_add.
+pub const FIT_PASS2_STEP: u64 = 8 * (1 + EXP_NEG + 17 + POLY4_ADD);
+/// `local_fit` between and after the passes: 1/h, 1/h^2 (3), lane sums of
+/// the covariance (6 x 7), inverse_power, frame, lane sums of the normal
+/// equations (14 x 7), poly4_solve.
+pub const FIT_FIXED: u64 = 3 + 6 * 7 + INVERSE_POWER + FRAME_TANGENTS + 14 * 7 + POLY4_SOLVE;
+/// `project_one`, per iteration: r + D n.
+pub const PROJECT_STEP: u64 = 6;
+
+// render.cl
+/// `camera_ray`: x, y and the normalised direction.
+pub const CAMERA_RAY: u64 = 35;
+/// `first_hit` set-up: the grid box slab test and the DDA start.
+pub const FIRST_HIT_SETUP: u64 = 30;
+/// `first_hit`, per cell the DDA visits.
+pub const DDA_STEP: u64 = 3;
+/// `first_hit`, per valid ball in a cell: the ray's distance to its centre.
+pub const BALL_TEST: u64 = 20;
+/// `ray_poly`: frame, 6 dots, the quadratic's coefficients and roots.
+pub const RAY_POLY: u64 = 96;
+/// The hit's distance to the ball centre, after `ray_poly`.
+pub const BALL_HIT: u64 = 14;
+/// `trace_ray`, per refinement iteration: the ray point.
+pub const REFINE_STEP: u64 = 6;
+/// `shade` with `phong`, and `pack_rgba`.
+pub const SHADE: u64 = 58;
