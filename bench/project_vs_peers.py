@@ -102,7 +102,7 @@ def run_open3d(points, spacing):
     best = None
     for k in O3D_RADII if CURRENT_SDF else (2.5,):
         q, dt = once(k)
-        best = yield_result(best, q, dt, f"radius={k}x spacing", k)
+        best = yield_result(best, q, dt, f"radius={k}x spacing", k, "Open3D smooth_mls")
     k = best[4]
     times = [best[1]] + [once(k)[1] for _ in range(REPEAT - 1)]
     return (best[0], float(np.median(times)), best[2], best[3]), None
@@ -127,13 +127,16 @@ def run_cgal(points, spacing):
     best = None
     for k in CGAL_K if CURRENT_SDF else (12,):
         q, dt = once(k)
-        best = yield_result(best, q, dt, f"k={k}", k)
+        best = yield_result(best, q, dt, f"k={k}", k, "CGAL jet_smooth_point_set")
     k = best[4]
     times = [best[1]] + [once(k)[1] for _ in range(REPEAT - 1)]
     return (best[0], float(np.median(times)), best[2], best[3]), None
 
 
 CURRENT_SDF = None
+CURRENT_CLOUD = None
+SWEEPS = {}  # cloud -> [(tool, setting, RMS, points/s)], written to $PSS_BENCH_JSON
+SUMMARY = {}
 REPEAT = 3  # timings are medians of this many runs
 O3D_RADII = (1.5, 2.5, 4.0, 5.0, 6.0)  # in mean spacings
 CGAL_K = (12, 24, 48, 96)
@@ -173,9 +176,16 @@ def run_meshlab(points, filt):
     return yield_result(None, q, dt, "default parameters"), None
 
 
-def yield_result(best, q, dt, setting, key=None):
+def record(tool, setting, err, rate):
+    if CURRENT_SDF:
+        SWEEPS.setdefault(CURRENT_CLOUD, []).append((tool, setting, err, rate))
+
+
+def yield_result(best, q, dt, setting, key=None, tool=None):
     """The better of best and this run: the more accurate one on analytic clouds, else the faster."""
     err = rms(CURRENT_SDF, q) if CURRENT_SDF else float("nan")
+    if tool:
+        record(tool, setting, err, len(q) / dt)
     cand = (err, dt, setting, q, key)
     if best is None or (CURRENT_SDF and err < best[0]) or (not CURRENT_SDF and dt < best[1]):
         return cand
@@ -190,8 +200,10 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|---|")
     cases = [("sphere", *sphere(100_000, 0.4)), ("torus", *torus(100_000, 0.4))]
     summary = []
+    global CURRENT_CLOUD
     for name, pts, sdf, spacing in cases:
         CURRENT_SDF = sdf
+        CURRENT_CLOUD = name
         before = rms(sdf, pts)
         n = len(pts)
         rows = []
@@ -224,6 +236,7 @@ def main():
             for it in PSS_ITERATIONS:
                 q2, c2, _, s2 = run_pss(src, k * spacing, it)
                 sweep.append((rms(sdf, q2), c2, f"h={k}x spacing, {it} iteration{'s' if it > 1 else ''}", k, it))
+                record(f"pss project, {it} iteration{'s' if it > 1 else ''}", sweep[-1][2], sweep[-1][0], n / c2)
         e, c, st, k, it = min(sweep)
         _, c, _, _ = run_pss(src, k * spacing, it, repeat=REPEAT)
         row(f"pss project (most accurate of h = {', '.join(map(str, PSS_H))} spacings x 1, 2 iterations)", st, e, c)
@@ -249,6 +262,7 @@ def main():
     print()
     for name, st, e, bar, ratio in summary:
         print(f"{name}: fastest pss setting more accurate than every peer: {st} (RMS {e:.3e} < {bar:.3e}), {ratio:.2f}x Open3D's points/s at its most accurate setting")
+        SUMMARY[name] = {"setting": st, "rms": e, "best_peer_rms": bar, "speed_over_open3d": ratio}
     print()
     print("| cloud | points | noise | tool | setting | | | | points/s | pss points/s over this |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -281,3 +295,6 @@ def main():
 
 if __name__ == "__main__":
     main()
+    if os.environ.get("PSS_BENCH_JSON"):
+        with open(os.environ["PSS_BENCH_JSON"], "w") as f:
+            json.dump({"sweeps": SWEEPS, "summary": SUMMARY}, f, indent=1)

@@ -244,8 +244,31 @@ struct RenderBench {
     /// Skip the CPU reference.
     #[arg(long)]
     no_cpu: bool,
+    /// Iterations of section 6 to measure.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![2u32, 3])]
+    iterations: Vec<u32>,
+    /// Only primary rays (no reflection + shadow runs).
+    #[arg(long)]
+    primary_only: bool,
+    /// Also write every row as JSON (with the preparation seconds).
+    #[arg(long)]
+    json: Option<PathBuf>,
     #[arg(long)]
     device: Option<String>,
+}
+
+#[derive(serde::Serialize)]
+struct RenderRow {
+    cloud: String,
+    points: usize,
+    backend: String,
+    iterations: u32,
+    secondary: bool,
+    hits: usize,
+    prepare_seconds: f64,
+    frame_seconds: f64,
+    rays_per_second: f64,
+    fps: f64,
 }
 
 fn bench_render(b: RenderBench) -> Result<()> {
@@ -269,18 +292,24 @@ fn bench_render(b: RenderBench) -> Result<()> {
         "| cloud | points | backend | iterations | secondary rays | hits | primary rays/s | fps |"
     );
     println!("|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
     for path in &clouds {
         let cloud = pss_io::cloud::read(path)?;
         let name = path.file_name().unwrap().to_string_lossy().to_string();
         for be in &backends {
-            for iterations in [2u32, 3] {
+            for &iterations in &b.iterations {
                 let opts = pss::render::RenderOptions {
                     iterations,
                     ..Default::default()
                 };
                 let mut prep = pss::render::prepare(&cloud, &opts, be)
                     .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
-                for secondary in [false, true] {
+                let secondaries: &[bool] = if b.primary_only {
+                    &[false]
+                } else {
+                    &[false, true]
+                };
+                for &secondary in secondaries {
                     let mut view = pss::render::frame_box(&cloud.pos, b.size, b.size, 30.0);
                     view.reflect = secondary;
                     view.shadows = secondary;
@@ -309,9 +338,24 @@ fn bench_render(b: RenderBench) -> Result<()> {
                         rays / t,
                         1.0 / t
                     );
+                    rows.push(RenderRow {
+                        cloud: name.clone(),
+                        points: cloud.len(),
+                        backend: be.device(),
+                        iterations,
+                        secondary,
+                        hits: prep.stats.hits,
+                        prepare_seconds: prep.stats.prepare_seconds,
+                        frame_seconds: t,
+                        rays_per_second: rays / t,
+                        fps: 1.0 / t,
+                    });
                 }
             }
         }
+    }
+    if let Some(p) = &b.json {
+        std::fs::write(p, serde_json::to_string_pretty(&rows)?)?;
     }
     Ok(())
 }

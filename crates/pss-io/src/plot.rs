@@ -238,7 +238,15 @@ fn marker(img: &mut RgbaImage, x: f64, y: f64, c: Rgba<u8>) {
 pub fn render(chart: &Chart) -> RgbaImage {
     let (w, h) = (chart.width.max(320), chart.height.max(240));
     let mut img = RgbaImage::from_pixel(w, h, Rgba([255, 255, 255, 255]));
-    let (left, right, top, bottom) = (96.0, 24.0, 48.0, 64.0);
+    // the legend takes a strip on the right, so it never hides a point
+    let lw = chart
+        .series
+        .iter()
+        .map(|s| text_width(&s.name, 1))
+        .max()
+        .unwrap_or(0)
+        + 40;
+    let (left, right, top, bottom) = (96.0, 36.0 + lw as f64, 48.0, 64.0);
     let pts = || chart.series.iter().flat_map(|s| s.points.iter());
     let (xl, xh) = range(pts().map(|p| p[0]), chart.log_x);
     let (yl, yh) = range(pts().map(|p| p[1]), chart.log_y);
@@ -359,15 +367,8 @@ pub fn render(chart: &Chart) -> RgbaImage {
             marker(&mut img, x, y, c);
         }
     }
-    // legend, top right, on white
-    let lw = chart
-        .series
-        .iter()
-        .map(|s| text_width(&s.name, 1))
-        .max()
-        .unwrap_or(0)
-        + 40;
-    let (lx, ly) = (w as i64 - right as i64 - lw - 8, top as i64 + 8);
+    // legend, right of the plot
+    let (lx, ly) = (w as i64 - lw - 12, top as i64);
     let lh = 16 * chart.series.len() as i64 + 8;
     for y in ly..ly + lh {
         for x in lx..lx + lw {
@@ -457,12 +458,14 @@ mod tests {
         let img = render(&c);
         assert_eq!(img.dimensions(), (640, 400));
         // the same axes as render: log ranges padded by 1.25
+        // the plot's right edge: the legend strip is the longest name ("a") + 40, plus 36
+        let right = 640.0 - (36.0 + 8.0 + 40.0);
         let xa = Axis {
             lo: 1.0 / 1.25,
             hi: 125.0,
             log: true,
             p0: 96.0,
-            p1: 640.0 - 24.0,
+            p1: right,
         };
         let ya = Axis {
             lo: 1.0 / 1.25,
