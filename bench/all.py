@@ -186,7 +186,12 @@ def accuracy():
     log("accuracy against noise")
     n = 64
     noises = (0.0, 0.03, 0.06, 0.09, 0.12, 0.15)
-    methods = [("PSS predictor", "predictor"), ("PSS corrector", "corrector"), ("marching cubes (scikit-image)", "mc"), ("Flying Edges (VTK)", "fe")]
+    # the default k is 15% of the volume's min-max range, which noise widens (at 12% noise the
+    # range doubles and the candidate band takes in the background); the last PSS rows set k to
+    # 15% of the noise-free range (255), as a user who knows the data's range would
+    clean_k = str(0.15 * 255)
+    methods = [("PSS predictor", "predictor"), ("PSS corrector", "corrector"), ("marching cubes (scikit-image)", "mc"),
+               ("Flying Edges (VTK)", "fe"), ("PSS predictor, k = 15% of 255", "predictor-k"), ("PSS corrector, k = 15% of 255", "corrector-k")]
     rows, charts = [], []
     for shape in ("sphere", "torus"):
         series = {m: [] for m, _ in methods}
@@ -194,9 +199,10 @@ def accuracy():
             vol = os.path.join(TMP, f"{shape}_{noise}.nii")
             run([PSS, "synth", shape, "--size", str(n), "--noise", str(noise), "--dtype", "f32", "-o", vol])
             for label, how in methods:
-                if how in ("predictor", "corrector"):
+                if how.startswith(("predictor", "corrector")):
                     out = os.path.join(TMP, "a.ply")
-                    run([PSS, "extract", vol, "--iso", "127.5", "--stage", how, "-o", out])
+                    k = ["--k", clean_k] if how.endswith("-k") else []
+                    run([PSS, "extract", vol, "--iso", "127.5", "--stage", how.split("-")[0], "-o", out] + k)
                     pts = read_surfels(out)
                 else:
                     if not has("vtk" if how == "fe" else "skimage"):
@@ -215,7 +221,9 @@ def accuracy():
     results["accuracy"] = rows
     md = ["### 2. Accuracy against noise", "",
           f"Analytic {n}^3 volumes (`pss synth`, float32, Gaussian noise as a fraction of the value range), iso-value 127.5; "
-          "distance of every output point (or mesh vertex) to the exact surface, in voxels.", "",
+          "distance of every output point (or mesh vertex) to the exact surface, in voxels. pss runs with its defaults, "
+          "and again with k (the iso weight width and candidate band) at 15% of the noise-free range 255: the default "
+          "k is 15% of the volume's min-max range, which strong noise widens until the band takes in the background.", "",
           "| shape | noise | method | points | RMS | p99 | beyond 1 voxel | RMS over marching cubes |", "|---|---|---|---|---|---|---|---|"]
     mc = {(s, z): r for s, z, lab, r, *_ in rows if lab.startswith("marching")}
     for shape, noise, label, r, p99, count, far in rows:

@@ -103,6 +103,55 @@ fn noisy_sphere_and_torus() {
     }
 }
 
+#[test]
+fn strong_noise_keeps_the_candidates_on_the_surface() {
+    // Gaussian noise of 12% of the range, unquantised: min..max of the volume
+    // doubles, and a candidate band taken from it lets the background in
+    // (37% of the points more than a voxel off, RMS 8.9 voxels, before
+    // `Volume::signal_range`)
+    for backend in backends() {
+        let spec = Spec {
+            noise: 0.12,
+            seed: 5,
+            dtype: pss_core::DType::F32,
+            ..Spec::cube(Shape::Sphere, 48)
+        };
+        let vol = spec.sample();
+        let (lo, hi) = vol.value_range().unwrap();
+        assert!(
+            hi - lo > 1.6 * 255.0,
+            "the noise widens min..max: {lo}..{hi}"
+        );
+        let (slo, shi) = vol.signal_range().unwrap();
+        assert!(
+            ((shi - slo) / 255.0 - 1.0).abs() < 0.2,
+            "signal range {slo}..{shi}"
+        );
+        let pts = run(&vol, Stage::Predictor, &backend);
+        let far = pts
+            .pos
+            .iter()
+            .filter(|p| {
+                let q = [p[0] as f64, p[1] as f64, p[2] as f64];
+                spec.signed_distance(q).unwrap().abs() > 1.0
+            })
+            .count();
+        let (rms, _, _) = errors(&spec, &pts, 1.0);
+        let mcv = rms_of(&spec, &mc::edge_vertices(&vol, 127.5), 1.0);
+        eprintln!(
+            "12% noise on {}: {} points, {far} beyond a voxel, rms {rms:.3} (marching cubes {mcv:.3})",
+            backend.device(),
+            pts.len()
+        );
+        assert!(
+            far * 100 <= pts.len(),
+            "{far} of {} points beyond a voxel",
+            pts.len()
+        );
+        assert!(rms <= 0.6 * mcv, "rms {rms} against marching cubes {mcv}");
+    }
+}
+
 /// Positions in voxel units of an extraction, in candidate order.
 fn voxel_points(vol: &Volume, backend: &Backend) -> Vec<[f64; 3]> {
     let pts = run(vol, Stage::Corrector, backend);

@@ -276,7 +276,7 @@ pub struct PssArgs {
     /// Neighbourhood radius rho in voxels [default: 2h].
     #[arg(long)]
     pub radius: Option<f64>,
-    /// Iso weight width k in value units [default: 15% of the value range].
+    /// Iso weight width k in value units [default: 15% of the signal range, the 0.1-99.9 percentiles of the 3x3x3-smoothed volume].
     #[arg(long)]
     pub k: Option<f64>,
     /// Candidate band |V - f| < tau in value units [default: k].

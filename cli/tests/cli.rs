@@ -465,3 +465,36 @@ fn pss_mesh_of_a_volume_and_of_a_cloud() {
         &bad,
     );
 }
+
+#[test]
+fn bench_plot_draws_a_chart_and_refuses_bad_specs() {
+    let d = dir("plot");
+    let spec = d.join("chart.json");
+    std::fs::write(
+        &spec,
+        r#"{"title": "t", "x_label": "points", "y_label": "s", "log_x": true,
+            "series": [{"name": "a", "points": [[1e4, 0.2], [1e7, 0.3]]}]}"#,
+    )
+    .unwrap();
+    let png = d.join("chart.png");
+    let o = pss(&["bench", "plot", s(&spec), "-o", s(&png)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (960, 600));
+    let out = d.join("never.png");
+    let missing = d.join("missing.json");
+    bad(
+        &["bench", "plot", s(&missing), "-o", s(&out)],
+        "missing.json",
+        "No such file",
+        &out,
+    );
+    let broken = d.join("broken.json");
+    std::fs::write(&broken, r#"{"title": "t", "series": 3}"#).unwrap();
+    bad(
+        &["bench", "plot", s(&broken), "-o", s(&out)],
+        "broken.json",
+        "not a chart",
+        &out,
+    );
+}

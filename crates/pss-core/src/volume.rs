@@ -150,6 +150,54 @@ impl Volume {
         (lo <= hi).then_some((lo, hi))
     }
 
+    /// The range of the signal without its noise: the 0.1 and 99.9
+    /// percentiles of the volume smoothed by a 3x3x3 mean (of the finite
+    /// samples), over up to about 2^18 voxels spread evenly through it.
+    /// Noise widens min..max (at Gaussian noise of 12% of a 0-255 signal,
+    /// min..max spans about 500), and the default iso weight width and
+    /// candidate band, 15% of the value range, widened with it until the band
+    /// took in the background; smoothing shrinks the noise about 5x and the
+    /// percentiles ignore what is left in the tails and single hot voxels.
+    /// `None` without finite samples.
+    pub fn signal_range(&self) -> Option<(f32, f32)> {
+        let [nx, ny, nz] = self.dims;
+        let n = nx * ny * nz;
+        if n == 0 {
+            return None;
+        }
+        let step = ((n as f64 / (1u64 << 18) as f64).cbrt().floor() as usize).max(1);
+        let mut v = Vec::with_capacity(n / step.pow(3) + 1);
+        for k in (0..nz).step_by(step) {
+            for j in (0..ny).step_by(step) {
+                for i in (0..nx).step_by(step) {
+                    let (mut sum, mut count) = (0f64, 0u32);
+                    for c in k.saturating_sub(1)..(k + 2).min(nz) {
+                        for b in j.saturating_sub(1)..(j + 2).min(ny) {
+                            for a in i.saturating_sub(1)..(i + 2).min(nx) {
+                                let x = self.data[self.index(a, b, c)];
+                                if x.is_finite() {
+                                    sum += x as f64;
+                                    count += 1;
+                                }
+                            }
+                        }
+                    }
+                    if count > 0 {
+                        v.push((sum / count as f64) as f32);
+                    }
+                }
+            }
+        }
+        if v.is_empty() {
+            return None;
+        }
+        let at = |v: &mut Vec<f32>, q: f64| {
+            let k = (((v.len() - 1) as f64) * q).round() as usize;
+            *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+        };
+        Some((at(&mut v, 0.001), at(&mut v, 0.999)))
+    }
+
     /// Samples that are NaN or infinite: treated as missing everywhere.
     pub fn missing_count(&self) -> usize {
         self.data.iter().filter(|v| !v.is_finite()).count()
@@ -175,5 +223,43 @@ impl Volume {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two_phase(noise: f64, hot: bool) -> Volume {
+        let n = 40;
+        let mut data = Vec::with_capacity(n * n * n);
+        for idx in 0..n * n * n {
+            let i = idx % n;
+            let v = if i < n / 2 { 0.0 } else { 255.0 };
+            data.push((v + noise * 255.0 * crate::synth::gaussian(9, idx as u64)) as f32);
+        }
+        if hot {
+            data[1234] = 1e6;
+        }
+        Volume {
+            dims: [n; 3],
+            spacing: [1.0; 3],
+            origin: [0.0; 3],
+            data,
+            dtype: DType::F32,
+        }
+    }
+
+    #[test]
+    fn signal_range_ignores_noise_and_hot_voxels() {
+        let clean = two_phase(0.0, false).signal_range().unwrap();
+        assert_eq!(clean, (0.0, 255.0));
+        let noisy = two_phase(0.15, false);
+        let (lo, hi) = noisy.value_range().unwrap();
+        assert!(hi - lo > 1.8 * 255.0, "{lo}..{hi}");
+        let (slo, shi) = noisy.signal_range().unwrap();
+        assert!((shi - slo - 255.0).abs() < 0.2 * 255.0, "{slo}..{shi}");
+        let (hlo, hhi) = two_phase(0.0, true).signal_range().unwrap();
+        assert_eq!((hlo, hhi), (0.0, 255.0), "one hot voxel");
     }
 }

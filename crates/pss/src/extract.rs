@@ -32,7 +32,7 @@ pub struct ExtractOptions {
     pub h: Option<f64>,
     /// Neighbourhood radius rho; default 2h.
     pub radius: Option<f64>,
-    /// Iso weight width in value units; default 15% of the value range.
+    /// Iso weight width in value units; default 15% of the signal range ([`pss_core::Volume::signal_range`]).
     pub k: Option<f64>,
     /// Candidate band in value units (iso); default k.
     pub tau: Option<f64>,
@@ -235,7 +235,12 @@ pub fn resolve(
             if !(v > min as f64 && v < max as f64) {
                 return Err(ExtractError::IsoOutsideRange { value: v, min, max });
             }
-            let k = opts.k.unwrap_or(0.15 * range);
+            // 15% of the signal's range, which noise does not widen
+            let k = opts.k.unwrap_or_else(|| {
+                let (lo, hi) = vol.signal_range().unwrap_or((min, max));
+                let signal = (hi - lo) as f64;
+                0.15 * if signal > 0.0 { signal } else { range }
+            });
             let tau = opts.tau.unwrap_or(k);
             if !(k > 0.0) || !(tau > 0.0) {
                 return Err(ExtractError::BadOption(format!(
