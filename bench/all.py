@@ -186,9 +186,8 @@ def accuracy():
     log("accuracy against noise")
     n = 64
     noises = (0.0, 0.03, 0.06, 0.09, 0.12, 0.15)
-    # the default k is 15% of the volume's min-max range, which noise widens (at 12% noise the
-    # range doubles and the candidate band takes in the background); the last PSS rows set k to
-    # 15% of the noise-free range (255), as a user who knows the data's range would
+    # the default k is 15% of the signal range estimated from the smoothed volume; the last PSS
+    # rows set k to 15% of the exact noise-free range (255), to show what that estimate costs
     clean_k = str(0.15 * 255)
     methods = [("PSS predictor", "predictor"), ("PSS corrector", "corrector"), ("marching cubes (scikit-image)", "mc"),
                ("Flying Edges (VTK)", "fe"), ("PSS predictor, k = 15% of 255", "predictor-k"), ("PSS corrector, k = 15% of 255", "corrector-k")]
@@ -221,9 +220,9 @@ def accuracy():
     results["accuracy"] = rows
     md = ["### 2. Accuracy against noise", "",
           f"Analytic {n}^3 volumes (`pss synth`, float32, Gaussian noise as a fraction of the value range), iso-value 127.5; "
-          "distance of every output point (or mesh vertex) to the exact surface, in voxels. pss runs with its defaults, "
-          "and again with k (the iso weight width and candidate band) at 15% of the noise-free range 255: the default "
-          "k is 15% of the volume's min-max range, which strong noise widens until the band takes in the background.", "",
+          "distance of every output point (or mesh vertex) to the exact surface, in voxels. pss runs with its defaults "
+          "(k, the iso weight width and candidate band, at 15% of the signal range that `Volume::signal_range` estimates "
+          "from the smoothed volume) and again with k at 15% of the exact noise-free range 255.", "",
           "| shape | noise | method | points | RMS | p99 | beyond 1 voxel | RMS over marching cubes |", "|---|---|---|---|---|---|---|---|"]
     mc = {(s, z): r for s, z, lab, r, *_ in rows if lab.startswith("marching")}
     for shape, noise, label, r, p99, count, far in rows:
