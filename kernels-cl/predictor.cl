@@ -20,22 +20,38 @@ inline int fit_poly(__global const float* w, __constant const Params* P,
     float inv_h = 1.f / P->h;
     float inv_h2 = inv_h * inv_h;
     float a2 = 1.f - a1;
-    Poly4 acc = poly4_zero();
-    int count = 0;
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    Poly4x8 acc;
+    for (int m = 0; m < 10; ++m) acc.m[m] = 0.f;
+    for (int m = 0; m < 4; ++m) acc.r[m] = 0.f;
+    int8 inside = 0;
     for (int k = lo.z; k <= hi.z; ++k)
-    for (int j = lo.y; j <= hi.y; ++j)
-    for (int i = lo.x; i <= hi.x; ++i) {
-        float wi = w[voxel_index(i, j, k, P)];
-        if (!(wi > 0.f)) continue;
-        float3 d = voxel_pos(i, j, k, P) - q;
-        float dd = dot(d, d);
-        if (dd >= rho2) continue;
-        float qw = a1 * wi + a2 * exp(-dd * inv_h2);
-        poly4_add(&acc, dot(d, u) * inv_h, dot(d, v) * inv_h, dot(d, n), qw);
-        ++count;
+    for (int j = lo.y; j <= hi.y; ++j) {
+        float dy = (float)j * P->spacing.y - q.y;
+        float dz = (float)k * P->spacing.z - q.z;
+        if (dy * dy + dz * dz >= rho2) continue;  // the whole row is outside
+        size_t row = voxel_index(0, j, k, P);
+        for (int i = lo.x; i <= hi.x; i += LANES) {
+            // LANES voxels of the row (the weights are padded, the tail masked)
+            float8 wi = vload8(0, w + row + (size_t)i);
+            float8 dx = convert_float8((int8)(i) + lane) * P->spacing.x - q.x;
+            float8 dd = dx * dx + dy * dy + dz * dz;
+            int8 in = isgreater(wi, (float8)(0.f)) & isless(dd, (float8)(rho2)) & (lane <= (int8)(hi.x - i));
+            float8 qw = select((float8)(0.f), a1 * wi + a2 * exp_neg(-dd * inv_h2), in);
+            float8 x = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
+            float8 y = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
+            float8 z = dx * n.x + dy * n.y + dz * n.z;
+            poly4x8_add(&acc, x, y, z, qw);
+            inside -= in;
+        }
     }
+    int count = inside.s0 + inside.s1 + inside.s2 + inside.s3
+              + inside.s4 + inside.s5 + inside.s6 + inside.s7;
     if (count < P->min_neighbours) return 0;
-    return poly4_solve(acc, coef);
+    Poly4 sum;
+    for (int m = 0; m < 10; ++m) sum.m[m] = lanes_sum(acc.m[m]);
+    for (int m = 0; m < 4; ++m) sum.r[m] = lanes_sum(acc.r[m]);
+    return poly4_solve(sum, coef);
 }
 
 // The predictor's frame for r: plane point q, normal n and the polynomial
@@ -49,24 +65,38 @@ inline int predict_frame(__global const float* w, __constant const Params* P,
         float3 q = r + t * n;
         int3 lo, hi;
         ball_box(q, P->rho, P, &lo, &hi);
-        float sw = 0.f;
-        float3 s1 = (float3)(0.f);
-        Sym3 s2 = sym3_zero();
-        int count = 0;
+        const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+        float8 sw8 = 0.f, s1x = 0.f, s1y = 0.f, s1z = 0.f;
+        float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;
+        int8 inside = 0;
         for (int k = lo.z; k <= hi.z; ++k)
-        for (int j = lo.y; j <= hi.y; ++j)
-        for (int i = lo.x; i <= hi.x; ++i) {
-            float wi = w[voxel_index(i, j, k, P)];
-            if (!(wi > 0.f)) continue;
-            float3 p = voxel_pos(i, j, k, P);
-            float3 dq = p - q;
-            if (dot(dq, dq) >= rho2) continue;
-            float3 d = p - r;
-            sw += wi;
-            s1 += wi * d;
-            sym3_add_outer(&s2, d, wi);
-            ++count;
+        for (int j = lo.y; j <= hi.y; ++j) {
+            float py = (float)j * P->spacing.y, pz = (float)k * P->spacing.z;
+            float qy = py - q.y, qz = pz - q.z;
+            if (qy * qy + qz * qz >= rho2) continue;  // the whole row is outside
+            float dy = py - r.y, dz = pz - r.z;
+            size_t row = voxel_index(0, j, k, P);
+            for (int i = lo.x; i <= hi.x; i += LANES) {
+                float8 wi = vload8(0, w + row + (size_t)i);
+                float8 px = convert_float8((int8)(i) + lane) * P->spacing.x;
+                float8 qx = px - q.x;
+                int8 in = isgreater(wi, (float8)(0.f)) & isless(qx * qx + qy * qy + qz * qz, (float8)(rho2))
+                        & (lane <= (int8)(hi.x - i));
+                float8 wm = select((float8)(0.f), wi, in);
+                float8 dx = px - r.x;
+                float8 wx = wm * dx, wy = wm * dy, wz = wm * dz;
+                sw8 += wm; s1x += wx; s1y += wy; s1z += wz;
+                cxx += wx * dx; cxy += wx * dy; cxz += wx * dz;
+                cyy += wy * dy; cyz += wy * dz; czz += wz * dz;
+                inside -= in;
+            }
         }
+        int count = inside.s0 + inside.s1 + inside.s2 + inside.s3
+                  + inside.s4 + inside.s5 + inside.s6 + inside.s7;
+        float sw = lanes_sum(sw8);
+        float3 s1 = (float3)(lanes_sum(s1x), lanes_sum(s1y), lanes_sum(s1z));
+        Sym3 s2 = {lanes_sum(cxx), lanes_sum(cxy), lanes_sum(cxz),
+                   lanes_sum(cyy), lanes_sum(cyz), lanes_sum(czz)};
         if (count < P->min_neighbours || !(sw > 0.f)) return 0;
         float t_new = dot(n, s1) / sw;
         // the plane must stay inside the neighbourhood (this also bounds the

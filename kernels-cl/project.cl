@@ -16,40 +16,9 @@
 // work item, float8 arithmetic), so a CPU device runs them on its SIMD
 // units without vectorising across work items, which diverge here.
 
-#define LANES 8
-
 inline float3 cloud_point(__global const float* soa, __constant const CloudParams* G, uint i) {
     uint s = (uint)G->dims.w;
     return (float3)(soa[i], soa[s + i], soa[2u * s + i]);
-}
-
-// Sum of the lanes, in a fixed order: (v0 + v4) + (v2 + v6), (v1 + v5) + (v3 + v7).
-inline float lanes_sum(float8 v) {
-    float4 a = v.lo + v.hi;
-    float2 b = a.lo + a.hi;
-    return b.x + b.y;
-}
-
-// exp(x) for x <= 0, to ~4e-7 relative, and 0 below -64 ln 2 (-44.4):
-// 2^(x log2 e) as 2^k times the Cephes exp2f polynomial on [-1/2, 1/2],
-// evaluated by Estrin's scheme (short dependency chains). The cut keeps
-// every value normal: subnormal results (as the library exp gives for the
-// far lanes that the range test then drops) cost x86 a microcode assist per
-// lane. The library exp of float8 was half of the range query's time on
-// PoCL; this is a few vector instructions, and the CPU twin repeats it
-// operation by operation.
-inline float8 exp_neg(float8 x) {
-    float8 t = fmax(x * 1.44269504f, (float8)(-64.f));
-    float8 kf = (t + 12582912.f) - 12582912.f;  // round to nearest, as the twin does
-    int8 k = convert_int8(kf);
-    float8 f = t - kf;
-    float8 f2 = f * f;
-    float8 f4 = f2 * f2;
-    float8 a = 1.f + 6.931472028550421e-1f * f;
-    float8 b = 2.402264791363012e-1f + 5.550332471162809e-2f * f;
-    float8 c = 9.618437357674640e-3f + 1.339887440266574e-3f * f;
-    float8 p = (a + f2 * b) + f4 * (c + f2 * 1.535336188319500e-4f);
-    return select(p * as_float8((k + 127) << 23), (float8)(0.f), k <= -64);
 }
 
 // Distance from c to the slab of cells k along one axis (the border slabs
@@ -103,18 +72,6 @@ inline float slab_gap(float c, float o, float cell, int k, int top) {
             }                                                                        \
         }                                                                            \
     }
-
-// The normal equations of pss_math.h's Poly4, one per lane.
-typedef struct { float8 m[10]; float8 r[4]; } Poly4x8;
-
-inline void poly4x8_add(Poly4x8* p, float8 x, float8 y, float8 z, float8 w) {
-    float8 a[4] = {x * x, y * y, x * y, (float8)(1.f)};
-    int k = 0;
-    for (int i = 0; i < 4; ++i) {
-        for (int j = i; j < 4; ++j) { p->m[k] += w * a[i] * a[j]; ++k; }
-        p->r[i] += w * z * a[i];
-    }
-}
 
 // The local PSS fit at r (section 6, steps 2-3): the q3-weighted covariance
 // of the range query gives the normal n (started from and oriented like

@@ -31,6 +31,23 @@ fn write_params<T: bytemuck::Pod>(rt: &Runtime, buf: &Buffer<u32>, p: &T) -> Res
     Ok(())
 }
 
+/// The weight volume with [`pss_core::grid::LANES`] zeros after it: the
+/// kernels read a row's voxels 8 at a time and mask the lanes past its end,
+/// which on the last row lie past the volume.
+fn upload_weights(q: &ocl::Queue, w: &[f32]) -> ocl::Result<Buffer<f32>> {
+    let pad = [0f32; pss_core::grid::LANES];
+    let buf = Buffer::<f32>::builder()
+        .queue(q.clone())
+        .flags(flags::MEM_READ_ONLY)
+        .len(w.len() + pad.len())
+        .build()?;
+    if !w.is_empty() {
+        buf.write(w).enq()?;
+    }
+    buf.write(&pad[..]).offset(w.len()).enq()?;
+    Ok(buf)
+}
+
 /// A read-only device copy of a `#[repr(C)]` parameter struct, as words.
 fn upload_params<T: bytemuck::Pod>(q: &ocl::Queue, p: &T) -> ocl::Result<Buffer<u32>> {
     upload(q, bytemuck::cast_slice::<T, u32>(std::slice::from_ref(p)))
@@ -55,7 +72,7 @@ impl<'r> VolumeStages<'r> {
         let e = rt.err();
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;
-        let weights = upload(&q, weights).map_err(&e)?;
+        let weights = upload_weights(&q, weights).map_err(&e)?;
         let points = |fl| {
             Buffer::<f32>::builder()
                 .queue(q.clone())
@@ -457,7 +474,7 @@ impl<'r> VolumeCast<'r> {
         let params = upload_params(&q, params).map_err(&e)?;
         let vol = |d: &[f32]| upload(&q, d);
         let values = vol(values).map_err(&e)?;
-        let weights = vol(weights).map_err(&e)?;
+        let weights = upload_weights(&q, weights).map_err(&e)?;
         let render_params = Buffer::<u32>::builder()
             .queue(q.clone())
             .flags(ro)

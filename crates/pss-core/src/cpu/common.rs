@@ -1,5 +1,6 @@
 //! Twin of `kernels-cl/common/pss_math.h`.
 
+use crate::grid::LANES;
 use crate::Params;
 use glam::{IVec3, Vec3};
 
@@ -214,4 +215,69 @@ pub fn per_point<F>(
                 }
             }
         });
+}
+
+/// One value per lane of a float8 step (`LANES` in pss_math.h).
+pub type Lanes = [f32; LANES];
+
+/// Twin of `lanes_sum`: `(v0 + v4) + (v2 + v6)` plus `(v1 + v5) + (v3 + v7)`.
+#[inline]
+pub fn lanes_sum(v: &Lanes) -> f32 {
+    let a = [v[0] + v[4], v[1] + v[5], v[2] + v[6], v[3] + v[7]];
+    let b = [a[0] + a[2], a[1] + a[3]];
+    b[0] + b[1]
+}
+
+/// Twin of `Poly4x8`: the normal equations of [`Poly4`], one per lane.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Poly4x8 {
+    pub m: [Lanes; 10],
+    pub r: [Lanes; 4],
+}
+
+impl Poly4x8 {
+    /// [`Poly4::add`] in every lane.
+    #[inline]
+    pub fn add(&mut self, x: &Lanes, y: &Lanes, z: &Lanes, w: &Lanes) {
+        for l in 0..LANES {
+            let a = [x[l] * x[l], y[l] * y[l], x[l] * y[l], 1.0];
+            let mut k = 0;
+            for i in 0..4 {
+                for j in i..4 {
+                    self.m[k][l] += w[l] * a[i] * a[j];
+                    k += 1;
+                }
+                self.r[i][l] += w[l] * z[l] * a[i];
+            }
+        }
+    }
+
+    pub fn sum(&self) -> Poly4 {
+        Poly4 {
+            m: self.m.map(|v| lanes_sum(&v)),
+            r: self.r.map(|v| lanes_sum(&v)),
+        }
+    }
+}
+
+/// Twin of `exp_neg`: `exp(x)` for `x <= 0` to about 4e-7 relative, 0 below
+/// -64 ln 2, by the same operations as the kernel.
+#[inline]
+pub fn exp_neg(x: f32) -> f32 {
+    let t = (x * 1.442_695_f32).max(-64.0);
+    // round to nearest (even) by the 1.5 * 2^23 trick: no SSE4.1 needed
+    let k = (t + 12_582_912.0) - 12_582_912.0;
+    let f = t - k;
+    let f2 = f * f;
+    let f4 = f2 * f2;
+    let a = 1.0 + 6.931_472e-1 * f;
+    let b = 2.402_264_8e-1 + 5.550_332_5e-2 * f;
+    let c = 9.618_437e-3 + 1.339_887_4e-3 * f;
+    let p = (a + f2 * b) + f4 * (c + f2 * 1.535_336_2e-4);
+    let v = p * f32::from_bits(((k as i32 + 127) << 23) as u32);
+    if k <= -64.0 {
+        0.0
+    } else {
+        v
+    }
 }

@@ -45,18 +45,21 @@ pub const POLY4_SOLVE: u64 = 8 + 30 + 16 + 16;
 pub const BALL_BOX: u64 = 12;
 
 // predictor.cl
-/// `predict_frame`, per iteration: q, ball_box, t_new, e, the moved
-/// covariance (39), inverse_power, dt.
-pub const PRED_ITERATION: u64 = 6 + BALL_BOX + 6 + 3 + 39 + INVERSE_POWER + 1;
-/// A voxel with weight > 0 in either loop: voxel_pos, offset, squared length.
-pub const VOXEL_TEST: u64 = 11;
-/// `predict_frame`, a voxel in the ball: d, sw, s1, the outer product.
-pub const PRED_MOMENTS: u64 = 3 + 1 + 6 + 18;
-/// `fit_poly` set-up: frame, ball_box, 1/h, 1/h^2, a2, and the solve.
-pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + BALL_BOX + 3 + POLY4_SOLVE;
-/// `fit_poly`, a voxel in the ball: weight (exp counted as one), 3 dots and
-/// 2 scalings, poly4_add.
-pub const FIT_POLY_VOXEL: u64 = 5 + 17 + POLY4_ADD;
+/// `predict_frame`, per iteration: q, ball_box, lane sums (10 x 7), t_new,
+/// e, the moved covariance (39), inverse_power, dt.
+pub const PRED_ITERATION: u64 = 6 + BALL_BOX + 10 * 7 + 6 + 3 + 39 + INVERSE_POWER + 1;
+/// Per row of voxels in either loop: the row's offsets and its distance test.
+pub const VOXEL_ROW: u64 = 7;
+/// `predict_frame`, per float8 step: 8 lanes of position (1), offset to q (1),
+/// squared length (5), offset to r (1), w d (3), sw and s1 (4), the
+/// covariance sums (12).
+pub const PRED_STEP: u64 = 8 * (1 + 1 + 5 + 1 + 3 + 4 + 12);
+/// `fit_poly` set-up: frame, ball_box, 1/h, 1/h^2, a2, lane sums of the
+/// normal equations (14 x 7) and the solve.
+pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + BALL_BOX + 3 + 14 * 7 + POLY4_SOLVE;
+/// `fit_poly`, per float8 step: 8 lanes of offset (2), squared length (5), the
+/// weight (4 + exp_neg), x, y, z (17) and poly4_add.
+pub const FIT_POLY_STEP: u64 = 8 * (2 + 5 + 4 + EXP_NEG + 17 + POLY4_ADD);
 /// `predict_one`: p and |p - r|.
 pub const PREDICT_ONE: u64 = 12;
 

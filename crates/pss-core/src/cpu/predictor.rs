@@ -1,10 +1,26 @@
 //! Twin of `kernels-cl/predictor.cl`: WLS plane + covariance normal, then the
 //! local polynomial (ALGORITHM.md section 3).
 
-use super::common::{ball_box, frame_tangents, inverse_power, voxel_index, voxel_pos, Poly4, Sym3};
+use super::common::{
+    ball_box, exp_neg, frame_tangents, inverse_power, lanes_sum, voxel_index, Lanes, Poly4x8, Sym3,
+};
 use super::flops::{self, add};
+use crate::grid::LANES;
 use crate::Params;
 use glam::Vec3;
+
+/// The weights of `LANES` voxels of a row from `i` (0 past `hi_x`, which
+/// the kernel masks; it reads the padding there).
+#[inline]
+fn row_weights(w: &[f32], row: usize, i: i32, hi_x: i32) -> Lanes {
+    std::array::from_fn(|l| {
+        if i + (l as i32) <= hi_x {
+            w[row + i as usize + l]
+        } else {
+            0.0
+        }
+    })
+}
 
 /// Fits `g` in the frame `(q, n)` over the ball of radius `rho` around `q`
 /// with weights `a1 w_i + (1 - a1) q3`; returns `(A, B, C, D)`, x and y scaled by 1/h.
@@ -15,33 +31,42 @@ pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32
     let inv_h = 1.0 / p.h;
     let inv_h2 = inv_h * inv_h;
     let a2 = 1.0 - a1;
-    let mut acc = Poly4::default();
+    let mut acc = Poly4x8::default();
     let mut count = 0;
     add(flops::FIT_POLY_FIXED);
     for k in lo.z..=hi.z {
         for j in lo.y..=hi.y {
-            for i in lo.x..=hi.x {
-                let wi = w[voxel_index(i, j, k, p)];
-                if !(wi > 0.0) {
-                    continue;
+            let dy = j as f32 * p.spacing[1] - q.y;
+            let dz = k as f32 * p.spacing[2] - q.z;
+            add(flops::VOXEL_ROW);
+            if dy * dy + dz * dz >= rho2 {
+                continue; // the whole row is outside
+            }
+            let row = voxel_index(0, j, k, p);
+            for i in (lo.x..=hi.x).step_by(LANES) {
+                add(flops::FIT_POLY_STEP);
+                let wi = row_weights(w, row, i, hi.x);
+                let (mut x, mut y, mut z, mut qw) =
+                    ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
+                for l in 0..LANES {
+                    let dx = (i + l as i32) as f32 * p.spacing[0] - q.x;
+                    let dd = dx * dx + dy * dy + dz * dz;
+                    let inside = wi[l] > 0.0 && dd < rho2;
+                    let wl = a1 * wi[l] + a2 * exp_neg(-dd * inv_h2);
+                    qw[l] = if inside { wl } else { 0.0 };
+                    count += inside as i32;
+                    x[l] = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
+                    y[l] = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
+                    z[l] = dx * n.x + dy * n.y + dz * n.z;
                 }
-                add(flops::VOXEL_TEST);
-                let d = voxel_pos(i, j, k, p) - q;
-                let dd = d.dot(d);
-                if dd >= rho2 {
-                    continue;
-                }
-                add(flops::FIT_POLY_VOXEL);
-                let qw = a1 * wi + a2 * (-dd * inv_h2).exp();
-                acc.add(d.dot(u) * inv_h, d.dot(v) * inv_h, d.dot(n), qw);
-                count += 1;
+                acc.add(&x, &y, &z, &qw);
             }
         }
     }
     if count < p.min_neighbours {
         return None;
     }
-    acc.solve()
+    acc.sum().solve()
 }
 
 /// The predictor's frame for `r`: plane point `q`, normal `n`, polynomial coefficients.
@@ -53,32 +78,58 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
         add(flops::PRED_ITERATION);
         let q = r + t * n;
         let (lo, hi) = ball_box(q, p.rho, p);
-        let mut sw = 0.0f32;
-        let mut s1 = Vec3::ZERO;
-        let mut s2 = Sym3::default();
+        let mut sw8 = [0f32; LANES];
+        let mut s1x = [0f32; LANES];
+        let mut s1y = [0f32; LANES];
+        let mut s1z = [0f32; LANES];
+        let mut c = [[0f32; LANES]; 6];
         let mut count = 0;
         for k in lo.z..=hi.z {
             for j in lo.y..=hi.y {
-                for i in lo.x..=hi.x {
-                    let wi = w[voxel_index(i, j, k, p)];
-                    if !(wi > 0.0) {
-                        continue;
+                let (py, pz) = (j as f32 * p.spacing[1], k as f32 * p.spacing[2]);
+                let (qy, qz) = (py - q.y, pz - q.z);
+                add(flops::VOXEL_ROW);
+                if qy * qy + qz * qz >= rho2 {
+                    continue; // the whole row is outside
+                }
+                let (dy, dz) = (py - r.y, pz - r.z);
+                let row = voxel_index(0, j, k, p);
+                for i in (lo.x..=hi.x).step_by(LANES) {
+                    add(flops::PRED_STEP);
+                    let wi = row_weights(w, row, i, hi.x);
+                    for l in 0..LANES {
+                        let px = (i + l as i32) as f32 * p.spacing[0];
+                        let qx = px - q.x;
+                        let inside = wi[l] > 0.0 && qx * qx + qy * qy + qz * qz < rho2;
+                        let wm = if inside { wi[l] } else { 0.0 };
+                        count += inside as i32;
+                        let dx = px - r.x;
+                        let (wx, wy, wz) = (wm * dx, wm * dy, wm * dz);
+                        sw8[l] += wm;
+                        s1x[l] += wx;
+                        s1y[l] += wy;
+                        s1z[l] += wz;
+                        c[0][l] += wx * dx;
+                        c[1][l] += wx * dy;
+                        c[2][l] += wx * dz;
+                        c[3][l] += wy * dy;
+                        c[4][l] += wy * dz;
+                        c[5][l] += wz * dz;
                     }
-                    add(flops::VOXEL_TEST);
-                    let pos = voxel_pos(i, j, k, p);
-                    let dq = pos - q;
-                    if dq.dot(dq) >= rho2 {
-                        continue;
-                    }
-                    add(flops::PRED_MOMENTS);
-                    let d = pos - r;
-                    sw += wi;
-                    s1 += wi * d;
-                    s2.add_outer(d, wi);
-                    count += 1;
                 }
             }
         }
+        let sw = lanes_sum(&sw8);
+        let s1 = Vec3::new(lanes_sum(&s1x), lanes_sum(&s1y), lanes_sum(&s1z));
+        let [xx, xy, xz, yy, yz, zz] = c.map(|v| lanes_sum(&v));
+        let s2 = Sym3 {
+            xx,
+            xy,
+            xz,
+            yy,
+            yz,
+            zz,
+        };
         if count < p.min_neighbours || !(sw > 0.0) {
             return None;
         }
