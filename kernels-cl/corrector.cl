@@ -6,13 +6,15 @@
 // CPU twin: crates/pss-core/src/cpu/corrector.rs. Needs fit_poly from predictor.cl.
 
 // The fixed neighbourhood of s: gathered once into private memory as
-// (p - s, weight) when it has at most MAX_NB voxels (count >= 0), otherwise
-// scanned from the volume each time (count = -1). Both visit the voxels in
-// the same order, so the sums are the same either way.
+// offsets p - s and weights, one array per coordinate (read LANES at a time),
+// when it has at most MAX_NB voxels (count >= 0); otherwise scanned from the
+// volume each time, one voxel at a time (count = -1).
 #define MAX_NB 192
 
+typedef struct { float x[MAX_NB], y[MAX_NB], z[MAX_NB], w[MAX_NB]; } Neighbours;
+
 inline int gather(__global const float* w, __constant const Params* P,
-                  float3 s, int3 lo, int3 hi, float4* nb) {
+                  float3 s, int3 lo, int3 hi, Neighbours* nb) {
     float rho2 = P->rho * P->rho;
     int count = 0;
     for (int k = lo.z; k <= hi.z; ++k)
@@ -23,20 +25,20 @@ inline int gather(__global const float* w, __constant const Params* P,
         float3 d = voxel_pos(i, j, k, P) - s;
         if (dot(d, d) >= rho2) continue;
         if (count == MAX_NB) return -1;
-        nb[count++] = (float4)(d, wi);
+        nb->x[count] = d.x; nb->y[count] = d.y; nb->z[count] = d.z; nb->w[count] = wi;
+        ++count;
+    }
+    // zeros up to the next step of LANES (MAX_NB is a multiple of LANES)
+    for (int m = count; m < ((count + LANES - 1) / LANES) * LANES; ++m) {
+        nb->x[m] = 0.f; nb->y[m] = 0.f; nb->z[m] = 0.f; nb->w[m] = 0.f;
     }
     return count;
 }
 
-// Runs BODY with D = p_i - s and WI = q_i for every neighbour of s.
-#define FOR_NEIGHBOURS(D, WI, BODY)                                          \
-    if (count >= 0) {                                                        \
-        for (int m_ = 0; m_ < count; ++m_) {                                 \
-            float3 D = nb[m_].xyz;                                           \
-            float WI = nb[m_].w;                                             \
-            BODY                                                             \
-        }                                                                    \
-    } else {                                                                 \
+// Runs BODY with D = p_i - s and WI = q_i for every voxel of the ball, when
+// the neighbourhood was too large to gather.
+#define FOR_SCANNED(D, WI, BODY)                                             \
+    {                                                                        \
         float rho2_ = P->rho * P->rho;                                       \
         for (int k_ = lo.z; k_ <= hi.z; ++k_)                                \
         for (int j_ = lo.y; j_ <= hi.y; ++j_)                                \
@@ -49,14 +51,41 @@ inline int gather(__global const float* w, __constant const Params* P,
         }                                                                    \
     }
 
+// Runs the body (the last argument) for the gathered neighbours LANES at a
+// time: DX, DY, DZ = p_i - s, WI = q_i (0 past the end) and IN (-1 for
+// the lanes that hold a neighbour).
+#define FOR_GATHERED(DX, DY, DZ, WI, IN, ...)                                \
+    for (int b_ = 0; b_ < count; b_ += LANES) {                              \
+        float8 DX = vload8(0, nb->x + b_);                                   \
+        float8 DY = vload8(0, nb->y + b_);                                   \
+        float8 DZ = vload8(0, nb->z + b_);                                   \
+        float8 WI = vload8(0, nb->w + b_);                                   \
+        int8 IN = (int8)(0, 1, 2, 3, 4, 5, 6, 7) < (int8)(count - b_);      \
+        __VA_ARGS__                                                          \
+    }
+
 // E(t) and E'(t) over the fixed neighbourhood of s.
 inline float2 energy(__global const float* w, __constant const Params* P,
                      float3 s, float3 n, int3 lo, int3 hi,
-                     const float4* nb, int count, float t) {
+                     const Neighbours* nb, int count, float t) {
     float inv_h2 = 1.f / (P->h * P->h);
     float a1 = P->a1, a2 = 1.f - P->a1;
+    if (count >= 0) {
+        float8 e = 0.f, de = 0.f;
+        FOR_GATHERED(dx, dy, dz, wi, in, {
+            float8 dd = dx * dx + dy * dy + dz * dz;
+            float8 z = dx * n.x + dy * n.y + dz * n.z;
+            float8 delta = z - t;
+            float8 dist2 = dd - 2.f * t * z + t * t;
+            float8 q3 = select((float8)(0.f), a2 * exp_neg(-dist2 * inv_h2), in);
+            float8 q = a1 * wi + q3;
+            e += delta * delta * q;
+            de += 2.f * delta * (q3 * delta * delta * inv_h2 - q);
+        })
+        return (float2)(lanes_sum(e), lanes_sum(de));
+    }
     float e = 0.f, de = 0.f;
-    FOR_NEIGHBOURS(d, wi, {
+    FOR_SCANNED(d, wi, {
         float dd = dot(d, d);
         float z = dot(d, n);
         float delta = z - t;
@@ -75,7 +104,7 @@ inline float2 energy(__global const float* w, __constant const Params* P,
 // started at x0, absolute tolerance tol.
 inline float dbrent(__global const float* w, __constant const Params* P,
                     float3 s, float3 n, int3 lo, int3 hi,
-                    const float4* nb, int count,
+                    const Neighbours* nb, int count,
                     float lo_t, float x0, float hi_t, float tol) {
     float a = lo_t, b = hi_t;
     float x = x0, v = x0, wv = x0;
@@ -147,7 +176,8 @@ inline int correct_one(__global const float* w, __constant const Params* P,
                        float3 s, float3 n0, float3* p_out, float3* n_out) {
     int3 lo, hi;
     ball_box(s, P->rho, P, &lo, &hi);
-    float4 nb[MAX_NB];
+    Neighbours nbs;
+    Neighbours* nb = &nbs;
     int count = gather(w, P, s, lo, hi, nb);
     float inv_h2 = 1.f / (P->h * P->h);
     float a1 = P->a1, a2 = 1.f - P->a1;
@@ -160,12 +190,28 @@ inline int correct_one(__global const float* w, __constant const Params* P,
         float3 e = t_new * n;
         Sym3 cov = sym3_zero();
         int used = 0;
-        FOR_NEIGHBOURS(ds, wi, {
-            float3 d = ds - e;
-            float q = a1 * wi + a2 * exp(-dot(d, d) * inv_h2);
-            sym3_add_outer(&cov, d, q);
-            ++used;
-        })
+        if (count >= 0) {
+            float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;
+            FOR_GATHERED(gx, gy, gz, wi, in, {
+                float8 dx = gx - e.x, dy = gy - e.y, dz = gz - e.z;
+                float8 q = select((float8)(0.f),
+                                  a1 * wi + a2 * exp_neg(-(dx * dx + dy * dy + dz * dz) * inv_h2), in);
+                float8 qx = q * dx, qy = q * dy, qz = q * dz;
+                cxx += qx * dx; cxy += qx * dy; cxz += qx * dz;
+                cyy += qy * dy; cyz += qy * dz; czz += qz * dz;
+            })
+            Sym3 sum = {lanes_sum(cxx), lanes_sum(cxy), lanes_sum(cxz),
+                        lanes_sum(cyy), lanes_sum(cyz), lanes_sum(czz)};
+            cov = sum;
+            used = count;
+        } else {
+            FOR_SCANNED(ds, wi, {
+                float3 d = ds - e;
+                float q = a1 * wi + a2 * exp(-dot(d, d) * inv_h2);
+                sym3_add_outer(&cov, d, q);
+                ++used;
+            })
+        }
         if (used < P->min_neighbours) return 0;
         float3 n_new;
         if (!inverse_power(cov, n, &n_new)) return 0;

@@ -148,7 +148,7 @@ fn parity_corrector_large_neighbourhoods() {
     let scanned = w.pos.iter().take(400).filter(|q| {
         let s = glam::Vec3::new(q[0], q[1], q[2]);
         let (lo, hi) = pss_core::cpu::common::ball_box(s, params.rho, &params);
-        let mut nb = [glam::Vec4::ZERO; cpu::corrector::MAX_NB];
+        let mut nb = cpu::corrector::Neighbours::default();
         cpu::corrector::gather(&w.w, &params, s, lo, hi, &mut nb) < 0
     });
     let scanned = scanned.count();

@@ -1,24 +1,41 @@
 //! Twin of `kernels-cl/corrector.cl`: MLS with mixed weights, Brent's method
 //! with derivatives on E(t), covariance normal (ALGORITHM.md section 4).
 
-use super::common::{ball_box, inverse_power, voxel_index, voxel_pos, Sym3};
+use super::common::{
+    ball_box, exp_neg, inverse_power, lanes_sum, voxel_index, voxel_pos, Lanes, Sym3,
+};
 use super::predictor::fit_poly;
+use crate::grid::LANES;
 use crate::Params;
-use glam::{IVec3, Vec3, Vec4};
+use glam::{IVec3, Vec3};
 
 /// Most neighbours gathered into private memory (`MAX_NB` in corrector.cl).
 pub const MAX_NB: usize = 192;
 
-/// Gathers the neighbourhood of `s` as `(p - s, weight)`; `-1` when it has
-/// more than [`MAX_NB`] voxels (then [`for_neighbours`] scans the volume).
-pub fn gather(
-    w: &[f32],
-    p: &Params,
-    s: Vec3,
-    lo: IVec3,
-    hi: IVec3,
-    nb: &mut [Vec4; MAX_NB],
-) -> i32 {
+/// Twin of `Neighbours`: the gathered offsets `p - s` and weights, one array
+/// per coordinate, zero past the count.
+#[derive(Clone)]
+pub struct Neighbours {
+    pub x: [f32; MAX_NB],
+    pub y: [f32; MAX_NB],
+    pub z: [f32; MAX_NB],
+    pub w: [f32; MAX_NB],
+}
+
+impl Default for Neighbours {
+    fn default() -> Self {
+        Neighbours {
+            x: [0.0; MAX_NB],
+            y: [0.0; MAX_NB],
+            z: [0.0; MAX_NB],
+            w: [0.0; MAX_NB],
+        }
+    }
+}
+
+/// Gathers the neighbourhood of `s`; `-1` when it has more than [`MAX_NB`]
+/// voxels (then [`for_scanned`] scans the volume).
+pub fn gather(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &mut Neighbours) -> i32 {
     let rho2 = p.rho * p.rho;
     let mut count = 0;
     for k in lo.z..=hi.z {
@@ -35,48 +52,65 @@ pub fn gather(
                 if count == MAX_NB {
                     return -1;
                 }
-                nb[count] = d.extend(wi);
+                (nb.x[count], nb.y[count], nb.z[count], nb.w[count]) = (d.x, d.y, d.z, wi);
                 count += 1;
             }
         }
     }
+    // zeros up to the next step of LANES, as the kernel writes them
+    for m in count..count.div_ceil(LANES) * LANES {
+        (nb.x[m], nb.y[m], nb.z[m], nb.w[m]) = (0.0, 0.0, 0.0, 0.0);
+    }
     count as i32
 }
 
-/// Twin of the `FOR_NEIGHBOURS` macro: `f(p_i - s, q_i)` for every neighbour, in scan order.
-#[allow(clippy::too_many_arguments)]
+/// Twin of `FOR_SCANNED`: `f(p_i - s, q_i)` for every voxel of the ball, in scan order.
 #[inline]
-pub fn for_neighbours(
+pub fn for_scanned(
     w: &[f32],
     p: &Params,
     s: Vec3,
     lo: IVec3,
     hi: IVec3,
-    nb: &[Vec4; MAX_NB],
-    count: i32,
     mut f: impl FnMut(Vec3, f32),
 ) {
-    if count >= 0 {
-        for m in &nb[..count as usize] {
-            f(m.truncate(), m.w);
-        }
-    } else {
-        let rho2 = p.rho * p.rho;
-        for k in lo.z..=hi.z {
-            for j in lo.y..=hi.y {
-                for i in lo.x..=hi.x {
-                    let wi = w[voxel_index(i, j, k, p)];
-                    if !(wi > 0.0) {
-                        continue;
-                    }
-                    let d = voxel_pos(i, j, k, p) - s;
-                    if d.dot(d) >= rho2 {
-                        continue;
-                    }
-                    f(d, wi);
+    let rho2 = p.rho * p.rho;
+    for k in lo.z..=hi.z {
+        for j in lo.y..=hi.y {
+            for i in lo.x..=hi.x {
+                let wi = w[voxel_index(i, j, k, p)];
+                if !(wi > 0.0) {
+                    continue;
                 }
+                let d = voxel_pos(i, j, k, p) - s;
+                if d.dot(d) >= rho2 {
+                    continue;
+                }
+                f(d, wi);
             }
         }
+    }
+}
+
+/// Twin of `FOR_GATHERED`: `f(dx, dy, dz, w, inside)` for [`LANES`] gathered
+/// neighbours at a time (`inside` 1 for the lanes that hold one, else 0).
+#[inline]
+pub fn for_gathered(
+    nb: &Neighbours,
+    count: i32,
+    mut f: impl FnMut(&Lanes, &Lanes, &Lanes, &Lanes, &Lanes),
+) {
+    let count = count.max(0) as usize;
+    for b in (0..count).step_by(LANES) {
+        let lanes = |a: &[f32; MAX_NB]| -> Lanes { std::array::from_fn(|l| a[b + l]) };
+        let inside: Lanes = std::array::from_fn(|l| if b + l < count { 1.0 } else { 0.0 });
+        f(
+            &lanes(&nb.x),
+            &lanes(&nb.y),
+            &lanes(&nb.z),
+            &lanes(&nb.w),
+            &inside,
+        );
     }
 }
 
@@ -89,14 +123,30 @@ pub fn energy(
     n: Vec3,
     lo: IVec3,
     hi: IVec3,
-    nb: &[Vec4; MAX_NB],
+    nb: &Neighbours,
     count: i32,
     t: f32,
 ) -> (f32, f32) {
     let inv_h2 = 1.0 / (p.h * p.h);
     let (a1, a2) = (p.a1, 1.0 - p.a1);
+    if count >= 0 {
+        let (mut e, mut de) = ([0f32; LANES], [0f32; LANES]);
+        for_gathered(nb, count, |dx, dy, dz, wi, inside| {
+            for l in 0..LANES {
+                let dd = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
+                let z = dx[l] * n.x + dy[l] * n.y + dz[l] * n.z;
+                let delta = z - t;
+                let dist2 = dd - 2.0 * t * z + t * t;
+                let q3 = a2 * exp_neg(-dist2 * inv_h2) * inside[l];
+                let q = a1 * wi[l] + q3;
+                e[l] += delta * delta * q;
+                de[l] += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
+            }
+        });
+        return (lanes_sum(&e), lanes_sum(&de));
+    }
     let (mut e, mut de) = (0.0f32, 0.0f32);
-    for_neighbours(w, p, s, lo, hi, nb, count, |d, wi| {
+    for_scanned(w, p, s, lo, hi, |d, wi| {
         let dd = d.dot(d);
         let z = d.dot(n);
         let delta = z - t;
@@ -121,7 +171,7 @@ pub fn dbrent(
     n: Vec3,
     lo: IVec3,
     hi: IVec3,
-    nb: &[Vec4; MAX_NB],
+    nb: &Neighbours,
     count: i32,
     lo_t: f32,
     x0: f32,
@@ -226,7 +276,7 @@ pub fn dbrent(
 /// Corrects one predictor point `s` with normal `n0`: returns `(point, n)`.
 pub fn correct_one(w: &[f32], p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
     let (lo, hi) = ball_box(s, p.rho, p);
-    let mut nb = [Vec4::ZERO; MAX_NB];
+    let mut nb = Neighbours::default();
     let count = gather(w, p, s, lo, hi, &mut nb);
     let inv_h2 = 1.0 / (p.h * p.h);
     let (a1, a2) = (p.a1, 1.0 - p.a1);
@@ -239,12 +289,40 @@ pub fn correct_one(w: &[f32], p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Ve
         let e = t_new * n;
         let mut cov = Sym3::default();
         let mut used = 0;
-        for_neighbours(w, p, s, lo, hi, &nb, count, |ds, wi| {
-            let d = ds - e;
-            let q = a1 * wi + a2 * (-d.dot(d) * inv_h2).exp();
-            cov.add_outer(d, q);
-            used += 1;
-        });
+        if count >= 0 {
+            let mut cl = [[0f32; LANES]; 6];
+            for_gathered(&nb, count, |gx, gy, gz, wi, inside| {
+                for l in 0..LANES {
+                    let (dx, dy, dz) = (gx[l] - e.x, gy[l] - e.y, gz[l] - e.z);
+                    let q = (a1 * wi[l] + a2 * exp_neg(-(dx * dx + dy * dy + dz * dz) * inv_h2))
+                        * inside[l];
+                    let (qx, qy, qz) = (q * dx, q * dy, q * dz);
+                    cl[0][l] += qx * dx;
+                    cl[1][l] += qx * dy;
+                    cl[2][l] += qx * dz;
+                    cl[3][l] += qy * dy;
+                    cl[4][l] += qy * dz;
+                    cl[5][l] += qz * dz;
+                }
+            });
+            let [xx, xy, xz, yy, yz, zz] = cl.map(|v| lanes_sum(&v));
+            cov = Sym3 {
+                xx,
+                xy,
+                xz,
+                yy,
+                yz,
+                zz,
+            };
+            used = count;
+        } else {
+            for_scanned(w, p, s, lo, hi, |ds, wi| {
+                let d = ds - e;
+                let q = a1 * wi + a2 * (-d.dot(d) * inv_h2).exp();
+                cov.add_outer(d, q);
+                used += 1;
+            });
+        }
         if used < p.min_neighbours {
             return None;
         }
