@@ -331,7 +331,9 @@ def limits():
     md = ["### 5. Against the machine's limit", "",
           "`pss bench flops`: FLOPs per item counted from the kernels (through their bit-identical CPU twins, on every 16th "
           "candidate and on the same camera at 128x128; each add, multiply, divide, min/max, sqrt and library exp counts one), "
-          "the kernels' median time, and the device's float4 FMA peak measured by the `fma_peak` micro-kernel in the same run.", "",
+          "the kernels' median time, and the device's float4 FMA peak measured by the `fma_peak` micro-kernel in the same run. "
+          "The kernels walk rows of voxels and of cloud points 8 at a time: \"all lanes\" counts every lane the device runs "
+          "(the fraction of peak uses it), \"on neighbours\" only the lanes that hold a neighbour (useful GFLOP/s).", "",
           out.strip(), ""]
     sections.append("\n".join(md))
 

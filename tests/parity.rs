@@ -238,12 +238,17 @@ fn flops_are_counted_through_the_twins() {
         cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
     });
     assert!(
-        one > cpu::flops::PRED_ITERATION + cpu::flops::FIT_POLY_FIXED,
-        "{one}"
+        one.useful > cpu::flops::PRED_ITERATION + cpu::flops::FIT_POLY_FIXED,
+        "{one:?}"
     );
-    assert_eq!(two, 2 * one);
+    assert!(
+        one.executed > one.useful,
+        "idle lanes are executed: {one:?}"
+    );
+    assert_eq!(two.executed, 2 * one.executed);
+    assert_eq!(two.useful, 2 * one.useful);
     // nothing is counted outside `count`
     let (_, zero) = cpu::flops::count(|| ());
     cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
-    assert_eq!(zero, 0);
+    assert_eq!(zero, cpu::flops::Counts::default());
 }

@@ -40,10 +40,41 @@ struct Row {
     kernel: String,
     input: String,
     items: usize,
+    /// Every lane of the float8 steps, as the device runs them.
     flops_per_item: f64,
+    /// Only the lanes that hold a neighbour.
+    useful_flops_per_item: f64,
     seconds: f64,
     gflops: f64,
+    useful_gflops: f64,
     fraction_of_peak: f64,
+}
+
+impl Row {
+    fn new(
+        kernel: &str,
+        input: String,
+        items: usize,
+        c: cpu::flops::Counts,
+        sampled: usize,
+        seconds: f64,
+        peak: f64,
+    ) -> Row {
+        let per = c.executed as f64 / sampled.max(1) as f64;
+        let useful = c.useful as f64 / sampled.max(1) as f64;
+        let gflops = per * items as f64 / seconds / 1e9;
+        Row {
+            kernel: kernel.into(),
+            input,
+            items,
+            flops_per_item: per,
+            useful_flops_per_item: useful,
+            seconds,
+            gflops,
+            useful_gflops: useful * items as f64 / seconds / 1e9,
+            fraction_of_peak: gflops / peak,
+        }
+    }
 }
 
 #[derive(Serialize)]
@@ -143,17 +174,15 @@ pub fn run(b: FlopsBench) -> Result<()> {
             let _ = cpu::predict_one(&wts.w, &params, xyz(wts.pos[i]), xyz(wts.nrm[i]));
         }
     });
-    let per = counted as f64 / picked.len().max(1) as f64;
-    let gflops = per * n as f64 / seconds / 1e9;
-    rows.push(Row {
-        kernel: "predictor".into(),
+    rows.push(Row::new(
+        "predictor",
         input,
-        items: n,
-        flops_per_item: per,
+        n,
+        counted,
+        picked.len(),
         seconds,
-        gflops,
-        fraction_of_peak: gflops / peak,
-    });
+        peak,
+    ));
 
     // the primary ray pass (2 iterations, no secondary rays) at 512x512
     let path = b
@@ -200,35 +229,35 @@ pub fn run(b: FlopsBench) -> Result<()> {
             let _ = cpu::render::render_one(&scene, pix);
         }
     });
-    let per = counted as f64 / pixels as f64;
-    let rays = 512.0 * 512.0;
-    let gflops = per * rays / seconds / 1e9;
-    rows.push(Row {
-        kernel: "render (primary rays, 2 iterations)".into(),
-        input: name,
-        items: rays as usize,
-        flops_per_item: per,
+    let rays = 512 * 512;
+    rows.push(Row::new(
+        "render (primary rays, 2 iterations)",
+        name,
+        rays,
+        counted,
+        pixels as usize,
         seconds,
-        gflops,
-        fraction_of_peak: gflops / peak,
-    });
+        peak,
+    ));
 
     println!("device: {device}");
     println!(
         "float4 FMA peak (fma_peak, {items} items x {rounds} rounds x 8 chains): {peak:.1} GFLOP/s ({peak_seconds:.3} s)"
     );
-    println!("| kernel | input | items | FLOPs per item | seconds | GFLOP/s | fraction of peak |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| kernel | input | items | FLOPs per item (all lanes) | of which on neighbours | seconds | GFLOP/s | fraction of peak | useful GFLOP/s |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         println!(
-            "| {} | {} | {} | {:.0} | {:.3} | {:.2} | {:.1}% |",
+            "| {} | {} | {} | {:.0} | {:.0} | {:.3} | {:.2} | {:.1}% | {:.2} |",
             r.kernel,
             r.input,
             r.items,
             r.flops_per_item,
+            r.useful_flops_per_item,
             r.seconds,
             r.gflops,
-            100.0 * r.fraction_of_peak
+            100.0 * r.fraction_of_peak,
+            r.useful_gflops
         );
     }
     if let Some(p) = &b.json {

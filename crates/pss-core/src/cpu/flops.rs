@@ -11,24 +11,50 @@
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 static ON: AtomicBool = AtomicBool::new(false);
-static TOTAL: AtomicU64 = AtomicU64::new(0);
+static EXECUTED: AtomicU64 = AtomicU64::new(0);
+static USEFUL: AtomicU64 = AtomicU64::new(0);
 
-/// Adds `n` operations when counting is on.
+/// Operations counted by [`count`]: `executed` counts every lane of a float8
+/// step (the device runs them all); `useful` only the lanes that hold a
+/// neighbour, what an implementation without idle lanes would spend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counts {
+    pub executed: u64,
+    pub useful: u64,
+}
+
+/// Adds `n` operations of scalar code when counting is on.
 #[inline(always)]
 pub fn add(n: u64) {
     if ON.load(Ordering::Relaxed) {
-        TOTAL.fetch_add(n, Ordering::Relaxed);
+        EXECUTED.fetch_add(n, Ordering::Relaxed);
+        USEFUL.fetch_add(n, Ordering::Relaxed);
+    }
+}
+
+/// Adds a float8 step of `per_lane` operations per lane, `active` lanes of
+/// which hold a neighbour.
+#[inline(always)]
+pub fn add_lanes(per_lane: u64, active: u64) {
+    if ON.load(Ordering::Relaxed) {
+        EXECUTED.fetch_add(8 * per_lane, Ordering::Relaxed);
+        USEFUL.fetch_add(active * per_lane, Ordering::Relaxed);
     }
 }
 
 /// Runs `f` with counting on; returns its result and the operations counted.
 /// Not reentrant: one count at a time in a process.
-pub fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    TOTAL.store(0, Ordering::SeqCst);
+pub fn count<R>(f: impl FnOnce() -> R) -> (R, Counts) {
+    EXECUTED.store(0, Ordering::SeqCst);
+    USEFUL.store(0, Ordering::SeqCst);
     ON.store(true, Ordering::SeqCst);
     let r = f();
     ON.store(false, Ordering::SeqCst);
-    (r, TOTAL.swap(0, Ordering::SeqCst))
+    let c = Counts {
+        executed: EXECUTED.swap(0, Ordering::SeqCst),
+        useful: USEFUL.swap(0, Ordering::SeqCst),
+    };
+    (r, c)
 }
 
 // pss_math.h
@@ -50,16 +76,16 @@ pub const BALL_BOX: u64 = 12;
 pub const PRED_ITERATION: u64 = 6 + BALL_BOX + 10 * 7 + 6 + 3 + 39 + INVERSE_POWER + 1;
 /// Per row of voxels in either loop: the row's offsets and its distance test.
 pub const VOXEL_ROW: u64 = 7;
-/// `predict_frame`, per float8 step: 8 lanes of position (1), offset to q (1),
+/// `predict_frame`, per lane of a float8 step: position (1), offset to q (1),
 /// squared length (5), offset to r (1), w d (3), sw and s1 (4), the
 /// covariance sums (12).
-pub const PRED_STEP: u64 = 8 * (1 + 1 + 5 + 1 + 3 + 4 + 12);
+pub const PRED_LANE: u64 = 1 + 1 + 5 + 1 + 3 + 4 + 12;
 /// `fit_poly` set-up: frame, ball_box, 1/h, 1/h^2, a2, lane sums of the
 /// normal equations (14 x 7) and the solve.
 pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + BALL_BOX + 3 + 14 * 7 + POLY4_SOLVE;
-/// `fit_poly`, per float8 step: 8 lanes of offset (2), squared length (5), the
+/// `fit_poly`, per lane of a float8 step: offset (2), squared length (5), the
 /// weight (4 + exp_neg), x, y, z (17) and poly4_add.
-pub const FIT_POLY_STEP: u64 = 8 * (2 + 5 + 4 + EXP_NEG + 17 + POLY4_ADD);
+pub const FIT_POLY_LANE: u64 = 2 + 5 + 4 + EXP_NEG + 17 + POLY4_ADD;
 /// `predict_one`: p and |p - r|.
 pub const PREDICT_ONE: u64 = 12;
 
@@ -70,16 +96,16 @@ pub const RANGE_SETUP: u64 = 15;
 pub const RANGE_ROW: u64 = 20;
 /// `FOR_RANGE`, per row that is not skipped: sqrt and the x cell range.
 pub const RANGE_ROW_SPAN: u64 = 9;
-/// `FOR_RANGE`, per float8 step: 8 lanes of offset (3) and squared length (5).
-pub const RANGE_STEP: u64 = 8 * 8;
+/// `FOR_RANGE`, per lane of a float8 step: offset (3) and squared length (5).
+pub const RANGE_LANE: u64 = 8;
 /// `exp_neg`: argument scale, clamp, rounding (2), fraction, the Estrin
 /// polynomial (16), the scale by 2^k.
 pub const EXP_NEG: u64 = 1 + 1 + 2 + 1 + 16 + 1;
-/// `local_fit` first pass, per step: 8 lanes of weight (1 + exp_neg), w d (3)
+/// `local_fit` first pass, per lane: weight (1 + exp_neg), w d (3)
 /// and the covariance sums (12).
-pub const FIT_PASS1_STEP: u64 = 8 * (1 + EXP_NEG + 3 + 12);
-/// `local_fit` second pass, per step: 8 lanes of weight, x, y, z (17) and poly4_add.
-pub const FIT_PASS2_STEP: u64 = 8 * (1 + EXP_NEG + 17 + POLY4_ADD);
+pub const FIT_PASS1_LANE: u64 = 1 + EXP_NEG + 3 + 12;
+/// `local_fit` second pass, per lane: weight, x, y, z (17) and poly4_add.
+pub const FIT_PASS2_LANE: u64 = 1 + EXP_NEG + 17 + POLY4_ADD;
 /// `local_fit` between and after the passes: 1/h, 1/h^2 (3), lane sums of
 /// the covariance (6 x 7), inverse_power, frame, lane sums of the normal
 /// equations (14 x 7), poly4_solve.

@@ -4,7 +4,7 @@
 use super::common::{
     ball_box, exp_neg, frame_tangents, inverse_power, lanes_sum, voxel_index, Lanes, Poly4x8, Sym3,
 };
-use super::flops::{self, add};
+use super::flops::{self, add, add_lanes};
 use crate::grid::LANES;
 use crate::Params;
 use glam::Vec3;
@@ -44,8 +44,8 @@ pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32
             }
             let row = voxel_index(0, j, k, p);
             for i in (lo.x..=hi.x).step_by(LANES) {
-                add(flops::FIT_POLY_STEP);
                 let wi = row_weights(w, row, i, hi.x);
+                let before = count;
                 let (mut x, mut y, mut z, mut qw) =
                     ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
                 for l in 0..LANES {
@@ -59,6 +59,7 @@ pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32
                     y[l] = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
                     z[l] = dx * n.x + dy * n.y + dz * n.z;
                 }
+                add_lanes(flops::FIT_POLY_LANE, (count - before) as u64);
                 acc.add(&x, &y, &z, &qw);
             }
         }
@@ -95,8 +96,8 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
                 let (dy, dz) = (py - r.y, pz - r.z);
                 let row = voxel_index(0, j, k, p);
                 for i in (lo.x..=hi.x).step_by(LANES) {
-                    add(flops::PRED_STEP);
                     let wi = row_weights(w, row, i, hi.x);
+                    let before = count;
                     for l in 0..LANES {
                         let px = (i + l as i32) as f32 * p.spacing[0];
                         let qx = px - q.x;
@@ -116,6 +117,7 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
                         c[4][l] += wy * dz;
                         c[5][l] += wz * dz;
                     }
+                    add_lanes(flops::PRED_LANE, (count - before) as u64);
                 }
             }
         }

@@ -2,7 +2,7 @@
 //! the PSS of a cloud, with range queries on the uniform grid.
 
 use super::common::{exp_neg, frame_tangents, inverse_power, lanes_sum, Lanes, Poly4x8, Sym3};
-use super::flops::{self, add};
+use super::flops::{self, add, add_lanes};
 use crate::grid::LANES;
 use crate::CloudParams;
 use glam::{IVec3, Vec3};
@@ -84,7 +84,7 @@ pub fn for_range(
                     dy[l] = y * inside[l];
                     dz[l] = z * inside[l];
                 }
-                add(flops::RANGE_STEP);
+                add_lanes(flops::RANGE_LANE, inside.iter().sum::<f32>() as u64);
                 f(&dx, &dy, &dz, &dd, &inside);
             }
         }
@@ -123,7 +123,7 @@ pub fn local_fit(
     let mut inside = [0f32; LANES];
     add(flops::FIT_FIXED);
     for_range(soa, start, g, r, |dx, dy, dz, dd, m| {
-        add(flops::FIT_PASS1_STEP);
+        add_lanes(flops::FIT_PASS1_LANE, m.iter().sum::<f32>() as u64);
         for l in 0..LANES {
             let w = exp_neg(-dd[l] * inv_h2) * m[l];
             let (wx, wy, wz) = (w * dx[l], w * dy[l], w * dz[l]);
@@ -153,7 +153,7 @@ pub fn local_fit(
     let (u, v) = frame_tangents(n);
     let mut acc = Poly4x8::default();
     for_range(soa, start, g, r, |dx, dy, dz, dd, m| {
-        add(flops::FIT_PASS2_STEP);
+        add_lanes(flops::FIT_PASS2_LANE, m.iter().sum::<f32>() as u64);
         let mut x = [0f32; LANES];
         let mut y = [0f32; LANES];
         let mut z = [0f32; LANES];
