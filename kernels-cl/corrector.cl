@@ -13,30 +13,8 @@
 
 typedef struct { float x[MAX_NB], y[MAX_NB], z[MAX_NB], w[MAX_NB]; } Neighbours;
 
-inline int gather(__global const float* w, __constant const Params* P,
-                  float3 s, int3 lo, int3 hi, Neighbours* nb) {
-    float rho2 = P->rho * P->rho;
-    int count = 0;
-    for (int k = lo.z; k <= hi.z; ++k)
-    for (int j = lo.y; j <= hi.y; ++j)
-    for (int i = lo.x; i <= hi.x; ++i) {
-        float wi = w[voxel_index(i, j, k, P)];
-        if (!(wi > 0.f)) continue;
-        float3 d = voxel_pos(i, j, k, P) - s;
-        if (dot(d, d) >= rho2) continue;
-        if (count == MAX_NB) return -1;
-        nb->x[count] = d.x; nb->y[count] = d.y; nb->z[count] = d.z; nb->w[count] = wi;
-        ++count;
-    }
-    // zeros up to the next step of LANES (MAX_NB is a multiple of LANES)
-    for (int m = count; m < ((count + LANES - 1) / LANES) * LANES; ++m) {
-        nb->x[m] = 0.f; nb->y[m] = 0.f; nb->z[m] = 0.f; nb->w[m] = 0.f;
-    }
-    return count;
-}
-
-// Runs BODY with D = p_i - s and WI = q_i for every voxel of the ball, when
-// the neighbourhood was too large to gather.
+// Runs BODY with D = p_i - s and WI = q_i for every neighbour of s in scan
+// order: to gather them, and when there were too many to gather.
 #define FOR_SCANNED(D, WI, BODY)                                             \
     {                                                                        \
         float rho2_ = P->rho * P->rho;                                       \
@@ -50,6 +28,21 @@ inline int gather(__global const float* w, __constant const Params* P,
             BODY                                                             \
         }                                                                    \
     }
+
+inline int gather(__global const float* w, __constant const Params* P,
+                  float3 s, int3 lo, int3 hi, Neighbours* nb) {
+    int count = 0;
+    FOR_SCANNED(d, wi, {
+        if (count == MAX_NB) return -1;
+        nb->x[count] = d.x; nb->y[count] = d.y; nb->z[count] = d.z; nb->w[count] = wi;
+        ++count;
+    })
+    // zeros up to the next step of LANES (MAX_NB is a multiple of LANES)
+    for (int m = count; m < ((count + LANES - 1) / LANES) * LANES; ++m) {
+        nb->x[m] = 0.f; nb->y[m] = 0.f; nb->z[m] = 0.f; nb->w[m] = 0.f;
+    }
+    return count;
+}
 
 // Runs the body (the last argument) for the gathered neighbours LANES at a
 // time: DX, DY, DZ = p_i - s, WI = q_i (0 past the end) and IN (-1 for

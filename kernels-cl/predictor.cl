@@ -7,6 +7,33 @@
 // out_p  projected point P(r); .w = distance moved |P(r) - r|
 // out_n  unit normal at P(r); .w = 1 when valid, 0 when dropped
 
+// Runs the body (the last argument) for the voxels of the ball of radius
+// sqrt(rho2) around C within the box LO..HI, LANES voxels of a row at a time
+// (rows the ball misses are skipped): PX = their x (float8), PY, PZ = the
+// row's y and z, WI = their weights (the buffer is padded, so the row's
+// tail reads are safe), DD = |p - C|^2 and IN = -1 for the neighbours
+// (weight > 0, inside the ball, inside the box). Needs w, P and rho2.
+#define FOR_BALL_LANES(C, LO, HI, PX, PY, PZ, WI, DD, IN, ...)                  \
+    {                                                                           \
+        const int8 lane_ = (int8)(0, 1, 2, 3, 4, 5, 6, 7);                      \
+        for (int k_ = LO.z; k_ <= HI.z; ++k_)                                   \
+        for (int j_ = LO.y; j_ <= HI.y; ++j_) {                                 \
+            float PY = (float)j_ * P->spacing.y, PZ = (float)k_ * P->spacing.z; \
+            float cy_ = PY - C.y, cz_ = PZ - C.z;                               \
+            if (cy_ * cy_ + cz_ * cz_ >= rho2) continue;                        \
+            size_t row_ = voxel_index(0, j_, k_, P);                            \
+            for (int i_ = LO.x; i_ <= HI.x; i_ += LANES) {                      \
+                float8 WI = vload8(0, w + row_ + (size_t)i_);                   \
+                float8 PX = convert_float8((int8)(i_) + lane_) * P->spacing.x;  \
+                float8 cx_ = PX - C.x;                                          \
+                float8 DD = cx_ * cx_ + cy_ * cy_ + cz_ * cz_;                  \
+                int8 IN = isgreater(WI, (float8)(0.f)) & isless(DD, (float8)(rho2)) \
+                        & (lane_ <= (int8)(HI.x - i_));                         \
+                __VA_ARGS__                                                     \
+            }                                                                   \
+        }                                                                       \
+    }
+
 // Fits g in the frame (q, n) over the ball of radius rho around q with
 // weights a1 q_i + (1 - a1) q3; writes coef = (A, B, C, D), x and y scaled
 // by 1/h. Shared by the predictor, the corrector and the volume ray caster.
@@ -20,33 +47,21 @@ inline int fit_poly(__global const float* w, __constant const Params* P,
     float inv_h = 1.f / P->h;
     float inv_h2 = inv_h * inv_h;
     float a2 = 1.f - a1;
-    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
     Poly4x8 acc;
     for (int m = 0; m < 10; ++m) acc.m[m] = 0.f;
     for (int m = 0; m < 4; ++m) acc.r[m] = 0.f;
     int8 inside = 0;
-    for (int k = lo.z; k <= hi.z; ++k)
-    for (int j = lo.y; j <= hi.y; ++j) {
-        float dy = (float)j * P->spacing.y - q.y;
-        float dz = (float)k * P->spacing.z - q.z;
-        if (dy * dy + dz * dz >= rho2) continue;  // the whole row is outside
-        size_t row = voxel_index(0, j, k, P);
-        for (int i = lo.x; i <= hi.x; i += LANES) {
-            // LANES voxels of the row (the weights are padded, the tail masked)
-            float8 wi = vload8(0, w + row + (size_t)i);
-            float8 dx = convert_float8((int8)(i) + lane) * P->spacing.x - q.x;
-            float8 dd = dx * dx + dy * dy + dz * dz;
-            int8 in = isgreater(wi, (float8)(0.f)) & isless(dd, (float8)(rho2)) & (lane <= (int8)(hi.x - i));
-            float8 qw = select((float8)(0.f), a1 * wi + a2 * exp_neg(-dd * inv_h2), in);
-            float8 x = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
-            float8 y = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
-            float8 z = dx * n.x + dy * n.y + dz * n.z;
-            poly4x8_add(&acc, x, y, z, qw);
-            inside -= in;
-        }
-    }
-    int count = inside.s0 + inside.s1 + inside.s2 + inside.s3
-              + inside.s4 + inside.s5 + inside.s6 + inside.s7;
+    FOR_BALL_LANES(q, lo, hi, px, py, pz, wi, dd, in, {
+        float8 dx = px - q.x;
+        float dy = py - q.y, dz = pz - q.z;
+        float8 qw = select((float8)(0.f), a1 * wi + a2 * exp_neg(-dd * inv_h2), in);
+        float8 x = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
+        float8 y = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
+        float8 z = dx * n.x + dy * n.y + dz * n.z;
+        poly4x8_add(&acc, x, y, z, qw);
+        inside += in;
+    })
+    int count = lanes_count(inside);
     if (count < P->min_neighbours) return 0;
     Poly4 sum;
     for (int m = 0; m < 10; ++m) sum.m[m] = lanes_sum(acc.m[m]);
@@ -65,34 +80,20 @@ inline int predict_frame(__global const float* w, __constant const Params* P,
         float3 q = r + t * n;
         int3 lo, hi;
         ball_box(q, P->rho, P, &lo, &hi);
-        const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
         float8 sw8 = 0.f, s1x = 0.f, s1y = 0.f, s1z = 0.f;
         float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;
         int8 inside = 0;
-        for (int k = lo.z; k <= hi.z; ++k)
-        for (int j = lo.y; j <= hi.y; ++j) {
-            float py = (float)j * P->spacing.y, pz = (float)k * P->spacing.z;
-            float qy = py - q.y, qz = pz - q.z;
-            if (qy * qy + qz * qz >= rho2) continue;  // the whole row is outside
+        FOR_BALL_LANES(q, lo, hi, px, py, pz, wi, dd, in, {
+            float8 wm = select((float8)(0.f), wi, in);
+            float8 dx = px - r.x;
             float dy = py - r.y, dz = pz - r.z;
-            size_t row = voxel_index(0, j, k, P);
-            for (int i = lo.x; i <= hi.x; i += LANES) {
-                float8 wi = vload8(0, w + row + (size_t)i);
-                float8 px = convert_float8((int8)(i) + lane) * P->spacing.x;
-                float8 qx = px - q.x;
-                int8 in = isgreater(wi, (float8)(0.f)) & isless(qx * qx + qy * qy + qz * qz, (float8)(rho2))
-                        & (lane <= (int8)(hi.x - i));
-                float8 wm = select((float8)(0.f), wi, in);
-                float8 dx = px - r.x;
-                float8 wx = wm * dx, wy = wm * dy, wz = wm * dz;
-                sw8 += wm; s1x += wx; s1y += wy; s1z += wz;
-                cxx += wx * dx; cxy += wx * dy; cxz += wx * dz;
-                cyy += wy * dy; cyz += wy * dz; czz += wz * dz;
-                inside -= in;
-            }
-        }
-        int count = inside.s0 + inside.s1 + inside.s2 + inside.s3
-                  + inside.s4 + inside.s5 + inside.s6 + inside.s7;
+            float8 wx = wm * dx, wy = wm * dy, wz = wm * dz;
+            sw8 += wm; s1x += wx; s1y += wy; s1z += wz;
+            cxx += wx * dx; cxy += wx * dy; cxz += wx * dz;
+            cyy += wy * dy; cyz += wy * dz; czz += wz * dz;
+            inside += in;
+        })
+        int count = lanes_count(inside);
         float sw = lanes_sum(sw8);
         float3 s1 = (float3)(lanes_sum(s1x), lanes_sum(s1y), lanes_sum(s1z));
         Sym3 s2 = {lanes_sum(cxx), lanes_sum(cxy), lanes_sum(cxz),

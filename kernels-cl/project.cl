@@ -84,16 +84,15 @@ inline int local_fit(__global const float* soa, __global const uint* start,
     float inv_h2 = 1.f / (G->h * G->h);
     float inv_h = 1.f / G->h;
     float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;
-    int8 inside = 0;
+    int8 in_range = 0;
     FOR_RANGE(r, dx, dy, dz, dd, in, {
         float8 w = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
         float8 wx = w * dx, wy = w * dy, wz = w * dz;
         cxx += wx * dx; cxy += wx * dy; cxz += wx * dz;
         cyy += wy * dy; cyz += wy * dz; czz += wz * dz;
-        inside -= in;
+        in_range += in;
     })
-    int count = inside.s0 + inside.s1 + inside.s2 + inside.s3
-              + inside.s4 + inside.s5 + inside.s6 + inside.s7;
+    int count = lanes_count(in_range);
     if (count < G->min_neighbours) return 0;
     Sym3 cov = {lanes_sum(cxx), lanes_sum(cxy), lanes_sum(cxz),
                 lanes_sum(cyy), lanes_sum(cyz), lanes_sum(czz)};

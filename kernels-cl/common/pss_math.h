@@ -120,6 +120,11 @@ inline float lanes_sum(float8 v) {
     return b.x + b.y;
 }
 
+// How many lanes of a mask (-1 per true lane) are set.
+inline int lanes_count(int8 m) {
+    return -(m.s0 + m.s1 + m.s2 + m.s3 + m.s4 + m.s5 + m.s6 + m.s7);
+}
+
 // exp(x) for x <= 0, to ~4e-7 relative, and 0 below -64 ln 2 (-44.4):
 // 2^(x log2 e) as 2^k times the Cephes exp2f polynomial on [-1/2, 1/2],
 // evaluated by Estrin's scheme (short dependency chains). The cut keeps

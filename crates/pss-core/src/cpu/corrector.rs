@@ -8,6 +8,7 @@ use super::predictor::fit_poly;
 use crate::grid::LANES;
 use crate::Params;
 use glam::{IVec3, Vec3};
+use std::ops::ControlFlow;
 
 /// Most neighbours gathered into private memory (`MAX_NB` in corrector.cl).
 pub const MAX_NB: usize = 192;
@@ -36,26 +37,17 @@ impl Default for Neighbours {
 /// Gathers the neighbourhood of `s`; `-1` when it has more than [`MAX_NB`]
 /// voxels (then [`for_scanned`] scans the volume).
 pub fn gather(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &mut Neighbours) -> i32 {
-    let rho2 = p.rho * p.rho;
     let mut count = 0;
-    for k in lo.z..=hi.z {
-        for j in lo.y..=hi.y {
-            for i in lo.x..=hi.x {
-                let wi = w[voxel_index(i, j, k, p)];
-                if !(wi > 0.0) {
-                    continue;
-                }
-                let d = voxel_pos(i, j, k, p) - s;
-                if d.dot(d) >= rho2 {
-                    continue;
-                }
-                if count == MAX_NB {
-                    return -1;
-                }
-                (nb.x[count], nb.y[count], nb.z[count], nb.w[count]) = (d.x, d.y, d.z, wi);
-                count += 1;
-            }
+    let full = for_scanned(w, p, s, lo, hi, |d, wi| {
+        if count == MAX_NB {
+            return ControlFlow::Break(());
         }
+        (nb.x[count], nb.y[count], nb.z[count], nb.w[count]) = (d.x, d.y, d.z, wi);
+        count += 1;
+        ControlFlow::Continue(())
+    });
+    if full.is_break() {
+        return -1;
     }
     // zeros up to the next step of LANES, as the kernel writes them
     for m in count..count.div_ceil(LANES) * LANES {
@@ -64,7 +56,8 @@ pub fn gather(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &mut Nei
     count as i32
 }
 
-/// Twin of `FOR_SCANNED`: `f(p_i - s, q_i)` for every voxel of the ball, in scan order.
+/// Twin of `FOR_SCANNED`: `f(p_i - s, q_i)` for every neighbour of `s`, in
+/// scan order, until `f` breaks (then the result breaks too).
 #[inline]
 pub fn for_scanned(
     w: &[f32],
@@ -72,8 +65,8 @@ pub fn for_scanned(
     s: Vec3,
     lo: IVec3,
     hi: IVec3,
-    mut f: impl FnMut(Vec3, f32),
-) {
+    mut f: impl FnMut(Vec3, f32) -> ControlFlow<()>,
+) -> ControlFlow<()> {
     let rho2 = p.rho * p.rho;
     for k in lo.z..=hi.z {
         for j in lo.y..=hi.y {
@@ -86,10 +79,11 @@ pub fn for_scanned(
                 if d.dot(d) >= rho2 {
                     continue;
                 }
-                f(d, wi);
+                f(d, wi)?;
             }
         }
     }
+    ControlFlow::Continue(())
 }
 
 /// Twin of `FOR_GATHERED`: `f(dx, dy, dz, w, inside)` for [`LANES`] gathered
@@ -146,7 +140,8 @@ pub fn energy(
         return (lanes_sum(&e), lanes_sum(&de));
     }
     let (mut e, mut de) = (0.0f32, 0.0f32);
-    for_scanned(w, p, s, lo, hi, |d, wi| {
+    // the body never breaks
+    let _ = for_scanned(w, p, s, lo, hi, |d, wi| {
         let dd = d.dot(d);
         let z = d.dot(n);
         let delta = z - t;
@@ -155,6 +150,7 @@ pub fn energy(
         let q = a1 * wi + q3;
         e += delta * delta * q;
         de += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
+        ControlFlow::Continue(())
     });
     (e, de)
 }
@@ -316,11 +312,12 @@ pub fn correct_one(w: &[f32], p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Ve
             };
             used = count;
         } else {
-            for_scanned(w, p, s, lo, hi, |ds, wi| {
+            let _ = for_scanned(w, p, s, lo, hi, |ds, wi| {
                 let d = ds - e;
                 let q = a1 * wi + a2 * (-d.dot(d) * inv_h2).exp();
                 cov.add_outer(d, q);
                 used += 1;
+                ControlFlow::Continue(())
             });
         }
         if used < p.min_neighbours {

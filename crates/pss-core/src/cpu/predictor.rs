@@ -7,19 +7,70 @@ use super::common::{
 use super::flops::{self, add, add_lanes};
 use crate::grid::LANES;
 use crate::Params;
-use glam::Vec3;
+use glam::{IVec3, Vec3};
 
-/// The weights of `LANES` voxels of a row from `i` (0 past `hi_x`, which
-/// the kernel masks; it reads the padding there).
+/// One float8 step of [`for_ball_lanes`]: `LANES` voxels of a row.
+pub struct BallLanes {
+    /// x of the voxels.
+    pub px: Lanes,
+    /// The row's y and z.
+    pub py: f32,
+    pub pz: f32,
+    /// Their weights (0 past the box, which the kernel masks).
+    pub wi: Lanes,
+    /// `|p - c|^2`.
+    pub dd: Lanes,
+    /// The neighbours: weight > 0 and inside the ball.
+    pub inside: [bool; LANES],
+}
+
+/// Twin of `FOR_BALL_LANES`: `f` for the voxels of the ball of radius
+/// `sqrt(rho2)` around `c` within `lo..=hi`, `LANES` of a row at a time,
+/// skipping the rows the ball misses.
 #[inline]
-fn row_weights(w: &[f32], row: usize, i: i32, hi_x: i32) -> Lanes {
-    std::array::from_fn(|l| {
-        if i + (l as i32) <= hi_x {
-            w[row + i as usize + l]
-        } else {
-            0.0
+pub fn for_ball_lanes(
+    w: &[f32],
+    p: &Params,
+    c: Vec3,
+    lo: IVec3,
+    hi: IVec3,
+    rho2: f32,
+    mut f: impl FnMut(&BallLanes),
+) {
+    for k in lo.z..=hi.z {
+        for j in lo.y..=hi.y {
+            let (py, pz) = (j as f32 * p.spacing[1], k as f32 * p.spacing[2]);
+            let (cy, cz) = (py - c.y, pz - c.z);
+            add(flops::VOXEL_ROW);
+            if cy * cy + cz * cz >= rho2 {
+                continue; // the whole row is outside
+            }
+            let row = voxel_index(0, j, k, p);
+            for i in (lo.x..=hi.x).step_by(LANES) {
+                let wi: Lanes = std::array::from_fn(|l| {
+                    if i + (l as i32) <= hi.x {
+                        w[row + i as usize + l]
+                    } else {
+                        0.0
+                    }
+                });
+                let px: Lanes = std::array::from_fn(|l| (i + l as i32) as f32 * p.spacing[0]);
+                let dd: Lanes = std::array::from_fn(|l| {
+                    let cx = px[l] - c.x;
+                    cx * cx + cy * cy + cz * cz
+                });
+                let inside = std::array::from_fn(|l| wi[l] > 0.0 && dd[l] < rho2);
+                f(&BallLanes {
+                    px,
+                    py,
+                    pz,
+                    wi,
+                    dd,
+                    inside,
+                });
+            }
         }
-    })
+    }
 }
 
 /// Fits `g` in the frame `(q, n)` over the ball of radius `rho` around `q`
@@ -34,36 +85,23 @@ pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32
     let mut acc = Poly4x8::default();
     let mut count = 0;
     add(flops::FIT_POLY_FIXED);
-    for k in lo.z..=hi.z {
-        for j in lo.y..=hi.y {
-            let dy = j as f32 * p.spacing[1] - q.y;
-            let dz = k as f32 * p.spacing[2] - q.z;
-            add(flops::VOXEL_ROW);
-            if dy * dy + dz * dz >= rho2 {
-                continue; // the whole row is outside
-            }
-            let row = voxel_index(0, j, k, p);
-            for i in (lo.x..=hi.x).step_by(LANES) {
-                let wi = row_weights(w, row, i, hi.x);
-                let before = count;
-                let (mut x, mut y, mut z, mut qw) =
-                    ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
-                for l in 0..LANES {
-                    let dx = (i + l as i32) as f32 * p.spacing[0] - q.x;
-                    let dd = dx * dx + dy * dy + dz * dz;
-                    let inside = wi[l] > 0.0 && dd < rho2;
-                    let wl = a1 * wi[l] + a2 * exp_neg(-dd * inv_h2);
-                    qw[l] = if inside { wl } else { 0.0 };
-                    count += inside as i32;
-                    x[l] = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
-                    y[l] = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
-                    z[l] = dx * n.x + dy * n.y + dz * n.z;
-                }
-                add_lanes(flops::FIT_POLY_LANE, (count - before) as u64);
-                acc.add(&x, &y, &z, &qw);
-            }
+    for_ball_lanes(w, p, q, lo, hi, rho2, |b| {
+        let (dy, dz) = (b.py - q.y, b.pz - q.z);
+        let (mut x, mut y, mut z, mut qw) =
+            ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
+        for l in 0..LANES {
+            let dx = b.px[l] - q.x;
+            let wl = a1 * b.wi[l] + a2 * exp_neg(-b.dd[l] * inv_h2);
+            qw[l] = if b.inside[l] { wl } else { 0.0 };
+            x[l] = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
+            y[l] = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
+            z[l] = dx * n.x + dy * n.y + dz * n.z;
         }
-    }
+        let active = b.inside.iter().filter(|&&m| m).count();
+        count += active as i32;
+        add_lanes(flops::FIT_POLY_LANE, active as u64);
+        acc.add(&x, &y, &z, &qw);
+    });
     if count < p.min_neighbours {
         return None;
     }
@@ -85,42 +123,27 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
         let mut s1z = [0f32; LANES];
         let mut c = [[0f32; LANES]; 6];
         let mut count = 0;
-        for k in lo.z..=hi.z {
-            for j in lo.y..=hi.y {
-                let (py, pz) = (j as f32 * p.spacing[1], k as f32 * p.spacing[2]);
-                let (qy, qz) = (py - q.y, pz - q.z);
-                add(flops::VOXEL_ROW);
-                if qy * qy + qz * qz >= rho2 {
-                    continue; // the whole row is outside
-                }
-                let (dy, dz) = (py - r.y, pz - r.z);
-                let row = voxel_index(0, j, k, p);
-                for i in (lo.x..=hi.x).step_by(LANES) {
-                    let wi = row_weights(w, row, i, hi.x);
-                    let before = count;
-                    for l in 0..LANES {
-                        let px = (i + l as i32) as f32 * p.spacing[0];
-                        let qx = px - q.x;
-                        let inside = wi[l] > 0.0 && qx * qx + qy * qy + qz * qz < rho2;
-                        let wm = if inside { wi[l] } else { 0.0 };
-                        count += inside as i32;
-                        let dx = px - r.x;
-                        let (wx, wy, wz) = (wm * dx, wm * dy, wm * dz);
-                        sw8[l] += wm;
-                        s1x[l] += wx;
-                        s1y[l] += wy;
-                        s1z[l] += wz;
-                        c[0][l] += wx * dx;
-                        c[1][l] += wx * dy;
-                        c[2][l] += wx * dz;
-                        c[3][l] += wy * dy;
-                        c[4][l] += wy * dz;
-                        c[5][l] += wz * dz;
-                    }
-                    add_lanes(flops::PRED_LANE, (count - before) as u64);
-                }
+        for_ball_lanes(w, p, q, lo, hi, rho2, |b| {
+            let (dy, dz) = (b.py - r.y, b.pz - r.z);
+            for l in 0..LANES {
+                let wm = if b.inside[l] { b.wi[l] } else { 0.0 };
+                let dx = b.px[l] - r.x;
+                let (wx, wy, wz) = (wm * dx, wm * dy, wm * dz);
+                sw8[l] += wm;
+                s1x[l] += wx;
+                s1y[l] += wy;
+                s1z[l] += wz;
+                c[0][l] += wx * dx;
+                c[1][l] += wx * dy;
+                c[2][l] += wx * dz;
+                c[3][l] += wy * dy;
+                c[4][l] += wy * dz;
+                c[5][l] += wz * dz;
             }
-        }
+            let active = b.inside.iter().filter(|&&m| m).count();
+            count += active as i32;
+            add_lanes(flops::PRED_LANE, active as u64);
+        });
         let sw = lanes_sum(&sw8);
         let s1 = Vec3::new(lanes_sum(&s1x), lanes_sum(&s1y), lanes_sum(&s1z));
         let [xx, xy, xz, yy, yz, zz] = c.map(|v| lanes_sum(&v));
