@@ -354,9 +354,7 @@ fn bench_render(b: RenderBench) -> Result<()> {
             }
         }
     }
-    if let Some(p) = &b.json {
-        std::fs::write(p, serde_json::to_string_pretty(&rows)?)?;
-    }
+    crate::cmd::write_stats(b.json.as_deref(), &rows)?;
     Ok(())
 }
 

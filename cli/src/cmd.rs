@@ -481,7 +481,7 @@ fn read_cloud(path: &Path) -> Result<pss_core::Cloud> {
 }
 
 /// Writes `--stats` JSON atomically, when asked for.
-fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<()> {
+pub fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<()> {
     if let Some(s) = path {
         let text = serde_json::to_string_pretty(stats)?;
         pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))

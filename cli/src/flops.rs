@@ -260,14 +260,12 @@ pub fn run(b: FlopsBench) -> Result<()> {
             r.useful_gflops
         );
     }
-    if let Some(p) = &b.json {
-        let rep = Report {
-            device,
-            peak_gflops: peak,
-            peak_seconds,
-            rows,
-        };
-        std::fs::write(p, serde_json::to_string_pretty(&rep)?)?;
-    }
+    let rep = Report {
+        device,
+        peak_gflops: peak,
+        peak_seconds,
+        rows,
+    };
+    crate::cmd::write_stats(b.json.as_deref(), &rep)?;
     Ok(())
 }
