@@ -42,6 +42,10 @@ struct PlotArgs {
 }
 
 fn bench_plot(a: PlotArgs) -> Result<()> {
+    crate::outputs::Plan::new()
+        .input(&a.spec)
+        .output("-o", &a.output, &crate::outputs::PNG)?
+        .check()?;
     let text = std::fs::read_to_string(&a.spec)
         .map_err(|e| crate::UserError(format!("{}: {e}", a.spec.display())))?;
     let chart: pss_io::plot::Chart = serde_json::from_str(&text)
@@ -271,7 +275,18 @@ struct RenderRow {
     fps: f64,
 }
 
+/// Checks a `--json` output before any work.
+pub fn plan_json(json: Option<&std::path::Path>) -> Result<()> {
+    if let Some(j) = json {
+        crate::outputs::Plan::new()
+            .output("--json", j, &crate::outputs::JSON)?
+            .check()?;
+    }
+    Ok(())
+}
+
 fn bench_render(b: RenderBench) -> Result<()> {
+    plan_json(b.json.as_deref())?;
     let clouds = if b.clouds.is_empty() {
         vec![
             PathBuf::from("data/cache/horse_48485v.ply"),
@@ -393,6 +408,15 @@ pub fn run(a: BenchArgs) -> Result<()> {
         BenchWhat::Plot(p) => return bench_plot(p),
         BenchWhat::Flops(f) => return crate::flops::run(f),
     };
+    if !(4..=2048).contains(&b.size) {
+        return Err(crate::UserError(format!("--size {} must lie in [4, 2048]", b.size)).into());
+    }
+    // the volume, its weights and the candidates' arrays, about 16 bytes a voxel
+    pss_io::check_memory(
+        &format!("a {0}x{0}x{0} torus", b.size),
+        (b.size as u128).pow(3) * 16,
+    )
+    .map_err(|e| crate::UserError(format!("bench extract --size {}: {e}", b.size)))?;
     let mut cases: Vec<(String, pss_core::Volume, f64)> = Vec::new();
     if let Some(p) = &b.volume {
         cases.push((

@@ -1,3 +1,4 @@
+use crate::outputs::{self, Plan};
 use crate::UserError;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
@@ -21,6 +22,17 @@ fn parse3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
         .map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))?;
     v.try_into()
         .map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))
+}
+
+/// The most iterations any stage takes: more never converge further, and a
+/// huge count would run for ever.
+pub const MAX_ITERATIONS: u32 = 64;
+
+fn iterations(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<u32>() {
+        Ok(n) if (1..=MAX_ITERATIONS).contains(&n) => Ok(n),
+        _ => Err(format!("expected 1 to {MAX_ITERATIONS} iterations, got {s:?}")),
+    }
 }
 
 fn parse_dtype(s: &str) -> Result<DType, String> {
@@ -162,6 +174,19 @@ pub fn synth(a: SynthArgs) -> Result<()> {
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(user("--noise must be a non-negative fraction of the range"));
     }
+    if !a.spacing.iter().all(|s| s.is_finite() && *s > 0.0) {
+        return Err(user(format!(
+            "--spacing {:?} must be three positive finite numbers",
+            a.spacing
+        )));
+    }
+    // the f32 samples, the stored copy and a compressed buffer of the same size
+    let voxels = (a.size as u128).pow(3);
+    pss_io::check_memory(
+        &format!("a {0}x{0}x{0} volume", a.size),
+        voxels * (4 + 2 * a.dtype.size() as u128),
+    )
+    .map_err(|e| user(format!("synth --size {}: {e}", a.size)))?;
     let spec = Spec {
         shape,
         dims: [a.size; 3],
@@ -170,6 +195,7 @@ pub fn synth(a: SynthArgs) -> Result<()> {
         seed: a.seed,
         dtype: a.dtype,
     };
+    Plan::new().output("-o", &a.output, &outputs::VOLUME)?.check()?;
     let vol = spec.sample();
     write_volume(&a.output, &vol, a.dtype)?;
     eprintln!(
@@ -285,11 +311,11 @@ pub struct PssArgs {
     /// Corrector weight mix a1 (a2 = 1 - a1).
     #[arg(long, default_value_t = 0.5)]
     pub a1: f64,
-    /// Predictor iterations.
-    #[arg(long, default_value_t = 4)]
+    /// Predictor iterations (1 to 64).
+    #[arg(long, default_value_t = 4, value_parser = iterations)]
     pub iters: u32,
-    /// Corrector iterations.
-    #[arg(long, default_value_t = 3)]
+    /// Corrector iterations (1 to 64).
+    #[arg(long, default_value_t = 3, value_parser = iterations)]
     pub corr_iters: u32,
     /// --h and --radius are in world units instead of voxels.
     #[arg(long)]
@@ -413,17 +439,6 @@ impl OutputArgs {
     }
 }
 
-fn check_output(path: &Path) -> Result<()> {
-    let name = path.to_string_lossy().to_lowercase();
-    if !(name.ends_with(".ply") || name.ends_with(".glb") || name.ends_with(".gltf")) {
-        return Err(user(format!(
-            "{}: output must end in .ply, .glb or .gltf",
-            path.display()
-        )));
-    }
-    Ok(())
-}
-
 /// Writes points by extension (and the output flags).
 pub fn write_points(path: &Path, pts: &pss_core::PointSet, out: &OutputArgs) -> Result<()> {
     if let Some(r) = pss_io::text::write(path, pts) {
@@ -480,6 +495,17 @@ fn read_cloud(path: &Path) -> Result<pss_core::Cloud> {
     Ok(cloud)
 }
 
+/// Adds `--stats` and `--preview` to a command's plan.
+fn side_outputs(plan: &mut Plan, stats: Option<&Path>, preview: Option<&Path>) -> Result<()> {
+    if let Some(p) = stats {
+        plan.output("--stats", p, &outputs::JSON)?;
+    }
+    if let Some(p) = preview {
+        plan.output("--preview", p, &outputs::PNG)?;
+    }
+    Ok(())
+}
+
 /// Writes `--stats` JSON atomically, when asked for.
 pub fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<()> {
     if let Some(s) = path {
@@ -519,14 +545,13 @@ fn progress_bar() -> ProgressBar {
 }
 
 pub fn extract(a: ExtractArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input);
     for o in &a.output {
-        check_output(o)?;
+        plan.output("-o", o, &outputs::POINTS)?;
     }
-    if let Some(p) = &a.preview {
-        if !p.to_string_lossy().to_lowercase().ends_with(".png") {
-            return Err(user(format!("{}: --preview must end in .png", p.display())));
-        }
-    }
+    side_outputs(&mut plan, a.stats.as_deref(), a.preview.as_deref())?;
+    plan.check()?;
     let opts = a.pss.options()?;
     let backend = a.backend.open()?;
     let t = Instant::now();
@@ -608,8 +633,8 @@ pub struct ProjectArgs {
     /// Range query radius rho in world units [default: 2h].
     #[arg(long)]
     radius: Option<f64>,
-    /// Projection iterations.
-    #[arg(long, default_value_t = 2)]
+    /// Projection iterations (1 to 64).
+    #[arg(long, default_value_t = 2, value_parser = iterations)]
     iterations: u32,
     #[command(flatten)]
     backend: BackendArgs,
@@ -624,9 +649,13 @@ pub struct ProjectArgs {
 }
 
 pub fn project(a: ProjectArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input);
     for o in &a.output {
-        check_output(o)?;
+        plan.output("-o", o, &outputs::POINTS)?;
     }
+    side_outputs(&mut plan, a.stats.as_deref(), a.preview.as_deref())?;
+    plan.check()?;
     let backend = a.backend.open()?;
     let t = Instant::now();
     let cloud = read_cloud(&a.input)?;
@@ -702,8 +731,8 @@ pub struct RenderArgs {
     /// Vertical field of view in degrees.
     #[arg(long, default_value_t = 40.0)]
     fov: f32,
-    /// Iterations of the ray-PSS intersection (section 6).
-    #[arg(long, default_value_t = 2)]
+    /// Iterations of the ray-PSS intersection (section 6), 1 to 64.
+    #[arg(long, default_value_t = 2, value_parser = iterations)]
     iterations: u32,
     /// One reflection bounce.
     #[arg(long)]
@@ -743,21 +772,21 @@ pub struct RenderArgs {
 }
 
 pub fn render(a: RenderArgs) -> Result<()> {
-    if !a.output.to_string_lossy().to_lowercase().ends_with(".png") {
-        return Err(user(format!(
-            "{}: output must end in .png",
-            a.output.display()
-        )));
+    let mut plan = Plan::new();
+    plan.input(&a.input).output("-o", &a.output, &outputs::PNG)?;
+    if let Some(h) = &a.hits {
+        plan.output("--hits", h, &outputs::HITS)?;
     }
-    let lower = a.input.to_string_lossy().to_lowercase();
-    let is_volume = a.raw.dims.is_some()
-        || [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"]
-            .iter()
-            .any(|e| lower.ends_with(e));
+    side_outputs(&mut plan, a.stats.as_deref(), None)?;
+    plan.check()?;
     if !(a.fov > 0.0 && a.fov < 180.0) {
         return Err(user(format!("--fov {} must lie in (0, 180)", a.fov)));
     }
-    if is_volume {
+    // the image, its hit positions and normals, and the PNG's bytes
+    let pixels = a.size[0] as u128 * a.size[1] as u128;
+    pss_io::check_memory(&format!("a {}x{} image", a.size[0], a.size[1]), pixels * 44)
+        .map_err(|e| user(format!("--size: {e}")))?;
+    if is_volume_name(&a.input, &a.raw) {
         return render_volume(a);
     }
     if a.iso.is_some() {
@@ -776,7 +805,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
     let mut prep =
         pss::render::prepare(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
-    apply_camera(&a, &mut view);
+    apply_camera(&a, &mut view)?;
     let pb = progress_bar();
     let progress = report_to(&pb);
     let frame = prep
@@ -788,7 +817,16 @@ pub fn render(a: RenderArgs) -> Result<()> {
     finish_render(&a, &frame, &stats)
 }
 
-fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) {
+/// Sets the camera flags on `view` and refuses a camera that sees nothing:
+/// non-finite numbers, eye at the target, up zero or along the view.
+fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) -> Result<()> {
+    for (flag, v) in [("--eye", a.eye), ("--target", a.target), ("--up", a.up), ("--light", a.light)] {
+        if let Some(v) = v {
+            if !v.iter().all(|x| x.is_finite()) {
+                return Err(user(format!("{flag} {v:?} must be finite")));
+            }
+        }
+    }
     if let Some(e) = a.eye {
         view.eye = e;
     }
@@ -803,6 +841,25 @@ fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) {
     }
     view.reflect = a.reflect;
     view.shadows = a.shadows;
+    let v = glam::Vec3::from(view.target) - glam::Vec3::from(view.eye);
+    let up = glam::Vec3::from(view.up);
+    let scale = glam::Vec3::from(view.eye).abs().max(glam::Vec3::from(view.target).abs()).max_element();
+    if !(v.length() > 1e-6 * scale) || v.length() == 0.0 {
+        return Err(user(format!(
+            "--eye {:?} and --target {:?} must differ",
+            view.eye, view.target
+        )));
+    }
+    if up.length() == 0.0 {
+        return Err(user("--up must not be zero"));
+    }
+    if v.normalize().cross(up.normalize()).length() < 1e-4 {
+        return Err(user(format!(
+            "--up {:?} is parallel to the view direction (from --eye to --target)",
+            view.up
+        )));
+    }
+    Ok(())
 }
 
 fn render_volume(a: RenderArgs) -> Result<()> {
@@ -836,7 +893,7 @@ fn render_volume(a: RenderArgs) -> Result<()> {
         })
         .collect();
     let mut view = pss::render::frame_box(&corners, a.size[0], a.size[1], a.fov);
-    apply_camera(&a, &mut view);
+    apply_camera(&a, &mut view)?;
     let pb = progress_bar();
     let progress = report_to(&pb);
     let (frame, mut stats) = pss::render::raycast_volume(&vol, &opts, &view, &backend, &progress)
@@ -898,28 +955,16 @@ pub struct ConvertArgs {
     backend: BackendArgs,
 }
 
-fn check_convert_output(path: &Path) -> Result<()> {
-    let name = path.to_string_lossy().to_lowercase();
-    if [".ply", ".glb", ".gltf", ".xyz", ".obj", ".off"]
-        .iter()
-        .any(|e| name.ends_with(e))
-    {
-        Ok(())
-    } else {
-        Err(user(format!(
-            "{}: output must end in .ply, .glb, .gltf, .xyz, .obj or .off",
-            path.display()
-        )))
-    }
-}
-
 /// Converts between point formats. Normals the input lacks are estimated by
 /// one local fit per point (positions unchanged); radii it lacks are the mean
 /// sample spacing; colours it lacks are a light grey.
 pub fn convert(a: ConvertArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input);
     for o in &a.output {
-        check_convert_output(o)?;
+        plan.output("-o", o, &outputs::CONVERT)?;
     }
+    plan.check()?;
     let cloud = read_cloud(&a.input)?;
     let needs_normals = cloud
         .nrm
@@ -1007,27 +1052,32 @@ pub struct MeshArgs {
     raw: RawArgs,
 }
 
-fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
-    let lower = p.to_string_lossy().to_lowercase();
-    raw.dims.is_some()
-        || [".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw"]
-            .iter()
-            .any(|e| lower.ends_with(e))
+/// Whether `render` and `mesh` read `p` as a volume: raw flags, a volume
+/// extension (`.nrrd`, `.nhdr`, `.nii`, `.raw`, each optionally `.gz`), or
+/// a raw name with dims and type (`x_16x16x16_uint8.bin`); cloud
+/// extensions (`.ply`, `.off`, `.obj`, `.xyz`, `.pts`, `.txt`) are clouds.
+pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
+    let lower = p
+        .file_name()
+        .map(|n| n.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    let base = lower.strip_suffix(".gz").unwrap_or(&lower);
+    if raw.dims.is_some() || [".nrrd", ".nhdr", ".nii", ".raw"].iter().any(|e| base.ends_with(e)) {
+        return true;
+    }
+    let cloud = [".ply", ".off", ".obj", ".xyz", ".pts", ".txt"]
+        .iter()
+        .any(|e| base.ends_with(e));
+    !cloud && matches!(pss_io::raw::from_name(p), (Some(_), Some(_)))
 }
 
 pub fn mesh(a: MeshArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input);
     for o in &a.output {
-        let name = o.to_string_lossy().to_lowercase();
-        if ![".glb", ".gltf", ".ply", ".obj"]
-            .iter()
-            .any(|e| name.ends_with(e))
-        {
-            return Err(user(format!(
-                "{}: mesh output must end in .glb, .gltf, .ply or .obj",
-                o.display()
-            )));
-        }
+        plan.output("-o", o, &outputs::MESH)?;
     }
+    plan.check()?;
     let volume = is_volume_name(&a.input, &a.raw);
     let t = Instant::now();
     let m = if a.marching_cubes {

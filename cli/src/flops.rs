@@ -96,6 +96,7 @@ fn sample(n: usize, stride: usize) -> impl Iterator<Item = usize> {
 }
 
 pub fn run(b: FlopsBench) -> Result<()> {
+    crate::bench::plan_json(b.json.as_deref())?;
     let backend = BackendArgs {
         backend: BackendArg::Opencl,
         device: b.device.clone(),

@@ -3,6 +3,7 @@
 mod bench;
 mod cmd;
 mod flops;
+mod outputs;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -52,10 +53,30 @@ impl std::fmt::Display for UserError {
 
 impl std::error::Error for UserError {}
 
+/// On SIGINT, SIGTERM or SIGHUP: removes every temporary and spool file, then
+/// exits with 128 + the signal (130, 143, 129), as a shell reports it.
+fn clean_up_on_signals() {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) else {
+        return;
+    };
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            pss_io::atomic::remove_temporaries();
+            eprintln!("pss: interrupted (signal {sig}); no output written");
+            // _exit: no atexit handlers (OpenCL runtimes may hold locks)
+            signal_hook::low_level::exit(128 + sig);
+        }
+    });
+}
+
 fn main() -> ExitCode {
     // before any thread exists and before OpenCL is touched
     pss_cl::tune_pocl();
     let cli = Cli::parse();
+    clean_up_on_signals();
+    // every output of the command appears at the end, all of them or none
+    let batch = pss_io::atomic::Batch::begin();
     let result = match cli.command {
         Command::Devices => cmd::devices(),
         Command::Info(a) => cmd::info(a),
@@ -67,6 +88,7 @@ fn main() -> ExitCode {
         Command::Mesh(a) => cmd::mesh(a),
         Command::Bench(a) => bench::run(a),
     };
+    let result = result.and_then(|()| Ok(batch.commit()?));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

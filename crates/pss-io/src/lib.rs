@@ -72,12 +72,85 @@ pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, In
     }
 }
 
-/// Bytes of memory available now (MemAvailable), when the system says.
+/// Bytes this process may still allocate, when the system says: the least
+/// of the free memory (`MemAvailable`), what the cgroup's limit leaves
+/// (`memory.max` - `memory.current`, or cgroup v1's `limit_in_bytes`), and
+/// what the address-space limit (`RLIMIT_AS`, `ulimit -v`) leaves of the
+/// process's current size.
 pub fn available_memory() -> Option<u64> {
+    [mem_available(), cgroup_room(), address_space_room()]
+        .into_iter()
+        .flatten()
+        .min()
+}
+
+fn mem_available() -> Option<u64> {
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;
     let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+/// Room under the memory limit of this process's cgroup (v2, else v1).
+fn cgroup_room() -> Option<u64> {
+    let read_u64 = |p: &str| -> Option<u64> { std::fs::read_to_string(p).ok()?.trim().parse().ok() };
+    let own = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    for line in own.lines() {
+        let mut parts = line.splitn(3, ':');
+        let (_, controllers, path) = (parts.next()?, parts.next()?, parts.next()?);
+        if controllers.is_empty() {
+            let dir = format!("/sys/fs/cgroup{path}");
+            // "max" (no limit) does not parse: no room figure from this level
+            if let (Some(max), Some(cur)) = (
+                read_u64(&format!("{dir}/memory.max")),
+                read_u64(&format!("{dir}/memory.current")),
+            ) {
+                return Some(max.saturating_sub(cur));
+            }
+        } else if controllers.split(',').any(|c| c == "memory") {
+            let dir = format!("/sys/fs/cgroup/memory{path}");
+            if let (Some(max), Some(cur)) = (
+                read_u64(&format!("{dir}/memory.limit_in_bytes")),
+                read_u64(&format!("{dir}/memory.usage_in_bytes")),
+            ) {
+                // v1 reports "no limit" as a huge number
+                if max < 1 << 60 {
+                    return Some(max.saturating_sub(cur));
+                }
+            }
+        }
+    }
+    None
+}
+
+/// Room under `RLIMIT_AS` (address space), from `/proc/self/limits` and the
+/// process's `VmSize`.
+fn address_space_room() -> Option<u64> {
+    let limits = std::fs::read_to_string("/proc/self/limits").ok()?;
+    let line = limits.lines().find(|l| l.starts_with("Max address space"))?;
+    let soft: u64 = line
+        .trim_start_matches("Max address space")
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?; // "unlimited" does not parse: no limit
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let vm = status.lines().find(|l| l.starts_with("VmSize:"))?;
+    let kb: u64 = vm.split_whitespace().nth(1)?.parse().ok()?;
+    Some(soft.saturating_sub(kb * 1024))
+}
+
+/// Checks that `bytes` more can be allocated (see [`available_memory`]);
+/// the error says what needs how much, for a one-line message.
+pub fn check_memory(what: &str, bytes: u128) -> Result<(), String> {
+    match available_memory() {
+        Some(avail) if bytes > avail as u128 => Err(format!(
+            "{what} needs {} MiB but only {} MiB of memory is available",
+            bytes >> 20,
+            avail >> 20
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// Checks dims before anything is allocated: the voxel count must not

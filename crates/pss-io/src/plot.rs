@@ -408,7 +408,7 @@ pub fn write_png(path: &Path, chart: &Chart) -> Result<(), WriteError> {
     let img = render(chart);
     write_atomic(path, |w| {
         image::DynamicImage::ImageRgba8(img)
-            .write_to(w, image::ImageFormat::Png)
+            .write_with_encoder(image::codecs::png::PngEncoder::new(w))
             .map_err(std::io::Error::other)
     })
 }

@@ -84,7 +84,7 @@ impl Canvas {
     pub fn save(&self, path: &Path) -> Result<(), WriteError> {
         write_atomic(path, |w| {
             self.img
-                .write_to(w, image::ImageFormat::Png)
+                .write_with_encoder(image::codecs::png::PngEncoder::new(w))
                 .map_err(|e| std::io::Error::other(e.to_string()))
         })
     }
@@ -104,7 +104,7 @@ pub fn render(pts: &PointSet, size: u32) -> image::RgbaImage {
 pub fn write_png(path: &Path, pts: &PointSet, size: u32) -> Result<(), WriteError> {
     let img = render(pts, size);
     write_atomic(path, |w| {
-        img.write_to(w, image::ImageFormat::Png)
+        img.write_with_encoder(image::codecs::png::PngEncoder::new(w))
             .map_err(|e| std::io::Error::other(e.to_string()))
     })
 }
@@ -123,7 +123,7 @@ pub fn write_rgba_png(
         msg: "image size mismatch".into(),
     })?;
     write_atomic(path, |w| {
-        img.write_to(w, image::ImageFormat::Png)
+        img.write_with_encoder(image::codecs::png::PngEncoder::new(w))
             .map_err(|e| std::io::Error::other(e.to_string()))
     })
 }

@@ -37,16 +37,23 @@ impl Default for OutputFormat {
     }
 }
 
-/// Opens the sink for an output name: `.ply`, `.glb` or `.gltf`.
+/// Opens the sink for an output name: `.ply`, `.glb` or `.gltf`; streams
+/// (`-`, FIFOs, character devices) not named `.glb` take PLY.
 pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, WriteError> {
     let name = path.to_string_lossy().to_lowercase();
-    if name.ends_with(".ply") {
+    let stream = !matches!(
+        crate::atomic::resolve(path),
+        Ok(crate::atomic::Target::File(_))
+    );
+    let gltf = name.ends_with(".glb") || name.ends_with(".gltf");
+    // a stream (`-`, a FIFO, a character device) without a glTF name is PLY
+    if name.ends_with(".ply") || (stream && !gltf) {
         Ok(Box::new(crate::ply::PlySink::create(
             path,
             format.ply,
             format.ascii,
         )?))
-    } else if name.ends_with(".glb") || name.ends_with(".gltf") {
+    } else if gltf {
         Ok(Box::new(crate::gltf::GltfSink::create(path, format.gltf)?))
     } else {
         Err(WriteError {
@@ -83,35 +90,34 @@ impl Parts<'_> {
     }
 }
 
-fn hidden(path: &Path, tag: &str) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.{tag}.tmp-{}", std::process::id()))
-}
-
 impl Spool {
     pub fn new(target: &Path, parts: &[&str]) -> Result<Spool, WriteError> {
-        let mut files = Vec::new();
+        // built up in place, so that a failure removes the parts made so far
+        let mut spool = Spool {
+            target: target.to_path_buf(),
+            files: Vec::new(),
+        };
         for p in parts {
-            let path = hidden(target, p);
+            let path = crate::atomic::spool_path(target, p);
+            crate::atomic::register(&path);
             let f = File::options()
                 .read(true)
                 .write(true)
                 .create(true)
                 .truncate(true)
                 .open(&path)
-                .map_err(|e| WriteError {
-                    path: target.to_path_buf(),
-                    msg: e.to_string(),
+                .map_err(|e| {
+                    crate::atomic::unregister(&path);
+                    WriteError {
+                        path: target.to_path_buf(),
+                        msg: e.to_string(),
+                    }
                 })?;
-            files.push((path, BufWriter::with_capacity(1 << 20, f)));
+            spool
+                .files
+                .push((path, BufWriter::with_capacity(1 << 20, f)));
         }
-        Ok(Spool {
-            target: target.to_path_buf(),
-            files,
-        })
+        Ok(spool)
     }
 
     fn err(&self, e: std::io::Error) -> WriteError {
@@ -159,7 +165,7 @@ impl Spool {
 impl Drop for Spool {
     fn drop(&mut self) {
         for (p, _) in &self.files {
-            let _ = std::fs::remove_file(p);
+            crate::atomic::discard(p);
         }
     }
 }
