@@ -73,7 +73,25 @@ fn clean_up_on_signals() {
 fn main() -> ExitCode {
     // before any thread exists and before OpenCL is touched
     pss_cl::tune_pocl();
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
+                e.exit();
+            }
+            // one line, like every other refusal (`pss CMD --help` has the rest)
+            let text = e.to_string();
+            let first = text.lines().next().unwrap_or("invalid arguments");
+            eprintln!("pss: {}", first.trim_start_matches("error: "));
+            return ExitCode::from(2);
+        }
+    };
     clean_up_on_signals();
     // every output of the command appears at the end, all of them or none
     let batch = pss_io::atomic::Batch::begin();

@@ -20,7 +20,8 @@ use std::sync::{Mutex, MutexGuard};
 /// Temporary files that exist now, and the renames a batch holds back.
 struct Registry {
     live: Vec<PathBuf>,
-    deferred: Option<Vec<(PathBuf, PathBuf)>>,
+    /// The renames held back by the batch of one thread (the one that began it).
+    deferred: Option<(std::thread::ThreadId, Vec<(PathBuf, PathBuf)>)>,
 }
 
 static REGISTRY: Mutex<Registry> = Mutex::new(Registry {
@@ -88,6 +89,31 @@ pub fn resolve(path: &Path) -> std::io::Result<Target> {
     if path.as_os_str() == "-" {
         return Ok(Target::Stdout);
     }
+    // the descriptors of this process (/dev/stdout, /proc/self/fd/1) are
+    // streams whatever they lead to: a pipe, a terminal, or a file the shell opened
+    let s = path.to_string_lossy();
+    if ["/dev/stdout", "/dev/stderr", "/dev/fd/", "/proc/self/fd/"]
+        .iter()
+        .any(|d| s.starts_with(d))
+    {
+        return Ok(Target::Stream(path.to_path_buf()));
+    }
+    // what the kernel finds (it follows every link, /proc's magic ones too)
+    if let Ok(m) = std::fs::metadata(path) {
+        let ft = m.file_type();
+        return if ft.is_file() {
+            Ok(Target::File(std::fs::canonicalize(path)?))
+        } else if ft.is_fifo() || ft.is_char_device() || ft.is_socket() {
+            Ok(Target::Stream(path.to_path_buf()))
+        } else if ft.is_dir() {
+            Err(Error::new(ErrorKind::IsADirectory, "is a directory"))
+        } else {
+            Err(Error::other(
+                "is not a regular file, FIFO or character device",
+            ))
+        };
+    }
+    // a new file, possibly behind a dangling link: follow the links by hand
     let mut p = path.to_path_buf();
     for _ in 0..40 {
         match std::fs::symlink_metadata(&p) {
@@ -99,20 +125,7 @@ pub fn resolve(path: &Path) -> std::io::Result<Target> {
                     p.parent().unwrap_or(Path::new("")).join(t)
                 };
             }
-            Ok(m) => {
-                let ft = m.file_type();
-                return if ft.is_file() {
-                    Ok(Target::File(p))
-                } else if ft.is_fifo() || ft.is_char_device() {
-                    Ok(Target::Stream(p))
-                } else if ft.is_dir() {
-                    Err(Error::new(ErrorKind::IsADirectory, "is a directory"))
-                } else {
-                    Err(Error::other(
-                        "is not a regular file, FIFO or character device",
-                    ))
-                };
-            }
+            Ok(_) => return Err(Error::other("cannot be resolved")),
             Err(e) if e.kind() == ErrorKind::NotFound => return Ok(Target::File(p)),
             Err(e) => return Err(e),
         }
@@ -233,7 +246,8 @@ pub fn identity(path: &Path) -> Identity {
 
 /// Holds back every rename of [`write_atomic`] (and so of every writer of
 /// this crate) until [`Batch::commit`]; dropping it uncommitted removes the
-/// temporary files. One batch at a time per process.
+/// temporary files. One batch at a time per process; it holds back the
+/// writes of the thread that began it.
 pub struct Batch {
     active: bool,
 }
@@ -242,14 +256,14 @@ impl Batch {
     pub fn begin() -> Batch {
         let mut r = registry();
         assert!(r.deferred.is_none(), "one output batch at a time");
-        r.deferred = Some(Vec::new());
+        r.deferred = Some((std::thread::current().id(), Vec::new()));
         Batch { active: true }
     }
 
     /// Renames every finished output into place.
     pub fn commit(mut self) -> Result<(), WriteError> {
         self.active = false;
-        let pending = registry().deferred.take().unwrap_or_default();
+        let pending = registry().deferred.take().map(|d| d.1).unwrap_or_default();
         let mut first_err = None;
         for (tmp, dst) in pending {
             if first_err.is_some() {
@@ -274,7 +288,7 @@ impl Batch {
 impl Drop for Batch {
     fn drop(&mut self) {
         if self.active {
-            let pending = registry().deferred.take().unwrap_or_default();
+            let pending = registry().deferred.take().map(|d| d.1).unwrap_or_default();
             for (tmp, _) in pending {
                 discard(&tmp);
             }
@@ -326,9 +340,11 @@ where
         w.get_ref().sync_all()?;
         drop(w);
         let mut r = registry();
-        if let Some(d) = r.deferred.as_mut() {
-            d.push((tmp.clone(), real.clone()));
-            return Ok(());
+        if let Some((owner, d)) = r.deferred.as_mut() {
+            if *owner == std::thread::current().id() {
+                d.push((tmp.clone(), real.clone()));
+                return Ok(());
+            }
         }
         drop(r);
         std::fs::rename(&tmp, &real)?;
@@ -354,5 +370,93 @@ pub(crate) fn spool_path(target: &Path, tag: &str) -> PathBuf {
                 .unwrap_or_else(|| "stdout".into());
             hidden_beside(&std::env::temp_dir().join(name), tag)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("pss-atomic-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn hidden(d: &Path) -> usize {
+        std::fs::read_dir(d)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+            .count()
+    }
+
+    #[test]
+    fn a_batch_renames_at_commit_and_removes_when_dropped() {
+        let d = dir("batch");
+        let (a, b) = (d.join("a.txt"), d.join("b.txt"));
+        {
+            let _batch = Batch::begin();
+            write_atomic(&a, |w| w.write_all(b"a")).unwrap();
+            write_atomic(&b, |w| w.write_all(b"b")).unwrap();
+            assert!(!a.exists() && !b.exists(), "renamed before the commit");
+            assert_eq!(hidden(&d), 2);
+        }
+        assert!(!a.exists() && !b.exists());
+        assert_eq!(hidden(&d), 0, "dropping the batch left temporaries");
+        let batch = Batch::begin();
+        write_atomic(&a, |w| w.write_all(b"a")).unwrap();
+        batch.commit().unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), b"a");
+        assert_eq!(hidden(&d), 0);
+    }
+
+    #[test]
+    fn a_failed_write_leaves_nothing_and_keeps_the_old_file() {
+        let d = dir("fail");
+        let a = d.join("a.txt");
+        std::fs::write(&a, b"old").unwrap();
+        let r = write_atomic(&a, |w| {
+            w.write_all(b"new")?;
+            Err(std::io::Error::other("disk on fire"))
+        });
+        assert!(r.unwrap_err().msg.contains("disk on fire"));
+        assert_eq!(std::fs::read(&a).unwrap(), b"old");
+        assert_eq!(hidden(&d), 0);
+    }
+
+    #[test]
+    fn links_resolve_to_their_files_and_devices_are_streams() {
+        let d = dir("resolve");
+        let f = d.join("f.txt");
+        std::fs::write(&f, b"x").unwrap();
+        let l = d.join("l.txt");
+        std::os::unix::fs::symlink("f.txt", &l).unwrap();
+        let canon = std::fs::canonicalize(&f).unwrap();
+        assert_eq!(resolve(&l).unwrap(), Target::File(canon));
+        let dangling = d.join("dangling.txt");
+        std::os::unix::fs::symlink("new.txt", &dangling).unwrap();
+        assert_eq!(resolve(&dangling).unwrap(), Target::File(d.join("new.txt")));
+        assert_eq!(resolve(Path::new("-")).unwrap(), Target::Stdout);
+        assert!(matches!(resolve(Path::new("/dev/null")).unwrap(), Target::Stream(_)));
+        assert!(resolve(&d).is_err());
+        assert_eq!(identity(&l), identity(&f));
+        assert_ne!(identity(&d.join("n1")), identity(&d.join("n2")));
+        assert_eq!(identity(&d.join("n1")), identity(&d.join(".").join("n1")));
+    }
+
+    #[test]
+    fn stale_temporaries_of_dead_processes_are_removed() {
+        let d = dir("stale");
+        let t = d.join("out.ply");
+        // pid 4194305 is above Linux's pid_max limit: never alive
+        std::fs::write(d.join(".out.ply.vertices.tmp-4194305-0"), b"x").unwrap();
+        let mine = hidden_beside(&t, "vertices");
+        std::fs::write(&mine, b"x").unwrap();
+        std::fs::write(d.join(".other.ply.tmp-4194305-0"), b"x").unwrap();
+        assert_eq!(remove_stale_beside(&t), 1);
+        assert!(mine.exists(), "removed a live temporary");
+        assert_eq!(hidden(&d), 2);
     }
 }

@@ -1,0 +1,385 @@
+//! The binary never loses a user's data: outputs that would overwrite an
+//! input or each other are refused before any work, a failure or a signal
+//! leaves no output and no temporary file, links are written through and
+//! streams written directly. Also the refusals that keep a run from hanging
+//! or writing nonsense: iteration caps, memory limits, degenerate cameras.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn pss(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pss"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pss-safety-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+/// Hidden temporary or spool files left in `d`.
+fn temporaries(d: &Path) -> Vec<String> {
+    std::fs::read_dir(d)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.contains(".tmp-"))
+        .collect()
+}
+
+/// Expects exit 2 with one stderr line holding every phrase.
+fn refused(args: &[&str], phrases: &[&str]) {
+    let o = pss(args);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+    assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: one line, got {e}");
+    for p in phrases {
+        assert!(e.contains(p), "{args:?}: {e:?} should say {p:?}");
+    }
+    assert!(!e.contains("panicked"), "{e}");
+}
+
+fn synth(d: &Path, name: &str, size: &str) -> PathBuf {
+    let p = d.join(name);
+    let o = pss(&["synth", "sphere", "-o", s(&p), "--size", size]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    p
+}
+
+#[test]
+fn outputs_that_are_inputs_are_refused_and_the_input_kept() {
+    let d = dir("inputs");
+    let nrrd = synth(&d, "s.nrrd", "24");
+    // the README's raw example: a .gltf's .bin sidecar would be the input
+    let raw = d.join("vol.bin");
+    let o = pss(&["synth", "sphere", "-o", s(&d.join("v.nhdr")), "--size", "24"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::rename(d.join("v.raw"), &raw).unwrap();
+    let before = std::fs::read(&raw).unwrap();
+    let gltf = d.join("vol.gltf");
+    refused(
+        &["extract", s(&raw), "--dims", "24,24,24", "--dtype", "u8", "--iso", "127", "-o", s(&gltf)],
+        &["vol.gltf", "vol.bin"],
+    );
+    assert_eq!(std::fs::read(&raw).unwrap(), before, "the input changed");
+    assert!(!gltf.exists());
+    // a .nhdr output whose .raw would replace an unrelated file
+    let other = d.join("keep.raw");
+    std::fs::write(&other, b"user data").unwrap();
+    refused(
+        &["synth", "torus", "-o", s(&d.join("keep.nhdr")), "--size", "16"],
+        &["keep.raw", "does not name"],
+    );
+    assert_eq!(std::fs::read(&other).unwrap(), b"user data");
+    // the same synth run again replaces its own pair
+    let pair = d.join("pair.nhdr");
+    for _ in 0..2 {
+        let o = pss(&["synth", "torus", "-o", s(&pair), "--size", "16"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    // a symbolic link and a hard link to the input, as outputs
+    let sym = d.join("sym.ply");
+    std::os::unix::fs::symlink(&nrrd, &sym).unwrap();
+    let hard = d.join("hard.ply");
+    std::fs::hard_link(&nrrd, &hard).unwrap();
+    let vol = std::fs::read(&nrrd).unwrap();
+    for link in [&sym, &hard] {
+        refused(
+            &["extract", s(&nrrd), "--iso", "127", "-o", s(link)],
+            &[s(link), "would overwrite the input", s(&nrrd)],
+        );
+    }
+    // the input's name given another way
+    let dotted = format!("{}/./s.nrrd", s(&d));
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", "x.ply", "--stats", &dotted],
+        &["--stats must end in .json"],
+    );
+    assert_eq!(std::fs::read(&nrrd).unwrap(), vol, "the input changed");
+    // a detached header's data file is an input too
+    let nhdr = d.join("pair.nhdr");
+    let data = d.join("pair.raw");
+    let data_ply = d.join("data.ply");
+    std::fs::hard_link(&data, &data_ply).unwrap();
+    refused(
+        &["extract", s(&nhdr), "--iso", "127", "-o", s(&data_ply)],
+        &["would overwrite the input", "pair.raw"],
+    );
+}
+
+#[test]
+fn outputs_that_are_each_other_or_mistyped_are_refused() {
+    let d = dir("each");
+    let nrrd = synth(&d, "s.nrrd", "24");
+    let a = d.join("a.ply");
+    let a2 = format!("{}/./a.ply", s(&d));
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "-o", &a2],
+        &["is the same file as", "a.ply"],
+    );
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "--stats", s(&a)],
+        &["--stats must end in .json"],
+    );
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", "-", "--stats", "-"],
+        &["standard output", "-o", "--stats"],
+    );
+    let cloud = d.join("c.xyz");
+    let pts: String = (0..400)
+        .map(|i| {
+            let (t, p) = (i as f64 * 0.7, i as f64 * 0.31);
+            format!("{} {} {}\n", t.sin() * p.cos(), t.sin() * p.sin(), t.cos())
+        })
+        .collect();
+    std::fs::write(&cloud, pts).unwrap();
+    let png = d.join("out.png");
+    refused(
+        &["render", s(&cloud), "-o", s(&png), "--hits", s(&png), "--size", "16x16"],
+        &["--hits must end in .ply"],
+    );
+    assert!(!a.exists() && !png.exists());
+    assert!(temporaries(&d).is_empty(), "{:?}", temporaries(&d));
+}
+
+#[test]
+fn a_failing_output_leaves_none_of_the_others() {
+    let d = dir("fail");
+    let nrrd = synth(&d, "s.nrrd", "24");
+    let a = d.join("a.ply");
+    let g = d.join("g.glb");
+    // a missing directory is the user's: exit 2 before any work
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "-o", "/missing/b.ply"],
+        &["/missing/b.ply", "does not exist"],
+    );
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "--stats", "/missing/s.json"],
+        &["/missing/s.json"],
+    );
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "--preview", "/missing/p.png"],
+        &["/missing/p.png"],
+    );
+    // a directory as an output
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "--stats", s(&d)],
+        &["is a directory"],
+    );
+    // a full disk on a later output: exit 1, and the earlier outputs are gone
+    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "-o", s(&g), "-o", "/dev/full"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("/dev/full"), "{}", stderr(&o));
+    assert!(!a.exists() && !g.exists(), "an earlier output was left");
+    assert!(temporaries(&d).is_empty(), "{:?}", temporaries(&d));
+    // the same run without the full disk writes both
+    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "-o", s(&g)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(a.exists() && g.exists());
+}
+
+#[test]
+fn signals_remove_every_temporary_file() {
+    let d = dir("signals");
+    let vol = d.join("ml.nrrd");
+    let o = pss(&["synth", "marschner-lobb", "-o", s(&vol), "--size", "128"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // a dead run's leftovers (a pid that cannot exist) are removed too
+    let stale = d.join(".out.ply.vertices.tmp-4194305-0");
+    std::fs::write(&stale, b"x").unwrap();
+    for (sig, code) in [("INT", 130), ("TERM", 143), ("HUP", 129)] {
+        let out = d.join("out.ply");
+        let glb = d.join("out.glb");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_pss"))
+            .args(["extract", s(&vol), "--iso", "0.5", "-o", s(&out), "-o", s(&glb)])
+            .args(["--max-memory", "2M", "--backend", "cpu"])
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // wait until the spools exist, then interrupt
+        let t = Instant::now();
+        while temporaries(&d).iter().all(|n| n.contains("4194305")) {
+            assert!(t.elapsed() < Duration::from_secs(120), "no spool appeared");
+            assert!(child.try_wait().unwrap().is_none(), "finished before the signal");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let k = Command::new("kill")
+            .args([&format!("-{sig}"), &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(k.success());
+        let st = child.wait().unwrap();
+        assert_eq!(st.code(), Some(code), "SIG{sig}");
+        assert!(temporaries(&d).is_empty(), "SIG{sig}: {:?}", temporaries(&d));
+        assert!(!out.exists() && !glb.exists(), "SIG{sig}: an output appeared");
+    }
+}
+
+#[test]
+fn links_are_written_through_and_streams_directly() {
+    let d = dir("links");
+    let nrrd = synth(&d, "s.nrrd", "24");
+    let real = d.join("real.ply");
+    std::fs::write(&real, b"old").unwrap();
+    let link = d.join("link.ply");
+    std::os::unix::fs::symlink("real.ply", &link).unwrap();
+    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&link)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    let body = std::fs::read(&real).unwrap();
+    assert!(body.starts_with(b"ply\n"), "the link's target was not written");
+    // a dangling link: its target is created
+    let dangling = d.join("dangling.ply");
+    std::os::unix::fs::symlink("made.ply", &dangling).unwrap();
+    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&dangling)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(d.join("made.ply").exists());
+    assert!(std::fs::symlink_metadata(&dangling).unwrap().file_type().is_symlink());
+    // `-`: the PLY on standard output, the same bytes as the file
+    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", "-"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(o.stdout, body);
+    // --stats through /dev/stdout (a link to a pipe here): JSON on stdout
+    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&d.join("x.ply")), "--stats", "/dev/stdout"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["output_points"].as_u64().unwrap() > 0);
+    // a FIFO: written directly, not replaced by a file
+    let fifo = d.join("f.ply");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read(fifo).unwrap())
+    };
+    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&fifo)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(reader.join().unwrap(), body);
+    use std::os::unix::fs::FileTypeExt;
+    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+    // a character device may take several outputs, and stays a device
+    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", "/dev/null", "--stats", "/dev/null"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+    // a .gltf cannot be a stream (its .bin goes beside it)
+    let gfifo = d.join("f.gltf");
+    assert!(Command::new("mkfifo").arg(&gfifo).status().unwrap().success());
+    refused(&["extract", s(&nrrd), "--iso", "127", "-o", s(&gfifo)], &["cannot be a stream"]);
+}
+
+#[test]
+fn iteration_counts_are_capped() {
+    let d = dir("iters");
+    let nrrd = synth(&d, "s.nrrd", "16");
+    for flag in ["--iters", "--corr-iters"] {
+        refused(
+            &["extract", s(&nrrd), "--iso", "127", "-o", s(&d.join("a.ply")), flag, "1000000000"],
+            &[flag, "1 to 64"],
+        );
+    }
+    refused(
+        &["project", s(&nrrd), "-o", s(&d.join("a.ply")), "--iterations", "1000000000"],
+        &["--iterations", "1 to 64"],
+    );
+    refused(
+        &["render", s(&nrrd), "--iso", "127", "-o", s(&d.join("a.png")), "--iterations", "0"],
+        &["--iterations", "1 to 64"],
+    );
+}
+
+#[test]
+fn degenerate_cameras_are_refused() {
+    let d = dir("camera");
+    let nrrd = synth(&d, "s.nrrd", "24");
+    let png = d.join("a.png");
+    let base = ["render", s(&nrrd), "--iso", "127", "-o", s(&png), "--size", "16x16"];
+    let cases: [(&[&str], &str); 6] = [
+        (&["--eye", "5,5,5", "--target", "5,5,5"], "must differ"),
+        (&["--eye", "0,0,50", "--target", "0,0,0", "--up", "0,0,1"], "parallel"),
+        (&["--up", "0,0,0"], "--up must not be zero"),
+        (&["--eye", "nan,0,0"], "--eye"),
+        (&["--target", "0,inf,0"], "--target"),
+        (&["--light", "0,0,nan"], "--light"),
+    ];
+    for (flags, phrase) in cases {
+        let args: Vec<&str> = base.iter().chain(flags).copied().collect();
+        refused(&args, &[phrase]);
+        assert!(!png.exists());
+    }
+}
+
+#[test]
+fn sizes_beyond_memory_are_refused_before_allocating() {
+    let d = dir("memory");
+    let nrrd = synth(&d, "s.nrrd", "16");
+    // under a 2 GiB address-space limit (ulimit -v), large requests are refused
+    let limited = |args: &str| -> Output {
+        Command::new("sh")
+            .arg("-c")
+            .arg(format!("ulimit -v 2097152; exec {} {args}", env!("CARGO_BIN_EXE_pss")))
+            .output()
+            .unwrap()
+    };
+    for args in [
+        format!("synth sphere -o {} --size 2048", s(&d.join("big.nrrd"))),
+        format!("render {} --iso 127 -o {} --size 16384x16384", s(&nrrd), s(&d.join("big.png"))),
+    ] {
+        let o = limited(&args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args}: {e}");
+        assert!(e.contains("MiB of memory is available"), "{args}: {e}");
+        assert!(!e.contains("memory allocation"), "{e}");
+    }
+    assert!(!d.join("big.nrrd").exists() && !d.join("big.png").exists());
+    refused(&["bench", "extract", "--size", "100000"], &["--size 100000"]);
+    for sp in ["0,0,0", "nan,1,1", "1,-1,1"] {
+        refused(
+            &["synth", "sphere", "-o", s(&d.join("z.nrrd")), "--size", "8", "--spacing", sp],
+            &["--spacing"],
+        );
+    }
+    assert!(!d.join("z.nrrd").exists());
+}
+
+#[test]
+fn gzipped_raw_volumes_are_volumes_for_every_command() {
+    let d = dir("rawgz");
+    let v = d.join("x.nhdr");
+    let o = pss(&["synth", "sphere", "-o", s(&v), "--size", "16"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let raw = std::fs::read(d.join("x.raw")).unwrap();
+    let gz = d.join("x_16x16x16_uint8.raw.gz");
+    let mut enc = flate2_like_gzip(&raw);
+    std::fs::write(&gz, &mut enc).unwrap();
+    let o = pss(&["render", s(&gz), "--iso", "127", "-o", s(&d.join("x.png")), "--size", "32x32"]);
+    assert!(o.status.success(), "render: {}", stderr(&o));
+    let o = pss(&["mesh", s(&gz), "--iso", "127", "--marching-cubes", "-o", s(&d.join("x.obj"))]);
+    assert!(o.status.success(), "mesh: {}", stderr(&o));
+    let o = pss(&["extract", s(&gz), "--iso", "127", "-o", s(&d.join("x.ply"))]);
+    assert!(o.status.success(), "extract: {}", stderr(&o));
+}
+
+/// Gzip through the system's `gzip` (the CLI's tests do not link flate2).
+fn flate2_like_gzip(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut c = Command::new("gzip")
+        .arg("-c")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    c.stdin.take().unwrap().write_all(bytes).unwrap();
+    c.wait_with_output().unwrap().stdout
+}
