@@ -93,8 +93,9 @@ fn main() -> ExitCode {
         }
     };
     clean_up_on_signals();
-    // every output of the command appears at the end, all of them or none
-    let batch = pss_io::atomic::Batch::begin();
+    // every output of a command appears at the end, all of them or none
+    // (benchmarks write and measure files of their own as they go)
+    let batch = (!matches!(cli.command, Command::Bench(_))).then(pss_io::atomic::Batch::begin);
     let result = match cli.command {
         Command::Devices => cmd::devices(),
         Command::Info(a) => cmd::info(a),
@@ -106,7 +107,7 @@ fn main() -> ExitCode {
         Command::Mesh(a) => cmd::mesh(a),
         Command::Bench(a) => bench::run(a),
     };
-    let result = result.and_then(|()| Ok(batch.commit()?));
+    let result = result.and_then(|()| Ok(batch.map(|b| b.commit()).transpose()?.unwrap_or(())));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
