@@ -1132,20 +1132,28 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
         })?
     };
     let mesh_s = t.elapsed().as_secs_f64();
-    let r = m.edge_report();
+    let q = m.quality();
     for o in &a.output {
         pss_io::meshio::write_mesh(o, &m)?;
     }
+    let r = q.edges;
     eprintln!(
-        "wrote {} vertices, {} triangles to {} ({:.2} s; {} boundary and {} non-manifold edges of {}, {} with flipped orientation)",
+        "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident and {} unreferenced vertices, {} components, Euler characteristic {})",
         m.pos.len(),
         m.tri.len(),
-        a.output.iter().map(|o| o.display().to_string()).collect::<Vec<_>>().join(" and "),
+        names(&a.output),
         mesh_s,
+        if q.is_watertight() { "watertight" } else { "not watertight" },
         r.boundary,
         r.non_manifold,
+        r.inconsistent,
         r.edges,
-        r.inconsistent
+        q.zero_area,
+        q.duplicate_faces,
+        q.coincident_vertices,
+        q.unreferenced,
+        q.components,
+        q.euler
     );
     Ok(())
 }

@@ -53,6 +53,114 @@ impl Mesh {
     }
 }
 
+impl Mesh {
+    /// Everything that keeps a mesh from being a clean closed surface, for
+    /// the command's report and the tests: edges by use, zero-area and
+    /// duplicate faces, coincident and unreferenced vertices, connected
+    /// components (of the referenced vertices) and the Euler characteristic
+    /// `V - E + F` (2 per closed genus-0 component).
+    pub fn quality(&self) -> MeshQuality {
+        let e = self.edge_report();
+        let v = |i: u32| self.pos[i as usize].map(|x| x as f64);
+        let zero_area = self
+            .tri
+            .iter()
+            .filter(|t| {
+                let [a, b, c] = t.map(v);
+                let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+                let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+                let n = [
+                    e1[1] * e2[2] - e1[2] * e2[1],
+                    e1[2] * e2[0] - e1[0] * e2[2],
+                    e1[0] * e2[1] - e1[1] * e2[0],
+                ];
+                n == [0.0; 3] || t[0] == t[1] || t[1] == t[2] || t[0] == t[2]
+            })
+            .count();
+        let mut faces: Vec<[u32; 3]> = self
+            .tri
+            .iter()
+            .map(|t| {
+                let mut s = *t;
+                s.sort_unstable();
+                s
+            })
+            .collect();
+        faces.sort_unstable();
+        let duplicate_faces = faces.windows(2).filter(|w| w[0] == w[1]).count();
+        let mut used = vec![false; self.pos.len()];
+        for t in &self.tri {
+            for &i in t {
+                used[i as usize] = true;
+            }
+        }
+        let unreferenced = used.iter().filter(|&&u| !u).count();
+        let mut at: Vec<[u32; 3]> = (0..self.pos.len())
+            .filter(|&i| used[i])
+            .map(|i| self.pos[i].map(f32::to_bits))
+            .collect();
+        at.sort_unstable();
+        let coincident_vertices = at.windows(2).filter(|w| w[0] == w[1]).count();
+        // components by union-find over the triangles
+        let mut parent: Vec<u32> = (0..self.pos.len() as u32).collect();
+        fn root(p: &mut [u32], mut i: u32) -> u32 {
+            while p[i as usize] != i {
+                p[i as usize] = p[p[i as usize] as usize];
+                i = p[i as usize];
+            }
+            i
+        }
+        for t in &self.tri {
+            let r0 = root(&mut parent, t[0]);
+            for &k in &t[1..] {
+                let rk = root(&mut parent, k);
+                parent[rk as usize] = r0;
+            }
+        }
+        let components = (0..self.pos.len() as u32)
+            .filter(|&i| used[i as usize] && root(&mut parent, i) == i)
+            .count();
+        let referenced = self.pos.len() - unreferenced;
+        MeshQuality {
+            edges: e,
+            zero_area,
+            duplicate_faces,
+            coincident_vertices,
+            unreferenced,
+            components,
+            euler: referenced as i64 - e.edges as i64 + self.tri.len() as i64,
+        }
+    }
+}
+
+/// What [`Mesh::quality`] finds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MeshQuality {
+    pub edges: EdgeReport,
+    pub zero_area: usize,
+    /// Faces with the same three vertices as another (either winding).
+    pub duplicate_faces: usize,
+    /// Referenced vertices at the same position as another.
+    pub coincident_vertices: usize,
+    pub unreferenced: usize,
+    pub components: usize,
+    pub euler: i64,
+}
+
+impl MeshQuality {
+    /// Closed, manifold, consistently oriented, nothing degenerate.
+    pub fn is_watertight(&self) -> bool {
+        let e = self.edges;
+        e.boundary == 0
+            && e.non_manifold == 0
+            && e.inconsistent == 0
+            && self.zero_area == 0
+            && self.duplicate_faces == 0
+            && self.coincident_vertices == 0
+            && self.unreferenced == 0
+    }
+}
+
 /// Edge statistics of a mesh.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct EdgeReport {
@@ -99,6 +207,9 @@ fn faces() -> [[usize; 4]; 6] {
     out
 }
 
+/// How close (as a fraction of the grid edge) a vertex may come to a sample.
+const T_MARGIN: f32 = 1e-3;
+
 /// Whether two cube edges (corner pairs) lie on a common cube face.
 fn share_face(e: (usize, usize), f: (usize, usize)) -> bool {
     (0..3).any(|axis| {
@@ -125,7 +236,10 @@ pub fn marching_cubes(vol: &Volume, iso: f32) -> Mesh {
         let key = (ia.min(ib), ia.max(ib));
         *ids.entry(key).or_insert_with(|| {
             let (fa, fb) = (vol.data[ia], vol.data[ib]);
-            let t = ((iso - fa) / (fb - fa)).clamp(0.0, 1.0) as f64;
+            // kept off the corners: a sample exactly at the iso-value (an
+            // integer iso on integer data) would put the vertices of all its
+            // edges on one point, as coincident vertices and zero-area faces
+            let t = ((iso - fa) / (fb - fa)).clamp(T_MARGIN, 1.0 - T_MARGIN) as f64;
             let p = [0, 1, 2]
                 .map(|k| (o[k] + (a[k] as f64 + t * (b[k] as f64 - a[k] as f64)) * sp[k]) as f32);
             let ga = crate::weights::sobel_gradient(vol, a[0], a[1], a[2]);
@@ -301,6 +415,22 @@ mod tests {
     fn marching_cubes_of_a_sphere_and_a_torus_are_closed_and_oriented() {
         check(Shape::Sphere);
         check(Shape::Torus);
+    }
+
+    #[test]
+    fn integer_iso_values_on_integer_data_give_no_degenerate_faces() {
+        // u8 samples: many voxels hold exactly 127 or 128
+        for iso in [127.0, 128.0] {
+            let vol = Spec::cube(Shape::Torus, 40).sample();
+            let exact = vol.data.iter().filter(|&&v| v == iso).count();
+            assert!(exact > 10, "{exact} samples at {iso}");
+            let q = marching_cubes(&vol, iso).quality();
+            assert!(q.is_watertight(), "iso {iso}: {q:?}");
+            assert_eq!((q.components, q.euler), (1, 0), "iso {iso}: {q:?}");
+        }
+        let q = marching_cubes(&Spec::cube(Shape::Sphere, 40).sample(), 128.0).quality();
+        assert!(q.is_watertight(), "{q:?}");
+        assert_eq!((q.components, q.euler), (1, 2), "{q:?}");
     }
 
     #[test]
