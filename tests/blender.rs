@@ -16,7 +16,13 @@ fn import(path: &Path) -> Vec<(String, usize, String, [f64; 3])> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     // Debian's blender 3.4 importer needs a numpy with `np.bool` (1.24 dropped
     // it, 2.0 restored it): the test venv's numpy 2 serves (same CPython 3.11)
-    let site = root.join("target/test-venv/lib/python3.11/site-packages");
+    // whatever python the venv has (lib/python3.X/site-packages)
+    let site = std::fs::read_dir(root.join("target/test-venv/lib"))
+        .expect("target/test-venv (scripts/ensure-deps makes it)")
+        .flatten()
+        .map(|e| e.path().join("site-packages"))
+        .find(|p| p.is_dir())
+        .expect("a site-packages in target/test-venv/lib");
     let out = std::process::Command::new("blender")
         .args(["-b", "--factory-startup", "--python"])
         .arg(root.join("tools/blender_import.py"))

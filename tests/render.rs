@@ -294,7 +294,7 @@ fn check_shape(shape: Shape, xf: Xf, backend: &Backend) -> (f64, f64) {
         }
     }
     let rms = (d2 / covered.max(1) as f64).sqrt() / hh;
-    angles.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    angles.sort_by(|a, b| a.total_cmp(b));
     let p95 = angles[(angles.len() - 1) * 95 / 100];
     eprintln!("{shape:?} scale {} on {dev}: {covered}/{inside} covered, {false_hits} false hits, rms {rms:.4} h, normal p95 {p95:.2} deg", xf.scale);
     assert!(

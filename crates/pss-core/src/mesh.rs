@@ -195,7 +195,7 @@ fn faces() -> [[usize; 4]; 6] {
             // counter-clockwise around +axis, by angle in the (b, c) plane
             corners.sort_by(|&p, &q| {
                 let ang = |k: usize| (CORNER[k][c] as f64 - 0.5).atan2(CORNER[k][b] as f64 - 0.5);
-                ang(p).partial_cmp(&ang(q)).unwrap()
+                ang(p).total_cmp(&ang(q))
             });
             if side == 0 {
                 corners.reverse();

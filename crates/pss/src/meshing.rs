@@ -91,7 +91,7 @@ pub fn mesh_points(pts: &PointSet) -> Option<Mesh> {
         .map_init(Vec::new, |buf, i| {
             let (p, n) = (pos[i], nrm[i]);
             near(&grid, p, radius, buf);
-            buf.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
+            buf.sort_by(|a, b| a.0.total_cmp(&b.0));
             let (u, v) = tangents(n);
             let mut t: DelaunayTriangulation<Point2<f64>> = DelaunayTriangulation::new();
             let mut ids: Vec<u32> = Vec::new();
@@ -219,7 +219,12 @@ fn fill_small_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>) {
         next.entry(b).or_default().push(a);
     }
     let mut done: std::collections::HashSet<u32> = std::collections::HashSet::new();
-    let starts: Vec<u32> = next.keys().copied().collect();
+    // in vertex order, not the maps' (random) order: the same mesh every run
+    for n in next.values_mut() {
+        n.sort_unstable();
+    }
+    let mut starts: Vec<u32> = next.keys().copied().collect();
+    starts.sort_unstable();
     let d2 = |a: u32, b: u32| {
         let (p, q) = (pos[a as usize], pos[b as usize]);
         (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)
@@ -256,7 +261,7 @@ fn fill_small_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>) {
                 .min_by(|&x, &y| {
                     let dx = d2(lp[(x + m - 1) % m], lp[(x + 1) % m]);
                     let dy = d2(lp[(y + m - 1) % m], lp[(y + 1) % m]);
-                    dx.partial_cmp(&dy).unwrap()
+                    dx.total_cmp(&dy)
                 })
                 .unwrap();
             tri.push([lp[(k + m - 1) % m], lp[k], lp[(k + 1) % m]]);
