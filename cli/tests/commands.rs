@@ -1,0 +1,189 @@
+//! Each command end to end, asserting what it wrote: `render` of a cloud and
+//! of a volume with `--hits` and `--stats`, `--preview`, `info`, `--world`,
+//! `--device` without a match, and the `auto` backend falling back to the
+//! CPU reference when no OpenCL platform exists.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn pss(args: &[&str]) -> Output {
+    pss_env(args, &[])
+}
+
+fn pss_env(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pss"));
+    c.args(args);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().unwrap()
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pss-cmd-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+fn ok(args: &[&str]) -> Output {
+    let o = pss(args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    o
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+}
+
+/// Vertex count and the byte size of one record of a binary PLY.
+fn ply_vertices(p: &Path) -> (usize, Vec<u8>) {
+    let bytes = std::fs::read(p).unwrap();
+    let head = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let text = String::from_utf8_lossy(&bytes[..head]).to_string();
+    let n = text
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    (n, bytes[head..].to_vec())
+}
+
+/// A sphere of radius 1 sampled on a Fibonacci lattice, as XYZ.
+fn sphere_cloud(d: &Path, n: usize) -> PathBuf {
+    let p = d.join("sphere.xyz");
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let text: String = (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let t = golden * i as f64;
+            format!("{} {} {}\n", r * t.cos(), r * t.sin(), z)
+        })
+        .collect();
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn render_a_cloud_with_hits_and_stats() {
+    let d = dir("render-cloud");
+    let cloud = sphere_cloud(&d, 4000);
+    let (png, hits, stats) = (d.join("a.png"), d.join("h.ply"), d.join("s.json"));
+    ok(&[
+        "render", s(&cloud), "-o", s(&png), "--size", "64x48", "--hits", s(&hits), "--stats", s(&stats),
+    ]);
+    let img = image::open(&png).unwrap().to_rgba8();
+    assert_eq!(img.dimensions(), (64, 48));
+    let covered = img.pixels().filter(|p| p[3] > 0).count();
+    let st = json(&stats);
+    let n_hits = st["hits"].as_u64().unwrap() as usize;
+    assert_eq!(covered, n_hits, "drawn pixels are the hits");
+    // the sphere fills a disc of the frame: a good share of the pixels, not all
+    assert!(n_hits > 64 * 48 / 5 && n_hits < 64 * 48, "{n_hits}");
+    let (n, body) = ply_vertices(&hits);
+    assert_eq!(n, n_hits);
+    assert_eq!(body.len(), n * 32, "6 floats and 2 ints per hit");
+    for rec in body.chunks_exact(32) {
+        let f = |o: usize| f32::from_le_bytes(rec[o..o + 4].try_into().unwrap());
+        let r = (f(0).powi(2) + f(4).powi(2) + f(8).powi(2)).sqrt();
+        assert!((r - 1.0).abs() < 0.02, "hit {r} off the unit sphere");
+        let px = i32::from_le_bytes(rec[24..28].try_into().unwrap());
+        let py = i32::from_le_bytes(rec[28..32].try_into().unwrap());
+        assert!((0..64).contains(&px) && (0..48).contains(&py));
+        assert!(img.get_pixel(px as u32, py as u32)[3] > 0, "a hit on an empty pixel");
+    }
+    assert_eq!((st["width"].as_u64(), st["height"].as_u64()), (Some(64), Some(48)));
+    assert_eq!(st["points"].as_u64(), Some(4000));
+}
+
+#[test]
+fn render_a_volume_with_hits() {
+    let d = dir("render-volume");
+    let vol = d.join("s.nrrd");
+    ok(&["synth", "sphere", "-o", s(&vol), "--size", "32"]);
+    let (png, hits, stats) = (d.join("v.png"), d.join("h.ply"), d.join("s.json"));
+    ok(&[
+        "render", s(&vol), "--iso", "127.5", "-o", s(&png), "--size", "40x40", "--hits", s(&hits), "--stats", s(&stats),
+    ]);
+    let st = json(&stats);
+    let n_hits = st["hits"].as_u64().unwrap() as usize;
+    let (n, body) = ply_vertices(&hits);
+    assert_eq!(n, n_hits);
+    assert!(n > 100, "{n}");
+    // the synthetic sphere: centre at the volume's centre, radius 0.3 of its extent
+    let (c, radius) = (31.0 / 2.0, 0.3 * 31.0);
+    for rec in body.chunks_exact(32) {
+        let f = |o: usize| f32::from_le_bytes(rec[o..o + 4].try_into().unwrap());
+        let r = ((f(0) - c).powi(2) + (f(4) - c).powi(2) + (f(8) - c).powi(2)).sqrt();
+        assert!((r - radius).abs() < 0.25, "hit at radius {r}, not {radius}");
+    }
+}
+
+#[test]
+fn extract_preview_info_and_world_units() {
+    let d = dir("preview");
+    let vol = d.join("t.nrrd");
+    ok(&["synth", "torus", "-o", s(&vol), "--size", "32", "--spacing", "0.5,0.5,0.5"]);
+    let info = String::from_utf8(ok(&["info", s(&vol)]).stdout).unwrap();
+    assert!(info.contains("32 x 32 x 32 (32768 voxels)"), "{info}");
+    assert!(info.contains("spacing: 0.5 0.5 0.5"), "{info}");
+    assert!(info.contains("type:    u8"), "{info}");
+    let (ply, png, st) = (d.join("t.ply"), d.join("t.png"), d.join("t.json"));
+    ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&ply), "--preview", s(&png), "--stats", s(&st)]);
+    let img = image::open(&png).unwrap().to_rgba8();
+    let drawn = img.pixels().filter(|p| p[3] > 0).count();
+    assert!(drawn > 1000, "the preview shows {drawn} pixels");
+    // h in voxels (default 2) and in world units (--world: 1.0 = 2 voxels here)
+    let h_vox = json(&st)["h"].as_f64().unwrap();
+    assert!((h_vox - 1.0).abs() < 1e-9, "2 voxels of 0.5 = {h_vox}");
+    ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&ply), "--h", "1.5", "--world", "--stats", s(&st)]);
+    let st = json(&st);
+    assert!((st["h"].as_f64().unwrap() - 1.5).abs() < 1e-9, "{st}");
+    assert!((st["rho"].as_f64().unwrap() - 3.0).abs() < 1e-9, "{st}");
+}
+
+#[test]
+fn a_device_without_a_match_is_refused() {
+    let d = dir("device");
+    let vol = d.join("t.nrrd");
+    ok(&["synth", "torus", "-o", s(&vol), "--size", "16"]);
+    let out = d.join("x.ply");
+    let o = pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "--device", "no-such-device-xyz"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no-such-device-xyz"), "{}", stderr(&o));
+    assert!(!out.exists());
+}
+
+#[test]
+fn auto_falls_back_to_the_cpu_without_a_platform() {
+    let d = dir("fallback");
+    let vol = d.join("t.nrrd");
+    ok(&["synth", "torus", "-o", s(&vol), "--size", "24"]);
+    let empty = d.join("no-vendors");
+    std::fs::create_dir_all(&empty).unwrap();
+    let (out, st) = (d.join("x.ply"), d.join("s.json"));
+    let env = [("OCL_ICD_VENDORS", s(&empty)), ("OPENCL_VENDOR_PATH", s(&empty))];
+    let o = pss_env(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "--stats", s(&st)], &env);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("CPU"), "a notice names the fallback: {}", stderr(&o));
+    assert_eq!(json(&st)["backend"], "cpu");
+    // the same points as the CPU backend chosen by name
+    let out2 = d.join("y.ply");
+    ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out2), "--backend", "cpu"]);
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&out2).unwrap());
+    // asking for OpenCL there is refused, not answered by the CPU
+    let o = pss_env(&["extract", s(&vol), "--iso", "127.5", "-o", s(&d.join("z.ply")), "--backend", "opencl"], &env);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!d.join("z.ply").exists());
+}
