@@ -506,6 +506,20 @@ fn side_outputs(plan: &mut Plan, stats: Option<&Path>, preview: Option<&Path>) -
     Ok(())
 }
 
+/// Bytes per point that projection and rendering allocate beyond the cloud
+/// itself: sorted coordinates, frames, colours, ball registrations and the
+/// host's sorted copy (README, "Point clouds"), with room for the outputs.
+const BYTES_PER_CLOUD_POINT: u128 = 128;
+
+/// Checks, before the grids are built, that a cloud's working memory fits.
+fn check_cloud_memory(path: &Path, cloud: &pss_core::Cloud) -> Result<()> {
+    pss_io::check_memory(
+        &format!("the grids and frames of {} points", cloud.len()),
+        cloud.len() as u128 * BYTES_PER_CLOUD_POINT,
+    )
+    .map_err(|e| user(format!("{}: {e}", path.display())))
+}
+
 /// Writes `--stats` JSON atomically, when asked for.
 pub fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<()> {
     if let Some(s) = path {
@@ -659,6 +673,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     let backend = a.backend.open()?;
     let t = Instant::now();
     let cloud = read_cloud(&a.input)?;
+    check_cloud_memory(&a.input, &cloud)?;
     let read_s = t.elapsed().as_secs_f64();
     let opts = pss::project::ProjectOptions {
         h: a.h,
@@ -797,6 +812,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
     }
     let backend = a.backend.open()?;
     let cloud = read_cloud(&a.input)?;
+    check_cloud_memory(&a.input, &cloud)?;
     let opts = pss::render::RenderOptions {
         h: a.h,
         radius: a.radius,
@@ -966,6 +982,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     }
     plan.check()?;
     let cloud = read_cloud(&a.input)?;
+    check_cloud_memory(&a.input, &cloud)?;
     let needs_normals = cloud
         .nrm
         .as_ref()
@@ -1115,6 +1132,8 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 .points
         } else {
             let cloud = read_cloud(&a.input)?;
+            check_cloud_memory(&a.input, &cloud)?;
+    check_cloud_memory(&a.input, &cloud)?;
             let opts = pss::project::ProjectOptions {
                 h: a.pss.h,
                 radius: a.pss.radius,
