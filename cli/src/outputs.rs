@@ -195,7 +195,11 @@ impl Plan {
             atomic::check_writable(o).map_err(|e| user(format!("{}: {e}", o.display())))?;
         }
         let ins: Vec<Identity> = self.inputs.iter().map(|p| atomic::identity(p)).collect();
-        let outs: Vec<Identity> = self.outputs.iter().map(|(_, p)| atomic::identity(p)).collect();
+        let outs: Vec<Identity> = self
+            .outputs
+            .iter()
+            .map(|(_, p)| atomic::identity(p))
+            .collect();
         for (i, (flag, o)) in self.outputs.iter().enumerate() {
             if let Some(j) = ins.iter().position(|x| *x == outs[i]) {
                 return Err(user(format!(

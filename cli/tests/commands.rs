@@ -47,7 +47,11 @@ fn json(p: &Path) -> serde_json::Value {
 /// Vertex count and the byte size of one record of a binary PLY.
 fn ply_vertices(p: &Path) -> (usize, Vec<u8>) {
     let bytes = std::fs::read(p).unwrap();
-    let head = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let head = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap()
+        + 11;
     let text = String::from_utf8_lossy(&bytes[..head]).to_string();
     let n = text
         .lines()
@@ -81,7 +85,16 @@ fn render_a_cloud_with_hits_and_stats() {
     let cloud = sphere_cloud(&d, 4000);
     let (png, hits, stats) = (d.join("a.png"), d.join("h.ply"), d.join("s.json"));
     ok(&[
-        "render", s(&cloud), "-o", s(&png), "--size", "64x48", "--hits", s(&hits), "--stats", s(&stats),
+        "render",
+        s(&cloud),
+        "-o",
+        s(&png),
+        "--size",
+        "64x48",
+        "--hits",
+        s(&hits),
+        "--stats",
+        s(&stats),
     ]);
     let img = image::open(&png).unwrap().to_rgba8();
     assert_eq!(img.dimensions(), (64, 48));
@@ -101,9 +114,15 @@ fn render_a_cloud_with_hits_and_stats() {
         let px = i32::from_le_bytes(rec[24..28].try_into().unwrap());
         let py = i32::from_le_bytes(rec[28..32].try_into().unwrap());
         assert!((0..64).contains(&px) && (0..48).contains(&py));
-        assert!(img.get_pixel(px as u32, py as u32)[3] > 0, "a hit on an empty pixel");
+        assert!(
+            img.get_pixel(px as u32, py as u32)[3] > 0,
+            "a hit on an empty pixel"
+        );
     }
-    assert_eq!((st["width"].as_u64(), st["height"].as_u64()), (Some(64), Some(48)));
+    assert_eq!(
+        (st["width"].as_u64(), st["height"].as_u64()),
+        (Some(64), Some(48))
+    );
     assert_eq!(st["points"].as_u64(), Some(4000));
 }
 
@@ -114,7 +133,18 @@ fn render_a_volume_with_hits() {
     ok(&["synth", "sphere", "-o", s(&vol), "--size", "32"]);
     let (png, hits, stats) = (d.join("v.png"), d.join("h.ply"), d.join("s.json"));
     ok(&[
-        "render", s(&vol), "--iso", "127.5", "-o", s(&png), "--size", "40x40", "--hits", s(&hits), "--stats", s(&stats),
+        "render",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&png),
+        "--size",
+        "40x40",
+        "--hits",
+        s(&hits),
+        "--stats",
+        s(&stats),
     ]);
     let st = json(&stats);
     let n_hits = st["hits"].as_u64().unwrap() as usize;
@@ -134,20 +164,52 @@ fn render_a_volume_with_hits() {
 fn extract_preview_info_and_world_units() {
     let d = dir("preview");
     let vol = d.join("t.nrrd");
-    ok(&["synth", "torus", "-o", s(&vol), "--size", "32", "--spacing", "0.5,0.5,0.5"]);
+    ok(&[
+        "synth",
+        "torus",
+        "-o",
+        s(&vol),
+        "--size",
+        "32",
+        "--spacing",
+        "0.5,0.5,0.5",
+    ]);
     let info = String::from_utf8(ok(&["info", s(&vol)]).stdout).unwrap();
     assert!(info.contains("32 x 32 x 32 (32768 voxels)"), "{info}");
     assert!(info.contains("spacing: 0.5 0.5 0.5"), "{info}");
     assert!(info.contains("type:    u8"), "{info}");
     let (ply, png, st) = (d.join("t.ply"), d.join("t.png"), d.join("t.json"));
-    ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&ply), "--preview", s(&png), "--stats", s(&st)]);
+    ok(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&ply),
+        "--preview",
+        s(&png),
+        "--stats",
+        s(&st),
+    ]);
     let img = image::open(&png).unwrap().to_rgba8();
     let drawn = img.pixels().filter(|p| p[3] > 0).count();
     assert!(drawn > 1000, "the preview shows {drawn} pixels");
     // h in voxels (default 2) and in world units (--world: 1.0 = 2 voxels here)
     let h_vox = json(&st)["h"].as_f64().unwrap();
     assert!((h_vox - 1.0).abs() < 1e-9, "2 voxels of 0.5 = {h_vox}");
-    ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&ply), "--h", "1.5", "--world", "--stats", s(&st)]);
+    ok(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&ply),
+        "--h",
+        "1.5",
+        "--world",
+        "--stats",
+        s(&st),
+    ]);
     let st = json(&st);
     assert!((st["h"].as_f64().unwrap() - 1.5).abs() < 1e-9, "{st}");
     assert!((st["rho"].as_f64().unwrap() - 3.0).abs() < 1e-9, "{st}");
@@ -159,7 +221,16 @@ fn a_device_without_a_match_is_refused() {
     let vol = d.join("t.nrrd");
     ok(&["synth", "torus", "-o", s(&vol), "--size", "16"]);
     let out = d.join("x.ply");
-    let o = pss(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "--device", "no-such-device-xyz"]);
+    let o = pss(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&out),
+        "--device",
+        "no-such-device-xyz",
+    ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("no-such-device-xyz"), "{}", stderr(&o));
     assert!(!out.exists());
@@ -173,17 +244,57 @@ fn auto_falls_back_to_the_cpu_without_a_platform() {
     let empty = d.join("no-vendors");
     std::fs::create_dir_all(&empty).unwrap();
     let (out, st) = (d.join("x.ply"), d.join("s.json"));
-    let env = [("OCL_ICD_VENDORS", s(&empty)), ("OPENCL_VENDOR_PATH", s(&empty))];
-    let o = pss_env(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "--stats", s(&st)], &env);
+    let env = [
+        ("OCL_ICD_VENDORS", s(&empty)),
+        ("OPENCL_VENDOR_PATH", s(&empty)),
+    ];
+    let o = pss_env(
+        &[
+            "extract",
+            s(&vol),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&out),
+            "--stats",
+            s(&st),
+        ],
+        &env,
+    );
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("CPU"), "a notice names the fallback: {}", stderr(&o));
+    assert!(
+        stderr(&o).contains("CPU"),
+        "a notice names the fallback: {}",
+        stderr(&o)
+    );
     assert_eq!(json(&st)["backend"], "cpu");
     // the same points as the CPU backend chosen by name
     let out2 = d.join("y.ply");
-    ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out2), "--backend", "cpu"]);
+    ok(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&out2),
+        "--backend",
+        "cpu",
+    ]);
     assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&out2).unwrap());
     // asking for OpenCL there is refused, not answered by the CPU
-    let o = pss_env(&["extract", s(&vol), "--iso", "127.5", "-o", s(&d.join("z.ply")), "--backend", "opencl"], &env);
+    let o = pss_env(
+        &[
+            "extract",
+            s(&vol),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&d.join("z.ply")),
+            "--backend",
+            "opencl",
+        ],
+        &env,
+    );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!d.join("z.ply").exists());
 }

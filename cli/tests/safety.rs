@@ -45,7 +45,11 @@ fn refused(args: &[&str], phrases: &[&str]) {
     let o = pss(args);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
-    assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: one line, got {e}");
+    assert_eq!(
+        e.trim_end().lines().count(),
+        1,
+        "{args:?}: one line, got {e}"
+    );
     for p in phrases {
         assert!(e.contains(p), "{args:?}: {e:?} should say {p:?}");
     }
@@ -65,13 +69,31 @@ fn outputs_that_are_inputs_are_refused_and_the_input_kept() {
     let nrrd = synth(&d, "s.nrrd", "24");
     // the README's raw example: a .gltf's .bin sidecar would be the input
     let raw = d.join("vol.bin");
-    let o = pss(&["synth", "sphere", "-o", s(&d.join("v.nhdr")), "--size", "24"]);
+    let o = pss(&[
+        "synth",
+        "sphere",
+        "-o",
+        s(&d.join("v.nhdr")),
+        "--size",
+        "24",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     std::fs::rename(d.join("v.raw"), &raw).unwrap();
     let before = std::fs::read(&raw).unwrap();
     let gltf = d.join("vol.gltf");
     refused(
-        &["extract", s(&raw), "--dims", "24,24,24", "--dtype", "u8", "--iso", "127", "-o", s(&gltf)],
+        &[
+            "extract",
+            s(&raw),
+            "--dims",
+            "24,24,24",
+            "--dtype",
+            "u8",
+            "--iso",
+            "127",
+            "-o",
+            s(&gltf),
+        ],
         &["vol.gltf", "vol.bin"],
     );
     assert_eq!(std::fs::read(&raw).unwrap(), before, "the input changed");
@@ -80,7 +102,14 @@ fn outputs_that_are_inputs_are_refused_and_the_input_kept() {
     let other = d.join("keep.raw");
     std::fs::write(&other, b"user data").unwrap();
     refused(
-        &["synth", "torus", "-o", s(&d.join("keep.nhdr")), "--size", "16"],
+        &[
+            "synth",
+            "torus",
+            "-o",
+            s(&d.join("keep.nhdr")),
+            "--size",
+            "16",
+        ],
         &["keep.raw", "does not name"],
     );
     assert_eq!(std::fs::read(&other).unwrap(), b"user data");
@@ -105,7 +134,16 @@ fn outputs_that_are_inputs_are_refused_and_the_input_kept() {
     // the input's name given another way
     let dotted = format!("{}/./s.nrrd", s(&d));
     refused(
-        &["extract", s(&nrrd), "--iso", "127", "-o", "x.ply", "--stats", &dotted],
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127",
+            "-o",
+            "x.ply",
+            "--stats",
+            &dotted,
+        ],
         &["--stats must end in .json"],
     );
     assert_eq!(std::fs::read(&nrrd).unwrap(), vol, "the input changed");
@@ -131,11 +169,29 @@ fn outputs_that_are_each_other_or_mistyped_are_refused() {
         &["is the same file as", "a.ply"],
     );
     refused(
-        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "--stats", s(&a)],
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127",
+            "-o",
+            s(&a),
+            "--stats",
+            s(&a),
+        ],
         &["--stats must end in .json"],
     );
     refused(
-        &["extract", s(&nrrd), "--iso", "127", "-o", "-", "--stats", "-"],
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127",
+            "-o",
+            "-",
+            "--stats",
+            "-",
+        ],
         &["standard output", "-o", "--stats"],
     );
     let cloud = d.join("c.xyz");
@@ -148,7 +204,16 @@ fn outputs_that_are_each_other_or_mistyped_are_refused() {
     std::fs::write(&cloud, pts).unwrap();
     let png = d.join("out.png");
     refused(
-        &["render", s(&cloud), "-o", s(&png), "--hits", s(&png), "--size", "16x16"],
+        &[
+            "render",
+            s(&cloud),
+            "-o",
+            s(&png),
+            "--hits",
+            s(&png),
+            "--size",
+            "16x16",
+        ],
         &["--hits must end in .ply"],
     );
     assert!(!a.exists() && !png.exists());
@@ -163,30 +228,86 @@ fn a_failing_output_leaves_none_of_the_others() {
     let g = d.join("g.glb");
     // a missing directory is the user's: exit 2 before any work
     refused(
-        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "-o", "/missing/b.ply"],
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127",
+            "-o",
+            s(&a),
+            "-o",
+            "/missing/b.ply",
+        ],
         &["/missing/b.ply", "does not exist"],
     );
     refused(
-        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "--stats", "/missing/s.json"],
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127",
+            "-o",
+            s(&a),
+            "--stats",
+            "/missing/s.json",
+        ],
         &["/missing/s.json"],
     );
     refused(
-        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "--preview", "/missing/p.png"],
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127",
+            "-o",
+            s(&a),
+            "--preview",
+            "/missing/p.png",
+        ],
         &["/missing/p.png"],
     );
     // a directory as an output
     refused(
-        &["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "--stats", s(&d)],
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127",
+            "-o",
+            s(&a),
+            "--stats",
+            s(&d),
+        ],
         &["is a directory"],
     );
     // a full disk on a later output: exit 1, and the earlier outputs are gone
-    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "-o", s(&g), "-o", "/dev/full"]);
+    let o = pss(&[
+        "extract",
+        s(&nrrd),
+        "--iso",
+        "127",
+        "-o",
+        s(&a),
+        "-o",
+        s(&g),
+        "-o",
+        "/dev/full",
+    ]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("/dev/full"), "{}", stderr(&o));
     assert!(!a.exists() && !g.exists(), "an earlier output was left");
     assert!(temporaries(&d).is_empty(), "{:?}", temporaries(&d));
     // the same run without the full disk writes both
-    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&a), "-o", s(&g)]);
+    let o = pss(&[
+        "extract",
+        s(&nrrd),
+        "--iso",
+        "127",
+        "-o",
+        s(&a),
+        "-o",
+        s(&g),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(a.exists() && g.exists());
 }
@@ -204,7 +325,16 @@ fn signals_remove_every_temporary_file() {
         let out = d.join("out.ply");
         let glb = d.join("out.glb");
         let mut child = Command::new(env!("CARGO_BIN_EXE_pss"))
-            .args(["extract", s(&vol), "--iso", "0.5", "-o", s(&out), "-o", s(&glb)])
+            .args([
+                "extract",
+                s(&vol),
+                "--iso",
+                "0.5",
+                "-o",
+                s(&out),
+                "-o",
+                s(&glb),
+            ])
             .args(["--max-memory", "2M", "--backend", "cpu"])
             .stderr(Stdio::null())
             .spawn()
@@ -213,7 +343,10 @@ fn signals_remove_every_temporary_file() {
         let t = Instant::now();
         while temporaries(&d).iter().all(|n| n.contains("4194305")) {
             assert!(t.elapsed() < Duration::from_secs(120), "no spool appeared");
-            assert!(child.try_wait().unwrap().is_none(), "finished before the signal");
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "finished before the signal"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
         let k = Command::new("kill")
@@ -223,8 +356,15 @@ fn signals_remove_every_temporary_file() {
         assert!(k.success());
         let st = child.wait().unwrap();
         assert_eq!(st.code(), Some(code), "SIG{sig}");
-        assert!(temporaries(&d).is_empty(), "SIG{sig}: {:?}", temporaries(&d));
-        assert!(!out.exists() && !glb.exists(), "SIG{sig}: an output appeared");
+        assert!(
+            temporaries(&d).is_empty(),
+            "SIG{sig}: {:?}",
+            temporaries(&d)
+        );
+        assert!(
+            !out.exists() && !glb.exists(),
+            "SIG{sig}: an output appeared"
+        );
     }
 }
 
@@ -238,28 +378,50 @@ fn links_are_written_through_and_streams_directly() {
     std::os::unix::fs::symlink("real.ply", &link).unwrap();
     let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&link)]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert!(std::fs::symlink_metadata(&link)
+        .unwrap()
+        .file_type()
+        .is_symlink());
     let body = std::fs::read(&real).unwrap();
-    assert!(body.starts_with(b"ply\n"), "the link's target was not written");
+    assert!(
+        body.starts_with(b"ply\n"),
+        "the link's target was not written"
+    );
     // a dangling link: its target is created
     let dangling = d.join("dangling.ply");
     std::os::unix::fs::symlink("made.ply", &dangling).unwrap();
     let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&dangling)]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(d.join("made.ply").exists());
-    assert!(std::fs::symlink_metadata(&dangling).unwrap().file_type().is_symlink());
+    assert!(std::fs::symlink_metadata(&dangling)
+        .unwrap()
+        .file_type()
+        .is_symlink());
     // `-`: the PLY on standard output, the same bytes as the file
     let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", "-"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(o.stdout, body);
     // --stats through /dev/stdout (a link to a pipe here): JSON on stdout
-    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", s(&d.join("x.ply")), "--stats", "/dev/stdout"]);
+    let o = pss(&[
+        "extract",
+        s(&nrrd),
+        "--iso",
+        "127",
+        "-o",
+        s(&d.join("x.ply")),
+        "--stats",
+        "/dev/stdout",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["output_points"].as_u64().unwrap() > 0);
     // a FIFO: written directly, not replaced by a file
     let fifo = d.join("f.ply");
-    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    assert!(Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
     let reader = {
         let fifo = fifo.clone();
         std::thread::spawn(move || std::fs::read(fifo).unwrap())
@@ -268,15 +430,37 @@ fn links_are_written_through_and_streams_directly() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(reader.join().unwrap(), body);
     use std::os::unix::fs::FileTypeExt;
-    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+    assert!(std::fs::symlink_metadata(&fifo)
+        .unwrap()
+        .file_type()
+        .is_fifo());
     // a character device may take several outputs, and stays a device
-    let o = pss(&["extract", s(&nrrd), "--iso", "127", "-o", "/dev/null", "--stats", "/dev/null"]);
+    let o = pss(&[
+        "extract",
+        s(&nrrd),
+        "--iso",
+        "127",
+        "-o",
+        "/dev/null",
+        "--stats",
+        "/dev/null",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+    assert!(std::fs::metadata("/dev/null")
+        .unwrap()
+        .file_type()
+        .is_char_device());
     // a .gltf cannot be a stream (its .bin goes beside it)
     let gfifo = d.join("f.gltf");
-    assert!(Command::new("mkfifo").arg(&gfifo).status().unwrap().success());
-    refused(&["extract", s(&nrrd), "--iso", "127", "-o", s(&gfifo)], &["cannot be a stream"]);
+    assert!(Command::new("mkfifo")
+        .arg(&gfifo)
+        .status()
+        .unwrap()
+        .success());
+    refused(
+        &["extract", s(&nrrd), "--iso", "127", "-o", s(&gfifo)],
+        &["cannot be a stream"],
+    );
 }
 
 #[test]
@@ -285,16 +469,41 @@ fn iteration_counts_are_capped() {
     let nrrd = synth(&d, "s.nrrd", "16");
     for flag in ["--iters", "--corr-iters"] {
         refused(
-            &["extract", s(&nrrd), "--iso", "127", "-o", s(&d.join("a.ply")), flag, "1000000000"],
+            &[
+                "extract",
+                s(&nrrd),
+                "--iso",
+                "127",
+                "-o",
+                s(&d.join("a.ply")),
+                flag,
+                "1000000000",
+            ],
             &[flag, "1 to 64"],
         );
     }
     refused(
-        &["project", s(&nrrd), "-o", s(&d.join("a.ply")), "--iterations", "1000000000"],
+        &[
+            "project",
+            s(&nrrd),
+            "-o",
+            s(&d.join("a.ply")),
+            "--iterations",
+            "1000000000",
+        ],
         &["--iterations", "1 to 64"],
     );
     refused(
-        &["render", s(&nrrd), "--iso", "127", "-o", s(&d.join("a.png")), "--iterations", "0"],
+        &[
+            "render",
+            s(&nrrd),
+            "--iso",
+            "127",
+            "-o",
+            s(&d.join("a.png")),
+            "--iterations",
+            "0",
+        ],
         &["--iterations", "1 to 64"],
     );
 }
@@ -304,10 +513,22 @@ fn degenerate_cameras_are_refused() {
     let d = dir("camera");
     let nrrd = synth(&d, "s.nrrd", "24");
     let png = d.join("a.png");
-    let base = ["render", s(&nrrd), "--iso", "127", "-o", s(&png), "--size", "16x16"];
+    let base = [
+        "render",
+        s(&nrrd),
+        "--iso",
+        "127",
+        "-o",
+        s(&png),
+        "--size",
+        "16x16",
+    ];
     let cases: [(&[&str], &str); 6] = [
         (&["--eye", "5,5,5", "--target", "5,5,5"], "must differ"),
-        (&["--eye", "0,0,50", "--target", "0,0,0", "--up", "0,0,1"], "parallel"),
+        (
+            &["--eye", "0,0,50", "--target", "0,0,0", "--up", "0,0,1"],
+            "parallel",
+        ),
         (&["--up", "0,0,0"], "--up must not be zero"),
         (&["--eye", "nan,0,0"], "--eye"),
         (&["--target", "0,inf,0"], "--target"),
@@ -328,13 +549,20 @@ fn sizes_beyond_memory_are_refused_before_allocating() {
     let limited = |args: &str| -> Output {
         Command::new("sh")
             .arg("-c")
-            .arg(format!("ulimit -v 2097152; exec {} {args}", env!("CARGO_BIN_EXE_pss")))
+            .arg(format!(
+                "ulimit -v 2097152; exec {} {args}",
+                env!("CARGO_BIN_EXE_pss")
+            ))
             .output()
             .unwrap()
     };
     for args in [
         format!("synth sphere -o {} --size 2048", s(&d.join("big.nrrd"))),
-        format!("render {} --iso 127 -o {} --size 16384x16384", s(&nrrd), s(&d.join("big.png"))),
+        format!(
+            "render {} --iso 127 -o {} --size 16384x16384",
+            s(&nrrd),
+            s(&d.join("big.png"))
+        ),
     ] {
         let o = limited(&args);
         let e = stderr(&o);
@@ -343,10 +571,22 @@ fn sizes_beyond_memory_are_refused_before_allocating() {
         assert!(!e.contains("memory allocation"), "{e}");
     }
     assert!(!d.join("big.nrrd").exists() && !d.join("big.png").exists());
-    refused(&["bench", "extract", "--size", "100000"], &["--size 100000"]);
+    refused(
+        &["bench", "extract", "--size", "100000"],
+        &["--size 100000"],
+    );
     for sp in ["0,0,0", "nan,1,1", "1,-1,1"] {
         refused(
-            &["synth", "sphere", "-o", s(&d.join("z.nrrd")), "--size", "8", "--spacing", sp],
+            &[
+                "synth",
+                "sphere",
+                "-o",
+                s(&d.join("z.nrrd")),
+                "--size",
+                "8",
+                "--spacing",
+                sp,
+            ],
             &["--spacing"],
         );
     }
@@ -363,9 +603,26 @@ fn gzipped_raw_volumes_are_volumes_for_every_command() {
     let gz = d.join("x_16x16x16_uint8.raw.gz");
     let mut enc = flate2_like_gzip(&raw);
     std::fs::write(&gz, &mut enc).unwrap();
-    let o = pss(&["render", s(&gz), "--iso", "127", "-o", s(&d.join("x.png")), "--size", "32x32"]);
+    let o = pss(&[
+        "render",
+        s(&gz),
+        "--iso",
+        "127",
+        "-o",
+        s(&d.join("x.png")),
+        "--size",
+        "32x32",
+    ]);
     assert!(o.status.success(), "render: {}", stderr(&o));
-    let o = pss(&["mesh", s(&gz), "--iso", "127", "--marching-cubes", "-o", s(&d.join("x.obj"))]);
+    let o = pss(&[
+        "mesh",
+        s(&gz),
+        "--iso",
+        "127",
+        "--marching-cubes",
+        "-o",
+        s(&d.join("x.obj")),
+    ]);
     assert!(o.status.success(), "mesh: {}", stderr(&o));
     let o = pss(&["extract", s(&gz), "--iso", "127", "-o", s(&d.join("x.ply"))]);
     assert!(o.status.success(), "extract: {}", stderr(&o));

@@ -263,6 +263,7 @@ impl Poly4x8 {
 /// Twin of `exp_neg`: `exp(x)` for `x <= 0` to about 4e-7 relative, 0 below
 /// -64 ln 2, by the same operations as the kernel.
 #[inline]
+#[allow(clippy::approx_constant)] // the kernel's literal, digit for digit
 pub fn exp_neg(x: f32) -> f32 {
     let t = (x * 1.442_695_f32).max(-64.0);
     // round to nearest (even) by the 1.5 * 2^23 trick: no SSE4.1 needed

@@ -1,0 +1,95 @@
+//! `pss convert`: points between PLY, glTF and text formats.
+
+use super::*;
+
+#[derive(Args)]
+pub struct ConvertArgs {
+    /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz, optionally .gz.
+    input: PathBuf,
+    /// .ply (surfel or --format 3dgs), .glb / .gltf (--splats points|discs), .xyz, .obj, .off; repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    #[command(flatten)]
+    out: OutputArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
+}
+
+/// Converts between point formats. Normals the input lacks are estimated by
+/// one local fit per point (positions unchanged); radii it lacks are the mean
+/// sample spacing; colours it lacks are a light grey.
+pub fn convert(a: ConvertArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input);
+    for o in &a.output {
+        plan.output("-o", o, &outputs::CONVERT)?;
+    }
+    plan.check()?;
+    let cloud = read_cloud(&a.input)?;
+    check_cloud_memory(&a.input, &cloud)?;
+    let needs_normals = cloud
+        .nrm
+        .as_ref()
+        .is_none_or(|v| v.iter().any(|n| n.iter().all(|&x| x == 0.0)));
+    let needs_radius = cloud
+        .radius
+        .as_ref()
+        .is_none_or(|v| v.iter().any(|&r| r <= 0.0));
+    let estimated = if needs_normals {
+        let backend = a.backend.open()?;
+        Some(
+            pss::project::estimate_normals(&cloud, &backend)
+                .map_err(blame(&a.input, "converting"))?,
+        )
+    } else {
+        None
+    };
+    let spacing = if needs_radius {
+        pss::project::mean_spacing(&cloud.pos).unwrap_or(0.0) as f32
+    } else {
+        0.0
+    };
+    let n = cloud.len();
+    let mut pts = pss_core::PointSet::default();
+    for i in 0..n {
+        pts.pos.push(cloud.pos[i]);
+        let given = cloud
+            .nrm
+            .as_ref()
+            .map(|v| v[i])
+            .filter(|m| m.iter().any(|&x| x != 0.0));
+        pts.nrm.push(
+            given
+                .or_else(|| estimated.as_ref().map(|e| e[i]))
+                .unwrap_or([0.0, 0.0, 1.0]),
+        );
+        pts.radius.push(
+            cloud
+                .radius
+                .as_ref()
+                .map(|r| r[i])
+                .filter(|&r| r > 0.0)
+                .unwrap_or(spacing),
+        );
+        pts.quality.push(0.0);
+        pts.color.push(
+            cloud
+                .color
+                .as_ref()
+                .map_or(pss_core::DEFAULT_COLOR, |c| c[i]),
+        );
+    }
+    for o in &a.output {
+        write_points(o, &pts, &a.out)?;
+    }
+    eprintln!(
+        "wrote {n} points to {}{}",
+        names(&a.output),
+        if needs_normals {
+            " (normals estimated)"
+        } else {
+            ""
+        }
+    );
+    Ok(())
+}

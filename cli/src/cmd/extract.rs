@@ -1,0 +1,102 @@
+//! `pss extract`: a volume's point set surface, streamed brick by brick to every output.
+
+use super::*;
+
+#[derive(Args)]
+pub struct ExtractArgs {
+    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, raw).
+    input: PathBuf,
+    /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin); repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    #[command(flatten)]
+    pss: PssArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Write statistics (counts, seconds per stage, device) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+    /// Also write a shaded front view of the points as PNG.
+    #[arg(long, value_name = "FILE.png")]
+    preview: Option<PathBuf>,
+    #[command(flatten)]
+    out: OutputArgs,
+    #[command(flatten)]
+    raw: RawArgs,
+}
+
+pub fn extract(a: ExtractArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input);
+    for o in &a.output {
+        plan.output("-o", o, &outputs::POINTS)?;
+    }
+    side_outputs(&mut plan, a.stats.as_deref(), a.preview.as_deref())?;
+    plan.check()?;
+    let opts = a.pss.options()?;
+    let backend = a.backend.open()?;
+    let t = Instant::now();
+    let vol = read(&a.input, &a.raw)?;
+    let read_s = t.elapsed().as_secs_f64();
+    let missing = vol.missing_count();
+    if missing > 0 {
+        eprintln!(
+            "pss: {}: {missing} NaN/Inf voxels treated as missing",
+            a.input.display()
+        );
+    }
+    let pb = progress_bar();
+    let progress = report_to(&pb);
+    // every output streams brick by brick; nothing appears unless all succeed
+    let mut sinks = a
+        .output
+        .iter()
+        .map(|o| pss_io::sink::open(o, a.out.format()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let o = vol.origin;
+    let far = [0, 1, 2].map(|ax| (o[ax] + (vol.dims[ax] - 1) as f64 * vol.spacing[ax]) as f32);
+    let mut canvas = a
+        .preview
+        .as_ref()
+        .map(|_| pss_io::preview::Canvas::new(768, o.map(|x| x as f32), far));
+    let mut write_s = 0.0;
+    let result = pss::extract::extract_each(&vol, &opts, &backend, &progress, &mut |pts| {
+        let t = Instant::now();
+        for s in &mut sinks {
+            s.push(&pts)?;
+        }
+        if let Some(c) = &mut canvas {
+            c.draw(&pts);
+        }
+        write_s += t.elapsed().as_secs_f64();
+        Ok(())
+    });
+    let mut stats = result.map_err(blame(&a.input, "extracting"))?;
+    pb.finish_and_clear();
+    stats.input = a.input.display().to_string();
+    stats.seconds.read = read_s;
+    let t = Instant::now();
+    for s in sinks {
+        s.finish()?;
+    }
+    if let (Some(p), Some(c)) = (&a.preview, &canvas) {
+        c.save(p)?;
+    }
+    stats.seconds.write = write_s + t.elapsed().as_secs_f64();
+    write_stats(a.stats.as_deref(), &stats)?;
+    eprintln!(
+        "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
+        stats.output_points,
+        names(&a.output),
+        stats.candidates,
+        stats.dropped,
+        stats.backend,
+        stats.device,
+        stats.seconds.read
+            + stats.seconds.weights
+            + stats.seconds.predictor
+            + stats.seconds.corrector
+            + stats.seconds.write
+    );
+    Ok(())
+}

@@ -1,0 +1,111 @@
+//! `pss mesh`: triangle meshes of a volume or a cloud.
+
+use super::*;
+
+#[derive(Args)]
+pub struct MeshArgs {
+    /// A volume (extracted first, with the extraction's flags) or a point
+    /// cloud (projected onto its PSS first).
+    input: PathBuf,
+    /// Output mesh: .glb, .gltf, .ply or .obj; repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    /// The classic marching-cubes mesh of a volume instead of the PSS mesh.
+    #[arg(long)]
+    marching_cubes: bool,
+    #[command(flatten)]
+    pss: PssArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
+    #[command(flatten)]
+    raw: RawArgs,
+}
+
+pub fn mesh(a: MeshArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input);
+    for o in &a.output {
+        plan.output("-o", o, &outputs::MESH)?;
+    }
+    plan.check()?;
+    let volume = is_volume_name(&a.input, &a.raw);
+    let t = Instant::now();
+    let m = if a.marching_cubes {
+        if !volume {
+            return Err(user(format!(
+                "{}: --marching-cubes needs a volume",
+                a.input.display()
+            )));
+        }
+        let iso = a
+            .pss
+            .iso
+            .ok_or_else(|| user("--marching-cubes needs --iso V"))?;
+        let vol = read(&a.input, &a.raw)?;
+        let (lo, hi) = vol.value_range().ok_or_else(|| {
+            user(format!(
+                "{}: the volume has no finite samples",
+                a.input.display()
+            ))
+        })?;
+        if !(iso > lo as f64 && iso < hi as f64) {
+            return Err(user(format!(
+                "{}: iso-value {iso} is outside the data range [{lo}, {hi}]",
+                a.input.display()
+            )));
+        }
+        pss_core::mesh::marching_cubes(&vol, iso as f32)
+    } else {
+        let backend = a.backend.open()?;
+        let pts = if volume {
+            let vol = read(&a.input, &a.raw)?;
+            let opts = a.pss.options()?;
+            pss::extract(&vol, &opts, &backend, &|_, _, _| {})
+                .map_err(blame(&a.input, "meshing"))?
+                .points
+        } else {
+            let cloud = read_cloud(&a.input)?;
+            check_cloud_memory(&a.input, &cloud)?;
+            check_cloud_memory(&a.input, &cloud)?;
+            let opts = pss::project::ProjectOptions {
+                h: a.pss.h,
+                radius: a.pss.radius,
+                iterations: 2,
+            };
+            pss::project::project(&cloud, &opts, &backend, &|_, _, _| {})
+                .map_err(blame(&a.input, "meshing"))?
+                .points
+        };
+        pss::meshing::mesh_points(&pts).ok_or_else(|| {
+            user(format!(
+                "{}: the points have no spacing to mesh with",
+                a.input.display()
+            ))
+        })?
+    };
+    let mesh_s = t.elapsed().as_secs_f64();
+    let q = m.quality();
+    for o in &a.output {
+        pss_io::meshio::write_mesh(o, &m)?;
+    }
+    let r = q.edges;
+    eprintln!(
+        "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident and {} unreferenced vertices, {} components, Euler characteristic {})",
+        m.pos.len(),
+        m.tri.len(),
+        names(&a.output),
+        mesh_s,
+        if q.is_watertight() { "watertight" } else { "not watertight" },
+        r.boundary,
+        r.non_manifold,
+        r.inconsistent,
+        r.edges,
+        q.zero_area,
+        q.duplicate_faces,
+        q.coincident_vertices,
+        q.unreferenced,
+        q.components,
+        q.euler
+    );
+    Ok(())
+}

@@ -1,0 +1,450 @@
+//! The commands, one file each; the flags and helpers they share are here.
+
+mod convert;
+mod extract;
+mod info;
+mod mesh;
+mod project;
+mod render;
+mod synth;
+
+pub use convert::{convert, ConvertArgs};
+pub use extract::{extract, ExtractArgs};
+pub use info::{info, InfoArgs};
+pub use mesh::{mesh, MeshArgs};
+pub use project::{project, ProjectArgs};
+pub use render::{render, RenderArgs};
+pub use synth::{synth, SynthArgs};
+
+use crate::outputs::{self, Plan};
+use crate::UserError;
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use pss::{Backend, BackendChoice, ExtractOptions, Stage, SurfaceOpt};
+use pss_core::synth::{Shape, Spec};
+use pss_core::{DType, Volume};
+use pss_io::raw::RawOptions;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn user(msg: impl Into<String>) -> anyhow::Error {
+    UserError(msg.into()).into()
+}
+
+fn parse3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
+    let v: Vec<T> = s
+        .split(',')
+        .map(|x| x.trim().parse::<T>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))?;
+    v.try_into()
+        .map_err(|_| format!("expected three comma-separated numbers, got {s:?}"))
+}
+
+/// The most iterations any stage takes: more never converge further, and a
+/// huge count would run for ever.
+pub const MAX_ITERATIONS: u32 = 64;
+
+fn iterations(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<u32>() {
+        Ok(n) if (1..=MAX_ITERATIONS).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "expected 1 to {MAX_ITERATIONS} iterations, got {s:?}"
+        )),
+    }
+}
+
+fn parse_dtype(s: &str) -> Result<DType, String> {
+    DType::parse(s)
+        .ok_or_else(|| format!("unknown type {s:?} (u8, i8, u16, i16, u32, i32, f32, f64)"))
+}
+
+/// How to read a headerless raw volume (ignored for NRRD and NIfTI).
+#[derive(Args, Clone, Debug, Default)]
+pub struct RawArgs {
+    /// Raw volume dims X,Y,Z (x fastest in memory).
+    #[arg(long, value_parser = parse3::<usize>, value_name = "X,Y,Z")]
+    dims: Option<[usize; 3]>,
+    /// Raw sample type: u8|i8|u16|i16|u32|i32|f32|f64.
+    #[arg(long, value_parser = parse_dtype)]
+    dtype: Option<DType>,
+    /// Raw voxel spacing (world units).
+    #[arg(long, value_parser = parse3::<f64>, value_name = "SX,SY,SZ")]
+    spacing: Option<[f64; 3]>,
+    /// Raw volume origin (world units).
+    #[arg(long, value_parser = parse3::<f64>, value_name = "X,Y,Z", allow_hyphen_values = true)]
+    origin: Option<[f64; 3]>,
+    /// Raw byte order.
+    #[arg(long, value_enum, default_value = "little")]
+    endian: Endian,
+}
+
+#[derive(Clone, Copy, Debug, Default, ValueEnum)]
+enum Endian {
+    #[default]
+    Little,
+    Big,
+}
+
+impl RawArgs {
+    fn options(&self) -> RawOptions {
+        RawOptions {
+            dims: self.dims,
+            dtype: self.dtype,
+            spacing: self.spacing,
+            origin: self.origin,
+            big_endian: matches!(self.endian, Endian::Big),
+        }
+    }
+}
+
+fn read(path: &Path, raw: &RawArgs) -> Result<Volume> {
+    Ok(pss_io::read_volume(path, &raw.options())?)
+}
+
+pub fn devices() -> Result<()> {
+    let n = pss_cl::probe();
+    if n == 0 {
+        println!(
+            "no OpenCL platform found (install pocl-opencl-icd, or a GPU driver's OpenCL ICD)"
+        );
+        return Ok(());
+    }
+    for (i, (_, _, d)) in pss_cl::devices().into_iter().enumerate() {
+        println!(
+            "[{i}] {} | {} | {} | {} compute units | {} MiB global, {} MiB max allocation",
+            d.platform,
+            d.name,
+            d.version,
+            d.compute_units,
+            d.global_mem >> 20,
+            d.max_alloc >> 20
+        );
+    }
+    Ok(())
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum BackendArg {
+    Auto,
+    Opencl,
+    Cpu,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum StageArg {
+    Predictor,
+    Corrector,
+}
+
+/// Where the kernels run.
+#[derive(Args, Clone, Debug)]
+pub struct BackendArgs {
+    /// auto: OpenCL when a platform exists, else the CPU reference.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: BackendArg,
+    /// Use the first OpenCL device whose "platform / name" contains this.
+    #[arg(long)]
+    pub device: Option<String>,
+}
+
+impl BackendArgs {
+    pub fn open(&self) -> Result<Backend> {
+        let choice = match self.backend {
+            BackendArg::Auto => BackendChoice::Auto,
+            BackendArg::Opencl => BackendChoice::OpenCl,
+            BackendArg::Cpu => BackendChoice::Cpu,
+        };
+        let (b, notice) = Backend::open(choice, self.device.as_deref()).map_err(|e| match e {
+            pss::ClError::NoDevice(_) | pss::ClError::NoPlatform => user(e.to_string()),
+            e => anyhow::Error::new(e),
+        })?;
+        if let Some(n) = notice {
+            eprintln!("pss: {n}");
+        }
+        Ok(b)
+    }
+}
+
+/// The PSS parameters (ALGORITHM.md section 7).
+#[derive(Args, Clone, Debug)]
+pub struct PssArgs {
+    /// Extract the iso-surface f = V.
+    #[arg(
+        long,
+        value_name = "V",
+        allow_hyphen_values = true,
+        conflicts_with = "gradient"
+    )]
+    pub iso: Option<f64>,
+    /// Extract the surfaces of high gradient magnitude instead.
+    #[arg(long)]
+    pub gradient: bool,
+    /// Gradient mode: candidates have q2 = (|grad f| / max)^2 above this.
+    #[arg(long, default_value_t = 0.5, requires = "gradient")]
+    pub threshold: f64,
+    /// predictor: stop after the WLS predictor; corrector: predictor then MLS corrector.
+    #[arg(long, value_enum, default_value = "corrector")]
+    pub stage: StageArg,
+    /// Smoothing length h in voxels [default: 2].
+    #[arg(long)]
+    pub h: Option<f64>,
+    /// Neighbourhood radius rho in voxels [default: 2h].
+    #[arg(long)]
+    pub radius: Option<f64>,
+    /// Iso weight width k in value units [default: 15% of the signal range, the 0.1-99.9 percentiles of the 3x3x3-smoothed volume].
+    #[arg(long)]
+    pub k: Option<f64>,
+    /// Candidate band |V - f| < tau in value units [default: k].
+    #[arg(long)]
+    pub tau: Option<f64>,
+    /// Corrector weight mix a1 (a2 = 1 - a1).
+    #[arg(long, default_value_t = 0.5)]
+    pub a1: f64,
+    /// Predictor iterations (1 to 64).
+    #[arg(long, default_value_t = 4, value_parser = iterations)]
+    pub iters: u32,
+    /// Corrector iterations (1 to 64).
+    #[arg(long, default_value_t = 3, value_parser = iterations)]
+    pub corr_iters: u32,
+    /// --h and --radius are in world units instead of voxels.
+    #[arg(long)]
+    pub world: bool,
+    /// Device memory for the volume's weights (bytes; K, M, G suffixes); larger
+    /// volumes are processed in bricks [default: half the device memory].
+    #[arg(long, value_parser = parse_bytes, value_name = "BYTES")]
+    pub max_memory: Option<u64>,
+}
+
+fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (num, mul) = match t.char_indices().last() {
+        Some((i, 'K' | 'k')) => (&t[..i], 1u64 << 10),
+        Some((i, 'M' | 'm')) => (&t[..i], 1 << 20),
+        Some((i, 'G' | 'g')) => (&t[..i], 1 << 30),
+        _ => (t, 1),
+    };
+    num.parse::<u64>()
+        .ok()
+        .and_then(|n| n.checked_mul(mul))
+        .ok_or_else(|| format!("expected bytes like 512M, got {s:?}"))
+}
+
+impl PssArgs {
+    pub fn options(&self) -> Result<ExtractOptions> {
+        let surface = match (self.iso, self.gradient) {
+            (Some(v), false) => SurfaceOpt::Iso(v),
+            (None, true) => SurfaceOpt::Gradient(Some(self.threshold)),
+            _ => return Err(user("give --iso V or --gradient")),
+        };
+        Ok(ExtractOptions {
+            surface,
+            stage: match self.stage {
+                StageArg::Predictor => Stage::Predictor,
+                StageArg::Corrector => Stage::Corrector,
+            },
+            h: self.h,
+            radius: self.radius,
+            k: self.k,
+            tau: self.tau,
+            a1: self.a1,
+            pred_iters: self.iters,
+            corr_iters: self.corr_iters,
+            world_units: self.world,
+            max_memory: self.max_memory,
+        })
+    }
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum PlyFormatArg {
+    /// x y z nx ny nz radius red green blue quality (MeshLab, CloudCompare)
+    Surfel,
+    /// 3D Gaussian Splatting layout, for splat viewers
+    #[value(name = "3dgs")]
+    Gaussian,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum SplatsArg {
+    /// glTF POINTS with POSITION, NORMAL, COLOR_0, _RADIUS
+    Points,
+    /// each point a hexagonal disc of its radius (triangles)
+    Discs,
+    /// one disc mesh instanced per point (EXT_mesh_gpu_instancing)
+    Instanced,
+}
+
+/// How points are written (beyond the file extension).
+#[derive(Args, Clone, Debug)]
+pub struct OutputArgs {
+    /// PLY layout.
+    #[arg(long, value_enum, default_value = "surfel")]
+    format: PlyFormatArg,
+    /// glTF geometry.
+    #[arg(long, value_enum, default_value = "points")]
+    splats: SplatsArg,
+    /// ascii PLY instead of binary little-endian.
+    #[arg(long)]
+    ascii: bool,
+}
+
+impl OutputArgs {
+    pub fn format(&self) -> pss_io::sink::OutputFormat {
+        pss_io::sink::OutputFormat {
+            ply: match self.format {
+                PlyFormatArg::Surfel => pss_io::ply::PlyKind::Surfel,
+                PlyFormatArg::Gaussian => pss_io::ply::PlyKind::Gaussian,
+            },
+            ascii: self.ascii,
+            gltf: match self.splats {
+                SplatsArg::Points => pss_io::gltf::GltfKind::Points,
+                SplatsArg::Discs => pss_io::gltf::GltfKind::Discs,
+                SplatsArg::Instanced => pss_io::gltf::GltfKind::Instanced,
+            },
+        }
+    }
+}
+
+/// Writes points by extension (and the output flags).
+pub fn write_points(path: &Path, pts: &pss_core::PointSet, out: &OutputArgs) -> Result<()> {
+    if let Some(r) = pss_io::text::write(path, pts) {
+        return Ok(r?);
+    }
+    let mut sink = pss_io::sink::open(path, out.format())?;
+    sink.push(pts)?;
+    sink.finish()?;
+    Ok(())
+}
+
+/// Pipeline errors that say whether the input or options caused them.
+trait Blame: std::error::Error + Send + Sync + 'static {
+    fn is_user_error(&self) -> bool;
+}
+
+impl Blame for pss::ExtractError {
+    fn is_user_error(&self) -> bool {
+        pss::ExtractError::is_user_error(self)
+    }
+}
+
+impl Blame for pss::project::ProjectError {
+    fn is_user_error(&self) -> bool {
+        pss::project::ProjectError::is_user_error(self)
+    }
+}
+
+/// Maps a pipeline error on `input`: the user's (exit 2, one line naming the
+/// file) or ours (with `doing` as context).
+fn blame<'a, E: Blame>(
+    input: &'a Path,
+    doing: &'static str,
+) -> impl FnOnce(E) -> anyhow::Error + 'a {
+    move |e| {
+        if e.is_user_error() {
+            user(format!("{}: {e}", input.display()))
+        } else {
+            anyhow::Error::new(e).context(format!("{doing} {}", input.display()))
+        }
+    }
+}
+
+/// Reads a point cloud, telling how many NaN points were dropped.
+fn read_cloud(path: &Path) -> Result<pss_core::Cloud> {
+    let cloud = pss_io::cloud::read(path)?;
+    if cloud.dropped_nan > 0 {
+        eprintln!(
+            "pss: {}: {} points with NaN coordinates dropped",
+            path.display(),
+            cloud.dropped_nan
+        );
+    }
+    Ok(cloud)
+}
+
+/// Adds `--stats` and `--preview` to a command's plan.
+fn side_outputs(plan: &mut Plan, stats: Option<&Path>, preview: Option<&Path>) -> Result<()> {
+    if let Some(p) = stats {
+        plan.output("--stats", p, &outputs::JSON)?;
+    }
+    if let Some(p) = preview {
+        plan.output("--preview", p, &outputs::PNG)?;
+    }
+    Ok(())
+}
+
+/// Bytes per point that projection and rendering allocate beyond the cloud
+/// itself: sorted coordinates, frames, colours, ball registrations and the
+/// host's sorted copy (README, "Point clouds"), with room for the outputs.
+const BYTES_PER_CLOUD_POINT: u128 = 128;
+
+/// Checks, before the grids are built, that a cloud's working memory fits.
+fn check_cloud_memory(path: &Path, cloud: &pss_core::Cloud) -> Result<()> {
+    pss_io::check_memory(
+        &format!("the grids and frames of {} points", cloud.len()),
+        cloud.len() as u128 * BYTES_PER_CLOUD_POINT,
+    )
+    .map_err(|e| user(format!("{}: {e}", path.display())))
+}
+
+/// Writes `--stats` JSON atomically, when asked for.
+pub fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<()> {
+    if let Some(s) = path {
+        let text = serde_json::to_string_pretty(stats)?;
+        pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
+            .context("writing stats")?;
+    }
+    Ok(())
+}
+
+/// `a and b and c`, for the closing line of a command.
+fn names(paths: &[PathBuf]) -> String {
+    paths
+        .iter()
+        .map(|o| o.display().to_string())
+        .collect::<Vec<_>>()
+        .join(" and ")
+}
+
+/// The pipelines' progress callback, drawing on `pb`.
+fn report_to(pb: &ProgressBar) -> impl Fn(&str, usize, usize) + '_ {
+    move |stage: &str, done: usize, total: usize| {
+        pb.set_message(stage.to_string());
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    }
+}
+
+fn progress_bar() -> ProgressBar {
+    let pb = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} ({eta})")
+            .unwrap()
+            .progress_chars("=> "),
+    );
+    pb
+}
+
+/// Whether `render` and `mesh` read `p` as a volume: raw flags, a volume
+/// extension (`.nrrd`, `.nhdr`, `.nii`, `.raw`, each optionally `.gz`), or
+/// a raw name with dims and type (`x_16x16x16_uint8.bin`); cloud
+/// extensions (`.ply`, `.off`, `.obj`, `.xyz`, `.pts`, `.txt`) are clouds.
+pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
+    let lower = p
+        .file_name()
+        .map(|n| n.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    let base = lower.strip_suffix(".gz").unwrap_or(&lower);
+    if raw.dims.is_some()
+        || [".nrrd", ".nhdr", ".nii", ".raw"]
+            .iter()
+            .any(|e| base.ends_with(e))
+    {
+        return true;
+    }
+    let cloud = [".ply", ".off", ".obj", ".xyz", ".pts", ".txt"]
+        .iter()
+        .any(|e| base.ends_with(e));
+    !cloud && matches!(pss_io::raw::from_name(p), (Some(_), Some(_)))
+}

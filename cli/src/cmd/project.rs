@@ -1,0 +1,79 @@
+//! `pss project`: every point of a cloud moved onto its point set surface.
+
+use super::*;
+
+#[derive(Args)]
+pub struct ProjectArgs {
+    /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz.
+    input: PathBuf,
+    /// Output points: .ply, .glb or .gltf; repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    /// Smoothing length h in world units [default: 2.5x the mean sample spacing].
+    #[arg(long)]
+    h: Option<f64>,
+    /// Range query radius rho in world units [default: 2h].
+    #[arg(long)]
+    radius: Option<f64>,
+    /// Projection iterations (1 to 64).
+    #[arg(long, default_value_t = 2, value_parser = iterations)]
+    iterations: u32,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Write statistics as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+    /// Also write a shaded front view of the points as PNG.
+    #[arg(long, value_name = "FILE.png")]
+    preview: Option<PathBuf>,
+    #[command(flatten)]
+    out: OutputArgs,
+}
+
+pub fn project(a: ProjectArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input);
+    for o in &a.output {
+        plan.output("-o", o, &outputs::POINTS)?;
+    }
+    side_outputs(&mut plan, a.stats.as_deref(), a.preview.as_deref())?;
+    plan.check()?;
+    let backend = a.backend.open()?;
+    let t = Instant::now();
+    let cloud = read_cloud(&a.input)?;
+    check_cloud_memory(&a.input, &cloud)?;
+    let read_s = t.elapsed().as_secs_f64();
+    let opts = pss::project::ProjectOptions {
+        h: a.h,
+        radius: a.radius,
+        iterations: a.iterations,
+    };
+    let pb = progress_bar();
+    let progress = report_to(&pb);
+    let result = pss::project::project(&cloud, &opts, &backend, &progress)
+        .map_err(blame(&a.input, "projecting"))?;
+    pb.finish_and_clear();
+    let mut stats = result.stats;
+    stats.input = a.input.display().to_string();
+    stats.seconds.read = read_s;
+    let t = Instant::now();
+    for o in &a.output {
+        write_points(o, &result.points, &a.out)?;
+    }
+    stats.seconds.write = t.elapsed().as_secs_f64();
+    if let Some(p) = &a.preview {
+        pss_io::preview::write_png(p, &result.points, 768)?;
+    }
+    write_stats(a.stats.as_deref(), &stats)?;
+    eprintln!(
+        "wrote {} projected points to {} ({} dropped, h {:.4}, {} on {}, {:.2} s)",
+        stats.output_points,
+        names(&a.output),
+        stats.dropped,
+        stats.h,
+        stats.backend,
+        stats.device,
+        stats.seconds.read + stats.seconds.grid + stats.seconds.project + stats.seconds.write
+    );
+    Ok(())
+}

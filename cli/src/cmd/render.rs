@@ -1,0 +1,260 @@
+//! `pss render`: ray tracing a cloud's PSS, or ray casting a volume's.
+
+use super::*;
+
+fn parse_size(s: &str) -> Result<[u32; 2], String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WxH, got {s:?}"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad width in {s:?}"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad height in {s:?}"))?;
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(format!("size {s:?} must be between 1x1 and 16384x16384"));
+    }
+    Ok([w, h])
+}
+
+#[derive(Args)]
+pub struct RenderArgs {
+    /// Point cloud (.ply, .off, .obj, .xyz, optionally .gz).
+    input: PathBuf,
+    /// Output image (.png).
+    #[arg(short, long)]
+    output: PathBuf,
+    #[arg(long, value_parser = parse_size, default_value = "512x512", value_name = "WxH")]
+    size: [u32; 2],
+    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    eye: Option<[f32; 3]>,
+    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    target: Option<[f32; 3]>,
+    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    up: Option<[f32; 3]>,
+    /// Vertical field of view in degrees.
+    #[arg(long, default_value_t = 40.0)]
+    fov: f32,
+    /// Iterations of the ray-PSS intersection (section 6), 1 to 64.
+    #[arg(long, default_value_t = 2, value_parser = iterations)]
+    iterations: u32,
+    /// One reflection bounce.
+    #[arg(long)]
+    reflect: bool,
+    /// Shadow rays toward the light.
+    #[arg(long)]
+    shadows: bool,
+    /// Point light position [default: above and left of the camera].
+    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    light: Option<[f32; 3]>,
+    /// Write the primary hits as PLY: x y z nx ny nz px py.
+    #[arg(long, value_name = "HITS.ply")]
+    hits: Option<PathBuf>,
+    /// Smoothing length h: clouds in world units [default: 2.5x the mean
+    /// sample spacing]; volumes in voxels [default: 2].
+    #[arg(long)]
+    h: Option<f64>,
+    /// Range query radius rho (units as --h) [default: 2h].
+    #[arg(long)]
+    radius: Option<f64>,
+    /// Volumes: ray cast the PSS of the iso-surface f = V.
+    #[arg(long, value_name = "V", allow_hyphen_values = true)]
+    iso: Option<f64>,
+    /// Volumes: iso weight width k in value units [default: 15% of the range].
+    #[arg(long)]
+    k: Option<f64>,
+    /// Volumes: candidate band |V - f| < tau [default: k].
+    #[arg(long)]
+    tau: Option<f64>,
+    #[command(flatten)]
+    raw: RawArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Write statistics (rays per second, fps, hits) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+}
+
+pub fn render(a: RenderArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(&a.input)
+        .output("-o", &a.output, &outputs::PNG)?;
+    if let Some(h) = &a.hits {
+        plan.output("--hits", h, &outputs::HITS)?;
+    }
+    side_outputs(&mut plan, a.stats.as_deref(), None)?;
+    plan.check()?;
+    if !(a.fov > 0.0 && a.fov < 180.0) {
+        return Err(user(format!("--fov {} must lie in (0, 180)", a.fov)));
+    }
+    // the image, its hit positions and normals, and the PNG's bytes
+    let pixels = a.size[0] as u128 * a.size[1] as u128;
+    pss_io::check_memory(&format!("a {}x{} image", a.size[0], a.size[1]), pixels * 44)
+        .map_err(|e| user(format!("--size: {e}")))?;
+    if is_volume_name(&a.input, &a.raw) {
+        return render_volume(a);
+    }
+    if a.iso.is_some() {
+        return Err(user(format!(
+            "{}: --iso is for volumes; this is read as a point cloud",
+            a.input.display()
+        )));
+    }
+    let backend = a.backend.open()?;
+    let cloud = read_cloud(&a.input)?;
+    check_cloud_memory(&a.input, &cloud)?;
+    let opts = pss::render::RenderOptions {
+        h: a.h,
+        radius: a.radius,
+        iterations: a.iterations,
+    };
+    let mut prep =
+        pss::render::prepare(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
+    let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
+    apply_camera(&a, &mut view)?;
+    let pb = progress_bar();
+    let progress = report_to(&pb);
+    let frame = prep
+        .render(&view, &progress)
+        .map_err(blame(&a.input, "rendering"))?;
+    pb.finish_and_clear();
+    let mut stats = prep.stats.clone();
+    stats.input = a.input.display().to_string();
+    finish_render(&a, &frame, &stats)
+}
+
+/// Sets the camera flags on `view` and refuses a camera that sees nothing:
+/// non-finite numbers, eye at the target, up zero or along the view.
+fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) -> Result<()> {
+    for (flag, v) in [
+        ("--eye", a.eye),
+        ("--target", a.target),
+        ("--up", a.up),
+        ("--light", a.light),
+    ] {
+        if let Some(v) = v {
+            if !v.iter().all(|x| x.is_finite()) {
+                return Err(user(format!("{flag} {v:?} must be finite")));
+            }
+        }
+    }
+    if let Some(e) = a.eye {
+        view.eye = e;
+    }
+    if let Some(t) = a.target {
+        view.target = t;
+    }
+    if let Some(u) = a.up {
+        view.up = u;
+    }
+    if let Some(l) = a.light {
+        view.light = l;
+    }
+    view.reflect = a.reflect;
+    view.shadows = a.shadows;
+    let v = glam::Vec3::from(view.target) - glam::Vec3::from(view.eye);
+    let up = glam::Vec3::from(view.up);
+    let scale = glam::Vec3::from(view.eye)
+        .abs()
+        .max(glam::Vec3::from(view.target).abs())
+        .max_element();
+    if !(v.length() > 1e-6 * scale) || v.length() == 0.0 {
+        return Err(user(format!(
+            "--eye {:?} and --target {:?} must differ",
+            view.eye, view.target
+        )));
+    }
+    if up.length() == 0.0 {
+        return Err(user("--up must not be zero"));
+    }
+    if v.normalize().cross(up.normalize()).length() < 1e-4 {
+        return Err(user(format!(
+            "--up {:?} is parallel to the view direction (from --eye to --target)",
+            view.up
+        )));
+    }
+    Ok(())
+}
+
+fn render_volume(a: RenderArgs) -> Result<()> {
+    let iso = a.iso.ok_or_else(|| {
+        user(format!(
+            "{}: ray casting a volume needs --iso V",
+            a.input.display()
+        ))
+    })?;
+    if a.reflect || a.shadows {
+        return Err(user("--reflect and --shadows apply to point clouds; volumes are ray cast with the predictor and Phong shading"));
+    }
+    let backend = a.backend.open()?;
+    let vol = read(&a.input, &a.raw)?;
+    let mut opts = ExtractOptions::iso(iso);
+    opts.h = a.h;
+    opts.radius = a.radius;
+    opts.k = a.k;
+    opts.tau = a.tau;
+    let o = vol.origin;
+    let corners: Vec<[f32; 3]> = (0..8)
+        .map(|c| {
+            [0, 1, 2].map(|ax| {
+                (o[ax]
+                    + if c >> ax & 1 == 1 {
+                        (vol.dims[ax] - 1) as f64 * vol.spacing[ax]
+                    } else {
+                        0.0
+                    }) as f32
+            })
+        })
+        .collect();
+    let mut view = pss::render::frame_box(&corners, a.size[0], a.size[1], a.fov);
+    apply_camera(&a, &mut view)?;
+    let pb = progress_bar();
+    let progress = report_to(&pb);
+    let (frame, mut stats) = pss::render::raycast_volume(&vol, &opts, &view, &backend, &progress)
+        .map_err(blame(&a.input, "ray casting"))?;
+    pb.finish_and_clear();
+    stats.input = a.input.display().to_string();
+    finish_render(&a, &frame, &stats)
+}
+
+fn finish_render(
+    a: &RenderArgs,
+    frame: &pss::render::Frame,
+    stats: &pss::render::RenderStats,
+) -> Result<()> {
+    pss_io::preview::write_rgba_png(&a.output, a.size[0], a.size[1], &frame.rgba)?;
+    if let Some(h) = &a.hits {
+        let w = a.size[0] as usize;
+        let hits: Vec<([f32; 3], [f32; 3], [i32; 2])> = frame
+            .hit_p
+            .iter()
+            .zip(&frame.hit_n)
+            .enumerate()
+            .filter(|(_, (p, _))| p[3] == 1.0)
+            .map(|(k, (p, n))| {
+                (
+                    [p[0], p[1], p[2]],
+                    [n[0], n[1], n[2]],
+                    [(k % w) as i32, (k / w) as i32],
+                )
+            })
+            .collect();
+        pss_io::ply::write_hits(h, &hits)?;
+    }
+    write_stats(a.stats.as_deref(), &stats)?;
+    eprintln!(
+        "wrote {} ({}x{}, {} hits, {:.3} s per frame, {:.0} rays/s, {} on {})",
+        a.output.display(),
+        a.size[0],
+        a.size[1],
+        stats.hits,
+        stats.frame_seconds,
+        stats.primary_rays_per_second,
+        stats.backend,
+        stats.device
+    );
+    Ok(())
+}

@@ -1,0 +1,101 @@
+//! `pss synth`: analytic volumes with exact surfaces.
+
+use super::*;
+
+#[derive(Args)]
+pub struct SynthArgs {
+    /// sphere | torus | bucky | marschner-lobb
+    shape: String,
+    /// Output volume: .nrrd (gzip), .nhdr (+ .raw), .nii or .nii.gz.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Voxels per axis.
+    #[arg(long, default_value_t = 64)]
+    size: usize,
+    /// Gaussian noise, standard deviation as a fraction of the value range (0.08 = 8%).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Voxel spacing.
+    #[arg(long, value_parser = parse3::<f64>, default_value = "1,1,1", value_name = "SX,SY,SZ")]
+    spacing: [f64; 3],
+    /// Stored type (u8 by default; f32 keeps the noise unquantised).
+    #[arg(long, value_parser = parse_dtype, default_value = "u8")]
+    dtype: DType,
+}
+
+pub fn synth(a: SynthArgs) -> Result<()> {
+    let shape = Shape::parse(&a.shape).ok_or_else(|| {
+        user(format!(
+            "unknown shape {:?} (sphere, torus, bucky, marschner-lobb)",
+            a.shape
+        ))
+    })?;
+    if !(4..=2048).contains(&a.size) {
+        return Err(user(format!("--size {} must lie in [4, 2048]", a.size)));
+    }
+    if !(a.noise >= 0.0 && a.noise.is_finite()) {
+        return Err(user("--noise must be a non-negative fraction of the range"));
+    }
+    if !a.spacing.iter().all(|s| s.is_finite() && *s > 0.0) {
+        return Err(user(format!(
+            "--spacing {:?} must be three positive finite numbers",
+            a.spacing
+        )));
+    }
+    // the f32 samples, the stored copy and a compressed buffer of the same size
+    let voxels = (a.size as u128).pow(3);
+    pss_io::check_memory(
+        &format!("a {0}x{0}x{0} volume", a.size),
+        voxels * (4 + 2 * a.dtype.size() as u128),
+    )
+    .map_err(|e| user(format!("synth --size {}: {e}", a.size)))?;
+    let spec = Spec {
+        shape,
+        dims: [a.size; 3],
+        spacing: a.spacing,
+        noise: a.noise,
+        seed: a.seed,
+        dtype: a.dtype,
+    };
+    Plan::new()
+        .output("-o", &a.output, &outputs::VOLUME)?
+        .check()?;
+    let vol = spec.sample();
+    write_volume(&a.output, &vol, a.dtype)?;
+    eprintln!(
+        "wrote {} ({}^3 {} {:?}, iso-value {})",
+        a.output.display(),
+        a.size,
+        a.dtype.short(),
+        shape,
+        shape.iso()
+    );
+    Ok(())
+}
+
+fn write_volume(path: &Path, vol: &Volume, dtype: DType) -> Result<()> {
+    let name = path.to_string_lossy().to_lowercase();
+    if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        pss_io::nifti::write(path, vol, dtype, false)?;
+    } else if name.ends_with(".nhdr") {
+        let data = path.with_extension("raw");
+        pss_io::nrrd::write(
+            path,
+            vol,
+            dtype,
+            pss_io::nrrd::Encoding::Raw,
+            false,
+            Some(&data),
+        )?;
+    } else if name.ends_with(".nrrd") {
+        pss_io::nrrd::write(path, vol, dtype, pss_io::nrrd::Encoding::Gzip, false, None)?;
+    } else {
+        return Err(user(format!(
+            "{}: output must end in .nrrd, .nhdr, .nii or .nii.gz",
+            path.display()
+        )));
+    }
+    Ok(())
+}
