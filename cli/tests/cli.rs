@@ -404,7 +404,8 @@ fn marching_cubes_mesh_command() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
-        stderr(&o).contains("0 boundary and 0 non-manifold"),
+        stderr(&o).contains("watertight: 0 boundary, 0 non-manifold and 0 flipped edges")
+            && stderr(&o).contains("1 components, Euler characteristic 0"),
         "{}",
         stderr(&o)
     );
@@ -440,7 +441,7 @@ fn pss_mesh_of_a_volume_and_of_a_cloud() {
     let o = pss(&["mesh", s(&vol), "--iso", "127.5", "-o", s(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
-        stderr(&o).contains(" 0 boundary and 0 non-manifold"),
+        stderr(&o).contains(" 0 boundary, 0 non-manifold"),
         "{}",
         stderr(&o)
     );
