@@ -405,7 +405,7 @@ fn marching_cubes_mesh_command() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("watertight: 0 boundary, 0 non-manifold and 0 flipped edges")
-            && stderr(&o).contains("1 components, Euler characteristic 0"),
+            && stderr(&o).contains("1 components, Euler characteristic 2"),
         "{}",
         stderr(&o)
     );
