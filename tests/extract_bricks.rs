@@ -1,5 +1,5 @@
 //! Bricking: a volume processed in tiny z slabs (forced by a memory limit)
-//! gives the same points as one brick, on every backend.
+//! gives the same points as one brick, bit for bit, on every backend.
 
 use pss::{extract, plan_bricks, Backend, ExtractError, ExtractOptions};
 use pss_core::synth::{Shape, Spec};
@@ -30,29 +30,20 @@ fn tiny_bricks_give_the_same_points() {
         );
         let (a, b) = (&whole.points, &bricked.points);
         assert_eq!(a.len(), b.len(), "on {dev}: point counts");
-        let mut loose = 0;
+        // bricks keep global coordinates: the same bits, in the same order
         for i in 0..a.len() {
-            let d = (0..3)
-                .map(|k| (a.pos[i][k] - b.pos[i][k]).abs())
-                .fold(0.0f32, f32::max);
-            let dn = (0..3)
-                .map(|k| (a.nrm[i][k] - b.nrm[i][k]).abs())
-                .fold(0.0f32, f32::max);
+            let same = (0..3).all(|k| {
+                a.pos[i][k].to_bits() == b.pos[i][k].to_bits()
+                    && a.nrm[i][k].to_bits() == b.nrm[i][k].to_bits()
+            });
             assert!(
-                d < 0.05 && dn < 0.05,
-                "on {dev}: point {i} differs by {d} voxel, normal by {dn}"
+                same,
+                "on {dev}: point {i} differs: {:?} {:?} vs {:?} {:?}",
+                a.pos[i], a.nrm[i], b.pos[i], b.nrm[i]
             );
-            if d > 1e-3 {
-                loose += 1;
-            }
         }
-        assert!(
-            loose * 200 <= a.len(),
-            "on {dev}: {loose} of {} points differ by more than 1e-3 voxel",
-            a.len()
-        );
         eprintln!(
-            "{} bricks on {dev}: {} points, {loose} beyond 1e-3 voxel",
+            "{} bricks on {dev}: {} points, all bit-identical",
             bricked.stats.bricks,
             a.len()
         );
@@ -74,4 +65,53 @@ fn a_limit_below_one_brick_is_a_clear_error() {
     let (params, _, _) = pss::resolve(&vol, &o).unwrap();
     let plan = plan_bricks(&vol, &params, &Backend::Cpu, Some(32 * 32 * 4 * 32)).unwrap();
     assert_eq!(plan.len(), 1, "a volume that fits is one brick");
+}
+
+/// The MNI brain (fetched by data/fetch.sh) in one piece and in >= 5 bricks
+/// (`max_memory` 8 MiB: 9 bricks): the same points bit for bit, in the same
+/// order, on the CPU backend and on every OpenCL device. Bricks keep global
+/// coordinates and only index their weights from the slab's first slice.
+#[test]
+fn mni_brain_bricks_are_bit_identical() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    assert!(
+        p.exists(),
+        "{} missing: run data/fetch.sh mni (scripts/test does)",
+        p.display()
+    );
+    let vol = pss_io::read_volume(&p, &pss_io::raw::RawOptions::default()).unwrap();
+    let mut backends = vec![Backend::Cpu];
+    backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
+    for backend in backends {
+        let dev = backend.device();
+        let mut one = ExtractOptions::iso(90.0);
+        one.max_memory = Some(u64::MAX);
+        let whole = extract(&vol, &one, &backend, &|_, _, _| {}).unwrap();
+        assert_eq!(whole.stats.bricks, 1);
+        let mut o = ExtractOptions::iso(90.0);
+        o.max_memory = Some(8 << 20);
+        let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
+        assert!(bricked.stats.bricks >= 5, "{} bricks", bricked.stats.bricks);
+        let (a, b) = (&whole.points, &bricked.points);
+        assert!(a.len() > 150_000, "{} points", a.len());
+        assert_eq!(a.len(), b.len(), "on {dev}: point counts");
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+        let mut differ = 0;
+        for i in 0..a.len() {
+            if bits(&a.pos[i]) != bits(&b.pos[i])
+                || bits(&a.nrm[i]) != bits(&b.nrm[i])
+                || a.quality[i].to_bits() != b.quality[i].to_bits()
+            {
+                differ += 1;
+            }
+        }
+        eprintln!(
+            "{} bricks on {dev}: {} points, {differ} not bit-identical",
+            bricked.stats.bricks,
+            a.len()
+        );
+        assert_eq!(differ, 0, "on {dev}: {differ} points differ in their bits");
+        assert_eq!(whole.stats.dropped, bricked.stats.dropped);
+    }
 }

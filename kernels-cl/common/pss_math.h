@@ -160,20 +160,28 @@ inline void poly4x8_add(Poly4x8* p, float8 x, float8 y, float8 z, float8 w) {
 }
 
 // Voxel index box that holds the ball |p - c| < rad, clamped to the volume.
+// Voxel index box that holds the ball |p - c| < rad, clamped to the slices
+// the weight buffer holds (dims.w .. dims.w + dims.z - 1; all of them when
+// the volume is one brick).
 inline void ball_box(float3 c, float rad, __constant const Params* P, int3* lo, int3* hi) {
     float3 sp = P->spacing.xyz;
     float3 a = floor((c - rad) / sp);
     float3 b = ceil((c + rad) / sp);
-    *lo = max(convert_int3(max(a, (float3)(-1.f))), (int3)(0));
-    *hi = min(convert_int3(min(b, convert_float3(P->dims.xyz))), P->dims.xyz - 1);
+    int3 first = (int3)(0, 0, P->dims.w);
+    int3 end = first + P->dims.xyz;
+    *lo = max(convert_int3(max(a, (float3)(-1.f))), first);
+    *hi = min(convert_int3(min(b, convert_float3(end))), end - 1);
 }
 
 inline float3 voxel_pos(int i, int j, int k, __constant const Params* P) {
     return (float3)((float)i * P->spacing.x, (float)j * P->spacing.y, (float)k * P->spacing.z);
 }
 
+// Index of voxel (i, j, k) (global indices) in the weight buffer, which
+// starts at slice dims.w: positions stay global, so a brick computes with the
+// same floats as the whole volume.
 inline size_t voxel_index(int i, int j, int k, __constant const Params* P) {
-    return ((size_t)k * (size_t)P->dims.y + (size_t)j) * (size_t)P->dims.x + (size_t)i;
+    return ((size_t)(k - P->dims.w) * (size_t)P->dims.y + (size_t)j) * (size_t)P->dims.x + (size_t)i;
 }
 
 #endif

@@ -8,7 +8,7 @@
 #define PSS_TYPES_H
 
 typedef struct {
-    int4   dims;            // nx, ny, nz, 0 (voxels)
+    int4   dims;            // nx, ny, nz of the weight buffer (voxels), w = its first slice (bricks; 0 for the ray caster)
     float4 spacing;         // sx, sy, sz, 0 (world units)
     float  h;               // smoothing length (world units)
     float  rho;             // neighbourhood radius (world units)

@@ -7,7 +7,10 @@
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Params {
-    /// nx, ny, nz, 0 (voxels).
+    /// nx, ny, nz of the weight buffer (voxels); w = the global index of its
+    /// first slice. A brick holds slices `w..w + nz` of the volume, and
+    /// positions stay global (`voxel_index` subtracts `w`), so a brick computes
+    /// with the same floats as the whole volume. The ray caster needs `w = 0`.
     pub dims: [i32; 4],
     /// sx, sy, sz, 0 (world units).
     pub spacing: [f32; 4],

@@ -421,18 +421,14 @@ pub fn extract_each(
         if first == last {
             continue;
         }
-        let shift = (slab.0 as f64 * sz) as f32;
-        let local = |v: &[[f32; 4]]| -> Vec<[f32; 4]> {
-            v.iter().map(|q| [q[0], q[1], q[2] - shift, q[3]]).collect()
-        };
-        let (pos, nrm) = if plan.len() == 1 {
-            (wts.pos[first..last].to_vec(), wts.nrm[first..last].to_vec())
-        } else {
-            (local(&wts.pos[first..last]), wts.nrm[first..last].to_vec())
-        };
+        // positions stay global: the kernels subtract the slab's first slice
+        // (dims.w) only to index the weights, so a brick computes with the
+        // same floats as the whole volume and gives the same bits
+        let (pos, nrm) = (&wts.pos[first..last], &wts.nrm[first..last]);
         let w = &wts.w[slab.0 * plane..slab.1 * plane];
         let mut bp = params;
         bp.dims[2] = (slab.1 - slab.0) as i32;
+        bp.dims[3] = slab.0 as i32;
         let stages = match backend {
             Backend::OpenCl(rt) => Some(VolumeStages::new(rt, &bp, w)?),
             Backend::Cpu => None,
@@ -444,8 +440,8 @@ pub fn extract_each(
             Stage::Predictor,
             w,
             &bp,
-            &pos,
-            &nrm,
+            pos,
+            nrm,
             progress,
         )?;
         let (mut bpp, mut bpn) = compact(pp, pn);
@@ -478,7 +474,7 @@ pub fn extract_each(
                     [
                         (o[0] + q[0] as f64) as f32,
                         (o[1] + q[1] as f64) as f32,
-                        (o[2] + (q[2] + shift) as f64) as f32,
+                        (o[2] + q[2] as f64) as f32,
                     ]
                 })
                 .collect(),

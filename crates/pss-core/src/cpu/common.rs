@@ -155,14 +155,17 @@ pub fn dims(p: &Params) -> IVec3 {
     IVec3::new(p.dims[0], p.dims[1], p.dims[2])
 }
 
-/// Voxel index box that holds the ball `|p - c| < rad`, clamped to the volume.
+/// Voxel index box that holds the ball `|p - c| < rad`, clamped to the
+/// slices the weight buffer holds (`dims.w .. dims.w + dims.z`).
 pub fn ball_box(c: Vec3, rad: f32, p: &Params) -> (IVec3, IVec3) {
     let sp = spacing(p);
     let d = dims(p);
     let a = ((c - rad) / sp).floor();
     let b = ((c + rad) / sp).ceil();
-    let lo = a.max(Vec3::splat(-1.0)).as_ivec3().max(IVec3::ZERO);
-    let hi = b.min(d.as_vec3()).as_ivec3().min(d - 1);
+    let first = IVec3::new(0, 0, p.dims[3]);
+    let end = first + d;
+    let lo = a.max(Vec3::splat(-1.0)).as_ivec3().max(first);
+    let hi = b.min(end.as_vec3()).as_ivec3().min(end - 1);
     (lo, hi)
 }
 
@@ -175,9 +178,10 @@ pub fn voxel_pos(i: i32, j: i32, k: i32, p: &Params) -> Vec3 {
     )
 }
 
+/// Index of the global voxel `(i, j, k)` in the weight buffer, which starts at slice `dims.w`.
 #[inline]
 pub fn voxel_index(i: i32, j: i32, k: i32, p: &Params) -> usize {
-    (k as usize * p.dims[1] as usize + j as usize) * p.dims[0] as usize + i as usize
+    ((k - p.dims[3]) as usize * p.dims[1] as usize + j as usize) * p.dims[0] as usize + i as usize
 }
 
 pub(crate) fn xyz(v: [f32; 4]) -> Vec3 {
