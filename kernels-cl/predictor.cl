@@ -2,7 +2,8 @@
 // local polynomial, per candidate voxel. CPU twin: crates/pss-core/src/cpu/predictor.rs.
 //
 // w      weight per voxel (q1 or q2 for candidates, 0 otherwise or for NaN)
-// pos    candidate positions r (world units relative to the volume origin)
+// pos    candidate positions r (voxel units relative to the volume origin:
+//        the host divides world lengths by the voxel unit, see types.h)
 // nrm    initial unit normals (from the gradient)
 // out_p  projected point P(r); .w = distance moved |P(r) - r|
 // out_n  unit normal at P(r); .w = 1 when valid, 0 when dropped

@@ -9,8 +9,12 @@
 // CPU twin: crates/pss-core/src/cpu/raycast.rs.
 
 #define RAYCAST_REFINE 8
+// Most march steps per ray: the box diagonal over the step, plus 2, and never
+// more than this. A far eye makes s + step round to s; the count still ends
+// the march. CPU twin: RAYCAST_MAX_STEPS in raycast.rs.
+#define RAYCAST_MAX_STEPS 65536
 
-// Trilinear value at r (world units from the origin); NAN outside or missing.
+// Trilinear value at r (voxel units from the origin); NAN outside or missing.
 inline float trilinear(__global const float* f, __constant const Params* P, float3 r) {
     float3 g = r / P->spacing.xyz;
     float3 top = convert_float3(P->dims.xyz - 1);
@@ -55,7 +59,9 @@ inline int raycast_one(__global const float* f, __global const float* w,
     float step = R->b;
     float inv_h = 1.f / P->h;
     float prev = NAN, s_prev = t0;
-    for (float s = t0; s <= t1; s += step) {
+    int max_steps = (int)fmin(ceil(sqrt(dot(top, top)) / step) + 2.f, (float)RAYCAST_MAX_STEPS);
+    int steps = 0;
+    for (float s = t0; s <= t1 && steps < max_steps; s += step, ++steps) {
         float v = trilinear(f, P, o + s * d);
         if (isnan(v)) { prev = NAN; continue; }
         int cand = fabs(iso - v) < tau;

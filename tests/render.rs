@@ -348,7 +348,7 @@ fn parity_point_frame_and_render() {
         shadows: true,
     };
     let cpu = prepare(&cloud, &RenderOptions::default(), &Backend::Cpu).unwrap();
-    let rp = view.params(&cpu.params, pss::render::MAX_RESTARTS);
+    let rp = cpu.view_params(&view);
     let scene = pss_core::cpu::render::Scene {
         soa: &cpu.lanes,
         start: &cpu.grid.start,

@@ -211,7 +211,7 @@ pub fn run(b: FlopsBench) -> Result<()> {
         height: 128,
         ..view.clone()
     };
-    let rp = small.params(&prep.params, pss::render::MAX_RESTARTS);
+    let rp = prep.view_params(&small);
     let scene = cpu::render::Scene {
         soa: &prep.lanes,
         start: &prep.grid.start,

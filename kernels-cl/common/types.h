@@ -1,4 +1,7 @@
-// Types shared between host and kernels.
+// Types shared between host and kernels. Lengths are in kernel units: for
+// volumes voxel units (world / the geometric mean spacing, from the volume
+// origin), for clouds mean sample spacings from the cloud's box centre; the
+// host maps world values in and results out in f64 (crates/pss/src/normalise.rs).
 // Keep in sync with crates/pss-core/src/params.rs (`Params`); the test
 // `layout_params` checks sizeof and every field offset on each device.
 // Host twins do not fuse multiply-adds; neither may the kernels, for parity.
@@ -9,12 +12,12 @@
 
 typedef struct {
     int4   dims;            // nx, ny, nz of the weight buffer (voxels), w = its first slice (bricks; 0 for the ray caster)
-    float4 spacing;         // sx, sy, sz, 0 (world units)
-    float  h;               // smoothing length (world units)
-    float  rho;             // neighbourhood radius (world units)
+    float4 spacing;         // sx, sy, sz, 0 (voxel units, near 1)
+    float  h;               // smoothing length (voxel units)
+    float  rho;             // neighbourhood radius (voxel units)
     float  a1;              // corrector weight mix, a2 = 1 - a1
-    float  b;               // corrector search half-interval (world units)
-    float  eps_t;           // convergence bound on t (world units)
+    float  b;               // corrector search half-interval (voxel units)
+    float  eps_t;           // convergence bound on t (voxel units)
     int    pred_iters;      // predictor iterations
     int    corr_iters;      // corrector iterations
     int    min_neighbours;  // fewer neighbours than this: degenerate
@@ -23,10 +26,10 @@ typedef struct {
 // Point-cloud kernels: the uniform grid and the PSS parameters.
 // Keep in sync with crates/pss-core/src/params.rs (`CloudParams`).
 typedef struct {
-    float4 origin;          // grid origin xyz (world units), w = cell size
+    float4 origin;          // grid origin xyz (kernel units), w = cell size
     int4   dims;            // cells per axis, w = stride of the coordinate arrays
-    float  h;               // smoothing length (world units)
-    float  rho;             // range query radius (world units)
+    float  h;               // smoothing length (kernel units)
+    float  rho;             // range query radius (kernel units)
     int    iterations;      // projection iterations
     int    min_neighbours;  // fewer neighbours than this: degenerate
 } CloudParams;              // 48 bytes

@@ -12,17 +12,17 @@ pub struct Params {
     /// positions stay global (`voxel_index` subtracts `w`), so a brick computes
     /// with the same floats as the whole volume. The ray caster needs `w = 0`.
     pub dims: [i32; 4],
-    /// sx, sy, sz, 0 (world units).
+    /// sx, sy, sz, 0 (voxel units: world / [`crate::Volume::voxel_unit`], near 1).
     pub spacing: [f32; 4],
-    /// Smoothing length `h` (world units).
+    /// Smoothing length `h` (voxel units).
     pub h: f32,
-    /// Neighbourhood radius `rho` (world units).
+    /// Neighbourhood radius `rho` (voxel units).
     pub rho: f32,
     /// Corrector weight mix `a1` (`a2 = 1 - a1`).
     pub a1: f32,
-    /// Corrector search half-interval `b` (world units).
+    /// Corrector search half-interval `b` (voxel units).
     pub b: f32,
-    /// Convergence bound on `t` (world units).
+    /// Convergence bound on `t` (voxel units).
     pub eps_t: f32,
     /// Predictor iterations.
     pub pred_iters: i32,
@@ -56,14 +56,14 @@ pub fn params_layout() -> [i32; 11] {
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct CloudParams {
-    /// Grid origin xyz (world units), w = cell size.
+    /// Grid origin xyz (kernel units: mean spacings from the cloud's centre), w = cell size.
     pub origin: [f32; 4],
     /// Cells per axis; w = the stride of the cloud's coordinate arrays
     /// ([`crate::grid::lane_stride`] of the point count).
     pub dims: [i32; 4],
-    /// Smoothing length `h` (world units).
+    /// Smoothing length `h` (kernel units).
     pub h: f32,
-    /// Range query radius `rho` (world units).
+    /// Range query radius `rho` (kernel units).
     pub rho: f32,
     /// Projection iterations.
     pub iterations: i32,
@@ -85,7 +85,8 @@ pub fn cloud_params_layout() -> [i32; 7] {
     ]
 }
 
-/// Camera, light and ray-surface parameters of the ray tracer.
+/// Camera, light and ray-surface parameters of the ray tracer, in the
+/// kernels' units (`pss::render::View::to_kernel`).
 ///
 /// Keep in sync with `kernels-cl/common/types.h`; checked by `layout_render_params`.
 #[repr(C, align(16))]

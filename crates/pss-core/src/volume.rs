@@ -199,6 +199,21 @@ impl Volume {
     }
 
     /// Samples that are NaN or infinite: treated as missing everywhere.
+    /// The voxel unit: the geometric mean of the spacing (the spacing itself
+    /// when isotropic). Computed on the spacings divided by a power of two
+    /// taken from the first, so that scaling the spacing by `2^k` scales the
+    /// unit by exactly `2^k` (and powers-of-two scalings give bit-identical
+    /// kernel inputs). Needs positive, finite, normal spacings.
+    pub fn voxel_unit(&self) -> f64 {
+        voxel_unit(self.spacing)
+    }
+
+    /// The spacing the kernels see: `spacing / voxel_unit`, near 1 (f32).
+    pub fn kernel_spacing(&self) -> [f32; 3] {
+        let u = self.voxel_unit();
+        self.spacing.map(|s| (s / u) as f32)
+    }
+
     pub fn missing_count(&self) -> usize {
         self.data.iter().filter(|v| !v.is_finite()).count()
     }
@@ -226,9 +241,37 @@ impl Volume {
     }
 }
 
+/// See [`Volume::voxel_unit`].
+pub fn voxel_unit(spacing: [f64; 3]) -> f64 {
+    let [a, b, c] = spacing;
+    if a == b && b == c {
+        return a;
+    }
+    // 2^e with e the binary exponent of the first spacing (normal numbers)
+    let e = ((a.to_bits() >> 52) & 0x7ff) as i32 - 1023;
+    let p = 2f64.powi(e);
+    ((a / p) * (b / p) * (c / p)).cbrt() * p
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn voxel_unit_is_the_geometric_mean_and_exact_under_powers_of_two() {
+        assert_eq!(voxel_unit([1e-7; 3]), 1e-7);
+        let a = [0.5, 1.0, 3.0];
+        let u = voxel_unit(a);
+        assert!((u / 1.5f64.cbrt() - 1.0).abs() < 1e-15, "{u}");
+        for k in [-60, -1, 1, 60] {
+            let p = 2f64.powi(k);
+            assert_eq!(voxel_unit(a.map(|x| x * p)), u * p, "2^{k}");
+        }
+        for s in [1e-8, 1e8] {
+            let v = voxel_unit(a.map(|x| x * s));
+            assert!((v / (u * s) - 1.0).abs() < 1e-15);
+        }
+    }
 
     fn two_phase(noise: f64, hot: bool) -> Volume {
         let n = 40;

@@ -24,7 +24,8 @@ pub enum Surface {
 pub struct Weights {
     /// One weight per voxel, same layout as the volume.
     pub w: Vec<f32>,
-    /// Candidate positions relative to the volume origin (world units), `.w = 0`.
+    /// Candidate positions relative to the volume origin in voxel units
+    /// (world / [`Volume::voxel_unit`]), as the kernels see them; `.w = 0`.
     pub pos: Vec<[f32; 4]>,
     /// Unit initial normals (`-grad f / |grad f|`), `.w = 0`.
     pub nrm: Vec<[f32; 4]>,
@@ -37,6 +38,11 @@ pub struct Weights {
 /// normalised to a central difference. Borders replicate; missing samples
 /// take the centre value.
 pub fn sobel_gradient(vol: &Volume, i: usize, j: usize, k: usize) -> [f32; 3] {
+    sobel_gradient_in(vol, i, j, k, vol.spacing.map(|s| s as f32))
+}
+
+/// [`sobel_gradient`] per unit of the spacing `sp` (the kernels': [`Volume::kernel_spacing`]).
+pub fn sobel_gradient_in(vol: &Volume, i: usize, j: usize, k: usize, sp: [f32; 3]) -> [f32; 3] {
     let [nx, ny, nz] = vol.dims;
     let c = vol.data[vol.index(i, j, k)];
     let at = |di: i64, dj: i64, dk: i64| -> f32 {
@@ -62,9 +68,9 @@ pub fn sobel_gradient(vol: &Volume, i: usize, j: usize, k: usize) -> [f32; 3] {
     }
     // sum of the smoothing weights is 16; central difference spans 2 spacings
     [
-        g[0] / (32.0 * vol.spacing[0] as f32),
-        g[1] / (32.0 * vol.spacing[1] as f32),
-        g[2] / (32.0 * vol.spacing[2] as f32),
+        g[0] / (32.0 * sp[0]),
+        g[1] / (32.0 * sp[1]),
+        g[2] / (32.0 * sp[2]),
     ]
 }
 
@@ -75,6 +81,8 @@ fn norm3(g: [f32; 3]) -> f32 {
 /// Computes the weight volume and the candidates.
 pub fn compute(vol: &Volume, surface: Surface) -> Weights {
     let [nx, ny, _] = vol.dims;
+    // the kernels' frame: voxel units, so no threshold depends on the scale
+    let sp = vol.kernel_spacing();
     let w: Vec<f32> = match surface {
         Surface::Iso { value, k, tau } => vol
             .data
@@ -96,7 +104,7 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
                         return 0.0;
                     }
                     let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-                    norm3(sobel_gradient(vol, i, j, k))
+                    norm3(sobel_gradient_in(vol, i, j, k, sp))
                 })
                 .collect();
             let max = mag.iter().cloned().fold(0.0f32, f32::max);
@@ -116,22 +124,22 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
                 .collect()
         }
     };
-    let sp = vol.spacing;
     let found: Vec<Option<([f32; 4], [f32; 4])>> = w
         .par_iter()
         .enumerate()
         .filter(|(_, &wi)| wi > 0.0)
         .map(|(idx, _)| {
             let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-            let g = sobel_gradient(vol, i, j, k);
+            let g = sobel_gradient_in(vol, i, j, k, sp);
             let len = norm3(g);
             if !(len > 0.0) || !len.is_finite() {
                 return None;
             }
+            // exactly the kernels' voxel_pos: the f32 product, rounded once
             let p = [
-                (i as f64 * sp[0]) as f32,
-                (j as f64 * sp[1]) as f32,
-                (k as f64 * sp[2]) as f32,
+                (i as f64 * sp[0] as f64) as f32,
+                (j as f64 * sp[1] as f64) as f32,
+                (k as f64 * sp[2] as f64) as f32,
                 0.0,
             ];
             Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, 0.0]))

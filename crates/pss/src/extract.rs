@@ -82,6 +82,16 @@ pub enum ExtractError {
     BrickTooLarge { need: u64, halo: usize, limit: u64 },
     #[error("{0}")]
     BadOption(String),
+    /// The volume's scale or position exceeds what float32 can hold.
+    #[error("{0}")]
+    Scale(String),
+    /// Every candidate was dropped: nothing to write.
+    #[error("all {candidates} candidates were dropped ({predictor} by the predictor, {corrector} by the corrector): no point to write (degenerate neighbourhoods; try a larger h)")]
+    AllDropped {
+        candidates: usize,
+        predictor: usize,
+        corrector: usize,
+    },
     #[error(transparent)]
     Cl(#[from] ClError),
     #[error(transparent)]
@@ -208,21 +218,101 @@ fn compact(p: Vec<[f32; 4]>, n: Vec<[f32; 4]>) -> (Vec<[f32; 4]>, Vec<[f32; 4]>)
     p.into_iter().zip(n).filter(|(_, n)| n[3] == 1.0).unzip()
 }
 
-/// The parameters after defaults, in world units.
+/// Most iterations any stage accepts (`--iters`, `--corr-iters`,
+/// `--iterations`): every stage converges in a handful, and a count of 10^9
+/// would run for ever.
+pub const MAX_ITERATIONS: u32 = 64;
+
+/// Refuses an iteration count outside `1..=MAX_ITERATIONS`; `what` names the option.
+pub fn check_iterations(what: &str, n: u32) -> Result<(), String> {
+    if (1..=MAX_ITERATIONS).contains(&n) {
+        Ok(())
+    } else {
+        Err(format!("{what} {n} must lie in 1..={MAX_ITERATIONS}"))
+    }
+}
+
+/// Refuses a volume whose output points float32 cannot hold: world
+/// coordinates beyond its range, or so far from 0 that neighbouring floats
+/// there lie more than h/16 apart (e.g. origin 1e6 with spacing 1e-3: 0.0625
+/// apart for h = 0.002). The kernels work relative to the origin in voxel
+/// units, so only the f32 world coordinates of the results limit this.
+fn check_output_precision(vol: &Volume, h: f64) -> Result<(), ExtractError> {
+    let far = (0..3)
+        .map(|a| {
+            let end = vol.origin[a] + vol.dims[a].saturating_sub(1) as f64 * vol.spacing[a];
+            vol.origin[a].abs().max(end.abs())
+        })
+        .fold(0.0f64, f64::max);
+    check_f32_precision(far, h).map_err(ExtractError::Scale)
+}
+
+/// Refuses world coordinates up to `far` from 0 that float32 cannot hold to
+/// h/16 (or at all). Shared with the cloud pipelines.
+pub fn check_f32_precision(far: f64, h: f64) -> Result<(), String> {
+    if !(far < f32::MAX as f64 / 2.0) {
+        return Err(format!(
+            "world coordinates up to {far:e} exceed the float32 range of the points"
+        ));
+    }
+    let x = far as f32;
+    let ulp = (f32::from_bits(x.to_bits() + 1) - x) as f64;
+    if ulp > h / 16.0 {
+        return Err(format!(
+            "the data lie up to {far:e} from the origin, where float32 coordinates are \
+             {ulp:e} apart: more than h/16 ({:e}); translate the data nearer the origin",
+            h / 16.0
+        ));
+    }
+    Ok(())
+}
+
+/// The parameters after defaults. `Params` are in voxel units (world /
+/// [`Volume::voxel_unit`], spacings near 1), as the kernels and
+/// [`weights::compute`] see them; the four lengths returned (h, rho, k,
+/// tau) are in world units (k and tau in value units).
 pub fn resolve(
     vol: &Volume,
     opts: &ExtractOptions,
 ) -> Result<(Params, Surface, [f64; 4]), ExtractError> {
+    if !vol.spacing.iter().all(|s| s.is_normal() && *s > 0.0) {
+        return Err(ExtractError::BadOption(format!(
+            "spacing {:?} must be positive and finite",
+            vol.spacing
+        )));
+    }
+    if !vol.origin.iter().all(|o| o.is_finite()) {
+        return Err(ExtractError::BadOption(format!(
+            "origin {:?} must be finite",
+            vol.origin
+        )));
+    }
     let (min, max) = vol.value_range().ok_or(ExtractError::NoData)?;
     let range = (max - min) as f64;
-    let vox = (vol.spacing[0] * vol.spacing[1] * vol.spacing[2]).cbrt();
-    let unit = if opts.world_units { 1.0 } else { vox };
-    let h = opts.h.map(|h| h * unit).unwrap_or(2.0 * vox);
-    let rho = opts.radius.map(|r| r * unit).unwrap_or(2.0 * h);
-    if !(h > 0.0) || !h.is_finite() || !(rho > 0.0) || !rho.is_finite() {
+    // the kernels work in voxel units (Decision: scale invariance)
+    let vox = vol.voxel_unit();
+    let ks = vol.kernel_spacing();
+    if !(vox.is_normal() && ks.iter().all(|s| s.is_normal())) {
+        return Err(ExtractError::Scale(format!(
+            "spacing {:?} is too anisotropic for float32 voxel units",
+            vol.spacing
+        )));
+    }
+    let to_vox = |x: f64| if opts.world_units { x / vox } else { x };
+    let hk = opts.h.map(to_vox).unwrap_or(2.0);
+    let rk = opts.radius.map(to_vox).unwrap_or(2.0 * hk);
+    let (h, rho) = (hk * vox, rk * vox);
+    if !(hk > 0.0 && (hk as f32).is_normal() && rk > 0.0 && (rk as f32).is_normal()) {
         return Err(ExtractError::BadOption(format!(
             "h ({h}) and radius ({rho}) must be positive"
         )));
+    }
+    check_output_precision(vol, h)?;
+    check_iterations("predictor iterations", opts.pred_iters).map_err(ExtractError::BadOption)?;
+    // a corrector with no iteration would only refit the predictor's polynomial
+    if opts.stage == Stage::Corrector {
+        check_iterations("corrector iterations", opts.corr_iters)
+            .map_err(ExtractError::BadOption)?;
     }
     if !(0.0..=1.0).contains(&opts.a1) {
         return Err(ExtractError::BadOption(format!(
@@ -245,6 +335,13 @@ pub fn resolve(
             if !(k > 0.0) || !(tau > 0.0) {
                 return Err(ExtractError::BadOption(format!(
                     "k ({k}) and tau ({tau}) must be positive"
+                )));
+            }
+            // the weights are exp(-(v - f)^2 / k^2) in float32
+            let k2 = (k as f32) * (k as f32);
+            if !(k2.is_normal() && k2.is_finite() && (tau as f32).is_finite()) {
+                return Err(ExtractError::Scale(format!(
+                    "k ({k}) squared is outside the float32 range of the weights; rescale the values"
                 )));
             }
             (
@@ -274,19 +371,14 @@ pub fn resolve(
             vol.dims[2] as i32,
             0,
         ],
-        spacing: [
-            vol.spacing[0] as f32,
-            vol.spacing[1] as f32,
-            vol.spacing[2] as f32,
-            0.0,
-        ],
-        h: h as f32,
+        spacing: [ks[0], ks[1], ks[2], 0.0],
+        h: hk as f32,
         // shrunk by 5e-6 (relative) so that voxels at exactly rho, which the
         // lattice makes common, are outside at every scale, not by rounding
-        rho: (rho * (1.0 - 5e-6)) as f32,
+        rho: (rk * (1.0 - 5e-6)) as f32,
         a1: opts.a1 as f32,
-        b: (0.75 * h) as f32,
-        eps_t: (1e-4 * h) as f32,
+        b: (0.75 * hk) as f32,
+        eps_t: (1e-4 * hk) as f32,
         pred_iters: opts.pred_iters as i32,
         corr_iters: opts.corr_iters as i32,
         min_neighbours: 8,
@@ -303,7 +395,8 @@ pub struct Brick {
     pub slab: (usize, usize),
 }
 
-/// Splits the volume into z slabs whose weights fit the memory limit.
+/// Splits the volume into z slabs whose weights fit the memory limit
+/// (`params` from [`resolve`], in voxel units).
 pub fn plan_bricks(
     vol: &Volume,
     params: &Params,
@@ -329,7 +422,9 @@ pub fn plan_bricks(
         }]);
     }
     // every voxel a candidate's stages read lies within 2 rho + b of it (see predictor.cl)
-    let halo = ((2.0 * params.rho as f64 + params.b as f64) / vol.spacing[2]).ceil() as usize + 1;
+    let halo = ((2.0 * params.rho as f64 + params.b as f64) / params.spacing[2] as f64).ceil()
+        as usize
+        + 1;
     let slices = (limit / (4 * plane)) as usize;
     if slices < 2 * halo + 1 {
         return Err(ExtractError::BrickTooLarge {
@@ -408,10 +503,11 @@ pub fn extract_each(
 
     let plan = plan_bricks(vol, &params, backend, opts.max_memory)?;
     stats.bricks = plan.len();
-    let eps = stats.eps as f32;
+    // the kernels' positions are in voxel units relative to the origin
+    let unit = vol.voxel_unit();
+    let eps = (1e-3 * params.h as f64) as f32;
     let plane = vol.dims[0] * vol.dims[1];
-    let sz = vol.spacing[2];
-    let unit = (vol.spacing[0] * vol.spacing[1] * vol.spacing[2]).cbrt();
+    let sz = params.spacing[2] as f64;
     let o = vol.origin;
     for &Brick { core, slab } in &plan {
         // candidates are in voxel order, so a core's are one contiguous run
@@ -470,21 +566,22 @@ pub fn extract_each(
         emit(PointSet {
             pos: bpp
                 .iter()
-                .map(|q| {
-                    [
-                        (o[0] + q[0] as f64) as f32,
-                        (o[1] + q[1] as f64) as f32,
-                        (o[2] + q[2] as f64) as f32,
-                    ]
-                })
+                .map(|q| [0, 1, 2].map(|a| (o[a] + q[a] as f64 * unit) as f32))
                 .collect(),
             nrm: bpn.iter().map(|m| [m[0], m[1], m[2]]).collect(),
             radius: vec![(0.75 * unit) as f32; bpp.len()],
-            quality: bpp.iter().map(|q| q[3]).collect(),
+            quality: bpp.iter().map(|q| (q[3] as f64 * unit) as f32).collect(),
             color: vec![pss_core::DEFAULT_COLOR; bpp.len()],
         })?;
     }
     stats.dropped = stats.dropped_predictor + stats.dropped_corrector;
+    if stats.output_points == 0 {
+        return Err(ExtractError::AllDropped {
+            candidates: stats.candidates,
+            predictor: stats.dropped_predictor,
+            corrector: stats.dropped_corrector,
+        });
+    }
 
     Ok(stats)
 }

@@ -5,9 +5,11 @@
 mod backend;
 pub mod extract;
 pub mod meshing;
+pub mod normalise;
 pub mod project;
 pub mod render;
 pub use extract::{plan_bricks, resolve, Brick};
+pub use normalise::Normalise;
 
 pub use backend::{Backend, BackendChoice};
 pub use extract::{extract, ExtractError, ExtractOptions, Extraction, Stage, Stats, SurfaceOpt};

@@ -2,7 +2,7 @@
 //! (ALGORITHM.md section 6, steps 2-3 iterated), on the chosen backend, with
 //! range queries on the uniform grid.
 
-use crate::Backend;
+use crate::{Backend, Normalise};
 use pss_cl::stages::{CloudStages, CHUNK};
 use pss_cl::ClError;
 use pss_core::grid::Grid;
@@ -47,6 +47,12 @@ pub enum ProjectError {
     NoSpacing,
     #[error("{0}")]
     BadOption(String),
+    /// The cloud's scale or position exceeds what float32 can hold.
+    #[error("{0}")]
+    Scale(String),
+    /// Every point was dropped: nothing to write.
+    #[error("all {0} points were dropped (degenerate neighbourhoods; try a larger h)")]
+    AllDropped(usize),
     #[error(transparent)]
     Cl(#[from] ClError),
 }
@@ -167,11 +173,18 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
     Some(d[d.len() / 2])
 }
 
-/// What projection and rendering share: `h`, `rho`, the grid and the kernel parameters.
+/// What projection and rendering share: `h`, `rho`, the grid and the kernel
+/// parameters. The grid, its lanes and `params` are in the kernels'
+/// coordinates (`norm`: the cloud's box centre subtracted, in f64, and
+/// divided by the mean sample spacing), so no threshold in the kernels
+/// depends on the cloud's units or position; `spacing`, `h` and `rho` are in
+/// world units.
 pub struct CloudSetup {
     pub spacing: Option<f64>,
     pub h: f64,
     pub rho: f64,
+    /// World <-> kernel coordinates.
+    pub norm: Normalise,
     pub grid: Grid,
     /// The grid's points as the kernels read them ([`Grid::lanes`]).
     pub lanes: Vec<f32>,
@@ -180,20 +193,48 @@ pub struct CloudSetup {
 
 impl CloudSetup {
     /// Checks the cloud's size, derives `h` (default [`H_PER_SPACING`] mean
-    /// spacings) and `rho` (default 2h), and builds the grid.
+    /// spacings) and `rho` (default 2h), maps the cloud to the kernels'
+    /// coordinates and builds the grid.
     pub fn new(
         cloud: &Cloud,
         h: Option<f64>,
         radius: Option<f64>,
         iterations: u32,
     ) -> Result<CloudSetup, ProjectError> {
+        crate::extract::check_iterations("iterations", iterations)
+            .map_err(ProjectError::BadOption)?;
         if cloud.len() < MIN_POINTS {
             return Err(ProjectError::TooFewPoints(cloud.len()));
         }
-        let spacing = mean_spacing(&cloud.pos);
+        // the box, its centre and diagonal in f64 (exact under power-of-two scalings)
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in &cloud.pos {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a] as f64);
+                hi[a] = hi[a].max(p[a] as f64);
+            }
+        }
+        let centre = [0, 1, 2].map(|a| 0.5 * lo[a] + 0.5 * hi[a]);
+        let diag = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
+        let far = (0..3)
+            .map(|a| lo[a].abs().max(hi[a].abs()))
+            .fold(0.0, f64::max);
+        // the spacing, measured on the cloud divided by its diagonal (any scale
+        // fits float32 then); the kernels' unit is the spacing
+        let (mut pos, spacing) = if diag.is_normal() {
+            let pre = Normalise {
+                centre,
+                scale: diag,
+            };
+            let pos: Vec<[f32; 3]> = cloud.pos.iter().map(|p| pre.to_kernel(*p)).collect();
+            let s = mean_spacing(&pos);
+            (pos, s.map(|s| (s, s * diag)))
+        } else {
+            (Vec::new(), None)
+        };
         let h = match (h, spacing) {
             (Some(h), _) => h,
-            (None, Some(s)) => H_PER_SPACING * s,
+            (None, Some((_, s))) => H_PER_SPACING * s,
             (None, None) => return Err(ProjectError::NoSpacing),
         };
         let rho = radius.unwrap_or(2.0 * h);
@@ -202,7 +243,33 @@ impl CloudSetup {
                 "h ({h}) and radius ({rho}) must be positive"
             )));
         }
-        let grid = Grid::build(&cloud.pos, h as f32, rho as f32);
+        crate::extract::check_f32_precision(far, h).map_err(ProjectError::Scale)?;
+        let norm = match spacing {
+            Some((s1, s)) => {
+                // from diagonal units to spacings, in place
+                for p in &mut pos {
+                    *p = p.map(|x| (x as f64 / s1) as f32);
+                }
+                Normalise { centre, scale: s }
+            }
+            None => {
+                let norm = Normalise {
+                    centre,
+                    scale: h / H_PER_SPACING,
+                };
+                pos = cloud.pos.iter().map(|p| norm.to_kernel(*p)).collect();
+                norm
+            }
+        };
+        let (hk, rk) = (norm.length_to_kernel(h), norm.length_to_kernel(rho));
+        if !((hk as f32).is_normal() && (rk as f32).is_normal() && hk < 1e7 && rk < 1e7) {
+            return Err(ProjectError::Scale(format!(
+                "h ({h}) and radius ({rho}) are {hk:e} and {rk:e} mean spacings ({:e}): outside what float32 kernels can use",
+                norm.scale
+            )));
+        }
+        let grid = Grid::build(&pos, hk as f32, rk as f32);
+        drop(pos);
         let params = CloudParams {
             origin: [grid.origin[0], grid.origin[1], grid.origin[2], grid.cell],
             dims: [
@@ -211,16 +278,17 @@ impl CloudSetup {
                 grid.dims[2],
                 pss_core::grid::lane_stride(grid.pts.len()) as i32,
             ],
-            h: h as f32,
-            rho: rho as f32,
+            h: hk as f32,
+            rho: rk as f32,
             iterations: iterations as i32,
             min_neighbours: 8,
         };
         let lanes = grid.lanes();
         Ok(CloudSetup {
-            spacing,
+            spacing: spacing.map(|(_, s)| s),
             h,
             rho,
+            norm,
             grid,
             lanes,
             params,
@@ -246,10 +314,11 @@ pub fn orientation_hints(cloud: &Cloud, order: impl Iterator<Item = usize>) -> V
                 .map(|v| v[i])
                 .filter(|m| m.iter().any(|&x| x != 0.0));
             let h = given.unwrap_or_else(|| {
-                let d = [0, 1, 2].map(|a| (cloud.pos[i][a] as f64 - centroid[a]) as f32);
+                // in f64, so that tiny and huge clouds get the same directions
+                let d = [0, 1, 2].map(|a| cloud.pos[i][a] as f64 - centroid[a]);
                 let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
                 if l > 0.0 {
-                    d.map(|x| x / l)
+                    d.map(|x| (x / l) as f32)
                 } else {
                     [0.0; 3]
                 }
@@ -272,13 +341,14 @@ pub fn project(
         spacing,
         h,
         rho,
+        norm,
         grid,
         lanes,
         params,
     } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
     let grid_s = t.elapsed().as_secs_f64();
 
-    // points go through the kernel in grid order, so that neighbouring work
+    // points go through the kernel in grid order (kernel coordinates), so that neighbouring work
     // items read neighbouring cells (4x faster on PoCL than input order),
     // and come back in input order
     let order: Vec<usize> = grid.pts.iter().map(Grid::input_index).collect();
@@ -336,10 +406,10 @@ pub fn project(
         let (p, m) = (&out_p[k], &out_n[k]);
         if m[3] == 1.0 {
             index.push(i);
-            points.pos.push([p[0], p[1], p[2]]);
+            points.pos.push(norm.to_world([p[0], p[1], p[2]]));
             points.nrm.push([m[0], m[1], m[2]]);
             points.radius.push(radius_of(i));
-            points.quality.push(p[3]);
+            points.quality.push(norm.length_to_world(p[3]));
             points.color.push(
                 cloud
                     .color
@@ -347,6 +417,9 @@ pub fn project(
                     .map_or(pss_core::DEFAULT_COLOR, |c| c[i]),
             );
         }
+    }
+    if points.is_empty() {
+        return Err(ProjectError::AllDropped(n));
     }
     let stats = ProjectStats {
         input_points: n + cloud.dropped_nan,

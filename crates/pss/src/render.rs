@@ -2,7 +2,7 @@
 //! uniform grid, on the chosen backend.
 
 use crate::project::{orientation_hints, CloudSetup, ProjectError};
-use crate::Backend;
+use crate::{Backend, Normalise};
 use pss_cl::stages::{RenderStages, CHUNK};
 use pss_core::cpu::render::{self as cpu_render, Scene};
 use pss_core::grid::{BallGrid, Grid};
@@ -27,6 +27,73 @@ pub struct View {
 }
 
 impl View {
+    /// Refuses a degenerate camera: a non-finite `eye`, `target`, `up` or
+    /// `light`, `eye == target` (or a view direction that is not finite in
+    /// f32), `up` zero or parallel to the view direction, `fov` outside
+    /// (0, 180) degrees, or an empty image. The message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |name: &str, a: [f32; 3]| {
+            if a.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(format!("{name} {a:?} must be finite"))
+            }
+        };
+        finite("eye", self.eye)?;
+        finite("target", self.target)?;
+        finite("up", self.up)?;
+        finite("light", self.light)?;
+        if !(self.fov > 0.0 && self.fov < 180.0) {
+            return Err(format!("fov {} must lie in (0, 180) degrees", self.fov));
+        }
+        if self.width == 0 || self.height == 0 {
+            return Err(format!(
+                "width and height ({}x{}) must be positive",
+                self.width, self.height
+            ));
+        }
+        // in f64, as View::params then computes it in f32
+        let d: [f64; 3] = [0, 1, 2].map(|a| self.target[a] as f64 - self.eye[a] as f64);
+        let dl = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let d32 = [0, 1, 2].map(|a| self.target[a] - self.eye[a]);
+        let l32 = (d32[0] * d32[0] + d32[1] * d32[1] + d32[2] * d32[2]).sqrt();
+        if dl == 0.0 || l32 == 0.0 || !l32.is_finite() {
+            return Err(format!(
+                "eye {:?} and target {:?} must be distinct (and their distance finite)",
+                self.eye, self.target
+            ));
+        }
+        let u = self.up.map(|x| x as f64);
+        let ul = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+        if ul == 0.0 {
+            return Err(format!("up {:?} must not be zero", self.up));
+        }
+        let c = [
+            d[1] * u[2] - d[2] * u[1],
+            d[2] * u[0] - d[0] * u[2],
+            d[0] * u[1] - d[1] * u[0],
+        ];
+        let sin = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt() / (dl * ul);
+        if sin.is_nan() || sin <= 1e-4 {
+            return Err(format!(
+                "up {:?} must not be parallel to the view direction (target - eye)",
+                self.up
+            ));
+        }
+        Ok(())
+    }
+
+    /// The view in the kernels' coordinates: eye, target and light mapped by
+    /// `n` (in f64); up, fov and the image unchanged.
+    pub fn to_kernel(&self, n: &Normalise) -> View {
+        View {
+            eye: n.to_kernel(self.eye),
+            target: n.to_kernel(self.target),
+            light: n.to_kernel(self.light),
+            ..self.clone()
+        }
+    }
+
     /// The camera: w = normalize(target - eye), u = normalize(w x up),
     /// v = u x w; pixel (i, j) looks along normalize(w + x u + y v).
     pub fn params(&self, cloud: &CloudParams, max_restarts: i32) -> RenderParams {
@@ -179,6 +246,9 @@ pub struct Prepared<'b> {
     pub frame_c: Vec<[f32; 4]>,
     pub colors: Vec<u32>,
     pub params: CloudParams,
+    /// World <-> kernel coordinates: `grid`, `lanes`, `balls`, the frames
+    /// and `params` are in kernel coordinates ([`Prepared::view_params`]).
+    pub norm: Normalise,
     backend: &'b Backend,
     stages: Option<RenderStages<'b>>,
     pub stats: RenderStats,
@@ -204,12 +274,13 @@ pub fn prepare<'b>(
     let CloudSetup {
         h,
         rho,
+        norm,
         grid,
         lanes,
         params,
         ..
     } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
-    let balls = BallGrid::build(&grid, 0.75 * h as f32);
+    let balls = BallGrid::build(&grid, 0.75 * params.h);
     let hint = orientation_hints(cloud, grid.pts.iter().map(Grid::input_index));
     let colors: Vec<u32> = grid
         .pts
@@ -258,7 +329,12 @@ pub fn prepare<'b>(
         device: backend.device(),
         ..Default::default()
     };
+    if stats.dropped_frames == n {
+        // no sample has a local frame: every ray would miss
+        return Err(ProjectError::AllDropped(n));
+    }
     Ok(Prepared {
+        norm,
         grid,
         lanes,
         balls,
@@ -276,13 +352,25 @@ pub fn prepare<'b>(
 pub const MAX_RESTARTS: i32 = 8;
 
 impl Prepared<'_> {
-    /// Renders one frame.
+    /// The kernels' parameters of a world `view` (eye, target and light in
+    /// kernel coordinates), as [`Prepared::render`] uses them.
+    pub fn view_params(&self, view: &View) -> RenderParams {
+        view.to_kernel(&self.norm)
+            .params(&self.params, MAX_RESTARTS)
+    }
+
+    /// Renders one frame: `view` is in world coordinates, and so are the hits.
     pub fn render(
         &mut self,
         view: &View,
         progress: &dyn Fn(&str, usize, usize),
     ) -> Result<Frame, ProjectError> {
-        let r = view.params(&self.params, MAX_RESTARTS);
+        view.validate().map_err(ProjectError::BadOption)?;
+        let kv = view.to_kernel(&self.norm);
+        kv.validate().map_err(|e| {
+            ProjectError::Scale(format!("the view in kernel coordinates is degenerate: {e}"))
+        })?;
+        let r = kv.params(&self.params, MAX_RESTARTS);
         let total = (view.width * view.height) as usize;
         let mut rgba = vec![0u32; total];
         let mut hit_p = vec![[0f32; 4]; total];
@@ -325,6 +413,10 @@ impl Prepared<'_> {
             progress("render", done, total);
         }
         let seconds = t.elapsed().as_secs_f64();
+        for p in hit_p.iter_mut().filter(|p| p[3] == 1.0) {
+            let w = self.norm.to_world([p[0], p[1], p[2]]);
+            p[..3].copy_from_slice(&w);
+        }
         let hits: Vec<&[f32; 4]> = hit_n
             .iter()
             .zip(&hit_p)
@@ -361,6 +453,7 @@ pub fn raycast_volume(
     backend: &Backend,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Frame, RenderStats), crate::ExtractError> {
+    view.validate().map_err(crate::ExtractError::BadOption)?;
     let (params, surface, [h, rho, _k, tau]) = crate::extract::resolve(vol, opts)?;
     let iso = match surface {
         pss_core::weights::Surface::Iso { value, .. } => value,
@@ -372,14 +465,18 @@ pub fn raycast_volume(
     };
     let t = Instant::now();
     let wts = pss_core::weights::compute(vol, surface);
-    let o = vol.origin;
-    let local = |p: [f32; 3]| [0, 1, 2].map(|a| (p[a] as f64 - o[a]) as f32);
-    let lv = View {
-        eye: local(view.eye),
-        target: local(view.target),
-        light: local(view.light),
-        ..view.clone()
+    if wts.pos.is_empty() {
+        return Err(crate::ExtractError::NoCandidates);
+    }
+    // the kernels work in voxel units relative to the origin
+    let norm = Normalise {
+        centre: vol.origin,
+        scale: vol.voxel_unit(),
     };
+    let lv = view.to_kernel(&norm);
+    lv.validate().map_err(|e| {
+        crate::ExtractError::Scale(format!("the view in voxel units is degenerate: {e}"))
+    })?;
     let cloud_like = CloudParams {
         h: params.h,
         ..Default::default()
@@ -429,9 +526,8 @@ pub fn raycast_volume(
     }
     let seconds = t.elapsed().as_secs_f64();
     for p in hit_p.iter_mut().filter(|p| p[3] == 1.0) {
-        for a in 0..3 {
-            p[a] = (p[a] as f64 + o[a]) as f32;
-        }
+        let w = norm.to_world([p[0], p[1], p[2]]);
+        p[..3].copy_from_slice(&w);
     }
     let hits: Vec<&[f32; 4]> = hit_n
         .iter()

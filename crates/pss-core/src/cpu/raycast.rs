@@ -8,6 +8,10 @@ use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
 
 pub const RAYCAST_REFINE: i32 = 8;
+/// Most march steps per ray (`RAYCAST_MAX_STEPS` in raycast.cl): the box
+/// diagonal over the step, plus 2, and never more than this. A far eye makes
+/// `s + step` round to `s`; the count still ends the march.
+pub const RAYCAST_MAX_STEPS: i32 = 65536;
 
 /// Trilinear value at `r`; NaN outside or missing.
 pub fn trilinear(f: &[f32], p: &Params, r: Vec3) -> f32 {
@@ -78,12 +82,16 @@ pub fn raycast_one(
     let step = r.b;
     let inv_h = 1.0 / p.h;
     let (mut prev, mut s_prev) = (f32::NAN, t0);
+    let max_steps =
+        ((top.dot(top).sqrt() / step).ceil() + 2.0).min(RAYCAST_MAX_STEPS as f32) as i32;
+    let mut steps = 0;
     let mut s = t0;
-    while s <= t1 {
+    while s <= t1 && steps < max_steps {
         let v = trilinear(f, p, o + s * d);
         if v.is_nan() {
             prev = f32::NAN;
             s += step;
+            steps += 1;
             continue;
         }
         let cand = (iso - v).abs() < tau;
@@ -155,6 +163,7 @@ pub fn raycast_one(
         prev = v;
         s_prev = s;
         s += step;
+        steps += 1;
     }
     None
 }
