@@ -658,3 +658,37 @@ fn degenerate_views_are_refused_naming_the_field() {
         }
     }
 }
+
+/// The cloud ray tracer with an eye 1e7 radii away (its DDA and iterations
+/// are bounded): a finite frame, in bounded time.
+#[test]
+fn cloud_render_with_a_far_eye_returns() {
+    let cloud = sphere_cloud(3000, 1.0, [0.0; 3]);
+    for backend in backends() {
+        let mut prep = prepare(&cloud, &RenderOptions::default(), &backend).unwrap();
+        for dist in [1e7f32, 1e8] {
+            let v = View {
+                width: 16,
+                height: 16,
+                eye: [0.1 * dist, -0.9 * dist, 0.3 * dist],
+                target: [0.0; 3],
+                up: [0.0, 0.0, 1.0],
+                fov: (2.0 * (1.2 / dist as f64).atan()).to_degrees() as f32,
+                light: [-3.0, -5.0, 4.0],
+                reflect: true,
+                shadows: true,
+            };
+            let f = prep.render(&v, &no_progress).unwrap();
+            assert!(f
+                .hit_p
+                .iter()
+                .chain(&f.hit_n)
+                .all(|p| p.iter().all(|x| x.is_finite())));
+            eprintln!(
+                "render on {}: eye {dist:e} away: {} hits",
+                backend.device(),
+                f.hit_p.iter().filter(|p| p[3] == 1.0).count()
+            );
+        }
+    }
+}
