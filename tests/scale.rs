@@ -692,3 +692,54 @@ fn cloud_render_with_a_far_eye_returns() {
         }
     }
 }
+
+/// Values whose weight width k squared leaves float32 (the weights are
+/// exp(-(v - f)^2 / k^2) in f32) are refused; values scaled by 1e-10 or
+/// 1e10 (k^2 still normal) give the same points within 0.02 h (not bit for
+/// bit: the scaled f32 values and weights round differently, and the
+/// iterations stop within eps_t; measured 5.7e-3 h).
+#[test]
+fn value_ranges_beyond_float32_weights_are_refused() {
+    let base = torus();
+    let reference = extract(
+        &base,
+        &ExtractOptions::iso(127.5),
+        &Backend::Cpu,
+        &no_progress,
+    )
+    .unwrap();
+    for (s, ok) in [
+        (1e-25f32, false),
+        (1e-10, true),
+        (1e10, true),
+        (1e25, false),
+    ] {
+        let mut v = base.clone();
+        for x in &mut v.data {
+            *x *= s;
+        }
+        let o = ExtractOptions::iso(127.5 * s as f64);
+        match extract(&v, &o, &Backend::Cpu, &no_progress) {
+            Ok(e) if ok => {
+                assert_eq!(e.points.len(), reference.points.len(), "values x {s}");
+                let d = worst(
+                    &e.points.pos,
+                    [0.0; 3],
+                    [1.0; 3],
+                    &reference.points.pos,
+                    2.0,
+                );
+                eprintln!("values x {s:e}: {} points, worst {d:.2e} h", e.points.len());
+                assert!(d <= 2e-2, "values x {s}: {d} h");
+            }
+            Err(e @ ExtractError::Scale(_)) if !ok => {
+                assert!(
+                    e.is_user_error() && e.to_string().contains("float32"),
+                    "{e}"
+                )
+            }
+            Err(e) => panic!("values x {s}: unexpected error {e}"),
+            Ok(_) => panic!("values x {s} must be refused"),
+        }
+    }
+}
