@@ -94,7 +94,7 @@ fn mni_brain_bricks_are_bit_identical() {
         let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
         assert!(bricked.stats.bricks >= 5, "{} bricks", bricked.stats.bricks);
         let (a, b) = (&whole.points, &bricked.points);
-        assert!(a.len() > 150_000, "{} points", a.len());
+        assert!(a.len() > 140_000, "{} points", a.len());
         assert_eq!(a.len(), b.len(), "on {dev}: point counts");
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
         let mut differ = 0;

@@ -25,7 +25,14 @@ fn mni_brain_extracts_on_every_backend() {
     {
         let e = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
         let pts = &e.points;
-        assert!(pts.len() > 150_000, "{} points", pts.len());
+        // a surface sampling: about as many points as marching cubes has
+        // vertices on the same iso-value (166,894), at most 3x
+        let mc = pss_core::mesh::marching_cubes(&vol, 90.0).pos.len();
+        assert!(
+            pts.len() * 10 > mc * 8 && pts.len() < 3 * mc,
+            "{} points against {mc} marching-cubes vertices",
+            pts.len()
+        );
         assert!(
             e.stats.dropped * 100 < e.stats.candidates,
             "{} of {} dropped",

@@ -693,13 +693,14 @@ fn cloud_render_with_a_far_eye_returns() {
     }
 }
 
-/// Values whose weight width k squared leaves float32 (the weights are
-/// exp(-(v - f)^2 / k^2) in f32) are refused; values scaled by 1e-10 or
-/// 1e10 (k^2 still normal) give about the same points (not bit for bit: the
+/// With the paper's value band, values whose weight width k squared leaves
+/// float32 (the weights are exp(-(v - f)^2 / k^2) in f32) are refused; the
+/// distance band (k in voxels) takes values scaled by 1e-25 .. 1e25. Values
+/// scaled by 1e-10 or 1e10 give about the same points (not bit for bit: the
 /// scaled f32 values round differently, which may flip a voxel at the edge
 /// of the candidate band; measured: the same count, within 1.4e-2 h).
 #[test]
-fn value_ranges_beyond_float32_weights_are_refused() {
+fn value_ranges_beyond_float32_weights_are_refused_by_the_value_band_only() {
     let base = torus();
     let reference = extract(
         &base,
@@ -708,23 +709,47 @@ fn value_ranges_beyond_float32_weights_are_refused() {
         &no_progress,
     )
     .unwrap();
-    for (s, ok) in [
-        (1e-25f32, false),
-        (1e-10, true),
-        (1e10, true),
-        (1e25, false),
+    let reference_value = extract(
+        &base,
+        &ExtractOptions {
+            band: pss::Band::Value,
+            ..ExtractOptions::iso(127.5)
+        },
+        &Backend::Cpu,
+        &no_progress,
+    )
+    .unwrap();
+    // the paper's value band squares k (value units): beyond float32 at 1e+-25;
+    // the distance band measures k in voxels and takes every value scale
+    for (s, band, ok) in [
+        (1e-25f32, pss::Band::Value, false),
+        (1e-10, pss::Band::Value, true),
+        (1e10, pss::Band::Value, true),
+        (1e25, pss::Band::Value, false),
+        (1e-25f32, pss::Band::Distance, true),
+        (1e-10, pss::Band::Distance, true),
+        (1e10, pss::Band::Distance, true),
+        (1e25, pss::Band::Distance, true),
     ] {
         let mut v = base.clone();
         for x in &mut v.data {
             *x *= s;
         }
-        let o = ExtractOptions::iso(127.5 * s as f64);
+        let o = ExtractOptions {
+            band,
+            ..ExtractOptions::iso(127.5 * s as f64)
+        };
+        let reference = if band == pss::Band::Value {
+            &reference_value
+        } else {
+            &reference
+        };
         match extract(&v, &o, &Backend::Cpu, &no_progress) {
             Ok(e) if ok => {
                 let (n, n0) = (e.points.len(), reference.points.len());
                 assert!(
                     n.abs_diff(n0) * 100 <= n0,
-                    "values x {s}: {n} vs {n0} points"
+                    "values x {s} ({band:?} band): {n} vs {n0} points"
                 );
                 if n == n0 {
                     let d = worst(
@@ -734,7 +759,7 @@ fn value_ranges_beyond_float32_weights_are_refused() {
                         &reference.points.pos,
                         2.0,
                     );
-                    eprintln!("values x {s:e}: {n} points, worst {d:.2e} h");
+                    eprintln!("values x {s:e} ({band:?} band): {n} points, worst {d:.2e} h");
                 }
             }
             Err(e @ ExtractError::Scale(_)) if !ok => {
@@ -743,8 +768,8 @@ fn value_ranges_beyond_float32_weights_are_refused() {
                     "{e}"
                 )
             }
-            Err(e) => panic!("values x {s}: unexpected error {e}"),
-            Ok(_) => panic!("values x {s} must be refused"),
+            Err(e) => panic!("values x {s} ({band:?} band): unexpected error {e}"),
+            Ok(_) => panic!("values x {s} ({band:?} band) must be refused"),
         }
     }
 }

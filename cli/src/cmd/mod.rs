@@ -133,6 +133,12 @@ pub enum BackendArg {
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum BandArg {
+    Distance,
+    Value,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum StageArg {
     Predictor,
     Corrector,
@@ -193,10 +199,18 @@ pub struct PssArgs {
     /// Neighbourhood radius rho in voxels [default: 2h].
     #[arg(long)]
     pub radius: Option<f64>,
-    /// Iso weight width k in value units [default: 15% of the signal range, the 0.1-99.9 percentiles of the 3x3x3-smoothed volume].
+    /// distance: candidates within tau voxels of the surface, by the estimated
+    /// distance (V - f) / |grad V| (for --gradient: of the ridge of |grad V|),
+    /// about 2 voxels thick on any volume; value: the paper's band |V - f| < tau
+    /// in value units, which is thick where values change slowly.
+    #[arg(long, value_enum, default_value = "distance")]
+    pub band: BandArg,
+    /// Weight width k: voxels with --band distance [default: 1]; value units with
+    /// --band value [default: 15% of the signal range, the 0.1-99.9 percentiles
+    /// of the 3x3x3-smoothed volume].
     #[arg(long)]
     pub k: Option<f64>,
-    /// Candidate band |V - f| < tau in value units [default: k].
+    /// Candidate band half-width tau, in the units of --k [default: 1 voxel, or k].
     #[arg(long)]
     pub tau: Option<f64>,
     /// Corrector weight mix a1 (a2 = 1 - a1).
@@ -246,6 +260,10 @@ impl PssArgs {
             },
             h: self.h,
             radius: self.radius,
+            band: match self.band {
+                BandArg::Distance => pss::Band::Distance,
+                BandArg::Value => pss::Band::Value,
+            },
             k: self.k,
             tau: self.tau,
             a1: self.a1,

@@ -9,15 +9,28 @@
 use crate::Volume;
 use rayon::prelude::*;
 
-/// Which surface to extract.
+/// Which surface to extract, and how thick its candidate band is.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Surface {
-    /// The iso-surface `f = value`: weight `q1 = exp(-(v - f)^2 / k^2)`,
-    /// candidates `|v - f| < tau`.
+    /// The paper's iso band, in value units: weight `q1 = exp(-(v - f)^2 / k^2)`,
+    /// candidates `|v - f| < tau`. On a volume whose values change slowly
+    /// across the surface this band is many voxels thick.
     Iso { value: f32, k: f32, tau: f32 },
+    /// The iso band by estimated distance, in voxel units: `d = (v - f) /
+    /// |grad v|` (Sobel gradient, which noise does not widen), weight
+    /// `exp(-d^2 / k^2)`, candidates `|d| < tau`: about `2 tau` voxels thick
+    /// on any volume. Voxels at the iso-value with a vanishing gradient are
+    /// skipped and counted.
+    IsoDistance { value: f32, k: f32, tau: f32 },
     /// High gradient magnitude: `q2 = (|grad f| / max |grad f|)^2`,
     /// candidates `q2 > tau`.
     Gradient { tau: f32 },
+    /// High gradient magnitude near its ridge: candidates have `q2 > tau`
+    /// and lie within `band` voxels of the maximum of `|grad f|` along the
+    /// gradient (the vertex of the parabola through `|grad f|` one voxel
+    /// behind, at and one voxel ahead of the voxel: non-maximum suppression
+    /// with a distance), weight `q2 exp(-d^2 / k^2)`.
+    GradientRidge { tau: f32, k: f32, band: f32 },
 }
 
 /// The weight volume and the compacted candidates.
@@ -74,8 +87,31 @@ pub fn sobel_gradient_in(vol: &Volume, i: usize, j: usize, k: usize, sp: [f32; 3
     ]
 }
 
+/// `|g|` in f64, so that gradients of tiny or huge values (1e-24 squared
+/// underflows float32) keep their length.
 fn norm3(g: [f32; 3]) -> f32 {
-    (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()
+    let [x, y, z] = g.map(|c| c as f64);
+    (x * x + y * y + z * z).sqrt() as f32
+}
+
+/// Trilinear sample of `m` (a volume-shaped array) at index coordinates
+/// `(x, y, z)`, clamped to the volume.
+fn trilinear(m: &[f32], dims: [usize; 3], x: f32, y: f32, z: f32) -> f32 {
+    let [nx, ny, nz] = dims;
+    let c = |v: f32, n: usize| v.clamp(0.0, (n - 1) as f32);
+    let (x, y, z) = (c(x, nx), c(y, ny), c(z, nz));
+    let (i, j, k) = (x.floor() as usize, y.floor() as usize, z.floor() as usize);
+    let (i1, j1, k1) = ((i + 1).min(nx - 1), (j + 1).min(ny - 1), (k + 1).min(nz - 1));
+    let (fx, fy, fz) = (x - i as f32, y - j as f32, z - k as f32);
+    let at = |i: usize, j: usize, k: usize| m[(k * ny + j) * nx + i];
+    let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+    let y0 = lerp(lerp(at(i, j, k), at(i1, j, k), fx), lerp(at(i, j1, k), at(i1, j1, k), fx), fy);
+    let y1 = lerp(
+        lerp(at(i, j, k1), at(i1, j, k1), fx),
+        lerp(at(i, j1, k1), at(i1, j1, k1), fx),
+        fy,
+    );
+    lerp(y0, y1, fz)
 }
 
 /// Computes the weight volume and the candidates.
@@ -83,6 +119,7 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
     let [nx, ny, _] = vol.dims;
     // the kernels' frame: voxel units, so no threshold depends on the scale
     let sp = vol.kernel_spacing();
+    let mut at_iso_flat = 0;
     let w: Vec<f32> = match surface {
         Surface::Iso { value, k, tau } => vol
             .data
@@ -96,6 +133,72 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
                 }
             })
             .collect(),
+        Surface::IsoDistance { value, k, tau } => {
+            let w: Vec<(f32, bool)> = (0..vol.len())
+                .into_par_iter()
+                .map(|idx| {
+                    let f = vol.data[idx];
+                    if !f.is_finite() {
+                        return (0.0, false);
+                    }
+                    let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                    // value per voxel unit: the kernels' spacing is in voxel units
+                    let g = norm3(sobel_gradient_in(vol, i, j, kk, sp));
+                    if !(g > 0.0) || !g.is_finite() {
+                        return (0.0, f == value);
+                    }
+                    let d = (f - value) / g;
+                    if d.abs() < tau {
+                        ((-(d * d) / (k * k)).exp(), false)
+                    } else {
+                        (0.0, false)
+                    }
+                })
+                .collect();
+            at_iso_flat = w.iter().filter(|x| x.1).count();
+            w.into_iter().map(|x| x.0).collect()
+        }
+        Surface::GradientRidge { tau, k, band } => {
+            let mag: Vec<f32> = (0..vol.len())
+                .into_par_iter()
+                .map(|idx| {
+                    if !vol.data[idx].is_finite() {
+                        return 0.0;
+                    }
+                    let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                    norm3(sobel_gradient_in(vol, i, j, k, sp))
+                })
+                .collect();
+            let max = mag.iter().cloned().fold(0.0f32, f32::max);
+            (0..vol.len())
+                .into_par_iter()
+                .map(|idx| {
+                    let m = mag[idx];
+                    let q2 = if max > 0.0 { (m / max) * (m / max) } else { 0.0 };
+                    if !(q2 > tau) {
+                        return 0.0;
+                    }
+                    let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                    let g = sobel_gradient_in(vol, i, j, kk, sp);
+                    let l = norm3(g);
+                    // one voxel unit along the gradient, in index steps
+                    let s = [0, 1, 2].map(|a| g[a] / l / sp[a]);
+                    let (x, y, z) = (i as f32, j as f32, kk as f32);
+                    let ahead = trilinear(&mag, vol.dims, x + s[0], y + s[1], z + s[2]);
+                    let behind = trilinear(&mag, vol.dims, x - s[0], y - s[1], z - s[2]);
+                    let curve = behind - 2.0 * m + ahead;
+                    if !(curve < 0.0) {
+                        return 0.0; // not a maximum along the gradient
+                    }
+                    let d = 0.5 * (behind - ahead) / curve;
+                    if d.abs() < band {
+                        q2 * (-(d * d) / (k * k)).exp()
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        }
         Surface::Gradient { tau } => {
             let mag: Vec<f32> = (0..vol.len())
                 .into_par_iter()
@@ -145,7 +248,7 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
             Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, 0.0]))
         })
         .collect();
-    let zero_gradient = found.iter().filter(|f| f.is_none()).count();
+    let zero_gradient = found.iter().filter(|f| f.is_none()).count() + at_iso_flat;
     let (pos, nrm) = found.into_iter().flatten().unzip();
     Weights {
         w,

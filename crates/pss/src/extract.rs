@@ -14,6 +14,21 @@ pub enum SurfaceOpt {
     Gradient(Option<f64>),
 }
 
+/// `--band`: how thick the candidate band is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Band {
+    /// By estimated distance to the surface, in voxels (`d = (V - f) /
+    /// |grad V|`; for `--gradient` the distance to the ridge of `|grad V|`):
+    /// about two voxels thick on any volume, so the cost follows the
+    /// surface's area whatever the field's slope.
+    #[default]
+    Distance,
+    /// The paper's band in value units (`|V - f| < tau`, weights of width
+    /// `k`; for `--gradient` every voxel above the threshold).
+    Value,
+}
+
 /// `--stage`: stop after the predictor, or run predictor then corrector.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -32,9 +47,14 @@ pub struct ExtractOptions {
     pub h: Option<f64>,
     /// Neighbourhood radius rho; default 2h.
     pub radius: Option<f64>,
-    /// Iso weight width in value units; default 15% of the signal range ([`pss_core::Volume::signal_range`]).
+    /// How the candidate band is measured; default [`Band::Distance`].
+    pub band: Band,
+    /// Weight width: voxels for [`Band::Distance`] (default 1), value units
+    /// for [`Band::Value`] (default 15% of the signal range,
+    /// [`pss_core::Volume::signal_range`]).
     pub k: Option<f64>,
-    /// Candidate band in value units (iso); default k.
+    /// Candidate band half-width, in the units of `k`: voxels (default 1)
+    /// or value units (iso; default k).
     pub tau: Option<f64>,
     /// Corrector weight mix; default 0.5.
     pub a1: f64,
@@ -57,6 +77,7 @@ impl ExtractOptions {
             stage: Stage::Corrector,
             h: None,
             radius: None,
+            band: Band::Distance,
             k: None,
             tau: None,
             a1: 0.5,
@@ -137,6 +158,8 @@ pub struct Stats {
     pub moved_corrector: usize,
     pub h: f64,
     pub rho: f64,
+    /// How `k` and `tau` are measured: voxels (`distance`) or value units (`value`).
+    pub band: Option<Band>,
     pub k: f64,
     pub tau: f64,
     pub stage: Option<Stage>,
@@ -320,8 +343,36 @@ pub fn resolve(
             opts.a1
         )));
     }
-    let (surface, k, tau) = match opts.surface {
-        SurfaceOpt::Iso(v) => {
+    let (surface, k, tau) = match (opts.surface, opts.band) {
+        (SurfaceOpt::Iso(v), Band::Distance) => {
+            if !(v > min as f64 && v < max as f64) {
+                return Err(ExtractError::IsoOutsideRange { value: v, min, max });
+            }
+            let (k, tau) = distance_band(opts, to_vox)?;
+            (
+                Surface::IsoDistance {
+                    value: v as f32,
+                    k: k as f32,
+                    tau: tau as f32,
+                },
+                k,
+                tau,
+            )
+        }
+        (SurfaceOpt::Gradient(t), Band::Distance) => {
+            let thr = gradient_threshold(t)?;
+            let (k, band) = distance_band(opts, to_vox)?;
+            (
+                Surface::GradientRidge {
+                    tau: thr as f32,
+                    k: k as f32,
+                    band: band as f32,
+                },
+                k,
+                band,
+            )
+        }
+        (SurfaceOpt::Iso(v), Band::Value) => {
             if !(v > min as f64 && v < max as f64) {
                 return Err(ExtractError::IsoOutsideRange { value: v, min, max });
             }
@@ -354,13 +405,8 @@ pub fn resolve(
                 tau,
             )
         }
-        SurfaceOpt::Gradient(t) => {
-            let tau = t.unwrap_or(0.5);
-            if !(0.0..1.0).contains(&tau) {
-                return Err(ExtractError::BadOption(format!(
-                    "--threshold {tau} must lie in [0, 1)"
-                )));
-            }
+        (SurfaceOpt::Gradient(t), Band::Value) => {
+            let tau = gradient_threshold(t)?;
             (Surface::Gradient { tau: tau as f32 }, 0.0, tau)
         }
     };
@@ -384,6 +430,34 @@ pub fn resolve(
         min_neighbours: 8,
     };
     Ok((params, surface, [h, rho, k, tau]))
+}
+
+/// The gradient mode's threshold on q2, default 0.5.
+fn gradient_threshold(t: Option<f64>) -> Result<f64, ExtractError> {
+    let tau = t.unwrap_or(0.5);
+    if !(0.0..1.0).contains(&tau) {
+        return Err(ExtractError::BadOption(format!(
+            "--threshold {tau} must lie in [0, 1)"
+        )));
+    }
+    Ok(tau)
+}
+
+/// The distance band's weight width `k` and half-width `tau`, in voxels
+/// (`to_vox` maps world lengths when `--world` is set): 1 and 1 by default,
+/// a band about two voxels thick.
+fn distance_band(
+    opts: &ExtractOptions,
+    to_vox: impl Fn(f64) -> f64,
+) -> Result<(f64, f64), ExtractError> {
+    let k = opts.k.map(&to_vox).unwrap_or(1.0);
+    let tau = opts.tau.map(&to_vox).unwrap_or(1.0);
+    if !(k > 0.0 && k.is_finite() && tau > 0.0 && tau.is_finite()) {
+        return Err(ExtractError::BadOption(format!(
+            "k ({k}) and tau ({tau}) must be positive voxel distances"
+        )));
+    }
+    Ok((k, tau))
 }
 
 /// One z slab: the slices whose candidates it projects (`core`) and the
@@ -483,6 +557,7 @@ pub fn extract_each(
         missing_voxels: vol.missing_count(),
         h,
         rho,
+        band: Some(opts.band),
         k,
         tau,
         eps: 1e-3 * h,

@@ -12,5 +12,7 @@ pub use extract::{plan_bricks, resolve, Brick};
 pub use normalise::Normalise;
 
 pub use backend::{Backend, BackendChoice};
-pub use extract::{extract, ExtractError, ExtractOptions, Extraction, Stage, Stats, SurfaceOpt};
+pub use extract::{
+    extract, Band, ExtractError, ExtractOptions, Extraction, Stage, Stats, SurfaceOpt,
+};
 pub use pss_cl::ClError;

@@ -454,6 +454,11 @@ pub fn raycast_volume(
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Frame, RenderStats), crate::ExtractError> {
     view.validate().map_err(crate::ExtractError::BadOption)?;
+    // the ray caster's sample test is in value units: the paper's value band
+    let opts = &crate::ExtractOptions {
+        band: crate::Band::Value,
+        ..opts.clone()
+    };
     let (params, surface, [h, rho, _k, tau]) = crate::extract::resolve(vol, opts)?;
     let iso = match surface {
         pss_core::weights::Surface::Iso { value, .. } => value,
