@@ -142,6 +142,7 @@ pub enum BandArg {
 pub enum StageArg {
     Predictor,
     Corrector,
+    Refine,
 }
 
 /// Where the kernels run.
@@ -190,7 +191,8 @@ pub struct PssArgs {
     /// Gradient mode: candidates have q2 = (|grad f| / max)^2 above this.
     #[arg(long, default_value_t = 0.5, requires = "gradient")]
     pub threshold: f64,
-    /// predictor: stop after the WLS predictor; corrector: predictor then MLS corrector.
+    /// predictor: stop after the WLS predictor; corrector: predictor then MLS corrector
+    /// (the paper); refine: then a quadratic fit to the values around each point.
     #[arg(long, value_enum, default_value = "corrector")]
     pub stage: StageArg,
     /// Smoothing length h in voxels [default: 2].
@@ -222,6 +224,13 @@ pub struct PssArgs {
     /// Corrector iterations (1 to 64).
     #[arg(long, default_value_t = 3, value_parser = iterations)]
     pub corr_iters: u32,
+    /// --stage refine: Gaussian width of the quadratic fit to the values, in
+    /// voxels (world units with --world); the fit takes the voxels within 2h.
+    #[arg(long, default_value_t = 1.5)]
+    pub refine_h: f64,
+    /// --stage refine: fit-and-step iterations (1 to 64).
+    #[arg(long, default_value_t = 3, value_parser = iterations)]
+    pub refine_iters: u32,
     /// --h and --radius are in world units instead of voxels.
     #[arg(long)]
     pub world: bool,
@@ -256,8 +265,12 @@ impl PssArgs {
             surface,
             stage: match self.stage {
                 StageArg::Predictor => Stage::Predictor,
-                StageArg::Corrector => Stage::Corrector,
+                StageArg::Corrector | StageArg::Refine => Stage::Corrector,
             },
+            refine: matches!(self.stage, StageArg::Refine).then_some(pss::RefineOptions {
+                h: self.refine_h,
+                iters: self.refine_iters,
+            }),
             h: self.h,
             radius: self.radius,
             band: match self.band {

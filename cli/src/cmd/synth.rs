@@ -20,6 +20,9 @@ pub struct SynthArgs {
     /// Voxel spacing.
     #[arg(long, value_parser = parse3::<f64>, default_value = "1,1,1", value_name = "SX,SY,SZ")]
     spacing: [f64; 3],
+    /// Sphere and torus: edge width of the tanh profile in voxels (wider is smoother).
+    #[arg(long, default_value_t = 2.0)]
+    blur: f64,
     /// Stored type (u8 by default; f32 keeps the noise unquantised).
     #[arg(long, value_parser = parse_dtype, default_value = "u8")]
     dtype: DType,
@@ -37,6 +40,9 @@ pub fn synth(a: SynthArgs) -> Result<()> {
     }
     if !(a.noise >= 0.0 && a.noise.is_finite()) {
         return Err(user("--noise must be a non-negative fraction of the range"));
+    }
+    if !(a.blur > 0.0 && a.blur.is_finite()) {
+        return Err(user(format!("--blur {} must be a positive width in voxels", a.blur)));
     }
     if !a.spacing.iter().all(|s| s.is_finite() && *s > 0.0) {
         return Err(user(format!(
@@ -58,6 +64,7 @@ pub fn synth(a: SynthArgs) -> Result<()> {
         noise: a.noise,
         seed: a.seed,
         dtype: a.dtype,
+        blur: a.blur,
     };
     Plan::new()
         .output("-o", &a.output, &outputs::VOLUME)?

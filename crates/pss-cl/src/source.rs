@@ -18,6 +18,7 @@ const FILES: &[(&str, &str)] = &[
         "corrector.cl",
         include_str!("../../../kernels-cl/corrector.cl"),
     ),
+    ("refine.cl", include_str!("../../../kernels-cl/refine.cl")),
     ("project.cl", include_str!("../../../kernels-cl/project.cl")),
     ("render.cl", include_str!("../../../kernels-cl/render.cl")),
     ("raycast.cl", include_str!("../../../kernels-cl/raycast.cl")),

@@ -159,6 +159,87 @@ impl<'r> VolumeStages<'r> {
     }
 }
 
+/// A volume's values uploaded to one device, with the `refine` kernel
+/// (`refine.cl`) that fits them around each point.
+pub struct RefineStage<'r> {
+    rt: &'r Runtime,
+    _params: Buffer<u32>,
+    _values: Buffer<f32>,
+    pos: Buffer<f32>,
+    nrm: Buffer<f32>,
+    out_p: Buffer<f32>,
+    out_n: Buffer<f32>,
+    kernel: Kernel,
+}
+
+impl<'r> RefineStage<'r> {
+    /// Uploads the values (the slab `params.dims` describes, padded like the
+    /// weights) and the parameters once.
+    pub fn new(rt: &'r Runtime, params: &Params, values: &[f32], iso: f32) -> Result<Self, ClError> {
+        let e = rt.err();
+        let q = rt.queue.clone();
+        let params = upload_params(&q, params).map_err(&e)?;
+        let values = upload_weights(&q, values).map_err(&e)?;
+        let points = |fl| {
+            Buffer::<f32>::builder()
+                .queue(q.clone())
+                .flags(fl)
+                .len(4 * CHUNK)
+                .build()
+        };
+        let pos = points(flags::MEM_READ_ONLY).map_err(&e)?;
+        let nrm = points(flags::MEM_READ_ONLY).map_err(&e)?;
+        let out_p = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
+        let out_n = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
+        let kernel = Kernel::builder()
+            .program(&rt.program)
+            .name("refine")
+            .queue(q.clone())
+            .global_work_size(CHUNK)
+            .local_work_size(LOCAL_SIZE)
+            .arg(&values)
+            .arg(&params)
+            .arg(&pos)
+            .arg(&nrm)
+            .arg(&out_p)
+            .arg(&out_n)
+            .arg(0u32)
+            .arg(iso)
+            .build()
+            .map_err(&e)?;
+        Ok(RefineStage {
+            rt,
+            _params: params,
+            _values: values,
+            pos,
+            nrm,
+            out_p,
+            out_n,
+            kernel,
+        })
+    }
+
+    /// Runs the `refine` kernel on at most [`CHUNK`] items.
+    pub fn refine(
+        &self,
+        pos: &[[f32; 4]],
+        nrm: &[[f32; 4]],
+        out_p: &mut [[f32; 4]],
+        out_n: &mut [[f32; 4]],
+    ) -> Result<(), ClError> {
+        run_chunk(
+            self.rt,
+            &self.kernel,
+            6,
+            (&self.pos, &self.nrm, &self.out_p, &self.out_n),
+            pos,
+            nrm,
+            out_p,
+            out_n,
+        )
+    }
+}
+
 /// A cloud's uniform grid uploaded to one device, with the kernels that read it.
 pub struct CloudStages<'r> {
     rt: &'r Runtime,

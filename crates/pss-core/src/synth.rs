@@ -49,6 +49,10 @@ pub struct Spec {
     pub noise: f64,
     pub seed: u64,
     pub dtype: DType,
+    /// Sphere and torus: the edge width `w` of the tanh profile, in voxels
+    /// (of the smallest spacing); 2 by default. Wider is a smoother field,
+    /// like a blurred or upsampled scan.
+    pub blur: f64,
 }
 
 impl Spec {
@@ -60,6 +64,7 @@ impl Spec {
             noise: 0.0,
             seed: 1,
             dtype: DType::U8,
+            blur: 2.0,
         }
     }
 
@@ -72,9 +77,9 @@ impl Spec {
         e[0].min(e[1]).min(e[2])
     }
 
-    /// Edge width `w` of the tanh profile (world units): two of the smallest spacings.
+    /// Edge width `w` of the tanh profile (world units): `blur` of the smallest spacings.
     fn width(&self) -> f64 {
-        2.0 * self.spacing.iter().cloned().fold(f64::INFINITY, f64::min)
+        self.blur * self.spacing.iter().cloned().fold(f64::INFINITY, f64::min)
     }
 
     /// Signed distance (world units, negative inside) to the exact surface,

@@ -29,6 +29,23 @@ pub enum Band {
     Value,
 }
 
+/// The refinement on the field values after the paper's stages
+/// (docs/ALGORITHM.md section 4b, `kernels-cl/refine.cl`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RefineOptions {
+    /// Gaussian width of the fit, in voxels (or world units with
+    /// `world_units`); the fit takes the voxels within 2h.
+    pub h: f64,
+    /// Fit-and-step iterations.
+    pub iters: u32,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions { h: 1.5, iters: 3 }
+    }
+}
+
 /// `--stage`: stop after the predictor, or run predictor then corrector.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -62,6 +79,8 @@ pub struct ExtractOptions {
     pub pred_iters: u32,
     /// Corrector iterations; default 3.
     pub corr_iters: u32,
+    /// Refine the points on the field values after `stage` (iso surfaces only).
+    pub refine: Option<RefineOptions>,
     /// `h` and `radius` are in world units.
     pub world_units: bool,
     /// Bytes of device memory the weight volume may take; bigger volumes are
@@ -83,6 +102,7 @@ impl ExtractOptions {
             a1: 0.5,
             pred_iters: 4,
             corr_iters: 3,
+            refine: None,
             world_units: false,
             max_memory: None,
         }
@@ -133,6 +153,7 @@ pub struct Seconds {
     pub weights: f64,
     pub predictor: f64,
     pub corrector: f64,
+    pub refine: f64,
     pub write: f64,
 }
 
@@ -148,6 +169,7 @@ pub struct Stats {
     pub zero_gradient: usize,
     pub dropped_predictor: usize,
     pub dropped_corrector: usize,
+    pub dropped_refine: usize,
     pub dropped: usize,
     pub output_points: usize,
     /// z slabs the volume was processed in (1 when it fit at once).
@@ -156,6 +178,9 @@ pub struct Stats {
     pub eps: f64,
     pub moved_predictor: usize,
     pub moved_corrector: usize,
+    pub moved_refine: usize,
+    /// The refinement's h (world units), when it ran.
+    pub refine_h: Option<f64>,
     pub h: f64,
     pub rho: f64,
     /// How `k` and `tau` are measured: voxels (`distance`) or value units (`value`).
@@ -234,6 +259,91 @@ fn run_stage(
         progress(label, done, n);
     }
     Ok((out_p, out_n))
+}
+
+/// The refinement's parameters (kernel units) and iso-value, when it runs:
+/// the extraction's dims and spacing, `h` and `rho = 2h` its own,
+/// `pred_iters` its iterations, at least 20 finite voxels per fit (twice the
+/// quadratic's 10 coefficients).
+fn refine_params(
+    vol: &Volume,
+    opts: &ExtractOptions,
+    params: &Params,
+    surface: Surface,
+) -> Result<Option<(Params, f32)>, ExtractError> {
+    let Some(r) = opts.refine else {
+        return Ok(None);
+    };
+    let iso = match surface {
+        Surface::Iso { value, .. } | Surface::IsoDistance { value, .. } => value,
+        _ => {
+            return Err(ExtractError::BadOption(
+                "the refinement fits the values around an iso-value: it needs --iso".into(),
+            ))
+        }
+    };
+    let h = if opts.world_units { r.h / vol.voxel_unit() } else { r.h };
+    if !(h > 0.0 && h.is_finite() && (h as f32).is_normal()) {
+        return Err(ExtractError::BadOption(format!(
+            "the refinement's h ({}) must be positive",
+            r.h
+        )));
+    }
+    check_iterations("refinement iterations", r.iters).map_err(ExtractError::BadOption)?;
+    Ok(Some((
+        Params {
+            h: h as f32,
+            rho: (2.0 * h * (1.0 - 5e-6)) as f32,
+            pred_iters: r.iters as i32,
+            min_neighbours: 20,
+            ..*params
+        },
+        iso,
+    )))
+}
+
+/// Runs the refinement over all points in chunks, on the backend; keeps the
+/// valid ones.
+fn run_refine(
+    backend: &Backend,
+    params: &Params,
+    values: &[f32],
+    iso: f32,
+    pos: &[[f32; 4]],
+    nrm: &[[f32; 4]],
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
+    let n = pos.len();
+    let mut out_p = vec![[0f32; 4]; n];
+    let mut out_n = vec![[0f32; 4]; n];
+    let stage = match backend {
+        Backend::OpenCl(rt) => Some(pss_cl::stages::RefineStage::new(rt, params, values, iso)?),
+        Backend::Cpu => None,
+    };
+    let mut done = 0;
+    while done < n {
+        let end = (done + CHUNK).min(n);
+        let r = done..end;
+        match &stage {
+            Some(s) => s.refine(
+                &pos[r.clone()],
+                &nrm[r.clone()],
+                &mut out_p[r.clone()],
+                &mut out_n[r],
+            )?,
+            None => cpu::refine(
+                values,
+                params,
+                iso,
+                &pos[r.clone()],
+                &mut out_p[r.clone()],
+                &mut out_n[r],
+            ),
+        }
+        done = end;
+        progress("refine", done, n);
+    }
+    Ok(compact(out_p, out_n))
 }
 
 /// Keeps the valid items (`nrm.w == 1`): positions, normals and moved distances.
@@ -477,6 +587,21 @@ pub fn plan_bricks(
     backend: &Backend,
     max_memory: Option<u64>,
 ) -> Result<Vec<Brick>, ExtractError> {
+    // every voxel a candidate's stages read lies within 2 rho + b of it (see predictor.cl)
+    let reach = 2.0 * params.rho as f64 + params.b as f64;
+    plan_bricks_for(vol, params, backend, max_memory, reach, 4)
+}
+
+/// [`plan_bricks`] for stages that read up to `reach` (kernel units) from a
+/// candidate and keep `bytes` per voxel on the device.
+fn plan_bricks_for(
+    vol: &Volume,
+    params: &Params,
+    backend: &Backend,
+    max_memory: Option<u64>,
+    reach: f64,
+    bytes: u64,
+) -> Result<Vec<Brick>, ExtractError> {
     let nz = vol.dims[2];
     let plane = (vol.dims[0] * vol.dims[1]) as u64;
     let limit = max_memory.or(match backend {
@@ -489,20 +614,17 @@ pub fn plan_bricks(
             slab: (0, nz),
         }]);
     };
-    if plane * nz as u64 * 4 <= limit {
+    if plane * nz as u64 * bytes <= limit {
         return Ok(vec![Brick {
             core: (0, nz),
             slab: (0, nz),
         }]);
     }
-    // every voxel a candidate's stages read lies within 2 rho + b of it (see predictor.cl)
-    let halo = ((2.0 * params.rho as f64 + params.b as f64) / params.spacing[2] as f64).ceil()
-        as usize
-        + 1;
-    let slices = (limit / (4 * plane)) as usize;
+    let halo = (reach / params.spacing[2] as f64).ceil() as usize + 1;
+    let slices = (limit / (bytes * plane)) as usize;
     if slices < 2 * halo + 1 {
         return Err(ExtractError::BrickTooLarge {
-            need: (2 * halo as u64 + 1) * plane * 4,
+            need: (2 * halo as u64 + 1) * plane * bytes,
             halo,
             limit,
         });
@@ -576,7 +698,19 @@ pub fn extract_each(
         return Err(ExtractError::NoCandidates);
     }
 
-    let plan = plan_bricks(vol, &params, backend, opts.max_memory)?;
+    let refine = refine_params(vol, opts, &params, surface)?;
+    let plan = match &refine {
+        None => plan_bricks(vol, &params, backend, opts.max_memory)?,
+        // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
+        // their candidate, and keeps the values beside the weights
+        Some((rp, _)) => {
+            let reach = (2.0 * params.rho + params.b).max(params.rho + params.b + 2.0 * rp.rho);
+            plan_bricks_for(vol, &params, backend, opts.max_memory, reach as f64, 8)?
+        }
+    };
+    if let Some((rp, _)) = &refine {
+        stats.refine_h = Some(rp.h as f64 * vol.voxel_unit());
+    }
     stats.bricks = plan.len();
     // the kernels' positions are in voxel units relative to the origin
     let unit = vol.voxel_unit();
@@ -637,6 +771,17 @@ pub fn extract_each(
             stats.dropped_corrector += before - bpp.len();
             stats.moved_corrector += bpp.iter().filter(|q| q[3] > eps).count();
         }
+        if let Some((rp, iso)) = &refine {
+            let t = Instant::now();
+            let before = bpp.len();
+            let mut rbp = *rp;
+            rbp.dims = bp.dims;
+            let v = &vol.data[slab.0 * plane..slab.1 * plane];
+            (bpp, bpn) = run_refine(backend, &rbp, v, *iso, &bpp, &bpn, progress)?;
+            stats.seconds.refine += t.elapsed().as_secs_f64();
+            stats.dropped_refine += before - bpp.len();
+            stats.moved_refine += bpp.iter().filter(|q| q[3] > eps).count();
+        }
         stats.output_points += bpp.len();
         emit(PointSet {
             pos: bpp
@@ -649,7 +794,7 @@ pub fn extract_each(
             color: vec![pss_core::DEFAULT_COLOR; bpp.len()],
         })?;
     }
-    stats.dropped = stats.dropped_predictor + stats.dropped_corrector;
+    stats.dropped = stats.dropped_predictor + stats.dropped_corrector + stats.dropped_refine;
     if stats.output_points == 0 {
         return Err(ExtractError::AllDropped {
             candidates: stats.candidates,

@@ -13,6 +13,7 @@ pub use normalise::Normalise;
 
 pub use backend::{Backend, BackendChoice};
 pub use extract::{
-    extract, Band, ExtractError, ExtractOptions, Extraction, Stage, Stats, SurfaceOpt,
+    extract, Band, ExtractError, ExtractOptions, Extraction, RefineOptions, Stage, Stats,
+    SurfaceOpt,
 };
 pub use pss_cl::ClError;

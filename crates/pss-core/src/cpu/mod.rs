@@ -12,8 +12,10 @@ pub mod peak;
 pub mod predictor;
 pub mod project;
 pub mod raycast;
+pub mod refine;
 pub mod render;
 
 pub use corrector::{correct_one, corrector};
 pub use predictor::{predict_one, predictor};
 pub use project::{project, project_one};
+pub use refine::{refine, refine_one};

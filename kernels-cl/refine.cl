@@ -1,0 +1,147 @@
+// Refinement on the field values (docs/ALGORITHM.md section 4b), after the
+// paper's stages: per point r, fit
+//     V(x) - f ~ c0 + g.(x - r) + (x - r)^T H (x - r) / 2
+// (10 coefficients, x scaled by 1/h) by weighted least squares over the
+// voxels within rho = 2h of r, weights exp(-|x - r|^2 / h^2), then step to
+// the zero along the gradient, r -= c0 g / |g|^2, and refit, P->pred_iters
+// times. The normal is -g / |g| (from high to low values). It removes the
+// pull of a plane fitted to voxel centres in a shell towards the convex side.
+// CPU twin: crates/pss-core/src/cpu/refine.rs.
+//
+// v      the volume's values (NaN for missing voxels), padded by LANES
+// P      dims/spacing as the other stages (dims.w = the slab's first slice),
+//        h and rho the refinement's, pred_iters its iterations
+// iso    the iso-value f
+
+#define REFINE_TERMS 10
+#define REFINE_PACKED 55
+
+// Index of (p, q), p <= q, in the upper triangle packed by rows.
+inline int sym10_at(int p, int q) { return 10 * p - (p * (p - 1)) / 2 + (q - p); }
+
+// Solves A c = b for the symmetric positive definite A (packed upper
+// triangle) by Cholesky; 0 when a pivot is not positive (relative to its
+// diagonal) or a coefficient is not finite.
+inline int sym10_solve(const float* a, const float* b, float* c) {
+    float l[REFINE_TERMS][REFINE_TERMS];
+    for (int i = 0; i < REFINE_TERMS; ++i) {
+        for (int j = 0; j <= i; ++j) {
+            float s = a[sym10_at(j, i)];
+            for (int k = 0; k < j; ++k) s -= l[i][k] * l[j][k];
+            if (i == j) {
+                if (!(s > 1e-6f * a[sym10_at(i, i)])) return 0;
+                l[i][i] = sqrt(s);
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    float y[REFINE_TERMS];
+    for (int i = 0; i < REFINE_TERMS; ++i) {
+        float s = b[i];
+        for (int k = 0; k < i; ++k) s -= l[i][k] * y[k];
+        y[i] = s / l[i][i];
+    }
+    for (int i = REFINE_TERMS - 1; i >= 0; --i) {
+        float s = y[i];
+        for (int k = i + 1; k < REFINE_TERMS; ++k) s -= l[k][i] * c[k];
+        c[i] = s / l[i][i];
+    }
+    for (int i = 0; i < REFINE_TERMS; ++i)
+        if (!isfinite(c[i])) return 0;
+    return 1;
+}
+
+// The quadratic fit of V - f around r: coefficients c (x scaled by 1/h);
+// 0 with fewer than P->min_neighbours finite voxels or a singular system.
+// Walks the ball's rows LANES voxels at a time (rows it misses skipped) and
+// keeps the sums per lane, like FOR_BALL_LANES.
+inline int refine_fit(__global const float* v, __constant const Params* P, float iso,
+                      float3 r, float* c) {
+    int3 lo, hi;
+    ball_box(r, P->rho, P, &lo, &hi);
+    float rho2 = P->rho * P->rho;
+    float inv_h = 1.f / P->h;
+    float inv_h2 = inv_h * inv_h;
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    float8 am[REFINE_PACKED], bm[REFINE_TERMS];
+    for (int m = 0; m < REFINE_PACKED; ++m) am[m] = 0.f;
+    for (int m = 0; m < REFINE_TERMS; ++m) bm[m] = 0.f;
+    int8 inside = 0;
+    for (int k = lo.z; k <= hi.z; ++k)
+    for (int j = lo.y; j <= hi.y; ++j) {
+        float py = (float)j * P->spacing.y, pz = (float)k * P->spacing.z;
+        float dy = py - r.y, dz = pz - r.z;
+        if (dy * dy + dz * dz >= rho2) continue;
+        size_t row = voxel_index(0, j, k, P);
+        for (int i = lo.x; i <= hi.x; i += LANES) {
+            float8 vi = vload8(0, v + row + (size_t)i);
+            float8 px = convert_float8((int8)(i) + lane) * P->spacing.x;
+            float8 dx = px - r.x;
+            float8 dd = dx * dx + dy * dy + dz * dz;
+            int8 in = isless(dd, (float8)(rho2)) & isfinite(vi) & (lane <= (int8)(hi.x - i));
+            float8 wt = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
+            float8 f = select((float8)(0.f), vi - iso, in);
+            float8 x = dx * inv_h;
+            float8 y = (float8)(dy * inv_h);
+            float8 z = (float8)(dz * inv_h);
+            float8 phi[REFINE_TERMS] = {(float8)(1.f), x, y, z, x * x, y * y, z * z,
+                                        x * y, x * z, y * z};
+            int m = 0;
+            for (int p = 0; p < REFINE_TERMS; ++p) {
+                float8 wp = wt * phi[p];
+                for (int q = p; q < REFINE_TERMS; ++q) { am[m] += wp * phi[q]; ++m; }
+                bm[p] += wp * f;
+            }
+            inside += in;
+        }
+    }
+    if (lanes_count(inside) < P->min_neighbours) return 0;
+    float a[REFINE_PACKED], b[REFINE_TERMS];
+    for (int m = 0; m < REFINE_PACKED; ++m) a[m] = lanes_sum(am[m]);
+    for (int m = 0; m < REFINE_TERMS; ++m) b[m] = lanes_sum(bm[m]);
+    return sym10_solve(a, b, c);
+}
+
+// Refines r (first normal n0 unused: the fit gives the gradient); 0 when a
+// fit fails, the gradient vanishes or r leaves the ball of radius rho around
+// where it started.
+inline int refine_one(__global const float* v, __constant const Params* P, float iso,
+                      float3 r0, float3* p_out, float3* n_out) {
+    float inv_h = 1.f / P->h;
+    float3 r = r0;
+    float3 g = (float3)(0.f);
+    for (int it = 0; it < P->pred_iters; ++it) {
+        float c[REFINE_TERMS];
+        if (!refine_fit(v, P, iso, r, c)) return 0;
+        g = (float3)(c[1] * inv_h, c[2] * inv_h, c[3] * inv_h);
+        float g2 = g.x * g.x + g.y * g.y + g.z * g.z;
+        if (!(g2 > 0.f)) return 0;
+        float s = c[0] / g2;
+        r = (float3)(r.x - s * g.x, r.y - s * g.y, r.z - s * g.z);
+        float3 d = r - r0;
+        if (!(d.x * d.x + d.y * d.y + d.z * d.z <= P->rho * P->rho)) return 0;
+    }
+    float gl = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
+    *p_out = r;
+    *n_out = (float3)(-g.x / gl, -g.y / gl, -g.z / gl);
+    return 1;
+}
+
+__kernel void refine(__global const float* v, __constant const Params* P,
+                     __global const float4* pos, __global const float4* nrm,
+                     __global float4* out_p, __global float4* out_n, uint count, float iso) {
+    uint gid = get_global_id(0);
+    if (gid >= count) return;
+    float3 r = pos[gid].xyz;
+    float3 p, n;
+    (void)nrm;
+    if (refine_one(v, P, iso, r, &p, &n)) {
+        float3 d = p - r;
+        out_p[gid] = (float4)(p, sqrt(d.x * d.x + d.y * d.y + d.z * d.z));
+        out_n[gid] = (float4)(n, 1.f);
+    } else {
+        out_p[gid] = (float4)(r, 0.f);
+        out_n[gid] = (float4)(0.f);
+    }
+}
