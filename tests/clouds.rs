@@ -188,3 +188,160 @@ fn real_clouds() {
         );
     }
 }
+
+/// Runs `f` on a thread and fails the test when it takes more than `secs`.
+fn within<T: Send + 'static>(secs: u64, what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx.recv_timeout(std::time::Duration::from_secs(secs))
+        .unwrap_or_else(|_| panic!("{what}: no answer within {secs} s"))
+}
+
+fn gz(bytes: &[u8]) -> Vec<u8> {
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    e.write_all(bytes).unwrap();
+    e.finish().unwrap()
+}
+
+#[test]
+fn a_gzip_bomb_is_not_inflated_whole() {
+    // a binary PLY of 3 points, followed by 4 GiB of zeros in 64 more gzip members
+    let mut ply = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    for p in P {
+        for v in p {
+            ply.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let mut bomb = gz(&ply);
+    let zeros = gz(&vec![0u8; 64 << 20]);
+    for _ in 0..64 {
+        bomb.extend_from_slice(&zeros);
+    }
+    let p = tmp("bomb.ply.gz");
+    std::fs::write(&p, &bomb).unwrap();
+    let t = std::time::Instant::now();
+    let c = within(20, "bomb", move || read(&p));
+    let c = c.unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(c.pos, P.to_vec());
+    assert!(t.elapsed().as_secs_f64() < 2.0, "{:?}", t.elapsed());
+}
+
+#[test]
+fn ply_element_counts_are_bounded_by_the_file() {
+    let xyz = "property float x\nproperty float y\nproperty float z\n";
+    let mut one = Vec::new();
+    for v in P[0] {
+        one.extend_from_slice(&v.to_le_bytes());
+    }
+    for (fmt, body) in [("binary_little_endian", one.clone()), ("ascii", b"1 2 3\n".to_vec())] {
+        // an element with no properties takes no bytes: a small count is skipped
+        let mut b = format!("ply\nformat {fmt} 1.0\nelement junk 5\nelement vertex 1\n{xyz}end_header\n").into_bytes();
+        b.extend_from_slice(&body);
+        let p = tmp(&format!("junk5_{fmt}.ply"));
+        std::fs::write(&p, &b).unwrap();
+        let c = within(10, "junk 5", move || read(&p)).unwrap();
+        assert_eq!(c.pos, vec![P[0]]);
+        // ... a count of 10^18 is not a file's
+        let mut b = format!("ply\nformat {fmt} 1.0\nelement junk 1000000000000000000\nelement vertex 1\n{xyz}end_header\n").into_bytes();
+        b.extend_from_slice(&body);
+        let p = tmp(&format!("junk18_{fmt}.ply"));
+        std::fs::write(&p, &b).unwrap();
+        let q = p.clone();
+        let e = within(10, "junk 1e18", move || read(&q)).expect_err("1e18 elements");
+        let e = e.to_string();
+        assert!(e.contains("junk") && e.contains("1000000000000000000"), "{e}");
+        // a list element whose count can't fit
+        let mut b = format!("ply\nformat {fmt} 1.0\nelement face 1000000000000\nproperty list uchar int vertex_indices\nelement vertex 1\n{xyz}end_header\n").into_bytes();
+        b.extend_from_slice(&body);
+        let p = tmp(&format!("face12_{fmt}.ply"));
+        std::fs::write(&p, &b).unwrap();
+        let q = p.clone();
+        let e = within(10, "face 1e12", move || read(&q)).expect_err("1e12 faces");
+        assert!(e.to_string().contains("face"), "{e}");
+    }
+}
+
+#[test]
+fn ply_list_counts_must_be_integers() {
+    for (i, ty) in ["float", "double", "float32"].into_iter().enumerate() {
+        let p = tmp(&format!("flist{i}.ply"));
+        let mut b = format!("ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nproperty list {ty} int idx\nend_header\n").into_bytes();
+        for v in P[0] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b.extend_from_slice(&[0; 8]);
+        std::fs::write(&p, &b).unwrap();
+        err(&p, "list count");
+        let p = tmp(&format!("flist{i}a.ply"));
+        std::fs::write(&p, format!("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nproperty list {ty} int idx\nend_header\n1 2 3 0\n")).unwrap();
+        err(&p, "list count");
+    }
+    // ascii: a list count that is not a count, or longer than the line
+    for (i, l) in ["1 2 3 x 1", "1 2 3 1.5 1 1", "1 2 3 5 1 1"].into_iter().enumerate() {
+        let p = tmp(&format!("alist{i}.ply"));
+        std::fs::write(&p, format!("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nproperty list uchar int idx\nend_header\n{l}\n")).unwrap();
+        err(&p, "list");
+    }
+    // binary: a negative count
+    let p = tmp("neglist.ply");
+    let mut b = b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nproperty list char int idx\nend_header\n".to_vec();
+    for v in P[0] {
+        b.extend_from_slice(&v.to_le_bytes());
+    }
+    b.push(0xff);
+    std::fs::write(&p, &b).unwrap();
+    err(&p, "negative");
+}
+
+#[test]
+fn xyz_columns_are_normals_or_colours() {
+    let rows = |extra: [&str; 3]| {
+        P.iter()
+            .zip(extra)
+            .map(|(p, e)| format!("{} {} {} {e}\n", p[0], p[1], p[2]))
+            .collect::<String>()
+    };
+    // 8-bit colours
+    let p = write("rgb.xyz", rows(["255 0 10", "0 128 0", "7 7 7"]).as_bytes());
+    check(&p, false, true);
+    let c = read(&p).unwrap();
+    assert_eq!(c.color.unwrap(), vec![[255, 0, 10], [0, 128, 0], [7, 7, 7]]);
+    // colours as floats in [0, 1]
+    let c = read(&write("frgb.xyz", rows(["1 0 0.5", "0.2 0.2 0.2", "0 0 0"]).as_bytes())).unwrap();
+    assert_eq!(c.color.unwrap(), vec![[255, 0, 128], [51, 51, 51], [0, 0, 0]]);
+    assert!(c.nrm.is_none());
+    // unit normals (and a zero one: no hint)
+    let p = write("nrm.xyz", rows(["0 0 1", "0.6 0.8 0", "0 0 0"]).as_bytes());
+    check(&p, true, false);
+    // neither: refused
+    let p = tmp("what.xyz");
+    std::fs::write(&p, rows(["2 3 4", "300 0 0", "1.5 0 0"])).unwrap();
+    err(&p, "neither");
+    // nine columns: normals and colours
+    let p = write("nine.xyz", rows(["0 0 1 10 20 30", "0 1 0 10 20 30", "1 0 0 10 20 30"]).as_bytes());
+    check(&p, true, true);
+    // other column counts are refused, as are rows unlike the first
+    for (i, extra) in [["1", "1", "1"], ["1 2", "1 2", "1 2"], ["1 2 3 4", "1 2 3 4", "1 2 3 4"]]
+        .into_iter()
+        .enumerate()
+    {
+        let p = tmp(&format!("cols{i}.xyz"));
+        std::fs::write(&p, rows(extra)).unwrap();
+        err(&p, "columns");
+    }
+    let p = tmp("ragged.xyz");
+    std::fs::write(&p, rows(["0 0 1", "", "1 0 0"])).unwrap();
+    err(&p, "line 2");
+}
+
+#[test]
+fn infinite_points_are_counted_as_non_finite() {
+    let p = tmp("inf.xyz");
+    std::fs::write(&p, b"inf 0 0\n0 -inf 0\n").unwrap();
+    err(&p, "2 dropped as non-finite (NaN or Inf)");
+    let p = tmp("inf.ply");
+    std::fs::write(&p, b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1e39 0 0\n").unwrap();
+    err(&p, "non-finite (NaN or Inf)");
+}

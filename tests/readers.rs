@@ -279,3 +279,239 @@ fn real_mni_brain() {
     let (lo, hi) = v.value_range().unwrap();
     assert!(lo == 0.0 && hi == 255.0);
 }
+
+/// Runs `f` on a thread and fails the test when it takes more than `secs`
+/// (a reader that hangs must not hang the test run).
+fn within<T: Send + 'static>(secs: u64, what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx.recv_timeout(std::time::Duration::from_secs(secs))
+        .unwrap_or_else(|_| panic!("{what}: no answer within {secs} s"))
+}
+
+/// `err_of` on a thread, with a time limit.
+fn err_within(secs: u64, path: &Path) -> String {
+    let p = path.to_path_buf();
+    within(secs, &path.display().to_string(), move || err_of(&p))
+}
+
+/// A little-endian .nii of `small()` with `f` applied to its bytes, also
+/// gzip-compressed (the same bytes) as `name.gz`.
+fn nii_patched(name: &str, f: impl Fn(&mut Vec<u8>)) -> (PathBuf, PathBuf) {
+    let p = tmp(name);
+    nifti::write(&p, &small(), DType::U8, false).unwrap();
+    patch(&p, f);
+    let b = std::fs::read(&p).unwrap();
+    let gz = tmp(&format!("{name}.gz"));
+    let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    std::io::Write::write_all(&mut enc, &b).unwrap();
+    std::fs::write(&gz, enc.finish().unwrap()).unwrap();
+    (p, gz)
+}
+
+fn put_f32(b: &mut [u8], o: usize, v: f32) {
+    b[o..o + 4].copy_from_slice(&v.to_le_bytes());
+}
+
+#[test]
+fn nifti_vox_offset_is_checked_before_use() {
+    for (i, v) in [1e12f32, 1e19, 3e38, f32::NAN, f32::INFINITY, 351.0, 352.5, -352.0]
+        .into_iter()
+        .enumerate()
+    {
+        let (p, gz) = nii_patched(&format!("vox{i}.nii"), |b| put_f32(b, 108, v));
+        for q in [p, gz] {
+            let e = err_within(10, &q);
+            assert!(e.contains("vox_offset"), "{v}: {e}");
+            // no wrapped integers: the message shows the header's value
+            assert!(!e.contains("18446744073709551615"), "{e}");
+            if v == 3e38 {
+                assert!(e.contains("3e38") || e.contains("3.0000000054977558e38"), "{e}");
+            }
+        }
+    }
+    // the largest valid offset (data exactly at the end) still reads, plain and gzip
+    let (p, gz) = nii_patched("vox_ok.nii", |b| {
+        put_f32(b, 108, 360.0);
+        b.splice(352..352, [0u8; 8]);
+    });
+    for q in [p, gz] {
+        same(&small(), &read_volume(&q, &RawOptions::default()).unwrap());
+    }
+}
+
+#[test]
+fn nifti_pixdim_is_checked_where_it_is_the_geometry() {
+    let no_forms = |b: &mut Vec<u8>| {
+        b[252..254].copy_from_slice(&0i16.to_le_bytes());
+        b[254..256].copy_from_slice(&0i16.to_le_bytes());
+    };
+    let qform = |b: &mut Vec<u8>| {
+        b[252..254].copy_from_slice(&1i16.to_le_bytes());
+        b[254..256].copy_from_slice(&0i16.to_le_bytes());
+    };
+    for (i, v) in [-2.0f32, 0.0, f32::NAN, f32::INFINITY].into_iter().enumerate() {
+        for (k, form) in [&no_forms as &dyn Fn(&mut Vec<u8>), &qform].into_iter().enumerate() {
+            let (p, _) = nii_patched(&format!("pix{i}_{k}.nii"), |b| {
+                form(b);
+                put_f32(b, 84, v);
+            });
+            let e = err_of(&p);
+            assert!(e.contains("pixdim[2]"), "{v} form {k}: {e}");
+        }
+    }
+    // with no forms, pixdim is the spacing
+    let (p, _) = nii_patched("pix_ok.nii", |b| no_forms(b));
+    let r = read_volume(&p, &RawOptions::default()).unwrap();
+    assert_eq!((r.spacing, r.origin), ([0.5, 0.75, 2.0], [0.0; 3]));
+    // the sform is the geometry: a zero pixdim does not matter
+    let (p, _) = nii_patched("pix_sform.nii", |b| put_f32(b, 84, 0.0));
+    same(&small(), &read_volume(&p, &RawOptions::default()).unwrap());
+}
+
+#[test]
+fn non_finite_geometry_is_refused() {
+    let nrrd_with = |name: &str, line: &str| {
+        let p = tmp(name);
+        std::fs::write(
+            &p,
+            format!("NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 1 1\n{line}\nencoding: raw\n\n\x01\x02"),
+        )
+        .unwrap();
+        p
+    };
+    for (i, (line, what)) in [
+        ("space origin: (nan,0,0)", "origin"),
+        ("space origin: (0,inf,0)", "origin"),
+        ("spacings: nan 1 1", "spacing"),
+        ("spacings: 0 1 1", "spacing"),
+        ("spacings: 1 inf 1", "spacing"),
+        ("space directions: (-1e308,0,0) (0,1,0) (0,0,1)\nspace origin: (-1e308,0,0)", "origin"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let e = err_of(&nrrd_with(&format!("geo{i}.nrrd"), line));
+        assert!(e.contains(what), "{line}: {e}");
+    }
+    // NIfTI: the sform's and the qform's offsets
+    for (i, (o, v)) in [(292usize, f32::NAN), (308, f32::INFINITY), (268, f32::NAN)]
+        .into_iter()
+        .enumerate()
+    {
+        let (p, gz) = nii_patched(&format!("geo{i}.nii"), |b| {
+            if o == 268 {
+                b[252..254].copy_from_slice(&1i16.to_le_bytes());
+                b[254..256].copy_from_slice(&0i16.to_le_bytes());
+            }
+            put_f32(b, o, v);
+        });
+        for q in [p, gz] {
+            assert!(err_of(&q).contains("origin"), "{}", err_of(&q));
+        }
+    }
+    // raw: flags
+    let p = tmp("geo_2x1x1_uint8.raw");
+    std::fs::write(&p, [1u8, 2]).unwrap();
+    for (origin, spacing, what) in [
+        (Some([f64::NAN, 0.0, 0.0]), None, "origin"),
+        (Some([0.0, f64::NEG_INFINITY, 0.0]), None, "origin"),
+        (None, Some([0.0, 1.0, 1.0]), "spacing"),
+        (None, Some([1.0, f64::NAN, 1.0]), "spacing"),
+        (None, Some([1.0, 1.0, -1.0]), "spacing"),
+    ] {
+        let o = RawOptions {
+            origin,
+            spacing,
+            ..Default::default()
+        };
+        let e = read_volume(&p, &o).expect_err("bad geometry").to_string();
+        assert!(e.starts_with(&p.display().to_string()) && e.contains(what), "{e}");
+    }
+}
+
+#[test]
+fn nrrd_byte_and_line_skips() {
+    let with = |name: &str, extra: &str, enc: &str, body: &[u8]| {
+        let p = tmp(name);
+        let mut b = format!(
+            "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 1 1\nencoding: {enc}\n{extra}\n"
+        )
+        .into_bytes();
+        b.extend_from_slice(body);
+        std::fs::write(&p, b).unwrap();
+        p
+    };
+    let gz = |b: &[u8]| {
+        let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        std::io::Write::write_all(&mut enc, b).unwrap();
+        enc.finish().unwrap()
+    };
+    let ok = |p: &Path| read_volume(p, &RawOptions::default()).map(|v| v.data);
+    // negative byte skips other than -1 are refused, also for gzip and ascii
+    for (i, enc) in ["raw", "gzip", "ascii"].into_iter().enumerate() {
+        let e = err_of(&with(&format!("bs{i}.nrrd"), "byte skip: -7\n", enc, b"\x01\x02\x03"));
+        assert!(e.contains("byte skip"), "{enc}: {e}");
+    }
+    // -1 (raw): the data are the last bytes, whatever comes before
+    let p = with("bsm1.nrrd", "byte skip: -1\n", "raw", b"junk\x01\x02\x03");
+    assert_eq!(ok(&p).unwrap(), vec![1.0, 2.0, 3.0]);
+    // -1 with gzip is refused
+    let p = with("bsm1gz.nrrd", "byte skip: -1\n", "gzip", &gz(b"\x01\x02\x03"));
+    assert!(err_of(&p).contains("byte skip"), "{}", err_of(&p));
+    // a positive skip: raw skips file bytes, gzip skips decompressed bytes
+    let p = with("bs2.nrrd", "byte skip: 2\n", "raw", b"ab\x01\x02\x03");
+    assert_eq!(ok(&p).unwrap(), vec![1.0, 2.0, 3.0]);
+    let p = with("bs2gz.nrrd", "byte skip: 2\n", "gzip", &gz(b"ab\x01\x02\x03"));
+    assert_eq!(ok(&p).unwrap(), vec![1.0, 2.0, 3.0]);
+    // line skip: negative or past the data is refused; a good one works
+    for (i, ls) in ["-1", "-7", "1e3", "18446744073709551616"].into_iter().enumerate() {
+        let e = err_of(&with(&format!("ls{i}.nrrd"), &format!("line skip: {ls}\n"), "raw", b"\x01\x02\x03"));
+        assert!(e.contains("line skip"), "{ls}: {e}");
+    }
+    let p = with("ls_big.nrrd", "line skip: 1000000000000\n", "raw", b"a\nb\n\x01\x02\x03");
+    assert!(err_within(10, &p).contains("line skip"));
+    let p = with("ls2.nrrd", "line skip: 2\n", "raw", b"a\nbc\n\x01\x02\x03");
+    assert_eq!(ok(&p).unwrap(), vec![1.0, 2.0, 3.0]);
+}
+
+#[cfg(unix)]
+#[test]
+fn unbounded_sources_are_refused_before_reading() {
+    let nhdr = |name: &str, data: &str| {
+        let p = tmp(name);
+        std::fs::write(
+            &p,
+            format!("NRRD0004\ntype: uchar\ndimension: 3\nsizes: 16 16 16\nencoding: raw\ndata file: {data}\n"),
+        )
+        .unwrap();
+        p
+    };
+    // devices, FIFOs and folders are not read at all
+    let e = err_within(10, &nhdr("zero.nhdr", "/dev/zero"));
+    assert!(e.contains("/dev/zero") && e.contains("not a regular file"), "{e}");
+    let fifo = tmp("fifo.raw");
+    let _ = std::fs::remove_file(&fifo);
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let e = err_within(10, &nhdr("fifo.nhdr", &fifo.display().to_string()));
+    assert!(e.contains("not a regular file"), "{e}");
+    let fifo_nrrd = tmp("fifo.nrrd");
+    let _ = std::fs::remove_file(&fifo_nrrd);
+    assert!(std::process::Command::new("mkfifo").arg(&fifo_nrrd).status().unwrap().success());
+    assert!(err_within(10, &fifo_nrrd).contains("not a regular file"));
+    let dir = tmp("folder.nii");
+    std::fs::create_dir_all(&dir).unwrap();
+    assert!(err_within(10, &dir).contains("folder"));
+    // a 20 GB (sparse) file for a 16^3 volume: refused by its size, unread
+    let big = tmp("big_16x16x16_uint8.raw");
+    std::fs::File::create(&big).unwrap().set_len(20 << 30).unwrap();
+    let t = std::time::Instant::now();
+    let e = err_within(10, &big);
+    assert!(e.contains("21474836480") && e.contains("4096"), "{e}");
+    let e = err_within(10, &nhdr("big.nhdr", &big.display().to_string()));
+    assert!(e.contains("21474836480") && e.contains("4096"), "{e}");
+    assert!(t.elapsed().as_secs_f64() < 5.0, "{:?}", t.elapsed());
+    std::fs::remove_file(&big).unwrap();
+}
