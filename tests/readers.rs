@@ -317,9 +317,18 @@ fn put_f32(b: &mut [u8], o: usize, v: f32) {
 
 #[test]
 fn nifti_vox_offset_is_checked_before_use() {
-    for (i, v) in [1e12f32, 1e19, 3e38, f32::NAN, f32::INFINITY, 351.0, 352.5, -352.0]
-        .into_iter()
-        .enumerate()
+    for (i, v) in [
+        1e12f32,
+        1e19,
+        3e38,
+        f32::NAN,
+        f32::INFINITY,
+        351.0,
+        352.5,
+        -352.0,
+    ]
+    .into_iter()
+    .enumerate()
     {
         let (p, gz) = nii_patched(&format!("vox{i}.nii"), |b| put_f32(b, 108, v));
         for q in [p, gz] {
@@ -328,7 +337,10 @@ fn nifti_vox_offset_is_checked_before_use() {
             // no wrapped integers: the message shows the header's value
             assert!(!e.contains("18446744073709551615"), "{e}");
             if v == 3e38 {
-                assert!(e.contains("3e38") || e.contains("3.0000000054977558e38"), "{e}");
+                assert!(
+                    e.contains("3e38") || e.contains("3.0000000054977558e38"),
+                    "{e}"
+                );
             }
         }
     }
@@ -352,8 +364,14 @@ fn nifti_pixdim_is_checked_where_it_is_the_geometry() {
         b[252..254].copy_from_slice(&1i16.to_le_bytes());
         b[254..256].copy_from_slice(&0i16.to_le_bytes());
     };
-    for (i, v) in [-2.0f32, 0.0, f32::NAN, f32::INFINITY].into_iter().enumerate() {
-        for (k, form) in [&no_forms as &dyn Fn(&mut Vec<u8>), &qform].into_iter().enumerate() {
+    for (i, v) in [-2.0f32, 0.0, f32::NAN, f32::INFINITY]
+        .into_iter()
+        .enumerate()
+    {
+        for (k, form) in [&no_forms as &dyn Fn(&mut Vec<u8>), &qform]
+            .into_iter()
+            .enumerate()
+        {
             let (p, _) = nii_patched(&format!("pix{i}_{k}.nii"), |b| {
                 form(b);
                 put_f32(b, 84, v);
@@ -388,7 +406,7 @@ fn non_finite_geometry_is_refused() {
         ("spacings: nan 1 1", "spacing"),
         ("spacings: 0 1 1", "spacing"),
         ("spacings: 1 inf 1", "spacing"),
-        ("space directions: (-1e308,0,0) (0,1,0) (0,0,1)\nspace origin: (-1e308,0,0)", "origin"),
+        ("spacings: -1e308 1 1\nspace origin: (-1e308,0,0)", "origin"),
     ]
     .into_iter()
     .enumerate()
@@ -428,7 +446,10 @@ fn non_finite_geometry_is_refused() {
             ..Default::default()
         };
         let e = read_volume(&p, &o).expect_err("bad geometry").to_string();
-        assert!(e.starts_with(&p.display().to_string()) && e.contains(what), "{e}");
+        assert!(
+            e.starts_with(&p.display().to_string()) && e.contains(what),
+            "{e}"
+        );
     }
 }
 
@@ -452,26 +473,54 @@ fn nrrd_byte_and_line_skips() {
     let ok = |p: &Path| read_volume(p, &RawOptions::default()).map(|v| v.data);
     // negative byte skips other than -1 are refused, also for gzip and ascii
     for (i, enc) in ["raw", "gzip", "ascii"].into_iter().enumerate() {
-        let e = err_of(&with(&format!("bs{i}.nrrd"), "byte skip: -7\n", enc, b"\x01\x02\x03"));
+        let e = err_of(&with(
+            &format!("bs{i}.nrrd"),
+            "byte skip: -7\n",
+            enc,
+            b"\x01\x02\x03",
+        ));
         assert!(e.contains("byte skip"), "{enc}: {e}");
     }
     // -1 (raw): the data are the last bytes, whatever comes before
     let p = with("bsm1.nrrd", "byte skip: -1\n", "raw", b"junk\x01\x02\x03");
     assert_eq!(ok(&p).unwrap(), vec![1.0, 2.0, 3.0]);
     // -1 with gzip is refused
-    let p = with("bsm1gz.nrrd", "byte skip: -1\n", "gzip", &gz(b"\x01\x02\x03"));
+    let p = with(
+        "bsm1gz.nrrd",
+        "byte skip: -1\n",
+        "gzip",
+        &gz(b"\x01\x02\x03"),
+    );
     assert!(err_of(&p).contains("byte skip"), "{}", err_of(&p));
     // a positive skip: raw skips file bytes, gzip skips decompressed bytes
     let p = with("bs2.nrrd", "byte skip: 2\n", "raw", b"ab\x01\x02\x03");
     assert_eq!(ok(&p).unwrap(), vec![1.0, 2.0, 3.0]);
-    let p = with("bs2gz.nrrd", "byte skip: 2\n", "gzip", &gz(b"ab\x01\x02\x03"));
+    let p = with(
+        "bs2gz.nrrd",
+        "byte skip: 2\n",
+        "gzip",
+        &gz(b"ab\x01\x02\x03"),
+    );
     assert_eq!(ok(&p).unwrap(), vec![1.0, 2.0, 3.0]);
     // line skip: negative or past the data is refused; a good one works
-    for (i, ls) in ["-1", "-7", "1e3", "18446744073709551616"].into_iter().enumerate() {
-        let e = err_of(&with(&format!("ls{i}.nrrd"), &format!("line skip: {ls}\n"), "raw", b"\x01\x02\x03"));
+    for (i, ls) in ["-1", "-7", "1e3", "18446744073709551616"]
+        .into_iter()
+        .enumerate()
+    {
+        let e = err_of(&with(
+            &format!("ls{i}.nrrd"),
+            &format!("line skip: {ls}\n"),
+            "raw",
+            b"\x01\x02\x03",
+        ));
         assert!(e.contains("line skip"), "{ls}: {e}");
     }
-    let p = with("ls_big.nrrd", "line skip: 1000000000000\n", "raw", b"a\nb\n\x01\x02\x03");
+    let p = with(
+        "ls_big.nrrd",
+        "line skip: 1000000000000\n",
+        "raw",
+        b"a\nb\n\x01\x02\x03",
+    );
     assert!(err_within(10, &p).contains("line skip"));
     let p = with("ls2.nrrd", "line skip: 2\n", "raw", b"a\nbc\n\x01\x02\x03");
     assert_eq!(ok(&p).unwrap(), vec![1.0, 2.0, 3.0]);
@@ -489,28 +538,61 @@ fn unbounded_sources_are_refused_before_reading() {
         .unwrap();
         p
     };
-    // devices, FIFOs and folders are not read at all
-    let e = err_within(10, &nhdr("zero.nhdr", "/dev/zero"));
-    assert!(e.contains("/dev/zero") && e.contains("not a regular file"), "{e}");
+    // devices, FIFOs and folders are not read at all; a data file's
+    // problem names the data file (and the header)
+    let data_err = |h: PathBuf| {
+        let e = within(10, &h.display().to_string(), move || {
+            read_volume(&h, &RawOptions::default()).map(|_| ())
+        })
+        .expect_err("bad data file")
+        .to_string();
+        assert!(!e.contains('\n') && e.contains("nhdr"), "{e}");
+        e
+    };
+    let e = data_err(nhdr("zero.nhdr", "/dev/zero"));
+    assert!(
+        e.starts_with("/dev/zero: ") && e.contains("not a regular file"),
+        "{e}"
+    );
     let fifo = tmp("fifo.raw");
     let _ = std::fs::remove_file(&fifo);
-    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
-    let e = err_within(10, &nhdr("fifo.nhdr", &fifo.display().to_string()));
-    assert!(e.contains("not a regular file"), "{e}");
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let e = data_err(nhdr("fifo.nhdr", &fifo.display().to_string()));
+    assert!(
+        e.starts_with(&fifo.display().to_string()) && e.contains("not a regular file"),
+        "{e}"
+    );
     let fifo_nrrd = tmp("fifo.nrrd");
     let _ = std::fs::remove_file(&fifo_nrrd);
-    assert!(std::process::Command::new("mkfifo").arg(&fifo_nrrd).status().unwrap().success());
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo_nrrd)
+        .status()
+        .unwrap()
+        .success());
     assert!(err_within(10, &fifo_nrrd).contains("not a regular file"));
     let dir = tmp("folder.nii");
     std::fs::create_dir_all(&dir).unwrap();
     assert!(err_within(10, &dir).contains("folder"));
     // a 20 GB (sparse) file for a 16^3 volume: refused by its size, unread
     let big = tmp("big_16x16x16_uint8.raw");
-    std::fs::File::create(&big).unwrap().set_len(20 << 30).unwrap();
+    std::fs::File::create(&big)
+        .unwrap()
+        .set_len(20 << 30)
+        .unwrap();
     let t = std::time::Instant::now();
     let e = err_within(10, &big);
     assert!(e.contains("21474836480") && e.contains("4096"), "{e}");
-    let e = err_within(10, &nhdr("big.nhdr", &big.display().to_string()));
+    let e = within(10, "big.nhdr", {
+        let h = nhdr("big.nhdr", &big.display().to_string());
+        move || read_volume(&h, &RawOptions::default()).map(|_| ())
+    })
+    .expect_err("20 GB data file")
+    .to_string();
+    assert!(e.starts_with(&big.display().to_string()), "{e}");
     assert!(e.contains("21474836480") && e.contains("4096"), "{e}");
     assert!(t.elapsed().as_secs_f64() < 5.0, "{:?}", t.elapsed());
     std::fs::remove_file(&big).unwrap();

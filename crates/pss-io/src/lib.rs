@@ -53,6 +53,8 @@ pub struct WriteError {
 
 /// Reads a volume, choosing the reader by the file name: `.nrrd`/`.nhdr`,
 /// `.nii`/`.nii.gz`, otherwise raw (flags or a name with dims and type).
+/// Only regular files are read; the volume's geometry is checked
+/// ([`check_geometry`]) whichever reader made it.
 pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, InputError> {
     let name = path
         .file_name()
@@ -61,7 +63,7 @@ pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, In
     if !path.exists() {
         return Err(InputError::new(path, "no such file"));
     }
-    if raw_opts.dims.is_some() {
+    let vol = if raw_opts.dims.is_some() {
         raw::read(path, raw_opts)
     } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
         nrrd::read(path)
@@ -69,6 +71,251 @@ pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, In
         nifti::read(path)
     } else {
         raw::read(path, raw_opts)
+    }?;
+    check_geometry(path, &vol)?;
+    Ok(vol)
+}
+
+/// Refuses a volume whose spacing is not finite and positive, whose origin
+/// is not finite, or whose samples do not match its dims: degenerate
+/// geometry is an error, never a volume that silently misplaces the points.
+pub fn check_geometry(path: &Path, vol: &Volume) -> Result<(), InputError> {
+    if vol.spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(InputError::new(
+            path,
+            format!(
+                "spacing {:?} must be finite and positive on every axis",
+                vol.spacing
+            ),
+        ));
+    }
+    if vol.origin.iter().any(|o| !o.is_finite()) {
+        return Err(InputError::new(
+            path,
+            format!("origin {:?} is not finite", vol.origin),
+        ));
+    }
+    let n = vol.dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+    if n != Some(vol.data.len()) {
+        return Err(InputError::new(
+            path,
+            format!(
+                "{} samples for dims {}x{}x{}",
+                vol.data.len(),
+                vol.dims[0],
+                vol.dims[1],
+                vol.dims[2]
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The bytes of an input: a buffer (the `read_bytes` entries, the fuzzer)
+/// or a regular file read piece by piece, so that no more is read than a
+/// header asks for and nothing is allocated before the size is checked.
+pub enum Source<'a> {
+    Bytes(&'a [u8]),
+    File(std::fs::File, u64),
+}
+
+impl Source<'static> {
+    /// Opens a regular file; folders, FIFOs, sockets and devices are refused
+    /// before opening (opening a FIFO would block, a device never ends).
+    pub fn open(path: &Path) -> Result<Source<'static>, InputError> {
+        let not_regular = |m: &std::fs::Metadata| {
+            if m.is_dir() {
+                Some("is a directory (folder), not a file")
+            } else if !m.is_file() {
+                Some("is not a regular file (a FIFO, socket or device); pss reads only regular files")
+            } else {
+                None
+            }
+        };
+        let meta = std::fs::metadata(path).map_err(|e| {
+            InputError::new(
+                path,
+                if e.kind() == std::io::ErrorKind::NotFound {
+                    "no such file".to_string()
+                } else {
+                    format!("cannot read: {e}")
+                },
+            )
+        })?;
+        if let Some(m) = not_regular(&meta) {
+            return Err(InputError::new(path, m));
+        }
+        let file = std::fs::File::open(path)
+            .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+        // the file opened may not be the one looked at (renamed in between)
+        let meta = file
+            .metadata()
+            .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+        if let Some(m) = not_regular(&meta) {
+            return Err(InputError::new(path, m));
+        }
+        Ok(Source::File(file, meta.len()))
+    }
+}
+
+impl<'a> Source<'a> {
+    /// Length in bytes (a file's from its metadata).
+    pub fn len(&self) -> u64 {
+        match self {
+            Source::Bytes(b) => b.len() as u64,
+            Source::File(_, n) => *n,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// `n` bytes at `off`; an error (nothing allocated) when the input is shorter.
+    pub fn read_at(
+        &mut self,
+        path: &Path,
+        off: u64,
+        n: usize,
+    ) -> Result<std::borrow::Cow<'a, [u8]>, InputError> {
+        let len = self.len();
+        if off > len || n as u64 > len - off {
+            return Err(InputError::new(
+                path,
+                format!(
+                    "truncated: {n} bytes at offset {off} are past the end of the file's {len}"
+                ),
+            ));
+        }
+        match self {
+            Source::Bytes(b) => {
+                let b: &'a [u8] = b;
+                Ok(std::borrow::Cow::Borrowed(
+                    &b[off as usize..off as usize + n],
+                ))
+            }
+            Source::File(f, _) => {
+                use std::io::{Read, Seek};
+                let mut v = vec![0u8; n];
+                f.seek(std::io::SeekFrom::Start(off))
+                    .and_then(|_| f.read_exact(&mut v))
+                    .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+                Ok(std::borrow::Cow::Owned(v))
+            }
+        }
+    }
+
+    /// The bytes from `off` to the end (at most `len - off`), as a reader.
+    pub fn reader(
+        &mut self,
+        path: &Path,
+        off: u64,
+    ) -> Result<Box<dyn std::io::Read + '_>, InputError> {
+        let len = self.len();
+        let off = off.min(len);
+        match self {
+            Source::Bytes(b) => Ok(Box::new(&b[off as usize..])),
+            Source::File(f, _) => {
+                use std::io::{Read, Seek};
+                f.seek(std::io::SeekFrom::Start(off))
+                    .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+                Ok(Box::new(std::io::BufReader::new(Read::take(
+                    &*f,
+                    len - off,
+                ))))
+            }
+        }
+    }
+}
+
+/// Refuses, before inflating, `inflated` bytes from a gzip stream of
+/// `compressed` bytes when deflate could not hold them (at most 1032:1),
+/// and a compressed stream far larger than the data it should hold (stored
+/// blocks add 5 bytes in 65,535; more would be padding or empty blocks that
+/// cost time to read and give nothing).
+pub fn check_gzip_size(path: &Path, compressed: u64, inflated: u64) -> Result<(), InputError> {
+    if inflated as u128 > compressed as u128 * 1032 + 1024 {
+        return Err(InputError::new(
+            path,
+            format!("the header describes {inflated} bytes, more than {compressed} bytes of gzip data can inflate to"),
+        ));
+    }
+    if compressed as u128 > inflated as u128 + inflated as u128 / 64 + (1 << 20) {
+        return Err(InputError::new(
+            path,
+            format!("{compressed} bytes of gzip data, far more than the {inflated} bytes the header describes need"),
+        ));
+    }
+    Ok(())
+}
+
+/// Inflates a gzip stream, skipping its first `skip` bytes (not kept) and
+/// returning the next `want`; the stream must end there (one byte more is
+/// read to tell). Memory grows with the data actually inflated, so a header
+/// that promises more than the stream holds allocates nothing extra.
+pub fn gunzip_skip_exact(
+    path: &Path,
+    compressed: impl std::io::Read,
+    skip: u64,
+    want: usize,
+) -> Result<Vec<u8>, InputError> {
+    use std::io::Read;
+    let total = skip as u128 + want as u128;
+    let gz_err = |e: std::io::Error, got: u128| {
+        if e.kind() == std::io::ErrorKind::UnexpectedEof {
+            InputError::new(
+                path,
+                format!("gzip stream ends early after {got} of {total} bytes"),
+            )
+        } else {
+            InputError::new(path, format!("corrupt gzip data: {e}"))
+        }
+    };
+    let mut dec = flate2::read::MultiGzDecoder::new(compressed);
+    let skipped = std::io::copy(&mut (&mut dec).take(skip), &mut std::io::sink())
+        .map_err(|e| gz_err(e, 0))?;
+    if skipped < skip {
+        return Err(InputError::new(
+            path,
+            format!("gzip stream ends early: {skipped} of {total} bytes the header describes"),
+        ));
+    }
+    let mut out = Vec::with_capacity(want.min(1 << 20));
+    (&mut dec)
+        .take(want as u64)
+        .read_to_end(&mut out)
+        .map_err(|e| gz_err(e, skip as u128 + out.len() as u128))?;
+    if out.len() < want {
+        return Err(InputError::new(
+            path,
+            format!(
+                "gzip stream ends early: {} of {total} bytes the header describes",
+                skip as u128 + out.len() as u128
+            ),
+        ));
+    }
+    let mut extra = [0u8; 1];
+    match dec.read(&mut extra) {
+        Ok(0) => Ok(out),
+        Ok(_) => Err(InputError::new(
+            path,
+            format!("gzip data holds more than the {total} bytes the header describes"),
+        )),
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Err(InputError::new(
+            path,
+            "gzip stream ends early (truncated trailer)",
+        )),
+        Err(e) => Err(InputError::new(path, format!("corrupt gzip data: {e}"))),
+    }
+}
+
+/// Formats a header's number for a message: whole numbers below 10^15 as
+/// integers, anything else in exponent form (never a wrapped integer).
+pub(crate) fn show(v: f64) -> String {
+    if v.is_finite() && v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{}", v as i64)
+    } else {
+        format!("{v:e}")
     }
 }
 
@@ -124,41 +371,7 @@ pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<u
 /// Reads exactly `want` bytes from a gzip stream, with errors that say
 /// whether the stream ended early or holds more than the header says.
 pub fn gunzip_exact(path: &Path, compressed: &[u8], want: usize) -> Result<Vec<u8>, InputError> {
-    use std::io::Read;
-    let mut dec = flate2::read::MultiGzDecoder::new(compressed);
-    let mut out = vec![0u8; want];
-    let mut got = 0;
-    while got < want {
-        match dec.read(&mut out[got..]) {
-            Ok(0) => {
-                return Err(InputError::new(
-                    path,
-                    format!("gzip stream ends early: {got} of {want} bytes the header describes"),
-                ))
-            }
-            Ok(n) => got += n,
-            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-                return Err(InputError::new(
-                    path,
-                    format!("gzip stream ends early after {got} of {want} bytes"),
-                ))
-            }
-            Err(e) => return Err(InputError::new(path, format!("corrupt gzip data: {e}"))),
-        }
-    }
-    let mut extra = [0u8; 1];
-    match dec.read(&mut extra) {
-        Ok(0) => Ok(out),
-        Ok(_) => Err(InputError::new(
-            path,
-            format!("gzip data holds more than the {want} bytes the header describes"),
-        )),
-        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Err(InputError::new(
-            path,
-            "gzip stream ends early (truncated trailer)",
-        )),
-        Err(e) => Err(InputError::new(path, format!("corrupt gzip data: {e}"))),
-    }
+    gunzip_skip_exact(path, compressed, 0, want)
 }
 
 /// Makes spacings positive by flipping axes: a column `(-s)` along axis `a`

@@ -5,13 +5,24 @@
 //! `pixdim` spacing at origin 0: nibabel's order of preference. Only
 //! axis-aligned matrices are accepted; negative axes are flipped so that the
 //! spacing is positive and world positions stay the same. Values are scaled
-//! by `scl_slope`/`scl_inter` when the slope is non-zero.
+//! by `scl_slope`/`scl_inter` when the slope is non-zero and finite.
+//!
+//! Checked before use: `vox_offset` (finite, whole, >= 352, and with the data
+//! inside the file, or inside what the gzip stream can inflate to; a `.gz`
+//! is inflated no further than the data's end, plus one byte to tell extra
+//! data); `pixdim[1..3]` where it is the voxel size (qform, or no form):
+//! positive and finite, as nibabel requires; origins finite.
 
-use crate::{axis_aligned, check_dims, gunzip_exact, normalise_axes, InputError};
+use crate::{
+    axis_aligned, check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, normalise_axes,
+    show, InputError, Source,
+};
 use pss_core::{DType, Volume};
 use std::path::Path;
 
 const HDR: usize = 348;
+/// The first byte data may start at: the header and its extension flag.
+const MIN_OFFSET: usize = 352;
 
 fn dtype_of(code: i16) -> Option<DType> {
     Some(match code {
@@ -74,30 +85,45 @@ impl Hdr<'_> {
 
 /// Reads a NIfTI-1 volume.
 pub fn read(path: &Path) -> Result<Volume, InputError> {
-    let file =
-        std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
-    let gz = file.starts_with(&[0x1f, 0x8b]);
+    read_source(path, &mut Source::open(path)?)
+}
+
+/// [`read`] from bytes in memory (`.nii` or `.nii.gz`, told by the magic);
+/// `path` names them in messages.
+pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
+    read_source(path, &mut Source::Bytes(bytes))
+}
+
+fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
+    let len = src.len();
+    let gz = src
+        .read_at(path, 0, (len as usize).min(2))?
+        .starts_with(&[0x1f, 0x8b]);
     // the header first (decompressing only its 348 bytes), then the sizes it gives
     let head: Vec<u8> = if gz {
         use std::io::Read;
         let mut h = vec![0u8; HDR];
-        flate2::read::MultiGzDecoder::new(&file[..])
+        flate2::read::MultiGzDecoder::new(src.reader(path, 0)?)
             .read_exact(&mut h)
-            .map_err(|_| {
-                InputError::new(path, "gzip stream ends early, inside the NIfTI header")
+            .map_err(|e| {
+                InputError::new(
+                    path,
+                    if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                        "gzip stream ends early, inside the NIfTI header".to_string()
+                    } else {
+                        format!("corrupt gzip data in the NIfTI header: {e}")
+                    },
+                )
             })?;
         h
     } else {
-        if file.len() < HDR {
+        if len < HDR as u64 {
             return Err(InputError::new(
                 path,
-                format!(
-                    "truncated: {} bytes, a NIfTI-1 header needs 348",
-                    file.len()
-                ),
+                format!("truncated: {len} bytes, a NIfTI-1 header needs 348"),
             ));
         }
-        file[..HDR].to_vec()
+        src.read_at(path, 0, HDR)?.into_owned()
     };
     let big = match (
         i32::from_le_bytes(head[0..4].try_into().unwrap()),
@@ -145,11 +171,16 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
     let dtype = dtype_of(code)
         .ok_or_else(|| InputError::new(path, format!("unsupported NIfTI datatype code {code}")))?;
     let pixdim: Vec<f64> = (0..8).map(|i| h.f32(76 + 4 * i)).collect();
+    // vox_offset: a whole number of bytes past the header and its 4-byte
+    // extension flag (a float in the header, so checked before any use)
     let vox_offset = h.f32(108);
-    if !(vox_offset >= HDR as f64) || vox_offset.fract() != 0.0 {
+    if !(vox_offset.is_finite() && vox_offset >= MIN_OFFSET as f64 && vox_offset.fract() == 0.0) {
         return Err(InputError::new(
             path,
-            format!("bad vox_offset {vox_offset}"),
+            format!(
+                "bad vox_offset {} (the data's offset must be a whole number of bytes, at least {MIN_OFFSET})",
+                show(vox_offset)
+            ),
         ));
     }
     let (slope, inter) = (h.f32(112), h.f32(116));
@@ -158,33 +189,64 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
 
     let count = check_dims(path, dims, dtype.size())?;
     let want = count * dtype.size();
-    let start = vox_offset as usize;
-    let body: Vec<u8> = if gz {
-        let all = gunzip_exact(path, &file, start + want)?;
-        all[start..].to_vec()
-    } else {
-        let have = file.len().saturating_sub(start);
-        if have < want {
+    let end = vox_offset + want as f64;
+    let body = if gz {
+        if end > len as f64 * 1032.0 + 1024.0 {
             return Err(InputError::new(
                 path,
-                format!("truncated: the header describes {want} bytes of data after offset {start}, the file has {have}"),
+                format!(
+                    "vox_offset {} plus the {want} bytes of data the header describes is more than {len} bytes of gzip data can inflate to",
+                    show(vox_offset)
+                ),
             ));
         }
-        file[start..start + want].to_vec()
+        let start = vox_offset as u64;
+        check_gzip_size(path, len, start + want as u64)?;
+        gunzip_skip_exact(path, src.reader(path, 0)?, start, want)?
+    } else {
+        if end > len as f64 {
+            return Err(InputError::new(
+                path,
+                format!(
+                    "truncated: vox_offset {} plus the {want} bytes of data the header describes is more than the file's {len} bytes",
+                    show(vox_offset)
+                ),
+            ));
+        }
+        src.read_at(path, vox_offset as u64, want)?.into_owned()
     };
     let mut data = Vec::with_capacity(count);
     dtype.decode(&body, big, &mut data);
+    drop(body);
+    // scaling as nibabel: none when the slope is 0 or not finite; a finite
+    // slope with an intercept that is not is refused
     if slope != 0.0 && slope.is_finite() && (slope != 1.0 || inter != 0.0) {
+        if !inter.is_finite() {
+            return Err(InputError::new(
+                path,
+                format!("scl_slope {slope} with scl_inter {inter}, which is not finite"),
+            ));
+        }
         for v in &mut data {
             *v = (*v as f64 * slope + inter) as f32;
         }
     }
 
-    let spacing_of = |i: usize| {
-        if pixdim[i] > 0.0 && pixdim[i].is_finite() {
-            pixdim[i]
+    // pixdim where it is the voxel size (the qform, or no form at all):
+    // positive and finite, as nibabel requires ("pixdims[1,2,3] should be
+    // positive"); the NIfTI reference library's silent 1 is not taken
+    let spacing_of = |i: usize, what: &str| {
+        let v = pixdim[i];
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
         } else {
-            1.0
+            Err(InputError::new(
+                path,
+                format!(
+                    "pixdim[{i}] = {v} {} ({what} uses pixdim as the voxel size, which must be positive and finite)",
+                    if v < 0.0 { "is negative" } else { "is zero or not finite" }
+                ),
+            ))
         }
     };
     let (signed, origin) = if sform_code > 0 {
@@ -217,15 +279,40 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
             ],
         ];
         let qfac = if pixdim[0] < 0.0 { -1.0 } else { 1.0 };
-        let s = [spacing_of(1), spacing_of(2), qfac * spacing_of(3)];
+        let s = [
+            spacing_of(1, "the qform")?,
+            spacing_of(2, "the qform")?,
+            qfac * spacing_of(3, "the qform")?,
+        ];
         let cols = [0, 1, 2].map(|col| [0, 1, 2].map(|row| r[row][col] * s[col]));
         (
             axis_aligned(path, cols)?,
             [h.f32(268), h.f32(272), h.f32(276)],
         )
     } else {
-        ([spacing_of(1), spacing_of(2), spacing_of(3)], [0.0; 3])
+        let what = "with no sform or qform, the geometry";
+        (
+            [
+                spacing_of(1, what)?,
+                spacing_of(2, what)?,
+                spacing_of(3, what)?,
+            ],
+            [0.0; 3],
+        )
     };
+    if origin.iter().any(|o| !o.is_finite()) {
+        return Err(InputError::new(
+            path,
+            format!(
+                "origin {origin:?} ({}) is not finite",
+                if sform_code > 0 {
+                    "srow_x/y/z[3]"
+                } else {
+                    "qoffset_x/y/z"
+                }
+            ),
+        ));
+    }
     let _ = h.i32(0);
     let mut vol = Volume {
         dims,
@@ -235,6 +322,7 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         dtype,
     };
     normalise_axes(&mut vol, signed);
+    check_geometry(path, &vol)?;
     Ok(vol)
 }
 

@@ -1,8 +1,17 @@
 //! NRRD (teem.sourceforge.net/nrrd/format.html): attached `.nrrd` and
 //! detached `.nhdr` headers; encodings raw, gzip and ascii; 3-D scalar volumes;
 //! `spacings` or axis-aligned `space directions`; `space origin`.
+//!
+//! Bounds: the header is read from the first MiB; the data's size (with
+//! `line skip` and `byte skip`) is checked against the file's length before
+//! anything is read or allocated. `byte skip: -1` (raw only) means the data
+//! are the file's last bytes; with gzip, a byte skip counts decompressed
+//! bytes. Data files must be regular files (no FIFOs, devices, folders).
 
-use crate::{axis_aligned, check_dims, gunzip_exact, normalise_axes, InputError};
+use crate::{
+    axis_aligned, check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, normalise_axes,
+    InputError, Source,
+};
 use pss_core::{DType, Volume};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -55,10 +64,30 @@ fn parse_vector(path: &Path, s: &str) -> Result<Option<[f64; 3]>, InputError> {
     Ok(Some([v[0], v[1], v[2]]))
 }
 
+/// The longest header read: a NRRD header is a few hundred bytes.
+const MAX_HEADER: usize = 1 << 20;
+/// The most bytes `line skip` may pass over.
+const MAX_LINE_SKIP: u64 = 16 << 20;
+/// The longest ascii sample accepted on average (`-1.2345678901234567e-300`
+/// is 24 characters): ascii data longer than this per value is refused
+/// unread.
+const MAX_ASCII_PER_VALUE: u64 = 64;
+
 /// Reads an attached or detached NRRD volume.
 pub fn read(path: &Path) -> Result<Volume, InputError> {
-    let bytes =
-        std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    read_source(path, &mut Source::open(path)?)
+}
+
+/// [`read`] from bytes in memory; `path` names them in messages and locates
+/// a detached header's data file.
+pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
+    read_source(path, &mut Source::Bytes(bytes))
+}
+
+fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
+    let len = src.len();
+    let head = src.read_at(path, 0, (len as usize).min(MAX_HEADER))?;
+    let bytes: &[u8] = &head;
     if !bytes.starts_with(b"NRRD000") {
         return Err(InputError::new(path, "not a NRRD file (no NRRD000x magic)"));
     }
@@ -93,6 +122,14 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         };
         fields.insert(k.trim().to_lowercase(), v.trim().to_string());
     }
+    if !ended && (bytes.len() as u64) < len {
+        return Err(InputError::new(
+            path,
+            format!("no blank line ends the header within its first {MAX_HEADER} bytes"),
+        ));
+    }
+    let data_start = pos as u64;
+    drop(head);
     let get = |k: &str| fields.get(k).map(|s| s.as_str());
     let need = |k: &str| {
         get(k)
@@ -165,112 +202,149 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
                 format!("spacings {sp:?} needs 3 values"),
             ));
         }
-        for a in 0..3 {
-            signed[a] = if v[a].is_finite() && v[a] != 0.0 {
-                v[a]
-            } else {
-                1.0
-            };
+        // a negative spacing flips its axis, like a negative space direction
+        if v.iter().any(|x| !x.is_finite() || *x == 0.0) {
+            return Err(InputError::new(
+                path,
+                format!("spacings {sp:?}: every spacing must be finite and non-zero"),
+            ));
         }
+        signed = [v[0], v[1], v[2]];
     }
     if let Some(o) = get("space origin") {
         origin = parse_vector(path, o)?.unwrap_or([0.0; 3]);
+        if origin.iter().any(|x| !x.is_finite()) {
+            return Err(InputError::new(
+                path,
+                format!("space origin {o:?} is not finite"),
+            ));
+        }
     }
 
     let count = check_dims(path, dims, dtype.size())?;
     let want = count * dtype.size();
 
     // where the data is: after the header, or in the detached data file
-    let (data_path, data_bytes): (PathBuf, Vec<u8>) = match get("data file").or(get("datafile")) {
-        Some(f) => {
-            if f.starts_with("LIST") || f.contains('%') {
-                return Err(InputError::new(
-                    path,
-                    format!("multi-file data {f:?} is not supported"),
-                ));
+    let mut detached: Source<'_>;
+    let (data_path, dsrc, base): (PathBuf, &mut Source, u64) =
+        match get("data file").or(get("datafile")) {
+            Some(f) => {
+                if f.starts_with("LIST") || f.contains('%') {
+                    return Err(InputError::new(
+                        path,
+                        format!("multi-file data {f:?} is not supported"),
+                    ));
+                }
+                let p = if Path::new(f).is_absolute() {
+                    PathBuf::from(f)
+                } else {
+                    path.parent().unwrap_or(Path::new(".")).join(f)
+                };
+                detached = Source::open(&p).map_err(|e| {
+                    InputError::new(
+                        &p,
+                        format!("{} (the data file of {})", e.msg, path.display()),
+                    )
+                })?;
+                (p, &mut detached, 0)
             }
-            let p = if Path::new(f).is_absolute() {
-                PathBuf::from(f)
-            } else {
-                path.parent().unwrap_or(Path::new(".")).join(f)
-            };
-            let b = std::fs::read(&p)
-                .map_err(|e| InputError::new(&p, format!("cannot read data file: {e}")))?;
-            (p, b)
-        }
-        None => {
-            if !ended {
-                return Err(InputError::new(
-                    path,
-                    "header has no data file and no blank line before attached data",
-                ));
+            None => {
+                if !ended {
+                    return Err(InputError::new(
+                        path,
+                        "header has no data file and no blank line before attached data",
+                    ));
+                }
+                (path.to_path_buf(), src, data_start)
             }
-            (path.to_path_buf(), bytes[pos..].to_vec())
-        }
-    };
-    let mut data_slice: &[u8] = &data_bytes;
+        };
+    let mut base = base.min(dsrc.len());
     if let Some(ls) = get("line skip").or(get("lineskip")) {
-        let n: usize = ls
-            .parse()
-            .map_err(|_| InputError::new(path, "bad line skip"))?;
-        for _ in 0..n {
-            let e = data_slice
-                .iter()
-                .position(|&b| b == b'\n')
-                .ok_or_else(|| InputError::new(&data_path, "line skip past the end of the data"))?;
-            data_slice = &data_slice[e + 1..];
-        }
+        let n: u64 = ls.parse().map_err(|_| {
+            InputError::new(
+                path,
+                format!("line skip {ls:?} is not a whole number of lines (0 or more)"),
+            )
+        })?;
+        base = skip_lines(&data_path, dsrc, base, n)?;
     }
-    let byte_skip: i64 = get("byte skip")
-        .or(get("byteskip"))
-        .map(|s| s.parse())
-        .transpose()
-        .map_err(|_| InputError::new(path, "bad byte skip"))?
-        .unwrap_or(0);
+    let byte_skip: i64 = match get("byte skip").or(get("byteskip")) {
+        None => 0,
+        Some(s) => match s.parse::<i64>() {
+            Ok(b) if b >= -1 => b,
+            _ => {
+                return Err(InputError::new(
+                    path,
+                    format!("byte skip {s:?} must be a whole number of bytes, or -1 (raw data at the end of the file)"),
+                ))
+            }
+        },
+    };
+    let remaining = dsrc.len() - base;
 
-    let mut data = Vec::with_capacity(count);
+    let mut data = Vec::new();
     match encoding.as_str() {
         "raw" => {
-            let body = if byte_skip == -1 {
-                if data_slice.len() < want {
-                    return Err(truncated(&data_path, want, data_slice.len()));
+            let off = if byte_skip == -1 {
+                if remaining < want as u64 {
+                    return Err(truncated(&data_path, want as u64, remaining));
                 }
-                &data_slice[data_slice.len() - want..]
+                dsrc.len() - want as u64
             } else {
-                let skip = byte_skip.max(0) as usize;
-                if data_slice.len() < skip {
-                    return Err(truncated(&data_path, want + skip, data_slice.len()));
+                let skip = byte_skip as u64;
+                let need = want as u64 + skip;
+                if remaining < need {
+                    return Err(truncated(&data_path, need, remaining));
                 }
-                &data_slice[skip..]
+                if remaining > need {
+                    return Err(InputError::new(
+                        &data_path,
+                        format!(
+                            "data holds {} bytes but the header's sizes and type describe {want}",
+                            remaining - skip
+                        ),
+                    ));
+                }
+                base + skip
             };
-            if body.len() < want {
-                return Err(truncated(&data_path, want, body.len()));
-            }
-            if body.len() > want {
-                return Err(InputError::new(
-                    &data_path,
-                    format!(
-                        "data holds {} bytes but the header's sizes and type describe {want}",
-                        body.len()
-                    ),
-                ));
-            }
-            dtype.decode(body, big_endian, &mut data);
+            let body = dsrc.read_at(&data_path, off, want)?;
+            data.reserve_exact(count);
+            dtype.decode(&body, big_endian, &mut data);
         }
         "gzip" | "gz" => {
-            let raw = gunzip_exact(&data_path, data_slice, want)?;
-            let skip = byte_skip.max(0) as usize;
-            if skip != 0 {
+            if byte_skip == -1 {
                 return Err(InputError::new(
                     path,
-                    "byte skip with gzip encoding is not supported",
+                    "byte skip -1 (data at the end of the file) cannot be used with gzip encoding",
                 ));
             }
+            // a byte skip counts decompressed bytes
+            let skip = byte_skip as u64;
+            check_gzip_size(&data_path, remaining, want as u64 + skip)?;
+            let raw = gunzip_skip_exact(&data_path, dsrc.reader(&data_path, base)?, skip, want)?;
+            data.reserve_exact(count);
             dtype.decode(&raw, big_endian, &mut data);
         }
         "ascii" | "text" | "txt" => {
-            let text = std::str::from_utf8(data_slice)
+            if byte_skip != 0 {
+                return Err(InputError::new(
+                    path,
+                    format!("byte skip {byte_skip} cannot be used with ascii encoding"),
+                ));
+            }
+            let most = count as u64 * MAX_ASCII_PER_VALUE + 4096;
+            if remaining > most {
+                return Err(InputError::new(
+                    &data_path,
+                    format!(
+                        "ascii data of {remaining} bytes is far longer than {count} values need"
+                    ),
+                ));
+            }
+            let bytes = dsrc.read_at(&data_path, base, remaining as usize)?;
+            let text = std::str::from_utf8(&bytes)
                 .map_err(|_| InputError::new(&data_path, "ascii data is not text"))?;
+            data.reserve_exact(count.min(text.len() / 2 + 1));
             for tok in text.split_whitespace() {
                 if data.len() == count {
                     return Err(InputError::new(
@@ -306,10 +380,51 @@ pub fn read(path: &Path) -> Result<Volume, InputError> {
         dtype,
     };
     normalise_axes(&mut vol, signed);
+    check_geometry(path, &vol)?;
     Ok(vol)
 }
 
-fn truncated(path: &Path, want: usize, got: usize) -> InputError {
+/// Passes over `n` lines from `off`; returns the offset after them.
+fn skip_lines(path: &Path, src: &mut Source, off: u64, n: u64) -> Result<u64, InputError> {
+    if n == 0 {
+        return Ok(off);
+    }
+    let left = src.len() - off;
+    if n > left {
+        return Err(InputError::new(
+            path,
+            format!("line skip {n} is more lines than the {left} bytes of data hold"),
+        ));
+    }
+    let mut r = std::io::Read::take(src.reader(path, off)?, MAX_LINE_SKIP.min(left));
+    let mut buf = [0u8; 8192];
+    let (mut seen, mut lines) = (0u64, 0u64);
+    loop {
+        let k = std::io::Read::read(&mut r, &mut buf)
+            .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+        if k == 0 {
+            return Err(InputError::new(
+                path,
+                if seen == left {
+                    format!("line skip {n} goes past the end of the data ({lines} lines)")
+                } else {
+                    format!("line skip {n}: the lines are longer than {MAX_LINE_SKIP} bytes")
+                },
+            ));
+        }
+        for (i, &b) in buf[..k].iter().enumerate() {
+            if b == b'\n' {
+                lines += 1;
+                if lines == n {
+                    return Ok(off + seen + i as u64 + 1);
+                }
+            }
+        }
+        seen += k as u64;
+    }
+}
+
+fn truncated(path: &Path, want: u64, got: u64) -> InputError {
     InputError::new(
         path,
         format!("truncated: the header describes {want} bytes of data, the file has {got}"),

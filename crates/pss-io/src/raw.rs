@@ -1,8 +1,12 @@
 //! Headerless raw volumes: described by flags, or by a file name such as
 //! `engine_256x256x128_uint8.raw` (dims `NxNxN` and a type token, in any
 //! order among the `_`-separated parts). `.gz` is decompressed.
+//!
+//! The file's length (from its metadata; regular files only) must be the
+//! samples' size exactly, checked before reading; a gzip file is inflated
+//! no further than the samples' size plus one byte.
 
-use crate::{check_dims, gunzip_exact, InputError};
+use crate::{check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, InputError, Source};
 use pss_core::{DType, Volume};
 use std::path::Path;
 
@@ -42,6 +46,16 @@ pub fn from_name(path: &Path) -> (Option<[usize; 3]>, Option<DType>) {
 
 /// Reads a raw volume.
 pub fn read(path: &Path, opts: &RawOptions) -> Result<Volume, InputError> {
+    read_source(path, &mut Source::open(path)?, opts)
+}
+
+/// [`read`] from bytes in memory; `path` names them (and gives dims and
+/// type when `opts` does not).
+pub fn read_bytes(path: &Path, bytes: &[u8], opts: &RawOptions) -> Result<Volume, InputError> {
+    read_source(path, &mut Source::Bytes(bytes), opts)
+}
+
+fn read_source(path: &Path, src: &mut Source, opts: &RawOptions) -> Result<Volume, InputError> {
     let (name_dims, name_type) = from_name(path);
     let dims = opts.dims.or(name_dims).ok_or_else(|| {
         InputError::new(
@@ -55,42 +69,54 @@ pub fn read(path: &Path, opts: &RawOptions) -> Result<Volume, InputError> {
             "raw volume without a sample type (give --dtype u8|i8|u16|i16|u32|i32|f32|f64)",
         )
     })?;
+    let spacing = opts.spacing.unwrap_or([1.0; 3]);
+    if spacing.iter().any(|s| !s.is_finite() || *s <= 0.0) {
+        return Err(InputError::new(
+            path,
+            format!("spacing {spacing:?} must be finite and positive"),
+        ));
+    }
+    let origin = opts.origin.unwrap_or([0.0; 3]);
+    if origin.iter().any(|o| !o.is_finite()) {
+        return Err(InputError::new(
+            path,
+            format!("origin {origin:?} is not finite"),
+        ));
+    }
     let count = check_dims(path, dims, dtype.size())?;
     let want = count * dtype.size();
-    let file =
-        std::fs::read(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
-    let body = if file.starts_with(&[0x1f, 0x8b]) {
-        gunzip_exact(path, &file, want)?
+    let len = src.len();
+    let gz = src
+        .read_at(path, 0, (len as usize).min(2))?
+        .starts_with(&[0x1f, 0x8b]);
+    let body = if gz {
+        check_gzip_size(path, len, want as u64)?;
+        gunzip_skip_exact(path, src.reader(path, 0)?, 0, want)?
     } else {
-        file
+        // the file's size from its metadata: a file of the wrong size is not read
+        if len != want as u64 {
+            return Err(InputError::new(
+                path,
+                format!(
+                    "the file is {len} bytes, but {}x{}x{} {} samples need {want}",
+                    dims[0],
+                    dims[1],
+                    dims[2],
+                    dtype.short()
+                ),
+            ));
+        }
+        src.read_at(path, 0, want)?.into_owned()
     };
-    if body.len() != want {
-        return Err(InputError::new(
-            path,
-            format!(
-                "{} bytes of data, but {}x{}x{} {} samples need {want}",
-                body.len(),
-                dims[0],
-                dims[1],
-                dims[2],
-                dtype.short()
-            ),
-        ));
-    }
     let mut data = Vec::with_capacity(count);
     dtype.decode(&body, opts.big_endian, &mut data);
-    let spacing = opts.spacing.unwrap_or([1.0; 3]);
-    if spacing.iter().any(|s| !(*s > 0.0) || !s.is_finite()) {
-        return Err(InputError::new(
-            path,
-            format!("spacing {spacing:?} must be positive"),
-        ));
-    }
-    Ok(Volume {
+    let vol = Volume {
         dims,
         spacing,
-        origin: opts.origin.unwrap_or([0.0; 3]),
+        origin,
         data,
         dtype,
-    })
+    };
+    check_geometry(path, &vol)?;
+    Ok(vol)
 }
