@@ -235,9 +235,14 @@ fn ply_element_counts_are_bounded_by_the_file() {
     for v in P[0] {
         one.extend_from_slice(&v.to_le_bytes());
     }
-    for (fmt, body) in [("binary_little_endian", one.clone()), ("ascii", b"1 2 3\n".to_vec())] {
+    for (fmt, body) in [
+        ("binary_little_endian", one.clone()),
+        ("ascii", b"1 2 3\n".to_vec()),
+    ] {
         // an element with no properties takes no bytes: a small count is skipped
-        let mut b = format!("ply\nformat {fmt} 1.0\nelement junk 5\nelement vertex 1\n{xyz}end_header\n").into_bytes();
+        let mut b =
+            format!("ply\nformat {fmt} 1.0\nelement junk 5\nelement vertex 1\n{xyz}end_header\n")
+                .into_bytes();
         b.extend_from_slice(&body);
         let p = tmp(&format!("junk5_{fmt}.ply"));
         std::fs::write(&p, &b).unwrap();
@@ -251,7 +256,10 @@ fn ply_element_counts_are_bounded_by_the_file() {
         let q = p.clone();
         let e = within(10, "junk 1e18", move || read(&q)).expect_err("1e18 elements");
         let e = e.to_string();
-        assert!(e.contains("junk") && e.contains("1000000000000000000"), "{e}");
+        assert!(
+            e.contains("junk") && e.contains("1000000000000000000"),
+            "{e}"
+        );
         // a list element whose count can't fit
         let mut b = format!("ply\nformat {fmt} 1.0\nelement face 1000000000000\nproperty list uchar int vertex_indices\nelement vertex 1\n{xyz}end_header\n").into_bytes();
         b.extend_from_slice(&body);
@@ -279,7 +287,10 @@ fn ply_list_counts_must_be_integers() {
         err(&p, "list count");
     }
     // ascii: a list count that is not a count, or longer than the line
-    for (i, l) in ["1 2 3 x 1", "1 2 3 1.5 1 1", "1 2 3 5 1 1"].into_iter().enumerate() {
+    for (i, l) in ["1 2 3 x 1", "1 2 3 1.5 1 1", "1 2 3 5 1 1"]
+        .into_iter()
+        .enumerate()
+    {
         let p = tmp(&format!("alist{i}.ply"));
         std::fs::write(&p, format!("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nproperty list uchar int idx\nend_header\n{l}\n")).unwrap();
         err(&p, "list");
@@ -305,12 +316,22 @@ fn xyz_columns_are_normals_or_colours() {
     };
     // 8-bit colours
     let p = write("rgb.xyz", rows(["255 0 10", "0 128 0", "7 7 7"]).as_bytes());
-    check(&p, false, true);
-    let c = read(&p).unwrap();
-    assert_eq!(c.color.unwrap(), vec![[255, 0, 10], [0, 128, 0], [7, 7, 7]]);
+    for q in [p.clone(), tmp("rgb.xyz.gz")] {
+        let c = read(&q).unwrap();
+        assert_eq!(c.pos, P.to_vec());
+        assert!(c.nrm.is_none(), "colours are not normals");
+        assert_eq!(c.color.unwrap(), vec![[255, 0, 10], [0, 128, 0], [7, 7, 7]]);
+    }
     // colours as floats in [0, 1]
-    let c = read(&write("frgb.xyz", rows(["1 0 0.5", "0.2 0.2 0.2", "0 0 0"]).as_bytes())).unwrap();
-    assert_eq!(c.color.unwrap(), vec![[255, 0, 128], [51, 51, 51], [0, 0, 0]]);
+    let c = read(&write(
+        "frgb.xyz",
+        rows(["1 0 0.5", "0.2 0.2 0.2", "0 0 0"]).as_bytes(),
+    ))
+    .unwrap();
+    assert_eq!(
+        c.color.unwrap(),
+        vec![[255, 0, 128], [51, 51, 51], [0, 0, 0]]
+    );
     assert!(c.nrm.is_none());
     // unit normals (and a zero one: no hint)
     let p = write("nrm.xyz", rows(["0 0 1", "0.6 0.8 0", "0 0 0"]).as_bytes());
@@ -320,12 +341,19 @@ fn xyz_columns_are_normals_or_colours() {
     std::fs::write(&p, rows(["2 3 4", "300 0 0", "1.5 0 0"])).unwrap();
     err(&p, "neither");
     // nine columns: normals and colours
-    let p = write("nine.xyz", rows(["0 0 1 10 20 30", "0 1 0 10 20 30", "1 0 0 10 20 30"]).as_bytes());
+    let p = write(
+        "nine.xyz",
+        rows(["0 0 1 10 20 30", "0 1 0 10 20 30", "1 0 0 10 20 30"]).as_bytes(),
+    );
     check(&p, true, true);
     // other column counts are refused, as are rows unlike the first
-    for (i, extra) in [["1", "1", "1"], ["1 2", "1 2", "1 2"], ["1 2 3 4", "1 2 3 4", "1 2 3 4"]]
-        .into_iter()
-        .enumerate()
+    for (i, extra) in [
+        ["1", "1", "1"],
+        ["1 2", "1 2", "1 2"],
+        ["1 2 3 4", "1 2 3 4", "1 2 3 4"],
+    ]
+    .into_iter()
+    .enumerate()
     {
         let p = tmp(&format!("cols{i}.xyz"));
         std::fs::write(&p, rows(extra)).unwrap();

@@ -472,7 +472,7 @@ fn read_cloud(path: &Path) -> Result<pss_core::Cloud> {
     let cloud = pss_io::cloud::read(path)?;
     if cloud.dropped_nan > 0 {
         eprintln!(
-            "pss: {}: {} points with NaN coordinates dropped",
+            "pss: {}: {} points with NaN or Inf (non-finite) coordinates dropped",
             path.display(),
             cloud.dropped_nan
         );

@@ -1,41 +1,59 @@
 //! Point clouds: PLY (ascii, binary little and big endian; vertex `x y z`,
 //! optional `nx ny nz` and `red green blue`; other elements such as faces are
 //! ignored, so a mesh's vertices are a cloud), OFF, OBJ (`v` lines) and XYZ
-//! (`x y z [nx ny nz]`), each optionally gzip-compressed (`.gz`, detected by
-//! its magic bytes). Points with a NaN coordinate are dropped and counted.
+//! (3, 6 or 9 columns, see below), each optionally gzip-compressed (`.gz`,
+//! detected by its magic bytes). Points with a non-finite coordinate (NaN or
+//! Inf) are dropped and counted.
+//!
+//! XYZ columns (space- or comma-separated, `#` and `//` comment lines; every
+//! row has the first row's count): 3 `x y z`; 6 `x y z` and a triple that is
+//! read as normals when every row's has length 1 +- 0.1 (or 0, or is not
+//! finite: no hint), else as 8-bit colours when all are integers 0..255,
+//! else as colours in 0..1 when all are, else refused; 9
+//! `x y z nx ny nz r g b` (colours as for 6). Other counts are refused.
+//!
+//! Bounds: a file must fit in the available memory; a `.gz` is inflated no
+//! further than a binary PLY's header needs, else no further than half the
+//! available memory. Every PLY element count is checked against the bytes
+//! left in the file before it is skipped or read (elements without
+//! properties are skipped at once); list counts must have an integer type
+//! and be non-negative.
 
-use crate::InputError;
+use crate::{available_memory, InputError, Source};
 use pss_core::Cloud;
 use std::path::Path;
 
-/// Reads a cloud, choosing the format by the name (without `.gz`).
+/// The longest PLY header searched for `end_header`.
+const MAX_PLY_HEADER: usize = 1 << 20;
+
+/// Reads a cloud, choosing the format by the name (without `.gz`). Only
+/// regular files are read, and only when they fit in the available memory.
 pub fn read(path: &Path) -> Result<Cloud, InputError> {
-    let raw = std::fs::read(path).map_err(|e| {
-        InputError::new(
-            path,
-            if e.kind() == std::io::ErrorKind::NotFound {
-                "no such file".to_string()
-            } else {
-                format!("cannot read: {e}")
-            },
-        )
-    })?;
-    let bytes = if raw.starts_with(&[0x1f, 0x8b]) {
-        use std::io::Read;
-        let mut out = Vec::new();
-        flate2::read::MultiGzDecoder::new(&raw[..])
-            .read_to_end(&mut out)
-            .map_err(|e| {
-                InputError::new(
-                    path,
-                    if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                        "gzip stream ends early".to_string()
-                    } else {
-                        format!("corrupt gzip data: {e}")
-                    },
-                )
-            })?;
-        out
+    let mut src = Source::open(path)?;
+    let len = src.len();
+    if let Some(avail) = available_memory() {
+        if len > avail {
+            return Err(InputError::new(
+                path,
+                format!(
+                    "the file is {} MiB, more than the {} MiB of memory available",
+                    len >> 20,
+                    avail >> 20
+                ),
+            ));
+        }
+    }
+    let raw = src.read_at(path, 0, len as usize)?;
+    read_bytes(path, &raw)
+}
+
+/// [`read`] from bytes in memory; `path` names them in messages and its
+/// name (without `.gz`) chooses the format.
+pub fn read_bytes(path: &Path, raw: &[u8]) -> Result<Cloud, InputError> {
+    let inflated;
+    let bytes: &[u8] = if raw.starts_with(&[0x1f, 0x8b]) {
+        inflated = inflate(path, raw)?;
+        &inflated
     } else {
         raw
     };
@@ -45,13 +63,13 @@ pub fn read(path: &Path) -> Result<Cloud, InputError> {
         .unwrap_or_default();
     let name = name.strip_suffix(".gz").unwrap_or(&name);
     let cloud = if name.ends_with(".ply") || bytes.starts_with(b"ply") {
-        read_ply(path, &bytes)?
+        read_ply(path, bytes)?
     } else if name.ends_with(".off") {
-        read_off(path, &bytes)?
+        read_off(path, bytes)?
     } else if name.ends_with(".obj") {
-        read_obj(path, &bytes)?
+        read_obj(path, bytes)?
     } else if name.ends_with(".xyz") || name.ends_with(".pts") || name.ends_with(".txt") {
-        read_xyz(path, &bytes)?
+        read_xyz(path, bytes)?
     } else {
         return Err(InputError::new(
             path,
@@ -61,10 +79,67 @@ pub fn read(path: &Path) -> Result<Cloud, InputError> {
     if cloud.is_empty() {
         return Err(InputError::new(
             path,
-            format!("no finite points ({} dropped as NaN)", cloud.dropped_nan),
+            format!(
+                "no finite points ({} dropped as non-finite (NaN or Inf))",
+                cloud.dropped_nan
+            ),
         ));
     }
     Ok(cloud)
+}
+
+/// Inflates a gzip cloud: a binary PLY no further than its header needs
+/// (the elements up to `vertex`, when their records have a fixed size),
+/// anything else no further than half the available memory.
+fn inflate(path: &Path, compressed: &[u8]) -> Result<Vec<u8>, InputError> {
+    let limit = available_memory().map_or(u64::MAX / 2, |a| a / 2);
+    let mut dec = flate2::read::MultiGzDecoder::new(compressed);
+    let mut out = Vec::new();
+    let mut fill = |out: &mut Vec<u8>, upto: u64| -> Result<(), InputError> {
+        let more = upto.saturating_sub(out.len() as u64);
+        std::io::Read::read_to_end(&mut std::io::Read::take(&mut dec, more), out)
+            .map(|_| ())
+            .map_err(|e| {
+                InputError::new(
+                    path,
+                    if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                        "gzip stream ends early".to_string()
+                    } else {
+                        format!("corrupt gzip data: {e}")
+                    },
+                )
+            })
+    };
+    fill(&mut out, (MAX_PLY_HEADER as u64).min(limit + 1))?;
+    let extent = if out.starts_with(b"ply") {
+        parse_ply_header(path, &out)
+            .ok()
+            .and_then(|h| h.extent())
+            .map(|n| n as u64)
+    } else {
+        None
+    };
+    let upto = extent.unwrap_or(limit + 1);
+    if upto > limit + 1 {
+        return Err(InputError::new(
+            path,
+            format!(
+                "the PLY header describes {upto} bytes of data, more than half the {} MiB of memory available",
+                (limit * 2) >> 20
+            ),
+        ));
+    }
+    fill(&mut out, upto)?;
+    if out.len() as u64 > limit {
+        return Err(InputError::new(
+            path,
+            format!(
+                "gzip data inflates to more than {} MiB, half the memory available",
+                limit >> 20
+            ),
+        ));
+    }
+    Ok(out)
 }
 
 fn text(path: &Path, bytes: &[u8]) -> Result<String, InputError> {
@@ -80,10 +155,43 @@ fn floats(path: &Path, line_no: usize, toks: &[&str]) -> Result<Vec<f32>, InputE
         .collect()
 }
 
+/// What XYZ columns 4-6 (or 7-9 of nine) hold.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Extra {
+    Normals,
+    Rgb8,
+    RgbUnit,
+}
+
+/// Decides what the triples are over every row (rows whose point is dropped
+/// do not count): unit normals (length 1 +- 0.1, or zero; non-finite ones are
+/// kept as "no hint") when `normals_ok`, else 8-bit colours (integers
+/// 0..=255), else colours in 0..=1; `None` when none fits.
+fn classify(triples: &[[f32; 3]], normals_ok: bool) -> Option<Extra> {
+    let all = |f: &dyn Fn(&[f32; 3]) -> bool| triples.iter().all(f);
+    if normals_ok
+        && all(&|t| {
+            let l = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+            !l.is_finite() || l == 0.0 || (l - 1.0).abs() < 0.1
+        })
+    {
+        Some(Extra::Normals)
+    } else if all(&|t| {
+        t.iter()
+            .all(|v| v.fract() == 0.0 && (0.0..=255.0).contains(v))
+    }) {
+        Some(Extra::Rgb8)
+    } else if all(&|t| t.iter().all(|v| (0.0..=1.0).contains(v))) {
+        Some(Extra::RgbUnit)
+    } else {
+        None
+    }
+}
+
 fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let t = text(path, bytes)?;
-    let mut cloud = Cloud::default();
     let mut cols = None;
+    let mut vals: Vec<f32> = Vec::new();
     for (i, line) in t.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') || line.starts_with("//") {
@@ -93,22 +201,77 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             .split(|c: char| c.is_whitespace() || c == ',')
             .filter(|s| !s.is_empty())
             .collect();
-        let c = *cols.get_or_insert(if toks.len() >= 6 { 6 } else { 3 });
-        if toks.len() < c {
+        let c = match cols {
+            Some(c) => c,
+            None if matches!(toks.len(), 3 | 6 | 9) => *cols.insert(toks.len()),
+            None => {
+                return Err(InputError::new(
+                    path,
+                    format!(
+                        "line {}: {} columns (XYZ takes 3: x y z; 6: x y z and normals or colours; 9: x y z nx ny nz r g b)",
+                        i + 1,
+                        toks.len()
+                    ),
+                ))
+            }
+        };
+        if toks.len() != c {
             return Err(InputError::new(
                 path,
-                format!("line {}: {} values, expected {c}", i + 1, toks.len()),
+                format!(
+                    "line {}: {} values, expected {c} like the first line",
+                    i + 1,
+                    toks.len()
+                ),
             ));
         }
-        let v = floats(path, i + 1, &toks[..c])?;
-        if c == 6 && cloud.nrm.is_none() {
-            cloud.nrm = Some(Vec::new());
+        vals.extend(floats(path, i + 1, &toks)?);
+    }
+    let c = cols.unwrap_or(3);
+    let rows = || vals.chunks_exact(c);
+    let finite = |r: &&[f32]| r[..3].iter().all(|x| x.is_finite());
+    let triple = |r: &[f32], at: usize| [r[at], r[at + 1], r[at + 2]];
+    let (normals, colours) = match c {
+        6 => {
+            let t: Vec<[f32; 3]> = rows().filter(finite).map(|r| triple(r, 3)).collect();
+            match classify(&t, true) {
+                Some(Extra::Normals) => (Some(3), None),
+                Some(k) => (None, Some((3, k))),
+                None => {
+                    return Err(InputError::new(
+                        path,
+                        "columns 4-6 are neither unit normals (length 1 +- 0.1, or 0) nor colours (integers 0..255, or all in 0..1)",
+                    ))
+                }
+            }
         }
-        cloud.push(
-            [v[0], v[1], v[2]],
-            (c == 6).then(|| [v[3], v[4], v[5]]),
-            None,
-        );
+        9 => {
+            let t: Vec<[f32; 3]> = rows().filter(finite).map(|r| triple(r, 6)).collect();
+            match classify(&t, false) {
+                Some(k) => (Some(3), Some((6, k))),
+                None => {
+                    return Err(InputError::new(
+                        path,
+                        "columns 7-9 are not colours (integers 0..255, or all in 0..1)",
+                    ))
+                }
+            }
+        }
+        _ => (None, None),
+    };
+    let mut cloud = Cloud {
+        nrm: normals.map(|_| Vec::new()),
+        color: colours.map(|_| Vec::new()),
+        ..Default::default()
+    };
+    for r in rows() {
+        let rgb = colours.map(|(at, k)| {
+            triple(r, at).map(|v| match k {
+                Extra::RgbUnit => (v * 255.0).round() as u8,
+                _ => v as u8,
+            })
+        });
+        cloud.push(triple(r, 0), normals.map(|at| triple(r, at)), rgb);
     }
     Ok(cloud)
 }
@@ -282,6 +445,7 @@ impl Ty {
 #[derive(Debug)]
 enum Prop {
     Scalar(String, Ty),
+    /// A list: the count's type (an integer type) and the values' type.
     List(Ty, Ty),
 }
 
@@ -291,6 +455,29 @@ struct Element {
     props: Vec<Prop>,
 }
 
+impl Element {
+    /// The smallest binary record: every scalar, and every list's count.
+    fn min_record(&self) -> usize {
+        self.props
+            .iter()
+            .map(|p| match p {
+                Prop::Scalar(_, t) | Prop::List(t, _) => t.size(),
+            })
+            .sum()
+    }
+
+    /// The binary record's size when it has no lists.
+    fn fixed_record(&self) -> Option<usize> {
+        self.props
+            .iter()
+            .map(|p| match p {
+                Prop::Scalar(_, t) => Some(t.size()),
+                Prop::List(..) => None,
+            })
+            .sum()
+    }
+}
+
 #[derive(PartialEq)]
 enum Format {
     Ascii,
@@ -298,11 +485,43 @@ enum Format {
     Be,
 }
 
-fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
-    let end = bytes
+struct PlyHeader {
+    format: Format,
+    elements: Vec<Element>,
+    /// Offset of the first byte after `end_header`'s line.
+    body: usize,
+}
+
+impl PlyHeader {
+    /// Bytes up to the end of the vertex element, when a binary header fixes
+    /// them (no lists up to it); `usize::MAX` when they overflow.
+    fn extent(&self) -> Option<usize> {
+        if self.format == Format::Ascii {
+            return None;
+        }
+        let vi = self.elements.iter().position(|e| e.name == "vertex")?;
+        let mut n = self.body;
+        for e in &self.elements[..=vi] {
+            let rec = e.fixed_record()?;
+            n = match e.count.checked_mul(rec).and_then(|b| b.checked_add(n)) {
+                Some(n) => n,
+                None => return Some(usize::MAX),
+            };
+        }
+        Some(n)
+    }
+}
+
+fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> {
+    let end = bytes[..bytes.len().min(MAX_PLY_HEADER)]
         .windows(10)
         .position(|w| w == b"end_header")
-        .ok_or_else(|| InputError::new(path, "PLY header has no end_header"))?;
+        .ok_or_else(|| {
+            InputError::new(
+                path,
+                format!("PLY header has no end_header (within its first {MAX_PLY_HEADER} bytes)"),
+            )
+        })?;
     let mut body = end + 10;
     while body < bytes.len() && bytes[body] != b'\n' {
         body += 1;
@@ -345,6 +564,12 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 if t.get(1) == Some(&"list") {
                     let c = Ty::parse(t.get(2).ok_or_else(bad)?).ok_or_else(bad)?;
                     let v = Ty::parse(t.get(3).ok_or_else(bad)?).ok_or_else(bad)?;
+                    if matches!(c, Ty::F32 | Ty::F64) {
+                        return Err(InputError::new(
+                            path,
+                            format!("{l:?}: a list count must have an integer type"),
+                        ));
+                    }
                     e.props.push(Prop::List(c, v));
                 } else {
                     let ty = Ty::parse(t.get(1).ok_or_else(bad)?).ok_or_else(|| {
@@ -358,6 +583,19 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         }
     }
     let format = format.ok_or_else(|| InputError::new(path, "PLY header has no format line"))?;
+    Ok(PlyHeader {
+        format,
+        elements,
+        body,
+    })
+}
+
+fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
+    let PlyHeader {
+        format,
+        elements,
+        body,
+    } = parse_ply_header(path, bytes)?;
     let vi = elements
         .iter()
         .position(|e| e.name == "vertex")
@@ -392,27 +630,32 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         ..Default::default()
     };
     let nv = elements[vi].count;
-    let scalar_record: Option<usize> = elements[vi]
-        .props
-        .iter()
-        .map(|p| match p {
-            Prop::Scalar(_, t) => Some(t.size()),
-            Prop::List(..) => None,
-        })
-        .sum();
-    // sizes before allocating: a binary vertex record has a known minimum size
-    let min_record = scalar_record.unwrap_or(1).max(1);
-    if format != Format::Ascii
-        && nv
-            .checked_mul(min_record)
-            .is_none_or(|n| n > bytes.len().saturating_sub(body))
-    {
-        return Err(InputError::new(
-            path,
-            format!("truncated: the header says {nv} vertices, the file holds fewer"),
-        ));
+    let body = body.min(bytes.len());
+    // every count before anything is read or allocated: binary records take
+    // at least their scalars and list counts, ascii records a line each; an
+    // element without properties takes nothing, but a count beyond the
+    // file's bytes is not a file's
+    let mut left = bytes.len() - body;
+    for e in &elements[..=vi] {
+        let need = if format == Format::Ascii || e.props.is_empty() {
+            Some(e.count)
+        } else {
+            e.count.checked_mul(e.min_record())
+        };
+        if need.is_none_or(|n| n > left) {
+            return Err(InputError::new(
+                path,
+                format!(
+                    "truncated: element {} has {} records, more than the {left} bytes left in the file hold",
+                    e.name, e.count
+                ),
+            ));
+        }
+        if format != Format::Ascii {
+            left -= e.count * e.min_record();
+        }
     }
-    cloud.pos.reserve(nv.min(bytes.len()));
+    cloud.pos.reserve(nv.min(bytes.len() / 8));
     let mut vals = vec![0f64; elements[vi].props.len()];
     let to_color = |v: f64, ty: Ty| -> u8 {
         if matches!(ty, Ty::F32 | Ty::F64) {
@@ -422,10 +665,10 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         }
     };
     if format == Format::Ascii {
-        let text = std::str::from_utf8(&bytes[body.min(bytes.len())..])
+        let text = std::str::from_utf8(&bytes[body..])
             .map_err(|_| InputError::new(path, "ascii PLY body is not text"))?;
         let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-        for e in &elements[..vi] {
+        for e in elements[..vi].iter().filter(|e| !e.props.is_empty()) {
             for _ in 0..e.count {
                 lines.next().ok_or_else(|| {
                     InputError::new(path, format!("truncated in element {}", e.name))
@@ -439,18 +682,26 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             let toks: Vec<&str> = l.split_whitespace().collect();
             let mut k = 0;
             for (pi, p) in elements[vi].props.iter().enumerate() {
+                let t = toks
+                    .get(k)
+                    .ok_or_else(|| InputError::new(path, format!("vertex {i}: too few values")))?;
                 match p {
                     Prop::Scalar(..) => {
-                        let t = toks.get(k).ok_or_else(|| {
-                            InputError::new(path, format!("vertex {i}: too few values"))
-                        })?;
                         vals[pi] = t.parse::<f64>().map_err(|_| {
                             InputError::new(path, format!("vertex {i}: bad number {t:?}"))
                         })?;
                         k += 1;
                     }
                     Prop::List(..) => {
-                        let n: usize = toks.get(k).and_then(|s| s.parse().ok()).unwrap_or(0);
+                        let n: usize = t.parse().map_err(|_| {
+                            InputError::new(path, format!("vertex {i}: bad list count {t:?}"))
+                        })?;
+                        if n >= toks.len() - k {
+                            return Err(InputError::new(
+                                path,
+                                format!("vertex {i}: a list of {n} values is longer than its line"),
+                            ));
+                        }
                         k += 1 + n;
                     }
                 }
@@ -470,7 +721,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         let big = format == Format::Be;
         let mut at = body;
         let need = |at: usize, n: usize| -> Result<(), InputError> {
-            if at + n > bytes.len() {
+            if n > bytes.len() - at.min(bytes.len()) {
                 Err(InputError::new(
                     path,
                     "truncated: binary PLY data ends early",
@@ -480,7 +731,14 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             }
         };
         for (ei, e) in elements.iter().enumerate().take(vi + 1) {
-            for _ in 0..e.count {
+            if ei != vi {
+                if let Some(rec) = e.fixed_record() {
+                    // checked above: fits in the file
+                    at += e.count * rec;
+                    continue;
+                }
+            }
+            for r in 0..e.count {
                 for (pi, p) in e.props.iter().enumerate() {
                     match p {
                         Prop::Scalar(_, t) => {
@@ -492,9 +750,21 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                         }
                         Prop::List(c, v) => {
                             need(at, c.size())?;
-                            let n = c.read(&bytes[at..], big) as usize;
-                            at += c.size() + n * v.size();
-                            need(at, 0)?;
+                            let n = c.read(&bytes[at..], big);
+                            if n < 0.0 {
+                                return Err(InputError::new(
+                                    path,
+                                    format!(
+                                        "element {} record {r}: negative list count {n}",
+                                        e.name
+                                    ),
+                                ));
+                            }
+                            at += c.size();
+                            // n < 2^32 and at most 8 bytes a value: no overflow
+                            let len = n as usize * v.size();
+                            need(at, len)?;
+                            at += len;
                         }
                     }
                 }
