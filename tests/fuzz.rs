@@ -45,6 +45,18 @@ thread_local! {
     static PEAK: Cell<isize> = const { Cell::new(0) };
 }
 
+/// The targets, in the order of `targets()`.
+const NAMES: &[&str] = &[
+    "nrrd",
+    "nifti",
+    "raw",
+    "ply_ascii",
+    "ply_le",
+    "ply_be",
+    "off",
+    "obj",
+    "xyz",
+];
 /// Which target and iteration runs now (for the abort messages).
 static TARGET: AtomicUsize = AtomicUsize::new(usize::MAX);
 static ITER: AtomicU64 = AtomicU64::new(0);
@@ -66,8 +78,8 @@ fn note(size: usize, grow: isize) -> bool {
         let _ = e.write_all(b"fuzz: refusing an allocation of ");
         let _ = e.write_all(&buf[..n]);
         let _ = e.write_all(b" bytes; target ");
-        let n = fmt_no_alloc(&mut buf, TARGET.load(Ordering::Relaxed));
-        let _ = e.write_all(&buf[..n]);
+        let name = NAMES.get(TARGET.load(Ordering::Relaxed)).unwrap_or(&"?");
+        let _ = e.write_all(name.as_bytes());
         let _ = e.write_all(b" iteration ");
         let n = fmt_no_alloc(&mut buf, ITER.load(Ordering::Relaxed) as usize);
         let _ = e.write_all(&buf[..n]);
@@ -886,7 +898,7 @@ fn watchdog() {
             if s != 0 && now.saturating_sub(s) > HANG.as_millis() as u64 {
                 eprintln!(
                     "fuzz: target {} iteration {} runs for more than {HANG:?}: a hang (rerun with PSS_FUZZ_TARGET and the same PSS_FUZZ_SEED to reproduce)",
-                    TARGET.load(Ordering::Relaxed),
+                    NAMES.get(TARGET.load(Ordering::Relaxed)).unwrap_or(&"?"),
                     ITER.load(Ordering::Relaxed)
                 );
                 std::process::abort();

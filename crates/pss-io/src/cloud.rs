@@ -92,7 +92,15 @@ pub fn read_bytes(path: &Path, raw: &[u8]) -> Result<Cloud, InputError> {
 /// (the elements up to `vertex`, when their records have a fixed size),
 /// anything else no further than half the available memory.
 fn inflate(path: &Path, compressed: &[u8]) -> Result<Vec<u8>, InputError> {
-    let limit = available_memory().map_or(u64::MAX / 2, |a| a / 2);
+    inflate_within(
+        path,
+        compressed,
+        available_memory().map_or(u64::MAX / 2, |a| a / 2),
+    )
+}
+
+/// [`inflate`] with the bound given.
+fn inflate_within(path: &Path, compressed: &[u8], limit: u64) -> Result<Vec<u8>, InputError> {
     let mut dec = flate2::read::MultiGzDecoder::new(compressed);
     let mut out = Vec::new();
     let mut fill = |out: &mut Vec<u8>, upto: u64| -> Result<(), InputError> {
@@ -133,10 +141,7 @@ fn inflate(path: &Path, compressed: &[u8]) -> Result<Vec<u8>, InputError> {
     if out.len() as u64 > limit {
         return Err(InputError::new(
             path,
-            format!(
-                "gzip data inflates to more than {} MiB, half the memory available",
-                limit >> 20
-            ),
+            format!("gzip data inflates to more than {limit} bytes, half the memory available"),
         ));
     }
     Ok(out)
@@ -806,4 +811,41 @@ fn push_vertex(
         })
     });
     cloud.push_with_radius(p, n, c, radius.map(|i| vals[i] as f32));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gz(b: &[u8]) -> Vec<u8> {
+        use std::io::Write;
+        let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        e.write_all(b).unwrap();
+        e.finish().unwrap()
+    }
+
+    #[test]
+    fn inflation_stops_at_the_bound() {
+        let p = Path::new("bomb.xyz.gz");
+        // text: inflated up to the bound, then refused
+        let mut text = b"1 2 3\n".to_vec();
+        text.resize(3 << 20, b' ');
+        let z = gz(&text);
+        let e = inflate_within(p, &z, 1 << 20).unwrap_err().to_string();
+        assert!(e.contains("more than 1048576 bytes"), "{e}");
+        assert_eq!(inflate_within(p, &z, 4 << 20).unwrap(), text);
+        // a binary PLY: inflated to the end of its vertices only, whatever follows
+        let mut ply = b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+        let need = ply.len() + 12;
+        ply.resize(need + (8 << 20), 0);
+        let out = inflate_within(p, &gz(&ply), 1 << 20).unwrap();
+        assert_eq!(out.len(), need.max(MAX_PLY_HEADER.min(1 << 20)));
+        // ... and refused when its header alone asks for more than the bound
+        let mut ply = b"ply\nformat binary_little_endian 1.0\nelement vertex 100000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+        ply.resize(4096, 0);
+        let e = inflate_within(p, &gz(&ply), 1 << 20)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("PLY header describes 1200000"), "{e}");
+    }
 }
