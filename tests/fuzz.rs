@@ -608,8 +608,14 @@ fn small(dims: [usize; 3], k: usize) -> Volume {
     }
 }
 
+/// A fresh folder for writing seeds (tests run in parallel: one each call).
 fn seed_dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-fuzz-seeds-{}", std::process::id()));
+    static N: AtomicUsize = AtomicUsize::new(0);
+    let d = std::env::temp_dir().join(format!(
+        "pss-fuzz-seeds-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
     std::fs::create_dir_all(&d).unwrap();
     d
 }
@@ -632,6 +638,7 @@ fn nrrd_seeds() -> Vec<Vec<u8>> {
             .to_vec();
     g.extend(gz(b"abc\x01\x02\x03\x04"));
     out.push(g);
+    let _ = std::fs::remove_dir_all(d);
     out
 }
 
@@ -677,6 +684,7 @@ fn nifti_seeds() -> Vec<Vec<u8>> {
         [16u8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
     );
     out.push(ext);
+    let _ = std::fs::remove_dir_all(d);
     out
 }
 
