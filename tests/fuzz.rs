@@ -56,6 +56,7 @@ const NAMES: &[&str] = &[
     "off",
     "obj",
     "xyz",
+    "nhdr",
 ];
 /// Which target and iteration runs now (for the abort messages).
 static TARGET: AtomicUsize = AtomicUsize::new(usize::MAX);
@@ -1050,11 +1051,79 @@ fn fuzz_path(name: &str) -> PathBuf {
     PathBuf::from("/nonexistent-pss-fuzz").join(name)
 }
 
+/// Writes `b` as `name` in this thread's own folder, for the inputs that go
+/// through the path-based readers (1 in `VIA_FILE`): they read regular files
+/// piece by piece (`Source::File`), the others from memory.
+fn via_file(name: &str, b: &[u8]) -> PathBuf {
+    static N: AtomicUsize = AtomicUsize::new(0);
+    thread_local! {
+        static DIR: PathBuf = {
+            let d = std::env::temp_dir().join(format!(
+                "pss-fuzz-files-{}-{}",
+                std::process::id(),
+                N.fetch_add(1, Ordering::Relaxed)
+            ));
+            std::fs::create_dir_all(&d).unwrap();
+            d
+        };
+    }
+    let p = DIR.with(|d| d.join(name));
+    std::fs::write(&p, b).unwrap();
+    p
+}
+
+const VIA_FILE: usize = 16;
+
+/// Detached headers: their data files, written once, in a folder of their
+/// own; a relative `data file:` resolves there. The seeds are headers.
+fn nhdr_dir() -> &'static Path {
+    static D: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    D.get_or_init(|| {
+        let d = std::env::temp_dir().join(format!("pss-fuzz-nhdr-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let data: Vec<u8> = (1..=12).collect();
+        std::fs::write(d.join("d.raw"), &data).unwrap();
+        std::fs::write(d.join("d.gz"), gz(&data)).unwrap();
+        let mut skip = b"two\nlines\nab".to_vec();
+        skip.extend(&data);
+        std::fs::write(d.join("skip.raw"), &skip).unwrap();
+        let text: String = data.iter().map(|v| format!("{v} ")).collect();
+        std::fs::write(d.join("d.txt"), text).unwrap();
+        d
+    })
+}
+
+fn nhdr_seeds() -> Vec<Vec<u8>> {
+    let h = |extra: &str| {
+        format!("NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 2 2\nspacings: 1 2 3\n{extra}\n")
+            .into_bytes()
+    };
+    let abs = nhdr_dir().join("d.raw");
+    vec![
+        h("encoding: raw\ndata file: d.raw"),
+        h("encoding: gzip\ndata file: d.gz"),
+        h("encoding: ascii\ndata file: d.txt"),
+        h("encoding: raw\nline skip: 2\nbyte skip: 2\ndata file: skip.raw"),
+        h("encoding: raw\nbyte skip: -1\ndata file: skip.raw"),
+        h(&format!("encoding: raw\ndata file: {}", abs.display())),
+    ]
+}
+
 fn targets() -> Vec<Target> {
     let vol = |name: &'static str| {
         let p = fuzz_path(name);
-        move |b: &[u8], _: &mut Rng| -> Result<bool, String> {
-            let r = if name.ends_with(".nrrd") {
+        move |b: &[u8], rng: &mut Rng| -> Result<bool, String> {
+            let nrrd = name.ends_with(".nrrd");
+            if rng.chance(VIA_FILE) {
+                let f = via_file(name, b);
+                let r = if nrrd {
+                    nrrd::read(&f)
+                } else {
+                    nifti::read(&f)
+                };
+                return check_volume(&f, r);
+            }
+            let r = if nrrd {
                 nrrd::read_bytes(&p, b)
             } else {
                 nifti::read_bytes(&p, b)
@@ -1063,15 +1132,27 @@ fn targets() -> Vec<Target> {
         }
     };
     let cl = |name: &'static str| {
-        move |b: &[u8], _: &mut Rng| -> Result<bool, String> {
+        move |b: &[u8], rng: &mut Rng| -> Result<bool, String> {
             // the name without .gz chooses the format; gzip is told by the magic
-            let p = fuzz_path(if b.starts_with(&[0x1f, 0x8b]) {
+            let name = if b.starts_with(&[0x1f, 0x8b]) {
                 name.strip_suffix(".gz").unwrap_or(name)
             } else {
                 name
-            });
-            check_cloud(cloud::read_bytes(&p, b))
+            };
+            if rng.chance(VIA_FILE) {
+                return check_cloud(cloud::read(&via_file(name, b)));
+            }
+            check_cloud(cloud::read_bytes(&fuzz_path(name), b))
         }
+    };
+    let nhdr = |b: &[u8], rng: &mut Rng| -> Result<bool, String> {
+        // beside its data files (only this target's thread writes there)
+        let p = nhdr_dir().join("f.nhdr");
+        if rng.chance(VIA_FILE) {
+            std::fs::write(&p, b).unwrap();
+            return check_volume(&p, nrrd::read(&p));
+        }
+        check_volume(&p, nrrd::read_bytes(&p, b))
     };
     let raws = raw_seeds();
     let raw_opts: Vec<RawOptions> = raws.iter().map(|r| r.1.clone()).collect();
@@ -1105,6 +1186,10 @@ fn targets() -> Vec<Target> {
             o.dtype = None;
         }
         let p = fuzz_path("vol_3x2x2_uint16.raw");
+        if rng.chance(VIA_FILE) {
+            let f = via_file("vol_3x2x2_uint16.raw", b);
+            return check_volume(&f, raw::read(&f, &o));
+        }
         check_volume(&p, raw::read_bytes(&p, b, &o))
     };
     vec![
@@ -1161,6 +1246,12 @@ fn targets() -> Vec<Target> {
             kind: Kind::Text,
             seeds: text_seeds("xyz"),
             read: Box::new(cl("f.xyz.gz")),
+        },
+        Target {
+            name: "nhdr",
+            kind: Kind::Text,
+            seeds: nhdr_seeds(),
+            read: Box::new(nhdr),
         },
     ]
 }
@@ -1233,6 +1324,11 @@ fn fuzz_obj() {
 #[test]
 fn fuzz_xyz() {
     fuzz("xyz");
+}
+
+#[test]
+fn fuzz_nhdr() {
+    fuzz("nhdr");
 }
 
 /// The allocator's bookkeeping sees a large allocation, and a reader's

@@ -5,6 +5,12 @@
 //! flags or by a name like `engine_256x256x128_uint8.raw`). Every error is an
 //! [`InputError`] naming the file and the problem; sizes in a header are
 //! checked against the data and the available memory before allocating.
+//! Inputs are [`Source`]s: regular files only (folders, FIFOs and devices
+//! are refused unopened), read piece by piece so that no more is read than
+//! the header needs; each reader also has a `read_bytes` entry for bytes in
+//! memory (the fuzzer, `tests/fuzz.rs`). Degenerate geometry (spacing not
+//! finite and positive, an origin not finite) is refused by
+//! [`check_geometry`]. The refusals are listed in `docs/BAD_INPUT.md`.
 //!
 //! Writers: [`ply`] (binary splat PLY), [`gltf`] (glTF 2.0 points) and
 //! [`preview`] (a shaded PNG of the splats), all through [`atomic`] so a
