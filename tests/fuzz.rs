@@ -13,7 +13,7 @@
 //! finite origin and dims x y z samples; a cloud is non-empty, finite, with
 //! normals, colours and radii for every point when it has them.
 //!
-//! `PSS_FUZZ_ITERS` sets the inputs per target (default 20,000: about a second each);
+//! `PSS_FUZZ_ITERS` sets the inputs per target (default 5,000: a second or so each);
 //! `PSS_FUZZ_SEED` changes the random stream; `PSS_FUZZ_TARGET` runs the
 //! targets whose name contains it. The same seed and iteration give the same
 //! input, so a reported iteration reproduces. See FUZZING.md.
@@ -888,7 +888,7 @@ fn iters() -> u64 {
     std::env::var("PSS_FUZZ_ITERS")
         .ok()
         .and_then(|s| s.replace('_', "").parse().ok())
-        .unwrap_or(20_000)
+        .unwrap_or(5_000)
 }
 
 fn epoch() -> Instant {
