@@ -320,7 +320,7 @@ fn bricked_extraction_streams_the_same_points() {
         "-o",
         s(&d.join("many.glb")),
         "--max-memory",
-        "150K",
+        "400K",
         "--stats",
         s(&st),
     ]);
@@ -328,6 +328,8 @@ fn bricked_extraction_streams_the_same_points() {
     let stats: serde_json::Value = serde_json::from_slice(&std::fs::read(&st).unwrap()).unwrap();
     assert!(stats["bricks"].as_u64().unwrap() > 3, "{stats}");
     assert_eq!(count(&one), count(&many));
+    // bricks give the same points bit for bit, in the same order
+    assert!(std::fs::read(&one).unwrap() == std::fs::read(&many).unwrap());
     let leftovers: Vec<_> = std::fs::read_dir(&d)
         .unwrap()
         .filter_map(|e| e.ok())

@@ -192,9 +192,10 @@ pub struct PssArgs {
     #[arg(long, default_value_t = 0.5, requires = "gradient")]
     pub threshold: f64,
     /// predictor: stop after the WLS predictor; corrector: predictor then MLS corrector
-    /// (the paper); refine: then a quadratic fit to the values around each point.
-    #[arg(long, value_enum, default_value = "corrector")]
-    pub stage: StageArg,
+    /// (the paper); refine: then a quadratic fit to the values around each point
+    /// [default: refine for --iso, corrector for --gradient].
+    #[arg(long, value_enum)]
+    pub stage: Option<StageArg>,
     /// Smoothing length h in voxels [default: 2].
     #[arg(long)]
     pub h: Option<f64>,
@@ -225,9 +226,10 @@ pub struct PssArgs {
     #[arg(long, default_value_t = 3, value_parser = iterations)]
     pub corr_iters: u32,
     /// --stage refine: Gaussian width of the quadratic fit to the values, in
-    /// voxels (world units with --world); the fit takes the voxels within 2h.
-    #[arg(long, default_value_t = 1.5)]
-    pub refine_h: f64,
+    /// voxels (world units with --world); the fit takes the voxels within 2h
+    /// [default: from the volume's noise, 1.25 voxels on clean data up to 3].
+    #[arg(long)]
+    pub refine_h: Option<f64>,
     /// --stage refine: fit-and-step iterations (1 to 64).
     #[arg(long, default_value_t = 3, value_parser = iterations)]
     pub refine_iters: u32,
@@ -256,6 +258,12 @@ fn parse_bytes(s: &str) -> Result<u64, String> {
 
 impl PssArgs {
     pub fn options(&self) -> Result<ExtractOptions> {
+        // the refinement fits values around an iso-value; gradient surfaces stop at the corrector
+        let stage = self.stage.unwrap_or(if self.gradient {
+            StageArg::Corrector
+        } else {
+            StageArg::Refine
+        });
         let surface = match (self.iso, self.gradient) {
             (Some(v), false) => SurfaceOpt::Iso(v),
             (None, true) => SurfaceOpt::Gradient(Some(self.threshold)),
@@ -263,11 +271,11 @@ impl PssArgs {
         };
         Ok(ExtractOptions {
             surface,
-            stage: match self.stage {
+            stage: match stage {
                 StageArg::Predictor => Stage::Predictor,
                 StageArg::Corrector | StageArg::Refine => Stage::Corrector,
             },
-            refine: matches!(self.stage, StageArg::Refine).then_some(pss::RefineOptions {
+            refine: matches!(stage, StageArg::Refine).then_some(pss::RefineOptions {
                 h: self.refine_h,
                 iters: self.refine_iters,
             }),

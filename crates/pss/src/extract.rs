@@ -34,15 +34,16 @@ pub enum Band {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct RefineOptions {
     /// Gaussian width of the fit, in voxels (or world units with
-    /// `world_units`); the fit takes the voxels within 2h.
-    pub h: f64,
+    /// `world_units`); the fit takes the voxels within 2h. `None`: chosen
+    /// from the volume's noise, see [`refine_width`].
+    pub h: Option<f64>,
     /// Fit-and-step iterations.
     pub iters: u32,
 }
 
 impl Default for RefineOptions {
     fn default() -> Self {
-        RefineOptions { h: 1.5, iters: 3 }
+        RefineOptions { h: None, iters: 3 }
     }
 }
 
@@ -169,7 +170,9 @@ pub struct Stats {
     pub zero_gradient: usize,
     pub dropped_predictor: usize,
     pub dropped_corrector: usize,
-    pub dropped_refine: usize,
+    /// Points the refinement could not improve (its fit failed, or it would
+    /// have moved them beyond 2h): kept as the paper's stages left them.
+    pub unrefined: usize,
     pub dropped: usize,
     pub output_points: usize,
     /// z slabs the volume was processed in (1 when it fit at once).
@@ -181,6 +184,9 @@ pub struct Stats {
     pub moved_refine: usize,
     /// The refinement's h (world units), when it ran.
     pub refine_h: Option<f64>,
+    /// The noise the refinement's h was chosen from: the noise's standard
+    /// deviation over the median gradient near the surface, in voxels.
+    pub noise_to_slope: Option<f64>,
     pub h: f64,
     pub rho: f64,
     /// How `k` and `tau` are measured: voxels (`distance`) or value units (`value`).
@@ -270,6 +276,8 @@ fn refine_params(
     opts: &ExtractOptions,
     params: &Params,
     surface: Surface,
+    wts: &weights::Weights,
+    stats: &mut Stats,
 ) -> Result<Option<(Params, f32)>, ExtractError> {
     let Some(r) = opts.refine else {
         return Ok(None);
@@ -282,11 +290,18 @@ fn refine_params(
             ))
         }
     };
-    let h = if opts.world_units { r.h / vol.voxel_unit() } else { r.h };
+    let h = match r.h {
+        Some(h) if opts.world_units => h / vol.voxel_unit(),
+        Some(h) => h,
+        None => {
+            let (h, nu) = refine_width(vol, wts, params);
+            stats.noise_to_slope = Some(nu);
+            h
+        }
+    };
     if !(h > 0.0 && h.is_finite() && (h as f32).is_normal()) {
         return Err(ExtractError::BadOption(format!(
-            "the refinement's h ({}) must be positive",
-            r.h
+            "the refinement's h ({h} voxels) must be positive"
         )));
     }
     check_iterations("refinement iterations", r.iters).map_err(ExtractError::BadOption)?;
@@ -302,8 +317,60 @@ fn refine_params(
     )))
 }
 
-/// Runs the refinement over all points in chunks, on the backend; keeps the
-/// valid ones.
+/// The refinement's width from the volume's noise (docs/ALGORITHM.md
+/// section 4b): `h = clamp(1.25 + 2.5 nu, 1.25, 3)` voxels, where `nu` is
+/// the noise's standard deviation over the median gradient magnitude of the
+/// candidates, a voxel's position noise in voxels. The noise is the median
+/// absolute response of the `[1, -2, 1]^3` filter at the candidates (which
+/// a field smooth at the voxel scale does not excite) over 0.6745
+/// sqrt(216). Returns (h, nu); at most 200,000 candidates are looked at.
+pub fn refine_width(vol: &Volume, wts: &weights::Weights, params: &Params) -> (f64, f64) {
+    use rayon::prelude::*;
+    let [nx, ny, nz] = vol.dims;
+    let ks = vol.kernel_spacing();
+    let stride = wts.pos.len().div_ceil(200_000).max(1);
+    let samples: Vec<(f64, f64)> = wts
+        .pos
+        .par_iter()
+        .step_by(stride)
+        .filter_map(|q| {
+            let idx = [0, 1, 2].map(|a| (q[a] as f64 / params.spacing[a] as f64).round() as usize);
+            let [i, j, k] = idx;
+            if i == 0 || j == 0 || k == 0 || i + 1 >= nx || j + 1 >= ny || k + 1 >= nz {
+                return None;
+            }
+            const D: [f64; 3] = [1.0, -2.0, 1.0];
+            let mut hp = 0.0;
+            for (c, dc) in D.iter().enumerate() {
+                for (b, db) in D.iter().enumerate() {
+                    for (a, da) in D.iter().enumerate() {
+                        let v = vol.data[vol.index(i + a - 1, j + b - 1, k + c - 1)] as f64;
+                        hp += da * db * dc * v;
+                    }
+                }
+            }
+            let g = weights::sobel_gradient_in(vol, i, j, k, ks);
+            let slope = g.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+            (hp.is_finite() && slope > 0.0).then_some((hp.abs(), slope))
+        })
+        .collect();
+    if samples.is_empty() {
+        return (1.25, 0.0);
+    }
+    let median = |mut v: Vec<f64>| {
+        let m = v.len() / 2;
+        *v.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1
+    };
+    let noise = median(samples.iter().map(|s| s.0).collect()) / 0.6745 / 216f64.sqrt();
+    let slope = median(samples.iter().map(|s| s.1).collect());
+    let nu = noise / slope;
+    ((1.25 + 2.5 * nu).clamp(1.25, 3.0), nu)
+}
+
+/// Runs the refinement over all points in chunks, on the backend. A point it
+/// cannot refine keeps its input position and normal (quality 0) and is
+/// counted (the third value).
+#[allow(clippy::type_complexity)]
 fn run_refine(
     backend: &Backend,
     params: &Params,
@@ -312,7 +379,7 @@ fn run_refine(
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     progress: &dyn Fn(&str, usize, usize),
-) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize), ClError> {
     let n = pos.len();
     let mut out_p = vec![[0f32; 4]; n];
     let mut out_n = vec![[0f32; 4]; n];
@@ -343,7 +410,15 @@ fn run_refine(
         done = end;
         progress("refine", done, n);
     }
-    Ok(compact(out_p, out_n))
+    let mut unrefined = 0;
+    for i in 0..n {
+        if out_n[i][3] != 1.0 {
+            unrefined += 1;
+            out_p[i] = [pos[i][0], pos[i][1], pos[i][2], 0.0];
+            out_n[i] = [nrm[i][0], nrm[i][1], nrm[i][2], 1.0];
+        }
+    }
+    Ok((out_p, out_n, unrefined))
 }
 
 /// Keeps the valid items (`nrm.w == 1`): positions, normals and moved distances.
@@ -698,7 +773,7 @@ pub fn extract_each(
         return Err(ExtractError::NoCandidates);
     }
 
-    let refine = refine_params(vol, opts, &params, surface)?;
+    let refine = refine_params(vol, opts, &params, surface, &wts, &mut stats)?;
     let plan = match &refine {
         None => plan_bricks(vol, &params, backend, opts.max_memory)?,
         // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
@@ -773,13 +848,13 @@ pub fn extract_each(
         }
         if let Some((rp, iso)) = &refine {
             let t = Instant::now();
-            let before = bpp.len();
             let mut rbp = *rp;
             rbp.dims = bp.dims;
             let v = &vol.data[slab.0 * plane..slab.1 * plane];
-            (bpp, bpn) = run_refine(backend, &rbp, v, *iso, &bpp, &bpn, progress)?;
+            let unrefined;
+            (bpp, bpn, unrefined) = run_refine(backend, &rbp, v, *iso, &bpp, &bpn, progress)?;
             stats.seconds.refine += t.elapsed().as_secs_f64();
-            stats.dropped_refine += before - bpp.len();
+            stats.unrefined += unrefined;
             stats.moved_refine += bpp.iter().filter(|q| q[3] > eps).count();
         }
         stats.output_points += bpp.len();
@@ -794,7 +869,7 @@ pub fn extract_each(
             color: vec![pss_core::DEFAULT_COLOR; bpp.len()],
         })?;
     }
-    stats.dropped = stats.dropped_predictor + stats.dropped_corrector + stats.dropped_refine;
+    stats.dropped = stats.dropped_predictor + stats.dropped_corrector;
     if stats.output_points == 0 {
         return Err(ExtractError::AllDropped {
             candidates: stats.candidates,

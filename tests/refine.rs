@@ -1,0 +1,146 @@
+//! The refinement on the field values (`--stage refine`, `kernels-cl/refine.cl`):
+//! kernel against twin on every device, and its accuracy against the paper's
+//! stages and marching cubes on analytic volumes of several smoothnesses,
+//! spacings, types and noise levels. Distances in voxel units.
+
+use pss::{extract, Backend, ExtractOptions, RefineOptions};
+use pss_core::synth::{Shape, Spec};
+use pss_core::{mc, weights, DType};
+use pss_tests::{errors, rms_of, runtimes};
+
+fn backends() -> Vec<Backend> {
+    let mut b = vec![Backend::Cpu];
+    b.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
+    b
+}
+
+fn options(refine: bool) -> ExtractOptions {
+    ExtractOptions {
+        refine: refine.then(RefineOptions::default),
+        ..ExtractOptions::iso(127.5)
+    }
+}
+
+/// (rms, p99, normal p95) of the corrector and of the refinement, and MC's rms.
+fn measure(spec: &Spec, backend: &Backend) -> ((f64, f64, f64), (f64, f64, f64), f64, usize) {
+    let vol = spec.sample();
+    let unit = vol.voxel_unit();
+    let corr = extract(&vol, &options(false), backend, &|_, _, _| {}).unwrap();
+    let refd = extract(&vol, &options(true), backend, &|_, _, _| {}).unwrap();
+    let mcv = rms_of(spec, &mc::edge_vertices(&vol, 127.5), unit);
+    (
+        errors(spec, &corr.points, unit),
+        errors(spec, &refd.points, unit),
+        mcv,
+        refd.stats.unrefined,
+    )
+}
+
+fn case(shape: Shape, n: usize, spacing: [f64; 3], blur: f64, noise: f64, dtype: DType) -> Spec {
+    Spec {
+        spacing,
+        blur,
+        noise,
+        dtype,
+        seed: 11,
+        ..Spec::cube(shape, n)
+    }
+}
+
+#[test]
+fn refinement_beats_the_corrector_and_marching_cubes_on_clean_volumes() {
+    let aniso = [1.0, 1.0, 1.6];
+    let iso = [1.0; 3];
+    for (name, spec) in [
+        ("sphere blur 2 u8", case(Shape::Sphere, 48, iso, 2.0, 0.0, DType::U8)),
+        ("torus blur 0.7 u8", case(Shape::Torus, 56, iso, 0.7, 0.0, DType::U8)),
+        ("torus blur 4 f32", case(Shape::Torus, 56, iso, 4.0, 0.0, DType::F32)),
+        ("torus blur 2 aniso u8", case(Shape::Torus, 56, aniso, 2.0, 0.0, DType::U8)),
+    ] {
+        for backend in backends() {
+            let (c, r, mcv, unrefined) = measure(&spec, &backend);
+            eprintln!(
+                "{name} on {}: corrector rms {:.4} p95n {:.2} | refine rms {:.4} p99 {:.4} p95n {:.2} (unrefined {unrefined}) | MC rms {mcv:.4}",
+                backend.device(), c.0, c.2, r.0, r.1, r.2
+            );
+            assert!(r.0 <= 0.02, "{name}: refined rms {} > 0.02 voxel", r.0);
+            assert!(r.0 <= mcv, "{name}: refined rms {} above marching cubes' {mcv}", r.0);
+            assert!(r.0 < 0.5 * c.0, "{name}: refined rms {} not below half the corrector's {}", r.0, c.0);
+            assert!(r.2 <= 1.0, "{name}: normal p95 {} > 1 degree", r.2);
+            assert_eq!(unrefined, 0, "{name}");
+        }
+    }
+}
+
+#[test]
+fn refinement_on_noisy_volumes() {
+    let iso = [1.0; 3];
+    for (name, spec) in [
+        ("sphere blur 2 noise 5% u8", case(Shape::Sphere, 48, iso, 2.0, 0.05, DType::U8)),
+        ("torus blur 3 noise 8% f32", case(Shape::Torus, 56, iso, 3.0, 0.08, DType::F32)),
+    ] {
+        let (c, r, mcv, dropped) = measure(&spec, &Backend::Cpu);
+        eprintln!(
+            "{name}: corrector rms {:.4} p95n {:.2} | refine rms {:.4} p99 {:.4} p95n {:.2} (unrefined {dropped}) | MC rms {mcv:.4}",
+            c.0, c.2, r.0, r.1, r.2
+        );
+        assert!(r.0 <= 0.35 * mcv, "{name}: refined rms {} > 0.35 x marching cubes {mcv}", r.0);
+        assert!(r.0 < c.0, "{name}: refined rms {} not below the corrector's {}", r.0, c.0);
+        assert!(r.2 <= 5.0, "{name}: normal p95 {} > 5 degrees", r.2);
+    }
+}
+
+/// The `refine` kernel against `cpu::refine` item by item on every OpenCL
+/// device: bit for bit on PoCL (no fused multiply-adds, same lane order).
+#[test]
+fn refine_kernel_matches_its_twin() {
+    let spec = Spec {
+        spacing: [1.0, 1.25, 0.8],
+        dims: [40, 34, 44],
+        noise: 0.03,
+        ..Spec::cube(Shape::Torus, 40)
+    };
+    let vol = spec.sample();
+    let opts = options(false);
+    let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
+    let wts = weights::compute(&vol, surface);
+    // start from the candidates themselves: the refinement's own steps do the rest
+    let rp = pss_core::Params {
+        h: 1.5,
+        rho: (3.0 * (1.0 - 5e-6)) as f32,
+        pred_iters: 3,
+        min_neighbours: 20,
+        ..params
+    };
+    let n = wts.pos.len();
+    assert!(n > 1000);
+    let (mut cp, mut cn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
+    pss_core::cpu::refine(&vol.data, &rp, 127.5, &wts.pos, &mut cp, &mut cn);
+    let valid = cn.iter().filter(|m| m[3] == 1.0).count();
+    assert!(valid * 100 >= n * 95, "{valid} of {n} refined");
+    for rt in runtimes() {
+        let dev = rt.info.name.clone();
+        let stage = pss_cl::stages::RefineStage::new(&rt, &rp, &vol.data, 127.5).unwrap();
+        let (mut gp, mut gn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
+        let chunk = pss_cl::stages::CHUNK;
+        for s in (0..n).step_by(chunk) {
+            let e = (s + chunk).min(n);
+            stage
+                .refine(&wts.pos[s..e], &wts.nrm[s..e], &mut gp[s..e], &mut gn[s..e])
+                .unwrap();
+        }
+        let bits = |v: &[f32; 4]| v.map(f32::to_bits);
+        let differ = (0..n)
+            .filter(|&i| bits(&cp[i]) != bits(&gp[i]) || bits(&cn[i]) != bits(&gn[i]))
+            .count();
+        let worst = (0..n)
+            .map(|i| (0..3).map(|a| (cp[i][a] - gp[i][a]).abs()).fold(0f32, f32::max))
+            .fold(0f32, f32::max);
+        eprintln!("refine on {dev}: {differ} of {n} items differ in their bits, worst {worst:e}");
+        if rt.info.platform.contains("Portable Computing Language") {
+            assert_eq!(differ, 0, "{dev}: kernel and twin differ (worst {worst:e} voxel)");
+        } else {
+            assert!(worst <= 1e-3 * rp.h, "{dev}: worst {worst} > 1e-3 h");
+        }
+    }
+}
