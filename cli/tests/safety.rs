@@ -335,13 +335,17 @@ fn signals_remove_every_temporary_file() {
                 "-o",
                 s(&glb),
             ])
-            .args(["--max-memory", "2M", "--backend", "cpu"])
+            .args(["--max-memory", "4M", "--backend", "cpu"])
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
         // wait until the spools exist, then interrupt
         let t = Instant::now();
-        while temporaries(&d).iter().all(|n| n.contains("4194305")) {
+        // (the spools of the outputs, not the writability probe)
+        while !temporaries(&d)
+            .iter()
+            .any(|n| (n.contains(".position.") || n.contains(".vertices.")) && !n.contains("4194305"))
+        {
             assert!(t.elapsed() < Duration::from_secs(120), "no spool appeared");
             assert!(
                 child.try_wait().unwrap().is_none(),
