@@ -14,6 +14,10 @@ fn case() -> (Params, weights::Weights) {
 }
 
 fn case_with(h: Option<f64>) -> (Params, weights::Weights) {
+    case_in_band(h, pss::Band::Distance)
+}
+
+fn case_in_band(h: Option<f64>, band: pss::Band) -> (Params, weights::Weights) {
     let spec = Spec {
         noise: 0.05,
         seed: 11,
@@ -25,6 +29,7 @@ fn case_with(h: Option<f64>) -> (Params, weights::Weights) {
     let opts = ExtractOptions {
         surface: SurfaceOpt::Iso(127.5),
         h,
+        band,
         ..ExtractOptions::iso(127.5)
     };
     let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
@@ -144,7 +149,9 @@ fn parity_corrector() {
 /// Neighbourhoods too big to gather into private memory: the scanning path.
 #[test]
 fn parity_corrector_large_neighbourhoods() {
-    let (params, w) = case_with(Some(5.0));
+    // the paper's value band, thick enough that most balls hold more than
+    // MAX_NB candidates (the scanning path, library exp on both sides)
+    let (params, w) = case_in_band(Some(5.0), pss::Band::Value);
     let scanned = w.pos.iter().take(400).filter(|q| {
         let s = glam::Vec3::new(q[0], q[1], q[2]);
         let (lo, hi) = pss_core::cpu::common::ball_box(s, params.rho, &params);

@@ -52,10 +52,22 @@ fn refinement_beats_the_corrector_and_marching_cubes_on_clean_volumes() {
     let aniso = [1.0, 1.0, 1.6];
     let iso = [1.0; 3];
     for (name, spec) in [
-        ("sphere blur 2 u8", case(Shape::Sphere, 48, iso, 2.0, 0.0, DType::U8)),
-        ("torus blur 0.7 u8", case(Shape::Torus, 56, iso, 0.7, 0.0, DType::U8)),
-        ("torus blur 4 f32", case(Shape::Torus, 56, iso, 4.0, 0.0, DType::F32)),
-        ("torus blur 2 aniso u8", case(Shape::Torus, 56, aniso, 2.0, 0.0, DType::U8)),
+        (
+            "sphere blur 2 u8",
+            case(Shape::Sphere, 48, iso, 2.0, 0.0, DType::U8),
+        ),
+        (
+            "torus blur 0.7 u8",
+            case(Shape::Torus, 56, iso, 0.7, 0.0, DType::U8),
+        ),
+        (
+            "torus blur 4 f32",
+            case(Shape::Torus, 56, iso, 4.0, 0.0, DType::F32),
+        ),
+        (
+            "torus blur 2 aniso u8",
+            case(Shape::Torus, 56, aniso, 2.0, 0.0, DType::U8),
+        ),
     ] {
         for backend in backends() {
             let (c, r, mcv, unrefined) = measure(&spec, &backend);
@@ -64,8 +76,17 @@ fn refinement_beats_the_corrector_and_marching_cubes_on_clean_volumes() {
                 backend.device(), c.0, c.2, r.0, r.1, r.2
             );
             assert!(r.0 <= 0.02, "{name}: refined rms {} > 0.02 voxel", r.0);
-            assert!(r.0 <= mcv, "{name}: refined rms {} above marching cubes' {mcv}", r.0);
-            assert!(r.0 < 0.5 * c.0, "{name}: refined rms {} not below half the corrector's {}", r.0, c.0);
+            assert!(
+                r.0 <= mcv,
+                "{name}: refined rms {} above marching cubes' {mcv}",
+                r.0
+            );
+            assert!(
+                r.0 < 0.5 * c.0,
+                "{name}: refined rms {} not below half the corrector's {}",
+                r.0,
+                c.0
+            );
             assert!(r.2 <= 1.0, "{name}: normal p95 {} > 1 degree", r.2);
             assert_eq!(unrefined, 0, "{name}");
         }
@@ -76,16 +97,31 @@ fn refinement_beats_the_corrector_and_marching_cubes_on_clean_volumes() {
 fn refinement_on_noisy_volumes() {
     let iso = [1.0; 3];
     for (name, spec) in [
-        ("sphere blur 2 noise 5% u8", case(Shape::Sphere, 48, iso, 2.0, 0.05, DType::U8)),
-        ("torus blur 3 noise 8% f32", case(Shape::Torus, 56, iso, 3.0, 0.08, DType::F32)),
+        (
+            "sphere blur 2 noise 5% u8",
+            case(Shape::Sphere, 48, iso, 2.0, 0.05, DType::U8),
+        ),
+        (
+            "torus blur 3 noise 8% f32",
+            case(Shape::Torus, 56, iso, 3.0, 0.08, DType::F32),
+        ),
     ] {
         let (c, r, mcv, dropped) = measure(&spec, &Backend::Cpu);
         eprintln!(
             "{name}: corrector rms {:.4} p95n {:.2} | refine rms {:.4} p99 {:.4} p95n {:.2} (unrefined {dropped}) | MC rms {mcv:.4}",
             c.0, c.2, r.0, r.1, r.2
         );
-        assert!(r.0 <= 0.35 * mcv, "{name}: refined rms {} > 0.35 x marching cubes {mcv}", r.0);
-        assert!(r.0 < c.0, "{name}: refined rms {} not below the corrector's {}", r.0, c.0);
+        assert!(
+            r.0 <= 0.35 * mcv,
+            "{name}: refined rms {} > 0.35 x marching cubes {mcv}",
+            r.0
+        );
+        assert!(
+            r.0 < c.0,
+            "{name}: refined rms {} not below the corrector's {}",
+            r.0,
+            c.0
+        );
         assert!(r.2 <= 5.0, "{name}: normal p95 {} > 5 degrees", r.2);
     }
 }
@@ -134,11 +170,18 @@ fn refine_kernel_matches_its_twin() {
             .filter(|&i| bits(&cp[i]) != bits(&gp[i]) || bits(&cn[i]) != bits(&gn[i]))
             .count();
         let worst = (0..n)
-            .map(|i| (0..3).map(|a| (cp[i][a] - gp[i][a]).abs()).fold(0f32, f32::max))
+            .map(|i| {
+                (0..3)
+                    .map(|a| (cp[i][a] - gp[i][a]).abs())
+                    .fold(0f32, f32::max)
+            })
             .fold(0f32, f32::max);
         eprintln!("refine on {dev}: {differ} of {n} items differ in their bits, worst {worst:e}");
         if rt.info.platform.contains("Portable Computing Language") {
-            assert_eq!(differ, 0, "{dev}: kernel and twin differ (worst {worst:e} voxel)");
+            assert_eq!(
+                differ, 0,
+                "{dev}: kernel and twin differ (worst {worst:e} voxel)"
+            );
         } else {
             assert!(worst <= 1e-3 * rp.h, "{dev}: worst {worst} > 1e-3 h");
         }

@@ -342,10 +342,9 @@ fn signals_remove_every_temporary_file() {
         // wait until the spools exist, then interrupt
         let t = Instant::now();
         // (the spools of the outputs, not the writability probe)
-        while !temporaries(&d)
-            .iter()
-            .any(|n| (n.contains(".position.") || n.contains(".vertices.")) && !n.contains("4194305"))
-        {
+        while !temporaries(&d).iter().any(|n| {
+            (n.contains(".position.") || n.contains(".vertices.")) && !n.contains("4194305")
+        }) {
             assert!(t.elapsed() < Duration::from_secs(120), "no spool appeared");
             assert!(
                 child.try_wait().unwrap().is_none(),

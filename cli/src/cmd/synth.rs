@@ -42,7 +42,10 @@ pub fn synth(a: SynthArgs) -> Result<()> {
         return Err(user("--noise must be a non-negative fraction of the range"));
     }
     if !(a.blur > 0.0 && a.blur.is_finite()) {
-        return Err(user(format!("--blur {} must be a positive width in voxels", a.blur)));
+        return Err(user(format!(
+            "--blur {} must be a positive width in voxels",
+            a.blur
+        )));
     }
     if !a.spacing.iter().all(|s| s.is_finite() && *s > 0.0) {
         return Err(user(format!(

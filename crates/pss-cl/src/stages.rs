@@ -175,7 +175,12 @@ pub struct RefineStage<'r> {
 impl<'r> RefineStage<'r> {
     /// Uploads the values (the slab `params.dims` describes, padded like the
     /// weights) and the parameters once.
-    pub fn new(rt: &'r Runtime, params: &Params, values: &[f32], iso: f32) -> Result<Self, ClError> {
+    pub fn new(
+        rt: &'r Runtime,
+        params: &Params,
+        values: &[f32],
+        iso: f32,
+    ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;

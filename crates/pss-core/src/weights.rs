@@ -101,11 +101,19 @@ fn trilinear(m: &[f32], dims: [usize; 3], x: f32, y: f32, z: f32) -> f32 {
     let c = |v: f32, n: usize| v.clamp(0.0, (n - 1) as f32);
     let (x, y, z) = (c(x, nx), c(y, ny), c(z, nz));
     let (i, j, k) = (x.floor() as usize, y.floor() as usize, z.floor() as usize);
-    let (i1, j1, k1) = ((i + 1).min(nx - 1), (j + 1).min(ny - 1), (k + 1).min(nz - 1));
+    let (i1, j1, k1) = (
+        (i + 1).min(nx - 1),
+        (j + 1).min(ny - 1),
+        (k + 1).min(nz - 1),
+    );
     let (fx, fy, fz) = (x - i as f32, y - j as f32, z - k as f32);
     let at = |i: usize, j: usize, k: usize| m[(k * ny + j) * nx + i];
     let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-    let y0 = lerp(lerp(at(i, j, k), at(i1, j, k), fx), lerp(at(i, j1, k), at(i1, j1, k), fx), fy);
+    let y0 = lerp(
+        lerp(at(i, j, k), at(i1, j, k), fx),
+        lerp(at(i, j1, k), at(i1, j1, k), fx),
+        fy,
+    );
     let y1 = lerp(
         lerp(at(i, j, k1), at(i1, j, k1), fx),
         lerp(at(i, j1, k1), at(i1, j1, k1), fx),
@@ -174,7 +182,11 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
                 .into_par_iter()
                 .map(|idx| {
                     let m = mag[idx];
-                    let q2 = if max > 0.0 { (m / max) * (m / max) } else { 0.0 };
+                    let q2 = if max > 0.0 {
+                        (m / max) * (m / max)
+                    } else {
+                        0.0
+                    };
                     if !(q2 > tau) {
                         return 0.0;
                     }

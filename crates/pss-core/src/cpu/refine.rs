@@ -23,7 +23,10 @@ pub fn sym10_at(p: usize, q: usize) -> usize {
 /// Twin of `sym10_solve`: Cholesky of the packed symmetric matrix, `None`
 /// when a pivot is not positive (relative to its diagonal) or a coefficient
 /// is not finite.
-pub fn sym10_solve(a: &[f32; REFINE_PACKED], b: &[f32; REFINE_TERMS]) -> Option<[f32; REFINE_TERMS]> {
+pub fn sym10_solve(
+    a: &[f32; REFINE_PACKED],
+    b: &[f32; REFINE_TERMS],
+) -> Option<[f32; REFINE_TERMS]> {
     let mut l = [[0f32; REFINE_TERMS]; REFINE_TERMS];
     for i in 0..REFINE_TERMS {
         for j in 0..=i {
@@ -206,11 +209,17 @@ mod tests {
                 a[sym10_at(p, q)] = full[p][q] as f32;
             }
         }
-        let b: [f32; REFINE_TERMS] =
-            std::array::from_fn(|i| (0..REFINE_TERMS).map(|j| full[i][j] * x[j]).sum::<f64>() as f32);
+        let b: [f32; REFINE_TERMS] = std::array::from_fn(|i| {
+            (0..REFINE_TERMS).map(|j| full[i][j] * x[j]).sum::<f64>() as f32
+        });
         let c = sym10_solve(&a, &b).unwrap();
         for i in 0..REFINE_TERMS {
-            assert!((c[i] as f64 - x[i]).abs() < 1e-3, "{i}: {} vs {}", c[i], x[i]);
+            assert!(
+                (c[i] as f64 - x[i]).abs() < 1e-3,
+                "{i}: {} vs {}",
+                c[i],
+                x[i]
+            );
         }
         let mut singular = a;
         for q in 0..REFINE_TERMS {
