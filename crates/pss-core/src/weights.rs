@@ -122,8 +122,40 @@ fn trilinear(m: &[f32], dims: [usize; 3], x: f32, y: f32, z: f32) -> f32 {
     lerp(y0, y1, fz)
 }
 
+/// `f(idx)` for every voxel, in parallel, a few slices at a time, telling
+/// `progress` the slices done after each group (from the calling thread).
+fn per_voxel<T: Send>(
+    vol: &Volume,
+    label: &str,
+    progress: &dyn Fn(&str, usize, usize),
+    f: impl Fn(usize) -> T + Sync,
+) -> Vec<T> {
+    let [nx, ny, nz] = vol.dims;
+    let plane = nx * ny;
+    // about 32 groups, each at least a few slices
+    let group = nz.div_ceil(32).max(4).min(nz.max(1));
+    let mut out = Vec::with_capacity(vol.len());
+    let mut k = 0;
+    while k < nz {
+        let end = (k + group).min(nz);
+        out.par_extend((k * plane..end * plane).into_par_iter().map(&f));
+        k = end;
+        progress(label, k, nz);
+    }
+    out
+}
+
 /// Computes the weight volume and the candidates.
 pub fn compute(vol: &Volume, surface: Surface) -> Weights {
+    compute_with_progress(vol, surface, &|_, _, _| {})
+}
+
+/// [`compute`], telling `progress` (stage, slices done, slices) as it goes.
+pub fn compute_with_progress(
+    vol: &Volume,
+    surface: Surface,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Weights {
     let [nx, ny, _] = vol.dims;
     // the kernels' frame: voxel units, so no threshold depends on the scale
     let sp = vol.kernel_spacing();
@@ -142,41 +174,45 @@ pub fn compute(vol: &Volume, surface: Surface) -> Weights {
             })
             .collect(),
         Surface::IsoDistance { value, k, tau } => {
-            let w: Vec<(f32, bool)> = (0..vol.len())
-                .into_par_iter()
-                .map(|idx| {
-                    let f = vol.data[idx];
-                    if !f.is_finite() {
-                        return (0.0, false);
+            // -1 marks a voxel at the iso-value whose gradient vanishes
+            let mut w: Vec<f32> = per_voxel(vol, "weights", progress, |idx| {
+                let f = vol.data[idx];
+                if !f.is_finite() {
+                    return 0.0;
+                }
+                let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                // value per voxel unit: the kernels' spacing is in voxel units
+                let g = norm3(sobel_gradient_in(vol, i, j, kk, sp));
+                if !(g > 0.0) || !g.is_finite() {
+                    return if f == value { -1.0 } else { 0.0 };
+                }
+                let d = (f - value) / g;
+                if d.abs() < tau {
+                    (-(d * d) / (k * k)).exp()
+                } else {
+                    0.0
+                }
+            });
+            at_iso_flat = w
+                .par_iter_mut()
+                .map(|x| {
+                    let flat = *x < 0.0;
+                    if flat {
+                        *x = 0.0;
                     }
-                    let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-                    // value per voxel unit: the kernels' spacing is in voxel units
-                    let g = norm3(sobel_gradient_in(vol, i, j, kk, sp));
-                    if !(g > 0.0) || !g.is_finite() {
-                        return (0.0, f == value);
-                    }
-                    let d = (f - value) / g;
-                    if d.abs() < tau {
-                        ((-(d * d) / (k * k)).exp(), false)
-                    } else {
-                        (0.0, false)
-                    }
+                    flat as usize
                 })
-                .collect();
-            at_iso_flat = w.iter().filter(|x| x.1).count();
-            w.into_iter().map(|x| x.0).collect()
+                .sum();
+            w
         }
         Surface::GradientRidge { tau, k, band } => {
-            let mag: Vec<f32> = (0..vol.len())
-                .into_par_iter()
-                .map(|idx| {
-                    if !vol.data[idx].is_finite() {
-                        return 0.0;
-                    }
-                    let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-                    norm3(sobel_gradient_in(vol, i, j, k, sp))
-                })
-                .collect();
+            let mag: Vec<f32> = per_voxel(vol, "gradient", progress, |idx| {
+                if !vol.data[idx].is_finite() {
+                    return 0.0;
+                }
+                let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                norm3(sobel_gradient_in(vol, i, j, k, sp))
+            });
             let max = mag.iter().cloned().fold(0.0f32, f32::max);
             (0..vol.len())
                 .into_par_iter()

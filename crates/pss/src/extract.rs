@@ -765,7 +765,7 @@ pub fn extract_each(
     };
 
     let t = Instant::now();
-    let wts = weights::compute(vol, surface);
+    let wts = weights::compute_with_progress(vol, surface, progress);
     stats.seconds.weights = t.elapsed().as_secs_f64();
     stats.candidates = wts.pos.len();
     stats.zero_gradient = wts.zero_gradient;
