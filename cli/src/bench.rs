@@ -51,7 +51,7 @@ fn bench_plot(a: PlotArgs) -> Result<()> {
     let chart: pss_io::plot::Chart = serde_json::from_str(&text)
         .map_err(|e| crate::UserError(format!("{}: not a chart: {e}", a.spec.display())))?;
     pss_io::plot::write_png(&a.output, &chart)?;
-    println!("wrote {}", a.output.display());
+    crate::say!("wrote {}", a.output.display());
     Ok(())
 }
 
@@ -74,9 +74,9 @@ fn bench_grid(b: GridBench) -> Result<()> {
     let Backend::OpenCl(rt) = &backend else {
         anyhow::bail!("no OpenCL device")
     };
-    println!("device: {}", rt.info.label());
-    println!("| points | host build s | device build s (frame on host + count, scan, scatter) | host / device |");
-    println!("|---|---|---|---|");
+    crate::say!("device: {}", rt.info.label());
+    crate::say!("| points | host build s | device build s (frame on host + count, scan, scatter) | host / device |");
+    crate::say!("|---|---|---|---|");
     for &n in &b.sizes {
         let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
         let pos: Vec<[f32; 3]> = (0..n)
@@ -110,7 +110,7 @@ fn bench_grid(b: GridBench) -> Result<()> {
         host_t.remove(0);
         dev_t.remove(0);
         let (h, d) = (median(host_t), median(dev_t));
-        println!("| {n} | {h:.4} | {d:.4} | {:.2} |", h / d);
+        crate::say!("| {n} | {h:.4} | {d:.4} | {:.2} |", h / d);
     }
     Ok(())
 }
@@ -174,9 +174,9 @@ fn bench_export(b: ExportBench) -> Result<()> {
         ),
         ("XYZ text", "g.xyz", OutputFormat::default()),
     ];
-    println!("{}: {} points", b.cloud.display(), pts.len());
-    println!("| format | MB | points/s |");
-    println!("|---|---|---|");
+    crate::say!("{}: {} points", b.cloud.display(), pts.len());
+    crate::say!("| format | MB | points/s |");
+    crate::say!("|---|---|---|");
     for (name, file, f) in formats {
         let path = dir.join(file);
         let mut times = Vec::new();
@@ -192,7 +192,7 @@ fn bench_export(b: ExportBench) -> Result<()> {
             times.push(t.elapsed().as_secs_f64());
         }
         let mb = std::fs::metadata(&path)?.len() as f64 / 1e6;
-        println!(
+        crate::say!(
             "| {name} | {mb:.1} | {:.0} |",
             pts.len() as f64 / median(times)
         );
@@ -211,23 +211,23 @@ fn bench_export(b: ExportBench) -> Result<()> {
     let mc = pss_core::mesh::marching_cubes(&vol, b.iso as f32);
     let mc_s = t.elapsed().as_secs_f64();
     let (r, rc) = (m.edge_report(), mc.edge_report());
-    println!();
-    println!(
+    crate::say!();
+    crate::say!(
         "{} at iso {} (extraction: predictor on {})",
         b.volume.display(),
         b.iso,
         backend.device()
     );
-    println!("| step | seconds | ratio to extraction | triangles | boundary edges |");
-    println!("|---|---|---|---|---|");
-    println!("| pss extract --stage predictor | {extract_s:.3} | 1.00 | | |");
-    println!(
+    crate::say!("| step | seconds | ratio to extraction | triangles | boundary edges |");
+    crate::say!("|---|---|---|---|---|");
+    crate::say!("| pss extract --stage predictor | {extract_s:.3} | 1.00 | | |");
+    crate::say!(
         "| PSS mesh of those points | {mesh_s:.3} | {:.2} | {} | {:.2}% |",
         mesh_s / extract_s,
         m.tri.len(),
         100.0 * r.boundary as f64 / r.edges as f64
     );
-    println!(
+    crate::say!(
         "| marching cubes of the volume | {mc_s:.3} | {:.2} | {} | {:.2}% |",
         mc_s / extract_s,
         mc.tri.len(),
@@ -303,10 +303,10 @@ fn bench_render(b: RenderBench) -> Result<()> {
     if !b.no_cpu {
         backends.push(Backend::Cpu);
     }
-    println!(
+    crate::say!(
         "| cloud | points | backend | iterations | secondary rays | hits | primary rays/s | fps |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    crate::say!("|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for path in &clouds {
         let cloud = pss_io::cloud::read(path)?;
@@ -340,7 +340,7 @@ fn bench_render(b: RenderBench) -> Result<()> {
                     }
                     let t = median(times);
                     let rays = (b.size * b.size) as f64;
-                    println!(
+                    crate::say!(
                         "| {name} | {} | {} | {iterations} | {} | {} | {:.0} | {:.2} |",
                         cloud.len(),
                         be.device(),
@@ -438,8 +438,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if !b.no_cpu {
         backends.push(Backend::Cpu);
     }
-    println!("| volume | backend | candidates | predictor cand/s | predictor+corrector cand/s |");
-    println!("|---|---|---|---|---|");
+    crate::say!(
+        "| volume | backend | candidates | predictor cand/s | predictor+corrector cand/s |"
+    );
+    crate::say!("|---|---|---|---|---|");
     for (name, vol, iso) in &cases {
         let mut rates = Vec::new();
         for be in &backends {
@@ -459,7 +461,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 }
                 r[s] = cand as f64 / median(times);
             }
-            println!(
+            crate::say!(
                 "| {name} | {} | {cand} | {:.0} | {:.0} |",
                 be.device(),
                 r[0],
@@ -468,7 +470,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
             rates.push(r);
         }
         if rates.len() == 2 {
-            println!(
+            crate::say!(
                 "| {name} | ratio OpenCL / CPU | | {:.2}x | {:.2}x |",
                 rates[0][0] / rates[1][0],
                 rates[0][1] / rates[1][1]

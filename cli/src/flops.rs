@@ -241,14 +241,14 @@ pub fn run(b: FlopsBench) -> Result<()> {
         peak,
     ));
 
-    println!("device: {device}");
-    println!(
+    crate::say!("device: {device}");
+    crate::say!(
         "float4 FMA peak (fma_peak, {items} items x {rounds} rounds x 8 chains): {peak:.1} GFLOP/s ({peak_seconds:.3} s)"
     );
-    println!("| kernel | input | items | FLOPs per item (all lanes) | of which on neighbours | seconds | GFLOP/s | fraction of peak | useful GFLOP/s |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    crate::say!("| kernel | input | items | FLOPs per item (all lanes) | of which on neighbours | seconds | GFLOP/s | fraction of peak | useful GFLOP/s |");
+    crate::say!("|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
-        println!(
+        crate::say!(
             "| {} | {} | {} | {:.0} | {:.0} | {:.3} | {:.2} | {:.1}% | {:.2} |",
             r.kernel,
             r.input,

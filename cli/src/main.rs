@@ -1,5 +1,36 @@
 //! `pss`: point set surfaces from volumes, on OpenCL or the CPU reference.
 
+/// `eprintln!` that never panics: a closed or full standard error
+/// (`2>/dev/full`) loses the message, not the run.
+#[macro_export]
+macro_rules! note {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
+/// `println!` that never panics: `pss bench ... | head` stops reading, the
+/// run goes on. Commands whose output is the point (`info`, `devices`) use
+/// [`print_checked`] instead.
+#[macro_export]
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
+/// Writes `text` to standard output; a failure (`> /dev/full`, a closed
+/// pipe) is an error of the command (exit 1), not a panic.
+pub fn print_checked(text: &str) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .map_err(|e| anyhow::anyhow!("writing to standard output: {e}"))
+}
+
 mod bench;
 mod cmd;
 mod flops;
@@ -63,7 +94,7 @@ fn clean_up_on_signals() {
     std::thread::spawn(move || {
         if let Some(sig) = signals.forever().next() {
             pss_io::atomic::remove_temporaries();
-            eprintln!("pss: interrupted (signal {sig}); no output written");
+            note!("pss: interrupted (signal {sig}); no output written");
             // _exit: no atexit handlers (OpenCL runtimes may hold locks)
             signal_hook::low_level::exit(128 + sig);
         }
@@ -88,7 +119,7 @@ fn main() -> ExitCode {
             // one line, like every other refusal (`pss CMD --help` has the rest)
             let text = e.to_string();
             let first = text.lines().next().unwrap_or("invalid arguments");
-            eprintln!("pss: {}", first.trim_start_matches("error: "));
+            note!("pss: {}", first.trim_start_matches("error: "));
             return ExitCode::from(2);
         }
     };
@@ -111,7 +142,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pss: {e:#}");
+            note!("pss: {e:#}");
             let user = e
                 .chain()
                 .any(|c| c.is::<UserError>() || c.is::<pss_io::InputError>());

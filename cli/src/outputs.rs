@@ -213,23 +213,31 @@ impl Plan {
             }
             if let Some(j) = outs[..i].iter().position(|x| *x == outs[i]) {
                 let (other_flag, other) = &self.outputs[j];
-                return Err(user(if outs[i] == Identity::Stdout {
-                    format!("standard output (-) is named by both {other_flag} and {flag}")
-                } else {
-                    format!(
-                        "{}: {flag} is the same file as {} ({other_flag})",
-                        o.display(),
-                        other.display()
-                    )
-                }));
+                let stdout = |p: &Path| p.as_os_str() == "-" || p.starts_with("/dev/stdout");
+                return Err(user(
+                    if outs[i] == Identity::Stdout || stdout(o) || stdout(other) {
+                        format!("standard output (-) is named by both {other_flag} and {flag}")
+                    } else {
+                        format!(
+                            "{}: {flag} is the same file as {} ({other_flag})",
+                            o.display(),
+                            other.display()
+                        )
+                    },
+                ));
             }
         }
         Ok(())
     }
 }
 
+/// `/dev/null` and the like (`-` counts when standard output is a terminal
+/// or such a device), which may take several outputs.
 fn is_char_device(p: &Path) -> bool {
     use std::os::unix::fs::FileTypeExt;
+    if p.as_os_str() == "-" {
+        return false; // two outputs on one standard output interleave
+    }
     std::fs::metadata(p).is_ok_and(|m| m.file_type().is_char_device())
 }
 

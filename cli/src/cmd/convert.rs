@@ -82,7 +82,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     for o in &a.output {
         write_points(o, &pts, &a.out)?;
     }
-    eprintln!(
+    crate::note!(
         "wrote {n} points to {}{}",
         names(&a.output),
         if needs_normals {

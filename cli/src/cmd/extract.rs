@@ -40,7 +40,7 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     let read_s = t.elapsed().as_secs_f64();
     let missing = vol.missing_count();
     if missing > 0 {
-        eprintln!(
+        crate::note!(
             "pss: {}: {missing} NaN/Inf voxels treated as missing",
             a.input.display()
         );
@@ -84,7 +84,7 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     }
     stats.seconds.write = write_s + t.elapsed().as_secs_f64();
     write_stats(a.stats.as_deref(), &stats)?;
-    eprintln!(
+    crate::note!(
         "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
         stats.output_points,
         names(&a.output),

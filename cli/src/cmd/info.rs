@@ -13,24 +13,32 @@ pub struct InfoArgs {
 pub fn info(a: InfoArgs) -> Result<()> {
     let v = read(&a.input, &a.raw)?;
     let (lo, hi) = v.value_range().unwrap_or((f32::NAN, f32::NAN));
-    println!("file:    {}", a.input.display());
-    println!(
+    use std::fmt::Write as _;
+    let mut text = String::new();
+    let _ = writeln!(text, "file:    {}", a.input.display());
+    let _ = writeln!(
+        text,
         "dims:    {} x {} x {} ({} voxels)",
         v.dims[0],
         v.dims[1],
         v.dims[2],
         v.len()
     );
-    println!(
+    let _ = writeln!(
+        text,
         "spacing: {} {} {}",
         v.spacing[0], v.spacing[1], v.spacing[2]
     );
-    println!("origin:  {} {} {}", v.origin[0], v.origin[1], v.origin[2]);
-    println!("type:    {}", v.dtype.short());
-    println!("range:   [{lo}, {hi}]");
+    let _ = writeln!(
+        text,
+        "origin:  {} {} {}",
+        v.origin[0], v.origin[1], v.origin[2]
+    );
+    let _ = writeln!(text, "type:    {}", v.dtype.short());
+    let _ = writeln!(text, "range:   [{lo}, {hi}]");
     let missing = v.missing_count();
     if missing > 0 {
-        println!("missing: {missing} NaN/Inf voxels");
+        let _ = writeln!(text, "missing: {missing} NaN/Inf voxels");
     }
-    Ok(())
+    crate::print_checked(&text)
 }

@@ -89,7 +89,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
         pss_io::meshio::write_mesh(o, &m)?;
     }
     let r = q.edges;
-    eprintln!(
+    crate::note!(
         "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident and {} unreferenced vertices, {} components, Euler characteristic {})",
         m.pos.len(),
         m.tri.len(),

@@ -104,15 +104,19 @@ fn read(path: &Path, raw: &RawArgs) -> Result<Volume> {
 }
 
 pub fn devices() -> Result<()> {
+    use std::fmt::Write as _;
+    let mut text = String::new();
     let n = pss_cl::probe();
     if n == 0 {
-        println!(
+        let _ = writeln!(
+            text,
             "no OpenCL platform found (install pocl-opencl-icd, or a GPU driver's OpenCL ICD)"
         );
-        return Ok(());
+        return crate::print_checked(&text);
     }
     for (i, (_, _, d)) in pss_cl::devices().into_iter().enumerate() {
-        println!(
+        let _ = writeln!(
+            text,
             "[{i}] {} | {} | {} | {} compute units | {} MiB global, {} MiB max allocation",
             d.platform,
             d.name,
@@ -122,7 +126,7 @@ pub fn devices() -> Result<()> {
             d.max_alloc >> 20
         );
     }
-    Ok(())
+    crate::print_checked(&text)
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -168,7 +172,7 @@ impl BackendArgs {
             e => anyhow::Error::new(e),
         })?;
         if let Some(n) = notice {
-            eprintln!("pss: {n}");
+            crate::note!("pss: {n}");
         }
         Ok(b)
     }
@@ -393,7 +397,7 @@ fn blame<'a, E: Blame>(
 fn read_cloud(path: &Path) -> Result<pss_core::Cloud> {
     let cloud = pss_io::cloud::read(path)?;
     if cloud.dropped_nan > 0 {
-        eprintln!(
+        crate::note!(
             "pss: {}: {} points with NaN or Inf (non-finite) coordinates dropped",
             path.display(),
             cloud.dropped_nan

@@ -65,7 +65,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
         pss_io::preview::write_png(p, &result.points, 768)?;
     }
     write_stats(a.stats.as_deref(), &stats)?;
-    eprintln!(
+    crate::note!(
         "wrote {} projected points to {} ({} dropped, h {:.4}, {} on {}, {:.2} s)",
         stats.output_points,
         names(&a.output),

@@ -245,7 +245,7 @@ fn finish_render(
         pss_io::ply::write_hits(h, &hits)?;
     }
     write_stats(a.stats.as_deref(), &stats)?;
-    eprintln!(
+    crate::note!(
         "wrote {} ({}x{}, {} hits, {:.3} s per frame, {:.0} rays/s, {} on {})",
         a.output.display(),
         a.size[0],

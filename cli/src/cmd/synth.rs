@@ -74,7 +74,7 @@ pub fn synth(a: SynthArgs) -> Result<()> {
         .check()?;
     let vol = spec.sample();
     write_volume(&a.output, &vol, a.dtype)?;
-    eprintln!(
+    crate::note!(
         "wrote {} ({}^3 {} {:?}, iso-value {})",
         a.output.display(),
         a.size,

@@ -19,12 +19,15 @@ use std::sync::{Mutex, MutexGuard};
 
 /// Temporary files that exist now, and the renames a batch holds back.
 struct Registry {
+    /// Set by [`remove_temporaries`]: no temporary file may be made after it.
+    closed: bool,
     live: Vec<PathBuf>,
     /// The renames held back by the batch of one thread (the one that began it).
     deferred: Option<(std::thread::ThreadId, Vec<(PathBuf, PathBuf)>)>,
 }
 
 static REGISTRY: Mutex<Registry> = Mutex::new(Registry {
+    closed: false,
     live: Vec::new(),
     deferred: None,
 });
@@ -34,9 +37,20 @@ fn registry() -> MutexGuard<'static, Registry> {
     REGISTRY.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Records a temporary file before it is created.
-pub(crate) fn register(p: &Path) {
-    registry().live.push(p.to_path_buf());
+/// Creates a temporary file (with `open`) and records it, under the
+/// registry's lock, so that a signal's clean-up either sees it or comes
+/// before it is made (and then it is not made).
+pub(crate) fn create_registered(
+    p: &Path,
+    open: impl FnOnce(&Path) -> std::io::Result<File>,
+) -> std::io::Result<File> {
+    let mut r = registry();
+    if r.closed {
+        return Err(std::io::Error::other("interrupted"));
+    }
+    let f = open(p)?;
+    r.live.push(p.to_path_buf());
+    Ok(f)
 }
 
 /// Forgets a temporary file that was renamed or removed.
@@ -57,6 +71,7 @@ pub(crate) fn discard(p: &Path) {
 /// handler: the process exits right after). Returns how many were removed.
 pub fn remove_temporaries() -> usize {
     let mut r = registry();
+    r.closed = true;
     let mut n = 0;
     for p in r.live.drain(..) {
         if std::fs::remove_file(&p).is_ok() {
@@ -210,11 +225,18 @@ pub fn check_writable(path: &Path) -> Result<Target, String> {
             Err(_) => return Err(format!("directory {} does not exist", dir.display())),
         }
         let probe = hidden_beside(p, "probe");
-        register(&probe);
-        let r = File::create(&probe);
+        let r = create_registered(&probe, |q| File::create(q));
         discard(&probe);
         if let Err(e) = r {
             return Err(format!("cannot write in {}: {e}", dir.display()));
+        }
+        // a file the user made read-only is kept, as cp would without -f
+        if let Ok(m) = std::fs::metadata(p) {
+            if m.permissions().readonly() {
+                return Err(
+                    "is read-only (no write permission); remove it or make it writable".into(),
+                );
+            }
         }
     }
     Ok(t)
@@ -234,7 +256,12 @@ pub enum Identity {
 pub fn identity(path: &Path) -> Identity {
     use std::os::unix::fs::MetadataExt;
     if path.as_os_str() == "-" {
-        return Identity::Stdout;
+        // what descriptor 1 is: the input itself when a shell redirected it
+        // there (`-o - 1<>in.nrrd`, `>> in.ply`), the same pipe as /dev/stdout
+        return stdout_file()
+            .and_then(|f| f.metadata())
+            .map(|m| Identity::Inode(m.dev(), m.ino()))
+            .unwrap_or(Identity::Stdout);
     }
     if let Ok(m) = std::fs::metadata(path) {
         return Identity::Inode(m.dev(), m.ino());
@@ -331,9 +358,8 @@ where
         Target::File(p) => p,
     };
     let tmp = hidden_beside(&real, "");
-    register(&tmp);
     let result = (|| {
-        let f = File::create(&tmp)?;
+        let f = create_registered(&tmp, |q| File::create(q))?;
         if let Ok(m) = std::fs::metadata(&real) {
             f.set_permissions(m.permissions())?;
         }

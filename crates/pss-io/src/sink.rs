@@ -99,20 +99,18 @@ impl Spool {
         };
         for p in parts {
             let path = crate::atomic::spool_path(target, p);
-            crate::atomic::register(&path);
-            let f = File::options()
-                .read(true)
-                .write(true)
-                .create(true)
-                .truncate(true)
-                .open(&path)
-                .map_err(|e| {
-                    crate::atomic::unregister(&path);
-                    WriteError {
-                        path: target.to_path_buf(),
-                        msg: e.to_string(),
-                    }
-                })?;
+            let f = crate::atomic::create_registered(&path, |q| {
+                File::options()
+                    .read(true)
+                    .write(true)
+                    .create(true)
+                    .truncate(true)
+                    .open(q)
+            })
+            .map_err(|e| WriteError {
+                path: target.to_path_buf(),
+                msg: e.to_string(),
+            })?;
             spool
                 .files
                 .push((path, BufWriter::with_capacity(1 << 20, f)));
