@@ -468,7 +468,8 @@ pub fn check_f32_precision(far: f64, h: f64) -> Result<(), String> {
     if ulp > h / 16.0 {
         return Err(format!(
             "the data lie up to {far:e} from the origin, where float32 coordinates are \
-             {ulp:e} apart: more than h/16 ({:e}); translate the data nearer the origin",
+             {ulp:e} apart: more than h/16 ({:e}); translate the data nearer the origin, \
+             or remove far outliers",
             h / 16.0
         ));
     }
@@ -513,6 +514,23 @@ pub fn resolve(
     if !(hk > 0.0 && (hk as f32).is_normal() && rk > 0.0 && (rk as f32).is_normal()) {
         return Err(ExtractError::BadOption(format!(
             "h ({h}) and radius ({rho}) must be positive"
+        )));
+    }
+    // a ball of radius rho below a voxel holds no neighbours; one far beyond
+    // 32 voxels makes every candidate read ~140,000 voxels (hours of work)
+    let ks_min = ks.iter().cloned().fold(f32::INFINITY, f32::min) as f64;
+    if rk < ks_min {
+        return Err(ExtractError::BadOption(format!(
+            "radius {rho} (h {h}) is below one voxel spacing: no neighbours; give --h of at least {:.3} voxel",
+            0.5 * ks_min
+        )));
+    }
+    if rk > MAX_RADIUS_VOXELS {
+        return Err(ExtractError::BadOption(format!(
+            "radius {:.1} voxels (h {:.1}) exceeds {MAX_RADIUS_VOXELS} voxels: every candidate would read about {:.0} voxels; give a smaller --h or --radius",
+            rk,
+            hk,
+            4.19 * rk * rk * rk
         )));
     }
     check_output_precision(vol, h)?;
@@ -616,6 +634,10 @@ pub fn resolve(
     };
     Ok((params, surface, [h, rho, k, tau]))
 }
+
+/// The largest neighbourhood radius, in voxels (the default is 4): a ball
+/// of 32 voxels holds about 137,000 of them for every candidate.
+pub const MAX_RADIUS_VOXELS: f64 = 32.0;
 
 /// The gradient mode's threshold on q2, default 0.5.
 fn gradient_threshold(t: Option<f64>) -> Result<f64, ExtractError> {

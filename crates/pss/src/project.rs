@@ -179,6 +179,9 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
 /// divided by the mean sample spacing), so no threshold in the kernels
 /// depends on the cloud's units or position; `spacing`, `h` and `rho` are in
 /// world units.
+/// The largest range-query radius, in mean sample spacings (default 5).
+pub const MAX_RADIUS_SPACINGS: f64 = 64.0;
+
 pub struct CloudSetup {
     pub spacing: Option<f64>,
     pub h: f64,
@@ -206,19 +209,21 @@ impl CloudSetup {
         if cloud.len() < MIN_POINTS {
             return Err(ProjectError::TooFewPoints(cloud.len()));
         }
-        // the box, its centre and diagonal in f64 (exact under power-of-two scalings)
-        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-        for p in &cloud.pos {
-            for a in 0..3 {
-                lo[a] = lo[a].min(p[a] as f64);
-                hi[a] = hi[a].max(p[a] as f64);
-            }
+        // the robust box (0.1 and 99.9 percentiles per axis, so one far
+        // outlier does not set the scale), its centre and diagonal in f64
+        // (exact under power-of-two scalings); `far` is the true extent
+        let n = cloud.pos.len();
+        let (lq, hq) = (n / 1000, n - 1 - n / 1000);
+        let (mut lo, mut hi) = ([0f64; 3], [0f64; 3]);
+        let mut far = 0f64;
+        for a in 0..3 {
+            let mut v: Vec<f64> = cloud.pos.iter().map(|p| p[a] as f64).collect();
+            far = v.iter().fold(far, |m, x| m.max(x.abs()));
+            lo[a] = *v.select_nth_unstable_by(lq, |x, y| x.total_cmp(y)).1;
+            hi[a] = *v.select_nth_unstable_by(hq, |x, y| x.total_cmp(y)).1;
         }
         let centre = [0, 1, 2].map(|a| 0.5 * lo[a] + 0.5 * hi[a]);
         let diag = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
-        let far = (0..3)
-            .map(|a| lo[a].abs().max(hi[a].abs()))
-            .fold(0.0, f64::max);
         // the spacing, measured on the cloud divided by its diagonal (any scale
         // fits float32 then); the kernels' unit is the spacing
         let (mut pos, spacing) = if diag.is_normal() {
@@ -262,6 +267,14 @@ impl CloudSetup {
             }
         };
         let (hk, rk) = (norm.length_to_kernel(h), norm.length_to_kernel(rho));
+        // a range query of 64 mean spacings reads about 13,000 points of a
+        // surface for every point and ray step; more runs for hours
+        if spacing.is_some() && rk > MAX_RADIUS_SPACINGS {
+            return Err(ProjectError::BadOption(format!(
+                "radius {rho} (h {h}) is {rk:.0} mean sample spacings ({:e}); at most {MAX_RADIUS_SPACINGS}: give a smaller --h or --radius",
+                norm.scale
+            )));
+        }
         if !((hk as f32).is_normal() && (rk as f32).is_normal() && hk < 1e7 && rk < 1e7) {
             return Err(ProjectError::Scale(format!(
                 "h ({h}) and radius ({rho}) are {hk:e} and {rk:e} mean spacings ({:e}): outside what float32 kernels can use",
