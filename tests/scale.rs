@@ -160,8 +160,9 @@ fn volumes_far_from_the_origin_are_exact_or_refused() {
 fn an_extraction_that_drops_every_candidate_is_an_error() {
     let vol = torus();
     let mut o = ExtractOptions::iso(127.5);
-    // rho = 0.6 voxel: fewer than 8 neighbours everywhere
-    o.h = Some(0.3);
+    // rho = 1.1 voxel: at most the 6 face neighbours and the voxel itself,
+    // fewer than 8 everywhere (below a voxel spacing is refused up front)
+    o.h = Some(0.55);
     match extract(&vol, &o, &Backend::Cpu, &no_progress) {
         Err(e @ ExtractError::AllDropped { .. }) => {
             assert!(e.is_user_error(), "{e}");

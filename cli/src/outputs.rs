@@ -34,7 +34,7 @@ pub const CONVERT: Kind = Kind {
 };
 pub const MESH: Kind = Kind {
     exts: &[".glb", ".gltf", ".ply", ".obj"],
-    stream: true,
+    stream: false,
 };
 pub const JSON: Kind = Kind {
     exts: &[".json"],
@@ -138,6 +138,12 @@ impl Plan {
 
     /// An output named by `flag`, with its sidecar when the format has one.
     pub fn output(&mut self, flag: &str, p: &Path, kind: &Kind) -> Result<&mut Plan> {
+        if p.as_os_str().as_encoded_bytes().ends_with(b"/") {
+            return Err(user(format!(
+                "{}: {flag} names a directory (a trailing /), not a file",
+                p.display()
+            )));
+        }
         let target = atomic::resolve(p).map_err(|e| user(format!("{}: {e}", p.display())))?;
         let name = lower_name(p);
         match &target {

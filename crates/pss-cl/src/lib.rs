@@ -39,6 +39,44 @@ pub fn tune_pocl() {
     if std::env::var_os("POCL_WORK_GROUP_METHOD").is_none() {
         std::env::set_var("POCL_WORK_GROUP_METHOD", "loops");
     }
+    // PoCL caches compiled kernels under $HOME/.cache/pocl (or
+    // $XDG_CACHE_HOME) and fails to start where it cannot write there (a
+    // service user, a read-only home): give it a cache it can write
+    if std::env::var_os("POCL_CACHE_DIR").is_none() {
+        let base = std::env::var_os("XDG_CACHE_HOME")
+            .map(std::path::PathBuf::from)
+            .or_else(|| std::env::var_os("HOME").map(|h| std::path::Path::new(&h).join(".cache")));
+        let writable = base.as_ref().is_some_and(|b| {
+            std::fs::create_dir_all(b.join("pocl")).is_ok()
+                && tempfile_in(&b.join("pocl"))
+        });
+        if !writable {
+            let dir = std::env::temp_dir().join(format!("pss-pocl-cache-{}", uid()));
+            if std::fs::create_dir_all(&dir).is_ok() {
+                std::env::set_var("POCL_CACHE_DIR", dir);
+            }
+        }
+    }
+}
+
+/// Whether a file can be made (and is removed again) in `dir`.
+fn tempfile_in(dir: &std::path::Path) -> bool {
+    let p = dir.join(format!(".pss-probe-{}", std::process::id()));
+    let ok = std::fs::File::create(&p).is_ok();
+    let _ = std::fs::remove_file(&p);
+    ok
+}
+
+/// The real user id, from /proc (no libc call needed).
+fn uid() -> String {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("Uid:"))
+                .and_then(|l| l.split_whitespace().nth(1).map(str::to_string))
+        })
+        .unwrap_or_else(|| "0".into())
 }
 
 /// Serialises platform and device enumeration: the ICD loader's first

@@ -30,10 +30,20 @@ impl Backend {
                 if pss_cl::probe() == 0 {
                     return Ok((
                         Backend::Cpu,
-                        Some("no OpenCL platform found: using the CPU reference (install pocl-opencl-icd for OpenCL)".into()),
+                        Some("no OpenCL platform found (or none would start): using the CPU reference (install pocl-opencl-icd for OpenCL)".into()),
                     ));
                 }
-                Ok((Backend::OpenCl(Box::new(Runtime::new(device)?)), None))
+                match Runtime::new(device) {
+                    Ok(rt) => Ok((Backend::OpenCl(Box::new(rt)), None)),
+                    // a device the user named and that is missing stays an error
+                    Err(e @ ClError::NoDevice(_)) => Err(e),
+                    Err(e) => Ok((
+                        Backend::Cpu,
+                        Some(format!(
+                            "OpenCL did not start ({e}): using the CPU reference"
+                        )),
+                    )),
+                }
             }
         }
     }
