@@ -36,7 +36,7 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     let opts = a.pss.options()?;
     let backend = a.backend.open()?;
     let t = Instant::now();
-    let vol = read(&a.input, &a.raw)?;
+    let vol = read_for_extraction(&a.input, &a.raw)?;
     let read_s = t.elapsed().as_secs_f64();
     let missing = vol.missing_count();
     if missing > 0 {

@@ -41,7 +41,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             .pss
             .iso
             .ok_or_else(|| user("--marching-cubes needs --iso V"))?;
-        let vol = read(&a.input, &a.raw)?;
+        let vol = read_for_extraction(&a.input, &a.raw)?;
         let (lo, hi) = vol.value_range().ok_or_else(|| {
             user(format!(
                 "{}: the volume has no finite samples",
@@ -58,7 +58,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
     } else {
         let backend = a.backend.open()?;
         let pts = if volume {
-            let vol = read(&a.input, &a.raw)?;
+            let vol = read_for_extraction(&a.input, &a.raw)?;
             let opts = a.pss.options()?;
             pss::extract(&vol, &opts, &backend, &|_, _, _| {})
                 .map_err(blame(&a.input, "meshing"))?

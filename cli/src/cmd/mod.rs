@@ -103,6 +103,25 @@ fn read(path: &Path, raw: &RawArgs) -> Result<Volume> {
     Ok(pss_io::read_volume(path, &raw.options())?)
 }
 
+/// Bytes per voxel that extraction allocates beyond the volume: the weights,
+/// their device copy and the values' (PoCL's device memory is host memory),
+/// and the gradient pass; plus what the OpenCL runtime and the threads take
+/// while it runs.
+const BYTES_PER_VOXEL: u128 = 16;
+const RUNTIME_HEADROOM: u128 = 256 << 20;
+
+/// Reads a volume to extract from, and checks that the extraction's memory
+/// fits before any of it is allocated.
+fn read_for_extraction(path: &Path, raw: &RawArgs) -> Result<Volume> {
+    let vol = read(path, raw)?;
+    pss_io::check_memory(
+        &format!("extracting from {} voxels", vol.len()),
+        vol.len() as u128 * BYTES_PER_VOXEL + RUNTIME_HEADROOM,
+    )
+    .map_err(|e| user(format!("{}: {e}", path.display())))?;
+    Ok(vol)
+}
+
 pub fn devices() -> Result<()> {
     use std::fmt::Write as _;
     let mut text = String::new();

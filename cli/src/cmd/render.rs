@@ -190,7 +190,7 @@ fn render_volume(a: RenderArgs) -> Result<()> {
         return Err(user("--reflect and --shadows apply to point clouds; volumes are ray cast with the predictor and Phong shading"));
     }
     let backend = a.backend.open()?;
-    let vol = read(&a.input, &a.raw)?;
+    let vol = read_for_extraction(&a.input, &a.raw)?;
     let mut opts = ExtractOptions::iso(iso);
     opts.h = a.h;
     opts.radius = a.radius;
