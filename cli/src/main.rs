@@ -55,16 +55,22 @@ enum Command {
     /// List OpenCL platforms and devices.
     Devices,
     /// Print dims, spacing, origin, type and value range of a volume.
+    #[command(allow_negative_numbers = true)]
     Info(cmd::InfoArgs),
     /// Write an analytic volume with an exact surface.
+    #[command(allow_negative_numbers = true)]
     Synth(cmd::SynthArgs),
     /// Project the voxels near a surface onto its point set surface.
+    #[command(allow_negative_numbers = true)]
     Extract(cmd::ExtractArgs),
     /// Move every point of a cloud onto its point set surface (MLS projection).
+    #[command(allow_negative_numbers = true)]
     Project(cmd::ProjectArgs),
-    /// Ray trace the point set surface of a cloud to a PNG.
+    /// Ray trace a cloud's point set surface, or ray cast a volume's (--iso), to a PNG.
+    #[command(allow_negative_numbers = true)]
     Render(cmd::RenderArgs),
-    /// Triangle mesh of a volume's iso-surface (marching cubes).
+    /// Triangle mesh of a volume's or a cloud's point set surface (--marching-cubes: the classic mesh of a volume).
+    #[command(allow_negative_numbers = true)]
     Mesh(cmd::MeshArgs),
     /// Convert points between PLY (surfel, 3DGS), glTF (points, discs), XYZ, OBJ and OFF.
     Convert(cmd::ConvertArgs),

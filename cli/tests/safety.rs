@@ -643,3 +643,162 @@ fn flate2_like_gzip(bytes: &[u8]) -> Vec<u8> {
     c.stdin.take().unwrap().write_all(bytes).unwrap();
     c.wait_with_output().unwrap().stdout
 }
+
+/// Runs a shell line (redirections the test needs), returns its output.
+fn sh(line: &str) -> Output {
+    Command::new("sh")
+        .arg("-c")
+        .arg(line.replace("PSS", env!("CARGO_BIN_EXE_pss")))
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn standard_output_is_checked_like_a_file() {
+    let d = dir("stdout");
+    let nrrd = synth(&d, "s.nrrd", "16");
+    let before = std::fs::read(&nrrd).unwrap();
+    // the shell points descriptor 1 at the input: refused, the input kept
+    for redirect in ["1<>", ">>"] {
+        let o = sh(&format!(
+            "PSS extract {0} --iso 127.5 -o - {redirect}{0}",
+            s(&nrrd)
+        ));
+        assert_eq!(o.status.code(), Some(2), "{redirect}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains("would overwrite the input"),
+            "{}",
+            stderr(&o)
+        );
+        assert_eq!(
+            std::fs::read(&nrrd).unwrap(),
+            before,
+            "{redirect}: the input changed"
+        );
+    }
+    // `-` and /dev/stdout are one stream
+    let o = sh(&format!(
+        "PSS extract {} --iso 127.5 -o - -o /dev/stdout | cat",
+        s(&nrrd)
+    ));
+    assert!(
+        stderr(&o).contains("standard output (-) is named by both"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(o.stdout.is_empty());
+    // a closed pipe or a full disk on stdout or stderr: an error, not a panic
+    for line in [
+        "PSS devices | true".to_string(),
+        format!("PSS info {} > /dev/full", s(&nrrd)),
+        format!(
+            "PSS extract {} --iso 127.5 -o {} 2>/dev/full; echo rc=$? >&3",
+            s(&nrrd),
+            s(&d.join("x.ply"))
+        ),
+    ] {
+        let o = sh(&format!("exec 3>&1; {line}"));
+        let e = stderr(&o);
+        assert!(!e.contains("panicked"), "{line}: {e}");
+        assert!(
+            !String::from_utf8_lossy(&o.stdout).contains("rc=101"),
+            "{line}"
+        );
+    }
+}
+
+#[test]
+fn neighbourhoods_too_small_or_too_large_are_refused() {
+    let d = dir("radius");
+    let nrrd = synth(&d, "s.nrrd", "24");
+    let out = d.join("x.ply");
+    refused(
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&out),
+            "--h",
+            "0.1",
+        ],
+        &["below one voxel"],
+    );
+    refused(
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&out),
+            "--h",
+            "30",
+        ],
+        &["exceeds 32 voxels"],
+    );
+    refused(
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&out),
+            "--h",
+            "-1",
+        ],
+        &["must be positive"],
+    );
+    // a cloud: a radius of thousands of sample spacings
+    let xyz = d.join("c.xyz");
+    let pts: String = (0..2000)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / 2000.0;
+            let (r, t) = ((1.0 - z * z).sqrt(), 2.399963 * i as f64);
+            format!("{} {} {}\n", r * t.cos(), r * t.sin(), z)
+        })
+        .collect();
+    std::fs::write(&xyz, pts).unwrap();
+    refused(
+        &["project", s(&xyz), "-o", s(&out), "--h", "5"],
+        &["mean sample spacings", "at most 64"],
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn read_only_outputs_and_directory_names_are_refused() {
+    use std::os::unix::fs::PermissionsExt;
+    let d = dir("readonly");
+    let nrrd = synth(&d, "s.nrrd", "16");
+    let ro = d.join("keep.ply");
+    std::fs::write(&ro, b"keep").unwrap();
+    std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o444)).unwrap();
+    refused(
+        &["extract", s(&nrrd), "--iso", "127.5", "-o", s(&ro)],
+        &["keep.ply", "read-only"],
+    );
+    assert_eq!(std::fs::read(&ro).unwrap(), b"keep");
+    let slash = format!("{}/x.glb/", s(&d));
+    refused(
+        &["extract", s(&nrrd), "--iso", "127.5", "-o", &slash],
+        &["names a directory"],
+    );
+    refused(
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&d.join("a.ply")),
+            "--backend",
+            "cpu",
+            "--device",
+            "x",
+        ],
+        &["--device"],
+    );
+}

@@ -182,7 +182,9 @@ pub struct BackendArgs {
 impl BackendArgs {
     pub fn open(&self) -> Result<Backend> {
         if matches!(self.backend, BackendArg::Cpu) && self.device.is_some() {
-            return Err(user("--device chooses an OpenCL device; it does not apply to --backend cpu"));
+            return Err(user(
+                "--device chooses an OpenCL device; it does not apply to --backend cpu",
+            ));
         }
         let choice = match self.backend {
             BackendArg::Auto => BackendChoice::Auto,

@@ -155,24 +155,42 @@ fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) -> Result<()> {
     }
     view.reflect = a.reflect;
     view.shadows = a.shadows;
-    let v = glam::Vec3::from(view.target) - glam::Vec3::from(view.eye);
-    let up = glam::Vec3::from(view.up);
-    let scale = glam::Vec3::from(view.eye)
-        .abs()
-        .max(glam::Vec3::from(view.target).abs())
-        .max_element();
-    if !(v.length() > 1e-6 * scale) || v.length() == 0.0 {
+    // in f64: eye and target far out (1e38) still differ and have a direction
+    let f = |p: [f32; 3]| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    let (eye, target, up) = (f(view.eye), f(view.target), f(view.up));
+    // name the flags the user gave; the rest is the default camera
+    let name = |flag: &str, given: bool| {
+        if given {
+            flag.to_string()
+        } else {
+            format!("the default {}", flag.trim_start_matches("--"))
+        }
+    };
+    let (ne, nt, nu) = (
+        name("--eye", a.eye.is_some()),
+        name("--target", a.target.is_some()),
+        name("--up", a.up.is_some()),
+    );
+    if !(eye.is_finite() && target.is_finite()) {
         return Err(user(format!(
-            "--eye {:?} and --target {:?} must differ",
+            "{ne} {:?} and {nt} {:?} are not finite (the cloud's extent is beyond float32; rescale it)",
+            view.eye, view.target
+        )));
+    }
+    let v = target - eye;
+    let scale = eye.abs().max(target.abs()).max_element();
+    if !(v.length() > 1e-6 * scale) {
+        return Err(user(format!(
+            "{ne} {:?} and {nt} {:?} must differ",
             view.eye, view.target
         )));
     }
     if up.length() == 0.0 {
-        return Err(user("--up must not be zero"));
+        return Err(user(format!("{nu} must not be zero")));
     }
     if v.normalize().cross(up.normalize()).length() < 1e-4 {
         return Err(user(format!(
-            "--up {:?} is parallel to the view direction (from --eye to --target)",
+            "{nu} {:?} is parallel to the view direction (from {ne} to {nt})",
             view.up
         )));
     }

@@ -47,8 +47,7 @@ pub fn tune_pocl() {
             .map(std::path::PathBuf::from)
             .or_else(|| std::env::var_os("HOME").map(|h| std::path::Path::new(&h).join(".cache")));
         let writable = base.as_ref().is_some_and(|b| {
-            std::fs::create_dir_all(b.join("pocl")).is_ok()
-                && tempfile_in(&b.join("pocl"))
+            std::fs::create_dir_all(b.join("pocl")).is_ok() && tempfile_in(&b.join("pocl"))
         });
         if !writable {
             let dir = std::env::temp_dir().join(format!("pss-pocl-cache-{}", uid()));

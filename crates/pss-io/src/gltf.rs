@@ -531,14 +531,40 @@ where
 }
 
 /// The `uri` of the `.bin` beside a `.gltf`; none for a `.glb`.
-fn bin_uri(path: &Path, glb: bool) -> Option<String> {
+pub(crate) fn bin_uri(path: &Path, glb: bool) -> Option<String> {
     (!glb).then(|| {
-        path.with_extension("bin")
-            .file_name()
-            .unwrap()
-            .to_string_lossy()
-            .to_string()
+        let name = path.with_extension("bin");
+        let name = name.file_name().unwrap_or_default().as_encoded_bytes();
+        percent_encode(name)
     })
+}
+
+/// A relative URI reference for a file name: every byte but the unreserved
+/// ones (RFC 3986: letters, digits, `-._~`) percent-encoded, so `#`, `%`,
+/// `?`, spaces and UTF-8 reach the loader as the name.
+pub(crate) fn percent_encode(name: &[u8]) -> String {
+    let mut s = String::with_capacity(name.len());
+    for &b in name {
+        if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {
+            s.push(b as char);
+        } else {
+            s.push_str(&format!("%{b:02X}"));
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod uri_tests {
+    #[test]
+    fn buffer_uris_are_percent_encoded() {
+        let u = super::bin_uri(std::path::Path::new("/x/a #1%20x?ö.gltf"), false).unwrap();
+        assert_eq!(u, "a%20%231%2520x%3F%C3%B6.bin");
+        assert_eq!(
+            super::bin_uri(std::path::Path::new("plain_name-1.gltf"), false).unwrap(),
+            "plain_name-1.bin"
+        );
+    }
 }
 
 /// The document: attributes one after another in the buffer, then indices.

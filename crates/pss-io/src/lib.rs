@@ -41,10 +41,16 @@ pub struct InputError {
 }
 
 impl InputError {
+    /// The message is cut to 300 characters (a hostile header line is
+    /// quoted, not echoed whole) and kept on one line.
     pub fn new(path: &Path, msg: impl Into<String>) -> InputError {
+        let mut msg: String = msg.into().replace(['\n', '\r'], " ");
+        if msg.chars().count() > 300 {
+            msg = msg.chars().take(300).collect::<String>() + "...";
+        }
         InputError {
             path: path.to_path_buf(),
-            msg: msg.into(),
+            msg,
         }
     }
 }
