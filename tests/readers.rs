@@ -597,3 +597,62 @@ fn unbounded_sources_are_refused_before_reading() {
     assert!(t.elapsed().as_secs_f64() < 5.0, "{:?}", t.elapsed());
     std::fs::remove_file(&big).unwrap();
 }
+
+/// Samples that the header's type cannot hold, or that float32 cannot
+/// (pss computes in it), are refused, not clamped or taken for missing.
+#[test]
+fn samples_beyond_their_type_or_float32_are_refused() {
+    let d = std::env::temp_dir().join(format!("pss-readers-range-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let head = |t: &str, enc: &str| {
+        format!(
+            "NRRD0004\ntype: {t}\ndimension: 3\nsizes: 2 2 2\nencoding: {enc}\nendian: little\n\n"
+        )
+    };
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "u8_300.nrrd",
+            [head("uint8", "ascii").as_bytes(), b"300 1 2 3 4 5 6 7\n"].concat(),
+            "does not fit",
+        ),
+        (
+            "u8_neg.nrrd",
+            [head("uint8", "ascii").as_bytes(), b"-3 1 2 3 4 5 6 7\n"].concat(),
+            "does not fit",
+        ),
+        (
+            "u8_frac.nrrd",
+            [head("uint8", "ascii").as_bytes(), b"1.5 1 2 3 4 5 6 7\n"].concat(),
+            "does not fit",
+        ),
+        (
+            "f64_big.nrrd",
+            [
+                head("double", "raw").as_bytes(),
+                &[1e300f64, 0., 0., 0., 0., 0., 0., 0.]
+                    .iter()
+                    .flat_map(|v| v.to_le_bytes())
+                    .collect::<Vec<u8>>(),
+            ]
+            .concat(),
+            "float32 range",
+        ),
+    ];
+    for (name, bytes, phrase) in cases {
+        let p = d.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        let e = pss_io::read_volume(&p, &Default::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(name) && e.contains(phrase), "{name}: {e}");
+    }
+    // in range: read as given
+    let p = d.join("u8_ok.nrrd");
+    std::fs::write(
+        &p,
+        [head("uint8", "ascii").as_bytes(), b"0 1 2 3 4 5 6 255\n"].concat(),
+    )
+    .unwrap();
+    let v = pss_io::read_volume(&p, &Default::default()).unwrap();
+    assert_eq!(v.value_range(), Some((0.0, 255.0)));
+}

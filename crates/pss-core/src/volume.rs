@@ -87,6 +87,46 @@ impl DType {
         }
     }
 
+    /// [`Self::decode`], refusing finite samples that float32 cannot hold
+    /// (doubles beyond 3.4e38, which would turn into infinities and be
+    /// taken for missing voxels): `Err(the first such value)`.
+    pub fn decode_checked(
+        self,
+        bytes: &[u8],
+        big_endian: bool,
+        out: &mut Vec<f32>,
+    ) -> Result<(), f64> {
+        if self == DType::F64 {
+            for c in bytes.chunks_exact(8) {
+                let a: [u8; 8] = c.try_into().unwrap();
+                let v = if big_endian {
+                    f64::from_be_bytes(a)
+                } else {
+                    f64::from_le_bytes(a)
+                };
+                if v.is_finite() && !(v as f32).is_finite() {
+                    return Err(v);
+                }
+            }
+        }
+        self.decode(bytes, big_endian, out);
+        Ok(())
+    }
+
+    /// The values a sample of this type can hold (float types: float32's
+    /// finite range, which pss computes in).
+    pub fn value_limits(self) -> (f64, f64) {
+        match self {
+            DType::I8 => (i8::MIN as f64, i8::MAX as f64),
+            DType::U8 => (0.0, u8::MAX as f64),
+            DType::I16 => (i16::MIN as f64, i16::MAX as f64),
+            DType::U16 => (0.0, u16::MAX as f64),
+            DType::I32 => (i32::MIN as f64, i32::MAX as f64),
+            DType::U32 => (0.0, u32::MAX as f64),
+            DType::F32 | DType::F64 => (-(f32::MAX as f64), f32::MAX as f64),
+        }
+    }
+
     /// Encodes one value (rounded and clamped for integer types).
     pub fn encode(self, v: f32, big_endian: bool, out: &mut Vec<u8>) {
         macro_rules! put {

@@ -216,7 +216,12 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
         src.read_at(path, vox_offset as u64, want)?.into_owned()
     };
     let mut data = Vec::with_capacity(count);
-    dtype.decode(&body, big, &mut data);
+    dtype.decode_checked(&body, big, &mut data).map_err(|v| {
+        InputError::new(
+            path,
+            format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
+        )
+    })?;
     drop(body);
     // scaling as nibabel: none when the slope is 0 or not finite; a finite
     // slope with an intercept that is not is refused
@@ -228,7 +233,14 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
             ));
         }
         for v in &mut data {
-            *v = (*v as f64 * slope + inter) as f32;
+            let scaled = *v as f64 * slope + inter;
+            if v.is_finite() && !(scaled as f32).is_finite() {
+                return Err(InputError::new(
+                    path,
+                    format!("scl_slope {slope} and scl_inter {inter} scale {v} to {scaled:e}, beyond the float32 range pss computes in"),
+                ));
+            }
+            *v = scaled as f32;
         }
     }
 

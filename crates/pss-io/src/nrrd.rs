@@ -309,7 +309,13 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
             };
             let body = dsrc.read_at(&data_path, off, want)?;
             data.reserve_exact(count);
-            dtype.decode(&body, big_endian, &mut data);
+            dtype.decode_checked(&body, big_endian, &mut data)
+        .map_err(|v| {
+            InputError::new(
+                &data_path,
+                format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
+            )
+        })?;
         }
         "gzip" | "gz" => {
             if byte_skip == -1 {
@@ -323,7 +329,13 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
             check_gzip_size(&data_path, remaining, want as u64 + skip)?;
             let raw = gunzip_skip_exact(&data_path, dsrc.reader(&data_path, base)?, skip, want)?;
             data.reserve_exact(count);
-            dtype.decode(&raw, big_endian, &mut data);
+            dtype.decode_checked(&raw, big_endian, &mut data)
+        .map_err(|v| {
+            InputError::new(
+                &data_path,
+                format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
+            )
+        })?;
         }
         "ascii" | "text" | "txt" => {
             if byte_skip != 0 {
@@ -352,11 +364,22 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
                         format!("ascii data holds more than the {count} values of the header"),
                     ));
                 }
-                data.push(
-                    tok.parse::<f64>().map_err(|_| {
-                        InputError::new(&data_path, format!("bad ascii value {tok:?}"))
-                    })? as f32,
-                );
+                let v = tok
+                    .parse::<f64>()
+                    .map_err(|_| InputError::new(&data_path, format!("bad ascii value {tok:?}")))?;
+                // the header's type bounds the values (NaN stays: missing)
+                let (lo, hi) = dtype.value_limits();
+                let whole = !matches!(dtype, DType::F32 | DType::F64);
+                if v.is_finite() && (v < lo || v > hi || (whole && v.fract() != 0.0)) {
+                    return Err(InputError::new(
+                        &data_path,
+                        format!(
+                            "ascii value {tok:?} does not fit the header's type {}",
+                            dtype.short()
+                        ),
+                    ));
+                }
+                data.push(v as f32);
             }
             if data.len() < count {
                 return Err(InputError::new(

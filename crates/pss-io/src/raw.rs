@@ -109,7 +109,16 @@ fn read_source(path: &Path, src: &mut Source, opts: &RawOptions) -> Result<Volum
         src.read_at(path, 0, want)?.into_owned()
     };
     let mut data = Vec::with_capacity(count);
-    dtype.decode(&body, opts.big_endian, &mut data);
+    dtype
+        .decode_checked(&body, opts.big_endian, &mut data)
+        .map_err(|v| {
+            InputError::new(
+                path,
+                format!(
+                    "sample {v:e} is beyond the float32 range pss computes in; rescale the data"
+                ),
+            )
+        })?;
     let vol = Volume {
         dims,
         spacing,
