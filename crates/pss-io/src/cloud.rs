@@ -79,10 +79,14 @@ pub fn read_bytes(path: &Path, raw: &[u8]) -> Result<Cloud, InputError> {
     if cloud.is_empty() {
         return Err(InputError::new(
             path,
-            format!(
-                "no finite points ({} dropped as non-finite (NaN or Inf))",
-                cloud.dropped_nan
-            ),
+            if cloud.dropped_nan == 0 {
+                "no points".to_string()
+            } else {
+                format!(
+                    "no finite points ({} dropped as non-finite (NaN or Inf))",
+                    cloud.dropped_nan
+                )
+            },
         ));
     }
     Ok(cloud)
@@ -338,7 +342,11 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         .ok_or_else(|| InputError::new(path, "empty file"))?;
     let has_normals = first.starts_with("NOFF") || first.starts_with("CNOFF");
     let mut rest_of_first: Vec<&str> = first.split_whitespace().skip(1).collect();
-    if !first.ends_with("OFF") && rest_of_first.is_empty() {
+    if !first
+        .split_whitespace()
+        .next()
+        .is_some_and(|w| w.ends_with("OFF"))
+    {
         return Err(InputError::new(
             path,
             "not an OFF file (first line must be OFF)",
