@@ -1,7 +1,9 @@
-//! A quick look at oriented points: an orthographic front view (looking
-//! along +Y of the Z-up world, X to the right, Z up) of every point as a
-//! depth-tested disc of its radius, shaded by its normal. Not the ray tracer:
-//! a picture to check an extraction at a glance.
+//! A quick look at oriented points: an orthographic front view (from +Y,
+//! looking along -Y of the Z-up world, Z up, +X to the left: the anterior
+//! view of a RAS volume such as NIfTI's, the patient's right on the
+//! viewer's left as radiologists read it) of every point as a depth-tested
+//! disc of its radius, shaded by its normal. Not the ray tracer: a picture
+//! to check an extraction at a glance.
 
 use crate::atomic::write_atomic;
 use crate::WriteError;
@@ -37,14 +39,14 @@ impl Canvas {
     pub fn draw(&mut self, pts: &PointSet) {
         let size = self.size;
         let light = {
-            let l = [-0.4f32, -0.8, 0.45];
+            let l = [0.4f32, 0.8, 0.45];
             let n = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
             l.map(|x| x / n)
         };
         for i in 0..pts.len() {
             let p = pts.pos[i];
             let n = pts.nrm[i];
-            let u = (p[0] - self.cx) * self.scale + 0.5 * size as f32;
+            let u = 0.5 * size as f32 - (p[0] - self.cx) * self.scale;
             let v = 0.5 * size as f32 - (p[2] - self.cz) * self.scale;
             let r = (pts.radius[i] * self.scale).max(0.7);
             // two-sided Lambert plus ambient
@@ -71,8 +73,8 @@ impl Canvas {
                         continue;
                     }
                     let k = (y as u32 * size + x as u32) as usize;
-                    if p[1] < self.depth[k] {
-                        self.depth[k] = p[1];
+                    if -p[1] < self.depth[k] {
+                        self.depth[k] = -p[1];
                         self.img.put_pixel(x as u32, y as u32, image::Rgba(c));
                     }
                 }
