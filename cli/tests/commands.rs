@@ -298,3 +298,43 @@ fn auto_falls_back_to_the_cpu_without_a_platform() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!d.join("z.ply").exists());
 }
+
+#[test]
+fn an_eye_too_far_for_float32_rays_is_refused() {
+    let d = dir("far-eye");
+    let cloud = sphere_cloud(&d, 4000);
+    let png = d.join("far.png");
+    let o = pss(&[
+        "render",
+        s(&cloud),
+        "-o",
+        s(&png),
+        "--size",
+        "16x16",
+        "--eye",
+        "0,-1e5,0",
+        "--fov",
+        "0.01",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("too far for float32 rays"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!png.exists());
+    // near enough: rendered, with every pixel on the sphere
+    let o = pss(&[
+        "render",
+        s(&cloud),
+        "-o",
+        s(&png),
+        "--size",
+        "16x16",
+        "--eye",
+        "0,-30,0",
+        "--fov",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}

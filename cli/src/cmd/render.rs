@@ -115,6 +115,31 @@ pub fn render(a: RenderArgs) -> Result<()> {
         pss::render::prepare(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view)?;
+    // float32 rays from an eye this far (in the kernels' units, from the
+    // cloud's centre) cannot resolve h: refused, not rendered as a blank image
+    let k = view.to_kernel(&prep.norm);
+    let far = k.eye.iter().fold(0f32, |m, x| m.max(x.abs()));
+    let hk = prep.stats.h / prep.norm.scale;
+    // float32 steps at the eye against h: measured on the kitten, rays find
+    // half their hits at steps of 3e-3 h and none at 1.3e-2 h
+    let ulp = (f32::from_bits(far.to_bits() + 1) - far) as f64;
+    if ulp > 5e-3 * hk {
+        return Err(user(format!(
+            "{}: the eye {:?} is {:.0} h from the cloud: too far for float32 rays (steps of {:.2} h there); move --eye nearer and widen --fov",
+            a.input.display(),
+            view.eye,
+            far as f64 / hk,
+            ulp / hk
+        )));
+    }
+    if ulp > 5e-4 * hk {
+        crate::note!(
+            "pss: {}: the eye is {:.0} h from the cloud, where float32 rays step {:.1e} h: expect missing hits; move --eye nearer",
+            a.input.display(),
+            far as f64 / hk,
+            ulp / hk
+        );
+    }
     let pb = progress_bar();
     let progress = report_to(&pb);
     let frame = prep

@@ -444,7 +444,7 @@ pub fn project(
         rho,
         iterations: opts.iterations,
         grid_cells: grid.cells(),
-        grid_cell_size: grid.cell as f64,
+        grid_cell_size: grid.cell as f64 * norm.scale,
         grid_bytes: grid.bytes(),
         seconds: ProjectSeconds {
             grid: grid_s,

@@ -322,7 +322,7 @@ pub fn prepare<'b>(
         rho,
         iterations: opts.iterations,
         grid_cells: grid.cells(),
-        grid_cell_size: grid.cell as f64,
+        grid_cell_size: grid.cell as f64 * norm.scale,
         memory_bytes: grid.bytes() + 4 * lanes.len() + balls.bytes() + 36 * n,
         prepare_seconds: t.elapsed().as_secs_f64(),
         backend: backend.kind().into(),
