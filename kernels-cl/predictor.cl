@@ -1,50 +1,21 @@
 // Predictor (ALGORITHM.md section 3): WLS plane + covariance normal, then a
 // local polynomial, per candidate voxel. CPU twin: crates/pss-core/src/cpu/predictor.rs.
 //
-// w      weight per voxel (q1 or q2 for candidates, 0 otherwise or for NaN)
+// soa, start, grid  the compacted candidates (Cands in pss_math.h): the
+//        voxels with a weight (q1 or q2), the only neighbours
 // pos    candidate positions r (voxel units relative to the volume origin:
 //        the host divides world lengths by the voxel unit, see types.h)
 // nrm    initial unit normals (from the gradient)
 // out_p  projected point P(r); .w = distance moved |P(r) - r|
 // out_n  unit normal at P(r); .w = 1 when valid, 0 when dropped
 
-// Runs the body (the last argument) for the voxels of the ball of radius
-// sqrt(rho2) around C within the box LO..HI, LANES voxels of a row at a time
-// (rows the ball misses are skipped): PX = their x (float8), PY, PZ = the
-// row's y and z, WI = their weights (the buffer is padded, so the row's
-// tail reads are safe), DD = |p - C|^2 and IN = -1 for the neighbours
-// (weight > 0, inside the ball, inside the box). Needs w, P and rho2.
-#define FOR_BALL_LANES(C, LO, HI, PX, PY, PZ, WI, DD, IN, ...)                  \
-    {                                                                           \
-        const int8 lane_ = (int8)(0, 1, 2, 3, 4, 5, 6, 7);                      \
-        for (int k_ = LO.z; k_ <= HI.z; ++k_)                                   \
-        for (int j_ = LO.y; j_ <= HI.y; ++j_) {                                 \
-            float PY = (float)j_ * P->spacing.y, PZ = (float)k_ * P->spacing.z; \
-            float cy_ = PY - C.y, cz_ = PZ - C.z;                               \
-            if (cy_ * cy_ + cz_ * cz_ >= rho2) continue;                        \
-            size_t row_ = voxel_index(0, j_, k_, P);                            \
-            for (int i_ = LO.x; i_ <= HI.x; i_ += LANES) {                      \
-                float8 WI = vload8(0, w + row_ + (size_t)i_);                   \
-                float8 PX = convert_float8((int8)(i_) + lane_) * P->spacing.x;  \
-                float8 cx_ = PX - C.x;                                          \
-                float8 DD = cx_ * cx_ + cy_ * cy_ + cz_ * cz_;                  \
-                int8 IN = isgreater(WI, (float8)(0.f)) & isless(DD, (float8)(rho2)) \
-                        & (lane_ <= (int8)(HI.x - i_));                         \
-                __VA_ARGS__                                                     \
-            }                                                                   \
-        }                                                                       \
-    }
-
 // Fits g in the frame (q, n) over the ball of radius rho around q with
 // weights a1 q_i + (1 - a1) q3; writes coef = (A, B, C, D), x and y scaled
 // by 1/h. Shared by the predictor, the corrector and the volume ray caster.
-inline int fit_poly(__global const float* w, __constant const Params* P,
+inline int fit_poly(const Cands* C, __constant const Params* P,
                     float3 q, float3 n, float a1, float* coef) {
     float3 u, v;
     frame_tangents(n, &u, &v);
-    int3 lo, hi;
-    ball_box(q, P->rho, P, &lo, &hi);
-    float rho2 = P->rho * P->rho;
     float inv_h = 1.f / P->h;
     float inv_h2 = inv_h * inv_h;
     float a2 = 1.f - a1;
@@ -52,9 +23,7 @@ inline int fit_poly(__global const float* w, __constant const Params* P,
     for (int m = 0; m < 10; ++m) acc.m[m] = 0.f;
     for (int m = 0; m < 4; ++m) acc.r[m] = 0.f;
     int8 inside = 0;
-    FOR_BALL_LANES(q, lo, hi, px, py, pz, wi, dd, in, {
-        float8 dx = px - q.x;
-        float dy = py - q.y, dz = pz - q.z;
+    FOR_CAND_LANES(C, q, px, py, pz, wi, dx, dy, dz, dd, in, {
         float8 qw = select((float8)(0.f), a1 * wi + a2 * exp_neg(-dd * inv_h2), in);
         float8 x = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
         float8 y = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
@@ -72,22 +41,18 @@ inline int fit_poly(__global const float* w, __constant const Params* P,
 
 // The predictor's frame for r: plane point q, normal n and the polynomial
 // coefficients in the frame (q, n).
-inline int predict_frame(__global const float* w, __constant const Params* P,
+inline int predict_frame(const Cands* C, __constant const Params* P,
                          float3 r, float3 n0, float3* q_out, float3* n_out, float* coef) {
     float3 n = n0;
     float t = 0.f;
-    float rho2 = P->rho * P->rho;
     for (int it = 0; it < P->pred_iters; ++it) {
         float3 q = r + t * n;
-        int3 lo, hi;
-        ball_box(q, P->rho, P, &lo, &hi);
         float8 sw8 = 0.f, s1x = 0.f, s1y = 0.f, s1z = 0.f;
         float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;
         int8 inside = 0;
-        FOR_BALL_LANES(q, lo, hi, px, py, pz, wi, dd, in, {
+        FOR_CAND_LANES(C, q, px, py, pz, wi, cx, cy, cz, dd, in, {
             float8 wm = select((float8)(0.f), wi, in);
-            float8 dx = px - r.x;
-            float dy = py - r.y, dz = pz - r.z;
+            float8 dx = px - r.x, dy = py - r.y, dz = pz - r.z;
             float8 wx = wm * dx, wy = wm * dy, wz = wm * dz;
             sw8 += wm; s1x += wx; s1y += wy; s1z += wz;
             cxx += wx * dx; cxy += wx * dy; cxz += wx * dz;
@@ -102,7 +67,7 @@ inline int predict_frame(__global const float* w, __constant const Params* P,
         if (count < P->min_neighbours || !(sw > 0.f)) return 0;
         float t_new = dot(n, s1) / sw;
         // the plane must stay inside the neighbourhood (this also bounds the
-        // halo that bricks need: every voxel read lies within 2 rho of r)
+        // halo that bricks need: every neighbour lies within 2 rho of r)
         if (!(fabs(t_new) <= P->rho)) return 0;
         // covariance about q_new = r + t_new n from the raw moments about r
         float3 e = t_new * n;
@@ -121,17 +86,17 @@ inline int predict_frame(__global const float* w, __constant const Params* P,
         if (dt < P->eps_t) break;
     }
     float3 q = r + t * n;
-    if (!fit_poly(w, P, q, n, 1.f, coef)) return 0;
+    if (!fit_poly(C, P, q, n, 1.f, coef)) return 0;
     *q_out = q;
     *n_out = n;
     return 1;
 }
 
-inline int predict_one(__global const float* w, __constant const Params* P,
+inline int predict_one(const Cands* C, __constant const Params* P,
                        float3 r, float3 n0, float3* p_out, float3* n_out) {
     float3 q, n;
     float coef[4];
-    if (!predict_frame(w, P, r, n0, &q, &n, coef)) return 0;
+    if (!predict_frame(C, P, r, n0, &q, &n, coef)) return 0;
     float3 p = q + coef[3] * n;
     if (!all(isfinite(p)) || length(p - r) > P->rho) return 0;
     *p_out = p;
@@ -139,14 +104,16 @@ inline int predict_one(__global const float* w, __constant const Params* P,
     return 1;
 }
 
-__kernel void predictor(__global const float* w, __constant const Params* P,
+__kernel void predictor(__global const float* soa, __global const uint* start, int4 grid,
+                        __constant const Params* P,
                         __global const float4* pos, __global const float4* nrm,
                         __global float4* out_p, __global float4* out_n, uint count) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
+    Cands C = {soa, start, grid};
     float3 r = pos[gid].xyz;
     float3 p, n;
-    if (predict_one(w, P, r, nrm[gid].xyz, &p, &n)) {
+    if (predict_one(&C, P, r, nrm[gid].xyz, &p, &n)) {
         out_p[gid] = (float4)(p, length(p - r));
         out_n[gid] = (float4)(n, 1.f);
     } else {

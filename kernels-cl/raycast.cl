@@ -6,7 +6,8 @@
 // it less than eps_hit, else intersect the ray with the local polynomial and,
 // inside the ball of radius b, project again, until the ray point stops
 // moving (by less than eps_hit). The first hit is the visible one.
-// CPU twin: crates/pss-core/src/cpu/raycast.rs.
+// The predictor reads the compacted candidates of the whole volume (Cands);
+// the march reads the values f. CPU twin: crates/pss-core/src/cpu/raycast.rs.
 
 #define RAYCAST_REFINE 8
 // Most march steps per ray: the box diagonal over the step, plus 2, and never
@@ -45,7 +46,7 @@ inline float3 down_gradient(__global const float* f, __constant const Params* P,
     return -g / len;
 }
 
-inline int raycast_one(__global const float* f, __global const float* w,
+inline int raycast_one(__global const float* f, const Cands* C,
                        __constant const Params* P, __constant const RenderParams* R,
                        float iso, float tau, float3 o, float3 d,
                        float* s_out, float3* n_out, int* iters_out) {
@@ -78,7 +79,7 @@ inline int raycast_one(__global const float* f, __global const float* w,
                 if (dot(n0, n0) == 0.f) break;
                 float3 q, n;
                 float coef[4];
-                if (!predict_frame(w, P, r, n0, &q, &n, coef)) break;
+                if (!predict_frame(C, P, r, n0, &q, &n, coef)) break;
                 float3 g = q + coef[3] * n;
                 if (length(g - r) <= R->eps_hit) {
                     if (dot(n, d) > 0.f) n = -n;
@@ -114,7 +115,7 @@ inline int raycast_one(__global const float* f, __global const float* w,
                 float3 q, n;
                 float coef[4];
                 float3 n0 = down_gradient(f, P, r);
-                if (dot(n0, n0) > 0.f && predict_frame(w, P, r, n0, &q, &n, coef)) {
+                if (dot(n0, n0) > 0.f && predict_frame(C, P, r, n0, &q, &n, coef)) {
                     if (dot(n, d) > 0.f) n = -n;
                     *s_out = 0.5f * (s_lo + s_hi);
                     *n_out = n;
@@ -129,7 +130,8 @@ inline int raycast_one(__global const float* f, __global const float* w,
     return 0;
 }
 
-__kernel void raycast(__global const float* f, __global const float* w,
+__kernel void raycast(__global const float* f,
+                      __global const float* soa, __global const uint* start, int4 grid,
                       __constant const Params* P, __constant const RenderParams* R,
                       float iso, float tau,
                       __global uint* image, __global float4* hit_p, __global float4* hit_n,
@@ -139,7 +141,8 @@ __kernel void raycast(__global const float* f, __global const float* w,
     float3 o, d;
     camera_ray(R, first + gid, &o, &d);
     float s; float3 n; int it;
-    if (!raycast_one(f, w, P, R, iso, tau, o, d, &s, &n, &it)) {
+    Cands C = {soa, start, grid};
+    if (!raycast_one(f, &C, P, R, iso, tau, o, d, &s, &n, &it)) {
         image[gid] = 0u;
         hit_p[gid] = (float4)(0.f);
         hit_n[gid] = (float4)(0.f);

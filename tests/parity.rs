@@ -3,6 +3,7 @@
 
 use pss::{ExtractOptions, SurfaceOpt};
 use pss_cl::stages::{self, VolumeStages};
+use pss_core::candidates::Candidates;
 use pss_core::synth::{Shape, Spec};
 use pss_core::weights;
 use pss_core::{cpu, params_layout, Params};
@@ -74,7 +75,20 @@ fn compare(
     }
     let (e, i) = worst;
     let loose = errs.iter().filter(|&&x| x > 1e-3).count();
-    eprintln!("{name} on {device}: {n} items, {flag_mismatch} validity mismatches, {loose} beyond 1e-3, worst {e:.2e} at {i}");
+    let bits = |v: &[f32; 4]| v.map(f32::to_bits);
+    let not_bits = (0..n)
+        .filter(|&i| bits(&cp[i]) != bits(&gp[i]) || bits(&cn[i]) != bits(&gn[i]))
+        .count();
+    eprintln!("{name} on {device}: {n} items, {flag_mismatch} validity mismatches, {loose} beyond 1e-3, worst {e:.2e} at {i}, {not_bits} not bit-identical");
+    // the twins repeat the kernels' operations and summation order: on PoCL
+    // (no fused multiply-adds, correctly rounded sqrt and division) every
+    // item is the same bit for bit
+    if device.contains("Portable Computing Language") {
+        assert_eq!(
+            not_bits, 0,
+            "{name} on {device}: {not_bits} of {n} items not bit-identical to the CPU twin"
+        );
+    }
     assert!(
         flag_mismatch * 1000 <= n,
         "{name} on {device}: {flag_mismatch} of {n} items valid on one side only (tolerance 0.1%)"
@@ -112,16 +126,17 @@ fn layout_params() {
 #[test]
 fn parity_predictor() {
     let (params, w) = case();
+    let c = Candidates::build(&w.w, &params);
     let n = w.pos.len().min(stages::CHUNK);
     let mut cp = vec![[0f32; 4]; n];
     let mut cn = vec![[0f32; 4]; n];
-    cpu::predictor(&w.w, &params, &w.pos[..n], &w.nrm[..n], &mut cp, &mut cn);
+    cpu::predictor(&c, &params, &w.pos[..n], &w.nrm[..n], &mut cp, &mut cn);
     assert!(
         cn.iter().filter(|m| m[3] == 1.0).count() * 10 > n * 9,
         "most predictor items must be valid"
     );
     for rt in runtimes() {
-        let st = VolumeStages::new(&rt, &params, &w.w).unwrap();
+        let st = VolumeStages::new(&rt, &params, &c).unwrap();
         let mut gp = vec![[0f32; 4]; n];
         let mut gn = vec![[0f32; 4]; n];
         st.predictor(&w.pos[..n], &w.nrm[..n], &mut gp, &mut gn)
@@ -141,37 +156,38 @@ fn parity_corrector() {
     corrector_case(case());
 }
 
-/// Neighbourhoods too big to gather into private memory: the scanning path.
+/// Neighbourhoods too big to gather into private memory at once: every
+/// pass gathers them again, MAX_NB at a time.
 #[test]
 fn parity_corrector_large_neighbourhoods() {
     let (params, w) = case_with(Some(5.0));
-    let scanned = w.pos.iter().take(400).filter(|q| {
+    let c = Candidates::build(&w.w, &params);
+    let chunked = w.pos.iter().take(400).filter(|q| {
         let s = glam::Vec3::new(q[0], q[1], q[2]);
-        let (lo, hi) = pss_core::cpu::common::ball_box(s, params.rho, &params);
-        let mut nb = cpu::corrector::Neighbours::default();
-        cpu::corrector::gather(&w.w, &params, s, lo, hi, &mut nb) < 0
+        !cpu::corrector::Hood::gather(&c, &params, s).fits
     });
-    let scanned = scanned.count();
+    let chunked = chunked.count();
     assert!(
-        scanned > 100,
-        "the case must exercise the scanning path ({scanned} of 400 scanned)"
+        chunked > 100,
+        "the case must exercise the chunked gathering ({chunked} of 400)"
     );
     corrector_case((params, w));
 }
 
 fn corrector_case((params, w): (Params, weights::Weights)) {
+    let c = Candidates::build(&w.w, &params);
     let n = w.pos.len().min(stages::CHUNK);
     // the corrector starts from the CPU predictor's points, for both sides
     let mut sp = vec![[0f32; 4]; n];
     let mut sn = vec![[0f32; 4]; n];
-    cpu::predictor(&w.w, &params, &w.pos[..n], &w.nrm[..n], &mut sp, &mut sn);
+    cpu::predictor(&c, &params, &w.pos[..n], &w.nrm[..n], &mut sp, &mut sn);
     let (sp, sn): (Vec<_>, Vec<_>) = sp.into_iter().zip(sn).filter(|(_, m)| m[3] == 1.0).unzip();
     let n = sp.len();
     let mut cp = vec![[0f32; 4]; n];
     let mut cn = vec![[0f32; 4]; n];
-    cpu::corrector(&w.w, &params, &sp, &sn, &mut cp, &mut cn);
+    cpu::corrector(&c, &params, &sp, &sn, &mut cp, &mut cn);
     for rt in runtimes() {
-        let st = VolumeStages::new(&rt, &params, &w.w).unwrap();
+        let st = VolumeStages::new(&rt, &params, &c).unwrap();
         let mut gp = vec![[0f32; 4]; n];
         let mut gn = vec![[0f32; 4]; n];
         st.corrector(&sp, &sn, &mut gp, &mut gn).unwrap();
@@ -230,12 +246,13 @@ fn parity_fma_peak() {
 fn flops_are_counted_through_the_twins() {
     // the count is the kernel's: a fixed block per iteration and per voxel
     let (params, w) = case();
+    let c = Candidates::build(&w.w, &params);
     let xyz = |v: [f32; 4]| glam::Vec3::new(v[0], v[1], v[2]);
     let (_, one) =
-        cpu::flops::count(|| cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0])));
+        cpu::flops::count(|| cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0])));
     let (_, two) = cpu::flops::count(|| {
-        cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
-        cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
+        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
+        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
     });
     assert!(
         one.useful > cpu::flops::PRED_ITERATION + cpu::flops::FIT_POLY_FIXED,
@@ -249,6 +266,6 @@ fn flops_are_counted_through_the_twins() {
     assert_eq!(two.useful, 2 * one.useful);
     // nothing is counted outside `count`
     let (_, zero) = cpu::flops::count(|| ());
-    cpu::predict_one(&w.w, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
+    cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
     assert_eq!(zero, cpu::flops::Counts::default());
 }

@@ -144,7 +144,8 @@ pub fn run(b: FlopsBench) -> Result<()> {
         pss::extract::resolve(&vol, &opts).map_err(|e| anyhow!("{input}: {e}"))?;
     let wts = pss_core::weights::compute(&vol, surface);
     let n = wts.pos.len();
-    let st = pss_cl::stages::VolumeStages::new(rt, &params, &wts.w)?;
+    let cands = pss_core::candidates::Candidates::build(&wts.w, &params);
+    let st = pss_cl::stages::VolumeStages::new(rt, &params, &cands)?;
     let mut out_p = vec![[0f32; 4]; n];
     let mut out_n = vec![[0f32; 4]; n];
     let mut run_pred = || -> Result<f64> {
@@ -172,7 +173,7 @@ pub fn run(b: FlopsBench) -> Result<()> {
     let (_, counted) = cpu::flops::count(|| {
         for &i in &picked {
             let xyz = |v: [f32; 4]| glam::Vec3::new(v[0], v[1], v[2]);
-            let _ = cpu::predict_one(&wts.w, &params, xyz(wts.pos[i]), xyz(wts.nrm[i]));
+            let _ = cpu::predict_one(&cands, &params, xyz(wts.pos[i]), xyz(wts.nrm[i]));
         }
     });
     rows.push(Row::new(

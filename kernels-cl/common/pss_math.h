@@ -159,10 +159,130 @@ inline void poly4x8_add(Poly4x8* p, float8 x, float8 y, float8 z, float8 w) {
     }
 }
 
-// Voxel index box that holds the ball |p - c| < rad, clamped to the volume.
+// Compacted candidates (crates/pss-core/src/candidates.rs): the voxels with
+// a weight, rows grouped in bundles of CAND_BUNDLE x CAND_BUNDLE (y, z),
+// each bundle sorted by x and cut into cells of 2^g.x voxels along x whose
+// offsets `start` (cells + 1) find a run of a bundle to the cell. `soa`
+// holds x, y, z, w (positions in voxel units, as voxel_pos computes them),
+// each array g.y floats long and zero padded, so a run reads LANES at a
+// time from any offset. g.z is the first z bundle held (global; a brick's
+// bundles are a range of the whole volume's), g.w how many.
+#define CAND_BUNDLE 2
+
+typedef struct {
+    __global const float* soa;
+    __global const uint* start;
+    int4 g;
+} Cands;
+
+// A walk over the runs of candidates that may lie in the ball of radius rad
+// around c: bundle by bundle (z, then y), those the ball reaches, each
+// bundle's run cut to the x interval of the ball's chord through it.
+typedef struct {
+    float3 c;
+    float reach2;
+    int by, bz, by_lo, by_hi, bz_hi;
+    uint i, e;  // the current run [i, e)
+} Walk;
+
+// Starts a walk. The reach is rad * 1.0001, so rounding never cuts a
+// neighbour (|p - c| < rad) off a run; the neighbour tests are exact.
+inline void walk_init(const Cands* C, __constant const Params* P, float3 c, float rad, Walk* W) {
+    float3 sp = P->spacing.xyz;
+    float reach = rad * 1.0001f;
+    int3 lo = convert_int3(floor(clamp((c - reach) / sp, -1.f, (float)(1 << 30))));
+    int3 hi = convert_int3(floor(clamp((c + reach) / sp, -1.f, (float)(1 << 30))));
+    lo = max(lo, (int3)(0));
+    hi = max(hi, (int3)(0));
+    W->c = c;
+    W->reach2 = reach * reach;
+    W->by_lo = min(lo.y, P->dims.y - 1) / CAND_BUNDLE;
+    W->by_hi = min(hi.y, P->dims.y - 1) / CAND_BUNDLE;
+    W->bz = max(lo.z / CAND_BUNDLE, C->g.z);
+    W->bz_hi = min(hi.z / CAND_BUNDLE, C->g.z + C->g.w - 1);
+    W->by = W->by_lo - 1;
+    W->i = 0u;
+    W->e = 0u;
+}
+
+// Moves the walk to its next run that holds candidates; 0 at the end.
+inline int walk_span(const Cands* C, __constant const Params* P, Walk* W) {
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    float3 sp = P->spacing.xyz;
+    int cx = ((P->dims.x - 1) >> C->g.x) + 1;
+    int cy = (P->dims.y + CAND_BUNDLE - 1) / CAND_BUNDLE;
+    for (;;) {
+        if (W->bz > W->bz_hi) return 0;  // ended (and stays so)
+        if (++W->by > W->by_hi) {
+            W->by = W->by_lo;
+            if (++W->bz > W->bz_hi) return 0;
+        }
+        // the distance from c to the bundle's rows, along y and z
+        float y0 = (float)(W->by * CAND_BUNDLE) * sp.y;
+        float y1 = (float)(W->by * CAND_BUNDLE + CAND_BUNDLE - 1) * sp.y;
+        float z0 = (float)(W->bz * CAND_BUNDLE) * sp.z;
+        float z1 = (float)(W->bz * CAND_BUNDLE + CAND_BUNDLE - 1) * sp.z;
+        float gy = fmax(fmax(y0 - W->c.y, W->c.y - y1), 0.f);
+        float gz = fmax(fmax(z0 - W->c.z, W->c.z - z1), 0.f);
+        float rest = W->reach2 - gy * gy - gz * gz;
+        if (rest < 0.f) continue;
+        float wx = sqrt(rest);
+        float xlo = W->c.x - wx, xhi = W->c.x + wx;
+        int x0 = clamp((int)floor(clamp(xlo / sp.x, -1.f, (float)(1 << 30))), 0, P->dims.x - 1);
+        int x1 = clamp((int)floor(clamp(xhi / sp.x, -1.f, (float)(1 << 30))), 0, P->dims.x - 1);
+        int row = ((W->bz - C->g.z) * cy + W->by) * cx;
+        uint i = C->start[row + (x0 >> C->g.x)];
+        uint e = C->start[row + (x1 >> C->g.x) + 1];
+        // cut the run to xlo <= x <= xhi: the bundle is sorted by x
+        while (i < e) {
+            int8 m = isless(vload8(0, C->soa + i), (float8)(xlo)) & (lane < (int8)((int)(e - i)));
+            int k = lanes_count(m);
+            i += (uint)k;
+            if (k < LANES) break;
+        }
+        while (e > i) {
+            uint n = min(e - i, (uint)LANES);
+            uint b = e - n;
+            int8 m = isgreater(vload8(0, C->soa + b), (float8)(xhi)) & (lane < (int8)((int)n));
+            int k = lanes_count(m);
+            e -= (uint)k;
+            if (k < (int)n) break;
+        }
+        if (i >= e) continue;
+        W->i = i;
+        W->e = e;
+        return 1;
+    }
+}
+
+// Runs the body (the last argument) for the candidates that may lie in the
+// ball of radius rho around CEN, LANES at a time: PX, PY, PZ their position,
+// WI their weight, DX, DY, DZ = p - CEN, DD = |p - CEN|^2 (float8) and IN
+// (int8, -1 for the neighbours: inside the ball, inside the run). Needs P.
+#define FOR_CAND_LANES(C, CEN, PX, PY, PZ, WI, DX, DY, DZ, DD, IN, ...)          \
+    {                                                                            \
+        const int8 lane_ = (int8)(0, 1, 2, 3, 4, 5, 6, 7);                       \
+        float rho2_ = P->rho * P->rho;                                           \
+        uint s_ = (uint)(C)->g.y;                                                \
+        Walk w_;                                                                 \
+        walk_init(C, P, CEN, P->rho, &w_);                                       \
+        while (walk_span(C, P, &w_))                                             \
+        for (uint j_ = w_.i; j_ < w_.e; j_ += LANES) {                           \
+            float8 PX = vload8(0, (C)->soa + j_);                                \
+            float8 PY = vload8(0, (C)->soa + s_ + j_);                           \
+            float8 PZ = vload8(0, (C)->soa + 2u * s_ + j_);                      \
+            float8 WI = vload8(0, (C)->soa + 3u * s_ + j_);                      \
+            float8 DX = PX - CEN.x, DY = PY - CEN.y, DZ = PZ - CEN.z;            \
+            float8 DD = DX * DX + DY * DY + DZ * DZ;                             \
+            int8 IN = isless(DD, (float8)(rho2_)) & (lane_ < (int8)((int)(w_.e - j_))); \
+            __VA_ARGS__                                                          \
+        }                                                                        \
+    }
+
 // Voxel index box that holds the ball |p - c| < rad, clamped to the slices
 // the weight buffer holds (dims.w .. dims.w + dims.z - 1; all of them when
-// the volume is one brick).
+// the volume is one brick). The predictor and corrector walk compacted
+// candidates instead (Walk); kept for kernels that read a dense volume.
 inline void ball_box(float3 c, float rad, __constant const Params* P, int3* lo, int3* hi) {
     float3 sp = P->spacing.xyz;
     float3 a = floor((c - rad) / sp);

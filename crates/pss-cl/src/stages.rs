@@ -3,6 +3,7 @@
 
 use crate::{ClError, Runtime, LOCAL_SIZE};
 use ocl::{flags, Buffer, Kernel};
+use pss_core::candidates::Candidates;
 use pss_core::{CloudParams, Params, RenderParams};
 
 /// Items per kernel launch: bounds the device buffers for the points and
@@ -31,33 +32,34 @@ fn write_params<T: bytemuck::Pod>(rt: &Runtime, buf: &Buffer<u32>, p: &T) -> Res
     Ok(())
 }
 
-/// The weight volume with [`pss_core::grid::LANES`] zeros after it: the
-/// kernels read a row's voxels 8 at a time and mask the lanes past its end,
-/// which on the last row lie past the volume.
-fn upload_weights(q: &ocl::Queue, w: &[f32]) -> ocl::Result<Buffer<f32>> {
-    let pad = [0f32; pss_core::grid::LANES];
-    let buf = Buffer::<f32>::builder()
-        .queue(q.clone())
-        .flags(flags::MEM_READ_ONLY)
-        .len(w.len() + pad.len())
-        .build()?;
-    if !w.is_empty() {
-        buf.write(w).enq()?;
-    }
-    buf.write(&pad[..]).offset(w.len()).enq()?;
-    Ok(buf)
-}
-
 /// A read-only device copy of a `#[repr(C)]` parameter struct, as words.
 fn upload_params<T: bytemuck::Pod>(q: &ocl::Queue, p: &T) -> ocl::Result<Buffer<u32>> {
     upload(q, bytemuck::cast_slice::<T, u32>(std::slice::from_ref(p)))
 }
 
-/// A weight volume uploaded to one device, with the kernels that read it.
+/// The compacted candidates on one device: the `soa` and `start` buffers and
+/// the kernels' `int4 grid` argument.
+struct CandBuffers {
+    soa: Buffer<f32>,
+    start: Buffer<u32>,
+    grid: ocl::prm::Int4,
+}
+
+fn upload_candidates(q: &ocl::Queue, c: &Candidates) -> ocl::Result<CandBuffers> {
+    let [a, b, z, w] = c.grid();
+    Ok(CandBuffers {
+        soa: upload(q, &c.soa)?,
+        start: upload(q, &c.start)?,
+        grid: ocl::prm::Int4::new(a, b, z, w),
+    })
+}
+
+/// The compacted candidates of a volume (or brick) uploaded to one device,
+/// with the kernels that read them.
 pub struct VolumeStages<'r> {
     rt: &'r Runtime,
     params: Buffer<u32>,
-    weights: Buffer<f32>,
+    cands: CandBuffers,
     pos: Buffer<f32>,
     nrm: Buffer<f32>,
     out_p: Buffer<f32>,
@@ -67,12 +69,12 @@ pub struct VolumeStages<'r> {
 }
 
 impl<'r> VolumeStages<'r> {
-    /// Uploads the weights and the parameters once for both stages.
-    pub fn new(rt: &'r Runtime, params: &Params, weights: &[f32]) -> Result<Self, ClError> {
+    /// Uploads the candidates and the parameters once for both stages.
+    pub fn new(rt: &'r Runtime, params: &Params, cands: &Candidates) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;
-        let weights = upload_weights(&q, weights).map_err(&e)?;
+        let cands = upload_candidates(&q, cands).map_err(&e)?;
         let points = |fl| {
             Buffer::<f32>::builder()
                 .queue(q.clone())
@@ -91,7 +93,9 @@ impl<'r> VolumeStages<'r> {
                 .queue(q.clone())
                 .global_work_size(CHUNK)
                 .local_work_size(LOCAL_SIZE)
-                .arg(&weights)
+                .arg(&cands.soa)
+                .arg(&cands.start)
+                .arg(cands.grid)
                 .arg(&params)
                 .arg(&pos)
                 .arg(&nrm)
@@ -105,7 +109,7 @@ impl<'r> VolumeStages<'r> {
         Ok(VolumeStages {
             rt,
             params,
-            weights,
+            cands,
             pos,
             nrm,
             out_p,
@@ -145,11 +149,11 @@ impl<'r> VolumeStages<'r> {
         out_p: &mut [[f32; 4]],
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
-        let _ = (&self.params, &self.weights);
+        let _ = (&self.params, &self.cands.soa, &self.cands.start);
         run_chunk(
             self.rt,
             kernel,
-            6,
+            8,
             (&self.pos, &self.nrm, &self.out_p, &self.out_n),
             pos,
             nrm,
@@ -446,12 +450,12 @@ impl<'r> RenderStages<'r> {
     }
 }
 
-/// A volume's samples and weights on one device, for the `raycast` kernel.
+/// A volume's samples and compacted candidates on one device, for the `raycast` kernel.
 pub struct VolumeCast<'r> {
     rt: &'r Runtime,
     _params: Buffer<u32>,
     _values: Buffer<f32>,
-    _weights: Buffer<f32>,
+    _cands: CandBuffers,
     render_params: Buffer<u32>,
     image: Buffer<u32>,
     hit_p: Buffer<f32>,
@@ -464,7 +468,7 @@ impl<'r> VolumeCast<'r> {
         rt: &'r Runtime,
         params: &Params,
         values: &[f32],
-        weights: &[f32],
+        cands: &Candidates,
         iso: f32,
         tau: f32,
     ) -> Result<Self, ClError> {
@@ -474,7 +478,7 @@ impl<'r> VolumeCast<'r> {
         let params = upload_params(&q, params).map_err(&e)?;
         let vol = |d: &[f32]| upload(&q, d);
         let values = vol(values).map_err(&e)?;
-        let weights = upload_weights(&q, weights).map_err(&e)?;
+        let cands = upload_candidates(&q, cands).map_err(&e)?;
         let render_params = Buffer::<u32>::builder()
             .queue(q.clone())
             .flags(ro)
@@ -489,7 +493,9 @@ impl<'r> VolumeCast<'r> {
             .global_work_size(CHUNK)
             .local_work_size(LOCAL_SIZE)
             .arg(&values)
-            .arg(&weights)
+            .arg(&cands.soa)
+            .arg(&cands.start)
+            .arg(cands.grid)
             .arg(&params)
             .arg(&render_params)
             .arg(iso)
@@ -505,7 +511,7 @@ impl<'r> VolumeCast<'r> {
             rt,
             _params: params,
             _values: values,
-            _weights: weights,
+            _cands: cands,
             render_params,
             image,
             hit_p,
@@ -530,7 +536,7 @@ impl<'r> VolumeCast<'r> {
         run_pixels(
             self.rt,
             &self.raycast,
-            9,
+            11,
             (&self.image, &self.hit_p, &self.hit_n),
             first,
             image,

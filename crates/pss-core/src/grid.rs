@@ -35,8 +35,7 @@ pub fn lane_stride(n: usize) -> usize {
 
 fn percentile(mut v: Vec<f32>, q: f64) -> f32 {
     let k = (((v.len() - 1) as f64) * q).round() as usize;
-    *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b))
-        .1
+    *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
 }
 
 impl Grid {

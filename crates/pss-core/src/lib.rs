@@ -2,6 +2,7 @@
 //!
 //! - [`Volume`]: a scalar grid in world coordinates (x fastest in memory).
 //! - [`weights`]: Sobel gradient, the weights q1/q2 and candidate selection.
+//! - [`candidates`]: the candidates compacted into cells, as the volume kernels read them.
 //! - [`cpu`]: the CPU reference twins of the OpenCL kernels.
 //! - [`synth`]: analytic volumes with exact surfaces.
 //! - [`mc`]: marching-cubes edge vertices, the classic baseline.
@@ -10,6 +11,7 @@
 // kernels' NaN-rejecting test and index loops keep the kernels' shape.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
+pub mod candidates;
 pub mod cpu;
 pub mod grid;
 pub mod mc;

@@ -156,7 +156,10 @@ pub fn remove_stale_beside(target: &Path) -> usize {
         let Some((pid, count)) = tail.split_once('-') else {
             continue;
         };
-        let (Ok(pid), true) = (pid.parse::<u32>(), count.chars().all(|c| c.is_ascii_digit())) else {
+        let (Ok(pid), true) = (
+            pid.parse::<u32>(),
+            count.chars().all(|c| c.is_ascii_digit()),
+        ) else {
             continue;
         };
         let alive = pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists();
@@ -439,7 +442,10 @@ mod tests {
         std::os::unix::fs::symlink("new.txt", &dangling).unwrap();
         assert_eq!(resolve(&dangling).unwrap(), Target::File(d.join("new.txt")));
         assert_eq!(resolve(Path::new("-")).unwrap(), Target::Stdout);
-        assert!(matches!(resolve(Path::new("/dev/null")).unwrap(), Target::Stream(_)));
+        assert!(matches!(
+            resolve(Path::new("/dev/null")).unwrap(),
+            Target::Stream(_)
+        ));
         assert!(resolve(&d).is_err());
         assert_eq!(identity(&l), identity(&f));
         assert_ne!(identity(&d.join("n1")), identity(&d.join("n2")));

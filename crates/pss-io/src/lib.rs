@@ -93,7 +93,8 @@ fn mem_available() -> Option<u64> {
 
 /// Room under the memory limit of this process's cgroup (v2, else v1).
 fn cgroup_room() -> Option<u64> {
-    let read_u64 = |p: &str| -> Option<u64> { std::fs::read_to_string(p).ok()?.trim().parse().ok() };
+    let read_u64 =
+        |p: &str| -> Option<u64> { std::fs::read_to_string(p).ok()?.trim().parse().ok() };
     let own = std::fs::read_to_string("/proc/self/cgroup").ok()?;
     for line in own.lines() {
         let mut parts = line.splitn(3, ':');
@@ -127,7 +128,9 @@ fn cgroup_room() -> Option<u64> {
 /// process's `VmSize`.
 fn address_space_room() -> Option<u64> {
     let limits = std::fs::read_to_string("/proc/self/limits").ok()?;
-    let line = limits.lines().find(|l| l.starts_with("Max address space"))?;
+    let line = limits
+        .lines()
+        .find(|l| l.starts_with("Max address space"))?;
     let soft: u64 = line
         .trim_start_matches("Max address space")
         .split_whitespace()

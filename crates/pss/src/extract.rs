@@ -1,6 +1,7 @@
 use crate::Backend;
 use pss_cl::stages::{VolumeStages, CHUNK};
 use pss_cl::ClError;
+use pss_core::candidates::Candidates;
 use pss_core::weights::{self, Surface};
 use pss_core::{cpu, Params, PointSet, Volume};
 use serde::Serialize;
@@ -156,7 +157,7 @@ fn run_stage(
     backend: &Backend,
     stages: Option<&VolumeStages>,
     which: Stage,
-    w: &[f32],
+    cands: &Candidates,
     params: &Params,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
@@ -190,7 +191,7 @@ fn run_stage(
             },
             _ => match which {
                 Stage::Predictor => cpu::predictor(
-                    w,
+                    cands,
                     params,
                     &pos[r.clone()],
                     &nrm[r.clone()],
@@ -198,7 +199,7 @@ fn run_stage(
                     &mut out_n[r],
                 ),
                 Stage::Corrector => cpu::corrector(
-                    w,
+                    cands,
                     params,
                     &pos[r.clone()],
                     &nrm[r.clone()],
@@ -494,6 +495,8 @@ pub fn extract_each(
 
     let t = Instant::now();
     let wts = weights::compute(vol, surface);
+    // the kernels read the candidates compacted into cells (counted with the weights)
+    let cands = Candidates::build(&wts.w, &params);
     stats.seconds.weights = t.elapsed().as_secs_f64();
     stats.candidates = wts.pos.len();
     stats.zero_gradient = wts.zero_gradient;
@@ -506,7 +509,6 @@ pub fn extract_each(
     // the kernels' positions are in voxel units relative to the origin
     let unit = vol.voxel_unit();
     let eps = (1e-3 * params.h as f64) as f32;
-    let plane = vol.dims[0] * vol.dims[1];
     let sz = params.spacing[2] as f64;
     let o = vol.origin;
     for &Brick { core, slab } in &plan {
@@ -517,16 +519,17 @@ pub fn extract_each(
         if first == last {
             continue;
         }
-        // positions stay global: the kernels subtract the slab's first slice
-        // (dims.w) only to index the weights, so a brick computes with the
-        // same floats as the whole volume and gives the same bits
+        // positions stay global and a brick holds the candidate bundles that
+        // overlap its slab (a range of the whole volume's), so a brick
+        // computes with the same floats, in the same order, as the whole
+        // volume and gives the same bits
         let (pos, nrm) = (&wts.pos[first..last], &wts.nrm[first..last]);
-        let w = &wts.w[slab.0 * plane..slab.1 * plane];
+        let w = cands.brick(slab);
         let mut bp = params;
         bp.dims[2] = (slab.1 - slab.0) as i32;
         bp.dims[3] = slab.0 as i32;
         let stages = match backend {
-            Backend::OpenCl(rt) => Some(VolumeStages::new(rt, &bp, w)?),
+            Backend::OpenCl(rt) => Some(VolumeStages::new(rt, &bp, &w)?),
             Backend::Cpu => None,
         };
         let t = Instant::now();
@@ -534,7 +537,7 @@ pub fn extract_each(
             backend,
             stages.as_ref(),
             Stage::Predictor,
-            w,
+            &w,
             &bp,
             pos,
             nrm,
@@ -551,7 +554,7 @@ pub fn extract_each(
                 backend,
                 stages.as_ref(),
                 Stage::Corrector,
-                w,
+                &w,
                 &bp,
                 &bpp,
                 &bpn,

@@ -468,6 +468,7 @@ pub fn raycast_volume(
     if wts.pos.is_empty() {
         return Err(crate::ExtractError::NoCandidates);
     }
+    let cands = pss_core::candidates::Candidates::build(&wts.w, &params);
     // the kernels work in voxel units relative to the origin
     let norm = Normalise {
         centre: vol.origin,
@@ -490,7 +491,7 @@ pub fn raycast_volume(
     let cast = match backend {
         Backend::OpenCl(rt) => {
             let c =
-                pss_cl::stages::VolumeCast::new(rt, &params, &vol.data, &wts.w, iso, tau as f32)?;
+                pss_cl::stages::VolumeCast::new(rt, &params, &vol.data, &cands, iso, tau as f32)?;
             c.set_view(&rp)?;
             Some(c)
         }
@@ -510,7 +511,7 @@ pub fn raycast_volume(
             )?,
             None => pss_core::cpu::raycast::raycast(
                 &vol.data,
-                &wts.w,
+                &cands,
                 &params,
                 &rp,
                 iso,

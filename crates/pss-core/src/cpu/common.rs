@@ -1,5 +1,7 @@
 //! Twin of `kernels-cl/common/pss_math.h`.
 
+use super::flops::{self, add, add_lanes};
+use crate::candidates::{Candidates, BUNDLE};
 use crate::grid::LANES;
 use crate::Params;
 use glam::{IVec3, Vec3};
@@ -167,6 +169,177 @@ pub fn ball_box(c: Vec3, rad: f32, p: &Params) -> (IVec3, IVec3) {
     let lo = a.max(Vec3::splat(-1.0)).as_ivec3().max(first);
     let hi = b.min(end.as_vec3()).as_ivec3().min(end - 1);
     (lo, hi)
+}
+
+/// Twin of `Walk`: the runs of compacted candidates that may lie in the ball
+/// of radius `rad` around `c`, bundle by bundle, each cut to the x interval
+/// of the ball's chord through the bundle.
+#[derive(Clone, Copy, Debug)]
+pub struct Walk {
+    c: Vec3,
+    reach2: f32,
+    by: i32,
+    bz: i32,
+    by_lo: i32,
+    by_hi: i32,
+    bz_hi: i32,
+    /// The current run `i..e`.
+    pub i: u32,
+    pub e: u32,
+}
+
+impl Walk {
+    /// Twin of `walk_init` (reach `rad * 1.0001`).
+    pub fn new(cs: &Candidates, p: &Params, c: Vec3, rad: f32) -> Walk {
+        add(flops::WALK_INIT);
+        let sp = spacing(p);
+        let reach = rad * 1.0001;
+        let cell = |v: Vec3| {
+            v.max(Vec3::splat(-1.0))
+                .min(Vec3::splat((1 << 30) as f32))
+                .floor()
+                .as_ivec3()
+                .max(IVec3::ZERO)
+        };
+        let lo = cell((c - reach) / sp);
+        let hi = cell((c + reach) / sp);
+        let by_lo = lo.y.min(p.dims[1] - 1) / BUNDLE;
+        Walk {
+            c,
+            reach2: reach * reach,
+            by: by_lo - 1,
+            bz: (lo.z / BUNDLE).max(cs.first_bz),
+            by_lo,
+            by_hi: hi.y.min(p.dims[1] - 1) / BUNDLE,
+            bz_hi: (hi.z / BUNDLE).min(cs.first_bz + cs.cells[2] - 1),
+            i: 0,
+            e: 0,
+        }
+    }
+
+    /// Twin of `walk_span`: moves to the next run that holds candidates;
+    /// false at the end.
+    pub fn span(&mut self, cs: &Candidates, p: &Params) -> bool {
+        let sp = spacing(p);
+        let nx = p.dims[0];
+        let cx = ((nx - 1) >> cs.shift) + 1;
+        let cy = (p.dims[1] + BUNDLE - 1) / BUNDLE;
+        let s = &cs.soa[..cs.stride];
+        let c = self.c;
+        loop {
+            if self.bz > self.bz_hi {
+                return false;
+            }
+            self.by += 1;
+            if self.by > self.by_hi {
+                self.by = self.by_lo;
+                self.bz += 1;
+                if self.bz > self.bz_hi {
+                    return false;
+                }
+            }
+            add(flops::WALK_BUNDLE);
+            let y0 = (self.by * BUNDLE) as f32 * sp.y;
+            let y1 = (self.by * BUNDLE + BUNDLE - 1) as f32 * sp.y;
+            let z0 = (self.bz * BUNDLE) as f32 * sp.z;
+            let z1 = (self.bz * BUNDLE + BUNDLE - 1) as f32 * sp.z;
+            let gy = (y0 - c.y).max(c.y - y1).max(0.0);
+            let gz = (z0 - c.z).max(c.z - z1).max(0.0);
+            let rest = self.reach2 - gy * gy - gz * gz;
+            if rest < 0.0 {
+                continue;
+            }
+            add(flops::WALK_RUN);
+            let wx = rest.sqrt();
+            let (xlo, xhi) = (c.x - wx, c.x + wx);
+            let xcell = |x: f32| {
+                ((x / sp.x).max(-1.0).min((1 << 30) as f32).floor() as i32).clamp(0, nx - 1)
+            };
+            let (x0, x1) = (xcell(xlo), xcell(xhi));
+            let row = ((self.bz - cs.first_bz) * cy + self.by) * cx;
+            let mut i = cs.start[(row + (x0 >> cs.shift)) as usize];
+            let mut e = cs.start[(row + (x1 >> cs.shift) + 1) as usize];
+            // cut the run to xlo <= x <= xhi: the bundle is sorted by x
+            while i < e {
+                let k = (0..LANES)
+                    .filter(|&l| s[i as usize + l] < xlo && (l as u32) < e - i)
+                    .count();
+                i += k as u32;
+                if k < LANES {
+                    break;
+                }
+            }
+            while e > i {
+                let n = (e - i).min(LANES as u32);
+                let b = e - n;
+                let k = (0..LANES)
+                    .filter(|&l| s[b as usize + l] > xhi && (l as u32) < n)
+                    .count();
+                e -= k as u32;
+                if (k as u32) < n {
+                    break;
+                }
+            }
+            if i >= e {
+                continue;
+            }
+            (self.i, self.e) = (i, e);
+            return true;
+        }
+    }
+}
+
+/// One float8 step of [`for_cand_lanes`]: `LANES` consecutive candidates of a run.
+pub struct CandLanes {
+    pub px: Lanes,
+    pub py: Lanes,
+    pub pz: Lanes,
+    /// Their weights.
+    pub wi: Lanes,
+    /// `p - c`.
+    pub dx: Lanes,
+    pub dy: Lanes,
+    pub dz: Lanes,
+    /// `|p - c|^2`.
+    pub dd: Lanes,
+    /// The neighbours: inside the ball and inside the run.
+    pub inside: [bool; LANES],
+}
+
+/// Twin of `FOR_CAND_LANES`: `f` for the candidates that may lie in the
+/// ball of radius `rho` around `c`, `LANES` at a time, run by run.
+#[inline]
+pub fn for_cand_lanes(cs: &Candidates, p: &Params, c: Vec3, mut f: impl FnMut(&CandLanes)) {
+    let rho2 = p.rho * p.rho;
+    let s = cs.stride;
+    let mut w = Walk::new(cs, p, c, p.rho);
+    while w.span(cs, p) {
+        let mut j = w.i;
+        while j < w.e {
+            let at =
+                |a: usize| -> Lanes { std::array::from_fn(|l| cs.soa[a * s + j as usize + l]) };
+            let (px, py, pz, wi) = (at(0), at(1), at(2), at(3));
+            let dx: Lanes = std::array::from_fn(|l| px[l] - c.x);
+            let dy: Lanes = std::array::from_fn(|l| py[l] - c.y);
+            let dz: Lanes = std::array::from_fn(|l| pz[l] - c.z);
+            let dd: Lanes = std::array::from_fn(|l| dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l]);
+            let inside = std::array::from_fn(|l| dd[l] < rho2 && (l as u32) < w.e - j);
+            let active = inside.iter().filter(|&&m| m).count();
+            add_lanes(flops::CAND_LANE, active as u64);
+            f(&CandLanes {
+                px,
+                py,
+                pz,
+                wi,
+                dx,
+                dy,
+                dz,
+                dd,
+                inside,
+            });
+            j += LANES as u32;
+        }
+    }
 }
 
 #[inline]

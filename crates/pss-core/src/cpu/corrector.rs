@@ -1,17 +1,16 @@
 //! Twin of `kernels-cl/corrector.cl`: MLS with mixed weights, Brent's method
 //! with derivatives on E(t), covariance normal (ALGORITHM.md section 4).
 
-use super::common::{
-    ball_box, exp_neg, inverse_power, lanes_sum, voxel_index, voxel_pos, Lanes, Sym3,
-};
+use super::common::{exp_neg, inverse_power, lanes_sum, Lanes, Sym3, Walk};
 use super::predictor::fit_poly;
+use crate::candidates::Candidates;
 use crate::grid::LANES;
 use crate::Params;
-use glam::{IVec3, Vec3};
-use std::ops::ControlFlow;
+use glam::Vec3;
 
-/// Most neighbours gathered into private memory (`MAX_NB` in corrector.cl).
-pub const MAX_NB: usize = 192;
+/// Most neighbours gathered into private memory at once (`MAX_NB` in
+/// corrector.cl); the results do not depend on it.
+pub const MAX_NB: usize = 256;
 
 /// Twin of `Neighbours`: the gathered offsets `p - s` and weights, one array
 /// per coordinate, zero past the count.
@@ -34,125 +33,139 @@ impl Default for Neighbours {
     }
 }
 
-/// Gathers the neighbourhood of `s`; `-1` when it has more than [`MAX_NB`]
-/// voxels (then [`for_scanned`] scans the volume).
-pub fn gather(w: &[f32], p: &Params, s: Vec3, lo: IVec3, hi: IVec3, nb: &mut Neighbours) -> i32 {
+/// Twin of `gather_next`: the next neighbours of the walk around `s` into
+/// `nb`, at most [`MAX_NB`] (zeros after them up to the next step of
+/// [`LANES`]); returns how many.
+pub fn gather_next(cs: &Candidates, p: &Params, s: Vec3, w: &mut Walk, nb: &mut Neighbours) -> i32 {
+    let rho2 = p.rho * p.rho;
+    let st = cs.stride;
     let mut count = 0;
-    let full = for_scanned(w, p, s, lo, hi, |d, wi| {
-        if count == MAX_NB {
-            return ControlFlow::Break(());
+    loop {
+        if w.i >= w.e && !w.span(cs, p) {
+            break;
         }
-        (nb.x[count], nb.y[count], nb.z[count], nb.w[count]) = (d.x, d.y, d.z, wi);
-        count += 1;
-        ControlFlow::Continue(())
-    });
-    if full.is_break() {
-        return -1;
+        let j = w.i as usize;
+        let mut l = 0;
+        while l < LANES {
+            let m = j + l;
+            let (dx, dy, dz) = (
+                cs.soa[m] - s.x,
+                cs.soa[st + m] - s.y,
+                cs.soa[2 * st + m] - s.z,
+            );
+            let dd = dx * dx + dy * dy + dz * dz;
+            if dd < rho2 && (l as u32) < w.e - j as u32 {
+                if count == MAX_NB {
+                    break;
+                }
+                (nb.x[count], nb.y[count], nb.z[count], nb.w[count]) =
+                    (dx, dy, dz, cs.soa[3 * st + m]);
+                count += 1;
+            }
+            l += 1;
+        }
+        if l < LANES {
+            // full: the walk resumes at lane l
+            w.i = (j + l) as u32;
+            return count as i32;
+        }
+        w.i = (j + LANES) as u32;
     }
-    // zeros up to the next step of LANES, as the kernel writes them
     for m in count..count.div_ceil(LANES) * LANES {
         (nb.x[m], nb.y[m], nb.z[m], nb.w[m]) = (0.0, 0.0, 0.0, 0.0);
     }
     count as i32
 }
 
-/// Twin of `FOR_SCANNED`: `f(p_i - s, q_i)` for every neighbour of `s`, in
-/// scan order, until `f` breaks (then the result breaks too).
-#[inline]
-pub fn for_scanned(
-    w: &[f32],
-    p: &Params,
-    s: Vec3,
-    lo: IVec3,
-    hi: IVec3,
-    mut f: impl FnMut(Vec3, f32) -> ControlFlow<()>,
-) -> ControlFlow<()> {
-    let rho2 = p.rho * p.rho;
-    for k in lo.z..=hi.z {
-        for j in lo.y..=hi.y {
-            for i in lo.x..=hi.x {
-                let wi = w[voxel_index(i, j, k, p)];
-                if !(wi > 0.0) {
-                    continue;
-                }
-                let d = voxel_pos(i, j, k, p) - s;
-                if d.dot(d) >= rho2 {
-                    continue;
-                }
-                f(d, wi)?;
-            }
-        }
-    }
-    ControlFlow::Continue(())
+/// The neighbourhood of `s` as the corrector holds it: `count` neighbours,
+/// all in `nb` when `fits`, else gathered again by every pass.
+pub struct Hood {
+    pub nb: Neighbours,
+    pub count: i32,
+    pub fits: bool,
 }
 
-/// Twin of `FOR_GATHERED`: `f(dx, dy, dz, w, inside)` for [`LANES`] gathered
-/// neighbours at a time (`inside` 1 for the lanes that hold one, else 0).
+impl Hood {
+    /// Gathers once and counts the rest (the start of `correct_one`).
+    pub fn gather(cs: &Candidates, p: &Params, s: Vec3) -> Hood {
+        let mut nb = Neighbours::default();
+        let mut w = Walk::new(cs, p, s, p.rho);
+        let mut count = gather_next(cs, p, s, &mut w, &mut nb);
+        let mut fits = true;
+        loop {
+            let k = gather_next(cs, p, s, &mut w, &mut nb);
+            if k <= 0 {
+                break;
+            }
+            count += k;
+            fits = false;
+        }
+        Hood { nb, count, fits }
+    }
+}
+
+/// Twin of `FOR_NEIGHBOURS`: `f(dx, dy, dz, w, inside)` for every neighbour
+/// of `s`, [`LANES`] at a time (`inside` 1 for the lanes that hold one, else 0).
 #[inline]
-pub fn for_gathered(
-    nb: &Neighbours,
-    count: i32,
+pub fn for_neighbours(
+    cs: &Candidates,
+    p: &Params,
+    s: Vec3,
+    hood: &mut Hood,
     mut f: impl FnMut(&Lanes, &Lanes, &Lanes, &Lanes, &Lanes),
 ) {
-    let count = count.max(0) as usize;
-    for b in (0..count).step_by(LANES) {
-        let lanes = |a: &[f32; MAX_NB]| -> Lanes { std::array::from_fn(|l| a[b + l]) };
-        let inside: Lanes = std::array::from_fn(|l| if b + l < count { 1.0 } else { 0.0 });
-        f(
-            &lanes(&nb.x),
-            &lanes(&nb.y),
-            &lanes(&nb.z),
-            &lanes(&nb.w),
-            &inside,
-        );
+    let fits = hood.fits;
+    let nb = &mut hood.nb;
+    let mut w = Walk::new(cs, p, s, p.rho);
+    let mut k = hood.count;
+    if !fits {
+        k = gather_next(cs, p, s, &mut w, nb);
+    }
+    while k > 0 {
+        let ku = k as usize;
+        for b in (0..ku).step_by(LANES) {
+            let lanes = |a: &[f32; MAX_NB]| -> Lanes { std::array::from_fn(|l| a[b + l]) };
+            let inside: Lanes = std::array::from_fn(|l| if b + l < ku { 1.0 } else { 0.0 });
+            f(
+                &lanes(&nb.x),
+                &lanes(&nb.y),
+                &lanes(&nb.z),
+                &lanes(&nb.w),
+                &inside,
+            );
+        }
+        if fits {
+            break;
+        }
+        k = gather_next(cs, p, s, &mut w, nb);
     }
 }
 
 /// `E(t)` and `E'(t)` over the fixed neighbourhood of `s`.
-#[allow(clippy::too_many_arguments)]
 pub fn energy(
-    w: &[f32],
+    cs: &Candidates,
     p: &Params,
     s: Vec3,
     n: Vec3,
-    lo: IVec3,
-    hi: IVec3,
-    nb: &Neighbours,
-    count: i32,
+    hood: &mut Hood,
     t: f32,
 ) -> (f32, f32) {
     let inv_h2 = 1.0 / (p.h * p.h);
     let (a1, a2) = (p.a1, 1.0 - p.a1);
-    if count >= 0 {
-        let (mut e, mut de) = ([0f32; LANES], [0f32; LANES]);
-        for_gathered(nb, count, |dx, dy, dz, wi, inside| {
-            for l in 0..LANES {
-                let dd = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
-                let z = dx[l] * n.x + dy[l] * n.y + dz[l] * n.z;
-                let delta = z - t;
-                let dist2 = dd - 2.0 * t * z + t * t;
-                let q3 = a2 * exp_neg(-dist2 * inv_h2) * inside[l];
-                let q = a1 * wi[l] + q3;
-                e[l] += delta * delta * q;
-                de[l] += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
-            }
-        });
-        return (lanes_sum(&e), lanes_sum(&de));
-    }
-    let (mut e, mut de) = (0.0f32, 0.0f32);
-    // the body never breaks
-    let _ = for_scanned(w, p, s, lo, hi, |d, wi| {
-        let dd = d.dot(d);
-        let z = d.dot(n);
-        let delta = z - t;
-        let dist2 = dd - 2.0 * t * z + t * t;
-        let q3 = a2 * (-dist2 * inv_h2).exp();
-        let q = a1 * wi + q3;
-        e += delta * delta * q;
-        de += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
-        ControlFlow::Continue(())
+    let (mut e, mut de) = ([0f32; LANES], [0f32; LANES]);
+    for_neighbours(cs, p, s, hood, |dx, dy, dz, wi, inside| {
+        for l in 0..LANES {
+            let dd = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
+            let z = dx[l] * n.x + dy[l] * n.y + dz[l] * n.z;
+            let delta = z - t;
+            let dist2 = dd - 2.0 * t * z + t * t;
+            let q3 = a2 * exp_neg(-dist2 * inv_h2) * inside[l];
+            let q = a1 * wi[l] + q3;
+            e[l] += delta * delta * q;
+            de[l] += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
+        }
     });
-    (e, de)
+    (lanes_sum(&e), lanes_sum(&de))
 }
 
 pub const DBRENT_ITMAX: usize = 32;
@@ -161,20 +174,17 @@ pub const DBRENT_ITMAX: usize = 32;
 /// `[lo_t, hi_t]`, started at `x0`, absolute tolerance `tol`.
 #[allow(clippy::too_many_arguments)]
 pub fn dbrent(
-    w: &[f32],
+    cs: &Candidates,
     p: &Params,
     s: Vec3,
     n: Vec3,
-    lo: IVec3,
-    hi: IVec3,
-    nb: &Neighbours,
-    count: i32,
+    hood: &mut Hood,
     lo_t: f32,
     x0: f32,
     hi_t: f32,
     tol: f32,
 ) -> f32 {
-    let f = |t: f32| energy(w, p, s, n, lo, hi, nb, count, t);
+    let mut f = |t: f32| energy(cs, p, s, n, hood, t);
     let (mut a, mut b) = (lo_t, hi_t);
     let (mut x, mut v, mut wv) = (x0, x0, x0);
     let (fx0, dx0) = f(x);
@@ -270,57 +280,43 @@ pub fn dbrent(
 }
 
 /// Corrects one predictor point `s` with normal `n0`: returns `(point, n)`.
-pub fn correct_one(w: &[f32], p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
-    let (lo, hi) = ball_box(s, p.rho, p);
-    let mut nb = Neighbours::default();
-    let count = gather(w, p, s, lo, hi, &mut nb);
+pub fn correct_one(cs: &Candidates, p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
+    let mut hood = Hood::gather(cs, p, s);
+    let count = hood.count;
     let inv_h2 = 1.0 / (p.h * p.h);
     let (a1, a2) = (p.a1, 1.0 - p.a1);
     let mut n = n0;
     let mut t = 0.0f32;
     let mut c = s;
     for _ in 0..p.corr_iters {
-        let t_new = dbrent(w, p, s, n, lo, hi, &nb, count, -p.b, 0.0, p.b, p.eps_t);
+        let t_new = dbrent(cs, p, s, n, &mut hood, -p.b, 0.0, p.b, p.eps_t);
         c = s + t_new * n;
         let e = t_new * n;
-        let mut cov = Sym3::default();
-        let mut used = 0;
-        if count >= 0 {
-            let mut cl = [[0f32; LANES]; 6];
-            for_gathered(&nb, count, |gx, gy, gz, wi, inside| {
-                for l in 0..LANES {
-                    let (dx, dy, dz) = (gx[l] - e.x, gy[l] - e.y, gz[l] - e.z);
-                    let q = (a1 * wi[l] + a2 * exp_neg(-(dx * dx + dy * dy + dz * dz) * inv_h2))
-                        * inside[l];
-                    let (qx, qy, qz) = (q * dx, q * dy, q * dz);
-                    cl[0][l] += qx * dx;
-                    cl[1][l] += qx * dy;
-                    cl[2][l] += qx * dz;
-                    cl[3][l] += qy * dy;
-                    cl[4][l] += qy * dz;
-                    cl[5][l] += qz * dz;
-                }
-            });
-            let [xx, xy, xz, yy, yz, zz] = cl.map(|v| lanes_sum(&v));
-            cov = Sym3 {
-                xx,
-                xy,
-                xz,
-                yy,
-                yz,
-                zz,
-            };
-            used = count;
-        } else {
-            let _ = for_scanned(w, p, s, lo, hi, |ds, wi| {
-                let d = ds - e;
-                let q = a1 * wi + a2 * (-d.dot(d) * inv_h2).exp();
-                cov.add_outer(d, q);
-                used += 1;
-                ControlFlow::Continue(())
-            });
-        }
-        if used < p.min_neighbours {
+        let mut cl = [[0f32; LANES]; 6];
+        for_neighbours(cs, p, s, &mut hood, |gx, gy, gz, wi, inside| {
+            for l in 0..LANES {
+                let (dx, dy, dz) = (gx[l] - e.x, gy[l] - e.y, gz[l] - e.z);
+                let q = (a1 * wi[l] + a2 * exp_neg(-(dx * dx + dy * dy + dz * dz) * inv_h2))
+                    * inside[l];
+                let (qx, qy, qz) = (q * dx, q * dy, q * dz);
+                cl[0][l] += qx * dx;
+                cl[1][l] += qx * dy;
+                cl[2][l] += qx * dz;
+                cl[3][l] += qy * dy;
+                cl[4][l] += qy * dz;
+                cl[5][l] += qz * dz;
+            }
+        });
+        let [xx, xy, xz, yy, yz, zz] = cl.map(|v| lanes_sum(&v));
+        let cov = Sym3 {
+            xx,
+            xy,
+            xz,
+            yy,
+            yz,
+            zz,
+        };
+        if count < p.min_neighbours {
             return None;
         }
         n = inverse_power(cov, n)?;
@@ -331,18 +327,18 @@ pub fn correct_one(w: &[f32], p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Ve
         }
     }
     // Decision (ARCHITECTURE.md): the final polynomial uses the volume weights q alone.
-    let out = c + fit_poly(w, p, c, n, 1.0)?[3] * n;
+    let out = c + fit_poly(cs, p, c, n, 1.0)?[3] * n;
     (out.is_finite() && (out - s).length() <= p.rho).then_some((out, n))
 }
 
 /// Same contract as the `corrector` kernel (see [`super::predictor::predictor`]).
 pub fn corrector(
-    w: &[f32],
+    cs: &Candidates,
     p: &Params,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    super::common::per_point(pos, nrm, out_p, out_n, |r, n0| correct_one(w, p, r, n0))
+    super::common::per_point(pos, nrm, out_p, out_n, |r, n0| correct_one(cs, p, r, n0))
 }

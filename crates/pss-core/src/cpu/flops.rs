@@ -67,25 +67,32 @@ pub const INVERSE_POWER: u64 = 24 + 8 * 24 + 5;
 pub const POLY4_ADD: u64 = 3 + 10 * 3 + 4 * 3;
 /// `poly4_solve`: ridge (8), Cholesky (30), two triangular solves (16 each).
 pub const POLY4_SOLVE: u64 = 8 + 30 + 16 + 16;
-/// `ball_box`: two corners of 3 adds and 3 divides.
-pub const BALL_BOX: u64 = 12;
+/// `walk_init`: the reach and its square (2), two corners of 3 adds and 3
+/// divides (12), clamped (12).
+pub const WALK_INIT: u64 = 2 + 12 + 12;
+/// `walk_span`, per bundle in the walk's box: the rows' y and z (4), the two
+/// gaps (8) and what is left of the reach (4).
+pub const WALK_BUNDLE: u64 = 16;
+/// `walk_span`, per bundle the ball reaches: the chord (sqrt, 2 ends) and
+/// its cells (2 divides, 2 clamps of 2).
+pub const WALK_RUN: u64 = 1 + 2 + 2 + 4;
+/// `FOR_CAND_LANES`, per lane of a float8 step: offset to the centre (3)
+/// and squared length (5).
+pub const CAND_LANE: u64 = 3 + 5;
 
 // predictor.cl
-/// `predict_frame`, per iteration: q, ball_box, lane sums (10 x 7), t_new,
-/// e, the moved covariance (39), inverse_power, dt.
-pub const PRED_ITERATION: u64 = 6 + BALL_BOX + 10 * 7 + 6 + 3 + 39 + INVERSE_POWER + 1;
-/// Per row of voxels in either loop: the row's offsets and its distance test.
-pub const VOXEL_ROW: u64 = 7;
-/// `predict_frame`, per lane of a float8 step: position (1), offset to q (1),
-/// squared length (5), offset to r (1), w d (3), sw and s1 (4), the
-/// covariance sums (12).
-pub const PRED_LANE: u64 = 1 + 1 + 5 + 1 + 3 + 4 + 12;
-/// `fit_poly` set-up: frame, ball_box, 1/h, 1/h^2, a2, lane sums of the
-/// normal equations (14 x 7) and the solve.
-pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + BALL_BOX + 3 + 14 * 7 + POLY4_SOLVE;
-/// `fit_poly`, per lane of a float8 step: offset (2), squared length (5), the
-/// weight (4 + exp_neg), x, y, z (17) and poly4_add.
-pub const FIT_POLY_LANE: u64 = 2 + 5 + 4 + EXP_NEG + 17 + POLY4_ADD;
+/// `predict_frame`, per iteration: q, lane sums (10 x 7), t_new, e, the
+/// moved covariance (39), inverse_power, dt.
+pub const PRED_ITERATION: u64 = 6 + 10 * 7 + 6 + 3 + 39 + INVERSE_POWER + 1;
+/// `predict_frame`, per lane of a float8 step (after `CAND_LANE`): offset
+/// to r (3), w d (3), sw and s1 (4), the covariance sums (12).
+pub const PRED_LANE: u64 = 3 + 3 + 4 + 12;
+/// `fit_poly` set-up: frame, 1/h, 1/h^2, a2, lane sums of the normal
+/// equations (14 x 7) and the solve.
+pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + 3 + 14 * 7 + POLY4_SOLVE;
+/// `fit_poly`, per lane of a float8 step (after `CAND_LANE`): the weight
+/// (4 + exp_neg), x, y, z (17) and poly4_add.
+pub const FIT_POLY_LANE: u64 = 4 + EXP_NEG + 17 + POLY4_ADD;
 /// `predict_one`: p and |p - r|.
 pub const PREDICT_ONE: u64 = 12;
 

@@ -2,95 +2,29 @@
 //! local polynomial (ALGORITHM.md section 3).
 
 use super::common::{
-    ball_box, exp_neg, frame_tangents, inverse_power, lanes_sum, voxel_index, Lanes, Poly4x8, Sym3,
+    exp_neg, for_cand_lanes, frame_tangents, inverse_power, lanes_sum, Poly4x8, Sym3,
 };
 use super::flops::{self, add, add_lanes};
+use crate::candidates::Candidates;
 use crate::grid::LANES;
 use crate::Params;
-use glam::{IVec3, Vec3};
-
-/// One float8 step of [`for_ball_lanes`]: `LANES` voxels of a row.
-pub struct BallLanes {
-    /// x of the voxels.
-    pub px: Lanes,
-    /// The row's y and z.
-    pub py: f32,
-    pub pz: f32,
-    /// Their weights (0 past the box, which the kernel masks).
-    pub wi: Lanes,
-    /// `|p - c|^2`.
-    pub dd: Lanes,
-    /// The neighbours: weight > 0 and inside the ball.
-    pub inside: [bool; LANES],
-}
-
-/// Twin of `FOR_BALL_LANES`: `f` for the voxels of the ball of radius
-/// `sqrt(rho2)` around `c` within `lo..=hi`, `LANES` of a row at a time,
-/// skipping the rows the ball misses.
-#[inline]
-pub fn for_ball_lanes(
-    w: &[f32],
-    p: &Params,
-    c: Vec3,
-    lo: IVec3,
-    hi: IVec3,
-    rho2: f32,
-    mut f: impl FnMut(&BallLanes),
-) {
-    for k in lo.z..=hi.z {
-        for j in lo.y..=hi.y {
-            let (py, pz) = (j as f32 * p.spacing[1], k as f32 * p.spacing[2]);
-            let (cy, cz) = (py - c.y, pz - c.z);
-            add(flops::VOXEL_ROW);
-            if cy * cy + cz * cz >= rho2 {
-                continue; // the whole row is outside
-            }
-            let row = voxel_index(0, j, k, p);
-            for i in (lo.x..=hi.x).step_by(LANES) {
-                let wi: Lanes = std::array::from_fn(|l| {
-                    if i + (l as i32) <= hi.x {
-                        w[row + i as usize + l]
-                    } else {
-                        0.0
-                    }
-                });
-                let px: Lanes = std::array::from_fn(|l| (i + l as i32) as f32 * p.spacing[0]);
-                let dd: Lanes = std::array::from_fn(|l| {
-                    let cx = px[l] - c.x;
-                    cx * cx + cy * cy + cz * cz
-                });
-                let inside = std::array::from_fn(|l| wi[l] > 0.0 && dd[l] < rho2);
-                f(&BallLanes {
-                    px,
-                    py,
-                    pz,
-                    wi,
-                    dd,
-                    inside,
-                });
-            }
-        }
-    }
-}
+use glam::Vec3;
 
 /// Fits `g` in the frame `(q, n)` over the ball of radius `rho` around `q`
 /// with weights `a1 w_i + (1 - a1) q3`; returns `(A, B, C, D)`, x and y scaled by 1/h.
-pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32; 4]> {
+pub fn fit_poly(cs: &Candidates, p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32; 4]> {
     let (u, v) = frame_tangents(n);
-    let (lo, hi) = ball_box(q, p.rho, p);
-    let rho2 = p.rho * p.rho;
     let inv_h = 1.0 / p.h;
     let inv_h2 = inv_h * inv_h;
     let a2 = 1.0 - a1;
     let mut acc = Poly4x8::default();
     let mut count = 0;
     add(flops::FIT_POLY_FIXED);
-    for_ball_lanes(w, p, q, lo, hi, rho2, |b| {
-        let (dy, dz) = (b.py - q.y, b.pz - q.z);
+    for_cand_lanes(cs, p, q, |b| {
         let (mut x, mut y, mut z, mut qw) =
             ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
         for l in 0..LANES {
-            let dx = b.px[l] - q.x;
+            let (dx, dy, dz) = (b.dx[l], b.dy[l], b.dz[l]);
             let wl = a1 * b.wi[l] + a2 * exp_neg(-b.dd[l] * inv_h2);
             qw[l] = if b.inside[l] { wl } else { 0.0 };
             x[l] = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
@@ -109,25 +43,27 @@ pub fn fit_poly(w: &[f32], p: &Params, q: Vec3, n: Vec3, a1: f32) -> Option<[f32
 }
 
 /// The predictor's frame for `r`: plane point `q`, normal `n`, polynomial coefficients.
-pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Vec3, [f32; 4])> {
+pub fn predict_frame(
+    cs: &Candidates,
+    p: &Params,
+    r: Vec3,
+    n0: Vec3,
+) -> Option<(Vec3, Vec3, [f32; 4])> {
     let mut n = n0;
     let mut t = 0.0f32;
-    let rho2 = p.rho * p.rho;
     for _ in 0..p.pred_iters {
         add(flops::PRED_ITERATION);
         let q = r + t * n;
-        let (lo, hi) = ball_box(q, p.rho, p);
         let mut sw8 = [0f32; LANES];
         let mut s1x = [0f32; LANES];
         let mut s1y = [0f32; LANES];
         let mut s1z = [0f32; LANES];
         let mut c = [[0f32; LANES]; 6];
         let mut count = 0;
-        for_ball_lanes(w, p, q, lo, hi, rho2, |b| {
-            let (dy, dz) = (b.py - r.y, b.pz - r.z);
+        for_cand_lanes(cs, p, q, |b| {
             for l in 0..LANES {
                 let wm = if b.inside[l] { b.wi[l] } else { 0.0 };
-                let dx = b.px[l] - r.x;
+                let (dx, dy, dz) = (b.px[l] - r.x, b.py[l] - r.y, b.pz[l] - r.z);
                 let (wx, wy, wz) = (wm * dx, wm * dy, wm * dz);
                 sw8[l] += wm;
                 s1x[l] += wx;
@@ -160,7 +96,7 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
         }
         let t_new = n.dot(s1) / sw;
         // the plane must stay inside the neighbourhood (this also bounds the
-        // halo that bricks need: every voxel read lies within 2 rho of r)
+        // halo that bricks need: every neighbour lies within 2 rho of r)
         if !(t_new.abs() <= p.rho) {
             return None;
         }
@@ -183,12 +119,12 @@ pub fn predict_frame(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, 
         }
     }
     let q = r + t * n;
-    Some((q, n, fit_poly(w, p, q, n, 1.0)?))
+    Some((q, n, fit_poly(cs, p, q, n, 1.0)?))
 }
 
 /// Projects one candidate `r` with initial normal `n0`: returns `(P(r), n)`.
-pub fn predict_one(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
-    let (q, n, coef) = predict_frame(w, p, r, n0)?;
+pub fn predict_one(cs: &Candidates, p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
+    let (q, n, coef) = predict_frame(cs, p, r, n0)?;
     add(flops::PREDICT_ONE);
     let out = q + coef[3] * n;
     (out.is_finite() && (out - r).length() <= p.rho).then_some((out, n))
@@ -197,12 +133,12 @@ pub fn predict_one(w: &[f32], p: &Params, r: Vec3, n0: Vec3) -> Option<(Vec3, Ve
 /// Same contract as the `predictor` kernel: `out_p.w` is the distance moved,
 /// `out_n.w` is 1 for a valid point and 0 for a dropped one.
 pub fn predictor(
-    w: &[f32],
+    cs: &Candidates,
     p: &Params,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    super::common::per_point(pos, nrm, out_p, out_n, |r, n0| predict_one(w, p, r, n0))
+    super::common::per_point(pos, nrm, out_p, out_n, |r, n0| predict_one(cs, p, r, n0))
 }

@@ -3,6 +3,7 @@
 use super::common::{voxel_index, xyz};
 use super::predictor::predict_frame;
 use super::render::{camera_ray, pack_rgba, phong, ray_poly};
+use crate::candidates::Candidates;
 use crate::{Params, RenderParams};
 use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
@@ -61,7 +62,7 @@ pub fn down_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {
 #[allow(clippy::too_many_arguments)]
 pub fn raycast_one(
     f: &[f32],
-    w: &[f32],
+    cs: &Candidates,
     p: &Params,
     r: &RenderParams,
     iso: f32,
@@ -112,7 +113,7 @@ pub fn raycast_one(
                 if n0.dot(n0) == 0.0 {
                     break;
                 }
-                let Some((q, mut n, coef)) = predict_frame(w, p, rr, n0) else {
+                let Some((q, mut n, coef)) = predict_frame(cs, p, rr, n0) else {
                     break;
                 };
                 let g = q + coef[3] * n;
@@ -151,7 +152,7 @@ pub fn raycast_one(
                 let rr = o + 0.5 * (s_lo + s_hi) * d;
                 let n0 = down_gradient(f, p, rr);
                 if n0.dot(n0) > 0.0 {
-                    if let Some((_, mut n, _)) = predict_frame(w, p, rr, n0) {
+                    if let Some((_, mut n, _)) = predict_frame(cs, p, rr, n0) {
                         if n.dot(d) > 0.0 {
                             n = -n;
                         }
@@ -172,7 +173,7 @@ pub fn raycast_one(
 #[allow(clippy::too_many_arguments)]
 pub fn raycast(
     f: &[f32],
-    w: &[f32],
+    cs: &Candidates,
     p: &Params,
     r: &RenderParams,
     iso: f32,
@@ -189,7 +190,7 @@ pub fn raycast(
         .enumerate()
         .for_each(|(gid, ((im, hp), hn))| {
             let (o, d) = camera_ray(r, first + gid as u32);
-            match raycast_one(f, w, p, r, iso, tau, o, d) {
+            match raycast_one(f, cs, p, r, iso, tau, o, d) {
                 Some((s, n, it)) => {
                     let q = o + s * d;
                     *im = pack_rgba(
