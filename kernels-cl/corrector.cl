@@ -229,13 +229,13 @@ inline int correct_one(const Cands* C, __constant const Params* P,
     return 1;
 }
 
-__kernel void corrector(__global const float* soa, __global const uint* start, int4 grid,
+__kernel void corrector(__global const float* soa, __global const uint* cells, int4 grid,
                         __constant const Params* P,
                         __global const float4* pos, __global const float4* nrm,
                         __global float4* out_p, __global float4* out_n, uint count) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
-    Cands C = {soa, start, grid};
+    Cands C = {soa, cells, grid};
     float3 s = pos[gid].xyz;
     float3 p, n;
     if (correct_one(&C, P, s, nrm[gid].xyz, &p, &n)) {

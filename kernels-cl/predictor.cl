@@ -1,7 +1,7 @@
 // Predictor (ALGORITHM.md section 3): WLS plane + covariance normal, then a
 // local polynomial, per candidate voxel. CPU twin: crates/pss-core/src/cpu/predictor.rs.
 //
-// soa, start, grid  the compacted candidates (Cands in pss_math.h): the
+// soa, cells, grid  the compacted candidates (Cands in pss_math.h): the
 //        voxels with a weight (q1 or q2), the only neighbours
 // pos    candidate positions r (voxel units relative to the volume origin:
 //        the host divides world lengths by the voxel unit, see types.h)
@@ -104,13 +104,13 @@ inline int predict_one(const Cands* C, __constant const Params* P,
     return 1;
 }
 
-__kernel void predictor(__global const float* soa, __global const uint* start, int4 grid,
+__kernel void predictor(__global const float* soa, __global const uint* cells, int4 grid,
                         __constant const Params* P,
                         __global const float4* pos, __global const float4* nrm,
                         __global float4* out_p, __global float4* out_n, uint count) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
-    Cands C = {soa, start, grid};
+    Cands C = {soa, cells, grid};
     float3 r = pos[gid].xyz;
     float3 p, n;
     if (predict_one(&C, P, r, nrm[gid].xyz, &p, &n)) {

@@ -131,7 +131,7 @@ inline int raycast_one(__global const float* f, const Cands* C,
 }
 
 __kernel void raycast(__global const float* f,
-                      __global const float* soa, __global const uint* start, int4 grid,
+                      __global const float* soa, __global const uint* cells, int4 grid,
                       __constant const Params* P, __constant const RenderParams* R,
                       float iso, float tau,
                       __global uint* image, __global float4* hit_p, __global float4* hit_n,
@@ -141,7 +141,7 @@ __kernel void raycast(__global const float* f,
     float3 o, d;
     camera_ray(R, first + gid, &o, &d);
     float s; float3 n; int it;
-    Cands C = {soa, start, grid};
+    Cands C = {soa, cells, grid};
     if (!raycast_one(f, &C, P, R, iso, tau, o, d, &s, &n, &it)) {
         image[gid] = 0u;
         hit_p[gid] = (float4)(0.f);

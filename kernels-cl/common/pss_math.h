@@ -160,20 +160,28 @@ inline void poly4x8_add(Poly4x8* p, float8 x, float8 y, float8 z, float8 w) {
 }
 
 // Compacted candidates (crates/pss-core/src/candidates.rs): the voxels with
-// a weight, rows grouped in bundles of CAND_BUNDLE x CAND_BUNDLE (y, z),
-// each bundle sorted by x and cut into cells of 2^g.x voxels along x whose
-// offsets `start` (cells + 1) find a run of a bundle to the cell. `soa`
-// holds x, y, z, w (positions in voxel units, as voxel_pos computes them),
-// each array g.y floats long and zero padded, so a run reads LANES at a
-// time from any offset. g.z is the first z bundle held (global; a brick's
+// a weight, rows grouped in bundles of CAND_BY x CAND_BZ (y, z), each bundle
+// sorted by x and cut into cells of 2^g.x voxels along x (g.x = 3 or 4).
+// `cells` has 3 words per cell: the offset of its first candidate, then 8
+// bytes (little-endian): how many of its candidates lie in its first 1, 2,
+// .. 8 eighths along x, so a run's ends are exact to an eighth of a cell.
+// `soa` holds x, y, z, w (positions in voxel units, as voxel_pos computes
+// them), each array g.y floats long and zero padded, so a run reads LANES at
+// a time from any offset. g.z is the first z bundle held (global; a brick's
 // bundles are a range of the whole volume's), g.w how many.
-#define CAND_BUNDLE 2
+#define CAND_BY 4
+#define CAND_BZ 2
 
 typedef struct {
     __global const float* soa;
-    __global const uint* start;
+    __global const uint* cells;
     int4 g;
 } Cands;
+
+// How many candidates of cell c lie in its first 1 + e eighths.
+inline uint cell_eighths(const Cands* C, int c, int e) {
+    return (uint)((__global const uchar*)(C->cells + 3 * c + 1))[e];
+}
 
 // A walk over the runs of candidates that may lie in the ball of radius rad
 // around c: bundle by bundle (z, then y), those the ball reaches, each
@@ -181,12 +189,14 @@ typedef struct {
 typedef struct {
     float3 c;
     float reach2;
+    float inv_sx;
     int by, bz, by_lo, by_hi, bz_hi;
     uint i, e;  // the current run [i, e)
 } Walk;
 
 // Starts a walk. The reach is rad * 1.0001, so rounding never cuts a
 // neighbour (|p - c| < rad) off a run; the neighbour tests are exact.
+__attribute__((always_inline))
 inline void walk_init(const Cands* C, __constant const Params* P, float3 c, float rad, Walk* W) {
     float3 sp = P->spacing.xyz;
     float reach = rad * 1.0001f;
@@ -196,21 +206,25 @@ inline void walk_init(const Cands* C, __constant const Params* P, float3 c, floa
     hi = max(hi, (int3)(0));
     W->c = c;
     W->reach2 = reach * reach;
-    W->by_lo = min(lo.y, P->dims.y - 1) / CAND_BUNDLE;
-    W->by_hi = min(hi.y, P->dims.y - 1) / CAND_BUNDLE;
-    W->bz = max(lo.z / CAND_BUNDLE, C->g.z);
-    W->bz_hi = min(hi.z / CAND_BUNDLE, C->g.z + C->g.w - 1);
+    W->inv_sx = 1.f / sp.x;
+    W->by_lo = min(lo.y, P->dims.y - 1) / CAND_BY;
+    W->by_hi = min(hi.y, P->dims.y - 1) / CAND_BY;
+    W->bz = max(lo.z / CAND_BZ, C->g.z);
+    W->bz_hi = min(hi.z / CAND_BZ, C->g.z + C->g.w - 1);
     W->by = W->by_lo - 1;
     W->i = 0u;
     W->e = 0u;
 }
 
-// Moves the walk to its next run that holds candidates; 0 at the end.
+// Moves the walk to its next run that holds candidates; 0 at the end. The
+// run's ends come from the chord's ends times 1/sx, clamped to >= 0 and
+// truncated (the reach's margin keeps them conservative), through the
+// cells' eighths.
+__attribute__((always_inline))
 inline int walk_span(const Cands* C, __constant const Params* P, Walk* W) {
-    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
     float3 sp = P->spacing.xyz;
     int cx = ((P->dims.x - 1) >> C->g.x) + 1;
-    int cy = (P->dims.y + CAND_BUNDLE - 1) / CAND_BUNDLE;
+    int cy = (P->dims.y + CAND_BY - 1) / CAND_BY;
     for (;;) {
         if (W->bz > W->bz_hi) return 0;  // ended (and stays so)
         if (++W->by > W->by_hi) {
@@ -218,36 +232,23 @@ inline int walk_span(const Cands* C, __constant const Params* P, Walk* W) {
             if (++W->bz > W->bz_hi) return 0;
         }
         // the distance from c to the bundle's rows, along y and z
-        float y0 = (float)(W->by * CAND_BUNDLE) * sp.y;
-        float y1 = (float)(W->by * CAND_BUNDLE + CAND_BUNDLE - 1) * sp.y;
-        float z0 = (float)(W->bz * CAND_BUNDLE) * sp.z;
-        float z1 = (float)(W->bz * CAND_BUNDLE + CAND_BUNDLE - 1) * sp.z;
+        float y0 = (float)(W->by * CAND_BY) * sp.y;
+        float y1 = (float)(W->by * CAND_BY + CAND_BY - 1) * sp.y;
+        float z0 = (float)(W->bz * CAND_BZ) * sp.z;
+        float z1 = (float)(W->bz * CAND_BZ + CAND_BZ - 1) * sp.z;
         float gy = fmax(fmax(y0 - W->c.y, W->c.y - y1), 0.f);
         float gz = fmax(fmax(z0 - W->c.z, W->c.z - z1), 0.f);
         float rest = W->reach2 - gy * gy - gz * gz;
         if (rest < 0.f) continue;
         float wx = sqrt(rest);
         float xlo = W->c.x - wx, xhi = W->c.x + wx;
-        int x0 = clamp((int)floor(clamp(xlo / sp.x, -1.f, (float)(1 << 30))), 0, P->dims.x - 1);
-        int x1 = clamp((int)floor(clamp(xhi / sp.x, -1.f, (float)(1 << 30))), 0, P->dims.x - 1);
+        int x0 = min((int)clamp(xlo * W->inv_sx, 0.f, (float)(1 << 30)), P->dims.x - 1);
+        int x1 = min((int)clamp(xhi * W->inv_sx, 0.f, (float)(1 << 30)), P->dims.x - 1);
         int row = ((W->bz - C->g.z) * cy + W->by) * cx;
-        uint i = C->start[row + (x0 >> C->g.x)];
-        uint e = C->start[row + (x1 >> C->g.x) + 1];
-        // cut the run to xlo <= x <= xhi: the bundle is sorted by x
-        while (i < e) {
-            int8 m = isless(vload8(0, C->soa + i), (float8)(xlo)) & (lane < (int8)((int)(e - i)));
-            int k = lanes_count(m);
-            i += (uint)k;
-            if (k < LANES) break;
-        }
-        while (e > i) {
-            uint n = min(e - i, (uint)LANES);
-            uint b = e - n;
-            int8 m = isgreater(vload8(0, C->soa + b), (float8)(xhi)) & (lane < (int8)((int)n));
-            int k = lanes_count(m);
-            e -= (uint)k;
-            if (k < (int)n) break;
-        }
+        int c0 = row + (x0 >> C->g.x), c1 = row + (x1 >> C->g.x);
+        int e0 = (x0 >> (C->g.x - 3)) & 7, e1 = (x1 >> (C->g.x - 3)) & 7;
+        uint i = C->cells[3 * c0] + (e0 > 0 ? cell_eighths(C, c0, e0 - 1) : 0u);
+        uint e = C->cells[3 * c1] + cell_eighths(C, c1, e1);
         if (i >= e) continue;
         W->i = i;
         W->e = e;

@@ -37,11 +37,11 @@ fn upload_params<T: bytemuck::Pod>(q: &ocl::Queue, p: &T) -> ocl::Result<Buffer<
     upload(q, bytemuck::cast_slice::<T, u32>(std::slice::from_ref(p)))
 }
 
-/// The compacted candidates on one device: the `soa` and `start` buffers and
+/// The compacted candidates on one device: the `soa` and `cells` buffers and
 /// the kernels' `int4 grid` argument.
 struct CandBuffers {
     soa: Buffer<f32>,
-    start: Buffer<u32>,
+    cells: Buffer<u32>,
     grid: ocl::prm::Int4,
 }
 
@@ -49,7 +49,7 @@ fn upload_candidates(q: &ocl::Queue, c: &Candidates) -> ocl::Result<CandBuffers>
     let [a, b, z, w] = c.grid();
     Ok(CandBuffers {
         soa: upload(q, &c.soa)?,
-        start: upload(q, &c.start)?,
+        cells: upload(q, &c.cells)?,
         grid: ocl::prm::Int4::new(a, b, z, w),
     })
 }
@@ -94,7 +94,7 @@ impl<'r> VolumeStages<'r> {
                 .global_work_size(CHUNK)
                 .local_work_size(LOCAL_SIZE)
                 .arg(&cands.soa)
-                .arg(&cands.start)
+                .arg(&cands.cells)
                 .arg(cands.grid)
                 .arg(&params)
                 .arg(&pos)
@@ -149,7 +149,7 @@ impl<'r> VolumeStages<'r> {
         out_p: &mut [[f32; 4]],
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
-        let _ = (&self.params, &self.cands.soa, &self.cands.start);
+        let _ = (&self.params, &self.cands.soa, &self.cands.cells);
         run_chunk(
             self.rt,
             kernel,
@@ -494,7 +494,7 @@ impl<'r> VolumeCast<'r> {
             .local_work_size(LOCAL_SIZE)
             .arg(&values)
             .arg(&cands.soa)
-            .arg(&cands.start)
+            .arg(&cands.cells)
             .arg(cands.grid)
             .arg(&params)
             .arg(&render_params)

@@ -3,20 +3,25 @@
 //! neighbours of a ball 8 at a time instead of every voxel of its box.
 //!
 //! Layout. Rows of voxels (fixed y and z) are grouped into bundles of
-//! [`BUNDLE`] x [`BUNDLE`] rows; a bundle's candidates are sorted by x (then
+//! [`BY`] x [`BZ`] rows; a bundle's candidates are sorted by x (then
 //! z, then y), so the candidates of a bundle within an x interval are one
 //! contiguous run. Bundles are stored z bundle by z bundle, y bundle by y
 //! bundle, and each bundle is split into cells of `2^shift` voxels along x
-//! whose offsets (`start`, cells + 1 of them) find a run's ends to the cell;
-//! the kernels trim the ends to the exact interval by x. The positions
+//! (8, or 16 when 8 would make more cells than twice the candidates), each
+//! cell 3 words in `cells`: the offset of its first candidate, then 8 bytes
+//! (little-endian in 2 words): how many of its candidates lie in its first
+//! 1, 2, .. 8 eighths along x. So the ends of a run come from two cells,
+//! exact to the voxel (shift 3) or to 2 voxels (shift 4). The positions
 //! (`i * sx`, `j * sy`, `k * sz` in voxel units, as `voxel_pos` computes them)
 //! and weights are four arrays (`soa`: all x, all y, all z, all w, each
 //! [`lane_stride`]`(n)` long, zero padded), so a run can be read 8 at a
 //! time from any offset.
 //!
-//! Memory: 16 bytes per candidate plus 4 bytes per cell; the cell width
-//! grows (from 8 voxels) until the cells are at most `max(2 n, 32^3)` or one
-//! per bundle, so the structure costs O(candidates), not O(voxels).
+//! Memory: 16 bytes per candidate plus 12 bytes per cell, at most one cell
+//! per 64 voxels and, when there are few candidates, one per 128: 0.1 to 0.2
+//! bytes per voxel where the dense weight volume takes 4, so the structure
+//! follows the candidates (1.7 MB of cells and 2.6 MB of candidates for the
+//! MNI brain at iso 90, against 35 MB of weights).
 //!
 //! Bricks: bundles lie on the global lattice, so the bundles that overlap a z
 //! slab are one contiguous range of the whole volume's arrays
@@ -27,10 +32,15 @@ use crate::grid::lane_stride;
 use crate::Params;
 use rayon::prelude::*;
 
-/// Rows per bundle along y and along z (`CAND_BUNDLE` in pss_math.h).
-pub const BUNDLE: i32 = 2;
-/// log2 of the smallest cell width along x.
+/// Rows per bundle along y (`CAND_BY` in pss_math.h).
+pub const BY: i32 = 4;
+/// Rows per bundle along z (`CAND_BZ` in pss_math.h).
+pub const BZ: i32 = 2;
+/// log2 of the cell width along x: 8 voxels, or 16 when there are few candidates.
 pub const MIN_SHIFT: i32 = 3;
+pub const MAX_SHIFT: i32 = 4;
+/// Words per cell in [`Candidates::cells`].
+pub const CELL_WORDS: usize = 3;
 
 /// The compacted candidates of a volume or of one z slab of it.
 #[derive(Clone, Debug, Default)]
@@ -38,11 +48,12 @@ pub struct Candidates {
     /// log2 of the cell width along x (voxels).
     pub shift: i32,
     /// Cells along x per bundle, bundles along y, bundles along z (here).
-    pub cells: [i32; 3],
+    pub dims: [i32; 3],
     /// The first z bundle held (global index; 0 for a whole volume).
     pub first_bz: i32,
-    /// `cells + 1` offsets into the arrays, cell by cell.
-    pub start: Vec<u32>,
+    /// [`CELL_WORDS`] words per cell (the offset of its first candidate and
+    /// its eighths' counts as bytes), then the count of candidates.
+    pub cells: Vec<u32>,
     /// x, y, z, w of the candidates, each array `stride` long.
     pub soa: Vec<f32>,
     /// Length of each array of `soa`: [`lane_stride`] of the count.
@@ -53,8 +64,8 @@ pub struct Candidates {
 fn cell_dims(dims: [i32; 3], shift: i32) -> [i32; 3] {
     [
         ((dims[0] - 1) >> shift) + 1,
-        (dims[1] + BUNDLE - 1) / BUNDLE,
-        (dims[2] + BUNDLE - 1) / BUNDLE,
+        (dims[1] + BY - 1) / BY,
+        (dims[2] + BZ - 1) / BZ,
     ]
 }
 
@@ -64,33 +75,36 @@ impl Candidates {
     pub fn build(w: &[f32], p: &Params) -> Candidates {
         let dims = [p.dims[0], p.dims[1], p.dims[2]].map(|d| d.max(1));
         let [nx, ny, nz] = dims.map(|d| d as usize);
+        assert!(nx <= 1 << 30, "x index fits the kernels' float bounds");
         assert_eq!(w.len(), nx * ny * nz, "weights of {dims:?} voxels");
         let n = w.par_iter().filter(|&&x| x > 0.0).count();
         let cap = (2 * n).max(32 * 32 * 32) as u64;
-        let mut shift = MIN_SHIFT;
         let count = |s: i32| {
             cell_dims(dims, s)
                 .iter()
                 .map(|&c| c as u64)
                 .product::<u64>()
         };
-        while count(shift) > cap && (nx - 1) >> shift > 0 {
-            shift += 1;
-        }
-        let cells = cell_dims(dims, shift);
-        let (cx, cy) = (cells[0] as usize, cells[1] as usize);
+        let shift = if count(MIN_SHIFT) > cap {
+            MAX_SHIFT
+        } else {
+            MIN_SHIFT
+        };
+        let cd = cell_dims(dims, shift);
+        let (cx, cy) = (cd[0] as usize, cd[1] as usize);
+        let sub = shift - 3; // an eighth of a cell is 2^sub voxels
         let sp = [p.spacing[0], p.spacing[1], p.spacing[2]];
-        let b = BUNDLE as usize;
-        // one z bundle at a time: its candidates and its cells' counts
-        let parts: Vec<(Vec<[f32; 4]>, Vec<u32>)> = (0..cells[2] as usize)
+        let (by_, bz_) = (BY as usize, BZ as usize);
+        // one z bundle at a time: its candidates and its cells' eighths' counts
+        let parts: Vec<(Vec<[f32; 4]>, Vec<[u32; 8]>)> = (0..cd[2] as usize)
             .into_par_iter()
             .map(|bz| {
                 let mut pts = Vec::new();
-                let mut counts = vec![0u32; cx * cy];
+                let mut counts = vec![[0u32; 8]; cx * cy];
                 for by in 0..cy {
                     for i in 0..nx {
-                        for k in bz * b..(bz * b + b).min(nz) {
-                            for j in by * b..(by * b + b).min(ny) {
+                        for k in bz * bz_..(bz * bz_ + bz_).min(nz) {
+                            for j in by * by_..(by * by_ + by_).min(ny) {
                                 let wi = w[(k * ny + j) * nx + i];
                                 if wi > 0.0 {
                                     // exactly the kernels' voxel_pos
@@ -100,7 +114,7 @@ impl Candidates {
                                         k as f32 * sp[2],
                                         wi,
                                     ]);
-                                    counts[by * cx + (i >> shift)] += 1;
+                                    counts[by * cx + (i >> shift)][(i >> sub) & 7] += 1;
                                 }
                             }
                         }
@@ -111,12 +125,22 @@ impl Candidates {
             .collect();
         let stride = lane_stride(n);
         let mut soa = vec![0f32; 4 * stride];
-        let mut start = Vec::with_capacity(cx * cy * cells[2] as usize + 1);
-        start.push(0u32);
+        let mut cells = Vec::with_capacity(CELL_WORDS * cx * cy * cd[2] as usize + 1);
         let mut m = 0usize;
+        let mut at = 0u32;
         for (pts, counts) in &parts {
             for c in counts {
-                start.push(start.last().unwrap() + c);
+                // the eighths' counts, inclusive prefix sums, as bytes
+                let mut b = [0u8; 8];
+                let mut acc = 0u32;
+                for e in 0..8 {
+                    acc += c[e];
+                    b[e] = u8::try_from(acc).expect("at most 8 x 16 candidates per cell");
+                }
+                cells.push(at);
+                cells.push(u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+                cells.push(u32::from_le_bytes([b[4], b[5], b[6], b[7]]));
+                at += acc;
             }
             for q in pts {
                 for a in 0..4 {
@@ -125,20 +149,32 @@ impl Candidates {
                 m += 1;
             }
         }
+        cells.push(at);
         debug_assert_eq!(m, n);
         Candidates {
             shift,
-            cells,
+            dims: cd,
             first_bz: 0,
-            start,
+            cells,
             soa,
             stride,
         }
     }
 
+    /// The offset of cell `c`'s first candidate (`c` may be the cell count).
+    fn offset(&self, c: usize) -> u32 {
+        self.cells[CELL_WORDS * c]
+    }
+
+    /// How many candidates there are in the first `1 + e` eighths of cell `c`.
+    pub fn eighths(&self, c: usize, e: usize) -> u32 {
+        let w = self.cells[CELL_WORDS * c + 1 + e / 4];
+        w.to_le_bytes()[e % 4] as u32
+    }
+
     /// How many candidates there are.
     pub fn len(&self) -> usize {
-        self.start.last().copied().unwrap_or(0) as usize - self.start[0] as usize
+        (self.cells.last().copied().unwrap_or(0) - self.cells[0]) as usize
     }
 
     pub fn is_empty(&self) -> bool {
@@ -148,17 +184,17 @@ impl Candidates {
     /// The candidates of the z bundles that overlap the slices `slab.0 ..
     /// slab.1` (a contiguous range of these arrays, offsets rebased).
     pub fn brick(&self, slab: (usize, usize)) -> Candidates {
-        let b = BUNDLE as usize;
+        let b = BZ as usize;
         let first = self.first_bz as usize;
         let bz0 = (slab.0 / b).max(first);
         let bz1 = slab
             .1
             .div_ceil(b)
-            .min(first + self.cells[2] as usize)
+            .min(first + self.dims[2] as usize)
             .max(bz0);
-        let per = (self.cells[0] * self.cells[1]) as usize;
+        let per = (self.dims[0] * self.dims[1]) as usize;
         let (c0, c1) = ((bz0 - first) * per, (bz1 - first) * per);
-        let (a, e) = (self.start[c0], self.start[c1]);
+        let (a, e) = (self.offset(c0), self.offset(c1));
         let n = (e - a) as usize;
         let stride = lane_stride(n);
         let mut soa = vec![0f32; 4 * stride];
@@ -166,11 +202,15 @@ impl Candidates {
             let from = k * self.stride + a as usize;
             soa[k * stride..k * stride + n].copy_from_slice(&self.soa[from..from + n]);
         }
+        let mut cells = self.cells[CELL_WORDS * c0..=CELL_WORDS * c1].to_vec();
+        for c in 0..=c1 - c0 {
+            cells[CELL_WORDS * c] -= a;
+        }
         Candidates {
             shift: self.shift,
-            cells: [self.cells[0], self.cells[1], (bz1 - bz0) as i32],
+            dims: [self.dims[0], self.dims[1], (bz1 - bz0) as i32],
             first_bz: bz0 as i32,
-            start: self.start[c0..=c1].iter().map(|s| s - a).collect(),
+            cells,
             soa,
             stride,
         }
@@ -179,12 +219,12 @@ impl Candidates {
     /// The kernels' `int4 grid` argument: log2 of the x cell width, the
     /// arrays' stride, the first z bundle, the z bundles held.
     pub fn grid(&self) -> [i32; 4] {
-        [self.shift, self.stride as i32, self.first_bz, self.cells[2]]
+        [self.shift, self.stride as i32, self.first_bz, self.dims[2]]
     }
 
     /// Bytes the arrays take (device and host alike).
     pub fn bytes(&self) -> usize {
-        4 * (self.soa.len() + self.start.len())
+        4 * (self.soa.len() + self.cells.len())
     }
 }
 
@@ -219,16 +259,27 @@ mod tests {
         assert_eq!(c.len(), w.iter().filter(|&&x| x > 0.0).count());
         let s = c.stride;
         let mut seen = vec![false; n];
-        for cell in 0..c.start.len() - 1 {
-            let cx = cell as i32 % c.cells[0];
-            let by = (cell as i32 / c.cells[0]) % c.cells[1];
-            let bz = cell as i32 / (c.cells[0] * c.cells[1]);
+        let ncell = (c.cells.len() - 1) / CELL_WORDS;
+        for cell in 0..ncell {
+            let cx = cell as i32 % c.dims[0];
+            let by = (cell as i32 / c.dims[0]) % c.dims[1];
+            let bz = cell as i32 / (c.dims[0] * c.dims[1]);
             let mut last_x = -1.0;
-            for m in c.start[cell] as usize..c.start[cell + 1] as usize {
+            let (a, e) = (c.offset(cell) as usize, c.offset(cell + 1) as usize);
+            assert_eq!(c.eighths(cell, 7) as usize, e - a);
+            for m in a..e {
                 let i = c.soa[m].round() as i32;
                 let j = (c.soa[s + m] / 1.25).round() as i32;
                 let k = (c.soa[2 * s + m] / 0.8).round() as i32;
-                assert_eq!((i >> c.shift, j / BUNDLE, k / BUNDLE), (cx, by, bz));
+                assert_eq!((i >> c.shift, j / BY, k / BZ), (cx, by, bz));
+                // the eighths' counts place it
+                let eighth = ((i >> (c.shift - 3)) & 7) as usize;
+                let before = if eighth == 0 {
+                    0
+                } else {
+                    c.eighths(cell, eighth - 1)
+                };
+                assert!((m - a) as u32 >= before && ((m - a) as u32) < c.eighths(cell, eighth));
                 assert!(c.soa[m] >= last_x, "sorted by x within the bundle");
                 last_x = c.soa[m];
                 let idx = ((k * dims[1] + j) * dims[0] + i) as usize;
@@ -238,8 +289,8 @@ mod tests {
             }
         }
         let b = c.brick((5, 12));
-        assert_eq!((b.first_bz, b.cells[2]), (2, 4));
-        let a = c.start[(2 * c.cells[0] * c.cells[1]) as usize] as usize;
+        assert_eq!((b.first_bz, b.dims[2]), (2, 4));
+        let a = c.offset((2 * c.dims[0] * c.dims[1]) as usize) as usize;
         for m in 0..b.len() {
             for k in 0..4 {
                 assert_eq!(b.soa[k * b.stride + m], c.soa[k * s + a + m]);
@@ -249,24 +300,21 @@ mod tests {
         let bb = b.brick((6, 9));
         let cb = c.brick((6, 9));
         assert_eq!(
-            (bb.first_bz, bb.cells, &bb.start),
-            (cb.first_bz, cb.cells, &cb.start)
+            (bb.first_bz, bb.dims, &bb.cells),
+            (cb.first_bz, cb.dims, &cb.cells)
         );
         assert_eq!(bb.soa, cb.soa);
     }
 
     #[test]
-    fn cells_are_capped_by_the_candidates() {
+    fn few_candidates_make_wider_cells() {
         let dims = [300, 200, 100];
         let p = params(dims);
         let mut w = vec![0f32; 300 * 200 * 100];
         w[12345] = 1.0;
         let c = Candidates::build(&w, &p);
-        assert!(
-            c.start.len() - 1 <= (32 * 32 * 32usize).max((100 / 2) * (200 / 2)),
-            "{} cells",
-            c.start.len() - 1
-        );
+        assert_eq!(c.shift, MAX_SHIFT, "few candidates: cells of 16 voxels");
+        assert_eq!((c.cells.len() - 1) / CELL_WORDS, 19 * 50 * 50);
         assert_eq!(c.len(), 1);
     }
 }

@@ -1,7 +1,7 @@
 //! Twin of `kernels-cl/common/pss_math.h`.
 
 use super::flops::{self, add, add_lanes};
-use crate::candidates::{Candidates, BUNDLE};
+use crate::candidates::{Candidates, BY, BZ, CELL_WORDS};
 use crate::grid::LANES;
 use crate::Params;
 use glam::{IVec3, Vec3};
@@ -172,12 +172,13 @@ pub fn ball_box(c: Vec3, rad: f32, p: &Params) -> (IVec3, IVec3) {
 }
 
 /// Twin of `Walk`: the runs of compacted candidates that may lie in the ball
-/// of radius `rad` around `c`, bundle by bundle, each cut to the x interval
-/// of the ball's chord through the bundle.
+/// of radius `rad` around `c`, bundle by bundle, each cut (by the cells'
+/// eighths) to the x interval of the ball's chord through the bundle.
 #[derive(Clone, Copy, Debug)]
 pub struct Walk {
     c: Vec3,
     reach2: f32,
+    inv_sx: f32,
     by: i32,
     bz: i32,
     by_lo: i32,
@@ -203,15 +204,16 @@ impl Walk {
         };
         let lo = cell((c - reach) / sp);
         let hi = cell((c + reach) / sp);
-        let by_lo = lo.y.min(p.dims[1] - 1) / BUNDLE;
+        let by_lo = lo.y.min(p.dims[1] - 1) / BY;
         Walk {
             c,
             reach2: reach * reach,
+            inv_sx: 1.0 / sp.x,
             by: by_lo - 1,
-            bz: (lo.z / BUNDLE).max(cs.first_bz),
+            bz: (lo.z / BZ).max(cs.first_bz),
             by_lo,
-            by_hi: hi.y.min(p.dims[1] - 1) / BUNDLE,
-            bz_hi: (hi.z / BUNDLE).min(cs.first_bz + cs.cells[2] - 1),
+            by_hi: hi.y.min(p.dims[1] - 1) / BY,
+            bz_hi: (hi.z / BZ).min(cs.first_bz + cs.dims[2] - 1),
             i: 0,
             e: 0,
         }
@@ -223,8 +225,7 @@ impl Walk {
         let sp = spacing(p);
         let nx = p.dims[0];
         let cx = ((nx - 1) >> cs.shift) + 1;
-        let cy = (p.dims[1] + BUNDLE - 1) / BUNDLE;
-        let s = &cs.soa[..cs.stride];
+        let cy = (p.dims[1] + BY - 1) / BY;
         let c = self.c;
         loop {
             if self.bz > self.bz_hi {
@@ -239,10 +240,10 @@ impl Walk {
                 }
             }
             add(flops::WALK_BUNDLE);
-            let y0 = (self.by * BUNDLE) as f32 * sp.y;
-            let y1 = (self.by * BUNDLE + BUNDLE - 1) as f32 * sp.y;
-            let z0 = (self.bz * BUNDLE) as f32 * sp.z;
-            let z1 = (self.bz * BUNDLE + BUNDLE - 1) as f32 * sp.z;
+            let y0 = (self.by * BY) as f32 * sp.y;
+            let y1 = (self.by * BY + BY - 1) as f32 * sp.y;
+            let z0 = (self.bz * BZ) as f32 * sp.z;
+            let z1 = (self.bz * BZ + BZ - 1) as f32 * sp.z;
             let gy = (y0 - c.y).max(c.y - y1).max(0.0);
             let gz = (z0 - c.z).max(c.z - z1).max(0.0);
             let rest = self.reach2 - gy * gy - gz * gz;
@@ -252,34 +253,19 @@ impl Walk {
             add(flops::WALK_RUN);
             let wx = rest.sqrt();
             let (xlo, xhi) = (c.x - wx, c.x + wx);
-            let xcell = |x: f32| {
-                ((x / sp.x).max(-1.0).min((1 << 30) as f32).floor() as i32).clamp(0, nx - 1)
-            };
+            let xcell =
+                |x: f32| ((x * self.inv_sx).max(0.0).min((1 << 30) as f32) as i32).min(nx - 1);
             let (x0, x1) = (xcell(xlo), xcell(xhi));
             let row = ((self.bz - cs.first_bz) * cy + self.by) * cx;
-            let mut i = cs.start[(row + (x0 >> cs.shift)) as usize];
-            let mut e = cs.start[(row + (x1 >> cs.shift) + 1) as usize];
-            // cut the run to xlo <= x <= xhi: the bundle is sorted by x
-            while i < e {
-                let k = (0..LANES)
-                    .filter(|&l| s[i as usize + l] < xlo && (l as u32) < e - i)
-                    .count();
-                i += k as u32;
-                if k < LANES {
-                    break;
-                }
-            }
-            while e > i {
-                let n = (e - i).min(LANES as u32);
-                let b = e - n;
-                let k = (0..LANES)
-                    .filter(|&l| s[b as usize + l] > xhi && (l as u32) < n)
-                    .count();
-                e -= k as u32;
-                if (k as u32) < n {
-                    break;
-                }
-            }
+            let (c0, c1) = (row + (x0 >> cs.shift), row + (x1 >> cs.shift));
+            let (e0, e1) = ((x0 >> (cs.shift - 3)) & 7, (x1 >> (cs.shift - 3)) & 7);
+            let i = cs.cells[CELL_WORDS * c0 as usize]
+                + if e0 > 0 {
+                    cs.eighths(c0 as usize, e0 as usize - 1)
+                } else {
+                    0
+                };
+            let e = cs.cells[CELL_WORDS * c1 as usize] + cs.eighths(c1 as usize, e1 as usize);
             if i >= e {
                 continue;
             }

@@ -68,13 +68,13 @@ pub const POLY4_ADD: u64 = 3 + 10 * 3 + 4 * 3;
 /// `poly4_solve`: ridge (8), Cholesky (30), two triangular solves (16 each).
 pub const POLY4_SOLVE: u64 = 8 + 30 + 16 + 16;
 /// `walk_init`: the reach and its square (2), two corners of 3 adds and 3
-/// divides (12), clamped (12).
-pub const WALK_INIT: u64 = 2 + 12 + 12;
+/// divides (12), clamped (12), 1/sx.
+pub const WALK_INIT: u64 = 2 + 12 + 12 + 1;
 /// `walk_span`, per bundle in the walk's box: the rows' y and z (4), the two
 /// gaps (8) and what is left of the reach (4).
 pub const WALK_BUNDLE: u64 = 16;
 /// `walk_span`, per bundle the ball reaches: the chord (sqrt, 2 ends) and
-/// its cells (2 divides, 2 clamps of 2).
+/// its cells (2 multiplies, 2 clamps of 2).
 pub const WALK_RUN: u64 = 1 + 2 + 2 + 4;
 /// `FOR_CAND_LANES`, per lane of a float8 step: offset to the centre (3)
 /// and squared length (5).
