@@ -14,9 +14,10 @@
 // by each pass. MAX_NB is a multiple of LANES, so the chunks put every
 // neighbour in the same lane as one buffer would: the sums, and the
 // results, do not depend on MAX_NB. Sized by measurement (ARCHITECTURE.md):
-// 256 holds 99.6% of the neighbourhoods on the MNI brain at the default
-// h = 2 (rho = 4: at most about 270 voxels).
-#define MAX_NB 256
+// at the default h = 2 (rho = 4) the MNI brain's neighbourhoods hold at
+// most 285 candidates (iso 90 and 130; 192, the old bound, held 86% and
+// 68% of them), so 288 gathers every one once (4.6 KB of private memory).
+#define MAX_NB 288
 
 typedef struct { float x[MAX_NB], y[MAX_NB], z[MAX_NB], w[MAX_NB]; } Neighbours;
 

@@ -10,7 +10,7 @@ use glam::Vec3;
 
 /// Most neighbours gathered into private memory at once (`MAX_NB` in
 /// corrector.cl); the results do not depend on it.
-pub const MAX_NB: usize = 256;
+pub const MAX_NB: usize = 288;
 
 /// Twin of `Neighbours`: the gathered offsets `p - s` and weights, one array
 /// per coordinate, zero past the count.
