@@ -11,7 +11,7 @@
 #define PSS_TYPES_H
 
 typedef struct {
-    int4   dims;            // nx, ny, nz of the weight buffer (voxels), w = its first slice (bricks; 0 for the ray caster)
+    int4   dims;            // nx, ny, nz of the volume or slab (voxels), w = its first slice (bricks; 0 for the ray caster)
     float4 spacing;         // sx, sy, sz, 0 (voxel units, near 1)
     float  h;               // smoothing length (voxel units)
     float  rho;             // neighbourhood radius (voxel units)

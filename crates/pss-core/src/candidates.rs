@@ -60,6 +60,9 @@ pub struct Candidates {
     pub stride: usize,
 }
 
+/// One z bundle's candidates (x, y, z, w) and its cells' counts per eighth.
+type ZBundle = (Vec<[f32; 4]>, Vec<[u32; 8]>);
+
 /// Cells along x, bundles along y and z of a `dims` volume with cells of `2^shift`.
 fn cell_dims(dims: [i32; 3], shift: i32) -> [i32; 3] {
     [
@@ -96,7 +99,7 @@ impl Candidates {
         let sp = [p.spacing[0], p.spacing[1], p.spacing[2]];
         let (by_, bz_) = (BY as usize, BZ as usize);
         // one z bundle at a time: its candidates and its cells' eighths' counts
-        let parts: Vec<(Vec<[f32; 4]>, Vec<[u32; 8]>)> = (0..cd[2] as usize)
+        let parts: Vec<ZBundle> = (0..cd[2] as usize)
             .into_par_iter()
             .map(|bz| {
                 let mut pts = Vec::new();

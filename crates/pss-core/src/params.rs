@@ -7,10 +7,12 @@
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Params {
-    /// nx, ny, nz of the weight buffer (voxels); w = the global index of its
+    /// nx, ny, nz of the volume or slab (voxels); w = the global index of its
     /// first slice. A brick holds slices `w..w + nz` of the volume, and
-    /// positions stay global (`voxel_index` subtracts `w`), so a brick computes
-    /// with the same floats as the whole volume. The ray caster needs `w = 0`.
+    /// positions stay global, so a brick computes with the same floats as the
+    /// whole volume. The predictor and corrector read the compacted
+    /// candidates ([`crate::candidates`]) and use nx, ny and the spacing;
+    /// the ray caster reads values with `voxel_index` and needs `w = 0`.
     pub dims: [i32; 4],
     /// sx, sy, sz, 0 (voxel units: world / [`crate::Volume::voxel_unit`], near 1).
     pub spacing: [f32; 4],
