@@ -151,7 +151,7 @@ fn refine_kernel_matches_its_twin() {
     let n = wts.pos.len();
     assert!(n > 1000);
     let (mut cp, mut cn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
-    pss_core::cpu::refine(&vol.data, &rp, 127.5, &wts.pos, &mut cp, &mut cn);
+    pss_core::cpu::refine(&vol.data, &rp, 127.5, &wts.pos, &wts.nrm, &mut cp, &mut cn);
     let valid = cn.iter().filter(|m| m[3] == 1.0).count();
     assert!(valid * 100 >= n * 95, "{valid} of {n} refined");
     for rt in runtimes() {

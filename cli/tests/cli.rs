@@ -1,29 +1,9 @@
 //! The `pss` binary end to end: outputs, statistics, exit codes, and that bad
 //! input leaves one line on stderr, exit code 2 and no output file.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn pss(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pss"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-cli-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).to_string()
-}
+mod common;
+use common::*;
+use std::path::Path;
 
 /// Runs, expects exit code 2, one stderr line naming `file`, and no `out`.
 fn bad(args: &[&str], file: &str, phrase: &str, out: &Path) {

@@ -13,12 +13,8 @@ pub struct ExtractArgs {
     pss: PssArgs,
     #[command(flatten)]
     backend: BackendArgs,
-    /// Write statistics (counts, seconds per stage, device) as JSON.
-    #[arg(long, value_name = "FILE.json")]
-    stats: Option<PathBuf>,
-    /// Also write a shaded front view of the points as PNG.
-    #[arg(long, value_name = "FILE.png")]
-    preview: Option<PathBuf>,
+    #[command(flatten)]
+    side: SideArgs,
     #[command(flatten)]
     out: OutputArgs,
     #[command(flatten)]
@@ -26,13 +22,7 @@ pub struct ExtractArgs {
 }
 
 pub fn extract(a: ExtractArgs) -> Result<()> {
-    let mut plan = Plan::new();
-    plan.input(&a.input);
-    for o in &a.output {
-        plan.output("-o", o, &outputs::POINTS)?;
-    }
-    side_outputs(&mut plan, a.stats.as_deref(), a.preview.as_deref())?;
-    plan.check()?;
+    plan_points(&a.input, &a.output, &a.side)?;
     let opts = a.pss.options()?;
     let backend = a.backend.open()?;
     let t = Instant::now();
@@ -56,6 +46,7 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     let o = vol.origin;
     let far = [0, 1, 2].map(|ax| (o[ax] + (vol.dims[ax] - 1) as f64 * vol.spacing[ax]) as f32);
     let mut canvas = a
+        .side
         .preview
         .as_ref()
         .map(|_| pss_io::preview::Canvas::new(768, o.map(|x| x as f32), far));
@@ -79,11 +70,11 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     for s in sinks {
         s.finish()?;
     }
-    if let (Some(p), Some(c)) = (&a.preview, &canvas) {
+    if let (Some(p), Some(c)) = (&a.side.preview, &canvas) {
         c.save(p)?;
     }
     stats.seconds.write = write_s + t.elapsed().as_secs_f64();
-    write_stats(a.stats.as_deref(), &stats)?;
+    write_stats(a.side.stats.as_deref(), &stats)?;
     crate::note!(
         "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
         stats.output_points,

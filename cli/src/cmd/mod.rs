@@ -430,6 +430,29 @@ fn read_cloud(path: &Path) -> Result<pss_core::Cloud> {
     Ok(cloud)
 }
 
+/// `--stats` and `--preview`, for the commands that write points.
+#[derive(Args)]
+pub struct SideArgs {
+    /// Write statistics (counts, seconds per stage, device) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    pub stats: Option<PathBuf>,
+    /// Also write a shaded front view of the points as PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub preview: Option<PathBuf>,
+}
+
+/// Checks the files of a command that reads `input` and writes points to
+/// `outputs` and its side outputs, before any work.
+fn plan_points(input: &Path, outputs: &[PathBuf], side: &SideArgs) -> Result<()> {
+    let mut plan = Plan::new();
+    plan.input(input);
+    for o in outputs {
+        plan.output("-o", o, &outputs::POINTS)?;
+    }
+    side_outputs(&mut plan, side.stats.as_deref(), side.preview.as_deref())?;
+    plan.check()
+}
+
 /// Adds `--stats` and `--preview` to a command's plan.
 fn side_outputs(plan: &mut Plan, stats: Option<&Path>, preview: Option<&Path>) -> Result<()> {
     if let Some(p) = stats {

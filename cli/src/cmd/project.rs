@@ -20,24 +20,14 @@ pub struct ProjectArgs {
     iterations: u32,
     #[command(flatten)]
     backend: BackendArgs,
-    /// Write statistics as JSON.
-    #[arg(long, value_name = "FILE.json")]
-    stats: Option<PathBuf>,
-    /// Also write a shaded front view of the points as PNG.
-    #[arg(long, value_name = "FILE.png")]
-    preview: Option<PathBuf>,
+    #[command(flatten)]
+    side: SideArgs,
     #[command(flatten)]
     out: OutputArgs,
 }
 
 pub fn project(a: ProjectArgs) -> Result<()> {
-    let mut plan = Plan::new();
-    plan.input(&a.input);
-    for o in &a.output {
-        plan.output("-o", o, &outputs::POINTS)?;
-    }
-    side_outputs(&mut plan, a.stats.as_deref(), a.preview.as_deref())?;
-    plan.check()?;
+    plan_points(&a.input, &a.output, &a.side)?;
     let backend = a.backend.open()?;
     let t = Instant::now();
     let cloud = read_cloud(&a.input)?;
@@ -61,10 +51,10 @@ pub fn project(a: ProjectArgs) -> Result<()> {
         write_points(o, &result.points, &a.out)?;
     }
     stats.seconds.write = t.elapsed().as_secs_f64();
-    if let Some(p) = &a.preview {
+    if let Some(p) = &a.side.preview {
         pss_io::preview::write_png(p, &result.points, 768)?;
     }
-    write_stats(a.stats.as_deref(), &stats)?;
+    write_stats(a.side.stats.as_deref(), &stats)?;
     crate::note!(
         "wrote {} projected points to {} ({} dropped, h {:.4}, {} on {}, {:.2} s)",
         stats.output_points,

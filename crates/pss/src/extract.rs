@@ -404,6 +404,7 @@ fn run_refine(
                 params,
                 iso,
                 &pos[r.clone()],
+                &nrm[r.clone()],
                 &mut out_p[r.clone()],
                 &mut out_n[r],
             ),

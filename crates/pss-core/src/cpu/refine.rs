@@ -4,7 +4,7 @@
 //! voxels within `rho = 2h` of `r` (weights `exp(-|x - r|^2 / h^2)`), and
 //! `r` steps to its zero along the gradient, `P.pred_iters` times.
 
-use super::common::{ball_box, exp_neg, lanes_sum, voxel_index, xyz, Lanes};
+use super::common::{ball_box, exp_neg, lanes_sum, per_point, voxel_index, Lanes};
 use crate::grid::LANES;
 use crate::Params;
 use glam::Vec3;
@@ -147,28 +147,11 @@ pub fn refine(
     p: &Params,
     iso: f32,
     pos: &[[f32; 4]],
+    nrm: &[[f32; 4]],
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    use rayon::prelude::*;
-    out_p
-        .par_iter_mut()
-        .zip(out_n.par_iter_mut())
-        .enumerate()
-        .for_each(|(gid, (op, on))| {
-            let r = xyz(pos[gid]);
-            match refine_one(v, p, iso, r) {
-                Some((q, n)) => {
-                    let d = q - r;
-                    *op = [q.x, q.y, q.z, (d.x * d.x + d.y * d.y + d.z * d.z).sqrt()];
-                    *on = [n.x, n.y, n.z, 1.0];
-                }
-                None => {
-                    *op = [r.x, r.y, r.z, 0.0];
-                    *on = [0.0; 4];
-                }
-            }
-        });
+    per_point(pos, nrm, out_p, out_n, |r, _| refine_one(v, p, iso, r));
 }
 
 #[cfg(test)]
