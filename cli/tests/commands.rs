@@ -312,3 +312,63 @@ fn an_eye_too_far_for_float32_rays_is_refused() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// The default light follows the eye the user gives: from the side opposite
+/// the default camera the sphere is lit, not black (issue 15's target: at
+/// most 15% of the hit pixels near-black). With the default view's light
+/// kept there, this view was near-black.
+#[test]
+fn the_default_light_follows_the_eye() {
+    let d = dir("light");
+    let cloud = sphere_cloud(&d, 4000);
+    let png = d.join("back.png");
+    ok(&[
+        "render",
+        s(&cloud),
+        "-o",
+        s(&png),
+        "--size",
+        "64x64",
+        "--eye",
+        "0,6,1",
+        "--target",
+        "0,0,0",
+    ]);
+    let img = image::open(&png).unwrap().to_rgba8();
+    let hits: Vec<_> = img.pixels().filter(|p| p[3] > 0).collect();
+    assert!(hits.len() > 500, "{} hits", hits.len());
+    let dark = hits
+        .iter()
+        .filter(|p| (p[0] as u32 + p[1] as u32 + p[2] as u32) < 3 * 40)
+        .count();
+    assert!(
+        dark * 100 <= hits.len() * 15,
+        "{dark} of {} hit pixels near-black",
+        hits.len()
+    );
+    // the same view with the default view's light (behind the sphere here) is dark
+    let png2 = d.join("back_old_light.png");
+    ok(&[
+        "render",
+        s(&cloud),
+        "-o",
+        s(&png2),
+        "--size",
+        "64x64",
+        "--eye",
+        "0,6,1",
+        "--target",
+        "0,0,0",
+        "--light",
+        "-1.5,-3,3",
+    ]);
+    let img2 = image::open(&png2).unwrap().to_rgba8();
+    let dark2 = img2
+        .pixels()
+        .filter(|p| p[3] > 0 && (p[0] as u32 + p[1] as u32 + p[2] as u32) < 3 * 40)
+        .count();
+    assert!(
+        dark2 > 2 * dark.max(1),
+        "the old light should leave it darker: {dark2} vs {dark}"
+    );
+}
