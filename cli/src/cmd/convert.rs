@@ -19,6 +19,7 @@ pub struct ConvertArgs {
 /// one local fit per point (positions unchanged); radii it lacks are the mean
 /// sample spacing; colours it lacks are a light grey.
 pub fn convert(a: ConvertArgs) -> Result<()> {
+    a.out.check(&a.output)?;
     let mut plan = Plan::new();
     plan.input(&a.input);
     for o in &a.output {

@@ -22,7 +22,7 @@ pub struct ExtractArgs {
 }
 
 pub fn extract(a: ExtractArgs) -> Result<()> {
-    plan_points(&a.input, &a.output, &a.side)?;
+    plan_points(&a.input, &a.output, &a.side, &a.out)?;
     let opts = a.pss.options()?;
     let backend = a.backend.open()?;
     let t = Instant::now();

@@ -29,6 +29,24 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
     }
     plan.check()?;
     let volume = is_volume_name(&a.input, &a.raw);
+    if !volume {
+        let p = &a.pss;
+        let given = [
+            ("--iso", p.iso.is_some()),
+            ("--gradient", p.gradient),
+            ("--stage", p.stage.is_some()),
+            ("--k", p.k.is_some()),
+            ("--tau", p.tau.is_some()),
+            ("--refine-h", p.refine_h.is_some()),
+            ("--max-memory", p.max_memory.is_some()),
+        ];
+        if let Some((flag, _)) = given.iter().find(|g| g.1) {
+            return Err(user(format!(
+                "{}: {flag} applies to volumes; this is read as a point cloud",
+                a.input.display()
+            )));
+        }
+    }
     let t = Instant::now();
     let m = if a.marching_cubes {
         if !volume {

@@ -346,26 +346,49 @@ pub enum SplatsArg {
 /// How points are written (beyond the file extension).
 #[derive(Args, Clone, Debug)]
 pub struct OutputArgs {
-    /// PLY layout.
-    #[arg(long, value_enum, default_value = "surfel")]
-    format: PlyFormatArg,
-    /// glTF geometry.
-    #[arg(long, value_enum, default_value = "points")]
-    splats: SplatsArg,
-    /// ascii PLY instead of binary little-endian.
+    /// PLY layout (.ply outputs) [default: surfel].
+    #[arg(long, value_enum)]
+    format: Option<PlyFormatArg>,
+    /// glTF geometry (.glb/.gltf outputs) [default: points].
+    #[arg(long, value_enum)]
+    splats: Option<SplatsArg>,
+    /// ascii PLY instead of binary little-endian (.ply outputs).
     #[arg(long)]
     ascii: bool,
 }
 
 impl OutputArgs {
+    /// Refuses output flags that no output takes: `--format` or `--ascii`
+    /// without a PLY output, `--splats` without a glTF one.
+    pub fn check(&self, outputs: &[PathBuf]) -> Result<()> {
+        let has = |exts: &[&str]| {
+            outputs.iter().any(|o| {
+                let n = o.to_string_lossy().to_lowercase();
+                exts.iter().any(|e| n.ends_with(e))
+                    || (exts.contains(&".ply") && !n.ends_with(".glb") && !n.contains('.'))
+            })
+        };
+        if (self.format.is_some() || self.ascii) && !has(&[".ply"]) {
+            return Err(user(
+                "--format and --ascii set the PLY layout, but no output is a .ply",
+            ));
+        }
+        if self.splats.is_some() && !has(&[".glb", ".gltf"]) {
+            return Err(user(
+                "--splats sets the glTF geometry, but no output is a .glb or .gltf",
+            ));
+        }
+        Ok(())
+    }
+
     pub fn format(&self) -> pss_io::sink::OutputFormat {
         pss_io::sink::OutputFormat {
-            ply: match self.format {
+            ply: match self.format.unwrap_or(PlyFormatArg::Surfel) {
                 PlyFormatArg::Surfel => pss_io::ply::PlyKind::Surfel,
                 PlyFormatArg::Gaussian => pss_io::ply::PlyKind::Gaussian,
             },
             ascii: self.ascii,
-            gltf: match self.splats {
+            gltf: match self.splats.unwrap_or(SplatsArg::Points) {
                 SplatsArg::Points => pss_io::gltf::GltfKind::Points,
                 SplatsArg::Discs => pss_io::gltf::GltfKind::Discs,
                 SplatsArg::Instanced => pss_io::gltf::GltfKind::Instanced,
@@ -443,7 +466,8 @@ pub struct SideArgs {
 
 /// Checks the files of a command that reads `input` and writes points to
 /// `outputs` and its side outputs, before any work.
-fn plan_points(input: &Path, outputs: &[PathBuf], side: &SideArgs) -> Result<()> {
+fn plan_points(input: &Path, outputs: &[PathBuf], side: &SideArgs, out: &OutputArgs) -> Result<()> {
+    out.check(outputs)?;
     let mut plan = Plan::new();
     plan.input(input);
     for o in outputs {

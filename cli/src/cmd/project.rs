@@ -27,7 +27,7 @@ pub struct ProjectArgs {
 }
 
 pub fn project(a: ProjectArgs) -> Result<()> {
-    plan_points(&a.input, &a.output, &a.side)?;
+    plan_points(&a.input, &a.output, &a.side, &a.out)?;
     let backend = a.backend.open()?;
     let t = Instant::now();
     let cloud = read_cloud(&a.input)?;
