@@ -789,15 +789,80 @@ fn flags_that_do_not_apply_are_refused() {
     let nrrd = synth(&d, "s.nrrd", "16");
     let glb = d.join("x.glb");
     let ply = d.join("x.ply");
-    refused(&["extract", s(&nrrd), "--iso", "127.5", "-o", s(&glb), "--format", "3dgs"], &["--format", "no output is a .ply"]);
-    refused(&["extract", s(&nrrd), "--iso", "127.5", "-o", s(&ply), "--splats", "discs"], &["--splats", "no output is a .glb"]);
-    refused(&["extract", s(&nrrd), "--iso", "127.5", "-o", s(&glb), "--ascii"], &["--ascii"]);
+    refused(
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&glb),
+            "--format",
+            "3dgs",
+        ],
+        &["--format", "no output is a .ply"],
+    );
+    refused(
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&ply),
+            "--splats",
+            "discs",
+        ],
+        &["--splats", "no output is a .glb"],
+    );
+    refused(
+        &[
+            "extract",
+            s(&nrrd),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&glb),
+            "--ascii",
+        ],
+        &["--ascii"],
+    );
     assert!(!glb.exists() && !ply.exists());
     // both kinds of output: each takes its own flag
-    let o = pss(&["extract", s(&nrrd), "--iso", "127.5", "-o", s(&glb), "-o", s(&ply), "--format", "3dgs", "--splats", "discs"]);
+    let o = pss(&[
+        "extract",
+        s(&nrrd),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&glb),
+        "-o",
+        s(&ply),
+        "--format",
+        "3dgs",
+        "--splats",
+        "discs",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     // a cloud for mesh takes no volume flags
-    let o = pss(&["extract", s(&nrrd), "--iso", "127.5", "-o", s(&d.join("c.ply"))]);
+    let o = pss(&[
+        "extract",
+        s(&nrrd),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&d.join("c.ply")),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    refused(&["mesh", s(&d.join("c.ply")), "--iso", "100", "-o", s(&d.join("m.obj"))], &["--iso applies to volumes"]);
+    refused(
+        &[
+            "mesh",
+            s(&d.join("c.ply")),
+            "--iso",
+            "100",
+            "-o",
+            s(&d.join("m.obj")),
+        ],
+        &["--iso applies to volumes"],
+    );
 }

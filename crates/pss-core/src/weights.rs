@@ -58,17 +58,30 @@ pub fn sobel_gradient(vol: &Volume, i: usize, j: usize, k: usize) -> [f32; 3] {
 pub fn sobel_gradient_in(vol: &Volume, i: usize, j: usize, k: usize, sp: [f32; 3]) -> [f32; 3] {
     let [nx, ny, nz] = vol.dims;
     let c = vol.data[vol.index(i, j, k)];
-    let at = |di: i64, dj: i64, dk: i64| -> f32 {
-        let ii = (i as i64 + di).clamp(0, nx as i64 - 1) as usize;
-        let jj = (j as i64 + dj).clamp(0, ny as i64 - 1) as usize;
-        let kk = (k as i64 + dk).clamp(0, nz as i64 - 1) as usize;
-        let v = vol.data[vol.index(ii, jj, kk)];
-        if v.is_finite() {
-            v
-        } else {
-            c
+    // the 3x3x3 neighbourhood, read once (direct offsets inside the volume,
+    // clamped at its borders), missing samples replaced by the centre
+    let mut n = [0f32; 27];
+    let interior = i > 0 && j > 0 && k > 0 && i + 1 < nx && j + 1 < ny && k + 1 < nz;
+    let mut m = 0;
+    for dk in -1i64..=1 {
+        for dj in -1i64..=1 {
+            for di in -1i64..=1 {
+                let v = if interior {
+                    let idx = vol.index(i, j, k) as i64 + (dk * ny as i64 + dj) * nx as i64 + di;
+                    vol.data[idx as usize]
+                } else {
+                    let ii = (i as i64 + di).clamp(0, nx as i64 - 1) as usize;
+                    let jj = (j as i64 + dj).clamp(0, ny as i64 - 1) as usize;
+                    let kk = (k as i64 + dk).clamp(0, nz as i64 - 1) as usize;
+                    vol.data[vol.index(ii, jj, kk)]
+                };
+                n[m] = if v.is_finite() { v } else { c };
+                m += 1;
+            }
         }
-    };
+    }
+    let at =
+        |di: i64, dj: i64, dk: i64| -> f32 { n[((dk + 1) * 9 + (dj + 1) * 3 + (di + 1)) as usize] };
     const S: [f32; 3] = [1.0, 2.0, 1.0];
     let mut g = [0f32; 3];
     for a in -1i64..=1 {
