@@ -187,3 +187,44 @@ fn refine_kernel_matches_its_twin() {
         }
     }
 }
+
+/// `pss mesh` of a volume: marching cubes' topology with the vertices on the
+/// refined surface stays watertight (closed, manifold, oriented, nothing
+/// degenerate), one component of the right genus, and its vertices are
+/// nearer the exact surface than marching cubes' own.
+#[test]
+fn refined_marching_cubes_is_watertight_and_more_accurate() {
+    for (shape, euler) in [(Shape::Sphere, 2), (Shape::Torus, 0)] {
+        let spec = Spec {
+            spacing: [1.0, 1.0, 1.3],
+            ..Spec::cube(shape, 48)
+        };
+        let vol = spec.sample();
+        for backend in backends() {
+            let (m, kept) = pss::extract::refined_marching_cubes(
+                &vol,
+                &ExtractOptions::iso(127.5),
+                &backend,
+                &|_, _, _| {},
+            )
+            .unwrap();
+            let q = m.quality();
+            assert!(q.is_watertight(), "{shape:?}: {q:?}");
+            assert_eq!((q.components, q.euler), (1, euler), "{shape:?}: {q:?}");
+            let unit = vol.voxel_unit();
+            let verts: Vec<[f64; 3]> = m.pos.iter().map(|p| p.map(|x| x as f64)).collect();
+            let mc = pss_core::mesh::marching_cubes(&vol, 127.5);
+            let mcv: Vec<[f64; 3]> = mc.pos.iter().map(|p| p.map(|x| x as f64)).collect();
+            let (r, r0) = (rms_of(&spec, &verts, unit), rms_of(&spec, &mcv, unit));
+            eprintln!(
+                "{shape:?} on {}: refined MC rms {r:.4} (kept {kept}) vs MC {r0:.4}",
+                backend.device()
+            );
+            assert!(
+                r < 0.8 * r0,
+                "{shape:?}: refined {r} not below marching cubes' {r0}"
+            );
+            assert!(kept * 100 < m.pos.len(), "{kept} of {} kept", m.pos.len());
+        }
+    }
+}

@@ -75,15 +75,26 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
         pss_core::mesh::marching_cubes(&vol, iso as f32)
     } else {
         let backend = a.backend.open()?;
-        let pts = if volume {
+        if volume {
+            // marching cubes' closed topology, every vertex on the refined surface
             let vol = read_for_extraction(&a.input, &a.raw)?;
             let opts = a.pss.options()?;
-            pss::extract(&vol, &opts, &backend, &|_, _, _| {})
-                .map_err(blame(&a.input, "meshing"))?
-                .points
-        } else {
+            let pb = progress_bar();
+            let progress = report_to(&pb);
+            let (m, kept) = pss::extract::refined_marching_cubes(&vol, &opts, &backend, &progress)
+                .map_err(blame(&a.input, "meshing"))?;
+            pb.finish_and_clear();
+            if kept > 0 {
+                crate::note!(
+                    "pss: {}: {kept} of {} vertices kept their marching-cubes position (the refinement could not place them within a voxel)",
+                    a.input.display(),
+                    m.pos.len()
+                );
+            }
+            return finish_mesh(&a, &m, t);
+        }
+        let pts = {
             let cloud = read_cloud(&a.input)?;
-            check_cloud_memory(&a.input, &cloud)?;
             check_cloud_memory(&a.input, &cloud)?;
             let opts = pss::project::ProjectOptions {
                 h: a.pss.h,
@@ -101,6 +112,11 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             ))
         })?
     };
+    finish_mesh(&a, &m, t)
+}
+
+/// Writes the mesh to every output and reports its quality.
+fn finish_mesh(a: &MeshArgs, m: &pss_core::mesh::Mesh, t: Instant) -> Result<()> {
     let mesh_s = t.elapsed().as_secs_f64();
     let q = m.quality();
     for o in &a.output {

@@ -368,6 +368,70 @@ pub fn refine_width(vol: &Volume, wts: &weights::Weights, params: &Params) -> (f
     ((1.25 + 2.5 * nu).clamp(1.25, 3.0), nu)
 }
 
+/// A watertight mesh of the iso-surface: marching cubes' topology (closed,
+/// manifold, consistently oriented) with every vertex moved onto the
+/// refined surface (section 4b) and given its normal. A vertex the
+/// refinement cannot place, or would move more than a voxel (a fold, a thin
+/// sheet), keeps its marching-cubes position; returns the mesh and how many
+/// vertices kept it.
+pub fn refined_marching_cubes(
+    vol: &Volume,
+    opts: &ExtractOptions,
+    backend: &Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(pss_core::mesh::Mesh, usize), ExtractError> {
+    let SurfaceOpt::Iso(iso) = opts.surface else {
+        return Err(ExtractError::BadOption(
+            "a refined marching-cubes mesh follows an iso-surface: it needs --iso".into(),
+        ));
+    };
+    let (params, surface, _) = resolve(vol, opts)?;
+    let mut mesh = pss_core::mesh::marching_cubes(vol, iso as f32);
+    if mesh.pos.is_empty() {
+        return Err(ExtractError::NoCandidates);
+    }
+    let wts = weights::compute_with_progress(vol, surface, progress);
+    let ropts = ExtractOptions {
+        refine: Some(opts.refine.unwrap_or_default()),
+        ..opts.clone()
+    };
+    let mut stats = Stats::default();
+    let Some((rp, iso32)) = refine_params(vol, &ropts, &params, surface, &wts, &mut stats)? else {
+        unreachable!("the refinement was asked for")
+    };
+    drop(wts);
+    let (unit, o) = (vol.voxel_unit(), vol.origin);
+    let pos: Vec<[f32; 4]> = mesh
+        .pos
+        .iter()
+        .map(|p| {
+            let k = [0, 1, 2].map(|a| ((p[a] as f64 - o[a]) / unit) as f32);
+            [k[0], k[1], k[2], 0.0]
+        })
+        .collect();
+    let nrm: Vec<[f32; 4]> = mesh.nrm.iter().map(|n| [n[0], n[1], n[2], 1.0]).collect();
+    let (rpos, rnrm, _) = run_refine(backend, &rp, &vol.data, iso32, &pos, &nrm, progress)?;
+    let mut kept = 0;
+    // marching cubes' own positions are distinct; a refined vertex that lands
+    // on a position already taken keeps its own, so no two vertices coincide
+    let mut taken: std::collections::HashSet<[u32; 3]> =
+        mesh.pos.iter().map(|p| p.map(f32::to_bits)).collect();
+    for i in 0..mesh.pos.len() {
+        // refined and within a voxel of the marching-cubes vertex
+        if rpos[i][3] > 0.0 && rpos[i][3] <= 1.0 {
+            let p = [0, 1, 2].map(|a| (o[a] + rpos[i][a] as f64 * unit) as f32);
+            if taken.insert(p.map(f32::to_bits)) {
+                taken.remove(&mesh.pos[i].map(f32::to_bits));
+                mesh.pos[i] = p;
+                mesh.nrm[i] = [rnrm[i][0], rnrm[i][1], rnrm[i][2]];
+                continue;
+            }
+        }
+        kept += 1;
+    }
+    Ok((mesh, kept))
+}
+
 /// Runs the refinement over all points in chunks, on the backend. A point it
 /// cannot refine keeps its input position and normal (quality 0) and is
 /// counted (the third value).
