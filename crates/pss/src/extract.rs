@@ -277,9 +277,8 @@ fn refine_params(
     opts: &ExtractOptions,
     params: &Params,
     surface: Surface,
-    wts: &weights::Weights,
-    stats: &mut Stats,
-) -> Result<Option<(Params, f32)>, ExtractError> {
+    near: &[[f32; 4]],
+) -> Result<Option<Refine>, ExtractError> {
     let Some(r) = opts.refine else {
         return Ok(None);
     };
@@ -291,12 +290,13 @@ fn refine_params(
             ))
         }
     };
+    let mut noise_to_slope = None;
     let h = match r.h {
         Some(h) if opts.world_units => h / vol.voxel_unit(),
         Some(h) => h,
         None => {
-            let (h, nu) = refine_width(vol, wts, params);
-            stats.noise_to_slope = Some(nu);
+            let (h, nu) = refine_width(vol, near, params);
+            noise_to_slope = Some(nu);
             h
         }
     };
@@ -306,8 +306,8 @@ fn refine_params(
         )));
     }
     check_iterations("refinement iterations", r.iters).map_err(ExtractError::BadOption)?;
-    Ok(Some((
-        Params {
+    Ok(Some(Refine {
+        params: Params {
             h: h as f32,
             rho: (2.0 * h * (1.0 - 5e-6)) as f32,
             pred_iters: r.iters as i32,
@@ -315,23 +315,33 @@ fn refine_params(
             ..*params
         },
         iso,
-    )))
+        noise_to_slope,
+    }))
+}
+
+/// What the refinement runs with (from [`refine_params`]).
+struct Refine {
+    /// Kernel units; dims of the whole volume (a brick sets its own).
+    params: Params,
+    iso: f32,
+    /// When the width was chosen from the noise: the noise over the slope.
+    noise_to_slope: Option<f64>,
 }
 
 /// The refinement's width from the volume's noise (docs/ALGORITHM.md
 /// section 4b): `h = clamp(1.25 + 2.5 nu, 1.25, 3)` voxels, where `nu` is
-/// the noise's standard deviation over the median gradient magnitude of the
-/// candidates, a voxel's position noise in voxels. The noise is the median
-/// absolute response of the `[1, -2, 1]^3` filter at the candidates (which
-/// a field smooth at the voxel scale does not excite) over 0.6745
-/// sqrt(216). Returns (h, nu); at most 200,000 candidates are looked at.
-pub fn refine_width(vol: &Volume, wts: &weights::Weights, params: &Params) -> (f64, f64) {
+/// the noise's standard deviation over the median gradient magnitude at the
+/// voxels nearest the points `near` (kernel units: the candidates, or a
+/// mesh's vertices), a voxel's position noise in voxels. The noise is the
+/// median absolute response of the `[1, -2, 1]^3` filter there (which a
+/// field smooth at the voxel scale does not excite) over 0.6745 sqrt(216).
+/// Returns (h, nu); at most 200,000 points are looked at.
+pub fn refine_width(vol: &Volume, near: &[[f32; 4]], params: &Params) -> (f64, f64) {
     use rayon::prelude::*;
     let [nx, ny, nz] = vol.dims;
     let ks = vol.kernel_spacing();
-    let stride = wts.pos.len().div_ceil(200_000).max(1);
-    let samples: Vec<(f64, f64)> = wts
-        .pos
+    let stride = near.len().div_ceil(200_000).max(1);
+    let samples: Vec<(f64, f64)> = near
         .par_iter()
         .step_by(stride)
         .filter_map(|q| {
@@ -390,16 +400,6 @@ pub fn refined_marching_cubes(
     if mesh.pos.is_empty() {
         return Err(ExtractError::NoCandidates);
     }
-    let wts = weights::compute_with_progress(vol, surface, progress);
-    let ropts = ExtractOptions {
-        refine: Some(opts.refine.unwrap_or_default()),
-        ..opts.clone()
-    };
-    let mut stats = Stats::default();
-    let Some((rp, iso32)) = refine_params(vol, &ropts, &params, surface, &wts, &mut stats)? else {
-        unreachable!("the refinement was asked for")
-    };
-    drop(wts);
     let (unit, o) = (vol.voxel_unit(), vol.origin);
     let pos: Vec<[f32; 4]> = mesh
         .pos
@@ -410,7 +410,19 @@ pub fn refined_marching_cubes(
         })
         .collect();
     let nrm: Vec<[f32; 4]> = mesh.nrm.iter().map(|n| [n[0], n[1], n[2], 1.0]).collect();
-    let (rpos, rnrm, _) = run_refine(backend, &rp, &vol.data, iso32, &pos, &nrm, progress)?;
+    // the width from the noise at the candidates, as extraction chooses it
+    // (at the voxels nearest the vertices the estimate reads 2.5x higher on
+    // the MNI brain: the surface passes right by them)
+    let ropts = ExtractOptions {
+        refine: Some(opts.refine.unwrap_or_default()),
+        ..opts.clone()
+    };
+    let near = weights::compute_with_progress(vol, surface, progress).pos;
+    let Some(r) = refine_params(vol, &ropts, &params, surface, &near)? else {
+        unreachable!("the refinement was asked for")
+    };
+    drop(near);
+    let (rpos, rnrm, _) = run_refine(backend, &r.params, &vol.data, r.iso, &pos, &nrm, progress)?;
     let mut kept = 0;
     // marching cubes' own positions are distinct; a refined vertex that lands
     // on a position already taken keeps its own, so no two vertices coincide
@@ -863,18 +875,20 @@ pub fn extract_each(
         return Err(ExtractError::NoCandidates);
     }
 
-    let refine = refine_params(vol, opts, &params, surface, &wts, &mut stats)?;
+    let refine = refine_params(vol, opts, &params, surface, &wts.pos)?;
     let plan = match &refine {
         None => plan_bricks(vol, &params, backend, opts.max_memory)?,
         // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
         // their candidate, and keeps the values beside the weights
-        Some((rp, _)) => {
-            let reach = (2.0 * params.rho + params.b).max(params.rho + params.b + 2.0 * rp.rho);
+        Some(r) => {
+            let reach =
+                (2.0 * params.rho + params.b).max(params.rho + params.b + 2.0 * r.params.rho);
             plan_bricks_for(vol, &params, backend, opts.max_memory, reach as f64, 8)?
         }
     };
-    if let Some((rp, _)) = &refine {
-        stats.refine_h = Some(rp.h as f64 * vol.voxel_unit());
+    if let Some(r) = &refine {
+        stats.refine_h = Some(r.params.h as f64 * vol.voxel_unit());
+        stats.noise_to_slope = r.noise_to_slope;
     }
     stats.bricks = plan.len();
     // the kernels' positions are in voxel units relative to the origin
@@ -936,7 +950,10 @@ pub fn extract_each(
             stats.dropped_corrector += before - bpp.len();
             stats.moved_corrector += bpp.iter().filter(|q| q[3] > eps).count();
         }
-        if let Some((rp, iso)) = &refine {
+        if let Some(Refine {
+            params: rp, iso, ..
+        }) = &refine
+        {
             let t = Instant::now();
             let mut rbp = *rp;
             rbp.dims = bp.dims;
