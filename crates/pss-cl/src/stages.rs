@@ -60,10 +60,7 @@ pub struct VolumeStages<'r> {
     rt: &'r Runtime,
     params: Buffer<u32>,
     cands: CandBuffers,
-    pos: Buffer<f32>,
-    nrm: Buffer<f32>,
-    out_p: Buffer<f32>,
-    out_n: Buffer<f32>,
+    io: ItemBuffers,
     predictor: Kernel,
     corrector: Kernel,
 }
@@ -75,17 +72,7 @@ impl<'r> VolumeStages<'r> {
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;
         let cands = upload_candidates(&q, cands).map_err(&e)?;
-        let points = |fl| {
-            Buffer::<f32>::builder()
-                .queue(q.clone())
-                .flags(fl)
-                .len(4 * CHUNK)
-                .build()
-        };
-        let pos = points(flags::MEM_READ_ONLY).map_err(&e)?;
-        let nrm = points(flags::MEM_READ_ONLY).map_err(&e)?;
-        let out_p = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
-        let out_n = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
+        let io = ItemBuffers::new(&q).map_err(&e)?;
         let kernel = |name: &str| {
             Kernel::builder()
                 .program(&rt.program)
@@ -97,10 +84,10 @@ impl<'r> VolumeStages<'r> {
                 .arg(&cands.cells)
                 .arg(cands.grid)
                 .arg(&params)
-                .arg(&pos)
-                .arg(&nrm)
-                .arg(&out_p)
-                .arg(&out_n)
+                .arg(&io.in0)
+                .arg(&io.in1)
+                .arg(&io.out0)
+                .arg(&io.out1)
                 .arg(0u32)
                 .build()
         };
@@ -110,10 +97,7 @@ impl<'r> VolumeStages<'r> {
             rt,
             params,
             cands,
-            pos,
-            nrm,
-            out_p,
-            out_n,
+            io,
             predictor,
             corrector,
         })
@@ -150,16 +134,7 @@ impl<'r> VolumeStages<'r> {
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
         let _ = (&self.params, &self.cands.soa, &self.cands.cells);
-        run_chunk(
-            self.rt,
-            kernel,
-            8,
-            (&self.pos, &self.nrm, &self.out_p, &self.out_n),
-            pos,
-            nrm,
-            out_p,
-            out_n,
-        )
+        run_chunk(self.rt, kernel, 8, &self.io, pos, nrm, out_p, out_n)
     }
 }
 
@@ -186,10 +161,7 @@ pub struct RefineStage<'r> {
     rt: &'r Runtime,
     _params: Buffer<u32>,
     _values: Buffer<f32>,
-    pos: Buffer<f32>,
-    nrm: Buffer<f32>,
-    out_p: Buffer<f32>,
-    out_n: Buffer<f32>,
+    io: ItemBuffers,
     kernel: Kernel,
 }
 
@@ -206,17 +178,7 @@ impl<'r> RefineStage<'r> {
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;
         let values = upload_padded(&q, values).map_err(&e)?;
-        let points = |fl| {
-            Buffer::<f32>::builder()
-                .queue(q.clone())
-                .flags(fl)
-                .len(4 * CHUNK)
-                .build()
-        };
-        let pos = points(flags::MEM_READ_ONLY).map_err(&e)?;
-        let nrm = points(flags::MEM_READ_ONLY).map_err(&e)?;
-        let out_p = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
-        let out_n = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
+        let io = ItemBuffers::new(&q).map_err(&e)?;
         let kernel = Kernel::builder()
             .program(&rt.program)
             .name("refine")
@@ -225,10 +187,10 @@ impl<'r> RefineStage<'r> {
             .local_work_size(LOCAL_SIZE)
             .arg(&values)
             .arg(&params)
-            .arg(&pos)
-            .arg(&nrm)
-            .arg(&out_p)
-            .arg(&out_n)
+            .arg(&io.in0)
+            .arg(&io.in1)
+            .arg(&io.out0)
+            .arg(&io.out1)
             .arg(0u32)
             .arg(iso)
             .build()
@@ -237,10 +199,7 @@ impl<'r> RefineStage<'r> {
             rt,
             _params: params,
             _values: values,
-            pos,
-            nrm,
-            out_p,
-            out_n,
+            io,
             kernel,
         })
     }
@@ -253,16 +212,7 @@ impl<'r> RefineStage<'r> {
         out_p: &mut [[f32; 4]],
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
-        run_chunk(
-            self.rt,
-            &self.kernel,
-            6,
-            (&self.pos, &self.nrm, &self.out_p, &self.out_n),
-            pos,
-            nrm,
-            out_p,
-            out_n,
-        )
+        run_chunk(self.rt, &self.kernel, 6, &self.io, pos, nrm, out_p, out_n)
     }
 }
 
@@ -272,10 +222,7 @@ pub struct CloudStages<'r> {
     _params: Buffer<u32>,
     _soa: Buffer<f32>,
     _start: Buffer<u32>,
-    pos: Buffer<f32>,
-    hint: Buffer<f32>,
-    out_p: Buffer<f32>,
-    out_n: Buffer<f32>,
+    io: ItemBuffers,
     project: Kernel,
 }
 
@@ -289,21 +236,10 @@ impl<'r> CloudStages<'r> {
     ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
-        let ro = flags::MEM_READ_ONLY;
         let params = upload_params(&q, params).map_err(&e)?;
         let soa_buf = upload(&q, soa).map_err(&e)?;
         let start_buf = upload(&q, start).map_err(&e)?;
-        let points = |fl| {
-            Buffer::<f32>::builder()
-                .queue(q.clone())
-                .flags(fl)
-                .len(4 * CHUNK)
-                .build()
-        };
-        let pos = points(ro).map_err(&e)?;
-        let hint = points(ro).map_err(&e)?;
-        let out_p = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
-        let out_n = points(flags::MEM_WRITE_ONLY).map_err(&e)?;
+        let io = ItemBuffers::new(&q).map_err(&e)?;
         let project = Kernel::builder()
             .program(&rt.program)
             .name("project")
@@ -313,10 +249,10 @@ impl<'r> CloudStages<'r> {
             .arg(&soa_buf)
             .arg(&start_buf)
             .arg(&params)
-            .arg(&pos)
-            .arg(&hint)
-            .arg(&out_p)
-            .arg(&out_n)
+            .arg(&io.in0)
+            .arg(&io.in1)
+            .arg(&io.out0)
+            .arg(&io.out1)
             .arg(0u32)
             .build()
             .map_err(&e)?;
@@ -325,10 +261,7 @@ impl<'r> CloudStages<'r> {
             _params: params,
             _soa: soa_buf,
             _start: start_buf,
-            pos,
-            hint,
-            out_p,
-            out_n,
+            io,
             project,
         })
     }
@@ -341,16 +274,7 @@ impl<'r> CloudStages<'r> {
         out_p: &mut [[f32; 4]],
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
-        run_chunk(
-            self.rt,
-            &self.project,
-            7,
-            (&self.pos, &self.hint, &self.out_p, &self.out_n),
-            pos,
-            hint,
-            out_p,
-            out_n,
-        )
+        run_chunk(self.rt, &self.project, 7, &self.io, pos, hint, out_p, out_n)
     }
 }
 
@@ -796,6 +720,33 @@ fn run_pixels(
     Ok(())
 }
 
+/// The device side of a chunk of per-item stages: two float4 inputs and two
+/// float4 outputs of [`CHUNK`] items each.
+struct ItemBuffers {
+    in0: Buffer<f32>,
+    in1: Buffer<f32>,
+    out0: Buffer<f32>,
+    out1: Buffer<f32>,
+}
+
+impl ItemBuffers {
+    fn new(q: &ocl::Queue) -> ocl::Result<ItemBuffers> {
+        let points = |fl| {
+            Buffer::<f32>::builder()
+                .queue(q.clone())
+                .flags(fl)
+                .len(4 * CHUNK)
+                .build()
+        };
+        Ok(ItemBuffers {
+            in0: points(flags::MEM_READ_ONLY)?,
+            in1: points(flags::MEM_READ_ONLY)?,
+            out0: points(flags::MEM_WRITE_ONLY)?,
+            out1: points(flags::MEM_WRITE_ONLY)?,
+        })
+    }
+}
+
 /// Writes two float4 inputs, runs `kernel` on `n` items (its count argument
 /// at `count_arg`), reads two float4 outputs.
 #[allow(clippy::too_many_arguments)]
@@ -803,7 +754,7 @@ fn run_chunk(
     rt: &Runtime,
     kernel: &Kernel,
     count_arg: u32,
-    (b_in0, b_in1, b_out0, b_out1): (&Buffer<f32>, &Buffer<f32>, &Buffer<f32>, &Buffer<f32>),
+    io: &ItemBuffers,
     in0: &[[f32; 4]],
     in1: &[[f32; 4]],
     out0: &mut [[f32; 4]],
@@ -815,12 +766,12 @@ fn run_chunk(
         return Ok(());
     }
     let e = rt.err();
-    b_in0
+    io.in0
         .write(bytemuck::cast_slice(in0))
         .len(4 * n)
         .enq()
         .map_err(&e)?;
-    b_in1
+    io.in1
         .write(bytemuck::cast_slice(in1))
         .len(4 * n)
         .enq()
@@ -837,12 +788,12 @@ fn run_chunk(
             .enq()
             .map_err(&e)?
     };
-    b_out0
+    io.out0
         .read(bytemuck::cast_slice_mut(out0))
         .len(4 * n)
         .enq()
         .map_err(&e)?;
-    b_out1
+    io.out1
         .read(bytemuck::cast_slice_mut(out1))
         .len(4 * n)
         .enq()
