@@ -24,7 +24,9 @@ inline int fit_poly(const Cands* C, __constant const Params* P,
     for (int m = 0; m < 4; ++m) acc.r[m] = 0.f;
     int8 inside = 0;
     FOR_CAND_LANES(C, q, px, py, pz, wi, dx, dy, dz, dd, in, {
-        float8 qw = select((float8)(0.f), a1 * wi + a2 * exp_neg(-dd * inv_h2), in);
+        // the predictor's weights are the voxels' alone (a2 = 0: the same
+        // floats without the exponential)
+        float8 qw = select((float8)(0.f), a2 == 0.f ? wi : a1 * wi + a2 * exp_neg(-dd * inv_h2), in);
         float8 x = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
         float8 y = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
         float8 z = dx * n.x + dy * n.y + dz * n.z;

@@ -6,11 +6,13 @@
 //! - [`cpu`]: the CPU reference twins of the OpenCL kernels.
 //! - [`synth`]: analytic volumes with exact surfaces.
 //! - [`mc`]: marching-cubes edge vertices, the classic baseline.
+//! - [`bvh`]: ray casting a triangle mesh, the ground truth for rendering tests.
 
 // The CPU twins mirror the kernels line by line: `!(x > 0.0)` is the
 // kernels' NaN-rejecting test and index loops keep the kernels' shape.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
+pub mod bvh;
 pub mod candidates;
 pub mod cpu;
 pub mod grid;

@@ -135,6 +135,94 @@ fn trilinear(m: &[f32], dims: [usize; 3], x: f32, y: f32, z: f32) -> f32 {
     lerp(y0, y1, fz)
 }
 
+/// The distance band's weight of voxel `idx` (`[f, k, tau]`, spacing `sp` in
+/// voxel units): `exp(-d^2 / k^2)` for `|d| < tau`, `d = (v - f) / |grad v|`;
+/// 0 outside the band and for missing samples; -1 marks a voxel at the
+/// iso-value whose gradient vanishes.
+fn distance_weight(vol: &Volume, sp: [f32; 3], [value, k, tau]: [f32; 3], idx: usize) -> f32 {
+    let f = vol.data[idx];
+    if !f.is_finite() {
+        return 0.0;
+    }
+    let [nx, ny, _] = vol.dims;
+    let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+    let g = norm3(sobel_gradient_in(vol, i, j, kk, sp));
+    if !(g > 0.0) || !g.is_finite() {
+        return if f == value { -1.0 } else { 0.0 };
+    }
+    let d = (f - value) / g;
+    if d.abs() < tau {
+        (-(d * d) / (k * k)).exp()
+    } else {
+        0.0
+    }
+}
+
+/// Edge of the blocks of [`SkipBound`] (voxels).
+const SKIP_BLOCK: usize = 8;
+
+/// A bound that lets the distance band skip the Sobel gradient far from the
+/// surface, with the same weights: in a block of `SKIP_BLOCK^3` voxels whose
+/// values (the block grown by the one voxel Sobel reads, finite values only)
+/// span `hi - lo`, every Sobel component is at most `(hi - lo) / (2 s_a)`, so
+/// `|grad| <= (hi - lo) / 2 * sqrt(sum 1 / s_a^2)`, and a voxel with `|v - f|
+/// >= tau` times that bound has `|d| >= tau`: no weight. The margin (1e-3)
+/// covers the float32 rounding of the gradient and of `d`.
+struct SkipBound {
+    nb: [usize; 3],
+    /// Per block: `tau * bound * (1 + 1e-3)`; 0 where nothing may be skipped.
+    far: Vec<f64>,
+}
+
+impl SkipBound {
+    fn new(vol: &Volume, sp: [f32; 3], tau: f32) -> SkipBound {
+        let [nx, ny, nz] = vol.dims;
+        let nb = [nx, ny, nz].map(|n| n.div_ceil(SKIP_BLOCK));
+        let c = 0.5
+            * (0..3)
+                .map(|a| 1.0 / (sp[a] as f64).powi(2))
+                .sum::<f64>()
+                .sqrt();
+        let far = (0..nb[0] * nb[1] * nb[2])
+            .into_par_iter()
+            .map(|b| {
+                let (bi, bj, bk) = (b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1]));
+                let lo3 = [bi, bj, bk].map(|x| (x * SKIP_BLOCK).saturating_sub(1));
+                let hi3 =
+                    [(bi, nx), (bj, ny), (bk, nz)].map(|(x, n)| ((x + 1) * SKIP_BLOCK + 1).min(n));
+                let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                for k in lo3[2]..hi3[2] {
+                    for j in lo3[1]..hi3[1] {
+                        let row = vol.index(lo3[0], j, k);
+                        for &v in &vol.data[row..row + (hi3[0] - lo3[0])] {
+                            if v.is_finite() {
+                                lo = lo.min(v);
+                                hi = hi.max(v);
+                            }
+                        }
+                    }
+                }
+                let bound = (hi as f64 - lo as f64) * c * tau as f64 * (1.0 + 1e-3);
+                if bound.is_finite() {
+                    bound
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .collect();
+        SkipBound { nb, far }
+    }
+
+    /// Whether voxel `(i, j, k)`, `d = v - f` from the iso-value, certainly
+    /// lies outside the band. A voxel at the iso-value is never skipped
+    /// (its gradient may vanish, which is counted).
+    fn far(&self, d: f32, i: usize, j: usize, k: usize) -> bool {
+        let b = ((k / SKIP_BLOCK) * self.nb[1] + j / SKIP_BLOCK) * self.nb[0] + i / SKIP_BLOCK;
+        let d = (d as f64).abs();
+        d > 0.0 && d >= self.far[b]
+    }
+}
+
 /// `f(idx)` for every voxel, in parallel, a few slices at a time, telling
 /// `progress` the slices done after each group (from the calling thread).
 fn per_voxel<T: Send>(
@@ -187,24 +275,15 @@ pub fn compute_with_progress(
             })
             .collect(),
         Surface::IsoDistance { value, k, tau } => {
+            let skip = SkipBound::new(vol, sp, tau);
             // -1 marks a voxel at the iso-value whose gradient vanishes
             let mut w: Vec<f32> = per_voxel(vol, "weights", progress, |idx| {
                 let f = vol.data[idx];
-                if !f.is_finite() {
+                let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                if f.is_finite() && skip.far(f - value, i, j, kk) {
                     return 0.0;
                 }
-                let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-                // value per voxel unit: the kernels' spacing is in voxel units
-                let g = norm3(sobel_gradient_in(vol, i, j, kk, sp));
-                if !(g > 0.0) || !g.is_finite() {
-                    return if f == value { -1.0 } else { 0.0 };
-                }
-                let d = (f - value) / g;
-                if d.abs() < tau {
-                    (-(d * d) / (k * k)).exp()
-                } else {
-                    0.0
-                }
+                distance_weight(vol, sp, [value, k, tau], idx)
             });
             at_iso_flat = w
                 .par_iter_mut()
@@ -316,5 +395,87 @@ pub fn compute_with_progress(
         pos,
         nrm,
         zero_gradient,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The skip bound changes no weight: every voxel of noisy, stepped and
+    /// flat volumes with missing samples and anisotropic spacing gets
+    /// exactly what the Sobel gradient at every voxel gives.
+    #[test]
+    fn skipping_far_voxels_keeps_every_weight() {
+        let dims = [37usize, 29, 23];
+        let n = dims[0] * dims[1] * dims[2];
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for case in 0..4 {
+            let mut data = vec![0f32; n];
+            for (idx, v) in data.iter_mut().enumerate() {
+                let (i, j, k) = (
+                    idx % dims[0],
+                    (idx / dims[0]) % dims[1],
+                    idx / (dims[0] * dims[1]),
+                );
+                let r = (((i as f32 - 18.0) * 0.7).powi(2)
+                    + ((j as f32 - 14.0) * 1.3).powi(2)
+                    + (k as f32 - 11.0).powi(2))
+                .sqrt();
+                *v = match case {
+                    0 => 100.0 - 6.0 * r + 3.0 * rnd(), // smooth ramp with noise
+                    1 => {
+                        if r < 8.0 {
+                            200.0
+                        } else {
+                            10.0
+                        }
+                    } // a step
+                    2 => {
+                        if i < 20 {
+                            50.0
+                        } else {
+                            50.0 + (i - 20) as f32 * 0.01
+                        }
+                    } // flat, then a gentle slope
+                    _ => (r * 0.9).sin() * 40.0 + 50.0, // several shells
+                };
+                if rnd() < 0.01 {
+                    *v = f32::NAN;
+                }
+            }
+            let vol = Volume {
+                dims,
+                spacing: [0.8, 1.0, 2.1],
+                origin: [0.0; 3],
+                data,
+                dtype: crate::DType::F32,
+            };
+            let sp = vol.kernel_spacing();
+            for iso in [50.0f32, 60.0, 100.0] {
+                let (k, tau) = (1.0, 1.0);
+                let got = compute(&vol, Surface::IsoDistance { value: iso, k, tau });
+                let mut flat = 0;
+                for idx in 0..n {
+                    let mut want = distance_weight(&vol, sp, [iso, k, tau], idx);
+                    if want < 0.0 {
+                        flat += 1;
+                        want = 0.0;
+                    }
+                    assert_eq!(
+                        got.w[idx].to_bits(),
+                        want.to_bits(),
+                        "case {case} iso {iso} voxel {idx}"
+                    );
+                }
+                assert!(got.zero_gradient >= flat);
+            }
+        }
     }
 }

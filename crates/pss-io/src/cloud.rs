@@ -799,6 +799,165 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     Ok(cloud)
 }
 
+/// A PLY mesh: its vertices as a cloud (as [`read`] gives them) and its
+/// faces (element `face`, list `vertex_indices` or `vertex_index`), polygons
+/// split into fans of triangles. Refused when the file has no faces, when a
+/// face names a vertex the file does not have, or when a vertex is not
+/// finite (the faces' indices would not match the cloud's).
+pub fn read_mesh(path: &Path) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
+    let cloud = read(path)?;
+    if cloud.dropped_nan > 0 {
+        return Err(InputError::new(
+            path,
+            format!(
+                "{} vertices are not finite: the faces cannot be kept",
+                cloud.dropped_nan
+            ),
+        ));
+    }
+    let mut src = Source::open(path)?;
+    let raw = src.read_at(path, 0, src.len() as usize)?;
+    let inflated;
+    let bytes: &[u8] = if raw.starts_with(&[0x1f, 0x8b]) {
+        inflated = inflate_within(
+            path,
+            &raw,
+            available_memory().map_or(u64::MAX / 2, |a| a / 2),
+        )?;
+        &inflated
+    } else {
+        &raw
+    };
+    if !bytes.starts_with(b"ply") {
+        return Err(InputError::new(path, "faces are read from PLY files only"));
+    }
+    let h = parse_ply_header(path, bytes)?;
+    let fi = h
+        .elements
+        .iter()
+        .position(|e| e.name == "face")
+        .ok_or_else(|| InputError::new(path, "PLY has no face element"))?;
+    let li = h.elements[fi]
+        .props
+        .iter()
+        .position(|p| matches!(p, Prop::List(..)))
+        .ok_or_else(|| InputError::new(path, "PLY faces have no vertex index list"))?;
+    let nv = cloud.len();
+    let mut tri = Vec::new();
+    let mut poly: Vec<f64> = Vec::new();
+    let mut emit = |poly: &[f64], r: usize| -> Result<(), InputError> {
+        for &v in poly {
+            if !(v >= 0.0 && v < nv as f64) || v.fract() != 0.0 {
+                return Err(InputError::new(
+                    path,
+                    format!("face {r} names vertex {v}, but there are {nv}"),
+                ));
+            }
+        }
+        for k in 2..poly.len() {
+            tri.push([poly[0] as u32, poly[k - 1] as u32, poly[k] as u32]);
+        }
+        Ok(())
+    };
+    if h.format == Format::Ascii {
+        let text = std::str::from_utf8(&bytes[h.body.min(bytes.len())..])
+            .map_err(|_| InputError::new(path, "ascii PLY body is not text"))?;
+        let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+        for e in h.elements[..fi].iter().filter(|e| !e.props.is_empty()) {
+            for _ in 0..e.count {
+                lines.next().ok_or_else(|| {
+                    InputError::new(path, format!("truncated in element {}", e.name))
+                })?;
+            }
+        }
+        for r in 0..h.elements[fi].count {
+            let l = lines
+                .next()
+                .ok_or_else(|| InputError::new(path, format!("truncated: face {r}")))?;
+            let toks: Vec<&str> = l.split_whitespace().collect();
+            let mut k = 0;
+            for (pi, p) in h.elements[fi].props.iter().enumerate() {
+                let bad = || InputError::new(path, format!("face {r}: bad values {l:?}"));
+                match p {
+                    Prop::Scalar(..) => k += 1,
+                    Prop::List(..) => {
+                        let n: usize = toks.get(k).and_then(|t| t.parse().ok()).ok_or_else(bad)?;
+                        if n > toks.len().saturating_sub(k + 1) {
+                            return Err(bad());
+                        }
+                        if pi == li {
+                            poly.clear();
+                            for t in &toks[k + 1..k + 1 + n] {
+                                poly.push(t.parse().map_err(|_| bad())?);
+                            }
+                        }
+                        k += 1 + n;
+                    }
+                }
+            }
+            emit(&poly, r)?;
+        }
+    } else {
+        let big = h.format == Format::Be;
+        let mut at = h.body;
+        let short = || InputError::new(path, "truncated: binary PLY data ends early");
+        for (ei, e) in h.elements.iter().enumerate().take(fi + 1) {
+            if ei != fi {
+                if let Some(rec) = e.fixed_record() {
+                    at = e
+                        .count
+                        .checked_mul(rec)
+                        .and_then(|n| n.checked_add(at))
+                        .ok_or_else(short)?;
+                    continue;
+                }
+            }
+            for r in 0..e.count {
+                for (pi, p) in e.props.iter().enumerate() {
+                    match p {
+                        Prop::Scalar(_, t) => at += t.size(),
+                        Prop::List(c, v) => {
+                            if at + c.size() > bytes.len() {
+                                return Err(short());
+                            }
+                            let n = c.read(&bytes[at..], big);
+                            if n < 0.0 {
+                                return Err(InputError::new(
+                                    path,
+                                    format!("element {} record {r}: negative list count", e.name),
+                                ));
+                            }
+                            at += c.size();
+                            let len = n as usize * v.size();
+                            if at + len > bytes.len() {
+                                return Err(short());
+                            }
+                            if ei == fi && pi == li {
+                                poly.clear();
+                                poly.extend(
+                                    (0..n as usize)
+                                        .map(|m| v.read(&bytes[at + m * v.size()..], big)),
+                                );
+                            }
+                            at += len;
+                        }
+                    }
+                }
+                if ei == fi {
+                    if at > bytes.len() {
+                        return Err(short());
+                    }
+                    emit(&poly, r)?;
+                }
+            }
+        }
+    }
+    if tri.is_empty() {
+        return Err(InputError::new(path, "PLY has no triangles"));
+    }
+    Ok((cloud, tri))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn push_vertex(
     cloud: &mut Cloud,

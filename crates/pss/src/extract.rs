@@ -77,7 +77,9 @@ pub struct ExtractOptions {
     pub tau: Option<f64>,
     /// Corrector weight mix; default 0.5.
     pub a1: f64,
-    /// Predictor iterations; default 4.
+    /// Predictor iterations; default 2 (docs/ALGORITHM.md section 7: a
+    /// third and fourth moved the points of analytic volumes and of the MNI
+    /// brain by nothing measurable, and cost 30% of the predictor).
     pub pred_iters: u32,
     /// Corrector iterations; default 3.
     pub corr_iters: u32,
@@ -102,7 +104,7 @@ impl ExtractOptions {
             k: None,
             tau: None,
             a1: 0.5,
-            pred_iters: 4,
+            pred_iters: 2,
             corr_iters: 3,
             refine: None,
             world_units: false,

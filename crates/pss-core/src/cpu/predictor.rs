@@ -25,7 +25,11 @@ pub fn fit_poly(cs: &Candidates, p: &Params, q: Vec3, n: Vec3, a1: f32) -> Optio
             ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
         for l in 0..LANES {
             let (dx, dy, dz) = (b.dx[l], b.dy[l], b.dz[l]);
-            let wl = a1 * b.wi[l] + a2 * exp_neg(-b.dd[l] * inv_h2);
+            let wl = if a2 == 0.0 {
+                b.wi[l]
+            } else {
+                a1 * b.wi[l] + a2 * exp_neg(-b.dd[l] * inv_h2)
+            };
             qw[l] = if b.inside[l] { wl } else { 0.0 };
             x[l] = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
             y[l] = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
@@ -33,7 +37,14 @@ pub fn fit_poly(cs: &Candidates, p: &Params, q: Vec3, n: Vec3, a1: f32) -> Optio
         }
         let active = b.inside.iter().filter(|&&m| m).count();
         count += active as i32;
-        add_lanes(flops::FIT_POLY_LANE, active as u64);
+        add_lanes(
+            if a2 == 0.0 {
+                flops::FIT_POLY_LANE - flops::EXP_NEG - 3
+            } else {
+                flops::FIT_POLY_LANE
+            },
+            active as u64,
+        );
         acc.add(&x, &y, &z, &qw);
     });
     if count < p.min_neighbours {
