@@ -35,9 +35,9 @@ __kernel void point_frame(__global const float* soa, __global const uint* start,
     }
 }
 
-// Smallest s > s_min where the ray o + s d meets g(x, y) = z of the frame
-// (q, n) with coefficients c (x, y scaled by 1/h); INFINITY when none.
-inline float ray_poly(float3 o, float3 d, float3 q, float3 n, float4 c, float inv_h, float s_min) {
+// Both roots s of the ray o + s d and g(x, y) = z of the frame (q, n) with
+// coefficients c (x, y scaled by 1/h), in order; INFINITY for a missing one.
+inline float2 ray_poly_roots(float3 o, float3 d, float3 q, float3 n, float4 c, float inv_h) {
     float3 u, v;
     frame_tangents(n, &u, &v);
     float3 e = o - q;
@@ -48,20 +48,38 @@ inline float ray_poly(float3 o, float3 d, float3 q, float3 n, float4 c, float in
     float a0 = c.x * x0 * x0 + c.y * y0 * y0 + c.z * x0 * y0 + c.w - z0;
     float s1, s2;
     if (fabs(a2) * 1e6f <= fabs(a1)) {
-        if (a1 == 0.f) return INFINITY;
+        if (a1 == 0.f) return (float2)(INFINITY);
         s1 = -a0 / a1;
         s2 = INFINITY;
     } else {
         float disc = a1 * a1 - 4.f * a2 * a0;
-        if (disc < 0.f) return INFINITY;
+        if (disc < 0.f) return (float2)(INFINITY);
         float sq = sqrt(disc);
         float qq = -0.5f * (a1 + (a1 >= 0.f ? sq : -sq));
         s1 = qq / a2;
         s2 = qq != 0.f ? a0 / qq : INFINITY;
     }
-    float lo = fmin(s1, s2), hi = fmax(s1, s2);
-    if (lo > s_min) return lo;
-    if (hi > s_min) return hi;
+    return (float2)(fmin(s1, s2), fmax(s1, s2));
+}
+
+// Smallest s > s_min where the ray meets the polynomial; INFINITY when none.
+inline float ray_poly(float3 o, float3 d, float3 q, float3 n, float4 c, float inv_h, float s_min) {
+    float2 r = ray_poly_roots(o, d, q, n, c, inv_h);
+    if (r.x > s_min) return r.x;
+    if (r.y > s_min) return r.y;
+    return INFINITY;
+}
+
+// The smallest root s > s_min whose point lies inside the ball of squared
+// radius b2 around q (the nearer root of the quadratic often lies outside
+// the ball while the other is the surface); INFINITY when none.
+inline float ray_poly_in_ball(float3 o, float3 d, float3 q, float3 n, float4 c, float inv_h,
+                              float s_min, float b2) {
+    float2 r = ray_poly_roots(o, d, q, n, c, inv_h);
+    float3 e = o + r.x * d - q;
+    if (r.x > s_min && dot(e, e) < b2) return r.x;
+    e = o + r.y * d - q;
+    if (r.y > s_min && dot(e, e) < b2) return r.y;
     return INFINITY;
 }
 
@@ -101,10 +119,8 @@ inline int first_hit(__global const float* soa, __global const uint* balls, __gl
             float3 eq = q - o;
             float3 off = eq - dot(eq, d) * d;  // not |eq|^2 - along^2: that cancels
             if (dot(off, off) > b2 * 1.0001f) continue;
-            float s = ray_poly(o, d, q, fn.xyz, frame_c[i], inv_h, s_min);
+            float s = ray_poly_in_ball(o, d, q, fn.xyz, frame_c[i], inv_h, s_min, b2);
             if (!(s < best) || s > s_max) continue;
-            float3 e = o + s * d - q;
-            if (dot(e, e) >= b2) continue;
             best = s;
             bi = (int)i;
         }
@@ -178,13 +194,20 @@ inline float3 albedo(__global const uint* colors, int i) {
     return (float3)((float)(c & 255u), (float)((c >> 8) & 255u), (float)((c >> 16) & 255u)) / 255.f;
 }
 
-// Phong with a point light; n faces the viewer; `lit` 0 in shadow.
+#define AMBIENT 0.15f
+#define HEADLIGHT 0.3f
+
+// Phong with a point light and a dim headlight; n faces the viewer; `lit` 0
+// in shadow (the headlight casts none).
 inline float3 phong(float3 base, float3 p, float3 n, float3 d, float3 light, float lit) {
     float3 l = normalize(light - p);
     float diff = fmax(dot(n, l), 0.f);
     float3 h = normalize(l - d);
     float spec = diff > 0.f ? pown(fmax(dot(n, h), 0.f), 32) : 0.f;
-    return base * (0.15f + 0.85f * diff * lit) + (float3)(0.25f * spec * lit);
+    // a dim headlight (the eye's own light) keeps every surface the ray
+    // sees above black, whatever the point light's position
+    float head = fmax(dot(n, -d), 0.f);
+    return base * (AMBIENT + HEADLIGHT * head + (1.f - AMBIENT - HEADLIGHT) * diff * lit) + (float3)(0.25f * spec * lit);
 }
 
 // Phong with a point light, two-sided; the shadow ray (when asked) is traced

@@ -695,7 +695,10 @@ fn a_sphere_casts_its_analytic_shadow_on_a_plane() {
             match sphere_hit(p, l, cs, rs) {
                 Some((_, closest)) if closest < 0.9 * rs => {
                     shadowed += 1;
-                    dark += (g <= (0.15f64 * 200.0) as i32 + 2) as usize;
+                    // ambient and the headlight only (the plane's normal is +Z)
+                    use pss_core::cpu::render::{AMBIENT, HEADLIGHT};
+                    let unlit = 200.0 * (AMBIENT as f64 + HEADLIGHT as f64 * (-d[2]).max(0.0));
+                    dark += (g <= unlit as i32 + 2) as usize;
                 }
                 None if sphere_hit(p, l, cs, 1.1 * rs).is_none() => {
                     lit += 1;

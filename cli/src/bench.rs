@@ -21,6 +21,10 @@ enum BenchWhat {
     Extract(ExtractBench),
     /// Ray tracing: primary rays per second and fps at 512x512.
     Render(RenderBench),
+    /// Ray tracing against the truth: the PSS of a mesh's vertices (no
+    /// normals given) against a ray cast of the mesh itself, from 6 cameras
+    /// around it; coverage, false hits, depth error and dark pixels per view.
+    Truth(TruthBench),
     /// Export throughput per format, and meshing time against extraction time.
     Export(ExportBench),
     /// The uniform grid built on the host against on the OpenCL device.
@@ -374,6 +378,142 @@ fn bench_render(b: RenderBench) -> Result<()> {
 }
 
 #[derive(Args)]
+struct TruthBench {
+    /// PLY meshes [default: the horse and the dragon res2 from data/cache].
+    meshes: Vec<PathBuf>,
+    #[arg(long, default_value_t = 256)]
+    size: u32,
+    /// Iterations of section 6 per ray.
+    #[arg(long, default_value_t = 2)]
+    iterations: u32,
+    /// Smoothing length (world units) [default: 2.5 mean spacings].
+    #[arg(long)]
+    h: Option<f64>,
+    /// Write, per mesh and view, the mesh | the PSS | the errors (red: missed,
+    /// blue: behind, yellow: ahead or outside) as PNGs into this folder.
+    #[arg(long)]
+    images: Option<PathBuf>,
+    /// Also write every row as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    #[command(flatten)]
+    backend: BackendArgs,
+}
+
+#[derive(serde::Serialize)]
+struct TruthRow {
+    mesh: String,
+    points: usize,
+    spacing: f64,
+    #[serde(flatten)]
+    stats: pss::truth::TruthStats,
+}
+
+fn bench_truth(b: TruthBench) -> Result<()> {
+    plan_json(b.json.as_deref())?;
+    if let Some(dir) = &b.images {
+        if !dir.is_dir() {
+            return Err(
+                crate::UserError(format!("--images {}: not a folder", dir.display())).into(),
+            );
+        }
+    }
+    let meshes = if b.meshes.is_empty() {
+        vec![
+            PathBuf::from("data/cache/horse_48485v.ply"),
+            PathBuf::from("data/cache/dragon_vrip_res2_100250v.ply.gz"),
+        ]
+    } else {
+        b.meshes.clone()
+    };
+    let backend = b.backend.open()?;
+    crate::say!("| mesh | view | interior px | unsampled | coverage | false hits | behind | off | outside | ahead | depth median | depth p95 | near-black | mesh near-black |");
+    crate::say!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for path in &meshes {
+        let (mut cloud, tri) = pss_io::cloud::read_mesh(path)?;
+        cloud.nrm = None;
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        let bvh = pss_core::bvh::TriBvh::new(&cloud.pos, &tri);
+        let opts = pss::render::RenderOptions {
+            h: b.h,
+            iterations: b.iterations,
+            ..Default::default()
+        };
+        let mut prep = pss::render::prepare(&cloud, &opts, &backend)
+            .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let spacing = prep.norm.scale;
+        for (k, (view_name, view)) in pss::truth::views_around(&cloud.pos, b.size, b.size, 30.0)
+            .into_iter()
+            .enumerate()
+        {
+            let frame = prep
+                .render(&view, &|_, _, _| {})
+                .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+            let cast = pss::truth::cast_mesh(
+                &bvh,
+                &cloud.pos,
+                &tri,
+                &view,
+                (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
+            );
+            let st = pss::truth::compare(&view_name, &frame, &view, &cast, &bvh, spacing);
+            if std::env::var("EXP_RAY")
+                .ok()
+                .and_then(|v| v.parse::<usize>().ok())
+                == Some(k)
+            {
+                debug_rays(&prep, &view, &frame, &cast.depth, spacing);
+            }
+            let pct = |x: f64| format!("{:.2}%", 100.0 * x);
+            crate::say!(
+                "| {name} | {view_name} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {} |",
+                st.interior,
+                st.unsampled,
+                pct(st.coverage),
+                pct(st.false_hits),
+                pct(st.behind),
+                pct(st.off),
+                pct(st.outside),
+                pct(st.ahead),
+                st.depth_median,
+                st.depth_p95,
+                pct(st.near_black),
+                pct(st.mesh_near_black)
+            );
+            if let Some(dir) = &b.images {
+                let mesh_rgba = pss::truth::shade_mesh(
+                    &view,
+                    &cast.depth,
+                    &cast.normal,
+                    pss::render::DEFAULT_COLOR,
+                );
+                let errors = pss::truth::error_image(&frame, &view, &cast.depth, &bvh, spacing);
+                let (w, h) = (b.size as usize, b.size as usize);
+                let mut side = vec![0u32; 3 * w * h];
+                for j in 0..h {
+                    for (p, img) in [&mesh_rgba, &frame.rgba, &errors].iter().enumerate() {
+                        side[j * 3 * w + p * w..j * 3 * w + (p + 1) * w]
+                            .copy_from_slice(&img[j * w..(j + 1) * w]);
+                    }
+                }
+                let stem = name.split('.').next().unwrap_or("mesh");
+                let out = dir.join(format!("truth_{stem}_{k}.png"));
+                pss_io::preview::write_rgba_png(&out, 3 * b.size, b.size, &side)?;
+            }
+            rows.push(TruthRow {
+                mesh: name.clone(),
+                points: cloud.len(),
+                spacing,
+                stats: st,
+            });
+        }
+    }
+    crate::cmd::write_stats(b.json.as_deref(), &rows)?;
+    Ok(())
+}
+
+#[derive(Args)]
 struct ExtractBench {
     /// Real volume to measure with its iso-value (e.g. data/cache/mni152_t1_197x233x189_u8.nii.gz).
     #[arg(long)]
@@ -403,6 +543,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let b = match a.what {
         BenchWhat::Extract(b) => b,
         BenchWhat::Render(r) => return bench_render(r),
+        BenchWhat::Truth(t) => return bench_truth(t),
         BenchWhat::Export(e) => return bench_export(e),
         BenchWhat::Grid(g) => return bench_grid(g),
         BenchWhat::Plot(p) => return bench_plot(p),
@@ -478,4 +619,58 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn debug_rays(
+    prep: &pss::render::Prepared,
+    view: &pss::render::View,
+    frame: &pss::render::Frame,
+    depth: &[f32],
+    spacing: f64,
+) {
+    use glam::Vec3;
+    let kv = view.to_kernel(&prep.norm);
+    let r = kv.params(&prep.params, 8);
+    let n = prep.frame_n.len();
+    let eye = Vec3::from_array([r.eye[0], r.eye[1], r.eye[2]]);
+    let mut shown = 0;
+    for pix in (0..depth.len()).step_by(7) {
+        let p = frame.hit_p[pix];
+        if p[3] != 1.0 || !depth[pix].is_finite() {
+            continue;
+        }
+        let d = [0, 1, 2].map(|a| p[a] as f64 - view.eye[a] as f64);
+        let e = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() - depth[pix] as f64) / spacing;
+        if (e < 3.0) == std::env::var("EXP_AHEAD").is_err() {
+            continue;
+        }
+        if e > -3.0 && std::env::var("EXP_AHEAD").is_ok() {
+            continue;
+        }
+        let dir = Vec3::from_array(pss::truth::camera_dir(&r, pix as u32));
+        let s_true = (depth[pix] as f64 / spacing) as f32;
+        let s_got = s_true + e as f32;
+        eprintln!("pixel {pix}: true s {s_true:.2} got {s_got:.2} (kernel units = spacings), b {:.3} h {:.3}", r.b, prep.params.h);
+        let hit = eye + s_true * dir;
+        for i in 0..n {
+            let q = pss_core::cpu::project::cloud_point(&prep.lanes, &prep.params, i);
+            if (q - hit).length() > 2.0 * r.b {
+                continue;
+            }
+            let fnv = prep.frame_n[i];
+            let nn = Vec3::new(fnv[0], fnv[1], fnv[2]);
+            let c = glam::Vec4::from_array(prep.frame_c[i]);
+            let eq = q - eye;
+            let off = eq - eq.dot(dir) * dir;
+            let (lo, hi) =
+                pss_core::cpu::render::ray_poly_roots(eye, dir, q, nn, c, 1.0 / prep.params.h);
+            let el = (eye + lo * dir - q).length();
+            let eh = (eye + hi * dir - q).length();
+            eprintln!("  sample {i} |q-hit| {:.2} off {:.2} valid {} cos {:.2} coef {:.3?} roots {lo:.2} ({el:.2}) {hi:.2} ({eh:.2})", (q - hit).length(), off.length(), fnv[3], nn.dot(dir), prep.frame_c[i]);
+        }
+        shown += 1;
+        if shown >= 2 {
+            break;
+        }
+    }
 }

@@ -316,7 +316,8 @@ fn an_eye_too_far_for_float32_rays_is_refused() {
 /// The default light follows the eye the user gives: from the side opposite
 /// the default camera the sphere is lit, not black (issue 15's target: at
 /// most 15% of the hit pixels near-black). With the default view's light
-/// kept there, this view was near-black.
+/// kept there, this view was near-black; the headlight now keeps it off
+/// black, but it is lit by the headlight alone.
 #[test]
 fn the_default_light_follows_the_eye() {
     let d = dir("light");
@@ -346,7 +347,8 @@ fn the_default_light_follows_the_eye() {
         "{dark} of {} hit pixels near-black",
         hits.len()
     );
-    // the same view with the default view's light (behind the sphere here) is dark
+    // the same view with the default view's light (behind the sphere here):
+    // the headlight keeps it off black, but it is lit by it alone
     let png2 = d.join("back_old_light.png");
     ok(&[
         "render",
@@ -363,12 +365,25 @@ fn the_default_light_follows_the_eye() {
         "-1.5,-3,3",
     ]);
     let img2 = image::open(&png2).unwrap().to_rgba8();
+    let mean = |img: &image::RgbaImage| {
+        let hit: Vec<f64> = img
+            .pixels()
+            .filter(|p| p[3] > 0)
+            .map(|p| (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0)
+            .collect();
+        hit.iter().sum::<f64>() / hit.len().max(1) as f64
+    };
+    let (lit, old) = (mean(&img), mean(&img2));
+    assert!(
+        lit > 1.4 * old,
+        "the light that follows the eye should light the view: mean {lit:.0} against {old:.0} with the old light"
+    );
     let dark2 = img2
         .pixels()
         .filter(|p| p[3] > 0 && (p[0] as u32 + p[1] as u32 + p[2] as u32) < 3 * 40)
         .count();
     assert!(
-        dark2 > 2 * dark.max(1),
-        "the old light should leave it darker: {dark2} vs {dark}"
+        dark2 * 100 <= hits.len() * 15,
+        "the headlight keeps the old light's view off black: {dark2} near-black"
     );
 }

@@ -180,15 +180,7 @@ fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) -> Result<()> {
         // the default light follows the camera the user chose: above and to
         // the left of the eye, as the default view has it
         None if a.eye.is_some() || a.target.is_some() || a.up.is_some() => {
-            let f = |p: [f32; 3]| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            let (eye, target, up) = (f(view.eye), f(view.target), f(view.up));
-            let w = target - eye;
-            let u = w.cross(up).normalize_or_zero();
-            let v = u.cross(w).normalize_or_zero();
-            let l = eye + w.length() * (0.5 * v - 0.35 * u);
-            if l.is_finite() {
-                view.light = [l.x as f32, l.y as f32, l.z as f32];
-            }
+            view.light = pss::render::light_for(view.eye, view.target, view.up);
         }
         None => {}
     }

@@ -181,6 +181,86 @@ impl TriBvh {
     }
 }
 
+impl TriBvh {
+    /// The distance from `p` to the nearest triangle, when it is below
+    /// `max` (else `None`).
+    pub fn distance(&self, p: [f32; 3], max: f32) -> Option<f32> {
+        if self.tris.is_empty() {
+            return None;
+        }
+        let p = Vec3A::from_array(p);
+        let mut best2 = max * max;
+        let mut found = false;
+        let mut stack = [0u32; 64];
+        let mut top = 1;
+        while top > 0 {
+            top -= 1;
+            let n = &self.nodes[stack[top] as usize];
+            if box_distance2(n, p) >= best2 {
+                continue;
+            }
+            if n.count > 0 {
+                let f = n.first as usize;
+                for t in &self.tris[f..f + n.count as usize] {
+                    let d2 = (closest_on_triangle(p, t) - p).length_squared();
+                    if d2 < best2 {
+                        best2 = d2;
+                        found = true;
+                    }
+                }
+                continue;
+            }
+            for c in [n.first, n.first + 1] {
+                if top < stack.len() {
+                    stack[top] = c;
+                    top += 1;
+                }
+            }
+        }
+        found.then(|| best2.sqrt())
+    }
+}
+
+fn box_distance2(n: &Node, p: Vec3A) -> f32 {
+    let d = (n.lo - p).max(p - n.hi).max(Vec3A::ZERO);
+    d.length_squared()
+}
+
+/// The point of triangle `t` nearest to `p` (Ericson, Real-Time Collision
+/// Detection, 5.1.5).
+fn closest_on_triangle(p: Vec3A, t: &[Vec3A; 3]) -> Vec3A {
+    let (a, b, c) = (t[0], t[1], t[2]);
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
 /// Entry parameter of the ray into the node's box within `(t_min, t_max)`;
 /// infinity when it misses.
 fn slab(n: &Node, o: Vec3A, inv: Vec3A, t_min: f32, t_max: f32) -> f32 {
@@ -278,6 +358,12 @@ mod tests {
         assert!(bvh
             .intersect([2.0, 2.0, 5.0], [0.0, 0.0, -1.0], 0.0, f32::INFINITY)
             .is_none());
+        // distances: to a face (along its normal), to a vertex, and beyond the bound
+        let face = bvh.distance([1.0, 1.0, 1.0], 10.0).unwrap();
+        assert!((face - (3.0 - 1.0) / 3f32.sqrt()).abs() < 1e-5, "{face}");
+        let vertex = bvh.distance([3.0, 0.0, 0.0], 10.0).unwrap();
+        assert!((vertex - 2.0).abs() < 1e-6, "{vertex}");
+        assert!(bvh.distance([3.0, 0.0, 0.0], 1.5).is_none());
         // the far limit cuts the hit off
         assert!(bvh
             .intersect([0.0, 0.0, 5.0], [0.0, 0.0, -1.0], 0.0, 3.0)

@@ -8,6 +8,7 @@ pub mod meshing;
 pub mod normalise;
 pub mod project;
 pub mod render;
+pub mod truth;
 pub use extract::{plan_bricks, resolve, Brick};
 pub use normalise::Normalise;
 

@@ -139,10 +139,42 @@ impl View {
     }
 }
 
-/// A view that frames the bounding box of `pos` from -Y and a little above
-/// (Z up): the nearest eye that sees all its corners; the light above and to
-/// the left of the camera.
+/// The default light of a camera: above and to the left of the eye (half
+/// the viewing distance up, a third of it to the left), so that the side the
+/// camera sees is lit from wherever it looks.
+pub fn light_for(eye: [f32; 3], target: [f32; 3], up: [f32; 3]) -> [f32; 3] {
+    let f = |p: [f32; 3]| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    let (e, t, up) = (f(eye), f(target), f(up));
+    let w = t - e;
+    let u = w.cross(up).normalize_or_zero();
+    let v = u.cross(w).normalize_or_zero();
+    let l = e + w.length() * (0.5 * v - 0.35 * u);
+    if l.is_finite() {
+        [l.x as f32, l.y as f32, l.z as f32]
+    } else {
+        eye
+    }
+}
+
+/// The default view of `pos`: along the axis in which its bounding box is
+/// thinnest (so the silhouette is the largest), from the negative side and
+/// 20 degrees above, with +Z up (+Y up when the box is thinnest in Z, seen
+/// from above); the light from [`light_for`].
 pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
+    let (lo, hi) = bounds(pos);
+    let ext = [0, 1, 2].map(|a| hi[a] - lo[a]);
+    let (s, c) = (20f32.to_radians().sin(), 20f32.to_radians().cos());
+    let (dir, up) = if ext[2] < ext[0] && ext[2] < ext[1] {
+        ([0.0, -s, c], [0.0, 1.0, 0.0])
+    } else if ext[0] < ext[1] {
+        ([-c, 0.0, s], [0.0, 0.0, 1.0])
+    } else {
+        ([0.0, -c, s], [0.0, 0.0, 1.0])
+    };
+    frame_box_from(pos, width, height, fov, dir, up)
+}
+
+fn bounds(pos: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
     let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
     for p in pos {
         for a in 0..3 {
@@ -150,43 +182,46 @@ pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
             hi[a] = hi[a].max(p[a]);
         }
     }
+    (lo, hi)
+}
+
+/// A view of the bounding box of `pos` from the direction `dir` (from the
+/// box's centre towards the eye) with `up`: the nearest eye that sees all 8
+/// corners (5% margin); the light from [`light_for`].
+pub fn frame_box_from(
+    pos: &[[f32; 3]],
+    width: u32,
+    height: u32,
+    fov: f32,
+    dir: [f32; 3],
+    up: [f32; 3],
+) -> View {
+    let (lo, hi) = bounds(pos);
     let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
     let r = 0.5 * ((0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>()).sqrt();
-    // the nearest eye, along `dir` from the centre, that sees all 8 box corners
-    let dir = [0.0f32, -0.94, 0.34];
-    let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
-    let w = dir.map(|x| -x / l);
-    let u = {
-        let x = [w[1], -w[0], 0.0f32]; // w x (0, 0, 1)
-        let n = (x[0] * x[0] + x[1] * x[1]).sqrt();
-        x.map(|a| a / n)
-    };
-    let v = [
-        u[1] * w[2] - u[2] * w[1],
-        u[2] * w[0] - u[0] * w[2],
-        u[0] * w[1] - u[1] * w[0],
-    ];
+    let d = glam::Vec3::from_array(dir).normalize();
+    let w = -d;
+    let u = w.cross(glam::Vec3::from_array(up)).normalize();
+    let v = u.cross(w);
     let tan_v = (fov.to_radians() / 2.0).tan();
     let tan_h = tan_v * width as f32 / height as f32;
     let mut dist = 0.0f32;
     for k in 0..8 {
         let q = [0, 1, 2].map(|a| if k >> a & 1 == 1 { hi[a] } else { lo[a] });
-        let e = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
-        let dot = |a: [f32; 3]| a[0] * e[0] + a[1] * e[1] + a[2] * e[2];
-        let (x, y, z) = (dot(u), dot(v), dot(w));
+        let e = glam::Vec3::new(q[0] - c[0], q[1] - c[1], q[2] - c[2]);
+        let (x, y, z) = (e.dot(u), e.dot(v), e.dot(w));
         dist = dist.max(x.abs() / tan_h - z).max(y.abs() / tan_v - z);
     }
     let dist = 1.05 * dist.max(1e-6 * r.max(1e-30));
-    let eye = [0, 1, 2].map(|a| c[a] - w[a] * dist);
-    let light = [c[0] - 1.5 * r, c[1] - 3.0 * r, c[2] + 3.0 * r];
+    let eye = [0, 1, 2].map(|a| c[a] + d[a] * dist);
     View {
         width,
         height,
         eye,
         target: c,
-        up: [0.0, 0.0, 1.0],
+        up,
         fov,
-        light,
+        light: light_for(eye, c, up),
         reflect: false,
         shadows: false,
     }

@@ -63,6 +63,45 @@ pub fn point_frame(
 
 /// Smallest `s > s_min` where the ray meets the frame's polynomial; infinity when none.
 pub fn ray_poly(o: Vec3, d: Vec3, q: Vec3, n: Vec3, c: Vec4, inv_h: f32, s_min: f32) -> f32 {
+    let (lo, hi) = ray_poly_roots(o, d, q, n, c, inv_h);
+    if lo > s_min {
+        lo
+    } else if hi > s_min {
+        hi
+    } else {
+        f32::INFINITY
+    }
+}
+
+/// The nearest root beyond `s_min` inside the ball of squared radius `b2`
+/// around `q`; infinity when none.
+pub fn ray_poly_in_ball(
+    o: Vec3,
+    d: Vec3,
+    q: Vec3,
+    n: Vec3,
+    c: Vec4,
+    inv_h: f32,
+    s_min: f32,
+    b2: f32,
+) -> f32 {
+    let (lo, hi) = ray_poly_roots(o, d, q, n, c, inv_h);
+    let inside = |s: f32| {
+        let e = o + s * d - q;
+        s > s_min && e.dot(e) < b2
+    };
+    if inside(lo) {
+        lo
+    } else if inside(hi) {
+        hi
+    } else {
+        f32::INFINITY
+    }
+}
+
+/// Both roots of the ray and the polynomial, in order (infinity for a
+/// missing one).
+pub fn ray_poly_roots(o: Vec3, d: Vec3, q: Vec3, n: Vec3, c: Vec4, inv_h: f32) -> (f32, f32) {
     let (u, v) = frame_tangents(n);
     let e = o - q;
     let (x0, y0, z0) = (e.dot(u) * inv_h, e.dot(v) * inv_h, e.dot(n));
@@ -73,28 +112,21 @@ pub fn ray_poly(o: Vec3, d: Vec3, q: Vec3, n: Vec3, c: Vec4, inv_h: f32, s_min: 
     let (s1, s2);
     if a2.abs() * 1e6 <= a1.abs() {
         if a1 == 0.0 {
-            return f32::INFINITY;
+            return (f32::INFINITY, f32::INFINITY);
         }
         s1 = -a0 / a1;
         s2 = f32::INFINITY;
     } else {
         let disc = a1 * a1 - 4.0 * a2 * a0;
         if disc < 0.0 {
-            return f32::INFINITY;
+            return (f32::INFINITY, f32::INFINITY);
         }
         let sq = disc.sqrt();
         let qq = -0.5 * (a1 + if a1 >= 0.0 { sq } else { -sq });
         s1 = qq / a2;
         s2 = if qq != 0.0 { a0 / qq } else { f32::INFINITY };
     }
-    let (lo, hi) = (s1.min(s2), s1.max(s2));
-    if lo > s_min {
-        lo
-    } else if hi > s_min {
-        hi
-    } else {
-        f32::INFINITY
-    }
+    (s1.min(s2), s1.max(s2))
 }
 
 fn sel(c: bool, a: f32, b: f32) -> f32 {
@@ -161,7 +193,9 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
             if off.dot(off) > b2 * 1.0001 {
                 continue;
             }
-            let s = ray_poly(
+            // the nearest root inside the ball: the nearer root of the
+            // quadratic often lies outside it while the other is the surface
+            let s = ray_poly_in_ball(
                 o,
                 d,
                 q,
@@ -169,14 +203,10 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
                 Vec4::from_array(sc.frame_c[i]),
                 inv_h,
                 s_min,
+                b2,
             );
-            add(flops::RAY_POLY);
+            add(flops::RAY_POLY + 2 * flops::BALL_HIT);
             if !(s < best) || s > s_max {
-                continue;
-            }
-            add(flops::BALL_HIT);
-            let e = o + s * d - q;
-            if e.dot(e) >= b2 {
                 continue;
             }
             best = s;
@@ -273,7 +303,13 @@ fn albedo(colors: &[u32], i: usize) -> Vec3 {
     ) / 255.0
 }
 
-/// Phong with a point light; `n` faces the viewer; `lit` 0 in shadow.
+/// Ambient share of the shading (`AMBIENT` in render.cl).
+pub const AMBIENT: f32 = 0.15;
+/// Share of the headlight, a light at the eye (`HEADLIGHT` in render.cl).
+pub const HEADLIGHT: f32 = 0.3;
+
+/// Phong with a point light and a dim headlight; `n` faces the viewer; `lit`
+/// 0 in shadow (the headlight casts none).
 pub fn phong(base: Vec3, p: Vec3, n: Vec3, d: Vec3, light: Vec3, lit: f32) -> Vec3 {
     let l = (light - p).normalize();
     let diff = n.dot(l).max(0.0);
@@ -283,7 +319,11 @@ pub fn phong(base: Vec3, p: Vec3, n: Vec3, d: Vec3, light: Vec3, lit: f32) -> Ve
     } else {
         0.0
     };
-    base * (0.15 + 0.85 * diff * lit) + Vec3::splat(0.25 * spec * lit)
+    // a dim headlight (the eye's own light) keeps every surface the ray
+    // sees above black, whatever the point light's position
+    let head = n.dot(-d).max(0.0);
+    base * (AMBIENT + HEADLIGHT * head + (1.0 - AMBIENT - HEADLIGHT) * diff * lit)
+        + Vec3::splat(0.25 * spec * lit)
 }
 
 /// Phong with a point light, two-sided, with the shadow ray when asked.

@@ -1,0 +1,107 @@
+//! The ray-traced PSS of real scans against the truth (issue 15): the
+//! horse's and the dragon's own triangle meshes ray cast through a BVH with
+//! the same camera rays, their vertices (no normals given) rendered as a
+//! PSS, compared per pixel from six cameras around them, on the CPU twin and
+//! every OpenCL device (`pss::truth`). `pss bench truth` prints the same
+//! table at any size and writes the images.
+
+use pss::render::{frame_box, prepare, RenderOptions};
+use pss::truth::{cast_mesh, compare, views_around, SAMPLED_SPACINGS};
+use pss::Backend;
+use pss_tests::runtimes;
+
+fn backends() -> Vec<Backend> {
+    let mut b = vec![Backend::Cpu];
+    b.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
+    b
+}
+
+/// Coverage, see-through, depth and dark pixels within the issue's targets
+/// on every view of both scans. Before the ball test took the root inside
+/// the ball (the nearer root of the quadratic often lies outside it while
+/// the other is the surface), 2-10% of the interior pixels of these views
+/// hit a surface behind the true one.
+#[test]
+fn real_scans_render_like_their_meshes_from_six_cameras() {
+    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache");
+    for name in ["horse_48485v.ply", "dragon_vrip_res2_100250v.ply.gz"] {
+        let p = cache.join(name);
+        assert!(
+            p.exists(),
+            "{} missing: run data/fetch.sh (scripts/test does)",
+            p.display()
+        );
+        let (mut cloud, tri) = pss_io::cloud::read_mesh(&p).unwrap();
+        cloud.nrm = None;
+        let bvh = pss_core::bvh::TriBvh::new(&cloud.pos, &tri);
+        assert_eq!(bvh.len(), tri.len(), "{name}: every face is kept");
+        for backend in backends() {
+            let dev = backend.device();
+            let mut prep = prepare(&cloud, &RenderOptions::default(), &backend).unwrap();
+            let spacing = prep.norm.scale;
+            for (view_name, view) in views_around(&cloud.pos, 192, 192, 30.0) {
+                let frame = prep.render(&view, &|_, _, _| {}).unwrap();
+                let cast = cast_mesh(
+                    &bvh,
+                    &cloud.pos,
+                    &tri,
+                    &view,
+                    (SAMPLED_SPACINGS * spacing) as f32,
+                );
+                let st = compare(&view_name, &frame, &view, &cast, &bvh, spacing);
+                let at = format!("{name} {view_name} on {dev}: {st:?}");
+                assert!(st.interior > 3000, "{at}: the object fills the view");
+                assert!(
+                    st.unsampled * 10 < st.interior,
+                    "{at}: most of the mesh is sampled"
+                );
+                assert!(st.coverage >= 0.995, "{at}: coverage");
+                assert!(
+                    st.behind + st.outside <= 0.005,
+                    "{at}: see-through or phantom hits"
+                );
+                assert!(st.off <= 0.015, "{at}: hits off the surface");
+                assert!(st.depth_median <= 0.5, "{at}: median depth error");
+                assert!(st.depth_p95 <= 2.0, "{at}: p95 depth error");
+                assert!(
+                    st.near_black <= 0.15,
+                    "{at}: dark pixels with the default light"
+                );
+            }
+        }
+    }
+}
+
+/// The default camera looks along the thinnest axis of the box (the largest
+/// silhouette) with a stated up vector, and the light sits above and to the
+/// left of the eye, on the side the camera sees.
+#[test]
+fn default_camera_sees_the_largest_silhouette_and_its_light_follows_it() {
+    let boxed = |e: [f32; 3]| -> Vec<[f32; 3]> {
+        (0..8)
+            .map(|k| [0, 1, 2].map(|a| if k >> a & 1 == 1 { e[a] } else { -e[a] }))
+            .collect()
+    };
+    for (ext, axis, up) in [
+        ([0.1, 2.0, 1.0], 0usize, [0.0, 0.0, 1.0]),
+        ([2.0, 0.1, 1.0], 1, [0.0, 0.0, 1.0]),
+        ([2.0, 1.0, 0.1], 2, [0.0, 1.0, 0.0]),
+    ] {
+        let v = frame_box(&boxed(ext), 64, 48, 30.0);
+        let d: Vec<f32> = (0..3).map(|a| v.target[a] - v.eye[a]).collect();
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        // mostly along the thin axis (20 degrees of elevation)
+        assert!(d[axis].abs() / len > 0.9, "{ext:?}: view {d:?}");
+        assert_eq!(v.up, up, "{ext:?}");
+        // the light is on the eye's side of the object, above the view axis
+        let l: Vec<f32> = (0..3).map(|a| v.light[a] - v.target[a]).collect();
+        let towards_eye = -(0..3).map(|a| l[a] * d[a]).sum::<f32>();
+        assert!(
+            towards_eye > 0.0,
+            "{ext:?}: light {:?} behind the object",
+            v.light
+        );
+        let above = (0..3).map(|a| (v.light[a] - v.eye[a]) * up[a]).sum::<f32>();
+        assert!(above > 0.0, "{ext:?}: light {:?} below the eye", v.light);
+    }
+}
