@@ -72,3 +72,83 @@ fn sphere_and_torus_meshes_are_nearly_closed_and_oriented() {
         );
     }
 }
+
+fn backends() -> Vec<Backend> {
+    let mut b = vec![Backend::Cpu];
+    b.extend(
+        pss_tests::runtimes()
+            .into_iter()
+            .map(|r| Backend::OpenCl(Box::new(r))),
+    );
+    b
+}
+
+/// The implicit mesher (issue 15) on real scans and an analytic torus cloud:
+/// closed, manifold, oriented, one piece, nothing degenerate, the Euler
+/// characteristic of the object's genus (horse 0, kitten 1, torus 1), on the
+/// CPU twin and every OpenCL device; the torus's vertices within 0.1 mean
+/// spacings (RMS) of the true surface and its normals pointing out. The
+/// local mesher left 1,434 boundary edges and 21 pieces on the horse.
+#[test]
+fn implicit_meshes_of_clouds_are_watertight_with_the_right_genus() {
+    use pss::meshing::{implicit_mesh, ImplicitOptions};
+    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache");
+    // a torus cloud (R = 3, r = 1) sampled about every 0.05
+    let mut torus = pss_core::Cloud::default();
+    let (big, small) = (3.0f32, 1.0f32);
+    for a in 0..380 {
+        for b in 0..126 {
+            let (u, v) = (
+                (a as f32 + 0.5 * (b % 2) as f32) / 380.0 * std::f32::consts::TAU,
+                b as f32 / 126.0 * std::f32::consts::TAU,
+            );
+            let rr = big + small * v.cos();
+            torus.push([rr * u.cos(), rr * u.sin(), small * v.sin()], None, None);
+        }
+    }
+    let mut cases = vec![("torus".to_string(), torus, 2i64 - 2 * 1)];
+    for (name, genus) in [("horse_48485v.ply", 0i64), ("kitten_5210p_normals.xyz", 1)] {
+        let p = cache.join(name);
+        assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+        let mut c = pss_io::cloud::read(&p).unwrap();
+        c.nrm = None;
+        cases.push((name.to_string(), c, 2 - 2 * genus));
+    }
+    for backend in backends() {
+        let dev = backend.device();
+        for (name, cloud, euler) in &cases {
+            let (m, st) =
+                implicit_mesh(cloud, &ImplicitOptions::default(), &backend, &|_, _, _| {}).unwrap();
+            let q = m.quality();
+            let at = format!("{name} on {dev}: {q:?} {st:?}");
+            assert!(q.is_watertight(), "{at}");
+            assert_eq!(q.components, 1, "{at}");
+            assert_eq!(q.euler, *euler, "{at}");
+            assert!(
+                m.pos
+                    .iter()
+                    .chain(&m.nrm)
+                    .all(|v| v.iter().all(|x| x.is_finite())),
+                "{at}: NaN"
+            );
+            assert!(
+                st.unprojected * 100 <= 3 * m.pos.len(),
+                "{at}: most vertices lie on the PSS"
+            );
+            if name == "torus" {
+                let spacing = 0.05;
+                let (mut d2, mut outward) = (0.0f64, 0usize);
+                for (p, n) in m.pos.iter().zip(&m.nrm) {
+                    let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
+                    let out = [p[0] - big * p[0] / r, p[1] - big * p[1] / r, p[2]];
+                    let d = (out[0] * out[0] + out[1] * out[1] + out[2] * out[2]).sqrt() - small;
+                    d2 += (d as f64 / spacing).powi(2);
+                    outward += (out[0] * n[0] + out[1] * n[1] + out[2] * n[2] > 0.0) as usize;
+                }
+                let rms = (d2 / m.pos.len() as f64).sqrt();
+                assert!(rms < 0.1, "{at}: RMS {rms} spacings off the torus");
+                assert_eq!(outward, m.pos.len(), "{at}: normals point out");
+            }
+        }
+    }
+}

@@ -13,12 +13,28 @@ pub struct MeshArgs {
     /// The classic marching-cubes mesh of a volume instead of the PSS mesh.
     #[arg(long)]
     marching_cubes: bool,
+    /// How a cloud is meshed: `implicit` (default: marching cubes of the
+    /// PSS's signed distance on a grid of --cell mean spacings, vertices
+    /// projected onto the PSS; closed and manifold) or `local` (the projected
+    /// points themselves as vertices, joined by local Delaunay triangulations
+    /// in their tangent planes: keeps every point, may leave holes).
+    #[arg(long, value_enum, default_value = "implicit")]
+    mesher: Mesher,
+    /// --mesher implicit: grid edge in mean sample spacings.
+    #[arg(long, default_value_t = 1.0)]
+    cell: f64,
     #[command(flatten)]
     pss: PssArgs,
     #[command(flatten)]
     backend: BackendArgs,
     #[command(flatten)]
     raw: RawArgs,
+}
+
+#[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
+enum Mesher {
+    Implicit,
+    Local,
 }
 
 pub fn mesh(a: MeshArgs) -> Result<()> {
@@ -88,6 +104,35 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 crate::note!(
                     "pss: {}: {kept} of {} vertices kept their marching-cubes position (the refinement could not place them within a voxel)",
                     a.input.display(),
+                    m.pos.len()
+                );
+            }
+            return finish_mesh(&a, &m, t);
+        }
+        if !(a.cell.is_finite() && a.cell >= 0.1 && a.cell <= 16.0) {
+            return Err(user(format!(
+                "--cell {} must lie in [0.1, 16] mean spacings",
+                a.cell
+            )));
+        }
+        if a.mesher == Mesher::Implicit {
+            let cloud = read_cloud(&a.input)?;
+            check_cloud_memory(&a.input, &cloud)?;
+            let opts = pss::meshing::ImplicitOptions {
+                h: a.pss.h,
+                radius: a.pss.radius,
+                cell: a.cell,
+            };
+            let pb = progress_bar();
+            let progress = report_to(&pb);
+            let (m, st) = pss::meshing::implicit_mesh(&cloud, &opts, &backend, &progress)
+                .map_err(blame(&a.input, "meshing"))?;
+            pb.finish_and_clear();
+            if st.unprojected > 0 {
+                crate::note!(
+                    "pss: {}: {} of {} vertices kept their marching-cubes position (the projection failed or moved them more than a cell)",
+                    a.input.display(),
+                    st.unprojected,
                     m.pos.len()
                 );
             }

@@ -7,6 +7,7 @@
 //! - [`synth`]: analytic volumes with exact surfaces.
 //! - [`mc`]: marching-cubes edge vertices, the classic baseline.
 //! - [`bvh`]: ray casting a triangle mesh, the ground truth for rendering tests.
+//! - [`orient`]: nearest neighbours and consistent normal orientation over a cloud.
 
 // The CPU twins mirror the kernels line by line: `!(x > 0.0)` is the
 // kernels' NaN-rejecting test and index loops keep the kernels' shape.
@@ -18,6 +19,7 @@ pub mod cpu;
 pub mod grid;
 pub mod mc;
 pub mod mesh;
+pub mod orient;
 mod params;
 mod points;
 pub mod synth;

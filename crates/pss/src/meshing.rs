@@ -193,7 +193,7 @@ pub fn mesh_points(pts: &PointSet) -> Option<Mesh> {
             tri.push(t);
         }
     }
-    fill_small_holes(&pos, &mut tri);
+    fill_holes(&pos, &mut tri, MAX_HOLE);
     Some(Mesh { pos, nrm, tri })
 }
 
@@ -203,7 +203,23 @@ pub fn mesh_points(pts: &PointSet) -> Option<Mesh> {
 /// clipping (shortest diagonal first), wound like their surroundings.
 pub const MAX_HOLE: usize = 12;
 
-fn fill_small_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>) {
+/// Longest boundary loop (edges) the implicit mesher closes: holes in the
+/// sampling wider than the PSS's reach (the horse's hoof soles, 70-120
+/// edges at one spacing); an open scan's border is longer and stays open.
+pub const MAX_IMPLICIT_HOLE: usize = 256;
+
+/// Closes boundary loops of up to `max_hole` edges by ear clipping (the
+/// shortest diagonal first), wound like their surroundings; returns how many.
+fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usize {
+    let mut closed = 0;
+    // a diagonal that is already an edge would make it non-manifold
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let mut edges: std::collections::HashSet<(u32, u32)> = std::collections::HashSet::new();
+    for t in tri.iter() {
+        for k in 0..3 {
+            edges.insert(key(t[k], t[(k + 1) % 3]));
+        }
+    }
     let mut directed: HashMap<(u32, u32), usize> = HashMap::new();
     for t in tri.iter() {
         for k in 0..3 {
@@ -237,7 +253,7 @@ fn fill_small_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>) {
         let mut cur = s;
         let ok = loop {
             let Some(n) = next.get(&cur) else { break false };
-            if n.len() != 1 || lp.len() > MAX_HOLE {
+            if n.len() != 1 || lp.len() > max_hole {
                 break false;
             }
             cur = n[0];
@@ -255,18 +271,474 @@ fn fill_small_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>) {
         if !ok || lp.len() < 3 {
             continue;
         }
-        while lp.len() > 3 {
+        let mut fill = Vec::new();
+        let mut new_edges = Vec::new();
+        let ok = loop {
             let m = lp.len();
-            let k = (0..m)
-                .min_by(|&x, &y| {
-                    let dx = d2(lp[(x + m - 1) % m], lp[(x + 1) % m]);
-                    let dy = d2(lp[(y + m - 1) % m], lp[(y + 1) % m]);
-                    dx.total_cmp(&dy)
-                })
-                .unwrap();
-            tri.push([lp[(k + m - 1) % m], lp[k], lp[(k + 1) % m]]);
+            if m == 3 {
+                if area2(pos, [lp[0], lp[1], lp[2]]) == 0.0 {
+                    break false;
+                }
+                fill.push([lp[0], lp[1], lp[2]]);
+                break true;
+            }
+            // an ear is a new edge with some area (three points in a row are not)
+            let free = |x: usize| {
+                let (a, b, c) = (lp[(x + m - 1) % m], lp[x], lp[(x + 1) % m]);
+                let e = key(a, c);
+                !edges.contains(&e) && !new_edges.contains(&e) && area2(pos, [a, b, c]) > 0.0
+            };
+            let Some(k) = (0..m).filter(|&x| free(x)).min_by(|&x, &y| {
+                let dx = d2(lp[(x + m - 1) % m], lp[(x + 1) % m]);
+                let dy = d2(lp[(y + m - 1) % m], lp[(y + 1) % m]);
+                dx.total_cmp(&dy)
+            }) else {
+                break false;
+            };
+            fill.push([lp[(k + m - 1) % m], lp[k], lp[(k + 1) % m]]);
+            new_edges.push(key(lp[(k + m - 1) % m], lp[(k + 1) % m]));
             lp.remove(k);
+        };
+        if !ok {
+            continue;
         }
-        tri.push([lp[0], lp[1], lp[2]]);
+        edges.extend(new_edges);
+        tri.extend(fill);
+        closed += 1;
     }
+    closed
+}
+
+/// Options of [`implicit_mesh`].
+#[derive(Clone, Debug)]
+pub struct ImplicitOptions {
+    /// Smoothing length (world units); default [`crate::project::H_PER_SPACING`] mean spacings.
+    pub h: Option<f64>,
+    /// Range query radius (world units); default 2h.
+    pub radius: Option<f64>,
+    /// Edge of the marching-cubes grid in mean spacings (default 1); grown
+    /// when the grid would exceed [`MAX_GRID_VERTICES`].
+    pub cell: f64,
+}
+
+impl Default for ImplicitOptions {
+    fn default() -> Self {
+        ImplicitOptions {
+            h: None,
+            radius: None,
+            cell: 1.0,
+        }
+    }
+}
+
+/// Grid vertices evaluated around each sample (cells).
+pub const BAND_CELLS: f32 = 4.0;
+
+/// Most grid vertices the implicit mesher allocates (8 + 4 bytes each).
+pub const MAX_GRID_VERTICES: usize = 1 << 26;
+
+/// What [`implicit_mesh`] measured.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct ImplicitStats {
+    pub points: usize,
+    pub h: f64,
+    /// Grid edge (world units) and the grid's vertices evaluated.
+    pub cell: f64,
+    pub evaluated: usize,
+    /// Normals the spanning tree flipped to agree with their neighbours.
+    pub flipped: usize,
+    /// Grid vertices whose local fit failed (left out of the zero set).
+    pub failed: usize,
+    /// Mesh vertices left at their marching-cubes position (projection failed
+    /// or moved them more than a cell).
+    pub unprojected: usize,
+    /// Boundary loops closed by ear clipping (at most [`MAX_IMPLICIT_HOLE`] edges).
+    pub holes: usize,
+    /// Pieces dropped: under [`SPECK`] of the largest piece's faces and
+    /// inside its bounding box.
+    pub specks: usize,
+}
+
+/// The watertight mesh of a cloud's PSS (issue 15), as MeshLab's
+/// "Marching Cubes (APSS/RIMLS)" builds one: the samples' normals are fitted
+/// (`local_fit`) and oriented consistently ([`pss_core::orient`]); on a grid
+/// of about one mean spacing, every vertex within [`BAND_CELLS`] cells of a
+/// sample gets the implicit MLS distance of the oriented samples (Kolluri
+/// 2005: `sum_i w_i n_i . (p_i - x) / sum_i w_i`, Gaussian weights of width
+/// `h` within `2h`; positive inside), which, unlike a fresh local fit at a
+/// point off the surface, keeps its sign away from it; marching cubes (NaN
+/// cubes skipped) gives the closed zero set, and every mesh vertex is then
+/// projected onto the PSS (two steps of the `project` kernel or its twin on
+/// `backend`) when that moves it less than a cell.
+pub fn implicit_mesh(
+    cloud: &pss_core::Cloud,
+    opts: &ImplicitOptions,
+    backend: &crate::Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
+    use crate::project::{orientation_hints, CloudSetup, ProjectError};
+    let setup = CloudSetup::new(cloud, opts.h, opts.radius, 1)?;
+    let norm = setup.norm;
+    let hk = norm.length_to_kernel(setup.h) as f32;
+    // the samples in grid order, kernel coordinates
+    let order: Vec<usize> = setup.grid.pts.iter().map(Grid::input_index).collect();
+    let spos: Vec<[f32; 3]> = setup.grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let hint = orientation_hints(cloud, order.iter().copied());
+    let queries = |pos: &[[f32; 4]], hint: &[[f32; 4]], iterations: u32, label: &str| {
+        run_queries(&setup, iterations, backend, pos, hint, label, progress)
+    };
+    // 1. the samples' normals, oriented consistently
+    let at: Vec<[f32; 4]> = spos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+    let (_, fit) = queries(&at, &hint, 1, "normals")?;
+    let mut nrm: Vec<[f32; 3]> = fit
+        .iter()
+        .zip(&hint)
+        .map(|(m, h)| {
+            if m[3] == 1.0 {
+                [m[0], m[1], m[2]]
+            } else {
+                [h[0], h[1], h[2]]
+            }
+        })
+        .collect();
+    progress("orient", 0, 1);
+    let nb = pss_core::orient::knn(&spos, 8, 2.0);
+    let flipped = pss_core::orient::orient_normals(&spos, &mut nrm, &nb);
+    progress("orient", 1, 1);
+    // 2. the grid: one mean spacing (the kernels' unit), grown to fit
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in &spos {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let mut cell = opts.cell.max(1e-3) as f32;
+    let band = |_cell: f32| BAND_CELLS.ceil() as i64 + 1;
+    let dims_for = |cell: f32| {
+        [0, 1, 2]
+            .map(|a| (((hi[a] - lo[a]) / cell).ceil() as i64 + 2 * band(cell) + 1).max(2) as usize)
+    };
+    while dims_for(cell).iter().product::<usize>() > MAX_GRID_VERTICES {
+        cell *= 1.25;
+    }
+    let dims = dims_for(cell);
+    let b = band(cell);
+    let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
+    let index = |i: usize, j: usize, k: usize| (k * dims[1] + j) * dims[0] + i;
+    // 3. the vertices within the band of some sample, each with its nearest sample
+    let reach = BAND_CELLS * cell;
+    let mut nearest: Vec<(f32, u32)> = vec![(f32::INFINITY, u32::MAX); dims[0] * dims[1] * dims[2]];
+    for (s, p) in spos.iter().enumerate() {
+        let c = [0, 1, 2].map(|a| ((p[a] - origin[a]) / cell).round() as i64);
+        let r = (reach / cell).ceil() as i64;
+        for k in (c[2] - r).max(0)..=(c[2] + r).min(dims[2] as i64 - 1) {
+            for j in (c[1] - r).max(0)..=(c[1] + r).min(dims[1] as i64 - 1) {
+                for i in (c[0] - r).max(0)..=(c[0] + r).min(dims[0] as i64 - 1) {
+                    let x = [i, j, k].map(|v| v as f32);
+                    let d2 = (0..3)
+                        .map(|a| (origin[a] + x[a] * cell - p[a]).powi(2))
+                        .sum::<f32>();
+                    if d2 <= reach * reach {
+                        let e = &mut nearest[index(i as usize, j as usize, k as usize)];
+                        if d2 < e.0 {
+                            *e = (d2, s as u32);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let active: Vec<usize> = (0..nearest.len())
+        .filter(|&v| nearest[v].1 != u32::MAX)
+        .collect();
+    let vpos: Vec<[f32; 4]> = active
+        .iter()
+        .map(|&v| {
+            let (i, j, k) = (
+                v % dims[0],
+                (v / dims[0]) % dims[1],
+                v / (dims[0] * dims[1]),
+            );
+            [
+                origin[0] + i as f32 * cell,
+                origin[1] + j as f32 * cell,
+                origin[2] + k as f32 * cell,
+                0.0,
+            ]
+        })
+        .collect();
+    drop(nearest);
+    // 4. the implicit MLS distance of the oriented samples, positive inside
+    // (marching cubes' normals then point out)
+    let samples = SampleCells::new(&spos, 2.0 * hk);
+    let inv_h2 = 1.0 / (hk * hk);
+    let field_at: Vec<f32> = vpos
+        .par_iter()
+        .map(|x| {
+            let (mut num, mut den) = (0f64, 0f64);
+            samples.for_within(&spos, [x[0], x[1], x[2]], 2.0 * hk, |i, d2| {
+                let w = (-(d2 * inv_h2)).exp() as f64;
+                let n = nrm[i];
+                let e = [0, 1, 2].map(|a| spos[i][a] - x[a]);
+                num += w * dot(n, e) as f64;
+                den += w;
+            });
+            if den > 0.0 {
+                (num / den) as f32
+            } else {
+                f32::NAN
+            }
+        })
+        .collect();
+    progress("distance", active.len(), active.len());
+    let mut field = vec![f32::NAN; dims[0] * dims[1] * dims[2]];
+    let mut failed = 0;
+    for (q, &v) in active.iter().enumerate() {
+        if field_at[q].is_finite() {
+            field[v] = field_at[q];
+        } else {
+            failed += 1;
+        }
+    }
+    let vol = pss_core::Volume {
+        dims,
+        spacing: [cell as f64; 3],
+        origin: origin.map(|x| x as f64),
+        data: field,
+        dtype: pss_core::DType::F32,
+    };
+    progress("marching cubes", 0, 1);
+    let mut mesh = pss_core::mesh::marching_cubes(&vol, 0.0);
+    drop(vol);
+    progress("marching cubes", 1, 1);
+    // 5. every vertex onto the PSS, where that stays within a cell
+    let mpos: Vec<[f32; 4]> = mesh.pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+    let mhint: Vec<[f32; 4]> = mesh.nrm.iter().map(|n| [n[0], n[1], n[2], 0.0]).collect();
+    let (pp, pn) = queries(&mpos, &mhint, 2, "project")?;
+    let mut unprojected = 0;
+    for (k, v) in mesh.pos.iter_mut().enumerate() {
+        let moved = (0..3)
+            .map(|a| (pp[k][a] - v[a]).powi(2))
+            .sum::<f32>()
+            .sqrt();
+        if pn[k][3] == 1.0 && moved < cell {
+            *v = [pp[k][0], pp[k][1], pp[k][2]];
+            let n = [pn[k][0], pn[k][1], pn[k][2]];
+            // the fit's normal, turned like marching cubes' (outward)
+            let s = if dot(n, mesh.nrm[k]) < 0.0 { -1.0 } else { 1.0 };
+            mesh.nrm[k] = n.map(|x| x * s);
+        } else {
+            unprojected += 1;
+        }
+    }
+    for v in &mut mesh.pos {
+        *v = norm.to_world(*v);
+    }
+    if mesh.tri.is_empty() {
+        return Err(ProjectError::AllDropped(cloud.len()));
+    }
+    // pieces inside the box of a much larger one (the insides of the
+    // horse's hooves, pairs of back-to-back faces), then the holes in the
+    // sampling wider than the PSS reaches
+    let specks = drop_specks(&mut mesh);
+    let holes = fill_holes(&mesh.pos, &mut mesh.tri, MAX_IMPLICIT_HOLE);
+    let stats = ImplicitStats {
+        points: cloud.len(),
+        h: setup.h,
+        cell: norm.length_to_world(cell) as f64,
+        evaluated: active.len(),
+        flipped,
+        failed,
+        unprojected,
+        holes,
+        specks,
+    };
+    Ok((mesh, stats))
+}
+
+/// Projects `pos` (kernel coordinates) with `iterations` steps on the
+/// backend, in chunks.
+#[allow(clippy::type_complexity)]
+fn run_queries(
+    setup: &crate::project::CloudSetup,
+    iterations: u32,
+    backend: &crate::Backend,
+    pos: &[[f32; 4]],
+    hint: &[[f32; 4]],
+    label: &str,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), crate::project::ProjectError> {
+    use pss_cl::stages::{CloudStages, CHUNK};
+    let mut params = setup.params;
+    params.iterations = iterations as i32;
+    let stages = match backend {
+        crate::Backend::OpenCl(rt) => Some(CloudStages::new(
+            rt,
+            &params,
+            &setup.lanes,
+            &setup.grid.start,
+        )?),
+        crate::Backend::Cpu => None,
+    };
+    let n = pos.len();
+    let (mut out_p, mut out_n) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
+    let mut done = 0;
+    while done < n {
+        let end = (done + CHUNK).min(n);
+        let r = done..end;
+        match &stages {
+            Some(s) => s.project(
+                &pos[r.clone()],
+                &hint[r.clone()],
+                &mut out_p[r.clone()],
+                &mut out_n[r],
+            )?,
+            None => pss_core::cpu::project(
+                &setup.lanes,
+                &setup.grid.start,
+                &params,
+                &pos[r.clone()],
+                &hint[r.clone()],
+                &mut out_p[r.clone()],
+                &mut out_n[r],
+            ),
+        }
+        done = end;
+        progress(label, done, n);
+    }
+    Ok((out_p, out_n))
+}
+
+/// Samples hashed into cubes of edge `cell`, for range queries of radius <= `cell`.
+struct SampleCells {
+    cell: f32,
+    map: HashMap<[i32; 3], Vec<u32>>,
+}
+
+impl SampleCells {
+    fn new(pos: &[[f32; 3]], cell: f32) -> SampleCells {
+        let mut map: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
+        for (i, p) in pos.iter().enumerate() {
+            map.entry(p.map(|x| (x / cell).floor() as i32))
+                .or_default()
+                .push(i as u32);
+        }
+        SampleCells { cell, map }
+    }
+
+    /// `f(i, |p_i - x|^2)` for every sample within `r` (<= the cell) of `x`.
+    fn for_within(&self, pos: &[[f32; 3]], x: [f32; 3], r: f32, mut f: impl FnMut(usize, f32)) {
+        let c = x.map(|v| (v / self.cell).floor() as i32);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if let Some(v) = self.map.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
+                        for &i in v {
+                            let p = pos[i as usize];
+                            let d2 = (0..3).map(|a| (p[a] - x[a]).powi(2)).sum::<f32>();
+                            if d2 < r * r {
+                                f(i as usize, d2);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A piece with fewer faces than this share of the largest, inside its
+/// bounding box, is dropped by the implicit mesher.
+pub const SPECK: f64 = 0.01;
+
+/// Drops the pieces (edge-connected components) of `mesh` with fewer than
+/// [`SPECK`] of the largest piece's faces whose box lies inside the largest
+/// piece's box, and the vertices no face uses; returns how many pieces.
+fn drop_specks(mesh: &mut Mesh) -> usize {
+    let n = mesh.pos.len();
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    for t in &mesh.tri {
+        let a = find(&mut parent, t[0]);
+        for &v in &t[1..] {
+            let b = find(&mut parent, v);
+            parent[b as usize] = a;
+        }
+    }
+    let root: Vec<u32> = mesh.tri.iter().map(|t| find(&mut parent, t[0])).collect();
+    let mut faces: HashMap<u32, usize> = HashMap::new();
+    let mut bbox: HashMap<u32, ([f32; 3], [f32; 3])> = HashMap::new();
+    for (t, &r) in mesh.tri.iter().zip(&root) {
+        *faces.entry(r).or_default() += 1;
+        let b = bbox
+            .entry(r)
+            .or_insert(([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]));
+        for &v in t {
+            for a in 0..3 {
+                b.0[a] = b.0[a].min(mesh.pos[v as usize][a]);
+                b.1[a] = b.1[a].max(mesh.pos[v as usize][a]);
+            }
+        }
+    }
+    let Some((&big, &most)) = faces
+        .iter()
+        .max_by_key(|(&r, &c)| (c, std::cmp::Reverse(r)))
+    else {
+        return 0;
+    };
+    let (lo, hi) = bbox[&big];
+    let speck = |r: u32| {
+        let (a, b) = bbox[&r];
+        r != big
+            && (faces[&r] as f64) < SPECK * most as f64
+            && (0..3).all(|k| a[k] >= lo[k] && b[k] <= hi[k])
+    };
+    let dropped: std::collections::HashSet<u32> =
+        faces.keys().copied().filter(|&r| speck(r)).collect();
+    if dropped.is_empty() {
+        return 0;
+    }
+    let keep: Vec<[u32; 3]> = mesh
+        .tri
+        .iter()
+        .zip(&root)
+        .filter(|(_, r)| !dropped.contains(r))
+        .map(|(t, _)| *t)
+        .collect();
+    // renumber the vertices still used
+    let mut map = vec![u32::MAX; n];
+    let (mut pos, mut nrm) = (Vec::new(), Vec::new());
+    for t in &keep {
+        for &v in t {
+            if map[v as usize] == u32::MAX {
+                map[v as usize] = pos.len() as u32;
+                pos.push(mesh.pos[v as usize]);
+                nrm.push(mesh.nrm[v as usize]);
+            }
+        }
+    }
+    mesh.tri = keep.iter().map(|t| t.map(|v| map[v as usize])).collect();
+    mesh.pos = pos;
+    mesh.nrm = nrm;
+    dropped.len()
+}
+
+/// Twice the area of triangle `t`, squared, in f64.
+fn area2(pos: &[[f32; 3]], t: [u32; 3]) -> f64 {
+    let [a, b, c] = t.map(|i| pos[i as usize].map(|x| x as f64));
+    let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+    let n = [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ];
+    n[0] * n[0] + n[1] * n[1] + n[2] * n[2]
 }
