@@ -320,6 +320,66 @@ def ray_tracing():
     sections.append("\n".join(md))
 
 
+# 4b. extraction cost against surface area (issue 14) ---------------------------
+
+
+def surface_cost():
+    log("extraction cost against surface area")
+    if not has("vtk"):
+        sections.append("### 1b. Extraction cost against surface area\n\nVTK missing: not measured.\n")
+        return
+    sys.path.insert(0, os.path.join(ROOT, "bench"))
+    import surface_cost as sc
+    rows = sc.measure(PSS, PY, LARGE, log)
+    results["surface_cost"] = rows
+    pts = {k: [] for k in ("VTK Flying Edges", "pss predictor", "pss corrector", "pss refine")}
+    cands = []
+    for r in sorted(rows, key=lambda r: r["fe_vertices"]):
+        n = r["fe_vertices"]
+        pts["VTK Flying Edges"].append([n, r["fe_seconds"]])
+        for st in ("predictor", "corrector", "refine"):
+            pts[f"pss {st}"].append([n, r[st]])
+        cands.append([n, r["candidates"]])
+    md = ["### 1b. Extraction cost against surface area", "",
+          "Whole processes reading the same file and writing a PLY (`bench/surface_cost.py`; VTK is the lean "
+          "`vtkmodules` script of `bench/peer_surface.py`), on volumes of several smoothnesses; medians of 3 in one run.", ""]
+    md += sc.table(rows)
+    md += ["", plot("surface_cost_seconds", {"title": "Extraction seconds against the surface's size", "x_label": "Flying Edges vertices",
+                                             "y_label": "seconds (whole process)", "log_x": True, "log_y": True,
+                                             "series": [{"name": k, "points": v} for k, v in pts.items()]}),
+           plot("surface_cost_candidates", {"title": "Candidates against the surface's size", "x_label": "Flying Edges vertices",
+                                            "y_label": "pss candidates", "log_x": True, "log_y": True,
+                                            "series": [{"name": "candidates", "points": cands},
+                                                       {"name": "= Flying Edges vertices", "points": [[c[0], c[0]] for c in cands], "line": True}]}), ""]
+    sections.append("\n".join(md))
+
+
+# 4c. ray tracing against the truth (issue 15) ----------------------------------
+
+
+def truth():
+    log("ray tracing against ray casts of the meshes")
+    reals = [p for p in (HORSE, DRAGON) if os.path.exists(p)]
+    js = os.path.join(TMP, "truth.json")
+    os.makedirs(PLOTS, exist_ok=True)
+    out = run([PSS, "bench", "truth"] + reals + ["--size", "256", "--images", PLOTS, "--json", js]).stdout
+    results["truth"] = json.load(open(js))
+    md = ["### 4b. Ray tracing against the truth", "",
+          "`pss bench truth`: the PSS of each scan's vertices (no normals given) against a ray cast of the scan's own "
+          "triangle mesh (BVH), 256x256, six cameras; fractions of the interior pixels (2 px in from the silhouette, "
+          "leaving out triangles with an edge over 4 spacings: no vertex inside them), depth errors in mean spacings "
+          "along the ray, near-black pixels (luminance < 0.2) for the PSS and for the mesh shaded alike "
+          "(`crates/pss/src/truth.rs` defines each column).", "", out.strip(), "",
+          "Each image: the mesh | the PSS | the errors (red: missed, blue: behind, magenta: off the surface, "
+          "yellow: outside the silhouette, light grey: ahead on a grazing ridge).", ""]
+    for p in reals:
+        stem = os.path.basename(p).split(".")[0]
+        for k in (0, 2, 4):
+            md.append(f"![{stem} view {k}](bench/plots/truth_{stem}_{k}.png)")
+    md.append("")
+    sections.append("\n".join(md))
+
+
 # 5. against the machine's limit -----------------------------------------------
 
 
@@ -361,7 +421,7 @@ def main():
     m = machine()
     results["machine"] = m
     log(f"machine: {m}")
-    for step in (extraction, accuracy, projection, ray_tracing, limits):
+    for step in (extraction, surface_cost, accuracy, projection, ray_tracing, truth, limits):
         step()
     results["seconds"] = time.time() - started
     os.makedirs(REPORT, exist_ok=True)

@@ -28,9 +28,9 @@ def wall(cmd, runs=3):
     return times[len(times) // 2], r
 
 
-def main():
-    pss, py = sys.argv[1], sys.argv[2]
-    large = "--large" in sys.argv
+def measure(pss, py, large=False, log=lambda m: None):
+    """One row per volume: FE vertices and seconds, pss candidates, points and
+    seconds per stage (medians of 3, in one run)."""
     tmp = tempfile.mkdtemp(prefix="pss-cost-")
     mni = os.path.join(HERE, "..", "data", "cache", "mni152_t1_197x233x189_u8.nii.gz")
     cases = [("MNI brain", mni, 90.0), ("MNI brain", mni, 130.0)]
@@ -48,21 +48,36 @@ def main():
     peer = os.path.join(HERE, "peer_surface.py")
     out = os.path.join(tmp, "x.ply")
     stats = os.path.join(tmp, "s.json")
-    print("| volume | iso | FE vertices | candidates | points | VTK FE s | predictor s | corrector s | refine s | predictor / FE | corrector / FE | refine / FE |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
     for name, path, iso in cases:
+        log(f"  cost: {name} at {iso:g}")
         fe_s, r = wall([py, peer, "fe", path, str(iso)])
-        fe_n = int(r.stderr.strip().split()[-2])
-        row = {}
+        row = {"volume": name, "iso": iso, "fe_vertices": int(r.stderr.strip().split()[-2]), "fe_seconds": fe_s}
         for stage in ["predictor", "corrector", "refine"]:
             s, _ = wall([pss, "extract", path, "--iso", str(iso), "--stage", stage, "-o", out, "--stats", stats])
             st = json.load(open(stats))
-            row[stage] = (s, st["candidates"], st["output_points"])
-        p, c, f = (row[k][0] for k in ["predictor", "corrector", "refine"])
-        print(
-            f"| {name} | {iso:g} | {fe_n} | {row['predictor'][1]} | {row['refine'][2]} | {fe_s:.2f} | {p:.2f} | {c:.2f} | {f:.2f} | {p / fe_s:.2f}x | {c / fe_s:.2f}x | {f / fe_s:.2f}x |",
-            flush=True,
+            row[stage] = s
+            row["candidates"] = st["candidates"]
+            row["points"] = st["output_points"]
+        rows.append(row)
+    return rows
+
+
+def table(rows):
+    md = ["| volume | iso | FE vertices | candidates | points | VTK FE s | predictor s | corrector s | refine s | predictor / FE | corrector / FE | refine / FE |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        fe = r["fe_seconds"]
+        md.append(
+            f"| {r['volume']} | {r['iso']:g} | {r['fe_vertices']} | {r['candidates']} | {r['points']} | {fe:.2f} | {r['predictor']:.2f} | "
+            f"{r['corrector']:.2f} | {r['refine']:.2f} | {r['predictor'] / fe:.2f}x | {r['corrector'] / fe:.2f}x | {r['refine'] / fe:.2f}x |"
         )
+    return md
+
+
+def main():
+    pss, py = sys.argv[1], sys.argv[2]
+    print("\n".join(table(measure(pss, py, "--large" in sys.argv))))
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@
 // at the default h = 2 (rho = 4) the MNI brain's neighbourhoods hold at
 // most 285 candidates (iso 90 and 130; 192, the old bound, held 86% and
 // 68% of them), so 288 gathers every one once (4.6 KB of private memory).
-#define MAX_NB 288
+// MAX_NB: from Rust (pss_cl::source::shared_constants)
 
 typedef struct { float x[MAX_NB], y[MAX_NB], z[MAX_NB], w[MAX_NB]; } Neighbours;
 
@@ -106,7 +106,7 @@ inline float2 energy(const Cands* C, __constant const Params* P,
     return (float2)(lanes_sum(e), lanes_sum(de));
 }
 
-#define DBRENT_ITMAX 32
+// DBRENT_ITMAX: from Rust (pss_cl::source::shared_constants)
 
 // Brent's method with derivatives (Numerical Recipes 10.3) on [lo_t, hi_t],
 // started at x0, absolute tolerance tol.

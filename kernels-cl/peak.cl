@@ -5,7 +5,11 @@
 // chains converge to 1, so no value goes subnormal or infinite.
 // CPU twin: crates/pss-core/src/cpu/peak.rs.
 
-#define PEAK_CHAINS 8
+// PEAK_CHAINS: from Rust (pss_cl::source::shared_constants); the chains
+// below are written out, so another count must change them too
+#if PEAK_CHAINS != 8
+#error "fma_peak writes out 8 chains"
+#endif
 
 __kernel void fma_peak(__global float4* out, uint rounds) {
     uint gid = get_global_id(0);

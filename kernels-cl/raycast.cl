@@ -9,11 +9,11 @@
 // The predictor reads the compacted candidates of the whole volume (Cands);
 // the march reads the values f. CPU twin: crates/pss-core/src/cpu/raycast.rs.
 
-#define RAYCAST_REFINE 8
+// RAYCAST_REFINE: from Rust (pss_cl::source::shared_constants)
 // Most march steps per ray: the box diagonal over the step, plus 2, and never
 // more than this. A far eye makes s + step round to s; the count still ends
 // the march. CPU twin: RAYCAST_MAX_STEPS in raycast.rs.
-#define RAYCAST_MAX_STEPS 65536
+// RAYCAST_MAX_STEPS: from Rust (pss_cl::source::shared_constants)
 
 // Trilinear value at r (voxel units from the origin); NAN outside or missing.
 inline float trilinear(__global const float* f, __constant const Params* P, float3 r) {

@@ -13,8 +13,8 @@
 //        h and rho the refinement's, pred_iters its iterations
 // iso    the iso-value f
 
-#define REFINE_TERMS 10
-#define REFINE_PACKED 55
+// REFINE_TERMS: from Rust (pss_cl::source::shared_constants)
+// REFINE_PACKED: from Rust (pss_cl::source::shared_constants)
 
 // Index of (p, q), p <= q, in the upper triangle packed by rows.
 inline int sym10_at(int p, int q) { return 10 * p - (p * (p - 1)) / 2 + (q - p); }

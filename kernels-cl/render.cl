@@ -194,8 +194,8 @@ inline float3 albedo(__global const uint* colors, int i) {
     return (float3)((float)(c & 255u), (float)((c >> 8) & 255u), (float)((c >> 16) & 255u)) / 255.f;
 }
 
-#define AMBIENT 0.15f
-#define HEADLIGHT 0.3f
+// AMBIENT: from Rust (pss_cl::source::shared_constants)
+// HEADLIGHT: from Rust (pss_cl::source::shared_constants)
 
 // Phong with a point light and a dim headlight; n faces the viewer; `lit` 0
 // in shadow (the headlight casts none).

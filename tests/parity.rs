@@ -274,3 +274,37 @@ fn flops_are_counted_through_the_twins() {
     cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
     assert_eq!(zero, cpu::flops::Counts::default());
 }
+
+/// The constants the kernels share with their twins are written once, in
+/// Rust, and `#define`d at the head of the program: no kernel file defines
+/// one by hand (issue 10), and every one is used by some kernel file.
+#[test]
+fn shared_constants_are_single_sourced() {
+    let shared = pss_cl::source::shared_constants();
+    for (name, value) in &shared {
+        let mut used = false;
+        for (file, text) in pss_cl::source::files() {
+            for (k, line) in text.lines().enumerate() {
+                let t: Vec<&str> = line.split_whitespace().collect();
+                assert!(
+                    !(t.first() == Some(&"#define") && t.get(1) == Some(name)),
+                    "kernels-cl/{file}:{}: {name} is defined by hand; it comes from Rust ({value})",
+                    k + 1
+                );
+                used |= !line.trim_start().starts_with("//")
+                    && line
+                        .split(|c: char| !(c.is_alphanumeric() || c == '_'))
+                        .any(|w| w == *name);
+            }
+        }
+        assert!(
+            used,
+            "{name} is passed to the kernels but no kernel uses it"
+        );
+    }
+    let src = pss_cl::source::program_source();
+    assert!(src.starts_with("#line 1"), "the constants come first");
+    for (name, value) in &shared {
+        assert!(src.contains(&format!("#define {name} {value}\n")), "{name}");
+    }
+}

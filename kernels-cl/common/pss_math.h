@@ -25,7 +25,7 @@ inline void frame_tangents(float3 n, float3* u, float3* v) {
 // Smallest eigenvector of c by the inverse power method, started from (and
 // oriented like) `prev`. Each step multiplies by the adjugate of the shifted
 // matrix, which is the inverse up to a scale. Returns 0 when degenerate.
-#define INV_POWER_STEPS 8
+// INV_POWER_STEPS: from Rust (pss_cl::source::shared_constants)
 inline int inverse_power(Sym3 c, float3 prev, float3* out) {
     float tr = c.xx + c.yy + c.zz;
     if (!(tr > 0.f) || !isfinite(tr)) return 0;
@@ -111,7 +111,7 @@ inline int poly4_solve(Poly4 p, float* coef) {
 // LANES consecutive items per step (float8, one work item), so a CPU device
 // runs them on its SIMD units without vectorising across work items, and
 // keep their sums per lane.
-#define LANES 8
+// LANES: from Rust (pss_cl::source::shared_constants)
 
 // Sum of the lanes, in a fixed order: (v0 + v4) + (v2 + v6), (v1 + v5) + (v3 + v7).
 inline float lanes_sum(float8 v) {
@@ -169,8 +169,8 @@ inline void poly4x8_add(Poly4x8* p, float8 x, float8 y, float8 z, float8 w) {
 // them), each array g.y floats long and zero padded, so a run reads LANES at
 // a time from any offset. g.z is the first z bundle held (global; a brick's
 // bundles are a range of the whole volume's), g.w how many.
-#define CAND_BY 4
-#define CAND_BZ 2
+// CAND_BY: from Rust (pss_cl::source::shared_constants)
+// CAND_BZ: from Rust (pss_cl::source::shared_constants)
 
 typedef struct {
     __global const float* soa;

@@ -6,7 +6,7 @@
 //!   built from the embedded sources of `kernels-cl/` (built once per run).
 //! - [`stages`] are the host wrappers of the kernels, named after them.
 
-mod source;
+pub mod source;
 pub mod stages;
 
 use ocl::enums::{DeviceInfo as DI, DeviceInfoResult as DR};

@@ -27,9 +27,44 @@ const FILES: &[(&str, &str)] = &[
     ("peak.cl", include_str!("../../../kernels-cl/peak.cl")),
 ];
 
-/// The whole program: every file of `kernels-cl/` in dependency order.
+/// The constants that the kernels and their CPU twins share, written once in
+/// Rust and `#define`d for the kernels at the head of the program (no file
+/// of `kernels-cl/` defines them: `tests/parity.rs` checks).
+pub fn shared_constants() -> Vec<(&'static str, String)> {
+    use pss_core::cpu;
+    let f = |x: f32| format!("{x:e}f");
+    vec![
+        ("LANES", pss_core::grid::LANES.to_string()),
+        ("INV_POWER_STEPS", cpu::common::INV_POWER_STEPS.to_string()),
+        ("CAND_BY", pss_core::candidates::BY.to_string()),
+        ("CAND_BZ", pss_core::candidates::BZ.to_string()),
+        ("MAX_NB", cpu::corrector::MAX_NB.to_string()),
+        ("DBRENT_ITMAX", cpu::corrector::DBRENT_ITMAX.to_string()),
+        ("REFINE_TERMS", cpu::refine::REFINE_TERMS.to_string()),
+        ("REFINE_PACKED", cpu::refine::REFINE_PACKED.to_string()),
+        ("RAYCAST_REFINE", cpu::raycast::RAYCAST_REFINE.to_string()),
+        (
+            "RAYCAST_MAX_STEPS",
+            cpu::raycast::RAYCAST_MAX_STEPS.to_string(),
+        ),
+        ("AMBIENT", f(cpu::render::AMBIENT)),
+        ("HEADLIGHT", f(cpu::render::HEADLIGHT)),
+        ("PEAK_CHAINS", cpu::peak::PEAK_CHAINS.to_string()),
+    ]
+}
+
+/// The kernels' source files, by name (relative to `kernels-cl/`).
+pub fn files() -> &'static [(&'static str, &'static str)] {
+    FILES
+}
+
+/// The whole program: the shared constants, then every file of
+/// `kernels-cl/` in dependency order.
 pub fn program_source() -> String {
-    let mut s = String::new();
+    let mut s = String::from("#line 1 \"shared constants (pss_cl::source::shared_constants)\"\n");
+    for (name, value) in shared_constants() {
+        s.push_str(&format!("#define {name} {value}\n"));
+    }
     for (name, text) in FILES {
         s.push_str(&format!("#line 1 \"kernels-cl/{name}\"\n"));
         s.push_str(text);
