@@ -380,3 +380,76 @@ fn instanced_discs_carry_one_transform_per_point() {
         );
     }
 }
+
+/// 3DGS PLYs carry the 45 `f_rest_*` coefficients of SH degree 3 between
+/// `f_dc` and `opacity` (the reference loader asserts `3 (d + 1)^2 - 3` of
+/// them), fewer at lower degrees, and pss reads its own 3DGS back: the same
+/// positions, the disc's normal and radius, the colour (issue 11; the radius
+/// came back 0.7684 for 0.75 and the colour was lost).
+#[test]
+fn gaussian_splat_ply_has_sh_rest_and_reads_back() {
+    let pts = points(200);
+    for (degree, rest, ascii) in [(3u8, 45usize, false), (1, 9, true), (0, 0, false)] {
+        let path = tmp(&format!("g{degree}.ply"));
+        write(
+            &path,
+            &pts,
+            OutputFormat {
+                ply: PlyKind::Gaussian,
+                sh_degree: degree,
+                ascii,
+                ..Default::default()
+            },
+        );
+        let text = std::fs::read(&path).unwrap();
+        let head = String::from_utf8_lossy(
+            &text[..text.windows(10).position(|w| w == b"end_header").unwrap()],
+        )
+        .to_string();
+        let props: Vec<&str> = head
+            .lines()
+            .filter_map(|l| l.strip_prefix("property float "))
+            .collect();
+        let want: Vec<String> = [
+            "x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain((0..rest).map(|k| format!("f_rest_{k}")))
+        .chain(
+            [
+                "opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3",
+            ]
+            .iter()
+            .map(|s| s.to_string()),
+        )
+        .collect();
+        assert_eq!(props, want, "degree {degree}");
+        let v = read_ply(&path);
+        assert_eq!(v.len(), pts.len());
+        for e in &v {
+            for k in 0..rest {
+                assert_eq!(fl(e, &format!("f_rest_{k}")), 0.0);
+            }
+        }
+        let back = pss_io::cloud::read(&path).unwrap();
+        assert_eq!(back.pos, pts.pos, "degree {degree}: positions");
+        let (n, c, r) = (back.nrm.unwrap(), back.color.unwrap(), back.radius.unwrap());
+        for i in 0..pts.len() {
+            let d: f32 = (0..3).map(|a| n[i][a] * pts.nrm[i][a]).sum();
+            assert!(
+                d > 0.9999,
+                "degree {degree} point {i}: normal {:?} vs {:?}",
+                n[i],
+                pts.nrm[i]
+            );
+            assert!(
+                (r[i] / pts.radius[i] - 1.0).abs() < 1e-5,
+                "radius {} vs {}",
+                r[i],
+                pts.radius[i]
+            );
+            assert_eq!(c[i], pts.color[i], "colour");
+        }
+    }
+}

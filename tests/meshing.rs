@@ -152,3 +152,87 @@ fn implicit_meshes_of_clouds_are_watertight_with_the_right_genus() {
         }
     }
 }
+
+/// What scans bring (the first user's report): three stray points far out,
+/// every point given three times, and an open flat sheet. The sphere stays
+/// one closed piece (the strays made the grid 40 units wide: 530 vertices
+/// and 317 boundary edges; the copies cut the neighbour graph apart: 366
+/// boundary edges), and the sheet stays an open disc (Euler 1) with its
+/// points inside it (a start of the normal's power iteration in the plane
+/// never turned to the plane's normal: walls instead of a sheet).
+#[test]
+fn implicit_mesher_ignores_strays_and_repeats_and_keeps_sheets_open() {
+    use pss::meshing::{implicit_mesh, ImplicitOptions};
+    let fib = |n: usize| -> Vec<[f32; 3]> {
+        (0..n)
+            .map(|i| {
+                let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+                let r = (1.0 - z * z).sqrt();
+                let a = i as f32 * 2.399_963;
+                [r * a.cos(), r * a.sin(), z]
+            })
+            .collect()
+    };
+    let cloud_of = |pos: &[[f32; 3]]| {
+        let mut c = pss_core::Cloud::default();
+        for p in pos {
+            c.push(*p, None, None);
+        }
+        c
+    };
+    let sphere = fib(4000);
+    let mut stray = sphere.clone();
+    stray.extend([[40.0, 0.0, 0.0], [0.0, -40.0, 3.0], [20.0, 30.0, -40.0]]);
+    let tripled: Vec<[f32; 3]> = sphere.iter().flat_map(|p| [*p, *p, *p]).collect();
+    let opts = ImplicitOptions::default();
+    let (base, _) = implicit_mesh(&cloud_of(&sphere), &opts, &Backend::Cpu, &|_, _, _| {}).unwrap();
+    for (name, pos) in [("strays", &stray), ("tripled", &tripled)] {
+        let (m, st) = implicit_mesh(&cloud_of(pos), &opts, &Backend::Cpu, &|_, _, _| {}).unwrap();
+        let q = m.quality();
+        assert!(
+            q.is_watertight() && q.components == 1 && q.euler == 2,
+            "{name}: {q:?} {st:?}"
+        );
+        let ratio = m.pos.len() as f64 / base.pos.len() as f64;
+        assert!(
+            (0.9..1.1).contains(&ratio),
+            "{name}: {} vertices against {}",
+            m.pos.len(),
+            base.pos.len()
+        );
+        if name == "strays" {
+            assert_eq!(st.strays, 3, "{st:?}");
+        }
+    }
+    // a flat 60 x 60 lattice: an open disc, its vertices on the plane
+    let plane: Vec<[f32; 3]> = (0..3600)
+        .map(|i| [(i % 60) as f32 * 0.1, (i / 60) as f32 * 0.1, 0.0])
+        .collect();
+    let (m, st) = implicit_mesh(&cloud_of(&plane), &opts, &Backend::Cpu, &|_, _, _| {}).unwrap();
+    let q = m.quality();
+    assert_eq!(
+        (q.components, q.euler, q.edges.non_manifold),
+        (1, 1, 0),
+        "{q:?} {st:?}"
+    );
+    assert!(q.edges.boundary > 0, "an open sheet keeps its border");
+    // on the plane, reaching at most 4 spacings (0.1) past the lattice's border
+    for p in &m.pos {
+        assert!(
+            p[2].abs() < 0.01 && p[0] > -0.4 && p[0] < 6.3 && p[1] > -0.4 && p[1] < 6.3,
+            "vertex {p:?} off the sheet"
+        );
+    }
+    // and covering it: vertices inside every 0.5 x 0.5 square of the lattice
+    for cy in 0..11 {
+        for cx in 0..11 {
+            let (x0, y0) = (cx as f32 * 0.5 + 0.2, cy as f32 * 0.5 + 0.2);
+            assert!(
+                m.pos
+                    .iter()
+                    .any(|p| p[0] >= x0 && p[0] < x0 + 0.5 && p[1] >= y0 && p[1] < y0 + 0.5),
+                "no vertex near ({x0}, {y0}): the sheet has a hole"
+            );
+        }
+    }
+}

@@ -426,12 +426,30 @@ fn bench_truth(b: TruthBench) -> Result<()> {
     } else {
         b.meshes.clone()
     };
+    for m in &meshes {
+        if !m.exists() {
+            return Err(crate::UserError(format!(
+                "{}: no such file{}",
+                m.display(),
+                if b.meshes.is_empty() {
+                    " (the default meshes are read from the repository's data/cache: run from its root after data/fetch.sh, or name PLY meshes)"
+                } else {
+                    ""
+                }
+            ))
+            .into());
+        }
+    }
     let backend = b.backend.open()?;
-    crate::say!("| mesh | view | interior px | unsampled | coverage | false hits | behind | off | outside | ahead | depth median | depth p95 | near-black | mesh near-black |");
+    crate::say!("| mesh | view | interior px | unsampled | coverage | false hits | behind | off | outside | ahead | depth median (spacings) | depth p95 (spacings) | near-black | mesh near-black |");
     crate::say!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
-    for path in &meshes {
-        let (mut cloud, tri) = pss_io::cloud::read_mesh(path)?;
+    // every mesh read (and refused) before any work
+    let read: Vec<_> = meshes
+        .iter()
+        .map(|p| pss_io::cloud::read_mesh(p))
+        .collect::<Result<_, _>>()?;
+    for (path, (mut cloud, tri)) in meshes.iter().zip(read) {
         cloud.nrm = None;
         let name = path.file_name().unwrap().to_string_lossy().to_string();
         let bvh = pss_core::bvh::TriBvh::new(&cloud.pos, &tri);
@@ -465,7 +483,13 @@ fn bench_truth(b: TruthBench) -> Result<()> {
             {
                 debug_rays(&prep, &view, &frame, &cast.depth, spacing);
             }
-            let pct = |x: f64| format!("{:.2}%", 100.0 * x);
+            let pct = |x: f64| {
+                if x.is_finite() {
+                    format!("{:.2}%", 100.0 * x)
+                } else {
+                    "n/a".to_string()
+                }
+            };
             crate::say!(
                 "| {name} | {view_name} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {} |",
                 st.interior,

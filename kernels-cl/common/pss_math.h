@@ -35,7 +35,10 @@ inline int inverse_power(Sym3 c, float3 prev, float3* out) {
     // adjugate of [[a b cc][b d e][cc e f]] (symmetric)
     float i00 = d * f - e * e, i01 = cc * e - b * f, i02 = b * e - cc * d;
     float i11 = a * f - cc * cc, i12 = b * cc - a * e, i22 = a * d - b * b;
-    float3 x = prev;
+    // a start with a small generic component: a start exactly orthogonal to
+    // the normal (a plane's points "away from the centroid" lie in the plane)
+    // would never turn towards it
+    float3 x = prev + (float3)(2.67261e-4f, 5.34522e-4f, 8.01784e-4f);
     for (int k = 0; k < INV_POWER_STEPS; ++k) {
         float3 y = (float3)(i00 * x.x + i01 * x.y + i02 * x.z,
                             i01 * x.x + i11 * x.y + i12 * x.z,

@@ -23,6 +23,11 @@ pub struct MeshArgs {
     /// --mesher implicit: grid edge in mean sample spacings.
     #[arg(long, default_value_t = 1.0)]
     cell: f64,
+    /// --mesher implicit: close holes whose border is at most this long, in
+    /// mean sample spacings (sampling holes such as a scan's flat soles); 0
+    /// keeps every border open. An open scan's longer border stays open.
+    #[arg(long, default_value_t = 128.0)]
+    max_hole: f64,
     #[command(flatten)]
     pss: PssArgs,
     #[command(flatten)]
@@ -115,6 +120,15 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 a.cell
             )));
         }
+        if !(a.max_hole.is_finite() && a.max_hole >= 0.0) {
+            return Err(user(format!(
+                "--max-hole {} must be 0 or more mean spacings",
+                a.max_hole
+            )));
+        }
+        if a.mesher == Mesher::Local && (a.cell != 1.0 || a.max_hole != 128.0) {
+            return Err(user("--cell and --max-hole apply to --mesher implicit"));
+        }
         if a.mesher == Mesher::Implicit {
             let cloud = read_cloud(&a.input)?;
             check_cloud_memory(&a.input, &cloud)?;
@@ -122,12 +136,32 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 h: a.pss.h,
                 radius: a.pss.radius,
                 cell: a.cell,
+                max_hole: a.max_hole,
             };
             let pb = progress_bar();
             let progress = report_to(&pb);
             let (m, st) = pss::meshing::implicit_mesh(&cloud, &opts, &backend, &progress)
                 .map_err(blame(&a.input, "meshing"))?;
             pb.finish_and_clear();
+            if st.cell_spacings > a.cell * 1.001 {
+                crate::note!(
+                    "pss: {}: the grid was coarsened to {:.2} mean spacings (at {} it would exceed {} vertices)",
+                    a.input.display(),
+                    st.cell_spacings,
+                    a.cell,
+                    pss::meshing::MAX_GRID_VERTICES
+                );
+            }
+            if st.holes + st.specks + st.strays > 0 {
+                crate::note!(
+                    "pss: {}: {} holes closed (borders up to {} spacings; --max-hole 0 keeps them open), {} small pieces inside the main one dropped, {} stray points left out",
+                    a.input.display(),
+                    st.holes,
+                    a.max_hole,
+                    st.specks,
+                    st.strays
+                );
+            }
             if st.unprojected > 0 {
                 crate::note!(
                     "pss: {}: {} of {} vertices kept their marching-cubes position (the projection failed or moved them more than a cell)",

@@ -356,6 +356,10 @@ pub struct OutputArgs {
     /// ascii PLY instead of binary little-endian (.ply outputs).
     #[arg(long)]
     ascii: bool,
+    /// --format 3dgs: spherical-harmonic degree 0..3 (3 writes the 45
+    /// f_rest_* coefficients the reference loader expects; they are 0).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(0..=3))]
+    sh_degree: Option<u8>,
 }
 
 impl OutputArgs {
@@ -373,6 +377,9 @@ impl OutputArgs {
             return Err(user(
                 "--format and --ascii set the PLY layout, but no output is a .ply",
             ));
+        }
+        if self.sh_degree.is_some() && !matches!(self.format, Some(PlyFormatArg::Gaussian)) {
+            return Err(user("--sh-degree applies to --format 3dgs"));
         }
         if self.splats.is_some() && !has(&[".glb", ".gltf"]) {
             return Err(user(
@@ -394,6 +401,7 @@ impl OutputArgs {
                 SplatsArg::Discs => pss_io::gltf::GltfKind::Discs,
                 SplatsArg::Instanced => pss_io::gltf::GltfKind::Instanced,
             },
+            sh_degree: self.sh_degree.unwrap_or(pss_io::ply::DEFAULT_SH_DEGREE),
         }
     }
 }

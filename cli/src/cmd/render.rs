@@ -219,6 +219,24 @@ fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) -> Result<()> {
     if up.length() == 0.0 {
         return Err(user(format!("{nu} must not be zero")));
     }
+    if a.up.is_none() && v.normalize().cross(up.normalize()).length() < 1e-4 {
+        // the user's eye and target look along the default up: take the
+        // axis least parallel to the view as up instead
+        let d = v.normalize();
+        let axes = [[0.0f32, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+        view.up = *axes
+            .iter()
+            .min_by(|x, y| {
+                let dx = (d.x * x[0] as f64 + d.y * x[1] as f64 + d.z * x[2] as f64).abs();
+                let dy = (d.x * y[0] as f64 + d.y * y[1] as f64 + d.z * y[2] as f64).abs();
+                dx.total_cmp(&dy)
+            })
+            .unwrap();
+        if a.light.is_none() {
+            view.light = pss::render::light_for(view.eye, view.target, view.up);
+        }
+        return Ok(());
+    }
     if v.normalize().cross(up.normalize()).length() < 1e-4 {
         return Err(user(format!(
             "{nu} {:?} is parallel to the view direction (from {ne} to {nt})",

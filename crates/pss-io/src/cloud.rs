@@ -636,10 +636,28 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         _ => None,
     };
     let radius = find("radius");
+    // a 3D Gaussian Splatting PLY: colour from f_dc, the disc's radius from
+    // the two larger scales, the normal along the smallest scale's axis
+    let gauss = match (
+        [find("f_dc_0"), find("f_dc_1"), find("f_dc_2")],
+        [find("scale_0"), find("scale_1"), find("scale_2")],
+        [find("rot_0"), find("rot_1"), find("rot_2"), find("rot_3")],
+    ) {
+        (
+            [Some(a), Some(b), Some(c)],
+            [Some(d), Some(e), Some(f)],
+            [Some(g), Some(h), Some(i), Some(j)],
+        ) => Some(Gauss {
+            dc: [a, b, c],
+            scale: [d, e, f],
+            rot: [g, h, i, j],
+        }),
+        _ => None,
+    };
     let mut cloud = Cloud {
-        nrm: normal.map(|_| Vec::new()),
-        color: color.map(|_| Vec::new()),
-        radius: radius.map(|_| Vec::new()),
+        nrm: (normal.is_some() || gauss.is_some()).then(Vec::new),
+        color: (color.is_some() || gauss.is_some()).then(Vec::new),
+        radius: (radius.is_some() || gauss.is_some()).then(Vec::new),
         ..Default::default()
     };
     let nv = elements[vi].count;
@@ -693,6 +711,23 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 .next()
                 .ok_or_else(|| InputError::new(path, format!("truncated: {i} of {nv} vertices")))?;
             let toks: Vec<&str> = l.split_whitespace().collect();
+            // a vertex line holds exactly its properties: a longer one is
+            // another element's (a header that promises more vertices than
+            // the file has, followed by faces)
+            let lists = elements[vi]
+                .props
+                .iter()
+                .any(|p| matches!(p, Prop::List(..)));
+            if !lists && toks.len() != elements[vi].props.len() {
+                return Err(InputError::new(
+                    path,
+                    format!(
+                        "vertex {i}: {} values where the header declares {} properties (line {l:?}; does the header promise more vertices than the file has?)",
+                        toks.len(),
+                        elements[vi].props.len()
+                    ),
+                ));
+            }
             let mut k = 0;
             for (pi, p) in elements[vi].props.iter().enumerate() {
                 let t = toks
@@ -726,6 +761,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 normal,
                 color,
                 radius,
+                gauss.as_ref(),
                 &elements[vi].props,
                 to_color,
             );
@@ -789,6 +825,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                         normal,
                         color,
                         radius,
+                        gauss.as_ref(),
                         &e.props,
                         to_color,
                     );
@@ -958,6 +995,58 @@ pub fn read_mesh(path: &Path) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
     Ok((cloud, tri))
 }
 
+/// The property indices of a 3DGS PLY's splat.
+struct Gauss {
+    dc: [usize; 3],
+    scale: [usize; 3],
+    rot: [usize; 4],
+}
+
+impl Gauss {
+    /// (normal, colour, radius) of a splat: the colour `0.5 + C0 f_dc`; the
+    /// radius the geometric mean of the two larger scales (stored as logs);
+    /// the normal the rotated axis of the smallest scale when the splat is
+    /// flat (smallest under half the middle one), else none.
+    fn decode(&self, vals: &[f64]) -> ([f32; 3], [u8; 3], f32) {
+        let c = self.dc.map(|i| {
+            let v = 0.5 + crate::ply::SH_C0 as f64 * vals[i];
+            (v.clamp(0.0, 1.0) * 255.0).round() as u8
+        });
+        let s = self.scale.map(|i| vals[i]);
+        let mut order = [0usize, 1, 2];
+        order.sort_by(|&a, &b| s[a].total_cmp(&s[b]));
+        let radius = (0.5 * (s[order[1]] + s[order[2]])).exp() as f32;
+        let q = self.rot.map(|i| vals[i]);
+        let l = (q.iter().map(|x| x * x).sum::<f64>()).sqrt();
+        let flat = s[order[0]] < s[order[1]] - std::f64::consts::LN_2;
+        let n = if l > 0.0 && l.is_finite() && flat {
+            let [w, x, y, z] = q.map(|v| v / l);
+            // the columns of the rotation matrix of (w, x, y, z)
+            let m = [
+                [
+                    1.0 - 2.0 * (y * y + z * z),
+                    2.0 * (x * y + w * z),
+                    2.0 * (x * z - w * y),
+                ],
+                [
+                    2.0 * (x * y - w * z),
+                    1.0 - 2.0 * (x * x + z * z),
+                    2.0 * (y * z + w * x),
+                ],
+                [
+                    2.0 * (x * z + w * y),
+                    2.0 * (y * z - w * x),
+                    1.0 - 2.0 * (x * x + y * y),
+                ],
+            ];
+            m[order[0]].map(|v| v as f32)
+        } else {
+            [0.0; 3]
+        };
+        (n, c, radius)
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn push_vertex(
     cloud: &mut Cloud,
@@ -966,10 +1055,16 @@ fn push_vertex(
     normal: Option<[usize; 3]>,
     color: Option<[usize; 3]>,
     radius: Option<usize>,
+    gauss: Option<&Gauss>,
     props: &[Prop],
     to_color: impl Fn(f64, Ty) -> u8,
 ) {
     let p = xyz.map(|i| vals[i] as f32);
+    if let Some(g) = gauss {
+        let (n, c, r) = g.decode(vals);
+        cloud.push_with_radius(p, Some(n), Some(c), Some(r));
+        return;
+    }
     let n = normal.map(|ix| ix.map(|i| vals[i] as f32));
     let c = color.map(|ix| {
         ix.map(|i| match &props[i] {
@@ -1014,5 +1109,16 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("PLY header describes 1200000"), "{e}");
+    }
+
+    /// An ascii PLY whose header promises more vertices than the file holds
+    /// is refused, not read on into the faces (a user's truncated export).
+    #[test]
+    fn ascii_vertices_hold_exactly_their_properties() {
+        let ok = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 1 1\n";
+        assert_eq!(read_bytes(Path::new("a.ply"), ok).unwrap().len(), 2);
+        let bad = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 1 1\n3 0 1 1\n";
+        let e = read_bytes(Path::new("a.ply"), bad).unwrap_err().to_string();
+        assert!(e.contains("vertex 2: 4 values"), "{e}");
     }
 }

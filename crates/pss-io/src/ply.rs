@@ -3,8 +3,11 @@
 //!   blue` (uchar), `quality` (float): the vcglib / MeshLab and CloudCompare
 //!   conventions; binary little-endian, or ascii.
 //! - **3dgs**: the 3D Gaussian Splatting layout that splat viewers read:
-//!   `x y z nx ny nz f_dc_0 f_dc_1 f_dc_2 opacity scale_0 scale_1 scale_2
-//!   rot_0 rot_1 rot_2 rot_3`, float32. Each splat is a disc of the point's
+//!   `x y z nx ny nz f_dc_0 f_dc_1 f_dc_2 f_rest_0 .. f_rest_44 opacity
+//!   scale_0 scale_1 scale_2 rot_0 rot_1 rot_2 rot_3`, float32: the reference
+//!   loader asserts `3 (d + 1)^2 - 3` rest coefficients for its degree `d` (3
+//!   by default, 45 of them) and several viewers hard-code 45, so degree 3 is
+//!   the default (`--sh-degree 0..3`); the rest coefficients are 0. Each splat is a disc of the point's
 //!   radius (scale = radius in the tangent plane, 2% of it along the normal),
 //!   stored as natural logs; opacity 0.99 stored as its logit; the rotation
 //!   takes +z to the normal, as a unit quaternion with w first; colour as the
@@ -22,6 +25,15 @@ use std::path::Path;
 pub enum PlyKind {
     Surfel,
     Gaussian,
+}
+
+/// The spherical-harmonic degree 3DGS PLYs are written with by default.
+pub const DEFAULT_SH_DEGREE: u8 = 3;
+
+/// `f_rest_*` coefficients of a 3DGS PLY of SH degree `d`.
+pub fn sh_rest(d: u8) -> usize {
+    let d = d.min(3) as usize;
+    3 * ((d + 1) * (d + 1) - 1)
 }
 
 /// SH degree-0 basis constant of 3DGS.
@@ -42,9 +54,12 @@ pub fn quat_z_to(n: [f32; 3]) -> [f32; 4] {
     q.map(|x| x / l)
 }
 
-fn header(kind: PlyKind, ascii: bool, count: usize) -> String {
-    let props: &[&str] = match kind {
-        PlyKind::Surfel => &[
+fn header(kind: PlyKind, ascii: bool, count: usize, sh_degree: u8) -> String {
+    let rest: Vec<String> = (0..sh_rest(sh_degree))
+        .map(|k| format!("float f_rest_{k}"))
+        .collect();
+    let mut props: Vec<&str> = match kind {
+        PlyKind::Surfel => [
             "float x",
             "float y",
             "float z",
@@ -56,8 +71,9 @@ fn header(kind: PlyKind, ascii: bool, count: usize) -> String {
             "uchar green",
             "uchar blue",
             "float quality",
-        ],
-        PlyKind::Gaussian => &[
+        ]
+        .to_vec(),
+        PlyKind::Gaussian => [
             "float x",
             "float y",
             "float z",
@@ -75,8 +91,16 @@ fn header(kind: PlyKind, ascii: bool, count: usize) -> String {
             "float rot_1",
             "float rot_2",
             "float rot_3",
-        ],
+        ]
+        .to_vec(),
     };
+    if kind == PlyKind::Gaussian {
+        // the rest coefficients follow f_dc, as the reference writer orders them
+        let at = props.iter().position(|p| *p == "float opacity").unwrap();
+        for (k, r) in rest.iter().enumerate() {
+            props.insert(at + k, r);
+        }
+    }
     let mut h = format!(
         "ply\nformat {} 1.0\ncomment written by pss {}\nelement vertex {count}\n",
         if ascii {
@@ -86,7 +110,7 @@ fn header(kind: PlyKind, ascii: bool, count: usize) -> String {
         },
         env!("CARGO_PKG_VERSION")
     );
-    for p in props {
+    for p in &props {
         h.push_str(&format!("property {p}\n"));
     }
     h.push_str("end_header\n");
@@ -132,15 +156,27 @@ pub struct PlySink {
     count: usize,
     kind: PlyKind,
     ascii: bool,
+    sh_degree: u8,
 }
 
 impl PlySink {
     pub fn create(path: &Path, kind: PlyKind, ascii: bool) -> Result<PlySink, WriteError> {
+        Self::create_with_sh(path, kind, ascii, DEFAULT_SH_DEGREE)
+    }
+
+    /// [`PlySink::create`] with the 3DGS spherical-harmonic degree (0..=3).
+    pub fn create_with_sh(
+        path: &Path,
+        kind: PlyKind,
+        ascii: bool,
+        sh_degree: u8,
+    ) -> Result<PlySink, WriteError> {
         Ok(PlySink {
             spool: Spool::new(path, &["vertices"])?,
             count: 0,
             kind,
             ascii,
+            sh_degree: sh_degree.min(3),
         })
     }
 }
@@ -176,13 +212,23 @@ impl PointSink for PlySink {
                     );
                 }
                 (PlyKind::Gaussian, false) => {
-                    for v in gaussian_record(pts, i) {
+                    let r = gaussian_record(pts, i);
+                    for v in &r[..9] {
+                        buf.extend_from_slice(&v.to_le_bytes());
+                    }
+                    // f_rest_* (zeros) sit between f_dc and opacity
+                    buf.extend(std::iter::repeat_n(0u8, 4 * sh_rest(self.sh_degree)));
+                    for v in &r[9..] {
                         buf.extend_from_slice(&v.to_le_bytes());
                     }
                 }
                 (PlyKind::Gaussian, true) => {
                     let r = gaussian_record(pts, i).map(|v| format!("{v:?}"));
-                    let _ = writeln!(buf, "{}", r.join(" "));
+                    let rest = vec!["0"; sh_rest(self.sh_degree)];
+                    let mut f: Vec<&str> = r[..9].iter().map(|s| s.as_str()).collect();
+                    f.extend(rest);
+                    f.extend(r[9..].iter().map(|s| s.as_str()));
+                    let _ = writeln!(buf, "{}", f.join(" "));
                 }
             }
         }
@@ -191,7 +237,7 @@ impl PointSink for PlySink {
     }
 
     fn finish(self: Box<Self>) -> Result<(), WriteError> {
-        let head = header(self.kind, self.ascii, self.count);
+        let head = header(self.kind, self.ascii, self.count, self.sh_degree);
         self.spool.finish(|w, parts| {
             w.write_all(head.as_bytes())?;
             parts.copy(0, w)

@@ -25,6 +25,9 @@ pub struct OutputFormat {
     pub ascii: bool,
     /// glTF geometry: points or splat discs.
     pub gltf: crate::gltf::GltfKind,
+    /// 3DGS PLY: spherical-harmonic degree of the colour (0..=3); the
+    /// `3 ((d + 1)^2 - 1)` higher coefficients `f_rest_*` are written as 0.
+    pub sh_degree: u8,
 }
 
 impl Default for OutputFormat {
@@ -33,6 +36,7 @@ impl Default for OutputFormat {
             ply: crate::ply::PlyKind::Surfel,
             ascii: false,
             gltf: crate::gltf::GltfKind::Points,
+            sh_degree: crate::ply::DEFAULT_SH_DEGREE,
         }
     }
 }
@@ -48,10 +52,11 @@ pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, Wri
     let gltf = name.ends_with(".glb") || name.ends_with(".gltf");
     // a stream (`-`, a FIFO, a character device) without a glTF name is PLY
     if name.ends_with(".ply") || (stream && !gltf) {
-        Ok(Box::new(crate::ply::PlySink::create(
+        Ok(Box::new(crate::ply::PlySink::create_with_sh(
             path,
             format.ply,
             format.ascii,
+            format.sh_degree,
         )?))
     } else if gltf {
         Ok(Box::new(crate::gltf::GltfSink::create(path, format.gltf)?))

@@ -203,10 +203,11 @@ pub fn mesh_points(pts: &PointSet) -> Option<Mesh> {
 /// clipping (shortest diagonal first), wound like their surroundings.
 pub const MAX_HOLE: usize = 12;
 
-/// Longest boundary loop (edges) the implicit mesher closes: holes in the
+/// Longest boundary loop the implicit mesher closes, in mean spacings (edges
+/// at a cell of one spacing; more edges at finer cells): holes in the
 /// sampling wider than the PSS's reach (the horse's hoof soles, 70-120
 /// edges at one spacing); an open scan's border is longer and stays open.
-pub const MAX_IMPLICIT_HOLE: usize = 256;
+pub const MAX_IMPLICIT_HOLE: usize = 128;
 
 /// Closes boundary loops of up to `max_hole` edges by ear clipping (the
 /// shortest diagonal first), wound like their surroundings; returns how many.
@@ -319,6 +320,9 @@ pub struct ImplicitOptions {
     /// Edge of the marching-cubes grid in mean spacings (default 1); grown
     /// when the grid would exceed [`MAX_GRID_VERTICES`].
     pub cell: f64,
+    /// Boundary loops up to this long (mean spacings) are closed; 0 keeps
+    /// every one open. Default [`MAX_IMPLICIT_HOLE`].
+    pub max_hole: f64,
 }
 
 impl Default for ImplicitOptions {
@@ -327,9 +331,14 @@ impl Default for ImplicitOptions {
             h: None,
             radius: None,
             cell: 1.0,
+            max_hole: MAX_IMPLICIT_HOLE as f64,
         }
     }
 }
+
+/// A sample whose 8th nearest neighbour is farther than this (mean
+/// spacings) is a stray point: the implicit mesher leaves it out.
+pub const ISOLATED: f32 = 8.0;
 
 /// Grid vertices evaluated around each sample (cells).
 pub const BAND_CELLS: f32 = 4.0;
@@ -345,6 +354,9 @@ pub struct ImplicitStats {
     /// Grid edge (world units) and the grid's vertices evaluated.
     pub cell: f64,
     pub evaluated: usize,
+    /// The grid edge in mean spacings (the cell asked for, or larger when the
+    /// grid would have exceeded [`MAX_GRID_VERTICES`]).
+    pub cell_spacings: f64,
     /// Normals the spanning tree flipped to agree with their neighbours.
     pub flipped: usize,
     /// Grid vertices whose local fit failed (left out of the zero set).
@@ -357,6 +369,8 @@ pub struct ImplicitStats {
     /// Pieces dropped: under [`SPECK`] of the largest piece's faces and
     /// inside its bounding box.
     pub specks: usize,
+    /// Stray samples left out ([`ISOLATED`]).
+    pub strays: usize,
 }
 
 /// The watertight mesh of a cloud's PSS (issue 15), as MeshLab's
@@ -390,7 +404,7 @@ pub fn implicit_mesh(
     // 1. the samples' normals, oriented consistently
     let at: Vec<[f32; 4]> = spos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
     let (_, fit) = queries(&at, &hint, 1, "normals")?;
-    let mut nrm: Vec<[f32; 3]> = fit
+    let nrm: Vec<[f32; 3]> = fit
         .iter()
         .zip(&hint)
         .map(|(m, h)| {
@@ -402,17 +416,46 @@ pub fn implicit_mesh(
         })
         .collect();
     progress("orient", 0, 1);
+    // a point given several times counts once (merged scans repeat points:
+    // the copies would fill the nearest neighbours and cut the graph apart)
+    let (spos, mut nrm) = {
+        let mut seen: HashMap<[u32; 3], ()> = HashMap::new();
+        let keep: Vec<usize> = (0..spos.len())
+            .filter(|&i| seen.insert(spos[i].map(f32::to_bits), ()).is_none())
+            .collect();
+        let up: Vec<[f32; 3]> = keep.iter().map(|&i| spos[i]).collect();
+        let un: Vec<[f32; 3]> = keep.iter().map(|&i| nrm[i]).collect();
+        (up, un)
+    };
     let nb = pss_core::orient::knn(&spos, 8, 2.0);
     let flipped = pss_core::orient::orient_normals(&spos, &mut nrm, &nb);
+    // stray points (the 8th neighbour farther than ISOLATED spacings) stay
+    // out of the grid's box and of the band
+    let isolated: Vec<bool> = spos
+        .iter()
+        .zip(&nb)
+        .map(|(p, n)| {
+            n.last().is_none_or(|&j| {
+                let q = spos[j as usize];
+                (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>() > ISOLATED * ISOLATED
+            })
+        })
+        .collect();
+    let strays = isolated.iter().filter(|&&x| x).count();
     progress("orient", 1, 1);
     // 2. the grid: one mean spacing (the kernels' unit), grown to fit
-    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for p in &spos {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
+    // the robust box (a few stray points far out would make the grid coarse
+    // or huge); samples outside it are left out of the band
+    let placed: Vec<[f32; 3]> = spos
+        .iter()
+        .zip(&isolated)
+        .filter(|(_, &i)| !i)
+        .map(|(p, _)| *p)
+        .collect();
+    if placed.is_empty() {
+        return Err(ProjectError::AllDropped(cloud.len()));
     }
+    let (lo, hi) = crate::render::bounds(&placed);
     let mut cell = opts.cell.max(1e-3) as f32;
     let band = |_cell: f32| BAND_CELLS.ceil() as i64 + 1;
     let dims_for = |cell: f32| {
@@ -430,6 +473,9 @@ pub fn implicit_mesh(
     let reach = BAND_CELLS * cell;
     let mut nearest: Vec<(f32, u32)> = vec![(f32::INFINITY, u32::MAX); dims[0] * dims[1] * dims[2]];
     for (s, p) in spos.iter().enumerate() {
+        if isolated[s] {
+            continue;
+        }
         let c = [0, 1, 2].map(|a| ((p[a] - origin[a]) / cell).round() as i64);
         let r = (reach / cell).ceil() as i64;
         for k in (c[2] - r).max(0)..=(c[2] + r).min(dims[2] as i64 - 1) {
@@ -542,17 +588,27 @@ pub fn implicit_mesh(
     // horse's hooves, pairs of back-to-back faces), then the holes in the
     // sampling wider than the PSS reaches
     let specks = drop_specks(&mut mesh);
-    let holes = fill_holes(&mesh.pos, &mut mesh.tri, MAX_IMPLICIT_HOLE);
+    let holes = if opts.max_hole > 0.0 {
+        fill_holes(
+            &mesh.pos,
+            &mut mesh.tri,
+            (opts.max_hole as f32 / cell).ceil() as usize,
+        )
+    } else {
+        0
+    };
     let stats = ImplicitStats {
         points: cloud.len(),
         h: setup.h,
         cell: norm.length_to_world(cell) as f64,
+        cell_spacings: cell as f64,
         evaluated: active.len(),
         flipped,
         failed,
         unprojected,
         holes,
         specks,
+        strays,
     };
     Ok((mesh, stats))
 }

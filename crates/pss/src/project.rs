@@ -131,7 +131,7 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
     for i in (0..n).step_by(step) {
         let p = pos[i];
         let c = grid.cell_of(p);
-        let mut best: Vec<f64> = Vec::with_capacity(64);
+        let mut best: Vec<(f64, [u32; 3])> = Vec::with_capacity(64);
         let mut ring = 1;
         loop {
             for cz in (c[2] - ring).max(0)..=(c[2] + ring).min(grid.dims[2] - 1) {
@@ -141,16 +141,19 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
                         for q in &grid.pts[grid.start[k] as usize..grid.start[k + 1] as usize] {
                             let dd: f64 = (0..3).map(|a| (q[a] as f64 - p[a] as f64).powi(2)).sum();
                             if dd > 0.0 {
-                                best.push(dd);
+                                best.push((dd, [q[0], q[1], q[2]].map(f32::to_bits)));
                             }
                         }
                     }
                 }
             }
-            // every point within ring * cell has been seen
+            // every point within ring * cell has been seen; a point given
+            // several times counts once (merged scans repeat points: the
+            // copies would shrink the spacing and h)
+            best.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            best.dedup();
             let kth = if best.len() >= SPACING_K {
-                best.select_nth_unstable_by(SPACING_K - 1, |a, b| a.partial_cmp(b).unwrap());
-                Some(best[SPACING_K - 1].sqrt())
+                Some(best[SPACING_K - 1].0.sqrt())
             } else {
                 None
             };

@@ -174,18 +174,25 @@ pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
     frame_box_from(pos, width, height, fov, dir, up)
 }
 
-fn bounds(pos: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
-    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for p in pos {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
+/// The robust box of `pos`: the 0.1 and 99.9 percentiles per axis (the
+/// grids' box), so a few stray points do not shrink the view or the mesh to
+/// nothing; exact for fewer than 1,000 points.
+pub fn bounds(pos: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let n = pos.len();
+    if n == 0 {
+        return ([0.0; 3], [0.0; 3]);
+    }
+    let (lq, hq) = (n / 1000, n - 1 - n / 1000);
+    let (mut lo, mut hi) = ([0f32; 3], [0f32; 3]);
+    for a in 0..3 {
+        let mut v: Vec<f32> = pos.iter().map(|p| p[a]).collect();
+        lo[a] = *v.select_nth_unstable_by(lq, |x, y| x.total_cmp(y)).1;
+        hi[a] = *v.select_nth_unstable_by(hq, |x, y| x.total_cmp(y)).1;
     }
     (lo, hi)
 }
 
-/// A view of the bounding box of `pos` from the direction `dir` (from the
+/// A view of the (robust, [`bounds`]) box of `pos` from the direction `dir` (from the
 /// box's centre towards the eye) with `up`: the nearest eye that sees all 8
 /// corners (5% margin); the light from [`light_for`].
 pub fn frame_box_from(

@@ -225,7 +225,12 @@ pub fn compare(
             }
         }
     }
-    let n = s.interior.max(1) as f64;
+    // no interior pixel (an open or flat mesh seen edge-on): nothing to measure
+    let n = if s.interior == 0 {
+        f64::NAN
+    } else {
+        s.interior as f64
+    };
     s.missed = missed as f64 / n;
     s.coverage = 1.0 - s.missed;
     s.behind = behind as f64 / n;

@@ -57,7 +57,10 @@ pub fn inverse_power(c: Sym3, prev: Vec3) -> Option<Vec3> {
     let i11 = a * f - cc * cc;
     let i12 = b * cc - a * e;
     let i22 = a * d - b * b;
-    let mut x = prev;
+    // a start with a small generic component: a start exactly orthogonal to
+    // the normal (a plane's points "away from the centroid" lie in the plane)
+    // would never turn towards it
+    let mut x = prev + Vec3::new(2.67261e-4, 5.34522e-4, 8.01784e-4);
     for _ in 0..INV_POWER_STEPS {
         let y = Vec3::new(
             i00 * x.x + i01 * x.y + i02 * x.z,
