@@ -63,13 +63,17 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
         Ok(())
     });
     let mut stats = result.map_err(blame(&a.input, "extracting"))?;
-    pb.finish_and_clear();
     stats.input = a.input.display().to_string();
     stats.seconds.read = read_s;
     let t = Instant::now();
-    for s in sinks {
+    // assembling each output from its spool files (a copy of every point)
+    let n_out = sinks.len();
+    for (k, s) in sinks.into_iter().enumerate() {
+        progress("write", k, n_out);
         s.finish()?;
     }
+    progress("write", n_out, n_out);
+    pb.finish_and_clear();
     if let (Some(p), Some(c)) = (&a.side.preview, &canvas) {
         c.save(p)?;
     }
