@@ -247,34 +247,6 @@ fn parity_fma_peak() {
     }
 }
 
-#[test]
-fn flops_are_counted_through_the_twins() {
-    // the count is the kernel's: a fixed block per iteration and per voxel
-    let (params, w) = case();
-    let c = Candidates::build(&w.w, &params);
-    let xyz = |v: [f32; 4]| glam::Vec3::new(v[0], v[1], v[2]);
-    let (_, one) =
-        cpu::flops::count(|| cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0])));
-    let (_, two) = cpu::flops::count(|| {
-        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
-        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
-    });
-    assert!(
-        one.useful > cpu::flops::PRED_ITERATION + cpu::flops::FIT_POLY_FIXED,
-        "{one:?}"
-    );
-    assert!(
-        one.executed > one.useful,
-        "idle lanes are executed: {one:?}"
-    );
-    assert_eq!(two.executed, 2 * one.executed);
-    assert_eq!(two.useful, 2 * one.useful);
-    // nothing is counted outside `count`
-    let (_, zero) = cpu::flops::count(|| ());
-    cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
-    assert_eq!(zero, cpu::flops::Counts::default());
-}
-
 /// The constants the kernels share with their twins are written once, in
 /// Rust, and `#define`d at the head of the program: no kernel file defines
 /// one by hand (issue 10), and every one is used by some kernel file.

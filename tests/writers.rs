@@ -105,8 +105,32 @@ fn check_gltf(path: &std::path::Path, pts: &PointSet) {
         .iter()
         .zip(&pts.nrm)
         .all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)));
-    let colors: Vec<[u8; 4]> = reader.read_colors(0).unwrap().into_rgba_u8().collect();
-    assert_eq!(colors, pts.rgba());
+    // COLOR_0 is linear: the sRGB colours decoded (what MeshLab shows from
+    // the PLY is what a glTF viewer shows)
+    let colors: Vec<[f32; 4]> = reader.read_colors(0).unwrap().into_rgba_f32().collect();
+    let srgb_to_linear = |v: u8| {
+        let x = v as f64 / 255.0;
+        if x <= 0.04045 {
+            x / 12.92
+        } else {
+            ((x + 0.055) / 1.055).powf(2.4)
+        }
+    };
+    for (got, c) in colors.iter().zip(&pts.color) {
+        for k in 0..3 {
+            assert!(
+                (got[k] as f64 - srgb_to_linear(c[k])).abs() < 2e-5,
+                "{got:?} for sRGB {c:?}"
+            );
+        }
+        assert_eq!(got[3], 1.0);
+    }
+    // a mid grey (sRGB 128) is 0.216 linear, not 0.5
+    let grey = pss_io::gltf::linear_rgba16([128, 128, 128]);
+    assert!(
+        (grey[0] as f64 / 65535.0 - 0.2158605).abs() < 1e-4,
+        "{grey:?}"
+    );
     // _RADIUS: a custom attribute, read from its accessor directly
     let acc = prim
         .attributes()

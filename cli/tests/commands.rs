@@ -387,3 +387,90 @@ fn the_default_light_follows_the_eye() {
         "the headlight keeps the old light's view off black: {dark2} near-black"
     );
 }
+
+/// `--color normal` writes each point's normal as its PLY colour; `--color
+/// value` with a colormap spans the colormap on a gradient surface; the
+/// flags refuse what they cannot do (a volume's value for a cloud, a
+/// colormap for a non-scalar colouring) with exit 2 and no output.
+#[test]
+fn points_are_coloured_by_normal_or_value() {
+    let d = dir("color");
+    let cloud = sphere_cloud(&d, 3000);
+    let out = d.join("n.ply");
+    ok(&["project", s(&cloud), "-o", s(&out), "--color", "normal"]);
+    let (n, body) = ply_vertices(&out);
+    assert_eq!(body.len(), n * 35);
+    for r in body.chunks(35) {
+        let f = |k: usize| f32::from_le_bytes(r[4 * k..4 * k + 4].try_into().unwrap());
+        for a in 0..3 {
+            let want = ((f(3 + a) + 1.0) * 0.5 * 255.0).round();
+            assert!(
+                (r[28 + a] as f32 - want).abs() <= 1.0,
+                "colour {:?} for normal {:?}",
+                &r[28..31],
+                [f(3), f(4), f(5)]
+            );
+        }
+    }
+    // an iso-surface's points sit at the iso-value: mid-range, one grey
+    // (0..255 data, iso 127.5); iso 60 darker, iso 200 lighter
+    let vol = d.join("s.nrrd");
+    ok(&[
+        "synth",
+        "sphere",
+        "-o",
+        s(&vol),
+        "--size",
+        "40",
+        "--blur",
+        "2",
+    ]);
+    let mut means = Vec::new();
+    for iso in ["60", "127.5", "200"] {
+        let out2 = d.join("v.ply");
+        ok(&[
+            "extract",
+            s(&vol),
+            "--iso",
+            iso,
+            "-o",
+            s(&out2),
+            "--color",
+            "value",
+            "--colormap",
+            "grey",
+        ]);
+        let (n2, body2) = ply_vertices(&out2);
+        let greys: Vec<f64> = body2.chunks(35).map(|r| r[28] as f64).collect();
+        assert!(n2 > 1000 && greys.len() == n2);
+        let mean = greys.iter().sum::<f64>() / n2 as f64;
+        let spread = greys.iter().map(|g| (g - mean).abs()).fold(0.0, f64::max);
+        assert!(
+            spread < 25.0,
+            "iso {iso}: greys spread by {spread} around {mean}"
+        );
+        assert!(
+            body2.chunks(35).all(|r| r[28] == r[29] && r[29] == r[30]),
+            "grey"
+        );
+        means.push(mean);
+    }
+    assert!(
+        means[0] + 40.0 < means[1] && means[1] + 40.0 < means[2],
+        "greys {means:?} follow the value"
+    );
+    for (args, msg) in [
+        (
+            vec!["project", s(&cloud), "-o", "x.ply", "--color", "value"],
+            "samples a volume",
+        ),
+        (
+            vec!["project", s(&cloud), "-o", "x.ply", "--colormap", "magma"],
+            "--colormap applies",
+        ),
+    ] {
+        let o = common::pss(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(msg), "{}", stderr(&o));
+    }
+}

@@ -20,6 +20,10 @@ pub struct ConvertArgs {
 /// sample spacing; colours it lacks are a light grey.
 pub fn convert(a: ConvertArgs) -> Result<()> {
     a.out.check(&a.output)?;
+    let (color_by, colormap) = a.out.coloring(false)?;
+    if color_by == pss::color::ColorBy::Quality {
+        return Err(user("--color quality shows the projection's distance; convert does not project (use pss project)"));
+    }
     let mut plan = Plan::new();
     plan.input(&a.input);
     for o in &a.output {
@@ -80,6 +84,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
                 .map_or(pss_core::DEFAULT_COLOR, |c| c[i]),
         );
     }
+    pss::color::apply(&mut pts, color_by, colormap, None, 1.0);
     for o in &a.output {
         write_points(o, &pts, &a.out)?;
     }

@@ -51,8 +51,13 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
         .as_ref()
         .map(|_| pss_io::preview::Canvas::new(768, o.map(|x| x as f32), far));
     let mut write_s = 0.0;
+    let (color_by, colormap) = a.out.coloring(true)?;
+    // quality (the distance moved) over 0..1 voxel
+    let unit = vol.voxel_unit();
     let result = pss::extract::extract_each(&vol, &opts, &backend, &progress, &mut |pts| {
         let t = Instant::now();
+        let mut pts = pts;
+        pss::color::apply(&mut pts, color_by, colormap, Some(&vol), unit);
         for s in &mut sinks {
             s.push(&pts)?;
         }

@@ -28,6 +28,11 @@ pub struct MeshArgs {
     /// keeps every border open. An open scan's longer border stays open.
     #[arg(long, default_value_t = 128.0)]
     max_hole: f64,
+    /// --mesher implicit: smoothing length that grows where the cloud is
+    /// sampled 2x or more sparsely than its median (for clouds whose density
+    /// varies; experimental, off by default).
+    #[arg(long)]
+    adaptive_h: bool,
     #[command(flatten)]
     pss: PssArgs,
     #[command(flatten)]
@@ -126,8 +131,10 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 a.max_hole
             )));
         }
-        if a.mesher == Mesher::Local && (a.cell != 1.0 || a.max_hole != 128.0) {
-            return Err(user("--cell and --max-hole apply to --mesher implicit"));
+        if a.mesher == Mesher::Local && (a.cell != 1.0 || a.max_hole != 128.0 || a.adaptive_h) {
+            return Err(user(
+                "--cell, --max-hole and --adaptive-h apply to --mesher implicit",
+            ));
         }
         if a.mesher == Mesher::Implicit {
             let cloud = read_cloud(&a.input)?;
@@ -137,6 +144,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 radius: a.pss.radius,
                 cell: a.cell,
                 max_hole: a.max_hole,
+                adaptive: a.adaptive_h,
             };
             let pb = progress_bar();
             let progress = report_to(&pb);

@@ -334,6 +334,25 @@ pub enum PlyFormatArg {
     Gaussian,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+pub enum ColorArg {
+    /// every point the default ivory (or the input's colours)
+    Constant,
+    /// the volume's value at the point (extract), through --colormap
+    Value,
+    /// the distance the projection moved the point, through --colormap
+    Quality,
+    /// the unit normal as RGB
+    Normal,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+pub enum ColormapArg {
+    Viridis,
+    Magma,
+    Grey,
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum SplatsArg {
     /// glTF POINTS with POSITION, NORMAL, COLOR_0, _RADIUS
@@ -360,6 +379,12 @@ pub struct OutputArgs {
     /// f_rest_* coefficients the reference loader expects; they are 0).
     #[arg(long, value_parser = clap::value_parser!(u8).range(0..=3))]
     sh_degree: Option<u8>,
+    /// What the points' colour shows (PLY colour, glTF COLOR_0) [default: constant].
+    #[arg(long, value_enum)]
+    color: Option<ColorArg>,
+    /// The colormap of --color value and quality [default: viridis].
+    #[arg(long, value_enum)]
+    colormap: Option<ColormapArg>,
 }
 
 impl OutputArgs {
@@ -378,6 +403,11 @@ impl OutputArgs {
                 "--format and --ascii set the PLY layout, but no output is a .ply",
             ));
         }
+        if self.colormap.is_some()
+            && !matches!(self.color, Some(ColorArg::Value | ColorArg::Quality))
+        {
+            return Err(user("--colormap applies to --color value or quality"));
+        }
         if self.sh_degree.is_some() && !matches!(self.format, Some(PlyFormatArg::Gaussian)) {
             return Err(user("--sh-degree applies to --format 3dgs"));
         }
@@ -387,6 +417,29 @@ impl OutputArgs {
             ));
         }
         Ok(())
+    }
+
+    /// The colouring asked for; `volume` says whether the command has one
+    /// (`--color value` needs it).
+    pub fn coloring(&self, volume: bool) -> Result<(pss::color::ColorBy, pss::color::Colormap)> {
+        use pss::color::{ColorBy, Colormap};
+        let by = match self.color.unwrap_or(ColorArg::Constant) {
+            ColorArg::Constant => ColorBy::Constant,
+            ColorArg::Value if !volume => {
+                return Err(user(
+                    "--color value samples a volume; this command reads a cloud",
+                ))
+            }
+            ColorArg::Value => ColorBy::Value,
+            ColorArg::Quality => ColorBy::Quality,
+            ColorArg::Normal => ColorBy::Normal,
+        };
+        let map = match self.colormap.unwrap_or(ColormapArg::Viridis) {
+            ColormapArg::Viridis => Colormap::Viridis,
+            ColormapArg::Magma => Colormap::Magma,
+            ColormapArg::Grey => Colormap::Grey,
+        };
+        Ok((by, map))
     }
 
     pub fn format(&self) -> pss_io::sink::OutputFormat {

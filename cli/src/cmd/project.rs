@@ -40,8 +40,17 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     };
     let pb = progress_bar();
     let progress = report_to(&pb);
-    let result = pss::project::project(&cloud, &opts, &backend, &progress)
+    let (color_by, colormap) = a.out.coloring(false)?;
+    let mut result = pss::project::project(&cloud, &opts, &backend, &progress)
         .map_err(blame(&a.input, "projecting"))?;
+    // quality (the distance moved) over 0..1 mean spacing
+    let spacing = result.stats.mean_spacing;
+    let scale = if spacing.is_finite() {
+        spacing
+    } else {
+        result.stats.h
+    };
+    pss::color::apply(&mut result.points, color_by, colormap, None, scale);
     pb.finish_and_clear();
     let mut stats = result.stats;
     stats.input = a.input.display().to_string();

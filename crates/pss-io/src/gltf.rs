@@ -1,6 +1,7 @@
 //! glTF 2.0 outputs, streamed through one spool file per buffer view:
 //! - **points**: one primitive with `mode: 0` (POINTS), POSITION (with
-//!   min/max), NORMAL, COLOR_0 (the points' colours) and `_RADIUS`;
+//!   min/max), NORMAL, COLOR_0 (the points' sRGB colours decoded to linear,
+//!   16-bit normalised, as glTF defines it) and `_RADIUS`;
 //! - **discs** (`--splats discs`): each point a hexagonal disc of its radius
 //!   (7 vertices, 6 triangles) in its tangent plane, indexed, with NORMAL and
 //!   COLOR_0 per vertex and a double-sided material, so any renderer shows a
@@ -73,12 +74,14 @@ fn attrs(kind: GltfKind) -> Vec<Attr> {
         },
     ];
     if kind != GltfKind::Mesh {
+        // glTF colours are linear: the points' sRGB colours decoded, in 16
+        // bits so dark tones keep their steps
         v.push(Attr {
             semantic: Colors(0),
-            ct: ComponentType::U8,
+            ct: ComponentType::U16,
             ty: Type::Vec4,
             normalized: true,
-            elem: 4,
+            elem: 8,
         });
     }
     if kind == GltfKind::Points {
@@ -91,6 +94,25 @@ fn attrs(kind: GltfKind) -> Vec<Attr> {
         });
     }
     v
+}
+
+/// An 8-bit sRGB colour as glTF's linear COLOR_0 (IEC 61966-2-1 decoding),
+/// 16-bit normalised RGBA with alpha 1.
+pub fn linear_rgba16(c: [u8; 3]) -> [u16; 4] {
+    let lin = |v: u8| {
+        let x = v as f64 / 255.0;
+        let l = if x <= 0.04045 {
+            x / 12.92
+        } else {
+            ((x + 0.055) / 1.055).powf(2.4)
+        };
+        (l * 65535.0).round() as u16
+    };
+    [lin(c[0]), lin(c[1]), lin(c[2]), u16::MAX]
+}
+
+fn linear_rgba(c: &[[u8; 3]]) -> Vec<[u16; 4]> {
+    c.iter().map(|&c| linear_rgba16(c)).collect()
 }
 
 /// Orthonormal tangents of a unit normal (Duff et al. 2017), `u x v = n`.
@@ -184,7 +206,8 @@ impl PointSink for GltfSink {
                 self.spool.append(0, bytemuck::cast_slice(&pts.pos))?;
                 self.spool.append(1, bytemuck::cast_slice(&rot))?;
                 self.spool.append(2, bytemuck::cast_slice(&scale))?;
-                self.spool.append(3, bytemuck::cast_slice(&pts.rgba()))?;
+                self.spool
+                    .append(3, bytemuck::cast_slice(&linear_rgba(&pts.color)))?;
             }
             GltfKind::Points => {
                 for p in &pts.pos {
@@ -192,7 +215,8 @@ impl PointSink for GltfSink {
                 }
                 self.spool.append(0, bytemuck::cast_slice(&pts.pos))?;
                 self.spool.append(1, bytemuck::cast_slice(&pts.nrm))?;
-                self.spool.append(2, bytemuck::cast_slice(&pts.rgba()))?;
+                self.spool
+                    .append(2, bytemuck::cast_slice(&linear_rgba(&pts.color)))?;
                 self.spool.append(3, bytemuck::cast_slice(&pts.radius))?;
             }
             GltfKind::Discs => {
@@ -216,7 +240,7 @@ impl PointSink for GltfSink {
                             base + 1 + ((s + 1) % DISC_SIDES) as u32,
                         ]);
                     }
-                    let rgba = [pts.color[i][0], pts.color[i][1], pts.color[i][2], 255];
+                    let rgba = linear_rgba16(pts.color[i]);
                     for _ in 0..k {
                         nrm.push(n);
                         col.push(rgba);
@@ -302,7 +326,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     head.extend_from_slice(bytemuck::cast_slice(&disc));
     head.extend_from_slice(bytemuck::cast_slice(&nrm));
     head.extend_from_slice(bytemuck::cast_slice(&idx));
-    let bin_len = head.len() + n * (12 + 16 + 12 + 4);
+    let bin_len = head.len() + n * (12 + 16 + 12 + 8);
     let glb = path
         .extension()
         .map(|e| e.eq_ignore_ascii_case("glb"))
@@ -422,9 +446,9 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     );
     let a_c = acc(
         &mut root,
-        4 * n,
+        8 * n,
         n,
-        ComponentType::U8,
+        ComponentType::U16,
         Type::Vec4,
         true,
         None,

@@ -3,6 +3,7 @@
 //! chosen [`Backend`] (an OpenCL device or the CPU reference twins).
 
 mod backend;
+pub mod color;
 pub mod extract;
 pub mod meshing;
 pub mod normalise;

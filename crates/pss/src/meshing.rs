@@ -323,6 +323,13 @@ pub struct ImplicitOptions {
     /// Boundary loops up to this long (mean spacings) are closed; 0 keeps
     /// every one open. Default [`MAX_IMPLICIT_HOLE`].
     pub max_hole: f64,
+    /// Adaptive smoothing length: a sample in a part sampled at least
+    /// [`ADAPT_FROM`] times more sparsely than the cloud's median gets an `h`
+    /// that grows with its spacing (at most [`MAX_H_RATIO`] times). Off by
+    /// default: it closes a cloud whose density steps 10x (17 boundary edges
+    /// without), but changed the horse's genus and opened 246 edges on the
+    /// dragon (docs/ALGORITHM.md 6b).
+    pub adaptive: bool,
 }
 
 impl Default for ImplicitOptions {
@@ -332,13 +339,27 @@ impl Default for ImplicitOptions {
             radius: None,
             cell: 1.0,
             max_hole: MAX_IMPLICIT_HOLE as f64,
+            adaptive: false,
         }
     }
 }
 
-/// A sample whose 8th nearest neighbour is farther than this (mean
-/// spacings) is a stray point: the implicit mesher leaves it out.
+/// A sample whose 8th nearest neighbour is farther than this many mean
+/// spacings and this many times farther than its neighbours' (the median of
+/// theirs) is a stray point: the implicit mesher leaves it out.
 pub const ISOLATED: f32 = 8.0;
+
+/// Local spacing over the median from which a sample's smoothing length
+/// grows with it (below, the global `h`).
+pub const ADAPT_FROM: f32 = 2.0;
+
+/// The largest factor by which a sparse sample's smoothing length exceeds
+/// the global `h` in the implicit mesher.
+pub const MAX_H_RATIO: f32 = 8.0;
+
+/// Most (sample, cell) registrations of the implicit mesher's supports;
+/// beyond, every sample takes the global `h`.
+pub const MAX_REGISTRATIONS: usize = 1 << 26;
 
 /// Grid vertices evaluated around each sample (cells).
 pub const BAND_CELLS: f32 = 4.0;
@@ -429,18 +450,73 @@ pub fn implicit_mesh(
     };
     let nb = pss_core::orient::knn(&spos, 8, 2.0);
     let flipped = pss_core::orient::orient_normals(&spos, &mut nrm, &nb);
-    // stray points (the 8th neighbour farther than ISOLATED spacings) stay
-    // out of the grid's box and of the band
-    let isolated: Vec<bool> = spos
+    // the local spacing: the 8th neighbour's distance per sample
+    let d8: Vec<f32> = spos
         .iter()
         .zip(&nb)
         .map(|(p, n)| {
-            n.last().is_none_or(|&j| {
+            n.last().map_or(f32::INFINITY, |&j| {
                 let q = spos[j as usize];
-                (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>() > ISOLATED * ISOLATED
+                (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>().sqrt()
             })
         })
         .collect();
+    // stray points (the 8th neighbour ISOLATED times farther than their
+    // neighbours' is) stay out of the grid's box and of the band; a sparse
+    // part of the cloud, whose points all have far neighbours, does not
+    let isolated: Vec<bool> = (0..spos.len())
+        .map(|i| {
+            let mut around: Vec<f32> = nb[i].iter().map(|&j| d8[j as usize]).collect();
+            if around.is_empty() || !d8[i].is_finite() {
+                return true;
+            }
+            around.sort_by(|a, b| a.total_cmp(b));
+            d8[i] > ISOLATED * around[around.len() / 2] && d8[i] > ISOLATED
+        })
+        .collect();
+    // adaptive smoothing length (issue 15): each sample's h grows with its
+    // local spacing (the 8th-neighbour distance averaged over it and its
+    // neighbours) over the cloud's median, never below the global h and at
+    // most MAX_H_RATIO times it, so a part sampled 10x more sparsely than
+    // the rest still closes
+    let local: Vec<f32> = (0..spos.len())
+        .map(|i| {
+            let (mut sum, mut c) = (d8[i], 1.0f32);
+            for &j in &nb[i] {
+                if d8[j as usize].is_finite() {
+                    sum += d8[j as usize];
+                    c += 1.0;
+                }
+            }
+            sum / c
+        })
+        .collect();
+    let median = {
+        let mut v: Vec<f32> = local.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.get(v.len() / 2).copied().unwrap_or(1.0)
+    };
+    let mut ratio: Vec<f32> = local
+        .iter()
+        .map(|&l| {
+            let r = if l.is_finite() && median > 0.0 {
+                l / median
+            } else {
+                1.0
+            };
+            // parts sampled like the rest (within ADAPT_FROM) keep the global h
+            if r < ADAPT_FROM {
+                1.0
+            } else {
+                r.min(MAX_H_RATIO)
+            }
+        })
+        .collect();
+    // the samples' supports registered per cell stay bounded; else one h
+    let registrations: f64 = ratio.iter().map(|&r| (2.0 * r as f64 + 1.0).powi(3)).sum();
+    if !opts.adaptive || registrations > MAX_REGISTRATIONS as f64 {
+        ratio.iter_mut().for_each(|r| *r = 1.0);
+    }
     let strays = isolated.iter().filter(|&&x| x).count();
     progress("orient", 1, 1);
     // 2. the grid: one mean spacing (the kernels' unit), grown to fit
@@ -470,13 +546,13 @@ pub fn implicit_mesh(
     let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
     let index = |i: usize, j: usize, k: usize| (k * dims[1] + j) * dims[0] + i;
     // 3. the vertices within the band of some sample, each with its nearest sample
-    let reach = BAND_CELLS * cell;
     let mut nearest: Vec<(f32, u32)> = vec![(f32::INFINITY, u32::MAX); dims[0] * dims[1] * dims[2]];
     for (s, p) in spos.iter().enumerate() {
         if isolated[s] {
             continue;
         }
         let c = [0, 1, 2].map(|a| ((p[a] - origin[a]) / cell).round() as i64);
+        let reach = BAND_CELLS * cell * ratio[s];
         let r = (reach / cell).ceil() as i64;
         for k in (c[2] - r).max(0)..=(c[2] + r).min(dims[2] as i64 - 1) {
             for j in (c[1] - r).max(0)..=(c[1] + r).min(dims[1] as i64 - 1) {
@@ -517,14 +593,15 @@ pub fn implicit_mesh(
     drop(nearest);
     // 4. the implicit MLS distance of the oriented samples, positive inside
     // (marching cubes' normals then point out)
-    let samples = SampleCells::new(&spos, 2.0 * hk);
-    let inv_h2 = 1.0 / (hk * hk);
+    let support: Vec<f32> = ratio.iter().map(|&r| 2.0 * hk * r).collect();
+    let samples = SampleCells::new(&spos, &support, 2.0 * hk);
     let field_at: Vec<f32> = vpos
         .par_iter()
         .map(|x| {
             let (mut num, mut den) = (0f64, 0f64);
-            samples.for_within(&spos, [x[0], x[1], x[2]], 2.0 * hk, |i, d2| {
-                let w = (-(d2 * inv_h2)).exp() as f64;
+            samples.for_within(&spos, &support, [x[0], x[1], x[2]], |i, d2| {
+                let hi = 0.5 * support[i];
+                let w = (-(d2 / (hi * hi))).exp() as f64;
                 let n = nrm[i];
                 let e = [0, 1, 2].map(|a| spos[i][a] - x[a]);
                 num += w * dot(n, e) as f64;
@@ -666,38 +743,47 @@ fn run_queries(
     Ok((out_p, out_n))
 }
 
-/// Samples hashed into cubes of edge `cell`, for range queries of radius <= `cell`.
+/// Samples registered in every cube of edge `cell` their support ball (of
+/// radius `support[i]`) overlaps, so a query reads one cube whatever the
+/// samples' sizes.
 struct SampleCells {
     cell: f32,
     map: HashMap<[i32; 3], Vec<u32>>,
 }
 
 impl SampleCells {
-    fn new(pos: &[[f32; 3]], cell: f32) -> SampleCells {
+    fn new(pos: &[[f32; 3]], support: &[f32], cell: f32) -> SampleCells {
         let mut map: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
         for (i, p) in pos.iter().enumerate() {
-            map.entry(p.map(|x| (x / cell).floor() as i32))
-                .or_default()
-                .push(i as u32);
+            let lo = p.map(|x| ((x - support[i]) / cell).floor() as i32);
+            let hi = p.map(|x| ((x + support[i]) / cell).floor() as i32);
+            for z in lo[2]..=hi[2] {
+                for y in lo[1]..=hi[1] {
+                    for x in lo[0]..=hi[0] {
+                        map.entry([x, y, z]).or_default().push(i as u32);
+                    }
+                }
+            }
         }
         SampleCells { cell, map }
     }
 
-    /// `f(i, |p_i - x|^2)` for every sample within `r` (<= the cell) of `x`.
-    fn for_within(&self, pos: &[[f32; 3]], x: [f32; 3], r: f32, mut f: impl FnMut(usize, f32)) {
+    /// `f(i, |p_i - x|^2)` for every sample whose support holds `x`.
+    fn for_within(
+        &self,
+        pos: &[[f32; 3]],
+        support: &[f32],
+        x: [f32; 3],
+        mut f: impl FnMut(usize, f32),
+    ) {
         let c = x.map(|v| (v / self.cell).floor() as i32);
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    if let Some(v) = self.map.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
-                        for &i in v {
-                            let p = pos[i as usize];
-                            let d2 = (0..3).map(|a| (p[a] - x[a]).powi(2)).sum::<f32>();
-                            if d2 < r * r {
-                                f(i as usize, d2);
-                            }
-                        }
-                    }
+        if let Some(v) = self.map.get(&c) {
+            for &i in v {
+                let p = pos[i as usize];
+                let d2 = (0..3).map(|a| (p[a] - x[a]).powi(2)).sum::<f32>();
+                let r = support[i as usize];
+                if d2 < r * r {
+                    f(i as usize, d2);
                 }
             }
         }
