@@ -3,23 +3,12 @@
 //! other test's twins can run while it counts (issue 10: it shared one with
 //! the parity tests, whose work a machine with more cores could count).
 
-use pss::ExtractOptions;
 use pss_core::candidates::Candidates;
-use pss_core::synth::{Shape, Spec};
 use pss_core::{cpu, weights, Params};
 
 /// Weights, candidates and params for a small noisy, anisotropic torus.
 fn case() -> (Params, weights::Weights) {
-    let spec = Spec {
-        noise: 0.05,
-        seed: 11,
-        spacing: [1.0, 1.25, 0.8],
-        dims: [40, 34, 44],
-        ..Spec::cube(Shape::Torus, 40)
-    };
-    let vol = spec.sample();
-    let (params, surface, _) = pss::resolve(&vol, &ExtractOptions::iso(127.5)).unwrap();
-    (params, weights::compute(&vol, surface))
+    pss_tests::torus_case(None, pss::Band::Distance)
 }
 
 #[test]

@@ -6,6 +6,7 @@
 use pss::meshing::mesh_points;
 use pss::{extract, Backend, ExtractOptions};
 use pss_core::synth::{Shape, Spec};
+use pss_tests::backends;
 
 #[test]
 fn sphere_and_torus_meshes_are_nearly_closed_and_oriented() {
@@ -71,16 +72,6 @@ fn sphere_and_torus_meshes_are_nearly_closed_and_oriented() {
             "{shape:?}: a vertex is {worst} voxels off the surface"
         );
     }
-}
-
-fn backends() -> Vec<Backend> {
-    let mut b = vec![Backend::Cpu];
-    b.extend(
-        pss_tests::runtimes()
-            .into_iter()
-            .map(|r| Backend::OpenCl(Box::new(r))),
-    );
-    b
 }
 
 /// The implicit mesher (issue 15) on real scans and an analytic torus cloud:

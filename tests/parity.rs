@@ -1,10 +1,8 @@
 //! Parity of every kernel with its CPU twin, on every OpenCL device found.
 //! Fails (does not skip) when no OpenCL platform exists.
 
-use pss::{ExtractOptions, SurfaceOpt};
 use pss_cl::stages::{self, VolumeStages};
 use pss_core::candidates::Candidates;
-use pss_core::synth::{Shape, Spec};
 use pss_core::weights;
 use pss_core::{cpu, params_layout, Params};
 use pss_tests::runtimes;
@@ -19,22 +17,7 @@ fn case_with(h: Option<f64>) -> (Params, weights::Weights) {
 }
 
 fn case_in_band(h: Option<f64>, band: pss::Band) -> (Params, weights::Weights) {
-    let spec = Spec {
-        noise: 0.05,
-        seed: 11,
-        spacing: [1.0, 1.25, 0.8],
-        dims: [40, 34, 44],
-        ..Spec::cube(Shape::Torus, 40)
-    };
-    let vol = spec.sample();
-    let opts = ExtractOptions {
-        surface: SurfaceOpt::Iso(127.5),
-        h,
-        band,
-        ..ExtractOptions::iso(127.5)
-    };
-    let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
-    (params, weights::compute(&vol, surface))
+    pss_tests::torus_case(h, band)
 }
 
 /// Compares two stage outputs item by item and reports the worst item.

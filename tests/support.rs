@@ -54,3 +54,39 @@ pub fn runtimes() -> Vec<pss_cl::Runtime> {
         Err(e) => panic!("OpenCL required for this test: {e}"),
     }
 }
+
+/// The CPU reference, then every OpenCL device ([`runtimes`]).
+pub fn backends() -> Vec<pss::Backend> {
+    let mut b = vec![pss::Backend::Cpu];
+    b.extend(
+        runtimes()
+            .into_iter()
+            .map(|r| pss::Backend::OpenCl(Box::new(r))),
+    );
+    b
+}
+
+/// Params and weights for a small noisy, anisotropic torus (40 x 34 x 44,
+/// noise 5%), with `h` (voxels) and the candidate band given.
+pub fn torus_case(
+    h: Option<f64>,
+    band: pss::Band,
+) -> (pss_core::Params, pss_core::weights::Weights) {
+    use pss_core::synth::Shape;
+    let spec = Spec {
+        noise: 0.05,
+        seed: 11,
+        spacing: [1.0, 1.25, 0.8],
+        dims: [40, 34, 44],
+        ..Spec::cube(Shape::Torus, 40)
+    };
+    let vol = spec.sample();
+    let opts = pss::ExtractOptions {
+        surface: pss::SurfaceOpt::Iso(127.5),
+        h,
+        band,
+        ..pss::ExtractOptions::iso(127.5)
+    };
+    let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
+    (params, pss_core::weights::compute(&vol, surface))
+}

@@ -7,14 +7,7 @@
 
 use pss::render::{frame_box, prepare, RenderOptions};
 use pss::truth::{cast_mesh, compare, views_around, SAMPLED_SPACINGS};
-use pss::Backend;
-use pss_tests::runtimes;
-
-fn backends() -> Vec<Backend> {
-    let mut b = vec![Backend::Cpu];
-    b.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
-    b
-}
+use pss_tests::backends;
 
 /// Coverage, see-through, depth and dark pixels within the targets
 /// on every view of both scans. Before the ball test took the root inside

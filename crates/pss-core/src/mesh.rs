@@ -59,6 +59,30 @@ impl Mesh {
     /// duplicate faces, coincident and unreferenced vertices, connected
     /// components (of the referenced vertices) and the Euler characteristic
     /// `V - E + F` (2 per closed genus-0 component).
+    /// The piece (edge-connected component) of every vertex, named by one
+    /// of its vertices (union-find over the triangles); an unreferenced
+    /// vertex is a piece of its own.
+    pub fn vertex_pieces(&self) -> Vec<u32> {
+        let mut parent: Vec<u32> = (0..self.pos.len() as u32).collect();
+        fn root(p: &mut [u32], mut i: u32) -> u32 {
+            while p[i as usize] != i {
+                p[i as usize] = p[p[i as usize] as usize];
+                i = p[i as usize];
+            }
+            i
+        }
+        for t in &self.tri {
+            let r0 = root(&mut parent, t[0]);
+            for &k in &t[1..] {
+                let rk = root(&mut parent, k);
+                parent[rk as usize] = r0;
+            }
+        }
+        (0..self.pos.len() as u32)
+            .map(|i| root(&mut parent, i))
+            .collect()
+    }
+
     pub fn quality(&self) -> MeshQuality {
         let e = self.edge_report();
         let v = |i: u32| self.pos[i as usize].map(|x| x as f64);
@@ -101,24 +125,9 @@ impl Mesh {
             .collect();
         at.sort_unstable();
         let coincident_vertices = at.windows(2).filter(|w| w[0] == w[1]).count();
-        // components by union-find over the triangles
-        let mut parent: Vec<u32> = (0..self.pos.len() as u32).collect();
-        fn root(p: &mut [u32], mut i: u32) -> u32 {
-            while p[i as usize] != i {
-                p[i as usize] = p[p[i as usize] as usize];
-                i = p[i as usize];
-            }
-            i
-        }
-        for t in &self.tri {
-            let r0 = root(&mut parent, t[0]);
-            for &k in &t[1..] {
-                let rk = root(&mut parent, k);
-                parent[rk as usize] = r0;
-            }
-        }
-        let components = (0..self.pos.len() as u32)
-            .filter(|&i| used[i as usize] && root(&mut parent, i) == i)
+        let piece = self.vertex_pieces();
+        let components = (0..self.pos.len())
+            .filter(|&i| used[i] && piece[i] == i as u32)
             .count();
         let referenced = self.pos.len() - unreferenced;
         MeshQuality {

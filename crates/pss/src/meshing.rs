@@ -702,45 +702,18 @@ fn run_queries(
     label: &str,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), crate::project::ProjectError> {
-    use pss_cl::stages::{CloudStages, CHUNK};
     let mut params = setup.params;
     params.iterations = iterations as i32;
-    let stages = match backend {
-        crate::Backend::OpenCl(rt) => Some(CloudStages::new(
-            rt,
-            &params,
-            &setup.lanes,
-            &setup.grid.start,
-        )?),
-        crate::Backend::Cpu => None,
-    };
-    let n = pos.len();
-    let (mut out_p, mut out_n) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
-    let mut done = 0;
-    while done < n {
-        let end = (done + CHUNK).min(n);
-        let r = done..end;
-        match &stages {
-            Some(s) => s.project(
-                &pos[r.clone()],
-                &hint[r.clone()],
-                &mut out_p[r.clone()],
-                &mut out_n[r],
-            )?,
-            None => pss_core::cpu::project(
-                &setup.lanes,
-                &setup.grid.start,
-                &params,
-                &pos[r.clone()],
-                &hint[r.clone()],
-                &mut out_p[r.clone()],
-                &mut out_n[r],
-            ),
-        }
-        done = end;
-        progress(label, done, n);
-    }
-    Ok((out_p, out_n))
+    crate::project::project_chunks(
+        &setup.lanes,
+        &setup.grid.start,
+        &params,
+        backend,
+        pos,
+        hint,
+        label,
+        progress,
+    )
 }
 
 /// Samples registered in every cube of edge `cell` their support ball (of
@@ -799,22 +772,8 @@ pub const SPECK: f64 = 0.01;
 /// piece's box, and the vertices no face uses; returns how many pieces.
 fn drop_specks(mesh: &mut Mesh) -> usize {
     let n = mesh.pos.len();
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            p[x as usize] = p[p[x as usize] as usize];
-            x = p[x as usize];
-        }
-        x
-    }
-    for t in &mesh.tri {
-        let a = find(&mut parent, t[0]);
-        for &v in &t[1..] {
-            let b = find(&mut parent, v);
-            parent[b as usize] = a;
-        }
-    }
-    let root: Vec<u32> = mesh.tri.iter().map(|t| find(&mut parent, t[0])).collect();
+    let piece = mesh.vertex_pieces();
+    let root: Vec<u32> = mesh.tri.iter().map(|t| piece[t[0] as usize]).collect();
     let mut faces: HashMap<u32, usize> = HashMap::new();
     let mut bbox: HashMap<u32, ([f32; 3], [f32; 3])> = HashMap::new();
     for (t, &r) in mesh.tri.iter().zip(&root) {

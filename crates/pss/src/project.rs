@@ -344,6 +344,53 @@ pub fn orientation_hints(cloud: &Cloud, order: impl Iterator<Item = usize>) -> V
         .collect()
 }
 
+/// Projects `pos` (kernel coordinates, with orientation hints) onto the PSS
+/// of the cloud in `lanes` / `start` with `params`, on the backend, in chunks
+/// of [`CHUNK`], telling `progress` (`label`, done, all) after each.
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
+pub fn project_chunks(
+    lanes: &[f32],
+    start: &[u32],
+    params: &CloudParams,
+    backend: &Backend,
+    pos: &[[f32; 4]],
+    hint: &[[f32; 4]],
+    label: &str,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ProjectError> {
+    let stages = match backend {
+        Backend::OpenCl(rt) => Some(CloudStages::new(rt, params, lanes, start)?),
+        Backend::Cpu => None,
+    };
+    let n = pos.len();
+    let (mut out_p, mut out_n) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
+    let mut done = 0;
+    while done < n {
+        let end = (done + CHUNK).min(n);
+        let r = done..end;
+        match &stages {
+            Some(s) => s.project(
+                &pos[r.clone()],
+                &hint[r.clone()],
+                &mut out_p[r.clone()],
+                &mut out_n[r],
+            )?,
+            None => cpu::project(
+                lanes,
+                start,
+                params,
+                &pos[r.clone()],
+                &hint[r.clone()],
+                &mut out_p[r.clone()],
+                &mut out_n[r],
+            ),
+        }
+        done = end;
+        progress(label, done, n);
+    }
+    Ok((out_p, out_n))
+}
+
 /// Projects every point of `cloud` onto its PSS.
 pub fn project(
     cloud: &Cloud,
@@ -372,36 +419,16 @@ pub fn project(
     let hint = orientation_hints(cloud, order.iter().copied());
 
     let t = Instant::now();
-    let stages = match backend {
-        Backend::OpenCl(rt) => Some(CloudStages::new(rt, &params, &lanes, &grid.start)?),
-        Backend::Cpu => None,
-    };
-    let mut out_p = vec![[0f32; 4]; n];
-    let mut out_n = vec![[0f32; 4]; n];
-    let mut done = 0;
-    while done < n {
-        let end = (done + CHUNK).min(n);
-        let r = done..end;
-        match &stages {
-            Some(s) => s.project(
-                &pos[r.clone()],
-                &hint[r.clone()],
-                &mut out_p[r.clone()],
-                &mut out_n[r],
-            )?,
-            None => cpu::project(
-                &lanes,
-                &grid.start,
-                &params,
-                &pos[r.clone()],
-                &hint[r.clone()],
-                &mut out_p[r.clone()],
-                &mut out_n[r],
-            ),
-        }
-        done = end;
-        progress("project", done, n);
-    }
+    let (out_p, out_n) = project_chunks(
+        &lanes,
+        &grid.start,
+        &params,
+        backend,
+        &pos,
+        &hint,
+        "project",
+        progress,
+    )?;
     let project_s = t.elapsed().as_secs_f64();
     let radius = spacing.unwrap_or(h / 2.0) as f32;
     let radius_of = |i: usize| {
