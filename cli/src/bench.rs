@@ -41,6 +41,7 @@ enum BenchWhat {
 struct PlotArgs {
     /// The chart, as JSON.
     spec: PathBuf,
+    /// The chart's PNG.
     #[arg(short, long)]
     output: PathBuf,
 }
@@ -64,6 +65,7 @@ struct GridBench {
     /// Cloud sizes (points on a noisy sphere).
     #[arg(long, value_delimiter = ',', default_values_t = vec![100_000usize, 1_000_000, 4_000_000])]
     sizes: Vec<usize>,
+    /// Repetitions per measurement (the median is reported).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
 }
@@ -127,8 +129,10 @@ struct ExportBench {
     /// Volume for the meshing comparison [default: the MNI brain].
     #[arg(long, default_value = "data/cache/mni152_t1_197x233x189_u8.nii.gz")]
     volume: PathBuf,
+    /// Iso-value of the volume's surface.
     #[arg(long, default_value_t = 90.0)]
     iso: f64,
+    /// Repetitions per measurement (the median is reported).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
 }
@@ -244,6 +248,7 @@ fn bench_export(b: ExportBench) -> Result<()> {
 struct RenderBench {
     /// Clouds to render [default: the horse and the dragon res2 from data/cache].
     clouds: Vec<PathBuf>,
+    /// Image width and height in pixels.
     #[arg(long, default_value_t = 512)]
     size: u32,
     /// Frames per measurement (after one warm-up frame); the median is reported.
@@ -261,6 +266,7 @@ struct RenderBench {
     /// Also write every row as JSON (with the preparation seconds).
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Use the first OpenCL device whose "platform / name" contains this.
     #[arg(long)]
     device: Option<String>,
 }
@@ -381,6 +387,7 @@ fn bench_render(b: RenderBench) -> Result<()> {
 struct TruthBench {
     /// PLY meshes [default: the horse and the dragon res2 from data/cache].
     meshes: Vec<PathBuf>,
+    /// Image width and height in pixels.
     #[arg(long, default_value_t = 256)]
     size: u32,
     /// Iterations of section 6 per ray.
@@ -554,6 +561,7 @@ struct ExtractBench {
     /// Skip the CPU reference (it is slow on big volumes).
     #[arg(long)]
     no_cpu: bool,
+    /// Use the first OpenCL device whose "platform / name" contains this.
     #[arg(long)]
     device: Option<String>,
 }

@@ -20,6 +20,7 @@ pub struct FlopsBench {
     /// --iso 90, else a synthetic 128^3 torus].
     #[arg(long)]
     volume: Option<PathBuf>,
+    /// Iso-value for --volume.
     #[arg(long, default_value_t = 90.0)]
     iso: f64,
     /// Cloud for the ray pass [default: the horse from data/cache].
@@ -31,6 +32,7 @@ pub struct FlopsBench {
     /// Also write the results as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Use the first OpenCL device whose "platform / name" contains this.
     #[arg(long)]
     device: Option<String>,
 }

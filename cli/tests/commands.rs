@@ -474,3 +474,31 @@ fn points_are_coloured_by_normal_or_value() {
         assert!(stderr(&o).contains(msg), "{}", stderr(&o));
     }
 }
+
+/// `pss mesh CLOUD --stats` writes the mesh's quality: a sphere cloud meshes
+/// watertight in one piece (Euler 2), with the implicit mesher's figures.
+#[test]
+fn mesh_stats_of_a_cloud() {
+    let d = dir("mesh_stats");
+    let cloud = sphere_cloud(&d, 3000);
+    let (out, js) = (d.join("m.ply"), d.join("m.json"));
+    ok(&["mesh", s(&cloud), "-o", s(&out), "--stats", s(&js)]);
+    let j = json(&js);
+    assert_eq!(j["watertight"], true, "{j}");
+    assert_eq!(j["components"], 1);
+    assert_eq!(j["euler_characteristic"], 2);
+    assert_eq!(j["implicit"]["strays"], 0);
+    assert!(j["vertices"].as_u64().unwrap() > 1000);
+    // the local mesher takes no implicit-mesher flags
+    let o = common::pss(&[
+        "mesh",
+        s(&cloud),
+        "-o",
+        s(&out),
+        "--mesher",
+        "local",
+        "--cell",
+        "2",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

@@ -33,6 +33,10 @@ pub struct MeshArgs {
     /// varies; experimental, off by default).
     #[arg(long)]
     adaptive_h: bool,
+    /// Write the mesh's counts and quality (and the implicit mesher's
+    /// figures) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
     #[command(flatten)]
     pss: PssArgs,
     #[command(flatten)]
@@ -52,6 +56,9 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
     plan.input(&a.input);
     for o in &a.output {
         plan.output("-o", o, &outputs::MESH)?;
+    }
+    if let Some(j) = &a.stats {
+        plan.output("--stats", j, &outputs::JSON)?;
     }
     plan.check()?;
     let volume = is_volume_name(&a.input, &a.raw);
@@ -117,7 +124,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                     m.pos.len()
                 );
             }
-            return finish_mesh(&a, &m, t);
+            return finish_mesh(&a, &m, t, None);
         }
         if !(a.cell.is_finite() && a.cell >= 0.1 && a.cell <= 16.0) {
             return Err(user(format!(
@@ -178,7 +185,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                     m.pos.len()
                 );
             }
-            return finish_mesh(&a, &m, t);
+            return finish_mesh(&a, &m, t, serde_json::to_value(&st).ok());
         }
         let pts = {
             let cloud = read_cloud(&a.input)?;
@@ -199,17 +206,43 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             ))
         })?
     };
-    finish_mesh(&a, &m, t)
+    finish_mesh(&a, &m, t, None)
 }
 
 /// Writes the mesh to every output and reports its quality.
-fn finish_mesh(a: &MeshArgs, m: &pss_core::mesh::Mesh, t: Instant) -> Result<()> {
+fn finish_mesh(
+    a: &MeshArgs,
+    m: &pss_core::mesh::Mesh,
+    t: Instant,
+    mesher: Option<serde_json::Value>,
+) -> Result<()> {
     let mesh_s = t.elapsed().as_secs_f64();
     let q = m.quality();
     for o in &a.output {
         pss_io::meshio::write_mesh(o, &m)?;
     }
     let r = q.edges;
+    write_stats(
+        a.stats.as_deref(),
+        &serde_json::json!({
+            "input": a.input.display().to_string(),
+            "vertices": m.pos.len(),
+            "triangles": m.tri.len(),
+            "seconds": mesh_s,
+            "watertight": q.is_watertight(),
+            "edges": r.edges,
+            "boundary_edges": r.boundary,
+            "non_manifold_edges": r.non_manifold,
+            "flipped_edges": r.inconsistent,
+            "zero_area_faces": q.zero_area,
+            "duplicate_faces": q.duplicate_faces,
+            "coincident_vertices": q.coincident_vertices,
+            "unreferenced_vertices": q.unreferenced,
+            "components": q.components,
+            "euler_characteristic": q.euler,
+            "implicit": mesher,
+        }),
+    )?;
     crate::note!(
         "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident and {} unreferenced vertices, {} components, Euler characteristic {})",
         m.pos.len(),

@@ -224,10 +224,12 @@ pub struct PssArgs {
     /// [default: refine for --iso, corrector for --gradient].
     #[arg(long, value_enum)]
     pub stage: Option<StageArg>,
-    /// Smoothing length h in voxels [default: 2].
+    /// Smoothing length h: volumes in voxels (world units with --world),
+    /// clouds (`mesh`) in world units [default: 2 voxels; 2.5 mean sample
+    /// spacings for clouds].
     #[arg(long)]
     pub h: Option<f64>,
-    /// Neighbourhood radius rho in voxels [default: 2h].
+    /// Neighbourhood radius rho, in the units of --h [default: 2h].
     #[arg(long)]
     pub radius: Option<f64>,
     /// distance: candidates within tau voxels of the surface, by the estimated

@@ -27,12 +27,17 @@ pub struct RenderArgs {
     /// Output image (.png).
     #[arg(short, long)]
     output: PathBuf,
+    /// Image size in pixels.
     #[arg(long, value_parser = parse_size, default_value = "512x512", value_name = "WxH")]
     size: [u32; 2],
+    /// Camera position (world units) [default: framing the object along the
+    /// thinnest axis of its box, 20 degrees above].
     #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
     eye: Option<[f32; 3]>,
+    /// The point the camera looks at [default: the centre of the object's box].
     #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
     target: Option<[f32; 3]>,
+    /// The camera's up direction [default: +Z, or +Y when the view runs along Z].
     #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
     up: Option<[f32; 3]>,
     /// Vertical field of view in degrees.

@@ -15,6 +15,7 @@ pub struct SynthArgs {
     /// Gaussian noise, standard deviation as a fraction of the value range (0.08 = 8%).
     #[arg(long, default_value_t = 0.0)]
     noise: f64,
+    /// Seed of the noise (the same seed gives the same volume).
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Voxel spacing.
