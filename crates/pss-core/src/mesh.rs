@@ -14,6 +14,19 @@
 use crate::Volume;
 use std::collections::HashMap;
 
+/// The cross product of triangle `t`'s edges (twice its area along its
+/// normal), in f64.
+pub fn triangle_cross(pos: &[[f32; 3]], t: [u32; 3]) -> [f64; 3] {
+    let [a, b, c] = t.map(|i| pos[i as usize].map(|x| x as f64));
+    let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+    [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ]
+}
+
 /// An indexed triangle mesh in world units; triangles wind counter-clockwise
 /// seen from the side the normals point to.
 #[derive(Clone, Debug, Default)]
@@ -85,19 +98,11 @@ impl Mesh {
 
     pub fn quality(&self) -> MeshQuality {
         let e = self.edge_report();
-        let v = |i: u32| self.pos[i as usize].map(|x| x as f64);
         let zero_area = self
             .tri
             .iter()
             .filter(|t| {
-                let [a, b, c] = t.map(v);
-                let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-                let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-                let n = [
-                    e1[1] * e2[2] - e1[2] * e2[1],
-                    e1[2] * e2[0] - e1[0] * e2[2],
-                    e1[0] * e2[1] - e1[1] * e2[0],
-                ];
+                let n = triangle_cross(&self.pos, **t);
                 n == [0.0; 3] || t[0] == t[1] || t[1] == t[2] || t[0] == t[2]
             })
             .count();

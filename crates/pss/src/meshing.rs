@@ -833,13 +833,6 @@ fn drop_specks(mesh: &mut Mesh) -> usize {
 
 /// Twice the area of triangle `t`, squared, in f64.
 fn area2(pos: &[[f32; 3]], t: [u32; 3]) -> f64 {
-    let [a, b, c] = t.map(|i| pos[i as usize].map(|x| x as f64));
-    let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-    let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-    let n = [
-        e1[1] * e2[2] - e1[2] * e2[1],
-        e1[2] * e2[0] - e1[0] * e2[2],
-        e1[0] * e2[1] - e1[1] * e2[0],
-    ];
+    let n = pss_core::mesh::triangle_cross(pos, t);
     n[0] * n[0] + n[1] * n[1] + n[2] * n[2]
 }
