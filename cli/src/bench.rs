@@ -483,13 +483,6 @@ fn bench_truth(b: TruthBench) -> Result<()> {
                 (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
             );
             let st = pss::truth::compare(&view_name, &frame, &view, &cast, &bvh, spacing);
-            if std::env::var("EXP_RAY")
-                .ok()
-                .and_then(|v| v.parse::<usize>().ok())
-                == Some(k)
-            {
-                debug_rays(&prep, &view, &frame, &cast.depth, spacing);
-            }
             let pct = |x: f64| {
                 if x.is_finite() {
                     format!("{:.2}%", 100.0 * x)
@@ -651,58 +644,4 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
     }
     Ok(())
-}
-
-fn debug_rays(
-    prep: &pss::render::Prepared,
-    view: &pss::render::View,
-    frame: &pss::render::Frame,
-    depth: &[f32],
-    spacing: f64,
-) {
-    use glam::Vec3;
-    let kv = view.to_kernel(&prep.norm);
-    let r = kv.params(&prep.params, 8);
-    let n = prep.frame_n.len();
-    let eye = Vec3::from_array([r.eye[0], r.eye[1], r.eye[2]]);
-    let mut shown = 0;
-    for pix in (0..depth.len()).step_by(7) {
-        let p = frame.hit_p[pix];
-        if p[3] != 1.0 || !depth[pix].is_finite() {
-            continue;
-        }
-        let d = [0, 1, 2].map(|a| p[a] as f64 - view.eye[a] as f64);
-        let e = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() - depth[pix] as f64) / spacing;
-        if (e < 3.0) == std::env::var("EXP_AHEAD").is_err() {
-            continue;
-        }
-        if e > -3.0 && std::env::var("EXP_AHEAD").is_ok() {
-            continue;
-        }
-        let dir = Vec3::from_array(pss::truth::camera_dir(&r, pix as u32));
-        let s_true = (depth[pix] as f64 / spacing) as f32;
-        let s_got = s_true + e as f32;
-        eprintln!("pixel {pix}: true s {s_true:.2} got {s_got:.2} (kernel units = spacings), b {:.3} h {:.3}", r.b, prep.params.h);
-        let hit = eye + s_true * dir;
-        for i in 0..n {
-            let q = pss_core::cpu::project::cloud_point(&prep.lanes, &prep.params, i);
-            if (q - hit).length() > 2.0 * r.b {
-                continue;
-            }
-            let fnv = prep.frame_n[i];
-            let nn = Vec3::new(fnv[0], fnv[1], fnv[2]);
-            let c = glam::Vec4::from_array(prep.frame_c[i]);
-            let eq = q - eye;
-            let off = eq - eq.dot(dir) * dir;
-            let (lo, hi) =
-                pss_core::cpu::render::ray_poly_roots(eye, dir, q, nn, c, 1.0 / prep.params.h);
-            let el = (eye + lo * dir - q).length();
-            let eh = (eye + hi * dir - q).length();
-            eprintln!("  sample {i} |q-hit| {:.2} off {:.2} valid {} cos {:.2} coef {:.3?} roots {lo:.2} ({el:.2}) {hi:.2} ({eh:.2})", (q - hit).length(), off.length(), fnv[3], nn.dot(dir), prep.frame_c[i]);
-        }
-        shown += 1;
-        if shown >= 2 {
-            break;
-        }
-    }
 }

@@ -29,6 +29,15 @@ const MAX_PLY_HEADER: usize = 1 << 20;
 /// Reads a cloud, choosing the format by the name (without `.gz`). Only
 /// regular files are read, and only when they fit in the available memory.
 pub fn read(path: &Path) -> Result<Cloud, InputError> {
+    with_file(path, |raw| read_bytes(path, raw))
+}
+
+/// `f` of the file's bytes, when it is a regular file that fits in the
+/// available memory.
+fn with_file<T>(
+    path: &Path,
+    f: impl FnOnce(&[u8]) -> Result<T, InputError>,
+) -> Result<T, InputError> {
     let mut src = Source::open(path)?;
     let len = src.len();
     if let Some(avail) = available_memory() {
@@ -44,7 +53,7 @@ pub fn read(path: &Path) -> Result<Cloud, InputError> {
         }
     }
     let raw = src.read_at(path, 0, len as usize)?;
-    read_bytes(path, &raw)
+    f(&raw)
 }
 
 /// [`read`] from bytes in memory; `path` names them in messages and its
@@ -842,7 +851,24 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
 /// face names a vertex the file does not have, or when a vertex is not
 /// finite (the faces' indices would not match the cloud's).
 pub fn read_mesh(path: &Path) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
-    let cloud = read(path)?;
+    // read and inflated once, whole (the faces follow the vertices)
+    with_file(path, |raw| {
+        if raw.starts_with(&[0x1f, 0x8b]) {
+            let inflated = inflate_within(
+                path,
+                raw,
+                available_memory().map_or(u64::MAX / 2, |a| a / 2),
+            )?;
+            mesh_from_bytes(path, &inflated)
+        } else {
+            mesh_from_bytes(path, raw)
+        }
+    })
+}
+
+/// [`read_mesh`] of a PLY's (inflated) bytes.
+fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
+    let cloud = read_bytes(path, bytes)?;
     if cloud.dropped_nan > 0 {
         return Err(InputError::new(
             path,
@@ -852,19 +878,6 @@ pub fn read_mesh(path: &Path) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
             ),
         ));
     }
-    let mut src = Source::open(path)?;
-    let raw = src.read_at(path, 0, src.len() as usize)?;
-    let inflated;
-    let bytes: &[u8] = if raw.starts_with(&[0x1f, 0x8b]) {
-        inflated = inflate_within(
-            path,
-            &raw,
-            available_memory().map_or(u64::MAX / 2, |a| a / 2),
-        )?;
-        &inflated
-    } else {
-        &raw
-    };
     if !bytes.starts_with(b"ply") {
         return Err(InputError::new(path, "faces are read from PLY files only"));
     }

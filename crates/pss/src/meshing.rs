@@ -364,7 +364,7 @@ pub const MAX_REGISTRATIONS: usize = 1 << 26;
 /// Grid vertices evaluated around each sample (cells).
 pub const BAND_CELLS: f32 = 4.0;
 
-/// Most grid vertices the implicit mesher allocates (8 + 4 bytes each).
+/// Most grid vertices the implicit mesher allocates (1 + 4 bytes each).
 pub const MAX_GRID_VERTICES: usize = 1 << 26;
 
 /// What [`implicit_mesh`] measured.
@@ -479,44 +479,11 @@ pub fn implicit_mesh(
     // neighbours) over the cloud's median, never below the global h and at
     // most MAX_H_RATIO times it, so a part sampled 10x more sparsely than
     // the rest still closes
-    let local: Vec<f32> = (0..spos.len())
-        .map(|i| {
-            let (mut sum, mut c) = (d8[i], 1.0f32);
-            for &j in &nb[i] {
-                if d8[j as usize].is_finite() {
-                    sum += d8[j as usize];
-                    c += 1.0;
-                }
-            }
-            sum / c
-        })
-        .collect();
-    let median = {
-        let mut v: Vec<f32> = local.iter().copied().filter(|x| x.is_finite()).collect();
-        v.sort_by(|a, b| a.total_cmp(b));
-        v.get(v.len() / 2).copied().unwrap_or(1.0)
+    let ratio = if opts.adaptive {
+        adaptive_ratios(&d8, &nb)
+    } else {
+        vec![1.0; spos.len()]
     };
-    let mut ratio: Vec<f32> = local
-        .iter()
-        .map(|&l| {
-            let r = if l.is_finite() && median > 0.0 {
-                l / median
-            } else {
-                1.0
-            };
-            // parts sampled like the rest (within ADAPT_FROM) keep the global h
-            if r < ADAPT_FROM {
-                1.0
-            } else {
-                r.min(MAX_H_RATIO)
-            }
-        })
-        .collect();
-    // the samples' supports registered per cell stay bounded; else one h
-    let registrations: f64 = ratio.iter().map(|&r| (2.0 * r as f64 + 1.0).powi(3)).sum();
-    if !opts.adaptive || registrations > MAX_REGISTRATIONS as f64 {
-        ratio.iter_mut().for_each(|r| *r = 1.0);
-    }
     let strays = isolated.iter().filter(|&&x| x).count();
     progress("orient", 1, 1);
     // 2. the grid: one mean spacing (the kernels' unit), grown to fit
@@ -533,20 +500,19 @@ pub fn implicit_mesh(
     }
     let (lo, hi) = crate::render::bounds(&placed);
     let mut cell = opts.cell.max(1e-3) as f32;
-    let band = |_cell: f32| BAND_CELLS.ceil() as i64 + 1;
+    // margin of the grid's box, in cells, beyond the band
+    let b = BAND_CELLS.ceil() as i64 + 1;
     let dims_for = |cell: f32| {
-        [0, 1, 2]
-            .map(|a| (((hi[a] - lo[a]) / cell).ceil() as i64 + 2 * band(cell) + 1).max(2) as usize)
+        [0, 1, 2].map(|a| (((hi[a] - lo[a]) / cell).ceil() as i64 + 2 * b + 1).max(2) as usize)
     };
     while dims_for(cell).iter().product::<usize>() > MAX_GRID_VERTICES {
         cell *= 1.25;
     }
     let dims = dims_for(cell);
-    let b = band(cell);
     let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
     let index = |i: usize, j: usize, k: usize| (k * dims[1] + j) * dims[0] + i;
-    // 3. the vertices within the band of some sample, each with its nearest sample
-    let mut nearest: Vec<(f32, u32)> = vec![(f32::INFINITY, u32::MAX); dims[0] * dims[1] * dims[2]];
+    // 3. the vertices within the band of some sample
+    let mut in_band = vec![false; dims[0] * dims[1] * dims[2]];
     for (s, p) in spos.iter().enumerate() {
         if isolated[s] {
             continue;
@@ -562,18 +528,13 @@ pub fn implicit_mesh(
                         .map(|a| (origin[a] + x[a] * cell - p[a]).powi(2))
                         .sum::<f32>();
                     if d2 <= reach * reach {
-                        let e = &mut nearest[index(i as usize, j as usize, k as usize)];
-                        if d2 < e.0 {
-                            *e = (d2, s as u32);
-                        }
+                        in_band[index(i as usize, j as usize, k as usize)] = true;
                     }
                 }
             }
         }
     }
-    let active: Vec<usize> = (0..nearest.len())
-        .filter(|&v| nearest[v].1 != u32::MAX)
-        .collect();
+    let active: Vec<usize> = (0..in_band.len()).filter(|&v| in_band[v]).collect();
     let vpos: Vec<[f32; 4]> = active
         .iter()
         .map(|&v| {
@@ -590,7 +551,7 @@ pub fn implicit_mesh(
             ]
         })
         .collect();
-    drop(nearest);
+    drop(in_band);
     // 4. the implicit MLS distance of the oriented samples, positive inside
     // (marching cubes' normals then point out)
     let support: Vec<f32> = ratio.iter().map(|&r| 2.0 * hk * r).collect();
@@ -688,6 +649,53 @@ pub fn implicit_mesh(
         strays,
     };
     Ok((mesh, stats))
+}
+
+/// `--adaptive-h`: each sample's smoothing length over the global `h`, from
+/// its local spacing (`d8`, the 8th-neighbour distance, averaged over the
+/// sample and its neighbours `nb`) over the cloud's median: 1 below
+/// [`ADAPT_FROM`], at most [`MAX_H_RATIO`]; all 1 when the supports would
+/// take more than [`MAX_REGISTRATIONS`] cells.
+fn adaptive_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
+    let local: Vec<f32> = (0..d8.len())
+        .map(|i| {
+            let (mut sum, mut c) = (d8[i], 1.0f32);
+            for &j in &nb[i] {
+                if d8[j as usize].is_finite() {
+                    sum += d8[j as usize];
+                    c += 1.0;
+                }
+            }
+            sum / c
+        })
+        .collect();
+    let median = {
+        let mut v: Vec<f32> = local.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.get(v.len() / 2).copied().unwrap_or(1.0)
+    };
+    let mut ratio: Vec<f32> = local
+        .iter()
+        .map(|&l| {
+            let r = if l.is_finite() && median > 0.0 {
+                l / median
+            } else {
+                1.0
+            };
+            // parts sampled like the rest (within ADAPT_FROM) keep the global h
+            if r < ADAPT_FROM {
+                1.0
+            } else {
+                r.min(MAX_H_RATIO)
+            }
+        })
+        .collect();
+    // the samples' supports registered per cell stay bounded; else one h
+    let registrations: f64 = ratio.iter().map(|&r| (2.0 * r as f64 + 1.0).powi(3)).sum();
+    if registrations > MAX_REGISTRATIONS as f64 {
+        ratio.iter_mut().for_each(|r| *r = 1.0);
+    }
+    ratio
 }
 
 /// Projects `pos` (kernel coordinates) with `iterations` steps on the

@@ -93,6 +93,9 @@ pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + 3 + 14 * 7 + POLY4_SOLVE;
 /// `fit_poly`, per lane of a float8 step (after `CAND_LANE`): the weight
 /// (4 + exp_neg), x, y, z (17) and poly4_add.
 pub const FIT_POLY_LANE: u64 = 4 + EXP_NEG + 17 + POLY4_ADD;
+/// `fit_poly` per lane when `a2 = 0` (the predictor): the weight is the
+/// voxel's own, no mix and no exponential.
+pub const FIT_POLY_LANE_UNMIXED: u64 = 1 + 17 + POLY4_ADD;
 /// `predict_one`: p and |p - r|.
 pub const PREDICT_ONE: u64 = 12;
 

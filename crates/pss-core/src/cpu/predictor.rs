@@ -39,7 +39,7 @@ pub fn fit_poly(cs: &Candidates, p: &Params, q: Vec3, n: Vec3, a1: f32) -> Optio
         count += active as i32;
         add_lanes(
             if a2 == 0.0 {
-                flops::FIT_POLY_LANE - flops::EXP_NEG - 3
+                flops::FIT_POLY_LANE_UNMIXED
             } else {
                 flops::FIT_POLY_LANE
             },
