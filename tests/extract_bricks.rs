@@ -1,10 +1,14 @@
 //! Bricking: a volume processed in tiny z slabs (forced by a memory limit)
 //! gives the same points as one brick, bit for bit, on every backend.
 
+use pss::extract::{Band, SurfaceOpt};
 use pss::{extract, plan_bricks, Backend, ExtractError, ExtractOptions};
 use pss_core::synth::{Shape, Spec};
 use pss_tests::runtimes;
 
+/// Every surface the weights sweep knows (the refinement's width chosen from
+/// the noise at the candidates, the gradient modes normalised by the whole
+/// volume's largest gradient) gives the same points in tiny bricks as in one.
 #[test]
 fn tiny_bricks_give_the_same_points() {
     let spec = Spec {
@@ -13,40 +17,64 @@ fn tiny_bricks_give_the_same_points() {
         ..Spec::cube(Shape::Torus, 40)
     };
     let vol = spec.sample();
+    let refined = ExtractOptions {
+        refine: Some(Default::default()),
+        ..ExtractOptions::iso(127.5)
+    };
+    let ridge = ExtractOptions {
+        surface: SurfaceOpt::Gradient(None),
+        ..ExtractOptions::iso(127.5)
+    };
+    let gradient = ExtractOptions {
+        band: Band::Value,
+        ..ridge.clone()
+    };
+    // halo = ceil(2 rho + b) + 1 = 11 slices; room for 24 slices: cores of
+    // 2; the refinement keeps values and weights (8 bytes) and a halo of 14
+    let plane = 40 * 36;
+    let cases = [
+        ("iso", ExtractOptions::iso(127.5), 24 * plane * 4, 20),
+        ("iso refined", refined, 36 * plane * 8, 6),
+        ("gradient ridge", ridge, 24 * plane * 4, 20),
+        ("gradient", gradient, 24 * plane * 4, 20),
+    ];
     let mut backends = vec![Backend::Cpu];
     backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
     for backend in backends {
         let dev = backend.device();
-        let whole = extract(&vol, &ExtractOptions::iso(127.5), &backend, &|_, _, _| {}).unwrap();
-        assert_eq!(whole.stats.bricks, 1);
-        // halo = ceil(2 rho + b) + 1 = 11 slices; room for 24 slices: cores of 2
-        let mut o = ExtractOptions::iso(127.5);
-        o.max_memory = Some(24 * 40 * 36 * 4);
-        let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
-        assert!(
-            bricked.stats.bricks >= 20,
-            "{} bricks",
-            bricked.stats.bricks
-        );
-        let (a, b) = (&whole.points, &bricked.points);
-        assert_eq!(a.len(), b.len(), "on {dev}: point counts");
-        // bricks keep global coordinates: the same bits, in the same order
-        for i in 0..a.len() {
-            let same = (0..3).all(|k| {
-                a.pos[i][k].to_bits() == b.pos[i][k].to_bits()
-                    && a.nrm[i][k].to_bits() == b.nrm[i][k].to_bits()
-            });
+        for (what, opts, limit, bricks) in &cases {
+            let whole = extract(&vol, opts, &backend, &|_, _, _| {}).unwrap();
+            assert_eq!(whole.stats.bricks, 1);
+            let mut o = opts.clone();
+            o.max_memory = Some(*limit as u64);
+            let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
             assert!(
-                same,
-                "on {dev}: point {i} differs: {:?} {:?} vs {:?} {:?}",
-                a.pos[i], a.nrm[i], b.pos[i], b.nrm[i]
+                bricked.stats.bricks >= *bricks,
+                "{what}: {} bricks",
+                bricked.stats.bricks
+            );
+            let (a, b) = (&whole.points, &bricked.points);
+            assert!(a.len() > 1000, "{what}: {} points", a.len());
+            assert_eq!(a.len(), b.len(), "{what} on {dev}: point counts");
+            assert_eq!(whole.stats.refine_h, bricked.stats.refine_h, "{what}");
+            // bricks keep global coordinates: the same bits, in the same order
+            for i in 0..a.len() {
+                let same = (0..3).all(|k| {
+                    a.pos[i][k].to_bits() == b.pos[i][k].to_bits()
+                        && a.nrm[i][k].to_bits() == b.nrm[i][k].to_bits()
+                });
+                assert!(
+                    same,
+                    "{what} on {dev}: point {i} differs: {:?} {:?} vs {:?} {:?}",
+                    a.pos[i], a.nrm[i], b.pos[i], b.nrm[i]
+                );
+            }
+            eprintln!(
+                "{what}: {} bricks on {dev}: {} points, all bit-identical",
+                bricked.stats.bricks,
+                a.len()
             );
         }
-        eprintln!(
-            "{} bricks on {dev}: {} points, all bit-identical",
-            bricked.stats.bricks,
-            a.len()
-        );
     }
 }
 

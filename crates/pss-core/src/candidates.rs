@@ -60,9 +60,6 @@ pub struct Candidates {
     pub stride: usize,
 }
 
-/// One z bundle's candidates (x, y, z, w) and its cells' counts per eighth.
-type ZBundle = (Vec<[f32; 4]>, Vec<[u32; 8]>);
-
 /// Cells along x, bundles along y and z of a `dims` volume with cells of `2^shift`.
 fn cell_dims(dims: [i32; 3], shift: i32) -> [i32; 3] {
     [
@@ -76,92 +73,9 @@ impl Candidates {
     /// The candidates of the weight volume `w` (`p.dims` its size, `p.dims[3]`
     /// = 0: a whole volume), positions in `p.spacing`.
     pub fn build(w: &[f32], p: &Params) -> Candidates {
-        let dims = [p.dims[0], p.dims[1], p.dims[2]].map(|d| d.max(1));
-        let [nx, ny, nz] = dims.map(|d| d as usize);
-        assert!(nx <= 1 << 30, "x index fits the kernels' float bounds");
-        assert_eq!(w.len(), nx * ny * nz, "weights of {dims:?} voxels");
-        let n = w.par_iter().filter(|&&x| x > 0.0).count();
-        let cap = (2 * n).max(32 * 32 * 32) as u64;
-        let count = |s: i32| {
-            cell_dims(dims, s)
-                .iter()
-                .map(|&c| c as u64)
-                .product::<u64>()
-        };
-        let shift = if count(MIN_SHIFT) > cap {
-            MAX_SHIFT
-        } else {
-            MIN_SHIFT
-        };
-        let cd = cell_dims(dims, shift);
-        let (cx, cy) = (cd[0] as usize, cd[1] as usize);
-        let sub = shift - 3; // an eighth of a cell is 2^sub voxels
-        let sp = [p.spacing[0], p.spacing[1], p.spacing[2]];
-        let (by_, bz_) = (BY as usize, BZ as usize);
-        // one z bundle at a time: its candidates and its cells' eighths' counts
-        let parts: Vec<ZBundle> = (0..cd[2] as usize)
-            .into_par_iter()
-            .map(|bz| {
-                let mut pts = Vec::new();
-                let mut counts = vec![[0u32; 8]; cx * cy];
-                for by in 0..cy {
-                    for i in 0..nx {
-                        for k in bz * bz_..(bz * bz_ + bz_).min(nz) {
-                            for j in by * by_..(by * by_ + by_).min(ny) {
-                                let wi = w[(k * ny + j) * nx + i];
-                                if wi > 0.0 {
-                                    // exactly the kernels' voxel_pos
-                                    pts.push([
-                                        i as f32 * sp[0],
-                                        j as f32 * sp[1],
-                                        k as f32 * sp[2],
-                                        wi,
-                                    ]);
-                                    counts[by * cx + (i >> shift)][(i >> sub) & 7] += 1;
-                                }
-                            }
-                        }
-                    }
-                }
-                (pts, counts)
-            })
-            .collect();
-        let stride = lane_stride(n);
-        let mut soa = vec![0f32; 4 * stride];
-        let mut cells = Vec::with_capacity(CELL_WORDS * cx * cy * cd[2] as usize + 1);
-        let mut m = 0usize;
-        let mut at = 0u32;
-        for (pts, counts) in &parts {
-            for c in counts {
-                // the eighths' counts, inclusive prefix sums, as bytes
-                let mut b = [0u8; 8];
-                let mut acc = 0u32;
-                for e in 0..8 {
-                    acc += c[e];
-                    b[e] = u8::try_from(acc).expect("at most 8 x 16 candidates per cell");
-                }
-                cells.push(at);
-                cells.push(u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
-                cells.push(u32::from_le_bytes([b[4], b[5], b[6], b[7]]));
-                at += acc;
-            }
-            for q in pts {
-                for a in 0..4 {
-                    soa[a * stride + m] = q[a];
-                }
-                m += 1;
-            }
-        }
-        cells.push(at);
-        debug_assert_eq!(m, n);
-        Candidates {
-            shift,
-            dims: cd,
-            first_bz: 0,
-            cells,
-            soa,
-            stride,
-        }
+        let mut b = CandidatesBuilder::new(p);
+        b.add(w, 0, b.nz);
+        b.finish()
     }
 
     /// The offset of cell `c`'s first candidate (`c` may be the cell count).
@@ -228,6 +142,169 @@ impl Candidates {
     /// Bytes the arrays take (device and host alike).
     pub fn bytes(&self) -> usize {
         4 * (self.soa.len() + self.cells.len())
+    }
+}
+
+/// Builds [`Candidates`] from weights handed over slab by slab, in z order
+/// (so that no weight volume of the whole needs to exist): the same arrays,
+/// bit for bit, as [`Candidates::build`] on the whole volume's weights.
+pub struct CandidatesBuilder {
+    dims: [i32; 3],
+    nz: usize,
+    sp: [f32; 3],
+    /// Per z bundle: its candidates (x, y, z, w), their x indices, and where
+    /// each y bundle's run starts (`cy + 1` offsets).
+    parts: Vec<(Vec<[f32; 4]>, Vec<u32>, Vec<u32>)>,
+    /// Slices handed over so far.
+    done: usize,
+}
+
+impl CandidatesBuilder {
+    /// For a volume of `p.dims` voxels with spacing `p.spacing`.
+    pub fn new(p: &Params) -> CandidatesBuilder {
+        let dims = [p.dims[0], p.dims[1], p.dims[2]].map(|d| d.max(1));
+        assert!(dims[0] <= 1 << 30, "x index fits the kernels' float bounds");
+        CandidatesBuilder {
+            dims,
+            nz: dims[2] as usize,
+            sp: [p.spacing[0], p.spacing[1], p.spacing[2]],
+            parts: Vec::new(),
+            done: 0,
+        }
+    }
+
+    /// Candidates so far.
+    pub fn len(&self) -> usize {
+        self.parts.iter().map(|p| p.0.len()).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Hands over the weights `w` of the slices `k0 .. k1`: `k0` is the
+    /// count handed over so far, and `k1` is a multiple of [`BZ`] or the
+    /// last slice (a slab holds whole z bundles).
+    pub fn add(&mut self, w: &[f32], k0: usize, k1: usize) {
+        let [nx, ny, nz] = self.dims.map(|d| d as usize);
+        let bz_ = BZ as usize;
+        assert!(
+            k0 == self.done && k0 <= k1 && k1 <= nz,
+            "slices {k0}..{k1} after {}",
+            self.done
+        );
+        assert!(
+            k1 % bz_ == 0 || k1 == nz,
+            "slices {k0}..{k1} end inside a z bundle"
+        );
+        assert_eq!(w.len(), nx * ny * (k1 - k0), "weights of slices {k0}..{k1}");
+        let sp = self.sp;
+        let by_ = BY as usize;
+        let cy = ny.div_ceil(by_);
+        let parts: Vec<_> = (k0 / bz_..k1.div_ceil(bz_))
+            .into_par_iter()
+            .map(|bz| {
+                let mut pts = Vec::new();
+                let mut ix = Vec::new();
+                let mut rows = Vec::with_capacity(cy + 1);
+                for by in 0..cy {
+                    rows.push(pts.len() as u32);
+                    for i in 0..nx {
+                        for k in bz * bz_..(bz * bz_ + bz_).min(nz) {
+                            for j in by * by_..(by * by_ + by_).min(ny) {
+                                let wi = w[((k - k0) * ny + j) * nx + i];
+                                if wi > 0.0 {
+                                    // exactly the kernels' voxel_pos
+                                    pts.push([
+                                        i as f32 * sp[0],
+                                        j as f32 * sp[1],
+                                        k as f32 * sp[2],
+                                        wi,
+                                    ]);
+                                    ix.push(i as u32);
+                                }
+                            }
+                        }
+                    }
+                }
+                rows.push(pts.len() as u32);
+                (pts, ix, rows)
+            })
+            .collect();
+        self.parts.extend(parts);
+        self.done = k1;
+    }
+
+    /// The candidates of every slice handed over (all of the volume's).
+    pub fn finish(self) -> Candidates {
+        assert_eq!(self.done, self.nz, "every slice handed over");
+        let dims = self.dims;
+        let n = self.len();
+        let cap = (2 * n).max(32 * 32 * 32) as u64;
+        let count = |s: i32| {
+            cell_dims(dims, s)
+                .iter()
+                .map(|&c| c as u64)
+                .product::<u64>()
+        };
+        let shift = if count(MIN_SHIFT) > cap {
+            MAX_SHIFT
+        } else {
+            MIN_SHIFT
+        };
+        let cd = cell_dims(dims, shift);
+        let (cx, cy) = (cd[0] as usize, cd[1] as usize);
+        let sub = shift - 3; // an eighth of a cell is 2^sub voxels
+                             // each z bundle's cells' counts per eighth
+        let counts: Vec<Vec<[u32; 8]>> = self
+            .parts
+            .par_iter()
+            .map(|(_, ix, rows)| {
+                let mut counts = vec![[0u32; 8]; cx * cy];
+                for by in 0..cy {
+                    for &i in &ix[rows[by] as usize..rows[by + 1] as usize] {
+                        counts[by * cx + (i >> shift) as usize][((i >> sub) & 7) as usize] += 1;
+                    }
+                }
+                counts
+            })
+            .collect();
+        let stride = lane_stride(n);
+        let mut soa = vec![0f32; 4 * stride];
+        let mut cells = Vec::with_capacity(CELL_WORDS * cx * cy * cd[2] as usize + 1);
+        let mut m = 0usize;
+        let mut at = 0u32;
+        for ((pts, _, _), counts) in self.parts.iter().zip(&counts) {
+            for c in counts {
+                // the eighths' counts, inclusive prefix sums, as bytes
+                let mut b = [0u8; 8];
+                let mut acc = 0u32;
+                for e in 0..8 {
+                    acc += c[e];
+                    b[e] = u8::try_from(acc).expect("at most 8 x 16 candidates per cell");
+                }
+                cells.push(at);
+                cells.push(u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+                cells.push(u32::from_le_bytes([b[4], b[5], b[6], b[7]]));
+                at += acc;
+            }
+            for q in pts {
+                for a in 0..4 {
+                    soa[a * stride + m] = q[a];
+                }
+                m += 1;
+            }
+        }
+        cells.push(at);
+        debug_assert_eq!(m, n);
+        Candidates {
+            shift,
+            dims: cd,
+            first_bz: 0,
+            cells,
+            soa,
+            stride,
+        }
     }
 }
 
@@ -307,6 +384,49 @@ mod tests {
             (cb.first_bz, cb.dims, &cb.cells)
         );
         assert_eq!(bb.soa, cb.soa);
+    }
+
+    /// Weights handed over in slabs of whole z bundles (uneven, the last
+    /// one ending at the volume's end) give the arrays of the whole, bit for
+    /// bit, for both cell widths.
+    #[test]
+    fn slab_by_slab_is_the_whole() {
+        let mut shifts = Vec::new();
+        for (dims, every) in [([37, 21, 19], 3), ([1024, 64, 40], 997)] {
+            let p = params(dims);
+            let n = (dims[0] * dims[1] * dims[2]) as usize;
+            let w: Vec<f32> = (0..n)
+                .map(|i| {
+                    if (i * 7919) % every == 0 {
+                        0.25 + (i % 7) as f32
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let whole = Candidates::build(&w, &p);
+            let plane = (dims[0] * dims[1]) as usize;
+            let mut b = CandidatesBuilder::new(&p);
+            let mut k = 0;
+            for step in [4usize, 2, 6].iter().cycle() {
+                let end = (k + step).min(dims[2] as usize);
+                b.add(&w[k * plane..end * plane], k, end);
+                k = end;
+                if k == dims[2] as usize {
+                    break;
+                }
+            }
+            let parts = b.finish();
+            assert_eq!(
+                (parts.shift, parts.dims, parts.stride),
+                (whole.shift, whole.dims, whole.stride)
+            );
+            assert_eq!(parts.cells, whole.cells);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&parts.soa), bits(&whole.soa));
+            shifts.push(whole.shift);
+        }
+        assert_eq!(shifts, [MIN_SHIFT, MAX_SHIFT]);
     }
 
     #[test]

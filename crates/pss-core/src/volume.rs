@@ -281,6 +281,76 @@ impl Volume {
     }
 }
 
+/// A volume read z slab by z slab: the extraction sees its volume only
+/// through this, so that a large one need not be in memory as float32 all
+/// at once ([`Volume`]: all of it in memory; [`PackedVolume`]: the samples
+/// as stored, decoded a slab at a time).
+pub trait VolumeSource: Sync {
+    fn dims(&self) -> [usize; 3];
+    fn spacing(&self) -> [f64; 3];
+    fn origin(&self) -> [f64; 3];
+    /// See [`Volume::value_range`].
+    fn value_range(&self) -> Option<(f32, f32)>;
+    /// See [`Volume::signal_range`].
+    fn signal_range(&self) -> Option<(f32, f32)>;
+    /// See [`Volume::missing_count`].
+    fn missing_count(&self) -> usize;
+    /// The slices `k0 .. k1` as a volume (its origin at slice `k0`).
+    fn slab(&self, k0: usize, k1: usize) -> std::borrow::Cow<'_, Volume>;
+    /// See [`Volume::voxel_unit`].
+    fn voxel_unit(&self) -> f64 {
+        voxel_unit(self.spacing())
+    }
+    /// See [`Volume::kernel_spacing`].
+    fn kernel_spacing(&self) -> [f32; 3] {
+        let u = self.voxel_unit();
+        self.spacing().map(|s| (s / u) as f32)
+    }
+    /// Voxels in all.
+    fn voxels(&self) -> usize {
+        self.dims().iter().product()
+    }
+}
+
+impl VolumeSource for Volume {
+    fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+    fn spacing(&self) -> [f64; 3] {
+        self.spacing
+    }
+    fn origin(&self) -> [f64; 3] {
+        self.origin
+    }
+    fn value_range(&self) -> Option<(f32, f32)> {
+        Volume::value_range(self)
+    }
+    fn signal_range(&self) -> Option<(f32, f32)> {
+        Volume::signal_range(self)
+    }
+    fn missing_count(&self) -> usize {
+        Volume::missing_count(self)
+    }
+    /// The whole volume is borrowed; a part is copied.
+    fn slab(&self, k0: usize, k1: usize) -> std::borrow::Cow<'_, Volume> {
+        let [nx, ny, nz] = self.dims;
+        assert!(k0 <= k1 && k1 <= nz, "slab {k0}..{k1} of {nz} slices");
+        if (k0, k1) == (0, nz) {
+            return std::borrow::Cow::Borrowed(self);
+        }
+        let plane = nx * ny;
+        let mut origin = self.origin;
+        origin[2] += k0 as f64 * self.spacing[2];
+        std::borrow::Cow::Owned(Volume {
+            dims: [nx, ny, k1 - k0],
+            spacing: self.spacing,
+            origin,
+            data: self.data[k0 * plane..k1 * plane].to_vec(),
+            dtype: self.dtype,
+        })
+    }
+}
+
 /// See [`Volume::voxel_unit`].
 pub fn voxel_unit(spacing: [f64; 3]) -> f64 {
     let [a, b, c] = spacing;

@@ -35,7 +35,8 @@ pub enum Surface {
 
 /// The weight volume and the compacted candidates.
 pub struct Weights {
-    /// One weight per voxel, same layout as the volume.
+    /// One weight per voxel, same layout as the volume (of a slab: its
+    /// core's slices, [`compute_slab`]).
     pub w: Vec<f32>,
     /// Candidate positions relative to the volume origin in voxel units
     /// (world / [`Volume::voxel_unit`]), as the kernels see them; `.w = 0`.
@@ -107,19 +108,26 @@ fn norm3(g: [f32; 3]) -> f32 {
     (x * x + y * y + z * z).sqrt() as f32
 }
 
-/// Trilinear sample of `m` (a volume-shaped array) at index coordinates
-/// `(x, y, z)`, clamped to the volume.
-fn trilinear(m: &[f32], dims: [usize; 3], x: f32, y: f32, z: f32) -> f32 {
-    let [nx, ny, nz] = dims;
-    let c = |v: f32, n: usize| v.clamp(0.0, (n - 1) as f32);
-    let (x, y, z) = (c(x, nx), c(y, ny), c(z, nz));
-    let (i, j, k) = (x.floor() as usize, y.floor() as usize, z.floor() as usize);
-    let (i1, j1, k1) = (
-        (i + 1).min(nx - 1),
-        (j + 1).min(ny - 1),
-        (k + 1).min(nz - 1),
-    );
-    let (fx, fy, fz) = (x - i as f32, y - j as f32, z - k as f32);
+/// Trilinear sample of `m` (a volume-shaped array) at the voxel `at` moved
+/// by `d` index steps, clamped to the volume. The fractions come from `d`
+/// alone, so the result does not depend on where the volume's first slice
+/// lies (a slab gives the whole volume's bits).
+fn trilinear(m: &[f32], dims: [usize; 3], at: [usize; 3], d: [f32; 3]) -> f32 {
+    let [nx, ny, _] = dims;
+    // per axis: the lower and upper index and the fraction between them
+    let axis = |a: usize| {
+        let fl = d[a].floor();
+        let lo = at[a] as i64 + fl as i64;
+        let top = dims[a] as i64 - 1;
+        if lo < 0 {
+            (0, 0, 0.0)
+        } else if lo >= top {
+            (top as usize, top as usize, 0.0)
+        } else {
+            (lo as usize, lo as usize + 1, d[a] - fl)
+        }
+    };
+    let ((i, i1, fx), (j, j1, fy), (k, k1, fz)) = (axis(0), axis(1), axis(2));
     let at = |i: usize, j: usize, k: usize| m[(k * ny + j) * nx + i];
     let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
     let y0 = lerp(
@@ -257,7 +265,75 @@ pub fn compute_with_progress(
     surface: Surface,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Weights {
+    compute_slab(vol, surface, SlabFrame::whole(vol), progress)
+}
+
+/// Where a z slab lies in its volume, for [`compute_slab`]: the slab holds
+/// slices `at ..` of the volume, and the weights and candidates of its
+/// slices `core.0 .. core.1` (counted from the slab's first) are wanted.
+/// Around the core the slab must hold [`slab_halo`] slices (fewer only at
+/// the volume's ends): then every weight is the one the whole volume gives,
+/// bit for bit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlabFrame {
+    pub at: usize,
+    pub core: (usize, usize),
+    /// The gradient modes' largest `|grad f|` over the whole volume
+    /// ([`gradient_max`]); `None`: the slab's own (a whole volume).
+    pub grad_max: Option<f32>,
+}
+
+impl SlabFrame {
+    /// The whole volume as one slab.
+    pub fn whole(vol: &Volume) -> SlabFrame {
+        SlabFrame {
+            at: 0,
+            core: (0, vol.dims[2]),
+            grad_max: None,
+        }
+    }
+}
+
+/// Slices a slab holds on either side of its core (see [`SlabFrame`]) for
+/// kernel spacing `sz` along z: the Sobel gradient reads one, the ridge
+/// mode's `|grad f|` one voxel unit along the gradient (up to `1 / sz`
+/// slices, and the one beyond for the interpolation), each read through a
+/// Sobel gradient.
+pub fn slab_halo(sz: f32) -> usize {
+    (1.0 / sz as f64).ceil() as usize + 2
+}
+
+/// The largest `|grad f|` (Sobel, kernel spacing, finite voxels) over the
+/// slices `core` of `vol` (a slab holding a halo of one slice around them,
+/// or the whole volume).
+pub fn gradient_max(vol: &Volume, core: (usize, usize)) -> f32 {
     let [nx, ny, _] = vol.dims;
+    let sp = vol.kernel_spacing();
+    (core.0 * nx * ny..core.1 * nx * ny)
+        .into_par_iter()
+        .map(|idx| {
+            if !vol.data[idx].is_finite() {
+                return 0.0;
+            }
+            let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+            norm3(sobel_gradient_in(vol, i, j, k, sp))
+        })
+        .reduce(|| 0.0f32, f32::max)
+}
+
+/// The weights of the slices `frame.core` of the slab `vol` (`w` holds
+/// those slices only) and their candidates, positioned in the whole volume
+/// (slice `frame.at + k`), the same bits the whole volume gives.
+pub fn compute_slab(
+    vol: &Volume,
+    surface: Surface,
+    frame: SlabFrame,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Weights {
+    let [nx, ny, _] = vol.dims;
+    let plane = nx * ny;
+    let (c0, c1) = frame.core;
+    assert!(c0 <= c1 && c1 <= vol.dims[2], "core {c0}..{c1} of a slab");
     // the kernels' frame: voxel units, so no threshold depends on the scale
     let sp = vol.kernel_spacing();
     let mut at_iso_flat = 0;
@@ -285,7 +361,7 @@ pub fn compute_with_progress(
                 }
                 distance_weight(vol, sp, [value, k, tau], idx)
             });
-            at_iso_flat = w
+            at_iso_flat = w[c0 * plane..c1 * plane]
                 .par_iter_mut()
                 .map(|x| {
                     let flat = *x < 0.0;
@@ -305,7 +381,9 @@ pub fn compute_with_progress(
                 let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
                 norm3(sobel_gradient_in(vol, i, j, k, sp))
             });
-            let max = mag.iter().cloned().fold(0.0f32, f32::max);
+            let max = frame
+                .grad_max
+                .unwrap_or_else(|| mag.iter().cloned().fold(0.0f32, f32::max));
             (0..vol.len())
                 .into_par_iter()
                 .map(|idx| {
@@ -323,9 +401,8 @@ pub fn compute_with_progress(
                     let l = norm3(g);
                     // one voxel unit along the gradient, in index steps
                     let s = [0, 1, 2].map(|a| g[a] / l / sp[a]);
-                    let (x, y, z) = (i as f32, j as f32, kk as f32);
-                    let ahead = trilinear(&mag, vol.dims, x + s[0], y + s[1], z + s[2]);
-                    let behind = trilinear(&mag, vol.dims, x - s[0], y - s[1], z - s[2]);
+                    let ahead = trilinear(&mag, vol.dims, [i, j, kk], s);
+                    let behind = trilinear(&mag, vol.dims, [i, j, kk], s.map(|x| -x));
                     let curve = behind - 2.0 * m + ahead;
                     if !(curve < 0.0) {
                         return 0.0; // not a maximum along the gradient
@@ -350,7 +427,9 @@ pub fn compute_with_progress(
                     norm3(sobel_gradient_in(vol, i, j, k, sp))
                 })
                 .collect();
-            let max = mag.iter().cloned().fold(0.0f32, f32::max);
+            let max = frame
+                .grad_max
+                .unwrap_or_else(|| mag.iter().cloned().fold(0.0f32, f32::max));
             mag.into_par_iter()
                 .map(|m| {
                     let q2 = if max > 0.0 {
@@ -367,11 +446,16 @@ pub fn compute_with_progress(
                 .collect()
         }
     };
+    // the core's weights only, from here on
+    let mut w = w;
+    w.truncate(c1 * plane);
+    w.drain(..c0 * plane);
     let found: Vec<Option<([f32; 4], [f32; 4])>> = w
         .par_iter()
         .enumerate()
         .filter(|(_, &wi)| wi > 0.0)
         .map(|(idx, _)| {
+            let idx = idx + c0 * plane;
             let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
             let g = sobel_gradient_in(vol, i, j, k, sp);
             let len = norm3(g);
@@ -382,7 +466,7 @@ pub fn compute_with_progress(
             let p = [
                 (i as f64 * sp[0] as f64) as f32,
                 (j as f64 * sp[1] as f64) as f32,
-                (k as f64 * sp[2] as f64) as f32,
+                ((frame.at + k) as f64 * sp[2] as f64) as f32,
                 0.0,
             ];
             Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, 0.0]))

@@ -1,9 +1,9 @@
 use crate::Backend;
 use pss_cl::stages::{VolumeStages, CHUNK};
 use pss_cl::ClError;
-use pss_core::candidates::Candidates;
+use pss_core::candidates::{Candidates, CandidatesBuilder};
 use pss_core::weights::{self, Surface};
-use pss_core::{cpu, Params, PointSet, Volume};
+use pss_core::{cpu, Params, PointSet, Volume, VolumeSource};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -275,11 +275,11 @@ fn run_stage(
 /// `pred_iters` its iterations, at least 20 finite voxels per fit (twice the
 /// quadratic's 10 coefficients).
 fn refine_params(
-    vol: &Volume,
+    vol: &dyn VolumeSource,
     opts: &ExtractOptions,
     params: &Params,
     surface: Surface,
-    near: &[[f32; 4]],
+    width: impl FnOnce() -> (f64, f64),
 ) -> Result<Option<Refine>, ExtractError> {
     let Some(r) = opts.refine else {
         return Ok(None);
@@ -297,7 +297,7 @@ fn refine_params(
         Some(h) if opts.world_units => h / vol.voxel_unit(),
         Some(h) => h,
         None => {
-            let (h, nu) = refine_width(vol, near, params);
+            let (h, nu) = width();
             noise_to_slope = Some(nu);
             h
         }
@@ -340,42 +340,68 @@ struct Refine {
 /// Returns (h, nu); at most 200,000 points are looked at.
 pub fn refine_width(vol: &Volume, near: &[[f32; 4]], params: &Params) -> (f64, f64) {
     use rayon::prelude::*;
-    let [nx, ny, nz] = vol.dims;
-    let ks = vol.kernel_spacing();
-    let stride = near.len().div_ceil(200_000).max(1);
-    let samples: Vec<(f64, f64)> = near
+    let stride = near.len().div_ceil(MAX_NOISE_SAMPLES).max(1);
+    let samples: Vec<[f32; 2]> = near
         .par_iter()
         .step_by(stride)
-        .filter_map(|q| {
-            let idx = [0, 1, 2].map(|a| (q[a] as f64 / params.spacing[a] as f64).round() as usize);
-            let [i, j, k] = idx;
-            if i == 0 || j == 0 || k == 0 || i + 1 >= nx || j + 1 >= ny || k + 1 >= nz {
-                return None;
-            }
-            const D: [f64; 3] = [1.0, -2.0, 1.0];
-            let mut hp = 0.0;
-            for (c, dc) in D.iter().enumerate() {
-                for (b, db) in D.iter().enumerate() {
-                    for (a, da) in D.iter().enumerate() {
-                        let v = vol.data[vol.index(i + a - 1, j + b - 1, k + c - 1)] as f64;
-                        hp += da * db * dc * v;
-                    }
-                }
-            }
-            let g = weights::sobel_gradient_in(vol, i, j, k, ks);
-            let slope = g.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
-            (hp.is_finite() && slope > 0.0).then_some((hp.abs(), slope))
-        })
+        .map(|q| noise_sample(vol, 0, vol.dims[2], q, params))
         .collect();
-    if samples.is_empty() {
+    width_from_noise(&samples, 1)
+}
+
+/// Points [`refine_width`] looks at, at most.
+const MAX_NOISE_SAMPLES: usize = 200_000;
+
+/// What [`refine_width`] reads at the voxel nearest `q` (kernel units) of
+/// the slab `vol` (slices `at ..` of a volume `nz` slices deep): the
+/// `[1, -2, 1]^3` filter's absolute response and the Sobel gradient's
+/// length, as float32; NaN at the volume's border and where the gradient
+/// vanishes.
+fn noise_sample(vol: &Volume, at: usize, nz: usize, q: &[f32; 4], params: &Params) -> [f32; 2] {
+    let [nx, ny, _] = vol.dims;
+    let ks = vol.kernel_spacing();
+    let idx = [0, 1, 2].map(|a| (q[a] as f64 / params.spacing[a] as f64).round() as usize);
+    let [i, j, k] = idx;
+    if i == 0 || j == 0 || k == 0 || i + 1 >= nx || j + 1 >= ny || k + 1 >= nz {
+        return [f32::NAN; 2];
+    }
+    let k = k - at;
+    const D: [f64; 3] = [1.0, -2.0, 1.0];
+    let mut hp = 0.0;
+    for (c, dc) in D.iter().enumerate() {
+        for (b, db) in D.iter().enumerate() {
+            for (a, da) in D.iter().enumerate() {
+                let v = vol.data[vol.index(i + a - 1, j + b - 1, k + c - 1)] as f64;
+                hp += da * db * dc * v;
+            }
+        }
+    }
+    let g = weights::sobel_gradient_in(vol, i, j, k, ks);
+    let slope = g.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+    if hp.is_finite() && slope > 0.0 {
+        [hp.abs() as f32, slope as f32]
+    } else {
+        [f32::NAN; 2]
+    }
+}
+
+/// [`refine_width`] from the samples of [`noise_sample`], every `stride`-th.
+fn width_from_noise(samples: &[[f32; 2]], stride: usize) -> (f64, f64) {
+    let kept: Vec<[f32; 2]> = samples
+        .iter()
+        .step_by(stride.max(1))
+        .filter(|s| s[0].is_finite() && s[1].is_finite())
+        .copied()
+        .collect();
+    if kept.is_empty() {
         return (1.25, 0.0);
     }
-    let median = |mut v: Vec<f64>| {
+    let median = |mut v: Vec<f32>| {
         let m = v.len() / 2;
-        *v.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1
+        *v.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1 as f64
     };
-    let noise = median(samples.iter().map(|s| s.0).collect()) / 0.6745 / 216f64.sqrt();
-    let slope = median(samples.iter().map(|s| s.1).collect());
+    let noise = median(kept.iter().map(|s| s[0]).collect()) / 0.6745 / 216f64.sqrt();
+    let slope = median(kept.iter().map(|s| s[1]).collect());
     let nu = noise / slope;
     ((1.25 + 2.5 * nu).clamp(1.25, 3.0), nu)
 }
@@ -420,7 +446,10 @@ pub fn refined_marching_cubes(
         ..opts.clone()
     };
     let near = weights::compute_with_progress(vol, surface, progress).pos;
-    let Some(r) = refine_params(vol, &ropts, &params, surface, &near)? else {
+    let Some(r) = refine_params(vol, &ropts, &params, surface, || {
+        refine_width(vol, &near, &params)
+    })?
+    else {
         unreachable!("the refinement was asked for")
     };
     drop(near);
@@ -525,11 +554,12 @@ pub fn check_iterations(what: &str, n: u32) -> Result<(), String> {
 /// there lie more than h/16 apart (e.g. origin 1e6 with spacing 1e-3: 0.0625
 /// apart for h = 0.002). The kernels work relative to the origin in voxel
 /// units, so only the f32 world coordinates of the results limit this.
-fn check_output_precision(vol: &Volume, h: f64) -> Result<(), ExtractError> {
+fn check_output_precision(vol: &dyn VolumeSource, h: f64) -> Result<(), ExtractError> {
+    let (o, d, sp) = (vol.origin(), vol.dims(), vol.spacing());
     let far = (0..3)
         .map(|a| {
-            let end = vol.origin[a] + vol.dims[a].saturating_sub(1) as f64 * vol.spacing[a];
-            vol.origin[a].abs().max(end.abs())
+            let end = o[a] + d[a].saturating_sub(1) as f64 * sp[a];
+            o[a].abs().max(end.abs())
         })
         .fold(0.0f64, f64::max);
     check_f32_precision(far, h).map_err(ExtractError::Scale)
@@ -561,19 +591,19 @@ pub fn check_f32_precision(far: f64, h: f64) -> Result<(), String> {
 /// [`weights::compute`] see them; the four lengths returned (h, rho, k,
 /// tau) are in world units (k and tau in value units).
 pub fn resolve(
-    vol: &Volume,
+    vol: &dyn VolumeSource,
     opts: &ExtractOptions,
 ) -> Result<(Params, Surface, [f64; 4]), ExtractError> {
-    if !vol.spacing.iter().all(|s| s.is_normal() && *s > 0.0) {
+    if !vol.spacing().iter().all(|s| s.is_normal() && *s > 0.0) {
         return Err(ExtractError::BadOption(format!(
             "spacing {:?} must be positive and finite",
-            vol.spacing
+            vol.spacing()
         )));
     }
-    if !vol.origin.iter().all(|o| o.is_finite()) {
+    if !vol.origin().iter().all(|o| o.is_finite()) {
         return Err(ExtractError::BadOption(format!(
             "origin {:?} must be finite",
-            vol.origin
+            vol.origin()
         )));
     }
     let (min, max) = vol.value_range().ok_or(ExtractError::NoData)?;
@@ -584,7 +614,7 @@ pub fn resolve(
     if !(vox.is_normal() && ks.iter().all(|s| s.is_normal())) {
         return Err(ExtractError::Scale(format!(
             "spacing {:?} is too anisotropic for float32 voxel units",
-            vol.spacing
+            vol.spacing()
         )));
     }
     let to_vox = |x: f64| if opts.world_units { x / vox } else { x };
@@ -693,13 +723,9 @@ pub fn resolve(
             (Surface::Gradient { tau: tau as f32 }, 0.0, tau)
         }
     };
+    let dims = vol.dims();
     let params = Params {
-        dims: [
-            vol.dims[0] as i32,
-            vol.dims[1] as i32,
-            vol.dims[2] as i32,
-            0,
-        ],
+        dims: [dims[0] as i32, dims[1] as i32, dims[2] as i32, 0],
         spacing: [ks[0], ks[1], ks[2], 0.0],
         h: hk as f32,
         // shrunk by 5e-6 (relative) so that voxels at exactly rho, which the
@@ -759,7 +785,7 @@ pub struct Brick {
 /// Splits the volume into z slabs whose weights fit the memory limit
 /// (`params` from [`resolve`], in voxel units).
 pub fn plan_bricks(
-    vol: &Volume,
+    vol: &dyn VolumeSource,
     params: &Params,
     backend: &Backend,
     max_memory: Option<u64>,
@@ -772,41 +798,53 @@ pub fn plan_bricks(
 /// [`plan_bricks`] for stages that read up to `reach` (kernel units) from a
 /// candidate and keep `bytes` per voxel on the device.
 fn plan_bricks_for(
-    vol: &Volume,
+    vol: &dyn VolumeSource,
     params: &Params,
     backend: &Backend,
     max_memory: Option<u64>,
     reach: f64,
     bytes: u64,
 ) -> Result<Vec<Brick>, ExtractError> {
-    let nz = vol.dims[2];
-    let plane = (vol.dims[0] * vol.dims[1]) as u64;
     let limit = max_memory.or(match backend {
         Backend::OpenCl(rt) => Some((rt.info.global_mem / 2).min(rt.info.max_alloc)),
         Backend::Cpu => None,
     });
+    let halo = (reach / params.spacing[2] as f64).ceil() as usize + 1;
+    plan_slabs(vol.dims(), limit, halo, bytes, 1)
+}
+
+/// Splits `dims[2]` slices into z slabs of at most `limit` bytes at `bytes`
+/// per voxel, each a core and `halo` slices either side (fewer at the
+/// ends), cores a multiple of `align` slices long (the last one excepted);
+/// one slab when the whole fits or there is no limit.
+fn plan_slabs(
+    dims: [usize; 3],
+    limit: Option<u64>,
+    halo: usize,
+    bytes: u64,
+    align: usize,
+) -> Result<Vec<Brick>, ExtractError> {
+    let nz = dims[2];
+    let plane = (dims[0] * dims[1]) as u64;
+    let whole = vec![Brick {
+        core: (0, nz),
+        slab: (0, nz),
+    }];
     let Some(limit) = limit else {
-        return Ok(vec![Brick {
-            core: (0, nz),
-            slab: (0, nz),
-        }]);
+        return Ok(whole);
     };
     if plane * nz as u64 * bytes <= limit {
-        return Ok(vec![Brick {
-            core: (0, nz),
-            slab: (0, nz),
-        }]);
+        return Ok(whole);
     }
-    let halo = (reach / params.spacing[2] as f64).ceil() as usize + 1;
     let slices = (limit / (bytes * plane)) as usize;
-    if slices < 2 * halo + 1 {
+    if slices < 2 * halo + align {
         return Err(ExtractError::BrickTooLarge {
-            need: (2 * halo as u64 + 1) * plane * bytes,
+            need: (2 * halo as u64 + align as u64) * plane * bytes,
             halo,
             limit,
         });
     }
-    let core = slices - 2 * halo;
+    let core = (slices - 2 * halo) / align * align;
     let mut out = Vec::new();
     let mut k = 0;
     while k < nz {
@@ -820,9 +858,94 @@ fn plan_bricks_for(
     Ok(out)
 }
 
+/// Bytes per voxel the weights sweep holds for a slab: its float32 values,
+/// their weights, and the gradient modes' `|grad f|`.
+const SWEEP_BYTES: u64 = 12;
+
+/// What the weights sweep gives: the candidates (positions and first
+/// normals in voxel order, compacted into cells) and, when asked, the
+/// refinement's noise samples at every candidate.
+struct Sweep {
+    pos: Vec<[f32; 4]>,
+    nrm: Vec<[f32; 4]>,
+    cands: Candidates,
+    zero_gradient: usize,
+    noise: Vec<[f32; 2]>,
+}
+
+/// Weights the volume z slab by z slab (one slab when it fits `max_memory`,
+/// or without a limit) and keeps only its candidates, so that no weight
+/// volume of the whole exists; the result is the whole volume's, bit for
+/// bit, whatever the slabs.
+fn sweep_weights(
+    vol: &dyn VolumeSource,
+    params: &Params,
+    surface: Surface,
+    max_memory: Option<u64>,
+    noise: bool,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<Sweep, ExtractError> {
+    let dims = vol.dims();
+    let halo = weights::slab_halo(params.spacing[2]);
+    let plan = plan_slabs(
+        dims,
+        max_memory,
+        halo,
+        SWEEP_BYTES,
+        pss_core::candidates::BZ as usize,
+    )?;
+    let local = |b: &Brick| (b.core.0 - b.slab.0, b.core.1 - b.slab.0);
+    // the gradient modes normalise by the largest gradient of the whole
+    let grad_max = match surface {
+        Surface::Gradient { .. } | Surface::GradientRidge { .. } if plan.len() > 1 => Some(
+            plan.iter()
+                .map(|b| weights::gradient_max(&vol.slab(b.slab.0, b.slab.1), local(b)))
+                .fold(0.0f32, f32::max),
+        ),
+        _ => None,
+    };
+    let mut builder = CandidatesBuilder::new(params);
+    let mut out = Sweep {
+        pos: Vec::new(),
+        nrm: Vec::new(),
+        cands: Candidates::default(),
+        zero_gradient: 0,
+        noise: Vec::new(),
+    };
+    let nz = dims[2];
+    for b in &plan {
+        let slab = vol.slab(b.slab.0, b.slab.1);
+        let frame = weights::SlabFrame {
+            at: b.slab.0,
+            core: local(b),
+            grad_max,
+        };
+        let len = b.core.1 - b.core.0;
+        let tell = |s: &str, k: usize, n: usize| {
+            progress(s, b.core.0 + (k * len).checked_div(n).unwrap_or(len), nz)
+        };
+        let w = weights::compute_slab(&slab, surface, frame, &tell);
+        builder.add(&w.w, b.core.0, b.core.1);
+        if noise {
+            use rayon::prelude::*;
+            let at = out.noise.len();
+            out.noise.resize(at + w.pos.len(), [0.0; 2]);
+            out.noise[at..]
+                .par_iter_mut()
+                .zip(&w.pos)
+                .for_each(|(s, q)| *s = noise_sample(&slab, b.slab.0, nz, q, params));
+        }
+        out.pos.extend_from_slice(&w.pos);
+        out.nrm.extend_from_slice(&w.nrm);
+        out.zero_gradient += w.zero_gradient;
+    }
+    out.cands = builder.finish();
+    Ok(out)
+}
+
 /// Extracts the point set surface of `vol`, collecting the points.
 pub fn extract(
-    vol: &Volume,
+    vol: &dyn VolumeSource,
     opts: &ExtractOptions,
     backend: &Backend,
     progress: &dyn Fn(&str, usize, usize),
@@ -839,20 +962,20 @@ pub fn extract(
 /// to `emit` as soon as they are projected (in candidate order), so that
 /// large volumes stream to their outputs.
 pub fn extract_each(
-    vol: &Volume,
+    vol: &dyn VolumeSource,
     opts: &ExtractOptions,
     backend: &Backend,
     progress: &dyn Fn(&str, usize, usize),
     emit: &mut dyn FnMut(PointSet) -> Result<(), ExtractError>,
 ) -> Result<Stats, ExtractError> {
-    if vol.dims.iter().any(|&d| d > i32::MAX as usize) {
+    if vol.dims().iter().any(|&d| d > i32::MAX as usize) {
         return Err(ExtractError::BadOption("volume dims exceed 2^31".into()));
     }
     let (params, surface, [h, rho, k, tau]) = resolve(vol, opts)?;
     let mut stats = Stats {
-        dims: vol.dims,
-        spacing: vol.spacing,
-        voxels: vol.len(),
+        dims: vol.dims(),
+        spacing: vol.spacing(),
+        voxels: vol.voxels(),
         missing_voxels: vol.missing_count(),
         h,
         rho,
@@ -867,9 +990,12 @@ pub fn extract_each(
     };
 
     let t = Instant::now();
-    let wts = weights::compute_with_progress(vol, surface, progress);
+    // the refinement's width from the noise at the candidates, unless given
+    let noise = opts.refine.is_some_and(|r| r.h.is_none())
+        && matches!(surface, Surface::Iso { .. } | Surface::IsoDistance { .. });
     // the kernels read the candidates compacted into cells (counted with the weights)
-    let cands = Candidates::build(&wts.w, &params);
+    let wts = sweep_weights(vol, &params, surface, opts.max_memory, noise, progress)?;
+    let cands = &wts.cands;
     stats.seconds.weights = t.elapsed().as_secs_f64();
     stats.candidates = wts.pos.len();
     stats.zero_gradient = wts.zero_gradient;
@@ -877,7 +1003,10 @@ pub fn extract_each(
         return Err(ExtractError::NoCandidates);
     }
 
-    let refine = refine_params(vol, opts, &params, surface, &wts.pos)?;
+    let refine = refine_params(vol, opts, &params, surface, || {
+        let stride = wts.pos.len().div_ceil(MAX_NOISE_SAMPLES).max(1);
+        width_from_noise(&wts.noise, stride)
+    })?;
     let plan = match &refine {
         None => plan_bricks(vol, &params, backend, opts.max_memory)?,
         // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
@@ -897,7 +1026,7 @@ pub fn extract_each(
     let unit = vol.voxel_unit();
     let eps = (1e-3 * params.h as f64) as f32;
     let sz = params.spacing[2] as f64;
-    let o = vol.origin;
+    let o = vol.origin();
     for &Brick { core, slab } in &plan {
         // candidates are in voxel order, so a core's are one contiguous run
         let k_of = |q: &[f32; 4]| (q[2] as f64 / sz).round() as usize;
@@ -959,10 +1088,9 @@ pub fn extract_each(
             let t = Instant::now();
             let mut rbp = *rp;
             rbp.dims = bp.dims;
-            let plane = vol.dims[0] * vol.dims[1];
-            let v = &vol.data[slab.0 * plane..slab.1 * plane];
+            let v = vol.slab(slab.0, slab.1);
             let unrefined;
-            (bpp, bpn, unrefined) = run_refine(backend, &rbp, v, *iso, &bpp, &bpn, progress)?;
+            (bpp, bpn, unrefined) = run_refine(backend, &rbp, &v.data, *iso, &bpp, &bpn, progress)?;
             stats.seconds.refine += t.elapsed().as_secs_f64();
             stats.unrefined += unrefined;
             stats.moved_refine += bpp.iter().filter(|q| q[3] > eps).count();
