@@ -29,14 +29,15 @@ fn tiny_bricks_give_the_same_points() {
         band: Band::Value,
         ..ridge.clone()
     };
-    // halo = ceil(2 rho + b) + 1 = 11 slices; room for 24 slices: cores of
-    // 2; the refinement keeps values and weights (8 bytes) and a halo of 14
+    // beyond what the candidates take, room for about 24 slices at 12 bytes
+    // (a halo of 11 slices: cores of 2; the weights' slabs get half of the
+    // limit); the refinement keeps the values too and has a halo of 14
     let plane = 40 * 36;
     let cases = [
-        ("iso", ExtractOptions::iso(127.5), 24 * plane * 4, 20),
-        ("iso refined", refined, 36 * plane * 8, 6),
-        ("gradient ridge", ridge, 24 * plane * 4, 20),
-        ("gradient", gradient, 24 * plane * 4, 20),
+        ("iso", ExtractOptions::iso(127.5), 24 * plane * 12, 10),
+        ("iso refined", refined, 40 * plane * 16, 4),
+        ("gradient ridge", ridge, 24 * plane * 12, 10),
+        ("gradient", gradient, 24 * plane * 12, 10),
     ];
     let mut backends = vec![Backend::Cpu];
     backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
@@ -46,7 +47,7 @@ fn tiny_bricks_give_the_same_points() {
             let whole = extract(&vol, opts, &backend, &|_, _, _| {}).unwrap();
             assert_eq!(whole.stats.bricks, 1);
             let mut o = opts.clone();
-            o.max_memory = Some(*limit as u64);
+            o.max_memory = Some(whole.stats.candidate_bytes + *limit as u64);
             let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
             assert!(
                 bricked.stats.bricks >= *bricks,
@@ -69,9 +70,15 @@ fn tiny_bricks_give_the_same_points() {
                     a.pos[i], a.nrm[i], b.pos[i], b.nrm[i]
                 );
             }
+            assert!(
+                bricked.stats.weight_slabs >= 2,
+                "{what}: {} weight slabs",
+                bricked.stats.weight_slabs
+            );
             eprintln!(
-                "{what}: {} bricks on {dev}: {} points, all bit-identical",
+                "{what}: {} bricks, {} weight slabs on {dev}: {} points, all bit-identical",
                 bricked.stats.bricks,
+                bricked.stats.weight_slabs,
                 a.len()
             );
         }
@@ -109,6 +116,8 @@ fn mni_brain_bricks_are_bit_identical() {
         p.display()
     );
     let vol = pss_io::read_volume(&p, &pss_io::raw::RawOptions::default()).unwrap();
+    let stored = pss_io::read_volume_packed(&p, &pss_io::raw::RawOptions::default()).unwrap();
+    assert_eq!(stored.bytes.len(), vol.data.len(), "one byte per sample");
     let mut backends = vec![Backend::Cpu];
     backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
     for backend in backends {
@@ -118,9 +127,14 @@ fn mni_brain_bricks_are_bit_identical() {
         let whole = extract(&vol, &one, &backend, &|_, _, _| {}).unwrap();
         assert_eq!(whole.stats.bricks, 1);
         let mut o = ExtractOptions::iso(90.0);
-        o.max_memory = Some(8 << 20);
+        o.max_memory = Some(whole.stats.candidate_bytes + (16 << 20));
         let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
         assert!(bricked.stats.bricks >= 5, "{} bricks", bricked.stats.bricks);
+        assert!(
+            bricked.stats.weight_slabs >= 5,
+            "{} weight slabs",
+            bricked.stats.weight_slabs
+        );
         let (a, b) = (&whole.points, &bricked.points);
         assert!(a.len() > 140_000, "{} points", a.len());
         assert_eq!(a.len(), b.len(), "on {dev}: point counts");
@@ -141,5 +155,12 @@ fn mni_brain_bricks_are_bit_identical() {
         );
         assert_eq!(differ, 0, "on {dev}: {differ} points differ in their bits");
         assert_eq!(whole.stats.dropped, bricked.stats.dropped);
+        // the samples kept as stored (uint8), decoded slab by slab: the same
+        let packed = extract(&stored, &o, &backend, &|_, _, _| {}).unwrap();
+        let c = &packed.points;
+        assert_eq!(a.len(), c.len(), "on {dev}: point counts, packed");
+        let same = (0..a.len())
+            .all(|i| bits(&a.pos[i]) == bits(&c.pos[i]) && bits(&a.nrm[i]) == bits(&c.nrm[i]));
+        assert!(same, "on {dev}: the packed volume's points differ");
     }
 }

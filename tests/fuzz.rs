@@ -829,7 +829,7 @@ fn check_err(e: &InputError) -> Result<(), String> {
 fn check_volume(path: &Path, r: Result<Volume, InputError>) -> Result<bool, String> {
     match r {
         Ok(v) => {
-            pss_io::check_geometry(path, &v).map_err(|e| format!("bad volume read: {e}"))?;
+            pss_io::check_volume(path, &v).map_err(|e| format!("bad volume read: {e}"))?;
             Ok(true)
         }
         Err(e) => check_err(&e).map(|_| false),

@@ -299,8 +299,9 @@ fn bricked_extraction_streams_the_same_points() {
         s(&many),
         "-o",
         s(&d.join("many.glb")),
+        // the volume's 64,000 samples, the runtime's 256 MiB, about 1 MB to work in
         "--max-memory",
-        "400K",
+        "269500000",
         "--stats",
         s(&st),
     ]);

@@ -315,7 +315,8 @@ fn signals_remove_every_temporary_file() {
                 "-o",
                 s(&glb),
             ])
-            .args(["--max-memory", "4M", "--backend", "cpu"])
+            // the samples, the runtime's 256 MiB and a few MB: about 13 bricks
+            .args(["--max-memory", "270M", "--backend", "cpu"])
             .stderr(Stdio::null())
             .spawn()
             .unwrap();

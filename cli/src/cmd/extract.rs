@@ -23,10 +23,12 @@ pub struct ExtractArgs {
 
 pub fn extract(a: ExtractArgs) -> Result<()> {
     plan_points(&a.input, &a.output, &a.side, &a.out)?;
-    let opts = a.pss.options()?;
+    let mut opts = a.pss.options()?;
     let backend = a.backend.open()?;
     let t = Instant::now();
-    let vol = read_for_extraction(&a.input, &a.raw)?;
+    let (input, limit) = read_within(&a.input, &a.raw, opts.max_memory)?;
+    opts.max_memory = limit;
+    let vol = input.source();
     let read_s = t.elapsed().as_secs_f64();
     let missing = vol.missing_count();
     if missing > 0 {
@@ -43,8 +45,8 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
         .iter()
         .map(|o| pss_io::sink::open(o, a.out.format()))
         .collect::<Result<Vec<_>, _>>()?;
-    let o = vol.origin;
-    let far = [0, 1, 2].map(|ax| (o[ax] + (vol.dims[ax] - 1) as f64 * vol.spacing[ax]) as f32);
+    let (o, dims, spacing) = (vol.origin(), vol.dims(), vol.spacing());
+    let far = [0, 1, 2].map(|ax| (o[ax] + (dims[ax] - 1) as f64 * spacing[ax]) as f32);
     let mut canvas = a
         .side
         .preview
@@ -54,10 +56,14 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     let (color_by, colormap) = a.out.coloring(true)?;
     // quality (the distance moved) over 0..1 voxel
     let unit = vol.voxel_unit();
-    let result = pss::extract::extract_each(&vol, &opts, &backend, &progress, &mut |pts| {
+    let range = match color_by {
+        pss::color::ColorBy::Value => vol.value_range().map(|r| (vol, r)),
+        _ => None,
+    };
+    let result = pss::extract::extract_each(vol, &opts, &backend, &progress, &mut |pts| {
         let t = Instant::now();
         let mut pts = pts;
-        pss::color::apply(&mut pts, color_by, colormap, Some(&vol), unit);
+        pss::color::apply(&mut pts, color_by, colormap, range, unit);
         for s in &mut sinks {
             s.push(&pts)?;
         }

@@ -122,6 +122,43 @@ fn read_for_extraction(path: &Path, raw: &RawArgs) -> Result<Volume> {
     Ok(vol)
 }
 
+/// A volume to extract from: decoded whole, or (under `--max-memory`) kept
+/// as stored and decoded slab by slab.
+pub enum Input {
+    Whole(Volume),
+    Packed(pss_core::PackedVolume),
+}
+
+impl Input {
+    pub fn source(&self) -> &dyn pss_core::VolumeSource {
+        match self {
+            Input::Whole(v) => v,
+            Input::Packed(p) => p,
+        }
+    }
+}
+
+/// [`read_for_extraction`]; under a memory limit the samples stay as stored
+/// and the limit passed on is what remains of `total` after them and the
+/// runtime's own memory (an error when nothing remains).
+fn read_within(path: &Path, raw: &RawArgs, total: Option<u64>) -> Result<(Input, Option<u64>)> {
+    let Some(total) = total else {
+        return Ok((Input::Whole(read_for_extraction(path, raw)?), None));
+    };
+    let vol = pss_io::read_volume_packed(path, &raw.options())?;
+    let held = vol.bytes.len() as u64 + RUNTIME_HEADROOM as u64;
+    if total <= held {
+        return Err(user(format!(
+            "{}: --max-memory {total} does not hold the volume's {} bytes of samples and the runtime's {} MiB; give at least {}",
+            path.display(),
+            vol.bytes.len(),
+            RUNTIME_HEADROOM >> 20,
+            2 * held
+        )));
+    }
+    Ok((Input::Packed(vol), Some(total - held)))
+}
+
 pub fn devices() -> Result<()> {
     use std::fmt::Write as _;
     let mut text = String::new();
@@ -267,8 +304,10 @@ pub struct PssArgs {
     /// --h and --radius are in world units instead of voxels.
     #[arg(long)]
     pub world: bool,
-    /// Device memory for the volume's weights (bytes; K, M, G suffixes); larger
-    /// volumes are processed in bricks [default: half the device memory].
+    /// Memory the extraction may take (bytes; K, M, G suffixes): the volume is
+    /// kept as stored and decoded slab by slab, the weights are swept and the
+    /// kernels run in z slabs that fit [default: the kernels' buffers within
+    /// half the device memory].
     #[arg(long, value_parser = parse_bytes, value_name = "BYTES")]
     pub max_memory: Option<u64>,
 }

@@ -31,4 +31,4 @@ pub use params::{
     REFLECT, SHADOWS,
 };
 pub use points::{Cloud, PointSet, DEFAULT_COLOR};
-pub use volume::{DType, Volume, VolumeSource};
+pub use volume::{DType, PackedVolume, Volume, VolumeSource};

@@ -200,7 +200,20 @@ impl Volume {
     /// percentiles ignore what is left in the tails and single hot voxels.
     /// `None` without finite samples.
     pub fn signal_range(&self) -> Option<(f32, f32)> {
-        let [nx, ny, nz] = self.dims;
+        signal_range_of(self.dims, |i| self.data[i])
+    }
+
+    /// Samples that are NaN or infinite: treated as missing everywhere.
+    pub fn missing_count(&self) -> usize {
+        self.data.iter().filter(|v| !v.is_finite()).count()
+    }
+}
+
+/// [`Volume::signal_range`] of a `dims` volume whose sample `i` is `at(i)`.
+fn signal_range_of(dims: [usize; 3], at: impl Fn(usize) -> f32) -> Option<(f32, f32)> {
+    {
+        let [nx, ny, nz] = dims;
+        let index = |i: usize, j: usize, k: usize| (k * ny + j) * nx + i;
         let n = nx * ny * nz;
         if n == 0 {
             return None;
@@ -214,7 +227,7 @@ impl Volume {
                     for c in k.saturating_sub(1)..(k + 2).min(nz) {
                         for b in j.saturating_sub(1)..(j + 2).min(ny) {
                             for a in i.saturating_sub(1)..(i + 2).min(nx) {
-                                let x = self.data[self.index(a, b, c)];
+                                let x = at(index(a, b, c));
                                 if x.is_finite() {
                                     sum += x as f64;
                                     count += 1;
@@ -237,8 +250,9 @@ impl Volume {
         };
         Some((at(&mut v, 0.001), at(&mut v, 0.999)))
     }
+}
 
-    /// Samples that are NaN or infinite: treated as missing everywhere.
+impl Volume {
     /// The voxel unit: the geometric mean of the spacing (the spacing itself
     /// when isotropic). Computed on the spacings divided by a power of two
     /// taken from the first, so that scaling the spacing by `2^k` scales the
@@ -252,10 +266,6 @@ impl Volume {
     pub fn kernel_spacing(&self) -> [f32; 3] {
         let u = self.voxel_unit();
         self.spacing.map(|s| (s / u) as f32)
-    }
-
-    pub fn missing_count(&self) -> usize {
-        self.data.iter().filter(|v| !v.is_finite()).count()
     }
 
     /// Reverses the samples along `axis` (used to make negative spacings positive).
@@ -297,6 +307,10 @@ pub trait VolumeSource: Sync {
     fn missing_count(&self) -> usize;
     /// The slices `k0 .. k1` as a volume (its origin at slice `k0`).
     fn slab(&self, k0: usize, k1: usize) -> std::borrow::Cow<'_, Volume>;
+    /// The sample of voxel `(i, j, k)`.
+    fn value(&self, i: usize, j: usize, k: usize) -> f32;
+    /// Bytes its samples take in memory.
+    fn resident_bytes(&self) -> u64;
     /// See [`Volume::voxel_unit`].
     fn voxel_unit(&self) -> f64 {
         voxel_unit(self.spacing())
@@ -331,6 +345,12 @@ impl VolumeSource for Volume {
     fn missing_count(&self) -> usize {
         Volume::missing_count(self)
     }
+    fn value(&self, i: usize, j: usize, k: usize) -> f32 {
+        self.data[self.index(i, j, k)]
+    }
+    fn resident_bytes(&self) -> u64 {
+        4 * self.data.len() as u64
+    }
     /// The whole volume is borrowed; a part is copied.
     fn slab(&self, k0: usize, k1: usize) -> std::borrow::Cow<'_, Volume> {
         let [nx, ny, nz] = self.dims;
@@ -351,6 +371,222 @@ impl VolumeSource for Volume {
     }
 }
 
+/// A volume whose samples stay as the file stores them (type and byte
+/// order), decoded to float32 only a slab at a time: a uint8 volume takes a
+/// quarter of its [`Volume`]. Readers make one, and [`PackedVolume::decode`]
+/// turns it into a [`Volume`].
+#[derive(Clone, Debug)]
+pub struct PackedVolume {
+    pub dims: [usize; 3],
+    pub spacing: [f64; 3],
+    pub origin: [f64; 3],
+    /// The type the samples had in the file (the decoded volume's `dtype`).
+    pub dtype: DType,
+    /// How `bytes` hold the samples: their type and byte order.
+    pub stored: DType,
+    pub big_endian: bool,
+    /// `value = sample * slope + intercept` in float64 (NIfTI's scl_slope,
+    /// scl_inter), then rounded to float32; `None`: the samples themselves.
+    pub scale: Option<(f64, f64)>,
+    pub bytes: Vec<u8>,
+}
+
+/// Samples decoded at once by [`PackedVolume`]'s passes.
+const PASS_CHUNK: usize = 1 << 20;
+
+impl PackedVolume {
+    /// Samples held.
+    pub fn len(&self) -> usize {
+        self.bytes.len() / self.stored.size()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.bytes.is_empty()
+    }
+
+    /// Appends the float32 values of samples `first .. first + n` to `out`.
+    pub fn decode_into(&self, first: usize, n: usize, out: &mut Vec<f32>) {
+        let sz = self.stored.size();
+        let at = out.len();
+        self.stored.decode(
+            &self.bytes[first * sz..(first + n) * sz],
+            self.big_endian,
+            out,
+        );
+        if let Some((slope, inter)) = self.scale {
+            for v in &mut out[at..] {
+                *v = (*v as f64 * slope + inter) as f32;
+            }
+        }
+    }
+
+    /// The whole volume as float32.
+    pub fn decode(self) -> Volume {
+        let mut data = Vec::with_capacity(self.len());
+        self.decode_into(0, self.len(), &mut data);
+        Volume {
+            dims: self.dims,
+            spacing: self.spacing,
+            origin: self.origin,
+            data,
+            dtype: self.dtype,
+        }
+    }
+
+    /// Folds `f` over the samples' values, a chunk at a time in parallel.
+    fn fold<T: Send>(
+        &self,
+        init: impl Fn() -> T + Sync + Send,
+        f: impl Fn(T, f32) -> T + Sync + Send,
+        merge: impl Fn(T, T) -> T + Sync + Send,
+    ) -> T {
+        use rayon::prelude::*;
+        let n = self.len();
+        (0..n.div_ceil(PASS_CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let mut buf = Vec::with_capacity(PASS_CHUNK);
+                let first = c * PASS_CHUNK;
+                self.decode_into(first, PASS_CHUNK.min(n - first), &mut buf);
+                buf.into_iter().fold(init(), &f)
+            })
+            .reduce(&init, merge)
+    }
+
+    /// The first finite sample float32 cannot hold (a double beyond its
+    /// range, or a value the scaling takes beyond it): the sample as
+    /// stored and what it became.
+    pub fn first_beyond_f32(&self) -> Option<(f64, f64)> {
+        use rayon::prelude::*;
+        if self.scale.is_none() && self.stored != DType::F64 {
+            return None; // every other type fits float32
+        }
+        let sz = self.stored.size();
+        let n = self.len();
+        (0..n.div_ceil(PASS_CHUNK))
+            .into_par_iter()
+            .find_map_first(|c| {
+                let first = c * PASS_CHUNK;
+                let m = PASS_CHUNK.min(n - first);
+                let bytes = &self.bytes[first * sz..(first + m) * sz];
+                if self.stored == DType::F64 {
+                    for b in bytes.chunks_exact(8) {
+                        let a: [u8; 8] = b.try_into().unwrap();
+                        let v = if self.big_endian {
+                            f64::from_be_bytes(a)
+                        } else {
+                            f64::from_le_bytes(a)
+                        };
+                        if v.is_finite() && !(v as f32).is_finite() {
+                            return Some((v, v));
+                        }
+                    }
+                }
+                let (slope, inter) = self.scale?;
+                let mut buf = Vec::with_capacity(m);
+                self.stored.decode(bytes, self.big_endian, &mut buf);
+                buf.into_iter().find_map(|v| {
+                    let scaled = v as f64 * slope + inter;
+                    (v.is_finite() && !(scaled as f32).is_finite()).then_some((v as f64, scaled))
+                })
+            })
+    }
+
+    /// Reverses the samples along `axis` (a negative spacing made positive).
+    pub fn flip_axis(&mut self, axis: usize) {
+        let [nx, ny, nz] = self.dims;
+        let sz = self.stored.size();
+        let (row, plane) = (nx * sz, nx * ny * sz);
+        let b = &mut self.bytes;
+        match axis {
+            0 => {
+                for r in b.chunks_exact_mut(row) {
+                    for i in 0..nx / 2 {
+                        let (x, y) = (i * sz, (nx - 1 - i) * sz);
+                        for e in 0..sz {
+                            r.swap(x + e, y + e);
+                        }
+                    }
+                }
+            }
+            1 => {
+                for p in b.chunks_exact_mut(plane) {
+                    for j in 0..ny / 2 {
+                        let (top, bottom) = p.split_at_mut((ny - 1 - j) * row);
+                        top[j * row..(j + 1) * row].swap_with_slice(&mut bottom[..row]);
+                    }
+                }
+            }
+            _ => {
+                for k in 0..nz / 2 {
+                    let (front, back) = b.split_at_mut((nz - 1 - k) * plane);
+                    front[k * plane..(k + 1) * plane].swap_with_slice(&mut back[..plane]);
+                }
+            }
+        }
+    }
+}
+
+impl VolumeSource for PackedVolume {
+    fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+    fn spacing(&self) -> [f64; 3] {
+        self.spacing
+    }
+    fn origin(&self) -> [f64; 3] {
+        self.origin
+    }
+    fn value_range(&self) -> Option<(f32, f32)> {
+        let (lo, hi) = self.fold(
+            || (f32::INFINITY, f32::NEG_INFINITY),
+            |(lo, hi), v| {
+                if v.is_finite() {
+                    (lo.min(v), hi.max(v))
+                } else {
+                    (lo, hi)
+                }
+            },
+            |a, b| (a.0.min(b.0), a.1.max(b.1)),
+        );
+        (lo <= hi).then_some((lo, hi))
+    }
+    fn signal_range(&self) -> Option<(f32, f32)> {
+        let [nx, ny, _] = self.dims;
+        signal_range_of(self.dims, |i| {
+            self.value(i % nx, (i / nx) % ny, i / (nx * ny))
+        })
+    }
+    fn missing_count(&self) -> usize {
+        self.fold(|| 0, |n, v| n + !v.is_finite() as usize, |a, b| a + b)
+    }
+    fn slab(&self, k0: usize, k1: usize) -> std::borrow::Cow<'_, Volume> {
+        let [nx, ny, nz] = self.dims;
+        assert!(k0 <= k1 && k1 <= nz, "slab {k0}..{k1} of {nz} slices");
+        let plane = nx * ny;
+        let mut data = Vec::with_capacity((k1 - k0) * plane);
+        self.decode_into(k0 * plane, (k1 - k0) * plane, &mut data);
+        let mut origin = self.origin;
+        origin[2] += k0 as f64 * self.spacing[2];
+        std::borrow::Cow::Owned(Volume {
+            dims: [nx, ny, k1 - k0],
+            spacing: self.spacing,
+            origin,
+            data,
+            dtype: self.dtype,
+        })
+    }
+    fn value(&self, i: usize, j: usize, k: usize) -> f32 {
+        let [nx, ny, _] = self.dims;
+        let mut one = Vec::with_capacity(1);
+        self.decode_into((k * ny + j) * nx + i, 1, &mut one);
+        one[0]
+    }
+    fn resident_bytes(&self) -> u64 {
+        self.bytes.len() as u64
+    }
+}
+
 /// See [`Volume::voxel_unit`].
 pub fn voxel_unit(spacing: [f64; 3]) -> f64 {
     let [a, b, c] = spacing;
@@ -366,6 +602,98 @@ pub fn voxel_unit(spacing: [f64; 3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A packed volume decodes, flips and summarises as its decoded twin,
+    /// for every stored type, both byte orders and a scaling.
+    #[test]
+    fn packed_volumes_match_their_decoded_twins() {
+        let dims = [5usize, 4, 3];
+        let n = 60;
+        for dtype in DType::ALL {
+            for big in [false, true] {
+                for scale in [None, Some((0.5, -3.0))] {
+                    let mut bytes = Vec::new();
+                    for i in 0..n {
+                        let v = if matches!(dtype, DType::F32 | DType::F64) && i == 7 {
+                            f32::NAN
+                        } else {
+                            ((i * 37) % 100) as f32
+                        };
+                        dtype.encode(v, big, &mut bytes);
+                    }
+                    let mut p = PackedVolume {
+                        dims,
+                        spacing: [1.0, 2.0, 0.5],
+                        origin: [1.0, -2.0, 3.0],
+                        dtype,
+                        stored: dtype,
+                        big_endian: big,
+                        scale,
+                        bytes,
+                    };
+                    let mut v = p.clone().decode();
+                    assert_eq!(v.data.len(), n);
+                    let (a, b) = (VolumeSource::value_range(&p), v.value_range());
+                    assert_eq!(a, b, "{dtype:?}");
+                    assert_eq!(VolumeSource::signal_range(&p), v.signal_range());
+                    assert_eq!(VolumeSource::missing_count(&p), v.missing_count());
+                    assert_eq!(
+                        p.value(2, 3, 1).to_bits(),
+                        v.data[v.index(2, 3, 1)].to_bits()
+                    );
+                    for axis in 0..3 {
+                        p.flip_axis(axis);
+                        v.flip_axis(axis);
+                        let d = p.clone().decode();
+                        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(
+                            bits(&d.data),
+                            bits(&v.data),
+                            "{dtype:?} flipped along {axis}"
+                        );
+                        let s = VolumeSource::slab(&p, 1, 3);
+                        assert_eq!(bits(&s.data), bits(&v.data[20..]));
+                        assert_eq!(s.origin[2], 3.5);
+                    }
+                }
+            }
+        }
+    }
+
+    /// A scaling or a double beyond float32 is found; an unscaled integer
+    /// volume is not looked at.
+    #[test]
+    fn values_beyond_float32_are_found() {
+        let mut bytes = Vec::new();
+        for v in [1.0f64, 2.0, 1e300, 3.0] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        let p = PackedVolume {
+            dims: [4, 1, 1],
+            spacing: [1.0; 3],
+            origin: [0.0; 3],
+            dtype: DType::F64,
+            stored: DType::F64,
+            big_endian: false,
+            scale: None,
+            bytes,
+        };
+        assert_eq!(p.first_beyond_f32(), Some((1e300, 1e300)));
+        let q = PackedVolume {
+            dtype: DType::I16,
+            stored: DType::I16,
+            scale: Some((1e37, 0.0)),
+            bytes: [0i16, 100, 1]
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect(),
+            dims: [3, 1, 1],
+            ..p.clone()
+        };
+        assert_eq!(q.first_beyond_f32().map(|b| b.0), Some(100.0));
+        let r = PackedVolume { scale: None, ..q };
+        assert_eq!(r.first_beyond_f32(), None);
+    }
 
     #[test]
     fn voxel_unit_is_the_geometric_mean_and_exact_under_powers_of_two() {

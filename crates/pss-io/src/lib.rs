@@ -29,7 +29,7 @@ pub mod raw;
 pub mod sink;
 pub mod text;
 
-use pss_core::Volume;
+use pss_core::{PackedVolume, Volume};
 use std::path::{Path, PathBuf};
 
 /// Bad input: one line naming the file and the problem.
@@ -68,6 +68,15 @@ pub struct WriteError {
 /// Only regular files are read; the volume's geometry is checked
 /// ([`check_geometry`]) whichever reader made it.
 pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, InputError> {
+    Ok(read_volume_packed(path, raw_opts)?.decode())
+}
+
+/// [`read_volume`], the samples left as the file stores them (decoded a
+/// slab at a time by the extraction: a quarter of the memory for uint8).
+pub fn read_volume_packed(
+    path: &Path,
+    raw_opts: &raw::RawOptions,
+) -> Result<PackedVolume, InputError> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_lowercase())
@@ -76,13 +85,13 @@ pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, In
         return Err(InputError::new(path, "no such file"));
     }
     let vol = if raw_opts.dims.is_some() {
-        raw::read(path, raw_opts)
+        raw::read_packed(path, raw_opts)
     } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
-        nrrd::read(path)
+        nrrd::read_packed(path)
     } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
-        nifti::read(path)
+        nifti::read_packed(path)
     } else {
-        raw::read(path, raw_opts)
+        raw::read_packed(path, raw_opts)
     }?;
     check_geometry(path, &vol)?;
     Ok(vol)
@@ -91,32 +100,50 @@ pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, In
 /// Refuses a volume whose spacing is not finite and positive, whose origin
 /// is not finite, or whose samples do not match its dims: degenerate
 /// geometry is an error, never a volume that silently misplaces the points.
-pub fn check_geometry(path: &Path, vol: &Volume) -> Result<(), InputError> {
-    if vol.spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+pub fn check_geometry(path: &Path, vol: &PackedVolume) -> Result<(), InputError> {
+    let whole = vol.bytes.len() % vol.stored.size() == 0;
+    geometry(path, vol.dims, vol.spacing, vol.origin, vol.len(), whole)
+}
+
+/// [`check_geometry`] of a decoded volume.
+pub fn check_volume(path: &Path, vol: &Volume) -> Result<(), InputError> {
+    geometry(
+        path,
+        vol.dims,
+        vol.spacing,
+        vol.origin,
+        vol.data.len(),
+        true,
+    )
+}
+
+fn geometry(
+    path: &Path,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    samples: usize,
+    whole: bool,
+) -> Result<(), InputError> {
+    if spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(InputError::new(
+            path,
+            format!("spacing {spacing:?} must be finite and positive on every axis"),
+        ));
+    }
+    if origin.iter().any(|o| !o.is_finite()) {
+        return Err(InputError::new(
+            path,
+            format!("origin {origin:?} is not finite"),
+        ));
+    }
+    let n = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+    if n != Some(samples) || !whole {
         return Err(InputError::new(
             path,
             format!(
-                "spacing {:?} must be finite and positive on every axis",
-                vol.spacing
-            ),
-        ));
-    }
-    if vol.origin.iter().any(|o| !o.is_finite()) {
-        return Err(InputError::new(
-            path,
-            format!("origin {:?} is not finite", vol.origin),
-        ));
-    }
-    let n = vol.dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
-    if n != Some(vol.data.len()) {
-        return Err(InputError::new(
-            path,
-            format!(
-                "{} samples for dims {}x{}x{}",
-                vol.data.len(),
-                vol.dims[0],
-                vol.dims[1],
-                vol.dims[2]
+                "{samples} samples for dims {}x{}x{}",
+                dims[0], dims[1], dims[2]
             ),
         ));
     }
@@ -464,7 +491,7 @@ pub fn gunzip_exact(path: &Path, compressed: &[u8], want: usize) -> Result<Vec<u
 
 /// Makes spacings positive by flipping axes: a column `(-s)` along axis `a`
 /// becomes `+s` with the data reversed and the origin moved to the far end.
-pub fn normalise_axes(vol: &mut Volume, signed_spacing: [f64; 3]) {
+pub fn normalise_axes(vol: &mut PackedVolume, signed_spacing: [f64; 3]) {
     for a in 0..3 {
         if signed_spacing[a] < 0.0 {
             vol.flip_axis(a);

@@ -17,7 +17,7 @@ use crate::{
     axis_aligned, check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, normalise_axes,
     show, InputError, Source,
 };
-use pss_core::{DType, Volume};
+use pss_core::{DType, PackedVolume, Volume};
 use std::path::Path;
 
 const HDR: usize = 348;
@@ -85,16 +85,21 @@ impl Hdr<'_> {
 
 /// Reads a NIfTI-1 volume.
 pub fn read(path: &Path) -> Result<Volume, InputError> {
+    Ok(read_packed(path)?.decode())
+}
+
+/// [`read`], the samples left as stored.
+pub fn read_packed(path: &Path) -> Result<PackedVolume, InputError> {
     read_source(path, &mut Source::open(path)?)
 }
 
 /// [`read`] from bytes in memory (`.nii` or `.nii.gz`, told by the magic);
 /// `path` names them in messages.
 pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
-    read_source(path, &mut Source::Bytes(bytes))
+    Ok(read_source(path, &mut Source::Bytes(bytes))?.decode())
 }
 
-fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
+fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let len = src.len();
     let gz = src
         .read_at(path, 0, (len as usize).min(2))?
@@ -215,33 +220,37 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
         }
         src.read_at(path, vox_offset as u64, want)?.into_owned()
     };
-    let mut data = Vec::with_capacity(count);
-    dtype.decode_checked(&body, big, &mut data).map_err(|v| {
-        InputError::new(
-            path,
-            format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
-        )
-    })?;
-    drop(body);
     // scaling as nibabel: none when the slope is 0 or not finite; a finite
     // slope with an intercept that is not is refused
-    if slope != 0.0 && slope.is_finite() && (slope != 1.0 || inter != 0.0) {
-        if !inter.is_finite() {
-            return Err(InputError::new(
-                path,
-                format!("scl_slope {slope} with scl_inter {inter}, which is not finite"),
-            ));
-        }
-        for v in &mut data {
-            let scaled = *v as f64 * slope + inter;
-            if v.is_finite() && !(scaled as f32).is_finite() {
-                return Err(InputError::new(
-                    path,
-                    format!("scl_slope {slope} and scl_inter {inter} scale {v} to {scaled:e}, beyond the float32 range pss computes in"),
-                ));
-            }
-            *v = scaled as f32;
-        }
+    let scale = (slope != 0.0 && slope.is_finite() && (slope != 1.0 || inter != 0.0))
+        .then_some((slope, inter));
+    if scale.is_some() && !inter.is_finite() {
+        return Err(InputError::new(
+            path,
+            format!("scl_slope {slope} with scl_inter {inter}, which is not finite"),
+        ));
+    }
+    let mut vol = PackedVolume {
+        dims,
+        spacing: [1.0; 3],
+        origin: [0.0; 3],
+        dtype,
+        stored: dtype,
+        big_endian: big,
+        scale,
+        bytes: body,
+    };
+    if let Some((v, scaled)) = vol.first_beyond_f32() {
+        return Err(InputError::new(
+            path,
+            if (v as f32).is_finite() {
+                format!("scl_slope {slope} and scl_inter {inter} scale {v} to {scaled:e}, beyond the float32 range pss computes in")
+            } else {
+                format!(
+                    "sample {v:e} is beyond the float32 range pss computes in; rescale the data"
+                )
+            },
+        ));
     }
 
     // pixdim where it is the voxel size (the qform, or no form at all):
@@ -326,13 +335,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
         ));
     }
     let _ = h.i32(0);
-    let mut vol = Volume {
-        dims,
-        spacing: [1.0; 3],
-        origin,
-        data,
-        dtype,
-    };
+    vol.origin = origin;
     normalise_axes(&mut vol, signed);
     check_geometry(path, &vol)?;
     Ok(vol)

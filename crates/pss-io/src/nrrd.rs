@@ -12,7 +12,7 @@ use crate::{
     axis_aligned, check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, normalise_axes,
     InputError, Source,
 };
-use pss_core::{DType, Volume};
+use pss_core::{DType, PackedVolume, Volume};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -75,16 +75,21 @@ const MAX_ASCII_PER_VALUE: u64 = 64;
 
 /// Reads an attached or detached NRRD volume.
 pub fn read(path: &Path) -> Result<Volume, InputError> {
+    Ok(read_packed(path)?.decode())
+}
+
+/// [`read`], the samples left as stored (ascii data as float32).
+pub fn read_packed(path: &Path) -> Result<PackedVolume, InputError> {
     read_source(path, &mut Source::open(path)?)
 }
 
 /// [`read`] from bytes in memory; `path` names them in messages and locates
 /// a detached header's data file.
 pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
-    read_source(path, &mut Source::Bytes(bytes))
+    Ok(read_source(path, &mut Source::Bytes(bytes))?.decode())
 }
 
-fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
+fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let len = src.len();
     let head = src.read_at(path, 0, (len as usize).min(MAX_HEADER))?;
     let bytes: &[u8] = &head;
@@ -282,8 +287,14 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
     };
     let remaining = dsrc.len() - base;
 
-    let mut data = Vec::new();
-    match encoding.as_str() {
+    let beyond = |v: f64| {
+        InputError::new(
+            &data_path,
+            format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
+        )
+    };
+    // the samples as stored, and how: type and byte order
+    let (bytes, stored, big) = match encoding.as_str() {
         "raw" => {
             let off = if byte_skip == -1 {
                 if remaining < want as u64 {
@@ -307,15 +318,8 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
                 }
                 base + skip
             };
-            let body = dsrc.read_at(&data_path, off, want)?;
-            data.reserve_exact(count);
-            dtype.decode_checked(&body, big_endian, &mut data)
-        .map_err(|v| {
-            InputError::new(
-                &data_path,
-                format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
-            )
-        })?;
+            let body = dsrc.read_at(&data_path, off, want)?.into_owned();
+            (body, dtype, big_endian)
         }
         "gzip" | "gz" => {
             if byte_skip == -1 {
@@ -328,14 +332,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
             let skip = byte_skip as u64;
             check_gzip_size(&data_path, remaining, want as u64 + skip)?;
             let raw = gunzip_skip_exact(&data_path, dsrc.reader(&data_path, base)?, skip, want)?;
-            data.reserve_exact(count);
-            dtype.decode_checked(&raw, big_endian, &mut data)
-        .map_err(|v| {
-            InputError::new(
-                &data_path,
-                format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
-            )
-        })?;
+            (raw, dtype, big_endian)
         }
         "ascii" | "text" | "txt" => {
             if byte_skip != 0 {
@@ -356,7 +353,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
             let bytes = dsrc.read_at(&data_path, base, remaining as usize)?;
             let text = std::str::from_utf8(&bytes)
                 .map_err(|_| InputError::new(&data_path, "ascii data is not text"))?;
-            data.reserve_exact(count.min(text.len() / 2 + 1));
+            let mut data: Vec<f32> = Vec::with_capacity(count.min(text.len() / 2 + 1));
             for tok in text.split_whitespace() {
                 if data.len() == count {
                     return Err(InputError::new(
@@ -387,6 +384,8 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
                     format!("ascii data ends after {} of {count} values", data.len()),
                 ));
             }
+            let le: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+            (le, DType::F32, false)
         }
         e => {
             return Err(InputError::new(
@@ -394,14 +393,20 @@ fn read_source(path: &Path, src: &mut Source) -> Result<Volume, InputError> {
                 format!("unsupported encoding {e:?} (use raw, gzip or ascii)"),
             ))
         }
-    }
-    let mut vol = Volume {
+    };
+    let mut vol = PackedVolume {
         dims,
         spacing: [1.0; 3],
         origin,
-        data,
         dtype,
+        stored,
+        big_endian: big,
+        scale: None,
+        bytes,
     };
+    if let Some((v, _)) = vol.first_beyond_f32() {
+        return Err(beyond(v));
+    }
     normalise_axes(&mut vol, signed);
     check_geometry(path, &vol)?;
     Ok(vol)

@@ -7,7 +7,7 @@
 //! no further than the samples' size plus one byte.
 
 use crate::{check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, InputError, Source};
-use pss_core::{DType, Volume};
+use pss_core::{DType, PackedVolume, Volume};
 use std::path::Path;
 
 /// What the raw reader needs to know; flags override the file name.
@@ -46,16 +46,25 @@ pub fn from_name(path: &Path) -> (Option<[usize; 3]>, Option<DType>) {
 
 /// Reads a raw volume.
 pub fn read(path: &Path, opts: &RawOptions) -> Result<Volume, InputError> {
+    Ok(read_packed(path, opts)?.decode())
+}
+
+/// [`read`], the samples left as stored.
+pub fn read_packed(path: &Path, opts: &RawOptions) -> Result<PackedVolume, InputError> {
     read_source(path, &mut Source::open(path)?, opts)
 }
 
 /// [`read`] from bytes in memory; `path` names them (and gives dims and
 /// type when `opts` does not).
 pub fn read_bytes(path: &Path, bytes: &[u8], opts: &RawOptions) -> Result<Volume, InputError> {
-    read_source(path, &mut Source::Bytes(bytes), opts)
+    Ok(read_source(path, &mut Source::Bytes(bytes), opts)?.decode())
 }
 
-fn read_source(path: &Path, src: &mut Source, opts: &RawOptions) -> Result<Volume, InputError> {
+fn read_source(
+    path: &Path,
+    src: &mut Source,
+    opts: &RawOptions,
+) -> Result<PackedVolume, InputError> {
     let (name_dims, name_type) = from_name(path);
     let dims = opts.dims.or(name_dims).ok_or_else(|| {
         InputError::new(
@@ -108,24 +117,22 @@ fn read_source(path: &Path, src: &mut Source, opts: &RawOptions) -> Result<Volum
         }
         src.read_at(path, 0, want)?.into_owned()
     };
-    let mut data = Vec::with_capacity(count);
-    dtype
-        .decode_checked(&body, opts.big_endian, &mut data)
-        .map_err(|v| {
-            InputError::new(
-                path,
-                format!(
-                    "sample {v:e} is beyond the float32 range pss computes in; rescale the data"
-                ),
-            )
-        })?;
-    let vol = Volume {
+    let vol = PackedVolume {
         dims,
         spacing,
         origin,
-        data,
         dtype,
+        stored: dtype,
+        big_endian: opts.big_endian,
+        scale: None,
+        bytes: body,
     };
+    if let Some((v, _)) = vol.first_beyond_f32() {
+        return Err(InputError::new(
+            path,
+            format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
+        ));
+    }
     check_geometry(path, &vol)?;
     Ok(vol)
 }

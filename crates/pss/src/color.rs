@@ -3,7 +3,7 @@
 //! moved), or the normal; scalars through a perceptual colormap (the
 //! `colorous` crate: viridis, magma, or grey).
 
-use pss_core::{PointSet, Volume};
+use pss_core::{PointSet, VolumeSource};
 
 /// What the colour shows.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -41,7 +41,15 @@ impl Colormap {
 
 /// Colours `pts` (world coordinates) in place. `vol` is needed for
 /// [`ColorBy::Value`]; `h` (world units) scales [`ColorBy::Quality`].
-pub fn apply(pts: &mut PointSet, by: ColorBy, map: Colormap, vol: Option<&Volume>, h: f64) {
+/// `vol`: the volume and its value range ([`VolumeSource::value_range`],
+/// taken once by the caller) for [`ColorBy::Value`].
+pub fn apply(
+    pts: &mut PointSet,
+    by: ColorBy,
+    map: Colormap,
+    vol: Option<(&dyn VolumeSource, (f32, f32))>,
+    h: f64,
+) {
     match by {
         ColorBy::Constant => {}
         ColorBy::Normal => {
@@ -55,8 +63,7 @@ pub fn apply(pts: &mut PointSet, by: ColorBy, map: Colormap, vol: Option<&Volume
             }
         }
         ColorBy::Value => {
-            let Some(vol) = vol else { return };
-            let (lo, hi) = vol.value_range().unwrap_or((0.0, 1.0));
+            let Some((vol, (lo, hi))) = vol else { return };
             let span = (hi as f64 - lo as f64).max(f64::MIN_POSITIVE);
             for (c, p) in pts.color.iter_mut().zip(&pts.pos) {
                 let v = sample(vol, *p);
@@ -68,11 +75,12 @@ pub fn apply(pts: &mut PointSet, by: ColorBy, map: Colormap, vol: Option<&Volume
 
 /// The volume's value at world point `p`, trilinear over the finite
 /// samples (clamped to the volume; NaN when all eight are missing).
-pub fn sample(vol: &Volume, p: [f32; 3]) -> f64 {
-    let [nx, ny, nz] = vol.dims;
+pub fn sample(vol: &dyn VolumeSource, p: [f32; 3]) -> f64 {
+    let (dims, origin, spacing) = (vol.dims(), vol.origin(), vol.spacing());
+    let [nx, ny, nz] = dims;
     let idx = [0, 1, 2].map(|a| {
-        let n = vol.dims[a];
-        ((p[a] as f64 - vol.origin[a]) / vol.spacing[a]).clamp(0.0, (n - 1) as f64)
+        let n = dims[a];
+        ((p[a] as f64 - origin[a]) / spacing[a]).clamp(0.0, (n - 1) as f64)
     });
     let i0 = idx.map(|x| x.floor() as usize);
     let f = [0, 1, 2].map(|a| idx[a] - i0[a] as f64);
@@ -82,7 +90,7 @@ pub fn sample(vol: &Volume, p: [f32; 3]) -> f64 {
         let w: f64 = (0..3)
             .map(|a| if k >> a & 1 == 1 { f[a] } else { 1.0 - f[a] })
             .product();
-        let v = vol.data[vol.index(c[0], c[1], c[2])];
+        let v = vol.value(c[0], c[1], c[2]);
         if v.is_finite() && w > 0.0 {
             sum += w * v as f64;
             wsum += w;
@@ -98,6 +106,7 @@ pub fn sample(vol: &Volume, p: [f32; 3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pss_core::Volume;
 
     #[test]
     fn colormaps_run_from_dark_to_light_and_values_sample_trilinearly() {
@@ -124,7 +133,14 @@ mod tests {
         pts.color = vec![[0; 3]; 2];
         pts.quality = vec![0.0, 1.0];
         pts.radius = vec![1.0; 2];
-        apply(&mut pts, ColorBy::Value, Colormap::Grey, Some(&vol), 1.0);
+        let range = vol.value_range().unwrap();
+        apply(
+            &mut pts,
+            ColorBy::Value,
+            Colormap::Grey,
+            Some((&vol, range)),
+            1.0,
+        );
         assert_eq!(pts.color[0], Colormap::Grey.at(0.0));
         assert_eq!(pts.color[1], Colormap::Grey.at(1.0));
         apply(&mut pts, ColorBy::Normal, Colormap::Grey, None, 1.0);

@@ -87,9 +87,14 @@ pub struct ExtractOptions {
     pub refine: Option<RefineOptions>,
     /// `h` and `radius` are in world units.
     pub world_units: bool,
-    /// Bytes of device memory the weight volume may take; bigger volumes are
-    /// processed in z slabs ("bricks") with a halo. Default: half the
-    /// device's global memory, at most its largest allocation (CPU: no limit).
+    /// Bytes the extraction may hold at once beyond the volume's own
+    /// samples ([`VolumeSource::resident_bytes`]): half of it for the slabs
+    /// the weights are swept in, the rest for the candidates and each
+    /// brick's working set (the values it refines, its outputs, the device's
+    /// buffers: on PoCL those are host memory). Volumes whose working set
+    /// does not fit are processed in z slabs ("bricks") with a halo. Default:
+    /// the bricks' buffers within half the device's global memory, at most
+    /// its largest allocation (CPU: no limit).
     pub max_memory: Option<u64>,
 }
 
@@ -125,6 +130,8 @@ pub enum ExtractError {
     NoCandidates,
     #[error("a brick of {need} bytes (one slice plus a halo of {halo} slices each side) exceeds the memory limit of {limit} bytes")]
     BrickTooLarge { need: u64, halo: usize, limit: u64 },
+    #[error("the candidates take {bytes} bytes, more than the memory limit of {limit} bytes; give a larger --max-memory")]
+    CandidatesTooLarge { bytes: u64, limit: u64 },
     #[error("{0}")]
     BadOption(String),
     /// The volume's scale or position exceeds what float32 can hold.
@@ -180,6 +187,11 @@ pub struct Stats {
     pub output_points: usize,
     /// z slabs the volume was processed in (1 when it fit at once).
     pub bricks: usize,
+    /// Slabs the weights were swept in.
+    pub weight_slabs: usize,
+    /// Bytes the candidates take while the bricks run (positions, normals,
+    /// noise samples, the compacted cells), counted against `max_memory`.
+    pub candidate_bytes: u64,
     /// Movement threshold for the two counts below (1e-3 h, world units).
     pub eps: f64,
     pub moved_predictor: usize,
@@ -792,7 +804,7 @@ pub fn plan_bricks(
 ) -> Result<Vec<Brick>, ExtractError> {
     // every voxel a candidate's stages read lies within 2 rho + b of it (see predictor.cl)
     let reach = 2.0 * params.rho as f64 + params.b as f64;
-    plan_bricks_for(vol, params, backend, max_memory, reach, 4)
+    plan_bricks_for(vol, params, backend, max_memory, reach, 4.0)
 }
 
 /// [`plan_bricks`] for stages that read up to `reach` (kernel units) from a
@@ -803,7 +815,7 @@ fn plan_bricks_for(
     backend: &Backend,
     max_memory: Option<u64>,
     reach: f64,
-    bytes: u64,
+    bytes: f64,
 ) -> Result<Vec<Brick>, ExtractError> {
     let limit = max_memory.or(match backend {
         Backend::OpenCl(rt) => Some((rt.info.global_mem / 2).min(rt.info.max_alloc)),
@@ -821,11 +833,12 @@ fn plan_slabs(
     dims: [usize; 3],
     limit: Option<u64>,
     halo: usize,
-    bytes: u64,
+    bytes: f64,
     align: usize,
 ) -> Result<Vec<Brick>, ExtractError> {
     let nz = dims[2];
     let plane = (dims[0] * dims[1]) as u64;
+    let slab_bytes = |slices: usize| (slices as f64 * plane as f64 * bytes).ceil() as u64;
     let whole = vec![Brick {
         core: (0, nz),
         slab: (0, nz),
@@ -833,13 +846,13 @@ fn plan_slabs(
     let Some(limit) = limit else {
         return Ok(whole);
     };
-    if plane * nz as u64 * bytes <= limit {
+    if slab_bytes(nz) <= limit {
         return Ok(whole);
     }
-    let slices = (limit / (bytes * plane)) as usize;
+    let slices = (limit as f64 / (bytes * plane as f64)).floor() as usize;
     if slices < 2 * halo + align {
         return Err(ExtractError::BrickTooLarge {
-            need: (2 * halo as u64 + align as u64) * plane * bytes,
+            need: slab_bytes(2 * halo + align),
             halo,
             limit,
         });
@@ -858,9 +871,14 @@ fn plan_slabs(
     Ok(out)
 }
 
+/// Bytes a brick takes per candidate: its copy of the compacted
+/// candidates (16), each stage's outputs and their compaction (4 x 32), the
+/// points handed on (36).
+const BRICK_BYTES_PER_CANDIDATE: f64 = 180.0;
+
 /// Bytes per voxel the weights sweep holds for a slab: its float32 values,
 /// their weights, and the gradient modes' `|grad f|`.
-const SWEEP_BYTES: u64 = 12;
+const SWEEP_BYTES: f64 = 12.0;
 
 /// What the weights sweep gives: the candidates (positions and first
 /// normals in voxel order, compacted into cells) and, when asked, the
@@ -871,6 +889,7 @@ struct Sweep {
     cands: Candidates,
     zero_gradient: usize,
     noise: Vec<[f32; 2]>,
+    slabs: usize,
 }
 
 /// Weights the volume z slab by z slab (one slab when it fits `max_memory`,
@@ -911,6 +930,7 @@ fn sweep_weights(
         cands: Candidates::default(),
         zero_gradient: 0,
         noise: Vec::new(),
+        slabs: plan.len(),
     };
     let nz = dims[2];
     for b in &plan {
@@ -994,7 +1014,14 @@ pub fn extract_each(
     let noise = opts.refine.is_some_and(|r| r.h.is_none())
         && matches!(surface, Surface::Iso { .. } | Surface::IsoDistance { .. });
     // the kernels read the candidates compacted into cells (counted with the weights)
-    let wts = sweep_weights(vol, &params, surface, opts.max_memory, noise, progress)?;
+    let wts = sweep_weights(
+        vol,
+        &params,
+        surface,
+        opts.max_memory.map(|m| m / 2),
+        noise,
+        progress,
+    )?;
     let cands = &wts.cands;
     stats.seconds.weights = t.elapsed().as_secs_f64();
     stats.candidates = wts.pos.len();
@@ -1007,14 +1034,39 @@ pub fn extract_each(
         let stride = wts.pos.len().div_ceil(MAX_NOISE_SAMPLES).max(1);
         width_from_noise(&wts.noise, stride)
     })?;
+    // what the bricks may take: the limit less the candidates held meanwhile
+    stats.weight_slabs = wts.slabs;
+    stats.candidate_bytes = (wts.pos.len() * 32 + wts.noise.len() * 8 + cands.bytes()) as u64;
+    let brick_memory = match opts.max_memory {
+        Some(m) if m <= stats.candidate_bytes => {
+            return Err(ExtractError::CandidatesTooLarge {
+                bytes: stats.candidate_bytes,
+                limit: m,
+            })
+        }
+        Some(m) => Some(m - stats.candidate_bytes),
+        None => None,
+    };
+    // each brick's candidates' copy, outputs and points, spread over its voxels
+    let per_voxel = BRICK_BYTES_PER_CANDIDATE * wts.pos.len() as f64 / vol.voxels() as f64;
     let plan = match &refine {
-        None => plan_bricks(vol, &params, backend, opts.max_memory)?,
+        None => {
+            let reach = 2.0 * params.rho as f64 + params.b as f64;
+            plan_bricks_for(vol, &params, backend, brick_memory, reach, 4.0 + per_voxel)?
+        }
         // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
-        // their candidate, and keeps the values beside the weights
+        // their candidate, and keeps the values (on the host and the device)
         Some(r) => {
             let reach =
                 (2.0 * params.rho + params.b).max(params.rho + params.b + 2.0 * r.params.rho);
-            plan_bricks_for(vol, &params, backend, opts.max_memory, reach as f64, 8)?
+            plan_bricks_for(
+                vol,
+                &params,
+                backend,
+                brick_memory,
+                reach as f64,
+                8.0 + per_voxel,
+            )?
         }
     };
     if let Some(r) = &refine {
