@@ -1,7 +1,8 @@
 //! Reading volumes and writing points.
 //!
 //! Readers: [`nrrd`] (attached `.nrrd`, detached `.nhdr`; raw, gzip, ascii),
-//! [`nifti`] (NIfTI-1 `.nii`, `.nii.gz`), [`raw`] (headerless, described by
+//! [`nifti`] (NIfTI-1 `.nii`, `.nii.gz`), [`mha`] (MetaImage `.mha`,
+//! `.mhd` + data file), [`raw`] (headerless, described by
 //! flags or by a name like `engine_256x256x128_uint8.raw`). Every error is an
 //! [`InputError`] naming the file and the problem; sizes in a header are
 //! checked against the data and the available memory before allocating.
@@ -20,6 +21,7 @@ pub mod atomic;
 pub mod cloud;
 pub mod gltf;
 pub mod meshio;
+pub mod mha;
 pub mod nifti;
 pub mod nrrd;
 pub mod plot;
@@ -64,7 +66,7 @@ pub struct WriteError {
 }
 
 /// Reads a volume, choosing the reader by the file name: `.nrrd`/`.nhdr`,
-/// `.nii`/`.nii.gz`, otherwise raw (flags or a name with dims and type).
+/// `.nii`/`.nii.gz`, `.mha`/`.mhd`, otherwise raw (flags or a name with dims and type).
 /// Only regular files are read; the volume's geometry is checked
 /// ([`check_geometry`]) whichever reader made it.
 pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, InputError> {
@@ -90,6 +92,8 @@ pub fn read_volume_packed(
         nrrd::read_packed(path)
     } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
         nifti::read_packed(path)
+    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
+        mha::read_packed(path)
     } else {
         raw::read_packed(path, raw_opts)
     }?;
