@@ -21,7 +21,7 @@
 use pss_core::{DType, Volume};
 use pss_io::nrrd::{self, Encoding};
 use pss_io::raw::RawOptions;
-use pss_io::{cloud, nifti, raw, InputError};
+use pss_io::{cloud, mha, nifti, raw, InputError};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::io::Write;
@@ -689,6 +689,47 @@ fn nifti_seeds() -> Vec<Vec<u8>> {
     out
 }
 
+/// MetaImage seeds: one-file `.mha`s of several types, byte orders, a
+/// flipped axis and zlib-compressed data.
+fn mha_seeds() -> Vec<Vec<u8>> {
+    let mut out = Vec::new();
+    for (i, (t, et)) in [
+        (DType::U8, "MET_UCHAR"),
+        (DType::I16, "MET_SHORT"),
+        (DType::F32, "MET_FLOAT"),
+        (DType::F64, "MET_DOUBLE"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let v = small([3, 2, 2], i);
+        for (big, flip, z) in [
+            (false, false, false),
+            (true, true, false),
+            (false, false, true),
+        ] {
+            let mut data = Vec::new();
+            for &x in &v.data {
+                t.encode(x, big, &mut data);
+            }
+            if z {
+                let mut e =
+                    flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+                e.write_all(&data).unwrap();
+                data = e.finish().unwrap();
+            }
+            let head = format!(
+                "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = {}\nCompressedData = {}\nTransformMatrix = {} 0 0 0 1 0 0 0 1\nOffset = 1.5 -2 0\nElementSpacing = 0.5 1 2\nDimSize = 3 2 2\nElementType = {et}\nElementDataFile = LOCAL\n",
+                if big { "True" } else { "False" },
+                if z { "True" } else { "False" },
+                if flip { -1 } else { 1 },
+            );
+            out.push([head.as_bytes(), &data].concat());
+        }
+    }
+    out
+}
+
 /// Raw seeds: the samples, and the options that describe them.
 fn raw_seeds() -> Vec<(Vec<u8>, RawOptions)> {
     let mut out = Vec::new();
@@ -1114,10 +1155,13 @@ fn targets() -> Vec<Target> {
         let p = fuzz_path(name);
         move |b: &[u8], rng: &mut Rng| -> Result<bool, String> {
             let nrrd = name.ends_with(".nrrd");
+            let meta = name.ends_with(".mha");
             if rng.chance(VIA_FILE) {
                 let f = via_file(name, b);
                 let r = if nrrd {
                     nrrd::read(&f)
+                } else if meta {
+                    mha::read(&f)
                 } else {
                     nifti::read(&f)
                 };
@@ -1125,6 +1169,8 @@ fn targets() -> Vec<Target> {
             }
             let r = if nrrd {
                 nrrd::read_bytes(&p, b)
+            } else if meta {
+                mha::read_bytes(&p, b)
             } else {
                 nifti::read_bytes(&p, b)
             };
@@ -1204,6 +1250,12 @@ fn targets() -> Vec<Target> {
             kind: Kind::Nifti,
             seeds: nifti_seeds(),
             read: Box::new(vol("f.nii")),
+        },
+        Target {
+            name: "mha",
+            kind: Kind::Text,
+            seeds: mha_seeds(),
+            read: Box::new(vol("f.mha")),
         },
         Target {
             name: "raw",
@@ -1289,6 +1341,11 @@ fn fuzz_nrrd() {
 #[test]
 fn fuzz_nifti() {
     fuzz("nifti");
+}
+
+#[test]
+fn fuzz_mha() {
+    fuzz("mha");
 }
 
 #[test]

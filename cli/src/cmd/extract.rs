@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct ExtractArgs {
-    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, raw).
+    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, raw).
     input: PathBuf,
     /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin); repeat for several.
     #[arg(short, long, required = true)]

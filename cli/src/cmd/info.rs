@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, raw).
+    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, raw).
     input: PathBuf,
     #[command(flatten)]
     raw: RawArgs,

@@ -147,8 +147,8 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             ));
         }
     }
-    let ndims = get(&["NDims"])
-        .ok_or_else(|| InputError::new(path, "the MetaImage header lacks NDims"))?;
+    let ndims =
+        get(&["NDims"]).ok_or_else(|| InputError::new(path, "the MetaImage header lacks NDims"))?;
     if ndims != "3" {
         return Err(InputError::new(
             path,
@@ -227,7 +227,9 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         if file.eq_ignore_ascii_case("LIST") || file.contains('%') || file.contains(' ') {
             return Err(InputError::new(
                 path,
-                format!("ElementDataFile {file:?}: lists and patterns of data files are not supported"),
+                format!(
+                    "ElementDataFile {file:?}: lists and patterns of data files are not supported"
+                ),
             ));
         }
         let p = if Path::new(file).is_absolute() {
@@ -300,7 +302,11 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
 
 /// Inflates a zlib stream to exactly `want` bytes (one byte more is read to
 /// tell extra data); memory grows with what is actually inflated.
-fn inflate_exact(path: &Path, compressed: impl std::io::Read, want: usize) -> Result<Vec<u8>, InputError> {
+fn inflate_exact(
+    path: &Path,
+    compressed: impl std::io::Read,
+    want: usize,
+) -> Result<Vec<u8>, InputError> {
     use std::io::Read;
     let mut dec = flate2::read::ZlibDecoder::new(compressed);
     let mut out = Vec::with_capacity(want.min(1 << 20));
