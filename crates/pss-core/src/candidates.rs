@@ -145,6 +145,10 @@ impl Candidates {
     }
 }
 
+/// One z bundle's candidates (x, y, z, w), their x indices, and where each
+/// y bundle's run starts.
+type ZBundle = (Vec<[f32; 4]>, Vec<u32>, Vec<u32>);
+
 /// Builds [`Candidates`] from weights handed over slab by slab, in z order
 /// (so that no weight volume of the whole needs to exist): the same arrays,
 /// bit for bit, as [`Candidates::build`] on the whole volume's weights.
@@ -154,7 +158,7 @@ pub struct CandidatesBuilder {
     sp: [f32; 3],
     /// Per z bundle: its candidates (x, y, z, w), their x indices, and where
     /// each y bundle's run starts (`cy + 1` offsets).
-    parts: Vec<(Vec<[f32; 4]>, Vec<u32>, Vec<u32>)>,
+    parts: Vec<ZBundle>,
     /// Slices handed over so far.
     done: usize,
 }
@@ -194,7 +198,7 @@ impl CandidatesBuilder {
             self.done
         );
         assert!(
-            k1 % bz_ == 0 || k1 == nz,
+            k1.is_multiple_of(bz_) || k1 == nz,
             "slices {k0}..{k1} end inside a z bundle"
         );
         assert_eq!(w.len(), nx * ny * (k1 - k0), "weights of slices {k0}..{k1}");

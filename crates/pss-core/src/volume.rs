@@ -87,30 +87,29 @@ impl DType {
         }
     }
 
-    /// [`Self::decode`], refusing finite samples that float32 cannot hold
-    /// (doubles beyond 3.4e38, which would turn into infinities and be
-    /// taken for missing voxels): `Err(the first such value)`.
-    pub fn decode_checked(
-        self,
-        bytes: &[u8],
-        big_endian: bool,
-        out: &mut Vec<f32>,
-    ) -> Result<(), f64> {
-        if self == DType::F64 {
-            for c in bytes.chunks_exact(8) {
-                let a: [u8; 8] = c.try_into().unwrap();
-                let v = if big_endian {
-                    f64::from_be_bytes(a)
+    /// One sample (`bytes` exactly `size` long) as stored, in float64 (a
+    /// double keeps its value even beyond float32's range).
+    pub fn decode_one(self, b: &[u8], big_endian: bool) -> f64 {
+        macro_rules! one {
+            ($t:ty) => {{
+                let a = b.try_into().unwrap();
+                (if big_endian {
+                    <$t>::from_be_bytes(a)
                 } else {
-                    f64::from_le_bytes(a)
-                };
-                if v.is_finite() && !(v as f32).is_finite() {
-                    return Err(v);
-                }
-            }
+                    <$t>::from_le_bytes(a)
+                }) as f64
+            }};
         }
-        self.decode(bytes, big_endian, out);
-        Ok(())
+        match self {
+            DType::I8 => b[0] as i8 as f64,
+            DType::U8 => b[0] as f64,
+            DType::I16 => one!(i16),
+            DType::U16 => one!(u16),
+            DType::I32 => one!(i32),
+            DType::U32 => one!(u32),
+            DType::F32 => one!(f32),
+            DType::F64 => one!(f64),
+        }
     }
 
     /// The values a sample of this type can hold (float types: float32's
@@ -471,12 +470,7 @@ impl PackedVolume {
                 let bytes = &self.bytes[first * sz..(first + m) * sz];
                 if self.stored == DType::F64 {
                     for b in bytes.chunks_exact(8) {
-                        let a: [u8; 8] = b.try_into().unwrap();
-                        let v = if self.big_endian {
-                            f64::from_be_bytes(a)
-                        } else {
-                            f64::from_le_bytes(a)
-                        };
+                        let v = DType::F64.decode_one(b, self.big_endian);
                         if v.is_finite() && !(v as f32).is_finite() {
                             return Some((v, v));
                         }
@@ -576,11 +570,19 @@ impl VolumeSource for PackedVolume {
             dtype: self.dtype,
         })
     }
+    /// As [`PackedVolume::decode_into`] gives it, without a buffer.
     fn value(&self, i: usize, j: usize, k: usize) -> f32 {
         let [nx, ny, _] = self.dims;
-        let mut one = Vec::with_capacity(1);
-        self.decode_into((k * ny + j) * nx + i, 1, &mut one);
-        one[0]
+        let sz = self.stored.size();
+        let at = ((k * ny + j) * nx + i) * sz;
+        // float32 first, as the bulk decoding rounds it, then the scaling
+        let v = self
+            .stored
+            .decode_one(&self.bytes[at..at + sz], self.big_endian) as f32;
+        match self.scale {
+            Some((slope, inter)) => (v as f64 * slope + inter) as f32,
+            None => v,
+        }
     }
     fn resident_bytes(&self) -> u64 {
         self.bytes.len() as u64

@@ -311,14 +311,19 @@ pub fn gradient_max(vol: &Volume, core: (usize, usize)) -> f32 {
     let sp = vol.kernel_spacing();
     (core.0 * nx * ny..core.1 * nx * ny)
         .into_par_iter()
-        .map(|idx| {
-            if !vol.data[idx].is_finite() {
-                return 0.0;
-            }
-            let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-            norm3(sobel_gradient_in(vol, i, j, k, sp))
-        })
+        .map(|idx| gradient_magnitude(vol, sp, idx))
         .reduce(|| 0.0f32, f32::max)
+}
+
+/// `|grad f|` at voxel `idx` (Sobel, spacing `sp`), 0 at a missing sample:
+/// the gradient modes' magnitude.
+fn gradient_magnitude(vol: &Volume, sp: [f32; 3], idx: usize) -> f32 {
+    if !vol.data[idx].is_finite() {
+        return 0.0;
+    }
+    let [nx, ny, _] = vol.dims;
+    let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+    norm3(sobel_gradient_in(vol, i, j, k, sp))
 }
 
 /// The weights of the slices `frame.core` of the slab `vol` (`w` holds
@@ -375,11 +380,7 @@ pub fn compute_slab(
         }
         Surface::GradientRidge { tau, k, band } => {
             let mag: Vec<f32> = per_voxel(vol, "gradient", progress, |idx| {
-                if !vol.data[idx].is_finite() {
-                    return 0.0;
-                }
-                let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-                norm3(sobel_gradient_in(vol, i, j, k, sp))
+                gradient_magnitude(vol, sp, idx)
             });
             let max = frame
                 .grad_max
@@ -419,13 +420,7 @@ pub fn compute_slab(
         Surface::Gradient { tau } => {
             let mag: Vec<f32> = (0..vol.len())
                 .into_par_iter()
-                .map(|idx| {
-                    if !vol.data[idx].is_finite() {
-                        return 0.0;
-                    }
-                    let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-                    norm3(sobel_gradient_in(vol, i, j, k, sp))
-                })
+                .map(|idx| gradient_magnitude(vol, sp, idx))
                 .collect();
             let max = frame
                 .grad_max

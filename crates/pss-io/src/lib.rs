@@ -105,8 +105,25 @@ pub fn read_volume_packed(
 /// is not finite, or whose samples do not match its dims: degenerate
 /// geometry is an error, never a volume that silently misplaces the points.
 pub fn check_geometry(path: &Path, vol: &PackedVolume) -> Result<(), InputError> {
-    let whole = vol.bytes.len() % vol.stored.size() == 0;
+    let whole = vol.bytes.len().is_multiple_of(vol.stored.size());
     geometry(path, vol.dims, vol.spacing, vol.origin, vol.len(), whole)
+}
+
+/// Refuses samples float32 cannot hold ([`PackedVolume::first_beyond_f32`]):
+/// a double beyond its range, or a value the NIfTI scaling takes beyond it.
+pub fn check_samples(path: &Path, vol: &PackedVolume) -> Result<(), InputError> {
+    let Some((v, scaled)) = vol.first_beyond_f32() else {
+        return Ok(());
+    };
+    Err(InputError::new(
+        path,
+        match vol.scale {
+            Some((slope, inter)) if (v as f32).is_finite() => format!(
+                "scl_slope {slope} and scl_inter {inter} scale {v} to {scaled:e}, beyond the float32 range pss computes in"
+            ),
+            _ => format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
+        },
+    ))
 }
 
 /// [`check_geometry`] of a decoded volume.

@@ -15,7 +15,8 @@
 //! against the data's length before anything is read or allocated.
 
 use crate::{
-    axis_aligned, check_dims, check_geometry, check_gzip_size, normalise_axes, InputError, Source,
+    axis_aligned, check_dims, check_geometry, check_gzip_size, check_samples, normalise_axes,
+    InputError, Source,
 };
 use pss_core::{DType, PackedVolume, Volume};
 use std::path::{Path, PathBuf};
@@ -289,12 +290,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         scale: None,
         bytes,
     };
-    if let Some((v, _)) = vol.first_beyond_f32() {
-        return Err(InputError::new(
-            &data_path,
-            format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
-        ));
-    }
+    check_samples(&data_path, &vol)?;
     normalise_axes(&mut vol, signed);
     check_geometry(path, &vol)?;
     Ok(vol)

@@ -14,8 +14,8 @@
 //! positive and finite, as nibabel requires; origins finite.
 
 use crate::{
-    axis_aligned, check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, normalise_axes,
-    show, InputError, Source,
+    axis_aligned, check_dims, check_geometry, check_gzip_size, check_samples, gunzip_skip_exact,
+    normalise_axes, show, InputError, Source,
 };
 use pss_core::{DType, PackedVolume, Volume};
 use std::path::Path;
@@ -240,18 +240,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         scale,
         bytes: body,
     };
-    if let Some((v, scaled)) = vol.first_beyond_f32() {
-        return Err(InputError::new(
-            path,
-            if (v as f32).is_finite() {
-                format!("scl_slope {slope} and scl_inter {inter} scale {v} to {scaled:e}, beyond the float32 range pss computes in")
-            } else {
-                format!(
-                    "sample {v:e} is beyond the float32 range pss computes in; rescale the data"
-                )
-            },
-        ));
-    }
+    check_samples(path, &vol)?;
 
     // pixdim where it is the voxel size (the qform, or no form at all):
     // positive and finite, as nibabel requires ("pixdims[1,2,3] should be

@@ -9,8 +9,8 @@
 //! bytes. Data files must be regular files (no FIFOs, devices, folders).
 
 use crate::{
-    axis_aligned, check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, normalise_axes,
-    InputError, Source,
+    axis_aligned, check_dims, check_geometry, check_gzip_size, check_samples, gunzip_skip_exact,
+    normalise_axes, InputError, Source,
 };
 use pss_core::{DType, PackedVolume, Volume};
 use std::collections::HashMap;
@@ -287,12 +287,6 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     };
     let remaining = dsrc.len() - base;
 
-    let beyond = |v: f64| {
-        InputError::new(
-            &data_path,
-            format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
-        )
-    };
     // the samples as stored, and how: type and byte order
     let (bytes, stored, big) = match encoding.as_str() {
         "raw" => {
@@ -404,9 +398,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         scale: None,
         bytes,
     };
-    if let Some((v, _)) = vol.first_beyond_f32() {
-        return Err(beyond(v));
-    }
+    check_samples(&data_path, &vol)?;
     normalise_axes(&mut vol, signed);
     check_geometry(path, &vol)?;
     Ok(vol)

@@ -6,7 +6,10 @@
 //! samples' size exactly, checked before reading; a gzip file is inflated
 //! no further than the samples' size plus one byte.
 
-use crate::{check_dims, check_geometry, check_gzip_size, gunzip_skip_exact, InputError, Source};
+use crate::{
+    check_dims, check_geometry, check_gzip_size, check_samples, gunzip_skip_exact, InputError,
+    Source,
+};
 use pss_core::{DType, PackedVolume, Volume};
 use std::path::Path;
 
@@ -127,12 +130,7 @@ fn read_source(
         scale: None,
         bytes: body,
     };
-    if let Some((v, _)) = vol.first_beyond_f32() {
-        return Err(InputError::new(
-            path,
-            format!("sample {v:e} is beyond the float32 range pss computes in; rescale the data"),
-        ));
-    }
+    check_samples(path, &vol)?;
     check_geometry(path, &vol)?;
     Ok(vol)
 }

@@ -802,9 +802,13 @@ pub fn plan_bricks(
     backend: &Backend,
     max_memory: Option<u64>,
 ) -> Result<Vec<Brick>, ExtractError> {
-    // every voxel a candidate's stages read lies within 2 rho + b of it (see predictor.cl)
-    let reach = 2.0 * params.rho as f64 + params.b as f64;
-    plan_bricks_for(vol, params, backend, max_memory, reach, 4.0)
+    plan_bricks_for(vol, params, backend, max_memory, stage_reach(params), 4.0)
+}
+
+/// How far from a candidate the predictor and corrector read (kernel
+/// units): every voxel lies within `2 rho + b` of it (see predictor.cl).
+fn stage_reach(params: &Params) -> f64 {
+    2.0 * params.rho as f64 + params.b as f64
 }
 
 /// [`plan_bricks`] for stages that read up to `reach` (kernel units) from a
@@ -1051,7 +1055,7 @@ pub fn extract_each(
     let per_voxel = BRICK_BYTES_PER_CANDIDATE * wts.pos.len() as f64 / vol.voxels() as f64;
     let plan = match &refine {
         None => {
-            let reach = 2.0 * params.rho as f64 + params.b as f64;
+            let reach = stage_reach(&params);
             plan_bricks_for(vol, &params, backend, brick_memory, reach, 4.0 + per_voxel)?
         }
         // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
