@@ -38,6 +38,20 @@ inline int gather_next(const Cands* C, __constant const Params* P, float3 s,
         float8 wi = vload8(0, C->soa + 3u * st + j);
         float8 dd = dx * dx + dy * dy + dz * dz;
         int8 in = isless(dd, (float8)(rho2)) & (lane < (int8)((int)(W->e - j)));
+        if (count + LANES <= MAX_NB) {
+            // room for the whole step: store every lane, advance past the
+            // neighbours only (no branch per lane, lanes taken straight from
+            // the vectors; what lies past the count is overwritten or zeroed
+            // below)
+#define PSS_PUT_LANE(L)                                                          \
+            nb->x[count] = dx.s##L; nb->y[count] = dy.s##L; nb->z[count] = dz.s##L; \
+            nb->w[count] = wi.s##L; count -= in.s##L;
+            PSS_PUT_LANE(0) PSS_PUT_LANE(1) PSS_PUT_LANE(2) PSS_PUT_LANE(3)
+            PSS_PUT_LANE(4) PSS_PUT_LANE(5) PSS_PUT_LANE(6) PSS_PUT_LANE(7)
+#undef PSS_PUT_LANE
+            W->i = j + LANES;
+            continue;
+        }
         float tx[LANES], ty[LANES], tz[LANES], tw[LANES];
         int ti[LANES];
         vstore8(dx, 0, tx); vstore8(dy, 0, ty); vstore8(dz, 0, tz); vstore8(wi, 0, tw);
@@ -87,22 +101,60 @@ inline int gather_next(const Cands* C, __constant const Params* P, float3 s,
         }                                                                    \
     }
 
-// E(t) and E'(t) over the fixed neighbourhood of s.
+// The energy's terms per neighbour for one normal n (dbrent keeps n):
+// z = <p - s, n>, the tangential Gaussian g = a2 exp(-(|p - s|^2 - z^2) /
+// h^2) (0 for the lanes without a neighbour) and a = a1 q_i, so that E(t)
+// takes one exponential per neighbour: q3 = g exp(-(z - t)^2 / h^2).
+typedef struct { float z[MAX_NB], g[MAX_NB], a[MAX_NB]; } Terms;
+
+inline void terms8(float3 n, float inv_h2, float a1, float a2, float8 dx, float8 dy, float8 dz,
+                   float8 wi, int8 in, float8* z, float8* g, float8* a) {
+    float8 dd = dx * dx + dy * dy + dz * dz;
+    float8 zz = dx * n.x + dy * n.y + dz * n.z;
+    *z = zz;
+    *g = select((float8)(0.f), a2 * exp_neg(-(dd - zz * zz) * inv_h2), in);
+    *a = a1 * wi;
+}
+
+inline void energy8(float8 z, float8 g, float8 a, float t, float inv_h2, float8* e, float8* de) {
+    float8 delta = z - t;
+    float8 d2 = delta * delta;
+    float8 q3 = g * exp_neg(-d2 * inv_h2);
+    float8 q = a + q3;
+    *e += d2 * q;
+    *de += 2.f * delta * (q3 * d2 * inv_h2 - q);
+}
+
+// The terms of the gathered neighbours for n (when they fit).
+inline void fill_terms(__constant const Params* P, float3 n, Neighbours* nb, int count, Terms* tm) {
+    float inv_h2 = 1.f / (P->h * P->h);
+    float a1 = P->a1, a2 = 1.f - P->a1;
+    for (int b = 0; b < count; b += LANES) {
+        float8 z, g, a;
+        int8 in = (int8)(0, 1, 2, 3, 4, 5, 6, 7) < (int8)(count - b);
+        terms8(n, inv_h2, a1, a2, vload8(0, nb->x + b), vload8(0, nb->y + b),
+               vload8(0, nb->z + b), vload8(0, nb->w + b), in, &z, &g, &a);
+        vstore8(z, 0, tm->z + b); vstore8(g, 0, tm->g + b); vstore8(a, 0, tm->a + b);
+    }
+}
+
+// E(t) and E'(t) over the fixed neighbourhood of s: from the terms when the
+// neighbours fit, else from the neighbours gathered again (the same floats).
 inline float2 energy(const Cands* C, __constant const Params* P,
-                     float3 s, float3 n, Neighbours* nb, int count, int fits, float t) {
+                     float3 s, float3 n, Neighbours* nb, int count, int fits, Terms* tm, float t) {
     float inv_h2 = 1.f / (P->h * P->h);
     float a1 = P->a1, a2 = 1.f - P->a1;
     float8 e = 0.f, de = 0.f;
-    FOR_NEIGHBOURS(dx, dy, dz, wi, in, {
-        float8 dd = dx * dx + dy * dy + dz * dz;
-        float8 z = dx * n.x + dy * n.y + dz * n.z;
-        float8 delta = z - t;
-        float8 dist2 = dd - 2.f * t * z + t * t;
-        float8 q3 = select((float8)(0.f), a2 * exp_neg(-dist2 * inv_h2), in);
-        float8 q = a1 * wi + q3;
-        e += delta * delta * q;
-        de += 2.f * delta * (q3 * delta * delta * inv_h2 - q);
-    })
+    if (fits) {
+        for (int b = 0; b < count; b += LANES)
+            energy8(vload8(0, tm->z + b), vload8(0, tm->g + b), vload8(0, tm->a + b), t, inv_h2, &e, &de);
+    } else {
+        FOR_NEIGHBOURS(dx, dy, dz, wi, in, {
+            float8 z, g, a;
+            terms8(n, inv_h2, a1, a2, dx, dy, dz, wi, in, &z, &g, &a);
+            energy8(z, g, a, t, inv_h2, &e, &de);
+        })
+    }
     return (float2)(lanes_sum(e), lanes_sum(de));
 }
 
@@ -111,11 +163,12 @@ inline float2 energy(const Cands* C, __constant const Params* P,
 // Brent's method with derivatives (Numerical Recipes 10.3) on [lo_t, hi_t],
 // started at x0, absolute tolerance tol.
 inline float dbrent(const Cands* C, __constant const Params* P,
-                    float3 s, float3 n, Neighbours* nb, int count, int fits,
+                    float3 s, float3 n, Neighbours* nb, int count, int fits, Terms* tm,
                     float lo_t, float x0, float hi_t, float tol) {
+    if (fits) fill_terms(P, n, nb, count, tm);
     float a = lo_t, b = hi_t;
     float x = x0, v = x0, wv = x0;
-    float2 fx2 = energy(C, P, s, n, nb, count, fits, x);
+    float2 fx2 = energy(C, P, s, n, nb, count, fits, tm, x);
     float fx = fx2.x, fw = fx, fv = fx;
     float dx = fx2.y, dw = dx, dv = dx;
     float d = 0.f, e = 0.f;
@@ -154,10 +207,10 @@ inline float dbrent(const Cands* C, __constant const Params* P,
         float2 fu2;
         if (fabs(d) >= tol1) {
             u = x + d;
-            fu2 = energy(C, P, s, n, nb, count, fits, u);
+            fu2 = energy(C, P, s, n, nb, count, fits, tm, u);
         } else {
             u = x + copysign(tol1, d);
-            fu2 = energy(C, P, s, n, nb, count, fits, u);
+            fu2 = energy(C, P, s, n, nb, count, fits, tm, u);
             if (fu2.x > fx) break;
         }
         float fu = fu2.x, du = fu2.y;
@@ -192,13 +245,14 @@ inline int correct_one(const Cands* C, __constant const Params* P,
         count += k;
         fits = 0;
     }
+    Terms tms;
     float inv_h2 = 1.f / (P->h * P->h);
     float a1 = P->a1, a2 = 1.f - P->a1;
     float3 n = n0;
     float t = 0.f;
     float3 c = s;
     for (int it = 0; it < P->corr_iters; ++it) {
-        float t_new = dbrent(C, P, s, n, nb, count, fits, -P->b, 0.f, P->b, P->eps_t);
+        float t_new = dbrent(C, P, s, n, nb, count, fits, &tms, -P->b, 0.f, P->b, P->eps_t);
         c = s + t_new * n;
         float3 e = t_new * n;
         float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;

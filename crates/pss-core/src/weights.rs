@@ -147,13 +147,16 @@ fn trilinear(m: &[f32], dims: [usize; 3], at: [usize; 3], d: [f32; 3]) -> f32 {
 /// voxel units): `exp(-d^2 / k^2)` for `|d| < tau`, `d = (v - f) / |grad v|`;
 /// 0 outside the band and for missing samples; -1 marks a voxel at the
 /// iso-value whose gradient vanishes.
-fn distance_weight(vol: &Volume, sp: [f32; 3], [value, k, tau]: [f32; 3], idx: usize) -> f32 {
+fn distance_weight(
+    vol: &Volume,
+    sp: [f32; 3],
+    [value, k, tau]: [f32; 3],
+    [idx, i, j, kk]: [usize; 4],
+) -> f32 {
     let f = vol.data[idx];
     if !f.is_finite() {
         return 0.0;
     }
-    let [nx, ny, _] = vol.dims;
-    let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
     let g = norm3(sobel_gradient_in(vol, i, j, kk, sp));
     if !(g > 0.0) || !g.is_finite() {
         return if f == value { -1.0 } else { 0.0 };
@@ -231,25 +234,32 @@ impl SkipBound {
     }
 }
 
-/// `f(idx)` for every voxel, in parallel, a few slices at a time, telling
-/// `progress` the slices done after each group (from the calling thread).
-fn per_voxel<T: Send>(
+/// `f([idx, i, j, k])` for every voxel, in parallel, row by row (no index
+/// is divided out per voxel), a few slices at a time, telling `progress`
+/// the slices done after each group (from the calling thread).
+fn per_voxel<T: Send + Default + Clone>(
     vol: &Volume,
     label: &str,
     progress: &dyn Fn(&str, usize, usize),
-    f: impl Fn(usize) -> T + Sync,
+    f: impl Fn([usize; 4]) -> T + Sync,
 ) -> Vec<T> {
     let [nx, ny, nz] = vol.dims;
     let plane = nx * ny;
+    let mut out = vec![T::default(); vol.len()];
+    if plane == 0 {
+        return out;
+    }
     // about 32 groups, each at least a few slices
     let group = nz.div_ceil(32).max(4).min(nz.max(1));
-    let mut out = Vec::with_capacity(vol.len());
-    let mut k = 0;
-    while k < nz {
-        let end = (k + group).min(nz);
-        out.par_extend((k * plane..end * plane).into_par_iter().map(&f));
-        k = end;
-        progress(label, k, nz);
+    for (g, slices) in out.chunks_mut(group * plane).enumerate() {
+        slices.par_chunks_mut(nx).enumerate().for_each(|(r, row)| {
+            let (j, k) = (r % ny, g * group + r / ny);
+            let start = (k * ny + j) * nx;
+            for (i, o) in row.iter_mut().enumerate() {
+                *o = f([start + i, i, j, k]);
+            }
+        });
+        progress(label, ((g + 1) * group).min(nz), nz);
     }
     out
 }
@@ -311,18 +321,22 @@ pub fn gradient_max(vol: &Volume, core: (usize, usize)) -> f32 {
     let sp = vol.kernel_spacing();
     (core.0 * nx * ny..core.1 * nx * ny)
         .into_par_iter()
-        .map(|idx| gradient_magnitude(vol, sp, idx))
+        .map(|idx| gradient_magnitude(vol, sp, voxel_at(vol, idx)))
         .reduce(|| 0.0f32, f32::max)
+}
+
+/// `[idx, i, j, k]` of the voxel at flat index `idx`.
+fn voxel_at(vol: &Volume, idx: usize) -> [usize; 4] {
+    let [nx, ny, _] = vol.dims;
+    [idx, idx % nx, (idx / nx) % ny, idx / (nx * ny)]
 }
 
 /// `|grad f|` at voxel `idx` (Sobel, spacing `sp`), 0 at a missing sample:
 /// the gradient modes' magnitude.
-fn gradient_magnitude(vol: &Volume, sp: [f32; 3], idx: usize) -> f32 {
+fn gradient_magnitude(vol: &Volume, sp: [f32; 3], [idx, i, j, k]: [usize; 4]) -> f32 {
     if !vol.data[idx].is_finite() {
         return 0.0;
     }
-    let [nx, ny, _] = vol.dims;
-    let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
     norm3(sobel_gradient_in(vol, i, j, k, sp))
 }
 
@@ -358,13 +372,13 @@ pub fn compute_slab(
         Surface::IsoDistance { value, k, tau } => {
             let skip = SkipBound::new(vol, sp, tau);
             // -1 marks a voxel at the iso-value whose gradient vanishes
-            let mut w: Vec<f32> = per_voxel(vol, "weights", progress, |idx| {
+            let mut w: Vec<f32> = per_voxel(vol, "weights", progress, |at| {
+                let [idx, i, j, kk] = at;
                 let f = vol.data[idx];
-                let (i, j, kk) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
                 if f.is_finite() && skip.far(f - value, i, j, kk) {
                     return 0.0;
                 }
-                distance_weight(vol, sp, [value, k, tau], idx)
+                distance_weight(vol, sp, [value, k, tau], at)
             });
             at_iso_flat = w[c0 * plane..c1 * plane]
                 .par_iter_mut()
@@ -379,8 +393,8 @@ pub fn compute_slab(
             w
         }
         Surface::GradientRidge { tau, k, band } => {
-            let mag: Vec<f32> = per_voxel(vol, "gradient", progress, |idx| {
-                gradient_magnitude(vol, sp, idx)
+            let mag: Vec<f32> = per_voxel(vol, "gradient", progress, |at| {
+                gradient_magnitude(vol, sp, at)
             });
             let max = frame
                 .grad_max
@@ -418,10 +432,9 @@ pub fn compute_slab(
                 .collect()
         }
         Surface::Gradient { tau } => {
-            let mag: Vec<f32> = (0..vol.len())
-                .into_par_iter()
-                .map(|idx| gradient_magnitude(vol, sp, idx))
-                .collect();
+            let mag: Vec<f32> = per_voxel(vol, "gradient", progress, |at| {
+                gradient_magnitude(vol, sp, at)
+            });
             let max = frame
                 .grad_max
                 .unwrap_or_else(|| mag.iter().cloned().fold(0.0f32, f32::max));

@@ -141,30 +141,101 @@ pub fn for_neighbours(
     }
 }
 
-/// `E(t)` and `E'(t)` over the fixed neighbourhood of `s`.
+/// Twin of `Terms`: per gathered neighbour, for one normal `n`, `z = <p -
+/// s, n>`, `g = a2 exp(-(|p - s|^2 - z^2) / h^2)` (0 past the count) and `a =
+/// a1 q_i`.
+pub struct Terms {
+    pub z: [f32; MAX_NB],
+    pub g: [f32; MAX_NB],
+    pub a: [f32; MAX_NB],
+}
+
+impl Default for Terms {
+    fn default() -> Self {
+        Terms {
+            z: [0.0; MAX_NB],
+            g: [0.0; MAX_NB],
+            a: [0.0; MAX_NB],
+        }
+    }
+}
+
+/// Twin of `terms8`, one lane: `(z, g, a)`.
+#[inline]
+fn terms1(
+    n: Vec3,
+    inv_h2: f32,
+    (a1, a2): (f32, f32),
+    d: [f32; 3],
+    wi: f32,
+    inside: f32,
+) -> [f32; 3] {
+    let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let z = d[0] * n.x + d[1] * n.y + d[2] * n.z;
+    [z, a2 * exp_neg(-(dd - z * z) * inv_h2) * inside, a1 * wi]
+}
+
+/// Twin of `energy8`, one lane: adds to `e` and `de`.
+#[inline]
+fn energy1([z, g, a]: [f32; 3], t: f32, inv_h2: f32, e: &mut f32, de: &mut f32) {
+    let delta = z - t;
+    let d2 = delta * delta;
+    let q3 = g * exp_neg(-d2 * inv_h2);
+    let q = a + q3;
+    *e += d2 * q;
+    *de += 2.0 * delta * (q3 * d2 * inv_h2 - q);
+}
+
+/// Twin of `fill_terms`: the terms of the gathered neighbours for `n`.
+pub fn fill_terms(p: &Params, n: Vec3, hood: &Hood, tm: &mut Terms) {
+    let inv_h2 = 1.0 / (p.h * p.h);
+    let mix = (p.a1, 1.0 - p.a1);
+    let count = hood.count.max(0) as usize;
+    let nb = &hood.nb;
+    for m in 0..count.div_ceil(LANES) * LANES {
+        let inside = if m < count { 1.0 } else { 0.0 };
+        [tm.z[m], tm.g[m], tm.a[m]] =
+            terms1(n, inv_h2, mix, [nb.x[m], nb.y[m], nb.z[m]], nb.w[m], inside);
+    }
+}
+
+/// `E(t)` and `E'(t)` over the fixed neighbourhood of `s`: from the terms
+/// when the neighbours fit, else from the neighbours gathered again.
+#[allow(clippy::too_many_arguments)]
 pub fn energy(
     cs: &Candidates,
     p: &Params,
     s: Vec3,
     n: Vec3,
     hood: &mut Hood,
+    tm: &Terms,
     t: f32,
 ) -> (f32, f32) {
     let inv_h2 = 1.0 / (p.h * p.h);
-    let (a1, a2) = (p.a1, 1.0 - p.a1);
+    let mix = (p.a1, 1.0 - p.a1);
     let (mut e, mut de) = ([0f32; LANES], [0f32; LANES]);
-    for_neighbours(cs, p, s, hood, |dx, dy, dz, wi, inside| {
-        for l in 0..LANES {
-            let dd = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
-            let z = dx[l] * n.x + dy[l] * n.y + dz[l] * n.z;
-            let delta = z - t;
-            let dist2 = dd - 2.0 * t * z + t * t;
-            let q3 = a2 * exp_neg(-dist2 * inv_h2) * inside[l];
-            let q = a1 * wi[l] + q3;
-            e[l] += delta * delta * q;
-            de[l] += 2.0 * delta * (q3 * delta * delta * inv_h2 - q);
+    if hood.fits {
+        let count = hood.count.max(0) as usize;
+        for b in (0..count).step_by(LANES) {
+            for l in 0..LANES {
+                let m = b + l;
+                energy1(
+                    [tm.z[m], tm.g[m], tm.a[m]],
+                    t,
+                    inv_h2,
+                    &mut e[l],
+                    &mut de[l],
+                );
+            }
         }
-    });
+    } else {
+        for_neighbours(cs, p, s, hood, |dx, dy, dz, wi, inside| {
+            for l in 0..LANES {
+                let k = terms1(n, inv_h2, mix, [dx[l], dy[l], dz[l]], wi[l], inside[l]);
+                energy1(k, t, inv_h2, &mut e[l], &mut de[l]);
+            }
+        });
+    }
     (lanes_sum(&e), lanes_sum(&de))
 }
 
@@ -179,12 +250,17 @@ pub fn dbrent(
     s: Vec3,
     n: Vec3,
     hood: &mut Hood,
+    tm: &mut Terms,
     lo_t: f32,
     x0: f32,
     hi_t: f32,
     tol: f32,
 ) -> f32 {
-    let mut f = |t: f32| energy(cs, p, s, n, hood, t);
+    if hood.fits {
+        fill_terms(p, n, hood, tm);
+    }
+    let tm = &*tm;
+    let mut f = |t: f32| energy(cs, p, s, n, hood, tm, t);
     let (mut a, mut b) = (lo_t, hi_t);
     let (mut x, mut v, mut wv) = (x0, x0, x0);
     let (fx0, dx0) = f(x);
@@ -282,6 +358,7 @@ pub fn dbrent(
 /// Corrects one predictor point `s` with normal `n0`: returns `(point, n)`.
 pub fn correct_one(cs: &Candidates, p: &Params, s: Vec3, n0: Vec3) -> Option<(Vec3, Vec3)> {
     let mut hood = Hood::gather(cs, p, s);
+    let mut tm = Terms::default();
     let count = hood.count;
     let inv_h2 = 1.0 / (p.h * p.h);
     let (a1, a2) = (p.a1, 1.0 - p.a1);
@@ -289,7 +366,7 @@ pub fn correct_one(cs: &Candidates, p: &Params, s: Vec3, n0: Vec3) -> Option<(Ve
     let mut t = 0.0f32;
     let mut c = s;
     for _ in 0..p.corr_iters {
-        let t_new = dbrent(cs, p, s, n, &mut hood, -p.b, 0.0, p.b, p.eps_t);
+        let t_new = dbrent(cs, p, s, n, &mut hood, &mut tm, -p.b, 0.0, p.b, p.eps_t);
         c = s + t_new * n;
         let e = t_new * n;
         let mut cl = [[0f32; LANES]; 6];
