@@ -54,8 +54,11 @@ inline int sym10_solve(const float* a, const float* b, float* c) {
 
 // The quadratic fit of V - f around r: coefficients c (x scaled by 1/h);
 // 0 with fewer than P->min_neighbours finite voxels or a singular system.
-// Walks the ball's rows LANES voxels at a time (rows it misses skipped) and
-// keeps the sums per lane, like FOR_BALL_LANES.
+// Walks the ball's rows LANES voxels at a time (rows it misses skipped).
+// Along a row y and z are fixed, so the row keeps per lane only the
+// weighted moments of x (x^0..x^4, and f x^0..x^2); at the row's end they
+// are summed over the lanes and spread into the normal equations by the
+// row's monomials of y and z: each term is x^e_p times a monomial c_p.
 inline int refine_fit(__global const float* v, __constant const Params* P, float iso,
                       float3 r, float* c) {
     int3 lo, hi;
@@ -64,9 +67,11 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
     float inv_h = 1.f / P->h;
     float inv_h2 = inv_h * inv_h;
     const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-    float8 am[REFINE_PACKED], bm[REFINE_TERMS];
-    for (int m = 0; m < REFINE_PACKED; ++m) am[m] = 0.f;
-    for (int m = 0; m < REFINE_TERMS; ++m) bm[m] = 0.f;
+    // the x exponent of each term 1, x, y, z, x^2, y^2, z^2, xy, xz, yz
+    const int ex[REFINE_TERMS] = {0, 1, 0, 0, 2, 0, 0, 1, 1, 0};
+    float a[REFINE_PACKED], b[REFINE_TERMS];
+    for (int m = 0; m < REFINE_PACKED; ++m) a[m] = 0.f;
+    for (int m = 0; m < REFINE_TERMS; ++m) b[m] = 0.f;
     int8 inside = 0;
     for (int k = lo.z; k <= hi.z; ++k)
     for (int j = lo.y; j <= hi.y; ++j) {
@@ -74,6 +79,8 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
         float dy = py - r.y, dz = pz - r.z;
         if (dy * dy + dz * dz >= rho2) continue;
         size_t row = voxel_index(0, j, k, P);
+        float8 m0 = 0.f, m1 = 0.f, m2 = 0.f, m3 = 0.f, m4 = 0.f;
+        float8 f0 = 0.f, f1 = 0.f, f2 = 0.f;
         for (int i = lo.x; i <= hi.x; i += LANES) {
             float8 vi = vload8(0, v + row + (size_t)i);
             float8 px = convert_float8((int8)(i) + lane) * P->spacing.x;
@@ -83,23 +90,24 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
             float8 wt = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
             float8 f = select((float8)(0.f), vi - iso, in);
             float8 x = dx * inv_h;
-            float8 y = (float8)(dy * inv_h);
-            float8 z = (float8)(dz * inv_h);
-            float8 phi[REFINE_TERMS] = {(float8)(1.f), x, y, z, x * x, y * y, z * z,
-                                        x * y, x * z, y * z};
-            int m = 0;
-            for (int p = 0; p < REFINE_TERMS; ++p) {
-                float8 wp = wt * phi[p];
-                for (int q = p; q < REFINE_TERMS; ++q) { am[m] += wp * phi[q]; ++m; }
-                bm[p] += wp * f;
-            }
+            float8 w1 = wt * x, w2 = w1 * x, w3 = w2 * x;
+            m0 += wt; m1 += w1; m2 += w2; m3 += w3; m4 += w3 * x;
+            f0 += wt * f; f1 += w1 * f; f2 += w2 * f;
             inside += in;
+        }
+        float mx[5] = {lanes_sum(m0), lanes_sum(m1), lanes_sum(m2), lanes_sum(m3), lanes_sum(m4)};
+        float fx[3] = {lanes_sum(f0), lanes_sum(f1), lanes_sum(f2)};
+        float y = dy * inv_h, z = dz * inv_h;
+        float cm[REFINE_TERMS] = {1.f, 1.f, y, z, 1.f, y * y, z * z, y, z, y * z};
+        int m = 0;
+#pragma unroll
+        for (int p = 0; p < REFINE_TERMS; ++p) {
+#pragma unroll
+            for (int q = p; q < REFINE_TERMS; ++q) { a[m] += (cm[p] * cm[q]) * mx[ex[p] + ex[q]]; ++m; }
+            b[p] += cm[p] * fx[ex[p]];
         }
     }
     if (lanes_count(inside) < P->min_neighbours) return 0;
-    float a[REFINE_PACKED], b[REFINE_TERMS];
-    for (int m = 0; m < REFINE_PACKED; ++m) a[m] = lanes_sum(am[m]);
-    for (int m = 0; m < REFINE_TERMS; ++m) b[m] = lanes_sum(bm[m]);
     return sym10_solve(a, b, c);
 }
 

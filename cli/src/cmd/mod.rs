@@ -298,8 +298,9 @@ pub struct PssArgs {
     /// [default: from the volume's noise, 1.25 voxels on clean data up to 3].
     #[arg(long)]
     pub refine_h: Option<f64>,
-    /// --stage refine: fit-and-step iterations (1 to 64).
-    #[arg(long, default_value_t = 3, value_parser = iterations)]
+    /// --stage refine: fit-and-step iterations (1 to 64; a third moves no
+    /// point measurably).
+    #[arg(long, default_value_t = pss::extract::REFINE_ITERS, value_parser = iterations)]
     pub refine_iters: u32,
     /// --h and --radius are in world units instead of voxels.
     #[arg(long)]

@@ -38,13 +38,20 @@ pub struct RefineOptions {
     /// `world_units`); the fit takes the voxels within 2h. `None`: chosen
     /// from the volume's noise, see [`refine_width`].
     pub h: Option<f64>,
-    /// Fit-and-step iterations.
+    /// Fit-and-step iterations (default [`REFINE_ITERS`]).
     pub iters: u32,
 }
 
+/// The refinement's default iterations: a third brought nothing measurable
+/// (docs/ALGORITHM.md section 4b).
+pub const REFINE_ITERS: u32 = 2;
+
 impl Default for RefineOptions {
     fn default() -> Self {
-        RefineOptions { h: None, iters: 3 }
+        RefineOptions {
+            h: None,
+            iters: REFINE_ITERS,
+        }
     }
 }
 

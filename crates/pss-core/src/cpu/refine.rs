@@ -64,14 +64,18 @@ pub fn sym10_solve(
 }
 
 /// Twin of `refine_fit`: the quadratic's coefficients around `r` (x scaled
-/// by 1/h), `LANES` voxels of a row at a time with sums per lane.
+/// by 1/h), `LANES` voxels of a row at a time; per row the weighted moments
+/// of x per lane, spread into the normal equations by the row's monomials
+/// of y and z.
 pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFINE_TERMS]> {
+    // the x exponent of each term 1, x, y, z, x^2, y^2, z^2, xy, xz, yz
+    const EX: [usize; REFINE_TERMS] = [0, 1, 0, 0, 2, 0, 0, 1, 1, 0];
     let (lo, hi) = ball_box(r, p.rho, p);
     let rho2 = p.rho * p.rho;
     let inv_h = 1.0 / p.h;
     let inv_h2 = inv_h * inv_h;
-    let mut am = [[0f32; LANES]; REFINE_PACKED];
-    let mut bm = [[0f32; LANES]; REFINE_TERMS];
+    let mut a = [0f32; REFINE_PACKED];
+    let mut b = [0f32; REFINE_TERMS];
     let mut inside = 0usize;
     for k in lo.z..=hi.z {
         for j in lo.y..=hi.y {
@@ -81,6 +85,8 @@ pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFI
                 continue;
             }
             let row = voxel_index(0, j, k, p);
+            let mut mm = [[0f32; LANES]; 5];
+            let mut fm = [[0f32; LANES]; 3];
             for i in (lo.x..=hi.x).step_by(LANES) {
                 for l in 0..LANES {
                     let on_row = i + (l as i32) <= hi.x;
@@ -91,27 +97,37 @@ pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFI
                     let is_in = dd < rho2 && vi.is_finite() && on_row;
                     let wt = if is_in { exp_neg(-dd * inv_h2) } else { 0.0 };
                     let f = if is_in { vi - iso } else { 0.0 };
-                    let (x, y, z) = (dx * inv_h, dy * inv_h, dz * inv_h);
-                    let phi = [1.0, x, y, z, x * x, y * y, z * z, x * y, x * z, y * z];
-                    let mut m = 0;
-                    for a in 0..REFINE_TERMS {
-                        let wp = wt * phi[a];
-                        for &pq in &phi[a..] {
-                            am[m][l] += wp * pq;
-                            m += 1;
-                        }
-                        bm[a][l] += wp * f;
-                    }
+                    let x = dx * inv_h;
+                    let (w1, w2) = (wt * x, wt * x * x);
+                    let w3 = w2 * x;
+                    mm[0][l] += wt;
+                    mm[1][l] += w1;
+                    mm[2][l] += w2;
+                    mm[3][l] += w3;
+                    mm[4][l] += w3 * x;
+                    fm[0][l] += wt * f;
+                    fm[1][l] += w1 * f;
+                    fm[2][l] += w2 * f;
                     inside += is_in as usize;
                 }
+            }
+            let mx = mm.map(|m| lanes_sum(&m as &Lanes));
+            let fx = fm.map(|m| lanes_sum(&m as &Lanes));
+            let (y, z) = (dy * inv_h, dz * inv_h);
+            let cm = [1.0, 1.0, y, z, 1.0, y * y, z * z, y, z, y * z];
+            let mut m = 0;
+            for pi in 0..REFINE_TERMS {
+                for q in pi..REFINE_TERMS {
+                    a[m] += (cm[pi] * cm[q]) * mx[EX[pi] + EX[q]];
+                    m += 1;
+                }
+                b[pi] += cm[pi] * fx[EX[pi]];
             }
         }
     }
     if (inside as i32) < p.min_neighbours {
         return None;
     }
-    let a: [f32; REFINE_PACKED] = std::array::from_fn(|m| lanes_sum(&am[m] as &Lanes));
-    let b: [f32; REFINE_TERMS] = std::array::from_fn(|m| lanes_sum(&bm[m] as &Lanes));
     sym10_solve(&a, &b)
 }
 
