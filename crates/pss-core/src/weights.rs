@@ -555,7 +555,7 @@ mod tests {
                 let got = compute(&vol, Surface::IsoDistance { value: iso, k, tau });
                 let mut flat = 0;
                 for idx in 0..n {
-                    let mut want = distance_weight(&vol, sp, [iso, k, tau], idx);
+                    let mut want = distance_weight(&vol, sp, [iso, k, tau], voxel_at(&vol, idx));
                     if want < 0.0 {
                         flat += 1;
                         want = 0.0;
