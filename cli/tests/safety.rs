@@ -292,6 +292,39 @@ fn a_failing_output_leaves_none_of_the_others() {
     assert!(a.exists() && g.exists());
 }
 
+/// A memory limit below the volume's own samples is refused before any
+/// work: one line naming the file and the least that could hold them,
+/// exit 2, no output.
+#[test]
+fn a_memory_limit_below_the_samples_is_refused() {
+    let d = dir("max-memory-small");
+    let vol = d.join("ml.nrrd");
+    let o = pss(&["synth", "marschner-lobb", "-o", s(&vol), "--size", "64"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = d.join("out.ply");
+    let o = pss(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&out),
+        "--max-memory",
+        "1M",
+    ]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    let held = 64 * 64 * 64 + (256 << 20);
+    assert!(
+        e.contains(s(&vol))
+            && e.contains("does not hold the volume's 262144 bytes of samples")
+            && e.contains(&format!("give more than {held}")),
+        "{e}"
+    );
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    assert!(!out.exists());
+}
+
 #[test]
 fn signals_remove_every_temporary_file() {
     let d = dir("signals");

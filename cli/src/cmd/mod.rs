@@ -149,11 +149,10 @@ fn read_within(path: &Path, raw: &RawArgs, total: Option<u64>) -> Result<(Input,
     let held = vol.bytes.len() as u64 + RUNTIME_HEADROOM as u64;
     if total <= held {
         return Err(user(format!(
-            "{}: --max-memory {total} does not hold the volume's {} bytes of samples and the runtime's {} MiB; give at least {}",
+            "{}: --max-memory {total} does not hold the volume's {} bytes of samples and the runtime's {} MiB; give more than {held}, plus room for the extraction's weight slabs and candidates",
             path.display(),
             vol.bytes.len(),
             RUNTIME_HEADROOM >> 20,
-            2 * held
         )));
     }
     Ok((Input::Packed(vol), Some(total - held)))
