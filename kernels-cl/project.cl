@@ -7,8 +7,10 @@
 // soa     the cloud sorted by grid cell, as three padded coordinate arrays
 //         (all x, then all y, then all z; each G->dims.w floats)
 // start   cells + 1 offsets into the arrays
-// pos     points to project
-// hint    orientation hints (input normals, or away from the centroid)
+// pos     points to project; .w = the query's own h (adaptive smoothing
+//         length, kernel units; 0: the cloud's G->h)
+// hint    orientation hints (input normals, or away from the centroid);
+//         .w = the query's own rho (0: G->rho)
 // out_p   projected point; .w = distance moved
 // out_n   unit normal; .w = 1 when valid, 0 when dropped
 //
@@ -31,20 +33,21 @@ inline float slab_gap(float c, float o, float cell, int k, int top) {
 
 // Runs the body (the last argument) for LANES consecutive points of the cloud at a time, with
 // DX, DY, DZ = p_j - r and DD = |p_j - r|^2 (float8) and IN (int8, -1 for
-// the points within rho of r; DX, DY, DZ are 0 in the other lanes).
-#define FOR_RANGE(R, DX, DY, DZ, DD, IN, ...)                                        \
+// the points within RHO of r; DX, DY, DZ are 0 in the other lanes).
+#define FOR_RANGE(R, RHO, DX, DY, DZ, DD, IN, ...)                                   \
     {                                                                                \
         float3 o_ = G->origin.xyz;                                                   \
         float cell_ = G->origin.w;                                                   \
-        float rho2_ = G->rho * G->rho;                                               \
+        float rq_ = (RHO);                                                           \
+        float rho2_ = rq_ * rq_;                                                     \
         uint s_ = (uint)G->dims.w;                                                   \
         int3 top_ = G->dims.xyz - 1;                                                 \
-        int3 lo_ = clamp(convert_int3(floor(clamp((R - G->rho - o_) / cell_,         \
+        int3 lo_ = clamp(convert_int3(floor(clamp((R - rq_ - o_) / cell_,            \
                          -1.f, (float)(1 << 30)))), (int3)(0), top_);                \
-        int3 hi_ = clamp(convert_int3(floor(clamp((R + G->rho - o_) / cell_,         \
+        int3 hi_ = clamp(convert_int3(floor(clamp((R + rq_ - o_) / cell_,            \
                          -1.f, (float)(1 << 30)))), (int3)(0), top_);                \
         const int8 lane_ = (int8)(0, 1, 2, 3, 4, 5, 6, 7);                           \
-        float reach2_ = (G->rho * 1.0001f) * (G->rho * 1.0001f);                     \
+        float reach2_ = (rq_ * 1.0001f) * (rq_ * 1.0001f);                           \
         for (int cz_ = lo_.z; cz_ <= hi_.z; ++cz_)                                   \
         for (int cy_ = lo_.y; cy_ <= hi_.y; ++cy_) {                                 \
             /* the part of the cell row within rho of R */                           \
@@ -76,16 +79,16 @@ inline float slab_gap(float c, float o, float cell, int k, int top) {
 // The local PSS fit at r (section 6, steps 2-3): the q3-weighted covariance
 // of the range query gives the normal n (started from and oriented like
 // n_prev), then the WLS polynomial in the frame (r, n) gives coef = (A, B,
-// C, D) in coordinates scaled by 1/h; both passes read the grid. Returns 0
-// when degenerate.
+// C, D) in coordinates scaled by 1/h; both passes read the grid within rho.
+// Returns 0 when degenerate.
 inline int local_fit(__global const float* soa, __global const uint* start,
-                     __constant const CloudParams* G, float3 r, float3 n_prev,
-                     float3* n_out, float* coef) {
-    float inv_h2 = 1.f / (G->h * G->h);
-    float inv_h = 1.f / G->h;
+                     __constant const CloudParams* G, float h, float rho, float3 r,
+                     float3 n_prev, float3* n_out, float* coef) {
+    float inv_h2 = 1.f / (h * h);
+    float inv_h = 1.f / h;
     float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;
     int8 in_range = 0;
-    FOR_RANGE(r, dx, dy, dz, dd, in, {
+    FOR_RANGE(r, rho, dx, dy, dz, dd, in, {
         float8 w = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
         float8 wx = w * dx, wy = w * dy, wz = w * dz;
         cxx += wx * dx; cxy += wx * dy; cxz += wx * dz;
@@ -103,7 +106,7 @@ inline int local_fit(__global const float* soa, __global const uint* start,
     Poly4x8 acc;
     for (int i = 0; i < 10; ++i) acc.m[i] = 0.f;
     for (int i = 0; i < 4; ++i) acc.r[i] = 0.f;
-    FOR_RANGE(r, dx, dy, dz, dd, in, {
+    FOR_RANGE(r, rho, dx, dy, dz, dd, in, {
         float8 w = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
         float8 x = (dx * u.x + dy * u.y + dz * u.z) * inv_h;
         float8 y = (dx * v.x + dy * v.y + dz * v.z) * inv_h;
@@ -119,16 +122,16 @@ inline int local_fit(__global const float* soa, __global const uint* start,
 }
 
 inline int project_one(__global const float* soa, __global const uint* start,
-                       __constant const CloudParams* G, float3 r0, float3 hint,
-                       float3* p_out, float3* n_out) {
+                       __constant const CloudParams* G, float h, float rho, float3 r0,
+                       float3 hint, float3* p_out, float3* n_out) {
     float3 r = r0;
     float3 n = dot(hint, hint) > 0.f ? hint : (float3)(0.f, 0.f, 1.f);
     for (int it = 0; it < G->iterations; ++it) {
         float coef[4];
-        if (!local_fit(soa, start, G, r, n, &n, coef)) return 0;
+        if (!local_fit(soa, start, G, h, rho, r, n, &n, coef)) return 0;
         r = r + coef[3] * n;
     }
-    if (!all(isfinite(r)) || length(r - r0) > G->rho) return 0;
+    if (!all(isfinite(r)) || length(r - r0) > rho) return 0;
     // the orientation follows the hint when there is one
     if (dot(hint, hint) > 0.f && dot(n, hint) < 0.f) n = -n;
     *p_out = r;
@@ -142,9 +145,11 @@ __kernel void project(__global const float* soa, __global const uint* start,
                       __global float4* out_p, __global float4* out_n, uint count) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
-    float3 r = pos[gid].xyz;
+    float4 q = pos[gid], hn = hint[gid];
+    float3 r = q.xyz;
+    float h = q.w > 0.f ? q.w : G->h, rho = hn.w > 0.f ? hn.w : G->rho;
     float3 p, n;
-    if (project_one(soa, start, G, r, hint[gid].xyz, &p, &n)) {
+    if (project_one(soa, start, G, h, rho, r, hn.xyz, &p, &n)) {
         out_p[gid] = (float4)(p, length(p - r));
         out_n[gid] = (float4)(n, 1.f);
     } else {

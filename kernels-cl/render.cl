@@ -16,7 +16,7 @@ inline int point_frame_one(__global const float* soa, __global const uint* start
     // the inverse power method orients n like its start, the hint, before
     // the polynomial is fitted in the frame of n
     float3 n0 = dot(hint, hint) > 0.f ? hint : (float3)(0.f, 0.f, 1.f);
-    return local_fit(soa, start, G, p, n0, n_out, coef);
+    return local_fit(soa, start, G, G->h, G->rho, p, n0, n_out, coef);
 }
 
 __kernel void point_frame(__global const float* soa, __global const uint* start,
@@ -158,7 +158,7 @@ inline int trace_ray(__global const float* soa, __global const uint* start,
             float3 r = o + s * d;
             float coef[4];
             float3 m;
-            if (!local_fit(soa, start, G, r, n, &m, coef)) { left = 1; break; }
+            if (!local_fit(soa, start, G, G->h, G->rho, r, n, &m, coef)) { left = 1; break; }
             n = m;
             if (fabs(coef[3]) < R->eps_hit) { ++it; break; }
             float s_new = ray_poly(o, d, r, n, (float4)(coef[0], coef[1], coef[2], coef[3]), inv_h, s_min);

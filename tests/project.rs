@@ -109,6 +109,18 @@ fn mean_spacing_of_a_regular_grid() {
 
 #[test]
 fn parity_project() {
+    parity_project_with(|_| None);
+}
+
+/// Queries with their own h and rho (`pos.w`, `hint.w`: the adaptive
+/// smoothing length), up to 3x the grid's: the range reads more cells.
+#[test]
+fn parity_project_own_supports() {
+    parity_project_with(|i| (i % 3 != 0).then_some(1.0 + (i % 7) as f32 / 3.0));
+}
+
+/// `ratio(i)`: query `i`'s h and rho over the cloud's, `None` for the cloud's.
+fn parity_project_with(ratio: impl Fn(usize) -> Option<f32>) {
     let cloud = noisy_sphere(6000, 2.0, [0.0; 3], 0.01, 9);
     let h = 2.0 * mean_spacing(&cloud.pos).unwrap() as f32;
     let grid = Grid::build(&cloud.pos, h, 2.0 * h);
@@ -126,11 +138,12 @@ fn parity_project() {
         iterations: 3,
         min_neighbours: 8,
     };
-    let pos: Vec<[f32; 4]> = cloud.pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
-    let hint: Vec<[f32; 4]> = cloud
-        .pos
-        .iter()
-        .map(|p| [p[0] / 2.0, p[1] / 2.0, p[2] / 2.0, 0.0])
+    let w = |i: usize, of: f32| ratio(i).map_or(0.0, |r| r * of);
+    let pos: Vec<[f32; 4]> = (cloud.pos.iter().enumerate())
+        .map(|(i, p)| [p[0], p[1], p[2], w(i, h)])
+        .collect();
+    let hint: Vec<[f32; 4]> = (cloud.pos.iter().enumerate())
+        .map(|(i, p)| [p[0] / 2.0, p[1] / 2.0, p[2] / 2.0, w(i, 2.0 * h)])
         .collect();
     let n = pos.len();
     let (mut cp, mut cn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
@@ -147,6 +160,16 @@ fn parity_project() {
                 "validity of item {i} on {}",
                 rt.info.label()
             );
+            // the twin repeats the kernel's operations: on PoCL, bit for bit
+            if rt.info.label().contains("Portable Computing Language") {
+                let bits = |v: &[f32; 4]| v.map(f32::to_bits);
+                assert_eq!(
+                    (bits(&cp[i]), bits(&cn[i])),
+                    (bits(&gp[i]), bits(&gn[i])),
+                    "item {i} on {}",
+                    rt.info.label()
+                );
+            }
             let d = (0..3)
                 .map(|a| (cp[i][a] - gp[i][a]).abs().max((cn[i][a] - gn[i][a]).abs()))
                 .fold(0.0, f32::max);
@@ -226,5 +249,78 @@ fn parity_grid_build() {
             b.sort_unstable();
             assert_eq!(a, b, "cell {c} on {}", rt.info.label());
         }
+    }
+}
+
+/// A sphere whose lower half is sampled 10x more sparsely (100x fewer points
+/// per area), both halves with noise of 0.3 of their own spacing: with the
+/// global h (from the mean spacing, set by the dense half) the sparse half's
+/// neighbourhoods are degenerate and its points are dropped; `adaptive`
+/// grows h there, keeps them and removes most of their noise, and leaves the
+/// dense half as it was (measured: 6% -> 94% of the sparse half kept).
+#[test]
+fn adaptive_h_projects_a_cloud_whose_density_varies_tenfold() {
+    let (dense, sparse) = (40_000, 400);
+    let mut cloud = Cloud {
+        nrm: None,
+        ..Default::default()
+    };
+    for (n, upper, seed) in [(dense, true, 11u64), (sparse, false, 12)] {
+        let spacing = (2.0 * std::f64::consts::PI / n as f64).sqrt();
+        let half = noisy_sphere(2 * n, 1.0, [0.0; 3], 0.0, 0);
+        let mut k = 0u64;
+        for p in half.pos.iter().filter(|p| (p[1] > 0.0) == upper) {
+            let e = 0.3 * spacing * pss_core::synth::gaussian(seed, k);
+            k += 1;
+            cloud.push(p.map(|x| (x as f64 * (1.0 + e)) as f32), None, None);
+        }
+    }
+    let halves = |pts: &[[f32; 3]]| -> [(usize, f64); 2] {
+        [true, false].map(|upper| {
+            let h: Vec<[f32; 3]> = pts
+                .iter()
+                .copied()
+                .filter(|p| (p[1] > 0.0) == upper)
+                .collect();
+            (h.len(), rms(&h, 1.0, [0.0; 3]))
+        })
+    };
+    let [_, (_, sparse_before)] = halves(&cloud.pos);
+    for backend in backends() {
+        let run = |adaptive| {
+            let opts = ProjectOptions {
+                adaptive,
+                ..Default::default()
+            };
+            project(&cloud, &opts, &backend, &|_, _, _| {}).unwrap()
+        };
+        let (fixed, adapt) = (run(false), run(true));
+        let [(_, dense_fixed), (kept_fixed, _)] = halves(&fixed.points.pos);
+        let [(_, dense_adapt), (kept_adapt, sparse_adapt)] = halves(&adapt.points.pos);
+        let label = backend.device();
+        assert!(
+            kept_fixed < sparse / 2,
+            "{label}: the global h kept {kept_fixed} of {sparse}"
+        );
+        // (the few left lie mostly within a sparse spacing of the density
+        // step, where the 8 nearest neighbours are the dense half's)
+        assert!(
+            kept_adapt >= sparse * 90 / 100,
+            "{label}: adaptive h kept {kept_adapt} of {sparse}"
+        );
+        assert!(
+            sparse_adapt < 0.6 * sparse_before,
+            "{label}: sparse half RMS {sparse_adapt:.5} from {sparse_before:.5}"
+        );
+        assert!(
+            dense_adapt <= 1.02 * dense_fixed,
+            "{label}: dense half RMS {dense_adapt:.6} against {dense_fixed:.6} with the global h"
+        );
+        assert!(adapt.stats.adaptive_points >= kept_adapt * 9 / 10);
+        assert!(adapt.stats.h_ratio_max > 4.0 && adapt.stats.h_ratio_max <= 8.0);
+        eprintln!(
+            "{label}: sparse half kept {kept_fixed} -> {kept_adapt} of {sparse}, RMS {sparse_before:.5} -> {sparse_adapt:.5}; dense RMS {dense_fixed:.6} / {dense_adapt:.6}; h ratio up to {:.2}",
+            adapt.stats.h_ratio_max
+        );
     }
 }

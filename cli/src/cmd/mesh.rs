@@ -194,6 +194,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 h: a.pss.h,
                 radius: a.pss.radius,
                 iterations: 2,
+                ..Default::default()
             };
             pss::project::project(&cloud, &opts, &backend, &|_, _, _| {})
                 .map_err(blame(&a.input, "meshing"))?

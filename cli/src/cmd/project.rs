@@ -18,6 +18,11 @@ pub struct ProjectArgs {
     /// Projection iterations (1 to 64).
     #[arg(long, default_value_t = 2, value_parser = iterations)]
     iterations: u32,
+    /// Smoothing length that grows where the cloud is sampled 2x or more
+    /// sparsely than its median, up to 8x (for clouds whose density varies;
+    /// --h sets the global one)
+    #[arg(long)]
+    adaptive_h: bool,
     #[command(flatten)]
     backend: BackendArgs,
     #[command(flatten)]
@@ -37,6 +42,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
         h: a.h,
         radius: a.radius,
         iterations: a.iterations,
+        adaptive: a.adaptive_h,
     };
     let pb = progress_bar();
     let progress = report_to(&pb);

@@ -349,13 +349,7 @@ impl Default for ImplicitOptions {
 /// theirs) is a stray point: the implicit mesher leaves it out.
 pub const ISOLATED: f32 = 8.0;
 
-/// Local spacing over the median from which a sample's smoothing length
-/// grows with it (below, the global `h`).
-pub const ADAPT_FROM: f32 = 2.0;
-
-/// The largest factor by which a sparse sample's smoothing length exceeds
-/// the global `h` in the implicit mesher.
-pub const MAX_H_RATIO: f32 = 8.0;
+pub use crate::project::{ADAPT_FROM, MAX_H_RATIO};
 
 /// Most (sample, cell) registrations of the implicit mesher's supports;
 /// beyond, every sample takes the global `h`.
@@ -448,19 +442,9 @@ pub fn implicit_mesh(
         let un: Vec<[f32; 3]> = keep.iter().map(|&i| nrm[i]).collect();
         (up, un)
     };
-    let nb = pss_core::orient::knn(&spos, 8, 2.0);
+    // the 8 nearest neighbours and the local spacing (the 8th's distance)
+    let (nb, d8) = crate::project::local_spacing(&spos);
     let flipped = pss_core::orient::orient_normals(&spos, &mut nrm, &nb);
-    // the local spacing: the 8th neighbour's distance per sample
-    let d8: Vec<f32> = spos
-        .iter()
-        .zip(&nb)
-        .map(|(p, n)| {
-            n.last().map_or(f32::INFINITY, |&j| {
-                let q = spos[j as usize];
-                (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>().sqrt()
-            })
-        })
-        .collect();
     // stray points (the 8th neighbour ISOLATED times farther than their
     // neighbours' is) stay out of the grid's box and of the band; a sparse
     // part of the cloud, whose points all have far neighbours, does not
@@ -651,45 +635,11 @@ pub fn implicit_mesh(
     Ok((mesh, stats))
 }
 
-/// `--adaptive-h`: each sample's smoothing length over the global `h`, from
-/// its local spacing (`d8`, the 8th-neighbour distance, averaged over the
-/// sample and its neighbours `nb`) over the cloud's median: 1 below
-/// [`ADAPT_FROM`], at most [`MAX_H_RATIO`]; all 1 when the supports would
-/// take more than [`MAX_REGISTRATIONS`] cells.
+/// `--adaptive-h`: each sample's smoothing length over the global `h`
+/// ([`crate::project::spacing_ratios`]); all 1 when the supports would take
+/// more than [`MAX_REGISTRATIONS`] cells.
 fn adaptive_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
-    let local: Vec<f32> = (0..d8.len())
-        .map(|i| {
-            let (mut sum, mut c) = (d8[i], 1.0f32);
-            for &j in &nb[i] {
-                if d8[j as usize].is_finite() {
-                    sum += d8[j as usize];
-                    c += 1.0;
-                }
-            }
-            sum / c
-        })
-        .collect();
-    let median = {
-        let mut v: Vec<f32> = local.iter().copied().filter(|x| x.is_finite()).collect();
-        v.sort_by(|a, b| a.total_cmp(b));
-        v.get(v.len() / 2).copied().unwrap_or(1.0)
-    };
-    let mut ratio: Vec<f32> = local
-        .iter()
-        .map(|&l| {
-            let r = if l.is_finite() && median > 0.0 {
-                l / median
-            } else {
-                1.0
-            };
-            // parts sampled like the rest (within ADAPT_FROM) keep the global h
-            if r < ADAPT_FROM {
-                1.0
-            } else {
-                r.min(MAX_H_RATIO)
-            }
-        })
-        .collect();
+    let mut ratio = crate::project::spacing_ratios(d8, nb);
     // the samples' supports registered per cell stay bounded; else one h
     let registrations: f64 = ratio.iter().map(|&r| (2.0 * r as f64 + 1.0).powi(3)).sum();
     if registrations > MAX_REGISTRATIONS as f64 {

@@ -27,6 +27,11 @@ pub struct ProjectOptions {
     pub radius: Option<f64>,
     /// Projection iterations; default 2.
     pub iterations: u32,
+    /// Adaptive smoothing length: a point in a part sampled at least
+    /// [`ADAPT_FROM`] times more sparsely than the cloud's median projects
+    /// with an `h` (and `rho`) that grows with its spacing, at most
+    /// [`MAX_H_RATIO`] times ([`spacing_ratios`]).
+    pub adaptive: bool,
 }
 
 impl Default for ProjectOptions {
@@ -35,8 +40,73 @@ impl Default for ProjectOptions {
             h: None,
             radius: None,
             iterations: 2,
+            adaptive: false,
         }
     }
+}
+
+/// Local spacing over the median from which a sample's smoothing length
+/// grows with it (below, the global `h`).
+pub const ADAPT_FROM: f32 = 2.0;
+
+/// The largest factor by which a sparse sample's smoothing length exceeds
+/// the global `h`.
+pub const MAX_H_RATIO: f32 = 8.0;
+
+/// The 8 nearest neighbours of every point and the distance to the 8th (the
+/// local spacing; infinite without neighbours).
+pub fn local_spacing(pos: &[[f32; 3]]) -> (Vec<Vec<u32>>, Vec<f32>) {
+    let nb = pss_core::orient::knn(pos, 8, 2.0);
+    let d8 = pos
+        .iter()
+        .zip(&nb)
+        .map(|(p, n)| {
+            n.last().map_or(f32::INFINITY, |&j| {
+                let q = pos[j as usize];
+                (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>().sqrt()
+            })
+        })
+        .collect();
+    (nb, d8)
+}
+
+/// Adaptive smoothing length (issue 15): each sample's `h` over the global
+/// one, from its local spacing (`d8` averaged over the sample and its
+/// neighbours `nb`) over the cloud's median: 1 below [`ADAPT_FROM`] (parts
+/// sampled like the rest keep the global `h`), at most [`MAX_H_RATIO`].
+pub fn spacing_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
+    let local: Vec<f32> = (0..d8.len())
+        .map(|i| {
+            let (mut sum, mut c) = (d8[i], 1.0f32);
+            for &j in &nb[i] {
+                if d8[j as usize].is_finite() {
+                    sum += d8[j as usize];
+                    c += 1.0;
+                }
+            }
+            sum / c
+        })
+        .collect();
+    let median = {
+        let mut v: Vec<f32> = local.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.get(v.len() / 2).copied().unwrap_or(1.0)
+    };
+    local
+        .iter()
+        .map(|&l| {
+            let r = if l.is_finite() && median > 0.0 {
+                l / median
+            } else {
+                1.0
+            };
+            if r < ADAPT_FROM {
+                1.0
+            } else {
+                r.min(MAX_H_RATIO)
+            }
+        })
+        .collect()
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -85,6 +155,9 @@ pub struct ProjectStats {
     pub grid_cells: usize,
     pub grid_cell_size: f64,
     pub grid_bytes: usize,
+    /// `adaptive`: points whose h grew, and the largest h over the global.
+    pub adaptive_points: usize,
+    pub h_ratio_max: f64,
     pub seconds: ProjectSeconds,
     pub backend: String,
     pub device: String,
@@ -391,6 +464,93 @@ pub fn project_chunks(
     Ok((out_p, out_n))
 }
 
+/// [`project_chunks`] with an adaptive smoothing length: the query of point
+/// `i` (kernel coordinates, grid order) takes `h` and `rho` times its
+/// [`spacing_ratios`] entry (`pos.w`, `hint.w`) and runs on a grid whose
+/// cells are `2^L` times the global one's, `L` the least with `ratio <=
+/// 2^L`: a query reads as many cells as one of the global `h`, however
+/// much `h` varies. Returns the outputs (in `pos`'s order) and the ratios.
+#[allow(clippy::type_complexity)]
+fn project_adaptive(
+    lanes: &[f32],
+    grid: &Grid,
+    params: &CloudParams,
+    backend: &Backend,
+    pos: &[[f32; 4]],
+    hint: &[[f32; 4]],
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<f32>), ProjectError> {
+    let kpos: Vec<[f32; 3]> = pos.iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let ratio = {
+        let (nb, d8) = local_spacing(&kpos);
+        spacing_ratios(&d8, &nb)
+    };
+    let level = |r: f32| if r > 1.0 { r.log2().ceil() as u32 } else { 0 };
+    let top = ratio.iter().map(|&r| level(r)).max().unwrap_or(0);
+    let n = pos.len();
+    let (mut out_p, mut out_n) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
+    let mut done = 0;
+    for l in 0..=top {
+        let members: Vec<usize> = (0..n).filter(|&i| level(ratio[i]) == l).collect();
+        if members.is_empty() {
+            continue;
+        }
+        // level 0 keeps the cloud's h, rho and grid (w = 0)
+        let (h, rho) = (params.h, params.rho);
+        let with = |v: &[f32; 4], w: f32| [v[0], v[1], v[2], if l == 0 { 0.0 } else { w }];
+        let qpos: Vec<[f32; 4]> = members
+            .iter()
+            .map(|&i| with(&pos[i], h * ratio[i]))
+            .collect();
+        let qhint: Vec<[f32; 4]> = members
+            .iter()
+            .map(|&i| with(&hint[i], rho * ratio[i]))
+            .collect();
+        let report = |label: &str, d: usize, _: usize| progress(label, done + d, n);
+        let (p, m) = if l == 0 {
+            project_chunks(
+                lanes,
+                &grid.start,
+                params,
+                backend,
+                &qpos,
+                &qhint,
+                "project",
+                &report,
+            )?
+        } else {
+            let s = (1u32 << l) as f32;
+            let g = Grid::build(&kpos, h * s, rho * s);
+            let mut lp = *params;
+            lp.origin = [g.origin[0], g.origin[1], g.origin[2], g.cell];
+            lp.dims = [
+                g.dims[0],
+                g.dims[1],
+                g.dims[2],
+                pss_core::grid::lane_stride(g.pts.len()) as i32,
+            ];
+            lp.h = h * s;
+            lp.rho = rho * s;
+            project_chunks(
+                &g.lanes(),
+                &g.start,
+                &lp,
+                backend,
+                &qpos,
+                &qhint,
+                "project",
+                &report,
+            )?
+        };
+        for (k, &i) in members.iter().enumerate() {
+            out_p[i] = p[k];
+            out_n[i] = m[k];
+        }
+        done += members.len();
+    }
+    Ok((out_p, out_n, ratio))
+}
+
 /// Projects every point of `cloud` onto its PSS.
 pub fn project(
     cloud: &Cloud,
@@ -419,16 +579,21 @@ pub fn project(
     let hint = orientation_hints(cloud, order.iter().copied());
 
     let t = Instant::now();
-    let (out_p, out_n) = project_chunks(
-        &lanes,
-        &grid.start,
-        &params,
-        backend,
-        &pos,
-        &hint,
-        "project",
-        progress,
-    )?;
+    let (out_p, out_n, ratio) = if opts.adaptive {
+        project_adaptive(&lanes, &grid, &params, backend, &pos, &hint, progress)?
+    } else {
+        let (p, n) = project_chunks(
+            &lanes,
+            &grid.start,
+            &params,
+            backend,
+            &pos,
+            &hint,
+            "project",
+            progress,
+        )?;
+        (p, n, Vec::new())
+    };
     let project_s = t.elapsed().as_secs_f64();
     let radius = spacing.unwrap_or(h / 2.0) as f32;
     let radius_of = |i: usize| {
@@ -476,6 +641,8 @@ pub fn project(
         grid_cells: grid.cells(),
         grid_cell_size: grid.cell as f64 * norm.scale,
         grid_bytes: grid.bytes(),
+        adaptive_points: ratio.iter().filter(|&&r| r > 1.0).count(),
+        h_ratio_max: ratio.iter().fold(1.0f32, |m, &r| m.max(r)) as f64,
         seconds: ProjectSeconds {
             grid: grid_s,
             project: project_s,

@@ -353,7 +353,8 @@ pub(crate) fn xyz(v: [f32; 4]) -> Vec3 {
 /// Runs a per-point stage the way its kernel does: item `gid` moves
 /// `pos[gid]` with first normal `nrm[gid]`; `out_p.w` is the distance moved
 /// and `out_n.w` is 1 for a valid point, 0 (point kept, normal zero) for a
-/// dropped one. Shared by `predictor`, `corrector` and `project`.
+/// dropped one; `one(r, n0, gid)`. Shared by `predictor`, `corrector`,
+/// `refine` and `project`.
 pub fn per_point<F>(
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
@@ -361,7 +362,7 @@ pub fn per_point<F>(
     out_n: &mut [[f32; 4]],
     one: F,
 ) where
-    F: Fn(Vec3, Vec3) -> Option<(Vec3, Vec3)> + Sync,
+    F: Fn(Vec3, Vec3, usize) -> Option<(Vec3, Vec3)> + Sync,
 {
     use rayon::prelude::*;
     out_p
@@ -370,7 +371,7 @@ pub fn per_point<F>(
         .enumerate()
         .for_each(|(gid, (op, on))| {
             let r = xyz(pos[gid]);
-            match one(r, xyz(nrm[gid])) {
+            match one(r, xyz(nrm[gid]), gid) {
                 Some((q, n)) => {
                     *op = [q.x, q.y, q.z, (q - r).length()];
                     *on = [n.x, n.y, n.z, 1.0];

@@ -417,5 +417,5 @@ pub fn corrector(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    super::common::per_point(pos, nrm, out_p, out_n, |r, n0| correct_one(cs, p, r, n0))
+    super::common::per_point(pos, nrm, out_p, out_n, |r, n0, _| correct_one(cs, p, r, n0))
 }

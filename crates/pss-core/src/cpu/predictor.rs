@@ -151,5 +151,5 @@ pub fn predictor(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    super::common::per_point(pos, nrm, out_p, out_n, |r, n0| predict_one(cs, p, r, n0))
+    super::common::per_point(pos, nrm, out_p, out_n, |r, n0, _| predict_one(cs, p, r, n0))
 }

@@ -16,33 +16,35 @@ pub fn cloud_point(soa: &[f32], g: &CloudParams, i: usize) -> Vec3 {
 
 /// Twin of `FOR_RANGE`: `f(dx, dy, dz, dd, inside)` for [`LANES`]
 /// consecutive points at a time, with `d = p_j - r` and `inside` 1 for the
-/// points within rho of `r`, 0 for the others (whose `d` is zeroed). Written
-/// without branches per lane, so the compiler vectorises it like the kernel.
+/// points within `rho` of `r`, 0 for the others (whose `d` is zeroed).
+/// Written without branches per lane, so the compiler vectorises it like the
+/// kernel.
 #[inline]
 pub fn for_range(
     soa: &[f32],
     start: &[u32],
     g: &CloudParams,
     r: Vec3,
+    rho: f32,
     mut f: impl FnMut(&Lanes, &Lanes, &Lanes, &Lanes, &Lanes),
 ) {
     let o = Vec3::new(g.origin[0], g.origin[1], g.origin[2]);
     let cell = g.origin[3];
-    let rho2 = g.rho * g.rho;
+    let rho2 = rho * rho;
     let s = g.dims[3] as usize;
     let top = IVec3::new(g.dims[0], g.dims[1], g.dims[2]) - 1;
-    let lo = ((r - g.rho - o) / cell)
+    let lo = ((r - rho - o) / cell)
         .clamp(Vec3::splat(-1.0), Vec3::splat((1 << 30) as f32))
         .floor()
         .as_ivec3()
         .clamp(IVec3::ZERO, top);
-    let hi = ((r + g.rho - o) / cell)
+    let hi = ((r + rho - o) / cell)
         .clamp(Vec3::splat(-1.0), Vec3::splat((1 << 30) as f32))
         .floor()
         .as_ivec3()
         .clamp(IVec3::ZERO, top);
     add(flops::RANGE_SETUP);
-    let reach2 = (g.rho * 1.0001) * (g.rho * 1.0001);
+    let reach2 = (rho * 1.0001) * (rho * 1.0001);
     let cell_x = |x: f32| {
         ((x - o.x) / cell)
             .clamp(-1.0, (1 << 30) as f32)
@@ -108,21 +110,23 @@ pub fn slab_gap(c: f32, o: f32, cell: f32, k: i32, top: i32) -> f32 {
     (lo - c).max(c - hi).max(0.0)
 }
 
-/// The local PSS fit at `r`: normal (started from `n_prev`) and polynomial
-/// coefficients `(A, B, C, D)` in coordinates scaled by 1/h.
+/// The local PSS fit at `r` with smoothing length `h` over the points within
+/// `rho`: normal (started from `n_prev`) and polynomial coefficients `(A, B,
+/// C, D)` in coordinates scaled by 1/h.
 pub fn local_fit(
     soa: &[f32],
     start: &[u32],
     g: &CloudParams,
+    (h, rho): (f32, f32),
     r: Vec3,
     n_prev: Vec3,
 ) -> Option<(Vec3, [f32; 4])> {
-    let inv_h2 = 1.0 / (g.h * g.h);
-    let inv_h = 1.0 / g.h;
+    let inv_h2 = 1.0 / (h * h);
+    let inv_h = 1.0 / h;
     let mut c = [[0f32; LANES]; 6];
     let mut inside = [0f32; LANES];
     add(flops::FIT_FIXED);
-    for_range(soa, start, g, r, |dx, dy, dz, dd, m| {
+    for_range(soa, start, g, r, rho, |dx, dy, dz, dd, m| {
         add_lanes(flops::FIT_PASS1_LANE, m.iter().sum::<f32>() as u64);
         for l in 0..LANES {
             let w = exp_neg(-dd[l] * inv_h2) * m[l];
@@ -152,7 +156,7 @@ pub fn local_fit(
     let n = inverse_power(cov, n_prev)?;
     let (u, v) = frame_tangents(n);
     let mut acc = Poly4x8::default();
-    for_range(soa, start, g, r, |dx, dy, dz, dd, m| {
+    for_range(soa, start, g, r, rho, |dx, dy, dz, dd, m| {
         add_lanes(flops::FIT_PASS2_LANE, m.iter().sum::<f32>() as u64);
         let mut x = [0f32; LANES];
         let mut y = [0f32; LANES];
@@ -169,23 +173,25 @@ pub fn local_fit(
     Some((n, acc.sum().solve()?))
 }
 
-/// Projects `r0` (orientation `hint`, zero for none): returns `(point, n)`.
+/// Projects `r0` (orientation `hint`, zero for none) with smoothing length
+/// `h` and range `rho`: returns `(point, n)`.
 pub fn project_one(
     soa: &[f32],
     start: &[u32],
     g: &CloudParams,
+    (h, rho): (f32, f32),
     r0: Vec3,
     hint: Vec3,
 ) -> Option<(Vec3, Vec3)> {
     let mut r = r0;
     let mut n = if hint.dot(hint) > 0.0 { hint } else { Vec3::Z };
     for _ in 0..g.iterations {
-        let (m, coef) = local_fit(soa, start, g, r, n)?;
+        let (m, coef) = local_fit(soa, start, g, (h, rho), r, n)?;
         n = m;
         add(flops::PROJECT_STEP);
         r += coef[3] * n;
     }
-    if !r.is_finite() || (r - r0).length() > g.rho {
+    if !r.is_finite() || (r - r0).length() > rho {
         return None;
     }
     if hint.dot(hint) > 0.0 && n.dot(hint) < 0.0 {
@@ -194,7 +200,18 @@ pub fn project_one(
     Some((r, n))
 }
 
-/// Same contract as the `project` kernel.
+/// The support of the query `pos` with hint `hint`: `(h, rho)` from their
+/// `w` (the query's own, adaptive), else the cloud's.
+#[inline]
+pub fn query_support(g: &CloudParams, pos: &[f32; 4], hint: &[f32; 4]) -> (f32, f32) {
+    (
+        if pos[3] > 0.0 { pos[3] } else { g.h },
+        if hint[3] > 0.0 { hint[3] } else { g.rho },
+    )
+}
+
+/// Same contract as the `project` kernel (`pos.w` and `hint.w`: the query's
+/// own h and rho, 0 for the cloud's).
 pub fn project(
     soa: &[f32],
     start: &[u32],
@@ -204,7 +221,7 @@ pub fn project(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    super::common::per_point(pos, hint, out_p, out_n, |r, n0| {
-        project_one(soa, start, g, r, n0)
+    super::common::per_point(pos, hint, out_p, out_n, |r, n0, i| {
+        project_one(soa, start, g, query_support(g, &pos[i], &hint[i]), r, n0)
     })
 }

@@ -167,7 +167,7 @@ pub fn refine(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    per_point(pos, nrm, out_p, out_n, |r, _| refine_one(v, p, iso, r));
+    per_point(pos, nrm, out_p, out_n, |r, _, _| refine_one(v, p, iso, r));
 }
 
 #[cfg(test)]

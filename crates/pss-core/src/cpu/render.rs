@@ -31,7 +31,7 @@ pub fn point_frame_one(
     hint: Vec3,
 ) -> Option<(Vec3, [f32; 4])> {
     let n0 = if hint.dot(hint) > 0.0 { hint } else { Vec3::Z };
-    local_fit(soa, start, g, p, n0)
+    local_fit(soa, start, g, (g.h, g.rho), p, n0)
 }
 
 /// Same contract as the `point_frame` kernel.
@@ -258,7 +258,7 @@ pub fn trace_ray(sc: &Scene, o: Vec3, d: Vec3, mut s_min: f32, s_max: f32) -> Op
         while it < g.iterations {
             add(flops::REFINE_STEP);
             let r = o + s * d;
-            let Some((m, coef)) = local_fit(sc.soa, sc.start, g, r, n) else {
+            let Some((m, coef)) = local_fit(sc.soa, sc.start, g, (g.h, g.rho), r, n) else {
                 left = true;
                 break;
             };
