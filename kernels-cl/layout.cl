@@ -28,6 +28,7 @@ __kernel void layout_cloud(__global int* out) {
     out[4] = (int)((char*)&s.rho - base);
     out[5] = (int)((char*)&s.iterations - base);
     out[6] = (int)((char*)&s.min_neighbours - base);
+    out[7] = (int)((char*)&s.levels - base);
 }
 
 __kernel void layout_render(__global int* out) {

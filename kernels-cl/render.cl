@@ -2,21 +2,48 @@
 // CPU twin: crates/pss-core/src/cpu/render.rs.
 //
 // point_frame: per sample p_i, the local fit at p_i (normal n_i and
-//   polynomial g_i), oriented by the hint. Stored as float4 (n_i, valid) and
-//   float4 (A, B, C, D).
+//   polynomial g_i), oriented by the hint. Stored as float4 (n_i, ratio) and
+//   float4 (A, B, C, D); ratio is the sample's h over the cloud's (1, or
+//   more under --adaptive-h: hint.w), 0 for a sample with no frame.
+//
+// G is an array of grids (CloudParams.levels.z of them, 0 meaning 1): G[0]
+// the cloud's, whose cells the ball grid shares; under --adaptive-h G[L]
+// holds the same points in cells 2^L times larger, and a fit with a
+// sample's h reads the level L of its ratio (level_of), so a query reads as
+// many cells whatever its h.
 // render: per pixel, the primary ray of the camera; step 1 walks the ball
 //   grid (each sample's ball of radius b registered in every cell it
 //   overlaps) in 3D DDA order for the nearest intersection with the g_i
 //   inside their balls; steps 2-4 refine it with local fits at the ray
 //   point; secondary rays (reflection, shadow) get the same full treatment.
 
+// The grid a fit with h = ratio * G->h reads: level L, the least with
+// ratio <= 2^L (level 0 without --adaptive-h).
+inline __constant const CloudParams* level_of(__constant const CloudParams* G, float ratio) {
+    int top = max((int)G->levels.z, 1) - 1;
+    int L = 0;
+    while (L < top && ratio > (float)(1 << L)) ++L;
+    return G + L;
+}
+
+// local_fit with a sample's h and rho (ratio times the cloud's) on the
+// grid of its level.
+inline int sample_fit(__global const float* soa, __global const uint* start,
+                      __constant const CloudParams* G, float ratio, float3 r,
+                      float3 n_prev, float3* n_out, float* coef) {
+    __constant const CloudParams* GL = level_of(G, ratio);
+    return local_fit(soa + GL->levels.x, start + GL->levels.y, GL, G->h * ratio,
+                     G->rho * ratio, r, n_prev, n_out, coef);
+}
+
 inline int point_frame_one(__global const float* soa, __global const uint* start,
-                           __constant const CloudParams* G, float3 p, float3 hint,
+                           __constant const CloudParams* G, float3 p, float4 hint,
                            float3* n_out, float* coef) {
     // the inverse power method orients n like its start, the hint, before
     // the polynomial is fitted in the frame of n
-    float3 n0 = dot(hint, hint) > 0.f ? hint : (float3)(0.f, 0.f, 1.f);
-    return local_fit(soa, start, G, G->h, G->rho, p, n0, n_out, coef);
+    float3 h3 = hint.xyz;
+    float3 n0 = dot(h3, h3) > 0.f ? h3 : (float3)(0.f, 0.f, 1.f);
+    return sample_fit(soa, start, G, hint.w > 0.f ? hint.w : 1.f, p, n0, n_out, coef);
 }
 
 __kernel void point_frame(__global const float* soa, __global const uint* start,
@@ -26,8 +53,9 @@ __kernel void point_frame(__global const float* soa, __global const uint* start,
     if (gid >= count) return;
     float3 n;
     float coef[4];
-    if (point_frame_one(soa, start, G, cloud_point(soa, G, gid), hint[gid].xyz, &n, coef)) {
-        frame_n[gid] = (float4)(n, 1.f);
+    float4 hn = hint[gid];
+    if (point_frame_one(soa, start, G, cloud_point(soa, G, gid), hn, &n, coef)) {
+        frame_n[gid] = (float4)(n, hn.w > 0.f ? hn.w : 1.f);
         frame_c[gid] = (float4)(coef[0], coef[1], coef[2], coef[3]);
     } else {
         frame_n[gid] = (float4)(0.f);
@@ -104,8 +132,6 @@ inline int first_hit(__global const float* soa, __global const uint* balls, __gl
     float3 next = org + (convert_float3(c) + (float3)(d.x > 0.f ? 1.f : 0.f, d.y > 0.f ? 1.f : 0.f, d.z > 0.f ? 1.f : 0.f)) * cell;
     float3 tmax = (next - o) * inv;
     float3 tdelta = fabs(cell * inv);
-    float inv_h = 1.f / G->h;
-    float b2 = R->b * R->b;
     float best = INFINITY;
     int bi = -1;
     for (int guard = 0; guard < 4 * (dims.x + dims.y + dims.z); ++guard) {
@@ -113,13 +139,16 @@ inline int first_hit(__global const float* soa, __global const uint* balls, __gl
         for (uint k = ball_start[cid]; k < ball_start[cid + 1]; ++k) {
             uint i = balls[k];
             float4 fn = frame_n[i];
-            if (fn.w != 1.f) continue;
+            if (!(fn.w > 0.f)) continue;
             float3 q = cloud_point(soa, G, i);
+            // the sample's ball (radius b times its h ratio)
+            float rb = R->b * fn.w;
+            float b2 = rb * rb;
             // a ray that passes the ball by cannot meet its polynomial inside it
             float3 eq = q - o;
             float3 off = eq - dot(eq, d) * d;  // not |eq|^2 - along^2: that cancels
             if (dot(off, off) > b2 * 1.0001f) continue;
-            float s = ray_poly_in_ball(o, d, q, fn.xyz, frame_c[i], inv_h, s_min, b2);
+            float s = ray_poly_in_ball(o, d, q, fn.xyz, frame_c[i], 1.f / (G->h * fn.w), s_min, b2);
             if (!(s < best) || s > s_max) continue;
             best = s;
             bi = (int)i;
@@ -144,23 +173,28 @@ inline int trace_ray(__global const float* soa, __global const uint* start,
                      __constant const CloudParams* G, __constant const RenderParams* R,
                      float3 o, float3 d, float s_min, float s_max,
                      float* s_out, float3* n_out, int* iters_out) {
-    float inv_h = 1.f / G->h;
-    float b2 = R->b * R->b;
     for (int restart = 0; restart < R->size.w; ++restart) {
         float s;
         int i = first_hit(soa, balls, ball_start, frame_n, frame_c, G, R, o, d, s_min, s_max, &s);
         if (i < 0) return -1;
         float3 q = cloud_point(soa, G, i);
-        float3 n = frame_n[i].xyz;
+        float4 fn = frame_n[i];
+        float3 n = fn.xyz;
+        // the refinement keeps the hit sample's h (and its ball)
+        float ratio = fn.w;
+        float inv_h = 1.f / (G->h * ratio);
+        float bi = R->b * ratio;
+        float b2 = bi * bi;
+        float eps = R->eps_hit * ratio;
         int left = 0;
         int it = 0;
         for (; it < G->iterations; ++it) {
             float3 r = o + s * d;
             float coef[4];
             float3 m;
-            if (!local_fit(soa, start, G, G->h, G->rho, r, n, &m, coef)) { left = 1; break; }
+            if (!sample_fit(soa, start, G, ratio, r, n, &m, coef)) { left = 1; break; }
             n = m;
-            if (fabs(coef[3]) < R->eps_hit) { ++it; break; }
+            if (fabs(coef[3]) < eps) { ++it; break; }
             float s_new = ray_poly(o, d, r, n, (float4)(coef[0], coef[1], coef[2], coef[3]), inv_h, s_min);
             float3 e = o + s_new * d - q;
             if (!(s_new <= s_max) || dot(e, e) >= b2) { left = 1; break; }
@@ -224,7 +258,7 @@ inline float3 shade(__global const float* soa, __global const uint* start,
     float lit = 1.f;
     if ((R->size.z & 2) && dot(n, l) > 0.f) {
         float s; float3 m; int it;
-        float off = 0.5f * R->b;
+        float off = 0.5f * R->b * frame_n[i].w;
         if (trace_ray(soa, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, l, 0.f, dist, &s, &m, &it) >= 0) lit = 0.f;
     }
     return phong(albedo(colors, i), p, n, d, R->light.xyz, lit);
@@ -264,7 +298,7 @@ __kernel void render(__global const float* soa, __global const uint* start,
     if (R->size.z & 1) {
         float3 rd = d - 2.f * dot(d, n) * n;
         float s2; float3 n2; int it2;
-        float off = 0.5f * R->b;
+        float off = 0.5f * R->b * frame_n[i].w;
         int i2 = trace_ray(soa, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, rd, 0.f, INFINITY, &s2, &n2, &it2);
         if (i2 >= 0) {
             float3 p2 = p + off * n + s2 * rd;

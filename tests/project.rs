@@ -137,6 +137,7 @@ fn parity_project_with(ratio: impl Fn(usize) -> Option<f32>) {
         rho: 2.0 * h,
         iterations: 3,
         min_neighbours: 8,
+        levels: [0; 4],
     };
     let w = |i: usize, of: f32| ratio(i).map_or(0.0, |r| r * of);
     let pos: Vec<[f32; 4]> = (cloud.pos.iter().enumerate())
@@ -196,7 +197,7 @@ fn parity_project_with(ratio: impl Fn(usize) -> Option<f32>) {
 #[test]
 fn layout_cloud_params() {
     for rt in runtimes() {
-        let dev = pss_cl::stages::layout::<7>(&rt, "layout_cloud").unwrap();
+        let dev = pss_cl::stages::layout::<8>(&rt, "layout_cloud").unwrap();
         assert_eq!(
             dev,
             pss_core::cloud_params_layout(),

@@ -333,83 +333,77 @@ fn the_same_under_rotation_and_scaling() {
     }
 }
 
-#[test]
-fn parity_point_frame_and_render() {
-    let cloud = sphere_cloud(8000, 1.0, [0.0; 3], 0.002);
-    let view = View {
-        width: 64,
-        height: 48,
-        eye: [0.3, -3.5, 1.0],
-        target: [0.0; 3],
-        up: [0.0, 0.0, 1.0],
-        fov: 45.0,
-        light: [-3.0, -5.0, 4.0],
-        reflect: true,
-        shadows: true,
-    };
-    let cpu = prepare(&cloud, &RenderOptions::default(), &Backend::Cpu).unwrap();
-    let rp = cpu.view_params(&view);
-    let scene = pss_core::cpu::render::Scene {
-        soa: &cpu.lanes,
-        start: &cpu.grid.start,
-        balls: &cpu.balls.balls,
-        ball_start: &cpu.balls.start,
-        frame_n: &cpu.frame_n,
-        frame_c: &cpu.frame_c,
-        colors: &cpu.colors,
-        g: &cpu.params,
-        r: &rp,
-    };
+/// The twin's frames and pixels against every device's, for `cloud` seen
+/// by `view`: frames and hits bit for bit on PoCL (where the kernels and
+/// the twin run the same float operations in the same order), within
+/// 1e-4 (frames) and 1e-3 h (hits) elsewhere.
+fn parity_render(cloud: &Cloud, opts: &RenderOptions, view: &View) {
+    let cpu = prepare(cloud, opts, &Backend::Cpu).unwrap();
+    let rp = cpu.view_params(view);
+    let scene = cpu.scene(&rp);
     let n = (view.width * view.height) as usize;
     let (mut img, mut hp, mut hn) = (vec![0u32; n], vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
     pss_core::cpu::render::render(&scene, 0, &mut img, &mut hp, &mut hn);
     assert!(hp.iter().filter(|p| p[3] == 1.0).count() > n / 4);
+    let h = cpu.params.h;
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for rt in runtimes() {
         let dev = rt.info.label();
+        let exact = rt.info.is_pocl();
         let st = pss_cl::stages::RenderStages::new(
             &rt,
-            &cpu.params,
+            &cpu.levels,
             &cpu.lanes,
-            &cpu.grid.start,
+            &cpu.starts,
             &cpu.balls.balls,
             &cpu.balls.start,
             &cpu.colors,
         )
         .unwrap();
         // point_frame on the device against the CPU frames
-        let hint: Vec<[f32; 4]> = cpu
-            .grid
-            .pts
-            .iter()
-            .map(|p| {
-                let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-                [p[0] / l, p[1] / l, p[2] / l, 0.0]
-            })
-            .collect();
-        let (gfn, gfc) = st.point_frame(&hint).unwrap();
-        let h = cpu.params.h;
+        let (gfn, gfc) = st.point_frame(&cpu.hint).unwrap();
         for i in 0..cpu.frame_n.len() {
-            assert_eq!(gfn[i][3], cpu.frame_n[i][3], "{dev}: frame {i} validity");
+            let at = format!(
+                "{dev}: frame {i}: {:?} {:?} vs {:?} {:?}",
+                gfn[i], gfc[i], cpu.frame_n[i], cpu.frame_c[i]
+            );
+            if exact {
+                assert!(
+                    bits(&gfn[i]) == bits(&cpu.frame_n[i])
+                        && bits(&gfc[i]) == bits(&cpu.frame_c[i]),
+                    "{at}"
+                );
+                continue;
+            }
+            assert_eq!(gfn[i][3], cpu.frame_n[i][3], "{at}: validity and h ratio");
             let dn = (0..3)
                 .map(|a| (gfn[i][a] - cpu.frame_n[i][a]).abs())
                 .fold(0.0, f32::max);
             let dc = (0..4)
                 .map(|a| (gfc[i][a] - cpu.frame_c[i][a]).abs())
                 .fold(0.0, f32::max);
-            assert!(
-                dn < 1e-4 && dc < 1e-4 * h.max(1.0),
-                "{dev}: frame {i}: {:?} {:?} vs {:?} {:?}",
-                gfn[i],
-                gfc[i],
-                cpu.frame_n[i],
-                cpu.frame_c[i]
-            );
+            assert!(dn < 1e-4 && dc < 1e-4 * h.max(1.0), "{at}");
         }
         // render with the CPU's frames so that only the ray kernel is compared
         st.set_frames(&cpu.frame_n, &cpu.frame_c).unwrap();
         st.set_view(&rp).unwrap();
         let (mut gi, mut gp, mut gn) = (vec![0u32; n], vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
         st.render(0, &mut gi, &mut gp, &mut gn).unwrap();
+        if exact {
+            for k in 0..n {
+                assert!(
+                    img[k] == gi[k] && bits(&hp[k]) == bits(&gp[k]) && bits(&hn[k]) == bits(&gn[k]),
+                    "{dev}: pixel {k}: {:x} {:?} {:?} vs {:x} {:?} {:?}",
+                    img[k],
+                    hp[k],
+                    hn[k],
+                    gi[k],
+                    gp[k],
+                    gn[k]
+                );
+            }
+            continue;
+        }
         let mut mismatch = 0;
         let mut worst = 0f32;
         for k in 0..n {
@@ -440,6 +434,59 @@ fn parity_point_frame_and_render() {
         );
         assert!(worst < 1e-3, "{dev}: hits differ by {worst} h");
     }
+}
+
+fn parity_view() -> View {
+    View {
+        width: 64,
+        height: 48,
+        eye: [0.3, -3.5, 1.0],
+        target: [0.0; 3],
+        up: [0.0, 0.0, 1.0],
+        fov: 45.0,
+        light: [-3.0, -5.0, 4.0],
+        reflect: true,
+        shadows: true,
+    }
+}
+
+#[test]
+fn parity_point_frame_and_render() {
+    let cloud = sphere_cloud(8000, 1.0, [0.0; 3], 0.002);
+    parity_render(&cloud, &RenderOptions::default(), &parity_view());
+}
+
+/// A sphere sampled 10x more sparsely on its +x half than on its -x half.
+fn half_sparse_sphere(n: usize) -> Cloud {
+    let mut cloud = sphere_cloud(n, 1.0, [0.0; 3], 0.002);
+    let keep: Vec<bool> = cloud
+        .pos
+        .iter()
+        .enumerate()
+        .map(|(i, p)| p[0] < 0.0 || i % 10 == 0)
+        .collect();
+    let mut k = keep.iter();
+    cloud.pos.retain(|_| *k.next().unwrap());
+    cloud
+}
+
+/// --adaptive-h: the samples' own h (frame_n.w), their balls and the grids
+/// of every level agree between the twin and the kernels.
+#[test]
+fn parity_point_frame_and_render_adaptive_h() {
+    let cloud = half_sparse_sphere(20000);
+    let opts = RenderOptions {
+        adaptive: true,
+        ..Default::default()
+    };
+    let prep = prepare(&cloud, &opts, &Backend::Cpu).unwrap();
+    let sparse = cloud.pos.iter().filter(|p| p[0] > 0.0).count();
+    assert!(
+        prep.levels.len() >= 2 && prep.stats.adaptive_points * 2 > sparse,
+        "the sparse half takes a larger h: {:?}",
+        prep.stats
+    );
+    parity_render(&cloud, &opts, &parity_view());
 }
 
 #[test]

@@ -98,3 +98,73 @@ fn default_camera_sees_the_largest_silhouette_and_its_light_follows_it() {
         assert!(above > 0.0, "{ext:?}: light {:?} below the eye", v.light);
     }
 }
+
+/// A scan whose density varies 10x across its surface (the horse's
+/// vertices, one in ten kept above its median height: body, neck and head;
+/// all below: the legs), against its mesh from six cameras. With the
+/// global h the sparse half lets rays through (68-94% coverage, 8-62% of
+/// the interior pixels hit a surface behind the true one, measured);
+/// `--adaptive-h` gives its samples an h and a ball that follow their
+/// spacing: no holes and no see-through. The hits off the surface left
+/// (muzzle and ears, thinner there than two of their h) are the sampling's:
+/// the same vertices thinned 10x everywhere render them the same with their
+/// own global h (BENCHMARKS.md), so they get a bound, not the dense target.
+#[test]
+fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptive_h() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let (full, tri) = pss_io::cloud::read_mesh(&p).unwrap();
+    let bvh = pss_core::bvh::TriBvh::new(&full.pos, &tri);
+    let cloud = pss_core::Cloud {
+        pos: pss::truth::thin_half(&full.pos, 10, 2),
+        ..Default::default()
+    };
+    assert!(
+        cloud.len() * 10 < full.len() * 6,
+        "half the vertices thinned 10x"
+    );
+    let views = views_around(&full.pos, 160, 160, 30.0);
+    for (k, backend) in backends().iter().enumerate() {
+        let dev = backend.device();
+        let adaptive = RenderOptions {
+            adaptive: true,
+            ..Default::default()
+        };
+        let mut prep = prepare(&cloud, &adaptive, backend).unwrap();
+        assert!(prep.levels.len() >= 3, "{dev}: {:?}", prep.stats);
+        let mut global =
+            (k == 0).then(|| prepare(&cloud, &RenderOptions::default(), backend).unwrap());
+        let spacing = prep.norm.scale;
+        let (mut worst_global, mut worst_behind) = (0f64, 0f64);
+        for (view_name, view) in &views {
+            let cast = cast_mesh(
+                &bvh,
+                &full.pos,
+                &tri,
+                view,
+                (SAMPLED_SPACINGS * spacing) as f32,
+            );
+            let frame = prep.render(view, &|_, _, _| {}).unwrap();
+            let st = compare(view_name, &frame, view, &cast, &bvh, spacing);
+            let at = format!("{view_name} on {dev}: {st:?}");
+            assert!(st.coverage >= 0.995, "{at}: coverage");
+            assert!(st.behind <= 0.01, "{at}: see-through");
+            assert!(st.false_hits <= 0.10, "{at}: false hits");
+            assert!(st.depth_median <= 0.5, "{at}: median depth error");
+            assert!(st.depth_p95 <= 2.0, "{at}: p95 depth error");
+            assert!(st.near_black <= 0.15, "{at}: dark pixels");
+            worst_behind = worst_behind.max(st.behind);
+            if let Some(g) = global.as_mut() {
+                let frame = g.render(view, &|_, _, _| {}).unwrap();
+                let gs = compare(view_name, &frame, view, &cast, &bvh, spacing);
+                worst_global = worst_global.max(gs.behind + gs.missed);
+            }
+        }
+        if global.is_some() {
+            assert!(
+                worst_global > 0.1 && worst_global > 10.0 * worst_behind,
+                "{dev}: the global h should fail this cloud ({worst_global}), or the test shows nothing"
+            );
+        }
+    }
+}

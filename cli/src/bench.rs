@@ -396,6 +396,17 @@ struct TruthBench {
     /// Smoothing length (world units) [default: 2.5 mean spacings].
     #[arg(long)]
     h: Option<f64>,
+    /// Adaptive smoothing length (as `pss render --adaptive-h`).
+    #[arg(long)]
+    adaptive_h: bool,
+    /// Render a cloud whose density varies K-fold: every vertex below the
+    /// median along --thin-axis, one in K above it (`pss::truth::thin_half`);
+    /// the mesh stays the truth.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    thin_half: usize,
+    /// The axis of --thin-half: 0 (x), 1 (y) or 2 (z).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(0..3))]
+    thin_axis: u8,
     /// Write, per mesh and view, the mesh | the PSS | the errors (red: missed,
     /// blue: behind, yellow: ahead or outside) as PNGs into this folder.
     #[arg(long)]
@@ -463,11 +474,24 @@ fn bench_truth(b: TruthBench) -> Result<()> {
         let opts = pss::render::RenderOptions {
             h: b.h,
             iterations: b.iterations,
+            adaptive: b.adaptive_h,
             ..Default::default()
         };
-        let mut prep = pss::render::prepare(&cloud, &opts, &backend)
+        let sampled = pss_core::Cloud {
+            pos: pss::truth::thin_half(&cloud.pos, b.thin_half, b.thin_axis as usize),
+            nrm: None,
+            color: None,
+            radius: None,
+            dropped_nan: 0,
+        };
+        let mut prep = pss::render::prepare(&sampled, &opts, &backend)
             .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
         let spacing = prep.norm.scale;
+        let t = &prep.stats;
+        crate::say!(
+            "{name}: {} points, spacing {spacing:.4}, h {:.4}, {} with a larger h (up to {:.2}x), {} grids, prepared in {:.2} s",
+            t.points, t.h, t.adaptive_points, t.h_ratio_max, t.grid_levels, t.prepare_seconds
+        );
         for (k, (view_name, view)) in pss::truth::views_around(&cloud.pos, b.size, b.size, 30.0)
             .into_iter()
             .enumerate()
@@ -527,7 +551,7 @@ fn bench_truth(b: TruthBench) -> Result<()> {
             }
             rows.push(TruthRow {
                 mesh: name.clone(),
-                points: cloud.len(),
+                points: sampled.len(),
                 spacing,
                 stats: st,
             });

@@ -216,17 +216,7 @@ pub fn run(b: FlopsBench) -> Result<()> {
         ..view.clone()
     };
     let rp = prep.view_params(&small);
-    let scene = cpu::render::Scene {
-        soa: &prep.lanes,
-        start: &prep.grid.start,
-        balls: &prep.balls.balls,
-        ball_start: &prep.balls.start,
-        frame_n: &prep.frame_n,
-        frame_c: &prep.frame_c,
-        colors: &prep.colors,
-        g: &prep.params,
-        r: &rp,
-    };
+    let scene = prep.scene(&rp);
     let pixels = 128 * 128;
     let (_, counted) = cpu::flops::count(|| {
         for pix in 0..pixels {

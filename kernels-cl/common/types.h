@@ -32,7 +32,10 @@ typedef struct {
     float  rho;             // range query radius (kernel units)
     int    iterations;      // projection iterations
     int    min_neighbours;  // fewer neighbours than this: degenerate
-} CloudParams;              // 48 bytes
+    uint4  levels;          // x, y: this grid's offsets into the concatenated
+                            // coordinate arrays and cell starts; z: the grids
+                            // in the array (adaptive h: one per level, 0 = 1)
+} CloudParams;              // 64 bytes
 
 // Ray tracing: camera, light and the ray-surface parameters.
 // Keep in sync with crates/pss-core/src/params.rs (`RenderParams`).

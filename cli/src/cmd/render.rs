@@ -65,6 +65,11 @@ pub struct RenderArgs {
     /// Range query radius rho (units as --h) [default: 2h].
     #[arg(long)]
     radius: Option<f64>,
+    /// Clouds: an adaptive smoothing length: samples in parts sampled 2x or
+    /// more sparsely than the median get h (and their balls) times their
+    /// spacing ratio, up to 8x, so sparse parts render without holes.
+    #[arg(long)]
+    adaptive_h: bool,
     /// Volumes: ray cast the PSS of the iso-surface f = V.
     #[arg(long, value_name = "V", allow_hyphen_values = true)]
     iso: Option<f64>,
@@ -115,6 +120,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
         h: a.h,
         radius: a.radius,
         iterations: a.iterations,
+        adaptive: a.adaptive_h,
     };
     let mut prep =
         pss::render::prepare(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
@@ -258,8 +264,8 @@ fn render_volume(a: RenderArgs) -> Result<()> {
             a.input.display()
         ))
     })?;
-    if a.reflect || a.shadows {
-        return Err(user("--reflect and --shadows apply to point clouds; volumes are ray cast with the predictor and Phong shading"));
+    if a.reflect || a.shadows || a.adaptive_h {
+        return Err(user("--reflect, --shadows and --adaptive-h apply to point clouds; volumes are ray cast with the predictor and Phong shading"));
     }
     let backend = a.backend.open()?;
     let vol = read_for_extraction(&a.input, &a.raw)?;

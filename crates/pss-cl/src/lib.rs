@@ -116,6 +116,12 @@ impl DeviceInfo {
     pub fn label(&self) -> String {
         format!("{} / {}", self.platform, self.name)
     }
+
+    /// PoCL (CPU OpenCL): the kernels and their CPU twins run the same
+    /// float operations in the same order there, so parity is bit for bit.
+    pub fn is_pocl(&self) -> bool {
+        self.platform.contains("Portable Computing Language")
+    }
 }
 
 fn ocl_err(device: &str) -> impl Fn(ocl::Error) -> ClError + '_ {

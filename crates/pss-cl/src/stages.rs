@@ -279,7 +279,9 @@ impl<'r> CloudStages<'r> {
 }
 
 /// A cloud prepared for ray tracing on one device: grid, ball grid, colours,
-/// and the per-sample frames (computed by `point_frame` or uploaded).
+/// and the per-sample frames (computed by `point_frame` or uploaded). The
+/// grids are an array (`g`, the cloud's first; `soa` and `start` their
+/// concatenated arrays at the offsets of `CloudParams::levels`).
 pub struct RenderStages<'r> {
     rt: &'r Runtime,
     n: usize,
@@ -302,7 +304,7 @@ impl<'r> RenderStages<'r> {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         rt: &'r Runtime,
-        g: &CloudParams,
+        g: &[CloudParams],
         soa: &[f32],
         start: &[u32],
         balls: &[u32],
@@ -330,8 +332,16 @@ impl<'r> RenderStages<'r> {
                 .copy_host_slice(d)
                 .build()
         };
-        let n = start.last().copied().unwrap_or(0) as usize;
-        let cloud = u32s(bytemuck::cast_slice(std::slice::from_ref(g)), ro).map_err(&e)?;
+        // every grid's arrays lie inside the concatenations the kernels read
+        assert!(!g.is_empty() && g.len() == (g[0].levels[2] as usize).max(1));
+        let cells = |l: &CloudParams| (l.dims[0] * l.dims[1] * l.dims[2]) as usize;
+        for l in g {
+            assert!(l.levels[0] as usize + 3 * l.dims[3] as usize <= soa.len().max(4));
+            assert!(l.levels[1] as usize + cells(l) < start.len());
+        }
+        // the cloud's grid (level 0) holds every sample
+        let n = start[cells(&g[0])] as usize;
+        let cloud = u32s(bytemuck::cast_slice(g), ro).map_err(&e)?;
         let render_params = u32s(&[0u32; 28], ro).map_err(&e)?;
         let soa_b = f32s(soa, ro).map_err(&e)?;
         let start_b = u32s(start, ro).map_err(&e)?;

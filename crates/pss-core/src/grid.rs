@@ -170,14 +170,21 @@ pub struct BallGrid {
 
 impl BallGrid {
     pub fn build(grid: &Grid, b: f32) -> BallGrid {
-        let range = |p: &[f32; 4]| {
+        BallGrid::build_radii(grid, |_| b)
+    }
+
+    /// [`BallGrid::build`] with a radius per sample (`radius(i)`, `i` in
+    /// the grid's order): adaptive h, where sparse samples have larger balls.
+    pub fn build_radii(grid: &Grid, radius: impl Fn(usize) -> f32) -> BallGrid {
+        let range = |i: usize, p: &[f32; 4]| {
+            let b = radius(i);
             let lo = grid.cell_of([p[0] - b, p[1] - b, p[2] - b]);
             let hi = grid.cell_of([p[0] + b, p[1] + b, p[2] + b]);
             (lo, hi)
         };
         let mut start = vec![0u32; grid.cells() + 1];
-        for p in &grid.pts {
-            let (lo, hi) = range(p);
+        for (i, p) in grid.pts.iter().enumerate() {
+            let (lo, hi) = range(i, p);
             for z in lo[2]..=hi[2] {
                 for y in lo[1]..=hi[1] {
                     for x in lo[0]..=hi[0] {
@@ -192,7 +199,7 @@ impl BallGrid {
         let mut fill = start.clone();
         let mut balls = vec![0u32; *start.last().unwrap() as usize];
         for (i, p) in grid.pts.iter().enumerate() {
-            let (lo, hi) = range(p);
+            let (lo, hi) = range(i, p);
             for z in lo[2]..=hi[2] {
                 for y in lo[1]..=hi[1] {
                     for x in lo[0]..=hi[0] {

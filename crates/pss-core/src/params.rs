@@ -71,10 +71,15 @@ pub struct CloudParams {
     pub iterations: i32,
     /// Fewer neighbours than this make a neighbourhood degenerate.
     pub min_neighbours: i32,
+    /// Adaptive h (the ray tracer's grids of several levels, one
+    /// `CloudParams` each in an array): x, y = this grid's offsets into the
+    /// concatenated coordinate arrays and cell starts; z = the grids in the
+    /// array (0 means 1); w unused.
+    pub levels: [u32; 4],
 }
 
 /// `sizeof(CloudParams)` and its field offsets, as `layout_cloud` writes them.
-pub fn cloud_params_layout() -> [i32; 7] {
+pub fn cloud_params_layout() -> [i32; 8] {
     use std::mem::{offset_of, size_of};
     [
         size_of::<CloudParams>() as i32,
@@ -84,6 +89,7 @@ pub fn cloud_params_layout() -> [i32; 7] {
         offset_of!(CloudParams, rho) as i32,
         offset_of!(CloudParams, iterations) as i32,
         offset_of!(CloudParams, min_neighbours) as i32,
+        offset_of!(CloudParams, levels) as i32,
     ]
 }
 

@@ -371,6 +371,7 @@ impl CloudSetup {
             rho: rk as f32,
             iterations: iterations as i32,
             min_neighbours: 8,
+            levels: [0; 4],
         };
         let lanes = grid.lanes();
         Ok(CloudSetup {

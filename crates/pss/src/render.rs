@@ -1,7 +1,7 @@
 //! `pss render`: ray tracing a cloud's PSS (ALGORITHM.md section 6) with the
 //! uniform grid, on the chosen backend.
 
-use crate::project::{orientation_hints, CloudSetup, ProjectError};
+use crate::project::{local_spacing, orientation_hints, spacing_ratios, CloudSetup, ProjectError};
 use crate::{Backend, Normalise};
 use pss_cl::stages::{RenderStages, CHUNK};
 use pss_core::cpu::render::{self as cpu_render, Scene};
@@ -241,6 +241,12 @@ pub struct RenderOptions {
     pub radius: Option<f64>,
     /// Iterations of section 6 per ray; default 2.
     pub iterations: u32,
+    /// Adaptive smoothing length (`--adaptive-h`): a sample in a part sampled
+    /// [`crate::project::ADAPT_FROM`] times more sparsely than the cloud's
+    /// median gets an `h` (and ball) that grows with its spacing, at most
+    /// [`crate::project::MAX_H_RATIO`] times ([`crate::project::spacing_ratios`]);
+    /// a ray that hits it refines with that `h`. Off by default.
+    pub adaptive: bool,
 }
 
 impl Default for RenderOptions {
@@ -249,6 +255,7 @@ impl Default for RenderOptions {
             h: None,
             radius: None,
             iterations: 2,
+            adaptive: false,
         }
     }
 }
@@ -267,6 +274,11 @@ pub struct RenderStats {
     pub shadows: bool,
     pub grid_cells: usize,
     pub grid_cell_size: f64,
+    /// `adaptive`: samples whose h grew, the largest h over the global, and
+    /// the grids (one per power-of-two level of h).
+    pub adaptive_points: usize,
+    pub h_ratio_max: f32,
+    pub grid_levels: usize,
     pub memory_bytes: usize,
     pub hits: usize,
     pub mean_iterations: f64,
@@ -280,9 +292,18 @@ pub struct RenderStats {
 
 /// A cloud ready for rendering: grids, frames, colours, uploaded once.
 pub struct Prepared<'b> {
+    /// The cloud's grid (level 0: the samples' order and the ball grid's cells).
     pub grid: Grid,
-    /// The grid's points as the kernels read them ([`Grid::lanes`]).
+    /// Every level's points as the kernels read them ([`Grid::lanes`]),
+    /// concatenated at the offsets of `levels[l].levels`.
     pub lanes: Vec<f32>,
+    /// Every level's cell starts, concatenated likewise.
+    pub starts: Vec<u32>,
+    /// The grids' parameters, the cloud's first (`params`); one more per
+    /// power-of-two level of h under `--adaptive-h`.
+    pub levels: Vec<CloudParams>,
+    /// The samples' orientation hints, `.w` their h over the cloud's (0: 1).
+    pub hint: Vec<[f32; 4]>,
     pub balls: BallGrid,
     pub frame_n: Vec<[f32; 4]>,
     pub frame_c: Vec<[f32; 4]>,
@@ -322,8 +343,21 @@ pub fn prepare<'b>(
         params,
         ..
     } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
-    let balls = BallGrid::build(&grid, 0.75 * params.h);
-    let hint = orientation_hints(cloud, grid.pts.iter().map(Grid::input_index));
+    let ratio = if opts.adaptive {
+        let kpos: Vec<[f32; 3]> = grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
+        let (nb, d8) = local_spacing(&kpos);
+        spacing_ratios(&d8, &nb)
+    } else {
+        vec![1.0; n]
+    };
+    let (levels, lanes, starts) = level_grids(&grid, lanes, &params, &ratio);
+    // a sample's ball is b = 0.75 h times its ratio, as render.cl takes it
+    let b = 0.75 * params.h;
+    let balls = BallGrid::build_radii(&grid, |i| b * ratio[i]);
+    let mut hint = orientation_hints(cloud, grid.pts.iter().map(Grid::input_index));
+    for (hn, &r) in hint.iter_mut().zip(&ratio) {
+        hn[3] = if r > 1.0 { r } else { 0.0 };
+    }
     let colors: Vec<u32> = grid
         .pts
         .iter()
@@ -340,9 +374,9 @@ pub fn prepare<'b>(
         Backend::OpenCl(rt) => {
             let st = RenderStages::new(
                 rt,
-                &params,
+                &levels,
                 &lanes,
-                &grid.start,
+                &starts,
                 &balls.balls,
                 &balls.start,
                 &colors,
@@ -353,19 +387,22 @@ pub fn prepare<'b>(
         Backend::Cpu => {
             let mut fnv = vec![[0f32; 4]; n];
             let mut fc = vec![[0f32; 4]; n];
-            cpu::render::point_frame(&lanes, &grid.start, &params, &hint, &mut fnv, &mut fc);
+            cpu::render::point_frame(&lanes, &starts, &levels, &hint, &mut fnv, &mut fc);
             (None, fnv, fc)
         }
     };
     let stats = RenderStats {
         points: n,
-        dropped_frames: frame_n.iter().filter(|f| f[3] != 1.0).count(),
+        dropped_frames: frame_n.iter().filter(|f| !(f[3] > 0.0)).count(),
         h,
         rho,
         iterations: opts.iterations,
         grid_cells: grid.cells(),
         grid_cell_size: grid.cell as f64 * norm.scale,
-        memory_bytes: grid.bytes() + 4 * lanes.len() + balls.bytes() + 36 * n,
+        adaptive_points: ratio.iter().filter(|&&r| r > 1.0).count(),
+        h_ratio_max: ratio.iter().copied().fold(1.0, f32::max),
+        grid_levels: levels.len(),
+        memory_bytes: grid.bytes() + 4 * (lanes.len() + starts.len()) + balls.bytes() + 52 * n,
         prepare_seconds: t.elapsed().as_secs_f64(),
         backend: backend.kind().into(),
         device: backend.device(),
@@ -379,6 +416,9 @@ pub fn prepare<'b>(
         norm,
         grid,
         lanes,
+        starts,
+        levels,
+        hint,
         balls,
         frame_n,
         frame_c,
@@ -390,10 +430,72 @@ pub fn prepare<'b>(
     })
 }
 
+/// The grids of the ray tracer: the cloud's `grid` (its `lanes`), then
+/// under adaptive h one per level `L` up to that of the largest `ratio`
+/// (the least `L` with `ratio <= 2^L`, `level_of` in render.cl), holding the
+/// same points in cells `2^L` times larger, so a fit with a sample's `h`
+/// reads as many cells as one with the cloud's. Returns their parameters
+/// and the concatenated coordinate arrays and cell starts.
+fn level_grids(
+    grid: &Grid,
+    lanes: Vec<f32>,
+    params: &CloudParams,
+    ratio: &[f32],
+) -> (Vec<CloudParams>, Vec<f32>, Vec<u32>) {
+    let level = |r: f32| {
+        let mut l = 0u32;
+        while l < 30 && r > (1u32 << l) as f32 {
+            l += 1;
+        }
+        l
+    };
+    let top = ratio.iter().map(|&r| level(r)).max().unwrap_or(0);
+    let nlev = top + 1;
+    let mut g0 = *params;
+    g0.levels = [0, 0, nlev, 0];
+    let mut levels = vec![g0];
+    let mut starts = grid.start.clone();
+    let mut all = lanes;
+    if top > 0 {
+        let kpos: Vec<[f32; 3]> = grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
+        for l in 1..=top {
+            let s = (1u32 << l) as f32;
+            let g = Grid::build(&kpos, params.h * s, params.rho * s);
+            let mut lp = g0;
+            lp.origin = [g.origin[0], g.origin[1], g.origin[2], g.cell];
+            lp.dims = [g.dims[0], g.dims[1], g.dims[2], params.dims[3]];
+            lp.h = params.h * s;
+            lp.rho = params.rho * s;
+            lp.levels = [all.len() as u32, starts.len() as u32, nlev, 0];
+            let gl = g.lanes();
+            debug_assert_eq!(gl.len(), 3 * params.dims[3] as usize);
+            all.extend_from_slice(&gl);
+            starts.extend_from_slice(&g.start);
+            levels.push(lp);
+        }
+    }
+    (levels, all, starts)
+}
+
 /// Most times step 1 restarts past a point per ray.
 pub const MAX_RESTARTS: i32 = 8;
 
 impl Prepared<'_> {
+    /// The prepared cloud as the CPU twin reads it, with the view `r`.
+    pub fn scene<'s>(&'s self, r: &'s RenderParams) -> Scene<'s> {
+        Scene {
+            soa: &self.lanes,
+            start: &self.starts,
+            balls: &self.balls.balls,
+            ball_start: &self.balls.start,
+            frame_n: &self.frame_n,
+            frame_c: &self.frame_c,
+            colors: &self.colors,
+            g: &self.levels,
+            r,
+        }
+    }
+
     /// The kernels' parameters of a world `view` (eye, target and light in
     /// kernel coordinates), as [`Prepared::render`] uses them.
     pub fn view_params(&self, view: &View) -> RenderParams {
@@ -421,17 +523,7 @@ impl Prepared<'_> {
         if let Some(st) = &self.stages {
             st.set_view(&r)?;
         }
-        let scene = Scene {
-            soa: &self.lanes,
-            start: &self.grid.start,
-            balls: &self.balls.balls,
-            ball_start: &self.balls.start,
-            frame_n: &self.frame_n,
-            frame_c: &self.frame_c,
-            colors: &self.colors,
-            g: &self.params,
-            r: &r,
-        };
+        let scene = self.scene(&r);
         let mut done = 0;
         while done < total {
             let end = (done + CHUNK).min(total);

@@ -55,6 +55,27 @@ pub fn views_around(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> Vec<
         .collect()
 }
 
+/// A cloud whose density varies `k`-fold across the surface, from a mesh's
+/// vertices `pos`: every vertex below the median along `axis`, one in `k`
+/// (by a hash of its index) above it. The mesh stays the truth of both
+/// halves.
+pub fn thin_half(pos: &[[f32; 3]], k: usize, axis: usize) -> Vec<[f32; 3]> {
+    let mut xs: Vec<f32> = pos.iter().map(|p| p[axis]).collect();
+    if xs.is_empty() || k <= 1 {
+        return pos.to_vec();
+    }
+    let mid = xs.len() / 2;
+    let median = *xs.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+    pos.iter()
+        .enumerate()
+        .filter(|(i, p)| {
+            let hash = (*i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32;
+            p[axis] < median || hash % k as u64 == 0
+        })
+        .map(|(_, p)| *p)
+        .collect()
+}
+
 /// What one view measured.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct TruthStats {

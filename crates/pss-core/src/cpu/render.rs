@@ -16,29 +16,66 @@ pub struct Scene<'a> {
     pub start: &'a [u32],
     pub balls: &'a [u32],
     pub ball_start: &'a [u32],
+    /// `frame_n.w`: the sample's h over the cloud's (0: no frame).
     pub frame_n: &'a [[f32; 4]],
     pub frame_c: &'a [[f32; 4]],
     pub colors: &'a [u32],
-    pub g: &'a CloudParams,
+    /// The grids, the cloud's first (`CloudParams::levels`; `render.cl`).
+    pub g: &'a [CloudParams],
     pub r: &'a RenderParams,
+}
+
+/// The grid a fit with `h = ratio * g[0].h` reads: level `L`, the least
+/// with `ratio <= 2^L`.
+pub fn level_of(g: &[CloudParams], ratio: f32) -> &CloudParams {
+    let top = (g[0].levels[2] as i32).max(1) - 1;
+    let mut l = 0;
+    while l < top && ratio > (1 << l) as f32 {
+        l += 1;
+    }
+    &g[l as usize]
+}
+
+/// `local_fit` with a sample's h and rho (`ratio` times the cloud's) on the
+/// grid of its level.
+pub fn sample_fit(
+    soa: &[f32],
+    start: &[u32],
+    g: &[CloudParams],
+    ratio: f32,
+    r: Vec3,
+    n_prev: Vec3,
+) -> Option<(Vec3, [f32; 4])> {
+    let gl = level_of(g, ratio);
+    local_fit(
+        &soa[gl.levels[0] as usize..],
+        &start[gl.levels[1] as usize..],
+        gl,
+        (g[0].h * ratio, g[0].rho * ratio),
+        r,
+        n_prev,
+    )
 }
 
 pub fn point_frame_one(
     soa: &[f32],
     start: &[u32],
-    g: &CloudParams,
+    g: &[CloudParams],
     p: Vec3,
-    hint: Vec3,
+    hint: Vec4,
 ) -> Option<(Vec3, [f32; 4])> {
-    let n0 = if hint.dot(hint) > 0.0 { hint } else { Vec3::Z };
-    local_fit(soa, start, g, (g.h, g.rho), p, n0)
+    let h3 = hint.truncate();
+    let n0 = if h3.dot(h3) > 0.0 { h3 } else { Vec3::Z };
+    let ratio = if hint.w > 0.0 { hint.w } else { 1.0 };
+    sample_fit(soa, start, g, ratio, p, n0)
 }
 
-/// Same contract as the `point_frame` kernel.
+/// Same contract as the `point_frame` kernel: `hint.w` is the sample's h
+/// over the cloud's (0: 1), and comes back in `frame_n.w`.
 pub fn point_frame(
     soa: &[f32],
     start: &[u32],
-    g: &CloudParams,
+    g: &[CloudParams],
     hint: &[[f32; 4]],
     frame_n: &mut [[f32; 4]],
     frame_c: &mut [[f32; 4]],
@@ -48,9 +85,10 @@ pub fn point_frame(
         .zip(frame_c.par_iter_mut())
         .enumerate()
         .for_each(|(gid, (fnv, fc))| {
-            match point_frame_one(soa, start, g, cloud_point(soa, g, gid), xyz(hint[gid])) {
+            let hn = Vec4::from_array(hint[gid]);
+            match point_frame_one(soa, start, g, cloud_point(soa, &g[0], gid), hn) {
                 Some((n, c)) => {
-                    *fnv = [n.x, n.y, n.z, 1.0];
+                    *fnv = [n.x, n.y, n.z, if hn.w > 0.0 { hn.w } else { 1.0 }];
                     *fc = c;
                 }
                 None => {
@@ -139,7 +177,7 @@ fn sel(c: bool, a: f32, b: f32) -> f32 {
 
 /// Step 1: the nearest ball-bounded polynomial hit in `(s_min, s_max)` by 3D DDA.
 pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option<(usize, f32)> {
-    let g = sc.g;
+    let g = &sc.g[0];
     let org = Vec3::new(g.origin[0], g.origin[1], g.origin[2]);
     let cell = g.origin[3];
     let dims = IVec3::new(g.dims[0], g.dims[1], g.dims[2]);
@@ -173,8 +211,6 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
             * cell;
     let mut tmax = (next - o) * inv;
     let tdelta = (cell * inv).abs();
-    let inv_h = 1.0 / g.h;
-    let b2 = sc.r.b * sc.r.b;
     let mut best = f32::INFINITY;
     let mut bi = None;
     for _ in 0..4 * (dims.x + dims.y + dims.z) {
@@ -182,11 +218,14 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
         for &i in &sc.balls[sc.ball_start[cid] as usize..sc.ball_start[cid + 1] as usize] {
             let i = i as usize;
             let fnv = sc.frame_n[i];
-            if fnv[3] != 1.0 {
+            if !(fnv[3] > 0.0) {
                 continue;
             }
-            let q = cloud_point(sc.soa, sc.g, i);
+            let q = cloud_point(sc.soa, g, i);
             add(flops::BALL_TEST);
+            // the sample's ball (radius b times its h ratio)
+            let rb = sc.r.b * fnv[3];
+            let b2 = rb * rb;
             // a ray that passes the ball by cannot meet its polynomial inside it
             let eq = q - o;
             let off = eq - eq.dot(d) * d; // not |eq|^2 - along^2: that cancels
@@ -201,7 +240,7 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
                 q,
                 xyz(fnv),
                 Vec4::from_array(sc.frame_c[i]),
-                inv_h,
+                1.0 / (g.h * fnv[3]),
                 s_min,
                 b2,
             );
@@ -246,24 +285,29 @@ pub struct Hit {
 
 /// The full intersection of section 6: step 1, then refinement by local fits.
 pub fn trace_ray(sc: &Scene, o: Vec3, d: Vec3, mut s_min: f32, s_max: f32) -> Option<Hit> {
-    let g = sc.g;
-    let inv_h = 1.0 / g.h;
-    let b2 = sc.r.b * sc.r.b;
+    let g = &sc.g[0];
     for _ in 0..sc.r.size[3] {
         let (i, mut s) = first_hit(sc, o, d, s_min, s_max)?;
-        let q = cloud_point(sc.soa, sc.g, i);
-        let mut n = xyz(sc.frame_n[i]);
+        let q = cloud_point(sc.soa, g, i);
+        let fnv = sc.frame_n[i];
+        let mut n = xyz(fnv);
+        // the refinement keeps the hit sample's h (and its ball)
+        let ratio = fnv[3];
+        let inv_h = 1.0 / (g.h * ratio);
+        let bi = sc.r.b * ratio;
+        let b2 = bi * bi;
+        let eps = sc.r.eps_hit * ratio;
         let mut left = false;
         let mut it = 0;
         while it < g.iterations {
             add(flops::REFINE_STEP);
             let r = o + s * d;
-            let Some((m, coef)) = local_fit(sc.soa, sc.start, g, (g.h, g.rho), r, n) else {
+            let Some((m, coef)) = sample_fit(sc.soa, sc.start, sc.g, ratio, r, n) else {
                 left = true;
                 break;
             };
             n = m;
-            if coef[3].abs() < sc.r.eps_hit {
+            if coef[3].abs() < eps {
                 it += 1;
                 break;
             }
@@ -334,7 +378,7 @@ pub fn shade(sc: &Scene, p: Vec3, n: Vec3, d: Vec3, i: usize) -> Vec3 {
     let l = to_l / dist;
     let mut lit = 1.0;
     if sc.r.size[2] & 2 != 0 && n.dot(l) > 0.0 {
-        let off = 0.5 * sc.r.b;
+        let off = 0.5 * sc.r.b * sc.frame_n[i][3];
         if trace_ray(sc, p + off * n, l, 0.0, dist).is_some() {
             lit = 0.0;
         }
@@ -363,7 +407,7 @@ pub fn render_one(sc: &Scene, pix: u32) -> (u32, [f32; 4], [f32; 4]) {
     let mut col = shade(sc, p, hit.n, d, hit.i);
     if sc.r.size[2] & 1 != 0 {
         let rd = d - 2.0 * d.dot(hit.n) * hit.n;
-        let off = 0.5 * sc.r.b;
+        let off = 0.5 * sc.r.b * sc.frame_n[hit.i][3];
         if let Some(h2) = trace_ray(sc, p + off * hit.n, rd, 0.0, f32::INFINITY) {
             let p2 = p + off * hit.n + h2.s * rd;
             let c2 = shade(sc, p2, h2.n, rd, h2.i);
