@@ -263,6 +263,10 @@ struct RenderBench {
     /// Only primary rays (no reflection + shadow runs).
     #[arg(long)]
     primary_only: bool,
+    /// Also measure every row with `--adaptive-h` (the cost of adaptive h
+    /// as a ratio to the global h's frame rate, in the same run).
+    #[arg(long)]
+    adaptive_h: bool,
     /// Also write every row as JSON (with the preparation seconds).
     #[arg(long)]
     json: Option<PathBuf>,
@@ -278,6 +282,9 @@ struct RenderRow {
     backend: String,
     iterations: u32,
     secondary: bool,
+    adaptive_h: bool,
+    /// Samples whose h grew under `adaptive_h`.
+    adaptive_points: usize,
     hits: usize,
     prepare_seconds: f64,
     frame_seconds: f64,
@@ -314,17 +321,23 @@ fn bench_render(b: RenderBench) -> Result<()> {
         backends.push(Backend::Cpu);
     }
     crate::say!(
-        "| cloud | points | backend | iterations | secondary rays | hits | primary rays/s | fps |"
+        "| cloud | points | backend | iterations | h | secondary rays | hits | primary rays/s | fps |"
     );
-    crate::say!("|---|---|---|---|---|---|---|---|");
+    crate::say!("|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for path in &clouds {
         let cloud = pss_io::cloud::read(path)?;
         let name = path.file_name().unwrap().to_string_lossy().to_string();
         for be in &backends {
-            for &iterations in &b.iterations {
+            for (&iterations, adaptive) in b.iterations.iter().flat_map(|i| {
+                [false, true]
+                    .into_iter()
+                    .filter(|&a| !a || b.adaptive_h)
+                    .map(move |a| (i, a))
+            }) {
                 let opts = pss::render::RenderOptions {
                     iterations,
+                    adaptive,
                     ..Default::default()
                 };
                 let mut prep = pss::render::prepare(&cloud, &opts, be)
@@ -350,8 +363,16 @@ fn bench_render(b: RenderBench) -> Result<()> {
                     }
                     let t = median(times);
                     let rays = (b.size * b.size) as f64;
+                    let h = if adaptive {
+                        format!(
+                            "adaptive ({} larger, up to {:.2}x)",
+                            prep.stats.adaptive_points, prep.stats.h_ratio_max
+                        )
+                    } else {
+                        "global".to_string()
+                    };
                     crate::say!(
-                        "| {name} | {} | {} | {iterations} | {} | {} | {:.0} | {:.2} |",
+                        "| {name} | {} | {} | {iterations} | {h} | {} | {} | {:.0} | {:.2} |",
                         cloud.len(),
                         be.device(),
                         if secondary {
@@ -369,6 +390,8 @@ fn bench_render(b: RenderBench) -> Result<()> {
                         backend: be.device(),
                         iterations,
                         secondary,
+                        adaptive_h: adaptive,
+                        adaptive_points: prep.stats.adaptive_points,
                         hits: prep.stats.hits,
                         prepare_seconds: prep.stats.prepare_seconds,
                         frame_seconds: t,
@@ -404,8 +427,8 @@ struct TruthBench {
     /// the mesh stays the truth.
     #[arg(long, value_name = "K", default_value_t = 1)]
     thin_half: usize,
-    /// The axis of --thin-half: 0 (x), 1 (y) or 2 (z).
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(0..3))]
+    /// The axis of --thin-half: 0 (x), 1 (y) or 2 (z); 3 thins everywhere.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(0..4))]
     thin_axis: u8,
     /// Write, per mesh and view, the mesh | the PSS | the errors (red: missed,
     /// blue: behind, yellow: ahead or outside) as PNGs into this folder.
@@ -546,7 +569,14 @@ fn bench_truth(b: TruthBench) -> Result<()> {
                     }
                 }
                 let stem = name.split('.').next().unwrap_or("mesh");
-                let out = dir.join(format!("truth_{stem}_{k}.png"));
+                let mut tag = String::new();
+                if b.thin_half > 1 {
+                    tag += &format!("_thin{}", b.thin_half);
+                }
+                if b.adaptive_h {
+                    tag += "_adaptive";
+                }
+                let out = dir.join(format!("truth_{stem}{tag}_{k}.png"));
                 pss_io::preview::write_rgba_png(&out, 3 * b.size, b.size, &side)?;
             }
             rows.push(TruthRow {

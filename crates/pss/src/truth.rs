@@ -57,15 +57,20 @@ pub fn views_around(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> Vec<
 
 /// A cloud whose density varies `k`-fold across the surface, from a mesh's
 /// vertices `pos`: every vertex below the median along `axis`, one in `k`
-/// (by a hash of its index) above it. The mesh stays the truth of both
-/// halves.
+/// (by a hash of its index) above it; `axis` 3: one in `k` everywhere (the
+/// uniform reference). The mesh stays the truth of both halves.
 pub fn thin_half(pos: &[[f32; 3]], k: usize, axis: usize) -> Vec<[f32; 3]> {
-    let mut xs: Vec<f32> = pos.iter().map(|p| p[axis]).collect();
-    if xs.is_empty() || k <= 1 {
+    if pos.is_empty() || k <= 1 {
         return pos.to_vec();
     }
-    let mid = xs.len() / 2;
-    let median = *xs.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+    let median = if axis < 3 {
+        let mut xs: Vec<f32> = pos.iter().map(|p| p[axis]).collect();
+        let mid = xs.len() / 2;
+        *xs.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+    } else {
+        f32::NEG_INFINITY
+    };
+    let axis = axis.min(2);
     pos.iter()
         .enumerate()
         .filter(|(i, p)| {
