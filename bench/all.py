@@ -362,7 +362,7 @@ def truth():
     reals = [p for p in (HORSE, DRAGON) if os.path.exists(p)]
     js = os.path.join(TMP, "truth.json")
     os.makedirs(PLOTS, exist_ok=True)
-    out = run([PSS, "bench", "truth"] + reals + ["--size", "256", "--images", PLOTS, "--json", js]).stdout
+    out = run([PSS, "bench", "truth"] + reals + ["--size", "256", "--shadows", "--images", PLOTS, "--json", js]).stdout
     results["truth"] = json.load(open(js))
     md = ["### 4b. Ray tracing against the truth", "",
           "`pss bench truth`: the PSS of each scan's vertices (no normals given) against a ray cast of the scan's own "

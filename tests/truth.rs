@@ -168,3 +168,46 @@ fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptiv
         }
     }
 }
+
+/// Shadow rays on the real scans against the mesh's (through the BVH), from
+/// six cameras with the default light: no self-shadowing on lit surfaces,
+/// and the shadows the mesh casts are cast.
+#[test]
+fn real_scans_cast_the_shadows_of_their_meshes() {
+    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache");
+    for name in ["horse_48485v.ply", "dragon_vrip_res2_100250v.ply.gz"] {
+        let (mut cloud, tri) = pss_io::cloud::read_mesh(&cache.join(name)).unwrap();
+        cloud.nrm = None;
+        let bvh = pss_core::bvh::TriBvh::new(&cloud.pos, &tri);
+        for backend in backends() {
+            let dev = backend.device();
+            let mut prep = prepare(&cloud, &RenderOptions::default(), &backend).unwrap();
+            let spacing = prep.norm.scale;
+            for (view_name, view) in views_around(&cloud.pos, 128, 128, 30.0) {
+                let lit = prep.render(&view, &|_, _, _| {}).unwrap();
+                let sv = pss::render::View {
+                    shadows: true,
+                    ..view.clone()
+                };
+                let shadowed = prep.render(&sv, &|_, _, _| {}).unwrap();
+                let cast = cast_mesh(
+                    &bvh,
+                    &cloud.pos,
+                    &tri,
+                    &view,
+                    (SAMPLED_SPACINGS * spacing) as f32,
+                );
+                let st = pss::truth::compare_shadows(
+                    &view_name, &lit, &shadowed, &view, &cast, &bvh, spacing,
+                );
+                eprintln!("{name} {view_name} on {dev}: {st:?}");
+                let at = format!("{name} {view_name} on {dev}: {st:?}");
+                assert!(st.compared > 1000, "{at}: enough pixels");
+                assert!(st.false_shadow <= 0.02, "{at}: self-shadowing");
+                if st.mesh_shadowed >= 50 {
+                    assert!(st.missed_shadow <= 0.15, "{at}: shadows not cast");
+                }
+            }
+        }
+    }
+}

@@ -427,6 +427,10 @@ struct TruthBench {
     /// the mesh stays the truth.
     #[arg(long, value_name = "K", default_value_t = 1)]
     thin_half: usize,
+    /// Also render every view with shadow rays and compare them with the
+    /// mesh's (through the BVH): self-shadowing and missed shadows.
+    #[arg(long)]
+    shadows: bool,
     /// The axis of --thin-half: 0 (x), 1 (y) or 2 (z); 3 thins everywhere.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(0..4))]
     thin_axis: u8,
@@ -530,6 +534,25 @@ fn bench_truth(b: TruthBench) -> Result<()> {
                 (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
             );
             let st = pss::truth::compare(&view_name, &frame, &view, &cast, &bvh, spacing);
+            if b.shadows {
+                let sv = pss::render::View {
+                    shadows: true,
+                    ..view.clone()
+                };
+                let shadowed = prep
+                    .render(&sv, &|_, _, _| {})
+                    .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+                let ss = pss::truth::compare_shadows(
+                    &view_name, &frame, &shadowed, &view, &cast, &bvh, spacing,
+                );
+                crate::say!(
+                    "{name} {view_name}: shadows: {} lit pixels compared, {} in the mesh's shadow; self-shadowing {:.2}% of the lit, missed {:.2}% of the shadowed",
+                    ss.compared,
+                    ss.mesh_shadowed,
+                    100.0 * ss.false_shadow,
+                    100.0 * ss.missed_shadow
+                );
+            }
             let pct = |x: f64| {
                 if x.is_finite() {
                     format!("{:.2}%", 100.0 * x)

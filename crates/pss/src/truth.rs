@@ -391,3 +391,89 @@ fn luminance(c: u32) -> f64 {
         + 0.0722 * ((c >> 16) & 255) as f64)
         / 255.0
 }
+
+/// Shadow rays against the mesh's: what one view measured.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ShadowStats {
+    pub view: String,
+    /// Pixels compared: interior, hit by both on the same surface (within
+    /// a spacing), facing the light (mesh normal . light >= 0.2).
+    pub compared: usize,
+    /// Of those, the mesh's shadow ray (through the BVH) is blocked.
+    pub mesh_shadowed: usize,
+    /// The PSS is in shadow where the mesh is lit (self-shadowing), over the
+    /// mesh's lit pixels.
+    pub false_shadow: f64,
+    /// The PSS is lit where the mesh is in shadow, over its shadowed pixels.
+    pub missed_shadow: f64,
+}
+
+/// Compares the PSS's shadows with the mesh's: `lit` and `shadowed` are the
+/// same view rendered without and with shadow rays (a pixel is in the
+/// PSS's shadow when its luminance drops by more than 0.02: the light's
+/// diffuse share there is at least 0.55 x 0.2 of the albedo); the mesh's
+/// shadow ray starts half a spacing off its hit along its normal, as the
+/// PSS's does, towards the view's light.
+pub fn compare_shadows(
+    name: &str,
+    lit: &Frame,
+    shadowed: &Frame,
+    view: &View,
+    cast: &MeshCast,
+    bvh: &TriBvh,
+    spacing: f64,
+) -> ShadowStats {
+    let (w, h) = (view.width as usize, view.height as usize);
+    let r = view.params(&Default::default(), 0);
+    let mesh = |pix: usize| cast.depth[pix].is_finite();
+    let mut s = ShadowStats {
+        view: name.to_string(),
+        ..Default::default()
+    };
+    let (mut lit_n, mut false_shadow, mut missed) = (0usize, 0usize, 0usize);
+    for j in 0..h {
+        for i in 0..w {
+            let pix = j * w + i;
+            if !all_within(w, h, i, j, 2, mesh) || !cast.sampled[pix] {
+                continue;
+            }
+            let (p, q) = (lit.hit_p[pix], shadowed.hit_p[pix]);
+            if p[3] != 1.0 || q[3] != 1.0 {
+                continue;
+            }
+            let d = camera_dir(&r, pix as u32);
+            let t = cast.depth[pix];
+            let pm = [0, 1, 2].map(|a| view.eye[a] + t * d[a]);
+            let pd = ((0..3).map(|a| (p[a] - view.eye[a]).powi(2)).sum::<f32>()).sqrt();
+            if ((pd - t) as f64).abs() > spacing {
+                continue;
+            }
+            let to_l = [0, 1, 2].map(|a| view.light[a] - pm[a]);
+            let dist = (to_l.iter().map(|x| x * x).sum::<f32>()).sqrt();
+            let l = to_l.map(|x| x / dist);
+            let n = cast.normal[pix];
+            if n[0] * l[0] + n[1] * l[1] + n[2] * l[2] < 0.2 {
+                continue;
+            }
+            s.compared += 1;
+            let off = 0.5 * spacing as f32;
+            let start = [0, 1, 2].map(|a| pm[a] + off * n[a]);
+            let blocked = bvh.intersect(start, l, 0.0, dist).is_some();
+            let dark = luminance(shadowed.rgba[pix]) < luminance(lit.rgba[pix]) - 0.02;
+            if blocked {
+                s.mesh_shadowed += 1;
+                if !dark {
+                    missed += 1;
+                }
+            } else {
+                lit_n += 1;
+                if dark {
+                    false_shadow += 1;
+                }
+            }
+        }
+    }
+    s.false_shadow = false_shadow as f64 / lit_n.max(1) as f64;
+    s.missed_shadow = missed as f64 / s.mesh_shadowed.max(1) as f64;
+    s
+}
