@@ -1,6 +1,7 @@
 //! A deterministic, structure-aware mutation fuzzer of the readers, run by
 //! stable `cargo test` (no nightly, no `cargo fuzz`): every reader is fed
-//! from bytes (`nrrd::read_bytes`, `nifti::read_bytes`, `raw::read_bytes`,
+//! from bytes (`nrrd::read_bytes`, `nifti::read_bytes`, `mha::read_bytes`,
+//! `vtk::read_bytes`, `tif::read_bytes`, `raw::read_bytes`,
 //! `cloud::read_bytes`), so no file is written per input.
 //!
 //! Per input it checks: no panic (caught, counted, the input saved), time
@@ -21,7 +22,7 @@
 use pss_core::{DType, Volume};
 use pss_io::nrrd::{self, Encoding};
 use pss_io::raw::RawOptions;
-use pss_io::{cloud, mha, nifti, raw, InputError};
+use pss_io::{cloud, mha, nifti, raw, tif, vtk, InputError};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::io::Write;
@@ -49,6 +50,7 @@ thread_local! {
 const NAMES: &[&str] = &[
     "nrrd",
     "nifti",
+    "mha",
     "raw",
     "ply_ascii",
     "ply_le",
@@ -57,6 +59,9 @@ const NAMES: &[&str] = &[
     "obj",
     "xyz",
     "nhdr",
+    "vti",
+    "vtk",
+    "tiff",
 ];
 /// Which target and iteration runs now (for the abort messages).
 static TARGET: AtomicUsize = AtomicUsize::new(usize::MAX);
@@ -231,6 +236,20 @@ const WORDS: &[&str] = &[
     "NOFF",
     "v",
     "vn",
+    "format=\"appended\"",
+    "format=\"binary\"",
+    "format=\"ascii\"",
+    "header_type=\"UInt64\"",
+    "byte_order=\"BigEndian\"",
+    "compressor=\"vtkZLibDataCompressor\"",
+    "NumberOfComponents=\"3\"",
+    "offset=\"4294967295\"",
+    "type=\"Float64\"",
+    "type=\"Int64\"",
+    "/>",
+    "BINARY",
+    "ASCII",
+    "unsigned_short",
     "#",
     ",",
     "\n",
@@ -285,6 +304,17 @@ const LINES: &[&str] = &[
     "1 2 3 0 0 1 10 20 30\n",
     "v 1e39 0 0\n",
     "vn 0 0 0\n",
+    "<Piece Extent=\"0 1 0 1 0 1\">\n",
+    "<DataArray type=\"UInt8\" format=\"ascii\">1 2 3</DataArray>\n",
+    "<AppendedData encoding=\"base64\">_AAAA\n",
+    "<!-- -->\n",
+    "<ImageData WholeExtent=\"0 99999 0 99999 0 99999\">\n",
+    "DIMENSIONS 65536 65536 65536\n",
+    "POINT_DATA 12\n",
+    "SCALARS v double\n",
+    "LOOKUP_TABLE default\n",
+    "DATASET POLYDATA\n",
+    "CELL_DATA 2\n",
 ];
 
 /// NIfTI-1 header fields: offset and kind (2: i16, 4: f32).
@@ -730,6 +760,184 @@ fn mha_seeds() -> Vec<Vec<u8>> {
     out
 }
 
+/// VTK XML ImageData seeds: ascii, base64 (UInt32 and big-endian UInt64
+/// size headers), zlib blocks, raw and base64 appended data, a flipped axis;
+/// and legacy `.vtk` STRUCTURED_POINTS, ascii and binary.
+fn vtk_seeds(legacy: bool) -> Vec<Vec<u8>> {
+    let b64 = |b: &[u8]| -> String {
+        const A: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+        let mut s = String::new();
+        for c in b.chunks(3) {
+            let v = (c[0] as u32) << 16
+                | (*c.get(1).unwrap_or(&0) as u32) << 8
+                | *c.get(2).unwrap_or(&0) as u32;
+            for i in 0..4 {
+                s.push(if i <= c.len() {
+                    A[(v >> (18 - 6 * i) & 63) as usize] as char
+                } else {
+                    '='
+                });
+            }
+        }
+        s
+    };
+    let zlib = |b: &[u8]| {
+        let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+        e.write_all(b).unwrap();
+        e.finish().unwrap()
+    };
+    let mut out = Vec::new();
+    for (i, (t, name, legacy_name)) in [
+        (DType::U8, "UInt8", "unsigned_char"),
+        (DType::I16, "Int16", "short"),
+        (DType::F32, "Float32", "float"),
+        (DType::F64, "Float64", "double"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let v = small([3, 2, 2], i);
+        if legacy {
+            let mut data = Vec::new();
+            for &x in &v.data {
+                t.encode(x, true, &mut data);
+            }
+            let head = |fmt: &str| {
+                format!("# vtk DataFile Version 3.0\nseed\n{fmt}\nDATASET STRUCTURED_POINTS\nDIMENSIONS 3 2 2\nSPACING 0.5 1 -2\nORIGIN 1.5 -2 0\nPOINT_DATA 12\nSCALARS v {legacy_name} 1\nLOOKUP_TABLE default\n")
+            };
+            out.push([head("BINARY").as_bytes(), &data, b"\n"].concat());
+            let text: String = v.data.iter().map(|x| format!("{x} ")).collect();
+            out.push((head("ASCII") + &text + "\n").into_bytes());
+            continue;
+        }
+        let big = i % 2 == 1;
+        let mut data = Vec::new();
+        for &x in &v.data {
+            t.encode(x, big, &mut data);
+        }
+        let n = data.len();
+        let word = |w: u64, wide: bool| -> Vec<u8> {
+            match (wide, big) {
+                (false, false) => (w as u32).to_le_bytes().to_vec(),
+                (false, true) => (w as u32).to_be_bytes().to_vec(),
+                (true, false) => w.to_le_bytes().to_vec(),
+                (true, true) => w.to_be_bytes().to_vec(),
+            }
+        };
+        let doc = |file: &str, array: &str, body: &str, tail: &str| {
+            format!(
+                "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"1.0\" byte_order=\"{}\" {file}>\n  <ImageData WholeExtent=\"1 3 0 1 0 1\" Origin=\"1.5 -2 0\" Spacing=\"0.5 1 2\" Direction=\"1 0 0 0 {} 0 0 0 1\">\n  <Piece Extent=\"1 3 0 1 0 1\">\n    <PointData Scalars=\"v\">\n      <DataArray type=\"{name}\" Name=\"v\" {array}>{body}</DataArray>\n    </PointData>\n  </Piece>\n  </ImageData>\n{tail}</VTKFile>\n",
+                if big { "BigEndian" } else { "LittleEndian" },
+                if i == 2 { -1 } else { 1 },
+            )
+        };
+        let text: String = v.data.iter().map(|x| format!("{x} ")).collect();
+        out.push(doc("", "format=\"ascii\"", &text, "").into_bytes());
+        let wide = i >= 2;
+        let ht = if wide {
+            "header_type=\"UInt64\""
+        } else {
+            "header_type=\"UInt32\""
+        };
+        let sized = [word(n as u64, wide), data.clone()].concat();
+        out.push(doc(ht, "format=\"binary\"", &b64(&sized), "").into_bytes());
+        // zlib: two blocks, the header encoded apart from the blocks as VTK does
+        let half = n / 2;
+        let (z0, z1) = (zlib(&data[..half]), zlib(&data[half..]));
+        let mut zh = Vec::new();
+        for w in [
+            2,
+            half as u64,
+            (n - half) as u64,
+            z0.len() as u64,
+            z1.len() as u64,
+        ] {
+            zh.extend(word(w, wide));
+        }
+        let zfile = format!("{ht} compressor=\"vtkZLibDataCompressor\"");
+        out.push(
+            doc(
+                &zfile,
+                "format=\"binary\"",
+                &(b64(&zh) + &b64(&[z0, z1].concat())),
+                "",
+            )
+            .into_bytes(),
+        );
+        // appended raw (at an offset) and base64
+        let raw = doc(
+            ht,
+            "format=\"appended\" offset=\"2\"",
+            "",
+            "  <AppendedData encoding=\"raw\">\n   _",
+        );
+        let raw = raw.strip_suffix("</VTKFile>\n").unwrap();
+        out.push(
+            [
+                raw.as_bytes(),
+                b"xx",
+                &sized,
+                b"\n  </AppendedData>\n</VTKFile>\n",
+            ]
+            .concat(),
+        );
+        out.push(
+            doc(
+                ht,
+                "format=\"appended\" offset=\"0\"",
+                "",
+                &format!(
+                    "  <AppendedData encoding=\"base64\">\n   _{}\n  </AppendedData>\n",
+                    b64(&sized)
+                ),
+            )
+            .into_bytes(),
+        );
+    }
+    out
+}
+
+/// TIFF seeds (the `tiff` crate's encoder): multi-page stacks of 8-, 16- and
+/// 32-bit integers and floats, uncompressed, LZW, Deflate and PackBits, one
+/// with ImageJ's spacing metadata.
+fn tiff_seeds() -> Vec<Vec<u8>> {
+    use tiff::encoder::{colortype, Compression, DeflateLevel, Rational, TiffEncoder};
+    let mut out = Vec::new();
+    macro_rules! stack {
+        ($ct:ty, $t:ty, $comp:expr, $imagej:expr) => {{
+            let mut buf = std::io::Cursor::new(Vec::new());
+            let mut enc = TiffEncoder::new(&mut buf).unwrap().with_compression($comp);
+            for k in 0..3usize {
+                let data: Vec<$t> = (0..12).map(|i| ((i * 7 + k * 3) % 121) as $t).collect();
+                let mut img = enc.new_image::<$ct>(4, 3).unwrap();
+                if $imagej {
+                    img.encoder()
+                        .write_tag(
+                            tiff::tags::Tag::ImageDescription,
+                            "ImageJ=1.54f\nimages=3\nslices=3\nunit=um\nspacing=2.5\nloop=false\n",
+                        )
+                        .unwrap();
+                    img.x_resolution(Rational { n: 2, d: 1 });
+                    img.y_resolution(Rational { n: 4, d: 3 });
+                }
+                img.write_data(&data).unwrap();
+            }
+            out.push(buf.into_inner());
+        }};
+    }
+    stack!(colortype::Gray8, u8, Compression::Uncompressed, true);
+    stack!(colortype::Gray16, u16, Compression::Lzw, false);
+    stack!(colortype::GrayI16, i16, Compression::Packbits, false);
+    stack!(
+        colortype::Gray32Float,
+        f32,
+        Compression::Deflate(DeflateLevel::Fast),
+        false
+    );
+    stack!(colortype::GrayI8, i8, Compression::Uncompressed, false);
+    out
+}
+
 /// Raw seeds: the samples, and the options that describe them.
 fn raw_seeds() -> Vec<(Vec<u8>, RawOptions)> {
     let mut out = Vec::new();
@@ -861,6 +1069,9 @@ fn text_seeds(ext: &str) -> Vec<Vec<u8>> {
 
 fn check_err(e: &InputError) -> Result<(), String> {
     let s = e.to_string();
+    if std::env::var("PSS_FUZZ_DEBUG").is_ok() {
+        eprintln!("DEBUG {s}");
+    }
     if e.msg.is_empty() || s.contains('\n') {
         return Err(format!("error is not one clear line: {s:?}"));
     }
@@ -1238,6 +1449,22 @@ fn targets() -> Vec<Target> {
         }
         check_volume(&p, raw::read_bytes(&p, b, &o))
     };
+    let vtk_read = |name: &'static str| {
+        move |b: &[u8], rng: &mut Rng| -> Result<bool, String> {
+            if rng.chance(VIA_FILE) {
+                let f = via_file(name, b);
+                return check_volume(&f, vtk::read(&f));
+            }
+            check_volume(&fuzz_path(name), vtk::read_bytes(&fuzz_path(name), b))
+        }
+    };
+    let tiff_read = |b: &[u8], rng: &mut Rng| -> Result<bool, String> {
+        if rng.chance(VIA_FILE) {
+            let f = via_file("f.tif", b);
+            return check_volume(&f, tif::read(&f));
+        }
+        check_volume(&fuzz_path("f.tif"), tif::read_bytes(&fuzz_path("f.tif"), b))
+    };
     vec![
         Target {
             name: "nrrd",
@@ -1304,6 +1531,24 @@ fn targets() -> Vec<Target> {
             kind: Kind::Text,
             seeds: nhdr_seeds(),
             read: Box::new(nhdr),
+        },
+        Target {
+            name: "vti",
+            kind: Kind::Text,
+            seeds: vtk_seeds(false),
+            read: Box::new(vtk_read("f.vti")),
+        },
+        Target {
+            name: "vtk",
+            kind: Kind::Text,
+            seeds: vtk_seeds(true),
+            read: Box::new(vtk_read("f.vtk")),
+        },
+        Target {
+            name: "tiff",
+            kind: Kind::Raw,
+            seeds: tiff_seeds(),
+            read: Box::new(tiff_read),
         },
     ]
 }
@@ -1386,6 +1631,21 @@ fn fuzz_xyz() {
 #[test]
 fn fuzz_nhdr() {
     fuzz("nhdr");
+}
+
+#[test]
+fn fuzz_vti() {
+    fuzz("vti");
+}
+
+#[test]
+fn fuzz_vtk() {
+    fuzz("vtk");
+}
+
+#[test]
+fn fuzz_tiff() {
+    fuzz("tiff");
 }
 
 /// The allocator's bookkeeping sees a large allocation, and a reader's

@@ -644,8 +644,8 @@ fn progress_bar() -> ProgressBar {
 }
 
 /// Whether `render` and `mesh` read `p` as a volume: raw flags, a volume
-/// extension (`.nrrd`, `.nhdr`, `.nii`, `.mha`, `.mhd`, `.raw`, each
-/// optionally `.gz`), or
+/// extension (`.nrrd`, `.nhdr`, `.nii`, `.mha`, `.mhd`, `.vti`, `.vtk`,
+/// `.tif`, `.tiff`, `.raw`, each optionally `.gz`), a folder (TIFF slices), or
 /// a raw name with dims and type (`x_16x16x16_uint8.bin`); cloud
 /// extensions (`.ply`, `.off`, `.obj`, `.xyz`, `.pts`, `.txt`) are clouds.
 pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
@@ -655,9 +655,12 @@ pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
         .unwrap_or_default();
     let base = lower.strip_suffix(".gz").unwrap_or(&lower);
     if raw.dims.is_some()
-        || [".nrrd", ".nhdr", ".nii", ".mha", ".mhd", ".raw"]
-            .iter()
-            .any(|e| base.ends_with(e))
+        || p.is_dir()
+        || [
+            ".nrrd", ".nhdr", ".nii", ".mha", ".mhd", ".vti", ".vtk", ".tif", ".tiff", ".raw",
+        ]
+        .iter()
+        .any(|e| base.ends_with(e))
     {
         return true;
     }

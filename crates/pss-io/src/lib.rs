@@ -2,12 +2,14 @@
 //!
 //! Readers: [`nrrd`] (attached `.nrrd`, detached `.nhdr`; raw, gzip, ascii),
 //! [`nifti`] (NIfTI-1 `.nii`, `.nii.gz`), [`mha`] (MetaImage `.mha`,
-//! `.mhd` + data file), [`raw`] (headerless, described by
-//! flags or by a name like `engine_256x256x128_uint8.raw`). Every error is an
-//! [`InputError`] naming the file and the problem; sizes in a header are
-//! checked against the data and the available memory before allocating.
-//! Inputs are [`Source`]s: regular files only (folders, FIFOs and devices
-//! are refused unopened), read piece by piece so that no more is read than
+//! `.mhd` + data file), [`vtk`] (VTK `.vti` and legacy `.vtk` images),
+//! [`tif`] (multi-page TIFF, a folder of TIFF slices), [`raw`] (headerless,
+//! described by flags or by a name like `engine_256x256x128_uint8.raw`).
+//! Every error is an [`InputError`] naming the file and the problem; sizes
+//! in a header are checked against the data and the available memory
+//! before allocating. Inputs are [`Source`]s: regular files only (folders,
+//! FIFOs and devices are refused unopened; a folder given as a volume is
+//! read by [`tif`] as TIFF slices, each a regular file), read piece by piece so that no more is read than
 //! the header needs; each reader also has a `read_bytes` entry for bytes in
 //! memory (the fuzzer, `tests/fuzz.rs`). Degenerate geometry (spacing not
 //! finite and positive, an origin not finite) is refused by
@@ -30,6 +32,8 @@ pub mod preview;
 pub mod raw;
 pub mod sink;
 pub mod text;
+pub mod tif;
+pub mod vtk;
 
 use pss_core::{PackedVolume, Volume};
 use std::path::{Path, PathBuf};
@@ -66,7 +70,8 @@ pub struct WriteError {
 }
 
 /// Reads a volume, choosing the reader by the file name: `.nrrd`/`.nhdr`,
-/// `.nii`/`.nii.gz`, `.mha`/`.mhd`, otherwise raw (flags or a name with dims and type).
+/// `.nii`/`.nii.gz`, `.mha`/`.mhd`, `.vti`/`.vtk`, `.tif`/`.tiff` (or a
+/// folder of TIFF slices), otherwise raw (flags or a name with dims and type).
 /// Only regular files are read; the volume's geometry is checked
 /// ([`check_geometry`]) whichever reader made it.
 pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, InputError> {
@@ -94,6 +99,10 @@ pub fn read_volume_packed(
         nifti::read_packed(path)
     } else if name.ends_with(".mha") || name.ends_with(".mhd") {
         mha::read_packed(path)
+    } else if name.ends_with(".vti") || name.ends_with(".vtk") {
+        vtk::read_packed(path)
+    } else if name.ends_with(".tif") || name.ends_with(".tiff") || path.is_dir() {
+        tif::read_packed(path)
     } else {
         raw::read_packed(path, raw_opts)
     }?;
