@@ -233,7 +233,7 @@ fn splat_discs_lie_in_the_tangent_plane_wound_along_the_normal() {
             let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             assert!(along.abs() < 1e-5, "off the tangent plane");
             assert!(
-                v as usize % k == 0 || (len / pts.radius[i] - 1.0).abs() < 1e-4,
+                (v as usize).is_multiple_of(k) || (len / pts.radius[i] - 1.0).abs() < 1e-4,
                 "rim at the radius"
             );
         }

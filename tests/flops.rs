@@ -1,7 +1,7 @@
-//! FLOPs counted through the CPU twins (`pss_core::cpu::flops`). The
-//! counters are process-global, so this test has a binary of its own: no
-//! other test's twins can run while it counts (issue 10: it shared one with
-//! the parity tests, whose work a machine with more cores could count).
+//! FLOPs counted through the CPU twins (`pss_core::cpu::flops`). A count
+//! runs on a thread pool of its own and counts only its threads' work, so
+//! twins running at the same time elsewhere (other tests of a binary) do
+//! not leak into it (issue 10: the counters were process-global).
 
 use pss_core::candidates::Candidates;
 use pss_core::{cpu, weights, Params};
@@ -37,4 +37,26 @@ fn flops_are_counted_through_the_twins() {
     let (_, zero) = cpu::flops::count(|| ());
     cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
     assert_eq!(zero, cpu::flops::Counts::default());
+    // twins busy on other threads while a count runs are not counted
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let counts = std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| {
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    cpu::predict_one(&c, &params, xyz(w.pos[1]), xyz(w.nrm[1]));
+                }
+            });
+        }
+        let counts: Vec<_> = (0..20)
+            .map(|_| {
+                cpu::flops::count(|| cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]))).1
+            })
+            .collect();
+        // the busy threads stop before any assertion (the scope waits for them)
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        counts
+    });
+    for again in counts {
+        assert_eq!(again, one, "work on other threads leaked into the count");
+    }
 }

@@ -97,7 +97,8 @@ fn implicit_meshes_of_clouds_are_watertight_with_the_right_genus() {
             torus.push([rr * u.cos(), rr * u.sin(), small * v.sin()], None, None);
         }
     }
-    let mut cases = vec![("torus".to_string(), torus, 2i64 - 2 * 1)];
+    // Euler characteristic 2 - 2 g, genus 1
+    let mut cases = vec![("torus".to_string(), torus, 0i64)];
     for (name, genus) in [("horse_48485v.ply", 0i64), ("kitten_5210p_normals.xyz", 1)] {
         let p = cache.join(name);
         assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());

@@ -269,10 +269,13 @@ fn adaptive_h_projects_a_cloud_whose_density_varies_tenfold() {
     for (n, upper, seed) in [(dense, true, 11u64), (sparse, false, 12)] {
         let spacing = (2.0 * std::f64::consts::PI / n as f64).sqrt();
         let half = noisy_sphere(2 * n, 1.0, [0.0; 3], 0.0, 0);
-        let mut k = 0u64;
-        for p in half.pos.iter().filter(|p| (p[1] > 0.0) == upper) {
-            let e = 0.3 * spacing * pss_core::synth::gaussian(seed, k);
-            k += 1;
+        for (k, p) in half
+            .pos
+            .iter()
+            .filter(|p| (p[1] > 0.0) == upper)
+            .enumerate()
+        {
+            let e = 0.3 * spacing * pss_core::synth::gaussian(seed, k as u64);
             cloud.push(p.map(|x| (x as f64 * (1.0 + e)) as f32), None, None);
         }
     }

@@ -21,8 +21,11 @@ fn options(refine: bool) -> ExtractOptions {
     }
 }
 
-/// (rms, p99, normal p95) of the corrector and of the refinement, and MC's rms.
-fn measure(spec: &Spec, backend: &Backend) -> ((f64, f64, f64), (f64, f64, f64), f64, usize) {
+/// rms, p99 and normal p95 of a set of points.
+type Errors = (f64, f64, f64);
+
+/// The errors of the corrector and of the refinement, MC's rms, and the points.
+fn measure(spec: &Spec, backend: &Backend) -> (Errors, Errors, f64, usize) {
     let vol = spec.sample();
     let unit = vol.voxel_unit();
     let corr = extract(&vol, &options(false), backend, &|_, _, _| {}).unwrap();

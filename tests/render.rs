@@ -180,8 +180,8 @@ struct Xf {
 
 impl Xf {
     fn new(angle_deg: f64, scale: f64) -> Xf {
-        let (x, y, z) = (0.48, -0.6, 0.64);
-        let l = (x * x + y * y + z * z as f64).sqrt();
+        let (x, y, z) = (0.48f64, -0.6, 0.64);
+        let l = (x * x + y * y + z * z).sqrt();
         let (x, y, z) = (x / l, y / l, z / l);
         let (s, c) = angle_deg.to_radians().sin_cos();
         let t = 1.0 - c;

@@ -144,7 +144,12 @@ fn main() -> ExitCode {
         Command::Mesh(a) => cmd::mesh(a),
         Command::Bench(a) => bench::run(a),
     };
-    let result = result.and_then(|()| Ok(batch.map(|b| b.commit()).transpose()?.unwrap_or(())));
+    let result = result.and_then(|()| {
+        if let Some(b) = batch {
+            b.commit()?;
+        }
+        Ok(())
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -178,10 +178,10 @@ fn nan_voxels_are_missing_and_counted() {
     for k in 0..n {
         for j in 0..n {
             for i in 0..n {
-                let r = (((i as f32 - 11.5).powi(2)
+                let r = ((i as f32 - 11.5).powi(2)
                     + (j as f32 - 11.5).powi(2)
-                    + (k as f32 - 11.5).powi(2)) as f32)
-                    .sqrt();
+                    + (k as f32 - 11.5).powi(2))
+                .sqrt();
                 let v = if i == 3 && j % 2 == 0 {
                     f32::NAN
                 } else {

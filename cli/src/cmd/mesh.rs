@@ -220,7 +220,7 @@ fn finish_mesh(
     let mesh_s = t.elapsed().as_secs_f64();
     let q = m.quality();
     for o in &a.output {
-        pss_io::meshio::write_mesh(o, &m)?;
+        pss_io::meshio::write_mesh(o, m)?;
     }
     let r = q.edges;
     write_stats(

@@ -91,7 +91,7 @@ pub fn probe() -> u32 {
         let mut n: cl_sys::cl_uint = 0;
         // SAFETY: querying only the count, with a valid out pointer.
         let rc = unsafe { cl_sys::clGetPlatformIDs(0, std::ptr::null_mut(), &mut n) };
-        if rc == cl_sys::CL_SUCCESS as i32 {
+        if rc == cl_sys::CL_SUCCESS {
             n
         } else {
             0
@@ -196,7 +196,7 @@ impl Runtime {
             .into_iter()
             .find(|(_, _, i)| {
                 want.as_ref()
-                    .map_or(true, |f| i.label().to_lowercase().contains(f))
+                    .is_none_or(|f| i.label().to_lowercase().contains(f))
             })
             .ok_or_else(|| ClError::NoDevice(filter.unwrap_or("").to_string()))?;
         Runtime::on(p, d, i)

@@ -401,10 +401,7 @@ impl<'r> RenderStages<'r> {
 
     /// Runs `point_frame` over every sample (the frames stay on the device)
     /// and returns copies of them.
-    pub fn point_frame(
-        &self,
-        hint: &[[f32; 4]],
-    ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
+    pub fn point_frame(&self, hint: &[[f32; 4]]) -> Result<pss_core::Float4Pair, ClError> {
         let e = self.rt.err();
         let n = self.n;
         assert_eq!(hint.len(), n);

@@ -27,8 +27,8 @@ mod volume;
 pub mod weights;
 
 pub use params::{
-    cloud_params_layout, params_layout, render_params_layout, CloudParams, Params, RenderParams,
-    REFLECT, SHADOWS,
+    cloud_params_layout, params_layout, render_params_layout, CloudParams, Float4Pair, Params,
+    RenderParams, REFLECT, SHADOWS,
 };
 pub use points::{Cloud, PointSet, DEFAULT_COLOR};
 pub use volume::{DType, PackedVolume, Volume, VolumeSource};

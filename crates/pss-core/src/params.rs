@@ -52,6 +52,11 @@ pub fn params_layout() -> [i32; 11] {
     ]
 }
 
+/// Two float4 arrays as a kernel writes them: positions (`.w` the distance
+/// moved) and normals (`.w` the validity flag), or a sample's frame (normal
+/// and polynomial).
+pub type Float4Pair = (Vec<[f32; 4]>, Vec<[f32; 4]>);
+
 /// Parameters of the point-cloud kernels: the uniform grid and the PSS.
 ///
 /// Keep in sync with `kernels-cl/common/types.h`; checked by `layout_cloud_params`.

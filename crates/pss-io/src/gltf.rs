@@ -578,19 +578,6 @@ pub(crate) fn percent_encode(name: &[u8]) -> String {
     s
 }
 
-#[cfg(test)]
-mod uri_tests {
-    #[test]
-    fn buffer_uris_are_percent_encoded() {
-        let u = super::bin_uri(std::path::Path::new("/x/a #1%20x?ö.gltf"), false).unwrap();
-        assert_eq!(u, "a%20%231%2520x%3F%C3%B6.bin");
-        assert_eq!(
-            super::bin_uri(std::path::Path::new("plain_name-1.gltf"), false).unwrap(),
-            "plain_name-1.bin"
-        );
-    }
-}
-
 /// The document: attributes one after another in the buffer, then indices.
 fn document(
     kind: GltfKind,
@@ -752,4 +739,17 @@ pub fn write_mesh(path: &Path, mesh: &pss_core::mesh::Mesh) -> Result<(), WriteE
     s.points = mesh.pos.len();
     s.mesh_indices = 3 * mesh.tri.len();
     s.finish()
+}
+
+#[cfg(test)]
+mod uri_tests {
+    #[test]
+    fn buffer_uris_are_percent_encoded() {
+        let u = super::bin_uri(std::path::Path::new("/x/a #1%20x?ö.gltf"), false).unwrap();
+        assert_eq!(u, "a%20%231%2520x%3F%C3%B6.bin");
+        assert_eq!(
+            super::bin_uri(std::path::Path::new("plain_name-1.gltf"), false).unwrap(),
+            "plain_name-1.bin"
+        );
+    }
 }

@@ -475,7 +475,7 @@ pub fn check_memory(what: &str, bytes: u128) -> Result<(), String> {
 /// Checks dims before anything is allocated: the voxel count must not
 /// overflow, and the decoded volume (f32) plus the raw samples must fit.
 pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<usize, InputError> {
-    if dims.iter().any(|&d| d == 0) {
+    if dims.contains(&0) {
         return Err(InputError::new(
             path,
             format!("dims {}x{}x{} contain a zero", dims[0], dims[1], dims[2]),

@@ -451,7 +451,7 @@ fn truncated(path: &Path, want: u64, got: u64) -> InputError {
     )
 }
 
-/// How [`write`] stores the samples.
+/// How [`write()`] stores the samples.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Encoding {
     Raw,

@@ -127,12 +127,13 @@ mod tests {
         };
         let v = sample(&vol, [12.5, 0.7, 0.3]);
         assert!((v - 3.75).abs() < 1e-9, "{v}");
-        let mut pts = PointSet::default();
-        pts.pos = vec![[10.0, 0.0, 0.0], [16.0, 2.0, 1.0]];
-        pts.nrm = vec![[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]];
-        pts.color = vec![[0; 3]; 2];
-        pts.quality = vec![0.0, 1.0];
-        pts.radius = vec![1.0; 2];
+        let mut pts = PointSet {
+            pos: vec![[10.0, 0.0, 0.0], [16.0, 2.0, 1.0]],
+            nrm: vec![[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]],
+            color: vec![[0; 3]; 2],
+            quality: vec![0.0, 1.0],
+            radius: vec![1.0; 2],
+        };
         let range = vol.value_range().unwrap();
         apply(
             &mut pts,

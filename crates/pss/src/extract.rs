@@ -228,6 +228,7 @@ pub struct Extraction {
 }
 
 /// Runs one stage over all items in chunks, on the backend.
+#[allow(clippy::too_many_arguments)]
 fn run_stage(
     backend: &Backend,
     stages: Option<&VolumeStages>,
@@ -237,7 +238,7 @@ fn run_stage(
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     progress: &dyn Fn(&str, usize, usize),
-) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
+) -> Result<pss_core::Float4Pair, ClError> {
     let n = pos.len();
     let mut out_p = vec![[0f32; 4]; n];
     let mut out_n = vec![[0f32; 4]; n];

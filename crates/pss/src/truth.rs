@@ -75,7 +75,7 @@ pub fn thin_half(pos: &[[f32; 3]], k: usize, axis: usize) -> Vec<[f32; 3]> {
         .enumerate()
         .filter(|(i, p)| {
             let hash = (*i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32;
-            p[axis] < median || hash % k as u64 == 0
+            p[axis] < median || hash.is_multiple_of(k as u64)
         })
         .map(|(_, p)| *p)
         .collect()
@@ -217,7 +217,7 @@ pub fn compare(
             if mesh(pix) {
                 s.mesh_pixels += 1;
             }
-            if let Some(_) = pd {
+            if pd.is_some() {
                 hits += 1;
                 if luminance(frame.rgba[pix]) < NEAR_BLACK {
                     black += 1;

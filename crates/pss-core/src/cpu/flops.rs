@@ -6,13 +6,28 @@
 //! counts all 8 lanes, since the device executes them). The twins run the
 //! same blocks the same number of times as the kernels (the parity tests
 //! check that they compute the same), so a counted twin run gives the
-//! kernel's FLOPs per item. Counting is off unless [`count`] is running.
+//! kernel's FLOPs per item. Counting is off except on the threads of a
+//! [`count`] call: its closure runs in a thread pool of its own, whose
+//! threads alone add to the counts, so twins running at the same time on
+//! other threads (other tests of the same binary) are not counted.
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
 
-static ON: AtomicBool = AtomicBool::new(false);
+thread_local! {
+    /// Set on the threads of the running [`count`]'s pool.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+/// One [`count`] at a time: the totals are shared by its pool's threads.
+static LOCK: Mutex<()> = Mutex::new(());
 static EXECUTED: AtomicU64 = AtomicU64::new(0);
 static USEFUL: AtomicU64 = AtomicU64::new(0);
+
+#[inline(always)]
+fn counting() -> bool {
+    COUNTING.with(|c| c.get())
+}
 
 /// Operations counted by [`count`]: `executed` counts every lane of a float8
 /// step (the device runs them all); `useful` only the lanes that hold a
@@ -26,7 +41,7 @@ pub struct Counts {
 /// Adds `n` operations of scalar code when counting is on.
 #[inline(always)]
 pub fn add(n: u64) {
-    if ON.load(Ordering::Relaxed) {
+    if counting() {
         EXECUTED.fetch_add(n, Ordering::Relaxed);
         USEFUL.fetch_add(n, Ordering::Relaxed);
     }
@@ -36,20 +51,27 @@ pub fn add(n: u64) {
 /// which hold a neighbour.
 #[inline(always)]
 pub fn add_lanes(per_lane: u64, active: u64) {
-    if ON.load(Ordering::Relaxed) {
+    if counting() {
         EXECUTED.fetch_add(8 * per_lane, Ordering::Relaxed);
         USEFUL.fetch_add(active * per_lane, Ordering::Relaxed);
     }
 }
 
-/// Runs `f` with counting on; returns its result and the operations counted.
-/// Not reentrant: one count at a time in a process.
-pub fn count<R>(f: impl FnOnce() -> R) -> (R, Counts) {
+/// Runs `f` with counting on, in a thread pool of its own (as many threads
+/// as rayon's global pool; the twins' parallel loops run on it); returns its
+/// result and the operations counted on that pool. Calls from several
+/// threads take turns.
+pub fn count<R: Send>(f: impl FnOnce() -> R + Send) -> (R, Counts) {
+    let _turn = LOCK.lock().unwrap_or_else(|e| e.into_inner());
     EXECUTED.store(0, Ordering::SeqCst);
     USEFUL.store(0, Ordering::SeqCst);
-    ON.store(true, Ordering::SeqCst);
-    let r = f();
-    ON.store(false, Ordering::SeqCst);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(rayon::current_num_threads())
+        .start_handler(|_| COUNTING.with(|c| c.set(true)))
+        .build()
+        .expect("a thread pool for counting FLOPs");
+    let r = pool.install(f);
+    drop(pool);
     let c = Counts {
         executed: EXECUTED.swap(0, Ordering::SeqCst),
         useful: USEFUL.swap(0, Ordering::SeqCst),

@@ -112,7 +112,8 @@ pub fn ray_poly(o: Vec3, d: Vec3, q: Vec3, n: Vec3, c: Vec4, inv_h: f32, s_min: 
 }
 
 /// The nearest root beyond `s_min` inside the ball of squared radius `b2`
-/// around `q`; infinity when none.
+/// around `q`; infinity when none. (The kernel's arguments, one for one.)
+#[allow(clippy::too_many_arguments)]
 pub fn ray_poly_in_ball(
     o: Vec3,
     d: Vec3,
