@@ -224,7 +224,7 @@ impl Runtime {
         let program = Program::builder()
             .src(program_source())
             .devices(d)
-            .cmplr_opt("-cl-std=CL1.2")
+            .cmplr_opt("-cl-std=CL1.2 -cl-kernel-arg-info")
             .build(&context)
             .map_err(|e| ClError::Build {
                 device: label.clone(),
@@ -245,7 +245,7 @@ impl Runtime {
         Program::builder()
             .src(src)
             .devices(self.queue.device())
-            .cmplr_opt("-cl-std=CL1.2")
+            .cmplr_opt("-cl-std=CL1.2 -cl-kernel-arg-info")
             .build(&context)
             .map(|_| ())
             .map_err(|e| ClError::Build {

@@ -10,6 +10,66 @@ use pss_core::{CloudParams, Params, RenderParams};
 /// lets the caller report progress between launches.
 pub const CHUNK: usize = 1 << 16;
 
+/// Builds kernel `$name` of the runtime's program with `$global` work items
+/// (work groups of [`LOCAL_SIZE`]) and its arguments named as in the
+/// kernel's source, in order (`name = value`). The names are checked against
+/// the device's ([`check_arg_names`]), so a host list out of step with the
+/// source fails here, naming both, instead of running with arguments in the
+/// wrong places; later calls set arguments by name (`set_arg("count", n)`).
+macro_rules! kernel {
+    ($rt:expr, $name:expr, $global:expr, [$($arg:ident = $val:expr),* $(,)?]) => {{
+        let rt: &Runtime = $rt;
+        let mut b = Kernel::builder();
+        b.program(&rt.program)
+            .name($name)
+            .queue(rt.queue.clone())
+            .global_work_size($global)
+            .local_work_size(LOCAL_SIZE);
+        $( b.arg_named(stringify!($arg), $val); )*
+        match b.build() {
+            Ok(k) => check_arg_names(rt, &k, $name, &[$(stringify!($arg)),*]).map(|()| k),
+            Err(err) => Err((rt.err())(err)),
+        }
+    }};
+}
+
+/// Refuses a kernel whose source names its arguments other than `host`
+/// does, in number or order (clGetKernelArgInfo: the program is built with
+/// `-cl-kernel-arg-info`).
+pub fn check_arg_names(
+    rt: &Runtime,
+    k: &Kernel,
+    kernel: &str,
+    host: &[&str],
+) -> Result<(), ClError> {
+    use ocl::enums::{KernelArgInfo, KernelArgInfoResult};
+    let e = rt.err();
+    let n = k.num_args().map_err(&e)?;
+    let mut device = Vec::with_capacity(n as usize);
+    for i in 0..n {
+        match k.arg_info(i, KernelArgInfo::Name).map_err(&e)? {
+            KernelArgInfoResult::Name(s) => device.push(s.trim_end_matches('\0').to_string()),
+            other => {
+                return Err(ClError::Ocl {
+                    device: rt.info.label(),
+                    msg: format!("kernel {kernel}: argument {i} has no name ({other:?})"),
+                })
+            }
+        }
+    }
+    if device.iter().map(String::as_str).ne(host.iter().copied()) {
+        return Err(ClError::Ocl {
+            device: rt.info.label(),
+            msg: format!(
+                "kernel {kernel}: the host passes ({}) but the source declares ({})",
+                host.join(", "),
+                device.join(", ")
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// A read-only device copy of `data` (at least one element, so that empty
 /// inputs still make a valid buffer).
 fn upload<T: ocl::OclPrm + Default>(q: &ocl::Queue, data: &[T]) -> ocl::Result<Buffer<T>> {
@@ -46,6 +106,11 @@ struct CandBuffers {
 }
 
 fn upload_candidates(q: &ocl::Queue, c: &Candidates) -> ocl::Result<CandBuffers> {
+    // the arrays the kernels index hold what `grid` and the cells say
+    let cells = (c.dims[0] * c.dims[1] * c.dims[2]) as usize;
+    assert_eq!(c.cells.len(), pss_core::candidates::CELL_WORDS * cells + 1);
+    assert_eq!(c.soa.len(), 4 * c.stride);
+    assert!(c.cells.last().copied().unwrap_or(0) as usize <= c.stride);
     let [a, b, z, w] = c.grid();
     Ok(CandBuffers {
         soa: upload(q, &c.soa)?,
@@ -73,26 +138,27 @@ impl<'r> VolumeStages<'r> {
         let params = upload_params(&q, params).map_err(&e)?;
         let cands = upload_candidates(&q, cands).map_err(&e)?;
         let io = ItemBuffers::new(&q).map_err(&e)?;
-        let kernel = |name: &str| {
-            Kernel::builder()
-                .program(&rt.program)
-                .name(name)
-                .queue(q.clone())
-                .global_work_size(CHUNK)
-                .local_work_size(LOCAL_SIZE)
-                .arg(&cands.soa)
-                .arg(&cands.cells)
-                .arg(cands.grid)
-                .arg(&params)
-                .arg(&io.in0)
-                .arg(&io.in1)
-                .arg(&io.out0)
-                .arg(&io.out1)
-                .arg(0u32)
-                .build()
+        // predictor.cl and corrector.cl take the same arguments
+        let kernel = |name: &'static str| {
+            kernel!(
+                rt,
+                name,
+                CHUNK,
+                [
+                    soa = &cands.soa,
+                    cells = &cands.cells,
+                    grid = cands.grid,
+                    P = &params,
+                    pos = &io.in0,
+                    nrm = &io.in1,
+                    out_p = &io.out0,
+                    out_n = &io.out1,
+                    count = 0u32,
+                ]
+            )
         };
-        let predictor = kernel("predictor").map_err(&e)?;
-        let corrector = kernel("corrector").map_err(&e)?;
+        let predictor = kernel("predictor")?;
+        let corrector = kernel("corrector")?;
         Ok(VolumeStages {
             rt,
             params,
@@ -134,7 +200,7 @@ impl<'r> VolumeStages<'r> {
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
         let _ = (&self.params, &self.cands.soa, &self.cands.cells);
-        run_chunk(self.rt, kernel, 8, &self.io, pos, nrm, out_p, out_n)
+        run_chunk(self.rt, kernel, &self.io, pos, nrm, out_p, out_n)
     }
 }
 
@@ -179,22 +245,21 @@ impl<'r> RefineStage<'r> {
         let params = upload_params(&q, params).map_err(&e)?;
         let values = upload_padded(&q, values).map_err(&e)?;
         let io = ItemBuffers::new(&q).map_err(&e)?;
-        let kernel = Kernel::builder()
-            .program(&rt.program)
-            .name("refine")
-            .queue(q.clone())
-            .global_work_size(CHUNK)
-            .local_work_size(LOCAL_SIZE)
-            .arg(&values)
-            .arg(&params)
-            .arg(&io.in0)
-            .arg(&io.in1)
-            .arg(&io.out0)
-            .arg(&io.out1)
-            .arg(0u32)
-            .arg(iso)
-            .build()
-            .map_err(&e)?;
+        let kernel = kernel!(
+            rt,
+            "refine",
+            CHUNK,
+            [
+                v = &values,
+                P = &params,
+                pos = &io.in0,
+                nrm = &io.in1,
+                out_p = &io.out0,
+                out_n = &io.out1,
+                count = 0u32,
+                iso = iso,
+            ]
+        )?;
         Ok(RefineStage {
             rt,
             _params: params,
@@ -212,7 +277,7 @@ impl<'r> RefineStage<'r> {
         out_p: &mut [[f32; 4]],
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
-        run_chunk(self.rt, &self.kernel, 6, &self.io, pos, nrm, out_p, out_n)
+        run_chunk(self.rt, &self.kernel, &self.io, pos, nrm, out_p, out_n)
     }
 }
 
@@ -234,28 +299,32 @@ impl<'r> CloudStages<'r> {
         soa: &[f32],
         start: &[u32],
     ) -> Result<Self, ClError> {
+        // the arrays the kernel indexes hold what the params say
+        let cells = (params.dims[0] * params.dims[1] * params.dims[2]) as usize;
+        let stride = params.dims[3] as usize;
+        assert_eq!(start.len(), cells + 1);
+        assert!(soa.len() >= 3 * stride && start[cells] as usize <= stride);
         let e = rt.err();
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;
         let soa_buf = upload(&q, soa).map_err(&e)?;
         let start_buf = upload(&q, start).map_err(&e)?;
         let io = ItemBuffers::new(&q).map_err(&e)?;
-        let project = Kernel::builder()
-            .program(&rt.program)
-            .name("project")
-            .queue(q.clone())
-            .global_work_size(CHUNK)
-            .local_work_size(LOCAL_SIZE)
-            .arg(&soa_buf)
-            .arg(&start_buf)
-            .arg(&params)
-            .arg(&io.in0)
-            .arg(&io.in1)
-            .arg(&io.out0)
-            .arg(&io.out1)
-            .arg(0u32)
-            .build()
-            .map_err(&e)?;
+        let project = kernel!(
+            rt,
+            "project",
+            CHUNK,
+            [
+                soa = &soa_buf,
+                start = &start_buf,
+                G = &params,
+                pos = &io.in0,
+                hint = &io.in1,
+                out_p = &io.out0,
+                out_n = &io.out1,
+                count = 0u32,
+            ]
+        )?;
         Ok(CloudStages {
             rt,
             _params: params,
@@ -274,7 +343,7 @@ impl<'r> CloudStages<'r> {
         out_p: &mut [[f32; 4]],
         out_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
-        run_chunk(self.rt, &self.project, 7, &self.io, pos, hint, out_p, out_n)
+        run_chunk(self.rt, &self.project, &self.io, pos, hint, out_p, out_n)
     }
 }
 
@@ -313,25 +382,6 @@ impl<'r> RenderStages<'r> {
     ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
-        let ro = flags::MEM_READ_ONLY;
-        let u32s = |data: &[u32], fl| {
-            let d: &[u32] = if data.is_empty() { &[0] } else { data };
-            Buffer::<u32>::builder()
-                .queue(q.clone())
-                .flags(fl)
-                .len(d.len())
-                .copy_host_slice(d)
-                .build()
-        };
-        let f32s = |data: &[f32], fl| {
-            let d: &[f32] = if data.is_empty() { &[0.0; 4] } else { data };
-            Buffer::<f32>::builder()
-                .queue(q.clone())
-                .flags(fl)
-                .len(d.len())
-                .copy_host_slice(d)
-                .build()
-        };
         // every grid's arrays lie inside the concatenations the kernels read
         assert!(!g.is_empty() && g.len() == (g[0].levels[2] as usize).max(1));
         let cells = |l: &CloudParams| (l.dims[0] * l.dims[1] * l.dims[2]) as usize;
@@ -341,13 +391,13 @@ impl<'r> RenderStages<'r> {
         }
         // the cloud's grid (level 0) holds every sample
         let n = start[cells(&g[0])] as usize;
-        let cloud = u32s(bytemuck::cast_slice(g), ro).map_err(&e)?;
-        let render_params = u32s(&[0u32; 28], ro).map_err(&e)?;
-        let soa_b = f32s(soa, ro).map_err(&e)?;
-        let start_b = u32s(start, ro).map_err(&e)?;
-        let balls_b = u32s(balls, ro).map_err(&e)?;
-        let ball_start_b = u32s(ball_start, ro).map_err(&e)?;
-        let colors_b = u32s(colors, ro).map_err(&e)?;
+        let cloud = upload(&q, bytemuck::cast_slice::<CloudParams, u32>(g)).map_err(&e)?;
+        let render_params = upload_params(&q, &RenderParams::default()).map_err(&e)?;
+        let soa_b = upload(&q, soa).map_err(&e)?;
+        let start_b = upload(&q, start).map_err(&e)?;
+        let balls_b = upload(&q, balls).map_err(&e)?;
+        let ball_start_b = upload(&q, ball_start).map_err(&e)?;
+        let colors_b = upload(&q, colors).map_err(&e)?;
         let frames = || {
             Buffer::<f32>::builder()
                 .queue(q.clone())
@@ -358,28 +408,27 @@ impl<'r> RenderStages<'r> {
         let frame_n = frames().map_err(&e)?;
         let frame_c = frames().map_err(&e)?;
         let (image, hit_p, hit_n) = pixel_buffers(&q).map_err(&e)?;
-        let render = Kernel::builder()
-            .program(&rt.program)
-            .name("render")
-            .queue(q.clone())
-            .global_work_size(CHUNK)
-            .local_work_size(LOCAL_SIZE)
-            .arg(&soa_b)
-            .arg(&start_b)
-            .arg(&balls_b)
-            .arg(&ball_start_b)
-            .arg(&frame_n)
-            .arg(&frame_c)
-            .arg(&colors_b)
-            .arg(&cloud)
-            .arg(&render_params)
-            .arg(&image)
-            .arg(&hit_p)
-            .arg(&hit_n)
-            .arg(0u32)
-            .arg(0u32)
-            .build()
-            .map_err(&e)?;
+        let render = kernel!(
+            rt,
+            "render",
+            CHUNK,
+            [
+                soa = &soa_b,
+                start = &start_b,
+                balls = &balls_b,
+                ball_start = &ball_start_b,
+                frame_n = &frame_n,
+                frame_c = &frame_c,
+                colors = &colors_b,
+                G = &cloud,
+                R = &render_params,
+                image = &image,
+                hit_p = &hit_p,
+                hit_n = &hit_n,
+                first = 0u32,
+                count = 0u32,
+            ]
+        )?;
         Ok(RenderStages {
             rt,
             n,
@@ -412,21 +461,20 @@ impl<'r> RenderStages<'r> {
         }
         let q = self.rt.queue.clone();
         let hint_b = upload::<f32>(&q, bytemuck::cast_slice(hint)).map_err(&e)?;
-        let k = Kernel::builder()
-            .program(&self.rt.program)
-            .name("point_frame")
-            .queue(q)
-            .global_work_size(n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE)
-            .local_work_size(LOCAL_SIZE)
-            .arg(&self.soa)
-            .arg(&self.start)
-            .arg(&self.cloud)
-            .arg(&hint_b)
-            .arg(&self.frame_n)
-            .arg(&self.frame_c)
-            .arg(n as u32)
-            .build()
-            .map_err(&e)?;
+        let k = kernel!(
+            self.rt,
+            "point_frame",
+            n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE,
+            [
+                soa = &self.soa,
+                start = &self.start,
+                G = &self.cloud,
+                hint = &hint_b,
+                frame_n = &self.frame_n,
+                frame_c = &self.frame_c,
+                count = n as u32,
+            ]
+        )?;
         // SAFETY: n items read n hints and points and write n frames; the rest return at once.
         unsafe { k.enq().map_err(&e)? };
         self.frame_n
@@ -474,7 +522,6 @@ impl<'r> RenderStages<'r> {
         run_pixels(
             self.rt,
             &self.render,
-            12,
             (&self.image, &self.hit_p, &self.hit_n),
             first,
             image,
@@ -508,39 +555,32 @@ impl<'r> VolumeCast<'r> {
     ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
-        let ro = flags::MEM_READ_ONLY;
         let params = upload_params(&q, params).map_err(&e)?;
         let vol = |d: &[f32]| upload(&q, d);
         let values = vol(values).map_err(&e)?;
         let cands = upload_candidates(&q, cands).map_err(&e)?;
-        let render_params = Buffer::<u32>::builder()
-            .queue(q.clone())
-            .flags(ro)
-            .len(28)
-            .build()
-            .map_err(&e)?;
+        let render_params = upload_params(&q, &RenderParams::default()).map_err(&e)?;
         let (image, hit_p, hit_n) = pixel_buffers(&q).map_err(&e)?;
-        let raycast = Kernel::builder()
-            .program(&rt.program)
-            .name("raycast")
-            .queue(q.clone())
-            .global_work_size(CHUNK)
-            .local_work_size(LOCAL_SIZE)
-            .arg(&values)
-            .arg(&cands.soa)
-            .arg(&cands.cells)
-            .arg(cands.grid)
-            .arg(&params)
-            .arg(&render_params)
-            .arg(iso)
-            .arg(tau)
-            .arg(&image)
-            .arg(&hit_p)
-            .arg(&hit_n)
-            .arg(0u32)
-            .arg(0u32)
-            .build()
-            .map_err(&e)?;
+        let raycast = kernel!(
+            rt,
+            "raycast",
+            CHUNK,
+            [
+                f = &values,
+                soa = &cands.soa,
+                cells = &cands.cells,
+                grid = cands.grid,
+                P = &params,
+                R = &render_params,
+                iso = iso,
+                tau = tau,
+                image = &image,
+                hit_p = &hit_p,
+                hit_n = &hit_n,
+                first = 0u32,
+                count = 0u32,
+            ]
+        )?;
         Ok(VolumeCast {
             rt,
             _params: params,
@@ -570,7 +610,6 @@ impl<'r> VolumeCast<'r> {
         run_pixels(
             self.rt,
             &self.raycast,
-            11,
             (&self.image, &self.hit_p, &self.hit_n),
             first,
             image,
@@ -607,19 +646,18 @@ pub fn build_grid(
         .build()
         .map_err(&e)?;
     let global = n.max(1).div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
-    let count = Kernel::builder()
-        .program(&rt.program)
-        .name("grid_count")
-        .queue(q.clone())
-        .global_work_size(global)
-        .local_work_size(LOCAL_SIZE)
-        .arg(&pos_b)
-        .arg(&params)
-        .arg(&cell_of)
-        .arg(&counts)
-        .arg(n as u32)
-        .build()
-        .map_err(&e)?;
+    let count = kernel!(
+        rt,
+        "grid_count",
+        global,
+        [
+            pos = &pos_b,
+            G = &params,
+            cell_of = &cell_of,
+            counts = &counts,
+            n = n as u32,
+        ]
+    )?;
     // SAFETY: n items read n points and write n cells and counts[< cells].
     unsafe { count.enq().map_err(&e)? };
     let mut c = vec![0u32; cells.max(1)];
@@ -636,19 +674,18 @@ pub fn build_grid(
         .len(4 * n.max(1))
         .build()
         .map_err(&e)?;
-    let scatter = Kernel::builder()
-        .program(&rt.program)
-        .name("grid_scatter")
-        .queue(q.clone())
-        .global_work_size(global)
-        .local_work_size(LOCAL_SIZE)
-        .arg(&pos_b)
-        .arg(&cell_of)
-        .arg(&fill)
-        .arg(&sorted)
-        .arg(n as u32)
-        .build()
-        .map_err(&e)?;
+    let scatter = kernel!(
+        rt,
+        "grid_scatter",
+        global,
+        [
+            pos = &pos_b,
+            cell_of = &cell_of,
+            fill = &fill,
+            sorted = &sorted,
+            n = n as u32,
+        ]
+    )?;
     // SAFETY: n items each take a distinct slot below n in `sorted`.
     unsafe { scatter.enq().map_err(&e)? };
     let mut out = vec![[0f32; 4]; n];
@@ -682,13 +719,11 @@ fn pixel_buffers(q: &ocl::Queue) -> ocl::Result<(Buffer<u32>, Buffer<f32>, Buffe
     Ok((image, hit_p, hit_n))
 }
 
-/// Runs a per-pixel kernel (its `first, count` arguments at `first_arg`,
-/// `first_arg + 1`) and reads back the colours and hits.
-#[allow(clippy::too_many_arguments)]
+/// Runs a per-pixel kernel (its arguments `first` and `count` set here) and
+/// reads back the colours and hits.
 fn run_pixels(
     rt: &Runtime,
     kernel: &Kernel,
-    first_arg: u32,
     (b_image, b_hit_p, b_hit_n): (&Buffer<u32>, &Buffer<f32>, &Buffer<f32>),
     first: u32,
     image: &mut [u32],
@@ -701,8 +736,8 @@ fn run_pixels(
         return Ok(());
     }
     let e = rt.err();
-    kernel.set_arg(first_arg, first).map_err(&e)?;
-    kernel.set_arg(first_arg + 1, n as u32).map_err(&e)?;
+    kernel.set_arg("first", first).map_err(&e)?;
+    kernel.set_arg("count", n as u32).map_err(&e)?;
     let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
     // SAFETY: n items write n pixels and hits into buffers of CHUNK >= n.
     unsafe {
@@ -754,13 +789,11 @@ impl ItemBuffers {
     }
 }
 
-/// Writes two float4 inputs, runs `kernel` on `n` items (its count argument
-/// at `count_arg`), reads two float4 outputs.
-#[allow(clippy::too_many_arguments)]
+/// Writes two float4 inputs, runs `kernel` on `n` items (its argument
+/// `count`), reads two float4 outputs.
 fn run_chunk(
     rt: &Runtime,
     kernel: &Kernel,
-    count_arg: u32,
     io: &ItemBuffers,
     in0: &[[f32; 4]],
     in1: &[[f32; 4]],
@@ -783,7 +816,7 @@ fn run_chunk(
         .len(4 * n)
         .enq()
         .map_err(&e)?;
-    kernel.set_arg(count_arg, n as u32).map_err(&e)?;
+    kernel.set_arg("count", n as u32).map_err(&e)?;
     let global = n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE;
     // SAFETY: the kernel reads `n` items of the inputs and writes `n` of the
     // outputs, all of which hold CHUNK >= n items; items past n return at once.
@@ -822,9 +855,10 @@ pub fn layout<const N: usize>(rt: &Runtime, kernel: &str) -> Result<[i32; N], Cl
         .name(kernel)
         .queue(rt.queue.clone())
         .global_work_size(1)
-        .arg(&out)
+        .arg_named("out", &out)
         .build()
         .map_err(&e)?;
+    check_arg_names(rt, &k, kernel, &["out"])?;
     // SAFETY: one work item writes N ints into an N-int buffer.
     unsafe { k.enq().map_err(&e)? };
     let mut v = [0i32; N];
@@ -845,16 +879,7 @@ pub fn fma_peak(rt: &Runtime, items: usize, rounds: u32) -> Result<(Vec<[f32; 4]
         .len(4 * items)
         .build()
         .map_err(&e)?;
-    let k = Kernel::builder()
-        .program(&rt.program)
-        .name("fma_peak")
-        .queue(q.clone())
-        .global_work_size(items)
-        .local_work_size(LOCAL_SIZE)
-        .arg(&out)
-        .arg(rounds)
-        .build()
-        .map_err(&e)?;
+    let k = kernel!(rt, "fma_peak", items, [out = &out, rounds = rounds])?;
     // SAFETY: every work item writes its own element of `out`, which holds `items`.
     unsafe { k.cmd().global_work_size(LOCAL_SIZE).enq().map_err(&e)? };
     q.finish().map_err(&e)?;
@@ -868,4 +893,35 @@ pub fn fma_peak(rt: &Runtime, items: usize, rounds: u32) -> Result<(Vec<[f32; 4]
         .enq()
         .map_err(&e)?;
     Ok((host, secs))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every kernel's host argument list matches its source by name: a list
+    /// out of order is refused, naming both (the stages build through the
+    /// same check, so their lists are checked whenever they run).
+    #[test]
+    fn kernel_arguments_are_checked_against_the_source_by_name() {
+        let rts = Runtime::all().expect("an OpenCL platform (install pocl-opencl-icd)");
+        assert!(!rts.is_empty(), "no OpenCL device");
+        for rt in &rts {
+            let out = Buffer::<f32>::builder()
+                .queue(rt.queue.clone())
+                .len(4 * LOCAL_SIZE)
+                .build()
+                .unwrap();
+            let ok = kernel!(rt, "fma_peak", LOCAL_SIZE, [out = &out, rounds = 1u32]);
+            assert!(ok.is_ok(), "{:?}", ok.err());
+            let swapped = kernel!(rt, "fma_peak", LOCAL_SIZE, [rounds = &out, out = 1u32]);
+            let msg = swapped.err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(
+                msg.contains("the host passes (rounds, out) but the source declares (out, rounds)"),
+                "{msg}"
+            );
+            let short = kernel!(rt, "fma_peak", LOCAL_SIZE, [out = &out]);
+            assert!(short.is_err(), "a missing argument is refused");
+        }
+    }
 }

@@ -245,7 +245,7 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
     if d.is_empty() {
         return None;
     }
-    d.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    d.sort_by(|a, b| a.total_cmp(b));
     Some(d[d.len() / 2])
 }
 
