@@ -76,6 +76,51 @@ enum Command {
     Convert(cmd::ConvertArgs),
     /// Measure throughput (candidates per second), OpenCL against the CPU reference.
     Bench(bench::BenchArgs),
+    /// Print a shell completion script: `pss completions bash > /etc/bash_completion.d/pss`.
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page of pss (roff), or of one command:
+    /// `pss man extract | man -l -`.
+    Man {
+        /// The command whose page to print [default: pss itself].
+        command: Option<String>,
+    },
+}
+
+/// `pss completions SHELL`: the script clap_complete generates, on stdout.
+fn completions(shell: clap_complete::Shell) -> anyhow::Result<()> {
+    use clap::CommandFactory;
+    let mut out = Vec::new();
+    clap_complete::generate(shell, &mut Cli::command(), "pss", &mut out);
+    print_checked(&String::from_utf8_lossy(&out))
+}
+
+/// `pss man [COMMAND]`: the roff page clap_mangen renders, on stdout.
+fn man(command: Option<&str>) -> anyhow::Result<()> {
+    use clap::CommandFactory;
+    let root = Cli::command();
+    let (page, title) = match command {
+        None => (root, "pss".to_string()),
+        Some(name) => {
+            let Some(sub) = root.find_subcommand(name) else {
+                let names: Vec<&str> = root.get_subcommands().map(|c| c.get_name()).collect();
+                return Err(UserError(format!(
+                    "man: no command {name:?} (one of: {})",
+                    names.join(", ")
+                ))
+                .into());
+            };
+            (
+                sub.clone().version(env!("CARGO_PKG_VERSION")),
+                format!("pss-{name}"),
+            )
+        }
+    };
+    let mut out = Vec::new();
+    clap_mangen::Man::new(page).title(title).render(&mut out)?;
+    print_checked(&String::from_utf8_lossy(&out))
 }
 
 /// An error that is the user's input or options: exit code 2.
@@ -132,7 +177,11 @@ fn main() -> ExitCode {
     clean_up_on_signals();
     // every output of a command appears at the end, all of them or none
     // (benchmarks write and measure files of their own as they go)
-    let batch = (!matches!(cli.command, Command::Bench(_))).then(pss_io::atomic::Batch::begin);
+    let batch = (!matches!(
+        cli.command,
+        Command::Bench(_) | Command::Completions { .. } | Command::Man { .. }
+    ))
+    .then(pss_io::atomic::Batch::begin);
     let result = match cli.command {
         Command::Devices => cmd::devices(),
         Command::Info(a) => cmd::info(a),
@@ -143,6 +192,8 @@ fn main() -> ExitCode {
         Command::Convert(a) => cmd::convert(a),
         Command::Mesh(a) => cmd::mesh(a),
         Command::Bench(a) => bench::run(a),
+        Command::Completions { shell } => completions(shell),
+        Command::Man { command } => man(command.as_deref()),
     };
     let result = result.and_then(|()| {
         if let Some(b) = batch {

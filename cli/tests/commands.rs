@@ -502,3 +502,50 @@ fn mesh_stats_of_a_cloud() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
+
+/// `pss completions SHELL` prints a script the shell accepts (bash parses
+/// it: `bash -n`), naming every command; `pss man [COMMAND]` prints roff
+/// pages that `man -l` could render (the title and every flag of the
+/// command), and an unknown command is refused with exit 2.
+#[test]
+fn completions_and_man_pages() {
+    for shell in ["bash", "zsh", "fish", "elvish", "powershell"] {
+        let o = ok(&["completions", shell]);
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        for cmd in ["extract", "project", "render", "mesh", "convert", "info"] {
+            assert!(text.contains(cmd), "{shell}: no {cmd} in the script");
+        }
+        if shell == "bash" {
+            let d = std::env::temp_dir().join(format!("pss-compl-{}.bash", std::process::id()));
+            std::fs::write(&d, &text).unwrap();
+            let st = std::process::Command::new("bash")
+                .arg("-n")
+                .arg(&d)
+                .status()
+                .unwrap();
+            let _ = std::fs::remove_file(&d);
+            assert!(st.success(), "bash -n rejects the completion script");
+        }
+    }
+    let root = String::from_utf8_lossy(&ok(&["man"]).stdout).to_string();
+    assert!(
+        root.starts_with(".ie") || root.contains(".TH pss"),
+        "{}",
+        &root[..200.min(root.len())]
+    );
+    let page = String::from_utf8_lossy(&ok(&["man", "extract"]).stdout).to_string();
+    assert!(
+        page.contains(".TH pss-extract"),
+        "{}",
+        &page[..200.min(page.len())]
+    );
+    for flag in ["iso", "gradient", "max\\-memory", "stage"] {
+        assert!(
+            page.contains(&format!("\\-\\-{flag}")),
+            "man extract: no --{flag}"
+        );
+    }
+    let o = pss(&["man", "nope"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no command \"nope\""), "{}", stderr(&o));
+}
