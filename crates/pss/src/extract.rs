@@ -1,5 +1,6 @@
+use crate::backend::{run_items, ItemKernel, Items, ItemsMut};
 use crate::Backend;
-use pss_cl::stages::{VolumeStages, CHUNK};
+use pss_cl::stages::VolumeStages;
 use pss_cl::ClError;
 use pss_core::candidates::{Candidates, CandidatesBuilder};
 use pss_core::weights::{self, Surface};
@@ -227,67 +228,35 @@ pub struct Extraction {
     pub stats: Stats,
 }
 
-/// Runs one stage over all items in chunks, on the backend.
-#[allow(clippy::too_many_arguments)]
-fn run_stage(
-    backend: &Backend,
-    stages: Option<&VolumeStages>,
+/// The predictor or the corrector of a brick as a kernel: on the device
+/// when its stages were made there (`stages`, from an OpenCL backend),
+/// else the CPU twins over the same candidates.
+fn volume_kernel<'a>(
+    stages: Option<&'a VolumeStages>,
     which: Stage,
-    cands: &Candidates,
-    params: &Params,
-    pos: &[[f32; 4]],
-    nrm: &[[f32; 4]],
-    progress: &dyn Fn(&str, usize, usize),
-) -> Result<pss_core::Float4Pair, ClError> {
-    let n = pos.len();
-    let mut out_p = vec![[0f32; 4]; n];
-    let mut out_n = vec![[0f32; 4]; n];
-    let label = match which {
-        Stage::Predictor => "predictor",
-        Stage::Corrector => "corrector",
-    };
-    let mut done = 0;
-    while done < n {
-        let end = (done + CHUNK).min(n);
-        let r = done..end;
-        match (backend, stages) {
-            (Backend::OpenCl(_), Some(s)) => match which {
-                Stage::Predictor => s.predictor(
-                    &pos[r.clone()],
-                    &nrm[r.clone()],
-                    &mut out_p[r.clone()],
-                    &mut out_n[r],
-                )?,
-                Stage::Corrector => s.corrector(
-                    &pos[r.clone()],
-                    &nrm[r.clone()],
-                    &mut out_p[r.clone()],
-                    &mut out_n[r],
-                )?,
-            },
-            _ => match which {
-                Stage::Predictor => cpu::predictor(
-                    cands,
-                    params,
-                    &pos[r.clone()],
-                    &nrm[r.clone()],
-                    &mut out_p[r.clone()],
-                    &mut out_n[r],
-                ),
-                Stage::Corrector => cpu::corrector(
-                    cands,
-                    params,
-                    &pos[r.clone()],
-                    &nrm[r.clone()],
-                    &mut out_p[r.clone()],
-                    &mut out_n[r],
-                ),
-            },
+    cands: &'a Candidates,
+    params: &'a Params,
+) -> Box<dyn ItemKernel + 'a> {
+    match (stages, which) {
+        (Some(s), Stage::Predictor) => {
+            Box::new(move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.predictor(a, b, c, d))
         }
-        done = end;
-        progress(label, done, n);
+        (Some(s), Stage::Corrector) => {
+            Box::new(move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.corrector(a, b, c, d))
+        }
+        (None, Stage::Predictor) => {
+            Box::new(move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
+                cpu::predictor(cands, params, a, b, c, d);
+                Ok(())
+            })
+        }
+        (None, Stage::Corrector) => {
+            Box::new(move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
+                cpu::corrector(cands, params, a, b, c, d);
+                Ok(())
+            })
+        }
     }
-    Ok((out_p, out_n))
 }
 
 /// The refinement's parameters (kernel units) and iso-value, when it runs:
@@ -509,36 +478,20 @@ fn run_refine(
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize), ClError> {
     let n = pos.len();
-    let mut out_p = vec![[0f32; 4]; n];
-    let mut out_n = vec![[0f32; 4]; n];
-    let stage = match backend {
-        Backend::OpenCl(rt) => Some(pss_cl::stages::RefineStage::new(rt, params, values, iso)?),
-        Backend::Cpu => None,
-    };
-    let mut done = 0;
-    while done < n {
-        let end = (done + CHUNK).min(n);
-        let r = done..end;
-        match &stage {
-            Some(s) => s.refine(
-                &pos[r.clone()],
-                &nrm[r.clone()],
-                &mut out_p[r.clone()],
-                &mut out_n[r],
-            )?,
-            None => cpu::refine(
-                values,
-                params,
-                iso,
-                &pos[r.clone()],
-                &nrm[r.clone()],
-                &mut out_p[r.clone()],
-                &mut out_n[r],
-            ),
+    let (mut out_p, mut out_n) = match backend {
+        Backend::OpenCl(rt) => {
+            let s = pss_cl::stages::RefineStage::new(rt, params, values, iso)?;
+            let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.refine(a, b, c, d);
+            run_items(&k, "refine", pos, nrm, progress)?
         }
-        done = end;
-        progress("refine", done, n);
-    }
+        Backend::Cpu => {
+            let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
+                cpu::refine(values, params, iso, a, b, c, d);
+                Ok(())
+            };
+            run_items(&k, "refine", pos, nrm, progress)?
+        }
+    };
     let mut unrefined = 0;
     for i in 0..n {
         if out_n[i][3] != 1.0 {
@@ -1113,16 +1066,8 @@ pub fn extract_each(
             Backend::Cpu => None,
         };
         let t = Instant::now();
-        let (pp, pn) = run_stage(
-            backend,
-            stages.as_ref(),
-            Stage::Predictor,
-            &w,
-            &bp,
-            pos,
-            nrm,
-            progress,
-        )?;
+        let predictor = volume_kernel(stages.as_ref(), Stage::Predictor, &w, &bp);
+        let (pp, pn) = run_items(&*predictor, "predictor", pos, nrm, progress)?;
         let (mut bpp, mut bpn) = compact(pp, pn);
         stats.seconds.predictor += t.elapsed().as_secs_f64();
         stats.dropped_predictor += pos.len() - bpp.len();
@@ -1130,16 +1075,8 @@ pub fn extract_each(
         if opts.stage == Stage::Corrector {
             let t = Instant::now();
             let before = bpp.len();
-            let (cp, cn) = run_stage(
-                backend,
-                stages.as_ref(),
-                Stage::Corrector,
-                &w,
-                &bp,
-                &bpp,
-                &bpn,
-                progress,
-            )?;
+            let corrector = volume_kernel(stages.as_ref(), Stage::Corrector, &w, &bp);
+            let (cp, cn) = run_items(&*corrector, "corrector", &bpp, &bpn, progress)?;
             (bpp, bpn) = compact(cp, cn);
             stats.seconds.corrector += t.elapsed().as_secs_f64();
             stats.dropped_corrector += before - bpp.len();

@@ -13,7 +13,9 @@ pub mod truth;
 pub use extract::{plan_bricks, resolve, Brick};
 pub use normalise::Normalise;
 
-pub use backend::{Backend, BackendChoice};
+pub use backend::{
+    run_items, run_pixels, Backend, BackendChoice, ItemKernel, Items, ItemsMut, PixelKernel, Pixels,
+};
 pub use extract::{
     extract, Band, ExtractError, ExtractOptions, Extraction, RefineOptions, Stage, Stats,
     SurfaceOpt,

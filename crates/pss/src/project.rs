@@ -2,8 +2,9 @@
 //! (ALGORITHM.md section 6, steps 2-3 iterated), on the chosen backend, with
 //! range queries on the uniform grid.
 
+use crate::backend::{run_items, Items, ItemsMut};
 use crate::{Backend, Normalise};
-use pss_cl::stages::{CloudStages, CHUNK};
+use pss_cl::stages::CloudStages;
 use pss_cl::ClError;
 use pss_core::grid::Grid;
 use pss_core::{cpu, Cloud, CloudParams, PointSet};
@@ -432,37 +433,20 @@ pub fn project_chunks(
     label: &str,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ProjectError> {
-    let stages = match backend {
-        Backend::OpenCl(rt) => Some(CloudStages::new(rt, params, lanes, start)?),
-        Backend::Cpu => None,
-    };
-    let n = pos.len();
-    let (mut out_p, mut out_n) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
-    let mut done = 0;
-    while done < n {
-        let end = (done + CHUNK).min(n);
-        let r = done..end;
-        match &stages {
-            Some(s) => s.project(
-                &pos[r.clone()],
-                &hint[r.clone()],
-                &mut out_p[r.clone()],
-                &mut out_n[r],
-            )?,
-            None => cpu::project(
-                lanes,
-                start,
-                params,
-                &pos[r.clone()],
-                &hint[r.clone()],
-                &mut out_p[r.clone()],
-                &mut out_n[r],
-            ),
+    Ok(match backend {
+        Backend::OpenCl(rt) => {
+            let s = CloudStages::new(rt, params, lanes, start)?;
+            let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.project(a, b, c, d);
+            run_items(&k, label, pos, hint, progress)?
         }
-        done = end;
-        progress(label, done, n);
-    }
-    Ok((out_p, out_n))
+        Backend::Cpu => {
+            let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
+                cpu::project(lanes, start, params, a, b, c, d);
+                Ok(())
+            };
+            run_items(&k, label, pos, hint, progress)?
+        }
+    })
 }
 
 /// [`project_chunks`] with an adaptive smoothing length: the query of point

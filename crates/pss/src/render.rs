@@ -1,9 +1,10 @@
 //! `pss render`: ray tracing a cloud's PSS (ALGORITHM.md section 6) with the
 //! uniform grid, on the chosen backend.
 
+use crate::backend::{run_pixels, ItemsMut};
 use crate::project::{local_spacing, orientation_hints, spacing_ratios, CloudSetup, ProjectError};
 use crate::{Backend, Normalise};
-use pss_cl::stages::{RenderStages, CHUNK};
+use pss_cl::stages::RenderStages;
 use pss_core::cpu::render::{self as cpu_render, Scene};
 use pss_core::grid::{BallGrid, Grid};
 use pss_core::{cpu, Cloud, CloudParams, RenderParams, REFLECT, SHADOWS};
@@ -516,36 +517,22 @@ impl Prepared<'_> {
         })?;
         let r = kv.params(&self.params, MAX_RESTARTS);
         let total = (view.width * view.height) as usize;
-        let mut rgba = vec![0u32; total];
-        let mut hit_p = vec![[0f32; 4]; total];
-        let mut hit_n = vec![[0f32; 4]; total];
         let t = Instant::now();
-        if let Some(st) = &self.stages {
-            st.set_view(&r)?;
-        }
-        let scene = self.scene(&r);
-        let mut done = 0;
-        while done < total {
-            let end = (done + CHUNK).min(total);
-            let rg = done..end;
-            match &self.stages {
-                Some(st) => st.render(
-                    done as u32,
-                    &mut rgba[rg.clone()],
-                    &mut hit_p[rg.clone()],
-                    &mut hit_n[rg],
-                )?,
-                None => cpu_render::render(
-                    &scene,
-                    done as u32,
-                    &mut rgba[rg.clone()],
-                    &mut hit_p[rg.clone()],
-                    &mut hit_n[rg],
-                ),
+        let (rgba, mut hit_p, hit_n) = match &self.stages {
+            Some(st) => {
+                st.set_view(&r)?;
+                let k = |f: u32, im: &mut [u32], p: ItemsMut, n: ItemsMut| st.render(f, im, p, n);
+                run_pixels(&k, "render", total, progress)?
             }
-            done = end;
-            progress("render", done, total);
-        }
+            None => {
+                let scene = self.scene(&r);
+                let k = |f: u32, im: &mut [u32], p: ItemsMut, n: ItemsMut| {
+                    cpu_render::render(&scene, f, im, p, n);
+                    Ok(())
+                };
+                run_pixels(&k, "render", total, progress)?
+            }
+        };
         let seconds = t.elapsed().as_secs_f64();
         for p in hit_p.iter_mut().filter(|p| p[3] == 1.0) {
             let w = self.norm.to_world([p[0], p[1], p[2]]);
@@ -624,9 +611,6 @@ pub fn raycast_volume(
     let rp = lv.params(&cloud_like, MAX_RESTARTS);
     let prepare_seconds = t.elapsed().as_secs_f64();
     let total = (view.width * view.height) as usize;
-    let mut rgba = vec![0u32; total];
-    let mut hit_p = vec![[0f32; 4]; total];
-    let mut hit_n = vec![[0f32; 4]; total];
     let cast = match backend {
         Backend::OpenCl(rt) => {
             let c =
@@ -636,34 +620,23 @@ pub fn raycast_volume(
         }
         Backend::Cpu => None,
     };
+    // the frame's time, without the uploads
     let t = Instant::now();
-    let mut done = 0;
-    while done < total {
-        let end = (done + CHUNK).min(total);
-        let rg = done..end;
-        match &cast {
-            Some(c) => c.raycast(
-                done as u32,
-                &mut rgba[rg.clone()],
-                &mut hit_p[rg.clone()],
-                &mut hit_n[rg],
-            )?,
-            None => pss_core::cpu::raycast::raycast(
-                &vol.data,
-                &cands,
-                &params,
-                &rp,
-                iso,
-                tau as f32,
-                done as u32,
-                &mut rgba[rg.clone()],
-                &mut hit_p[rg.clone()],
-                &mut hit_n[rg],
-            ),
+    let (rgba, mut hit_p, hit_n) = match &cast {
+        Some(c) => {
+            let k = |f: u32, im: &mut [u32], p: ItemsMut, n: ItemsMut| c.raycast(f, im, p, n);
+            run_pixels(&k, "raycast", total, progress)?
         }
-        done = end;
-        progress("raycast", done, total);
-    }
+        None => {
+            let k = |f: u32, im: &mut [u32], p: ItemsMut, n: ItemsMut| {
+                pss_core::cpu::raycast::raycast(
+                    &vol.data, &cands, &params, &rp, iso, tau as f32, f, im, p, n,
+                );
+                Ok(())
+            };
+            run_pixels(&k, "raycast", total, progress)?
+        }
+    };
     let seconds = t.elapsed().as_secs_f64();
     for p in hit_p.iter_mut().filter(|p| p[3] == 1.0) {
         let w = norm.to_world([p[0], p[1], p[2]]);
