@@ -10,6 +10,26 @@ macro_rules! note {
     }};
 }
 
+/// How much the commands say on standard error: -1 quiet (`-q`: errors
+/// and warnings only), 0 the default (notices, progress, the closing line), 1 verbose
+/// (`-v`: also the run's statistics as JSON).
+pub static VERBOSITY: std::sync::atomic::AtomicI8 = std::sync::atomic::AtomicI8::new(0);
+
+/// The verbosity `-q` / `-v` set ([`VERBOSITY`]).
+pub fn verbosity() -> i8 {
+    VERBOSITY.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// [`note!`] unless `-q`: notices and the closing `wrote ...` line.
+#[macro_export]
+macro_rules! info {
+    ($($t:tt)*) => {{
+        if $crate::verbosity() >= 0 {
+            $crate::note!($($t)*);
+        }
+    }};
+}
+
 /// `println!` that never panics: `pss bench ... | head` stops reading, the
 /// run goes on. Commands whose output is the point (`info`, `devices`) use
 /// [`print_checked`] instead.
@@ -46,6 +66,12 @@ use std::process::ExitCode;
     about = "Point set surfaces from volumes and point clouds, on OpenCL (PoCL or a GPU)"
 )]
 struct Cli {
+    /// Errors and warnings only: no notices, progress bars or closing line on standard error.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    /// Also print the run's statistics (as `--stats` writes them) to standard error.
+    #[arg(short, long, global = true)]
+    verbose: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -174,6 +200,14 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    VERBOSITY.store(
+        if cli.quiet {
+            -1
+        } else {
+            i8::from(cli.verbose)
+        },
+        std::sync::atomic::Ordering::Relaxed,
+    );
     clean_up_on_signals();
     // every output of a command appears at the end, all of them or none
     // (benchmarks write and measure files of their own as they go)

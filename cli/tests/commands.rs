@@ -549,3 +549,23 @@ fn completions_and_man_pages() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("no command \"nope\""), "{}", stderr(&o));
 }
+
+/// `-q` leaves standard error silent on a run that succeeds (no progress,
+/// no closing line), before or after the command; `-v` adds the run's
+/// statistics as JSON; both at once are refused with exit 2.
+#[test]
+fn quiet_and_verbose() {
+    let d = dir("verbosity");
+    let vol = d.join("s.nrrd");
+    let o = ok(&["-q", "synth", "sphere", "-o", s(&vol), "--size", "24"]);
+    assert_eq!(stderr(&o), "", "synth -q");
+    let out = d.join("p.ply");
+    let o = ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "-q"]);
+    assert_eq!(stderr(&o), "", "extract -q");
+    assert!(out.exists());
+    let o = ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "-v"]);
+    let e = stderr(&o);
+    assert!(e.contains("wrote ") && e.contains("\"output_points\""), "{e}");
+    let o = pss(&["-q", "-v", "info", s(&vol)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

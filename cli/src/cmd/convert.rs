@@ -88,7 +88,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     for o in &a.output {
         write_points(o, &pts, &a.out)?;
     }
-    crate::note!(
+    crate::info!(
         "wrote {n} points to {}{}",
         names(&a.output),
         if needs_normals {

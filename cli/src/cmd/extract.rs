@@ -90,7 +90,7 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     }
     stats.seconds.write = write_s + t.elapsed().as_secs_f64();
     write_stats(a.side.stats.as_deref(), &stats)?;
-    crate::note!(
+    crate::info!(
         "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
         stats.output_points,
         names(&a.output),

@@ -118,7 +118,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 .map_err(blame(&a.input, "meshing"))?;
             pb.finish_and_clear();
             if kept > 0 {
-                crate::note!(
+                crate::info!(
                     "pss: {}: {kept} of {} vertices kept their marching-cubes position (the refinement could not place them within a voxel)",
                     a.input.display(),
                     m.pos.len()
@@ -159,7 +159,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 .map_err(blame(&a.input, "meshing"))?;
             pb.finish_and_clear();
             if st.cell_spacings > a.cell * 1.001 {
-                crate::note!(
+                crate::info!(
                     "pss: {}: the grid was coarsened to {:.2} mean spacings (at {} it would exceed {} vertices)",
                     a.input.display(),
                     st.cell_spacings,
@@ -168,7 +168,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 );
             }
             if st.holes + st.specks + st.strays > 0 {
-                crate::note!(
+                crate::info!(
                     "pss: {}: {} holes closed (borders up to {} spacings; --max-hole 0 keeps them open), {} small pieces inside the main one dropped, {} stray points left out",
                     a.input.display(),
                     st.holes,
@@ -178,7 +178,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 );
             }
             if st.unprojected > 0 {
-                crate::note!(
+                crate::info!(
                     "pss: {}: {} of {} vertices kept their marching-cubes position (the projection failed or moved them more than a cell)",
                     a.input.display(),
                     st.unprojected,
@@ -244,7 +244,7 @@ fn finish_mesh(
             "implicit": mesher,
         }),
     )?;
-    crate::note!(
+    crate::info!(
         "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident and {} unreferenced vertices, {} components, Euler characteristic {})",
         m.pos.len(),
         m.tri.len(),

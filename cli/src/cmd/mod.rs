@@ -607,6 +607,9 @@ fn check_cloud_memory(path: &Path, cloud: &pss_core::Cloud) -> Result<()> {
 
 /// Writes `--stats` JSON atomically, when asked for.
 pub fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<()> {
+    if crate::verbosity() > 0 {
+        crate::note!("{}", serde_json::to_string_pretty(stats)?);
+    }
     if let Some(s) = path {
         let text = serde_json::to_string_pretty(stats)?;
         pss_io::atomic::write_atomic(s, |w| std::io::Write::write_all(w, text.as_bytes()))
@@ -634,7 +637,13 @@ fn report_to(pb: &ProgressBar) -> impl Fn(&str, usize, usize) + '_ {
 }
 
 fn progress_bar() -> ProgressBar {
-    let pb = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+    // `-q`: drawn nowhere
+    let target = if crate::verbosity() < 0 {
+        ProgressDrawTarget::hidden()
+    } else {
+        ProgressDrawTarget::stderr()
+    };
+    let pb = ProgressBar::with_draw_target(None, target);
     pb.set_style(
         ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} ({eta})")
             .unwrap()

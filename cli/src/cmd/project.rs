@@ -70,7 +70,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
         pss_io::preview::write_png(p, &result.points, 768)?;
     }
     write_stats(a.side.stats.as_deref(), &stats)?;
-    crate::note!(
+    crate::info!(
         "wrote {} projected points to {} ({} dropped, h {:.4}, {} on {}, {:.2} s)",
         stats.output_points,
         names(&a.output),

@@ -323,7 +323,7 @@ fn finish_render(
         pss_io::ply::write_hits(h, &hits)?;
     }
     write_stats(a.stats.as_deref(), &stats)?;
-    crate::note!(
+    crate::info!(
         "wrote {} ({}x{}, {} hits, {:.3} s per frame, {:.0} rays/s, {} on {})",
         a.output.display(),
         a.size[0],

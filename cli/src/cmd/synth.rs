@@ -75,7 +75,7 @@ pub fn synth(a: SynthArgs) -> Result<()> {
         .check()?;
     let vol = spec.sample();
     write_volume(&a.output, &vol, a.dtype)?;
-    crate::note!(
+    crate::info!(
         "wrote {} ({}^3 {} {:?}, iso-value {})",
         a.output.display(),
         a.size,
