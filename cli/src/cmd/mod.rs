@@ -654,8 +654,9 @@ fn progress_bar() -> ProgressBar {
 
 /// Whether `render` and `mesh` read `p` as a volume: raw flags, a volume
 /// extension (`.nrrd`, `.nhdr`, `.nii`, `.mha`, `.mhd`, `.vti`, `.vtk`,
-/// `.tif`, `.tiff`, `.raw`, each optionally `.gz`), a folder (TIFF slices), or
-/// a raw name with dims and type (`x_16x16x16_uint8.bin`); cloud
+/// `.tif`, `.tiff`, `.dcm`, `.raw`, each optionally `.gz`), a folder (a DICOM
+/// series or TIFF slices), a file with the DICOM magic (DICOM files often
+/// have no extension), or a raw name with dims and type (`x_16x16x16_uint8.bin`); cloud
 /// extensions (`.ply`, `.off`, `.obj`, `.xyz`, `.pts`, `.txt`) are clouds.
 pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
     let lower = p
@@ -666,10 +667,12 @@ pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
     if raw.dims.is_some()
         || p.is_dir()
         || [
-            ".nrrd", ".nhdr", ".nii", ".mha", ".mhd", ".vti", ".vtk", ".tif", ".tiff", ".raw",
+            ".nrrd", ".nhdr", ".nii", ".mha", ".mhd", ".vti", ".vtk", ".tif", ".tiff", ".dcm",
+            ".raw",
         ]
         .iter()
         .any(|e| base.ends_with(e))
+        || pss_io::dicom::is_dicom(p)
     {
         return true;
     }

@@ -3,13 +3,15 @@
 //! Readers: [`nrrd`] (attached `.nrrd`, detached `.nhdr`; raw, gzip, ascii),
 //! [`nifti`] (NIfTI-1 `.nii`, `.nii.gz`), [`mha`] (MetaImage `.mha`,
 //! `.mhd` + data file), [`vtk`] (VTK `.vti` and legacy `.vtk` images),
-//! [`tif`] (multi-page TIFF, a folder of TIFF slices), [`raw`] (headerless,
+//! [`tif`] (multi-page TIFF, a folder of TIFF slices), [`dicom`] (a DICOM
+//! series in a folder, a multi-frame DICOM file), [`raw`] (headerless,
 //! described by flags or by a name like `engine_256x256x128_uint8.raw`).
 //! Every error is an [`InputError`] naming the file and the problem; sizes
 //! in a header are checked against the data and the available memory
 //! before allocating. Inputs are [`Source`]s: regular files only (folders,
 //! FIFOs and devices are refused unopened; a folder given as a volume is
-//! read by [`tif`] as TIFF slices, each a regular file), read piece by piece so that no more is read than
+//! read by [`dicom`] when it holds DICOM files, else by [`tif`] as TIFF
+//! slices, each a regular file), read piece by piece so that no more is read than
 //! the header needs; each reader also has a `read_bytes` entry for bytes in
 //! memory (the fuzzer, `tests/fuzz.rs`). Degenerate geometry (spacing not
 //! finite and positive, an origin not finite) is refused by
@@ -21,6 +23,7 @@
 
 pub mod atomic;
 pub mod cloud;
+pub mod dicom;
 pub mod gltf;
 pub mod meshio;
 pub mod mha;
@@ -71,7 +74,9 @@ pub struct WriteError {
 
 /// Reads a volume, choosing the reader by the file name: `.nrrd`/`.nhdr`,
 /// `.nii`/`.nii.gz`, `.mha`/`.mhd`, `.vti`/`.vtk`, `.tif`/`.tiff` (or a
-/// folder of TIFF slices), otherwise raw (flags or a name with dims and type).
+/// folder of TIFF slices), `.dcm`, a folder of DICOM files or any file with
+/// the DICOM magic ([`dicom::is_dicom`]), otherwise raw (flags or a name with
+/// dims and type).
 /// Only regular files are read; the volume's geometry is checked
 /// ([`check_geometry`]) whichever reader made it.
 pub fn read_volume(path: &Path, raw_opts: &raw::RawOptions) -> Result<Volume, InputError> {
@@ -101,6 +106,11 @@ pub fn read_volume_packed(
         mha::read_packed(path)
     } else if name.ends_with(".vti") || name.ends_with(".vtk") {
         vtk::read_packed(path)
+    } else if name.ends_with(".dcm")
+        || (path.is_dir() && dicom::folder_has_dicom(path))
+        || dicom::is_dicom(path)
+    {
+        dicom::read_packed(path)
     } else if name.ends_with(".tif") || name.ends_with(".tiff") || path.is_dir() {
         tif::read_packed(path)
     } else {

@@ -1,0 +1,809 @@
+//! DICOM (the dicom-rs crates `dicom-object`, `dicom-pixeldata`): a folder
+//! of slice files (one file a slice, named anything: DICOM files are told by
+//! their 128-byte preamble and `DICM` magic, not by an extension) or one
+//! multi-frame file.
+//!
+//! Read: one series (files grouped by SeriesInstanceUID; a folder of several
+//! is refused, listing them, unless [`read_series`] is given one's UID).
+//! Slices are ordered by ImagePositionPatient projected on the slice normal
+//! (the cross product of ImageOrientationPatient's row and column
+//! directions), never by file name or InstanceNumber. Spacing: PixelSpacing
+//! (row spacing, i.e. along y, then column spacing, along x) and the mean
+//! distance between consecutive slice positions; the origin is the first
+//! slice's position; axis-aligned orientations only (reversed axes are
+//! flipped to a positive spacing, as for the other readers).
+//! RescaleSlope/RescaleIntercept are carried as [`PackedVolume::scale`]
+//! (CT reads in Hounsfield units), the samples kept as stored. Pixels:
+//! MONOCHROME1/MONOCHROME2 (read as stored: MONOCHROME1's inversion is a
+//! display matter), one sample per pixel, BitsAllocated 8, 16 or 32,
+//! signed per PixelRepresentation (bits above BitsStored masked or
+//! sign-extended). Transfer syntaxes: implicit and explicit VR little
+//! endian, deflated explicit little endian, RLE lossless, JPEG baseline,
+//! extended and lossless (pure-Rust decoders); JPEG 2000, JPEG-LS, JPEG XL,
+//! video and big endian are refused naming the syntax. Multi-frame files
+//! (NumberOfFrames) need per-frame positions
+//! (PerFrameFunctionalGroupsSequence / PlanePositionSequence); orientation,
+//! spacing and rescaling come from the top level or the shared (else the
+//! first per-frame) functional groups.
+//!
+//! In a folder, files without the DICOM magic are ignored (so are hidden
+//! files, subfolders, and DICOM files without an image, e.g. DICOMDIR); a
+//! folder with no DICOM image is refused.
+//!
+//! Refused, one line each: several series, uneven slice gaps (beyond 1% of
+//! the median gap, naming it), duplicate positions, slices shifted off the
+//! normal (gantry tilt), oblique orientations, slices that disagree in
+//! size, type, orientation, spacing or rescaling, pixel data shorter than
+//! Rows x Columns x BitsAllocated x frames (checked against the file's size
+//! before the file is parsed whole), and a volume beyond the free memory
+//! (checked before it is allocated).
+
+use crate::{axis_aligned, check_dims, check_geometry, check_samples, normalise_axes, InputError};
+use dicom_dictionary_std::tags;
+use dicom_object::mem::InMemElement;
+use dicom_object::{InMemDicomObject, OpenFileOptions};
+use dicom_pixeldata::PixelDecoder;
+use pss_core::{DType, PackedVolume, Volume};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+type Tag = dicom_object::Tag;
+
+/// Transfer syntaxes read: (UID, name).
+const ACCEPTED: [(&str, &str); 8] = [
+    ("1.2.840.10008.1.2", "Implicit VR Little Endian"),
+    ("1.2.840.10008.1.2.1", "Explicit VR Little Endian"),
+    (
+        "1.2.840.10008.1.2.1.99",
+        "Deflated Explicit VR Little Endian",
+    ),
+    ("1.2.840.10008.1.2.5", "RLE Lossless"),
+    ("1.2.840.10008.1.2.4.50", "JPEG Baseline"),
+    ("1.2.840.10008.1.2.4.51", "JPEG Extended"),
+    ("1.2.840.10008.1.2.4.57", "JPEG Lossless"),
+    ("1.2.840.10008.1.2.4.70", "JPEG Lossless SV1"),
+];
+
+/// Whether `path` is a regular file with the DICOM preamble and magic
+/// (`DICM` at byte 128).
+pub fn is_dicom(path: &Path) -> bool {
+    use std::io::Read;
+    if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        return false;
+    }
+    let mut head = [0u8; 132];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok()
+        && &head[128..] == b"DICM"
+}
+
+/// Whether a folder holds at least one DICOM file (see [`is_dicom`]).
+pub fn folder_has_dicom(dir: &Path) -> bool {
+    candidates(dir).is_ok_and(|f| f.iter().any(|p| is_dicom(p)))
+}
+
+/// Reads a DICOM series (a folder) or a multi-frame DICOM file.
+pub fn read(path: &Path) -> Result<Volume, InputError> {
+    Ok(read_packed(path)?.decode())
+}
+
+/// [`read`], the samples left as stored.
+pub fn read_packed(path: &Path) -> Result<PackedVolume, InputError> {
+    read_series(path, None)
+}
+
+/// [`read_packed`] of the series `series` (a SeriesInstanceUID) when given;
+/// without it, a folder must hold one series.
+pub fn read_series(path: &Path, series: Option<&str>) -> Result<PackedVolume, InputError> {
+    let files = if path.is_dir() {
+        candidates(path)?
+            .into_iter()
+            .filter(|p| is_dicom(p))
+            .collect()
+    } else {
+        // opened as the other readers do: regular files only
+        drop(crate::Source::open(path)?);
+        if !is_dicom(path) {
+            return Err(InputError::new(
+                path,
+                "not a DICOM file (no DICM magic after the 128-byte preamble)",
+            ));
+        }
+        vec![path.to_path_buf()]
+    };
+    let mut heads = Vec::new();
+    for f in &files {
+        if let Some(h) = header(f)? {
+            heads.push(h);
+        }
+    }
+    if heads.is_empty() {
+        return Err(InputError::new(
+            path,
+            "is a directory (folder) without DICOM images (a folder is read as a DICOM series, or as TIFF slices)",
+        ));
+    }
+    let mut groups: BTreeMap<String, Vec<Head>> = BTreeMap::new();
+    for h in heads {
+        groups.entry(h.series.clone()).or_default().push(h);
+    }
+    let list = |groups: &BTreeMap<String, Vec<Head>>| {
+        groups
+            .iter()
+            .map(|(uid, hs)| {
+                format!(
+                    "{uid} {:?} ({} slices)",
+                    hs[0].description,
+                    hs.iter().map(|h| h.positions.len()).sum::<usize>()
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let heads = match series {
+        Some(uid) => match groups.remove(uid) {
+            Some(hs) => hs,
+            None => {
+                return Err(InputError::new(
+                    path,
+                    format!("no series {uid}; it holds {}", list(&groups)),
+                ))
+            }
+        },
+        None if groups.len() > 1 => {
+            return Err(InputError::new(
+                path,
+                format!(
+                    "holds {} DICOM series; choose one by its SeriesInstanceUID: {}",
+                    groups.len(),
+                    list(&groups)
+                ),
+            ))
+        }
+        None => groups.into_values().next().unwrap(),
+    };
+    assemble(path, heads)
+}
+
+/// The regular, non-hidden files of a folder, sorted (for stable messages).
+fn candidates(dir: &Path) -> Result<Vec<PathBuf>, InputError> {
+    let rd =
+        std::fs::read_dir(dir).map_err(|e| InputError::new(dir, format!("cannot read: {e}")))?;
+    let mut files = Vec::new();
+    for e in rd {
+        let e = e.map_err(|e| InputError::new(dir, format!("cannot read: {e}")))?;
+        let hidden = e.file_name().to_string_lossy().starts_with('.');
+        if !hidden && e.file_type().is_ok_and(|t| t.is_file()) {
+            files.push(e.path());
+        }
+    }
+    files.sort();
+    Ok(files)
+}
+
+/// What a file's header says (everything before the pixel data).
+struct Head {
+    file: PathBuf,
+    len: u64,
+    series: String,
+    description: String,
+    ts: String,
+    rows: usize,
+    cols: usize,
+    bits: u16,
+    stored_bits: u16,
+    signed: bool,
+    /// Row direction (along x, the column index), then column direction.
+    iop: [f64; 6],
+    /// PixelSpacing: between rows (y), between columns (x).
+    pixel_spacing: [f64; 2],
+    rescale: (f64, f64),
+    /// One position per frame.
+    positions: Vec<[f64; 3]>,
+}
+
+impl Head {
+    fn dtype(&self) -> DType {
+        match (self.bits, self.signed) {
+            (8, false) => DType::U8,
+            (8, true) => DType::I8,
+            (16, false) => DType::U16,
+            (16, true) => DType::I16,
+            (_, false) => DType::U32,
+            (_, true) => DType::I32,
+        }
+    }
+
+    fn frame_bytes(&self) -> u128 {
+        self.rows as u128 * self.cols as u128 * (self.bits as u128 / 8)
+    }
+}
+
+fn elem(obj: &InMemDicomObject, tag: Tag) -> Option<&InMemElement> {
+    obj.element_opt(tag).ok().flatten()
+}
+
+/// `tag` in the first item of the sequence `seq` of `obj`.
+fn in_seq(obj: &InMemDicomObject, seq: Tag, tag: Tag) -> Option<&InMemElement> {
+    elem(obj, seq)?
+        .items()?
+        .first()
+        .and_then(|item| elem(item, tag))
+}
+
+fn text(obj: &InMemDicomObject, tag: Tag) -> Option<String> {
+    let s = elem(obj, tag)?.to_str().ok()?;
+    Some(
+        s.trim_matches(|c: char| c.is_whitespace() || c == '\0')
+            .to_string(),
+    )
+}
+
+fn numbers(path: &Path, e: &InMemElement, name: &str, n: usize) -> Result<Vec<f64>, InputError> {
+    let v = e
+        .to_multi_float64()
+        .map_err(|err| InputError::new(path, format!("{name} is not {n} numbers: {err}")))?;
+    if v.len() != n || v.iter().any(|x| !x.is_finite()) {
+        return Err(InputError::new(
+            path,
+            format!("{name} {v:?} must be {n} finite numbers"),
+        ));
+    }
+    Ok(v)
+}
+
+fn uint(
+    path: &Path,
+    obj: &InMemDicomObject,
+    tag: Tag,
+    name: &str,
+) -> Result<Option<u32>, InputError> {
+    match elem(obj, tag) {
+        None => Ok(None),
+        Some(e) => e
+            .to_int::<u32>()
+            .map(Some)
+            .map_err(|err| InputError::new(path, format!("{name} is not a whole number: {err}"))),
+    }
+}
+
+/// Reads the header of `f`; `None` for a DICOM file without an image.
+fn header(f: &Path) -> Result<Option<Head>, InputError> {
+    let len = std::fs::metadata(f)
+        .map_err(|e| InputError::new(f, format!("cannot read: {e}")))?
+        .len();
+    let obj = OpenFileOptions::new()
+        .read_until(tags::PIXEL_DATA)
+        .open_file(f)
+        .map_err(|e| InputError::new(f, format!("not a readable DICOM file: {e}")))?;
+    let ts = obj.meta().transfer_syntax().to_string();
+    let class = obj.meta().media_storage_sop_class_uid();
+    let Some(rows) = uint(f, &obj, tags::ROWS, "Rows")? else {
+        if not_an_image(class) {
+            return Ok(None);
+        }
+        return Err(InputError::new(
+            f,
+            format!(
+                "has no Rows (0028,0010) though its SOP class {class} holds images (truncated?)"
+            ),
+        ));
+    };
+    let cols = uint(f, &obj, tags::COLUMNS, "Columns")?
+        .ok_or_else(|| InputError::new(f, "has Rows but no Columns"))?;
+    if rows == 0 || cols == 0 {
+        return Err(InputError::new(
+            f,
+            format!("Rows {rows} x Columns {cols} contain a zero"),
+        ));
+    }
+    let spp = uint(f, &obj, tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1);
+    let photometric = text(&obj, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_default();
+    if spp != 1 || !matches!(photometric.as_str(), "MONOCHROME1" | "MONOCHROME2") {
+        return Err(InputError::new(
+            f,
+            format!("PhotometricInterpretation {photometric:?} with {spp} samples per pixel: only greyscale (MONOCHROME1, MONOCHROME2) images are read"),
+        ));
+    }
+    let bits = uint(f, &obj, tags::BITS_ALLOCATED, "BitsAllocated")?
+        .ok_or_else(|| InputError::new(f, "lacks BitsAllocated"))?;
+    if !matches!(bits, 8 | 16 | 32) {
+        return Err(InputError::new(
+            f,
+            format!("BitsAllocated {bits}: only 8, 16 and 32 are read"),
+        ));
+    }
+    let stored_bits = uint(f, &obj, tags::BITS_STORED, "BitsStored")?.unwrap_or(bits);
+    if stored_bits == 0 || stored_bits > bits {
+        return Err(InputError::new(
+            f,
+            format!("BitsStored {stored_bits} must be 1 to BitsAllocated {bits}"),
+        ));
+    }
+    let signed = match uint(f, &obj, tags::PIXEL_REPRESENTATION, "PixelRepresentation")? {
+        None | Some(0) => false,
+        Some(1) => true,
+        Some(v) => {
+            return Err(InputError::new(
+                f,
+                format!("PixelRepresentation {v} must be 0 (unsigned) or 1 (signed)"),
+            ))
+        }
+    };
+    let frames = uint(f, &obj, tags::NUMBER_OF_FRAMES, "NumberOfFrames")?.unwrap_or(1);
+    if frames == 0 {
+        return Err(InputError::new(f, "NumberOfFrames is 0"));
+    }
+    let shared = elem(&obj, tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE)
+        .and_then(|e| e.items())
+        .and_then(|i| i.first());
+    let per_frame = elem(&obj, tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE).and_then(|e| e.items());
+    // an attribute at the top level, else in a functional group (shared,
+    // else the first frame's)
+    let grouped = |seq: Tag, tag: Tag| {
+        elem(&obj, tag)
+            .or_else(|| shared.and_then(|s| in_seq(s, seq, tag)))
+            .or_else(|| {
+                per_frame
+                    .and_then(|p| p.first())
+                    .and_then(|p| in_seq(p, seq, tag))
+            })
+    };
+    let iop = grouped(
+        tags::PLANE_ORIENTATION_SEQUENCE,
+        tags::IMAGE_ORIENTATION_PATIENT,
+    )
+    .ok_or_else(|| {
+        InputError::new(
+            f,
+            "lacks ImageOrientationPatient (0020,0037): the slices cannot be placed",
+        )
+    })?;
+    let iop = numbers(f, iop, "ImageOrientationPatient", 6)?;
+    let ps = match grouped(tags::PIXEL_MEASURES_SEQUENCE, tags::PIXEL_SPACING) {
+        Some(e) => numbers(f, e, "PixelSpacing", 2)?,
+        None => {
+            return Err(InputError::new(
+                f,
+                "lacks PixelSpacing (0028,0030): the voxel size is unknown",
+            ))
+        }
+    };
+    if ps.iter().any(|&s| !(s > 0.0)) {
+        return Err(InputError::new(
+            f,
+            format!("PixelSpacing {ps:?} must be positive"),
+        ));
+    }
+    let mut rescale = [1.0, 0.0];
+    for (k, (tag, name)) in [
+        (tags::RESCALE_SLOPE, "RescaleSlope"),
+        (tags::RESCALE_INTERCEPT, "RescaleIntercept"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        if let Some(e) = grouped(tags::PIXEL_VALUE_TRANSFORMATION_SEQUENCE, tag) {
+            rescale[k] = numbers(f, e, name, 1)?[0];
+        }
+    }
+    if rescale[0] == 0.0 {
+        return Err(InputError::new(f, "RescaleSlope is 0"));
+    }
+    let positions = if frames == 1 && elem(&obj, tags::IMAGE_POSITION_PATIENT).is_some() {
+        let e = elem(&obj, tags::IMAGE_POSITION_PATIENT).unwrap();
+        let p = numbers(f, e, "ImagePositionPatient", 3)?;
+        vec![[p[0], p[1], p[2]]]
+    } else {
+        let Some(items) = per_frame.filter(|i| i.len() == frames as usize) else {
+            return Err(InputError::new(
+                f,
+                if frames == 1 {
+                    "lacks ImagePositionPatient (0020,0032): the slices cannot be ordered"
+                        .to_string()
+                } else {
+                    format!("NumberOfFrames {frames} without a position for each frame (PerFrameFunctionalGroupsSequence with PlanePositionSequence): the frames cannot be placed")
+                },
+            ));
+        };
+        let mut out = Vec::with_capacity(items.len());
+        for (k, item) in items.iter().enumerate() {
+            let e = in_seq(
+                item,
+                tags::PLANE_POSITION_SEQUENCE,
+                tags::IMAGE_POSITION_PATIENT,
+            )
+            .ok_or_else(|| {
+                InputError::new(
+                    f,
+                    format!(
+                        "frame {} has no PlanePositionSequence ImagePositionPatient",
+                        k + 1
+                    ),
+                )
+            })?;
+            let p = numbers(f, e, "ImagePositionPatient", 3)?;
+            // a frame's own orientation or rescaling must be the file's
+            if let Some(o) = in_seq(
+                item,
+                tags::PLANE_ORIENTATION_SEQUENCE,
+                tags::IMAGE_ORIENTATION_PATIENT,
+            ) {
+                let o = numbers(f, o, "ImageOrientationPatient", 6)?;
+                if o.iter().zip(&iop).any(|(a, b)| (a - b).abs() > 1e-4) {
+                    return Err(InputError::new(
+                        f,
+                        format!("frame {} has ImageOrientationPatient {o:?}, frame 1 {iop:?}: the frames must agree", k + 1),
+                    ));
+                }
+            }
+            for (tag, name, want) in [
+                (tags::RESCALE_SLOPE, "RescaleSlope", rescale[0]),
+                (tags::RESCALE_INTERCEPT, "RescaleIntercept", rescale[1]),
+            ] {
+                if let Some(e) = in_seq(item, tags::PIXEL_VALUE_TRANSFORMATION_SEQUENCE, tag) {
+                    let v = numbers(f, e, name, 1)?[0];
+                    if v != want {
+                        return Err(InputError::new(
+                            f,
+                            format!("frame {} has {name} {v}, not {want} as the others: per-frame rescaling is not supported", k + 1),
+                        ));
+                    }
+                }
+            }
+            out.push([p[0], p[1], p[2]]);
+        }
+        out
+    };
+    Ok(Some(Head {
+        file: f.to_path_buf(),
+        len,
+        series: text(&obj, tags::SERIES_INSTANCE_UID).unwrap_or_default(),
+        description: text(&obj, tags::SERIES_DESCRIPTION).unwrap_or_default(),
+        ts,
+        rows: rows as usize,
+        cols: cols as usize,
+        bits: bits as u16,
+        stored_bits: stored_bits as u16,
+        signed,
+        iop: [iop[0], iop[1], iop[2], iop[3], iop[4], iop[5]],
+        pixel_spacing: [ps[0], ps[1]],
+        rescale: (rescale[0], rescale[1]),
+        positions,
+    }))
+}
+
+/// SOP classes without pixel data, ignored in a folder: DICOMDIR, structured
+/// reports and key objects, presentation states, encapsulated documents,
+/// registrations and raw data, RT structure sets and plans.
+fn not_an_image(class: &str) -> bool {
+    const STORAGE: &str = "1.2.840.10008.5.1.4.1.1.";
+    class == "1.2.840.10008.1.3.10"
+        || class.strip_prefix(STORAGE).is_some_and(|c| {
+            ["88.", "11.", "104.", "66"]
+                .iter()
+                .any(|p| c.starts_with(p))
+                || ["481.3", "481.5", "481.8"].contains(&c)
+        })
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn ts_name(uid: &str) -> String {
+    use dicom_transfer_syntax_registry::{TransferSyntaxIndex, TransferSyntaxRegistry};
+    match TransferSyntaxRegistry.get(uid) {
+        Some(t) => format!("{} ({uid})", t.name()),
+        None => format!("unknown ({uid})"),
+    }
+}
+
+/// Orders, checks and reads the slices of one series.
+fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
+    let h0 = &heads[0];
+    for h in &heads[1..] {
+        let differ = |what: &str, a: String, b: String| {
+            InputError::new(
+                &h.file,
+                format!(
+                    "{what} {b}, {} has {a}: the slices of a series must agree",
+                    h0.file.display()
+                ),
+            )
+        };
+        if (h.rows, h.cols) != (h0.rows, h0.cols) {
+            return Err(differ(
+                "Rows x Columns",
+                format!("{}x{}", h0.rows, h0.cols),
+                format!("{}x{}", h.rows, h.cols),
+            ));
+        }
+        if (h.bits, h.signed, h.stored_bits) != (h0.bits, h0.signed, h0.stored_bits) {
+            return Err(differ(
+                "the sample type",
+                format!("{} ({} bits stored)", h0.dtype().short(), h0.stored_bits),
+                format!("{} ({} bits stored)", h.dtype().short(), h.stored_bits),
+            ));
+        }
+        if h.iop.iter().zip(&h0.iop).any(|(a, b)| (a - b).abs() > 1e-4) {
+            return Err(differ(
+                "ImageOrientationPatient",
+                format!("{:?}", h0.iop),
+                format!("{:?}", h.iop),
+            ));
+        }
+        if h.pixel_spacing
+            .iter()
+            .zip(&h0.pixel_spacing)
+            .any(|(a, b)| (a - b).abs() > 1e-6 * b.abs())
+        {
+            return Err(differ(
+                "PixelSpacing",
+                format!("{:?}", h0.pixel_spacing),
+                format!("{:?}", h.pixel_spacing),
+            ));
+        }
+        if h.rescale != h0.rescale {
+            return Err(differ(
+                "RescaleSlope, RescaleIntercept",
+                format!("{:?}", h0.rescale),
+                format!("{:?}", h.rescale),
+            ));
+        }
+    }
+    // the transfer syntax, before any pixel data is read
+    for h in &heads {
+        if !ACCEPTED.iter().any(|(uid, _)| *uid == h.ts) {
+            return Err(InputError::new(
+                &h.file,
+                format!(
+                    "transfer syntax {} is not decoded by pss (read: {})",
+                    ts_name(&h.ts),
+                    ACCEPTED.map(|(_, n)| n).join(", ")
+                ),
+            ));
+        }
+    }
+    // geometry: orthonormal directions, the normal, positions along it
+    let r = [h0.iop[0], h0.iop[1], h0.iop[2]];
+    let c = [h0.iop[3], h0.iop[4], h0.iop[5]];
+    if (dot(r, r).sqrt() - 1.0).abs() > 1e-3
+        || (dot(c, c).sqrt() - 1.0).abs() > 1e-3
+        || dot(r, c).abs() > 1e-3
+    {
+        return Err(InputError::new(
+            &h0.file,
+            format!(
+                "ImageOrientationPatient {:?} is not two orthogonal unit directions",
+                h0.iop
+            ),
+        ));
+    }
+    let n = [
+        r[1] * c[2] - r[2] * c[1],
+        r[2] * c[0] - r[0] * c[2],
+        r[0] * c[1] - r[1] * c[0],
+    ];
+    // (file, frame, position, distance along the normal)
+    let mut planes: Vec<(usize, usize, [f64; 3], f64)> = Vec::new();
+    for (i, h) in heads.iter().enumerate() {
+        for (k, &p) in h.positions.iter().enumerate() {
+            planes.push((i, k, p, dot(p, n)));
+        }
+    }
+    planes.sort_by(|a, b| a.3.total_cmp(&b.3));
+    let name = |pl: &(usize, usize, [f64; 3], f64)| {
+        let h = &heads[pl.0];
+        if h.positions.len() > 1 {
+            format!("{} frame {}", h.file.display(), pl.1 + 1)
+        } else {
+            h.file.display().to_string()
+        }
+    };
+    let [sx, sy] = [h0.pixel_spacing[1], h0.pixel_spacing[0]];
+    let gap = if planes.len() > 1 {
+        let gaps: Vec<f64> = planes.windows(2).map(|w| w[1].3 - w[0].3).collect();
+        let mut sorted = gaps.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        for (k, &g) in gaps.iter().enumerate() {
+            if !(g > 1e-6 * (1.0 + median.abs())) {
+                return Err(InputError::new(
+                    path,
+                    format!(
+                        "duplicate slice position {:?}: {} and {}",
+                        planes[k + 1].2,
+                        name(&planes[k]),
+                        name(&planes[k + 1])
+                    ),
+                ));
+            }
+            if (g - median).abs() > 0.01 * median {
+                return Err(InputError::new(
+                    path,
+                    format!(
+                        "uneven slice gap: {g} mm between {} and {}, the median gap is {median} mm (more than 1% apart: a missing or extra slice?)",
+                        name(&planes[k]),
+                        name(&planes[k + 1])
+                    ),
+                ));
+            }
+        }
+        let first = planes[0];
+        let span = planes[planes.len() - 1].3 - first.3;
+        // every slice on the normal through the first (no gantry tilt)
+        for pl in &planes[1..] {
+            let along = pl.3 - first.3;
+            let off = [0, 1, 2].map(|a| pl.2[a] - first.2[a] - along * n[a]);
+            if dot(off, off).sqrt() > 0.01 * sx.min(sy) {
+                return Err(InputError::new(
+                    path,
+                    format!(
+                        "{} is shifted by {off:?} off the slice normal through the first slice (a gantry tilt or a sheared stack is not supported)",
+                        name(pl)
+                    ),
+                ));
+            }
+        }
+        span / (planes.len() - 1) as f64
+    } else {
+        1.0
+    };
+    let cols = [r.map(|v| v * sx), c.map(|v| v * sy), n.map(|v| v * gap)];
+    let signed = axis_aligned(path, cols)?;
+    let dims = [h0.cols, h0.rows, planes.len()];
+    let dtype = h0.dtype();
+    // sizes against the files, before any is parsed whole
+    let frame = h0.frame_bytes();
+    for h in &heads {
+        let want = frame * h.positions.len() as u128;
+        let bound = if h.ts.ends_with(".1.2.5") {
+            h.len as u128 * 64 + (1 << 20) // RLE: at most 64:1
+        } else if h.ts.contains(".1.2.4.") {
+            h.len as u128 * 1024 + (16 << 20) // JPEG
+        } else if h.ts.ends_with(".99") {
+            h.len as u128 * 1032 + 1024 // deflate
+        } else {
+            h.len as u128
+        };
+        if want > bound {
+            return Err(InputError::new(
+                &h.file,
+                format!(
+                    "truncated: Rows {} x Columns {} x BitsAllocated {} x {} frame(s) = {want} bytes of pixel data, more than the file's {} bytes can hold",
+                    h.rows,
+                    h.cols,
+                    h.bits,
+                    h.positions.len(),
+                    h.len
+                ),
+            ));
+        }
+    }
+    let count = check_dims(path, dims, dtype.size())?;
+    let mut bytes = vec![0u8; count * dtype.size()];
+    let fb = frame as usize;
+    // the slot of each (file, frame)
+    let mut slot = vec![Vec::new(); heads.len()];
+    for (i, h) in heads.iter().enumerate() {
+        slot[i] = vec![0usize; h.positions.len()];
+    }
+    for (z, pl) in planes.iter().enumerate() {
+        slot[pl.0][pl.1] = z;
+    }
+    for (i, h) in heads.iter().enumerate() {
+        let data = pixels(h)?;
+        for (k, &z) in slot[i].iter().enumerate() {
+            bytes[z * fb..(z + 1) * fb].copy_from_slice(&data[k * fb..(k + 1) * fb]);
+        }
+    }
+    if h0.stored_bits < h0.bits {
+        fix_bits(&mut bytes, h0.bits, h0.stored_bits, h0.signed);
+    }
+    let (slope, inter) = h0.rescale;
+    let mut vol = PackedVolume {
+        dims,
+        spacing: [1.0; 3],
+        origin: planes[0].2,
+        dtype,
+        stored: dtype,
+        big_endian: false,
+        scale: (slope != 1.0 || inter != 0.0).then_some((slope, inter)),
+        bytes,
+    };
+    check_samples(path, &vol)?;
+    normalise_axes(&mut vol, signed);
+    check_geometry(path, &vol)?;
+    Ok(vol)
+}
+
+/// The decoded pixel data of a file (all its frames), checked to hold them.
+fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
+    let f = &h.file;
+    let obj = OpenFileOptions::new()
+        .open_file(f)
+        .map_err(|e| InputError::new(f, format!("cannot read the DICOM data (truncated?): {e}")))?;
+    if elem(&obj, tags::PIXEL_DATA).is_none() {
+        return Err(InputError::new(f, "has no PixelData (7FE0,0010)"));
+    }
+    let want = h.frame_bytes() as usize * h.positions.len();
+    if !h.ts.contains(".1.2.4.") && !h.ts.ends_with(".1.2.5") {
+        // native: the element itself must hold the frames
+        let got = elem(&obj, tags::PIXEL_DATA)
+            .and_then(|e| e.to_bytes().ok().map(|b| b.len()))
+            .unwrap_or(0);
+        if got < want {
+            return Err(InputError::new(
+                f,
+                format!(
+                    "truncated pixel data: {got} bytes, Rows {} x Columns {} x BitsAllocated {} x {} frame(s) need {want}",
+                    h.rows,
+                    h.cols,
+                    h.bits,
+                    h.positions.len()
+                ),
+            ));
+        }
+    }
+    let dec = obj.decode_pixel_data().map_err(|e| {
+        InputError::new(
+            f,
+            format!("cannot decode the pixel data ({}): {e}", ts_name(&h.ts)),
+        )
+    })?;
+    let data = dec.into_data();
+    if data.len() < want {
+        return Err(InputError::new(
+            f,
+            format!(
+                "truncated pixel data: {} bytes decoded, Rows {} x Columns {} x BitsAllocated {} x {} frame(s) need {want}",
+                data.len(),
+                h.rows,
+                h.cols,
+                h.bits,
+                h.positions.len()
+            ),
+        ));
+    }
+    Ok(data)
+}
+
+/// Masks (unsigned) or sign-extends (signed) the bits above BitsStored.
+fn fix_bits(bytes: &mut [u8], bits: u16, stored: u16, signed: bool) {
+    let shift = (bits - stored) as u32;
+    match bits {
+        8 => {
+            for b in bytes.iter_mut() {
+                *b = if signed {
+                    (((*b << shift) as i8) >> shift) as u8
+                } else {
+                    (*b << shift) >> shift
+                };
+            }
+        }
+        16 => {
+            for c in bytes.chunks_exact_mut(2) {
+                let v = u16::from_le_bytes([c[0], c[1]]) << shift;
+                let v = if signed {
+                    ((v as i16) >> shift) as u16
+                } else {
+                    v >> shift
+                };
+                c.copy_from_slice(&v.to_le_bytes());
+            }
+        }
+        _ => {
+            for c in bytes.chunks_exact_mut(4) {
+                let v = u32::from_le_bytes([c[0], c[1], c[2], c[3]]) << shift;
+                let v = if signed {
+                    ((v as i32) >> shift) as u32
+                } else {
+                    v >> shift
+                };
+                c.copy_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+}
