@@ -636,10 +636,17 @@ pub fn implicit_mesh(
 }
 
 /// `--adaptive-h`: each sample's smoothing length over the global `h`
-/// ([`crate::project::spacing_ratios`]); all 1 when the supports would take
-/// more than [`MAX_REGISTRATIONS`] cells.
+/// ([`crate::project::spacing_ratios`]), the least over the sample and its
+/// neighbours: the implicit function's zero set changes topology where a
+/// few sparse samples amid dense ones (around a mesh's large faces) grow
+/// their supports across a gap (the horse's tail and thigh: Euler
+/// characteristic -2 instead of 2), so only wholly sparse parts adapt; all
+/// 1 when the supports would take more than [`MAX_REGISTRATIONS`] cells.
 fn adaptive_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
-    let mut ratio = crate::project::spacing_ratios(d8, nb);
+    let own = crate::project::spacing_ratios(d8, nb);
+    let mut ratio: Vec<f32> = (0..own.len())
+        .map(|i| nb[i].iter().map(|&j| own[j as usize]).fold(own[i], f32::min))
+        .collect();
     // the samples' supports registered per cell stay bounded; else one h
     let registrations: f64 = ratio.iter().map(|&r| (2.0 * r as f64 + 1.0).powi(3)).sum();
     if registrations > MAX_REGISTRATIONS as f64 {
