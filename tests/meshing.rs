@@ -127,6 +127,20 @@ fn implicit_meshes_of_clouds_are_watertight_with_the_right_genus() {
                 st.unprojected * 100 <= 3 * m.pos.len(),
                 "{at}: most vertices lie on the PSS"
             );
+            // --adaptive-h on a scan sampled alike everywhere: the same
+            // topology (each sample's own ratio made the horse Euler -2)
+            if name.starts_with("horse") && dev.contains("Portable") {
+                let opts = ImplicitOptions {
+                    adaptive: true,
+                    ..Default::default()
+                };
+                let (ma, _) = implicit_mesh(cloud, &opts, &backend, &|_, _, _| {}).unwrap();
+                let qa = ma.quality();
+                assert!(
+                    qa.is_watertight() && qa.euler == *euler,
+                    "{name} adaptive on {dev}: {qa:?}"
+                );
+            }
             if name == "torus" {
                 let spacing = 0.05;
                 let (mut d2, mut outward) = (0.0f64, 0usize);
