@@ -201,11 +201,7 @@ fn main() -> ExitCode {
         }
     };
     VERBOSITY.store(
-        if cli.quiet {
-            -1
-        } else {
-            i8::from(cli.verbose)
-        },
+        if cli.quiet { -1 } else { i8::from(cli.verbose) },
         std::sync::atomic::Ordering::Relaxed,
     );
     clean_up_on_signals();

@@ -565,7 +565,10 @@ fn quiet_and_verbose() {
     assert!(out.exists());
     let o = ok(&["extract", s(&vol), "--iso", "127.5", "-o", s(&out), "-v"]);
     let e = stderr(&o);
-    assert!(e.contains("wrote ") && e.contains("\"output_points\""), "{e}");
+    assert!(
+        e.contains("wrote ") && e.contains("\"output_points\""),
+        "{e}"
+    );
     let o = pss(&["-q", "-v", "info", s(&vol)]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }

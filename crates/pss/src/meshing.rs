@@ -645,7 +645,12 @@ pub fn implicit_mesh(
 fn adaptive_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
     let own = crate::project::spacing_ratios(d8, nb);
     let mut ratio: Vec<f32> = (0..own.len())
-        .map(|i| nb[i].iter().map(|&j| own[j as usize]).fold(own[i], f32::min))
+        .map(|i| {
+            nb[i]
+                .iter()
+                .map(|&j| own[j as usize])
+                .fold(own[i], f32::min)
+        })
         .collect();
     // the samples' supports registered per cell stay bounded; else one h
     let registrations: f64 = ratio.iter().map(|&r| (2.0 * r as f64 + 1.0).powi(3)).sum();
