@@ -21,6 +21,29 @@
 //! [`preview`] (a shaded PNG of the splats), all through [`atomic`] so a
 //! failure leaves no file behind.
 
+/// The entry points of a volume reader over its `read_source(path, src)`:
+/// `read` (decoded), `read_packed` (the samples as stored) and `read_bytes`
+/// (from memory; `path` names them in messages). `$what` completes "Reads
+/// ..."; `$bytes` says more of `read_bytes`.
+macro_rules! volume_reader {
+    ($what:literal, $bytes:literal) => {
+        #[doc = concat!("Reads ", $what, ".")]
+        pub fn read(path: &Path) -> Result<Volume, InputError> {
+            Ok(read_packed(path)?.decode())
+        }
+
+        /// [`read`], the samples left as stored.
+        pub fn read_packed(path: &Path) -> Result<PackedVolume, InputError> {
+            read_source(path, &mut crate::Source::open(path)?)
+        }
+
+        #[doc = concat!("[`read`] from bytes in memory; `path` names them in messages", $bytes, ".")]
+        pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
+            Ok(read_source(path, &mut crate::Source::Bytes(bytes))?.decode())
+        }
+    };
+}
+
 pub mod atomic;
 pub mod cloud;
 pub mod dicom;

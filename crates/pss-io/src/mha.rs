@@ -23,21 +23,10 @@ use std::path::{Path, PathBuf};
 
 const MAX_HEADER: usize = 1 << 20;
 
-/// Reads a MetaImage volume.
-pub fn read(path: &Path) -> Result<Volume, InputError> {
-    Ok(read_packed(path)?.decode())
-}
-
-/// [`read`], the samples left as stored.
-pub fn read_packed(path: &Path) -> Result<PackedVolume, InputError> {
-    read_source(path, &mut Source::open(path)?)
-}
-
-/// [`read`] from bytes in memory; `path` names them in messages and locates
-/// a `.mhd` header's data file.
-pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
-    Ok(read_source(path, &mut Source::Bytes(bytes))?.decode())
-}
+volume_reader!(
+    "a MetaImage volume",
+    " and locates a `.mhd` header's data file"
+);
 
 fn element_type(s: &str) -> Option<DType> {
     Some(match s {

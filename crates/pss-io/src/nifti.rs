@@ -83,21 +83,10 @@ impl Hdr<'_> {
     }
 }
 
-/// Reads a NIfTI-1 volume.
-pub fn read(path: &Path) -> Result<Volume, InputError> {
-    Ok(read_packed(path)?.decode())
-}
-
-/// [`read`], the samples left as stored.
-pub fn read_packed(path: &Path) -> Result<PackedVolume, InputError> {
-    read_source(path, &mut Source::open(path)?)
-}
-
-/// [`read`] from bytes in memory (`.nii` or `.nii.gz`, told by the magic);
-/// `path` names them in messages.
-pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
-    Ok(read_source(path, &mut Source::Bytes(bytes))?.decode())
-}
+volume_reader!(
+    "a NIfTI-1 volume",
+    " (`.nii` or `.nii.gz`, told by the magic)"
+);
 
 fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let len = src.len();

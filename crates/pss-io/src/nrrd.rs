@@ -73,21 +73,10 @@ const MAX_LINE_SKIP: u64 = 16 << 20;
 /// unread.
 const MAX_ASCII_PER_VALUE: u64 = 64;
 
-/// Reads an attached or detached NRRD volume.
-pub fn read(path: &Path) -> Result<Volume, InputError> {
-    Ok(read_packed(path)?.decode())
-}
-
-/// [`read`], the samples left as stored (ascii data as float32).
-pub fn read_packed(path: &Path) -> Result<PackedVolume, InputError> {
-    read_source(path, &mut Source::open(path)?)
-}
-
-/// [`read`] from bytes in memory; `path` names them in messages and locates
-/// a detached header's data file.
-pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
-    Ok(read_source(path, &mut Source::Bytes(bytes))?.decode())
-}
+volume_reader!(
+    "an attached or detached NRRD volume (ascii samples as float32 when packed)",
+    " and locates a detached header's data file"
+);
 
 fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let len = src.len();

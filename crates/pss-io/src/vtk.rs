@@ -36,20 +36,10 @@ const MAX_TAG: usize = 1 << 20;
 /// Ascii data longer than this per value is refused unread (as for NRRD).
 const MAX_ASCII_PER_VALUE: u64 = 64;
 
-/// Reads a `.vti` or legacy `.vtk` image (told by the content).
-pub fn read(path: &Path) -> Result<Volume, InputError> {
-    Ok(read_packed(path)?.decode())
-}
-
-/// [`read`], the samples left as stored (ascii data as float32).
-pub fn read_packed(path: &Path) -> Result<PackedVolume, InputError> {
-    read_source(path, &mut Source::open(path)?)
-}
-
-/// [`read`] from bytes in memory; `path` names them in messages.
-pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
-    Ok(read_source(path, &mut Source::Bytes(bytes))?.decode())
-}
+volume_reader!(
+    "a `.vti` or legacy `.vtk` image (told by the content; ascii samples as float32 when packed)",
+    ""
+);
 
 fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let head = src.read_at(path, 0, (src.len() as usize).min(64))?;
