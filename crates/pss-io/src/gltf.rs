@@ -115,17 +115,6 @@ fn linear_rgba(c: &[[u8; 3]]) -> Vec<[u16; 4]> {
     c.iter().map(|&c| linear_rgba16(c)).collect()
 }
 
-/// Orthonormal tangents of a unit normal (Duff et al. 2017), `u x v = n`.
-fn tangents(n: [f32; 3]) -> ([f32; 3], [f32; 3]) {
-    let sgn = if n[2] >= 0.0 { 1.0 } else { -1.0 };
-    let a = -1.0 / (sgn + n[2]);
-    let b = n[0] * n[1] * a;
-    (
-        [1.0 + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0]],
-        [b, sgn + n[1] * n[1] * a, -n[1]],
-    )
-}
-
 /// Streams points into spool files (one per attribute, plus indices for
 /// discs); `finish` writes the document and the binary buffer.
 pub struct GltfSink {
@@ -227,7 +216,7 @@ impl PointSink for GltfSink {
                 let mut idx: Vec<u32> = Vec::with_capacity(pts.len() * 3 * DISC_SIDES);
                 for i in 0..pts.len() {
                     let (c, n, r) = (pts.pos[i], pts.nrm[i], pts.radius[i]);
-                    let (u, v) = tangents(n);
+                    let (u, v) = pss_core::cpu::common::tangents(n);
                     let base = ((self.points + i) * k) as u32;
                     pos.push(c);
                     for s in 0..DISC_SIDES {

@@ -18,16 +18,6 @@ use std::collections::HashMap;
 /// Neighbours in each local triangulation.
 pub const MESH_NEIGHBOURS: usize = 16;
 
-fn tangents(n: [f32; 3]) -> ([f32; 3], [f32; 3]) {
-    let sgn = if n[2] >= 0.0 { 1.0 } else { -1.0 };
-    let a = -1.0 / (sgn + n[2]);
-    let b = n[0] * n[1] * a;
-    (
-        [1.0 + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0]],
-        [b, sgn + n[1] * n[1] * a, -n[1]],
-    )
-}
-
 fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
@@ -92,7 +82,7 @@ pub fn mesh_points(pts: &PointSet) -> Option<Mesh> {
             let (p, n) = (pos[i], nrm[i]);
             near(&grid, p, radius, buf);
             buf.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let (u, v) = tangents(n);
+            let (u, v) = pss_core::cpu::common::tangents(n);
             let mut t: DelaunayTriangulation<Point2<f64>> = DelaunayTriangulation::new();
             let mut ids: Vec<u32> = Vec::new();
             let mut me = None;

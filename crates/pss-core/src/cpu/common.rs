@@ -39,6 +39,12 @@ pub fn frame_tangents(n: Vec3) -> (Vec3, Vec3) {
     )
 }
 
+/// [`frame_tangents`] of an array normal (the writers' disc frames).
+pub fn tangents(n: [f32; 3]) -> ([f32; 3], [f32; 3]) {
+    let (u, v) = frame_tangents(Vec3::from_array(n));
+    (u.to_array(), v.to_array())
+}
+
 pub const INV_POWER_STEPS: usize = 8;
 
 /// Smallest eigenvector of `c` by the inverse power method (adjugate of the
