@@ -171,84 +171,8 @@ pub struct Projection {
     pub stats: ProjectStats,
 }
 
-/// Neighbours behind the spacing estimate of [`mean_spacing`].
-const SPACING_K: usize = 8;
-
-/// The mean sample spacing `s` of a surface cloud, from the local density:
-/// with `r_k` the distance to the k-th nearest distinct neighbour (k = 8),
-/// a surface sampled at density `1/s^2` has `pi r_k^2 = k s^2`, so
-/// `s = r_k sqrt(pi / k)`. The median over up to 2,000 evenly spread points.
-/// Unlike the nearest-neighbour distance it is not shrunk by noise.
-/// `None` when all points coincide.
-pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
-    let n = pos.len();
-    if n < 2 {
-        return None;
-    }
-    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for p in pos {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    let ext: Vec<f64> = (0..3).map(|a| (hi[a] - lo[a]) as f64).collect();
-    let diag = (ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]).sqrt();
-    if !(diag > 0.0) {
-        return None;
-    }
-    // a surface-like density guess for the cell, refined by the search
-    let cell = (diag / (n as f64).sqrt()).max(diag * 1e-6) as f32;
-    let grid = Grid::build(pos, cell, 0.0);
-    let step = (n / 2000).max(1);
-    let mut d: Vec<f64> = Vec::new();
-    for i in (0..n).step_by(step) {
-        let p = pos[i];
-        let c = grid.cell_of(p);
-        let mut best: Vec<(f64, [u32; 3])> = Vec::with_capacity(64);
-        let mut ring = 1;
-        loop {
-            for cz in (c[2] - ring).max(0)..=(c[2] + ring).min(grid.dims[2] - 1) {
-                for cy in (c[1] - ring).max(0)..=(c[1] + ring).min(grid.dims[1] - 1) {
-                    for cx in (c[0] - ring).max(0)..=(c[0] + ring).min(grid.dims[0] - 1) {
-                        let k = grid.cell_index([cx, cy, cz]) as usize;
-                        for q in &grid.pts[grid.start[k] as usize..grid.start[k + 1] as usize] {
-                            let dd: f64 = (0..3).map(|a| (q[a] as f64 - p[a] as f64).powi(2)).sum();
-                            if dd > 0.0 {
-                                best.push((dd, [q[0], q[1], q[2]].map(f32::to_bits)));
-                            }
-                        }
-                    }
-                }
-            }
-            // every point within ring * cell has been seen; a point given
-            // several times counts once (merged scans repeat points: the
-            // copies would shrink the spacing and h)
-            best.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            best.dedup();
-            let kth = if best.len() >= SPACING_K {
-                Some(best[SPACING_K - 1].0.sqrt())
-            } else {
-                None
-            };
-            let exhausted = ring as i64 > grid.dims.iter().map(|&x| x as i64).max().unwrap();
-            if let Some(r) = kth.filter(|&r| r <= ring as f64 * grid.cell as f64) {
-                d.push(r * (std::f64::consts::PI / SPACING_K as f64).sqrt());
-                break;
-            }
-            if exhausted {
-                break;
-            }
-            best.clear();
-            ring *= 2;
-        }
-    }
-    if d.is_empty() {
-        return None;
-    }
-    d.sort_by(|a, b| a.total_cmp(b));
-    Some(d[d.len() / 2])
-}
+/// The cloud's mean sample spacing (in `pss_core::grid`, next to the grid it searches).
+pub use pss_core::grid::mean_spacing;
 
 /// What projection and rendering share: `h`, `rho`, the grid and the kernel
 /// parameters. The grid, its lanes and `params` are in the kernels'
