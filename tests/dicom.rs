@@ -339,6 +339,61 @@ fn a_pydicom_ct_series_reads_in_hounsfield_units_with_its_geometry() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// Mutants of a slice file (bytes changed, cut short) are read or refused
+/// with one line, never a panic, and quickly (no buffer of a hostile length).
+#[test]
+fn mutated_files_never_panic() {
+    let d = write("mutants");
+    let src = std::fs::read(d.join("series/IM0000.dcm")).unwrap();
+    let m = d.join("m.dcm");
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let (mut ok, mut refused) = (0, 0);
+    for t in 0..600 {
+        let mut b = src.clone();
+        if t % 5 == 4 {
+            b.truncate(132 + (next() as usize) % (b.len() - 132));
+        } else {
+            // the header is where the lengths are: most changes land there
+            let span = if t % 2 == 0 {
+                1200.min(b.len())
+            } else {
+                b.len()
+            };
+            for _ in 0..1 + next() % 6 {
+                let at = 132 + (next() as usize) % (span - 132);
+                b[at] = next() as u8;
+            }
+        }
+        std::fs::write(&m, &b).unwrap();
+        let t0 = std::time::Instant::now();
+        let r = std::panic::catch_unwind(|| pss_io::dicom::read_packed(&m));
+        // a declared length past the end is refused before the crate
+        // allocates it (it zeroes a buffer of that length first: seconds)
+        assert!(
+            t0.elapsed().as_secs_f64() < 1.0,
+            "mutant {t} took {:?}",
+            t0.elapsed()
+        );
+        match r {
+            Err(_) => panic!("mutant {t} panicked"),
+            Ok(Ok(_)) => ok += 1,
+            Ok(Err(e)) => {
+                assert_eq!(e.to_string().lines().count(), 1, "mutant {t}: {e}");
+                refused += 1;
+            }
+        }
+    }
+    eprintln!("{ok} mutants read, {refused} refused");
+    assert!(refused > 100, "{refused} refused");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn sample_types_read_as_stored() {
     let d = write("types");
@@ -376,7 +431,10 @@ fn hostile_series_are_refused_with_one_line() {
         ("huge", "Rows 60000 x Columns 60000"),
         ("short_pixels", "truncated pixel data"),
         ("truncated", "truncated: Rows 36 x Columns 40"),
-        ("cut_header", "not a readable DICOM file"),
+        (
+            "cut_header",
+            "truncated: element (0002,0012) declares 28 bytes",
+        ),
         ("jpeg2000", "JPEG 2000"),
         ("mf_nopos.dcm", "without a position for each frame"),
     ] {

@@ -35,8 +35,11 @@
 //! normal (gantry tilt), oblique orientations, slices that disagree in
 //! size, type, orientation, spacing or rescaling, pixel data shorter than
 //! Rows x Columns x BitsAllocated x frames (checked against the file's size
-//! before the file is parsed whole), and a volume beyond the free memory
-//! (checked before it is allocated).
+//! before the file is parsed whole), an element whose declared length runs
+//! past the end of the file (the element headers are walked first with the
+//! crate's token reader: the crate would allocate and zero the declared
+//! length before reading), and a volume beyond the free memory (checked
+//! before it is allocated).
 
 use crate::{axis_aligned, check_dims, check_geometry, check_samples, normalise_axes, InputError};
 use dicom_dictionary_std::tags;
@@ -273,6 +276,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
     let len = std::fs::metadata(f)
         .map_err(|e| InputError::new(f, format!("cannot read: {e}")))?
         .len();
+    lengths(f, len)?;
     let obj = OpenFileOptions::new()
         .read_until(tags::PIXEL_DATA)
         .open_file(f)
@@ -472,6 +476,109 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
         rescale: (rescale[0], rescale[1]),
         positions,
     }))
+}
+
+/// Bytes read through a reader, counted.
+struct Counting<R> {
+    inner: R,
+    n: std::rc::Rc<std::cell::Cell<u64>>,
+}
+
+impl<R: std::io::Read> std::io::Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let k = self.inner.read(buf)?;
+        self.n.set(self.n.get() + k as u64);
+        Ok(k)
+    }
+}
+
+/// Walks the file's element headers (the crate's token reader: the file
+/// meta group, then the data set up to the pixel data) and refuses an
+/// element whose declared length runs past the end of the file, before the
+/// crate allocates (and zeroes) a buffer of that length to read it. Parse
+/// errors are left to the full read, which names them; deflated data sets
+/// are not walked (their lengths are of the inflated stream).
+fn lengths(f: &Path, len: u64) -> Result<(), InputError> {
+    use dicom_transfer_syntax_registry::{TransferSyntaxIndex, TransferSyntaxRegistry};
+    use std::io::Seek;
+    let open = |skip: u64| -> Option<std::io::BufReader<std::fs::File>> {
+        let mut r = std::io::BufReader::new(std::fs::File::open(f).ok()?);
+        r.seek(std::io::SeekFrom::Start(skip)).ok()?;
+        Some(r)
+    };
+    // the meta group: explicit VR little endian, group 0002
+    let Some(r) = open(132) else {
+        return Ok(());
+    };
+    let Some(explicit) = TransferSyntaxRegistry.get("1.2.840.10008.1.2.1") else {
+        return Ok(());
+    };
+    walk(f, r, explicit, 132, len, |tag| tag.group() != 2)?;
+    let Some(mut r) = open(128) else {
+        return Ok(());
+    };
+    let Ok(meta) = dicom_object::FileMetaTable::from_reader(&mut r) else {
+        return Ok(());
+    };
+    let uid = meta.transfer_syntax();
+    let Some(ts) = TransferSyntaxRegistry.get(uid) else {
+        return Ok(());
+    };
+    let Ok(start) = r.stream_position() else {
+        return Ok(());
+    };
+    if uid == "1.2.840.10008.1.2.1.99" {
+        return Ok(());
+    }
+    walk(f, r, ts, start, len, |tag| tag == tags::PIXEL_DATA)
+}
+
+/// [`lengths`] from `start`, up to the first element `stop` says.
+fn walk(
+    f: &Path,
+    r: impl std::io::Read,
+    ts: &dicom_transfer_syntax_registry::TransferSyntax,
+    start: u64,
+    len: u64,
+    stop: impl Fn(Tag) -> bool,
+) -> Result<(), InputError> {
+    use dicom_parser::dataset::read::DataSetReader;
+    use dicom_parser::dataset::DataToken;
+    let n = std::rc::Rc::new(std::cell::Cell::new(0u64));
+    let src = Counting {
+        inner: r,
+        n: n.clone(),
+    };
+    let Ok(tokens) = DataSetReader::new_with_ts(src, ts) else {
+        return Ok(());
+    };
+    for t in tokens {
+        let Ok(t) = t else {
+            return Ok(());
+        };
+        let (tag, l) = match t {
+            DataToken::ElementHeader(h) => (h.tag, h.len.get()),
+            DataToken::SequenceStart { tag, len } => (tag, len.get()),
+            _ => continue,
+        };
+        if stop(tag) {
+            break;
+        }
+        if let Some(l) = l {
+            let at = start + n.get();
+            if at + l as u64 > len {
+                return Err(InputError::new(
+                    f,
+                    format!(
+                        "truncated: element ({:04X},{:04X}) declares {l} bytes at offset {at}, past the end of the file's {len} bytes",
+                        tag.group(),
+                        tag.element()
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// SOP classes without pixel data, ignored in a folder: DICOMDIR, structured
