@@ -6,7 +6,7 @@
 //! NRRD of the same volume (SimpleITK) bit for bit, with the expected
 //! geometry and HU; its extracted surface lies on the sphere in patient
 //! coordinates; a multi-frame file (row direction reversed, frames
-//! shuffled), plain and RLE, reads as the series; uint8 MONOCHROME1, 12 of
+//! shuffled), plain, RLE and deflated, reads as the series; uint8 MONOCHROME1, 12 of
 //! 16 bits stored (masked, sign-extended) and int32 read as stored; hostile
 //! series are refused with one line, files without the DICOM magic ignored.
 
@@ -50,7 +50,7 @@ fn same(a: &Volume, b: &Volume, what: &str) {
 const WRITER: &str = r#"
 import sys, os, copy, numpy as np, pydicom
 from pydicom.dataset import Dataset, FileMetaDataset
-from pydicom.uid import (ExplicitVRLittleEndian, ImplicitVRLittleEndian, RLELossless,
+from pydicom.uid import (ExplicitVRLittleEndian, DeflatedExplicitVRLittleEndian, ImplicitVRLittleEndian, RLELossless,
                          JPEG2000Lossless, generate_uid, CTImageStorage)
 from pydicom.sequence import Sequence
 
@@ -159,6 +159,7 @@ def multiframe(ts, name, positions=True):
 
 multiframe(ExplicitVRLittleEndian, "multiframe.dcm")
 multiframe(RLELossless, "multiframe_rle")
+multiframe(DeflatedExplicitVRLittleEndian, "multiframe_deflated.dcm")
 multiframe(ExplicitVRLittleEndian, "mf_nopos.dcm", positions=False)
 
 # hostile folders, a few slices each
@@ -288,8 +289,13 @@ fn a_pydicom_ct_series_reads_in_hounsfield_units_with_its_geometry() {
     // the NRRD of the same volume (SimpleITK, float32 HU), bit for bit
     let nrrd = read(&d.join("phantom.nrrd")).unwrap();
     same(&nrrd, &v, "series vs NRRD");
-    // a multi-frame file, row direction reversed and frames shuffled: the same
-    for f in ["multiframe.dcm", "multiframe_rle"] {
+    // a multi-frame file, row direction reversed and frames shuffled, plain,
+    // RLE and deflated: the same
+    for f in [
+        "multiframe.dcm",
+        "multiframe_rle",
+        "multiframe_deflated.dcm",
+    ] {
         let m = read(&d.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         same(&nrrd, &m, f);
     }
