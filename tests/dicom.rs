@@ -173,6 +173,15 @@ def folder(name, slices):
 E = ExplicitVRLittleEndian
 few = [slice_ds(S1, k, zs[k], E) for k in range(5)]
 folder("two_series", few + [slice_ds("1.2.826.0.1.3680043.8.498.12", 0, 0.0, E, desc="scout")])
+# a colour screenshot in its own series beside the CT: the CT reads; the
+# same screenshot in the CT's series refuses it
+rgb = slice_ds("1.2.826.0.1.3680043.8.498.13", 0, 0.0, E, desc="screenshot")
+rgb.SamplesPerPixel, rgb.PhotometricInterpretation, rgb.PlanarConfiguration = 3, "RGB", 0
+rgb.BitsAllocated, rgb.BitsStored, rgb.HighBit, rgb.PixelRepresentation = 8, 8, 7, 0
+rgb.PixelData = bytes(NX * NY * 3)
+folder("with_screenshot", few + [rgb])
+rgb.SeriesInstanceUID = S1
+folder("screenshot_in_series", few + [rgb])
 folder("uneven", [slice_ds(S1, k, z, E) for k, z in enumerate([0, 1.25, 2.5, 3.75, 5.5, 6.75])])
 folder("duplicate", [slice_ds(S1, k, z, E) for k, z in enumerate([0, 1.25, 2.5, 2.5, 3.75])])
 c, s = np.cos(0.5), np.sin(0.5)
@@ -431,6 +440,10 @@ fn hostile_series_are_refused_with_one_line() {
     let d = write("hostile");
     for (name, want) in [
         ("two_series", "holds 2 DICOM series"),
+        (
+            "screenshot_in_series",
+            "PhotometricInterpretation \"RGB\" with 3 samples",
+        ),
         ("uneven", "uneven slice gap: 1.75 mm"),
         ("duplicate", "duplicate slice position"),
         ("oblique", "not axis-aligned"),
@@ -461,6 +474,15 @@ fn hostile_series_are_refused_with_one_line() {
     let v = pss_io::dicom::read_series(&d.join("two_series"), Some("1.2.826.0.1.3680043.8.498.10"))
         .unwrap();
     assert_eq!(v.dims, [40, 36, 5]);
+    let v = read(&d.join("with_screenshot")).unwrap();
+    assert_eq!(v.dims, [40, 36, 5]);
+    let e = pss_io::dicom::read_series(
+        &d.join("with_screenshot"),
+        Some("1.2.826.0.1.3680043.8.498.13"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("only greyscale"), "{e}");
     // a folder with only non-DICOM files is not read as DICOM
     let empty = d.join("no_dicom");
     std::fs::create_dir_all(&empty).unwrap();

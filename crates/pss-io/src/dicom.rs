@@ -28,7 +28,9 @@
 //!
 //! In a folder, files without the DICOM magic are ignored (so are hidden
 //! files, subfolders, and DICOM files without an image, e.g. DICOMDIR); a
-//! folder with no DICOM image is refused.
+//! folder with no DICOM image is refused. A file refused (colour, an
+//! unsupported type, a broken header) refuses its own series, not another
+//! one read from the same folder.
 //!
 //! Refused, one line each: several series, uneven slice gaps (beyond 1% of
 //! the median gap, naming it), duplicate positions, slices shifted off the
@@ -115,13 +117,21 @@ pub fn read_series(path: &Path, series: Option<&str>) -> Result<PackedVolume, In
         }
         vec![path.to_path_buf()]
     };
+    // a file refused is held against its own series only (a colour
+    // screenshot beside a CT series does not stop the CT from being read)
     let mut heads = Vec::new();
+    let mut bad: Vec<(String, InputError)> = Vec::new();
     for f in &files {
-        if let Some(h) = header(f)? {
-            heads.push(h);
+        match header(f) {
+            Ok(Some(h)) => heads.push(h),
+            Ok(None) => {}
+            Err(e) => bad.push((series_of(f).unwrap_or_default(), e)),
         }
     }
     if heads.is_empty() {
+        if let Some((_, e)) = bad.into_iter().next() {
+            return Err(e);
+        }
         return Err(InputError::new(
             path,
             "is a directory (folder) without DICOM images (a folder is read as a DICOM series, or as TIFF slices)",
@@ -148,10 +158,13 @@ pub fn read_series(path: &Path, series: Option<&str>) -> Result<PackedVolume, In
         Some(uid) => match groups.remove(uid) {
             Some(hs) => hs,
             None => {
+                if let Some((_, e)) = bad.into_iter().find(|(s, _)| s == uid) {
+                    return Err(e);
+                }
                 return Err(InputError::new(
                     path,
                     format!("no series {uid}; it holds {}", list(&groups)),
-                ))
+                ));
             }
         },
         None if groups.len() > 1 => {
@@ -166,6 +179,12 @@ pub fn read_series(path: &Path, series: Option<&str>) -> Result<PackedVolume, In
         }
         None => groups.into_values().next().unwrap(),
     };
+    if let Some((_, e)) = bad
+        .into_iter()
+        .find(|(uid, _)| uid.is_empty() || *uid == heads[0].series)
+    {
+        return Err(e);
+    }
     assemble(path, heads)
 }
 
@@ -183,6 +202,18 @@ fn candidates(dir: &Path) -> Result<Vec<PathBuf>, InputError> {
     }
     files.sort();
     Ok(files)
+}
+
+/// The SeriesInstanceUID of a file whose header was refused, if it can be
+/// read at all.
+fn series_of(f: &Path) -> Option<String> {
+    let len = std::fs::metadata(f).ok()?.len();
+    lengths(f, len).ok()?;
+    let obj = OpenFileOptions::new()
+        .read_until(tags::PIXEL_DATA)
+        .open_file(f)
+        .ok()?;
+    text(&obj, tags::SERIES_INSTANCE_UID)
 }
 
 /// What a file's header says (everything before the pixel data).
