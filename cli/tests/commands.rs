@@ -572,3 +572,59 @@ fn quiet_and_verbose() {
     let o = pss(&["-q", "-v", "info", s(&vol)]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
+
+/// A camera given without `--up` gets the help's up: +Z (+Y when the view
+/// runs along Z), whatever way the default view would have looked. An
+/// object flat in Z (whose default view looks down Z with +Y up) seen from
+/// -Y: the image's top rows show its top (larger z). Before, up came out
+/// as +X there, the object on its side.
+#[test]
+fn a_given_eye_takes_the_documented_up() {
+    let d = dir("up");
+    let cloud = d.join("flat.xyz");
+    let mut text = String::new();
+    let n = 6000;
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    for i in 0..n {
+        let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+        let r = (1.0 - z * z).sqrt();
+        let t = golden * i as f64;
+        text += &format!("{} {} {}\n", 2.0 * r * t.cos(), 2.0 * r * t.sin(), 0.6 * z);
+    }
+    std::fs::write(&cloud, text).unwrap();
+    let (png, hits) = (d.join("f.png"), d.join("h.ply"));
+    ok(&[
+        "render",
+        s(&cloud),
+        "-o",
+        s(&png),
+        "--size",
+        "64x64",
+        "--eye",
+        "0,-8,0",
+        "--target",
+        "0,0,0",
+        "--hits",
+        s(&hits),
+        "-q",
+    ]);
+    let (_, body) = ply_vertices(&hits);
+    let (mut top, mut bottom) = ((0.0f64, 0), (0.0f64, 0));
+    for rec in body.chunks_exact(32) {
+        let f = |o: usize| f32::from_le_bytes(rec[o..o + 4].try_into().unwrap());
+        // px, py: the pixel (ints; py from the top)
+        let py = i32::from_le_bytes(rec[28..32].try_into().unwrap());
+        let z = f(8) as f64;
+        if py < 29 {
+            top = (top.0 + z, top.1 + 1);
+        } else if py > 35 {
+            bottom = (bottom.0 + z, bottom.1 + 1);
+        }
+    }
+    assert!(top.1 > 20 && bottom.1 > 20, "{top:?} {bottom:?}");
+    let (zt, zb) = (top.0 / top.1 as f64, bottom.0 / bottom.1 as f64);
+    assert!(
+        zt > 0.2 && zb < -0.2,
+        "top rows at z {zt}, bottom rows at z {zb}: up is not +Z"
+    );
+}

@@ -135,8 +135,15 @@ pub fn render(a: RenderArgs) -> Result<()> {
     // half their hits at steps of 3e-3 h and none at 1.3e-2 h
     let ulp = (f32::from_bits(far.to_bits() + 1) - far) as f64;
     if ulp > 5e-3 * hk {
+        // the default camera frames the whole cloud: a cloud many thousand
+        // h wide (far-apart scans, a tiny h) puts it this far
+        let fix = if a.eye.is_some() {
+            "move --eye nearer and widen --fov"
+        } else {
+            "the default camera frames the whole cloud, which is that many h wide: give an --eye near the part to see (and --target), or a larger --h"
+        };
         return Err(user(format!(
-            "{}: the eye {:?} is {:.0} h from the cloud: too far for float32 rays (steps of {:.2} h there); move --eye nearer and widen --fov",
+            "{}: the eye {:?} is {:.0} h from the cloud: too far for float32 rays (steps of {:.2} h there); {fix}",
             a.input.display(),
             view.eye,
             far as f64 / hk,
@@ -185,6 +192,16 @@ fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) -> Result<()> {
     }
     if let Some(u) = a.up {
         view.up = u;
+    } else if a.eye.is_some() || a.target.is_some() {
+        // the user's camera, the help's up: +Z, or +Y when the view runs
+        // along Z (not the default view's, which follows the box)
+        let d = [0, 1, 2].map(|k| view.target[k] as f64 - view.eye[k] as f64);
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        view.up = if len > 0.0 && (d[2] / len).abs() > 0.9 {
+            [0.0, 1.0, 0.0]
+        } else {
+            [0.0, 0.0, 1.0]
+        };
     }
     match a.light {
         Some(l) => view.light = l,
