@@ -345,7 +345,7 @@ pub fn orientation_hints(cloud: &Cloud, order: impl Iterator<Item = usize>) -> V
 
 /// Projects `pos` (kernel coordinates, with orientation hints) onto the PSS
 /// of the cloud in `lanes` / `start` with `params`, on the backend, in chunks
-/// of [`CHUNK`], telling `progress` (`label`, done, all) after each.
+/// of [`pss_cl::stages::CHUNK`], telling `progress` (`label`, done, all) after each.
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn project_chunks(
     lanes: &[f32],
