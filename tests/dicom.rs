@@ -10,39 +10,11 @@
 //! 16 bits stored (masked, sign-extended) and int32 read as stored; hostile
 //! series are refused with one line, files without the DICOM magic ignored.
 
-use pss_core::Volume;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use pss_tests::volumes::{read, run_python, same};
+use std::path::PathBuf;
 
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-dicom-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn read(p: &Path) -> Result<Volume, String> {
-    pss_io::read_volume(p, &Default::default()).map_err(|e| e.to_string())
-}
-
-fn bits(v: &Volume) -> Vec<u32> {
-    v.data.iter().map(|x| x.to_bits()).collect()
-}
-
-fn same(a: &Volume, b: &Volume, what: &str) {
-    assert_eq!(a.dims, b.dims, "{what}: dims");
-    for k in 0..3 {
-        assert!(
-            (a.spacing[k] - b.spacing[k]).abs() <= 1e-12 * a.spacing[k].abs()
-                && (a.origin[k] - b.origin[k]).abs() <= 1e-9 * (1.0 + a.origin[k].abs()),
-            "{what}: geometry {:?} {:?} vs {:?} {:?}",
-            a.spacing,
-            a.origin,
-            b.spacing,
-            b.origin
-        );
-    }
-    assert!(bits(a) == bits(b), "{what}: samples differ");
+    pss_tests::volumes::dir("dicom", name)
 }
 
 /// The writer: the phantom series, the NRRD of its volume, multi-frame
@@ -238,22 +210,8 @@ const C: [f64; 3] = [-14.0 + 16.3, 20.5 + 12.1, 31.0];
 const R: f64 = 8.0;
 
 fn write(name: &str) -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let python = root.join("target/test-venv/bin/python");
-    assert!(
-        python.exists(),
-        "pydicom is not installed: run scripts/ensure-deps (scripts/test does)"
-    );
     let d = dir(name);
-    let o = Command::new(&python)
-        .args(["-c", WRITER, d.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "the pydicom writer failed (scripts/ensure-deps installs it): {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    run_python(WRITER, &d, "pydicom");
     d
 }
 

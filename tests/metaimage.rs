@@ -5,38 +5,11 @@
 //! refused with one line.
 
 use pss_core::Volume;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use pss_tests::volumes::{read, run_python, same};
+use std::path::PathBuf;
 
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-mha-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn read(p: &Path) -> Result<Volume, String> {
-    pss_io::read_volume(p, &Default::default()).map_err(|e| e.to_string())
-}
-
-fn bits(v: &Volume) -> Vec<u32> {
-    v.data.iter().map(|x| x.to_bits()).collect()
-}
-
-fn same(a: &Volume, b: &Volume, what: &str) {
-    assert_eq!(a.dims, b.dims, "{what}: dims");
-    for k in 0..3 {
-        assert!(
-            (a.spacing[k] - b.spacing[k]).abs() <= 1e-12 * a.spacing[k].abs()
-                && (a.origin[k] - b.origin[k]).abs() <= 1e-9 * (1.0 + a.origin[k].abs()),
-            "{what}: geometry {:?} {:?} vs {:?} {:?}",
-            a.spacing,
-            a.origin,
-            b.spacing,
-            b.origin
-        );
-    }
-    assert!(bits(a) == bits(b), "{what}: samples differ");
+    pss_tests::volumes::dir("mha", name)
 }
 
 const WRITER: &str = r#"
@@ -61,22 +34,8 @@ for name, dtype in [("i16", np.int16), ("f32", np.float32), ("u8", np.uint8)]:
 
 #[test]
 fn simpleitk_files_read_as_the_nrrd_of_the_same_volume() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let python = root.join("target/test-venv/bin/python");
-    assert!(
-        python.exists(),
-        "SimpleITK is not installed: run scripts/ensure-deps (scripts/test does)"
-    );
     let d = dir("sitk");
-    let o = Command::new(&python)
-        .args(["-c", WRITER, d.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "the SimpleITK writer failed (scripts/ensure-deps installs it): {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    run_python(WRITER, &d, "SimpleITK");
     for name in ["i16", "f32", "u8"] {
         let nrrd = read(&d.join(format!("{name}.nrrd"))).unwrap();
         assert!((nrrd.spacing[1] - 1.1).abs() < 1e-12, "{:?}", nrrd.spacing);

@@ -90,3 +90,64 @@ pub fn torus_case(
     let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
     (params, pss_core::weights::compute(&vol, surface))
 }
+
+/// What the reader tests share: files written by independent writers
+/// (Python packages in the test venv) read back and compared bit for bit.
+pub mod volumes {
+    use pss_core::Volume;
+    use std::path::{Path, PathBuf};
+
+    /// An empty scratch folder `pss-{prefix}-{pid}-{name}` under the temp dir.
+    pub fn dir(prefix: &str, name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("pss-{prefix}-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// The volume `pss_io::read_volume` makes of `p`, or its one-line error.
+    pub fn read(p: &Path) -> Result<Volume, String> {
+        pss_io::read_volume(p, &Default::default()).map_err(|e| e.to_string())
+    }
+
+    pub fn bits(v: &Volume) -> Vec<u32> {
+        v.data.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Same dims, spacing and origin (to 1e-12 and 1e-9 relative) and samples bit for bit.
+    pub fn same(a: &Volume, b: &Volume, what: &str) {
+        assert_eq!(a.dims, b.dims, "{what}: dims");
+        for k in 0..3 {
+            assert!(
+                (a.spacing[k] - b.spacing[k]).abs() <= 1e-12 * a.spacing[k].abs()
+                    && (a.origin[k] - b.origin[k]).abs() <= 1e-9 * (1.0 + a.origin[k].abs()),
+                "{what}: geometry {:?} {:?} vs {:?} {:?}",
+                a.spacing,
+                a.origin,
+                b.spacing,
+                b.origin
+            );
+        }
+        assert!(bits(a) == bits(b), "{what}: samples differ");
+    }
+
+    /// Runs `script` with the test venv's Python and `out` as its argument;
+    /// `packages` names what the writer needs, for the failure message.
+    pub fn run_python(script: &str, out: &Path, packages: &str) {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let python = root.join("target/test-venv/bin/python");
+        assert!(
+            python.exists(),
+            "the test venv is missing: run scripts/ensure-deps (scripts/test does)"
+        );
+        let o = std::process::Command::new(&python)
+            .args(["-c", script, out.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "the Python writer failed (scripts/ensure-deps installs {packages}): {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}

@@ -5,63 +5,11 @@
 //! hostile files are refused with one line naming the file and the problem.
 
 use pss_core::Volume;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use pss_tests::volumes::{read, run_python, same};
+use std::path::PathBuf;
 
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-vtktiff-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn read(p: &Path) -> Result<Volume, String> {
-    pss_io::read_volume(p, &Default::default()).map_err(|e| e.to_string())
-}
-
-fn bits(v: &Volume) -> Vec<u32> {
-    v.data.iter().map(|x| x.to_bits()).collect()
-}
-
-/// Same dims and samples (bit for bit) and, when `geometry`, spacing and origin.
-fn same(a: &Volume, b: &Volume, what: &str, geometry: bool) {
-    assert_eq!(a.dims, b.dims, "{what}: dims");
-    if geometry {
-        for k in 0..3 {
-            assert!(
-                (a.spacing[k] - b.spacing[k]).abs() <= 1e-12 * a.spacing[k].abs()
-                    && (a.origin[k] - b.origin[k]).abs() <= 1e-9 * (1.0 + a.origin[k].abs()),
-                "{what}: geometry {:?} {:?} vs {:?} {:?}",
-                a.spacing,
-                a.origin,
-                b.spacing,
-                b.origin
-            );
-        }
-    }
-    assert!(bits(a) == bits(b), "{what}: samples differ");
-}
-
-fn python() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let python = root.join("target/test-venv/bin/python");
-    assert!(
-        python.exists(),
-        "the test venv is missing: run scripts/ensure-deps (scripts/test does)"
-    );
-    python
-}
-
-fn run_python(script: &str, out: &Path) {
-    let o = Command::new(python())
-        .args(["-c", script, out.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "the Python writer failed (scripts/ensure-deps installs vtk, SimpleITK, tifffile): {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    pss_tests::volumes::dir("vtktiff", name)
 }
 
 const WRITER: &str = r#"
@@ -148,7 +96,7 @@ for name, dtype in [("i16", np.int16), ("f32", np.float32), ("u8", np.uint8)]:
 #[test]
 fn independent_writers_read_as_the_nrrd_of_the_same_volume() {
     let d = dir("writers");
-    run_python(WRITER, &d);
+    run_python(WRITER, &d, "vtk, SimpleITK, tifffile");
     let flat = pss_core::Volume {
         spacing: [1.0; 3],
         origin: [0.0; 3],
@@ -192,7 +140,6 @@ fn independent_writers_read_as_the_nrrd_of_the_same_volume() {
                         ..m.clone()
                     },
                     &f,
-                    true,
                 );
                 assert!(
                     close && m.data.len() == nrrd.data.len(),
@@ -200,17 +147,17 @@ fn independent_writers_read_as_the_nrrd_of_the_same_volume() {
                 );
                 continue;
             }
-            same(&nrrd, &m, &f, true);
+            same(&nrrd, &m, &f);
         }
         let flip = read(&d.join(format!("{name}_flip.nrrd"))).unwrap();
         let m = read(&d.join(format!("{name}_flip.vti"))).unwrap();
-        same(&flip, &m, &format!("{name}_flip.vti"), true);
+        same(&flip, &m, &format!("{name}_flip.vti"));
         // TIFF: ImageJ's stacks with their spacing; the others at spacing 1
         let at0 = read(&d.join(format!("{name}_0.nrrd"))).unwrap();
         if name != "i16" {
             let f = format!("{name}_ij.tif");
             let m = read(&d.join(&f)).unwrap_or_else(|e| panic!("{f}: {e}"));
-            same(&at0, &m, &f, true);
+            same(&at0, &m, &f);
         }
         let unit = Volume {
             spacing: [1.0; 3],
@@ -222,7 +169,7 @@ fn independent_writers_read_as_the_nrrd_of_the_same_volume() {
             format!("{name}_slices"),
         ] {
             let m = read(&d.join(&f)).unwrap_or_else(|e| panic!("{f}: {e}"));
-            same(&unit, &m, &f, true);
+            same(&unit, &m, &f);
         }
     }
     // and the points: an extraction of the zlib .vti is the NRRD's
@@ -289,7 +236,7 @@ fn b64(b: &[u8]) -> String {
 #[test]
 fn hand_made_files_read_and_hostile_ones_are_refused() {
     let d = dir("hostile");
-    run_python(HOSTILE_TIFF, &d);
+    run_python(HOSTILE_TIFF, &d, "tifffile");
     let write = |name: &str, bytes: &[u8]| {
         let p = d.join(name);
         std::fs::write(&p, bytes).unwrap();
@@ -375,7 +322,7 @@ fn hand_made_files_read_and_hostile_ones_are_refused() {
         }
         let p = write(name, &bytes);
         let m = read(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
-        same(&src, &m, name, true);
+        same(&src, &m, name);
     }
 
     // hostile: one line naming the file and the problem, no panic
