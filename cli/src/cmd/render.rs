@@ -46,10 +46,10 @@ pub struct RenderArgs {
     /// Iterations of the ray-PSS intersection (section 6), 1 to 64.
     #[arg(long, default_value_t = 2, value_parser = iterations)]
     iterations: u32,
-    /// One reflection bounce.
+    /// Clouds: one reflection bounce.
     #[arg(long)]
     reflect: bool,
-    /// Shadow rays toward the light.
+    /// Clouds: shadow rays toward the light.
     #[arg(long)]
     shadows: bool,
     /// Point light position [default: above and left of the camera].
@@ -320,6 +320,13 @@ fn finish_render(
     frame: &pss::render::Frame,
     stats: &pss::render::RenderStats,
 ) -> Result<()> {
+    if stats.hits == 0 {
+        // an empty image is a result, but rarely the one wanted
+        crate::note!(
+            "pss: {}: no ray hit the surface (the image is empty): the camera may miss the object, or its samples form no surface (collinear, too sparse for h)",
+            a.input.display()
+        );
+    }
     pss_io::preview::write_rgba_png(&a.output, a.size[0], a.size[1], &frame.rgba)?;
     if let Some(h) = &a.hits {
         let w = a.size[0] as usize;
