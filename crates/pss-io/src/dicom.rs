@@ -43,7 +43,7 @@
 //! length before reading), and a volume beyond the free memory (checked
 //! before it is allocated).
 
-use crate::{axis_aligned, check_dims, check_geometry, check_samples, normalise_axes, InputError};
+use crate::{axis_aligned, check_dims, InputError};
 use dicom_dictionary_std::tags;
 use dicom_object::mem::InMemElement;
 use dicom_object::{InMemDicomObject, OpenFileOptions};
@@ -841,7 +841,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
         fix_bits(&mut bytes, h0.bits, h0.stored_bits, h0.signed);
     }
     let (slope, inter) = h0.rescale;
-    let mut vol = PackedVolume {
+    let vol = PackedVolume {
         dims,
         spacing: [1.0; 3],
         origin: planes[0].2,
@@ -851,10 +851,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
         scale: (slope != 1.0 || inter != 0.0).then_some((slope, inter)),
         bytes,
     };
-    check_samples(path, &vol)?;
-    normalise_axes(&mut vol, signed);
-    check_geometry(path, &vol)?;
-    Ok(vol)
+    crate::finish_volume(path, path, vol, signed)
 }
 
 /// The decoded pixel data of a file (all its frames), checked to hold them.

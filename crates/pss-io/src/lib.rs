@@ -552,6 +552,22 @@ pub fn gunzip_exact(path: &Path, compressed: &[u8], want: usize) -> Result<Vec<u
     gunzip_skip_exact(path, compressed, 0, want)
 }
 
+/// The last steps of every reader: refuses samples float32 cannot hold
+/// (`samples` names the file that holds them, which a detached header's is
+/// not), makes the spacings positive ([`normalise_axes`]) and checks the
+/// geometry.
+pub fn finish_volume(
+    path: &Path,
+    samples: &Path,
+    mut vol: PackedVolume,
+    signed_spacing: [f64; 3],
+) -> Result<PackedVolume, InputError> {
+    check_samples(samples, &vol)?;
+    normalise_axes(&mut vol, signed_spacing);
+    check_geometry(path, &vol)?;
+    Ok(vol)
+}
+
 /// Makes spacings positive by flipping axes: a column `(-s)` along axis `a`
 /// becomes `+s` with the data reversed and the origin moved to the far end.
 pub fn normalise_axes(vol: &mut PackedVolume, signed_spacing: [f64; 3]) {

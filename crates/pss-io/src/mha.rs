@@ -14,10 +14,7 @@
 //! Bounds: the header is read from the first MiB and its sizes are checked
 //! against the data's length before anything is read or allocated.
 
-use crate::{
-    axis_aligned, check_dims, check_geometry, check_gzip_size, check_samples, normalise_axes,
-    InputError, Source,
-};
+use crate::{axis_aligned, check_dims, check_gzip_size, InputError, Source};
 use pss_core::{DType, PackedVolume, Volume};
 use std::path::{Path, PathBuf};
 
@@ -269,7 +266,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         }
         dsrc.read_at(&data_path, off, want)?.into_owned()
     };
-    let mut vol = PackedVolume {
+    let vol = PackedVolume {
         dims,
         spacing: [1.0; 3],
         origin: [origin[0], origin[1], origin[2]],
@@ -279,10 +276,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         scale: None,
         bytes,
     };
-    check_samples(&data_path, &vol)?;
-    normalise_axes(&mut vol, signed);
-    check_geometry(path, &vol)?;
-    Ok(vol)
+    crate::finish_volume(path, &data_path, vol, signed)
 }
 
 /// Inflates a zlib stream to exactly `want` bytes (one byte more is read to

@@ -8,10 +8,7 @@
 //! are the file's last bytes; with gzip, a byte skip counts decompressed
 //! bytes. Data files must be regular files (no FIFOs, devices, folders).
 
-use crate::{
-    axis_aligned, check_dims, check_geometry, check_gzip_size, check_samples, gunzip_skip_exact,
-    normalise_axes, InputError, Source,
-};
+use crate::{axis_aligned, check_dims, check_gzip_size, gunzip_skip_exact, InputError, Source};
 use pss_core::{DType, PackedVolume, Volume};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -377,7 +374,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             ))
         }
     };
-    let mut vol = PackedVolume {
+    let vol = PackedVolume {
         dims,
         spacing: [1.0; 3],
         origin,
@@ -387,10 +384,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         scale: None,
         bytes,
     };
-    check_samples(&data_path, &vol)?;
-    normalise_axes(&mut vol, signed);
-    check_geometry(path, &vol)?;
-    Ok(vol)
+    crate::finish_volume(path, &data_path, vol, signed)
 }
 
 /// Passes over `n` lines from `off`; returns the offset after them.

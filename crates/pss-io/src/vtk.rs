@@ -24,9 +24,7 @@
 //! anything is allocated; zlib blocks are inflated one by one to exactly
 //! the size their header gives.
 
-use crate::{
-    axis_aligned, check_dims, check_geometry, check_samples, normalise_axes, InputError, Source,
-};
+use crate::{axis_aligned, check_dims, InputError, Source};
 use pss_core::{DType, PackedVolume, Volume};
 use std::io::Read;
 use std::path::Path;
@@ -660,7 +658,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             ))
         }
     };
-    let mut vol = PackedVolume {
+    let vol = PackedVolume {
         dims,
         spacing: [1.0; 3],
         origin,
@@ -670,10 +668,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         scale: None,
         bytes,
     };
-    check_samples(path, &vol)?;
-    normalise_axes(&mut vol, signed);
-    check_geometry(path, &vol)?;
-    Ok(vol)
+    crate::finish_volume(path, path, vol, signed)
 }
 
 /// How a binary or appended array is laid out.
@@ -1240,7 +1235,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             false,
         )
     };
-    let mut vol = PackedVolume {
+    let vol = PackedVolume {
         dims,
         spacing: [1.0; 3],
         origin: [origin[0], origin[1], origin[2]],
@@ -1250,8 +1245,5 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         scale: None,
         bytes,
     };
-    check_samples(path, &vol)?;
-    normalise_axes(&mut vol, [spacing[0], spacing[1], spacing[2]]);
-    check_geometry(path, &vol)?;
-    Ok(vol)
+    crate::finish_volume(path, path, vol, [spacing[0], spacing[1], spacing[2]])
 }
