@@ -5,7 +5,7 @@
 //! refused with one line.
 
 use pss_core::Volume;
-use pss_tests::volumes::{read, run_python, same};
+use pss_tests::volumes::{read, run_python, same, same_points};
 use std::path::PathBuf;
 
 fn dir(name: &str) -> PathBuf {
@@ -51,18 +51,7 @@ fn simpleitk_files_read_as_the_nrrd_of_the_same_volume() {
     // and the points: an extraction of the compressed .mha is the NRRD's
     let nrrd = read(&d.join("i16.nrrd")).unwrap();
     let mha = read(&d.join("i16_z.mha")).unwrap();
-    let opts = pss::ExtractOptions::iso(400.0);
-    let a = pss::extract(&nrrd, &opts, &pss::Backend::Cpu, &|_, _, _| {}).unwrap();
-    let b = pss::extract(&mha, &opts, &pss::Backend::Cpu, &|_, _, _| {}).unwrap();
-    assert!(a.points.len() > 500, "{} points", a.points.len());
-    let p = |e: &pss::Extraction| {
-        e.points
-            .pos
-            .iter()
-            .flat_map(|q| q.map(f32::to_bits))
-            .collect::<Vec<_>>()
-    };
-    assert!(p(&a) == p(&b), "the points differ");
+    same_points(&nrrd, &mha, 400.0, "i16_z.mha");
 }
 
 /// The header of a MetaImage of `v` (uint8 samples, x flipped when

@@ -131,6 +131,23 @@ pub mod volumes {
         assert!(bits(a) == bits(b), "{what}: samples differ");
     }
 
+    /// The CPU extraction at `iso` gives the same points, bit for bit, from
+    /// `a` as from `b` (and more than 500 of them).
+    pub fn same_points(a: &Volume, b: &Volume, iso: f64, what: &str) {
+        let opts = pss::ExtractOptions::iso(iso);
+        let pts = |v: &Volume| {
+            let e = pss::extract(v, &opts, &pss::Backend::Cpu, &|_, _, _| {}).unwrap();
+            e.points
+                .pos
+                .iter()
+                .flat_map(|q| q.map(f32::to_bits))
+                .collect::<Vec<_>>()
+        };
+        let (pa, pb) = (pts(a), pts(b));
+        assert!(pa.len() > 3 * 500, "{what}: {} points", pa.len() / 3);
+        assert!(pa == pb, "{what}: the points differ");
+    }
+
     /// Runs `script` with the test venv's Python and `out` as its argument;
     /// `packages` names what the writer needs, for the failure message.
     pub fn run_python(script: &str, out: &Path, packages: &str) {

@@ -5,7 +5,7 @@
 //! hostile files are refused with one line naming the file and the problem.
 
 use pss_core::Volume;
-use pss_tests::volumes::{read, run_python, same};
+use pss_tests::volumes::{read, run_python, same, same_points};
 use std::path::PathBuf;
 
 fn dir(name: &str) -> PathBuf {
@@ -175,18 +175,7 @@ fn independent_writers_read_as_the_nrrd_of_the_same_volume() {
     // and the points: an extraction of the zlib .vti is the NRRD's
     let nrrd = read(&d.join("i16.nrrd")).unwrap();
     let vti = read(&d.join("i16_binz.vti")).unwrap();
-    let opts = pss::ExtractOptions::iso(400.0);
-    let a = pss::extract(&nrrd, &opts, &pss::Backend::Cpu, &|_, _, _| {}).unwrap();
-    let b = pss::extract(&vti, &opts, &pss::Backend::Cpu, &|_, _, _| {}).unwrap();
-    assert!(a.points.len() > 500, "{} points", a.points.len());
-    let p = |e: &pss::Extraction| {
-        e.points
-            .pos
-            .iter()
-            .flat_map(|q| q.map(f32::to_bits))
-            .collect::<Vec<_>>()
-    };
-    assert!(p(&a) == p(&b), "the points differ");
+    same_points(&nrrd, &vti, 400.0, "i16_binz.vti");
 }
 
 /// Hostile TIFFs, from tifffile: RGB, pages of two sizes, a hyperstack.

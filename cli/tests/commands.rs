@@ -39,6 +39,11 @@ fn ply_vertices(p: &Path) -> (usize, Vec<u8>) {
 
 /// A sphere of radius 1 sampled on a Fibonacci lattice, as XYZ.
 fn sphere_cloud(d: &Path, n: usize) -> PathBuf {
+    ellipsoid_cloud(d, n, [1.0; 3])
+}
+
+/// The unit sphere's lattice scaled by `axes`, as XYZ.
+fn ellipsoid_cloud(d: &Path, n: usize, axes: [f64; 3]) -> PathBuf {
     let p = d.join("sphere.xyz");
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     let text: String = (0..n)
@@ -46,7 +51,8 @@ fn sphere_cloud(d: &Path, n: usize) -> PathBuf {
             let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
             let r = (1.0 - z * z).sqrt();
             let t = golden * i as f64;
-            format!("{} {} {}\n", r * t.cos(), r * t.sin(), z)
+            let [a, b, c] = axes;
+            format!("{} {} {}\n", a * r * t.cos(), b * r * t.sin(), c * z)
         })
         .collect();
     std::fs::write(&p, text).unwrap();
@@ -581,17 +587,7 @@ fn quiet_and_verbose() {
 #[test]
 fn a_given_eye_takes_the_documented_up() {
     let d = dir("up");
-    let cloud = d.join("flat.xyz");
-    let mut text = String::new();
-    let n = 6000;
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    for i in 0..n {
-        let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-        let r = (1.0 - z * z).sqrt();
-        let t = golden * i as f64;
-        text += &format!("{} {} {}\n", 2.0 * r * t.cos(), 2.0 * r * t.sin(), 0.6 * z);
-    }
-    std::fs::write(&cloud, text).unwrap();
+    let cloud = ellipsoid_cloud(&d, 6000, [2.0, 2.0, 0.6]);
     let (png, hits) = (d.join("f.png"), d.join("h.ply"));
     ok(&[
         "render",

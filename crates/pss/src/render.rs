@@ -344,14 +344,20 @@ pub fn prepare<'b>(
         params,
         ..
     } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
+    // the samples in the grid's order (kernel units): their spacing, and
+    // the level grids, which only adaptive h builds
+    let kpos: Vec<[f32; 3]> = if opts.adaptive {
+        grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect()
+    } else {
+        Vec::new()
+    };
     let ratio = if opts.adaptive {
-        let kpos: Vec<[f32; 3]> = grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
         let (nb, d8) = local_spacing(&kpos);
         spacing_ratios(&d8, &nb)
     } else {
         vec![1.0; n]
     };
-    let (levels, lanes, starts) = level_grids(&grid, lanes, &params, &ratio);
+    let (levels, lanes, starts) = level_grids(&grid, &kpos, lanes, &params, &ratio);
     // a sample's ball is b = 0.75 h times its ratio, as render.cl takes it
     let b = 0.75 * params.h;
     let balls = BallGrid::build_radii(&grid, |i| b * ratio[i]);
@@ -435,10 +441,12 @@ pub fn prepare<'b>(
 /// under adaptive h one per level `L` up to that of the largest `ratio`
 /// (the least `L` with `ratio <= 2^L`, `level_of` in render.cl), holding the
 /// same points in cells `2^L` times larger, so a fit with a sample's `h`
-/// reads as many cells as one with the cloud's. Returns their parameters
-/// and the concatenated coordinate arrays and cell starts.
+/// reads as many cells as one with the cloud's (`kpos`: the grid's points,
+/// which only a ratio above 1 needs). Returns their parameters and the
+/// concatenated coordinate arrays and cell starts.
 fn level_grids(
     grid: &Grid,
+    kpos: &[[f32; 3]],
     lanes: Vec<f32>,
     params: &CloudParams,
     ratio: &[f32],
@@ -458,10 +466,10 @@ fn level_grids(
     let mut starts = grid.start.clone();
     let mut all = lanes;
     if top > 0 {
-        let kpos: Vec<[f32; 3]> = grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
+        assert_eq!(kpos.len(), grid.pts.len());
         for l in 1..=top {
             let s = (1u32 << l) as f32;
-            let g = Grid::build(&kpos, params.h * s, params.rho * s);
+            let g = Grid::build(kpos, params.h * s, params.rho * s);
             let mut lp = g0;
             lp.origin = [g.origin[0], g.origin[1], g.origin[2], g.cell];
             lp.dims = [g.dims[0], g.dims[1], g.dims[2], params.dims[3]];
