@@ -53,6 +53,7 @@ fn case(shape: Shape, n: usize, spacing: [f64; 3], blur: f64, noise: f64, dtype:
 #[test]
 fn refinement_beats_the_corrector_and_marching_cubes_on_clean_volumes() {
     let aniso = [1.0, 1.0, 1.6];
+    let thick = [0.5, 0.5, 1.25];
     let iso = [1.0; 3];
     for (name, spec) in [
         (
@@ -70,6 +71,17 @@ fn refinement_beats_the_corrector_and_marching_cubes_on_clean_volumes() {
         (
             "torus blur 2 aniso u8",
             case(Shape::Torus, 56, aniso, 2.0, 0.0, DType::U8),
+        ),
+        // slices 2.5x the pixels (a CT of 0.5 mm pixels, 1.25 mm slices):
+        // with h = 1.25 voxels the fit's ball held two slices where it sat
+        // between them, and 11% of the points were left unrefined
+        (
+            "torus blur 4 thick slices f32",
+            case(Shape::Torus, 64, thick, 4.0, 0.0, DType::F32),
+        ),
+        (
+            "sphere blur 4 thick slices u8",
+            case(Shape::Sphere, 64, thick, 4.0, 0.0, DType::U8),
         ),
     ] {
         for backend in backends() {

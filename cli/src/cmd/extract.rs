@@ -90,6 +90,17 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     }
     stats.seconds.write = write_s + t.elapsed().as_secs_f64();
     write_stats(a.side.stats.as_deref(), &stats)?;
+    if stats.unrefined * 100 > stats.output_points {
+        // the points are written, at the corrector's positions: worth saying
+        crate::note!(
+            "pss: {}: {} of {} points ({:.1}%) kept their corrector position: the refinement's fit failed there (h = {:.3} world units); a larger --refine-h may refine them",
+            a.input.display(),
+            stats.unrefined,
+            stats.output_points,
+            100.0 * stats.unrefined as f64 / stats.output_points.max(1) as f64,
+            stats.refine_h.unwrap_or(f64::NAN)
+        );
+    }
     crate::info!(
         "wrote {} points to {} ({} candidates, {} dropped, {} on {}, {:.2} s)",
         stats.output_points,

@@ -319,8 +319,12 @@ struct Refine {
     noise_to_slope: Option<f64>,
 }
 
-/// The refinement's width from the volume's noise (docs/ALGORITHM.md
-/// section 4b): `h = clamp(1.25 + 2.5 nu, 1.25, 3)` voxels, where `nu` is
+/// The refinement's width from the volume's noise and spacing
+/// (docs/ALGORITHM.md section 4b): `h = clamp(b + 2.5 nu, b, max(3, b))`
+/// voxels, `b = max(1.25, s)` with `s` the coarsest spacing in voxel units
+/// (so the fit's ball of radius 2h spans three slices or more along every
+/// axis wherever it sits; on anisotropic volumes a narrower ball leaves the
+/// fit singular and the point unrefined), where `nu` is
 /// the noise's standard deviation over the median gradient magnitude at the
 /// voxels nearest the points `near` (kernel units: the candidates, or a
 /// mesh's vertices), a voxel's position noise in voxels. The noise is the
@@ -335,7 +339,7 @@ pub fn refine_width(vol: &Volume, near: &[[f32; 4]], params: &Params) -> (f64, f
         .step_by(stride)
         .map(|q| noise_sample(vol, 0, vol.dims[2], q, params))
         .collect();
-    width_from_noise(&samples, 1)
+    width_from_noise(&samples, 1, vol.kernel_spacing())
 }
 
 /// Points [`refine_width`] looks at, at most.
@@ -374,8 +378,11 @@ fn noise_sample(vol: &Volume, at: usize, nz: usize, q: &[f32; 4], params: &Param
     }
 }
 
-/// [`refine_width`] from the samples of [`noise_sample`], every `stride`-th.
-fn width_from_noise(samples: &[[f32; 2]], stride: usize) -> (f64, f64) {
+/// [`refine_width`] from the samples of [`noise_sample`], every `stride`-th,
+/// for a volume of kernel spacing `sp`.
+fn width_from_noise(samples: &[[f32; 2]], stride: usize, sp: [f32; 3]) -> (f64, f64) {
+    let coarsest = sp.iter().fold(0.0f64, |m, &s| m.max(s as f64));
+    let base = coarsest.max(1.25);
     let kept: Vec<[f32; 2]> = samples
         .iter()
         .step_by(stride.max(1))
@@ -383,7 +390,7 @@ fn width_from_noise(samples: &[[f32; 2]], stride: usize) -> (f64, f64) {
         .copied()
         .collect();
     if kept.is_empty() {
-        return (1.25, 0.0);
+        return (base, 0.0);
     }
     let median = |mut v: Vec<f32>| {
         let m = v.len() / 2;
@@ -392,7 +399,7 @@ fn width_from_noise(samples: &[[f32; 2]], stride: usize) -> (f64, f64) {
     let noise = median(kept.iter().map(|s| s[0]).collect()) / 0.6745 / 216f64.sqrt();
     let slope = median(kept.iter().map(|s| s[1]).collect());
     let nu = noise / slope;
-    ((1.25 + 2.5 * nu).clamp(1.25, 3.0), nu)
+    ((base + 2.5 * nu).clamp(base, base.max(3.0)), nu)
 }
 
 /// A watertight mesh of the iso-surface: marching cubes' topology (closed,
@@ -997,7 +1004,7 @@ pub fn extract_each(
 
     let refine = refine_params(vol, opts, &params, surface, || {
         let stride = wts.pos.len().div_ceil(MAX_NOISE_SAMPLES).max(1);
-        width_from_noise(&wts.noise, stride)
+        width_from_noise(&wts.noise, stride, vol.kernel_spacing())
     })?;
     // what the bricks may take: the limit less the candidates held meanwhile
     stats.weight_slabs = wts.slabs;
