@@ -80,3 +80,60 @@ fn mni_brain_extracts_on_every_backend() {
         );
     }
 }
+
+/// The refinement on the MNI brain at a mid-grey iso-value (130), where
+/// sulci bring two sheets of the surface within a few voxels: the
+/// corrector's points there sit in the gap, the fit's zero lies beyond 2h
+/// of them, and 14% of the points kept their corrector position (more than
+/// 1 voxel off the value surface for 16.5% of all). A point the fit cannot
+/// refine is tried again from its candidate voxel, which lies in the band.
+#[test]
+fn mni_brain_refined_points_lie_on_the_value_surface() {
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    let vol = pss_io::read_volume(&p, &RawOptions::default()).unwrap();
+    let iso = 130.0;
+    let o = ExtractOptions {
+        refine: Some(pss::RefineOptions::default()),
+        ..ExtractOptions::iso(iso)
+    };
+    let backend = runtimes()
+        .into_iter()
+        .next()
+        .map(|r| Backend::OpenCl(Box::new(r)))
+        .unwrap_or(Backend::Cpu);
+    let e = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
+    let n = e.points.pos.len();
+    assert!(
+        e.stats.unrefined * 100 <= n,
+        "{} of {n} points unrefined",
+        e.stats.unrefined
+    );
+    // first-order distance to the trilinear field's iso-surface, in voxels
+    let value = |q: [f32; 3]| pss::color::sample(&vol, q);
+    let far = e
+        .points
+        .pos
+        .iter()
+        .filter(|q| {
+            let g: f64 = (0..3)
+                .map(|a| {
+                    let (mut lo, mut hi) = (**q, **q);
+                    lo[a] -= 0.5;
+                    hi[a] += 0.5;
+                    (value(hi) - value(lo)).powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            (value(**q) - iso).abs() > g
+        })
+        .count();
+    eprintln!(
+        "{n} points, {} unrefined, {far} more than 1 voxel off the value surface",
+        e.stats.unrefined
+    );
+    assert!(
+        far * 100 <= 5 * n,
+        "{far} of {n} points more than 1 voxel off the value surface"
+    );
+}

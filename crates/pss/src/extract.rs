@@ -449,7 +449,9 @@ pub fn refined_marching_cubes(
         unreachable!("the refinement was asked for")
     };
     drop(near);
-    let (rpos, rnrm, _) = run_refine(backend, &r.params, &vol.data, r.iso, &pos, &nrm, progress)?;
+    let (rpos, rnrm, _) = run_refine(
+        backend, &r.params, &vol.data, r.iso, &pos, &nrm, None, progress,
+    )?;
     let mut kept = 0;
     // marching cubes' own positions are distinct; a refined vertex that lands
     // on a position already taken keeps its own, so no two vertices coincide
@@ -472,9 +474,11 @@ pub fn refined_marching_cubes(
 }
 
 /// Runs the refinement over all points in chunks, on the backend. A point it
-/// cannot refine keeps its input position and normal (quality 0) and is
-/// counted (the third value).
-#[allow(clippy::type_complexity)]
+/// cannot refine is tried again from `retry`'s position for it when given
+/// (its candidate voxel, which lies within the band); one that fails again
+/// keeps its input position and normal (quality 0) and is counted (the third
+/// value).
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn run_refine(
     backend: &Backend,
     params: &Params,
@@ -482,10 +486,52 @@ fn run_refine(
     iso: f32,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
+    retry: Option<&[[f32; 4]]>,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize), ClError> {
     let n = pos.len();
-    let (mut out_p, mut out_n) = match backend {
+    let (mut out_p, mut out_n) = refine_items(backend, params, values, iso, pos, nrm, progress)?;
+    if let Some(starts) = retry {
+        assert_eq!(starts.len(), n, "a retry position per point");
+        let failed: Vec<usize> = (0..n).filter(|&i| out_n[i][3] != 1.0).collect();
+        if !failed.is_empty() {
+            let sp: Vec<[f32; 4]> = failed.iter().map(|&i| starts[i]).collect();
+            let sn: Vec<[f32; 4]> = failed.iter().map(|&i| nrm[i]).collect();
+            let (rp, rn) = refine_items(backend, params, values, iso, &sp, &sn, progress)?;
+            for (k, &i) in failed.iter().enumerate() {
+                if rn[k][3] == 1.0 {
+                    // quality: the distance from the point refined, as for the others
+                    let d = [0, 1, 2].map(|a| (rp[k][a] - pos[i][a]) as f64);
+                    let moved = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() as f32;
+                    out_p[i] = [rp[k][0], rp[k][1], rp[k][2], moved];
+                    out_n[i] = rn[k];
+                }
+            }
+        }
+    }
+    let mut unrefined = 0;
+    for i in 0..n {
+        if out_n[i][3] != 1.0 {
+            unrefined += 1;
+            out_p[i] = [pos[i][0], pos[i][1], pos[i][2], 0.0];
+            out_n[i] = [nrm[i][0], nrm[i][1], nrm[i][2], 1.0];
+        }
+    }
+    Ok((out_p, out_n, unrefined))
+}
+
+/// The refinement kernel (or its twin) over `pos`, in chunks.
+#[allow(clippy::type_complexity)]
+fn refine_items(
+    backend: &Backend,
+    params: &Params,
+    values: &[f32],
+    iso: f32,
+    pos: &[[f32; 4]],
+    nrm: &[[f32; 4]],
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
+    Ok(match backend {
         Backend::OpenCl(rt) => {
             let s = pss_cl::stages::RefineStage::new(rt, params, values, iso)?;
             let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.refine(a, b, c, d);
@@ -498,21 +544,22 @@ fn run_refine(
             };
             run_items(&k, "refine", pos, nrm, progress)?
         }
-    };
-    let mut unrefined = 0;
-    for i in 0..n {
-        if out_n[i][3] != 1.0 {
-            unrefined += 1;
-            out_p[i] = [pos[i][0], pos[i][1], pos[i][2], 0.0];
-            out_n[i] = [nrm[i][0], nrm[i][1], nrm[i][2], 1.0];
-        }
-    }
-    Ok((out_p, out_n, unrefined))
+    })
 }
 
 /// Keeps the valid items (`nrm.w == 1`): positions, normals and moved distances.
 fn compact(p: Vec<[f32; 4]>, n: Vec<[f32; 4]>) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
     p.into_iter().zip(n).filter(|(_, n)| n[3] == 1.0).unzip()
+}
+
+/// The entries of `src` (indices of the candidates) whose point `n` keeps
+/// (`n[3] == 1`), in order: what [`compact`] keeps of the same points.
+fn kept_sources(src: Vec<u32>, n: &[[f32; 4]]) -> Vec<u32> {
+    src.into_iter()
+        .zip(n)
+        .filter(|(_, n)| n[3] == 1.0)
+        .map(|(s, _)| s)
+        .collect()
 }
 
 /// Most iterations any stage accepts (`--iters`, `--corr-iters`,
@@ -1075,6 +1122,8 @@ pub fn extract_each(
         let t = Instant::now();
         let predictor = volume_kernel(stages.as_ref(), Stage::Predictor, &w, &bp);
         let (pp, pn) = run_items(&*predictor, "predictor", pos, nrm, progress)?;
+        // which candidate each point comes from (the refinement's second start)
+        let mut src = kept_sources((0..pos.len() as u32).collect(), &pn);
         let (mut bpp, mut bpn) = compact(pp, pn);
         stats.seconds.predictor += t.elapsed().as_secs_f64();
         stats.dropped_predictor += pos.len() - bpp.len();
@@ -1084,6 +1133,7 @@ pub fn extract_each(
             let before = bpp.len();
             let corrector = volume_kernel(stages.as_ref(), Stage::Corrector, &w, &bp);
             let (cp, cn) = run_items(&*corrector, "corrector", &bpp, &bpn, progress)?;
+            src = kept_sources(src, &cn);
             (bpp, bpn) = compact(cp, cn);
             stats.seconds.corrector += t.elapsed().as_secs_f64();
             stats.dropped_corrector += before - bpp.len();
@@ -1098,7 +1148,17 @@ pub fn extract_each(
             rbp.dims = bp.dims;
             let v = vol.slab(slab.0, slab.1);
             let unrefined;
-            (bpp, bpn, unrefined) = run_refine(backend, &rbp, &v.data, *iso, &bpp, &bpn, progress)?;
+            let starts: Vec<[f32; 4]> = src.iter().map(|&i| pos[i as usize]).collect();
+            (bpp, bpn, unrefined) = run_refine(
+                backend,
+                &rbp,
+                &v.data,
+                *iso,
+                &bpp,
+                &bpn,
+                Some(&starts),
+                progress,
+            )?;
             stats.seconds.refine += t.elapsed().as_secs_f64();
             stats.unrefined += unrefined;
             stats.moved_refine += bpp.iter().filter(|q| q[3] > eps).count();
