@@ -285,9 +285,10 @@ pub struct PssArgs {
     /// Corrector weight mix a1 (a2 = 1 - a1).
     #[arg(long, default_value_t = 0.5)]
     pub a1: f64,
-    /// Predictor iterations (1 to 64; more than 2 move no point measurably:
-    /// the polynomial's constant term absorbs the plane's offset).
-    #[arg(long, default_value_t = 2, value_parser = iterations)]
+    /// Predictor iterations (1 to 64; more than 1 move no point measurably:
+    /// the polynomial's constant term absorbs the plane's offset; the paper
+    /// runs 4).
+    #[arg(long, default_value_t = pss::extract::PRED_ITERS, value_parser = iterations)]
     pub iters: u32,
     /// Corrector iterations (1 to 64).
     #[arg(long, default_value_t = 3, value_parser = iterations)]

@@ -47,6 +47,11 @@ pub struct RefineOptions {
 /// (docs/ALGORITHM.md section 4b).
 pub const REFINE_ITERS: u32 = 2;
 
+/// The predictor's iterations by default (docs/ALGORITHM.md section 7: one
+/// plane fit, then the polynomial; more move no point measurably, the paper
+/// runs 4).
+pub const PRED_ITERS: u32 = 1;
+
 impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
@@ -117,7 +122,7 @@ impl ExtractOptions {
             k: None,
             tau: None,
             a1: 0.5,
-            pred_iters: 2,
+            pred_iters: PRED_ITERS,
             corr_iters: 3,
             refine: None,
             world_units: false,
