@@ -24,11 +24,9 @@ pub struct Kind {
     pub stream: bool,
 }
 
+/// Point outputs (extract, project, convert): PLY, glTF, and positions
+/// with normals as text.
 pub const POINTS: Kind = Kind {
-    exts: &[".ply", ".glb", ".gltf"],
-    stream: true,
-};
-pub const CONVERT: Kind = Kind {
     exts: &[".ply", ".glb", ".gltf", ".xyz", ".obj", ".off"],
     stream: true,
 };

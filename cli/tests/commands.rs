@@ -624,3 +624,92 @@ fn a_given_eye_takes_the_documented_up() {
         "top rows at z {zt}, bottom rows at z {zb}: up is not +Z"
     );
 }
+
+/// The rows of a text point file (`.xyz`, `.off` after its two header lines,
+/// `.obj` as `v` lines), each x y z parsed as float32.
+fn text_positions(p: &Path) -> Vec<[f32; 3]> {
+    let text = std::fs::read_to_string(p).unwrap();
+    let name = p.to_string_lossy().to_lowercase();
+    let rows: Vec<&str> = if name.ends_with(".off") {
+        let mut l = text.lines();
+        assert_eq!(l.next(), Some("NOFF"), "{name}");
+        let n: usize = l
+            .next()
+            .unwrap()
+            .split(' ')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        let rows: Vec<&str> = l.collect();
+        assert_eq!(rows.len(), n, "{name}: the header's count");
+        rows
+    } else if name.ends_with(".obj") {
+        text.lines().filter_map(|l| l.strip_prefix("v ")).collect()
+    } else {
+        text.lines().collect()
+    };
+    rows.iter()
+        .map(|r| {
+            let v: Vec<f32> = r.split(' ').map(|x| x.parse().unwrap()).collect();
+            assert!(
+                v.len() >= 3 && v.iter().all(|x| x.is_finite()),
+                "{name}: {r}"
+            );
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+#[test]
+fn extract_and_project_write_text_points() {
+    let d = dir("text-points");
+    let vol = d.join("s.nrrd");
+    ok(&["synth", "sphere", "-o", s(&vol), "--size", "32"]);
+    let (ply, xyz, off, obj) = (
+        d.join("a.ply"),
+        d.join("a.xyz"),
+        d.join("a.off"),
+        d.join("a.OBJ"),
+    );
+    ok(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "-o",
+        s(&ply),
+        "-o",
+        s(&xyz),
+        "-o",
+        s(&off),
+        "-o",
+        s(&obj),
+    ]);
+    // the PLY's positions, bit for bit, in each text file
+    let (n, body) = ply_vertices(&ply);
+    assert!(n > 100, "{n} points");
+    let rec = body.len() / n;
+    let want: Vec<[f32; 3]> = (0..n)
+        .map(|i| {
+            [0, 1, 2].map(|a| {
+                let o = i * rec + 4 * a;
+                f32::from_le_bytes(body[o..o + 4].try_into().unwrap())
+            })
+        })
+        .collect();
+    for p in [&xyz, &off, &obj] {
+        assert_eq!(text_positions(p), want, "{}", p.display());
+    }
+    let cloud = sphere_cloud(&d, 800);
+    let out = d.join("p.xyz");
+    ok(&["project", s(&cloud), "-o", s(&out)]);
+    assert_eq!(text_positions(&out).len(), 800);
+    // no spool file is left beside the outputs
+    let left: Vec<_> = std::fs::read_dir(&d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .filter(|f| f.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}

@@ -27,7 +27,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     let mut plan = Plan::new();
     plan.input(&a.input);
     for o in &a.output {
-        plan.output("-o", o, &outputs::CONVERT)?;
+        plan.output("-o", o, &outputs::POINTS)?;
     }
     plan.check()?;
     let cloud = read_cloud(&a.input)?;

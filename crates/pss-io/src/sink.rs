@@ -41,7 +41,8 @@ impl Default for OutputFormat {
     }
 }
 
-/// Opens the sink for an output name: `.ply`, `.glb` or `.gltf`; streams
+/// Opens the sink for an output name: `.ply`, `.glb`, `.gltf`, or the text
+/// formats `.xyz`, `.obj`, `.off` (positions and normals); streams
 /// (`-`, FIFOs, character devices) not named `.glb` take PLY.
 pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, WriteError> {
     let name = path.to_string_lossy().to_lowercase();
@@ -60,10 +61,12 @@ pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, Wri
         )?))
     } else if gltf {
         Ok(Box::new(crate::gltf::GltfSink::create(path, format.gltf)?))
+    } else if let Some(text) = crate::text::TextSink::create(path) {
+        Ok(Box::new(text?))
     } else {
         Err(WriteError {
             path: path.to_path_buf(),
-            msg: "output must end in .ply, .glb or .gltf".into(),
+            msg: "output must end in .ply, .glb, .gltf, .xyz, .obj or .off".into(),
         })
     }
 }

@@ -1,46 +1,113 @@
-//! Plain-text point outputs for `pss convert`: XYZ (`x y z nx ny nz`), OBJ
-//! (`v` and `vn` lines) and OFF (`NOFF`: positions and normals). Written
-//! atomically; floats print in their shortest round-trip form.
+//! Plain-text point outputs: XYZ (`x y z nx ny nz`), OBJ (`v` and `vn`
+//! lines) and OFF (`NOFF`: positions and normals), for Open3D, CloudCompare
+//! and scripts. Written atomically, whole ([`write`]) or batch by batch
+//! through a spool file ([`TextSink`]); floats print in their shortest
+//! round-trip form.
 
 use crate::atomic::write_atomic;
+use crate::sink::{PointSink, Spool};
 use crate::WriteError;
 use pss_core::PointSet;
 use std::io::Write;
 use std::path::Path;
 
+/// The text format a name asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Text {
+    Xyz,
+    Obj,
+    Off,
+}
+
+fn kind_of(path: &Path) -> Option<Text> {
+    let name = path.to_string_lossy().to_lowercase();
+    [
+        (".xyz", Text::Xyz),
+        (".obj", Text::Obj),
+        (".off", Text::Off),
+    ]
+    .into_iter()
+    .find(|(e, _)| name.ends_with(e))
+    .map(|(_, k)| k)
+}
+
+/// Whether `path` names a text point format (`.xyz`, `.obj`, `.off`).
+pub fn is_text(path: &Path) -> bool {
+    kind_of(path).is_some()
+}
+
+fn header(w: &mut dyn Write, kind: Text, n: usize) -> std::io::Result<()> {
+    match kind {
+        Text::Obj => writeln!(w, "# written by pss {}", env!("CARGO_PKG_VERSION")),
+        Text::Off => writeln!(w, "NOFF\n{n} 0 0"),
+        Text::Xyz => Ok(()),
+    }
+}
+
+fn body(w: &mut dyn Write, kind: Text, pts: &PointSet) -> std::io::Result<()> {
+    for i in 0..pts.len() {
+        let (p, n) = (pts.pos[i], pts.nrm[i]);
+        match kind {
+            Text::Xyz | Text::Off => writeln!(
+                w,
+                "{:?} {:?} {:?} {:?} {:?} {:?}",
+                p[0], p[1], p[2], n[0], n[1], n[2]
+            )?,
+            Text::Obj => writeln!(
+                w,
+                "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
+                p[0], p[1], p[2], n[0], n[1], n[2]
+            )?,
+        }
+    }
+    Ok(())
+}
+
+/// A text output written batch by batch: the lines go to a spool file
+/// beside the target, and `finish` writes the header (OFF needs the count)
+/// and the lines, then renames.
+pub struct TextSink {
+    kind: Text,
+    spool: Spool,
+    count: usize,
+    buf: Vec<u8>,
+}
+
+impl TextSink {
+    /// `None` when `path` names no text format.
+    pub fn create(path: &Path) -> Option<Result<TextSink, WriteError>> {
+        let kind = kind_of(path)?;
+        Some(Spool::new(path, &["lines"]).map(|spool| TextSink {
+            kind,
+            spool,
+            count: 0,
+            buf: Vec::new(),
+        }))
+    }
+}
+
+impl PointSink for TextSink {
+    fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
+        self.buf.clear();
+        body(&mut self.buf, self.kind, pts).expect("writing to memory");
+        self.count += pts.len();
+        self.spool.append(0, &self.buf)
+    }
+
+    fn finish(self: Box<Self>) -> Result<(), WriteError> {
+        let (kind, count) = (self.kind, self.count);
+        self.spool.finish(|w, parts| {
+            header(w, kind, count)?;
+            parts.copy(0, w)
+        })
+    }
+}
+
 /// Writes `.xyz`, `.obj` or `.off` by the name; `None` for other names.
 pub fn write(path: &Path, pts: &PointSet) -> Option<Result<(), WriteError>> {
-    let name = path.to_string_lossy().to_lowercase();
-    let kind = if name.ends_with(".xyz") {
-        0
-    } else if name.ends_with(".obj") {
-        1
-    } else if name.ends_with(".off") {
-        2
-    } else {
-        return None;
-    };
+    let kind = kind_of(path)?;
     Some(write_atomic(path, |w| {
-        match kind {
-            1 => writeln!(w, "# written by pss {}", env!("CARGO_PKG_VERSION"))?,
-            2 => writeln!(w, "NOFF\n{} 0 0", pts.len())?,
-            _ => {}
-        }
-        for i in 0..pts.len() {
-            let (p, n) = (pts.pos[i], pts.nrm[i]);
-            match kind {
-                0 | 2 => writeln!(
-                    w,
-                    "{:?} {:?} {:?} {:?} {:?} {:?}",
-                    p[0], p[1], p[2], n[0], n[1], n[2]
-                )?,
-                _ => writeln!(
-                    w,
-                    "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
-                    p[0], p[1], p[2], n[0], n[1], n[2]
-                )?,
-            }
-        }
-        Ok(())
+        header(w, kind, pts.len())?;
+        body(w, kind, pts)
     }))
 }
