@@ -63,21 +63,27 @@ pub fn sobel_gradient_in(vol: &Volume, i: usize, j: usize, k: usize, sp: [f32; 3
     // clamped at its borders), missing samples replaced by the centre
     let mut n = [0f32; 27];
     let interior = i > 0 && j > 0 && k > 0 && i + 1 < nx && j + 1 < ny && k + 1 < nz;
-    let mut m = 0;
-    for dk in -1i64..=1 {
-        for dj in -1i64..=1 {
-            for di in -1i64..=1 {
-                let v = if interior {
-                    let idx = vol.index(i, j, k) as i64 + (dk * ny as i64 + dj) * nx as i64 + di;
-                    vol.data[idx as usize]
-                } else {
+    if interior {
+        // nine rows of three, one bounds check each
+        for (r, row) in n.chunks_exact_mut(3).enumerate() {
+            let (dj, dk) = (r % 3, r / 3);
+            let at = vol.index(i - 1, j + dj - 1, k + dk - 1);
+            for (o, &v) in row.iter_mut().zip(&vol.data[at..at + 3]) {
+                *o = if v.is_finite() { v } else { c };
+            }
+        }
+    } else {
+        let mut m = 0;
+        for dk in -1i64..=1 {
+            for dj in -1i64..=1 {
+                for di in -1i64..=1 {
                     let ii = (i as i64 + di).clamp(0, nx as i64 - 1) as usize;
                     let jj = (j as i64 + dj).clamp(0, ny as i64 - 1) as usize;
                     let kk = (k as i64 + dk).clamp(0, nz as i64 - 1) as usize;
-                    vol.data[vol.index(ii, jj, kk)]
-                };
-                n[m] = if v.is_finite() { v } else { c };
-                m += 1;
+                    let v = vol.data[vol.index(ii, jj, kk)];
+                    n[m] = if v.is_finite() { v } else { c };
+                    m += 1;
+                }
             }
         }
     }
@@ -99,6 +105,58 @@ pub fn sobel_gradient_in(vol: &Volume, i: usize, j: usize, k: usize, sp: [f32; 3
         g[1] / (32.0 * sp[1]),
         g[2] / (32.0 * sp[2]),
     ]
+}
+
+/// [`sobel_gradient_in`] for the voxels `1 .. nx - 1` of the interior row
+/// `(j, k)` (`0 < j < ny - 1`, `0 < k < nz - 1`) of a volume whose nine rows
+/// around it hold finite samples only: the same operations in the same
+/// order, so the same bits, but a row at a time over contiguous slices (the
+/// compiler vectorises across the row). `out[i]` is voxel `i`'s gradient;
+/// `out[0]` and `out[nx - 1]` are left as they are.
+pub fn sobel_row(vol: &Volume, j: usize, k: usize, sp: [f32; 3], out: &mut [[f32; 3]]) {
+    let [nx, ny, nz] = vol.dims;
+    assert!(j > 0 && k > 0 && j + 1 < ny && k + 1 < nz && nx >= 3 && out.len() == nx);
+    let row = |dj: usize, dk: usize| {
+        let at = vol.index(0, j + dj - 1, k + dk - 1);
+        &vol.data[at..at + nx]
+    };
+    // the nine rows, [dk][dj] for offsets -1, 0, 1
+    let r: [[&[f32]; 3]; 3] = [0, 1, 2].map(|dk| [0, 1, 2].map(|dj| row(dj, dk)));
+    const S: [f32; 3] = [1.0, 2.0, 1.0];
+    let m = nx - 2;
+    let (mut gx, mut gy, mut gz) = (vec![0f32; m], vec![0f32; m], vec![0f32; m]);
+    for a in 0..3 {
+        for b in 0..3 {
+            let s = S[a] * S[b];
+            // g[0]: at(1, a, b) - at(-1, a, b), rows (dj, dk) = (a, b)
+            let x = r[b][a];
+            // g[1]: at(a, 1, b) - at(a, -1, b), column offset a, rows dk = b
+            let (yp, ym) = (r[b][2], r[b][0]);
+            // g[2]: at(a, b, 1) - at(a, b, -1), column offset a, rows dj = b
+            let (zp, zm) = (r[2][b], r[0][b]);
+            // voxel i = t + 1 reads columns t + a (a = 0, 1, 2); slices of
+            // the row's length, so the loops carry no bounds checks
+            let (xp, xm) = (&x[2..2 + m], &x[..m]);
+            let (yp, ym) = (&yp[a..a + m], &ym[a..a + m]);
+            let (zp, zm) = (&zp[a..a + m], &zm[a..a + m]);
+            for (o, (p, q)) in gx.iter_mut().zip(xp.iter().zip(xm)) {
+                *o += s * (p - q);
+            }
+            for (o, (p, q)) in gy.iter_mut().zip(yp.iter().zip(ym)) {
+                *o += s * (p - q);
+            }
+            for (o, (p, q)) in gz.iter_mut().zip(zp.iter().zip(zm)) {
+                *o += s * (p - q);
+            }
+        }
+    }
+    for (t, o) in out[1..nx - 1].iter_mut().enumerate() {
+        *o = [
+            gx[t] / (32.0 * sp[0]),
+            gy[t] / (32.0 * sp[1]),
+            gz[t] / (32.0 * sp[2]),
+        ];
+    }
 }
 
 /// `|g|` in f64, so that gradients of tiny or huge values (1e-24 squared
@@ -157,7 +215,12 @@ fn distance_weight(
     if !f.is_finite() {
         return 0.0;
     }
-    let g = norm3(sobel_gradient_in(vol, i, j, kk, sp));
+    weight_of(f, sobel_gradient_in(vol, i, j, kk, sp), [value, k, tau])
+}
+
+/// [`distance_weight`] of a finite value `f` whose Sobel gradient is `g`.
+fn weight_of(f: f32, g: [f32; 3], [value, k, tau]: [f32; 3]) -> f32 {
+    let g = norm3(g);
     if !(g > 0.0) || !g.is_finite() {
         return if f == value { -1.0 } else { 0.0 };
     }
@@ -258,6 +321,31 @@ fn per_voxel<T: Send + Default + Clone>(
             for (i, o) in row.iter_mut().enumerate() {
                 *o = f([start + i, i, j, k]);
             }
+        });
+        progress(label, ((g + 1) * group).min(nz), nz);
+    }
+    out
+}
+
+/// `f(j, k, row)` for every row of voxels (`row` its outputs, voxel `i`
+/// at `row[i]`), in parallel, a few slices at a time, telling `progress`
+/// the slices done after each group (from the calling thread).
+fn per_row<T: Send + Default + Clone>(
+    vol: &Volume,
+    label: &str,
+    progress: &dyn Fn(&str, usize, usize),
+    f: impl Fn(usize, usize, &mut [T]) + Sync,
+) -> Vec<T> {
+    let [nx, ny, nz] = vol.dims;
+    let plane = nx * ny;
+    let mut out = vec![T::default(); vol.len()];
+    if plane == 0 {
+        return out;
+    }
+    let group = nz.div_ceil(32).max(4).min(nz.max(1));
+    for (g, slices) in out.chunks_mut(group * plane).enumerate() {
+        slices.par_chunks_mut(nx).enumerate().for_each(|(r, row)| {
+            f(r % ny, g * group + r / ny, row);
         });
         progress(label, ((g + 1) * group).min(nz), nz);
     }
@@ -371,14 +459,46 @@ pub fn compute_slab(
             .collect(),
         Surface::IsoDistance { value, k, tau } => {
             let skip = SkipBound::new(vol, sp, tau);
+            let [_, ny, nz] = vol.dims;
+            // interior rows of a volume without missing samples take the
+            // Sobel gradient a row at a time (the same bits, vectorised)
+            let finite = vol.data.par_iter().all(|v| v.is_finite());
+            let band = [value, k, tau];
             // -1 marks a voxel at the iso-value whose gradient vanishes
-            let mut w: Vec<f32> = per_voxel(vol, "weights", progress, |at| {
-                let [idx, i, j, kk] = at;
-                let f = vol.data[idx];
-                if f.is_finite() && skip.far(f - value, i, j, kk) {
-                    return 0.0;
+            let mut w: Vec<f32> = per_row(vol, "weights", progress, |j, kk, out| {
+                let start = vol.index(0, j, kk);
+                let vals = &vol.data[start..start + nx];
+                let near = |i: usize| {
+                    let f = vals[i];
+                    !(f.is_finite() && skip.far(f - value, i, j, kk))
+                };
+                let fast = finite && nx >= 3 && j > 0 && kk > 0 && j + 1 < ny && kk + 1 < nz;
+                if fast && (1..nx - 1).any(near) {
+                    let mut g = vec![[0f32; 3]; nx];
+                    sobel_row(vol, j, kk, sp, &mut g);
+                    for i in 1..nx - 1 {
+                        if near(i) {
+                            out[i] = weight_of(vals[i], g[i], band);
+                        }
+                    }
+                    for i in [0, nx - 1] {
+                        if near(i) {
+                            out[i] = distance_weight(vol, sp, band, [start + i, i, j, kk]);
+                        }
+                    }
+                } else if !fast {
+                    for (i, o) in out.iter_mut().enumerate() {
+                        if near(i) {
+                            *o = distance_weight(vol, sp, band, [start + i, i, j, kk]);
+                        }
+                    }
+                } else {
+                    for i in [0, nx - 1] {
+                        if near(i) {
+                            out[i] = distance_weight(vol, sp, band, [start + i, i, j, kk]);
+                        }
+                    }
                 }
-                distance_weight(vol, sp, [value, k, tau], at)
             });
             at_iso_flat = w[c0 * plane..c1 * plane]
                 .par_iter_mut()
@@ -494,9 +614,10 @@ pub fn compute_slab(
 mod tests {
     use super::*;
 
-    /// The skip bound changes no weight: every voxel of noisy, stepped and
-    /// flat volumes with missing samples and anisotropic spacing gets
-    /// exactly what the Sobel gradient at every voxel gives.
+    /// The skip bound and the row-wise Sobel gradient change no weight:
+    /// every voxel of noisy, stepped and flat volumes, with and without
+    /// missing samples, anisotropic spacing, gets exactly what the Sobel
+    /// gradient at every voxel gives.
     #[test]
     fn skipping_far_voxels_keeps_every_weight() {
         let dims = [37usize, 29, 23];
@@ -508,7 +629,8 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             (seed >> 40) as f32 / (1u64 << 24) as f32
         };
-        for case in 0..4 {
+        for case in 0..8 {
+            let holes = case >= 4;
             let mut data = vec![0f32; n];
             for (idx, v) in data.iter_mut().enumerate() {
                 let (i, j, k) = (
@@ -520,7 +642,7 @@ mod tests {
                     + ((j as f32 - 14.0) * 1.3).powi(2)
                     + (k as f32 - 11.0).powi(2))
                 .sqrt();
-                *v = match case {
+                *v = match case % 4 {
                     0 => 100.0 - 6.0 * r + 3.0 * rnd(), // smooth ramp with noise
                     1 => {
                         if r < 8.0 {
@@ -538,7 +660,7 @@ mod tests {
                     } // flat, then a gentle slope
                     _ => (r * 0.9).sin() * 40.0 + 50.0, // several shells
                 };
-                if rnd() < 0.01 {
+                if holes && rnd() < 0.01 {
                     *v = f32::NAN;
                 }
             }
@@ -567,6 +689,21 @@ mod tests {
                     );
                 }
                 assert!(got.zero_gradient >= flat);
+            }
+            if !holes {
+                // the row-wise gradient against the voxel-wise one
+                let mut g = vec![[f32::NAN; 3]; dims[0]];
+                for (j, k) in [(1, 1), (14, 11), (dims[1] - 2, dims[2] - 2)] {
+                    sobel_row(&vol, j, k, sp, &mut g);
+                    for i in 1..dims[0] - 1 {
+                        let want = sobel_gradient_in(&vol, i, j, k, sp);
+                        assert_eq!(
+                            g[i].map(f32::to_bits),
+                            want.map(f32::to_bits),
+                            "{case}: {i} {j} {k}"
+                        );
+                    }
+                }
             }
         }
     }
