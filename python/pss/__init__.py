@@ -1,0 +1,157 @@
+"""Point set surfaces from volumes and point clouds (Tejada et al., EuroVis 2006).
+
+The kernels run on OpenCL (PoCL on the CPU, or a GPU's driver) or on the CPU
+reference twins; every function that computes takes ``backend="auto" |
+"opencl" | "cpu"`` and ``device=`` (a substring of ``"platform / name"``, see
+:func:`devices`), as the ``pss`` command line's ``--backend`` and ``--device``.
+
+Volumes are numpy arrays indexed ``[z, y, x]`` (C order, x fastest: how numpy
+users hold volumes, and pss's own layout). ``spacing`` and ``origin`` are
+given in ``(x, y, z)`` order, and so are the returned points, in world units:
+voxel ``volume[k, j, i]`` lies at ``origin + (i * sx, j * sy, k * sz)``.
+
+Errors: bad arguments or arrays raise :class:`ValueError`, files that cannot
+be read or written :class:`OSError`, a failure while running
+:class:`RuntimeError`. The GIL is released while the kernels run.
+"""
+
+import numpy as _np
+
+from . import _pss
+
+__version__ = _pss.__version__
+__all__ = ["extract", "read_volume", "write", "project", "render", "devices"]
+
+
+def _opt(a):
+    return None if a is None else _np.asarray(a)
+
+
+def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
+            gradient=False, threshold=None, stage=None, h=None, radius=None,
+            band="distance", k=None, tau=None, a1=0.5, iters=None, corr_iters=None,
+            refine_h=None, refine_iters=None, world=False, max_memory=None,
+            backend="auto", device=None):
+    """The point set surface of a volume, as ``pss extract`` computes it.
+
+    Parameters
+    ----------
+    volume : array_like, 3-D, indexed ``[z, y, x]``
+        float32, float64, uint8, int8, uint16, int16, uint32 or int32. Copied
+        once into pss's float32 volume (converted when not float32); NaN
+        voxels count as missing.
+    spacing, origin : 3 floats, ``(x, y, z)`` order, world units
+    iso : float
+        Extract the iso-surface ``f = iso`` (it must lie in the data range) ...
+    gradient : bool
+        ... or the surfaces of high gradient magnitude (``threshold`` on
+        ``(|grad f| / max)^2``, default 0.5).
+    stage : ``"predictor"``, ``"corrector"`` or ``"refine"``
+        Where to stop; default ``"refine"`` for ``iso``, ``"corrector"`` for
+        ``gradient`` (the command line's defaults).
+    h, radius, band, k, tau, a1, iters, corr_iters, refine_h, refine_iters, world, max_memory
+        The command line's ``--h`` ... ``--max-memory`` (README, Parameters):
+        lengths in voxels unless ``world=True``; ``None`` takes its default.
+    backend, device : see the module's doc.
+
+    Returns
+    -------
+    dict
+        ``points`` and ``normals`` (``(N, 3)`` float32, world units, unit
+        normals from high to low values), ``radius`` and ``quality``
+        (``(N,)`` float32: splat radius, distance the last stage moved the
+        point) and ``stats`` (a dict: what ``pss extract --stats`` writes).
+    """
+    return _pss.extract(_np.asarray(volume), tuple(spacing), tuple(origin), iso, gradient,
+                        threshold, stage, h, radius, band, k, tau, a1, iters, corr_iters,
+                        refine_h, refine_iters, world, max_memory, backend, device)
+
+
+def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="little"):
+    """Reads a volume file with the command line's readers.
+
+    NRRD, NIfTI-1, MetaImage, VTK, TIFF stacks, DICOM series (a folder) and
+    raw files (``dims``, ``dtype``, ``spacing``, ``origin``, ``endian`` as
+    ``--dims`` ... ``--endian``, or a name such as
+    ``engine_256x256x128_uint8.raw``).
+
+    Returns
+    -------
+    (volume, spacing, origin)
+        ``volume`` a float32 array indexed ``[z, y, x]``; ``spacing`` and
+        ``origin`` ``(x, y, z)`` tuples in world units: what
+        :func:`extract` takes.
+    """
+    return _pss.read_volume(path, None if dims is None else tuple(dims), dtype,
+                            None if spacing is None else tuple(spacing),
+                            None if origin is None else tuple(origin), endian)
+
+
+def write(path, points, normals=None, radius=None, quality=None, colors=None,
+          format="surfel", ascii=False, splats="points", sh_degree=None,
+          backend="auto", device=None):
+    """Writes points as ``pss`` does, by the file's extension.
+
+    ``.ply`` (``format="surfel"``: ``x y z nx ny nz radius red green blue
+    quality``; ``"3dgs"``: 3D Gaussian Splatting, ``sh_degree`` 0..3;
+    ``ascii=True`` for text), ``.glb`` / ``.gltf`` (``splats="points"``,
+    ``"discs"`` or ``"instanced"``), and what else the command line's sinks
+    write. The file is assembled beside the target and renamed, so it
+    appears whole or not at all.
+
+    ``points`` and ``normals`` are ``(N, 3)``, ``radius`` and ``quality``
+    ``(N,)`` (float32 or float64), ``colors`` ``(N, 3)`` uint8 sRGB. Missing
+    normals are estimated (on ``backend``), missing radii are the mean
+    sample spacing, missing colours pss's default, as ``pss convert`` does.
+    """
+    _pss.write(str(path), _np.asarray(points), _opt(normals),
+               _opt(radius), _opt(quality),
+               _opt(colors), format, ascii, splats, sh_degree, backend, device)
+
+
+def project(points, normals=None, h=None, radius=None, iterations=None, adaptive_h=False,
+            backend="auto", device=None):
+    """Moves every point of a cloud onto the cloud's point set surface (``pss project``).
+
+    ``h`` (default 2.5 mean sample spacings) and ``radius`` (default 2h) in
+    world units; ``iterations`` 1..64 (default 2); ``adaptive_h`` grows h
+    where the cloud is sampled 2x or more sparsely than its median. Points
+    that are not finite are dropped (counted in ``stats``).
+
+    Returns
+    -------
+    dict
+        ``points``, ``normals``, ``radius``, ``quality`` as :func:`extract`,
+        ``index`` (each output point's row in the input; dropped points are
+        missing) and ``stats``.
+    """
+    return _pss.project(_np.asarray(points), _opt(normals), h, radius,
+                        iterations, adaptive_h, backend, device)
+
+
+def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512), fov=40.0,
+           iterations=None, reflect=False, shadows=False, light=None, h=None, radius=None,
+           adaptive_h=False, backend="auto", device=None):
+    """Ray traces a cloud's point set surface (``pss render``).
+
+    ``size`` is ``(width, height)``; ``eye``, ``target``, ``up``, ``light``
+    default to the command line's camera (the object framed along the
+    thinnest axis of its box, 20 degrees above; the light above and left of
+    the eye); ``fov`` in degrees; ``reflect`` and ``shadows`` add a
+    reflection bounce and shadow rays; ``h``, ``radius``, ``adaptive_h`` as
+    :func:`project`.
+
+    Returns
+    -------
+    numpy.ndarray
+        The image, ``(height, width, 3)`` uint8 sRGB, top row first.
+    """
+    f3 = lambda v: None if v is None else tuple(float(x) for x in v)  # noqa: E731
+    return _pss.render(_np.asarray(points), _opt(normals), f3(eye), f3(target),
+                       f3(up), tuple(size), fov, iterations, reflect, shadows, f3(light), h,
+                       radius, adaptive_h, backend, device)
+
+
+def devices():
+    """The OpenCL devices as ``"platform / name"`` strings (empty without a platform)."""
+    return _pss.devices()
