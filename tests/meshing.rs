@@ -242,3 +242,42 @@ fn implicit_mesher_ignores_strays_and_repeats_and_keeps_sheets_open() {
         }
     }
 }
+
+/// Objects far apart in one cloud (three copies of the kitten scan, 100
+/// of its sizes apart along each axis) mesh each at the cell asked for:
+/// one box over all of them would need 10^11 grid vertices, so it was
+/// coarsened until the kitten vanished ("all points dropped", exit 2).
+#[test]
+fn implicit_mesher_meshes_far_apart_objects_at_full_resolution() {
+    use pss::meshing::{implicit_mesh, ImplicitOptions};
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../data/cache/kitten_5210p_normals.xyz");
+    let mut one = pss_io::cloud::read(&p).unwrap();
+    one.nrm = None;
+    let (lo, hi) = pss::render::bounds(&one.pos);
+    let size = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    let mut three = pss_core::Cloud::default();
+    for shift in [[0.0, 0.0, 0.0], [100.0, 0.0, 0.0], [0.0, 100.0, 100.0]] {
+        for q in &one.pos {
+            three.push([0, 1, 2].map(|a| q[a] + shift[a] * size), None, None);
+        }
+    }
+    let opts = ImplicitOptions::default();
+    let (m1, _) = implicit_mesh(&one, &opts, &Backend::Cpu, &|_, _, _| {}).unwrap();
+    let (m3, st) = implicit_mesh(&three, &opts, &Backend::Cpu, &|_, _, _| {}).unwrap();
+    let q = m3.quality();
+    let at = format!("{q:?} {st:?}");
+    assert_eq!(st.cell_spacings, opts.cell, "{at}: the grid was coarsened");
+    assert_eq!(q.components, 3, "{at}");
+    assert_eq!(q.edges.boundary, 0, "{at}");
+    assert_eq!(q.edges.non_manifold, 0, "{at}");
+    // genus 1 each: Euler characteristic 0 + 0 + 0
+    assert_eq!(q.euler, 0, "{at}");
+    // each copy about as many vertices as the kitten alone (the lattice
+    // falls differently on each: 2-3% more or fewer)
+    let (n1, n3) = (m1.pos.len() as f64, m3.pos.len() as f64);
+    assert!(
+        (n3 / (3.0 * n1) - 1.0).abs() < 0.05,
+        "{n3} vertices against 3 x {n1}"
+    );
+}

@@ -376,6 +376,11 @@ pub struct ImplicitStats {
     pub specks: usize,
     /// Stray samples left out ([`ISOLATED`]).
     pub strays: usize,
+    /// Pieces of the cloud meshed each on its own box (parts too far apart
+    /// for their bands to touch), and those whose normals were turned to
+    /// face away from the piece's centre.
+    pub pieces: usize,
+    pub turned_pieces: usize,
 }
 
 /// The watertight mesh of a cloud's PSS (issue 15), as MeshLab's
@@ -479,97 +484,100 @@ pub fn implicit_mesh(
     let dims_for = |cell: f32| {
         [0, 1, 2].map(|a| (((hi[a] - lo[a]) / cell).ceil() as i64 + 2 * b + 1).max(2) as usize)
     };
-    while dims_for(cell).iter().product::<usize>() > MAX_GRID_VERTICES {
+    // the samples in pieces whose bands cannot touch, each meshed on its
+    // own box of the one lattice: parts of a cloud far apart (scans of
+    // several objects, a scene) keep the cell asked for, where one box
+    // over all of them would be coarsened to fit MAX_GRID_VERTICES
+    let max_ratio = ratio.iter().cloned().fold(1.0f32, f32::max);
+    let mut pieces;
+    loop {
+        pieces = band_pieces(
+            &spos,
+            &isolated,
+            2.0 * (BAND_CELLS * max_ratio + 2.0) * cell,
+        );
+        let largest = if pieces.len() == 1 {
+            dims_for(cell).iter().product::<usize>()
+        } else {
+            let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
+            pieces
+                .iter()
+                .map(|m| {
+                    piece_box(&spos, m, &ratio, origin, cell)
+                        .1
+                        .iter()
+                        .product::<usize>()
+                })
+                .max()
+                .unwrap_or(0)
+        };
+        if largest <= MAX_GRID_VERTICES {
+            break;
+        }
         cell *= 1.25;
     }
-    let dims = dims_for(cell);
-    let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
-    let index = |i: usize, j: usize, k: usize| (k * dims[1] + j) * dims[0] + i;
-    // 3. the vertices within the band of some sample
-    let mut in_band = vec![false; dims[0] * dims[1] * dims[2]];
-    for (s, p) in spos.iter().enumerate() {
-        if isolated[s] {
-            continue;
-        }
-        let c = [0, 1, 2].map(|a| ((p[a] - origin[a]) / cell).round() as i64);
-        let reach = BAND_CELLS * cell * ratio[s];
-        let r = (reach / cell).ceil() as i64;
-        for k in (c[2] - r).max(0)..=(c[2] + r).min(dims[2] as i64 - 1) {
-            for j in (c[1] - r).max(0)..=(c[1] + r).min(dims[1] as i64 - 1) {
-                for i in (c[0] - r).max(0)..=(c[0] + r).min(dims[0] as i64 - 1) {
-                    let x = [i, j, k].map(|v| v as f32);
-                    let d2 = (0..3)
-                        .map(|a| (origin[a] + x[a] * cell - p[a]).powi(2))
-                        .sum::<f32>();
-                    if d2 <= reach * reach {
-                        in_band[index(i as usize, j as usize, k as usize)] = true;
-                    }
+    // each of several pieces faces away from its own centre: the hints
+    // point away from the whole cloud's, which says nothing of which side
+    // of an object far from it is out
+    let mut turned = 0;
+    if pieces.len() > 1 {
+        for m in &pieces {
+            let mut c = [0f64; 3];
+            for &i in m {
+                for a in 0..3 {
+                    c[a] += spos[i][a] as f64 / m.len() as f64;
                 }
             }
+            let out: f64 = m
+                .iter()
+                .map(|&i| {
+                    (0..3)
+                        .map(|a| nrm[i][a] as f64 * (spos[i][a] as f64 - c[a]))
+                        .sum::<f64>()
+                })
+                .sum();
+            if out < 0.0 {
+                for &i in m {
+                    nrm[i] = nrm[i].map(|x| -x);
+                }
+                turned += 1;
+            }
         }
     }
-    let active: Vec<usize> = (0..in_band.len()).filter(|&v| in_band[v]).collect();
-    let vpos: Vec<[f32; 4]> = active
-        .iter()
-        .map(|&v| {
-            let (i, j, k) = (
-                v % dims[0],
-                (v / dims[0]) % dims[1],
-                v / (dims[0] * dims[1]),
-            );
-            [
-                origin[0] + i as f32 * cell,
-                origin[1] + j as f32 * cell,
-                origin[2] + k as f32 * cell,
-                0.0,
-            ]
-        })
-        .collect();
-    drop(in_band);
-    // 4. the implicit MLS distance of the oriented samples, positive inside
-    // (marching cubes' normals then point out)
+    let full = dims_for(cell);
+    let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
     let support: Vec<f32> = ratio.iter().map(|&r| 2.0 * hk * r).collect();
     let samples = SampleCells::new(&spos, &support, 2.0 * hk);
-    let field_at: Vec<f32> = vpos
-        .par_iter()
-        .map(|x| {
-            let (mut num, mut den) = (0f64, 0f64);
-            samples.for_within(&spos, &support, [x[0], x[1], x[2]], |i, d2| {
-                let hi = 0.5 * support[i];
-                let w = (-(d2 / (hi * hi))).exp() as f64;
-                let n = nrm[i];
-                let e = [0, 1, 2].map(|a| spos[i][a] - x[a]);
-                num += w * dot(n, e) as f64;
-                den += w;
-            });
-            if den > 0.0 {
-                (num / den) as f32
-            } else {
-                f32::NAN
-            }
-        })
-        .collect();
-    progress("distance", active.len(), active.len());
-    let mut field = vec![f32::NAN; dims[0] * dims[1] * dims[2]];
-    let mut failed = 0;
-    for (q, &v) in active.iter().enumerate() {
-        if field_at[q].is_finite() {
-            field[v] = field_at[q];
+    let mut mesh = Mesh::default();
+    let (mut evaluated, mut failed, mut piece_specks) = (0, 0, 0);
+    let npieces = pieces.len();
+    for (q, members) in pieces.iter().enumerate() {
+        // one piece: the whole box, as ever; several: each its own
+        let (off, dims) = if npieces == 1 {
+            ([0usize; 3], full)
         } else {
-            failed += 1;
+            piece_box(&spos, members, &ratio, origin, cell)
+        };
+        let piece = PieceGrid {
+            origin,
+            off,
+            dims,
+            cell,
+        };
+        let (mut m, e, f) = piece.mesh(&spos, members, &ratio, &nrm, &samples, &support);
+        if npieces > 1 {
+            // a speck is small against its own piece, not against the
+            // largest object of the cloud
+            piece_specks += drop_specks(&mut m, BAND_CELLS * cell);
         }
+        evaluated += e;
+        failed += f;
+        let base = mesh.pos.len() as u32;
+        mesh.pos.extend(m.pos);
+        mesh.nrm.extend(m.nrm);
+        mesh.tri.extend(m.tri.iter().map(|t| t.map(|v| v + base)));
+        progress("marching cubes", q + 1, npieces);
     }
-    let vol = pss_core::Volume {
-        dims,
-        spacing: [cell as f64; 3],
-        origin: origin.map(|x| x as f64),
-        data: field,
-        dtype: pss_core::DType::F32,
-    };
-    progress("marching cubes", 0, 1);
-    let mut mesh = pss_core::mesh::marching_cubes(&vol, 0.0);
-    drop(vol);
-    progress("marching cubes", 1, 1);
     // 5. every vertex onto the PSS, where that stays within a cell
     let mpos: Vec<[f32; 4]> = mesh.pos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
     let mhint: Vec<[f32; 4]> = mesh.nrm.iter().map(|n| [n[0], n[1], n[2], 0.0]).collect();
@@ -599,7 +607,11 @@ pub fn implicit_mesh(
     // pieces inside the box of a much larger one (the insides of the
     // horse's hooves, pairs of back-to-back faces), then the holes in the
     // sampling wider than the PSS reaches
-    let specks = drop_specks(&mut mesh);
+    let specks = if npieces == 1 {
+        drop_specks(&mut mesh, norm.length_to_world(BAND_CELLS * cell) as f32)
+    } else {
+        piece_specks
+    };
     let holes = if opts.max_hole > 0.0 {
         fill_holes(
             &mesh.pos,
@@ -614,13 +626,15 @@ pub fn implicit_mesh(
         h: setup.h,
         cell: norm.length_to_world(cell) as f64,
         cell_spacings: cell as f64,
-        evaluated: active.len(),
+        evaluated,
         flipped,
         failed,
         unprojected,
         holes,
         specks,
         strays,
+        pieces: npieces,
+        turned_pieces: turned,
     };
     Ok((mesh, stats))
 }
@@ -679,6 +693,187 @@ fn run_queries(
 /// Samples registered in every cube of edge `cell` their support ball (of
 /// radius `support[i]`) overlaps, so a query reads one cube whatever the
 /// samples' sizes.
+/// The non-isolated samples in pieces whose coarse cells (edge `size`) do
+/// not touch (26-neighbours): samples of different pieces lie more than
+/// `size` apart. Pieces in order of their first sample.
+fn band_pieces(pos: &[[f32; 3]], isolated: &[bool], size: f32) -> Vec<Vec<usize>> {
+    let key = |p: &[f32; 3]| p.map(|x| (x / size).floor() as i64);
+    let mut cells: HashMap<[i64; 3], usize> = HashMap::new();
+    for (i, p) in pos.iter().enumerate() {
+        if !isolated[i] {
+            let n = cells.len();
+            cells.entry(key(p)).or_insert(n);
+        }
+    }
+    // union-find over the occupied cells
+    let mut parent: Vec<usize> = (0..cells.len()).collect();
+    fn root(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    for (c, &id) in &cells {
+        for d in 0..27 {
+            let o = [d % 3, d / 3 % 3, d / 9].map(|x| x as i64 - 1);
+            if let Some(&other) = cells.get(&[c[0] + o[0], c[1] + o[1], c[2] + o[2]]) {
+                let (a, b) = (root(&mut parent, id), root(&mut parent, other));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut piece_of: HashMap<usize, usize> = HashMap::new();
+    let mut pieces: Vec<Vec<usize>> = Vec::new();
+    for (i, p) in pos.iter().enumerate() {
+        if isolated[i] {
+            continue;
+        }
+        let r = root(&mut parent, cells[&key(p)]);
+        let n = pieces.len();
+        let k = *piece_of.entry(r).or_insert(n);
+        if k == n {
+            pieces.push(Vec::new());
+        }
+        pieces[k].push(i);
+    }
+    pieces
+}
+
+/// The lattice box (first vertex, vertices per axis) that holds the bands
+/// of a piece's samples, one cell beyond, on the lattice of `origin`.
+fn piece_box(
+    pos: &[[f32; 3]],
+    members: &[usize],
+    ratio: &[f32],
+    origin: [f32; 3],
+    cell: f32,
+) -> ([usize; 3], [usize; 3]) {
+    let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
+    for &s in members {
+        let reach = BAND_CELLS * cell * ratio[s];
+        for a in 0..3 {
+            lo[a] = lo[a].min(((pos[s][a] - reach - origin[a]) / cell).floor() as i64 - 1);
+            hi[a] = hi[a].max(((pos[s][a] + reach - origin[a]) / cell).ceil() as i64 + 1);
+        }
+    }
+    let lo = lo.map(|x| x.max(0));
+    (
+        lo.map(|x| x as usize),
+        [0, 1, 2].map(|a| (hi[a] - lo[a] + 1).max(2) as usize),
+    )
+}
+
+/// A box of the mesher's lattice: vertex `(i, j, k)` of the box lies at
+/// `origin + (off + (i, j, k)) cell`.
+struct PieceGrid {
+    origin: [f32; 3],
+    off: [usize; 3],
+    dims: [usize; 3],
+    cell: f32,
+}
+
+impl PieceGrid {
+    /// Marching cubes of the implicit distance over the vertices of the box
+    /// within the band of the piece's samples `members`: the mesh (kernel
+    /// units), the vertices evaluated and those whose distance failed.
+    #[allow(clippy::too_many_arguments)]
+    fn mesh(
+        &self,
+        spos: &[[f32; 3]],
+        members: &[usize],
+        ratio: &[f32],
+        nrm: &[[f32; 3]],
+        samples: &SampleCells,
+        support: &[f32],
+    ) -> (Mesh, usize, usize) {
+        let PieceGrid {
+            origin,
+            off,
+            dims,
+            cell,
+        } = *self;
+        let index = |i: usize, j: usize, k: usize| (k * dims[1] + j) * dims[0] + i;
+        // the vertices within the band of some sample
+        let mut in_band = vec![false; dims[0] * dims[1] * dims[2]];
+        for &s in members {
+            let p = spos[s];
+            let c = [0, 1, 2].map(|a| ((p[a] - origin[a]) / cell).round() as i64 - off[a] as i64);
+            let reach = BAND_CELLS * cell * ratio[s];
+            let r = (reach / cell).ceil() as i64;
+            for k in (c[2] - r).max(0)..=(c[2] + r).min(dims[2] as i64 - 1) {
+                for j in (c[1] - r).max(0)..=(c[1] + r).min(dims[1] as i64 - 1) {
+                    for i in (c[0] - r).max(0)..=(c[0] + r).min(dims[0] as i64 - 1) {
+                        let x = [i, j, k].map(|v| v as f32);
+                        let g = [0, 1, 2].map(|a| x[a] + off[a] as f32);
+                        let d2 = (0..3)
+                            .map(|a| (origin[a] + g[a] * cell - p[a]).powi(2))
+                            .sum::<f32>();
+                        if d2 <= reach * reach {
+                            in_band[index(i as usize, j as usize, k as usize)] = true;
+                        }
+                    }
+                }
+            }
+        }
+        let active: Vec<usize> = (0..in_band.len()).filter(|&v| in_band[v]).collect();
+        drop(in_band);
+        let vpos: Vec<[f32; 3]> = active
+            .iter()
+            .map(|&v| {
+                let ijk = [
+                    v % dims[0],
+                    (v / dims[0]) % dims[1],
+                    v / (dims[0] * dims[1]),
+                ];
+                [0, 1, 2].map(|a| origin[a] + (ijk[a] + off[a]) as f32 * cell)
+            })
+            .collect();
+        // the implicit MLS distance of the oriented samples, positive inside
+        // (marching cubes' normals then point out)
+        let field_at: Vec<f32> = vpos
+            .par_iter()
+            .map(|x| {
+                let (mut num, mut den) = (0f64, 0f64);
+                samples.for_within(spos, support, *x, |i, d2| {
+                    let hi = 0.5 * support[i];
+                    let w = (-(d2 / (hi * hi))).exp() as f64;
+                    let n = nrm[i];
+                    let e = [0, 1, 2].map(|a| spos[i][a] - x[a]);
+                    num += w * dot(n, e) as f64;
+                    den += w;
+                });
+                if den > 0.0 {
+                    (num / den) as f32
+                } else {
+                    f32::NAN
+                }
+            })
+            .collect();
+        let mut field = vec![f32::NAN; dims[0] * dims[1] * dims[2]];
+        let mut failed = 0;
+        for (q, &v) in active.iter().enumerate() {
+            if field_at[q].is_finite() {
+                field[v] = field_at[q];
+            } else {
+                failed += 1;
+            }
+        }
+        let vol = pss_core::Volume {
+            dims,
+            spacing: [cell as f64; 3],
+            origin: [0, 1, 2].map(|a| origin[a] as f64 + off[a] as f64 * cell as f64),
+            data: field,
+            dtype: pss_core::DType::F32,
+        };
+        (
+            pss_core::mesh::marching_cubes(&vol, 0.0),
+            active.len(),
+            failed,
+        )
+    }
+}
+
 struct SampleCells {
     cell: f32,
     map: HashMap<[i32; 3], Vec<u32>>,
@@ -724,13 +919,14 @@ impl SampleCells {
 }
 
 /// A piece with fewer faces than this share of the largest, inside its
-/// bounding box, is dropped by the implicit mesher.
+/// bounding box (grown by the band), is dropped by the implicit mesher.
 pub const SPECK: f64 = 0.01;
 
 /// Drops the pieces (edge-connected components) of `mesh` with fewer than
 /// [`SPECK`] of the largest piece's faces whose box lies inside the largest
-/// piece's box, and the vertices no face uses; returns how many pieces.
-fn drop_specks(mesh: &mut Mesh) -> usize {
+/// piece's box grown by `margin` (the band: a bubble of the zero set just
+/// off the surface), and the vertices no face uses; returns how many pieces.
+fn drop_specks(mesh: &mut Mesh, margin: f32) -> usize {
     let n = mesh.pos.len();
     let piece = mesh.vertex_pieces();
     let root: Vec<u32> = mesh.tri.iter().map(|t| piece[t[0] as usize]).collect();
@@ -759,7 +955,7 @@ fn drop_specks(mesh: &mut Mesh) -> usize {
         let (a, b) = bbox[&r];
         r != big
             && (faces[&r] as f64) < SPECK * most as f64
-            && (0..3).all(|k| a[k] >= lo[k] && b[k] <= hi[k])
+            && (0..3).all(|k| a[k] >= lo[k] - margin && b[k] <= hi[k] + margin)
     };
     let dropped: std::collections::HashSet<u32> =
         faces.keys().copied().filter(|&r| speck(r)).collect();
