@@ -290,8 +290,9 @@ pub struct PssArgs {
     /// runs 4).
     #[arg(long, default_value_t = pss::extract::PRED_ITERS, value_parser = iterations)]
     pub iters: u32,
-    /// Corrector iterations (1 to 64).
-    #[arg(long, default_value_t = 3, value_parser = iterations)]
+    /// Corrector iterations (1 to 64; more than 1 move no point measurably;
+    /// the paper runs 3).
+    #[arg(long, default_value_t = pss::extract::CORR_ITERS, value_parser = iterations)]
     pub corr_iters: u32,
     /// --stage refine: Gaussian width of the quadratic fit to the values, in
     /// voxels (world units with --world); the fit takes the voxels within 2h

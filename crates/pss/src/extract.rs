@@ -52,6 +52,11 @@ pub const REFINE_ITERS: u32 = 2;
 /// runs 4).
 pub const PRED_ITERS: u32 = 1;
 
+/// The corrector's iterations by default (docs/ALGORITHM.md section 7: one
+/// search along the predictor's normal, then the covariance normal and the
+/// polynomial there; more move no point measurably, the paper runs 3).
+pub const CORR_ITERS: u32 = 1;
+
 impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
@@ -123,7 +128,7 @@ impl ExtractOptions {
             tau: None,
             a1: 0.5,
             pred_iters: PRED_ITERS,
-            corr_iters: 3,
+            corr_iters: CORR_ITERS,
             refine: None,
             world_units: false,
             max_memory: None,
