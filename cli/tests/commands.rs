@@ -713,3 +713,49 @@ fn extract_and_project_write_text_points() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+/// `--spacing` and `--origin` replace a file's geometry (they were ignored
+/// for every format but raw); `--series` is refused for a non-DICOM input.
+#[test]
+fn spacing_and_origin_replace_the_files() {
+    let d = dir("geometry-flags");
+    let vol = d.join("s.nii");
+    ok(&["synth", "sphere", "-o", s(&vol), "--size", "24"]);
+    let info = |extra: &[&str]| {
+        let mut a = vec!["info", s(&vol)];
+        a.extend_from_slice(extra);
+        String::from_utf8(ok(&a).stdout).unwrap()
+    };
+    assert!(info(&[]).contains("spacing: 1 1 1"), "{}", info(&[]));
+    let got = info(&["--spacing", "0.5,0.5,2", "--origin", "-3,4,5"]);
+    assert!(got.contains("spacing: 0.5 0.5 2"), "{got}");
+    assert!(got.contains("origin:  -3 4 5"), "{got}");
+    // the points follow: the sphere's extent along z is 4x that along x
+    let out = d.join("p.xyz");
+    ok(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "--spacing",
+        "0.5,0.5,2",
+        "-o",
+        s(&out),
+    ]);
+    let rows: Vec<Vec<f64>> = std::fs::read_to_string(&out)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(' ').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let extent = |a: usize| {
+        let v = rows.iter().map(|r| r[a]);
+        v.clone().fold(f64::NEG_INFINITY, f64::max) - v.fold(f64::INFINITY, f64::min)
+    };
+    let ratio = extent(2) / extent(0);
+    assert!((ratio - 4.0).abs() < 0.2, "z/x extent {ratio}");
+    let o = pss(&["info", s(&vol), "--series", "1.2.3"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not DICOM"), "{}", stderr(&o));
+    let o = pss(&["info", s(&vol), "--spacing", "1,0,1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

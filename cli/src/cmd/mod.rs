@@ -69,12 +69,17 @@ pub struct RawArgs {
     /// Raw sample type: u8|i8|u16|i16|u32|i32|f32|f64.
     #[arg(long, value_parser = parse_dtype)]
     dtype: Option<DType>,
-    /// Raw voxel spacing (world units).
+    /// Voxel spacing (world units): a raw volume's, or replacing the file's
+    /// (TIFF stacks without one, a wrong header).
     #[arg(long, value_parser = parse3::<f64>, value_name = "SX,SY,SZ")]
     spacing: Option<[f64; 3]>,
-    /// Raw volume origin (world units).
+    /// Volume origin (world units): a raw volume's, or replacing the file's.
     #[arg(long, value_parser = parse3::<f64>, value_name = "X,Y,Z", allow_hyphen_values = true)]
     origin: Option<[f64; 3]>,
+    /// DICOM: the series to read (its SeriesInstanceUID) from a folder that
+    /// holds several (the error without it lists them).
+    #[arg(long, value_name = "UID")]
+    series: Option<String>,
     /// Raw byte order.
     #[arg(long, value_enum, default_value = "little")]
     endian: Endian,
@@ -100,7 +105,16 @@ impl RawArgs {
 }
 
 fn read(path: &Path, raw: &RawArgs) -> Result<Volume> {
-    Ok(pss_io::read_volume(path, &raw.options())?)
+    Ok(read_packed(path, raw)?.decode())
+}
+
+/// The volume as stored (its samples undecoded).
+fn read_packed(path: &Path, raw: &RawArgs) -> Result<pss_core::PackedVolume> {
+    Ok(pss_io::read_volume_series(
+        path,
+        &raw.options(),
+        raw.series.as_deref(),
+    )?)
 }
 
 /// Bytes per voxel that extraction allocates beyond the volume: the weights,
@@ -145,7 +159,7 @@ fn read_within(path: &Path, raw: &RawArgs, total: Option<u64>) -> Result<(Input,
     let Some(total) = total else {
         return Ok((Input::Whole(read_for_extraction(path, raw)?), None));
     };
-    let vol = pss_io::read_volume_packed(path, &raw.options())?;
+    let vol = read_packed(path, raw)?;
     let held = vol.bytes.len() as u64 + RUNTIME_HEADROOM as u64;
     if total <= held {
         return Err(user(format!(

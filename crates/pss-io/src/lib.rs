@@ -112,6 +112,19 @@ pub fn read_volume_packed(
     path: &Path,
     raw_opts: &raw::RawOptions,
 ) -> Result<PackedVolume, InputError> {
+    read_volume_series(path, raw_opts, None)
+}
+
+/// [`read_volume_packed`] that reads the DICOM series `series` (a
+/// SeriesInstanceUID) of a folder holding several; refused for other
+/// formats. For every format the spacing and origin of `raw_opts`, when
+/// given, replace the file's (TIFF stacks carry none; a header may be
+/// wrong).
+pub fn read_volume_series(
+    path: &Path,
+    raw_opts: &raw::RawOptions,
+    series: Option<&str>,
+) -> Result<PackedVolume, InputError> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_lowercase())
@@ -119,7 +132,17 @@ pub fn read_volume_packed(
     if !path.exists() {
         return Err(InputError::new(path, "no such file"));
     }
-    let vol = if raw_opts.dims.is_some() {
+    let is_dicom = raw_opts.dims.is_none()
+        && (name.ends_with(".dcm")
+            || (path.is_dir() && dicom::folder_has_dicom(path))
+            || dicom::is_dicom(path));
+    if series.is_some() && !is_dicom {
+        return Err(InputError::new(
+            path,
+            "--series chooses a DICOM series, and this is not DICOM",
+        ));
+    }
+    let mut vol = if raw_opts.dims.is_some() {
         raw::read_packed(path, raw_opts)
     } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
         nrrd::read_packed(path)
@@ -129,16 +152,19 @@ pub fn read_volume_packed(
         mha::read_packed(path)
     } else if name.ends_with(".vti") || name.ends_with(".vtk") {
         vtk::read_packed(path)
-    } else if name.ends_with(".dcm")
-        || (path.is_dir() && dicom::folder_has_dicom(path))
-        || dicom::is_dicom(path)
-    {
-        dicom::read_packed(path)
+    } else if is_dicom {
+        dicom::read_series(path, series)
     } else if name.ends_with(".tif") || name.ends_with(".tiff") || path.is_dir() {
         tif::read_packed(path)
     } else {
         raw::read_packed(path, raw_opts)
     }?;
+    if let Some(s) = raw_opts.spacing {
+        vol.spacing = s;
+    }
+    if let Some(o) = raw_opts.origin {
+        vol.origin = o;
+    }
     check_geometry(path, &vol)?;
     Ok(vol)
 }
