@@ -20,7 +20,7 @@ import numpy as _np
 from . import _pss
 
 __version__ = _pss.__version__
-__all__ = ["extract", "read_volume", "write", "project", "render", "devices"]
+__all__ = ["extract", "read_volume", "write", "project", "render", "render_volume", "devices"]
 
 
 def _opt(a):
@@ -150,6 +150,27 @@ def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512)
     return _pss.render(_np.asarray(points), _opt(normals), f3(eye), f3(target),
                        f3(up), tuple(size), fov, iterations, reflect, shadows, f3(light), h,
                        radius, adaptive_h, backend, device)
+
+
+def render_volume(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None, eye=None,
+                  target=None, up=None, size=(512, 512), fov=40.0, light=None, h=None,
+                  radius=None, k=None, tau=None, backend="auto", device=None):
+    """Ray casts the PSS of a volume's iso-surface (``pss render vol --iso V``).
+
+    ``volume``, ``spacing``, ``origin`` and ``iso`` as :func:`extract`; the
+    camera as :func:`render` (by default framing the volume's box); ``h``
+    and ``radius`` in voxels, ``k`` and ``tau`` in value units (the paper's
+    value band, which the ray caster's sample test uses).
+
+    Returns
+    -------
+    numpy.ndarray
+        The image, ``(height, width, 3)`` uint8 sRGB, top row first.
+    """
+    f3 = lambda v: None if v is None else tuple(float(x) for x in v)  # noqa: E731
+    return _pss.render_volume(_np.asarray(volume), tuple(spacing), tuple(origin), iso, f3(eye),
+                              f3(target), f3(up), tuple(size), fov, f3(light), h, radius, k, tau,
+                              backend, device)
 
 
 def devices():

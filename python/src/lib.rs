@@ -754,11 +754,7 @@ fn render<'py>(
     device: Option<&str>,
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
     let (w, ht) = size;
-    if !(1..=16384).contains(&w) || !(1..=16384).contains(&ht) {
-        return Err(value_error(format!(
-            "size ({w}, {ht}) must be between (1, 1) and (16384, 16384) (width, height)"
-        )));
-    }
+    check_size(w, ht)?;
     let opts = RenderOptions {
         h,
         radius,
@@ -783,7 +779,17 @@ fn render<'py>(
         let mut prep = pss::render::prepare(&cloud, &opts, b).map_err(project_error)?;
         prep.render(&view, &quiet).map_err(project_error)
     })?;
-    // RGBA as little-endian u32 per pixel, top row first
+    image_of(py, &frame, w, ht)
+}
+
+/// A frame's RGBA pixels (little-endian u32 each, top row first) as an
+/// `(H, W, 3)` uint8 array.
+fn image_of<'py>(
+    py: Python<'py>,
+    frame: &pss::render::Frame,
+    w: u32,
+    ht: u32,
+) -> PyResult<Bound<'py, PyArray3<u8>>> {
     let rgb: Vec<u8> = frame
         .rgba
         .iter()
@@ -794,6 +800,82 @@ fn render<'py>(
         .collect();
     let image = Array3::from_shape_vec((ht as usize, w as usize, 3), rgb).map_err(runtime_error)?;
     Ok(image.into_pyarray(py))
+}
+
+fn check_size(w: u32, ht: u32) -> PyResult<()> {
+    if !(1..=16384).contains(&w) || !(1..=16384).contains(&ht) {
+        return Err(value_error(format!(
+            "size ({w}, {ht}) must be between (1, 1) and (16384, 16384) (width, height)"
+        )));
+    }
+    Ok(())
+}
+
+/// A volume's PSS ray cast to an `(H, W, 3)` uint8 image; see
+/// `pss.render_volume`.
+#[pyfunction]
+#[pyo3(signature = (volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
+    eye=None, target=None, up=None, size=(512, 512), fov=40.0, light=None, h=None, radius=None,
+    k=None, tau=None, backend="auto", device=None))]
+#[allow(clippy::too_many_arguments)]
+fn render_volume<'py>(
+    py: Python<'py>,
+    volume: &Bound<'py, PyUntypedArray>,
+    spacing: (f64, f64, f64),
+    origin: (f64, f64, f64),
+    iso: Option<f64>,
+    eye: Option<[f32; 3]>,
+    target: Option<[f32; 3]>,
+    up: Option<[f32; 3]>,
+    size: (u32, u32),
+    fov: f32,
+    light: Option<[f32; 3]>,
+    h: Option<f64>,
+    radius: Option<f64>,
+    k: Option<f64>,
+    tau: Option<f64>,
+    backend: &str,
+    device: Option<&str>,
+) -> PyResult<Bound<'py, PyArray3<u8>>> {
+    let iso = iso.ok_or_else(|| value_error("ray casting a volume needs iso=V"))?;
+    let (w, ht) = size;
+    check_size(w, ht)?;
+    let vol = volume_of(
+        py,
+        volume,
+        [spacing.0, spacing.1, spacing.2],
+        [origin.0, origin.1, origin.2],
+    )?;
+    let mut opts = ExtractOptions::iso(iso);
+    opts.h = h;
+    opts.radius = radius;
+    opts.k = k;
+    opts.tau = tau;
+    // the default camera frames the volume's box, as `pss render vol` does
+    let o = vol.origin;
+    let corners: Vec<[f32; 3]> = (0..8)
+        .map(|c| {
+            [0, 1, 2].map(|ax| {
+                let far = if c >> ax & 1 == 1 {
+                    (vol.dims[ax] - 1) as f64 * vol.spacing[ax]
+                } else {
+                    0.0
+                };
+                (o[ax] + far) as f32
+            })
+        })
+        .collect();
+    let mut view = pss::render::frame_box(&corners, w, ht, fov);
+    apply_camera(&mut view, eye, target, up, light);
+    view.validate().map_err(value_error)?;
+    let (shared, notice) = open_backend(backend, device)?;
+    if let Some(n) = notice {
+        warn(py, &n)?;
+    }
+    let (frame, _) = on_backend(py, &shared, |b| {
+        pss::render::raycast_volume(&vol, &opts, &view, b, &quiet).map_err(extract_error)
+    })?;
+    image_of(py, &frame, w, ht)
 }
 
 /// The OpenCL devices as `"platform / name"` (what `device=` matches);
@@ -820,6 +902,7 @@ fn _pss(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write, m)?)?;
     m.add_function(wrap_pyfunction!(project, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(render_volume, m)?)?;
     m.add_function(wrap_pyfunction!(devices, m)?)?;
     Ok(())
 }

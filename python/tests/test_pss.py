@@ -194,6 +194,15 @@ def test_project_and_render():
         pss.render(s["points"], eye=(0, 0, 0), target=(0, 0, 0))
 
 
+def test_render_volume():
+    vol = sphere()
+    img = pss.render_volume(vol, iso=127.5, size=(48, 40))
+    assert img.shape == (40, 48, 3) and img.dtype == np.uint8
+    assert not np.array_equal(img[20, 24], img[0, 0])
+    with pytest.raises(ValueError, match="iso"):
+        pss.render_volume(vol)
+
+
 def test_devices():
     d = pss.devices()
     assert isinstance(d, list) and all(isinstance(x, str) and " / " in x for x in d)
