@@ -27,7 +27,7 @@ pub struct Kind {
 /// Point outputs (extract, project, convert): PLY, glTF, and positions
 /// with normals as text.
 pub const POINTS: Kind = Kind {
-    exts: &[".ply", ".glb", ".gltf", ".xyz", ".obj", ".off"],
+    exts: &[".ply", ".glb", ".gltf", ".xyz", ".xyzn", ".obj", ".off"],
     stream: true,
 };
 pub const MESH: Kind = Kind {

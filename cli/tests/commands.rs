@@ -703,8 +703,12 @@ fn extract_and_project_write_text_points() {
     }
     let cloud = sphere_cloud(&d, 800);
     let out = d.join("p.xyz");
-    ok(&["project", s(&cloud), "-o", s(&out)]);
+    let xyzn = d.join("p.xyzn");
+    ok(&["project", s(&cloud), "-o", s(&out), "-o", s(&xyzn)]);
     assert_eq!(text_positions(&out).len(), 800);
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&xyzn).unwrap());
+    // and read back as a cloud
+    ok(&["convert", s(&xyzn), "-o", s(&d.join("back.ply"))]);
     // no spool file is left beside the outputs
     let left: Vec<_> = std::fs::read_dir(&d)
         .unwrap()

@@ -4,9 +4,9 @@ use super::*;
 
 #[derive(Args)]
 pub struct ConvertArgs {
-    /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz, optionally .gz.
+    /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz / .xyzn, optionally .gz.
     input: PathBuf,
-    /// .ply (surfel or --format 3dgs), .glb / .gltf (--splats points|discs), .xyz, .obj, .off; repeat for several.
+    /// .ply (surfel or --format 3dgs), .glb / .gltf (--splats points|discs), .xyz / .xyzn (Open3D), .obj, .off; repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     #[command(flatten)]

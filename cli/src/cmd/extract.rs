@@ -6,7 +6,7 @@ use super::*;
 pub struct ExtractArgs {
     /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, raw).
     input: PathBuf,
-    /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin), or .xyz, .obj, .off (positions and normals as text); repeat for several.
+    /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin), or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     #[command(flatten)]

@@ -692,7 +692,7 @@ pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
     {
         return true;
     }
-    let cloud = [".ply", ".off", ".obj", ".xyz", ".pts", ".txt"]
+    let cloud = [".ply", ".off", ".obj", ".xyz", ".xyzn", ".pts", ".txt"]
         .iter()
         .any(|e| base.ends_with(e));
     !cloud && matches!(pss_io::raw::from_name(p), (Some(_), Some(_)))

@@ -6,7 +6,7 @@ use super::*;
 pub struct ProjectArgs {
     /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz.
     input: PathBuf,
-    /// Output points: .ply, .glb or .gltf, or .xyz, .obj, .off (positions and normals as text); repeat for several.
+    /// Output points: .ply, .glb or .gltf, or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     /// Smoothing length h in world units [default: 2.5x the mean sample spacing].

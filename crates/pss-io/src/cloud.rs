@@ -77,7 +77,10 @@ pub fn read_bytes(path: &Path, raw: &[u8]) -> Result<Cloud, InputError> {
         read_off(path, bytes)?
     } else if name.ends_with(".obj") {
         read_obj(path, bytes)?
-    } else if name.ends_with(".xyz") || name.ends_with(".pts") || name.ends_with(".txt") {
+    } else if [".xyz", ".xyzn", ".pts", ".txt"]
+        .iter()
+        .any(|e| name.ends_with(e))
+    {
         read_xyz(path, bytes)?
     } else {
         return Err(InputError::new(

@@ -21,8 +21,10 @@ enum Text {
 
 fn kind_of(path: &Path) -> Option<Text> {
     let name = path.to_string_lossy().to_lowercase();
+    // .xyzn: Open3D's name for the same rows (its .xyz reads positions only)
     [
         (".xyz", Text::Xyz),
+        (".xyzn", Text::Xyz),
         (".obj", Text::Obj),
         (".off", Text::Off),
     ]
@@ -31,7 +33,7 @@ fn kind_of(path: &Path) -> Option<Text> {
     .map(|(_, k)| k)
 }
 
-/// Whether `path` names a text point format (`.xyz`, `.obj`, `.off`).
+/// Whether `path` names a text point format (`.xyz`, `.xyzn`, `.obj`, `.off`).
 pub fn is_text(path: &Path) -> bool {
     kind_of(path).is_some()
 }
