@@ -67,13 +67,15 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
                         refine_h, refine_iters, world, max_memory, backend, device)
 
 
-def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="little"):
+def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="little",
+                series=None):
     """Reads a volume file with the command line's readers.
 
-    NRRD, NIfTI-1, MetaImage, VTK, TIFF stacks, DICOM series (a folder) and
-    raw files (``dims``, ``dtype``, ``spacing``, ``origin``, ``endian`` as
-    ``--dims`` ... ``--endian``, or a name such as
-    ``engine_256x256x128_uint8.raw``).
+    NRRD, NIfTI-1, MetaImage, VTK, TIFF stacks, DICOM series (a folder;
+    ``series`` a SeriesInstanceUID where it holds several) and raw files
+    (``dims``, ``dtype``, ``endian`` as ``--dims``, ``--dtype``,
+    ``--endian``, or a name such as ``engine_256x256x128_uint8.raw``).
+    ``spacing`` and ``origin``, when given, replace any file's geometry.
 
     Returns
     -------
@@ -84,7 +86,7 @@ def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="
     """
     return _pss.read_volume(path, None if dims is None else tuple(dims), dtype,
                             None if spacing is None else tuple(spacing),
-                            None if origin is None else tuple(origin), endian)
+                            None if origin is None else tuple(origin), endian, series)
 
 
 def write(path, points, normals=None, radius=None, quality=None, colors=None,

@@ -372,7 +372,7 @@ fn extract<'py>(
         tau,
         a1,
         pred_iters: iterations("iters", iters, pss::extract::PRED_ITERS)?,
-        corr_iters: iterations("corr_iters", corr_iters, 3)?,
+        corr_iters: iterations("corr_iters", corr_iters, pss::extract::CORR_ITERS)?,
         world_units: world,
         max_memory,
     };
@@ -466,8 +466,9 @@ fn file_error(path: &Path, e: impl std::fmt::Display) -> PyErr {
 
 /// Reads a volume (every format of the command line); see `pss.read_volume`.
 #[pyfunction]
-#[pyo3(signature = (path, dims=None, dtype=None, spacing=None, origin=None, endian="little"))]
-#[allow(clippy::type_complexity)]
+#[pyo3(signature = (path, dims=None, dtype=None, spacing=None, origin=None, endian="little",
+    series=None))]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn read_volume<'py>(
     py: Python<'py>,
     path: PathBuf,
@@ -476,10 +477,15 @@ fn read_volume<'py>(
     spacing: Option<(f64, f64, f64)>,
     origin: Option<(f64, f64, f64)>,
     endian: &str,
+    series: Option<&str>,
 ) -> PyResult<(Bound<'py, PyArray3<f32>>, (f64, f64, f64), (f64, f64, f64))> {
     let raw = raw_options(dims, dtype, spacing, origin, endian)?;
     let vol = py.detach(|| {
-        guarded(|| pss_io::read_volume(&path, &raw).map_err(|e| file_error(&path, e)))
+        guarded(|| {
+            pss_io::read_volume_series(&path, &raw, series)
+                .map(|v| v.decode())
+                .map_err(|e| file_error(&path, e))
+        })
     })?;
     let [nx, ny, nz] = vol.dims;
     let array = Array3::from_shape_vec((nz, ny, nx), vol.data).map_err(runtime_error)?;
@@ -668,7 +674,11 @@ fn project<'py>(
     let opts = ProjectOptions {
         h,
         radius,
-        iterations: self::iterations("iterations", iterations, 2)?,
+        iterations: self::iterations(
+            "iterations",
+            iterations,
+            ProjectOptions::default().iterations,
+        )?,
         adaptive: adaptive_h,
     };
     let cloud = cloud_of(py, points, normals)?;
@@ -758,7 +768,11 @@ fn render<'py>(
     let opts = RenderOptions {
         h,
         radius,
-        iterations: self::iterations("iterations", iterations, 2)?,
+        iterations: self::iterations(
+            "iterations",
+            iterations,
+            RenderOptions::default().iterations,
+        )?,
         adaptive: adaptive_h,
     };
     let cloud = cloud_of(py, points, normals)?;
