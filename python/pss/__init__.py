@@ -31,7 +31,7 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
             gradient=False, threshold=None, stage=None, h=None, radius=None,
             band="distance", k=None, tau=None, a1=0.5, iters=None, corr_iters=None,
             refine_h=None, refine_iters=None, world=False, max_memory=None,
-            backend="auto", device=None):
+            progress=None, backend="auto", device=None):
     """The point set surface of a volume, as ``pss extract`` computes it.
 
     Parameters
@@ -52,6 +52,11 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     h, radius, band, k, tau, a1, iters, corr_iters, refine_h, refine_iters, world, max_memory
         The command line's ``--h`` ... ``--max-memory`` (README, Parameters):
         lengths in voxels unless ``world=True``; ``None`` takes its default.
+    progress : callable, optional
+        Called as ``progress(stage, done, total)`` between the kernels'
+        chunks (``"weights"``, ``"predictor"``, ...), from the thread that
+        runs the extraction; an exception it raises is raised when the
+        extraction ends.
     backend, device : see the module's doc.
 
     Returns
@@ -64,7 +69,7 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     """
     return _pss.extract(_np.asarray(volume), tuple(spacing), tuple(origin), iso, gradient,
                         threshold, stage, h, radius, band, k, tau, a1, iters, corr_iters,
-                        refine_h, refine_iters, world, max_memory, backend, device)
+                        refine_h, refine_iters, world, max_memory, progress, backend, device)
 
 
 def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="little",
@@ -112,13 +117,14 @@ def write(path, points, normals=None, radius=None, quality=None, colors=None,
 
 
 def project(points, normals=None, h=None, radius=None, iterations=None, adaptive_h=False,
-            backend="auto", device=None):
+            progress=None, backend="auto", device=None):
     """Moves every point of a cloud onto the cloud's point set surface (``pss project``).
 
     ``h`` (default 2.5 mean sample spacings) and ``radius`` (default 2h) in
     world units; ``iterations`` 1..64 (default 2); ``adaptive_h`` grows h
-    where the cloud is sampled 2x or more sparsely than its median. Points
-    that are not finite are dropped (counted in ``stats``).
+    where the cloud is sampled 2x or more sparsely than its median;
+    ``progress`` as :func:`extract`. Points that are not finite are dropped
+    (counted in ``stats``).
 
     Returns
     -------
@@ -128,12 +134,12 @@ def project(points, normals=None, h=None, radius=None, iterations=None, adaptive
         missing) and ``stats``.
     """
     return _pss.project(_np.asarray(points), _opt(normals), h, radius,
-                        iterations, adaptive_h, backend, device)
+                        iterations, adaptive_h, progress, backend, device)
 
 
 def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512), fov=40.0,
            iterations=None, reflect=False, shadows=False, light=None, h=None, radius=None,
-           adaptive_h=False, backend="auto", device=None):
+           adaptive_h=False, progress=None, backend="auto", device=None):
     """Ray traces a cloud's point set surface (``pss render``).
 
     ``size`` is ``(width, height)``; ``eye``, ``target``, ``up``, ``light``
@@ -141,7 +147,7 @@ def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512)
     thinnest axis of its box, 20 degrees above; the light above and left of
     the eye); ``fov`` in degrees; ``reflect`` and ``shadows`` add a
     reflection bounce and shadow rays; ``h``, ``radius``, ``adaptive_h`` as
-    :func:`project`.
+    :func:`project`; ``progress`` as :func:`extract`.
 
     Returns
     -------
@@ -151,18 +157,19 @@ def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512)
     f3 = lambda v: None if v is None else tuple(float(x) for x in v)  # noqa: E731
     return _pss.render(_np.asarray(points), _opt(normals), f3(eye), f3(target),
                        f3(up), tuple(size), fov, iterations, reflect, shadows, f3(light), h,
-                       radius, adaptive_h, backend, device)
+                       radius, adaptive_h, progress, backend, device)
 
 
 def render_volume(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None, eye=None,
                   target=None, up=None, size=(512, 512), fov=40.0, light=None, h=None,
-                  radius=None, k=None, tau=None, backend="auto", device=None):
+                  radius=None, k=None, tau=None, progress=None, backend="auto", device=None):
     """Ray casts the PSS of a volume's iso-surface (``pss render vol --iso V``).
 
     ``volume``, ``spacing``, ``origin`` and ``iso`` as :func:`extract`; the
     camera as :func:`render` (by default framing the volume's box); ``h``
     and ``radius`` in voxels, ``k`` and ``tau`` in value units (the paper's
-    value band, which the ray caster's sample test uses).
+    value band, which the ray caster's sample test uses); ``progress`` as
+    :func:`extract`.
 
     Returns
     -------
@@ -172,7 +179,7 @@ def render_volume(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=N
     f3 = lambda v: None if v is None else tuple(float(x) for x in v)  # noqa: E731
     return _pss.render_volume(_np.asarray(volume), tuple(spacing), tuple(origin), iso, f3(eye),
                               f3(target), f3(up), tuple(size), fov, f3(light), h, radius, k, tau,
-                              backend, device)
+                              progress, backend, device)
 
 
 def devices():

@@ -126,7 +126,40 @@ fn on_backend<T: Send>(
     })
 }
 
-fn quiet(_: &str, _: usize, _: usize) {}
+/// The `progress=` callable, called as `progress(stage, done, total)`
+/// between the kernels' chunks (the command line's progress bar); the
+/// first exception it raises is raised once the call ends.
+struct Progress {
+    callback: Option<Py<PyAny>>,
+    error: Mutex<Option<PyErr>>,
+}
+
+impl Progress {
+    fn new(callback: Option<Py<PyAny>>) -> Progress {
+        Progress {
+            callback,
+            error: Mutex::new(None),
+        }
+    }
+
+    fn report(&self, stage: &str, done: usize, total: usize) {
+        let Some(cb) = &self.callback else { return };
+        let mut error = self.error.lock().unwrap_or_else(|e| e.into_inner());
+        if error.is_none() {
+            if let Err(e) = Python::attach(|py| cb.call1(py, (stage, done, total)).map(drop)) {
+                *error = Some(e);
+            }
+        }
+    }
+
+    /// The callback's first exception, if any.
+    fn finish(self) -> PyResult<()> {
+        match self.error.into_inner().unwrap_or_else(|e| e.into_inner()) {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
 
 /// An iteration count from Python, in the library's range.
 fn iterations(what: &str, n: Option<i64>, default: u32) -> PyResult<u32> {
@@ -297,7 +330,7 @@ fn stats_of<'py, T: serde::Serialize>(py: Python<'py>, stats: &T) -> PyResult<Bo
 #[pyo3(signature = (volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     gradient=false, threshold=None, stage=None, h=None, radius=None, band="distance", k=None,
     tau=None, a1=0.5, iters=None, corr_iters=None, refine_h=None, refine_iters=None,
-    world=false, max_memory=None, backend="auto", device=None))]
+    world=false, max_memory=None, progress=None, backend="auto", device=None))]
 #[allow(clippy::too_many_arguments)]
 fn extract<'py>(
     py: Python<'py>,
@@ -320,6 +353,7 @@ fn extract<'py>(
     refine_iters: Option<i64>,
     world: bool,
     max_memory: Option<u64>,
+    progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -394,9 +428,12 @@ fn extract<'py>(
     if let Some(n) = notice {
         warn(py, &n)?;
     }
+    let progress = Progress::new(progress);
     let mut result = on_backend(py, &shared, |b| {
-        pss::extract(&vol, &opts, b, &quiet).map_err(extract_error)
+        pss::extract(&vol, &opts, b, &|s: &str, d, t| progress.report(s, d, t))
+            .map_err(extract_error)
     })?;
+    progress.finish()?;
     drop(vol);
     let st = &mut result.stats;
     st.input = "<array>".into();
@@ -658,7 +695,7 @@ fn cloud_of(
 /// Every point of a cloud moved onto its point set surface; see `pss.project`.
 #[pyfunction]
 #[pyo3(signature = (points, normals=None, h=None, radius=None, iterations=None,
-    adaptive_h=false, backend="auto", device=None))]
+    adaptive_h=false, progress=None, backend="auto", device=None))]
 #[allow(clippy::too_many_arguments)]
 fn project<'py>(
     py: Python<'py>,
@@ -668,6 +705,7 @@ fn project<'py>(
     radius: Option<f64>,
     iterations: Option<i64>,
     adaptive_h: bool,
+    progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -686,9 +724,12 @@ fn project<'py>(
     if let Some(n) = notice {
         warn(py, &n)?;
     }
+    let progress = Progress::new(progress);
     let result = on_backend(py, &shared, |b| {
-        pss::project::project(&cloud, &opts, b, &quiet).map_err(project_error)
+        pss::project::project(&cloud, &opts, b, &|s: &str, d, t| progress.report(s, d, t))
+            .map_err(project_error)
     })?;
+    progress.finish()?;
     let mut stats = result.stats;
     stats.input = "<array>".into();
     let stats = stats_of(py, &stats)?;
@@ -742,7 +783,7 @@ fn apply_camera(
 #[pyfunction]
 #[pyo3(signature = (points, normals=None, eye=None, target=None, up=None, size=(512, 512),
     fov=40.0, iterations=None, reflect=false, shadows=false, light=None, h=None, radius=None,
-    adaptive_h=false, backend="auto", device=None))]
+    adaptive_h=false, progress=None, backend="auto", device=None))]
 #[allow(clippy::too_many_arguments)]
 fn render<'py>(
     py: Python<'py>,
@@ -760,6 +801,7 @@ fn render<'py>(
     h: Option<f64>,
     radius: Option<f64>,
     adaptive_h: bool,
+    progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
@@ -789,10 +831,13 @@ fn render<'py>(
     if let Some(n) = notice {
         warn(py, &n)?;
     }
+    let progress = Progress::new(progress);
     let frame = on_backend(py, &shared, |b| {
         let mut prep = pss::render::prepare(&cloud, &opts, b).map_err(project_error)?;
-        prep.render(&view, &quiet).map_err(project_error)
+        prep.render(&view, &|s: &str, d, t| progress.report(s, d, t))
+            .map_err(project_error)
     })?;
+    progress.finish()?;
     image_of(py, &frame, w, ht)
 }
 
@@ -830,7 +875,7 @@ fn check_size(w: u32, ht: u32) -> PyResult<()> {
 #[pyfunction]
 #[pyo3(signature = (volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     eye=None, target=None, up=None, size=(512, 512), fov=40.0, light=None, h=None, radius=None,
-    k=None, tau=None, backend="auto", device=None))]
+    k=None, tau=None, progress=None, backend="auto", device=None))]
 #[allow(clippy::too_many_arguments)]
 fn render_volume<'py>(
     py: Python<'py>,
@@ -848,6 +893,7 @@ fn render_volume<'py>(
     radius: Option<f64>,
     k: Option<f64>,
     tau: Option<f64>,
+    progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
@@ -886,9 +932,12 @@ fn render_volume<'py>(
     if let Some(n) = notice {
         warn(py, &n)?;
     }
+    let progress = Progress::new(progress);
     let (frame, _) = on_backend(py, &shared, |b| {
-        pss::render::raycast_volume(&vol, &opts, &view, b, &quiet).map_err(extract_error)
+        let report = |s: &str, d, t| progress.report(s, d, t);
+        pss::render::raycast_volume(&vol, &opts, &view, b, &report).map_err(extract_error)
     })?;
+    progress.finish()?;
     image_of(py, &frame, w, ht)
 }
 

@@ -148,6 +148,20 @@ def test_bad_input_raises(tmp_path):
         pss.extract(vol, iso=127.5, backend="cpu", device="pocl")
 
 
+def test_progress_callback():
+    seen = []
+    pss.extract(sphere(), iso=127.5, progress=lambda *a: seen.append(a))
+    stages = {s for s, _, _ in seen}
+    assert {"predictor", "corrector"} <= stages, stages
+    assert all(0 <= d <= t for _, d, t in seen)
+
+    def bad(stage, done, total):
+        raise KeyError("stop")
+
+    with pytest.raises(KeyError, match="stop"):
+        pss.extract(sphere(), iso=127.5, progress=bad)
+
+
 def test_gil_released_during_extraction():
     vol = sphere((96, 96, 96), (48.0, 48.0, 48.0), 36.0)
     count, stop = [0], threading.Event()
