@@ -1,6 +1,6 @@
 //! Plain-text point outputs: XYZ (`x y z nx ny nz`), OBJ (`v` and `vn`
 //! lines) and OFF (`NOFF`: positions and normals), for Open3D, CloudCompare
-//! and scripts. Written atomically, whole ([`write`]) or batch by batch
+//! and scripts. Written atomically, whole ([`write()`]) or batch by batch
 //! through a spool file ([`TextSink`]); floats print in their shortest
 //! round-trip form.
 

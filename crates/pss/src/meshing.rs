@@ -608,7 +608,7 @@ pub fn implicit_mesh(
     // horse's hooves, pairs of back-to-back faces), then the holes in the
     // sampling wider than the PSS reaches
     let specks = if npieces == 1 {
-        drop_specks(&mut mesh, norm.length_to_world(BAND_CELLS * cell) as f32)
+        drop_specks(&mut mesh, norm.length_to_world(BAND_CELLS * cell))
     } else {
         piece_specks
     };
