@@ -298,33 +298,19 @@ impl SkipBound {
 }
 
 /// `f([idx, i, j, k])` for every voxel, in parallel, row by row (no index
-/// is divided out per voxel), a few slices at a time, telling `progress`
-/// the slices done after each group (from the calling thread).
+/// is divided out per voxel), through [`per_row`].
 fn per_voxel<T: Send + Default + Clone>(
     vol: &Volume,
     label: &str,
     progress: &dyn Fn(&str, usize, usize),
     f: impl Fn([usize; 4]) -> T + Sync,
 ) -> Vec<T> {
-    let [nx, ny, nz] = vol.dims;
-    let plane = nx * ny;
-    let mut out = vec![T::default(); vol.len()];
-    if plane == 0 {
-        return out;
-    }
-    // about 32 groups, each at least a few slices
-    let group = nz.div_ceil(32).max(4).min(nz.max(1));
-    for (g, slices) in out.chunks_mut(group * plane).enumerate() {
-        slices.par_chunks_mut(nx).enumerate().for_each(|(r, row)| {
-            let (j, k) = (r % ny, g * group + r / ny);
-            let start = (k * ny + j) * nx;
-            for (i, o) in row.iter_mut().enumerate() {
-                *o = f([start + i, i, j, k]);
-            }
-        });
-        progress(label, ((g + 1) * group).min(nz), nz);
-    }
-    out
+    per_row(vol, label, progress, |j, k, row| {
+        let start = vol.index(0, j, k);
+        for (i, o) in row.iter_mut().enumerate() {
+            *o = f([start + i, i, j, k]);
+        }
+    })
 }
 
 /// `f(j, k, row)` for every row of voxels (`row` its outputs, voxel `i`
@@ -342,6 +328,7 @@ fn per_row<T: Send + Default + Clone>(
     if plane == 0 {
         return out;
     }
+    // about 32 groups, each at least a few slices
     let group = nz.div_ceil(32).max(4).min(nz.max(1));
     for (g, slices) in out.chunks_mut(group * plane).enumerate() {
         slices.par_chunks_mut(nx).enumerate().for_each(|(r, row)| {
