@@ -1,0 +1,94 @@
+"""pss.dask.extract: slab by slab on Dask, the whole volume's points bit for bit."""
+
+import time
+
+import numpy as np
+import pytest
+
+import pss
+
+da = pytest.importorskip("dask.array")
+zarr = pytest.importorskip("zarr")
+import pss.dask as pdask  # noqa: E402
+
+from conftest import MNI  # noqa: E402
+
+
+def rows(d):
+    """Points, normals, radius, quality as float32 rows (the comparison's unit)."""
+    return np.concatenate([d["points"], d["normals"], d["radius"][:, None],
+                           d["quality"][:, None]], axis=1).astype(np.float32)
+
+
+def same(a, b):
+    """Same rows in the same order (and so the same set of sorted rows)."""
+    return a.shape == b.shape and np.array_equal(a, b)
+
+
+def sphere(shape=(96, 80, 72)):
+    z, y, x = np.mgrid[0:shape[0], 0:shape[1], 0:shape[2]].astype(np.float32)
+    r = np.sqrt((x - 36.3) ** 2 + (y - 40.2) ** 2 + (z - 47.7) ** 2)
+    return ((np.tanh((28 - r) / 2) + 1) * 127.5).astype(np.uint8)
+
+
+def test_slabs_give_the_whole_points():
+    v = sphere()
+    for kw in (dict(stage="corrector"), dict(refine_h=1.3)):
+        whole = rows(pss.extract(v, iso=127.5, backend="cpu", **kw))
+        for chunks, halo in (((24, 80, 72), None), ((32, 80, 72), 4), ((20, 80, 72), 8)):
+            d = pdask.extract(da.from_array(v, chunks=chunks), iso=127.5, backend="cpu",
+                              halo=halo, **kw)
+            assert len(d["slabs"]) >= 3
+            # the slabs' windows are smaller than the volume: the cuts are exercised
+            assert 2 * d["halo"] + chunks[0] < v.shape[0]
+            assert same(rows(d), whole), (kw, chunks, halo)
+    # a halo too small for the kernels' reach is not exact (the test can fail)
+    d = pdask.extract(da.from_array(v, chunks=(24, 80, 72)), iso=127.5, backend="cpu",
+                      halo=1, refine_h=1.3)
+    assert not same(rows(d), rows(pss.extract(v, iso=127.5, backend="cpu", refine_h=1.3)))
+
+
+def test_ome_zarr_geometry_and_output(tmp_path):
+    v = sphere()
+    sp, org = (0.5, 0.75, 1.25), (10.0, -20.0, 30.0)
+    g = zarr.open_group(str(tmp_path / "v.ome.zarr"), mode="w")
+    a = g.create_array("0", shape=v.shape, dtype=v.dtype, chunks=(24, 80, 72))
+    a[:] = v
+    g.attrs["multiscales"] = [{"version": "0.4", "axes": [{"name": n} for n in "zyx"],
+                               "datasets": [{"path": "0", "coordinateTransformations": [
+                                   {"type": "scale", "scale": list(sp[::-1])},
+                                   {"type": "translation", "translation": list(org[::-1])}]}]}]
+    whole = pss.extract(v, spacing=sp, origin=org, iso=127.5, backend="cpu", stage="corrector")
+    out = tmp_path / "p.ply"
+    d = pdask.extract(str(tmp_path / "v.ome.zarr"), iso=127.5, backend="cpu",
+                      stage="corrector", output=out)
+    assert same(rows(d), rows(whole))
+    assert out.stat().st_size > 0
+    with pytest.raises(NotImplementedError):
+        pdask.extract(v, gradient=True)
+
+
+@pytest.mark.skipif(not MNI.exists(), reason="MNI brain not cached")
+@pytest.mark.xfail(strict=True, reason="open: on the brain, NaN slices below a slab change the "
+                   "library's points up to ~60-80 slices above them (same count, ~1e-4 off; "
+                   "the tanh sphere is exact); a dependency reaching beyond the documented halo")
+def test_mni_zarr_on_a_local_cluster(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    vol, sp, org = pss.read_volume(str(MNI))
+    kw = dict(iso=90.0, refine_h=1.5, backend="cpu")
+    t = time.perf_counter()
+    whole = rows(pss.extract(vol, sp, org, **kw))
+    whole_s = time.perf_counter() - t
+    z = zarr.open_array(str(tmp_path / "mni.zarr"), mode="w", shape=vol.shape,
+                        dtype=vol.dtype, chunks=(48,) + vol.shape[1:])
+    z[:] = vol
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, memory_limit="2GiB",
+                                  processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster):
+        t = time.perf_counter()
+        d = pdask.extract(str(tmp_path / "mni.zarr"), spacing=sp, origin=org, **kw)
+        dask_s = time.perf_counter() - t
+    print(f"\nMNI iso 90: pss.extract {whole_s:.2f} s, pss.dask.extract ({len(d['slabs'])} "
+          f"slabs, halo {d['halo']}, 2 workers) {dask_s:.2f} s, {len(whole)} points")
+    assert len(d["slabs"]) == 4
+    assert same(rows(d), whole)
