@@ -62,3 +62,45 @@ fn ply_and_obj_outputs_load_in_meshlab() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// MeshLab's self-intersection test on the implicit mesh of the kitten scan:
+/// projecting the marching-cubes vertices onto the PSS folded faces over
+/// their neighbours (32 self-intersecting faces); a vertex whose move would
+/// turn one of its faces around now stays put (8).
+#[test]
+fn implicit_mesh_has_few_self_intersections_in_meshlab() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let python = root.join("target/test-venv/bin/python");
+    assert!(
+        python.exists(),
+        "pymeshlab is not installed: run scripts/ensure-deps"
+    );
+    let mut cloud = pss_io::cloud::read(&root.join("data/cache/kitten_5210p_normals.xyz")).unwrap();
+    cloud.nrm = None;
+    let opts = pss::meshing::ImplicitOptions::default();
+    let (m, st) =
+        pss::meshing::implicit_mesh(&cloud, &opts, &pss::Backend::Cpu, &|_, _, _| {}).unwrap();
+    let p = tmp("kitten_mesh.ply");
+    pss_io::meshio::write_mesh(&p, &m).unwrap();
+    let script = format!(
+        "import pymeshlab\nms = pymeshlab.MeshSet()\nms.load_new_mesh({:?})\nms.compute_selection_by_self_intersections_per_face()\nprint(ms.current_mesh().selected_face_number())\n",
+        p.display().to_string()
+    );
+    let out = std::process::Command::new(python)
+        .arg("-c")
+        .arg(script)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let n: usize = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
+    eprintln!(
+        "{n} self-intersecting faces of {}; {} vertices kept off a fold",
+        m.tri.len(),
+        st.folds
+    );
+    assert!(n <= 16, "{n} self-intersecting faces of {}", m.tri.len());
+}

@@ -376,6 +376,9 @@ pub struct ImplicitStats {
     pub specks: usize,
     /// Stray samples left out ([`ISOLATED`]).
     pub strays: usize,
+    /// Vertices left at their marching-cubes position because the projection
+    /// would have turned one of their faces around (a fold).
+    pub folds: usize,
     /// Pieces of the cloud meshed each on its own box (parts too far apart
     /// for their bands to touch), and those whose normals were turned to
     /// face away from the piece's centre.
@@ -583,21 +586,35 @@ pub fn implicit_mesh(
     let mhint: Vec<[f32; 4]> = mesh.nrm.iter().map(|n| [n[0], n[1], n[2], 0.0]).collect();
     let (pp, pn) = queries(&mpos, &mhint, 2, "project")?;
     let mut unprojected = 0;
-    for (k, v) in mesh.pos.iter_mut().enumerate() {
+    // a move may not turn any face around the vertex by more than 90
+    // degrees (a fold: the faces of neighbouring vertices projected from
+    // either side crossed, 259 self-intersecting faces on the horse)
+    let mut faces_of: Vec<Vec<u32>> = vec![Vec::new(); mesh.pos.len()];
+    for (f, t) in mesh.tri.iter().enumerate() {
+        for &v in t {
+            faces_of[v as usize].push(f as u32);
+        }
+    }
+    let mut folds = 0;
+    for k in 0..mesh.pos.len() {
+        let v = mesh.pos[k];
         let moved = (0..3)
             .map(|a| (pp[k][a] - v[a]).powi(2))
             .sum::<f32>()
             .sqrt();
-        if pn[k][3] == 1.0 && moved < cell {
-            *v = [pp[k][0], pp[k][1], pp[k][2]];
+        let to = [pp[k][0], pp[k][1], pp[k][2]];
+        if pn[k][3] == 1.0 && moved < cell && !folds_a_face(&mesh, &faces_of[k], k, to) {
+            mesh.pos[k] = to;
             let n = [pn[k][0], pn[k][1], pn[k][2]];
             // the fit's normal, turned like marching cubes' (outward)
             let s = if dot(n, mesh.nrm[k]) < 0.0 { -1.0 } else { 1.0 };
             mesh.nrm[k] = n.map(|x| x * s);
         } else {
+            folds += (pn[k][3] == 1.0 && moved < cell) as usize;
             unprojected += 1;
         }
     }
+
     for v in &mut mesh.pos {
         *v = norm.to_world(*v);
     }
@@ -633,6 +650,7 @@ pub fn implicit_mesh(
         holes,
         specks,
         strays,
+        folds,
         pieces: npieces,
         turned_pieces: turned,
     };
@@ -916,6 +934,32 @@ impl SampleCells {
             }
         }
     }
+}
+
+/// Whether moving vertex `k` of `mesh` to `to` turns one of its faces
+/// `faces` by more than 90 degrees (or makes it degenerate).
+fn folds_a_face(mesh: &Mesh, faces: &[u32], k: usize, to: [f32; 3]) -> bool {
+    let normal = |t: [u32; 3], moved: bool| {
+        let p = t.map(|v| {
+            if moved && v as usize == k {
+                to
+            } else {
+                mesh.pos[v as usize]
+            }
+        });
+        let e1 = [0, 1, 2].map(|a| (p[1][a] - p[0][a]) as f64);
+        let e2 = [0, 1, 2].map(|a| (p[2][a] - p[0][a]) as f64);
+        [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ]
+    };
+    faces.iter().any(|&f| {
+        let t = mesh.tri[f as usize];
+        let (a, b) = (normal(t, false), normal(t, true));
+        !((0..3).map(|i| a[i] * b[i]).sum::<f64>() > 0.0)
+    })
 }
 
 /// A piece with fewer faces than this share of the largest, inside its
