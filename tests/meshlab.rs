@@ -66,7 +66,8 @@ fn ply_and_obj_outputs_load_in_meshlab() {
 /// MeshLab's self-intersection test on the implicit mesh of the kitten scan:
 /// projecting the marching-cubes vertices onto the PSS folded faces over
 /// their neighbours (32 self-intersecting faces); a vertex whose move would
-/// turn one of its faces around now stays put (8).
+/// turn one of its faces around now moves half or a quarter of the way, or
+/// stays put (11).
 #[test]
 fn implicit_mesh_has_few_self_intersections_in_meshlab() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");

@@ -376,8 +376,9 @@ pub struct ImplicitStats {
     pub specks: usize,
     /// Stray samples left out ([`ISOLATED`]).
     pub strays: usize,
-    /// Vertices left at their marching-cubes position because the projection
-    /// would have turned one of their faces around (a fold).
+    /// Vertices moved only half or a quarter of the way onto the PSS, or not
+    /// at all, because the whole move would have turned one of their faces
+    /// around (a fold).
     pub folds: usize,
     /// Pieces of the cloud meshed each on its own box (parts too far apart
     /// for their bands to touch), and those whose normals were turned to
@@ -603,16 +604,25 @@ pub fn implicit_mesh(
             .sum::<f32>()
             .sqrt();
         let to = [pp[k][0], pp[k][1], pp[k][2]];
-        if pn[k][3] == 1.0 && moved < cell && !folds_a_face(&mesh, &faces_of[k], k, to) {
-            mesh.pos[k] = to;
-            let n = [pn[k][0], pn[k][1], pn[k][2]];
-            // the fit's normal, turned like marching cubes' (outward)
-            let s = if dot(n, mesh.nrm[k]) < 0.0 { -1.0 } else { 1.0 };
-            mesh.nrm[k] = n.map(|x| x * s);
-        } else {
-            folds += (pn[k][3] == 1.0 && moved < cell) as usize;
+        if !(pn[k][3] == 1.0 && moved < cell) {
             unprojected += 1;
+            continue;
         }
+        // the whole move, else half or a quarter of it, where that folds nothing
+        let Some(t) = [1.0f32, 0.5, 0.25].into_iter().find(|&t| {
+            let at = [0, 1, 2].map(|a| v[a] + t * (to[a] - v[a]));
+            !folds_a_face(&mesh, &faces_of[k], k, at)
+        }) else {
+            folds += 1;
+            unprojected += 1;
+            continue;
+        };
+        folds += (t < 1.0) as usize;
+        mesh.pos[k] = [0, 1, 2].map(|a| v[a] + t * (to[a] - v[a]));
+        let n = [pn[k][0], pn[k][1], pn[k][2]];
+        // the fit's normal, turned like marching cubes' (outward)
+        let s = if dot(n, mesh.nrm[k]) < 0.0 { -1.0 } else { 1.0 };
+        mesh.nrm[k] = n.map(|x| x * s);
     }
 
     for v in &mut mesh.pos {
