@@ -93,12 +93,12 @@ pub fn extract(a: ExtractArgs) -> Result<()> {
     if stats.unrefined * 100 > stats.output_points {
         // the points are written, at the corrector's positions: worth saying
         crate::note!(
-            "pss: {}: {} of {} points ({:.1}%) kept their corrector position: the refinement's fit failed there (h = {:.3} world units); a larger --refine-h may refine them",
+            "pss: {}: {} of {} points ({:.1}%) kept their corrector position: the refinement's quadratic fit (h = {:.2} voxels) finds no zero of the values within 2h of them (thin features, sheets closer than 2h, values that near the iso-value without crossing it); --stage corrector keeps the paper's points everywhere",
             a.input.display(),
             stats.unrefined,
             stats.output_points,
             100.0 * stats.unrefined as f64 / stats.output_points.max(1) as f64,
-            stats.refine_h.unwrap_or(f64::NAN)
+            stats.refine_h.unwrap_or(f64::NAN) / unit
         );
     }
     crate::info!(

@@ -51,8 +51,10 @@ pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, Wri
         Ok(crate::atomic::Target::File(_))
     );
     let gltf = name.ends_with(".glb") || name.ends_with(".gltf");
-    // a stream (`-`, a FIFO, a character device) without a glTF name is PLY
-    if name.ends_with(".ply") || (stream && !gltf) {
+    let text = crate::text::is_text(path);
+    // a stream (`-`, a FIFO, a character device) without a glTF or text
+    // name is PLY
+    if name.ends_with(".ply") || (stream && !gltf && !text) {
         Ok(Box::new(crate::ply::PlySink::create_with_sh(
             path,
             format.ply,

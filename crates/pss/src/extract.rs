@@ -226,7 +226,8 @@ pub struct Stats {
     pub band: Option<Band>,
     pub k: f64,
     pub tau: f64,
-    pub stage: Option<Stage>,
+    /// The last stage run: predictor, corrector or refine.
+    pub stage: Option<&'static str>,
     pub seconds: Seconds,
     pub backend: String,
     pub device: String,
@@ -1032,7 +1033,11 @@ pub fn extract_each(
         k,
         tau,
         eps: 1e-3 * h,
-        stage: Some(opts.stage),
+        stage: Some(match (opts.refine, opts.stage) {
+            (Some(_), _) => "refine",
+            (None, Stage::Predictor) => "predictor",
+            (None, Stage::Corrector) => "corrector",
+        }),
         backend: backend.kind().into(),
         device: backend.device(),
         ..Default::default()
