@@ -177,6 +177,8 @@ fn extract_preview_info_and_world_units() {
     // h in voxels (default 2) and in world units (--world: 1.0 = 2 voxels here)
     let h_vox = json(&st)["h"].as_f64().unwrap();
     assert!((h_vox - 1.0).abs() < 1e-9, "2 voxels of 0.5 = {h_vox}");
+    // the default stage for --iso is the refinement, and the statistic says so
+    assert_eq!(json(&st)["stage"], "refine");
     ok(&[
         "extract",
         s(&vol),
