@@ -35,7 +35,7 @@ def test_sphere_within_005_voxel_rms():
     assert np.mean(np.sum(out * n, axis=1)) > 0.99
     st = s["stats"]
     assert st["output_points"] == len(p) and list(st["dims"]) == [40, 48, 56]
-    assert st["stage"] == "corrector" and st["refine_h"] is not None
+    assert st["stage"] == "refine" and st["refine_h"] is not None
 
 
 def test_spacing_origin_and_dtypes():
