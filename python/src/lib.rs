@@ -720,6 +720,13 @@ fn project<'py>(
         adaptive: adaptive_h,
     };
     let cloud = cloud_of(py, points, normals)?;
+    // the input row of each point of the cloud (non-finite rows dropped)
+    let rows: Vec<usize> = rows3(py, "points", points)?
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.iter().all(|x| x.is_finite()))
+        .map(|(i, _)| i)
+        .collect();
     let (shared, notice) = open_backend(backend, device)?;
     if let Some(n) = notice {
         warn(py, &n)?;
@@ -734,7 +741,7 @@ fn project<'py>(
     stats.input = "<array>".into();
     let stats = stats_of(py, &stats)?;
     let d = points_dict(py, result.points)?;
-    let index: Vec<i64> = result.index.iter().map(|&i| i as i64).collect();
+    let index: Vec<i64> = result.index.iter().map(|&i| rows[i] as i64).collect();
     d.set_item("index", PyArray1::from_vec(py, index))?;
     d.set_item("stats", stats)?;
     Ok(d)

@@ -198,6 +198,12 @@ def test_project_and_render():
     assert len(s["points"]) == len(s["index"]) > 3900
     assert np.sqrt(np.mean(r_out ** 2)) < 0.5 * np.sqrt(np.mean(r_in ** 2))
     assert s["stats"]["output_points"] == len(s["points"])
+    # index: the input rows, also when some rows are not finite
+    holed = noisy.copy()
+    holed[::100] = np.nan
+    t = pss.project(holed)
+    assert t["index"].max() < len(holed) and not np.isin(t["index"], np.arange(0, 4000, 100)).any()
+    assert np.max(np.linalg.norm(t["points"] - holed[t["index"]], axis=1)) < 0.1
     img = pss.render(s["points"], s["normals"], size=(64, 48))
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8
     # the sphere fills the middle of the frame; the corners are background
