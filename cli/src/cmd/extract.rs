@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct ExtractArgs {
-    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, raw).
+    /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw).
     input: PathBuf,
     /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin), or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]

@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, raw).
+    /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw).
     input: PathBuf,
     #[command(flatten)]
     raw: RawArgs,
