@@ -764,4 +764,15 @@ fn spacing_and_origin_replace_the_files() {
     assert!(stderr(&o).contains("not DICOM"), "{}", stderr(&o));
     let o = pss(&["info", s(&vol), "--spacing", "1,0,1"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // on a point cloud they would change nothing: refused, not ignored
+    let cloud = sphere_cloud(&d, 400);
+    let png = d.join("c.png");
+    for flag in [["--spacing", "2,2,2"], ["--series", "1.2.3"]] {
+        let mut args = vec!["render", s(&cloud), "-o", s(&png), "--size", "32x32"];
+        args.extend_from_slice(&flag);
+        let o = pss(&args);
+        assert_eq!(o.status.code(), Some(2), "{flag:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("for volumes"), "{}", stderr(&o));
+        assert!(!png.exists());
+    }
 }

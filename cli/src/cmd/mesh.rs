@@ -73,7 +73,12 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             ("--refine-h", p.refine_h.is_some()),
             ("--max-memory", p.max_memory.is_some()),
         ];
-        if let Some((flag, _)) = given.iter().find(|g| g.1) {
+        let flag = given
+            .iter()
+            .find(|g| g.1)
+            .map(|g| g.0)
+            .or(a.raw.volume_flag());
+        if let Some(flag) = flag {
             return Err(user(format!(
                 "{}: {flag} applies to volumes; this is read as a point cloud",
                 a.input.display()

@@ -93,6 +93,21 @@ enum Endian {
 }
 
 impl RawArgs {
+    /// The first volume-only flag given (for a command whose input is read
+    /// as a point cloud, which they would not change).
+    pub fn volume_flag(&self) -> Option<&'static str> {
+        [
+            ("--dtype", self.dtype.is_some()),
+            ("--spacing", self.spacing.is_some()),
+            ("--origin", self.origin.is_some()),
+            ("--series", self.series.is_some()),
+            ("--endian", matches!(self.endian, Endian::Big)),
+        ]
+        .into_iter()
+        .find(|g| g.1)
+        .map(|g| g.0)
+    }
+
     fn options(&self) -> RawOptions {
         RawOptions {
             dims: self.dims,

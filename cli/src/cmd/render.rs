@@ -107,9 +107,9 @@ pub fn render(a: RenderArgs) -> Result<()> {
     if is_volume_name(&a.input, &a.raw) {
         return render_volume(a);
     }
-    if a.iso.is_some() {
+    if let Some(flag) = a.iso.map(|_| "--iso").or(a.raw.volume_flag()) {
         return Err(user(format!(
-            "{}: --iso is for volumes; this is read as a point cloud",
+            "{}: {flag} is for volumes; this is read as a point cloud",
             a.input.display()
         )));
     }
