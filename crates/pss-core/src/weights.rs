@@ -45,6 +45,9 @@ pub struct Weights {
     pub nrm: Vec<[f32; 4]>,
     /// Candidates skipped because their gradient vanishes.
     pub zero_gradient: usize,
+    /// Voxels of the distance band left out because no value around them
+    /// lies on the other side of the iso-value ([`drop_without_crossing`]).
+    pub no_crossing: usize,
 }
 
 /// Sobel gradient at voxel `(i, j, k)` in value units per world unit:
@@ -431,6 +434,7 @@ pub fn compute_slab(
     // the kernels' frame: voxel units, so no threshold depends on the scale
     let sp = vol.kernel_spacing();
     let mut at_iso_flat = 0;
+    let mut no_crossing = 0;
     let w: Vec<f32> = match surface {
         Surface::Iso { value, k, tau } => vol
             .data
@@ -497,6 +501,7 @@ pub fn compute_slab(
                     flat as usize
                 })
                 .sum();
+            no_crossing = drop_without_crossing(vol, sp, value, tau, (c0, c1), &mut w);
             w
         }
         Surface::GradientRidge { tau, k, band } => {
@@ -594,7 +599,63 @@ pub fn compute_slab(
         pos,
         nrm,
         zero_gradient,
+        no_crossing,
     }
+}
+
+/// Zeroes the weight of each voxel of the core slices `core` whose
+/// neighbourhood (the voxels within `tau` voxel units along each axis, at
+/// least one, and at most `slab_halo - 1` slices) holds no finite value on
+/// each side of `value`: the trilinear field has no crossing there, whatever
+/// the first-order distance `(V - f) / |grad V|` said (a valley of the values
+/// that nears the iso-value without reaching it; 3% of the MNI brain's
+/// points at iso 90 lay there, up to 20 mm off the surface). Returns how
+/// many.
+fn drop_without_crossing(
+    vol: &Volume,
+    sp: [f32; 3],
+    value: f32,
+    tau: f32,
+    (c0, c1): (usize, usize),
+    w: &mut [f32],
+) -> usize {
+    let [nx, ny, nz] = vol.dims;
+    let plane = nx * ny;
+    let reach = [0, 1, 2].map(|a| ((tau / sp[a]).ceil() as usize).max(1));
+    let reach = [reach[0], reach[1], reach[2].min(slab_halo(sp[2]) - 1)];
+    w[c0 * plane..c1 * plane]
+        .par_chunks_mut(nx)
+        .enumerate()
+        .map(|(r, row)| {
+            let (j, k) = (r % ny, c0 + r / ny);
+            let mut dropped = 0;
+            for (i, x) in row.iter_mut().enumerate() {
+                if !(*x > 0.0) {
+                    continue;
+                }
+                let (mut below, mut above) = (false, false);
+                'around: for kk in k.saturating_sub(reach[2])..(k + reach[2] + 1).min(nz) {
+                    for jj in j.saturating_sub(reach[1])..(j + reach[1] + 1).min(ny) {
+                        let at = vol.index(0, jj, kk);
+                        let lo = i.saturating_sub(reach[0]);
+                        let hi = (i + reach[0] + 1).min(nx);
+                        for &v in &vol.data[at + lo..at + hi] {
+                            below |= v <= value;
+                            above |= v >= value;
+                            if below && above {
+                                break 'around;
+                            }
+                        }
+                    }
+                }
+                if !(below && above) {
+                    *x = 0.0;
+                    dropped += 1;
+                }
+            }
+            dropped
+        })
+        .sum()
 }
 
 #[cfg(test)]
@@ -663,15 +724,20 @@ mod tests {
                 let (k, tau) = (1.0, 1.0);
                 let got = compute(&vol, Surface::IsoDistance { value: iso, k, tau });
                 let mut flat = 0;
+                let mut want: Vec<f32> = (0..n)
+                    .map(|idx| {
+                        let w = distance_weight(&vol, sp, [iso, k, tau], voxel_at(&vol, idx));
+                        if w < 0.0 {
+                            flat += 1;
+                        }
+                        w.max(0.0)
+                    })
+                    .collect();
+                drop_without_crossing(&vol, sp, iso, tau, (0, dims[2]), &mut want);
                 for idx in 0..n {
-                    let mut want = distance_weight(&vol, sp, [iso, k, tau], voxel_at(&vol, idx));
-                    if want < 0.0 {
-                        flat += 1;
-                        want = 0.0;
-                    }
                     assert_eq!(
                         got.w[idx].to_bits(),
-                        want.to_bits(),
+                        want[idx].to_bits(),
                         "case {case} iso {iso} voxel {idx}"
                     );
                 }
@@ -692,6 +758,50 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// A valley of the values that nears the iso-value without reaching it
+    /// (V = f + 0.2 + slopes 1 and 4 either side: first-order distance 0.8
+    /// voxel beside its floor) gives no candidate; the same valley reaching
+    /// below f does.
+    #[test]
+    fn a_valley_that_misses_the_iso_value_gives_no_candidates() {
+        let dims = [24usize, 12, 12];
+        for (lift, want_some) in [(0.2f32, false), (-1.0, true)] {
+            let data = (0..dims[0] * dims[1] * dims[2])
+                .map(|idx| {
+                    let u = (idx % dims[0]) as f32 - 11.5;
+                    90.0 + lift + if u > 0.0 { 4.0 * u } else { -u }
+                })
+                .collect();
+            let vol = Volume {
+                dims,
+                spacing: [1.0; 3],
+                origin: [0.0; 3],
+                data,
+                dtype: crate::DType::F32,
+            };
+            let got = compute(
+                &vol,
+                Surface::IsoDistance {
+                    value: 90.0,
+                    k: 1.0,
+                    tau: 1.0,
+                },
+            );
+            assert_eq!(
+                !got.pos.is_empty(),
+                want_some,
+                "lift {lift}: {} candidates",
+                got.pos.len()
+            );
+            assert_eq!(
+                got.no_crossing > 0,
+                !want_some,
+                "lift {lift}: {}",
+                got.no_crossing
+            );
         }
     }
 }

@@ -196,6 +196,9 @@ pub struct Stats {
     pub missing_voxels: usize,
     pub candidates: usize,
     pub zero_gradient: usize,
+    /// Band voxels left out: no value around them on the other side of the
+    /// iso-value (`--band distance`; pss_core::weights).
+    pub no_crossing: usize,
     pub dropped_predictor: usize,
     pub dropped_corrector: usize,
     /// Points the refinement could not improve (its fit failed, or it would
@@ -918,6 +921,7 @@ struct Sweep {
     nrm: Vec<[f32; 4]>,
     cands: Candidates,
     zero_gradient: usize,
+    no_crossing: usize,
     noise: Vec<[f32; 2]>,
     slabs: usize,
 }
@@ -959,6 +963,7 @@ fn sweep_weights(
         nrm: Vec::new(),
         cands: Candidates::default(),
         zero_gradient: 0,
+        no_crossing: 0,
         noise: Vec::new(),
         slabs: plan.len(),
     };
@@ -988,6 +993,7 @@ fn sweep_weights(
         out.pos.extend_from_slice(&w.pos);
         out.nrm.extend_from_slice(&w.nrm);
         out.zero_gradient += w.zero_gradient;
+        out.no_crossing += w.no_crossing;
     }
     out.cands = builder.finish();
     Ok(out)
@@ -1060,6 +1066,7 @@ pub fn extract_each(
     stats.seconds.weights = t.elapsed().as_secs_f64();
     stats.candidates = wts.pos.len();
     stats.zero_gradient = wts.zero_gradient;
+    stats.no_crossing = wts.no_crossing;
     if wts.pos.is_empty() {
         return Err(ExtractError::NoCandidates);
     }
