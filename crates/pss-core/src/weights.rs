@@ -46,7 +46,7 @@ pub struct Weights {
     /// Candidates skipped because their gradient vanishes.
     pub zero_gradient: usize,
     /// Voxels of the distance band left out because no value around them
-    /// lies on the other side of the iso-value ([`drop_without_crossing`]).
+    /// lies on the other side of the iso-value within `tau` of it.
     pub no_crossing: usize,
 }
 
