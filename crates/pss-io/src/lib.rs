@@ -132,32 +132,52 @@ pub fn read_volume_series(
     if !path.exists() {
         return Err(InputError::new(path, "no such file"));
     }
-    let is_dicom = raw_opts.dims.is_none()
-        && (name.ends_with(".dcm")
-            || (path.is_dir() && dicom::folder_has_dicom(path))
-            || dicom::is_dicom(path));
-    if series.is_some() && !is_dicom {
+    // the reader, by the flags, the name, then the content (DICOM's magic is
+    // read only for names no other reader claims)
+    #[derive(PartialEq)]
+    enum Reader {
+        Raw,
+        Nrrd,
+        Nifti,
+        Mha,
+        Vtk,
+        Dicom,
+        Tiff,
+    }
+    let reader = if raw_opts.dims.is_some() {
+        Reader::Raw
+    } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        Reader::Nrrd
+    } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        Reader::Nifti
+    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
+        Reader::Mha
+    } else if name.ends_with(".vti") || name.ends_with(".vtk") {
+        Reader::Vtk
+    } else if name.ends_with(".dcm")
+        || (path.is_dir() && dicom::folder_has_dicom(path))
+        || dicom::is_dicom(path)
+    {
+        Reader::Dicom
+    } else if name.ends_with(".tif") || name.ends_with(".tiff") || path.is_dir() {
+        Reader::Tiff
+    } else {
+        Reader::Raw
+    };
+    if series.is_some() && reader != Reader::Dicom {
         return Err(InputError::new(
             path,
             "--series chooses a DICOM series, and this is not DICOM",
         ));
     }
-    let mut vol = if raw_opts.dims.is_some() {
-        raw::read_packed(path, raw_opts)
-    } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
-        nrrd::read_packed(path)
-    } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
-        nifti::read_packed(path)
-    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
-        mha::read_packed(path)
-    } else if name.ends_with(".vti") || name.ends_with(".vtk") {
-        vtk::read_packed(path)
-    } else if is_dicom {
-        dicom::read_series(path, series)
-    } else if name.ends_with(".tif") || name.ends_with(".tiff") || path.is_dir() {
-        tif::read_packed(path)
-    } else {
-        raw::read_packed(path, raw_opts)
+    let mut vol = match reader {
+        Reader::Raw => raw::read_packed(path, raw_opts),
+        Reader::Nrrd => nrrd::read_packed(path),
+        Reader::Nifti => nifti::read_packed(path),
+        Reader::Mha => mha::read_packed(path),
+        Reader::Vtk => vtk::read_packed(path),
+        Reader::Dicom => dicom::read_series(path, series),
+        Reader::Tiff => tif::read_packed(path),
     }?;
     if let Some(s) = raw_opts.spacing {
         vol.spacing = s;
