@@ -488,7 +488,7 @@ pub fn refined_marching_cubes(
 }
 
 /// Runs the refinement over all points in chunks, on the backend. A point it
-/// cannot refine is tried again from `retry`'s position for it when given
+/// cannot refine is tried again from `retry(i)` for point `i` when given
 /// (its candidate voxel, which lies within the band); one that fails again
 /// keeps its input position and normal (quality 0) and is counted (the third
 /// value).
@@ -500,16 +500,15 @@ fn run_refine(
     iso: f32,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
-    retry: Option<&[[f32; 4]]>,
+    retry: Option<&dyn Fn(usize) -> [f32; 4]>,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize), ClError> {
     let n = pos.len();
     let (mut out_p, mut out_n) = refine_items(backend, params, values, iso, pos, nrm, progress)?;
-    if let Some(starts) = retry {
-        assert_eq!(starts.len(), n, "a retry position per point");
+    if let Some(start) = retry {
         let failed: Vec<usize> = (0..n).filter(|&i| out_n[i][3] != 1.0).collect();
         if !failed.is_empty() {
-            let sp: Vec<[f32; 4]> = failed.iter().map(|&i| starts[i]).collect();
+            let sp: Vec<[f32; 4]> = failed.iter().map(|&i| start(i)).collect();
             let sn: Vec<[f32; 4]> = failed.iter().map(|&i| nrm[i]).collect();
             let (rp, rn) = refine_items(backend, params, values, iso, &sp, &sn, progress)?;
             for (k, &i) in failed.iter().enumerate() {
@@ -1170,7 +1169,8 @@ pub fn extract_each(
             rbp.dims = bp.dims;
             let v = vol.slab(slab.0, slab.1);
             let unrefined;
-            let starts: Vec<[f32; 4]> = src.iter().map(|&i| pos[i as usize]).collect();
+            // a failed point's candidate voxel
+            let candidate = |i: usize| pos[src[i] as usize];
             (bpp, bpn, unrefined) = run_refine(
                 backend,
                 &rbp,
@@ -1178,7 +1178,7 @@ pub fn extract_each(
                 *iso,
                 &bpp,
                 &bpn,
-                Some(&starts),
+                Some(&candidate),
                 progress,
             )?;
             stats.seconds.refine += t.elapsed().as_secs_f64();
