@@ -493,33 +493,29 @@ pub fn implicit_mesh(
     // several objects, a scene) keep the cell asked for, where one box
     // over all of them would be coarsened to fit MAX_GRID_VERTICES
     let max_ratio = ratio.iter().cloned().fold(1.0f32, f32::max);
-    let mut pieces;
-    loop {
-        pieces = band_pieces(
+    // each piece with its box (first vertex, vertices per axis): one piece
+    // takes the whole box, as ever, several each their own
+    let (pieces, boxes) = loop {
+        let pieces = band_pieces(
             &spos,
             &isolated,
             2.0 * (BAND_CELLS * max_ratio + 2.0) * cell,
         );
-        let largest = if pieces.len() == 1 {
-            dims_for(cell).iter().product::<usize>()
+        let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
+        let boxes: Vec<([usize; 3], [usize; 3])> = if pieces.len() == 1 {
+            vec![([0; 3], dims_for(cell))]
         } else {
-            let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
             pieces
                 .iter()
-                .map(|m| {
-                    piece_box(&spos, m, &ratio, origin, cell)
-                        .1
-                        .iter()
-                        .product::<usize>()
-                })
-                .max()
-                .unwrap_or(0)
+                .map(|m| piece_box(&spos, m, &ratio, origin, cell))
+                .collect()
         };
-        if largest <= MAX_GRID_VERTICES {
-            break;
+        let largest = boxes.iter().map(|bx| bx.1.iter().product::<usize>()).max();
+        if largest.unwrap_or(0) <= MAX_GRID_VERTICES {
+            break (pieces, boxes);
         }
         cell *= 1.25;
-    }
+    };
     // each of several pieces faces away from its own centre: the hints
     // point away from the whole cloud's, which says nothing of which side
     // of an object far from it is out
@@ -548,20 +544,13 @@ pub fn implicit_mesh(
             }
         }
     }
-    let full = dims_for(cell);
     let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
     let support: Vec<f32> = ratio.iter().map(|&r| 2.0 * hk * r).collect();
     let samples = SampleCells::new(&spos, &support, 2.0 * hk);
     let mut mesh = Mesh::default();
     let (mut evaluated, mut failed, mut piece_specks) = (0, 0, 0);
     let npieces = pieces.len();
-    for (q, members) in pieces.iter().enumerate() {
-        // one piece: the whole box, as ever; several: each its own
-        let (off, dims) = if npieces == 1 {
-            ([0usize; 3], full)
-        } else {
-            piece_box(&spos, members, &ratio, origin, cell)
-        };
+    for (q, (members, &(off, dims))) in pieces.iter().zip(&boxes).enumerate() {
         let piece = PieceGrid {
             origin,
             off,
