@@ -1,5 +1,10 @@
 //! `pss`: point set surfaces from volumes, on OpenCL or the CPU reference.
 
+
+/// Large blocks on huge pages (fewer page faults: [`pss_core::alloc`]).
+#[global_allocator]
+static ALLOC: pss_core::alloc::HugePages = pss_core::alloc::HugePages;
+
 /// `eprintln!` that never panics: a closed or full standard error
 /// (`2>/dev/full`) loses the message, not the run.
 #[macro_export]

@@ -13,6 +13,7 @@
 // kernels' NaN-rejecting test and index loops keep the kernels' shape.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
+pub mod alloc;
 pub mod bvh;
 pub mod candidates;
 pub mod cpu;
