@@ -4,102 +4,8 @@
 // point, iterated; finally the local polynomial. Neighbours stay those of the
 // ball of radius rho around the predictor's point s: the compacted
 // candidates there (no volume is read).
-// CPU twin: crates/pss-core/src/cpu/corrector.rs. Needs fit_poly from predictor.cl.
-
-// The fixed neighbourhood of s, gathered from the compacted candidates into
-// private memory as offsets p - s and weights, one array per coordinate
-// (read LANES at a time), densely: the m-th neighbour of the walk is in
-// lane m % LANES. Up to MAX_NB neighbours are gathered once and reused by
-// every pass; a larger neighbourhood is gathered again, MAX_NB at a time,
-// by each pass. MAX_NB is a multiple of LANES, so the chunks put every
-// neighbour in the same lane as one buffer would: the sums, and the
-// results, do not depend on MAX_NB. Sized by measurement (ARCHITECTURE.md):
-// at the default h = 2 (rho = 4) the MNI brain's neighbourhoods hold at
-// most 285 candidates (iso 90 and 130; 192, the old bound, held 86% and
-// 68% of them), so 288 gathers every one once (4.6 KB of private memory).
-// MAX_NB: from Rust (pss_cl::source::shared_constants)
-
-typedef struct { float x[MAX_NB], y[MAX_NB], z[MAX_NB], w[MAX_NB]; } Neighbours;
-
-// Gathers the next neighbours of the walk W around s into nb, at most
-// MAX_NB (zeros after them up to the next step of LANES); returns how many.
-inline int gather_next(const Cands* C, __constant const Params* P, float3 s,
-                       Walk* W, Neighbours* nb) {
-    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-    float rho2 = P->rho * P->rho;
-    uint st = (uint)C->g.y;
-    int count = 0;
-    for (;;) {
-        if (W->i >= W->e && !walk_span(C, P, W)) break;
-        uint j = W->i;
-        float8 dx = vload8(0, C->soa + j) - s.x;
-        float8 dy = vload8(0, C->soa + st + j) - s.y;
-        float8 dz = vload8(0, C->soa + 2u * st + j) - s.z;
-        float8 wi = vload8(0, C->soa + 3u * st + j);
-        float8 dd = dx * dx + dy * dy + dz * dz;
-        int8 in = isless(dd, (float8)(rho2)) & (lane < (int8)((int)(W->e - j)));
-        if (count + LANES <= MAX_NB) {
-            // room for the whole step: store every lane, advance past the
-            // neighbours only (no branch per lane, lanes taken straight from
-            // the vectors; what lies past the count is overwritten or zeroed
-            // below)
-#define PSS_PUT_LANE(L)                                                          \
-            nb->x[count] = dx.s##L; nb->y[count] = dy.s##L; nb->z[count] = dz.s##L; \
-            nb->w[count] = wi.s##L; count -= in.s##L;
-            PSS_PUT_LANE(0) PSS_PUT_LANE(1) PSS_PUT_LANE(2) PSS_PUT_LANE(3)
-            PSS_PUT_LANE(4) PSS_PUT_LANE(5) PSS_PUT_LANE(6) PSS_PUT_LANE(7)
-#undef PSS_PUT_LANE
-            W->i = j + LANES;
-            continue;
-        }
-        float tx[LANES], ty[LANES], tz[LANES], tw[LANES];
-        int ti[LANES];
-        vstore8(dx, 0, tx); vstore8(dy, 0, ty); vstore8(dz, 0, tz); vstore8(wi, 0, tw);
-        vstore8(in, 0, ti);
-        int l = 0;
-        for (; l < LANES; ++l) {
-            if (!ti[l]) continue;
-            if (count == MAX_NB) break;
-            nb->x[count] = tx[l]; nb->y[count] = ty[l]; nb->z[count] = tz[l]; nb->w[count] = tw[l];
-            ++count;
-        }
-        if (l < LANES) {  // full: the walk resumes at lane l
-            W->i = j + (uint)l;
-            return count;
-        }
-        W->i = j + LANES;
-    }
-    for (int m = count; m < ((count + LANES - 1) / LANES) * LANES; ++m) {
-        nb->x[m] = 0.f; nb->y[m] = 0.f; nb->z[m] = 0.f; nb->w[m] = 0.f;
-    }
-    return count;
-}
-
-// Runs the body (the last argument) for every neighbour of s, LANES at a
-// time: DX, DY, DZ = p_i - s, WI = q_i (0 past the end) and IN (-1 for
-// the lanes that hold a neighbour). `fits`: nb holds all `count` of them;
-// else they are gathered again here, chunk by chunk.
-#define FOR_NEIGHBOURS(DX, DY, DZ, WI, IN, ...)                              \
-    {                                                                        \
-        Walk w_;                                                             \
-        int k_ = count;                                                      \
-        if (!fits) {                                                         \
-            walk_init(C, P, s, P->rho, &w_);                                 \
-            k_ = gather_next(C, P, s, &w_, nb);                              \
-        }                                                                    \
-        while (k_ > 0) {                                                     \
-            for (int b_ = 0; b_ < k_; b_ += LANES) {                         \
-                float8 DX = vload8(0, nb->x + b_);                           \
-                float8 DY = vload8(0, nb->y + b_);                           \
-                float8 DZ = vload8(0, nb->z + b_);                           \
-                float8 WI = vload8(0, nb->w + b_);                           \
-                int8 IN = (int8)(0, 1, 2, 3, 4, 5, 6, 7) < (int8)(k_ - b_);  \
-                __VA_ARGS__                                                  \
-            }                                                                \
-            if (fits) break;                                                 \
-            k_ = gather_next(C, P, s, &w_, nb);                              \
-        }                                                                    \
-    }
+// CPU twin: crates/pss-core/src/cpu/corrector.rs. Needs fit_poly from predictor.cl
+// and the gathered neighbourhoods (Neighbours, FOR_NEIGHBOURS) of pss_math.h.
 
 // The energy's terms per neighbour for one normal n (dbrent keeps n):
 // z = <p - s, n>, the tangential Gaussian g = a2 exp(-(|p - s|^2 - z^2) /
@@ -236,25 +142,20 @@ inline int correct_one(const Cands* C, __constant const Params* P,
                        float3 s, float3 n0, float3* p_out, float3* n_out) {
     Neighbours nbs;
     Neighbours* nb = &nbs;
-    // gather once; count the rest when they do not fit
-    Walk w0;
-    walk_init(C, P, s, P->rho, &w0);
-    int count = gather_next(C, P, s, &w0, nb);
-    int fits = 1;
-    for (int k; (k = gather_next(C, P, s, &w0, nb)) > 0;) {
-        count += k;
-        fits = 0;
-    }
+    int fits;
+    int count = gather_hood(C, P, s, nb, &fits);
     Terms tms;
     float inv_h2 = 1.f / (P->h * P->h);
     float a1 = P->a1, a2 = 1.f - P->a1;
     float3 n = n0;
     float t = 0.f;
     float3 c = s;
+    float3 ec = 0.f;  // c - s, as the loop computes it
     for (int it = 0; it < P->corr_iters; ++it) {
         float t_new = dbrent(C, P, s, n, nb, count, fits, &tms, -P->b, 0.f, P->b, P->eps_t);
         c = s + t_new * n;
         float3 e = t_new * n;
+        ec = e;
         float8 cxx = 0.f, cxy = 0.f, cxz = 0.f, cyy = 0.f, cyz = 0.f, czz = 0.f;
         FOR_NEIGHBOURS(gx, gy, gz, wi, in, {
             float8 dx = gx - e.x, dy = gy - e.y, dz = gz - e.z;
@@ -276,7 +177,7 @@ inline int correct_one(const Cands* C, __constant const Params* P,
     }
     float coef[4];
     // Decision (ARCHITECTURE.md): the final polynomial uses the volume weights q alone.
-    if (!fit_poly(C, P, c, n, 1.f, coef)) return 0;
+    if (!fit_poly(C, P, s, ec, n, nb, count, fits, coef)) return 0;
     float3 p = c + coef[3] * n;
     if (!all(isfinite(p)) || length(p - s) > P->rho) return 0;
     *p_out = p;

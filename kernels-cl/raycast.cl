@@ -79,7 +79,7 @@ inline int raycast_one(__global const float* f, const Cands* C,
                 if (dot(n0, n0) == 0.f) break;
                 float3 q, n;
                 float coef[4];
-                if (!predict_frame(C, P, r, n0, &q, &n, coef)) break;
+                if (!predict_frame(C, P, r, n0, 0.f, &q, &n, coef)) break;
                 float3 g = q + coef[3] * n;
                 if (length(g - r) <= R->eps_hit) {
                     if (dot(n, d) > 0.f) n = -n;
@@ -115,7 +115,7 @@ inline int raycast_one(__global const float* f, const Cands* C,
                 float3 q, n;
                 float coef[4];
                 float3 n0 = down_gradient(f, P, r);
-                if (dot(n0, n0) > 0.f && predict_frame(C, P, r, n0, &q, &n, coef)) {
+                if (dot(n0, n0) > 0.f && predict_frame(C, P, r, n0, 0.f, &q, &n, coef)) {
                     if (dot(n, d) > 0.f) n = -n;
                     *s_out = 0.5f * (s_lo + s_hi);
                     *n_out = n;

@@ -17,11 +17,12 @@ fn flops_are_counted_through_the_twins() {
     let (params, w) = case();
     let c = Candidates::build(&w.w, &params);
     let xyz = |v: [f32; 4]| glam::Vec3::new(v[0], v[1], v[2]);
-    let (_, one) =
-        cpu::flops::count(|| cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0])));
+    let (_, one) = cpu::flops::count(|| {
+        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]), w.nrm[0][3])
+    });
     let (_, two) = cpu::flops::count(|| {
-        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
-        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
+        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]), w.nrm[0][3]);
+        cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]), w.nrm[0][3]);
     });
     assert!(
         one.useful > cpu::flops::PRED_ITERATION + cpu::flops::FIT_POLY_FIXED,
@@ -35,7 +36,7 @@ fn flops_are_counted_through_the_twins() {
     assert_eq!(two.useful, 2 * one.useful);
     // nothing is counted outside `count`
     let (_, zero) = cpu::flops::count(|| ());
-    cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]));
+    cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]), w.nrm[0][3]);
     assert_eq!(zero, cpu::flops::Counts::default());
     // twins busy on other threads while a count runs are not counted
     let stop = std::sync::atomic::AtomicBool::new(false);
@@ -43,13 +44,16 @@ fn flops_are_counted_through_the_twins() {
         for _ in 0..2 {
             s.spawn(|| {
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                    cpu::predict_one(&c, &params, xyz(w.pos[1]), xyz(w.nrm[1]));
+                    cpu::predict_one(&c, &params, xyz(w.pos[1]), xyz(w.nrm[1]), w.nrm[1][3]);
                 }
             });
         }
         let counts: Vec<_> = (0..20)
             .map(|_| {
-                cpu::flops::count(|| cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]))).1
+                cpu::flops::count(|| {
+                    cpu::predict_one(&c, &params, xyz(w.pos[0]), xyz(w.nrm[0]), w.nrm[0][3])
+                })
+                .1
             })
             .collect();
         // the busy threads stop before any assertion (the scope waits for them)

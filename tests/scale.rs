@@ -160,9 +160,12 @@ fn volumes_far_from_the_origin_are_exact_or_refused() {
 fn an_extraction_that_drops_every_candidate_is_an_error() {
     let vol = torus();
     let mut o = ExtractOptions::iso(127.5);
-    // rho = 1.1 voxel: at most the 6 face neighbours and the voxel itself,
-    // fewer than 8 everywhere (below a voxel spacing is refused up front)
+    // rho = 1.1 voxel around each voxel (the value band's predictor centres
+    // its ball on the voxel; the distance band's, on the surface, may hold a
+    // cube of 8): at most the 6 face neighbours and the voxel itself, fewer
+    // than 8 everywhere (below a voxel spacing is refused up front)
     o.h = Some(0.55);
+    o.band = pss::extract::Band::Value;
     match extract(&vol, &o, &Backend::Cpu, &no_progress) {
         Err(e @ ExtractError::AllDropped { .. }) => {
             assert!(e.is_user_error(), "{e}");

@@ -175,7 +175,13 @@ pub fn run(b: FlopsBench) -> Result<()> {
     let (_, counted) = cpu::flops::count(|| {
         for &i in &picked {
             let xyz = |v: [f32; 4]| glam::Vec3::new(v[0], v[1], v[2]);
-            let _ = cpu::predict_one(&cands, &params, xyz(wts.pos[i]), xyz(wts.nrm[i]));
+            let _ = cpu::predict_one(
+                &cands,
+                &params,
+                xyz(wts.pos[i]),
+                xyz(wts.nrm[i]),
+                wts.nrm[i][3],
+            );
         }
     });
     rows.push(Row::new(

@@ -1,6 +1,5 @@
 //! `pss`: point set surfaces from volumes, on OpenCL or the CPU reference.
 
-
 /// Large blocks on huge pages (fewer page faults: [`pss_core::alloc`]).
 #[global_allocator]
 static ALLOC: pss_core::alloc::HugePages = pss_core::alloc::HugePages;

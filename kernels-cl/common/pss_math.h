@@ -259,34 +259,124 @@ inline int walk_span(const Cands* C, __constant const Params* P, Walk* W) {
     }
 }
 
-// Runs the body (the last argument) for the candidates that may lie in the
-// ball of radius rho around CEN, LANES at a time: PX, PY, PZ their position,
-// WI their weight, DX, DY, DZ = p - CEN, DD = |p - CEN|^2 (float8) and IN
-// (int8, -1 for the neighbours: inside the ball, inside the run). Needs P.
-#define FOR_CAND_LANES(C, CEN, PX, PY, PZ, WI, DX, DY, DZ, DD, IN, ...)          \
-    {                                                                            \
-        const int8 lane_ = (int8)(0, 1, 2, 3, 4, 5, 6, 7);                       \
-        float rho2_ = P->rho * P->rho;                                           \
-        uint s_ = (uint)(C)->g.y;                                                \
-        Walk w_;                                                                 \
-        walk_init(C, P, CEN, P->rho, &w_);                                       \
-        while (walk_span(C, P, &w_))                                             \
-        for (uint j_ = w_.i; j_ < w_.e; j_ += LANES) {                           \
-            float8 PX = vload8(0, (C)->soa + j_);                                \
-            float8 PY = vload8(0, (C)->soa + s_ + j_);                           \
-            float8 PZ = vload8(0, (C)->soa + 2u * s_ + j_);                      \
-            float8 WI = vload8(0, (C)->soa + 3u * s_ + j_);                      \
-            float8 DX = PX - CEN.x, DY = PY - CEN.y, DZ = PZ - CEN.z;            \
-            float8 DD = DX * DX + DY * DY + DZ * DZ;                             \
-            int8 IN = isless(DD, (float8)(rho2_)) & (lane_ < (int8)((int)(w_.e - j_))); \
-            __VA_ARGS__                                                          \
-        }                                                                        \
+// The fixed neighbourhood of a point s (the predictor's voxel, the
+// corrector's start): the candidates within rho of it, gathered from the
+// compacted candidates into private memory as offsets p - s and weights, one array per coordinate
+// (read LANES at a time), densely: the m-th neighbour of the walk is in
+// lane m % LANES. Up to MAX_NB neighbours are gathered once and reused by
+// every pass; a larger neighbourhood is gathered again, MAX_NB at a time,
+// by each pass. MAX_NB is a multiple of LANES, so the chunks put every
+// neighbour in the same lane as one buffer would: the sums, and the
+// results, do not depend on MAX_NB. Sized by measurement (ARCHITECTURE.md):
+// at the default h = 2 (rho = 4) the MNI brain's neighbourhoods hold at
+// most 285 candidates (iso 90 and 130; 192, the old bound, held 86% and
+// 68% of them), so 288 gathers every one once (4.6 KB of private memory).
+// MAX_NB: from Rust (pss_cl::source::shared_constants)
+
+typedef struct { float x[MAX_NB], y[MAX_NB], z[MAX_NB], w[MAX_NB]; } Neighbours;
+
+// Gathers the next neighbours of the walk W around s into nb, at most
+// MAX_NB (zeros after them up to the next step of LANES); returns how many.
+inline int gather_next(const Cands* C, __constant const Params* P, float3 s,
+                       Walk* W, Neighbours* nb) {
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    float rho2 = P->rho * P->rho;
+    uint st = (uint)C->g.y;
+    int count = 0;
+    for (;;) {
+        if (W->i >= W->e && !walk_span(C, P, W)) break;
+        uint j = W->i;
+        float8 dx = vload8(0, C->soa + j) - s.x;
+        float8 dy = vload8(0, C->soa + st + j) - s.y;
+        float8 dz = vload8(0, C->soa + 2u * st + j) - s.z;
+        float8 wi = vload8(0, C->soa + 3u * st + j);
+        float8 dd = dx * dx + dy * dy + dz * dz;
+        int8 in = isless(dd, (float8)(rho2)) & (lane < (int8)((int)(W->e - j)));
+        if (count + LANES <= MAX_NB) {
+            // room for the whole step: store every lane, advance past the
+            // neighbours only (no branch per lane, lanes taken straight from
+            // the vectors; what lies past the count is overwritten or zeroed
+            // below)
+#define PSS_PUT_LANE(L)                                                          \
+            nb->x[count] = dx.s##L; nb->y[count] = dy.s##L; nb->z[count] = dz.s##L; \
+            nb->w[count] = wi.s##L; count -= in.s##L;
+            PSS_PUT_LANE(0) PSS_PUT_LANE(1) PSS_PUT_LANE(2) PSS_PUT_LANE(3)
+            PSS_PUT_LANE(4) PSS_PUT_LANE(5) PSS_PUT_LANE(6) PSS_PUT_LANE(7)
+#undef PSS_PUT_LANE
+            W->i = j + LANES;
+            continue;
+        }
+        float tx[LANES], ty[LANES], tz[LANES], tw[LANES];
+        int ti[LANES];
+        vstore8(dx, 0, tx); vstore8(dy, 0, ty); vstore8(dz, 0, tz); vstore8(wi, 0, tw);
+        vstore8(in, 0, ti);
+        int l = 0;
+        for (; l < LANES; ++l) {
+            if (!ti[l]) continue;
+            if (count == MAX_NB) break;
+            nb->x[count] = tx[l]; nb->y[count] = ty[l]; nb->z[count] = tz[l]; nb->w[count] = tw[l];
+            ++count;
+        }
+        if (l < LANES) {  // full: the walk resumes at lane l
+            W->i = j + (uint)l;
+            return count;
+        }
+        W->i = j + LANES;
     }
+    for (int m = count; m < ((count + LANES - 1) / LANES) * LANES; ++m) {
+        nb->x[m] = 0.f; nb->y[m] = 0.f; nb->z[m] = 0.f; nb->w[m] = 0.f;
+    }
+    return count;
+}
+
+// Runs the body (the last argument) for every neighbour of s, LANES at a
+// time: DX, DY, DZ = p_i - s, WI = q_i (0 past the end) and IN (-1 for
+// the lanes that hold a neighbour). `fits`: nb holds all `count` of them;
+// else they are gathered again here, chunk by chunk. Needs C, P, s, nb,
+// count and fits in scope.
+#define FOR_NEIGHBOURS(DX, DY, DZ, WI, IN, ...)                              \
+    {                                                                        \
+        Walk w_;                                                             \
+        int k_ = count;                                                      \
+        if (!fits) {                                                         \
+            walk_init(C, P, s, P->rho, &w_);                                 \
+            k_ = gather_next(C, P, s, &w_, nb);                              \
+        }                                                                    \
+        while (k_ > 0) {                                                     \
+            for (int b_ = 0; b_ < k_; b_ += LANES) {                         \
+                float8 DX = vload8(0, nb->x + b_);                           \
+                float8 DY = vload8(0, nb->y + b_);                           \
+                float8 DZ = vload8(0, nb->z + b_);                           \
+                float8 WI = vload8(0, nb->w + b_);                           \
+                int8 IN = (int8)(0, 1, 2, 3, 4, 5, 6, 7) < (int8)(k_ - b_);  \
+                __VA_ARGS__                                                  \
+            }                                                                \
+            if (fits) break;                                                 \
+            k_ = gather_next(C, P, s, &w_, nb);                              \
+        }                                                                    \
+    }
+
+// Gathers the neighbourhood of s into nb (gather_next until the walk ends)
+// and returns how many neighbours it holds; *fits is 0 when they are more
+// than MAX_NB, and FOR_NEIGHBOURS then gathers them again, chunk by chunk.
+inline int gather_hood(const Cands* C, __constant const Params* P, float3 s,
+                       Neighbours* nb, int* fits) {
+    Walk w;
+    walk_init(C, P, s, P->rho, &w);
+    int count = gather_next(C, P, s, &w, nb);
+    *fits = 1;
+    for (int k; (k = gather_next(C, P, s, &w, nb)) > 0;) {
+        count += k;
+        *fits = 0;
+    }
+    return count;
+}
 
 // Voxel index box that holds the ball |p - c| < rad, clamped to the slices
 // the weight buffer holds (dims.w .. dims.w + dims.z - 1; all of them when
-// the volume is one brick). The predictor and corrector walk compacted
-// candidates instead (Walk); kept for kernels that read a dense volume.
+// the volume is one brick). The predictor and corrector gather compacted
+// candidates instead (Walk, gather_next); kept for kernels that read a dense
+// volume.
 inline void ball_box(float3 c, float rad, __constant const Params* P, int3* lo, int3* hi) {
     float3 sp = P->spacing.xyz;
     float3 a = floor((c - rad) / sp);

@@ -38,7 +38,7 @@ pub fn shared_constants() -> Vec<(&'static str, String)> {
         ("INV_POWER_STEPS", cpu::common::INV_POWER_STEPS.to_string()),
         ("CAND_BY", pss_core::candidates::BY.to_string()),
         ("CAND_BZ", pss_core::candidates::BZ.to_string()),
-        ("MAX_NB", cpu::corrector::MAX_NB.to_string()),
+        ("MAX_NB", cpu::common::MAX_NB.to_string()),
         ("DBRENT_ITMAX", cpu::corrector::DBRENT_ITMAX.to_string()),
         ("REFINE_TERMS", cpu::refine::REFINE_TERMS.to_string()),
         ("REFINE_PACKED", cpu::refine::REFINE_PACKED.to_string()),

@@ -41,7 +41,10 @@ pub struct Weights {
     /// Candidate positions relative to the volume origin in voxel units
     /// (world / [`Volume::voxel_unit`]), as the kernels see them; `.w = 0`.
     pub pos: Vec<[f32; 4]>,
-    /// Unit initial normals (`-grad f / |grad f|`), `.w = 0`.
+    /// Unit initial normals (`-grad f / |grad f|`); `.w` the first-order
+    /// distance `t0 = (f - iso) / |grad f|` along them to the iso-surface
+    /// with the distance band (where the predictor centres its
+    /// neighbourhood), 0 otherwise.
     pub nrm: Vec<[f32; 4]>,
     /// Candidates skipped because their gradient vanishes.
     pub zero_gradient: usize,
@@ -589,7 +592,14 @@ pub fn compute_slab(
                 ((frame.at + k) as f64 * sp[2] as f64) as f32,
                 0.0,
             ];
-            Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, 0.0]))
+            // the predictor starts its neighbourhood on the surface: the
+            // first-order distance along -g (within the band's tau); the
+            // value band runs the paper's predictor as written (0)
+            let t0 = match surface {
+                Surface::IsoDistance { value, .. } => (vol.data[idx] - value) / len,
+                _ => 0.0,
+            };
+            Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, t0]))
         })
         .collect();
     let zero_gradient = found.iter().filter(|f| f.is_none()).count() + at_iso_flat;

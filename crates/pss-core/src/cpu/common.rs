@@ -284,56 +284,144 @@ impl Walk {
     }
 }
 
-/// One float8 step of [`for_cand_lanes`]: `LANES` consecutive candidates of a run.
-pub struct CandLanes {
-    pub px: Lanes,
-    pub py: Lanes,
-    pub pz: Lanes,
-    /// Their weights.
-    pub wi: Lanes,
-    /// `p - c`.
-    pub dx: Lanes,
-    pub dy: Lanes,
-    pub dz: Lanes,
-    /// `|p - c|^2`.
-    pub dd: Lanes,
-    /// The neighbours: inside the ball and inside the run.
-    pub inside: [bool; LANES],
+/// Most neighbours gathered into private memory at once (`MAX_NB` in
+/// corrector.cl); the results do not depend on it.
+pub const MAX_NB: usize = 288;
+
+/// Twin of `Neighbours`: the gathered offsets `p - s` and weights, one array
+/// per coordinate, zero past the count.
+#[derive(Clone)]
+pub struct Neighbours {
+    pub x: [f32; MAX_NB],
+    pub y: [f32; MAX_NB],
+    pub z: [f32; MAX_NB],
+    pub w: [f32; MAX_NB],
 }
 
-/// Twin of `FOR_CAND_LANES`: `f` for the candidates that may lie in the
-/// ball of radius `rho` around `c`, `LANES` at a time, run by run.
-#[inline]
-pub fn for_cand_lanes(cs: &Candidates, p: &Params, c: Vec3, mut f: impl FnMut(&CandLanes)) {
-    let rho2 = p.rho * p.rho;
-    let s = cs.stride;
-    let mut w = Walk::new(cs, p, c, p.rho);
-    while w.span(cs, p) {
-        let mut j = w.i;
-        while j < w.e {
-            let at =
-                |a: usize| -> Lanes { std::array::from_fn(|l| cs.soa[a * s + j as usize + l]) };
-            let (px, py, pz, wi) = (at(0), at(1), at(2), at(3));
-            let dx: Lanes = std::array::from_fn(|l| px[l] - c.x);
-            let dy: Lanes = std::array::from_fn(|l| py[l] - c.y);
-            let dz: Lanes = std::array::from_fn(|l| pz[l] - c.z);
-            let dd: Lanes = std::array::from_fn(|l| dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l]);
-            let inside = std::array::from_fn(|l| dd[l] < rho2 && (l as u32) < w.e - j);
-            let active = inside.iter().filter(|&&m| m).count();
-            add_lanes(flops::CAND_LANE, active as u64);
-            f(&CandLanes {
-                px,
-                py,
-                pz,
-                wi,
-                dx,
-                dy,
-                dz,
-                dd,
-                inside,
-            });
-            j += LANES as u32;
+impl Default for Neighbours {
+    fn default() -> Self {
+        Neighbours {
+            x: [0.0; MAX_NB],
+            y: [0.0; MAX_NB],
+            z: [0.0; MAX_NB],
+            w: [0.0; MAX_NB],
         }
+    }
+}
+
+/// Twin of `gather_next`: the next neighbours of the walk around `s` into
+/// `nb`, at most [`MAX_NB`] (zeros after them up to the next step of
+/// [`LANES`]); returns how many.
+pub fn gather_next(cs: &Candidates, p: &Params, s: Vec3, w: &mut Walk, nb: &mut Neighbours) -> i32 {
+    let rho2 = p.rho * p.rho;
+    let st = cs.stride;
+    let mut count = 0;
+    loop {
+        if w.i >= w.e && !w.span(cs, p) {
+            break;
+        }
+        let j = w.i as usize;
+        let active = (0..LANES)
+            .filter(|&l| {
+                let m = j + l;
+                let d = [0, 1, 2].map(|a| cs.soa[a * st + m] - [s.x, s.y, s.z][a]);
+                d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rho2 && (l as u32) < w.e - j as u32
+            })
+            .count();
+        add_lanes(flops::CAND_LANE, active as u64);
+        let mut l = 0;
+        while l < LANES {
+            let m = j + l;
+            let (dx, dy, dz) = (
+                cs.soa[m] - s.x,
+                cs.soa[st + m] - s.y,
+                cs.soa[2 * st + m] - s.z,
+            );
+            let dd = dx * dx + dy * dy + dz * dz;
+            if dd < rho2 && (l as u32) < w.e - j as u32 {
+                if count == MAX_NB {
+                    break;
+                }
+                (nb.x[count], nb.y[count], nb.z[count], nb.w[count]) =
+                    (dx, dy, dz, cs.soa[3 * st + m]);
+                count += 1;
+            }
+            l += 1;
+        }
+        if l < LANES {
+            // full: the walk resumes at lane l
+            w.i = (j + l) as u32;
+            return count as i32;
+        }
+        w.i = (j + LANES) as u32;
+    }
+    for m in count..count.div_ceil(LANES) * LANES {
+        (nb.x[m], nb.y[m], nb.z[m], nb.w[m]) = (0.0, 0.0, 0.0, 0.0);
+    }
+    count as i32
+}
+
+/// The neighbourhood of `s` as the corrector holds it: `count` neighbours,
+/// all in `nb` when `fits`, else gathered again by every pass.
+pub struct Hood {
+    pub nb: Neighbours,
+    pub count: i32,
+    pub fits: bool,
+}
+
+impl Hood {
+    /// Gathers once and counts the rest (the start of `correct_one`).
+    pub fn gather(cs: &Candidates, p: &Params, s: Vec3) -> Hood {
+        let mut nb = Neighbours::default();
+        let mut w = Walk::new(cs, p, s, p.rho);
+        let mut count = gather_next(cs, p, s, &mut w, &mut nb);
+        let mut fits = true;
+        loop {
+            let k = gather_next(cs, p, s, &mut w, &mut nb);
+            if k <= 0 {
+                break;
+            }
+            count += k;
+            fits = false;
+        }
+        Hood { nb, count, fits }
+    }
+}
+
+/// Twin of `FOR_NEIGHBOURS`: `f(dx, dy, dz, w, inside)` for every neighbour
+/// of `s`, [`LANES`] at a time (`inside` 1 for the lanes that hold one, else 0).
+#[inline]
+pub fn for_neighbours(
+    cs: &Candidates,
+    p: &Params,
+    s: Vec3,
+    hood: &mut Hood,
+    mut f: impl FnMut(&Lanes, &Lanes, &Lanes, &Lanes, &Lanes),
+) {
+    let fits = hood.fits;
+    let nb = &mut hood.nb;
+    let mut w = Walk::new(cs, p, s, p.rho);
+    let mut k = hood.count;
+    if !fits {
+        k = gather_next(cs, p, s, &mut w, nb);
+    }
+    while k > 0 {
+        let ku = k as usize;
+        for b in (0..ku).step_by(LANES) {
+            let lanes = |a: &[f32; MAX_NB]| -> Lanes { std::array::from_fn(|l| a[b + l]) };
+            let inside: Lanes = std::array::from_fn(|l| if b + l < ku { 1.0 } else { 0.0 });
+            f(
+                &lanes(&nb.x),
+                &lanes(&nb.y),
+                &lanes(&nb.z),
+                &lanes(&nb.w),
+                &inside,
+            );
+        }
+        if fits {
+            break;
+        }
+        k = gather_next(cs, p, s, &mut w, nb);
     }
 }
 

@@ -1,145 +1,13 @@
 //! Twin of `kernels-cl/corrector.cl`: MLS with mixed weights, Brent's method
 //! with derivatives on E(t), covariance normal (ALGORITHM.md section 4).
 
-use super::common::{exp_neg, inverse_power, lanes_sum, Lanes, Sym3, Walk};
+use super::common::{exp_neg, inverse_power, lanes_sum, Sym3};
+pub use super::common::{for_neighbours, gather_next, Hood, Neighbours, MAX_NB};
 use super::predictor::fit_poly;
 use crate::candidates::Candidates;
 use crate::grid::LANES;
 use crate::Params;
 use glam::Vec3;
-
-/// Most neighbours gathered into private memory at once (`MAX_NB` in
-/// corrector.cl); the results do not depend on it.
-pub const MAX_NB: usize = 288;
-
-/// Twin of `Neighbours`: the gathered offsets `p - s` and weights, one array
-/// per coordinate, zero past the count.
-#[derive(Clone)]
-pub struct Neighbours {
-    pub x: [f32; MAX_NB],
-    pub y: [f32; MAX_NB],
-    pub z: [f32; MAX_NB],
-    pub w: [f32; MAX_NB],
-}
-
-impl Default for Neighbours {
-    fn default() -> Self {
-        Neighbours {
-            x: [0.0; MAX_NB],
-            y: [0.0; MAX_NB],
-            z: [0.0; MAX_NB],
-            w: [0.0; MAX_NB],
-        }
-    }
-}
-
-/// Twin of `gather_next`: the next neighbours of the walk around `s` into
-/// `nb`, at most [`MAX_NB`] (zeros after them up to the next step of
-/// [`LANES`]); returns how many.
-pub fn gather_next(cs: &Candidates, p: &Params, s: Vec3, w: &mut Walk, nb: &mut Neighbours) -> i32 {
-    let rho2 = p.rho * p.rho;
-    let st = cs.stride;
-    let mut count = 0;
-    loop {
-        if w.i >= w.e && !w.span(cs, p) {
-            break;
-        }
-        let j = w.i as usize;
-        let mut l = 0;
-        while l < LANES {
-            let m = j + l;
-            let (dx, dy, dz) = (
-                cs.soa[m] - s.x,
-                cs.soa[st + m] - s.y,
-                cs.soa[2 * st + m] - s.z,
-            );
-            let dd = dx * dx + dy * dy + dz * dz;
-            if dd < rho2 && (l as u32) < w.e - j as u32 {
-                if count == MAX_NB {
-                    break;
-                }
-                (nb.x[count], nb.y[count], nb.z[count], nb.w[count]) =
-                    (dx, dy, dz, cs.soa[3 * st + m]);
-                count += 1;
-            }
-            l += 1;
-        }
-        if l < LANES {
-            // full: the walk resumes at lane l
-            w.i = (j + l) as u32;
-            return count as i32;
-        }
-        w.i = (j + LANES) as u32;
-    }
-    for m in count..count.div_ceil(LANES) * LANES {
-        (nb.x[m], nb.y[m], nb.z[m], nb.w[m]) = (0.0, 0.0, 0.0, 0.0);
-    }
-    count as i32
-}
-
-/// The neighbourhood of `s` as the corrector holds it: `count` neighbours,
-/// all in `nb` when `fits`, else gathered again by every pass.
-pub struct Hood {
-    pub nb: Neighbours,
-    pub count: i32,
-    pub fits: bool,
-}
-
-impl Hood {
-    /// Gathers once and counts the rest (the start of `correct_one`).
-    pub fn gather(cs: &Candidates, p: &Params, s: Vec3) -> Hood {
-        let mut nb = Neighbours::default();
-        let mut w = Walk::new(cs, p, s, p.rho);
-        let mut count = gather_next(cs, p, s, &mut w, &mut nb);
-        let mut fits = true;
-        loop {
-            let k = gather_next(cs, p, s, &mut w, &mut nb);
-            if k <= 0 {
-                break;
-            }
-            count += k;
-            fits = false;
-        }
-        Hood { nb, count, fits }
-    }
-}
-
-/// Twin of `FOR_NEIGHBOURS`: `f(dx, dy, dz, w, inside)` for every neighbour
-/// of `s`, [`LANES`] at a time (`inside` 1 for the lanes that hold one, else 0).
-#[inline]
-pub fn for_neighbours(
-    cs: &Candidates,
-    p: &Params,
-    s: Vec3,
-    hood: &mut Hood,
-    mut f: impl FnMut(&Lanes, &Lanes, &Lanes, &Lanes, &Lanes),
-) {
-    let fits = hood.fits;
-    let nb = &mut hood.nb;
-    let mut w = Walk::new(cs, p, s, p.rho);
-    let mut k = hood.count;
-    if !fits {
-        k = gather_next(cs, p, s, &mut w, nb);
-    }
-    while k > 0 {
-        let ku = k as usize;
-        for b in (0..ku).step_by(LANES) {
-            let lanes = |a: &[f32; MAX_NB]| -> Lanes { std::array::from_fn(|l| a[b + l]) };
-            let inside: Lanes = std::array::from_fn(|l| if b + l < ku { 1.0 } else { 0.0 });
-            f(
-                &lanes(&nb.x),
-                &lanes(&nb.y),
-                &lanes(&nb.z),
-                &lanes(&nb.w),
-                &inside,
-            );
-        }
-        if fits {
-            break;
-        }
-        k = gather_next(cs, p, s, &mut w, nb);
-    }
-}
 
 /// Twin of `Terms`: per gathered neighbour, for one normal `n`, `z = <p -
 /// s, n>`, `g = a2 exp(-(|p - s|^2 - z^2) / h^2)` (0 past the count) and `a =
@@ -365,10 +233,13 @@ pub fn correct_one(cs: &Candidates, p: &Params, s: Vec3, n0: Vec3) -> Option<(Ve
     let mut n = n0;
     let mut t = 0.0f32;
     let mut c = s;
+    // c - s, as the loop computes it
+    let mut ec = Vec3::ZERO;
     for _ in 0..p.corr_iters {
         let t_new = dbrent(cs, p, s, n, &mut hood, &mut tm, -p.b, 0.0, p.b, p.eps_t);
         c = s + t_new * n;
         let e = t_new * n;
+        ec = e;
         let mut cl = [[0f32; LANES]; 6];
         for_neighbours(cs, p, s, &mut hood, |gx, gy, gz, wi, inside| {
             for l in 0..LANES {
@@ -404,7 +275,7 @@ pub fn correct_one(cs: &Candidates, p: &Params, s: Vec3, n0: Vec3) -> Option<(Ve
         }
     }
     // Decision (ARCHITECTURE.md): the final polynomial uses the volume weights q alone.
-    let out = c + fit_poly(cs, p, c, n, 1.0)?[3] * n;
+    let out = c + fit_poly(cs, p, s, ec, n, &mut hood)?[3] * n;
     (out.is_finite() && (out - s).length() <= p.rho).then_some((out, n))
 }
 

@@ -98,26 +98,26 @@ pub const WALK_BUNDLE: u64 = 16;
 /// `walk_span`, per bundle the ball reaches: the chord (sqrt, 2 ends) and
 /// its cells (2 multiplies, 2 clamps of 2).
 pub const WALK_RUN: u64 = 1 + 2 + 2 + 4;
-/// `FOR_CAND_LANES`, per lane of a float8 step: offset to the centre (3)
-/// and squared length (5).
+/// `gather_next`, per lane of a float8 step: offset to the centre (3) and
+/// squared length (5).
 pub const CAND_LANE: u64 = 3 + 5;
 
 // predictor.cl
-/// `predict_frame`, per iteration: q, lane sums (10 x 7), t_new, e, the
-/// moved covariance (39), inverse_power, dt.
-pub const PRED_ITERATION: u64 = 6 + 10 * 7 + 6 + 3 + 39 + INVERSE_POWER + 1;
-/// `predict_frame`, per lane of a float8 step (after `CAND_LANE`): offset
-/// to r (3), w d (3), sw and s1 (4), the covariance sums (12).
-pub const PRED_LANE: u64 = 3 + 3 + 4 + 12;
-/// `fit_poly` set-up: frame, 1/h, 1/h^2, a2, lane sums of the normal
-/// equations (14 x 7) and the solve.
-pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + 3 + 14 * 7 + POLY4_SOLVE;
-/// `fit_poly`, per lane of a float8 step (after `CAND_LANE`): the weight
-/// (4 + exp_neg), x, y, z (17) and poly4_add.
-pub const FIT_POLY_LANE: u64 = 4 + EXP_NEG + 17 + POLY4_ADD;
-/// `fit_poly` per lane when `a2 = 0` (the predictor): the weight is the
-/// voxel's own, no mix and no exponential.
-pub const FIT_POLY_LANE_UNMIXED: u64 = 1 + 17 + POLY4_ADD;
+/// `predict_frame`, once: the lane sums of the moments (10 x 7), and after
+/// the iterations e = t n and q = r + e.
+pub const PRED_MOMENTS: u64 = 10 * 7 + 6;
+/// `predict_frame`, per iteration: t_new, e, the moved covariance (39),
+/// inverse_power, dt.
+pub const PRED_ITERATION: u64 = 6 + 3 + 39 + INVERSE_POWER + 1;
+/// `predict_frame`, per lane of a float8 step over the gathered
+/// neighbours: w d (3), sw and s1 (4), the covariance sums (12).
+pub const PRED_LANE: u64 = 3 + 4 + 12;
+/// `fit_poly` set-up: frame, 1/h, lane sums of the normal equations
+/// (14 x 7) and the solve.
+pub const FIT_POLY_FIXED: u64 = FRAME_TANGENTS + 1 + 14 * 7 + POLY4_SOLVE;
+/// `fit_poly`, per lane of a float8 step over the gathered neighbours: the
+/// offset by e (3), its squared length (5), x, y, z (17) and poly4_add.
+pub const FIT_POLY_LANE: u64 = 3 + 5 + 17 + POLY4_ADD;
 /// `predict_one`: p and |p - r|.
 pub const PREDICT_ONE: u64 = 12;
 

@@ -113,7 +113,7 @@ pub fn raycast_one(
                 if n0.dot(n0) == 0.0 {
                     break;
                 }
-                let Some((q, mut n, coef)) = predict_frame(cs, p, rr, n0) else {
+                let Some((q, mut n, coef)) = predict_frame(cs, p, rr, n0, 0.0) else {
                     break;
                 };
                 let g = q + coef[3] * n;
@@ -152,7 +152,7 @@ pub fn raycast_one(
                 let rr = o + 0.5 * (s_lo + s_hi) * d;
                 let n0 = down_gradient(f, p, rr);
                 if n0.dot(n0) > 0.0 {
-                    if let Some((_, mut n, _)) = predict_frame(cs, p, rr, n0) {
+                    if let Some((_, mut n, _)) = predict_frame(cs, p, rr, n0, 0.0) {
                         if n.dot(d) > 0.0 {
                             n = -n;
                         }
