@@ -243,10 +243,11 @@ const SKIP_BLOCK: usize = 8;
 
 /// A bound that lets the distance band skip the Sobel gradient far from the
 /// surface, with the same weights: in a block of `SKIP_BLOCK^3` voxels whose
-/// values (the block grown by the one voxel Sobel reads, finite values only)
-/// span `hi - lo`, every Sobel component is at most `(hi - lo) / (2 s_a)`, so
-/// `|grad| <= (hi - lo) / 2 * sqrt(sum 1 / s_a^2)`, and a voxel with `|v - f|
-/// >= tau` times that bound has `|d| >= tau`: no weight. The margin (1e-3)
+/// values (the block grown by the one voxel Sobel reads, NaN left out; an
+/// infinite value skips nothing of its block) span `hi - lo`, every Sobel
+/// component is at most `(hi - lo) / (2 s_a)`, so `|grad| <= (hi - lo) / 2 *
+/// sqrt(sum 1 / s_a^2)`, and a voxel with `|v - f| >= tau` times that bound
+/// has `|d| >= tau`: no weight. The margin (1e-3)
 /// covers the float32 rounding of the gradient and of `d`.
 struct SkipBound {
     nb: [usize; 3],
@@ -274,11 +275,11 @@ impl SkipBound {
                 for k in lo3[2]..hi3[2] {
                     for j in lo3[1]..hi3[1] {
                         let row = vol.index(lo3[0], j, k);
+                        // min / max skip NaN; an infinity makes the bound
+                        // infinite, so nothing of its block is skipped
                         for &v in &vol.data[row..row + (hi3[0] - lo3[0])] {
-                            if v.is_finite() {
-                                lo = lo.min(v);
-                                hi = hi.max(v);
-                            }
+                            lo = lo.min(v);
+                            hi = hi.max(v);
                         }
                     }
                 }
@@ -573,37 +574,59 @@ pub fn compute_slab(
     let mut w = w;
     w.truncate(c1 * plane);
     w.drain(..c0 * plane);
-    let found: Vec<Option<([f32; 4], [f32; 4])>> = w
-        .par_iter()
+    // position and first normal of candidate voxel (i, j, k) (k in the
+    // slab), None where the gradient vanishes
+    let candidate = |i: usize, j: usize, k: usize, idx: usize| -> Option<([f32; 4], [f32; 4])> {
+        let g = sobel_gradient_in(vol, i, j, k, sp);
+        let len = norm3(g);
+        if !(len > 0.0) || !len.is_finite() {
+            return None;
+        }
+        // exactly the kernels' voxel_pos: the f32 product, rounded once
+        let p = [
+            (i as f64 * sp[0] as f64) as f32,
+            (j as f64 * sp[1] as f64) as f32,
+            ((frame.at + k) as f64 * sp[2] as f64) as f32,
+            0.0,
+        ];
+        // the predictor starts its neighbourhood on the surface: the
+        // first-order distance along -g (within the band's tau); the
+        // value band runs the paper's predictor as written (0)
+        let t0 = match surface {
+            Surface::IsoDistance { value, .. } => (vol.data[idx] - value) / len,
+            _ => 0.0,
+        };
+        Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, t0]))
+    };
+    // row by row: no index divided out per voxel, a row without candidates
+    // costs a scan
+    let rows: Vec<(Vec<([f32; 4], [f32; 4])>, usize)> = w
+        .par_chunks(nx.max(1))
         .enumerate()
-        .filter(|(_, &wi)| wi > 0.0)
-        .map(|(idx, _)| {
-            let idx = idx + c0 * plane;
-            let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-            let g = sobel_gradient_in(vol, i, j, k, sp);
-            let len = norm3(g);
-            if !(len > 0.0) || !len.is_finite() {
-                return None;
+        .map(|(r, row)| {
+            let (j, k) = (r % ny, c0 + r / ny);
+            let mut found = Vec::new();
+            let mut zero = 0;
+            for (i, &wi) in row.iter().enumerate() {
+                if wi > 0.0 {
+                    match candidate(i, j, k, vol.index(i, j, k)) {
+                        Some(c) => found.push(c),
+                        None => zero += 1,
+                    }
+                }
             }
-            // exactly the kernels' voxel_pos: the f32 product, rounded once
-            let p = [
-                (i as f64 * sp[0] as f64) as f32,
-                (j as f64 * sp[1] as f64) as f32,
-                ((frame.at + k) as f64 * sp[2] as f64) as f32,
-                0.0,
-            ];
-            // the predictor starts its neighbourhood on the surface: the
-            // first-order distance along -g (within the band's tau); the
-            // value band runs the paper's predictor as written (0)
-            let t0 = match surface {
-                Surface::IsoDistance { value, .. } => (vol.data[idx] - value) / len,
-                _ => 0.0,
-            };
-            Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, t0]))
+            (found, zero)
         })
         .collect();
-    let zero_gradient = found.iter().filter(|f| f.is_none()).count() + at_iso_flat;
-    let (pos, nrm) = found.into_iter().flatten().unzip();
+    let zero_gradient = rows.iter().map(|r| r.1).sum::<usize>() + at_iso_flat;
+    let n: usize = rows.iter().map(|r| r.0.len()).sum();
+    let (mut pos, mut nrm) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for (found, _) in rows {
+        for (p, q) in found {
+            pos.push(p);
+            nrm.push(q);
+        }
+    }
     Weights {
         w,
         pos,
