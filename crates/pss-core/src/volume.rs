@@ -179,13 +179,31 @@ impl Volume {
 
     /// Minimum and maximum over the finite samples; `None` when there are none.
     pub fn value_range(&self) -> Option<(f32, f32)> {
+        use rayon::prelude::*;
+        // in parallel blocks, each a branch-free min / max (which skip NaN)
+        // unless it holds an infinity, which is then left out one by one
         let (lo, hi) = self
             .data
-            .iter()
-            .filter(|v| v.is_finite())
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
-                (lo.min(v), hi.max(v))
-            });
+            .par_chunks(1 << 16)
+            .map(|c| {
+                let (lo, hi) = c
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                        (lo.min(v), hi.max(v))
+                    });
+                if lo.is_finite() && hi.is_finite() {
+                    return (lo, hi);
+                }
+                c.iter()
+                    .filter(|v| v.is_finite())
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                        (lo.min(v), hi.max(v))
+                    })
+            })
+            .reduce(
+                || (f32::INFINITY, f32::NEG_INFINITY),
+                |a, b| (a.0.min(b.0), a.1.max(b.1)),
+            );
         (lo <= hi).then_some((lo, hi))
     }
 
@@ -204,7 +222,11 @@ impl Volume {
 
     /// Samples that are NaN or infinite: treated as missing everywhere.
     pub fn missing_count(&self) -> usize {
-        self.data.iter().filter(|v| !v.is_finite()).count()
+        use rayon::prelude::*;
+        self.data
+            .par_chunks(1 << 16)
+            .map(|c| c.iter().map(|v| !v.is_finite() as usize).sum::<usize>())
+            .sum()
     }
 }
 
