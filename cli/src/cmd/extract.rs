@@ -24,12 +24,12 @@ pub struct ExtractArgs {
 pub fn extract(a: ExtractArgs) -> Result<()> {
     plan_points(&a.input, &a.output, &a.side, &a.out)?;
     let mut opts = a.pss.options()?;
-    let backend = a.backend.open()?;
-    let t = Instant::now();
-    let (input, limit) = read_within(&a.input, &a.raw, opts.max_memory)?;
+    let (backend, ((input, limit), read_s)) = a.backend.open_while(|| {
+        let t = Instant::now();
+        read_within(&a.input, &a.raw, opts.max_memory).map(|r| (r, t.elapsed().as_secs_f64()))
+    })?;
     opts.max_memory = limit;
     let vol = input.source();
-    let read_s = t.elapsed().as_secs_f64();
     let missing = vol.missing_count();
     if missing > 0 {
         crate::note!(

@@ -245,6 +245,21 @@ pub struct BackendArgs {
 }
 
 impl BackendArgs {
+    /// [`BackendArgs::open`] on a thread of its own while `read` runs (the
+    /// OpenCL start, 0.15 s on PoCL, overlaps reading the input); the
+    /// backend's error comes first, as when it was opened first.
+    pub fn open_while<T>(&self, read: impl FnOnce() -> Result<T>) -> Result<(Backend, T)> {
+        let (backend, read) = std::thread::scope(|sc| {
+            let backend = sc.spawn(|| self.open());
+            let read = read();
+            let backend = backend
+                .join()
+                .unwrap_or_else(|e| std::panic::resume_unwind(e));
+            (backend, read)
+        });
+        Ok((backend?, read?))
+    }
+
     pub fn open(&self) -> Result<Backend> {
         if matches!(self.backend, BackendArg::Cpu) && self.device.is_some() {
             return Err(user(

@@ -33,10 +33,12 @@ pub struct ProjectArgs {
 
 pub fn project(a: ProjectArgs) -> Result<()> {
     plan_points(&a.input, &a.output, &a.side, &a.out)?;
-    let backend = a.backend.open()?;
     let t = Instant::now();
-    let cloud = read_cloud(&a.input)?;
-    check_cloud_memory(&a.input, &cloud)?;
+    let (backend, cloud) = a.backend.open_while(|| {
+        let cloud = read_cloud(&a.input)?;
+        check_cloud_memory(&a.input, &cloud)?;
+        Ok(cloud)
+    })?;
     let read_s = t.elapsed().as_secs_f64();
     let opts = pss::project::ProjectOptions {
         h: a.h,

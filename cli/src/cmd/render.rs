@@ -113,9 +113,11 @@ pub fn render(a: RenderArgs) -> Result<()> {
             a.input.display()
         )));
     }
-    let backend = a.backend.open()?;
-    let cloud = read_cloud(&a.input)?;
-    check_cloud_memory(&a.input, &cloud)?;
+    let (backend, cloud) = a.backend.open_while(|| {
+        let cloud = read_cloud(&a.input)?;
+        check_cloud_memory(&a.input, &cloud)?;
+        Ok(cloud)
+    })?;
     let opts = pss::render::RenderOptions {
         h: a.h,
         radius: a.radius,
@@ -284,8 +286,9 @@ fn render_volume(a: RenderArgs) -> Result<()> {
     if a.reflect || a.shadows || a.adaptive_h {
         return Err(user("--reflect, --shadows and --adaptive-h apply to point clouds; volumes are ray cast with the predictor and Phong shading"));
     }
-    let backend = a.backend.open()?;
-    let vol = read_for_extraction(&a.input, &a.raw)?;
+    let (backend, vol) = a
+        .backend
+        .open_while(|| read_for_extraction(&a.input, &a.raw))?;
     let mut opts = ExtractOptions::iso(iso);
     opts.h = a.h;
     opts.radius = a.radius;
