@@ -52,13 +52,25 @@ inline int sym10_solve(const float* a, const float* b, float* c) {
     return 1;
 }
 
+// Index of the moment x^e y^a z^c (e + a + c <= deg) among those of degree
+// <= deg, ordered by e, then a, then c.
+inline int mom3_at(int deg, int e, int a, int c) {
+    int m = 0;
+    for (int e2 = 0; e2 < e; ++e2) m += (deg - e2 + 1) * (deg - e2 + 2) / 2;
+    for (int a2 = 0; a2 < a; ++a2) m += deg - e - a2 + 1;
+    return m + c;
+}
+
 // The quadratic fit of V - f around r: coefficients c (x scaled by 1/h);
 // 0 with fewer than P->min_neighbours finite voxels or a singular system.
 // Walks the ball's rows LANES voxels at a time (rows it misses skipped).
 // Along a row y and z are fixed, so the row keeps per lane only the
 // weighted moments of x (x^0..x^4, and f x^0..x^2); at the row's end they
-// are summed over the lanes and spread into the normal equations by the
-// row's monomials of y and z: each term is x^e_p times a monomial c_p.
+// are summed over the lanes and multiplied into the slice's moments of x
+// and y (x^e y^a, e + a <= 4; f x^e y^a, e + a <= 2), and at the slice's end
+// into the moments of x, y, z (35 and 10): the normal equations' entries
+// are moments (the term pair's exponents added), so each row costs 21
+// products instead of 65.
 inline int refine_fit(__global const float* v, __constant const Params* P, float iso,
                       float3 r, float* c) {
     int3 lo, hi;
@@ -67,16 +79,22 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
     float inv_h = 1.f / P->h;
     float inv_h2 = inv_h * inv_h;
     const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-    // the x exponent of each term 1, x, y, z, x^2, y^2, z^2, xy, xz, yz
+    // the exponents of x, y, z in each term 1, x, y, z, x^2, y^2, z^2, xy, xz, yz
     const int ex[REFINE_TERMS] = {0, 1, 0, 0, 2, 0, 0, 1, 1, 0};
-    float a[REFINE_PACKED], b[REFINE_TERMS];
-    for (int m = 0; m < REFINE_PACKED; ++m) a[m] = 0.f;
-    for (int m = 0; m < REFINE_TERMS; ++m) b[m] = 0.f;
+    const int ey[REFINE_TERMS] = {0, 0, 1, 0, 0, 2, 0, 1, 0, 1};
+    const int ez[REFINE_TERMS] = {0, 0, 0, 1, 0, 0, 2, 0, 1, 1};
+    float mw[35], mf[10];
+    for (int m = 0; m < 35; ++m) mw[m] = 0.f;
+    for (int m = 0; m < 10; ++m) mf[m] = 0.f;
     int8 inside = 0;
-    for (int k = lo.z; k <= hi.z; ++k)
+    for (int k = lo.z; k <= hi.z; ++k) {
+    float dz = (float)k * P->spacing.z - r.z;
+    if (dz * dz >= rho2) continue;
+    float sw[15], sf[6];
+    for (int m = 0; m < 15; ++m) sw[m] = 0.f;
+    for (int m = 0; m < 6; ++m) sf[m] = 0.f;
     for (int j = lo.y; j <= hi.y; ++j) {
-        float py = (float)j * P->spacing.y, pz = (float)k * P->spacing.z;
-        float dy = py - r.y, dz = pz - r.z;
+        float dy = (float)j * P->spacing.y - r.y;
         if (dy * dy + dz * dz >= rho2) continue;
         size_t row = voxel_index(0, j, k, P);
         float8 m0 = 0.f, m1 = 0.f, m2 = 0.f, m3 = 0.f, m4 = 0.f;
@@ -97,17 +115,59 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
         }
         float mx[5] = {lanes_sum(m0), lanes_sum(m1), lanes_sum(m2), lanes_sum(m3), lanes_sum(m4)};
         float fx[3] = {lanes_sum(f0), lanes_sum(f1), lanes_sum(f2)};
-        float y = dy * inv_h, z = dz * inv_h;
-        float cm[REFINE_TERMS] = {1.f, 1.f, y, z, 1.f, y * y, z * z, y, z, y * z};
+        float y = dy * inv_h;
+        float y2 = y * y;
+        float y3 = y2 * y;
+        float yp[5] = {1.f, y, y2, y3, y3 * y};
         int m = 0;
 #pragma unroll
-        for (int p = 0; p < REFINE_TERMS; ++p) {
+        for (int e = 0; e <= 4; ++e)
 #pragma unroll
-            for (int q = p; q < REFINE_TERMS; ++q) { a[m] += (cm[p] * cm[q]) * mx[ex[p] + ex[q]]; ++m; }
-            b[p] += cm[p] * fx[ex[p]];
+            for (int a = 0; a <= 4 - e; ++a) { sw[m] += yp[a] * mx[e]; ++m; }
+        m = 0;
+#pragma unroll
+        for (int e = 0; e <= 2; ++e)
+#pragma unroll
+            for (int a = 0; a <= 2 - e; ++a) { sf[m] += yp[a] * fx[e]; ++m; }
+    }
+    float z = dz * inv_h;
+    float z2 = z * z;
+    float z3 = z2 * z;
+    float zp[5] = {1.f, z, z2, z3, z3 * z};
+    int m = 0, s = 0;
+#pragma unroll
+    for (int e = 0; e <= 4; ++e)
+#pragma unroll
+        for (int a = 0; a <= 4 - e; ++a) {
+#pragma unroll
+            for (int cz = 0; cz <= 4 - e - a; ++cz) { mw[m] += zp[cz] * sw[s]; ++m; }
+            ++s;
+        }
+    m = 0;
+    s = 0;
+#pragma unroll
+    for (int e = 0; e <= 2; ++e)
+#pragma unroll
+        for (int a = 0; a <= 2 - e; ++a) {
+#pragma unroll
+            for (int cz = 0; cz <= 2 - e - a; ++cz) { mf[m] += zp[cz] * sf[s]; ++m; }
+            ++s;
         }
     }
     if (lanes_count(inside) < P->min_neighbours) return 0;
+    // the normal equations: entry (p, q) is the moment of the pair's
+    // exponents, entry p of the right-hand side f's moment of term p
+    float a[REFINE_PACKED], b[REFINE_TERMS];
+    int m = 0;
+#pragma unroll
+    for (int p = 0; p < REFINE_TERMS; ++p) {
+#pragma unroll
+        for (int q = p; q < REFINE_TERMS; ++q) {
+            a[m] = mw[mom3_at(4, ex[p] + ex[q], ey[p] + ey[q], ez[p] + ez[q])];
+            ++m;
+        }
+        b[p] = mf[mom3_at(2, ex[p], ey[p], ez[p])];
+    }
     return sym10_solve(a, b, c);
 }
 

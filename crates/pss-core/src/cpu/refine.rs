@@ -63,24 +63,45 @@ pub fn sym10_solve(
     c.iter().all(|x| x.is_finite()).then_some(c)
 }
 
+/// Twin of `mom3_at`: index of the moment `x^e y^a z^c` (`e + a + c <=
+/// deg`) among those of degree `<= deg`, ordered by e, then a, then c.
+pub fn mom3_at(deg: usize, e: usize, a: usize, c: usize) -> usize {
+    let mut m = 0;
+    for e2 in 0..e {
+        m += (deg - e2 + 1) * (deg - e2 + 2) / 2;
+    }
+    for a2 in 0..a {
+        m += deg - e - a2 + 1;
+    }
+    m + c
+}
+
 /// Twin of `refine_fit`: the quadratic's coefficients around `r` (x scaled
 /// by 1/h), `LANES` voxels of a row at a time; per row the weighted moments
-/// of x per lane, spread into the normal equations by the row's monomials
-/// of y and z.
+/// of x per lane, multiplied into the slice's moments of x and y by the
+/// row's powers of y, and at the slice's end into the moments of x, y, z
+/// by its powers of z; the normal equations are read from the moments.
 pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFINE_TERMS]> {
-    // the x exponent of each term 1, x, y, z, x^2, y^2, z^2, xy, xz, yz
+    // the exponents of x, y, z in each term 1, x, y, z, x^2, y^2, z^2, xy, xz, yz
     const EX: [usize; REFINE_TERMS] = [0, 1, 0, 0, 2, 0, 0, 1, 1, 0];
+    const EY: [usize; REFINE_TERMS] = [0, 0, 1, 0, 0, 2, 0, 1, 0, 1];
+    const EZ: [usize; REFINE_TERMS] = [0, 0, 0, 1, 0, 0, 2, 0, 1, 1];
     let (lo, hi) = ball_box(r, p.rho, p);
     let rho2 = p.rho * p.rho;
     let inv_h = 1.0 / p.h;
     let inv_h2 = inv_h * inv_h;
-    let mut a = [0f32; REFINE_PACKED];
-    let mut b = [0f32; REFINE_TERMS];
+    let mut mw = [0f32; 35];
+    let mut mf = [0f32; 10];
     let mut inside = 0usize;
     for k in lo.z..=hi.z {
+        let dz = k as f32 * p.spacing[2] - r.z;
+        if dz * dz >= rho2 {
+            continue;
+        }
+        let mut sw = [0f32; 15];
+        let mut sf = [0f32; 6];
         for j in lo.y..=hi.y {
-            let (py, pz) = (j as f32 * p.spacing[1], k as f32 * p.spacing[2]);
-            let (dy, dz) = (py - r.y, pz - r.z);
+            let dy = j as f32 * p.spacing[1] - r.y;
             if dy * dy + dz * dz >= rho2 {
                 continue;
             }
@@ -113,20 +134,64 @@ pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFI
             }
             let mx = mm.map(|m| lanes_sum(&m as &Lanes));
             let fx = fm.map(|m| lanes_sum(&m as &Lanes));
-            let (y, z) = (dy * inv_h, dz * inv_h);
-            let cm = [1.0, 1.0, y, z, 1.0, y * y, z * z, y, z, y * z];
+            let y = dy * inv_h;
+            let y2 = y * y;
+            let y3 = y2 * y;
+            let yp = [1.0, y, y2, y3, y3 * y];
             let mut m = 0;
-            for pi in 0..REFINE_TERMS {
-                for q in pi..REFINE_TERMS {
-                    a[m] += (cm[pi] * cm[q]) * mx[EX[pi] + EX[q]];
+            for e in 0..=4 {
+                for a in 0..=4 - e {
+                    sw[m] += yp[a] * mx[e];
                     m += 1;
                 }
-                b[pi] += cm[pi] * fx[EX[pi]];
+            }
+            m = 0;
+            for e in 0..=2 {
+                for a in 0..=2 - e {
+                    sf[m] += yp[a] * fx[e];
+                    m += 1;
+                }
+            }
+        }
+        let z = dz * inv_h;
+        let z2 = z * z;
+        let z3 = z2 * z;
+        let zp = [1.0, z, z2, z3, z3 * z];
+        let (mut m, mut s) = (0, 0);
+        for e in 0..=4 {
+            for a in 0..=4 - e {
+                for c in 0..=4 - e - a {
+                    mw[m] += zp[c] * sw[s];
+                    m += 1;
+                }
+                s += 1;
+            }
+        }
+        (m, s) = (0, 0);
+        for e in 0..=2 {
+            for a in 0..=2 - e {
+                for c in 0..=2 - e - a {
+                    mf[m] += zp[c] * sf[s];
+                    m += 1;
+                }
+                s += 1;
             }
         }
     }
     if (inside as i32) < p.min_neighbours {
         return None;
+    }
+    // the normal equations: entry (p, q) is the moment of the pair's
+    // exponents, entry p of the right-hand side f's moment of term p
+    let mut a = [0f32; REFINE_PACKED];
+    let mut b = [0f32; REFINE_TERMS];
+    let mut m = 0;
+    for pi in 0..REFINE_TERMS {
+        for q in pi..REFINE_TERMS {
+            a[m] = mw[mom3_at(4, EX[pi] + EX[q], EY[pi] + EY[q], EZ[pi] + EZ[q])];
+            m += 1;
+        }
+        b[pi] = mf[mom3_at(2, EX[pi], EY[pi], EZ[pi])];
     }
     sym10_solve(&a, &b)
 }
@@ -225,5 +290,22 @@ mod tests {
             singular[sym10_at(q.min(3), q.max(3))] = 0.0;
         }
         assert!(sym10_solve(&singular, &b).is_none());
+    }
+
+    /// The moments' indices are the loops' order: 0, 1, .. with no gap.
+    #[test]
+    fn moment_indices_follow_the_loops() {
+        for deg in [2, 4] {
+            let mut m = 0;
+            for e in 0..=deg {
+                for a in 0..=deg - e {
+                    for c in 0..=deg - e - a {
+                        assert_eq!(mom3_at(deg, e, a, c), m, "deg {deg}: {e} {a} {c}");
+                        m += 1;
+                    }
+                }
+            }
+            assert_eq!(m, if deg == 4 { 35 } else { 10 });
+        }
     }
 }
