@@ -69,9 +69,6 @@ def test_ome_zarr_geometry_and_output(tmp_path):
 
 
 @pytest.mark.skipif(not MNI.exists(), reason="MNI brain not cached")
-@pytest.mark.xfail(strict=True, reason="open: on the brain, NaN slices below a slab change the "
-                   "library's points up to ~60-80 slices above them (same count, ~1e-4 off; "
-                   "the tanh sphere is exact); a dependency reaching beyond the documented halo")
 def test_mni_zarr_on_a_local_cluster(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     vol, sp, org = pss.read_volume(str(MNI))
