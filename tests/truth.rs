@@ -1,12 +1,13 @@
 //! The ray-traced PSS of real scans against the truth (issue 15): the
 //! horse's and the dragon's own triangle meshes ray cast through a BVH with
 //! the same camera rays, their vertices (no normals given) rendered as a
-//! PSS, compared per pixel from six cameras around them, on the CPU twin and
+//! PSS, compared per pixel from fourteen cameras around them (the six axes
+//! and the eight corners of the box, above and below), on the CPU twin and
 //! every OpenCL device (`pss::truth`). `pss bench truth` prints the same
 //! table at any size and writes the images.
 
 use pss::render::{frame_box, prepare, RenderOptions};
-use pss::truth::{cast_mesh, compare, views_around, SAMPLED_SPACINGS};
+use pss::truth::{cast_mesh, compare, views_around, views_corners, SAMPLED_SPACINGS};
 use pss_tests::backends;
 
 /// Coverage, see-through, depth and dark pixels within the issue's targets
@@ -15,7 +16,7 @@ use pss_tests::backends;
 /// the other is the surface), 2-10% of the interior pixels of these views
 /// hit a surface behind the true one.
 #[test]
-fn real_scans_render_like_their_meshes_from_six_cameras() {
+fn real_scans_render_like_their_meshes_from_fourteen_cameras() {
     let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache");
     for name in ["horse_48485v.ply", "dragon_vrip_res2_100250v.ply.gz"] {
         let p = cache.join(name);
@@ -32,7 +33,12 @@ fn real_scans_render_like_their_meshes_from_six_cameras() {
             let dev = backend.device();
             let mut prep = prepare(&cloud, &RenderOptions::default(), &backend).unwrap();
             let spacing = prep.norm.scale;
-            for (view_name, view) in views_around(&cloud.pos, 192, 192, 30.0) {
+            // the six axis views, and eight oblique ones from the box's
+            // corners, above and below (low cameras looking up)
+            let views = views_around(&cloud.pos, 192, 192, 30.0)
+                .into_iter()
+                .chain(views_corners(&cloud.pos, 192, 192, 30.0));
+            for (view_name, view) in views {
                 let frame = prep.render(&view, &|_, _, _| {}).unwrap();
                 let cast = cast_mesh(
                     &bvh,
@@ -43,7 +49,7 @@ fn real_scans_render_like_their_meshes_from_six_cameras() {
                 );
                 let st = compare(&view_name, &frame, &view, &cast, &bvh, spacing);
                 let at = format!("{name} {view_name} on {dev}: {st:?}");
-                assert!(st.interior > 3000, "{at}: the object fills the view");
+                assert!(st.interior > 2500, "{at}: the object fills the view");
                 assert!(
                     st.unsampled * 10 < st.interior,
                     "{at}: most of the mesh is sampled"

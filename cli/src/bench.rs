@@ -441,6 +441,10 @@ struct TruthBench {
     /// Also write every row as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Cameras: `axes` (6, along +-X, +-Y, +-Z), `corners` (8, from the box's
+    /// corners, 35 degrees above or below: oblique and low views) or `all`.
+    #[arg(long, default_value = "axes", value_parser = ["axes", "corners", "all"])]
+    views: String,
     #[command(flatten)]
     backend: BackendArgs,
 }
@@ -506,6 +510,7 @@ fn bench_truth(b: TruthBench) -> Result<()> {
         };
         let sampled = pss_core::Cloud {
             pos: pss::truth::thin_half(&cloud.pos, b.thin_half, b.thin_axis as usize),
+            origin: cloud.origin,
             nrm: None,
             color: None,
             radius: None,
@@ -519,10 +524,14 @@ fn bench_truth(b: TruthBench) -> Result<()> {
             "{name}: {} points, spacing {spacing:.4}, h {:.4}, {} with a larger h (up to {:.2}x), {} grids, prepared in {:.2} s",
             t.points, t.h, t.adaptive_points, t.h_ratio_max, t.grid_levels, t.prepare_seconds
         );
-        for (k, (view_name, view)) in pss::truth::views_around(&cloud.pos, b.size, b.size, 30.0)
-            .into_iter()
-            .enumerate()
-        {
+        let mut views = Vec::new();
+        if b.views != "corners" {
+            views.extend(pss::truth::views_around(&cloud.pos, b.size, b.size, 30.0));
+        }
+        if b.views != "axes" {
+            views.extend(pss::truth::views_corners(&cloud.pos, b.size, b.size, 30.0));
+        }
+        for (k, (view_name, view)) in views.into_iter().enumerate() {
             let frame = prep
                 .render(&view, &|_, _, _| {})
                 .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;

@@ -55,6 +55,25 @@ pub fn views_around(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> Vec<
         .collect()
 }
 
+/// Eight views from the corners of the cloud's box, 35 degrees above or
+/// below its equator: oblique, low and high cameras, as users place them
+/// (the axis views meet every surface square-on or edge-on).
+pub fn views_corners(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> Vec<(String, View)> {
+    let mut out = Vec::new();
+    for (zn, z) in [("high", 1.0f32), ("low", -1.0)] {
+        for (xn, x) in [("-X", -1.0f32), ("+X", 1.0)] {
+            for (yn, y) in [("-Y", -1.0f32), ("+Y", 1.0)] {
+                let d = [x, y, z];
+                out.push((
+                    format!("{zn} {xn}{yn}"),
+                    crate::render::frame_box_from(pos, width, height, fov, d, [0.0, 0.0, 1.0]),
+                ));
+            }
+        }
+    }
+    out
+}
+
 /// A cloud whose density varies `k`-fold across the surface, from a mesh's
 /// vertices `pos`: every vertex below the median along `axis`, one in `k`
 /// (by a hash of its index) above it; `axis` 3: one in `k` everywhere (the
