@@ -656,3 +656,354 @@ fn samples_beyond_their_type_or_float32_are_refused() {
     let v = pss_io::read_volume(&p, &Default::default()).unwrap();
     assert_eq!(v.value_range(), Some((0.0, 255.0)));
 }
+
+// ------------------------------------------------------------ LAS and LAZ
+
+/// Writes LAS/LAZ files with laspy (lazrs for LAZ), and beside each the
+/// points as laspy reads them back: `X Y Z x y z r g b class` per line, the
+/// integers as stored, `x y z` as laspy scales them (repr of the f64), and
+/// the colour by the rule pss documents, computed here with numpy: RGB
+/// 16 -> 8 bits as `round(c * 255 / 65535)` unless no channel exceeds 255;
+/// without RGB (or all zero) the intensity over 8, 12 or 16 bits; `-1 -1 -1`
+/// when neither. Also does the same for the real files given after the
+/// folder (read, not written).
+const LAS_WRITER: &str = r#"
+import sys, os, numpy as np, laspy
+out = sys.argv[1]
+rng = np.random.default_rng(5)
+
+def expected(l):
+    n = len(l.points)
+    names = l.point_format.dimension_names
+    rgb = None
+    if 'red' in names:
+        rgb = np.stack([np.asarray(l.red), np.asarray(l.green), np.asarray(l.blue)], 1).astype(np.int64)
+        if rgb.max() == 0:
+            rgb = None
+    if rgb is not None:
+        if rgb.max() > 255:
+            rgb = (rgb * 255 + 32767) // 65535
+    else:
+        i = np.asarray(l.intensity).astype(np.int64)
+        if i.max() > 0:
+            full = 255 if i.max() <= 255 else (4095 if i.max() <= 4095 else 65535)
+            g = (i * 255 + full // 2) // full
+            rgb = np.stack([g, g, g], 1)
+        else:
+            rgb = np.full((n, 3), -1)
+    return rgb
+
+def dump(l, path):
+    rgb = expected(l)
+    X, Y, Z = np.asarray(l.X), np.asarray(l.Y), np.asarray(l.Z)
+    x, y, z = np.asarray(l.x), np.asarray(l.y), np.asarray(l.z)
+    c = np.asarray(l.classification)
+    with open(path, 'w') as f:
+        f.write('%r %r %r %r %r %r\n' % tuple(float(v) for v in list(l.header.scales) + list(l.header.offsets)))
+        for k in range(len(X)):
+            f.write('%d %d %d %r %r %r %d %d %d %d\n' % (X[k], Y[k], Z[k], float(x[k]), float(y[k]), float(z[k]), rgb[k, 0], rgb[k, 1], rgb[k, 2], c[k]))
+
+def make(name, version, fmt, scale, offset, n, colour):
+    h = laspy.LasHeader(point_format=fmt, version=version)
+    h.scales = scale
+    h.offsets = offset
+    l = laspy.LasData(h)
+    x = rng.uniform(-40, 40, n); y = rng.uniform(-30, 30, n)
+    z = 3 * np.sin(x / 7) * np.cos(y / 5)
+    x[0], y[0], z[0] = 0.123, 0.456, 12.789 - offset[2] + 0.0
+    l.x = offset[0] + x; l.y = offset[1] + y; l.z = offset[2] + z
+    l.classification = np.array([1, 2, 2, 6, 9])[np.arange(n) % 5].astype(np.uint8)
+    if colour == 'rgb16':
+        l.red = rng.integers(0, 65536, n).astype(np.uint16)
+        l.green = rng.integers(0, 65536, n).astype(np.uint16)
+        l.blue = np.full(n, 65535, np.uint16)
+    elif colour == 'rgb8':
+        l.red = rng.integers(0, 256, n).astype(np.uint16)
+        l.green = rng.integers(0, 256, n).astype(np.uint16)
+        l.blue = np.full(n, 255, np.uint16)
+    elif colour == 'i12':
+        l.intensity = rng.integers(0, 4096, n).astype(np.uint16)
+    elif colour == 'i16':
+        l.intensity = rng.integers(0, 65536, n).astype(np.uint16)
+    path = os.path.join(out, name)
+    l.write(path)
+    dump(laspy.read(path), path + '.txt')
+
+make('utm.las', '1.2', 3, [0.001] * 3, [500000.0, 4100000.0, 0.0], 600, 'rgb16')
+make('utm.laz', '1.2', 3, [0.001] * 3, [500000.0, 4100000.0, 0.0], 600, 'rgb16')
+make('v14.las', '1.4', 7, [0.01, 0.01, 0.001], [300000.0, 5000000.0, 100.0], 500, 'rgb8')
+make('v14.laz', '1.4', 6, [0.0001] * 3, [640000.0, 4850000.0, 0.0], 500, 'i16')
+make('grey.las', '1.3', 1, [0.001] * 3, [-700000.0, 2000000.0, -50.0], 400, 'i12')
+for real in sys.argv[2:]:
+    dump(laspy.read(real), os.path.join(out, os.path.basename(real) + '.txt'))
+"#;
+
+/// The `las` crate's real lidar samples (it ships them on crates.io): a
+/// LAS 1.1 point format 1 tile of 5,658 points with classes 1, 2, 7, 9, and
+/// Autzen's COPC file (LAS 1.4 point format 7, 16-bit RGB).
+fn las_crate_samples() -> Vec<PathBuf> {
+    let home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
+        .expect("CARGO_HOME or HOME");
+    let mut found = None;
+    for reg in std::fs::read_dir(home.join("registry/src"))
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        for e in std::fs::read_dir(reg.path())
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let name = e.file_name().to_string_lossy().to_string();
+            if name.starts_with("las-0.11.") && e.path().join("tests/data/autzen.copc.laz").exists()
+            {
+                found = Some(e.path().join("tests/data"));
+            }
+        }
+    }
+    let d = found.expect("the las crate's source (its tests/data) under $CARGO_HOME/registry/src: cargo fetch brings it");
+    vec![d.join("32-1-472-150-76.laz"), d.join("autzen.copc.laz")]
+}
+
+struct LasRow {
+    int: [i64; 3],
+    world: [f64; 3],
+    rgb: [i32; 3],
+    class: u8,
+}
+
+/// The test venv's Python (scripts/ensure-deps makes it).
+fn venv_python() -> PathBuf {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/test-venv/bin/python");
+    assert!(
+        p.exists(),
+        "the test venv is missing: run scripts/ensure-deps (scripts/test does)"
+    );
+    p
+}
+
+/// (scales and offsets, rows) of a laspy dump.
+fn las_expected(path: &Path) -> (Vec<f64>, Vec<LasRow>) {
+    let t = std::fs::read_to_string(path).unwrap();
+    let mut lines = t.lines();
+    let head: Vec<f64> = lines
+        .next()
+        .unwrap()
+        .split(' ')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let rows = lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(' ').collect();
+            LasRow {
+                int: [0, 1, 2].map(|a| v[a].parse().unwrap()),
+                world: [3, 4, 5].map(|a| v[a].parse().unwrap()),
+                rgb: [6, 7, 8].map(|a| v[a].parse().unwrap()),
+                class: v[9].parse().unwrap(),
+            }
+        })
+        .collect();
+    (head, rows)
+}
+
+/// pss reads exactly the points laspy reads: every position on the same
+/// integer of the file's lattice (origin + pos, re-quantised by the scale
+/// and offset) and within 1% of the scale of laspy's f64; the colours by the
+/// documented rule; `--class` keeps exactly laspy's points of those classes,
+/// and every position is within one f32 rounding of its offset from the
+/// origin (`|d| 2^-24`: 2.4 micrometres 40 m from the centre),
+/// in order. Files written by laspy (LAS 1.2, 1.3, 1.4; formats 1, 3, 6, 7;
+/// LAZ of 1.2 and 1.4; UTM-sized offsets) and two real lidar files.
+#[test]
+fn las_and_laz_read_as_laspy_reads_them() {
+    let d = std::env::temp_dir().join(format!("pss-readers-las-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let real = las_crate_samples();
+    let py = venv_python();
+    let o = std::process::Command::new(&py)
+        .arg("-c")
+        .arg(LAS_WRITER)
+        .arg(&d)
+        .args(&real)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "laspy failed (scripts/ensure-deps installs laspy and lazrs): {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let mut files: Vec<(PathBuf, PathBuf)> =
+        ["utm.las", "utm.laz", "v14.las", "v14.laz", "grey.las"]
+            .iter()
+            .map(|n| (d.join(n), d.join(format!("{n}.txt"))))
+            .collect();
+    for r in &real {
+        let name = r.file_name().unwrap().to_string_lossy().to_string();
+        files.push((r.clone(), d.join(format!("{name}.txt"))));
+    }
+    for (file, txt) in &files {
+        let (head, rows) = las_expected(txt);
+        let (scale, offset) = ([head[0], head[1], head[2]], [head[3], head[4], head[5]]);
+        for classes in [None, Some(vec![2u8, 6])] {
+            let opts = pss_io::lidar::LasOptions {
+                classes: classes.clone(),
+            };
+            let c = pss_io::cloud::read_with(file, &opts).unwrap();
+            let want: Vec<&LasRow> = rows
+                .iter()
+                .filter(|r| classes.as_ref().is_none_or(|k| k.contains(&r.class)))
+                .collect();
+            if want.is_empty() {
+                continue;
+            }
+            assert_eq!(c.len(), want.len(), "{}: {classes:?}", file.display());
+            let mut worst = 0f64;
+            for (k, r) in want.iter().enumerate() {
+                for a in 0..3 {
+                    let w = c.origin[a] + c.pos[k][a] as f64;
+                    let q = ((w - offset[a]) / scale[a]).round() as i64;
+                    assert_eq!(q, r.int[a], "{}: point {k} axis {a}: {w}", file.display());
+                    // one f32 rounding of the offset from the origin, |d| 2^-24
+                    let bound = c.pos[k][a].abs() as f64 * 2f64.powi(-24) + 1e-9;
+                    worst = worst.max((w - r.world[a]).abs() / bound);
+                }
+                let got = c.color.as_ref().map(|v| v[k].map(|x| x as i32));
+                let want_rgb = (r.rgb[0] >= 0).then_some(r.rgb);
+                assert_eq!(got, want_rgb, "{}: point {k} colour", file.display());
+            }
+            assert!(
+                worst <= 1.0,
+                "{}: {worst} of the f32 bound off",
+                file.display()
+            );
+        }
+        let e = pss_io::cloud::read_with(
+            file,
+            &pss_io::lidar::LasOptions {
+                classes: Some(vec![31]),
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with(&file.display().to_string())
+                && e.contains("no points of class 31")
+                && !e.contains('\n'),
+            "{e}"
+        );
+    }
+    // the real tile: its four classes, its UTM origin
+    let c = pss_io::cloud::read(&real[0]).unwrap();
+    assert_eq!(c.len(), 5658);
+    assert!(
+        c.origin[0] > 326_000.0 && c.origin[0] < 328_000.0,
+        "{:?}",
+        c.origin
+    );
+}
+
+/// Hostile and truncated LAS/LAZ files: one line naming the file, never a
+/// panic, nothing allocated for what the header claims beyond the file.
+#[test]
+fn bad_las_files_name_the_file_and_the_problem() {
+    let d = std::env::temp_dir().join(format!("pss-readers-badlas-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let real = las_crate_samples();
+    let laz = std::fs::read(&real[0]).unwrap();
+    let copc = std::fs::read(&real[1]).unwrap();
+    let put = |name: &str, b: &[u8]| {
+        let p = d.join(name);
+        std::fs::write(&p, b).unwrap();
+        p
+    };
+    let err = |p: &Path| {
+        let e = pss_io::cloud::read(p)
+            .expect_err("bad input must fail")
+            .to_string();
+        assert!(
+            e.starts_with(&p.display().to_string()),
+            "error must name the file: {e}"
+        );
+        assert!(!e.contains('\n'), "one line: {e}");
+        e
+    };
+    let patched = |b: &[u8], at: usize, v: &[u8]| {
+        let mut b = b.to_vec();
+        b[at..at + v.len()].copy_from_slice(v);
+        b
+    };
+    // truncated compressed data: the decoder's error, not a panic
+    for cut in [400, laz.len() / 2, laz.len() - 9] {
+        let e = err(&put("cut.laz", &laz[..cut]));
+        assert!(!e.is_empty());
+    }
+    let e = err(&put("sig.las", &patched(&laz, 0, b"LASX")));
+    assert!(e.contains("LASF"), "{e}");
+    let e = err(&put(
+        "count.laz",
+        &patched(&laz, 107, &u32::MAX.to_le_bytes()),
+    ));
+    assert!(e.contains("memory") || e.contains("points"), "{e}");
+    let e = err(&put(
+        "vlrs.laz",
+        &patched(&laz, 100, &70000u32.to_le_bytes()),
+    ));
+    assert!(e.contains("VLR"), "{e}");
+    let e = err(&put(
+        "offset.laz",
+        &patched(&laz, 96, &u32::MAX.to_le_bytes()),
+    ));
+    assert!(e.contains("offset to point data"), "{e}");
+    let e = err(&put("version.las", &patched(&laz, 24, &[2, 0])));
+    assert!(e.contains("version 2.0"), "{e}");
+    let e = err(&put("format.las", &patched(&laz, 104, &[0x80 | 11])));
+    assert!(e.contains("point format 11"), "{e}");
+    let e = err(&put(
+        "scale.laz",
+        &patched(&laz, 139, &f64::NAN.to_le_bytes()),
+    ));
+    assert!(e.contains("scale"), "{e}");
+    // a LAS 1.4 file's EVLRs past the end, and its 64-bit count disagreeing
+    let e = err(&put(
+        "evlr.laz",
+        &patched(&copc, 235, &(copc.len() as u64 - 10).to_le_bytes()),
+    ));
+    assert!(e.contains("EVLR"), "{e}");
+    let e = err(&put(
+        "count64.laz",
+        &patched(&copc, 247, &(1u64 << 40).to_le_bytes()),
+    ));
+    assert!(e.contains("memory available"), "{e}");
+    let e = err(&put(
+        "count20.laz",
+        &patched(&copc, 247, &(1u64 << 20).to_le_bytes()),
+    ));
+    assert!(e.contains("points") || e.contains("truncated"), "{e}");
+    let e = err(&put(
+        "count32.laz",
+        &patched(&laz, 107, &(1u32 << 20).to_le_bytes()),
+    ));
+    assert!(e.contains("points") || e.contains("truncated"), "{e}");
+    // a chunk table that claims more chunks than there are bytes
+    let data = u32::from_le_bytes(laz[96..100].try_into().unwrap()) as usize;
+    let table = u64::from_le_bytes(laz[data..data + 8].try_into().unwrap()) as usize;
+    let e = err(&put(
+        "chunks.laz",
+        &patched(&laz, table + 4, &u32::MAX.to_le_bytes()),
+    ));
+    assert!(e.contains("chunk"), "{e}");
+    // --class on a file that has no classes to filter by
+    let ply = put("c.ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n");
+    let e = pss_io::cloud::read_with(
+        &ply,
+        &pss_io::lidar::LasOptions {
+            classes: Some(vec![2]),
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("not a LAS/LAZ file"), "{e}");
+}

@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct ConvertArgs {
-    /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz / .xyzn, optionally .gz.
+    /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz / .xyzn, optionally .gz; .las / .laz (lidar: RGB or intensity as colour, world coordinates kept in double).
     input: PathBuf,
     /// .ply (surfel or --format 3dgs), .glb / .gltf (--splats points|discs), .xyz / .xyzn (Open3D), .obj, .off; repeat for several.
     #[arg(short, long, required = true)]
@@ -13,6 +13,8 @@ pub struct ConvertArgs {
     out: OutputArgs,
     #[command(flatten)]
     backend: BackendArgs,
+    #[command(flatten)]
+    las: LasArgs,
 }
 
 /// Converts between point formats. Normals the input lacks are estimated by
@@ -30,7 +32,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
         plan.output("-o", o, &outputs::POINTS)?;
     }
     plan.check()?;
-    let cloud = read_cloud(&a.input)?;
+    let cloud = read_cloud_with(&a.input, &a.las)?;
     check_cloud_memory(&a.input, &cloud)?;
     let needs_normals = cloud
         .nrm
@@ -86,7 +88,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     }
     pss::color::apply(&mut pts, color_by, colormap, None, 1.0);
     for o in &a.output {
-        write_points(o, &pts, &a.out)?;
+        write_points(o, &pts, &a.out, cloud.origin)?;
     }
     crate::info!(
         "wrote {n} points to {}{}",

@@ -5,7 +5,8 @@ use super::*;
 #[derive(Args)]
 pub struct MeshArgs {
     /// A volume (extracted first, with the extraction's flags) or a point
-    /// cloud (projected onto its PSS first).
+    /// cloud (projected onto its PSS first; .las / .laz: vertices in its
+    /// world coordinates, double in PLY and OBJ, the glTF node translated).
     input: PathBuf,
     /// Output mesh: .glb, .gltf, .ply or .obj; repeat for several.
     #[arg(short, long, required = true)]
@@ -43,6 +44,8 @@ pub struct MeshArgs {
     backend: BackendArgs,
     #[command(flatten)]
     raw: RawArgs,
+    #[command(flatten)]
+    las: LasArgs,
 }
 
 #[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
@@ -62,7 +65,9 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
     }
     plan.check()?;
     let volume = is_volume_name(&a.input, &a.raw);
-    if !volume {
+    if volume {
+        a.las.refuse_for_volume(&a.input)?;
+    } else {
         let p = &a.pss;
         let given = [
             ("--iso", p.iso.is_some()),
@@ -86,6 +91,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
         }
     }
     let t = Instant::now();
+    let mut origin = [0.0; 3];
     let m = if a.marching_cubes {
         if !volume {
             return Err(user(format!(
@@ -129,7 +135,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                     m.pos.len()
                 );
             }
-            return finish_mesh(&a, &m, t, None);
+            return finish_mesh(&a, &m, t, None, [0.0; 3]);
         }
         if !(a.cell.is_finite() && a.cell >= 0.1 && a.cell <= 16.0) {
             return Err(user(format!(
@@ -149,7 +155,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             ));
         }
         if a.mesher == Mesher::Implicit {
-            let cloud = read_cloud(&a.input)?;
+            let cloud = read_cloud_with(&a.input, &a.las)?;
             check_cloud_memory(&a.input, &cloud)?;
             let opts = pss::meshing::ImplicitOptions {
                 h: a.pss.h,
@@ -190,10 +196,11 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                     m.pos.len()
                 );
             }
-            return finish_mesh(&a, &m, t, serde_json::to_value(&st).ok());
+            return finish_mesh(&a, &m, t, serde_json::to_value(&st).ok(), cloud.origin);
         }
+        let cloud = read_cloud_with(&a.input, &a.las)?;
+        origin = cloud.origin;
         let pts = {
-            let cloud = read_cloud(&a.input)?;
             check_cloud_memory(&a.input, &cloud)?;
             let opts = pss::project::ProjectOptions {
                 h: a.pss.h,
@@ -201,9 +208,11 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 iterations: 2,
                 ..Default::default()
             };
-            pss::project::project(&cloud, &opts, &backend, &|_, _, _| {})
+            let pts = pss::project::project(&cloud, &opts, &backend, &|_, _, _| {})
                 .map_err(blame(&a.input, "meshing"))?
-                .points
+                .points;
+            drop(cloud);
+            pts
         };
         pss::meshing::mesh_points(&pts).ok_or_else(|| {
             user(format!(
@@ -212,7 +221,7 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
             ))
         })?
     };
-    finish_mesh(&a, &m, t, None)
+    finish_mesh(&a, &m, t, None, origin)
 }
 
 /// Writes the mesh to every output and reports its quality.
@@ -221,11 +230,12 @@ fn finish_mesh(
     m: &pss_core::mesh::Mesh,
     t: Instant,
     mesher: Option<serde_json::Value>,
+    origin: [f64; 3],
 ) -> Result<()> {
     let mesh_s = t.elapsed().as_secs_f64();
     let q = m.quality();
     for o in &a.output {
-        pss_io::meshio::write_mesh(o, m)?;
+        pss_io::meshio::write_mesh_at(o, m, origin)?;
     }
     let r = q.edges;
     write_stats(

@@ -546,12 +546,24 @@ impl OutputArgs {
     }
 }
 
-/// Writes points by extension (and the output flags).
-pub fn write_points(path: &Path, pts: &pss_core::PointSet, out: &OutputArgs) -> Result<()> {
-    if let Some(r) = pss_io::text::write(path, pts) {
-        return Ok(r?);
+/// Writes points by extension (and the output flags), relative to `origin`
+/// (a LAS cloud's; zero for every other input): see
+/// `pss_io::sink::open_at`. A 3DGS PLY keeps the relative positions, which
+/// is said on stderr.
+pub fn write_points(
+    path: &Path,
+    pts: &pss_core::PointSet,
+    out: &OutputArgs,
+    origin: [f64; 3],
+) -> Result<()> {
+    if pss_io::sink::re_centres(path, out.format(), origin) {
+        crate::note!(
+            "pss: {}: 3DGS positions are relative to the cloud's origin {:?} (named in the PLY's comment; splat viewers take float x y z)",
+            path.display(),
+            origin
+        );
     }
-    let mut sink = pss_io::sink::open(path, out.format())?;
+    let mut sink = pss_io::sink::open_at(path, out.format(), origin)?;
     sink.push(pts)?;
     sink.finish()?;
     Ok(())
@@ -589,9 +601,38 @@ fn blame<'a, E: Blame>(
     }
 }
 
-/// Reads a point cloud, telling how many NaN points were dropped.
-fn read_cloud(path: &Path) -> Result<pss_core::Cloud> {
-    let cloud = pss_io::cloud::read(path)?;
+/// `--class`, for the commands that read point clouds.
+#[derive(Args, Clone, Debug, Default)]
+pub struct LasArgs {
+    /// LAS/LAZ: keep only the points of these ASPRS classes, e.g. `--class
+    /// 2,6` (2 ground, 3-5 vegetation, 6 building, 9 water; 1 unclassified).
+    #[arg(long, value_delimiter = ',', value_name = "C,C,..")]
+    class: Option<Vec<u8>>,
+}
+
+impl LasArgs {
+    fn options(&self) -> pss_io::lidar::LasOptions {
+        pss_io::lidar::LasOptions {
+            classes: self.class.clone(),
+        }
+    }
+
+    /// Refuses `--class` for a volume input.
+    fn refuse_for_volume(&self, input: &Path) -> Result<()> {
+        if self.class.is_some() {
+            return Err(user(format!(
+                "{}: --class keeps LAS/LAZ points by class; this is read as a volume",
+                input.display()
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Reads a point cloud (LAS/LAZ through `las`' options), telling how many
+/// NaN points were dropped.
+fn read_cloud_with(path: &Path, las: &LasArgs) -> Result<pss_core::Cloud> {
+    let cloud = pss_io::cloud::read_with(path, &las.options())?;
     if cloud.dropped_nan > 0 {
         crate::note!(
             "pss: {}: {} points with NaN or Inf (non-finite) coordinates dropped",
@@ -703,7 +744,7 @@ fn progress_bar() -> ProgressBar {
 /// `.tif`, `.tiff`, `.dcm`, `.raw`, each optionally `.gz`), a folder (a DICOM
 /// series or TIFF slices), a file with the DICOM magic (DICOM files often
 /// have no extension), or a raw name with dims and type (`x_16x16x16_uint8.bin`); cloud
-/// extensions (`.ply`, `.off`, `.obj`, `.xyz`, `.pts`, `.txt`) are clouds.
+/// extensions (`.ply`, `.off`, `.obj`, `.xyz`, `.pts`, `.txt`, `.las`, `.laz`) are clouds.
 pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
     let lower = p
         .file_name()
@@ -722,8 +763,10 @@ pub fn is_volume_name(p: &Path, raw: &RawArgs) -> bool {
     {
         return true;
     }
-    let cloud = [".ply", ".off", ".obj", ".xyz", ".xyzn", ".pts", ".txt"]
-        .iter()
-        .any(|e| base.ends_with(e));
+    let cloud = [
+        ".ply", ".off", ".obj", ".xyz", ".xyzn", ".pts", ".txt", ".las", ".laz",
+    ]
+    .iter()
+    .any(|e| base.ends_with(e));
     !cloud && matches!(pss_io::raw::from_name(p), (Some(_), Some(_)))
 }

@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct ProjectArgs {
-    /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz.
+    /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz; .las / .laz (lidar; outputs in its world coordinates).
     input: PathBuf,
     /// Output points: .ply, .glb or .gltf, or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]
@@ -29,13 +29,15 @@ pub struct ProjectArgs {
     side: SideArgs,
     #[command(flatten)]
     out: OutputArgs,
+    #[command(flatten)]
+    las: LasArgs,
 }
 
 pub fn project(a: ProjectArgs) -> Result<()> {
     plan_points(&a.input, &a.output, &a.side, &a.out)?;
     let t = Instant::now();
     let (backend, cloud) = a.backend.open_while(|| {
-        let cloud = read_cloud(&a.input)?;
+        let cloud = read_cloud_with(&a.input, &a.las)?;
         check_cloud_memory(&a.input, &cloud)?;
         Ok(cloud)
     })?;
@@ -65,7 +67,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     stats.seconds.read = read_s;
     let t = Instant::now();
     for o in &a.output {
-        write_points(o, &result.points, &a.out)?;
+        write_points(o, &result.points, &a.out, cloud.origin)?;
     }
     stats.seconds.write = t.elapsed().as_secs_f64();
     if let Some(p) = &a.side.preview {

@@ -22,7 +22,7 @@ fn parse_size(s: &str) -> Result<[u32; 2], String> {
 
 #[derive(Args)]
 pub struct RenderArgs {
-    /// Point cloud (.ply, .off, .obj, .xyz, optionally .gz).
+    /// Point cloud (.ply, .off, .obj, .xyz, optionally .gz; .las / .laz lidar), or a volume with --iso.
     input: PathBuf,
     /// Output image (.png).
     #[arg(short, long)]
@@ -32,11 +32,11 @@ pub struct RenderArgs {
     size: [u32; 2],
     /// Camera position (world units) [default: framing the object along the
     /// thinnest axis of its box, 20 degrees above].
-    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
-    eye: Option<[f32; 3]>,
+    #[arg(long, value_parser = parse3::<f64>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    eye: Option<[f64; 3]>,
     /// The point the camera looks at [default: the centre of the object's box].
-    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
-    target: Option<[f32; 3]>,
+    #[arg(long, value_parser = parse3::<f64>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    target: Option<[f64; 3]>,
     /// The camera's up direction [default: +Z, or +Y when the view runs along Z].
     #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
     up: Option<[f32; 3]>,
@@ -53,11 +53,14 @@ pub struct RenderArgs {
     #[arg(long)]
     shadows: bool,
     /// Point light position [default: above and left of the camera].
-    #[arg(long, value_parser = parse3::<f32>, allow_hyphen_values = true, value_name = "X,Y,Z")]
-    light: Option<[f32; 3]>,
-    /// Write the primary hits as PLY: x y z nx ny nz px py.
+    #[arg(long, value_parser = parse3::<f64>, allow_hyphen_values = true, value_name = "X,Y,Z")]
+    light: Option<[f64; 3]>,
+    /// Write the primary hits as PLY: x y z nx ny nz px py (x y z double
+    /// for a LAS cloud, in its world coordinates).
     #[arg(long, value_name = "HITS.ply")]
     hits: Option<PathBuf>,
+    #[command(flatten)]
+    las: LasArgs,
     /// Smoothing length h: clouds in world units [default: 2.5x the mean
     /// sample spacing]; volumes in voxels [default: 2].
     #[arg(long)]
@@ -105,6 +108,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
     pss_io::check_memory(&format!("a {}x{} image", a.size[0], a.size[1]), pixels * 44)
         .map_err(|e| user(format!("--size: {e}")))?;
     if is_volume_name(&a.input, &a.raw) {
+        a.las.refuse_for_volume(&a.input)?;
         return render_volume(a);
     }
     if let Some(flag) = a.iso.map(|_| "--iso").or(a.raw.volume_flag()) {
@@ -114,7 +118,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
         )));
     }
     let (backend, cloud) = a.backend.open_while(|| {
-        let cloud = read_cloud(&a.input)?;
+        let cloud = read_cloud_with(&a.input, &a.las)?;
         check_cloud_memory(&a.input, &cloud)?;
         Ok(cloud)
     })?;
@@ -127,7 +131,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
     let mut prep =
         pss::render::prepare(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
-    apply_camera(&a, &mut view)?;
+    apply_camera(&a, &mut view, cloud.origin)?;
     // float32 rays from an eye this far (in the kernels' units, from the
     // cloud's centre) cannot resolve h: refused, not rendered as a blank image
     let k = view.to_kernel(&prep.norm);
@@ -168,29 +172,34 @@ pub fn render(a: RenderArgs) -> Result<()> {
     pb.finish_and_clear();
     let mut stats = prep.stats.clone();
     stats.input = a.input.display().to_string();
-    finish_render(&a, &frame, &stats)
+    finish_render(&a, &frame, &stats, cloud.origin)
 }
 
 /// Sets the camera flags on `view` and refuses a camera that sees nothing:
-/// non-finite numbers, eye at the target, up zero or along the view.
-fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) -> Result<()> {
+/// non-finite numbers, eye at the target, up zero or along the view. The
+/// flags are world coordinates; `view` is relative to the cloud's `origin`
+/// (a LAS cloud's centre), subtracted in f64.
+fn apply_camera(a: &RenderArgs, view: &mut pss::render::View, origin: [f64; 3]) -> Result<()> {
+    let rel = |v: [f64; 3]| [0, 1, 2].map(|k| (v[k] - origin[k]) as f32);
+    let up = a.up.map(|u| u.map(|x| x as f64));
     for (flag, v) in [
         ("--eye", a.eye),
         ("--target", a.target),
-        ("--up", a.up),
+        ("--up", up),
         ("--light", a.light),
     ] {
         if let Some(v) = v {
-            if !v.iter().all(|x| x.is_finite()) {
+            if !rel(v).iter().all(|x| x.is_finite()) {
+                let v = v.map(|x| x as f32);
                 return Err(user(format!("{flag} {v:?} must be finite")));
             }
         }
     }
     if let Some(e) = a.eye {
-        view.eye = e;
+        view.eye = rel(e);
     }
     if let Some(t) = a.target {
-        view.target = t;
+        view.target = rel(t);
     }
     if let Some(u) = a.up {
         view.up = u;
@@ -206,7 +215,7 @@ fn apply_camera(a: &RenderArgs, view: &mut pss::render::View) -> Result<()> {
         };
     }
     match a.light {
-        Some(l) => view.light = l,
+        Some(l) => view.light = rel(l),
         // the default light follows the camera the user chose: above and to
         // the left of the eye, as the default view has it
         None if a.eye.is_some() || a.target.is_some() || a.up.is_some() => {
@@ -308,20 +317,21 @@ fn render_volume(a: RenderArgs) -> Result<()> {
         })
         .collect();
     let mut view = pss::render::frame_box(&corners, a.size[0], a.size[1], a.fov);
-    apply_camera(&a, &mut view)?;
+    apply_camera(&a, &mut view, [0.0; 3])?;
     let pb = progress_bar();
     let progress = report_to(&pb);
     let (frame, mut stats) = pss::render::raycast_volume(&vol, &opts, &view, &backend, &progress)
         .map_err(blame(&a.input, "ray casting"))?;
     pb.finish_and_clear();
     stats.input = a.input.display().to_string();
-    finish_render(&a, &frame, &stats)
+    finish_render(&a, &frame, &stats, [0.0; 3])
 }
 
 fn finish_render(
     a: &RenderArgs,
     frame: &pss::render::Frame,
     stats: &pss::render::RenderStats,
+    origin: [f64; 3],
 ) -> Result<()> {
     if stats.hits == 0 {
         // an empty image is a result, but rarely the one wanted
@@ -347,7 +357,7 @@ fn finish_render(
                 )
             })
             .collect();
-        pss_io::ply::write_hits(h, &hits)?;
+        pss_io::ply::write_hits_at(h, &hits, origin)?;
     }
     write_stats(a.stats.as_deref(), &stats)?;
     crate::info!(

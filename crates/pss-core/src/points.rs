@@ -55,10 +55,20 @@ impl PointSet {
 
 /// A point cloud as read from a file: positions, and normals and colours
 /// when the file has them. World units, f32 (12 bytes per point, 24 with
-/// normals, 27 with colours).
+/// normals, 27 with colours), relative to `origin`.
 #[derive(Clone, Debug, Default)]
 pub struct Cloud {
+    /// Positions relative to [`Self::origin`]: the world position of point
+    /// i is `origin + pos[i]`, added in f64.
     pub pos: Vec<[f32; 3]>,
+    /// Where the positions are measured from, in world units (f64): zero for
+    /// the text and PLY readers, which give world positions as stored; the
+    /// LAS/LAZ reader's box centre rounded to the file's scale, so lidar
+    /// coordinates (UTM, ~1e6 m) keep their millimetres in f32. Every
+    /// library function that takes a cloud works, and answers, in the
+    /// relative frame; a caller that writes points adds the origin back
+    /// (`pss_io::sink::open_at`, `pss_io::meshio::write_mesh_at`).
+    pub origin: [f64; 3],
     pub nrm: Option<Vec<[f32; 3]>>,
     pub color: Option<Vec<[u8; 3]>>,
     /// Splat radii, when the file has them (a surfel PLY's `radius`).

@@ -2,7 +2,8 @@
 //! optional `nx ny nz` and `red green blue`; other elements such as faces are
 //! ignored, so a mesh's vertices are a cloud), OFF, OBJ (`v` lines) and XYZ
 //! (3, 6 or 9 columns, see below), each optionally gzip-compressed (`.gz`,
-//! detected by its magic bytes). Points with a non-finite coordinate (NaN or
+//! detected by its magic bytes); LAS and LAZ (`.las`, `.laz` or the `LASF`
+//! magic: [`crate::lidar`], positions relative to the cloud's `origin`). Points with a non-finite coordinate (NaN or
 //! Inf) are dropped and counted.
 //!
 //! XYZ columns (space- or comma-separated, `#` and `//` comment lines; every
@@ -19,8 +20,10 @@
 //! properties are skipped at once); list counts must have an integer type
 //! and be non-negative.
 
+use crate::lidar::LasOptions;
 use crate::{available_memory, InputError, Source};
 use pss_core::Cloud;
+use std::borrow::Cow;
 use std::path::Path;
 
 /// The longest PLY header searched for `end_header`.
@@ -29,17 +32,21 @@ const MAX_PLY_HEADER: usize = 1 << 20;
 /// Reads a cloud, choosing the format by the name (without `.gz`). Only
 /// regular files are read, and only when they fit in the available memory.
 pub fn read(path: &Path) -> Result<Cloud, InputError> {
-    with_file(path, |raw| read_bytes(path, raw))
+    read_with(path, &LasOptions::default())
 }
 
-/// `f` of the file's bytes, when it is a regular file that fits in the
-/// available memory.
-fn with_file<T>(
-    path: &Path,
-    f: impl FnOnce(&[u8]) -> Result<T, InputError>,
-) -> Result<T, InputError> {
+/// [`read`] with what to keep of a LAS/LAZ file (its classes); options
+/// other than the default are refused for other formats.
+pub fn read_with(path: &Path, opts: &LasOptions) -> Result<Cloud, InputError> {
     let mut src = Source::open(path)?;
-    let len = src.len();
+    check_fits(path, src.len())?;
+    let len = src.len() as usize;
+    let raw = src.read_at(path, 0, len)?.into_owned();
+    from_bytes(path, Cow::Owned(raw), opts)
+}
+
+/// Refuses a file larger than the available memory.
+fn check_fits(path: &Path, len: u64) -> Result<(), InputError> {
     if let Some(avail) = available_memory() {
         if len > avail {
             return Err(InputError::new(
@@ -52,6 +59,18 @@ fn with_file<T>(
             ));
         }
     }
+    Ok(())
+}
+
+/// `f` of the file's bytes, when it is a regular file that fits in the
+/// available memory.
+fn with_file<T>(
+    path: &Path,
+    f: impl FnOnce(&[u8]) -> Result<T, InputError>,
+) -> Result<T, InputError> {
+    let mut src = Source::open(path)?;
+    let len = src.len();
+    check_fits(path, len)?;
     let raw = src.read_at(path, 0, len as usize)?;
     f(&raw)
 }
@@ -59,10 +78,17 @@ fn with_file<T>(
 /// [`read`] from bytes in memory; `path` names them in messages and its
 /// name (without `.gz`) chooses the format.
 pub fn read_bytes(path: &Path, raw: &[u8]) -> Result<Cloud, InputError> {
-    let inflated;
-    let bytes: &[u8] = if raw.starts_with(&[0x1f, 0x8b]) {
-        inflated = inflate(path, raw)?;
-        &inflated
+    from_bytes(path, Cow::Borrowed(raw), &LasOptions::default())
+}
+
+/// [`read_bytes`] with [`read_with`]'s options.
+pub fn read_bytes_with(path: &Path, raw: &[u8], opts: &LasOptions) -> Result<Cloud, InputError> {
+    from_bytes(path, Cow::Borrowed(raw), opts)
+}
+
+fn from_bytes(path: &Path, raw: Cow<[u8]>, opts: &LasOptions) -> Result<Cloud, InputError> {
+    let bytes: Cow<[u8]> = if raw.starts_with(&[0x1f, 0x8b]) {
+        Cow::Owned(inflate(path, &raw)?)
     } else {
         raw
     };
@@ -71,6 +97,21 @@ pub fn read_bytes(path: &Path, raw: &[u8]) -> Result<Cloud, InputError> {
         .map(|n| n.to_string_lossy().to_lowercase())
         .unwrap_or_default();
     let name = name.strip_suffix(".gz").unwrap_or(&name);
+    if crate::lidar::is_las(name, &bytes) {
+        let cloud = crate::lidar::read(path, bytes.into_owned(), opts)?;
+        return if cloud.is_empty() {
+            Err(InputError::new(path, "no points"))
+        } else {
+            Ok(cloud)
+        };
+    }
+    if opts.classes.is_some() {
+        return Err(InputError::new(
+            path,
+            "--class keeps points by their LAS classification; this is not a LAS/LAZ file",
+        ));
+    }
+    let bytes: &[u8] = &bytes;
     let cloud = if name.ends_with(".ply") || bytes.starts_with(b"ply") {
         read_ply(path, bytes)?
     } else if name.ends_with(".off") {
@@ -85,7 +126,7 @@ pub fn read_bytes(path: &Path, raw: &[u8]) -> Result<Cloud, InputError> {
     } else {
         return Err(InputError::new(
             path,
-            "unknown cloud format (use .ply, .off, .obj or .xyz, optionally .gz)",
+            "unknown cloud format (use .ply, .off, .obj or .xyz, optionally .gz, or .las / .laz)",
         ));
     };
     if cloud.is_empty() {

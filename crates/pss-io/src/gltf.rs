@@ -9,7 +9,10 @@
 //!
 //! Volumes and clouds are Z-up; glTF is Y-up. The buffers keep world
 //! coordinates and the node carries a rotation of -90 degrees about X, which
-//! maps +Z to +Y, so models stand upright in Blender.
+//! maps +Z to +Y, so models stand upright in Blender. Points relative to an
+//! origin far from 0 (a LAS cloud's, [`GltfSink::at`]) keep their precision:
+//! the node's translation is the origin rounded to f32 (in the rotated
+//! frame), the buffers hold the f32 positions relative to that.
 
 use crate::atomic::write_atomic;
 use crate::sink::{PointSink, Spool};
@@ -125,6 +128,10 @@ pub struct GltfSink {
     mesh_indices: usize,
     lo: [f32; 3],
     hi: [f32; 3],
+    /// The node's translation (Z-up), the origin rounded to f32 ...
+    shift: [f32; 3],
+    /// ... and what that rounding left, added to every position.
+    rest: [f64; 3],
 }
 
 impl GltfSink {
@@ -143,7 +150,31 @@ impl GltfSink {
             mesh_indices: 0,
             lo: [f32::INFINITY; 3],
             hi: [f32::NEG_INFINITY; 3],
+            shift: [0.0; 3],
+            rest: [0.0; 3],
         })
+    }
+
+    /// Points given relative to `origin`: the node is translated to the
+    /// origin rounded to f32, and the positions are written relative to
+    /// that (the rounding's remainder added in f64, then rounded once).
+    pub fn at(mut self, origin: [f64; 3]) -> GltfSink {
+        self.shift = origin.map(|o| o as f32);
+        self.rest = [0, 1, 2].map(|a| origin[a] - self.shift[a] as f64);
+        self
+    }
+
+    /// A position as the buffer holds it.
+    fn local(&self, p: [f32; 3]) -> [f32; 3] {
+        if self.rest == [0.0; 3] {
+            p
+        } else {
+            [0, 1, 2].map(|a| (p[a] as f64 + self.rest[a]) as f32)
+        }
+    }
+
+    fn locals(&self, p: &[[f32; 3]]) -> Vec<[f32; 3]> {
+        p.iter().map(|&q| self.local(q)).collect()
     }
 
     fn grow(&mut self, p: [f32; 3]) {
@@ -180,7 +211,8 @@ impl PointSink for GltfSink {
                 })
             }
             GltfKind::Instanced => {
-                for p in &pts.pos {
+                let pos = self.locals(&pts.pos);
+                for p in &pos {
                     self.grow(*p);
                 }
                 let rot: Vec<[f32; 4]> = pts
@@ -192,17 +224,18 @@ impl PointSink for GltfSink {
                     })
                     .collect();
                 let scale: Vec<[f32; 3]> = pts.radius.iter().map(|&r| [r, r, r]).collect();
-                self.spool.append(0, bytemuck::cast_slice(&pts.pos))?;
+                self.spool.append(0, bytemuck::cast_slice(&pos))?;
                 self.spool.append(1, bytemuck::cast_slice(&rot))?;
                 self.spool.append(2, bytemuck::cast_slice(&scale))?;
                 self.spool
                     .append(3, bytemuck::cast_slice(&linear_rgba(&pts.color)))?;
             }
             GltfKind::Points => {
-                for p in &pts.pos {
+                let pos = self.locals(&pts.pos);
+                for p in &pos {
                     self.grow(*p);
                 }
-                self.spool.append(0, bytemuck::cast_slice(&pts.pos))?;
+                self.spool.append(0, bytemuck::cast_slice(&pos))?;
                 self.spool.append(1, bytemuck::cast_slice(&pts.nrm))?;
                 self.spool
                     .append(2, bytemuck::cast_slice(&linear_rgba(&pts.color)))?;
@@ -215,7 +248,7 @@ impl PointSink for GltfSink {
                 let mut col = Vec::with_capacity(pts.len() * k);
                 let mut idx: Vec<u32> = Vec::with_capacity(pts.len() * 3 * DISC_SIDES);
                 for i in 0..pts.len() {
-                    let (c, n, r) = (pts.pos[i], pts.nrm[i], pts.radius[i]);
+                    let (c, n, r) = (self.local(pts.pos[i]), pts.nrm[i], pts.radius[i]);
                     let (u, v) = pss_core::cpu::common::tangents(n);
                     let base = ((self.points + i) * k) as u32;
                     pos.push(c);
@@ -260,6 +293,7 @@ impl PointSink for GltfSink {
             spool,
             lo,
             hi,
+            shift,
             ..
         } = *self;
         let bounds = if verts > 0 {
@@ -282,7 +316,14 @@ impl PointSink for GltfSink {
             .extension()
             .map(|e| e.eq_ignore_ascii_case("glb"))
             .unwrap_or(false);
-        let root = document(kind, verts, indices, bounds, bin_uri(&path, glb));
+        let root = document(
+            kind,
+            verts,
+            indices,
+            bounds,
+            bin_uri(&path, glb),
+            translation(shift),
+        );
         emit(&path, spool, &root, bin_len, glb, copy_all)
     }
 }
@@ -307,6 +348,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
         path,
         spool,
         points: n,
+        shift,
         ..
     } = sink;
     let (disc, idx) = unit_disc();
@@ -475,6 +517,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
         mesh: Some(mesh),
         name: Some("pss instanced splats (Z-up to Y-up)".into()),
         rotation: Some(json::scene::UnitQuaternion(Z_UP_TO_Y_UP)),
+        translation: translation(shift),
         extensions: Some(json::extensions::scene::Node { others }),
         ..Default::default()
     });
@@ -574,6 +617,7 @@ fn document(
     indices: usize,
     (lo, hi): ([f32; 3], [f32; 3]),
     uri: Option<String>,
+    translation: Option<[f32; 3]>,
 ) -> json::Root {
     let attributes = attrs(kind);
     let bin_len: usize = attributes.iter().map(|a| a.elem * verts).sum::<usize>() + 4 * indices;
@@ -697,6 +741,7 @@ fn document(
         mesh: Some(mesh),
         name: Some("pss (Z-up to Y-up)".into()),
         rotation: Some(json::scene::UnitQuaternion(Z_UP_TO_Y_UP)),
+        translation,
         ..Default::default()
     });
     let scene = root.push(json::Scene {
@@ -709,6 +754,12 @@ fn document(
     root
 }
 
+/// The node's translation for a Z-up shift: glTF applies it after the
+/// rotation, so it is the shift rotated into Y-up, `(x, z, -y)`; `None` for 0.
+fn translation(shift: [f32; 3]) -> Option<[f32; 3]> {
+    (shift != [0.0; 3]).then(|| [shift[0], shift[2], -shift[1]])
+}
+
 /// Writes `.glb` (binary) or `.gltf` with a `.bin` beside it, atomically.
 pub fn write(path: &Path, pts: &PointSet, kind: GltfKind) -> Result<(), WriteError> {
     let mut s = Box::new(GltfSink::create(path, kind)?);
@@ -718,11 +769,22 @@ pub fn write(path: &Path, pts: &PointSet, kind: GltfKind) -> Result<(), WriteErr
 
 /// Writes a triangle mesh as `.glb` or `.gltf` (+ `.bin`), atomically.
 pub fn write_mesh(path: &Path, mesh: &pss_core::mesh::Mesh) -> Result<(), WriteError> {
-    let mut s = Box::new(GltfSink::create(path, GltfKind::Mesh)?);
-    for p in &mesh.pos {
+    write_mesh_at(path, mesh, [0.0; 3])
+}
+
+/// [`write_mesh`] of a mesh whose vertices are relative to `origin` (see
+/// [`GltfSink::at`]).
+pub fn write_mesh_at(
+    path: &Path,
+    mesh: &pss_core::mesh::Mesh,
+    origin: [f64; 3],
+) -> Result<(), WriteError> {
+    let mut s = Box::new(GltfSink::create(path, GltfKind::Mesh)?.at(origin));
+    let pos = s.locals(&mesh.pos);
+    for p in &pos {
         s.grow(*p);
     }
-    s.spool.append(0, bytemuck::cast_slice(&mesh.pos))?;
+    s.spool.append(0, bytemuck::cast_slice(&pos))?;
     s.spool.append(1, bytemuck::cast_slice(&mesh.nrm))?;
     s.spool.append(2, bytemuck::cast_slice(&mesh.tri))?;
     s.points = mesh.pos.len();

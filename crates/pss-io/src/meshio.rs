@@ -1,6 +1,9 @@
 //! Triangle mesh outputs by extension: `.ply` (binary little-endian, vertex
 //! `x y z nx ny nz`, face `vertex_indices`), `.obj` (`v`, `vn`, `f a//a ...`),
 //! `.glb` / `.gltf` (one indexed TRIANGLES primitive). All atomic.
+//! [`write_mesh_at`] takes vertices relative to an origin (a LAS cloud's)
+//! and writes world coordinates without losing precision: PLY `double x y
+//! z`, OBJ the f64 sums, glTF the origin as the node's translation.
 
 use crate::atomic::write_atomic;
 use crate::WriteError;
@@ -9,16 +12,24 @@ use std::io::Write;
 use std::path::Path;
 
 pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), WriteError> {
+    write_mesh_at(path, mesh, [0.0; 3])
+}
+
+/// [`write_mesh`] of vertices relative to `origin`, written at `origin + p`.
+pub fn write_mesh_at(path: &Path, mesh: &Mesh, origin: [f64; 3]) -> Result<(), WriteError> {
     let name = path.to_string_lossy().to_lowercase();
+    let world = origin != [0.0; 3];
+    let at = |p: &[f32; 3]| [0, 1, 2].map(|a| origin[a] + p[a] as f64);
     if name.ends_with(".glb") || name.ends_with(".gltf") {
-        return crate::gltf::write_mesh(path, mesh);
+        return crate::gltf::write_mesh_at(path, mesh, origin);
     }
     if name.ends_with(".ply") {
+        let ty = if world { "double" } else { "float" };
         return write_atomic(path, |w| {
             write!(
                 w,
                 "ply\nformat binary_little_endian 1.0\ncomment written by pss {}\nelement vertex {}\n\
-                 property float x\nproperty float y\nproperty float z\n\
+                 property {ty} x\nproperty {ty} y\nproperty {ty} z\n\
                  property float nx\nproperty float ny\nproperty float nz\n\
                  element face {}\nproperty list uchar int vertex_indices\nend_header\n",
                 env!("CARGO_PKG_VERSION"),
@@ -26,7 +37,16 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), WriteError> {
                 mesh.tri.len()
             )?;
             for (p, n) in mesh.pos.iter().zip(&mesh.nrm) {
-                for v in p.iter().chain(n) {
+                if world {
+                    for v in at(p) {
+                        w.write_all(&v.to_le_bytes())?;
+                    }
+                } else {
+                    for v in p {
+                        w.write_all(&v.to_le_bytes())?;
+                    }
+                }
+                for v in n {
                     w.write_all(&v.to_le_bytes())?;
                 }
             }
@@ -43,11 +63,20 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), WriteError> {
         return write_atomic(path, |w| {
             writeln!(w, "# written by pss {}", env!("CARGO_PKG_VERSION"))?;
             for (p, n) in mesh.pos.iter().zip(&mesh.nrm) {
-                writeln!(
-                    w,
-                    "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
-                    p[0], p[1], p[2], n[0], n[1], n[2]
-                )?;
+                if world {
+                    let q = at(p);
+                    writeln!(
+                        w,
+                        "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
+                        q[0], q[1], q[2], n[0], n[1], n[2]
+                    )?;
+                } else {
+                    writeln!(
+                        w,
+                        "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
+                        p[0], p[1], p[2], n[0], n[1], n[2]
+                    )?;
+                }
             }
             for t in &mesh.tri {
                 let [a, b, c] = t.map(|i| i + 1);

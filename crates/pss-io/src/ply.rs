@@ -54,7 +54,8 @@ pub fn quat_z_to(n: [f32; 3]) -> [f32; 4] {
     q.map(|x| x / l)
 }
 
-fn header(kind: PlyKind, ascii: bool, count: usize, sh_degree: u8) -> String {
+fn header(kind: PlyKind, ascii: bool, count: usize, sh_degree: u8, origin: [f64; 3]) -> String {
+    let world = origin != [0.0; 3];
     let rest: Vec<String> = (0..sh_rest(sh_degree))
         .map(|k| format!("float f_rest_{k}"))
         .collect();
@@ -94,6 +95,10 @@ fn header(kind: PlyKind, ascii: bool, count: usize, sh_degree: u8) -> String {
         ]
         .to_vec(),
     };
+    if world && kind == PlyKind::Surfel {
+        // a cloud far from 0 (LAS): world coordinates in double
+        props[..3].copy_from_slice(&["double x", "double y", "double z"]);
+    }
     if kind == PlyKind::Gaussian {
         // the rest coefficients follow f_dc, as the reference writer orders them
         let at = props.iter().position(|p| *p == "float opacity").unwrap();
@@ -110,6 +115,16 @@ fn header(kind: PlyKind, ascii: bool, count: usize, sh_degree: u8) -> String {
         },
         env!("CARGO_PKG_VERSION")
     );
+    if world && kind == PlyKind::Gaussian {
+        // splat viewers assume float x y z: positions stay relative
+        h = h.replace(
+            "element vertex",
+            &format!(
+                "comment pss origin {:?} {:?} {:?} (x y z are relative to it)\nelement vertex",
+                origin[0], origin[1], origin[2]
+            ),
+        );
+    }
     for p in &props {
         h.push_str(&format!("property {p}\n"));
     }
@@ -153,6 +168,7 @@ pub fn gaussian_record(pts: &PointSet, i: usize) -> [f32; 17] {
 /// front of them when finished, then the file is renamed into place.
 pub struct PlySink {
     spool: Spool,
+    origin: [f64; 3],
     count: usize,
     kind: PlyKind,
     ascii: bool,
@@ -173,6 +189,7 @@ impl PlySink {
     ) -> Result<PlySink, WriteError> {
         Ok(PlySink {
             spool: Spool::new(path, &["vertices"])?,
+            origin: [0.0; 3],
             count: 0,
             kind,
             ascii,
@@ -181,11 +198,52 @@ impl PlySink {
     }
 }
 
+impl PlySink {
+    /// Points given relative to `origin`: a surfel PLY holds `origin + p`
+    /// as `double x y z` when the origin is not zero; a 3DGS PLY keeps the
+    /// relative float positions and names the origin in a comment.
+    pub fn at(mut self, origin: [f64; 3]) -> PlySink {
+        self.origin = origin;
+        self
+    }
+}
+
 impl PointSink for PlySink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         let mut buf: Vec<u8> = Vec::with_capacity(pts.len() * 68);
+        let o = self.origin;
+        let world = o != [0.0; 3];
         for i in 0..pts.len() {
             match (self.kind, self.ascii) {
+                (PlyKind::Surfel, false) if world => {
+                    for a in 0..3 {
+                        buf.extend_from_slice(&(o[a] + pts.pos[i][a] as f64).to_le_bytes());
+                    }
+                    for v in pts.nrm[i].iter().chain([&pts.radius[i]]) {
+                        buf.extend_from_slice(&v.to_le_bytes());
+                    }
+                    buf.extend_from_slice(&pts.color[i]);
+                    buf.extend_from_slice(&pts.quality[i].to_le_bytes());
+                }
+                (PlyKind::Surfel, true) if world => {
+                    let (p, n, c) = (pts.pos[i], pts.nrm[i], pts.color[i]);
+                    let q = [0, 1, 2].map(|a| o[a] + p[a] as f64);
+                    let _ = writeln!(
+                        buf,
+                        "{:?} {:?} {:?} {:?} {:?} {:?} {:?} {} {} {} {:?}",
+                        q[0],
+                        q[1],
+                        q[2],
+                        n[0],
+                        n[1],
+                        n[2],
+                        pts.radius[i],
+                        c[0],
+                        c[1],
+                        c[2],
+                        pts.quality[i]
+                    );
+                }
                 (PlyKind::Surfel, false) => {
                     for v in pts.pos[i].iter().chain(&pts.nrm[i]).chain([&pts.radius[i]]) {
                         buf.extend_from_slice(&v.to_le_bytes());
@@ -237,7 +295,13 @@ impl PointSink for PlySink {
     }
 
     fn finish(self: Box<Self>) -> Result<(), WriteError> {
-        let head = header(self.kind, self.ascii, self.count, self.sh_degree);
+        let head = header(
+            self.kind,
+            self.ascii,
+            self.count,
+            self.sh_degree,
+            self.origin,
+        );
         self.spool.finish(|w, parts| {
             w.write_all(head.as_bytes())?;
             parts.copy(0, w)
@@ -255,18 +319,39 @@ pub fn write(path: &Path, pts: &PointSet) -> Result<(), WriteError> {
 /// Writes ray hits: vertex `x y z nx ny nz` (float) and the pixel `px py`
 /// (int), binary little-endian, atomically.
 pub fn write_hits(path: &Path, hits: &[([f32; 3], [f32; 3], [i32; 2])]) -> Result<(), WriteError> {
+    write_hits_at(path, hits, [0.0; 3])
+}
+
+/// [`write_hits`] of hits relative to `origin`: `double x y z` (`origin +
+/// p`) when the origin is not zero.
+pub fn write_hits_at(
+    path: &Path,
+    hits: &[([f32; 3], [f32; 3], [i32; 2])],
+    origin: [f64; 3],
+) -> Result<(), WriteError> {
+    let world = origin != [0.0; 3];
+    let ty = if world { "double" } else { "float" };
     write_atomic(path, |w| {
         write!(
             w,
             "ply\nformat binary_little_endian 1.0\ncomment ray hits written by pss {}\nelement vertex {}\n\
-             property float x\nproperty float y\nproperty float z\n\
+             property {ty} x\nproperty {ty} y\nproperty {ty} z\n\
              property float nx\nproperty float ny\nproperty float nz\n\
              property int px\nproperty int py\nend_header\n",
             env!("CARGO_PKG_VERSION"),
             hits.len()
         )?;
         for (p, n, px) in hits {
-            for v in p.iter().chain(n) {
+            if world {
+                for a in 0..3 {
+                    w.write_all(&(origin[a] + p[a] as f64).to_le_bytes())?;
+                }
+            } else {
+                for v in p {
+                    w.write_all(&v.to_le_bytes())?;
+                }
+            }
+            for v in n {
                 w.write_all(&v.to_le_bytes())?;
             }
             for v in px {

@@ -45,6 +45,24 @@ impl Default for OutputFormat {
 /// formats `.xyz`, `.obj`, `.off` (positions and normals); streams
 /// (`-`, FIFOs, character devices) not named `.glb` take PLY.
 pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, WriteError> {
+    open_at(path, format, [0.0; 3])
+}
+
+/// [`open`] for points given relative to `origin` (a LAS cloud's
+/// [`pss_core::Cloud::origin`]), which every format but one puts back in
+/// world coordinates without losing precision: surfel PLY writes `double x
+/// y z` (`origin + p` in f64) when the origin is not zero, text formats the
+/// f64 sums in their shortest round-trip form, glTF the origin as the
+/// node's translation (rounded to f32, the remainder added to the f32 local
+/// positions, so `translation + local` is the world position). The one
+/// exception is the 3DGS PLY, whose float `x y z` splat viewers assume: it
+/// stays relative, with the origin in a `comment pss origin X Y Z` line
+/// ([`re_centres`] tells the caller so).
+pub fn open_at(
+    path: &Path,
+    format: OutputFormat,
+    origin: [f64; 3],
+) -> Result<Box<dyn PointSink>, WriteError> {
     let name = path.to_string_lossy().to_lowercase();
     let stream = !matches!(
         crate::atomic::resolve(path),
@@ -55,22 +73,31 @@ pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, Wri
     // a stream (`-`, a FIFO, a character device) without a glTF or text
     // name is PLY
     if name.ends_with(".ply") || (stream && !gltf && !text) {
-        Ok(Box::new(crate::ply::PlySink::create_with_sh(
-            path,
-            format.ply,
-            format.ascii,
-            format.sh_degree,
-        )?))
+        Ok(Box::new(
+            crate::ply::PlySink::create_with_sh(path, format.ply, format.ascii, format.sh_degree)?
+                .at(origin),
+        ))
     } else if gltf {
-        Ok(Box::new(crate::gltf::GltfSink::create(path, format.gltf)?))
+        Ok(Box::new(
+            crate::gltf::GltfSink::create(path, format.gltf)?.at(origin),
+        ))
     } else if let Some(text) = crate::text::TextSink::create(path) {
-        Ok(Box::new(text?))
+        Ok(Box::new(text?.at(origin)))
     } else {
         Err(WriteError {
             path: path.to_path_buf(),
             msg: "output must end in .ply, .glb, .gltf, .xyz, .obj or .off".into(),
         })
     }
+}
+
+/// Whether [`open_at`] writes `path` relative to a non-zero `origin`
+/// instead of in world coordinates (a 3DGS PLY).
+pub fn re_centres(path: &Path, format: OutputFormat, origin: [f64; 3]) -> bool {
+    let name = path.to_string_lossy().to_lowercase();
+    origin != [0.0; 3]
+        && format.ply == crate::ply::PlyKind::Gaussian
+        && !(name.ends_with(".glb") || name.ends_with(".gltf") || crate::text::is_text(path))
 }
 
 /// Named spool files beside a target, removed when dropped.

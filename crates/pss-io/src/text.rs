@@ -46,7 +46,27 @@ fn header(w: &mut dyn Write, kind: Text, n: usize) -> std::io::Result<()> {
     }
 }
 
-fn body(w: &mut dyn Write, kind: Text, pts: &PointSet) -> std::io::Result<()> {
+fn body(w: &mut dyn Write, kind: Text, pts: &PointSet, origin: [f64; 3]) -> std::io::Result<()> {
+    if origin != [0.0; 3] {
+        // world coordinates in f64: the f32 offsets from the origin added back
+        for i in 0..pts.len() {
+            let (p, n) = (pts.pos[i], pts.nrm[i]);
+            let q = [0, 1, 2].map(|a| origin[a] + p[a] as f64);
+            match kind {
+                Text::Xyz | Text::Off => writeln!(
+                    w,
+                    "{:?} {:?} {:?} {:?} {:?} {:?}",
+                    q[0], q[1], q[2], n[0], n[1], n[2]
+                )?,
+                Text::Obj => writeln!(
+                    w,
+                    "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
+                    q[0], q[1], q[2], n[0], n[1], n[2]
+                )?,
+            }
+        }
+        return Ok(());
+    }
     for i in 0..pts.len() {
         let (p, n) = (pts.pos[i], pts.nrm[i]);
         match kind {
@@ -70,6 +90,7 @@ fn body(w: &mut dyn Write, kind: Text, pts: &PointSet) -> std::io::Result<()> {
 /// and the lines, then renames.
 pub struct TextSink {
     kind: Text,
+    origin: [f64; 3],
     spool: Spool,
     count: usize,
     buf: Vec<u8>,
@@ -81,17 +102,24 @@ impl TextSink {
         let kind = kind_of(path)?;
         Some(Spool::new(path, &["lines"]).map(|spool| TextSink {
             kind,
+            origin: [0.0; 3],
             spool,
             count: 0,
             buf: Vec::new(),
         }))
+    }
+
+    /// Points given relative to `origin` are written at `origin + p` (f64).
+    pub fn at(mut self, origin: [f64; 3]) -> TextSink {
+        self.origin = origin;
+        self
     }
 }
 
 impl PointSink for TextSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         self.buf.clear();
-        body(&mut self.buf, self.kind, pts).expect("writing to memory");
+        body(&mut self.buf, self.kind, pts, self.origin).expect("writing to memory");
         self.count += pts.len();
         self.spool.append(0, &self.buf)
     }
@@ -110,6 +138,6 @@ pub fn write(path: &Path, pts: &PointSet) -> Option<Result<(), WriteError>> {
     let kind = kind_of(path)?;
     Some(write_atomic(path, |w| {
         header(w, kind, pts.len())?;
-        body(w, kind, pts)
+        body(w, kind, pts, [0.0; 3])
     }))
 }
