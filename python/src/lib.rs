@@ -952,14 +952,7 @@ fn render_volume<'py>(
 /// empty without a platform.
 #[pyfunction]
 fn devices(py: Python<'_>) -> PyResult<Vec<String>> {
-    py.detach(|| {
-        guarded(|| {
-            Ok(pss_cl::devices()
-                .into_iter()
-                .map(|(_, _, d)| d.label())
-                .collect())
-        })
-    })
+    py.detach(|| guarded(|| Ok(pss_cl::devices().into_iter().map(|d| d.label()).collect())))
 }
 
 #[pymodule]

@@ -198,7 +198,7 @@ pub fn devices() -> Result<()> {
         );
         return crate::print_checked(&text);
     }
-    for (i, (_, _, d)) in pss_cl::devices().into_iter().enumerate() {
+    for (i, d) in pss_cl::devices().into_iter().enumerate() {
         let _ = writeln!(
             text,
             "[{i}] {} | {} | {} | {} compute units | {} MiB global, {} MiB max allocation",

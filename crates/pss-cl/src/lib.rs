@@ -7,10 +7,19 @@
 //! - [`stages`] are the host wrappers of the kernels, named after them.
 
 pub mod source;
+
+#[cfg(feature = "opencl")]
+mod cl;
+#[cfg(feature = "opencl")]
+pub use cl::{devices, probe, Runtime};
+#[cfg(feature = "opencl")]
 pub mod stages;
 
-use ocl::enums::{DeviceInfo as DI, DeviceInfoResult as DR};
-use ocl::{Context, Device, Platform, Program, Queue};
+// without the `opencl` feature: the same names, no platform ever found
+#[cfg(not(feature = "opencl"))]
+mod stub;
+#[cfg(not(feature = "opencl"))]
+pub use stub::{devices, probe, stages, Runtime};
 
 pub use source::program_source;
 
@@ -78,27 +87,6 @@ fn uid() -> String {
         .unwrap_or_else(|| "0".into())
 }
 
-/// Serialises platform and device enumeration: the ICD loader's first
-/// initialisation is not safe to race (seen with ocl-icd and PoCL).
-static ENUMERATE: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// Number of OpenCL platforms the ICD loader reports (0 when none or on
-/// error), asked once per process.
-pub fn probe() -> u32 {
-    static COUNT: std::sync::OnceLock<u32> = std::sync::OnceLock::new();
-    *COUNT.get_or_init(|| {
-        let _guard = ENUMERATE.lock().unwrap_or_else(|e| e.into_inner());
-        let mut n: cl_sys::cl_uint = 0;
-        // SAFETY: querying only the count, with a valid out pointer.
-        let rc = unsafe { cl_sys::clGetPlatformIDs(0, std::ptr::null_mut(), &mut n) };
-        if rc == cl_sys::CL_SUCCESS {
-            n
-        } else {
-            0
-        }
-    })
-}
-
 /// What `pss devices` prints about one device.
 #[derive(Clone, Debug)]
 pub struct DeviceInfo {
@@ -121,147 +109,5 @@ impl DeviceInfo {
     /// float operations in the same order there, so parity is bit for bit.
     pub fn is_pocl(&self) -> bool {
         self.platform.contains("Portable Computing Language")
-    }
-}
-
-fn ocl_err(device: &str) -> impl Fn(ocl::Error) -> ClError + '_ {
-    move |e| ClError::Ocl {
-        device: device.to_string(),
-        msg: e.to_string(),
-    }
-}
-
-fn info(platform: &Platform, device: &Device) -> DeviceInfo {
-    let text = |k: DI| device.info(k).map(|r| r.to_string()).unwrap_or_default();
-    let compute_units = match device.info(DI::MaxComputeUnits) {
-        Ok(DR::MaxComputeUnits(n)) => n,
-        _ => 0,
-    };
-    let global_mem = match device.info(DI::GlobalMemSize) {
-        Ok(DR::GlobalMemSize(n)) => n,
-        _ => 0,
-    };
-    let max_alloc = match device.info(DI::MaxMemAllocSize) {
-        Ok(DR::MaxMemAllocSize(n)) => n,
-        _ => 0,
-    };
-    DeviceInfo {
-        platform: platform.name().unwrap_or_default(),
-        name: text(DI::Name),
-        vendor: text(DI::Vendor),
-        version: text(DI::Version),
-        compute_units,
-        global_mem,
-        max_alloc,
-    }
-}
-
-/// Every device on every platform; empty when there is no platform.
-pub fn devices() -> Vec<(Platform, Device, DeviceInfo)> {
-    if probe() == 0 {
-        return Vec::new();
-    }
-    let _guard = ENUMERATE.lock().unwrap_or_else(|e| e.into_inner());
-    let platforms = match ocl::core::get_platform_ids() {
-        Ok(p) => p.into_iter().map(Platform::new).collect::<Vec<_>>(),
-        Err(_) => return Vec::new(),
-    };
-    let mut out = Vec::new();
-    for p in platforms {
-        for d in Device::list_all(p).unwrap_or_default() {
-            let i = info(&p, &d);
-            out.push((p, d, i));
-        }
-    }
-    out
-}
-
-/// One device, ready to run the kernels of `kernels-cl/`.
-pub struct Runtime {
-    pub info: DeviceInfo,
-    pub(crate) queue: Queue,
-    pub(crate) program: Program,
-}
-
-impl Runtime {
-    /// The first device whose `platform / name` contains `filter`
-    /// (case-insensitive); the first device when `filter` is `None`.
-    pub fn new(filter: Option<&str>) -> Result<Runtime, ClError> {
-        let all = devices();
-        if all.is_empty() {
-            return Err(ClError::NoPlatform);
-        }
-        let want = filter.map(|f| f.to_lowercase());
-        let (p, d, i) = all
-            .into_iter()
-            .find(|(_, _, i)| {
-                want.as_ref()
-                    .is_none_or(|f| i.label().to_lowercase().contains(f))
-            })
-            .ok_or_else(|| ClError::NoDevice(filter.unwrap_or("").to_string()))?;
-        Runtime::on(p, d, i)
-    }
-
-    /// One runtime per device found (for tests that run on every device).
-    pub fn all() -> Result<Vec<Runtime>, ClError> {
-        let all = devices();
-        if all.is_empty() {
-            return Err(ClError::NoPlatform);
-        }
-        all.into_iter()
-            .map(|(p, d, i)| Runtime::on(p, d, i))
-            .collect()
-    }
-
-    fn on(p: Platform, d: Device, info: DeviceInfo) -> Result<Runtime, ClError> {
-        let label = info.label();
-        let context = Context::builder()
-            .platform(p)
-            .devices(d)
-            .build()
-            .map_err(ocl_err(&label))?;
-        let queue = Queue::new(&context, d, None).map_err(ocl_err(&label))?;
-        let program = Program::builder()
-            .src(program_source())
-            .devices(d)
-            .cmplr_opt("-cl-std=CL1.2 -cl-kernel-arg-info")
-            .build(&context)
-            .map_err(|e| ClError::Build {
-                device: label.clone(),
-                log: e.to_string(),
-            })?;
-        Ok(Runtime {
-            info,
-            queue,
-            program,
-        })
-    }
-
-    /// Builds `src` on this device, as the kernels are built: errors carry
-    /// the compiler's log and the device's name.
-    pub fn compile(&self, src: &str) -> Result<(), ClError> {
-        let label = self.info.label();
-        let context = self.queue.context();
-        Program::builder()
-            .src(src)
-            .devices(self.queue.device())
-            .cmplr_opt("-cl-std=CL1.2 -cl-kernel-arg-info")
-            .build(&context)
-            .map(|_| ())
-            .map_err(|e| ClError::Build {
-                device: label,
-                log: e.to_string(),
-            })
-    }
-
-    pub(crate) fn err(&self) -> impl Fn(ocl::Error) -> ClError + '_ {
-        ocl_err_owned(self.info.label())
-    }
-}
-
-fn ocl_err_owned(device: String) -> impl Fn(ocl::Error) -> ClError {
-    move |e| ClError::Ocl {
-        device: device.clone(),
-        msg: e.to_string(),
     }
 }

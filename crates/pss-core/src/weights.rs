@@ -576,7 +576,7 @@ pub fn compute_slab(
     w.drain(..c0 * plane);
     // position and first normal of candidate voxel (i, j, k) (k in the
     // slab), None where the gradient vanishes
-    let candidate = |i: usize, j: usize, k: usize, idx: usize| -> Option<([f32; 4], [f32; 4])> {
+    let candidate = |i: usize, j: usize, k: usize, idx: usize| -> Option<Candidate> {
         let g = sobel_gradient_in(vol, i, j, k, sp);
         let len = norm3(g);
         if !(len > 0.0) || !len.is_finite() {
@@ -600,7 +600,8 @@ pub fn compute_slab(
     };
     // row by row: no index divided out per voxel, a row without candidates
     // costs a scan
-    let rows: Vec<(Vec<([f32; 4], [f32; 4])>, usize)> = w
+    // per row: its candidates (position, first normal) and its zero gradients
+    let rows: Vec<(Vec<Candidate>, usize)> = w
         .par_chunks(nx.max(1))
         .enumerate()
         .map(|(r, row)| {
@@ -635,6 +636,9 @@ pub fn compute_slab(
         no_crossing,
     }
 }
+
+/// A candidate voxel's position and first normal (`Weights::pos`, `Weights::nrm`).
+type Candidate = ([f32; 4], [f32; 4]);
 
 /// Zeroes the weight of each voxel of the core slices `core` whose
 /// neighbourhood (the voxels within `tau` voxel units along each axis, at

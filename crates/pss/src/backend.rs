@@ -175,3 +175,27 @@ pub fn run_pixels(
     }
     Ok((rgba, hit_p, hit_n))
 }
+
+/// Built without the `opencl` feature (`cargo test -p pss
+/// --no-default-features`): `auto` runs on the CPU reference, `opencl` is
+/// refused, and an extraction runs through.
+#[cfg(all(test, not(feature = "opencl")))]
+mod without_opencl {
+    use super::*;
+    use pss_core::synth::{Shape, Spec};
+
+    #[test]
+    fn auto_runs_on_the_cpu_and_opencl_is_refused() {
+        let (b, notice) = Backend::open(BackendChoice::Auto, None).unwrap();
+        assert_eq!(b.kind(), "cpu");
+        assert!(notice.is_some_and(|n| n.contains("no OpenCL platform")));
+        assert!(matches!(
+            Backend::open(BackendChoice::OpenCl, None),
+            Err(ClError::NoPlatform)
+        ));
+        let vol = Spec::cube(Shape::Sphere, 24).sample();
+        let x =
+            crate::extract(&vol, &crate::ExtractOptions::iso(127.5), &b, &|_, _, _| {}).unwrap();
+        assert!(x.points.len() > 500, "{} points", x.points.len());
+    }
+}
