@@ -281,3 +281,81 @@ fn implicit_mesher_meshes_far_apart_objects_at_full_resolution() {
         "{n3} vertices against 3 x {n1}"
     );
 }
+
+/// Issue 15: one cloud of two scans sampled at different densities side by
+/// side: the horse's vertices and the kitten scan scaled so that its mean
+/// spacing is sqrt(10) (10x sparser in density), 10 (100x) and 1/sqrt(10)
+/// times the horse's. Each object meshes at its own spacing: closed,
+/// manifold, consistently oriented, one component each, the Euler
+/// characteristic each has alone (horse 2, kitten 0). With one global cell
+/// and h (the horse's): at sqrt(10) the horse's genus changed (Euler 0), at
+/// 10 the kitten came out in 5,360 components (5,255 bubbles around its
+/// samples, 5,020 boundary edges), at 1/sqrt(10) and below the kitten was
+/// meshed coarser than its sampling (at 1/10: 338 faces, its handle lost).
+#[test]
+fn implicit_mesher_meshes_objects_of_different_densities_each_at_its_own_scale() {
+    use pss::meshing::{implicit_mesh, ImplicitOptions};
+    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache");
+    let read = |name: &str| {
+        let p = cache.join(name);
+        assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+        let mut c = pss_io::cloud::read(&p).unwrap();
+        c.nrm = None;
+        c
+    };
+    let (horse, kitten) = (read("horse_48485v.ply"), read("kitten_5210p_normals.xyz"));
+    let sh = pss::project::mean_spacing(&horse.pos).unwrap() as f32;
+    let sk = pss::project::mean_spacing(&kitten.pos).unwrap() as f32;
+    let (hlo, hhi) = pss::render::bounds(&horse.pos);
+    let (klo, khi) = pss::render::bounds(&kitten.pos);
+    for spacing in [10f32.sqrt(), 10.0, 10f32.sqrt().recip()] {
+        // the kitten scaled to `spacing` x the horse's mean spacing, its box
+        // to the right of the horse's with a gap of a quarter of the wider one
+        let s = spacing * sh / sk;
+        let width = (hhi[0] - hlo[0]).max(s * (khi[0] - klo[0]));
+        let split = hhi[0] + 0.125 * width;
+        let shift = [
+            hhi[0] + 0.25 * width - s * klo[0],
+            0.5 * (hlo[1] + hhi[1]) - s * 0.5 * (klo[1] + khi[1]),
+            0.5 * (hlo[2] + hhi[2]) - s * 0.5 * (klo[2] + khi[2]),
+        ];
+        let mut both = horse.clone();
+        for q in &kitten.pos {
+            both.push([0, 1, 2].map(|a| s * q[a] + shift[a]), None, None);
+        }
+        let t = std::time::Instant::now();
+        let (m, st) = implicit_mesh(
+            &both,
+            &ImplicitOptions::default(),
+            &Backend::Cpu,
+            &|_, _, _| {},
+        )
+        .unwrap();
+        let q = m.quality();
+        let at = format!(
+            "kitten at {spacing} x the horse's spacing ({:.1} s): {q:?} {st:?}",
+            t.elapsed().as_secs_f64()
+        );
+        eprintln!("{at}");
+        // each object's faces (by side of the gap) on their own
+        for (name, left, euler) in [("horse", true, 2i64), ("kitten", false, 0)] {
+            let part = pss_core::mesh::Mesh {
+                pos: m.pos.clone(),
+                nrm: m.nrm.clone(),
+                tri: m
+                    .tri
+                    .iter()
+                    .filter(|t| (m.pos[t[0] as usize][0] < split) == left)
+                    .copied()
+                    .collect(),
+            };
+            let qp = part.quality();
+            let at = format!("{name}: {qp:?}; {at}");
+            assert_eq!(qp.edges.boundary, 0, "{at}");
+            assert_eq!(qp.edges.non_manifold, 0, "{at}");
+            assert_eq!(qp.edges.inconsistent, 0, "{at}");
+            assert_eq!(qp.components, 1, "{at}");
+            assert_eq!(qp.euler, euler, "{at}");
+        }
+    }
+}

@@ -196,6 +196,29 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                     m.pos.len()
                 );
             }
+            if st.scales > 1 {
+                let s: Vec<String> = st
+                    .scale_spacings
+                    .iter()
+                    .map(|s| format!("{s:.3e}"))
+                    .collect();
+                crate::info!(
+                    "pss: {}: parts sampled at different densities meshed each at its own spacing ({} groups, mean spacings {})",
+                    a.input.display(),
+                    st.scales,
+                    s.join(", ")
+                );
+            }
+            // a warning, shown under --quiet too
+            if st.extra_components > 0 || st.density_spread >= pss::meshing::DENSITY_WARN {
+                crate::note!(
+                    "pss: {}: warning: the mesh has {} components more than the cloud has separate parts ({}), and the sampling density varies up to {:.1}x within one part: where it is much sparser than the rest, the mesh may have holes, bubbles or loose fragments; --adaptive-h grows h there, a larger --cell meshes coarser, or mesh the sparse part on its own",
+                    a.input.display(),
+                    st.extra_components,
+                    st.pieces,
+                    st.density_spread
+                );
+            }
             return finish_mesh(&a, &m, t, serde_json::to_value(&st).ok(), cloud.origin);
         }
         let cloud = read_cloud_with(&a.input, &a.las)?;

@@ -345,7 +345,10 @@ pub use crate::project::{ADAPT_FROM, MAX_H_RATIO};
 /// beyond, every sample takes the global `h`.
 pub const MAX_REGISTRATIONS: usize = 1 << 26;
 
-/// Grid vertices evaluated around each sample (cells).
+/// Grid vertices evaluated around each sample (cells; at finer cells than
+/// one mean spacing, as many spacings: a band of 4 cells of 0.25 spacing
+/// cut the zero set, 64 boundary edges on the kitten and 310 on the horse,
+/// now none).
 pub const BAND_CELLS: f32 = 4.0;
 
 /// Most grid vertices the implicit mesher allocates (1 + 4 bytes each).
@@ -385,24 +388,73 @@ pub struct ImplicitStats {
     /// face away from the piece's centre.
     pub pieces: usize,
     pub turned_pieces: usize,
+    /// Groups of pieces sampled at densities [`DENSITY_STEP`] or more apart,
+    /// each meshed on its own at its own mean spacing (1: the whole cloud at
+    /// one), and the mean spacing (world units) of each when several.
+    pub scales: usize,
+    pub scale_spacings: Vec<f64>,
+    /// Components of the mesh beyond one per piece: bubbles or fragments
+    /// the specks' rule kept (a part sampled much more sparsely than the
+    /// rest of its piece).
+    pub extra_components: usize,
+    /// The largest over the pieces (of [`MIN_SCALE_SAMPLES`] samples or
+    /// more) of the ratio of the 90th to the 10th percentile of the samples'
+    /// local spacing, by area (each sample weighted by its spacing squared):
+    /// how much the spacing varies within one piece (the horse 1.2, its
+    /// vertices thinned 10x above the median height 3).
+    pub density_spread: f64,
 }
+
+/// Pieces whose mean spacings differ by this factor or more are meshed each
+/// on its own, at its own spacing (cell, `h`, hole sizes); pieces closer in
+/// density share the cloud's.
+pub const DENSITY_STEP: f32 = 1.5;
+
+/// Fewest samples in a piece that sets a spacing of its own; smaller pieces
+/// are meshed with the group nearest to them in density.
+pub const MIN_SCALE_SAMPLES: usize = 100;
+
+/// A [`ImplicitStats::density_spread`] (of spacings: 4x in density) from
+/// which the mesher warns that one piece's density varies too much for one
+/// spacing.
+pub const DENSITY_WARN: f64 = 2.0;
 
 /// The watertight mesh of a cloud's PSS (issue 15), as MeshLab's
 /// "Marching Cubes (APSS/RIMLS)" builds one: the samples' normals are fitted
 /// (`local_fit`) and oriented consistently ([`pss_core::orient`]); on a grid
-/// of about one mean spacing, every vertex within [`BAND_CELLS`] cells of a
-/// sample gets the implicit MLS distance of the oriented samples (Kolluri
+/// of about one mean spacing, every vertex within [`BAND_CELLS`] cells (at
+/// least as many mean spacings) of a sample gets the implicit MLS distance of the oriented samples (Kolluri
 /// 2005: `sum_i w_i n_i . (p_i - x) / sum_i w_i`, Gaussian weights of width
 /// `h` within `2h`; positive inside), which, unlike a fresh local fit at a
 /// point off the surface, keeps its sign away from it; marching cubes (NaN
 /// cubes skipped) gives the closed zero set, and every mesh vertex is then
 /// projected onto the PSS (two steps of the `project` kernel or its twin on
 /// `backend`) when that moves it less than a cell.
+///
+/// Pieces of the cloud sampled at densities [`DENSITY_STEP`] or more apart
+/// (several objects scanned at different resolutions) are meshed each on its
+/// own, as if alone: the grid's cell and `h` follow each one's mean spacing
+/// (unless `h` or the radius is given). With one spacing for all, the
+/// sparse one's samples lay farther apart than the band and `h` reach
+/// (bubbles around each sample) and the dense one was meshed coarser than
+/// its sampling.
 pub fn implicit_mesh(
     cloud: &pss_core::Cloud,
     opts: &ImplicitOptions,
     backend: &crate::Backend,
     progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
+    implicit_mesh_at(cloud, opts, backend, progress, true)
+}
+
+/// [`implicit_mesh`]; `split`: pieces of different densities may be meshed
+/// each on its own ([`scale_groups`]).
+fn implicit_mesh_at(
+    cloud: &pss_core::Cloud,
+    opts: &ImplicitOptions,
+    backend: &crate::Backend,
+    progress: &dyn Fn(&str, usize, usize),
+    split: bool,
 ) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
     use crate::project::{orientation_hints, CloudSetup, ProjectError};
     let setup = CloudSetup::new(cloud, opts.h, opts.radius, 1)?;
@@ -415,35 +467,19 @@ pub fn implicit_mesh(
     let queries = |pos: &[[f32; 4]], hint: &[[f32; 4]], iterations: u32, label: &str| {
         run_queries(&setup, iterations, backend, pos, hint, label, progress)
     };
-    // 1. the samples' normals, oriented consistently
-    let at: Vec<[f32; 4]> = spos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
-    let (_, fit) = queries(&at, &hint, 1, "normals")?;
-    let nrm: Vec<[f32; 3]> = fit
-        .iter()
-        .zip(&hint)
-        .map(|(m, h)| {
-            if m[3] == 1.0 {
-                [m[0], m[1], m[2]]
-            } else {
-                [h[0], h[1], h[2]]
-            }
-        })
-        .collect();
-    progress("orient", 0, 1);
     // a point given several times counts once (merged scans repeat points:
     // the copies would fill the nearest neighbours and cut the graph apart)
-    let (spos, mut nrm) = {
+    let keep: Vec<usize> = {
         let mut seen: HashMap<[u32; 3], ()> = HashMap::new();
-        let keep: Vec<usize> = (0..spos.len())
+        (0..spos.len())
             .filter(|&i| seen.insert(spos[i].map(f32::to_bits), ()).is_none())
-            .collect();
-        let up: Vec<[f32; 3]> = keep.iter().map(|&i| spos[i]).collect();
-        let un: Vec<[f32; 3]> = keep.iter().map(|&i| nrm[i]).collect();
-        (up, un)
+            .collect()
     };
+    let spos: Vec<[f32; 3]> = keep.iter().map(|&i| spos[i]).collect();
+    let hint: Vec<[f32; 4]> = keep.iter().map(|&i| hint[i]).collect();
+    progress("orient", 0, 1);
     // the 8 nearest neighbours and the local spacing (the 8th's distance)
     let (nb, d8) = crate::project::local_spacing(&spos);
-    let flipped = pss_core::orient::orient_normals(&spos, &mut nrm, &nb);
     // stray points (the 8th neighbour ISOLATED times farther than their
     // neighbours' is) stay out of the grid's box and of the band; a sparse
     // part of the cloud, whose points all have far neighbours, does not
@@ -468,6 +504,38 @@ pub fn implicit_mesh(
         vec![1.0; spos.len()]
     };
     let strays = isolated.iter().filter(|&&x| x).count();
+    // 0. pieces sampled at different densities, each meshed on its own at
+    // its own spacing (a given h or radius holds for all: one spacing)
+    let local = local_spacings(&d8, &nb);
+    if split && opts.h.is_none() && opts.radius.is_none() {
+        let groups = scale_groups(&spos, &isolated, &local, opts.cell.max(1e-3) as f32);
+        if groups.len() > 1 {
+            let groups: Vec<Vec<usize>> = groups
+                .iter()
+                .map(|g| {
+                    let mut v: Vec<usize> = g.iter().map(|&i| order[keep[i]]).collect();
+                    v.sort_unstable();
+                    v
+                })
+                .collect();
+            return mesh_groups(cloud, &groups, strays, opts, backend, progress);
+        }
+    }
+    // 1. the samples' normals, oriented consistently
+    let at: Vec<[f32; 4]> = spos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+    let (_, fit) = queries(&at, &hint, 1, "normals")?;
+    let mut nrm: Vec<[f32; 3]> = fit
+        .iter()
+        .zip(&hint)
+        .map(|(m, h)| {
+            if m[3] == 1.0 {
+                [m[0], m[1], m[2]]
+            } else {
+                [h[0], h[1], h[2]]
+            }
+        })
+        .collect();
+    let flipped = pss_core::orient::orient_normals(&spos, &mut nrm, &nb);
     progress("orient", 1, 1);
     // 2. the grid: one mean spacing (the kernels' unit), grown to fit
     // the robust box (a few stray points far out would make the grid coarse
@@ -483,10 +551,14 @@ pub fn implicit_mesh(
     }
     let (lo, hi) = crate::render::bounds(&placed);
     let mut cell = opts.cell.max(1e-3) as f32;
-    // margin of the grid's box, in cells, beyond the band
-    let b = BAND_CELLS.ceil() as i64 + 1;
+    // the band's reach (BAND_CELLS cells, at least BAND_CELLS mean
+    // spacings) and the margin of the grid's box, in cells, beyond it
+    let band_at = |cell: f32| BAND_CELLS * cell.max(1.0);
+    let margin = |cell: f32| (band_at(cell) / cell).ceil() as i64 + 1;
     let dims_for = |cell: f32| {
-        [0, 1, 2].map(|a| (((hi[a] - lo[a]) / cell).ceil() as i64 + 2 * b + 1).max(2) as usize)
+        [0, 1, 2].map(|a| {
+            (((hi[a] - lo[a]) / cell).ceil() as i64 + 2 * margin(cell) + 1).max(2) as usize
+        })
     };
     // the samples in pieces whose bands cannot touch, each meshed on its
     // own box of the one lattice: parts of a cloud far apart (scans of
@@ -499,15 +571,15 @@ pub fn implicit_mesh(
         let pieces = band_pieces(
             &spos,
             &isolated,
-            2.0 * (BAND_CELLS * max_ratio + 2.0) * cell,
+            2.0 * (band_at(cell) * max_ratio + 2.0 * cell),
         );
-        let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
+        let origin = [0, 1, 2].map(|a| lo[a] - margin(cell) as f32 * cell);
         let boxes: Vec<([usize; 3], [usize; 3])> = if pieces.len() == 1 {
             vec![([0; 3], dims_for(cell))]
         } else {
             pieces
                 .iter()
-                .map(|m| piece_box(&spos, m, &ratio, origin, cell))
+                .map(|m| piece_box(&spos, m, &ratio, origin, cell, band_at(cell)))
                 .collect()
         };
         let largest = boxes.iter().map(|bx| bx.1.iter().product::<usize>()).max();
@@ -544,7 +616,8 @@ pub fn implicit_mesh(
             }
         }
     }
-    let origin = [0, 1, 2].map(|a| lo[a] - b as f32 * cell);
+    let origin = [0, 1, 2].map(|a| lo[a] - margin(cell) as f32 * cell);
+    let band = band_at(cell);
     let support: Vec<f32> = ratio.iter().map(|&r| 2.0 * hk * r).collect();
     let samples = SampleCells::new(&spos, &support, 2.0 * hk);
     let mut mesh = Mesh::default();
@@ -556,12 +629,13 @@ pub fn implicit_mesh(
             off,
             dims,
             cell,
+            band,
         };
         let (mut m, e, f) = piece.mesh(&spos, members, &ratio, &nrm, &samples, &support);
         if npieces > 1 {
             // a speck is small against its own piece, not against the
             // largest object of the cloud
-            piece_specks += drop_specks(&mut m, BAND_CELLS * cell);
+            piece_specks += drop_specks(&mut m, band);
         }
         evaluated += e;
         failed += f;
@@ -624,7 +698,7 @@ pub fn implicit_mesh(
     // horse's hooves, pairs of back-to-back faces), then the holes in the
     // sampling wider than the PSS reaches
     let specks = if npieces == 1 {
-        drop_specks(&mut mesh, norm.length_to_world(BAND_CELLS * cell))
+        drop_specks(&mut mesh, norm.length_to_world(band))
     } else {
         piece_specks
     };
@@ -637,6 +711,42 @@ pub fn implicit_mesh(
     } else {
         0
     };
+    // more components than pieces: bubbles or fragments kept
+    let components = {
+        let piece = mesh.vertex_pieces();
+        let roots: std::collections::HashSet<u32> =
+            mesh.tri.iter().map(|t| piece[t[0] as usize]).collect();
+        roots.len()
+    };
+    let density_spread = pieces
+        .iter()
+        .filter(|m| m.len() >= MIN_SCALE_SAMPLES)
+        .map(|m| {
+            let mut v: Vec<f32> = m
+                .iter()
+                .map(|&i| local[i])
+                .filter(|x| x.is_finite())
+                .collect();
+            v.sort_by(|a, b| a.total_cmp(b));
+            // percentiles of the area (each sample's spacing squared), not
+            // of the samples: a sparse half has few of them
+            let total: f64 = v.iter().map(|&x| (x as f64).powi(2)).sum();
+            let (mut acc, mut lo, mut hi) = (0f64, None, None);
+            for &x in &v {
+                acc += (x as f64).powi(2);
+                if lo.is_none() && acc >= 0.1 * total {
+                    lo = Some(x as f64);
+                }
+                if hi.is_none() && acc >= 0.9 * total {
+                    hi = Some(x as f64);
+                }
+            }
+            match (lo, hi) {
+                (Some(lo), Some(hi)) if lo > 0.0 => hi / lo,
+                _ => 1.0,
+            }
+        })
+        .fold(1.0, f64::max);
     let stats = ImplicitStats {
         points: cloud.len(),
         h: setup.h,
@@ -652,8 +762,239 @@ pub fn implicit_mesh(
         folds,
         pieces: npieces,
         turned_pieces: turned,
+        scales: 1,
+        scale_spacings: Vec::new(),
+        extra_components: components.saturating_sub(npieces),
+        density_spread,
     };
     Ok((mesh, stats))
+}
+
+/// Meshes each group of samples (input indices, one density each) as a
+/// cloud of its own and joins the meshes; `strays`: the samples left out
+/// of every group.
+fn mesh_groups(
+    cloud: &pss_core::Cloud,
+    groups: &[Vec<usize>],
+    strays: usize,
+    opts: &ImplicitOptions,
+    backend: &crate::Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
+    let mut mesh = Mesh::default();
+    let mut st = ImplicitStats {
+        points: cloud.len(),
+        strays,
+        scales: groups.len(),
+        ..Default::default()
+    };
+    let mut most = 0;
+    for g in groups {
+        let sub = pss_core::Cloud {
+            pos: g.iter().map(|&i| cloud.pos[i]).collect(),
+            nrm: cloud
+                .nrm
+                .as_ref()
+                .map(|n| g.iter().map(|&i| n[i]).collect()),
+            // positions stay relative to the cloud's origin
+            origin: cloud.origin,
+            ..Default::default()
+        };
+        let (m, s) = implicit_mesh_at(&sub, opts, backend, progress, false)?;
+        let base = mesh.pos.len() as u32;
+        mesh.pos.extend(m.pos);
+        mesh.nrm.extend(m.nrm);
+        mesh.tri.extend(m.tri.iter().map(|t| t.map(|v| v + base)));
+        // the largest group's h and cell stand for the mesh's
+        if g.len() > most {
+            most = g.len();
+            st.h = s.h;
+            st.cell = s.cell;
+        }
+        st.cell_spacings = st.cell_spacings.max(s.cell_spacings);
+        st.scale_spacings.push(s.cell / s.cell_spacings);
+        st.evaluated += s.evaluated;
+        st.flipped += s.flipped;
+        st.failed += s.failed;
+        st.unprojected += s.unprojected;
+        st.holes += s.holes;
+        st.specks += s.specks;
+        st.strays += s.strays;
+        st.folds += s.folds;
+        st.pieces += s.pieces;
+        st.turned_pieces += s.turned_pieces;
+        st.extra_components += s.extra_components;
+        st.density_spread = st.density_spread.max(s.density_spread);
+    }
+    Ok((mesh, st))
+}
+
+/// Each sample's local spacing: the distance to its 8th neighbour averaged
+/// over it and its neighbours (as [`crate::project::spacing_ratios`]).
+fn local_spacings(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
+    (0..d8.len())
+        .map(|i| {
+            let (mut sum, mut c) = (d8[i], 1.0f32);
+            for &j in &nb[i] {
+                if d8[j as usize].is_finite() {
+                    sum += d8[j as usize];
+                    c += 1.0;
+                }
+            }
+            sum / c
+        })
+        .collect()
+}
+
+/// The non-isolated samples in groups of one density each, for
+/// [`implicit_mesh`] to mesh each on its own; empty when the cloud is one
+/// group. Each sample takes the level `L = round(log2(local / median))` of
+/// its local spacing and the band reach `(BAND_CELLS max(cell, 1) + 2
+/// cell) 2^L` of a mesh at that spacing; samples whose reaches may touch are in one piece
+/// (union-find over cells of twice the reach per level: 26-neighbours
+/// within a level, as [`band_pieces`]; across levels, a cell's samples'
+/// box within the two reaches of a coarser cell's sample). A piece's
+/// spacing is its samples' median; pieces of [`MIN_SCALE_SAMPLES`] or more
+/// are grouped, densest first, while within [`DENSITY_STEP`] of their
+/// group's densest, and smaller pieces join the group nearest in density.
+fn scale_groups(pos: &[[f32; 3]], isolated: &[bool], local: &[f32], cell: f32) -> Vec<Vec<usize>> {
+    let placed = |i: usize| !isolated[i] && local[i].is_finite() && local[i] > 0.0;
+    let median = {
+        let mut v: Vec<f32> = (0..pos.len())
+            .filter(|&i| placed(i))
+            .map(|i| local[i])
+            .collect();
+        if v.len() < 2 * MIN_SCALE_SAMPLES {
+            return Vec::new();
+        }
+        let mid = v.len() / 2;
+        *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+    };
+    let level = |i: usize| ((local[i] / median).log2().round() as i32).clamp(-24, 24);
+    let reach = |l: i32| (BAND_CELLS * cell.max(1.0) + 2.0 * cell) * 2f32.powi(l);
+    let key = |p: [f32; 3], size: f32| p.map(|x| (x / size).floor() as i64);
+    // the occupied cells of each level, their samples and their samples' box
+    let mut ids: HashMap<(i32, [i64; 3]), usize> = HashMap::new();
+    let mut members: Vec<Vec<u32>> = Vec::new();
+    let mut boxes: Vec<([f32; 3], [f32; 3])> = Vec::new();
+    let mut cell_of = vec![usize::MAX; pos.len()];
+    for (i, &p) in pos.iter().enumerate() {
+        if !placed(i) {
+            continue;
+        }
+        let l = level(i);
+        let id = *ids.entry((l, key(p, 2.0 * reach(l)))).or_insert_with(|| {
+            members.push(Vec::new());
+            boxes.push((p, p));
+            members.len() - 1
+        });
+        members[id].push(i as u32);
+        let b = &mut boxes[id];
+        for a in 0..3 {
+            b.0[a] = b.0[a].min(p[a]);
+            b.1[a] = b.1[a].max(p[a]);
+        }
+        cell_of[i] = id;
+    }
+    let mut parent: Vec<usize> = (0..members.len()).collect();
+    fn root(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    let mut levels: Vec<i32> = ids.keys().map(|k| k.0).collect();
+    levels.sort_unstable();
+    levels.dedup();
+    for (&(l, c), &id) in &ids {
+        for d in 0..27 {
+            let o = [d % 3, d / 3 % 3, d / 9].map(|x| x as i64 - 1);
+            if let Some(&other) = ids.get(&(l, [c[0] + o[0], c[1] + o[1], c[2] + o[2]])) {
+                let (a, b) = (root(&mut parent, id), root(&mut parent, other));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+        // the coarser levels' cells within both reaches of this cell's samples
+        for &lb in levels.iter().filter(|&&lb| lb > l) {
+            let r = reach(l) + reach(lb);
+            let size = 2.0 * reach(lb);
+            let (lo, hi) = boxes[id];
+            let (klo, khi) = (key(lo.map(|x| x - r), size), key(hi.map(|x| x + r), size));
+            for z in klo[2]..=khi[2] {
+                for y in klo[1]..=khi[1] {
+                    for x in klo[0]..=khi[0] {
+                        let Some(&other) = ids.get(&(lb, [x, y, z])) else {
+                            continue;
+                        };
+                        if root(&mut parent, id) == root(&mut parent, other) {
+                            continue;
+                        }
+                        let near = members[other].iter().any(|&j| {
+                            let q = pos[j as usize];
+                            let d2: f32 = (0..3)
+                                .map(|a| (q[a] - q[a].clamp(lo[a], hi[a])).powi(2))
+                                .sum();
+                            d2 < r * r
+                        });
+                        if near {
+                            let (a, b) = (root(&mut parent, id), root(&mut parent, other));
+                            parent[a.max(b)] = a.min(b);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // the pieces, in order of their first sample, and their spacings
+    let mut piece_of: HashMap<usize, usize> = HashMap::new();
+    let mut pieces: Vec<Vec<usize>> = Vec::new();
+    for i in 0..pos.len() {
+        if cell_of[i] == usize::MAX {
+            continue;
+        }
+        let r = root(&mut parent, cell_of[i]);
+        let n = pieces.len();
+        let k = *piece_of.entry(r).or_insert(n);
+        if k == n {
+            pieces.push(Vec::new());
+        }
+        pieces[k].push(i);
+    }
+    let spacing: Vec<f32> = pieces
+        .iter()
+        .map(|m| {
+            let mut v: Vec<f32> = m.iter().map(|&i| local[i]).collect();
+            let mid = v.len() / 2;
+            *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+        })
+        .collect();
+    let mut big: Vec<usize> = (0..pieces.len())
+        .filter(|&p| pieces[p].len() >= MIN_SCALE_SAMPLES)
+        .collect();
+    big.sort_by(|&a, &b| spacing[a].total_cmp(&spacing[b]).then(a.cmp(&b)));
+    // (the densest piece's spacing, the pieces)
+    let mut groups: Vec<(f32, Vec<usize>)> = Vec::new();
+    for p in big {
+        match groups.last_mut() {
+            Some((s0, g)) if spacing[p] < DENSITY_STEP * *s0 => g.push(p),
+            _ => groups.push((spacing[p], vec![p])),
+        }
+    }
+    if groups.len() < 2 {
+        return Vec::new();
+    }
+    for p in (0..pieces.len()).filter(|&p| pieces[p].len() < MIN_SCALE_SAMPLES) {
+        let off = |g: &(f32, Vec<usize>)| (spacing[p] / g.0).ln().abs();
+        let g = (0..groups.len())
+            .min_by(|&a, &b| off(&groups[a]).total_cmp(&off(&groups[b])))
+            .unwrap();
+        groups[g].1.push(p);
+    }
+    groups
+        .into_iter()
+        .map(|(_, g)| g.iter().flat_map(|&p| pieces[p].iter().copied()).collect())
+        .collect()
 }
 
 /// `--adaptive-h`: each sample's smoothing length over the global `h`
@@ -765,10 +1106,11 @@ fn piece_box(
     ratio: &[f32],
     origin: [f32; 3],
     cell: f32,
+    band: f32,
 ) -> ([usize; 3], [usize; 3]) {
     let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
     for &s in members {
-        let reach = BAND_CELLS * cell * ratio[s];
+        let reach = band * ratio[s];
         for a in 0..3 {
             lo[a] = lo[a].min(((pos[s][a] - reach - origin[a]) / cell).floor() as i64 - 1);
             hi[a] = hi[a].max(((pos[s][a] + reach - origin[a]) / cell).ceil() as i64 + 1);
@@ -788,6 +1130,8 @@ struct PieceGrid {
     off: [usize; 3],
     dims: [usize; 3],
     cell: f32,
+    /// The band's reach around a sample of ratio 1.
+    band: f32,
 }
 
 impl PieceGrid {
@@ -809,6 +1153,7 @@ impl PieceGrid {
             off,
             dims,
             cell,
+            band,
         } = *self;
         let index = |i: usize, j: usize, k: usize| (k * dims[1] + j) * dims[0] + i;
         // the vertices within the band of some sample
@@ -816,7 +1161,7 @@ impl PieceGrid {
         for &s in members {
             let p = spos[s];
             let c = [0, 1, 2].map(|a| ((p[a] - origin[a]) / cell).round() as i64 - off[a] as i64);
-            let reach = BAND_CELLS * cell * ratio[s];
+            let reach = band * ratio[s];
             let r = (reach / cell).ceil() as i64;
             for k in (c[2] - r).max(0)..=(c[2] + r).min(dims[2] as i64 - 1) {
                 for j in (c[1] - r).max(0)..=(c[1] + r).min(dims[1] as i64 - 1) {
