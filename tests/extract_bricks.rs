@@ -164,3 +164,68 @@ fn mni_brain_bricks_are_bit_identical() {
         assert!(same, "on {dev}: the packed volume's points differ");
     }
 }
+
+/// A placed slab (`pss_core::Placed`: the slices from `first` on, those
+/// below absent, as a distributed task holds them) extracts in the whole's
+/// frame: with all the slices its candidates read, the whole's points bit
+/// for bit; cut through the surface, the whole's points from its first
+/// slice plus a halo up. It never holds the absent slices.
+#[test]
+fn a_placed_slab_gives_the_wholes_points() {
+    let vol = Spec {
+        dims: [64, 64, 96],
+        ..Spec::cube(Shape::Sphere, 64)
+    }
+    .sample();
+    let plane = 64 * 64;
+    let refined = ExtractOptions {
+        refine: Some(pss::extract::RefineOptions {
+            h: Some(1.5),
+            iters: pss::extract::REFINE_ITERS,
+        }),
+        ..ExtractOptions::iso(127.5)
+    };
+    let corrected = ExtractOptions::iso(127.5);
+    let mut backends = vec![Backend::Cpu];
+    backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
+    let bits = |p: &[f32; 3]| p.map(f32::to_bits);
+    for backend in backends {
+        let dev = backend.device();
+        // all the slices the candidates read, and a cut through the sphere
+        // (z 28.6 .. 66.4) with the corrector's halo: the weights' 3 slices,
+        // the stages' reach 2 rho + b (10) and the farthest a point moves
+        // from its candidate, rho + b (6), as pss.dask.halo_slices counts
+        // them, and 2
+        for (first, from, opts) in [(6, 0.0f32, &refined), (34, 34.0 + 21.0, &corrected)] {
+            let whole = extract(&vol, opts, &backend, &|_, _, _| {}).unwrap();
+            let placed = pss_core::Placed {
+                vol: pss_core::VolumeSource::slab(&vol, first, 96).into_owned(),
+                first,
+                origin: vol.origin,
+            };
+            assert_eq!(
+                pss_core::VolumeSource::resident_bytes(&placed),
+                4 * ((96 - first) * plane) as u64
+            );
+            let got = extract(&placed, opts, &backend, &|_, _, _| {}).unwrap();
+            let keep = |x: &pss::Extraction| -> Vec<([u32; 3], [u32; 3])> {
+                (0..x.points.len())
+                    .filter(|&i| x.points.pos[i][2] >= from)
+                    .map(|i| (bits(&x.points.pos[i]), bits(&x.points.nrm[i])))
+                    .collect()
+            };
+            let (a, b) = (keep(&whole), keep(&got));
+            assert!(
+                a.len() > 300,
+                "{dev} first {first}: {} points kept",
+                a.len()
+            );
+            assert!(
+                a == b,
+                "{dev}: slab from slice {first}: {} points of the whole above z {from}, {} of the slab, not the same bits",
+                a.len(),
+                b.len()
+            );
+        }
+    }
+}

@@ -31,7 +31,7 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
             gradient=False, threshold=None, stage=None, h=None, radius=None,
             band="distance", k=None, tau=None, a1=0.5, iters=None, corr_iters=None,
             refine_h=None, refine_iters=None, world=False, max_memory=None,
-            progress=None, backend="auto", device=None):
+            progress=None, backend="auto", device=None, first_slice=0):
     """The point set surface of a volume, as ``pss extract`` computes it.
 
     Parameters
@@ -58,6 +58,12 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
         runs the extraction; an exception it raises is raised when the
         extraction ends.
     backend, device : see the module's doc.
+    first_slice : int
+        ``volume`` is the slices from ``first_slice`` on of a larger volume
+        whose origin is ``origin`` (a z slab of it, as :mod:`pss.dask` hands
+        each task): pss extracts in the whole's frame, the slices below
+        absent (neither stored nor read), so the slab's points are the
+        whole's, bit for bit, for the candidates its halo covers.
 
     Returns
     -------
@@ -69,7 +75,8 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     """
     return _pss.extract(_np.asarray(volume), tuple(spacing), tuple(origin), iso, gradient,
                         threshold, stage, h, radius, band, k, tau, a1, iters, corr_iters,
-                        refine_h, refine_iters, world, max_memory, progress, backend, device)
+                        refine_h, refine_iters, world, max_memory, progress, backend, device,
+                        int(first_slice))
 
 
 def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="little",

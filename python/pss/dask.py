@@ -12,9 +12,10 @@ How a slab gives exactly the whole's points
 -------------------------------------------
 The kernels compute in voxel coordinates relative to the volume's slice 0,
 so a slab extracted with its own origin gives points a few ulps off. A task
-therefore hands pss its slab at its place in the whole volume: the slices
-below the slab are NaN (missing: no candidates, nothing read), the slices
-above the slab's top are left out. Around its core ``[z0, z1)`` a slab holds
+therefore hands pss its slab at its place in the whole volume
+(``pss.extract(..., first_slice=lo)``, ``pss_core::Placed``): the slices below
+the slab are absent (missing: no candidates, nothing read or stored), the
+slices above the slab's top are left out. Around its core ``[z0, z1)`` a slab holds
 a halo of ``2 R`` slices each side, ``R`` the weights' halo plus the
 kernels' reach plus the farthest a point moves from its candidate
 (ARCHITECTURE.md: ``2 rho + b``, the refinement's ``rho + b + 2 h_r``), so
@@ -35,9 +36,8 @@ at all candidates, so it differs per slab; for the whole's bits give
 (its default is 15% of the whole's signal range). ``gradient=True``
 normalises by the whole's largest gradient and is not supported yet.
 
-Memory: a task holds its slab plus the NaN slices below it (float32), so
-the last slab's task holds nearly the whole volume; a library option that
-places a slab at slice ``z`` without the NaN slices would remove that.
+Memory: a task holds its slab (with its halo) as the array's type, and pss
+its float32 copy and the slab's candidates: no task holds the whole.
 """
 
 import math
@@ -131,11 +131,11 @@ def halo_slices(spacing, h=None, radius=None, refine_h=None, world=False, refine
 
 def _block(arr, lo, hi, z0, z1, spacing, origin, params):
     """One task: the points of the slab's core run, as float32 arrays."""
-    data = _np.asarray(arr)
-    vol = _np.full((lo + data.shape[0],) + data.shape[1:], _np.nan, dtype=_np.float32)
-    vol[lo:] = data
+    # the slab alone, placed at slice lo of the whole (first_slice): the
+    # slices below are absent, not stored
+    data = _np.ascontiguousarray(_np.asarray(arr))
     try:
-        r = _pss.extract(vol, spacing=spacing, origin=origin, **params)
+        r = _pss.extract(data, spacing=spacing, origin=origin, first_slice=lo, **params)
     except ValueError as e:
         m = str(e)
         if "no candidate" in m or "outside the data range" in m or "no finite" in m \

@@ -330,7 +330,7 @@ fn stats_of<'py, T: serde::Serialize>(py: Python<'py>, stats: &T) -> PyResult<Bo
 #[pyo3(signature = (volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     gradient=false, threshold=None, stage=None, h=None, radius=None, band="distance", k=None,
     tau=None, a1=0.5, iters=None, corr_iters=None, refine_h=None, refine_iters=None,
-    world=false, max_memory=None, progress=None, backend="auto", device=None))]
+    world=false, max_memory=None, progress=None, backend="auto", device=None, first_slice=0))]
 #[allow(clippy::too_many_arguments)]
 fn extract<'py>(
     py: Python<'py>,
@@ -356,6 +356,7 @@ fn extract<'py>(
     progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
+    first_slice: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let surface = match (iso, gradient) {
         (Some(v), false) => SurfaceOpt::Iso(v),
@@ -411,12 +412,13 @@ fn extract<'py>(
         max_memory,
     };
     let t = Instant::now();
-    let vol = volume_of(
-        py,
-        volume,
-        [spacing.0, spacing.1, spacing.2],
-        [origin.0, origin.1, origin.2],
-    )?;
+    // `first_slice`: the array is the slices from there on of a volume
+    // whose origin is `origin` (a distributed task's slab): the whole's
+    // frame, the slices below absent
+    let whole_origin = [origin.0, origin.1, origin.2];
+    let mut slab_origin = whole_origin;
+    slab_origin[2] += first_slice as f64 * spacing.2;
+    let vol = volume_of(py, volume, [spacing.0, spacing.1, spacing.2], slab_origin)?;
     // what the command line checks before extracting (cli/src/cmd/mod.rs)
     pss_io::check_memory(
         &format!("extracting from {} voxels", vol.len()),
@@ -429,6 +431,11 @@ fn extract<'py>(
         warn(py, &n)?;
     }
     let progress = Progress::new(progress);
+    let vol = pss_core::Placed {
+        vol,
+        first: first_slice,
+        origin: whole_origin,
+    };
     let mut result = on_backend(py, &shared, |b| {
         pss::extract(&vol, &opts, b, &|s: &str, d, t| progress.report(s, d, t))
             .map_err(extract_error)

@@ -89,3 +89,34 @@ def test_mni_zarr_on_a_local_cluster(tmp_path):
           f"slabs, halo {d['halo']}, 2 workers) {dask_s:.2f} s, {len(whole)} points")
     assert len(d["slabs"]) == 4
     assert same(rows(d), whole)
+
+
+def test_a_slab_far_up_holds_only_itself():
+    """``first_slice``: a 96-slice slab at slice 4000 of a volume (1 GB as
+    float32 with the slices below) extracts in the whole's frame in the
+    memory of the slab (its process's peak RSS, VmHWM: 71 MB), its points
+    those of the slab extracted at slice 0, moved up by 4000 slices."""
+    import subprocess
+    import sys
+    code = (
+        "import numpy as np, pss, json\n"
+        "z, y, x = np.mgrid[0:96, 0:80, 0:72].astype(np.float32)\n"
+        "r = np.sqrt((x - 36.3) ** 2 + (y - 40.2) ** 2 + (z - 47.7) ** 2)\n"
+        "v = ((np.tanh((28 - r) / 2) + 1) * 127.5).astype(np.uint8)\n"
+        "d = pss.extract(v, spacing=(1, 1, 0.5), iso=127.5, backend='cpu', first_slice=4000)\n"
+        "o = pss.extract(v, spacing=(1, 1, 0.5), iso=127.5, backend='cpu')\n"
+        "dz = d['points'][:, 2].astype(np.float64) - o['points'][:, 2] - 2000.0\n"
+        "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0]\n"
+        "print(json.dumps({'n': len(d['points']), 'm': len(o['points']),\n"
+        "                  'dz': float(np.abs(dz).max()), 'rss_mb': int(hwm.split()[1]) / 1024}))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    import json
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["n"] == got["m"] > 1000, got
+    # the same points, up by 4000 slices of 0.5, within float32's rounding
+    # there (the kernels compute at z ~4050 voxels: an ulp is 5e-4 voxel)
+    assert got["dz"] < 0.01, got
+    # the slices below, stored, would take 4000 x 80 x 72 x 4 bytes = 92 MB as
+    # float32 NaN, and the weights' sweep of them 12 bytes a voxel more
+    assert got["rss_mb"] < 200, got

@@ -239,6 +239,23 @@ impl CandidatesBuilder {
         self.done = k1;
     }
 
+    /// Hands over the slices `done .. k1` as holding no candidate (slices
+    /// that no sample reaches), without weights; `k1` as in [`Self::add`].
+    pub fn skip(&mut self, k1: usize) {
+        let [_, ny, nz] = self.dims.map(|d| d as usize);
+        let bz_ = BZ as usize;
+        assert!(
+            self.done <= k1 && k1 <= nz && (k1.is_multiple_of(bz_) || k1 == nz),
+            "skipping to slice {k1} after {}",
+            self.done
+        );
+        let cy = ny.div_ceil(BY as usize);
+        for _ in self.done / bz_..k1.div_ceil(bz_) {
+            self.parts.push((Vec::new(), Vec::new(), vec![0; cy + 1]));
+        }
+        self.done = k1;
+    }
+
     /// The candidates of every slice handed over (all of the volume's).
     pub fn finish(self) -> Candidates {
         assert_eq!(self.done, self.nz, "every slice handed over");

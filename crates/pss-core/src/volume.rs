@@ -345,6 +345,93 @@ pub trait VolumeSource: Sync {
     fn voxels(&self) -> usize {
         self.dims().iter().product()
     }
+    /// The first slice that holds samples: the slices below it are absent
+    /// (read as missing, never stored; [`Placed`]), so the extraction neither
+    /// sweeps nor decodes them.
+    fn data_start(&self) -> usize {
+        0
+    }
+}
+
+/// The slices of a larger volume from slice `first` on (a distributed
+/// task's z slab, `pss.dask`): its dims, origin and voxel positions are the
+/// whole's, the slices below `first` are missing (NaN) without being
+/// stored, so the slab's points are the whole's, bit for bit, for the
+/// candidates the slab's halo covers, in the memory of the slab.
+#[derive(Clone, Debug)]
+pub struct Placed {
+    /// The slab itself (its origin: the whole's at slice `first`).
+    pub vol: Volume,
+    /// Its first slice's index in the whole.
+    pub first: usize,
+    /// The whole volume's origin.
+    pub origin: [f64; 3],
+}
+
+impl Placed {
+    fn whole_origin(&self) -> [f64; 3] {
+        self.origin
+    }
+}
+
+impl VolumeSource for Placed {
+    fn dims(&self) -> [usize; 3] {
+        let [nx, ny, nz] = self.vol.dims;
+        [nx, ny, self.first + nz]
+    }
+    fn spacing(&self) -> [f64; 3] {
+        self.vol.spacing
+    }
+    fn origin(&self) -> [f64; 3] {
+        self.whole_origin()
+    }
+    fn value_range(&self) -> Option<(f32, f32)> {
+        self.vol.value_range()
+    }
+    fn signal_range(&self) -> Option<(f32, f32)> {
+        self.vol.signal_range()
+    }
+    /// The slab's missing samples (the absent slices are not counted).
+    fn missing_count(&self) -> usize {
+        self.vol.missing_count()
+    }
+    fn value(&self, i: usize, j: usize, k: usize) -> f32 {
+        if k < self.first {
+            f32::NAN
+        } else {
+            self.vol.value(i, j, k - self.first)
+        }
+    }
+    fn resident_bytes(&self) -> u64 {
+        self.vol.resident_bytes()
+    }
+    fn data_start(&self) -> usize {
+        self.first
+    }
+    /// The slab itself when asked for exactly its slices, else a copy;
+    /// slices below `first` come as NaN.
+    fn slab(&self, k0: usize, k1: usize) -> std::borrow::Cow<'_, Volume> {
+        let [nx, ny, nz] = self.dims();
+        assert!(k0 <= k1 && k1 <= nz, "slab {k0}..{k1} of {nz} slices");
+        if (k0, k1) == (self.first, nz) {
+            return std::borrow::Cow::Borrowed(&self.vol);
+        }
+        let plane = nx * ny;
+        let below = self.first.clamp(k0, k1) - k0;
+        let mut data = vec![f32::NAN; below * plane];
+        let from = k0.max(self.first) - self.first;
+        let to = k1.max(self.first) - self.first;
+        data.extend_from_slice(&self.vol.data[from * plane..to * plane]);
+        let mut origin = self.whole_origin();
+        origin[2] += k0 as f64 * self.vol.spacing[2];
+        std::borrow::Cow::Owned(Volume {
+            dims: [nx, ny, k1 - k0],
+            spacing: self.vol.spacing,
+            origin,
+            data,
+            dtype: self.vol.dtype,
+        })
+    }
 }
 
 impl VolumeSource for Volume {

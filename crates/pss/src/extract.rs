@@ -830,7 +830,16 @@ pub fn plan_bricks(
     backend: &Backend,
     max_memory: Option<u64>,
 ) -> Result<Vec<Brick>, ExtractError> {
-    plan_bricks_for(vol, params, backend, max_memory, stage_reach(params), 4.0)
+    let nz = vol.dims()[2];
+    plan_bricks_for(
+        vol,
+        params,
+        backend,
+        max_memory,
+        stage_reach(params),
+        4.0,
+        (0, nz),
+    )
 }
 
 /// How far from a candidate the predictor and corrector read (kernel
@@ -848,38 +857,43 @@ fn plan_bricks_for(
     max_memory: Option<u64>,
     reach: f64,
     bytes: f64,
+    range: (usize, usize),
 ) -> Result<Vec<Brick>, ExtractError> {
     let limit = max_memory.or(match backend {
         Backend::OpenCl(rt) => Some((rt.info.global_mem / 2).min(rt.info.max_alloc)),
         Backend::Cpu => None,
     });
     let halo = (reach / params.spacing[2] as f64).ceil() as usize + 1;
-    plan_slabs(vol.dims(), limit, halo, bytes, 1)
+    plan_slabs(vol.dims(), range, limit, halo, bytes, 1)
 }
 
-/// Splits `dims[2]` slices into z slabs of at most `limit` bytes at `bytes`
-/// per voxel, each a core and `halo` slices either side (fewer at the
-/// ends), cores a multiple of `align` slices long (the last one excepted);
-/// one slab when the whole fits or there is no limit.
+/// Splits the slices `range` of a `dims` volume into z slabs of at most
+/// `limit` bytes at `bytes` per voxel, each a core and `halo` slices either
+/// side (fewer at the volume's ends), cores a multiple of `align` slices
+/// long (the last one excepted) from `range.0` on; one slab when the range
+/// fits or there is no limit.
 fn plan_slabs(
     dims: [usize; 3],
+    range: (usize, usize),
     limit: Option<u64>,
     halo: usize,
     bytes: f64,
     align: usize,
 ) -> Result<Vec<Brick>, ExtractError> {
     let nz = dims[2];
+    let (z0, z1) = (range.0.min(nz), range.1.min(nz));
     let plane = (dims[0] * dims[1]) as u64;
     let slab_bytes = |slices: usize| (slices as f64 * plane as f64 * bytes).ceil() as u64;
-    let whole = vec![Brick {
-        core: (0, nz),
-        slab: (0, nz),
-    }];
-    let Some(limit) = limit else {
-        return Ok(whole);
+    let span = |a: usize, b: usize| Brick {
+        core: (a, b),
+        slab: (a.saturating_sub(halo), (b + halo).min(nz)),
     };
-    if slab_bytes(nz) <= limit {
-        return Ok(whole);
+    let whole = span(z0, z1);
+    let Some(limit) = limit else {
+        return Ok(vec![whole]);
+    };
+    if slab_bytes(whole.slab.1 - whole.slab.0) <= limit {
+        return Ok(vec![whole]);
     }
     let slices = (limit as f64 / (bytes * plane as f64)).floor() as usize;
     if slices < 2 * halo + align {
@@ -891,13 +905,10 @@ fn plan_slabs(
     }
     let core = (slices - 2 * halo) / align * align;
     let mut out = Vec::new();
-    let mut k = 0;
-    while k < nz {
-        let end = (k + core).min(nz);
-        out.push(Brick {
-            core: (k, end),
-            slab: (k.saturating_sub(halo), (end + halo).min(nz)),
-        });
+    let mut k = z0;
+    while k < z1 {
+        let end = (k + core).min(z1);
+        out.push(span(k, end));
         k = end;
     }
     Ok(out)
@@ -939,13 +950,11 @@ fn sweep_weights(
 ) -> Result<Sweep, ExtractError> {
     let dims = vol.dims();
     let halo = weights::slab_halo(params.spacing[2]);
-    let plan = plan_slabs(
-        dims,
-        max_memory,
-        halo,
-        SWEEP_BYTES,
-        pss_core::candidates::BZ as usize,
-    )?;
+    // slices whose weights' halo holds no sample (below a placed slab's
+    // first, `VolumeSource::data_start`) have no candidates: not swept
+    let bz = pss_core::candidates::BZ as usize;
+    let start = vol.data_start().saturating_sub(halo) / bz * bz;
+    let plan = plan_slabs(dims, (start, dims[2]), max_memory, halo, SWEEP_BYTES, bz)?;
     let local = |b: &Brick| (b.core.0 - b.slab.0, b.core.1 - b.slab.0);
     // the gradient modes normalise by the largest gradient of the whole
     let grad_max = match surface {
@@ -957,6 +966,7 @@ fn sweep_weights(
         _ => None,
     };
     let mut builder = CandidatesBuilder::new(params);
+    builder.skip(start);
     let mut out = Sweep {
         pos: Vec::new(),
         nrm: Vec::new(),
@@ -1089,10 +1099,24 @@ pub fn extract_each(
     };
     // each brick's candidates' copy, outputs and points, spread over its voxels
     let per_voxel = BRICK_BYTES_PER_CANDIDATE * wts.pos.len() as f64 / vol.voxels() as f64;
+    // the bricks start at the first slice that holds samples (a placed
+    // slab's: the absent slices below are missing, so reading them or not
+    // gives the same bits), and a whole volume's one brick stays borrowed
+    let sz = params.spacing[2] as f64;
+    let k_of = |q: &[f32; 4]| (q[2] as f64 / sz).round() as usize;
+    let bricks_range = (vol.data_start(), vol.dims()[2]);
     let plan = match &refine {
         None => {
             let reach = stage_reach(&params);
-            plan_bricks_for(vol, &params, backend, brick_memory, reach, 4.0 + per_voxel)?
+            plan_bricks_for(
+                vol,
+                &params,
+                backend,
+                brick_memory,
+                reach,
+                4.0 + per_voxel,
+                bricks_range,
+            )?
         }
         // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
         // their candidate, and keeps the values (on the host and the device)
@@ -1106,6 +1130,7 @@ pub fn extract_each(
                 brick_memory,
                 reach as f64,
                 8.0 + per_voxel,
+                bricks_range,
             )?
         }
     };
@@ -1113,15 +1138,20 @@ pub fn extract_each(
         stats.refine_h = Some(r.params.h as f64 * vol.voxel_unit());
         stats.noise_to_slope = r.noise_to_slope;
     }
+    let plan: Vec<Brick> = plan
+        .into_iter()
+        .map(|b| Brick {
+            core: b.core,
+            slab: (b.slab.0.max(vol.data_start()), b.slab.1),
+        })
+        .collect();
     stats.bricks = plan.len();
     // the kernels' positions are in voxel units relative to the origin
     let unit = vol.voxel_unit();
     let eps = (1e-3 * params.h as f64) as f32;
-    let sz = params.spacing[2] as f64;
     let o = vol.origin();
     for &Brick { core, slab } in &plan {
         // candidates are in voxel order, so a core's are one contiguous run
-        let k_of = |q: &[f32; 4]| (q[2] as f64 / sz).round() as usize;
         let first = wts.pos.partition_point(|q| k_of(q) < core.0);
         let last = wts.pos.partition_point(|q| k_of(q) < core.1);
         if first == last {
