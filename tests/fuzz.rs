@@ -2,7 +2,8 @@
 //! stable `cargo test` (no nightly, no `cargo fuzz`): every reader is fed
 //! from bytes (`nrrd::read_bytes`, `nifti::read_bytes`, `mha::read_bytes`,
 //! `vtk::read_bytes`, `tif::read_bytes`, `raw::read_bytes`,
-//! `cloud::read_bytes`), so no file is written per input.
+//! `cloud::read_bytes`, LAS/LAZ through `cloud::read_bytes_with`), so no
+//! file is written per input.
 //!
 //! Per input it checks: no panic (caught, counted, the input saved), time
 //! (inputs over `SLOW` are reported; a watchdog aborts, naming the target and
@@ -62,6 +63,8 @@ const NAMES: &[&str] = &[
     "vti",
     "vtk",
     "tiff",
+    "las",
+    "laz",
 ];
 /// Which target and iteration runs now (for the abort messages).
 static TARGET: AtomicUsize = AtomicUsize::new(usize::MAX);
@@ -377,6 +380,72 @@ const F32S: &[f32] = &[
     4294967296.0,
 ];
 
+/// LAS header fields (offset, width): version, header size, offset to
+/// point data, VLR count, point format and record length, legacy count,
+/// scales and offsets, start of waveform data, EVLR start and count, the
+/// 64-bit count, and the first VLR's record length (at 227 + 20 for 1.0-1.2).
+const LAS_FIELDS: &[(usize, usize)] = &[
+    (24, 1),
+    (25, 1),
+    (94, 2),
+    (96, 4),
+    (100, 4),
+    (104, 1),
+    (105, 2),
+    (107, 4),
+    (131, 8),
+    (139, 8),
+    (147, 8),
+    (155, 8),
+    (163, 8),
+    (171, 8),
+    (227, 8),
+    (235, 8),
+    (243, 4),
+    (247, 8),
+    (247, 2),
+];
+const U64S: &[u64] = &[
+    0,
+    1,
+    2,
+    3,
+    6,
+    7,
+    10,
+    11,
+    20,
+    54,
+    128,
+    131,
+    227,
+    235,
+    375,
+    0x80,
+    0x83,
+    0xc7,
+    65535,
+    u32::MAX as u64,
+    1 << 32,
+    u64::MAX,
+    1 << 20,
+    1 << 40,
+];
+const F64S: &[f64] = &[
+    0.0,
+    -0.0,
+    1.0,
+    -1.0,
+    0.001,
+    1e-300,
+    1e300,
+    f64::MAX,
+    f64::NAN,
+    f64::INFINITY,
+    4.9e-324,
+    1e6,
+];
+
 fn gz(b: &[u8]) -> Vec<u8> {
     let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
     e.write_all(b).unwrap();
@@ -438,6 +507,8 @@ enum Kind {
     Nifti,
     /// Headerless samples.
     Raw,
+    /// LAS/LAZ: binary header fields.
+    Las,
 }
 
 /// One mutation of `b` (a seed or an already mutated input).
@@ -567,6 +638,21 @@ fn mutate_once(rng: &mut Rng, b: &mut Vec<u8>, kind: Kind, seeds: &[Vec<u8>]) {
             if !words.is_empty() {
                 let (ws, we) = *rng.pick(&words);
                 b.splice(ws..we, rng.pick(WORDS).bytes());
+            }
+        }
+        9..=13 if kind == Kind::Las && n >= 375 => {
+            // a LAS header field (or the first VLR's length) set to a
+            // boundary value
+            let (o, w) = *rng.pick(LAS_FIELDS);
+            match w {
+                8 if (131..227).contains(&o) => {
+                    b[o..o + 8].copy_from_slice(&rng.pick(F64S).to_le_bytes())
+                }
+                8 => b[o..o + 8].copy_from_slice(&rng.pick(U64S).to_le_bytes()),
+                _ => {
+                    let v = rng.pick(U64S).to_le_bytes();
+                    b[o..o + w].copy_from_slice(&v[..w]);
+                }
             }
         }
         9..=13 if kind == Kind::Nifti && n >= 348 => {
@@ -1065,6 +1151,49 @@ fn text_seeds(ext: &str) -> Vec<Vec<u8>> {
     out
 }
 
+/// The `las` crate's own sample files (shipped in its crates.io package:
+/// real lidar, LAS 1.1 to 1.4, formats 1, 3, 7, extra bytes, COPC), as
+/// seeds: `.las` ones, or `.laz` ones.
+fn las_seeds(laz: bool) -> Vec<Vec<u8>> {
+    let home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
+        .expect("CARGO_HOME or HOME");
+    let mut out = Vec::new();
+    for reg in std::fs::read_dir(home.join("registry/src"))
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        for e in std::fs::read_dir(reg.path())
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let d = e.path().join("tests/data");
+            if !e.file_name().to_string_lossy().starts_with("las-0.11.") || !d.exists() {
+                continue;
+            }
+            let mut files: Vec<PathBuf> = std::fs::read_dir(&d)
+                .unwrap()
+                .flatten()
+                .map(|f| f.path())
+                .filter(|f| {
+                    f.extension()
+                        .is_some_and(|x| x == if laz { "laz" } else { "las" })
+                })
+                .collect();
+            files.sort();
+            out = files.iter().map(|f| std::fs::read(f).unwrap()).collect();
+        }
+    }
+    assert!(
+        !out.is_empty(),
+        "the las crate's tests/data under $CARGO_HOME/registry/src (cargo fetch brings it)"
+    );
+    out
+}
+
 // ---------------------------------------------------------------- checks
 
 fn check_err(e: &InputError) -> Result<(), String> {
@@ -1458,6 +1587,25 @@ fn targets() -> Vec<Target> {
             check_volume(&fuzz_path(name), vtk::read_bytes(&fuzz_path(name), b))
         }
     };
+    let las_read = |name: &'static str| {
+        move |b: &[u8], rng: &mut Rng| -> Result<bool, String> {
+            let before = pss_io::lidar::caught_panics().0;
+            let opts = pss_io::lidar::LasOptions {
+                classes: rng.chance(4).then(|| vec![rng.below(32) as u8, 2]),
+            };
+            let r = if rng.chance(VIA_FILE) {
+                cloud::read_with(&via_file(name, b), &opts)
+            } else {
+                cloud::read_bytes_with(&fuzz_path(name), b, &opts)
+            };
+            let (after, msg) = pss_io::lidar::caught_panics();
+            if after != before {
+                // told the user as one line, but a decoder bug all the same
+                return Err(format!("the decoder panicked (caught): {msg}"));
+            }
+            check_cloud(r)
+        }
+    };
     let tiff_read = |b: &[u8], rng: &mut Rng| -> Result<bool, String> {
         if rng.chance(VIA_FILE) {
             let f = via_file("f.tif", b);
@@ -1549,6 +1697,18 @@ fn targets() -> Vec<Target> {
             kind: Kind::Raw,
             seeds: tiff_seeds(),
             read: Box::new(tiff_read),
+        },
+        Target {
+            name: "las",
+            kind: Kind::Las,
+            seeds: las_seeds(false),
+            read: Box::new(las_read("f.las")),
+        },
+        Target {
+            name: "laz",
+            kind: Kind::Las,
+            seeds: las_seeds(true),
+            read: Box::new(las_read("f.laz")),
         },
     ]
 }
@@ -1646,6 +1806,16 @@ fn fuzz_vtk() {
 #[test]
 fn fuzz_tiff() {
     fuzz("tiff");
+}
+
+#[test]
+fn fuzz_las() {
+    fuzz("las");
+}
+
+#[test]
+fn fuzz_laz() {
+    fuzz("laz");
 }
 
 /// The allocator's bookkeeping sees a large allocation, and a reader's

@@ -995,6 +995,16 @@ fn bad_las_files_name_the_file_and_the_problem() {
         &patched(&laz, table + 4, &u32::MAX.to_le_bytes()),
     ));
     assert!(e.contains("chunk"), "{e}");
+    // a layered (LAS 1.4) chunk stating a 4 GiB layer, which the decoder
+    // would allocate and zero-fill before reading it
+    let data = u32::from_le_bytes(copc[96..100].try_into().unwrap()) as usize;
+    let record = u16::from_le_bytes(copc[105..107].try_into().unwrap()) as usize;
+    let layer = data + 8 + record + 4;
+    let e = err(&put(
+        "layer.laz",
+        &patched(&copc, layer, &u32::MAX.to_le_bytes()),
+    ));
+    assert!(e.contains("bytes of layers"), "{e}");
     // --class on a file that has no classes to filter by
     let ply = put("c.ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n");
     let e = pss_io::cloud::read_with(

@@ -776,3 +776,218 @@ fn spacing_and_origin_replace_the_files() {
         assert!(!png.exists());
     }
 }
+
+/// A tilted planar lidar patch 40 m across at UTM coordinates, written by
+/// laspy as `x.las` and `x.laz` (scale 1 mm, 16-bit RGB, classes 2 and 6
+/// alternating), point 0 at (500000.123, 4100000.456, 12.789); `x.txt`
+/// holds laspy's f64 positions. The plane: z = 12.789 + 0.01 dx + 0.02 dy.
+const UTM_PATCH: &str = r#"
+import sys, os, numpy as np, laspy
+d = sys.argv[1]
+rng = np.random.default_rng(3)
+n = 800
+h = laspy.LasHeader(point_format=3, version="1.2")
+h.scales = [0.001] * 3
+h.offsets = [500000.0, 4100000.0, 0.0]
+l = laspy.LasData(h)
+dx = rng.uniform(-20, 20, n); dy = rng.uniform(-20, 20, n)
+dx[0], dy[0] = 0.0, 0.0
+l.x = 500000.123 + dx; l.y = 4100000.456 + dy
+l.z = 12.789 + 0.01 * dx + 0.02 * dy
+l.classification = np.where(np.arange(n) % 2 == 0, 2, 6).astype(np.uint8)
+l.red = np.full(n, 65535, np.uint16); l.green = np.full(n, 32768, np.uint16); l.blue = np.zeros(n, np.uint16)
+l.write(os.path.join(d, "x.las")); l.write(os.path.join(d, "x.laz"))
+r = laspy.read(os.path.join(d, "x.las"))
+np.savetxt(os.path.join(d, "x.txt"), np.stack([r.x, r.y, r.z], 1), fmt="%.6f")
+"#;
+
+fn utm_patch(d: &Path) -> Vec<[f64; 3]> {
+    let py = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/test-venv/bin/python");
+    let o = std::process::Command::new(&py)
+        .args(["-c", UTM_PATCH, s(d)])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "laspy failed (scripts/ensure-deps installs laspy, lazrs): {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    std::fs::read_to_string(d.join("x.txt"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: Vec<f64> = l.split(' ').map(|t| t.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+/// `x y z` (double) and `red green blue` of a binary surfel PLY with double
+/// positions, as pss writes for a cloud with an origin.
+fn ply_world(p: &Path) -> Vec<([f64; 3], [u8; 3])> {
+    let (n, body) = ply_vertices(p);
+    let text = String::from_utf8_lossy(&std::fs::read(p).unwrap()).to_string();
+    assert!(text.contains("property double x\nproperty double y\nproperty double z\n"));
+    let rec = 24 + 16 + 3 + 4;
+    assert_eq!(body.len(), n * rec);
+    (0..n)
+        .map(|i| {
+            let r = &body[i * rec..];
+            let f = |k: usize| f64::from_le_bytes(r[8 * k..8 * k + 8].try_into().unwrap());
+            ([f(0), f(1), f(2)], [r[40], r[41], r[42]])
+        })
+        .collect()
+}
+
+/// The precision of issue 13: a LAS point at (500000.123, 4100000.456,
+/// 12.789) with scale 0.001 comes out of `pss convert` (PLY double, text,
+/// glTF translation + f32 local) and `pss project` (onto the plane it lies
+/// on) within 1 mm, as does every other point; `render --hits` hits the
+/// plane within 1 cm in world coordinates (the ray's tolerance, 1e-3 h); `--class` keeps one class and a
+/// class the file lacks is refused with one line, writing nothing.
+#[test]
+fn las_world_coordinates_survive_convert_project_and_render() {
+    let d = dir("las-utm");
+    let want = utm_patch(&d);
+    let (las, laz) = (d.join("x.las"), d.join("x.laz"));
+    let (ply, xyz, glb) = (d.join("y.ply"), d.join("y.xyz"), d.join("y.glb"));
+    ok(&[
+        "convert",
+        s(&las),
+        "-o",
+        s(&ply),
+        "-o",
+        s(&xyz),
+        "-o",
+        s(&glb),
+    ]);
+    let got = ply_world(&ply);
+    assert_eq!(got.len(), want.len());
+    let worst = |a: &[[f64; 3]], b: &[[f64; 3]]| {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max)
+    };
+    let pos: Vec<[f64; 3]> = got.iter().map(|g| g.0).collect();
+    assert!(
+        worst(&pos, &want) < 1e-3,
+        "convert PLY: {} m",
+        worst(&pos, &want)
+    );
+    for k in 0..3 {
+        assert!(
+            (pos[0][k] - [500000.123, 4100000.456, 12.789][k]).abs() < 1e-3,
+            "{:?}",
+            pos[0]
+        );
+    }
+    assert_eq!(got[0].1, [255, 128, 0], "16-bit RGB to 8 bits");
+    let text: Vec<[f64; 3]> = std::fs::read_to_string(&xyz)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: Vec<f64> = l.split(' ').take(3).map(|t| t.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    assert!(
+        worst(&text, &want) < 1e-3,
+        "convert XYZ: {} m",
+        worst(&text, &want)
+    );
+    // glTF: node translation (Y-up: x, z, -y) plus the f32 local positions
+    let g = std::fs::read(&glb).unwrap();
+    let jl = u32::from_le_bytes(g[12..16].try_into().unwrap()) as usize;
+    let doc: serde_json::Value = serde_json::from_slice(&g[20..20 + jl]).unwrap();
+    let t: Vec<f64> = doc["nodes"][0]["translation"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let shift = [t[0], -t[2], t[1]];
+    let view = &doc["bufferViews"][doc["accessors"][0]["bufferView"].as_u64().unwrap() as usize];
+    let bin = &g[20 + jl + 8..];
+    let at = view["byteOffset"].as_u64().unwrap_or(0) as usize;
+    let local: Vec<[f64; 3]> = (0..want.len())
+        .map(|i| {
+            [0, 1, 2].map(|k| {
+                let o = at + 12 * i + 4 * k;
+                shift[k] + f32::from_le_bytes(bin[o..o + 4].try_into().unwrap()) as f64
+            })
+        })
+        .collect();
+    assert!(
+        worst(&local, &want) < 1e-3,
+        "convert glTF: {} m",
+        worst(&local, &want)
+    );
+    // projection onto the PSS of a plane moves every point along the
+    // normal, by the file's quantisation (0.5 mm): x and y stay (measured:
+    // 14 micrometres), z lands on the plane (0.36 mm)
+    let proj = d.join("p.ply");
+    ok(&["project", s(&laz), "-o", s(&proj)]);
+    let p: Vec<[f64; 3]> = ply_world(&proj).iter().map(|g| g.0).collect();
+    assert_eq!(p.len(), want.len());
+    for (q, w) in p.iter().zip(&want) {
+        let (x, y) = (q[0] - 500000.123, q[1] - 4100000.456);
+        let off = q[2] - (12.789 + 0.01 * x + 0.02 * y);
+        assert!(
+            (q[0] - w[0]).abs() < 1e-3 && (q[1] - w[1]).abs() < 1e-3 && off.abs() < 1e-3,
+            "project: {q:?} from {w:?}, {off} m off the plane"
+        );
+    }
+    // ray hits on the plane, in world coordinates
+    let (png, hits) = (d.join("r.png"), d.join("hits.ply"));
+    ok(&[
+        "render",
+        s(&las),
+        "-o",
+        s(&png),
+        "--size",
+        "64x64",
+        "--hits",
+        s(&hits),
+    ]);
+    let bytes = std::fs::read(&hits).unwrap();
+    let head = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap()
+        + 11;
+    let rec = 24 + 12 + 8;
+    let n = (bytes.len() - head) / rec;
+    assert!(n > 1000, "{n} hits");
+    for i in 0..n {
+        let r = &bytes[head + i * rec..];
+        let f = |k: usize| f64::from_le_bytes(r[8 * k..8 * k + 8].try_into().unwrap());
+        let (x, y, z) = (f(0) - 500000.123, f(1) - 4100000.456, f(2));
+        let off = z - (12.789 + 0.01 * x + 0.02 * y);
+        // the ray stops within 1e-3 h of the surface (h about 3.5 m here);
+        // in f32 world coordinates the steps there would be 0.5 m
+        assert!(
+            off.abs() < 1e-2 && x.abs() < 25.0 && y.abs() < 25.0,
+            "hit {i}: {off} m off the plane at {x}, {y}"
+        );
+    }
+    // --class
+    let two = d.join("two.ply");
+    ok(&["convert", s(&laz), "--class", "2", "-o", s(&two)]);
+    assert_eq!(ply_world(&two).len(), want.len() / 2);
+    let none = d.join("none.ply");
+    let o = pss(&["convert", s(&las), "--class", "9,17", "-o", s(&none)]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    assert!(
+        e.contains(s(&las)) && e.contains("no points of class 9, 17"),
+        "{e}"
+    );
+    assert!(!none.exists());
+    let o = pss(&["convert", s(&ply), "--class", "2", "-o", s(&none)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not a LAS/LAZ file"), "{}", stderr(&o));
+    let o = pss(&["render", s(&las), "--iso", "1", "-o", s(&png)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

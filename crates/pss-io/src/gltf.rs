@@ -11,8 +11,8 @@
 //! coordinates and the node carries a rotation of -90 degrees about X, which
 //! maps +Z to +Y, so models stand upright in Blender. Points relative to an
 //! origin far from 0 (a LAS cloud's, [`GltfSink::at`]) keep their precision:
-//! the node's translation is the origin rounded to f32 (in the rotated
-//! frame), the buffers hold the f32 positions relative to that.
+//! the node's translation is the origin rounded to an integer (in the
+//! rotated frame), the buffers hold the f32 positions relative to that.
 
 use crate::atomic::write_atomic;
 use crate::sink::{PointSink, Spool};
@@ -128,7 +128,7 @@ pub struct GltfSink {
     mesh_indices: usize,
     lo: [f32; 3],
     hi: [f32; 3],
-    /// The node's translation (Z-up), the origin rounded to f32 ...
+    /// The node's translation (Z-up), the origin rounded to an integer ...
     shift: [f32; 3],
     /// ... and what that rounding left, added to every position.
     rest: [f64; 3],
@@ -156,10 +156,12 @@ impl GltfSink {
     }
 
     /// Points given relative to `origin`: the node is translated to the
-    /// origin rounded to f32, and the positions are written relative to
-    /// that (the rounding's remainder added in f64, then rounded once).
+    /// origin rounded to an integer (exact in f32 and in the JSON's shortest
+    /// decimal below 2^24, so readers in f32 and in f64 agree), and the
+    /// positions are written relative to that (the rounding's remainder
+    /// added in f64, then rounded once).
     pub fn at(mut self, origin: [f64; 3]) -> GltfSink {
-        self.shift = origin.map(|o| o as f32);
+        self.shift = origin.map(|o| o.round() as f32);
         self.rest = [0, 1, 2].map(|a| origin[a] - self.shift[a] as f64);
         self
     }

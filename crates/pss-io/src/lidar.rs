@@ -67,6 +67,7 @@ fn f64_at(b: &[u8], o: usize) -> f64 {
 #[derive(Debug)]
 struct Checked {
     count: u64,
+    file_len: u64,
     scale: [f64; 3],
     offset: [f64; 3],
 }
@@ -232,6 +233,7 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
         }
         return Ok(Checked {
             count,
+            file_len: len,
             scale,
             offset,
         });
@@ -258,7 +260,8 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
             "LASzip items of {sizes} bytes do not make up the {record}-byte point record"
         )));
     }
-    if count > 0 {
+    // the decoder reads the chunk table when it opens, whatever the count
+    {
         if data + 8 > len {
             return Err(bad(format!(
                 "truncated: no compressed point data after offset {data}"
@@ -268,6 +271,7 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
         if table <= data as i64 && len >= 8 {
             table = u64_at(b, (len - 8) as usize) as i64;
         }
+        let mut table_at = None;
         if table > data as i64 {
             let t = table as u64;
             if t.checked_add(8).is_none_or(|e| e > len) {
@@ -282,26 +286,169 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
                     t - data
                 )));
             }
+            table_at = Some(t);
         }
+        check_chunks(path, b, &b[o..o + n], data, table_at, count, record)?;
     }
     Ok(Checked {
         count,
+        file_len: len,
         scale,
         offset,
     })
 }
 
+thread_local! {
+    static CAUGHT: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+    static DECODING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    static LAST_PANIC: std::cell::RefCell<String> = const { std::cell::RefCell::new(String::new()) };
+}
+
+/// How many panics of the `las`/`laz` decoders [`read`] has caught on this
+/// thread (each became an error naming the file), and the last one's
+/// message: for the fuzz tests, which count them.
+pub fn caught_panics() -> (u64, String) {
+    (
+        CAUGHT.with(|c| c.get()),
+        LAST_PANIC.with(|p| p.borrow().clone()),
+    )
+}
+
+/// A panic hook that keeps a decoder's panic off stderr (the command says
+/// one line instead) and passes every other panic to the hook before it.
+fn quiet_decoder_panics() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let before = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if DECODING.with(|d| d.get()) {
+                LAST_PANIC.with(|p| p.replace(info.to_string()));
+            } else {
+                before(info)
+            }
+        }));
+    });
+}
+
+/// The LAZ chunks as the decoder will walk them, checked before it does:
+/// with variable-sized chunks the chunk table must hold the header's points
+/// (the decoder indexes it by chunk), no chunk may be empty, and for the
+/// layered chunks of formats 6-10 every chunk's layer sizes (which the
+/// decoder allocates and zero-fills before reading) must fit in the bytes
+/// before the chunk table.
+fn check_chunks(
+    path: &Path,
+    b: &[u8],
+    vlr: &[u8],
+    data: u64,
+    table_at: Option<u64>,
+    count: u64,
+    record: u64,
+) -> Result<(), InputError> {
+    let bad = |m: String| InputError::new(path, m);
+    let laz_vlr = laz::LazVlr::read_from(vlr).map_err(|e| bad(format!("bad LASzip VLR: {e}")))?;
+    let compressor = u16_at(vlr, 0);
+    let chunk_size = u32_at(vlr, 12);
+    let variable = chunk_size == u32::MAX;
+    if chunk_size == 0 {
+        return Err(bad("LASzip chunk size 0".into()));
+    }
+    // per-chunk point counts as the decoder takes them
+    let table: Option<Vec<u64>> = match table_at {
+        Some(_) if variable || compressor == 3 => {
+            let mut whole = std::io::Cursor::new(b);
+            whole.set_position(data);
+            let t = laz::laszip::ChunkTable::read_from(&mut whole, &laz_vlr)
+                .map_err(|e| bad(format!("bad LAZ chunk table: {e}")))?;
+            Some(t.as_ref().iter().map(|e| e.point_count).collect())
+        }
+        _ => None,
+    };
+    if variable && table.is_none() && compressor != 3 {
+        return Err(bad("variable-sized LAZ chunks without a chunk table".into()));
+    }
+    if let (true, Some(t)) = (variable, &table) {
+        if t.contains(&0) {
+            return Err(bad("the LAZ chunk table has a chunk of 0 points".into()));
+        }
+        let held: u64 = t.iter().fold(0u64, |s, &c| s.saturating_add(c));
+        if held < count {
+            return Err(bad(format!(
+                "truncated: the LAZ chunk table holds {held} of the header's {count} points"
+            )));
+        }
+    }
+    if compressor != 3 {
+        return Ok(());
+    }
+    // layered chunks: first point raw, its count, the layer sizes, the layers
+    let items = u16_at(vlr, 32) as usize;
+    let mut layers = 0u64;
+    for k in 0..items {
+        let (ty, size) = (u16_at(vlr, 34 + 6 * k), u16_at(vlr, 34 + 6 * k + 2));
+        layers += match ty {
+            10 => 9,
+            11 | 13 => 1,
+            12 => 2,
+            14 => size as u64,
+            _ => 0,
+        };
+    }
+    let limit = table_at.unwrap_or(b.len() as u64);
+    let (mut at, mut total, mut k) = (data + 8, 0u64, 0usize);
+    while total < count {
+        let head = record + 4 + 4 * layers;
+        if at + head > limit {
+            return Err(bad(format!(
+                "truncated: the LAZ chunks hold {total} of the header's {count} points"
+            )));
+        }
+        let p = (at + record) as usize;
+        let in_chunk = u32_at(b, p) as u64;
+        let sizes: u64 = (0..layers as usize)
+            .map(|l| u32_at(b, p + 4 + 4 * l) as u64)
+            .sum();
+        if at + head + sizes > limit {
+            return Err(bad(format!(
+                "LAZ chunk {k} states {sizes} bytes of layers, past the end of the compressed points"
+            )));
+        }
+        let points = match (&table, variable) {
+            (Some(t), true) => t[k],
+            (None, true) => in_chunk,
+            _ => chunk_size as u64,
+        };
+        if points == 0 {
+            return Err(bad(format!("LAZ chunk {k} holds no points")));
+        }
+        total = total.saturating_add(points);
+        at += head + sizes;
+        k += 1;
+        if table.as_ref().is_some_and(|t| variable && k >= t.len()) && total < count {
+            break;
+        }
+    }
+    Ok(())
+}
+
 /// Reads a LAS or LAZ file's bytes (see the module's description).
 pub fn read(path: &Path, bytes: Vec<u8>, opts: &LasOptions) -> Result<Cloud, InputError> {
     let h = check(path, &bytes)?;
-    // the decoder on hostile LAZ data: an error, never a panic of the command
+    if h.count == 0 {
+        return Ok(Cloud::default());
+    }
+    // the decoders on hostile data: an error, never a panic of the command
+    quiet_decoder_panics();
+    DECODING.with(|d| d.set(true));
     let decoded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         decode(path, bytes, &h, opts)
     }));
+    DECODING.with(|d| d.set(false));
     decoded.unwrap_or_else(|_| {
+        CAUGHT.with(|c| c.set(c.get() + 1));
         Err(InputError::new(
             path,
-            "corrupt compressed point data (the LAZ decoder failed)",
+            "corrupt point data (the LAS/LAZ decoder failed)",
         ))
     })
 }
@@ -324,7 +471,8 @@ fn decode(
         }
         k
     };
-    let cap = h.count.min(1 << 24) as usize;
+    // LAZ claims are checked against the memory only: reserve by the file
+    let cap = h.count.min(h.file_len).min(1 << 24) as usize;
     let mut raw: Vec<[i32; 3]> = Vec::with_capacity(cap);
     let mut rgb: Vec<[u16; 3]> = Vec::new();
     let mut intensity: Vec<u16> = Vec::with_capacity(cap);

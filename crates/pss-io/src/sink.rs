@@ -53,8 +53,8 @@ pub fn open(path: &Path, format: OutputFormat) -> Result<Box<dyn PointSink>, Wri
 /// world coordinates without losing precision: surfel PLY writes `double x
 /// y z` (`origin + p` in f64) when the origin is not zero, text formats the
 /// f64 sums in their shortest round-trip form, glTF the origin as the
-/// node's translation (rounded to f32, the remainder added to the f32 local
-/// positions, so `translation + local` is the world position). The one
+/// node's translation (rounded to an integer, the remainder added to the
+/// f32 local positions, so `translation + local` is the world position). The one
 /// exception is the 3DGS PLY, whose float `x y z` splat viewers assume: it
 /// stays relative, with the origin in a `comment pss origin X Y Z` line
 /// ([`re_centres`] tells the caller so).
