@@ -843,7 +843,8 @@ fn ply_world(p: &Path) -> Vec<([f64; 3], [u8; 3])> {
 /// 12.789) with scale 0.001 comes out of `pss convert` (PLY double, text,
 /// glTF translation + f32 local) and `pss project` (onto the plane it lies
 /// on) within 1 mm, as does every other point; `render --hits` hits the
-/// plane within 1 cm in world coordinates (the ray's tolerance, 1e-3 h); `--class` keeps one class and a
+/// plane within 1 cm in world coordinates (the ray's tolerance, 1e-3 h);
+/// `mesh` writes its vertices there too (PLY double, OBJ); `--class` keeps one class and a
 /// class the file lacks is refused with one line, writing nothing.
 #[test]
 fn las_world_coordinates_survive_convert_project_and_render() {
@@ -971,6 +972,53 @@ fn las_world_coordinates_survive_convert_project_and_render() {
             "hit {i}: {off} m off the plane at {x}, {y}"
         );
     }
+    // the implicit mesh of the patch: vertices in world coordinates, on the
+    // plane (measured: 98% within 1 mm, the border's unprojected ones 3.6 mm)
+    let (mply, mobj) = (d.join("m.ply"), d.join("m.obj"));
+    ok(&["mesh", s(&las), "-o", s(&mply), "-o", s(&mobj)]);
+    let bytes = std::fs::read(&mply).unwrap();
+    let text = String::from_utf8_lossy(&bytes[..400]).to_string();
+    assert!(text.contains("property double x\nproperty double y\nproperty double z\n"));
+    let head = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap()
+        + 11;
+    let n: usize = text
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let offs: Vec<f64> = (0..n)
+        .map(|i| {
+            let r = &bytes[head + 36 * i..];
+            let f = |k: usize| f64::from_le_bytes(r[8 * k..8 * k + 8].try_into().unwrap());
+            let (x, y) = (f(0) - 500000.123, f(1) - 4100000.456);
+            assert!(
+                x.abs() < 25.0 && y.abs() < 25.0,
+                "mesh vertex {i} at {x}, {y}"
+            );
+            (f(2) - (12.789 + 0.01 * x + 0.02 * y)).abs()
+        })
+        .collect();
+    let near = offs.iter().filter(|&&o| o < 1e-3).count();
+    assert!(
+        offs.iter().all(|&o| o < 1e-2) && near * 100 >= 95 * n,
+        "mesh: {near} of {n} within 1 mm"
+    );
+    let first = std::fs::read_to_string(&mobj).unwrap();
+    let v: Vec<f64> = first
+        .lines()
+        .find_map(|l| l.strip_prefix("v "))
+        .unwrap()
+        .split(' ')
+        .map(|t| t.parse().unwrap())
+        .collect();
+    assert!(
+        (v[0] - 500000.123).abs() < 25.0 && (v[1] - 4100000.456).abs() < 25.0,
+        "{v:?}"
+    );
     // --class
     let two = d.join("two.ply");
     ok(&["convert", s(&laz), "--class", "2", "-o", s(&two)]);
