@@ -21,31 +21,42 @@ inline int sym10_at(int p, int q) { return 10 * p - (p * (p - 1)) / 2 + (q - p);
 
 // Solves A c = b for the symmetric positive definite A (packed upper
 // triangle) by Cholesky; 0 when a pivot is not positive (relative to its
-// diagonal) or a coefficient is not finite.
+// diagonal) or a coefficient is not finite. Each pivot's reciprocal is
+// taken once (10 divisions, not 65); the loops have fixed bounds and are
+// unrolled, so l stays in registers.
 inline int sym10_solve(const float* a, const float* b, float* c) {
     float l[REFINE_TERMS][REFINE_TERMS];
+    float inv[REFINE_TERMS];
+#pragma unroll
     for (int i = 0; i < REFINE_TERMS; ++i) {
+#pragma unroll
         for (int j = 0; j <= i; ++j) {
             float s = a[sym10_at(j, i)];
+#pragma unroll
             for (int k = 0; k < j; ++k) s -= l[i][k] * l[j][k];
             if (i == j) {
                 if (!(s > 1e-6f * a[sym10_at(i, i)])) return 0;
                 l[i][i] = sqrt(s);
+                inv[i] = 1.f / l[i][i];
             } else {
-                l[i][j] = s / l[j][j];
+                l[i][j] = s * inv[j];
             }
         }
     }
     float y[REFINE_TERMS];
+#pragma unroll
     for (int i = 0; i < REFINE_TERMS; ++i) {
         float s = b[i];
+#pragma unroll
         for (int k = 0; k < i; ++k) s -= l[i][k] * y[k];
-        y[i] = s / l[i][i];
+        y[i] = s * inv[i];
     }
+#pragma unroll
     for (int i = REFINE_TERMS - 1; i >= 0; --i) {
         float s = y[i];
+#pragma unroll
         for (int k = i + 1; k < REFINE_TERMS; ++k) s -= l[k][i] * c[k];
-        c[i] = s / l[i][i];
+        c[i] = s * inv[i];
     }
     for (int i = 0; i < REFINE_TERMS; ++i)
         if (!isfinite(c[i])) return 0;

@@ -28,6 +28,8 @@ pub fn sym10_solve(
     b: &[f32; REFINE_TERMS],
 ) -> Option<[f32; REFINE_TERMS]> {
     let mut l = [[0f32; REFINE_TERMS]; REFINE_TERMS];
+    // each pivot's reciprocal, taken once
+    let mut inv = [0f32; REFINE_TERMS];
     for i in 0..REFINE_TERMS {
         for j in 0..=i {
             let mut s = a[sym10_at(j, i)];
@@ -39,8 +41,9 @@ pub fn sym10_solve(
                     return None;
                 }
                 l[i][i] = s.sqrt();
+                inv[i] = 1.0 / l[i][i];
             } else {
-                l[i][j] = s / l[j][j];
+                l[i][j] = s * inv[j];
             }
         }
     }
@@ -50,7 +53,7 @@ pub fn sym10_solve(
         for k in 0..i {
             s -= l[i][k] * y[k];
         }
-        y[i] = s / l[i][i];
+        y[i] = s * inv[i];
     }
     let mut c = [0f32; REFINE_TERMS];
     for i in (0..REFINE_TERMS).rev() {
@@ -58,7 +61,7 @@ pub fn sym10_solve(
         for k in i + 1..REFINE_TERMS {
             s -= l[k][i] * c[k];
         }
-        c[i] = s / l[i][i];
+        c[i] = s * inv[i];
     }
     c.iter().all(|x| x.is_finite()).then_some(c)
 }
