@@ -1039,3 +1039,25 @@ fn las_world_coordinates_survive_convert_project_and_render() {
     let o = pss(&["render", s(&las), "--iso", "1", "-o", s(&png)]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
+
+/// `pss info` of a LAS/LAZ file: format, count, scale, offset, bounds on
+/// the file's lattice, where the colour comes from, the classes.
+#[test]
+fn info_of_a_las_file() {
+    let d = dir("las-info");
+    utm_patch(&d);
+    let o = ok(&["info", s(&d.join("x.laz"))]);
+    let t = String::from_utf8_lossy(&o.stdout).to_string();
+    for want in [
+        "format:  LAS 1.2, point format 3 (LAZ)",
+        "points:  800",
+        "scale:   0.001 0.001 0.001",
+        "offset:  500000 4100000 0",
+        "colour:  RGB (16-bit)",
+        "classes: 2 ground (400), 6 building (400)",
+    ] {
+        assert!(t.contains(want), "{want:?} in {t}");
+    }
+    let b = t.lines().find(|l| l.starts_with("bounds:")).unwrap();
+    assert!(b.contains(".") && !b.contains("0000000"), "{b}");
+}

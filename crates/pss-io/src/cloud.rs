@@ -45,6 +45,16 @@ pub fn read_with(path: &Path, opts: &LasOptions) -> Result<Cloud, InputError> {
     from_bytes(path, Cow::Owned(raw), opts)
 }
 
+/// A LAS/LAZ file's cloud and what it holds besides (version, format,
+/// classes, where the colours came from), for `pss info`.
+pub fn read_las_info(path: &Path) -> Result<(Cloud, crate::lidar::LasInfo), InputError> {
+    let mut src = Source::open(path)?;
+    check_fits(path, src.len())?;
+    let len = src.len() as usize;
+    let raw = src.read_at(path, 0, len)?.into_owned();
+    crate::lidar::read_info(path, raw, &LasOptions::default())
+}
+
 /// Refuses a file larger than the available memory.
 fn check_fits(path: &Path, len: u64) -> Result<(), InputError> {
     if let Some(avail) = available_memory() {

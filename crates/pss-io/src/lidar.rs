@@ -68,6 +68,9 @@ fn f64_at(b: &[u8], o: usize) -> f64 {
 struct Checked {
     count: u64,
     file_len: u64,
+    version: (u8, u8),
+    format: u8,
+    compressed: bool,
     scale: [f64; 3],
     offset: [f64; 3],
 }
@@ -234,6 +237,9 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
         return Ok(Checked {
             count,
             file_len: len,
+            version: (major, minor),
+            format,
+            compressed,
             scale,
             offset,
         });
@@ -293,6 +299,9 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
     Ok(Checked {
         count,
         file_len: len,
+        version: (major, minor),
+        format,
+        compressed,
         scale,
         offset,
     })
@@ -431,11 +440,50 @@ fn check_chunks(
     Ok(())
 }
 
+/// What a LAS/LAZ file holds beyond its points (`pss info`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LasInfo {
+    pub version: (u8, u8),
+    pub format: u8,
+    pub compressed: bool,
+    /// The header's point count.
+    pub points: u64,
+    pub scale: [f64; 3],
+    pub offset: [f64; 3],
+    /// Points per ASPRS class present, with the class's name.
+    pub classes: Vec<(u8, u64, &'static str)>,
+    /// Where the colours came from: `RGB (16-bit)`, `RGB (8-bit values)`,
+    /// `intensity (B bits) as grey`, or `none`.
+    pub colour: String,
+}
+
 /// Reads a LAS or LAZ file's bytes (see the module's description).
 pub fn read(path: &Path, bytes: Vec<u8>, opts: &LasOptions) -> Result<Cloud, InputError> {
+    read_info(path, bytes, opts).map(|r| r.0)
+}
+
+/// [`read`], with what the file holds besides.
+pub fn read_info(
+    path: &Path,
+    bytes: Vec<u8>,
+    opts: &LasOptions,
+) -> Result<(Cloud, LasInfo), InputError> {
     let h = check(path, &bytes)?;
+    let info = |seen: &[u64; 256], colour: &str| LasInfo {
+        version: h.version,
+        format: h.format,
+        compressed: h.compressed,
+        points: h.count,
+        scale: h.scale,
+        offset: h.offset,
+        classes: (0..256)
+            .filter(|&c| seen[c] > 0)
+            .map(|c| (c as u8, seen[c], class_name(c as u8)))
+            .collect(),
+        colour: colour.to_string(),
+    };
     if h.count == 0 {
-        return Ok(Cloud::default());
+        return Ok((Cloud::default(), info(&[0; 256], "none")));
     }
     // the decoders on hostile data: an error, never a panic of the command
     quiet_decoder_panics();
@@ -444,13 +492,15 @@ pub fn read(path: &Path, bytes: Vec<u8>, opts: &LasOptions) -> Result<Cloud, Inp
         decode(path, bytes, &h, opts)
     }));
     DECODING.with(|d| d.set(false));
-    decoded.unwrap_or_else(|_| {
+    let (cloud, seen, colour) = decoded.unwrap_or_else(|_| {
         CAUGHT.with(|c| c.set(c.get() + 1));
         Err(InputError::new(
             path,
             "corrupt point data (the LAS/LAZ decoder failed)",
         ))
-    })
+    })?;
+    let i = info(&seen, &colour);
+    Ok((cloud, i))
 }
 
 fn decode(
@@ -458,7 +508,7 @@ fn decode(
     bytes: Vec<u8>,
     h: &Checked,
     opts: &LasOptions,
-) -> Result<Cloud, InputError> {
+) -> Result<(Cloud, [u64; 256], String), InputError> {
     let mut reader = las::Reader::new(std::io::Cursor::new(bytes))
         .map_err(|e| InputError::new(path, format!("bad LAS header or VLRs: {e}")))?;
     let mut pd = las::PointDataBuilder::new()
@@ -543,7 +593,7 @@ fn decode(
                 ),
             ));
         }
-        return Ok(Cloud::default());
+        return Ok((Cloud::default(), seen, "none".into()));
     }
     // the centre of the integer box, on the file's lattice
     let mut lo = [i64::MAX; 3];
@@ -578,8 +628,14 @@ fn decode(
         .map(|p| [0, 1, 2].map(|a| ((p[a] as i64 - centre[a]) as f64 * h.scale[a]) as f32))
         .collect();
     drop(raw);
+    let mut colour = "none".to_string();
     if rgb.len() == cloud.pos.len() && max_rgb > 0 {
         let wide = max_rgb > 255;
+        colour = if wide {
+            "RGB (16-bit)".into()
+        } else {
+            "RGB (8-bit values in the 16-bit fields)".into()
+        };
         cloud.color = Some(
             rgb.iter()
                 .map(|c| {
@@ -602,6 +658,14 @@ fn decode(
             } else {
                 65535
             };
+            colour = format!(
+                "intensity ({} bits) as grey",
+                match full {
+                    255 => 8,
+                    4095 => 12,
+                    _ => 16,
+                }
+            );
             cloud.color = Some(
                 intensity
                     .iter()
@@ -613,7 +677,7 @@ fn decode(
             );
         }
     }
-    Ok(cloud)
+    Ok((cloud, seen, colour))
 }
 
 #[cfg(test)]
