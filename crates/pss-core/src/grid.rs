@@ -271,13 +271,7 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
             // every point within ring * cell has been seen; a point given
             // several times counts once (merged scans repeat points: the
             // copies would shrink the spacing and h)
-            best.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            best.dedup();
-            let kth = if best.len() >= SPACING_K {
-                Some(best[SPACING_K - 1].0.sqrt())
-            } else {
-                None
-            };
+            let kth = kth_distinct(&mut best).map(f64::sqrt);
             let exhausted = ring as i64 > grid.dims.iter().map(|&x| x as i64).max().unwrap();
             if let Some(r) = kth.filter(|&r| r <= ring as f64 * grid.cell as f64) {
                 d.push(r * (std::f64::consts::PI / SPACING_K as f64).sqrt());
@@ -297,9 +291,59 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
     Some(d[d.len() / 2])
 }
 
+/// The squared distance of the [`SPACING_K`]-th nearest distinct point of
+/// `best` (squared distance, the point's bits), `None` with fewer. The ring
+/// may hold many more points than that (parts of a cloud far apart make
+/// the first cells coarse: two horses 1000 of their lengths apart put each
+/// horse in one cell), so the nearest `4 K` are selected first and only
+/// they sorted, more when duplicates leave fewer than `K`: the same result
+/// as sorting all, in linear time.
+fn kth_distinct(best: &mut [(f64, [u32; 3])]) -> Option<f64> {
+    let cmp = |a: &(f64, [u32; 3]), b: &(f64, [u32; 3])| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+    let mut want = 4 * SPACING_K;
+    loop {
+        let all = want >= best.len();
+        let head = if all {
+            &mut best[..]
+        } else {
+            best.select_nth_unstable_by(want, cmp);
+            &mut best[..want]
+        };
+        head.sort_unstable_by(cmp);
+        // the K-th distinct element of the sorted head
+        let mut distinct = 0;
+        for (i, x) in head.iter().enumerate() {
+            if i == 0 || cmp(&head[i - 1], x).is_ne() {
+                distinct += 1;
+                if distinct == SPACING_K {
+                    return Some(x.0);
+                }
+            }
+        }
+        if all {
+            return None;
+        }
+        want *= 4;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_kth_distinct_distance_is_the_full_sorts() {
+        // many points, duplicates among the nearest
+        let mut v: Vec<(f64, [u32; 3])> = (0..5000u32)
+            .map(|i| (((i * 7919) % 5000) as f64 * 0.5, [i % 37, 0, 0]))
+            .collect();
+        v.extend((0..40).map(|_| (0.0, [0, 0, 0])));
+        let mut want = v.clone();
+        want.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        want.dedup();
+        assert_eq!(kth_distinct(&mut v), Some(want[SPACING_K - 1].0));
+        assert_eq!(kth_distinct(&mut v[..3]), None);
+    }
 
     #[test]
     fn every_point_is_in_its_cell_and_an_outlier_does_not_explode() {
