@@ -306,6 +306,27 @@ fn every_gltf_passes_the_khronos_validator() {
         pss_io::meshio::write_mesh(&p, &m).unwrap();
         files.push(p);
     }
+    // points and a mesh relative to a UTM-sized origin (a LAS cloud's): the
+    // node translated
+    let origin = [500000.142, 4100000.44, 12.774];
+    for (kind, tag) in [
+        (GltfKind::Points, "points"),
+        (GltfKind::Discs, "discs"),
+        (GltfKind::Instanced, "instanced"),
+    ] {
+        let p = tmp(&format!("utm_{tag}.glb"));
+        let f = OutputFormat {
+            gltf: kind,
+            ..Default::default()
+        };
+        let mut s = pss_io::sink::open_at(&p, f, origin).unwrap();
+        s.push(&pts).unwrap();
+        s.finish().unwrap();
+        files.push(p);
+    }
+    let p = tmp("utm_mc.glb");
+    pss_io::meshio::write_mesh_at(&p, &m, origin).unwrap();
+    files.push(p);
     validate(&files);
 }
 

@@ -633,6 +633,17 @@ impl LasArgs {
 /// NaN points were dropped.
 fn read_cloud_with(path: &Path, las: &LasArgs) -> Result<pss_core::Cloud> {
     let cloud = pss_io::cloud::read_with(path, &las.options())?;
+    if cloud.origin != [0.0; 3] {
+        // f32 offsets from the centre: d 2^-24 at distance d
+        let far = cloud.pos.iter().flatten().fold(0f32, |m, x| m.max(x.abs())) as f64;
+        let step = far * 2f64.powi(-24);
+        if step > 5e-4 {
+            crate::note!(
+                "pss: {}: points reach {far:.0} units from their centre, where float32 offsets round by up to {step:.1e}: positions may move that much (split the tile for finer)",
+                path.display()
+            );
+        }
+    }
     if cloud.dropped_nan > 0 {
         crate::note!(
             "pss: {}: {} points with NaN or Inf (non-finite) coordinates dropped",
