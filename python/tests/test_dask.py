@@ -94,7 +94,7 @@ def test_mni_zarr_on_a_local_cluster(tmp_path):
 def test_a_slab_far_up_holds_only_itself():
     """``first_slice``: a 96-slice slab at slice 4000 of a volume (1 GB as
     float32 with the slices below) extracts in the whole's frame in the
-    memory of the slab (its process's peak RSS, VmHWM: 71 MB), its points
+    memory of the slab (its process's peak RSS, VmHWM: 50 MB), its points
     those of the slab extracted at slice 0, moved up by 4000 slices."""
     import subprocess
     import sys

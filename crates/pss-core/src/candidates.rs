@@ -161,6 +161,9 @@ pub struct CandidatesBuilder {
     parts: Vec<ZBundle>,
     /// Slices handed over so far.
     done: usize,
+    /// The first z bundle held: the bundles skipped before any was handed
+    /// over are not stored ([`Self::skip`]).
+    first_bz: usize,
 }
 
 impl CandidatesBuilder {
@@ -174,6 +177,7 @@ impl CandidatesBuilder {
             sp: [p.spacing[0], p.spacing[1], p.spacing[2]],
             parts: Vec::new(),
             done: 0,
+            first_bz: 0,
         }
     }
 
@@ -241,6 +245,9 @@ impl CandidatesBuilder {
 
     /// Hands over the slices `done .. k1` as holding no candidate (slices
     /// that no sample reaches), without weights; `k1` as in [`Self::add`].
+    /// Skipped before anything was handed over, they are not held at all:
+    /// the candidates start at that z bundle (`Candidates::first_bz`), so a
+    /// placed slab's structure follows the slab, not the whole volume.
     pub fn skip(&mut self, k1: usize) {
         let [_, ny, nz] = self.dims.map(|d| d as usize);
         let bz_ = BZ as usize;
@@ -249,9 +256,13 @@ impl CandidatesBuilder {
             "skipping to slice {k1} after {}",
             self.done
         );
-        let cy = ny.div_ceil(BY as usize);
-        for _ in self.done / bz_..k1.div_ceil(bz_) {
-            self.parts.push((Vec::new(), Vec::new(), vec![0; cy + 1]));
+        if self.parts.is_empty() {
+            self.first_bz = k1.div_ceil(bz_);
+        } else {
+            let cy = ny.div_ceil(BY as usize);
+            for _ in self.done / bz_..k1.div_ceil(bz_) {
+                self.parts.push((Vec::new(), Vec::new(), vec![0; cy + 1]));
+            }
         }
         self.done = k1;
     }
@@ -262,18 +273,18 @@ impl CandidatesBuilder {
         let dims = self.dims;
         let n = self.len();
         let cap = (2 * n).max(32 * 32 * 32) as u64;
+        let held = self.parts.len() as u64;
         let count = |s: i32| {
-            cell_dims(dims, s)
-                .iter()
-                .map(|&c| c as u64)
-                .product::<u64>()
+            let c = cell_dims(dims, s);
+            c[0] as u64 * c[1] as u64 * held
         };
         let shift = if count(MIN_SHIFT) > cap {
             MAX_SHIFT
         } else {
             MIN_SHIFT
         };
-        let cd = cell_dims(dims, shift);
+        let mut cd = cell_dims(dims, shift);
+        cd[2] = self.parts.len() as i32;
         let (cx, cy) = (cd[0] as usize, cd[1] as usize);
         let sub = shift - 3; // an eighth of a cell is 2^sub voxels
                              // each z bundle's cells' counts per eighth
@@ -321,7 +332,7 @@ impl CandidatesBuilder {
         Candidates {
             shift,
             dims: cd,
-            first_bz: 0,
+            first_bz: self.first_bz as i32,
             cells,
             soa,
             stride,

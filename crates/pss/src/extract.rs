@@ -1098,7 +1098,9 @@ pub fn extract_each(
         None => None,
     };
     // each brick's candidates' copy, outputs and points, spread over its voxels
-    let per_voxel = BRICK_BYTES_PER_CANDIDATE * wts.pos.len() as f64 / vol.voxels() as f64;
+    let [nx, ny, nz] = vol.dims();
+    let held = (nx * ny * (nz - vol.data_start().min(nz))).max(1);
+    let per_voxel = BRICK_BYTES_PER_CANDIDATE * wts.pos.len() as f64 / held as f64;
     // the bricks start at the first slice that holds samples (a placed
     // slab's: the absent slices below are missing, so reading them or not
     // gives the same bits), and a whole volume's one brick stays borrowed
