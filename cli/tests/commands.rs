@@ -263,6 +263,24 @@ fn auto_falls_back_to_the_cpu_without_a_platform() {
         "cpu",
     ]);
     assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&out2).unwrap());
+    // a device named on the command line needs OpenCL: refused, not the CPU
+    let out3 = d.join("z.ply");
+    let o = pss_env(
+        &[
+            "extract",
+            s(&vol),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&out3),
+            "--device",
+            "pthread",
+        ],
+        &env,
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no OpenCL platform"), "{}", stderr(&o));
+    assert!(!out3.exists());
     // asking for OpenCL there is refused, not answered by the CPU
     let o = pss_env(
         &[

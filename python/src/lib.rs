@@ -104,7 +104,9 @@ fn open_backend(backend: &str, device: Option<&str>) -> PyResult<(Shared, Option
         return Ok((b.clone(), None));
     }
     let (b, notice) = Backend::open(choice, device).map_err(|e| match e {
-        pss::ClError::NoDevice(_) | pss::ClError::NoPlatform => value_error(e),
+        pss::ClError::NoDevice(_) | pss::ClError::NoPlatform | pss::ClError::Disabled => {
+            value_error(e)
+        }
         e => runtime_error(e),
     })?;
     let b = Arc::new(Mutex::new(b));

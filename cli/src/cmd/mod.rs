@@ -194,7 +194,12 @@ pub fn devices() -> Result<()> {
     if n == 0 {
         let _ = writeln!(
             text,
-            "no OpenCL platform found (install pocl-opencl-icd, or a GPU driver's OpenCL ICD)"
+            "{}",
+            if pss_cl::ENABLED {
+                "no OpenCL platform found (install pocl-opencl-icd, or a GPU driver's OpenCL ICD)"
+            } else {
+                "this pss was built without OpenCL (cargo's `opencl` feature): the commands run on the CPU reference"
+            }
         );
         return crate::print_checked(&text);
     }
@@ -272,7 +277,9 @@ impl BackendArgs {
             BackendArg::Cpu => BackendChoice::Cpu,
         };
         let (b, notice) = Backend::open(choice, self.device.as_deref()).map_err(|e| match e {
-            pss::ClError::NoDevice(_) | pss::ClError::NoPlatform => user(e.to_string()),
+            pss::ClError::NoDevice(_) | pss::ClError::NoPlatform | pss::ClError::Disabled => {
+                user(e.to_string())
+            }
             e => anyhow::Error::new(e),
         })?;
         if let Some(n) = notice {

@@ -23,6 +23,9 @@ pub use stub::{devices, probe, stages, Runtime};
 
 pub use source::program_source;
 
+/// Whether this build has the OpenCL backend (cargo's `opencl` feature).
+pub const ENABLED: bool = cfg!(feature = "opencl");
+
 /// Work-group size of every kernel: PoCL compiles one kernel per size, so it is fixed.
 pub const LOCAL_SIZE: usize = 64;
 
@@ -30,6 +33,8 @@ pub const LOCAL_SIZE: usize = 64;
 pub enum ClError {
     #[error("no OpenCL platform found (install an OpenCL driver, e.g. `apt-get install pocl-opencl-icd`)")]
     NoPlatform,
+    #[error("this pss was built without OpenCL (cargo's `opencl` feature, on by default, was off): rebuild with it to use a device")]
+    Disabled,
     #[error("no OpenCL device matches {0:?} (see `pss devices`)")]
     NoDevice(String),
     #[error("OpenCL program failed to build on {device}:\n{log}")]

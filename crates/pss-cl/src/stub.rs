@@ -27,14 +27,14 @@ pub struct Runtime {
 }
 
 impl Runtime {
-    /// [`ClError::NoPlatform`]: pss was built without OpenCL.
+    /// [`ClError::Disabled`]: pss was built without OpenCL.
     pub fn new(_filter: Option<&str>) -> Result<Runtime, ClError> {
-        Err(ClError::NoPlatform)
+        Err(ClError::Disabled)
     }
 
-    /// [`ClError::NoPlatform`].
+    /// [`ClError::Disabled`].
     pub fn all() -> Result<Vec<Runtime>, ClError> {
-        Err(ClError::NoPlatform)
+        Err(ClError::Disabled)
     }
 
     pub fn compile(&self, _src: &str) -> Result<(), ClError> {
@@ -196,7 +196,8 @@ mod tests {
     fn without_opencl_there_is_no_platform() {
         assert_eq!(probe(), 0);
         assert!(devices().is_empty());
-        assert!(matches!(Runtime::new(None), Err(ClError::NoPlatform)));
-        assert!(matches!(Runtime::all(), Err(ClError::NoPlatform)));
+        assert!(matches!(Runtime::new(None), Err(ClError::Disabled)));
+        assert!(matches!(Runtime::all(), Err(ClError::Disabled)));
+        assert!(!crate::ENABLED);
     }
 }

@@ -28,10 +28,20 @@ impl Backend {
             BackendChoice::OpenCl => Ok((Backend::OpenCl(Box::new(Runtime::new(device)?)), None)),
             BackendChoice::Auto => {
                 if pss_cl::probe() == 0 {
-                    return Ok((
-                        Backend::Cpu,
-                        Some("no OpenCL platform found (or none would start): using the CPU reference (install pocl-opencl-icd for OpenCL)".into()),
-                    ));
+                    // a device the user named needs OpenCL: not silently the CPU
+                    if device.is_some() {
+                        return Err(if pss_cl::ENABLED {
+                            ClError::NoPlatform
+                        } else {
+                            ClError::Disabled
+                        });
+                    }
+                    let why = if pss_cl::ENABLED {
+                        "no OpenCL platform found (or none would start): using the CPU reference (install pocl-opencl-icd for OpenCL)"
+                    } else {
+                        "this pss was built without OpenCL: using the CPU reference"
+                    };
+                    return Ok((Backend::Cpu, Some(why.into())));
                 }
                 match Runtime::new(device) {
                     Ok(rt) => Ok((Backend::OpenCl(Box::new(rt)), None)),
@@ -188,10 +198,14 @@ mod without_opencl {
     fn auto_runs_on_the_cpu_and_opencl_is_refused() {
         let (b, notice) = Backend::open(BackendChoice::Auto, None).unwrap();
         assert_eq!(b.kind(), "cpu");
-        assert!(notice.is_some_and(|n| n.contains("no OpenCL platform")));
+        assert!(notice.is_some_and(|n| n.contains("built without OpenCL")));
         assert!(matches!(
             Backend::open(BackendChoice::OpenCl, None),
-            Err(ClError::NoPlatform)
+            Err(ClError::Disabled)
+        ));
+        assert!(matches!(
+            Backend::open(BackendChoice::Auto, Some("pthread")),
+            Err(ClError::Disabled)
         ));
         let vol = Spec::cube(Shape::Sphere, 24).sample();
         let x =
