@@ -76,7 +76,21 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     return _pss.extract(_np.asarray(volume), tuple(spacing), tuple(origin), iso, gradient,
                         threshold, stage, h, radius, band, k, tau, a1, iters, corr_iters,
                         refine_h, refine_iters, world, max_memory, progress, backend, device,
-                        int(first_slice))
+                        _first_slice(first_slice))
+
+
+def _first_slice(z):
+    """``first_slice`` as a slice index: an integer (not a float), 0 or more."""
+    import operator
+    if isinstance(z, bool):
+        raise ValueError(f"first_slice must be an integer slice index, got {z!r}")
+    try:
+        z = operator.index(z)
+    except TypeError:
+        raise ValueError(f"first_slice must be an integer slice index, got {z!r}") from None
+    if z < 0:
+        raise ValueError(f"first_slice must be 0 or more, got {z!r}")
+    return z
 
 
 def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="little",

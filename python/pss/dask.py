@@ -41,6 +41,7 @@ its float32 copy and the slab's candidates: no task holds the whole.
 """
 
 import math
+import operator as _operator
 
 import numpy as _np
 
@@ -141,7 +142,7 @@ def _block(arr, lo, hi, z0, z1, spacing, origin, params):
         if "no candidate" in m or "outside the data range" in m or "no finite" in m \
                 or "candidates were dropped" in m:
             return {k: _np.zeros((0, 3) if k in ("points", "normals") else (0,), _np.float32)
-                    for k in _KEYS} | {"stats": None}
+                    for k in _KEYS} | {"stats": None, "error": m}
         raise
     zs = r["points"][:, 2]
     # the first point at or above a slice, in candidate order (see the module's doc)
@@ -198,12 +199,31 @@ def extract(src, iso=None, spacing=None, origin=None, chunks=None, gradient=Fals
     arr, spacing, origin = open_volume(src, spacing, origin)
     nz = arr.shape[0]
     stage = params.get("stage") or "refine"
-    R = int(halo) if halo is not None else halo_slices(spacing, params.get("h"), params.get("radius"), params.get("refine_h"),
-                    params.get("world", False), refine=stage == "refine")
+    if stage == "refine" and params.get("refine_h") is None:
+        import warnings
+        warnings.warn("pss.dask.extract: without refine_h each slab estimates the refinement's "
+                      "width from its own candidates, so the points differ slightly from one "
+                      "pss.extract of the whole; give refine_h (e.g. the whole's stats['refine_h'] "
+                      "in voxels) for the whole's points", stacklevel=2)
+    need = halo_slices(spacing, params.get("h"), params.get("radius"), params.get("refine_h"),
+                       params.get("world", False), refine=stage == "refine")
+    if halo is not None:
+        R = _operator.index(halo)
+        if R < 0:
+            raise ValueError(f"halo must be 0 or more slices, got {R}")
+        if R < need:
+            import warnings
+            warnings.warn(f"pss.dask.extract: halo {R} is below halo_slices ({need}): points "
+                          "near the slabs' cuts may differ from the whole's", stacklevel=2)
+    else:
+        R = need
     if chunks is None:
         bounds = _np.cumsum((0,) + tuple(arr.chunks[0])).tolist()
     else:
-        bounds = list(range(0, nz, int(chunks))) + [nz]
+        c = _operator.index(chunks)
+        if c <= 0:
+            raise ValueError(f"chunks must be a positive number of slices, got {c}")
+        bounds = list(range(0, nz, c)) + [nz]
     slabs = list(zip(bounds[:-1], bounds[1:]))
     kw = dict(params, iso=iso)
     task = dask.delayed(_block, pure=True)
@@ -223,6 +243,10 @@ def extract(src, iso=None, spacing=None, origin=None, chunks=None, gradient=Fals
 
 
 def _join(parts, slabs, R):
+    if all(p["stats"] is None for p in parts):
+        # no slab found a candidate: say why, as pss.extract of the whole would
+        raise ValueError(next((p["error"] for p in parts if p.get("error")),
+                              "no candidate voxels in any slab"))
     out = {k: _np.concatenate([p[k] for p in parts]) for k in _KEYS}
     out["stats"] = [p["stats"] for p in parts]
     out["slabs"] = slabs

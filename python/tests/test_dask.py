@@ -120,3 +120,22 @@ def test_a_slab_far_up_holds_only_itself():
     # the slices below, stored, would take 4000 x 80 x 72 x 4 bytes = 92 MB as
     # float32 NaN, and the weights' sweep of them 12 bytes a voxel more
     assert got["rss_mb"] < 200, got
+
+
+def test_bad_arguments_are_refused_or_warned():
+    z, y, x = np.mgrid[0:32, 0:28, 0:24].astype(np.float32)
+    r = np.sqrt((x - 11.7) ** 2 + (y - 13.6) ** 2 + (z - 15.8) ** 2)
+    v = ((np.tanh((8 - r) / 2) + 1) * 127.5).astype(np.uint8)
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="first_slice"):
+            pss.extract(v, iso=127.5, backend="cpu", first_slice=bad)
+    for bad in (0, -3):
+        with pytest.raises(ValueError, match="chunks"):
+            pdask.extract(v, iso=127.5, backend="cpu", stage="corrector", chunks=bad)
+    # an iso-value no slab holds: the whole's error, not an empty result
+    with pytest.raises(ValueError, match="outside the data range"):
+        pdask.extract(v, iso=500.0, backend="cpu", stage="corrector", chunks=8)
+    with pytest.warns(UserWarning, match="refine_h"):
+        pdask.extract(v, iso=127.5, backend="cpu", chunks=8)
+    with pytest.warns(UserWarning, match="halo"):
+        pdask.extract(v, iso=127.5, backend="cpu", stage="corrector", chunks=8, halo=1)
