@@ -1008,6 +1008,18 @@ fn sweep_weights(
     Ok(out)
 }
 
+/// A point's splat radius (world units): 0.75 of the coarsest spacing that
+/// lies along its surface (`s_a sqrt(1 - n_a^2)` over the axes, the voxel
+/// unit at least), so that thick slices leave no gaps between the points of
+/// a surface that crosses them, while a surface along the slices keeps the
+/// voxel unit's disc; on isotropic voxels 0.75 of the spacing, as before.
+fn splat_radius(spacing: [f64; 3], unit: f64, n: &[f32; 4]) -> f32 {
+    let along = (0..3)
+        .map(|a| spacing[a] * (1.0 - (n[a] as f64).powi(2)).max(0.0).sqrt())
+        .fold(unit, f64::max);
+    (0.75 * along) as f32
+}
+
 /// Extracts the point set surface of `vol`, collecting the points.
 pub fn extract(
     vol: &dyn VolumeSource,
@@ -1224,7 +1236,10 @@ pub fn extract_each(
                 .map(|q| [0, 1, 2].map(|a| (o[a] + q[a] as f64 * unit) as f32))
                 .collect(),
             nrm: bpn.iter().map(|m| [m[0], m[1], m[2]]).collect(),
-            radius: vec![(0.75 * unit) as f32; bpp.len()],
+            radius: bpn
+                .iter()
+                .map(|m| splat_radius(vol.spacing(), unit, m))
+                .collect(),
             quality: bpp.iter().map(|q| (q[3] as f64 * unit) as f32).collect(),
             color: vec![pss_core::DEFAULT_COLOR; bpp.len()],
         })?;
@@ -1239,4 +1254,34 @@ pub fn extract_each(
     }
 
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::splat_radius;
+
+    /// On isotropic voxels 0.75 of the spacing whatever the normal; on thick
+    /// slices a surface that crosses them (normal in the slices' plane) gets
+    /// 0.75 of the slice distance, one along the slices the voxel unit's.
+    #[test]
+    fn splats_cover_thick_slices() {
+        let n = |x: f32, y: f32, z: f32| {
+            let l = (x * x + y * y + z * z).sqrt();
+            [x / l, y / l, z / l, 1.0]
+        };
+        for m in [n(1.0, 0.0, 0.0), n(0.0, 0.0, 1.0), n(1.0, 1.0, 1.0)] {
+            assert_eq!(splat_radius([2.0; 3], 2.0, &m), 1.5);
+        }
+        let (sp, unit) = ([0.5, 0.5, 2.0], (0.5f64 * 0.5 * 2.0).cbrt());
+        assert_eq!(splat_radius(sp, unit, &n(1.0, 0.0, 0.0)), 1.5);
+        assert_eq!(
+            splat_radius(sp, unit, &n(0.0, 0.0, 1.0)),
+            (0.75 * unit) as f32
+        );
+        let r = splat_radius(sp, unit, &n(0.0, 1.0, 1.0));
+        assert!(
+            (r - (0.75 * 2.0 * 0.5f64.sqrt()) as f32).abs() < 1e-6,
+            "{r}"
+        );
+    }
 }
