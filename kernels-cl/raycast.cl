@@ -15,24 +15,6 @@
 // the march. CPU twin: RAYCAST_MAX_STEPS in raycast.rs.
 // RAYCAST_MAX_STEPS: from Rust (pss_cl::source::shared_constants)
 
-// Trilinear value at r (voxel units from the origin); NAN outside or missing.
-inline float trilinear(__global const float* f, __constant const Params* P, float3 r) {
-    float3 g = r / P->spacing.xyz;
-    float3 top = convert_float3(P->dims.xyz - 1);
-    if (any(g < (float3)(0.f)) || any(g > top)) return NAN;
-    int3 i0 = clamp(convert_int3(floor(g)), (int3)(0), max(P->dims.xyz - 2, (int3)(0)));
-    int3 i1 = min(i0 + 1, P->dims.xyz - 1);
-    float3 t = g - convert_float3(i0);
-    float c000 = f[voxel_index(i0.x, i0.y, i0.z, P)], c100 = f[voxel_index(i1.x, i0.y, i0.z, P)];
-    float c010 = f[voxel_index(i0.x, i1.y, i0.z, P)], c110 = f[voxel_index(i1.x, i1.y, i0.z, P)];
-    float c001 = f[voxel_index(i0.x, i0.y, i1.z, P)], c101 = f[voxel_index(i1.x, i0.y, i1.z, P)];
-    float c011 = f[voxel_index(i0.x, i1.y, i1.z, P)], c111 = f[voxel_index(i1.x, i1.y, i1.z, P)];
-    float c00 = c000 + t.x * (c100 - c000), c10 = c010 + t.x * (c110 - c010);
-    float c01 = c001 + t.x * (c101 - c001), c11 = c011 + t.x * (c111 - c011);
-    float c0 = c00 + t.y * (c10 - c00), c1 = c01 + t.y * (c11 - c01);
-    return c0 + t.z * (c1 - c0);
-}
-
 // Unit direction of decreasing value at r (central differences of the
 // trilinear field, half a spacing each way); 0 when flat or undefined.
 inline float3 down_gradient(__global const float* f, __constant const Params* P, float3 r) {

@@ -182,29 +182,6 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
     return sym10_solve(a, b, c);
 }
 
-// The trilinear value of the volume at r (NaN outside the slices held or
-// next to a missing voxel): x lerps, then y, then z.
-inline float refine_value(__global const float* v, __constant const Params* P, float3 r) {
-    float3 q = r / P->spacing.xyz;
-    float3 q0 = floor(q);
-    if (!(q0.x >= 0.f && q0.y >= 0.f && q0.z >= (float)P->dims.w
-          && q0.x + 1.f < (float)P->dims.x && q0.y + 1.f < (float)P->dims.y
-          && q0.z + 1.f < (float)(P->dims.w + P->dims.z)))
-        return NAN;
-    int i = (int)q0.x, j = (int)q0.y, k = (int)q0.z;
-    float tx = q.x - q0.x, ty = q.y - q0.y, tz = q.z - q0.z;
-    float c[2][2];
-    for (int b = 0; b < 2; ++b)
-        for (int a = 0; a < 2; ++a) {
-            float v0 = v[voxel_index(i, j + a, k + b, P)];
-            float v1 = v[voxel_index(i + 1, j + a, k + b, P)];
-            c[b][a] = v0 + (v1 - v0) * tx;
-        }
-    float y0 = c[0][0] + (c[0][1] - c[0][0]) * ty;
-    float y1 = c[1][0] + (c[1][1] - c[1][0]) * ty;
-    return y0 + (y1 - y0) * tz;
-}
-
 // Refines r (first normal n0 unused: the fit gives the gradient); 0 when a
 // fit fails, the gradient vanishes, r leaves the ball of radius rho around
 // where it started, or the data do not reach the iso-value near the final
@@ -228,7 +205,7 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
         if (!(d.x * d.x + d.y * d.y + d.z * d.z <= P->rho * P->rho)) return 0;
     }
     float gl = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
-    float fv = refine_value(v, P, r);
+    float fv = trilinear(v, P, r);
     if (isfinite(fv) && !(fabs(fv - iso) <= 2.f * P->h * gl)) return 0;
     *p_out = r;
     *n_out = (float3)(-g.x / gl, -g.y / gl, -g.z / gl);

@@ -398,4 +398,26 @@ inline size_t voxel_index(int i, int j, int k, __constant const Params* P) {
     return ((size_t)(k - P->dims.w) * (size_t)P->dims.y + (size_t)j) * (size_t)P->dims.x + (size_t)i;
 }
 
+// Trilinear value at r (voxel units from the origin) of a buffer that holds
+// the slices dims.w .. dims.w + dims.z - 1 (all of them: dims.w = 0); NAN
+// outside them or next to a missing voxel. Shared by the ray caster and the
+// refinement.
+inline float trilinear(__global const float* f, __constant const Params* P, float3 r) {
+    float3 g = r / P->spacing.xyz;
+    int3 first = (int3)(0, 0, P->dims.w);
+    int3 last = first + P->dims.xyz - 1;
+    if (any(g < convert_float3(first)) || any(g > convert_float3(last))) return NAN;
+    int3 i0 = clamp(convert_int3(floor(g)), first, max(last - 1, first));
+    int3 i1 = min(i0 + 1, last);
+    float3 t = g - convert_float3(i0);
+    float c000 = f[voxel_index(i0.x, i0.y, i0.z, P)], c100 = f[voxel_index(i1.x, i0.y, i0.z, P)];
+    float c010 = f[voxel_index(i0.x, i1.y, i0.z, P)], c110 = f[voxel_index(i1.x, i1.y, i0.z, P)];
+    float c001 = f[voxel_index(i0.x, i0.y, i1.z, P)], c101 = f[voxel_index(i1.x, i0.y, i1.z, P)];
+    float c011 = f[voxel_index(i0.x, i1.y, i1.z, P)], c111 = f[voxel_index(i1.x, i1.y, i1.z, P)];
+    float c00 = c000 + t.x * (c100 - c000), c10 = c010 + t.x * (c110 - c010);
+    float c01 = c001 + t.x * (c101 - c001), c11 = c011 + t.x * (c111 - c011);
+    float c0 = c00 + t.y * (c10 - c00), c1 = c01 + t.y * (c11 - c01);
+    return c0 + t.z * (c1 - c0);
+}
+
 #endif

@@ -543,3 +543,27 @@ pub fn exp_neg(x: f32) -> f32 {
         v
     }
 }
+
+/// Twin of `trilinear`: the value at `r` of a buffer holding the slices
+/// `dims[3] .. dims[3] + dims[2] - 1`; NaN outside them or next to a missing voxel.
+pub fn trilinear(f: &[f32], p: &Params, r: Vec3) -> f32 {
+    let sp = Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
+    let first = IVec3::new(0, 0, p.dims[3]);
+    let last = first + IVec3::new(p.dims[0], p.dims[1], p.dims[2]) - 1;
+    let g = r / sp;
+    if g.cmplt(first.as_vec3()).any() || g.cmpgt(last.as_vec3()).any() {
+        return f32::NAN;
+    }
+    let i0 = g.floor().as_ivec3().clamp(first, (last - 1).max(first));
+    let i1 = (i0 + 1).min(last);
+    let t = g - i0.as_vec3();
+    let at = |i: i32, j: i32, k: i32| f[voxel_index(i, j, k, p)];
+    let (c000, c100) = (at(i0.x, i0.y, i0.z), at(i1.x, i0.y, i0.z));
+    let (c010, c110) = (at(i0.x, i1.y, i0.z), at(i1.x, i1.y, i0.z));
+    let (c001, c101) = (at(i0.x, i0.y, i1.z), at(i1.x, i0.y, i1.z));
+    let (c011, c111) = (at(i0.x, i1.y, i1.z), at(i1.x, i1.y, i1.z));
+    let (c00, c10) = (c000 + t.x * (c100 - c000), c010 + t.x * (c110 - c010));
+    let (c01, c11) = (c001 + t.x * (c101 - c001), c011 + t.x * (c111 - c011));
+    let (c0, c1) = (c00 + t.y * (c10 - c00), c01 + t.y * (c11 - c01));
+    c0 + t.z * (c1 - c0)
+}

@@ -1,6 +1,6 @@
 //! Twin of `kernels-cl/raycast.cl`: ray casting a volume's PSS.
 
-use super::common::{voxel_index, xyz};
+use super::common::{trilinear, xyz};
 use super::predictor::predict_frame;
 use super::render::{camera_ray, pack_rgba, phong, ray_poly};
 use crate::candidates::Candidates;
@@ -13,32 +13,6 @@ pub const RAYCAST_REFINE: i32 = 8;
 /// diagonal over the step, plus 2, and never more than this. A far eye makes
 /// `s + step` round to `s`; the count still ends the march.
 pub const RAYCAST_MAX_STEPS: i32 = 65536;
-
-/// Trilinear value at `r`; NaN outside or missing.
-pub fn trilinear(f: &[f32], p: &Params, r: Vec3) -> f32 {
-    let sp = Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
-    let dims = IVec3::new(p.dims[0], p.dims[1], p.dims[2]);
-    let g = r / sp;
-    let top = (dims - 1).as_vec3();
-    if g.cmplt(Vec3::ZERO).any() || g.cmpgt(top).any() {
-        return f32::NAN;
-    }
-    let i0 = g
-        .floor()
-        .as_ivec3()
-        .clamp(IVec3::ZERO, (dims - 2).max(IVec3::ZERO));
-    let i1 = (i0 + 1).min(dims - 1);
-    let t = g - i0.as_vec3();
-    let at = |i: i32, j: i32, k: i32| f[voxel_index(i, j, k, p)];
-    let (c000, c100) = (at(i0.x, i0.y, i0.z), at(i1.x, i0.y, i0.z));
-    let (c010, c110) = (at(i0.x, i1.y, i0.z), at(i1.x, i1.y, i0.z));
-    let (c001, c101) = (at(i0.x, i0.y, i1.z), at(i1.x, i0.y, i1.z));
-    let (c011, c111) = (at(i0.x, i1.y, i1.z), at(i1.x, i1.y, i1.z));
-    let (c00, c10) = (c000 + t.x * (c100 - c000), c010 + t.x * (c110 - c010));
-    let (c01, c11) = (c001 + t.x * (c101 - c001), c011 + t.x * (c111 - c011));
-    let (c0, c1) = (c00 + t.y * (c10 - c00), c01 + t.y * (c11 - c01));
-    c0 + t.z * (c1 - c0)
-}
 
 /// Unit direction of decreasing value at `r`; zero when flat or undefined.
 pub fn down_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {

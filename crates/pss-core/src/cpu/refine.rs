@@ -4,7 +4,7 @@
 //! voxels within `rho = 2h` of `r` (weights `exp(-|x - r|^2 / h^2)`), and
 //! `r` steps to its zero along the gradient, `P.pred_iters` times.
 
-use super::common::{ball_box, exp_neg, lanes_sum, per_point, voxel_index, Lanes};
+use super::common::{ball_box, exp_neg, lanes_sum, per_point, trilinear, voxel_index, Lanes};
 use crate::grid::LANES;
 use crate::Params;
 use glam::Vec3;
@@ -199,35 +199,6 @@ pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFI
     sym10_solve(&a, &b)
 }
 
-/// Twin of `refine_value`: the trilinear value at `r` (NaN outside the
-/// slices held or next to a missing voxel).
-pub fn refine_value(v: &[f32], p: &Params, r: Vec3) -> f32 {
-    let q = Vec3::new(r.x / p.spacing[0], r.y / p.spacing[1], r.z / p.spacing[2]);
-    let q0 = Vec3::new(q.x.floor(), q.y.floor(), q.z.floor());
-    if !(q0.x >= 0.0
-        && q0.y >= 0.0
-        && q0.z >= p.dims[3] as f32
-        && q0.x + 1.0 < p.dims[0] as f32
-        && q0.y + 1.0 < p.dims[1] as f32
-        && q0.z + 1.0 < (p.dims[3] + p.dims[2]) as f32)
-    {
-        return f32::NAN;
-    }
-    let (i, j, k) = (q0.x as i32, q0.y as i32, q0.z as i32);
-    let (tx, ty, tz) = (q.x - q0.x, q.y - q0.y, q.z - q0.z);
-    let mut c = [[0f32; 2]; 2];
-    for b in 0..2 {
-        for a in 0..2 {
-            let v0 = v[voxel_index(i, j + a, k + b, p)];
-            let v1 = v[voxel_index(i + 1, j + a, k + b, p)];
-            c[b as usize][a as usize] = v0 + (v1 - v0) * tx;
-        }
-    }
-    let y0 = c[0][0] + (c[0][1] - c[0][0]) * ty;
-    let y1 = c[1][0] + (c[1][1] - c[1][0]) * ty;
-    y0 + (y1 - y0) * tz
-}
-
 /// Twin of `refine_one`: the refined point and its normal (from high to low
 /// values), `None` when a fit fails, the gradient vanishes, the point
 /// leaves the ball of radius rho around where it started, or its trilinear
@@ -252,7 +223,7 @@ pub fn refine_one(v: &[f32], p: &Params, iso: f32, r0: Vec3) -> Option<(Vec3, Ve
     }
     let gl = (g.x * g.x + g.y * g.y + g.z * g.z).sqrt();
     // the data must reach the iso-value near the point (not a plateau near it)
-    let fv = refine_value(v, p, r);
+    let fv = trilinear(v, p, r);
     if fv.is_finite() && !((fv - iso).abs() <= 2.0 * p.h * gl) {
         return None;
     }
