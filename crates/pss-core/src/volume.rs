@@ -180,30 +180,21 @@ impl Volume {
     /// Minimum and maximum over the finite samples; `None` when there are none.
     pub fn value_range(&self) -> Option<(f32, f32)> {
         use rayon::prelude::*;
+        let none = (f32::INFINITY, f32::NEG_INFINITY);
+        let span = |(lo, hi): (f32, f32), v: &f32| (lo.min(*v), hi.max(*v));
         // in parallel blocks, each a branch-free min / max (which skip NaN)
         // unless it holds an infinity, which is then left out one by one
         let (lo, hi) = self
             .data
             .par_chunks(1 << 16)
             .map(|c| {
-                let (lo, hi) = c
-                    .iter()
-                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
-                        (lo.min(v), hi.max(v))
-                    });
+                let (lo, hi) = c.iter().fold(none, span);
                 if lo.is_finite() && hi.is_finite() {
                     return (lo, hi);
                 }
-                c.iter()
-                    .filter(|v| v.is_finite())
-                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
-                        (lo.min(v), hi.max(v))
-                    })
+                c.iter().filter(|v| v.is_finite()).fold(none, span)
             })
-            .reduce(
-                || (f32::INFINITY, f32::NEG_INFINITY),
-                |a, b| (a.0.min(b.0), a.1.max(b.1)),
-            );
+            .reduce(|| none, |a, b| (a.0.min(b.0), a.1.max(b.1)));
         (lo <= hi).then_some((lo, hi))
     }
 
@@ -368,12 +359,6 @@ pub struct Placed {
     pub origin: [f64; 3],
 }
 
-impl Placed {
-    fn whole_origin(&self) -> [f64; 3] {
-        self.origin
-    }
-}
-
 impl VolumeSource for Placed {
     fn dims(&self) -> [usize; 3] {
         let [nx, ny, nz] = self.vol.dims;
@@ -383,7 +368,7 @@ impl VolumeSource for Placed {
         self.vol.spacing
     }
     fn origin(&self) -> [f64; 3] {
-        self.whole_origin()
+        self.origin
     }
     fn value_range(&self) -> Option<(f32, f32)> {
         self.vol.value_range()
@@ -422,7 +407,7 @@ impl VolumeSource for Placed {
         let from = k0.max(self.first) - self.first;
         let to = k1.max(self.first) - self.first;
         data.extend_from_slice(&self.vol.data[from * plane..to * plane]);
-        let mut origin = self.whole_origin();
+        let mut origin = self.origin;
         origin[2] += k0 as f64 * self.vol.spacing[2];
         std::borrow::Cow::Owned(Volume {
             dims: [nx, ny, k1 - k0],

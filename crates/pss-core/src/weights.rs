@@ -598,19 +598,19 @@ pub fn compute_slab(
         };
         Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, t0]))
     };
-    // row by row: no index divided out per voxel, a row without candidates
-    // costs a scan
-    // per row: its candidates (position, first normal) and its zero gradients
+    // row by row (no index divided out per voxel, a row without candidates
+    // costs a scan): its candidates and its zero gradients
     let rows: Vec<(Vec<Candidate>, usize)> = w
         .par_chunks(nx.max(1))
         .enumerate()
         .map(|(r, row)| {
             let (j, k) = (r % ny, c0 + r / ny);
+            let start = vol.index(0, j, k);
             let mut found = Vec::new();
             let mut zero = 0;
             for (i, &wi) in row.iter().enumerate() {
                 if wi > 0.0 {
-                    match candidate(i, j, k, vol.index(i, j, k)) {
+                    match candidate(i, j, k, start + i) {
                         Some(c) => found.push(c),
                         None => zero += 1,
                     }

@@ -864,7 +864,14 @@ fn plan_bricks_for(
         Backend::Cpu => None,
     });
     let halo = (reach / params.spacing[2] as f64).ceil() as usize + 1;
-    plan_slabs(vol.dims(), range, limit, halo, bytes, 1)
+    // no slab reaches below the range's start: the slices that hold samples
+    // start there (a placed slab's; the absent ones are missing, so reading
+    // them or not gives the same bits)
+    let mut plan = plan_slabs(vol.dims(), range, limit, halo, bytes, 1)?;
+    for b in &mut plan {
+        b.slab.0 = b.slab.0.max(range.0);
+    }
+    Ok(plan)
 }
 
 /// Splits the slices `range` of a `dims` volume into z slabs of at most
@@ -1113,12 +1120,11 @@ pub fn extract_each(
     let [nx, ny, nz] = vol.dims();
     let held = (nx * ny * (nz - vol.data_start().min(nz))).max(1);
     let per_voxel = BRICK_BYTES_PER_CANDIDATE * wts.pos.len() as f64 / held as f64;
-    // the bricks start at the first slice that holds samples (a placed
-    // slab's: the absent slices below are missing, so reading them or not
-    // gives the same bits), and a whole volume's one brick stays borrowed
+    // the bricks start at the first slice that holds samples, and a whole
+    // volume's one brick stays borrowed
     let sz = params.spacing[2] as f64;
     let k_of = |q: &[f32; 4]| (q[2] as f64 / sz).round() as usize;
-    let bricks_range = (vol.data_start(), vol.dims()[2]);
+    let bricks_range = (vol.data_start().min(nz), nz);
     let plan = match &refine {
         None => {
             let reach = stage_reach(&params);
@@ -1152,13 +1158,6 @@ pub fn extract_each(
         stats.refine_h = Some(r.params.h as f64 * vol.voxel_unit());
         stats.noise_to_slope = r.noise_to_slope;
     }
-    let plan: Vec<Brick> = plan
-        .into_iter()
-        .map(|b| Brick {
-            core: b.core,
-            slab: (b.slab.0.max(vol.data_start()), b.slab.1),
-        })
-        .collect();
     stats.bricks = plan.len();
     // the kernels' positions are in voxel units relative to the origin
     let unit = vol.voxel_unit();
