@@ -35,9 +35,9 @@ fn real_scans_render_like_their_meshes_from_fourteen_cameras() {
             let spacing = prep.norm.scale;
             // the six axis views, and eight oblique ones from the box's
             // corners, above and below (low cameras looking up)
-            let views = views_around(&cloud.pos, 192, 192, 30.0)
+            let views = views_around(&cloud.pos, 256, 256, 30.0)
                 .into_iter()
-                .chain(views_corners(&cloud.pos, 192, 192, 30.0));
+                .chain(views_corners(&cloud.pos, 256, 256, 30.0));
             for (view_name, view) in views {
                 let frame = prep.render(&view, &|_, _, _| {}).unwrap();
                 let cast = cast_mesh(
@@ -55,11 +55,10 @@ fn real_scans_render_like_their_meshes_from_fourteen_cameras() {
                     "{at}: most of the mesh is sampled"
                 );
                 assert!(st.coverage >= 0.995, "{at}: coverage");
-                assert!(
-                    st.behind + st.outside <= 0.005,
-                    "{at}: see-through or phantom hits"
-                );
-                assert!(st.off <= 0.015, "{at}: hits off the surface");
+                // the target: at most 0.5% false hits (behind, off
+                // the surface or outside it); with h = 2.5 spacings the
+                // dragon's rounded horns and spines gave up to 1.2%
+                assert!(st.false_hits <= 0.005, "{at}: false hits");
                 assert!(st.depth_median <= 0.5, "{at}: median depth error");
                 assert!(st.depth_p95 <= 2.0, "{at}: p95 depth error");
                 assert!(

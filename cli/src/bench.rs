@@ -416,7 +416,7 @@ struct TruthBench {
     /// Iterations of section 6 per ray.
     #[arg(long, default_value_t = 2)]
     iterations: u32,
-    /// Smoothing length (world units) [default: 2.5 mean spacings].
+    /// Smoothing length (world units) [default: 1.75 mean spacings, as `pss render`].
     #[arg(long)]
     h: Option<f64>,
     /// Adaptive smoothing length (as `pss render --adaptive-h`).

@@ -167,8 +167,9 @@ def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512)
     default to the command line's camera (the object framed along the
     thinnest axis of its box, 20 degrees above; the light above and left of
     the eye); ``fov`` in degrees; ``reflect`` and ``shadows`` add a
-    reflection bounce and shadow rays; ``h``, ``radius``, ``adaptive_h`` as
-    :func:`project`; ``progress`` as :func:`extract`.
+    reflection bounce and shadow rays; ``h`` (default 1.75 mean sample
+    spacings: rays show what a larger one rounds off), ``radius``,
+    ``adaptive_h`` as :func:`project`; ``progress`` as :func:`extract`.
 
     Returns
     -------

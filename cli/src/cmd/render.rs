@@ -61,8 +61,10 @@ pub struct RenderArgs {
     hits: Option<PathBuf>,
     #[command(flatten)]
     las: LasArgs,
-    /// Smoothing length h: clouds in world units [default: 2.5x the mean
-    /// sample spacing]; volumes in voxels [default: 2].
+    /// Smoothing length h: clouds in world units [default: 1.75x the mean
+    /// sample spacing, less than `project`'s 2.5 so that rays show fine
+    /// features; balls of at least 1.875 spacings]; volumes in voxels
+    /// [default: 2].
     #[arg(long)]
     h: Option<f64>,
     /// Range query radius rho (units as --h) [default: 2h].

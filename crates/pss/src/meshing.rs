@@ -457,7 +457,7 @@ fn implicit_mesh_at(
     split: bool,
 ) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
     use crate::project::{orientation_hints, CloudSetup, ProjectError};
-    let setup = CloudSetup::new(cloud, opts.h, opts.radius, 1)?;
+    let setup = CloudSetup::new(cloud, opts.h, crate::project::H_PER_SPACING, opts.radius, 1)?;
     let norm = setup.norm;
     let hk = norm.length_to_kernel(setup.h) as f32;
     // the samples in grid order, kernel coordinates

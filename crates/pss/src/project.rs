@@ -196,12 +196,14 @@ pub struct CloudSetup {
 }
 
 impl CloudSetup {
-    /// Checks the cloud's size, derives `h` (default [`H_PER_SPACING`] mean
-    /// spacings) and `rho` (default 2h), maps the cloud to the kernels'
-    /// coordinates and builds the grid.
+    /// Checks the cloud's size, derives `h` (default `h_per_spacing` mean
+    /// spacings: [`H_PER_SPACING`] for projection and meshing,
+    /// [`crate::render::H_PER_SPACING`] for ray tracing) and `rho` (default
+    /// 2h), maps the cloud to the kernels' coordinates and builds the grid.
     pub fn new(
         cloud: &Cloud,
         h: Option<f64>,
+        h_per_spacing: f64,
         radius: Option<f64>,
         iterations: u32,
     ) -> Result<CloudSetup, ProjectError> {
@@ -240,7 +242,7 @@ impl CloudSetup {
         };
         let h = match (h, spacing) {
             (Some(h), _) => h,
-            (None, Some((_, s))) => H_PER_SPACING * s,
+            (None, Some((_, s))) => h_per_spacing * s,
             (None, None) => return Err(ProjectError::NoSpacing),
         };
         let rho = radius.unwrap_or(2.0 * h);
@@ -261,7 +263,7 @@ impl CloudSetup {
             None => {
                 let norm = Normalise {
                     centre,
-                    scale: h / H_PER_SPACING,
+                    scale: h / h_per_spacing,
                 };
                 pos = cloud.pos.iter().map(|p| norm.to_kernel(*p)).collect();
                 norm
@@ -477,7 +479,7 @@ pub fn project(
         grid,
         lanes,
         params,
-    } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
+    } = CloudSetup::new(cloud, opts.h, H_PER_SPACING, opts.radius, opts.iterations)?;
     let grid_s = t.elapsed().as_secs_f64();
 
     // points go through the kernel in grid order (kernel coordinates), so that neighbouring work

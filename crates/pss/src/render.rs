@@ -132,7 +132,7 @@ impl View {
             w: [w[0], w[1], w[2], 0.0],
             light: [self.light[0], self.light[1], self.light[2], 0.0],
             size: [self.width as i32, self.height as i32, flags, max_restarts],
-            b: 0.75 * cloud.h,
+            b: ball_radius(cloud.h),
             eps_hit: 1e-3 * cloud.h,
             reflectivity: 0.35,
             pad: 0,
@@ -235,9 +235,33 @@ pub fn frame_box_from(
     }
 }
 
+/// Default `h` of ray tracing, in mean sample spacings: less than
+/// projection's [`crate::project::H_PER_SPACING`] (2.5, chosen for noise),
+/// because a ray shows every feature the smoothing rounds off. Against ray
+/// casts of the horse's and the dragon's own meshes from 14 cameras (`pss
+/// bench truth --views all`, 256 px), 2.5 spacings put 0.75% and 1.24% of
+/// the worst view's interior pixels on no surface of the mesh (the dragon's
+/// horns and spines rounded off); 1.75, with the balls kept at
+/// [`BALL_SPACINGS`], 0.40% and 0.53%, at 99.8-99.9% coverage (docs/ALGORITHM.md
+/// section 6).
+pub const H_PER_SPACING: f64 = 1.75;
+
+/// Least radius of a sample's ball, in mean spacings: the polynomials must
+/// overlap across the sampling's gaps whatever `h` (with `h` = 1.75 spacings,
+/// balls of 0.75 h let 0.6-0.7% of the pixels see through to a surface
+/// behind, 0.14-0.27% at this radius).
+pub const BALL_SPACINGS: f32 = 1.875;
+
+/// A sample's ball radius in kernel units (mean spacings) for the kernel
+/// `h`: 0.75 h, at least [`BALL_SPACINGS`] (3/4 of the old default `h` of 2.5
+/// spacings, so `--h` at 2.5 spacings or more renders as before).
+pub fn ball_radius(h: f32) -> f32 {
+    (0.75 * h).max(BALL_SPACINGS)
+}
+
 #[derive(Clone, Debug)]
 pub struct RenderOptions {
-    /// Smoothing length in world units; default 2.5x the mean spacing.
+    /// Smoothing length in world units; default [`H_PER_SPACING`] mean spacings.
     pub h: Option<f64>,
     pub radius: Option<f64>,
     /// Iterations of section 6 per ray; default 2.
@@ -343,7 +367,7 @@ pub fn prepare<'b>(
         lanes,
         params,
         ..
-    } = CloudSetup::new(cloud, opts.h, opts.radius, opts.iterations)?;
+    } = CloudSetup::new(cloud, opts.h, H_PER_SPACING, opts.radius, opts.iterations)?;
     // the samples in the grid's order (kernel units): their spacing, and
     // the level grids, which only adaptive h builds
     let kpos: Vec<[f32; 3]> = if opts.adaptive {
@@ -358,8 +382,8 @@ pub fn prepare<'b>(
         vec![1.0; n]
     };
     let (levels, lanes, starts) = level_grids(&grid, &kpos, lanes, &params, &ratio);
-    // a sample's ball is b = 0.75 h times its ratio, as render.cl takes it
-    let b = 0.75 * params.h;
+    // a sample's ball is `ball_radius` times its ratio, as render.cl takes it
+    let b = ball_radius(params.h);
     let balls = BallGrid::build_radii(&grid, |i| b * ratio[i]);
     let mut hint = orientation_hints(cloud, grid.pts.iter().map(Grid::input_index));
     for (hn, &r) in hint.iter_mut().zip(&ratio) {
