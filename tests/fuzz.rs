@@ -1201,7 +1201,7 @@ fn check_err(e: &InputError) -> Result<(), String> {
     if std::env::var("PSS_FUZZ_DEBUG").is_ok() {
         eprintln!("DEBUG {s}");
     }
-    if e.msg.is_empty() || s.contains('\n') {
+    if e.kind.to_string().is_empty() || s.contains('\n') {
         return Err(format!("error is not one clear line: {s:?}"));
     }
     Ok(())

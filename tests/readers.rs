@@ -4,7 +4,7 @@
 use pss_core::{DType, Volume};
 use pss_io::nrrd::{self, Encoding};
 use pss_io::raw::RawOptions;
-use pss_io::{nifti, read_volume};
+use pss_io::{nifti, read_volume, InputError, InputErrorKind};
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
@@ -46,6 +46,11 @@ fn same(a: &Volume, b: &Volume) {
 }
 
 fn err_of(path: &Path) -> String {
+    fails(path).to_string()
+}
+
+/// The error of reading `path`, whose message names the file on one line.
+fn fails(path: &Path) -> InputError {
     let e = read_volume(path, &RawOptions::default()).expect_err("bad input must fail");
     let s = e.to_string();
     assert!(
@@ -53,7 +58,15 @@ fn err_of(path: &Path) -> String {
         "error must name the file: {s}"
     );
     assert!(!s.contains('\n'), "one line: {s}");
-    s
+    e
+}
+
+/// Asserts that reading `path` fails with a kind `is` accepts, and returns
+/// the message.
+fn fails_as(path: &Path, is: impl Fn(&InputErrorKind) -> bool) -> String {
+    let e = fails(path);
+    assert!(is(&e.kind), "{}: {:?}", e, e.kind);
+    e.to_string()
 }
 
 #[test]
@@ -188,15 +201,24 @@ fn bad_inputs_name_the_file_and_the_problem() {
     nrrd::write(&good, &v, DType::U16, Encoding::Raw, false, None).unwrap();
     let bytes = std::fs::read(&good).unwrap();
 
+    use InputErrorKind as K;
     let p = tmp("truncated.nrrd");
     std::fs::write(&p, &bytes[..bytes.len() - 10]).unwrap();
-    assert!(err_of(&p).contains("truncated"));
+    let e = fails_as(&p, |k| matches!(k, K::Truncated(_)));
+    // the user's text: the file, what the header describes, what it holds
+    assert_eq!(
+        e,
+        format!(
+            "{}: truncated: the header describes 120 bytes of data, the file has 110",
+            p.display()
+        )
+    );
 
     let p = tmp("extra.nrrd");
     let mut b = bytes.clone();
     b.extend_from_slice(&[0; 8]);
     std::fs::write(&p, &b).unwrap();
-    assert!(err_of(&p).contains("describe"));
+    assert!(fails_as(&p, |k| matches!(k, K::Format(_))).contains("describe"));
 
     let text = String::from_utf8_lossy(&bytes[..bytes.iter().position(|&c| c == b'\n').unwrap()])
         .to_string();
@@ -210,19 +232,19 @@ fn bad_inputs_name_the_file_and_the_problem() {
         header("4294967296 4294967296 4294967296", "uchar", "raw"),
     )
     .unwrap();
-    assert!(err_of(&p).contains("overflow"));
+    assert!(fails_as(&p, |k| matches!(k, K::TooLarge(_))).contains("overflow"));
     let p = tmp("huge.nrrd");
     std::fs::write(&p, header("100000 100000 100000", "float", "raw")).unwrap();
-    assert!(err_of(&p).contains("memory"));
+    assert!(fails_as(&p, |k| matches!(k, K::TooLarge(_))).contains("memory"));
     let p = tmp("type.nrrd");
     std::fs::write(&p, header("2 2 2", "complex", "raw")).unwrap();
-    assert!(err_of(&p).contains("unknown type"));
+    assert!(fails_as(&p, |k| matches!(k, K::Format(_))).contains("unknown type"));
     let p = tmp("enc.nrrd");
     std::fs::write(&p, header("2 2 2", "uchar", "bzip2")).unwrap();
-    assert!(err_of(&p).contains("unsupported encoding"));
+    assert!(fails_as(&p, |k| matches!(k, K::Unsupported(_))).contains("unsupported encoding"));
     let p = tmp("magic.nrrd");
     std::fs::write(&p, "hello").unwrap();
-    assert!(err_of(&p).contains("not a NRRD"));
+    assert!(fails_as(&p, |k| matches!(k, K::NotFormat(_))).contains("not a NRRD"));
 
     // a gzip stream cut short
     let gz = tmp("gz.nrrd");
@@ -230,7 +252,29 @@ fn bad_inputs_name_the_file_and_the_problem() {
     let b = std::fs::read(&gz).unwrap();
     let p = tmp("gzcut.nrrd");
     std::fs::write(&p, &b[..b.len() - 30]).unwrap();
-    assert!(err_of(&p).contains("ends early"), "{}", err_of(&p));
+    assert!(fails_as(&p, |k| matches!(k, K::Truncated(_))).contains("ends early"));
+    // a gzip stream whose checksum is wrong: flate2's error kept as the source
+    let p = tmp("gzcrc.nrrd");
+    let mut c = b.clone();
+    let n = c.len();
+    c[n - 8] ^= 0xff;
+    std::fs::write(&p, &c).unwrap();
+    let e = fails(&p);
+    match &e.kind {
+        K::Corrupt { what, source } => {
+            assert_eq!(what, "gzip data");
+            assert_eq!(
+                e.to_string(),
+                format!("{}: corrupt gzip data: {source}", p.display())
+            );
+        }
+        k => panic!("{e}: {k:?}"),
+    }
+    let source = std::error::Error::source(&e).expect("the inflater's error");
+    assert!(
+        source.downcast_ref::<std::io::Error>().is_some(),
+        "{source:?}"
+    );
 
     // NIfTI: truncated data, bad datatype, not NIfTI
     let n = tmp("n.nii");
@@ -238,28 +282,32 @@ fn bad_inputs_name_the_file_and_the_problem() {
     let b = std::fs::read(&n).unwrap();
     let p = tmp("ncut.nii");
     std::fs::write(&p, &b[..b.len() - 4]).unwrap();
-    assert!(err_of(&p).contains("truncated"));
+    assert!(fails_as(&p, |k| matches!(k, K::Truncated(_))).contains("truncated"));
     let p = tmp("ntype.nii");
     let mut c = b.clone();
     c[70..72].copy_from_slice(&1i16.to_le_bytes());
     std::fs::write(&p, &c).unwrap();
-    assert!(err_of(&p).contains("datatype"));
+    assert!(fails_as(&p, |k| matches!(k, K::Unsupported(_))).contains("datatype"));
     let p = tmp("nnot.nii");
     std::fs::write(&p, vec![0u8; 400]).unwrap();
-    assert!(err_of(&p).contains("not a NIfTI"));
+    assert!(fails_as(&p, |k| matches!(k, K::NotFormat(_))).contains("not a NIfTI"));
     let p = tmp("ngzcut.nii.gz");
     nifti::write(&p, &v, DType::F32, false).unwrap();
     let b = std::fs::read(&p).unwrap();
     std::fs::write(&p, &b[..b.len() / 2]).unwrap();
-    assert!(err_of(&p).contains("ends early"));
+    assert!(fails_as(&p, |k| matches!(k, K::Truncated(_))).contains("ends early"));
 
     // raw: wrong size, no dims
     let p = tmp("bad_5x4x3_uint16.raw");
     std::fs::write(&p, [0u8; 7]).unwrap();
-    assert!(err_of(&p).contains("need"));
+    assert!(fails_as(&p, |k| matches!(k, K::Format(_))).contains("need"));
     let p = tmp("mystery.dat");
     std::fs::write(&p, [0u8; 7]).unwrap();
-    assert!(err_of(&p).contains("unknown format"));
+    assert!(fails_as(&p, |k| matches!(k, K::NotFormat(_))).contains("unknown format"));
+    // nothing there: the kind and the exact text
+    let p = tmp("absent.nrrd");
+    let e = fails_as(&p, |k| matches!(k, K::NotFound));
+    assert_eq!(e, format!("{}: no such file", p.display()));
 }
 
 #[test]
@@ -411,7 +459,9 @@ fn non_finite_geometry_is_refused() {
     .into_iter()
     .enumerate()
     {
-        let e = err_of(&nrrd_with(&format!("geo{i}.nrrd"), line));
+        let e = fails_as(&nrrd_with(&format!("geo{i}.nrrd"), line), |k| {
+            matches!(k, InputErrorKind::Geometry(_))
+        });
         assert!(e.contains(what), "{line}: {e}");
     }
     // NIfTI: the sform's and the qform's offsets
@@ -427,7 +477,8 @@ fn non_finite_geometry_is_refused() {
             put_f32(b, o, v);
         });
         for q in [p, gz] {
-            assert!(err_of(&q).contains("origin"), "{}", err_of(&q));
+            let e = fails_as(&q, |k| matches!(k, InputErrorKind::Geometry(_)));
+            assert!(e.contains("origin"), "{e}");
         }
     }
     // raw: flags
@@ -445,7 +496,9 @@ fn non_finite_geometry_is_refused() {
             spacing,
             ..Default::default()
         };
-        let e = read_volume(&p, &o).expect_err("bad geometry").to_string();
+        let e = read_volume(&p, &o).expect_err("bad geometry");
+        assert!(matches!(e.kind, InputErrorKind::Geometry(_)), "{e}");
+        let e = e.to_string();
         assert!(
             e.starts_with(&p.display().to_string()) && e.contains(what),
             "{e}"
@@ -544,8 +597,23 @@ fn unbounded_sources_are_refused_before_reading() {
         let e = within(10, &h.display().to_string(), move || {
             read_volume(&h, &RawOptions::default()).map(|_| ())
         })
-        .expect_err("bad data file")
-        .to_string();
+        .expect_err("bad data file");
+        // the data file's own kind, under the header that names it
+        match &e.kind {
+            InputErrorKind::DataFile { header, inner } => {
+                assert!(header.extension().is_some_and(|x| x == "nhdr"), "{e}");
+                assert!(
+                    matches!(**inner, InputErrorKind::NotRegular { folder: false }),
+                    "{e}: {inner:?}"
+                );
+            }
+            k => panic!("{e}: {k:?}"),
+        }
+        assert!(matches!(
+            e.kind.root(),
+            InputErrorKind::NotRegular { folder: false }
+        ));
+        let e = e.to_string();
         assert!(!e.contains('\n') && e.contains("nhdr"), "{e}");
         e
     };
@@ -573,10 +641,22 @@ fn unbounded_sources_are_refused_before_reading() {
         .status()
         .unwrap()
         .success());
-    assert!(err_within(10, &fifo_nrrd).contains("not a regular file"));
+    let e = within(10, "fifo.nrrd", move || fails(&fifo_nrrd));
+    assert!(matches!(
+        e.kind,
+        InputErrorKind::NotRegular { folder: false }
+    ));
+    assert!(e.to_string().contains("not a regular file"));
     let dir = tmp("folder.nii");
     std::fs::create_dir_all(&dir).unwrap();
-    assert!(err_within(10, &dir).contains("folder"));
+    let e = within(10, "folder.nii", move || fails(&dir));
+    assert!(matches!(
+        e.kind,
+        InputErrorKind::NotRegular { folder: true }
+    ));
+    assert!(e
+        .to_string()
+        .ends_with(": is a directory (folder), not a file"));
     // a 20 GB (sparse) file for a 16^3 volume: refused by its size, unread
     let big = tmp("big_16x16x16_uint8.raw");
     std::fs::File::create(&big)
@@ -641,9 +721,14 @@ fn samples_beyond_their_type_or_float32_are_refused() {
     for (name, bytes, phrase) in cases {
         let p = d.join(name);
         std::fs::write(&p, bytes).unwrap();
-        let e = pss_io::read_volume(&p, &Default::default())
-            .unwrap_err()
-            .to_string();
+        let e = pss_io::read_volume(&p, &Default::default()).unwrap_err();
+        // beyond float32: valid in the file, not what pss computes in
+        assert_eq!(
+            matches!(e.kind, InputErrorKind::Unsupported(_)),
+            phrase == "float32 range",
+            "{e}"
+        );
+        let e = e.to_string();
         assert!(e.contains(name) && e.contains(phrase), "{name}: {e}");
     }
     // in range: read as given
@@ -919,16 +1004,22 @@ fn bad_las_files_name_the_file_and_the_problem() {
         std::fs::write(&p, b).unwrap();
         p
     };
-    let err = |p: &Path| {
-        let e = pss_io::cloud::read(p)
-            .expect_err("bad input must fail")
-            .to_string();
+    let fails = |p: &Path| {
+        let e = pss_io::cloud::read(p).expect_err("bad input must fail");
+        let s = e.to_string();
         assert!(
-            e.starts_with(&p.display().to_string()),
-            "error must name the file: {e}"
+            s.starts_with(&p.display().to_string()),
+            "error must name the file: {s}"
         );
-        assert!(!e.contains('\n'), "one line: {e}");
+        assert!(!s.contains('\n'), "one line: {s}");
         e
+    };
+    let err = |p: &Path| fails(p).to_string();
+    use InputErrorKind as K;
+    let kind = |p: &Path, is: fn(&K) -> bool| {
+        let e = fails(p);
+        assert!(is(&e.kind), "{e}: {:?}", e.kind);
+        e.to_string()
     };
     let patched = |b: &[u8], at: usize, v: &[u8]| {
         let mut b = b.to_vec();
@@ -940,7 +1031,9 @@ fn bad_las_files_name_the_file_and_the_problem() {
         let e = err(&put("cut.laz", &laz[..cut]));
         assert!(!e.is_empty());
     }
-    let e = err(&put("sig.las", &patched(&laz, 0, b"LASX")));
+    let e = kind(&put("sig.las", &patched(&laz, 0, b"LASX")), |k| {
+        matches!(k, K::NotFormat(_))
+    });
     assert!(e.contains("LASF"), "{e}");
     let e = err(&put(
         "count.laz",
@@ -957,9 +1050,13 @@ fn bad_las_files_name_the_file_and_the_problem() {
         &patched(&laz, 96, &u32::MAX.to_le_bytes()),
     ));
     assert!(e.contains("offset to point data"), "{e}");
-    let e = err(&put("version.las", &patched(&laz, 24, &[2, 0])));
+    let e = kind(&put("version.las", &patched(&laz, 24, &[2, 0])), |k| {
+        matches!(k, K::Unsupported(_))
+    });
     assert!(e.contains("version 2.0"), "{e}");
-    let e = err(&put("format.las", &patched(&laz, 104, &[0x80 | 11])));
+    let e = kind(&put("format.las", &patched(&laz, 104, &[0x80 | 11])), |k| {
+        matches!(k, K::Unsupported(_))
+    });
     assert!(e.contains("point format 11"), "{e}");
     let e = err(&put(
         "scale.laz",
@@ -972,10 +1069,13 @@ fn bad_las_files_name_the_file_and_the_problem() {
         &patched(&copc, 235, &(copc.len() as u64 - 10).to_le_bytes()),
     ));
     assert!(e.contains("EVLR"), "{e}");
-    let e = err(&put(
-        "count64.laz",
-        &patched(&copc, 247, &(1u64 << 40).to_le_bytes()),
-    ));
+    let e = kind(
+        &put(
+            "count64.laz",
+            &patched(&copc, 247, &(1u64 << 40).to_le_bytes()),
+        ),
+        |k| matches!(k, K::TooLarge(_)),
+    );
     assert!(e.contains("memory available"), "{e}");
     let e = err(&put(
         "count20.laz",

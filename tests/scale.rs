@@ -7,7 +7,7 @@
 
 use pss::project::{project, ProjectError, ProjectOptions};
 use pss::render::{frame_box, prepare, raycast_volume, RenderOptions, View};
-use pss::{extract, Backend, ExtractError, ExtractOptions, Stage};
+use pss::{extract, Backend, ExtractError, ExtractOptions, IsoUse, Stage, SurfaceOpt};
 use pss_core::synth::{Shape, Spec};
 use pss_core::{Cloud, Volume};
 use pss_tests::runtimes;
@@ -191,9 +191,15 @@ fn non_finite_origin_or_spacing_is_refused() {
         v.origin = origin;
         v.spacing = spacing;
         match extract(&v, &o, &Backend::Cpu, &no_progress) {
-            Err(e @ ExtractError::BadOption(_)) => {
+            Err(e @ ExtractError::BadVolume(_)) => {
+                assert!(e.is_user_error());
                 let m = e.to_string();
-                assert!(m.contains("origin") || m.contains("spacing"), "{m}");
+                let what = if origin.iter().all(|o| o.is_finite()) {
+                    "spacing"
+                } else {
+                    "origin"
+                };
+                assert!(m.starts_with(what), "{m}");
             }
             Err(e) => panic!("{origin:?} {spacing:?}: unexpected error {e}"),
             Ok(_) => panic!("{origin:?} {spacing:?} must be refused"),
@@ -204,17 +210,19 @@ fn non_finite_origin_or_spacing_is_refused() {
 #[test]
 fn iteration_counts_are_capped() {
     let vol = Spec::cube(Shape::Sphere, 16).sample();
-    let bad = |o: &ExtractOptions| match pss::resolve(&vol, o) {
-        Err(e @ ExtractError::BadOption(_)) => e.is_user_error() && e.to_string().contains("64"),
+    let bad = |o: &ExtractOptions, field: &str| match pss::resolve(&vol, o) {
+        Err(e @ ExtractError::BadOption { option, .. }) => {
+            option == field && e.is_user_error() && e.to_string().contains("64")
+        }
         _ => false,
     };
     for n in [0, 65, 1_000_000_000] {
         let mut o = ExtractOptions::iso(127.5);
         o.pred_iters = n;
-        assert!(bad(&o), "predictor iterations {n}");
+        assert!(bad(&o, "pred_iters"), "predictor iterations {n}");
         let mut o = ExtractOptions::iso(127.5);
         o.corr_iters = n;
-        assert!(bad(&o), "corrector iterations {n}");
+        assert!(bad(&o, "corr_iters"), "corrector iterations {n}");
     }
     let mut o = ExtractOptions::iso(127.5);
     o.pred_iters = 64;
@@ -231,7 +239,12 @@ fn iteration_counts_are_capped() {
             ..Default::default()
         };
         match project(&cloud, &opts, &Backend::Cpu, &no_progress) {
-            Err(e @ ProjectError::BadOption(_)) => assert!(e.is_user_error()),
+            Err(
+                e @ ProjectError::BadOption {
+                    option: "iterations",
+                    ..
+                },
+            ) => assert!(e.is_user_error()),
             Err(e) => panic!("unexpected error {e}"),
             Ok(_) => panic!("project iterations {n} must be refused"),
         }
@@ -242,7 +255,10 @@ fn iteration_counts_are_capped() {
         assert!(
             matches!(
                 prepare(&cloud, &opts, &Backend::Cpu),
-                Err(ProjectError::BadOption(_))
+                Err(ProjectError::BadOption {
+                    option: "iterations",
+                    ..
+                })
             ),
             "render iterations {n}"
         );
@@ -251,6 +267,66 @@ fn iteration_counts_are_capped() {
 
 /// Fibonacci points on a sphere (radius `r`, centre `c`) with a little
 /// deterministic noise.
+/// A refused option says which one (the field of `ExtractOptions`), and
+/// what needs an iso-surface says what needs it.
+#[test]
+fn refused_options_name_the_option() {
+    let vol = Spec::cube(Shape::Sphere, 16).sample();
+    let refused = |o: &ExtractOptions| match pss::resolve(&vol, o) {
+        Err(e @ ExtractError::BadOption { option, .. }) => {
+            assert!(e.is_user_error());
+            option
+        }
+        Err(e) => panic!("unexpected error {e}"),
+        Ok(_) => panic!("must be refused"),
+    };
+    let o = ExtractOptions {
+        a1: 1.5,
+        ..ExtractOptions::iso(127.5)
+    };
+    assert_eq!(refused(&o), "a1");
+    let o = ExtractOptions {
+        radius: Some(0.4),
+        ..ExtractOptions::iso(127.5)
+    };
+    assert_eq!(refused(&o), "radius");
+    let o = ExtractOptions {
+        surface: SurfaceOpt::Gradient(Some(1.0)),
+        ..ExtractOptions::iso(127.5)
+    };
+    assert_eq!(refused(&o), "threshold");
+    let gradient = ExtractOptions {
+        surface: SurfaceOpt::Gradient(None),
+        refine: Some(Default::default()),
+        ..ExtractOptions::iso(127.5)
+    };
+    let needs = |r: Result<(), ExtractError>| match r {
+        Err(e @ ExtractError::NeedsIso { by }) => {
+            assert!(e.is_user_error());
+            assert!(e.to_string().ends_with("needs --iso"), "{e}");
+            by
+        }
+        Err(e) => panic!("unexpected error {e}"),
+        Ok(()) => panic!("must be refused"),
+    };
+    assert_eq!(
+        needs(extract(&vol, &gradient, &Backend::Cpu, &no_progress).map(|_| ())),
+        IsoUse::Refine
+    );
+    assert_eq!(
+        needs(
+            pss::extract::refined_marching_cubes(&vol, &gradient, &Backend::Cpu, &no_progress)
+                .map(|_| ())
+        ),
+        IsoUse::Mesh
+    );
+    let view = frame_box(&[[0.0; 3], [15.0; 3]], 8, 8, 40.0);
+    assert_eq!(
+        needs(raycast_volume(&vol, &gradient, &view, &Backend::Cpu, &no_progress).map(|_| ())),
+        IsoUse::Raycast
+    );
+}
+
 fn sphere_cloud(n: usize, r: f64, c: [f64; 3]) -> Cloud {
     let mut cloud = Cloud::default();
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
@@ -653,11 +729,11 @@ fn degenerate_views_are_refused_naming_the_field() {
             &Backend::Cpu,
             &no_progress,
         ) {
-            Err(e @ ExtractError::BadOption(_)) => assert!(e.is_user_error()),
+            Err(e @ ExtractError::BadView(_)) => assert!(e.is_user_error()),
             _ => panic!("raycast_volume must refuse the {field} case"),
         }
         match prep.render(&v, &no_progress) {
-            Err(e @ ProjectError::BadOption(_)) => assert!(e.is_user_error()),
+            Err(e @ ProjectError::BadView(_)) => assert!(e.is_user_error()),
             _ => panic!("render must refuse the {field} case"),
         }
     }

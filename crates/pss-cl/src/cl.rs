@@ -28,9 +28,17 @@ pub fn probe() -> u32 {
 }
 
 fn ocl_err(device: &str) -> impl Fn(ocl::Error) -> ClError + '_ {
-    move |e| ClError::Ocl {
-        device: device.to_string(),
-        msg: e.to_string(),
+    move |e| ClError::ocl(device.to_string(), e)
+}
+
+impl ClError {
+    /// [`ClError::Ocl`] of `e` on `device`, with its status code.
+    pub(crate) fn ocl(device: String, e: ocl::Error) -> ClError {
+        ClError::Ocl {
+            device,
+            status: e.api_status().map(|s| s as i32),
+            source: Box::new(e),
+        }
     }
 }
 
@@ -168,8 +176,5 @@ impl Runtime {
 }
 
 fn ocl_err_owned(device: String) -> impl Fn(ocl::Error) -> ClError {
-    move |e| ClError::Ocl {
-        device: device.clone(),
-        msg: e.to_string(),
-    }
+    move |e| ClError::ocl(device.clone(), e)
 }

@@ -39,8 +39,24 @@ pub enum ClError {
     NoDevice(String),
     #[error("OpenCL program failed to build on {device}:\n{log}")]
     Build { device: String, log: String },
-    #[error("OpenCL error on {device}: {msg}")]
-    Ocl { device: String, msg: String },
+    /// An OpenCL call failed on `device`: `source` is `ocl`'s error (behind
+    /// `dyn Error`, so that `ocl` stays inside this crate), `status` the
+    /// OpenCL status code the call returned (`CL_INVALID_KERNEL_NAME` is
+    /// -46), where it returned one.
+    #[error("OpenCL error on {device}: {source}")]
+    Ocl {
+        device: String,
+        status: Option<i32>,
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// The arguments of `kernel` as the device names them are not those
+    /// the host sets (`stages::check_arg_names`).
+    #[error("OpenCL error on {device}: kernel {kernel}: {problem}")]
+    KernelArgs {
+        device: String,
+        kernel: String,
+        problem: String,
+    },
 }
 
 /// Picks PoCL's work-group method for these kernels unless the user chose

@@ -50,18 +50,20 @@ pub fn check_arg_names(
         match k.arg_info(i, KernelArgInfo::Name).map_err(&e)? {
             KernelArgInfoResult::Name(s) => device.push(s.trim_end_matches('\0').to_string()),
             other => {
-                return Err(ClError::Ocl {
+                return Err(ClError::KernelArgs {
                     device: rt.info.label(),
-                    msg: format!("kernel {kernel}: argument {i} has no name ({other:?})"),
+                    kernel: kernel.to_string(),
+                    problem: format!("argument {i} has no name ({other:?})"),
                 })
             }
         }
     }
     if device.iter().map(String::as_str).ne(host.iter().copied()) {
-        return Err(ClError::Ocl {
+        return Err(ClError::KernelArgs {
             device: rt.info.label(),
-            msg: format!(
-                "kernel {kernel}: the host passes ({}) but the source declares ({})",
+            kernel: kernel.to_string(),
+            problem: format!(
+                "the host passes ({}) but the source declares ({})",
                 host.join(", "),
                 device.join(", ")
             ),
@@ -915,7 +917,12 @@ mod tests {
             let ok = kernel!(rt, "fma_peak", LOCAL_SIZE, [out = &out, rounds = 1u32]);
             assert!(ok.is_ok(), "{:?}", ok.err());
             let swapped = kernel!(rt, "fma_peak", LOCAL_SIZE, [rounds = &out, out = 1u32]);
-            let msg = swapped.err().map(|e| e.to_string()).unwrap_or_default();
+            let e = swapped.expect_err("swapped arguments are refused");
+            assert!(
+                matches!(&e, ClError::KernelArgs { kernel, .. } if kernel == "fma_peak"),
+                "{e:?}"
+            );
+            let msg = e.to_string();
             assert!(
                 msg.contains("the host passes (rounds, out) but the source declares (out, rounds)"),
                 "{msg}"
@@ -923,5 +930,27 @@ mod tests {
             let short = kernel!(rt, "fma_peak", LOCAL_SIZE, [out = &out]);
             assert!(short.is_err(), "a missing argument is refused");
         }
+    }
+
+    /// A failed OpenCL call keeps `ocl`'s error as the source and the status
+    /// code the call returned; the message names the device.
+    #[test]
+    fn opencl_failures_keep_their_source_and_status() {
+        let rt = Runtime::new(None).expect("an OpenCL platform (install pocl-opencl-icd)");
+        let e = kernel!(&rt, "no_such_kernel", LOCAL_SIZE, []).expect_err("no such kernel");
+        match &e {
+            ClError::Ocl { device, status, .. } => {
+                assert_eq!(*device, rt.info.label());
+                // CL_INVALID_KERNEL_NAME
+                assert_eq!(*status, Some(-46), "{e}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let source = std::error::Error::source(&e).expect("ocl's error kept");
+        assert!(source.downcast_ref::<ocl::Error>().is_some(), "{source:?}");
+        assert_eq!(
+            e.to_string(),
+            format!("OpenCL error on {}: {source}", rt.info.label())
+        );
     }
 }

@@ -59,7 +59,7 @@ pub fn read_las_info(path: &Path) -> Result<(Cloud, crate::lidar::LasInfo), Inpu
 fn check_fits(path: &Path, len: u64) -> Result<(), InputError> {
     if let Some(avail) = available_memory() {
         if len > avail {
-            return Err(InputError::new(
+            return Err(InputError::too_large(
                 path,
                 format!(
                     "the file is {} MiB, more than the {} MiB of memory available",
@@ -110,13 +110,13 @@ fn from_bytes(path: &Path, raw: Cow<[u8]>, opts: &LasOptions) -> Result<Cloud, I
     if crate::lidar::is_las(name, &bytes) {
         let cloud = crate::lidar::read(path, bytes.into_owned(), opts)?;
         return if cloud.is_empty() {
-            Err(InputError::new(path, "no points"))
+            Err(InputError::format(path, "no points"))
         } else {
             Ok(cloud)
         };
     }
     if opts.classes.is_some() {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             "--class keeps points by their LAS classification; this is not a LAS/LAZ file",
         ));
@@ -134,13 +134,13 @@ fn from_bytes(path: &Path, raw: Cow<[u8]>, opts: &LasOptions) -> Result<Cloud, I
     {
         read_xyz(path, bytes)?
     } else {
-        return Err(InputError::new(
+        return Err(InputError::not_format(
             path,
             "unknown cloud format (use .ply, .off, .obj or .xyz, optionally .gz, or .las / .laz)",
         ));
     };
     if cloud.is_empty() {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             if cloud.dropped_nan == 0 {
                 "no points".to_string()
@@ -175,14 +175,11 @@ fn inflate_within(path: &Path, compressed: &[u8], limit: u64) -> Result<Vec<u8>,
         std::io::Read::read_to_end(&mut std::io::Read::take(&mut dec, more), out)
             .map(|_| ())
             .map_err(|e| {
-                InputError::new(
-                    path,
-                    if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                        "gzip stream ends early".to_string()
-                    } else {
-                        format!("corrupt gzip data: {e}")
-                    },
-                )
+                if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                    InputError::truncated(path, "gzip stream ends early")
+                } else {
+                    InputError::corrupt(path, "gzip data", e)
+                }
             })
     };
     fill(&mut out, (MAX_PLY_HEADER as u64).min(limit + 1))?;
@@ -196,7 +193,7 @@ fn inflate_within(path: &Path, compressed: &[u8], limit: u64) -> Result<Vec<u8>,
     };
     let upto = extent.unwrap_or(limit + 1);
     if upto > limit + 1 {
-        return Err(InputError::new(
+        return Err(InputError::too_large(
             path,
             format!(
                 "the PLY header describes {upto} bytes of data, more than half the {} MiB of memory available",
@@ -206,7 +203,7 @@ fn inflate_within(path: &Path, compressed: &[u8], limit: u64) -> Result<Vec<u8>,
     }
     fill(&mut out, upto)?;
     if out.len() as u64 > limit {
-        return Err(InputError::new(
+        return Err(InputError::too_large(
             path,
             format!("gzip data inflates to more than {limit} bytes, half the memory available"),
         ));
@@ -215,14 +212,14 @@ fn inflate_within(path: &Path, compressed: &[u8], limit: u64) -> Result<Vec<u8>,
 }
 
 fn text(path: &Path, bytes: &[u8]) -> Result<String, InputError> {
-    String::from_utf8(bytes.to_vec()).map_err(|_| InputError::new(path, "not a text file"))
+    String::from_utf8(bytes.to_vec()).map_err(|_| InputError::not_format(path, "not a text file"))
 }
 
 fn floats(path: &Path, line_no: usize, toks: &[&str]) -> Result<Vec<f32>, InputError> {
     toks.iter()
         .map(|t| {
             t.parse::<f32>()
-                .map_err(|_| InputError::new(path, format!("line {line_no}: bad number {t:?}")))
+                .map_err(|_| InputError::format(path, format!("line {line_no}: bad number {t:?}")))
         })
         .collect()
 }
@@ -277,7 +274,7 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             Some(c) => c,
             None if matches!(toks.len(), 3 | 6 | 9) => *cols.insert(toks.len()),
             None => {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!(
                         "line {}: {} columns (XYZ takes 3: x y z; 6: x y z and normals or colours; 9: x y z nx ny nz r g b)",
@@ -288,7 +285,7 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             }
         };
         if toks.len() != c {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "line {}: {} values, expected {c} like the first line",
@@ -310,7 +307,7 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 Some(Extra::Normals) => (Some(3), None),
                 Some(k) => (None, Some((3, k))),
                 None => {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         path,
                         "columns 4-6 are neither unit normals (length 1 +- 0.1, or 0) nor colours (integers 0..255, or all in 0..1)",
                     ))
@@ -322,7 +319,7 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             match classify(&t, false) {
                 Some(k) => (Some(3), Some((6, k))),
                 None => {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         path,
                         "columns 7-9 are not colours (integers 0..255, or all in 0..1)",
                     ))
@@ -358,7 +355,7 @@ fn read_obj(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             Some("v") => {
                 let rest: Vec<&str> = toks.collect();
                 if rest.len() < 3 {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         path,
                         format!("line {}: a 'v' line needs x y z", i + 1),
                     ));
@@ -402,7 +399,7 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         .filter(|(_, l)| !l.is_empty());
     let (_, first) = lines
         .next()
-        .ok_or_else(|| InputError::new(path, "empty file"))?;
+        .ok_or_else(|| InputError::format(path, "empty file"))?;
     let has_normals = first.starts_with("NOFF") || first.starts_with("CNOFF");
     let mut rest_of_first: Vec<&str> = first.split_whitespace().skip(1).collect();
     if !first
@@ -410,7 +407,7 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         .next()
         .is_some_and(|w| w.ends_with("OFF"))
     {
-        return Err(InputError::new(
+        return Err(InputError::not_format(
             path,
             "not an OFF file (first line must be OFF)",
         ));
@@ -418,15 +415,15 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     if rest_of_first.is_empty() {
         let (_, l) = lines
             .next()
-            .ok_or_else(|| InputError::new(path, "missing vertex count"))?;
+            .ok_or_else(|| InputError::format(path, "missing vertex count"))?;
         rest_of_first = l.split_whitespace().collect();
     }
     let nv: usize = rest_of_first
         .first()
         .and_then(|s| s.parse().ok())
-        .ok_or_else(|| InputError::new(path, "bad vertex count"))?;
+        .ok_or_else(|| InputError::format(path, "bad vertex count"))?;
     if nv > bytes.len() / 6 + 1 {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             format!("truncated: the header says {nv} vertices, more than the file can hold"),
         ));
@@ -437,7 +434,7 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     }
     for _ in 0..nv {
         let (no, l) = lines.next().ok_or_else(|| {
-            InputError::new(
+            InputError::truncated(
                 path,
                 format!("truncated: fewer than the {nv} vertices of the header"),
             )
@@ -445,7 +442,7 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         let toks: Vec<&str> = l.split_whitespace().collect();
         let need = if has_normals { 6 } else { 3 };
         if toks.len() < need {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("line {no}: expected {need} values"),
             ));
@@ -593,7 +590,7 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
         .windows(10)
         .position(|w| w == b"end_header")
         .ok_or_else(|| {
-            InputError::new(
+            InputError::format(
                 path,
                 format!("PLY header has no end_header (within its first {MAX_PLY_HEADER} bytes)"),
             )
@@ -606,7 +603,10 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
     let header = String::from_utf8_lossy(&bytes[..end]);
     let mut lines = header.lines();
     if lines.next().map(|l| l.trim()) != Some("ply") {
-        return Err(InputError::new(path, "not a PLY file (no 'ply' magic)"));
+        return Err(InputError::not_format(
+            path,
+            "not a PLY file (no 'ply' magic)",
+        ));
     }
     let mut format = None;
     let mut elements: Vec<Element> = Vec::new();
@@ -618,14 +618,19 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
                     Some("ascii") => Format::Ascii,
                     Some("binary_little_endian") => Format::Le,
                     Some("binary_big_endian") => Format::Be,
-                    f => return Err(InputError::new(path, format!("unknown PLY format {f:?}"))),
+                    f => {
+                        return Err(InputError::format(
+                            path,
+                            format!("unknown PLY format {f:?}"),
+                        ))
+                    }
                 })
             }
             Some("element") => {
                 let count = t
                     .get(2)
                     .and_then(|s| s.parse().ok())
-                    .ok_or_else(|| InputError::new(path, format!("bad element line {l:?}")))?;
+                    .ok_or_else(|| InputError::format(path, format!("bad element line {l:?}")))?;
                 elements.push(Element {
                     name: t.get(1).unwrap_or(&"").to_string(),
                     count,
@@ -635,13 +640,13 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
             Some("property") => {
                 let e = elements
                     .last_mut()
-                    .ok_or_else(|| InputError::new(path, "property before any element"))?;
-                let bad = || InputError::new(path, format!("bad property line {l:?}"));
+                    .ok_or_else(|| InputError::format(path, "property before any element"))?;
+                let bad = || InputError::format(path, format!("bad property line {l:?}"));
                 if t.get(1) == Some(&"list") {
                     let c = Ty::parse(t.get(2).ok_or_else(bad)?).ok_or_else(bad)?;
                     let v = Ty::parse(t.get(3).ok_or_else(bad)?).ok_or_else(bad)?;
                     if matches!(c, Ty::F32 | Ty::F64) {
-                        return Err(InputError::new(
+                        return Err(InputError::format(
                             path,
                             format!("{l:?}: a list count must have an integer type"),
                         ));
@@ -649,7 +654,7 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
                     e.props.push(Prop::List(c, v));
                 } else {
                     let ty = Ty::parse(t.get(1).ok_or_else(bad)?).ok_or_else(|| {
-                        InputError::new(path, format!("unknown PLY type in {l:?}"))
+                        InputError::format(path, format!("unknown PLY type in {l:?}"))
                     })?;
                     e.props
                         .push(Prop::Scalar(t.get(2).ok_or_else(bad)?.to_string(), ty));
@@ -658,7 +663,7 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
             _ => {}
         }
     }
-    let format = format.ok_or_else(|| InputError::new(path, "PLY header has no format line"))?;
+    let format = format.ok_or_else(|| InputError::format(path, "PLY header has no format line"))?;
     Ok(PlyHeader {
         format,
         elements,
@@ -675,7 +680,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let vi = elements
         .iter()
         .position(|e| e.name == "vertex")
-        .ok_or_else(|| InputError::new(path, "PLY has no vertex element"))?;
+        .ok_or_else(|| InputError::format(path, "PLY has no vertex element"))?;
     let find = |n: &str| {
         elements[vi]
             .props
@@ -684,7 +689,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     };
     let (ix, iy, iz) = match (find("x"), find("y"), find("z")) {
         (Some(a), Some(b), Some(c)) => (a, b, c),
-        _ => return Err(InputError::new(path, "PLY vertices lack x, y or z")),
+        _ => return Err(InputError::format(path, "PLY vertices lack x, y or z")),
     };
     let normal = match (find("nx"), find("ny"), find("nz")) {
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
@@ -737,7 +742,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             e.count.checked_mul(e.min_record())
         };
         if need.is_none_or(|n| n > left) {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 path,
                 format!(
                     "truncated: element {} has {} records, more than the {left} bytes left in the file hold",
@@ -760,19 +765,19 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     };
     if format == Format::Ascii {
         let text = std::str::from_utf8(&bytes[body..])
-            .map_err(|_| InputError::new(path, "ascii PLY body is not text"))?;
+            .map_err(|_| InputError::format(path, "ascii PLY body is not text"))?;
         let mut lines = text.lines().filter(|l| !l.trim().is_empty());
         for e in elements[..vi].iter().filter(|e| !e.props.is_empty()) {
             for _ in 0..e.count {
                 lines.next().ok_or_else(|| {
-                    InputError::new(path, format!("truncated in element {}", e.name))
+                    InputError::truncated(path, format!("truncated in element {}", e.name))
                 })?;
             }
         }
         for i in 0..nv {
-            let l = lines
-                .next()
-                .ok_or_else(|| InputError::new(path, format!("truncated: {i} of {nv} vertices")))?;
+            let l = lines.next().ok_or_else(|| {
+                InputError::truncated(path, format!("truncated: {i} of {nv} vertices"))
+            })?;
             let toks: Vec<&str> = l.split_whitespace().collect();
             // a vertex line holds exactly its properties: a longer one is
             // another element's (a header that promises more vertices than
@@ -782,7 +787,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 .iter()
                 .any(|p| matches!(p, Prop::List(..)));
             if !lists && toks.len() != elements[vi].props.len() {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!(
                         "vertex {i}: {} values where the header declares {} properties (line {l:?}; does the header promise more vertices than the file has?)",
@@ -793,22 +798,22 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             }
             let mut k = 0;
             for (pi, p) in elements[vi].props.iter().enumerate() {
-                let t = toks
-                    .get(k)
-                    .ok_or_else(|| InputError::new(path, format!("vertex {i}: too few values")))?;
+                let t = toks.get(k).ok_or_else(|| {
+                    InputError::format(path, format!("vertex {i}: too few values"))
+                })?;
                 match p {
                     Prop::Scalar(..) => {
                         vals[pi] = t.parse::<f64>().map_err(|_| {
-                            InputError::new(path, format!("vertex {i}: bad number {t:?}"))
+                            InputError::format(path, format!("vertex {i}: bad number {t:?}"))
                         })?;
                         k += 1;
                     }
                     Prop::List(..) => {
                         let n: usize = t.parse().map_err(|_| {
-                            InputError::new(path, format!("vertex {i}: bad list count {t:?}"))
+                            InputError::format(path, format!("vertex {i}: bad list count {t:?}"))
                         })?;
                         if n >= toks.len() - k {
-                            return Err(InputError::new(
+                            return Err(InputError::format(
                                 path,
                                 format!("vertex {i}: a list of {n} values is longer than its line"),
                             ));
@@ -834,7 +839,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         let mut at = body;
         let need = |at: usize, n: usize| -> Result<(), InputError> {
             if n > bytes.len() - at.min(bytes.len()) {
-                Err(InputError::new(
+                Err(InputError::truncated(
                     path,
                     "truncated: binary PLY data ends early",
                 ))
@@ -864,7 +869,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                             need(at, c.size())?;
                             let n = c.read(&bytes[at..], big);
                             if n < 0.0 {
-                                return Err(InputError::new(
+                                return Err(InputError::format(
                                     path,
                                     format!(
                                         "element {} record {r}: negative list count {n}",
@@ -924,7 +929,7 @@ pub fn read_mesh(path: &Path) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
 fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
     let cloud = read_bytes(path, bytes)?;
     if cloud.dropped_nan > 0 {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!(
                 "{} vertices are not finite: the faces cannot be kept",
@@ -933,26 +938,29 @@ fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), 
         ));
     }
     if !bytes.starts_with(b"ply") {
-        return Err(InputError::new(path, "faces are read from PLY files only"));
+        return Err(InputError::unsupported(
+            path,
+            "faces are read from PLY files only",
+        ));
     }
     let h = parse_ply_header(path, bytes)?;
     let fi = h
         .elements
         .iter()
         .position(|e| e.name == "face")
-        .ok_or_else(|| InputError::new(path, "PLY has no face element"))?;
+        .ok_or_else(|| InputError::format(path, "PLY has no face element"))?;
     let li = h.elements[fi]
         .props
         .iter()
         .position(|p| matches!(p, Prop::List(..)))
-        .ok_or_else(|| InputError::new(path, "PLY faces have no vertex index list"))?;
+        .ok_or_else(|| InputError::format(path, "PLY faces have no vertex index list"))?;
     let nv = cloud.len();
     let mut tri = Vec::new();
     let mut poly: Vec<f64> = Vec::new();
     let mut emit = |poly: &[f64], r: usize| -> Result<(), InputError> {
         for &v in poly {
             if !(v >= 0.0 && v < nv as f64) || v.fract() != 0.0 {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!("face {r} names vertex {v}, but there are {nv}"),
                 ));
@@ -965,23 +973,23 @@ fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), 
     };
     if h.format == Format::Ascii {
         let text = std::str::from_utf8(&bytes[h.body.min(bytes.len())..])
-            .map_err(|_| InputError::new(path, "ascii PLY body is not text"))?;
+            .map_err(|_| InputError::format(path, "ascii PLY body is not text"))?;
         let mut lines = text.lines().filter(|l| !l.trim().is_empty());
         for e in h.elements[..fi].iter().filter(|e| !e.props.is_empty()) {
             for _ in 0..e.count {
                 lines.next().ok_or_else(|| {
-                    InputError::new(path, format!("truncated in element {}", e.name))
+                    InputError::truncated(path, format!("truncated in element {}", e.name))
                 })?;
             }
         }
         for r in 0..h.elements[fi].count {
             let l = lines
                 .next()
-                .ok_or_else(|| InputError::new(path, format!("truncated: face {r}")))?;
+                .ok_or_else(|| InputError::truncated(path, format!("truncated: face {r}")))?;
             let toks: Vec<&str> = l.split_whitespace().collect();
             let mut k = 0;
             for (pi, p) in h.elements[fi].props.iter().enumerate() {
-                let bad = || InputError::new(path, format!("face {r}: bad values {l:?}"));
+                let bad = || InputError::format(path, format!("face {r}: bad values {l:?}"));
                 match p {
                     Prop::Scalar(..) => k += 1,
                     Prop::List(..) => {
@@ -1004,7 +1012,7 @@ fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), 
     } else {
         let big = h.format == Format::Be;
         let mut at = h.body;
-        let short = || InputError::new(path, "truncated: binary PLY data ends early");
+        let short = || InputError::truncated(path, "truncated: binary PLY data ends early");
         for (ei, e) in h.elements.iter().enumerate().take(fi + 1) {
             if ei != fi {
                 if let Some(rec) = e.fixed_record() {
@@ -1026,7 +1034,7 @@ fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), 
                             }
                             let n = c.read(&bytes[at..], big);
                             if n < 0.0 {
-                                return Err(InputError::new(
+                                return Err(InputError::format(
                                     path,
                                     format!("element {} record {r}: negative list count", e.name),
                                 ));
@@ -1057,7 +1065,7 @@ fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), 
         }
     }
     if tri.is_empty() {
-        return Err(InputError::new(path, "PLY has no triangles"));
+        return Err(InputError::format(path, "PLY has no triangles"));
     }
     Ok((cloud, tri))
 }

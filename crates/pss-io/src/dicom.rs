@@ -110,7 +110,7 @@ pub fn read_series(path: &Path, series: Option<&str>) -> Result<PackedVolume, In
         // opened as the other readers do: regular files only
         drop(crate::Source::open(path)?);
         if !is_dicom(path) {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 "not a DICOM file (no DICM magic after the 128-byte preamble)",
             ));
@@ -132,7 +132,7 @@ pub fn read_series(path: &Path, series: Option<&str>) -> Result<PackedVolume, In
         if let Some((_, e)) = bad.into_iter().next() {
             return Err(e);
         }
-        return Err(InputError::new(
+        return Err(InputError::not_format(
             path,
             "is a directory (folder) without DICOM images (a folder is read as a DICOM series, or as TIFF slices)",
         ));
@@ -161,14 +161,14 @@ pub fn read_series(path: &Path, series: Option<&str>) -> Result<PackedVolume, In
                 if let Some((_, e)) = bad.into_iter().find(|(s, _)| s == uid) {
                     return Err(e);
                 }
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!("no series {uid}; it holds {}", list(&groups)),
                 ));
             }
         },
         None if groups.len() > 1 => {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "holds {} DICOM series; choose one by its SeriesInstanceUID: {}",
@@ -190,11 +190,10 @@ pub fn read_series(path: &Path, series: Option<&str>) -> Result<PackedVolume, In
 
 /// The regular, non-hidden files of a folder, sorted (for stable messages).
 fn candidates(dir: &Path) -> Result<Vec<PathBuf>, InputError> {
-    let rd =
-        std::fs::read_dir(dir).map_err(|e| InputError::new(dir, format!("cannot read: {e}")))?;
+    let rd = std::fs::read_dir(dir).map_err(|e| InputError::io(dir, e))?;
     let mut files = Vec::new();
     for e in rd {
-        let e = e.map_err(|e| InputError::new(dir, format!("cannot read: {e}")))?;
+        let e = e.map_err(|e| InputError::io(dir, e))?;
         let hidden = e.file_name().to_string_lossy().starts_with('.');
         if !hidden && e.file_type().is_ok_and(|t| t.is_file()) {
             files.push(e.path());
@@ -277,9 +276,9 @@ fn text(obj: &InMemDicomObject, tag: Tag) -> Option<String> {
 fn numbers(path: &Path, e: &InMemElement, name: &str, n: usize) -> Result<Vec<f64>, InputError> {
     let v = e
         .to_multi_float64()
-        .map_err(|err| InputError::new(path, format!("{name} is not {n} numbers: {err}")))?;
+        .map_err(|err| InputError::decode(path, format!("{name} is not {n} numbers"), err))?;
     if v.len() != n || v.iter().any(|x| !x.is_finite()) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("{name} {v:?} must be {n} finite numbers"),
         ));
@@ -298,27 +297,27 @@ fn uint(
         Some(e) => e
             .to_int::<u32>()
             .map(Some)
-            .map_err(|err| InputError::new(path, format!("{name} is not a whole number: {err}"))),
+            .map_err(|err| InputError::decode(path, format!("{name} is not a whole number"), err)),
     }
 }
 
 /// Reads the header of `f`; `None` for a DICOM file without an image.
 fn header(f: &Path) -> Result<Option<Head>, InputError> {
     let len = std::fs::metadata(f)
-        .map_err(|e| InputError::new(f, format!("cannot read: {e}")))?
+        .map_err(|e| InputError::io(f, e))?
         .len();
     lengths(f, len)?;
     let obj = OpenFileOptions::new()
         .read_until(tags::PIXEL_DATA)
         .open_file(f)
-        .map_err(|e| InputError::new(f, format!("not a readable DICOM file: {e}")))?;
+        .map_err(|e| InputError::decode(f, "not a readable DICOM file", e))?;
     let ts = obj.meta().transfer_syntax().to_string();
     let class = obj.meta().media_storage_sop_class_uid();
     let Some(rows) = uint(f, &obj, tags::ROWS, "Rows")? else {
         if not_an_image(class) {
             return Ok(None);
         }
-        return Err(InputError::new(
+        return Err(InputError::format(
             f,
             format!(
                 "has no Rows (0028,0010) though its SOP class {class} holds images (truncated?)"
@@ -326,9 +325,9 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
         ));
     };
     let cols = uint(f, &obj, tags::COLUMNS, "Columns")?
-        .ok_or_else(|| InputError::new(f, "has Rows but no Columns"))?;
+        .ok_or_else(|| InputError::format(f, "has Rows but no Columns"))?;
     if rows == 0 || cols == 0 {
-        return Err(InputError::new(
+        return Err(InputError::format(
             f,
             format!("Rows {rows} x Columns {cols} contain a zero"),
         ));
@@ -336,22 +335,22 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
     let spp = uint(f, &obj, tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1);
     let photometric = text(&obj, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_default();
     if spp != 1 || !matches!(photometric.as_str(), "MONOCHROME1" | "MONOCHROME2") {
-        return Err(InputError::new(
+        return Err(InputError::unsupported(
             f,
             format!("PhotometricInterpretation {photometric:?} with {spp} samples per pixel: only greyscale (MONOCHROME1, MONOCHROME2) images are read"),
         ));
     }
     let bits = uint(f, &obj, tags::BITS_ALLOCATED, "BitsAllocated")?
-        .ok_or_else(|| InputError::new(f, "lacks BitsAllocated"))?;
+        .ok_or_else(|| InputError::format(f, "lacks BitsAllocated"))?;
     if !matches!(bits, 8 | 16 | 32) {
-        return Err(InputError::new(
+        return Err(InputError::unsupported(
             f,
             format!("BitsAllocated {bits}: only 8, 16 and 32 are read"),
         ));
     }
     let stored_bits = uint(f, &obj, tags::BITS_STORED, "BitsStored")?.unwrap_or(bits);
     if stored_bits == 0 || stored_bits > bits {
-        return Err(InputError::new(
+        return Err(InputError::format(
             f,
             format!("BitsStored {stored_bits} must be 1 to BitsAllocated {bits}"),
         ));
@@ -360,7 +359,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
         None | Some(0) => false,
         Some(1) => true,
         Some(v) => {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 f,
                 format!("PixelRepresentation {v} must be 0 (unsigned) or 1 (signed)"),
             ))
@@ -368,7 +367,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
     };
     let frames = uint(f, &obj, tags::NUMBER_OF_FRAMES, "NumberOfFrames")?.unwrap_or(1);
     if frames == 0 {
-        return Err(InputError::new(f, "NumberOfFrames is 0"));
+        return Err(InputError::format(f, "NumberOfFrames is 0"));
     }
     let shared = elem(&obj, tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE)
         .and_then(|e| e.items())
@@ -390,7 +389,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
         tags::IMAGE_ORIENTATION_PATIENT,
     )
     .ok_or_else(|| {
-        InputError::new(
+        InputError::format(
             f,
             "lacks ImageOrientationPatient (0020,0037): the slices cannot be placed",
         )
@@ -399,14 +398,14 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
     let ps = match grouped(tags::PIXEL_MEASURES_SEQUENCE, tags::PIXEL_SPACING) {
         Some(e) => numbers(f, e, "PixelSpacing", 2)?,
         None => {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 f,
                 "lacks PixelSpacing (0028,0030): the voxel size is unknown",
             ))
         }
     };
     if ps.iter().any(|&s| !(s > 0.0)) {
-        return Err(InputError::new(
+        return Err(InputError::geometry(
             f,
             format!("PixelSpacing {ps:?} must be positive"),
         ));
@@ -424,7 +423,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
         }
     }
     if rescale[0] == 0.0 {
-        return Err(InputError::new(f, "RescaleSlope is 0"));
+        return Err(InputError::format(f, "RescaleSlope is 0"));
     }
     let positions = if frames == 1 && elem(&obj, tags::IMAGE_POSITION_PATIENT).is_some() {
         let e = elem(&obj, tags::IMAGE_POSITION_PATIENT).unwrap();
@@ -432,7 +431,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
         vec![[p[0], p[1], p[2]]]
     } else {
         let Some(items) = per_frame.filter(|i| i.len() == frames as usize) else {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 f,
                 if frames == 1 {
                     "lacks ImagePositionPatient (0020,0032): the slices cannot be ordered"
@@ -450,7 +449,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
                 tags::IMAGE_POSITION_PATIENT,
             )
             .ok_or_else(|| {
-                InputError::new(
+                InputError::format(
                     f,
                     format!(
                         "frame {} has no PlanePositionSequence ImagePositionPatient",
@@ -467,7 +466,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
             ) {
                 let o = numbers(f, o, "ImageOrientationPatient", 6)?;
                 if o.iter().zip(&iop).any(|(a, b)| (a - b).abs() > 1e-4) {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         f,
                         format!("frame {} has ImageOrientationPatient {o:?}, frame 1 {iop:?}: the frames must agree", k + 1),
                     ));
@@ -480,7 +479,7 @@ fn header(f: &Path) -> Result<Option<Head>, InputError> {
                 if let Some(e) = in_seq(item, tags::PIXEL_VALUE_TRANSFORMATION_SEQUENCE, tag) {
                     let v = numbers(f, e, name, 1)?[0];
                     if v != want {
-                        return Err(InputError::new(
+                        return Err(InputError::unsupported(
                             f,
                             format!("frame {} has {name} {v}, not {want} as the others: per-frame rescaling is not supported", k + 1),
                         ));
@@ -598,7 +597,7 @@ fn walk(
         if let Some(l) = l {
             let at = start + n.get();
             if at + l as u64 > len {
-                return Err(InputError::new(
+                return Err(InputError::truncated(
                     f,
                     format!(
                         "truncated: element ({:04X},{:04X}) declares {l} bytes at offset {at}, past the end of the file's {len} bytes",
@@ -643,7 +642,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
     let h0 = &heads[0];
     for h in &heads[1..] {
         let differ = |what: &str, a: String, b: String| {
-            InputError::new(
+            InputError::format(
                 &h.file,
                 format!(
                     "{what} {b}, {} has {a}: the slices of a series must agree",
@@ -694,7 +693,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
     // the transfer syntax, before any pixel data is read
     for h in &heads {
         if !ACCEPTED.iter().any(|(uid, _)| *uid == h.ts) {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 &h.file,
                 format!(
                     "transfer syntax {} is not decoded by pss (read: {})",
@@ -711,7 +710,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
         || (dot(c, c).sqrt() - 1.0).abs() > 1e-3
         || dot(r, c).abs() > 1e-3
     {
-        return Err(InputError::new(
+        return Err(InputError::geometry(
             &h0.file,
             format!(
                 "ImageOrientationPatient {:?} is not two orthogonal unit directions",
@@ -748,7 +747,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
         let median = sorted[sorted.len() / 2];
         for (k, &g) in gaps.iter().enumerate() {
             if !(g > 1e-6 * (1.0 + median.abs())) {
-                return Err(InputError::new(
+                return Err(InputError::geometry(
                     path,
                     format!(
                         "duplicate slice position {:?}: {} and {}",
@@ -759,7 +758,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
                 ));
             }
             if (g - median).abs() > 0.01 * median {
-                return Err(InputError::new(
+                return Err(InputError::geometry(
                     path,
                     format!(
                         "uneven slice gap: {g} mm between {} and {}, the median gap is {median} mm (more than 1% apart: a missing or extra slice?)",
@@ -776,7 +775,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
             let along = pl.3 - first.3;
             let off = [0, 1, 2].map(|a| pl.2[a] - first.2[a] - along * n[a]);
             if dot(off, off).sqrt() > 0.01 * sx.min(sy) {
-                return Err(InputError::new(
+                return Err(InputError::unsupported(
                     path,
                     format!(
                         "{} is shifted by {off:?} off the slice normal through the first slice (a gantry tilt or a sheared stack is not supported)",
@@ -807,7 +806,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
             h.len as u128
         };
         if want > bound {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 &h.file,
                 format!(
                     "truncated: Rows {} x Columns {} x BitsAllocated {} x {} frame(s) = {want} bytes of pixel data, more than the file's {} bytes can hold",
@@ -859,9 +858,9 @@ fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
     let f = &h.file;
     let obj = OpenFileOptions::new()
         .open_file(f)
-        .map_err(|e| InputError::new(f, format!("cannot read the DICOM data (truncated?): {e}")))?;
+        .map_err(|e| InputError::decode(f, "cannot read the DICOM data (truncated?)", e))?;
     if elem(&obj, tags::PIXEL_DATA).is_none() {
-        return Err(InputError::new(f, "has no PixelData (7FE0,0010)"));
+        return Err(InputError::format(f, "has no PixelData (7FE0,0010)"));
     }
     let want = h.frame_bytes() as usize * h.positions.len();
     if !h.ts.contains(".1.2.4.") && !h.ts.ends_with(".1.2.5") {
@@ -870,7 +869,7 @@ fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
             .and_then(|e| e.to_bytes().ok().map(|b| b.len()))
             .unwrap_or(0);
         if got < want {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 f,
                 format!(
                     "truncated pixel data: {got} bytes, Rows {} x Columns {} x BitsAllocated {} x {} frame(s) need {want}",
@@ -883,14 +882,15 @@ fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
         }
     }
     let dec = obj.decode_pixel_data().map_err(|e| {
-        InputError::new(
+        InputError::decode(
             f,
-            format!("cannot decode the pixel data ({}): {e}", ts_name(&h.ts)),
+            format!("cannot decode the pixel data ({})", ts_name(&h.ts)),
+            e,
         )
     })?;
     let data = dec.into_data();
     if data.len() < want {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             f,
             format!(
                 "truncated pixel data: {} bytes decoded, Rows {} x Columns {} x BitsAllocated {} x {} frame(s) need {want}",

@@ -65,26 +65,180 @@ pub mod vtk;
 use pss_core::{PackedVolume, Volume};
 use std::path::{Path, PathBuf};
 
-/// Bad input: one line naming the file and the problem.
-#[derive(Debug, thiserror::Error)]
-#[error("{}: {msg}", path.display())]
+/// Bad input: one line naming the file and the problem (`{path}: {kind}`,
+/// cut to 300 characters and kept on one line, so a hostile header line is
+/// quoted, not echoed whole). The kind says what went wrong, to be matched
+/// on; the error a library or the system gave is kept as its
+/// [`source`](std::error::Error::source).
+#[derive(Debug)]
 pub struct InputError {
     pub path: PathBuf,
-    pub msg: String,
+    pub kind: InputErrorKind,
 }
 
-impl InputError {
-    /// The message is cut to 300 characters (a hostile header line is
-    /// quoted, not echoed whole) and kept on one line.
-    pub fn new(path: &Path, msg: impl Into<String>) -> InputError {
-        let mut msg: String = msg.into().replace(['\n', '\r'], " ");
+/// What is wrong with an input. The kinds holding a `String` hold the whole
+/// problem as the message says it (a `Truncated` one starts with
+/// "truncated" or says what ends early).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum InputErrorKind {
+    /// The path names nothing.
+    #[error("no such file")]
+    NotFound,
+    /// A folder, FIFO, socket or device where a regular file is read.
+    #[error("{}", if *folder { "is a directory (folder), not a file" } else { "is not a regular file (a FIFO, socket or device); pss reads only regular files" })]
+    NotRegular { folder: bool },
+    /// The system could not read it.
+    #[error("cannot read: {0}")]
+    Io(#[source] std::io::Error),
+    /// The file (or a compressed stream in it) ends before the data its
+    /// header describes.
+    #[error("{0}")]
+    Truncated(String),
+    /// Not the format its name or its reader says (a magic number, a first
+    /// line or element), or no format told by the name.
+    #[error("{0}")]
+    NotFormat(String),
+    /// Valid in its format, but outside what pss reads (a type, encoding,
+    /// compression, layout or dimension).
+    #[error("{0}")]
+    Unsupported(String),
+    /// More than the memory available (or than a count can hold).
+    #[error("{0}")]
+    TooLarge(String),
+    /// Geometry that would misplace the points: a spacing, origin or
+    /// direction not finite or degenerate, slices not evenly spaced.
+    #[error("{0}")]
+    Geometry(String),
+    /// Compressed data (gzip, zlib) that do not inflate; `what` names them.
+    #[error("corrupt {what}: {source}")]
+    Corrupt {
+        what: String,
+        source: std::io::Error,
+    },
+    /// A decoding library (tiff, dicom-rs, las, laz) refused the file;
+    /// `what` says where, `source` is the library's error.
+    #[error("{what}: {source}")]
+    Decode {
+        what: String,
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A problem of one page of a TIFF stack.
+    #[error("page {page}: {inner}")]
+    Page {
+        page: usize,
+        inner: Box<InputErrorKind>,
+    },
+    /// A problem of the data file a detached header (`.nhdr`) names.
+    #[error("{inner} (the data file of {})", header.display())]
+    DataFile {
+        header: PathBuf,
+        inner: Box<InputErrorKind>,
+    },
+    /// Anything else the format does not allow: a header value, a count,
+    /// the syntax, options that do not fit the file.
+    #[error("{0}")]
+    Format(String),
+}
+
+impl InputErrorKind {
+    /// The kind under [`Page`](Self::Page) and [`DataFile`](Self::DataFile)
+    /// (itself for the others).
+    pub fn root(&self) -> &InputErrorKind {
+        match self {
+            InputErrorKind::Page { inner, .. } | InputErrorKind::DataFile { inner, .. } => {
+                inner.root()
+            }
+            k => k,
+        }
+    }
+}
+
+impl std::fmt::Display for InputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut msg: String = self.kind.to_string().replace(['\n', '\r'], " ");
         if msg.chars().count() > 300 {
             msg = msg.chars().take(300).collect::<String>() + "...";
         }
+        write!(f, "{}: {msg}", self.path.display())
+    }
+}
+
+impl std::error::Error for InputError {
+    /// The library's or the system's error under the kind (the kind's own
+    /// text is this error's).
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        std::error::Error::source(self.kind.root())
+    }
+}
+
+impl InputError {
+    pub fn new(path: &Path, kind: InputErrorKind) -> InputError {
         InputError {
             path: path.to_path_buf(),
-            msg,
+            kind,
         }
+    }
+
+    /// [`InputErrorKind::Format`]: the long tail.
+    pub fn format(path: &Path, msg: impl Into<String>) -> InputError {
+        InputError::new(path, InputErrorKind::Format(msg.into()))
+    }
+
+    /// [`InputErrorKind::Truncated`].
+    pub fn truncated(path: &Path, msg: impl Into<String>) -> InputError {
+        InputError::new(path, InputErrorKind::Truncated(msg.into()))
+    }
+
+    /// [`InputErrorKind::NotFormat`].
+    pub fn not_format(path: &Path, msg: impl Into<String>) -> InputError {
+        InputError::new(path, InputErrorKind::NotFormat(msg.into()))
+    }
+
+    /// [`InputErrorKind::Unsupported`].
+    pub fn unsupported(path: &Path, msg: impl Into<String>) -> InputError {
+        InputError::new(path, InputErrorKind::Unsupported(msg.into()))
+    }
+
+    /// [`InputErrorKind::TooLarge`].
+    pub fn too_large(path: &Path, msg: impl Into<String>) -> InputError {
+        InputError::new(path, InputErrorKind::TooLarge(msg.into()))
+    }
+
+    /// [`InputErrorKind::Geometry`].
+    pub fn geometry(path: &Path, msg: impl Into<String>) -> InputError {
+        InputError::new(path, InputErrorKind::Geometry(msg.into()))
+    }
+
+    /// [`InputErrorKind::Io`].
+    pub fn io(path: &Path, e: std::io::Error) -> InputError {
+        InputError::new(path, InputErrorKind::Io(e))
+    }
+
+    /// [`InputErrorKind::Corrupt`].
+    pub fn corrupt(path: &Path, what: impl Into<String>, e: std::io::Error) -> InputError {
+        InputError::new(
+            path,
+            InputErrorKind::Corrupt {
+                what: what.into(),
+                source: e,
+            },
+        )
+    }
+
+    /// [`InputErrorKind::Decode`].
+    pub fn decode(
+        path: &Path,
+        what: impl Into<String>,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> InputError {
+        InputError::new(
+            path,
+            InputErrorKind::Decode {
+                what: what.into(),
+                source: Box::new(e),
+            },
+        )
     }
 }
 
@@ -131,7 +285,7 @@ pub fn read_volume_series(
         .map(|n| n.to_string_lossy().to_lowercase())
         .unwrap_or_default();
     if !path.exists() {
-        return Err(InputError::new(path, "no such file"));
+        return Err(InputError::new(path, InputErrorKind::NotFound));
     }
     // the reader, by the flags, the name, then the content (DICOM's magic is
     // read only for names no other reader claims)
@@ -166,7 +320,7 @@ pub fn read_volume_series(
         Reader::Raw
     };
     if series.is_some() && reader != Reader::Dicom {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             "--series chooses a DICOM series, and this is not DICOM",
         ));
@@ -204,7 +358,7 @@ pub fn check_samples(path: &Path, vol: &PackedVolume) -> Result<(), InputError> 
     let Some((v, scaled)) = vol.first_beyond_f32() else {
         return Ok(());
     };
-    Err(InputError::new(
+    Err(InputError::unsupported(
         path,
         match vol.scale {
             Some((slope, inter)) if (v as f32).is_finite() => format!(
@@ -236,20 +390,20 @@ fn geometry(
     whole: bool,
 ) -> Result<(), InputError> {
     if spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-        return Err(InputError::new(
+        return Err(InputError::geometry(
             path,
             format!("spacing {spacing:?} must be finite and positive on every axis"),
         ));
     }
     if origin.iter().any(|o| !o.is_finite()) {
-        return Err(InputError::new(
+        return Err(InputError::geometry(
             path,
             format!("origin {origin:?} is not finite"),
         ));
     }
     let n = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
     if n != Some(samples) || !whole {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!(
                 "{samples} samples for dims {}x{}x{}",
@@ -273,35 +427,24 @@ impl Source<'static> {
     /// before opening (opening a FIFO would block, a device never ends).
     pub fn open(path: &Path) -> Result<Source<'static>, InputError> {
         let not_regular = |m: &std::fs::Metadata| {
-            if m.is_dir() {
-                Some("is a directory (folder), not a file")
-            } else if !m.is_file() {
-                Some("is not a regular file (a FIFO, socket or device); pss reads only regular files")
-            } else {
-                None
-            }
+            (!m.is_file())
+                .then(|| InputError::new(path, InputErrorKind::NotRegular { folder: m.is_dir() }))
         };
         let meta = std::fs::metadata(path).map_err(|e| {
-            InputError::new(
-                path,
-                if e.kind() == std::io::ErrorKind::NotFound {
-                    "no such file".to_string()
-                } else {
-                    format!("cannot read: {e}")
-                },
-            )
+            if e.kind() == std::io::ErrorKind::NotFound {
+                InputError::new(path, InputErrorKind::NotFound)
+            } else {
+                InputError::io(path, e)
+            }
         })?;
-        if let Some(m) = not_regular(&meta) {
-            return Err(InputError::new(path, m));
+        if let Some(e) = not_regular(&meta) {
+            return Err(e);
         }
-        let file = std::fs::File::open(path)
-            .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+        let file = std::fs::File::open(path).map_err(|e| InputError::io(path, e))?;
         // the file opened may not be the one looked at (renamed in between)
-        let meta = file
-            .metadata()
-            .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
-        if let Some(m) = not_regular(&meta) {
-            return Err(InputError::new(path, m));
+        let meta = file.metadata().map_err(|e| InputError::io(path, e))?;
+        if let Some(e) = not_regular(&meta) {
+            return Err(e);
         }
         Ok(Source::File(file, meta.len()))
     }
@@ -329,7 +472,7 @@ impl<'a> Source<'a> {
     ) -> Result<std::borrow::Cow<'a, [u8]>, InputError> {
         let len = self.len();
         if off > len || n as u64 > len - off {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 path,
                 format!(
                     "truncated: {n} bytes at offset {off} are past the end of the file's {len}"
@@ -348,7 +491,7 @@ impl<'a> Source<'a> {
                 let mut v = vec![0u8; n];
                 f.seek(std::io::SeekFrom::Start(off))
                     .and_then(|_| f.read_exact(&mut v))
-                    .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+                    .map_err(|e| InputError::io(path, e))?;
                 Ok(std::borrow::Cow::Owned(v))
             }
         }
@@ -367,7 +510,7 @@ impl<'a> Source<'a> {
             Source::File(f, _) => {
                 use std::io::{Read, Seek};
                 f.seek(std::io::SeekFrom::Start(off))
-                    .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+                    .map_err(|e| InputError::io(path, e))?;
                 Ok(Box::new(std::io::BufReader::new(Read::take(
                     &*f,
                     len - off,
@@ -384,13 +527,13 @@ impl<'a> Source<'a> {
 /// cost time to read and give nothing).
 pub fn check_gzip_size(path: &Path, compressed: u64, inflated: u64) -> Result<(), InputError> {
     if inflated as u128 > compressed as u128 * 1032 + 1024 {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("the header describes {inflated} bytes, more than {compressed} bytes of gzip data can inflate to"),
         ));
     }
     if compressed as u128 > inflated as u128 + inflated as u128 / 64 + (1 << 20) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("{compressed} bytes of gzip data, far more than the {inflated} bytes the header describes need"),
         ));
@@ -412,19 +555,19 @@ pub fn gunzip_skip_exact(
     let total = skip as u128 + want as u128;
     let gz_err = |e: std::io::Error, got: u128| {
         if e.kind() == std::io::ErrorKind::UnexpectedEof {
-            InputError::new(
+            InputError::truncated(
                 path,
                 format!("gzip stream ends early after {got} of {total} bytes"),
             )
         } else {
-            InputError::new(path, format!("corrupt gzip data: {e}"))
+            InputError::corrupt(path, "gzip data", e)
         }
     };
     let mut dec = flate2::read::MultiGzDecoder::new(compressed);
     let skipped = std::io::copy(&mut (&mut dec).take(skip), &mut std::io::sink())
         .map_err(|e| gz_err(e, 0))?;
     if skipped < skip {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             format!("gzip stream ends early: {skipped} of {total} bytes the header describes"),
         ));
@@ -435,7 +578,7 @@ pub fn gunzip_skip_exact(
         .read_to_end(&mut out)
         .map_err(|e| gz_err(e, skip as u128 + out.len() as u128))?;
     if out.len() < want {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             format!(
                 "gzip stream ends early: {} of {total} bytes the header describes",
@@ -446,15 +589,15 @@ pub fn gunzip_skip_exact(
     let mut extra = [0u8; 1];
     match dec.read(&mut extra) {
         Ok(0) => Ok(out),
-        Ok(_) => Err(InputError::new(
+        Ok(_) => Err(InputError::format(
             path,
             format!("gzip data holds more than the {total} bytes the header describes"),
         )),
-        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Err(InputError::new(
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Err(InputError::truncated(
             path,
             "gzip stream ends early (truncated trailer)",
         )),
-        Err(e) => Err(InputError::new(path, format!("corrupt gzip data: {e}"))),
+        Err(e) => Err(InputError::corrupt(path, "gzip data", e)),
     }
 }
 
@@ -556,7 +699,7 @@ pub fn check_memory(what: &str, bytes: u128) -> Result<(), String> {
 /// overflow, and the decoded volume (f32) plus the raw samples must fit.
 pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<usize, InputError> {
     if dims.contains(&0) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("dims {}x{}x{} contain a zero", dims[0], dims[1], dims[2]),
         ));
@@ -566,7 +709,7 @@ pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<u
         .and_then(|c| c.checked_mul(dims[2]))
         .filter(|c| c.checked_mul(8).is_some())
         .ok_or_else(|| {
-            InputError::new(
+            InputError::too_large(
                 path,
                 format!(
                     "dims {}x{}x{} overflow the voxel count",
@@ -577,7 +720,7 @@ pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<u
     let need = count as u128 * (4 + sample_size) as u128;
     if let Some(avail) = available_memory() {
         if need > avail as u128 {
-            return Err(InputError::new(
+            return Err(InputError::too_large(
                 path,
                 format!(
                     "dims {}x{}x{} need {} MiB but only {} MiB of memory is available",
@@ -635,14 +778,14 @@ pub fn axis_aligned(path: &Path, cols: [[f64; 3]; 3]) -> Result<[f64; 3], InputE
         let c = cols[a];
         let len = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
         if !(len > 0.0) || !len.is_finite() {
-            return Err(InputError::new(
+            return Err(InputError::geometry(
                 path,
                 format!("axis {a} has a zero or invalid direction {c:?}"),
             ));
         }
         for b in 0..3 {
             if b != a && c[b].abs() > 1e-6 * len {
-                return Err(InputError::new(
+                return Err(InputError::unsupported(
                     path,
                     format!("axis {a} direction {c:?} is not axis-aligned (rotated or permuted volumes are not supported)"),
                 ));

@@ -102,21 +102,26 @@ fn class_name(c: u8) -> &'static str {
 /// Checks the header, VLRs, EVLRs and (LAZ) the LASzip VLR and chunk table
 /// against the file's length, before any of it is used.
 fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
-    let bad = |m: String| InputError::new(path, m);
+    let bad = |m: String| InputError::format(path, m);
     let len = b.len() as u64;
     if !b.starts_with(b"LASF") {
-        return Err(bad("not a LAS file (no LASF signature)".into()));
+        return Err(InputError::not_format(
+            path,
+            "not a LAS file (no LASF signature)",
+        ));
     }
     if b.len() < 227 {
-        return Err(bad(format!(
-            "truncated: {len} bytes, less than a LAS header's 227"
-        )));
+        return Err(InputError::truncated(
+            path,
+            format!("truncated: {len} bytes, less than a LAS header's 227"),
+        ));
     }
     let (major, minor) = (b[24], b[25]);
     if major != 1 || minor > 4 {
-        return Err(bad(format!(
-            "LAS version {major}.{minor} (1.0 to 1.4 are read)"
-        )));
+        return Err(InputError::unsupported(
+            path,
+            format!("LAS version {major}.{minor} (1.0 to 1.4 are read)"),
+        ));
     }
     let header_size = u16_at(b, 94) as u64;
     let need = match minor {
@@ -130,9 +135,10 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
         )));
     }
     if header_size > len {
-        return Err(bad(format!(
-            "truncated: the header's {header_size} bytes are more than the file's {len}"
-        )));
+        return Err(InputError::truncated(
+            path,
+            format!("truncated: the header's {header_size} bytes are more than the file's {len}"),
+        ));
     }
     let data = u32_at(b, 96) as u64;
     if data < header_size || data > len {
@@ -145,7 +151,10 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
     let compressed = format_byte & 0xc0 != 0;
     let format = format_byte & 0x3f;
     if format > 10 {
-        return Err(bad(format!("point format {format} (0 to 10 are read)")));
+        return Err(InputError::unsupported(
+            path,
+            format!("point format {format} (0 to 10 are read)"),
+        ));
     }
     let record = u16_at(b, 105) as u64;
     if record < RECORD_MIN[format as usize] as u64 {
@@ -208,7 +217,7 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
                 match at.checked_add(60).and_then(|e| e.checked_add(n)) {
                     Some(end) if fits && end <= len => at = end,
                     _ => {
-                        return Err(bad(format!(
+                        return Err(InputError::truncated(path, format!(
                             "EVLR {i} of {n_evlr} (at byte {at}) runs past the end of the file ({len} bytes)"
                         )))
                     }
@@ -219,17 +228,20 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
     let mem = count as u128 * 40;
     if let Some(avail) = crate::available_memory() {
         if mem > avail as u128 {
-            return Err(bad(format!(
-                "{count} points need {} MiB, more than the {} MiB of memory available",
-                mem >> 20,
-                avail >> 20
-            )));
+            return Err(InputError::too_large(
+                path,
+                format!(
+                    "{count} points need {} MiB, more than the {} MiB of memory available",
+                    mem >> 20,
+                    avail >> 20
+                ),
+            ));
         }
     }
     if !compressed {
         let need = count as u128 * record as u128;
         if data as u128 + need > len as u128 {
-            return Err(bad(format!(
+            return Err(InputError::truncated(path, format!(
                 "truncated: {count} points of {record} bytes need {need} bytes after offset {data}, the file has {}",
                 len - data
             )));
@@ -269,9 +281,10 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
     // the decoder reads the chunk table when it opens, whatever the count
     {
         if data + 8 > len {
-            return Err(bad(format!(
-                "truncated: no compressed point data after offset {data}"
-            )));
+            return Err(InputError::truncated(
+                path,
+                format!("truncated: no compressed point data after offset {data}"),
+            ));
         }
         let mut table = u64_at(b, data as usize) as i64;
         if table <= data as i64 && len >= 8 {
@@ -354,8 +367,9 @@ fn check_chunks(
     count: u64,
     record: u64,
 ) -> Result<(), InputError> {
-    let bad = |m: String| InputError::new(path, m);
-    let laz_vlr = laz::LazVlr::read_from(vlr).map_err(|e| bad(format!("bad LASzip VLR: {e}")))?;
+    let bad = |m: String| InputError::format(path, m);
+    let laz_vlr =
+        laz::LazVlr::read_from(vlr).map_err(|e| InputError::decode(path, "bad LASzip VLR", e))?;
     let compressor = u16_at(vlr, 0);
     let chunk_size = u32_at(vlr, 12);
     let variable = chunk_size == u32::MAX;
@@ -368,7 +382,7 @@ fn check_chunks(
             let mut whole = std::io::Cursor::new(b);
             whole.set_position(data);
             let t = laz::laszip::ChunkTable::read_from(&mut whole, &laz_vlr)
-                .map_err(|e| bad(format!("bad LAZ chunk table: {e}")))?;
+                .map_err(|e| InputError::decode(path, "bad LAZ chunk table", e))?;
             Some(t.as_ref().iter().map(|e| e.point_count).collect())
         }
         _ => None,
@@ -382,9 +396,12 @@ fn check_chunks(
         }
         let held: u64 = t.iter().fold(0u64, |s, &c| s.saturating_add(c));
         if held < count {
-            return Err(bad(format!(
-                "truncated: the LAZ chunk table holds {held} of the header's {count} points"
-            )));
+            return Err(InputError::truncated(
+                path,
+                format!(
+                    "truncated: the LAZ chunk table holds {held} of the header's {count} points"
+                ),
+            ));
         }
     }
     if compressor != 3 {
@@ -408,9 +425,10 @@ fn check_chunks(
     while total < count {
         let head = record + 4 + 4 * layers;
         if at + head > limit {
-            return Err(bad(format!(
-                "truncated: the LAZ chunks hold {total} of the header's {count} points"
-            )));
+            return Err(InputError::truncated(
+                path,
+                format!("truncated: the LAZ chunks hold {total} of the header's {count} points"),
+            ));
         }
         let p = (at + record) as usize;
         let in_chunk = u32_at(b, p) as u64;
@@ -494,7 +512,7 @@ pub fn read_info(
     DECODING.with(|d| d.set(false));
     let (cloud, seen, colour) = decoded.unwrap_or_else(|_| {
         CAUGHT.with(|c| c.set(c.get() + 1));
-        Err(InputError::new(
+        Err(InputError::format(
             path,
             "corrupt point data (the LAS/LAZ decoder failed)",
         ))
@@ -510,7 +528,7 @@ fn decode(
     opts: &LasOptions,
 ) -> Result<(Cloud, [u64; 256], String), InputError> {
     let mut reader = las::Reader::new(std::io::Cursor::new(bytes))
-        .map_err(|e| InputError::new(path, format!("bad LAS header or VLRs: {e}")))?;
+        .map_err(|e| InputError::decode(path, "bad LAS header or VLRs", e))?;
     let mut pd = las::PointDataBuilder::new()
         .for_header(reader.header())
         .build();
@@ -532,7 +550,7 @@ fn decode(
     let (mut max_rgb, mut max_i) = (0u16, 0u16);
     loop {
         let n = reader.fill_points(BATCH, &mut pd).map_err(|e| {
-            InputError::new(
+            InputError::truncated(
                 path,
                 format!(
                     "truncated or corrupt point data after {read} of {} points ({e})",
@@ -569,7 +587,7 @@ fn decode(
         }
     }
     if read < h.count {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             format!(
                 "truncated: {read} of the header's {} points could be read",
@@ -584,7 +602,7 @@ fn decode(
                 .filter(|&c| seen[c] > 0)
                 .map(|c| format!("{c} {} ({} points)", class_name(c as u8), seen[c]))
                 .collect();
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "no points of class {} (--class); the file's classes: {}",
@@ -609,7 +627,7 @@ fn decode(
     for a in 0..3 {
         let half = (hi[a] - lo[a]) as f64 * h.scale[a].abs();
         if !origin[a].is_finite() || half > 1e30 {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "coordinates on axis {} span {half:e} around {:e}: beyond float32",

@@ -55,7 +55,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         let raw = &head[pos..end];
         pos = (end + 1).min(head.len());
         let Ok(line) = std::str::from_utf8(raw) else {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 "not a MetaImage header (a header line is not text)",
             ));
@@ -65,14 +65,14 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             continue;
         }
         let Some((k, v)) = line.split_once('=') else {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 format!("not a MetaImage header: line {line:?} is not 'Key = Value'"),
             ));
         };
         let k = k.trim().to_string();
         if fields.is_empty() && !matches!(k.as_str(), "ObjectType" | "NDims" | "Comment") {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 format!("not a MetaImage header (it starts with {k:?}, not ObjectType or NDims)"),
             ));
@@ -85,7 +85,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         }
     }
     let Some(data_start) = data_start else {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             if head.len() < MAX_HEADER {
                 "the MetaImage header has no ElementDataFile line".to_string()
@@ -106,9 +106,9 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             .split_whitespace()
             .map(|t| t.parse::<f64>())
             .collect::<Result<_, _>>()
-            .map_err(|_| InputError::new(path, format!("{key} {v:?} is not {n} numbers")))?;
+            .map_err(|_| InputError::format(path, format!("{key} {v:?} is not {n} numbers")))?;
         if x.len() != n || x.iter().any(|a| !a.is_finite()) {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("{key} {v:?} must be {n} finite numbers"),
             ));
@@ -120,7 +120,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             None => Ok(false),
             Some(v) if v.eq_ignore_ascii_case("true") || v == "1" => Ok(true),
             Some(v) if v.eq_ignore_ascii_case("false") || v == "0" => Ok(false),
-            Some(v) => Err(InputError::new(
+            Some(v) => Err(InputError::format(
                 path,
                 format!("{} {v:?} must be True or False", keys[0]),
             )),
@@ -128,52 +128,52 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     };
     if let Some(t) = get(&["ObjectType"]) {
         if !t.eq_ignore_ascii_case("Image") {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 format!("ObjectType {t:?}: only images are read"),
             ));
         }
     }
-    let ndims =
-        get(&["NDims"]).ok_or_else(|| InputError::new(path, "the MetaImage header lacks NDims"))?;
+    let ndims = get(&["NDims"])
+        .ok_or_else(|| InputError::format(path, "the MetaImage header lacks NDims"))?;
     if ndims != "3" {
-        return Err(InputError::new(
+        return Err(InputError::unsupported(
             path,
             format!("only 3-D scalar volumes are supported (NDims = {ndims})"),
         ));
     }
     let ds = get(&["DimSize"])
-        .ok_or_else(|| InputError::new(path, "the MetaImage header lacks DimSize"))?;
+        .ok_or_else(|| InputError::format(path, "the MetaImage header lacks DimSize"))?;
     let sizes: Vec<usize> = ds
         .split_whitespace()
         .map(|t| t.parse::<usize>())
         .collect::<Result<_, _>>()
-        .map_err(|_| InputError::new(path, format!("DimSize {ds:?} is not 3 whole numbers")))?;
+        .map_err(|_| InputError::format(path, format!("DimSize {ds:?} is not 3 whole numbers")))?;
     if sizes.len() != 3 || sizes.contains(&0) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("DimSize {ds:?} must be 3 positive whole numbers"),
         ));
     }
     let dims = [sizes[0], sizes[1], sizes[2]];
     let et = get(&["ElementType"])
-        .ok_or_else(|| InputError::new(path, "the MetaImage header lacks ElementType"))?;
+        .ok_or_else(|| InputError::format(path, "the MetaImage header lacks ElementType"))?;
     let dtype = element_type(et).ok_or_else(|| {
-        InputError::new(
+        InputError::unsupported(
             path,
             format!("unsupported ElementType {et:?} (MET_CHAR, MET_UCHAR, MET_SHORT, MET_USHORT, MET_INT, MET_UINT, MET_FLOAT, MET_DOUBLE)"),
         )
     })?;
     if let Some(c) = get(&["ElementNumberOfChannels"]) {
         if c != "1" {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 format!("ElementNumberOfChannels {c}: only scalar volumes are supported"),
             ));
         }
     }
     if get(&["BinaryData"]).is_some() && !flag(&["BinaryData"])? {
-        return Err(InputError::new(
+        return Err(InputError::unsupported(
             path,
             "ASCII MetaImage data (BinaryData = False) is not supported",
         ));
@@ -183,7 +183,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         None => vec![1.0; 3],
     };
     if spacing.iter().any(|&s| s <= 0.0) {
-        return Err(InputError::new(
+        return Err(InputError::geometry(
             path,
             format!("ElementSpacing {spacing:?} must be positive"),
         ));
@@ -212,7 +212,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         (path.to_path_buf(), src, data_start)
     } else {
         if file.eq_ignore_ascii_case("LIST") || file.contains('%') || file.contains(' ') {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 format!(
                     "ElementDataFile {file:?}: lists and patterns of data files are not supported"
@@ -231,7 +231,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     let header_size: i64 = match get(&["HeaderSize"]) {
         None => 0,
         Some(v) => v.parse().ok().filter(|&h| h >= -1).ok_or_else(|| {
-            InputError::new(
+            InputError::format(
                 path,
                 format!("HeaderSize {v:?} must be a whole number of bytes, or -1"),
             )
@@ -239,7 +239,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     };
     let bytes = if compressed {
         if header_size != 0 {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 "HeaderSize cannot be used with CompressedData",
             ));
@@ -253,13 +253,13 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             (base + header_size as u64, header_size as u64 + want as u64)
         };
         if remaining < need {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 &data_path,
                 format!("truncated: the header describes {need} bytes of data, the file holds {remaining}"),
             ));
         }
         if header_size != -1 && remaining > need {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 &data_path,
                 format!("the data hold {remaining} bytes but the header's DimSize and ElementType describe {need}"),
             ));
@@ -290,21 +290,21 @@ fn inflate_exact(
     let mut dec = flate2::read::ZlibDecoder::new(compressed);
     let mut out = Vec::with_capacity(want.min(1 << 20));
     let err = |e: std::io::Error, got: usize| {
-        InputError::new(
-            path,
-            if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                format!("zlib stream ends early after {got} of {want} bytes")
-            } else {
-                format!("corrupt zlib data (CompressedData): {e}")
-            },
-        )
+        if e.kind() == std::io::ErrorKind::UnexpectedEof {
+            InputError::truncated(
+                path,
+                format!("zlib stream ends early after {got} of {want} bytes"),
+            )
+        } else {
+            InputError::corrupt(path, "zlib data (CompressedData)", e)
+        }
     };
     (&mut dec)
         .take(want as u64)
         .read_to_end(&mut out)
         .map_err(|e| err(e, out.len()))?;
     if out.len() < want {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             format!(
                 "zlib stream ends early: {} of the {want} bytes the header describes",
@@ -315,7 +315,7 @@ fn inflate_exact(
     let mut extra = [0u8; 1];
     match dec.read(&mut extra) {
         Ok(0) => Ok(out),
-        Ok(_) => Err(InputError::new(
+        Ok(_) => Err(InputError::format(
             path,
             format!("zlib data hold more than the {want} bytes the header describes"),
         )),

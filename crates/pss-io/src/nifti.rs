@@ -100,19 +100,16 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         flate2::read::MultiGzDecoder::new(src.reader(path, 0)?)
             .read_exact(&mut h)
             .map_err(|e| {
-                InputError::new(
-                    path,
-                    if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                        "gzip stream ends early, inside the NIfTI header".to_string()
-                    } else {
-                        format!("corrupt gzip data in the NIfTI header: {e}")
-                    },
-                )
+                if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                    InputError::truncated(path, "gzip stream ends early, inside the NIfTI header")
+                } else {
+                    InputError::corrupt(path, "gzip data in the NIfTI header", e)
+                }
             })?;
         h
     } else {
         if len < HDR as u64 {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 path,
                 format!("truncated: {len} bytes, a NIfTI-1 header needs 348"),
             ));
@@ -126,7 +123,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         (348, _) => false,
         (_, 348) => true,
         _ => {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 "not a NIfTI-1 file (sizeof_hdr is not 348)",
             ))
@@ -136,17 +133,22 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     match &head[344..348] {
         b"n+1\0" => {}
         b"ni1\0" => {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 "NIfTI-1 pairs (.hdr/.img) are not supported; convert to a single .nii",
             ))
         }
-        m => return Err(InputError::new(path, format!("bad NIfTI-1 magic {m:?}"))),
+        m => {
+            return Err(InputError::not_format(
+                path,
+                format!("bad NIfTI-1 magic {m:?}"),
+            ))
+        }
     }
     let ndim = h.i16(40);
     let d: Vec<i64> = (0..7).map(|i| h.i16(42 + 2 * i) as i64).collect();
     if !(3..=7).contains(&ndim) || d[3..ndim as usize].iter().any(|&x| x != 1) {
-        return Err(InputError::new(
+        return Err(InputError::unsupported(
             path,
             format!(
                 "only 3-D scalar volumes are supported (dim = {:?})",
@@ -155,21 +157,22 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         ));
     }
     if d[..3].iter().any(|&x| x <= 0) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("bad dims {}x{}x{}", d[0], d[1], d[2]),
         ));
     }
     let dims = [d[0] as usize, d[1] as usize, d[2] as usize];
     let code = h.i16(70);
-    let dtype = dtype_of(code)
-        .ok_or_else(|| InputError::new(path, format!("unsupported NIfTI datatype code {code}")))?;
+    let dtype = dtype_of(code).ok_or_else(|| {
+        InputError::unsupported(path, format!("unsupported NIfTI datatype code {code}"))
+    })?;
     let pixdim: Vec<f64> = (0..8).map(|i| h.f32(76 + 4 * i)).collect();
     // vox_offset: a whole number of bytes past the header and its 4-byte
     // extension flag (a float in the header, so checked before any use)
     let vox_offset = h.f32(108);
     if !(vox_offset.is_finite() && vox_offset >= MIN_OFFSET as f64 && vox_offset.fract() == 0.0) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!(
                 "bad vox_offset {} (the data's offset must be a whole number of bytes, at least {MIN_OFFSET})",
@@ -186,7 +189,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     let end = vox_offset + want as f64;
     let body = if gz {
         if end > len as f64 * 1032.0 + 1024.0 {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "vox_offset {} plus the {want} bytes of data the header describes is more than {len} bytes of gzip data can inflate to",
@@ -199,7 +202,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         gunzip_skip_exact(path, src.reader(path, 0)?, start, want)?
     } else {
         if end > len as f64 {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 path,
                 format!(
                     "truncated: vox_offset {} plus the {want} bytes of data the header describes is more than the file's {len} bytes",
@@ -214,7 +217,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     let scale = (slope != 0.0 && slope.is_finite() && (slope != 1.0 || inter != 0.0))
         .then_some((slope, inter));
     if scale.is_some() && !inter.is_finite() {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("scl_slope {slope} with scl_inter {inter}, which is not finite"),
         ));
@@ -239,7 +242,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
-            Err(InputError::new(
+            Err(InputError::geometry(
                 path,
                 format!(
                     "pixdim[{i}] = {v} {} ({what} uses pixdim as the voxel size, which must be positive and finite)",
@@ -300,7 +303,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         )
     };
     if origin.iter().any(|o| !o.is_finite()) {
-        return Err(InputError::new(
+        return Err(InputError::geometry(
             path,
             format!(
                 "origin {origin:?} ({}) is not finite",

@@ -8,7 +8,10 @@
 //! are the file's last bytes; with gzip, a byte skip counts decompressed
 //! bytes. Data files must be regular files (no FIFOs, devices, folders).
 
-use crate::{axis_aligned, check_dims, check_gzip_size, gunzip_skip_exact, InputError, Source};
+use crate::{
+    axis_aligned, check_dims, check_gzip_size, gunzip_skip_exact, InputError, InputErrorKind,
+    Source,
+};
 use pss_core::{DType, PackedVolume, Volume};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -48,7 +51,7 @@ fn parse_vector(path: &Path, s: &str) -> Result<Option<[f64; 3]>, InputError> {
         return Ok(None);
     }
     let inner = s.strip_prefix('(').and_then(|s| s.strip_suffix(')'));
-    let bad = || InputError::new(path, format!("cannot parse vector {s:?}"));
+    let bad = || InputError::format(path, format!("cannot parse vector {s:?}"));
     let v: Vec<f64> = inner
         .ok_or_else(bad)?
         .split(',')
@@ -56,7 +59,7 @@ fn parse_vector(path: &Path, s: &str) -> Result<Option<[f64; 3]>, InputError> {
         .collect::<Result<_, _>>()
         .map_err(|_| bad())?;
     if v.len() != 3 {
-        return Err(InputError::new(path, format!("vector {s:?} is not 3-D")));
+        return Err(InputError::format(path, format!("vector {s:?} is not 3-D")));
     }
     Ok(Some([v[0], v[1], v[2]]))
 }
@@ -80,7 +83,10 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     let head = src.read_at(path, 0, (len as usize).min(MAX_HEADER))?;
     let bytes: &[u8] = &head;
     if !bytes.starts_with(b"NRRD000") {
-        return Err(InputError::new(path, "not a NRRD file (no NRRD000x magic)"));
+        return Err(InputError::not_format(
+            path,
+            "not a NRRD file (no NRRD000x magic)",
+        ));
     }
     // header: lines up to the first empty line (or the end of a detached header)
     let mut fields: HashMap<String, String> = HashMap::new();
@@ -109,12 +115,15 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             continue;
         }
         let Some((k, v)) = line.split_once(':') else {
-            return Err(InputError::new(path, format!("bad header line {line:?}")));
+            return Err(InputError::format(
+                path,
+                format!("bad header line {line:?}"),
+            ));
         };
         fields.insert(k.trim().to_lowercase(), v.trim().to_string());
     }
     if !ended && (bytes.len() as u64) < len {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("no blank line ends the header within its first {MAX_HEADER} bytes"),
         ));
@@ -123,18 +132,19 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     drop(head);
     let get = |k: &str| fields.get(k).map(|s| s.as_str());
     let need = |k: &str| {
-        get(k)
-            .ok_or_else(|| InputError::new(path, format!("header lacks the required field '{k}'")))
+        get(k).ok_or_else(|| {
+            InputError::format(path, format!("header lacks the required field '{k}'"))
+        })
     };
 
     let ty_s = need("type")?;
-    let dtype =
-        nrrd_type(ty_s).ok_or_else(|| InputError::new(path, format!("unknown type {ty_s:?}")))?;
+    let dtype = nrrd_type(ty_s)
+        .ok_or_else(|| InputError::format(path, format!("unknown type {ty_s:?}")))?;
     let dim: usize = need("dimension")?
         .parse()
-        .map_err(|_| InputError::new(path, "bad dimension"))?;
+        .map_err(|_| InputError::format(path, "bad dimension"))?;
     if dim != 3 {
-        return Err(InputError::new(
+        return Err(InputError::unsupported(
             path,
             format!("only 3-D scalar volumes are supported (dimension {dim})"),
         ));
@@ -143,9 +153,9 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         .split_whitespace()
         .map(|s| s.parse())
         .collect::<Result<_, _>>()
-        .map_err(|_| InputError::new(path, "bad sizes"))?;
+        .map_err(|_| InputError::format(path, "bad sizes"))?;
     if sizes.len() != 3 {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("sizes has {} entries for dimension 3", sizes.len()),
         ));
@@ -154,7 +164,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     let big_endian = match get("endian") {
         Some("big") => true,
         Some("little") | None => false,
-        Some(e) => return Err(InputError::new(path, format!("unknown endian {e:?}"))),
+        Some(e) => return Err(InputError::format(path, format!("unknown endian {e:?}"))),
     };
     let encoding = need("encoding")?.to_lowercase();
 
@@ -171,14 +181,15 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             .collect();
         let mut cols = [[0.0; 3]; 3];
         if vecs.len() != 3 {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("space directions {dirs:?} needs 3 vectors"),
             ));
         }
         for a in 0..3 {
-            cols[a] = parse_vector(path, &vecs[a])?
-                .ok_or_else(|| InputError::new(path, "space direction 'none' on a spatial axis"))?;
+            cols[a] = parse_vector(path, &vecs[a])?.ok_or_else(|| {
+                InputError::format(path, "space direction 'none' on a spatial axis")
+            })?;
         }
         signed = axis_aligned(path, cols)?;
     } else if let Some(sp) = get("spacings") {
@@ -186,16 +197,16 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             .split_whitespace()
             .map(|s| s.parse())
             .collect::<Result<_, _>>()
-            .map_err(|_| InputError::new(path, format!("bad spacings {sp:?}")))?;
+            .map_err(|_| InputError::format(path, format!("bad spacings {sp:?}")))?;
         if v.len() != 3 {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("spacings {sp:?} needs 3 values"),
             ));
         }
         // a negative spacing flips its axis, like a negative space direction
         if v.iter().any(|x| !x.is_finite() || *x == 0.0) {
-            return Err(InputError::new(
+            return Err(InputError::geometry(
                 path,
                 format!("spacings {sp:?}: every spacing must be finite and non-zero"),
             ));
@@ -205,7 +216,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     if let Some(o) = get("space origin") {
         origin = parse_vector(path, o)?.unwrap_or([0.0; 3]);
         if origin.iter().any(|x| !x.is_finite()) {
-            return Err(InputError::new(
+            return Err(InputError::geometry(
                 path,
                 format!("space origin {o:?} is not finite"),
             ));
@@ -221,7 +232,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         match get("data file").or(get("datafile")) {
             Some(f) => {
                 if f.starts_with("LIST") || f.contains('%') {
-                    return Err(InputError::new(
+                    return Err(InputError::unsupported(
                         path,
                         format!("multi-file data {f:?} is not supported"),
                     ));
@@ -234,14 +245,17 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
                 detached = Source::open(&p).map_err(|e| {
                     InputError::new(
                         &p,
-                        format!("{} (the data file of {})", e.msg, path.display()),
+                        InputErrorKind::DataFile {
+                            header: path.to_path_buf(),
+                            inner: Box::new(e.kind),
+                        },
                     )
                 })?;
                 (p, &mut detached, 0)
             }
             None => {
                 if !ended {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         path,
                         "header has no data file and no blank line before attached data",
                     ));
@@ -252,7 +266,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     let mut base = base.min(dsrc.len());
     if let Some(ls) = get("line skip").or(get("lineskip")) {
         let n: u64 = ls.parse().map_err(|_| {
-            InputError::new(
+            InputError::format(
                 path,
                 format!("line skip {ls:?} is not a whole number of lines (0 or more)"),
             )
@@ -264,7 +278,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         Some(s) => match s.parse::<i64>() {
             Ok(b) if b >= -1 => b,
             _ => {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!("byte skip {s:?} must be a whole number of bytes, or -1 (raw data at the end of the file)"),
                 ))
@@ -288,7 +302,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
                     return Err(truncated(&data_path, need, remaining));
                 }
                 if remaining > need {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         &data_path,
                         format!(
                             "data holds {} bytes but the header's sizes and type describe {want}",
@@ -303,7 +317,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         }
         "gzip" | "gz" => {
             if byte_skip == -1 {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     "byte skip -1 (data at the end of the file) cannot be used with gzip encoding",
                 ));
@@ -316,14 +330,14 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         }
         "ascii" | "text" | "txt" => {
             if byte_skip != 0 {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!("byte skip {byte_skip} cannot be used with ascii encoding"),
                 ));
             }
             let most = count as u64 * MAX_ASCII_PER_VALUE + 4096;
             if remaining > most {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     &data_path,
                     format!(
                         "ascii data of {remaining} bytes is far longer than {count} values need"
@@ -332,23 +346,23 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             }
             let bytes = dsrc.read_at(&data_path, base, remaining as usize)?;
             let text = std::str::from_utf8(&bytes)
-                .map_err(|_| InputError::new(&data_path, "ascii data is not text"))?;
+                .map_err(|_| InputError::format(&data_path, "ascii data is not text"))?;
             let mut data: Vec<f32> = Vec::with_capacity(count.min(text.len() / 2 + 1));
             for tok in text.split_whitespace() {
                 if data.len() == count {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         &data_path,
                         format!("ascii data holds more than the {count} values of the header"),
                     ));
                 }
-                let v = tok
-                    .parse::<f64>()
-                    .map_err(|_| InputError::new(&data_path, format!("bad ascii value {tok:?}")))?;
+                let v = tok.parse::<f64>().map_err(|_| {
+                    InputError::format(&data_path, format!("bad ascii value {tok:?}"))
+                })?;
                 // the header's type bounds the values (NaN stays: missing)
                 let (lo, hi) = dtype.value_limits();
                 let whole = !matches!(dtype, DType::F32 | DType::F64);
                 if v.is_finite() && (v < lo || v > hi || (whole && v.fract() != 0.0)) {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         &data_path,
                         format!(
                             "ascii value {tok:?} does not fit the header's type {}",
@@ -359,7 +373,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
                 data.push(v as f32);
             }
             if data.len() < count {
-                return Err(InputError::new(
+                return Err(InputError::truncated(
                     &data_path,
                     format!("ascii data ends after {} of {count} values", data.len()),
                 ));
@@ -368,7 +382,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
             (le, DType::F32, false)
         }
         e => {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 format!("unsupported encoding {e:?} (use raw, gzip or ascii)"),
             ))
@@ -394,7 +408,7 @@ fn skip_lines(path: &Path, src: &mut Source, off: u64, n: u64) -> Result<u64, In
     }
     let left = src.len() - off;
     if n > left {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("line skip {n} is more lines than the {left} bytes of data hold"),
         ));
@@ -403,10 +417,9 @@ fn skip_lines(path: &Path, src: &mut Source, off: u64, n: u64) -> Result<u64, In
     let mut buf = [0u8; 8192];
     let (mut seen, mut lines) = (0u64, 0u64);
     loop {
-        let k = std::io::Read::read(&mut r, &mut buf)
-            .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+        let k = std::io::Read::read(&mut r, &mut buf).map_err(|e| InputError::io(path, e))?;
         if k == 0 {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 if seen == left {
                     format!("line skip {n} goes past the end of the data ({lines} lines)")
@@ -428,7 +441,7 @@ fn skip_lines(path: &Path, src: &mut Source, off: u64, n: u64) -> Result<u64, In
 }
 
 fn truncated(path: &Path, want: u64, got: u64) -> InputError {
-    InputError::new(
+    InputError::truncated(
         path,
         format!("truncated: the header describes {want} bytes of data, the file has {got}"),
     )

@@ -70,27 +70,27 @@ fn read_source(
 ) -> Result<PackedVolume, InputError> {
     let (name_dims, name_type) = from_name(path);
     let dims = opts.dims.or(name_dims).ok_or_else(|| {
-        InputError::new(
+        InputError::not_format(
             path,
             "unknown format: not .nrrd/.nhdr/.nii/.nii.gz, and no dims for a raw volume (give --dims X,Y,Z --dtype T, or a name like vol_256x256x128_uint8.raw)",
         )
     })?;
     let dtype = opts.dtype.or(name_type).ok_or_else(|| {
-        InputError::new(
+        InputError::format(
             path,
             "raw volume without a sample type (give --dtype u8|i8|u16|i16|u32|i32|f32|f64)",
         )
     })?;
     let spacing = opts.spacing.unwrap_or([1.0; 3]);
     if spacing.iter().any(|s| !s.is_finite() || *s <= 0.0) {
-        return Err(InputError::new(
+        return Err(InputError::geometry(
             path,
             format!("spacing {spacing:?} must be finite and positive"),
         ));
     }
     let origin = opts.origin.unwrap_or([0.0; 3]);
     if origin.iter().any(|o| !o.is_finite()) {
-        return Err(InputError::new(
+        return Err(InputError::geometry(
             path,
             format!("origin {origin:?} is not finite"),
         ));
@@ -107,7 +107,7 @@ fn read_source(
     } else {
         // the file's size from its metadata: a file of the wrong size is not read
         if len != want as u64 {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "the file is {len} bytes, but {}x{}x{} {} samples need {want}",

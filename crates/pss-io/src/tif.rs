@@ -16,7 +16,7 @@
 //! largest ratio); the pages' total is checked against the free memory
 //! before the volume is allocated, then each page is decoded into it.
 
-use crate::{check_dims, check_geometry, check_samples, InputError, Source};
+use crate::{check_dims, check_geometry, check_samples, InputError, InputErrorKind, Source};
 use ::tiff::decoder::{Decoder, Limits};
 use ::tiff::tags::Tag;
 use ::tiff::ColorType;
@@ -53,11 +53,10 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Volume, InputError> {
 
 /// The `.tif`/`.tiff` files of a folder, in natural name order.
 pub fn slices(dir: &Path) -> Result<Vec<PathBuf>, InputError> {
-    let rd =
-        std::fs::read_dir(dir).map_err(|e| InputError::new(dir, format!("cannot read: {e}")))?;
+    let rd = std::fs::read_dir(dir).map_err(|e| InputError::io(dir, e))?;
     let mut files = Vec::new();
     for e in rd {
-        let e = e.map_err(|e| InputError::new(dir, format!("cannot read: {e}")))?;
+        let e = e.map_err(|e| InputError::io(dir, e))?;
         let name = e.file_name().to_string_lossy().to_lowercase();
         if !name.starts_with('.') && (name.ends_with(".tif") || name.ends_with(".tiff")) {
             files.push(e.path());
@@ -105,7 +104,7 @@ fn natural(a: &str, b: &str) -> std::cmp::Ordering {
 fn read_folder(dir: &Path) -> Result<PackedVolume, InputError> {
     let files = slices(dir)?;
     if files.is_empty() {
-        return Err(InputError::new(
+        return Err(InputError::not_format(
             dir,
             "is a directory (folder) without .tif or .tiff files (a folder is read as a stack of TIFF slices)",
         ));
@@ -118,7 +117,7 @@ fn read_folder(dir: &Path) -> Result<PackedVolume, InputError> {
         let info = with_reader(f, &mut src, |r| scan(f, r, len))?;
         if let Some(i0) = &first {
             if (info.w, info.h, info.dtype) != (i0.w, i0.h, i0.dtype) {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     f,
                     format!(
                         "its pages are {}x{} {}, those of {} are {}x{} {}: the slices of a folder must agree",
@@ -165,8 +164,7 @@ fn with_reader<T>(
         Source::Bytes(b) => f(&mut std::io::Cursor::new(*b)),
         Source::File(file, _) => {
             let mut r = std::io::BufReader::new(&*file);
-            r.rewind()
-                .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+            r.rewind().map_err(|e| InputError::io(path, e))?;
             f(&mut r)
         }
     }
@@ -196,13 +194,13 @@ impl Info {
 fn err(path: &Path, e: ::tiff::TiffError) -> InputError {
     match e {
         ::tiff::TiffError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
-            InputError::new(
+            InputError::truncated(
                 path,
                 "truncated: the file ends inside a TIFF directory or page",
             )
         }
-        ::tiff::TiffError::IoError(io) => InputError::new(path, format!("cannot read: {io}")),
-        e => InputError::new(path, format!("not a readable TIFF: {e}")),
+        ::tiff::TiffError::IoError(io) => InputError::io(path, io),
+        e => InputError::decode(path, "not a readable TIFF", e),
     }
 }
 
@@ -219,14 +217,14 @@ fn limits(page_bytes: usize) -> Limits {
 fn precheck<R: Read + Seek>(path: &Path, r: &mut R, len: u64) -> Result<(), InputError> {
     let io = |e: std::io::Error| {
         if e.kind() == std::io::ErrorKind::UnexpectedEof {
-            InputError::new(path, "truncated: the file ends inside a TIFF directory")
+            InputError::truncated(path, "truncated: the file ends inside a TIFF directory")
         } else {
-            InputError::new(path, format!("cannot read: {e}"))
+            InputError::io(path, e)
         }
     };
     let at = |r: &mut R, off: u64, n: usize| -> Result<Vec<u8>, InputError> {
         if off.checked_add(n as u64).is_none_or(|e| e > len) {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 path,
                 format!("truncated: a TIFF directory at offset {off} lies past the end of the file's {len} bytes"),
             ));
@@ -241,7 +239,7 @@ fn precheck<R: Read + Seek>(path: &Path, r: &mut R, len: u64) -> Result<(), Inpu
         Some(b"II") => false,
         Some(b"MM") => true,
         _ => {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 "not a TIFF file (no II or MM byte order mark)",
             ))
@@ -258,7 +256,7 @@ fn precheck<R: Read + Seek>(path: &Path, r: &mut R, len: u64) -> Result<(), Inpu
         }
     };
     if head.len() < 8 {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             "truncated: shorter than a TIFF header",
         ));
@@ -267,7 +265,7 @@ fn precheck<R: Read + Seek>(path: &Path, r: &mut R, len: u64) -> Result<(), Inpu
         42 => false,
         43 => true,
         m => {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 format!("not a TIFF file (version {m}, not 42 or 43)"),
             ))
@@ -282,7 +280,10 @@ fn precheck<R: Read + Seek>(path: &Path, r: &mut R, len: u64) -> Result<(), Inpu
     let mut seen = std::collections::HashSet::new();
     while next != 0 {
         if !seen.insert(next) {
-            return Err(InputError::new(path, "the TIFF's directories form a loop"));
+            return Err(InputError::format(
+                path,
+                "the TIFF's directories form a loop",
+            ));
         }
         let cw = if bigtiff { 8 } else { 2 };
         let n = u(&at(r, next, cw)?);
@@ -290,7 +291,7 @@ fn precheck<R: Read + Seek>(path: &Path, r: &mut R, len: u64) -> Result<(), Inpu
             .checked_mul(entry as u64)
             .filter(|&s| s <= len)
             .ok_or_else(|| {
-                InputError::new(
+                InputError::truncated(
                     path,
                     format!("truncated: a TIFF directory of {n} entries, more than the file holds"),
                 )
@@ -310,7 +311,7 @@ fn precheck<R: Read + Seek>(path: &Path, r: &mut R, len: u64) -> Result<(), Inpu
             if bytes > word as u64 {
                 let off = u(&e[4 + word..4 + 2 * word]);
                 if off.checked_add(bytes).is_none_or(|end| end > len) {
-                    return Err(InputError::new(
+                    return Err(InputError::truncated(
                         path,
                         format!("truncated: TIFF tag {} has {count} values at offset {off}, past the end of the file's {len} bytes", u(&e[..2])),
                     ));
@@ -325,8 +326,7 @@ fn precheck<R: Read + Seek>(path: &Path, r: &mut R, len: u64) -> Result<(), Inpu
 /// The pages' size, type and spacing, every page checked.
 fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputError> {
     precheck(path, &mut r, len)?;
-    r.rewind()
-        .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    r.rewind().map_err(|e| InputError::io(path, e))?;
     let mut dec = Decoder::new(r).map_err(|e| err(path, e))?;
     let mut info: Option<Info> = None;
     let mut pages = 0usize;
@@ -350,7 +350,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
                     }
                     _ => format!("{other:?}"),
                 };
-                return Err(InputError::new(
+                return Err(InputError::unsupported(
                     path,
                     format!("page {page} is {what}: only greyscale (one sample per pixel) stacks are read"),
                 ));
@@ -377,7 +377,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
                     3 => "float",
                     _ => "untyped",
                 };
-                return Err(InputError::new(
+                return Err(InputError::unsupported(
                     path,
                     format!("page {page} has {bits}-bit {kind} samples (SampleFormat {format}): pss reads 8-, 16- and 32-bit integers and 32- and 64-bit floats"),
                 ));
@@ -395,7 +395,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
             8 | 32946 => 1032,
             32773 => 64,
             c => {
-                return Err(InputError::new(
+                return Err(InputError::unsupported(
                     path,
                     format!(
                     "page {page}: compression {c} is not supported (none, LZW, Deflate, PackBits)"
@@ -421,7 +421,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
             .map_err(|e| err(path, e))?
             .unwrap_or_default();
         if offsets.is_empty() || offsets.len() != counts.len() {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "page {page}: {} strip or tile offsets for {} byte counts",
@@ -433,7 +433,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
         let mut stored = 0u128;
         for (&o, &c) in offsets.iter().zip(&counts) {
             if o as u128 + c as u128 > len as u128 {
-                return Err(InputError::new(
+                return Err(InputError::truncated(
                     path,
                     format!("truncated: page {page} has {c} bytes at offset {o}, past the end of the file's {len}"),
                 ));
@@ -442,7 +442,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
         }
         let need = w as u128 * h as u128 * dtype.size() as u128;
         if need == 0 {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("page {page} is {w}x{h}: empty"),
             ));
@@ -454,7 +454,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
         };
         // tiles may overhang the page: only too few bytes are refused
         if can < need {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "page {page} is {w}x{h} {} ({need} bytes) but its strips hold {stored} bytes{}",
@@ -480,7 +480,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
                 });
             }
             Some(i0) if (w, h, dtype) != (i0.w, i0.h, i0.dtype) => {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!(
                         "page {page} is {w}x{h} {}, page 0 is {}x{} {}: every page of a stack must have the same size and type",
@@ -503,7 +503,7 @@ fn scan<R: Read + Seek>(path: &Path, mut r: R, len: u64) -> Result<Info, InputEr
     info.pages = pages;
     if let Some(n) = info.images {
         if n != pages {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 format!("ImageJ's metadata say images={n} but the file has {pages} pages (ImageJ's contiguous files over 4 GiB are not read)"),
             ));
@@ -534,7 +534,7 @@ fn imagej<R: Read + Seek>(
     for key in ["channels", "frames"] {
         if let Some(n) = get(key) {
             if n != "1" {
-                return Err(InputError::new(
+                return Err(InputError::unsupported(
                     path,
                     format!("an ImageJ hyperstack with {key}={n}: only one channel of one z stack is read"),
                 ));
@@ -553,9 +553,9 @@ fn imagej<R: Read + Seek>(
     let sx = res(Tag::XResolution)?;
     let sy = res(Tag::YResolution)?;
     let sz = match get("spacing") {
-        Some(v) => v
-            .parse::<f64>()
-            .map_err(|_| InputError::new(path, format!("ImageJ spacing={v:?} is not a number")))?,
+        Some(v) => v.parse::<f64>().map_err(|_| {
+            InputError::format(path, format!("ImageJ spacing={v:?} is not a number"))
+        })?,
         None => 1.0,
     };
     let images = get("images").and_then(|v| v.parse().ok());
@@ -586,7 +586,13 @@ fn decode<R: Read + Seek>(
         dec.read_image_bytes(&mut out[k * page..(k + 1) * page])
             .map_err(|e| {
                 let e = err(path, e);
-                InputError::new(path, format!("page {k}: {}", e.msg))
+                InputError::new(
+                    path,
+                    InputErrorKind::Page {
+                        page: k,
+                        inner: Box::new(e.kind),
+                    },
+                )
             })?;
     }
     Ok(())

@@ -50,7 +50,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     } else if start.starts_with(b"<") {
         xml(path, src)
     } else {
-        Err(InputError::new(
+        Err(InputError::not_format(
             path,
             "not a VTK file (neither '# vtk DataFile' nor XML)",
         ))
@@ -85,9 +85,9 @@ fn numbers<T: std::str::FromStr>(
         .split_ascii_whitespace()
         .map(|t| t.parse::<T>())
         .collect::<Result<_, _>>()
-        .map_err(|_| InputError::new(path, format!("{key} {v:?} is not {n} numbers")))?;
+        .map_err(|_| InputError::format(path, format!("{key} {v:?} is not {n} numbers")))?;
     if x.len() != n {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("{key} {v:?} must be {n} numbers"),
         ));
@@ -98,7 +98,7 @@ fn numbers<T: std::str::FromStr>(
 fn finite(path: &Path, key: &str, v: &str, n: usize) -> Result<Vec<f64>, InputError> {
     let x: Vec<f64> = numbers(path, key, v, n)?;
     if x.iter().any(|a| !a.is_finite()) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("{key} {v:?} must be {n} finite numbers"),
         ));
@@ -152,7 +152,7 @@ impl<'r> Scan<'r> {
             match self.rd.read(&mut self.buf) {
                 Ok(n) => break n,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(InputError::new(path, format!("cannot read: {e}"))),
+                Err(e) => return Err(InputError::io(path, e)),
             }
         };
         self.buf.truncate(n);
@@ -208,7 +208,7 @@ impl<'r> Scan<'r> {
             match first {
                 Some(b'?') => {
                     if !self.skip_past(path, b"?>")? {
-                        return Err(InputError::new(
+                        return Err(InputError::truncated(
                             path,
                             "truncated: the XML ends inside a '<?'",
                         ));
@@ -224,7 +224,7 @@ impl<'r> Scan<'r> {
                         self.skip_to(path, b'>')?
                     };
                     if !ok {
-                        return Err(InputError::new(
+                        return Err(InputError::truncated(
                             path,
                             "truncated: the XML ends inside a comment or declaration",
                         ));
@@ -233,7 +233,7 @@ impl<'r> Scan<'r> {
                 }
                 Some(c) => raw.push(c),
                 None => {
-                    return Err(InputError::new(
+                    return Err(InputError::truncated(
                         path,
                         "truncated: the XML ends inside a tag",
                     ))
@@ -243,7 +243,7 @@ impl<'r> Scan<'r> {
             let mut quote = 0u8;
             loop {
                 let Some(c) = self.byte(path)? else {
-                    return Err(InputError::new(
+                    return Err(InputError::truncated(
                         path,
                         "truncated: the XML ends inside a tag",
                     ));
@@ -259,7 +259,7 @@ impl<'r> Scan<'r> {
                 }
                 raw.push(c);
                 if raw.len() > MAX_TAG {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         path,
                         format!("an XML tag longer than {MAX_TAG} bytes"),
                     ));
@@ -271,8 +271,9 @@ impl<'r> Scan<'r> {
 }
 
 fn parse_tag(path: &Path, raw: &[u8]) -> Result<Tag, InputError> {
-    let text = std::str::from_utf8(raw)
-        .map_err(|_| InputError::new(path, "not a VTK XML file (a tag is not UTF-8 text)"))?;
+    let text = std::str::from_utf8(raw).map_err(|_| {
+        InputError::not_format(path, "not a VTK XML file (a tag is not UTF-8 text)")
+    })?;
     let mut t = Tag::default();
     let mut s = text.trim();
     if let Some(r) = s.strip_prefix('/') {
@@ -286,11 +287,11 @@ fn parse_tag(path: &Path, raw: &[u8]) -> Result<Tag, InputError> {
     let name_end = s.find(|c: char| c.is_ascii_whitespace()).unwrap_or(s.len());
     t.name = s[..name_end].to_string();
     if t.name.is_empty() {
-        return Err(InputError::new(path, format!("bad XML tag <{text}>")));
+        return Err(InputError::format(path, format!("bad XML tag <{text}>")));
     }
     let mut rest = s[name_end..].trim_start();
     while !rest.is_empty() {
-        let bad = || InputError::new(path, format!("bad XML attribute in <{text}>"));
+        let bad = || InputError::format(path, format!("bad XML attribute in <{text}>"));
         let eq = rest.find('=').ok_or_else(bad)?;
         let key = rest[..eq].trim();
         let after = rest[eq + 1..].trim_start();
@@ -341,7 +342,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let file = match sc.tag(path)? {
         Some(t) if t.name == "VTKFile" && !t.end => t,
         Some(t) => {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 format!(
                     "not a VTK XML file (the first element is <{}>, not <VTKFile>)",
@@ -350,7 +351,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             ))
         }
         None => {
-            return Err(InputError::new(
+            return Err(InputError::not_format(
                 path,
                 "not a VTK XML file (no <VTKFile> element)",
             ))
@@ -359,18 +360,18 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     match file.get("type") {
         Some("ImageData") => {}
         Some(k) => {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 format!("VTK XML type {k:?}: only ImageData (.vti) volumes are read"),
             ))
         }
-        None => return Err(InputError::new(path, "<VTKFile> has no type attribute")),
+        None => return Err(InputError::format(path, "<VTKFile> has no type attribute")),
     }
     let big = match file.get("byte_order").unwrap_or("LittleEndian") {
         "LittleEndian" => false,
         "BigEndian" => true,
         b => {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("byte_order {b:?} must be LittleEndian or BigEndian"),
             ))
@@ -380,7 +381,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         "UInt32" => 4,
         "UInt64" => 8,
         h => {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("header_type {h:?} must be UInt32 or UInt64"),
             ))
@@ -390,7 +391,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         None | Some("") => false,
         Some("vtkZLibDataCompressor") => true,
         Some(c) => {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 format!("compressor {c:?} is not supported (only vtkZLibDataCompressor)"),
             ))
@@ -411,7 +412,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             ("Piece", false) => {
                 pieces += 1;
                 if pieces > 1 {
-                    return Err(InputError::new(
+                    return Err(InputError::unsupported(
                         path,
                         "the ImageData has several Pieces; only one-piece images are read",
                     ));
@@ -439,7 +440,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
                                 if e.end {
                                     break;
                                 }
-                                return Err(InputError::new(
+                                return Err(InputError::format(
                                     path,
                                     "a DataArray inside a DataArray",
                                 ));
@@ -451,7 +452,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
                                 first = false;
                             }
                             None => {
-                                return Err(InputError::new(
+                                return Err(InputError::truncated(
                                     path,
                                     "truncated: a DataArray is not closed by </DataArray>",
                                 ))
@@ -477,7 +478,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
                         Some(b'_') => break,
                         Some(c) if c.is_ascii_whitespace() => {}
                         _ => {
-                            return Err(InputError::new(
+                            return Err(InputError::format(
                                 path,
                                 "AppendedData does not start with the '_' marker",
                             ))
@@ -496,21 +497,21 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     }
     drop(sc);
     if !closed && appended.is_none() {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             "truncated: the XML ends before </VTKFile>",
         ));
     }
 
-    let image = image.ok_or_else(|| InputError::new(path, "no <ImageData> element"))?;
+    let image = image.ok_or_else(|| InputError::format(path, "no <ImageData> element"))?;
     let we = image
         .get("WholeExtent")
-        .ok_or_else(|| InputError::new(path, "<ImageData> has no WholeExtent"))?;
+        .ok_or_else(|| InputError::format(path, "<ImageData> has no WholeExtent"))?;
     let ext: Vec<i64> = numbers(path, "WholeExtent", we, 6)?;
     if let Some(pe) = &piece_extent {
         let p: Vec<i64> = numbers(path, "Piece Extent", pe, 6)?;
         if p != ext {
-            return Err(InputError::new(
+            return Err(InputError::unsupported(
                 path,
                 format!("Piece Extent {pe:?} is not the WholeExtent {we:?} (pieces of a larger image are not read)"),
             ));
@@ -525,7 +526,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         dims[a] = match n.and_then(|n| usize::try_from(n).ok()) {
             Some(n) => n,
             None => {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!("WholeExtent {we:?}: every axis needs max >= min"),
                 ))
@@ -550,14 +551,14 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let origin = [0, 1, 2].map(|a| origin[a] + signed[a] * ext[2 * a] as f64);
 
     if arrays.is_empty() {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             "the image has no PointData DataArray",
         ));
     }
     let arr = match &scalars {
         Some(s) => arrays.iter().find(|a| &a.name == s).ok_or_else(|| {
-            InputError::new(
+            InputError::format(
                 path,
                 format!("PointData Scalars {s:?} names no DataArray of the point data"),
             )
@@ -568,7 +569,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             .unwrap_or(&arrays[0]),
     };
     if arr.comps.trim() != "1" {
-        return Err(InputError::new(
+        return Err(InputError::unsupported(
             path,
             format!(
                 "DataArray {:?} has NumberOfComponents {}: only scalar (one-component) volumes are read",
@@ -577,7 +578,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         ));
     }
     let dtype = vtk_type(&arr.ty).map_err(|why| {
-        InputError::new(
+        InputError::format(
             path,
             format!(
                 "DataArray {:?} type {:?}: {}",
@@ -613,21 +614,21 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         }
         "appended" => {
             let Some((enc, at)) = &appended else {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     "an appended DataArray, but the file has no AppendedData",
                 ));
             };
             let off = arr.offset.as_deref().unwrap_or("");
             let off: u64 = off.trim().parse().map_err(|_| {
-                InputError::new(
+                InputError::format(
                     path,
                     format!("DataArray offset {off:?} is not a whole number"),
                 )
             })?;
             let start = at.saturating_add(off);
             if start > len {
-                return Err(InputError::new(
+                return Err(InputError::truncated(
                     path,
                     format!("truncated: DataArray offset {off} is past the end of the file"),
                 ));
@@ -644,7 +645,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
                     (binary(path, r, left / 4 * 3, &layout)?, dtype, big)
                 }
                 e => {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         path,
                         format!("AppendedData encoding {e:?} must be raw or base64"),
                     ))
@@ -652,7 +653,7 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             }
         }
         f => {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("DataArray format {f:?} must be ascii, binary or appended"),
             ))
@@ -681,17 +682,13 @@ struct Layout {
 }
 
 fn read_full(path: &Path, r: &mut dyn Read, buf: &mut [u8], what: &str) -> Result<(), InputError> {
-    r.read_exact(buf).map_err(|e| {
-        InputError::new(
-            path,
-            match e.kind() {
-                std::io::ErrorKind::UnexpectedEof => {
-                    format!("truncated: the data end inside {what}")
-                }
-                std::io::ErrorKind::InvalidData => format!("{e} (in {what})"),
-                _ => format!("cannot read: {e}"),
-            },
-        )
+    r.read_exact(buf).map_err(|e| match e.kind() {
+        std::io::ErrorKind::UnexpectedEof => {
+            InputError::truncated(path, format!("truncated: the data end inside {what}"))
+        }
+        // base64 that does not decode
+        std::io::ErrorKind::InvalidData => InputError::format(path, format!("{e} (in {what})")),
+        _ => InputError::io(path, e),
     })
 }
 
@@ -714,13 +711,13 @@ fn binary(path: &Path, mut r: impl Read, avail: u64, l: &Layout) -> Result<Vec<u
     if !l.zlib {
         let n = word(&mut r, "the size header")?;
         if n != want {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("the DataArray's size header says {n} bytes, but the extent and type describe {want}"),
             ));
         }
         if avail < h as u64 + want {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 path,
                 format!("truncated: the DataArray needs {want} bytes of data, the file holds at most {}", avail.saturating_sub(h as u64)),
             ));
@@ -739,13 +736,13 @@ fn binary(path: &Path, mut r: impl Read, avail: u64, l: &Layout) -> Result<Vec<u
         .and_then(|b| b.checked_mul(size))
         .and_then(|t| t.checked_add(last));
     if blocks == 0 || last > size || total != Some(want) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("the zlib block header ({blocks} blocks of {size} bytes, the last {last}) does not describe the {want} bytes of the extent and type"),
         ));
     }
     if blocks.saturating_mul(h as u64) > avail {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             format!(
                 "truncated: the zlib block header lists {blocks} blocks, more than the file holds"
@@ -759,7 +756,7 @@ fn binary(path: &Path, mut r: impl Read, avail: u64, l: &Layout) -> Result<Vec<u
     let compressed = sizes.iter().fold(0u64, |a, &s| a.saturating_add(s));
     let left = avail.saturating_sub((blocks + 3) * h as u64);
     if compressed > left {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             format!(
                 "truncated: the zlib blocks take {compressed} bytes, the file holds at most {left}"
@@ -767,7 +764,7 @@ fn binary(path: &Path, mut r: impl Read, avail: u64, l: &Layout) -> Result<Vec<u
         ));
     }
     if want as u128 > compressed as u128 * 1032 + 1024 * blocks as u128 {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("the zlib block header describes {want} bytes, more than {compressed} bytes of zlib data can inflate to"),
         ));
@@ -783,9 +780,9 @@ fn binary(path: &Path, mut r: impl Read, avail: u64, l: &Layout) -> Result<Vec<u
         let got = (&mut dec)
             .take(n as u64)
             .read_to_end(&mut out)
-            .map_err(|e| InputError::new(path, format!("corrupt zlib data in block {i}: {e}")))?;
+            .map_err(|e| InputError::corrupt(path, format!("zlib data in block {i}"), e))?;
         if got < n {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "zlib block {i} inflates to {} bytes, its header says {n}",
@@ -794,7 +791,7 @@ fn binary(path: &Path, mut r: impl Read, avail: u64, l: &Layout) -> Result<Vec<u
             ));
         }
         if dec.read(&mut [0u8; 1]).map_or(true, |k| k > 0) {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!(
                     "zlib block {i} holds more than the {n} bytes its header says (or is corrupt)"
@@ -934,7 +931,7 @@ fn ascii(
     use std::io::BufRead;
     let most = count as u64 * MAX_ASCII_PER_VALUE + 4096;
     if exact && len > most {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!("ascii data of {len} bytes is far longer than {count} values need"),
         ));
@@ -948,7 +945,7 @@ fn ascii(
     let mut value = |tok: &[u8], out: &mut Vec<u8>| -> Result<bool, InputError> {
         if n == count {
             return if exact {
-                Err(InputError::new(
+                Err(InputError::format(
                     path,
                     format!("ascii data hold more than the {count} values of the extent"),
                 ))
@@ -959,9 +956,9 @@ fn ascii(
         let t = std::str::from_utf8(tok).unwrap_or("?");
         let v = t
             .parse::<f64>()
-            .map_err(|_| InputError::new(path, format!("bad ascii value {t:?}")))?;
+            .map_err(|_| InputError::format(path, format!("bad ascii value {t:?}")))?;
         if v.is_finite() && (v < lo || v > hi || (whole && v.fract() != 0.0)) {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("ascii value {t:?} does not fit the type {}", dtype.short()),
             ));
@@ -971,9 +968,7 @@ fn ascii(
         Ok(true)
     };
     'read: loop {
-        let buf = r
-            .fill_buf()
-            .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+        let buf = r.fill_buf().map_err(|e| InputError::io(path, e))?;
         if buf.is_empty() {
             break;
         }
@@ -989,7 +984,7 @@ fn ascii(
             } else {
                 tok.push(c);
                 if tok.len() > 64 {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         path,
                         format!("bad ascii value {:?}...", String::from_utf8_lossy(&tok)),
                     ));
@@ -1003,7 +998,7 @@ fn ascii(
     }
     let n = out.len() / 4;
     if n < count {
-        return Err(InputError::new(
+        return Err(InputError::truncated(
             path,
             format!("ascii data end after {n} of {count} values"),
         ));
@@ -1048,10 +1043,10 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         *pos = (end + 1).min(head.len());
         Some(l)
     };
-    let short = || InputError::new(path, "truncated: the legacy VTK header ends early");
+    let short = || InputError::truncated(path, "truncated: the legacy VTK header ends early");
     let magic = line(&mut pos).ok_or_else(short)?;
     if !magic.to_ascii_lowercase().starts_with("# vtk datafile") {
-        return Err(InputError::new(
+        return Err(InputError::not_format(
             path,
             "not a legacy VTK file (no '# vtk DataFile Version' line)",
         ));
@@ -1062,7 +1057,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         "ASCII" => false,
         "BINARY" => true,
         f => {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("legacy VTK format {f:?} must be ASCII or BINARY"),
             ))
@@ -1078,7 +1073,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let data_start = loop {
         let at_line = pos;
         let Some(l) = line(&mut pos) else {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 if head.len() < MAX_TAG {
                     "the legacy VTK header has no SCALARS of POINT_DATA".to_string()
@@ -1098,7 +1093,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             continue;
         }
         if !dataset && key != "DATASET" {
-            return Err(InputError::new(
+            return Err(InputError::format(
                 path,
                 format!("expected DATASET, found {key:?}"),
             ));
@@ -1107,7 +1102,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             "DATASET" => {
                 let kind = rest.to_ascii_uppercase();
                 if kind != "STRUCTURED_POINTS" {
-                    return Err(InputError::new(
+                    return Err(InputError::unsupported(
                         path,
                         format!("DATASET {kind}: only STRUCTURED_POINTS (image) volumes are read"),
                     ));
@@ -1122,24 +1117,24 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             "ORIGIN" => origin = finite(path, "ORIGIN", rest, 3)?,
             "POINT_DATA" => {
                 points = Some(rest.parse().map_err(|_| {
-                    InputError::new(path, format!("POINT_DATA {rest:?} is not a whole number"))
+                    InputError::format(path, format!("POINT_DATA {rest:?} is not a whole number"))
                 })?)
             }
             "SCALARS" if points.is_some() => {
                 let f: Vec<&str> = rest.split_ascii_whitespace().collect();
                 if f.len() < 2 || f.len() > 3 {
-                    return Err(InputError::new(
+                    return Err(InputError::format(
                         path,
                         format!("SCALARS {rest:?} must be 'name type [components]'"),
                     ));
                 }
                 if f.len() == 3 && f[2] != "1" {
-                    return Err(InputError::new(
+                    return Err(InputError::unsupported(
                         path,
                         format!("SCALARS {} has {} components: only scalar (one-component) volumes are read", f[0], f[2]),
                     ));
                 }
-                let t = legacy_type(f[1]).map_err(|m| InputError::new(path, m))?;
+                let t = legacy_type(f[1]).map_err(|m| InputError::unsupported(path, m))?;
                 scalars = Some((f[0].to_string(), t));
             }
             "COLOR_SCALARS" if points.is_some() => {
@@ -1147,7 +1142,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
                 // binary files, value / 255 in ascii ones; no lookup table
                 let f: Vec<&str> = rest.split_ascii_whitespace().collect();
                 if f.len() != 2 || f[1] != "1" {
-                    return Err(InputError::new(
+                    return Err(InputError::unsupported(
                         path,
                         format!(
                             "COLOR_SCALARS {rest:?}: only one value per point (greyscale) is read"
@@ -1166,7 +1161,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             | "COLOR_SCALARS"
             | "TEXTURE_COORDINATES"
             | "SCALARS" => {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!(
                     "{key} before the point SCALARS: only a volume's POINT_DATA SCALARS are read"
@@ -1174,7 +1169,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
                 ))
             }
             k => {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!("unknown legacy VTK keyword {k:?}"),
                 ))
@@ -1182,12 +1177,13 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         }
     } as u64;
     drop(head);
-    let d = dims.ok_or_else(|| InputError::new(path, "the legacy VTK header lacks DIMENSIONS"))?;
+    let d =
+        dims.ok_or_else(|| InputError::format(path, "the legacy VTK header lacks DIMENSIONS"))?;
     let dims = [d[0], d[1], d[2]];
     let (_, dtype) = scalars.unwrap();
     let count = check_dims(path, dims, dtype.size())?;
     if points != Some(count as u64) {
-        return Err(InputError::new(
+        return Err(InputError::format(
             path,
             format!(
                 "POINT_DATA {} is not the {count} points of DIMENSIONS {}x{}x{}",
@@ -1202,7 +1198,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     let left = len - data_start;
     let (bytes, stored, big) = if binary {
         if left < want as u64 {
-            return Err(InputError::new(
+            return Err(InputError::truncated(
                 path,
                 format!(
                     "truncated: the header describes {want} bytes of data, the file holds {left}"
@@ -1220,7 +1216,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         for c in text.chunks_exact(4) {
             let v = f32::from_le_bytes(c.try_into().unwrap());
             if !(0.0..=1.0).contains(&v) {
-                return Err(InputError::new(
+                return Err(InputError::format(
                     path,
                     format!("COLOR_SCALARS value {v} is outside 0..1"),
                 ));

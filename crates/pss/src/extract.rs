@@ -150,8 +150,23 @@ pub enum ExtractError {
     BrickTooLarge { need: u64, halo: usize, limit: u64 },
     #[error("the candidates take {bytes} bytes, more than the memory limit of {limit} bytes; give a larger --max-memory")]
     CandidatesTooLarge { bytes: u64, limit: u64 },
+    /// The surface is not an iso-surface where `by` needs one.
+    #[error("{by}")]
+    NeedsIso { by: IsoUse },
+    /// An option's value that cannot be used; `option` names the
+    /// [`ExtractOptions`] field (`h`, `radius`, `a1`, `k`, `pred_iters`,
+    /// `corr_iters`, `refine.h`, `refine.iters`; `threshold` for the
+    /// gradient's threshold in `surface`; `h` where h and radius are refused
+    /// together, `k` where k and tau are).
+    #[error("{msg}")]
+    BadOption { option: &'static str, msg: String },
+    /// The volume's geometry: a spacing or origin not finite and positive,
+    /// dims beyond 2^31.
     #[error("{0}")]
-    BadOption(String),
+    BadVolume(String),
+    /// A ray-casting view that cannot be rendered (eye, target, fov, size).
+    #[error("{0}")]
+    BadView(String),
     /// The volume's scale or position exceeds what float32 can hold.
     #[error("{0}")]
     Scale(String),
@@ -168,7 +183,22 @@ pub enum ExtractError {
     Write(#[from] pss_io::WriteError),
 }
 
+/// What needs an iso-surface ([`ExtractError::NeedsIso`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum IsoUse {
+    #[error("the refinement fits the values around an iso-value: it needs --iso")]
+    Refine,
+    #[error("a refined marching-cubes mesh follows an iso-surface: it needs --iso")]
+    Mesh,
+    #[error("ray casting needs --iso")]
+    Raycast,
+}
+
 impl ExtractError {
+    fn option(option: &'static str) -> impl FnOnce(String) -> ExtractError {
+        move |msg| ExtractError::BadOption { option, msg }
+    }
+
     /// Errors caused by the input or the options (exit code 2).
     pub fn is_user_error(&self) -> bool {
         !matches!(self, ExtractError::Cl(_) | ExtractError::Write(_))
@@ -289,11 +319,7 @@ fn refine_params(
     };
     let iso = match surface {
         Surface::Iso { value, .. } | Surface::IsoDistance { value, .. } => value,
-        _ => {
-            return Err(ExtractError::BadOption(
-                "the refinement fits the values around an iso-value: it needs --iso".into(),
-            ))
-        }
+        _ => return Err(ExtractError::NeedsIso { by: IsoUse::Refine }),
     };
     let mut noise_to_slope = None;
     let h = match r.h {
@@ -306,11 +332,13 @@ fn refine_params(
         }
     };
     if !(h > 0.0 && h.is_finite() && (h as f32).is_normal()) {
-        return Err(ExtractError::BadOption(format!(
-            "the refinement's h ({h} voxels) must be positive"
-        )));
+        return Err(ExtractError::BadOption {
+            option: "refine.h",
+            msg: format!("the refinement's h ({h} voxels) must be positive"),
+        });
     }
-    check_iterations("refinement iterations", r.iters).map_err(ExtractError::BadOption)?;
+    check_iterations("refinement iterations", r.iters)
+        .map_err(ExtractError::option("refine.iters"))?;
     Ok(Some(Refine {
         params: Params {
             h: h as f32,
@@ -429,9 +457,7 @@ pub fn refined_marching_cubes(
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(pss_core::mesh::Mesh, usize), ExtractError> {
     let SurfaceOpt::Iso(iso) = opts.surface else {
-        return Err(ExtractError::BadOption(
-            "a refined marching-cubes mesh follows an iso-surface: it needs --iso".into(),
-        ));
+        return Err(ExtractError::NeedsIso { by: IsoUse::Mesh });
     };
     let (params, surface, _) = resolve(vol, opts)?;
     let mut mesh = pss_core::mesh::marching_cubes(vol, iso as f32);
@@ -635,13 +661,13 @@ pub fn resolve(
     opts: &ExtractOptions,
 ) -> Result<(Params, Surface, [f64; 4]), ExtractError> {
     if !vol.spacing().iter().all(|s| s.is_normal() && *s > 0.0) {
-        return Err(ExtractError::BadOption(format!(
+        return Err(ExtractError::BadVolume(format!(
             "spacing {:?} must be positive and finite",
             vol.spacing()
         )));
     }
     if !vol.origin().iter().all(|o| o.is_finite()) {
-        return Err(ExtractError::BadOption(format!(
+        return Err(ExtractError::BadVolume(format!(
             "origin {:?} must be finite",
             vol.origin()
         )));
@@ -662,39 +688,47 @@ pub fn resolve(
     let rk = opts.radius.map(to_vox).unwrap_or(2.0 * hk);
     let (h, rho) = (hk * vox, rk * vox);
     if !(hk > 0.0 && (hk as f32).is_normal() && rk > 0.0 && (rk as f32).is_normal()) {
-        return Err(ExtractError::BadOption(format!(
-            "h ({h}) and radius ({rho}) must be positive"
-        )));
+        return Err(ExtractError::BadOption {
+            option: "h",
+            msg: format!("h ({h}) and radius ({rho}) must be positive"),
+        });
     }
     // a ball of radius rho below a voxel holds no neighbours; one far beyond
     // 32 voxels makes every candidate read ~140,000 voxels (hours of work)
     let ks_min = ks.iter().cloned().fold(f32::INFINITY, f32::min) as f64;
     if rk < ks_min {
-        return Err(ExtractError::BadOption(format!(
-            "radius {rho} (h {h}) is below one voxel spacing: no neighbours; give --h of at least {:.3} voxel",
-            0.5 * ks_min
-        )));
+        return Err(ExtractError::BadOption {
+            option: "radius",
+            msg: format!(
+                "radius {rho} (h {h}) is below one voxel spacing: no neighbours; give --h of at least {:.3} voxel",
+                0.5 * ks_min
+            ),
+        });
     }
     if rk > MAX_RADIUS_VOXELS {
-        return Err(ExtractError::BadOption(format!(
-            "radius {:.1} voxels (h {:.1}) exceeds {MAX_RADIUS_VOXELS} voxels: every candidate would read about {:.0} voxels; give a smaller --h or --radius",
-            rk,
-            hk,
-            4.19 * rk * rk * rk
-        )));
+        return Err(ExtractError::BadOption {
+            option: "radius",
+            msg: format!(
+                "radius {:.1} voxels (h {:.1}) exceeds {MAX_RADIUS_VOXELS} voxels: every candidate would read about {:.0} voxels; give a smaller --h or --radius",
+                rk,
+                hk,
+                4.19 * rk * rk * rk
+            ),
+        });
     }
     check_output_precision(vol, h)?;
-    check_iterations("predictor iterations", opts.pred_iters).map_err(ExtractError::BadOption)?;
+    check_iterations("predictor iterations", opts.pred_iters)
+        .map_err(ExtractError::option("pred_iters"))?;
     // a corrector with no iteration would only refit the predictor's polynomial
     if opts.stage == Stage::Corrector {
         check_iterations("corrector iterations", opts.corr_iters)
-            .map_err(ExtractError::BadOption)?;
+            .map_err(ExtractError::option("corr_iters"))?;
     }
     if !(0.0..=1.0).contains(&opts.a1) {
-        return Err(ExtractError::BadOption(format!(
-            "--a1 {} must lie in [0, 1]",
-            opts.a1
-        )));
+        return Err(ExtractError::BadOption {
+            option: "a1",
+            msg: format!("--a1 {} must lie in [0, 1]", opts.a1),
+        });
     }
     let (surface, k, tau) = match (opts.surface, opts.band) {
         (SurfaceOpt::Iso(v), Band::Distance) => {
@@ -737,9 +771,10 @@ pub fn resolve(
             });
             let tau = opts.tau.unwrap_or(k);
             if !(k > 0.0) || !(tau > 0.0) {
-                return Err(ExtractError::BadOption(format!(
-                    "k ({k}) and tau ({tau}) must be positive"
-                )));
+                return Err(ExtractError::BadOption {
+                    option: "k",
+                    msg: format!("k ({k}) and tau ({tau}) must be positive"),
+                });
             }
             // the weights are exp(-(v - f)^2 / k^2) in float32
             let k2 = (k as f32) * (k as f32);
@@ -789,9 +824,10 @@ pub const MAX_RADIUS_VOXELS: f64 = 32.0;
 fn gradient_threshold(t: Option<f64>) -> Result<f64, ExtractError> {
     let tau = t.unwrap_or(0.5);
     if !(0.0..1.0).contains(&tau) {
-        return Err(ExtractError::BadOption(format!(
-            "--threshold {tau} must lie in [0, 1)"
-        )));
+        return Err(ExtractError::BadOption {
+            option: "threshold",
+            msg: format!("--threshold {tau} must lie in [0, 1)"),
+        });
     }
     Ok(tau)
 }
@@ -806,9 +842,10 @@ fn distance_band(
     let k = opts.k.map(&to_vox).unwrap_or(1.0);
     let tau = opts.tau.map(&to_vox).unwrap_or(1.0);
     if !(k > 0.0 && k.is_finite() && tau > 0.0 && tau.is_finite()) {
-        return Err(ExtractError::BadOption(format!(
-            "k ({k}) and tau ({tau}) must be positive voxel distances"
-        )));
+        return Err(ExtractError::BadOption {
+            option: "k",
+            msg: format!("k ({k}) and tau ({tau}) must be positive voxel distances"),
+        });
     }
     Ok((k, tau))
 }
@@ -1053,7 +1090,7 @@ pub fn extract_each(
     emit: &mut dyn FnMut(PointSet) -> Result<(), ExtractError>,
 ) -> Result<Stats, ExtractError> {
     if vol.dims().iter().any(|&d| d > i32::MAX as usize) {
-        return Err(ExtractError::BadOption("volume dims exceed 2^31".into()));
+        return Err(ExtractError::BadVolume("volume dims exceed 2^31".into()));
     }
     let (params, surface, [h, rho, k, tau]) = resolve(vol, opts)?;
     let mut stats = Stats {

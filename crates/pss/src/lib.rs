@@ -17,7 +17,7 @@ pub use backend::{
     run_items, run_pixels, Backend, BackendChoice, ItemKernel, Items, ItemsMut, PixelKernel, Pixels,
 };
 pub use extract::{
-    extract, Band, ExtractError, ExtractOptions, Extraction, RefineOptions, Stage, Stats,
+    extract, Band, ExtractError, ExtractOptions, Extraction, IsoUse, RefineOptions, Stage, Stats,
     SurfaceOpt,
 };
 pub use pss_cl::ClError;

@@ -116,8 +116,14 @@ pub enum ProjectError {
     TooFewPoints(usize),
     #[error("all points coincide: no sample spacing to derive h from (give --h)")]
     NoSpacing,
+    /// An option's value that cannot be used; `option` names the field of
+    /// the options (`iterations`, `h`; `h` where h and radius are refused
+    /// together, `radius`).
+    #[error("{msg}")]
+    BadOption { option: &'static str, msg: String },
+    /// A view that cannot be rendered (eye, target, fov, size).
     #[error("{0}")]
-    BadOption(String),
+    BadView(String),
     /// The cloud's scale or position exceeds what float32 can hold.
     #[error("{0}")]
     Scale(String),
@@ -207,8 +213,12 @@ impl CloudSetup {
         radius: Option<f64>,
         iterations: u32,
     ) -> Result<CloudSetup, ProjectError> {
-        crate::extract::check_iterations("iterations", iterations)
-            .map_err(ProjectError::BadOption)?;
+        crate::extract::check_iterations("iterations", iterations).map_err(|msg| {
+            ProjectError::BadOption {
+                option: "iterations",
+                msg,
+            }
+        })?;
         if cloud.len() < MIN_POINTS {
             return Err(ProjectError::TooFewPoints(cloud.len()));
         }
@@ -247,9 +257,10 @@ impl CloudSetup {
         };
         let rho = radius.unwrap_or(2.0 * h);
         if !(h > 0.0 && h.is_finite() && rho > 0.0 && rho.is_finite()) {
-            return Err(ProjectError::BadOption(format!(
-                "h ({h}) and radius ({rho}) must be positive"
-            )));
+            return Err(ProjectError::BadOption {
+                option: "h",
+                msg: format!("h ({h}) and radius ({rho}) must be positive"),
+            });
         }
         crate::extract::check_f32_precision(far, h).map_err(ProjectError::Scale)?;
         let norm = match spacing {
@@ -273,10 +284,13 @@ impl CloudSetup {
         // a range query of 64 mean spacings reads about 13,000 points of a
         // surface for every point and ray step; more runs for hours
         if spacing.is_some() && rk > MAX_RADIUS_SPACINGS {
-            return Err(ProjectError::BadOption(format!(
-                "radius {rho} (h {h}) is {rk:.0} mean sample spacings ({:e}); at most {MAX_RADIUS_SPACINGS}: give a smaller --h or --radius",
-                norm.scale
-            )));
+            return Err(ProjectError::BadOption {
+                option: "radius",
+                msg: format!(
+                    "radius {rho} (h {h}) is {rk:.0} mean sample spacings ({:e}); at most {MAX_RADIUS_SPACINGS}: give a smaller --h or --radius",
+                    norm.scale
+                ),
+            });
         }
         if !((hk as f32).is_normal() && (rk as f32).is_normal() && hk < 1e7 && rk < 1e7) {
             return Err(ProjectError::Scale(format!(

@@ -542,7 +542,7 @@ impl Prepared<'_> {
         view: &View,
         progress: &dyn Fn(&str, usize, usize),
     ) -> Result<Frame, ProjectError> {
-        view.validate().map_err(ProjectError::BadOption)?;
+        view.validate().map_err(ProjectError::BadView)?;
         let kv = view.to_kernel(&self.norm);
         kv.validate().map_err(|e| {
             ProjectError::Scale(format!("the view in kernel coordinates is degenerate: {e}"))
@@ -606,7 +606,7 @@ pub fn raycast_volume(
     backend: &Backend,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Frame, RenderStats), crate::ExtractError> {
-    view.validate().map_err(crate::ExtractError::BadOption)?;
+    view.validate().map_err(crate::ExtractError::BadView)?;
     // the ray caster's sample test is in value units: the paper's value band
     let opts = &crate::ExtractOptions {
         band: crate::Band::Value,
@@ -616,9 +616,9 @@ pub fn raycast_volume(
     let iso = match surface {
         pss_core::weights::Surface::Iso { value, .. } => value,
         _ => {
-            return Err(crate::ExtractError::BadOption(
-                "ray casting needs --iso".into(),
-            ))
+            return Err(crate::ExtractError::NeedsIso {
+                by: crate::extract::IsoUse::Raycast,
+            })
         }
     };
     let t = Instant::now();
