@@ -107,3 +107,52 @@ fn sphere_volume_coverage_distance_normals_and_parity() {
         );
     }
 }
+
+/// The ray cast PSS of a real, skull-stripped MRI (the MNI brain at iso 90)
+/// against the marching-cubes mesh of the same iso-value, ray cast through a
+/// BVH with the same rays, from the six axis views (`pss::truth`; `pss bench
+/// truth --volume` prints the table). The brain mask's edge is a step from 0
+/// to grey or white matter with no voxel within the paper's value band of
+/// the iso-value; with that band for the predictor's candidates 21-25% of the
+/// top and back views' interior pixels saw through it to the cortex behind
+/// (depth p95 100-156 voxels); with the extraction's distance band 1.2-3.1%
+/// (the midline fissure, one or two voxels wide, and terraces of the mask
+/// seen at grazing angles).
+#[test]
+fn a_skull_stripped_brain_is_ray_cast_like_its_marching_cubes_mesh() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let vol = pss_io::read_volume(&p, &Default::default()).unwrap();
+    let mesh = pss_core::mesh::marching_cubes(&vol, 90.0);
+    let bvh = pss_core::bvh::TriBvh::new(&mesh.pos, &mesh.tri);
+    let spacing = vol.voxel_unit();
+    for backend in pss_tests::backends() {
+        let dev = backend.device();
+        for (name, view) in pss::truth::views_around(&mesh.pos, 128, 128, 30.0) {
+            let (frame, _) = raycast_volume(
+                &vol,
+                &ExtractOptions::iso(90.0),
+                &view,
+                &backend,
+                &|_, _, _| {},
+            )
+            .unwrap();
+            let cast = pss::truth::cast_mesh(
+                &bvh,
+                &mesh.pos,
+                &mesh.tri,
+                &view,
+                (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
+            );
+            let st = pss::truth::compare(&name, &frame, &view, &cast, &bvh, spacing);
+            let at = format!("MNI iso 90 {name} on {dev}: {st:?}");
+            assert!(st.interior > 5000, "{at}: the brain fills the view");
+            assert!(st.coverage >= 0.995, "{at}: coverage");
+            assert!(st.behind <= 0.05, "{at}: see-through");
+            assert!(st.false_hits <= 0.06, "{at}: false hits");
+            assert!(st.depth_median <= 0.5, "{at}: median depth error (voxels)");
+            assert!(st.depth_p95 <= 2.5, "{at}: p95 depth error (voxels)");
+        }
+    }
+}

@@ -445,6 +445,14 @@ struct TruthBench {
     /// corners, 35 degrees above or below: oblique and low views) or `all`.
     #[arg(long, default_value = "axes", value_parser = ["axes", "corners", "all"])]
     views: String,
+    /// Ray cast this volume's PSS instead (as `pss render VOLUME --iso`),
+    /// against its marching-cubes mesh at --iso (the trilinear field's
+    /// iso-surface); --h in voxels [default: 2]. Spacings are voxel units.
+    #[arg(long, requires = "iso", conflicts_with_all = ["meshes", "adaptive_h", "shadows"])]
+    volume: Option<PathBuf>,
+    /// Iso-value of --volume.
+    #[arg(long, requires = "volume")]
+    iso: Option<f64>,
     #[command(flatten)]
     backend: BackendArgs,
 }
@@ -466,6 +474,9 @@ fn bench_truth(b: TruthBench) -> Result<()> {
                 crate::UserError(format!("--images {}: not a folder", dir.display())).into(),
             );
         }
+    }
+    if let Some(v) = &b.volume {
+        return bench_truth_volume(&b, v);
     }
     let meshes = if b.meshes.is_empty() {
         vec![
@@ -490,8 +501,7 @@ fn bench_truth(b: TruthBench) -> Result<()> {
         }
     }
     let backend = b.backend.open()?;
-    crate::say!("| mesh | view | interior px | unsampled | coverage | false hits | behind | off | outside | ahead | depth median (spacings) | depth p95 (spacings) | near-black | mesh near-black |");
-    crate::say!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    truth_header();
     let mut rows = Vec::new();
     // every mesh read (and refused) before any work
     let read: Vec<_> = meshes
@@ -535,82 +545,27 @@ fn bench_truth(b: TruthBench) -> Result<()> {
             let frame = prep
                 .render(&view, &|_, _, _| {})
                 .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
-            let cast = pss::truth::cast_mesh(
-                &bvh,
-                &cloud.pos,
-                &tri,
-                &view,
-                (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
-            );
-            let st = pss::truth::compare(&view_name, &frame, &view, &cast, &bvh, spacing);
-            if b.shadows {
-                let sv = pss::render::View {
-                    shadows: true,
-                    ..view.clone()
-                };
-                let shadowed = prep
-                    .render(&sv, &|_, _, _| {})
-                    .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
-                let ss = pss::truth::compare_shadows(
-                    &view_name, &frame, &shadowed, &view, &cast, &bvh, spacing,
-                );
-                crate::say!(
-                    "{name} {view_name}: shadows: {} lit pixels compared, {} in the mesh's shadow; self-shadowing {:.2}% of the lit, missed {:.2}% of the shadowed",
-                    ss.compared,
-                    ss.mesh_shadowed,
-                    100.0 * ss.false_shadow,
-                    100.0 * ss.missed_shadow
-                );
-            }
-            let pct = |x: f64| {
-                if x.is_finite() {
-                    format!("{:.2}%", 100.0 * x)
-                } else {
-                    "n/a".to_string()
-                }
+            let mut shadowed = |v: &pss::render::View| -> Result<pss::render::Frame> {
+                prep.render(v, &|_, _, _| {})
+                    .map_err(|e| anyhow::anyhow!("{name}: {e}"))
             };
-            crate::say!(
-                "| {name} | {view_name} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {} |",
-                st.interior,
-                st.unsampled,
-                pct(st.coverage),
-                pct(st.false_hits),
-                pct(st.behind),
-                pct(st.off),
-                pct(st.outside),
-                pct(st.ahead),
-                st.depth_median,
-                st.depth_p95,
-                pct(st.near_black),
-                pct(st.mesh_near_black)
-            );
-            if let Some(dir) = &b.images {
-                let mesh_rgba = pss::truth::shade_mesh(
-                    &view,
-                    &cast.depth,
-                    &cast.normal,
-                    pss::render::DEFAULT_COLOR,
-                );
-                let errors = pss::truth::error_image(&frame, &view, &cast.depth, &bvh, spacing);
-                let (w, h) = (b.size as usize, b.size as usize);
-                let mut side = vec![0u32; 3 * w * h];
-                for j in 0..h {
-                    for (p, img) in [&mesh_rgba, &frame.rgba, &errors].iter().enumerate() {
-                        side[j * 3 * w + p * w..j * 3 * w + (p + 1) * w]
-                            .copy_from_slice(&img[j * w..(j + 1) * w]);
-                    }
-                }
-                let stem = name.split('.').next().unwrap_or("mesh");
-                let mut tag = String::new();
-                if b.thin_half > 1 {
-                    tag += &format!("_thin{}", b.thin_half);
-                }
-                if b.adaptive_h {
-                    tag += "_adaptive";
-                }
-                let out = dir.join(format!("truth_{stem}{tag}_{k}.png"));
-                pss_io::preview::write_rgba_png(&out, 3 * b.size, b.size, &side)?;
-            }
+            let shadow_pass: Option<&mut RenderView> =
+                if b.shadows { Some(&mut shadowed) } else { None };
+            let st = truth_view(
+                &b,
+                &TruthScene {
+                    name: &name,
+                    pos: &cloud.pos,
+                    tri: &tri,
+                    bvh: &bvh,
+                    spacing,
+                },
+                k,
+                &view_name,
+                &view,
+                &frame,
+                shadow_pass,
+            )?;
             rows.push(TruthRow {
                 mesh: name.clone(),
                 points: sampled.len(),
@@ -618,6 +573,169 @@ fn bench_truth(b: TruthBench) -> Result<()> {
                 stats: st,
             });
         }
+    }
+    crate::cmd::write_stats(b.json.as_deref(), &rows)?;
+    Ok(())
+}
+
+/// Renders one view (the cloud's shadow pass of `pss bench truth`).
+type RenderView<'a> = dyn FnMut(&pss::render::View) -> Result<pss::render::Frame> + 'a;
+
+fn truth_header() {
+    crate::say!("| mesh | view | interior px | unsampled | coverage | false hits | behind | off | outside | ahead | depth median (spacings) | depth p95 (spacings) | near-black | mesh near-black |");
+    crate::say!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+}
+
+/// The truth one view is compared with: a mesh (world coordinates), its BVH
+/// and the length unit of the errors (mean spacings, or voxel units).
+struct TruthScene<'a> {
+    name: &'a str,
+    pos: &'a [[f32; 3]],
+    tri: &'a [[u32; 3]],
+    bvh: &'a pss_core::bvh::TriBvh,
+    spacing: f64,
+}
+
+/// Compares one rendered view with the ray cast of the truth mesh: prints
+/// its row, writes its images under `--images`, and with `shadowed` (clouds'
+/// `--shadows`) renders the view with shadow rays and compares those too.
+fn truth_view(
+    b: &TruthBench,
+    t: &TruthScene,
+    k: usize,
+    view_name: &str,
+    view: &pss::render::View,
+    frame: &pss::render::Frame,
+    shadowed: Option<&mut RenderView>,
+) -> Result<pss::truth::TruthStats> {
+    let (name, spacing) = (t.name, t.spacing);
+    let cast = pss::truth::cast_mesh(
+        t.bvh,
+        t.pos,
+        t.tri,
+        view,
+        (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
+    );
+    let st = pss::truth::compare(view_name, frame, view, &cast, t.bvh, spacing);
+    if let Some(render) = shadowed {
+        let sv = pss::render::View {
+            shadows: true,
+            ..view.clone()
+        };
+        let shadowed = render(&sv)?;
+        let ss =
+            pss::truth::compare_shadows(view_name, frame, &shadowed, view, &cast, t.bvh, spacing);
+        crate::say!(
+            "{name} {view_name}: shadows: {} lit pixels compared, {} in the mesh's shadow; self-shadowing {:.2}% of the lit, missed {:.2}% of the shadowed",
+            ss.compared,
+            ss.mesh_shadowed,
+            100.0 * ss.false_shadow,
+            100.0 * ss.missed_shadow
+        );
+    }
+    let pct = |x: f64| {
+        if x.is_finite() {
+            format!("{:.2}%", 100.0 * x)
+        } else {
+            "n/a".to_string()
+        }
+    };
+    crate::say!(
+            "| {name} | {view_name} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {} |",
+            st.interior,
+            st.unsampled,
+            pct(st.coverage),
+            pct(st.false_hits),
+            pct(st.behind),
+            pct(st.off),
+            pct(st.outside),
+            pct(st.ahead),
+            st.depth_median,
+            st.depth_p95,
+            pct(st.near_black),
+            pct(st.mesh_near_black)
+        );
+    if let Some(dir) = &b.images {
+        let mesh_rgba =
+            pss::truth::shade_mesh(view, &cast.depth, &cast.normal, pss::render::DEFAULT_COLOR);
+        let errors = pss::truth::error_image(frame, view, &cast.depth, t.bvh, spacing);
+        let (w, h) = (b.size as usize, b.size as usize);
+        let mut side = vec![0u32; 3 * w * h];
+        for j in 0..h {
+            for (p, img) in [&mesh_rgba, &frame.rgba, &errors].iter().enumerate() {
+                side[j * 3 * w + p * w..j * 3 * w + (p + 1) * w]
+                    .copy_from_slice(&img[j * w..(j + 1) * w]);
+            }
+        }
+        let stem = name.split('.').next().unwrap_or("mesh");
+        let mut tag = String::new();
+        if b.thin_half > 1 {
+            tag += &format!("_thin{}", b.thin_half);
+        }
+        if b.adaptive_h {
+            tag += "_adaptive";
+        }
+        let out = dir.join(format!("truth_{stem}{tag}_{k}.png"));
+        pss_io::preview::write_rgba_png(&out, 3 * b.size, b.size, &side)?;
+    }
+    Ok(st)
+}
+
+/// `pss bench truth --volume V --iso X`: the ray cast volume PSS against the
+/// marching-cubes mesh of the same iso-value, from the same cameras.
+fn bench_truth_volume(b: &TruthBench, path: &std::path::Path) -> Result<()> {
+    let iso = b.iso.expect("clap requires --iso with --volume");
+    let (backend, vol) = b
+        .backend
+        .open_while(|| Ok(pss_io::read_volume(path, &Default::default())?))?;
+    let name = path
+        .file_name()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .to_string();
+    let mesh = pss_core::mesh::marching_cubes(&vol, iso as f32);
+    if mesh.tri.is_empty() {
+        return Err(crate::UserError(format!(
+            "{}: no iso-surface at {iso} (no marching-cubes triangle)",
+            path.display()
+        ))
+        .into());
+    }
+    let bvh = pss_core::bvh::TriBvh::new(&mesh.pos, &mesh.tri);
+    let spacing = vol.voxel_unit();
+    let mut opts = pss::ExtractOptions::iso(iso);
+    opts.h = b.h;
+    crate::say!(
+        "{name}: iso {iso}, marching cubes {} vertices, {} triangles; voxel unit {spacing:.4}",
+        mesh.pos.len(),
+        mesh.tri.len()
+    );
+    truth_header();
+    let mut views = Vec::new();
+    if b.views != "corners" {
+        views.extend(pss::truth::views_around(&mesh.pos, b.size, b.size, 30.0));
+    }
+    if b.views != "axes" {
+        views.extend(pss::truth::views_corners(&mesh.pos, b.size, b.size, 30.0));
+    }
+    let scene = TruthScene {
+        name: &name,
+        pos: &mesh.pos,
+        tri: &mesh.tri,
+        bvh: &bvh,
+        spacing,
+    };
+    let mut rows = Vec::new();
+    for (k, (view_name, view)) in views.into_iter().enumerate() {
+        let (frame, rs) = pss::render::raycast_volume(&vol, &opts, &view, &backend, &|_, _, _| {})
+            .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let st = truth_view(b, &scene, k, &view_name, &view, &frame, None)?;
+        rows.push(TruthRow {
+            mesh: name.clone(),
+            points: rs.points,
+            spacing,
+            stats: st,
+        });
     }
     crate::cmd::write_stats(b.json.as_deref(), &rows)?;
     Ok(())

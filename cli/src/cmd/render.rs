@@ -78,10 +78,18 @@ pub struct RenderArgs {
     /// Volumes: ray cast the PSS of the iso-surface f = V.
     #[arg(long, value_name = "V", allow_hyphen_values = true)]
     iso: Option<f64>,
-    /// Volumes: iso weight width k in value units [default: 15% of the range].
+    /// Volumes: the predictor's candidate band, as `pss extract --band`
+    /// (distance: within tau voxels of the surface by (V - f) / |grad V|;
+    /// value: the paper's |V - f| < tau). The march tests its samples in
+    /// value units either way (15% of the range, or --tau with --band value).
+    #[arg(long, value_enum, default_value = "distance")]
+    band: super::BandArg,
+    /// Volumes: weight width k, in voxels with --band distance [default: 1],
+    /// value units with --band value [default: 15% of the range].
     #[arg(long)]
     k: Option<f64>,
-    /// Volumes: candidate band |V - f| < tau [default: k].
+    /// Volumes: candidate band half-width tau, in the units of --k [default:
+    /// 1 voxel, or k].
     #[arg(long)]
     tau: Option<f64>,
     #[command(flatten)]
@@ -305,6 +313,10 @@ fn render_volume(a: RenderArgs) -> Result<()> {
     opts.radius = a.radius;
     opts.k = a.k;
     opts.tau = a.tau;
+    opts.band = match a.band {
+        super::BandArg::Distance => pss::Band::Distance,
+        super::BandArg::Value => pss::Band::Value,
+    };
     let o = vol.origin;
     let corners: Vec<[f32; 3]> = (0..8)
         .map(|c| {

@@ -607,14 +607,28 @@ pub fn raycast_volume(
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Frame, RenderStats), crate::ExtractError> {
     view.validate().map_err(crate::ExtractError::BadView)?;
-    // the ray caster's sample test is in value units: the paper's value band
-    let opts = &crate::ExtractOptions {
-        band: crate::Band::Value,
-        ..opts.clone()
-    };
-    let (params, surface, [h, rho, _k, tau]) = crate::extract::resolve(vol, opts)?;
+    // the predictor's candidates are the extraction's (the distance band by
+    // default: with the paper's value band a step such as a skull-stripped
+    // MRI's mask edge, 0 to white matter, has no voxel within tau of the
+    // iso-value, and 25% of the brain's pixels saw through it); the march's
+    // sample test stays in value units, the value band's tau (a trigger: a
+    // sign change between two samples triggers too)
+    let (params, surface, [h, rho, _k, _]) = crate::extract::resolve(vol, opts)?;
+    let (_, _, [_, _, _, tau]) = crate::extract::resolve(
+        vol,
+        &crate::ExtractOptions {
+            band: crate::Band::Value,
+            tau: if opts.band == crate::Band::Value {
+                opts.tau
+            } else {
+                None
+            },
+            ..opts.clone()
+        },
+    )?;
     let iso = match surface {
-        pss_core::weights::Surface::Iso { value, .. } => value,
+        pss_core::weights::Surface::Iso { value, .. }
+        | pss_core::weights::Surface::IsoDistance { value, .. } => value,
         _ => {
             return Err(crate::ExtractError::NeedsIso {
                 by: crate::extract::IsoUse::Raycast,
