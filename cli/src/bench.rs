@@ -152,7 +152,7 @@ fn bench_export(b: ExportBench) -> Result<()> {
         .points;
     let dir = std::env::temp_dir().join(format!("pss-bench-export-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let formats: [(&str, &str, OutputFormat); 7] = [
+    let formats: [(&str, &str, OutputFormat); 9] = [
         ("surfel PLY", "a.ply", OutputFormat::default()),
         (
             "surfel PLY ascii",
@@ -177,6 +177,23 @@ fn bench_export(b: ExportBench) -> Result<()> {
             "f.glb",
             OutputFormat {
                 gltf: GltfKind::Discs,
+                ..Default::default()
+            },
+        ),
+        (
+            "glTF points .glb --compress",
+            "h.glb",
+            OutputFormat {
+                gltf_compress: true,
+                ..Default::default()
+            },
+        ),
+        (
+            "glTF splat discs .glb --compress",
+            "i.glb",
+            OutputFormat {
+                gltf: GltfKind::Discs,
+                gltf_compress: true,
                 ..Default::default()
             },
         ),

@@ -620,6 +620,7 @@ fn write(
                 )))
             }
         },
+        gltf_compress: false,
         sh_degree: match sh_degree {
             None => pss_io::ply::DEFAULT_SH_DEGREE,
             Some(d @ 0..=3) => d,

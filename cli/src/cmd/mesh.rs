@@ -38,6 +38,11 @@ pub struct MeshArgs {
     /// figures) as JSON.
     #[arg(long, value_name = "FILE.json")]
     stats: Option<PathBuf>,
+    /// Compress the .glb/.gltf outputs (KHR_mesh_quantization: 16-bit
+    /// positions on the bounding box's longest side, 10-bit octahedral
+    /// normals; EXT_meshopt_compression), as `pss extract --compress`.
+    #[arg(long)]
+    compress: bool,
     #[command(flatten)]
     pss: PssArgs,
     #[command(flatten)]
@@ -55,6 +60,16 @@ enum Mesher {
 }
 
 pub fn mesh(a: MeshArgs) -> Result<()> {
+    if a.compress
+        && !a.output.iter().any(|o| {
+            let n = o.to_string_lossy().to_lowercase();
+            n.ends_with(".glb") || n.ends_with(".gltf")
+        })
+    {
+        return Err(user(
+            "--compress compresses glTF outputs, but no output is a .glb or .gltf",
+        ));
+    }
     let mut plan = Plan::new();
     plan.input(&a.input);
     for o in &a.output {
@@ -257,9 +272,11 @@ fn finish_mesh(
 ) -> Result<()> {
     let mesh_s = t.elapsed().as_secs_f64();
     let q = m.quality();
+    let tw = Instant::now();
     for o in &a.output {
-        pss_io::meshio::write_mesh_at(o, m, origin)?;
+        pss_io::meshio::write_mesh_with(o, m, origin, a.compress)?;
     }
+    let write_s = tw.elapsed().as_secs_f64();
     let r = q.edges;
     write_stats(
         a.stats.as_deref(),
@@ -268,6 +285,7 @@ fn finish_mesh(
             "vertices": m.pos.len(),
             "triangles": m.tri.len(),
             "seconds": mesh_s,
+            "write_seconds": write_s,
             "watertight": q.is_watertight(),
             "edges": r.edges,
             "boundary_edges": r.boundary,

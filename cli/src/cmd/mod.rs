@@ -466,6 +466,13 @@ pub struct OutputArgs {
     /// glTF geometry (.glb/.gltf outputs) [default: points].
     #[arg(long, value_enum)]
     splats: Option<SplatsArg>,
+    /// Compress the .glb/.gltf outputs: positions quantized to 16 bits on
+    /// the bounding box's longest side (KHR_mesh_quantization), normals to
+    /// 10-bit octahedral, then meshoptimizer's codecs (EXT_meshopt_compression;
+    /// the file requires both, as three.js with its MeshoptDecoder,
+    /// Babylon.js, gltf-transform and gltfpack read them).
+    #[arg(long)]
+    compress: bool,
     /// ascii PLY instead of binary little-endian (.ply outputs).
     #[arg(long)]
     ascii: bool,
@@ -483,7 +490,7 @@ pub struct OutputArgs {
 
 impl OutputArgs {
     /// Refuses output flags that no output takes: `--format` or `--ascii`
-    /// without a PLY output, `--splats` without a glTF one.
+    /// without a PLY output, `--splats` or `--compress` without a glTF one.
     pub fn check(&self, outputs: &[PathBuf]) -> Result<()> {
         let has = |exts: &[&str]| {
             outputs.iter().any(|o| {
@@ -508,6 +515,11 @@ impl OutputArgs {
         if self.splats.is_some() && !has(&[".glb", ".gltf"]) {
             return Err(user(
                 "--splats sets the glTF geometry, but no output is a .glb or .gltf",
+            ));
+        }
+        if self.compress && !has(&[".glb", ".gltf"]) {
+            return Err(user(
+                "--compress compresses glTF outputs, but no output is a .glb or .gltf",
             ));
         }
         Ok(())
@@ -548,6 +560,7 @@ impl OutputArgs {
                 SplatsArg::Discs => pss_io::gltf::GltfKind::Discs,
                 SplatsArg::Instanced => pss_io::gltf::GltfKind::Instanced,
             },
+            gltf_compress: self.compress,
             sh_degree: self.sh_degree.unwrap_or(pss_io::ply::DEFAULT_SH_DEGREE),
         }
     }

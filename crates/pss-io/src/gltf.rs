@@ -7,6 +7,10 @@
 //!   COLOR_0 per vertex and a double-sided material, so any renderer shows a
 //!   closed-looking surface.
 //!
+//! - `--compress` ([`GltfSink::compressed`], `gltf/compress.rs`): the same
+//!   geometry quantized (KHR_mesh_quantization) and meshopt-compressed
+//!   (EXT_meshopt_compression).
+//!
 //! Volumes and clouds are Z-up; glTF is Y-up. The buffers keep world
 //! coordinates and the node carries a rotation of -90 degrees about X, which
 //! maps +Z to +Y, so models stand upright in Blender. Points relative to an
@@ -25,6 +29,9 @@ use pss_core::PointSet;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
+
+mod compress;
+pub use compress::{position_step, NORMAL_BITS, NORMAL_DEGREES, POSITION_LEVELS, ROTATION_BITS};
 
 /// Node rotation (x, y, z, w) taking Z-up to Y-up.
 pub const Z_UP_TO_Y_UP: [f32; 4] = [
@@ -132,6 +139,8 @@ pub struct GltfSink {
     shift: [f32; 3],
     /// ... and what that rounding left, added to every position.
     rest: [f64; 3],
+    /// Quantized and meshopt-compressed buffers (`compress.rs`).
+    compress: bool,
 }
 
 impl GltfSink {
@@ -152,7 +161,21 @@ impl GltfSink {
             hi: [f32::NEG_INFINITY; 3],
             shift: [0.0; 3],
             rest: [0.0; 3],
+            compress: false,
         })
+    }
+
+    /// Writes the buffers quantized (KHR_mesh_quantization: positions as
+    /// 16-bit integers on the bounding box's longest side, dequantized by a
+    /// child node's translation and uniform scale, so each coordinate is
+    /// within `side / 131070` of the float one; normals as 10-bit
+    /// octahedral, within 0.25 degrees) and compressed with meshoptimizer's codecs
+    /// (EXT_meshopt_compression, required); colours, radii and instance
+    /// translations and scales are kept exactly. The writer then holds one
+    /// attribute stream in memory at a time when it finishes.
+    pub fn compressed(mut self, on: bool) -> GltfSink {
+        self.compress = on;
+        self
     }
 
     /// Points given relative to `origin`: the node is translated to the
@@ -284,6 +307,9 @@ impl PointSink for GltfSink {
     }
 
     fn finish(self: Box<Self>) -> Result<(), WriteError> {
+        if self.compress {
+            return compress::finish(*self);
+        }
         if self.kind == GltfKind::Instanced {
             return finish_instanced(*self);
         }
@@ -314,10 +340,7 @@ impl PointSink for GltfSink {
             }
             Ok(())
         };
-        let glb = path
-            .extension()
-            .map(|e| e.eq_ignore_ascii_case("glb"))
-            .unwrap_or(false);
+        let glb = is_glb(&path);
         let root = document(
             kind,
             verts,
@@ -360,10 +383,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     head.extend_from_slice(bytemuck::cast_slice(&nrm));
     head.extend_from_slice(bytemuck::cast_slice(&idx));
     let bin_len = head.len() + n * (12 + 16 + 12 + 8);
-    let glb = path
-        .extension()
-        .map(|e| e.eq_ignore_ascii_case("glb"))
-        .unwrap_or(false);
+    let glb = is_glb(&path);
     let uri = bin_uri(&path, glb);
 
     let mut root = json::Root::default();
@@ -547,7 +567,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
 fn emit<F>(
     path: &Path,
     spool: Spool,
-    root: &json::Root,
+    root: &impl serde::Serialize,
     bin_len: usize,
     glb: bool,
     copy_all: F,
@@ -586,6 +606,13 @@ where
         spool.finish_as(&path.with_extension("bin"), copy_all)?;
         write_atomic(path, |w| w.write_all(text.as_bytes()))
     }
+}
+
+/// Whether `path` names a binary glTF (`.glb`).
+fn is_glb(path: &Path) -> bool {
+    path.extension()
+        .map(|e| e.eq_ignore_ascii_case("glb"))
+        .unwrap_or(false)
 }
 
 /// The `uri` of the `.bin` beside a `.gltf`; none for a `.glb`.
@@ -693,52 +720,7 @@ fn document(
             false,
         )
     });
-    let material = (kind != GltfKind::Points).then(|| {
-        root.push(json::Material {
-            double_sided: kind == GltfKind::Discs,
-            name: Some(
-                if kind == GltfKind::Discs {
-                    "pss splat"
-                } else {
-                    "pss surface"
-                }
-                .into(),
-            ),
-            pbr_metallic_roughness: json::material::PbrMetallicRoughness {
-                metallic_factor: json::material::StrengthFactor(0.0),
-                roughness_factor: json::material::StrengthFactor(0.8),
-                ..Default::default()
-            },
-            ..Default::default()
-        })
-    });
-    let mesh = root.push(json::Mesh {
-        extensions: Default::default(),
-        extras: Default::default(),
-        name: Some(
-            match kind {
-                GltfKind::Points => "pss points",
-                GltfKind::Discs => "pss splat discs",
-                GltfKind::Mesh => "pss mesh",
-                GltfKind::Instanced => "pss splat disc",
-            }
-            .into(),
-        ),
-        primitives: vec![json::mesh::Primitive {
-            attributes: map,
-            extensions: Default::default(),
-            extras: Default::default(),
-            indices: idx,
-            material,
-            mode: Valid(if kind == GltfKind::Points {
-                json::mesh::Mode::Points
-            } else {
-                json::mesh::Mode::Triangles
-            }),
-            targets: None,
-        }],
-        weights: None,
-    });
+    let mesh = push_mesh(&mut root, kind, map, idx);
     let node = root.push(json::Node {
         mesh: Some(mesh),
         name: Some("pss (Z-up to Y-up)".into()),
@@ -754,6 +736,58 @@ fn document(
     });
     root.scene = Some(scene);
     root
+}
+
+/// The material (none for points) and the mesh of one primitive of `kind`.
+fn push_mesh(
+    root: &mut json::Root,
+    kind: GltfKind,
+    attributes: BTreeMap<
+        json::validation::Checked<json::mesh::Semantic>,
+        json::Index<json::Accessor>,
+    >,
+    indices: Option<json::Index<json::Accessor>>,
+) -> json::Index<json::Mesh> {
+    let splat = matches!(kind, GltfKind::Discs | GltfKind::Instanced);
+    let material = (kind != GltfKind::Points).then(|| {
+        root.push(json::Material {
+            double_sided: splat,
+            name: Some(if splat { "pss splat" } else { "pss surface" }.into()),
+            pbr_metallic_roughness: json::material::PbrMetallicRoughness {
+                metallic_factor: json::material::StrengthFactor(0.0),
+                roughness_factor: json::material::StrengthFactor(0.8),
+                ..Default::default()
+            },
+            ..Default::default()
+        })
+    });
+    root.push(json::Mesh {
+        extensions: Default::default(),
+        extras: Default::default(),
+        name: Some(
+            match kind {
+                GltfKind::Points => "pss points",
+                GltfKind::Discs => "pss splat discs",
+                GltfKind::Mesh => "pss mesh",
+                GltfKind::Instanced => "pss splat disc",
+            }
+            .into(),
+        ),
+        primitives: vec![json::mesh::Primitive {
+            attributes,
+            extensions: Default::default(),
+            extras: Default::default(),
+            indices,
+            material,
+            mode: Valid(if kind == GltfKind::Points {
+                json::mesh::Mode::Points
+            } else {
+                json::mesh::Mode::Triangles
+            }),
+            targets: None,
+        }],
+        weights: None,
+    })
 }
 
 /// The node's translation for a Z-up shift: glTF applies it after the
@@ -781,7 +815,22 @@ pub fn write_mesh_at(
     mesh: &pss_core::mesh::Mesh,
     origin: [f64; 3],
 ) -> Result<(), WriteError> {
-    let mut s = Box::new(GltfSink::create(path, GltfKind::Mesh)?.at(origin));
+    write_mesh_with(path, mesh, origin, false)
+}
+
+/// [`write_mesh_at`], quantized and meshopt-compressed when `compress` is
+/// set (see [`GltfSink::compressed`]).
+pub fn write_mesh_with(
+    path: &Path,
+    mesh: &pss_core::mesh::Mesh,
+    origin: [f64; 3],
+    compress: bool,
+) -> Result<(), WriteError> {
+    let mut s = Box::new(
+        GltfSink::create(path, GltfKind::Mesh)?
+            .at(origin)
+            .compressed(compress),
+    );
     let pos = s.locals(&mesh.pos);
     for p in &pos {
         s.grow(*p);

@@ -17,11 +17,23 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), WriteError> {
 
 /// [`write_mesh`] of vertices relative to `origin`, written at `origin + p`.
 pub fn write_mesh_at(path: &Path, mesh: &Mesh, origin: [f64; 3]) -> Result<(), WriteError> {
+    write_mesh_with(path, mesh, origin, false)
+}
+
+/// [`write_mesh_at`], a glTF output quantized and meshopt-compressed when
+/// `gltf_compress` is set ([`crate::gltf::write_mesh_with`]); the other
+/// formats ignore it.
+pub fn write_mesh_with(
+    path: &Path,
+    mesh: &Mesh,
+    origin: [f64; 3],
+    gltf_compress: bool,
+) -> Result<(), WriteError> {
     let name = path.to_string_lossy().to_lowercase();
     let world = origin != [0.0; 3];
     let at = |p: &[f32; 3]| [0, 1, 2].map(|a| origin[a] + p[a] as f64);
     if name.ends_with(".glb") || name.ends_with(".gltf") {
-        return crate::gltf::write_mesh_at(path, mesh, origin);
+        return crate::gltf::write_mesh_with(path, mesh, origin, gltf_compress);
     }
     if name.ends_with(".ply") {
         let ty = if world { "double" } else { "float" };

@@ -25,6 +25,9 @@ pub struct OutputFormat {
     pub ascii: bool,
     /// glTF geometry: points or splat discs.
     pub gltf: crate::gltf::GltfKind,
+    /// glTF: quantized (KHR_mesh_quantization) and meshopt-compressed
+    /// (EXT_meshopt_compression) buffers, [`crate::gltf::GltfSink::compressed`].
+    pub gltf_compress: bool,
     /// 3DGS PLY: spherical-harmonic degree of the colour (0..=3); the
     /// `3 ((d + 1)^2 - 1)` higher coefficients `f_rest_*` are written as 0.
     pub sh_degree: u8,
@@ -36,6 +39,7 @@ impl Default for OutputFormat {
             ply: crate::ply::PlyKind::Surfel,
             ascii: false,
             gltf: crate::gltf::GltfKind::Points,
+            gltf_compress: false,
             sh_degree: crate::ply::DEFAULT_SH_DEGREE,
         }
     }
@@ -79,7 +83,9 @@ pub fn open_at(
         ))
     } else if gltf {
         Ok(Box::new(
-            crate::gltf::GltfSink::create(path, format.gltf)?.at(origin),
+            crate::gltf::GltfSink::create(path, format.gltf)?
+                .at(origin)
+                .compressed(format.gltf_compress),
         ))
     } else if let Some(text) = crate::text::TextSink::create(path) {
         Ok(Box::new(text?.at(origin)))
@@ -164,6 +170,22 @@ impl Spool {
 
     pub fn append(&mut self, part: usize, bytes: &[u8]) -> Result<(), WriteError> {
         let r = self.files[part].1.write_all(bytes);
+        r.map_err(|e| self.err(e))
+    }
+
+    /// Reads part `part` back whole, as elements of `T` (a writer that must
+    /// see every element before writing any: glTF `--compress`).
+    pub fn read<T: bytemuck::Pod>(&mut self, part: usize) -> Result<Vec<T>, WriteError> {
+        let f = &mut self.files[part].1;
+        let r = (|| {
+            f.flush()?;
+            let f = f.get_mut();
+            let len = f.seek(SeekFrom::End(0))? as usize;
+            let mut v = vec![T::zeroed(); len / std::mem::size_of::<T>()];
+            f.seek(SeekFrom::Start(0))?;
+            f.read_exact(bytemuck::cast_slice_mut(&mut v))?;
+            Ok(v)
+        })();
         r.map_err(|e| self.err(e))
     }
 
