@@ -470,6 +470,9 @@ struct TruthBench {
     /// Iso-value of --volume.
     #[arg(long, requires = "volume")]
     iso: Option<f64>,
+    /// The predictor's candidate band for --volume, as `pss render --band`.
+    #[arg(long, value_enum, default_value = "distance", requires = "volume")]
+    band: crate::cmd::BandArg,
     #[command(flatten)]
     backend: BackendArgs,
 }
@@ -722,6 +725,10 @@ fn bench_truth_volume(b: &TruthBench, path: &std::path::Path) -> Result<()> {
     let spacing = vol.voxel_unit();
     let mut opts = pss::ExtractOptions::iso(iso);
     opts.h = b.h;
+    opts.band = match b.band {
+        crate::cmd::BandArg::Distance => pss::Band::Distance,
+        crate::cmd::BandArg::Value => pss::Band::Value,
+    };
     crate::say!(
         "{name}: iso {iso}, marching cubes {} vertices, {} triangles; voxel unit {spacing:.4}",
         mesh.pos.len(),
