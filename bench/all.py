@@ -391,6 +391,18 @@ def truth():
             for tag in ("_thin10", "_thin10_adaptive"):
                 md.append(f"![horse{tag} view {k}](bench/plots/truth_horse_48485v{tag}_{k}.png)")
         md.append("")
+    if os.path.exists(MNI):
+        # the volume ray caster against the marching-cubes mesh of the same iso-value
+        js = os.path.join(TMP, "truth_volume.json")
+        out = run([PSS, "bench", "truth", "--volume", MNI, "--iso", "90", "--size", "256",
+                   "--images", PLOTS, "--json", js]).stdout
+        results["truth_volume"] = json.load(open(js))
+        md += ["The volume ray caster (`pss render VOLUME --iso`) on the MNI brain at iso 90 against the "
+               "marching-cubes mesh of the same iso-value (`pss bench truth --volume`; errors in voxels):", "",
+               out.strip(), ""]
+        for k in (1, 4):
+            md.append(f"![MNI iso 90 view {k}](bench/plots/truth_mni152_t1_197x233x189_u8_{k}.png)")
+        md.append("")
     sections.append("\n".join(md))
 
 
