@@ -215,11 +215,81 @@ fn nan_voxels_are_missing_and_counted() {
     assert_eq!(st["missing_voxels"].as_u64().unwrap() as usize, n * n / 2);
 }
 
+/// `pss devices`: one line per device, `[i] platform | name | version | N
+/// compute units | G MiB global, A MiB max allocation`, the first of which
+/// `--device` picks by a piece of its name; without a platform, exit 0 and
+/// one line saying so.
 #[test]
-fn devices_lists_something_or_says_none() {
+fn devices_lists_each_device_or_says_none() {
     let o = pss(&["devices"]);
-    assert!(o.status.success());
-    assert!(!o.stdout.is_empty());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8(o.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(!lines.is_empty());
+    let mut first = None;
+    if !lines[0].starts_with("no OpenCL platform found") {
+        for (i, l) in lines.iter().enumerate() {
+            let rest = l
+                .strip_prefix(&format!("[{i}] "))
+                .unwrap_or_else(|| panic!("line {i} is not numbered [{i}]: {l}"));
+            let f: Vec<&str> = rest.split(" | ").collect();
+            assert_eq!(f.len(), 5, "{l}");
+            assert!(f[..3].iter().all(|s| !s.trim().is_empty()), "{l}");
+            let units: u32 = f[3]
+                .strip_suffix(" compute units")
+                .unwrap()
+                .parse()
+                .unwrap();
+            assert!(units >= 1, "{l}");
+            let mem = f[4]
+                .strip_suffix(" MiB max allocation")
+                .and_then(|m| m.split_once(" MiB global, "))
+                .unwrap_or_else(|| panic!("{l}"));
+            let (global, alloc): (u64, u64) = (mem.0.parse().unwrap(), mem.1.parse().unwrap());
+            assert!(alloc >= 1 && alloc <= global, "{l}");
+            first.get_or_insert((f[0].to_string(), f[1].to_string()));
+        }
+    }
+    if let Some((platform, name)) = first {
+        // a piece of the name chooses that device, and the run says so
+        let d = dir("devices");
+        let vol = d.join("s.nrrd");
+        assert!(pss(&["synth", "sphere", "-o", s(&vol), "--size", "16"])
+            .status
+            .success());
+        let (out, st) = (d.join("s.ply"), d.join("s.json"));
+        let piece = &name[..name.len().min(8)];
+        let o = pss(&[
+            "extract",
+            s(&vol),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&out),
+            "--device",
+            piece,
+            "--stats",
+            s(&st),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let st: serde_json::Value = serde_json::from_slice(&std::fs::read(&st).unwrap()).unwrap();
+        assert_eq!(st["backend"], "opencl");
+        assert_eq!(st["device"], format!("{platform} / {name}"), "{st}");
+    }
+    // no platform: exit 0, one line that says so (an empty ICD vendors folder)
+    let empty = dir("devices-none");
+    let o = pss_env(
+        &["devices"],
+        &[
+            ("OCL_ICD_VENDORS", s(&empty)),
+            ("OPENCL_VENDOR_PATH", s(&empty)),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout),
+        "no OpenCL platform found (install pocl-opencl-icd, or a GPU driver's OpenCL ICD)\n"
+    );
 }
 
 #[test]
@@ -311,6 +381,20 @@ fn bricked_extraction_streams_the_same_points() {
     assert_eq!(count(&one), count(&many));
     // bricks give the same points bit for bit, in the same order
     assert!(std::fs::read(&one).unwrap() == std::fs::read(&many).unwrap());
+    // and so does the glTF written beside them: the same positions, Z-up
+    // turned Y-up by the node (-90 degrees about x), nothing translated
+    let g = gltf_points(&d.join("many.glb"));
+    let p = surfel_positions(&one);
+    assert!(p.len() > 1000, "{}", p.len());
+    assert!(g.pos == p, "the glTF's positions are the PLY's");
+    let [x, y, z, w] = g.rotation.expect("a rotation");
+    let h = 0.5f64.sqrt();
+    assert!(
+        (x + h).abs() < 1e-6 && y == 0.0 && z == 0.0 && (w - h).abs() < 1e-6,
+        "{:?}",
+        g.rotation
+    );
+    assert_eq!(g.translation, None);
     let leftovers: Vec<_> = std::fs::read_dir(&d)
         .unwrap()
         .filter_map(|e| e.ok())
@@ -362,6 +446,40 @@ fn convert_between_formats_keeps_count_and_estimates_missing_normals() {
             .count()
     };
     assert_eq!(count(&outs[4]), 400);
+    // every output holds the input's points, in order and bit for bit
+    let input = pss_io::cloud::read(&xyz).unwrap();
+    assert_eq!(input.pos.len(), 400);
+    let ply = pss_io::cloud::read(&outs[0]).unwrap();
+    for o in [&outs[0], &outs[3], &outs[4], &outs[5]] {
+        let c = pss_io::cloud::read(o).unwrap();
+        assert!(c.pos == input.pos, "{}: other positions", o.display());
+        // the text formats carry the PLY's normals
+        assert!(c.nrm == ply.nrm, "{}: other normals", o.display());
+    }
+    for o in [&outs[1], &outs[2]] {
+        let g = gltf_points(o);
+        assert!(g.pos == input.pos, "{}: other positions", o.display());
+    }
+    // the estimated normals are the paraboloid's (z = 0.05 (x^2 + y^2)),
+    // up to sign, and one sign for the whole patch
+    let nrm = ply.nrm.expect("normals in the PLY");
+    let mut worst = 1.0f64;
+    let mut up = 0;
+    for (p, n) in input.pos.iter().zip(&nrm) {
+        let n = n.map(|c| c as f64);
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        assert!((len - 1.0).abs() < 1e-4, "normal {n:?}");
+        let (gx, gy) = (-0.1 * p[0] as f64, -0.1 * p[1] as f64);
+        let g = (gx * gx + gy * gy + 1.0).sqrt();
+        let dot = (n[0] * gx + n[1] * gy + n[2]) / g;
+        worst = worst.min(dot.abs());
+        up += (dot > 0.0) as usize;
+    }
+    assert!(
+        worst > 0.99,
+        "an estimated normal {worst} off the surface's"
+    );
+    assert!(up == 0 || up == 400, "{up} of 400 normals point up");
     let bad = d.join("x.stl");
     let o = pss(&["convert", s(&xyz), "-o", s(&bad)]);
     assert_eq!(o.status.code(), Some(2));
@@ -435,6 +553,52 @@ fn pss_mesh_of_a_volume_and_of_a_cloud() {
     let out2 = d.join("c.obj");
     let o = pss(&["mesh", s(&ply), "-o", s(&out2)]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // the cloud's mesh: a closed torus (V - E + F = 0, every edge in two
+    // faces) on the synthetic surface (R = 0.28, r = 0.12 of the extent 39)
+    let text = std::fs::read_to_string(&out2).unwrap();
+    let (mut v, mut faces) = (Vec::new(), Vec::new());
+    for l in text.lines() {
+        let t: Vec<&str> = l.split_whitespace().collect();
+        match t.first() {
+            Some(&"v") => v.push([1, 2, 3].map(|i| t[i].parse::<f64>().unwrap())),
+            Some(&"f") => faces.push(
+                t[1..]
+                    .iter()
+                    .map(|x| x.split('/').next().unwrap().parse::<usize>().unwrap() - 1)
+                    .collect::<Vec<_>>(),
+            ),
+            _ => {}
+        }
+    }
+    assert!(
+        v.len() > 1000 && faces.iter().all(|f| f.len() == 3),
+        "{}",
+        v.len()
+    );
+    let mut edges = std::collections::HashMap::new();
+    for f in &faces {
+        for i in 0..3 {
+            let (a, b) = (f[i], f[(i + 1) % 3]);
+            assert!(a < v.len() && b < v.len());
+            *edges.entry((a.min(b), a.max(b))).or_insert(0) += 1;
+        }
+    }
+    assert!(edges.values().all(|&n| n == 2), "an edge not in two faces");
+    assert_eq!(v.len() as i64 - edges.len() as i64 + faces.len() as i64, 0);
+    let (c, big, small) = (19.5, 0.28 * 39.0, 0.12 * 39.0);
+    let mut dist: Vec<f64> = v
+        .iter()
+        .map(|p| {
+            let q = ((p[0] - c).powi(2) + (p[1] - c).powi(2)).sqrt() - big;
+            ((q * q + (p[2] - c).powi(2)).sqrt() - small).abs()
+        })
+        .collect();
+    dist.sort_by(f64::total_cmp);
+    let (median, max) = (dist[dist.len() / 2], dist[dist.len() - 1]);
+    assert!(
+        median < 0.02 && max < 0.5,
+        "vertices off the torus: median {median}, max {max}"
+    );
     let bad = d.join("x.obj");
     bad_cmd(
         &[

@@ -37,6 +37,34 @@ fn ply_vertices(p: &Path) -> (usize, Vec<u8>) {
     (n, bytes[head..].to_vec())
 }
 
+/// The drawn (alpha > 0) pixels of an image: their count, centroid and
+/// bounding box size.
+struct Coverage {
+    n: usize,
+    centre: [f64; 2],
+    size: [u32; 2],
+}
+
+fn coverage(img: &image::RgbaImage) -> Coverage {
+    let (mut n, mut sx, mut sy) = (0usize, 0f64, 0f64);
+    let (mut lo, mut hi) = ([u32::MAX; 2], [0u32; 2]);
+    for (x, y, p) in img.enumerate_pixels() {
+        if p[3] > 0 {
+            n += 1;
+            sx += x as f64;
+            sy += y as f64;
+            lo = [lo[0].min(x), lo[1].min(y)];
+            hi = [hi[0].max(x), hi[1].max(y)];
+        }
+    }
+    assert!(n > 0, "nothing drawn");
+    Coverage {
+        n,
+        centre: [sx / n as f64, sy / n as f64],
+        size: [hi[0] - lo[0] + 1, hi[1] - lo[1] + 1],
+    }
+}
+
 /// A sphere of radius 1 sampled on a Fibonacci lattice, as XYZ.
 fn sphere_cloud(d: &Path, n: usize) -> PathBuf {
     ellipsoid_cloud(d, n, [1.0; 3])
@@ -78,10 +106,24 @@ fn render_a_cloud_with_hits_and_stats() {
     ]);
     let img = image::open(&png).unwrap().to_rgba8();
     assert_eq!(img.dimensions(), (64, 48));
-    let covered = img.pixels().filter(|p| p[3] > 0).count();
+    let covered = coverage(&img);
     let st = json(&stats);
     let n_hits = st["hits"].as_u64().unwrap() as usize;
-    assert_eq!(covered, n_hits, "drawn pixels are the hits");
+    assert_eq!(covered.n, n_hits, "drawn pixels are the hits");
+    // the sphere, framed, is a disc in the middle of the frame
+    let [cx, cy] = covered.centre;
+    assert!(
+        (cx - 31.5).abs() < 1.0 && (cy - 23.5).abs() < 1.0,
+        "centred: {cx} {cy}"
+    );
+    let [w, h] = covered.size;
+    assert!(w.abs_diff(h) <= 2, "a disc, not {w}x{h}");
+    let disc = std::f64::consts::PI * (w + h) as f64 * (w + h) as f64 / 16.0;
+    assert!(
+        (covered.n as f64 - disc).abs() < 0.1 * disc,
+        "{} pixels in a {w}x{h} box",
+        covered.n
+    );
     // the sphere fills a disc of the frame: a good share of the pixels, not all
     assert!(n_hits > 64 * 48 / 5 && n_hits < 64 * 48, "{n_hits}");
     let (n, body) = ply_vertices(&hits);
@@ -131,6 +173,29 @@ fn render_a_volume_with_hits() {
     let (n, body) = ply_vertices(&hits);
     assert_eq!(n, n_hits);
     assert!(n > 100, "{n}");
+    // the image: the hits' pixels drawn, nothing else; the sphere in the middle
+    let img = image::open(&png).unwrap().to_rgba8();
+    assert_eq!(img.dimensions(), (40, 40));
+    let covered = coverage(&img);
+    assert_eq!(covered.n, n_hits, "drawn pixels are the hits");
+    let [cx, cy] = covered.centre;
+    assert!(
+        (cx - 19.5).abs() < 1.0 && (cy - 19.5).abs() < 1.0,
+        "centred: {cx} {cy}"
+    );
+    let [w, h] = covered.size;
+    assert!(
+        w.abs_diff(h) <= 2 && w < 40,
+        "a disc inside the frame, not {w}x{h}"
+    );
+    for rec in body.chunks_exact(32) {
+        let px = i32::from_le_bytes(rec[24..28].try_into().unwrap());
+        let py = i32::from_le_bytes(rec[28..32].try_into().unwrap());
+        assert!(
+            img.get_pixel(px as u32, py as u32)[3] > 0,
+            "a hit on an empty pixel"
+        );
+    }
     // the synthetic sphere: centre at the volume's centre, radius 0.3 of its extent
     let (c, radius) = (31.0 / 2.0, 0.3 * 31.0);
     for rec in body.chunks_exact(32) {
@@ -172,8 +237,25 @@ fn extract_preview_info_and_world_units() {
         s(&st),
     ]);
     let img = image::open(&png).unwrap().to_rgba8();
-    let drawn = img.pixels().filter(|p| p[3] > 0).count();
-    assert!(drawn > 1000, "the preview shows {drawn} pixels");
+    let drawn = coverage(&img);
+    assert!(drawn.n > 1000, "the preview shows {} pixels", drawn.n);
+    // the front view (x to the left, z up) of a torus about z, framed on the
+    // volume's box (0.92 of the frame for its 15.5 world units): a band
+    // 2 (R + r) = 12.4 wide and 2 r = 3.72 tall, plus a splat radius (0.375)
+    // each side, in the middle
+    let size = img.width() as f64;
+    assert_eq!(img.height(), img.width());
+    let unit = 0.92 * size / 15.5;
+    let [w, h] = drawn.size.map(|x| x as f64 / unit);
+    assert!(
+        (w - 13.15).abs() < 0.5 && (h - 4.47).abs() < 0.5,
+        "{w} x {h}"
+    );
+    let [cx, cy] = drawn.centre.map(|c| c / size);
+    assert!(
+        (cx - 0.5).abs() < 0.01 && (cy - 0.5).abs() < 0.01,
+        "{cx} {cy}"
+    );
     // h in voxels (default 2) and in world units (--world: 1.0 = 2 voxels here)
     let h_vox = json(&st)["h"].as_f64().unwrap();
     assert!((h_vox - 1.0).abs() < 1e-9, "2 voxels of 0.5 = {h_vox}");

@@ -35,3 +35,76 @@ pub fn s(p: &Path) -> &str {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }
+
+/// The positions of a `.glb` or a `.gltf` (+ its `.bin`) point or mesh
+/// file, as the first primitive's POSITION accessor holds them (the file's
+/// Z-up coordinates: the node rotates them), and the first node's rotation
+/// and translation.
+pub struct GltfPoints {
+    pub pos: Vec<[f32; 3]>,
+    pub rotation: Option<[f64; 4]>,
+    pub translation: Option<[f64; 3]>,
+}
+
+/// Reads a glTF written by pss (uncompressed, one buffer): no glTF crate,
+/// only the container, the JSON and the accessor's bytes.
+pub fn gltf_points(path: &Path) -> GltfPoints {
+    let bytes = std::fs::read(path).unwrap();
+    let u32_at = |b: &[u8], o: usize| u32::from_le_bytes(b[o..o + 4].try_into().unwrap()) as usize;
+    let (json, bin): (serde_json::Value, Vec<u8>) = if bytes.starts_with(b"glTF") {
+        assert_eq!(u32_at(&bytes, 8), bytes.len(), "GLB length");
+        let jl = u32_at(&bytes, 12);
+        assert_eq!(&bytes[16..20], b"JSON");
+        let json = serde_json::from_slice(&bytes[20..20 + jl]).unwrap();
+        let at = 20 + jl;
+        let bl = u32_at(&bytes, at);
+        assert_eq!(&bytes[at + 4..at + 8], b"BIN\0");
+        (json, bytes[at + 8..at + 8 + bl].to_vec())
+    } else {
+        let json: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+        let uri = json["buffers"][0]["uri"].as_str().unwrap().to_string();
+        let bin = std::fs::read(path.parent().unwrap().join(uri)).unwrap();
+        (json, bin)
+    };
+    let n = |v: &serde_json::Value| v.as_u64().unwrap_or(0) as usize;
+    let acc = &json["accessors"][n(&json["meshes"][0]["primitives"][0]["attributes"]["POSITION"])];
+    assert_eq!(acc["componentType"], 5126, "float positions");
+    assert_eq!(acc["type"], "VEC3");
+    let view = &json["bufferViews"][n(&acc["bufferView"])];
+    let stride = match n(&view["byteStride"]) {
+        0 => 12,
+        s => s,
+    };
+    let start = n(&view["byteOffset"]) + n(&acc["byteOffset"]);
+    let f = |o: usize| f32::from_le_bytes(bin[o..o + 4].try_into().unwrap());
+    let pos = (0..n(&acc["count"]))
+        .map(|i| {
+            let o = start + i * stride;
+            [f(o), f(o + 4), f(o + 8)]
+        })
+        .collect();
+    let node = &json["nodes"][0];
+    let floats = |v: &serde_json::Value| -> Option<Vec<f64>> {
+        v.as_array()
+            .map(|a| a.iter().map(|x| x.as_f64().unwrap()).collect())
+    };
+    GltfPoints {
+        pos,
+        rotation: floats(&node["rotation"]).map(|r| [r[0], r[1], r[2], r[3]]),
+        translation: floats(&node["translation"]).map(|t| [t[0], t[1], t[2]]),
+    }
+}
+
+/// The positions of a binary surfel PLY as pss writes it (x y z first in
+/// each 35-byte record).
+pub fn surfel_positions(path: &Path) -> Vec<[f32; 3]> {
+    let b = std::fs::read(path).unwrap();
+    let head = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    b[head..]
+        .chunks_exact(35)
+        .map(|r| {
+            let f = |o: usize| f32::from_le_bytes(r[o..o + 4].try_into().unwrap());
+            [f(0), f(4), f(8)]
+        })
+        .collect()
+}
