@@ -539,13 +539,19 @@ fn sphere_view(eye: [f32; 3], fov: f32) -> View {
 /// bound 1e-2 h = 0.02 voxel, measured 4.8e-3 voxel; except that a ray may
 /// switch to or from ending in a cycle, whose middle is the hit, within
 /// 0.05 h / max(cos, 0.2) = 0.5 voxel: at most 1% of the hits, measured one
-/// hit 0.4 voxel off at 1e8), bit for bit for powers of two; and an eye 1e7 or
+/// hit 0.4 voxel off at 1e8; with the distance band's candidates, one of about
+/// 600 hits 0.046 voxel off at 1e-8 and 1e-4), bit for bit for powers of two; and an eye 1e7 or
 /// 1e8 voxels away, where `s + step` rounds to `s`, still returns a finite
 /// image (the march is capped at the box diagonal over the step).
 #[test]
 fn volume_ray_casting_is_scale_free_and_far_eyes_return() {
     let base = Spec::cube(Shape::Sphere, 48).sample();
-    let v = sphere_view([33.5, -66.5, 53.5], 30.0);
+    // 48 x 48 pixels (about 600 hits): the 1% allowance counts rays
+    let v = View {
+        width: 48,
+        height: 48,
+        ..sphere_view([33.5, -66.5, 53.5], 30.0)
+    };
     for backend in backends() {
         let dev = backend.device();
         let o = ExtractOptions::iso(127.5);
