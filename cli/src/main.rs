@@ -185,7 +185,13 @@ fn clean_up_on_signals() {
 fn main() -> ExitCode {
     // before any thread exists and before OpenCL is touched
     pss_cl::tune_pocl();
-    let cli = match Cli::try_parse() {
+    let root = <Cli as clap::CommandFactory>::command();
+    let parsed = root.clone().try_get_matches().and_then(|m| {
+        let cli = <Cli as clap::FromArgMatches>::from_arg_matches(&m)
+            .map_err(|e| e.format(&mut root.clone()))?;
+        Ok((cli, m))
+    });
+    let (cli, matches) = match parsed {
         Ok(c) => c,
         Err(e) => {
             use clap::error::ErrorKind;
@@ -204,6 +210,12 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // the command's flags given on the command line, not by default: those
+    // that do not apply to its input are refused (cmd::Given)
+    let given = matches
+        .subcommand()
+        .and_then(|(name, m)| Some(cmd::Given::of(root.find_subcommand(name)?, m)))
+        .unwrap_or_default();
     VERBOSITY.store(
         if cli.quiet { -1 } else { i8::from(cli.verbose) },
         std::sync::atomic::Ordering::Relaxed,
@@ -218,13 +230,13 @@ fn main() -> ExitCode {
     .then(pss_io::atomic::Batch::begin);
     let result = match cli.command {
         Command::Devices => cmd::devices(),
-        Command::Info(a) => cmd::info(a),
-        Command::Synth(a) => cmd::synth(a),
-        Command::Extract(a) => cmd::extract(a),
+        Command::Info(a) => cmd::info(a, &given),
+        Command::Synth(a) => cmd::synth(a, &given),
+        Command::Extract(a) => cmd::extract(a, &given),
         Command::Project(a) => cmd::project(a),
-        Command::Render(a) => cmd::render(a),
+        Command::Render(a) => cmd::render(a, &given),
         Command::Convert(a) => cmd::convert(a),
-        Command::Mesh(a) => cmd::mesh(a),
+        Command::Mesh(a) => cmd::mesh(a, &given),
         Command::Bench(a) => bench::run(a),
         Command::Completions { shell } => completions(shell),
         Command::Man { command } => man(command.as_deref()),

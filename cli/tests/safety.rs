@@ -897,6 +897,6 @@ fn flags_that_do_not_apply_are_refused() {
             "-o",
             s(&d.join("m.obj")),
         ],
-        &["--iso applies to volumes"],
+        &["--iso is for volumes"],
     );
 }

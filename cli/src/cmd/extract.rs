@@ -21,8 +21,52 @@ pub struct ExtractArgs {
     raw: RawArgs,
 }
 
-pub fn extract(a: ExtractArgs) -> Result<()> {
+/// What decides where extract's flags apply.
+pub(super) struct Ctx {
+    stage: StageArg,
+    /// --h, --radius or --refine-h given.
+    lengths: bool,
+}
+
+/// Where extract's flags apply: the stages run up to `--stage`.
+pub(super) const APPLIES: Table<Ctx> = Table {
+    rules: &[
+        Rule {
+            flags: &["--a1", "--corr-iters"],
+            applies: |c| !matches!(c.stage, StageArg::Predictor),
+            why: "is for the corrector; --stage predictor stops before it",
+        },
+        Rule {
+            flags: &["--refine-h", "--refine-iters"],
+            applies: |c| matches!(c.stage, StageArg::Refine),
+            why: "is for --stage refine (the default with --iso; --gradient and --stage corrector stop before it)",
+        },
+        Rule {
+            flags: &["--world"],
+            applies: |c| c.lengths,
+            why: "puts --h, --radius and --refine-h in world units, and none is given",
+        },
+    ],
+    everywhere: &[
+        &[
+            "--output", "--iso", "--gradient", "--threshold", "--stage", "--h", "--radius", "--band",
+            "--k", "--tau", "--iters", "--max-memory", "--stats", "--preview",
+        ],
+        applies::BACKEND,
+        applies::OUTPUT,
+        applies::RAW,
+    ],
+};
+
+pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
     plan_points(&a.input, &a.output, &a.side, &a.out)?;
+    let p = &a.pss;
+    let lengths = p.h.is_some() || p.radius.is_some() || p.refine_h.is_some();
+    let ctx = Ctx {
+        stage: p.stage(),
+        lengths,
+    };
+    APPLIES.check(given, a.input.display(), &ctx)?;
     let mut opts = a.pss.options()?;
     let (backend, ((input, limit), read_s)) = a.backend.open_while(|| {
         let t = Instant::now();

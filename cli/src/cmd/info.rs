@@ -10,9 +10,26 @@ pub struct InfoArgs {
     raw: RawArgs,
 }
 
-pub fn info(a: InfoArgs) -> Result<()> {
+/// What decides where info's flags apply.
+pub(super) struct Ctx {
+    las: bool,
+}
+
+/// Where info's flags apply: a LAS/LAZ file takes none of the volume's.
+pub(super) const APPLIES: Table<Ctx> = Table {
+    rules: &[Rule {
+        flags: applies::RAW,
+        applies: |c| !c.las,
+        why: "is for volumes; this is a LAS/LAZ point cloud",
+    }],
+    everywhere: &[],
+};
+
+pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
     let lower = a.input.to_string_lossy().to_lowercase();
-    if lower.ends_with(".las") || lower.ends_with(".laz") {
+    let las = lower.ends_with(".las") || lower.ends_with(".laz");
+    APPLIES.check(given, a.input.display(), &Ctx { las })?;
+    if las {
         return las_info(&a);
     }
     let v = read(&a.input, &a.raw)?;
@@ -49,12 +66,6 @@ pub fn info(a: InfoArgs) -> Result<()> {
 
 /// `pss info` of a LAS/LAZ file.
 fn las_info(a: &InfoArgs) -> Result<()> {
-    if let Some(flag) = a.raw.volume_flag() {
-        return Err(user(format!(
-            "{}: {flag} is for volumes; this is a LAS/LAZ point cloud",
-            a.input.display()
-        )));
-    }
     let (c, i) = pss_io::cloud::read_las_info(&a.input)?;
     use std::fmt::Write as _;
     let mut text = String::new();

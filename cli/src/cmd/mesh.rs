@@ -3,6 +3,19 @@
 use super::*;
 
 #[derive(Args)]
+// extraction's flags as a volume's mesh and a cloud's take them: the
+// smoothing length is a cloud's (a volume's mesh refines marching cubes'
+// vertices, --refine-h), and the predictor's and corrector's never run
+#[command(
+    mut_arg("h", |a| a.help("Clouds: smoothing length h in world units [default: 2.5x the mean sample spacing]; a volume's mesh takes --refine-h")),
+    mut_arg("radius", |a| a.help("Clouds: range query radius rho in world units [default: 2h]")),
+    mut_arg("world", |a| a.help("Volumes: --refine-h in world units instead of voxels")),
+    mut_arg("stage", |a| a.hide(true)),
+    mut_arg("a1", |a| a.hide(true)),
+    mut_arg("iters", |a| a.hide(true)),
+    mut_arg("corr_iters", |a| a.hide(true)),
+    mut_arg("max_memory", |a| a.hide(true)),
+)]
 pub struct MeshArgs {
     /// A volume (extracted first, with the extraction's flags) or a point
     /// cloud (projected onto its PSS first; .las / .laz: vertices in its
@@ -59,7 +72,98 @@ enum Mesher {
     Local,
 }
 
-pub fn mesh(a: MeshArgs) -> Result<()> {
+/// What decides where mesh's flags apply.
+pub(super) struct Ctx {
+    volume: bool,
+    marching_cubes: bool,
+    local: bool,
+    refine_h: bool,
+}
+
+/// The PSS flags of a volume: extraction's ([`PssArgs`]).
+const VOLUME_PSS: &[&str] = &[
+    "--iso",
+    "--gradient",
+    "--threshold",
+    "--stage",
+    "--band",
+    "--k",
+    "--tau",
+    "--a1",
+    "--iters",
+    "--corr-iters",
+    "--refine-h",
+    "--refine-iters",
+    "--world",
+    "--max-memory",
+];
+
+/// Where mesh's flags apply: a volume's mesh is marching cubes' topology
+/// with its vertices refined (only the refinement's flags and the
+/// candidates of its noise estimate take part), or the classic one
+/// (`--marching-cubes`: `--iso` alone); a cloud's is the implicit or the
+/// local mesher's.
+pub(super) const APPLIES: Table<Ctx> = Table {
+    rules: &[
+        Rule {
+            flags: VOLUME_PSS,
+            applies: |c| c.volume,
+            why: "is for volumes; this is read as a point cloud",
+        },
+        Rule {
+            flags: &["--marching-cubes"],
+            applies: |c| c.volume,
+            why: "is for volumes (the classic mesh of the voxels); this is read as a point cloud",
+        },
+        Rule {
+            flags: applies::RAW,
+            applies: |c| c.volume,
+            why: "is for volumes; this is read as a point cloud",
+        },
+        Rule {
+            flags: &["--mesher", "--cell", "--max-hole", "--adaptive-h"],
+            applies: |c| !c.volume,
+            why: "is for point clouds; this is read as a volume",
+        },
+        Rule {
+            flags: &["--class"],
+            applies: |c| !c.volume,
+            why: "keeps LAS/LAZ points by class; this is read as a volume",
+        },
+        Rule {
+            flags: &["--cell", "--max-hole", "--adaptive-h"],
+            applies: |c| !c.local,
+            why: "is for --mesher implicit (--mesher local joins the projected points themselves)",
+        },
+        Rule {
+            flags: &[
+                "--h", "--radius", "--gradient", "--threshold", "--stage", "--band", "--k", "--tau",
+                "--a1", "--iters", "--corr-iters", "--refine-h", "--refine-iters", "--world",
+                "--max-memory", "--backend", "--device",
+            ],
+            applies: |c| !c.marching_cubes,
+            why: "does not apply to --marching-cubes (the classic mesh of the voxels at --iso, computed on the host)",
+        },
+        Rule {
+            flags: &["--h", "--radius", "--stage", "--a1", "--iters", "--corr-iters", "--max-memory"],
+            applies: |c| !c.volume,
+            why: "does not apply to a volume's mesh: marching cubes' vertices moved onto the refined surface (--refine-h and --refine-iters set the fit; --band, --k and --tau the candidates of its noise estimate)",
+        },
+        Rule {
+            flags: &["--band", "--k", "--tau"],
+            applies: |c| !c.volume || !c.refine_h,
+            why: "does not apply with --refine-h: a volume's mesh takes the candidates only to estimate the noise that sets the refinement's width",
+        },
+        Rule {
+            flags: &["--world"],
+            applies: |c| c.refine_h,
+            why: "puts --refine-h in world units, and --refine-h is not given",
+        },
+    ],
+    everywhere: &[&["--output", "--stats", "--compress"]],
+};
+
+pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
     if a.compress
         && !a.output.iter().any(|o| {
             let n = o.to_string_lossy().to_lowercase();
@@ -80,40 +184,19 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
     }
     plan.check()?;
     let volume = is_volume_name(&a.input, &a.raw);
-    if volume {
-        a.las.refuse_for_volume(&a.input)?;
-    } else {
-        let p = &a.pss;
-        let given = [
-            ("--iso", p.iso.is_some()),
-            ("--gradient", p.gradient),
-            ("--stage", p.stage.is_some()),
-            ("--k", p.k.is_some()),
-            ("--tau", p.tau.is_some()),
-            ("--refine-h", p.refine_h.is_some()),
-            ("--max-memory", p.max_memory.is_some()),
-        ];
-        let flag = given
-            .iter()
-            .find(|g| g.1)
-            .map(|g| g.0)
-            .or(a.raw.volume_flag());
-        if let Some(flag) = flag {
-            return Err(user(format!(
-                "{}: {flag} applies to volumes; this is read as a point cloud",
-                a.input.display()
-            )));
-        }
-    }
+    APPLIES.check(
+        given,
+        a.input.display(),
+        &Ctx {
+            volume,
+            marching_cubes: a.marching_cubes,
+            local: a.mesher == Mesher::Local,
+            refine_h: a.pss.refine_h.is_some(),
+        },
+    )?;
     let t = Instant::now();
     let mut origin = [0.0; 3];
     let m = if a.marching_cubes {
-        if !volume {
-            return Err(user(format!(
-                "{}: --marching-cubes needs a volume",
-                a.input.display()
-            )));
-        }
         let iso = a
             .pss
             .iso
@@ -163,11 +246,6 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
                 "--max-hole {} must be 0 or more mean spacings",
                 a.max_hole
             )));
-        }
-        if a.mesher == Mesher::Local && (a.cell != 1.0 || a.max_hole != 128.0 || a.adaptive_h) {
-            return Err(user(
-                "--cell, --max-hole and --adaptive-h apply to --mesher implicit",
-            ));
         }
         if a.mesher == Mesher::Implicit {
             let cloud = read_cloud_with(&a.input, &a.las)?;

@@ -1,5 +1,6 @@
 //! The commands, one file each; the flags and helpers they share are here.
 
+mod applies;
 mod convert;
 mod extract;
 mod info;
@@ -15,6 +16,9 @@ pub use mesh::{mesh, MeshArgs};
 pub use project::{project, ProjectArgs};
 pub use render::{render, RenderArgs};
 pub use synth::{synth, SynthArgs};
+
+pub use applies::Given;
+use applies::{Rule, Table};
 
 use crate::outputs::{self, Plan};
 use crate::UserError;
@@ -93,21 +97,6 @@ enum Endian {
 }
 
 impl RawArgs {
-    /// The first volume-only flag given (for a command whose input is read
-    /// as a point cloud, which they would not change).
-    pub fn volume_flag(&self) -> Option<&'static str> {
-        [
-            ("--dtype", self.dtype.is_some()),
-            ("--spacing", self.spacing.is_some()),
-            ("--origin", self.origin.is_some()),
-            ("--series", self.series.is_some()),
-            ("--endian", matches!(self.endian, Endian::Big)),
-        ]
-        .into_iter()
-        .find(|g| g.1)
-        .map(|g| g.0)
-    }
-
     fn options(&self) -> RawOptions {
         RawOptions {
             dims: self.dims,
@@ -311,9 +300,7 @@ pub struct PssArgs {
     /// [default: refine for --iso, corrector for --gradient].
     #[arg(long, value_enum)]
     pub stage: Option<StageArg>,
-    /// Smoothing length h: volumes in voxels (world units with --world),
-    /// clouds (`mesh`) in world units [default: 2 voxels; 2.5 mean sample
-    /// spacings for clouds].
+    /// Smoothing length h in voxels (world units with --world) [default: 2].
     #[arg(long)]
     pub h: Option<f64>,
     /// Neighbourhood radius rho, in the units of --h [default: 2h].
@@ -380,13 +367,18 @@ fn parse_bytes(s: &str) -> Result<u64, String> {
 }
 
 impl PssArgs {
-    pub fn options(&self) -> Result<ExtractOptions> {
-        // the refinement fits values around an iso-value; gradient surfaces stop at the corrector
-        let stage = self.stage.unwrap_or(if self.gradient {
+    /// The last stage: `--stage`, else refine for `--iso` and the corrector
+    /// for `--gradient` (the refinement fits values around an iso-value).
+    pub fn stage(&self) -> StageArg {
+        self.stage.unwrap_or(if self.gradient {
             StageArg::Corrector
         } else {
             StageArg::Refine
-        });
+        })
+    }
+
+    pub fn options(&self) -> Result<ExtractOptions> {
+        let stage = self.stage();
         let surface = match (self.iso, self.gradient) {
             (Some(v), false) => SurfaceOpt::Iso(v),
             (None, true) => SurfaceOpt::Gradient(Some(self.threshold)),
@@ -635,17 +627,6 @@ impl LasArgs {
         pss_io::lidar::LasOptions {
             classes: self.class.clone(),
         }
-    }
-
-    /// Refuses `--class` for a volume input.
-    fn refuse_for_volume(&self, input: &Path) -> Result<()> {
-        if self.class.is_some() {
-            return Err(user(format!(
-                "{}: --class keeps LAS/LAZ points by class; this is read as a volume",
-                input.display()
-            )));
-        }
-        Ok(())
     }
 }
 

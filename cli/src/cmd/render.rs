@@ -43,7 +43,7 @@ pub struct RenderArgs {
     /// Vertical field of view in degrees.
     #[arg(long, default_value_t = 40.0)]
     fov: f32,
-    /// Iterations of the ray-PSS intersection (section 6), 1 to 64.
+    /// Clouds: iterations of the ray-PSS intersection (section 6), 1 to 64.
     #[arg(long, default_value_t = 2, value_parser = iterations)]
     iterations: u32,
     /// Clouds: one reflection bounce.
@@ -101,7 +101,42 @@ pub struct RenderArgs {
     stats: Option<PathBuf>,
 }
 
-pub fn render(a: RenderArgs) -> Result<()> {
+/// What decides where render's flags apply.
+pub(super) struct Ctx {
+    volume: bool,
+}
+
+/// Where render's flags apply: a cloud is ray traced, a volume ray cast.
+pub(super) const APPLIES: Table<Ctx> = Table {
+    rules: &[
+        Rule {
+            flags: &["--iso", "--band", "--k", "--tau"],
+            applies: |c| c.volume,
+            why: "is for volumes; this is read as a point cloud",
+        },
+        Rule {
+            flags: applies::RAW,
+            applies: |c| c.volume,
+            why: "is for volumes; this is read as a point cloud",
+        },
+        Rule {
+            flags: &["--reflect", "--shadows", "--adaptive-h", "--iterations"],
+            applies: |c| !c.volume,
+            why: "is for point clouds; a volume is ray cast with the predictor, a fixed ray-polynomial refinement and Phong shading",
+        },
+        Rule {
+            flags: &["--class"],
+            applies: |c| !c.volume,
+            why: "keeps LAS/LAZ points by class; this is read as a volume",
+        },
+    ],
+    everywhere: &[&[
+        "--output", "--size", "--eye", "--target", "--up", "--fov", "--light", "--hits", "--h",
+        "--radius", "--backend", "--device", "--stats",
+    ]],
+};
+
+pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
     let mut plan = Plan::new();
     plan.input(&a.input)
         .output("-o", &a.output, &outputs::PNG)?;
@@ -117,15 +152,10 @@ pub fn render(a: RenderArgs) -> Result<()> {
     let pixels = a.size[0] as u128 * a.size[1] as u128;
     pss_io::check_memory(&format!("a {}x{} image", a.size[0], a.size[1]), pixels * 44)
         .map_err(|e| user(format!("--size: {e}")))?;
-    if is_volume_name(&a.input, &a.raw) {
-        a.las.refuse_for_volume(&a.input)?;
+    let volume = is_volume_name(&a.input, &a.raw);
+    APPLIES.check(given, a.input.display(), &Ctx { volume })?;
+    if volume {
         return render_volume(a);
-    }
-    if let Some(flag) = a.iso.map(|_| "--iso").or(a.raw.volume_flag()) {
-        return Err(user(format!(
-            "{}: {flag} is for volumes; this is read as a point cloud",
-            a.input.display()
-        )));
     }
     let (backend, cloud) = a.backend.open_while(|| {
         let cloud = read_cloud_with(&a.input, &a.las)?;
@@ -302,9 +332,6 @@ fn render_volume(a: RenderArgs) -> Result<()> {
             a.input.display()
         ))
     })?;
-    if a.reflect || a.shadows || a.adaptive_h {
-        return Err(user("--reflect, --shadows and --adaptive-h apply to point clouds; volumes are ray cast with the predictor and Phong shading"));
-    }
     let (backend, vol) = a
         .backend
         .open_while(|| read_for_extraction(&a.input, &a.raw))?;

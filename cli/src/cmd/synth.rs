@@ -29,13 +29,38 @@ pub struct SynthArgs {
     dtype: DType,
 }
 
-pub fn synth(a: SynthArgs) -> Result<()> {
+/// What decides where synth's flags apply.
+pub(super) struct Ctx {
+    shape: Shape,
+    noise: bool,
+}
+
+/// Where synth's flags apply: the shape's own parameters.
+pub(super) const APPLIES: Table<Ctx> = Table {
+    rules: &[
+        Rule {
+            flags: &["--blur"],
+            applies: |c| matches!(c.shape, Shape::Sphere | Shape::Torus),
+            why: "is for sphere and torus (the width of their tanh edge)",
+        },
+        Rule {
+            flags: &["--seed"],
+            applies: |c| c.noise,
+            why: "seeds --noise, which is not given",
+        },
+    ],
+    everywhere: &[&["--output", "--size", "--noise", "--spacing", "--dtype"]],
+};
+
+pub fn synth(a: SynthArgs, given: &Given) -> Result<()> {
     let shape = Shape::parse(&a.shape).ok_or_else(|| {
         user(format!(
             "unknown shape {:?} (sphere, torus, bucky, marschner-lobb)",
             a.shape
         ))
     })?;
+    let noise = given.has("--noise");
+    APPLIES.check(given, &a.shape, &Ctx { shape, noise })?;
     if !(4..=2048).contains(&a.size) {
         return Err(user(format!("--size {} must lie in [4, 2048]", a.size)));
     }

@@ -325,6 +325,12 @@ pub fn read_volume_series(
             "--series chooses a DICOM series, and this is not DICOM",
         ));
     }
+    if (raw_opts.dtype.is_some() || raw_opts.big_endian) && reader != Reader::Raw {
+        return Err(InputError::format(
+            path,
+            "--dtype and --endian describe a headerless raw volume; this file's header gives its type and byte order",
+        ));
+    }
     let mut vol = match reader {
         Reader::Raw => raw::read_packed(path, raw_opts),
         Reader::Nrrd => nrrd::read_packed(path),

@@ -1,0 +1,463 @@
+//! Flags that do not apply to a command's input or mode are refused (exit
+//! 2, one line naming the flag and the input), not ignored (issue 11); the
+//! same flags where they apply still run.
+
+mod common;
+
+use common::{dir, pss, s, stderr};
+use std::path::{Path, PathBuf};
+
+/// A 16^3 sphere volume and a 400-point sphere cloud (XYZ with normals).
+fn inputs(d: &Path) -> (PathBuf, PathBuf) {
+    let vol = d.join("s.nrrd");
+    let o = pss(&["synth", "sphere", "-o", s(&vol), "--size", "16"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let n = 400;
+    let mut text = String::new();
+    for i in 0..n {
+        let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+        let r = (1.0 - z * z).sqrt();
+        let a = i as f64 * 2.399_963_229_728_653;
+        let (x, y) = (r * a.cos(), r * a.sin());
+        text += &format!("{x} {y} {z} {x} {y} {z}\n");
+    }
+    let cloud = d.join("c.xyz");
+    std::fs::write(&cloud, text).unwrap();
+    (vol, cloud)
+}
+
+/// Every command that takes volumes and clouds, or has modes, refuses the
+/// flags of the other input or mode, each by name, with the input's name,
+/// on one line, before writing anything. Given at its default value
+/// (`--band distance`, `--iterations 2`) a flag is refused all the same: it
+/// was asked for.
+#[test]
+fn flags_that_do_not_apply_are_refused() {
+    let d = dir("flags-refused");
+    let (vol, cloud) = inputs(&d);
+    let (v, c) = (s(&vol), s(&cloud));
+    let (png, obj, ply, glb) = (
+        d.join("o.png"),
+        d.join("o.obj"),
+        d.join("o.ply"),
+        d.join("o.glb"),
+    );
+    let (png, obj, ply, glb) = (s(&png), s(&obj), s(&ply), s(&glb));
+    let b = d.join("b.nrrd");
+    let cases: &[(&[&str], &str, &str)] = &[
+        // render: a cloud takes no volume flags
+        (
+            &["render", c, "-o", png, "--k", "1"],
+            "--k",
+            "is for volumes",
+        ),
+        (
+            &["render", c, "-o", png, "--tau", "1"],
+            "--tau",
+            "is for volumes",
+        ),
+        (
+            &["render", c, "-o", png, "--band", "distance"],
+            "--band",
+            "is for volumes",
+        ),
+        (
+            &["render", c, "-o", png, "--iso", "1"],
+            "--iso",
+            "is for volumes",
+        ),
+        (
+            &["render", c, "-o", png, "--endian", "little"],
+            "--endian",
+            "is for volumes",
+        ),
+        // render: a volume takes no cloud flags
+        (
+            &["render", v, "--iso", "100", "-o", png, "--iterations", "2"],
+            "--iterations",
+            "is for point clouds",
+        ),
+        (
+            &["render", v, "--iso", "100", "-o", png, "--shadows"],
+            "--shadows",
+            "is for point clouds",
+        ),
+        (
+            &["render", v, "--iso", "100", "-o", png, "--adaptive-h"],
+            "--adaptive-h",
+            "is for point clouds",
+        ),
+        (
+            &["render", v, "--iso", "100", "-o", png, "--class", "2"],
+            "--class",
+            "LAS/LAZ",
+        ),
+        // mesh: a cloud takes no volume flags
+        (
+            &["mesh", c, "-o", obj, "--gradient"],
+            "--gradient",
+            "is for volumes",
+        ),
+        (
+            &["mesh", c, "-o", obj, "--band", "value"],
+            "--band",
+            "is for volumes",
+        ),
+        (&["mesh", c, "-o", obj, "--k", "1"], "--k", "is for volumes"),
+        (
+            &["mesh", c, "-o", obj, "--tau", "1"],
+            "--tau",
+            "is for volumes",
+        ),
+        (
+            &["mesh", c, "-o", obj, "--a1", "0.5"],
+            "--a1",
+            "is for volumes",
+        ),
+        (
+            &["mesh", c, "-o", obj, "--world"],
+            "--world",
+            "is for volumes",
+        ),
+        (
+            &["mesh", c, "-o", obj, "--refine-iters", "2"],
+            "--refine-iters",
+            "is for volumes",
+        ),
+        (
+            &["mesh", c, "-o", obj, "--marching-cubes"],
+            "--marching-cubes",
+            "is for volumes",
+        ),
+        (
+            &["mesh", c, "-o", obj, "--spacing", "1,1,1"],
+            "--spacing",
+            "is for volumes",
+        ),
+        // mesh: a volume takes no cloud flags
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--mesher", "implicit"],
+            "--mesher",
+            "is for point clouds",
+        ),
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--cell", "1"],
+            "--cell",
+            "is for point clouds",
+        ),
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--max-hole", "4"],
+            "--max-hole",
+            "is for point clouds",
+        ),
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--adaptive-h"],
+            "--adaptive-h",
+            "is for point clouds",
+        ),
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--class", "2"],
+            "--class",
+            "LAS/LAZ",
+        ),
+        // mesh: the local mesher takes none of the implicit one's
+        (
+            &["mesh", c, "-o", obj, "--mesher", "local", "--max-hole", "4"],
+            "--max-hole",
+            "--mesher implicit",
+        ),
+        // mesh: a volume's mesh refines marching cubes' vertices; the
+        // predictor's and corrector's flags never run
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--h", "2"],
+            "--h",
+            "a volume's mesh",
+        ),
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--stage", "refine"],
+            "--stage",
+            "a volume's mesh",
+        ),
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--corr-iters", "1"],
+            "--corr-iters",
+            "a volume's mesh",
+        ),
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--max-memory", "1G"],
+            "--max-memory",
+            "a volume's mesh",
+        ),
+        (
+            &[
+                "mesh",
+                v,
+                "--iso",
+                "100",
+                "-o",
+                obj,
+                "--refine-h",
+                "1.5",
+                "--band",
+                "value",
+            ],
+            "--band",
+            "with --refine-h",
+        ),
+        (
+            &["mesh", v, "--iso", "100", "-o", obj, "--world"],
+            "--world",
+            "--refine-h is not given",
+        ),
+        // mesh --marching-cubes: --iso alone
+        (
+            &[
+                "mesh",
+                v,
+                "--marching-cubes",
+                "--iso",
+                "100",
+                "-o",
+                obj,
+                "--refine-h",
+                "1",
+            ],
+            "--refine-h",
+            "--marching-cubes",
+        ),
+        (
+            &[
+                "mesh",
+                v,
+                "--marching-cubes",
+                "--iso",
+                "100",
+                "-o",
+                obj,
+                "--radius",
+                "4",
+            ],
+            "--radius",
+            "--marching-cubes",
+        ),
+        (
+            &[
+                "mesh",
+                v,
+                "--marching-cubes",
+                "--iso",
+                "100",
+                "-o",
+                obj,
+                "--device",
+                "x",
+            ],
+            "--device",
+            "--marching-cubes",
+        ),
+        // extract: the stages up to --stage
+        (
+            &[
+                "extract",
+                v,
+                "--iso",
+                "100",
+                "-o",
+                ply,
+                "--stage",
+                "predictor",
+                "--a1",
+                "0.4",
+            ],
+            "--a1",
+            "--stage predictor",
+        ),
+        (
+            &[
+                "extract",
+                v,
+                "--iso",
+                "100",
+                "-o",
+                ply,
+                "--stage",
+                "predictor",
+                "--corr-iters",
+                "1",
+            ],
+            "--corr-iters",
+            "--stage predictor",
+        ),
+        (
+            &[
+                "extract",
+                v,
+                "--iso",
+                "100",
+                "-o",
+                ply,
+                "--stage",
+                "corrector",
+                "--refine-h",
+                "1",
+            ],
+            "--refine-h",
+            "--stage refine",
+        ),
+        (
+            &["extract", v, "--gradient", "-o", ply, "--refine-iters", "2"],
+            "--refine-iters",
+            "--stage refine",
+        ),
+        (
+            &["extract", v, "--iso", "100", "-o", ply, "--world"],
+            "--world",
+            "none is given",
+        ),
+        // a raw volume's flags on a file whose header says them
+        (
+            &["extract", v, "--iso", "100", "-o", ply, "--dtype", "u16"],
+            "--dtype",
+            "header",
+        ),
+        (&["info", v, "--endian", "big"], "--endian", "header"),
+        // output flags without an output they shape
+        (
+            &["extract", v, "--iso", "100", "-o", glb, "--format", "3dgs"],
+            "--format",
+            "no output is a .ply",
+        ),
+        (
+            &["convert", c, "-o", ply, "--splats", "discs"],
+            "--splats",
+            "no output is a .glb",
+        ),
+        // synth: a shape's own parameters
+        (
+            &["synth", "bucky", "-o", s(&b), "--blur", "1"],
+            "--blur",
+            "sphere and torus",
+        ),
+        (
+            &["synth", "sphere", "-o", s(&b), "--seed", "7"],
+            "--seed",
+            "--noise",
+        ),
+    ];
+    for (args, flag, why) in cases {
+        let o = pss(args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert_eq!(e.trim().lines().count(), 1, "{args:?}: {e}");
+        assert!(e.contains(flag) && e.contains(why), "{args:?}: {e}");
+        // the input named (synth: the shape; the output checks name no file)
+        let input = args[1];
+        assert!(
+            e.contains(input) || why.starts_with("no output"),
+            "{args:?}: {e}"
+        );
+    }
+    let written: Vec<_> = std::fs::read_dir(&d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.starts_with("o.") || n.starts_with("b."))
+        .collect();
+    assert!(written.is_empty(), "written: {written:?}");
+}
+
+/// The same flags where they apply run as before.
+#[test]
+fn flags_that_apply_still_run() {
+    let d = dir("flags-run");
+    let (vol, cloud) = inputs(&d);
+    let (v, c) = (s(&vol), s(&cloud));
+    let (png, obj, ply) = (d.join("o.png"), d.join("o.obj"), d.join("o.ply"));
+    let (png, obj, ply) = (s(&png), s(&obj), s(&ply));
+    let b = d.join("b.nrrd");
+    let cpu = ["--backend", "cpu"];
+    let runs: &[&[&str]] = &[
+        &[
+            "render",
+            c,
+            "-o",
+            png,
+            "--size",
+            "24x24",
+            "--iterations",
+            "3",
+            "--shadows",
+        ],
+        &[
+            "render", v, "--iso", "100", "-o", png, "--size", "24x24", "--band", "value", "--k",
+            "40", "--tau", "40",
+        ],
+        &["mesh", c, "-o", obj, "--mesher", "local", "--h", "0.5"],
+        &[
+            "mesh",
+            v,
+            "--iso",
+            "100",
+            "-o",
+            obj,
+            "--refine-h",
+            "0.75",
+            "--world",
+            "--refine-iters",
+            "2",
+        ],
+        &[
+            "mesh", v, "--iso", "100", "-o", obj, "--band", "value", "--k", "40",
+        ],
+        &["mesh", v, "--marching-cubes", "--iso", "100", "-o", obj],
+        &[
+            "extract",
+            v,
+            "--iso",
+            "100",
+            "-o",
+            ply,
+            "--stage",
+            "corrector",
+            "--a1",
+            "0.4",
+            "--corr-iters",
+            "2",
+        ],
+        &[
+            "extract",
+            v,
+            "--iso",
+            "100",
+            "-o",
+            ply,
+            "--refine-h",
+            "1.5",
+            "--refine-iters",
+            "1",
+            "--h",
+            "2",
+            "--world",
+        ],
+        &[
+            "synth",
+            "bucky",
+            "-o",
+            s(&b),
+            "--size",
+            "16",
+            "--noise",
+            "0.1",
+            "--seed",
+            "3",
+        ],
+    ];
+    for args in runs {
+        let mut args = args.to_vec();
+        if args[0] != "synth" && !args.contains(&"--marching-cubes") {
+            args.extend_from_slice(&cpu);
+        }
+        let o = pss(&args);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    }
+}
