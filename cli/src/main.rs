@@ -102,7 +102,7 @@ enum Command {
     /// Triangle mesh of a volume's or a cloud's point set surface (--marching-cubes: the classic mesh of a volume).
     #[command(allow_negative_numbers = true)]
     Mesh(cmd::MeshArgs),
-    /// Convert points between PLY (surfel, 3DGS), glTF (points, discs), XYZ, OBJ and OFF.
+    /// Convert points between PLY (surfel, 3DGS), glTF (points, discs, instanced discs), XYZ, OBJ and OFF.
     Convert(cmd::ConvertArgs),
     /// Measure throughput (candidates per second), OpenCL against the CPU reference.
     Bench(bench::BenchArgs),
@@ -261,12 +261,20 @@ fn main() -> ExitCode {
 
 #[cfg(test)]
 mod tests {
-    /// Every flag of every command has a help text (issue 11: --size, --eye,
-    /// --target and --up had none).
+    use clap::CommandFactory;
+
+    /// Every argument of every command, positional ones too, and every
+    /// command has a help text (issue 11: --size, --eye, --target and --up
+    /// had none).
     #[test]
     fn every_flag_has_help() {
-        use clap::CommandFactory;
         fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            if cmd
+                .get_about()
+                .is_none_or(|a| a.to_string().trim().is_empty())
+            {
+                missing.push(format!("{path} (the command)"));
+            }
             for a in cmd.get_arguments() {
                 let id = a.get_id().as_str();
                 if matches!(id, "help" | "version") {
@@ -274,15 +282,70 @@ mod tests {
                 }
                 let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
                 if help.trim().is_empty() {
-                    missing.push(format!("{path} --{id}"));
+                    let name = match a.get_long() {
+                        Some(l) => format!("--{l}"),
+                        None => format!("<{}>", id.to_uppercase()),
+                    };
+                    missing.push(format!("{path} {name}"));
                 }
             }
             for sub in cmd.get_subcommands() {
-                walk(sub, &format!("{path} {}", sub.get_name()), missing);
+                if sub.get_name() != "help" {
+                    walk(sub, &format!("{path} {}", sub.get_name()), missing);
+                }
             }
         }
         let mut missing = Vec::new();
         walk(&super::Cli::command(), "pss", &mut missing);
-        assert!(missing.is_empty(), "flags without help: {missing:?}");
+        assert!(missing.is_empty(), "without help: {missing:?}");
+    }
+
+    /// The help text of `pss CMD`, or of one of its arguments.
+    fn help(cmd: &str, arg: Option<&str>) -> String {
+        let root = super::Cli::command();
+        let c = root.find_subcommand(cmd).unwrap();
+        match arg {
+            None => c.get_about().unwrap().to_string(),
+            Some(id) => c
+                .get_arguments()
+                .find(|a| a.get_id().as_str() == id)
+                .unwrap_or_else(|| panic!("pss {cmd}: no argument {id}"))
+                .get_help()
+                .unwrap()
+                .to_string(),
+        }
+    }
+
+    /// The help texts issue 11 found wrong say what the commands do.
+    #[test]
+    fn issue_11_help_texts() {
+        // mesh: the PSS mesher by default, of volumes and clouds
+        let m = help("mesh", None);
+        assert!(m.contains("volume") && m.contains("cloud"), "{m}");
+        // mesh --h: a cloud's, in world units (a volume's mesh takes --refine-h)
+        let h = help("mesh", Some("h"));
+        assert!(
+            h.contains("world units") && !h.contains("voxels"),
+            "mesh --h: {h}"
+        );
+        // convert: every glTF geometry, instanced too
+        for arg in [None, Some("output")] {
+            let c = help("convert", arg);
+            assert!(c.contains("instanced"), "convert {arg:?}: {c}");
+        }
+        // render: clouds and volumes
+        for arg in [None, Some("input")] {
+            let r = help("render", arg);
+            assert!(
+                r.contains("cloud") && r.contains("volume"),
+                "render {arg:?}: {r}"
+            );
+        }
+        // render --k: the value band's default is 15% of the signal range,
+        // as extraction's (Volume::signal_range), not of min..max
+        for (cmd, arg) in [("render", "k"), ("render", "band"), ("extract", "k")] {
+            let k = help(cmd, Some(arg));
+            assert!(k.contains("15% of the signal range"), "{cmd} --{arg}: {k}");
+        }
     }
 }

@@ -6,7 +6,7 @@ use super::*;
 pub struct ConvertArgs {
     /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz / .xyzn, optionally .gz; .las / .laz (lidar: RGB or intensity as colour, world coordinates kept in double).
     input: PathBuf,
-    /// .ply (surfel or --format 3dgs), .glb / .gltf (--splats points|discs), .xyz / .xyzn (Open3D), .obj, .off; repeat for several.
+    /// .ply (surfel or --format 3dgs), .glb / .gltf (--splats points|discs|instanced), .xyz / .xyzn (Open3D), .obj, .off; repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     #[command(flatten)]

@@ -81,11 +81,13 @@ pub struct RenderArgs {
     /// Volumes: the predictor's candidate band, as `pss extract --band`
     /// (distance: within tau voxels of the surface by (V - f) / |grad V|;
     /// value: the paper's |V - f| < tau). The march tests its samples in
-    /// value units either way (15% of the range, or --tau with --band value).
+    /// value units either way (15% of the signal range, or --tau with --band
+    /// value).
     #[arg(long, value_enum, default_value = "distance")]
     band: super::BandArg,
     /// Volumes: weight width k, in voxels with --band distance [default: 1],
-    /// value units with --band value [default: 15% of the range].
+    /// value units with --band value [default: 15% of the signal range, the
+    /// 0.1-99.9 percentiles of the 3x3x3-smoothed volume].
     #[arg(long)]
     k: Option<f64>,
     /// Volumes: candidate band half-width tau, in the units of --k [default:
