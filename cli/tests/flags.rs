@@ -461,3 +461,43 @@ fn flags_that_apply_still_run() {
         assert!(o.status.success(), "{args:?}: {}", stderr(&o));
     }
 }
+
+/// `--max-memory` takes K, M, G and T (powers of 1024) with decimals, as
+/// `pss::parse_bytes` reads them: `1.5G` is 1610612736 bytes (the same
+/// points), `2T` runs; a fraction of a byte or an unknown suffix is refused
+/// on one line naming the flag.
+#[test]
+fn max_memory_takes_t_and_decimals() {
+    let d = dir("flags-max-memory");
+    let (vol, _) = inputs(&d);
+    let run = |limit: &str, out: &Path| {
+        pss(&[
+            "extract",
+            s(&vol),
+            "--iso",
+            "100",
+            "-o",
+            s(out),
+            "--max-memory",
+            limit,
+            "--backend",
+            "cpu",
+        ])
+    };
+    let (a, b, c) = (d.join("a.ply"), d.join("b.ply"), d.join("c.ply"));
+    for (limit, out) in [("1.5G", &a), ("1610612736", &b), ("2T", &c)] {
+        let o = run(limit, out);
+        assert!(o.status.success(), "{limit}: {}", stderr(&o));
+    }
+    let bytes = |p: &Path| std::fs::read(p).unwrap();
+    assert!(bytes(&a) == bytes(&b) && bytes(&a) == bytes(&c));
+    for bad in ["1.5", "12X", "0.3K", "1KK"] {
+        let out = d.join("bad.ply");
+        let o = run(bad, &out);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {e}");
+        assert_eq!(e.trim().lines().count(), 1, "{bad}: {e}");
+        assert!(e.contains("--max-memory"), "{bad}: {e}");
+        assert!(!out.exists());
+    }
+}

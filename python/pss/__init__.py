@@ -52,6 +52,8 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     h, radius, band, k, tau, a1, iters, corr_iters, refine_h, refine_iters, world, max_memory
         The command line's ``--h`` ... ``--max-memory`` (README, Parameters):
         lengths in voxels unless ``world=True``; ``None`` takes its default.
+        ``max_memory`` is bytes, an int or a string with a suffix K, M, G
+        or T (powers of 1024, decimals allowed: ``'512M'``, ``'1.5G'``).
     progress : callable, optional
         Called as ``progress(stage, done, total)`` between the kernels'
         chunks (``"weights"``, ``"predictor"``, ...), from the thread that

@@ -327,6 +327,27 @@ fn stats_of<'py, T: serde::Serialize>(py: Python<'py>, stats: &T) -> PyResult<Bo
     pythonize::pythonize(py, stats).map_err(runtime_error)
 }
 
+/// `max_memory`: an int, or a string such as `'64M'` or `'1.5G'`
+/// ([`pss::parse_bytes`], as the command line's `--max-memory`).
+fn byte_count(v: &Bound<'_, PyAny>) -> PyResult<u64> {
+    use pyo3::types::{PyBool, PyInt, PyString};
+    if v.is_instance_of::<PyString>() {
+        return pss::parse_bytes(&v.extract::<String>()?)
+            .map_err(|e| value_error(format!("max_memory: {e}")));
+    }
+    if !v.is_instance_of::<PyBool>() && (v.is_instance_of::<PyInt>() || v.hasattr("__index__")?) {
+        return v.extract::<u64>().map_err(|_| {
+            value_error(format!(
+                "max_memory must be a number of bytes from 0 to 2^64 - 1, got {v}"
+            ))
+        });
+    }
+    Err(pyo3::exceptions::PyTypeError::new_err(format!(
+        "max_memory must be an int or a string such as '64M' or '1.5G', not {}",
+        v.get_type().name()?
+    )))
+}
+
 /// The point set surface of a volume indexed `[z, y, x]`; see `pss.extract`.
 #[pyfunction]
 #[pyo3(signature = (volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
@@ -354,7 +375,7 @@ fn extract<'py>(
     refine_h: Option<f64>,
     refine_iters: Option<i64>,
     world: bool,
-    max_memory: Option<u64>,
+    max_memory: Option<Bound<'py, PyAny>>,
     progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
@@ -411,7 +432,7 @@ fn extract<'py>(
         pred_iters: iterations("iters", iters, pss::extract::PRED_ITERS)?,
         corr_iters: iterations("corr_iters", corr_iters, pss::extract::CORR_ITERS)?,
         world_units: world,
-        max_memory,
+        max_memory: max_memory.as_ref().map(byte_count).transpose()?,
     };
     let t = Instant::now();
     // `first_slice`: the array is the slices from there on of a volume

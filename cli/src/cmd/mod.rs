@@ -344,26 +344,13 @@ pub struct PssArgs {
     /// --h and --radius are in world units instead of voxels.
     #[arg(long)]
     pub world: bool,
-    /// Memory the extraction may take (bytes; K, M, G suffixes): the volume is
-    /// kept as stored and decoded slab by slab, the weights are swept and the
-    /// kernels run in z slabs that fit [default: the kernels' buffers within
-    /// half the device memory].
-    #[arg(long, value_parser = parse_bytes, value_name = "BYTES")]
+    /// Memory the extraction may take (bytes; K, M, G, T suffixes, powers of
+    /// 1024, with decimals: 512M, 1.5G): the volume is kept as stored and
+    /// decoded slab by slab, the weights are swept and the kernels run in z
+    /// slabs that fit [default: the kernels' buffers within half the device
+    /// memory].
+    #[arg(long, value_parser = pss::parse_bytes, value_name = "BYTES")]
     pub max_memory: Option<u64>,
-}
-
-fn parse_bytes(s: &str) -> Result<u64, String> {
-    let t = s.trim();
-    let (num, mul) = match t.char_indices().last() {
-        Some((i, 'K' | 'k')) => (&t[..i], 1u64 << 10),
-        Some((i, 'M' | 'm')) => (&t[..i], 1 << 20),
-        Some((i, 'G' | 'g')) => (&t[..i], 1 << 30),
-        _ => (t, 1),
-    };
-    num.parse::<u64>()
-        .ok()
-        .and_then(|n| n.checked_mul(mul))
-        .ok_or_else(|| format!("expected bytes like 512M, got {s:?}"))
 }
 
 impl PssArgs {

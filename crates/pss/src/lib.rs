@@ -3,6 +3,7 @@
 //! chosen [`Backend`] (an OpenCL device or the CPU reference twins).
 
 mod backend;
+pub mod bytes;
 pub mod color;
 pub mod extract;
 pub mod meshing;
@@ -10,6 +11,7 @@ pub mod normalise;
 pub mod project;
 pub mod render;
 pub mod truth;
+pub use bytes::parse_bytes;
 pub use extract::{plan_bricks, resolve, Brick};
 pub use normalise::Normalise;
 
