@@ -341,7 +341,7 @@ pub struct PssArgs {
     /// point measurably).
     #[arg(long, default_value_t = pss::extract::REFINE_ITERS, value_parser = iterations)]
     pub refine_iters: u32,
-    /// --h and --radius are in world units instead of voxels.
+    /// --h, --radius and --refine-h are in world units instead of voxels.
     #[arg(long)]
     pub world: bool,
     /// Memory the extraction may take (bytes; K, M, G, T suffixes, powers of
