@@ -328,3 +328,67 @@ fn adaptive_h_projects_a_cloud_whose_density_varies_tenfold() {
         );
     }
 }
+
+/// Two noisy spheres 10,000 radii apart: projected part by part (each on a
+/// grid of its own box), both as close to their spheres as one sphere alone,
+/// every normal pointing out of its own sphere (one grid over both faced
+/// the normals away from the midpoint between them: half of each sphere's
+/// normals pointed in).
+#[test]
+fn clouds_far_apart_project_part_by_part_each_like_one_alone() {
+    let (r, sigma) = (1.0f32, 0.02);
+    let a = noisy_sphere(3000, r, [0.0; 3], sigma, 7);
+    let far = [1.0e4f32, 0.0, 0.0];
+    let b = noisy_sphere(3000, r, far, sigma, 8);
+    let mut both = a.clone();
+    for p in &b.pos {
+        both.push(*p, None, None);
+    }
+    for backend in backends() {
+        let dev = backend.device();
+        let opts = ProjectOptions::default();
+        let pr = project(&both, &opts, &backend, &|_, _, _| {}).unwrap();
+        let parts = pr.stats.parts;
+        let alone = project(&a, &opts, &backend, &|_, _, _| {}).unwrap();
+        assert_eq!(alone.stats.parts, 1, "{dev}");
+        // one h for both, the spheres' own (the same sampling)
+        assert!(
+            (pr.stats.h / alone.stats.h - 1.0).abs() < 0.05,
+            "{dev}: h {} against {}",
+            pr.stats.h,
+            alone.stats.h
+        );
+        let (mut pa, mut pb) = (Vec::new(), Vec::new());
+        let mut inward = 0;
+        for (k, &i) in pr.index.iter().enumerate() {
+            let (p, n) = (pr.points.pos[k], pr.points.nrm[k]);
+            let c = if i < a.len() { [0.0; 3] } else { far };
+            let out: f32 = (0..3).map(|ax| (p[ax] - c[ax]) * n[ax]).sum();
+            inward += (out < 0.0) as usize;
+            if i < a.len() {
+                pa.push(p)
+            } else {
+                pb.push(p)
+            }
+        }
+        assert_eq!(inward, 0, "{dev}: normals pointing into their sphere");
+        assert_eq!(parts, 2, "{dev}: {:?}", pr.stats);
+        assert!(
+            pa.len() > 2900 && pb.len() > 2900,
+            "{dev}: {} and {} kept",
+            pa.len(),
+            pb.len()
+        );
+        let (ea, eb, e1) = (
+            rms(&pa, r, [0.0; 3]),
+            rms(&pb, r, far),
+            rms(&alone.points.pos, r, [0.0; 3]),
+        );
+        eprintln!(
+            "far apart on {dev}: rms {ea:.5} and {eb:.5} (sphere alone {e1:.5}, noise {sigma})"
+        );
+        // the far sphere's float32 coordinates are 1e4 radii out: ulps of 1e-3 r
+        assert!(ea <= 1.05 * e1 + 1e-4 && eb <= 1.05 * e1 + 2e-3, "{dev}");
+        assert!(e1 < 0.5 * sigma, "{dev}: the projection removes noise");
+    }
+}

@@ -165,6 +165,9 @@ pub struct ProjectStats {
     /// `adaptive`: points whose h grew, and the largest h over the global.
     pub adaptive_points: usize,
     pub h_ratio_max: f64,
+    /// Parts projected each on a grid of its own (far apart: no range
+    /// query joins them); 1 for one grid over the whole box.
+    pub parts: usize,
     pub seconds: ProjectSeconds,
     pub backend: String,
     pub device: String,
@@ -476,8 +479,287 @@ fn project_adaptive(
     Ok((out_p, out_n, ratio))
 }
 
-/// Projects every point of `cloud` onto its PSS.
+/// Most parts [`far_apart_parts`] tells apart; beyond, one grid.
+pub const MAX_PARTS: usize = 64;
+
+/// Parts of a cloud that no range query of radius `reach` (world units)
+/// can join, as input indices: the occupied cells of a coarse lattice (1/64
+/// of the box's longest side) joined through their 26 neighbours, then
+/// parts whose boxes, grown by `reach`, overlap merged. One part when there
+/// are more than [`MAX_PARTS`].
+pub fn far_apart_parts(pos: &[[f32; 3]], reach: impl Fn(usize) -> f64) -> Vec<Vec<u32>> {
+    let n = pos.len();
+    let whole = || vec![(0..n as u32).collect::<Vec<u32>>()];
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in pos {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a] as f64);
+            hi[a] = hi[a].max(p[a] as f64);
+        }
+    }
+    let side = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
+    if !(side > 0.0 && side.is_finite()) {
+        return whole();
+    }
+    let cell = side / 64.0;
+    let key = |p: &[f32; 3]| -> [i64; 3] {
+        [0, 1, 2].map(|a| (((p[a] as f64 - lo[a]) / cell) as i64).min(63))
+    };
+    // occupied cells, each with a union-find slot
+    let mut slot: std::collections::HashMap<[i64; 3], usize> = std::collections::HashMap::new();
+    let mut of_point = Vec::with_capacity(n);
+    for p in pos {
+        let k = key(p);
+        let next = slot.len();
+        of_point.push(*slot.entry(k).or_insert(next));
+    }
+    let mut up: Vec<usize> = (0..slot.len()).collect();
+    fn root(up: &mut [usize], mut i: usize) -> usize {
+        while up[i] != i {
+            up[i] = up[up[i]];
+            i = up[i];
+        }
+        i
+    }
+    let mut cells: Vec<([i64; 3], usize)> = slot.iter().map(|(k, &v)| (*k, v)).collect();
+    cells.sort_unstable();
+    for &(k, v) in &cells {
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if let Some(&w) = slot.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
+                        let (a, b) = (root(&mut up, v), root(&mut up, w));
+                        up[a.max(b)] = a.min(b);
+                    }
+                }
+            }
+        }
+    }
+    let mut part_of: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
+    let mut parts: Vec<Vec<u32>> = Vec::new();
+    for (i, &c) in of_point.iter().enumerate() {
+        let r = root(&mut up, c);
+        let next = parts.len();
+        let k = *part_of.entry(r).or_insert(next);
+        if k == parts.len() {
+            parts.push(Vec::new());
+        }
+        parts[k].push(i as u32);
+    }
+    if parts.len() == 1 || parts.len() > MAX_PARTS {
+        return whole();
+    }
+    // merge parts whose boxes, grown by the reach, overlap (until none do)
+    loop {
+        let boxes: Vec<([f64; 3], [f64; 3])> = parts
+            .iter()
+            .map(|m| {
+                let (mut l, mut h) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+                for &i in m {
+                    for a in 0..3 {
+                        l[a] = l[a].min(pos[i as usize][a] as f64);
+                        h[a] = h[a].max(pos[i as usize][a] as f64);
+                    }
+                }
+                let r = reach(m.len());
+                ([0, 1, 2].map(|a| l[a] - r), [0, 1, 2].map(|a| h[a] + r))
+            })
+            .collect();
+        let pair = (0..parts.len()).find_map(|i| {
+            (i + 1..parts.len())
+                .find(|&j| {
+                    (0..3).all(|a| boxes[i].0[a] <= boxes[j].1[a] && boxes[j].0[a] <= boxes[i].1[a])
+                })
+                .map(|j| (i, j))
+        });
+        match pair {
+            Some((i, j)) => {
+                let m = parts.swap_remove(j);
+                parts[i].extend(m);
+                parts[i].sort_unstable();
+            }
+            None => break,
+        }
+    }
+    if parts.len() == 1 {
+        return whole();
+    }
+    parts
+}
+
+/// Projects every point of `cloud` onto its PSS. A cloud whose parts lie
+/// farther apart than any range query reaches ([`far_apart_parts`]) is
+/// projected part by part, each on a grid of its own box and with its own
+/// orientation (normals away from its own centre), with one `h` for all;
+/// one grid over the whole box would be coarse where the parts are dense
+/// (two horses 1000 of their lengths apart: cells 14x coarser, 11x slower).
 pub fn project(
+    cloud: &Cloud,
+    opts: &ProjectOptions,
+    backend: &Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<Projection, ProjectError> {
+    let n = cloud.len();
+    if n >= MIN_POINTS {
+        if let Some(p) = project_far_apart(cloud, opts, backend, progress)? {
+            return Ok(p);
+        }
+    }
+    project_whole(cloud, opts, backend, progress)
+}
+
+/// The parts of [`far_apart_parts`] projected one by one; `None` for a cloud
+/// of one part.
+fn project_far_apart(
+    cloud: &Cloud,
+    opts: &ProjectOptions,
+    backend: &Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<Option<Projection>, ProjectError> {
+    let t = Instant::now();
+    let n = cloud.len();
+    // the parts' spacings, before any h: coarse cells only (the reach is
+    // grown once h is known)
+    let coarse = far_apart_parts(&cloud.pos, |_| 0.0);
+    if coarse.len() < 2 {
+        return Ok(None);
+    }
+    fn pick<T: Copy>(v: &Option<Vec<T>>, m: &[u32]) -> Option<Vec<T>> {
+        v.as_ref()
+            .map(|v| m.iter().map(|&i| v[i as usize]).collect())
+    }
+    let sub = |m: &[u32]| -> Cloud {
+        Cloud {
+            pos: m.iter().map(|&i| cloud.pos[i as usize]).collect(),
+            origin: cloud.origin,
+            nrm: pick(&cloud.nrm, m),
+            color: pick(&cloud.color, m),
+            radius: pick(&cloud.radius, m),
+            dropped_nan: 0,
+        }
+    };
+    // one h for the whole cloud: the point-weighted median of the parts'
+    // spacings (each measured about its own centre, in float32 units of it)
+    let spacing = if opts.h.is_none() {
+        let mut sp: Vec<(f64, usize)> = coarse
+            .iter()
+            .filter_map(|m| {
+                let c = [0, 1, 2].map(|a| {
+                    m.iter()
+                        .map(|&i| cloud.pos[i as usize][a] as f64)
+                        .sum::<f64>()
+                        / m.len() as f64
+                });
+                let local: Vec<[f32; 3]> = m
+                    .iter()
+                    .map(|&i| [0, 1, 2].map(|a| (cloud.pos[i as usize][a] as f64 - c[a]) as f32))
+                    .collect();
+                mean_spacing(&local).map(|s| (s, m.len()))
+            })
+            .collect();
+        sp.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let half = sp.iter().map(|x| x.1).sum::<usize>() / 2;
+        let mut acc = 0;
+        sp.iter()
+            .find(|x| {
+                acc += x.1;
+                acc > half
+            })
+            .map(|x| x.0)
+    } else {
+        None
+    };
+    let h = match (opts.h, spacing) {
+        (Some(h), _) => h,
+        (None, Some(s)) => H_PER_SPACING * s,
+        (None, None) => return Ok(None),
+    };
+    let rho = opts.radius.unwrap_or(2.0 * h);
+    let grow = if opts.adaptive {
+        MAX_H_RATIO as f64
+    } else {
+        1.0
+    };
+    let parts = far_apart_parts(&cloud.pos, |_| 2.0 * rho * grow);
+    let parts: Vec<Vec<u32>> = parts
+        .into_iter()
+        .filter(|m| m.len() >= MIN_POINTS)
+        .collect();
+    if parts.len() < 2 {
+        return Ok(None);
+    }
+    let part_opts = ProjectOptions {
+        h: Some(h),
+        radius: Some(rho),
+        ..opts.clone()
+    };
+    let split_s = t.elapsed().as_secs_f64();
+    // (input index, part, output index in the part's projection)
+    let mut out: Vec<(usize, usize, usize)> = Vec::new();
+    let mut done_parts: Vec<PointSet> = Vec::new();
+    let mut stats = ProjectStats::default();
+    let mut done = 0;
+    for m in &parts {
+        let c = sub(m);
+        let shift = |stage: &str, d: usize, _t: usize| progress(stage, done + d, n);
+        let pr = match project_whole(&c, &part_opts, backend, &shift) {
+            Ok(pr) => pr,
+            Err(ProjectError::AllDropped(_)) => {
+                done += m.len();
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        done += m.len();
+        for (k, &i) in pr.index.iter().enumerate() {
+            out.push((m[i] as usize, done_parts.len(), k));
+        }
+        let s = &pr.stats;
+        stats.grid_cells += s.grid_cells;
+        stats.grid_bytes += s.grid_bytes;
+        stats.grid_cell_size = stats.grid_cell_size.max(s.grid_cell_size);
+        stats.adaptive_points += s.adaptive_points;
+        stats.h_ratio_max = stats.h_ratio_max.max(s.h_ratio_max);
+        stats.seconds.grid += s.seconds.grid;
+        stats.seconds.project += s.seconds.project;
+        stats.backend = s.backend.clone();
+        stats.device = s.device.clone();
+        done_parts.push(pr.points);
+    }
+    if out.is_empty() {
+        return Err(ProjectError::AllDropped(n));
+    }
+    out.sort_unstable_by_key(|o| o.0);
+    let mut points = PointSet::default();
+    let mut index = Vec::with_capacity(out.len());
+    for (i, part, k) in out {
+        let p = &done_parts[part];
+        index.push(i);
+        points.pos.push(p.pos[k]);
+        points.nrm.push(p.nrm[k]);
+        points.radius.push(p.radius[k]);
+        points.quality.push(p.quality[k]);
+        points.color.push(p.color[k]);
+    }
+    stats.input_points = n + cloud.dropped_nan;
+    stats.dropped_nan = cloud.dropped_nan;
+    stats.dropped = n - points.len();
+    stats.output_points = points.len();
+    stats.mean_spacing = spacing.unwrap_or(f64::NAN);
+    stats.h = h;
+    stats.rho = rho;
+    stats.iterations = opts.iterations;
+    stats.parts = parts.len();
+    stats.seconds.grid += split_s;
+    Ok(Some(Projection {
+        points,
+        index,
+        stats,
+    }))
+}
+
+/// [`project`] on one grid over the whole cloud's box.
+fn project_whole(
     cloud: &Cloud,
     opts: &ProjectOptions,
     backend: &Backend,
@@ -568,6 +850,7 @@ pub fn project(
         grid_bytes: grid.bytes(),
         adaptive_points: ratio.iter().filter(|&&r| r > 1.0).count(),
         h_ratio_max: ratio.iter().fold(1.0f32, |m, &r| m.max(r)) as f64,
+        parts: 1,
         seconds: ProjectSeconds {
             grid: grid_s,
             project: project_s,
