@@ -6,9 +6,7 @@
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-blender-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    pss_tests::tmp_file("blender", name)
 }
 
 /// Runs the import script; returns (type, vertex count, rotation, dimensions) per object.

@@ -7,9 +7,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-clouds-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    pss_tests::tmp_file("clouds", name)
 }
 
 fn write(name: &str, bytes: &[u8]) -> PathBuf {

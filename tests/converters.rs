@@ -11,30 +11,11 @@ use pss_io::sink::{self, OutputFormat};
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-conv-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    pss_tests::tmp_file("conv", name)
 }
 
 fn points(n: usize) -> PointSet {
-    let mut p = PointSet::default();
-    for i in 0..n {
-        let a = i as f32 * 0.731;
-        let z = (i as f32 / n as f32) * 2.0 - 1.0;
-        let s = (1.0 - z * z).sqrt();
-        let nrm = [s * a.cos(), s * a.sin(), z];
-        p.pos
-            .push([3.0 * nrm[0] + 1.0, 3.0 * nrm[1], 3.0 * nrm[2] - 2.0]);
-        p.nrm.push(nrm);
-        p.radius.push(0.05 + 1e-4 * i as f32);
-        p.quality.push(i as f32 * 1e-3);
-        p.color.push([
-            (i * 3 % 256) as u8,
-            (i * 11 % 256) as u8,
-            (255 - i % 256) as u8,
-        ]);
-    }
-    p
+    pss_tests::spiral_points(n)
 }
 
 fn write(path: &Path, pts: &PointSet, f: OutputFormat) {

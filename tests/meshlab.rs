@@ -5,9 +5,7 @@ use pss_io::sink::OutputFormat;
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-meshlab-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    pss_tests::tmp_file("meshlab", name)
 }
 
 #[test]

@@ -8,9 +8,7 @@ use pss_io::{nifti, read_volume, InputError, InputErrorKind};
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pss-readers-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    pss_tests::tmp_file("readers", name)
 }
 
 /// A small volume whose values fit every type (0..=120, integers).

@@ -91,6 +91,37 @@ pub fn torus_case(
     (params, pss_core::weights::compute(&vol, surface))
 }
 
+/// `name` in the scratch folder `pss-{prefix}-{pid}` under the temp dir
+/// (made when missing; `prefix` names the test file).
+pub fn tmp_file(prefix: &str, name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("pss-{prefix}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+/// A spiral of `n` points on a sphere of radius 3 about (1, 0, -2), with
+/// outward normals and radii, qualities and colours that vary along it.
+pub fn spiral_points(n: usize) -> PointSet {
+    let mut p = PointSet::default();
+    for i in 0..n {
+        let a = i as f32 * 0.731;
+        let z = (i as f32 / n as f32) * 2.0 - 1.0;
+        let s = (1.0 - z * z).sqrt();
+        let nrm = [s * a.cos(), s * a.sin(), z];
+        p.pos
+            .push([3.0 * nrm[0] + 1.0, 3.0 * nrm[1], 3.0 * nrm[2] - 2.0]);
+        p.nrm.push(nrm);
+        p.radius.push(0.05 + 1e-4 * i as f32);
+        p.quality.push(i as f32 * 1e-3);
+        p.color.push([
+            (i * 3 % 256) as u8,
+            (i * 11 % 256) as u8,
+            (255 - i % 256) as u8,
+        ]);
+    }
+    p
+}
+
 /// What the reader tests share: files written by independent writers
 /// (Python packages in the test venv) read back and compared bit for bit.
 pub mod volumes {
