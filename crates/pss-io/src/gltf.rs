@@ -106,6 +106,32 @@ fn attrs(kind: GltfKind) -> Vec<Attr> {
     v
 }
 
+/// A tightly packed accessor of `count` elements at the start of `view`,
+/// with its bounds when given (`(min, max)` per component).
+pub(crate) fn accessor(
+    view: json::Index<json::buffer::View>,
+    count: usize,
+    ct: json::accessor::ComponentType,
+    ty: json::accessor::Type,
+    normalized: bool,
+    minmax: Option<(Vec<f32>, Vec<f32>)>,
+) -> json::Accessor {
+    json::Accessor {
+        buffer_view: Some(view),
+        byte_offset: Some(USize64(0)),
+        count: USize64::from(count),
+        component_type: Valid(json::accessor::GenericComponentType(ct)),
+        extensions: Default::default(),
+        extras: Default::default(),
+        type_: Valid(ty),
+        min: minmax.as_ref().map(|m| json::Value::from(m.0.clone())),
+        max: minmax.map(|m| json::Value::from(m.1)),
+        name: None,
+        normalized,
+        sparse: None,
+    }
+}
+
 /// An 8-bit sRGB colour as glTF's linear COLOR_0 (IEC 61966-2-1 decoding),
 /// 16-bit normalised RGBA with alpha 1.
 pub fn linear_rgba16(c: [u8; 3]) -> [u16; 4] {
@@ -416,20 +442,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
             target: target.map(Valid),
         });
         offset += len;
-        root.push(json::Accessor {
-            buffer_view: Some(view),
-            byte_offset: Some(USize64(0)),
-            count: USize64::from(count),
-            component_type: Valid(json::accessor::GenericComponentType(ct)),
-            extensions: Default::default(),
-            extras: Default::default(),
-            type_: Valid(ty),
-            min: minmax.as_ref().map(|m| json::Value::from(m.0.clone())),
-            max: minmax.map(|m| json::Value::from(m.1)),
-            name: None,
-            normalized,
-            sparse: None,
-        })
+        root.push(accessor(view, count, ct, ty, normalized, minmax))
     };
     let lo: Vec<f32> = (0..3)
         .map(|a| disc.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min))
@@ -679,20 +692,8 @@ fn document(
             target: Some(Valid(target)),
         });
         offset += len;
-        root.push(json::Accessor {
-            buffer_view: Some(view),
-            byte_offset: Some(USize64(0)),
-            count: USize64::from(count),
-            component_type: Valid(json::accessor::GenericComponentType(ct)),
-            extensions: Default::default(),
-            extras: Default::default(),
-            type_: Valid(ty),
-            min: minmax.then(|| json::Value::from(lo.to_vec())),
-            max: minmax.then(|| json::Value::from(hi.to_vec())),
-            name: None,
-            normalized,
-            sparse: None,
-        })
+        let bounds = minmax.then(|| (lo.to_vec(), hi.to_vec()));
+        root.push(accessor(view, count, ct, ty, normalized, bounds))
     };
     let mut map = BTreeMap::new();
     for (i, a) in attributes.iter().enumerate() {

@@ -227,20 +227,8 @@ impl Doc {
         normalized: bool,
         minmax: Option<(Vec<f32>, Vec<f32>)>,
     ) -> json::Index<json::Accessor> {
-        self.root.push(json::Accessor {
-            buffer_view: Some(view),
-            byte_offset: Some(USize64(0)),
-            count: USize64::from(count),
-            component_type: Valid(json::accessor::GenericComponentType(ct)),
-            extensions: Default::default(),
-            extras: Default::default(),
-            type_: Valid(ty),
-            min: minmax.as_ref().map(|m| json::Value::from(m.0.clone())),
-            max: minmax.map(|m| json::Value::from(m.1)),
-            name: None,
-            normalized,
-            sparse: None,
-        })
+        self.root
+            .push(super::accessor(view, count, ct, ty, normalized, minmax))
     }
 
     /// Writes the file: the fallback buffer sized, the extensions declared.
