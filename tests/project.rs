@@ -392,3 +392,55 @@ fn clouds_far_apart_project_part_by_part_each_like_one_alone() {
         assert!(e1 < 0.5 * sigma, "{dev}: the projection removes noise");
     }
 }
+
+/// A real scan without normals (the horse's vertices): the projected normals
+/// face out of the horse, as its own mesh's do. The hints alone (away from
+/// the centroid) turned 17.8% of them inward, mostly on the legs; the
+/// normals are now oriented so that neighbours agree (0.2% left).
+#[test]
+fn a_scan_without_normals_projects_with_outward_normals() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let (mut cloud, tri) = pss_io::cloud::read_mesh(&p).unwrap();
+    cloud.nrm = None;
+    // the mesh's area-weighted vertex normals, turned outward by the sign of its volume
+    let v = &cloud.pos;
+    let mut vn = vec![[0f64; 3]; v.len()];
+    let mut volume = 0f64;
+    for t in &tri {
+        let [a, b, c] = t.map(|i| v[i as usize].map(|x| x as f64));
+        let (e, f) = (
+            [0, 1, 2].map(|k| b[k] - a[k]),
+            [0, 1, 2].map(|k| c[k] - a[k]),
+        );
+        let n = [
+            e[1] * f[2] - e[2] * f[1],
+            e[2] * f[0] - e[0] * f[2],
+            e[0] * f[1] - e[1] * f[0],
+        ];
+        volume += (0..3).map(|k| a[k] * n[k]).sum::<f64>() / 6.0;
+        for &i in t {
+            for k in 0..3 {
+                vn[i as usize][k] += n[k];
+            }
+        }
+    }
+    let out_sign = volume.signum();
+    for backend in backends() {
+        let dev = backend.device();
+        let pr = project(&cloud, &ProjectOptions::default(), &backend, &|_, _, _| {}).unwrap();
+        let inward = pr
+            .index
+            .iter()
+            .zip(&pr.points.nrm)
+            .filter(|(&i, m)| out_sign * (0..3).map(|k| vn[i][k] * m[k] as f64).sum::<f64>() < 0.0)
+            .count();
+        let share = inward as f64 / pr.index.len() as f64;
+        eprintln!(
+            "horse on {dev}: {:.2}% of the normals inward, {} flipped",
+            100.0 * share,
+            pr.stats.flipped
+        );
+        assert!(share < 0.01, "{dev}: {:.2}% inward", 100.0 * share);
+    }
+}

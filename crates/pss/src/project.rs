@@ -145,6 +145,8 @@ pub struct ProjectSeconds {
     pub read: f64,
     pub grid: f64,
     pub project: f64,
+    /// Orienting the normals of a cloud that has none.
+    pub orient: f64,
     pub write: f64,
 }
 
@@ -168,6 +170,9 @@ pub struct ProjectStats {
     /// Parts projected each on a grid of its own (far apart: no range
     /// query joins them); 1 for one grid over the whole box.
     pub parts: usize,
+    /// Normals turned to agree with their neighbours (clouds without
+    /// normals: [`pss_core::orient::orient_normals`]).
+    pub flipped: usize,
     pub seconds: ProjectSeconds,
     pub backend: String,
     pub device: String,
@@ -722,6 +727,8 @@ fn project_far_apart(
         stats.h_ratio_max = stats.h_ratio_max.max(s.h_ratio_max);
         stats.seconds.grid += s.seconds.grid;
         stats.seconds.project += s.seconds.project;
+        stats.seconds.orient += s.seconds.orient;
+        stats.flipped += s.flipped;
         stats.backend = s.backend.clone();
         stats.device = s.device.clone();
         done_parts.push(pr.points);
@@ -801,7 +808,36 @@ fn project_whole(
         )?;
         (p, n, Vec::new())
     };
-    let project_s = t.elapsed().as_secs_f64();
+    // without input normals the hints face away from the centroid, which
+    // turns the normals of legs, concave parts and flat scans around (17.8%
+    // of the horse's pointed in): orient them so that neighbours agree, from
+    // the topmost point of each connected part (facing +Z), as the mesher does
+    let mut out_n = out_n;
+    let (flipped, orient_s) = if cloud.nrm.is_none() {
+        let t = Instant::now();
+        let kpos: Vec<[f32; 3]> = grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
+        let nb = pss_core::orient::knn(&kpos, 8, 2.0);
+        let mut nrm: Vec<[f32; 3]> = out_n
+            .iter()
+            .map(|m| {
+                if m[3] == 1.0 {
+                    [m[0], m[1], m[2]]
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect();
+        let flipped = pss_core::orient::orient_normals(&kpos, &mut nrm, &nb);
+        for (m, q) in out_n.iter_mut().zip(&nrm) {
+            if m[3] == 1.0 {
+                m[..3].copy_from_slice(q);
+            }
+        }
+        (flipped, t.elapsed().as_secs_f64())
+    } else {
+        (0, 0.0)
+    };
+    let project_s = t.elapsed().as_secs_f64() - orient_s;
     let radius = spacing.unwrap_or(h / 2.0) as f32;
     let radius_of = |i: usize| {
         cloud
@@ -851,9 +887,11 @@ fn project_whole(
         adaptive_points: ratio.iter().filter(|&&r| r > 1.0).count(),
         h_ratio_max: ratio.iter().fold(1.0f32, |m, &r| m.max(r)) as f64,
         parts: 1,
+        flipped,
         seconds: ProjectSeconds {
             grid: grid_s,
             project: project_s,
+            orient: orient_s,
             ..Default::default()
         },
         backend: backend.kind().into(),
