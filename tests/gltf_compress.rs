@@ -581,3 +581,30 @@ fn three_js_loads_compressed_glb_with_its_meshopt_decoder() {
         }
     }
 }
+
+/// Two copies of the spiral 10^5 units apart: 16 bits over that box are
+/// steps of 1.5 units, which would put many of the spiral's points (0.02
+/// apart) on one; the positions stay float instead (within float32 of the
+/// plain file's, not half a step).
+#[test]
+fn compressed_positions_never_merge_points_of_parts_far_apart() {
+    let mut pts = points(1001);
+    let far = pts.clone();
+    for p in &far.pos {
+        pts.pos.push([p[0] + 1.0e5, p[1], p[2]]);
+    }
+    pts.nrm.extend(&far.nrm);
+    pts.radius.extend(&far.radius);
+    pts.quality.extend(&far.quality);
+    pts.color.extend(&far.color);
+    let (plain, packed) = (tmp("apart.glb"), tmp("apart_c.glb"));
+    write(&plain, &pts, GltfKind::Points, false, [0.0; 3]);
+    write(&packed, &pts, GltfKind::Points, true, [0.0; 3]);
+    let f = compare(&plain, &packed);
+    assert!(f.bound > 0.5, "the step is coarse: {f:?}");
+    assert!(
+        f.pos < 0.02,
+        "positions within float32 of the plain ones: {f:?}"
+    );
+    validate(&[packed]);
+}

@@ -8,7 +8,9 @@
 //!   and normals stay normals); `lo` and `step` are a child node's
 //!   translation and scale under the Z-up to Y-up node, so the positions'
 //!   precision does not depend on how far the origin lies. Each coordinate
-//!   is within `step / 2` of the float one ([`position_step`]).
+//!   is within `step / 2` of the float one ([`position_step`]). Where that
+//!   would put two distinct points on one (parts far apart in one file),
+//!   the positions stay float, `(p - lo) / step` under the same node.
 //! - NORMAL: 10-bit octahedral ([`NORMAL_BITS`], meshopt's OCTAHEDRAL
 //!   filter) decoded into normalized shorts: within 0.25 degrees
 //!   ([`NORMAL_DEGREES`]).
@@ -315,6 +317,29 @@ fn quantize_positions(
     )
 }
 
+/// Whether quantizing `pos` as `q` puts two distinct positions on one.
+pub(crate) fn merges(pos: &[[f32; 3]], q: &[[u16; 4]]) -> bool {
+    let distinct: std::collections::HashSet<[u32; 3]> =
+        pos.iter().map(|p| p.map(f32::to_bits)).collect();
+    let quantized: std::collections::HashSet<[u16; 3]> =
+        q.iter().map(|v| [v[0], v[1], v[2]]).collect();
+    quantized.len() < distinct.len()
+}
+
+/// Per-component minimum and maximum of `v` (zeros when empty).
+fn float_bounds(v: &[[f32; 3]]) -> (Vec<f32>, Vec<f32>) {
+    if v.is_empty() {
+        return (vec![0.0; 3], vec![0.0; 3]);
+    }
+    let lo = (0..3)
+        .map(|a| v.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min))
+        .collect();
+    let hi = (0..3)
+        .map(|a| v.iter().map(|p| p[a]).fold(f32::NEG_INFINITY, f32::max))
+        .collect();
+    (lo, hi)
+}
+
 /// Unit normals as octahedral at [`NORMAL_BITS`] in shorts (meshopt's
 /// OCTAHEDRAL filter input; the decoder writes normalized shorts).
 fn octahedral(nrm: &[[f32; 3]]) -> Vec<[i16; 4]> {
@@ -351,16 +376,38 @@ pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
     {
         let pos: Vec<[f32; 3]> = spool.read(0)?;
         let (q, qlo, qhi) = quantize_positions(&pos, lo, step);
-        drop(pos);
-        let a = doc.attribute(
-            &q,
-            ComponentType::U16,
-            Type::Vec3,
-            false,
-            None,
-            Some(json::buffer::Target::ArrayBuffer),
-            Some((qlo, qhi)),
-        )?;
+        // never merge points: when 16 bits over the box would put two
+        // distinct positions on one (parts far apart, two horses 183 units
+        // apart: 88% of the points merged), the positions stay float, in
+        // the same steps (the node dequantizes them alike)
+        let a = if merges(&pos, &q) {
+            let f: Vec<[f32; 3]> = pos
+                .iter()
+                .map(|p| [0, 1, 2].map(|a| ((p[a] as f64 - lo[a] as f64) / step as f64) as f32))
+                .collect();
+            let (flo, fhi) = float_bounds(&f);
+            drop(pos);
+            doc.attribute(
+                &f,
+                ComponentType::F32,
+                Type::Vec3,
+                false,
+                None,
+                Some(json::buffer::Target::ArrayBuffer),
+                Some((flo, fhi)),
+            )?
+        } else {
+            drop(pos);
+            doc.attribute(
+                &q,
+                ComponentType::U16,
+                Type::Vec3,
+                false,
+                None,
+                Some(json::buffer::Target::ArrayBuffer),
+                Some((qlo, qhi)),
+            )?
+        };
         map.insert(Valid(Semantic::Positions), a);
     }
     {
