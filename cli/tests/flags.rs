@@ -255,6 +255,22 @@ fn flags_that_do_not_apply_are_refused() {
             "--device",
             "--marching-cubes",
         ),
+        // extract: --threshold only with --gradient (clap's `requires` lets
+        // it through: the flag has a default)
+        (
+            &[
+                "extract",
+                v,
+                "--iso",
+                "100",
+                "-o",
+                ply,
+                "--threshold",
+                "0.3",
+            ],
+            "--threshold",
+            "is for --gradient",
+        ),
         // extract: the stages up to --stage
         (
             &[

@@ -26,6 +26,8 @@ pub(super) struct Ctx {
     stage: StageArg,
     /// --h, --radius or --refine-h given.
     lengths: bool,
+    /// --gradient given.
+    gradient: bool,
 }
 
 /// Where extract's flags apply: the stages run up to `--stage`.
@@ -42,6 +44,11 @@ pub(super) const APPLIES: Table<Ctx> = Table {
             why: "is for --stage refine (the default with --iso; --gradient and --stage corrector stop before it)",
         },
         Rule {
+            flags: &["--threshold"],
+            applies: |c| c.gradient,
+            why: "is for --gradient (the surfaces of high gradient magnitude)",
+        },
+        Rule {
             flags: &["--world"],
             applies: |c| c.lengths,
             why: "puts --h, --radius and --refine-h in world units, and none is given",
@@ -49,7 +56,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
     ],
     everywhere: &[
         &[
-            "--output", "--iso", "--gradient", "--threshold", "--stage", "--h", "--radius", "--band",
+            "--output", "--iso", "--gradient", "--stage", "--h", "--radius", "--band",
             "--k", "--tau", "--iters", "--max-memory", "--stats", "--preview",
         ],
         applies::BACKEND,
@@ -65,6 +72,7 @@ pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
     let ctx = Ctx {
         stage: p.stage(),
         lengths,
+        gradient: p.gradient,
     };
     APPLIES.check(given, a.input.display(), &ctx)?;
     let mut opts = a.pss.options()?;
