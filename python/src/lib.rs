@@ -949,21 +949,8 @@ fn render_volume<'py>(
     opts.radius = radius;
     opts.k = k;
     opts.tau = tau;
-    // the default camera frames the volume's box, as `pss render vol` does
-    let o = vol.origin;
-    let corners: Vec<[f32; 3]> = (0..8)
-        .map(|c| {
-            [0, 1, 2].map(|ax| {
-                let far = if c >> ax & 1 == 1 {
-                    (vol.dims[ax] - 1) as f64 * vol.spacing[ax]
-                } else {
-                    0.0
-                };
-                (o[ax] + far) as f32
-            })
-        })
-        .collect();
-    let mut view = pss::render::frame_box(&corners, w, ht, fov);
+    // the default camera frames the iso-surface's box, as `pss render vol` does
+    let mut view = pss::render::frame_volume(&vol, iso as f32, w, ht, fov);
     apply_camera(&mut view, eye, target, up, light);
     view.validate().map_err(value_error)?;
     let (shared, notice) = open_backend(backend, device)?;

@@ -346,20 +346,7 @@ fn render_volume(a: RenderArgs) -> Result<()> {
         super::BandArg::Distance => pss::Band::Distance,
         super::BandArg::Value => pss::Band::Value,
     };
-    let o = vol.origin;
-    let corners: Vec<[f32; 3]> = (0..8)
-        .map(|c| {
-            [0, 1, 2].map(|ax| {
-                (o[ax]
-                    + if c >> ax & 1 == 1 {
-                        (vol.dims[ax] - 1) as f64 * vol.spacing[ax]
-                    } else {
-                        0.0
-                    }) as f32
-            })
-        })
-        .collect();
-    let mut view = pss::render::frame_box(&corners, a.size[0], a.size[1], a.fov);
+    let mut view = pss::render::frame_volume(&vol, iso as f32, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view, [0.0; 3])?;
     let pb = progress_bar();
     let progress = report_to(&pb);
