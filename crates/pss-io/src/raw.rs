@@ -72,7 +72,7 @@ fn read_source(
     let dims = opts.dims.or(name_dims).ok_or_else(|| {
         InputError::not_format(
             path,
-            "unknown format: not .nrrd/.nhdr/.nii/.nii.gz, and no dims for a raw volume (give --dims X,Y,Z --dtype T, or a name like vol_256x256x128_uint8.raw)",
+            "unknown format: not .nrrd/.nhdr/.nii/.nii.gz/.mha/.mhd/.vti/.vtk/.tif/.tiff/DICOM, and no dims for a raw volume (give --dims X,Y,Z --dtype T, or a name like vol_256x256x128_uint8.raw)",
         )
     })?;
     let dtype = opts.dtype.or(name_type).ok_or_else(|| {
