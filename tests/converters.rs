@@ -221,29 +221,11 @@ fn splat_discs_lie_in_the_tangent_plane_wound_along_the_normal() {
     }
 }
 
-/// Runs the Khronos glTF-Validator (tools/gltf-validator) on the files.
+/// The Khronos glTF-Validator finds no error in the files.
 fn validate(files: &[PathBuf]) {
-    let tool = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/gltf-validator");
-    assert!(
-        tool.join("node_modules/gltf-validator").exists(),
-        "the glTF-Validator is not installed: run scripts/ensure-deps (scripts/test does)"
-    );
-    let out = std::process::Command::new("node")
-        .arg(tool.join("validate.mjs"))
-        .args(files)
-        .output()
-        .expect("node must be installed (scripts/ensure-deps installs it)");
-    let text = String::from_utf8_lossy(&out.stdout);
-    for line in text.lines() {
-        let r: serde_json::Value = serde_json::from_str(line).unwrap();
-        assert_eq!(r["errors"], 0, "{line}");
+    for r in pss_tests::gltf_validator(files) {
+        assert_eq!(r["errors"], 0, "{r}");
     }
-    assert_eq!(text.lines().count(), files.len(), "{text}");
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 #[test]

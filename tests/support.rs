@@ -99,6 +99,32 @@ pub fn tmp_file(prefix: &str, name: &str) -> std::path::PathBuf {
     d.join(name)
 }
 
+/// Runs the Khronos glTF-Validator (`tools/gltf-validator/validate.mjs`)
+/// on the files: one JSON report per file (its `errors`, `warnings`, ...),
+/// after checking that it ran and reported on every file.
+pub fn gltf_validator(files: &[std::path::PathBuf]) -> Vec<serde_json::Value> {
+    let tool = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/gltf-validator");
+    assert!(
+        tool.join("node_modules/gltf-validator").exists(),
+        "the glTF-Validator is not installed: run scripts/ensure-deps (scripts/test does)"
+    );
+    let out = std::process::Command::new("node")
+        .arg(tool.join("validate.mjs"))
+        .args(files)
+        .output()
+        .expect("node must be installed (scripts/ensure-deps installs it)");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.lines().count(), files.len(), "{text}");
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text.lines()
+        .map(|line| serde_json::from_str(line).unwrap())
+        .collect()
+}
+
 /// A spiral of `n` points on a sphere of radius 3 about (1, 0, -2), with
 /// outward normals and radii, qualities and colours that vary along it.
 pub fn spiral_points(n: usize) -> PointSet {
