@@ -106,6 +106,17 @@ fn attrs(kind: GltfKind) -> Vec<Attr> {
     v
 }
 
+/// Makes `node` the document's one scene.
+pub(crate) fn set_scene(root: &mut json::Root, node: json::Index<json::Node>) {
+    let scene = root.push(json::Scene {
+        extensions: Default::default(),
+        extras: Default::default(),
+        name: None,
+        nodes: vec![node],
+    });
+    root.scene = Some(scene);
+}
+
 /// A tightly packed accessor of `count` elements at the start of `view`,
 /// with its bounds when given (`(min, max)` per component).
 pub(crate) fn accessor(
@@ -556,13 +567,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
         extensions: Some(json::extensions::scene::Node { others }),
         ..Default::default()
     });
-    let scene = root.push(json::Scene {
-        extensions: Default::default(),
-        extras: Default::default(),
-        name: None,
-        nodes: vec![node],
-    });
-    root.scene = Some(scene);
+    set_scene(&mut root, node);
     let copy_all = |w: &mut std::io::BufWriter<std::fs::File>,
                     p: &mut crate::sink::Parts|
      -> std::io::Result<()> {
@@ -729,13 +734,7 @@ fn document(
         translation,
         ..Default::default()
     });
-    let scene = root.push(json::Scene {
-        extensions: Default::default(),
-        extras: Default::default(),
-        name: None,
-        nodes: vec![node],
-    });
-    root.scene = Some(scene);
+    set_scene(&mut root, node);
     root
 }
 

@@ -477,13 +477,7 @@ pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
         translation: translation(shift),
         ..Default::default()
     });
-    let scene = doc.root.push(json::Scene {
-        extensions: Default::default(),
-        extras: Default::default(),
-        name: None,
-        nodes: vec![node],
-    });
-    doc.root.scene = Some(scene);
+    super::set_scene(&mut doc.root, node);
     doc.finish(spool, glb, true)
 }
 
@@ -568,13 +562,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
         extensions: Some(json::extensions::scene::Node { others }),
         ..Default::default()
     });
-    let scene = doc.root.push(json::Scene {
-        extensions: Default::default(),
-        extras: Default::default(),
-        name: None,
-        nodes: vec![node],
-    });
-    doc.root.scene = Some(scene);
+    super::set_scene(&mut doc.root, node);
     doc.finish(spool, glb, false)
 }
 
