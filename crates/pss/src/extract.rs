@@ -652,6 +652,20 @@ pub fn check_f32_precision(far: f64, h: f64) -> Result<(), String> {
     Ok(())
 }
 
+/// The value band's default weight width `k` (and `tau`): 15% of the
+/// signal's range ([`VolumeSource::signal_range`], which noise does not
+/// widen), or of `range()` (min, max) where the signal has none.
+pub fn value_band_k(vol: &dyn VolumeSource, range: impl FnOnce() -> (f32, f32)) -> f64 {
+    let signal = vol
+        .signal_range()
+        .map(|(lo, hi)| (hi - lo) as f64)
+        .filter(|&s| s > 0.0);
+    0.15 * signal.unwrap_or_else(|| {
+        let (min, max) = range();
+        (max - min) as f64
+    })
+}
+
 /// The parameters after defaults. `Params` are in voxel units (world /
 /// [`Volume::voxel_unit`], spacings near 1), as the kernels and
 /// [`weights::compute`] see them; the four lengths returned (h, rho, k,
@@ -673,7 +687,6 @@ pub fn resolve(
         )));
     }
     let (min, max) = vol.value_range().ok_or(ExtractError::NoData)?;
-    let range = (max - min) as f64;
     // the kernels work in voxel units (Decision: scale invariance)
     let vox = vol.voxel_unit();
     let ks = vol.kernel_spacing();
@@ -763,12 +776,7 @@ pub fn resolve(
             if !(v > min as f64 && v < max as f64) {
                 return Err(ExtractError::IsoOutsideRange { value: v, min, max });
             }
-            // 15% of the signal's range, which noise does not widen
-            let k = opts.k.unwrap_or_else(|| {
-                let (lo, hi) = vol.signal_range().unwrap_or((min, max));
-                let signal = (hi - lo) as f64;
-                0.15 * if signal > 0.0 { signal } else { range }
-            });
+            let k = opts.k.unwrap_or_else(|| value_band_k(vol, || (min, max)));
             let tau = opts.tau.unwrap_or(k);
             if !(k > 0.0) || !(tau > 0.0) {
                 return Err(ExtractError::BadOption {

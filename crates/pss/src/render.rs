@@ -680,19 +680,14 @@ pub fn raycast_volume(
     // iso-value, and 25% of the brain's pixels saw through it); the march's
     // sample test stays in value units, the value band's tau (a trigger: a
     // sign change between two samples triggers too)
-    let (params, surface, [h, rho, _k, _]) = crate::extract::resolve(vol, opts)?;
-    let (_, _, [_, _, _, tau]) = crate::extract::resolve(
-        vol,
-        &crate::ExtractOptions {
-            band: crate::Band::Value,
-            tau: if opts.band == crate::Band::Value {
-                opts.tau
-            } else {
-                None
-            },
-            ..opts.clone()
-        },
-    )?;
+    let (params, surface, [h, rho, _k, band_tau]) = crate::extract::resolve(vol, opts)?;
+    let tau = match opts.band {
+        crate::Band::Value => band_tau,
+        // the value band's default (a --k or --tau given is in voxels here)
+        crate::Band::Distance => {
+            crate::extract::value_band_k(vol, || vol.value_range().unwrap_or((0.0, 0.0)))
+        }
+    };
     let iso = match surface {
         pss_core::weights::Surface::Iso { value, .. }
         | pss_core::weights::Surface::IsoDistance { value, .. } => value,
