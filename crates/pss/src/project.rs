@@ -488,11 +488,15 @@ fn project_adaptive(
 pub const MAX_PARTS: usize = 64;
 
 /// Parts of a cloud that no range query of radius `reach` (world units)
-/// can join, as input indices: the occupied cells of a coarse lattice (1/64
-/// of the box's longest side) joined through their 26 neighbours, then
-/// parts whose boxes, grown by `reach`, overlap merged. One part when there
-/// are more than [`MAX_PARTS`].
-pub fn far_apart_parts(pos: &[[f32; 3]], reach: impl Fn(usize) -> f64) -> Vec<Vec<u32>> {
+/// can join, as input indices: [`lattice_parts`] merged by [`merge_within`].
+pub fn far_apart_parts(pos: &[[f32; 3]], reach: f64) -> Vec<Vec<u32>> {
+    merge_within(pos, lattice_parts(pos), reach)
+}
+
+/// The occupied cells of a coarse lattice (1/64 of the box's longest side)
+/// joined through their 26 neighbours, as input indices; one part when
+/// there are more than [`MAX_PARTS`].
+pub fn lattice_parts(pos: &[[f32; 3]]) -> Vec<Vec<u32>> {
     let n = pos.len();
     let whole = || vec![(0..n as u32).collect::<Vec<u32>>()];
     let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
@@ -554,40 +558,38 @@ pub fn far_apart_parts(pos: &[[f32; 3]], reach: impl Fn(usize) -> f64) -> Vec<Ve
     if parts.len() == 1 || parts.len() > MAX_PARTS {
         return whole();
     }
-    // merge parts whose boxes, grown by the reach, overlap (until none do)
-    loop {
-        let boxes: Vec<([f64; 3], [f64; 3])> = parts
-            .iter()
-            .map(|m| {
-                let (mut l, mut h) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-                for &i in m {
-                    for a in 0..3 {
-                        l[a] = l[a].min(pos[i as usize][a] as f64);
-                        h[a] = h[a].max(pos[i as usize][a] as f64);
-                    }
-                }
-                let r = reach(m.len());
-                ([0, 1, 2].map(|a| l[a] - r), [0, 1, 2].map(|a| h[a] + r))
-            })
-            .collect();
-        let pair = (0..parts.len()).find_map(|i| {
-            (i + 1..parts.len())
-                .find(|&j| {
-                    (0..3).all(|a| boxes[i].0[a] <= boxes[j].1[a] && boxes[j].0[a] <= boxes[i].1[a])
-                })
-                .map(|j| (i, j))
-        });
-        match pair {
-            Some((i, j)) => {
-                let m = parts.swap_remove(j);
-                parts[i].extend(m);
-                parts[i].sort_unstable();
+    parts
+}
+
+/// `parts` with those whose boxes, grown by `reach`, overlap merged (until
+/// none do); the indices of each sorted.
+pub fn merge_within(pos: &[[f32; 3]], mut parts: Vec<Vec<u32>>, reach: f64) -> Vec<Vec<u32>> {
+    let bounds = |m: &[u32]| {
+        let (mut l, mut h) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for &i in m {
+            for a in 0..3 {
+                l[a] = l[a].min(pos[i as usize][a] as f64);
+                h[a] = h[a].max(pos[i as usize][a] as f64);
             }
-            None => break,
         }
-    }
-    if parts.len() == 1 {
-        return whole();
+        (l, h)
+    };
+    let mut boxes: Vec<([f64; 3], [f64; 3])> = parts.iter().map(|m| bounds(m)).collect();
+    let near = |b: &([f64; 3], [f64; 3]), c: &([f64; 3], [f64; 3])| {
+        (0..3).all(|a| b.0[a] - reach <= c.1[a] + reach && c.0[a] - reach <= b.1[a] + reach)
+    };
+    while let Some((i, j)) = (0..parts.len()).find_map(|i| {
+        (i + 1..parts.len())
+            .find(|&j| near(&boxes[i], &boxes[j]))
+            .map(|j| (i, j))
+    }) {
+        let (m, b) = (parts.swap_remove(j), boxes.swap_remove(j));
+        parts[i].extend(m);
+        parts[i].sort_unstable();
+        boxes[i] = (
+            [0, 1, 2].map(|a| boxes[i].0[a].min(b.0[a])),
+            [0, 1, 2].map(|a| boxes[i].1[a].max(b.1[a])),
+        );
     }
     parts
 }
@@ -625,7 +627,7 @@ fn project_far_apart(
     let n = cloud.len();
     // the parts' spacings, before any h: coarse cells only (the reach is
     // grown once h is known)
-    let coarse = far_apart_parts(&cloud.pos, |_| 0.0);
+    let coarse = merge_within(&cloud.pos, lattice_parts(&cloud.pos), 0.0);
     if coarse.len() < 2 {
         return Ok(None);
     }
@@ -685,7 +687,7 @@ fn project_far_apart(
     } else {
         1.0
     };
-    let parts = far_apart_parts(&cloud.pos, |_| 2.0 * rho * grow);
+    let parts = merge_within(&cloud.pos, coarse, 2.0 * rho * grow);
     let parts: Vec<Vec<u32>> = parts
         .into_iter()
         .filter(|m| m.len() >= MIN_POINTS)
