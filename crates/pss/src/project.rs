@@ -58,17 +58,22 @@ pub const MAX_H_RATIO: f32 = 8.0;
 /// local spacing; infinite without neighbours).
 pub fn local_spacing(pos: &[[f32; 3]]) -> (Vec<Vec<u32>>, Vec<f32>) {
     let nb = pss_core::orient::knn(pos, 8, 2.0);
-    let d8 = pos
-        .iter()
-        .zip(&nb)
+    let d8 = last_neighbour_distance(pos, &nb);
+    (nb, d8)
+}
+
+/// The distance from every point to its last neighbour in `nb` (infinite
+/// without neighbours).
+fn last_neighbour_distance(pos: &[[f32; 3]], nb: &[Vec<u32>]) -> Vec<f32> {
+    pos.iter()
+        .zip(nb)
         .map(|(p, n)| {
             n.last().map_or(f32::INFINITY, |&j| {
                 let q = pos[j as usize];
                 (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>().sqrt()
             })
         })
-        .collect();
-    (nb, d8)
+        .collect()
 }
 
 /// Adaptive smoothing length (issue 15): each sample's `h` over the global
@@ -409,18 +414,14 @@ fn project_adaptive(
     grid: &Grid,
     params: &CloudParams,
     backend: &Backend,
-    pos: &[[f32; 4]],
     hint: &[[f32; 4]],
+    (kpos, nb): (&[[f32; 3]], &[Vec<u32>]),
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<f32>), ProjectError> {
-    let kpos: Vec<[f32; 3]> = pos.iter().map(|p| [p[0], p[1], p[2]]).collect();
-    let ratio = {
-        let (nb, d8) = local_spacing(&kpos);
-        spacing_ratios(&d8, &nb)
-    };
+    let ratio = spacing_ratios(&last_neighbour_distance(kpos, nb), nb);
     let level = |r: f32| if r > 1.0 { r.log2().ceil() as u32 } else { 0 };
     let top = ratio.iter().map(|&r| level(r)).max().unwrap_or(0);
-    let n = pos.len();
+    let n = kpos.len();
     let (mut out_p, mut out_n) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
     let mut done = 0;
     for l in 0..=top {
@@ -433,7 +434,7 @@ fn project_adaptive(
         let with = |v: &[f32; 4], w: f32| [v[0], v[1], v[2], if l == 0 { 0.0 } else { w }];
         let qpos: Vec<[f32; 4]> = members
             .iter()
-            .map(|&i| with(&pos[i], h * ratio[i]))
+            .map(|&i| with(&[kpos[i][0], kpos[i][1], kpos[i][2], 0.0], h * ratio[i]))
             .collect();
         let qhint: Vec<[f32; 4]> = members
             .iter()
@@ -453,7 +454,7 @@ fn project_adaptive(
             )?
         } else {
             let s = (1u32 << l) as f32;
-            let g = Grid::build(&kpos, h * s, rho * s);
+            let g = Grid::build(kpos, h * s, rho * s);
             let mut lp = *params;
             lp.origin = [g.origin[0], g.origin[1], g.origin[2], g.cell];
             lp.dims = [
@@ -795,8 +796,26 @@ fn project_whole(
     let hint = orientation_hints(cloud, order.iter().copied());
 
     let t = Instant::now();
+    // the 8 nearest neighbours, for --adaptive-h's spacings and for the
+    // orientation of a cloud without normals (below): found once
+    let orient = cloud.nrm.is_none();
+    let kpos: Vec<[f32; 3]> = grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let nb = if opts.adaptive || orient {
+        pss_core::orient::knn(&kpos, 8, 2.0)
+    } else {
+        Vec::new()
+    };
+    let knn_s = t.elapsed().as_secs_f64();
     let (out_p, out_n, ratio) = if opts.adaptive {
-        project_adaptive(&lanes, &grid, &params, backend, &pos, &hint, progress)?
+        project_adaptive(
+            &lanes,
+            &grid,
+            &params,
+            backend,
+            &hint,
+            (&kpos, &nb),
+            progress,
+        )?
     } else {
         let (p, n) = project_chunks(
             &lanes,
@@ -815,10 +834,8 @@ fn project_whole(
     // of the horse's pointed in): orient them so that neighbours agree, from
     // the topmost point of each connected part (facing +Z), as the mesher does
     let mut out_n = out_n;
-    let (flipped, orient_s) = if cloud.nrm.is_none() {
+    let (flipped, orient_s) = if orient {
         let t = Instant::now();
-        let kpos: Vec<[f32; 3]> = grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
-        let nb = pss_core::orient::knn(&kpos, 8, 2.0);
         let mut nrm: Vec<[f32; 3]> = out_n
             .iter()
             .map(|m| {
@@ -835,7 +852,9 @@ fn project_whole(
                 m[..3].copy_from_slice(q);
             }
         }
-        (flipped, t.elapsed().as_secs_f64())
+        // the neighbours' time counts here unless --adaptive-h needed them too
+        let knn = if opts.adaptive { 0.0 } else { knn_s };
+        (flipped, t.elapsed().as_secs_f64() + knn)
     } else {
         (0, 0.0)
     };
