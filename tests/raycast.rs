@@ -145,7 +145,7 @@ fn a_skull_stripped_brain_is_ray_cast_like_its_marching_cubes_mesh() {
                 &view,
                 (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
             );
-            let st = pss::truth::compare(&name, &frame, &view, &cast, &bvh, spacing);
+            let st = pss::truth::compare(&name, &frame, &view, &cast, &bvh, spacing, None);
             let at = format!("MNI iso 90 {name} on {dev}: {st:?}");
             assert!(st.interior > 5000, "{at}: the brain fills the view");
             assert!(st.coverage >= 0.995, "{at}: coverage");

@@ -47,7 +47,7 @@ fn real_scans_render_like_their_meshes_from_fourteen_cameras() {
                     &view,
                     (SAMPLED_SPACINGS * spacing) as f32,
                 );
-                let st = compare(&view_name, &frame, &view, &cast, &bvh, spacing);
+                let st = compare(&view_name, &frame, &view, &cast, &bvh, spacing, None);
                 let at = format!("{name} {view_name} on {dev}: {st:?}");
                 assert!(st.interior > 2500, "{at}: the object fills the view");
                 assert!(
@@ -140,6 +140,31 @@ fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptiv
         let mut global =
             (k == 0).then(|| prepare(&cloud, &RenderOptions::default(), backend).unwrap());
         let spacing = prep.norm.scale;
+        let local = pss::truth::LocalSpacing::new(&cloud.pos, spacing);
+        if k == 0 {
+            // the samples' own spacing: the mean's in the dense half (the
+            // legs), about sqrt(10) of it in the sparse one
+            let z = |f: fn(f32, f32) -> f32, x| full.pos.iter().fold(x, |m, p| f(m, p[2]));
+            let (lo, hi) = (
+                [0.0, 0.0, z(f32::min, f32::INFINITY)],
+                [0.0, 0.0, z(f32::max, f32::NEG_INFINITY)],
+            );
+            let band = |a: f32, b: f32| {
+                let (a, b) = (lo[2] + a * (hi[2] - lo[2]), lo[2] + b * (hi[2] - lo[2]));
+                let mut v: Vec<f64> = (full.pos.iter())
+                    .filter(|p| (a..b).contains(&p[2]))
+                    .map(|p| local.at(*p) / spacing)
+                    .collect();
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            let (legs, back) = (band(0.2, 0.4), band(0.7, 0.9));
+            assert!(legs < 1.3, "{dev}: local spacing in the dense half {legs}");
+            assert!(
+                (2.2..4.5).contains(&back),
+                "{dev}: local spacing in the sparse half {back}"
+            );
+        }
         let (mut worst_global, mut worst_behind) = (0f64, 0f64);
         for (view_name, view) in &views {
             let cast = cast_mesh(
@@ -150,18 +175,26 @@ fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptiv
                 (SAMPLED_SPACINGS * spacing) as f32,
             );
             let frame = prep.render(view, &|_, _, _| {}).unwrap();
-            let st = compare(view_name, &frame, view, &cast, &bvh, spacing);
+            let st = compare(view_name, &frame, view, &cast, &bvh, spacing, Some(&local));
             let at = format!("{view_name} on {dev}: {st:?}");
             assert!(st.coverage >= 0.995, "{at}: coverage");
             assert!(st.behind <= 0.01, "{at}: see-through");
-            assert!(st.false_hits <= 0.10, "{at}: false hits");
+            // false hits in the dense half's spacing (measured 0.5-2.7%, on
+            // the ears, the muzzle and the line where the density steps),
+            // and in the samples' own (0.2-1.2%: what stays is see-through
+            // at the density step and the ears' silhouettes)
+            assert!(st.false_hits <= 0.04, "{at}: false hits");
+            assert!(
+                st.false_hits_local <= 0.015,
+                "{at}: false hits, local spacing"
+            );
             assert!(st.depth_median <= 0.5, "{at}: median depth error");
             assert!(st.depth_p95 <= 2.0, "{at}: p95 depth error");
             assert!(st.near_black <= 0.15, "{at}: dark pixels");
             worst_behind = worst_behind.max(st.behind);
             if let Some(g) = global.as_mut() {
                 let frame = g.render(view, &|_, _, _| {}).unwrap();
-                let gs = compare(view_name, &frame, view, &cast, &bvh, spacing);
+                let gs = compare(view_name, &frame, view, &cast, &bvh, spacing, None);
                 worst_global = worst_global.max(gs.behind + gs.missed);
             }
         }

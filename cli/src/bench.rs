@@ -554,6 +554,9 @@ fn bench_truth(b: TruthBench) -> Result<()> {
             "{name}: {} points, spacing {spacing:.4}, h {:.4}, {} with a larger h (up to {:.2}x), {} grids, prepared in {:.2} s",
             t.points, t.h, t.adaptive_points, t.h_ratio_max, t.grid_levels, t.prepare_seconds
         );
+        // the false hits in the samples' own spacing too (a cloud whose
+        // density varies: --thin-half)
+        let local = pss::truth::LocalSpacing::new(&sampled.pos, spacing);
         let mut views = Vec::new();
         if b.views != "corners" {
             views.extend(pss::truth::views_around(&cloud.pos, b.size, b.size, 30.0));
@@ -579,6 +582,7 @@ fn bench_truth(b: TruthBench) -> Result<()> {
                     tri: &tri,
                     bvh: &bvh,
                     spacing,
+                    local: Some(&local),
                 },
                 k,
                 &view_name,
@@ -602,8 +606,8 @@ fn bench_truth(b: TruthBench) -> Result<()> {
 type RenderView<'a> = dyn FnMut(&pss::render::View) -> Result<pss::render::Frame> + 'a;
 
 fn truth_header() {
-    crate::say!("| mesh | view | interior px | unsampled | coverage | false hits | behind | off | outside | ahead | depth median (spacings) | depth p95 (spacings) | near-black | mesh near-black |");
-    crate::say!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    crate::say!("| mesh | view | interior px | unsampled | coverage | false hits | behind | off | outside | false hits, local spacing | ahead | depth median (spacings) | depth p95 (spacings) | near-black | mesh near-black |");
+    crate::say!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
 }
 
 /// The truth one view is compared with: a mesh (world coordinates), its BVH
@@ -614,6 +618,8 @@ struct TruthScene<'a> {
     tri: &'a [[u32; 3]],
     bvh: &'a pss_core::bvh::TriBvh,
     spacing: f64,
+    /// The samples' own spacing (clouds), for the `*_local` false hits.
+    local: Option<&'a pss::truth::LocalSpacing>,
 }
 
 /// Compares one rendered view with the ray cast of the truth mesh: prints
@@ -636,7 +642,7 @@ fn truth_view(
         view,
         (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
     );
-    let st = pss::truth::compare(view_name, frame, view, &cast, t.bvh, spacing);
+    let st = pss::truth::compare(view_name, frame, view, &cast, t.bvh, spacing, t.local);
     if let Some(render) = shadowed {
         let sv = pss::render::View {
             shadows: true,
@@ -661,7 +667,7 @@ fn truth_view(
         }
     };
     crate::say!(
-            "| {name} | {view_name} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {} |",
+            "| {name} | {view_name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {} |",
             st.interior,
             st.unsampled,
             pct(st.coverage),
@@ -669,6 +675,7 @@ fn truth_view(
             pct(st.behind),
             pct(st.off),
             pct(st.outside),
+            pct(st.false_hits_local),
             pct(st.ahead),
             st.depth_median,
             st.depth_p95,
@@ -748,6 +755,7 @@ fn bench_truth_volume(b: &TruthBench, path: &std::path::Path) -> Result<()> {
         tri: &mesh.tri,
         bvh: &bvh,
         spacing,
+        local: None,
     };
     let mut rows = Vec::new();
     for (k, (view_name, view)) in views.into_iter().enumerate() {

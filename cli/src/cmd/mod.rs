@@ -334,7 +334,7 @@ pub struct PssArgs {
     pub corr_iters: u32,
     /// --stage refine: Gaussian width of the quadratic fit to the values, in
     /// voxels (world units with --world); the fit takes the voxels within 2h
-    /// [default: from the volume's noise, 1.25 voxels on clean data up to 3].
+    /// [default: from the volume's noise, 1.25 voxels on clean isotropic data, up to 4 on noisy].
     #[arg(long)]
     pub refine_h: Option<f64>,
     /// --stage refine: fit-and-step iterations (1 to 64; a third moves no

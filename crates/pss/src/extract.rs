@@ -362,7 +362,7 @@ struct Refine {
 }
 
 /// The refinement's width from the volume's noise and spacing
-/// (docs/ALGORITHM.md section 4b): `h = clamp(b + 2.5 nu, b, max(3, b))`
+/// (docs/ALGORITHM.md section 4b): `h = b + min(4 nu, 2.75) (1.25 / b)^2`
 /// voxels, `b = max(1.25, s)` with `s` the coarsest spacing in voxel units
 /// (so the fit's ball of radius 2h spans three slices or more along every
 /// axis wherever it sits; on anisotropic volumes a narrower ball leaves the
@@ -372,6 +372,8 @@ struct Refine {
 /// mesh's vertices), a voxel's position noise in voxels. The noise is the
 /// median absolute response of the `[1, -2, 1]^3` filter there (which a
 /// field smooth at the voxel scale does not excite) over 0.6745 sqrt(216).
+/// The noise's share shrinks with `b^2`: a wider floor's ball already
+/// averages `(b / 1.25)^2` times as many voxels per unit of surface.
 /// Returns (h, nu); at most 200,000 points are looked at.
 pub fn refine_width(vol: &Volume, near: &[[f32; 4]], params: &Params) -> (f64, f64) {
     use rayon::prelude::*;
@@ -420,6 +422,10 @@ fn noise_sample(vol: &Volume, at: usize, nz: usize, q: &[f32; 4], params: &Param
     }
 }
 
+/// The most [`refine_width`] adds to its floor for noise (voxels, at the
+/// isotropic floor 1.25: h up to 4).
+const NOISE_SHARE_MAX: f64 = 2.75;
+
 /// [`refine_width`] from the samples of [`noise_sample`], every `stride`-th,
 /// for a volume of kernel spacing `sp`.
 fn width_from_noise(samples: &[[f32; 2]], stride: usize, sp: [f32; 3]) -> (f64, f64) {
@@ -441,7 +447,8 @@ fn width_from_noise(samples: &[[f32; 2]], stride: usize, sp: [f32; 3]) -> (f64, 
     let noise = median(kept.iter().map(|s| s[0]).collect()) / 0.6745 / 216f64.sqrt();
     let slope = median(kept.iter().map(|s| s[1]).collect());
     let nu = noise / slope;
-    ((base + 2.5 * nu).clamp(base, base.max(3.0)), nu)
+    let share = (4.0 * nu).clamp(0.0, NOISE_SHARE_MAX) * (1.25 / base).powi(2);
+    (base + share, nu)
 }
 
 /// A watertight mesh of the iso-surface: marching cubes' topology (closed,

@@ -120,6 +120,18 @@ pub struct TruthStats {
     pub off: f64,
     /// behind + off + outside.
     pub false_hits: f64,
+    /// The same three measured in the cloud's *local* spacing at each pixel
+    /// ([`LocalSpacing`], never below the mean): behind by more than
+    /// [`FAR_SPACINGS`] of them, off by more than [`OFF_SPACINGS`] of them,
+    /// outside (no mesh within 2 px) and farther than [`OFF_SPACINGS`] of
+    /// them from the mesh. On a cloud whose density varies, an error of a
+    /// dense spacing where the samples lie 3x farther apart is below what the
+    /// samples resolve; on a uniform cloud local and mean spacing agree.
+    /// NaN without a [`LocalSpacing`].
+    pub behind_local: f64,
+    pub off_local: f64,
+    pub outside_local: f64,
+    pub false_hits_local: f64,
     /// |depth error| over the interior pixels both hit, in mean spacings.
     pub depth_median: f64,
     pub depth_p95: f64,
@@ -200,8 +212,98 @@ fn any_within(w: usize, h: usize, i: usize, j: usize, r: usize, f: impl Fn(usize
     (y0..=y1).any(|y| (x0..=x1).any(|x| f(y * w + x)))
 }
 
+/// Each sample's own spacing, for clouds whose density varies: the
+/// estimator of [`pss_core::grid::mean_spacing`] at the sample (`r_8
+/// sqrt(pi / 8)`, `r_8` the distance to its 8th nearest neighbour), averaged
+/// with its 8 neighbours', never below the cloud's mean spacing; looked up
+/// at any point as the spacing of the nearest sample.
+pub struct LocalSpacing {
+    cell: f32,
+    map: std::collections::HashMap<[i32; 3], Vec<u32>>,
+    pos: Vec<[f32; 3]>,
+    spacing: Vec<f32>,
+}
+
+impl LocalSpacing {
+    /// The samples `pos` (world units) of mean spacing `mean`.
+    pub fn new(pos: &[[f32; 3]], mean: f64) -> LocalSpacing {
+        const K: usize = 8;
+        let cell = (2.0 * mean) as f32;
+        let nb = pss_core::orient::knn(pos, K, cell);
+        let dist = |i: usize, j: u32| {
+            let (p, q) = (pos[i], pos[j as usize]);
+            (0..3).map(|a| (p[a] - q[a]).powi(2)).sum::<f32>().sqrt()
+        };
+        let own: Vec<f32> = (0..pos.len())
+            .map(|i| match nb[i].last() {
+                Some(&j) if nb[i].len() == K => {
+                    dist(i, j) * (std::f32::consts::PI / K as f32).sqrt()
+                }
+                _ => mean as f32,
+            })
+            .collect();
+        let spacing = (0..pos.len())
+            .map(|i| {
+                let sum: f32 = own[i] + nb[i].iter().map(|&j| own[j as usize]).sum::<f32>();
+                (sum / (1 + nb[i].len()) as f32).max(mean as f32)
+            })
+            .collect();
+        let mut map: std::collections::HashMap<[i32; 3], Vec<u32>> = Default::default();
+        for (i, p) in pos.iter().enumerate() {
+            map.entry(p.map(|x| (x / cell).floor() as i32))
+                .or_default()
+                .push(i as u32);
+        }
+        LocalSpacing {
+            cell,
+            map,
+            pos: pos.to_vec(),
+            spacing,
+        }
+    }
+
+    /// The spacing of the sample nearest `p` (searched ring by ring out to
+    /// 64 cells; the mean spacing's floor beyond).
+    pub fn at(&self, p: [f32; 3]) -> f64 {
+        let c = p.map(|x| (x / self.cell).floor() as i32);
+        let mut best = (f32::INFINITY, None);
+        for ring in 0..64i32 {
+            for dz in -ring..=ring {
+                for dy in -ring..=ring {
+                    for dx in -ring..=ring {
+                        if dx.abs().max(dy.abs()).max(dz.abs()) != ring {
+                            continue;
+                        }
+                        for &j in self
+                            .map
+                            .get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                            .into_iter()
+                            .flatten()
+                        {
+                            let q = self.pos[j as usize];
+                            let d2 = (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>();
+                            if d2 < best.0 {
+                                best = (d2, Some(j));
+                            }
+                        }
+                    }
+                }
+            }
+            // every sample within `ring` cells has been seen
+            let reach = ring as f32 * self.cell;
+            if best.1.is_some() && best.0 <= reach * reach {
+                break;
+            }
+        }
+        let floor = self.spacing.iter().copied().fold(f32::INFINITY, f32::min);
+        best.1.map_or(floor, |j| self.spacing[j as usize]) as f64
+    }
+}
+
 /// Compares a PSS frame with the mesh's depth `truth` (from [`cast_mesh`])
-/// for the same view; `spacing` is the cloud's mean spacing (world units).
+/// for the same view; `spacing` is the cloud's mean spacing (world units);
+/// with `local`, the false hits are also measured in the local spacing
+/// (`*_local` of [`TruthStats`]).
 pub fn compare(
     name: &str,
     frame: &Frame,
@@ -209,6 +311,7 @@ pub fn compare(
     cast: &MeshCast,
     bvh: &TriBvh,
     spacing: f64,
+    local: Option<&LocalSpacing>,
 ) -> TruthStats {
     let truth = &cast.depth[..];
     let (w, h) = (view.width as usize, view.height as usize);
@@ -228,6 +331,8 @@ pub fn compare(
     let (mut missed, mut behind, mut ahead, mut outside, mut black, mut hits) = (0, 0, 0, 0, 0, 0);
     let mut off = 0;
     let off_max = (OFF_SPACINGS * spacing) as f32;
+    let (mut behind_l, mut off_l, mut outside_l) = (0, 0, 0);
+    let r = view.params(&Default::default(), 0);
     let mut err = Vec::new();
     for j in 0..h {
         for i in 0..w {
@@ -243,6 +348,14 @@ pub fn compare(
                 }
                 if !any_within(w, h, i, j, 2, mesh) {
                     outside += 1;
+                    if let Some(l) = local {
+                        let p = frame.hit_p[pix];
+                        let p = [p[0], p[1], p[2]];
+                        let far = (OFF_SPACINGS * l.at(p)) as f32;
+                        if bvh.distance(p, far).is_none() {
+                            outside_l += 1;
+                        }
+                    }
                 }
             }
             if !all_within(w, h, i, j, 2, mesh) {
@@ -265,6 +378,19 @@ pub fn compare(
                     } else if e < -FAR_SPACINGS {
                         ahead += 1;
                     }
+                    if let Some(l) = local {
+                        let dir = camera_dir(&r, pix as u32);
+                        let t = [0, 1, 2].map(|a| r.eye[a] + truth[pix] * dir[a]);
+                        let sl = l.at(t);
+                        if bvh
+                            .distance([p[0], p[1], p[2]], (OFF_SPACINGS * sl) as f32)
+                            .is_none()
+                        {
+                            off_l += 1;
+                        } else if e * spacing > FAR_SPACINGS * sl {
+                            behind_l += 1;
+                        }
+                    }
                     err.push(e.abs());
                 }
             }
@@ -283,6 +409,11 @@ pub fn compare(
     s.outside = outside as f64 / n;
     s.off = off as f64 / n;
     s.false_hits = s.behind + s.off + s.outside;
+    let ln = if local.is_some() { n } else { f64::NAN };
+    s.behind_local = behind_l as f64 / ln;
+    s.off_local = off_l as f64 / ln;
+    s.outside_local = outside_l as f64 / ln;
+    s.false_hits_local = s.behind_local + s.off_local + s.outside_local;
     err.sort_by(|a, b| a.total_cmp(b));
     let q = |f: f64| {
         err.get(((err.len() as f64 - 1.0) * f).round() as usize)
