@@ -624,9 +624,10 @@ fn write(
         ply: match format {
             "surfel" => pss_io::ply::PlyKind::Surfel,
             "3dgs" => pss_io::ply::PlyKind::Gaussian,
+            "cloudcompare" => pss_io::ply::PlyKind::CloudCompare,
             f => {
                 return Err(value_error(format!(
-                    "format must be 'surfel' or '3dgs', got {f:?}"
+                    "format must be 'surfel', '3dgs' or 'cloudcompare', got {f:?}"
                 )))
             }
         },

@@ -6,7 +6,7 @@ use super::*;
 pub struct ConvertArgs {
     /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz / .xyzn, optionally .gz; .las / .laz (lidar: RGB or intensity as colour, world coordinates kept in double).
     input: PathBuf,
-    /// .ply (surfel or --format 3dgs), .glb / .gltf (--splats points|discs|instanced), .xyz / .xyzn (Open3D), .obj, .off; repeat for several.
+    /// .ply (surfel, or --format 3dgs|cloudcompare: one --format per .ply in their order), .glb / .gltf (--splats points|discs|instanced), .xyz / .xyzn (Open3D), .obj, .off; repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     #[command(flatten)]
@@ -87,8 +87,8 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
         );
     }
     pss::color::apply(&mut pts, color_by, colormap, None, 1.0);
-    for o in &a.output {
-        write_points(o, &pts, &a.out, cloud.origin)?;
+    for (o, f) in a.output.iter().zip(a.out.formats(&a.output)) {
+        write_points(o, &pts, f, cloud.origin)?;
     }
     crate::info!(
         "wrote {n} points to {}{}",

@@ -6,7 +6,7 @@ use super::*;
 pub struct ExtractArgs {
     /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw).
     input: PathBuf,
-    /// Output points: .ply (splat PLY), .glb or .gltf (+ .bin), or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
+    /// Output points: .ply (splat PLY: --format, one per .ply in their order), .glb or .gltf (+ .bin), or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     #[command(flatten)]
@@ -95,7 +95,8 @@ pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
     let mut sinks = a
         .output
         .iter()
-        .map(|o| pss_io::sink::open(o, a.out.format()))
+        .zip(a.out.formats(&a.output))
+        .map(|(o, f)| pss_io::sink::open(o, f))
         .collect::<Result<Vec<_>, _>>()?;
     let (o, dims, spacing) = (vol.origin(), vol.dims(), vol.spacing());
     let far = [0, 1, 2].map(|ax| (o[ax] + (dims[ax] - 1) as f64 * spacing[ax]) as f32);

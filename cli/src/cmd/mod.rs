@@ -398,13 +398,27 @@ impl PssArgs {
     }
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 pub enum PlyFormatArg {
-    /// x y z nx ny nz radius red green blue quality (MeshLab, CloudCompare)
+    /// x y z nx ny nz radius red green blue quality (MeshLab)
     Surfel,
     /// 3D Gaussian Splatting layout, for splat viewers
     #[value(name = "3dgs")]
     Gaussian,
+    /// x y z nx ny nz red green blue scalar_radius scalar_quality: the
+    /// names CloudCompare's command line (-SILENT) keeps as scalar fields
+    #[value(name = "cloudcompare")]
+    CloudCompare,
+}
+
+impl PlyFormatArg {
+    fn kind(self) -> pss_io::ply::PlyKind {
+        match self {
+            PlyFormatArg::Surfel => pss_io::ply::PlyKind::Surfel,
+            PlyFormatArg::Gaussian => pss_io::ply::PlyKind::Gaussian,
+            PlyFormatArg::CloudCompare => pss_io::ply::PlyKind::CloudCompare,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
@@ -439,9 +453,13 @@ pub enum SplatsArg {
 /// How points are written (beyond the file extension).
 #[derive(Args, Clone, Debug)]
 pub struct OutputArgs {
-    /// PLY layout (.ply outputs) [default: surfel].
-    #[arg(long, value_enum)]
-    format: Option<PlyFormatArg>,
+    /// PLY layout of the .ply outputs [default: surfel]. Given once, it is
+    /// every .ply output's; repeated (or comma-separated), one per .ply
+    /// output in the order of their -o: `-o a.ply -o a.glb -o b.ply
+    /// --format surfel --format 3dgs` writes a.ply as surfels and b.ply as
+    /// 3DGS (a stream, `-o -`, counts as a .ply output).
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "FORMAT")]
+    format: Vec<PlyFormatArg>,
     /// glTF geometry (.glb/.gltf outputs) [default: points].
     #[arg(long, value_enum)]
     splats: Option<SplatsArg>,
@@ -469,7 +487,8 @@ pub struct OutputArgs {
 
 impl OutputArgs {
     /// Refuses output flags that no output takes: `--format` or `--ascii`
-    /// without a PLY output, `--splats` or `--compress` without a glTF one.
+    /// without a PLY output, `--splats` or `--compress` without a glTF one;
+    /// and a repeated `--format` whose count is not the PLY outputs'.
     pub fn check(&self, outputs: &[PathBuf]) -> Result<()> {
         let has = |exts: &[&str]| {
             outputs.iter().any(|o| {
@@ -478,17 +497,30 @@ impl OutputArgs {
                     || (exts.contains(&".ply") && !n.ends_with(".glb") && !n.contains('.'))
             })
         };
-        if (self.format.is_some() || self.ascii) && !has(&[".ply"]) {
+        if (!self.format.is_empty() || self.ascii) && !has(&[".ply"]) {
             return Err(user(
                 "--format and --ascii set the PLY layout, but no output is a .ply",
             ));
+        }
+        let plys: Vec<&PathBuf> = outputs.iter().filter(|o| pss_io::sink::is_ply(o)).collect();
+        if self.format.len() > 1 && self.format.len() != plys.len() {
+            return Err(user(format!(
+                "--format is given {} times for {} PLY output{} ({}): give it once for every .ply output, or once per .ply output in the order of their -o",
+                self.format.len(),
+                plys.len(),
+                if plys.len() == 1 { "" } else { "s" },
+                plys.iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
         }
         if self.colormap.is_some()
             && !matches!(self.color, Some(ColorArg::Value | ColorArg::Quality))
         {
             return Err(user("--colormap applies to --color value or quality"));
         }
-        if self.sh_degree.is_some() && !matches!(self.format, Some(PlyFormatArg::Gaussian)) {
+        if self.sh_degree.is_some() && !self.format.contains(&PlyFormatArg::Gaussian) {
             return Err(user("--sh-degree applies to --format 3dgs"));
         }
         if self.splats.is_some() && !has(&[".glb", ".gltf"]) {
@@ -527,12 +559,31 @@ impl OutputArgs {
         Ok((by, map))
     }
 
-    pub fn format(&self) -> pss_io::sink::OutputFormat {
+    /// How each of `outputs` is written (checked by [`Self::check`]): a
+    /// single `--format` for every PLY output, repeated ones in turn.
+    pub fn formats(&self, outputs: &[PathBuf]) -> Vec<pss_io::sink::OutputFormat> {
+        let mut next = 0;
+        outputs
+            .iter()
+            .map(|o| {
+                let mut f = self.base_format();
+                if pss_io::sink::is_ply(o) {
+                    let arg = match self.format.as_slice() {
+                        [one] => *one,
+                        many => many.get(next).copied().unwrap_or(PlyFormatArg::Surfel),
+                    };
+                    next += 1;
+                    f.ply = arg.kind();
+                }
+                f
+            })
+            .collect()
+    }
+
+    /// The format of every output but the PLY layout (surfel).
+    fn base_format(&self) -> pss_io::sink::OutputFormat {
         pss_io::sink::OutputFormat {
-            ply: match self.format.unwrap_or(PlyFormatArg::Surfel) {
-                PlyFormatArg::Surfel => pss_io::ply::PlyKind::Surfel,
-                PlyFormatArg::Gaussian => pss_io::ply::PlyKind::Gaussian,
-            },
+            ply: pss_io::ply::PlyKind::Surfel,
             ascii: self.ascii,
             gltf: match self.splats.unwrap_or(SplatsArg::Points) {
                 SplatsArg::Points => pss_io::gltf::GltfKind::Points,
@@ -545,24 +596,24 @@ impl OutputArgs {
     }
 }
 
-/// Writes points by extension (and the output flags), relative to `origin`
-/// (a LAS cloud's; zero for every other input): see
-/// `pss_io::sink::open_at`. A 3DGS PLY keeps the relative positions, which
-/// is said on stderr.
+/// Writes points by extension (and `format`, from
+/// [`OutputArgs::formats`]), relative to `origin` (a LAS cloud's; zero for
+/// every other input): see `pss_io::sink::open_at`. A 3DGS PLY keeps the
+/// relative positions, which is said on stderr.
 pub fn write_points(
     path: &Path,
     pts: &pss_core::PointSet,
-    out: &OutputArgs,
+    format: pss_io::sink::OutputFormat,
     origin: [f64; 3],
 ) -> Result<()> {
-    if pss_io::sink::re_centres(path, out.format(), origin) {
+    if pss_io::sink::re_centres(path, format, origin) {
         crate::note!(
             "pss: {}: 3DGS positions are relative to the cloud's origin {:?} (named in the PLY's comment; splat viewers take float x y z)",
             path.display(),
             origin
         );
     }
-    let mut sink = pss_io::sink::open_at(path, out.format(), origin)?;
+    let mut sink = pss_io::sink::open_at(path, format, origin)?;
     sink.push(pts)?;
     sink.finish()?;
     Ok(())

@@ -6,7 +6,7 @@ use super::*;
 pub struct ProjectArgs {
     /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz; .las / .laz (lidar; outputs in its world coordinates).
     input: PathBuf,
-    /// Output points: .ply, .glb or .gltf, or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
+    /// Output points: .ply (--format, one per .ply in their order), .glb or .gltf, or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     /// Smoothing length h in world units [default: 2.5x the mean sample spacing].
@@ -66,8 +66,8 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     stats.input = a.input.display().to_string();
     stats.seconds.read = read_s;
     let t = Instant::now();
-    for o in &a.output {
-        write_points(o, &result.points, &a.out, cloud.origin)?;
+    for (o, f) in a.output.iter().zip(a.out.formats(&a.output)) {
+        write_points(o, &result.points, f, cloud.origin)?;
     }
     stats.seconds.write = t.elapsed().as_secs_f64();
     if let Some(p) = &a.side.preview {

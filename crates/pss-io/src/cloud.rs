@@ -1,5 +1,6 @@
 //! Point clouds: PLY (ascii, binary little and big endian; vertex `x y z`,
-//! optional `nx ny nz` and `red green blue`; other elements such as faces are
+//! optional `nx ny nz`, `red green blue` and `radius` (or `scalar_radius`,
+//! CloudCompare's name); other elements such as faces are
 //! ignored, so a mesh's vertices are a cloud), OFF, OBJ (`v` lines) and XYZ
 //! (3, 6 or 9 columns, see below), each optionally gzip-compressed (`.gz`,
 //! detected by its magic bytes); LAS and LAZ (`.las`, `.laz` or the `LASF`
@@ -703,7 +704,9 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
         _ => None,
     };
-    let radius = find("radius");
+    // `scalar_radius`: pss's CloudCompare layout, and what CloudCompare
+    // writes for a scalar field named `radius`
+    let radius = find("radius").or(find("scalar_radius"));
     // a 3D Gaussian Splatting PLY: colour from f_dc, the disc's radius from
     // the two larger scales, the normal along the smallest scale's axis
     let gauss = match (

@@ -2,6 +2,13 @@
 //! - **surfel** (default): vertex `x y z nx ny nz radius` (float), `red green
 //!   blue` (uchar), `quality` (float): the vcglib / MeshLab and CloudCompare
 //!   conventions; binary little-endian, or ascii.
+//! - **cloudcompare**: vertex `x y z nx ny nz` (float), `red green blue`
+//!   (uchar), `scalar_radius scalar_quality` (float): CloudCompare's
+//!   command line (`-SILENT`) loads as scalar fields only the properties
+//!   whose names contain `SCAL` or `INTENSITY`, so the surfel layout's
+//!   `radius` and `quality` are dropped there; these names keep them (as
+//!   the scalar fields `radius` and `quality`), and CloudCompare writes
+//!   them back under the same names.
 //! - **3dgs**: the 3D Gaussian Splatting layout that splat viewers read:
 //!   `x y z nx ny nz f_dc_0 f_dc_1 f_dc_2 f_rest_0 .. f_rest_44 opacity
 //!   scale_0 scale_1 scale_2 rot_0 rot_1 rot_2 rot_3`, float32: the reference
@@ -25,6 +32,9 @@ use std::path::Path;
 pub enum PlyKind {
     Surfel,
     Gaussian,
+    /// The surfel fields under names CloudCompare keeps: `scalar_radius`,
+    /// `scalar_quality`.
+    CloudCompare,
 }
 
 /// The spherical-harmonic degree 3DGS PLYs are written with by default.
@@ -74,6 +84,20 @@ fn header(kind: PlyKind, ascii: bool, count: usize, sh_degree: u8, origin: [f64;
             "float quality",
         ]
         .to_vec(),
+        PlyKind::CloudCompare => [
+            "float x",
+            "float y",
+            "float z",
+            "float nx",
+            "float ny",
+            "float nz",
+            "uchar red",
+            "uchar green",
+            "uchar blue",
+            "float scalar_radius",
+            "float scalar_quality",
+        ]
+        .to_vec(),
         PlyKind::Gaussian => [
             "float x",
             "float y",
@@ -95,7 +119,7 @@ fn header(kind: PlyKind, ascii: bool, count: usize, sh_degree: u8, origin: [f64;
         ]
         .to_vec(),
     };
-    if world && kind == PlyKind::Surfel {
+    if world && kind != PlyKind::Gaussian {
         // a cloud far from 0 (LAS): world coordinates in double
         props[..3].copy_from_slice(&["double x", "double y", "double z"]);
     }
@@ -215,59 +239,43 @@ impl PointSink for PlySink {
         let world = o != [0.0; 3];
         for i in 0..pts.len() {
             match (self.kind, self.ascii) {
-                (PlyKind::Surfel, false) if world => {
-                    for a in 0..3 {
-                        buf.extend_from_slice(&(o[a] + pts.pos[i][a] as f64).to_le_bytes());
+                (PlyKind::Surfel | PlyKind::CloudCompare, false) => {
+                    if world {
+                        for a in 0..3 {
+                            buf.extend_from_slice(&(o[a] + pts.pos[i][a] as f64).to_le_bytes());
+                        }
+                    } else {
+                        for v in &pts.pos[i] {
+                            buf.extend_from_slice(&v.to_le_bytes());
+                        }
                     }
-                    for v in pts.nrm[i].iter().chain([&pts.radius[i]]) {
+                    for v in &pts.nrm[i] {
                         buf.extend_from_slice(&v.to_le_bytes());
                     }
-                    buf.extend_from_slice(&pts.color[i]);
-                    buf.extend_from_slice(&pts.quality[i].to_le_bytes());
-                }
-                (PlyKind::Surfel, true) if world => {
-                    let (p, n, c) = (pts.pos[i], pts.nrm[i], pts.color[i]);
-                    let q = [0, 1, 2].map(|a| o[a] + p[a] as f64);
-                    let _ = writeln!(
-                        buf,
-                        "{:?} {:?} {:?} {:?} {:?} {:?} {:?} {} {} {} {:?}",
-                        q[0],
-                        q[1],
-                        q[2],
-                        n[0],
-                        n[1],
-                        n[2],
-                        pts.radius[i],
-                        c[0],
-                        c[1],
-                        c[2],
-                        pts.quality[i]
-                    );
-                }
-                (PlyKind::Surfel, false) => {
-                    for v in pts.pos[i].iter().chain(&pts.nrm[i]).chain([&pts.radius[i]]) {
-                        buf.extend_from_slice(&v.to_le_bytes());
+                    if self.kind == PlyKind::Surfel {
+                        buf.extend_from_slice(&pts.radius[i].to_le_bytes());
+                        buf.extend_from_slice(&pts.color[i]);
+                    } else {
+                        buf.extend_from_slice(&pts.color[i]);
+                        buf.extend_from_slice(&pts.radius[i].to_le_bytes());
                     }
-                    buf.extend_from_slice(&pts.color[i]);
                     buf.extend_from_slice(&pts.quality[i].to_le_bytes());
                 }
-                (PlyKind::Surfel, true) => {
+                (PlyKind::Surfel | PlyKind::CloudCompare, true) => {
                     let (p, n, c) = (pts.pos[i], pts.nrm[i], pts.color[i]);
-                    let _ = writeln!(
-                        buf,
-                        "{:?} {:?} {:?} {:?} {:?} {:?} {:?} {} {} {} {:?}",
-                        p[0],
-                        p[1],
-                        p[2],
-                        n[0],
-                        n[1],
-                        n[2],
-                        pts.radius[i],
-                        c[0],
-                        c[1],
-                        c[2],
-                        pts.quality[i]
-                    );
+                    if world {
+                        let q = [0, 1, 2].map(|a| o[a] + p[a] as f64);
+                        let _ = write!(buf, "{:?} {:?} {:?}", q[0], q[1], q[2]);
+                    } else {
+                        let _ = write!(buf, "{:?} {:?} {:?}", p[0], p[1], p[2]);
+                    }
+                    let _ = write!(buf, " {:?} {:?} {:?}", n[0], n[1], n[2]);
+                    let (r, q) = (pts.radius[i], pts.quality[i]);
+                    let _ = if self.kind == PlyKind::Surfel {
+                        writeln!(buf, " {r:?} {} {} {} {q:?}", c[0], c[1], c[2])
+                    } else {
+                        writeln!(buf, " {} {} {} {r:?} {q:?}", c[0], c[1], c[2])
+                    };
                 }
                 (PlyKind::Gaussian, false) => {
                     let r = gaussian_record(pts, i);

@@ -19,7 +19,8 @@ pub trait PointSink {
 /// How point outputs are written, beyond what the file name says.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct OutputFormat {
-    /// PLY layout: surfels or 3D Gaussian splats.
+    /// PLY layout: surfels, 3D Gaussian splats, or surfels under
+    /// CloudCompare's scalar-field names.
     pub ply: crate::ply::PlyKind,
     /// ascii PLY instead of binary.
     pub ascii: bool,
@@ -68,15 +69,8 @@ pub fn open_at(
     origin: [f64; 3],
 ) -> Result<Box<dyn PointSink>, WriteError> {
     let name = path.to_string_lossy().to_lowercase();
-    let stream = !matches!(
-        crate::atomic::resolve(path),
-        Ok(crate::atomic::Target::File(_))
-    );
     let gltf = name.ends_with(".glb") || name.ends_with(".gltf");
-    let text = crate::text::is_text(path);
-    // a stream (`-`, a FIFO, a character device) without a glTF or text
-    // name is PLY
-    if name.ends_with(".ply") || (stream && !gltf && !text) {
+    if is_ply(path) {
         Ok(Box::new(
             crate::ply::PlySink::create_with_sh(path, format.ply, format.ascii, format.sh_degree)?
                 .at(origin),
@@ -97,13 +91,25 @@ pub fn open_at(
     }
 }
 
+/// Whether [`open`] writes `path` as PLY: a `.ply` name, or a stream (`-`,
+/// a FIFO, a character device) without a glTF or text name.
+pub fn is_ply(path: &Path) -> bool {
+    let name = path.to_string_lossy().to_lowercase();
+    if name.ends_with(".ply") {
+        return true;
+    }
+    let stream = !matches!(
+        crate::atomic::resolve(path),
+        Ok(crate::atomic::Target::File(_))
+    );
+    let gltf = name.ends_with(".glb") || name.ends_with(".gltf");
+    stream && !gltf && !crate::text::is_text(path)
+}
+
 /// Whether [`open_at`] writes `path` relative to a non-zero `origin`
 /// instead of in world coordinates (a 3DGS PLY).
 pub fn re_centres(path: &Path, format: OutputFormat, origin: [f64; 3]) -> bool {
-    let name = path.to_string_lossy().to_lowercase();
-    origin != [0.0; 3]
-        && format.ply == crate::ply::PlyKind::Gaussian
-        && !(name.ends_with(".glb") || name.ends_with(".gltf") || crate::text::is_text(path))
+    origin != [0.0; 3] && format.ply == crate::ply::PlyKind::Gaussian && is_ply(path)
 }
 
 /// Named spool files beside a target, removed when dropped.
