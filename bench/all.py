@@ -189,7 +189,8 @@ def accuracy():
     # the default k is 15% of the signal range estimated from the smoothed volume; the last PSS
     # rows set k to 15% of the exact noise-free range (255), to show what that estimate costs
     clean_k = str(0.15 * 255)
-    methods = [("PSS predictor", "predictor"), ("PSS corrector", "corrector"), ("marching cubes (scikit-image)", "mc"),
+    methods = [("PSS predictor", "predictor"), ("PSS corrector", "corrector"), ("PSS refinement (the default stage)", "refine"),
+               ("marching cubes (scikit-image)", "mc"),
                ("Flying Edges (VTK)", "fe"), ("PSS predictor, k = 15% of 255", "predictor-k"), ("PSS corrector, k = 15% of 255", "corrector-k")]
     rows, charts = [], []
     for shape in ("sphere", "torus"):
@@ -198,7 +199,7 @@ def accuracy():
             vol = os.path.join(TMP, f"{shape}_{noise}.nii")
             run([PSS, "synth", shape, "--size", str(n), "--noise", str(noise), "--dtype", "f32", "-o", vol])
             for label, how in methods:
-                if how.startswith(("predictor", "corrector")):
+                if how.startswith(("predictor", "corrector", "refine")):
                     out = os.path.join(TMP, "a.ply")
                     k = ["--k", clean_k] if how.endswith("-k") else []
                     run([PSS, "extract", vol, "--iso", "127.5", "--stage", how.split("-")[0], "-o", out] + k)

@@ -1161,3 +1161,51 @@ fn info_of_a_las_file() {
     let b = t.lines().find(|l| l.starts_with("bounds:")).unwrap();
     assert!(b.contains(".") && !b.contains("0000000"), "{b}");
 }
+
+/// `pss info` of a point cloud: its points, faces, attributes, bounds and
+/// mean spacing (it refused every cloud but LAS/LAZ as "unknown format").
+/// A PLY box written here (8 corners, 12 triangles), and an XYZ with normals.
+#[test]
+fn info_describes_a_point_cloud() {
+    let d = dir("info-cloud");
+    let off = d.join("box.ply");
+    let mut text = String::from("ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement face 12\nproperty list uchar int vertex_indices\nend_header\n");
+    for i in 0..8 {
+        text += &format!("{} {} {}\n", i & 1, (i >> 1) & 1, 2 * ((i >> 2) & 1));
+    }
+    for q in [
+        [0, 1, 3, 2],
+        [4, 6, 7, 5],
+        [0, 4, 5, 1],
+        [2, 3, 7, 6],
+        [0, 2, 6, 4],
+        [1, 5, 7, 3],
+    ] {
+        text += &format!(
+            "3 {} {} {}\n3 {} {} {}\n",
+            q[0], q[1], q[2], q[0], q[2], q[3]
+        );
+    }
+    std::fs::write(&off, text).unwrap();
+    let out = String::from_utf8(ok(&["info", s(&off)]).stdout).unwrap();
+    assert!(out.contains("points:  8\n"), "{out}");
+    assert!(out.contains("faces:   12\n"), "{out}");
+    assert!(out.contains("holds:   positions\n"), "{out}");
+    assert!(out.contains("bounds:  [0, 1] x [0, 1] x [0, 2]"), "{out}");
+    assert!(out.contains("size:    1 x 1 x 2"), "{out}");
+    assert!(out.contains("spacing: "), "{out}");
+    let xyz = d.join("p.xyz");
+    std::fs::write(
+        &xyz,
+        "0 0 0 0 0 1\n1 0 0 0 0 1\n0 1 0 0 0 1\nnan 0 0 0 0 1\n",
+    )
+    .unwrap();
+    let out = String::from_utf8(ok(&["info", s(&xyz)]).stdout).unwrap();
+    assert!(out.contains("points:  3\n"), "{out}");
+    assert!(out.contains("dropped: 1 points"), "{out}");
+    assert!(out.contains("holds:   positions, normals\n"), "{out}");
+    assert!(!out.contains("faces:"), "{out}");
+    // a volume's flags do not apply to a cloud
+    let o = pss(&["info", s(&xyz), "--dtype", "u8"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

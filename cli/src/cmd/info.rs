@@ -1,10 +1,10 @@
-//! `pss info`: what a volume file (or a LAS/LAZ cloud) holds.
+//! `pss info`: what a volume file or a point cloud holds.
 
 use super::*;
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw); or a .las / .laz point cloud (version, format, points, scale, offset, bounds, colour, classes).
+    /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw); or a point cloud: .ply, .off, .obj, .xyz (optionally .gz) (points, attributes, bounds, mean spacing, faces), .las / .laz (also version, format, scale, offset, classes).
     input: PathBuf,
     #[command(flatten)]
     raw: RawArgs,
@@ -12,15 +12,15 @@ pub struct InfoArgs {
 
 /// What decides where info's flags apply.
 pub(super) struct Ctx {
-    las: bool,
+    cloud: bool,
 }
 
-/// Where info's flags apply: a LAS/LAZ file takes none of the volume's.
+/// Where info's flags apply: a point cloud takes none of the volume's.
 pub(super) const APPLIES: Table<Ctx> = Table {
     rules: &[Rule {
         flags: applies::RAW,
-        applies: |c| !c.las,
-        why: "is for volumes; this is a LAS/LAZ point cloud",
+        applies: |c| !c.cloud,
+        why: "is for volumes; this is a point cloud",
     }],
     everywhere: &[],
 };
@@ -28,9 +28,19 @@ pub(super) const APPLIES: Table<Ctx> = Table {
 pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
     let lower = a.input.to_string_lossy().to_lowercase();
     let las = lower.ends_with(".las") || lower.ends_with(".laz");
-    APPLIES.check(given, a.input.display(), &Ctx { las })?;
+    let cloud = las
+        || !is_volume_name(&a.input, &a.raw) && {
+            let base = lower.strip_suffix(".gz").unwrap_or(&lower);
+            [".ply", ".off", ".obj", ".xyz", ".xyzn", ".pts", ".txt"]
+                .iter()
+                .any(|e| base.ends_with(e))
+        };
+    APPLIES.check(given, a.input.display(), &Ctx { cloud })?;
     if las {
         return las_info(&a);
+    }
+    if cloud {
+        return cloud_info(&a);
     }
     let v = read(&a.input, &a.raw)?;
     let (lo, hi) = v.value_range().unwrap_or((f32::NAN, f32::NAN));
@@ -60,6 +70,102 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
     let missing = v.missing_count();
     if missing > 0 {
         let _ = writeln!(text, "missing: {missing} NaN/Inf voxels");
+    }
+    crate::print_checked(&text)
+}
+
+/// `pss info` of a PLY, OFF, OBJ or XYZ cloud (or mesh: its vertices).
+fn cloud_info(a: &InfoArgs) -> Result<()> {
+    let c = pss_io::cloud::read(&a.input)?;
+    // a PLY mesh's faces (its vertices are the cloud)
+    let lower = a.input.to_string_lossy().to_lowercase();
+    let faces = if lower
+        .strip_suffix(".gz")
+        .unwrap_or(&lower)
+        .ends_with(".ply")
+    {
+        pss_io::cloud::read_mesh(&a.input).map_or(0, |(_, t)| t.len())
+    } else {
+        0
+    };
+    use std::fmt::Write as _;
+    let mut text = String::new();
+    let _ = writeln!(text, "file:    {}", a.input.display());
+    let _ = writeln!(text, "points:  {}", c.len());
+    if c.dropped_nan > 0 {
+        let _ = writeln!(
+            text,
+            "dropped: {} points with a NaN or infinite coordinate",
+            c.dropped_nan
+        );
+    }
+    if faces > 0 {
+        let _ = writeln!(text, "faces:   {faces}");
+    }
+    let mut attrs = Vec::new();
+    if c.nrm.is_some() {
+        attrs.push("normals");
+    }
+    if c.color.is_some() {
+        attrs.push("colour");
+    }
+    if c.radius.is_some() {
+        attrs.push("radius");
+    }
+    let _ = writeln!(
+        text,
+        "holds:   positions{}{}",
+        if attrs.is_empty() { "" } else { ", " },
+        attrs.join(", ")
+    );
+    if !c.is_empty() {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in &c.pos {
+            for k in 0..3 {
+                lo[k] = lo[k].min(c.origin[k] + p[k] as f64);
+                hi[k] = hi[k].max(c.origin[k] + p[k] as f64);
+            }
+        }
+        // as stored (float32) when the reader kept world positions
+        let show = |v: f64| {
+            if c.origin == [0.0; 3] {
+                format!("{}", v as f32)
+            } else {
+                format!("{v}")
+            }
+        };
+        let _ = writeln!(
+            text,
+            "bounds:  [{}, {}] x [{}, {}] x [{}, {}]",
+            show(lo[0]),
+            show(hi[0]),
+            show(lo[1]),
+            show(hi[1]),
+            show(lo[2]),
+            show(hi[2])
+        );
+        let _ = writeln!(
+            text,
+            "size:    {} x {} x {}",
+            show(hi[0] - lo[0]),
+            show(hi[1] - lo[1]),
+            show(hi[2] - lo[2])
+        );
+    }
+    match pss_core::grid::mean_spacing(&c.pos) {
+        Some(s) => {
+            let _ = writeln!(
+                text,
+                "spacing: {} (mean sample spacing; render's default h is {:.2}x it, project's and mesh's {:.2}x)",
+                s as f32,
+                pss::render::H_PER_SPACING,
+                pss::project::H_PER_SPACING
+            );
+        }
+        None => {
+            let _ = writeln!(text, "spacing: none (fewer than 2 distinct points)");
+        }
     }
     crate::print_checked(&text)
 }
