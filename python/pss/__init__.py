@@ -119,15 +119,20 @@ def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="
 
 def write(path, points, normals=None, radius=None, quality=None, colors=None,
           format="surfel", ascii=False, splats="points", sh_degree=None,
-          backend="auto", device=None):
+          backend="auto", device=None, compress=False):
     """Writes points as ``pss`` does, by the file's extension.
 
     ``.ply`` (``format="surfel"``: ``x y z nx ny nz radius red green blue
     quality``; ``"3dgs"``: 3D Gaussian Splatting, ``sh_degree`` 0..3;
+    ``"cloudcompare"``: ``x y z nx ny nz red green blue scalar_radius
+    scalar_quality``, the names CloudCompare's command line keeps;
     ``ascii=True`` for text), ``.glb`` / ``.gltf`` (``splats="points"``,
-    ``"discs"`` or ``"instanced"``), and what else the command line's sinks
-    write. The file is assembled beside the target and renamed, so it
-    appears whole or not at all.
+    ``"discs"`` or ``"instanced"``; ``compress=True`` as ``--compress``:
+    quantized, KHR_mesh_quantization, and meshopt-encoded,
+    EXT_meshopt_compression, which the file then requires; ``ValueError``
+    for other outputs), and what else the command line's sinks write. The
+    file is assembled beside the target and renamed, so it appears whole or
+    not at all.
 
     ``points`` and ``normals`` are ``(N, 3)``, ``radius`` and ``quality``
     ``(N,)`` (float32 or float64), ``colors`` ``(N, 3)`` uint8 sRGB. Missing
@@ -136,7 +141,8 @@ def write(path, points, normals=None, radius=None, quality=None, colors=None,
     """
     _pss.write(str(path), _np.asarray(points), _opt(normals),
                _opt(radius), _opt(quality),
-               _opt(colors), format, ascii, splats, sh_degree, backend, device)
+               _opt(colors), format, ascii, splats, sh_degree, backend, device,
+               compress)
 
 
 def project(points, normals=None, h=None, radius=None, iterations=None, adaptive_h=False,

@@ -565,7 +565,8 @@ fn read_volume<'py>(
 /// `pss.write`.
 #[pyfunction]
 #[pyo3(signature = (path, points, normals=None, radius=None, quality=None, colors=None,
-    format="surfel", ascii=false, splats="points", sh_degree=None, backend="auto", device=None))]
+    format="surfel", ascii=false, splats="points", sh_degree=None, backend="auto", device=None,
+    compress=false))]
 #[allow(clippy::too_many_arguments)]
 fn write(
     py: Python<'_>,
@@ -581,6 +582,7 @@ fn write(
     sh_degree: Option<u8>,
     backend: &str,
     device: Option<&str>,
+    compress: bool,
 ) -> PyResult<()> {
     let pos = rows3(py, "points", points)?;
     let n = pos.len();
@@ -642,7 +644,7 @@ fn write(
                 )))
             }
         },
-        gltf_compress: false,
+        gltf_compress: compress,
         sh_degree: match sh_degree {
             None => pss_io::ply::DEFAULT_SH_DEGREE,
             Some(d @ 0..=3) => d,
@@ -651,6 +653,13 @@ fn write(
     };
     if pos.iter().any(|p| !p.iter().all(|x| x.is_finite())) {
         return Err(value_error("points must be finite"));
+    }
+    let name = path.to_string_lossy().to_lowercase();
+    if compress && !(name.ends_with(".glb") || name.ends_with(".gltf")) {
+        return Err(value_error(format!(
+            "{}: compress=True compresses glTF (.glb, .gltf); this output is not one",
+            path.display()
+        )));
     }
     if path.is_dir() {
         return Err(PyIsADirectoryError::new_err(format!(
