@@ -178,11 +178,13 @@ fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptiv
             let st = compare(view_name, &frame, view, &cast, &bvh, spacing, Some(&local));
             let at = format!("{view_name} on {dev}: {st:?}");
             assert!(st.coverage >= 0.995, "{at}: coverage");
-            assert!(st.behind <= 0.01, "{at}: see-through");
-            // false hits in the dense half's spacing (measured 0.5-2.7%, on
-            // the ears, the muzzle and the line where the density steps),
-            // and in the samples' own (0.2-1.2%: what stays is see-through
-            // at the density step and the ears' silhouettes)
+            // see-through: 0.05-0.36% (0.17-0.81% when the samples on the
+            // sparse side of the density step kept the global h: a line of
+            // it along the step)
+            assert!(st.behind <= 0.005, "{at}: see-through");
+            // false hits in the dense half's spacing (measured 0.2-2.6%, on
+            // the ears and the muzzle), and in the samples' own (0.1-1.2%:
+            // the ears' silhouettes, thinner than a sparse spacing)
             assert!(st.false_hits <= 0.04, "{at}: false hits");
             assert!(
                 st.false_hits_local <= 0.015,

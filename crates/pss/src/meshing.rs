@@ -998,14 +998,14 @@ fn scale_groups(pos: &[[f32; 3]], isolated: &[bool], local: &[f32], cell: f32) -
 }
 
 /// `--adaptive-h`: each sample's smoothing length over the global `h`
-/// ([`crate::project::spacing_ratios`]), the least over the sample and its
+/// ([`crate::project::averaged_spacing_ratios`]), the least over the sample and its
 /// neighbours: the implicit function's zero set changes topology where a
 /// few sparse samples amid dense ones (around a mesh's large faces) grow
 /// their supports across a gap (the horse's tail and thigh: Euler
 /// characteristic -2 instead of 2), so only wholly sparse parts adapt; all
 /// 1 when the supports would take more than [`MAX_REGISTRATIONS`] cells.
 fn adaptive_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
-    let own = crate::project::spacing_ratios(d8, nb);
+    let own = crate::project::averaged_spacing_ratios(d8, nb);
     let mut ratio: Vec<f32> = (0..own.len())
         .map(|i| {
             nb[i]

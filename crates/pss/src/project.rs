@@ -50,6 +50,10 @@ impl Default for ProjectOptions {
 /// grows with it (below, the global `h`).
 pub const ADAPT_FROM: f32 = 2.0;
 
+/// Spacing over the median up to which a sample below [`ADAPT_FROM`] keeps
+/// the global `h` ([`spacing_ratios`]).
+pub const ADAPT_RAMP: f32 = 1.5;
+
 /// The largest factor by which a sparse sample's smoothing length exceeds
 /// the global `h`.
 pub const MAX_H_RATIO: f32 = 8.0;
@@ -78,9 +82,28 @@ fn last_neighbour_distance(pos: &[[f32; 3]], nb: &[Vec<u32>]) -> Vec<f32> {
 
 /// Adaptive smoothing length (issue 15): each sample's `h` over the global
 /// one, from its local spacing (`d8` averaged over the sample and its
-/// neighbours `nb`) over the cloud's median: 1 below [`ADAPT_FROM`] (parts
-/// sampled like the rest keep the global `h`), at most [`MAX_H_RATIO`].
+/// neighbours `nb`) over the cloud's median: that ratio from [`ADAPT_FROM`]
+/// on, at most [`MAX_H_RATIO`]; below it, the larger of it and the sample's
+/// own `d8` over the median, ramped from 1 at [`ADAPT_RAMP`] to
+/// [`ADAPT_FROM`] (parts sampled like the rest keep the global `h`).
+///
+/// The own spacing is for the samples on the sparse side of a density step:
+/// their neighbours include the dense side's, whose spacings pull the average
+/// below [`ADAPT_FROM`], and with the global `h` their balls left gaps
+/// that rays passed through (a line of see-through along the step of the
+/// horse thinned 10x above its median height: docs/ALGORITHM.md section 6).
 pub fn spacing_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
+    ratios(d8, nb, true)
+}
+
+/// [`spacing_ratios`] from the averaged spacing alone: 1 below
+/// [`ADAPT_FROM`]. The mesher's (`pss::meshing`), whose zero set changes
+/// topology where single samples grow their supports.
+pub fn averaged_spacing_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
+    ratios(d8, nb, false)
+}
+
+fn ratios(d8: &[f32], nb: &[Vec<u32>], step: bool) -> Vec<f32> {
     let local: Vec<f32> = (0..d8.len())
         .map(|i| {
             let (mut sum, mut c) = (d8[i], 1.0f32);
@@ -98,18 +121,29 @@ pub fn spacing_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
         v.sort_by(|a, b| a.total_cmp(b));
         v.get(v.len() / 2).copied().unwrap_or(1.0)
     };
+    let over = |x: f32| {
+        if x.is_finite() && median > 0.0 {
+            x / median
+        } else {
+            1.0
+        }
+    };
     local
         .iter()
-        .map(|&l| {
-            let r = if l.is_finite() && median > 0.0 {
-                l / median
-            } else {
+        .zip(d8)
+        .map(|(&l, &own)| {
+            let r = over(l);
+            if r >= ADAPT_FROM {
+                return r.min(MAX_H_RATIO);
+            }
+            if !step {
+                return 1.0;
+            }
+            let r = r.max(over(own)).min(ADAPT_FROM);
+            if r <= ADAPT_RAMP {
                 1.0
-            };
-            if r < ADAPT_FROM {
-                1.0
             } else {
-                r.min(MAX_H_RATIO)
+                1.0 + (r - ADAPT_RAMP) * (ADAPT_FROM - 1.0) / (ADAPT_FROM - ADAPT_RAMP)
             }
         })
         .collect()
