@@ -1209,3 +1209,40 @@ fn info_describes_a_point_cloud() {
     let o = pss(&["info", s(&xyz), "--dtype", "u8"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
+
+/// A scan in UTM coordinates (double PLY, eastings 5e5 m, northings 4.1e6
+/// m, a 10 m sphere sampled 0.3 m apart) projects and renders: the reader
+/// measures it from its box's centre and the writers put the origin back in
+/// f64. Before, every command refused it (float32 world coordinates 0.25-0.5
+/// m apart there, more than h/16).
+#[test]
+fn a_scan_in_utm_coordinates_projects_and_renders() {
+    let d = dir("utm");
+    let ply = d.join("utm.ply");
+    let n = 6000;
+    let c = [500_000.0f64, 4_100_000.0, 250.0];
+    let mut bytes = format!("ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty double x\nproperty double y\nproperty double z\nend_header\n").into_bytes();
+    // a Fibonacci sphere of radius 10 m
+    for i in 0..n {
+        let z = 1.0 - (2 * i + 1) as f64 / n as f64;
+        let r = (1.0 - z * z).sqrt();
+        let a = i as f64 * 2.399_963_229_728_653;
+        for (k, v) in [r * a.cos(), r * a.sin(), z].iter().enumerate() {
+            bytes.extend_from_slice(&(c[k] + 10.0 * v).to_le_bytes());
+        }
+    }
+    std::fs::write(&ply, bytes).unwrap();
+    let out = d.join("p.xyz");
+    ok(&["project", s(&ply), "-o", s(&out)]);
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut worst = 0f64;
+    for l in text.lines() {
+        let v: Vec<f64> = l.split_whitespace().map(|t| t.parse().unwrap()).collect();
+        let r = (0..3).map(|k| (v[k] - c[k]).powi(2)).sum::<f64>().sqrt();
+        worst = worst.max((r - 10.0).abs());
+    }
+    assert_eq!(text.lines().count(), n);
+    // the spacing is 0.23 m: within a hundredth of it
+    assert!(worst < 2e-3, "farthest from the sphere: {worst} m");
+    ok(&["render", s(&ply), "-o", s(&d.join("u.png"))]);
+}

@@ -62,7 +62,9 @@ pub struct Cloud {
     /// i is `origin + pos[i]`, added in f64.
     pub pos: Vec<[f32; 3]>,
     /// Where the positions are measured from, in world units (f64): zero for
-    /// the text and PLY readers, which give world positions as stored; the
+    /// the text and PLY readers, which give world positions as stored, unless
+    /// the cloud lies far from the origin for its size (its box's centre,
+    /// rounded: `pss_io::cloud::REBASE_FROM`); the
     /// LAS/LAZ reader's box centre rounded to the file's scale, so lidar
     /// coordinates (UTM, ~1e6 m) keep their millimetres in f32. Every
     /// library function that takes a cloud works, and answers, in the

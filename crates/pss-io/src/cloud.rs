@@ -5,7 +5,10 @@
 //! (3, 6 or 9 columns, see below), each optionally gzip-compressed (`.gz`,
 //! detected by its magic bytes); LAS and LAZ (`.las`, `.laz` or the `LASF`
 //! magic: [`crate::lidar`], positions relative to the cloud's `origin`). Points with a non-finite coordinate (NaN or
-//! Inf) are dropped and counted.
+//! Inf) are dropped and counted. A PLY or XYZ cloud whose box lies farther
+//! than [`REBASE_FROM`] of its diagonals from the origin (UTM, ECEF) is
+//! measured from its rounded centre too ([`rebase`]), its positions read in
+//! f64.
 //!
 //! XYZ columns (space- or comma-separated, `#` and `//` comment lines; every
 //! row has the first row's count): 3 `x y z`; 6 `x y z` and a triple that is
@@ -262,6 +265,8 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let t = text(path, bytes)?;
     let mut cols = None;
     let mut vals: Vec<f32> = Vec::new();
+    // the positions again in f64, for [`rebase`]
+    let mut pos64: Vec<[f64; 3]> = Vec::new();
     for (i, line) in t.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') || line.starts_with("//") {
@@ -296,6 +301,8 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             ));
         }
         vals.extend(floats(path, i + 1, &toks)?);
+        // parsed as f32 above: these cannot fail
+        pos64.push([0, 1, 2].map(|a| toks[a].parse::<f64>().unwrap_or(f64::NAN)));
     }
     let c = cols.unwrap_or(3);
     let rows = || vals.chunks_exact(c);
@@ -334,15 +341,20 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         color: colours.map(|_| Vec::new()),
         ..Default::default()
     };
-    for r in rows() {
+    let mut xyz64 = Vec::new();
+    for (r, p64) in rows().zip(&pos64) {
         let rgb = colours.map(|(at, k)| {
             triple(r, at).map(|v| match k {
                 Extra::RgbUnit => (v * 255.0).round() as u8,
                 _ => v as u8,
             })
         });
+        if finite(&r) {
+            xyz64.push(*p64);
+        }
         cloud.push(triple(r, 0), normals.map(|at| triple(r, at)), rgb);
     }
+    rebase(&mut cloud, &xyz64);
     Ok(cloud)
 }
 
@@ -758,6 +770,8 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         }
     }
     cloud.pos.reserve(nv.min(bytes.len() / 8));
+    // the kept vertices' positions in f64, for [`rebase`]
+    let mut xyz64: Vec<[f64; 3]> = Vec::with_capacity(nv.min(bytes.len() / 8));
     let mut vals = vec![0f64; elements[vi].props.len()];
     let to_color = |v: f64, ty: Ty| -> u8 {
         if matches!(ty, Ty::F32 | Ty::F64) {
@@ -827,6 +841,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             }
             push_vertex(
                 &mut cloud,
+                &mut xyz64,
                 &vals,
                 [ix, iy, iz],
                 normal,
@@ -891,6 +906,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 if ei == vi {
                     push_vertex(
                         &mut cloud,
+                        &mut xyz64,
                         &vals,
                         [ix, iy, iz],
                         normal,
@@ -904,7 +920,46 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             }
         }
     }
+    rebase(&mut cloud, &xyz64);
     Ok(cloud)
+}
+
+/// How far from the origin, in multiples of its bounding box's diagonal, a
+/// cloud's box may lie before [`rebase`] measures its positions from a
+/// nearer origin.
+pub const REBASE_FROM: f64 = 64.0;
+
+/// Measures the positions from the box's centre, rounded to a power of ten
+/// below the diagonal (UTM eastings 500,012.3 .. 500,031.9 get the origin
+/// 500,020), when the box lies farther than [`REBASE_FROM`] diagonals from
+/// the origin: as float32 world coordinates such a cloud is quantised
+/// (0.25 m at 4e6 m) coarser than its spacing. `xyz` holds the kept points'
+/// positions as read, in f64; a cloud near the origin keeps them as read.
+/// The writers add the origin back (`pss_io::sink::open_at`).
+fn rebase(cloud: &mut Cloud, xyz: &[[f64; 3]]) {
+    if xyz.is_empty() || xyz.len() != cloud.pos.len() {
+        return;
+    }
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in xyz {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let diag = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
+    let far = (0..3)
+        .map(|a| lo[a].abs().max(hi[a].abs()))
+        .fold(0.0, f64::max);
+    if !(far > REBASE_FROM * diag) || !diag.is_finite() || !(diag > 0.0) {
+        return;
+    }
+    let q = 10f64.powf(diag.log10().floor());
+    let origin = [0, 1, 2].map(|a| ((lo[a] + hi[a]) / 2.0 / q).round() * q);
+    for (p, x) in cloud.pos.iter_mut().zip(xyz) {
+        *p = [0, 1, 2].map(|a| (x[a] - origin[a]) as f32);
+    }
+    cloud.origin = origin;
 }
 
 /// A PLY mesh: its vertices as a cloud (as [`read`] gives them) and its
@@ -1128,6 +1183,7 @@ impl Gauss {
 #[allow(clippy::too_many_arguments)]
 fn push_vertex(
     cloud: &mut Cloud,
+    xyz64: &mut Vec<[f64; 3]>,
     vals: &[f64],
     xyz: [usize; 3],
     normal: Option<[usize; 3]>,
@@ -1138,6 +1194,9 @@ fn push_vertex(
     to_color: impl Fn(f64, Ty) -> u8,
 ) {
     let p = xyz.map(|i| vals[i] as f32);
+    if p.iter().all(|x| x.is_finite()) {
+        xyz64.push(xyz.map(|i| vals[i]));
+    }
     if let Some(g) = gauss {
         let (n, c, r) = g.decode(vals);
         cloud.push_with_radius(p, Some(n), Some(c), Some(r));
@@ -1198,5 +1257,48 @@ mod tests {
         let bad = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 1 1\n3 0 1 1\n";
         let e = read_bytes(Path::new("a.ply"), bad).unwrap_err().to_string();
         assert!(e.contains("vertex 2: 4 values"), "{e}");
+    }
+
+    /// A cloud in UTM coordinates (eastings 5e5, northings 4.1e6, a few
+    /// metres across, as photogrammetry and lidar exports write them in
+    /// double PLY or text) is measured from its box's centre, rounded, with
+    /// every position kept to f64's precision; as float32 world coordinates
+    /// it was quantised at 0.25-0.5 m and refused by every command. A cloud
+    /// near the origin keeps its positions as read.
+    #[test]
+    fn a_cloud_far_from_the_origin_is_measured_from_its_centre() {
+        let pts: Vec<[f64; 3]> = (0..50)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                [
+                    500_012.3 + 3.0 * t.cos(),
+                    4_100_007.9 + 3.0 * t.sin(),
+                    251.25 + 0.01 * i as f64,
+                ]
+            })
+            .collect();
+        let mut ply = format!("ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty double x\nproperty double y\nproperty double z\nend_header\n", pts.len()).into_bytes();
+        let mut xyz = String::new();
+        for p in &pts {
+            for v in p {
+                ply.extend_from_slice(&v.to_le_bytes());
+            }
+            xyz += &format!("{} {} {}\n", p[0], p[1], p[2]);
+        }
+        for (name, bytes) in [("utm.ply", ply), ("utm.xyz", xyz.into_bytes())] {
+            let c = read_bytes(Path::new(name), &bytes).unwrap();
+            assert_eq!(c.origin, [500_012.0, 4_100_008.0, 251.0], "{name}");
+            for (p, q) in c.pos.iter().zip(&pts) {
+                for a in 0..3 {
+                    let world = c.origin[a] + p[a] as f64;
+                    assert!((world - q[a]).abs() < 1e-5, "{name}: {world} for {}", q[a]);
+                }
+            }
+        }
+        // near the origin (and 64 diagonals from it at most): as read
+        let near = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty double x\nproperty double y\nproperty double z\nend_header\n100.1 0 0\n101.1 1 1\n";
+        let c = read_bytes(Path::new("a.ply"), near).unwrap();
+        assert_eq!(c.origin, [0.0; 3]);
+        assert_eq!(c.pos[0], [100.1f32, 0.0, 0.0]);
     }
 }
