@@ -7,7 +7,7 @@
 //! magic: [`crate::lidar`], positions relative to the cloud's `origin`). Points with a non-finite coordinate (NaN or
 //! Inf) are dropped and counted. A PLY or XYZ cloud whose box lies farther
 //! than [`REBASE_FROM`] of its diagonals from the origin (UTM, ECEF) is
-//! measured from its rounded centre too ([`rebase`]), its positions read in
+//! measured from its rounded centre too, its positions read in
 //! f64.
 //!
 //! XYZ columns (space- or comma-separated, `#` and `//` comment lines; every
@@ -925,8 +925,8 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
 }
 
 /// How far from the origin, in multiples of its bounding box's diagonal, a
-/// cloud's box may lie before [`rebase`] measures its positions from a
-/// nearer origin.
+/// cloud's box may lie before the PLY and XYZ readers measure its positions
+/// from a nearer origin: its box's centre, rounded.
 pub const REBASE_FROM: f64 = 64.0;
 
 /// Measures the positions from the box's centre, rounded to a power of ten
