@@ -444,3 +444,58 @@ fn a_scan_without_normals_projects_with_outward_normals() {
         assert!(share < 0.01, "{dev}: {:.2}% inward", 100.0 * share);
     }
 }
+
+/// Strays (a scanner's stray returns, far outliers of a merged scan): the
+/// horse with one point a million of its lengths away and 500 within 250 of
+/// them projects, renders and meshes exactly as the horse alone, the strays
+/// counted; before, the far one made every command refuse the cloud (float32
+/// precision at 1e6) and the 500 took the projection from 0.4 s to 47 s (the
+/// box, and with it the grid's cells, set by them) and the default camera of
+/// `render` too far to see the horse.
+#[test]
+fn strays_are_left_out_and_change_nothing_else() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let mut horse = pss_io::cloud::read(&p).unwrap();
+    horse.color = None;
+    let n = horse.len();
+    let mut noisy = horse.clone();
+    noisy.push([1e6, 0.0, 0.0], None, None);
+    for i in 0..500u64 {
+        let q = [0, 1, 2].map(|a| (40.0 * pss_core::synth::gaussian(7, 3 * i + a)) as f32);
+        noisy.push(q, None, None);
+    }
+    // interleaved: a stray every 97 points
+    let mut order: Vec<usize> = (0..noisy.len()).collect();
+    order.sort_by_key(|&i| if i < n { i + i / 96 } else { (i - n) * 97 + 96 });
+    let mixed = Cloud {
+        pos: order.iter().map(|&i| noisy.pos[i]).collect(),
+        ..Default::default()
+    };
+    let (rest, kept) = pss::project::drop_strays(&mixed).expect("strays found");
+    assert_eq!(rest.len(), n);
+    assert!(
+        kept.iter().all(|&i| order[i] < n),
+        "only strays are left out"
+    );
+    assert!(
+        pss::project::drop_strays(&horse).is_none(),
+        "the horse has none"
+    );
+    for backend in pss_tests::backends() {
+        let dev = backend.device();
+        let opts = ProjectOptions::default();
+        let a = project(&horse, &opts, &backend, &|_, _, _| {}).unwrap();
+        let b = project(&mixed, &opts, &backend, &|_, _, _| {}).unwrap();
+        assert_eq!(b.stats.strays, 501, "{dev}");
+        assert_eq!(b.stats.dropped, a.stats.dropped + 501, "{dev}");
+        assert_eq!(a.points.pos, b.points.pos, "{dev}: the same projection");
+        assert!(
+            b.index.iter().zip(&a.index).all(|(&i, &j)| order[i] == j),
+            "{dev}: output points name their input"
+        );
+        let opts = pss::render::RenderOptions::default();
+        let prep = pss::render::prepare(&mixed, &opts, &backend).unwrap();
+        assert_eq!((prep.stats.strays, prep.stats.points), (501, n), "{dev}");
+    }
+}

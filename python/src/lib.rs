@@ -869,6 +869,8 @@ fn render<'py>(
     if cloud.pos.is_empty() {
         return Err(value_error("points holds no finite point"));
     }
+    // strays left out first, so that the default camera frames the rest
+    let cloud = pss::project::drop_strays(&cloud).map_or(cloud, |(rest, _)| rest);
     let mut view = pss::render::frame_box(&cloud.pos, w, ht, fov);
     apply_camera(&mut view, eye, target, up, light);
     view.reflect = reflect;

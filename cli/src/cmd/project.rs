@@ -64,6 +64,14 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     pb.finish_and_clear();
     let mut stats = result.stats;
     stats.input = a.input.display().to_string();
+    if stats.strays > 0 {
+        crate::info!(
+            "pss: {}: {} stray points left out (fewer than 8 others within {} mean spacings: no fit can use them)",
+            a.input.display(),
+            stats.strays,
+            pss::project::MAX_RADIUS_SPACINGS
+        );
+    }
     stats.seconds.read = read_s;
     let t = Instant::now();
     for (o, f) in a.output.iter().zip(a.out.formats(&a.output)) {

@@ -170,8 +170,22 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
         iterations: a.iterations,
         adaptive: a.adaptive_h,
     };
+    // strays left out here, so that the default camera frames the rest
+    let (cloud, strays) = match pss::project::drop_strays(&cloud) {
+        Some((rest, kept)) => {
+            let strays = cloud.len() - kept.len();
+            crate::info!(
+                "pss: {}: {strays} stray points left out (fewer than 8 others within {} mean spacings: no fit can use them)",
+                a.input.display(),
+                pss::project::MAX_RADIUS_SPACINGS
+            );
+            (rest, strays)
+        }
+        None => (cloud, 0),
+    };
     let mut prep =
         pss::render::prepare(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
+    prep.stats.strays = strays;
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view, cloud.origin)?;
     // float32 rays from an eye this far (in the kernels' units, from the

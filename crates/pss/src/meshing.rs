@@ -377,7 +377,8 @@ pub struct ImplicitStats {
     /// Pieces dropped: under [`SPECK`] of the largest piece's faces and
     /// inside its bounding box.
     pub specks: usize,
-    /// Stray samples left out ([`ISOLATED`]).
+    /// Stray samples left out ([`ISOLATED`], and
+    /// [`crate::project::drop_strays`]'s).
     pub strays: usize,
     /// Vertices moved only half or a quarter of the way onto the PSS, or not
     /// at all, because the whole move would have turned one of their faces
@@ -444,6 +445,12 @@ pub fn implicit_mesh(
     backend: &crate::Backend,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
+    if let Some((rest, kept)) = crate::project::drop_strays(cloud) {
+        let (m, mut st) = implicit_mesh_at(&rest, opts, backend, progress, true)?;
+        // the mesher's own strays and those no range query could fit
+        st.strays += cloud.len() - kept.len();
+        return Ok((m, st));
+    }
     implicit_mesh_at(cloud, opts, backend, progress, true)
 }
 

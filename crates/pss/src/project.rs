@@ -212,6 +212,9 @@ pub struct ProjectStats {
     /// Normals turned to agree with their neighbours (clouds without
     /// normals: [`pss_core::orient::orient_normals`]).
     pub flipped: usize,
+    /// Points dropped as strays before anything else ([`drop_strays`]; also
+    /// counted in `dropped`).
+    pub strays: usize,
     pub seconds: ProjectSeconds,
     pub backend: String,
     pub device: String,
@@ -226,6 +229,99 @@ pub struct Projection {
 
 /// The cloud's mean sample spacing (in `pss_core::grid`, next to the grid it searches).
 pub use pss_core::grid::mean_spacing;
+
+/// A cloud's box whose diagonal exceeds this many `spacing sqrt(n)` (the
+/// side of the square its `n` samples would tile) is looked at for strays
+/// ([`drop_strays`]); a scan's is 1-10.
+pub const STRAY_CHECK_FROM: f64 = 16.0;
+
+/// The points no range query can fit: those with fewer than 8 others (the
+/// fits' least neighbourhood) within [`MAX_RADIUS_SPACINGS`] mean spacings,
+/// the largest query radius any command takes, so every command would drop
+/// them anyway. Stray returns of a scanner, far outliers of a merged scan:
+/// left in, they set the box, and with it the grid's cells, the float32
+/// precision the cloud needs and the default camera (500 strays within 250
+/// of the horse's lengths took its projection from 0.4 s to 47 s and made the
+/// default view of `render` refuse). Returns the cloud without them and the
+/// kept points' input indices, or `None` when it has none (or its box is
+/// compact: [`STRAY_CHECK_FROM`]).
+pub fn drop_strays(cloud: &Cloud) -> Option<(Cloud, Vec<usize>)> {
+    let n = cloud.pos.len();
+    if n < MIN_POINTS {
+        return None;
+    }
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in &cloud.pos {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a] as f64);
+            hi[a] = hi[a].max(p[a] as f64);
+        }
+    }
+    let diag = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
+    let s = mean_spacing(&cloud.pos)?;
+    if !(diag > STRAY_CHECK_FROM * s * (n as f64).sqrt()) {
+        return None;
+    }
+    const NEED: usize = 8;
+    let reach = MAX_RADIUS_SPACINGS * s;
+    // cells whose diagonal is the reach: a cell of more than NEED points
+    // holds no stray
+    let cell = reach / 3f64.sqrt();
+    let key = |p: &[f32; 3]| p.map(|x| (x as f64 / cell).floor() as i64);
+    let mut cells: std::collections::HashMap<[i64; 3], Vec<u32>> = Default::default();
+    for (i, p) in cloud.pos.iter().enumerate() {
+        cells.entry(key(p)).or_default().push(i as u32);
+    }
+    let r2 = reach * reach;
+    let mut stray = vec![false; n];
+    for (c, own) in &cells {
+        if own.len() > NEED {
+            continue;
+        }
+        for &i in own {
+            let p = cloud.pos[i as usize];
+            let mut found = 0;
+            'search: for dz in -2..=2i64 {
+                for dy in -2..=2i64 {
+                    for dx in -2..=2i64 {
+                        for &j in cells
+                            .get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                            .into_iter()
+                            .flatten()
+                        {
+                            let q = cloud.pos[j as usize];
+                            let d2: f64 = (0..3).map(|a| (q[a] as f64 - p[a] as f64).powi(2)).sum();
+                            if j != i && d2 <= r2 {
+                                found += 1;
+                                if found >= NEED {
+                                    break 'search;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            stray[i as usize] = found < NEED;
+        }
+    }
+    let strays = stray.iter().filter(|&&x| x).count();
+    if strays == 0 || strays == n {
+        return None;
+    }
+    let kept: Vec<usize> = (0..n).filter(|&i| !stray[i]).collect();
+    fn pick<T: Copy>(v: &[T], kept: &[usize]) -> Vec<T> {
+        kept.iter().map(|&i| v[i]).collect()
+    }
+    let out = Cloud {
+        pos: pick(&cloud.pos, &kept),
+        origin: cloud.origin,
+        nrm: cloud.nrm.as_deref().map(|v| pick(v, &kept)),
+        color: cloud.color.as_deref().map(|v| pick(v, &kept)),
+        radius: cloud.radius.as_deref().map(|v| pick(v, &kept)),
+        dropped_nan: cloud.dropped_nan,
+    };
+    Some((out, kept))
+}
 
 /// What projection and rendering share: `h`, `rho`, the grid and the kernel
 /// parameters. The grid, its lanes and `params` are in the kernels'
@@ -636,6 +732,27 @@ pub fn merge_within(pos: &[[f32; 3]], mut parts: Vec<Vec<u32>>, reach: f64) -> V
 /// one grid over the whole box would be coarse where the parts are dense
 /// (two horses 1000 of their lengths apart: cells 14x coarser, 11x slower).
 pub fn project(
+    cloud: &Cloud,
+    opts: &ProjectOptions,
+    backend: &Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<Projection, ProjectError> {
+    if let Some((rest, kept)) = drop_strays(cloud) {
+        let mut p = project_kept(&rest, opts, backend, progress)?;
+        for i in &mut p.index {
+            *i = kept[*i];
+        }
+        let strays = cloud.len() - rest.len();
+        p.stats.strays = strays;
+        p.stats.dropped += strays;
+        p.stats.input_points += strays;
+        return Ok(p);
+    }
+    project_kept(cloud, opts, backend, progress)
+}
+
+/// [`project`] of a cloud without strays.
+fn project_kept(
     cloud: &Cloud,
     opts: &ProjectOptions,
     backend: &Backend,

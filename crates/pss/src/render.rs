@@ -290,6 +290,8 @@ pub struct RenderStats {
     pub input: String,
     pub points: usize,
     pub dropped_frames: usize,
+    /// Points left out as strays ([`crate::project::drop_strays`]).
+    pub strays: usize,
     pub h: f64,
     pub rho: f64,
     pub iterations: u32,
@@ -357,8 +359,16 @@ pub fn prepare<'b>(
     opts: &RenderOptions,
     backend: &'b Backend,
 ) -> Result<Prepared<'b>, ProjectError> {
-    let n = cloud.len();
     let t = Instant::now();
+    let rest;
+    let (cloud, strays) = match crate::project::drop_strays(cloud) {
+        Some((r, kept)) => {
+            rest = r;
+            (&rest, cloud.len() - kept.len())
+        }
+        None => (cloud, 0),
+    };
+    let n = cloud.len();
     let CloudSetup {
         h,
         rho,
@@ -425,6 +435,7 @@ pub fn prepare<'b>(
     let stats = RenderStats {
         points: n,
         dropped_frames: frame_n.iter().filter(|f| !(f[3] > 0.0)).count(),
+        strays,
         h,
         rho,
         iterations: opts.iterations,
