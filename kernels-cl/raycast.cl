@@ -10,6 +10,7 @@
 // the march reads the values f. CPU twin: crates/pss-core/src/cpu/raycast.rs.
 
 // RAYCAST_REFINE: from Rust (pss_cl::source::shared_constants)
+// RAYCAST_CYCLE: from Rust (pss_cl::source::shared_constants)
 // Most march steps per ray: the box diagonal over the step, plus 2, and never
 // more than this. A far eye makes s + step round to s; the count still ends
 // the march. CPU twin: RAYCAST_MAX_STEPS in raycast.rs.
@@ -90,9 +91,9 @@ inline int raycast_one(__global const float* f, const Cands* C,
                 if (2 * it >= RAYCAST_REFINE) { s_lo = fmin(s_lo, sr); s_hi = fmax(s_hi, sr); }
                 cos_nd = fabs(dot(n, d));
             }
-            // a longer cycle that stays within 0.05 h of the surface (measured
-            // along its normal): its middle is the hit
-            if (it == RAYCAST_REFINE && (s_hi - s_lo) * fmax(cos_nd, 0.2f) <= 0.05f * P->h) {
+            // a longer cycle that stays within RAYCAST_CYCLE h of the surface
+            // (measured along its normal): its middle is the hit
+            if (it == RAYCAST_REFINE && (s_hi - s_lo) * fmax(cos_nd, 0.2f) <= RAYCAST_CYCLE * P->h) {
                 float3 r = o + 0.5f * (s_lo + s_hi) * d;
                 float3 q, n;
                 float coef[4];

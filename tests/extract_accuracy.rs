@@ -257,3 +257,67 @@ fn gradient_mode_finds_the_steepest_shell() {
         );
     }
 }
+
+/// Thick slices (spacing 1, 1, 5: CT's 5 mm slices): no hole. A surface
+/// parallel to the slices lies up to half a slice (1.46 voxels) from the
+/// nearest one, where the first-order distance of both ends of a marching
+/// cubes edge can exceed the distance band's 1 voxel: the sphere's caps had
+/// no candidate there, holes 3.1 voxels wide. Every point of the exact sphere
+/// now lies within 1.46 voxels of a point (the band takes the nearer end of
+/// every edge that had none: `pss_core::weights`), half a slice.
+#[test]
+fn thick_slices_leave_no_holes() {
+    let spec = Spec {
+        dims: [64, 64, 14],
+        spacing: [1.0, 1.0, 5.0],
+        ..Spec::cube(Shape::Sphere, 64)
+    };
+    let vol = spec.sample();
+    let unit = vol.voxel_unit();
+    // the exact sphere: centred in the box, radius 0.3 of its smallest extent
+    let ext = [0, 1, 2].map(|a| (spec.dims[a] - 1) as f64 * spec.spacing[a]);
+    let c = ext.map(|e| e / 2.0);
+    let r = 0.3 * ext.iter().cloned().fold(f64::INFINITY, f64::min);
+    let m = 4000;
+    let exact: Vec<[f64; 3]> = (0..m)
+        .map(|i| {
+            let z = 1.0 - (2 * i + 1) as f64 / m as f64;
+            let s = (1.0 - z * z).sqrt();
+            let a = i as f64 * 2.399_963_229_728_653;
+            [c[0] + r * s * a.cos(), c[1] + r * s * a.sin(), c[2] + r * z]
+        })
+        .collect();
+    assert!(spec.signed_distance(exact[0]).unwrap().abs() < 1e-9);
+    for backend in backends() {
+        // the command line's default: the corrector, then the refinement
+        let mut o = ExtractOptions::iso(127.5);
+        o.stage = Stage::Corrector;
+        o.refine = Some(Default::default());
+        let pts = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap().points;
+        let worst = exact
+            .iter()
+            .map(|q| {
+                pts.pos
+                    .iter()
+                    .map(|p| (0..3).map(|a| (p[a] as f64 - q[a]).powi(2)).sum::<f64>())
+                    .fold(f64::INFINITY, f64::min)
+                    .sqrt()
+                    / unit
+            })
+            .fold(0.0, f64::max);
+        let (rms, _, _) = errors(&spec, &pts, unit);
+        eprintln!(
+            "thick slices on {}: {} points, widest gap {worst:.2} voxels, rms {rms:.4}",
+            backend.device(),
+            pts.len()
+        );
+        // the points of a candidate row lie a slice (2.92 voxels) apart on a
+        // wall across the slices: half of it is no hole
+        let slice = 5.0 / unit;
+        assert!(
+            worst < 0.6 * slice,
+            "a hole of {worst} voxels on {}",
+            backend.device()
+        );
+    }
+}

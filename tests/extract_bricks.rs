@@ -229,3 +229,51 @@ fn a_placed_slab_gives_the_wholes_points() {
         }
     }
 }
+
+/// Thick slices (spacing 1, 1, 3): the voxels added at the ends of marching
+/// cubes' edges without a candidate (`pss_core::weights`) are the same in
+/// tiny bricks as in one, those on a brick's first slice included (their
+/// edges start in the slice below).
+#[test]
+fn thick_slices_in_tiny_bricks_give_the_same_points() {
+    let spec = Spec {
+        dims: [40, 40, 40],
+        spacing: [1.0, 1.0, 3.0],
+        blur: 0.7,
+        ..Spec::cube(Shape::Sphere, 40)
+    };
+    let vol = spec.sample();
+    let opts = ExtractOptions::iso(127.5);
+    let plane = 40 * 40;
+    for backend in [Backend::Cpu]
+        .into_iter()
+        .chain(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))))
+    {
+        let dev = backend.device();
+        let whole = extract(&vol, &opts, &backend, &|_, _, _| {}).unwrap();
+        assert!(
+            whole.stats.edge_voxels > 50,
+            "{dev}: {}",
+            whole.stats.edge_voxels
+        );
+        let mut o = opts.clone();
+        o.max_memory = Some(whole.stats.candidate_bytes + (16 * plane * 12) as u64);
+        let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
+        assert!(
+            bricked.stats.weight_slabs >= 2,
+            "{dev}: {:?}",
+            bricked.stats.weight_slabs
+        );
+        assert_eq!(whole.stats.edge_voxels, bricked.stats.edge_voxels, "{dev}");
+        let (a, b) = (&whole.points, &bricked.points);
+        assert_eq!(a.len(), b.len(), "{dev}: point counts");
+        for i in 0..a.len() {
+            assert!(
+                (0..3).all(|k| a.pos[i][k].to_bits() == b.pos[i][k].to_bits()),
+                "{dev}: point {i}: {:?} vs {:?}",
+                a.pos[i],
+                b.pos[i]
+            );
+        }
+    }
+}

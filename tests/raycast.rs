@@ -156,3 +156,66 @@ fn a_skull_stripped_brain_is_ray_cast_like_its_marching_cubes_mesh() {
         }
     }
 }
+
+/// The same brain with every fifth slice kept (spacing 1, 1, 5 mm, as
+/// clinical CT and many MRI series are acquired), against the marching
+/// cubes of that volume. The predictor's neighbourhood changes by a slice
+/// as the ray point moves, and its points cycled 0.1-0.3 h apart without
+/// converging: the rays so given up went on to a surface behind (see-through
+/// 5-17% of the interior pixels, in lines along the slices). The cycle's
+/// middle is the hit now (`RAYCAST_CYCLE`), and the band holds an end of
+/// every marching-cubes edge (`pss_core::weights`): 2.7-8.2% at 128 px, the
+/// rest at the midline fissure and the mask's terraces, which the slices
+/// make five times as tall. (The marching cubes are terraced too: "off"
+/// counts hits on the smooth PSS between their steps.)
+#[test]
+fn a_brain_in_thick_slices_is_ray_cast_without_seeing_through_between_them() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let full = pss_io::read_volume(&p, &Default::default()).unwrap();
+    let [nx, ny, nz] = full.dims;
+    let keep: Vec<usize> = (0..nz).step_by(5).collect();
+    let mut data = Vec::with_capacity(nx * ny * keep.len());
+    for &k in &keep {
+        data.extend_from_slice(&full.data[k * nx * ny..(k + 1) * nx * ny]);
+    }
+    let vol = pss_core::Volume {
+        dims: [nx, ny, keep.len()],
+        spacing: [full.spacing[0], full.spacing[1], 5.0 * full.spacing[2]],
+        data,
+        ..full
+    };
+    let mesh = pss_core::mesh::marching_cubes(&vol, 90.0);
+    let bvh = pss_core::bvh::TriBvh::new(&mesh.pos, &mesh.tri);
+    let spacing = vol.voxel_unit();
+    for backend in pss_tests::backends() {
+        let dev = backend.device();
+        let mut worst = 0f64;
+        for (name, view) in pss::truth::views_around(&mesh.pos, 128, 128, 30.0) {
+            let (frame, _) = raycast_volume(
+                &vol,
+                &ExtractOptions::iso(90.0),
+                &view,
+                &backend,
+                &|_, _, _| {},
+            )
+            .unwrap();
+            let cast = pss::truth::cast_mesh(
+                &bvh,
+                &mesh.pos,
+                &mesh.tri,
+                &view,
+                (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
+            );
+            let st = pss::truth::compare(&name, &frame, &view, &cast, &bvh, spacing, None);
+            eprintln!(
+                "thick MNI {name} on {dev}: coverage {:.4} behind {:.4} off {:.4}",
+                st.coverage, st.behind, st.off
+            );
+            assert!(st.coverage >= 0.99, "{name} on {dev}: coverage {st:?}");
+            worst = worst.max(st.behind);
+        }
+        assert!(worst <= 0.10, "{dev}: see-through {worst}");
+    }
+}

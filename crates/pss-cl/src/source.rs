@@ -43,6 +43,7 @@ pub fn shared_constants() -> Vec<(&'static str, String)> {
         ("REFINE_TERMS", cpu::refine::REFINE_TERMS.to_string()),
         ("REFINE_PACKED", cpu::refine::REFINE_PACKED.to_string()),
         ("RAYCAST_REFINE", cpu::raycast::RAYCAST_REFINE.to_string()),
+        ("RAYCAST_CYCLE", f(cpu::raycast::RAYCAST_CYCLE)),
         (
             "RAYCAST_MAX_STEPS",
             cpu::raycast::RAYCAST_MAX_STEPS.to_string(),

@@ -51,6 +51,9 @@ pub struct Weights {
     /// Voxels of the distance band left out because no value around them
     /// lies on the other side of the iso-value within `tau` of it.
     pub no_crossing: usize,
+    /// Voxels added at the ends of marching cubes' edges that had no
+    /// candidate at either end (`add_edge_voxels`).
+    pub edge_voxels: usize,
 }
 
 /// Sobel gradient at voxel `(i, j, k)` in value units per world unit:
@@ -439,6 +442,7 @@ pub fn compute_slab(
     let sp = vol.kernel_spacing();
     let mut at_iso_flat = 0;
     let mut no_crossing = 0;
+    let mut edge_voxels = 0;
     let w: Vec<f32> = match surface {
         Surface::Iso { value, k, tau } => vol
             .data
@@ -505,6 +509,9 @@ pub fn compute_slab(
                     flat as usize
                 })
                 .sum();
+            // before the crossing test: a band voxel it drops still counts as
+            // a candidate nearby here, in bricks as in the whole volume
+            edge_voxels = add_edge_voxels(vol, sp, value, k, (c0, c1), &mut w);
             no_crossing = drop_without_crossing(vol, sp, value, tau, (c0, c1), &mut w);
             w
         }
@@ -576,7 +583,7 @@ pub fn compute_slab(
     w.drain(..c0 * plane);
     // position and first normal of candidate voxel (i, j, k) (k in the
     // slab), None where the gradient vanishes
-    let candidate = |i: usize, j: usize, k: usize, idx: usize| -> Option<Candidate> {
+    let candidate = |i: usize, j: usize, k: usize, idx: usize, wi: f32| -> Option<Candidate> {
         let g = sobel_gradient_in(vol, i, j, k, sp);
         let len = norm3(g);
         if !(len > 0.0) || !len.is_finite() {
@@ -593,7 +600,13 @@ pub fn compute_slab(
         // first-order distance along -g (within the band's tau); the
         // value band runs the paper's predictor as written (0)
         let t0 = match surface {
-            Surface::IsoDistance { value, .. } => (vol.data[idx] - value) / len,
+            // no farther than the weight's distance: a marching-cubes edge
+            // voxel's (add_edge_voxels) is the distance to its crossing
+            Surface::IsoDistance { value, k: kw, .. } => {
+                let d = (vol.data[idx] - value) / len;
+                let bound = kw * (-wi.ln()).max(0.0).sqrt();
+                d.clamp(-bound, bound)
+            }
             _ => 0.0,
         };
         Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, t0]))
@@ -610,7 +623,7 @@ pub fn compute_slab(
             let mut zero = 0;
             for (i, &wi) in row.iter().enumerate() {
                 if wi > 0.0 {
-                    match candidate(i, j, k, start + i) {
+                    match candidate(i, j, k, start + i, wi) {
                         Some(c) => found.push(c),
                         None => zero += 1,
                     }
@@ -634,6 +647,7 @@ pub fn compute_slab(
         nrm,
         zero_gradient,
         no_crossing,
+        edge_voxels,
     }
 }
 
@@ -648,6 +662,140 @@ type Candidate = ([f32; 4], [f32; 4]);
 /// that nears the iso-value without reaching it; 3% of the MNI brain's
 /// points at iso 90 lay there, up to 20 mm off the surface). Returns how
 /// many.
+/// Adds to the band, for each edge of marching cubes (two voxels along an
+/// axis on either side of `value`) with no candidate at either end, its end
+/// nearer the iso-value, weighted by the distance along the edge to its
+/// crossing (linear; an upper bound of the distance to the surface):
+/// `exp(-d^2 / k^2)`. Where slices lie far apart (spacing 1, 1, 5) or the
+/// values step, the first-order distance `(V - f) / |grad V|` of both ends
+/// can exceed the band, and the surface had no candidate there: holes in the
+/// points up to 3 voxels wide. Only where the band left the surface bare:
+/// an end with a band voxel among its axis neighbours is not added (a noisy
+/// field's edges, whose ends the band's first-order distances leave out
+/// while their neighbours are in). The core's rows `c0..c1` of `w` (the
+/// slab's weights, before the crossing test); returns how many were added.
+fn add_edge_voxels(
+    vol: &Volume,
+    sp: [f32; 3],
+    value: f32,
+    k: f32,
+    (c0, c1): (usize, usize),
+    w: &mut [f32],
+) -> usize {
+    let [nx, ny, nz] = vol.dims;
+    let plane = nx * ny;
+    let wr: &[f32] = w;
+    let core = c0 * plane..c1 * plane;
+    // per row, bit i: the voxel lies above the iso-value, and it is finite
+    // and off it (a row without a crossing, within or to the next rows, is
+    // passed over by words)
+    let words = nx.div_ceil(64);
+    let rows = ny * nz;
+    let first = c0.saturating_sub(1) * ny;
+    let last = (c1 * ny + ny).min(rows) + ny.min(rows);
+    let last = last.min(rows);
+    let bits: Vec<(Vec<u64>, Vec<u64>)> = (first..last)
+        .into_par_iter()
+        .map(|r| {
+            let (j, kk) = (r % ny, r / ny);
+            let at = vol.index(0, j, kk);
+            let (mut up, mut ok) = (vec![0u64; words], vec![0u64; words]);
+            for (i, &v) in vol.data[at..at + nx].iter().enumerate() {
+                if v.is_finite() && v != value {
+                    ok[i / 64] |= 1 << (i % 64);
+                    if v > value {
+                        up[i / 64] |= 1 << (i % 64);
+                    }
+                }
+            }
+            (up, ok)
+        })
+        .collect();
+    let row_bits = |r: usize| &bits[r - first];
+    // a band voxel among the six axis neighbours of `e` but `other`
+    let beside = |e: usize, other: usize| {
+        let (i, j, kk) = (e % nx, (e / nx) % ny, e / plane);
+        let near = [
+            (i > 0).then(|| e - 1),
+            (i + 1 < nx).then(|| e + 1),
+            (j > 0).then(|| e - nx),
+            (j + 1 < ny).then(|| e + nx),
+            (kk > 0).then(|| e - plane),
+            (kk + 1 < nz).then(|| e + plane),
+        ];
+        near.into_iter()
+            .flatten()
+            .any(|x| x != other && wr[x] > 0.0)
+    };
+    // (index, weight) of the voxels to add, from the band as it is: each
+    // edge seen once, from its lower end (rows from the slice below the core,
+    // whose +z edges reach into it)
+    let mut add: Vec<(usize, f32)> = (first..c1 * ny)
+        .into_par_iter()
+        .flat_map_iter(|r| {
+            let (j, kk) = (r % ny, r / ny);
+            let at = vol.index(0, j, kk);
+            let (up, ok) = row_bits(r);
+            let mut found = Vec::new();
+            // the edges along a, as bits of their lower ends
+            let mut along = |a: usize, n_up: &[u64], n_ok: &[u64], shift: bool, step: usize| {
+                for wd in 0..words {
+                    let (mut nu, mut no) = (n_up[wd], n_ok[wd]);
+                    if shift {
+                        // the next voxel in the row: bit i of the word holds i + 1
+                        let carry = |x: &[u64]| if wd + 1 < words { x[wd + 1] << 63 } else { 0 };
+                        nu = (nu >> 1) | carry(n_up);
+                        no = (no >> 1) | carry(n_ok);
+                    }
+                    let mut cross = (up[wd] ^ nu) & ok[wd] & no;
+                    if shift && wd + 1 == words && nx % 64 != 0 {
+                        cross &= (1u64 << (nx % 64 - 1)) - 1;
+                    }
+                    while cross != 0 {
+                        let b = cross.trailing_zeros() as usize;
+                        cross &= cross - 1;
+                        let me = at + wd * 64 + b;
+                        let n = me + step;
+                        if wr[me] > 0.0 || wr[n] > 0.0 {
+                            continue;
+                        }
+                        let (v, u) = (vol.data[me], vol.data[n]);
+                        // the end nearer the iso-value (ties: the lower one),
+                        // at its distance along the edge to the crossing
+                        let (end, d) = if (v - value).abs() <= (u - value).abs() {
+                            (me, (value - v) / (u - v) * sp[a])
+                        } else {
+                            (n, (value - u) / (v - u) * sp[a])
+                        };
+                        // only where the band left the surface without a
+                        // candidate: none beside this end either
+                        if core.contains(&end) && !beside(end, me + n - end) {
+                            found.push((end, (-(d * d) / (k * k)).exp().max(f32::MIN_POSITIVE)));
+                        }
+                    }
+                }
+            };
+            along(0, up, ok, true, 1);
+            if j + 1 < ny {
+                let (nu, no) = row_bits(r + 1);
+                along(1, nu, no, false, nx);
+            }
+            if kk + 1 < nz && r + ny < last {
+                let (nu, no) = row_bits(r + ny);
+                along(2, nu, no, false, plane);
+            }
+            found.into_iter()
+        })
+        .collect();
+    // a voxel at the end of several edges: its nearest crossing
+    add.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(b.1.total_cmp(&a.1)));
+    add.dedup_by_key(|a| a.0);
+    for &(i, x) in &add {
+        w[i] = x;
+    }
+    add.len()
+}
+
 fn drop_without_crossing(
     vol: &Volume,
     sp: [f32; 3],
@@ -770,6 +918,7 @@ mod tests {
                         w.max(0.0)
                     })
                     .collect();
+                add_edge_voxels(&vol, sp, iso, k, (0, dims[2]), &mut want);
                 drop_without_crossing(&vol, sp, iso, tau, (0, dims[2]), &mut want);
                 for idx in 0..n {
                     assert_eq!(

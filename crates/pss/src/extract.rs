@@ -229,6 +229,9 @@ pub struct Stats {
     /// Band voxels left out: no value around them on the other side of the
     /// iso-value (`--band distance`; pss_core::weights).
     pub no_crossing: usize,
+    /// Voxels added to the distance band at the ends of marching cubes'
+    /// edges it left without a candidate (thick slices, steps).
+    pub edge_voxels: usize,
     pub dropped_predictor: usize,
     pub dropped_corrector: usize,
     /// Points the refinement could not improve (its fit failed, or it would
@@ -991,6 +994,7 @@ struct Sweep {
     cands: Candidates,
     zero_gradient: usize,
     no_crossing: usize,
+    edge_voxels: usize,
     noise: Vec<[f32; 2]>,
     slabs: usize,
 }
@@ -1032,6 +1036,7 @@ fn sweep_weights(
         cands: Candidates::default(),
         zero_gradient: 0,
         no_crossing: 0,
+        edge_voxels: 0,
         noise: Vec::new(),
         slabs: plan.len(),
     };
@@ -1062,6 +1067,7 @@ fn sweep_weights(
         out.nrm.extend_from_slice(&w.nrm);
         out.zero_gradient += w.zero_gradient;
         out.no_crossing += w.no_crossing;
+        out.edge_voxels += w.edge_voxels;
     }
     out.cands = builder.finish();
     Ok(out)
@@ -1147,6 +1153,7 @@ pub fn extract_each(
     stats.candidates = wts.pos.len();
     stats.zero_gradient = wts.zero_gradient;
     stats.no_crossing = wts.no_crossing;
+    stats.edge_voxels = wts.edge_voxels;
     if wts.pos.is_empty() {
         return Err(ExtractError::NoCandidates);
     }

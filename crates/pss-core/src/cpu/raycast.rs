@@ -9,6 +9,15 @@ use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
 
 pub const RAYCAST_REFINE: i32 = 8;
+/// A refinement that has not converged after [`RAYCAST_REFINE`] steps but
+/// whose last half stayed within this many h of the surface (along its
+/// normal) hits at its middle (`RAYCAST_CYCLE` in raycast.cl).
+/// 0.05 until session 11: on thick slices (the MNI brain at 1, 1, 5 mm) the
+/// predictor's neighbourhood changes by a slice as the point moves, its
+/// points cycle 0.1-0.3 h apart, and the rays so rejected went on to a
+/// surface behind (see-through 3.6-16.7% of the pixels -> 3.5-7.5%; the
+/// isotropic brain 1.1-3.0% -> 0.7-2.2%).
+pub const RAYCAST_CYCLE: f32 = 0.5;
 /// Most march steps per ray (`RAYCAST_MAX_STEPS` in raycast.cl): the box
 /// diagonal over the step, plus 2, and never more than this. A far eye makes
 /// `s + step` round to `s`; the count still ends the march.
@@ -120,9 +129,9 @@ pub fn raycast_one(
                 cos_nd = n.dot(d).abs();
                 it += 1;
             }
-            // a longer cycle that stays within 0.05 h of the surface (measured
-            // along its normal): its middle is the hit
-            if it == RAYCAST_REFINE && (s_hi - s_lo) * cos_nd.max(0.2) <= 0.05 * p.h {
+            // a longer cycle that stays within RAYCAST_CYCLE h of the surface
+            // (measured along its normal): its middle is the hit
+            if it == RAYCAST_REFINE && (s_hi - s_lo) * cos_nd.max(0.2) <= RAYCAST_CYCLE * p.h {
                 let rr = o + 0.5 * (s_lo + s_hi) * d;
                 let n0 = down_gradient(f, p, rr);
                 if n0.dot(n0) > 0.0 {
