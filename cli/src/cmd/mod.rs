@@ -318,6 +318,9 @@ pub struct PssArgs {
     #[arg(long)]
     pub k: Option<f64>,
     /// Candidate band half-width tau, in the units of --k [default: 1 voxel, or k].
+    /// Given, the band is exactly that: without it the distance band also takes
+    /// an end of every marching-cubes edge it would leave without a candidate
+    /// (thick slices, steps).
     #[arg(long)]
     pub tau: Option<f64>,
     /// Corrector weight mix a1 (a2 = 1 - a1).

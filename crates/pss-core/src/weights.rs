@@ -20,8 +20,15 @@ pub enum Surface {
     /// |grad v|` (Sobel gradient, which noise does not widen), weight
     /// `exp(-d^2 / k^2)`, candidates `|d| < tau`: about `2 tau` voxels thick
     /// on any volume. Voxels at the iso-value with a vanishing gradient are
-    /// skipped and counted.
-    IsoDistance { value: f32, k: f32, tau: f32 },
+    /// skipped and counted. `edges`: also the nearer end of every
+    /// marching-cubes edge the band leaves bare (`add_edge_voxels`; off when
+    /// a band was asked for by its width).
+    IsoDistance {
+        value: f32,
+        k: f32,
+        tau: f32,
+        edges: bool,
+    },
     /// High gradient magnitude: `q2 = (|grad f| / max |grad f|)^2`,
     /// candidates `q2 > tau`.
     Gradient { tau: f32 },
@@ -456,7 +463,12 @@ pub fn compute_slab(
                 }
             })
             .collect(),
-        Surface::IsoDistance { value, k, tau } => {
+        Surface::IsoDistance {
+            value,
+            k,
+            tau,
+            edges,
+        } => {
             let skip = SkipBound::new(vol, sp, tau);
             let [_, ny, nz] = vol.dims;
             // interior rows of a volume without missing samples take the
@@ -511,7 +523,9 @@ pub fn compute_slab(
                 .sum();
             // before the crossing test: a band voxel it drops still counts as
             // a candidate nearby here, in bricks as in the whole volume
-            edge_voxels = add_edge_voxels(vol, sp, value, k, (c0, c1), &mut w);
+            if edges {
+                edge_voxels = add_edge_voxels(vol, sp, value, k, (c0, c1), &mut w);
+            }
             no_crossing = drop_without_crossing(vol, sp, value, tau, (c0, c1), &mut w);
             w
         }
@@ -907,7 +921,13 @@ mod tests {
             let sp = vol.kernel_spacing();
             for iso in [50.0f32, 60.0, 100.0] {
                 let (k, tau) = (1.0, 1.0);
-                let got = compute(&vol, Surface::IsoDistance { value: iso, k, tau });
+                let surface = Surface::IsoDistance {
+                    value: iso,
+                    k,
+                    tau,
+                    edges: true,
+                };
+                let got = compute(&vol, surface);
                 let mut flat = 0;
                 let mut want: Vec<f32> = (0..n)
                     .map(|idx| {
@@ -974,6 +994,7 @@ mod tests {
                     value: 90.0,
                     k: 1.0,
                     tau: 1.0,
+                    edges: true,
                 },
             );
             assert_eq!(

@@ -764,6 +764,8 @@ pub fn resolve(
                     value: v as f32,
                     k: k as f32,
                     tau: tau as f32,
+                    // a band asked for by its width is that band
+                    edges: opts.tau.is_none(),
                 },
                 k,
                 tau,
