@@ -124,28 +124,9 @@ fn a_skull_stripped_brain_is_ray_cast_like_its_marching_cubes_mesh() {
         .join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
     assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
     let vol = pss_io::read_volume(&p, &Default::default()).unwrap();
-    let mesh = pss_core::mesh::marching_cubes(&vol, 90.0);
-    let bvh = pss_core::bvh::TriBvh::new(&mesh.pos, &mesh.tri);
-    let spacing = vol.voxel_unit();
     for backend in pss_tests::backends() {
         let dev = backend.device();
-        for (name, view) in pss::truth::views_around(&mesh.pos, 128, 128, 30.0) {
-            let (frame, _) = raycast_volume(
-                &vol,
-                &ExtractOptions::iso(90.0),
-                &view,
-                &backend,
-                &|_, _, _| {},
-            )
-            .unwrap();
-            let cast = pss::truth::cast_mesh(
-                &bvh,
-                &mesh.pos,
-                &mesh.tri,
-                &view,
-                (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
-            );
-            let st = pss::truth::compare(&name, &frame, &view, &cast, &bvh, spacing, None);
+        for (name, st) in against_marching_cubes(&vol, 90.0, &backend) {
             let at = format!("MNI iso 90 {name} on {dev}: {st:?}");
             assert!(st.interior > 5000, "{at}: the brain fills the view");
             assert!(st.coverage >= 0.995, "{at}: coverage");
@@ -186,18 +167,40 @@ fn a_brain_in_thick_slices_is_ray_cast_without_seeing_through_between_them() {
         data,
         ..full
     };
-    let mesh = pss_core::mesh::marching_cubes(&vol, 90.0);
-    let bvh = pss_core::bvh::TriBvh::new(&mesh.pos, &mesh.tri);
-    let spacing = vol.voxel_unit();
     for backend in pss_tests::backends() {
         let dev = backend.device();
         let mut worst = 0f64;
-        for (name, view) in pss::truth::views_around(&mesh.pos, 128, 128, 30.0) {
+        for (name, st) in against_marching_cubes(&vol, 90.0, &backend) {
+            eprintln!(
+                "thick MNI {name} on {dev}: coverage {:.4} behind {:.4} off {:.4}",
+                st.coverage, st.behind, st.off
+            );
+            assert!(st.coverage >= 0.99, "{name} on {dev}: coverage {st:?}");
+            worst = worst.max(st.behind);
+        }
+        assert!(worst <= 0.10, "{dev}: see-through {worst}");
+    }
+}
+
+/// The volume's PSS ray cast at `iso` (`pss render VOLUME`) against the
+/// marching cubes of the same iso-value, ray cast through a BVH with the
+/// same rays, from the six axis views at 128 px (`pss::truth`).
+fn against_marching_cubes(
+    vol: &pss_core::Volume,
+    iso: f64,
+    backend: &pss::Backend,
+) -> Vec<(String, pss::truth::TruthStats)> {
+    let mesh = pss_core::mesh::marching_cubes(vol, iso as f32);
+    let bvh = pss_core::bvh::TriBvh::new(&mesh.pos, &mesh.tri);
+    let spacing = vol.voxel_unit();
+    pss::truth::views_around(&mesh.pos, 128, 128, 30.0)
+        .into_iter()
+        .map(|(name, view)| {
             let (frame, _) = raycast_volume(
-                &vol,
-                &ExtractOptions::iso(90.0),
+                vol,
+                &ExtractOptions::iso(iso),
                 &view,
-                &backend,
+                backend,
                 &|_, _, _| {},
             )
             .unwrap();
@@ -209,13 +212,7 @@ fn a_brain_in_thick_slices_is_ray_cast_without_seeing_through_between_them() {
                 (pss::truth::SAMPLED_SPACINGS * spacing) as f32,
             );
             let st = pss::truth::compare(&name, &frame, &view, &cast, &bvh, spacing, None);
-            eprintln!(
-                "thick MNI {name} on {dev}: coverage {:.4} behind {:.4} off {:.4}",
-                st.coverage, st.behind, st.off
-            );
-            assert!(st.coverage >= 0.99, "{name} on {dev}: coverage {st:?}");
-            worst = worst.max(st.behind);
-        }
-        assert!(worst <= 0.10, "{dev}: see-through {worst}");
-    }
+            (name, st)
+        })
+        .collect()
 }

@@ -119,14 +119,7 @@ fn cloud_info(a: &InfoArgs) -> Result<()> {
         attrs.join(", ")
     );
     if !c.is_empty() {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in &c.pos {
-            for k in 0..3 {
-                lo[k] = lo[k].min(c.origin[k] + p[k] as f64);
-                hi[k] = hi[k].max(c.origin[k] + p[k] as f64);
-            }
-        }
+        let (lo, hi) = world_bounds(&c);
         // as stored (float32) when the reader kept world positions
         let show = |v: f64| {
             if c.origin == [0.0; 3] {
@@ -170,6 +163,19 @@ fn cloud_info(a: &InfoArgs) -> Result<()> {
     crate::print_checked(&text)
 }
 
+/// A cloud's box in world coordinates (its origin added in f64).
+fn world_bounds(c: &pss_core::Cloud) -> ([f64; 3], [f64; 3]) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in &c.pos {
+        for k in 0..3 {
+            lo[k] = lo[k].min(c.origin[k] + p[k] as f64);
+            hi[k] = hi[k].max(c.origin[k] + p[k] as f64);
+        }
+    }
+    (lo, hi)
+}
+
 /// `pss info` of a LAS/LAZ file.
 fn las_info(a: &InfoArgs) -> Result<()> {
     let (c, i) = pss_io::cloud::read_las_info(&a.input)?;
@@ -196,14 +202,7 @@ fn las_info(a: &InfoArgs) -> Result<()> {
         i.offset[0], i.offset[1], i.offset[2]
     );
     if !c.is_empty() {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in &c.pos {
-            for k in 0..3 {
-                lo[k] = lo[k].min(c.origin[k] + p[k] as f64);
-                hi[k] = hi[k].max(c.origin[k] + p[k] as f64);
-            }
-        }
+        let (lo, hi) = world_bounds(&c);
         let _ = writeln!(
             text,
             "origin:  {} {} {} (the box centre; pss keeps positions as float32 offsets from it)",

@@ -309,18 +309,26 @@ pub fn drop_strays(cloud: &Cloud) -> Option<(Cloud, Vec<usize>)> {
         return None;
     }
     let kept: Vec<usize> = (0..n).filter(|&i| !stray[i]).collect();
-    fn pick<T: Copy>(v: &[T], kept: &[usize]) -> Vec<T> {
-        kept.iter().map(|&i| v[i]).collect()
-    }
     let out = Cloud {
-        pos: pick(&cloud.pos, &kept),
-        origin: cloud.origin,
-        nrm: cloud.nrm.as_deref().map(|v| pick(v, &kept)),
-        color: cloud.color.as_deref().map(|v| pick(v, &kept)),
-        radius: cloud.radius.as_deref().map(|v| pick(v, &kept)),
         dropped_nan: cloud.dropped_nan,
+        ..subset(cloud, kept.iter().copied())
     };
     Some((out, kept))
+}
+
+/// The points `members` of `cloud` (input indices), with their attributes.
+fn subset(cloud: &Cloud, members: impl Iterator<Item = usize> + Clone) -> Cloud {
+    fn pick<T: Copy>(v: &[T], m: impl Iterator<Item = usize>) -> Vec<T> {
+        m.map(|i| v[i]).collect()
+    }
+    Cloud {
+        pos: pick(&cloud.pos, members.clone()),
+        origin: cloud.origin,
+        nrm: cloud.nrm.as_deref().map(|v| pick(v, members.clone())),
+        color: cloud.color.as_deref().map(|v| pick(v, members.clone())),
+        radius: cloud.radius.as_deref().map(|v| pick(v, members)),
+        dropped_nan: 0,
+    }
 }
 
 /// What projection and rendering share: `h`, `rho`, the grid and the kernel
@@ -783,20 +791,7 @@ fn project_far_apart(
     if coarse.len() < 2 {
         return Ok(None);
     }
-    fn pick<T: Copy>(v: &Option<Vec<T>>, m: &[u32]) -> Option<Vec<T>> {
-        v.as_ref()
-            .map(|v| m.iter().map(|&i| v[i as usize]).collect())
-    }
-    let sub = |m: &[u32]| -> Cloud {
-        Cloud {
-            pos: m.iter().map(|&i| cloud.pos[i as usize]).collect(),
-            origin: cloud.origin,
-            nrm: pick(&cloud.nrm, m),
-            color: pick(&cloud.color, m),
-            radius: pick(&cloud.radius, m),
-            dropped_nan: 0,
-        }
-    };
+    let sub = |m: &[u32]| subset(cloud, m.iter().map(|&i| i as usize));
     // one h for the whole cloud: the point-weighted median of the parts'
     // spacings (each measured about its own centre, in float32 units of it)
     let spacing = if opts.h.is_none() {
