@@ -465,9 +465,18 @@ fn strays_are_left_out_and_change_nothing_else() {
         let q = [0, 1, 2].map(|a| (40.0 * pss_core::synth::gaussian(7, 3 * i + a)) as f32);
         noisy.push(q, None, None);
     }
-    // interleaved: a stray every 97 points
+    // and 100 near it: 0.25-0.5 from its centre (the horse is 0.18 long,
+    // its spacing 0.0008), inside a box a first gate took for compact; their
+    // neighbour search for the orientation alone took 12.8 s
+    for i in 0..100u64 {
+        let d = [0, 1, 2].map(|a| pss_core::synth::gaussian(9, 3 * i + a));
+        let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let r = 0.25 + 0.25 * (i as f64 / 100.0);
+        noisy.push(d.map(|x| (r * x / l) as f32), None, None);
+    }
+    // interleaved: a stray every 80 points
     let mut order: Vec<usize> = (0..noisy.len()).collect();
-    order.sort_by_key(|&i| if i < n { i + i / 96 } else { (i - n) * 97 + 96 });
+    order.sort_by_key(|&i| if i < n { i + i / 80 } else { (i - n) * 81 + 80 });
     let mixed = Cloud {
         pos: order.iter().map(|&i| noisy.pos[i]).collect(),
         ..Default::default()
@@ -487,8 +496,8 @@ fn strays_are_left_out_and_change_nothing_else() {
         let opts = ProjectOptions::default();
         let a = project(&horse, &opts, &backend, &|_, _, _| {}).unwrap();
         let b = project(&mixed, &opts, &backend, &|_, _, _| {}).unwrap();
-        assert_eq!(b.stats.strays, 501, "{dev}");
-        assert_eq!(b.stats.dropped, a.stats.dropped + 501, "{dev}");
+        assert_eq!(b.stats.strays, 601, "{dev}");
+        assert_eq!(b.stats.dropped, a.stats.dropped + 601, "{dev}");
         assert_eq!(a.points.pos, b.points.pos, "{dev}: the same projection");
         assert!(
             b.index.iter().zip(&a.index).all(|(&i, &j)| order[i] == j),
@@ -496,6 +505,6 @@ fn strays_are_left_out_and_change_nothing_else() {
         );
         let opts = pss::render::RenderOptions::default();
         let prep = pss::render::prepare(&mixed, &opts, &backend).unwrap();
-        assert_eq!((prep.stats.strays, prep.stats.points), (501, n), "{dev}");
+        assert_eq!((prep.stats.strays, prep.stats.points), (601, n), "{dev}");
     }
 }

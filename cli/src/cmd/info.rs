@@ -157,7 +157,10 @@ fn cloud_info(a: &InfoArgs) -> Result<()> {
             );
         }
         None => {
-            let _ = writeln!(text, "spacing: none (fewer than 2 distinct points)");
+            let _ = writeln!(
+                text,
+                "spacing: none (too few distinct points to measure one: give --h to the commands)"
+            );
         }
     }
     crate::print_checked(&text)

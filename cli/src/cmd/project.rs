@@ -66,9 +66,10 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     stats.input = a.input.display().to_string();
     if stats.strays > 0 {
         crate::info!(
-            "pss: {}: {} stray points left out (fewer than 8 others within {} mean spacings: no fit can use them)",
+            "pss: {}: {} stray point{} left out (fewer than 8 others within {} mean spacings: no fit can use them)",
             a.input.display(),
             stats.strays,
+            if stats.strays == 1 { "" } else { "s" },
             pss::project::MAX_RADIUS_SPACINGS
         );
     }

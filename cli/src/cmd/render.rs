@@ -175,8 +175,9 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
         Some((rest, kept)) => {
             let strays = cloud.len() - kept.len();
             crate::info!(
-                "pss: {}: {strays} stray points left out (fewer than 8 others within {} mean spacings: no fit can use them)",
+                "pss: {}: {strays} stray point{} left out (fewer than 8 others within {} mean spacings: no fit can use them)",
                 a.input.display(),
+                if strays == 1 { "" } else { "s" },
                 pss::project::MAX_RADIUS_SPACINGS
             );
             (rest, strays)

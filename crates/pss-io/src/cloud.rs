@@ -5,7 +5,7 @@
 //! (3, 6 or 9 columns, see below), each optionally gzip-compressed (`.gz`,
 //! detected by its magic bytes); LAS and LAZ (`.las`, `.laz` or the `LASF`
 //! magic: [`crate::lidar`], positions relative to the cloud's `origin`). Points with a non-finite coordinate (NaN or
-//! Inf) are dropped and counted. A PLY or XYZ cloud whose box lies farther
+//! Inf) are dropped and counted. A PLY, XYZ, OBJ or OFF cloud whose box lies farther
 //! than [`REBASE_FROM`] of its diagonals from the origin (UTM, ECEF) is
 //! measured from its rounded centre too, its positions read in
 //! f64.
@@ -301,8 +301,7 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             ));
         }
         vals.extend(floats(path, i + 1, &toks)?);
-        // parsed as f32 above: these cannot fail
-        pos64.push([0, 1, 2].map(|a| toks[a].parse::<f64>().unwrap_or(f64::NAN)));
+        pos64.push(f64_triple(&toks));
     }
     let c = cols.unwrap_or(3);
     let rows = || vals.chunks_exact(c);
@@ -362,6 +361,7 @@ fn read_obj(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let t = text(path, bytes)?;
     let mut cloud = Cloud::default();
     let mut normals: Vec<[f32; 3]> = Vec::new();
+    let mut xyz64: Vec<[f64; 3]> = Vec::new();
     for (i, line) in t.lines().enumerate() {
         let mut toks = line.split_whitespace();
         match toks.next() {
@@ -374,7 +374,11 @@ fn read_obj(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                     ));
                 }
                 let v = floats(path, i + 1, &rest[..3])?;
+                let kept = cloud.len();
                 cloud.push([v[0], v[1], v[2]], None, None);
+                if cloud.len() > kept {
+                    xyz64.push(f64_triple(&rest[..3]));
+                }
             }
             Some("vn") => {
                 let rest: Vec<&str> = toks.collect();
@@ -398,9 +402,16 @@ fn read_obj(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         for (p, n) in cloud.pos.iter().zip(&normals) {
             c.push(*p, Some(*n), None);
         }
+        rebase(&mut c, &xyz64);
         return Ok(c);
     }
+    rebase(&mut cloud, &xyz64);
     Ok(cloud)
+}
+
+/// The first three tokens in f64 (already parsed as f32, so they parse).
+fn f64_triple(toks: &[&str]) -> [f64; 3] {
+    [0, 1, 2].map(|a| toks[a].parse::<f64>().unwrap_or(f64::NAN))
 }
 
 fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
@@ -445,6 +456,7 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     if has_normals {
         cloud.nrm = Some(Vec::new());
     }
+    let mut xyz64: Vec<[f64; 3]> = Vec::new();
     for _ in 0..nv {
         let (no, l) = lines.next().ok_or_else(|| {
             InputError::truncated(
@@ -461,12 +473,17 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             ));
         }
         let v = floats(path, no, &toks[..need])?;
+        let kept = cloud.len();
         cloud.push(
             [v[0], v[1], v[2]],
             has_normals.then(|| [v[3], v[4], v[5]]),
             None,
         );
+        if cloud.len() > kept {
+            xyz64.push(f64_triple(&toks[..3]));
+        }
     }
+    rebase(&mut cloud, &xyz64);
     Ok(cloud)
 }
 
@@ -1278,14 +1295,23 @@ mod tests {
             })
             .collect();
         let mut ply = format!("ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty double x\nproperty double y\nproperty double z\nend_header\n", pts.len()).into_bytes();
-        let mut xyz = String::new();
+        let (mut xyz, mut obj) = (String::new(), String::new());
+        let mut off = format!("OFF\n{} 0 0\n", pts.len());
         for p in &pts {
             for v in p {
                 ply.extend_from_slice(&v.to_le_bytes());
             }
             xyz += &format!("{} {} {}\n", p[0], p[1], p[2]);
+            obj += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+            off += &format!("{} {} {}\n", p[0], p[1], p[2]);
         }
-        for (name, bytes) in [("utm.ply", ply), ("utm.xyz", xyz.into_bytes())] {
+        let files = [
+            ("utm.ply", ply),
+            ("utm.xyz", xyz.into_bytes()),
+            ("utm.obj", obj.into_bytes()),
+            ("utm.off", off.into_bytes()),
+        ];
+        for (name, bytes) in files {
             let c = read_bytes(Path::new(name), &bytes).unwrap();
             assert_eq!(c.origin, [500_012.0, 4_100_008.0, 251.0], "{name}");
             for (p, q) in c.pos.iter().zip(&pts) {

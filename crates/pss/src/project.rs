@@ -230,11 +230,6 @@ pub struct Projection {
 /// The cloud's mean sample spacing (in `pss_core::grid`, next to the grid it searches).
 pub use pss_core::grid::mean_spacing;
 
-/// A cloud's box whose diagonal exceeds this many `spacing sqrt(n)` (the
-/// side of the square its `n` samples would tile) is looked at for strays
-/// ([`drop_strays`]); a scan's is 1-10.
-pub const STRAY_CHECK_FROM: f64 = 16.0;
-
 /// The points no range query can fit: those with fewer than 8 others (the
 /// fits' least neighbourhood) within [`MAX_RADIUS_SPACINGS`] mean spacings,
 /// the largest query radius any command takes, so every command would drop
@@ -243,25 +238,16 @@ pub const STRAY_CHECK_FROM: f64 = 16.0;
 /// precision the cloud needs and the default camera (500 strays within 250
 /// of the horse's lengths took its projection from 0.4 s to 47 s and made the
 /// default view of `render` refuse). Returns the cloud without them and the
-/// kept points' input indices, or `None` when it has none (or its box is
-/// compact: [`STRAY_CHECK_FROM`]).
+/// kept points' input indices, or `None` when it has none. Strays 300
+/// spacings from the horse, inside a box under 16 `spacing sqrt(n)` across,
+/// cost the neighbour search of the orientation 0.13 s each: every cloud
+/// is looked at (one hash of cells 37 spacings wide).
 pub fn drop_strays(cloud: &Cloud) -> Option<(Cloud, Vec<usize>)> {
     let n = cloud.pos.len();
     if n < MIN_POINTS {
         return None;
     }
-    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for p in &cloud.pos {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a] as f64);
-            hi[a] = hi[a].max(p[a] as f64);
-        }
-    }
-    let diag = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
     let s = mean_spacing(&cloud.pos)?;
-    if !(diag > STRAY_CHECK_FROM * s * (n as f64).sqrt()) {
-        return None;
-    }
     const NEED: usize = 8;
     let reach = MAX_RADIUS_SPACINGS * s;
     // cells whose diagonal is the reach: a cell of more than NEED points
