@@ -591,6 +591,9 @@ enum Format {
 struct PlyHeader {
     format: Format,
     elements: Vec<Element>,
+    /// `comment pss origin X Y Z`: the origin pss's 3DGS writer measured
+    /// the positions from (a cloud far from the origin).
+    origin: Option<[f64; 3]>,
     /// Offset of the first byte after `end_header`'s line.
     body: usize,
 }
@@ -640,9 +643,20 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
     }
     let mut format = None;
     let mut elements: Vec<Element> = Vec::new();
+    let mut origin = None;
     for l in lines {
         let t: Vec<&str> = l.split_whitespace().collect();
         match t.first().copied() {
+            Some("comment") if t.get(1) == Some(&"pss") && t.get(2) == Some(&"origin") => {
+                let v: Vec<f64> = t[3..]
+                    .iter()
+                    .take(3)
+                    .filter_map(|x| x.parse().ok())
+                    .collect();
+                if v.len() == 3 && v.iter().all(|x| x.is_finite()) {
+                    origin = Some([v[0], v[1], v[2]]);
+                }
+            }
             Some("format") => {
                 format = Some(match t.get(1).copied() {
                     Some("ascii") => Format::Ascii,
@@ -697,6 +711,7 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
     Ok(PlyHeader {
         format,
         elements,
+        origin,
         body,
     })
 }
@@ -705,6 +720,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let PlyHeader {
         format,
         elements,
+        origin,
         body,
     } = parse_ply_header(path, bytes)?;
     let vi = elements
@@ -937,7 +953,11 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             }
         }
     }
-    rebase(&mut cloud, &xyz64);
+    match origin {
+        // pss's own 3DGS of a far cloud: positions relative to it, as kept
+        Some(o) => cloud.origin = o,
+        None => rebase(&mut cloud, &xyz64),
+    }
     Ok(cloud)
 }
 
@@ -1321,6 +1341,12 @@ mod tests {
                 }
             }
         }
+        // pss's 3DGS of such a cloud keeps x y z relative to the origin it
+        // names in a comment: read back at it
+        let g = b"ply\nformat ascii 1.0\ncomment pss origin 500000.0 4100000.0 -0.0 (x y z are relative to it)\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0.5 0 0\n1.5 1 1\n";
+        let c = read_bytes(Path::new("g.ply"), g).unwrap();
+        assert_eq!(c.origin, [500_000.0, 4_100_000.0, 0.0]);
+        assert_eq!(c.pos[0], [0.5, 0.0, 0.0]);
         // near the origin (and 64 diagonals from it at most): as read
         let near = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty double x\nproperty double y\nproperty double z\nend_header\n100.1 0 0\n101.1 1 1\n";
         let c = read_bytes(Path::new("a.ply"), near).unwrap();
