@@ -304,12 +304,29 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
             }
             // a warning, shown under --quiet too
             if st.extra_components > 0 || st.density_spread >= pss::meshing::DENSITY_WARN {
+                // what was seen, and only the remedies not already taken
+                let mut seen = Vec::new();
+                if st.extra_components > 0 {
+                    seen.push(format!(
+                        "the mesh has {} components more than the cloud has separate parts ({})",
+                        st.extra_components, st.pieces
+                    ));
+                }
+                if st.density_spread >= pss::meshing::DENSITY_WARN {
+                    seen.push(format!(
+                        "the sampling density varies up to {:.1}x within one part",
+                        st.density_spread
+                    ));
+                }
+                let grow = if a.adaptive_h {
+                    ""
+                } else {
+                    "--adaptive-h grows h there, "
+                };
                 crate::note!(
-                    "pss: {}: warning: the mesh has {} components more than the cloud has separate parts ({}), and the sampling density varies up to {:.1}x within one part: where it is much sparser than the rest, the mesh may have holes, bubbles or loose fragments; --adaptive-h grows h there, a larger --cell meshes coarser, or mesh the sparse part on its own",
+                    "pss: {}: warning: {}: where it is much sparser than the rest, the mesh may have holes, bubbles or loose fragments; {grow}a larger --cell meshes coarser, or mesh the sparse part on its own",
                     a.input.display(),
-                    st.extra_components,
-                    st.pieces,
-                    st.density_spread
+                    seen.join(", and ")
                 );
             }
             return finish_mesh(&a, &m, t, serde_json::to_value(&st).ok(), cloud.origin);
