@@ -1208,6 +1208,12 @@ fn info_describes_a_point_cloud() {
     // a volume's flags do not apply to a cloud
     let o = pss(&["info", s(&xyz), "--dtype", "u8"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // glTF is written, not read: said so (it listed volume formats only)
+    let glb = d.join("x.glb");
+    std::fs::write(&glb, b"glTF").unwrap();
+    let o = pss(&["info", s(&glb)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("glTF is an output"), "{}", stderr(&o));
 }
 
 /// A scan in UTM coordinates (double PLY, eastings 5e5 m, northings 4.1e6

@@ -36,6 +36,13 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
                 .any(|e| base.ends_with(e))
         };
     APPLIES.check(given, a.input.display(), &Ctx { cloud })?;
+    let base = lower.strip_suffix(".gz").unwrap_or(&lower);
+    if base.ends_with(".glb") || base.ends_with(".gltf") {
+        return Err(user(format!(
+            "{}: glTF is an output of pss, not an input: info reads volumes and .ply, .off, .obj, .xyz, .las and .laz clouds",
+            a.input.display()
+        )));
+    }
     if las {
         return las_info(&a);
     }
