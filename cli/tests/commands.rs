@@ -1239,7 +1239,22 @@ fn a_scan_in_utm_coordinates_projects_and_renders() {
     }
     std::fs::write(&ply, bytes).unwrap();
     let out = d.join("p.xyz");
-    ok(&["project", s(&ply), "-o", s(&out)]);
+    let o = ok(&["project", s(&ply), "-o", s(&out)]);
+    assert!(!stderr(&o).contains("float32"), "{}", stderr(&o));
+    // the same stored as float32: quantised at 0.25-0.5 m by the file, said
+    let f32ply = d.join("utm_f32.ply");
+    let mut fb = format!("ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\nend_header\n").into_bytes();
+    for i in 0..n {
+        let z = 1.0 - (2 * i + 1) as f64 / n as f64;
+        let r = (1.0 - z * z).sqrt();
+        let a = i as f64 * 2.399_963_229_728_653;
+        for (k, v) in [r * a.cos(), r * a.sin(), z].iter().enumerate() {
+            fb.extend_from_slice(&((c[k] + 10.0 * v) as f32).to_le_bytes());
+        }
+    }
+    std::fs::write(&f32ply, fb).unwrap();
+    let o = pss(&["project", s(&f32ply), "-o", s(&d.join("q.xyz"))]);
+    assert!(stderr(&o).contains("stored as float32"), "{}", stderr(&o));
     let text = std::fs::read_to_string(&out).unwrap();
     let mut worst = 0f64;
     for l in text.lines() {

@@ -685,6 +685,30 @@ fn read_cloud_with(path: &Path, las: &LasArgs) -> Result<pss_core::Cloud> {
                 path.display()
             );
         }
+        // world coordinates the file stored as float32 (every sampled one
+        // on float32's grid at its magnitude): that grid is all the detail
+        // there is, however the cloud is re-based
+        let world = |i: usize, a: usize| cloud.origin[a] + cloud.pos[i][a] as f64;
+        let n = cloud.len();
+        let sample: Vec<usize> = (0..n).step_by((n / 1000).max(1)).collect();
+        let on_f32 = sample
+            .iter()
+            .all(|&i| (0..3).all(|a| (world(i, a) as f32) as f64 == world(i, a)));
+        let top = (0..3)
+            .map(|a| cloud.origin[a].abs() + far)
+            .fold(0f64, f64::max);
+        let quantum = top * 2f64.powi(-23);
+        if on_f32 && cloud.origin.iter().any(|o| *o != 0.0) {
+            if let Some(s) = pss::project::mean_spacing(&cloud.pos) {
+                if quantum > 0.25 * s {
+                    crate::note!(
+                        "pss: {}: warning: the coordinates were stored as float32 at up to {top:.0} units from 0, where float32 steps by {quantum:.2e}, {:.0}x the mean spacing ({s:.2e}): the file holds no finer detail than that (export in double, or shifted nearer 0)",
+                        path.display(),
+                        quantum / s
+                    );
+                }
+            }
+        }
     }
     if cloud.dropped_nan > 0 {
         crate::note!(
