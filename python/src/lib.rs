@@ -883,7 +883,8 @@ fn render<'py>(
     }
     let progress = Progress::new(progress);
     let frame = on_backend(py, &shared, |b| {
-        let mut prep = pss::render::prepare(&cloud, &opts, b).map_err(project_error)?;
+        // the strays were left out above
+        let mut prep = pss::render::prepare_kept(&cloud, &opts, b).map_err(project_error)?;
         prep.render(&view, &|s: &str, d, t| progress.report(s, d, t))
             .map_err(project_error)
     })?;

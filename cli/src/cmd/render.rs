@@ -185,7 +185,7 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
         None => (cloud, 0),
     };
     let mut prep =
-        pss::render::prepare(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
+        pss::render::prepare_kept(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
     prep.stats.strays = strays;
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view, cloud.origin)?;

@@ -706,8 +706,8 @@ fn add_edge_voxels(
     let words = nx.div_ceil(64);
     let rows = ny * nz;
     let first = c0.saturating_sub(1) * ny;
-    let last = (c1 * ny + ny).min(rows) + ny.min(rows);
-    let last = last.min(rows);
+    // the rows read: up to the slice above the core's last (its +z edges)
+    let last = ((c1 + 1) * ny).min(rows);
     let bits: Vec<(Vec<u64>, Vec<u64>)> = (first..last)
         .into_par_iter()
         .map(|r| {

@@ -353,21 +353,32 @@ pub struct Frame {
     pub seconds: f64,
 }
 
-/// Builds the grids and the per-sample frames (`point_frame`).
+/// Builds the grids and the per-sample frames (`point_frame`), the strays
+/// left out first ([`crate::project::drop_strays`]).
 pub fn prepare<'b>(
     cloud: &Cloud,
     opts: &RenderOptions,
     backend: &'b Backend,
 ) -> Result<Prepared<'b>, ProjectError> {
     let t = Instant::now();
-    let rest;
-    let (cloud, strays) = match crate::project::drop_strays(cloud) {
-        Some((r, kept)) => {
-            rest = r;
-            (&rest, cloud.len() - kept.len())
-        }
-        None => (cloud, 0),
+    let Some((rest, kept)) = crate::project::drop_strays(cloud) else {
+        return prepare_kept(cloud, opts, backend);
     };
+    let mut prep = prepare_kept(&rest, opts, backend)?;
+    prep.stats.strays = cloud.len() - kept.len();
+    prep.stats.prepare_seconds = t.elapsed().as_secs_f64();
+    Ok(prep)
+}
+
+/// [`prepare`] of a cloud [`crate::project::drop_strays`] has been run on
+/// (a caller that frames its view from the points without the strays: the
+/// pass is not run twice).
+pub fn prepare_kept<'b>(
+    cloud: &Cloud,
+    opts: &RenderOptions,
+    backend: &'b Backend,
+) -> Result<Prepared<'b>, ProjectError> {
+    let t = Instant::now();
     let n = cloud.len();
     let CloudSetup {
         h,
@@ -435,7 +446,6 @@ pub fn prepare<'b>(
     let stats = RenderStats {
         points: n,
         dropped_frames: frame_n.iter().filter(|f| !(f[3] > 0.0)).count(),
-        strays,
         h,
         rho,
         iterations: opts.iterations,

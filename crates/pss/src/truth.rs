@@ -222,6 +222,8 @@ pub struct LocalSpacing {
     map: std::collections::HashMap<[i32; 3], Vec<u32>>,
     pos: Vec<[f32; 3]>,
     spacing: Vec<f32>,
+    /// The least of `spacing`: the answer where no sample is near.
+    floor: f32,
 }
 
 impl LocalSpacing {
@@ -242,12 +244,13 @@ impl LocalSpacing {
                 _ => mean as f32,
             })
             .collect();
-        let spacing = (0..pos.len())
+        let spacing: Vec<f32> = (0..pos.len())
             .map(|i| {
                 let sum: f32 = own[i] + nb[i].iter().map(|&j| own[j as usize]).sum::<f32>();
                 (sum / (1 + nb[i].len()) as f32).max(mean as f32)
             })
             .collect();
+        let floor = spacing.iter().copied().fold(f32::INFINITY, f32::min);
         let mut map: std::collections::HashMap<[i32; 3], Vec<u32>> = Default::default();
         for (i, p) in pos.iter().enumerate() {
             map.entry(p.map(|x| (x / cell).floor() as i32))
@@ -259,6 +262,7 @@ impl LocalSpacing {
             map,
             pos: pos.to_vec(),
             spacing,
+            floor,
         }
     }
 
@@ -295,8 +299,7 @@ impl LocalSpacing {
                 break;
             }
         }
-        let floor = self.spacing.iter().copied().fold(f32::INFINITY, f32::min);
-        best.1.map_or(floor, |j| self.spacing[j as usize]) as f64
+        best.1.map_or(self.floor, |j| self.spacing[j as usize]) as f64
     }
 }
 
