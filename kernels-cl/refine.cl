@@ -182,20 +182,281 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
     return sym10_solve(a, b, c);
 }
 
-// Refines r (first normal n0 unused: the fit gives the gradient); 0 when a
+// EDGE_TERMS, EDGE_PACKED, EDGE_PASSES, EDGE_NORMAL, EDGE_QMAX, EDGE_YMAX,
+// EDGE_MIN, EDGE_MAX, EDGE_SHARP, EDGE_BEND, EDGE_HT_MIN, EDGE_MOVE: from Rust (pss_cl::source::shared_constants)
+
+// Index of (p, q), p <= q, in the upper triangle of an n x n matrix packed
+// by rows.
+inline int sym_at(int n, int p, int q) { return n * p - (p * (p - 1)) / 2 + (q - p); }
+
+// sym10_solve for the edge fit's 9 unknowns.
+inline int sym9_solve(const float* a, const float* b, float* c) {
+    float l[EDGE_TERMS][EDGE_TERMS];
+    float inv[EDGE_TERMS];
+    for (int i = 0; i < EDGE_TERMS; ++i) {
+        for (int j = 0; j <= i; ++j) {
+            float s = a[sym_at(EDGE_TERMS, j, i)];
+            for (int k = 0; k < j; ++k) s -= l[i][k] * l[j][k];
+            if (i == j) {
+                if (!(s > 1e-6f * a[sym_at(EDGE_TERMS, i, i)])) return 0;
+                l[i][i] = sqrt(s);
+                inv[i] = 1.f / l[i][i];
+            } else {
+                l[i][j] = s * inv[j];
+            }
+        }
+    }
+    float y[EDGE_TERMS];
+    for (int i = 0; i < EDGE_TERMS; ++i) {
+        float s = b[i];
+        for (int k = 0; k < i; ++k) s -= l[i][k] * y[k];
+        y[i] = s * inv[i];
+    }
+    for (int i = EDGE_TERMS - 1; i >= 0; --i) {
+        float s = y[i];
+        for (int k = i + 1; k < EDGE_TERMS; ++k) s -= l[k][i] * c[k];
+        c[i] = s * inv[i];
+    }
+    for (int i = 0; i < EDGE_TERMS; ++i)
+        if (!isfinite(c[i])) return 0;
+    return 1;
+}
+
+// tanh(z) from exp_neg (the CPU twin computes it alike).
+inline float tanh_fast(float z) {
+    float e = exp_neg1(-2.f * fabs(z));
+    float t = (1.f - e) / (1.f + e);
+    return z < 0.f ? -t : t;
+}
+
+// The edge fit's window: per voxel (at most EDGE_MAX, in scan order) its
+// distance s along the normal, tangential coordinates uu, vv over ht,
+// weight and value.
+typedef struct {
+    float s[EDGE_MAX], uu[EDGE_MAX], vv[EDGE_MAX], w[EDGE_MAX], val[EDGE_MAX];
+    int count;
+} EdgeWindow;
+
+// The weighted squared residual of the profile x over the window, its
+// normal matrix J^T W J (packed) and gradient J^T W e, the values scaled
+// by inv_sc about iso.
+// Each entry (p, q) sums (w jac[p]) jac[q] over the voxels in order, as
+// the twin's packed loop does; here row p's entries q = 1..8 are one float8
+// (the full rows, packed into a at the end), a few vector operations per
+// voxel instead of 45 scalar ones.
+inline float edge_pass(const EdgeWindow* W, float iso, float inv_sc, const float* x, float* a,
+                       float* g) {
+    float8 rows[EDGE_TERMS];
+    float col0 = 0.f;  // entry (0, 0): the weights' sum
+#pragma unroll
+    for (int p = 0; p < EDGE_TERMS; ++p) rows[p] = (float8)(0.f);
+    float8 g8 = (float8)(0.f);
+    float g0 = 0.f;
+    float cost = 0.f;
+    for (int i = 0; i < W->count; ++i) {
+        float s = W->s[i], uu = W->uu[i], vv = W->vv[i], w = W->w[i], val = W->val[i];
+        float height = x[3] + x[4] * uu + x[5] * vv + 0.5f * x[6] * uu * uu + x[7] * uu * vv
+                       + 0.5f * x[8] * vv * vv;
+        float sd = s - height;
+        float t = tanh_fast(sd * x[2]);
+        float e = x[0] + x[1] * t - (val - iso) * inv_sc;
+        float bs = x[1] * (1.f - t * t);
+        float c = -bs * x[2];
+        // jac[1..8]; jac[0] = 1
+        float8 j8 = (float8)(t, bs * sd, c, c * uu, c * vv, 0.5f * c * uu * uu, c * uu * vv,
+                             0.5f * c * vv * vv);
+        float8 wj8 = w * j8;
+        float wj[EDGE_TERMS] = {w * 1.f, wj8.s0, wj8.s1, wj8.s2, wj8.s3, wj8.s4, wj8.s5, wj8.s6, wj8.s7};
+        col0 += wj[0] * 1.f;
+#pragma unroll
+        for (int p = 0; p < EDGE_TERMS; ++p) rows[p] += wj[p] * j8;
+        g0 += wj[0] * e;
+        g8 += wj8 * e;
+        cost += w * e * e;
+    }
+    // pack the upper triangle by rows: (0, 0), row 0's q = 1..8, then row p's q = p..8
+    a[0] = col0;
+    float r0[8];
+    vstore8(rows[0], 0, r0);
+    for (int q = 1; q < EDGE_TERMS; ++q) a[q] = r0[q - 1];
+    int m = EDGE_TERMS;
+    for (int p = 1; p < EDGE_TERMS; ++p) {
+        float rp[8];
+        vstore8(rows[p], 0, rp);
+        for (int q = p; q < EDGE_TERMS; ++q) a[m++] = rp[q - 1];
+    }
+    float gg[8];
+    vstore8(g8, 0, gg);
+    g[0] = g0;
+    for (int p = 1; p < EDGE_TERMS; ++p) g[p] = gg[p - 1];
+    return cost;
+}
+
+// Fits V - f ~ sc (a + b tanh((s - height(u, v)) / w)) (docs/ALGORITHM.md
+// section 4c) over the voxels within EDGE_NORMAL of r along n and 2 ht
+// across, by Levenberg-Marquardt from a unit step of width 1 at r; the
+// profile's iso-crossing below r and the fitted surface's normal. 0 (keep
+// the quadratic's point) with too few voxels, no step down along n, a width above
+// wmax, an iso-value on a plateau of the fit, or a move of more than a voxel.
+// The largest absolute principal curvature in the plane of t1, t2 of bend
+// (a symmetric matrix xx, yy, zz, xy, xz, yz).
+inline float sharpest_bend(const float* bend, float3 t1, float3 t2) {
+    float xx = bend[0], yy = bend[1], zz = bend[2], xy = bend[3], xz = bend[4], yz = bend[5];
+    float3 m1 = (float3)(xx * t1.x + xy * t1.y + xz * t1.z, xy * t1.x + yy * t1.y + yz * t1.z,
+                         xz * t1.x + yz * t1.y + zz * t1.z);
+    float3 m2 = (float3)(xx * t2.x + xy * t2.y + xz * t2.z, xy * t2.x + yy * t2.y + yz * t2.z,
+                         xz * t2.x + yz * t2.y + zz * t2.z);
+    float a11 = t1.x * m1.x + t1.y * m1.y + t1.z * m1.z;
+    float a12 = t1.x * m2.x + t1.y * m2.y + t1.z * m2.z;
+    float a22 = t2.x * m2.x + t2.y * m2.y + t2.z * m2.z;
+    float mean = 0.5f * (a11 + a22), diff = 0.5f * (a11 - a22);
+    return fabs(mean) + sqrt(diff * diff + a12 * a12);
+}
+
+inline int edge_one(__global const float* v, __constant const Params* P, float iso, float ht_max,
+                    float wmax, float3 r, float3 n, const float* bend, float3* p_out,
+                    float3* n_out) {
+    float3 axis = fabs(n.x) < 0.9f ? (float3)(1.f, 0.f, 0.f) : (float3)(0.f, 1.f, 0.f);
+    float3 c1 = (float3)(n.y * axis.z - n.z * axis.y, n.z * axis.x - n.x * axis.z,
+                         n.x * axis.y - n.y * axis.x);
+    float l1 = sqrt(c1.x * c1.x + c1.y * c1.y + c1.z * c1.z);
+    float3 t1 = (float3)(c1.x / l1, c1.y / l1, c1.z / l1);
+    float3 t2 = (float3)(n.y * t1.z - n.z * t1.y, n.z * t1.x - n.x * t1.z,
+                         n.x * t1.y - n.y * t1.x);
+    // the window's radius 2 ht within EDGE_BEND of the surface's smallest
+    // radius of curvature, as the quadratic sees it
+    float kappa = sharpest_bend(bend, t1, t2);
+    float ht = fmin(ht_max, EDGE_BEND / (2.f * kappa));
+    if (!(ht >= EDGE_HT_MIN)) return 0;
+    int3 lo, hi;
+    ball_box(r, fmax(EDGE_NORMAL, sqrt(EDGE_QMAX) * ht), P, &lo, &hi);
+    float inv_ht = 1.f / ht;
+    EdgeWindow W;
+    W.count = 0;
+    // the mean values of four slabs across the window (s below -EDGE_NORMAL
+    // / 2, below 0, below EDGE_NORMAL / 2, and above): the outer two are the
+    // step's levels, the inner two tell its width, the noise averaged out
+    float sum[4] = {0.f, 0.f, 0.f, 0.f};
+    int cnt[4] = {0, 0, 0, 0};
+    for (int k = lo.z; k <= hi.z && W.count < EDGE_MAX; ++k) {
+        float dz = (float)k * P->spacing.z - r.z;
+        for (int j = lo.y; j <= hi.y && W.count < EDGE_MAX; ++j) {
+            float dy = (float)j * P->spacing.y - r.y;
+            size_t row = voxel_index(0, j, k, P);
+            for (int i = lo.x; i <= hi.x && W.count < EDGE_MAX; ++i) {
+                float dx = (float)i * P->spacing.x - r.x;
+                float s = dx * n.x + dy * n.y + dz * n.z;
+                if (!(fabs(s) <= EDGE_NORMAL)) continue;
+                float uu = (dx * t1.x + dy * t1.y + dz * t1.z) * inv_ht;
+                float vv = (dx * t2.x + dy * t2.y + dz * t2.z) * inv_ht;
+                float q = uu * uu + vv * vv;
+                float val = v[row + (size_t)i];
+                if (!(q <= EDGE_QMAX) || !isfinite(val)) continue;
+                int c = W.count;
+                W.s[c] = s;
+                W.uu[c] = uu;
+                W.vv[c] = vv;
+                W.w[c] = exp_neg1(-q);
+                W.val[c] = val;
+                int slab = s < -0.5f * EDGE_NORMAL ? 0 : s < 0.f ? 1 : s < 0.5f * EDGE_NORMAL ? 2 : 3;
+                sum[slab] += val;
+                cnt[slab] += 1;
+                W.count = c + 1;
+            }
+        }
+    }
+    // too few voxels, no step down along n, or an edge too wide for the fit
+    if (W.count < EDGE_MIN || cnt[0] == 0 || cnt[1] == 0 || cnt[2] == 0 || cnt[3] == 0) return 0;
+    float m0 = sum[0] / (float)cnt[0], m1 = sum[1] / (float)cnt[1];
+    float m2 = sum[2] / (float)cnt[2], m3 = sum[3] / (float)cnt[3];
+    float step = 0.5f * (m0 - m3);
+    if (!(step > 0.f) || !(m1 - m2 >= EDGE_SHARP * (m0 - m3))) return 0;
+    float inv_sc = 1.f / step;
+    float x[EDGE_TERMS];
+    for (int i = 0; i < EDGE_TERMS; ++i) x[i] = 0.f;
+    x[0] = (0.5f * (m0 + m3) - iso) * inv_sc;
+    x[1] = -1.f;
+    x[2] = 1.f;
+    float a[EDGE_PACKED], g[EDGE_TERMS], ta[EDGE_PACKED], tg[EDGE_TERMS];
+    float cost = edge_pass(&W, iso, inv_sc, x, a, g);
+    float lambda = 1e-2f;
+    for (int it = 1; it < EDGE_PASSES; ++it) {
+        float m[EDGE_PACKED], rhs[EDGE_TERMS], dx[EDGE_TERMS];
+        for (int i = 0; i < EDGE_PACKED; ++i) m[i] = a[i];
+        for (int i = 0; i < EDGE_TERMS; ++i) {
+            int d = sym_at(EDGE_TERMS, i, i);
+            m[d] = a[d] * (1.f + lambda);
+            rhs[i] = -g[i];
+        }
+        if (!sym9_solve(m, rhs, dx)) {
+            lambda *= 10.f;
+            continue;
+        }
+        float trial[EDGE_TERMS];
+        for (int i = 0; i < EDGE_TERMS; ++i) trial[i] = x[i] + dx[i];
+        if (!(trial[2] > 0.f)) {
+            lambda *= 10.f;
+            continue;
+        }
+        float c = edge_pass(&W, iso, inv_sc, trial, ta, tg);
+        if (c < cost) {
+            for (int i = 0; i < EDGE_TERMS; ++i) x[i] = trial[i];
+            for (int i = 0; i < EDGE_PACKED; ++i) a[i] = ta[i];
+            for (int i = 0; i < EDGE_TERMS; ++i) g[i] = tg[i];
+            cost = c;
+            lambda *= 0.2f;
+        } else {
+            lambda *= 10.f;
+        }
+    }
+    float y = -x[0] / x[1];
+    if (!(fabs(y) <= EDGE_YMAX) || !(1.f / x[2] <= wmax)) return 0;
+    // the fitted surface's sharpest bend: the window must stay well inside
+    // its radius of curvature for the height's quadratic to hold
+    float k11 = x[6] * inv_ht * inv_ht, k12 = x[7] * inv_ht * inv_ht, k22 = x[8] * inv_ht * inv_ht;
+    float mean = 0.5f * (k11 + k22), diff = 0.5f * (k11 - k22);
+    float fitted = fabs(mean) + sqrt(diff * diff + k12 * k12);
+    if (!(2.f * ht * fitted <= 2.f * EDGE_BEND)) return 0;
+    float z = y;
+    for (int i = 0; i < 8; ++i) {
+        float t = tanh_fast(z);
+        z += (y - t) / (1.f - t * t);
+    }
+    float s = x[3] + z / x[2];
+    if (!(fabs(s) <= EDGE_MOVE)) return 0;
+    *p_out = (float3)(r.x + s * n.x, r.y + s * n.y, r.z + s * n.z);
+    float h1 = x[4] * inv_ht, h2 = x[5] * inv_ht;
+    float3 m = (float3)(n.x - h1 * t1.x - h2 * t2.x, n.y - h1 * t1.y - h2 * t2.y,
+                        n.z - h1 * t1.z - h2 * t2.z);
+    float ml = sqrt(m.x * m.x + m.y * m.y + m.z * m.z);
+    if (!(ml > 0.f)) return 0;
+    *n_out = (float3)(m.x / ml, m.y / ml, m.z / ml);
+    return 1;
+}
+
+// Refines r (first normal n0 unused: the fit gives the gradient; bend_out
+// the last fit's value Hessian over the slope, xx yy zz xy xz yz); 0 when a
 // fit fails, the gradient vanishes, r leaves the ball of radius rho around
 // where it started, or the data do not reach the iso-value near the final
 // point: its trilinear value, at the fit's slope, lies more than 2h from
 // the iso-value (a plateau near it, where the quadric found a zero the
 // values lack).
 inline int refine_one(__global const float* v, __constant const Params* P, float iso,
-                      float3 r0, float3* p_out, float3* n_out) {
+                      float3 r0, float3* p_out, float3* n_out, float* bend_out) {
     float inv_h = 1.f / P->h;
     float3 r = r0;
     float3 g = (float3)(0.f);
+    float hess[6] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
     for (int it = 0; it < P->pred_iters; ++it) {
         float c[REFINE_TERMS];
         if (!refine_fit(v, P, iso, r, c)) return 0;
+        float inv_h2 = inv_h * inv_h;
+        hess[0] = 2.f * c[4] * inv_h2;
+        hess[1] = 2.f * c[5] * inv_h2;
+        hess[2] = 2.f * c[6] * inv_h2;
+        hess[3] = c[7] * inv_h2;
+        hess[4] = c[8] * inv_h2;
+        hess[5] = c[9] * inv_h2;
         g = (float3)(c[1] * inv_h, c[2] * inv_h, c[3] * inv_h);
         float g2 = g.x * g.x + g.y * g.y + g.z * g.z;
         if (!(g2 > 0.f)) return 0;
@@ -209,21 +470,34 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
     if (isfinite(fv) && !(fabs(fv - iso) <= 2.f * P->h * gl)) return 0;
     *p_out = r;
     *n_out = (float3)(-g.x / gl, -g.y / gl, -g.z / gl);
+    for (int i = 0; i < 6; ++i) bend_out[i] = hess[i] / gl;
     return 1;
 }
 
 __kernel void refine(__global const float* v, __constant const Params* P,
                      __global const float4* pos, __global const float4* nrm,
-                     __global float4* out_p, __global float4* out_n, uint count, float iso) {
+                     __global float4* out_p, __global float4* out_n, uint count, float iso,
+                     float edge_ht, float edge_wmax) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
     float3 r = pos[gid].xyz;
     float3 p, n;
     (void)nrm;
-    if (refine_one(v, P, iso, r, &p, &n)) {
+    float bend[6];
+    int ok = refine_one(v, P, iso, r, &p, &n, bend);
+    float flag = 1.f;  // 2: placed by the step fit
+    if (ok && edge_ht > 0.f) {
+        float3 ep, en;
+        if (edge_one(v, P, iso, edge_ht, edge_wmax, p, n, bend, &ep, &en)) {
+            p = ep;
+            n = en;
+            flag = 2.f;
+        }
+    }
+    if (ok) {
         float3 d = p - r;
         out_p[gid] = (float4)(p, sqrt(d.x * d.x + d.y * d.y + d.z * d.z));
-        out_n[gid] = (float4)(n, 1.f);
+        out_n[gid] = (float4)(n, flag);
     } else {
         out_p[gid] = (float4)(r, 0.f);
         out_n[gid] = (float4)(0.f);

@@ -17,6 +17,16 @@ fn tiny_bricks_give_the_same_points() {
         ..Spec::cube(Shape::Torus, 40)
     };
     let vol = spec.sample();
+    // a sharp sphere: the step fit places most points (and reads its window
+    // around each, beyond the quadratic's ball)
+    let sharp = Spec {
+        shape: Shape::Sphere,
+        blur: 0.6,
+        noise: 0.03,
+        dtype: pss_core::DType::F32,
+        ..spec
+    }
+    .sample();
     let refined = ExtractOptions {
         refine: Some(Default::default()),
         ..ExtractOptions::iso(127.5)
@@ -34,23 +44,24 @@ fn tiny_bricks_give_the_same_points() {
     // limit); the refinement keeps the values too and has a halo of 14
     let plane = 40 * 36;
     let cases = [
-        ("iso", ExtractOptions::iso(127.5), 24 * plane * 12, 10),
-        ("iso refined", refined, 40 * plane * 16, 4),
-        ("gradient ridge", ridge, 24 * plane * 12, 10),
-        ("gradient", gradient, 24 * plane * 12, 10),
+        ("iso", &vol, ExtractOptions::iso(127.5), 24 * plane * 12, 10),
+        ("iso refined", &vol, refined.clone(), 40 * plane * 16, 4),
+        ("iso refined, sharp", &sharp, refined, 28 * plane * 16, 3),
+        ("gradient ridge", &vol, ridge, 24 * plane * 12, 10),
+        ("gradient", &vol, gradient, 24 * plane * 12, 10),
     ];
     let mut backends = vec![Backend::Cpu];
     backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
     for backend in backends {
         let dev = backend.device();
-        for (what, opts, limit, bricks) in &cases {
-            let whole = extract(&vol, opts, &backend, &|_, _, _| {}).unwrap();
+        for &(what, vol, ref opts, limit, bricks) in &cases {
+            let whole = extract(vol, opts, &backend, &|_, _, _| {}).unwrap();
             assert_eq!(whole.stats.bricks, 1);
             let mut o = opts.clone();
-            o.max_memory = Some(whole.stats.candidate_bytes + *limit as u64);
-            let bricked = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
+            o.max_memory = Some(whole.stats.candidate_bytes + limit as u64);
+            let bricked = extract(vol, &o, &backend, &|_, _, _| {}).unwrap();
             assert!(
-                bricked.stats.bricks >= *bricks,
+                bricked.stats.bricks >= bricks,
                 "{what}: {} bricks",
                 bricked.stats.bricks
             );
@@ -58,6 +69,15 @@ fn tiny_bricks_give_the_same_points() {
             assert!(a.len() > 1000, "{what}: {} points", a.len());
             assert_eq!(a.len(), b.len(), "{what} on {dev}: point counts");
             assert_eq!(whole.stats.refine_h, bricked.stats.refine_h, "{what}");
+            assert_eq!(whole.stats.edge_fitted, bricked.stats.edge_fitted, "{what}");
+            if what.ends_with("sharp") {
+                assert!(
+                    whole.stats.edge_fitted * 2 >= a.len(),
+                    "{what}: {} of {} points placed by the step fit",
+                    whole.stats.edge_fitted,
+                    a.len()
+                );
+            }
             // bricks keep global coordinates: the same bits, in the same order
             for i in 0..a.len() {
                 let same = (0..3).all(|k| {
@@ -181,7 +201,7 @@ fn a_placed_slab_gives_the_wholes_points() {
     let refined = ExtractOptions {
         refine: Some(pss::extract::RefineOptions {
             h: Some(1.5),
-            iters: pss::extract::REFINE_ITERS,
+            ..Default::default()
         }),
         ..ExtractOptions::iso(127.5)
     };

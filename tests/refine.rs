@@ -4,7 +4,8 @@
 //! spacings, types and noise levels. Distances in voxel units.
 
 use pss::{extract, Backend, ExtractOptions, RefineOptions};
-use pss_core::synth::{Shape, Spec};
+use pss_core::cpu::refine::Edge;
+use pss_core::synth::{Profile, Shape, Spec};
 use pss_core::{mc, weights, DType};
 use pss_tests::{errors, rms_of, runtimes};
 
@@ -143,64 +144,187 @@ fn refinement_on_noisy_volumes() {
 
 /// The `refine` kernel against `cpu::refine` item by item on every OpenCL
 /// device: bit for bit on PoCL (no fused multiply-adds, same lane order).
+/// The quadratic alone on a smooth torus, then with the step fit on a sharp
+/// sphere (edges of 0.7 voxel), where it places most points.
 #[test]
 fn refine_kernel_matches_its_twin() {
-    let spec = Spec {
-        spacing: [1.0, 1.25, 0.8],
-        dims: [40, 34, 44],
-        noise: 0.03,
-        ..Spec::cube(Shape::Torus, 40)
-    };
-    let vol = spec.sample();
-    let opts = options(false);
-    let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
-    let wts = weights::compute(&vol, surface);
-    // start from the candidates themselves: the refinement's own steps do the rest
-    let rp = pss_core::Params {
-        h: 1.5,
-        rho: (3.0 * (1.0 - 5e-6)) as f32,
-        pred_iters: 3,
-        min_neighbours: 20,
-        ..params
-    };
-    let n = wts.pos.len();
-    assert!(n > 1000);
-    let (mut cp, mut cn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
-    pss_core::cpu::refine(&vol.data, &rp, 127.5, &wts.pos, &wts.nrm, &mut cp, &mut cn);
-    let valid = cn.iter().filter(|m| m[3] == 1.0).count();
-    assert!(valid * 100 >= n * 95, "{valid} of {n} refined");
-    for rt in runtimes() {
-        let dev = rt.info.name.clone();
-        let stage = pss_cl::stages::RefineStage::new(&rt, &rp, &vol.data, 127.5).unwrap();
-        let (mut gp, mut gn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
-        let chunk = pss_cl::stages::CHUNK;
-        for s in (0..n).step_by(chunk) {
-            let e = (s + chunk).min(n);
-            stage
-                .refine(&wts.pos[s..e], &wts.nrm[s..e], &mut gp[s..e], &mut gn[s..e])
-                .unwrap();
-        }
-        let bits = |v: &[f32; 4]| v.map(f32::to_bits);
-        let differ = (0..n)
-            .filter(|&i| bits(&cp[i]) != bits(&gp[i]) || bits(&cn[i]) != bits(&gn[i]))
-            .count();
-        let worst = (0..n)
-            .map(|i| {
-                (0..3)
-                    .map(|a| (cp[i][a] - gp[i][a]).abs())
-                    .fold(0f32, f32::max)
-            })
-            .fold(0f32, f32::max);
-        eprintln!("refine on {dev}: {differ} of {n} items differ in their bits, worst {worst:e}");
-        if rt.info.platform.contains("Portable Computing Language") {
-            assert_eq!(
-                differ, 0,
-                "{dev}: kernel and twin differ (worst {worst:e} voxel)"
-            );
+    for (shape, blur, edge) in [
+        (Shape::Torus, 2.0, Edge::OFF),
+        (
+            Shape::Sphere,
+            0.7,
+            Edge {
+                ht: 2.5,
+                wmax: pss::extract::EDGE_WMAX,
+            },
+        ),
+    ] {
+        let spec = Spec {
+            spacing: [1.0, 1.25, 0.8],
+            dims: [40, 34, 44],
+            noise: 0.03,
+            blur,
+            dtype: DType::F32,
+            ..Spec::cube(shape, 40)
+        };
+        let vol = spec.sample();
+        let opts = options(false);
+        let (params, surface, _) = pss::resolve(&vol, &opts).unwrap();
+        let wts = weights::compute(&vol, surface);
+        // start from the candidates themselves: the refinement's own steps do the rest
+        let rp = pss_core::Params {
+            h: 1.5,
+            rho: (3.0 * (1.0 - 5e-6)) as f32,
+            pred_iters: 3,
+            min_neighbours: 20,
+            ..params
+        };
+        let n = wts.pos.len();
+        assert!(n > 1000);
+        let (mut cp, mut cn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
+        pss_core::cpu::refine(
+            &vol.data, &rp, 127.5, edge, &wts.pos, &wts.nrm, &mut cp, &mut cn,
+        );
+        let valid = cn.iter().filter(|m| m[3] != 0.0).count();
+        let stepped = cn.iter().filter(|m| m[3] == 2.0).count();
+        assert!(valid * 100 >= n * 95, "{valid} of {n} refined");
+        if edge.ht > 0.0 {
+            assert!(stepped * 2 >= n, "{stepped} of {n} placed by the step fit");
         } else {
-            assert!(worst <= 1e-3 * rp.h, "{dev}: worst {worst} > 1e-3 h");
+            assert_eq!(stepped, 0);
+        }
+        for rt in runtimes() {
+            let dev = rt.info.name.clone();
+            let stage = pss_cl::stages::RefineStage::new(&rt, &rp, &vol.data, 127.5, edge).unwrap();
+            let (mut gp, mut gn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
+            let chunk = pss_cl::stages::CHUNK;
+            for s in (0..n).step_by(chunk) {
+                let e = (s + chunk).min(n);
+                stage
+                    .refine(&wts.pos[s..e], &wts.nrm[s..e], &mut gp[s..e], &mut gn[s..e])
+                    .unwrap();
+            }
+            let bits = |v: &[f32; 4]| v.map(f32::to_bits);
+            let differ = (0..n)
+                .filter(|&i| bits(&cp[i]) != bits(&gp[i]) || bits(&cn[i]) != bits(&gn[i]))
+                .count();
+            let worst = (0..n)
+                .map(|i| {
+                    (0..3)
+                        .map(|a| (cp[i][a] - gp[i][a]).abs())
+                        .fold(0f32, f32::max)
+                })
+                .fold(0f32, f32::max);
+            eprintln!(
+                "refine (step fit {}) on {dev}: {differ} of {n} items differ in their bits, worst {worst:e}, {stepped} stepped",
+                edge.ht
+            );
+            if rt.info.platform.contains("Portable Computing Language") {
+                assert_eq!(
+                    differ, 0,
+                    "{dev}: kernel and twin differ (worst {worst:e} voxel)"
+                );
+            } else {
+                assert!(worst <= 1e-3 * rp.h, "{dev}: worst {worst} > 1e-3 h");
+            }
         }
     }
+}
+
+/// The step fit (docs/ALGORITHM.md section 4c) where the edge is half a
+/// voxel to a voxel wide, on the tanh profile and on the erf profile (a
+/// step blurred by a Gaussian, which the fit's tanh does not match): the
+/// quadratic alone is pulled off such an edge, the step fit places the
+/// points well within marching cubes' error, clean and at 3% noise. Wide
+/// edges (4 voxels) are left to the quadratic.
+#[test]
+fn step_fit_places_sharp_edges() {
+    let iso = [1.0; 3];
+    let erf = |mut s: Spec| {
+        s.profile = Profile::Erf;
+        s
+    };
+    // name, volume, largest RMS (voxels) with the step fit and largest
+    // share of marching cubes' RMS
+    for (name, spec, most, share) in [
+        (
+            "sphere tanh 0.5 clean",
+            case(Shape::Sphere, 48, iso, 0.5, 0.0, DType::F32),
+            0.004,
+            0.15,
+        ),
+        (
+            "torus erf 1 clean",
+            erf(case(Shape::Torus, 56, iso, 1.0, 0.0, DType::F32)),
+            0.006,
+            0.5,
+        ),
+        (
+            "sphere erf 0.5 noise 3%",
+            erf(case(Shape::Sphere, 48, iso, 0.5, 0.03, DType::F32)),
+            0.02,
+            0.3,
+        ),
+        (
+            "torus tanh 0.5 aniso noise 3%",
+            case(Shape::Torus, 56, [1.0, 1.0, 1.6], 0.5, 0.03, DType::F32),
+            0.03,
+            0.35,
+        ),
+    ] {
+        let vol = spec.sample();
+        let unit = vol.voxel_unit();
+        let run = |edge: bool| {
+            let opts = ExtractOptions {
+                refine: Some(RefineOptions {
+                    edge,
+                    ..Default::default()
+                }),
+                ..ExtractOptions::iso(127.5)
+            };
+            extract(&vol, &opts, &Backend::Cpu, &|_, _, _| {}).unwrap()
+        };
+        let (off, on) = (run(false), run(true));
+        let (e_off, e_on) = (
+            errors(&spec, &off.points, unit),
+            errors(&spec, &on.points, unit),
+        );
+        let mcv = rms_of(&spec, &mc::edge_vertices(&vol, 127.5), unit);
+        eprintln!(
+            "{name}: quadratic rms {:.4} p95n {:.2} | step fit rms {:.4} p95n {:.2} ({} of {} points) | MC rms {mcv:.4}",
+            e_off.0, e_off.2, e_on.0, e_on.2, on.stats.edge_fitted, on.stats.output_points
+        );
+        assert_eq!(off.stats.edge_fitted, 0, "{name}");
+        assert!(
+            on.stats.edge_fitted * 2 >= on.stats.output_points,
+            "{name}: the step fit placed {} of {} points",
+            on.stats.edge_fitted,
+            on.stats.output_points
+        );
+        assert!(e_on.0 <= most, "{name}: rms {} > {most} voxel", e_on.0);
+        assert!(
+            e_on.0 <= share * mcv,
+            "{name}: rms {} above {share} x marching cubes' {mcv}",
+            e_on.0
+        );
+        assert!(
+            e_on.0 < 0.75 * e_off.0,
+            "{name}: rms {} not below 0.75 x the quadratic's {}",
+            e_on.0,
+            e_off.0
+        );
+        assert!(e_on.2 <= 3.0, "{name}: normal p95 {} > 3 degrees", e_on.2);
+    }
+    // a wide edge: (almost) no point for the step fit, the same accuracy
+    let spec = case(Shape::Torus, 56, iso, 4.0, 0.03, DType::F32);
+    let vol = spec.sample();
+    let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
+    assert!(
+        e.stats.edge_fitted * 100 <= e.stats.output_points,
+        "blur 4: the step fit placed {} of {} points",
+        e.stats.edge_fitted,
+        e.stats.output_points
+    );
 }
 
 /// `pss mesh` of a volume: marching cubes' topology with the vertices on the

@@ -150,6 +150,21 @@ inline float8 exp_neg(float8 x) {
     return select(p * as_float8((k + 127) << 23), (float8)(0.f), k <= -64);
 }
 
+// exp_neg for one value (the same operations).
+inline float exp_neg1(float x) {
+    float t = fmax(x * 1.44269504f, -64.f);
+    float kf = (t + 12582912.f) - 12582912.f;
+    int k = convert_int(kf);
+    float f = t - kf;
+    float f2 = f * f;
+    float f4 = f2 * f2;
+    float a = 1.f + 6.931472028550421e-1f * f;
+    float b = 2.402264791363012e-1f + 5.550332471162809e-2f * f;
+    float c = 9.618437357674640e-3f + 1.339887440266574e-3f * f;
+    float p = (a + f2 * b) + f4 * (c + f2 * 1.535336188319500e-4f);
+    return k <= -64 ? 0.f : p * as_float((k + 127) << 23);
+}
+
 // The normal equations of Poly4, one per lane.
 typedef struct { float8 m[10]; float8 r[4]; } Poly4x8;
 

@@ -106,7 +106,8 @@ def _ome_geometry(outer, inner):
     return tuple(scale), tuple(trans)
 
 
-def halo_slices(spacing, h=None, radius=None, refine_h=None, world=False, refine=True):
+def halo_slices(spacing, h=None, radius=None, refine_h=None, world=False, refine=True,
+                edge_h=None):
     """``R`` (slices): weights' halo + the kernels' reach + a point's travel.
 
     Generous bounds on the library's (``pss_core::weights::slab_halo``,
@@ -120,11 +121,14 @@ def halo_slices(spacing, h=None, radius=None, refine_h=None, world=False, refine
     smax = max(spacing) / unit
     b = max(1.25, smax, 0.75 * hv)
     hr = to_vox(refine_h) if refine_h is not None else 2.0 * max(hv, smax)
+    # the step fit's window (its tangential width at most 3.5 voxels)
+    eh = to_vox(edge_h) if edge_h is not None else 3.5
+    er = max(3.0, 2.0 * eh)
     reach = 2.0 * rho + b
     travel = rho + b
     if refine:
-        reach = max(reach, rho + b + 4.0 * hr)
-        travel = rho + b + 4.0 * hr
+        reach = max(reach, rho + b + 4.0 * hr, rho + b + 2.0 * hr + er)
+        travel = rho + b + max(4.0 * hr, 2.0 * hr + 1.0)
     sz = spacing[2] / unit
     wh = math.ceil(1.0 / sz) + 2
     return wh + math.ceil(reach / sz) + math.ceil(travel / sz) + 2

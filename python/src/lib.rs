@@ -422,6 +422,7 @@ fn extract<'py>(
         refine: refine.then_some(pss::RefineOptions {
             h: refine_h,
             iters: iterations("refine_iters", refine_iters, pss::extract::REFINE_ITERS)?,
+            ..Default::default()
         }),
         h,
         radius,

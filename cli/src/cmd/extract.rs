@@ -39,7 +39,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
             why: "is for the corrector; --stage predictor stops before it",
         },
         Rule {
-            flags: &["--refine-h", "--refine-iters"],
+            flags: &["--refine-h", "--refine-iters", "--edge-fit", "--edge-h"],
             applies: |c| matches!(c.stage, StageArg::Refine),
             why: "is for --stage refine (the default with --iso; --gradient and --stage corrector stop before it)",
         },
@@ -51,7 +51,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
         Rule {
             flags: &["--world"],
             applies: |c| c.lengths,
-            why: "puts --h, --radius and --refine-h in world units, and none is given",
+            why: "puts --h, --radius, --refine-h and --edge-h in world units, and none is given",
         },
     ],
     everywhere: &[
@@ -68,7 +68,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
 pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
     plan_points(&a.input, &a.output, &a.side, &a.out)?;
     let p = &a.pss;
-    let lengths = p.h.is_some() || p.radius.is_some() || p.refine_h.is_some();
+    let lengths = p.h.is_some() || p.radius.is_some() || p.refine_h.is_some() || p.edge_h.is_some();
     let ctx = Ctx {
         stage: p.stage(),
         lengths,
@@ -166,6 +166,7 @@ pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
             + stats.seconds.weights
             + stats.seconds.predictor
             + stats.seconds.corrector
+            + stats.seconds.refine
             + stats.seconds.write
     );
     Ok(())

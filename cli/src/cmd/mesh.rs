@@ -9,7 +9,7 @@ use super::*;
 #[command(
     mut_arg("h", |a| a.help("Clouds: smoothing length h in world units [default: 2.5x the mean sample spacing]; a volume's mesh takes --refine-h")),
     mut_arg("radius", |a| a.help("Clouds: range query radius rho in world units [default: 2h]")),
-    mut_arg("world", |a| a.help("Volumes: --refine-h in world units instead of voxels")),
+    mut_arg("world", |a| a.help("Volumes: --refine-h and --edge-h in world units instead of voxels")),
     mut_arg("stage", |a| a.hide(true)),
     mut_arg("a1", |a| a.hide(true)),
     mut_arg("iters", |a| a.hide(true)),
@@ -77,7 +77,10 @@ pub(super) struct Ctx {
     volume: bool,
     marching_cubes: bool,
     local: bool,
-    refine_h: bool,
+    /// A volume's mesh still measures the noise (a width not given).
+    noise: bool,
+    /// --refine-h or --edge-h given.
+    lengths: bool,
 }
 
 /// The PSS flags of a volume: extraction's ([`PssArgs`]).
@@ -94,6 +97,8 @@ const VOLUME_PSS: &[&str] = &[
     "--corr-iters",
     "--refine-h",
     "--refine-iters",
+    "--edge-fit",
+    "--edge-h",
     "--world",
     "--max-memory",
 ];
@@ -138,7 +143,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
         Rule {
             flags: &[
                 "--h", "--radius", "--gradient", "--threshold", "--stage", "--band", "--k", "--tau",
-                "--a1", "--iters", "--corr-iters", "--refine-h", "--refine-iters", "--world",
+                "--a1", "--iters", "--corr-iters", "--refine-h", "--refine-iters", "--edge-fit", "--edge-h", "--world",
                 "--max-memory", "--backend", "--device",
             ],
             applies: |c| !c.marching_cubes,
@@ -151,13 +156,13 @@ pub(super) const APPLIES: Table<Ctx> = Table {
         },
         Rule {
             flags: &["--band", "--k", "--tau"],
-            applies: |c| !c.volume || !c.refine_h,
-            why: "does not apply with --refine-h: a volume's mesh takes the candidates only to estimate the noise that sets the refinement's width",
+            applies: |c| !c.volume || c.noise,
+            why: "does not apply with --refine-h (and --edge-h or --edge-fit off): a volume's mesh takes the candidates only to estimate the noise that sets the fits' widths",
         },
         Rule {
             flags: &["--world"],
-            applies: |c| c.refine_h,
-            why: "puts --refine-h in world units, and --refine-h is not given",
+            applies: |c| c.lengths,
+            why: "puts --refine-h and --edge-h in world units, and neither is given",
         },
     ],
     everywhere: &[&["--output", "--stats", "--compress"]],
@@ -191,7 +196,9 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
             volume,
             marching_cubes: a.marching_cubes,
             local: a.mesher == Mesher::Local,
-            refine_h: a.pss.refine_h.is_some(),
+            noise: a.pss.refine_h.is_none()
+                || (a.pss.edge_fit == super::OnOff::On && a.pss.edge_h.is_none()),
+            lengths: a.pss.refine_h.is_some() || a.pss.edge_h.is_some(),
         },
     )?;
     let t = Instant::now();

@@ -344,7 +344,17 @@ pub struct PssArgs {
     /// point measurably).
     #[arg(long, default_value_t = pss::extract::REFINE_ITERS, value_parser = iterations)]
     pub refine_iters: u32,
-    /// --h, --radius and --refine-h are in world units instead of voxels.
+    /// --stage refine: then fit a blurred step (a + b tanh(d / w)) to the
+    /// values where the edge is 2 voxels wide or sharper, which the quadratic
+    /// cannot follow; elsewhere the quadratic's point stands.
+    #[arg(long, value_enum, default_value_t = OnOff::On)]
+    pub edge_fit: OnOff,
+    /// --stage refine: tangential Gaussian width of the step fit, in voxels
+    /// (world units with --world) [default: from the volume's noise, 2
+    /// voxels on clean data, up to 3.5 on noisy].
+    #[arg(long)]
+    pub edge_h: Option<f64>,
+    /// --h, --radius, --refine-h and --edge-h are in world units instead of voxels.
     #[arg(long)]
     pub world: bool,
     /// Memory the extraction may take (bytes; K, M, G, T suffixes, powers of
@@ -383,6 +393,8 @@ impl PssArgs {
             refine: matches!(stage, StageArg::Refine).then_some(pss::RefineOptions {
                 h: self.refine_h,
                 iters: self.refine_iters,
+                edge: self.edge_fit == OnOff::On,
+                edge_h: self.edge_h,
             }),
             h: self.h,
             radius: self.radius,
@@ -399,6 +411,12 @@ impl PssArgs {
             max_memory: self.max_memory,
         })
     }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]

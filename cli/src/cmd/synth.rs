@@ -21,12 +21,23 @@ pub struct SynthArgs {
     /// Voxel spacing.
     #[arg(long, value_parser = parse3::<f64>, default_value = "1,1,1", value_name = "SX,SY,SZ")]
     spacing: [f64; 3],
-    /// Sphere and torus: edge width of the tanh profile in voxels (wider is smoother).
+    /// Sphere and torus: edge width of the profile in voxels (its slope at
+    /// the surface is 1/width; wider is smoother).
     #[arg(long, default_value_t = 2.0)]
     blur: f64,
+    /// Sphere and torus: the edge's profile, tanh or erf (a step blurred by
+    /// a Gaussian, as a scanner's point spread blurs it) [default: tanh].
+    #[arg(long, value_enum, default_value_t = ProfileArg::Tanh)]
+    profile: ProfileArg,
     /// Stored type (u8 by default; f32 keeps the noise unquantised).
     #[arg(long, value_parser = parse_dtype, default_value = "u8")]
     dtype: DType,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, clap::ValueEnum)]
+enum ProfileArg {
+    Tanh,
+    Erf,
 }
 
 /// What decides where synth's flags apply.
@@ -39,9 +50,9 @@ pub(super) struct Ctx {
 pub(super) const APPLIES: Table<Ctx> = Table {
     rules: &[
         Rule {
-            flags: &["--blur"],
+            flags: &["--blur", "--profile"],
             applies: |c| matches!(c.shape, Shape::Sphere | Shape::Torus),
-            why: "is for sphere and torus (the width of their tanh edge)",
+            why: "is for sphere and torus (the width and profile of their edge)",
         },
         Rule {
             flags: &["--seed"],
@@ -94,6 +105,10 @@ pub fn synth(a: SynthArgs, given: &Given) -> Result<()> {
         seed: a.seed,
         dtype: a.dtype,
         blur: a.blur,
+        profile: match a.profile {
+            ProfileArg::Tanh => pss_core::synth::Profile::Tanh,
+            ProfileArg::Erf => pss_core::synth::Profile::Erf,
+        },
     };
     Plan::new()
         .output("-o", &a.output, &outputs::VOLUME)?

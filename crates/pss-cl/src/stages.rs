@@ -241,6 +241,7 @@ impl<'r> RefineStage<'r> {
         params: &Params,
         values: &[f32],
         iso: f32,
+        edge: pss_core::cpu::refine::Edge,
     ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
@@ -260,6 +261,8 @@ impl<'r> RefineStage<'r> {
                 out_n = &io.out1,
                 count = 0u32,
                 iso = iso,
+                edge_ht = edge.ht,
+                edge_wmax = edge.wmax,
             ]
         )?;
         Ok(RefineStage {

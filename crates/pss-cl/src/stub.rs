@@ -84,7 +84,13 @@ pub mod stages {
     pub struct RefineStage<'r>(Never, PhantomData<&'r Runtime>);
 
     impl<'r> RefineStage<'r> {
-        pub fn new(rt: &'r Runtime, _: &Params, _: &[f32], _: f32) -> Result<Self, ClError> {
+        pub fn new(
+            rt: &'r Runtime,
+            _: &Params,
+            _: &[f32],
+            _: f32,
+            _: pss_core::cpu::refine::Edge,
+        ) -> Result<Self, ClError> {
             match rt.never {}
         }
         pub fn refine(&self, _: Items, _: Items, _: ItemsMut, _: ItemsMut) -> Result<(), ClError> {

@@ -53,6 +53,42 @@ pub struct Spec {
     /// (of the smallest spacing); 2 by default. Wider is a smoother field,
     /// like a blurred or upsampled scan.
     pub blur: f64,
+    /// The edge's profile across the surface (tanh by default).
+    pub profile: Profile,
+}
+
+/// The profile of a sphere's or torus's edge across its surface, both with
+/// slope `1 / w` at the surface (`w` the edge width).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Profile {
+    /// `(1 - tanh(d / w)) / 2`.
+    #[default]
+    Tanh,
+    /// `(1 - erf(d sqrt(pi) / (2 w))) / 2`: a sharp step blurred by a
+    /// Gaussian (a scanner's point spread), whose tails fall faster than
+    /// tanh's.
+    Erf,
+}
+
+/// `erf(x)` to 1.2e-7 (the complementary function's Chebyshev fit of
+/// Numerical Recipes, section 6.2).
+pub fn erf(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let erfc = t * poly.exp();
+    if x >= 0.0 {
+        1.0 - erfc
+    } else {
+        erfc - 1.0
+    }
 }
 
 impl Spec {
@@ -65,6 +101,7 @@ impl Spec {
             seed: 1,
             dtype: DType::U8,
             blur: 2.0,
+            profile: Profile::Tanh,
         }
     }
 
@@ -118,8 +155,11 @@ impl Spec {
     fn value(&self, p: [f64; 3]) -> f64 {
         match self.shape {
             Shape::Sphere | Shape::Torus => {
-                let d = self.signed_distance(p).unwrap();
-                127.5 * (1.0 - (d / self.width()).tanh())
+                let d = self.signed_distance(p).unwrap() / self.width();
+                match self.profile {
+                    Profile::Tanh => 127.5 * (1.0 - d.tanh()),
+                    Profile::Erf => 127.5 * (1.0 - erf(d * std::f64::consts::PI.sqrt() / 2.0)),
+                }
             }
             Shape::Bucky => {
                 let e = self.extent();

@@ -3,6 +3,7 @@ use crate::Backend;
 use pss_cl::stages::VolumeStages;
 use pss_cl::ClError;
 use pss_core::candidates::{Candidates, CandidatesBuilder};
+use pss_core::cpu::refine::{Edge, EDGE_NORMAL, EDGE_QMAX};
 use pss_core::weights::{self, Surface};
 use pss_core::{cpu, Params, PointSet, Volume, VolumeSource};
 use serde::Serialize;
@@ -41,6 +42,12 @@ pub struct RefineOptions {
     pub h: Option<f64>,
     /// Fit-and-step iterations (default [`REFINE_ITERS`]).
     pub iters: u32,
+    /// Then fit a blurred step to the values where the edge is sharp
+    /// (docs/ALGORITHM.md section 4c); on by default.
+    pub edge: bool,
+    /// The step fit's tangential width in voxels (or world units with
+    /// `world_units`); `None`: from the volume's noise, see [`edge_width`].
+    pub edge_h: Option<f64>,
 }
 
 /// The refinement's default iterations: a third brought nothing measurable
@@ -62,6 +69,8 @@ impl Default for RefineOptions {
         RefineOptions {
             h: None,
             iters: REFINE_ITERS,
+            edge: true,
+            edge_h: None,
         }
     }
 }
@@ -253,6 +262,10 @@ pub struct Stats {
     pub moved_refine: usize,
     /// The refinement's h (world units), when it ran.
     pub refine_h: Option<f64>,
+    /// The step fit's tangential width (world units), when it ran.
+    pub edge_h: Option<f64>,
+    /// Points the step fit placed (the others keep the quadratic's).
+    pub edge_fitted: usize,
     /// The noise the refinement's h was chosen from: the noise's standard
     /// deviation over the median gradient near the surface, in voxels.
     pub noise_to_slope: Option<f64>,
@@ -324,16 +337,33 @@ fn refine_params(
         Surface::Iso { value, .. } | Surface::IsoDistance { value, .. } => value,
         _ => return Err(ExtractError::NeedsIso { by: IsoUse::Refine }),
     };
-    let mut noise_to_slope = None;
-    let h = match r.h {
-        Some(h) if opts.world_units => h / vol.voxel_unit(),
-        Some(h) => h,
-        None => {
-            let (h, nu) = width();
-            noise_to_slope = Some(nu);
+    // the noise is measured once, when a width needs it
+    let mut width = Some(width);
+    let mut measured: Option<(f64, f64)> = None;
+    let mut noise = || *measured.get_or_insert_with(|| (width.take().expect("measured once"))());
+    let to_voxels = |h: f64| {
+        if opts.world_units {
+            h / vol.voxel_unit()
+        } else {
             h
         }
     };
+    let h = match r.h {
+        Some(h) => to_voxels(h),
+        None => noise().0,
+    };
+    let edge_ht = match (r.edge, r.edge_h) {
+        (false, _) => 0.0,
+        (true, Some(e)) => to_voxels(e),
+        (true, None) => edge_width(noise().1),
+    };
+    let noise_to_slope = measured.map(|(_, nu)| nu);
+    if r.edge && !(edge_ht > 0.0 && edge_ht.is_finite() && (edge_ht as f32).is_normal()) {
+        return Err(ExtractError::BadOption {
+            option: "refine.edge_h",
+            msg: format!("the step fit's width ({edge_ht} voxels) must be positive"),
+        });
+    }
     if !(h > 0.0 && h.is_finite() && (h as f32).is_normal()) {
         return Err(ExtractError::BadOption {
             option: "refine.h",
@@ -352,7 +382,24 @@ fn refine_params(
         },
         iso,
         noise_to_slope,
+        edge: Edge {
+            ht: edge_ht as f32,
+            wmax: EDGE_WMAX,
+        },
     }))
+}
+
+/// The widest edge the step fit is taken for (voxels): a tanh step of width
+/// 2 is followed by the quadratic as well (docs/ALGORITHM.md section 4c).
+pub const EDGE_WMAX: f32 = 1.6;
+
+/// The step fit's tangential width from the volume's noise `nu` (the
+/// noise over the slope, as [`refine_width`] measures it): `2 + 10 nu`
+/// voxels, at most 3.5. A wider window averages more noise and follows a
+/// curved surface less well; chosen by a sweep over analytic volumes
+/// (BENCHMARKS.md, session 12).
+pub fn edge_width(nu: f64) -> f64 {
+    (2.0 + 10.0 * nu).clamp(2.0, 3.5)
 }
 
 /// What the refinement runs with (from [`refine_params`]).
@@ -362,6 +409,8 @@ struct Refine {
     iso: f32,
     /// When the width was chosen from the noise: the noise over the slope.
     noise_to_slope: Option<f64>,
+    /// The step fit's settings (`ht` 0: off).
+    edge: Edge,
 }
 
 /// The refinement's width from the volume's noise and spacing
@@ -499,8 +548,8 @@ pub fn refined_marching_cubes(
         unreachable!("the refinement was asked for")
     };
     drop(near);
-    let (rpos, rnrm, _) = run_refine(
-        backend, &r.params, &vol.data, r.iso, &pos, &nrm, None, progress,
+    let (rpos, rnrm, _, _) = run_refine(
+        backend, &r.params, &vol.data, r.iso, r.edge, &pos, &nrm, None, progress,
     )?;
     let mut kept = 0;
     // marching cubes' own positions are distinct; a refined vertex that lands
@@ -527,28 +576,31 @@ pub fn refined_marching_cubes(
 /// cannot refine is tried again from `retry(i)` for point `i` when given
 /// (its candidate voxel, which lies within the band); one that fails again
 /// keeps its input position and normal (quality 0) and is counted (the third
-/// value).
+/// value); the fourth counts the points the step fit placed.
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn run_refine(
     backend: &Backend,
     params: &Params,
     values: &[f32],
     iso: f32,
+    edge: Edge,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     retry: Option<&dyn Fn(usize) -> [f32; 4]>,
     progress: &dyn Fn(&str, usize, usize),
-) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize), ClError> {
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize, usize), ClError> {
     let n = pos.len();
-    let (mut out_p, mut out_n) = refine_items(backend, params, values, iso, pos, nrm, progress)?;
+    let (mut out_p, mut out_n) =
+        refine_items(backend, params, values, iso, edge, pos, nrm, progress)?;
+    // out_n.w: 0 failed, 1 refined, 2 placed by the step fit
     if let Some(start) = retry {
-        let failed: Vec<usize> = (0..n).filter(|&i| out_n[i][3] != 1.0).collect();
+        let failed: Vec<usize> = (0..n).filter(|&i| out_n[i][3] == 0.0).collect();
         if !failed.is_empty() {
             let sp: Vec<[f32; 4]> = failed.iter().map(|&i| start(i)).collect();
             let sn: Vec<[f32; 4]> = failed.iter().map(|&i| nrm[i]).collect();
-            let (rp, rn) = refine_items(backend, params, values, iso, &sp, &sn, progress)?;
+            let (rp, rn) = refine_items(backend, params, values, iso, edge, &sp, &sn, progress)?;
             for (k, &i) in failed.iter().enumerate() {
-                if rn[k][3] == 1.0 {
+                if rn[k][3] != 0.0 {
                     // quality: the distance from the point refined, as for the others
                     let d = [0, 1, 2].map(|a| (rp[k][a] - pos[i][a]) as f64);
                     let moved = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() as f32;
@@ -558,37 +610,41 @@ fn run_refine(
             }
         }
     }
-    let mut unrefined = 0;
+    let (mut unrefined, mut stepped) = (0, 0);
     for i in 0..n {
-        if out_n[i][3] != 1.0 {
+        if out_n[i][3] == 0.0 {
             unrefined += 1;
             out_p[i] = [pos[i][0], pos[i][1], pos[i][2], 0.0];
             out_n[i] = [nrm[i][0], nrm[i][1], nrm[i][2], 1.0];
+        } else if out_n[i][3] == 2.0 {
+            stepped += 1;
+            out_n[i][3] = 1.0;
         }
     }
-    Ok((out_p, out_n, unrefined))
+    Ok((out_p, out_n, unrefined, stepped))
 }
 
 /// The refinement kernel (or its twin) over `pos`, in chunks.
-#[allow(clippy::type_complexity)]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn refine_items(
     backend: &Backend,
     params: &Params,
     values: &[f32],
     iso: f32,
+    edge: Edge,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
     Ok(match backend {
         Backend::OpenCl(rt) => {
-            let s = pss_cl::stages::RefineStage::new(rt, params, values, iso)?;
+            let s = pss_cl::stages::RefineStage::new(rt, params, values, iso, edge)?;
             let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.refine(a, b, c, d);
             run_items(&k, "refine", pos, nrm, progress)?
         }
         Backend::Cpu => {
             let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
-                cpu::refine(values, params, iso, a, b, c, d);
+                cpu::refine(values, params, iso, edge, a, b, c, d);
                 Ok(())
             };
             run_items(&k, "refine", pos, nrm, progress)?
@@ -1139,7 +1195,9 @@ pub fn extract_each(
 
     let t = Instant::now();
     // the refinement's width from the noise at the candidates, unless given
-    let noise = opts.refine.is_some_and(|r| r.h.is_none())
+    let noise = opts
+        .refine
+        .is_some_and(|r| r.h.is_none() || (r.edge && r.edge_h.is_none()))
         && matches!(surface, Surface::Iso { .. } | Surface::IsoDistance { .. });
     // the kernels read the candidates compacted into cells (counted with the weights)
     let wts = sweep_weights(
@@ -1202,8 +1260,11 @@ pub fn extract_each(
         // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
         // their candidate, and keeps the values (on the host and the device)
         Some(r) => {
-            let reach =
-                (2.0 * params.rho + params.b).max(params.rho + params.b + 2.0 * r.params.rho);
+            // (and the step fit reads its window around the refined point)
+            let edge_reach = EDGE_NORMAL.max(EDGE_QMAX.sqrt() * r.edge.ht);
+            let reach = (2.0 * params.rho + params.b)
+                .max(params.rho + params.b + 2.0 * r.params.rho)
+                .max(params.rho + params.b + r.params.rho + edge_reach);
             plan_bricks_for(
                 vol,
                 &params,
@@ -1217,6 +1278,7 @@ pub fn extract_each(
     };
     if let Some(r) = &refine {
         stats.refine_h = Some(r.params.h as f64 * vol.voxel_unit());
+        stats.edge_h = (r.edge.ht > 0.0).then(|| r.edge.ht as f64 * vol.voxel_unit());
         stats.noise_to_slope = r.noise_to_slope;
     }
     stats.bricks = plan.len();
@@ -1265,21 +1327,25 @@ pub fn extract_each(
             stats.moved_corrector += bpp.iter().filter(|q| q[3] > eps).count();
         }
         if let Some(Refine {
-            params: rp, iso, ..
+            params: rp,
+            iso,
+            edge,
+            ..
         }) = &refine
         {
             let t = Instant::now();
             let mut rbp = *rp;
             rbp.dims = bp.dims;
             let v = vol.slab(slab.0, slab.1);
-            let unrefined;
+            let (unrefined, stepped);
             // a failed point's candidate voxel
             let candidate = |i: usize| pos[src[i] as usize];
-            (bpp, bpn, unrefined) = run_refine(
+            (bpp, bpn, unrefined, stepped) = run_refine(
                 backend,
                 &rbp,
                 &v.data,
                 *iso,
+                *edge,
                 &bpp,
                 &bpn,
                 Some(&candidate),
@@ -1287,6 +1353,7 @@ pub fn extract_each(
             )?;
             stats.seconds.refine += t.elapsed().as_secs_f64();
             stats.unrefined += unrefined;
+            stats.edge_fitted += stepped;
             stats.moved_refine += bpp.iter().filter(|q| q[3] > eps).count();
         }
         stats.output_points += bpp.len();

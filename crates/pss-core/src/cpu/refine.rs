@@ -4,7 +4,7 @@
 //! voxels within `rho = 2h` of `r` (weights `exp(-|x - r|^2 / h^2)`), and
 //! `r` steps to its zero along the gradient, `P.pred_iters` times.
 
-use super::common::{ball_box, exp_neg, lanes_sum, per_point, trilinear, voxel_index, Lanes};
+use super::common::{ball_box, exp_neg, lanes_sum, trilinear, voxel_index, Lanes};
 use crate::grid::LANES;
 use crate::Params;
 use glam::Vec3;
@@ -202,13 +202,45 @@ pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFI
 /// Twin of `refine_one`: the refined point and its normal (from high to low
 /// values), `None` when a fit fails, the gradient vanishes, the point
 /// leaves the ball of radius rho around where it started, or its trilinear
-/// value lies more than 2h (at the fit's slope) from the iso-value.
-pub fn refine_one(v: &[f32], p: &Params, iso: f32, r0: Vec3) -> Option<(Vec3, Vec3)> {
+/// value lies more than 2h (at the fit's slope) from the iso-value. Then,
+/// with `edge.ht > 0`, the edge profile's fit ([`edge_one`]) where it
+/// holds; the third value tells whether it did.
+pub fn refine_one(
+    v: &[f32],
+    p: &Params,
+    iso: f32,
+    edge: Edge,
+    r0: Vec3,
+) -> Option<(Vec3, Vec3, bool)> {
+    let (r, n, bend) = refine_quadric(v, p, iso, r0)?;
+    if edge.ht > 0.0 {
+        if let Some((q, m)) = edge_one(v, p, iso, edge, r, n, bend) {
+            return Some((q, m, true));
+        }
+    }
+    Some((r, n, false))
+}
+
+/// Twin of `refine_quadric`: the quadratic's fit-and-step iterations of
+/// [`refine_one`]: the point, its normal and the value Hessian over the
+/// slope (`xx, yy, zz, xy, xz, yz`; the level set's curvature seen along
+/// the tangents) of the last fit.
+pub fn refine_quadric(v: &[f32], p: &Params, iso: f32, r0: Vec3) -> Option<(Vec3, Vec3, [f32; 6])> {
     let inv_h = 1.0 / p.h;
     let mut r = r0;
     let mut g = Vec3::ZERO;
+    let mut hess = [0f32; 6];
     for _ in 0..p.pred_iters {
         let c = refine_fit(v, p, iso, r)?;
+        let inv_h2 = inv_h * inv_h;
+        hess = [
+            2.0 * c[4] * inv_h2,
+            2.0 * c[5] * inv_h2,
+            2.0 * c[6] * inv_h2,
+            c[7] * inv_h2,
+            c[8] * inv_h2,
+            c[9] * inv_h2,
+        ];
         g = Vec3::new(c[1] * inv_h, c[2] * inv_h, c[3] * inv_h);
         let g2 = g.x * g.x + g.y * g.y + g.z * g.z;
         if !(g2 > 0.0) {
@@ -227,21 +259,429 @@ pub fn refine_one(v: &[f32], p: &Params, iso: f32, r0: Vec3) -> Option<(Vec3, Ve
     if fv.is_finite() && !((fv - iso).abs() <= 2.0 * p.h * gl) {
         return None;
     }
-    Some((r, Vec3::new(-g.x / gl, -g.y / gl, -g.z / gl)))
+    let bend = hess.map(|e| e / gl);
+    Some((r, Vec3::new(-g.x / gl, -g.y / gl, -g.z / gl), bend))
 }
 
 /// Twin of the `refine` kernel over all items: `out_p.w` the distance
-/// moved, `out_n.w` 1 for a valid point (0, point kept, for a dropped one).
+/// moved, `out_n.w` 1 for a refined point, 2 for one the step fit placed
+/// (0, point kept, for a failed one).
+#[allow(clippy::too_many_arguments)]
 pub fn refine(
     v: &[f32],
     p: &Params,
     iso: f32,
+    edge: Edge,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    per_point(pos, nrm, out_p, out_n, |r, _, _| refine_one(v, p, iso, r));
+    use rayon::prelude::*;
+    out_p
+        .par_iter_mut()
+        .zip(out_n.par_iter_mut())
+        .enumerate()
+        .for_each(|(gid, (op, on))| {
+            let _ = nrm;
+            let r = Vec3::new(pos[gid][0], pos[gid][1], pos[gid][2]);
+            match refine_one(v, p, iso, edge, r) {
+                Some((q, n, stepped)) => {
+                    let d = q - r;
+                    *op = [q.x, q.y, q.z, (d.x * d.x + d.y * d.y + d.z * d.z).sqrt()];
+                    *on = [n.x, n.y, n.z, if stepped { 2.0 } else { 1.0 }];
+                }
+                None => {
+                    *op = [r.x, r.y, r.z, 0.0];
+                    *on = [0.0; 4];
+                }
+            }
+        });
+}
+
+/// The edge profile's unknowns (docs/ALGORITHM.md section 4c): the level
+/// `a` and half-step `b` (in units of the window's half range), the inverse
+/// width `1/w`, the surface's offset `delta` along the normal, its slopes
+/// `theta1, theta2` and curvatures `k11, k12, k22` (tangential coordinates
+/// scaled by `1/ht`).
+pub const EDGE_TERMS: usize = 9;
+/// Entries of its symmetric normal matrix (upper triangle, by rows).
+pub const EDGE_PACKED: usize = 45;
+/// Passes over the window: one at the start, one at each trial step of
+/// Levenberg-Marquardt.
+pub const EDGE_PASSES: i32 = 4;
+/// The window's half thickness along the normal (voxel units).
+pub const EDGE_NORMAL: f32 = 3.0;
+/// The window's tangential cut: `(u^2 + v^2) / ht^2 <= EDGE_QMAX`.
+pub const EDGE_QMAX: f32 = 4.0;
+/// The fit is taken only where the iso-value lies within this fraction of
+/// the fitted step's half-height from its middle (not on a plateau).
+pub const EDGE_YMAX: f32 = 0.9;
+/// The window's radius `2 ht` is at most this share of the surface's
+/// smallest radius of curvature (by the quadratic's Hessian; a fit whose own
+/// surface bends twice as much is not taken).
+pub const EDGE_BEND: f32 = 0.7;
+/// The narrowest window worth fitting (`ht`, voxel units): a narrower one
+/// holds too few voxels to beat the quadratic.
+pub const EDGE_HT_MIN: f32 = 1.5;
+/// The farthest the fit may move the quadratic's point (voxel units): its
+/// corrections are hundredths of a voxel; a larger one is a fit gone astray.
+pub const EDGE_MOVE: f32 = 0.3;
+/// Voxels a fit needs, at least (three per unknown and more).
+pub const EDGE_MIN: i32 = 30;
+/// Voxels a fit reads, at most (the window holds about `2 pi EDGE_NORMAL
+/// EDGE_QMAX ht^2` voxels: 680 at `ht` = 3).
+pub const EDGE_MAX: usize = 1024;
+/// No fit where the step across the window's two inner slabs (`s` in
+/// `-EDGE_NORMAL / 2 .. 0` and `0 .. EDGE_NORMAL / 2`, their mean values)
+/// is less than this share of the step across the outer two: for a tanh
+/// edge of width `w` it is 0.77 at `w` = 0.5, 0.59 at 1, 0.43 at 2, 0.40 at
+/// 2.5 and 1/3 on a linear ramp, so the fit runs where `w` is about 2.3 or
+/// less (and [`Edge::wmax`] then holds the fitted width).
+pub const EDGE_SHARP: f32 = 0.46;
+
+/// The edge profile fit's settings: `ht` its tangential Gaussian width
+/// (voxel units; 0 turns it off), `wmax` the widest edge it is taken for.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
+pub struct Edge {
+    pub ht: f32,
+    pub wmax: f32,
+}
+
+impl Edge {
+    /// No edge profile fit: the quadratic's result stands.
+    pub const OFF: Edge = Edge { ht: 0.0, wmax: 0.0 };
+}
+
+/// Twin of `sym_at`: index of (p, q), p <= q, in the upper triangle of an
+/// `n` x `n` matrix packed by rows.
+#[inline]
+pub fn sym_at(n: usize, p: usize, q: usize) -> usize {
+    n * p - (p * p.saturating_sub(1)) / 2 + (q - p)
+}
+
+/// Twin of `sym9_solve`: [`sym10_solve`] for the edge fit's 9 unknowns.
+pub fn sym9_solve(a: &[f32; EDGE_PACKED], b: &[f32; EDGE_TERMS]) -> Option<[f32; EDGE_TERMS]> {
+    const N: usize = EDGE_TERMS;
+    let mut l = [[0f32; N]; N];
+    let mut inv = [0f32; N];
+    for i in 0..N {
+        for j in 0..=i {
+            let mut s = a[sym_at(N, j, i)];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(s > 1e-6 * a[sym_at(N, i, i)]) {
+                    return None;
+                }
+                l[i][i] = s.sqrt();
+                inv[i] = 1.0 / l[i][i];
+            } else {
+                l[i][j] = s * inv[j];
+            }
+        }
+    }
+    let mut y = [0f32; N];
+    for i in 0..N {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s * inv[i];
+    }
+    let mut c = [0f32; N];
+    for i in (0..N).rev() {
+        let mut s = y[i];
+        for k in i + 1..N {
+            s -= l[k][i] * c[k];
+        }
+        c[i] = s * inv[i];
+    }
+    c.iter().all(|x| x.is_finite()).then_some(c)
+}
+
+/// Twin of `tanh_fast`: `tanh(z)` from [`exp_neg`] (as the kernel computes it).
+#[inline]
+pub fn tanh_fast(z: f32) -> f32 {
+    let e = exp_neg(-2.0 * z.abs());
+    let t = (1.0 - e) / (1.0 + e);
+    if z < 0.0 {
+        -t
+    } else {
+        t
+    }
+}
+
+/// The edge fit's window: per voxel (at most [`EDGE_MAX`], in scan order)
+/// its distance `s` along the normal, tangential coordinates `uu, vv` over
+/// `ht`, weight and value.
+struct EdgeWindow {
+    s: [f32; EDGE_MAX],
+    uu: [f32; EDGE_MAX],
+    vv: [f32; EDGE_MAX],
+    w: [f32; EDGE_MAX],
+    val: [f32; EDGE_MAX],
+    count: usize,
+}
+
+/// Twin of `sharpest_bend`: the largest absolute principal curvature in
+/// the plane of `t1, t2` of `bend` (a symmetric matrix `xx, yy, zz, xy, xz,
+/// yz`).
+pub fn sharpest_bend(bend: [f32; 6], t1: Vec3, t2: Vec3) -> f32 {
+    let [xx, yy, zz, xy, xz, yz] = bend;
+    let mul = |t: Vec3| {
+        Vec3::new(
+            xx * t.x + xy * t.y + xz * t.z,
+            xy * t.x + yy * t.y + yz * t.z,
+            xz * t.x + yz * t.y + zz * t.z,
+        )
+    };
+    let (m1, m2) = (mul(t1), mul(t2));
+    let a11 = t1.x * m1.x + t1.y * m1.y + t1.z * m1.z;
+    let a12 = t1.x * m2.x + t1.y * m2.y + t1.z * m2.z;
+    let a22 = t2.x * m2.x + t2.y * m2.y + t2.z * m2.z;
+    let (mean, diff) = (0.5 * (a11 + a22), 0.5 * (a11 - a22));
+    mean.abs() + (diff * diff + a12 * a12).sqrt()
+}
+
+/// Twin of `edge_pass`: the weighted squared residual of the profile `x`
+/// over the window, its normal matrix `J^T W J` (packed) and gradient `J^T
+/// W e`, the values scaled by `inv_sc` about `iso`.
+fn edge_pass(
+    win: &EdgeWindow,
+    iso: f32,
+    inv_sc: f32,
+    x: &[f32; EDGE_TERMS],
+    a: &mut [f32; EDGE_PACKED],
+    g: &mut [f32; EDGE_TERMS],
+) -> f32 {
+    *a = [0.0; EDGE_PACKED];
+    *g = [0.0; EDGE_TERMS];
+    let mut cost = 0f32;
+    for i in 0..win.count {
+        let (s, uu, vv, w, val) = (win.s[i], win.uu[i], win.vv[i], win.w[i], win.val[i]);
+        let height = x[3]
+            + x[4] * uu
+            + x[5] * vv
+            + 0.5 * x[6] * uu * uu
+            + x[7] * uu * vv
+            + 0.5 * x[8] * vv * vv;
+        let sd = s - height;
+        let t = tanh_fast(sd * x[2]);
+        let e = x[0] + x[1] * t - (val - iso) * inv_sc;
+        let bs = x[1] * (1.0 - t * t);
+        let c = -bs * x[2];
+        let j = [
+            1.0,
+            t,
+            bs * sd,
+            c,
+            c * uu,
+            c * vv,
+            0.5 * c * uu * uu,
+            c * uu * vv,
+            0.5 * c * vv * vv,
+        ];
+        let mut m = 0;
+        for pi in 0..EDGE_TERMS {
+            let wj = w * j[pi];
+            for q in pi..EDGE_TERMS {
+                a[m] += wj * j[q];
+                m += 1;
+            }
+            g[pi] += wj * e;
+        }
+        cost += w * e * e;
+    }
+    cost
+}
+
+/// Twin of `edge_one`: fits `V - f ~ sc (a + b tanh((s - height(u, v)) /
+/// w))` (docs/ALGORITHM.md section 4c) over the voxels within `EDGE_NORMAL`
+/// of `r` along `n` and `2 ht` across, by Levenberg-Marquardt from a unit
+/// step of width 1 at `r`, and returns the profile's iso-crossing below `r`
+/// with the fitted surface's normal. `None` (keep the quadratic's point)
+/// with too few voxels, no step down along `n`, a failed fit, a width above
+/// `edge.wmax`, an iso-value on a plateau of the fit, or a move of more
+/// than a voxel.
+pub fn edge_one(
+    v: &[f32],
+    p: &Params,
+    iso: f32,
+    edge: Edge,
+    r: Vec3,
+    n: Vec3,
+    bend: [f32; 6],
+) -> Option<(Vec3, Vec3)> {
+    // a tangent frame: t1 across the axis n is farthest from
+    let axis = if n.x.abs() < 0.9 {
+        Vec3::new(1.0, 0.0, 0.0)
+    } else {
+        Vec3::new(0.0, 1.0, 0.0)
+    };
+    let c1 = Vec3::new(
+        n.y * axis.z - n.z * axis.y,
+        n.z * axis.x - n.x * axis.z,
+        n.x * axis.y - n.y * axis.x,
+    );
+    let l1 = (c1.x * c1.x + c1.y * c1.y + c1.z * c1.z).sqrt();
+    let t1 = Vec3::new(c1.x / l1, c1.y / l1, c1.z / l1);
+    let t2 = Vec3::new(
+        n.y * t1.z - n.z * t1.y,
+        n.z * t1.x - n.x * t1.z,
+        n.x * t1.y - n.y * t1.x,
+    );
+    // the window's radius 2 ht within EDGE_BEND of the surface's smallest
+    // radius of curvature, as the quadratic sees it
+    let kappa = sharpest_bend(bend, t1, t2);
+    let ht = edge.ht.min(EDGE_BEND / (2.0 * kappa));
+    if !(ht >= EDGE_HT_MIN) {
+        return None;
+    }
+    let reach = EDGE_NORMAL.max(EDGE_QMAX.sqrt() * ht);
+    let (lo, hi) = ball_box(r, reach, p);
+    let inv_ht = 1.0 / ht;
+    let mut win = EdgeWindow {
+        s: [0.0; EDGE_MAX],
+        uu: [0.0; EDGE_MAX],
+        vv: [0.0; EDGE_MAX],
+        w: [0.0; EDGE_MAX],
+        val: [0.0; EDGE_MAX],
+        count: 0,
+    };
+    // the mean values of four slabs across the window (s below -EDGE_NORMAL
+    // / 2, below 0, below EDGE_NORMAL / 2, and above): the outer two are the
+    // step's levels, the inner two tell its width, the noise averaged out
+    let (mut sum, mut cnt) = ([0f32; 4], [0i32; 4]);
+    'scan: for k in lo.z..=hi.z {
+        let dz = k as f32 * p.spacing[2] - r.z;
+        for j in lo.y..=hi.y {
+            let dy = j as f32 * p.spacing[1] - r.y;
+            let row = voxel_index(0, j, k, p);
+            for i in lo.x..=hi.x {
+                let dx = i as f32 * p.spacing[0] - r.x;
+                let s = dx * n.x + dy * n.y + dz * n.z;
+                if !(s.abs() <= EDGE_NORMAL) {
+                    continue;
+                }
+                let uu = (dx * t1.x + dy * t1.y + dz * t1.z) * inv_ht;
+                let vv = (dx * t2.x + dy * t2.y + dz * t2.z) * inv_ht;
+                let q = uu * uu + vv * vv;
+                let val = v[row + i as usize];
+                if !(q <= EDGE_QMAX) || !val.is_finite() {
+                    continue;
+                }
+                let c = win.count;
+                (win.s[c], win.uu[c], win.vv[c]) = (s, uu, vv);
+                (win.w[c], win.val[c]) = (exp_neg(-q), val);
+                let slab = if s < -0.5 * EDGE_NORMAL {
+                    0
+                } else if s < 0.0 {
+                    1
+                } else if s < 0.5 * EDGE_NORMAL {
+                    2
+                } else {
+                    3
+                };
+                sum[slab] += val;
+                cnt[slab] += 1;
+                win.count += 1;
+                if win.count == EDGE_MAX {
+                    break 'scan;
+                }
+            }
+        }
+    }
+    // too few voxels, no step down along n, or an edge too wide for the fit
+    if (win.count as i32) < EDGE_MIN || cnt.contains(&0) {
+        return None;
+    }
+    let m: [f32; 4] = std::array::from_fn(|i| sum[i] / cnt[i] as f32);
+    let half = 0.5 * (m[0] - m[3]);
+    if !(half > 0.0) || !(m[1] - m[2] >= EDGE_SHARP * (m[0] - m[3])) {
+        return None;
+    }
+    let inv_sc = 1.0 / half;
+    // from high values to low along n: a step down of width 1
+    let mut x = [0f32; EDGE_TERMS];
+    x[0] = (0.5 * (m[0] + m[3]) - iso) * inv_sc;
+    x[1] = -1.0;
+    x[2] = 1.0;
+    let mut a = [0f32; EDGE_PACKED];
+    let mut g = [0f32; EDGE_TERMS];
+    let mut cost = edge_pass(&win, iso, inv_sc, &x, &mut a, &mut g);
+    let mut lambda = 1e-2f32;
+    let (mut ta, mut tg) = ([0f32; EDGE_PACKED], [0f32; EDGE_TERMS]);
+    for _ in 1..EDGE_PASSES {
+        let mut m = a;
+        let mut rhs = [0f32; EDGE_TERMS];
+        for i in 0..EDGE_TERMS {
+            let d = sym_at(EDGE_TERMS, i, i);
+            m[d] = a[d] * (1.0 + lambda);
+            rhs[i] = -g[i];
+        }
+        let Some(dx) = sym9_solve(&m, &rhs) else {
+            lambda *= 10.0;
+            continue;
+        };
+        let mut trial = x;
+        for i in 0..EDGE_TERMS {
+            trial[i] += dx[i];
+        }
+        if !(trial[2] > 0.0) {
+            lambda *= 10.0;
+            continue;
+        }
+        let c = edge_pass(&win, iso, inv_sc, &trial, &mut ta, &mut tg);
+        if c < cost {
+            (x, a, g, cost) = (trial, ta, tg, c);
+            lambda *= 0.2;
+        } else {
+            lambda *= 10.0;
+        }
+    }
+    // the iso-value's place on the fitted step: tanh(z) = y by Newton from
+    // z = y (tanh is concave there, so z rises to the root)
+    let y = -x[0] / x[1];
+    if !(y.abs() <= EDGE_YMAX) || !(1.0 / x[2] <= edge.wmax) {
+        return None;
+    }
+    // the fitted surface's sharpest bend: the window must stay well inside
+    // its radius of curvature for the height's quadratic to hold
+    let (k11, k12, k22) = (
+        x[6] * inv_ht * inv_ht,
+        x[7] * inv_ht * inv_ht,
+        x[8] * inv_ht * inv_ht,
+    );
+    let (mean, diff) = (0.5 * (k11 + k22), 0.5 * (k11 - k22));
+    let fitted = mean.abs() + (diff * diff + k12 * k12).sqrt();
+    if !(2.0 * ht * fitted <= 2.0 * EDGE_BEND) {
+        return None;
+    }
+    let mut z = y;
+    for _ in 0..8 {
+        let t = tanh_fast(z);
+        z += (y - t) / (1.0 - t * t);
+    }
+    let s = x[3] + z / x[2];
+    if !(s.abs() <= EDGE_MOVE) {
+        return None;
+    }
+    let q = Vec3::new(r.x + s * n.x, r.y + s * n.y, r.z + s * n.z);
+    // the fitted surface's normal: n less the height's slope along t1, t2
+    let (h1, h2) = (x[4] * inv_ht, x[5] * inv_ht);
+    let m = Vec3::new(
+        n.x - h1 * t1.x - h2 * t2.x,
+        n.y - h1 * t1.y - h2 * t2.y,
+        n.z - h1 * t1.z - h2 * t2.z,
+    );
+    let ml = (m.x * m.x + m.y * m.y + m.z * m.z).sqrt();
+    if !(ml > 0.0) {
+        return None;
+    }
+    Some((q, Vec3::new(m.x / ml, m.y / ml, m.z / ml)))
 }
 
 #[cfg(test)]
