@@ -31,7 +31,8 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
             gradient=False, threshold=None, stage=None, h=None, radius=None,
             band="distance", k=None, tau=None, a1=0.5, iters=None, corr_iters=None,
             refine_h=None, refine_iters=None, world=False, max_memory=None,
-            progress=None, backend="auto", device=None, first_slice=0):
+            progress=None, backend="auto", device=None, first_slice=0, edge_fit=True,
+            edge_h=None):
     """The point set surface of a volume, as ``pss extract`` computes it.
 
     Parameters
@@ -54,6 +55,11 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
         lengths in voxels unless ``world=True``; ``None`` takes its default.
         ``max_memory`` is bytes, an int or a string with a suffix K, M, G
         or T (powers of 1024, decimals allowed: ``'512M'``, ``'1.5G'``).
+    edge_fit, edge_h
+        ``--edge-fit`` and ``--edge-h``: after the quadratic, fit a blurred
+        step where the edge is 1.6 voxels or sharper (docs/ALGORITHM.md
+        4c), over a window of tangential width ``edge_h`` (``None``: from
+        the noise).
     progress : callable, optional
         Called as ``progress(stage, done, total)`` between the kernels'
         chunks (``"weights"``, ``"predictor"``, ...), from the thread that
@@ -78,7 +84,7 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     return _pss.extract(_np.asarray(volume), tuple(spacing), tuple(origin), iso, gradient,
                         threshold, stage, h, radius, band, k, tau, a1, iters, corr_iters,
                         refine_h, refine_iters, world, max_memory, progress, backend, device,
-                        _first_slice(first_slice))
+                        _first_slice(first_slice), bool(edge_fit), edge_h)
 
 
 def _first_slice(z):

@@ -30,9 +30,10 @@ points (from candidates near their NaN or cut edges) lie more than ``R``
 from the core: both slabs find the same ``i(c)``, and the kept runs tile
 the whole's points.
 
-Globals: the refinement's width (``refine_h``) is estimated from the noise
-at all candidates, so it differs per slab; for the whole's bits give
-``refine_h`` (or ``stage="corrector"``). ``band="value"`` needs ``k``
+Globals: the refinement's widths (``refine_h``, and ``edge_h`` of its step
+fit) are estimated from the noise at all candidates, so they differ per
+slab; for the whole's bits give ``refine_h`` and ``edge_h`` (or
+``edge_fit=False``, or ``stage="corrector"``). ``band="value"`` needs ``k``
 (its default is 15% of the whole's signal range). ``gradient=True``
 normalises by the whole's largest gradient and is not supported yet.
 
@@ -203,14 +204,18 @@ def extract(src, iso=None, spacing=None, origin=None, chunks=None, gradient=Fals
     arr, spacing, origin = open_volume(src, spacing, origin)
     nz = arr.shape[0]
     stage = params.get("stage") or "refine"
-    if stage == "refine" and params.get("refine_h") is None:
+    edge = stage == "refine" and params.get("edge_fit", True)
+    if stage == "refine" and (params.get("refine_h") is None
+                              or (edge and params.get("edge_h") is None)):
         import warnings
-        warnings.warn("pss.dask.extract: without refine_h each slab estimates the refinement's "
-                      "width from its own candidates, so the points differ slightly from one "
-                      "pss.extract of the whole; give refine_h (e.g. the whole's stats['refine_h'] "
-                      "in voxels) for the whole's points", stacklevel=2)
+        warnings.warn("pss.dask.extract: without refine_h and edge_h each slab estimates the "
+                      "refinement's widths from its own candidates, so the points differ "
+                      "slightly from one pss.extract of the whole; give refine_h and edge_h "
+                      "(e.g. the whole's stats['refine_h'] and stats['edge_h'] in voxels), or "
+                      "edge_fit=False, for the whole's points", stacklevel=2)
     need = halo_slices(spacing, params.get("h"), params.get("radius"), params.get("refine_h"),
-                       params.get("world", False), refine=stage == "refine")
+                       params.get("world", False), refine=stage == "refine",
+                       edge_h=params.get("edge_h"))
     if halo is not None:
         R = _operator.index(halo)
         if R < 0:

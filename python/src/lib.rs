@@ -353,7 +353,8 @@ fn byte_count(v: &Bound<'_, PyAny>) -> PyResult<u64> {
 #[pyo3(signature = (volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     gradient=false, threshold=None, stage=None, h=None, radius=None, band="distance", k=None,
     tau=None, a1=0.5, iters=None, corr_iters=None, refine_h=None, refine_iters=None,
-    world=false, max_memory=None, progress=None, backend="auto", device=None, first_slice=0))]
+    world=false, max_memory=None, progress=None, backend="auto", device=None, first_slice=0,
+    edge_fit=true, edge_h=None))]
 #[allow(clippy::too_many_arguments)]
 fn extract<'py>(
     py: Python<'py>,
@@ -380,6 +381,8 @@ fn extract<'py>(
     backend: &str,
     device: Option<&str>,
     first_slice: usize,
+    edge_fit: bool,
+    edge_h: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let surface = match (iso, gradient) {
         (Some(v), false) => SurfaceOpt::Iso(v),
@@ -422,7 +425,8 @@ fn extract<'py>(
         refine: refine.then_some(pss::RefineOptions {
             h: refine_h,
             iters: iterations("refine_iters", refine_iters, pss::extract::REFINE_ITERS)?,
-            ..Default::default()
+            edge: edge_fit,
+            edge_h,
         }),
         h,
         radius,

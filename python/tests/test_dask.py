@@ -25,16 +25,23 @@ def same(a, b):
     return a.shape == b.shape and np.array_equal(a, b)
 
 
-def sphere(shape=(96, 80, 72)):
+def sphere(shape=(96, 80, 72), width=2.0, dtype=np.uint8):
     z, y, x = np.mgrid[0:shape[0], 0:shape[1], 0:shape[2]].astype(np.float32)
     r = np.sqrt((x - 36.3) ** 2 + (y - 40.2) ** 2 + (z - 47.7) ** 2)
-    return ((np.tanh((28 - r) / 2) + 1) * 127.5).astype(np.uint8)
+    return ((np.tanh((28 - r) / width) + 1) * 127.5).astype(dtype)
 
 
 def test_slabs_give_the_whole_points():
-    v = sphere()
-    for kw in (dict(stage="corrector"), dict(refine_h=1.3)):
-        whole = rows(pss.extract(v, iso=127.5, backend="cpu", **kw))
+    # a sharp edge (0.6 voxel): the step fit places the points, its window
+    # inside the halo
+    sharp = sphere(width=0.6, dtype=np.float32)
+    cases = ((sphere(), dict(stage="corrector")), (sphere(), dict(refine_h=1.3)),
+             (sharp, dict(refine_h=1.3, edge_h=2.5)))
+    for v, kw in cases:
+        w = pss.extract(v, iso=127.5, backend="cpu", **kw)
+        if "edge_h" in kw:
+            assert w["stats"]["edge_fitted"] * 2 > len(w["points"])
+        whole = rows(w)
         for chunks, halo in (((24, 80, 72), None), ((32, 80, 72), 4), ((20, 80, 72), 8)):
             d = pdask.extract(da.from_array(v, chunks=chunks), iso=127.5, backend="cpu",
                               halo=halo, **kw)
@@ -72,7 +79,7 @@ def test_ome_zarr_geometry_and_output(tmp_path):
 def test_mni_zarr_on_a_local_cluster(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     vol, sp, org = pss.read_volume(str(MNI))
-    kw = dict(iso=90.0, refine_h=1.5, backend="cpu")
+    kw = dict(iso=90.0, refine_h=1.5, edge_h=2.5, backend="cpu")
     t = time.perf_counter()
     whole = rows(pss.extract(vol, sp, org, **kw))
     whole_s = time.perf_counter() - t
