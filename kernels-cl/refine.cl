@@ -12,6 +12,9 @@
 // P      dims/spacing as the other stages (dims.w = the slab's first slice),
 //        h and rho the refinement's, pred_iters its iterations
 // iso    the iso-value f
+// inv_scale  the values' scale in the fits (1 over the data's largest
+//        distance from f)
+// edge_ht, edge_wmax  the step fit's widest window and edge (ht 0: off)
 
 // REFINE_TERMS: from Rust (pss_cl::source::shared_constants)
 // REFINE_PACKED: from Rust (pss_cl::source::shared_constants)
@@ -72,7 +75,9 @@ inline int mom3_at(int deg, int e, int a, int c) {
     return m + c;
 }
 
-// The quadratic fit of V - f around r: coefficients c (x scaled by 1/h);
+// The quadratic fit of V - f around r: coefficients c (x scaled by 1/h, the
+// values less iso times inv_scale, about 1 over the data's range, so
+// neither 1e30 nor 1e-30 leaves float32's range in the normal equations);
 // 0 with fewer than P->min_neighbours finite voxels or a singular system.
 // Walks the ball's rows LANES voxels at a time (rows it misses skipped).
 // Along a row y and z are fixed, so the row keeps per lane only the
@@ -83,7 +88,7 @@ inline int mom3_at(int deg, int e, int a, int c) {
 // are moments (the term pair's exponents added), so each row costs 21
 // products instead of 65.
 inline int refine_fit(__global const float* v, __constant const Params* P, float iso,
-                      float3 r, float* c) {
+                      float inv_scale, float3 r, float* c) {
     int3 lo, hi;
     ball_box(r, P->rho, P, &lo, &hi);
     float rho2 = P->rho * P->rho;
@@ -117,7 +122,7 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
             float8 dd = dx * dx + dy * dy + dz * dz;
             int8 in = isless(dd, (float8)(rho2)) & isfinite(vi) & (lane <= (int8)(hi.x - i));
             float8 wt = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
-            float8 f = select((float8)(0.f), vi - iso, in);
+            float8 f = select((float8)(0.f), (vi - iso) * inv_scale, in);
             float8 x = dx * inv_h;
             float8 w1 = wt * x, w2 = w1 * x, w3 = w2 * x;
             m0 += wt; m1 += w1; m2 += w2; m3 += w3; m4 += w3 * x;
@@ -442,14 +447,15 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
 // the iso-value (a plateau near it, where the quadric found a zero the
 // values lack).
 inline int refine_one(__global const float* v, __constant const Params* P, float iso,
-                      float3 r0, float3* p_out, float3* n_out, float* bend_out) {
+                      float inv_scale, float3 r0, float3* p_out, float3* n_out,
+                      float* bend_out) {
     float inv_h = 1.f / P->h;
     float3 r = r0;
     float3 g = (float3)(0.f);
     float hess[6] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
     for (int it = 0; it < P->pred_iters; ++it) {
         float c[REFINE_TERMS];
-        if (!refine_fit(v, P, iso, r, c)) return 0;
+        if (!refine_fit(v, P, iso, inv_scale, r, c)) return 0;
         float inv_h2 = inv_h * inv_h;
         hess[0] = 2.f * c[4] * inv_h2;
         hess[1] = 2.f * c[5] * inv_h2;
@@ -467,7 +473,7 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
     }
     float gl = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
     float fv = trilinear(v, P, r);
-    if (isfinite(fv) && !(fabs(fv - iso) <= 2.f * P->h * gl)) return 0;
+    if (isfinite(fv) && !(fabs((fv - iso) * inv_scale) <= 2.f * P->h * gl)) return 0;
     *p_out = r;
     *n_out = (float3)(-g.x / gl, -g.y / gl, -g.z / gl);
     for (int i = 0; i < 6; ++i) bend_out[i] = hess[i] / gl;
@@ -477,14 +483,14 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
 __kernel void refine(__global const float* v, __constant const Params* P,
                      __global const float4* pos, __global const float4* nrm,
                      __global float4* out_p, __global float4* out_n, uint count, float iso,
-                     float edge_ht, float edge_wmax) {
+                     float inv_scale, float edge_ht, float edge_wmax) {
     uint gid = get_global_id(0);
     if (gid >= count) return;
     float3 r = pos[gid].xyz;
     float3 p, n;
     (void)nrm;
     float bend[6];
-    int ok = refine_one(v, P, iso, r, &p, &n, bend);
+    int ok = refine_one(v, P, iso, inv_scale, r, &p, &n, bend);
     float flag = 1.f;  // 2: placed by the step fit
     if (ok && edge_ht > 0.f) {
         float3 ep, en;

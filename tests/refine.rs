@@ -183,7 +183,15 @@ fn refine_kernel_matches_its_twin() {
         assert!(n > 1000);
         let (mut cp, mut cn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
         pss_core::cpu::refine(
-            &vol.data, &rp, 127.5, edge, &wts.pos, &wts.nrm, &mut cp, &mut cn,
+            &vol.data,
+            &rp,
+            127.5,
+            1.0 / 127.5,
+            edge,
+            &wts.pos,
+            &wts.nrm,
+            &mut cp,
+            &mut cn,
         );
         let valid = cn.iter().filter(|m| m[3] != 0.0).count();
         let stepped = cn.iter().filter(|m| m[3] == 2.0).count();
@@ -195,7 +203,9 @@ fn refine_kernel_matches_its_twin() {
         }
         for rt in runtimes() {
             let dev = rt.info.name.clone();
-            let stage = pss_cl::stages::RefineStage::new(&rt, &rp, &vol.data, 127.5, edge).unwrap();
+            let stage =
+                pss_cl::stages::RefineStage::new(&rt, &rp, &vol.data, 127.5, 1.0 / 127.5, edge)
+                    .unwrap();
             let (mut gp, mut gn) = (vec![[0f32; 4]; n], vec![[0f32; 4]; n]);
             let chunk = pss_cl::stages::CHUNK;
             for s in (0..n).step_by(chunk) {
@@ -365,5 +375,44 @@ fn refined_marching_cubes_is_watertight_and_more_accurate() {
             );
             assert!(kept * 100 < m.pos.len(), "{kept} of {} kept", m.pos.len());
         }
+    }
+}
+
+/// The refinement does not depend on the values' scale: a sharp sphere's
+/// values times 1e30 or 1e-30 (and its iso-value with them) give the same
+/// points to float32's rounding. Its fits once left float32's range (1e30:
+/// every point kept the corrector's position, silently; 1e-30: every point
+/// unrefined).
+#[test]
+fn refinement_does_not_depend_on_the_values_scale() {
+    let spec = case(Shape::Sphere, 40, [1.0; 3], 0.7, 0.02, DType::F32);
+    let base = spec.sample();
+    let run = |k: f32| {
+        let mut vol = base.clone();
+        vol.data.iter_mut().for_each(|v| *v *= k);
+        let opts = ExtractOptions {
+            refine: Some(RefineOptions::default()),
+            ..ExtractOptions::iso(127.5 * k as f64)
+        };
+        extract(&vol, &opts, &Backend::Cpu, &|_, _, _| {}).unwrap()
+    };
+    let one = run(1.0);
+    assert!(one.stats.edge_fitted * 2 > one.points.len());
+    for k in [1e30f32, 1e-30] {
+        let e = run(k);
+        assert_eq!(e.points.len(), one.points.len(), "scale {k}");
+        assert_eq!(e.stats.unrefined, one.stats.unrefined, "scale {k}");
+        assert_eq!(e.stats.edge_fitted, one.stats.edge_fitted, "scale {k}");
+        let worst = (0..e.points.len())
+            .map(|i| {
+                (0..3)
+                    .map(|a| (e.points.pos[i][a] - one.points.pos[i][a]).abs())
+                    .fold(0f32, f32::max)
+            })
+            .fold(0f32, f32::max);
+        assert!(
+            worst < 1e-3,
+            "scale {k}: points {worst} voxel from scale 1's"
+        );
     }
 }

@@ -124,7 +124,7 @@ fn bad_input_exits_2_with_one_line_and_no_output() {
     bad(
         &["extract", &o(&vol), "--iso", "300", "-o", &o(&out)],
         "v.nrrd",
-        "outside the data range [0, ",
+        "not strictly inside the data range [0, ",
         &out,
     );
     // no candidates

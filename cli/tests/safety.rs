@@ -765,6 +765,23 @@ fn neighbourhoods_too_small_or_too_large_are_refused() {
         ],
         &["must be positive"],
     );
+    // the step fit's window holds at most EDGE_MAX voxels: a wider one
+    // would be cut one-sided in scan order
+    for bad in ["4", "0", "nan"] {
+        refused(
+            &[
+                "extract",
+                s(&nrrd),
+                "--iso",
+                "127.5",
+                "-o",
+                s(&out),
+                "--edge-h",
+                bad,
+            ],
+            &["the step fit's width", "must lie in (0, 3.5] voxels"],
+        );
+    }
     // a cloud: a radius of thousands of sample spacings
     let xyz = d.join("c.xyz");
     let pts: String = (0..2000)

@@ -144,7 +144,7 @@ def _block(arr, lo, hi, z0, z1, spacing, origin, params):
         r = _pss.extract(data, spacing=spacing, origin=origin, first_slice=lo, **params)
     except ValueError as e:
         m = str(e)
-        if "no candidate" in m or "outside the data range" in m or "no finite" in m \
+        if "no candidate" in m or "not strictly inside the data range" in m or "no finite" in m \
                 or "candidates were dropped" in m:
             return {k: _np.zeros((0, 3) if k in ("points", "normals") else (0,), _np.float32)
                     for k in _KEYS} | {"stats": None, "error": m}

@@ -140,7 +140,7 @@ def test_bad_arguments_are_refused_or_warned():
         with pytest.raises(ValueError, match="chunks"):
             pdask.extract(v, iso=127.5, backend="cpu", stage="corrector", chunks=bad)
     # an iso-value no slab holds: the whole's error, not an empty result
-    with pytest.raises(ValueError, match="outside the data range"):
+    with pytest.raises(ValueError, match="not strictly inside the data range"):
         pdask.extract(v, iso=500.0, backend="cpu", stage="corrector", chunks=8)
     with pytest.warns(UserWarning, match="refine_h"):
         pdask.extract(v, iso=127.5, backend="cpu", chunks=8)

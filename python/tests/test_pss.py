@@ -112,7 +112,7 @@ def test_bad_input_raises(tmp_path):
         pss.extract(vol[0], iso=127.5)
     with pytest.raises(ValueError, match="spacing"):
         pss.extract(vol, spacing=(1, float("nan"), 1), iso=127.5)
-    with pytest.raises(ValueError, match="outside the data range"):
+    with pytest.raises(ValueError, match="not strictly inside the data range"):
         pss.extract(vol, iso=1000.0)
     with pytest.raises(ValueError, match="stage"):
         pss.extract(vol, iso=127.5, stage="final")

@@ -217,7 +217,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
         })?;
         if !(iso > lo as f64 && iso < hi as f64) {
             return Err(user(format!(
-                "{}: iso-value {iso} is outside the data range [{lo}, {hi}]",
+                "{}: iso-value {iso} is not strictly inside the data range [{lo}, {hi}]: no voxel lies on each side of it",
                 a.input.display()
             )));
         }

@@ -345,13 +345,13 @@ pub struct PssArgs {
     #[arg(long, default_value_t = pss::extract::REFINE_ITERS, value_parser = iterations)]
     pub refine_iters: u32,
     /// --stage refine: then fit a blurred step (a + b tanh(d / w)) to the
-    /// values where the edge is 2 voxels wide or sharper, which the quadratic
-    /// cannot follow; elsewhere the quadratic's point stands.
+    /// values where the edge is about 1.6 voxels wide or sharper, which the
+    /// quadratic cannot follow; elsewhere the quadratic's point stands.
     #[arg(long, value_enum, default_value_t = OnOff::On)]
     pub edge_fit: OnOff,
     /// --stage refine: tangential Gaussian width of the step fit, in voxels
-    /// (world units with --world) [default: from the volume's noise, 2
-    /// voxels on clean data, up to 3.5 on noisy].
+    /// (world units with --world), at most 3.5 voxels [default: from the
+    /// volume's noise, 2 voxels on clean data, up to 3.5 on noisy].
     #[arg(long)]
     pub edge_h: Option<f64>,
     /// --h, --radius, --refine-h and --edge-h are in world units instead of voxels.

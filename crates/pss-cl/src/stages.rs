@@ -241,6 +241,7 @@ impl<'r> RefineStage<'r> {
         params: &Params,
         values: &[f32],
         iso: f32,
+        inv_scale: f32,
         edge: pss_core::cpu::refine::Edge,
     ) -> Result<Self, ClError> {
         let e = rt.err();
@@ -261,6 +262,7 @@ impl<'r> RefineStage<'r> {
                 out_n = &io.out1,
                 count = 0u32,
                 iso = iso,
+                inv_scale = inv_scale,
                 edge_ht = edge.ht,
                 edge_wmax = edge.wmax,
             ]

@@ -89,6 +89,7 @@ pub mod stages {
             _: &Params,
             _: &[f32],
             _: f32,
+            _: f32,
             _: pss_core::cpu::refine::Edge,
         ) -> Result<Self, ClError> {
             match rt.never {}

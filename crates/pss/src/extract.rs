@@ -3,7 +3,7 @@ use crate::Backend;
 use pss_cl::stages::VolumeStages;
 use pss_cl::ClError;
 use pss_core::candidates::{Candidates, CandidatesBuilder};
-use pss_core::cpu::refine::{Edge, EDGE_NORMAL, EDGE_QMAX};
+use pss_core::cpu::refine::{Edge, EDGE_HT_MAX, EDGE_MAX, EDGE_NORMAL, EDGE_QMAX};
 use pss_core::weights::{self, Surface};
 use pss_core::{cpu, Params, PointSet, Volume, VolumeSource};
 use serde::Serialize;
@@ -147,7 +147,7 @@ impl ExtractOptions {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ExtractError {
-    #[error("iso-value {value} is outside the data range [{min}, {max}]")]
+    #[error("iso-value {value} is not strictly inside the data range [{min}, {max}]: no voxel lies on each side of it")]
     IsoOutsideRange { value: f64, min: f32, max: f32 },
     #[error("the volume has no finite samples")]
     NoData,
@@ -358,10 +358,12 @@ fn refine_params(
         (true, None) => edge_width(noise().1),
     };
     let noise_to_slope = measured.map(|(_, nu)| nu);
-    if r.edge && !(edge_ht > 0.0 && edge_ht.is_finite() && (edge_ht as f32).is_normal()) {
+    if r.edge && !(edge_ht > 0.0 && edge_ht <= EDGE_HT_MAX as f64) {
         return Err(ExtractError::BadOption {
             option: "refine.edge_h",
-            msg: format!("the step fit's width ({edge_ht} voxels) must be positive"),
+            msg: format!(
+                "the step fit's width ({edge_ht} voxels) must lie in (0, {EDGE_HT_MAX}] voxels (its window holds at most {EDGE_MAX} voxels)"
+            ),
         });
     }
     if !(h > 0.0 && h.is_finite() && (h as f32).is_normal()) {
@@ -382,11 +384,21 @@ fn refine_params(
         },
         iso,
         noise_to_slope,
+        inv_scale: value_scale(vol, iso)?,
         edge: Edge {
             ht: edge_ht as f32,
             wmax: EDGE_WMAX,
         },
     }))
+}
+
+/// 1 over the data's largest distance from `iso` (1 where that is not a
+/// normal float32), the scale of the values in the refinement's fits.
+fn value_scale(vol: &dyn VolumeSource, iso: f32) -> Result<f32, ExtractError> {
+    let (lo, hi) = vol.value_range().ok_or(ExtractError::NoData)?;
+    let span = ((hi as f64 - iso as f64).abs()).max((iso as f64 - lo as f64).abs());
+    let inv = (1.0 / span) as f32;
+    Ok(if inv.is_normal() { inv } else { 1.0 })
 }
 
 /// The widest edge the step fit is taken for (voxels): a tanh step of width
@@ -399,7 +411,7 @@ pub const EDGE_WMAX: f32 = 1.6;
 /// curved surface less well; chosen by a sweep over analytic volumes
 /// (BENCHMARKS.md, session 12).
 pub fn edge_width(nu: f64) -> f64 {
-    (2.0 + 10.0 * nu).clamp(2.0, 3.5)
+    (2.0 + 10.0 * nu).clamp(2.0, EDGE_HT_MAX as f64)
 }
 
 /// What the refinement runs with (from [`refine_params`]).
@@ -411,6 +423,9 @@ struct Refine {
     noise_to_slope: Option<f64>,
     /// The step fit's settings (`ht` 0: off).
     edge: Edge,
+    /// The values' scale in the fits: 1 over the data's largest distance
+    /// from the iso-value (the fits stay within float32 at any scale).
+    inv_scale: f32,
 }
 
 /// The refinement's width from the volume's noise and spacing
@@ -549,7 +564,16 @@ pub fn refined_marching_cubes(
     };
     drop(near);
     let (rpos, rnrm, _, _) = run_refine(
-        backend, &r.params, &vol.data, r.iso, r.edge, &pos, &nrm, None, progress,
+        backend,
+        &r.params,
+        &vol.data,
+        r.iso,
+        r.inv_scale,
+        r.edge,
+        &pos,
+        &nrm,
+        None,
+        progress,
     )?;
     let mut kept = 0;
     // marching cubes' own positions are distinct; a refined vertex that lands
@@ -583,6 +607,7 @@ fn run_refine(
     params: &Params,
     values: &[f32],
     iso: f32,
+    inv_scale: f32,
     edge: Edge,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
@@ -590,15 +615,18 @@ fn run_refine(
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize, usize), ClError> {
     let n = pos.len();
-    let (mut out_p, mut out_n) =
-        refine_items(backend, params, values, iso, edge, pos, nrm, progress)?;
+    let (mut out_p, mut out_n) = refine_items(
+        backend, params, values, iso, inv_scale, edge, pos, nrm, progress,
+    )?;
     // out_n.w: 0 failed, 1 refined, 2 placed by the step fit
     if let Some(start) = retry {
         let failed: Vec<usize> = (0..n).filter(|&i| out_n[i][3] == 0.0).collect();
         if !failed.is_empty() {
             let sp: Vec<[f32; 4]> = failed.iter().map(|&i| start(i)).collect();
             let sn: Vec<[f32; 4]> = failed.iter().map(|&i| nrm[i]).collect();
-            let (rp, rn) = refine_items(backend, params, values, iso, edge, &sp, &sn, progress)?;
+            let (rp, rn) = refine_items(
+                backend, params, values, iso, inv_scale, edge, &sp, &sn, progress,
+            )?;
             for (k, &i) in failed.iter().enumerate() {
                 if rn[k][3] != 0.0 {
                     // quality: the distance from the point refined, as for the others
@@ -631,6 +659,7 @@ fn refine_items(
     params: &Params,
     values: &[f32],
     iso: f32,
+    inv_scale: f32,
     edge: Edge,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
@@ -638,13 +667,13 @@ fn refine_items(
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
     Ok(match backend {
         Backend::OpenCl(rt) => {
-            let s = pss_cl::stages::RefineStage::new(rt, params, values, iso, edge)?;
+            let s = pss_cl::stages::RefineStage::new(rt, params, values, iso, inv_scale, edge)?;
             let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.refine(a, b, c, d);
             run_items(&k, "refine", pos, nrm, progress)?
         }
         Backend::Cpu => {
             let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
-                cpu::refine(values, params, iso, edge, a, b, c, d);
+                cpu::refine(values, params, iso, inv_scale, edge, a, b, c, d);
                 Ok(())
             };
             run_items(&k, "refine", pos, nrm, progress)?
@@ -1329,6 +1358,7 @@ pub fn extract_each(
         if let Some(Refine {
             params: rp,
             iso,
+            inv_scale,
             edge,
             ..
         }) = &refine
@@ -1345,6 +1375,7 @@ pub fn extract_each(
                 &rbp,
                 &v.data,
                 *iso,
+                *inv_scale,
                 *edge,
                 &bpp,
                 &bpn,

@@ -80,11 +80,19 @@ pub fn mom3_at(deg: usize, e: usize, a: usize, c: usize) -> usize {
 }
 
 /// Twin of `refine_fit`: the quadratic's coefficients around `r` (x scaled
-/// by 1/h), `LANES` voxels of a row at a time; per row the weighted moments
+/// by 1/h, the values less `iso` times `inv_scale`, about 1 over the data's
+/// range, so neither 1e30 nor 1e-30 leaves float32's range in the normal
+/// equations), `LANES` voxels of a row at a time; per row the weighted moments
 /// of x per lane, multiplied into the slice's moments of x and y by the
 /// row's powers of y, and at the slice's end into the moments of x, y, z
 /// by its powers of z; the normal equations are read from the moments.
-pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFINE_TERMS]> {
+pub fn refine_fit(
+    v: &[f32],
+    p: &Params,
+    iso: f32,
+    inv_scale: f32,
+    r: Vec3,
+) -> Option<[f32; REFINE_TERMS]> {
     // the exponents of x, y, z in each term 1, x, y, z, x^2, y^2, z^2, xy, xz, yz
     const EX: [usize; REFINE_TERMS] = [0, 1, 0, 0, 2, 0, 0, 1, 1, 0];
     const EY: [usize; REFINE_TERMS] = [0, 0, 1, 0, 0, 2, 0, 1, 0, 1];
@@ -120,7 +128,7 @@ pub fn refine_fit(v: &[f32], p: &Params, iso: f32, r: Vec3) -> Option<[f32; REFI
                     let dd = dx * dx + dy * dy + dz * dz;
                     let is_in = dd < rho2 && vi.is_finite() && on_row;
                     let wt = if is_in { exp_neg(-dd * inv_h2) } else { 0.0 };
-                    let f = if is_in { vi - iso } else { 0.0 };
+                    let f = if is_in { (vi - iso) * inv_scale } else { 0.0 };
                     let x = dx * inv_h;
                     let (w1, w2) = (wt * x, wt * x * x);
                     let w3 = w2 * x;
@@ -209,10 +217,11 @@ pub fn refine_one(
     v: &[f32],
     p: &Params,
     iso: f32,
+    inv_scale: f32,
     edge: Edge,
     r0: Vec3,
 ) -> Option<(Vec3, Vec3, bool)> {
-    let (r, n, bend) = refine_quadric(v, p, iso, r0)?;
+    let (r, n, bend) = refine_quadric(v, p, iso, inv_scale, r0)?;
     if edge.ht > 0.0 {
         if let Some((q, m)) = edge_one(v, p, iso, edge, r, n, bend) {
             return Some((q, m, true));
@@ -225,13 +234,19 @@ pub fn refine_one(
 /// [`refine_one`]: the point, its normal and the value Hessian over the
 /// slope (`xx, yy, zz, xy, xz, yz`; the level set's curvature seen along
 /// the tangents) of the last fit.
-pub fn refine_quadric(v: &[f32], p: &Params, iso: f32, r0: Vec3) -> Option<(Vec3, Vec3, [f32; 6])> {
+pub fn refine_quadric(
+    v: &[f32],
+    p: &Params,
+    iso: f32,
+    inv_scale: f32,
+    r0: Vec3,
+) -> Option<(Vec3, Vec3, [f32; 6])> {
     let inv_h = 1.0 / p.h;
     let mut r = r0;
     let mut g = Vec3::ZERO;
     let mut hess = [0f32; 6];
     for _ in 0..p.pred_iters {
-        let c = refine_fit(v, p, iso, r)?;
+        let c = refine_fit(v, p, iso, inv_scale, r)?;
         let inv_h2 = inv_h * inv_h;
         hess = [
             2.0 * c[4] * inv_h2,
@@ -256,7 +271,7 @@ pub fn refine_quadric(v: &[f32], p: &Params, iso: f32, r0: Vec3) -> Option<(Vec3
     let gl = (g.x * g.x + g.y * g.y + g.z * g.z).sqrt();
     // the data must reach the iso-value near the point (not a plateau near it)
     let fv = trilinear(v, p, r);
-    if fv.is_finite() && !((fv - iso).abs() <= 2.0 * p.h * gl) {
+    if fv.is_finite() && !(((fv - iso) * inv_scale).abs() <= 2.0 * p.h * gl) {
         return None;
     }
     let bend = hess.map(|e| e / gl);
@@ -271,6 +286,7 @@ pub fn refine(
     v: &[f32],
     p: &Params,
     iso: f32,
+    inv_scale: f32,
     edge: Edge,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
@@ -285,7 +301,7 @@ pub fn refine(
         .for_each(|(gid, (op, on))| {
             let _ = nrm;
             let r = Vec3::new(pos[gid][0], pos[gid][1], pos[gid][2]);
-            match refine_one(v, p, iso, edge, r) {
+            match refine_one(v, p, iso, inv_scale, edge, r) {
                 Some((q, n, stepped)) => {
                     let d = q - r;
                     *op = [q.x, q.y, q.z, (d.x * d.x + d.y * d.y + d.z * d.z).sqrt()];
@@ -315,8 +331,9 @@ pub const EDGE_NORMAL: f32 = 3.0;
 /// The window's tangential cut: `(u^2 + v^2) / ht^2 <= EDGE_QMAX`.
 pub const EDGE_QMAX: f32 = 4.0;
 /// The fit is taken only where the iso-value lies within this fraction of
-/// the fitted step's half-height from its middle (not on a plateau).
-pub const EDGE_YMAX: f32 = 0.9;
+/// the fitted step's half-height from its middle (not near a plateau, where
+/// the crossing hangs on the profile's tails).
+pub const EDGE_YMAX: f32 = 0.8;
 /// The window's radius `2 ht` is at most this share of the surface's
 /// smallest radius of curvature (by the quadratic's Hessian; a fit whose own
 /// surface bends twice as much is not taken).
@@ -324,9 +341,15 @@ pub const EDGE_BEND: f32 = 0.7;
 /// The narrowest window worth fitting (`ht`, voxel units): a narrower one
 /// holds too few voxels to beat the quadratic.
 pub const EDGE_HT_MIN: f32 = 1.5;
-/// The farthest the fit may move the quadratic's point (voxel units): its
-/// corrections are hundredths of a voxel; a larger one is a fit gone astray.
-pub const EDGE_MOVE: f32 = 0.3;
+/// The widest window (`ht`, voxel units): it holds about `2 pi EDGE_NORMAL
+/// EDGE_QMAX ht^2` = 924 voxels, within [`EDGE_MAX`]; a wider one would be
+/// cut in scan order, one-sided.
+pub const EDGE_HT_MAX: f32 = 3.5;
+/// The farthest the fit may move the quadratic's point (voxel units). On a
+/// centred edge its corrections are hundredths of a voxel, at an iso-value
+/// off the step's middle tenths; farther ones were fits that had not
+/// converged to a wide edge's width.
+pub const EDGE_MOVE: f32 = 0.5;
 /// Voxels a fit needs, at least (three per unknown and more).
 pub const EDGE_MIN: i32 = 30;
 /// Voxels a fit reads, at most (the window holds about `2 pi EDGE_NORMAL
