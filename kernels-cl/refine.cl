@@ -12,8 +12,8 @@
 // P      dims/spacing as the other stages (dims.w = the slab's first slice),
 //        h and rho the refinement's, pred_iters its iterations
 // iso    the iso-value f
-// inv_scale  the values' scale in the fits (1 over the data's largest
-//        distance from f)
+// inv_scale  the values' scale in the fits (a power of two near 1 over
+//        the data's largest distance from f)
 // edge_ht, edge_wmax  the step fit's widest window and edge (ht 0: off)
 
 // REFINE_TERMS: from Rust (pss_cl::source::shared_constants)
@@ -76,8 +76,9 @@ inline int mom3_at(int deg, int e, int a, int c) {
 }
 
 // The quadratic fit of V - f around r: coefficients c (x scaled by 1/h, the
-// values less iso times inv_scale, about 1 over the data's range, so
-// neither 1e30 nor 1e-30 leaves float32's range in the normal equations);
+// values less iso times inv_scale, a power of two near 1 over the data's
+// range, so neither 1e30 nor 1e-30 leaves float32's range in the normal
+// equations);
 // 0 with fewer than P->min_neighbours finite voxels or a singular system.
 // Walks the ball's rows LANES voxels at a time (rows it misses skipped).
 // Along a row y and z are fixed, so the row keeps per lane only the

@@ -416,3 +416,30 @@ fn refinement_does_not_depend_on_the_values_scale() {
         );
     }
 }
+
+/// The gyroid (`pss synth gyroid`: folds with radii of curvature of about
+/// 2.5 voxels everywhere, like a brain's at 2 mm). With an edge of 2 voxels
+/// the refinement is more accurate than marching cubes; with a sharp one
+/// (0.7 voxel) it is not, the open finding of BENCHMARKS.md (session 12):
+/// its windows span the folds. This guards both: a change that widens the
+/// gap fails here.
+#[test]
+fn gyroid_folds() {
+    for (blur, most) in [(2.0, 1.0), (0.7, 2.0)] {
+        let spec = case(Shape::Gyroid, 64, [1.0; 3], blur, 0.0, DType::F32);
+        let vol = spec.sample();
+        let unit = vol.voxel_unit();
+        let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
+        let r = errors(&spec, &e.points, unit);
+        let mcv = rms_of(&spec, &mc::edge_vertices(&vol, 127.5), unit);
+        eprintln!(
+            "gyroid blur {blur}: rms {:.4} p95n {:.2} | MC {mcv:.4}",
+            r.0, r.2
+        );
+        assert!(
+            r.0 <= most * mcv,
+            "gyroid blur {blur}: rms {} above {most} x marching cubes' {mcv}",
+            r.0
+        );
+    }
+}

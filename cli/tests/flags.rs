@@ -388,7 +388,7 @@ fn flags_that_do_not_apply_are_refused() {
         (
             &["synth", "bucky", "-o", s(&b), "--blur", "1"],
             "--blur",
-            "sphere and torus",
+            "sphere, torus and gyroid",
         ),
         (
             &["synth", "sphere", "-o", s(&b), "--seed", "7"],

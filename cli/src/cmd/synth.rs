@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct SynthArgs {
-    /// sphere | torus | bucky | marschner-lobb
+    /// sphere | torus | gyroid | bucky | marschner-lobb
     shape: String,
     /// Output volume: .nrrd (gzip), .nhdr (+ .raw), .nii or .nii.gz.
     #[arg(short, long)]
@@ -51,8 +51,8 @@ pub(super) const APPLIES: Table<Ctx> = Table {
     rules: &[
         Rule {
             flags: &["--blur", "--profile"],
-            applies: |c| matches!(c.shape, Shape::Sphere | Shape::Torus),
-            why: "is for sphere and torus (the width and profile of their edge)",
+            applies: |c| matches!(c.shape, Shape::Sphere | Shape::Torus | Shape::Gyroid),
+            why: "is for sphere, torus and gyroid (the width and profile of their edge)",
         },
         Rule {
             flags: &["--seed"],
@@ -66,7 +66,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
 pub fn synth(a: SynthArgs, given: &Given) -> Result<()> {
     let shape = Shape::parse(&a.shape).ok_or_else(|| {
         user(format!(
-            "unknown shape {:?} (sphere, torus, bucky, marschner-lobb)",
+            "unknown shape {:?} (sphere, torus, gyroid, bucky, marschner-lobb)",
             a.shape
         ))
     })?;

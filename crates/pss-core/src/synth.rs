@@ -17,6 +17,12 @@ pub enum Shape {
     Bucky,
     /// Marschner & Lobb (1994) test signal, iso-value 0.5 (stored x255 as u8).
     MarschnerLobb,
+    /// The gyroid `sin x cos y + sin y cos z + sin z cos x = 0`, its period a
+    /// fifth of the smallest extent (12.6 voxels at 64^3): radii of
+    /// curvature of a fifth of the period everywhere, folds like a brain's
+    /// at 2 mm. Stored as sphere and torus are, with the distance to first
+    /// order, `F / |grad F|`.
+    Gyroid,
 }
 
 impl Shape {
@@ -26,6 +32,7 @@ impl Shape {
             "torus" => Shape::Torus,
             "bucky" => Shape::Bucky,
             "marschner-lobb" | "ml" => Shape::MarschnerLobb,
+            "gyroid" => Shape::Gyroid,
             _ => return None,
         })
     }
@@ -33,7 +40,7 @@ impl Shape {
     /// The iso-value of the analytic surface in stored units.
     pub fn iso(self) -> f32 {
         match self {
-            Shape::Sphere | Shape::Torus | Shape::MarschnerLobb => 127.5,
+            Shape::Sphere | Shape::Torus | Shape::MarschnerLobb | Shape::Gyroid => 127.5,
             Shape::Bucky => 127.5,
         }
     }
@@ -120,7 +127,9 @@ impl Spec {
     }
 
     /// Signed distance (world units, negative inside) to the exact surface,
-    /// for a point relative to the volume origin; `None` for shapes without one.
+    /// for a point relative to the volume origin; `None` for shapes without
+    /// one. The gyroid's is `F / |grad F|`: exact on the surface, within
+    /// about 1% of the distance below a twentieth of the period.
     pub fn signed_distance(&self, p: [f64; 3]) -> Option<f64> {
         let e = self.extent();
         let c = [e[0] / 2.0, e[1] / 2.0, e[2] / 2.0];
@@ -132,6 +141,21 @@ impl Spec {
                 let (big, small) = (0.28 * s, 0.12 * s);
                 let q = (d[0] * d[0] + d[1] * d[1]).sqrt() - big;
                 Some((q * q + d[2] * d[2]).sqrt() - small)
+            }
+            Shape::Gyroid => {
+                // phase-shifted off the grid's symmetry; inside where F < 0
+                let k = 2.0 * std::f64::consts::PI / (0.2 * s);
+                let [x, y, z] = [0, 1, 2].map(|a| k * (d[a] + 0.037 * s));
+                let (sx, cx, sy, cy, sz, cz) =
+                    (x.sin(), x.cos(), y.sin(), y.cos(), z.sin(), z.cos());
+                let f = sx * cy + sy * cz + sz * cx;
+                let g = [
+                    k * (cx * cy - sz * sx),
+                    k * (-sx * sy + cy * cz),
+                    k * (-sy * sz + cz * cx),
+                ];
+                let gl = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+                Some(if gl > 0.0 { f / gl } else { f64::INFINITY })
             }
             _ => None,
         }
@@ -154,7 +178,7 @@ impl Spec {
 
     fn value(&self, p: [f64; 3]) -> f64 {
         match self.shape {
-            Shape::Sphere | Shape::Torus => {
+            Shape::Sphere | Shape::Torus | Shape::Gyroid => {
                 let d = self.signed_distance(p).unwrap() / self.width();
                 match self.profile {
                     Profile::Tanh => 127.5 * (1.0 - d.tanh()),

@@ -392,13 +392,20 @@ fn refine_params(
     }))
 }
 
-/// 1 over the data's largest distance from `iso` (1 where that is not a
-/// normal float32), the scale of the values in the refinement's fits.
+/// The power of two nearest 1 over the data's largest distance from `iso`
+/// (1 where that is not a normal float32), the scale of the values in the
+/// refinement's fits. A power of two scales every float of the fits
+/// exactly, so the points are the same bits whatever the scale a slab of
+/// the volume (`pss.dask`, its own range) picks.
 fn value_scale(vol: &dyn VolumeSource, iso: f32) -> Result<f32, ExtractError> {
     let (lo, hi) = vol.value_range().ok_or(ExtractError::NoData)?;
     let span = ((hi as f64 - iso as f64).abs()).max((iso as f64 - lo as f64).abs());
-    let inv = (1.0 / span) as f32;
-    Ok(if inv.is_normal() { inv } else { 1.0 })
+    let inv = 2f64.powi(-(span.log2().round() as i32)) as f32;
+    Ok(if inv.is_normal() && span > 0.0 {
+        inv
+    } else {
+        1.0
+    })
 }
 
 /// The widest edge the step fit is taken for (voxels): a tanh step of width

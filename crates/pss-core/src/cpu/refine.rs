@@ -80,9 +80,9 @@ pub fn mom3_at(deg: usize, e: usize, a: usize, c: usize) -> usize {
 }
 
 /// Twin of `refine_fit`: the quadratic's coefficients around `r` (x scaled
-/// by 1/h, the values less `iso` times `inv_scale`, about 1 over the data's
-/// range, so neither 1e30 nor 1e-30 leaves float32's range in the normal
-/// equations), `LANES` voxels of a row at a time; per row the weighted moments
+/// by 1/h, the values less `iso` times `inv_scale`, a power of two near 1
+/// over the data's range, so neither 1e30 nor 1e-30 leaves float32's range
+/// in the normal equations), `LANES` voxels of a row at a time; per row the weighted moments
 /// of x per lane, multiplied into the slice's moments of x and y by the
 /// row's powers of y, and at the slice's end into the moments of x, y, z
 /// by its powers of z; the normal equations are read from the moments.
