@@ -27,17 +27,25 @@ pub fn sym10_solve(
     a: &[f32; REFINE_PACKED],
     b: &[f32; REFINE_TERMS],
 ) -> Option<[f32; REFINE_TERMS]> {
-    let mut l = [[0f32; REFINE_TERMS]; REFINE_TERMS];
+    sym_solve(a, b)
+}
+
+/// [`sym10_solve`] for `N` unknowns, the matrix packed by rows in
+/// `N (N + 1) / 2` entries: both kernels' solvers (`sym10_solve`,
+/// `sym9_solve`) run these operations in this order.
+pub fn sym_solve<const N: usize>(a: &[f32], b: &[f32; N]) -> Option<[f32; N]> {
+    assert_eq!(a.len(), N * (N + 1) / 2);
+    let mut l = [[0f32; N]; N];
     // each pivot's reciprocal, taken once
-    let mut inv = [0f32; REFINE_TERMS];
-    for i in 0..REFINE_TERMS {
+    let mut inv = [0f32; N];
+    for i in 0..N {
         for j in 0..=i {
-            let mut s = a[sym10_at(j, i)];
+            let mut s = a[sym_at(N, j, i)];
             for k in 0..j {
                 s -= l[i][k] * l[j][k];
             }
             if i == j {
-                if !(s > 1e-6 * a[sym10_at(i, i)]) {
+                if !(s > 1e-6 * a[sym_at(N, i, i)]) {
                     return None;
                 }
                 l[i][i] = s.sqrt();
@@ -47,18 +55,18 @@ pub fn sym10_solve(
             }
         }
     }
-    let mut y = [0f32; REFINE_TERMS];
-    for i in 0..REFINE_TERMS {
+    let mut y = [0f32; N];
+    for i in 0..N {
         let mut s = b[i];
         for k in 0..i {
             s -= l[i][k] * y[k];
         }
         y[i] = s * inv[i];
     }
-    let mut c = [0f32; REFINE_TERMS];
-    for i in (0..REFINE_TERMS).rev() {
+    let mut c = [0f32; N];
+    for i in (0..N).rev() {
         let mut s = y[i];
-        for k in i + 1..REFINE_TERMS {
+        for k in i + 1..N {
             s -= l[k][i] * c[k];
         }
         c[i] = s * inv[i];
@@ -384,45 +392,9 @@ pub fn sym_at(n: usize, p: usize, q: usize) -> usize {
     n * p - (p * p.saturating_sub(1)) / 2 + (q - p)
 }
 
-/// Twin of `sym9_solve`: [`sym10_solve`] for the edge fit's 9 unknowns.
+/// Twin of `sym9_solve`: [`sym_solve`] for the edge fit's 9 unknowns.
 pub fn sym9_solve(a: &[f32; EDGE_PACKED], b: &[f32; EDGE_TERMS]) -> Option<[f32; EDGE_TERMS]> {
-    const N: usize = EDGE_TERMS;
-    let mut l = [[0f32; N]; N];
-    let mut inv = [0f32; N];
-    for i in 0..N {
-        for j in 0..=i {
-            let mut s = a[sym_at(N, j, i)];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            if i == j {
-                if !(s > 1e-6 * a[sym_at(N, i, i)]) {
-                    return None;
-                }
-                l[i][i] = s.sqrt();
-                inv[i] = 1.0 / l[i][i];
-            } else {
-                l[i][j] = s * inv[j];
-            }
-        }
-    }
-    let mut y = [0f32; N];
-    for i in 0..N {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i][k] * y[k];
-        }
-        y[i] = s * inv[i];
-    }
-    let mut c = [0f32; N];
-    for i in (0..N).rev() {
-        let mut s = y[i];
-        for k in i + 1..N {
-            s -= l[k][i] * c[k];
-        }
-        c[i] = s * inv[i];
-    }
-    c.iter().all(|x| x.is_finite()).then_some(c)
+    sym_solve(a, b)
 }
 
 /// Twin of `tanh_fast`: `tanh(z)` from [`exp_neg`] (as the kernel computes it).
