@@ -91,7 +91,12 @@ pub fn project(a: ProjectArgs) -> Result<()> {
         stats.h,
         stats.backend,
         stats.device,
-        stats.seconds.read + stats.seconds.grid + stats.seconds.project + stats.seconds.write
+        stats.seconds.read
+            + stats.seconds.strays
+            + stats.seconds.orient
+            + stats.seconds.grid
+            + stats.seconds.project
+            + stats.seconds.write
     );
     Ok(())
 }

@@ -171,6 +171,7 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
         adaptive: a.adaptive_h,
     };
     // strays left out here, so that the default camera frames the rest
+    let t_strays = Instant::now();
     let (cloud, strays) = match pss::project::drop_strays(&cloud) {
         Some((rest, kept)) => {
             let strays = cloud.len() - kept.len();
@@ -184,9 +185,12 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
         }
         None => (cloud, 0),
     };
+    let strays_s = t_strays.elapsed().as_secs_f64();
     let mut prep =
         pss::render::prepare_kept(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
     prep.stats.strays = strays;
+    // the stray pass is part of what precedes the first frame
+    prep.stats.prepare_seconds += strays_s;
     let mut view = pss::render::frame_box(&cloud.pos, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view, cloud.origin)?;
     // float32 rays from an eye this far (in the kernels' units, from the

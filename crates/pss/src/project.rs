@@ -186,6 +186,8 @@ pub struct ProjectSeconds {
     pub project: f64,
     /// Orienting the normals of a cloud that has none.
     pub orient: f64,
+    /// Looking for strays ([`drop_strays`]), every cloud.
+    pub strays: f64,
     pub write: f64,
 }
 
@@ -731,18 +733,25 @@ pub fn project(
     backend: &Backend,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<Projection, ProjectError> {
-    if let Some((rest, kept)) = drop_strays(cloud) {
-        let mut p = project_kept(&rest, opts, backend, progress)?;
-        for i in &mut p.index {
-            *i = kept[*i];
+    let t = std::time::Instant::now();
+    let found = drop_strays(cloud);
+    let strays_s = t.elapsed().as_secs_f64();
+    let mut p = match found {
+        Some((rest, kept)) => {
+            let mut p = project_kept(&rest, opts, backend, progress)?;
+            for i in &mut p.index {
+                *i = kept[*i];
+            }
+            let strays = cloud.len() - rest.len();
+            p.stats.strays = strays;
+            p.stats.dropped += strays;
+            p.stats.input_points += strays;
+            p
         }
-        let strays = cloud.len() - rest.len();
-        p.stats.strays = strays;
-        p.stats.dropped += strays;
-        p.stats.input_points += strays;
-        return Ok(p);
-    }
-    project_kept(cloud, opts, backend, progress)
+        None => project_kept(cloud, opts, backend, progress)?,
+    };
+    p.stats.seconds.strays = strays_s;
+    Ok(p)
 }
 
 /// [`project`] of a cloud without strays.
