@@ -189,7 +189,8 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
 }
 
 // EDGE_TERMS, EDGE_PACKED, EDGE_PASSES, EDGE_NORMAL, EDGE_QMAX, EDGE_YMAX,
-// EDGE_MIN, EDGE_MAX, EDGE_SHARP, EDGE_BEND, EDGE_HT_MIN, EDGE_MOVE: from Rust (pss_cl::source::shared_constants)
+// EDGE_MIN, EDGE_MAX, EDGE_SHARP, EDGE_BEND, EDGE_HT_MIN, EDGE_MOVE, EDGE_RECENTRE: from
+// Rust (pss_cl::source::shared_constants)
 
 // Index of (p, q), p <= q, in the upper triangle of an n x n matrix packed
 // by rows.
@@ -304,6 +305,50 @@ inline float edge_pass(const EdgeWindow* W, float iso, float inv_sc, const float
 // profile's iso-crossing below r and the fitted surface's normal. 0 (keep
 // the quadratic's point) with too few voxels, no step down along n, a width above
 // wmax, an iso-value on a plateau of the fit, or a move of more than a voxel.
+// The window's voxels around c (frame n, t1, t2, 1 / ht) into W, and in m
+// the mean values of its four slabs across (s below -EDGE_NORMAL / 2, below
+// 0, below EDGE_NORMAL / 2, and above: the outer two the step's levels, the
+// inner two its width, the noise averaged out); 0 with fewer than EDGE_MIN
+// voxels, an empty slab or no step down along n.
+inline int edge_gather(__global const float* v, __constant const Params* P, float3 c, float3 n,
+                       float3 t1, float3 t2, float inv_ht, float ht, EdgeWindow* W, float* m) {
+    int3 lo, hi;
+    ball_box(c, fmax(EDGE_NORMAL, sqrt(EDGE_QMAX) * ht), P, &lo, &hi);
+    W->count = 0;
+    float sum[4] = {0.f, 0.f, 0.f, 0.f};
+    int cnt[4] = {0, 0, 0, 0};
+    for (int k = lo.z; k <= hi.z && W->count < EDGE_MAX; ++k) {
+        float dz = (float)k * P->spacing.z - c.z;
+        for (int j = lo.y; j <= hi.y && W->count < EDGE_MAX; ++j) {
+            float dy = (float)j * P->spacing.y - c.y;
+            size_t row = voxel_index(0, j, k, P);
+            for (int i = lo.x; i <= hi.x && W->count < EDGE_MAX; ++i) {
+                float dx = (float)i * P->spacing.x - c.x;
+                float s = dx * n.x + dy * n.y + dz * n.z;
+                if (!(fabs(s) <= EDGE_NORMAL)) continue;
+                float uu = (dx * t1.x + dy * t1.y + dz * t1.z) * inv_ht;
+                float vv = (dx * t2.x + dy * t2.y + dz * t2.z) * inv_ht;
+                float q = uu * uu + vv * vv;
+                float val = v[row + (size_t)i];
+                if (!(q <= EDGE_QMAX) || !isfinite(val)) continue;
+                int at = W->count;
+                W->s[at] = s;
+                W->uu[at] = uu;
+                W->vv[at] = vv;
+                W->w[at] = exp_neg1(-q);
+                W->val[at] = val;
+                int slab = s < -0.5f * EDGE_NORMAL ? 0 : s < 0.f ? 1 : s < 0.5f * EDGE_NORMAL ? 2 : 3;
+                sum[slab] += val;
+                cnt[slab] += 1;
+                W->count = at + 1;
+            }
+        }
+    }
+    if (W->count < EDGE_MIN || cnt[0] == 0 || cnt[1] == 0 || cnt[2] == 0 || cnt[3] == 0) return 0;
+    for (int i = 0; i < 4; ++i) m[i] = sum[i] / (float)cnt[i];
+    return m[0] - m[3] > 0.f;
+}
+
 // The largest absolute principal curvature in the plane of t1, t2 of bend
 // (a symmetric matrix xx, yy, zz, xy, xz, yz).
 inline float sharpest_bend(const float* bend, float3 t1, float3 t2) {
@@ -334,49 +379,26 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
     float kappa = sharpest_bend(bend, t1, t2);
     float ht = fmin(ht_max, EDGE_BEND / (2.f * kappa));
     if (!(ht >= EDGE_HT_MIN)) return 0;
-    int3 lo, hi;
-    ball_box(r, fmax(EDGE_NORMAL, sqrt(EDGE_QMAX) * ht), P, &lo, &hi);
     float inv_ht = 1.f / ht;
     EdgeWindow W;
-    W.count = 0;
-    // the mean values of four slabs across the window (s below -EDGE_NORMAL
-    // / 2, below 0, below EDGE_NORMAL / 2, and above): the outer two are the
-    // step's levels, the inner two tell its width, the noise averaged out
-    float sum[4] = {0.f, 0.f, 0.f, 0.f};
-    int cnt[4] = {0, 0, 0, 0};
-    for (int k = lo.z; k <= hi.z && W.count < EDGE_MAX; ++k) {
-        float dz = (float)k * P->spacing.z - r.z;
-        for (int j = lo.y; j <= hi.y && W.count < EDGE_MAX; ++j) {
-            float dy = (float)j * P->spacing.y - r.y;
-            size_t row = voxel_index(0, j, k, P);
-            for (int i = lo.x; i <= hi.x && W.count < EDGE_MAX; ++i) {
-                float dx = (float)i * P->spacing.x - r.x;
-                float s = dx * n.x + dy * n.y + dz * n.z;
-                if (!(fabs(s) <= EDGE_NORMAL)) continue;
-                float uu = (dx * t1.x + dy * t1.y + dz * t1.z) * inv_ht;
-                float vv = (dx * t2.x + dy * t2.y + dz * t2.z) * inv_ht;
-                float q = uu * uu + vv * vv;
-                float val = v[row + (size_t)i];
-                if (!(q <= EDGE_QMAX) || !isfinite(val)) continue;
-                int c = W.count;
-                W.s[c] = s;
-                W.uu[c] = uu;
-                W.vv[c] = vv;
-                W.w[c] = exp_neg1(-q);
-                W.val[c] = val;
-                int slab = s < -0.5f * EDGE_NORMAL ? 0 : s < 0.f ? 1 : s < 0.5f * EDGE_NORMAL ? 2 : 3;
-                sum[slab] += val;
-                cnt[slab] += 1;
-                W.count = c + 1;
-            }
-        }
+    float lev[4];
+    if (!edge_gather(v, P, r, n, t1, t2, inv_ht, ht, &W, lev)) return 0;
+    // where a sharp step would sit: the inner slabs' share of the step is
+    // (s0 + EDGE_NORMAL / 2) / (EDGE_NORMAL / 2); a window centred a voxel
+    // off the step (an iso-value near one level) reads as a wide edge, so
+    // it moves onto the step first
+    float share = ((lev[1] - lev[3]) + (lev[2] - lev[3])) / (lev[0] - lev[3]);
+    float s0 = clamp(0.5f * EDGE_NORMAL * (share - 1.f), -1.f, 1.f);
+    float3 c = r;
+    float shift = 0.f;
+    if (fabs(s0) > EDGE_RECENTRE) {
+        shift = s0;
+        c = (float3)(r.x + s0 * n.x, r.y + s0 * n.y, r.z + s0 * n.z);
+        if (!edge_gather(v, P, c, n, t1, t2, inv_ht, ht, &W, lev)) return 0;
     }
-    // too few voxels, no step down along n, or an edge too wide for the fit
-    if (W.count < EDGE_MIN || cnt[0] == 0 || cnt[1] == 0 || cnt[2] == 0 || cnt[3] == 0) return 0;
-    float m0 = sum[0] / (float)cnt[0], m1 = sum[1] / (float)cnt[1];
-    float m2 = sum[2] / (float)cnt[2], m3 = sum[3] / (float)cnt[3];
+    float m0 = lev[0], m1 = lev[1], m2 = lev[2], m3 = lev[3];
     float step = 0.5f * (m0 - m3);
-    if (!(step > 0.f) || !(m1 - m2 >= EDGE_SHARP * (m0 - m3))) return 0;
+    if (!(m1 - m2 >= EDGE_SHARP * (m0 - m3))) return 0;
     float inv_sc = 1.f / step;
     float x[EDGE_TERMS];
     for (int i = 0; i < EDGE_TERMS; ++i) x[i] = 0.f;
@@ -429,8 +451,8 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
         z += (y - t) / (1.f - t * t);
     }
     float s = x[3] + z / x[2];
-    if (!(fabs(s) <= EDGE_MOVE)) return 0;
-    *p_out = (float3)(r.x + s * n.x, r.y + s * n.y, r.z + s * n.z);
+    if (!(fabs(shift + s) <= EDGE_MOVE)) return 0;
+    *p_out = (float3)(c.x + s * n.x, c.y + s * n.y, c.z + s * n.z);
     float h1 = x[4] * inv_ht, h2 = x[5] * inv_ht;
     float3 m = (float3)(n.x - h1 * t1.x - h2 * t2.x, n.y - h1 * t1.y - h2 * t2.y,
                         n.z - h1 * t1.z - h2 * t2.z);

@@ -53,6 +53,7 @@ pub fn shared_constants() -> Vec<(&'static str, String)> {
         ("EDGE_SHARP", f(cpu::refine::EDGE_SHARP)),
         ("EDGE_BEND", f(cpu::refine::EDGE_BEND)),
         ("EDGE_MOVE", f(cpu::refine::EDGE_MOVE)),
+        ("EDGE_RECENTRE", f(cpu::refine::EDGE_RECENTRE)),
         ("EDGE_HT_MIN", f(cpu::refine::EDGE_HT_MIN)),
         ("RAYCAST_REFINE", cpu::raycast::RAYCAST_REFINE.to_string()),
         ("RAYCAST_CYCLE", f(cpu::raycast::RAYCAST_CYCLE)),

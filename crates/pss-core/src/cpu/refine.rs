@@ -353,6 +353,12 @@ pub const EDGE_HT_MIN: f32 = 1.5;
 /// EDGE_QMAX ht^2` = 924 voxels, within [`EDGE_MAX`]; a wider one would be
 /// cut in scan order, one-sided.
 pub const EDGE_HT_MAX: f32 = 3.5;
+/// The window moves onto the step first where the slabs place it farther
+/// than this from the quadratic's point (voxel units): an iso-value near
+/// one level puts the quadratic's point up to a voxel off a sharp step,
+/// where the slab test reads a wide edge. At 0.25 it moved centred edges
+/// too, for the worse.
+pub const EDGE_RECENTRE: f32 = 0.5;
 /// The farthest the fit may move the quadratic's point (voxel units). On a
 /// centred edge its corrections are hundredths of a voxel, at an iso-value
 /// off the step's middle tenths; farther ones were fits that had not
@@ -439,6 +445,70 @@ pub fn sharpest_bend(bend: [f32; 6], t1: Vec3, t2: Vec3) -> f32 {
     let a22 = t2.x * m2.x + t2.y * m2.y + t2.z * m2.z;
     let (mean, diff) = (0.5 * (a11 + a22), 0.5 * (a11 - a22));
     mean.abs() + (diff * diff + a12 * a12).sqrt()
+}
+
+/// Twin of `edge_gather`: the window's voxels around `c` (frame `n, t1,
+/// t2, 1 / ht`) into `win`, and the mean values of its four slabs across
+/// (`s` below `-EDGE_NORMAL / 2`, below 0, below `EDGE_NORMAL / 2`, and
+/// above: the outer two the step's levels, the inner two its width, the
+/// noise averaged out); `None` with fewer than [`EDGE_MIN`] voxels, an empty
+/// slab or no step down along `n`.
+fn edge_gather(
+    v: &[f32],
+    p: &Params,
+    c: Vec3,
+    (n, t1, t2, inv_ht): (Vec3, Vec3, Vec3, f32),
+    ht: f32,
+    win: &mut EdgeWindow,
+) -> Option<[f32; 4]> {
+    let reach = EDGE_NORMAL.max(EDGE_QMAX.sqrt() * ht);
+    let (lo, hi) = ball_box(c, reach, p);
+    win.count = 0;
+    let (mut sum, mut cnt) = ([0f32; 4], [0i32; 4]);
+    'scan: for k in lo.z..=hi.z {
+        let dz = k as f32 * p.spacing[2] - c.z;
+        for j in lo.y..=hi.y {
+            let dy = j as f32 * p.spacing[1] - c.y;
+            let row = voxel_index(0, j, k, p);
+            for i in lo.x..=hi.x {
+                let dx = i as f32 * p.spacing[0] - c.x;
+                let s = dx * n.x + dy * n.y + dz * n.z;
+                if !(s.abs() <= EDGE_NORMAL) {
+                    continue;
+                }
+                let uu = (dx * t1.x + dy * t1.y + dz * t1.z) * inv_ht;
+                let vv = (dx * t2.x + dy * t2.y + dz * t2.z) * inv_ht;
+                let q = uu * uu + vv * vv;
+                let val = v[row + i as usize];
+                if !(q <= EDGE_QMAX) || !val.is_finite() {
+                    continue;
+                }
+                let at = win.count;
+                (win.s[at], win.uu[at], win.vv[at]) = (s, uu, vv);
+                (win.w[at], win.val[at]) = (exp_neg(-q), val);
+                let slab = if s < -0.5 * EDGE_NORMAL {
+                    0
+                } else if s < 0.0 {
+                    1
+                } else if s < 0.5 * EDGE_NORMAL {
+                    2
+                } else {
+                    3
+                };
+                sum[slab] += val;
+                cnt[slab] += 1;
+                win.count += 1;
+                if win.count == EDGE_MAX {
+                    break 'scan;
+                }
+            }
+        }
+    }
+    if (win.count as i32) < EDGE_MIN || cnt.contains(&0) {
+        return None;
+    }
+    let m: [f32; 4] = std::array::from_fn(|i| sum[i] / cnt[i] as f32);
+    (m[0] - m[3] > 0.0).then_some(m)
 }
 
 /// Twin of `edge_pass`: the weighted squared residual of the profile `x`
@@ -535,8 +605,6 @@ pub fn edge_one(
     if !(ht >= EDGE_HT_MIN) {
         return None;
     }
-    let reach = EDGE_NORMAL.max(EDGE_QMAX.sqrt() * ht);
-    let (lo, hi) = ball_box(r, reach, p);
     let inv_ht = 1.0 / ht;
     let mut win = EdgeWindow {
         s: [0.0; EDGE_MAX],
@@ -546,56 +614,24 @@ pub fn edge_one(
         val: [0.0; EDGE_MAX],
         count: 0,
     };
-    // the mean values of four slabs across the window (s below -EDGE_NORMAL
-    // / 2, below 0, below EDGE_NORMAL / 2, and above): the outer two are the
-    // step's levels, the inner two tell its width, the noise averaged out
-    let (mut sum, mut cnt) = ([0f32; 4], [0i32; 4]);
-    'scan: for k in lo.z..=hi.z {
-        let dz = k as f32 * p.spacing[2] - r.z;
-        for j in lo.y..=hi.y {
-            let dy = j as f32 * p.spacing[1] - r.y;
-            let row = voxel_index(0, j, k, p);
-            for i in lo.x..=hi.x {
-                let dx = i as f32 * p.spacing[0] - r.x;
-                let s = dx * n.x + dy * n.y + dz * n.z;
-                if !(s.abs() <= EDGE_NORMAL) {
-                    continue;
-                }
-                let uu = (dx * t1.x + dy * t1.y + dz * t1.z) * inv_ht;
-                let vv = (dx * t2.x + dy * t2.y + dz * t2.z) * inv_ht;
-                let q = uu * uu + vv * vv;
-                let val = v[row + i as usize];
-                if !(q <= EDGE_QMAX) || !val.is_finite() {
-                    continue;
-                }
-                let c = win.count;
-                (win.s[c], win.uu[c], win.vv[c]) = (s, uu, vv);
-                (win.w[c], win.val[c]) = (exp_neg(-q), val);
-                let slab = if s < -0.5 * EDGE_NORMAL {
-                    0
-                } else if s < 0.0 {
-                    1
-                } else if s < 0.5 * EDGE_NORMAL {
-                    2
-                } else {
-                    3
-                };
-                sum[slab] += val;
-                cnt[slab] += 1;
-                win.count += 1;
-                if win.count == EDGE_MAX {
-                    break 'scan;
-                }
-            }
-        }
-    }
-    // too few voxels, no step down along n, or an edge too wide for the fit
-    if (win.count as i32) < EDGE_MIN || cnt.contains(&0) {
+    let frame = (n, t1, t2, inv_ht);
+    let Some(mut m) = edge_gather(v, p, r, frame, ht, &mut win) else {
         return None;
+    };
+    // where a sharp step would sit: the inner slabs' share of the step is
+    // (s0 + EDGE_NORMAL / 2) / (EDGE_NORMAL / 2); a window centred a voxel
+    // off the step (an iso-value near one level) reads as a wide edge, so
+    // it moves onto the step first
+    let share = ((m[1] - m[3]) + (m[2] - m[3])) / (m[0] - m[3]);
+    let s0 = (0.5 * EDGE_NORMAL * (share - 1.0)).clamp(-1.0, 1.0);
+    let (mut c, mut shift) = (r, 0.0f32);
+    if s0.abs() > EDGE_RECENTRE {
+        shift = s0;
+        c = Vec3::new(r.x + s0 * n.x, r.y + s0 * n.y, r.z + s0 * n.z);
+        m = edge_gather(v, p, c, frame, ht, &mut win)?;
     }
-    let m: [f32; 4] = std::array::from_fn(|i| sum[i] / cnt[i] as f32);
     let half = 0.5 * (m[0] - m[3]);
-    if !(half > 0.0) || !(m[1] - m[2] >= EDGE_SHARP * (m[0] - m[3])) {
+    if !(m[1] - m[2] >= EDGE_SHARP * (m[0] - m[3])) {
         return None;
     }
     let inv_sc = 1.0 / half;
@@ -661,10 +697,11 @@ pub fn edge_one(
         z += (y - t) / (1.0 - t * t);
     }
     let s = x[3] + z / x[2];
-    if !(s.abs() <= EDGE_MOVE) {
+    let moved = shift + s;
+    if !(moved.abs() <= EDGE_MOVE) {
         return None;
     }
-    let q = Vec3::new(r.x + s * n.x, r.y + s * n.y, r.z + s * n.z);
+    let q = Vec3::new(c.x + s * n.x, c.y + s * n.y, c.z + s * n.z);
     // the fitted surface's normal: n less the height's slope along t1, t2
     let (h1, h2) = (x[4] * inv_ht, x[5] * inv_ht);
     let m = Vec3::new(
