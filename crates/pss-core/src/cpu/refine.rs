@@ -615,9 +615,7 @@ pub fn edge_one(
         count: 0,
     };
     let frame = (n, t1, t2, inv_ht);
-    let Some(mut m) = edge_gather(v, p, r, frame, ht, &mut win) else {
-        return None;
-    };
+    let mut m = edge_gather(v, p, r, frame, ht, &mut win)?;
     // where a sharp step would sit: the inner slabs' share of the step is
     // (s0 + EDGE_NORMAL / 2) / (EDGE_NORMAL / 2); a window centred a voxel
     // off the step (an iso-value near one level) reads as a wide edge, so
