@@ -299,12 +299,6 @@ inline float edge_pass(const EdgeWindow* W, float iso, float inv_sc, const float
     return cost;
 }
 
-// Fits V - f ~ sc (a + b tanh((s - height(u, v)) / w)) (docs/ALGORITHM.md
-// section 4c) over the voxels within EDGE_NORMAL of r along n and 2 ht
-// across, by Levenberg-Marquardt from a unit step of width 1 at r; the
-// profile's iso-crossing below r and the fitted surface's normal. 0 (keep
-// the quadratic's point) with too few voxels, no step down along n, a width above
-// wmax, an iso-value on a plateau of the fit, or a move of more than a voxel.
 // The window's voxels around c (frame n, t1, t2, 1 / ht) into W, and in m
 // the mean values of its four slabs across (s below -EDGE_NORMAL / 2, below
 // 0, below EDGE_NORMAL / 2, and above: the outer two the step's levels, the
@@ -364,6 +358,14 @@ inline float sharpest_bend(const float* bend, float3 t1, float3 t2) {
     return fabs(mean) + sqrt(diff * diff + a12 * a12);
 }
 
+// Fits V - f ~ sc (a + b tanh((s - height(u, v)) / w)) (docs/ALGORITHM.md
+// section 4c) over the voxels within EDGE_NORMAL of r along n and 2 ht
+// across, by Levenberg-Marquardt from a unit step of width 1 at r (the
+// window first moved onto the step where the slabs place it more than
+// EDGE_RECENTRE off); the profile's iso-crossing and the fitted surface's
+// normal. 0 (keep the quadratic's point) with too few voxels, no step down
+// along n, a wide edge, a width above wmax, an iso-value near a plateau of
+// the fit, a strong bend, or a move beyond EDGE_MOVE.
 inline int edge_one(__global const float* v, __constant const Params* P, float iso, float ht_max,
                     float wmax, float3 r, float3 n, const float* bend, float3* p_out,
                     float3* n_out) {

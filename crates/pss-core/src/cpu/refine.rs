@@ -373,7 +373,7 @@ pub const EDGE_MAX: usize = 1024;
 /// `-EDGE_NORMAL / 2 .. 0` and `0 .. EDGE_NORMAL / 2`, their mean values)
 /// is less than this share of the step across the outer two: for a tanh
 /// edge of width `w` it is 0.77 at `w` = 0.5, 0.59 at 1, 0.43 at 2, 0.40 at
-/// 2.5 and 1/3 on a linear ramp, so the fit runs where `w` is about 2.3 or
+/// 2.5 and 1/3 on a linear ramp, so the fit runs where `w` is about 1.75 or
 /// less (and [`Edge::wmax`] then holds the fitted width).
 pub const EDGE_SHARP: f32 = 0.46;
 
@@ -566,11 +566,12 @@ fn edge_pass(
 /// Twin of `edge_one`: fits `V - f ~ sc (a + b tanh((s - height(u, v)) /
 /// w))` (docs/ALGORITHM.md section 4c) over the voxels within `EDGE_NORMAL`
 /// of `r` along `n` and `2 ht` across, by Levenberg-Marquardt from a unit
-/// step of width 1 at `r`, and returns the profile's iso-crossing below `r`
-/// with the fitted surface's normal. `None` (keep the quadratic's point)
-/// with too few voxels, no step down along `n`, a failed fit, a width above
-/// `edge.wmax`, an iso-value on a plateau of the fit, or a move of more
-/// than a voxel.
+/// step of width 1 at `r` (the window first moved onto the step where the
+/// slabs place it more than [`EDGE_RECENTRE`] off), and returns the
+/// profile's iso-crossing with the fitted surface's normal. `None` (keep the
+/// quadratic's point) with too few voxels, no step down along `n`, a wide
+/// edge, a failed fit, a width above `edge.wmax`, an iso-value near a
+/// plateau of the fit, a strong bend, or a move beyond [`EDGE_MOVE`].
 pub fn edge_one(
     v: &[f32],
     p: &Params,
