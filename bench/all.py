@@ -178,6 +178,15 @@ def sdf(shape, n, p):
     d = p - s / 2.0
     if shape == "sphere":
         return np.linalg.norm(d, axis=1) - 0.3 * s
+    if shape == "gyroid":
+        # F / |grad F|, as the Rust Spec (period 0.2 s, phase 0.037 s)
+        k = 2 * np.pi / (0.2 * s)
+        x, y, z = (k * (d[:, a] + 0.037 * s) for a in range(3))
+        f = np.sin(x) * np.cos(y) + np.sin(y) * np.cos(z) + np.sin(z) * np.cos(x)
+        g = np.stack([k * (np.cos(x) * np.cos(y) - np.sin(z) * np.sin(x)),
+                      k * (-np.sin(x) * np.sin(y) + np.cos(y) * np.cos(z)),
+                      k * (-np.sin(y) * np.sin(z) + np.cos(z) * np.cos(x))], 1)
+        return f / np.linalg.norm(g, axis=1)
     q = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2) - 0.28 * s
     return np.sqrt(q * q + d[:, 2] ** 2) - 0.12 * s
 
@@ -193,7 +202,8 @@ def accuracy():
                ("marching cubes (scikit-image)", "mc"),
                ("Flying Edges (VTK)", "fe"), ("PSS predictor, k = 15% of 255", "predictor-k"), ("PSS corrector, k = 15% of 255", "corrector-k")]
     rows, charts = [], []
-    for shape in ("sphere", "torus"):
+    # the gyroid's folds (radii of curvature ~2.5 voxels) are where the fits' windows hurt
+    for shape in ("sphere", "torus", "gyroid"):
         series = {m: [] for m, _ in methods}
         for noise in noises:
             vol = os.path.join(TMP, f"{shape}_{noise}.nii")
