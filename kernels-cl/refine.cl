@@ -343,19 +343,24 @@ inline int edge_gather(__global const float* v, __constant const Params* P, floa
     return m[0] - m[3] > 0.f;
 }
 
-// The largest absolute principal curvature in the plane of t1, t2 of bend
-// (a symmetric matrix xx, yy, zz, xy, xz, yz).
-inline float sharpest_bend(const float* bend, float3 t1, float3 t2) {
-    float xx = bend[0], yy = bend[1], zz = bend[2], xy = bend[3], xz = bend[4], yz = bend[5];
-    float3 m1 = (float3)(xx * t1.x + xy * t1.y + xz * t1.z, xy * t1.x + yy * t1.y + yz * t1.z,
-                         xz * t1.x + yz * t1.y + zz * t1.z);
-    float3 m2 = (float3)(xx * t2.x + xy * t2.y + xz * t2.z, xy * t2.x + yy * t2.y + yz * t2.z,
-                         xz * t2.x + yz * t2.y + zz * t2.z);
+// The larger absolute eigenvalue of the symmetric 2x2 [a11 a12; a12 a22].
+inline float sym2_max_abs(float a11, float a12, float a22) {
+    float mean = 0.5f * (a11 + a22), diff = 0.5f * (a11 - a22);
+    return fabs(mean) + sqrt(diff * diff + a12 * a12);
+}
+
+// The largest absolute principal curvature of bend in the plane of t1, t2.
+inline float sharpest_bend(Sym3 b, float3 t1, float3 t2) {
+    float3 m1 = (float3)(b.xx * t1.x + b.xy * t1.y + b.xz * t1.z,
+                         b.xy * t1.x + b.yy * t1.y + b.yz * t1.z,
+                         b.xz * t1.x + b.yz * t1.y + b.zz * t1.z);
+    float3 m2 = (float3)(b.xx * t2.x + b.xy * t2.y + b.xz * t2.z,
+                         b.xy * t2.x + b.yy * t2.y + b.yz * t2.z,
+                         b.xz * t2.x + b.yz * t2.y + b.zz * t2.z);
     float a11 = t1.x * m1.x + t1.y * m1.y + t1.z * m1.z;
     float a12 = t1.x * m2.x + t1.y * m2.y + t1.z * m2.z;
     float a22 = t2.x * m2.x + t2.y * m2.y + t2.z * m2.z;
-    float mean = 0.5f * (a11 + a22), diff = 0.5f * (a11 - a22);
-    return fabs(mean) + sqrt(diff * diff + a12 * a12);
+    return sym2_max_abs(a11, a12, a22);
 }
 
 // Fits V - f ~ sc (a + b tanh((s - height(u, v)) / w)) (docs/ALGORITHM.md
@@ -367,15 +372,10 @@ inline float sharpest_bend(const float* bend, float3 t1, float3 t2) {
 // along n, a wide edge, a width above wmax, an iso-value near a plateau of
 // the fit, a strong bend, or a move beyond EDGE_MOVE.
 inline int edge_one(__global const float* v, __constant const Params* P, float iso, float ht_max,
-                    float wmax, float3 r, float3 n, const float* bend, float3* p_out,
+                    float wmax, float3 r, float3 n, Sym3 bend, float3* p_out,
                     float3* n_out) {
-    float3 axis = fabs(n.x) < 0.9f ? (float3)(1.f, 0.f, 0.f) : (float3)(0.f, 1.f, 0.f);
-    float3 c1 = (float3)(n.y * axis.z - n.z * axis.y, n.z * axis.x - n.x * axis.z,
-                         n.x * axis.y - n.y * axis.x);
-    float l1 = sqrt(c1.x * c1.x + c1.y * c1.y + c1.z * c1.z);
-    float3 t1 = (float3)(c1.x / l1, c1.y / l1, c1.z / l1);
-    float3 t2 = (float3)(n.y * t1.z - n.z * t1.y, n.z * t1.x - n.x * t1.z,
-                         n.x * t1.y - n.y * t1.x);
+    float3 t1, t2;
+    frame_tangents(n, &t1, &t2);
     // the window's radius 2 ht within EDGE_BEND of the surface's smallest
     // radius of curvature, as the quadratic sees it
     float kappa = sharpest_bend(bend, t1, t2);
@@ -443,9 +443,8 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
     if (!(fabs(y) <= EDGE_YMAX) || !(1.f / x[2] <= wmax)) return 0;
     // the fitted surface's sharpest bend: the window must stay well inside
     // its radius of curvature for the height's quadratic to hold
-    float k11 = x[6] * inv_ht * inv_ht, k12 = x[7] * inv_ht * inv_ht, k22 = x[8] * inv_ht * inv_ht;
-    float mean = 0.5f * (k11 + k22), diff = 0.5f * (k11 - k22);
-    float fitted = fabs(mean) + sqrt(diff * diff + k12 * k12);
+    float fitted = sym2_max_abs(x[6] * inv_ht * inv_ht, x[7] * inv_ht * inv_ht,
+                                x[8] * inv_ht * inv_ht);
     if (!(2.f * ht * fitted <= 2.f * EDGE_BEND)) return 0;
     float z = y;
     for (int i = 0; i < 8; ++i) {
@@ -465,7 +464,7 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
 }
 
 // Refines r (first normal n0 unused: the fit gives the gradient; bend_out
-// the last fit's value Hessian over the slope, xx yy zz xy xz yz); 0 when a
+// the last fit's value Hessian over the slope); 0 when a
 // fit fails, the gradient vanishes, r leaves the ball of radius rho around
 // where it started, or the data do not reach the iso-value near the final
 // point: its trilinear value, at the fit's slope, lies more than 2h from
@@ -473,21 +472,21 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
 // values lack).
 inline int refine_one(__global const float* v, __constant const Params* P, float iso,
                       float inv_scale, float3 r0, float3* p_out, float3* n_out,
-                      float* bend_out) {
+                      Sym3* bend_out) {
     float inv_h = 1.f / P->h;
     float3 r = r0;
     float3 g = (float3)(0.f);
-    float hess[6] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
+    Sym3 hess = sym3_zero();
     for (int it = 0; it < P->pred_iters; ++it) {
         float c[REFINE_TERMS];
         if (!refine_fit(v, P, iso, inv_scale, r, c)) return 0;
         float inv_h2 = inv_h * inv_h;
-        hess[0] = 2.f * c[4] * inv_h2;
-        hess[1] = 2.f * c[5] * inv_h2;
-        hess[2] = 2.f * c[6] * inv_h2;
-        hess[3] = c[7] * inv_h2;
-        hess[4] = c[8] * inv_h2;
-        hess[5] = c[9] * inv_h2;
+        hess.xx = 2.f * c[4] * inv_h2;
+        hess.yy = 2.f * c[5] * inv_h2;
+        hess.zz = 2.f * c[6] * inv_h2;
+        hess.xy = c[7] * inv_h2;
+        hess.xz = c[8] * inv_h2;
+        hess.yz = c[9] * inv_h2;
         g = (float3)(c[1] * inv_h, c[2] * inv_h, c[3] * inv_h);
         float g2 = g.x * g.x + g.y * g.y + g.z * g.z;
         if (!(g2 > 0.f)) return 0;
@@ -501,7 +500,12 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
     if (isfinite(fv) && !(fabs((fv - iso) * inv_scale) <= 2.f * P->h * gl)) return 0;
     *p_out = r;
     *n_out = (float3)(-g.x / gl, -g.y / gl, -g.z / gl);
-    for (int i = 0; i < 6; ++i) bend_out[i] = hess[i] / gl;
+    bend_out->xx = hess.xx / gl;
+    bend_out->xy = hess.xy / gl;
+    bend_out->xz = hess.xz / gl;
+    bend_out->yy = hess.yy / gl;
+    bend_out->yz = hess.yz / gl;
+    bend_out->zz = hess.zz / gl;
     return 1;
 }
 
@@ -514,8 +518,8 @@ __kernel void refine(__global const float* v, __constant const Params* P,
     float3 r = pos[gid].xyz;
     float3 p, n;
     (void)nrm;
-    float bend[6];
-    int ok = refine_one(v, P, iso, inv_scale, r, &p, &n, bend);
+    Sym3 bend;
+    int ok = refine_one(v, P, iso, inv_scale, r, &p, &n, &bend);
     float flag = 1.f;  // 2: placed by the step fit
     if (ok && edge_ht > 0.f) {
         float3 ep, en;

@@ -422,6 +422,7 @@ pub fn edge_width(nu: f64) -> f64 {
 }
 
 /// What the refinement runs with (from [`refine_params`]).
+#[derive(Clone, Copy)]
 struct Refine {
     /// Kernel units; dims of the whole volume (a brick sets its own).
     params: Params,
@@ -430,8 +431,7 @@ struct Refine {
     noise_to_slope: Option<f64>,
     /// The step fit's settings (`ht` 0: off).
     edge: Edge,
-    /// The values' scale in the fits: 1 over the data's largest distance
-    /// from the iso-value (the fits stay within float32 at any scale).
+    /// The values' scale in the fits ([`value_scale`]).
     inv_scale: f32,
 }
 
@@ -570,18 +570,7 @@ pub fn refined_marching_cubes(
         unreachable!("the refinement was asked for")
     };
     drop(near);
-    let (rpos, rnrm, _, _) = run_refine(
-        backend,
-        &r.params,
-        &vol.data,
-        r.iso,
-        r.inv_scale,
-        r.edge,
-        &pos,
-        &nrm,
-        None,
-        progress,
-    )?;
+    let (rpos, rnrm, _, _) = run_refine(backend, &r, &vol.data, &pos, &nrm, None, progress)?;
     let mut kept = 0;
     // marching cubes' own positions are distinct; a refined vertex that lands
     // on a position already taken keeps its own, so no two vertices coincide
@@ -608,32 +597,25 @@ pub fn refined_marching_cubes(
 /// (its candidate voxel, which lies within the band); one that fails again
 /// keeps its input position and normal (quality 0) and is counted (the third
 /// value); the fourth counts the points the step fit placed.
-#[allow(clippy::type_complexity, clippy::too_many_arguments)]
+#[allow(clippy::type_complexity)]
 fn run_refine(
     backend: &Backend,
-    params: &Params,
+    r: &Refine,
     values: &[f32],
-    iso: f32,
-    inv_scale: f32,
-    edge: Edge,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     retry: Option<&dyn Fn(usize) -> [f32; 4]>,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize, usize), ClError> {
     let n = pos.len();
-    let (mut out_p, mut out_n) = refine_items(
-        backend, params, values, iso, inv_scale, edge, pos, nrm, progress,
-    )?;
+    let (mut out_p, mut out_n) = refine_items(backend, r, values, pos, nrm, progress)?;
     // out_n.w: 0 failed, 1 refined, 2 placed by the step fit
     if let Some(start) = retry {
         let failed: Vec<usize> = (0..n).filter(|&i| out_n[i][3] == 0.0).collect();
         if !failed.is_empty() {
             let sp: Vec<[f32; 4]> = failed.iter().map(|&i| start(i)).collect();
             let sn: Vec<[f32; 4]> = failed.iter().map(|&i| nrm[i]).collect();
-            let (rp, rn) = refine_items(
-                backend, params, values, iso, inv_scale, edge, &sp, &sn, progress,
-            )?;
+            let (rp, rn) = refine_items(backend, r, values, &sp, &sn, progress)?;
             for (k, &i) in failed.iter().enumerate() {
                 if rn[k][3] != 0.0 {
                     // quality: the distance from the point refined, as for the others
@@ -660,18 +642,22 @@ fn run_refine(
 }
 
 /// The refinement kernel (or its twin) over `pos`, in chunks.
-#[allow(clippy::type_complexity, clippy::too_many_arguments)]
+#[allow(clippy::type_complexity)]
 fn refine_items(
     backend: &Backend,
-    params: &Params,
+    r: &Refine,
     values: &[f32],
-    iso: f32,
-    inv_scale: f32,
-    edge: Edge,
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ClError> {
+    let Refine {
+        ref params,
+        iso,
+        inv_scale,
+        edge,
+        ..
+    } = *r;
     Ok(match backend {
         Backend::OpenCl(rt) => {
             let s = pss_cl::stages::RefineStage::new(rt, params, values, iso, inv_scale, edge)?;
@@ -1362,28 +1348,19 @@ pub fn extract_each(
             stats.dropped_corrector += before - bpp.len();
             stats.moved_corrector += bpp.iter().filter(|q| q[3] > eps).count();
         }
-        if let Some(Refine {
-            params: rp,
-            iso,
-            inv_scale,
-            edge,
-            ..
-        }) = &refine
-        {
+        if let Some(r) = &refine {
             let t = Instant::now();
-            let mut rbp = *rp;
-            rbp.dims = bp.dims;
+            // the brick's dims
+            let mut rb = *r;
+            rb.params.dims = bp.dims;
             let v = vol.slab(slab.0, slab.1);
             let (unrefined, stepped);
             // a failed point's candidate voxel
             let candidate = |i: usize| pos[src[i] as usize];
             (bpp, bpn, unrefined, stepped) = run_refine(
                 backend,
-                &rbp,
+                &rb,
                 &v.data,
-                *iso,
-                *inv_scale,
-                *edge,
                 &bpp,
                 &bpn,
                 Some(&candidate),

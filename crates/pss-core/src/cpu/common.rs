@@ -447,8 +447,8 @@ pub(crate) fn xyz(v: [f32; 4]) -> Vec3 {
 /// Runs a per-point stage the way its kernel does: item `gid` moves
 /// `pos[gid]` with first normal `nrm[gid]`; `out_p.w` is the distance moved
 /// and `out_n.w` is 1 for a valid point, 0 (point kept, normal zero) for a
-/// dropped one; `one(r, n0, gid)`. Shared by `predictor`, `corrector`,
-/// `refine` and `project`.
+/// dropped one; `one(r, n0, gid)`. Shared by `predictor`, `corrector` and
+/// `project`.
 pub fn per_point<F>(
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
@@ -458,6 +458,22 @@ pub fn per_point<F>(
 ) where
     F: Fn(Vec3, Vec3, usize) -> Option<(Vec3, Vec3)> + Sync,
 {
+    per_point_flagged(pos, nrm, out_p, out_n, |r, n0, gid| {
+        one(r, n0, gid).map(|(q, n)| (q, n, 1.0))
+    });
+}
+
+/// [`per_point`] whose valid points set `out_n.w` themselves (`refine`: 1,
+/// or 2 for a point its step fit placed).
+pub fn per_point_flagged<F>(
+    pos: &[[f32; 4]],
+    nrm: &[[f32; 4]],
+    out_p: &mut [[f32; 4]],
+    out_n: &mut [[f32; 4]],
+    one: F,
+) where
+    F: Fn(Vec3, Vec3, usize) -> Option<(Vec3, Vec3, f32)> + Sync,
+{
     use rayon::prelude::*;
     out_p
         .par_iter_mut()
@@ -466,9 +482,9 @@ pub fn per_point<F>(
         .for_each(|(gid, (op, on))| {
             let r = xyz(pos[gid]);
             match one(r, xyz(nrm[gid]), gid) {
-                Some((q, n)) => {
+                Some((q, n, flag)) => {
                     *op = [q.x, q.y, q.z, (q - r).length()];
-                    *on = [n.x, n.y, n.z, 1.0];
+                    *on = [n.x, n.y, n.z, flag];
                 }
                 None => {
                     *op = [r.x, r.y, r.z, 0.0];

@@ -4,7 +4,10 @@
 //! voxels within `rho = 2h` of `r` (weights `exp(-|x - r|^2 / h^2)`), and
 //! `r` steps to its zero along the gradient, `P.pred_iters` times.
 
-use super::common::{ball_box, exp_neg, lanes_sum, trilinear, voxel_index, Lanes};
+use super::common::{
+    ball_box, exp_neg, frame_tangents, lanes_sum, per_point_flagged, trilinear, voxel_index, Lanes,
+    Sym3,
+};
 use crate::grid::LANES;
 use crate::Params;
 use glam::Vec3;
@@ -240,30 +243,30 @@ pub fn refine_one(
 
 /// Twin of `refine_quadric`: the quadratic's fit-and-step iterations of
 /// [`refine_one`]: the point, its normal and the value Hessian over the
-/// slope (`xx, yy, zz, xy, xz, yz`; the level set's curvature seen along
-/// the tangents) of the last fit.
+/// slope (the level set's curvature seen along the tangents) of the last
+/// fit.
 pub fn refine_quadric(
     v: &[f32],
     p: &Params,
     iso: f32,
     inv_scale: f32,
     r0: Vec3,
-) -> Option<(Vec3, Vec3, [f32; 6])> {
+) -> Option<(Vec3, Vec3, Sym3)> {
     let inv_h = 1.0 / p.h;
     let mut r = r0;
     let mut g = Vec3::ZERO;
-    let mut hess = [0f32; 6];
+    let mut hess = Sym3::default();
     for _ in 0..p.pred_iters {
         let c = refine_fit(v, p, iso, inv_scale, r)?;
         let inv_h2 = inv_h * inv_h;
-        hess = [
-            2.0 * c[4] * inv_h2,
-            2.0 * c[5] * inv_h2,
-            2.0 * c[6] * inv_h2,
-            c[7] * inv_h2,
-            c[8] * inv_h2,
-            c[9] * inv_h2,
-        ];
+        hess = Sym3 {
+            xx: 2.0 * c[4] * inv_h2,
+            yy: 2.0 * c[5] * inv_h2,
+            zz: 2.0 * c[6] * inv_h2,
+            xy: c[7] * inv_h2,
+            xz: c[8] * inv_h2,
+            yz: c[9] * inv_h2,
+        };
         g = Vec3::new(c[1] * inv_h, c[2] * inv_h, c[3] * inv_h);
         let g2 = g.x * g.x + g.y * g.y + g.z * g.z;
         if !(g2 > 0.0) {
@@ -282,7 +285,14 @@ pub fn refine_quadric(
     if fv.is_finite() && !(((fv - iso) * inv_scale).abs() <= 2.0 * p.h * gl) {
         return None;
     }
-    let bend = hess.map(|e| e / gl);
+    let bend = Sym3 {
+        xx: hess.xx / gl,
+        xy: hess.xy / gl,
+        xz: hess.xz / gl,
+        yy: hess.yy / gl,
+        yz: hess.yz / gl,
+        zz: hess.zz / gl,
+    };
     Some((r, Vec3::new(-g.x / gl, -g.y / gl, -g.z / gl), bend))
 }
 
@@ -301,26 +311,10 @@ pub fn refine(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    use rayon::prelude::*;
-    out_p
-        .par_iter_mut()
-        .zip(out_n.par_iter_mut())
-        .enumerate()
-        .for_each(|(gid, (op, on))| {
-            let _ = nrm;
-            let r = Vec3::new(pos[gid][0], pos[gid][1], pos[gid][2]);
-            match refine_one(v, p, iso, inv_scale, edge, r) {
-                Some((q, n, stepped)) => {
-                    let d = q - r;
-                    *op = [q.x, q.y, q.z, (d.x * d.x + d.y * d.y + d.z * d.z).sqrt()];
-                    *on = [n.x, n.y, n.z, if stepped { 2.0 } else { 1.0 }];
-                }
-                None => {
-                    *op = [r.x, r.y, r.z, 0.0];
-                    *on = [0.0; 4];
-                }
-            }
-        });
+    per_point_flagged(pos, nrm, out_p, out_n, |r, _, _| {
+        refine_one(v, p, iso, inv_scale, edge, r)
+            .map(|(q, n, stepped)| (q, n, if stepped { 2.0 } else { 1.0 }))
+    });
 }
 
 /// The edge profile's unknowns (docs/ALGORITHM.md section 4c): the level
@@ -427,24 +421,29 @@ struct EdgeWindow {
     count: usize,
 }
 
-/// Twin of `sharpest_bend`: the largest absolute principal curvature in
-/// the plane of `t1, t2` of `bend` (a symmetric matrix `xx, yy, zz, xy, xz,
-/// yz`).
-pub fn sharpest_bend(bend: [f32; 6], t1: Vec3, t2: Vec3) -> f32 {
-    let [xx, yy, zz, xy, xz, yz] = bend;
+/// Twin of `sym2_max_abs`: the larger absolute eigenvalue of the symmetric
+/// 2x2 `[a11 a12; a12 a22]`.
+#[inline]
+pub fn sym2_max_abs(a11: f32, a12: f32, a22: f32) -> f32 {
+    let (mean, diff) = (0.5 * (a11 + a22), 0.5 * (a11 - a22));
+    mean.abs() + (diff * diff + a12 * a12).sqrt()
+}
+
+/// Twin of `sharpest_bend`: the largest absolute principal curvature of
+/// `b` in the plane of `t1, t2`.
+pub fn sharpest_bend(b: Sym3, t1: Vec3, t2: Vec3) -> f32 {
     let mul = |t: Vec3| {
         Vec3::new(
-            xx * t.x + xy * t.y + xz * t.z,
-            xy * t.x + yy * t.y + yz * t.z,
-            xz * t.x + yz * t.y + zz * t.z,
+            b.xx * t.x + b.xy * t.y + b.xz * t.z,
+            b.xy * t.x + b.yy * t.y + b.yz * t.z,
+            b.xz * t.x + b.yz * t.y + b.zz * t.z,
         )
     };
     let (m1, m2) = (mul(t1), mul(t2));
     let a11 = t1.x * m1.x + t1.y * m1.y + t1.z * m1.z;
     let a12 = t1.x * m2.x + t1.y * m2.y + t1.z * m2.z;
     let a22 = t2.x * m2.x + t2.y * m2.y + t2.z * m2.z;
-    let (mean, diff) = (0.5 * (a11 + a22), 0.5 * (a11 - a22));
-    mean.abs() + (diff * diff + a12 * a12).sqrt()
+    sym2_max_abs(a11, a12, a22)
 }
 
 /// Twin of `edge_gather`: the window's voxels around `c` (frame `n, t1,
@@ -579,26 +578,9 @@ pub fn edge_one(
     edge: Edge,
     r: Vec3,
     n: Vec3,
-    bend: [f32; 6],
+    bend: Sym3,
 ) -> Option<(Vec3, Vec3)> {
-    // a tangent frame: t1 across the axis n is farthest from
-    let axis = if n.x.abs() < 0.9 {
-        Vec3::new(1.0, 0.0, 0.0)
-    } else {
-        Vec3::new(0.0, 1.0, 0.0)
-    };
-    let c1 = Vec3::new(
-        n.y * axis.z - n.z * axis.y,
-        n.z * axis.x - n.x * axis.z,
-        n.x * axis.y - n.y * axis.x,
-    );
-    let l1 = (c1.x * c1.x + c1.y * c1.y + c1.z * c1.z).sqrt();
-    let t1 = Vec3::new(c1.x / l1, c1.y / l1, c1.z / l1);
-    let t2 = Vec3::new(
-        n.y * t1.z - n.z * t1.y,
-        n.z * t1.x - n.x * t1.z,
-        n.x * t1.y - n.y * t1.x,
-    );
+    let (t1, t2) = frame_tangents(n);
     // the window's radius 2 ht within EDGE_BEND of the surface's smallest
     // radius of curvature, as the quadratic sees it
     let kappa = sharpest_bend(bend, t1, t2);
@@ -680,13 +662,11 @@ pub fn edge_one(
     }
     // the fitted surface's sharpest bend: the window must stay well inside
     // its radius of curvature for the height's quadratic to hold
-    let (k11, k12, k22) = (
+    let fitted = sym2_max_abs(
         x[6] * inv_ht * inv_ht,
         x[7] * inv_ht * inv_ht,
         x[8] * inv_ht * inv_ht,
     );
-    let (mean, diff) = (0.5 * (k11 + k22), 0.5 * (k11 - k22));
-    let fitted = mean.abs() + (diff * diff + k12 * k12).sqrt();
     if !(2.0 * ht * fitted <= 2.0 * EDGE_BEND) {
         return None;
     }
