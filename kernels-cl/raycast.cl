@@ -8,6 +8,16 @@
 // moving (by less than eps_hit). The first hit is the visible one.
 // The predictor reads the compacted candidates of the whole volume (Cands);
 // the march reads the values f. CPU twin: crates/pss-core/src/cpu/raycast.rs.
+//
+// With the refinement (Q->pred_iters > 0, `--stage refine`, the default of
+// `pss render VOLUME`) the hit is instead where the ray meets the zero set
+// of the refinement's quadratic fit to the values (refine.cl, section 4b):
+// fit at the ray point, solve the ray's quadratic, refit there, Q->pred_iters
+// times; the surface `pss extract` writes by default, and on thick slices a
+// ball that spans several slices where the predictor's plane has one or two.
+// Where the fit fails and the values cross the iso-value between two
+// samples, the hit is the trilinear crossing: a ray that crosses the
+// surface is never let through it.
 
 // RAYCAST_REFINE: from Rust (pss_cl::source::shared_constants)
 // RAYCAST_CYCLE: from Rust (pss_cl::source::shared_constants)
@@ -29,9 +39,86 @@ inline float3 down_gradient(__global const float* f, __constant const Params* P,
     return -g / len;
 }
 
+// The ray o + s d (d unit) meets the quadric c (refine_fit's coefficients
+// about r = o + sr d, x scaled by 1 / h) at s = sr + tq h: the root of
+// A tq^2 + B tq + C nearest 0; 0 when it has no real root.
+inline int ray_quadric(const float* c, float3 d, float* tq) {
+    float A = c[4] * d.x * d.x + c[5] * d.y * d.y + c[6] * d.z * d.z + c[7] * d.x * d.y
+              + c[8] * d.x * d.z + c[9] * d.y * d.z;
+    float B = c[1] * d.x + c[2] * d.y + c[3] * d.z;
+    float C = c[0];
+    float disc = B * B - 4.f * A * C;
+    if (!(disc >= 0.f)) return 0;
+    float q = -0.5f * (B + copysign(sqrt(disc), B));
+    float t1 = q / A, t2 = C / q;
+    float t = fabs(t2) <= fabs(t1) ? t2 : t1;
+    if (!isfinite(t)) return 0;
+    *tq = t;
+    return 1;
+}
+
+// The refinement's hit near sr: Q->pred_iters rounds of fit at the ray point
+// and step to the fit's crossing with the ray, each within Q->rho; the
+// normal the fit's gradient at the crossing (from high to low values, turned
+// to face the ray). 0 when a fit fails, the ray misses a fit's zero set or
+// leaves its ball, the hit lies before t0, or the data do not reach the
+// iso-value there (as refine_one: the trilinear value, at the fit's slope,
+// more than 2h from it).
+inline int refine_hit(__global const float* f, __constant const Params* P,
+                      __constant const Params* Q, float iso, float inv_scale, float3 o,
+                      float3 d, float t0, float sr, float* s_out, float3* n_out) {
+    float3 gu = (float3)(0.f);
+    for (int it = 0; it < Q->pred_iters; ++it) {
+        float3 r = o + sr * d;
+        float c[REFINE_TERMS];
+        if (!refine_fit(f, Q, iso, inv_scale, r, c)) return 0;
+        float tq;
+        if (!ray_quadric(c, d, &tq)) return 0;
+        if (!(fabs(tq) * Q->h <= Q->rho)) return 0;
+        sr += tq * Q->h;
+        float3 u = tq * d;
+        gu = (float3)(c[1] + 2.f * c[4] * u.x + c[7] * u.y + c[8] * u.z,
+                      c[2] + c[7] * u.x + 2.f * c[5] * u.y + c[9] * u.z,
+                      c[3] + c[8] * u.x + c[9] * u.y + 2.f * c[6] * u.z);
+    }
+    float gl = sqrt(gu.x * gu.x + gu.y * gu.y + gu.z * gu.z) / Q->h;
+    if (!(gl > 0.f) || !(sr >= t0)) return 0;
+    float fv = trilinear(f, P, o + sr * d);
+    if (isfinite(fv) && !(fabs((fv - iso) * inv_scale) <= 2.f * Q->h * gl)) return 0;
+    float3 n = -gu / (gl * Q->h);
+    if (dot(n, d) > 0.f) n = -n;
+    *s_out = sr;
+    *n_out = n;
+    return 1;
+}
+
+// Where the trilinear values cross iso between s_a (value va) and s_b
+// (value vb): 16 bisections; the normal the trilinear field's, facing the
+// ray.
+inline float3 trilinear_crossing(__global const float* f, __constant const Params* P, float iso,
+                                 float3 o, float3 d, float s_a, float va, float s_b,
+                                 float* s_out) {
+    for (int i = 0; i < 16; ++i) {
+        float sm = 0.5f * (s_a + s_b);
+        float vm = trilinear(f, P, o + sm * d);
+        if (!((vm - iso) * (va - iso) > 0.f)) {
+            s_b = sm;
+        } else {
+            s_a = sm;
+            va = vm;
+        }
+    }
+    float s = 0.5f * (s_a + s_b);
+    float3 n = down_gradient(f, P, o + s * d);
+    if (dot(n, d) > 0.f) n = -n;
+    *s_out = s;
+    return n;
+}
+
 inline int raycast_one(__global const float* f, const Cands* C,
-                       __constant const Params* P, __constant const RenderParams* R,
-                       float iso, float tau, float3 o, float3 d,
+                       __constant const Params* P, __constant const Params* Q,
+                       __constant const RenderParams* R, float iso, float tau,
+                       float inv_scale, float3 o, float3 d,
                        float* s_out, float3* n_out, int* iters_out) {
     float3 top = convert_float3(P->dims.xyz - 1) * P->spacing.xyz;
     float3 inv = 1.f / d;
@@ -50,7 +137,18 @@ inline int raycast_one(__global const float* f, const Cands* C,
         if (isnan(v)) { prev = NAN; continue; }
         int cand = fabs(iso - v) < tau;
         int cross = !isnan(prev) && (prev - iso) * (v - iso) < 0.f;
-        if (cand || cross) {
+        if ((cand || cross) && Q->pred_iters > 0) {
+            float sr = cross && !cand ? s_prev + (s - s_prev) * (prev - iso) / (prev - v) : s;
+            if (refine_hit(f, P, Q, iso, inv_scale, o, d, t0, sr, s_out, n_out)) {
+                *iters_out = Q->pred_iters;
+                return 1;
+            }
+            if (cross) {
+                *n_out = trilinear_crossing(f, P, iso, o, d, s_prev, prev, s, s_out);
+                *iters_out = 0;
+                return 1;
+            }
+        } else if (cand || cross) {
             float sr = cross && !cand ? s_prev + (s - s_prev) * (prev - iso) / (prev - v) : s;
             float s_back = INFINITY;
             float s_lo = INFINITY, s_hi = -INFINITY;
@@ -115,8 +213,8 @@ inline int raycast_one(__global const float* f, const Cands* C,
 
 __kernel void raycast(__global const float* f,
                       __global const float* soa, __global const uint* cells, int4 grid,
-                      __constant const Params* P, __constant const RenderParams* R,
-                      float iso, float tau,
+                      __constant const Params* P, __constant const Params* Q,
+                      __constant const RenderParams* R, float iso, float tau, float inv_scale,
                       __global uint* image, __global float4* hit_p, __global float4* hit_n,
                       uint first, uint count) {
     uint gid = get_global_id(0);
@@ -125,7 +223,7 @@ __kernel void raycast(__global const float* f,
     camera_ray(R, first + gid, &o, &d);
     float s; float3 n; int it;
     Cands C = {soa, cells, grid};
-    if (!raycast_one(f, &C, P, R, iso, tau, o, d, &s, &n, &it)) {
+    if (!raycast_one(f, &C, P, Q, R, iso, tau, inv_scale, o, d, &s, &n, &it)) {
         image[gid] = 0u;
         hit_p[gid] = (float4)(0.f);
         hit_n[gid] = (float4)(0.f);

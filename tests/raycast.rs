@@ -27,85 +27,104 @@ fn sphere_volume_coverage_distance_normals_and_parity() {
     let vol = spec.sample();
     let v = view(80);
     let (c, r) = ([23.5f64; 3], 0.3 * 47.0);
-    let mut frames = Vec::new();
     let mut backends = vec![Backend::Cpu];
     backends.extend(runtimes().into_iter().map(|r| Backend::OpenCl(Box::new(r))));
-    for backend in &backends {
-        let (frame, stats) = raycast_volume(
-            &vol,
-            &ExtractOptions::iso(127.5),
-            &v,
-            backend,
-            &|_, _, _| {},
-        )
-        .unwrap();
-        let rp = v.params(
-            &pss_core::CloudParams {
-                h: stats.h as f32,
-                ..Default::default()
-            },
-            8,
-        );
-        let (mut inside, mut covered, mut false_hits) = (0, 0, 0);
-        let mut d2 = 0.0;
-        let mut worst_angle: f64 = 0.0;
-        let mut back = 0;
-        for pix in 0..v.width * v.height {
-            let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
-            let e = [o.x as f64 - c[0], o.y as f64 - c[1], o.z as f64 - c[2]];
-            let b = e[0] * d.x as f64 + e[1] * d.y as f64 + e[2] * d.z as f64;
-            let ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
-            let closest = (ee - b * b).max(0.0).sqrt();
-            let got = frame.hit_p[pix as usize][3] == 1.0;
-            if closest < r - 1.0 {
-                inside += 1;
-                covered += got as usize;
-            } else if closest > r + 1.0 && got {
-                false_hits += 1;
+    for refine in [false, true] {
+        let stage = if refine { "refine" } else { "predictor" };
+        let mut frames = Vec::new();
+        for backend in &backends {
+            let (frame, stats) = raycast_volume(
+                &vol,
+                &stage_options(127.5, refine),
+                &v,
+                backend,
+                &|_, _, _| {},
+            )
+            .unwrap();
+            let rp = v.params(
+                &pss_core::CloudParams {
+                    h: stats.h as f32,
+                    ..Default::default()
+                },
+                8,
+            );
+            let (mut inside, mut covered, mut false_hits) = (0, 0, 0);
+            let mut d2 = 0.0;
+            let mut worst_angle: f64 = 0.0;
+            let mut back = 0;
+            for pix in 0..v.width * v.height {
+                let (o, d) = pss_core::cpu::render::camera_ray(&rp, pix);
+                let e = [o.x as f64 - c[0], o.y as f64 - c[1], o.z as f64 - c[2]];
+                let b = e[0] * d.x as f64 + e[1] * d.y as f64 + e[2] * d.z as f64;
+                let ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+                let closest = (ee - b * b).max(0.0).sqrt();
+                let got = frame.hit_p[pix as usize][3] == 1.0;
+                if closest < r - 1.0 {
+                    inside += 1;
+                    covered += got as usize;
+                } else if closest > r + 1.0 && got {
+                    false_hits += 1;
+                }
+                // distances and normals away from the silhouette (grazing rays)
+                if got && closest < r - 1.0 {
+                    let q = frame.hit_p[pix as usize];
+                    let m = frame.hit_n[pix as usize];
+                    let dv = [q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]];
+                    let len = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
+                    d2 += (len - r).powi(2);
+                    let cosang =
+                        (dv[0] * m[0] as f64 + dv[1] * m[1] as f64 + dv[2] * m[2] as f64) / len;
+                    worst_angle = worst_angle.max(cosang.clamp(-1.0, 1.0).acos().to_degrees());
+                    back += (cosang < 0.0) as usize;
+                }
             }
-            // distances and normals away from the silhouette (grazing rays)
-            if got && closest < r - 1.0 {
-                let q = frame.hit_p[pix as usize];
-                let m = frame.hit_n[pix as usize];
-                let dv = [q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]];
-                let len = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
-                d2 += (len - r).powi(2);
-                let cosang =
-                    (dv[0] * m[0] as f64 + dv[1] * m[1] as f64 + dv[2] * m[2] as f64) / len;
-                worst_angle = worst_angle.max(cosang.clamp(-1.0, 1.0).acos().to_degrees());
-                back += (cosang < 0.0) as usize;
-            }
+            let rms = (d2 / covered.max(1) as f64).sqrt();
+            eprintln!("volume sphere, {stage}, on {}: {covered}/{inside} covered, {false_hits} false, rms {rms:.4} voxel, worst normal {worst_angle:.2} deg, {back} back-side hits, iterations {:.2}", backend.device(), stats.mean_iterations);
+            assert!(
+                covered * 100 >= inside * 99,
+                "{stage}: {covered} of {inside}"
+            );
+            assert_eq!(false_hits, 0, "{stage}");
+            // the refinement's surface is extraction's: a tenth of the predictor's error
+            let (rms_max, angle_max) = if refine { (0.01, 2.0) } else { (0.1, 10.0) };
+            assert!(rms <= rms_max, "{stage}: rms {rms} voxel");
+            assert!(
+                worst_angle <= angle_max,
+                "{stage}: normal {worst_angle} deg"
+            );
+            frames.push(frame);
         }
-        let rms = (d2 / covered.max(1) as f64).sqrt();
-        eprintln!("volume sphere on {}: {covered}/{inside} covered, {false_hits} false, rms {rms:.4} voxel, worst normal {worst_angle:.2} deg, {back} back-side hits, iterations {:.2}", backend.device(), stats.mean_iterations);
-        assert!(covered * 100 >= inside * 99, "{covered} of {inside}");
-        assert_eq!(false_hits, 0);
-        assert!(rms <= 0.1, "rms {rms} voxel");
-        assert!(worst_angle <= 10.0, "normal {worst_angle} deg");
-        frames.push(frame);
-    }
-    // parity: every device against the CPU twin
-    let cpu = &frames[0];
-    for (f, be) in frames.iter().zip(&backends).skip(1) {
-        let n = cpu.hit_p.len();
-        let mismatch = (0..n).filter(|&k| cpu.hit_p[k][3] != f.hit_p[k][3]).count();
-        let worst = (0..n)
-            .filter(|&k| cpu.hit_p[k][3] == 1.0 && f.hit_p[k][3] == 1.0)
-            .map(|k| {
-                (0..3)
-                    .map(|a| (cpu.hit_p[k][a] - f.hit_p[k][a]).abs())
-                    .fold(0.0, f32::max)
-            })
-            .fold(0.0, f32::max);
-        eprintln!(
+        // parity: every device against the CPU twin
+        let cpu = &frames[0];
+        for (f, be) in frames.iter().zip(&backends).skip(1) {
+            let n = cpu.hit_p.len();
+            let mismatch = (0..n).filter(|&k| cpu.hit_p[k][3] != f.hit_p[k][3]).count();
+            let worst = (0..n)
+                .filter(|&k| cpu.hit_p[k][3] == 1.0 && f.hit_p[k][3] == 1.0)
+                .map(|k| {
+                    (0..3)
+                        .map(|a| (cpu.hit_p[k][a] - f.hit_p[k][a]).abs())
+                        .fold(0.0, f32::max)
+                })
+                .fold(0.0, f32::max);
+            eprintln!(
             "raycast parity on {}: {mismatch} of {n} pixels differ in hit, worst {worst:.2e} voxel",
             be.device()
         );
-        assert!(
-            mismatch * 200 <= n && worst < 0.01,
-            "{mismatch} mismatches, worst {worst}"
-        );
+            assert!(
+                mismatch * 200 <= n && worst < 0.01,
+                "{stage}: {mismatch} mismatches, worst {worst}"
+            );
+        }
     }
+}
+
+/// `pss render VOLUME`'s options at `iso`: the refinement's surface (the
+/// command line's default) or the paper's predictor.
+fn stage_options(iso: f64, refine: bool) -> ExtractOptions {
+    let mut o = ExtractOptions::iso(iso);
+    o.refine = refine.then(Default::default);
+    o
 }
 
 /// The ray cast PSS of a real, skull-stripped MRI (the MNI brain at iso 90)
@@ -126,14 +145,23 @@ fn a_skull_stripped_brain_is_ray_cast_like_its_marching_cubes_mesh() {
     let vol = pss_io::read_volume(&p, &Default::default()).unwrap();
     for backend in pss_tests::backends() {
         let dev = backend.device();
-        for (name, st) in against_marching_cubes(&vol, 90.0, &backend) {
-            let at = format!("MNI iso 90 {name} on {dev}: {st:?}");
-            assert!(st.interior > 5000, "{at}: the brain fills the view");
-            assert!(st.coverage >= 0.995, "{at}: coverage");
-            assert!(st.behind <= 0.05, "{at}: see-through");
-            assert!(st.false_hits <= 0.06, "{at}: false hits");
-            assert!(st.depth_median <= 0.5, "{at}: median depth error (voxels)");
-            assert!(st.depth_p95 <= 2.5, "{at}: p95 depth error (voxels)");
+        for refine in [false, true] {
+            for (name, st) in against_marching_cubes(&vol, 90.0, refine, &backend) {
+                let at = format!("MNI iso 90 {name}, refine {refine}, on {dev}: {st:?}");
+                eprintln!("{at}");
+                assert!(st.interior > 5000, "{at}: the brain fills the view");
+                assert!(st.coverage >= 0.995, "{at}: coverage");
+                // the refinement: the false-hit target of issue 15 (0.5%)
+                let (behind, false_hits) = if refine {
+                    (0.0075, 0.0075)
+                } else {
+                    (0.05, 0.06)
+                };
+                assert!(st.behind <= behind, "{at}: see-through");
+                assert!(st.false_hits <= false_hits, "{at}: false hits");
+                assert!(st.depth_median <= 0.5, "{at}: median depth error (voxels)");
+                assert!(st.depth_p95 <= 2.5, "{at}: p95 depth error (voxels)");
+            }
         }
     }
 }
@@ -169,16 +197,24 @@ fn a_brain_in_thick_slices_is_ray_cast_without_seeing_through_between_them() {
     };
     for backend in pss_tests::backends() {
         let dev = backend.device();
-        let mut worst = 0f64;
-        for (name, st) in against_marching_cubes(&vol, 90.0, &backend) {
-            eprintln!(
-                "thick MNI {name} on {dev}: coverage {:.4} behind {:.4} off {:.4}",
-                st.coverage, st.behind, st.off
+        for refine in [false, true] {
+            let mut worst = 0f64;
+            for (name, st) in against_marching_cubes(&vol, 90.0, refine, &backend) {
+                eprintln!(
+                    "thick MNI {name}, refine {refine}, on {dev}: coverage {:.4} behind {:.4} off {:.4} false {:.4}",
+                    st.coverage, st.behind, st.off, st.false_hits
+                );
+                assert!(st.coverage >= 0.99, "{name} on {dev}: coverage {st:?}");
+                worst = worst.max(st.behind);
+            }
+            // the refinement's ball spans several slices where the
+            // predictor's plane has one or two
+            let bound = if refine { 0.01 } else { 0.10 };
+            assert!(
+                worst <= bound,
+                "{dev}, refine {refine}: see-through {worst}"
             );
-            assert!(st.coverage >= 0.99, "{name} on {dev}: coverage {st:?}");
-            worst = worst.max(st.behind);
         }
-        assert!(worst <= 0.10, "{dev}: see-through {worst}");
     }
 }
 
@@ -188,6 +224,7 @@ fn a_brain_in_thick_slices_is_ray_cast_without_seeing_through_between_them() {
 fn against_marching_cubes(
     vol: &pss_core::Volume,
     iso: f64,
+    refine: bool,
     backend: &pss::Backend,
 ) -> Vec<(String, pss::truth::TruthStats)> {
     let mesh = pss_core::mesh::marching_cubes(vol, iso as f32);
@@ -198,7 +235,7 @@ fn against_marching_cubes(
         .map(|(name, view)| {
             let (frame, _) = raycast_volume(
                 vol,
-                &ExtractOptions::iso(iso),
+                &stage_options(iso, refine),
                 &view,
                 backend,
                 &|_, _, _| {},

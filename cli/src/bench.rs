@@ -473,6 +473,10 @@ struct TruthBench {
     /// The predictor's candidate band for --volume, as `pss render --band`.
     #[arg(long, value_enum, default_value = "distance", requires = "volume")]
     band: crate::cmd::BandArg,
+    /// The ray cast's surface for --volume, as `pss render --stage`
+    /// (predictor or refine) [default: refine].
+    #[arg(long, value_enum, requires = "volume")]
+    stage: Option<crate::cmd::StageArg>,
     #[command(flatten)]
     backend: BackendArgs,
 }
@@ -735,6 +739,16 @@ fn bench_truth_volume(b: &TruthBench, path: &std::path::Path) -> Result<()> {
     opts.band = match b.band {
         crate::cmd::BandArg::Distance => pss::Band::Distance,
         crate::cmd::BandArg::Value => pss::Band::Value,
+    };
+    opts.refine = match b.stage.unwrap_or(crate::cmd::StageArg::Refine) {
+        crate::cmd::StageArg::Refine => Some(Default::default()),
+        crate::cmd::StageArg::Predictor => None,
+        crate::cmd::StageArg::Corrector => {
+            return Err(crate::UserError(
+                "--stage corrector: the ray caster stops at the predictor or refines".into(),
+            )
+            .into())
+        }
     };
     crate::say!(
         "{name}: iso {iso}, marching cubes {} vertices, {} triangles; voxel unit {spacing:.4}",

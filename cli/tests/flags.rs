@@ -71,6 +71,47 @@ fn flags_that_do_not_apply_are_refused() {
             "--endian",
             "is for volumes",
         ),
+        (
+            &["render", c, "-o", png, "--stage", "refine"],
+            "--stage",
+            "is for volumes",
+        ),
+        (
+            &["render", c, "-o", png, "--refine-h", "1"],
+            "--refine-h",
+            "is for volumes",
+        ),
+        // render: the ray caster's stages
+        (
+            &[
+                "render",
+                v,
+                "--iso",
+                "100",
+                "-o",
+                png,
+                "--stage",
+                "corrector",
+            ],
+            "--stage corrector",
+            "--stage predictor",
+        ),
+        (
+            &[
+                "render",
+                v,
+                "--iso",
+                "100",
+                "-o",
+                png,
+                "--stage",
+                "predictor",
+                "--refine-h",
+                "1",
+            ],
+            "--refine-h",
+            "--stage predictor has none",
+        ),
         // render: a volume takes no cloud flags
         (
             &["render", v, "--iso", "100", "-o", png, "--iterations", "2"],
@@ -443,6 +484,30 @@ fn flags_that_apply_still_run() {
         &[
             "render", v, "--iso", "100", "-o", png, "--size", "24x24", "--band", "value", "--k",
             "40", "--tau", "40",
+        ],
+        &[
+            "render",
+            v,
+            "--iso",
+            "100",
+            "-o",
+            png,
+            "--size",
+            "24x24",
+            "--stage",
+            "predictor",
+        ],
+        &[
+            "render",
+            v,
+            "--iso",
+            "100",
+            "-o",
+            png,
+            "--size",
+            "24x24",
+            "--refine-h",
+            "1.5",
         ],
         &["mesh", c, "-o", obj, "--mesher", "local", "--h", "0.5"],
         &[

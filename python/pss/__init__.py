@@ -198,14 +198,18 @@ def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512)
 
 def render_volume(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None, eye=None,
                   target=None, up=None, size=(512, 512), fov=40.0, light=None, h=None,
-                  radius=None, k=None, tau=None, progress=None, backend="auto", device=None):
+                  radius=None, k=None, tau=None, stage=None, refine_h=None, progress=None,
+                  backend="auto", device=None):
     """Ray casts the PSS of a volume's iso-surface (``pss render vol --iso V``).
 
     ``volume``, ``spacing``, ``origin`` and ``iso`` as :func:`extract`; the
     camera as :func:`render` (by default framing the volume's box); ``h``
     and ``radius`` in voxels, ``k`` and ``tau`` in value units (the paper's
     value band, which the ray caster's sample test uses); ``progress`` as
-    :func:`extract`.
+    :func:`extract`. ``stage`` is ``"refine"`` (default: the ray meets the
+    refinement's quadratic fit to the values, the surface :func:`extract`
+    returns by default, ``refine_h`` its width in voxels) or
+    ``"predictor"`` (the paper's predictor frames).
 
     Returns
     -------
@@ -215,7 +219,7 @@ def render_volume(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=N
     f3 = lambda v: None if v is None else tuple(float(x) for x in v)  # noqa: E731
     return _pss.render_volume(_np.asarray(volume), tuple(spacing), tuple(origin), iso, f3(eye),
                               f3(target), f3(up), tuple(size), fov, f3(light), h, radius, k, tau,
-                              progress, backend, device)
+                              stage, refine_h, progress, backend, device)
 
 
 def devices():

@@ -931,7 +931,7 @@ fn check_size(w: u32, ht: u32) -> PyResult<()> {
 #[pyfunction]
 #[pyo3(signature = (volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     eye=None, target=None, up=None, size=(512, 512), fov=40.0, light=None, h=None, radius=None,
-    k=None, tau=None, progress=None, backend="auto", device=None))]
+    k=None, tau=None, stage=None, refine_h=None, progress=None, backend="auto", device=None))]
 #[allow(clippy::too_many_arguments)]
 fn render_volume<'py>(
     py: Python<'py>,
@@ -949,11 +949,30 @@ fn render_volume<'py>(
     radius: Option<f64>,
     k: Option<f64>,
     tau: Option<f64>,
+    stage: Option<&str>,
+    refine_h: Option<f64>,
     progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
     let iso = iso.ok_or_else(|| value_error("ray casting a volume needs iso=V"))?;
+    let refine = match stage.unwrap_or("refine") {
+        "refine" => Some(pss::RefineOptions {
+            h: refine_h,
+            ..Default::default()
+        }),
+        "predictor" if refine_h.is_some() => {
+            return Err(value_error(
+                "refine_h is the width of stage='refine''s fit; stage='predictor' has none",
+            ))
+        }
+        "predictor" => None,
+        s => {
+            return Err(value_error(format!(
+                "stage must be 'predictor' or 'refine' for a ray cast, got {s:?}"
+            )))
+        }
+    };
     let (w, ht) = size;
     check_size(w, ht)?;
     let vol = volume_of(
@@ -967,6 +986,7 @@ fn render_volume<'py>(
     opts.radius = radius;
     opts.k = k;
     opts.tau = tau;
+    opts.refine = refine;
     // the default camera frames the iso-surface's box, as `pss render vol` does
     let mut view = pss::render::frame_volume(&vol, iso as f32, w, ht, fov);
     apply_camera(&mut view, eye, target, up, light);

@@ -221,6 +221,17 @@ def test_render_volume():
     assert not np.array_equal(img[20, 24], img[0, 0])
     with pytest.raises(ValueError, match="iso"):
         pss.render_volume(vol)
+    # the paper's predictor and the refinement (default) see the same sphere
+    pred = pss.render_volume(vol, iso=127.5, size=(48, 40), stage="predictor")
+    hit = lambda im: np.any(im != im[0, 0], axis=2)  # noqa: E731
+    assert (hit(pred) != hit(img)).sum() <= 8
+    assert not np.array_equal(pred, img)
+    narrow = pss.render_volume(vol, iso=127.5, size=(48, 40), refine_h=1.5)
+    assert narrow.shape == img.shape
+    with pytest.raises(ValueError, match="predictor"):
+        pss.render_volume(vol, iso=127.5, stage="corrector")
+    with pytest.raises(ValueError, match="refine_h"):
+        pss.render_volume(vol, iso=127.5, stage="predictor", refine_h=1.5)
 
 
 def test_devices():

@@ -78,6 +78,17 @@ pub struct RenderArgs {
     /// Volumes: ray cast the PSS of the iso-surface f = V.
     #[arg(long, value_name = "V", allow_hyphen_values = true)]
     iso: Option<f64>,
+    /// Volumes: refine: the hit is where the ray meets the refinement's
+    /// quadratic fit to the values (the surface `pss extract` writes by
+    /// default; its ball spans several slices of a thick-slice scan);
+    /// predictor: the paper's predictor frames and ray polynomial
+    /// [default: refine].
+    #[arg(long, value_enum)]
+    stage: Option<super::StageArg>,
+    /// Volumes, --stage refine: Gaussian width of the fit, in voxels
+    /// [default: from the volume's noise, as `pss extract` chooses it].
+    #[arg(long)]
+    refine_h: Option<f64>,
     /// Volumes: the predictor's candidate band, as `pss extract --band`
     /// (distance: within tau voxels of the surface by (V - f) / |grad V|;
     /// value: the paper's |V - f| < tau). The march tests its samples in
@@ -112,7 +123,7 @@ pub(super) struct Ctx {
 pub(super) const APPLIES: Table<Ctx> = Table {
     rules: &[
         Rule {
-            flags: &["--iso", "--band", "--k", "--tau"],
+            flags: &["--iso", "--band", "--k", "--tau", "--stage", "--refine-h"],
             applies: |c| c.volume,
             why: "is for volumes; this is read as a point cloud",
         },
@@ -124,7 +135,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
         Rule {
             flags: &["--reflect", "--shadows", "--adaptive-h", "--iterations"],
             applies: |c| !c.volume,
-            why: "is for point clouds; a volume is ray cast with the predictor, a fixed ray-polynomial refinement and Phong shading",
+            why: "is for point clouds; a volume is ray cast onto the refinement's fit (or the predictor's, --stage predictor) with Phong shading",
         },
         Rule {
             flags: &["--class"],
@@ -364,6 +375,25 @@ fn render_volume(a: RenderArgs) -> Result<()> {
     opts.band = match a.band {
         super::BandArg::Distance => pss::Band::Distance,
         super::BandArg::Value => pss::Band::Value,
+    };
+    opts.refine = match a.stage.unwrap_or(super::StageArg::Refine) {
+        super::StageArg::Refine => Some(pss::RefineOptions {
+            h: a.refine_h,
+            ..Default::default()
+        }),
+        super::StageArg::Predictor if a.refine_h.is_some() => {
+            return Err(user(format!(
+                "{}: --refine-h is the width of --stage refine's fit; --stage predictor has none",
+                a.input.display()
+            )))
+        }
+        super::StageArg::Predictor => None,
+        super::StageArg::Corrector => {
+            return Err(user(format!(
+                "{}: --stage corrector: the ray caster stops at the predictor (--stage predictor) or refines (--stage refine, the default)",
+                a.input.display()
+            )))
+        }
     };
     let mut view = pss::render::frame_volume(&vol, iso as f32, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view, [0.0; 3])?;

@@ -542,6 +542,7 @@ impl<'r> RenderStages<'r> {
 pub struct VolumeCast<'r> {
     rt: &'r Runtime,
     _params: Buffer<u32>,
+    _refine: Buffer<u32>,
     _values: Buffer<f32>,
     _cands: CandBuffers,
     render_params: Buffer<u32>,
@@ -552,19 +553,23 @@ pub struct VolumeCast<'r> {
 }
 
 impl<'r> VolumeCast<'r> {
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         rt: &'r Runtime,
         params: &Params,
+        refine: &Params,
         values: &[f32],
         cands: &Candidates,
         iso: f32,
         tau: f32,
+        inv_scale: f32,
     ) -> Result<Self, ClError> {
         let e = rt.err();
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;
-        let vol = |d: &[f32]| upload(&q, d);
-        let values = vol(values).map_err(&e)?;
+        let refine = upload_params(&q, refine).map_err(&e)?;
+        // padded: the refinement's fits read LANES voxels at a time
+        let values = upload_padded(&q, values).map_err(&e)?;
         let cands = upload_candidates(&q, cands).map_err(&e)?;
         let render_params = upload_params(&q, &RenderParams::default()).map_err(&e)?;
         let (image, hit_p, hit_n) = pixel_buffers(&q).map_err(&e)?;
@@ -578,9 +583,11 @@ impl<'r> VolumeCast<'r> {
                 cells = &cands.cells,
                 grid = cands.grid,
                 P = &params,
+                Q = &refine,
                 R = &render_params,
                 iso = iso,
                 tau = tau,
+                inv_scale = inv_scale,
                 image = &image,
                 hit_p = &hit_p,
                 hit_n = &hit_n,
@@ -591,6 +598,7 @@ impl<'r> VolumeCast<'r> {
         Ok(VolumeCast {
             rt,
             _params: params,
+            _refine: refine,
             _values: values,
             _cands: cands,
             render_params,

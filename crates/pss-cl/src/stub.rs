@@ -153,11 +153,14 @@ pub mod stages {
     pub struct VolumeCast<'r>(Never, PhantomData<&'r Runtime>);
 
     impl<'r> VolumeCast<'r> {
+        #[allow(clippy::too_many_arguments)]
         pub fn new(
             rt: &'r Runtime,
             _: &Params,
+            _: &Params,
             _: &[f32],
             _: &Candidates,
+            _: f32,
             _: f32,
             _: f32,
         ) -> Result<Self, ClError> {

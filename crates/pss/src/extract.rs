@@ -323,7 +323,7 @@ fn volume_kernel<'a>(
 /// the extraction's dims and spacing, `h` and `rho = 2h` its own,
 /// `pred_iters` its iterations, at least 20 finite voxels per fit (twice the
 /// quadratic's 10 coefficients).
-fn refine_params(
+pub(crate) fn refine_params(
     vol: &dyn VolumeSource,
     opts: &ExtractOptions,
     params: &Params,
@@ -423,16 +423,16 @@ pub fn edge_width(nu: f64) -> f64 {
 
 /// What the refinement runs with (from [`refine_params`]).
 #[derive(Clone, Copy)]
-struct Refine {
+pub(crate) struct Refine {
     /// Kernel units; dims of the whole volume (a brick sets its own).
-    params: Params,
+    pub(crate) params: Params,
     iso: f32,
     /// When the width was chosen from the noise: the noise over the slope.
     noise_to_slope: Option<f64>,
     /// The step fit's settings (`ht` 0: off).
     edge: Edge,
     /// The values' scale in the fits ([`value_scale`]).
-    inv_scale: f32,
+    pub(crate) inv_scale: f32,
 }
 
 /// The refinement's width from the volume's noise and spacing

@@ -7,7 +7,7 @@ use crate::{Backend, Normalise};
 use pss_cl::stages::RenderStages;
 use pss_core::cpu::render::{self as cpu_render, Scene};
 use pss_core::grid::{BallGrid, Grid};
-use pss_core::{cpu, Cloud, CloudParams, RenderParams, REFLECT, SHADOWS};
+use pss_core::{cpu, Cloud, CloudParams, Params, RenderParams, REFLECT, SHADOWS};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -294,6 +294,10 @@ pub struct RenderStats {
     pub strays: usize,
     pub h: f64,
     pub rho: f64,
+    /// Volumes: the refinement's width (world units) when the hits are its
+    /// fit's (`ExtractOptions::refine`); none for the predictor's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refine_h: Option<f64>,
     pub iterations: u32,
     pub width: u32,
     pub height: u32,
@@ -685,7 +689,8 @@ pub fn frame_volume(vol: &pss_core::Volume, iso: f32, width: u32, height: u32, f
 }
 
 /// Ray casts the PSS of a volume (section 5) with the extraction's weights
-/// and predictor. `view` is in world coordinates; hits come back in world
+/// and predictor, or, with `opts.refine`, the refinement's quadratic fit
+/// (section 4b: the surface `pss extract` writes by default). `view` is in world coordinates; hits come back in world
 /// coordinates too.
 pub fn raycast_volume(
     vol: &pss_core::Volume,
@@ -724,6 +729,22 @@ pub fn raycast_volume(
         return Err(crate::ExtractError::NoCandidates);
     }
     let cands = pss_core::candidates::Candidates::build(&wts.w, &params);
+    // the refinement's fit (`opts.refine`: the command line's default), its
+    // width from the noise at the candidates as extraction chooses it; the
+    // predictor's frames without (`pred_iters` 0)
+    let refine = crate::extract::refine_params(vol, opts, &params, surface, || {
+        crate::extract::refine_width(vol, &wts.pos, &params)
+    })?;
+    let (qparams, inv_scale) = match &refine {
+        Some(r) => (r.params, r.inv_scale),
+        None => (
+            Params {
+                pred_iters: 0,
+                ..params
+            },
+            1.0,
+        ),
+    };
     // the kernels work in voxel units relative to the origin
     let norm = Normalise {
         centre: vol.origin,
@@ -742,8 +763,9 @@ pub fn raycast_volume(
     let total = (view.width * view.height) as usize;
     let cast = match backend {
         Backend::OpenCl(rt) => {
-            let c =
-                pss_cl::stages::VolumeCast::new(rt, &params, &vol.data, &cands, iso, tau as f32)?;
+            let c = pss_cl::stages::VolumeCast::new(
+                rt, &params, &qparams, &vol.data, &cands, iso, tau as f32, inv_scale,
+            )?;
             c.set_view(&rp)?;
             Some(c)
         }
@@ -759,7 +781,8 @@ pub fn raycast_volume(
         None => {
             let k = |f: u32, im: &mut [u32], p: ItemsMut, n: ItemsMut| {
                 pss_core::cpu::raycast::raycast(
-                    &vol.data, &cands, &params, &rp, iso, tau as f32, f, im, p, n,
+                    &vol.data, &cands, &params, &qparams, &rp, iso, tau as f32, inv_scale, f, im,
+                    p, n,
                 );
                 Ok(())
             };
@@ -781,6 +804,7 @@ pub fn raycast_volume(
         points: wts.pos.len(),
         h,
         rho,
+        refine_h: refine.map(|r| r.params.h as f64 * vol.voxel_unit()),
         width: view.width,
         height: view.height,
         hits: hits.len(),

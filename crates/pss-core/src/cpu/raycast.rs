@@ -2,6 +2,7 @@
 
 use super::common::{trilinear, xyz};
 use super::predictor::predict_frame;
+use super::refine::{refine_fit, REFINE_TERMS};
 use super::render::{camera_ray, pack_rgba, phong, ray_poly};
 use crate::candidates::Candidates;
 use crate::{Params, RenderParams};
@@ -41,15 +42,117 @@ pub fn down_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {
     -g / len
 }
 
+/// The root nearest 0 of the ray's quadratic in the quadric `c` (the
+/// refinement's fit about `o + sr d`, x over h): the ray meets its zero set
+/// at `sr + tq h` (`ray_quadric` in raycast.cl).
+pub fn ray_quadric(c: &[f32; REFINE_TERMS], d: Vec3) -> Option<f32> {
+    let a = c[4] * d.x * d.x
+        + c[5] * d.y * d.y
+        + c[6] * d.z * d.z
+        + c[7] * d.x * d.y
+        + c[8] * d.x * d.z
+        + c[9] * d.y * d.z;
+    let b = c[1] * d.x + c[2] * d.y + c[3] * d.z;
+    let cc = c[0];
+    let disc = b * b - 4.0 * a * cc;
+    if !(disc >= 0.0) {
+        return None;
+    }
+    let q = -0.5 * (b + disc.sqrt().copysign(b));
+    let (t1, t2) = (q / a, cc / q);
+    let t = if t2.abs() <= t1.abs() { t2 } else { t1 };
+    t.is_finite().then_some(t)
+}
+
+/// The refinement's hit near `sr` and its normal facing the ray (`refine_hit`
+/// in raycast.cl): `q.pred_iters` rounds of fit and step to the fit's
+/// crossing with the ray.
+#[allow(clippy::too_many_arguments)]
+pub fn refine_hit(
+    f: &[f32],
+    p: &Params,
+    q: &Params,
+    iso: f32,
+    inv_scale: f32,
+    o: Vec3,
+    d: Vec3,
+    t0: f32,
+    mut sr: f32,
+) -> Option<(f32, Vec3)> {
+    let mut gu = Vec3::ZERO;
+    for _ in 0..q.pred_iters {
+        let r = o + sr * d;
+        let c = refine_fit(f, q, iso, inv_scale, r)?;
+        let tq = ray_quadric(&c, d)?;
+        if !(tq.abs() * q.h <= q.rho) {
+            return None;
+        }
+        sr += tq * q.h;
+        let u = tq * d;
+        gu = Vec3::new(
+            c[1] + 2.0 * c[4] * u.x + c[7] * u.y + c[8] * u.z,
+            c[2] + c[7] * u.x + 2.0 * c[5] * u.y + c[9] * u.z,
+            c[3] + c[8] * u.x + c[9] * u.y + 2.0 * c[6] * u.z,
+        );
+    }
+    let gl = (gu.x * gu.x + gu.y * gu.y + gu.z * gu.z).sqrt() / q.h;
+    if !(gl > 0.0) || !(sr >= t0) {
+        return None;
+    }
+    let fv = trilinear(f, p, o + sr * d);
+    if fv.is_finite() && !(((fv - iso) * inv_scale).abs() <= 2.0 * q.h * gl) {
+        return None;
+    }
+    let mut n = -gu / (gl * q.h);
+    if n.dot(d) > 0.0 {
+        n = -n;
+    }
+    Some((sr, n))
+}
+
+/// Where the trilinear values cross `iso` between `s_a` (value `va`) and
+/// `s_b`: 16 bisections; with the trilinear field's normal facing the ray
+/// (`trilinear_crossing` in raycast.cl).
+#[allow(clippy::too_many_arguments)]
+pub fn trilinear_crossing(
+    f: &[f32],
+    p: &Params,
+    iso: f32,
+    o: Vec3,
+    d: Vec3,
+    mut s_a: f32,
+    mut va: f32,
+    mut s_b: f32,
+) -> (f32, Vec3) {
+    for _ in 0..16 {
+        let sm = 0.5 * (s_a + s_b);
+        let vm = trilinear(f, p, o + sm * d);
+        if !((vm - iso) * (va - iso) > 0.0) {
+            s_b = sm;
+        } else {
+            s_a = sm;
+            va = vm;
+        }
+    }
+    let s = 0.5 * (s_a + s_b);
+    let mut n = down_gradient(f, p, o + s * d);
+    if n.dot(d) > 0.0 {
+        n = -n;
+    }
+    (s, n)
+}
+
 /// First hit of the ray: `(s, n facing the origin, iterations)`.
 #[allow(clippy::too_many_arguments)]
 pub fn raycast_one(
     f: &[f32],
     cs: &Candidates,
     p: &Params,
+    q: &Params,
     r: &RenderParams,
     iso: f32,
     tau: f32,
+    inv_scale: f32,
     o: Vec3,
     d: Vec3,
 ) -> Option<(f32, Vec3, i32)> {
@@ -80,7 +183,20 @@ pub fn raycast_one(
         }
         let cand = (iso - v).abs() < tau;
         let cross = !prev.is_nan() && (prev - iso) * (v - iso) < 0.0;
-        if cand || cross {
+        if (cand || cross) && q.pred_iters > 0 {
+            let sr = if cross && !cand {
+                s_prev + (s - s_prev) * (prev - iso) / (prev - v)
+            } else {
+                s
+            };
+            if let Some((sh, n)) = refine_hit(f, p, q, iso, inv_scale, o, d, t0, sr) {
+                return Some((sh, n, q.pred_iters));
+            }
+            if cross {
+                let (sh, n) = trilinear_crossing(f, p, iso, o, d, s_prev, prev, s);
+                return Some((sh, n, 0));
+            }
+        } else if cand || cross {
             let mut sr = if cross && !cand {
                 s_prev + (s - s_prev) * (prev - iso) / (prev - v)
             } else {
@@ -158,9 +274,11 @@ pub fn raycast(
     f: &[f32],
     cs: &Candidates,
     p: &Params,
+    q: &Params,
     r: &RenderParams,
     iso: f32,
     tau: f32,
+    inv_scale: f32,
     first: u32,
     image: &mut [u32],
     hit_p: &mut [[f32; 4]],
@@ -173,7 +291,7 @@ pub fn raycast(
         .enumerate()
         .for_each(|(gid, ((im, hp), hn))| {
             let (o, d) = camera_ray(r, first + gid as u32);
-            match raycast_one(f, cs, p, r, iso, tau, o, d) {
+            match raycast_one(f, cs, p, q, r, iso, tau, inv_scale, o, d) {
                 Some((s, n, it)) => {
                     let q = o + s * d;
                     *im = pack_rgba(
