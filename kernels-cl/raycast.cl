@@ -85,6 +85,11 @@ inline int refine_hit(__global const float* f, __constant const Params* P,
     if (!(gl > 0.f) || !(sr >= t0)) return 0;
     float fv = trilinear(f, P, o + sr * d);
     if (isfinite(fv) && !(fabs((fv - iso) * inv_scale) <= 2.f * Q->h * gl)) return 0;
+    // the values cross the iso-value within h of the hit along the ray (a
+    // fit's zero set also curves away from the data: a ray leaving the
+    // surface can meet it again where the values never return)
+    float va = trilinear(f, P, o + (sr - Q->h) * d), vb = trilinear(f, P, o + (sr + Q->h) * d);
+    if (isfinite(va) && isfinite(vb) && (va - iso) * (vb - iso) > 0.f) return 0;
     float3 n = -gu / (gl * Q->h);
     if (dot(n, d) > 0.f) n = -n;
     *s_out = sr;
@@ -211,6 +216,27 @@ inline int raycast_one(__global const float* f, const Cands* C,
     return 0;
 }
 
+// The shadow ray (`--shadows`): 0 when the march from a step b off the hit
+// p (along n, which faces the camera) toward the light hits the surface
+// before the light, else 1. A light behind the surface as seen (n . l <= 0)
+// lights nothing there anyway.
+inline float volume_lit(__global const float* f, const Cands* C, __constant const Params* P,
+                        __constant const Params* Q, __constant const RenderParams* R, float iso,
+                        float tau, float inv_scale, float3 p, float3 n) {
+    float3 to_l = R->light.xyz - p;
+    float dist = length(to_l);
+    float3 l = to_l / dist;
+    if (!(dot(n, l) > 0.f)) return 1.f;
+    float off = R->b;
+    float s;
+    float3 m;
+    int it;
+    if (raycast_one(f, C, P, Q, R, iso, tau, inv_scale, p + off * n, l, &s, &m, &it)
+        && s + off < dist)
+        return 0.f;
+    return 1.f;
+}
+
 __kernel void raycast(__global const float* f,
                       __global const float* soa, __global const uint* cells, int4 grid,
                       __constant const Params* P, __constant const Params* Q,
@@ -230,7 +256,9 @@ __kernel void raycast(__global const float* f,
         return;
     }
     float3 p = o + s * d;
-    float3 col = phong((float3)(0.85f, 0.82f, 0.75f), p, n, d, R->light.xyz, 1.f);
+    float lit = 1.f;
+    if (R->size.z & 2) lit = volume_lit(f, &C, P, Q, R, iso, tau, inv_scale, p, n);
+    float3 col = phong((float3)(0.85f, 0.82f, 0.75f), p, n, d, R->light.xyz, lit);
     image[gid] = pack_rgba(col, 1.f);
     hit_p[gid] = (float4)(p, 1.f);
     hit_n[gid] = (float4)(n, (float)it);

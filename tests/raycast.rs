@@ -253,3 +253,98 @@ fn against_marching_cubes(
         })
         .collect()
 }
+
+/// `--shadows` on a volume: two spheres on the x axis, the light far along
+/// -x, so the first shades the light-facing half of the second (every
+/// point of it within the first's radius of the axis), and neither shades
+/// its own lit side (no self-shadowing: the shadow ray starts a march step
+/// off the surface). Both stages, every backend.
+#[test]
+fn a_volume_casts_shadows_and_not_on_itself() {
+    let (nx, ny, nz) = (96usize, 48usize, 48usize);
+    let (ca, cb, r) = ([24.0f32, 23.5, 23.5], [72.0f32, 23.5, 23.5], 11.0f32);
+    let mut data = Vec::with_capacity(nx * ny * nz);
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let p = [i as f32, j as f32, k as f32];
+                let d = |c: [f32; 3]| {
+                    ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt()
+                        - r
+                };
+                let dist = d(ca).min(d(cb));
+                data.push(127.5 * (1.0 - (dist / 1.5).tanh()));
+            }
+        }
+    }
+    let vol = pss_core::Volume {
+        dims: [nx, ny, nz],
+        spacing: [1.0; 3],
+        origin: [0.0; 3],
+        data,
+        dtype: pss_core::DType::F32,
+    };
+    let mut view = View {
+        width: 192,
+        height: 128,
+        eye: [48.0, -130.0, 23.5],
+        target: [48.0, 23.5, 23.5],
+        up: [0.0, 0.0, 1.0],
+        fov: 30.0,
+        light: [-400.0, 23.5, 23.5],
+        reflect: false,
+        shadows: false,
+    };
+    for backend in pss_tests::backends() {
+        for refine in [false, true] {
+            let at = format!("refine {refine} on {}", backend.device());
+            view.shadows = false;
+            let (plain, _) = raycast_volume(
+                &vol,
+                &stage_options(127.5, refine),
+                &view,
+                &backend,
+                &|_, _, _| {},
+            )
+            .unwrap();
+            view.shadows = true;
+            let (shaded, _) = raycast_volume(
+                &vol,
+                &stage_options(127.5, refine),
+                &view,
+                &backend,
+                &|_, _, _| {},
+            )
+            .unwrap();
+            let (mut b_lit, mut b_dark, mut a_lit, mut a_changed) = (0, 0, 0, 0);
+            for k in 0..plain.rgba.len() {
+                let (p, n) = (plain.hit_p[k], plain.hit_n[k]);
+                if p[3] != 1.0 || shaded.hit_p[k][3] != 1.0 {
+                    continue;
+                }
+                // facing the light (-x) clearly, away from the rims
+                if !(-n[0] > 0.3) {
+                    continue;
+                }
+                let off_axis = ((p[1] - 23.5).powi(2) + (p[2] - 23.5).powi(2)).sqrt();
+                if p[0] > 48.0 && off_axis < r - 1.5 {
+                    b_lit += 1;
+                    b_dark += (shaded.rgba[k] != plain.rgba[k]) as usize;
+                } else if p[0] < 48.0 {
+                    a_lit += 1;
+                    a_changed += (shaded.rgba[k] != plain.rgba[k]) as usize;
+                }
+            }
+            eprintln!("shadows, {at}: second sphere {b_dark} of {b_lit} lit pixels shaded, first {a_changed} of {a_lit} changed");
+            assert!(b_lit > 100 && a_lit > 100, "{at}: {b_lit} / {a_lit} pixels");
+            assert!(
+                b_dark * 100 >= b_lit * 99,
+                "{at}: the shadow: {b_dark} of {b_lit}"
+            );
+            assert!(
+                a_changed * 200 <= a_lit,
+                "{at}: self-shadowing: {a_changed} of {a_lit}"
+            );
+        }
+    }
+}

@@ -119,11 +119,6 @@ fn flags_that_do_not_apply_are_refused() {
             "is for point clouds",
         ),
         (
-            &["render", v, "--iso", "100", "-o", png, "--shadows"],
-            "--shadows",
-            "is for point clouds",
-        ),
-        (
             &["render", v, "--iso", "100", "-o", png, "--adaptive-h"],
             "--adaptive-h",
             "is for point clouds",
@@ -496,6 +491,18 @@ fn flags_that_apply_still_run() {
             "24x24",
             "--stage",
             "predictor",
+            "--shadows",
+        ],
+        &[
+            "render",
+            v,
+            "--iso",
+            "100",
+            "-o",
+            png,
+            "--size",
+            "24x24",
+            "--shadows",
         ],
         &[
             "render",

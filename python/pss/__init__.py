@@ -198,8 +198,8 @@ def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512)
 
 def render_volume(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None, eye=None,
                   target=None, up=None, size=(512, 512), fov=40.0, light=None, h=None,
-                  radius=None, k=None, tau=None, stage=None, refine_h=None, progress=None,
-                  backend="auto", device=None):
+                  radius=None, k=None, tau=None, stage=None, refine_h=None, shadows=False,
+                  progress=None, backend="auto", device=None):
     """Ray casts the PSS of a volume's iso-surface (``pss render vol --iso V``).
 
     ``volume``, ``spacing``, ``origin`` and ``iso`` as :func:`extract`; the
@@ -209,7 +209,8 @@ def render_volume(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=N
     :func:`extract`. ``stage`` is ``"refine"`` (default: the ray meets the
     refinement's quadratic fit to the values, the surface :func:`extract`
     returns by default, ``refine_h`` its width in voxels) or
-    ``"predictor"`` (the paper's predictor frames).
+    ``"predictor"`` (the paper's predictor frames). ``shadows`` traces a
+    shadow ray toward the light from every hit.
 
     Returns
     -------
@@ -219,7 +220,7 @@ def render_volume(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=N
     f3 = lambda v: None if v is None else tuple(float(x) for x in v)  # noqa: E731
     return _pss.render_volume(_np.asarray(volume), tuple(spacing), tuple(origin), iso, f3(eye),
                               f3(target), f3(up), tuple(size), fov, f3(light), h, radius, k, tau,
-                              stage, refine_h, progress, backend, device)
+                              stage, refine_h, bool(shadows), progress, backend, device)
 
 
 def devices():

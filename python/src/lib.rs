@@ -931,7 +931,8 @@ fn check_size(w: u32, ht: u32) -> PyResult<()> {
 #[pyfunction]
 #[pyo3(signature = (volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     eye=None, target=None, up=None, size=(512, 512), fov=40.0, light=None, h=None, radius=None,
-    k=None, tau=None, stage=None, refine_h=None, progress=None, backend="auto", device=None))]
+    k=None, tau=None, stage=None, refine_h=None, shadows=false, progress=None, backend="auto",
+    device=None))]
 #[allow(clippy::too_many_arguments)]
 fn render_volume<'py>(
     py: Python<'py>,
@@ -951,6 +952,7 @@ fn render_volume<'py>(
     tau: Option<f64>,
     stage: Option<&str>,
     refine_h: Option<f64>,
+    shadows: bool,
     progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
@@ -990,6 +992,7 @@ fn render_volume<'py>(
     // the default camera frames the iso-surface's box, as `pss render vol` does
     let mut view = pss::render::frame_volume(&vol, iso as f32, w, ht, fov);
     apply_camera(&mut view, eye, target, up, light);
+    view.shadows = shadows;
     view.validate().map_err(value_error)?;
     let (shared, notice) = open_backend(backend, device)?;
     if let Some(n) = notice {

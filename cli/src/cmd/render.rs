@@ -49,7 +49,7 @@ pub struct RenderArgs {
     /// Clouds: one reflection bounce.
     #[arg(long)]
     reflect: bool,
-    /// Clouds: shadow rays toward the light.
+    /// Shadow rays toward the light (clouds and volumes).
     #[arg(long)]
     shadows: bool,
     /// Point light position [default: above and left of the camera].
@@ -133,7 +133,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
             why: "is for volumes; this is read as a point cloud",
         },
         Rule {
-            flags: &["--reflect", "--shadows", "--adaptive-h", "--iterations"],
+            flags: &["--reflect", "--adaptive-h", "--iterations"],
             applies: |c| !c.volume,
             why: "is for point clouds; a volume is ray cast onto the refinement's fit (or the predictor's, --stage predictor) with Phong shading",
         },
@@ -144,7 +144,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
         },
     ],
     everywhere: &[&[
-        "--output", "--size", "--eye", "--target", "--up", "--fov", "--light", "--hits", "--h",
+        "--output", "--size", "--eye", "--target", "--up", "--fov", "--light", "--hits", "--h", "--shadows",
         "--radius", "--backend", "--device", "--stats",
     ]],
 };

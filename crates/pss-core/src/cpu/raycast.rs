@@ -5,7 +5,7 @@ use super::predictor::predict_frame;
 use super::refine::{refine_fit, REFINE_TERMS};
 use super::render::{camera_ray, pack_rgba, phong, ray_poly};
 use crate::candidates::Candidates;
-use crate::{Params, RenderParams};
+use crate::{Params, RenderParams, SHADOWS};
 use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
 
@@ -101,6 +101,12 @@ pub fn refine_hit(
     }
     let fv = trilinear(f, p, o + sr * d);
     if fv.is_finite() && !(((fv - iso) * inv_scale).abs() <= 2.0 * q.h * gl) {
+        return None;
+    }
+    // the values cross the iso-value within h of the hit along the ray
+    let va = trilinear(f, p, o + (sr - q.h) * d);
+    let vb = trilinear(f, p, o + (sr + q.h) * d);
+    if va.is_finite() && vb.is_finite() && (va - iso) * (vb - iso) > 0.0 {
         return None;
     }
     let mut n = -gu / (gl * q.h);
@@ -268,6 +274,35 @@ pub fn raycast_one(
     None
 }
 
+/// The shadow ray of a hit `hit` with normal `n` facing the camera
+/// (`volume_lit` in raycast.cl): 0 when the march from a step `b` off the
+/// hit toward the light meets the surface before the light.
+#[allow(clippy::too_many_arguments)]
+pub fn volume_lit(
+    f: &[f32],
+    cs: &Candidates,
+    p: &Params,
+    q: &Params,
+    r: &RenderParams,
+    iso: f32,
+    tau: f32,
+    inv_scale: f32,
+    hit: Vec3,
+    n: Vec3,
+) -> f32 {
+    let to_l = xyz(r.light) - hit;
+    let dist = to_l.length();
+    let l = to_l / dist;
+    if !(n.dot(l) > 0.0) {
+        return 1.0;
+    }
+    let off = r.b;
+    match raycast_one(f, cs, p, q, r, iso, tau, inv_scale, hit + off * n, l) {
+        Some((s, _, _)) if s + off < dist => 0.0,
+        _ => 1.0,
+    }
+}
+
 /// Same contract as the `raycast` kernel: pixels `first..first + image.len()`.
 #[allow(clippy::too_many_arguments)]
 pub fn raycast(
@@ -293,11 +328,17 @@ pub fn raycast(
             let (o, d) = camera_ray(r, first + gid as u32);
             match raycast_one(f, cs, p, q, r, iso, tau, inv_scale, o, d) {
                 Some((s, n, it)) => {
-                    let q = o + s * d;
+                    let hit = o + s * d;
+                    let lit = if r.size[2] & SHADOWS != 0 {
+                        volume_lit(f, cs, p, q, r, iso, tau, inv_scale, hit, n)
+                    } else {
+                        1.0
+                    };
                     *im = pack_rgba(
-                        phong(Vec3::new(0.85, 0.82, 0.75), q, n, d, xyz(r.light), 1.0),
+                        phong(Vec3::new(0.85, 0.82, 0.75), hit, n, d, xyz(r.light), lit),
                         1.0,
                     );
+                    let q = hit;
                     *hp = [q.x, q.y, q.z, 1.0];
                     *hn = [n.x, n.y, n.z, it as f32];
                 }
