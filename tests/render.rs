@@ -769,3 +769,97 @@ fn a_sphere_casts_its_analytic_shadow_on_a_plane() {
         );
     }
 }
+
+/// Two copies of the horse scan 200 of its lengths apart along the box's
+/// diagonal, the camera on the first: each part is prepared on grids of its
+/// own box, so the frame is the horse's alone (one grid over both had
+/// cells of 350 mean spacings, 0.74 world units: 26 s a frame against
+/// 0.1 s), and with the camera between them both are seen, each nearer
+/// hit in front.
+#[test]
+fn parts_far_apart_render_each_on_its_own_grid() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let one = pss_io::cloud::read(&p).unwrap();
+    let (lo, hi) = pss::render::bounds(&one.pos);
+    let size = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+    let shift = 200.0 * size;
+    let mut two = Cloud::default();
+    for s in [0.0, shift] {
+        for q in &one.pos {
+            two.push(q.map(|x| x + s), None, None);
+        }
+    }
+    let mut alone = Cloud::default();
+    for q in &one.pos {
+        alone.push(*q, None, None);
+    }
+    let view = View {
+        width: 96,
+        height: 96,
+        eye: [c[0] - 2.5 * size, c[1], c[2] + 0.5 * size],
+        target: c,
+        up: [0.0, 0.0, 1.0],
+        fov: 30.0,
+        light: [c[0] - 2.5 * size, c[1] + 2.0 * size, c[2] + 3.0 * size],
+        reflect: false,
+        shadows: false,
+    };
+    for backend in backends() {
+        let dev = backend.device();
+        let opts = RenderOptions::default();
+        let mut a = prepare(&alone, &opts, &backend).unwrap();
+        let mut b = prepare(&two, &opts, &backend).unwrap();
+        let at = format!("{dev}: {:?}", b.stats);
+        assert_eq!(a.stats.parts, 1, "{dev}");
+        assert_eq!(b.stats.parts, 2, "{at}");
+        assert!(
+            (b.stats.grid_cell_size / a.stats.grid_cell_size - 1.0).abs() < 0.01,
+            "{at}: cells {} against the horse's {}",
+            b.stats.grid_cell_size,
+            a.stats.grid_cell_size
+        );
+        let (fa, fb) = (
+            a.render(&view, &|_, _, _| {}).unwrap(),
+            b.render(&view, &|_, _, _| {}).unwrap(),
+        );
+        let hits = |f: &pss::render::Frame| f.hit_p.iter().filter(|p| p[3] == 1.0).count();
+        let differ = (0..fa.hit_p.len())
+            .filter(|&k| (fa.hit_p[k][3] == 1.0) != (fb.hit_p[k][3] == 1.0))
+            .count();
+        assert!(hits(&fa) > 1000, "{dev}: {} hits", hits(&fa));
+        assert!(
+            differ * 200 <= hits(&fa),
+            "{at}: {differ} pixels differ in hit"
+        );
+        // from beyond the far copy, looking back at the first along the
+        // diagonal: the far copy is the near one now and covers the first
+        // (without the second part rendered no pixel would be near; with the
+        // depth test reversed the first would show through)
+        let back = c.map(|x| x + shift + 2.5 * size / 3f32.sqrt());
+        // (a narrow view: the first copy fills half the frame, behind the
+        // patch of the far copy's torso the rays cross first)
+        let rev = View {
+            eye: back,
+            target: c,
+            light: back.map(|x| x + size),
+            fov: 0.5,
+            ..view
+        };
+        let fr = b.render(&rev, &|_, _, _| {}).unwrap();
+        let (mut near, mut far) = (0, 0);
+        for k in (0..fr.hit_p.len()).filter(|&k| fr.hit_p[k][3] == 1.0) {
+            let d2: f32 = (0..3).map(|x| (fr.hit_p[k][x] - back[x]).powi(2)).sum();
+            if d2.sqrt() < 10.0 * size {
+                near += 1;
+            } else {
+                far += 1;
+            }
+        }
+        assert!(
+            near > 1000 && far == 0,
+            "{at}: {near} near hits, {far} on the far copy"
+        );
+    }
+}

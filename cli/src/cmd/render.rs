@@ -206,13 +206,11 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
     apply_camera(&a, &mut view, cloud.origin)?;
     // float32 rays from an eye this far (in the kernels' units, from the
     // cloud's centre) cannot resolve h: refused, not rendered as a blank image
-    let k = view.to_kernel(&prep.norm);
-    let far = k.eye.iter().fold(0f32, |m, x| m.max(x.abs()));
-    let hk = prep.stats.h / prep.norm.scale;
+    // (of the part nearest in float32 steps, for a cloud of parts far apart)
+    let (far, ulp) = prep.eye_precision(&view);
     // float32 steps at the eye against h: measured on the kitten, rays find
     // half their hits at steps of 3e-3 h and none at 1.3e-2 h
-    let ulp = (f32::from_bits(far.to_bits() + 1) - far) as f64;
-    if ulp > 5e-3 * hk {
+    if ulp > 5e-3 {
         // the default camera frames the whole cloud: a cloud many thousand
         // h wide (far-apart scans, a tiny h) puts it this far
         let fix = if a.eye.is_some() {
@@ -221,19 +219,15 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
             "the default camera frames the whole cloud, which is that many h wide: give an --eye near the part to see (and --target), or a larger --h"
         };
         return Err(user(format!(
-            "{}: the eye {:?} is {:.0} h from the cloud: too far for float32 rays (steps of {:.2} h there); {fix}",
+            "{}: the eye {:?} is {far:.0} h from the cloud: too far for float32 rays (steps of {ulp:.2} h there); {fix}",
             a.input.display(),
             view.eye,
-            far as f64 / hk,
-            ulp / hk
         )));
     }
-    if ulp > 5e-4 * hk {
+    if ulp > 5e-4 {
         crate::note!(
-            "pss: {}: the eye is {:.0} h from the cloud, where float32 rays step {:.1e} h: expect missing hits; move --eye nearer",
+            "pss: {}: the eye is {far:.0} h from the cloud, where float32 rays step {ulp:.1e} h: expect missing hits; move --eye nearer",
             a.input.display(),
-            far as f64 / hk,
-            ulp / hk
         );
     }
     let pb = progress_bar();

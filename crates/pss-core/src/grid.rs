@@ -244,25 +244,57 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
     if !(diag > 0.0) {
         return None;
     }
-    // a surface-like density guess for the cell, refined by the search
-    let cell = (diag / (n as f64).sqrt()).max(diag * 1e-6) as f32;
-    let grid = Grid::build(pos, cell, 0.0);
+    // cells of about 16 points each: a surface-like guess from the box,
+    // refined from the occupied cells (parts far apart leave the box's guess
+    // far too coarse: two horses 200 of their lengths apart put each horse
+    // in a cell or two), in a hash of the occupied cells only
+    let mut cell = (diag / (n as f64).sqrt()).max(diag * 1e-6);
+    let key = |p: &[f32; 3], c: f64| p.map(|x| (x as f64 / c).floor() as i64);
+    for _ in 0..8 {
+        let occupied: std::collections::HashSet<[i64; 3]> =
+            pos.iter().map(|p| key(p, cell)).collect();
+        let per_cell = n as f64 / occupied.len() as f64;
+        if (8.0..=32.0).contains(&per_cell) || occupied.len() == n || n < 64 {
+            break;
+        }
+        // on a surface the points per cell grow with the cell's area
+        cell *= (16.0 / per_cell).sqrt().clamp(1.0 / 64.0, 64.0);
+        cell = cell.max(diag * 1e-6);
+    }
+    let mut cells: std::collections::HashMap<[i64; 3], Vec<[f32; 3]>> = Default::default();
+    for p in pos {
+        cells.entry(key(p, cell)).or_default().push(*p);
+    }
+    // every occupied cell lies within this many rings of any other
+    let span = (0..3)
+        .map(|a| (ext[a] / cell).ceil() as i64 + 1)
+        .max()
+        .unwrap_or(1);
     let step = (n / 2000).max(1);
     let mut d: Vec<f64> = Vec::new();
     for i in (0..n).step_by(step) {
         let p = pos[i];
-        let c = grid.cell_of(p);
+        let c = key(&p, cell);
         let mut best: Vec<(f64, [u32; 3])> = Vec::with_capacity(64);
-        let mut ring = 1;
+        let mut ring = 1i64;
         loop {
-            for cz in (c[2] - ring).max(0)..=(c[2] + ring).min(grid.dims[2] - 1) {
-                for cy in (c[1] - ring).max(0)..=(c[1] + ring).min(grid.dims[1] - 1) {
-                    for cx in (c[0] - ring).max(0)..=(c[0] + ring).min(grid.dims[0] - 1) {
-                        let k = grid.cell_index([cx, cy, cz]) as usize;
-                        for q in &grid.pts[grid.start[k] as usize..grid.start[k + 1] as usize] {
-                            let dd: f64 = (0..3).map(|a| (q[a] as f64 - p[a] as f64).powi(2)).sum();
-                            if dd > 0.0 {
-                                best.push((dd, [q[0], q[1], q[2]].map(f32::to_bits)));
+            // the rings' cells, or every occupied cell once those outnumber them
+            let mut visit = |q: &[f32; 3]| {
+                let dd: f64 = (0..3).map(|a| (q[a] as f64 - p[a] as f64).powi(2)).sum();
+                if dd > 0.0 {
+                    best.push((dd, q.map(f32::to_bits)));
+                }
+            };
+            if (2 * ring + 1).pow(3) as usize > cells.len() {
+                for q in cells.values().flatten() {
+                    visit(q);
+                }
+            } else {
+                for cz in c[2] - ring..=c[2] + ring {
+                    for cy in c[1] - ring..=c[1] + ring {
+                        for cx in c[0] - ring..=c[0] + ring {
+                            for q in cells.get(&[cx, cy, cz]).into_iter().flatten() {
+                                visit(q);
                             }
                         }
                     }
@@ -272,8 +304,8 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
             // several times counts once (merged scans repeat points: the
             // copies would shrink the spacing and h)
             let kth = kth_distinct(&mut best).map(f64::sqrt);
-            let exhausted = ring as i64 > grid.dims.iter().map(|&x| x as i64).max().unwrap();
-            if let Some(r) = kth.filter(|&r| r <= ring as f64 * grid.cell as f64) {
+            let exhausted = ring > span || (2 * ring + 1).pow(3) as usize > cells.len();
+            if let Some(r) = kth.filter(|&r| r <= ring as f64 * cell || exhausted) {
                 d.push(r * (std::f64::consts::PI / SPACING_K as f64).sqrt());
                 break;
             }

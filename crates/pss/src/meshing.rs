@@ -394,6 +394,9 @@ pub struct ImplicitStats {
     /// one), and the mean spacing (world units) of each when several.
     pub scales: usize,
     pub scale_spacings: Vec<f64>,
+    /// Parts of the cloud farther apart than any range query reaches,
+    /// meshed one by one on grids of their own (1: the whole cloud at once).
+    pub far_parts: usize,
     /// Components of the mesh beyond one per piece: bubbles or fragments
     /// the specks' rule kept (a part sampled much more sparsely than the
     /// rest of its piece).
@@ -446,10 +449,54 @@ pub fn implicit_mesh(
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
     if let Some((rest, kept)) = crate::project::drop_strays(cloud) {
-        let (m, mut st) = implicit_mesh_at(&rest, opts, backend, progress, true)?;
+        let (m, mut st) = implicit_mesh_split(&rest, opts, backend, progress)?;
         // the mesher's own strays and those no range query could fit
         st.strays += cloud.len() - kept.len();
+        st.points = cloud.len();
         return Ok((m, st));
+    }
+    implicit_mesh_split(cloud, opts, backend, progress)
+}
+
+/// [`implicit_mesh_at`] with the cloud's parts that lie farther apart than
+/// any range query reaches ([`crate::project::split_far_apart`], as
+/// `project` takes them) meshed one by one, each on grids of its own box:
+/// one grid over two horses 200 of their lengths apart along the box's
+/// diagonal had cells of 350 mean spacings and took 39 s (3 s apart).
+/// Points in parts too small to fit count as strays.
+fn implicit_mesh_split(
+    cloud: &pss_core::Cloud,
+    opts: &ImplicitOptions,
+    backend: &crate::Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
+    if cloud.len() >= crate::project::MIN_POINTS {
+        let far = crate::project::split_far_apart(
+            cloud,
+            opts.h,
+            crate::project::H_PER_SPACING,
+            opts.radius,
+            opts.adaptive,
+        );
+        if let Some(far) = far {
+            let parts: Vec<Vec<usize>> = far
+                .parts
+                .iter()
+                .map(|m| m.iter().map(|&i| i as usize).collect())
+                .collect();
+            let kept: usize = parts.iter().map(Vec::len).sum();
+            let (m, mut st) = mesh_groups(
+                cloud,
+                &parts,
+                cloud.len() - kept,
+                opts,
+                backend,
+                progress,
+                true,
+            )?;
+            st.far_parts = parts.len();
+            return Ok((m, st));
+        }
     }
     implicit_mesh_at(cloud, opts, backend, progress, true)
 }
@@ -525,7 +572,7 @@ fn implicit_mesh_at(
                     v
                 })
                 .collect();
-            return mesh_groups(cloud, &groups, strays, opts, backend, progress);
+            return mesh_groups(cloud, &groups, strays, opts, backend, progress, false);
         }
     }
     // 1. the samples' normals, oriented consistently
@@ -771,6 +818,7 @@ fn implicit_mesh_at(
         turned_pieces: turned,
         scales: 1,
         scale_spacings: Vec::new(),
+        far_parts: 1,
         extra_components: components.saturating_sub(npieces),
         density_spread,
     };
@@ -779,7 +827,9 @@ fn implicit_mesh_at(
 
 /// Meshes each group of samples (input indices, one density each) as a
 /// cloud of its own and joins the meshes; `strays`: the samples left out
-/// of every group.
+/// of every group. `far`: the groups are parts far apart ([`implicit_mesh_split`]), each
+/// meshed as a cloud of its own, its density groups included; else density
+/// groups of one part.
 fn mesh_groups(
     cloud: &pss_core::Cloud,
     groups: &[Vec<usize>],
@@ -787,12 +837,13 @@ fn mesh_groups(
     opts: &ImplicitOptions,
     backend: &crate::Backend,
     progress: &dyn Fn(&str, usize, usize),
+    far: bool,
 ) -> Result<(Mesh, ImplicitStats), crate::project::ProjectError> {
     let mut mesh = Mesh::default();
     let mut st = ImplicitStats {
         points: cloud.len(),
         strays,
-        scales: groups.len(),
+        scales: if far { 0 } else { groups.len() },
         ..Default::default()
     };
     let mut most = 0;
@@ -807,7 +858,7 @@ fn mesh_groups(
             origin: cloud.origin,
             ..Default::default()
         };
-        let (m, s) = implicit_mesh_at(&sub, opts, backend, progress, false)?;
+        let (m, s) = implicit_mesh_at(&sub, opts, backend, progress, far)?;
         let base = mesh.pos.len() as u32;
         mesh.pos.extend(m.pos);
         mesh.nrm.extend(m.nrm);
@@ -819,7 +870,12 @@ fn mesh_groups(
             st.cell = s.cell;
         }
         st.cell_spacings = st.cell_spacings.max(s.cell_spacings);
-        st.scale_spacings.push(s.cell / s.cell_spacings);
+        if far {
+            st.scales = st.scales.max(s.scales);
+            st.scale_spacings.extend(s.scale_spacings);
+        } else {
+            st.scale_spacings.push(s.cell / s.cell_spacings);
+        }
         st.evaluated += s.evaluated;
         st.flipped += s.flipped;
         st.failed += s.failed;

@@ -305,7 +305,7 @@ pub fn drop_strays(cloud: &Cloud) -> Option<(Cloud, Vec<usize>)> {
 }
 
 /// The points `members` of `cloud` (input indices), with their attributes.
-fn subset(cloud: &Cloud, members: impl Iterator<Item = usize> + Clone) -> Cloud {
+pub(crate) fn subset(cloud: &Cloud, members: impl Iterator<Item = usize> + Clone) -> Cloud {
     fn pick<T: Copy>(v: &[T], m: impl Iterator<Item = usize>) -> Vec<T> {
         m.map(|i| v[i]).collect()
     }
@@ -780,63 +780,16 @@ fn project_far_apart(
 ) -> Result<Option<Projection>, ProjectError> {
     let t = Instant::now();
     let n = cloud.len();
-    // the parts' spacings, before any h: coarse cells only (the reach is
-    // grown once h is known)
-    let coarse = merge_within(&cloud.pos, lattice_parts(&cloud.pos), 0.0);
-    if coarse.len() < 2 {
+    let Some(FarApart {
+        parts,
+        spacing,
+        h,
+        rho,
+    }) = split_far_apart(cloud, opts.h, H_PER_SPACING, opts.radius, opts.adaptive)
+    else {
         return Ok(None);
-    }
+    };
     let sub = |m: &[u32]| subset(cloud, m.iter().map(|&i| i as usize));
-    // one h for the whole cloud: the point-weighted median of the parts'
-    // spacings (each measured about its own centre, in float32 units of it)
-    let spacing = if opts.h.is_none() {
-        let mut sp: Vec<(f64, usize)> = coarse
-            .iter()
-            .filter_map(|m| {
-                let c = [0, 1, 2].map(|a| {
-                    m.iter()
-                        .map(|&i| cloud.pos[i as usize][a] as f64)
-                        .sum::<f64>()
-                        / m.len() as f64
-                });
-                let local: Vec<[f32; 3]> = m
-                    .iter()
-                    .map(|&i| [0, 1, 2].map(|a| (cloud.pos[i as usize][a] as f64 - c[a]) as f32))
-                    .collect();
-                mean_spacing(&local).map(|s| (s, m.len()))
-            })
-            .collect();
-        sp.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let half = sp.iter().map(|x| x.1).sum::<usize>() / 2;
-        let mut acc = 0;
-        sp.iter()
-            .find(|x| {
-                acc += x.1;
-                acc > half
-            })
-            .map(|x| x.0)
-    } else {
-        None
-    };
-    let h = match (opts.h, spacing) {
-        (Some(h), _) => h,
-        (None, Some(s)) => H_PER_SPACING * s,
-        (None, None) => return Ok(None),
-    };
-    let rho = opts.radius.unwrap_or(2.0 * h);
-    let grow = if opts.adaptive {
-        MAX_H_RATIO as f64
-    } else {
-        1.0
-    };
-    let parts = merge_within(&cloud.pos, coarse, 2.0 * rho * grow);
-    let parts: Vec<Vec<u32>> = parts
-        .into_iter()
-        .filter(|m| m.len() >= MIN_POINTS)
-        .collect();
-    if parts.len() < 2 {
-        return Ok(None);
-    }
     let part_opts = ProjectOptions {
         h: Some(h),
         radius: Some(rho),
@@ -907,6 +860,92 @@ fn project_far_apart(
         index,
         stats,
     }))
+}
+
+/// A cloud's parts farther apart than any range query reaches, for the
+/// pipelines to take one by one (each on a grid of its own box: one grid
+/// over the whole box is coarse where the parts are dense).
+pub(crate) struct FarApart {
+    /// Input indices of each part (sorted), of [`MIN_POINTS`] or more.
+    pub parts: Vec<Vec<u32>>,
+    /// The point-weighted median of the parts' mean spacings (none when
+    /// `h` was given).
+    pub spacing: Option<f64>,
+    /// One `h` and `rho` for all parts (world units).
+    pub h: f64,
+    pub rho: f64,
+}
+
+/// [`FarApart`] of `cloud`: its [`lattice_parts`] merged where their boxes
+/// come within the reach of a range query (`2 rho`, times
+/// [`MAX_H_RATIO`] under adaptive h) of `h` (given, or `per_spacing`
+/// times the parts' median spacing) and `radius` (default `2 h`); `None`
+/// for one part.
+pub(crate) fn split_far_apart(
+    cloud: &Cloud,
+    h: Option<f64>,
+    per_spacing: f64,
+    radius: Option<f64>,
+    adaptive: bool,
+) -> Option<FarApart> {
+    // the parts' spacings, before any h: coarse cells only (the reach is
+    // grown once h is known)
+    let coarse = merge_within(&cloud.pos, lattice_parts(&cloud.pos), 0.0);
+    if coarse.len() < 2 {
+        return None;
+    }
+    // one h for the whole cloud: the point-weighted median of the parts'
+    // spacings (each measured about its own centre, in float32 units of it)
+    let spacing = if h.is_none() {
+        let mut sp: Vec<(f64, usize)> = coarse
+            .iter()
+            .filter_map(|m| {
+                let c = [0, 1, 2].map(|a| {
+                    m.iter()
+                        .map(|&i| cloud.pos[i as usize][a] as f64)
+                        .sum::<f64>()
+                        / m.len() as f64
+                });
+                let local: Vec<[f32; 3]> = m
+                    .iter()
+                    .map(|&i| [0, 1, 2].map(|a| (cloud.pos[i as usize][a] as f64 - c[a]) as f32))
+                    .collect();
+                mean_spacing(&local).map(|s| (s, m.len()))
+            })
+            .collect();
+        sp.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let half = sp.iter().map(|x| x.1).sum::<usize>() / 2;
+        let mut acc = 0;
+        sp.iter()
+            .find(|x| {
+                acc += x.1;
+                acc > half
+            })
+            .map(|x| x.0)
+    } else {
+        None
+    };
+    let h = match (h, spacing) {
+        (Some(h), _) => h,
+        (None, Some(s)) => per_spacing * s,
+        (None, None) => return None,
+    };
+    let rho = radius.unwrap_or(2.0 * h);
+    let grow = if adaptive { MAX_H_RATIO as f64 } else { 1.0 };
+    let parts = merge_within(&cloud.pos, coarse, 2.0 * rho * grow);
+    let parts: Vec<Vec<u32>> = parts
+        .into_iter()
+        .filter(|m| m.len() >= MIN_POINTS)
+        .collect();
+    if parts.len() < 2 {
+        return None;
+    }
+    Some(FarApart {
+        parts,
+        spacing,
+        h,
+        rho,
+    })
 }
 
 /// [`project`] on one grid over the whole cloud's box.

@@ -310,6 +310,9 @@ pub struct RenderStats {
     pub adaptive_points: usize,
     pub h_ratio_max: f32,
     pub grid_levels: usize,
+    /// Parts of the cloud prepared each on grids of its own box (parts
+    /// farther apart than any fit reaches), their hits composited by depth.
+    pub parts: usize,
     pub memory_bytes: usize,
     pub hits: usize,
     pub mean_iterations: f64,
@@ -346,6 +349,12 @@ pub struct Prepared<'b> {
     backend: &'b Backend,
     stages: Option<RenderStages<'b>>,
     pub stats: RenderStats,
+    /// The cloud's other parts when it has several farther apart than any
+    /// fit reaches ([`crate::project::split_far_apart`]), each prepared on
+    /// grids of its own box (this one the first part); frames are their
+    /// hits composited by depth. Shadow and reflection rays see their own
+    /// part only.
+    pub others: Vec<Prepared<'b>>,
 }
 
 /// One rendered frame: RGBA pixels (row-major, top row first) and per
@@ -378,6 +387,117 @@ pub fn prepare<'b>(
 /// (a caller that frames its view from the points without the strays: the
 /// pass is not run twice).
 pub fn prepare_kept<'b>(
+    cloud: &Cloud,
+    opts: &RenderOptions,
+    backend: &'b Backend,
+) -> Result<Prepared<'b>, ProjectError> {
+    let t = Instant::now();
+    if cloud.len() >= crate::project::MIN_POINTS {
+        let far = crate::project::split_far_apart(
+            cloud,
+            opts.h,
+            H_PER_SPACING,
+            opts.radius,
+            opts.adaptive,
+        );
+        // only where one grid over the whole box would be coarser than the
+        // parts' own (the cell count's cap over the empty space between
+        // them): near parts render faster in one launch
+        let coarse = |f: &crate::project::FarApart| {
+            let cell = |pos: &[[f32; 3]]| Grid::frame(pos, f.h as f32, f.rho as f32).cell;
+            let own = f
+                .parts
+                .iter()
+                .map(|m| cell(&m.iter().map(|&i| cloud.pos[i as usize]).collect::<Vec<_>>()))
+                .fold(0f32, f32::max);
+            cell(&cloud.pos) > 1.5 * own
+        };
+        // and only parts farther apart than their own size: a shadow or a
+        // reflection of one part on another is traced only within a part
+        // (a ball above a ground plane keeps its shadow)
+        let far = far.map(|mut f| {
+            f.parts = merge_within_size(&cloud.pos, std::mem::take(&mut f.parts));
+            f
+        });
+        if let Some(far) = far.filter(|f| f.parts.len() > 1).filter(coarse) {
+            // one h for every part
+            let part_opts = RenderOptions {
+                h: Some(far.h),
+                radius: Some(far.rho),
+                ..opts.clone()
+            };
+            let mut parts = Vec::new();
+            for m in &far.parts {
+                let sub = crate::project::subset(cloud, m.iter().map(|&i| i as usize));
+                match prepare_part(&sub, &part_opts, backend) {
+                    Ok(p) => parts.push(p),
+                    // a part whose samples have no frame renders nothing
+                    Err(ProjectError::AllDropped(_)) => {}
+                    Err(e) => return Err(e),
+                }
+            }
+            if parts.is_empty() {
+                return Err(ProjectError::AllDropped(cloud.len()));
+            }
+            let mut first = parts.remove(0);
+            first.others = parts;
+            let st = &mut first.stats;
+            st.parts = 1 + first.others.len();
+            for o in &first.others {
+                let s = &o.stats;
+                st.points += s.points;
+                st.dropped_frames += s.dropped_frames;
+                st.grid_cells += s.grid_cells;
+                st.grid_cell_size = st.grid_cell_size.max(s.grid_cell_size);
+                st.adaptive_points += s.adaptive_points;
+                st.h_ratio_max = st.h_ratio_max.max(s.h_ratio_max);
+                st.grid_levels = st.grid_levels.max(s.grid_levels);
+                st.memory_bytes += s.memory_bytes;
+            }
+            st.prepare_seconds = t.elapsed().as_secs_f64();
+            return Ok(first);
+        }
+    }
+    prepare_part(cloud, opts, backend)
+}
+
+/// `parts` (input indices) with any two merged whose boxes lie closer than
+/// the larger box's longest side, until none do.
+fn merge_within_size(pos: &[[f32; 3]], mut parts: Vec<Vec<u32>>) -> Vec<Vec<u32>> {
+    let bounds = |m: &[u32]| {
+        let (mut l, mut h) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for &i in m {
+            for a in 0..3 {
+                l[a] = l[a].min(pos[i as usize][a]);
+                h[a] = h[a].max(pos[i as usize][a]);
+            }
+        }
+        (l, h)
+    };
+    let mut boxes: Vec<([f32; 3], [f32; 3])> = parts.iter().map(|m| bounds(m)).collect();
+    let size = |b: &([f32; 3], [f32; 3])| (0..3).map(|a| b.1[a] - b.0[a]).fold(0f32, f32::max);
+    let near = |b: &([f32; 3], [f32; 3]), c: &([f32; 3], [f32; 3])| {
+        let r = size(b).max(size(c));
+        (0..3).all(|a| b.0[a] - r <= c.1[a] && c.0[a] - r <= b.1[a])
+    };
+    while let Some((i, j)) = (0..parts.len()).find_map(|i| {
+        (i + 1..parts.len())
+            .find(|&j| near(&boxes[i], &boxes[j]))
+            .map(|j| (i, j))
+    }) {
+        let (m, b) = (parts.swap_remove(j), boxes.swap_remove(j));
+        parts[i].extend(m);
+        parts[i].sort_unstable();
+        boxes[i] = (
+            [0, 1, 2].map(|a| boxes[i].0[a].min(b.0[a])),
+            [0, 1, 2].map(|a| boxes[i].1[a].max(b.1[a])),
+        );
+    }
+    parts
+}
+
+/// [`prepare_kept`] on one grid over the whole box of `cloud`.
+fn prepare_part<'b>(
     cloud: &Cloud,
     opts: &RenderOptions,
     backend: &'b Backend,
@@ -462,6 +582,7 @@ pub fn prepare_kept<'b>(
         prepare_seconds: t.elapsed().as_secs_f64(),
         backend: backend.kind().into(),
         device: backend.device(),
+        parts: 1,
         ..Default::default()
     };
     if stats.dropped_frames == n {
@@ -483,6 +604,7 @@ pub fn prepare_kept<'b>(
         backend,
         stages,
         stats,
+        others: Vec::new(),
     })
 }
 
@@ -561,8 +683,65 @@ impl Prepared<'_> {
             .params(&self.params, MAX_RESTARTS)
     }
 
-    /// Renders one frame: `view` is in world coordinates, and so are the hits.
+    /// Renders one frame: `view` is in world coordinates, and so are the
+    /// hits. With [`Prepared::others`], each part's frame, the nearest hit
+    /// of each pixel kept.
     pub fn render(
+        &mut self,
+        view: &View,
+        progress: &dyn Fn(&str, usize, usize),
+    ) -> Result<Frame, ProjectError> {
+        let mut frame = self.render_part(view, progress)?;
+        if self.others.is_empty() {
+            return Ok(frame);
+        }
+        let eye = view.eye;
+        let dist2 = |p: &[f32; 4]| (0..3).map(|a| (p[a] - eye[a]).powi(2)).sum::<f32>();
+        for o in &mut self.others {
+            let f = o.render_part(view, progress)?;
+            for k in 0..frame.rgba.len() {
+                let nearer = f.hit_p[k][3] == 1.0
+                    && (frame.hit_p[k][3] != 1.0 || dist2(&f.hit_p[k]) < dist2(&frame.hit_p[k]));
+                if nearer {
+                    frame.rgba[k] = f.rgba[k];
+                    frame.hit_p[k] = f.hit_p[k];
+                    frame.hit_n[k] = f.hit_n[k];
+                }
+            }
+            frame.seconds += f.seconds;
+        }
+        let st = &mut self.stats;
+        let hits: Vec<f32> = (0..frame.rgba.len())
+            .filter(|&k| frame.hit_p[k][3] == 1.0)
+            .map(|k| frame.hit_n[k][3])
+            .collect();
+        st.hits = hits.len();
+        st.mean_iterations = hits.iter().map(|&x| x as f64).sum::<f64>() / hits.len().max(1) as f64;
+        st.frame_seconds = frame.seconds;
+        st.primary_rays_per_second = frame.rgba.len() as f64 / frame.seconds;
+        st.fps = 1.0 / frame.seconds;
+        Ok(frame)
+    }
+
+    /// The float32 precision of `view`'s rays where they meet the cloud:
+    /// (the eye's distance, the step of a float32 at the eye), in units of
+    /// h, in the kernel coordinates of the part that resolves them best.
+    pub fn eye_precision(&self, view: &View) -> (f64, f64) {
+        std::iter::once(self)
+            .chain(&self.others)
+            .map(|p| {
+                let k = view.to_kernel(&p.norm);
+                let far = k.eye.iter().fold(0f32, |m, x| m.max(x.abs()));
+                let hk = p.stats.h / p.norm.scale;
+                let ulp = (f32::from_bits(far.to_bits() + 1) - far) as f64;
+                (far as f64 / hk, ulp / hk)
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("one part")
+    }
+
+    /// [`Prepared::render`] of this part alone.
+    fn render_part(
         &mut self,
         view: &View,
         progress: &dyn Fn(&str, usize, usize),
