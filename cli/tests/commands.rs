@@ -1267,3 +1267,30 @@ fn a_scan_in_utm_coordinates_projects_and_renders() {
     assert!(worst < 2e-3, "farthest from the sphere: {worst} m");
     ok(&["render", s(&ply), "-o", s(&d.join("u.png"))]);
 }
+
+/// A cloud of a few dozen points (20 on a sphere): each fit takes in most
+/// of it and each sample's ball is a good part of its box, so the default
+/// camera frames the box grown by the balls (the points' box alone put the
+/// eye inside the surface, 94% of the frame drawn); the user is told the
+/// surface is rough. A few hundred points get no notice.
+#[test]
+fn a_cloud_of_a_few_dozen_points_renders_whole_with_a_notice() {
+    let d = dir("few-points");
+    let png = d.join("few.png");
+    let few = sphere_cloud(&d, 20);
+    let o = ok(&["render", s(&few), "-o", s(&png), "--size", "64x64"]);
+    let e = stderr(&o);
+    assert!(e.contains("20 points") && e.contains("rough"), "{e}");
+    let img = image::open(&png).unwrap().to_rgba8();
+    let c = coverage(&img);
+    // drawn, and clear of the frame's border all round
+    assert!(
+        c.n > 200 && c.size[0] < 60 && c.size[1] < 60,
+        "{} px, {:?}",
+        c.n,
+        c.size
+    );
+    let many = sphere_cloud(&d, 400);
+    let o = ok(&["render", s(&many), "-o", s(&png), "--size", "64x64"]);
+    assert!(!stderr(&o).contains("rough"), "{}", stderr(&o));
+}

@@ -876,7 +876,7 @@ fn render<'py>(
     }
     // strays left out first, so that the default camera frames the rest
     let cloud = pss::project::drop_strays(&cloud).map_or(cloud, |(rest, _)| rest);
-    let mut view = pss::render::frame_box(&cloud.pos, w, ht, fov);
+    let mut view = pss::render::frame_cloud(&cloud.pos, &opts, w, ht, fov);
     apply_camera(&mut view, eye, target, up, light);
     view.reflect = reflect;
     view.shadows = shadows;

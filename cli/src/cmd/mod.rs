@@ -691,8 +691,18 @@ impl LasArgs {
 
 /// Reads a point cloud (LAS/LAZ through `las`' options), telling how many
 /// NaN points were dropped.
+/// Clouds of fewer points get a notice: too few for local fits to be local.
+const FEW_POINTS: usize = 100;
+
 fn read_cloud_with(path: &Path, las: &LasArgs) -> Result<pss_core::Cloud> {
     let cloud = pss_io::cloud::read_with(path, &las.options())?;
+    if (pss::project::MIN_POINTS..FEW_POINTS).contains(&cloud.len()) {
+        crate::note!(
+            "pss: {}: {} points: each local fit takes in most of the cloud, so its surface is a rough blob (a point set surface wants a few hundred samples or more)",
+            path.display(),
+            cloud.len()
+        );
+    }
     if cloud.origin != [0.0; 3] {
         // f32 offsets from the centre: d 2^-24 at distance d
         let far = cloud.pos.iter().flatten().fold(0f32, |m, x| m.max(x.abs())) as f64;

@@ -163,6 +163,11 @@ pub fn light_for(eye: [f32; 3], target: [f32; 3], up: [f32; 3]) -> [f32; 3] {
 /// from above); the light from [`light_for`].
 pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
     let (lo, hi) = bounds(pos);
+    frame_bounds(lo, hi, width, height, fov)
+}
+
+/// [`frame_box`] of the box `lo..hi`.
+pub fn frame_bounds(lo: [f32; 3], hi: [f32; 3], width: u32, height: u32, fov: f32) -> View {
     let ext = [0, 1, 2].map(|a| hi[a] - lo[a]);
     let (s, c) = (20f32.to_radians().sin(), 20f32.to_radians().cos());
     let (dir, up) = if ext[2] < ext[0] && ext[2] < ext[1] {
@@ -172,7 +177,27 @@ pub fn frame_box(pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
     } else {
         ([0.0, -c, s], [0.0, 0.0, 1.0])
     };
-    frame_box_from(pos, width, height, fov, dir, up)
+    frame_bounds_from(lo, hi, width, height, fov, dir, up)
+}
+
+/// The default view of a cloud rendered with `opts`: [`frame_box`] of its
+/// box grown by the samples' ball radius (for the default `h`, from the
+/// mean spacing), as far as the surface reaches: a cloud of a few dozen
+/// points has balls of a good part of its box, and its PSS filled the
+/// frame of the points' box.
+pub fn frame_cloud(
+    pos: &[[f32; 3]],
+    opts: &RenderOptions,
+    width: u32,
+    height: u32,
+    fov: f32,
+) -> View {
+    let (lo, hi) = bounds(pos);
+    let s = crate::project::mean_spacing(pos).unwrap_or(0.0);
+    let h = opts.h.unwrap_or(H_PER_SPACING * s);
+    let b = (0.75 * h).max(BALL_SPACINGS as f64 * s) as f32;
+    let b = if b.is_finite() { b } else { 0.0 };
+    frame_bounds(lo.map(|x| x - b), hi.map(|x| x + b), width, height, fov)
 }
 
 /// The robust box of `pos`: the 0.1 and 99.9 percentiles per axis (the
@@ -205,6 +230,19 @@ pub fn frame_box_from(
     up: [f32; 3],
 ) -> View {
     let (lo, hi) = bounds(pos);
+    frame_bounds_from(lo, hi, width, height, fov, dir, up)
+}
+
+/// [`frame_box_from`] of the box `lo..hi`.
+pub fn frame_bounds_from(
+    lo: [f32; 3],
+    hi: [f32; 3],
+    width: u32,
+    height: u32,
+    fov: f32,
+    dir: [f32; 3],
+    up: [f32; 3],
+) -> View {
     let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
     let r = 0.5 * ((0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f32>()).sqrt();
     let d = glam::Vec3::from_array(dir).normalize();
