@@ -865,7 +865,7 @@ fn project_far_apart(
 /// A cloud's parts farther apart than any range query reaches, for the
 /// pipelines to take one by one (each on a grid of its own box: one grid
 /// over the whole box is coarse where the parts are dense).
-pub(crate) struct FarApart {
+pub struct FarApart {
     /// Input indices of each part (sorted), of [`MIN_POINTS`] or more.
     pub parts: Vec<Vec<u32>>,
     /// The point-weighted median of the parts' mean spacings (none when
@@ -881,7 +881,7 @@ pub(crate) struct FarApart {
 /// [`MAX_H_RATIO`] under adaptive h) of `h` (given, or `per_spacing`
 /// times the parts' median spacing) and `radius` (default `2 h`); `None`
 /// for one part.
-pub(crate) fn split_far_apart(
+pub fn split_far_apart(
     cloud: &Cloud,
     h: Option<f64>,
     per_spacing: f64,
