@@ -102,3 +102,111 @@ fn blender_imports_points_discs_and_meshes_upright() {
         );
     }
 }
+
+/// Runs `tools/blender/pss_import.py` (the add-on, as a script) on a PLY;
+/// its report lines (`POINTS n`, `ATTR name min max`, `DISCS faces
+/// vertices`, `RENDER path`) by their first word.
+fn add_on(path: &Path, render: &Path) -> std::collections::HashMap<String, Vec<f64>> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let site = std::fs::read_dir(root.join("target/test-venv/lib"))
+        .expect("target/test-venv (scripts/ensure-deps makes it)")
+        .flatten()
+        .map(|e| e.path().join("site-packages"))
+        .find(|p| p.is_dir())
+        .expect("a site-packages in target/test-venv/lib");
+    let out = std::process::Command::new("blender")
+        .args(["-b", "--factory-startup", "--python"])
+        .arg(root.join("tools/blender/pss_import.py"))
+        .arg("--")
+        .arg(path)
+        .arg("--render")
+        .arg(render)
+        .args(["--size", "96", "72"])
+        .env("PYTHONPATH", &site)
+        .output()
+        .expect("blender must be installed (scripts/ensure-deps installs Debian's blender)");
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let mut facts = std::collections::HashMap::new();
+    for l in text.lines() {
+        let w: Vec<&str> = l.split_whitespace().collect();
+        match w.first() {
+            Some(&"POINTS") | Some(&"DISCS") => {
+                facts.insert(w[0].to_string(), w[1..].iter().map(|x| x.parse().unwrap()).collect());
+            }
+            Some(&"ATTR") => {
+                facts.insert(w[1].to_string(), w[2..].iter().map(|x| x.parse().unwrap()).collect());
+            }
+            Some(&"RENDER") => {
+                facts.insert("RENDER".into(), vec![]);
+            }
+            _ => {}
+        }
+    }
+    assert!(
+        facts.contains_key("RENDER"),
+        "the add-on did not render {}:\n{text}\n{}",
+        path.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    facts
+}
+
+/// The Blender add-on (`tools/blender/pss_import.py`, headless on Debian's
+/// Blender): a surfel PLY and a 3DGS PLY of the same points come in as a
+/// point cloud of every point with its radius, quality, normal and colour
+/// as attributes (Blender's own PLY importer keeps bare vertices), drawn
+/// as one 8-sided disc per point by its geometry nodes, and render
+/// (Cycles) with the object in the frame.
+#[test]
+fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
+    use pss_io::sink::PointSink;
+    let vol = pss_core::synth::Spec::cube(pss_core::synth::Shape::Torus, 32).sample();
+    let mut opts = pss::ExtractOptions::iso(127.5);
+    opts.refine = Some(Default::default());
+    let mut pts = pss::extract(&vol, &opts, &pss::Backend::Cpu, &|_, _, _| {})
+        .unwrap()
+        .points;
+    // colours by height, so that the colour attribute has a range
+    let zs: Vec<f32> = pts.pos.iter().map(|p| p[2]).collect();
+    let (z0, z1) = zs.iter().fold((f32::MAX, f32::MIN), |(a, b), &z| (a.min(z), b.max(z)));
+    for (c, z) in pts.color.iter_mut().zip(&zs) {
+        let t = ((z - z0) / (z1 - z0) * 255.0) as u8;
+        *c = [t, 255 - t, 128];
+    }
+    let n = pts.len();
+    let range = |v: &[f32]| v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x as f64), b.max(x as f64)));
+    let (r0, r1) = range(&pts.radius);
+    let (q0, q1) = range(&pts.quality);
+    let lin = |c: f64| if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) };
+    for (name, kind) in [("s.ply", pss_io::ply::PlyKind::Surfel), ("g.ply", pss_io::ply::PlyKind::Gaussian)] {
+        let p = tmp(name);
+        let mut sink = Box::new(pss_io::ply::PlySink::create(&p, kind, false).unwrap());
+        sink.push(&pts).unwrap();
+        sink.finish().unwrap();
+        let png = tmp(&format!("{name}.png"));
+        let _ = std::fs::remove_file(&png);
+        let f = add_on(&p, &png);
+        let at = format!("{name}: {f:?}");
+        assert_eq!(f["POINTS"], vec![n as f64], "{at}");
+        // one 8-gon per point
+        assert_eq!(f["DISCS"], vec![n as f64, 8.0 * n as f64], "{at}");
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-4 * b.abs().max(1e-3);
+        assert!(close(f["radius"][0], r0) && close(f["radius"][1], r1), "{at}: radius {r0}..{r1}");
+        let nl = &f["pss_normal_length"];
+        assert!(nl[0] > 0.999 && nl[1] < 1.001, "{at}: normals");
+        let col = &f["Col"];
+        if kind == pss_io::ply::PlyKind::Surfel {
+            assert!(close(f["quality"][0], q0) && close(f["quality"][1], q1), "{at}: quality");
+            // the sRGB bytes 0..255 linearised
+            assert!(close(col[0], lin(0.0)) || col[0] < 1e-3, "{at}: colour");
+            assert!((col[1] - lin(1.0)).abs() < 1e-3, "{at}: colour");
+        } else {
+            // 3DGS keeps the colour through f_dc (within its float rounding)
+            assert!(col[0] < 0.01 && col[1] > 0.99, "{at}: colour");
+        }
+        let img = image::open(&png).unwrap().to_rgba8();
+        let drawn = img.pixels().filter(|p| p[3] > 0).count();
+        let all = (img.width() * img.height()) as usize;
+        assert!(drawn * 20 >= all && drawn * 10 <= all * 9, "{at}: {drawn} of {all} pixels drawn");
+    }
+}

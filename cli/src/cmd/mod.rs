@@ -696,7 +696,10 @@ const FEW_POINTS: usize = 100;
 
 fn read_cloud_with(path: &Path, las: &LasArgs) -> Result<pss_core::Cloud> {
     let cloud = pss_io::cloud::read_with(path, &las.options())?;
-    if (pss::project::MIN_POINTS..FEW_POINTS).contains(&cloud.len()) {
+    // (not where the cloud is refused anyway: its error is the one line)
+    if (pss::project::MIN_POINTS..FEW_POINTS).contains(&cloud.len())
+        && pss::project::mean_spacing(&cloud.pos).is_some()
+    {
         crate::note!(
             "pss: {}: {} points: each local fit takes in most of the cloud, so its surface is a rough blob (a point set surface wants a few hundred samples or more)",
             path.display(),

@@ -1,0 +1,419 @@
+"""pss points in Blender: a point cloud with its attributes, drawn as discs.
+
+Blender's own importers drop what pss writes per point: its PLY importer
+keeps bare vertices (no radius, quality or normal), its glTF importer loads
+POINTS as loose vertices with the colour on an empty corner layer. This
+add-on reads pss's PLY outputs itself (surfel PLY as `pss extract` /
+`pss project` write it, 3DGS PLY from `--format 3dgs`, and any PLY of
+vertices with x, y, z) into a mesh of vertices with point attributes:
+
+    pss_normal  FLOAT_VECTOR  the surface normal
+    radius      FLOAT         the splat radius (3DGS: the largest scale)
+    quality     FLOAT         pss's quality, where written
+    Col         FLOAT_COLOR   the colour, linear (PLY stores sRGB bytes)
+
+and a geometry-nodes modifier "pss discs" that draws each point as a disc
+of its radius facing its normal, coloured by `Col` (its material reads the
+attribute). Positions keep the file's units and its Z up (Blender's).
+
+As an add-on: Edit > Preferences > Add-ons > Install..., pick this file,
+enable "Import-Export: pss points"; then File > Import > pss points (.ply).
+
+Headless, as a script (what the tests run, Debian's Blender 3.4):
+
+    blender -b --factory-startup --python tools/blender/pss_import.py -- \\
+        FILE.ply [--no-discs] [--disc-vertices N] [--render OUT.png] [--size W H] [--blend OUT.blend]
+
+prints one line per fact (POINTS, ATTR name min max, DISCS faces, RENDER
+path) and exits non-zero on a file it cannot read.
+"""
+
+bl_info = {
+    "name": "pss points",
+    "author": "pss",
+    "version": (0, 1, 0),
+    "blender": (3, 4, 0),
+    "location": "File > Import > pss points (.ply)",
+    "description": "Import pss point clouds (surfel or 3DGS PLY) with normals, radius, "
+    "quality and colour, drawn as discs by geometry nodes",
+    "category": "Import-Export",
+}
+
+import math
+import os
+import sys
+
+import numpy as np
+
+try:
+    import bpy
+    from bpy_extras.io_utils import ImportHelper
+except ImportError:  # read_ply can run outside Blender (tests, scripts)
+    bpy = None
+    ImportHelper = object
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+# the 0th-order spherical harmonic (3DGS colour: 0.5 + SH_C0 f_dc)
+SH_C0 = 0.28209479177387814
+
+
+class PlyError(Exception):
+    pass
+
+
+def read_ply(path):
+    """The vertex element of a PLY file as a dict name -> numpy array.
+
+    Reads ascii and binary (either endianness) PLY; elements before the
+    vertices must have no list properties (pss writes vertices first);
+    faces and other elements after them are ignored.
+    """
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise PlyError(f"{path}: not a PLY file (no 'ply' magic or no end_header)")
+    body = data.index(b"\n", end) + 1
+    lines = data[:end].decode("ascii", "replace").splitlines()
+    fmt = None
+    elements = []  # (name, count, [(prop, type or None for list)])
+    for line in lines[1:]:
+        w = line.split()
+        if not w or w[0] in ("comment", "obj_info"):
+            continue
+        if w[0] == "format":
+            fmt = w[1]
+        elif w[0] == "element":
+            elements.append((w[1], int(w[2]), []))
+        elif w[0] == "property":
+            if not elements:
+                raise PlyError(f"{path}: a property before any element")
+            if w[1] == "list":
+                elements[-1][2].append((w[4], None))
+            else:
+                if w[1] not in _PLY_TYPES:
+                    raise PlyError(f"{path}: unknown property type {w[1]!r}")
+                elements[-1][2].append((w[2], _PLY_TYPES[w[1]]))
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise PlyError(f"{path}: unknown PLY format {fmt!r}")
+    names = [e[0] for e in elements]
+    if "vertex" not in names:
+        raise PlyError(f"{path}: no vertex element")
+    if fmt == "ascii":
+        text = data[body:].decode("ascii", "replace").split("\n")
+        row = 0
+        for name, count, props in elements:
+            if name == "vertex":
+                if any(t is None for _, t in props):
+                    raise PlyError(f"{path}: list properties on vertices")
+                rows = text[row:row + count]
+                if len(rows) < count:
+                    raise PlyError(f"{path}: {len(rows)} of {count} vertices")
+                vals = np.array([r.split()[:len(props)] for r in rows], dtype=np.float64)
+                return {p: vals[:, k].astype(t) for k, (p, t) in enumerate(props)}
+            row += count
+    order = "<" if fmt == "binary_little_endian" else ">"
+    offset = body
+    for name, count, props in elements:
+        if any(t is None for _, t in props):
+            if name == "vertex":
+                raise PlyError(f"{path}: list properties on vertices")
+            raise PlyError(f"{path}: element {name!r} with lists before the vertices")
+        dt = np.dtype([(p, order + t) for p, t in props])
+        if name == "vertex":
+            if len(data) - offset < dt.itemsize * count:
+                raise PlyError(
+                    f"{path}: the header promises {count} vertices of {dt.itemsize} bytes, "
+                    f"the file holds {(len(data) - offset) // max(dt.itemsize, 1)}")
+            a = np.frombuffer(data, dtype=dt, count=count, offset=offset)
+            return {p: a[p].astype(a[p].dtype.newbyteorder("=")) for p, _ in props}
+        offset += dt.itemsize * count
+    raise PlyError(f"{path}: no vertex element")
+
+
+def srgb_to_linear(c):
+    c = np.clip(c, 0.0, 1.0)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def points_of(v):
+    """Positions, normals, radius, quality, linear RGBA of a read vertex element."""
+    for k in ("x", "y", "z"):
+        if k not in v:
+            raise PlyError(f"the vertices have no {k!r}")
+    n = len(v["x"])
+    pos = np.stack([v["x"], v["y"], v["z"]], 1).astype(np.float64)
+    nrm = radius = quality = None
+    rgba = None
+    if all(k in v for k in ("nx", "ny", "nz")):
+        nrm = np.stack([v["nx"], v["ny"], v["nz"]], 1).astype(np.float32)
+    if "radius" in v:
+        radius = v["radius"].astype(np.float32)
+    for k in ("quality", "scalar_quality"):
+        if k in v:
+            quality = v[k].astype(np.float32)
+    if "scalar_radius" in v and radius is None:
+        radius = v["scalar_radius"].astype(np.float32)
+    if all(k in v for k in ("red", "green", "blue")):
+        rgb = np.stack([v["red"], v["green"], v["blue"]], 1).astype(np.float64)
+        rgb /= 255.0 if v["red"].dtype.kind in "ui" else 1.0
+        rgba = np.concatenate([srgb_to_linear(rgb), np.ones((n, 1))], 1).astype(np.float32)
+    # 3DGS: colour from f_dc, radius from the scales (log), normal from the
+    # rotation's axis of the smallest scale (the splat's flat axis)
+    if all(f"f_dc_{k}" in v for k in range(3)):
+        dc = np.stack([v[f"f_dc_{k}"] for k in range(3)], 1).astype(np.float64)
+        rgba = np.concatenate([srgb_to_linear(0.5 + SH_C0 * dc), np.ones((n, 1))], 1)
+        rgba = rgba.astype(np.float32)
+    if all(f"scale_{k}" in v for k in range(3)):
+        sc = np.exp(np.stack([v[f"scale_{k}"] for k in range(3)], 1).astype(np.float64))
+        if radius is None:
+            radius = sc.max(1).astype(np.float32)
+        if nrm is None and all(f"rot_{k}" in v for k in range(4)):
+            q = np.stack([v[f"rot_{k}"] for k in range(4)], 1).astype(np.float64)
+            q /= np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-30)
+            w, x, y, z = q.T
+            # the rotation matrix's columns: the splat's local axes
+            cols = [
+                np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], 1),
+                np.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], 1),
+                np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], 1),
+            ]
+            flat = sc.argmin(1)
+            nrm = np.choose(flat[:, None], cols).astype(np.float32)
+    return pos, nrm, radius, quality, rgba
+
+
+def _first_enabled(sockets):
+    return [s for s in sockets if s.enabled][0]
+
+
+def _named_attribute(tree, name, data_type):
+    node = tree.nodes.new("GeometryNodeInputNamedAttribute")
+    node.data_type = data_type
+    node.inputs["Name"].default_value = name
+    return node, _first_enabled(node.outputs)
+
+
+def disc_material(name="pss points"):
+    """A material whose base colour is the `Col` attribute."""
+    mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    bsdf = nodes.get("Principled BSDF")
+    attr = nodes.new("ShaderNodeAttribute")
+    attr.attribute_type = "GEOMETRY"
+    attr.attribute_name = "Col"
+    mat.node_tree.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
+    bsdf.inputs["Roughness"].default_value = 0.6
+    return mat
+
+
+def add_discs(obj, vertices=8, default_radius=None):
+    """The geometry-nodes modifier drawing each point as a disc."""
+    tree = bpy.data.node_groups.new("pss discs", "GeometryNodeTree")
+    tree.inputs.new("NodeSocketGeometry", "Geometry")
+    tree.outputs.new("NodeSocketGeometry", "Geometry")
+    gin = tree.nodes.new("NodeGroupInput")
+    gout = tree.nodes.new("NodeGroupOutput")
+    to_points = tree.nodes.new("GeometryNodeMeshToPoints")
+    circle = tree.nodes.new("GeometryNodeMeshCircle")
+    circle.fill_type = "NGON"
+    circle.inputs["Vertices"].default_value = vertices
+    circle.inputs["Radius"].default_value = 1.0
+    _, nrm = _named_attribute(tree, "pss_normal", "FLOAT_VECTOR")
+    _, rad = _named_attribute(tree, "radius", "FLOAT")
+    align = tree.nodes.new("FunctionNodeAlignEulerToVector")
+    align.axis = "Z"
+    inst = tree.nodes.new("GeometryNodeInstanceOnPoints")
+    realize = tree.nodes.new("GeometryNodeRealizeInstances")
+    setmat = tree.nodes.new("GeometryNodeSetMaterial")
+    setmat.inputs["Material"].default_value = disc_material()
+    link = tree.links.new
+    link(gin.outputs["Geometry"], to_points.inputs["Mesh"])
+    link(to_points.outputs["Points"], inst.inputs["Points"])
+    link(circle.outputs["Mesh"], inst.inputs["Instance"])
+    link(nrm, align.inputs["Vector"])
+    link(align.outputs["Rotation"], inst.inputs["Rotation"])
+    link(rad, inst.inputs["Scale"])
+    link(inst.outputs["Instances"], realize.inputs["Geometry"])
+    link(realize.outputs["Geometry"], setmat.inputs["Geometry"])
+    link(setmat.outputs["Geometry"], gout.inputs["Geometry"])
+    mod = obj.modifiers.new("pss discs", "NODES")
+    mod.node_group = tree
+    return mod
+
+
+def import_points(path, discs=True, disc_vertices=8, context=None):
+    """Reads a pss PLY into a new object in the scene; returns the object."""
+    v = read_ply(path)
+    pos, nrm, radius, quality, rgba = points_of(v)
+    n = len(pos)
+    name = os.path.splitext(os.path.basename(path))[0]
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(n)
+    mesh.vertices.foreach_set("co", pos.astype(np.float32).ravel())
+    if nrm is None:
+        nrm = np.tile(np.array([0, 0, 1], np.float32), (n, 1))
+    if radius is None:
+        # no radius written: a disc of the mean spacing (the bounding box's
+        # surface over the points)
+        ext = pos.max(0) - pos.min(0) if n else np.ones(3)
+        area = 2 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[0] * ext[2])
+        radius = np.full(n, math.sqrt(max(area, 1e-30) / max(n, 1)), np.float32)
+    attrs = mesh.attributes
+    a = attrs.new("pss_normal", "FLOAT_VECTOR", "POINT")
+    a.data.foreach_set("vector", nrm.astype(np.float32).ravel())
+    a = attrs.new("radius", "FLOAT", "POINT")
+    a.data.foreach_set("value", radius.astype(np.float32))
+    if quality is not None:
+        a = attrs.new("quality", "FLOAT", "POINT")
+        a.data.foreach_set("value", quality.astype(np.float32))
+    if rgba is None:
+        rgba = np.tile(np.array([0.8, 0.78, 0.72, 1.0], np.float32), (n, 1))
+    col = mesh.color_attributes.new("Col", "FLOAT_COLOR", "POINT")
+    col.data.foreach_set("color", rgba.astype(np.float32).ravel())
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    (context or bpy.context).scene.collection.objects.link(obj)
+    if discs:
+        add_discs(obj, disc_vertices)
+    return obj
+
+
+if bpy is not None:
+
+    class ImportPssPoints(bpy.types.Operator, ImportHelper):
+        """Import a pss point cloud (surfel or 3DGS PLY) drawn as discs"""
+
+        bl_idname = "import_scene.pss_points"
+        bl_label = "Import pss points"
+        bl_options = {"REGISTER", "UNDO"}
+        filename_ext = ".ply"
+        filter_glob: bpy.props.StringProperty(default="*.ply", options={"HIDDEN"})
+        discs: bpy.props.BoolProperty(
+            name="Discs", description="Draw each point as a disc of its radius", default=True)
+        disc_vertices: bpy.props.IntProperty(
+            name="Disc vertices", description="Vertices of each disc", default=8, min=3, max=64)
+
+        def execute(self, context):
+            try:
+                obj = import_points(self.filepath, self.discs, self.disc_vertices, context)
+            except (PlyError, OSError, ValueError) as e:
+                self.report({"ERROR"}, str(e))
+                return {"CANCELLED"}
+            for o in context.selected_objects:
+                o.select_set(False)
+            obj.select_set(True)
+            context.view_layer.objects.active = obj
+            return {"FINISHED"}
+
+    def _menu(self, context):
+        self.layout.operator(ImportPssPoints.bl_idname, text="pss points (.ply)")
+
+    def register():
+        bpy.utils.register_class(ImportPssPoints)
+        bpy.types.TOPBAR_MT_file_import.append(_menu)
+
+    def unregister():
+        bpy.types.TOPBAR_MT_file_import.remove(_menu)
+        bpy.utils.unregister_class(ImportPssPoints)
+
+
+def _render(obj, out, size):
+    """A Cycles render of `obj` from its -Y side, 20 degrees above, sun light."""
+    import mathutils
+
+    scene = bpy.context.scene
+    deps = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(deps)
+    pts = [ev.matrix_world @ v.co for v in ev.data.vertices] or [mathutils.Vector((0, 0, 0))]
+    lo = mathutils.Vector([min(p[a] for p in pts) for a in range(3)])
+    hi = mathutils.Vector([max(p[a] for p in pts) for a in range(3)])
+    c, r = (lo + hi) / 2, max((hi - lo).length / 2, 1e-6)
+    cam_data = bpy.data.cameras.new("pss camera")
+    cam_data.lens_unit = "FOV"
+    cam_data.angle = math.radians(40)
+    cam_data.clip_start = r * 1e-3
+    cam_data.clip_end = r * 100
+    cam = bpy.data.objects.new("pss camera", cam_data)
+    scene.collection.objects.link(cam)
+    d = 1.2 * r / math.tan(math.radians(20))
+    e = math.radians(20)
+    cam.location = c + mathutils.Vector((0, -d * math.cos(e), d * math.sin(e)))
+    cam.rotation_euler = (c - cam.location).to_track_quat("-Z", "Y").to_euler()
+    scene.camera = cam
+    sun = bpy.data.objects.new("pss sun", bpy.data.lights.new("pss sun", "SUN"))
+    sun.rotation_euler = (math.radians(40), math.radians(-30), 0)
+    sun.data.energy = 3.0
+    scene.collection.objects.link(sun)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = 8
+    scene.cycles.use_denoising = False  # Debian's build has no OpenImageDenoise
+    scene.render.resolution_x, scene.render.resolution_y = size
+    scene.render.resolution_percentage = 100
+    scene.render.film_transparent = True
+    scene.render.filepath = out
+    bpy.ops.render.render(write_still=True)
+
+
+def _main(argv):
+    args = argv[argv.index("--") + 1:] if "--" in argv else []
+    if not args:
+        print(__doc__)
+        return 2
+    path, rest = args[0], args[1:]
+
+    def opt(flag, n=1, default=None):
+        if flag in rest:
+            k = rest.index(flag)
+            return rest[k + 1:k + 1 + n] if n > 1 else rest[k + 1]
+        return default
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    try:
+        obj = import_points(path, "--no-discs" not in rest, int(opt("--disc-vertices", 1, 8)))
+    except (PlyError, OSError, ValueError) as e:
+        print(f"ERROR {e}")
+        return 2
+    mesh = obj.data
+    print("POINTS", len(mesh.vertices))
+    for name in ("radius", "quality"):
+        if name in mesh.attributes:
+            vals = np.empty(len(mesh.vertices), np.float32)
+            mesh.attributes[name].data.foreach_get("value", vals)
+            print("ATTR", name, float(vals.min()), float(vals.max()))
+    nv = np.empty(3 * len(mesh.vertices), np.float32)
+    mesh.attributes["pss_normal"].data.foreach_get("vector", nv)
+    ln = np.linalg.norm(nv.reshape(-1, 3), axis=1)
+    print("ATTR pss_normal_length", float(ln.min()), float(ln.max()))
+    cv = np.empty(4 * len(mesh.vertices), np.float32)
+    mesh.color_attributes["Col"].data.foreach_get("color", cv)
+    cv = cv.reshape(-1, 4)
+    print("ATTR Col", float(cv[:, :3].min()), float(cv[:, :3].max()))
+    deps = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(deps).data
+    print("DISCS", len(ev.polygons), len(ev.vertices))
+    out = opt("--render")
+    if out:
+        size = tuple(int(x) for x in opt("--size", 2, ["320", "240"]))
+        _render(obj, os.path.abspath(out), size)
+        print("RENDER", os.path.abspath(out))
+    blend = opt("--blend")
+    if blend:
+        bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(blend))
+        print("BLEND", os.path.abspath(blend))
+    return 0
+
+
+if __name__ == "__main__" and bpy is not None and "--" in sys.argv:
+    code = _main(sys.argv)
+    sys.stdout.flush()
+    if code:
+        sys.exit(code)
