@@ -120,6 +120,17 @@ inline float3 trilinear_crossing(__global const float* f, __constant const Param
     return n;
 }
 
+// The trilinear field's slope at r (central differences, half a spacing
+// each way), value units per kernel unit.
+inline float value_slope(__global const float* f, __constant const Params* P, float3 r) {
+    float3 sp = P->spacing.xyz;
+    float3 g = (float3)(
+        trilinear(f, P, r + (float3)(0.5f * sp.x, 0.f, 0.f)) - trilinear(f, P, r - (float3)(0.5f * sp.x, 0.f, 0.f)),
+        trilinear(f, P, r + (float3)(0.f, 0.5f * sp.y, 0.f)) - trilinear(f, P, r - (float3)(0.f, 0.5f * sp.y, 0.f)),
+        trilinear(f, P, r + (float3)(0.f, 0.f, 0.5f * sp.z)) - trilinear(f, P, r - (float3)(0.f, 0.f, 0.5f * sp.z))) / sp;
+    return sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
+}
+
 inline int raycast_one(__global const float* f, const Cands* C,
                        __constant const Params* P, __constant const Params* Q,
                        __constant const RenderParams* R, float iso, float tau,
@@ -141,6 +152,11 @@ inline int raycast_one(__global const float* f, const Cands* C,
         float v = trilinear(f, P, o + s * d);
         if (isnan(v)) { prev = NAN; continue; }
         int cand = fabs(iso - v) < tau;
+        // the refinement fits only where the surface may lie within a step
+        // by the values' slope: in a flat background within tau of the
+        // iso-value (an iso-value near the data's minimum) every sample
+        // passed the band and cost a fit (20-30x slower)
+        if (cand && Q->pred_iters > 0) cand = !(fabs(iso - v) > step * value_slope(f, P, o + s * d));
         int cross = !isnan(prev) && (prev - iso) * (v - iso) < 0.f;
         if ((cand || cross) && Q->pred_iters > 0) {
             float sr = cross && !cand ? s_prev + (s - s_prev) * (prev - iso) / (prev - v) : s;

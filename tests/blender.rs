@@ -131,10 +131,16 @@ fn add_on(path: &Path, render: &Path) -> std::collections::HashMap<String, Vec<f
         let w: Vec<&str> = l.split_whitespace().collect();
         match w.first() {
             Some(&"POINTS") | Some(&"DISCS") => {
-                facts.insert(w[0].to_string(), w[1..].iter().map(|x| x.parse().unwrap()).collect());
+                facts.insert(
+                    w[0].to_string(),
+                    w[1..].iter().map(|x| x.parse().unwrap()).collect(),
+                );
             }
             Some(&"ATTR") => {
-                facts.insert(w[1].to_string(), w[2..].iter().map(|x| x.parse().unwrap()).collect());
+                facts.insert(
+                    w[1].to_string(),
+                    w[2..].iter().map(|x| x.parse().unwrap()).collect(),
+                );
             }
             Some(&"RENDER") => {
                 facts.insert("RENDER".into(), vec![]);
@@ -168,17 +174,32 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         .points;
     // colours by height, so that the colour attribute has a range
     let zs: Vec<f32> = pts.pos.iter().map(|p| p[2]).collect();
-    let (z0, z1) = zs.iter().fold((f32::MAX, f32::MIN), |(a, b), &z| (a.min(z), b.max(z)));
+    let (z0, z1) = zs
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(a, b), &z| (a.min(z), b.max(z)));
     for (c, z) in pts.color.iter_mut().zip(&zs) {
         let t = ((z - z0) / (z1 - z0) * 255.0) as u8;
         *c = [t, 255 - t, 128];
     }
     let n = pts.len();
-    let range = |v: &[f32]| v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x as f64), b.max(x as f64)));
+    let range = |v: &[f32]| {
+        v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| {
+            (a.min(x as f64), b.max(x as f64))
+        })
+    };
     let (r0, r1) = range(&pts.radius);
     let (q0, q1) = range(&pts.quality);
-    let lin = |c: f64| if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) };
-    for (name, kind) in [("s.ply", pss_io::ply::PlyKind::Surfel), ("g.ply", pss_io::ply::PlyKind::Gaussian)] {
+    let lin = |c: f64| {
+        if c <= 0.04045 {
+            c / 12.92
+        } else {
+            ((c + 0.055) / 1.055).powf(2.4)
+        }
+    };
+    for (name, kind) in [
+        ("s.ply", pss_io::ply::PlyKind::Surfel),
+        ("g.ply", pss_io::ply::PlyKind::Gaussian),
+    ] {
         let p = tmp(name);
         let mut sink = Box::new(pss_io::ply::PlySink::create(&p, kind, false).unwrap());
         sink.push(&pts).unwrap();
@@ -191,12 +212,18 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         // one 8-gon per point
         assert_eq!(f["DISCS"], vec![n as f64, 8.0 * n as f64], "{at}");
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-4 * b.abs().max(1e-3);
-        assert!(close(f["radius"][0], r0) && close(f["radius"][1], r1), "{at}: radius {r0}..{r1}");
+        assert!(
+            close(f["radius"][0], r0) && close(f["radius"][1], r1),
+            "{at}: radius {r0}..{r1}"
+        );
         let nl = &f["pss_normal_length"];
         assert!(nl[0] > 0.999 && nl[1] < 1.001, "{at}: normals");
         let col = &f["Col"];
         if kind == pss_io::ply::PlyKind::Surfel {
-            assert!(close(f["quality"][0], q0) && close(f["quality"][1], q1), "{at}: quality");
+            assert!(
+                close(f["quality"][0], q0) && close(f["quality"][1], q1),
+                "{at}: quality"
+            );
             // the sRGB bytes 0..255 linearised
             assert!(close(col[0], lin(0.0)) || col[0] < 1e-3, "{at}: colour");
             assert!((col[1] - lin(1.0)).abs() < 1e-3, "{at}: colour");
@@ -207,6 +234,9 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         let img = image::open(&png).unwrap().to_rgba8();
         let drawn = img.pixels().filter(|p| p[3] > 0).count();
         let all = (img.width() * img.height()) as usize;
-        assert!(drawn * 20 >= all && drawn * 10 <= all * 9, "{at}: {drawn} of {all} pixels drawn");
+        assert!(
+            drawn * 20 >= all && drawn * 10 <= all * 9,
+            "{at}: {drawn} of {all} pixels drawn"
+        );
     }
 }

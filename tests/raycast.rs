@@ -348,3 +348,22 @@ fn a_volume_casts_shadows_and_not_on_itself() {
         }
     }
 }
+
+/// The default camera of a volume frames its iso-surface's box without a
+/// few specks of noise that cross the iso-value far from it (a noisy MRI's
+/// view framed the whole volume, the brain small in it).
+#[test]
+fn the_surface_box_leaves_out_far_specks() {
+    let mut vol = Spec::cube(Shape::Sphere, 64).sample();
+    let clean = pss::render::surface_box(&vol, 127.5).unwrap();
+    let [nx, ny, _] = vol.dims;
+    for (i, j, k) in [(1, 1, 1), (62, 2, 60), (3, 61, 2)] {
+        vol.data[(k * ny + j) * nx + i] = 255.0;
+    }
+    let specks = pss::render::surface_box(&vol, 127.5).unwrap();
+    assert_eq!(specks, clean, "{specks:?} against {clean:?}");
+    assert!(
+        clean.0.iter().all(|&x| x > 5) && clean.1.iter().all(|&x| x < 58),
+        "{clean:?}"
+    );
+}

@@ -863,3 +863,45 @@ fn parts_far_apart_render_each_on_its_own_grid() {
         );
     }
 }
+
+/// A copy of the horse so far out (7,000 of its lengths) that float32
+/// cannot hold its positions to h/16 there is left out of the render, and
+/// said so in the statistics; the horse near the origin renders (the whole
+/// cloud was refused).
+#[test]
+fn a_part_too_far_for_float32_is_left_out_and_the_rest_renders() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
+    let one = pss_io::cloud::read(&p).unwrap();
+    let (lo, hi) = pss::render::bounds(&one.pos);
+    let size = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    let c = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+    let mut two = Cloud::default();
+    for s in [0.0, 7000.0 * size] {
+        for q in &one.pos {
+            two.push([q[0] + s, q[1], q[2]], None, None);
+        }
+    }
+    let view = View {
+        width: 64,
+        height: 64,
+        eye: [c[0] - 2.5 * size, c[1], c[2] + 0.5 * size],
+        target: c,
+        up: [0.0, 0.0, 1.0],
+        fov: 30.0,
+        light: [c[0] - 2.5 * size, c[1], c[2] + 3.0 * size],
+        reflect: false,
+        shadows: false,
+    };
+    let backend = Backend::Cpu;
+    let mut b = prepare(&two, &RenderOptions::default(), &backend).unwrap();
+    assert_eq!(b.stats.left_out_points, one.len(), "{:?}", b.stats);
+    assert!(b
+        .stats
+        .left_out_why
+        .as_deref()
+        .unwrap_or("")
+        .contains("float32"));
+    let f = b.render(&view, &|_, _, _| {}).unwrap();
+    let hits = f.hit_p.iter().filter(|p| p[3] == 1.0).count();
+    assert!(hits > 500, "{hits} hits");
+}

@@ -200,6 +200,13 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
     let mut prep =
         pss::render::prepare_kept(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
     prep.stats.strays = strays;
+    if let Some(why) = &prep.stats.left_out_why {
+        crate::note!(
+            "pss: {}: {} points of parts far from the others left out: {why}",
+            a.input.display(),
+            prep.stats.left_out_points
+        );
+    }
     // the stray pass is part of what precedes the first frame
     prep.stats.prepare_seconds += strays_s;
     let mut view = pss::render::frame_cloud(&cloud.pos, &opts, a.size[0], a.size[1], a.fov);
@@ -361,6 +368,13 @@ fn render_volume(a: RenderArgs) -> Result<()> {
     let (backend, vol) = a
         .backend
         .open_while(|| read_for_extraction(&a.input, &a.raw))?;
+    let missing = vol.missing_count();
+    if missing > 0 {
+        crate::note!(
+            "pss: {}: {missing} NaN/Inf voxels treated as missing: rays pass where they lie (a missing slice cuts the surface open)",
+            a.input.display()
+        );
+    }
     let mut opts = ExtractOptions::iso(iso);
     opts.h = a.h;
     opts.radius = a.radius;

@@ -351,6 +351,11 @@ pub struct RenderStats {
     /// Parts of the cloud prepared each on grids of its own box (parts
     /// farther apart than any fit reaches), their hits composited by depth.
     pub parts: usize,
+    /// Points of parts left out because float32 cannot hold their positions
+    /// to h/16 (so far from the origin), and why.
+    pub left_out_points: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub left_out_why: Option<String>,
     pub memory_bytes: usize,
     pub hits: usize,
     pub mean_iterations: f64,
@@ -465,22 +470,36 @@ pub fn prepare_kept<'b>(
                 ..opts.clone()
             };
             let mut parts = Vec::new();
+            let mut left_out: Option<(usize, String)> = None;
+            let mut refusal = None;
             for m in &far.parts {
                 let sub = crate::project::subset(cloud, m.iter().map(|&i| i as usize));
                 match prepare_part(&sub, &part_opts, backend) {
                     Ok(p) => parts.push(p),
                     // a part whose samples have no frame renders nothing
                     Err(ProjectError::AllDropped(_)) => {}
+                    // a part so far out that float32 cannot hold its
+                    // positions to h/16 is left out (and said so); the
+                    // others render
+                    Err(ProjectError::Scale(msg)) => {
+                        let (n, _) = left_out.get_or_insert((0, msg.clone()));
+                        *n += m.len();
+                        refusal = Some(ProjectError::Scale(msg));
+                    }
                     Err(e) => return Err(e),
                 }
             }
             if parts.is_empty() {
-                return Err(ProjectError::AllDropped(cloud.len()));
+                return Err(refusal.unwrap_or(ProjectError::AllDropped(cloud.len())));
             }
             let mut first = parts.remove(0);
             first.others = parts;
             let st = &mut first.stats;
             st.parts = 1 + first.others.len();
+            if let Some((n, why)) = left_out {
+                st.left_out_points = n;
+                st.left_out_why = Some(why);
+            }
             for o in &first.others {
                 let s = &o.stats;
                 st.points += s.points;
@@ -839,16 +858,19 @@ impl Prepared<'_> {
 }
 
 /// The voxel index box of the iso-surface: voxels at or above `iso` with a
-/// 6-neighbour below it, grown by one voxel; `None` when there are none.
-/// The default camera of `pss render VOLUME` frames it.
+/// 6-neighbour below it, their 0.1 and 99.9 percentiles per axis (a few
+/// specks of noise that cross the iso-value far out do not set it: a noisy
+/// MRI's view framed the whole volume), grown by one voxel; `None` when
+/// there are none. The default camera of `pss render VOLUME` frames it.
 pub fn surface_box(vol: &pss_core::Volume, iso: f32) -> Option<([usize; 3], [usize; 3])> {
     use rayon::prelude::*;
     let [nx, ny, nz] = vol.dims;
     let at = |i: usize, j: usize, k: usize| vol.data[vol.index(i, j, k)];
-    let per_slice: Vec<Option<([usize; 3], [usize; 3])>> = (0..nz)
+    // per slice: the surface voxels' counts per x and per y index
+    let per_slice: Vec<(Vec<u64>, Vec<u64>)> = (0..nz)
         .into_par_iter()
         .map(|k| {
-            let mut b: Option<([usize; 3], [usize; 3])> = None;
+            let (mut cx, mut cy) = (vec![0u64; nx], vec![0u64; ny]);
             for j in 0..ny {
                 for i in 0..nx {
                     if !(at(i, j, k) >= iso) {
@@ -862,29 +884,44 @@ pub fn surface_box(vol: &pss_core::Volume, iso: f32) -> Option<([usize; 3], [usi
                         || (k > 0 && below(i, j, k - 1))
                         || (k + 1 < nz && below(i, j, k + 1));
                     if edge {
-                        let p = [i, j, k];
-                        b = Some(match b {
-                            None => (p, p),
-                            Some((l, h)) => (
-                                [0, 1, 2].map(|a| l[a].min(p[a])),
-                                [0, 1, 2].map(|a| h[a].max(p[a])),
-                            ),
-                        });
+                        cx[i] += 1;
+                        cy[j] += 1;
                     }
                 }
             }
-            b
+            (cx, cy)
         })
         .collect();
-    let (l, h) = per_slice.into_iter().flatten().reduce(|(l, h), (m, n)| {
-        (
-            [0, 1, 2].map(|a| l[a].min(m[a])),
-            [0, 1, 2].map(|a| h[a].max(n[a])),
-        )
-    })?;
+    let mut hist = [vec![0u64; nx], vec![0u64; ny], vec![0u64; nz]];
+    for (k, (cx, cy)) in per_slice.iter().enumerate() {
+        for (h, c) in hist[0].iter_mut().zip(cx) {
+            *h += c;
+        }
+        for (h, c) in hist[1].iter_mut().zip(cy) {
+            *h += c;
+        }
+        hist[2][k] = cx.iter().sum();
+    }
+    let total: u64 = hist[2].iter().sum();
+    if total == 0 {
+        return None;
+    }
+    // the index holding the q-th of the total, from below
+    let quantile = |h: &[u64], q: u64| {
+        let mut acc = 0;
+        h.iter()
+            .position(|&c| {
+                acc += c;
+                acc > q
+            })
+            .unwrap_or(h.len() - 1)
+    };
+    let cut = total / 1000;
+    let lo = [0, 1, 2].map(|a| quantile(&hist[a], cut));
+    let hi = [0, 1, 2].map(|a| quantile(&hist[a], total - 1 - cut));
     Some((
-        [0, 1, 2].map(|a| l[a].saturating_sub(1)),
-        [0, 1, 2].map(|a| (h[a] + 1).min(vol.dims[a] - 1)),
+        [0, 1, 2].map(|a| lo[a].saturating_sub(1)),
+        [0, 1, 2].map(|a| (hi[a] + 1).min(vol.dims[a] - 1)),
     ))
 }
 

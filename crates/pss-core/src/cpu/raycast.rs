@@ -148,6 +148,20 @@ pub fn trilinear_crossing(
     (s, n)
 }
 
+/// The trilinear field's slope at `r` (`value_slope` in raycast.cl).
+pub fn value_slope(f: &[f32], p: &Params, r: Vec3) -> f32 {
+    let sp = Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
+    let g = Vec3::new(
+        trilinear(f, p, r + Vec3::new(0.5 * sp.x, 0.0, 0.0))
+            - trilinear(f, p, r - Vec3::new(0.5 * sp.x, 0.0, 0.0)),
+        trilinear(f, p, r + Vec3::new(0.0, 0.5 * sp.y, 0.0))
+            - trilinear(f, p, r - Vec3::new(0.0, 0.5 * sp.y, 0.0)),
+        trilinear(f, p, r + Vec3::new(0.0, 0.0, 0.5 * sp.z))
+            - trilinear(f, p, r - Vec3::new(0.0, 0.0, 0.5 * sp.z)),
+    ) / sp;
+    (g.x * g.x + g.y * g.y + g.z * g.z).sqrt()
+}
+
 /// First hit of the ray: `(s, n facing the origin, iterations)`.
 #[allow(clippy::too_many_arguments)]
 pub fn raycast_one(
@@ -187,7 +201,11 @@ pub fn raycast_one(
             steps += 1;
             continue;
         }
-        let cand = (iso - v).abs() < tau;
+        let mut cand = (iso - v).abs() < tau;
+        // the refinement fits only where the surface may lie within a step
+        if cand && q.pred_iters > 0 {
+            cand = !((iso - v).abs() > step * value_slope(f, p, o + s * d));
+        }
         let cross = !prev.is_nan() && (prev - iso) * (v - iso) < 0.0;
         if (cand || cross) && q.pred_iters > 0 {
             let sr = if cross && !cand {
