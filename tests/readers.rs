@@ -817,6 +817,10 @@ make('utm.laz', '1.2', 3, [0.001] * 3, [500000.0, 4100000.0, 0.0], 600, 'rgb16')
 make('v14.las', '1.4', 7, [0.01, 0.01, 0.001], [300000.0, 5000000.0, 100.0], 500, 'rgb8')
 make('v14.laz', '1.4', 6, [0.0001] * 3, [640000.0, 4850000.0, 0.0], 500, 'i16')
 make('grey.las', '1.3', 1, [0.001] * 3, [-700000.0, 2000000.0, -50.0], 400, 'i12')
+# LAS 1.4's formats with NIR (8, 10) and waveform packets (9, 10)
+make('f8.las', '1.4', 8, [0.001] * 3, [500000.0, 4100000.0, 0.0], 300, 'rgb16')
+make('f9.las', '1.4', 9, [0.001] * 3, [500000.0, 4100000.0, 0.0], 300, 'i16')
+make('f10.laz', '1.4', 10, [0.001] * 3, [500000.0, 4100000.0, 0.0], 300, 'rgb16')
 for real in sys.argv[2:]:
     dump(laspy.read(real), os.path.join(out, os.path.basename(real) + '.txt'))
 "#;
@@ -918,11 +922,12 @@ fn las_and_laz_read_as_laspy_reads_them() {
         "laspy failed (scripts/ensure-deps installs laspy and lazrs): {}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let mut files: Vec<(PathBuf, PathBuf)> =
-        ["utm.las", "utm.laz", "v14.las", "v14.laz", "grey.las"]
-            .iter()
-            .map(|n| (d.join(n), d.join(format!("{n}.txt"))))
-            .collect();
+    let mut files: Vec<(PathBuf, PathBuf)> = [
+        "utm.las", "utm.laz", "v14.las", "v14.laz", "grey.las", "f8.las", "f9.las", "f10.laz",
+    ]
+    .iter()
+    .map(|n| (d.join(n), d.join(format!("{n}.txt"))))
+    .collect();
     for r in &real {
         let name = r.file_name().unwrap().to_string_lossy().to_string();
         files.push((r.clone(), d.join(format!("{name}.txt"))));

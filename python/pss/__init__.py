@@ -20,7 +20,7 @@ import numpy as _np
 from . import _pss
 
 __version__ = _pss.__version__
-__all__ = ["extract", "read_volume", "write", "project", "render", "render_volume", "devices"]
+__all__ = ["extract", "read_volume", "read_cloud", "write", "project", "render", "render_volume", "devices"]
 
 
 def _opt(a):
@@ -121,6 +121,38 @@ def read_volume(path, dims=None, dtype=None, spacing=None, origin=None, endian="
     return _pss.read_volume(path, None if dims is None else tuple(dims), dtype,
                             None if spacing is None else tuple(spacing),
                             None if origin is None else tuple(origin), endian, series)
+
+
+def read_cloud(path, classes=None):
+    """Reads a point cloud as the command line does (PLY, OFF, OBJ, XYZ,
+    optionally gzipped; LAS/LAZ).
+
+    Parameters
+    ----------
+    path : str or path-like
+    classes : list of int, optional
+        LAS/LAZ only: keep the points of these ASPRS classes (``--class``).
+
+    Returns
+    -------
+    dict
+        ``points`` (N, 3) float32 relative to ``origin`` (a tuple of 3
+        floats, world units: the world position of point i is ``origin +
+        points[i]``, added in float64; zero but for clouds far from 0, such
+        as lidar in UTM, whose centre it is), ``normals`` (N, 3) float32 or
+        None, ``colors`` (N, 3) uint8 or None, ``radius`` (N,) float32 or None
+        (a surfel PLY's splat radii), ``dropped_nan`` (points with a NaN or
+        infinite coordinate left out). ``points`` and ``normals`` go straight
+        into :func:`project`, :func:`render` and :func:`write`; add
+        ``origin`` back for world coordinates.
+
+    Raises
+    ------
+    FileNotFoundError, OSError
+        A missing file, or one that is not a readable cloud (the message
+        names the file and the problem).
+    """
+    return _pss.read_cloud(str(path), None if classes is None else [int(c) for c in classes])
 
 
 def write(path, points, normals=None, radius=None, quality=None, colors=None,

@@ -566,6 +566,48 @@ fn read_volume<'py>(
     Ok((array.into_pyarray(py), (sx, sy, sz), (ox, oy, oz)))
 }
 
+/// Reads a point cloud (every format of the command line); see
+/// `pss.read_cloud`.
+#[pyfunction]
+#[pyo3(signature = (path, classes=None))]
+fn read_cloud<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    classes: Option<Vec<u8>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let opts = pss_io::lidar::LasOptions { classes };
+    let cloud = py.detach(|| {
+        guarded(|| pss_io::cloud::read_with(&path, &opts).map_err(|e| file_error(&path, e)))
+    })?;
+    let n = cloud.len();
+    let d = PyDict::new(py);
+    let rows = |v: Vec<[f32; 3]>| Array2::from_shape_vec((n, 3), v.into_iter().flatten().collect());
+    d.set_item(
+        "points",
+        rows(cloud.pos).map_err(runtime_error)?.into_pyarray(py),
+    )?;
+    match cloud.nrm {
+        Some(m) => d.set_item("normals", rows(m).map_err(runtime_error)?.into_pyarray(py))?,
+        None => d.set_item("normals", py.None())?,
+    }
+    match cloud.color {
+        Some(c) => {
+            let a = Array2::from_shape_vec((n, 3), c.into_iter().flatten().collect())
+                .map_err(runtime_error)?;
+            d.set_item("colors", a.into_pyarray(py))?
+        }
+        None => d.set_item("colors", py.None())?,
+    }
+    match cloud.radius {
+        Some(r) => d.set_item("radius", Array1::from_vec(r).into_pyarray(py))?,
+        None => d.set_item("radius", py.None())?,
+    }
+    let [ox, oy, oz] = cloud.origin;
+    d.set_item("origin", (ox, oy, oz))?;
+    d.set_item("dropped_nan", cloud.dropped_nan)?;
+    Ok(d)
+}
+
 /// Writes points as the command line does (by extension, atomically); see
 /// `pss.write`.
 #[pyfunction]
@@ -1021,6 +1063,7 @@ fn _pss(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(extract, m)?)?;
     m.add_function(wrap_pyfunction!(read_volume, m)?)?;
+    m.add_function(wrap_pyfunction!(read_cloud, m)?)?;
     m.add_function(wrap_pyfunction!(write, m)?)?;
     m.add_function(wrap_pyfunction!(project, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import pss
-from conftest import read_ply, xyz
+from conftest import ROOT, read_ply, xyz
 
 
 def sphere(shape=(56, 48, 40), center=(20.0, 24.0, 28.0), r=14.0, width=1.5, dtype=np.float32):
@@ -104,6 +104,46 @@ def test_ply_round_trip(tmp_path):
     pss.write(tmp_path / "s.ply", p, n, r, format="3dgs", sh_degree=0)
     assert "f_dc_0" in read_ply(tmp_path / "s.ply").dtype.names
     assert sorted(x.name for x in tmp_path.iterdir()) == ["g.glb", "r0.ply", "r1.ply", "s.ply"]
+
+
+def test_read_cloud(tmp_path):
+    """pss.read_cloud gives back what pss.write wrote (surfel PLY, XYZ), the
+    horse scan's vertices, a far (UTM-like) cloud relative to its origin,
+    and names the file it cannot read."""
+    rng = np.random.default_rng(2)
+    p = rng.normal(size=(300, 3)).astype(np.float32)
+    n = p / np.linalg.norm(p, axis=1)[:, None]
+    r = rng.uniform(0.01, 0.1, 300).astype(np.float32)
+    col = rng.integers(0, 256, (300, 3), dtype=np.uint8)
+    pss.write(tmp_path / "s.ply", p, n, r, colors=col)
+    c = pss.read_cloud(tmp_path / "s.ply")
+    np.testing.assert_array_equal(c["points"], p)
+    # (the writer stores unit normals, renormalised in float32)
+    np.testing.assert_allclose(c["normals"], n, atol=2e-7)
+    np.testing.assert_array_equal(c["radius"], r)
+    np.testing.assert_array_equal(c["colors"], col)
+    assert c["origin"] == (0.0, 0.0, 0.0) and c["dropped_nan"] == 0
+    # text without normals; a NaN row dropped and counted
+    (tmp_path / "t.xyz").write_text("0 0 0\n1 0 0\nnan 1 1\n0 1 0\n")
+    t = pss.read_cloud(tmp_path / "t.xyz")
+    assert t["points"].shape == (3, 3) and t["normals"] is None and t["dropped_nan"] == 1
+    horse = pss.read_cloud(ROOT / "data" / "cache" / "horse_48485v.ply")
+    assert horse["points"].shape == (48485, 3) and horse["points"].dtype == np.float32
+    # far from 0 for its size: measured from its centre, the world exact in f64
+    far = np.array([[500012.25, 4100008.5, 251.0], [500031.75, 4100012.0, 252.5],
+                    [500020.0, 4100010.0, 251.5]])
+    np.savetxt(tmp_path / "utm.xyz", far, fmt="%.3f")
+    u = pss.read_cloud(tmp_path / "utm.xyz")
+    world = np.asarray(u["origin"]) + u["points"].astype(np.float64)
+    np.testing.assert_allclose(world, far, atol=1e-3)
+    assert max(abs(x) for x in u["origin"]) > 1e5
+    with pytest.raises(FileNotFoundError, match="nope.ply"):
+        pss.read_cloud(tmp_path / "nope.ply")
+    (tmp_path / "bad.ply").write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 9\n"
+                                       b"property float x\nproperty float y\nproperty float z\n"
+                                       b"end_header\n" + b"\0" * 12)
+    with pytest.raises(OSError, match="bad.ply"):
+        pss.read_cloud(tmp_path / "bad.ply")
 
 
 def test_bad_input_raises(tmp_path):

@@ -395,7 +395,17 @@ fn render_volume(a: RenderArgs) -> Result<()> {
                 a.input.display()
             )))
         }
-        super::StageArg::Predictor => None,
+        super::StageArg::Predictor => {
+            let sp = vol.spacing;
+            let ratio = sp.iter().fold(0f64, |m, &x| m.max(x)) / sp.iter().fold(f64::MAX, |m, &x| m.min(x));
+            if ratio >= 3.0 {
+                crate::note!(
+                    "pss: {}: slices {ratio:.1}x thicker than the voxels are wide: the predictor's ball spans one or two of them, and rays pass between (rings, see-through); --stage refine (the default) follows thick slices",
+                    a.input.display()
+                );
+            }
+            None
+        }
         super::StageArg::Corrector => {
             return Err(user(format!(
                 "{}: --stage corrector: the ray caster stops at the predictor (--stage predictor) or refines (--stage refine, the default)",
