@@ -31,10 +31,11 @@ from the core: both slabs find the same ``i(c)``, and the kept runs tile
 the whole's points.
 
 Globals: the refinement's widths (``refine_h``, and ``edge_h`` of its step
-fit) are estimated from the noise at all candidates, so they differ per
-slab; for the whole's bits give ``refine_h`` and ``edge_h`` (or
-``edge_fit=False``, or ``stage="corrector"``). ``band="value"`` needs ``k``
-(its default is 15% of the whole's signal range). ``gradient=True``
+fit) are estimated from the noise at all of the whole's candidates (a
+median): without them, a first pass of tasks gives each slab core's noise
+samples (the weights only, no kernels) and their median is the whole's
+(``pss._pss.noise_samples``, ``refine_widths``). ``band="value"`` needs
+``k`` (its default is 15% of the whole's signal range). ``gradient=True``
 normalises by the whole's largest gradient and is not supported yet.
 
 Memory: a task holds its slab (with its halo) as the array's type, and pss
@@ -135,6 +136,21 @@ def halo_slices(spacing, h=None, radius=None, refine_h=None, world=False, refine
     return wh + math.ceil(reach / sz) + math.ceil(travel / sz) + 2
 
 
+def _samples(arr, lo, z0, z1, spacing, origin, params):
+    """One task of the first pass: the noise samples at the slab core's candidates."""
+    data = _np.ascontiguousarray(_np.asarray(arr))
+    keep = ("h", "radius", "band", "k", "tau", "world")
+    kw = {k: params[k] for k in keep if k in params and params[k] is not None}
+    try:
+        return _pss._pss.noise_samples(data, tuple(spacing), tuple(origin), float(params["iso"]),
+                                       lo, z0, z1, **kw)
+    except ValueError as e:
+        m = str(e)
+        if "no candidate" in m or "not strictly inside the data range" in m or "no finite" in m:
+            return _np.zeros((0, 2), _np.float32)
+        raise
+
+
 def _block(arr, lo, hi, z0, z1, spacing, origin, params):
     """One task: the points of the slab's core run, as float32 arrays."""
     # the slab alone, placed at slice lo of the whole (first_slice): the
@@ -205,27 +221,12 @@ def extract(src, iso=None, spacing=None, origin=None, chunks=None, gradient=Fals
     nz = arr.shape[0]
     stage = params.get("stage") or "refine"
     edge = stage == "refine" and params.get("edge_fit", True)
-    if stage == "refine" and (params.get("refine_h") is None
-                              or (edge and params.get("edge_h") is None)):
-        import warnings
-        warnings.warn("pss.dask.extract: without refine_h and edge_h each slab estimates the "
-                      "refinement's widths from its own candidates, so the points differ "
-                      "slightly from one pss.extract of the whole; give refine_h and edge_h "
-                      "(e.g. the whole's stats['refine_h'] and stats['edge_h'] in voxels), or "
-                      "edge_fit=False, for the whole's points", stacklevel=2)
-    need = halo_slices(spacing, params.get("h"), params.get("radius"), params.get("refine_h"),
-                       params.get("world", False), refine=stage == "refine",
-                       edge_h=params.get("edge_h"))
+    widths = stage == "refine" and (params.get("refine_h") is None
+                                    or (edge and params.get("edge_h") is None))
     if halo is not None:
         R = _operator.index(halo)
         if R < 0:
             raise ValueError(f"halo must be 0 or more slices, got {R}")
-        if R < need:
-            import warnings
-            warnings.warn(f"pss.dask.extract: halo {R} is below halo_slices ({need}): points "
-                          "near the slabs' cuts may differ from the whole's", stacklevel=2)
-    else:
-        R = need
     if chunks is None:
         bounds = _np.cumsum((0,) + tuple(arr.chunks[0])).tolist()
     else:
@@ -235,6 +236,34 @@ def extract(src, iso=None, spacing=None, origin=None, chunks=None, gradient=Fals
         bounds = list(range(0, nz, c)) + [nz]
     slabs = list(zip(bounds[:-1], bounds[1:]))
     kw = dict(params, iso=iso)
+    if widths:
+        # the refinement's widths from the noise at every candidate of the
+        # whole, as pss.extract of the whole measures them: a first pass of
+        # tasks gives each slab core's samples (the weights only: their halo
+        # the weights' and the noise filter's, within the paper's stages'),
+        # and their median is the whole's (a median of a set: any order)
+        R1 = halo_slices(spacing, params.get("h"), params.get("radius"), None,
+                         params.get("world", False), refine=False)
+        sample = dask.delayed(_samples, pure=True)
+        found = dask.compute(*[sample(arr[max(0, z0 - 2 * R1):min(nz, z1 + 2 * R1)],
+                                      max(0, z0 - 2 * R1), z0, z1, spacing, origin, kw)
+                               for z0, z1 in slabs])
+        found = [f for f in found if len(f)]
+        if found:
+            h_r, edge_h, _, unit = _pss._pss.refine_widths(_np.concatenate(found), tuple(spacing))
+            scale = unit if params.get("world", False) else 1.0
+            if params.get("refine_h") is None:
+                kw["refine_h"] = h_r * scale
+            if edge and params.get("edge_h") is None:
+                kw["edge_h"] = edge_h * scale
+    need = halo_slices(spacing, kw.get("h"), kw.get("radius"), kw.get("refine_h"),
+                       kw.get("world", False), refine=stage == "refine", edge_h=kw.get("edge_h"))
+    if halo is None:
+        R = need
+    elif R < need:
+        import warnings
+        warnings.warn(f"pss.dask.extract: halo {R} is below halo_slices ({need}): points "
+                      "near the slabs' cuts may differ from the whole's", stacklevel=2)
     task = dask.delayed(_block, pure=True)
     parts = []
     for z0, z1 in slabs:

@@ -566,6 +566,81 @@ fn read_volume<'py>(
     Ok((array.into_pyarray(py), (sx, sy, sz), (ox, oy, oz)))
 }
 
+/// The refinement's noise samples at the candidates of a slab's core
+/// slices `[z0, z1)` (the whole volume's frame, as `extract` with
+/// `first_slice`); `pss.dask` measures the whole's widths from them.
+#[pyfunction]
+#[pyo3(signature = (volume, spacing, origin, iso, first_slice, z0, z1, h=None, radius=None,
+    band="distance", k=None, tau=None, world=false))]
+#[allow(clippy::too_many_arguments)]
+fn noise_samples<'py>(
+    py: Python<'py>,
+    volume: &Bound<'py, PyUntypedArray>,
+    spacing: (f64, f64, f64),
+    origin: (f64, f64, f64),
+    iso: f64,
+    first_slice: usize,
+    z0: usize,
+    z1: usize,
+    h: Option<f64>,
+    radius: Option<f64>,
+    band: &str,
+    k: Option<f64>,
+    tau: Option<f64>,
+    world: bool,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let mut opts = ExtractOptions::iso(iso);
+    opts.h = h;
+    opts.radius = radius;
+    opts.k = k;
+    opts.tau = tau;
+    opts.world_units = world;
+    opts.band = match band {
+        "distance" => pss::Band::Distance,
+        "value" => pss::Band::Value,
+        b => {
+            return Err(value_error(format!(
+                "band must be 'distance' or 'value', got {b:?}"
+            )))
+        }
+    };
+    let whole_origin = [origin.0, origin.1, origin.2];
+    let mut slab_origin = whole_origin;
+    slab_origin[2] += first_slice as f64 * spacing.2;
+    let vol = volume_of(py, volume, [spacing.0, spacing.1, spacing.2], slab_origin)?;
+    let vol = pss_core::Placed {
+        vol,
+        first: first_slice,
+        origin: whole_origin,
+    };
+    let samples = py.detach(|| {
+        guarded(|| pss::extract::noise_samples(&vol, &opts, Some((z0, z1))).map_err(extract_error))
+    })?;
+    let n = samples.len();
+    let a = Array2::from_shape_vec((n, 2), samples.into_iter().flatten().collect())
+        .map_err(runtime_error)?;
+    Ok(a.into_pyarray(py))
+}
+
+/// The refinement's widths `(refine_h, edge_h, nu, voxel_unit)` (the widths
+/// in voxels, the voxel unit in world units) from the noise samples of a
+/// whole volume (any order); see `noise_samples`.
+#[pyfunction]
+fn refine_widths(
+    samples: &Bound<'_, PyArray2<f32>>,
+    spacing: (f64, f64, f64),
+) -> PyResult<(f64, f64, f64, f64)> {
+    let ro = samples.readonly();
+    let a = ro.as_array();
+    if a.ncols() != 2 {
+        return Err(value_error("samples must be (N, 2)"));
+    }
+    let v: Vec<[f32; 2]> = a.rows().into_iter().map(|r| [r[0], r[1]]).collect();
+    let sp = [spacing.0, spacing.1, spacing.2];
+    let (h, eh, nu) = pss::extract::refine_widths(&v, sp);
+    Ok((h, eh, nu, pss_core::voxel_unit(sp)))
+}
+
 /// Reads a point cloud (every format of the command line); see
 /// `pss.read_cloud`.
 #[pyfunction]
@@ -1064,6 +1139,8 @@ fn _pss(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(extract, m)?)?;
     m.add_function(wrap_pyfunction!(read_volume, m)?)?;
     m.add_function(wrap_pyfunction!(read_cloud, m)?)?;
+    m.add_function(wrap_pyfunction!(noise_samples, m)?)?;
+    m.add_function(wrap_pyfunction!(refine_widths, m)?)?;
     m.add_function(wrap_pyfunction!(write, m)?)?;
     m.add_function(wrap_pyfunction!(project, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;

@@ -35,8 +35,16 @@ def test_slabs_give_the_whole_points():
     # a sharp edge (0.6 voxel): the step fit places the points, its window
     # inside the halo
     sharp = sphere(width=0.6, dtype=np.float32)
+    # (without refine_h / edge_h a first pass of tasks measures the whole's
+    # widths from every slab's noise samples)
+    # (taller volumes: the halo of the measured widths is wider than the
+    # bounds of given ones)
+    tall = (160, 80, 72)
+    noisy = (sphere(tall, dtype=np.float32)
+             + np.random.default_rng(4).normal(0, 12, tall)).astype(np.float32)
     cases = ((sphere(), dict(stage="corrector")), (sphere(), dict(refine_h=1.3)),
-             (sharp, dict(refine_h=1.3, edge_h=2.5)))
+             (sharp, dict(refine_h=1.3, edge_h=2.5)), (sphere(tall), {}),
+             (sphere(tall, width=0.6, dtype=np.float32), {}), (noisy, {}))
     for v, kw in cases:
         w = pss.extract(v, iso=127.5, backend="cpu", **kw)
         if "edge_h" in kw:
@@ -79,9 +87,11 @@ def test_ome_zarr_geometry_and_output(tmp_path):
 def test_mni_zarr_on_a_local_cluster(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     vol, sp, org = pss.read_volume(str(MNI))
-    kw = dict(iso=90.0, refine_h=1.5, edge_h=2.5, backend="cpu")
+    # the refinement's widths from the whole's noise, measured slab by slab
+    kw = dict(iso=90.0, backend="cpu")
     t = time.perf_counter()
-    whole = rows(pss.extract(vol, sp, org, **kw))
+    w = pss.extract(vol, sp, org, **kw)
+    whole = rows(w)
     whole_s = time.perf_counter() - t
     z = zarr.open_array(str(tmp_path / "mni.zarr"), mode="w", shape=vol.shape,
                         dtype=vol.dtype, chunks=(48,) + vol.shape[1:])
@@ -95,6 +105,7 @@ def test_mni_zarr_on_a_local_cluster(tmp_path):
     print(f"\nMNI iso 90: pss.extract {whole_s:.2f} s, pss.dask.extract ({len(d['slabs'])} "
           f"slabs, halo {d['halo']}, 2 workers) {dask_s:.2f} s, {len(whole)} points")
     assert len(d["slabs"]) == 4
+    assert all(st["refine_h"] == w["stats"]["refine_h"] for st in d["stats"])
     assert same(rows(d), whole)
 
 
@@ -142,7 +153,5 @@ def test_bad_arguments_are_refused_or_warned():
     # an iso-value no slab holds: the whole's error, not an empty result
     with pytest.raises(ValueError, match="not strictly inside the data range"):
         pdask.extract(v, iso=500.0, backend="cpu", stage="corrector", chunks=8)
-    with pytest.warns(UserWarning, match="refine_h"):
-        pdask.extract(v, iso=127.5, backend="cpu", chunks=8)
     with pytest.warns(UserWarning, match="halo"):
         pdask.extract(v, iso=127.5, backend="cpu", stage="corrector", chunks=8, halo=1)

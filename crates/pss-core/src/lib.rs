@@ -32,4 +32,4 @@ pub use params::{
     RenderParams, REFLECT, SHADOWS,
 };
 pub use points::{Cloud, PointSet, DEFAULT_COLOR};
-pub use volume::{DType, PackedVolume, Placed, Volume, VolumeSource};
+pub use volume::{voxel_unit, DType, PackedVolume, Placed, Volume, VolumeSource};

@@ -496,6 +496,45 @@ fn noise_sample(vol: &Volume, at: usize, nz: usize, q: &[f32; 4], params: &Param
     }
 }
 
+/// The refinement's noise samples ([`refine_width`]'s) at the candidates of
+/// `vol` whose voxel lies in the slices `core` (all with `None`), as
+/// [`extract`] with `opts` measures them: a distributed extraction's slabs
+/// each measure their core's, and [`refine_widths`] of them all is the
+/// whole volume's widths (`pss.dask`). Iso-surfaces only.
+pub fn noise_samples(
+    vol: &dyn VolumeSource,
+    opts: &ExtractOptions,
+    core: Option<(usize, usize)>,
+) -> Result<Vec<[f32; 2]>, ExtractError> {
+    let (params, surface, _) = resolve(vol, opts)?;
+    if !matches!(surface, Surface::Iso { .. } | Surface::IsoDistance { .. }) {
+        return Err(ExtractError::NeedsIso { by: IsoUse::Refine });
+    }
+    let wts = sweep_weights(vol, &params, surface, None, true, &|_, _, _| {})?;
+    let sz = params.spacing[2];
+    Ok(wts
+        .pos
+        .iter()
+        .zip(wts.noise)
+        .filter(|(p, _)| {
+            let k = (p[2] / sz).round() as usize;
+            core.is_none_or(|(z0, z1)| (z0..z1).contains(&k))
+        })
+        .map(|(_, n)| n)
+        .collect())
+}
+
+/// The refinement's widths from [`noise_samples`] (of a whole volume, in
+/// any order) for a volume of spacing `spacing`: `(h, edge_h, nu)`, the
+/// quadratic's and the step fit's widths in voxels and the noise over the
+/// slope, as [`extract`] chooses them.
+pub fn refine_widths(samples: &[[f32; 2]], spacing: [f64; 3]) -> (f64, f64, f64) {
+    let u = pss_core::voxel_unit(spacing);
+    let ks = spacing.map(|s| (s / u) as f32);
+    let (h, nu) = width_from_noise(samples, 1, ks);
+    (h, edge_width(nu), nu)
+}
+
 /// The most [`refine_width`] adds to its floor for noise (voxels, at the
 /// isotropic floor 1.25: h up to 4).
 const NOISE_SHARE_MAX: f64 = 2.75;
@@ -1240,9 +1279,10 @@ pub fn extract_each(
         return Err(ExtractError::NoCandidates);
     }
 
+    // (every candidate's sample: a median over a set, so slabs that each
+    // measure their own candidates give the whole's widths, `noise_samples`)
     let refine = refine_params(vol, opts, &params, surface, || {
-        let stride = wts.pos.len().div_ceil(MAX_NOISE_SAMPLES).max(1);
-        width_from_noise(&wts.noise, stride, vol.kernel_spacing())
+        width_from_noise(&wts.noise, 1, vol.kernel_spacing())
     })?;
     // what the bricks may take: the limit less the candidates held meanwhile
     stats.weight_slabs = wts.slabs;
