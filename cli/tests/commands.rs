@@ -1160,6 +1160,20 @@ fn info_of_a_las_file() {
     }
     let b = t.lines().find(|l| l.starts_with("bounds:")).unwrap();
     assert!(b.contains(".") && !b.contains("0000000"), "{b}");
+    // gzipped, as the readers take it (it was read as a raw volume's name)
+    let gz = d.join("y.laz.gz");
+    let z = std::process::Command::new("gzip")
+        .arg("-c")
+        .arg(d.join("x.laz"))
+        .output()
+        .unwrap();
+    std::fs::write(&gz, z.stdout).unwrap();
+    let o = ok(&["info", s(&gz)]);
+    let tz = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        tz.contains("points:  800") && tz.contains("classes: 2 ground (400)"),
+        "{tz}"
+    );
 }
 
 /// `pss info` of a point cloud: its points, faces, attributes, bounds and

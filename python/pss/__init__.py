@@ -32,7 +32,7 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
             band="distance", k=None, tau=None, a1=0.5, iters=None, corr_iters=None,
             refine_h=None, refine_iters=None, world=False, max_memory=None,
             progress=None, backend="auto", device=None, first_slice=0, edge_fit=True,
-            edge_h=None):
+            edge_h=None, gradient_max=None):
     """The point set surface of a volume, as ``pss extract`` computes it.
 
     Parameters
@@ -72,6 +72,10 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
         each task): pss extracts in the whole's frame, the slices below
         absent (neither stored nor read), so the slab's points are the
         whole's, bit for bit, for the candidates its halo covers.
+    gradient_max : float, optional
+        ``gradient=True``: the whole volume's largest ``|grad f|`` (its
+        normaliser) when ``volume`` is a slab of it, as :mod:`pss.dask`
+        measures it; ``None`` measures this volume's.
 
     Returns
     -------
@@ -84,7 +88,8 @@ def extract(volume, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), iso=None,
     return _pss.extract(_np.asarray(volume), tuple(spacing), tuple(origin), iso, gradient,
                         threshold, stage, h, radius, band, k, tau, a1, iters, corr_iters,
                         refine_h, refine_iters, world, max_memory, progress, backend, device,
-                        _first_slice(first_slice), bool(edge_fit), edge_h)
+                        _first_slice(first_slice), bool(edge_fit), edge_h,
+                        None if gradient_max is None else float(gradient_max))
 
 
 def _first_slice(z):

@@ -36,7 +36,9 @@ median): without them, a first pass of tasks gives each slab core's noise
 samples (the weights only, no kernels) and their median is the whole's
 (``pss._pss.noise_samples``, ``refine_widths``). ``band="value"`` needs
 ``k`` (its default is 15% of the whole's signal range). ``gradient=True``
-normalises by the whole's largest gradient and is not supported yet.
+normalises by the whole's largest ``|grad f|``: a first pass of tasks gives
+each slab core's (``pss._pss.gradient_max``), and every slab weighs by the
+largest (``pss.extract(..., gradient_max=)``).
 
 Memory: a task holds its slab (with its halo) as the array's type, and pss
 its float32 copy and the slab's candidates: no task holds the whole.
@@ -136,6 +138,12 @@ def halo_slices(spacing, h=None, radius=None, refine_h=None, world=False, refine
     return wh + math.ceil(reach / sz) + math.ceil(travel / sz) + 2
 
 
+def _gradient_max(arr, lo, z0, z1, spacing, origin):
+    """One task of the gradient modes' first pass: the core's largest |grad f|."""
+    data = _np.ascontiguousarray(_np.asarray(arr))
+    return _pss._pss.gradient_max(data, tuple(spacing), tuple(origin), lo, z0, z1)
+
+
 def _samples(arr, lo, z0, z1, spacing, origin, params):
     """One task of the first pass: the noise samples at the slab core's candidates."""
     data = _np.ascontiguousarray(_np.asarray(arr))
@@ -209,17 +217,16 @@ def extract(src, iso=None, spacing=None, origin=None, chunks=None, gradient=Fals
     """
     import dask
 
-    if gradient:
-        raise NotImplementedError("gradient=True normalises by the whole volume's largest "
-                                  "gradient; pss.dask extracts iso-surfaces only")
-    if iso is None:
-        raise ValueError("give iso=V")
+    if gradient and iso is not None:
+        raise ValueError("give iso or gradient=True, not both")
+    if iso is None and not gradient:
+        raise ValueError("give iso=V or gradient=True")
     if params.get("band", "distance") == "value" and params.get("k") is None:
         raise ValueError("band='value' needs k (its default is 15% of the whole's signal range)")
     params.pop("progress", None)
     arr, spacing, origin = open_volume(src, spacing, origin)
     nz = arr.shape[0]
-    stage = params.get("stage") or "refine"
+    stage = params.get("stage") or ("corrector" if gradient else "refine")
     edge = stage == "refine" and params.get("edge_fit", True)
     widths = stage == "refine" and (params.get("refine_h") is None
                                     or (edge and params.get("edge_h") is None))
@@ -235,7 +242,14 @@ def extract(src, iso=None, spacing=None, origin=None, chunks=None, gradient=Fals
             raise ValueError(f"chunks must be a positive number of slices, got {c}")
         bounds = list(range(0, nz, c)) + [nz]
     slabs = list(zip(bounds[:-1], bounds[1:]))
-    kw = dict(params, iso=iso)
+    kw = dict(params, iso=iso) if not gradient else dict(params, gradient=True)
+    if gradient:
+        # the weights normalise by the whole's largest |grad f|: a first
+        # pass of tasks gives each slab core's, the largest is the whole's
+        gmax = dask.delayed(_gradient_max, pure=True)
+        found = dask.compute(*[gmax(arr[max(0, z0 - 1):min(nz, z1 + 1)], max(0, z0 - 1), z0, z1,
+                                    spacing, origin) for z0, z1 in slabs])
+        kw["gradient_max"] = max(found)
     if widths:
         # the refinement's widths from the noise at every candidate of the
         # whole, as pss.extract of the whole measures them: a first pass of

@@ -354,7 +354,7 @@ fn byte_count(v: &Bound<'_, PyAny>) -> PyResult<u64> {
     gradient=false, threshold=None, stage=None, h=None, radius=None, band="distance", k=None,
     tau=None, a1=0.5, iters=None, corr_iters=None, refine_h=None, refine_iters=None,
     world=false, max_memory=None, progress=None, backend="auto", device=None, first_slice=0,
-    edge_fit=true, edge_h=None))]
+    edge_fit=true, edge_h=None, gradient_max=None))]
 #[allow(clippy::too_many_arguments)]
 fn extract<'py>(
     py: Python<'py>,
@@ -383,6 +383,7 @@ fn extract<'py>(
     first_slice: usize,
     edge_fit: bool,
     edge_h: Option<f64>,
+    gradient_max: Option<f32>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let surface = match (iso, gradient) {
         (Some(v), false) => SurfaceOpt::Iso(v),
@@ -438,6 +439,7 @@ fn extract<'py>(
         corr_iters: iterations("corr_iters", corr_iters, pss::extract::CORR_ITERS)?,
         world_units: world,
         max_memory: max_memory.as_ref().map(byte_count).transpose()?,
+        gradient_max,
     };
     let t = Instant::now();
     // `first_slice`: the array is the slices from there on of a volume
@@ -620,6 +622,38 @@ fn noise_samples<'py>(
     let a = Array2::from_shape_vec((n, 2), samples.into_iter().flatten().collect())
         .map_err(runtime_error)?;
     Ok(a.into_pyarray(py))
+}
+
+/// The gradient modes' normaliser over a slab's core slices `[z0, z1)` (the
+/// whole volume's frame, as `extract` with `first_slice`); `pss.dask` takes
+/// the largest over the slabs as the whole's (`gradient_max=` of
+/// `extract`).
+#[pyfunction]
+fn gradient_max(
+    py: Python<'_>,
+    volume: &Bound<'_, PyUntypedArray>,
+    spacing: (f64, f64, f64),
+    origin: (f64, f64, f64),
+    first_slice: usize,
+    z0: usize,
+    z1: usize,
+) -> PyResult<f32> {
+    let whole_origin = [origin.0, origin.1, origin.2];
+    let mut slab_origin = whole_origin;
+    slab_origin[2] += first_slice as f64 * spacing.2;
+    let vol = volume_of(py, volume, [spacing.0, spacing.1, spacing.2], slab_origin)?;
+    let vol = pss_core::Placed {
+        vol,
+        first: first_slice,
+        origin: whole_origin,
+    };
+    if z0 < first_slice || z1 > first_slice + vol.vol.dims[2] || z0 >= z1 {
+        return Err(value_error(format!(
+            "core [{z0}, {z1}) must lie within the slab's slices [{first_slice}, {})",
+            first_slice + vol.vol.dims[2]
+        )));
+    }
+    Ok(py.detach(|| pss::extract::gradient_max(&vol, (z0, z1))))
 }
 
 /// The refinement's widths `(refine_h, edge_h, nu, voxel_unit)` (the widths
@@ -1141,6 +1175,7 @@ fn _pss(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_cloud, m)?)?;
     m.add_function(wrap_pyfunction!(noise_samples, m)?)?;
     m.add_function(wrap_pyfunction!(refine_widths, m)?)?;
+    m.add_function(wrap_pyfunction!(gradient_max, m)?)?;
     m.add_function(wrap_pyfunction!(write, m)?)?;
     m.add_function(wrap_pyfunction!(project, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;

@@ -79,8 +79,28 @@ def test_ome_zarr_geometry_and_output(tmp_path):
                       stage="corrector", output=out)
     assert same(rows(d), rows(whole))
     assert out.stat().st_size > 0
-    with pytest.raises(NotImplementedError):
-        pdask.extract(v, gradient=True)
+
+
+def test_gradient_surfaces_in_slabs_are_the_wholes():
+    # the weights normalise by the whole's largest |grad f|, which a first
+    # pass of tasks measures slab by slab (each slab's own differs: the
+    # test fails with it)
+    # a sphere and, 100 slices above it, one of half the contrast: the
+    # slabs around the weak one do not reach the strong one's gradients
+    z, y, x = np.mgrid[0:200, 0:80, 0:72].astype(np.float32)
+    r1 = np.sqrt((x - 36.3) ** 2 + (y - 40.2) ** 2 + (z - 40.7) ** 2)
+    r2 = np.sqrt((x - 35.1) ** 2 + (y - 39.6) ** 2 + (z - 150.2) ** 2)
+    v = ((np.tanh((20 - r1) / 2.0) + 1) * 127.5 + (np.tanh((20 - r2) / 2.0) + 1) * 64.0)
+    v = v.astype(np.float32)
+    for kw in (dict(), dict(band="value", k=0.2, threshold=0.3)):
+        whole = rows(pss.extract(v, gradient=True, backend="cpu", **kw))
+        assert len(whole) > 1000
+        d = pdask.extract(da.from_array(v, chunks=(24, 80, 72)), gradient=True, backend="cpu",
+                          **kw)
+        assert len(d["slabs"]) >= 3
+        assert same(rows(d), whole), kw
+    with pytest.raises(ValueError, match="not both"):
+        pdask.extract(v, iso=127.5, gradient=True)
 
 
 @pytest.mark.skipif(not MNI.exists(), reason="MNI brain not cached")

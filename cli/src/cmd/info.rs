@@ -27,7 +27,9 @@ pub(super) const APPLIES: Table<Ctx> = Table {
 
 pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
     let lower = a.input.to_string_lossy().to_lowercase();
-    let las = lower.ends_with(".las") || lower.ends_with(".laz");
+    // (gzipped too: `scan.las.gz`, as the readers take it)
+    let unzipped = lower.strip_suffix(".gz").unwrap_or(&lower);
+    let las = unzipped.ends_with(".las") || unzipped.ends_with(".laz");
     let cloud = las
         || !is_volume_name(&a.input, &a.raw) && {
             let base = lower.strip_suffix(".gz").unwrap_or(&lower);

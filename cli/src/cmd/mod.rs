@@ -409,6 +409,7 @@ impl PssArgs {
             corr_iters: self.corr_iters,
             world_units: self.world,
             max_memory: self.max_memory,
+            gradient_max: None,
         })
     }
 }

@@ -55,7 +55,11 @@ pub fn read_las_info(path: &Path) -> Result<(Cloud, crate::lidar::LasInfo), Inpu
     let mut src = Source::open(path)?;
     check_fits(path, src.len())?;
     let len = src.len() as usize;
-    let raw = src.read_at(path, 0, len)?.into_owned();
+    let mut raw = src.read_at(path, 0, len)?.into_owned();
+    // gzipped (`scan.las.gz`), as `read_with` takes it
+    if raw.starts_with(&[0x1f, 0x8b]) {
+        raw = inflate(path, &raw)?;
+    }
     crate::lidar::read_info(path, raw, &LasOptions::default())
 }
 

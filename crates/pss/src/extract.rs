@@ -123,6 +123,11 @@ pub struct ExtractOptions {
     /// the bricks' buffers within half the device's global memory, at most
     /// its largest allocation (CPU: no limit).
     pub max_memory: Option<u64>,
+    /// The gradient modes' normaliser: the whole volume's largest `|grad f|`
+    /// (Sobel, kernel spacing) when `vol` is a slab of it, so that a
+    /// distributed extraction's slabs weigh as the whole does
+    /// ([`gradient_max`] of each core, their largest); `None`: measured.
+    pub gradient_max: Option<f32>,
 }
 
 impl ExtractOptions {
@@ -141,6 +146,7 @@ impl ExtractOptions {
             refine: None,
             world_units: false,
             max_memory: None,
+            gradient_max: None,
         }
     }
 }
@@ -510,7 +516,7 @@ pub fn noise_samples(
     if !matches!(surface, Surface::Iso { .. } | Surface::IsoDistance { .. }) {
         return Err(ExtractError::NeedsIso { by: IsoUse::Refine });
     }
-    let wts = sweep_weights(vol, &params, surface, None, true, &|_, _, _| {})?;
+    let wts = sweep_weights(vol, &params, surface, None, true, None, &|_, _, _| {})?;
     let sz = params.spacing[2];
     Ok(wts
         .pos
@@ -522,6 +528,17 @@ pub fn noise_samples(
         })
         .map(|(_, n)| n)
         .collect())
+}
+
+/// The gradient modes' normaliser over the slices `core` of `vol` (which
+/// must hold a slice beyond each end of `core` where the volume does): the
+/// largest `|grad f|` there. The largest over a distributed extraction's
+/// slab cores is the whole's ([`ExtractOptions::gradient_max`]).
+pub fn gradient_max(vol: &dyn VolumeSource, core: (usize, usize)) -> f32 {
+    let nz = vol.dims()[2];
+    let (lo, hi) = (core.0.saturating_sub(1), (core.1 + 1).min(nz));
+    let slab = vol.slab(lo, hi);
+    weights::gradient_max(&slab, (core.0 - lo, core.1.min(nz) - lo))
 }
 
 /// The refinement's widths from [`noise_samples`] (of a whole volume, in
@@ -1128,6 +1145,7 @@ fn sweep_weights(
     surface: Surface,
     max_memory: Option<u64>,
     noise: bool,
+    given_grad_max: Option<f32>,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<Sweep, ExtractError> {
     let dims = vol.dims();
@@ -1140,6 +1158,9 @@ fn sweep_weights(
     let local = |b: &Brick| (b.core.0 - b.slab.0, b.core.1 - b.slab.0);
     // the gradient modes normalise by the largest gradient of the whole
     let grad_max = match surface {
+        Surface::Gradient { .. } | Surface::GradientRidge { .. } if given_grad_max.is_some() => {
+            given_grad_max
+        }
         Surface::Gradient { .. } | Surface::GradientRidge { .. } if plan.len() > 1 => Some(
             plan.iter()
                 .map(|b| weights::gradient_max(&vol.slab(b.slab.0, b.slab.1), local(b)))
@@ -1267,6 +1288,7 @@ pub fn extract_each(
         surface,
         opts.max_memory.map(|m| m / 2),
         noise,
+        opts.gradient_max,
         progress,
     )?;
     let cands = &wts.cands;
