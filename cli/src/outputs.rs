@@ -198,7 +198,11 @@ impl Plan {
         for (_, o) in &self.outputs {
             atomic::check_writable(o).map_err(|e| user(format!("{}: {e}", o.display())))?;
         }
-        let ins: Vec<Identity> = self.inputs.iter().map(|p| atomic::identity(p)).collect();
+        let ins: Vec<Identity> = self
+            .inputs
+            .iter()
+            .map(|p| atomic::input_identity(p))
+            .collect();
         let outs: Vec<Identity> = self
             .outputs
             .iter()

@@ -1308,3 +1308,73 @@ fn a_cloud_of_a_few_dozen_points_renders_whole_with_a_notice() {
     let o = ok(&["render", s(&many), "-o", s(&png), "--size", "64x64"]);
     assert!(!stderr(&o).contains("rough"), "{}", stderr(&o));
 }
+
+/// `-` reads a cloud from standard input, its format from its content
+/// (PLY, gzipped PLY, XYZ, LAS), so commands compose in a pipe with `-o -`;
+/// what standard input cannot be read as is one line naming `<stdin>` and
+/// exit 2; an output that is the file standard input was redirected from
+/// is refused.
+#[test]
+fn clouds_come_from_standard_input() {
+    let d = dir("stdin");
+    let xyz = sphere_cloud(&d, 400);
+    let text = std::fs::read(&xyz).unwrap();
+    // text in, a PLY on standard output
+    let o = pss_stdin(&["project", "-", "-o", "-", "-q"], &text);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ply = o.stdout;
+    assert!(ply.starts_with(b"ply\n"), "{:?}", &ply[..16.min(ply.len())]);
+    let head = String::from_utf8_lossy(&ply[..ply.len().min(400)]).to_string();
+    assert!(head.contains("element vertex 400"), "{head}");
+    // that PLY back in, gzipped, for info: its points
+    let gz = std::process::Command::new("gzip")
+        .arg("-c")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .and_then(|mut c| {
+            use std::io::Write;
+            c.stdin.take().unwrap().write_all(&ply)?;
+            c.wait_with_output()
+        })
+        .unwrap()
+        .stdout;
+    let o = pss_stdin(&["info", "-"], &gz);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(t.contains("points:  400") && t.contains("normals"), "{t}");
+    // a render from standard input writes its image
+    let png = d.join("s.png");
+    let o = pss_stdin(
+        &["render", "-", "-o", s(&png), "--size", "32x32", "-q"],
+        &text,
+    );
+    assert!(o.status.success() && png.exists(), "{}", stderr(&o));
+    // bad streams: one line, exit 2, nothing written
+    let out = d.join("bad.ply");
+    for (input, why) in [(&b"garbage\n"[..], "columns"), (&b""[..], "empty")] {
+        let o = pss_stdin(&["project", "-", "-o", s(&out)], input);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(
+            e.contains("<stdin>") && e.contains(why) && e.trim().lines().count() == 1,
+            "{e}"
+        );
+        assert!(!out.exists());
+    }
+    // `< file.ply -o file.ply`: the input would be replaced
+    let f = d.join("in.ply");
+    std::fs::write(&f, &ply).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pss"))
+        .args(["project", "-", "-o", s(&f)])
+        .stdin(std::fs::File::open(&f).unwrap())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("would overwrite the input"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read(&f).unwrap(), ply);
+}

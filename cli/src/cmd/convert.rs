@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct ConvertArgs {
-    /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz / .xyzn, optionally .gz; .las / .laz (lidar: RGB or intensity as colour, world coordinates kept in double).
+    /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz / .xyzn, optionally .gz; .las / .laz (lidar: RGB or intensity as colour, world coordinates kept in double); - reads standard input (its format from its content).
     input: PathBuf,
     /// .ply (surfel, or --format 3dgs|cloudcompare: one --format per .ply in their order), .glb / .gltf (--splats points|discs|instanced), .xyz / .xyzn (Open3D), .obj, .off; repeat for several.
     #[arg(short, long, required = true)]

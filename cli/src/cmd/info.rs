@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw); or a point cloud: .ply, .off, .obj, .xyz (optionally .gz) (points, attributes, bounds, mean spacing, faces), .las / .laz (also version, format, scale, offset, classes).
+    /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw); or a point cloud: .ply, .off, .obj, .xyz (optionally .gz) (points, attributes, bounds, mean spacing, faces), .las / .laz (also version, format, scale, offset, classes); - reads a cloud from standard input.
     input: PathBuf,
     #[command(flatten)]
     raw: RawArgs,
@@ -30,7 +30,9 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
     // (gzipped too: `scan.las.gz`, as the readers take it)
     let unzipped = lower.strip_suffix(".gz").unwrap_or(&lower);
     let las = unzipped.ends_with(".las") || unzipped.ends_with(".laz");
+    // `-`: a cloud on standard input (its format from its content)
     let cloud = las
+        || a.input.as_os_str() == "-"
         || !is_volume_name(&a.input, &a.raw) && {
             let base = lower.strip_suffix(".gz").unwrap_or(&lower);
             [".ply", ".off", ".obj", ".xyz", ".xyzn", ".pts", ".txt"]
@@ -85,7 +87,11 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
 
 /// `pss info` of a PLY, OFF, OBJ or XYZ cloud (or mesh: its vertices).
 fn cloud_info(a: &InfoArgs) -> Result<()> {
-    let c = pss_io::cloud::read(&a.input)?;
+    let c = if a.input.as_os_str() == "-" {
+        pss_io::cloud::read_stdin_with(&Default::default())?
+    } else {
+        pss_io::cloud::read(&a.input)?
+    };
     // a PLY mesh's faces (its vertices are the cloud)
     let lower = a.input.to_string_lossy().to_lowercase();
     let faces = if lower

@@ -19,7 +19,8 @@ use super::*;
 pub struct MeshArgs {
     /// A volume (extracted first, with the extraction's flags) or a point
     /// cloud (projected onto its PSS first; .las / .laz: vertices in its
-    /// world coordinates, double in PLY and OBJ, the glTF node translated).
+    /// world coordinates, double in PLY and OBJ, the glTF node translated;
+    /// - reads a cloud from standard input).
     input: PathBuf,
     /// Output mesh: .glb, .gltf, .ply or .obj; repeat for several.
     #[arg(short, long, required = true)]

@@ -696,7 +696,12 @@ impl LasArgs {
 const FEW_POINTS: usize = 100;
 
 fn read_cloud_with(path: &Path, las: &LasArgs) -> Result<pss_core::Cloud> {
-    let cloud = pss_io::cloud::read_with(path, &las.options())?;
+    // `-`: standard input, its format from its content
+    let cloud = if path == Path::new("-") {
+        pss_io::cloud::read_stdin_with(&las.options())?
+    } else {
+        pss_io::cloud::read_with(path, &las.options())?
+    };
     // (not where the cloud is refused anyway: its error is the one line)
     if (pss::project::MIN_POINTS..FEW_POINTS).contains(&cloud.len())
         && pss::project::mean_spacing(&cloud.pos).is_some()

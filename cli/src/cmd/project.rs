@@ -4,7 +4,7 @@ use super::*;
 
 #[derive(Args)]
 pub struct ProjectArgs {
-    /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz; .las / .laz (lidar; outputs in its world coordinates).
+    /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz; .las / .laz (lidar; outputs in its world coordinates); - reads standard input (its format from its content).
     input: PathBuf,
     /// Output points: .ply (--format, one per .ply in their order), .glb or .gltf, or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]

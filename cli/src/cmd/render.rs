@@ -22,7 +22,7 @@ fn parse_size(s: &str) -> Result<[u32; 2], String> {
 
 #[derive(Args)]
 pub struct RenderArgs {
-    /// Point cloud (.ply, .off, .obj, .xyz, optionally .gz; .las / .laz lidar), or a volume with --iso.
+    /// Point cloud (.ply, .off, .obj, .xyz, optionally .gz; .las / .laz lidar; - for standard input), or a volume with --iso.
     input: PathBuf,
     /// Output image (.png).
     #[arg(short, long)]

@@ -20,6 +20,27 @@ pub fn pss_env(args: &[&str], env: &[(&str, &str)]) -> Output {
     c.output().unwrap()
 }
 
+/// Runs the binary with `args`, `input` on its standard input.
+pub fn pss_stdin(args: &[&str], input: &[u8]) -> Output {
+    use std::io::Write;
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pss"))
+        .args(args)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut w = c.stdin.take().unwrap();
+    let bytes = input.to_vec();
+    // written from a thread: pss reads it all before writing its output
+    let t = std::thread::spawn(move || {
+        let _ = w.write_all(&bytes);
+    });
+    let o = c.wait_with_output().unwrap();
+    t.join().unwrap();
+    o
+}
+
 /// An empty scratch folder for one test.
 pub fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("pss-test-{}-{name}", std::process::id()));

@@ -274,6 +274,19 @@ pub fn identity(path: &Path) -> Identity {
     Identity::Path(dir.join(p.file_name().unwrap_or_default()))
 }
 
+/// The identity of an input `path`: [`identity`], but `-` is standard
+/// input (what descriptor 0 is: a pipe, or the file a shell redirected from,
+/// which an output then must not replace).
+pub fn input_identity(path: &Path) -> Identity {
+    use std::os::unix::fs::MetadataExt;
+    if path.as_os_str() == "-" {
+        return std::fs::metadata("/dev/stdin")
+            .map(|m| Identity::Inode(m.dev(), m.ino()))
+            .unwrap_or_else(|_| Identity::Path(PathBuf::from("/dev/stdin")));
+    }
+    identity(path)
+}
+
 /// Holds back every rename of [`write_atomic`] (and so of every writer of
 /// this crate) until [`Batch::commit`]; dropping it uncommitted removes the
 /// temporary files. One batch at a time per process; it holds back the

@@ -28,7 +28,7 @@ use crate::lidar::LasOptions;
 use crate::{available_memory, InputError, Source};
 use pss_core::Cloud;
 use std::borrow::Cow;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The longest PLY header searched for `end_header`.
 const MAX_PLY_HEADER: usize = 1 << 20;
@@ -61,6 +61,66 @@ pub fn read_las_info(path: &Path) -> Result<(Cloud, crate::lidar::LasInfo), Inpu
         raw = inflate(path, &raw)?;
     }
     crate::lidar::read_info(path, raw, &LasOptions::default())
+}
+
+/// The name standard input goes by in messages (`-` on the command line).
+pub const STDIN_NAME: &str = "<stdin>";
+
+/// A cloud from standard input (`-` on the command line): the whole stream,
+/// read up to half the available memory, its format from its content:
+/// gzip (inflated first), LAS/LAZ (`LASF`), PLY (`ply`), OFF (an `OFF`
+/// first line), OBJ (a `v ` line among the first 64), else XYZ text.
+pub fn read_stdin_with(opts: &LasOptions) -> Result<Cloud, InputError> {
+    use std::io::Read;
+    let path = Path::new(STDIN_NAME);
+    let limit = available_memory().map_or(u64::MAX, |a| a / 2);
+    let mut raw = Vec::new();
+    std::io::stdin()
+        .lock()
+        .take(limit.saturating_add(1))
+        .read_to_end(&mut raw)
+        .map_err(|e| InputError::io(path, e))?;
+    if raw.len() as u64 > limit {
+        return Err(InputError::too_large(
+            path,
+            format!(
+                "standard input holds more than the {} MiB of memory it may take",
+                limit >> 20
+            ),
+        ));
+    }
+    from_stream_bytes(raw, opts)
+}
+
+/// [`read_stdin_with`] of bytes already read.
+pub fn from_stream_bytes(raw: Vec<u8>, opts: &LasOptions) -> Result<Cloud, InputError> {
+    let path = Path::new(STDIN_NAME);
+    let bytes = if raw.starts_with(&[0x1f, 0x8b]) {
+        inflate(path, &raw)?
+    } else {
+        raw
+    };
+    if bytes.is_empty() {
+        return Err(InputError::format(path, "standard input is empty"));
+    }
+    let head = String::from_utf8_lossy(&bytes[..bytes.len().min(1 << 16)]).to_string();
+    let ext = if bytes.starts_with(b"LASF") {
+        "las"
+    } else if bytes.starts_with(b"ply") {
+        "ply"
+    } else if head.trim_start().starts_with("OFF") {
+        "off"
+    } else if head.lines().take(64).any(|l| l.starts_with("v ")) {
+        "obj"
+    } else {
+        "xyz"
+    };
+    let named = PathBuf::from(format!("{STDIN_NAME}.{ext}"));
+    // messages name standard input, not the format's stand-in name
+    from_bytes(&named, Cow::Owned(bytes), opts).map_err(|mut e| {
+        e.path = path.to_path_buf();
+        e
+    })
 }
 
 /// Refuses a file larger than the available memory.

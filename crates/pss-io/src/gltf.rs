@@ -286,22 +286,22 @@ impl PointSink for GltfSink {
                     })
                     .collect();
                 let scale: Vec<[f32; 3]> = pts.radius.iter().map(|&r| [r, r, r]).collect();
-                self.spool.append(0, bytemuck::cast_slice(&pos))?;
-                self.spool.append(1, bytemuck::cast_slice(&rot))?;
-                self.spool.append(2, bytemuck::cast_slice(&scale))?;
+                self.spool.append(0, &crate::le::le_bytes(&pos))?;
+                self.spool.append(1, &crate::le::le_bytes(&rot))?;
+                self.spool.append(2, &crate::le::le_bytes(&scale))?;
                 self.spool
-                    .append(3, bytemuck::cast_slice(&linear_rgba(&pts.color)))?;
+                    .append(3, &crate::le::le_bytes(&linear_rgba(&pts.color)))?;
             }
             GltfKind::Points => {
                 let pos = self.locals(&pts.pos);
                 for p in &pos {
                     self.grow(*p);
                 }
-                self.spool.append(0, bytemuck::cast_slice(&pos))?;
-                self.spool.append(1, bytemuck::cast_slice(&pts.nrm))?;
+                self.spool.append(0, &crate::le::le_bytes(&pos))?;
+                self.spool.append(1, &crate::le::le_bytes(&pts.nrm))?;
                 self.spool
-                    .append(2, bytemuck::cast_slice(&linear_rgba(&pts.color)))?;
-                self.spool.append(3, bytemuck::cast_slice(&pts.radius))?;
+                    .append(2, &crate::le::le_bytes(&linear_rgba(&pts.color)))?;
+                self.spool.append(3, &crate::le::le_bytes(&pts.radius))?;
             }
             GltfKind::Discs => {
                 let k = DISC_SIDES + 1;
@@ -333,10 +333,10 @@ impl PointSink for GltfSink {
                 for p in &pos {
                     self.grow(*p);
                 }
-                self.spool.append(0, bytemuck::cast_slice(&pos))?;
-                self.spool.append(1, bytemuck::cast_slice(&nrm))?;
-                self.spool.append(2, bytemuck::cast_slice(&col))?;
-                self.spool.append(3, bytemuck::cast_slice(&idx))?;
+                self.spool.append(0, &crate::le::le_bytes(&pos))?;
+                self.spool.append(1, &crate::le::le_bytes(&nrm))?;
+                self.spool.append(2, &crate::le::le_bytes(&col))?;
+                self.spool.append(3, &crate::le::le_bytes(&idx))?;
             }
         }
         self.points += pts.len();
@@ -416,9 +416,9 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     let (disc, idx) = unit_disc();
     let nrm = vec![[0.0f32, 0.0, 1.0]; disc.len()];
     let mut head: Vec<u8> = Vec::new();
-    head.extend_from_slice(bytemuck::cast_slice(&disc));
-    head.extend_from_slice(bytemuck::cast_slice(&nrm));
-    head.extend_from_slice(bytemuck::cast_slice(&idx));
+    head.extend_from_slice(&crate::le::le_bytes(&disc));
+    head.extend_from_slice(&crate::le::le_bytes(&nrm));
+    head.extend_from_slice(&crate::le::le_bytes(&idx));
     let bin_len = head.len() + n * (12 + 16 + 12 + 8);
     let glb = is_glb(&path);
     let uri = bin_uri(&path, glb);
@@ -835,9 +835,9 @@ pub fn write_mesh_with(
     for p in &pos {
         s.grow(*p);
     }
-    s.spool.append(0, bytemuck::cast_slice(&pos))?;
-    s.spool.append(1, bytemuck::cast_slice(&mesh.nrm))?;
-    s.spool.append(2, bytemuck::cast_slice(&mesh.tri))?;
+    s.spool.append(0, &crate::le::le_bytes(&pos))?;
+    s.spool.append(1, &crate::le::le_bytes(&mesh.nrm))?;
+    s.spool.append(2, &crate::le::le_bytes(&mesh.tri))?;
     s.points = mesh.pos.len();
     s.mesh_indices = 3 * mesh.tri.len();
     s.finish()

@@ -181,7 +181,7 @@ impl Spool {
 
     /// Reads part `part` back whole, as elements of `T` (a writer that must
     /// see every element before writing any: glTF `--compress`).
-    pub fn read<T: bytemuck::Pod>(&mut self, part: usize) -> Result<Vec<T>, WriteError> {
+    pub fn read<T: crate::le::LeScalars>(&mut self, part: usize) -> Result<Vec<T>, WriteError> {
         let f = &mut self.files[part].1;
         let r = (|| {
             f.flush()?;
@@ -190,6 +190,8 @@ impl Spool {
             let mut v = vec![T::zeroed(); len / std::mem::size_of::<T>()];
             f.seek(SeekFrom::Start(0))?;
             f.read_exact(bytemuck::cast_slice_mut(&mut v))?;
+            // the spools hold little-endian bytes (`crate::le`)
+            crate::le::from_le(&mut v);
             Ok(v)
         })();
         r.map_err(|e| self.err(e))

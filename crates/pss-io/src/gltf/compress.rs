@@ -172,7 +172,7 @@ impl Doc {
     /// Vertex data encoded by the attribute codec (version 0, as
     /// EXT_meshopt_compression requires), with an optional filter.
     #[allow(clippy::too_many_arguments)]
-    fn attribute<T: bytemuck::Pod>(
+    fn attribute<T: crate::le::LeScalars>(
         &mut self,
         data: &[T],
         ct: ComponentType,
@@ -185,8 +185,9 @@ impl Doc {
         let stride = std::mem::size_of::<T>();
         debug_assert!(stride.is_multiple_of(4) && stride <= 256);
         // bitstream version 0: the one EXT_meshopt_compression defines
-        let encoded =
-            meshopt::encode_vertex_buffer_level(data, 2, Some(0)).map_err(|e| self.err(e))?;
+        // the codec keeps bytes as they are: little-endian values in
+        let encoded = meshopt::encode_vertex_buffer_level(&crate::le::to_le(data), 2, Some(0))
+            .map_err(|e| self.err(e))?;
         let view = self.view(
             encoded,
             stride,
