@@ -239,4 +239,35 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
             "{at}: {drawn} of {all} pixels drawn"
         );
     }
+    // a file it cannot read: one ERROR line naming it and a non-zero exit
+    // (Blender itself exits 0 after a script's traceback)
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let empty = tmp("empty.ply");
+    std::fs::write(
+        &empty,
+        "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+    )
+    .unwrap();
+    let site = std::fs::read_dir(root.join("target/test-venv/lib"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path().join("site-packages"))
+        .find(|p| p.is_dir())
+        .unwrap();
+    let o = std::process::Command::new("blender")
+        .args(["-b", "--factory-startup", "--python"])
+        .arg(root.join("tools/blender/pss_import.py"))
+        .arg("--")
+        .arg(&empty)
+        .env("PYTHONPATH", &site)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(!o.status.success(), "{text}");
+    assert!(
+        text.lines().any(|l| l.starts_with("ERROR")
+            && l.contains("empty.ply")
+            && l.contains("no (finite) vertices")),
+        "{text}"
+    );
 }

@@ -1343,6 +1343,16 @@ fn clouds_come_from_standard_input() {
     assert!(o.status.success(), "{}", stderr(&o));
     let t = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(t.contains("points:  400") && t.contains("normals"), "{t}");
+    // OFF with normals (NOFF, as `pss convert` writes it) and a comment first
+    let mut off = String::from("# a sphere\nNOFF\n400 0 0\n");
+    for l in String::from_utf8_lossy(&text).lines() {
+        // the unit sphere's points are their own normals
+        let v: Vec<&str> = l.split_whitespace().take(3).collect();
+        off += &format!("{} {}\n", v.join(" "), v.join(" "));
+    }
+    let o = pss_stdin(&["info", "-"], off.as_bytes());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("points:  400"));
     // a render from standard input writes its image
     let png = d.join("s.png");
     let o = pss_stdin(

@@ -181,6 +181,9 @@ def write(path, points, normals=None, radius=None, quality=None, colors=None,
     ``(N,)`` (float32 or float64), ``colors`` ``(N, 3)`` uint8 sRGB. Missing
     normals are estimated (on ``backend``), missing radii are the mean
     sample spacing, missing colours pss's default, as ``pss convert`` does.
+    float64 ``points`` far from 0 for their size (lidar in UTM) keep their
+    precision: written relative to their centre and added back in float64
+    (PLY ``double x y z``, text in full), as the command line writes LAS.
     """
     _pss.write(str(path), _np.asarray(points), _opt(normals),
                _opt(radius), _opt(quality),
@@ -203,7 +206,10 @@ def project(points, normals=None, h=None, radius=None, iterations=None, adaptive
     dict
         ``points``, ``normals``, ``radius``, ``quality`` as :func:`extract`,
         ``index`` (each output point's row in the input; dropped points are
-        missing) and ``stats``.
+        missing) and ``stats``. float64 ``points`` far from 0 for their size
+        (lidar in UTM) are projected relative to their centre and come back
+        as float64 world coordinates (float32 would round them: 0.25 m at
+        4e6 m).
     """
     return _pss.project(_np.asarray(points), _opt(normals), h, radius,
                         iterations, adaptive_h, progress, backend, device)

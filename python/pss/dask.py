@@ -163,9 +163,15 @@ def _block(arr, lo, hi, z0, z1, spacing, origin, params):
     """One task: the points of the slab's core run, as float32 arrays."""
     # the slab alone, placed at slice lo of the whole (first_slice): the
     # slices below are absent, not stored
+    import warnings
+
     data = _np.ascontiguousarray(_np.asarray(arr))
     try:
-        r = _pss.extract(data, spacing=spacing, origin=origin, first_slice=lo, **params)
+        # the slab's own warnings (counts over its halo too) are gathered and
+        # said once for the whole (_join)
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            r = _pss.extract(data, spacing=spacing, origin=origin, first_slice=lo, **params)
     except ValueError as e:
         m = str(e)
         if "no candidate" in m or "not strictly inside the data range" in m or "no finite" in m \
@@ -182,6 +188,7 @@ def _block(arr, lo, hi, z0, z1, spacing, origin, params):
     b = max(a, b)
     out = {k: r[k][a:b] for k in _KEYS}
     out["stats"] = r["stats"]
+    out["warnings"] = [str(w.message) for w in said]
     return out
 
 
@@ -301,6 +308,12 @@ def _join(parts, slabs, R):
                               "no candidate voxels in any slab"))
     out = {k: _np.concatenate([p[k] for p in parts]) for k in _KEYS}
     out["stats"] = [p["stats"] for p in parts]
+    said = [m for p in parts for m in p.get("warnings", [])]
+    if said:
+        import warnings
+
+        warnings.warn(f"pss.dask.extract: {len(said)} of {len(parts)} slabs warned (their counts "
+                      f"include the slab's halo); the first: {said[0]}", stacklevel=3)
     out["slabs"] = slabs
     out["halo"] = R
     return out

@@ -265,6 +265,25 @@ fn rows3(py: Python<'_>, what: &str, array: &Bound<'_, PyUntypedArray>) -> PyRes
     Ok(a.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
+/// An `(N, 3)` float64 array's rows in f64 (`None` for other dtypes): world
+/// coordinates a float32 copy would round (UTM: 0.25 m at 4e6 m).
+fn rows3_f64(py: Python<'_>, array: &Bound<'_, PyUntypedArray>) -> PyResult<Option<Vec<[f64; 3]>>> {
+    if array.ndim() != 2
+        || array.shape()[1] != 3
+        || !array.dtype().is_equiv_to(&numpy::dtype::<f64>(py))
+    {
+        return Ok(None);
+    }
+    let a = array
+        .cast::<numpy::PyArrayDyn<f64>>()?
+        .try_readonly()
+        .map_err(value_error)?;
+    let v: Vec<f64> = a.as_array().iter().copied().collect();
+    Ok(Some(
+        v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    ))
+}
+
 /// Any float32 or float64 array's values in C order as float32.
 fn as_f32(py: Python<'_>, what: &str, array: &Bound<'_, PyUntypedArray>) -> PyResult<Vec<f32>> {
     let dt = array.dtype();
@@ -740,8 +759,22 @@ fn write(
     device: Option<&str>,
     compress: bool,
 ) -> PyResult<()> {
-    let pos = rows3(py, "points", points)?;
+    let mut pos = rows3(py, "points", points)?;
     let n = pos.len();
+    // float64 world coordinates far from 0: written relative to their
+    // centre, the origin added back in float64 (PLY double, text f64)
+    let mut origin = [0.0; 3];
+    if let Some(xyz) = rows3_f64(py, points)? {
+        if xyz.iter().all(|p| p.iter().all(|x| x.is_finite())) {
+            let mut c = Cloud {
+                pos: pos.clone(),
+                ..Default::default()
+            };
+            pss_io::cloud::rebase(&mut c, &xyz);
+            origin = c.origin;
+            pos = c.pos;
+        }
+    }
     let nrm = normals.map(|a| rows3(py, "normals", a)).transpose()?;
     if let Some(m) = &nrm {
         if m.len() != n {
@@ -853,8 +886,8 @@ fn write(
                 color: color.unwrap_or_else(|| vec![pss_core::DEFAULT_COLOR; n]),
                 pos,
             };
-            let mut sink =
-                pss_io::sink::open(&path, format).map_err(|e| PyOSError::new_err(e.to_string()))?;
+            let mut sink = pss_io::sink::open_at(&path, format, origin)
+                .map_err(|e| PyOSError::new_err(e.to_string()))?;
             sink.push(&pts)
                 .map_err(|e| PyOSError::new_err(e.to_string()))?;
             sink.finish().map_err(|e| PyOSError::new_err(e.to_string()))
@@ -886,7 +919,32 @@ fn cloud_of(
     for (i, p) in pos.iter().enumerate() {
         cloud.push(*p, nrm.as_ref().map(|m| m[i]), None);
     }
+    // float64 world coordinates far from 0 for their size (lidar in UTM):
+    // measured from their centre, as the file readers do, so float32 keeps
+    // their detail; the results add the origin back
+    if let Some(xyz) = rows3_f64(py, points)? {
+        let kept: Vec<[f64; 3]> = xyz
+            .into_iter()
+            .filter(|p| p.iter().all(|x| x.is_finite()))
+            .collect();
+        pss_io::cloud::rebase(&mut cloud, &kept);
+    }
     Ok(cloud)
+}
+
+/// World positions (float64) of points relative to `origin`.
+fn world_rows<'py>(
+    py: Python<'py>,
+    pos: &[[f32; 3]],
+    origin: [f64; 3],
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let v: Vec<f64> = pos
+        .iter()
+        .flat_map(|p| [0, 1, 2].map(|a| origin[a] + p[a] as f64))
+        .collect();
+    Ok(Array2::from_shape_vec((pos.len(), 3), v)
+        .map_err(runtime_error)?
+        .into_pyarray(py))
 }
 
 /// Every point of a cloud moved onto its point set surface; see `pss.project`.
@@ -937,7 +995,13 @@ fn project<'py>(
     let mut stats = result.stats;
     stats.input = "<array>".into();
     let stats = stats_of(py, &stats)?;
+    let origin = cloud.origin;
+    let world = (origin != [0.0; 3]).then(|| result.points.pos.clone());
     let d = points_dict(py, result.points)?;
+    if let Some(pos) = world {
+        // float64 world coordinates given far from 0: float64 back
+        d.set_item("points", world_rows(py, &pos, origin)?)?;
+    }
     let index: Vec<i64> = result.index.iter().map(|&i| rows[i] as i64).collect();
     d.set_item("index", PyArray1::from_vec(py, index))?;
     d.set_item("stats", stats)?;
@@ -1028,7 +1092,11 @@ fn render<'py>(
     // strays left out first, so that the default camera frames the rest
     let cloud = pss::project::drop_strays(&cloud).map_or(cloud, |(rest, _)| rest);
     let mut view = pss::render::frame_cloud(&cloud.pos, &opts, w, ht, fov);
-    apply_camera(&mut view, eye, target, up, light);
+    // a cloud measured from its centre (float64 world coordinates): the
+    // camera's points too
+    let o = cloud.origin;
+    let rel = |v: Option<[f32; 3]>| v.map(|v| [0, 1, 2].map(|a| (v[a] as f64 - o[a]) as f32));
+    apply_camera(&mut view, rel(eye), rel(target), up, rel(light));
     view.reflect = reflect;
     view.shadows = shadows;
     // the view's own checks first (finite, eye != target, up not along the view)

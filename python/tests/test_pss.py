@@ -137,6 +137,13 @@ def test_read_cloud(tmp_path):
     world = np.asarray(u["origin"]) + u["points"].astype(np.float64)
     np.testing.assert_allclose(world, far, atol=1e-3)
     assert max(abs(x) for x in u["origin"]) > 1e5
+    # 16-bit colours (PDAL's PLY, from LAS) scaled to 8 bits, not clipped white
+    (tmp_path / "c16.ply").write_text(
+        "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
+        "property float z\nproperty ushort red\nproperty ushort green\nproperty ushort blue\n"
+        "end_header\n0 0 0 30000 10000 65535\n1 0 0 0 257 514\n")
+    np.testing.assert_array_equal(pss.read_cloud(tmp_path / "c16.ply")["colors"],
+                                  [[117, 39, 255], [0, 1, 2]])
     with pytest.raises(FileNotFoundError, match="nope.ply"):
         pss.read_cloud(tmp_path / "nope.ply")
     (tmp_path / "bad.ply").write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 9\n"
@@ -144,6 +151,30 @@ def test_read_cloud(tmp_path):
                                        b"end_header\n" + b"\0" * 12)
     with pytest.raises(OSError, match="bad.ply"):
         pss.read_cloud(tmp_path / "bad.ply")
+
+
+def test_float64_world_coordinates_keep_their_precision(tmp_path):
+    """float64 points far from 0 (a lidar tile in UTM): project, write and
+    render measure them from their centre; float32 would round them to
+    0.25 m at 4e6 m (project moved points 2.2 m, write stored 0.125 m steps)."""
+    g = np.arange(60, dtype=np.float64) * 0.5
+    x, y = np.meshgrid(g, g)
+    z = 0.2 * np.sin(x / 3.0) * np.cos(y / 4.0)
+    w = np.stack([x.ravel() + 512345.125, y.ravel() + 4123440.025, z.ravel() + 210.5], 1)
+    p = pss.project(w, backend="cpu")
+    assert p["points"].dtype == np.float64
+    moved = np.linalg.norm(p["points"] - w[p["index"]], axis=1)
+    assert np.percentile(moved, 99) < 0.05, np.percentile(moved, 99)
+    f = tmp_path / "w.ply"
+    pss.write(f, w, np.tile([0.0, 0.0, 1.0], (len(w), 1)))
+    c = pss.read_cloud(f)
+    back = np.asarray(c["origin"]) + c["points"].astype(np.float64)
+    assert np.abs(back - w).max() < 1e-3
+    t = tmp_path / "w.xyz"
+    pss.write(t, w, np.tile([0.0, 0.0, 1.0], (len(w), 1)))
+    assert np.abs(np.loadtxt(t)[:, :3] - w).max() < 1e-6
+    img = pss.render(w, size=(48, 48), backend="cpu")
+    assert (img != img[0, 0]).any(axis=2).sum() > 200
 
 
 def test_bad_input_raises(tmp_path):

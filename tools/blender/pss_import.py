@@ -43,7 +43,16 @@ import math
 import os
 import sys
 
-import numpy as np
+try:
+    import numpy as np
+except ImportError as e:  # Debian's Blender without python3-numpy
+    _msg = ("pss points needs numpy in Blender's Python (Debian: apt install python3-numpy, "
+            "or PYTHONPATH to a site-packages that has it)")
+    if __name__ == "__main__" and "--" in sys.argv:
+        print(f"ERROR {_msg}")
+        sys.stdout.flush()
+        sys.exit(2)
+    raise ImportError(_msg) from e
 
 try:
     import bpy
@@ -76,10 +85,21 @@ def read_ply(path):
     """
     with open(path, "rb") as f:
         data = f.read()
-    end = data.find(b"end_header")
+    # the header ends at the line that is end_header (a comment may name it)
+    end, at = -1, 0
+    while at < len(data):
+        nl = data.find(b"\n", at)
+        line = data[at:nl if nl >= 0 else len(data)].strip()
+        if line == b"end_header":
+            end = at
+            break
+        if nl < 0:
+            break
+        at = nl + 1
     if not data.startswith(b"ply") or end < 0:
-        raise PlyError(f"{path}: not a PLY file (no 'ply' magic or no end_header)")
-    body = data.index(b"\n", end) + 1
+        raise PlyError(f"{path}: not a PLY file (no 'ply' magic or no end_header line)")
+    nl = data.find(b"\n", end)
+    body = nl + 1 if nl >= 0 else len(data)
     lines = data[:end].decode("ascii", "replace").splitlines()
     fmt = None
     elements = []  # (name, count, [(prop, type or None for list)])
@@ -90,7 +110,13 @@ def read_ply(path):
         if w[0] == "format":
             fmt = w[1]
         elif w[0] == "element":
-            elements.append((w[1], int(w[2]), []))
+            try:
+                count = int(w[2])
+            except (IndexError, ValueError):
+                raise PlyError(f"{path}: bad element line {line!r}") from None
+            if count < 0:
+                raise PlyError(f"{path}: element {w[1]!r} has a negative count {count}")
+            elements.append((w[1], count, []))
         elif w[0] == "property":
             if not elements:
                 raise PlyError(f"{path}: a property before any element")
@@ -106,7 +132,7 @@ def read_ply(path):
     if "vertex" not in names:
         raise PlyError(f"{path}: no vertex element")
     if fmt == "ascii":
-        text = data[body:].decode("ascii", "replace").split("\n")
+        text = [r for r in data[body:].decode("ascii", "replace").split("\n") if r.strip()]
         row = 0
         for name, count, props in elements:
             if name == "vertex":
@@ -115,7 +141,15 @@ def read_ply(path):
                 rows = text[row:row + count]
                 if len(rows) < count:
                     raise PlyError(f"{path}: {len(rows)} of {count} vertices")
-                vals = np.array([r.split()[:len(props)] for r in rows], dtype=np.float64)
+                cells = [r.split()[:len(props)] for r in rows]
+                short = next((k for k, c in enumerate(cells) if len(c) < len(props)), None)
+                if short is not None:
+                    raise PlyError(f"{path}: vertex {short} has {len(cells[short])} of "
+                                   f"{len(props)} values")
+                try:
+                    vals = np.array(cells, dtype=np.float64).reshape(count, len(props))
+                except ValueError as e:
+                    raise PlyError(f"{path}: a vertex value is not a number ({e})") from None
                 return {p: vals[:, k].astype(t) for k, (p, t) in enumerate(props)}
             row += count
     order = "<" if fmt == "binary_little_endian" else ">"
@@ -124,6 +158,8 @@ def read_ply(path):
         if any(t is None for _, t in props):
             if name == "vertex":
                 raise PlyError(f"{path}: list properties on vertices")
+            if count == 0:
+                continue
             raise PlyError(f"{path}: element {name!r} with lists before the vertices")
         dt = np.dtype([(p, order + t) for p, t in props])
         if name == "vertex":
@@ -147,7 +183,13 @@ def points_of(v):
     for k in ("x", "y", "z"):
         if k not in v:
             raise PlyError(f"the vertices have no {k!r}")
+    # vertices with a non-finite coordinate are left out (as pss reads them)
+    finite = np.isfinite(v["x"]) & np.isfinite(v["y"]) & np.isfinite(v["z"])
+    if not finite.all():
+        v = {k: a[finite] for k, a in v.items()}
     n = len(v["x"])
+    if n == 0:
+        raise PlyError("the file has no (finite) vertices")
     pos = np.stack([v["x"], v["y"], v["z"]], 1).astype(np.float64)
     nrm = radius = quality = None
     rgba = None
@@ -162,7 +204,9 @@ def points_of(v):
         radius = v["scalar_radius"].astype(np.float32)
     if all(k in v for k in ("red", "green", "blue")):
         rgb = np.stack([v["red"], v["green"], v["blue"]], 1).astype(np.float64)
-        rgb /= 255.0 if v["red"].dtype.kind in "ui" else 1.0
+        if v["red"].dtype.kind in "ui":
+            # 8-bit, or 16-bit (PDAL's PLY, from LAS)
+            rgb /= 255.0 if v["red"].dtype.itemsize == 1 else 65535.0
         rgba = np.concatenate([srgb_to_linear(rgb), np.ones((n, 1))], 1).astype(np.float32)
     # 3DGS: colour from f_dc, radius from the scales (log), normal from the
     # rotation's axis of the smallest scale (the splat's flat axis)
@@ -186,7 +230,7 @@ def points_of(v):
             ]
             flat = sc.argmin(1)
             nrm = np.choose(flat[:, None], cols).astype(np.float32)
-    return pos, nrm, radius, quality, rgba
+    return pos, nrm, radius, quality, rgba, int((~finite).sum())
 
 
 def _first_enabled(sockets):
@@ -252,12 +296,24 @@ def add_discs(obj, vertices=8, default_radius=None):
 def import_points(path, discs=True, disc_vertices=8, context=None):
     """Reads a pss PLY into a new object in the scene; returns the object."""
     v = read_ply(path)
-    pos, nrm, radius, quality, rgba = points_of(v)
+    try:
+        pos, nrm, radius, quality, rgba, dropped = points_of(v)
+    except PlyError as e:
+        raise PlyError(f"{path}: {e}") from None
     n = len(pos)
     name = os.path.splitext(os.path.basename(path))[0]
     mesh = bpy.data.meshes.new(name)
     mesh.vertices.add(n)
-    mesh.vertices.foreach_set("co", pos.astype(np.float32).ravel())
+    # far from 0 for its size (a LAS tile in UTM, written in double): the
+    # vertices relative to the box's centre, which the object is placed at,
+    # so float32 keeps their detail
+    lo, hi = pos.min(0), pos.max(0)
+    diag = float(np.linalg.norm(hi - lo))
+    centre = np.zeros(3)
+    if np.abs(np.concatenate([lo, hi])).max() > 64.0 * max(diag, 1e-30):
+        q = 10.0 ** math.floor(math.log10(max(diag, 1e-30)))
+        centre = np.round((lo + hi) / 2.0 / q) * q
+    mesh.vertices.foreach_set("co", (pos - centre).astype(np.float32).ravel())
     if nrm is None:
         nrm = np.tile(np.array([0, 0, 1], np.float32), (n, 1))
     if radius is None:
@@ -280,6 +336,8 @@ def import_points(path, discs=True, disc_vertices=8, context=None):
     col.data.foreach_set("color", rgba.astype(np.float32).ravel())
     mesh.update()
     obj = bpy.data.objects.new(name, mesh)
+    obj.location = tuple(float(c) for c in centre)
+    obj["pss_dropped_non_finite"] = dropped
     (context or bpy.context).scene.collection.objects.link(obj)
     if discs:
         add_discs(obj, disc_vertices)
@@ -384,6 +442,8 @@ def _main(argv):
         return 2
     mesh = obj.data
     print("POINTS", len(mesh.vertices))
+    if obj["pss_dropped_non_finite"]:
+        print("DROPPED", obj["pss_dropped_non_finite"], "vertices with a non-finite coordinate")
     for name in ("radius", "quality"):
         if name in mesh.attributes:
             vals = np.empty(len(mesh.vertices), np.float32)
@@ -413,7 +473,14 @@ def _main(argv):
 
 
 if __name__ == "__main__" and bpy is not None and "--" in sys.argv:
-    code = _main(sys.argv)
+    try:
+        code = _main(sys.argv)
+    except Exception as e:  # Blender itself exits 0 after a script's traceback
+        import traceback
+
+        traceback.print_exc()
+        print(f"ERROR {type(e).__name__}: {e}")
+        code = 1
     sys.stdout.flush()
     if code:
         sys.exit(code)

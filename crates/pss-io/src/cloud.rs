@@ -71,8 +71,14 @@ pub const STDIN_NAME: &str = "<stdin>";
 /// gzip (inflated first), LAS/LAZ (`LASF`), PLY (`ply`), OFF (an `OFF`
 /// first line), OBJ (a `v ` line among the first 64), else XYZ text.
 pub fn read_stdin_with(opts: &LasOptions) -> Result<Cloud, InputError> {
-    use std::io::Read;
+    use std::io::{IsTerminal, Read};
     let path = Path::new(STDIN_NAME);
+    if std::io::stdin().is_terminal() {
+        return Err(InputError::format(
+            path,
+            "standard input is a terminal: pipe a cloud in (`cat scan.ply | pss ...`) or name a file",
+        ));
+    }
     let limit = available_memory().map_or(u64::MAX, |a| a / 2);
     let mut raw = Vec::new();
     std::io::stdin()
@@ -104,11 +110,22 @@ pub fn from_stream_bytes(raw: Vec<u8>, opts: &LasOptions) -> Result<Cloud, Input
         return Err(InputError::format(path, "standard input is empty"));
     }
     let head = String::from_utf8_lossy(&bytes[..bytes.len().min(1 << 16)]).to_string();
+    // OFF's first line: OFF, NOFF, COFF, CNOFF, STOFF, 4OFF ... (comments
+    // before it allowed)
+    let first = head
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .unwrap_or("");
+    let off = first
+        .split_whitespace()
+        .next()
+        .is_some_and(|t| t.ends_with("OFF") && t.len() <= 6);
     let ext = if bytes.starts_with(b"LASF") {
         "las"
     } else if bytes.starts_with(b"ply") {
         "ply"
-    } else if head.trim_start().starts_with("OFF") {
+    } else if off {
         "off"
     } else if head.lines().take(64).any(|l| l.starts_with("v ")) {
         "obj"
@@ -870,11 +887,12 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     // the kept vertices' positions in f64, for [`rebase`]
     let mut xyz64: Vec<[f64; 3]> = Vec::with_capacity(nv.min(bytes.len() / 8));
     let mut vals = vec![0f64; elements[vi].props.len()];
+    // float colours in 0..1; 16-bit ones (PDAL's, LAS-derived) in 0..65535
     let to_color = |v: f64, ty: Ty| -> u8 {
-        if matches!(ty, Ty::F32 | Ty::F64) {
-            (v.clamp(0.0, 1.0) * 255.0).round() as u8
-        } else {
-            v.clamp(0.0, 255.0) as u8
+        match ty {
+            Ty::F32 | Ty::F64 => (v.clamp(0.0, 1.0) * 255.0).round() as u8,
+            Ty::U16 | Ty::I16 => (v.clamp(0.0, 65535.0) / 257.0).round() as u8,
+            _ => v.clamp(0.0, 255.0) as u8,
         }
     };
     if format == Format::Ascii {
@@ -1037,7 +1055,7 @@ pub const REBASE_FROM: f64 = 64.0;
 /// (0.25 m at 4e6 m) coarser than its spacing. `xyz` holds the kept points'
 /// positions as read, in f64; a cloud near the origin keeps them as read.
 /// The writers add the origin back (`pss_io::sink::open_at`).
-fn rebase(cloud: &mut Cloud, xyz: &[[f64; 3]]) {
+pub fn rebase(cloud: &mut Cloud, xyz: &[[f64; 3]]) {
     if xyz.is_empty() || xyz.len() != cloud.pos.len() {
         return;
     }
