@@ -26,14 +26,19 @@
 // the march. CPU twin: RAYCAST_MAX_STEPS in raycast.rs.
 // RAYCAST_MAX_STEPS: from Rust (pss_cl::source::shared_constants)
 
-// Unit direction of decreasing value at r (central differences of the
-// trilinear field, half a spacing each way); 0 when flat or undefined.
-inline float3 down_gradient(__global const float* f, __constant const Params* P, float3 r) {
+// The trilinear field's gradient at r (central differences, half a spacing
+// each way), value units per kernel unit.
+inline float3 value_gradient(__global const float* f, __constant const Params* P, float3 r) {
     float3 sp = P->spacing.xyz;
-    float3 g = (float3)(
+    return (float3)(
         trilinear(f, P, r + (float3)(0.5f * sp.x, 0.f, 0.f)) - trilinear(f, P, r - (float3)(0.5f * sp.x, 0.f, 0.f)),
         trilinear(f, P, r + (float3)(0.f, 0.5f * sp.y, 0.f)) - trilinear(f, P, r - (float3)(0.f, 0.5f * sp.y, 0.f)),
         trilinear(f, P, r + (float3)(0.f, 0.f, 0.5f * sp.z)) - trilinear(f, P, r - (float3)(0.f, 0.f, 0.5f * sp.z))) / sp;
+}
+
+// Unit direction of decreasing value at r; 0 when flat or undefined.
+inline float3 down_gradient(__global const float* f, __constant const Params* P, float3 r) {
+    float3 g = value_gradient(f, P, r);
     float len = length(g);
     if (!(len > 0.f) || !isfinite(len)) return (float3)(0.f);
     return -g / len;
@@ -120,14 +125,9 @@ inline float3 trilinear_crossing(__global const float* f, __constant const Param
     return n;
 }
 
-// The trilinear field's slope at r (central differences, half a spacing
-// each way), value units per kernel unit.
+// The trilinear field's slope at r (value_gradient's length).
 inline float value_slope(__global const float* f, __constant const Params* P, float3 r) {
-    float3 sp = P->spacing.xyz;
-    float3 g = (float3)(
-        trilinear(f, P, r + (float3)(0.5f * sp.x, 0.f, 0.f)) - trilinear(f, P, r - (float3)(0.5f * sp.x, 0.f, 0.f)),
-        trilinear(f, P, r + (float3)(0.f, 0.5f * sp.y, 0.f)) - trilinear(f, P, r - (float3)(0.f, 0.5f * sp.y, 0.f)),
-        trilinear(f, P, r + (float3)(0.f, 0.f, 0.5f * sp.z)) - trilinear(f, P, r - (float3)(0.f, 0.f, 0.5f * sp.z))) / sp;
+    float3 g = value_gradient(f, P, r);
     return sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
 }
 

@@ -9,18 +9,23 @@ fn tmp(name: &str) -> PathBuf {
     pss_tests::tmp_file("blender", name)
 }
 
-/// Runs the import script; returns (type, vertex count, rotation, dimensions) per object.
-fn import(path: &Path) -> Vec<(String, usize, String, [f64; 3])> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    // Debian's blender 3.4 importer needs a numpy with `np.bool` (1.24 dropped
-    // it, 2.0 restored it): the test venv's numpy 2 serves (same CPython 3.11)
-    // whatever python the venv has (lib/python3.X/site-packages)
-    let site = std::fs::read_dir(root.join("target/test-venv/lib"))
+/// The test venv's site-packages: Debian's blender 3.4 importer needs a
+/// numpy with `np.bool` (1.24 dropped it, 2.0 restored it), and the add-on
+/// numpy at all; the test venv's numpy 2 serves (the same CPython 3.11),
+/// whatever python the venv has (lib/python3.X/site-packages).
+fn venv_site(root: &Path) -> PathBuf {
+    std::fs::read_dir(root.join("target/test-venv/lib"))
         .expect("target/test-venv (scripts/ensure-deps makes it)")
         .flatten()
         .map(|e| e.path().join("site-packages"))
         .find(|p| p.is_dir())
-        .expect("a site-packages in target/test-venv/lib");
+        .expect("a site-packages in target/test-venv/lib")
+}
+
+/// Runs the import script; returns (type, vertex count, rotation, dimensions) per object.
+fn import(path: &Path) -> Vec<(String, usize, String, [f64; 3])> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let site = venv_site(&root);
     let out = std::process::Command::new("blender")
         .args(["-b", "--factory-startup", "--python"])
         .arg(root.join("tools/blender_import.py"))
@@ -108,12 +113,7 @@ fn blender_imports_points_discs_and_meshes_upright() {
 /// vertices`, `RENDER path`) by their first word.
 fn add_on(path: &Path, render: &Path) -> std::collections::HashMap<String, Vec<f64>> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let site = std::fs::read_dir(root.join("target/test-venv/lib"))
-        .expect("target/test-venv (scripts/ensure-deps makes it)")
-        .flatten()
-        .map(|e| e.path().join("site-packages"))
-        .find(|p| p.is_dir())
-        .expect("a site-packages in target/test-venv/lib");
+    let site = venv_site(&root);
     let out = std::process::Command::new("blender")
         .args(["-b", "--factory-startup", "--python"])
         .arg(root.join("tools/blender/pss_import.py"))
@@ -248,12 +248,7 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
     )
     .unwrap();
-    let site = std::fs::read_dir(root.join("target/test-venv/lib"))
-        .unwrap()
-        .flatten()
-        .map(|e| e.path().join("site-packages"))
-        .find(|p| p.is_dir())
-        .unwrap();
+    let site = venv_site(&root);
     let o = std::process::Command::new("blender")
         .args(["-b", "--factory-startup", "--python"])
         .arg(root.join("tools/blender/pss_import.py"))

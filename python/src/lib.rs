@@ -464,14 +464,11 @@ fn extract<'py>(
     // `first_slice`: the array is the slices from there on of a volume
     // whose origin is `origin` (a distributed task's slab): the whole's
     // frame, the slices below absent
-    let whole_origin = [origin.0, origin.1, origin.2];
-    let mut slab_origin = whole_origin;
-    slab_origin[2] += first_slice as f64 * spacing.2;
-    let vol = volume_of(py, volume, [spacing.0, spacing.1, spacing.2], slab_origin)?;
+    let vol = placed_volume(py, volume, spacing, origin, first_slice)?;
     // what the command line checks before extracting (cli/src/cmd/mod.rs)
     pss_io::check_memory(
-        &format!("extracting from {} voxels", vol.len()),
-        vol.len() as u128 * 16 + (256 << 20),
+        &format!("extracting from {} voxels", vol.vol.len()),
+        vol.vol.len() as u128 * 16 + (256 << 20),
     )
     .map_err(PyMemoryError::new_err)?;
     let convert_s = t.elapsed().as_secs_f64();
@@ -480,11 +477,6 @@ fn extract<'py>(
         warn(py, &n)?;
     }
     let progress = Progress::new(progress);
-    let vol = pss_core::Placed {
-        vol,
-        first: first_slice,
-        origin: whole_origin,
-    };
     let mut result = on_backend(py, &shared, |b| {
         pss::extract(&vol, &opts, b, &|s: &str, d, t| progress.report(s, d, t))
             .map_err(extract_error)
@@ -587,6 +579,27 @@ fn read_volume<'py>(
     Ok((array.into_pyarray(py), (sx, sy, sz), (ox, oy, oz)))
 }
 
+/// A slab of a volume at its place in the whole (`first_slice`: its first
+/// slice's index there, `origin` the whole's): the frame a distributed
+/// task extracts in (`pss_core::Placed`).
+fn placed_volume(
+    py: Python<'_>,
+    volume: &Bound<'_, PyUntypedArray>,
+    spacing: (f64, f64, f64),
+    origin: (f64, f64, f64),
+    first_slice: usize,
+) -> PyResult<pss_core::Placed> {
+    let whole_origin = [origin.0, origin.1, origin.2];
+    let mut slab_origin = whole_origin;
+    slab_origin[2] += first_slice as f64 * spacing.2;
+    let vol = volume_of(py, volume, [spacing.0, spacing.1, spacing.2], slab_origin)?;
+    Ok(pss_core::Placed {
+        vol,
+        first: first_slice,
+        origin: whole_origin,
+    })
+}
+
 /// The refinement's noise samples at the candidates of a slab's core
 /// slices `[z0, z1)` (the whole volume's frame, as `extract` with
 /// `first_slice`); `pss.dask` measures the whole's widths from them.
@@ -625,15 +638,7 @@ fn noise_samples<'py>(
             )))
         }
     };
-    let whole_origin = [origin.0, origin.1, origin.2];
-    let mut slab_origin = whole_origin;
-    slab_origin[2] += first_slice as f64 * spacing.2;
-    let vol = volume_of(py, volume, [spacing.0, spacing.1, spacing.2], slab_origin)?;
-    let vol = pss_core::Placed {
-        vol,
-        first: first_slice,
-        origin: whole_origin,
-    };
+    let vol = placed_volume(py, volume, spacing, origin, first_slice)?;
     let samples = py.detach(|| {
         guarded(|| pss::extract::noise_samples(&vol, &opts, Some((z0, z1))).map_err(extract_error))
     })?;
@@ -657,15 +662,7 @@ fn gradient_max(
     z0: usize,
     z1: usize,
 ) -> PyResult<f32> {
-    let whole_origin = [origin.0, origin.1, origin.2];
-    let mut slab_origin = whole_origin;
-    slab_origin[2] += first_slice as f64 * spacing.2;
-    let vol = volume_of(py, volume, [spacing.0, spacing.1, spacing.2], slab_origin)?;
-    let vol = pss_core::Placed {
-        vol,
-        first: first_slice,
-        origin: whole_origin,
-    };
+    let vol = placed_volume(py, volume, spacing, origin, first_slice)?;
     if z0 < first_slice || z1 > first_slice + vol.vol.dims[2] || z0 >= z1 {
         return Err(value_error(format!(
             "core [{z0}, {z1}) must lie within the slab's slices [{first_slice}, {})",

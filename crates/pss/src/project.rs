@@ -690,7 +690,22 @@ pub fn lattice_parts(pos: &[[f32; 3]]) -> Vec<Vec<u32>> {
 
 /// `parts` with those whose boxes, grown by `reach`, overlap merged (until
 /// none do); the indices of each sorted.
-pub fn merge_within(pos: &[[f32; 3]], mut parts: Vec<Vec<u32>>, reach: f64) -> Vec<Vec<u32>> {
+pub fn merge_within(pos: &[[f32; 3]], parts: Vec<Vec<u32>>, reach: f64) -> Vec<Vec<u32>> {
+    merge_where(pos, parts, |b, c| {
+        (0..3).all(|a| b.0[a] - reach <= c.1[a] + reach && c.0[a] - reach <= b.1[a] + reach)
+    })
+}
+
+/// A part's box (f64 world units): its least and greatest coordinates.
+pub type PartBox = ([f64; 3], [f64; 3]);
+
+/// `parts` with any two whose boxes `near` says are near merged (until none
+/// are); the indices of each sorted.
+pub fn merge_where(
+    pos: &[[f32; 3]],
+    mut parts: Vec<Vec<u32>>,
+    near: impl Fn(&PartBox, &PartBox) -> bool,
+) -> Vec<Vec<u32>> {
     let bounds = |m: &[u32]| {
         let (mut l, mut h) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
         for &i in m {
@@ -701,10 +716,7 @@ pub fn merge_within(pos: &[[f32; 3]], mut parts: Vec<Vec<u32>>, reach: f64) -> V
         }
         (l, h)
     };
-    let mut boxes: Vec<([f64; 3], [f64; 3])> = parts.iter().map(|m| bounds(m)).collect();
-    let near = |b: &([f64; 3], [f64; 3]), c: &([f64; 3], [f64; 3])| {
-        (0..3).all(|a| b.0[a] - reach <= c.1[a] + reach && c.0[a] - reach <= b.1[a] + reach)
-    };
+    let mut boxes: Vec<PartBox> = parts.iter().map(|m| bounds(m)).collect();
     while let Some((i, j)) = (0..parts.len()).find_map(|i| {
         (i + 1..parts.len())
             .find(|&j| near(&boxes[i], &boxes[j]))

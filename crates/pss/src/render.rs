@@ -520,37 +520,12 @@ pub fn prepare_kept<'b>(
 
 /// `parts` (input indices) with any two merged whose boxes lie closer than
 /// the larger box's longest side, until none do.
-fn merge_within_size(pos: &[[f32; 3]], mut parts: Vec<Vec<u32>>) -> Vec<Vec<u32>> {
-    let bounds = |m: &[u32]| {
-        let (mut l, mut h) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-        for &i in m {
-            for a in 0..3 {
-                l[a] = l[a].min(pos[i as usize][a]);
-                h[a] = h[a].max(pos[i as usize][a]);
-            }
-        }
-        (l, h)
-    };
-    let mut boxes: Vec<([f32; 3], [f32; 3])> = parts.iter().map(|m| bounds(m)).collect();
-    let size = |b: &([f32; 3], [f32; 3])| (0..3).map(|a| b.1[a] - b.0[a]).fold(0f32, f32::max);
-    let near = |b: &([f32; 3], [f32; 3]), c: &([f32; 3], [f32; 3])| {
+fn merge_within_size(pos: &[[f32; 3]], parts: Vec<Vec<u32>>) -> Vec<Vec<u32>> {
+    let size = |b: &crate::project::PartBox| (0..3).map(|a| b.1[a] - b.0[a]).fold(0f64, f64::max);
+    crate::project::merge_where(pos, parts, |b, c| {
         let r = size(b).max(size(c));
         (0..3).all(|a| b.0[a] - r <= c.1[a] && c.0[a] - r <= b.1[a])
-    };
-    while let Some((i, j)) = (0..parts.len()).find_map(|i| {
-        (i + 1..parts.len())
-            .find(|&j| near(&boxes[i], &boxes[j]))
-            .map(|j| (i, j))
-    }) {
-        let (m, b) = (parts.swap_remove(j), boxes.swap_remove(j));
-        parts[i].extend(m);
-        parts[i].sort_unstable();
-        boxes[i] = (
-            [0, 1, 2].map(|a| boxes[i].0[a].min(b.0[a])),
-            [0, 1, 2].map(|a| boxes[i].1[a].max(b.1[a])),
-        );
-    }
-    parts
+    })
 }
 
 /// [`prepare_kept`] on one grid over the whole box of `cloud`.

@@ -24,17 +24,23 @@ pub const RAYCAST_CYCLE: f32 = 0.5;
 /// `s + step` round to `s`; the count still ends the march.
 pub const RAYCAST_MAX_STEPS: i32 = 65536;
 
-/// Unit direction of decreasing value at `r`; zero when flat or undefined.
-pub fn down_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {
+/// The trilinear field's gradient at `r` (central differences, half a
+/// spacing each way; `value_gradient` in raycast.cl).
+pub fn value_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {
     let sp = Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
-    let g = Vec3::new(
+    Vec3::new(
         trilinear(f, p, r + Vec3::new(0.5 * sp.x, 0.0, 0.0))
             - trilinear(f, p, r - Vec3::new(0.5 * sp.x, 0.0, 0.0)),
         trilinear(f, p, r + Vec3::new(0.0, 0.5 * sp.y, 0.0))
             - trilinear(f, p, r - Vec3::new(0.0, 0.5 * sp.y, 0.0)),
         trilinear(f, p, r + Vec3::new(0.0, 0.0, 0.5 * sp.z))
             - trilinear(f, p, r - Vec3::new(0.0, 0.0, 0.5 * sp.z)),
-    ) / sp;
+    ) / sp
+}
+
+/// Unit direction of decreasing value at `r`; zero when flat or undefined.
+pub fn down_gradient(f: &[f32], p: &Params, r: Vec3) -> Vec3 {
+    let g = value_gradient(f, p, r);
     let len = g.length();
     if !(len > 0.0) || !len.is_finite() {
         return Vec3::ZERO;
@@ -150,15 +156,7 @@ pub fn trilinear_crossing(
 
 /// The trilinear field's slope at `r` (`value_slope` in raycast.cl).
 pub fn value_slope(f: &[f32], p: &Params, r: Vec3) -> f32 {
-    let sp = Vec3::new(p.spacing[0], p.spacing[1], p.spacing[2]);
-    let g = Vec3::new(
-        trilinear(f, p, r + Vec3::new(0.5 * sp.x, 0.0, 0.0))
-            - trilinear(f, p, r - Vec3::new(0.5 * sp.x, 0.0, 0.0)),
-        trilinear(f, p, r + Vec3::new(0.0, 0.5 * sp.y, 0.0))
-            - trilinear(f, p, r - Vec3::new(0.0, 0.5 * sp.y, 0.0)),
-        trilinear(f, p, r + Vec3::new(0.0, 0.0, 0.5 * sp.z))
-            - trilinear(f, p, r - Vec3::new(0.0, 0.0, 0.5 * sp.z)),
-    ) / sp;
+    let g = value_gradient(f, p, r);
     (g.x * g.x + g.y * g.y + g.z * g.z).sqrt()
 }
 
