@@ -106,6 +106,17 @@ fn blender_imports_points_discs_and_meshes_upright() {
             "{name}: not upright, dimensions {dims:?}"
         );
     }
+    // OBJ: Blender's importer takes it Y up; `--up y` writes it so, and the
+    // torus stands as in the glTF (pss's Z-up OBJ comes in lying down)
+    for (name, y_up) in [("y.obj", true), ("z.obj", false)] {
+        let p = tmp(name);
+        pss_io::meshio::write_mesh_up(&p, &mesh, [0.0; 3], false, y_up).unwrap();
+        let objs = import(&p);
+        assert_eq!(objs.len(), 1, "{name}: {objs:?}");
+        let dims = objs[0].3;
+        let upright = dims[2] < 0.6 * dims[0] && dims[2] < 0.6 * dims[1];
+        assert_eq!(upright, y_up, "{name}: dimensions {dims:?}");
+    }
 }
 
 /// Runs `tools/blender/pss_import.py` (the add-on, as a script) on a PLY;

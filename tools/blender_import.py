@@ -1,6 +1,6 @@
 """Imports a glTF file into Blender (headless) and prints what it made.
 
-usage: blender -b --factory-startup --python tools/blender_import.py -- FILE.glb
+usage: blender -b --factory-startup --python tools/blender_import.py -- FILE.glb|FILE.obj
 Prints one line per object: OBJECT <type> <vertex count> <world rotation wxyz> <world extent xyz>
 """
 import sys
@@ -9,7 +9,10 @@ import bpy
 
 path = sys.argv[sys.argv.index("--") + 1]
 bpy.ops.wm.read_factory_settings(use_empty=True)
-bpy.ops.import_scene.gltf(filepath=path)
+if path.lower().endswith(".obj"):
+    bpy.ops.wm.obj_import(filepath=path)  # Blender's defaults: Y up, -Z forward
+else:
+    bpy.ops.import_scene.gltf(filepath=path)
 bpy.context.view_layer.update()
 for o in bpy.data.objects:
     d = o.data

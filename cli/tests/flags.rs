@@ -420,6 +420,16 @@ fn flags_that_do_not_apply_are_refused() {
             "--splats",
             "no output is a .glb",
         ),
+        (
+            &["convert", c, "-o", ply, "--up", "y"],
+            "--up",
+            "no output is a .xyz, .obj or .off",
+        ),
+        (
+            &["mesh", c, "-o", ply, "--up", "y"],
+            "--up",
+            "no output is a .obj",
+        ),
         // synth: a shape's own parameters
         (
             &["synth", "bucky", "-o", s(&b), "--blur", "1"],
@@ -517,6 +527,8 @@ fn flags_that_apply_still_run() {
             "1.5",
         ],
         &["mesh", c, "-o", obj, "--mesher", "local", "--h", "0.5"],
+        &["mesh", c, "-o", obj, "--up", "y"],
+        &["convert", c, "-o", obj, "--up", "y"],
         &[
             "mesh",
             v,

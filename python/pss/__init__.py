@@ -162,7 +162,7 @@ def read_cloud(path, classes=None):
 
 def write(path, points, normals=None, radius=None, quality=None, colors=None,
           format="surfel", ascii=False, splats="points", sh_degree=None,
-          backend="auto", device=None, compress=False):
+          backend="auto", device=None, compress=False, up="z"):
     """Writes points as ``pss`` does, by the file's extension.
 
     ``.ply`` (``format="surfel"``: ``x y z nx ny nz radius red green blue
@@ -184,11 +184,13 @@ def write(path, points, normals=None, radius=None, quality=None, colors=None,
     float64 ``points`` far from 0 for their size (lidar in UTM) keep their
     precision: written relative to their centre and added back in float64
     (PLY ``double x y z``, text in full), as the command line writes LAS.
+    ``up="y"`` writes the text outputs (``.xyz``, ``.obj``, ``.off``) Y up,
+    as Blender's OBJ importer takes them (``--up y``).
     """
     _pss.write(str(path), _np.asarray(points), _opt(normals),
                _opt(radius), _opt(quality),
                _opt(colors), format, ascii, splats, sh_degree, backend, device,
-               compress)
+               compress, up)
 
 
 def project(points, normals=None, h=None, radius=None, iterations=None, adaptive_h=False,

@@ -738,7 +738,7 @@ fn read_cloud<'py>(
 #[pyfunction]
 #[pyo3(signature = (path, points, normals=None, radius=None, quality=None, colors=None,
     format="surfel", ascii=false, splats="points", sh_degree=None, backend="auto", device=None,
-    compress=false))]
+    compress=false, up="z"))]
 #[allow(clippy::too_many_arguments)]
 fn write(
     py: Python<'_>,
@@ -755,7 +755,13 @@ fn write(
     backend: &str,
     device: Option<&str>,
     compress: bool,
+    up: &str,
 ) -> PyResult<()> {
+    let y_up = match up {
+        "z" => false,
+        "y" => true,
+        u => return Err(value_error(format!("up must be 'y' or 'z', got {u:?}"))),
+    };
     let mut pos = rows3(py, "points", points)?;
     let n = pos.len();
     // float64 world coordinates far from 0: written relative to their
@@ -836,6 +842,7 @@ fn write(
             Some(d @ 0..=3) => d,
             Some(d) => return Err(value_error(format!("sh_degree must be 0 to 3, got {d}"))),
         },
+        y_up,
     };
     if pos.iter().any(|p| !p.iter().all(|x| x.is_finite())) {
         return Err(value_error("points must be finite"));

@@ -57,6 +57,11 @@ pub struct MeshArgs {
     /// normals; EXT_meshopt_compression), as `pss extract --compress`.
     #[arg(long)]
     compress: bool,
+    /// The up axis of .obj outputs: z (pss's) or y, as Blender's OBJ
+    /// importer takes it (x, z, -y written for x, y, z) [default: z]. PLY
+    /// stays Z up; glTF is Y up by its node.
+    #[arg(long, value_enum)]
+    up: Option<super::UpArg>,
     #[command(flatten)]
     pss: PssArgs,
     #[command(flatten)]
@@ -166,7 +171,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
             why: "puts --refine-h and --edge-h in world units, and neither is given",
         },
     ],
-    everywhere: &[&["--output", "--stats", "--compress"]],
+    everywhere: &[&["--output", "--stats", "--compress", "--up"]],
 };
 
 pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
@@ -178,6 +183,16 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
     {
         return Err(user(
             "--compress compresses glTF outputs, but no output is a .glb or .gltf",
+        ));
+    }
+    if a.up.is_some()
+        && !a
+            .output
+            .iter()
+            .any(|o| o.to_string_lossy().to_lowercase().ends_with(".obj"))
+    {
+        return Err(user(
+            "--up sets the .obj outputs' up axis, but no output is a .obj (PLY stays Z up, glTF is Y up by its node)",
         ));
     }
     let mut plan = Plan::new();
@@ -377,7 +392,7 @@ fn finish_mesh(
     let q = m.quality();
     let tw = Instant::now();
     for o in &a.output {
-        pss_io::meshio::write_mesh_with(o, m, origin, a.compress)?;
+        pss_io::meshio::write_mesh_up(o, m, origin, a.compress, a.up == Some(super::UpArg::Y))?;
     }
     let write_s = tw.elapsed().as_secs_f64();
     let r = q.edges;

@@ -505,6 +505,27 @@ pub struct OutputArgs {
     /// The colormap of --color value and quality [default: viridis].
     #[arg(long, value_enum)]
     colormap: Option<ColormapArg>,
+    /// The up axis of the text outputs (.xyz, .obj, .off): z (pss's, the
+    /// volume's and the scan's) or y, as Blender's and most DCC tools' OBJ
+    /// importers take it (x, z, -y written for x, y, z) [default: z]. PLY
+    /// stays Z up; glTF is Y up by its node.
+    #[arg(long, value_enum)]
+    up: Option<UpArg>,
+}
+
+/// `--up`: the text outputs' up axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum UpArg {
+    Y,
+    Z,
+}
+
+/// Whether an output is a text format `--up` turns.
+pub fn is_text_output(p: &Path) -> bool {
+    let n = p.to_string_lossy().to_lowercase();
+    [".xyz", ".xyzn", ".obj", ".off"]
+        .iter()
+        .any(|e| n.ends_with(e))
 }
 
 impl OutputArgs {
@@ -553,6 +574,11 @@ impl OutputArgs {
         if self.compress && !has(&[".glb", ".gltf"]) {
             return Err(user(
                 "--compress compresses glTF outputs, but no output is a .glb or .gltf",
+            ));
+        }
+        if self.up.is_some() && !outputs.iter().any(|o| is_text_output(o)) {
+            return Err(user(
+                "--up sets the text outputs' up axis, but no output is a .xyz, .obj or .off (PLY stays Z up, glTF is Y up by its node)",
             ));
         }
         Ok(())
@@ -614,6 +640,7 @@ impl OutputArgs {
             },
             gltf_compress: self.compress,
             sh_degree: self.sh_degree.unwrap_or(pss_io::ply::DEFAULT_SH_DEGREE),
+            y_up: self.up == Some(UpArg::Y),
         }
     }
 }

@@ -29,7 +29,30 @@ pub fn write_mesh_with(
     origin: [f64; 3],
     gltf_compress: bool,
 ) -> Result<(), WriteError> {
+    write_mesh_up(path, mesh, origin, gltf_compress, false)
+}
+
+/// [`write_mesh_with`], an `.obj` written Y up when `y_up` (`(x, z, -y)`,
+/// normals alike; a rotation, so faces keep their winding), as Blender's
+/// OBJ importer takes it; the other formats ignore it (PLY Z up, glTF Y up
+/// by its node).
+pub fn write_mesh_up(
+    path: &Path,
+    mesh: &Mesh,
+    origin: [f64; 3],
+    gltf_compress: bool,
+    y_up: bool,
+) -> Result<(), WriteError> {
     let name = path.to_string_lossy().to_lowercase();
+    if y_up && name.ends_with(".obj") {
+        use crate::text::z_to_y_up;
+        let turned = Mesh {
+            pos: mesh.pos.iter().map(|&p| z_to_y_up(p)).collect(),
+            nrm: mesh.nrm.iter().map(|&n| z_to_y_up(n)).collect(),
+            tri: mesh.tri.clone(),
+        };
+        return write_mesh_up(path, &turned, z_to_y_up(origin), gltf_compress, false);
+    }
     let world = origin != [0.0; 3];
     let at = |p: &[f32; 3]| [0, 1, 2].map(|a| origin[a] + p[a] as f64);
     if name.ends_with(".glb") || name.ends_with(".gltf") {

@@ -32,6 +32,11 @@ pub struct OutputFormat {
     /// 3DGS PLY: spherical-harmonic degree of the colour (0..=3); the
     /// `3 ((d + 1)^2 - 1)` higher coefficients `f_rest_*` are written as 0.
     pub sh_degree: u8,
+    /// The text outputs (`.xyz`, `.obj`, `.off`) Y up, as Blender's and
+    /// most DCC tools' OBJ importers take it: `(x, y, z)` written as
+    /// `(x, z, -y)`, normals alike (a rotation: faces keep their winding).
+    /// PLY stays Z up; glTF is Y up by its node.
+    pub y_up: bool,
 }
 
 impl Default for OutputFormat {
@@ -42,6 +47,7 @@ impl Default for OutputFormat {
             gltf: crate::gltf::GltfKind::Points,
             gltf_compress: false,
             sh_degree: crate::ply::DEFAULT_SH_DEGREE,
+            y_up: false,
         }
     }
 }
@@ -82,7 +88,7 @@ pub fn open_at(
                 .compressed(format.gltf_compress),
         ))
     } else if let Some(text) = crate::text::TextSink::create(path) {
-        Ok(Box::new(text?.at(origin)))
+        Ok(Box::new(text?.at(origin).y_up(format.y_up)))
     } else {
         Err(WriteError {
             path: path.to_path_buf(),

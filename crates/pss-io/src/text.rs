@@ -91,6 +91,7 @@ fn body(w: &mut dyn Write, kind: Text, pts: &PointSet, origin: [f64; 3]) -> std:
 pub struct TextSink {
     kind: Text,
     origin: [f64; 3],
+    y_up: bool,
     spool: Spool,
     count: usize,
     buf: Vec<u8>,
@@ -103,6 +104,7 @@ impl TextSink {
         Some(Spool::new(path, &["lines"]).map(|spool| TextSink {
             kind,
             origin: [0.0; 3],
+            y_up: false,
             spool,
             count: 0,
             buf: Vec::new(),
@@ -114,12 +116,33 @@ impl TextSink {
         self.origin = origin;
         self
     }
+
+    /// Y up ([`crate::sink::OutputFormat::y_up`]).
+    pub fn y_up(mut self, on: bool) -> TextSink {
+        self.y_up = on;
+        self
+    }
+}
+
+/// Z up to Y up: `(x, y, z)` -> `(x, z, -y)`, a rotation about x.
+pub fn z_to_y_up<T: Copy + std::ops::Neg<Output = T>>(v: [T; 3]) -> [T; 3] {
+    [v[0], v[2], -v[1]]
 }
 
 impl PointSink for TextSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         self.buf.clear();
-        body(&mut self.buf, self.kind, pts, self.origin).expect("writing to memory");
+        if self.y_up {
+            let turned = PointSet {
+                pos: pts.pos.iter().map(|&p| z_to_y_up(p)).collect(),
+                nrm: pts.nrm.iter().map(|&n| z_to_y_up(n)).collect(),
+                ..pts.clone()
+            };
+            body(&mut self.buf, self.kind, &turned, z_to_y_up(self.origin))
+                .expect("writing to memory");
+        } else {
+            body(&mut self.buf, self.kind, pts, self.origin).expect("writing to memory");
+        }
         self.count += pts.len();
         self.spool.append(0, &self.buf)
     }
