@@ -101,6 +101,7 @@ pub const OUTPUT: &[&str] = &[
     "--sh-degree",
     "--color",
     "--colormap",
+    "--up",
 ];
 
 /// Flags every command takes (`-q`, `-v`, `--help`).
