@@ -1174,6 +1174,19 @@ fn info_of_a_las_file() {
         tz.contains("points:  800") && tz.contains("classes: 2 ground (400)"),
         "{tz}"
     );
+    // and on standard input, gzipped or not: the same LAS facts
+    for bytes in [
+        std::fs::read(d.join("x.laz")).unwrap(),
+        std::fs::read(&gz).unwrap(),
+    ] {
+        let o = pss_stdin(&["info", "-"], &bytes);
+        let ts = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(
+            ts.contains("format:  LAS 1.2, point format 3 (LAZ)") && ts.contains("points:  800"),
+            "{ts}{}",
+            stderr(&o)
+        );
+    }
 }
 
 /// `pss info` of a point cloud: its points, faces, attributes, bounds and

@@ -157,7 +157,11 @@ def read_cloud(path, classes=None):
         A missing file, or one that is not a readable cloud (the message
         names the file and the problem).
     """
-    return _pss.read_cloud(str(path), None if classes is None else [int(c) for c in classes])
+    if classes is not None:
+        classes = [int(c) for c in classes]
+        if not classes or not all(0 <= c <= 255 for c in classes):
+            raise ValueError(f"classes must be ASPRS classes 0..255, at least one; got {classes}")
+    return _pss.read_cloud(str(path), classes)
 
 
 def write(path, points, normals=None, radius=None, quality=None, colors=None,

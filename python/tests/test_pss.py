@@ -144,6 +144,9 @@ def test_read_cloud(tmp_path):
         "end_header\n0 0 0 30000 10000 65535\n1 0 0 0 257 514\n")
     np.testing.assert_array_equal(pss.read_cloud(tmp_path / "c16.ply")["colors"],
                                   [[117, 39, 255], [0, 1, 2]])
+    for bad in ([], [300], [-1]):
+        with pytest.raises(ValueError, match="classes"):
+            pss.read_cloud(tmp_path / "s.ply", classes=bad)
     with pytest.raises(FileNotFoundError, match="nope.ply"):
         pss.read_cloud(tmp_path / "nope.ply")
     (tmp_path / "bad.ply").write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 9\n"

@@ -48,10 +48,24 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
         )));
     }
     if las {
-        return las_info(&a);
+        return las_info(&a, None);
+    }
+    if a.input.as_os_str() == "-" {
+        // standard input: LAS/LAZ (plain or gzipped) as a LAS file's info
+        let raw = pss_io::cloud::read_stdin()?;
+        if raw.starts_with(b"LASF") {
+            return las_info(&a, Some(raw));
+        }
+        if raw.starts_with(&[0x1f, 0x8b]) {
+            let path = Path::new(pss_io::cloud::STDIN_NAME);
+            if let Ok(found) = pss_io::cloud::read_las_info_bytes(path, raw.clone()) {
+                return print_las_info(&a, found);
+            }
+        }
+        return cloud_info(&a, Some(raw));
     }
     if cloud {
-        return cloud_info(&a);
+        return cloud_info(&a, None);
     }
     let v = read(&a.input, &a.raw)?;
     let (lo, hi) = v.value_range().unwrap_or((f32::NAN, f32::NAN));
@@ -86,18 +100,21 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
 }
 
 /// `pss info` of a PLY, OFF, OBJ or XYZ cloud (or mesh: its vertices).
-fn cloud_info(a: &InfoArgs) -> Result<()> {
-    let c = if a.input.as_os_str() == "-" {
-        pss_io::cloud::read_stdin_with(&Default::default())?
-    } else {
-        pss_io::cloud::read(&a.input)?
+/// `raw`: standard input's bytes (else the file is read).
+fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
+    let stdin = raw.is_some();
+    let c = match raw {
+        Some(raw) => pss_io::cloud::from_stream_bytes(raw, &Default::default())?,
+        None => pss_io::cloud::read(&a.input)?,
     };
     // a PLY mesh's faces (its vertices are the cloud)
     let lower = a.input.to_string_lossy().to_lowercase();
-    let faces = if lower
-        .strip_suffix(".gz")
-        .unwrap_or(&lower)
-        .ends_with(".ply")
+    // (standard input's faces are not read back: its bytes are gone)
+    let faces = if !stdin
+        && lower
+            .strip_suffix(".gz")
+            .unwrap_or(&lower)
+            .ends_with(".ply")
     {
         pss_io::cloud::read_mesh(&a.input).map_or(0, |(_, t)| t.len())
     } else {
@@ -195,8 +212,17 @@ fn world_bounds(c: &pss_core::Cloud) -> ([f64; 3], [f64; 3]) {
 }
 
 /// `pss info` of a LAS/LAZ file.
-fn las_info(a: &InfoArgs) -> Result<()> {
-    let (c, i) = pss_io::cloud::read_las_info(&a.input)?;
+/// `raw`: standard input's bytes (else the file is read).
+fn las_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
+    let found = match raw {
+        Some(raw) => pss_io::cloud::read_las_info_bytes(Path::new(pss_io::cloud::STDIN_NAME), raw)?,
+        None => pss_io::cloud::read_las_info(&a.input)?,
+    };
+    print_las_info(a, found)
+}
+
+fn print_las_info(a: &InfoArgs, found: (pss_core::Cloud, pss_io::lidar::LasInfo)) -> Result<()> {
+    let (c, i) = found;
     use std::fmt::Write as _;
     let mut text = String::new();
     let _ = writeln!(text, "file:    {}", a.input.display());

@@ -55,7 +55,16 @@ pub fn read_las_info(path: &Path) -> Result<(Cloud, crate::lidar::LasInfo), Inpu
     let mut src = Source::open(path)?;
     check_fits(path, src.len())?;
     let len = src.len() as usize;
-    let mut raw = src.read_at(path, 0, len)?.into_owned();
+    let raw = src.read_at(path, 0, len)?.into_owned();
+    read_las_info_bytes(path, raw)
+}
+
+/// [`read_las_info`] of bytes already read (gzipped or not; `path` names
+/// them in messages): standard input's.
+pub fn read_las_info_bytes(
+    path: &Path,
+    mut raw: Vec<u8>,
+) -> Result<(Cloud, crate::lidar::LasInfo), InputError> {
     // gzipped (`scan.las.gz`), as `read_with` takes it
     if raw.starts_with(&[0x1f, 0x8b]) {
         raw = inflate(path, &raw)?;
@@ -71,6 +80,12 @@ pub const STDIN_NAME: &str = "<stdin>";
 /// gzip (inflated first), LAS/LAZ (`LASF`), PLY (`ply`), OFF (an `OFF`
 /// first line), OBJ (a `v ` line among the first 64), else XYZ text.
 pub fn read_stdin_with(opts: &LasOptions) -> Result<Cloud, InputError> {
+    from_stream_bytes(read_stdin()?, opts)
+}
+
+/// Standard input's bytes, whole (refused on a terminal, or beyond half the
+/// available memory).
+pub fn read_stdin() -> Result<Vec<u8>, InputError> {
     use std::io::{IsTerminal, Read};
     let path = Path::new(STDIN_NAME);
     if std::io::stdin().is_terminal() {
@@ -95,7 +110,7 @@ pub fn read_stdin_with(opts: &LasOptions) -> Result<Cloud, InputError> {
             ),
         ));
     }
-    from_stream_bytes(raw, opts)
+    Ok(raw)
 }
 
 /// [`read_stdin_with`] of bytes already read.
@@ -297,6 +312,8 @@ fn inflate_within(path: &Path, compressed: &[u8], limit: u64) -> Result<Vec<u8>,
 }
 
 fn text(path: &Path, bytes: &[u8]) -> Result<String, InputError> {
+    // a UTF-8 byte order mark (Windows editors write one) is not data
+    let bytes = bytes.strip_prefix(&[0xef, 0xbb, 0xbf][..]).unwrap_or(bytes);
     String::from_utf8(bytes.to_vec()).map_err(|_| InputError::not_format(path, "not a text file"))
 }
 
