@@ -221,6 +221,11 @@ impl BallGrid {
 /// Neighbours behind the spacing estimate of [`mean_spacing`].
 const SPACING_K: usize = 8;
 
+/// Points per occupied cell of [`mean_spacing`]'s dense grid beyond which
+/// it searches a hash of finer cells instead (a surface in the capped grid
+/// holds tens to a few hundred; parts far apart, whole objects).
+const DENSE_MOST: usize = 1024;
+
 /// The mean sample spacing `s` of a surface cloud, from the local density:
 /// with `r_k` the distance to the k-th nearest distinct neighbour (k = 8),
 /// a surface sampled at density `1/s^2` has `pi r_k^2 = k s^2`, so
@@ -244,11 +249,40 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
     if !(diag > 0.0) {
         return None;
     }
-    // cells of about 16 points each: a surface-like guess from the box,
-    // refined from the occupied cells (parts far apart leave the box's guess
-    // far too coarse: two horses 200 of their lengths apart put each horse
-    // in a cell or two), in a hash of the occupied cells only
-    let mut cell = (diag / (n as f64).sqrt()).max(diag * 1e-6);
+    let guess = (diag / (n as f64).sqrt()).max(diag * 1e-6);
+    // the box's surface-like guess in a dense grid (a counting sort, its
+    // cells grown to its cap), unless its occupied cells hold more than
+    // DENSE_MOST points each (parts far apart: two horses 200 of their
+    // lengths apart put each horse in a cell or two); then a hash of the
+    // occupied cells, of about 16 points each
+    let grid = Grid::build(pos, guess as f32, 0.0);
+    let occupied = grid.start.windows(2).filter(|w| w[1] > w[0]).count();
+    if n <= DENSE_MOST * occupied {
+        let dims = grid.dims.map(|d| d as i64);
+        let span = dims.iter().copied().max().unwrap_or(1);
+        let g = &grid;
+        return nearest_spacing(
+            pos,
+            g.cell as f64,
+            g.cells(),
+            span,
+            |p| g.cell_of(*p).map(|x| x as i64),
+            &|c, visit| {
+                if (0..3).all(|a| (0..dims[a]).contains(&c[a])) {
+                    let k = g.cell_index(c.map(|x| x as i32)) as usize;
+                    for q in &g.pts[g.start[k] as usize..g.start[k + 1] as usize] {
+                        visit(&[q[0], q[1], q[2]]);
+                    }
+                }
+            },
+            &|visit| {
+                for q in &g.pts {
+                    visit(&[q[0], q[1], q[2]]);
+                }
+            },
+        );
+    }
+    let mut cell = guess;
     let key = |p: &[f32; 3], c: f64| p.map(|x| (x as f64 / c).floor() as i64);
     for _ in 0..8 {
         let occupied: std::collections::HashSet<[i64; 3]> =
@@ -270,32 +304,68 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
         .map(|a| (ext[a] / cell).ceil() as i64 + 1)
         .max()
         .unwrap_or(1);
+    nearest_spacing(
+        pos,
+        cell,
+        cells.len(),
+        span,
+        |p| key(p, cell),
+        &|c, visit| {
+            for q in cells.get(&c).into_iter().flatten() {
+                visit(q);
+            }
+        },
+        &|visit| {
+            for q in cells.values().flatten() {
+                visit(q);
+            }
+        },
+    )
+}
+
+/// A cell's points handed to a visitor.
+type VisitCell<'a> = &'a dyn Fn([i64; 3], &mut dyn FnMut(&[f32; 3]));
+/// Every point handed to a visitor.
+type VisitAll<'a> = &'a dyn Fn(&mut dyn FnMut(&[f32; 3]));
+
+/// [`mean_spacing`]'s search over cells of side `cell` (`cells` of them,
+/// any two within `span` rings): the median over up to 2,000 evenly spread
+/// points of the [`SPACING_K`]-th distinct neighbour's distance, in
+/// spacings; rings of cells around each point's cell doubled until that
+/// neighbour lies within them, or all the points once the rings outnumber
+/// the cells.
+fn nearest_spacing(
+    pos: &[[f32; 3]],
+    cell: f64,
+    cells: usize,
+    span: i64,
+    key: impl Fn(&[f32; 3]) -> [i64; 3],
+    in_cell: VisitCell,
+    every: VisitAll,
+) -> Option<f64> {
+    let n = pos.len();
     let step = (n / 2000).max(1);
     let mut d: Vec<f64> = Vec::new();
     for i in (0..n).step_by(step) {
         let p = pos[i];
-        let c = key(&p, cell);
+        let c = key(&p);
         let mut best: Vec<(f64, [u32; 3])> = Vec::with_capacity(64);
         let mut ring = 1i64;
         loop {
-            // the rings' cells, or every occupied cell once those outnumber them
             let mut visit = |q: &[f32; 3]| {
                 let dd: f64 = (0..3).map(|a| (q[a] as f64 - p[a] as f64).powi(2)).sum();
                 if dd > 0.0 {
                     best.push((dd, q.map(f32::to_bits)));
                 }
             };
-            if (2 * ring + 1).pow(3) as usize > cells.len() {
-                for q in cells.values().flatten() {
-                    visit(q);
-                }
+            let all = (2 * ring + 1).pow(3) as usize > cells;
+            if all {
+                every(&mut visit);
             } else {
                 for cz in c[2] - ring..=c[2] + ring {
                     for cy in c[1] - ring..=c[1] + ring {
                         for cx in c[0] - ring..=c[0] + ring {
-                            for q in cells.get(&[cx, cy, cz]).into_iter().flatten() {
-                                visit(q);
-                            }
+                            in_cell([cx, cy, cz], &mut visit);
                         }
                     }
                 }
@@ -304,7 +374,7 @@ pub fn mean_spacing(pos: &[[f32; 3]]) -> Option<f64> {
             // several times counts once (merged scans repeat points: the
             // copies would shrink the spacing and h)
             let kth = kth_distinct(&mut best).map(f64::sqrt);
-            let exhausted = ring > span || (2 * ring + 1).pow(3) as usize > cells.len();
+            let exhausted = ring > span || all;
             if let Some(r) = kth.filter(|&r| r <= ring as f64 * cell || exhausted) {
                 d.push(r * (std::f64::consts::PI / SPACING_K as f64).sqrt());
                 break;
