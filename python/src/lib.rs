@@ -430,15 +430,7 @@ fn extract<'py>(
             "stage='refine' fits values around an iso-value; gradient surfaces stop at 'corrector'",
         ));
     }
-    let band = match band {
-        "distance" => pss::Band::Distance,
-        "value" => pss::Band::Value,
-        b => {
-            return Err(value_error(format!(
-                "band must be 'distance' or 'value', got {b:?}"
-            )))
-        }
-    };
+    let band = band_of(band)?;
     let opts = ExtractOptions {
         surface,
         stage,
@@ -579,6 +571,17 @@ fn read_volume<'py>(
     Ok((array.into_pyarray(py), (sx, sy, sz), (ox, oy, oz)))
 }
 
+/// `band=` as a [`pss::Band`].
+fn band_of(band: &str) -> PyResult<pss::Band> {
+    match band {
+        "distance" => Ok(pss::Band::Distance),
+        "value" => Ok(pss::Band::Value),
+        b => Err(value_error(format!(
+            "band must be 'distance' or 'value', got {b:?}"
+        ))),
+    }
+}
+
 /// A slab of a volume at its place in the whole (`first_slice`: its first
 /// slice's index there, `origin` the whole's): the frame a distributed
 /// task extracts in (`pss_core::Placed`).
@@ -629,15 +632,7 @@ fn noise_samples<'py>(
     opts.k = k;
     opts.tau = tau;
     opts.world_units = world;
-    opts.band = match band {
-        "distance" => pss::Band::Distance,
-        "value" => pss::Band::Value,
-        b => {
-            return Err(value_error(format!(
-                "band must be 'distance' or 'value', got {b:?}"
-            )))
-        }
-    };
+    opts.band = band_of(band)?;
     let vol = placed_volume(py, volume, spacing, origin, first_slice)?;
     let samples = py.detach(|| {
         guarded(|| pss::extract::noise_samples(&vol, &opts, Some((z0, z1))).map_err(extract_error))
@@ -1095,16 +1090,20 @@ fn render<'py>(
     }
     // strays left out first, so that the default camera frames the rest
     let cloud = pss::project::drop_strays(&cloud).map_or(cloud, |(rest, _)| rest);
-    let mut view = pss::render::frame_cloud(&cloud.pos, &opts, w, ht, fov);
     // a cloud measured from its centre (float64 world coordinates): the
     // camera's points too
     let o = cloud.origin;
     let rel = |v: Option<[f32; 3]>| v.map(|v| [0, 1, 2].map(|a| (v[a] as f64 - o[a]) as f32));
-    apply_camera(&mut view, rel(eye), rel(target), up, rel(light));
-    view.reflect = reflect;
-    view.shadows = shadows;
-    // the view's own checks first (finite, eye != target, up not along the view)
-    view.validate().map_err(value_error)?;
+    let camera = |mut view: View| {
+        apply_camera(&mut view, rel(eye), rel(target), up, rel(light));
+        view.reflect = reflect;
+        view.shadows = shadows;
+        view.validate().map_err(value_error)?;
+        Ok::<View, PyErr>(view)
+    };
+    // the view's own checks first (finite, eye != target, up not along the
+    // view), on the points' box, before any preparation
+    camera(pss::render::frame_box(&cloud.pos, w, ht, fov))?;
     let (shared, notice) = open_backend(backend, device)?;
     if let Some(n) = notice {
         warn(py, &n)?;
@@ -1113,6 +1112,7 @@ fn render<'py>(
     let frame = on_backend(py, &shared, |b| {
         // the strays were left out above
         let mut prep = pss::render::prepare_kept(&cloud, &opts, b).map_err(project_error)?;
+        let view = camera(prep.frame(&cloud.pos, w, ht, fov))?;
         prep.render(&view, &|s: &str, d, t| progress.report(s, d, t))
             .map_err(project_error)
     })?;

@@ -209,7 +209,7 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
     }
     // the stray pass is part of what precedes the first frame
     prep.stats.prepare_seconds += strays_s;
-    let mut view = pss::render::frame_cloud(&cloud.pos, &opts, a.size[0], a.size[1], a.fov);
+    let mut view = prep.frame(&cloud.pos, a.size[0], a.size[1], a.fov);
     apply_camera(&a, &mut view, cloud.origin)?;
     // float32 rays from an eye this far (in the kernels' units, from the
     // cloud's centre) cannot resolve h: refused, not rendered as a blank image

@@ -133,10 +133,11 @@ impl PointSink for TextSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         self.buf.clear();
         if self.y_up {
+            // (the text formats write positions and normals only)
             let turned = PointSet {
                 pos: pts.pos.iter().map(|&p| z_to_y_up(p)).collect(),
                 nrm: pts.nrm.iter().map(|&n| z_to_y_up(n)).collect(),
-                ..pts.clone()
+                ..Default::default()
             };
             body(&mut self.buf, self.kind, &turned, z_to_y_up(self.origin))
                 .expect("writing to memory");

@@ -180,26 +180,6 @@ pub fn frame_bounds(lo: [f32; 3], hi: [f32; 3], width: u32, height: u32, fov: f3
     frame_bounds_from(lo, hi, width, height, fov, dir, up)
 }
 
-/// The default view of a cloud rendered with `opts`: [`frame_box`] of its
-/// box grown by the samples' ball radius (for the default `h`, from the
-/// mean spacing), as far as the surface reaches: a cloud of a few dozen
-/// points has balls of a good part of its box, and its PSS filled the
-/// frame of the points' box.
-pub fn frame_cloud(
-    pos: &[[f32; 3]],
-    opts: &RenderOptions,
-    width: u32,
-    height: u32,
-    fov: f32,
-) -> View {
-    let (lo, hi) = bounds(pos);
-    let s = crate::project::mean_spacing(pos).unwrap_or(0.0);
-    let h = opts.h.unwrap_or(H_PER_SPACING * s);
-    let b = (0.75 * h).max(BALL_SPACINGS as f64 * s) as f32;
-    let b = if b.is_finite() { b } else { 0.0 };
-    frame_bounds(lo.map(|x| x - b), hi.map(|x| x + b), width, height, fov)
-}
-
 /// The robust box of `pos`: the 0.1 and 99.9 percentiles per axis (the
 /// grids' box), so a few stray points do not shrink the view or the mesh to
 /// nothing; exact for fewer than 1,000 points.
@@ -753,6 +733,17 @@ impl Prepared<'_> {
         st.primary_rays_per_second = frame.rgba.len() as f64 / frame.seconds;
         st.fps = 1.0 / frame.seconds;
         Ok(frame)
+    }
+
+    /// The default view of the cloud `pos` (world units, as prepared):
+    /// [`frame_box`] of its box grown by the samples' ball radius, as far as
+    /// the surface reaches (a cloud of a few dozen points has balls of a
+    /// good part of its box: its PSS filled the frame of the points' box).
+    pub fn frame(&self, pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
+        let (lo, hi) = bounds(pos);
+        let b = (ball_radius(self.params.h) as f64 * self.norm.scale) as f32;
+        let b = if b.is_finite() { b } else { 0.0 };
+        frame_bounds(lo.map(|x| x - b), hi.map(|x| x + b), width, height, fov)
     }
 
     /// The float32 precision of `view`'s rays where they meet the cloud:
