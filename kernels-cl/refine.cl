@@ -236,9 +236,17 @@ inline float tanh_fast(float z) {
     return z < 0.f ? -t : t;
 }
 
+// tanh_fast for LANES values (the same operations).
+inline float8 tanh_fast8(float8 z) {
+    float8 e = exp_neg(-2.f * fabs(z));
+    float8 t = (1.f - e) / (1.f + e);
+    return select(t, -t, z < 0.f);
+}
+
 // The edge fit's window: per voxel (at most EDGE_MAX, in scan order) its
 // distance s along the normal, tangential coordinates uu, vv over ht,
-// weight and value.
+// weight and value; count of them, then zero weights up to the next
+// multiple of LANES.
 typedef struct {
     float s[EDGE_MAX], uu[EDGE_MAX], vv[EDGE_MAX], w[EDGE_MAX], val[EDGE_MAX];
     int count;
@@ -247,56 +255,49 @@ typedef struct {
 // The weighted squared residual of the profile x over the window, its
 // normal matrix J^T W J (packed) and gradient J^T W e, the values scaled
 // by inv_sc about iso.
-// Each entry (p, q) sums (w jac[p]) jac[q] over the voxels in order, as
-// the twin's packed loop does; here row p's entries q = 1..8 are one float8
-// (the full rows, packed into a at the end), a few vector operations per
-// voxel instead of 45 scalar ones.
+// LANES voxels at a time: voxel i adds to lane i % LANES of each of the 45
+// entries (in voxel order), and lanes_sum adds the lanes at the end, as the
+// twin does; a few dozen vector operations per LANES voxels, where one
+// voxel at a time took about 70 cycles each.
 inline float edge_pass(const EdgeWindow* W, float iso, float inv_sc, const float* x, float* a,
                        float* g) {
-    float8 rows[EDGE_TERMS];
-    float col0 = 0.f;  // entry (0, 0): the weights' sum
+    float8 am[EDGE_PACKED];
+    float8 gm[EDGE_TERMS];
+    float8 cm = (float8)(0.f);
 #pragma unroll
-    for (int p = 0; p < EDGE_TERMS; ++p) rows[p] = (float8)(0.f);
-    float8 g8 = (float8)(0.f);
-    float g0 = 0.f;
-    float cost = 0.f;
-    for (int i = 0; i < W->count; ++i) {
-        float s = W->s[i], uu = W->uu[i], vv = W->vv[i], w = W->w[i], val = W->val[i];
-        float height = x[3] + x[4] * uu + x[5] * vv + 0.5f * x[6] * uu * uu + x[7] * uu * vv
-                       + 0.5f * x[8] * vv * vv;
-        float sd = s - height;
-        float t = tanh_fast(sd * x[2]);
-        float e = x[0] + x[1] * t - (val - iso) * inv_sc;
-        float bs = x[1] * (1.f - t * t);
-        float c = -bs * x[2];
-        // jac[1..8]; jac[0] = 1
-        float8 j8 = (float8)(t, bs * sd, c, c * uu, c * vv, 0.5f * c * uu * uu, c * uu * vv,
-                             0.5f * c * vv * vv);
-        float8 wj8 = w * j8;
-        float wj[EDGE_TERMS] = {w * 1.f, wj8.s0, wj8.s1, wj8.s2, wj8.s3, wj8.s4, wj8.s5, wj8.s6, wj8.s7};
-        col0 += wj[0] * 1.f;
+    for (int m = 0; m < EDGE_PACKED; ++m) am[m] = (float8)(0.f);
 #pragma unroll
-        for (int p = 0; p < EDGE_TERMS; ++p) rows[p] += wj[p] * j8;
-        g0 += wj[0] * e;
-        g8 += wj8 * e;
-        cost += w * e * e;
+    for (int p = 0; p < EDGE_TERMS; ++p) gm[p] = (float8)(0.f);
+    for (int i = 0; i < W->count; i += LANES) {
+        float8 s = vload8(0, W->s + i), uu = vload8(0, W->uu + i), vv = vload8(0, W->vv + i);
+        float8 w = vload8(0, W->w + i), val = vload8(0, W->val + i);
+        float8 height = x[3] + x[4] * uu + x[5] * vv + 0.5f * x[6] * uu * uu + x[7] * uu * vv
+                        + 0.5f * x[8] * vv * vv;
+        float8 sd = s - height;
+        float8 t = tanh_fast8(sd * x[2]);
+        float8 e = x[0] + x[1] * t - (val - iso) * inv_sc;
+        float8 bs = x[1] * (1.f - t * t);
+        float8 c = -bs * x[2];
+        float8 j[EDGE_TERMS] = {(float8)(1.f), t, bs * sd, c, c * uu, c * vv,
+                                0.5f * c * uu * uu, c * uu * vv, 0.5f * c * vv * vv};
+        int m = 0;
+#pragma unroll
+        for (int p = 0; p < EDGE_TERMS; ++p) {
+            float8 wj = w * j[p];
+#pragma unroll
+            for (int q = p; q < EDGE_TERMS; ++q) {
+                am[m] += wj * j[q];
+                ++m;
+            }
+            gm[p] += wj * e;
+        }
+        cm += w * e * e;
     }
-    // pack the upper triangle by rows: (0, 0), row 0's q = 1..8, then row p's q = p..8
-    a[0] = col0;
-    float r0[8];
-    vstore8(rows[0], 0, r0);
-    for (int q = 1; q < EDGE_TERMS; ++q) a[q] = r0[q - 1];
-    int m = EDGE_TERMS;
-    for (int p = 1; p < EDGE_TERMS; ++p) {
-        float rp[8];
-        vstore8(rows[p], 0, rp);
-        for (int q = p; q < EDGE_TERMS; ++q) a[m++] = rp[q - 1];
-    }
-    float gg[8];
-    vstore8(g8, 0, gg);
-    g[0] = g0;
-    for (int p = 1; p < EDGE_TERMS; ++p) g[p] = gg[p - 1];
-    return cost;
+#pragma unroll
+    for (int m = 0; m < EDGE_PACKED; ++m) a[m] = lanes_sum(am[m]);
+#pragma unroll
+    for (int p = 0; p < EDGE_TERMS; ++p) g[p] = lanes_sum(gm[p]);
+    return lanes_sum(cm);
 }
 
 // The window's voxels around c (frame n, t1, t2, 1 / ht) into W, and in m
@@ -304,13 +305,12 @@ inline float edge_pass(const EdgeWindow* W, float iso, float inv_sc, const float
 // 0, below EDGE_NORMAL / 2, and above: the outer two the step's levels, the
 // inner two its width, the noise averaged out); 0 with fewer than EDGE_MIN
 // voxels, an empty slab or no step down along n.
-inline int edge_gather(__global const float* v, __constant const Params* P, float3 c, float3 n,
-                       float3 t1, float3 t2, float inv_ht, float ht, EdgeWindow* W, float* m) {
+inline int edge_gather(__global const float* v, __constant const Params* P, float iso, float3 c,
+                       float3 n, float3 t1, float3 t2, float inv_ht, float ht, EdgeWindow* W,
+                       float* m) {
     int3 lo, hi;
     ball_box(c, fmax(EDGE_NORMAL, sqrt(EDGE_QMAX) * ht), P, &lo, &hi);
     W->count = 0;
-    float sum[4] = {0.f, 0.f, 0.f, 0.f};
-    int cnt[4] = {0, 0, 0, 0};
     for (int k = lo.z; k <= hi.z && W->count < EDGE_MAX; ++k) {
         float dz = (float)k * P->spacing.z - c.z;
         for (int j = lo.y; j <= hi.y && W->count < EDGE_MAX; ++j) {
@@ -329,17 +329,51 @@ inline int edge_gather(__global const float* v, __constant const Params* P, floa
                 W->s[at] = s;
                 W->uu[at] = uu;
                 W->vv[at] = vv;
-                W->w[at] = exp_neg1(-q);
+                W->w[at] = q;  // the weight below
                 W->val[at] = val;
-                int slab = s < -0.5f * EDGE_NORMAL ? 0 : s < 0.f ? 1 : s < 0.5f * EDGE_NORMAL ? 2 : 3;
-                sum[slab] += val;
-                cnt[slab] += 1;
                 W->count = at + 1;
             }
         }
     }
-    if (W->count < EDGE_MIN || cnt[0] == 0 || cnt[1] == 0 || cnt[2] == 0 || cnt[3] == 0) return 0;
-    for (int i = 0; i < 4; ++i) m[i] = sum[i] / (float)cnt[i];
+    // up to the next multiple of LANES (EDGE_MAX is one), voxels of no
+    // weight (exp_neg of -1e30 is 0)
+    int end = (W->count + LANES - 1) / LANES * LANES;
+    for (int at = W->count; at < end; ++at) {
+        W->s[at] = 0.f;
+        W->uu[at] = 0.f;
+        W->vv[at] = 0.f;
+        W->w[at] = 1e30f;
+        W->val[at] = iso;
+    }
+    // the weights, and the four slabs' sums, LANES voxels at a time
+    float8 sum[4];
+    int8 cnt[4];
+#pragma unroll
+    for (int b = 0; b < 4; ++b) {
+        sum[b] = (float8)(0.f);
+        cnt[b] = (int8)(0);
+    }
+    float mid = 0.5f * EDGE_NORMAL;
+    for (int i = 0; i < end; i += LANES) {
+        float8 s = vload8(0, W->s + i), val = vload8(0, W->val + i);
+        vstore8(exp_neg(-vload8(0, W->w + i)), 0, W->w + i);
+        int8 in = ((int8)(0, 1, 2, 3, 4, 5, 6, 7) + i) < W->count;
+        int8 b0 = s < -mid, b1 = s < 0.f, b2 = s < mid;
+        int8 slab[4] = {in & b0, in & b1 & ~b0, in & b2 & ~b1, in & ~b2};
+#pragma unroll
+        for (int b = 0; b < 4; ++b) {
+            sum[b] += select((float8)(0.f), val, slab[b]);
+            cnt[b] -= slab[b];
+        }
+    }
+    int tot[4];
+#pragma unroll
+    for (int b = 0; b < 4; ++b) {
+        tot[b] = cnt[b].s0 + cnt[b].s1 + cnt[b].s2 + cnt[b].s3 + cnt[b].s4 + cnt[b].s5 + cnt[b].s6
+                 + cnt[b].s7;
+    }
+    if (W->count < EDGE_MIN || tot[0] == 0 || tot[1] == 0 || tot[2] == 0 || tot[3] == 0) return 0;
+    for (int b = 0; b < 4; ++b) m[b] = lanes_sum(sum[b]) / (float)tot[b];
     return m[0] - m[3] > 0.f;
 }
 
@@ -384,7 +418,7 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
     float inv_ht = 1.f / ht;
     EdgeWindow W;
     float lev[4];
-    if (!edge_gather(v, P, r, n, t1, t2, inv_ht, ht, &W, lev)) return 0;
+    if (!edge_gather(v, P, iso, r, n, t1, t2, inv_ht, ht, &W, lev)) return 0;
     // where a sharp step would sit: the inner slabs' share of the step is
     // (s0 + EDGE_NORMAL / 2) / (EDGE_NORMAL / 2); a window centred a voxel
     // off the step (an iso-value near one level) reads as a wide edge, so
@@ -396,7 +430,7 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
     if (fabs(s0) > EDGE_RECENTRE) {
         shift = s0;
         c = (float3)(r.x + s0 * n.x, r.y + s0 * n.y, r.z + s0 * n.z);
-        if (!edge_gather(v, P, c, n, t1, t2, inv_ht, ht, &W, lev)) return 0;
+        if (!edge_gather(v, P, iso, c, n, t1, t2, inv_ht, ht, &W, lev)) return 0;
     }
     float m0 = lev[0], m1 = lev[1], m2 = lev[2], m3 = lev[3];
     float step = 0.5f * (m0 - m3);

@@ -411,7 +411,8 @@ pub fn tanh_fast(z: f32) -> f32 {
 
 /// The edge fit's window: per voxel (at most [`EDGE_MAX`], in scan order)
 /// its distance `s` along the normal, tangential coordinates `uu, vv` over
-/// `ht`, weight and value.
+/// `ht`, weight and value; `count` of them, then zero weights up to the
+/// next multiple of `LANES`.
 struct EdgeWindow {
     s: [f32; EDGE_MAX],
     uu: [f32; EDGE_MAX],
@@ -455,6 +456,7 @@ pub fn sharpest_bend(b: Sym3, t1: Vec3, t2: Vec3) -> f32 {
 fn edge_gather(
     v: &[f32],
     p: &Params,
+    iso: f32,
     c: Vec3,
     (n, t1, t2, inv_ht): (Vec3, Vec3, Vec3, f32),
     ht: f32,
@@ -463,7 +465,6 @@ fn edge_gather(
     let reach = EDGE_NORMAL.max(EDGE_QMAX.sqrt() * ht);
     let (lo, hi) = ball_box(c, reach, p);
     win.count = 0;
-    let (mut sum, mut cnt) = ([0f32; 4], [0i32; 4]);
     'scan: for k in lo.z..=hi.z {
         let dz = k as f32 * p.spacing[2] - c.z;
         for j in lo.y..=hi.y {
@@ -484,18 +485,8 @@ fn edge_gather(
                 }
                 let at = win.count;
                 (win.s[at], win.uu[at], win.vv[at]) = (s, uu, vv);
-                (win.w[at], win.val[at]) = (exp_neg(-q), val);
-                let slab = if s < -0.5 * EDGE_NORMAL {
-                    0
-                } else if s < 0.0 {
-                    1
-                } else if s < 0.5 * EDGE_NORMAL {
-                    2
-                } else {
-                    3
-                };
-                sum[slab] += val;
-                cnt[slab] += 1;
+                // the weight below
+                (win.w[at], win.val[at]) = (q, val);
                 win.count += 1;
                 if win.count == EDGE_MAX {
                     break 'scan;
@@ -503,16 +494,46 @@ fn edge_gather(
             }
         }
     }
+    // up to the next multiple of LANES (EDGE_MAX is one), voxels of no
+    // weight (exp_neg of -1e30 is 0)
+    let end = win.count.next_multiple_of(LANES);
+    for at in win.count..end {
+        (win.s[at], win.uu[at], win.vv[at], win.w[at], win.val[at]) = (0.0, 0.0, 0.0, 1e30, iso);
+    }
+    // the weights, and the four slabs' sums per lane, as the kernel's float8 loop
+    let (mut sum, mut cnt) = ([[0f32; LANES]; 4], [0i32; 4]);
+    let half = 0.5 * EDGE_NORMAL;
+    for i in (0..end).step_by(LANES) {
+        for l in 0..LANES {
+            let at = i + l;
+            let (s, val) = (win.s[at], win.val[at]);
+            win.w[at] = exp_neg(-win.w[at]);
+            let inside = at < win.count;
+            let (b0, b1, b2) = (s < -half, s < 0.0, s < half);
+            let slab = [
+                inside && b0,
+                inside && b1 && !b0,
+                inside && b2 && !b1,
+                inside && !b2,
+            ];
+            for b in 0..4 {
+                sum[b][l] += if slab[b] { val } else { 0.0 };
+                cnt[b] += slab[b] as i32;
+            }
+        }
+    }
     if (win.count as i32) < EDGE_MIN || cnt.contains(&0) {
         return None;
     }
-    let m: [f32; 4] = std::array::from_fn(|i| sum[i] / cnt[i] as f32);
+    let m: [f32; 4] = std::array::from_fn(|b| lanes_sum(&sum[b]) / cnt[b] as f32);
     (m[0] - m[3] > 0.0).then_some(m)
 }
 
 /// Twin of `edge_pass`: the weighted squared residual of the profile `x`
 /// over the window, its normal matrix `J^T W J` (packed) and gradient `J^T
-/// W e`, the values scaled by `inv_sc` about `iso`.
+/// W e`, the values scaled by `inv_sc` about `iso`; voxel `i` adds to lane
+/// `i % LANES` of each entry, in voxel order, and [`lanes_sum`] adds the
+/// lanes, as the kernel's float8 loop does.
 fn edge_pass(
     win: &EdgeWindow,
     iso: f32,
@@ -521,45 +542,55 @@ fn edge_pass(
     a: &mut [f32; EDGE_PACKED],
     g: &mut [f32; EDGE_TERMS],
 ) -> f32 {
-    *a = [0.0; EDGE_PACKED];
-    *g = [0.0; EDGE_TERMS];
-    let mut cost = 0f32;
-    for i in 0..win.count {
-        let (s, uu, vv, w, val) = (win.s[i], win.uu[i], win.vv[i], win.w[i], win.val[i]);
-        let height = x[3]
-            + x[4] * uu
-            + x[5] * vv
-            + 0.5 * x[6] * uu * uu
-            + x[7] * uu * vv
-            + 0.5 * x[8] * vv * vv;
-        let sd = s - height;
-        let t = tanh_fast(sd * x[2]);
-        let e = x[0] + x[1] * t - (val - iso) * inv_sc;
-        let bs = x[1] * (1.0 - t * t);
-        let c = -bs * x[2];
-        let j = [
-            1.0,
-            t,
-            bs * sd,
-            c,
-            c * uu,
-            c * vv,
-            0.5 * c * uu * uu,
-            c * uu * vv,
-            0.5 * c * vv * vv,
-        ];
-        let mut m = 0;
-        for pi in 0..EDGE_TERMS {
-            let wj = w * j[pi];
-            for q in pi..EDGE_TERMS {
-                a[m] += wj * j[q];
-                m += 1;
+    let mut am = [[0f32; LANES]; EDGE_PACKED];
+    let mut gm = [[0f32; LANES]; EDGE_TERMS];
+    let mut cm = [0f32; LANES];
+    for i in (0..win.count).step_by(LANES) {
+        for l in 0..LANES {
+            let at = i + l;
+            let (s, uu, vv) = (win.s[at], win.uu[at], win.vv[at]);
+            let (w, val) = (win.w[at], win.val[at]);
+            let height = x[3]
+                + x[4] * uu
+                + x[5] * vv
+                + 0.5 * x[6] * uu * uu
+                + x[7] * uu * vv
+                + 0.5 * x[8] * vv * vv;
+            let sd = s - height;
+            let t = tanh_fast(sd * x[2]);
+            let e = x[0] + x[1] * t - (val - iso) * inv_sc;
+            let bs = x[1] * (1.0 - t * t);
+            let c = -bs * x[2];
+            let j = [
+                1.0,
+                t,
+                bs * sd,
+                c,
+                c * uu,
+                c * vv,
+                0.5 * c * uu * uu,
+                c * uu * vv,
+                0.5 * c * vv * vv,
+            ];
+            let mut m = 0;
+            for pi in 0..EDGE_TERMS {
+                let wj = w * j[pi];
+                for q in pi..EDGE_TERMS {
+                    am[m][l] += wj * j[q];
+                    m += 1;
+                }
+                gm[pi][l] += wj * e;
             }
-            g[pi] += wj * e;
+            cm[l] += w * e * e;
         }
-        cost += w * e * e;
     }
-    cost
+    for m in 0..EDGE_PACKED {
+        a[m] = lanes_sum(&am[m]);
+    }
+    for pi in 0..EDGE_TERMS {
+        g[pi] = lanes_sum(&gm[pi]);
+    }
+    lanes_sum(&cm)
 }
 
 /// Twin of `edge_one`: fits `V - f ~ sc (a + b tanh((s - height(u, v)) /
@@ -598,7 +629,7 @@ pub fn edge_one(
         count: 0,
     };
     let frame = (n, t1, t2, inv_ht);
-    let mut m = edge_gather(v, p, r, frame, ht, &mut win)?;
+    let mut m = edge_gather(v, p, iso, r, frame, ht, &mut win)?;
     // where a sharp step would sit: the inner slabs' share of the step is
     // (s0 + EDGE_NORMAL / 2) / (EDGE_NORMAL / 2); a window centred a voxel
     // off the step (an iso-value near one level) reads as a wide edge, so
@@ -609,7 +640,7 @@ pub fn edge_one(
     if s0.abs() > EDGE_RECENTRE {
         shift = s0;
         c = Vec3::new(r.x + s0 * n.x, r.y + s0 * n.y, r.z + s0 * n.z);
-        m = edge_gather(v, p, c, frame, ht, &mut win)?;
+        m = edge_gather(v, p, iso, c, frame, ht, &mut win)?;
     }
     let half = 0.5 * (m[0] - m[3]);
     if !(m[1] - m[2] >= EDGE_SHARP * (m[0] - m[3])) {
