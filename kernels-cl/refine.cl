@@ -300,14 +300,73 @@ inline float edge_pass(const EdgeWindow* W, float iso, float inv_sc, const float
     return lanes_sum(cm);
 }
 
-// The window's voxels around c (frame n, t1, t2, 1 / ht) into W, and in m
-// the mean values of its four slabs across (s below -EDGE_NORMAL / 2, below
-// 0, below EDGE_NORMAL / 2, and above: the outer two the step's levels, the
-// inner two its width, the noise averaged out); 0 with fewer than EDGE_MIN
-// voxels, an empty slab or no step down along n.
-inline int edge_gather(__global const float* v, __constant const Params* P, float iso, float3 c,
-                       float3 n, float3 t1, float3 t2, float inv_ht, float ht, EdgeWindow* W,
-                       float* m) {
+// The mean values, in m, of the four slabs across the edge fit's window
+// around c (frame n, t1, t2, 1 / ht: the voxels within EDGE_NORMAL along n
+// and 2 ht across): s below -EDGE_NORMAL / 2, below 0, below
+// EDGE_NORMAL / 2, and above; the outer two the step's levels, the inner
+// two its width, the noise averaged out. LANES voxels of a row at a time,
+// nothing stored: most points are refused on these means (a wide edge), so
+// only a fitted window is gathered (edge_gather, the same voxels). 0 with
+// fewer than EDGE_MIN voxels or more than EDGE_MAX, an empty slab or no step
+// down along n.
+inline int edge_slabs(__global const float* v, __constant const Params* P, float3 c, float3 n,
+                      float3 t1, float3 t2, float inv_ht, float ht, float* m) {
+    int3 lo, hi;
+    ball_box(c, fmax(EDGE_NORMAL, sqrt(EDGE_QMAX) * ht), P, &lo, &hi);
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    float mid = 0.5f * EDGE_NORMAL;
+    float8 sum[4];
+    int8 cnt[4];
+#pragma unroll
+    for (int b = 0; b < 4; ++b) {
+        sum[b] = (float8)(0.f);
+        cnt[b] = (int8)(0);
+    }
+    for (int k = lo.z; k <= hi.z; ++k) {
+        float dz = (float)k * P->spacing.z - c.z;
+        for (int j = lo.y; j <= hi.y; ++j) {
+            float dy = (float)j * P->spacing.y - c.y;
+            size_t row = voxel_index(0, j, k, P);
+            for (int i = lo.x; i <= hi.x; i += LANES) {
+                float8 val = vload8(0, v + row + (size_t)i);
+                float8 dx = convert_float8((int8)(i) + lane) * P->spacing.x - c.x;
+                float8 s = dx * n.x + dy * n.y + dz * n.z;
+                float8 uu = (dx * t1.x + dy * t1.y + dz * t1.z) * inv_ht;
+                float8 vv = (dx * t2.x + dy * t2.y + dz * t2.z) * inv_ht;
+                float8 q = uu * uu + vv * vv;
+                int8 in = islessequal(fabs(s), (float8)(EDGE_NORMAL))
+                          & islessequal(q, (float8)(EDGE_QMAX)) & isfinite(val)
+                          & (lane <= (int8)(hi.x - i));
+                int8 b0 = s < -mid, b1 = s < 0.f, b2 = s < mid;
+                int8 slab[4] = {in & b0, in & b1 & ~b0, in & b2 & ~b1, in & ~b2};
+#pragma unroll
+                for (int b = 0; b < 4; ++b) {
+                    sum[b] += select((float8)(0.f), val, slab[b]);
+                    cnt[b] -= slab[b];
+                }
+            }
+        }
+    }
+    int tot[4];
+#pragma unroll
+    for (int b = 0; b < 4; ++b) {
+        tot[b] = cnt[b].s0 + cnt[b].s1 + cnt[b].s2 + cnt[b].s3 + cnt[b].s4 + cnt[b].s5 + cnt[b].s6
+                 + cnt[b].s7;
+    }
+    int count = tot[0] + tot[1] + tot[2] + tot[3];
+    if (count < EDGE_MIN || count > EDGE_MAX || tot[0] == 0 || tot[1] == 0 || tot[2] == 0
+        || tot[3] == 0)
+        return 0;
+    for (int b = 0; b < 4; ++b) m[b] = lanes_sum(sum[b]) / (float)tot[b];
+    return m[0] - m[3] > 0.f;
+}
+
+// The edge fit's window around c (frame n, t1, t2, 1 / ht) into W: the
+// voxels edge_slabs counts (at most EDGE_MAX), in scan order, with their
+// weights, then voxels of no weight up to the next multiple of LANES.
+inline void edge_gather(__global const float* v, __constant const Params* P, float iso,
+                        float3 c, float3 n, float3 t1, float3 t2, float inv_ht, float ht,
+                        EdgeWindow* W) {
     int3 lo, hi;
     ball_box(c, fmax(EDGE_NORMAL, sqrt(EDGE_QMAX) * ht), P, &lo, &hi);
     W->count = 0;
@@ -345,36 +404,7 @@ inline int edge_gather(__global const float* v, __constant const Params* P, floa
         W->w[at] = 1e30f;
         W->val[at] = iso;
     }
-    // the weights, and the four slabs' sums, LANES voxels at a time
-    float8 sum[4];
-    int8 cnt[4];
-#pragma unroll
-    for (int b = 0; b < 4; ++b) {
-        sum[b] = (float8)(0.f);
-        cnt[b] = (int8)(0);
-    }
-    float mid = 0.5f * EDGE_NORMAL;
-    for (int i = 0; i < end; i += LANES) {
-        float8 s = vload8(0, W->s + i), val = vload8(0, W->val + i);
-        vstore8(exp_neg(-vload8(0, W->w + i)), 0, W->w + i);
-        int8 in = ((int8)(0, 1, 2, 3, 4, 5, 6, 7) + i) < W->count;
-        int8 b0 = s < -mid, b1 = s < 0.f, b2 = s < mid;
-        int8 slab[4] = {in & b0, in & b1 & ~b0, in & b2 & ~b1, in & ~b2};
-#pragma unroll
-        for (int b = 0; b < 4; ++b) {
-            sum[b] += select((float8)(0.f), val, slab[b]);
-            cnt[b] -= slab[b];
-        }
-    }
-    int tot[4];
-#pragma unroll
-    for (int b = 0; b < 4; ++b) {
-        tot[b] = cnt[b].s0 + cnt[b].s1 + cnt[b].s2 + cnt[b].s3 + cnt[b].s4 + cnt[b].s5 + cnt[b].s6
-                 + cnt[b].s7;
-    }
-    if (W->count < EDGE_MIN || tot[0] == 0 || tot[1] == 0 || tot[2] == 0 || tot[3] == 0) return 0;
-    for (int b = 0; b < 4; ++b) m[b] = lanes_sum(sum[b]) / (float)tot[b];
-    return m[0] - m[3] > 0.f;
+    for (int i = 0; i < end; i += LANES) vstore8(exp_neg(-vload8(0, W->w + i)), 0, W->w + i);
 }
 
 // The larger absolute eigenvalue of the symmetric 2x2 [a11 a12; a12 a22].
@@ -416,9 +446,8 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
     float ht = fmin(ht_max, EDGE_BEND / (2.f * kappa));
     if (!(ht >= EDGE_HT_MIN)) return 0;
     float inv_ht = 1.f / ht;
-    EdgeWindow W;
     float lev[4];
-    if (!edge_gather(v, P, iso, r, n, t1, t2, inv_ht, ht, &W, lev)) return 0;
+    if (!edge_slabs(v, P, r, n, t1, t2, inv_ht, ht, lev)) return 0;
     // where a sharp step would sit: the inner slabs' share of the step is
     // (s0 + EDGE_NORMAL / 2) / (EDGE_NORMAL / 2); a window centred a voxel
     // off the step (an iso-value near one level) reads as a wide edge, so
@@ -430,11 +459,13 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
     if (fabs(s0) > EDGE_RECENTRE) {
         shift = s0;
         c = (float3)(r.x + s0 * n.x, r.y + s0 * n.y, r.z + s0 * n.z);
-        if (!edge_gather(v, P, iso, c, n, t1, t2, inv_ht, ht, &W, lev)) return 0;
+        if (!edge_slabs(v, P, c, n, t1, t2, inv_ht, ht, lev)) return 0;
     }
     float m0 = lev[0], m1 = lev[1], m2 = lev[2], m3 = lev[3];
     float step = 0.5f * (m0 - m3);
     if (!(m1 - m2 >= EDGE_SHARP * (m0 - m3))) return 0;
+    EdgeWindow W;
+    edge_gather(v, P, iso, c, n, t1, t2, inv_ht, ht, &W);
     float inv_sc = 1.f / step;
     float x[EDGE_TERMS];
     for (int i = 0; i < EDGE_TERMS; ++i) x[i] = 0.f;

@@ -447,12 +447,67 @@ pub fn sharpest_bend(b: Sym3, t1: Vec3, t2: Vec3) -> f32 {
     sym2_max_abs(a11, a12, a22)
 }
 
-/// Twin of `edge_gather`: the window's voxels around `c` (frame `n, t1,
-/// t2, 1 / ht`) into `win`, and the mean values of its four slabs across
-/// (`s` below `-EDGE_NORMAL / 2`, below 0, below `EDGE_NORMAL / 2`, and
-/// above: the outer two the step's levels, the inner two its width, the
-/// noise averaged out); `None` with fewer than [`EDGE_MIN`] voxels, an empty
-/// slab or no step down along `n`.
+/// Twin of `edge_slabs`: the mean values of the four slabs across the edge
+/// fit's window around `c` (frame `n, t1, t2, 1 / ht`): `s` below
+/// `-EDGE_NORMAL / 2`, below 0, below `EDGE_NORMAL / 2`, and above (the
+/// outer two the step's levels, the inner two its width), `LANES` voxels of
+/// a row at a time as the kernel sums them, nothing stored; `None` with
+/// fewer than [`EDGE_MIN`] voxels or more than [`EDGE_MAX`], an empty slab
+/// or no step down along `n`.
+fn edge_slabs(
+    v: &[f32],
+    p: &Params,
+    c: Vec3,
+    (n, t1, t2, inv_ht): (Vec3, Vec3, Vec3, f32),
+    ht: f32,
+) -> Option<[f32; 4]> {
+    let reach = EDGE_NORMAL.max(EDGE_QMAX.sqrt() * ht);
+    let (lo, hi) = ball_box(c, reach, p);
+    let mid = 0.5 * EDGE_NORMAL;
+    let (mut sum, mut cnt) = ([[0f32; LANES]; 4], [0i32; 4]);
+    for k in lo.z..=hi.z {
+        let dz = k as f32 * p.spacing[2] - c.z;
+        for j in lo.y..=hi.y {
+            let dy = j as f32 * p.spacing[1] - c.y;
+            let row = voxel_index(0, j, k, p);
+            for i in (lo.x..=hi.x).step_by(LANES) {
+                for l in 0..LANES {
+                    let on_row = i + (l as i32) <= hi.x;
+                    let val = if on_row { v[row + i as usize + l] } else { 0.0 };
+                    let dx = (i + l as i32) as f32 * p.spacing[0] - c.x;
+                    let s = dx * n.x + dy * n.y + dz * n.z;
+                    let uu = (dx * t1.x + dy * t1.y + dz * t1.z) * inv_ht;
+                    let vv = (dx * t2.x + dy * t2.y + dz * t2.z) * inv_ht;
+                    let q = uu * uu + vv * vv;
+                    let inside =
+                        s.abs() <= EDGE_NORMAL && q <= EDGE_QMAX && val.is_finite() && on_row;
+                    let (b0, b1, b2) = (s < -mid, s < 0.0, s < mid);
+                    let slab = [
+                        inside && b0,
+                        inside && b1 && !b0,
+                        inside && b2 && !b1,
+                        inside && !b2,
+                    ];
+                    for b in 0..4 {
+                        sum[b][l] += if slab[b] { val } else { 0.0 };
+                        cnt[b] += slab[b] as i32;
+                    }
+                }
+            }
+        }
+    }
+    let count: i32 = cnt.iter().sum();
+    if count < EDGE_MIN || count > EDGE_MAX as i32 || cnt.contains(&0) {
+        return None;
+    }
+    let m: [f32; 4] = std::array::from_fn(|b| lanes_sum(&sum[b]) / cnt[b] as f32);
+    (m[0] - m[3] > 0.0).then_some(m)
+}
+
+/// Twin of `edge_gather`: the edge fit's window around `c` into `win`: the
+/// voxels [`edge_slabs`] counts (at most [`EDGE_MAX`]), in scan order, with
+/// their weights, then voxels of no weight up to the next multiple of
+/// `LANES`.
 fn edge_gather(
     v: &[f32],
     p: &Params,
@@ -461,7 +516,7 @@ fn edge_gather(
     (n, t1, t2, inv_ht): (Vec3, Vec3, Vec3, f32),
     ht: f32,
     win: &mut EdgeWindow,
-) -> Option<[f32; 4]> {
+) {
     let reach = EDGE_NORMAL.max(EDGE_QMAX.sqrt() * ht);
     let (lo, hi) = ball_box(c, reach, p);
     win.count = 0;
@@ -471,6 +526,9 @@ fn edge_gather(
             let dy = j as f32 * p.spacing[1] - c.y;
             let row = voxel_index(0, j, k, p);
             for i in lo.x..=hi.x {
+                if win.count == EDGE_MAX {
+                    break 'scan;
+                }
                 let dx = i as f32 * p.spacing[0] - c.x;
                 let s = dx * n.x + dy * n.y + dz * n.z;
                 if !(s.abs() <= EDGE_NORMAL) {
@@ -488,9 +546,6 @@ fn edge_gather(
                 // the weight below
                 (win.w[at], win.val[at]) = (q, val);
                 win.count += 1;
-                if win.count == EDGE_MAX {
-                    break 'scan;
-                }
             }
         }
     }
@@ -500,33 +555,9 @@ fn edge_gather(
     for at in win.count..end {
         (win.s[at], win.uu[at], win.vv[at], win.w[at], win.val[at]) = (0.0, 0.0, 0.0, 1e30, iso);
     }
-    // the weights, and the four slabs' sums per lane, as the kernel's float8 loop
-    let (mut sum, mut cnt) = ([[0f32; LANES]; 4], [0i32; 4]);
-    let half = 0.5 * EDGE_NORMAL;
-    for i in (0..end).step_by(LANES) {
-        for l in 0..LANES {
-            let at = i + l;
-            let (s, val) = (win.s[at], win.val[at]);
-            win.w[at] = exp_neg(-win.w[at]);
-            let inside = at < win.count;
-            let (b0, b1, b2) = (s < -half, s < 0.0, s < half);
-            let slab = [
-                inside && b0,
-                inside && b1 && !b0,
-                inside && b2 && !b1,
-                inside && !b2,
-            ];
-            for b in 0..4 {
-                sum[b][l] += if slab[b] { val } else { 0.0 };
-                cnt[b] += slab[b] as i32;
-            }
-        }
+    for w in &mut win.w[..end] {
+        *w = exp_neg(-*w);
     }
-    if (win.count as i32) < EDGE_MIN || cnt.contains(&0) {
-        return None;
-    }
-    let m: [f32; 4] = std::array::from_fn(|b| lanes_sum(&sum[b]) / cnt[b] as f32);
-    (m[0] - m[3] > 0.0).then_some(m)
 }
 
 /// Twin of `edge_pass`: the weighted squared residual of the profile `x`
@@ -545,23 +576,28 @@ fn edge_pass(
     let mut am = [[0f32; LANES]; EDGE_PACKED];
     let mut gm = [[0f32; LANES]; EDGE_TERMS];
     let mut cm = [0f32; LANES];
+    // per lane first, then the sums lane by lane (loops the compiler
+    // vectorises)
     for i in (0..win.count).step_by(LANES) {
+        let at = |a: &[f32; EDGE_MAX]| -> Lanes { std::array::from_fn(|l| a[i + l]) };
+        let (w, val) = (at(&win.w), at(&win.val));
+        let (s, uu, vv) = (at(&win.s), at(&win.uu), at(&win.vv));
+        let mut j = [[0f32; LANES]; EDGE_TERMS];
+        let mut e = [0f32; LANES];
         for l in 0..LANES {
-            let at = i + l;
-            let (s, uu, vv) = (win.s[at], win.uu[at], win.vv[at]);
-            let (w, val) = (win.w[at], win.val[at]);
+            let (uu, vv) = (uu[l], vv[l]);
             let height = x[3]
                 + x[4] * uu
                 + x[5] * vv
                 + 0.5 * x[6] * uu * uu
                 + x[7] * uu * vv
                 + 0.5 * x[8] * vv * vv;
-            let sd = s - height;
+            let sd = s[l] - height;
             let t = tanh_fast(sd * x[2]);
-            let e = x[0] + x[1] * t - (val - iso) * inv_sc;
+            e[l] = x[0] + x[1] * t - (val[l] - iso) * inv_sc;
             let bs = x[1] * (1.0 - t * t);
             let c = -bs * x[2];
-            let j = [
+            let jl = [
                 1.0,
                 t,
                 bs * sd,
@@ -572,16 +608,25 @@ fn edge_pass(
                 c * uu * vv,
                 0.5 * c * vv * vv,
             ];
-            let mut m = 0;
             for pi in 0..EDGE_TERMS {
-                let wj = w * j[pi];
-                for q in pi..EDGE_TERMS {
-                    am[m][l] += wj * j[q];
-                    m += 1;
-                }
-                gm[pi][l] += wj * e;
+                j[pi][l] = jl[pi];
             }
-            cm[l] += w * e * e;
+        }
+        let mut m = 0;
+        for pi in 0..EDGE_TERMS {
+            let wj: Lanes = std::array::from_fn(|l| w[l] * j[pi][l]);
+            for q in pi..EDGE_TERMS {
+                for l in 0..LANES {
+                    am[m][l] += wj[l] * j[q][l];
+                }
+                m += 1;
+            }
+            for l in 0..LANES {
+                gm[pi][l] += wj[l] * e[l];
+            }
+        }
+        for l in 0..LANES {
+            cm[l] += w[l] * e[l] * e[l];
         }
     }
     for m in 0..EDGE_PACKED {
@@ -620,16 +665,8 @@ pub fn edge_one(
         return None;
     }
     let inv_ht = 1.0 / ht;
-    let mut win = EdgeWindow {
-        s: [0.0; EDGE_MAX],
-        uu: [0.0; EDGE_MAX],
-        vv: [0.0; EDGE_MAX],
-        w: [0.0; EDGE_MAX],
-        val: [0.0; EDGE_MAX],
-        count: 0,
-    };
     let frame = (n, t1, t2, inv_ht);
-    let mut m = edge_gather(v, p, iso, r, frame, ht, &mut win)?;
+    let mut m = edge_slabs(v, p, r, frame, ht)?;
     // where a sharp step would sit: the inner slabs' share of the step is
     // (s0 + EDGE_NORMAL / 2) / (EDGE_NORMAL / 2); a window centred a voxel
     // off the step (an iso-value near one level) reads as a wide edge, so
@@ -640,12 +677,21 @@ pub fn edge_one(
     if s0.abs() > EDGE_RECENTRE {
         shift = s0;
         c = Vec3::new(r.x + s0 * n.x, r.y + s0 * n.y, r.z + s0 * n.z);
-        m = edge_gather(v, p, iso, c, frame, ht, &mut win)?;
+        m = edge_slabs(v, p, c, frame, ht)?;
     }
     let half = 0.5 * (m[0] - m[3]);
     if !(m[1] - m[2] >= EDGE_SHARP * (m[0] - m[3])) {
         return None;
     }
+    let mut win = EdgeWindow {
+        s: [0.0; EDGE_MAX],
+        uu: [0.0; EDGE_MAX],
+        vv: [0.0; EDGE_MAX],
+        w: [0.0; EDGE_MAX],
+        val: [0.0; EDGE_MAX],
+        count: 0,
+    };
+    edge_gather(v, p, iso, c, frame, ht, &mut win);
     let inv_sc = 1.0 / half;
     // from high values to low along n: a step down of width 1
     let mut x = [0f32; EDGE_TERMS];
