@@ -391,15 +391,15 @@ def truth():
     if os.path.exists(HORSE):
         # a density that varies 10x: the horse thinned above its median height
         md += ["The horse's vertices thinned 10x above their median height (`--thin-half 10`: body, neck and head "
-               "sparse, legs dense), with the global h and with `--adaptive-h`:", ""]
-        for flag in ([], ["--adaptive-h"]):
+               "sparse, legs dense), with one h (`--fixed-h`) and with the default adaptive h:", ""]
+        for flag in (["--fixed-h"], []):
             js = os.path.join(TMP, "truth_thin.json")
             out = run([PSS, "bench", "truth", HORSE, "--thin-half", "10", "--size", "256",
                        "--images", PLOTS, "--json", js] + flag).stdout
-            results["truth_thin10" + ("_adaptive" if flag else "")] = json.load(open(js))
+            results["truth_thin10" + ("_fixed" if flag else "")] = json.load(open(js))
             md += [out.strip(), ""]
         for k in (1, 2):
-            for tag in ("_thin10", "_thin10_adaptive"):
+            for tag in ("_thin10_fixed", "_thin10"):
                 md.append(f"![horse{tag} view {k}](bench/plots/truth_horse_48485v{tag}_{k}.png)")
         md.append("")
     if os.path.exists(MNI):

@@ -436,9 +436,13 @@ struct TruthBench {
     /// Smoothing length (world units) [default: 1.75 mean spacings, as `pss render`].
     #[arg(long)]
     h: Option<f64>,
-    /// Adaptive smoothing length (as `pss render --adaptive-h`).
-    #[arg(long)]
+    /// Adaptive smoothing length (as `pss render --adaptive-h`; the default
+    /// unless --h is given, as `pss render`).
+    #[arg(long, conflicts_with = "fixed_h")]
     adaptive_h: bool,
+    /// One smoothing length everywhere (as `pss render --fixed-h`).
+    #[arg(long)]
+    fixed_h: bool,
     /// Render a cloud whose density varies K-fold: every vertex below the
     /// median along --thin-axis, one in K above it (`pss::truth::thin_half`);
     /// the mesh stays the truth.
@@ -465,7 +469,7 @@ struct TruthBench {
     /// Ray cast this volume's PSS instead (as `pss render VOLUME --iso`),
     /// against its marching-cubes mesh at --iso (the trilinear field's
     /// iso-surface); --h in voxels [default: 2]. Spacings are voxel units.
-    #[arg(long, requires = "iso", conflicts_with_all = ["meshes", "adaptive_h", "shadows"])]
+    #[arg(long, requires = "iso", conflicts_with_all = ["meshes", "adaptive_h", "fixed_h", "shadows"])]
     volume: Option<PathBuf>,
     /// Iso-value of --volume.
     #[arg(long, requires = "volume")]
@@ -539,7 +543,7 @@ fn bench_truth(b: TruthBench) -> Result<()> {
         let opts = pss::render::RenderOptions {
             h: b.h,
             iterations: b.iterations,
-            adaptive: b.adaptive_h,
+            adaptive: crate::cmd::adaptive_h(b.adaptive_h, b.fixed_h, b.h),
             ..Default::default()
         };
         let sampled = pss_core::Cloud {
@@ -703,8 +707,8 @@ fn truth_view(
         if b.thin_half > 1 {
             tag += &format!("_thin{}", b.thin_half);
         }
-        if b.adaptive_h {
-            tag += "_adaptive";
+        if !crate::cmd::adaptive_h(b.adaptive_h, b.fixed_h, b.h) {
+            tag += "_fixed";
         }
         let out = dir.join(format!("truth_{stem}{tag}_{k}.png"));
         pss_io::preview::write_rgba_png(&out, 3 * b.size, b.size, &side)?;

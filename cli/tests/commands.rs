@@ -1401,3 +1401,83 @@ fn clouds_come_from_standard_input() {
     );
     assert_eq!(std::fs::read(&f).unwrap(), ply);
 }
+
+/// A sphere whose upper half is sampled 40x more sparsely than its lower
+/// half, seen from above: by default the smoothing length grows on the
+/// sparse half and the rays hit it; with one h (`--fixed-h`, or a given
+/// `--h`) most of them pass between its samples to the dense half behind.
+#[test]
+fn a_cloud_whose_density_varies_renders_whole_by_default() {
+    let d = dir("render-adaptive");
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let n = 20000;
+    let text: String = (0..n)
+        .filter_map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let t = golden * i as f64;
+            (z < 0.0 || i % 40 == 0).then(|| format!("{} {} {}\n", r * t.cos(), r * t.sin(), z))
+        })
+        .collect();
+    let cloud = d.join("half.xyz");
+    std::fs::write(&cloud, text).unwrap();
+    // hits on the upper (sparse) half, all hits, samples whose h grew, stderr
+    let run = |name: &str, extra: &[&str]| {
+        let (png, hits, stats) = (
+            d.join(format!("{name}.png")),
+            d.join(format!("{name}.ply")),
+            d.join(format!("{name}.json")),
+        );
+        let mut args = vec![
+            "render",
+            s(&cloud),
+            "-o",
+            s(&png),
+            "--size",
+            "64x64",
+            "--eye",
+            "0,0,4",
+            "--target",
+            "0,0,0",
+            "--up",
+            "0,1,0",
+            "--hits",
+            s(&hits),
+            "--stats",
+            s(&stats),
+        ];
+        args.extend_from_slice(extra);
+        let o = ok(&args);
+        let (count, body) = ply_vertices(&hits);
+        let upper = body
+            .chunks_exact(32)
+            .filter(|r| f32::from_le_bytes(r[8..12].try_into().unwrap()) > 0.0)
+            .count();
+        let st = json(&stats);
+        (
+            upper,
+            count,
+            st["adaptive_points"].as_u64().unwrap(),
+            stderr(&o),
+        )
+    };
+    let (front, all, grown, said) = run("default", &[]);
+    let (fixed, _, none, _) = run("fixed", &["--fixed-h"]);
+    let (given, _, given_grown, _) = run("given", &["--h", "0.05"]);
+    let (again, _, grown_again, _) = run("given-adaptive", &["--h", "0.05", "--adaptive-h"]);
+    eprintln!(
+        "upper-half hits of {all}: default {front} ({grown} samples grown), --fixed-h {fixed}, --h {given}, --h --adaptive-h {again}"
+    );
+    assert!(grown > 200 && none == 0 && given_grown == 0 && grown_again > 200);
+    assert!(said.contains("--fixed-h keeps one h"), "{said}");
+    assert!(
+        front * 100 >= all * 99,
+        "default: {front} of {all} hits on the near half"
+    );
+    assert!(
+        again * 100 >= all * 97,
+        "--h with --adaptive-h: {again} of {all}"
+    );
+    assert!(fixed * 2 < all, "one h: {fixed} of {all} on the near half");
+    assert!(given * 2 < all, "--h: {given} of {all} on the near half");
+}

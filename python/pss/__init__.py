@@ -197,13 +197,15 @@ def write(path, points, normals=None, radius=None, quality=None, colors=None,
                compress, up)
 
 
-def project(points, normals=None, h=None, radius=None, iterations=None, adaptive_h=False,
+def project(points, normals=None, h=None, radius=None, iterations=None, adaptive_h=None,
             progress=None, backend="auto", device=None):
     """Moves every point of a cloud onto the cloud's point set surface (``pss project``).
 
     ``h`` (default 2.5 mean sample spacings) and ``radius`` (default 2h) in
     world units; ``iterations`` 1..64 (default 2); ``adaptive_h`` grows h
-    where the cloud is sampled 2x or more sparsely than its median;
+    where the cloud is sampled 2x or more sparsely than its median (default:
+    on unless ``h`` is given, as ``pss project``; a cloud sampled alike
+    everywhere projects as with one h);
     ``progress`` as :func:`extract`. Points that are not finite are dropped
     (counted in ``stats``).
 
@@ -223,7 +225,7 @@ def project(points, normals=None, h=None, radius=None, iterations=None, adaptive
 
 def render(points, normals=None, eye=None, target=None, up=None, size=(512, 512), fov=40.0,
            iterations=None, reflect=False, shadows=False, light=None, h=None, radius=None,
-           adaptive_h=False, progress=None, backend="auto", device=None):
+           adaptive_h=None, progress=None, backend="auto", device=None):
     """Ray traces a cloud's point set surface (``pss render``).
 
     ``size`` is ``(width, height)``; ``eye``, ``target``, ``up``, ``light``

@@ -949,7 +949,7 @@ fn world_rows<'py>(
 /// Every point of a cloud moved onto its point set surface; see `pss.project`.
 #[pyfunction]
 #[pyo3(signature = (points, normals=None, h=None, radius=None, iterations=None,
-    adaptive_h=false, progress=None, backend="auto", device=None))]
+    adaptive_h=None, progress=None, backend="auto", device=None))]
 #[allow(clippy::too_many_arguments)]
 fn project<'py>(
     py: Python<'py>,
@@ -958,7 +958,7 @@ fn project<'py>(
     h: Option<f64>,
     radius: Option<f64>,
     iterations: Option<i64>,
-    adaptive_h: bool,
+    adaptive_h: Option<bool>,
     progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
@@ -971,7 +971,8 @@ fn project<'py>(
             iterations,
             ProjectOptions::default().iterations,
         )?,
-        adaptive: adaptive_h,
+        // as the command line: adaptive unless h fixes one
+        adaptive: adaptive_h.unwrap_or(h.is_none()),
     };
     let cloud = cloud_of(py, points, normals)?;
     // the input row of each point of the cloud (non-finite rows dropped)
@@ -1050,7 +1051,7 @@ fn apply_camera(
 #[pyfunction]
 #[pyo3(signature = (points, normals=None, eye=None, target=None, up=None, size=(512, 512),
     fov=40.0, iterations=None, reflect=false, shadows=false, light=None, h=None, radius=None,
-    adaptive_h=false, progress=None, backend="auto", device=None))]
+    adaptive_h=None, progress=None, backend="auto", device=None))]
 #[allow(clippy::too_many_arguments)]
 fn render<'py>(
     py: Python<'py>,
@@ -1067,7 +1068,7 @@ fn render<'py>(
     light: Option<[f32; 3]>,
     h: Option<f64>,
     radius: Option<f64>,
-    adaptive_h: bool,
+    adaptive_h: Option<bool>,
     progress: Option<Py<PyAny>>,
     backend: &str,
     device: Option<&str>,
@@ -1082,7 +1083,8 @@ fn render<'py>(
             iterations,
             RenderOptions::default().iterations,
         )?,
-        adaptive: adaptive_h,
+        // as the command line: adaptive unless h fixes one
+        adaptive: adaptive_h.unwrap_or(h.is_none()),
     };
     let cloud = cloud_of(py, points, normals)?;
     if cloud.pos.is_empty() {

@@ -414,6 +414,29 @@ impl PssArgs {
     }
 }
 
+/// Whether a cloud command runs with an adaptive smoothing length: asked
+/// for (`--adaptive-h`), refused (`--fixed-h`), or by default unless `--h`
+/// fixes one. It changes h only where the cloud is sampled 2x or more
+/// sparsely than its median, so a cloud sampled alike everywhere renders
+/// and projects as with one h; a cloud whose density varies has no holes in
+/// its sparse parts (the horse thinned 10x over its upper half: 41-89%
+/// coverage with one h, 99.8-99.97% adaptive).
+pub fn adaptive_h(adaptive: bool, fixed: bool, h: Option<f64>) -> bool {
+    adaptive || (!fixed && h.is_none())
+}
+
+/// The notice of an adaptive h that grew on 1% of the samples or more (a
+/// cloud whose density varies: on one sampled alike everywhere, the few
+/// samples at its rims and holes are not worth a line).
+pub fn adaptive_note(input: &std::path::Path, grown: usize, points: usize, max_ratio: f64) {
+    if grown > 0 && grown * 100 >= points {
+        crate::info!(
+            "pss: {}: {grown} of {points} samples lie where the cloud is sampled 2x or more sparsely than its median: their h grows with their spacing (up to {max_ratio:.1}x; --fixed-h keeps one h)",
+            input.display()
+        );
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 pub enum OnOff {
     On,

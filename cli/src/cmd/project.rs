@@ -19,10 +19,14 @@ pub struct ProjectArgs {
     #[arg(long, default_value_t = 2, value_parser = iterations)]
     iterations: u32,
     /// Smoothing length that grows where the cloud is sampled 2x or more
-    /// sparsely than its median, up to 8x (for clouds whose density varies;
-    /// --h sets the global one)
-    #[arg(long)]
+    /// sparsely than its median, up to 8x (the default unless --h is given:
+    /// a cloud sampled alike everywhere projects as with one h, and the
+    /// sparse parts of one whose density varies are not dropped)
+    #[arg(long, conflicts_with = "fixed_h")]
     adaptive_h: bool,
+    /// One smoothing length everywhere (the default with --h).
+    #[arg(long)]
+    fixed_h: bool,
     #[command(flatten)]
     backend: BackendArgs,
     #[command(flatten)]
@@ -46,7 +50,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
         h: a.h,
         radius: a.radius,
         iterations: a.iterations,
-        adaptive: a.adaptive_h,
+        adaptive: super::adaptive_h(a.adaptive_h, a.fixed_h, a.h),
     };
     let pb = progress_bar();
     let progress = report_to(&pb);
@@ -83,6 +87,12 @@ pub fn project(a: ProjectArgs) -> Result<()> {
         pss_io::preview::write_png(p, &result.points, 768)?;
     }
     write_stats(a.side.stats.as_deref(), &stats)?;
+    super::adaptive_note(
+        &a.input,
+        stats.adaptive_points,
+        cloud.len(),
+        stats.h_ratio_max,
+    );
     crate::info!(
         "wrote {} projected points to {} ({} dropped, h {:.4}, {} on {}, {:.2} s)",
         stats.output_points,

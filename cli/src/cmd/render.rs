@@ -70,11 +70,16 @@ pub struct RenderArgs {
     /// Range query radius rho (units as --h) [default: 2h].
     #[arg(long)]
     radius: Option<f64>,
-    /// Clouds: an adaptive smoothing length: samples in parts sampled 2x or
-    /// more sparsely than the median get h (and their balls) times their
-    /// spacing ratio, up to 8x, so sparse parts render without holes.
-    #[arg(long)]
+    /// Clouds: an adaptive smoothing length (the default unless --h is
+    /// given): samples in parts sampled 2x or more sparsely than the median
+    /// get h (and their balls) times their spacing ratio, up to 8x, so
+    /// sparse parts render without holes; a cloud sampled alike everywhere
+    /// renders as with one h.
+    #[arg(long, conflicts_with = "fixed_h")]
     adaptive_h: bool,
+    /// Clouds: one smoothing length everywhere (the default with --h).
+    #[arg(long)]
+    fixed_h: bool,
     /// Volumes: ray cast the PSS of the iso-surface f = V.
     #[arg(long, value_name = "V", allow_hyphen_values = true)]
     iso: Option<f64>,
@@ -133,7 +138,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
             why: "is for volumes; this is read as a point cloud",
         },
         Rule {
-            flags: &["--reflect", "--adaptive-h", "--iterations"],
+            flags: &["--reflect", "--adaptive-h", "--fixed-h", "--iterations"],
             applies: |c| !c.volume,
             why: "is for point clouds; a volume is ray cast onto the refinement's fit (or the predictor's, --stage predictor) with Phong shading",
         },
@@ -179,7 +184,7 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
         h: a.h,
         radius: a.radius,
         iterations: a.iterations,
-        adaptive: a.adaptive_h,
+        adaptive: super::adaptive_h(a.adaptive_h, a.fixed_h, a.h),
     };
     // strays left out here, so that the default camera frames the rest
     let t_strays = Instant::now();
@@ -207,6 +212,12 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
             prep.stats.left_out_points
         );
     }
+    super::adaptive_note(
+        &a.input,
+        prep.stats.adaptive_points,
+        prep.stats.points,
+        prep.stats.h_ratio_max as f64,
+    );
     // the stray pass is part of what precedes the first frame
     prep.stats.prepare_seconds += strays_s;
     let mut view = prep.frame(&cloud.pos, a.size[0], a.size[1], a.fov);
