@@ -53,9 +53,9 @@ fn bench_plot(a: PlotArgs) -> Result<()> {
         .check()?;
     let text = std::fs::read_to_string(&a.spec)
         .map_err(|e| crate::UserError(format!("{}: {e}", a.spec.display())))?;
-    let chart: pss_io::plot::Chart = serde_json::from_str(&text)
+    let chart: crate::plot::Chart = serde_json::from_str(&text)
         .map_err(|e| crate::UserError(format!("{}: not a chart: {e}", a.spec.display())))?;
-    pss_io::plot::write_png(&a.output, &chart)?;
+    crate::plot::write_png(&a.output, &chart)?;
     crate::say!("wrote {}", a.output.display());
     Ok(())
 }

@@ -59,6 +59,7 @@ mod bench;
 mod cmd;
 mod flops;
 mod outputs;
+mod plot;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -54,7 +54,6 @@ pub mod meshio;
 pub mod mha;
 pub mod nifti;
 pub mod nrrd;
-pub mod plot;
 pub mod ply;
 pub mod preview;
 pub mod raw;

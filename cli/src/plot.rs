@@ -3,8 +3,8 @@
 //! is drawn with the public-domain 8x8 bitmap font of `font8x8`, so a chart
 //! needs no system font.
 
-use crate::atomic::write_atomic;
-use crate::WriteError;
+use pss_io::atomic::write_atomic;
+use pss_io::WriteError;
 use font8x8::legacy::BASIC_LEGACY;
 use image::{Rgba, RgbaImage};
 use serde::Deserialize;
