@@ -3,10 +3,10 @@
 //! is drawn with the public-domain 8x8 bitmap font of `font8x8`, so a chart
 //! needs no system font.
 
-use pss_io::atomic::write_atomic;
-use pss_io::WriteError;
 use font8x8::legacy::BASIC_LEGACY;
 use image::{Rgba, RgbaImage};
+use pss_io::atomic::write_atomic;
+use pss_io::WriteError;
 use serde::Deserialize;
 use std::path::Path;
 

@@ -317,10 +317,7 @@ impl Batch {
                 Ok(()) => unregister(&tmp),
                 Err(e) => {
                     discard(&tmp);
-                    first_err = Some(WriteError {
-                        path: dst,
-                        msg: e.to_string(),
-                    });
+                    first_err = Some(WriteError::io(&dst, e));
                 }
             }
         }
@@ -353,10 +350,7 @@ pub fn write_atomic<F>(path: &Path, write: F) -> Result<(), WriteError>
 where
     F: FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 {
-    let err = |e: std::io::Error| WriteError {
-        path: path.to_path_buf(),
-        msg: e.to_string(),
-    };
+    let err = |e: std::io::Error| WriteError::io(path, e);
     let direct = |f: File, write: F| -> std::io::Result<()> {
         let mut w = BufWriter::with_capacity(1 << 20, f);
         write(&mut w)?;
@@ -463,7 +457,11 @@ mod tests {
             w.write_all(b"new")?;
             Err(std::io::Error::other("disk on fire"))
         });
-        assert!(r.unwrap_err().msg.contains("disk on fire"));
+        let e = r.unwrap_err();
+        assert!(
+            matches!(&e.kind, crate::WriteErrorKind::Io(io) if io.to_string() == "disk on fire"),
+            "{e:?}"
+        );
         assert_eq!(std::fs::read(&a).unwrap(), b"old");
         assert_eq!(hidden(&d), 0);
     }

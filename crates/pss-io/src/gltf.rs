@@ -267,10 +267,10 @@ impl PointSink for GltfSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         match self.kind {
             GltfKind::Mesh => {
-                return Err(WriteError {
-                    path: self.path.clone(),
-                    msg: "a mesh output takes a mesh, not points".into(),
-                })
+                return Err(WriteError::new(
+                    &self.path,
+                    crate::WriteErrorKind::Unfit("a mesh output takes a mesh, not points".into()),
+                ))
             }
             GltfKind::Instanced => {
                 let pos = self.locals(&pts.pos);
@@ -596,18 +596,20 @@ where
         &mut crate::sink::Parts,
     ) -> std::io::Result<()>,
 {
-    let err = |m: String| WriteError {
-        path: path.to_path_buf(),
-        msg: m,
-    };
+    let err = |kind: crate::WriteErrorKind| WriteError::new(path, kind);
     if glb {
-        let mut json_bytes = json::serialize::to_vec(root).map_err(|e| err(e.to_string()))?;
+        let mut json_bytes = json::serialize::to_vec(root)
+            .map_err(|e| err(crate::WriteErrorKind::Encode(e.to_string())))?;
         while json_bytes.len() % 4 != 0 {
             json_bytes.push(b' ');
         }
         let total: u32 = (12 + 8 + json_bytes.len() + 8 + bin_len)
             .try_into()
-            .map_err(|_| err("output exceeds the 4 GiB limit of binary glTF".into()))?;
+            .map_err(|_| {
+                err(crate::WriteErrorKind::Unfit(
+                    "output exceeds the 4 GiB limit of binary glTF".into(),
+                ))
+            })?;
         spool.finish(|w, p| {
             w.write_all(b"glTF")?;
             w.write_all(&2u32.to_le_bytes())?;
@@ -620,7 +622,8 @@ where
             copy_all(w, p)
         })
     } else {
-        let text = json::serialize::to_string_pretty(root).map_err(|e| err(e.to_string()))?;
+        let text = json::serialize::to_string_pretty(root)
+            .map_err(|e| err(crate::WriteErrorKind::Encode(e.to_string())))?;
         spool.finish_as(&path.with_extension("bin"), copy_all)?;
         write_atomic(path, |w| w.write_all(text.as_bytes()))
     }

@@ -242,12 +242,52 @@ impl InputError {
     }
 }
 
-/// Any failure to write an output file.
+/// Any failure to write an output file: the file and what went wrong.
 #[derive(Debug, thiserror::Error)]
-#[error("{}: {msg}", path.display())]
+#[error("{}: {kind}", path.display())]
 pub struct WriteError {
     pub path: PathBuf,
-    pub msg: String,
+    #[source]
+    pub kind: WriteErrorKind,
+}
+
+/// What went wrong writing an output.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum WriteErrorKind {
+    /// The system could not create, write, flush or rename it (the source
+    /// kept: `ErrorKind::StorageFull`, `PermissionDenied`, ...).
+    #[error("{0}")]
+    Io(#[source] std::io::Error),
+    /// A name whose extension no writer of its kind takes (the message
+    /// lists those that do).
+    #[error("{0}")]
+    Extension(&'static str),
+    /// Data the format cannot hold (a mesh into a point output, binary
+    /// glTF over 4 GiB, pixels that do not fill the image).
+    #[error("{0}")]
+    Unfit(String),
+    /// An encoder failed (glTF JSON, meshopt).
+    #[error("{0}")]
+    Encode(String),
+}
+
+impl WriteError {
+    /// An I/O failure writing `path`.
+    pub fn io(path: &Path, e: std::io::Error) -> Self {
+        WriteError {
+            path: path.to_path_buf(),
+            kind: WriteErrorKind::Io(e),
+        }
+    }
+
+    /// `kind` of failure writing `path`.
+    pub fn new(path: &Path, kind: WriteErrorKind) -> Self {
+        WriteError {
+            path: path.to_path_buf(),
+            kind,
+        }
+    }
 }
 
 /// Reads a volume, choosing the reader by the file name: `.nrrd`/`.nhdr`,

@@ -120,8 +120,8 @@ pub fn write_mesh_up(
             Ok(())
         });
     }
-    Err(WriteError {
-        path: path.to_path_buf(),
-        msg: "mesh output must end in .glb, .gltf, .ply or .obj".into(),
-    })
+    Err(WriteError::new(
+        path,
+        crate::WriteErrorKind::Extension("mesh output must end in .glb, .gltf, .ply or .obj"),
+    ))
 }

@@ -474,10 +474,7 @@ pub fn write(
         enc.write_all(&body)
             .and_then(|_| enc.finish())
             .map(|b| body = b)
-            .map_err(|e| crate::WriteError {
-                path: path.to_path_buf(),
-                msg: e.to_string(),
-            })?;
+            .map_err(|e| crate::WriteError::io(path, e))?;
     }
     let [sx, sy, sz] = vol.spacing;
     let [ox, oy, oz] = vol.origin;

@@ -120,9 +120,11 @@ pub fn write_rgba_png(
     rgba: &[u32],
 ) -> Result<(), WriteError> {
     let bytes: Vec<u8> = rgba.iter().flat_map(|p| p.to_le_bytes()).collect();
-    let img = image::RgbaImage::from_raw(width, height, bytes).ok_or_else(|| WriteError {
-        path: path.to_path_buf(),
-        msg: "image size mismatch".into(),
+    let img = image::RgbaImage::from_raw(width, height, bytes).ok_or_else(|| {
+        WriteError::new(
+            path,
+            crate::WriteErrorKind::Unfit("the pixels do not fill the image".into()),
+        )
     })?;
     write_atomic(path, |w| {
         img.write_with_encoder(image::codecs::png::PngEncoder::new(w))

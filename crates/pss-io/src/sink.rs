@@ -90,10 +90,12 @@ pub fn open_at(
     } else if let Some(text) = crate::text::TextSink::create(path) {
         Ok(Box::new(text?.at(origin).y_up(format.y_up)))
     } else {
-        Err(WriteError {
-            path: path.to_path_buf(),
-            msg: "output must end in .ply, .glb, .gltf, .xyz, .obj or .off".into(),
-        })
+        Err(WriteError::new(
+            path,
+            crate::WriteErrorKind::Extension(
+                "output must end in .ply, .glb, .gltf, .xyz, .obj or .off",
+            ),
+        ))
     }
 }
 
@@ -162,10 +164,7 @@ impl Spool {
                     .truncate(true)
                     .open(q)
             })
-            .map_err(|e| WriteError {
-                path: target.to_path_buf(),
-                msg: e.to_string(),
-            })?;
+            .map_err(|e| WriteError::io(target, e))?;
             spool
                 .files
                 .push((path, BufWriter::with_capacity(1 << 20, f)));
@@ -174,10 +173,7 @@ impl Spool {
     }
 
     fn err(&self, e: std::io::Error) -> WriteError {
-        WriteError {
-            path: self.target.clone(),
-            msg: e.to_string(),
-        }
+        WriteError::io(&self.target, e)
     }
 
     pub fn append(&mut self, part: usize, bytes: &[u8]) -> Result<(), WriteError> {
@@ -220,10 +216,7 @@ impl Spool {
         for (_, f) in &mut self.files {
             let r = f.flush();
             if let Err(e) = r {
-                return Err(WriteError {
-                    path: self.target.clone(),
-                    msg: e.to_string(),
-                });
+                return Err(WriteError::io(&self.target, e));
             }
         }
         let mut parts = Parts {

@@ -118,10 +118,10 @@ impl Doc {
     }
 
     fn err(&self, e: impl std::fmt::Display) -> WriteError {
-        WriteError {
-            path: self.path.clone(),
-            msg: format!("meshopt compression: {e}"),
-        }
+        WriteError::new(
+            &self.path,
+            crate::WriteErrorKind::Encode(format!("meshopt compression: {e}")),
+        )
     }
 
     /// A view of `count` elements of `stride` bytes as the decoder gives
@@ -270,9 +270,8 @@ impl Doc {
         } = self;
         // through the text, so that every other number keeps its f32's
         // shortest decimal (the plain files' node rotation, to the digit)
-        let err = |e: serde_json::Error| WriteError {
-            path: path.clone(),
-            msg: e.to_string(),
+        let err = |e: serde_json::Error| {
+            WriteError::new(&path, crate::WriteErrorKind::Encode(e.to_string()))
         };
         let text = serde_json::to_vec(&root).map_err(err)?;
         let mut root: serde_json::Value = serde_json::from_slice(&text).map_err(err)?;
