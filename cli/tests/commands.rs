@@ -70,18 +70,24 @@ fn sphere_cloud(d: &Path, n: usize) -> PathBuf {
     ellipsoid_cloud(d, n, [1.0; 3])
 }
 
+/// The `n` points of a Fibonacci lattice on the unit sphere, in order of
+/// falling z.
+fn sphere_lattice(n: usize) -> impl Iterator<Item = [f64; 3]> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n).map(move |i| {
+        let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+        let r = (1.0 - z * z).sqrt();
+        let t = golden * i as f64;
+        [r * t.cos(), r * t.sin(), z]
+    })
+}
+
 /// The unit sphere's lattice scaled by `axes`, as XYZ.
 fn ellipsoid_cloud(d: &Path, n: usize, axes: [f64; 3]) -> PathBuf {
     let p = d.join("sphere.xyz");
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    let text: String = (0..n)
-        .map(|i| {
-            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-            let r = (1.0 - z * z).sqrt();
-            let t = golden * i as f64;
-            let [a, b, c] = axes;
-            format!("{} {} {}\n", a * r * t.cos(), b * r * t.sin(), c * z)
-        })
+    let [a, b, c] = axes;
+    let text: String = sphere_lattice(n)
+        .map(|[x, y, z]| format!("{} {} {}\n", a * x, b * y, c * z))
         .collect();
     std::fs::write(&p, text).unwrap();
     p
@@ -1409,15 +1415,11 @@ fn clouds_come_from_standard_input() {
 #[test]
 fn a_cloud_whose_density_varies_renders_whole_by_default() {
     let d = dir("render-adaptive");
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    let n = 20000;
-    let text: String = (0..n)
-        .filter_map(|i| {
-            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-            let r = (1.0 - z * z).sqrt();
-            let t = golden * i as f64;
-            (z < 0.0 || i % 40 == 0).then(|| format!("{} {} {}\n", r * t.cos(), r * t.sin(), z))
-        })
+    // one point in 40 of the upper half kept
+    let text: String = sphere_lattice(20000)
+        .enumerate()
+        .filter(|(i, p)| p[2] < 0.0 || i % 40 == 0)
+        .map(|(_, [x, y, z])| format!("{x} {y} {z}\n"))
         .collect();
     let cloud = d.join("half.xyz");
     std::fs::write(&cloud, text).unwrap();
