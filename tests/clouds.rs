@@ -266,6 +266,38 @@ fn ply_element_counts_are_bounded_by_the_file() {
         let q = p.clone();
         let e = within(10, "face 1e12", move || read(&q)).expect_err("1e12 faces");
         assert!(e.to_string().contains("face"), "{e}");
+        // faces after the vertices that the file cuts short (a download cut
+        // off): refused, though the vertices are whole; a count of 10^18
+        // there is walked only as far as the bytes go
+        let face = if fmt == "ascii" {
+            b"3 0 0 0\n".to_vec()
+        } else {
+            let mut f = vec![3u8];
+            for _ in 0..3 {
+                f.extend_from_slice(&0i32.to_le_bytes());
+            }
+            f
+        };
+        for (count, name) in [("2", "cut2"), ("1000000000000000000", "cut18")] {
+            let mut b = format!("ply\nformat {fmt} 1.0\nelement vertex 1\n{xyz}element face {count}\nproperty list uchar int vertex_indices\nend_header\n").into_bytes();
+            b.extend_from_slice(&body);
+            b.extend_from_slice(&face);
+            let p = tmp(&format!("{name}_{fmt}.ply"));
+            std::fs::write(&p, &b).unwrap();
+            let q = p.clone();
+            let e = within(10, name, move || read(&q)).expect_err("faces cut short");
+            assert!(
+                matches!(e.kind, pss_io::InputErrorKind::Truncated(_))
+                    && e.to_string().contains("face"),
+                "{e}"
+            );
+            // whole, it reads
+            if count == "2" {
+                b.extend_from_slice(&face);
+                std::fs::write(&p, &b).unwrap();
+                assert_eq!(read(&p).unwrap().pos, vec![P[0]]);
+            }
+        }
     }
 }
 

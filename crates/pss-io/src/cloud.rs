@@ -984,6 +984,23 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 to_color,
             );
         }
+        // the elements after the vertices (faces, edges) are not read, but a
+        // file that ends before them is damaged: refused, as MeshLab and
+        // Open3D refuse it
+        let want: usize = elements[vi + 1..]
+            .iter()
+            .filter(|e| !e.props.is_empty())
+            .fold(0usize, |n, e| n.saturating_add(e.count));
+        let have = lines.take(want).count();
+        if have < want {
+            return Err(InputError::truncated(
+                path,
+                format!(
+                    "truncated after the vertices: {have} of the {want} lines of element {} and after",
+                    elements[vi + 1].name
+                ),
+            ));
+        }
     } else {
         let big = format == Format::Be;
         let mut at = body;
@@ -1048,6 +1065,66 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                         &e.props,
                         to_color,
                     );
+                }
+            }
+        }
+        // the elements after the vertices are not read, but a file that
+        // ends before them is damaged (a download cut short): walked, list
+        // counts and all, and refused where it ends early
+        for e in &elements[vi + 1..] {
+            if let Some(rec) = e.fixed_record() {
+                let fits = e
+                    .count
+                    .checked_mul(rec)
+                    .is_some_and(|n| n <= bytes.len() - at);
+                if !fits {
+                    return Err(InputError::truncated(
+                        path,
+                        format!(
+                            "truncated after the vertices: element {} ({} records of {rec} bytes) ends past the file's end",
+                            e.name, e.count
+                        ),
+                    ));
+                }
+                at += e.count * rec;
+                continue;
+            }
+            for r in 0..e.count {
+                for p in &e.props {
+                    let ends = || {
+                        InputError::truncated(
+                            path,
+                            format!(
+                                "truncated after the vertices: element {} ends at record {r} of {}",
+                                e.name, e.count
+                            ),
+                        )
+                    };
+                    let len = match p {
+                        Prop::Scalar(_, t) => t.size(),
+                        Prop::List(c, v) => {
+                            if c.size() > bytes.len() - at {
+                                return Err(ends());
+                            }
+                            let n = c.read(&bytes[at..], big);
+                            at += c.size();
+                            if !(n >= 0.0) {
+                                return Err(InputError::format(
+                                    path,
+                                    format!(
+                                        "element {} record {r}: negative list count {n}",
+                                        e.name
+                                    ),
+                                ));
+                            }
+                            // n < 2^32 and at most 8 bytes a value: no overflow
+                            n as usize * v.size()
+                        }
+                    };
+                    if len > bytes.len() - at {
+                        return Err(ends());
+                    }
+                    at += len;
                 }
             }
         }
