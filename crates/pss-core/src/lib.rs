@@ -18,6 +18,7 @@ pub mod bvh;
 pub mod candidates;
 pub mod cpu;
 pub mod grid;
+pub mod kdtree;
 pub mod mc;
 pub mod mesh;
 pub mod orient;

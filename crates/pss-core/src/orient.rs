@@ -7,54 +7,18 @@
 //! signed implicit function (`pss::meshing::implicit_mesh`) needs.
 
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::BinaryHeap;
 
 /// The `k` nearest other points of every point (fewer when the cloud is
-/// smaller), by a hash grid of cubes of edge `cell`; searched outwards ring
-/// by ring until `k` are found within the searched distance.
-pub fn knn(pos: &[[f32; 3]], k: usize, cell: f32) -> Vec<Vec<u32>> {
+/// smaller), nearest first (ties by index), by a k-d tree
+/// ([`crate::kdtree::KdTree`]).
+pub fn knn(pos: &[[f32; 3]], k: usize) -> Vec<Vec<u32>> {
     use rayon::prelude::*;
-    let key = |p: &[f32; 3]| p.map(|x| (x / cell).floor() as i32);
-    let mut map: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
-    for (i, p) in pos.iter().enumerate() {
-        map.entry(key(p)).or_default().push(i as u32);
-    }
+    let tree = crate::kdtree::KdTree::new(pos);
     let k = k.min(pos.len().saturating_sub(1));
     pos.par_iter()
         .enumerate()
-        .map(|(i, p)| {
-            let c = key(p);
-            let mut found: Vec<(f32, u32)> = Vec::new();
-            for ring in 0..64i32 {
-                // the cubes at Chebyshev distance `ring` from c
-                for dz in -ring..=ring {
-                    for dy in -ring..=ring {
-                        for dx in -ring..=ring {
-                            if dx.abs().max(dy.abs()).max(dz.abs()) != ring {
-                                continue;
-                            }
-                            if let Some(v) = map.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
-                                for &j in v {
-                                    if j as usize != i {
-                                        let q = pos[j as usize];
-                                        let d2 = (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>();
-                                        found.push((d2, j));
-                                    }
-                                }
-                            }
-                        }
-                    }
-                }
-                // every point within `ring * cell` has been seen
-                let reach = ring as f32 * cell;
-                if found.iter().filter(|f| f.0 <= reach * reach).count() >= k {
-                    break;
-                }
-            }
-            found.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            found.truncate(k);
-            found.into_iter().map(|f| f.1).collect()
-        })
+        .map(|(i, p)| tree.nearest(p, k, i as u32))
         .collect()
 }
 
@@ -180,7 +144,7 @@ mod tests {
                 nrm.push(n.map(|x| x * s));
             }
         }
-        let nb = knn(&pos, 8, 0.3);
+        let nb = knn(&pos, 8);
         assert!(nb.iter().all(|v| v.len() == 8));
         // the nearest neighbours of a point are the grid's neighbours on the torus
         let flipped = orient_normals(&pos, &mut nrm, &nb);
@@ -205,7 +169,7 @@ mod tests {
             }
             pos.push(c);
         }
-        let nb = knn(&pos, 6, 0.7);
+        let nb = knn(&pos, 6);
         for (i, p) in pos.iter().enumerate() {
             let mut d: Vec<(f32, u32)> = pos
                 .iter()

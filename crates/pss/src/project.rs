@@ -61,7 +61,7 @@ pub const MAX_H_RATIO: f32 = 8.0;
 /// The 8 nearest neighbours of every point and the distance to the 8th (the
 /// local spacing; infinite without neighbours).
 pub fn local_spacing(pos: &[[f32; 3]]) -> (Vec<Vec<u32>>, Vec<f32>) {
-    let nb = pss_core::orient::knn(pos, 8, 2.0);
+    let nb = pss_core::orient::knn(pos, 8);
     let d8 = last_neighbour_distance(pos, &nb);
     (nb, d8)
 }
@@ -993,7 +993,7 @@ fn project_whole(
     let orient = cloud.nrm.is_none();
     let kpos: Vec<[f32; 3]> = grid.pts.iter().map(|p| [p[0], p[1], p[2]]).collect();
     let nb = if opts.adaptive || orient {
-        pss_core::orient::knn(&kpos, 8, 2.0)
+        pss_core::orient::knn(&kpos, 8)
     } else {
         Vec::new()
     };

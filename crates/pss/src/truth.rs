@@ -231,7 +231,7 @@ impl LocalSpacing {
     pub fn new(pos: &[[f32; 3]], mean: f64) -> LocalSpacing {
         const K: usize = 8;
         let cell = (2.0 * mean) as f32;
-        let nb = pss_core::orient::knn(pos, K, cell);
+        let nb = pss_core::orient::knn(pos, K);
         let dist = |i: usize, j: u32| {
             let (p, q) = (pos[i], pos[j as usize]);
             (0..3).map(|a| (p[a] - q[a]).powi(2)).sum::<f32>().sqrt()
