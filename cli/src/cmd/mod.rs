@@ -431,7 +431,7 @@ pub fn adaptive_h(adaptive: bool, fixed: bool, h: Option<f64>) -> bool {
 pub fn adaptive_note(input: &std::path::Path, grown: usize, points: usize, max_ratio: f64) {
     if grown > 0 && grown * 100 >= points {
         crate::info!(
-            "pss: {}: {grown} of {points} samples lie where the cloud is sampled 2x or more sparsely than its median: their h grows with their spacing (up to {max_ratio:.1}x; --fixed-h keeps one h)",
+            "pss: {}: {grown} of {points} samples lie where the cloud is sampled more sparsely than elsewhere (1.5x its median spacing or more): their h grows with their spacing (up to {max_ratio:.1}x; --fixed-h keeps one h)",
             input.display()
         );
     }

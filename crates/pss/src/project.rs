@@ -92,18 +92,55 @@ fn last_neighbour_distance(pos: &[[f32; 3]], nb: &[Vec<u32>]) -> Vec<f32> {
 /// below [`ADAPT_FROM`], and with the global `h` their balls left gaps
 /// that rays passed through (a line of see-through along the step of the
 /// horse thinned 10x above its median height: docs/ALGORITHM.md section 6).
-pub fn spacing_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
-    ratios(d8, nb, true)
+///
+/// The own spacing counts only for a sample whose neighbours lie around
+/// it ([`surrounded`]): at the rim of an open surface (a plane's corners,
+/// a line's ends, a scan's edge) they lie to one side, the own spacing is
+/// up to 2x the median with the density the same, and the grown balls
+/// showed as bulges at a flat grid's corners. A sample on the sparse side
+/// of a density step has its neighbours to both sides (the dense side's
+/// nearer) and keeps its own spacing.
+pub fn spacing_ratios(pos: &[[f32; 3]], d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
+    ratios(Some(pos), d8, nb)
+}
+
+/// Whether the neighbours `nb` of `p` lie around it rather than to one
+/// side of it: their centroid lies within a tenth of their distances from
+/// `p`, or one of them lies behind `p` as seen from the centroid, by more
+/// than a quarter of its distance (14 degrees past the perpendicular). Not
+/// at a lattice's corner or a line's end, where all of them lie ahead.
+fn surrounded(pos: &[[f32; 3]], p: [f32; 3], nb: &[u32]) -> bool {
+    let off = |j: u32| -> [f32; 3] { std::array::from_fn(|a| pos[j as usize][a] - p[a]) };
+    let len = |v: [f32; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let mut c = [0f32; 3];
+    let mut reach = 0f32;
+    for &j in nb {
+        let d = off(j);
+        for a in 0..3 {
+            c[a] += d[a];
+        }
+        reach += len(d);
+    }
+    let cl = len(c);
+    if !(cl > 0.1 * reach) {
+        return !nb.is_empty();
+    }
+    nb.iter().any(|&j| {
+        let d = off(j);
+        (d[0] * c[0] + d[1] * c[1] + d[2] * c[2]) < -0.05 * len(d) * cl
+    })
 }
 
 /// [`spacing_ratios`] from the averaged spacing alone: 1 below
 /// [`ADAPT_FROM`]. The mesher's (`pss::meshing`), whose zero set changes
 /// topology where single samples grow their supports.
 pub fn averaged_spacing_ratios(d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
-    ratios(d8, nb, false)
+    ratios(None, d8, nb)
 }
 
-fn ratios(d8: &[f32], nb: &[Vec<u32>], step: bool) -> Vec<f32> {
+/// The ratios, with the own spacing of the samples of `step` (their
+/// positions) that [`surrounded`] holds, or the averaged alone.
+fn ratios(step: Option<&[[f32; 3]]>, d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
     let local: Vec<f32> = (0..d8.len())
         .map(|i| {
             let (mut sum, mut c) = (d8[i], 1.0f32);
@@ -131,15 +168,21 @@ fn ratios(d8: &[f32], nb: &[Vec<u32>], step: bool) -> Vec<f32> {
     local
         .iter()
         .zip(d8)
-        .map(|(&l, &own)| {
+        .enumerate()
+        .map(|(i, (&l, &own))| {
             let r = over(l);
             if r >= ADAPT_FROM {
                 return r.min(MAX_H_RATIO);
             }
-            if !step {
+            let Some(pos) = step else {
                 return 1.0;
-            }
-            let r = r.max(over(own)).min(ADAPT_FROM);
+            };
+            let own = if surrounded(pos, pos[i], &nb[i]) {
+                over(own)
+            } else {
+                1.0
+            };
+            let r = r.max(own).min(ADAPT_FROM);
             if r <= ADAPT_RAMP {
                 1.0
             } else {
@@ -544,7 +587,7 @@ fn project_adaptive(
     (kpos, nb): (&[[f32; 3]], &[Vec<u32>]),
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<f32>), ProjectError> {
-    let ratio = spacing_ratios(&last_neighbour_distance(kpos, nb), nb);
+    let ratio = spacing_ratios(kpos, &last_neighbour_distance(kpos, nb), nb);
     let level = |r: f32| if r > 1.0 { r.log2().ceil() as u32 } else { 0 };
     let top = ratio.iter().map(|&r| level(r)).max().unwrap_or(0);
     let n = kpos.len();
@@ -1051,14 +1094,17 @@ fn project_whole(
         (0, 0.0)
     };
     let project_s = t.elapsed().as_secs_f64() - orient_s;
+    // a splat covers its sample's spacing: the mean one, times the
+    // sample's ratio where an adaptive h grew it (sparse parts' splats
+    // would leave holes between them)
     let radius = spacing.unwrap_or(h / 2.0) as f32;
-    let radius_of = |i: usize| {
+    let radius_of = |i: usize, k: usize| {
         cloud
             .radius
             .as_ref()
             .map(|r| r[i])
             .filter(|&r| r > 0.0)
-            .unwrap_or(radius)
+            .unwrap_or(radius * ratio.get(k).copied().unwrap_or(1.0))
     };
     let mut back = vec![0usize; n];
     for (k, &i) in order.iter().enumerate() {
@@ -1072,7 +1118,7 @@ fn project_whole(
             index.push(i);
             points.pos.push(norm.to_world([p[0], p[1], p[2]]));
             points.nrm.push([m[0], m[1], m[2]]);
-            points.radius.push(radius_of(i));
+            points.radius.push(radius_of(i, k));
             points.quality.push(norm.length_to_world(p[3]));
             points.color.push(
                 cloud
@@ -1134,4 +1180,45 @@ pub fn estimate_normals(cloud: &Cloud, backend: &Backend) -> Result<Vec<[f32; 3]
         normals[i] = out.points.nrm[k];
     }
     Ok(normals)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A flat lattice has the same density everywhere: its corners, whose
+    /// neighbours lie to one side (own spacing 2x the median), keep the
+    /// global h; the sparse side of a density step grows its own.
+    #[test]
+    fn a_lattice_rim_keeps_h_and_a_density_step_grows_it() {
+        let grid: Vec<[f32; 3]> = (0..900)
+            .map(|i| [(i % 30) as f32, (i / 30) as f32, 0.0])
+            .collect();
+        let (nb, d8) = local_spacing(&grid);
+        let r = spacing_ratios(&grid, &d8, &nb);
+        for c in [0, 29, 870, 899] {
+            assert_eq!(r[c], 1.0, "corner {c}: {}", r[c]);
+        }
+        let most = r.iter().copied().fold(1.0f32, f32::max);
+        assert!(most <= 1.2, "largest ratio on a lattice {most}");
+        // spacing 1 for x < 30, 3 beyond: the sparse samples nearest the step
+        let mut step: Vec<[f32; 3]> = (0..1800)
+            .map(|i| [(i % 30) as f32, (i / 30) as f32, 0.0])
+            .collect();
+        step.extend((0..400).map(|i| [30.0 + 3.0 * (i % 20) as f32, 3.0 * (i / 20) as f32, 0.0]));
+        let (nb, d8) = local_spacing(&step);
+        let r = spacing_ratios(&step, &d8, &nb);
+        let near: Vec<f32> = (1800..2200)
+            .filter(|&i| {
+                let p = step[i];
+                p[0] == 33.0 && p[1] > 6.0 && p[1] < 50.0
+            })
+            .map(|i| r[i])
+            .collect();
+        assert!(!near.is_empty());
+        assert!(
+            near.iter().all(|&x| x >= 1.5),
+            "sparse side of the step: {near:?}"
+        );
+    }
 }

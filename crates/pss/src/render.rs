@@ -534,7 +534,7 @@ fn prepare_part<'b>(
     };
     let ratio = if opts.adaptive {
         let (nb, d8) = local_spacing(&kpos);
-        spacing_ratios(&d8, &nb)
+        spacing_ratios(&kpos, &d8, &nb)
     } else {
         vec![1.0; n]
     };
