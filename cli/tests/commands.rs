@@ -1483,3 +1483,37 @@ fn a_cloud_whose_density_varies_renders_whole_by_default() {
     assert!(fixed * 2 < all, "one h: {fixed} of {all} on the near half");
     assert!(given * 2 < all, "--h: {given} of {all} on the near half");
 }
+
+/// A few points far from the object (a cluster 500 radii away, one a
+/// million away) do not set the default view: it frames the object, and
+/// says what it left out.
+#[test]
+fn far_outliers_do_not_shrink_the_default_view() {
+    let d = dir("far-outliers");
+    let mut text: String = sphere_lattice(4000)
+        .map(|[x, y, z]| format!("{x} {y} {z}\n"))
+        .collect();
+    for i in 0..20 {
+        let t = i as f64 * 0.3;
+        text += &format!("{} {} {}\n", 500.0 + t.cos(), t.sin(), 0.1 * t);
+    }
+    for (name, extra) in [("cluster", ""), ("million", "1000000 0 0\n1000000 1 0\n")] {
+        let cloud = d.join(format!("{name}.xyz"));
+        std::fs::write(&cloud, format!("{text}{extra}")).unwrap();
+        let (png, stats) = (d.join(format!("{name}.png")), d.join(format!("{name}.json")));
+        let o = ok(&[
+            "render",
+            s(&cloud),
+            "-o",
+            s(&png),
+            "--size",
+            "64x64",
+            "--stats",
+            s(&stats),
+        ]);
+        let hits = json(&stats)["hits"].as_u64().unwrap();
+        // the unit sphere framed fills a good share of the frame
+        assert!(hits > 64 * 64 / 5, "{name}: {hits} hits\n{}", stderr(&o));
+        assert!(stderr(&o).contains("left out"), "{}", stderr(&o));
+    }
+}

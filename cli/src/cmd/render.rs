@@ -221,6 +221,24 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
     // the stray pass is part of what precedes the first frame
     prep.stats.prepare_seconds += strays_s;
     let mut view = prep.frame(&cloud.pos, a.size[0], a.size[1], a.fov);
+    let unframed = cloud.len() - prep.stats.points.min(cloud.len()) - prep.stats.left_out_points;
+    if unframed > 0 {
+        crate::note!(
+            "pss: {}: {unframed} points of small parts far from the others left out: no surface fits them (too few or degenerate)",
+            a.input.display()
+        );
+    }
+    if a.eye.is_none() && a.target.is_none() && !prep.others.is_empty() {
+        let framed: usize = prep.framed_parts().iter().map(|p| p.grid.pts.len()).sum();
+        let outside = prep.stats.points - framed;
+        if outside > 0 {
+            crate::note!(
+                "pss: {}: the default view frames the parts holding {framed} of the {} samples; {outside} in small parts far from them lie outside it (--eye and --target to see them)",
+                a.input.display(),
+                prep.stats.points
+            );
+        }
+    }
     apply_camera(&a, &mut view, cloud.origin)?;
     // float32 rays from an eye this far (in the kernels' units, from the
     // cloud's centre) cannot resolve h: refused, not rendered as a blank image

@@ -672,7 +672,7 @@ fn level_grids(
 /// Most times step 1 restarts past a point per ray.
 pub const MAX_RESTARTS: i32 = 8;
 
-impl Prepared<'_> {
+impl<'b> Prepared<'b> {
     /// The prepared cloud as the CPU twin reads it, with the view `r`.
     pub fn scene<'s>(&'s self, r: &'s RenderParams) -> Scene<'s> {
         Scene {
@@ -740,10 +740,42 @@ impl Prepared<'_> {
     /// the surface reaches (a cloud of a few dozen points has balls of a
     /// good part of its box: its PSS filled the frame of the points' box).
     pub fn frame(&self, pos: &[[f32; 3]], width: u32, height: u32, fov: f32) -> View {
-        let (lo, hi) = bounds(pos);
+        let (lo, hi) = if self.others.is_empty() && self.stats.points == pos.len() {
+            bounds(pos)
+        } else {
+            // parts far apart: the box of those that hold 1% of the samples
+            // or more (a few far outliers would shrink the object to a
+            // pixel); the parts left out or too small for a frame not in it
+            let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+            for p in self.framed_parts() {
+                let world: Vec<[f32; 3]> = p
+                    .grid
+                    .pts
+                    .iter()
+                    .map(|q| p.norm.to_world([q[0], q[1], q[2]]))
+                    .collect();
+                let (l, h) = bounds(&world);
+                for a in 0..3 {
+                    lo[a] = lo[a].min(l[a]);
+                    hi[a] = hi[a].max(h[a]);
+                }
+            }
+            (lo, hi)
+        };
         let b = (ball_radius(self.params.h) as f64 * self.norm.scale) as f32;
         let b = if b.is_finite() { b } else { 0.0 };
         frame_bounds(lo.map(|x| x - b), hi.map(|x| x + b), width, height, fov)
+    }
+
+    /// The parts [`Prepared::frame`] frames: those holding 1% of the
+    /// rendered samples or more (the largest always).
+    pub fn framed_parts(&self) -> Vec<&Prepared<'b>> {
+        let all: Vec<&Prepared<'b>> = std::iter::once(self).chain(&self.others).collect();
+        let total: usize = all.iter().map(|p| p.grid.pts.len()).sum();
+        let most = all.iter().map(|p| p.grid.pts.len()).max().unwrap_or(0);
+        all.into_iter()
+            .filter(|p| p.grid.pts.len() * 100 >= total || p.grid.pts.len() == most)
+            .collect()
     }
 
     /// The float32 precision of `view`'s rays where they meet the cloud:
