@@ -392,6 +392,59 @@ fn xyz_columns_are_normals_or_colours() {
     let p = tmp("ragged.xyz");
     std::fs::write(&p, rows(["0 0 1", "", "1 0 0"])).unwrap();
     err(&p, "line 2");
+    // a first line naming the columns: any count, in any order, other
+    // columns (intensity) left aside
+    let named = |head: &str, extra: [&str; 3]| {
+        let body: String = P
+            .iter()
+            .zip(extra)
+            .map(|(p, e)| format!("{e} {} {} {}\n", p[2], p[0], p[1]))
+            .collect();
+        format!("{head}\n{body}")
+    };
+    let p = write(
+        "named4.xyz",
+        named("Intensity Z X Y", ["5", "6", "7"]).as_bytes(),
+    );
+    let c = read(&p).unwrap();
+    assert_eq!(c.pos, P.to_vec());
+    assert!(c.nrm.is_none() && c.color.is_none());
+    let p = write(
+        "named-rgb.xyz",
+        named(
+            "red,green,blue,i,z,x,y",
+            ["255,0,10,1", "0,128,0,2", "7,7,7,3"],
+        )
+        .as_bytes(),
+    );
+    let c = read(&p).unwrap();
+    assert_eq!(c.pos, P.to_vec());
+    assert_eq!(c.color.unwrap(), vec![[255, 0, 10], [0, 128, 0], [7, 7, 7]]);
+    let p = write(
+        "named-n.xyz",
+        named("nz ny nx a z x y", ["1 0 0 9", "0 1 0 9", "0 0 1 9"]).as_bytes(),
+    );
+    let c = read(&p).unwrap();
+    assert_eq!(c.pos, P.to_vec());
+    assert_eq!(
+        c.nrm.unwrap(),
+        vec![[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]
+    );
+    // a header without x y z, with part of a normal, a column twice; rows
+    // unlike the header
+    for (i, (head, why)) in [
+        ("a b c", "names no x, y and z"),
+        ("x y z nx ny", "part of a normal"),
+        ("x y z x", "twice"),
+        ("x y z w v", "under a header of 5"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let p = tmp(&format!("badhead{i}.xyz"));
+        std::fs::write(&p, named(head, ["1", "2", "3"])).unwrap();
+        err(&p, why);
+    }
 }
 
 #[test]

@@ -1500,7 +1500,10 @@ fn far_outliers_do_not_shrink_the_default_view() {
     for (name, extra) in [("cluster", ""), ("million", "1000000 0 0\n1000000 1 0\n")] {
         let cloud = d.join(format!("{name}.xyz"));
         std::fs::write(&cloud, format!("{text}{extra}")).unwrap();
-        let (png, stats) = (d.join(format!("{name}.png")), d.join(format!("{name}.json")));
+        let (png, stats) = (
+            d.join(format!("{name}.png")),
+            d.join(format!("{name}.json")),
+        );
         let o = ok(&[
             "render",
             s(&cloud),

@@ -359,12 +359,77 @@ fn classify(triples: &[[f32; 3]], normals_ok: bool) -> Option<Extra> {
     }
 }
 
+/// What a named column of an XYZ file holds ([`xyz_header`]).
+#[derive(Clone, Copy, PartialEq)]
+enum Col {
+    /// Position, normal or colour component `0..9` of the 9-column layout.
+    At(usize),
+    /// A column pss does not use (intensity, a scalar field, alpha).
+    Other,
+}
+
+/// A first line that names the columns (`x y z intensity`, `X,Y,Z,R,G,B`,
+/// `x y z nx ny nz red green blue`): each column's role, or `None` where a
+/// token is a number (a data line). An error where it names no x, y and z,
+/// or only part of a normal or a colour.
+fn xyz_header(path: &Path, toks: &[&str]) -> Result<Option<Vec<Col>>, InputError> {
+    if toks.is_empty() || toks.iter().any(|t| t.parse::<f64>().is_ok()) {
+        return Ok(None);
+    }
+    let cols: Vec<Col> = toks
+        .iter()
+        .map(|t| {
+            let t = t.trim_start_matches("//").to_ascii_lowercase();
+            let at = match t.as_str() {
+                "x" => 0,
+                "y" => 1,
+                "z" => 2,
+                "nx" | "normal_x" | "normalx" => 3,
+                "ny" | "normal_y" | "normaly" => 4,
+                "nz" | "normal_z" | "normalz" => 5,
+                "r" | "red" => 6,
+                "g" | "green" => 7,
+                "b" | "blue" => 8,
+                _ => return Col::Other,
+            };
+            Col::At(at)
+        })
+        .collect();
+    let has = |k: usize| cols.iter().filter(|&&c| c == Col::At(k)).count();
+    if (0..9).any(|k| has(k) > 1) {
+        return Err(InputError::format(
+            path,
+            format!("line 1 names a column twice: {toks:?}"),
+        ));
+    }
+    if (0..3).any(|k| has(k) == 0) {
+        return Err(InputError::format(
+            path,
+            format!("line 1 is not numbers but names no x, y and z columns: {toks:?}"),
+        ));
+    }
+    for (what, k) in [("normal (nx ny nz)", 3), ("colour (red green blue)", 6)] {
+        let n: usize = (k..k + 3).map(has).sum();
+        if n != 0 && n != 3 {
+            return Err(InputError::format(
+                path,
+                format!("line 1 names part of a {what}: {toks:?}"),
+            ));
+        }
+    }
+    Ok(Some(cols))
+}
+
 fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let t = text(path, bytes)?;
     let mut cols = None;
+    // the columns a first line names, and what their rows hold (normals,
+    // colours) in the 9-column layout the rest reads
+    let mut named: Option<Vec<Col>> = None;
     let mut vals: Vec<f32> = Vec::new();
     // the positions again in f64, for [`rebase`]
     let mut pos64: Vec<[f64; 3]> = Vec::new();
+    let mut first = true;
     for (i, line) in t.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') || line.starts_with("//") {
@@ -374,6 +439,39 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             .split(|c: char| c.is_whitespace() || c == ',')
             .filter(|s| !s.is_empty())
             .collect();
+        if std::mem::take(&mut first) {
+            if let Some(h) = xyz_header(path, &toks)? {
+                named = Some(h);
+                continue;
+            }
+        }
+        if let Some(h) = &named {
+            if toks.len() != h.len() {
+                return Err(InputError::format(
+                    path,
+                    format!(
+                        "line {}: {} values under a header of {} columns",
+                        i + 1,
+                        toks.len(),
+                        h.len()
+                    ),
+                ));
+            }
+            let f = floats(path, i + 1, &toks)?;
+            let mut row = [0f32; 9];
+            let mut row64 = [0f64; 3];
+            for (k, c) in h.iter().enumerate() {
+                if let Col::At(at) = *c {
+                    row[at] = f[k];
+                    if at < 3 {
+                        row64[at] = toks[k].parse().unwrap_or(f64::NAN);
+                    }
+                }
+            }
+            vals.extend_from_slice(&row);
+            pos64.push(row64);
+            continue;
+        }
         let c = match cols {
             Some(c) => c,
             None if matches!(toks.len(), 3 | 6 | 9) => *cols.insert(toks.len()),
@@ -381,7 +479,7 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 return Err(InputError::format(
                     path,
                     format!(
-                        "line {}: {} columns (XYZ takes 3: x y z; 6: x y z and normals or colours; 9: x y z nx ny nz r g b)",
+                        "line {}: {} columns (XYZ takes 3: x y z; 6: x y z and normals or colours; 9: x y z nx ny nz r g b; any other under a first line that names them, e.g. `x y z intensity`)",
                         i + 1,
                         toks.len()
                     ),
@@ -400,6 +498,9 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         }
         vals.extend(floats(path, i + 1, &toks)?);
         pos64.push(f64_triple(&toks));
+    }
+    if let Some(h) = &named {
+        return xyz_named(path, h, &vals, &pos64);
     }
     let c = cols.unwrap_or(3);
     let rows = || vals.chunks_exact(c);
@@ -450,6 +551,53 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             xyz64.push(*p64);
         }
         cloud.push(triple(r, 0), normals.map(|at| triple(r, at)), rgb);
+    }
+    rebase(&mut cloud, &xyz64);
+    Ok(cloud)
+}
+
+/// The cloud of rows in the 9-column layout (`vals`) under a header `h`:
+/// normals where it names them, colours where it names them (8-bit or in
+/// 0..1, by their values).
+fn xyz_named(
+    path: &Path,
+    h: &[Col],
+    vals: &[f32],
+    pos64: &[[f64; 3]],
+) -> Result<Cloud, InputError> {
+    let normals = h.contains(&Col::At(3));
+    let colours = if h.contains(&Col::At(6)) {
+        let t: Vec<[f32; 3]> = vals
+            .chunks_exact(9)
+            .filter(|r| r[..3].iter().all(|x| x.is_finite()))
+            .map(|r| [r[6], r[7], r[8]])
+            .collect();
+        Some(classify(&t, false).ok_or_else(|| {
+            InputError::format(
+                path,
+                "the colour columns are not colours (integers 0..255, or all in 0..1)",
+            )
+        })?)
+    } else {
+        None
+    };
+    let mut cloud = Cloud {
+        nrm: normals.then(Vec::new),
+        color: colours.map(|_| Vec::new()),
+        ..Default::default()
+    };
+    let mut xyz64 = Vec::new();
+    for (r, p64) in vals.chunks_exact(9).zip(pos64) {
+        let rgb = colours.map(|k| {
+            [r[6], r[7], r[8]].map(|v| match k {
+                Extra::RgbUnit => (v * 255.0).round() as u8,
+                _ => v as u8,
+            })
+        });
+        if r[..3].iter().all(|x| x.is_finite()) {
+            xyz64.push(*p64);
+        }
+        cloud.push([r[0], r[1], r[2]], normals.then(|| [r[3], r[4], r[5]]), rgb);
     }
     rebase(&mut cloud, &xyz64);
     Ok(cloud)
