@@ -123,10 +123,10 @@ fn bench_grid(b: GridBench) -> Result<()> {
 
 #[derive(Args)]
 struct ExportBench {
-    /// Cloud to export [default: the dragon res2].
+    /// Cloud to export (the dragon res2).
     #[arg(long, default_value = "data/cache/dragon_vrip_res2_100250v.ply.gz")]
     cloud: PathBuf,
-    /// Volume for the meshing comparison [default: the MNI brain].
+    /// Volume for the meshing comparison (the MNI brain).
     #[arg(long, default_value = "data/cache/mni152_t1_197x233x189_u8.nii.gz")]
     volume: PathBuf,
     /// Iso-value of the volume's surface.

@@ -26,7 +26,7 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 2.0)]
     blur: f64,
     /// Sphere and torus: the edge's profile, tanh or erf (a step blurred by
-    /// a Gaussian, as a scanner's point spread blurs it) [default: tanh].
+    /// a Gaussian, as a scanner's point spread blurs it).
     #[arg(long, value_enum, default_value_t = ProfileArg::Tanh)]
     profile: ProfileArg,
     /// Stored type (u8 by default; f32 keeps the noise unquantised).
