@@ -637,3 +637,36 @@ fn max_memory_takes_t_and_decimals() {
         assert!(!out.exists());
     }
 }
+
+/// Every command's help says each default once (a doc comment's
+/// "[default: ...]" next to clap's own printed it twice).
+#[test]
+fn help_says_each_default_once() {
+    let commands: [&[&str]; 15] = [
+        &["extract"],
+        &["render"],
+        &["project"],
+        &["mesh"],
+        &["convert"],
+        &["info"],
+        &["synth"],
+        &["devices"],
+        &["bench", "truth"],
+        &["bench", "render"],
+        &["bench", "export"],
+        &["bench", "grid"],
+        &["bench", "flops"],
+        &["bench", "plot"],
+        &["bench", "extract"],
+    ];
+    for cmd in commands {
+        let mut args = cmd.to_vec();
+        args.push("--help");
+        let o = pss(&args);
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        for line in text.lines() {
+            assert!(!line.contains("] [default:"), "{cmd:?}: {line}");
+        }
+    }
+}
