@@ -361,6 +361,25 @@ fn put_f32(b: &mut [u8], o: usize, v: f32) {
     b[o..o + 4].copy_from_slice(&v.to_le_bytes());
 }
 
+/// A header whose dims the file cannot hold is truncated, whatever memory
+/// they would take: a 360-byte .nii and a raw file claiming 30000^3 voxels
+/// (27 TB) were refused for want of memory, which is not what is wrong. The
+/// gzip one still says memory: its size does not bound its contents.
+#[test]
+fn dims_beyond_the_file_are_truncation_not_memory() {
+    let (p, _) = nii_patched("huge.nii", |b| {
+        for o in [42usize, 44, 46] {
+            b[o..o + 2].copy_from_slice(&30000i16.to_le_bytes());
+        }
+    });
+    let e = fails(&p);
+    assert!(matches!(e.kind, InputErrorKind::Truncated(_)), "{e}");
+    let raw = tmp("vol_30000x30000x30000_uint8.raw");
+    std::fs::write(&raw, [0u8; 100]).unwrap();
+    let e = err_of(&raw);
+    assert!(e.contains("100 bytes") && !e.contains("MiB"), "{e}");
+}
+
 #[test]
 fn nifti_vox_offset_is_checked_before_use() {
     for (i, v) in [

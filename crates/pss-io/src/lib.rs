@@ -744,6 +744,20 @@ pub fn check_memory(what: &str, bytes: u128) -> Result<(), String> {
 /// Checks dims before anything is allocated: the voxel count must not
 /// overflow, and the decoded volume (f32) plus the raw samples must fit.
 pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<usize, InputError> {
+    check_dims_stored(path, dims, sample_size, None)
+}
+
+/// [`check_dims`] of data stored uncompressed in the `stored` bytes the
+/// file holds for them: where they cannot hold the samples, the memory is
+/// not what is wrong, and the count is returned for the caller to refuse
+/// the file as truncated (a 360-byte NIfTI whose header says 30000^3 was
+/// refused for want of 128 TiB of memory).
+pub fn check_dims_stored(
+    path: &Path,
+    dims: [usize; 3],
+    sample_size: usize,
+    stored: Option<u64>,
+) -> Result<usize, InputError> {
     if dims.contains(&0) {
         return Err(InputError::format(
             path,
@@ -763,6 +777,9 @@ pub fn check_dims(path: &Path, dims: [usize; 3], sample_size: usize) -> Result<u
                 ),
             )
         })?;
+    if stored.is_some_and(|b| count as u128 * sample_size as u128 > b as u128) {
+        return Ok(count);
+    }
     let need = count as u128 * (4 + sample_size) as u128;
     if let Some(avail) = available_memory() {
         if need > avail as u128 {

@@ -14,7 +14,7 @@
 //! positive and finite, as nibabel requires; origins finite.
 
 use crate::{
-    axis_aligned, check_dims, check_geometry, check_gzip_size, check_samples, gunzip_skip_exact,
+    axis_aligned, check_geometry, check_gzip_size, check_samples, gunzip_skip_exact,
     normalise_axes, show, InputError, Source,
 };
 use pss_core::{DType, PackedVolume, Volume};
@@ -184,7 +184,8 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     let qform_code = h.i16(252);
     let sform_code = h.i16(254);
 
-    let count = check_dims(path, dims, dtype.size())?;
+    let stored = (!gz).then(|| len.saturating_sub(vox_offset.max(0.0) as u64));
+    let count = crate::check_dims_stored(path, dims, dtype.size(), stored)?;
     let want = count * dtype.size();
     let end = vox_offset + want as f64;
     let body = if gz {

@@ -7,8 +7,7 @@
 //! no further than the samples' size plus one byte.
 
 use crate::{
-    check_dims, check_geometry, check_gzip_size, check_samples, gunzip_skip_exact, InputError,
-    Source,
+    check_geometry, check_gzip_size, check_samples, gunzip_skip_exact, InputError, Source,
 };
 use pss_core::{DType, PackedVolume, Volume};
 use std::path::Path;
@@ -95,12 +94,12 @@ fn read_source(
             format!("origin {origin:?} is not finite"),
         ));
     }
-    let count = check_dims(path, dims, dtype.size())?;
-    let want = count * dtype.size();
     let len = src.len();
     let gz = src
         .read_at(path, 0, (len as usize).min(2))?
         .starts_with(&[0x1f, 0x8b]);
+    let count = crate::check_dims_stored(path, dims, dtype.size(), (!gz).then_some(len))?;
+    let want = count * dtype.size();
     let body = if gz {
         check_gzip_size(path, len, want as u64)?;
         gunzip_skip_exact(path, src.reader(path, 0)?, 0, want)?
