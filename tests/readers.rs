@@ -363,8 +363,7 @@ fn put_f32(b: &mut [u8], o: usize, v: f32) {
 
 /// A header whose dims the file cannot hold is truncated, whatever memory
 /// they would take: a 360-byte .nii and a raw file claiming 30000^3 voxels
-/// (27 TB) were refused for want of memory, which is not what is wrong. The
-/// gzip one still says memory: its size does not bound its contents.
+/// (27 TB) were refused for want of memory, which is not what is wrong.
 #[test]
 fn dims_beyond_the_file_are_truncation_not_memory() {
     let (p, _) = nii_patched("huge.nii", |b| {
