@@ -102,16 +102,22 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
 /// `pss info` of a PLY, OFF, OBJ or XYZ cloud (or mesh: its vertices).
 /// `raw`: standard input's bytes (else the file is read).
 fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
+    // a PLY mesh's faces (its vertices are the cloud): standard input's
+    // from its bytes before the cloud takes them
+    let stdin_faces = raw
+        .as_ref()
+        .filter(|b| b.starts_with(b"ply"))
+        .and_then(|b| pss_io::cloud::mesh_from_bytes(&a.input, b).ok())
+        .map_or(0, |(_, t)| t.len());
     let stdin = raw.is_some();
     let c = match raw {
         Some(raw) => pss_io::cloud::from_stream_bytes(raw, &Default::default())?,
         None => pss_io::cloud::read(&a.input)?,
     };
-    // a PLY mesh's faces (its vertices are the cloud)
     let lower = a.input.to_string_lossy().to_lowercase();
-    // (standard input's faces are not read back: its bytes are gone)
-    let faces = if !stdin
-        && lower
+    let faces = if stdin {
+        stdin_faces
+    } else if lower
             .strip_suffix(".gz")
             .unwrap_or(&lower)
             .ends_with(".ply")

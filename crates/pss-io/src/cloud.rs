@@ -1344,8 +1344,9 @@ pub fn read_mesh(path: &Path) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
     })
 }
 
-/// [`read_mesh`] of a PLY's (inflated) bytes.
-fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
+/// [`read_mesh`] of a PLY's (inflated) bytes (standard input's, read
+/// whole), named `path` in errors.
+pub fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
     let cloud = read_bytes(path, bytes)?;
     if cloud.dropped_nan > 0 {
         return Err(InputError::format(
