@@ -1230,7 +1230,10 @@ fn info_describes_a_point_cloud() {
     // the same box on standard input: its faces counted too
     let o = pss_stdin(&["info", "-"], &std::fs::read(&off).unwrap());
     let ts = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(ts.contains("points:  8\n") && ts.contains("faces:   12\n"), "{ts}");
+    assert!(
+        ts.contains("points:  8\n") && ts.contains("faces:   12\n"),
+        "{ts}"
+    );
     let xyz = d.join("p.xyz");
     std::fs::write(
         &xyz,

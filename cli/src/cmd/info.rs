@@ -118,9 +118,9 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
     let faces = if stdin {
         stdin_faces
     } else if lower
-            .strip_suffix(".gz")
-            .unwrap_or(&lower)
-            .ends_with(".ply")
+        .strip_suffix(".gz")
+        .unwrap_or(&lower)
+        .ends_with(".ply")
     {
         pss_io::cloud::read_mesh(&a.input).map_or(0, |(_, t)| t.len())
     } else {
