@@ -94,7 +94,7 @@ fn last_neighbour_distance(pos: &[[f32; 3]], nb: &[Vec<u32>]) -> Vec<f32> {
 /// horse thinned 10x above its median height: docs/ALGORITHM.md section 6).
 ///
 /// The own spacing counts only for a sample whose neighbours lie around
-/// it ([`surrounded`]): at the rim of an open surface (a plane's corners,
+/// it (`surrounded`): at the rim of an open surface (a plane's corners,
 /// a line's ends, a scan's edge) they lie to one side, the own spacing is
 /// up to 2x the median with the density the same, and the grown balls
 /// showed as bulges at a flat grid's corners. A sample on the sparse side
