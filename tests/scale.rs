@@ -510,7 +510,7 @@ fn clouds_far_from_the_origin_are_close_or_refused() {
     // spacing 1e-3 at 1e6 (floats 0.0625 apart): the f32 points coincide
     let far = sphere_cloud(6000, 1e-3 / 0.046, [1e6; 3]);
     match project(&far, &opts, &Backend::Cpu, &no_progress) {
-        Err(e @ (ProjectError::Scale(_) | ProjectError::NoSpacing)) => {
+        Err(e @ (ProjectError::Scale(_) | ProjectError::NoSpacing | ProjectError::Coincide(_))) => {
             assert!(e.is_user_error(), "{e}");
             eprintln!("{e}");
         }

@@ -341,6 +341,21 @@ fn project_a_cloud_and_refuse_bad_ones() {
         "coincide",
         &out2,
     );
+    // a given h does not help (it said "all 20 points were dropped ... try
+    // a larger h")
+    bad(
+        &[
+            "render",
+            s(&same),
+            "-o",
+            s(&d.join("same.png")),
+            "--h",
+            "0.1",
+        ],
+        "same.xyz",
+        "coincide",
+        &d.join("same.png"),
+    );
 }
 
 #[test]

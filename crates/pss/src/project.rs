@@ -196,8 +196,13 @@ fn ratios(step: Option<&[[f32; 3]]>, d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32> {
 pub enum ProjectError {
     #[error("the cloud has {0} points; a surface needs at least {MIN_POINTS}")]
     TooFewPoints(usize),
-    #[error("all points coincide: no sample spacing to derive h from (give --h)")]
+    #[error("no sample spacing to derive h from (give --h)")]
     NoSpacing,
+    /// The cloud's robust box (0.1-99.9 percentiles) is a point: no h helps.
+    #[error(
+        "all {0} points coincide (their 0.1-99.9 percentile box is a point): no surface to fit"
+    )]
+    Coincide(usize),
     /// An option's value that cannot be used; `option` names the field of
     /// the options (`iterations`, `h`; `h` where h and radius are refused
     /// together, `radius`).
@@ -432,6 +437,9 @@ impl CloudSetup {
         } else {
             (Vec::new(), None)
         };
+        if !diag.is_normal() {
+            return Err(ProjectError::Coincide(cloud.len()));
+        }
         let h = match (h, spacing) {
             (Some(h), _) => h,
             (None, Some((_, s))) => h_per_spacing * s,
