@@ -174,6 +174,24 @@ fn an_extraction_that_drops_every_candidate_is_an_error() {
         Err(e) => panic!("unexpected error {e}"),
         Ok(x) => panic!("must fail, got {} points", x.points.len()),
     }
+    // a 2x2x2 step: no h helps, and the error says why (it said "try a
+    // larger h")
+    let tiny = pss_core::Volume {
+        dims: [2, 2, 2],
+        spacing: [1.0; 3],
+        origin: [0.0; 3],
+        data: vec![0.0, 100.0, 0.0, 100.0, 0.0, 100.0, 0.0, 100.0],
+        dtype: pss_core::DType::F32,
+    };
+    let mut o = ExtractOptions::iso(50.0);
+    o.h = Some(4.0);
+    match extract(&tiny, &o, &Backend::Cpu, &no_progress) {
+        Err(e @ ExtractError::TooSmall { .. }) => {
+            assert!(e.to_string().contains("2x2x2"), "{e}");
+        }
+        Err(e) => panic!("unexpected error {e}"),
+        Ok(x) => panic!("must fail, got {} points", x.points.len()),
+    }
 }
 
 #[test]

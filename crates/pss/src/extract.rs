@@ -192,6 +192,10 @@ pub enum ExtractError {
         predictor: usize,
         corrector: usize,
     },
+    /// Every candidate was dropped on a volume a few voxels thick: no h
+    /// can help there.
+    #[error("all {candidates} candidates were dropped: the volume is {}x{}x{} voxels, too few along an axis for the fits (at least 4 each)", dims[0], dims[1], dims[2])]
+    TooSmall { candidates: usize, dims: [usize; 3] },
     #[error(transparent)]
     Cl(#[from] ClError),
     #[error(transparent)]
@@ -1449,6 +1453,12 @@ pub fn extract_each(
         })?;
     }
     stats.dropped = stats.dropped_predictor + stats.dropped_corrector;
+    if stats.output_points == 0 && vol.dims().iter().any(|&d| d < 4) {
+        return Err(ExtractError::TooSmall {
+            candidates: stats.candidates,
+            dims: vol.dims(),
+        });
+    }
     if stats.output_points == 0 {
         return Err(ExtractError::AllDropped {
             candidates: stats.candidates,
