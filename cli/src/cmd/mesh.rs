@@ -44,10 +44,16 @@ pub struct MeshArgs {
     #[arg(long, default_value_t = 128.0)]
     max_hole: f64,
     /// --mesher implicit: smoothing length that grows where the cloud is
-    /// sampled 2x or more sparsely than its median (for clouds whose density
-    /// varies; experimental, off by default).
-    #[arg(long)]
+    /// sampled 2x or more sparsely than its median (the default unless --h
+    /// is given, as `render` and `project`: the horse thinned 10x over its
+    /// upper half meshes with 205 boundary edges instead of 1154; a cloud
+    /// sampled alike everywhere meshes as with one h).
+    #[arg(long, conflicts_with = "fixed_h")]
     adaptive_h: bool,
+    /// --mesher implicit: one smoothing length everywhere (the default with
+    /// --h).
+    #[arg(long)]
+    fixed_h: bool,
     /// Write the mesh's counts and quality (and the implicit mesher's
     /// figures) as JSON.
     #[arg(long, value_name = "FILE.json")]
@@ -132,7 +138,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
             why: "is for volumes; this is read as a point cloud",
         },
         Rule {
-            flags: &["--mesher", "--cell", "--max-hole", "--adaptive-h"],
+            flags: &["--mesher", "--cell", "--max-hole", "--adaptive-h", "--fixed-h"],
             applies: |c| !c.volume,
             why: "is for point clouds; this is read as a volume",
         },
@@ -142,7 +148,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
             why: "keeps LAS/LAZ points by class; this is read as a volume",
         },
         Rule {
-            flags: &["--cell", "--max-hole", "--adaptive-h"],
+            flags: &["--cell", "--max-hole", "--adaptive-h", "--fixed-h"],
             applies: |c| !c.local,
             why: "is for --mesher implicit (--mesher local joins the projected points themselves)",
         },
@@ -278,7 +284,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                 radius: a.pss.radius,
                 cell: a.cell,
                 max_hole: a.max_hole,
-                adaptive: a.adaptive_h,
+                adaptive: super::adaptive_h(a.adaptive_h, a.fixed_h, a.pss.h),
             };
             let pb = progress_bar();
             let progress = report_to(&pb);
@@ -341,7 +347,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                         st.density_spread
                     ));
                 }
-                let grow = if a.adaptive_h {
+                let grow = if opts.adaptive {
                     ""
                 } else {
                     "--adaptive-h grows h there, "
