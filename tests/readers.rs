@@ -231,9 +231,14 @@ fn bad_inputs_name_the_file_and_the_problem() {
     )
     .unwrap();
     assert!(fails_as(&p, |k| matches!(k, K::TooLarge(_))).contains("overflow"));
+    // dims beyond memory: compressed data (whose size does not bound them)
+    // is refused for the memory; raw data the file cannot hold is truncated
     let p = tmp("huge.nrrd");
-    std::fs::write(&p, header("100000 100000 100000", "float", "raw")).unwrap();
+    std::fs::write(&p, header("100000 100000 100000", "float", "gzip")).unwrap();
     assert!(fails_as(&p, |k| matches!(k, K::TooLarge(_))).contains("memory"));
+    let p = tmp("huge-raw.nrrd");
+    std::fs::write(&p, header("100000 100000 100000", "float", "raw")).unwrap();
+    assert!(fails_as(&p, |k| matches!(k, K::Truncated(_))).contains("truncated"));
     let p = tmp("type.nrrd");
     std::fs::write(&p, header("2 2 2", "complex", "raw")).unwrap();
     assert!(fails_as(&p, |k| matches!(k, K::Format(_))).contains("unknown type"));
@@ -362,7 +367,7 @@ fn put_f32(b: &mut [u8], o: usize, v: f32) {
 }
 
 /// A header whose dims the file cannot hold is truncated, whatever memory
-/// they would take: a 360-byte .nii and a raw file claiming 30000^3 voxels
+/// they would take: a 360-byte .nii, a raw file and a raw NRRD claiming 30000^3 voxels
 /// (27 TB) were refused for want of memory, which is not what is wrong.
 #[test]
 fn dims_beyond_the_file_are_truncation_not_memory() {
@@ -377,6 +382,14 @@ fn dims_beyond_the_file_are_truncation_not_memory() {
     std::fs::write(&raw, [0u8; 100]).unwrap();
     let e = err_of(&raw);
     assert!(e.contains("100 bytes") && !e.contains("MiB"), "{e}");
+    let nrrd = tmp("huge30000.nrrd");
+    std::fs::write(
+        &nrrd,
+        b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 30000 30000 30000\nencoding: raw\n\n0123456789",
+    )
+    .unwrap();
+    let e = fails(&nrrd);
+    assert!(matches!(e.kind, InputErrorKind::Truncated(_)), "{e}");
 }
 
 #[test]

@@ -758,25 +758,7 @@ pub fn check_dims_stored(
     sample_size: usize,
     stored: Option<u64>,
 ) -> Result<usize, InputError> {
-    if dims.contains(&0) {
-        return Err(InputError::format(
-            path,
-            format!("dims {}x{}x{} contain a zero", dims[0], dims[1], dims[2]),
-        ));
-    }
-    let count = dims[0]
-        .checked_mul(dims[1])
-        .and_then(|c| c.checked_mul(dims[2]))
-        .filter(|c| c.checked_mul(8).is_some())
-        .ok_or_else(|| {
-            InputError::too_large(
-                path,
-                format!(
-                    "dims {}x{}x{} overflow the voxel count",
-                    dims[0], dims[1], dims[2]
-                ),
-            )
-        })?;
+    let count = voxel_count(path, dims)?;
     if stored.is_some_and(|b| count as u128 * sample_size as u128 > b as u128) {
         return Ok(count);
     }
@@ -796,6 +778,31 @@ pub fn check_dims_stored(
             ));
         }
     }
+    Ok(count)
+}
+
+/// The voxel count of `dims`: refused when one is zero or the count (in
+/// bytes of f64) overflows; no memory check ([`check_dims`]).
+pub fn voxel_count(path: &Path, dims: [usize; 3]) -> Result<usize, InputError> {
+    if dims.contains(&0) {
+        return Err(InputError::format(
+            path,
+            format!("dims {}x{}x{} contain a zero", dims[0], dims[1], dims[2]),
+        ));
+    }
+    let count = dims[0]
+        .checked_mul(dims[1])
+        .and_then(|c| c.checked_mul(dims[2]))
+        .filter(|c| c.checked_mul(8).is_some())
+        .ok_or_else(|| {
+            InputError::too_large(
+                path,
+                format!(
+                    "dims {}x{}x{} overflow the voxel count",
+                    dims[0], dims[1], dims[2]
+                ),
+            )
+        })?;
     Ok(count)
 }
 

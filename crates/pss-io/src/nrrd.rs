@@ -8,10 +8,7 @@
 //! are the file's last bytes; with gzip, a byte skip counts decompressed
 //! bytes. Data files must be regular files (no FIFOs, devices, folders).
 
-use crate::{
-    axis_aligned, check_dims, check_gzip_size, gunzip_skip_exact, InputError, InputErrorKind,
-    Source,
-};
+use crate::{axis_aligned, check_gzip_size, gunzip_skip_exact, InputError, InputErrorKind, Source};
 use pss_core::{DType, PackedVolume, Volume};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -223,7 +220,9 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         }
     }
 
-    let count = check_dims(path, dims, dtype.size())?;
+    // the count now, the memory once the data's bytes are known (a raw
+    // file too short for its dims is truncated, whatever memory they need)
+    let count = crate::voxel_count(path, dims)?;
     let want = count * dtype.size();
 
     // where the data is: after the header, or in the detached data file
@@ -286,6 +285,12 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         },
     };
     let remaining = dsrc.len() - base;
+    crate::check_dims_stored(
+        path,
+        dims,
+        dtype.size(),
+        (encoding == "raw").then_some(remaining),
+    )?;
 
     // the samples as stored, and how: type and byte order
     let (bytes, stored, big) = match encoding.as_str() {
