@@ -158,7 +158,8 @@ fn hand_made_variants_read_as_their_source_and_hostile_ones_are_refused() {
                 h("", "LOCAL").replace("DimSize = 13 11 7", "DimSize = 100000 100000 100000"),
                 &u8s,
             ),
-            "",
+            // the file cannot hold them: truncated, whatever memory they need
+            "truncated",
         ),
         (
             "nd.mha",

@@ -14,7 +14,7 @@
 //! Bounds: the header is read from the first MiB and its sizes are checked
 //! against the data's length before anything is read or allocated.
 
-use crate::{axis_aligned, check_dims, check_gzip_size, InputError, Source};
+use crate::{axis_aligned, check_gzip_size, InputError, Source};
 use pss_core::{DType, PackedVolume, Volume};
 use std::path::{Path, PathBuf};
 
@@ -202,7 +202,9 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
     let signed = axis_aligned(path, cols)?;
     let big = flag(&["ElementByteOrderMSB", "BinaryDataByteOrderMSB"])?;
     let compressed = flag(&["CompressedData"])?;
-    let count = check_dims(path, dims, dtype.size())?;
+    // the count now, the memory once the data's bytes are known (raw data
+    // too short for its dims is truncated, whatever memory they need)
+    let count = crate::voxel_count(path, dims)?;
     let want = count * dtype.size();
 
     let file = get(&["ElementDataFile"]).unwrap_or_default();
@@ -228,6 +230,7 @@ fn read_source(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError
         (p, &mut detached, 0)
     };
     let remaining = dsrc.len().saturating_sub(base);
+    crate::check_dims_stored(path, dims, dtype.size(), (!compressed).then_some(remaining))?;
     let header_size: i64 = match get(&["HeaderSize"]) {
         None => 0,
         Some(v) => v.parse().ok().filter(|&h| h >= -1).ok_or_else(|| {
