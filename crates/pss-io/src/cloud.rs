@@ -1152,20 +1152,46 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     } else {
         let big = format == Format::Be;
         let mut at = body;
-        let need = |at: usize, n: usize| -> Result<(), InputError> {
-            if n > bytes.len() - at.min(bytes.len()) {
-                Err(InputError::truncated(
-                    path,
-                    "truncated: binary PLY data ends early",
-                ))
-            } else {
-                Ok(())
-            }
-        };
-        for (ei, e) in elements.iter().enumerate().take(vi + 1) {
+        // the elements after the vertices are not read, but a file that
+        // ends before them is damaged (a download cut short): walked, list
+        // counts and all, only as far as the bytes go, and refused where it
+        // ends early
+        for (ei, e) in elements.iter().enumerate() {
+            let after = ei > vi;
+            let need = |at: usize, n: usize, r: usize| -> Result<(), InputError> {
+                if n <= bytes.len() - at.min(bytes.len()) {
+                    Ok(())
+                } else if after {
+                    Err(InputError::truncated(
+                        path,
+                        format!(
+                            "truncated after the vertices: element {} ends at record {r} of {}",
+                            e.name, e.count
+                        ),
+                    ))
+                } else {
+                    Err(InputError::truncated(
+                        path,
+                        "truncated: binary PLY data ends early",
+                    ))
+                }
+            };
             if ei != vi {
                 if let Some(rec) = e.fixed_record() {
-                    // checked above: fits in the file
+                    // before the vertices: checked above to fit in the file
+                    let fits = e
+                        .count
+                        .checked_mul(rec)
+                        .is_some_and(|n| n <= bytes.len() - at);
+                    if after && !fits {
+                        return Err(InputError::truncated(
+                            path,
+                            format!(
+                                "truncated after the vertices: element {} ({} records of {rec} bytes) ends past the file's end",
+                                e.name, e.count
+                            ),
+                        ));
+                    }
                     at += e.count * rec;
                     continue;
                 }
@@ -1174,14 +1200,14 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 for (pi, p) in e.props.iter().enumerate() {
                     match p {
                         Prop::Scalar(_, t) => {
-                            need(at, t.size())?;
+                            need(at, t.size(), r)?;
                             if ei == vi {
                                 vals[pi] = t.read(&bytes[at..], big);
                             }
                             at += t.size();
                         }
                         Prop::List(c, v) => {
-                            need(at, c.size())?;
+                            need(at, c.size(), r)?;
                             let n = c.read(&bytes[at..], big);
                             if n < 0.0 {
                                 return Err(InputError::format(
@@ -1195,7 +1221,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                             at += c.size();
                             // n < 2^32 and at most 8 bytes a value: no overflow
                             let len = n as usize * v.size();
-                            need(at, len)?;
+                            need(at, len, r)?;
                             at += len;
                         }
                     }
@@ -1213,66 +1239,6 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                         &e.props,
                         to_color,
                     );
-                }
-            }
-        }
-        // the elements after the vertices are not read, but a file that
-        // ends before them is damaged (a download cut short): walked, list
-        // counts and all, and refused where it ends early
-        for e in &elements[vi + 1..] {
-            if let Some(rec) = e.fixed_record() {
-                let fits = e
-                    .count
-                    .checked_mul(rec)
-                    .is_some_and(|n| n <= bytes.len() - at);
-                if !fits {
-                    return Err(InputError::truncated(
-                        path,
-                        format!(
-                            "truncated after the vertices: element {} ({} records of {rec} bytes) ends past the file's end",
-                            e.name, e.count
-                        ),
-                    ));
-                }
-                at += e.count * rec;
-                continue;
-            }
-            for r in 0..e.count {
-                for p in &e.props {
-                    let ends = || {
-                        InputError::truncated(
-                            path,
-                            format!(
-                                "truncated after the vertices: element {} ends at record {r} of {}",
-                                e.name, e.count
-                            ),
-                        )
-                    };
-                    let len = match p {
-                        Prop::Scalar(_, t) => t.size(),
-                        Prop::List(c, v) => {
-                            if c.size() > bytes.len() - at {
-                                return Err(ends());
-                            }
-                            let n = c.read(&bytes[at..], big);
-                            at += c.size();
-                            if !(n >= 0.0) {
-                                return Err(InputError::format(
-                                    path,
-                                    format!(
-                                        "element {} record {r}: negative list count {n}",
-                                        e.name
-                                    ),
-                                ));
-                            }
-                            // n < 2^32 and at most 8 bytes a value: no overflow
-                            n as usize * v.size()
-                        }
-                    };
-                    if len > bytes.len() - at {
-                        return Err(ends());
-                    }
-                    at += len;
                 }
             }
         }
