@@ -423,8 +423,8 @@ fn xyz_header(path: &Path, toks: &[&str]) -> Result<Option<Vec<Col>>, InputError
 fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let t = text(path, bytes)?;
     let mut cols = None;
-    // the columns a first line names, and what their rows hold (normals,
-    // colours) in the 9-column layout the rest reads
+    // the columns a first line names (their rows held in the 9-column
+    // layout)
     let mut named: Option<Vec<Col>> = None;
     let mut vals: Vec<f32> = Vec::new();
     // the positions again in f64, for [`rebase`]
@@ -499,15 +499,34 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         vals.extend(floats(path, i + 1, &toks)?);
         pos64.push(f64_triple(&toks));
     }
-    if let Some(h) = &named {
-        return xyz_named(path, h, &vals, &pos64);
-    }
-    let c = cols.unwrap_or(3);
+    // named columns are held in the 9-column layout
+    let c = if named.is_some() {
+        9
+    } else {
+        cols.unwrap_or(3)
+    };
     let rows = || vals.chunks_exact(c);
     let finite = |r: &&[f32]| r[..3].iter().all(|x| x.is_finite());
     let triple = |r: &[f32], at: usize| [r[at], r[at + 1], r[at + 2]];
-    let (normals, colours) = match c {
-        6 => {
+    let (normals, colours) = match (&named, c) {
+        // normals where the header names them, colours where it names them
+        // (8-bit or in 0..1, by their values)
+        (Some(h), _) => {
+            let colours = if h.contains(&Col::At(6)) {
+                let t: Vec<[f32; 3]> = rows().filter(finite).map(|r| triple(r, 6)).collect();
+                let k = classify(&t, false).ok_or_else(|| {
+                    InputError::format(
+                        path,
+                        "the colour columns are not colours (integers 0..255, or all in 0..1)",
+                    )
+                })?;
+                Some((6, k))
+            } else {
+                None
+            };
+            (h.contains(&Col::At(3)).then_some(3), colours)
+        }
+        (None, 6) => {
             let t: Vec<[f32; 3]> = rows().filter(finite).map(|r| triple(r, 3)).collect();
             match classify(&t, true) {
                 Some(Extra::Normals) => (Some(3), None),
@@ -520,7 +539,7 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 }
             }
         }
-        9 => {
+        (None, 9) => {
             let t: Vec<[f32; 3]> = rows().filter(finite).map(|r| triple(r, 6)).collect();
             match classify(&t, false) {
                 Some(k) => (Some(3), Some((6, k))),
@@ -532,7 +551,7 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 }
             }
         }
-        _ => (None, None),
+        (None, _) => (None, None),
     };
     let mut cloud = Cloud {
         nrm: normals.map(|_| Vec::new()),
@@ -551,53 +570,6 @@ fn read_xyz(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
             xyz64.push(*p64);
         }
         cloud.push(triple(r, 0), normals.map(|at| triple(r, at)), rgb);
-    }
-    rebase(&mut cloud, &xyz64);
-    Ok(cloud)
-}
-
-/// The cloud of rows in the 9-column layout (`vals`) under a header `h`:
-/// normals where it names them, colours where it names them (8-bit or in
-/// 0..1, by their values).
-fn xyz_named(
-    path: &Path,
-    h: &[Col],
-    vals: &[f32],
-    pos64: &[[f64; 3]],
-) -> Result<Cloud, InputError> {
-    let normals = h.contains(&Col::At(3));
-    let colours = if h.contains(&Col::At(6)) {
-        let t: Vec<[f32; 3]> = vals
-            .chunks_exact(9)
-            .filter(|r| r[..3].iter().all(|x| x.is_finite()))
-            .map(|r| [r[6], r[7], r[8]])
-            .collect();
-        Some(classify(&t, false).ok_or_else(|| {
-            InputError::format(
-                path,
-                "the colour columns are not colours (integers 0..255, or all in 0..1)",
-            )
-        })?)
-    } else {
-        None
-    };
-    let mut cloud = Cloud {
-        nrm: normals.then(Vec::new),
-        color: colours.map(|_| Vec::new()),
-        ..Default::default()
-    };
-    let mut xyz64 = Vec::new();
-    for (r, p64) in vals.chunks_exact(9).zip(pos64) {
-        let rgb = colours.map(|k| {
-            [r[6], r[7], r[8]].map(|v| match k {
-                Extra::RgbUnit => (v * 255.0).round() as u8,
-                _ => v as u8,
-            })
-        });
-        if r[..3].iter().all(|x| x.is_finite()) {
-            xyz64.push(*p64);
-        }
-        cloud.push([r[0], r[1], r[2]], normals.then(|| [r[3], r[4], r[5]]), rgb);
     }
     rebase(&mut cloud, &xyz64);
     Ok(cloud)
