@@ -102,29 +102,25 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
 /// `pss info` of a PLY, OFF, OBJ or XYZ cloud (or mesh: its vertices).
 /// `raw`: standard input's bytes (else the file is read).
 fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
-    // a PLY mesh's faces (its vertices are the cloud): standard input's
-    // from its bytes before the cloud takes them
-    let stdin_faces = raw
-        .as_ref()
-        .filter(|b| b.starts_with(b"ply"))
-        .and_then(|b| pss_io::cloud::mesh_from_bytes(&a.input, b).ok())
-        .map_or(0, |(_, t)| t.len());
-    let stdin = raw.is_some();
-    let c = match raw {
-        Some(raw) => pss_io::cloud::from_stream_bytes(raw, &Default::default())?,
-        None => pss_io::cloud::read(&a.input)?,
-    };
     let lower = a.input.to_string_lossy().to_lowercase();
-    let faces = if stdin {
-        stdin_faces
-    } else if lower
+    let ply_file = lower
         .strip_suffix(".gz")
         .unwrap_or(&lower)
-        .ends_with(".ply")
-    {
-        pss_io::cloud::read_mesh(&a.input).map_or(0, |(_, t)| t.len())
-    } else {
-        0
+        .ends_with(".ply");
+    // a PLY mesh, read once as one: its vertices are the cloud, and its
+    // faces counted (standard input's from its bytes)
+    let mesh = match &raw {
+        Some(b) if b.starts_with(b"ply") => pss_io::cloud::mesh_from_bytes(&a.input, b).ok(),
+        None if ply_file => pss_io::cloud::read_mesh(&a.input).ok(),
+        _ => None,
+    };
+    let (c, faces) = match (mesh, raw) {
+        (Some((c, t)), _) => (c, t.len()),
+        (None, Some(raw)) => (
+            pss_io::cloud::from_stream_bytes(raw, &Default::default())?,
+            0,
+        ),
+        (None, None) => (pss_io::cloud::read(&a.input)?, 0),
     };
     use std::fmt::Write as _;
     let mut text = String::new();
