@@ -221,10 +221,13 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
     // the stray pass is part of what precedes the first frame
     prep.stats.prepare_seconds += strays_s;
     let mut view = prep.frame(&cloud.pos, a.size[0], a.size[1], a.fov);
-    let unframed = cloud.len() - prep.stats.points.min(cloud.len()) - prep.stats.left_out_points;
-    if unframed > 0 {
+    // parts far from the others that prepared no frame (too few points)
+    let unfitted = cloud
+        .len()
+        .saturating_sub(prep.stats.points + prep.stats.left_out_points);
+    if unfitted > 0 {
         crate::note!(
-            "pss: {}: {unframed} points of small parts far from the others left out: no surface fits them (too few or degenerate)",
+            "pss: {}: {unfitted} points of small parts far from the others left out: no surface fits them (too few or degenerate)",
             a.input.display()
         );
     }
