@@ -5,6 +5,10 @@
 //   polynomial g_i), oriented by the hint. Stored as float4 (n_i, ratio) and
 //   float4 (A, B, C, D); ratio is the sample's h over the cloud's (1, or
 //   more under --adaptive-h: hint.w), 0 for a sample with no frame.
+//   ball_ratio (per sample, from the host): its ball's radius over b, which
+//   is its h ratio but on a thin part or a tight bend, where the fit's h
+//   shrank and the ball keeps the size its spacing gives
+//   (pss::project::bend_ratios).
 //
 // G is an array of grids (CloudParams.levels.z of them, 0 meaning 1): G[0]
 // the cloud's, whose cells the ball grid shares; under --adaptive-h G[L]
@@ -114,6 +118,7 @@ inline float ray_poly_in_ball(float3 o, float3 d, float3 q, float3 n, float4 c, 
 // Step 1: the nearest ball-bounded polynomial hit in (s_min, s_max) by 3D DDA.
 inline int first_hit(__global const float* soa, __global const uint* balls, __global const uint* ball_start,
                      __global const float4* frame_n, __global const float4* frame_c,
+                     __global const float* ball_ratio,
                      __constant const CloudParams* G, __constant const RenderParams* R,
                      float3 o, float3 d, float s_min, float s_max, float* s_out) {
     float3 org = G->origin.xyz;
@@ -141,8 +146,8 @@ inline int first_hit(__global const float* soa, __global const uint* balls, __gl
             float4 fn = frame_n[i];
             if (!(fn.w > 0.f)) continue;
             float3 q = cloud_point(soa, G, i);
-            // the sample's ball (radius b times its h ratio)
-            float rb = R->b * fn.w;
+            // the sample's ball (radius b times its ball ratio)
+            float rb = R->b * ball_ratio[i];
             float b2 = rb * rb;
             // a ray that passes the ball by cannot meet its polynomial inside it
             float3 eq = q - o;
@@ -170,20 +175,21 @@ inline int first_hit(__global const float* soa, __global const uint* balls, __gl
 inline int trace_ray(__global const float* soa, __global const uint* start,
                      __global const uint* balls, __global const uint* ball_start,
                      __global const float4* frame_n, __global const float4* frame_c,
+                     __global const float* ball_ratio,
                      __constant const CloudParams* G, __constant const RenderParams* R,
                      float3 o, float3 d, float s_min, float s_max,
                      float* s_out, float3* n_out, int* iters_out) {
     for (int restart = 0; restart < R->size.w; ++restart) {
         float s;
-        int i = first_hit(soa, balls, ball_start, frame_n, frame_c, G, R, o, d, s_min, s_max, &s);
+        int i = first_hit(soa, balls, ball_start, frame_n, frame_c, ball_ratio, G, R, o, d, s_min, s_max, &s);
         if (i < 0) return -1;
         float3 q = cloud_point(soa, G, i);
         float4 fn = frame_n[i];
         float3 n = fn.xyz;
-        // the refinement keeps the hit sample's h (and its ball)
+        // the refinement keeps the hit sample's h and its ball
         float ratio = fn.w;
         float inv_h = 1.f / (G->h * ratio);
-        float bi = R->b * ratio;
+        float bi = R->b * ball_ratio[i];
         float b2 = bi * bi;
         float eps = R->eps_hit * ratio;
         int left = 0;
@@ -249,7 +255,7 @@ inline float3 phong(float3 base, float3 p, float3 n, float3 d, float3 light, flo
 inline float3 shade(__global const float* soa, __global const uint* start,
                     __global const uint* balls, __global const uint* ball_start,
                     __global const float4* frame_n, __global const float4* frame_c,
-                    __global const uint* colors,
+                    __global const float* ball_ratio, __global const uint* colors,
                     __constant const CloudParams* G, __constant const RenderParams* R,
                     float3 p, float3 n, float3 d, int i) {
     float3 to_l = R->light.xyz - p;
@@ -258,8 +264,8 @@ inline float3 shade(__global const float* soa, __global const uint* start,
     float lit = 1.f;
     if ((R->size.z & 2) && dot(n, l) > 0.f) {
         float s; float3 m; int it;
-        float off = 0.5f * R->b * frame_n[i].w;
-        if (trace_ray(soa, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, l, 0.f, dist, &s, &m, &it) >= 0) lit = 0.f;
+        float off = 0.5f * R->b * ball_ratio[i];
+        if (trace_ray(soa, start, balls, ball_start, frame_n, frame_c, ball_ratio, G, R, p + off * n, l, 0.f, dist, &s, &m, &it) >= 0) lit = 0.f;
     }
     return phong(albedo(colors, i), p, n, d, R->light.xyz, lit);
 }
@@ -277,7 +283,7 @@ inline void camera_ray(__constant const RenderParams* R, uint pix, float3* o, fl
 __kernel void render(__global const float* soa, __global const uint* start,
                      __global const uint* balls, __global const uint* ball_start,
                      __global const float4* frame_n, __global const float4* frame_c,
-                     __global const uint* colors,
+                     __global const float* ball_ratio, __global const uint* colors,
                      __constant const CloudParams* G, __constant const RenderParams* R,
                      __global uint* image, __global float4* hit_p, __global float4* hit_n,
                      uint first, uint count) {
@@ -286,7 +292,7 @@ __kernel void render(__global const float* soa, __global const uint* start,
     float3 o, d;
     camera_ray(R, first + gid, &o, &d);
     float s; float3 n; int it;
-    int i = trace_ray(soa, start, balls, ball_start, frame_n, frame_c, G, R, o, d, 0.f, INFINITY, &s, &n, &it);
+    int i = trace_ray(soa, start, balls, ball_start, frame_n, frame_c, ball_ratio, G, R, o, d, 0.f, INFINITY, &s, &n, &it);
     if (i < 0) {
         image[gid] = 0u;
         hit_p[gid] = (float4)(0.f);
@@ -294,15 +300,15 @@ __kernel void render(__global const float* soa, __global const uint* start,
         return;
     }
     float3 p = o + s * d;
-    float3 col = shade(soa, start, balls, ball_start, frame_n, frame_c, colors, G, R, p, n, d, i);
+    float3 col = shade(soa, start, balls, ball_start, frame_n, frame_c, ball_ratio, colors, G, R, p, n, d, i);
     if (R->size.z & 1) {
         float3 rd = d - 2.f * dot(d, n) * n;
         float s2; float3 n2; int it2;
-        float off = 0.5f * R->b * frame_n[i].w;
-        int i2 = trace_ray(soa, start, balls, ball_start, frame_n, frame_c, G, R, p + off * n, rd, 0.f, INFINITY, &s2, &n2, &it2);
+        float off = 0.5f * R->b * ball_ratio[i];
+        int i2 = trace_ray(soa, start, balls, ball_start, frame_n, frame_c, ball_ratio, G, R, p + off * n, rd, 0.f, INFINITY, &s2, &n2, &it2);
         if (i2 >= 0) {
             float3 p2 = p + off * n + s2 * rd;
-            float3 c2 = shade(soa, start, balls, ball_start, frame_n, frame_c, colors, G, R, p2, n2, rd, i2);
+            float3 c2 = shade(soa, start, balls, ball_start, frame_n, frame_c, ball_ratio, colors, G, R, p2, n2, rd, i2);
             col = mix(col, c2, R->reflectivity);
         }
     }

@@ -357,6 +357,7 @@ fn parity_render(cloud: &Cloud, opts: &RenderOptions, view: &View) {
             &cpu.starts,
             &cpu.balls.balls,
             &cpu.balls.start,
+            &cpu.ball_ratio,
             &cpu.colors,
         )
         .unwrap();

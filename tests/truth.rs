@@ -182,12 +182,13 @@ fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptiv
             // sparse side of the density step kept the global h: a line of
             // it along the step)
             assert!(st.behind <= 0.005, "{at}: see-through");
-            // false hits in the dense half's spacing (measured 0.2-2.6%, on
-            // the ears and the muzzle), and in the samples' own (0.1-1.2%:
-            // the ears' silhouettes, thinner than a sparse spacing)
-            assert!(st.false_hits <= 0.04, "{at}: false hits");
+            // false hits in the dense half's spacing (measured 0.3-1.7%, on
+            // the ears and the muzzle), and in the samples' own (0.15-0.44%;
+            // 0.21-1.24% before thin parts shrank their fits' h,
+            // `pss::project::bend_ratios`)
+            assert!(st.false_hits <= 0.03, "{at}: false hits");
             assert!(
-                st.false_hits_local <= 0.015,
+                st.false_hits_local <= 0.006,
                 "{at}: false hits, local spacing"
             );
             assert!(st.depth_median <= 0.5, "{at}: median depth error");
@@ -206,6 +207,61 @@ fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptiv
                 "{dev}: the global h should fail this cloud ({worst_global}), or the test shows nothing"
             );
         }
+    }
+}
+
+/// The horse at a tenth of its vertices, everywhere (4,851 samples): its
+/// legs, 3-4 spacings across, are thinner than the balls, whose fits then
+/// have no clear normal and stood out of them as fins (false hits in the
+/// local spacing 0.7-4.5% per view, 3.1% over the six). Thin parts shrink
+/// their fits' h (`pss::project::bend_ratios`) and keep their balls:
+/// 0.6-4.2%, 1.4% over the six (the bottom view's hooves the worst).
+#[test]
+fn a_sparse_scan_of_thin_legs_renders_without_fins() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let (full, tri) = pss_io::cloud::read_mesh(&p).unwrap();
+    let bvh = pss_core::bvh::TriBvh::new(&full.pos, &tri);
+    let cloud = pss_core::Cloud {
+        pos: pss::truth::thin_half(&full.pos, 10, 3),
+        ..Default::default()
+    };
+    let views = views_around(&full.pos, 160, 160, 30.0);
+    for backend in backends() {
+        let dev = backend.device();
+        let opts = RenderOptions {
+            adaptive: true,
+            ..Default::default()
+        };
+        let mut prep = prepare(&cloud, &opts, &backend).unwrap();
+        assert!(
+            prep.stats.bent_points * 10 >= cloud.len(),
+            "{dev}: thin parts found: {:?}",
+            prep.stats
+        );
+        let spacing = prep.norm.scale;
+        let local = pss::truth::LocalSpacing::new(&cloud.pos, spacing);
+        let mut sum = 0.0;
+        for (view_name, view) in &views {
+            let cast = cast_mesh(
+                &bvh,
+                &full.pos,
+                &tri,
+                view,
+                (SAMPLED_SPACINGS * spacing) as f32,
+            );
+            let frame = prep.render(view, &|_, _, _| {}).unwrap();
+            let st = compare(view_name, &frame, view, &cast, &bvh, spacing, Some(&local));
+            let at = format!("{view_name} on {dev}: {st:?}");
+            assert!(st.coverage >= 0.99, "{at}: coverage");
+            assert!(
+                st.false_hits_local <= 0.05,
+                "{at}: false hits, local spacing"
+            );
+            sum += st.false_hits_local;
+        }
+        let mean = sum / views.len() as f64;
+        assert!(mean <= 0.02, "{dev}: false hits over the six views {mean}");
     }
 }
 

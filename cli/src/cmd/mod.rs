@@ -428,11 +428,23 @@ pub fn adaptive_h(adaptive: bool, fixed: bool, h: Option<f64>) -> bool {
 /// The notice of an adaptive h that grew on 1% of the samples or more (a
 /// cloud whose density varies: on one sampled alike everywhere, the few
 /// samples at its rims and holes are not worth a line).
-pub fn adaptive_note(input: &std::path::Path, grown: usize, points: usize, max_ratio: f64) {
+pub fn adaptive_note(
+    input: &std::path::Path,
+    (grown, bent): (usize, usize),
+    points: usize,
+    max_ratio: f64,
+) {
     if grown > 0 && grown * 100 >= points {
         crate::info!(
             "pss: {}: {grown} of {points} samples lie where the cloud is sampled more sparsely than elsewhere (1.5x its median spacing or more): their h grows with their spacing (up to {max_ratio:.1}x; --fixed-h keeps one h)",
             input.display()
+        );
+    }
+    if bent > 0 && bent * 100 >= points {
+        crate::info!(
+            "pss: {}: {bent} of {points} samples lie on parts thinner than their ball or on tight bends: their h shrinks (down to {:.2}x; --fixed-h keeps one h)",
+            input.display(),
+            pss::project::BEND_STEP.powi(pss::project::BEND_STEPS)
         );
     }
 }

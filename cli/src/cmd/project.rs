@@ -89,7 +89,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     write_stats(a.side.stats.as_deref(), &stats)?;
     super::adaptive_note(
         &a.input,
-        stats.adaptive_points,
+        (stats.adaptive_points, stats.bent_points),
         cloud.len(),
         stats.h_ratio_max,
     );

@@ -214,7 +214,7 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
     }
     super::adaptive_note(
         &a.input,
-        prep.stats.adaptive_points,
+        (prep.stats.adaptive_points, prep.stats.bent_points),
         prep.stats.points,
         prep.stats.h_ratio_max as f64,
     );

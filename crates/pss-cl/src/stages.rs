@@ -370,6 +370,7 @@ pub struct RenderStages<'r> {
     colors: Buffer<u32>,
     frame_n: Buffer<f32>,
     frame_c: Buffer<f32>,
+    ball_ratio: Buffer<f32>,
     image: Buffer<u32>,
     hit_p: Buffer<f32>,
     hit_n: Buffer<f32>,
@@ -385,6 +386,7 @@ impl<'r> RenderStages<'r> {
         start: &[u32],
         balls: &[u32],
         ball_start: &[u32],
+        ball_ratio: &[f32],
         colors: &[u32],
     ) -> Result<Self, ClError> {
         let e = rt.err();
@@ -398,6 +400,7 @@ impl<'r> RenderStages<'r> {
         }
         // the cloud's grid (level 0) holds every sample
         let n = start[cells(&g[0])] as usize;
+        assert!(ball_ratio.len() == n, "a ball ratio per sample");
         let cloud = upload(&q, bytemuck::cast_slice::<CloudParams, u32>(g)).map_err(&e)?;
         let render_params = upload_params(&q, &RenderParams::default()).map_err(&e)?;
         let soa_b = upload(&q, soa).map_err(&e)?;
@@ -405,6 +408,7 @@ impl<'r> RenderStages<'r> {
         let balls_b = upload(&q, balls).map_err(&e)?;
         let ball_start_b = upload(&q, ball_start).map_err(&e)?;
         let colors_b = upload(&q, colors).map_err(&e)?;
+        let ball_ratio_b = upload(&q, ball_ratio).map_err(&e)?;
         let frames = || {
             Buffer::<f32>::builder()
                 .queue(q.clone())
@@ -426,6 +430,7 @@ impl<'r> RenderStages<'r> {
                 ball_start = &ball_start_b,
                 frame_n = &frame_n,
                 frame_c = &frame_c,
+                ball_ratio = &ball_ratio_b,
                 colors = &colors_b,
                 G = &cloud,
                 R = &render_params,
@@ -448,6 +453,7 @@ impl<'r> RenderStages<'r> {
             colors: colors_b,
             frame_n,
             frame_c,
+            ball_ratio: ball_ratio_b,
             image,
             hit_p,
             hit_n,
@@ -525,7 +531,12 @@ impl<'r> RenderStages<'r> {
         hit_p: &mut [[f32; 4]],
         hit_n: &mut [[f32; 4]],
     ) -> Result<(), ClError> {
-        let _ = (&self.balls, &self.ball_start, &self.colors);
+        let _ = (
+            &self.balls,
+            &self.ball_start,
+            &self.ball_ratio,
+            &self.colors,
+        );
         run_pixels(
             self.rt,
             &self.render,

@@ -126,6 +126,7 @@ pub mod stages {
             _: &[u32],
             _: &[u32],
             _: &[u32],
+            _: &[f32],
             _: &[u32],
         ) -> Result<Self, ClError> {
             match rt.never {}

@@ -90,6 +90,38 @@ impl<'a> KdTree<'a> {
         heap.into_sorted_vec().into_iter().map(|c| c.1).collect()
     }
 
+    /// Calls `f` with every point closer to `p` than `r` (the squared
+    /// distances compared), in no particular order.
+    pub fn within(&self, p: &[f32; 3], r: f32, mut f: impl FnMut(u32)) {
+        self.visit(0, self.idx.len(), p, r * r, &mut f);
+    }
+
+    fn visit(&self, lo: usize, hi: usize, p: &[f32; 3], r2: f32, f: &mut impl FnMut(u32)) {
+        if hi - lo <= LEAF {
+            for &j in &self.idx[lo..hi] {
+                if dist2(p, &self.pos[j as usize]) < r2 {
+                    f(j);
+                }
+            }
+            return;
+        }
+        let mid = (lo + hi) / 2;
+        let j = self.idx[mid];
+        if dist2(p, &self.pos[j as usize]) < r2 {
+            f(j);
+        }
+        let a = self.axis[mid] as usize;
+        let diff = p[a] - self.pos[j as usize][a];
+        // the points before `mid` lie at or below the split, those after at
+        // or above it
+        if diff <= 0.0 || diff * diff < r2 {
+            self.visit(lo, mid, p, r2, f);
+        }
+        if diff >= 0.0 || diff * diff < r2 {
+            self.visit(mid + 1, hi, p, r2, f);
+        }
+    }
+
     fn offer(&self, j: u32, p: &[f32; 3], k: usize, skip: u32, heap: &mut BinaryHeap<Cand>) {
         if j == skip {
             return;
@@ -140,6 +172,27 @@ impl<'a> KdTree<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn within_matches_brute_force() {
+        let mut pos: Vec<[f32; 3]> = (0..343)
+            .map(|i| [(i % 7) as f32, ((i / 7) % 7) as f32, (i / 49) as f32 * 0.5])
+            .collect();
+        pos.extend_from_slice(&[[3.0, 3.0, 1.5]; 5]);
+        pos.push([1e6, 0.0, 0.0]);
+        let t = KdTree::new(&pos);
+        for p in pos.iter().step_by(7) {
+            for r in [0.0, 0.5, 1.0, 1.01, 2.3, 10.0] {
+                let mut got = Vec::new();
+                t.within(p, r, |j| got.push(j));
+                got.sort();
+                let want: Vec<u32> = (0..pos.len() as u32)
+                    .filter(|&j| dist2(p, &pos[j as usize]) < r * r)
+                    .collect();
+                assert_eq!(got, want, "{p:?} r {r}");
+            }
+        }
+    }
 
     #[test]
     fn nearest_matches_brute_force_with_ties_and_repeats() {

@@ -104,6 +104,171 @@ pub fn spacing_ratios(pos: &[[f32; 3]], d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32>
     ratios(Some(pos), d8, nb)
 }
 
+/// The flatness above which a sample's ball is taken to bend: the least
+/// eigenvalue of its weighted covariance over the middle one
+/// ([`bend_ratios`]). On a sphere of radius `R` it is about `(h / R)^2`, so
+/// 0.3 is a bend of radius 1.8 `h`; a flat scan with noise of 0.3 spacings
+/// reads about 0.05 at the default `h`.
+pub const BEND_FLAT: f32 = 0.3;
+
+/// A sample bends only where its flatness is this many times the cloud's
+/// median too (noise of 0.3 mean spacings reads a median of 0.25).
+pub const BEND_OVER_MEDIAN: f32 = 2.5;
+
+/// A step is taken while the flatness falls, or grows less than this much
+/// (a bend's falls as `h^2`, 0.64x a step; a part thinner than the ball
+/// keeps it; noise's grows as `1 / h^2`, 1.56x).
+pub const BEND_FALL: f32 = 1.25;
+
+/// Each step's factor on a bending sample's `h`, and the most steps (down
+/// to 0.51x).
+pub const BEND_STEP: f32 = 0.8;
+pub const BEND_STEPS: i32 = 3;
+
+/// Fewest neighbours within a shrunk ball (a fit needs 6).
+const BEND_NEIGHBOURS: usize = 10;
+
+/// Thin parts and tight bends (issue 15): where a sample's ball of radius
+/// `rho` wraps around a part thinner than it (a leg, an ear, a finger) its
+/// covariance has no clear least direction, the normal the fit takes from
+/// it is arbitrary, and the sample's polynomial stands out of the part as
+/// a fin (the horse's legs at a tenth of its vertices). Each sample whose
+/// flatness ([`BEND_FLAT`], [`BEND_OVER_MEDIAN`]) is exceeded at its `h` (`h` times its entry of
+/// `ratio`, kernel units) has the entry shrunk by [`BEND_STEP`] while the
+/// flatness falls with it, as a bend's does (as `h^2`; noise's rises) and
+/// the ball keeps [`BEND_NEIGHBOURS`], at most [`BEND_STEPS`] times.
+/// Returns how many entries shrank.
+pub fn bend_ratios(
+    pos: &[[f32; 3]],
+    nb: &[Vec<u32>],
+    ratio: &mut [f32],
+    h: f32,
+    rho: f32,
+) -> usize {
+    use rayon::prelude::*;
+    let tree = pss_core::kdtree::KdTree::new(pos);
+    let flatness = |i: usize, s: f32| -> f32 {
+        let (hh, rr) = (h * s, rho * s);
+        let p = pos[i];
+        let mut c = [0f64; 6];
+        let mut count = 0;
+        tree.within(&p, rr, |j| {
+            let d: [f64; 3] = std::array::from_fn(|a| (pos[j as usize][a] - p[a]) as f64);
+            let w = (-(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / (hh as f64 * hh as f64)).exp();
+            c[0] += w * d[0] * d[0];
+            c[1] += w * d[0] * d[1];
+            c[2] += w * d[0] * d[2];
+            c[3] += w * d[1] * d[1];
+            c[4] += w * d[1] * d[2];
+            c[5] += w * d[2] * d[2];
+            count += 1;
+        });
+        if count <= BEND_NEIGHBOURS {
+            return f32::NAN;
+        }
+        let e = sym3_eigenvalues(c);
+        if e[1] > 0.0 {
+            (e[0] / e[1]) as f32
+        } else {
+            f32::NAN
+        }
+    };
+    // the flatness at each step, over the sample and its neighbours (one
+    // sample's reads too noisy to tell a bend from noise); a step is
+    // computed only where the one before it bent
+    let steps = BEND_STEPS as usize + 1;
+    let mut flat = BEND_FLAT;
+    let mut level = vec![0usize; pos.len()];
+    let mut prev: Vec<f32> = Vec::new();
+    for k in 0..steps {
+        // the samples that may step, and their neighbours
+        let bends = |i: usize| k > 0 && level[i] == k - 1 && prev[i] > flat;
+        let live: Vec<bool> = (0..pos.len())
+            .map(|i| bends(i) || nb[i].iter().any(|&j| bends(j as usize)))
+            .collect();
+        let s = BEND_STEP.powi(k as i32);
+        let q: Vec<f32> = (0..pos.len())
+            .into_par_iter()
+            .map(|i| {
+                if k == 0 || live[i] {
+                    flatness(i, ratio[i] * s)
+                } else {
+                    f32::NAN
+                }
+            })
+            .collect();
+        let smooth: Vec<f32> = (0..pos.len())
+            .map(|i| {
+                let (mut sum, mut c) = (0f32, 0f32);
+                for j in std::iter::once(i as u32).chain(nb[i].iter().copied()) {
+                    let x = q[j as usize];
+                    if x.is_finite() {
+                        sum += x;
+                        c += 1.0;
+                    }
+                }
+                if c > 0.0 {
+                    sum / c
+                } else {
+                    f32::NAN
+                }
+            })
+            .collect();
+        if k == 0 {
+            // noise raises every sample's flatness: the cloud's median
+            // tells it, and only samples well above it bend
+            let mut v: Vec<f32> = smooth.iter().copied().filter(|x| x.is_finite()).collect();
+            if v.is_empty() {
+                return 0;
+            }
+            let mid = v.len() / 2;
+            let median = *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+            flat = flat.max(BEND_OVER_MEDIAN * median);
+        }
+        if k > 0 {
+            for i in 0..pos.len() {
+                // a bend's flatness falls as h^2 (0.64x a step), a part
+                // thinner than the ball's keeps it, noise's rises (1.56x)
+                if level[i] == k - 1 && prev[i] > flat && smooth[i] < BEND_FALL * prev[i] {
+                    level[i] = k;
+                }
+            }
+        }
+        prev = (0..pos.len())
+            .map(|i| if level[i] == k { smooth[i] } else { f32::NAN })
+            .collect();
+    }
+    let mut n = 0;
+    for (r, &l) in ratio.iter_mut().zip(&level) {
+        if l > 0 {
+            n += 1;
+            *r *= BEND_STEP.powi(l as i32);
+        }
+    }
+    n
+}
+
+/// The eigenvalues of the symmetric 3x3 matrix (xx, xy, xz, yy, yz, zz),
+/// least first (the trigonometric solution).
+fn sym3_eigenvalues([a, b, c, d, e, f]: [f64; 6]) -> [f64; 3] {
+    let p1 = b * b + c * c + e * e;
+    let q = (a + d + f) / 3.0;
+    if p1 <= 1e-30 * (a * a + d * d + f * f) {
+        let mut v = [a, d, f];
+        v.sort_by(|x, y| x.total_cmp(y));
+        return v;
+    }
+    let p2 = (a - q).powi(2) + (d - q).powi(2) + (f - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    // B = (A - qI) / p; r = det(B) / 2
+    let (ba, bd, bf, bb, bc, be) = ((a - q) / p, (d - q) / p, (f - q) / p, b / p, c / p, e / p);
+    let det = ba * (bd * bf - be * be) - bb * (bb * bf - be * bc) + bc * (bb * be - bd * bc);
+    let phi = (det / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
+    let hi = q + 2.0 * p * phi.cos();
+    let lo = q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos();
+    [lo, 3.0 * q - hi - lo, hi]
+}
+
 /// Whether the neighbours `nb` of `p` lie around it rather than to one
 /// side of it: their centroid lies within a tenth of their distances from
 /// `p`, or one of them lies behind `p` as seen from the centroid, by more
@@ -256,6 +421,9 @@ pub struct ProjectStats {
     /// `adaptive`: points whose h grew, and the largest h over the global.
     pub adaptive_points: usize,
     pub h_ratio_max: f64,
+    /// `adaptive`: points whose h shrank on a thin part or a tight bend
+    /// ([`bend_ratios`]).
+    pub bent_points: usize,
     /// Parts projected each on a grid of its own (far apart: no range
     /// query joins them); 1 for one grid over the whole box.
     pub parts: usize,
@@ -584,7 +752,7 @@ pub fn project_chunks(
 /// [`spacing_ratios`] entry (`pos.w`, `hint.w`) and runs on a grid whose
 /// cells are `2^L` times the global one's, `L` the least with `ratio <=
 /// 2^L`: a query reads as many cells as one of the global `h`, however
-/// much `h` varies. Returns the outputs (in `pos`'s order) and the ratios.
+/// much `h` varies. Returns the outputs (in `pos`'s order) the ratios (after [`bend_ratios`]) and how many of them it shrank.
 #[allow(clippy::type_complexity)]
 fn project_adaptive(
     lanes: &[f32],
@@ -594,8 +762,9 @@ fn project_adaptive(
     hint: &[[f32; 4]],
     (kpos, nb): (&[[f32; 3]], &[Vec<u32>]),
     progress: &dyn Fn(&str, usize, usize),
-) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<f32>), ProjectError> {
-    let ratio = spacing_ratios(kpos, &last_neighbour_distance(kpos, nb), nb);
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<f32>, usize), ProjectError> {
+    let mut ratio = spacing_ratios(kpos, &last_neighbour_distance(kpos, nb), nb);
+    let bent = bend_ratios(kpos, nb, &mut ratio, params.h, params.rho);
     let level = |r: f32| if r > 1.0 { r.log2().ceil() as u32 } else { 0 };
     let top = ratio.iter().map(|&r| level(r)).max().unwrap_or(0);
     let n = kpos.len();
@@ -606,16 +775,24 @@ fn project_adaptive(
         if members.is_empty() {
             continue;
         }
-        // level 0 keeps the cloud's h, rho and grid (w = 0)
+        // level 0 keeps the cloud's grid, and its h and rho (w = 0) but
+        // for a sample on a bend ([`bend_ratios`])
         let (h, rho) = (params.h, params.rho);
-        let with = |v: &[f32; 4], w: f32| [v[0], v[1], v[2], if l == 0 { 0.0 } else { w }];
+        let with =
+            |v: &[f32; 4], r: f32, w: f32| [v[0], v[1], v[2], if r == 1.0 { 0.0 } else { w }];
         let qpos: Vec<[f32; 4]> = members
             .iter()
-            .map(|&i| with(&[kpos[i][0], kpos[i][1], kpos[i][2], 0.0], h * ratio[i]))
+            .map(|&i| {
+                with(
+                    &[kpos[i][0], kpos[i][1], kpos[i][2], 0.0],
+                    ratio[i],
+                    h * ratio[i],
+                )
+            })
             .collect();
         let qhint: Vec<[f32; 4]> = members
             .iter()
-            .map(|&i| with(&hint[i], rho * ratio[i]))
+            .map(|&i| with(&hint[i], ratio[i], rho * ratio[i]))
             .collect();
         let report = |label: &str, d: usize, _: usize| progress(label, done + d, n);
         let (p, m) = if l == 0 {
@@ -659,7 +836,7 @@ fn project_adaptive(
         }
         done += members.len();
     }
-    Ok((out_p, out_n, ratio))
+    Ok((out_p, out_n, ratio, bent))
 }
 
 /// Most parts [`far_apart_parts`] tells apart; beyond, one grid.
@@ -884,6 +1061,7 @@ fn project_far_apart(
         stats.grid_bytes += s.grid_bytes;
         stats.grid_cell_size = stats.grid_cell_size.max(s.grid_cell_size);
         stats.adaptive_points += s.adaptive_points;
+        stats.bent_points += s.bent_points;
         stats.h_ratio_max = stats.h_ratio_max.max(s.h_ratio_max);
         stats.seconds.grid += s.seconds.grid;
         stats.seconds.project += s.seconds.project;
@@ -1049,7 +1227,7 @@ fn project_whole(
         Vec::new()
     };
     let knn_s = t.elapsed().as_secs_f64();
-    let (out_p, out_n, ratio) = if opts.adaptive {
+    let (out_p, out_n, ratio, bent) = if opts.adaptive {
         project_adaptive(
             &lanes,
             &grid,
@@ -1070,7 +1248,7 @@ fn project_whole(
             "project",
             progress,
         )?;
-        (p, n, Vec::new())
+        (p, n, Vec::new(), 0)
     };
     // without input normals the hints face away from the centroid, which
     // turns the normals of legs, concave parts and flat scans around (17.8%
@@ -1153,6 +1331,7 @@ fn project_whole(
         grid_bytes: grid.bytes(),
         adaptive_points: ratio.iter().filter(|&&r| r > 1.0).count(),
         h_ratio_max: ratio.iter().fold(1.0f32, |m, &r| m.max(r)) as f64,
+        bent_points: bent,
         parts: 1,
         flipped,
         seconds: ProjectSeconds {
@@ -1193,6 +1372,100 @@ pub fn estimate_normals(cloud: &Cloud, backend: &Backend) -> Result<Vec<[f32; 3]
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A plane of 40 x 40 samples, spacing 1, at height `z`, with noise of
+    /// `noise` spacings along z (a fixed hash, no dependency).
+    fn plane(z: f32, noise: f32) -> Vec<[f32; 3]> {
+        (0..1600u32)
+            .map(|i| {
+                // two uniform hashes -> roughly Gaussian (sum of 4 uniforms)
+                let u = |k: u32| {
+                    let x = (i
+                        .wrapping_mul(2654435761)
+                        .wrapping_add(k.wrapping_mul(40503)))
+                        ^ (i >> 3);
+                    (x.wrapping_mul(0x9E37_79B9) >> 8) as f32 / (1u32 << 24) as f32
+                };
+                let g = (u(1) + u(2) + u(3) + u(4) - 2.0) * 1.732;
+                [(i % 40) as f32, (i / 40) as f32, z + noise * g]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn sym3_eigenvalues_of_a_rotated_diagonal() {
+        // R diag(1, 4, 9) R^T with R a rotation by 30 degrees about z
+        let (s, c) = (0.5f64, 0.75f64.sqrt());
+        let (a, d, b) = (
+            c * c + 4.0 * s * s,
+            s * s + 4.0 * c * c,
+            c * s * (1.0 - 4.0),
+        );
+        let e = sym3_eigenvalues([a, b, 0.0, d, 0.0, 9.0]);
+        for (got, want) in e.iter().zip([1.0, 4.0, 9.0]) {
+            assert!((got - want).abs() < 1e-9, "{e:?}");
+        }
+        assert_eq!(
+            sym3_eigenvalues([3.0, 0.0, 0.0, 1.0, 0.0, 2.0]),
+            [1.0, 2.0, 3.0]
+        );
+    }
+
+    /// A plane and a rod of radius `r` 20 spacings above it (rings 0.9
+    /// apart, samples about 1 apart around them).
+    fn rod_over_plane(r: f32) -> Vec<[f32; 3]> {
+        let mut pos = plane(0.0, 0.0);
+        let per = (std::f32::consts::TAU * r).round() as usize;
+        for k in 0..40 {
+            for a in 0..per {
+                let t = (a as f32 + 0.5 * (k % 2) as f32) * std::f32::consts::TAU / per as f32;
+                pos.push([5.0 + k as f32 * 0.9, 20.0 + r * t.cos(), 20.0 + r * t.sin()]);
+            }
+        }
+        pos
+    }
+
+    /// Render's h 1.75 and rho 3.5 (spacing 1): a rod of radius 1.8, whose
+    /// balls wrap around it, shrinks h; one of radius 3 (1.7 h), which a
+    /// fit follows, keeps it, as does the plane beside both and every
+    /// sample of a noisy plane (noise 0.5 spacings: 131 of its samples
+    /// shrank without the median rule). Measured: radius 1.6
+    /// and 2 shrink all their samples, 2.5 and more none; 1.2 (0.7 h) 10%,
+    /// a rod that no ball down to 0.51 h stops wrapping around.
+    #[test]
+    fn a_thin_rod_shrinks_h_and_thick_rods_flat_or_noisy_planes_keep_it() {
+        let (h, rho) = (1.75f32, 3.5f32);
+        for (r, thin) in [(1.8, true), (3.0, false)] {
+            let pos = rod_over_plane(r);
+            let (nb, _) = local_spacing(&pos);
+            let mut ratio = vec![1.0f32; pos.len()];
+            let n = bend_ratios(&pos, &nb, &mut ratio, h, rho);
+            let rod = &ratio[1600..];
+            let shrunk = rod.iter().filter(|&&x| x < 1.0).count();
+            assert_eq!(n, shrunk, "radius {r}: only the rod's samples shrink");
+            if thin {
+                assert!(
+                    shrunk * 10 >= rod.len() * 9,
+                    "radius {r}: {shrunk} of {} shrank",
+                    rod.len()
+                );
+            } else {
+                assert_eq!(shrunk, 0, "radius {r}");
+            }
+            let least = BEND_STEP.powi(BEND_STEPS) - 1e-6;
+            assert!(rod.iter().all(|&x| x >= least), "at most BEND_STEPS steps");
+            assert!(ratio[..1600].iter().all(|&x| x == 1.0), "the plane keeps h");
+            // a ratio grown by the spacing shrinks by the same steps
+            let mut grown = vec![2.0f32; pos.len()];
+            bend_ratios(&pos, &nb, &mut grown, h, rho);
+            assert!(grown[..1600].iter().all(|&x| x == 2.0));
+        }
+        // a noisy plane: every sample's flatness is raised alike
+        let noisy = plane(0.0, 0.5);
+        let (nb, _) = local_spacing(&noisy);
+        let mut ratio = vec![1.0f32; noisy.len()];
+        assert_eq!(bend_ratios(&noisy, &nb, &mut ratio, h, rho), 0);
+    }
 
     /// A flat lattice has the same density everywhere: its corners, whose
     /// neighbours lie to one side (own spacing 2x the median), keep the

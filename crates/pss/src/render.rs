@@ -2,7 +2,9 @@
 //! uniform grid, on the chosen backend.
 
 use crate::backend::{run_pixels, ItemsMut};
-use crate::project::{local_spacing, orientation_hints, spacing_ratios, CloudSetup, ProjectError};
+use crate::project::{
+    bend_ratios, local_spacing, orientation_hints, spacing_ratios, CloudSetup, ProjectError,
+};
 use crate::{Backend, Normalise};
 use pss_cl::stages::RenderStages;
 use pss_core::cpu::render::{self as cpu_render, Scene};
@@ -328,6 +330,9 @@ pub struct RenderStats {
     pub adaptive_points: usize,
     pub h_ratio_max: f32,
     pub grid_levels: usize,
+    /// `adaptive`: samples whose h shrank on a thin part or a tight bend
+    /// ([`crate::project::bend_ratios`]).
+    pub bent_points: usize,
     /// Parts of the cloud prepared each on grids of its own box (parts
     /// farther apart than any fit reaches), their hits composited by depth.
     pub parts: usize,
@@ -364,6 +369,9 @@ pub struct Prepared<'b> {
     pub balls: BallGrid,
     pub frame_n: Vec<[f32; 4]>,
     pub frame_c: Vec<[f32; 4]>,
+    /// Each sample's ball over `b`: its h ratio, or on a thin part or a
+    /// bend the ratio its spacing gives, where the fit's h shrank.
+    pub ball_ratio: Vec<f32>,
     pub colors: Vec<u32>,
     pub params: CloudParams,
     /// World <-> kernel coordinates: `grid`, `lanes`, `balls`, the frames
@@ -487,6 +495,7 @@ pub fn prepare_kept<'b>(
                 st.grid_cells += s.grid_cells;
                 st.grid_cell_size = st.grid_cell_size.max(s.grid_cell_size);
                 st.adaptive_points += s.adaptive_points;
+                st.bent_points += s.bent_points;
                 st.h_ratio_max = st.h_ratio_max.max(s.h_ratio_max);
                 st.grid_levels = st.grid_levels.max(s.grid_levels);
                 st.memory_bytes += s.memory_bytes;
@@ -532,19 +541,25 @@ fn prepare_part<'b>(
     } else {
         Vec::new()
     };
-    let ratio = if opts.adaptive {
+    // the fits' h ratios, and the balls': where a thin part or a bend
+    // shrinks a fit's h, the ball keeps the size the spacing gives (with
+    // the fit's, rays passed between the shrunk balls to the far side)
+    let (ratio, ball_ratio, bent) = if opts.adaptive {
         let (nb, d8) = local_spacing(&kpos);
-        spacing_ratios(&kpos, &d8, &nb)
+        let mut ratio = spacing_ratios(&kpos, &d8, &nb);
+        let ball = ratio.clone();
+        let bent = bend_ratios(&kpos, &nb, &mut ratio, params.h, params.rho);
+        (ratio, ball, bent)
     } else {
-        vec![1.0; n]
+        (vec![1.0; n], vec![1.0; n], 0)
     };
     let (levels, lanes, starts) = level_grids(&grid, &kpos, lanes, &params, &ratio);
     // a sample's ball is `ball_radius` times its ratio, as render.cl takes it
     let b = ball_radius(params.h);
-    let balls = BallGrid::build_radii(&grid, |i| b * ratio[i]);
+    let balls = BallGrid::build_radii(&grid, |i| b * ball_ratio[i]);
     let mut hint = orientation_hints(cloud, grid.pts.iter().map(Grid::input_index));
     for (hn, &r) in hint.iter_mut().zip(&ratio) {
-        hn[3] = if r > 1.0 { r } else { 0.0 };
+        hn[3] = if r != 1.0 { r } else { 0.0 };
     }
     let colors: Vec<u32> = grid
         .pts
@@ -567,6 +582,7 @@ fn prepare_part<'b>(
                 &starts,
                 &balls.balls,
                 &balls.start,
+                &ball_ratio,
                 &colors,
             )?;
             let (fnv, fc) = st.point_frame(&hint)?;
@@ -588,9 +604,10 @@ fn prepare_part<'b>(
         grid_cells: grid.cells(),
         grid_cell_size: grid.cell as f64 * norm.scale,
         adaptive_points: ratio.iter().filter(|&&r| r > 1.0).count(),
+        bent_points: bent,
         h_ratio_max: ratio.iter().copied().fold(1.0, f32::max),
         grid_levels: levels.len(),
-        memory_bytes: grid.bytes() + 4 * (lanes.len() + starts.len()) + balls.bytes() + 52 * n,
+        memory_bytes: grid.bytes() + 4 * (lanes.len() + starts.len()) + balls.bytes() + 56 * n,
         prepare_seconds: t.elapsed().as_secs_f64(),
         backend: backend.kind().into(),
         device: backend.device(),
@@ -611,6 +628,7 @@ fn prepare_part<'b>(
         balls,
         frame_n,
         frame_c,
+        ball_ratio,
         colors,
         params,
         backend,
@@ -682,6 +700,7 @@ impl<'b> Prepared<'b> {
             ball_start: &self.balls.start,
             frame_n: &self.frame_n,
             frame_c: &self.frame_c,
+            ball_ratio: &self.ball_ratio,
             colors: &self.colors,
             g: &self.levels,
             r,

@@ -19,6 +19,9 @@ pub struct Scene<'a> {
     /// `frame_n.w`: the sample's h over the cloud's (0: no frame).
     pub frame_n: &'a [[f32; 4]],
     pub frame_c: &'a [[f32; 4]],
+    /// Each sample's ball radius over `b`: its h ratio but where the fit's
+    /// h shrank on a thin part or a bend (`render.cl`).
+    pub ball_ratio: &'a [f32],
     pub colors: &'a [u32],
     /// The grids, the cloud's first (`CloudParams::levels`; `render.cl`).
     pub g: &'a [CloudParams],
@@ -224,8 +227,8 @@ pub fn first_hit(sc: &Scene, o: Vec3, d: Vec3, s_min: f32, s_max: f32) -> Option
             }
             let q = cloud_point(sc.soa, g, i);
             add(flops::BALL_TEST);
-            // the sample's ball (radius b times its h ratio)
-            let rb = sc.r.b * fnv[3];
+            // the sample's ball (radius b times its ball ratio)
+            let rb = sc.r.b * sc.ball_ratio[i];
             let b2 = rb * rb;
             // a ray that passes the ball by cannot meet its polynomial inside it
             let eq = q - o;
@@ -292,10 +295,10 @@ pub fn trace_ray(sc: &Scene, o: Vec3, d: Vec3, mut s_min: f32, s_max: f32) -> Op
         let q = cloud_point(sc.soa, g, i);
         let fnv = sc.frame_n[i];
         let mut n = xyz(fnv);
-        // the refinement keeps the hit sample's h (and its ball)
+        // the refinement keeps the hit sample's h and its ball
         let ratio = fnv[3];
         let inv_h = 1.0 / (g.h * ratio);
-        let bi = sc.r.b * ratio;
+        let bi = sc.r.b * sc.ball_ratio[i];
         let b2 = bi * bi;
         let eps = sc.r.eps_hit * ratio;
         let mut left = false;
@@ -379,7 +382,7 @@ pub fn shade(sc: &Scene, p: Vec3, n: Vec3, d: Vec3, i: usize) -> Vec3 {
     let l = to_l / dist;
     let mut lit = 1.0;
     if sc.r.size[2] & 2 != 0 && n.dot(l) > 0.0 {
-        let off = 0.5 * sc.r.b * sc.frame_n[i][3];
+        let off = 0.5 * sc.r.b * sc.ball_ratio[i];
         if trace_ray(sc, p + off * n, l, 0.0, dist).is_some() {
             lit = 0.0;
         }
@@ -408,7 +411,7 @@ pub fn render_one(sc: &Scene, pix: u32) -> (u32, [f32; 4], [f32; 4]) {
     let mut col = shade(sc, p, hit.n, d, hit.i);
     if sc.r.size[2] & 1 != 0 {
         let rd = d - 2.0 * d.dot(hit.n) * hit.n;
-        let off = 0.5 * sc.r.b * sc.frame_n[hit.i][3];
+        let off = 0.5 * sc.r.b * sc.ball_ratio[hit.i];
         if let Some(h2) = trace_ray(sc, p + off * hit.n, rd, 0.0, f32::INFINITY) {
             let p2 = p + off * hit.n + h2.s * rd;
             let c2 = shade(sc, p2, h2.n, rd, h2.i);
