@@ -126,7 +126,7 @@ pub const BEND_STEP: f32 = 0.8;
 pub const BEND_STEPS: i32 = 3;
 
 /// Fewest neighbours within a shrunk ball (a fit needs 6).
-const BEND_NEIGHBOURS: usize = 10;
+pub const BEND_NEIGHBOURS: usize = 10;
 
 /// Thin parts and tight bends (issue 15): where a sample's ball of radius
 /// `rho` wraps around a part thinner than it (a leg, an ear, a finger) its
