@@ -80,6 +80,50 @@ fn sphere_and_torus_meshes_are_nearly_closed_and_oriented() {
 /// CPU twin and every OpenCL device; the torus's vertices within 0.1 mean
 /// spacings (RMS) of the true surface and its normals pointing out. The
 /// local mesher left 1,434 boundary edges and 21 pieces on the horse.
+/// The horse at a tenth of its vertices (4,851 samples): its legs are
+/// thinner than the balls, whose fits then had arbitrary normals: 690
+/// boundary edges, the vertices 1.26 mean spacings (RMS) from the horse's
+/// mesh. Thin parts shrink their fits' h and supports under adaptive h
+/// (`pss::project::bend_ratios`): 151 edges, 0.83 spacings.
+#[test]
+fn a_sparse_scan_of_thin_legs_meshes_closer_to_its_surface() {
+    use pss::meshing::{implicit_mesh, ImplicitOptions};
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let (full, tri) = pss_io::cloud::read_mesh(&p).unwrap();
+    let bvh = pss_core::bvh::TriBvh::new(&full.pos, &tri);
+    let cloud = pss_core::Cloud {
+        pos: pss::truth::thin_half(&full.pos, 10, 3),
+        ..Default::default()
+    };
+    let opts = ImplicitOptions {
+        adaptive: true,
+        ..Default::default()
+    };
+    for backend in backends() {
+        let dev = backend.device();
+        let (m, st) = implicit_mesh(&cloud, &opts, &backend, &|_, _, _| {}).unwrap();
+        let q = m.quality();
+        let at = format!("{dev}: {q:?} {st:?}");
+        assert!(st.bent * 10 >= cloud.len(), "{at}: thin parts found");
+        assert_eq!(q.components, 1, "{at}");
+        assert!(q.edges.boundary <= 300, "{at}: boundary edges");
+        let spacing = st.h / pss::project::H_PER_SPACING;
+        let far = (8.0 * spacing) as f32;
+        let d2: f64 = m
+            .pos
+            .iter()
+            .map(|&v| bvh.distance(v, far).unwrap_or(far) as f64 / spacing)
+            .map(|d| d * d)
+            .sum();
+        let rms = (d2 / m.pos.len() as f64).sqrt();
+        assert!(
+            rms <= 1.0,
+            "{at}: vertices {rms} mean spacings from the mesh (RMS)"
+        );
+    }
+}
+
 #[test]
 fn implicit_meshes_of_clouds_are_watertight_with_the_right_genus() {
     use pss::meshing::{implicit_mesh, ImplicitOptions};

@@ -44,10 +44,11 @@ pub struct MeshArgs {
     #[arg(long, default_value_t = 128.0)]
     max_hole: f64,
     /// --mesher implicit: smoothing length that grows where the cloud is
-    /// sampled 2x or more sparsely than its median (the default unless --h
-    /// is given, as `render` and `project`: the horse thinned 10x over its
-    /// upper half meshes with 205 boundary edges instead of 1154; a cloud
-    /// sampled alike everywhere meshes as with one h).
+    /// sampled 2x or more sparsely than its median and shrinks where a part
+    /// is thinner than the fit's ball or bends tightly (the default unless
+    /// --h is given, as `render` and `project`: the horse thinned 10x over
+    /// its upper half meshes with 690 boundary edges instead of 1590, the
+    /// horse at a tenth of its vertices with 151 instead of 690).
     #[arg(long, conflicts_with = "fixed_h")]
     adaptive_h: bool,
     /// --mesher implicit: one smoothing length everywhere (the default with
@@ -310,6 +311,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                     st.strays
                 );
             }
+            super::adaptive_note(&a.input, (0, st.bent), st.points, 1.0);
             if st.unprojected > 0 {
                 crate::info!(
                     "pss: {}: {} of {} vertices kept their marching-cubes position (the projection failed or moved them more than a cell)",

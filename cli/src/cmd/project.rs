@@ -19,9 +19,11 @@ pub struct ProjectArgs {
     #[arg(long, default_value_t = 2, value_parser = iterations)]
     iterations: u32,
     /// Smoothing length that grows where the cloud is sampled 2x or more
-    /// sparsely than its median, up to 8x (the default unless --h is given:
-    /// a cloud sampled alike everywhere projects as with one h, and the
-    /// sparse parts of one whose density varies are not dropped)
+    /// sparsely than its median, up to 8x, and shrinks where a part is
+    /// thinner than the fit's ball or bends tightly, down to 0.51x (the
+    /// default unless --h is given: the sparse parts of a cloud whose
+    /// density varies are not dropped, and thin legs or ears keep their
+    /// shape)
     #[arg(long, conflicts_with = "fixed_h")]
     adaptive_h: bool,
     /// One smoothing length everywhere (the default with --h).

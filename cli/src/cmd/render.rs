@@ -73,8 +73,9 @@ pub struct RenderArgs {
     /// Clouds: an adaptive smoothing length (the default unless --h is
     /// given): samples in parts sampled 2x or more sparsely than the median
     /// get h (and their balls) times their spacing ratio, up to 8x, so
-    /// sparse parts render without holes; a cloud sampled alike everywhere
-    /// renders as with one h.
+    /// sparse parts render without holes; samples whose ball wraps around a
+    /// thin part or bends tightly fit with a smaller h (down to 0.51x, the
+    /// ball kept), so thin legs show no fins.
     #[arg(long, conflicts_with = "fixed_h")]
     adaptive_h: bool,
     /// Clouds: one smoothing length everywhere (the default with --h).

@@ -380,6 +380,9 @@ pub struct ImplicitStats {
     /// Stray samples left out ([`ISOLATED`], and
     /// [`crate::project::drop_strays`]'s).
     pub strays: usize,
+    /// Samples whose h shrank on a thin part or a tight bend
+    /// ([`crate::project::bend_ratios`], adaptive h only).
+    pub bent: usize,
     /// Vertices moved only half or a quarter of the way onto the PSS, or not
     /// at all, because the whole move would have turned one of their faces
     /// around (a fold).
@@ -552,10 +555,17 @@ fn implicit_mesh_at(
     // neighbours) over the cloud's median, never below the global h and at
     // most MAX_H_RATIO times it, so a part sampled 10x more sparsely than
     // the rest still closes
-    let ratio = if opts.adaptive {
+    let mut ratio = if opts.adaptive {
         adaptive_ratios(&d8, &nb)
     } else {
         vec![1.0; spos.len()]
+    };
+    // and shrinks where a sample's ball wraps around a thin part or bends
+    // (as `render` and `project`): its normal and its support
+    let bent = if opts.adaptive {
+        crate::project::bend_ratios(&spos, &nb, &mut ratio, setup.params.h, setup.params.rho)
+    } else {
+        0
     };
     let strays = isolated.iter().filter(|&&x| x).count();
     // 0. pieces sampled at different densities, each meshed on its own at
@@ -576,8 +586,20 @@ fn implicit_mesh_at(
         }
     }
     // 1. the samples' normals, oriented consistently
-    let at: Vec<[f32; 4]> = spos.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
-    let (_, fit) = queries(&at, &hint, 1, "normals")?;
+    // (a bent sample's fit with its shrunk h and rho; the others' with
+    // the global ones: the averaged ratio grows only the supports)
+    let own = |r: f32, x: f32| if r < 1.0 { x * r } else { 0.0 };
+    let at: Vec<[f32; 4]> = spos
+        .iter()
+        .zip(&ratio)
+        .map(|(p, &r)| [p[0], p[1], p[2], own(r, setup.params.h)])
+        .collect();
+    let qhint: Vec<[f32; 4]> = hint
+        .iter()
+        .zip(&ratio)
+        .map(|(q, &r)| [q[0], q[1], q[2], own(r, setup.params.rho)])
+        .collect();
+    let (_, fit) = queries(&at, &qhint, 1, "normals")?;
     let mut nrm: Vec<[f32; 3]> = fit
         .iter()
         .zip(&hint)
@@ -813,6 +835,7 @@ fn implicit_mesh_at(
         holes,
         specks,
         strays,
+        bent,
         folds,
         pieces: npieces,
         turned_pieces: turned,
@@ -883,6 +906,7 @@ fn mesh_groups(
         st.holes += s.holes;
         st.specks += s.specks;
         st.strays += s.strays;
+        st.bent += s.bent;
         st.folds += s.folds;
         st.pieces += s.pieces;
         st.turned_pieces += s.turned_pieces;
