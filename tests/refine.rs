@@ -350,7 +350,7 @@ fn refined_marching_cubes_is_watertight_and_more_accurate() {
         };
         let vol = spec.sample();
         for backend in backends() {
-            let (m, kept) = pss::extract::refined_marching_cubes(
+            let (m, kept, _) = pss::extract::refined_marching_cubes(
                 &vol,
                 &ExtractOptions::iso(127.5),
                 &backend,

@@ -203,9 +203,10 @@ def project(points, normals=None, h=None, radius=None, iterations=None, adaptive
 
     ``h`` (default 2.5 mean sample spacings) and ``radius`` (default 2h) in
     world units; ``iterations`` 1..64 (default 2); ``adaptive_h`` grows h
-    where the cloud is sampled 2x or more sparsely than its median (default:
+    where the cloud is sampled 1.5x or more sparsely than its median (in
+    full from 2x) and shrinks it on parts thinner than a fit's ball (default:
     on unless ``h`` is given, as ``pss project``; a cloud sampled alike
-    everywhere projects as with one h);
+    everywhere, with no part thinner than the balls, projects as with one h);
     ``progress`` as :func:`extract`. Points that are not finite are dropped
     (counted in ``stats``).
 

@@ -253,9 +253,11 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
             let opts = a.pss.options()?;
             let pb = progress_bar();
             let progress = report_to(&pb);
-            let (m, kept) = pss::extract::refined_marching_cubes(&vol, &opts, &backend, &progress)
-                .map_err(blame(&a.input, "meshing"))?;
+            let (m, kept, untangled) =
+                pss::extract::refined_marching_cubes(&vol, &opts, &backend, &progress)
+                    .map_err(blame(&a.input, "meshing"))?;
             pb.finish_and_clear();
+            untangled_note(&a.input, untangled);
             if kept > 0 {
                 crate::info!(
                     "pss: {}: {kept} of {} vertices kept their marching-cubes position (the refinement could not place them within a voxel)",
@@ -312,6 +314,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                 );
             }
             super::adaptive_note(&a.input, (0, st.bent), st.points, 1.0);
+            untangled_note(&a.input, st.untangled);
             if st.unprojected > 0 {
                 crate::info!(
                     "pss: {}: {} of {} vertices kept their marching-cubes position (the projection failed or moved them more than a cell)",
@@ -388,6 +391,17 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
     finish_mesh(&a, &m, t, None, origin)
 }
 
+/// Says how many vertices moved back toward their marching-cubes
+/// positions so that no faces cross.
+fn untangled_note(input: &std::path::Path, n: usize) {
+    if n > 0 {
+        crate::info!(
+            "pss: {}: {n} vertices moved back toward their marching-cubes positions, where faces they moved would have crossed others",
+            input.display()
+        );
+    }
+}
+
 /// Writes the mesh to every output and reports its quality.
 fn finish_mesh(
     a: &MeshArgs,
@@ -413,6 +427,7 @@ fn finish_mesh(
             "seconds": mesh_s,
             "write_seconds": write_s,
             "watertight": q.is_watertight(),
+            "closed": q.is_closed(),
             "edges": r.edges,
             "boundary_edges": r.boundary,
             "non_manifold_edges": r.non_manifold,
@@ -423,16 +438,23 @@ fn finish_mesh(
             "unreferenced_vertices": q.unreferenced,
             "components": q.components,
             "euler_characteristic": q.euler,
+            "self_intersecting_face_pairs": q.self_intersecting,
             "implicit": mesher,
         }),
     )?;
     crate::info!(
-        "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident and {} unreferenced vertices, {} components, Euler characteristic {})",
+        "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident and {} unreferenced vertices, {} crossing face pairs, {} components, Euler characteristic {})",
         m.pos.len(),
         m.tri.len(),
         names(&a.output),
         mesh_s,
-        if q.is_watertight() { "watertight" } else { "not watertight" },
+        if q.is_watertight() {
+            "watertight"
+        } else if q.is_closed() {
+            "closed, but faces cross"
+        } else {
+            "not watertight"
+        },
         r.boundary,
         r.non_manifold,
         r.inconsistent,
@@ -441,6 +463,7 @@ fn finish_mesh(
         q.duplicate_faces,
         q.coincident_vertices,
         q.unreferenced,
+        q.self_intersecting,
         q.components,
         q.euler
     );

@@ -416,9 +416,11 @@ impl PssArgs {
 
 /// Whether a cloud command runs with an adaptive smoothing length: asked
 /// for (`--adaptive-h`), refused (`--fixed-h`), or by default unless `--h`
-/// fixes one. It changes h only where the cloud is sampled 2x or more
-/// sparsely than its median, so a cloud sampled alike everywhere renders
-/// and projects as with one h; a cloud whose density varies has no holes in
+/// fixes one. It grows h only where the cloud is sampled 1.5x or more
+/// sparsely than its median, and shrinks it only where a part is thinner
+/// than the fits' balls or bends tightly (`pss::project::bend_ratios`), so
+/// a smooth cloud sampled alike everywhere renders and projects as with
+/// one h; a cloud whose density varies has no holes in
 /// its sparse parts (the horse thinned 10x over its upper half: 41-89%
 /// coverage with one h, 99.8-99.97% adaptive).
 pub fn adaptive_h(adaptive: bool, fixed: bool, h: Option<f64>) -> bool {

@@ -18,8 +18,8 @@ pub struct ProjectArgs {
     /// Projection iterations (1 to 64).
     #[arg(long, default_value_t = 2, value_parser = iterations)]
     iterations: u32,
-    /// Smoothing length that grows where the cloud is sampled 2x or more
-    /// sparsely than its median, up to 8x, and shrinks where a part is
+    /// Smoothing length that grows where the cloud is sampled 1.5x or more
+    /// sparsely than its median (in full from 2x), up to 8x, and shrinks where a part is
     /// thinner than the fit's ball or bends tightly, down to 0.51x (the
     /// default unless --h is given: the sparse parts of a cloud whose
     /// density varies are not dropped, and thin legs or ears keep their

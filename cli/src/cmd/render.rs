@@ -71,8 +71,9 @@ pub struct RenderArgs {
     #[arg(long)]
     radius: Option<f64>,
     /// Clouds: an adaptive smoothing length (the default unless --h is
-    /// given): samples in parts sampled 2x or more sparsely than the median
-    /// get h (and their balls) times their spacing ratio, up to 8x, so
+    /// given): samples in parts sampled 1.5x or more sparsely than the
+    /// median get h (and their balls) grown with their spacing ratio (in
+    /// full from 2x), up to 8x, so
     /// sparse parts render without holes; samples whose ball wraps around a
     /// thin part or bends tightly fit with a smaller h (down to 0.51x, the
     /// ball kept), so thin legs show no fins.

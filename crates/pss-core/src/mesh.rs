@@ -143,9 +143,237 @@ impl Mesh {
             unreferenced,
             components,
             euler: referenced as i64 - e.edges as i64 + self.tri.len() as i64,
+            self_intersecting: self_intersections(&self.pos, &self.tri).len(),
         }
     }
 }
+
+/// `det[b - a, c - a, d - a]`: positive when `d` lies on the side of the
+/// plane `a b c` that the triangle's normal points to.
+fn orient(a: [f64; 3], b: [f64; 3], c: [f64; 3], d: [f64; 3]) -> f64 {
+    let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+    let w = [d[0] - a[0], d[1] - a[1], d[2] - a[2]];
+    u[0] * (v[1] * w[2] - v[2] * w[1]) - u[1] * (v[0] * w[2] - v[2] * w[0])
+        + u[2] * (v[0] * w[1] - v[1] * w[0])
+}
+
+/// Whether the segment `p q` passes through the inside of triangle `t`
+/// (strictly: touching is not crossing).
+fn crosses(p: [f64; 3], q: [f64; 3], t: [[f64; 3]; 3]) -> bool {
+    let (s1, s2) = (orient(t[0], t[1], t[2], p), orient(t[0], t[1], t[2], q));
+    if !(s1 * s2 < 0.0) {
+        return false;
+    }
+    let e = [
+        orient(p, q, t[0], t[1]),
+        orient(p, q, t[1], t[2]),
+        orient(p, q, t[2], t[0]),
+    ];
+    e.iter().all(|&x| x > 0.0) || e.iter().all(|&x| x < 0.0)
+}
+
+/// Whether two triangles cross: an edge of one passes through the inside
+/// of the other (two triangles that are not coplanar and intersect have
+/// their intersection's ends on such edges).
+pub fn triangles_cross(a: [[f32; 3]; 3], b: [[f32; 3]; 3]) -> bool {
+    let (a, b) = (
+        a.map(|p| p.map(|x| x as f64)),
+        b.map(|p| p.map(|x| x as f64)),
+    );
+    (0..3).any(|k| crosses(a[k], a[(k + 1) % 3], b) || crosses(b[k], b[(k + 1) % 3], a))
+}
+
+/// The pairs of faces (`[i, j]`, `i < j`, sorted) that cross each other and
+/// share no vertex: the self-intersections Open3D's `is_watertight` and
+/// MeshLab's "select self intersecting faces" find (faces that only touch
+/// or lie in one plane are not counted). Broad phase: a hash grid of cells
+/// the faces' mean longest edge, each face in every cell its box overlaps,
+/// each pair tested in the cell holding the least corner of the
+/// intersection of their boxes (once).
+pub fn self_intersections(pos: &[[f32; 3]], tri: &[[u32; 3]]) -> Vec<[u32; 2]> {
+    crossings(pos, tri, None)
+}
+
+/// [`self_intersections`], or with `near` only the pairs in the cells that
+/// the faces of `near` overlap (every pair that involves one of them, and
+/// others beside them).
+fn crossings(pos: &[[f32; 3]], tri: &[[u32; 3]], near: Option<&[u32]>) -> Vec<[u32; 2]> {
+    use rayon::prelude::*;
+    if tri.len() < 2 {
+        return Vec::new();
+    }
+    let corners = |t: [u32; 3]| t.map(|v| pos[v as usize]);
+    let boxes: Vec<([f32; 3], [f32; 3])> = tri
+        .iter()
+        .map(|&t| {
+            let c = corners(t);
+            let lo = std::array::from_fn(|a| c[0][a].min(c[1][a]).min(c[2][a]));
+            let hi = std::array::from_fn(|a| c[0][a].max(c[1][a]).max(c[2][a]));
+            (lo, hi)
+        })
+        .collect();
+    let finite = |b: &([f32; 3], [f32; 3])| b.0.iter().chain(&b.1).all(|x| x.is_finite());
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    let mut sum = 0.0;
+    for b in boxes.iter().filter(|b| finite(b)) {
+        for a in 0..3 {
+            lo[a] = lo[a].min(b.0[a] as f64);
+            hi[a] = hi[a].max(b.1[a] as f64);
+        }
+        sum += (0..3).map(|a| (b.1[a] - b.0[a]) as f64).fold(0.0, f64::max);
+    }
+    if !(lo[0] <= hi[0]) {
+        return Vec::new();
+    }
+    // cells of the mean longest edge, at most 2^20 a side (keys of 3 x 21 bits)
+    let span = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
+    let cell = (sum / tri.len() as f64)
+        .max(span / (1u64 << 20) as f64)
+        .max(1e-30);
+    let key = |p: [f32; 3]| -> [u64; 3] {
+        std::array::from_fn(|a| {
+            (((p[a] as f64 - lo[a]) / cell).floor().max(0.0) as u64).min((1 << 21) - 1)
+        })
+    };
+    let pack = |k: [u64; 3]| k[0] | k[1] << 21 | k[2] << 42;
+    let cells_of = |b: &([f32; 3], [f32; 3]), out: &mut dyn FnMut(u64)| {
+        let (lo, hi) = (key(b.0), key(b.1));
+        for x in lo[0]..=hi[0] {
+            for y in lo[1]..=hi[1] {
+                for z in lo[2]..=hi[2] {
+                    out(pack([x, y, z]));
+                }
+            }
+        }
+    };
+    // the cells the faces of `near` overlap, sorted
+    let wanted: Option<Vec<u64>> = near.map(|faces| {
+        let mut set = Vec::new();
+        for &f in faces {
+            if finite(&boxes[f as usize]) {
+                cells_of(&boxes[f as usize], &mut |c| set.push(c));
+            }
+        }
+        set.sort_unstable();
+        set.dedup();
+        set
+    });
+    // (cell, face) for every cell a face's box overlaps
+    let mut entries: Vec<(u64, u32)> = Vec::with_capacity(2 * tri.len());
+    for (f, b) in boxes.iter().enumerate() {
+        if !finite(b) {
+            continue;
+        }
+        cells_of(b, &mut |c| {
+            if wanted.as_ref().is_none_or(|w| w.binary_search(&c).is_ok()) {
+                entries.push((c, f as u32));
+            }
+        });
+    }
+    entries.par_sort_unstable();
+    let runs: Vec<(usize, usize)> = {
+        let mut runs = Vec::new();
+        let mut s = 0;
+        for i in 1..=entries.len() {
+            if i == entries.len() || entries[i].0 != entries[s].0 {
+                runs.push((s, i));
+                s = i;
+            }
+        }
+        runs
+    };
+    let mut pairs: Vec<[u32; 2]> = runs
+        .par_iter()
+        .flat_map_iter(|&(s, e)| {
+            let here = entries[s].0;
+            let run = &entries[s..e];
+            let mut found = Vec::new();
+            for (k, &(_, i)) in run.iter().enumerate() {
+                for &(_, j) in &run[k + 1..] {
+                    let (bi, bj) = (boxes[i as usize], boxes[j as usize]);
+                    if (0..3).any(|a| bi.1[a] < bj.0[a] || bj.1[a] < bi.0[a]) {
+                        continue;
+                    }
+                    // the pair's own cell: that of its boxes' overlap's least corner
+                    let least = std::array::from_fn(|a| bi.0[a].max(bj.0[a]));
+                    if pack(key(least)) != here {
+                        continue;
+                    }
+                    let (ti, tj) = (tri[i as usize], tri[j as usize]);
+                    if ti.iter().any(|v| tj.contains(v)) {
+                        continue;
+                    }
+                    if triangles_cross(corners(ti), corners(tj)) {
+                        found.push([i.min(j), i.max(j)]);
+                    }
+                }
+            }
+            found
+        })
+        .collect();
+    pairs.par_sort_unstable();
+    pairs
+}
+
+/// Moves the vertices of crossing faces back toward `base` (their
+/// positions before a refinement or projection moved them: marching
+/// cubes', which do not cross) until no faces cross: half way for the
+/// first rounds, then the whole way (a vertex taken back can make a face
+/// cross another still moved: rounds go on, at most [`UNTANGLE_ROUNDS`],
+/// and stop where every vertex of the crossing faces is at its base).
+/// Returns how many vertex moves were taken back and how many pairs still
+/// cross.
+pub fn untangle(pos: &mut [[f32; 3]], base: &[[f32; 3]], tri: &[[u32; 3]]) -> (usize, usize) {
+    const HALVINGS: usize = 3;
+    let mut moved = 0;
+    // after the first round, only where faces were moved
+    let mut faces_of: Vec<Vec<u32>> = Vec::new();
+    let mut near: Option<Vec<u32>> = None;
+    for round in 0..UNTANGLE_ROUNDS {
+        let pairs = crossings(pos, tri, near.as_deref());
+        if pairs.is_empty() {
+            return (moved, 0);
+        }
+        if faces_of.is_empty() {
+            faces_of = vec![Vec::new(); pos.len()];
+            for (f, t) in tri.iter().enumerate() {
+                for &v in t {
+                    faces_of[v as usize].push(f as u32);
+                }
+            }
+        }
+        let mut verts: Vec<u32> = pairs
+            .iter()
+            .flat_map(|&[i, j]| tri[i as usize].into_iter().chain(tri[j as usize]))
+            .collect();
+        verts.sort_unstable();
+        verts.dedup();
+        let t = if round < HALVINGS { 0.5 } else { 0.0 };
+        let before = moved;
+        let mut touched: Vec<u32> = Vec::new();
+        for v in verts {
+            let (p, b) = (&mut pos[v as usize], base[v as usize]);
+            if *p != b {
+                *p = std::array::from_fn(|a| b[a] + t * (p[a] - b[a]));
+                moved += 1;
+            }
+            touched.extend(&faces_of[v as usize]);
+        }
+        touched.sort_unstable();
+        touched.dedup();
+        if moved == before {
+            // every vertex of the crossing faces is at its base: faces
+            // added without one (a hole's fill) cross there
+            return (moved, pairs.len());
+        }
+        near = Some(touched);
+    }
+    (moved, crossings(pos, tri, near.as_deref()).len())
+}
+
+/// Most rounds of [`untangle`].
+pub const UNTANGLE_ROUNDS: usize = 16;
 
 /// What [`Mesh::quality`] finds.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -159,11 +387,14 @@ pub struct MeshQuality {
     pub unreferenced: usize,
     pub components: usize,
     pub euler: i64,
+    /// Pairs of faces that cross and share no vertex ([`self_intersections`]).
+    pub self_intersecting: usize,
 }
 
 impl MeshQuality {
-    /// Closed, manifold, consistently oriented, nothing degenerate.
-    pub fn is_watertight(&self) -> bool {
+    /// Closed, manifold, consistently oriented, nothing degenerate: the
+    /// topology of a solid's surface.
+    pub fn is_closed(&self) -> bool {
         let e = self.edges;
         e.boundary == 0
             && e.non_manifold == 0
@@ -172,6 +403,12 @@ impl MeshQuality {
             && self.duplicate_faces == 0
             && self.coincident_vertices == 0
             && self.unreferenced == 0
+    }
+
+    /// [`Self::is_closed`] and no faces crossing: what Open3D's
+    /// `is_watertight` asks too.
+    pub fn is_watertight(&self) -> bool {
+        self.is_closed() && self.self_intersecting == 0
     }
 }
 
@@ -384,6 +621,90 @@ pub fn marching_cubes(vol: &Volume, iso: f32) -> Mesh {
 mod tests {
     use super::*;
     use crate::synth::{Shape, Spec};
+
+    #[test]
+    fn crossing_faces_are_found_as_a_brute_force_finds_them() {
+        // a triangle through another, one touching it with a corner, one
+        // sharing a vertex with it (and crossing it: not counted), one far
+        let pos = vec![
+            [0.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [0.0, 2.0, 0.0],
+            [0.5, 0.5, -1.0],
+            [0.6, 0.5, 1.0],
+            [0.5, 0.6, 1.0],
+            [1.5, 0.2, 0.0],
+            [1.6, 0.2, 1.0],
+            [1.5, 0.3, 1.0],
+            [0.3, 0.1, 1.0],
+            [0.1, 0.3, -1.0],
+            [9.0, 9.0, 9.0],
+            [9.5, 9.0, 9.0],
+            [9.0, 9.5, 9.0],
+        ];
+        let tri = vec![[0, 1, 2], [3, 4, 5], [6, 7, 8], [0, 9, 10], [11, 12, 13]];
+        assert!(triangles_cross(
+            tri[0].map(|v| pos[v as usize]),
+            tri[1].map(|v| pos[v as usize])
+        ));
+        assert_eq!(
+            self_intersections(&pos, &tri),
+            vec![[0, 1]],
+            "touching or sharing a vertex is no crossing"
+        );
+        // a soup of random small triangles: the grid's pairs are the brute force's
+        let mut x = 12345u64;
+        let mut r = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut pos = Vec::new();
+        let mut tri = Vec::new();
+        for f in 0..400u32 {
+            let c = [r() * 6.0, r() * 6.0, r() * 6.0];
+            for _ in 0..3 {
+                pos.push([c[0] + r() - 0.5, c[1] + r() - 0.5, c[2] + r() - 0.5]);
+            }
+            tri.push([3 * f, 3 * f + 1, 3 * f + 2]);
+        }
+        let mut want = Vec::new();
+        for i in 0..tri.len() {
+            for j in i + 1..tri.len() {
+                let (a, b) = (
+                    tri[i].map(|v| pos[v as usize]),
+                    tri[j].map(|v| pos[v as usize]),
+                );
+                if triangles_cross(a, b) {
+                    want.push([i as u32, j as u32]);
+                }
+            }
+        }
+        assert!(want.len() > 20, "the soup has crossings: {}", want.len());
+        assert_eq!(self_intersections(&pos, &tri), want);
+    }
+
+    #[test]
+    fn untangle_takes_crossing_moves_back() {
+        // two parallel squares 1 apart; the upper one's corner pulled down
+        // through the lower one
+        let pos0 = vec![
+            [0.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [0.0, 2.0, 0.0],
+            [0.2, 0.2, 1.0],
+            [1.0, 0.2, 1.0],
+            [0.2, 1.0, 1.0],
+        ];
+        let tri = vec![[0, 1, 2], [3, 4, 5]];
+        let mut pos = pos0.clone();
+        pos[3] = [0.2, 0.2, -0.5];
+        assert_eq!(self_intersections(&pos, &tri).len(), 1);
+        let (moved, left) = untangle(&mut pos, &pos0, &tri);
+        assert_eq!(left, 0);
+        assert!(moved >= 1 && pos[3][2] > 0.0 && pos[3][2] < 1.0, "{pos:?}");
+    }
 
     fn check(shape: Shape) {
         let spec = Spec::cube(shape, 40);

@@ -596,7 +596,7 @@ pub fn refined_marching_cubes(
     opts: &ExtractOptions,
     backend: &Backend,
     progress: &dyn Fn(&str, usize, usize),
-) -> Result<(pss_core::mesh::Mesh, usize), ExtractError> {
+) -> Result<(pss_core::mesh::Mesh, usize, usize), ExtractError> {
     let SurfaceOpt::Iso(iso) = opts.surface else {
         return Err(ExtractError::NeedsIso { by: IsoUse::Mesh });
     };
@@ -636,6 +636,7 @@ pub fn refined_marching_cubes(
     // on a position already taken keeps its own, so no two vertices coincide
     let mut taken: std::collections::HashSet<[u32; 3]> =
         mesh.pos.iter().map(|p| p.map(f32::to_bits)).collect();
+    let base = mesh.pos.clone();
     for i in 0..mesh.pos.len() {
         // refined and within a voxel of the marching-cubes vertex
         if rpos[i][3] > 0.0 && rpos[i][3] <= 1.0 {
@@ -649,7 +650,11 @@ pub fn refined_marching_cubes(
         }
         kept += 1;
     }
-    Ok((mesh, kept))
+    // faces the refinement made cross (on a convoluted surface the
+    // vertices of facing folds move past each other: 2,992 pairs on the
+    // MNI brain at iso 90) go back toward marching cubes' places
+    let (untangled, _) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri);
+    Ok((mesh, kept, untangled))
 }
 
 /// Runs the refinement over all points in chunks, on the backend. A point it

@@ -262,6 +262,34 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
         if !ok || lp.len() < 3 {
             continue;
         }
+        // the faces near the hole (their boxes meet the loop's), which a
+        // fill face may not cross: ear clipping by the shortest diagonal
+        // alone crossed the walls of the horse's hooves (113 pairs)
+        let (lo, hi) = lp.iter().fold(
+            ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]),
+            |(lo, hi), &v| {
+                let p = pos[v as usize];
+                (
+                    std::array::from_fn(|a| lo[a].min(p[a])),
+                    std::array::from_fn(|a| hi[a].max(p[a])),
+                )
+            },
+        );
+        let corners = |t: [u32; 3]| t.map(|v| pos[v as usize]);
+        let mut near: Vec<[u32; 3]> = tri
+            .iter()
+            .filter(|&&t| {
+                let c = corners(t);
+                (0..3).all(|a| c.iter().any(|p| p[a] >= lo[a]) && c.iter().any(|p| p[a] <= hi[a]))
+            })
+            .copied()
+            .collect();
+        let crosses_near = |f: [u32; 3], near: &[[u32; 3]]| {
+            near.iter().any(|&t| {
+                !t.iter().any(|v| f.contains(v))
+                    && pss_core::mesh::triangles_cross(corners(f), corners(t))
+            })
+        };
         let mut fill = Vec::new();
         let mut new_edges = Vec::new();
         let ok = loop {
@@ -279,14 +307,24 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
                 let e = key(a, c);
                 !edges.contains(&e) && !new_edges.contains(&e) && area2(pos, [a, b, c]) > 0.0
             };
-            let Some(k) = (0..m).filter(|&x| free(x)).min_by(|&x, &y| {
+            // the shortest diagonal whose ear crosses no face near the
+            // hole, else the shortest
+            let mut ears: Vec<usize> = (0..m).filter(|&x| free(x)).collect();
+            ears.sort_by(|&x, &y| {
                 let dx = d2(lp[(x + m - 1) % m], lp[(x + 1) % m]);
                 let dy = d2(lp[(y + m - 1) % m], lp[(y + 1) % m]);
-                dx.total_cmp(&dy)
-            }) else {
+                dx.total_cmp(&dy).then(x.cmp(&y))
+            });
+            let ear = |x: usize| [lp[(x + m - 1) % m], lp[x], lp[(x + 1) % m]];
+            let Some(&k) = ears
+                .iter()
+                .find(|&&x| !crosses_near(ear(x), &near))
+                .or(ears.first())
+            else {
                 break false;
             };
-            fill.push([lp[(k + m - 1) % m], lp[k], lp[(k + 1) % m]]);
+            near.push(ear(k));
+            fill.push(ear(k));
             new_edges.push(key(lp[(k + m - 1) % m], lp[(k + 1) % m]));
             lp.remove(k);
         };
@@ -383,6 +421,9 @@ pub struct ImplicitStats {
     /// Samples whose h shrank on a thin part or a tight bend
     /// ([`crate::project::bend_ratios`], adaptive h only).
     pub bent: usize,
+    /// Vertices moved back toward their marching-cubes positions, where the
+    /// faces they moved crossed others ([`pss_core::mesh::untangle`]).
+    pub untangled: usize,
     /// Vertices moved only half or a quarter of the way onto the PSS, or not
     /// at all, because the whole move would have turned one of their faces
     /// around (a fold).
@@ -711,7 +752,7 @@ fn implicit_mesh_at(
         if npieces > 1 {
             // a speck is small against its own piece, not against the
             // largest object of the cloud
-            piece_specks += drop_specks(&mut m, band);
+            piece_specks += drop_specks(&mut m, band, None);
         }
         evaluated += e;
         failed += f;
@@ -736,6 +777,7 @@ fn implicit_mesh_at(
         }
     }
     let mut folds = 0;
+    let base = mesh.pos.clone();
     for k in 0..mesh.pos.len() {
         let v = mesh.pos[k];
         let moved = (0..3)
@@ -763,10 +805,15 @@ fn implicit_mesh_at(
         let s = if dot(n, mesh.nrm[k]) < 0.0 { -1.0 } else { 1.0 };
         mesh.nrm[k] = n.map(|x| x * s);
     }
+    // faces the projection made cross others that share no vertex with
+    // them (129 pairs on the horse: Open3D judged it not watertight) go
+    // back toward marching cubes' places
+    let (mut untangled, _) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri);
 
     for v in &mut mesh.pos {
         *v = norm.to_world(*v);
     }
+    let mut base: Vec<[f32; 3]> = base.iter().map(|&v| norm.to_world(v)).collect();
     if mesh.tri.is_empty() {
         return Err(ProjectError::AllDropped(cloud.len()));
     }
@@ -774,7 +821,7 @@ fn implicit_mesh_at(
     // horse's hooves, pairs of back-to-back faces), then the holes in the
     // sampling wider than the PSS reaches
     let specks = if npieces == 1 {
-        drop_specks(&mut mesh, norm.length_to_world(band))
+        drop_specks(&mut mesh, norm.length_to_world(band), Some(&mut base))
     } else {
         piece_specks
     };
@@ -787,6 +834,12 @@ fn implicit_mesh_at(
     } else {
         0
     };
+    // and where a fill face crosses the surface (the walls inside the
+    // horse's hooves) the surface's vertices go back toward marching
+    // cubes' places too (a hole's border keeps its own: its fill spans it)
+    if holes > 0 && base.len() == mesh.pos.len() {
+        untangled += pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri).0;
+    }
     // more components than pieces: bubbles or fragments kept
     let components = {
         let piece = mesh.vertex_pieces();
@@ -836,6 +889,7 @@ fn implicit_mesh_at(
         specks,
         strays,
         bent,
+        untangled,
         folds,
         pieces: npieces,
         turned_pieces: turned,
@@ -907,6 +961,7 @@ fn mesh_groups(
         st.specks += s.specks;
         st.strays += s.strays;
         st.bent += s.bent;
+        st.untangled += s.untangled;
         st.folds += s.folds;
         st.pieces += s.pieces;
         st.turned_pieces += s.turned_pieces;
@@ -1400,8 +1455,9 @@ pub const SPECK: f64 = 0.01;
 /// Drops the pieces (edge-connected components) of `mesh` with fewer than
 /// [`SPECK`] of the largest piece's faces whose box lies inside the largest
 /// piece's box grown by `margin` (the band: a bubble of the zero set just
-/// off the surface), and the vertices no face uses; returns how many pieces.
-fn drop_specks(mesh: &mut Mesh, margin: f32) -> usize {
+/// off the surface), and the vertices no face uses (`carry`, a value per
+/// vertex, renumbered alike); returns how many pieces.
+fn drop_specks(mesh: &mut Mesh, margin: f32, carry: Option<&mut Vec<[f32; 3]>>) -> usize {
     let n = mesh.pos.len();
     let piece = mesh.vertex_pieces();
     let root: Vec<u32> = mesh.tri.iter().map(|t| piece[t[0] as usize]).collect();
@@ -1444,17 +1500,23 @@ fn drop_specks(mesh: &mut Mesh, margin: f32) -> usize {
         .filter(|(_, r)| !dropped.contains(r))
         .map(|(t, _)| *t)
         .collect();
-    // renumber the vertices still used
+    // renumber the vertices still used (and `carry`, a value per vertex)
     let mut map = vec![u32::MAX; n];
-    let (mut pos, mut nrm) = (Vec::new(), Vec::new());
+    let (mut pos, mut nrm, mut kept) = (Vec::new(), Vec::new(), Vec::new());
     for t in &keep {
         for &v in t {
             if map[v as usize] == u32::MAX {
                 map[v as usize] = pos.len() as u32;
                 pos.push(mesh.pos[v as usize]);
                 nrm.push(mesh.nrm[v as usize]);
+                if let Some(c) = carry.as_deref() {
+                    kept.push(c[v as usize]);
+                }
             }
         }
+    }
+    if let Some(c) = carry {
+        *c = kept;
     }
     mesh.tri = keep.iter().map(|t| t.map(|v| map[v as usize])).collect();
     mesh.pos = pos;
