@@ -112,8 +112,13 @@ pub fn spacing_ratios(pos: &[[f32; 3]], d8: &[f32], nb: &[Vec<u32>]) -> Vec<f32>
 pub const BEND_FLAT: f32 = 0.3;
 
 /// A sample bends only where its flatness is this many times the cloud's
-/// median too (noise of 0.3 mean spacings reads a median of 0.25).
+/// median too (noise of 0.3 mean spacings reads a median of 0.25), unless
+/// the median falls as `h` shrinks (curvature, not noise).
 pub const BEND_OVER_MEDIAN: f32 = 2.5;
+
+/// Samples over which [`bend_ratios`] tells whether the cloud's median
+/// flatness falls with `h` (curvature) or grows (noise).
+pub const BEND_MEDIAN_SAMPLES: usize = 4096;
 
 /// A step is taken while the flatness falls, or grows less than this much
 /// (a bend's falls as `h^2`, 0.64x a step; a part thinner than the ball
@@ -216,14 +221,34 @@ pub fn bend_ratios(
             .collect();
         if k == 0 {
             // noise raises every sample's flatness: the cloud's median
-            // tells it, and only samples well above it bend
-            let mut v: Vec<f32> = smooth.iter().copied().filter(|x| x.is_finite()).collect();
-            if v.is_empty() {
+            // tells it, and only samples well above it bend; but a cloud
+            // whose median falls with h (a sparse scan, curved at its
+            // sampling everywhere: the dragon at 5,205 points reads 0.31 at
+            // project's h, 0.23 at 0.8 h) bends by the threshold alone
+            let median = |q: &[f32]| {
+                let mut v: Vec<f32> = q.iter().copied().filter(|x| x.is_finite()).collect();
+                if v.is_empty() {
+                    return f32::NAN;
+                }
+                let mid = v.len() / 2;
+                *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+            };
+            let here = median(&smooth);
+            if !here.is_finite() {
                 return 0;
             }
-            let mid = v.len() / 2;
-            let median = *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
-            flat = flat.max(BEND_OVER_MEDIAN * median);
+            // one sample in `stride`, at h and at a step below it
+            let stride = (pos.len() / BEND_MEDIAN_SAMPLES).max(1);
+            let some: Vec<usize> = (0..pos.len()).step_by(stride).collect();
+            let at = |s: f32| -> Vec<f32> {
+                some.par_iter()
+                    .map(|&i| flatness(i, ratio[i] * s))
+                    .collect()
+            };
+            let falls = median(&at(BEND_STEP)) < median(&at(1.0));
+            if !falls {
+                flat = flat.max(BEND_OVER_MEDIAN * here);
+            }
         }
         if k > 0 {
             for i in 0..pos.len() {
@@ -1429,7 +1454,8 @@ mod tests {
     /// balls wrap around it, shrinks h; one of radius 3 (1.7 h), which a
     /// fit follows, keeps it, as does the plane beside both and every
     /// sample of a noisy plane (noise 0.5 spacings: 131 of its samples
-    /// shrank without the median rule). Measured: radius 1.6
+    /// shrank without the median rule); the rod alone, whose median bends,
+    /// shrinks all the same. Measured: radius 1.6
     /// and 2 shrink all their samples, 2.5 and more none; 1.2 (0.7 h) 10%,
     /// a rod that no ball down to 0.51 h stops wrapping around.
     #[test]
@@ -1460,6 +1486,17 @@ mod tests {
             bend_ratios(&pos, &nb, &mut grown, h, rho);
             assert!(grown[..1600].iter().all(|&x| x == 2.0));
         }
+        // the rod alone: its median flatness is high, but falls with h
+        // (a bend, not noise), so the rod still shrinks
+        let rod: Vec<[f32; 3]> = rod_over_plane(1.8)[1600..].to_vec();
+        let (nb, _) = local_spacing(&rod);
+        let mut ratio = vec![1.0f32; rod.len()];
+        let n = bend_ratios(&rod, &nb, &mut ratio, h, rho);
+        assert!(
+            n * 10 >= rod.len() * 9,
+            "the rod alone: {n} of {} shrank",
+            rod.len()
+        );
         // a noisy plane: every sample's flatness is raised alike
         let noisy = plane(0.0, 0.5);
         let (nb, _) = local_spacing(&noisy);
