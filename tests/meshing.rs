@@ -88,14 +88,7 @@ fn sphere_and_torus_meshes_are_nearly_closed_and_oriented() {
 #[test]
 fn a_sparse_scan_of_thin_legs_meshes_closer_to_its_surface() {
     use pss::meshing::{implicit_mesh, ImplicitOptions};
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
-    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
-    let (full, tri) = pss_io::cloud::read_mesh(&p).unwrap();
-    let bvh = pss_core::bvh::TriBvh::new(&full.pos, &tri);
-    let cloud = pss_core::Cloud {
-        pos: pss::truth::thin_half(&full.pos, 10, 3),
-        ..Default::default()
-    };
+    let (full, tri, bvh, cloud) = pss_tests::thinned_horse(10, 3);
     let opts = ImplicitOptions {
         adaptive: true,
         ..Default::default()

@@ -93,6 +93,29 @@ pub fn torus_case(
 
 /// `name` in the scratch folder `pss-{prefix}-{pid}` under the temp dir
 /// (made when missing; `prefix` names the test file).
+/// The horse of data/cache (run data/fetch.sh): its mesh (the vertices as a
+/// cloud, the faces and their BVH) and the cloud of its vertices thinned
+/// `k`-fold as [`pss::truth::thin_half`] does along `axis` (3: everywhere).
+pub fn thinned_horse(
+    k: usize,
+    axis: usize,
+) -> (
+    pss_core::Cloud,
+    Vec<[u32; 3]>,
+    pss_core::bvh::TriBvh,
+    pss_core::Cloud,
+) {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
+    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
+    let (full, tri) = pss_io::cloud::read_mesh(&p).unwrap();
+    let bvh = pss_core::bvh::TriBvh::new(&full.pos, &tri);
+    let cloud = pss_core::Cloud {
+        pos: pss::truth::thin_half(&full.pos, k, axis),
+        ..Default::default()
+    };
+    (full, tri, bvh, cloud)
+}
+
 pub fn tmp_file(prefix: &str, name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("pss-{prefix}-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();

@@ -116,14 +116,7 @@ fn default_camera_sees_the_largest_silhouette_and_its_light_follows_it() {
 /// own global h (BENCHMARKS.md), so they get a bound, not the dense target.
 #[test]
 fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptive_h() {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
-    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
-    let (full, tri) = pss_io::cloud::read_mesh(&p).unwrap();
-    let bvh = pss_core::bvh::TriBvh::new(&full.pos, &tri);
-    let cloud = pss_core::Cloud {
-        pos: pss::truth::thin_half(&full.pos, 10, 2),
-        ..Default::default()
-    };
+    let (full, tri, bvh, cloud) = pss_tests::thinned_horse(10, 2);
     assert!(
         cloud.len() * 10 < full.len() * 6,
         "half the vertices thinned 10x"
@@ -218,14 +211,7 @@ fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptiv
 /// 0.6-4.2%, 1.4% over the six (the bottom view's hooves the worst).
 #[test]
 fn a_sparse_scan_of_thin_legs_renders_without_fins() {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/horse_48485v.ply");
-    assert!(p.exists(), "{} missing: run data/fetch.sh", p.display());
-    let (full, tri) = pss_io::cloud::read_mesh(&p).unwrap();
-    let bvh = pss_core::bvh::TriBvh::new(&full.pos, &tri);
-    let cloud = pss_core::Cloud {
-        pos: pss::truth::thin_half(&full.pos, 10, 3),
-        ..Default::default()
-    };
+    let (full, tri, bvh, cloud) = pss_tests::thinned_horse(10, 3);
     let views = views_around(&full.pos, 160, 160, 30.0);
     for backend in backends() {
         let dev = backend.device();

@@ -556,6 +556,20 @@ fn degenerate_cameras_are_refused() {
         refused(&args, &[phrase]);
         assert!(!png.exists());
     }
+    // refused before the input is read: the error is the only line (a
+    // cloud's notices came first), even for an input that does not exist
+    let missing = d.join("missing.xyz");
+    for (flags, phrase) in &cases[..3] {
+        let args: Vec<&str> = ["render", s(&missing), "-o", s(&png)]
+            .iter()
+            .chain(*flags)
+            .copied()
+            .collect();
+        let o = common::pss(&args);
+        assert_eq!(o.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(phrase) && err.lines().count() == 1, "{err}");
+    }
 }
 
 #[test]

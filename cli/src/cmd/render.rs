@@ -174,6 +174,7 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
         .map_err(|e| user(format!("--size: {e}")))?;
     let volume = is_volume_name(&a.input, &a.raw);
     APPLIES.check(given, a.input.display(), &Ctx { volume })?;
+    check_camera_early(&a)?;
     if volume {
         return render_volume(a);
     }
@@ -280,6 +281,47 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
     let mut stats = prep.stats.clone();
     stats.input = a.input.display().to_string();
     finish_render(&a, &frame, &stats, cloud.origin)
+}
+
+/// The camera's refusals that need no input (a number not finite, up zero,
+/// and with both `--eye` and `--target` given, eye at the target or up
+/// along the view), before the input is read: the error is the run's only
+/// line. The same checks as [`apply_camera`]'s, on a view of the flags.
+fn check_camera_early(a: &RenderArgs) -> Result<()> {
+    let f32s = |v: [f64; 3]| v.map(|x| x as f32);
+    let view = pss::render::View {
+        width: a.size[0],
+        height: a.size[1],
+        eye: a.eye.map_or([0.0, 0.0, 1.0], f32s),
+        target: a.target.map_or([0.0; 3], f32s),
+        up: a.up.unwrap_or([0.0, 1.0, 0.0]),
+        fov: a.fov,
+        light: a.light.map_or([0.0; 3], f32s),
+        reflect: false,
+        shadows: false,
+    };
+    if a.eye.is_some() && a.target.is_some() {
+        return apply_camera(a, &mut view.clone(), [0.0; 3]);
+    }
+    // the default view decides eye or target: only the flags' own numbers
+    // can be wrong yet
+    let up = a.up.map(|u| u.map(|x| x as f64));
+    for (flag, v) in [
+        ("--eye", a.eye),
+        ("--target", a.target),
+        ("--up", up),
+        ("--light", a.light),
+    ] {
+        if let Some(v) = v.map(f32s) {
+            if !v.iter().all(|x| x.is_finite()) {
+                return Err(user(format!("{flag} {v:?} must be finite")));
+            }
+        }
+    }
+    if a.up == Some([0.0; 3]) {
+        return Err(user("--up must not be zero".to_string()));
+    }
+    Ok(())
 }
 
 /// Sets the camera flags on `view` and refuses a camera that sees nothing:
