@@ -88,7 +88,7 @@ fn sphere_and_torus_meshes_are_nearly_closed_and_oriented() {
 #[test]
 fn a_sparse_scan_of_thin_legs_meshes_closer_to_its_surface() {
     use pss::meshing::{implicit_mesh, ImplicitOptions};
-    let (full, tri, bvh, cloud) = pss_tests::thinned_horse(10, 3);
+    let (_, _, bvh, cloud) = pss_tests::thinned_horse(10, 3);
     let opts = ImplicitOptions {
         adaptive: true,
         ..Default::default()

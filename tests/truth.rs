@@ -160,15 +160,8 @@ fn a_scan_sampled_ten_times_more_sparsely_on_one_half_renders_whole_with_adaptiv
         }
         let (mut worst_global, mut worst_behind) = (0f64, 0f64);
         for (view_name, view) in &views {
-            let cast = cast_mesh(
-                &bvh,
-                &full.pos,
-                &tri,
-                view,
-                (SAMPLED_SPACINGS * spacing) as f32,
-            );
-            let frame = prep.render(view, &|_, _, _| {}).unwrap();
-            let st = compare(view_name, &frame, view, &cast, &bvh, spacing, Some(&local));
+            let mesh = (&full.pos[..], &tri[..], &bvh);
+            let (st, cast) = against_mesh(&mut prep, (view_name, view), mesh, &local);
             let at = format!("{view_name} on {dev}: {st:?}");
             assert!(st.coverage >= 0.995, "{at}: coverage");
             // see-through: 0.05-0.36% (0.17-0.81% when the samples on the
@@ -229,15 +222,8 @@ fn a_sparse_scan_of_thin_legs_renders_without_fins() {
         let local = pss::truth::LocalSpacing::new(&cloud.pos, spacing);
         let mut sum = 0.0;
         for (view_name, view) in &views {
-            let cast = cast_mesh(
-                &bvh,
-                &full.pos,
-                &tri,
-                view,
-                (SAMPLED_SPACINGS * spacing) as f32,
-            );
-            let frame = prep.render(view, &|_, _, _| {}).unwrap();
-            let st = compare(view_name, &frame, view, &cast, &bvh, spacing, Some(&local));
+            let mesh = (&full.pos[..], &tri[..], &bvh);
+            let (st, _) = against_mesh(&mut prep, (view_name, view), mesh, &local);
             let at = format!("{view_name} on {dev}: {st:?}");
             assert!(st.coverage >= 0.99, "{at}: coverage");
             assert!(
@@ -249,6 +235,21 @@ fn a_sparse_scan_of_thin_legs_renders_without_fins() {
         let mean = sum / views.len() as f64;
         assert!(mean <= 0.02, "{dev}: false hits over the six views {mean}");
     }
+}
+
+/// One view of `prep` against the mesh (`pos`, `tri`, `bvh`), with the false
+/// hits also in the local spacing; the mesh's cast for further checks.
+fn against_mesh(
+    prep: &mut pss::render::Prepared,
+    (name, view): (&str, &pss::render::View),
+    (pos, tri, bvh): (&[[f32; 3]], &[[u32; 3]], &pss_core::bvh::TriBvh),
+    local: &pss::truth::LocalSpacing,
+) -> (pss::truth::TruthStats, pss::truth::MeshCast) {
+    let spacing = prep.norm.scale;
+    let cast = cast_mesh(bvh, pos, tri, view, (SAMPLED_SPACINGS * spacing) as f32);
+    let frame = prep.render(view, &|_, _, _| {}).unwrap();
+    let st = compare(name, &frame, view, &cast, bvh, spacing, Some(local));
+    (st, cast)
 }
 
 /// Shadow rays on the real scans against the mesh's (through the BVH), from

@@ -305,6 +305,16 @@ fn check_camera_early(a: &RenderArgs) -> Result<()> {
     }
     // the default view decides eye or target: only the flags' own numbers
     // can be wrong yet
+    check_finite(a, [0.0; 3])?;
+    if a.up == Some([0.0; 3]) {
+        return Err(user("--up must not be zero".to_string()));
+    }
+    Ok(())
+}
+
+/// Refuses a camera flag whose numbers, relative to `origin`, are not
+/// finite in float32.
+fn check_finite(a: &RenderArgs, origin: [f64; 3]) -> Result<()> {
     let up = a.up.map(|u| u.map(|x| x as f64));
     for (flag, v) in [
         ("--eye", a.eye),
@@ -312,14 +322,12 @@ fn check_camera_early(a: &RenderArgs) -> Result<()> {
         ("--up", up),
         ("--light", a.light),
     ] {
-        if let Some(v) = v.map(f32s) {
-            if !v.iter().all(|x| x.is_finite()) {
+        if let Some(v) = v {
+            if !(0..3).all(|k| ((v[k] - origin[k]) as f32).is_finite()) {
+                let v = v.map(|x| x as f32);
                 return Err(user(format!("{flag} {v:?} must be finite")));
             }
         }
-    }
-    if a.up == Some([0.0; 3]) {
-        return Err(user("--up must not be zero".to_string()));
     }
     Ok(())
 }
@@ -330,20 +338,7 @@ fn check_camera_early(a: &RenderArgs) -> Result<()> {
 /// (a LAS cloud's centre), subtracted in f64.
 fn apply_camera(a: &RenderArgs, view: &mut pss::render::View, origin: [f64; 3]) -> Result<()> {
     let rel = |v: [f64; 3]| [0, 1, 2].map(|k| (v[k] - origin[k]) as f32);
-    let up = a.up.map(|u| u.map(|x| x as f64));
-    for (flag, v) in [
-        ("--eye", a.eye),
-        ("--target", a.target),
-        ("--up", up),
-        ("--light", a.light),
-    ] {
-        if let Some(v) = v {
-            if !rel(v).iter().all(|x| x.is_finite()) {
-                let v = v.map(|x| x as f32);
-                return Err(user(format!("{flag} {v:?} must be finite")));
-            }
-        }
-    }
+    check_finite(a, origin)?;
     if let Some(e) = a.eye {
         view.eye = rel(e);
     }
