@@ -273,6 +273,35 @@ pub fn bend_ratios(
     n
 }
 
+/// Whether every point lies on one line: the spread across the cloud's
+/// main axis (the square root of its covariance's middle eigenvalue) under
+/// 1e-4 of the spread along it. Points on a line give the fits no plane:
+/// `mesh` wrapped one in a tube of 3,214 faces, `render` showed discs.
+fn on_a_line(pos: &[[f32; 3]]) -> bool {
+    let n = pos.len() as f64;
+    if n < 2.0 {
+        return false;
+    }
+    let mut m = [0f64; 3];
+    for p in pos {
+        for a in 0..3 {
+            m[a] += p[a] as f64 / n;
+        }
+    }
+    let mut c = [0f64; 6];
+    for p in pos {
+        let d: [f64; 3] = std::array::from_fn(|a| p[a] as f64 - m[a]);
+        c[0] += d[0] * d[0];
+        c[1] += d[0] * d[1];
+        c[2] += d[0] * d[2];
+        c[3] += d[1] * d[1];
+        c[4] += d[1] * d[2];
+        c[5] += d[2] * d[2];
+    }
+    let e = sym3_eigenvalues(c);
+    e[2] > 0.0 && e[1].max(0.0).sqrt() < 1e-4 * e[2].sqrt()
+}
+
 /// The eigenvalues of the symmetric 3x3 matrix (xx, xy, xz, yy, yz, zz),
 /// least first (the trigonometric solution).
 fn sym3_eigenvalues([a, b, c, d, e, f]: [f64; 6]) -> [f64; 3] {
@@ -393,6 +422,9 @@ pub enum ProjectError {
         "all {0} points coincide (their 0.1-99.9 percentile box is a point): no surface to fit"
     )]
     Coincide(usize),
+    /// Every point lies on one line: a curve, no surface.
+    #[error("all {0} points lie on one line (across it they spread less than 1e-4 of its length): no surface to fit")]
+    OnALine(usize),
     /// An option's value that cannot be used; `option` names the field of
     /// the options (`iterations`, `h`; `h` where h and radius are refused
     /// together, `radius`).
@@ -632,6 +664,9 @@ impl CloudSetup {
         };
         if !diag.is_normal() {
             return Err(ProjectError::Coincide(cloud.len()));
+        }
+        if on_a_line(&pos) {
+            return Err(ProjectError::OnALine(cloud.len()));
         }
         let h = match (h, spacing) {
             (Some(h), _) => h,
@@ -1415,6 +1450,25 @@ mod tests {
                 [(i % 40) as f32, (i / 40) as f32, z + noise * g]
             })
             .collect()
+    }
+
+    #[test]
+    fn points_on_a_line_are_refused_and_a_thin_strip_is_not() {
+        let line: Vec<[f32; 3]> = (0..200)
+            .map(|i| [i as f32 * 0.3, i as f32 * 0.6, 1.0 - i as f32 * 0.2])
+            .collect();
+        let cloud = |pos: Vec<[f32; 3]>| Cloud {
+            pos,
+            ..Default::default()
+        };
+        let err = CloudSetup::new(&cloud(line.clone()), None, H_PER_SPACING, None, 2).err();
+        assert!(matches!(err, Some(ProjectError::OnALine(200))), "{err:?}");
+        // a strip 3 samples wide along the same line is a surface
+        let mut strip = line.clone();
+        for d in [0.3f32, 0.6] {
+            strip.extend(line.iter().map(|p| [p[0] + d, p[1] - 0.5 * d, p[2] + 0.1]));
+        }
+        assert!(CloudSetup::new(&cloud(strip), None, H_PER_SPACING, None, 2).is_ok());
     }
 
     #[test]
