@@ -479,7 +479,8 @@ fn hand_made_files_read_and_hostile_ones_are_refused() {
         (
             "hugedims.vtk",
             b"# vtk DataFile Version 3.0\ntitle\nBINARY\nDATASET STRUCTURED_POINTS\nDIMENSIONS 100000 100000 100000\nSPACING 1 1 1\nORIGIN 0 0 0\nPOINT_DATA 1000000000000000\nSCALARS v double\nLOOKUP_TABLE default\n".to_vec(),
-            "",
+            // beyond the file before beyond the memory: the truer message
+            "truncated",
         ),
     ];
     for (name, bytes, _) in &cases {

@@ -1181,7 +1181,10 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         dims.ok_or_else(|| InputError::format(path, "the legacy VTK header lacks DIMENSIONS"))?;
     let dims = [d[0], d[1], d[2]];
     let (_, dtype) = scalars.unwrap();
-    let count = check_dims(path, dims, dtype.size())?;
+    // binary samples: dims beyond the file are a truncation, told as one
+    // before the memory check (a 1 KB file claiming 4000^3 voxels)
+    let stored = binary.then_some(len - data_start);
+    let count = crate::check_dims_stored(path, dims, dtype.size(), stored)?;
     if points != Some(count as u64) {
         return Err(InputError::format(
             path,
