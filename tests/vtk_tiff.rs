@@ -389,9 +389,11 @@ fn hand_made_files_read_and_hostile_ones_are_refused() {
             "zlib",
         ),
         (
+            // the extent beyond the file: told before the memory check
+            // (which said it needs more memory than there is)
             "huge.vti",
             vti("", huge, "format=\"binary\"", &sized(24, &vals), ""),
-            "memory",
+            "size header says 24 bytes",
         ),
         (
             "comps.vti",

@@ -24,7 +24,7 @@
 //! anything is allocated; zlib blocks are inflated one by one to exactly
 //! the size their header gives.
 
-use crate::{axis_aligned, check_dims, InputError, Source};
+use crate::{axis_aligned, check_dims_stored, InputError, Source};
 use pss_core::{DType, PackedVolume, Volume};
 use std::io::Read;
 use std::path::Path;
@@ -592,9 +592,25 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             ),
         )
     })?;
-    let count = check_dims(path, dims, dtype.size())?;
-    let want = count * dtype.size();
     let (cs, ce) = arr.content;
+    // the bytes that can hold uncompressed samples: an extent beyond them
+    // is a truncation, told as one before the memory check
+    let stored = match arr.format.as_str() {
+        _ if zlib => None,
+        "binary" => Some((ce - cs) / 4 * 3),
+        "appended" => appended.as_ref().and_then(|(enc, at)| {
+            let off: u64 = arr.offset.as_deref()?.trim().parse().ok()?;
+            let left = len.checked_sub(at.saturating_add(off))?;
+            match enc.as_str() {
+                "raw" => Some(left),
+                "base64" => Some(left / 4 * 3),
+                _ => None,
+            }
+        }),
+        _ => None,
+    };
+    let count = check_dims_stored(path, dims, dtype.size(), stored)?;
+    let want = count * dtype.size();
     let layout = Layout {
         header_bytes,
         big,
@@ -1184,7 +1200,7 @@ fn legacy(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
     // binary samples: dims beyond the file are a truncation, told as one
     // before the memory check (a 1 KB file claiming 4000^3 voxels)
     let stored = binary.then_some(len - data_start);
-    let count = crate::check_dims_stored(path, dims, dtype.size(), stored)?;
+    let count = check_dims_stored(path, dims, dtype.size(), stored)?;
     if points != Some(count as u64) {
         return Err(InputError::format(
             path,
