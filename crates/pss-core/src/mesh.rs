@@ -184,6 +184,13 @@ pub fn triangles_cross(a: [[f32; 3]; 3], b: [[f32; 3]; 3]) -> bool {
     (0..3).any(|k| crosses(a[k], a[(k + 1) % 3], b) || crosses(b[k], b[(k + 1) % 3], a))
 }
 
+/// Whether faces `a` and `b` of a mesh over `pos` cross and share no vertex
+/// (the pairs [`self_intersections`] counts).
+pub fn faces_cross(pos: &[[f32; 3]], a: [u32; 3], b: [u32; 3]) -> bool {
+    let corners = |t: [u32; 3]| t.map(|v| pos[v as usize]);
+    !a.iter().any(|v| b.contains(v)) && triangles_cross(corners(a), corners(b))
+}
+
 /// The pairs of faces (`[i, j]`, `i < j`, sorted) that cross each other and
 /// share no vertex: the self-intersections Open3D's `is_watertight` and
 /// MeshLab's "select self intersecting faces" find (faces that only touch
@@ -300,11 +307,7 @@ fn crossings(pos: &[[f32; 3]], tri: &[[u32; 3]], near: Option<&[u32]>) -> Vec<[u
                     if pack(key(least)) != here {
                         continue;
                     }
-                    let (ti, tj) = (tri[i as usize], tri[j as usize]);
-                    if ti.iter().any(|v| tj.contains(v)) {
-                        continue;
-                    }
-                    if triangles_cross(corners(ti), corners(tj)) {
+                    if faces_cross(pos, tri[i as usize], tri[j as usize]) {
                         found.push([i.min(j), i.max(j)]);
                     }
                 }
@@ -322,14 +325,20 @@ fn crossings(pos: &[[f32; 3]], tri: &[[u32; 3]], near: Option<&[u32]>) -> Vec<[u
 /// first rounds, then the whole way (a vertex taken back can make a face
 /// cross another still moved: rounds go on, at most [`UNTANGLE_ROUNDS`],
 /// and stop where every vertex of the crossing faces is at its base).
-/// Returns how many vertex moves were taken back and how many pairs still
-/// cross.
-pub fn untangle(pos: &mut [[f32; 3]], base: &[[f32; 3]], tri: &[[u32; 3]]) -> (usize, usize) {
+/// `near`: the faces the crossings can involve, when the caller knows (the
+/// faces added since the mesh last had none), else every face. Returns how
+/// many vertex moves were taken back and how many pairs still cross.
+pub fn untangle(
+    pos: &mut [[f32; 3]],
+    base: &[[f32; 3]],
+    tri: &[[u32; 3]],
+    near: Option<Vec<u32>>,
+) -> (usize, usize) {
     const HALVINGS: usize = 3;
     let mut moved = 0;
     // after the first round, only where faces were moved
     let mut faces_of: Vec<Vec<u32>> = Vec::new();
-    let mut near: Option<Vec<u32>> = None;
+    let mut near = near;
     for round in 0..UNTANGLE_ROUNDS {
         let pairs = crossings(pos, tri, near.as_deref());
         if pairs.is_empty() {
@@ -701,7 +710,7 @@ mod tests {
         let mut pos = pos0.clone();
         pos[3] = [0.2, 0.2, -0.5];
         assert_eq!(self_intersections(&pos, &tri).len(), 1);
-        let (moved, left) = untangle(&mut pos, &pos0, &tri);
+        let (moved, left) = untangle(&mut pos, &pos0, &tri, None);
         assert_eq!(left, 0);
         assert!(moved >= 1 && pos[3][2] > 0.0 && pos[3][2] < 1.0, "{pos:?}");
     }

@@ -653,7 +653,7 @@ pub fn refined_marching_cubes(
     // faces the refinement made cross (on a convoluted surface the
     // vertices of facing folds move past each other: 2,992 pairs on the
     // MNI brain at iso 90) go back toward marching cubes' places
-    let (untangled, _) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri);
+    let (untangled, _) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri, None);
     Ok((mesh, kept, untangled))
 }
 

@@ -285,10 +285,7 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
             .copied()
             .collect();
         let crosses_near = |f: [u32; 3], near: &[[u32; 3]]| {
-            near.iter().any(|&t| {
-                !t.iter().any(|v| f.contains(v))
-                    && pss_core::mesh::triangles_cross(corners(f), corners(t))
-            })
+            near.iter().any(|&t| pss_core::mesh::faces_cross(pos, f, t))
         };
         let mut fill = Vec::new();
         let mut new_edges = Vec::new();
@@ -808,7 +805,7 @@ fn implicit_mesh_at(
     // faces the projection made cross others that share no vertex with
     // them (129 pairs on the horse: Open3D judged it not watertight) go
     // back toward marching cubes' places
-    let (mut untangled, _) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri);
+    let (mut untangled, left) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri, None);
 
     for v in &mut mesh.pos {
         *v = norm.to_world(*v);
@@ -825,6 +822,7 @@ fn implicit_mesh_at(
     } else {
         piece_specks
     };
+    let unfilled = mesh.tri.len();
     let holes = if opts.max_hole > 0.0 {
         fill_holes(
             &mesh.pos,
@@ -836,9 +834,12 @@ fn implicit_mesh_at(
     };
     // and where a fill face crosses the surface (the walls inside the
     // horse's hooves) the surface's vertices go back toward marching
-    // cubes' places too (a hole's border keeps its own: its fill spans it)
-    if holes > 0 && base.len() == mesh.pos.len() {
-        untangled += pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri).0;
+    // cubes' places too (a hole's border keeps its own: its fill spans it);
+    // where none crossed before the fills, only the fills can cross
+    if holes > 0 {
+        debug_assert_eq!(base.len(), mesh.pos.len(), "drop_specks carries base");
+        let fills = (left == 0).then(|| (unfilled as u32..mesh.tri.len() as u32).collect());
+        untangled += pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri, fills).0;
     }
     // more components than pieces: bubbles or fragments kept
     let components = {

@@ -160,12 +160,7 @@ pub fn bend_ratios(
         tree.within(&p, rr, |j| {
             let d: [f64; 3] = std::array::from_fn(|a| (pos[j as usize][a] - p[a]) as f64);
             let w = (-(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / (hh as f64 * hh as f64)).exp();
-            c[0] += w * d[0] * d[0];
-            c[1] += w * d[0] * d[1];
-            c[2] += w * d[0] * d[2];
-            c[3] += w * d[1] * d[1];
-            c[4] += w * d[1] * d[2];
-            c[5] += w * d[2] * d[2];
+            add_outer(&mut c, d, w);
             count += 1;
         });
         if count <= BEND_NEIGHBOURS {
@@ -237,15 +232,15 @@ pub fn bend_ratios(
             if !here.is_finite() {
                 return 0;
             }
-            // one sample in `stride`, at h and at a step below it
+            // one sample in `stride`, at h (this step's) and a step below
             let stride = (pos.len() / BEND_MEDIAN_SAMPLES).max(1);
             let some: Vec<usize> = (0..pos.len()).step_by(stride).collect();
-            let at = |s: f32| -> Vec<f32> {
-                some.par_iter()
-                    .map(|&i| flatness(i, ratio[i] * s))
-                    .collect()
-            };
-            let falls = median(&at(BEND_STEP)) < median(&at(1.0));
+            let below: Vec<f32> = some
+                .par_iter()
+                .map(|&i| flatness(i, ratio[i] * BEND_STEP))
+                .collect();
+            let at_h: Vec<f32> = some.iter().map(|&i| q[i]).collect();
+            let falls = median(&below) < median(&at_h);
             if !falls {
                 flat = flat.max(BEND_OVER_MEDIAN * here);
             }
@@ -290,16 +285,20 @@ fn on_a_line(pos: &[[f32; 3]]) -> bool {
     }
     let mut c = [0f64; 6];
     for p in pos {
-        let d: [f64; 3] = std::array::from_fn(|a| p[a] as f64 - m[a]);
-        c[0] += d[0] * d[0];
-        c[1] += d[0] * d[1];
-        c[2] += d[0] * d[2];
-        c[3] += d[1] * d[1];
-        c[4] += d[1] * d[2];
-        c[5] += d[2] * d[2];
+        add_outer(&mut c, std::array::from_fn(|a| p[a] as f64 - m[a]), 1.0);
     }
     let e = sym3_eigenvalues(c);
     e[2] > 0.0 && e[1].max(0.0).sqrt() < 1e-4 * e[2].sqrt()
+}
+
+/// Adds `w d d^T` to the symmetric 3x3 matrix `c` (xx, xy, xz, yy, yz, zz).
+fn add_outer(c: &mut [f64; 6], d: [f64; 3], w: f64) {
+    c[0] += w * d[0] * d[0];
+    c[1] += w * d[0] * d[1];
+    c[2] += w * d[0] * d[2];
+    c[3] += w * d[1] * d[1];
+    c[4] += w * d[1] * d[2];
+    c[5] += w * d[2] * d[2];
 }
 
 /// The eigenvalues of the symmetric 3x3 matrix (xx, xy, xz, yy, yz, zz),
