@@ -36,6 +36,8 @@ use rayon::prelude::*;
 pub const BY: i32 = 4;
 /// Rows per bundle along z (`CAND_BZ` in pss_math.h).
 pub const BZ: i32 = 2;
+// a bundle's rows are numbered in 8 bits (CandidatesBuilder::add)
+const _: () = assert!(BY * BZ <= 256);
 /// log2 of the cell width along x: 8 voxels, or 16 when there are few candidates.
 pub const MIN_SHIFT: i32 = 3;
 pub const MAX_SHIFT: i32 = 4;
@@ -215,24 +217,31 @@ impl CandidatesBuilder {
                 let mut pts = Vec::new();
                 let mut ix = Vec::new();
                 let mut rows = Vec::with_capacity(cy + 1);
+                // the bundle's candidates in the order x, then z, then y:
+                // its rows scanned along x (contiguous), then sorted by
+                // that key (unique)
+                let mut found: Vec<(u64, f32)> = Vec::new();
                 for by in 0..cy {
                     rows.push(pts.len() as u32);
-                    for i in 0..nx {
-                        for k in bz * bz_..(bz * bz_ + bz_).min(nz) {
-                            for j in by * by_..(by * by_ + by_).min(ny) {
-                                let wi = w[((k - k0) * ny + j) * nx + i];
+                    found.clear();
+                    for k in bz * bz_..(bz * bz_ + bz_).min(nz) {
+                        for j in by * by_..(by * by_ + by_).min(ny) {
+                            let at = ((k - k0) * ny + j) * nx;
+                            let sub = ((k - bz * bz_) * by_ + (j - by * by_)) as u64;
+                            for (i, &wi) in w[at..at + nx].iter().enumerate() {
                                 if wi > 0.0 {
-                                    // exactly the kernels' voxel_pos
-                                    pts.push([
-                                        i as f32 * sp[0],
-                                        j as f32 * sp[1],
-                                        k as f32 * sp[2],
-                                        wi,
-                                    ]);
-                                    ix.push(i as u32);
+                                    found.push(((i as u64) << 8 | sub, wi));
                                 }
                             }
                         }
+                    }
+                    found.sort_unstable_by_key(|f| f.0);
+                    for &(key, wi) in &found {
+                        let (i, sub) = ((key >> 8) as usize, (key & 255) as usize);
+                        let (k, j) = (bz * bz_ + sub / by_, by * by_ + sub % by_);
+                        // exactly the kernels' voxel_pos
+                        pts.push([i as f32 * sp[0], j as f32 * sp[1], k as f32 * sp[2], wi]);
+                        ix.push(i as u32);
                     }
                 }
                 rows.push(pts.len() as u32);

@@ -61,23 +61,32 @@ impl DType {
         })
     }
 
-    /// Decodes `bytes` (exactly `n * size`) into f32 values.
+    /// Decodes `bytes` (exactly `n * size`) into f32 values; a large block
+    /// in parallel, written in place (the first touch of a fresh buffer's
+    /// pages, most of the cost, shared by the threads).
     pub fn decode(self, bytes: &[u8], big_endian: bool, out: &mut Vec<f32>) {
+        use rayon::prelude::*;
+        let par = bytes.len() >= PAR_DECODE_BYTES;
         macro_rules! go {
-            ($t:ty, $n:expr) => {
-                out.extend(bytes.chunks_exact($n).map(|c| {
+            ($t:ty, $n:expr) => {{
+                let one = |c: &[u8]| {
                     let a: [u8; $n] = c.try_into().unwrap();
                     (if big_endian {
                         <$t>::from_be_bytes(a)
                     } else {
                         <$t>::from_le_bytes(a)
                     }) as f32
-                }))
-            };
+                };
+                if par {
+                    out.par_extend(bytes.par_chunks_exact($n).map(one))
+                } else {
+                    out.extend(bytes.chunks_exact($n).map(one))
+                }
+            }};
         }
         match self {
-            DType::I8 => out.extend(bytes.iter().map(|&b| b as i8 as f32)),
-            DType::U8 => out.extend(bytes.iter().map(|&b| b as f32)),
+            DType::I8 => go!(i8, 1),
+            DType::U8 => go!(u8, 1),
             DType::I16 => go!(i16, 2),
             DType::U16 => go!(u16, 2),
             DType::I32 => go!(i32, 4),
@@ -487,6 +496,9 @@ pub struct PackedVolume {
 /// Samples decoded at once by [`PackedVolume`]'s passes.
 const PASS_CHUNK: usize = 1 << 20;
 
+/// Blocks of this many bytes and more are decoded in parallel.
+const PAR_DECODE_BYTES: usize = 1 << 22;
+
 impl PackedVolume {
     /// Samples held.
     pub fn len(&self) -> usize {
@@ -507,9 +519,11 @@ impl PackedVolume {
             out,
         );
         if let Some((slope, inter)) = self.scale {
-            for v in &mut out[at..] {
-                *v = (*v as f64 * slope + inter) as f32;
-            }
+            use rayon::prelude::*;
+            out[at..].par_chunks_mut(PASS_CHUNK).for_each(|c| {
+                c.iter_mut()
+                    .for_each(|v| *v = (*v as f64 * slope + inter) as f32)
+            });
         }
     }
 

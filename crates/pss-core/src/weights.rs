@@ -339,21 +339,36 @@ fn per_row<T: Send + Default + Clone>(
     progress: &dyn Fn(&str, usize, usize),
     f: impl Fn(usize, usize, &mut [T]) + Sync,
 ) -> Vec<T> {
+    per_row_with(vol, label, progress, |j, k, row| f(j, k, row)).0
+}
+
+/// [`per_row`], keeping what `f` returns for each row (rows in volume
+/// order, `j + k * ny`).
+fn per_row_with<T: Send + Default + Clone, R: Send>(
+    vol: &Volume,
+    label: &str,
+    progress: &dyn Fn(&str, usize, usize),
+    f: impl Fn(usize, usize, &mut [T]) -> R + Sync,
+) -> (Vec<T>, Vec<R>) {
     let [nx, ny, nz] = vol.dims;
     let plane = nx * ny;
     let mut out = vec![T::default(); vol.len()];
+    let mut kept = Vec::with_capacity(ny * nz);
     if plane == 0 {
-        return out;
+        return (out, kept);
     }
     // about 32 groups, each at least a few slices
     let group = nz.div_ceil(32).max(4).min(nz.max(1));
     for (g, slices) in out.chunks_mut(group * plane).enumerate() {
-        slices.par_chunks_mut(nx).enumerate().for_each(|(r, row)| {
-            f(r % ny, g * group + r / ny, row);
-        });
+        let rows: Vec<R> = slices
+            .par_chunks_mut(nx)
+            .enumerate()
+            .map(|(r, row)| f(r % ny, g * group + r / ny, row))
+            .collect();
+        kept.extend(rows);
         progress(label, ((g + 1) * group).min(nz), nz);
     }
-    out
+    (out, kept)
 }
 
 /// Computes the weight volume and the candidates.
@@ -450,6 +465,8 @@ pub fn compute_slab(
     let mut at_iso_flat = 0;
     let mut no_crossing = 0;
     let mut edge_voxels = 0;
+    // the candidates, row by row, where the weights' pass found them
+    let mut found: Option<Vec<RowCandidates>> = None;
     let w: Vec<f32> = match surface {
         Surface::Iso { value, k, tau } => vol
             .data
@@ -476,57 +493,102 @@ pub fn compute_slab(
             let finite = vol.data.par_iter().all(|v| v.is_finite());
             let band = [value, k, tau];
             // -1 marks a voxel at the iso-value whose gradient vanishes
-            let mut w: Vec<f32> = per_row(vol, "weights", progress, |j, kk, out| {
-                let start = vol.index(0, j, kk);
-                let vals = &vol.data[start..start + nx];
-                let near = |i: usize| {
-                    let f = vals[i];
-                    !(f.is_finite() && skip.far(f - value, i, j, kk))
-                };
-                let fast = finite && nx >= 3 && j > 0 && kk > 0 && j + 1 < ny && kk + 1 < nz;
-                if fast && (1..nx - 1).any(near) {
-                    let mut g = vec![[0f32; 3]; nx];
-                    sobel_row(vol, j, kk, sp, &mut g);
-                    for i in 1..nx - 1 {
-                        if near(i) {
-                            out[i] = weight_of(vals[i], g[i], band);
+            // each row's Sobel gradients at its band voxels (row-wise rows
+            // only), for their candidates below: the same bits
+            // sobel_gradient_in gives, not taken twice
+            let (mut w, grads): (Vec<f32>, Vec<RowGradients>) =
+                per_row_with(vol, "weights", progress, |j, kk, out| {
+                    let start = vol.index(0, j, kk);
+                    let vals = &vol.data[start..start + nx];
+                    let near = |i: usize| {
+                        let f = vals[i];
+                        !(f.is_finite() && skip.far(f - value, i, j, kk))
+                    };
+                    let fast = finite && nx >= 3 && j > 0 && kk > 0 && j + 1 < ny && kk + 1 < nz;
+                    let mut kept = Vec::new();
+                    if fast && (1..nx - 1).any(near) {
+                        let mut g = vec![[0f32; 3]; nx];
+                        sobel_row(vol, j, kk, sp, &mut g);
+                        for i in 1..nx - 1 {
+                            if near(i) {
+                                out[i] = weight_of(vals[i], g[i], band);
+                                if out[i] > 0.0 {
+                                    kept.push((i as u32, g[i]));
+                                }
+                            }
+                        }
+                        for i in [0, nx - 1] {
+                            if near(i) {
+                                out[i] = distance_weight(vol, sp, band, [start + i, i, j, kk]);
+                            }
+                        }
+                    } else if !fast {
+                        for (i, o) in out.iter_mut().enumerate() {
+                            if near(i) {
+                                *o = distance_weight(vol, sp, band, [start + i, i, j, kk]);
+                            }
+                        }
+                    } else {
+                        for i in [0, nx - 1] {
+                            if near(i) {
+                                out[i] = distance_weight(vol, sp, band, [start + i, i, j, kk]);
+                            }
                         }
                     }
-                    for i in [0, nx - 1] {
-                        if near(i) {
-                            out[i] = distance_weight(vol, sp, band, [start + i, i, j, kk]);
-                        }
-                    }
-                } else if !fast {
-                    for (i, o) in out.iter_mut().enumerate() {
-                        if near(i) {
-                            *o = distance_weight(vol, sp, band, [start + i, i, j, kk]);
-                        }
-                    }
-                } else {
-                    for i in [0, nx - 1] {
-                        if near(i) {
-                            out[i] = distance_weight(vol, sp, band, [start + i, i, j, kk]);
-                        }
-                    }
-                }
-            });
-            at_iso_flat = w[c0 * plane..c1 * plane]
-                .par_iter_mut()
-                .map(|x| {
-                    let flat = *x < 0.0;
-                    if flat {
-                        *x = 0.0;
-                    }
-                    flat as usize
-                })
-                .sum();
+                    kept.sort_unstable_by_key(|e| e.0);
+                    kept
+                });
             // before the crossing test: a band voxel it drops still counts as
-            // a candidate nearby here, in bricks as in the whole volume
+            // a candidate nearby here, in bricks as in the whole volume (its
+            // -1, a voxel at the iso-value, counts as none)
             if edges {
                 edge_voxels = add_edge_voxels(vol, sp, value, k, (c0, c1), &mut w);
             }
-            no_crossing = drop_without_crossing(vol, sp, value, tau, (c0, c1), &mut w);
+            // one pass over the core's rows: the flat voxels zeroed, the
+            // crossing test (drop_without_crossing's), the candidates
+            let reach = crossing_reach(sp, tau);
+            let rows: Vec<RowCandidates> = w[c0 * plane..c1 * plane]
+                .par_chunks_mut(nx)
+                .enumerate()
+                .map(|(r, row)| {
+                    let (j, kk) = (r % ny, c0 + r / ny);
+                    let start = vol.index(0, j, kk);
+                    let known = &grads[kk * ny + j];
+                    let mut at = 0;
+                    let mut out = RowCandidates::default();
+                    for (i, x) in row.iter_mut().enumerate() {
+                        if *x < 0.0 {
+                            *x = 0.0;
+                            out.flat += 1;
+                            continue;
+                        }
+                        if !(*x > 0.0) {
+                            continue;
+                        }
+                        if !has_crossing(vol, value, reach, [i, j, kk]) {
+                            *x = 0.0;
+                            out.no_crossing += 1;
+                            continue;
+                        }
+                        while at < known.len() && (known[at].0 as usize) < i {
+                            at += 1;
+                        }
+                        let g = match known.get(at) {
+                            Some(&(ki, g)) if ki as usize == i => g,
+                            _ => sobel_gradient_in(vol, i, j, kk, sp),
+                        };
+                        match candidate_at(vol, sp, surface, frame.at, [i, j, kk, start + i], g, *x)
+                        {
+                            Some(c) => out.found.push(c),
+                            None => out.zero += 1,
+                        }
+                    }
+                    out
+                })
+                .collect();
+            at_iso_flat = rows.iter().map(|r| r.flat).sum();
+            no_crossing = rows.iter().map(|r| r.no_crossing).sum();
+            found = Some(rows);
             w
         }
         Surface::GradientRidge { tau, k, band } => {
@@ -595,62 +657,36 @@ pub fn compute_slab(
     let mut w = w;
     w.truncate(c1 * plane);
     w.drain(..c0 * plane);
-    // position and first normal of candidate voxel (i, j, k) (k in the
-    // slab), None where the gradient vanishes
-    let candidate = |i: usize, j: usize, k: usize, idx: usize, wi: f32| -> Option<Candidate> {
-        let g = sobel_gradient_in(vol, i, j, k, sp);
-        let len = norm3(g);
-        if !(len > 0.0) || !len.is_finite() {
-            return None;
-        }
-        // exactly the kernels' voxel_pos: the f32 product, rounded once
-        let p = [
-            (i as f64 * sp[0] as f64) as f32,
-            (j as f64 * sp[1] as f64) as f32,
-            ((frame.at + k) as f64 * sp[2] as f64) as f32,
-            0.0,
-        ];
-        // the predictor starts its neighbourhood on the surface: the
-        // first-order distance along -g (within the band's tau); the
-        // value band runs the paper's predictor as written (0)
-        let t0 = match surface {
-            // no farther than the weight's distance: a marching-cubes edge
-            // voxel's (add_edge_voxels) is the distance to its crossing
-            Surface::IsoDistance { value, k: kw, .. } => {
-                let d = (vol.data[idx] - value) / len;
-                let bound = kw * (-wi.ln()).max(0.0).sqrt();
-                d.clamp(-bound, bound)
-            }
-            _ => 0.0,
-        };
-        Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, t0]))
-    };
     // row by row (no index divided out per voxel, a row without candidates
     // costs a scan): its candidates and its zero gradients
-    let rows: Vec<(Vec<Candidate>, usize)> = w
-        .par_chunks(nx.max(1))
-        .enumerate()
-        .map(|(r, row)| {
-            let (j, k) = (r % ny, c0 + r / ny);
-            let start = vol.index(0, j, k);
-            let mut found = Vec::new();
-            let mut zero = 0;
-            for (i, &wi) in row.iter().enumerate() {
-                if wi > 0.0 {
-                    match candidate(i, j, k, start + i, wi) {
-                        Some(c) => found.push(c),
-                        None => zero += 1,
+    let rows: Vec<RowCandidates> = match found {
+        Some(rows) => rows,
+        None => w
+            .par_chunks(nx.max(1))
+            .enumerate()
+            .map(|(r, row)| {
+                let (j, k) = (r % ny, c0 + r / ny);
+                let start = vol.index(0, j, k);
+                let mut out = RowCandidates::default();
+                for (i, &wi) in row.iter().enumerate() {
+                    if wi > 0.0 {
+                        let g = sobel_gradient_in(vol, i, j, k, sp);
+                        match candidate_at(vol, sp, surface, frame.at, [i, j, k, start + i], g, wi)
+                        {
+                            Some(c) => out.found.push(c),
+                            None => out.zero += 1,
+                        }
                     }
                 }
-            }
-            (found, zero)
-        })
-        .collect();
-    let zero_gradient = rows.iter().map(|r| r.1).sum::<usize>() + at_iso_flat;
-    let n: usize = rows.iter().map(|r| r.0.len()).sum();
+                out
+            })
+            .collect(),
+    };
+    let zero_gradient = rows.iter().map(|r| r.zero).sum::<usize>() + at_iso_flat;
+    let n: usize = rows.iter().map(|r| r.found.len()).sum();
     let (mut pos, mut nrm) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    for (found, _) in rows {
-        for (p, q) in found {
+    for row in rows {
+        for (p, q) in row.found {
             pos.push(p);
             nrm.push(q);
         }
@@ -668,14 +704,60 @@ pub fn compute_slab(
 /// A candidate voxel's position and first normal (`Weights::pos`, `Weights::nrm`).
 type Candidate = ([f32; 4], [f32; 4]);
 
-/// Zeroes the weight of each voxel of the core slices `core` whose
-/// neighbourhood (the voxels within `tau` voxel units along each axis, at
-/// least one, and at most `slab_halo - 1` slices) holds no finite value on
-/// each side of `value`: the trilinear field has no crossing there, whatever
-/// the first-order distance `(V - f) / |grad V|` said (a valley of the values
-/// that nears the iso-value without reaching it; 3% of the MNI brain's
-/// points at iso 90 lay there, up to 20 mm off the surface). Returns how
-/// many.
+/// A row's Sobel gradients at its band voxels: `(i, gradient)`, by `i`.
+type RowGradients = Vec<(u32, [f32; 3])>;
+
+/// One row's candidates and what it left out.
+#[derive(Default)]
+struct RowCandidates {
+    found: Vec<Candidate>,
+    /// Band voxels whose gradient vanishes.
+    zero: usize,
+    /// Voxels at the iso-value whose gradient vanishes (weight -1).
+    flat: usize,
+    /// Band voxels without a crossing nearby (`drop_without_crossing`).
+    no_crossing: usize,
+}
+
+/// Position and first normal of candidate voxel `[i, j, k, idx]` (`k` in
+/// the slab, `at` the slab's first slice) of weight `wi` and Sobel gradient
+/// `g`; None where the gradient vanishes.
+fn candidate_at(
+    vol: &Volume,
+    sp: [f32; 3],
+    surface: Surface,
+    at: usize,
+    [i, j, k, idx]: [usize; 4],
+    g: [f32; 3],
+    wi: f32,
+) -> Option<Candidate> {
+    let len = norm3(g);
+    if !(len > 0.0) || !len.is_finite() {
+        return None;
+    }
+    // exactly the kernels' voxel_pos: the f32 product, rounded once
+    let p = [
+        (i as f64 * sp[0] as f64) as f32,
+        (j as f64 * sp[1] as f64) as f32,
+        ((at + k) as f64 * sp[2] as f64) as f32,
+        0.0,
+    ];
+    // the predictor starts its neighbourhood on the surface: the
+    // first-order distance along -g (within the band's tau); the
+    // value band runs the paper's predictor as written (0)
+    let t0 = match surface {
+        // no farther than the weight's distance: a marching-cubes edge
+        // voxel's (add_edge_voxels) is the distance to its crossing
+        Surface::IsoDistance { value, k: kw, .. } => {
+            let d = (vol.data[idx] - value) / len;
+            let bound = kw * (-wi.ln()).max(0.0).sqrt();
+            d.clamp(-bound, bound)
+        }
+        _ => 0.0,
+    };
+    Some((p, [-g[0] / len, -g[1] / len, -g[2] / len, t0]))
+}
+
 /// Adds to the band, for each edge of marching cubes (two voxels along an
 /// axis on either side of `value`) with no candidate at either end, its end
 /// nearer the iso-value, weighted by the distance along the edge to its
@@ -810,6 +892,16 @@ fn add_edge_voxels(
     add.len()
 }
 
+/// Zeroes the weight of each voxel of the core slices `core` whose
+/// neighbourhood (the voxels within `tau` voxel units along each axis, at
+/// least one, and at most `slab_halo - 1` slices) holds no finite value on
+/// each side of `value`: the trilinear field has no crossing there, whatever
+/// the first-order distance `(V - f) / |grad V|` said (a valley of the values
+/// that nears the iso-value without reaching it; 3% of the MNI brain's
+/// points at iso 90 lay there, up to 20 mm off the surface). Returns how
+/// many. The weights' pass does the same in its single pass over the core
+/// (`has_crossing`); this is the reference its test compares with.
+#[cfg(test)]
 fn drop_without_crossing(
     vol: &Volume,
     sp: [f32; 3],
@@ -818,10 +910,9 @@ fn drop_without_crossing(
     (c0, c1): (usize, usize),
     w: &mut [f32],
 ) -> usize {
-    let [nx, ny, nz] = vol.dims;
+    let [nx, ny, _] = vol.dims;
     let plane = nx * ny;
-    let reach = [0, 1, 2].map(|a| ((tau / sp[a]).ceil() as usize).max(1));
-    let reach = [reach[0], reach[1], reach[2].min(slab_halo(sp[2]) - 1)];
+    let reach = crossing_reach(sp, tau);
     w[c0 * plane..c1 * plane]
         .par_chunks_mut(nx)
         .enumerate()
@@ -829,25 +920,7 @@ fn drop_without_crossing(
             let (j, k) = (r % ny, c0 + r / ny);
             let mut dropped = 0;
             for (i, x) in row.iter_mut().enumerate() {
-                if !(*x > 0.0) {
-                    continue;
-                }
-                let (mut below, mut above) = (false, false);
-                'around: for kk in k.saturating_sub(reach[2])..(k + reach[2] + 1).min(nz) {
-                    for jj in j.saturating_sub(reach[1])..(j + reach[1] + 1).min(ny) {
-                        let at = vol.index(0, jj, kk);
-                        let lo = i.saturating_sub(reach[0]);
-                        let hi = (i + reach[0] + 1).min(nx);
-                        for &v in &vol.data[at + lo..at + hi] {
-                            below |= v <= value;
-                            above |= v >= value;
-                            if below && above {
-                                break 'around;
-                            }
-                        }
-                    }
-                }
-                if !(below && above) {
+                if *x > 0.0 && !has_crossing(vol, value, reach, [i, j, k]) {
                     *x = 0.0;
                     dropped += 1;
                 }
@@ -855,6 +928,35 @@ fn drop_without_crossing(
             dropped
         })
         .sum()
+}
+
+/// How far along each axis [`has_crossing`] looks: `tau` voxel units, at
+/// least one voxel, at most `slab_halo - 1` slices.
+fn crossing_reach(sp: [f32; 3], tau: f32) -> [usize; 3] {
+    let reach = [0, 1, 2].map(|a| ((tau / sp[a]).ceil() as usize).max(1));
+    [reach[0], reach[1], reach[2].min(slab_halo(sp[2]) - 1)]
+}
+
+/// Whether the voxels within `reach` of voxel `(i, j, k)` hold values on
+/// both sides of `value` (either may equal it).
+fn has_crossing(vol: &Volume, value: f32, reach: [usize; 3], [i, j, k]: [usize; 3]) -> bool {
+    let [nx, ny, nz] = vol.dims;
+    let (mut below, mut above) = (false, false);
+    for kk in k.saturating_sub(reach[2])..(k + reach[2] + 1).min(nz) {
+        for jj in j.saturating_sub(reach[1])..(j + reach[1] + 1).min(ny) {
+            let at = vol.index(0, jj, kk);
+            let lo = i.saturating_sub(reach[0]);
+            let hi = (i + reach[0] + 1).min(nx);
+            for &v in &vol.data[at + lo..at + hi] {
+                below |= v <= value;
+                above |= v >= value;
+                if below && above {
+                    return true;
+                }
+            }
+        }
+    }
+    false
 }
 
 #[cfg(test)]
@@ -948,6 +1050,29 @@ mod tests {
                     );
                 }
                 assert!(got.zero_gradient >= flat);
+                // the candidates: each positive weight's, its gradient taken
+                // voxel by voxel (the weights' pass reuses the row's)
+                let want_c: Vec<Candidate> = (0..n)
+                    .filter(|&idx| want[idx] > 0.0)
+                    .filter_map(|idx| {
+                        let [_, i, j, kk] = voxel_at(&vol, idx);
+                        let g = sobel_gradient_in(&vol, i, j, kk, sp);
+                        candidate_at(&vol, sp, surface, 0, [i, j, kk, idx], g, want[idx])
+                    })
+                    .collect();
+                assert_eq!(got.pos.len(), want_c.len(), "case {case} iso {iso}");
+                for (c, (p, q)) in want_c.iter().enumerate() {
+                    assert_eq!(
+                        got.pos[c].map(f32::to_bits),
+                        p.map(f32::to_bits),
+                        "case {case} iso {iso}"
+                    );
+                    assert_eq!(
+                        got.nrm[c].map(f32::to_bits),
+                        q.map(f32::to_bits),
+                        "case {case} iso {iso}"
+                    );
+                }
             }
             if !holes {
                 // the row-wise gradient against the voxel-wise one
