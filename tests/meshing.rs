@@ -150,19 +150,10 @@ fn implicit_meshes_of_clouds_are_watertight_with_the_right_genus() {
                 implicit_mesh(cloud, &ImplicitOptions::default(), &backend, &|_, _, _| {}).unwrap();
             let q = m.quality();
             let at = format!("{name} on {dev}: {q:?} {st:?}");
-            assert!(q.is_closed(), "{at}");
-            // faces crossing (Open3D's watertightness asks for none): none
-            // on the torus and the kitten; on the horse the fills of its
-            // hoof soles still cross the walls beside them (36 pairs of
-            // 158,274 faces; 129 before the projection's and the fills'
-            // crossings were taken back)
-            assert!(
-                q.self_intersecting * 2000 <= m.tri.len(),
-                "{at}: faces cross"
-            );
-            if name != "horse_48485v.ply" {
-                assert!(q.is_watertight(), "{at}");
-            }
+            // closed, and no faces crossing (Open3D's watertightness): the
+            // horse's hoof soles are filled around the walls beside them
+            // (ear clipping crossed them: 36 pairs of 158,274 faces)
+            assert!(q.is_watertight(), "{at}");
             assert_eq!(q.components, 1, "{at}");
             assert_eq!(q.euler, *euler, "{at}");
             assert!(
@@ -186,7 +177,7 @@ fn implicit_meshes_of_clouds_are_watertight_with_the_right_genus() {
                 let (ma, _) = implicit_mesh(cloud, &opts, &backend, &|_, _, _| {}).unwrap();
                 let qa = ma.quality();
                 assert!(
-                    qa.is_closed() && qa.euler == *euler,
+                    qa.is_watertight() && qa.euler == *euler,
                     "{name} adaptive on {dev}: {qa:?}"
                 );
             }

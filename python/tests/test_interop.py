@@ -120,8 +120,8 @@ def test_open3d_reads_points_and_judges_meshes_watertight(tmp_path, cli):
     # meshes: a cloud's (the kitten scan) and a volume's (an analytic
     # torus), as PLY, OBJ and glTF; watertight by Open3D's test, which also
     # asks that no faces cross (its self-intersection test takes a minute
-    # on the horse's 158,274 faces, whose hoof fills still cross 36 pairs:
-    # `tests/meshing.rs` counts them with pss's own test)
+    # on the horse's 158,274 faces: `tests/meshing.rs` asks the horse's
+    # mesh for none with pss's own test)
     kitten = ROOT / "data" / "cache" / "kitten_5210p_normals.xyz"
     vol = tmp_path / "torus.nrrd"
     run(cli, "synth", "torus", "--size", "48", "-o", vol)

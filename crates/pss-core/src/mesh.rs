@@ -384,6 +384,222 @@ pub fn untangle(
 /// Most rounds of [`untangle`].
 pub const UNTANGLE_ROUNDS: usize = 16;
 
+/// Most triangulations [`fill_loop`] tries before it gives up on a loop.
+pub const FILL_ROUNDS: usize = 64;
+
+/// Triangulates the closed loop `lp` (vertex indices into `pos`, in the
+/// order the fill's faces wind, as an ear `[lp[i-1], lp[i], lp[i+1]]`
+/// does) with the least total area (Barequet and Sharir's dynamic program,
+/// as in Liepa's hole filling: `O(m^3)` for `m` corners), leaving out
+/// triangles of no area and chords that `is_edge` says exist already (they
+/// would make the mesh non-manifold). Faces may not cross a face of `near`
+/// or each other: chords that pierce a face of `near` are left out from the
+/// start, and a triangle found crossing is forbidden and the program runs
+/// again, at most [`FILL_ROUNDS`] times. Returns the faces and how many of
+/// them still cross (0 but where no triangulation avoided them in time: the
+/// last one found), None where the loop has no triangulation at all. Ear
+/// clipping by the shortest diagonal folded fills of loops that are not
+/// flat (the horse's and the dragon's sampling holes: 36 and 229 crossing
+/// pairs).
+pub fn fill_loop(
+    pos: &[[f32; 3]],
+    lp: &[u32],
+    is_edge: &dyn Fn(u32, u32) -> bool,
+    near: &[[u32; 3]],
+) -> Option<(Vec<[u32; 3]>, usize)> {
+    let m = lp.len();
+    if m < 3 {
+        return None;
+    }
+    let p64 = |v: u32| pos[v as usize].map(|x| x as f64);
+    type Aabb = ([f32; 3], [f32; 3]);
+    let boxed = |c: &[[f32; 3]]| -> Aabb {
+        let lo = std::array::from_fn(|a| c.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min));
+        let hi = std::array::from_fn(|a| c.iter().map(|p| p[a]).fold(f32::NEG_INFINITY, f32::max));
+        (lo, hi)
+    };
+    let corners = |t: [u32; 3]| t.map(|v| pos[v as usize]);
+    let near_boxes: Vec<Aabb> = near.iter().map(|&t| boxed(&corners(t))).collect();
+    let meets = |a: &Aabb, b: &Aabb| (0..3).all(|k| a.0[k] <= b.1[k] && b.0[k] <= a.1[k]);
+    // chords: neither a loop edge nor an edge already, nor through a face
+    let chord = |i: usize, j: usize| j != i + 1 && !(i == 0 && j == m - 1);
+    let mut taken = vec![false; m * m];
+    for i in 0..m {
+        for j in i + 2..m {
+            if !chord(i, j) {
+                continue;
+            }
+            let (a, b) = (lp[i], lp[j]);
+            let sb = boxed(&[pos[a as usize], pos[b as usize]]);
+            taken[i * m + j] = is_edge(a, b)
+                || near.iter().zip(&near_boxes).any(|(f, fb)| {
+                    meets(&sb, fb)
+                        && !f.contains(&a)
+                        && !f.contains(&b)
+                        && crosses(p64(a), p64(b), f.map(p64))
+                });
+        }
+    }
+    let tri = |i: usize, k: usize, j: usize| [lp[i], lp[k], lp[j]];
+    let area = |i: usize, k: usize, j: usize| {
+        let n = triangle_cross(pos, tri(i, k, j));
+        (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+    };
+    let at = |i: usize, k: usize, j: usize| (i * m + k) * m + j;
+    let mut banned = vec![false; m * m * m];
+    // the faces of near that a triangle found has crossed
+    let mut walls: std::collections::HashSet<usize> = Default::default();
+    let mut last = None;
+    for _ in 0..FILL_ROUNDS {
+        // best[i][j]: least area of the polygon lp[i..=j] closed by chord (i, j)
+        let mut best = vec![f64::INFINITY; m * m];
+        let mut split = vec![0usize; m * m];
+        for i in 0..m - 1 {
+            best[i * m + i + 1] = 0.0;
+        }
+        for len in 2..m {
+            for i in 0..m - len {
+                let j = i + len;
+                if chord(i, j) && taken[i * m + j] {
+                    continue;
+                }
+                for k in i + 1..j {
+                    let (a, b) = (best[i * m + k], best[k * m + j]);
+                    if !(a + b < best[i * m + j]) || banned[at(i, k, j)] {
+                        continue;
+                    }
+                    let w = area(i, k, j);
+                    if w > 0.0 && a + b + w < best[i * m + j] {
+                        best[i * m + j] = a + b + w;
+                        split[i * m + j] = k;
+                    }
+                }
+            }
+        }
+        if !best[m - 1].is_finite() {
+            break;
+        }
+        let mut faces: Vec<(usize, usize, usize)> = Vec::with_capacity(m - 2);
+        let mut stack = vec![(0usize, m - 1)];
+        while let Some((i, j)) = stack.pop() {
+            if j < i + 2 {
+                continue;
+            }
+            let k = split[i * m + j];
+            faces.push((i, k, j));
+            stack.push((i, k));
+            stack.push((k, j));
+        }
+        let boxes: Vec<Aabb> = faces
+            .iter()
+            .map(|&(i, k, j)| boxed(&corners(tri(i, k, j))))
+            .collect();
+        let mut bad = vec![false; faces.len()];
+        let mut new_walls = Vec::new();
+        for (x, &(i, k, j)) in faces.iter().enumerate() {
+            let t = tri(i, k, j);
+            for (w, (&f, fb)) in near.iter().zip(&near_boxes).enumerate() {
+                if meets(&boxes[x], fb) && faces_cross(pos, t, f) {
+                    bad[x] = true;
+                    if walls.insert(w) {
+                        new_walls.push(w);
+                    }
+                }
+            }
+            for (y, &(a, b, c)) in faces.iter().enumerate().skip(x + 1) {
+                if meets(&boxes[x], &boxes[y]) && faces_cross(pos, t, tri(a, b, c)) {
+                    bad[x] = true;
+                    bad[y] = true;
+                }
+            }
+        }
+        let crossing = bad.iter().filter(|&&b| b).count();
+        let found: Vec<[u32; 3]> = faces.iter().map(|&(i, k, j)| tri(i, k, j)).collect();
+        if crossing == 0 {
+            return Some((found, 0));
+        }
+        if last
+            .as_ref()
+            .is_none_or(|l: &(Vec<[u32; 3]>, usize)| crossing < l.1)
+        {
+            last = Some((found, crossing));
+        }
+        for (&(i, k, j), _) in faces.iter().zip(&bad).filter(|(_, &b)| b) {
+            banned[at(i, k, j)] = true;
+        }
+        // a face of near that one triangle crossed is likely to cross
+        // others (a wall through the hole's span): every triangle of the
+        // loop that crosses it is forbidden at once, not round by round
+        for &w in &new_walls {
+            ban_crossing(pos, lp, near[w], &mut banned);
+        }
+    }
+    last
+}
+
+/// Sets `banned[(i m + k) m + j]` for every triangle `[lp[i], lp[k],
+/// lp[j]]` (`i < k < j`) of the loop that crosses face `f`, exactly as
+/// [`faces_cross`] tells, from tables of `O(m^2)` orientations: an edge of
+/// the triangle through `f` (per pair of corners) or an edge `p q` of `f`
+/// through the triangle (the signs of `det[q - p, a - p, b - p]` per pair
+/// of corners, then the triangle's plane).
+fn ban_crossing(pos: &[[f32; 3]], lp: &[u32], f: [u32; 3], banned: &mut [bool]) {
+    let m = lp.len();
+    let p64 = |v: u32| pos[v as usize].map(|x| x as f64);
+    let fc = f.map(p64);
+    let lc: Vec<[f64; 3]> = lp.iter().map(|&v| p64(v)).collect();
+    let shares: Vec<bool> = lp.iter().map(|v| f.contains(v)).collect();
+    // through[x m + y]: segment (x, y) crosses f
+    let mut through = vec![false; m * m];
+    for x in 0..m {
+        for y in x + 1..m {
+            through[x * m + y] = crosses(lc[x], lc[y], fc);
+        }
+    }
+    // per edge of f, the sign of det[q - p, a - p, b - p] for corners a, b
+    let signs: Vec<Vec<i8>> = (0..3)
+        .map(|e| {
+            let (p, q) = (fc[e], fc[(e + 1) % 3]);
+            let mut t = vec![0i8; m * m];
+            for x in 0..m {
+                for y in 0..m {
+                    let o = orient(p, q, lc[x], lc[y]);
+                    t[x * m + y] = (o > 0.0) as i8 - (o < 0.0) as i8;
+                }
+            }
+            t
+        })
+        .collect();
+    for i in 0..m {
+        for j in i + 2..m {
+            for k in i + 1..j {
+                let at = (i * m + k) * m + j;
+                if banned[at] || shares[i] || shares[k] || shares[j] {
+                    continue;
+                }
+                let edge_through = through[i * m + k] || through[k * m + j] || through[i * m + j];
+                let face_through = || {
+                    (0..3).any(|e| {
+                        let t = &signs[e];
+                        let (a, b, c) = (t[i * m + k], t[k * m + j], t[j * m + i]);
+                        a != 0 && a == b && b == c && {
+                            let (p, q) = (fc[e], fc[(e + 1) % 3]);
+                            let (s1, s2) = (
+                                orient(lc[i], lc[k], lc[j], p),
+                                orient(lc[i], lc[k], lc[j], q),
+                            );
+                            s1 * s2 < 0.0
+                        }
+                    })
+                };
+                if edge_through || face_through() {
+                    banned[at] = true;
+                }
+            }
+        }
+    }
+}
+
 /// What [`Mesh::quality`] finds.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct MeshQuality {
@@ -692,6 +908,140 @@ mod tests {
         }
         assert!(want.len() > 20, "the soup has crossings: {}", want.len());
         assert_eq!(self_intersections(&pos, &tri), want);
+    }
+
+    /// Each loop edge in one face, each chord in two, m - 2 faces, none
+    /// crossing another.
+    fn assert_fills(pos: &[[f32; 3]], lp: &[u32], fill: &[[u32; 3]]) {
+        let m = lp.len();
+        assert_eq!(fill.len(), m - 2);
+        let mut uses: HashMap<(u32, u32), usize> = HashMap::new();
+        for t in fill {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                *uses.entry((a.min(b), a.max(b))).or_default() += 1;
+            }
+        }
+        for (&(a, b), &n) in &uses {
+            let ia = lp.iter().position(|&v| v == a).unwrap();
+            let ib = lp.iter().position(|&v| v == b).unwrap();
+            let border = (ia + 1) % m == ib || (ib + 1) % m == ia;
+            assert_eq!(n, if border { 1 } else { 2 }, "edge {a}-{b}");
+        }
+        for (x, &a) in fill.iter().enumerate() {
+            for &b in &fill[x + 1..] {
+                assert!(!faces_cross(pos, a, b), "{a:?} crosses {b:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn hole_fills_take_the_least_area_and_go_around_walls() {
+        // a crown: 16 corners on a circle, up and down by turns
+        let m = 16;
+        let mut pos: Vec<[f32; 3]> = (0..m)
+            .map(|i| {
+                let a = i as f32 / m as f32 * std::f32::consts::TAU;
+                [
+                    5.0 * a.cos(),
+                    5.0 * a.sin(),
+                    if i % 2 == 0 { 1.5 } else { -1.5 },
+                ]
+            })
+            .collect();
+        let lp: Vec<u32> = (0..m as u32).collect();
+        let none = |_: u32, _: u32| false;
+        let (free, left) = fill_loop(&pos, &lp, &none, &[]).unwrap();
+        assert_eq!(left, 0);
+        assert_fills(&pos, &lp, &free);
+        // the least area: no other triangulation of the loop (a fan from
+        // each corner, say) has less
+        let area = |f: &[[u32; 3]], pos: &[[f32; 3]]| {
+            f.iter()
+                .map(|&t| {
+                    let n = triangle_cross(pos, t);
+                    (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+                })
+                .sum::<f64>()
+        };
+        for c in 0..m {
+            let fan: Vec<[u32; 3]> = (1..m - 1)
+                .map(|k| [lp[c], lp[(c + k) % m], lp[(c + k + 1) % m]])
+                .collect();
+            assert!(area(&free, &pos) <= area(&fan, &pos) + 1e-9);
+        }
+        // a small wall through the middle of the first face the free fill
+        // has: the fill goes around it and still closes the loop
+        let t = free[0].map(|v| pos[v as usize]);
+        let c: [f32; 3] = std::array::from_fn(|a| (t[0][a] + t[1][a] + t[2][a]) / 3.0);
+        let n = triangle_cross(&pos, free[0]);
+        let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        let n = n.map(|x| (x / l) as f32);
+        let w0 = pos.len() as u32;
+        pos.push([c[0] + n[0], c[1] + n[1], c[2] + n[2]]);
+        pos.push([c[0] - n[0] + 0.3, c[1] - n[1], c[2] - n[2]]);
+        pos.push([c[0] - n[0] - 0.3, c[1] - n[1] + 0.3, c[2] - n[2]]);
+        let wall = [w0, w0 + 1, w0 + 2];
+        assert!(
+            free.iter().any(|&f| faces_cross(&pos, f, wall)),
+            "the wall is in the way"
+        );
+        let (around, left) = fill_loop(&pos, &lp, &none, &[wall]).unwrap();
+        assert_eq!(left, 0);
+        assert_fills(&pos, &lp, &around);
+        assert!(around.iter().all(|&f| !faces_cross(&pos, f, wall)));
+        assert!(area(&around, &pos) > area(&free, &pos));
+        // chords that are edges already are not taken: the fill uses none
+        let taken = |a: u32, b: u32| (a.min(b), a.max(b)) == (0, 8);
+        let (f, _) = fill_loop(&pos, &lp, &taken, &[]).unwrap();
+        assert_fills(&pos, &lp, &f);
+        assert!(!f.iter().any(|t| t.contains(&0) && t.contains(&8)));
+        // a loop on one line has no triangulation with area
+        let line: Vec<[f32; 3]> = (0..5).map(|i| [i as f32, 0.0, 0.0]).collect();
+        assert!(fill_loop(&line, &[0, 1, 2, 3, 4], &none, &[]).is_none());
+    }
+
+    #[test]
+    fn walls_ban_the_triangles_faces_cross_finds() {
+        // a random loop and random faces: the tables' verdicts are
+        // faces_cross's, triangle by triangle
+        let mut x = 99u64;
+        let mut r = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 40) as f32 / (1u64 << 24) as f32 * 4.0 - 2.0
+        };
+        let m = 12;
+        let mut pos: Vec<[f32; 3]> = (0..m).map(|_| [r(), r(), r()]).collect();
+        let lp: Vec<u32> = (0..m as u32).collect();
+        let mut found = 0;
+        for w in 0..40u32 {
+            // some walls share a corner with the loop
+            let a = if w % 5 == 0 {
+                w % m as u32
+            } else {
+                pos.len() as u32
+            };
+            if a as usize == pos.len() {
+                pos.push([r(), r(), r()]);
+            }
+            pos.push([r(), r(), r()]);
+            pos.push([r(), r(), r()]);
+            let f = [a, pos.len() as u32 - 2, pos.len() as u32 - 1];
+            let mut banned = vec![false; m * m * m];
+            ban_crossing(&pos, &lp, f, &mut banned);
+            for i in 0..m {
+                for j in i + 2..m {
+                    for k in i + 1..j {
+                        let want = faces_cross(&pos, [lp[i], lp[k], lp[j]], f);
+                        assert_eq!(banned[(i * m + k) * m + j], want, "wall {w}: {i} {k} {j}");
+                        found += want as usize;
+                    }
+                }
+            }
+        }
+        assert!(found > 100, "the walls cross triangles: {found}");
     }
 
     #[test]

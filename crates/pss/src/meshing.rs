@@ -199,8 +199,10 @@ pub const MAX_HOLE: usize = 12;
 /// edges at one spacing); an open scan's border is longer and stays open.
 pub const MAX_IMPLICIT_HOLE: usize = 128;
 
-/// Closes boundary loops of up to `max_hole` edges by ear clipping (the
-/// shortest diagonal first), wound like their surroundings; returns how many.
+/// Closes boundary loops of up to `max_hole` edges, wound like their
+/// surroundings, by the least-area triangulation whose faces cross no face
+/// near the hole nor each other ([`pss_core::mesh::fill_loop`]), else by
+/// ear clipping (the shortest diagonal first); returns how many.
 fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usize {
     let mut closed = 0;
     // a diagonal that is already an edge would make it non-manifold
@@ -284,6 +286,19 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
             })
             .copied()
             .collect();
+        // the least-area triangulation that crosses nothing, else ear
+        // clipping (which may cross)
+        let got = pss_core::mesh::fill_loop(pos, &lp, &|a, b| edges.contains(&key(a, b)), &near);
+        if let Some((fill, _)) = got {
+            for t in &fill {
+                for k in 0..3 {
+                    edges.insert(key(t[k], t[(k + 1) % 3]));
+                }
+            }
+            tri.extend(fill);
+            closed += 1;
+            continue;
+        }
         let crosses_near = |f: [u32; 3], near: &[[u32; 3]]| {
             near.iter().any(|&t| pss_core::mesh::faces_cross(pos, f, t))
         };
@@ -407,7 +422,7 @@ pub struct ImplicitStats {
     /// Mesh vertices left at their marching-cubes position (projection failed
     /// or moved them more than a cell).
     pub unprojected: usize,
-    /// Boundary loops closed by ear clipping (at most [`MAX_IMPLICIT_HOLE`] edges).
+    /// Boundary loops closed (at most [`MAX_IMPLICIT_HOLE`] edges; `fill_holes`).
     pub holes: usize,
     /// Pieces dropped: under [`SPECK`] of the largest piece's faces and
     /// inside its bounding box.
