@@ -396,6 +396,24 @@ fn hand_made_files_read_and_hostile_ones_are_refused() {
             "size header says 24 bytes",
         ),
         (
+            // zlib data and ascii values beyond what the file can hold:
+            // the same (the memory check said 305 GB were missing)
+            "hugez.vti",
+            vti(
+                "compressor=\"vtkZLibDataCompressor\"",
+                huge,
+                "format=\"binary\"",
+                &(zhead(1, 24, 24, 6) + &b64(&[0x78, 0x9c, 1, 2, 3, 4])),
+                "",
+            ),
+            "does not describe",
+        ),
+        (
+            "hugea.vti",
+            vti("", huge, "format=\"ascii\"", &ascii, ""),
+            "ascii data end after",
+        ),
+        (
             "comps.vti",
             vti("", ext, "format=\"ascii\" NumberOfComponents=\"3\"", &ascii, ""),
             "NumberOfComponents 3",

@@ -593,10 +593,12 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
         )
     })?;
     let (cs, ce) = arr.content;
-    // the bytes that can hold uncompressed samples: an extent beyond them
-    // is a truncation, told as one before the memory check
+    // the bytes that can hold the samples: an extent beyond them is a
+    // truncation, told as one before the memory check (zlib data inflate
+    // to at most 1032 times their size, ascii values take two characters
+    // at least)
     let stored = match arr.format.as_str() {
-        _ if zlib => None,
+        "ascii" => Some((ce - cs).div_ceil(2).saturating_mul(dtype.size() as u64)),
         "binary" => Some((ce - cs) / 4 * 3),
         "appended" => appended.as_ref().and_then(|(enc, at)| {
             let off: u64 = arr.offset.as_deref()?.trim().parse().ok()?;
@@ -608,6 +610,12 @@ fn xml(path: &Path, src: &mut Source) -> Result<PackedVolume, InputError> {
             }
         }),
         _ => None,
+    };
+    let stored = match stored {
+        Some(b) if zlib && arr.format != "ascii" => {
+            Some(b.saturating_mul(1032).saturating_add(1024))
+        }
+        b => b,
     };
     let count = check_dims_stored(path, dims, dtype.size(), stored)?;
     let want = count * dtype.size();
