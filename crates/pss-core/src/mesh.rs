@@ -446,7 +446,7 @@ pub fn fill_loop(
         (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
     };
     let at = |i: usize, k: usize, j: usize| (i * m + k) * m + j;
-    let mut banned = vec![false; m * m * m];
+    let mut banned = Bits::new(m * m * m);
     // the faces of near that a triangle found has crossed
     let mut walls: std::collections::HashSet<usize> = Default::default();
     let mut last = None;
@@ -465,7 +465,7 @@ pub fn fill_loop(
                 }
                 for k in i + 1..j {
                     let (a, b) = (best[i * m + k], best[k * m + j]);
-                    if !(a + b < best[i * m + j]) || banned[at(i, k, j)] {
+                    if !(a + b < best[i * m + j]) || banned.get(at(i, k, j)) {
                         continue;
                     }
                     let w = area(i, k, j);
@@ -525,7 +525,7 @@ pub fn fill_loop(
             last = Some((found, crossing));
         }
         for (&(i, k, j), _) in faces.iter().zip(&bad).filter(|(_, &b)| b) {
-            banned[at(i, k, j)] = true;
+            banned.set(at(i, k, j));
         }
         // a face of near that one triangle crossed is likely to cross
         // others (a wall through the hole's span): every triangle of the
@@ -537,13 +537,31 @@ pub fn fill_loop(
     last
 }
 
-/// Sets `banned[(i m + k) m + j]` for every triangle `[lp[i], lp[k],
+/// A fixed set of bits (a loop's forbidden triangles: `m^3` of them, a
+/// bit each, 16 MB at 512 corners).
+struct Bits(Vec<u64>);
+
+impl Bits {
+    fn new(n: usize) -> Bits {
+        Bits(vec![0; n.div_ceil(64)])
+    }
+
+    fn get(&self, i: usize) -> bool {
+        self.0[i / 64] >> (i % 64) & 1 == 1
+    }
+
+    fn set(&mut self, i: usize) {
+        self.0[i / 64] |= 1 << (i % 64);
+    }
+}
+
+/// Sets bit `(i m + k) m + j` of `banned` for every triangle `[lp[i], lp[k],
 /// lp[j]]` (`i < k < j`) of the loop that crosses face `f`, exactly as
 /// [`faces_cross`] tells, from tables of `O(m^2)` orientations: an edge of
 /// the triangle through `f` (per pair of corners) or an edge `p q` of `f`
 /// through the triangle (the signs of `det[q - p, a - p, b - p]` per pair
 /// of corners, then the triangle's plane).
-fn ban_crossing(pos: &[[f32; 3]], lp: &[u32], f: [u32; 3], banned: &mut [bool]) {
+fn ban_crossing(pos: &[[f32; 3]], lp: &[u32], f: [u32; 3], banned: &mut Bits) {
     let m = lp.len();
     let p64 = |v: u32| pos[v as usize].map(|x| x as f64);
     let fc = f.map(p64);
@@ -574,7 +592,7 @@ fn ban_crossing(pos: &[[f32; 3]], lp: &[u32], f: [u32; 3], banned: &mut [bool]) 
         for j in i + 2..m {
             for k in i + 1..j {
                 let at = (i * m + k) * m + j;
-                if banned[at] || shares[i] || shares[k] || shares[j] {
+                if banned.get(at) || shares[i] || shares[k] || shares[j] {
                     continue;
                 }
                 let edge_through = through[i * m + k] || through[k * m + j] || through[i * m + j];
@@ -593,7 +611,7 @@ fn ban_crossing(pos: &[[f32; 3]], lp: &[u32], f: [u32; 3], banned: &mut [bool]) 
                     })
                 };
                 if edge_through || face_through() {
-                    banned[at] = true;
+                    banned.set(at);
                 }
             }
         }
@@ -1029,13 +1047,17 @@ mod tests {
             pos.push([r(), r(), r()]);
             pos.push([r(), r(), r()]);
             let f = [a, pos.len() as u32 - 2, pos.len() as u32 - 1];
-            let mut banned = vec![false; m * m * m];
+            let mut banned = Bits::new(m * m * m);
             ban_crossing(&pos, &lp, f, &mut banned);
             for i in 0..m {
                 for j in i + 2..m {
                     for k in i + 1..j {
                         let want = faces_cross(&pos, [lp[i], lp[k], lp[j]], f);
-                        assert_eq!(banned[(i * m + k) * m + j], want, "wall {w}: {i} {k} {j}");
+                        assert_eq!(
+                            banned.get((i * m + k) * m + j),
+                            want,
+                            "wall {w}: {i} {k} {j}"
+                        );
                         found += want as usize;
                     }
                 }
