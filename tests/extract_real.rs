@@ -137,3 +137,59 @@ fn mni_brain_refined_points_lie_on_the_value_surface() {
         "{far} of {n} points more than 1 voxel off the value surface"
     );
 }
+
+/// The brain's mesh at iso 90 (an integer iso on uint8 samples: many lie
+/// at it) has no slivers: marching cubes keeps its vertices 1e-3 of an
+/// edge off such a sample, and the faces about it, 1e-3 voxel across, were
+/// taken by Open3D's `is_self_intersecting` (which tests with an absolute
+/// tolerance) for 25 overlapping pairs. Their edges are collapsed, and the
+/// mesh stays watertight in one topology.
+#[test]
+fn mni_brain_mesh_has_no_slivers() {
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    assert!(p.exists(), "{} missing: run data/fetch.sh mni", p.display());
+    let vol = pss_io::read_volume(&p, &RawOptions::default()).unwrap();
+    let backend = runtimes()
+        .into_iter()
+        .next()
+        .map(|r| Backend::OpenCl(Box::new(r)))
+        .unwrap_or(Backend::Cpu);
+    let (m, _, _) = pss::extract::refined_marching_cubes(
+        &vol,
+        &ExtractOptions::iso(90.0),
+        &backend,
+        &|_, _, _| {},
+    )
+    .unwrap();
+    let q = m.quality();
+    assert!(q.is_watertight(), "{q:?}");
+    let min = pss_core::mesh::SLIVER_EDGE * vol.voxel_unit() as f32;
+    let short = m
+        .tri
+        .iter()
+        .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
+        .filter(|&(a, b)| {
+            let (p, q) = (m.pos[a as usize], m.pos[b as usize]);
+            (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < min * min
+        })
+        .count()
+        / 2;
+    // marching cubes alone has thousands
+    let mc = pss_core::mesh::marching_cubes(&vol, 90.0);
+    let mc_short = mc
+        .tri
+        .iter()
+        .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
+        .filter(|&(a, b)| {
+            let (p, q) = (mc.pos[a as usize], mc.pos[b as usize]);
+            (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < min * min
+        })
+        .count()
+        / 2;
+    assert!(mc_short > 1000, "marching cubes' slivers: {mc_short}");
+    assert!(
+        short * 100 < mc_short,
+        "{short} edges under {min} left (marching cubes {mc_short})"
+    );
+}

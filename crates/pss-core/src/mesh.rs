@@ -384,6 +384,204 @@ pub fn untangle(
 /// Most rounds of [`untangle`].
 pub const UNTANGLE_ROUNDS: usize = 16;
 
+/// Collapses the edges of `mesh` shorter than `min_len` (shortest first)
+/// into their midpoints: the slivers around a sample at the iso-value
+/// (marching cubes keeps its vertices `T_MARGIN` of an edge off the
+/// samples) and where a projection or refinement drew vertices together.
+/// Edges 1e-3 of a voxel long are no error, but tools that test faces
+/// with an absolute tolerance take such faces for coplanar neighbours that
+/// overlap (Open3D's `is_self_intersecting` flagged 25 pairs on the MNI
+/// brain's mesh at iso 90 that do not meet in exact arithmetic), and they
+/// shade badly. An edge is collapsed only when it lies between two faces,
+/// its ends share no neighbour but those two faces' third corners (the link
+/// condition: a closed manifold mesh stays one, its genus kept), and no
+/// other face around it turns over or loses its area. The removed vertices
+/// and faces are compacted away; returns the old index of each vertex kept
+/// (`kept[new] = old`) and how many edges were collapsed.
+pub fn collapse_short_edges(mesh: &mut Mesh, min_len: f32) -> (Vec<u32>, usize) {
+    let n = mesh.pos.len();
+    let len2 = |p: [f32; 3], q: [f32; 3]| (0..3).map(|a| (p[a] - q[a]).powi(2)).sum::<f32>();
+    let mut faces_of: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for (f, t) in mesh.tri.iter().enumerate() {
+        for &v in t {
+            faces_of[v as usize].push(f as u32);
+        }
+    }
+    let mut alive = vec![true; mesh.tri.len()];
+    let mut gone = vec![false; n];
+    let mut collapsed = 0;
+    let normal = |pos: &[[f32; 3]], t: [u32; 3], moved: u32, to: [f32; 3]| {
+        let c = t
+            .map(|v| if v == moved { to } else { pos[v as usize] })
+            .map(|p| p.map(|x| x as f64));
+        let (u, w) = (
+            [c[1][0] - c[0][0], c[1][1] - c[0][1], c[1][2] - c[0][2]],
+            [c[2][0] - c[0][0], c[2][1] - c[0][1], c[2][2] - c[0][2]],
+        );
+        [
+            u[1] * w[2] - u[2] * w[1],
+            u[2] * w[0] - u[0] * w[2],
+            u[0] * w[1] - u[1] * w[0],
+        ]
+    };
+    // passes, as collapses leave edges short that were not (a midpoint
+    // beside another sliver)
+    for _ in 0..COLLAPSE_PASSES {
+        let mut short: Vec<(f32, u32, u32)> = Vec::new();
+        for (t, _) in mesh.tri.iter().zip(&alive).filter(|(_, &a)| a) {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                let l = len2(mesh.pos[a as usize], mesh.pos[b as usize]);
+                if a < b && l < min_len * min_len {
+                    short.push((l, a, b));
+                }
+            }
+        }
+        short.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+        let at_start = collapsed;
+        for &(_, a, b) in &short {
+            let (ia, ib) = (a as usize, b as usize);
+            if gone[ia] || gone[ib] || len2(mesh.pos[ia], mesh.pos[ib]) >= min_len * min_len {
+                continue;
+            }
+            let live = |v: usize| faces_of[v].iter().copied().filter(|&f| alive[f as usize]);
+            let both: Vec<u32> = live(ia)
+                .filter(|&f| mesh.tri[f as usize].contains(&b))
+                .collect();
+            if both.len() != 2 {
+                continue; // a border edge, a non-manifold one, or gone
+            }
+            let thirds: Vec<u32> = both
+                .iter()
+                .map(|&f| {
+                    *mesh.tri[f as usize]
+                        .iter()
+                        .find(|&&v| v != a && v != b)
+                        .unwrap()
+                })
+                .collect();
+            let ring = |v: usize| {
+                let mut r: Vec<u32> = live(v)
+                    .flat_map(|f| mesh.tri[f as usize])
+                    .filter(|&x| x != v as u32)
+                    .collect();
+                r.sort_unstable();
+                r.dedup();
+                r
+            };
+            let (ra, rb) = (ring(ia), ring(ib));
+            let common: Vec<u32> = ra
+                .iter()
+                .copied()
+                .filter(|x| rb.binary_search(x).is_ok() && *x != a && *x != b)
+                .collect();
+            let mut want = thirds.clone();
+            want.sort_unstable();
+            want.dedup();
+            if thirds[0] == thirds[1] || common != want {
+                continue;
+            }
+            let p: [f32; 3] = std::array::from_fn(|k| 0.5 * (mesh.pos[ia][k] + mesh.pos[ib][k]));
+            // the other faces of either end: none turns over or loses its area
+            let turns = [a, b].iter().any(|&v| {
+                live(v as usize).filter(|f| !both.contains(f)).any(|f| {
+                    let t = mesh.tri[f as usize];
+                    let before = normal(&mesh.pos, t, u32::MAX, p);
+                    let after = normal(&mesh.pos, t, v, p);
+                    let dot: f64 = (0..3).map(|k| before[k] * after[k]).sum();
+                    let area2: f64 = after.iter().map(|x| x * x).sum();
+                    !(dot > 0.0 && area2 > 0.0)
+                })
+            });
+            let moved: Vec<u32> = live(ib).filter(|f| !both.contains(f)).collect();
+            // nor does a face of b become one a has (a tetrahedron's edge: its
+            // ends' links share an edge, which the vertex test above misses)
+            let key = |t: [u32; 3]| {
+                let mut k = t.map(|v| if v == b { a } else { v });
+                k.sort_unstable();
+                k
+            };
+            let twins = moved.iter().any(|&f| {
+                let k = key(mesh.tri[f as usize]);
+                live(ia).any(|g| !both.contains(&g) && key(mesh.tri[g as usize]) == k)
+            });
+            if turns || twins {
+                continue;
+            }
+            for &f in &both {
+                alive[f as usize] = false;
+            }
+            for f in moved {
+                for v in &mut mesh.tri[f as usize] {
+                    if *v == b {
+                        *v = a;
+                    }
+                }
+                faces_of[ia].push(f);
+            }
+            let m: [f32; 3] = std::array::from_fn(|k| mesh.nrm[ia][k] + mesh.nrm[ib][k]);
+            let l = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+            if l > 0.0 {
+                mesh.nrm[ia] = m.map(|x| x / l);
+            }
+            mesh.pos[ia] = p;
+            gone[ib] = true;
+            collapsed += 1;
+        }
+        if collapsed == at_start {
+            break;
+        }
+    }
+    if collapsed == 0 {
+        return ((0..n as u32).collect(), 0);
+    }
+    let kept: Vec<u32> = (0..n as u32).filter(|&v| !gone[v as usize]).collect();
+    let mut new = vec![u32::MAX; n];
+    for (i, &v) in kept.iter().enumerate() {
+        new[v as usize] = i as u32;
+    }
+    mesh.pos = kept.iter().map(|&v| mesh.pos[v as usize]).collect();
+    mesh.nrm = kept.iter().map(|&v| mesh.nrm[v as usize]).collect();
+    let tri = std::mem::take(&mut mesh.tri);
+    mesh.tri = tri
+        .into_iter()
+        .zip(&alive)
+        .filter(|(_, &a)| a)
+        .map(|(t, _)| t.map(|v| new[v as usize]))
+        .collect();
+    (kept, collapsed)
+}
+
+/// [`collapse_short_edges`] on a mesh whose vertices moved from `base`
+/// (their positions before a projection or refinement; compacted alike),
+/// then [`untangle`] about the vertices a collapse moved. Returns the
+/// edges collapsed and the vertex moves taken back.
+pub fn collapse_slivers(mesh: &mut Mesh, base: &mut Vec<[f32; 3]>, min_len: f32) -> (usize, usize) {
+    let before = mesh.pos.clone();
+    let (kept, collapsed) = collapse_short_edges(mesh, min_len);
+    if collapsed == 0 {
+        return (0, 0);
+    }
+    *base = kept.iter().map(|&v| base[v as usize]).collect();
+    let moved: Vec<bool> = kept
+        .iter()
+        .zip(&mesh.pos)
+        .map(|(&v, p)| before[v as usize] != *p)
+        .collect();
+    let near: Vec<u32> = (0..mesh.tri.len() as u32)
+        .filter(|&f| mesh.tri[f as usize].iter().any(|&v| moved[v as usize]))
+        .collect();
+    let (untangled, _) = untangle(&mut mesh.pos, base, &mesh.tri, Some(near));
+    (collapsed, untangled)
+}
+
+/// Most passes of [`collapse_short_edges`].
+const COLLAPSE_PASSES: usize = 4;
+
+/// Edges shorter than this fraction of the grid edge (a voxel, or the
+/// cloud mesher's cell) are collapsed ([`collapse_short_edges`]).
+pub const SLIVER_EDGE: f32 = 0.01;
+
 /// Most triangulations [`fill_loop`] tries before it gives up on a loop.
 pub const FILL_ROUNDS: usize = 64;
 
@@ -1147,6 +1345,89 @@ mod tests {
         let q = marching_cubes(&Spec::cube(Shape::Sphere, 40).sample(), 128.0).quality();
         assert!(q.is_watertight(), "{q:?}");
         assert_eq!((q.components, q.euler), (1, 2), "{q:?}");
+    }
+
+    #[test]
+    fn collapses_keep_the_link_condition() {
+        // an octahedron with one short edge: collapsed, still closed
+        let mut oct = Mesh {
+            pos: vec![
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, -1.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [-1.0, 0.0, 0.0],
+                [0.0, -1.0, 0.0],
+            ],
+            nrm: vec![[0.0, 0.0, 1.0]; 6],
+            tri: Vec::new(),
+        };
+        for k in 0..4u32 {
+            let (p, q) = (2 + k, 2 + (k + 1) % 4);
+            oct.tri.push([0, p, q]);
+            oct.tri.push([1, q, p]);
+        }
+        oct.pos[3] = [0.999, 0.01, 0.0]; // close to vertex 2
+        let q0 = oct.quality();
+        assert!(q0.is_watertight(), "{q0:?}");
+        let (kept, n) = collapse_short_edges(&mut oct, 0.05);
+        let q = oct.quality();
+        assert_eq!((n, kept.len(), oct.tri.len()), (1, 5, 6), "{q:?}");
+        assert!(q.is_watertight() && q.euler == 2, "{q:?}");
+        // a tetrahedron: collapsing any edge leaves two faces back to back
+        let mut tet = Mesh {
+            pos: vec![
+                [0.0, 0.0, 0.0],
+                [0.01, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ],
+            nrm: vec![[0.0, 0.0, 1.0]; 4],
+            tri: vec![[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]],
+        };
+        assert!(tet.quality().is_watertight(), "{:?}", tet.quality());
+        assert_eq!(collapse_short_edges(&mut tet, 0.05).1, 0);
+        assert_eq!(tet.tri.len(), 4);
+    }
+
+    #[test]
+    fn collapsing_short_edges_keeps_a_closed_mesh_closed() {
+        // u8 samples at the iso-value: marching cubes' slivers about them
+        for (shape, iso, euler) in [(Shape::Torus, 127.0, 0), (Shape::Sphere, 128.0, 2)] {
+            let vol = Spec::cube(shape, 40).sample();
+            let mut m = marching_cubes(&vol, iso);
+            let before = m.clone();
+            let min = 0.01 * vol.voxel_unit() as f32;
+            let short = |m: &Mesh| {
+                m.tri
+                    .iter()
+                    .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
+                    .filter(|&(a, b)| {
+                        let (p, q) = (m.pos[a as usize], m.pos[b as usize]);
+                        (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < min * min
+                    })
+                    .count()
+                    / 2
+            };
+            let was = short(&m);
+            assert!(was > 20, "slivers to collapse: {was}");
+            let (kept, n) = collapse_short_edges(&mut m, min);
+            let q = m.quality();
+            let at = format!("iso {iso}: {q:?}, {n} collapsed of {was}");
+            assert!(q.is_watertight(), "{at}");
+            assert_eq!((q.components, q.euler), (1, euler), "{at}");
+            assert_eq!(kept.len(), m.pos.len());
+            assert_eq!(m.pos.len() + n, before.pos.len(), "{at}");
+            assert_eq!(m.tri.len() + 2 * n, before.tri.len(), "{at}");
+            // nearly every one goes (the link condition or a turned face
+            // keeps a few), and nothing moved more than half an edge
+            assert!(short(&m) * 20 <= was, "{at}: {} left", short(&m));
+            for (i, &o) in kept.iter().enumerate() {
+                let (p, b) = (m.pos[i], before.pos[o as usize]);
+                let d = (0..3).map(|k| (p[k] - b[k]).powi(2)).sum::<f32>().sqrt();
+                assert!(d <= 0.5 * min, "{at}: vertex {o} moved {d}");
+            }
+        }
     }
 
     #[test]

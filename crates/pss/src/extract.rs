@@ -653,7 +653,12 @@ pub fn refined_marching_cubes(
     // faces the refinement made cross (on a convoluted surface the
     // vertices of facing folds move past each other: 2,992 pairs on the
     // MNI brain at iso 90) go back toward marching cubes' places
-    let (untangled, _) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri, None);
+    let (mut untangled, _) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri, None);
+    // slivers (about samples at the iso-value, and where the refinement drew
+    // vertices together) collapsed (`kept` counts the vertices before)
+    let mut base = base;
+    let sliver = pss_core::mesh::SLIVER_EDGE * unit as f32;
+    untangled += pss_core::mesh::collapse_slivers(&mut mesh, &mut base, sliver).1;
     Ok((mesh, kept, untangled))
 }
 

@@ -436,6 +436,8 @@ pub struct ImplicitStats {
     /// Vertices moved back toward their marching-cubes positions, where the
     /// faces they moved crossed others ([`pss_core::mesh::untangle`]).
     pub untangled: usize,
+    /// Edges shorter than [`pss_core::mesh::SLIVER_EDGE`] cells collapsed.
+    pub collapsed: usize,
     /// Vertices moved only half or a quarter of the way onto the PSS, or not
     /// at all, because the whole move would have turned one of their faces
     /// around (a fold).
@@ -856,6 +858,10 @@ fn implicit_mesh_at(
         let fills = (left == 0).then(|| (unfilled as u32..mesh.tri.len() as u32).collect());
         untangled += pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri, fills).0;
     }
+    // slivers where the projection drew vertices together, collapsed
+    let sliver = pss_core::mesh::SLIVER_EDGE * norm.length_to_world(cell);
+    let (collapsed, back) = pss_core::mesh::collapse_slivers(&mut mesh, &mut base, sliver);
+    untangled += back;
     // more components than pieces: bubbles or fragments kept
     let components = {
         let piece = mesh.vertex_pieces();
@@ -906,6 +912,7 @@ fn implicit_mesh_at(
         strays,
         bent,
         untangled,
+        collapsed,
         folds,
         pieces: npieces,
         turned_pieces: turned,
@@ -978,6 +985,7 @@ fn mesh_groups(
         st.strays += s.strays;
         st.bent += s.bent;
         st.untangled += s.untangled;
+        st.collapsed += s.collapsed;
         st.folds += s.folds;
         st.pieces += s.pieces;
         st.turned_pieces += s.turned_pieces;
