@@ -399,3 +399,136 @@ fn implicit_mesher_meshes_objects_of_different_densities_each_at_its_own_scale()
         }
     }
 }
+
+/// Open scans and the decimated dragon came out inside out (every face
+/// turned in: signed volumes of -1.73 for an open cylinder, -0.35 for a
+/// bowl, -0.00049 for the dragon): a piece whose mesh encloses a negative
+/// volume is turned, and its normals point out.
+#[test]
+fn implicit_meshes_face_out() {
+    use pss::meshing::{implicit_mesh, ImplicitOptions};
+    // an open cylinder, r = 0.5, 2 long, and a bowl (a hemisphere, r = 0.5)
+    let mut cyl = pss_core::Cloud::default();
+    let (nt, nz) = (89, 57);
+    for a in 0..nt {
+        for b in 0..nz {
+            let t = a as f32 / nt as f32 * std::f32::consts::TAU;
+            cyl.push(
+                [
+                    0.5 * t.cos(),
+                    0.5 * t.sin(),
+                    -1.0 + 2.0 * b as f32 / (nz - 1) as f32,
+                ],
+                None,
+                None,
+            );
+        }
+    }
+    let mut bowl = pss_core::Cloud::default();
+    let n = 2500;
+    for i in 0..n {
+        let phi = (1.0 - 2.0 * (i as f64 + 0.5) / n as f64).acos();
+        let th = std::f64::consts::PI * (1.0 + 5f64.sqrt()) * (i as f64 + 0.5);
+        let p = [th.cos() * phi.sin(), th.sin() * phi.sin(), phi.cos()].map(|x| 0.5 * x as f32);
+        if p[2] < 0.0 {
+            bowl.push(p, None, None);
+        }
+    }
+    let cache = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache");
+    let dragon = pss_io::cloud::read(&cache.join("dragon_vrip_res4_5205v.ply.gz")).unwrap();
+    let backend = backends().into_iter().next().unwrap();
+    for (name, cloud) in [("cylinder", &cyl), ("bowl", &bowl), ("dragon", &dragon)] {
+        let (m, st) =
+            implicit_mesh(cloud, &ImplicitOptions::default(), &backend, &|_, _, _| {}).unwrap();
+        let v = pss_core::mesh::signed_volume(&m);
+        assert!(v > 0.0, "{name}: signed volume {v} ({st:?})");
+        if name != "dragon" {
+            // away from the axis (the cylinder's side, the bowl's wall)
+            let out = m
+                .pos
+                .iter()
+                .zip(&m.nrm)
+                .filter(|(p, _)| p[2].abs() < 0.8 && (name == "cylinder" || p[2] < -0.1))
+                .map(|(p, n)| {
+                    let c = if name == "cylinder" {
+                        [0.0, 0.0, p[2]]
+                    } else {
+                        [0.0; 3]
+                    };
+                    (0..3).map(|a| (p[a] - c[a]) * n[a]).sum::<f32>() > 0.0
+                })
+                .fold((0, 0), |(o, t), x| (o + x as usize, t + 1));
+            assert!(
+                out.0 * 100 >= 99 * out.1,
+                "{name}: {} of {} normals point out",
+                out.0,
+                out.1
+            );
+        }
+    }
+}
+
+/// `--max-hole` is the border's length in mean spacings (it was its edge
+/// count times the cell, about 1.6x the length: a sphere's 30-degree cap,
+/// a border of about 90 spacings, stayed open at the default 128), and a
+/// border whose fill would cross the surface stays open (a torus without
+/// its outer band: a flat fill of either border cuts through the inner
+/// wall; it was filled with 601 crossing pairs), each counted.
+#[test]
+fn hole_fills_follow_the_border_length_and_cross_nothing() {
+    use pss::meshing::{implicit_mesh, ImplicitOptions};
+    let fib = |n: usize, keep: &dyn Fn([f32; 3]) -> bool| {
+        let mut c = pss_core::Cloud::default();
+        for i in 0..n {
+            let phi = (1.0 - 2.0 * (i as f64 + 0.5) / n as f64).acos();
+            let th = std::f64::consts::PI * (1.0 + 5f64.sqrt()) * (i as f64 + 0.5);
+            let p = [th.cos() * phi.sin(), th.sin() * phi.sin(), phi.cos()].map(|x| x as f32);
+            if keep(p) {
+                c.push(p, None, None);
+            }
+        }
+        c
+    };
+    let cap = fib(10000, &|p| p[2] < 30f32.to_radians().cos());
+    // a torus R = 1, r = 0.35 without the band |v| < 25 degrees outside
+    let mut band = pss_core::Cloud::default();
+    let (nu, nv) = (179, 62);
+    for a in 0..nu {
+        for b in 0..nv {
+            let (u, v) = (
+                a as f32 / nu as f32 * std::f32::consts::TAU,
+                b as f32 / nv as f32 * std::f32::consts::TAU,
+            );
+            if v.cos() > 25f32.to_radians().cos() {
+                continue;
+            }
+            let rr = 1.0 + 0.35 * v.cos();
+            band.push([rr * u.cos(), rr * u.sin(), 0.35 * v.sin()], None, None);
+        }
+    }
+    let backend = backends().into_iter().next().unwrap();
+    let run = |c: &pss_core::Cloud, max_hole: f64| {
+        let opts = ImplicitOptions {
+            max_hole,
+            ..Default::default()
+        };
+        let (m, st) = implicit_mesh(c, &opts, &backend, &|_, _, _| {}).unwrap();
+        (m.quality(), st)
+    };
+    let (q, st) = run(&cap, 128.0);
+    assert!(
+        q.is_watertight() && st.holes == 1 && st.open_long == 0,
+        "{q:?} {st:?}"
+    );
+    let (q, st) = run(&cap, 45.0);
+    assert!(
+        q.edges.boundary > 0 && st.holes == 0 && st.open_long == 1,
+        "{q:?} {st:?}"
+    );
+    let (q, st) = run(&band, 100_000.0);
+    assert_eq!(q.self_intersecting, 0, "{q:?} {st:?}");
+    assert!(
+        st.open_crossing >= 1 && q.edges.boundary > 0,
+        "{q:?} {st:?}"
+    );
+}

@@ -40,7 +40,8 @@ pub struct MeshArgs {
     cell: f64,
     /// --mesher implicit: close holes whose border is at most this long, in
     /// mean sample spacings (sampling holes such as a scan's flat soles); 0
-    /// keeps every border open. An open scan's longer border stays open.
+    /// keeps every border open. An open scan's longer border stays open, and
+    /// so does a border whose fill would cross the surface (each counted).
     #[arg(long, default_value_t = 128.0)]
     max_hole: f64,
     /// --mesher implicit: smoothing length that grows where the cloud is
@@ -305,12 +306,22 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
             }
             if st.holes + st.specks + st.strays > 0 {
                 crate::info!(
-                    "pss: {}: {} holes closed (borders up to {} spacings; --max-hole 0 keeps them open), {} small pieces inside the main one dropped, {} stray points left out",
+                    "pss: {}: {} closed (borders up to {} spacings; --max-hole 0 keeps them open), {} inside the main one dropped, {} left out",
                     a.input.display(),
-                    st.holes,
+                    plural(st.holes, "hole", "holes"),
                     a.max_hole,
-                    st.specks,
-                    st.strays
+                    plural(st.specks, "small piece", "small pieces"),
+                    plural(st.strays, "stray point", "stray points")
+                );
+            }
+            if st.open_long + st.open_crossing > 0 {
+                crate::info!(
+                    "pss: {}: {} left open: {} longer than --max-hole {} spacings, {} whose fill would cross the surface",
+                    a.input.display(),
+                    plural(st.open_long + st.open_crossing, "border", "borders"),
+                    st.open_long,
+                    a.max_hole,
+                    st.open_crossing
                 );
             }
             super::adaptive_note(&a.input, (0, st.bent), st.points, 1.0);
@@ -393,6 +404,11 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
 
 /// Says how many vertices moved back toward their marching-cubes
 /// positions so that no faces cross.
+/// `n` and the noun, singular for one.
+fn plural(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}
+
 fn untangled_note(input: &std::path::Path, n: usize) {
     if n > 0 {
         crate::info!(

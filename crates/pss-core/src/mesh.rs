@@ -582,8 +582,35 @@ const COLLAPSE_PASSES: usize = 4;
 /// cloud mesher's cell) are collapsed ([`collapse_short_edges`]).
 pub const SLIVER_EDGE: f32 = 0.01;
 
+/// The volume the faces of `mesh` enclose about its vertices' centroid
+/// (the divergence theorem: positive where they face out; of an open
+/// mesh, positive where its faces face away from its centroid on the
+/// whole, the orientation hints' sense).
+pub fn signed_volume(mesh: &Mesh) -> f64 {
+    let n = mesh.pos.len().max(1) as f64;
+    let c: [f64; 3] =
+        std::array::from_fn(|a| mesh.pos.iter().map(|p| p[a] as f64).sum::<f64>() / n);
+    mesh.tri
+        .iter()
+        .map(|t| {
+            let [p, q, r] = t.map(|v| {
+                let x = mesh.pos[v as usize];
+                [0, 1, 2].map(|a| x[a] as f64 - c[a])
+            });
+            p[0] * (q[1] * r[2] - q[2] * r[1]) - p[1] * (q[0] * r[2] - q[2] * r[0])
+                + p[2] * (q[0] * r[1] - q[1] * r[0])
+        })
+        .sum::<f64>()
+        / 6.0
+}
+
 /// Most triangulations [`fill_loop`] tries before it gives up on a loop.
 pub const FILL_ROUNDS: usize = 64;
+
+/// Most steps [`fill_loop`] takes on a loop (its rounds and its walls'
+/// sweeps, `m^3 / 6` each): about a second here. A saddle's border of 342
+/// corners took 43 s without it.
+pub const FILL_WORK: usize = 400_000_000;
 
 /// Triangulates the closed loop `lp` (vertex indices into `pos`, in the
 /// order the fill's faces wind, as an ear `[lp[i-1], lp[i], lp[i+1]]`
@@ -648,7 +675,14 @@ pub fn fill_loop(
     // the faces of near that a triangle found has crossed
     let mut walls: std::collections::HashSet<usize> = Default::default();
     let mut last = None;
+    // the steps of the program and of the walls' sweeps, each m^3 / 6
+    let step = (m * m * m / 6).max(1);
+    let mut work = 0usize;
     for _ in 0..FILL_ROUNDS {
+        if work > FILL_WORK {
+            break;
+        }
+        work += step;
         // best[i][j]: least area of the polygon lp[i..=j] closed by chord (i, j)
         let mut best = vec![f64::INFINITY; m * m];
         let mut split = vec![0usize; m * m];
@@ -729,7 +763,11 @@ pub fn fill_loop(
         // others (a wall through the hole's span): every triangle of the
         // loop that crosses it is forbidden at once, not round by round
         for &w in &new_walls {
+            if work > FILL_WORK {
+                break;
+            }
             ban_crossing(pos, lp, near[w], &mut banned);
+            work += step;
         }
     }
     last

@@ -183,7 +183,7 @@ pub fn mesh_points(pts: &PointSet) -> Option<Mesh> {
             tri.push(t);
         }
     }
-    fill_holes(&pos, &mut tri, MAX_HOLE);
+    fill_holes(&pos, &mut tri, f32::INFINITY, MAX_HOLE);
     Some(Mesh { pos, nrm, tri })
 }
 
@@ -199,12 +199,33 @@ pub const MAX_HOLE: usize = 12;
 /// edges at one spacing); an open scan's border is longer and stays open.
 pub const MAX_IMPLICIT_HOLE: usize = 128;
 
-/// Closes boundary loops of up to `max_hole` edges, wound like their
-/// surroundings, by the least-area triangulation whose faces cross no face
-/// near the hole nor each other ([`pss_core::mesh::fill_loop`]), else by
-/// ear clipping (the shortest diagonal first); returns how many.
-fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usize {
-    let mut closed = 0;
+/// What [`fill_holes`] did with the boundary loops it found.
+#[derive(Clone, Copy, Debug, Default)]
+struct Fills {
+    closed: usize,
+    /// Loops longer than the limit (or of more than its corners), left open.
+    long: usize,
+    /// Loops whose every fill found crossed the surface, left open.
+    crossing: usize,
+}
+
+/// Most corners of a loop [`fill_holes`] triangulates (its dynamic
+/// program takes `O(m^3)` steps and bits).
+const MAX_FILL_CORNERS: usize = 512;
+
+/// Closes the boundary loops at most `max_len` long (world units) and of at
+/// most `max_edges` edges, wound like their surroundings, by the least-area
+/// triangulation whose faces cross no face near the hole nor each other
+/// ([`pss_core::mesh::fill_loop`]), else by ear clipping (the shortest
+/// diagonal first) where that crosses nothing either. A loop whose fills
+/// all cross the surface stays open: a fill through a wall beside the hole
+/// (an open scan's rim folded over the surface, a torus's band across its
+/// inner wall) is no closed surface either.
+fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_len: f32, max_edges: usize) -> Fills {
+    let mut fills = Fills::default();
+    let max_edges = max_edges.min(MAX_FILL_CORNERS);
+    // the faces as sorted corners, when a loop of three asks
+    let mut lone: Option<std::collections::HashSet<[u32; 3]>> = None;
     // a diagonal that is already an edge would make it non-manifold
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
     let mut edges: std::collections::HashSet<(u32, u32)> = std::collections::HashSet::new();
@@ -244,9 +265,14 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
         }
         let mut lp = vec![s];
         let mut cur = s;
+        let mut long = false;
         let ok = loop {
             let Some(n) = next.get(&cur) else { break false };
-            if n.len() != 1 || lp.len() > max_hole {
+            if n.len() != 1 {
+                break false;
+            }
+            if lp.len() > max_edges {
+                long = true;
                 break false;
             }
             cur = n[0];
@@ -260,6 +286,30 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
         };
         for &v in &lp {
             done.insert(v);
+        }
+        // a lone face's border: its fill would be the face again, reversed
+        if ok && lp.len() == 3 {
+            let mut k = [lp[0], lp[1], lp[2]];
+            k.sort_unstable();
+            let faces = lone.get_or_insert_with(|| {
+                tri.iter()
+                    .map(|t| {
+                        let mut t = *t;
+                        t.sort_unstable();
+                        t
+                    })
+                    .collect()
+            });
+            if faces.contains(&k) {
+                continue;
+            }
+        }
+        let length: f32 = (0..lp.len())
+            .map(|i| d2(lp[i], lp[(i + 1) % lp.len()]).sqrt())
+            .sum();
+        if long || (ok && length > max_len) {
+            fills.long += 1;
+            continue;
         }
         if !ok || lp.len() < 3 {
             continue;
@@ -288,22 +338,29 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
             .collect();
         // the least-area triangulation that crosses nothing, else ear
         // clipping (which may cross)
-        let got = pss_core::mesh::fill_loop(pos, &lp, &|a, b| edges.contains(&key(a, b)), &near);
-        if let Some((fill, _)) = got {
-            for t in &fill {
-                for k in 0..3 {
-                    edges.insert(key(t[k], t[(k + 1) % 3]));
+        match pss_core::mesh::fill_loop(pos, &lp, &|a, b| edges.contains(&key(a, b)), &near) {
+            Some((fill, 0)) => {
+                for t in &fill {
+                    for k in 0..3 {
+                        edges.insert(key(t[k], t[(k + 1) % 3]));
+                    }
                 }
+                tri.extend(fill);
+                fills.closed += 1;
+                continue;
             }
-            tri.extend(fill);
-            closed += 1;
-            continue;
+            Some(_) => {
+                fills.crossing += 1;
+                continue;
+            }
+            None => {}
         }
         let crosses_near = |f: [u32; 3], near: &[[u32; 3]]| {
             near.iter().any(|&t| pss_core::mesh::faces_cross(pos, f, t))
         };
         let mut fill = Vec::new();
         let mut new_edges = Vec::new();
+        let mut crossed = false;
         let ok = loop {
             let m = lp.len();
             if m == 3 {
@@ -328,11 +385,8 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
                 dx.total_cmp(&dy).then(x.cmp(&y))
             });
             let ear = |x: usize| [lp[(x + m - 1) % m], lp[x], lp[(x + 1) % m]];
-            let Some(&k) = ears
-                .iter()
-                .find(|&&x| !crosses_near(ear(x), &near))
-                .or(ears.first())
-            else {
+            let Some(&k) = ears.iter().find(|&&x| !crosses_near(ear(x), &near)) else {
+                crossed = !ears.is_empty();
                 break false;
             };
             near.push(ear(k));
@@ -341,13 +395,14 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_hole: usize) -> usi
             lp.remove(k);
         };
         if !ok {
+            fills.crossing += crossed as usize;
             continue;
         }
         edges.extend(new_edges);
         tri.extend(fill);
-        closed += 1;
+        fills.closed += 1;
     }
-    closed
+    fills
 }
 
 /// Options of [`implicit_mesh`].
@@ -447,6 +502,13 @@ pub struct ImplicitStats {
     /// face away from the piece's centre.
     pub pieces: usize,
     pub turned_pieces: usize,
+    /// Pieces whose marching-cubes mesh enclosed a negative volume (its
+    /// normals' orientation had the wrong sign), turned.
+    pub inside_out: usize,
+    /// Boundary loops left open: longer than `max_hole` (or of more than
+    /// 512 edges), and those whose every fill found crossed the surface.
+    pub open_long: usize,
+    pub open_crossing: usize,
     /// Groups of pieces sampled at densities [`DENSITY_STEP`] or more apart,
     /// each meshed on its own at its own mean spacing (1: the whole cloud at
     /// one), and the mean spacing (world units) of each when several.
@@ -753,6 +815,7 @@ fn implicit_mesh_at(
     let samples = SampleCells::new(&spos, &support, 2.0 * hk);
     let mut mesh = Mesh::default();
     let (mut evaluated, mut failed, mut piece_specks) = (0, 0, 0);
+    let mut inside_out = 0;
     let npieces = pieces.len();
     for (q, (members, &(off, dims))) in pieces.iter().zip(&boxes).enumerate() {
         let piece = PieceGrid {
@@ -763,6 +826,18 @@ fn implicit_mesh_at(
             band,
         };
         let (mut m, e, f) = piece.mesh(&spos, members, &ratio, &nrm, &samples, &support);
+        // a piece that encloses a negative volume faces in: its normals'
+        // orientation took the wrong sign (the decimated dragon, open
+        // cylinders and bowls came out inside out), so it is turned
+        if pss_core::mesh::signed_volume(&m) < 0.0 {
+            for t in &mut m.tri {
+                t.swap(1, 2);
+            }
+            for n in &mut m.nrm {
+                *n = n.map(|x| -x);
+            }
+            inside_out += 1;
+        }
         if npieces > 1 {
             // a speck is small against its own piece, not against the
             // largest object of the cloud
@@ -840,15 +915,19 @@ fn implicit_mesh_at(
         piece_specks
     };
     let unfilled = mesh.tri.len();
-    let holes = if opts.max_hole > 0.0 {
+    // the border's length against --max-hole (mean spacings); its edges,
+    // a cell long or less, at most MAX_FILL_CORNERS
+    let fills = if opts.max_hole > 0.0 {
         fill_holes(
             &mesh.pos,
             &mut mesh.tri,
-            (opts.max_hole as f32 / cell).ceil() as usize,
+            norm.length_to_world(opts.max_hole as f32),
+            MAX_FILL_CORNERS,
         )
     } else {
-        0
+        Fills::default()
     };
+    let holes = fills.closed;
     // and where a fill face crosses the surface (the walls inside the
     // horse's hooves) the surface's vertices go back toward marching
     // cubes' places too (a hole's border keeps its own: its fill spans it);
@@ -916,6 +995,9 @@ fn implicit_mesh_at(
         folds,
         pieces: npieces,
         turned_pieces: turned,
+        inside_out,
+        open_long: fills.long,
+        open_crossing: fills.crossing,
         scales: 1,
         scale_spacings: Vec::new(),
         far_parts: 1,
@@ -989,6 +1071,9 @@ fn mesh_groups(
         st.folds += s.folds;
         st.pieces += s.pieces;
         st.turned_pieces += s.turned_pieces;
+        st.inside_out += s.inside_out;
+        st.open_long += s.open_long;
+        st.open_crossing += s.open_crossing;
         st.extra_components += s.extra_components;
         st.density_spread = st.density_spread.max(s.density_spread);
     }
