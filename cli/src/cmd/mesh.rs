@@ -316,7 +316,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
             }
             if st.open_long + st.open_crossing > 0 {
                 crate::info!(
-                    "pss: {}: {} left open: {} longer than --max-hole {} spacings, {} whose fill would cross the surface",
+                    "pss: {}: {} left open: {} longer than --max-hole {} spacings (or of more than 512 edges), {} whose fill would cross the surface",
                     a.input.display(),
                     plural(st.open_long + st.open_crossing, "border", "borders"),
                     st.open_long,

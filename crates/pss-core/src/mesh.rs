@@ -407,6 +407,24 @@ pub fn collapse_short_edges(mesh: &mut Mesh, min_len: f32) -> (Vec<u32>, usize) 
             faces_of[v as usize].push(f as u32);
         }
     }
+    // the vertices of a border (an edge of one face): no collapse touches
+    // them, nor a face's corner beside an edge to collapse (a border's ear
+    // would lose its only face)
+    let mut uses: HashMap<(u32, u32), u32> = HashMap::new();
+    for t in &mesh.tri {
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            *uses.entry((a.min(b), a.max(b))).or_default() += 1;
+        }
+    }
+    let mut border = vec![false; n];
+    for (&(a, b), &u) in &uses {
+        if u != 2 {
+            border[a as usize] = true;
+            border[b as usize] = true;
+        }
+    }
+    drop(uses);
     let mut alive = vec![true; mesh.tri.len()];
     let mut gone = vec![false; n];
     let mut collapsed = 0;
@@ -441,7 +459,12 @@ pub fn collapse_short_edges(mesh: &mut Mesh, min_len: f32) -> (Vec<u32>, usize) 
         let at_start = collapsed;
         for &(_, a, b) in &short {
             let (ia, ib) = (a as usize, b as usize);
-            if gone[ia] || gone[ib] || len2(mesh.pos[ia], mesh.pos[ib]) >= min_len * min_len {
+            if gone[ia]
+                || gone[ib]
+                || border[ia]
+                || border[ib]
+                || len2(mesh.pos[ia], mesh.pos[ib]) >= min_len * min_len
+            {
                 continue;
             }
             let live = |v: usize| faces_of[v].iter().copied().filter(|&f| alive[f as usize]);
@@ -478,7 +501,10 @@ pub fn collapse_short_edges(mesh: &mut Mesh, min_len: f32) -> (Vec<u32>, usize) 
             let mut want = thirds.clone();
             want.sort_unstable();
             want.dedup();
-            if thirds[0] == thirds[1] || common != want {
+            if thirds[0] == thirds[1]
+                || common != want
+                || thirds.iter().any(|&c| border[c as usize])
+            {
                 continue;
             }
             let p: [f32; 3] = std::array::from_fn(|k| 0.5 * (mesh.pos[ia][k] + mesh.pos[ib][k]));
@@ -608,9 +634,9 @@ pub fn signed_volume(mesh: &Mesh) -> f64 {
 pub const FILL_ROUNDS: usize = 64;
 
 /// Most steps [`fill_loop`] takes on a loop (its rounds and its walls'
-/// sweeps, `m^3 / 6` each): about a second here. A saddle's border of 342
-/// corners took 43 s without it.
-pub const FILL_WORK: usize = 400_000_000;
+/// sweeps, `m^3 / 6` each; some 25 ns a step here, about a second). A
+/// saddle's border of 342 corners took 43 s without it.
+pub const FILL_WORK: usize = 50_000_000;
 
 /// Triangulates the closed loop `lp` (vertex indices into `pos`, in the
 /// order the fill's faces wind, as an ear `[lp[i-1], lp[i], lp[i+1]]`
@@ -647,7 +673,10 @@ pub fn fill_loop(
     let near_boxes: Vec<Aabb> = near.iter().map(|&t| boxed(&corners(t))).collect();
     let meets = |a: &Aabb, b: &Aabb| (0..3).all(|k| a.0[k] <= b.1[k] && b.0[k] <= a.1[k]);
     // chords: neither a loop edge nor an edge already, nor through a face
+    // (that test only where it costs at most FILL_WORK box tests: the
+    // rounds find such chords' triangles anyway)
     let chord = |i: usize, j: usize| j != i + 1 && !(i == 0 && j == m - 1);
+    let pierce = m * m / 2 * near.len() <= FILL_WORK;
     let mut taken = vec![false; m * m];
     for i in 0..m {
         for j in i + 2..m {
@@ -657,12 +686,13 @@ pub fn fill_loop(
             let (a, b) = (lp[i], lp[j]);
             let sb = boxed(&[pos[a as usize], pos[b as usize]]);
             taken[i * m + j] = is_edge(a, b)
-                || near.iter().zip(&near_boxes).any(|(f, fb)| {
-                    meets(&sb, fb)
-                        && !f.contains(&a)
-                        && !f.contains(&b)
-                        && crosses(p64(a), p64(b), f.map(p64))
-                });
+                || pierce
+                    && near.iter().zip(&near_boxes).any(|(f, fb)| {
+                        meets(&sb, fb)
+                            && !f.contains(&a)
+                            && !f.contains(&b)
+                            && crosses(p64(a), p64(b), f.map(p64))
+                    });
         }
     }
     let tri = |i: usize, k: usize, j: usize| [lp[i], lp[k], lp[j]];
@@ -1412,6 +1442,26 @@ mod tests {
         let q = oct.quality();
         assert_eq!((n, kept.len(), oct.tri.len()), (1, 5, 6), "{q:?}");
         assert!(q.is_watertight() && q.euler == 2, "{q:?}");
+        // an open mesh: its border is kept as it is, no vertex is left
+        // without a face
+        let vol = Spec::cube(Shape::Torus, 40).sample();
+        let mut open = marching_cubes(&vol, 127.0);
+        open.tri
+            .retain(|t| t.iter().all(|&v| open.pos[v as usize][2] < 20.0));
+        let q0 = open.quality();
+        assert!(q0.edges.boundary > 0, "{q0:?}");
+        let mut used = vec![false; open.pos.len()];
+        open.tri
+            .iter()
+            .flatten()
+            .for_each(|&v| used[v as usize] = true);
+        let unused0 = used.iter().filter(|&&u| !u).count();
+        let (_, n) = collapse_short_edges(&mut open, 0.01);
+        let q = open.quality();
+        assert!(n > 0, "{q:?}");
+        assert_eq!(q.edges.boundary, q0.edges.boundary, "{q:?}");
+        assert_eq!(q.unreferenced, unused0, "{q:?}");
+        assert_eq!((q.edges.non_manifold, q.duplicate_faces), (0, 0), "{q:?}");
         // a tetrahedron: collapsing any edge leaves two faces back to back
         let mut tet = Mesh {
             pos: vec![
