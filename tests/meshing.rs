@@ -84,7 +84,9 @@ fn sphere_and_torus_meshes_are_nearly_closed_and_oriented() {
 /// thinner than the balls, whose fits then had arbitrary normals: 690
 /// boundary edges, the vertices 1.26 mean spacings (RMS) from the horse's
 /// mesh. Thin parts shrink their fits' h and supports under adaptive h
-/// (`pss::project::bend_ratios`): 151 edges, 0.83 spacings.
+/// (`pss::project::bend_ratios`): 151 edges, 0.83 spacings; 346 since
+/// three borders whose every fill crosses the surface stay open (session 16;
+/// they were filled through it).
 #[test]
 fn a_sparse_scan_of_thin_legs_meshes_closer_to_its_surface() {
     use pss::meshing::{implicit_mesh, ImplicitOptions};
@@ -100,7 +102,8 @@ fn a_sparse_scan_of_thin_legs_meshes_closer_to_its_surface() {
         let at = format!("{dev}: {q:?} {st:?}");
         assert!(st.bent * 10 >= cloud.len(), "{at}: thin parts found");
         assert_eq!(q.components, 1, "{at}");
-        assert!(q.edges.boundary <= 300, "{at}: boundary edges");
+        assert!(q.edges.boundary <= 400, "{at}: boundary edges");
+        assert_eq!(q.self_intersecting, 0, "{at}: faces cross");
         let spacing = st.h / pss::project::H_PER_SPACING;
         let far = (8.0 * spacing) as f32;
         let d2: f64 = m
