@@ -448,6 +448,7 @@ fn finish_mesh(
             "boundary_edges": r.boundary,
             "non_manifold_edges": r.non_manifold,
             "flipped_edges": r.inconsistent,
+            "non_manifold_vertices": q.non_manifold_vertices,
             "zero_area_faces": q.zero_area,
             "duplicate_faces": q.duplicate_faces,
             "coincident_vertices": q.coincident_vertices,
@@ -459,7 +460,7 @@ fn finish_mesh(
         }),
     )?;
     crate::info!(
-        "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident and {} unreferenced vertices, {} crossing face pairs, {} components, Euler characteristic {})",
+        "wrote {} vertices, {} triangles to {} ({:.2} s; {}: {} boundary, {} non-manifold and {} flipped edges of {}, {} zero-area and {} duplicate faces, {} coincident, {} unreferenced and {} non-manifold vertices, {} crossing face pairs, {} components, Euler characteristic {})",
         m.pos.len(),
         m.tri.len(),
         names(&a.output),
@@ -479,6 +480,7 @@ fn finish_mesh(
         q.duplicate_faces,
         q.coincident_vertices,
         q.unreferenced,
+        q.non_manifold_vertices,
         q.self_intersecting,
         q.components,
         q.euler

@@ -96,6 +96,48 @@ impl Mesh {
             .collect()
     }
 
+    /// Vertices whose faces make more than one fan (faces joined through
+    /// the edges at the vertex): two sheets, or a face hanging by a corner,
+    /// meet there. Open3D's `is_vertex_manifold` asks for none.
+    pub fn non_manifold_vertices(&self) -> usize {
+        let mut around: Vec<Vec<[u32; 2]>> = vec![Vec::new(); self.pos.len()];
+        for t in &self.tri {
+            for k in 0..3 {
+                around[t[k] as usize].push([t[(k + 1) % 3], t[(k + 2) % 3]]);
+            }
+        }
+        around
+            .iter()
+            .filter(|link| {
+                if link.len() < 2 {
+                    return false;
+                }
+                // the link's corners, joined by its faces' opposite edges
+                let mut ids: Vec<u32> = link.iter().flatten().copied().collect();
+                ids.sort_unstable();
+                ids.dedup();
+                let mut parent: Vec<usize> = (0..ids.len()).collect();
+                fn root(p: &mut [usize], mut x: usize) -> usize {
+                    while p[x] != x {
+                        p[x] = p[p[x]];
+                        x = p[x];
+                    }
+                    x
+                }
+                for e in link.iter() {
+                    let a = ids.binary_search(&e[0]).unwrap();
+                    let b = ids.binary_search(&e[1]).unwrap();
+                    let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+                    parent[ra] = rb;
+                }
+                (0..ids.len())
+                    .filter(|&i| root(&mut parent, i) == i)
+                    .count()
+                    > 1
+            })
+            .count()
+    }
+
     pub fn quality(&self) -> MeshQuality {
         let e = self.edge_report();
         let zero_area = self
@@ -136,6 +178,7 @@ impl Mesh {
             .count();
         let referenced = self.pos.len() - unreferenced;
         MeshQuality {
+            non_manifold_vertices: self.non_manifold_vertices(),
             edges: e,
             zero_area,
             duplicate_faces,
@@ -888,6 +931,8 @@ fn ban_crossing(pos: &[[f32; 3]], lp: &[u32], f: [u32; 3], banned: &mut Bits) {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct MeshQuality {
     pub edges: EdgeReport,
+    /// Vertices whose faces make more than one fan ([`Mesh::non_manifold_vertices`]).
+    pub non_manifold_vertices: usize,
     pub zero_area: usize,
     /// Faces with the same three vertices as another (either winding).
     pub duplicate_faces: usize,
@@ -907,6 +952,7 @@ impl MeshQuality {
         let e = self.edges;
         e.boundary == 0
             && e.non_manifold == 0
+            && self.non_manifold_vertices == 0
             && e.inconsistent == 0
             && self.zero_area == 0
             && self.duplicate_faces == 0
@@ -1462,6 +1508,21 @@ mod tests {
         assert_eq!(q.edges.boundary, q0.edges.boundary, "{q:?}");
         assert_eq!(q.unreferenced, unused0, "{q:?}");
         assert_eq!((q.edges.non_manifold, q.duplicate_faces), (0, 0), "{q:?}");
+        // two faces that share one corner only: a vertex with two fans
+        let bow = Mesh {
+            pos: vec![
+                [0.0; 3],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [-1.0, 0.0, 0.0],
+                [0.0, -1.0, 0.0],
+            ],
+            nrm: vec![[0.0, 0.0, 1.0]; 5],
+            tri: vec![[0, 1, 2], [0, 3, 4]],
+        };
+        assert_eq!(bow.non_manifold_vertices(), 1);
+        assert_eq!(oct.non_manifold_vertices(), 0);
+        assert_eq!(open.non_manifold_vertices(), 0);
         // a tetrahedron: collapsing any edge leaves two faces back to back
         let mut tet = Mesh {
             pos: vec![

@@ -248,7 +248,30 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_len: f32, max_edges
     {
         next.entry(b).or_default().push(a);
     }
-    let mut done: std::collections::HashSet<u32> = std::collections::HashSet::new();
+    // the face of each directed edge: a border through a vertex it passes
+    // twice (two holes that touch at a corner) goes on around the faces
+    // it came along, not across to the other hole's wedge
+    // (per directed edge a -> b of a face, its third corner: the one
+    // before a)
+    let mut third: HashMap<(u32, u32), u32> = HashMap::new();
+    for t in tri.iter() {
+        for k in 0..3 {
+            third.insert((t[k], t[(k + 1) % 3]), t[(k + 2) % 3]);
+        }
+    }
+    let turn = |prev: u32, cur: u32| -> Option<u32> {
+        // hole edge prev -> cur is face edge cur -> prev
+        let mut p = prev;
+        for _ in 0..64 {
+            let x = *third.get(&(cur, p))?;
+            if !directed.contains_key(&(cur, x)) {
+                return Some(x); // x -> cur borders the hole: its edge cur -> x
+            }
+            p = x;
+        }
+        None
+    };
+    let mut used: std::collections::HashSet<(u32, u32)> = std::collections::HashSet::new();
     // in vertex order, not the maps' (random) order: the same mesh every run
     for n in next.values_mut() {
         n.sort_unstable();
@@ -260,33 +283,107 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_len: f32, max_edges
         (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)
     };
     for s in starts {
-        if done.contains(&s) {
-            continue;
+        for &first in &next[&s] {
+            if used.contains(&(s, first)) {
+                continue;
+            }
+            // one border, edge by edge: at a vertex it passes twice, on
+            // around the faces it came along (`turn`); the corners as
+            // walked, that vertex twice
+            let mut lp = vec![s];
+            let (mut prev, mut cur) = (s, first);
+            let mut long = false;
+            used.insert((s, first));
+            let ok = loop {
+                if cur == s && lp.len() > 1 && turn_or_only(&next, cur, prev, &turn) == Some(first)
+                {
+                    break true;
+                }
+                if lp.len() > max_edges {
+                    long = true;
+                    break false;
+                }
+                lp.push(cur);
+                let Some(nxt) = turn_or_only(&next, cur, prev, &turn) else {
+                    break false;
+                };
+                if !used.insert((cur, nxt)) {
+                    break false;
+                }
+                (prev, cur) = (cur, nxt);
+            };
+            // a vertex passed twice splits the border into simple loops,
+            // each its own hole (two holes touching at a corner): filled
+            // each, the vertex's faces make one fan
+            let loops = if ok { simple_loops(lp) } else { vec![lp] };
+            for l in loops {
+                fill_border(
+                    pos, tri, &mut edges, &mut lone, &mut fills, l, ok, long, max_len, &d2,
+                );
+            }
         }
-        let mut lp = vec![s];
-        let mut cur = s;
-        let mut long = false;
-        let ok = loop {
-            let Some(n) = next.get(&cur) else { break false };
-            if n.len() != 1 {
-                break false;
+    }
+    fills
+}
+
+/// A closed walk `lp` (its corners in order, some vertices more than once)
+/// cut into simple loops at each vertex it comes back to, each in the
+/// walk's order.
+fn simple_loops(lp: Vec<u32>) -> Vec<Vec<u32>> {
+    let mut stack: Vec<u32> = Vec::new();
+    let mut at: HashMap<u32, usize> = HashMap::new();
+    let mut out = Vec::new();
+    for v in lp {
+        if let Some(&i) = at.get(&v) {
+            let sub: Vec<u32> = stack.drain(i + 1..).collect();
+            for x in &sub {
+                at.remove(x);
             }
-            if lp.len() > max_edges {
-                long = true;
-                break false;
-            }
-            cur = n[0];
-            if cur == s {
-                break true;
-            }
-            if lp.contains(&cur) {
-                break false;
-            }
-            lp.push(cur);
-        };
-        for &v in &lp {
-            done.insert(v);
+            let mut l = vec![v];
+            l.extend(sub);
+            out.push(l);
+        } else {
+            at.insert(v, stack.len());
+            stack.push(v);
         }
+    }
+    out.push(stack);
+    out
+}
+
+/// The hole edge after `prev -> cur`: the only one from `cur`, else the one
+/// `turn` finds around the faces.
+fn turn_or_only(
+    next: &HashMap<u32, Vec<u32>>,
+    cur: u32,
+    prev: u32,
+    turn: &dyn Fn(u32, u32) -> Option<u32>,
+) -> Option<u32> {
+    match next.get(&cur)?.as_slice() {
+        [only] => Some(*only),
+        _ => turn(prev, cur),
+    }
+}
+
+/// Fills one border `lp` of [`fill_holes`] (walked whole when `ok`; `long`
+/// when it ran past the corners' limit), adding its faces to `tri` and
+/// their edges to `edges`, and counts what became of it in `fills`.
+#[allow(clippy::too_many_arguments)]
+fn fill_border(
+    pos: &[[f32; 3]],
+    tri: &mut Vec<[u32; 3]>,
+    edges: &mut std::collections::HashSet<(u32, u32)>,
+    lone: &mut Option<std::collections::HashSet<[u32; 3]>>,
+    fills: &mut Fills,
+    lp: Vec<u32>,
+    ok: bool,
+    long: bool,
+    max_len: f32,
+    d2: &dyn Fn(u32, u32) -> f32,
+) {
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    {
+        let mut lp = lp;
         // a lone face's border: its fill would be the face again, reversed
         if ok && lp.len() == 3 {
             let mut k = [lp[0], lp[1], lp[2]];
@@ -301,7 +398,7 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_len: f32, max_edges
                     .collect()
             });
             if faces.contains(&k) {
-                continue;
+                return;
             }
         }
         let length: f32 = (0..lp.len())
@@ -309,10 +406,10 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_len: f32, max_edges
             .sum();
         if long || (ok && length > max_len) {
             fills.long += 1;
-            continue;
+            return;
         }
         if !ok || lp.len() < 3 {
-            continue;
+            return;
         }
         // the faces near the hole (their boxes meet the loop's), which a
         // fill face may not cross: ear clipping by the shortest diagonal
@@ -347,11 +444,11 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_len: f32, max_edges
                 }
                 tri.extend(fill);
                 fills.closed += 1;
-                continue;
+                return;
             }
             Some(_) => {
                 fills.crossing += 1;
-                continue;
+                return;
             }
             None => {}
         }
@@ -396,13 +493,12 @@ fn fill_holes(pos: &[[f32; 3]], tri: &mut Vec<[u32; 3]>, max_len: f32, max_edges
         };
         if !ok {
             fills.crossing += crossed as usize;
-            continue;
+            return;
         }
         edges.extend(new_edges);
         tri.extend(fill);
         fills.closed += 1;
     }
-    fills
 }
 
 /// Options of [`implicit_mesh`].
@@ -1637,4 +1733,72 @@ fn drop_specks(mesh: &mut Mesh, margin: f32, carry: Option<&mut Vec<[f32; 3]>>) 
 fn area2(pos: &[[f32; 3]], t: [u32; 3]) -> f64 {
     let n = pss_core::mesh::triangle_cross(pos, t);
     n[0] * n[0] + n[1] * n[1] + n[2] * n[2]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two holes in a flat grid that touch at a corner make one border
+    /// through that vertex twice: it is walked around the faces it came
+    /// along, cut there into its two loops and each closed, and the
+    /// vertex's faces make one fan
+    /// again (the walk stopped there and left the border open, silently).
+    #[test]
+    fn a_border_through_a_vertex_twice_is_filled() {
+        let n = 6u32;
+        let pos: Vec<[f32; 3]> = (0..n * n)
+            .map(|v| [(v % n) as f32, (v / n) as f32, 0.0])
+            .collect();
+        let at = |i: u32, j: u32| j * n + i;
+        let mut tri = Vec::new();
+        for j in 0..n - 1 {
+            for i in 0..n - 1 {
+                // the cells (1, 1) and (2, 2) left out: they share vertex (2, 2)
+                if (i, j) == (1, 1) || (i, j) == (2, 2) {
+                    continue;
+                }
+                tri.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+                tri.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+            }
+        }
+        let before = tri.len();
+        // the outer border (20 long) stays open, the inner one (8) closes
+        let fills = fill_holes(&pos, &mut tri, 10.0, 64);
+        assert_eq!(
+            (fills.closed, fills.long, fills.crossing),
+            (2, 1, 0),
+            "{fills:?}"
+        );
+        assert_eq!(tri.len(), before + 4, "two cells' worth of faces");
+        let mesh = Mesh {
+            pos: pos.clone(),
+            nrm: vec![[0.0, 0.0, 1.0]; pos.len()],
+            tri: tri.clone(),
+        };
+        let q = mesh.quality();
+        assert_eq!(
+            (q.edges.boundary, q.edges.non_manifold, q.edges.inconsistent),
+            (20, 0, 0),
+            "{q:?}"
+        );
+        // the faces about (2, 2) chain into one cycle through its edges
+        let v = at(2, 2);
+        let around: Vec<[u32; 3]> = tri.iter().filter(|t| t.contains(&v)).copied().collect();
+        let mut next: HashMap<u32, u32> = HashMap::new();
+        for t in &around {
+            let k = t.iter().position(|&x| x == v).unwrap();
+            next.insert(t[(k + 1) % 3], t[(k + 2) % 3]);
+        }
+        let start = *next.keys().min().unwrap();
+        let (mut x, mut steps) = (start, 0);
+        loop {
+            x = next[&x];
+            steps += 1;
+            if x == start || steps > around.len() {
+                break;
+            }
+        }
+        assert_eq!(steps, around.len(), "one fan about the vertex: {around:?}");
+    }
 }
