@@ -165,28 +165,9 @@ fn mni_brain_mesh_has_no_slivers() {
     let q = m.quality();
     assert!(q.is_watertight(), "{q:?}");
     let min = pss_core::mesh::SLIVER_EDGE * vol.voxel_unit() as f32;
-    let short = m
-        .tri
-        .iter()
-        .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
-        .filter(|&(a, b)| {
-            let (p, q) = (m.pos[a as usize], m.pos[b as usize]);
-            (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < min * min
-        })
-        .count()
-        / 2;
+    let short = m.short_edges(min);
     // marching cubes alone has thousands
-    let mc = pss_core::mesh::marching_cubes(&vol, 90.0);
-    let mc_short = mc
-        .tri
-        .iter()
-        .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
-        .filter(|&(a, b)| {
-            let (p, q) = (mc.pos[a as usize], mc.pos[b as usize]);
-            (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < min * min
-        })
-        .count()
-        / 2;
+    let mc_short = pss_core::mesh::marching_cubes(&vol, 90.0).short_edges(min);
     assert!(mc_short > 1000, "marching cubes' slivers: {mc_short}");
     assert!(
         short * 100 < mc_short,

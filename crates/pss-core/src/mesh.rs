@@ -96,6 +96,24 @@ impl Mesh {
             .collect()
     }
 
+    /// Edges shorter than `min_len` (each counted once where two faces
+    /// share it): the slivers [`collapse_short_edges`] takes.
+    pub fn short_edges(&self, min_len: f32) -> usize {
+        let mut short: Vec<(u32, u32)> = self
+            .tri
+            .iter()
+            .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
+            .filter(|&(a, b)| {
+                let (p, q) = (self.pos[a as usize], self.pos[b as usize]);
+                (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < min_len * min_len
+            })
+            .map(|(a, b)| (a.min(b), a.max(b)))
+            .collect();
+        short.sort_unstable();
+        short.dedup();
+        short.len()
+    }
+
     /// Vertices whose faces make more than one fan (faces joined through
     /// the edges at the vertex): two sheets, or a face hanging by a corner,
     /// meet there. Open3D's `is_vertex_manifold` asks for none.
@@ -1547,17 +1565,7 @@ mod tests {
             let mut m = marching_cubes(&vol, iso);
             let before = m.clone();
             let min = 0.01 * vol.voxel_unit() as f32;
-            let short = |m: &Mesh| {
-                m.tri
-                    .iter()
-                    .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
-                    .filter(|&(a, b)| {
-                        let (p, q) = (m.pos[a as usize], m.pos[b as usize]);
-                        (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < min * min
-                    })
-                    .count()
-                    / 2
-            };
+            let short = |m: &Mesh| m.short_edges(min);
             let was = short(&m);
             assert!(was > 20, "slivers to collapse: {was}");
             let (kept, n) = collapse_short_edges(&mut m, min);
