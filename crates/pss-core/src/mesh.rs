@@ -691,6 +691,10 @@ pub fn signed_volume(mesh: &Mesh) -> f64 {
         / 6.0
 }
 
+/// The least twice-area of a fill face over its longest edge squared (a
+/// smallest angle of about 6e-4 degrees).
+pub const FILL_MIN_SHAPE: f64 = 1e-5;
+
 /// Most triangulations [`fill_loop`] tries before it gives up on a loop.
 pub const FILL_ROUNDS: usize = 64;
 
@@ -703,7 +707,7 @@ pub const FILL_WORK: usize = 50_000_000;
 /// order the fill's faces wind, as an ear `[lp[i-1], lp[i], lp[i+1]]`
 /// does) with the least total area (Barequet and Sharir's dynamic program,
 /// as in Liepa's hole filling: `O(m^3)` for `m` corners), leaving out
-/// triangles of no area and chords that `is_edge` says exist already (they
+/// slivers (under [`FILL_MIN_SHAPE`]) and chords that `is_edge` says exist already (they
 /// would make the mesh non-manifold). Faces may not cross a face of `near`
 /// or each other: chords that pierce a face of `near` are left out from the
 /// start, and a triangle found crossing is forbidden and the program runs
@@ -757,9 +761,27 @@ pub fn fill_loop(
         }
     }
     let tri = |i: usize, k: usize, j: usize| [lp[i], lp[k], lp[j]];
+    // twice the area, 0 for a sliver (under FILL_MIN_SHAPE of its longest
+    // edge squared: three border corners nearly in a row, along a straight
+    // rim, gave faces of 1e-6 of that, which tools that test faces with a
+    // tolerance take for overlapping their neighbours)
     let area = |i: usize, k: usize, j: usize| {
-        let n = triangle_cross(pos, tri(i, k, j));
-        (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+        let t = tri(i, k, j);
+        let n = triangle_cross(pos, t);
+        let w = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        let c = t.map(|v| pos[v as usize].map(|x| x as f64));
+        let longest = (0..3)
+            .map(|e| {
+                (0..3)
+                    .map(|a| (c[e][a] - c[(e + 1) % 3][a]).powi(2))
+                    .sum::<f64>()
+            })
+            .fold(0.0, f64::max);
+        if w > FILL_MIN_SHAPE * longest {
+            w
+        } else {
+            0.0
+        }
     };
     let at = |i: usize, k: usize, j: usize| (i * m + k) * m + j;
     let mut banned = Bits::new(m * m * m);
