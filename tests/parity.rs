@@ -123,15 +123,25 @@ fn parity_predictor() {
         cn.iter().filter(|m| m[3] == 1.0).count() * 10 > n * 9,
         "most predictor items must be valid"
     );
-    for rt in runtimes() {
-        let st = VolumeStages::new(&rt, &params, &c).unwrap();
+    // each device as the kernels build there, and built portably (no
+    // target builtins: the code other devices run)
+    let all = runtimes()
+        .into_iter()
+        .flat_map(|rt| {
+            let portable = rt.portable().unwrap();
+            [rt, portable]
+        })
+        .collect::<Vec<_>>();
+    for (at, rt) in all.iter().enumerate() {
+        let st = VolumeStages::new(rt, &params, &c).unwrap();
         let mut gp = vec![[0f32; 4]; n];
         let mut gn = vec![[0f32; 4]; n];
         st.predictor(&w.pos[..n], &w.nrm[..n], &mut gp, &mut gn)
             .unwrap();
+        let build = if at % 2 == 0 { "" } else { " (portable build)" };
         compare(
             "predictor",
-            &rt.info.label(),
+            &format!("{}{build}", rt.info.label()),
             params.h,
             (&cp, &cn),
             (&gp, &gn),

@@ -288,6 +288,25 @@ inline int walk_span(const Cands* C, __constant const Params* P, Walk* W) {
 // 68% of them), so 288 gathers every one once (4.6 KB of private memory).
 // MAX_NB: from Rust (pss_cl::source::shared_constants)
 
+// A variable permutation of a float8's lanes (PERM: lane indices 0..7),
+// and the lanes of an int8 mask (-1 or 0) as the bits of an int: on x86
+// devices with AVX2 (PoCL) one vpermps and one vmovmskps, which `shuffle`
+// and the portable sum do not become there (shuffle goes through the
+// stack, lane by lane). The same values on every device (PSS_PORTABLE
+// builds without the builtins: tests/parity.rs compares).
+#if defined(__AVX2__) && defined(__has_builtin) && !defined(PSS_PORTABLE)
+#if __has_builtin(__builtin_ia32_permvarsf256) && __has_builtin(__builtin_ia32_movmskps256)
+#define PSS_PERMUTE8(V, PERM) __builtin_ia32_permvarsf256((V), as_int8(PERM))
+#define PSS_LANE_BITS(IN) __builtin_ia32_movmskps256(as_float8(IN))
+#endif
+#endif
+#ifndef PSS_PERMUTE8
+#define PSS_PERMUTE8(V, PERM) shuffle((V), (PERM))
+#define PSS_LANE_BITS(IN)                                                           \
+    (((IN).s0 & 1) | ((IN).s1 & 2) | ((IN).s2 & 4) | ((IN).s3 & 8) | ((IN).s4 & 16) | \
+     ((IN).s5 & 32) | ((IN).s6 & 64) | ((IN).s7 & 128))
+#endif
+
 typedef struct { float x[MAX_NB], y[MAX_NB], z[MAX_NB], w[MAX_NB]; } Neighbours;
 
 // Gathers the next neighbours of the walk W around s into nb, at most
@@ -308,16 +327,17 @@ inline int gather_next(const Cands* C, __constant const Params* P, float3 s,
         float8 dd = dx * dx + dy * dy + dz * dz;
         int8 in = isless(dd, (float8)(rho2)) & (lane < (int8)((int)(W->e - j)));
         if (count + LANES <= MAX_NB) {
-            // room for the whole step: store every lane, advance past the
-            // neighbours only (no branch per lane, lanes taken straight from
-            // the vectors; what lies past the count is overwritten or zeroed
-            // below)
-#define PSS_PUT_LANE(L)                                                          \
-            nb->x[count] = dx.s##L; nb->y[count] = dy.s##L; nb->z[count] = dz.s##L; \
-            nb->w[count] = wi.s##L; count -= in.s##L;
-            PSS_PUT_LANE(0) PSS_PUT_LANE(1) PSS_PUT_LANE(2) PSS_PUT_LANE(3)
-            PSS_PUT_LANE(4) PSS_PUT_LANE(5) PSS_PUT_LANE(6) PSS_PUT_LANE(7)
-#undef PSS_PUT_LANE
+            // room for the whole step: its neighbours moved to the front of
+            // each vector (PSS_COMPACT, from Rust) and the vectors stored
+            // whole at the count; what lies past the count is overwritten or
+            // zeroed below
+            int bits = PSS_LANE_BITS(in);
+            uint8 perm = ((uint8)(PSS_COMPACT[bits]) >> (uint8)(0, 4, 8, 12, 16, 20, 24, 28)) & (uint8)(7u);
+            vstore8(PSS_PERMUTE8(dx, perm), 0, nb->x + count);
+            vstore8(PSS_PERMUTE8(dy, perm), 0, nb->y + count);
+            vstore8(PSS_PERMUTE8(dz, perm), 0, nb->z + count);
+            vstore8(PSS_PERMUTE8(wi, perm), 0, nb->w + count);
+            count += popcount(bits);
             W->i = j + LANES;
             continue;
         }

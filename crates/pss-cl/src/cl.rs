@@ -92,6 +92,24 @@ fn devices_all() -> Vec<(Platform, Device, DeviceInfo)> {
     out
 }
 
+/// The kernels' program on device `d`, with `extra` compiler options.
+fn build_program(
+    context: &Context,
+    d: Device,
+    label: &str,
+    extra: &str,
+) -> Result<Program, ClError> {
+    Program::builder()
+        .src(program_source())
+        .devices(d)
+        .cmplr_opt(format!("-cl-std=CL1.2 -cl-kernel-arg-info{extra}"))
+        .build(context)
+        .map_err(|e| ClError::Build {
+            device: label.to_string(),
+            log: e.to_string(),
+        })
+}
+
 /// One device, ready to run the kernels of `kernels-cl/`.
 pub struct Runtime {
     pub info: DeviceInfo,
@@ -137,17 +155,25 @@ impl Runtime {
             .build()
             .map_err(ocl_err(&label))?;
         let queue = Queue::new(&context, d, None).map_err(ocl_err(&label))?;
-        let program = Program::builder()
-            .src(program_source())
-            .devices(d)
-            .cmplr_opt("-cl-std=CL1.2 -cl-kernel-arg-info")
-            .build(&context)
-            .map_err(|e| ClError::Build {
-                device: label.clone(),
-                log: e.to_string(),
-            })?;
+        let program = build_program(&context, d, &label, "")?;
         Ok(Runtime {
             info,
+            queue,
+            program,
+        })
+    }
+
+    /// The same device with the kernels built portably (`-D PSS_PORTABLE`:
+    /// no target-specific builtins, the code a GPU runs), for tests that
+    /// check both builds give the same bits.
+    pub fn portable(&self) -> Result<Runtime, ClError> {
+        let label = self.info.label();
+        let context = self.queue.context();
+        let d = self.queue.device();
+        let queue = Queue::new(&context, d, None).map_err(ocl_err(&label))?;
+        let program = build_program(&context, d, &label, " -D PSS_PORTABLE")?;
+        Ok(Runtime {
+            info: self.info.clone(),
             queue,
             program,
         })

@@ -67,6 +67,29 @@ pub fn shared_constants() -> Vec<(&'static str, String)> {
     ]
 }
 
+/// `PSS_COMPACT[m]`, for each mask `m` of the LANES = 8 lanes of a step:
+/// nibble `o` holds the lane of the `o`-th set bit of `m` (the lanes past
+/// the set bits keep their own index). `gather_next` moves a step's
+/// neighbours to the front of its vectors with it (one `shuffle` per
+/// coordinate, then one store of the whole vector) in place of a store per
+/// lane.
+pub fn lane_compaction_table() -> String {
+    assert_eq!(pss_core::grid::LANES, 8, "PSS_COMPACT holds 8 lanes");
+    let codes: Vec<String> = (0u32..256)
+        .map(|m| {
+            let set: Vec<u32> = (0..8).filter(|l| m >> l & 1 == 1).collect();
+            let code = (0..8u32).fold(0u32, |c, o| {
+                c | set.get(o as usize).copied().unwrap_or(o) << (4 * o)
+            });
+            format!("0x{code:08x}u")
+        })
+        .collect();
+    format!(
+        "__constant uint PSS_COMPACT[256] = {{{}}};\n",
+        codes.join(",")
+    )
+}
+
 /// The kernels' source files, by name (relative to `kernels-cl/`).
 pub fn files() -> &'static [(&'static str, &'static str)] {
     FILES
@@ -79,6 +102,7 @@ pub fn program_source() -> String {
     for (name, value) in shared_constants() {
         s.push_str(&format!("#define {name} {value}\n"));
     }
+    s.push_str(&lane_compaction_table());
     for (name, text) in FILES {
         s.push_str(&format!("#line 1 \"kernels-cl/{name}\"\n"));
         s.push_str(text);

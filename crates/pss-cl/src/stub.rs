@@ -40,6 +40,10 @@ impl Runtime {
     pub fn compile(&self, _src: &str) -> Result<(), ClError> {
         match self.never {}
     }
+
+    pub fn portable(&self) -> Result<Runtime, ClError> {
+        match self.never {}
+    }
 }
 
 /// The kernel wrappers' names and shapes (`stages.rs` with OpenCL).

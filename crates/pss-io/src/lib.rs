@@ -618,11 +618,21 @@ pub fn gunzip_skip_exact(
             format!("gzip stream ends early: {skipped} of {total} bytes the header describes"),
         ));
     }
-    let mut out = Vec::with_capacity(want.min(1 << 20));
+    // the first MiB, then (the stream holding gzip data) room for the rest
+    // at once: no array grown by doubling and copied
+    let first = want.min(1 << 20);
+    let mut out = Vec::with_capacity(first);
     (&mut dec)
-        .take(want as u64)
+        .take(first as u64)
         .read_to_end(&mut out)
         .map_err(|e| gz_err(e, skip as u128 + out.len() as u128))?;
+    if out.len() == first && want > first {
+        out.reserve_exact(want - first);
+        (&mut dec)
+            .take((want - first) as u64)
+            .read_to_end(&mut out)
+            .map_err(|e| gz_err(e, skip as u128 + out.len() as u128))?;
+    }
     if out.len() < want {
         return Err(InputError::truncated(
             path,

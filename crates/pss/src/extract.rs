@@ -745,18 +745,33 @@ fn refine_items(
 }
 
 /// Keeps the valid items (`nrm.w == 1`): positions, normals and moved distances.
-fn compact(p: Vec<[f32; 4]>, n: Vec<[f32; 4]>) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
-    p.into_iter().zip(n).filter(|(_, n)| n[3] == 1.0).unzip()
+fn compact(mut p: Vec<[f32; 4]>, mut n: Vec<[f32; 4]>) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
+    // in place: no second pair of arrays grown point by point
+    let mut kept = 0;
+    for i in 0..p.len().min(n.len()) {
+        if n[i][3] == 1.0 {
+            p[kept] = p[i];
+            n[kept] = n[i];
+            kept += 1;
+        }
+    }
+    p.truncate(kept);
+    n.truncate(kept);
+    (p, n)
 }
 
 /// The entries of `src` (indices of the candidates) whose point `n` keeps
 /// (`n[3] == 1`), in order: what [`compact`] keeps of the same points.
-fn kept_sources(src: Vec<u32>, n: &[[f32; 4]]) -> Vec<u32> {
-    src.into_iter()
-        .zip(n)
-        .filter(|(_, n)| n[3] == 1.0)
-        .map(|(s, _)| s)
-        .collect()
+fn kept_sources(mut src: Vec<u32>, n: &[[f32; 4]]) -> Vec<u32> {
+    let mut kept = 0;
+    for i in 0..src.len().min(n.len()) {
+        if n[i][3] == 1.0 {
+            src[kept] = src[i];
+            kept += 1;
+        }
+    }
+    src.truncate(kept);
+    src
 }
 
 /// Most iterations any stage accepts (`--iters`, `--corr-iters`,
@@ -1217,8 +1232,14 @@ fn sweep_weights(
                 .zip(&w.pos)
                 .for_each(|(s, q)| *s = noise_sample(&slab, b.slab.0, nz, q, params));
         }
-        out.pos.extend_from_slice(&w.pos);
-        out.nrm.extend_from_slice(&w.nrm);
+        if out.pos.is_empty() {
+            // the first (often the only) slab's arrays, moved
+            out.pos = w.pos;
+            out.nrm = w.nrm;
+        } else {
+            out.pos.extend_from_slice(&w.pos);
+            out.nrm.extend_from_slice(&w.nrm);
+        }
         out.zero_gradient += w.zero_gradient;
         out.no_crossing += w.no_crossing;
         out.edge_voxels += w.edge_voxels;
@@ -1396,16 +1417,23 @@ pub fn extract_each(
         // computes with the same floats, in the same order, as the whole
         // volume and gives the same bits
         let (pos, nrm) = (&wts.pos[first..last], &wts.nrm[first..last]);
-        let w = cands.brick(slab);
+        // one brick for the whole volume: its candidates, not a copy
+        let whole = plan.len() == 1;
+        let w = if whole {
+            std::borrow::Cow::Borrowed(cands)
+        } else {
+            std::borrow::Cow::Owned(cands.brick(slab))
+        };
+        let w = &*w;
         let mut bp = params;
         bp.dims[2] = (slab.1 - slab.0) as i32;
         bp.dims[3] = slab.0 as i32;
         let stages = match backend {
-            Backend::OpenCl(rt) => Some(VolumeStages::new(rt, &bp, &w)?),
+            Backend::OpenCl(rt) => Some(VolumeStages::new(rt, &bp, w)?),
             Backend::Cpu => None,
         };
         let t = Instant::now();
-        let predictor = volume_kernel(stages.as_ref(), Stage::Predictor, &w, &bp);
+        let predictor = volume_kernel(stages.as_ref(), Stage::Predictor, w, &bp);
         let (pp, pn) = run_items(&*predictor, "predictor", pos, nrm, progress)?;
         // which candidate each point comes from (the refinement's second start)
         let mut src = kept_sources((0..pos.len() as u32).collect(), &pn);
@@ -1416,7 +1444,7 @@ pub fn extract_each(
         if opts.stage == Stage::Corrector {
             let t = Instant::now();
             let before = bpp.len();
-            let corrector = volume_kernel(stages.as_ref(), Stage::Corrector, &w, &bp);
+            let corrector = volume_kernel(stages.as_ref(), Stage::Corrector, w, &bp);
             let (cp, cn) = run_items(&*corrector, "corrector", &bpp, &bpn, progress)?;
             src = kept_sources(src, &cn);
             (bpp, bpn) = compact(cp, cn);
