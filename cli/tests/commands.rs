@@ -211,6 +211,60 @@ fn render_a_volume_with_hits() {
     }
 }
 
+/// The kernels' binary cache (`PSS_KERNEL_CACHE`): the first run writes
+/// one entry, the second builds from it and gives the same bytes, a
+/// corrupt entry is refused by the driver, replaced and gives them again.
+#[test]
+fn the_kernel_cache_is_written_read_and_mended() {
+    let d = dir("kcache");
+    let cache = d.join("cache");
+    let vol = d.join("t.nii");
+    ok(&["synth", "sphere", "-o", s(&vol), "--size", "24"]);
+    let run = |name: &str| {
+        let out = d.join(name);
+        let args = [
+            "extract",
+            s(&vol),
+            "--iso",
+            "127.5",
+            "--stage",
+            "predictor",
+            "--backend",
+            "opencl",
+            "-o",
+            s(&out),
+        ];
+        let o = pss_env(&args, &[("PSS_KERNEL_CACHE", s(&cache))]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        std::fs::read(out).unwrap()
+    };
+    let entries = || {
+        let mut e: Vec<_> = std::fs::read_dir(&cache)
+            .map(|r| r.map(|e| e.unwrap().path()).collect())
+            .unwrap_or_default();
+        e.sort();
+        e
+    };
+    let first = run("a.ply");
+    let made = entries();
+    assert_eq!(made.len(), 1, "one entry, no temporary file left: {made:?}");
+    assert!(made[0].extension().is_some_and(|x| x == "bin"), "{made:?}");
+    let stamp = std::fs::metadata(&made[0]).unwrap().modified().unwrap();
+    assert_eq!(run("b.ply"), first, "built from the cache: the same points");
+    assert_eq!(
+        std::fs::metadata(&made[0]).unwrap().modified().unwrap(),
+        stamp,
+        "read, not rewritten"
+    );
+    std::fs::write(&made[0], b"not a program binary").unwrap();
+    assert_eq!(run("c.ply"), first, "a corrupt entry: built from source");
+    assert!(
+        std::fs::read(&made[0]).unwrap().len() > 1000,
+        "the corrupt entry replaced"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn extract_preview_info_and_world_units() {
     let d = dir("preview");

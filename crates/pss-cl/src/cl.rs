@@ -92,22 +92,160 @@ fn devices_all() -> Vec<(Platform, Device, DeviceInfo)> {
     out
 }
 
-/// The kernels' program on device `d`, with `extra` compiler options.
+/// The kernels' program on device `d`, with `extra` compiler options: from
+/// the binary cache when it holds this program for this device and driver
+/// ([`cached_program`]), else built from source (and cached).
 fn build_program(
     context: &Context,
     d: Device,
     label: &str,
     extra: &str,
 ) -> Result<Program, ClError> {
-    Program::builder()
-        .src(program_source())
+    let options = format!("-cl-std=CL1.2 -cl-kernel-arg-info{extra}");
+    let source = program_source();
+    let cache = binary_cache_path(d, &source, &options);
+    if let Some(p) = cache
+        .as_deref()
+        .and_then(|c| cached_program(context, d, c, &options))
+    {
+        return Ok(p);
+    }
+    let program = Program::builder()
+        .src(source)
         .devices(d)
-        .cmplr_opt(format!("-cl-std=CL1.2 -cl-kernel-arg-info{extra}"))
+        .cmplr_opt(options)
         .build(context)
         .map_err(|e| ClError::Build {
             device: label.to_string(),
             log: e.to_string(),
+        })?;
+    if let Some(c) = cache {
+        store_binary(&program, &c);
+    }
+    Ok(program)
+}
+
+/// Where the program built from `source` with `options` for device `d` is
+/// cached: `$PSS_KERNEL_CACHE`, else `$XDG_CACHE_HOME/pss/kernels`, else
+/// `~/.cache/pss/kernels`, one file per (source, options, device, driver,
+/// platform) hash. `None` when `PSS_KERNEL_CACHE` is `off` or no folder
+/// is known.
+///
+/// A driver compiles the source on every start otherwise: PoCL preprocesses
+/// it (with its 800 KB `opencl-c.h`) to find its own cache entry, about 25
+/// ms of the 110 ms a small `pss extract` takes (BENCHMARKS.md).
+fn binary_cache_path(d: Device, source: &str, options: &str) -> Option<std::path::PathBuf> {
+    let dir = match std::env::var_os("PSS_KERNEL_CACHE") {
+        Some(v) if v == "off" => return None,
+        Some(v) if !v.is_empty() => std::path::PathBuf::from(v),
+        _ => std::env::var_os("XDG_CACHE_HOME")
+            .filter(|v| !v.is_empty())
+            .map(std::path::PathBuf::from)
+            .or_else(|| std::env::var_os("HOME").map(|h| std::path::Path::new(&h).join(".cache")))?
+            .join("pss")
+            .join("kernels"),
+    };
+    let text = |k: DI| d.info(k).map(|r| r.to_string()).unwrap_or_default();
+    let platform = d
+        .info(DI::Platform)
+        .ok()
+        .and_then(|r| match r {
+            DR::Platform(p) => Some(Platform::new(p)),
+            _ => None,
         })
+        .map(|p| {
+            format!(
+                "{} {}",
+                p.name().unwrap_or_default(),
+                p.version().unwrap_or_default()
+            )
+        })
+        .unwrap_or_default();
+    let mut h = Fnv::new();
+    for part in [
+        env!("CARGO_PKG_VERSION"),
+        source,
+        options,
+        &text(DI::Name),
+        &text(DI::Version),
+        &text(DI::DriverVersion),
+        &platform,
+    ] {
+        h.write(part.as_bytes());
+        h.write(&[0]);
+    }
+    Some(dir.join(format!("{:016x}.bin", h.0)))
+}
+
+/// FNV-1a, 64 bits: a hash that stays the same across Rust releases (the
+/// cache's file names).
+struct Fnv(u64);
+
+impl Fnv {
+    fn new() -> Fnv {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+}
+
+/// The program from the cached binary at `path`; `None` (and the entry
+/// removed) when it is missing, unreadable or refused by the driver.
+fn cached_program(
+    context: &Context,
+    d: Device,
+    path: &std::path::Path,
+    options: &str,
+) -> Option<Program> {
+    let bin = std::fs::read(path).ok()?;
+    let built = Program::builder()
+        .binaries(&[&bin])
+        .devices(d)
+        .cmplr_opt(options)
+        .build(context);
+    match built {
+        Ok(p) => Some(p),
+        Err(_) => {
+            let _ = std::fs::remove_file(path);
+            None
+        }
+    }
+}
+
+/// Writes the program's binary for its one device to `path` (a temporary
+/// file renamed into place, so a reader never sees half of one); a cache
+/// that cannot be written is skipped.
+fn store_binary(program: &Program, path: &std::path::Path) {
+    use ocl::enums::{ProgramInfo, ProgramInfoResult};
+    let Ok(ProgramInfoResult::Binaries(bins)) = program.info(ProgramInfo::Binaries) else {
+        return;
+    };
+    let Some(bin) = bins.into_iter().next().filter(|b| !b.is_empty()) else {
+        return;
+    };
+    let Some(dir) = path.parent() else { return };
+    if std::fs::create_dir_all(dir).is_err() {
+        return;
+    }
+    // one name per process and call: runtimes built at once (tests build
+    // one per thread) never write the same temporary file
+    static CALL: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}-{}",
+        path.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default(),
+        std::process::id(),
+        CALL.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+    ));
+    if std::fs::write(&tmp, &bin).is_ok() && std::fs::rename(&tmp, path).is_ok() {
+        return;
+    }
+    let _ = std::fs::remove_file(&tmp);
 }
 
 /// One device, ready to run the kernels of `kernels-cl/`.

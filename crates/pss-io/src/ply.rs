@@ -190,8 +190,16 @@ pub fn gaussian_record(pts: &PointSet, i: usize) -> [f32; 17] {
 
 /// Streams points into a spool; the header (which needs the count) goes in
 /// front of them when finished, then the file is renamed into place.
+/// Records a [`PlySink`] holds in memory before it spools them to disk.
+pub const HOLD_BYTES: usize = 64 << 20;
+
 pub struct PlySink {
     spool: Spool,
+    /// The records not yet spooled: up to [`HOLD_BYTES`] stay in memory, so
+    /// that a file of that size is written once (header, then records)
+    /// instead of spooled, read back and written again.
+    held: Vec<u8>,
+    hold: usize,
     origin: [f64; 3],
     count: usize,
     kind: PlyKind,
@@ -213,6 +221,8 @@ impl PlySink {
     ) -> Result<PlySink, WriteError> {
         Ok(PlySink {
             spool: Spool::new(path, &["vertices"])?,
+            held: Vec::new(),
+            hold: HOLD_BYTES,
             origin: [0.0; 3],
             count: 0,
             kind,
@@ -299,6 +309,16 @@ impl PointSink for PlySink {
             }
         }
         self.count += pts.len();
+        if self.held.len() + buf.len() <= self.hold {
+            if self.held.is_empty() {
+                self.held = buf;
+            } else {
+                self.held.extend_from_slice(&buf);
+            }
+            return Ok(());
+        }
+        let held = std::mem::take(&mut self.held);
+        self.spool.append(0, &held)?;
         self.spool.append(0, &buf)
     }
 
@@ -310,9 +330,11 @@ impl PointSink for PlySink {
             self.sh_degree,
             self.origin,
         );
+        let held = self.held;
         self.spool.finish(|w, parts| {
             w.write_all(head.as_bytes())?;
-            parts.copy(0, w)
+            parts.copy(0, w)?;
+            w.write_all(&held)
         })
     }
 }
@@ -368,4 +390,48 @@ pub fn write_hits_at(
         }
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn points(n: usize, at: f32) -> PointSet {
+        let mut p = PointSet::default();
+        for i in 0..n {
+            let x = at + i as f32;
+            p.pos.push([x, 2.0 * x, -x]);
+            p.nrm.push([0.0, 0.0, 1.0]);
+            p.radius.push(0.5 + x);
+            p.quality.push(x / 7.0);
+            p.color.push([i as u8, 2, 3]);
+        }
+        p
+    }
+
+    /// Records held in memory and records spooled to disk (a hold of a
+    /// record and a half) give the same file, in push order.
+    #[test]
+    fn held_and_spooled_records_give_the_same_file() {
+        let dir = std::env::temp_dir().join(format!("pss-ply-hold-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut files = Vec::new();
+        for (name, hold) in [("held.ply", HOLD_BYTES), ("spooled.ply", 54)] {
+            let path = dir.join(name);
+            let mut s = Box::new(PlySink::create(&path, PlyKind::Surfel, false).unwrap());
+            s.hold = hold;
+            for (n, at) in [(1, 0.0), (3, 10.0), (1, 20.0), (2, 30.0)] {
+                s.push(&points(n, at)).unwrap();
+            }
+            s.finish().unwrap();
+            files.push(std::fs::read(&path).unwrap());
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(files[0], files[1]);
+        let text = String::from_utf8_lossy(&files[0]);
+        assert!(text.contains("element vertex 7\n"), "{text}");
+        // the last record is the last point pushed
+        let end = &files[0][files[0].len() - 35..]; // x y z nx ny nz radius rgb quality
+        assert_eq!(f32::from_le_bytes(end[..4].try_into().unwrap()), 31.0);
+    }
 }
