@@ -535,3 +535,65 @@ fn hole_fills_follow_the_border_length_and_cross_nothing() {
         "{q:?} {st:?}"
     );
 }
+
+/// A hollow ball's two walls (spheres of radii 1 and 0.75, about 5 spacings
+/// apart, no normals given): two components, the inner one facing its
+/// cavity (negative volume) and every vertex on one of the walls. With both
+/// walls facing out, the signed field changed sign half way between them
+/// and a third surface came out between them.
+#[test]
+fn nested_walls_face_their_cavity_and_add_no_surface() {
+    use pss::meshing::{implicit_mesh, ImplicitOptions};
+    let mut cloud = pss_core::Cloud::default();
+    for (r, n) in [(1.0f64, 6000), (0.75, 3375)] {
+        for i in 0..n {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let t = std::f64::consts::PI * (3.0 - 5f64.sqrt()) * i as f64;
+            let q = (1.0 - z * z).sqrt();
+            cloud.push(
+                [q * t.cos(), q * t.sin(), z].map(|x| (r * x) as f32),
+                None,
+                None,
+            );
+        }
+    }
+    let backend = backends().into_iter().next().unwrap();
+    let (m, st) =
+        implicit_mesh(&cloud, &ImplicitOptions::default(), &backend, &|_, _, _| {}).unwrap();
+    let piece = m.vertex_pieces();
+    let mut parts: std::collections::BTreeMap<u32, (usize, f64, f64)> = Default::default();
+    for t in &m.tri {
+        let [a, b, c] = t.map(|v| glam::DVec3::from(m.pos[v as usize].map(|x| x as f64)));
+        parts.entry(piece[t[0] as usize]).or_default().1 += a.dot(b.cross(c)) / 6.0;
+    }
+    for (v, p) in m.pos.iter().enumerate() {
+        let r = glam::Vec3::from(*p).length() as f64;
+        let e = parts.entry(piece[v]).or_default();
+        e.0 += 1;
+        e.2 += r;
+        assert!(
+            (r - 1.0).abs() < 0.03 || (r - 0.75).abs() < 0.03,
+            "vertex {v} at r = {r}: on neither wall ({st:?})"
+        );
+    }
+    let mut found: Vec<(f64, f64)> = parts
+        .values()
+        .map(|&(n, vol, r)| (r / n as f64, vol))
+        .collect();
+    found.sort_by(|a, b| a.0.total_cmp(&b.0));
+    assert_eq!(
+        found.len(),
+        2,
+        "components (mean radius, volume): {found:?}"
+    );
+    let ball = |r: f64| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+    assert!(
+        (found[0].1 + ball(0.75)).abs() < 0.05 * ball(0.75),
+        "the inner wall faces its cavity: {found:?}"
+    );
+    assert!(
+        (found[1].1 - ball(1.0)).abs() < 0.05 * ball(1.0),
+        "the outer wall faces out: {found:?}"
+    );
+    assert_eq!(st.extra_components, 0, "two walls, two parts: {st:?}");
+}

@@ -114,6 +114,184 @@ pub fn orient_normals(pos: &[[f32; 3]], nrm: &mut [[f32; 3]], neighbours: &[Vec<
     flipped
 }
 
+/// Fewest samples of a part that may enclose others in [`nest_parts`]: a
+/// closed surface around another holds many more.
+pub const MIN_ENCLOSER: usize = 200;
+
+/// Directions of the rays [`nest_parts`] casts from a part to find what
+/// encloses it: the 6 axes and the 8 diagonals.
+const NEST_DIRS: usize = 14;
+
+/// Rays of the [`NEST_DIRS`] that must meet a part for it to enclose a
+/// point: all but one, so that one ray through a hole in a scanned shell
+/// does not open it.
+const NEST_HITS: usize = NEST_DIRS - 1;
+
+/// Turns the normals of parts nested inside others an odd number of times
+/// (the even-odd rule): [`orient_normals`] turns every connected part of the
+/// neighbour graph out of its own top, so a cavity's wall (the inner sphere
+/// of a hollow ball, a pipe's inner wall when apart from the outer) faced
+/// out of the cavity, into the material. A signed field between two such
+/// walls changes sign half way and the implicit mesher drew a third surface
+/// there (two spheres 8 spacings apart: 3 components). A part encloses
+/// another when [`NEST_HITS`] of [`NEST_DIRS`] rays from the other's sample
+/// nearest its centroid pass within `2 spacing` of its samples, beyond that
+/// distance from the start. Parts of fewer than [`MIN_ENCLOSER`] samples
+/// enclose nothing.
+pub fn nest_parts(
+    pos: &[[f32; 3]],
+    nrm: &mut [[f32; 3]],
+    neighbours: &[Vec<u32>],
+    spacing: &[f32],
+) -> Nesting {
+    use rayon::prelude::*;
+    let n = pos.len();
+    // the connected parts of the symmetric graph
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut a: u32) -> u32 {
+        while p[a as usize] != a {
+            p[a as usize] = p[p[a as usize] as usize];
+            a = p[a as usize];
+        }
+        a
+    }
+    for (i, nb) in neighbours.iter().enumerate() {
+        for &j in nb {
+            let (a, b) = (find(&mut parent, i as u32), find(&mut parent, j));
+            if a != b {
+                parent[a.max(b) as usize] = a.min(b);
+            }
+        }
+    }
+    let mut parts: std::collections::BTreeMap<u32, Vec<u32>> = Default::default();
+    for i in 0..n as u32 {
+        let r = find(&mut parent, i);
+        parts.entry(r).or_default().push(i);
+    }
+    let parts: Vec<Vec<u32>> = parts.into_values().collect();
+    let sizes: Vec<usize> = parts.iter().map(|m| m.len()).collect();
+    if parts.len() < 2 {
+        return Nesting {
+            depth: vec![0; n],
+            sizes,
+        };
+    }
+    let bbox = |m: &[u32]| {
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for &i in m {
+            for a in 0..3 {
+                lo[a] = lo[a].min(pos[i as usize][a]);
+                hi[a] = hi[a].max(pos[i as usize][a]);
+            }
+        }
+        (lo, hi)
+    };
+    let boxes: Vec<([f32; 3], [f32; 3])> = parts.iter().map(|m| bbox(m)).collect();
+    // each part's start: its sample nearest its centroid (on the part, so
+    // inside whatever encloses the part, however bent that is)
+    let start: Vec<[f32; 3]> = parts
+        .iter()
+        .map(|m| {
+            let mut c = [0f64; 3];
+            for &i in m {
+                for a in 0..3 {
+                    c[a] += pos[i as usize][a] as f64 / m.len() as f64;
+                }
+            }
+            let d2 = |i: u32| {
+                (0..3)
+                    .map(|a| (pos[i as usize][a] as f64 - c[a]).powi(2))
+                    .sum::<f64>()
+            };
+            let best = m
+                .iter()
+                .copied()
+                .min_by(|&a, &b| d2(a).total_cmp(&d2(b)))
+                .unwrap_or(m[0]);
+            pos[best as usize]
+        })
+        .collect();
+    let dirs: [[f32; 3]; NEST_DIRS] = {
+        let d = 1.0 / 3f32.sqrt();
+        [
+            [1.0, 0.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, -1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -1.0],
+            [d, d, d],
+            [d, d, -d],
+            [d, -d, d],
+            [d, -d, -d],
+            [-d, d, d],
+            [-d, d, -d],
+            [-d, -d, d],
+            [-d, -d, -d],
+        ]
+    };
+    let encloses = |c: usize, p: [f32; 3]| -> bool {
+        let m = &parts[c];
+        let mut sp: Vec<f32> = m
+            .iter()
+            .map(|&i| spacing[i as usize])
+            .filter(|x| x.is_finite())
+            .collect();
+        if sp.is_empty() {
+            return false;
+        }
+        let mid = sp.len() / 2;
+        let r = 2.0 * *sp.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+        let mut hit = [false; NEST_DIRS];
+        for &i in m {
+            let q = pos[i as usize];
+            let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+            let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            if dd <= r * r {
+                continue;
+            }
+            for (h, u) in hit.iter_mut().zip(&dirs) {
+                let t = d[0] * u[0] + d[1] * u[1] + d[2] * u[2];
+                if t > 0.0 && dd - t * t < r * r {
+                    *h = true;
+                }
+            }
+        }
+        hit.iter().filter(|&&h| h).count() >= NEST_HITS
+    };
+    let inside =
+        |b: ([f32; 3], [f32; 3]), p: [f32; 3]| (0..3).all(|a| b.0[a] < p[a] && p[a] < b.1[a]);
+    let depth: Vec<u32> = (0..parts.len())
+        .into_par_iter()
+        .map(|d| {
+            (0..parts.len())
+                .filter(|&c| c != d && parts[c].len() >= MIN_ENCLOSER)
+                .filter(|&c| inside(boxes[c], start[d]) && encloses(c, start[d]))
+                .count() as u32
+        })
+        .collect();
+    let mut out = vec![0u32; n];
+    for (m, &k) in parts.iter().zip(&depth) {
+        for &i in m {
+            out[i as usize] = k;
+            if k % 2 == 1 {
+                nrm[i as usize] = nrm[i as usize].map(|x| -x);
+            }
+        }
+    }
+    Nesting { depth: out, sizes }
+}
+
+/// What [`nest_parts`] found.
+#[derive(Clone, Debug, Default)]
+pub struct Nesting {
+    /// Each sample's nesting depth: how many parts enclose its part.
+    pub depth: Vec<u32>,
+    /// The samples of each connected part of the neighbour graph.
+    pub sizes: Vec<usize>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -180,6 +358,60 @@ mod tests {
             d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             let want: Vec<u32> = d.iter().take(6).map(|x| x.1).collect();
             assert_eq!(nb[i], want, "point {i}");
+        }
+    }
+
+    fn sphere(c: [f32; 3], r: f32, n: usize, out: &mut Vec<[f32; 3]>) {
+        for i in 0..n {
+            let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+            let t = std::f32::consts::PI * (3.0 - 5f32.sqrt()) * i as f32;
+            let q = (1.0 - z * z).sqrt();
+            out.push([c[0] + r * q * t.cos(), c[1] + r * q * t.sin(), c[2] + r * z]);
+        }
+    }
+
+    /// Three nested spheres are at depths 0, 1 and 2 (the middle one turned
+    /// to face its cavity); a sphere beside them and one under a wide open
+    /// sheet (a part that rays from below escape sideways) are at depth 0.
+    #[test]
+    fn nesting_follows_the_even_odd_rule() {
+        let mut pos = Vec::new();
+        let mut parts = Vec::new();
+        let mut add = |pos: &mut Vec<[f32; 3]>, f: &dyn Fn(&mut Vec<[f32; 3]>)| {
+            let a = pos.len();
+            f(pos);
+            parts.push(a..pos.len());
+        };
+        add(&mut pos, &|p| sphere([0.0; 3], 1.0, 4000, p));
+        add(&mut pos, &|p| sphere([0.0; 3], 0.7, 2000, p));
+        add(&mut pos, &|p| sphere([0.0; 3], 0.4, 700, p));
+        add(&mut pos, &|p| sphere([3.0, 0.0, 0.0], 0.5, 1000, p));
+        add(&mut pos, &|p| sphere([0.0, 4.0, 0.0], 0.3, 400, p));
+        add(&mut pos, &|p| {
+            for i in 0..60 {
+                for j in 0..60 {
+                    p.push([-1.5 + i as f32 * 0.05, 2.5 + j as f32 * 0.05, 0.6]);
+                }
+            }
+        });
+        let nb = knn(&pos, 8);
+        let spacing: Vec<f32> = nb
+            .iter()
+            .enumerate()
+            .map(|(i, n)| {
+                let q = pos[*n.last().unwrap() as usize];
+                let p = pos[i];
+                ((0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f32>()).sqrt() / 2.0
+            })
+            .collect();
+        let mut nrm = vec![[0.0, 0.0, 1.0]; pos.len()];
+        let nest = nest_parts(&pos, &mut nrm, &nb, &spacing);
+        let depth: Vec<u32> = parts.iter().map(|r| nest.depth[r.start]).collect();
+        assert_eq!(depth, [0, 1, 2, 0, 0, 0]);
+        assert_eq!(nest.sizes.len(), 6);
+        for (r, d) in parts.iter().zip(&depth) {
+            let z = if d % 2 == 1 { -1.0 } else { 1.0 };
+            assert!(nrm[r.clone()].iter().all(|n| n[2] == z), "depth {d}");
         }
     }
 }

@@ -546,6 +546,10 @@ pub use crate::project::{ADAPT_FROM, MAX_H_RATIO};
 /// beyond, every sample takes the global `h`.
 pub const MAX_REGISTRATIONS: usize = 1 << 26;
 
+/// Fewest samples of a part of the neighbour graph that counts as one of
+/// the cloud's separate parts (a mesh component is expected of it).
+pub const MIN_PART_SAMPLES: usize = 32;
+
 /// Grid vertices evaluated around each sample (cells; at finer cells than
 /// one mean spacing, as many spacings: a band of 4 cells of 0.25 spacing
 /// cut the zero set, 64 boundary edges on the kitten and 310 on the horse,
@@ -825,6 +829,18 @@ fn implicit_mesh_at(
         })
         .collect();
     let flipped = pss_core::orient::orient_normals(&spos, &mut nrm, &nb);
+    // parts nested in others an odd number of times face into their
+    // cavity (the even-odd rule): the walls of a hollow part
+    let nesting = pss_core::orient::nest_parts(&spos, &mut nrm, &nb, &local);
+    let cavity = |i: usize| nesting.depth[i] % 2 == 1;
+    // the cloud's separate parts, for the count of components: pieces
+    // whose bands cannot touch, or parts of the neighbour graph (nested
+    // walls are apart there, one band piece)
+    let graph_parts = nesting
+        .sizes
+        .iter()
+        .filter(|&&m| m >= MIN_PART_SAMPLES)
+        .count();
     progress("orient", 1, 1);
     // 2. the grid: one mean spacing (the kernels' unit), grown to fit
     // the robust box (a few stray points far out would make the grid coarse
@@ -889,12 +905,18 @@ fn implicit_mesh_at(
                     c[a] += spos[i][a] as f64 / m.len() as f64;
                 }
             }
+            // a cavity's wall faces its centre (nest_parts)
             let out: f64 = m
                 .iter()
                 .map(|&i| {
-                    (0..3)
+                    let o = (0..3)
                         .map(|a| nrm[i][a] as f64 * (spos[i][a] as f64 - c[a]))
-                        .sum::<f64>()
+                        .sum::<f64>();
+                    if cavity(i) {
+                        -o
+                    } else {
+                        o
+                    }
                 })
                 .sum();
             if out < 0.0 {
@@ -925,7 +947,10 @@ fn implicit_mesh_at(
         // a piece that encloses a negative volume faces in: its normals'
         // orientation took the wrong sign (the decimated dragon, open
         // cylinders and bowls came out inside out), so it is turned
-        if pss_core::mesh::signed_volume(&m) < 0.0 {
+        // (a piece of cavity walls, nest_parts, encloses a negative one)
+        let walls = members.iter().filter(|&&i| cavity(i)).count();
+        let sign = if 2 * walls > members.len() { -1.0 } else { 1.0 };
+        if sign * pss_core::mesh::signed_volume(&m) < 0.0 {
             for t in &mut m.tri {
                 t.swap(1, 2);
             }
@@ -1097,7 +1122,7 @@ fn implicit_mesh_at(
         scales: 1,
         scale_spacings: Vec::new(),
         far_parts: 1,
-        extra_components: components.saturating_sub(npieces),
+        extra_components: components.saturating_sub(npieces.max(graph_parts)),
         density_spread,
     };
     Ok((mesh, stats))
