@@ -265,6 +265,44 @@ fn the_kernel_cache_is_written_read_and_mended() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// `info --json`: one object with what the text shows, for a volume and
+/// for a cloud.
+#[test]
+fn info_json_of_a_volume_and_a_cloud() {
+    let d = dir("infojson");
+    let vol = d.join("t.nrrd");
+    ok(&[
+        "synth",
+        "torus",
+        "-o",
+        s(&vol),
+        "--size",
+        "20",
+        "--spacing",
+        "0.5,0.25,2",
+    ]);
+    let v: serde_json::Value =
+        serde_json::from_slice(&ok(&["info", "--json", s(&vol)]).stdout).unwrap();
+    assert_eq!(v["kind"], "volume");
+    assert_eq!(v["dims"], serde_json::json!([20, 20, 20]));
+    assert_eq!(v["voxels"], 8000);
+    assert_eq!(v["spacing"], serde_json::json!([0.5, 0.25, 2.0]));
+    assert_eq!(v["type"], "u8");
+    let r = v["range"].as_array().unwrap();
+    assert!(r[0].as_f64().unwrap() < r[1].as_f64().unwrap(), "{v}");
+    let xyz = d.join("c.xyz");
+    std::fs::write(&xyz, "0 0 0\n1 0 0\n0 2 0\n0 0 3\n1 2 3\n").unwrap();
+    let c: serde_json::Value =
+        serde_json::from_slice(&ok(&["info", "--json", s(&xyz)]).stdout).unwrap();
+    assert_eq!(c["kind"], "cloud");
+    assert_eq!(c["points"], 5);
+    assert_eq!(c["faces"], 0);
+    assert_eq!(c["bounds"]["min"], serde_json::json!([0.0, 0.0, 0.0]));
+    assert_eq!(c["bounds"]["max"], serde_json::json!([1.0, 2.0, 3.0]));
+    assert_eq!(c["size"], serde_json::json!([1.0, 2.0, 3.0]));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn extract_preview_info_and_world_units() {
     let d = dir("preview");

@@ -6,8 +6,31 @@ use super::*;
 pub struct InfoArgs {
     /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw); or a point cloud: .ply, .off, .obj, .xyz (optionally .gz) (points, attributes, bounds, mean spacing, faces), .las / .laz (also version, format, scale, offset, classes); - reads a cloud from standard input.
     input: PathBuf,
+    /// Print what the file holds as one JSON object on standard output instead of text: kind (volume, cloud, las), file, and the fields the text shows (dims, spacing, origin, type, range; points, faces, attributes, bounds, mean spacing; LAS version, format, scale, offset, classes).
+    #[arg(long)]
+    json: bool,
     #[command(flatten)]
     raw: RawArgs,
+}
+
+/// Prints `text`, or with `--json` the object `j`.
+fn emit(a: &InfoArgs, text: &str, j: serde_json::Value) -> Result<()> {
+    if a.json {
+        let mut s = serde_json::to_string_pretty(&j).map_err(|e| anyhow::anyhow!("{e}"))?;
+        s.push('\n');
+        crate::print_checked(&s)
+    } else {
+        crate::print_checked(text)
+    }
+}
+
+/// A float for the JSON: `null` when not finite (JSON has no NaN).
+fn num(v: f64) -> serde_json::Value {
+    if v.is_finite() {
+        serde_json::json!(v)
+    } else {
+        serde_json::Value::Null
+    }
 }
 
 /// What decides where info's flags apply.
@@ -96,7 +119,18 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
     if missing > 0 {
         let _ = writeln!(text, "missing: {missing} NaN/Inf voxels");
     }
-    crate::print_checked(&text)
+    let j = serde_json::json!({
+        "kind": "volume",
+        "file": a.input.display().to_string(),
+        "dims": v.dims,
+        "voxels": v.len(),
+        "spacing": v.spacing,
+        "origin": v.origin,
+        "type": v.dtype.short(),
+        "range": [num(lo as f64), num(hi as f64)],
+        "missing": missing,
+    });
+    emit(&a, &text, j)
 }
 
 /// `pss info` of a PLY, OFF, OBJ or XYZ cloud (or mesh: its vertices).
@@ -180,7 +214,22 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
             show(hi[2] - lo[2])
         );
     }
-    match pss_core::grid::mean_spacing(&c.pos) {
+    let spacing = pss_core::grid::mean_spacing(&c.pos);
+    let mut j = serde_json::json!({
+        "kind": "cloud",
+        "file": a.input.display().to_string(),
+        "points": c.len(),
+        "dropped_nan": c.dropped_nan,
+        "faces": faces,
+        "attributes": attrs,
+        "mean_spacing": spacing.map(|s| num(s as f64)),
+    });
+    if !c.is_empty() {
+        let (lo, hi) = world_bounds(&c);
+        j["bounds"] = serde_json::json!({"min": lo, "max": hi});
+        j["size"] = serde_json::json!([0, 1, 2].map(|k| hi[k] - lo[k]));
+    }
+    match spacing {
         Some(s) => {
             let _ = writeln!(
                 text,
@@ -197,7 +246,7 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
             );
         }
     }
-    crate::print_checked(&text)
+    emit(a, &text, j)
 }
 
 /// A cloud's box in world coordinates (its origin added in f64).
@@ -278,5 +327,22 @@ fn print_las_info(a: &InfoArgs, found: (pss_core::Cloud, pss_io::lidar::LasInfo)
         .map(|(k, n, name)| format!("{k} {name} ({n})"))
         .collect();
     let _ = writeln!(text, "classes: {}", classes.join(", "));
-    crate::print_checked(&text)
+    let mut j = serde_json::json!({
+        "kind": "las",
+        "file": a.input.display().to_string(),
+        "version": format!("{}.{}", i.version.0, i.version.1),
+        "point_format": i.format,
+        "compressed": i.compressed,
+        "points": i.points,
+        "scale": i.scale,
+        "offset": i.offset,
+        "colour": i.colour,
+        "classes": i.classes.iter().map(|(k, n, name)| serde_json::json!({"class": k, "name": name, "points": n})).collect::<Vec<_>>(),
+    });
+    if !c.is_empty() {
+        let (lo, hi) = world_bounds(&c);
+        j["origin"] = serde_json::json!(c.origin);
+        j["bounds"] = serde_json::json!({"min": lo, "max": hi});
+    }
+    emit(a, &text, j)
 }
