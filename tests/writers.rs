@@ -145,6 +145,24 @@ fn check_gltf(path: &std::path::Path, pts: &PointSet) {
         .iter()
         .zip(&pts.radius)
         .all(|(a, b)| a.to_bits() == b.to_bits()));
+    // _QUALITY: the distance the last stage moved each point, as PLY's quality
+    let acc = prim
+        .attributes()
+        .find(|(s, _)| *s == gltf::Semantic::Extras("QUALITY".into()))
+        .expect("a _QUALITY attribute")
+        .1;
+    assert_eq!(acc.count(), pts.len());
+    let view = acc.view().unwrap();
+    let bytes = &buffers[view.buffer().index()][view.offset()..view.offset() + view.length()];
+    let quality: &[f32] = bytemuck_cast(bytes);
+    assert!(
+        pts.quality.iter().any(|&q| q != 0.0),
+        "the test's points carry qualities"
+    );
+    assert!(quality
+        .iter()
+        .zip(&pts.quality)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
     // the node turns Z-up into Y-up
     let node = doc.nodes().next().unwrap();
     let (_, r, _) = node.transform().decomposed();

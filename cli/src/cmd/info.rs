@@ -222,7 +222,7 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
         "dropped_nan": c.dropped_nan,
         "faces": faces,
         "attributes": attrs,
-        "mean_spacing": spacing.map(|s| num(s as f64)),
+        "mean_spacing": spacing.map(num),
     });
     if !c.is_empty() {
         let (lo, hi) = world_bounds(&c);

@@ -1,7 +1,8 @@
 //! glTF 2.0 outputs, streamed through one spool file per buffer view:
 //! - **points**: one primitive with `mode: 0` (POINTS), POSITION (with
 //!   min/max), NORMAL, COLOR_0 (the points' sRGB colours decoded to linear,
-//!   16-bit normalised, as glTF defines it) and `_RADIUS`;
+//!   16-bit normalised, as glTF defines it), `_RADIUS` and `_QUALITY` (the
+//!   distance the last stage moved the point, PLY's `quality`);
 //! - **discs** (`--splats discs`): each point a hexagonal disc of its radius
 //!   (7 vertices, 6 triangles) in its tangent plane, indexed, with NORMAL and
 //!   COLOR_0 per vertex and a double-sided material, so any renderer shows a
@@ -102,6 +103,14 @@ fn attrs(kind: GltfKind) -> Vec<Attr> {
             normalized: false,
             elem: 4,
         });
+        // the distance the last stage moved each point (PLY's `quality`)
+        v.push(Attr {
+            semantic: Extras("QUALITY".into()),
+            ct: ComponentType::F32,
+            ty: Type::Scalar,
+            normalized: false,
+            elem: 4,
+        });
     }
     v
 }
@@ -183,7 +192,7 @@ pub struct GltfSink {
 impl GltfSink {
     pub fn create(path: &Path, kind: GltfKind) -> Result<GltfSink, WriteError> {
         let names: &[&str] = match kind {
-            GltfKind::Points => &["position", "normal", "color", "radius"],
+            GltfKind::Points => &["position", "normal", "color", "radius", "quality"],
             GltfKind::Discs => &["position", "normal", "color", "indices"],
             GltfKind::Mesh => &["position", "normal", "indices"],
             GltfKind::Instanced => &["translation", "rotation", "scale", "color"],
@@ -302,6 +311,7 @@ impl PointSink for GltfSink {
                 self.spool
                     .append(2, &crate::le::le_bytes(&linear_rgba(&pts.color)))?;
                 self.spool.append(3, &crate::le::le_bytes(&pts.radius))?;
+                self.spool.append(4, &crate::le::le_bytes(&pts.quality))?;
             }
             GltfKind::Discs => {
                 let k = DISC_SIDES + 1;

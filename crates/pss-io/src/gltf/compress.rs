@@ -16,7 +16,7 @@
 //!   ([`NORMAL_DEGREES`]).
 //! - Instance ROTATION: meshopt's QUATERNION filter ([`ROTATION_BITS`]) into
 //!   normalized shorts.
-//! - COLOR_0 / `_COLOR_0` (16-bit linear), `_RADIUS`, instance TRANSLATION
+//! - COLOR_0 / `_COLOR_0` (16-bit linear), `_RADIUS`, `_QUALITY`, instance TRANSLATION
 //!   and SCALE (float: EXT_mesh_gpu_instancing allows no integers there),
 //!   the instanced disc and every index: exact.
 //!
@@ -450,6 +450,17 @@ pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
             None,
         )?;
         map.insert(Valid(Semantic::Extras("RADIUS".into())), a);
+        let q: Vec<f32> = spool.read(4)?;
+        let a = doc.attribute(
+            &q,
+            ComponentType::F32,
+            Type::Scalar,
+            false,
+            None,
+            Some(json::buffer::Target::ArrayBuffer),
+            None,
+        )?;
+        map.insert(Valid(Semantic::Extras("QUALITY".into())), a);
     }
     let idx = if indices > 0 {
         let part = if kind == GltfKind::Mesh { 2 } else { 3 };
