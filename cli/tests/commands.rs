@@ -303,6 +303,49 @@ fn info_json_of_a_volume_and_a_cloud() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// `convert --stats`: what was estimated, counted per point.
+#[test]
+fn convert_stats_count_what_was_estimated() {
+    let d = dir("convstats");
+    let xyz = d.join("c.xyz");
+    let mut text = String::new();
+    for i in 0..40 {
+        for j in 0..40 {
+            text.push_str(&format!("{} {} 0\n", i as f32 * 0.1, j as f32 * 0.1));
+        }
+    }
+    std::fs::write(&xyz, text).unwrap();
+    let (ply, st) = (d.join("c.ply"), d.join("c.json"));
+    ok(&["convert", s(&xyz), "-o", s(&ply), "--stats", s(&st)]);
+    let j = json(&st);
+    assert_eq!(j["points"], 1600);
+    assert_eq!(j["normals_estimated"], 1600);
+    assert_eq!(j["radii_from_spacing"], 1600);
+    let sp = j["spacing"].as_f64().unwrap();
+    assert!(sp > 0.05 && sp < 0.15, "about the grid step 0.1: {j}");
+    assert_eq!(j["colours_given"], false);
+    // the PLY it wrote carries all of them: nothing estimated again
+    let st2 = d.join("c2.json");
+    ok(&[
+        "convert",
+        s(&ply),
+        "-o",
+        s(&d.join("c.glb")),
+        "--stats",
+        s(&st2),
+    ]);
+    let j = json(&st2);
+    assert_eq!(
+        (
+            j["normals_estimated"].as_u64(),
+            j["radii_from_spacing"].as_u64()
+        ),
+        (Some(0), Some(0))
+    );
+    assert_eq!(j["colours_given"], true);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn extract_preview_info_and_world_units() {
     let d = dir("preview");

@@ -15,6 +15,26 @@ pub struct ConvertArgs {
     backend: BackendArgs,
     #[command(flatten)]
     las: LasArgs,
+    /// Write what the conversion did as JSON: points, how many normals were estimated and radii set from the mean spacing, which attributes the input held, seconds.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+}
+
+/// What `pss convert --stats` writes.
+#[derive(serde::Serialize)]
+struct ConvertStats {
+    input: String,
+    outputs: Vec<String>,
+    points: usize,
+    /// Points whose normal was estimated (the input had none, or zero).
+    normals_estimated: usize,
+    /// Points whose radius was set to the mean spacing (none or <= 0 given).
+    radii_from_spacing: usize,
+    /// The mean sample spacing those radii took (0 when none needed it).
+    spacing: f32,
+    /// Whether the input held colours (else the default grey).
+    colours_given: bool,
+    seconds: f64,
 }
 
 /// Converts between point formats. Normals the input lacks are estimated by
@@ -31,7 +51,11 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     for o in &a.output {
         plan.output("-o", o, &outputs::POINTS)?;
     }
+    if let Some(j) = &a.stats {
+        plan.output("--stats", j, &outputs::JSON)?;
+    }
     plan.check()?;
+    let t0 = std::time::Instant::now();
     let cloud = read_cloud_with(&a.input, &a.las)?;
     check_cloud_memory(&a.input, &cloud)?;
     let needs_normals = cloud
@@ -57,6 +81,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
         0.0
     };
     let n = cloud.len();
+    let (mut normals_estimated, mut radii_from_spacing) = (0, 0);
     let mut pts = pss_core::PointSet::default();
     for i in 0..n {
         pts.pos.push(cloud.pos[i]);
@@ -65,19 +90,15 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
             .as_ref()
             .map(|v| v[i])
             .filter(|m| m.iter().any(|&x| x != 0.0));
+        normals_estimated += given.is_none() as usize;
         pts.nrm.push(
             given
                 .or_else(|| estimated.as_ref().map(|e| e[i]))
                 .unwrap_or([0.0, 0.0, 1.0]),
         );
-        pts.radius.push(
-            cloud
-                .radius
-                .as_ref()
-                .map(|r| r[i])
-                .filter(|&r| r > 0.0)
-                .unwrap_or(spacing),
-        );
+        let radius = cloud.radius.as_ref().map(|r| r[i]).filter(|&r| r > 0.0);
+        radii_from_spacing += radius.is_none() as usize;
+        pts.radius.push(radius.unwrap_or(spacing));
         pts.quality.push(0.0);
         pts.color.push(
             cloud
@@ -90,6 +111,19 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     for (o, f) in a.output.iter().zip(a.out.formats(&a.output)) {
         write_points(o, &pts, f, cloud.origin)?;
     }
+    write_stats(
+        a.stats.as_deref(),
+        &ConvertStats {
+            input: a.input.display().to_string(),
+            outputs: a.output.iter().map(|o| o.display().to_string()).collect(),
+            points: n,
+            normals_estimated,
+            radii_from_spacing,
+            spacing,
+            colours_given: cloud.color.is_some(),
+            seconds: t0.elapsed().as_secs_f64(),
+        },
+    )?;
     crate::info!(
         "wrote {n} points to {}{}",
         names(&a.output),
