@@ -111,6 +111,26 @@ fn layout_params() {
     }
 }
 
+/// The tests run under the settings `pss` runs with: `runtimes` applies
+/// [`pss_cl::tune_pocl`] before the first platform query, so even a plain
+/// `cargo test` runs PoCL's `loops` work-group method (unless the caller
+/// chose one).
+#[test]
+fn the_tests_run_under_the_production_pocl_settings() {
+    let chosen = std::env::var_os("POCL_WORK_GROUP_METHOD");
+    let rts = runtimes();
+    assert!(!rts.is_empty());
+    let now = std::env::var_os("POCL_WORK_GROUP_METHOD");
+    match chosen {
+        Some(c) => assert_eq!(now, Some(c), "the caller's choice is kept"),
+        None => assert_eq!(
+            now.as_deref(),
+            Some(std::ffi::OsStr::new("loops")),
+            "runtimes() must call pss_cl::tune_pocl"
+        ),
+    }
+}
+
 #[test]
 fn parity_predictor() {
     let (params, w) = case();

@@ -47,7 +47,14 @@ pub fn percentile(v: &mut [f64], q: f64) -> f64 {
 
 /// Every OpenCL device, each with its program built. Fails (never skips) when
 /// there is no platform: the tests need PoCL or a GPU driver.
+///
+/// The tests run under the settings of production: [`pss_cl::tune_pocl`]
+/// (PoCL's `loops` work-group method, a writable PoCL cache), as `pss`
+/// sets them at start, once per test binary and before its first platform
+/// query (every test reaches OpenCL through here).
 pub fn runtimes() -> Vec<pss_cl::Runtime> {
+    static TUNE: std::sync::Once = std::sync::Once::new();
+    TUNE.call_once(pss_cl::tune_pocl);
     match pss_cl::Runtime::all() {
         Ok(r) if !r.is_empty() => r,
         Ok(_) => panic!("no OpenCL device found: install pocl-opencl-icd (scripts/test does)"),
