@@ -287,9 +287,100 @@ fn shared_constants_are_single_sourced() {
             "{name} is passed to the kernels but no kernel uses it"
         );
     }
+    // nor does a kernel file write a shared float by hand under another
+    // spelling (`1.44269504f` for EXP_NEG_LOG2E = 1.442695e0f): no float
+    // literal in kernels-cl/ has the bits of a shared float constant of 4 or
+    // more significant digits (shorter ones, as 0.8f or 3.f, occur by chance)
+    let floats: Vec<(&str, u32)> = shared
+        .iter()
+        .filter_map(|(name, value)| {
+            let number = value.strip_suffix('f')?;
+            let digits = number.split('e').next()?;
+            let significant = digits.trim_start_matches(['-', '0', '.']).replace('.', "");
+            let x = number.parse::<f32>().ok()?;
+            (significant.len() >= 4).then_some((*name, x.to_bits()))
+        })
+        .collect();
+    assert!(
+        floats.iter().any(|(n, _)| *n == "EXP_NEG_P1"),
+        "the exp_neg coefficients are checked"
+    );
+    for (file, text) in pss_cl::source::files() {
+        for (k, line) in text.lines().enumerate() {
+            for lit in float_literals(line) {
+                let Ok(x) = lit.trim_end_matches(['f', 'F']).parse::<f32>() else {
+                    continue;
+                };
+                for (name, bits) in &floats {
+                    assert!(
+                        x.to_bits() != *bits,
+                        "kernels-cl/{file}:{}: {lit} is {name} written by hand; use the name (it comes from Rust)",
+                        k + 1
+                    );
+                }
+            }
+        }
+    }
     let src = pss_cl::source::program_source();
     assert!(src.starts_with("#line 1"), "the constants come first");
     for (name, value) in &shared {
         assert!(src.contains(&format!("#define {name} {value}\n")), "{name}");
     }
+}
+
+/// The decimal float literals of a line of C (`1.f`, `.5`, `6.93e-1f`; not
+/// hexadecimal ones, nor digits inside identifiers).
+fn float_literals(line: &str) -> Vec<&str> {
+    let b = line.as_bytes();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < b.len() {
+        let starts =
+            b[i].is_ascii_digit() || (b[i] == b'.' && b.get(i + 1).is_some_and(u8::is_ascii_digit));
+        let inside_word = i > 0 && (b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_');
+        if !starts || inside_word {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        if b[i] == b'0' && matches!(b.get(i + 1), Some(b'x' | b'X')) {
+            // digits, a point and a binary exponent (`0x1p-3f`)
+            while i < b.len()
+                && (b[i].is_ascii_alphanumeric()
+                    || b[i] == b'.'
+                    || (matches!(b[i], b'+' | b'-') && matches!(b[i - 1], b'p' | b'P')))
+            {
+                i += 1;
+            }
+            continue;
+        }
+        while i < b.len() && (b[i].is_ascii_digit() || b[i] == b'.') {
+            i += 1;
+        }
+        if i < b.len() && matches!(b[i], b'e' | b'E') {
+            let mut j = i + 1;
+            if j < b.len() && matches!(b[j], b'+' | b'-') {
+                j += 1;
+            }
+            if j < b.len() && b[j].is_ascii_digit() {
+                i = j;
+                while i < b.len() && b[i].is_ascii_digit() {
+                    i += 1;
+                }
+            }
+        }
+        if i < b.len() && matches!(b[i], b'f' | b'F') {
+            i += 1;
+        }
+        out.push(&line[start..i]);
+    }
+    out
+}
+
+#[test]
+fn float_literals_are_found() {
+    assert_eq!(
+        float_literals("x * 1.44269504f + .5f - 2 * a1.y + 6.931e-1f*f4 + 0x1p-3f + 1e6f + 3."),
+        ["1.44269504f", ".5f", "2", "6.931e-1f", "1e6f", "3."]
+    );
 }

@@ -136,32 +136,33 @@ inline int lanes_count(int8 m) {
 // lane. The library exp of float8 was half of the range query's time on
 // PoCL; this is a few vector instructions, and the CPU twin repeats it
 // operation by operation.
+// EXP_NEG_LOG2E, EXP_NEG_P1 .. EXP_NEG_P6: from Rust (pss_cl::source::shared_constants)
 inline float8 exp_neg(float8 x) {
-    float8 t = fmax(x * 1.44269504f, (float8)(-64.f));
+    float8 t = fmax(x * EXP_NEG_LOG2E, (float8)(-64.f));
     float8 kf = (t + 12582912.f) - 12582912.f;  // round to nearest, as the twin does
     int8 k = convert_int8(kf);
     float8 f = t - kf;
     float8 f2 = f * f;
     float8 f4 = f2 * f2;
-    float8 a = 1.f + 6.931472028550421e-1f * f;
-    float8 b = 2.402264791363012e-1f + 5.550332471162809e-2f * f;
-    float8 c = 9.618437357674640e-3f + 1.339887440266574e-3f * f;
-    float8 p = (a + f2 * b) + f4 * (c + f2 * 1.535336188319500e-4f);
+    float8 a = 1.f + EXP_NEG_P1 * f;
+    float8 b = EXP_NEG_P2 + EXP_NEG_P3 * f;
+    float8 c = EXP_NEG_P4 + EXP_NEG_P5 * f;
+    float8 p = (a + f2 * b) + f4 * (c + f2 * EXP_NEG_P6);
     return select(p * as_float8((k + 127) << 23), (float8)(0.f), k <= -64);
 }
 
 // exp_neg for one value (the same operations).
 inline float exp_neg1(float x) {
-    float t = fmax(x * 1.44269504f, -64.f);
+    float t = fmax(x * EXP_NEG_LOG2E, -64.f);
     float kf = (t + 12582912.f) - 12582912.f;
     int k = convert_int(kf);
     float f = t - kf;
     float f2 = f * f;
     float f4 = f2 * f2;
-    float a = 1.f + 6.931472028550421e-1f * f;
-    float b = 2.402264791363012e-1f + 5.550332471162809e-2f * f;
-    float c = 9.618437357674640e-3f + 1.339887440266574e-3f * f;
-    float p = (a + f2 * b) + f4 * (c + f2 * 1.535336188319500e-4f);
+    float a = 1.f + EXP_NEG_P1 * f;
+    float b = EXP_NEG_P2 + EXP_NEG_P3 * f;
+    float c = EXP_NEG_P4 + EXP_NEG_P5 * f;
+    float p = (a + f2 * b) + f4 * (c + f2 * EXP_NEG_P6);
     return k <= -64 ? 0.f : p * as_float((k + 127) << 23);
 }
 

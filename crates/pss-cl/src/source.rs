@@ -33,7 +33,7 @@ const FILES: &[(&str, &str)] = &[
 pub fn shared_constants() -> Vec<(&'static str, String)> {
     use pss_core::cpu;
     let f = |x: f32| format!("{x:e}f");
-    vec![
+    let mut v = vec![
         ("LANES", pss_core::grid::LANES.to_string()),
         ("INV_POWER_STEPS", cpu::common::INV_POWER_STEPS.to_string()),
         ("CAND_BY", pss_core::candidates::BY.to_string()),
@@ -64,7 +64,20 @@ pub fn shared_constants() -> Vec<(&'static str, String)> {
         ("AMBIENT", f(cpu::render::AMBIENT)),
         ("HEADLIGHT", f(cpu::render::HEADLIGHT)),
         ("PEAK_CHAINS", cpu::peak::PEAK_CHAINS.to_string()),
-    ]
+        ("EXP_NEG_LOG2E", f(cpu::common::EXP_NEG_LOG2E)),
+    ];
+    let names = [
+        "EXP_NEG_P1",
+        "EXP_NEG_P2",
+        "EXP_NEG_P3",
+        "EXP_NEG_P4",
+        "EXP_NEG_P5",
+        "EXP_NEG_P6",
+    ];
+    for (name, p) in names.into_iter().zip(cpu::common::EXP_NEG_POLY) {
+        v.push((name, f(p)));
+    }
+    v
 }
 
 /// `PSS_COMPACT[m]`, for each mask `m` of the LANES = 8 lanes of a step:

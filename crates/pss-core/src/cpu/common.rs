@@ -537,21 +537,38 @@ impl Poly4x8 {
     }
 }
 
+/// `log2(e)` as `exp_neg` scales its argument by it (`EXP_NEG_LOG2E` in the
+/// kernels, from [`crate::cpu`] through `pss_cl::source::shared_constants`).
+#[allow(clippy::approx_constant)] // the f32 nearest log2(e), as the kernels had it
+pub const EXP_NEG_LOG2E: f32 = 1.442_695;
+
+/// The coefficients `p1 .. p6` of the Cephes exp2f polynomial `1 + p1 f + ..
+/// + p6 f^6` on [-1/2, 1/2] that `exp_neg` evaluates (`EXP_NEG_P1` ..
+/// `EXP_NEG_P6` in the kernels: written here only).
+pub const EXP_NEG_POLY: [f32; 6] = [
+    6.931_472e-1,
+    2.402_264_8e-1,
+    5.550_332_5e-2,
+    9.618_437e-3,
+    1.339_887_4e-3,
+    1.535_336_2e-4,
+];
+
 /// Twin of `exp_neg`: `exp(x)` for `x <= 0` to about 4e-7 relative, 0 below
 /// -64 ln 2, by the same operations as the kernel.
 #[inline]
-#[allow(clippy::approx_constant)] // the kernel's literal, digit for digit
 pub fn exp_neg(x: f32) -> f32 {
-    let t = (x * 1.442_695_f32).max(-64.0);
+    let [p1, p2, p3, p4, p5, p6] = EXP_NEG_POLY;
+    let t = (x * EXP_NEG_LOG2E).max(-64.0);
     // round to nearest (even) by the 1.5 * 2^23 trick: no SSE4.1 needed
     let k = (t + 12_582_912.0) - 12_582_912.0;
     let f = t - k;
     let f2 = f * f;
     let f4 = f2 * f2;
-    let a = 1.0 + 6.931_472e-1 * f;
-    let b = 2.402_264_8e-1 + 5.550_332_5e-2 * f;
-    let c = 9.618_437e-3 + 1.339_887_4e-3 * f;
-    let p = (a + f2 * b) + f4 * (c + f2 * 1.535_336_2e-4);
+    let a = 1.0 + p1 * f;
+    let b = p2 + p3 * f;
+    let c = p4 + p5 * f;
+    let p = (a + f2 * b) + f4 * (c + f2 * p6);
     let v = p * f32::from_bits(((k as i32 + 127) << 23) as u32);
     if k <= -64.0 {
         0.0
