@@ -94,26 +94,78 @@ fn sphere_volume_coverage_distance_normals_and_parity() {
             );
             frames.push(frame);
         }
-        // parity: every device against the CPU twin
+        // parity: every device against the CPU twin: hits, normals and
+        // colours bit for bit on PoCL (the twin repeats the kernels'
+        // operations in their order), close elsewhere
         let cpu = &frames[0];
+        let bits = |v: &[f32; 4]| v.map(f32::to_bits);
         for (f, be) in frames.iter().zip(&backends).skip(1) {
             let n = cpu.hit_p.len();
-            let mismatch = (0..n).filter(|&k| cpu.hit_p[k][3] != f.hit_p[k][3]).count();
-            let worst = (0..n)
-                .filter(|&k| cpu.hit_p[k][3] == 1.0 && f.hit_p[k][3] == 1.0)
-                .map(|k| {
-                    (0..3)
-                        .map(|a| (cpu.hit_p[k][a] - f.hit_p[k][a]).abs())
-                        .fold(0.0, f32::max)
+            assert!(f.hit_p.len() == n && f.hit_n.len() == n && f.rgba.len() == n);
+            let exact = matches!(be, Backend::OpenCl(rt) if rt.info.is_pocl());
+            let not_bits = (0..n)
+                .filter(|&k| {
+                    cpu.rgba[k] != f.rgba[k]
+                        || bits(&cpu.hit_p[k]) != bits(&f.hit_p[k])
+                        || bits(&cpu.hit_n[k]) != bits(&f.hit_n[k])
                 })
-                .fold(0.0, f32::max);
+                .count();
+            let mismatch = (0..n).filter(|&k| cpu.hit_p[k][3] != f.hit_p[k][3]).count();
+            let both: Vec<usize> = (0..n)
+                .filter(|&k| cpu.hit_p[k][3] == 1.0 && f.hit_p[k][3] == 1.0)
+                .collect();
+            let worst = |a: &[[f32; 4]], b: &[[f32; 4]]| {
+                both.iter()
+                    .map(|&k| {
+                        (0..3)
+                            .map(|q| (a[k][q] - b[k][q]).abs())
+                            .fold(0.0, f32::max)
+                    })
+                    .fold(0.0, f32::max)
+            };
+            let (worst_p, worst_n) = (worst(&cpu.hit_p, &f.hit_p), worst(&cpu.hit_n, &f.hit_n));
+            let worst_rgba = both
+                .iter()
+                .map(|&k| {
+                    let (a, b) = (cpu.rgba[k].to_le_bytes(), f.rgba[k].to_le_bytes());
+                    (0..4)
+                        .map(|q| (a[q] as i32 - b[q] as i32).abs())
+                        .max()
+                        .unwrap()
+                })
+                .max()
+                .unwrap_or(0);
             eprintln!(
-            "raycast parity on {}: {mismatch} of {n} pixels differ in hit, worst {worst:.2e} voxel",
-            be.device()
-        );
+                "raycast parity ({stage}) on {}: {mismatch} of {n} pixels differ in hit, worst {worst_p:.2e} voxel, normal {worst_n:.2e}, colour {worst_rgba}; {not_bits} not bit-identical",
+                be.device()
+            );
+            if exact {
+                let k = (0..n).find(|&k| {
+                    cpu.rgba[k] != f.rgba[k]
+                        || bits(&cpu.hit_p[k]) != bits(&f.hit_p[k])
+                        || bits(&cpu.hit_n[k]) != bits(&f.hit_n[k])
+                });
+                assert!(
+                    k.is_none(),
+                    "{stage} on {}: {not_bits} of {n} pixels not bit-identical to the CPU twin, first {k:?}: cpu {:x} {:?} {:?} vs {:x} {:?} {:?}",
+                    be.device(),
+                    cpu.rgba[k.unwrap()],
+                    cpu.hit_p[k.unwrap()],
+                    cpu.hit_n[k.unwrap()],
+                    f.rgba[k.unwrap()],
+                    f.hit_p[k.unwrap()],
+                    f.hit_n[k.unwrap()]
+                );
+                continue;
+            }
             assert!(
-                mismatch * 200 <= n && worst < 0.01,
-                "{stage}: {mismatch} mismatches, worst {worst}"
+                mismatch * 200 <= n && worst_p < 0.01,
+                "{stage}: {mismatch} mismatches, worst {worst_p}"
+            );
+            assert!(worst_n < 1e-3, "{stage}: normals differ by {worst_n}");
+            assert!(
+                worst_rgba <= 2,
+                "{stage}: colours differ by {worst_rgba} of 255"
             );
         }
     }
