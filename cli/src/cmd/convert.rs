@@ -68,10 +68,13 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
         .is_none_or(|v| v.iter().any(|&r| r <= 0.0));
     let estimated = if needs_normals {
         let backend = a.backend.open()?;
-        Some(
-            pss::project::estimate_normals(&cloud, &backend)
-                .map_err(blame(&a.input, "converting"))?,
-        )
+        Some({
+            let pb = progress_bar();
+            let normals = pss::project::estimate_normals_with(&cloud, &backend, &report_to(&pb))
+                .map_err(blame(&a.input, "converting"))?;
+            pb.finish_and_clear();
+            normals
+        })
     } else {
         None
     };

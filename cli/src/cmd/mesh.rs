@@ -386,9 +386,11 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                 iterations: 2,
                 ..Default::default()
             };
-            let pts = pss::project::project(&cloud, &opts, &backend, &|_, _, _| {})
+            let pb = progress_bar();
+            let pts = pss::project::project(&cloud, &opts, &backend, &report_to(&pb))
                 .map_err(blame(&a.input, "meshing"))?
                 .points;
+            pb.finish_and_clear();
             drop(cloud);
             pts
         };

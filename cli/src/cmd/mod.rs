@@ -894,10 +894,11 @@ fn names(paths: &[PathBuf]) -> String {
 
 /// The pipelines' progress callback, drawing on `pb`.
 fn report_to(pb: &ProgressBar) -> impl Fn(&str, usize, usize) + '_ {
+    // the length first: a bar drawn on the message's change shows no 0/0
     move |stage: &str, done: usize, total: usize| {
-        pb.set_message(stage.to_string());
         pb.set_length(total as u64);
-        pb.set_position(done as u64);
+        pb.set_position(done.min(total) as u64);
+        pb.set_message(stage.to_string());
     }
 }
 

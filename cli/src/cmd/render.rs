@@ -205,8 +205,10 @@ pub fn render(a: RenderArgs, given: &Given) -> Result<()> {
         None => (cloud, 0),
     };
     let strays_s = t_strays.elapsed().as_secs_f64();
-    let mut prep =
-        pss::render::prepare_kept(&cloud, &opts, &backend).map_err(blame(&a.input, "rendering"))?;
+    let pb = progress_bar();
+    let mut prep = pss::render::prepare_kept_with(&cloud, &opts, &backend, &report_to(&pb))
+        .map_err(blame(&a.input, "rendering"))?;
+    pb.finish_and_clear();
     prep.stats.strays = strays;
     if let Some(why) = &prep.stats.left_out_why {
         crate::note!(

@@ -1413,11 +1413,20 @@ fn project_whole(
 /// Normals by one local fit per point (positions unchanged), oriented like
 /// [`orientation_hints`]; points whose fit fails keep their hint.
 pub fn estimate_normals(cloud: &Cloud, backend: &Backend) -> Result<Vec<[f32; 3]>, ProjectError> {
+    estimate_normals_with(cloud, backend, &|_, _, _| {})
+}
+
+/// [`estimate_normals`], telling `progress` (stage, done, total) as the fits go.
+pub fn estimate_normals_with(
+    cloud: &Cloud,
+    backend: &Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<Vec<[f32; 3]>, ProjectError> {
     let opts = ProjectOptions {
         iterations: 1,
         ..Default::default()
     };
-    let out = project(cloud, &opts, backend, &|_, _, _| {})?;
+    let out = project(cloud, &opts, backend, progress)?;
     let mut normals: Vec<[f32; 3]> = orientation_hints(cloud, 0..cloud.len())
         .iter()
         .map(|h| [h[0], h[1], h[2]])

@@ -422,6 +422,18 @@ pub fn prepare_kept<'b>(
     opts: &RenderOptions,
     backend: &'b Backend,
 ) -> Result<Prepared<'b>, ProjectError> {
+    prepare_kept_with(cloud, opts, backend, &|_, _, _| {})
+}
+
+/// [`prepare_kept`], telling `progress` (stage, done, total) each step of
+/// each part: the grid, the spacing, the level grids, the balls, the frames
+/// (10^7 points take seconds there).
+pub fn prepare_kept_with<'b>(
+    cloud: &Cloud,
+    opts: &RenderOptions,
+    backend: &'b Backend,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<Prepared<'b>, ProjectError> {
     let t = Instant::now();
     if cloud.len() >= crate::project::MIN_POINTS {
         let far = crate::project::split_far_apart(
@@ -462,7 +474,7 @@ pub fn prepare_kept<'b>(
             let mut refusal = None;
             for m in &far.parts {
                 let sub = crate::project::subset(cloud, m.iter().map(|&i| i as usize));
-                match prepare_part(&sub, &part_opts, backend) {
+                match prepare_part(&sub, &part_opts, backend, progress) {
                     Ok(p) => parts.push(p),
                     // a part whose samples have no frame renders nothing
                     Err(ProjectError::AllDropped(_)) => {}
@@ -504,7 +516,7 @@ pub fn prepare_kept<'b>(
             return Ok(first);
         }
     }
-    prepare_part(cloud, opts, backend)
+    prepare_part(cloud, opts, backend, progress)
 }
 
 /// `parts` (input indices) with any two merged whose boxes lie closer than
@@ -522,9 +534,12 @@ fn prepare_part<'b>(
     cloud: &Cloud,
     opts: &RenderOptions,
     backend: &'b Backend,
+    progress: &dyn Fn(&str, usize, usize),
 ) -> Result<Prepared<'b>, ProjectError> {
     let t = Instant::now();
     let n = cloud.len();
+    const STEPS: usize = 5;
+    progress("grid", 0, STEPS);
     let CloudSetup {
         h,
         rho,
@@ -544,6 +559,7 @@ fn prepare_part<'b>(
     // the fits' h ratios, and the balls': where a thin part or a bend
     // shrinks a fit's h, the ball keeps the size the spacing gives (with
     // the fit's, rays passed between the shrunk balls to the far side)
+    progress("spacing", 1, STEPS);
     let (ratio, ball_ratio, bent) = if opts.adaptive {
         let (nb, d8) = local_spacing(&kpos);
         let mut ratio = spacing_ratios(&kpos, &d8, &nb);
@@ -553,7 +569,9 @@ fn prepare_part<'b>(
     } else {
         (vec![1.0; n], vec![1.0; n], 0)
     };
+    progress("levels", 2, STEPS);
     let (levels, lanes, starts) = level_grids(&grid, &kpos, lanes, &params, &ratio);
+    progress("balls", 3, STEPS);
     // a sample's ball is `ball_radius` times its ratio, as render.cl takes it
     let b = ball_radius(params.h);
     let balls = BallGrid::build_radii(&grid, |i| b * ball_ratio[i]);
@@ -573,6 +591,7 @@ fn prepare_part<'b>(
             c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16 | 255 << 24
         })
         .collect();
+    progress("frames", 4, STEPS);
     let (stages, frame_n, frame_c) = match backend {
         Backend::OpenCl(rt) => {
             let st = RenderStages::new(
@@ -595,6 +614,7 @@ fn prepare_part<'b>(
             (None, fnv, fc)
         }
     };
+    progress("frames", STEPS, STEPS);
     let stats = RenderStats {
         points: n,
         dropped_frames: frame_n.iter().filter(|f| !(f[3] > 0.0)).count(),
