@@ -5,7 +5,7 @@ use pss_cl::stages::{self, VolumeStages};
 use pss_core::candidates::Candidates;
 use pss_core::weights;
 use pss_core::{cpu, params_layout, Params};
-use pss_tests::runtimes;
+use pss_tests::{runtimes, ulp_diff};
 
 /// Weights, candidates and params for a small noisy, anisotropic torus.
 fn case() -> (Params, weights::Weights) {
@@ -20,7 +20,29 @@ fn case_in_band(h: Option<f64>, band: pss::Band) -> (Params, weights::Weights) {
     pss_tests::torus_case(h, band)
 }
 
-/// Compares two stage outputs item by item and reports the worst item.
+/// How far an OpenCL device other than PoCL may be from the CPU twin, per
+/// item, in ULPs ([`item_ulps`]): 2^12 is 4e-4 voxel at coordinates of 8 to
+/// 16 voxels and 1e-3 on a normal's components. OpenCL lets division and
+/// sqrt round within 2.5 and 3 ULPs (no fused multiply-adds: the kernels
+/// turn FP_CONTRACT off), and the inverse power steps and the Cholesky
+/// solves amplify that. Not yet measured on a GPU (none at hand): widen it
+/// there with the worst item's numbers this prints, not by a share of items.
+const DEVICE_ULPS: u32 = 1 << 12;
+
+/// The ULPs between two items of a stage's output: positions xyz as they
+/// are (voxel units, away from 0 inside the volume), the distance moved (w)
+/// offset by `h` and the normal's components offset by 2 (counted in ULPs of
+/// `h` and of 2, not of their own magnitude near 0); the normal's w is the
+/// validity flag, compared apart.
+fn item_ulps(h: f32, (ap, an): (&[f32; 4], &[f32; 4]), (bp, bn): (&[f32; 4], &[f32; 4])) -> u32 {
+    let p = (0..3).map(|a| ulp_diff(ap[a], bp[a]));
+    let w = ulp_diff(h + ap[3], h + bp[3]);
+    let n = (0..3).map(|a| ulp_diff(2.0 + an[a], 2.0 + bn[a]));
+    p.chain(n).fold(w, u32::max)
+}
+
+/// Compares two stage outputs item by item and reports the worst item: bit
+/// for bit on PoCL, within [`DEVICE_ULPS`] per item elsewhere.
 fn compare(
     name: &str,
     device: &str,
@@ -29,9 +51,9 @@ fn compare(
     (gp, gn): (&[[f32; 4]], &[[f32; 4]]),
 ) {
     let n = cp.len();
+    assert!(gp.len() == n && cn.len() == n && gn.len() == n);
     let mut flag_mismatch = 0;
-    let mut worst = (0.0f32, 0usize);
-    let mut errs = Vec::new();
+    let mut worst = (0u32, 0usize);
     for i in 0..n {
         if cn[i][3] != gn[i][3] {
             flag_mismatch += 1;
@@ -40,34 +62,23 @@ fn compare(
         if cn[i][3] == 0.0 {
             continue;
         }
-        let dp = (0..3)
-            .map(|a| (cp[i][a] - gp[i][a]).powi(2))
-            .sum::<f32>()
-            .sqrt()
-            / h;
-        let dn = (0..3)
-            .map(|a| (cn[i][a] - gn[i][a]).powi(2))
-            .sum::<f32>()
-            .sqrt();
         assert!(
-            !dp.is_nan() && !dn.is_nan(),
+            !gp[i].iter().chain(&gn[i]).any(|x| x.is_nan()),
             "{name} on {device}: NaN at item {i}: cpu {:?} gpu {:?}",
             cp[i],
             gp[i]
         );
-        let e = dp.max(dn);
-        errs.push(e);
-        if e > worst.0 {
-            worst = (e, i);
+        let u = item_ulps(h, (&cp[i], &cn[i]), (&gp[i], &gn[i]));
+        if u > worst.0 {
+            worst = (u, i);
         }
     }
-    let (e, i) = worst;
-    let loose = errs.iter().filter(|&&x| x > 1e-3).count();
+    let (u, i) = worst;
     let bits = |v: &[f32; 4]| v.map(f32::to_bits);
     let not_bits = (0..n)
         .filter(|&i| bits(&cp[i]) != bits(&gp[i]) || bits(&cn[i]) != bits(&gn[i]))
         .count();
-    eprintln!("{name} on {device}: {n} items, {flag_mismatch} validity mismatches, {loose} beyond 1e-3, worst {e:.2e} at {i}, {not_bits} not bit-identical");
+    eprintln!("{name} on {device}: {n} items, {flag_mismatch} validity mismatches, worst {u} ULPs at {i}, {not_bits} not bit-identical");
     // the twins repeat the kernels' operations and summation order: on PoCL
     // (no fused multiply-adds, correctly rounded sqrt and division) every
     // item is the same bit for bit
@@ -77,24 +88,82 @@ fn compare(
             "{name} on {device}: {not_bits} of {n} items not bit-identical to the CPU twin"
         );
     }
-    assert!(
-        flag_mismatch * 1000 <= n,
-        "{name} on {device}: {flag_mismatch} of {n} items valid on one side only (tolerance 0.1%)"
-    );
-    // float rounding may send Brent's search down another branch on a flat
-    // E(t) now and then: bound how often, and how far
-    assert!(
-        loose * 200 <= n,
-        "{name} on {device}: {loose} of {n} items differ by more than 1e-3 (tolerance 0.5%)"
+    assert_eq!(
+        flag_mismatch, 0,
+        "{name} on {device}: {flag_mismatch} of {n} items valid on one side only"
     );
     assert!(
-        e <= 5e-2,
-        "{name} on {device}: item {i}: cpu p {:?} n {:?} vs opencl p {:?} n {:?}: {e:.2e} > 5e-2 (position in h, normal in radians)",
+        u <= DEVICE_ULPS,
+        "{name} on {device}: item {i}: cpu p {:?} n {:?} vs opencl p {:?} n {:?}: {u} ULPs > {DEVICE_ULPS}",
         cp[i],
         cn[i],
         gp[i],
         gn[i]
     );
+}
+
+/// Off PoCL, [`compare`] takes items within [`DEVICE_ULPS`] and refuses one
+/// item beyond, or one item valid on one side only.
+#[test]
+fn compare_bounds_every_item_in_ulps_off_pocl() {
+    let h = 2.0;
+    let cp: Vec<[f32; 4]> = (0..100)
+        .map(|i| [3.0 + i as f32 * 0.37, 7.5, 20.0, 0.01])
+        .collect();
+    let cn: Vec<[f32; 4]> = (0..100).map(|_| [0.0, 0.6, -0.8, 1.0]).collect();
+    // `u` ULPs up on component `a` of item 17
+    let moved = |v: &[[f32; 4]], a: usize, u: u32| {
+        let mut v = v.to_vec();
+        v[17][a] = f32::from_bits(v[17][a].to_bits() + u);
+        v
+    };
+    let run = |gp: &[[f32; 4]], gn: &[[f32; 4]]| {
+        std::panic::catch_unwind(|| compare("test", "a GPU", h, (&cp, &cn), (gp, gn))).is_ok()
+    };
+    assert!(run(&cp, &cn), "the same items");
+    assert!(run(&moved(&cp, 0, DEVICE_ULPS), &cn), "at the bound");
+    assert!(
+        !run(&moved(&cp, 0, DEVICE_ULPS + 1), &cn),
+        "a position beyond it"
+    );
+    // a normal component near 0 counts in ULPs of 2: 2^-22 off is 1 of them
+    let mut gn = cn.clone();
+    gn[17][0] = 2f32.powi(-22) * DEVICE_ULPS as f32;
+    assert!(run(&cp, &gn), "a normal at the bound");
+    gn[17][0] *= 1.01;
+    assert!(!run(&cp, &gn), "a normal beyond it");
+    let mut gn = cn.clone();
+    gn[42][3] = 0.0;
+    assert!(!run(&cp, &gn), "one item valid on one side only");
+    // and on PoCL, one ULP is too many
+    let pocl = std::panic::catch_unwind(|| {
+        compare(
+            "test",
+            "Portable Computing Language / cpu",
+            h,
+            (&cp, &cn),
+            (&moved(&cp, 1, 1), &cn),
+        )
+    });
+    assert!(pocl.is_err(), "PoCL must be bit for bit");
+}
+
+/// [`ulp_diff`] counts the floats between two values.
+#[test]
+fn ulps_count_the_floats_between() {
+    let next = |x: f32| f32::from_bits(x.to_bits() + 1);
+    assert_eq!(ulp_diff(1.0, 1.0), 0);
+    assert_eq!(ulp_diff(0.0, -0.0), 0);
+    assert_eq!(ulp_diff(1.0, next(1.0)), 1);
+    assert_eq!(ulp_diff(next(1.0), 1.0), 1);
+    assert_eq!(ulp_diff(1.0, next(next(1.0))), 2);
+    // across 0: the smallest subnormals on either side are 2 apart
+    assert_eq!(ulp_diff(-f32::from_bits(1), f32::from_bits(1)), 2);
+    assert_eq!(ulp_diff(1.0, 2.0), 1 << 23);
+    assert_eq!(ulp_diff(f32::MAX, f32::INFINITY), 1);
+    assert_eq!(ulp_diff(f32::NAN, -f32::NAN), 0, "two NaNs agree");
+    assert_eq!(ulp_diff(f32::NAN, 1.0), u32::MAX);
+    assert_eq!(ulp_diff(f32::NEG_INFINITY, f32::INFINITY), 2 * 0x7f80_0000);
 }
 
 #[test]

@@ -45,6 +45,27 @@ pub fn percentile(v: &mut [f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
+/// How many representable f32 lie between `a` and `b` (units in the last
+/// place): 0 when they are equal (+0 and -0 too) and for two NaNs,
+/// `u32::MAX` for a NaN and a number.
+pub fn ulp_diff(a: f32, b: f32) -> u32 {
+    match (a.is_nan(), b.is_nan()) {
+        (true, true) => return 0,
+        (true, false) | (false, true) => return u32::MAX,
+        _ => {}
+    }
+    // the floats in order as integers: -x below +0 by the bits of x
+    let key = |x: f32| {
+        let b = x.to_bits();
+        if b >> 31 == 1 {
+            -((b & 0x7fff_ffff) as i64)
+        } else {
+            b as i64
+        }
+    };
+    (key(a) - key(b)).unsigned_abs().min(u32::MAX as u64) as u32
+}
+
 /// Every OpenCL device, each with its program built. Fails (never skips) when
 /// there is no platform: the tests need PoCL or a GPU driver.
 ///
