@@ -223,6 +223,23 @@ fn upload_padded(q: &ocl::Queue, v: &[f32]) -> ocl::Result<Buffer<f32>> {
     Ok(buf)
 }
 
+/// Refuses values that are not the slab `params.dims` describes (`nx ny
+/// nz` voxels from slice `dims.w`): the kernels index them by those dims
+/// and would read past the buffer.
+fn check_values(stage: &str, params: &Params, values: &[f32]) {
+    let voxels: usize = params.dims[..3]
+        .iter()
+        .map(|&d| d.max(0) as usize)
+        .product();
+    assert_eq!(
+        values.len(),
+        voxels,
+        "{stage}: {} values for params.dims {:?} ({voxels} voxels)",
+        values.len(),
+        params.dims
+    );
+}
+
 /// A volume's values uploaded to one device, with the `refine` kernel
 /// (`refine.cl`) that fits them around each point.
 pub struct RefineStage<'r> {
@@ -244,6 +261,7 @@ impl<'r> RefineStage<'r> {
         inv_scale: f32,
         edge: pss_core::cpu::refine::Edge,
     ) -> Result<Self, ClError> {
+        check_values("RefineStage", params, values);
         let e = rt.err();
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;
@@ -401,6 +419,24 @@ impl<'r> RenderStages<'r> {
         // the cloud's grid (level 0) holds every sample
         let n = start[cells(&g[0])] as usize;
         assert!(ball_ratio.len() == n, "a ball ratio per sample");
+        assert_eq!(colors.len(), n, "RenderStages: a colour per sample");
+        // the ball grid lies on the cloud's grid: a run of `balls` per cell,
+        // each a sample
+        assert_eq!(
+            ball_start.len(),
+            cells(&g[0]) + 1,
+            "RenderStages: ball_start holds an offset per cell of the cloud's grid, and the end"
+        );
+        assert!(
+            ball_start.windows(2).all(|w| w[0] <= w[1])
+                && ball_start.last().copied() == Some(balls.len() as u32),
+            "RenderStages: ball_start is not the runs of balls ({} of them)",
+            balls.len()
+        );
+        assert!(
+            balls.iter().all(|&i| (i as usize) < n),
+            "RenderStages: a ball names no sample (of {n})"
+        );
         let cloud = upload(&q, bytemuck::cast_slice::<CloudParams, u32>(g)).map_err(&e)?;
         let render_params = upload_params(&q, &RenderParams::default()).map_err(&e)?;
         let soa_b = upload(&q, soa).map_err(&e)?;
@@ -575,6 +611,12 @@ impl<'r> VolumeCast<'r> {
         tau: f32,
         inv_scale: f32,
     ) -> Result<Self, ClError> {
+        // the kernel indexes the values by the dims of both
+        check_values("VolumeCast", params, values);
+        assert_eq!(
+            refine.dims, params.dims,
+            "VolumeCast: the refinement's dims are not the volume's"
+        );
         let e = rt.err();
         let q = rt.queue.clone();
         let params = upload_params(&q, params).map_err(&e)?;
@@ -954,6 +996,81 @@ mod tests {
             let short = kernel!(rt, "fma_peak", LOCAL_SIZE, [out = &out]);
             assert!(short.is_err(), "a missing argument is refused");
         }
+    }
+
+    /// The message of the panic `f` raises (`None` when it returns).
+    fn panics<R>(f: impl FnOnce() -> R) -> Option<String> {
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+        r.err().map(|p| {
+            p.downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default()
+        })
+    }
+
+    /// The stages refuse inputs out of step with the params (which the
+    /// kernels would read past), before any upload or launch.
+    #[test]
+    fn stages_refuse_inputs_the_params_do_not_describe() {
+        let rt = Runtime::new(None).expect("an OpenCL platform (install pocl-opencl-icd)");
+        let params = Params {
+            dims: [4, 5, 6, 0],
+            spacing: [1.0, 1.0, 1.0, 0.0],
+            h: 2.0,
+            rho: 4.0,
+            ..Default::default()
+        };
+        let cands = Candidates::build(&[0.0; 120], &params);
+        let edge = pss_core::cpu::refine::Edge::default();
+        let refine =
+            |v: &[f32]| panics(|| RefineStage::new(&rt, &params, v, 0.5, 1.0, edge).is_ok());
+        assert_eq!(refine(&[0.0; 120]), None);
+        let e = refine(&[0.0; 119]).expect("one value short");
+        assert!(
+            e.contains("RefineStage: 119 values for params.dims [4, 5, 6, 0] (120 voxels)"),
+            "{e}"
+        );
+        assert!(refine(&[0.0; 121]).is_some(), "one value too many");
+        let cast = |q: &Params, v: &[f32]| {
+            panics(|| VolumeCast::new(&rt, &params, q, v, &cands, 0.5, 0.1, 1.0).is_ok())
+        };
+        assert_eq!(cast(&params, &[0.0; 120]), None);
+        let e = cast(&params, &[0.0; 60]).expect("half the values");
+        assert!(e.contains("VolumeCast: 60 values"), "{e}");
+        let other = Params {
+            dims: [4, 5, 3, 0],
+            ..params
+        };
+        let e = cast(&other, &[0.0; 120]).expect("the refinement's dims differ");
+        assert!(e.contains("the refinement's dims"), "{e}");
+
+        // a cloud of 2 samples in one cell, with a ball each
+        let g = [CloudParams {
+            dims: [1, 1, 1, 8],
+            h: 1.0,
+            rho: 2.0,
+            ..Default::default()
+        }];
+        let soa = [0f32; 24];
+        let start = [0u32, 2];
+        let render = |balls: &[u32], ball_start: &[u32], colors: &[u32]| {
+            panics(|| {
+                RenderStages::new(&rt, &g, &soa, &start, balls, ball_start, &[1.0; 2], colors)
+                    .is_ok()
+            })
+        };
+        assert_eq!(render(&[0, 1], &[0, 2], &[0, 0]), None);
+        let e = render(&[0, 1], &[0, 2], &[0]).expect("a colour short");
+        assert!(e.contains("a colour per sample"), "{e}");
+        let e = render(&[0, 2], &[0, 2], &[0, 0]).expect("a ball of no sample");
+        assert!(e.contains("a ball names no sample"), "{e}");
+        let e = render(&[0, 1], &[0, 1, 2], &[0, 0]).expect("an offset too many");
+        assert!(e.contains("an offset per cell"), "{e}");
+        let e = render(&[0, 1], &[0, 3], &[0, 0]).expect("a run past the balls");
+        assert!(e.contains("not the runs of balls"), "{e}");
+        let e = render(&[0, 1], &[2, 1], &[0, 0]);
+        assert!(e.is_some(), "runs out of order");
     }
 
     /// A failed OpenCL call keeps `ocl`'s error as the source and the status
