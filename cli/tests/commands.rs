@@ -346,6 +346,77 @@ fn convert_stats_count_what_was_estimated() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// `mesh --color`: a volume's value at each vertex through the colormap
+/// (PLY red/green/blue, OBJ `v x y z r g b`); a coloured cloud's own
+/// colours on its mesh; the colours that do not apply refused.
+#[test]
+fn mesh_colours() {
+    let d = dir("meshcolor");
+    let vol = d.join("t.nii");
+    ok(&["synth", "torus", "-o", s(&vol), "--size", "32"]);
+    let (ply, obj) = (d.join("v.ply"), d.join("v.obj"));
+    ok(&[
+        "mesh",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "--color",
+        "value",
+        "--colormap",
+        "grey",
+        "-o",
+        s(&ply),
+        "-o",
+        s(&obj),
+    ]);
+    let mesh = pss_io::cloud::read_mesh(&ply).unwrap().0;
+    let c = mesh.color.expect("vertex colours in the PLY");
+    // grey: r = g = b; the vertices lie near the iso-value, mid-range
+    assert!(c.iter().all(|c| c[0] == c[1] && c[1] == c[2]), "grey");
+    let mean = c.iter().map(|c| c[0] as f64).sum::<f64>() / c.len() as f64;
+    assert!((60.0..200.0).contains(&mean), "mean grey {mean}");
+    let text = std::fs::read_to_string(&obj).unwrap();
+    let v = text.lines().find(|l| l.starts_with("v ")).unwrap();
+    assert_eq!(v.split_whitespace().count(), 7, "{v}");
+    // a red cloud: a red mesh
+    let cloud = d.join("red.ply");
+    let mut body = Vec::new();
+    let n = 1500;
+    for i in 0..n {
+        let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+        let t = std::f32::consts::PI * (3.0 - 5f32.sqrt()) * i as f32;
+        let q = (1.0 - z * z).sqrt();
+        for x in [q * t.cos(), q * t.sin(), z] {
+            body.extend_from_slice(&x.to_le_bytes());
+        }
+        body.extend_from_slice(&[200, 10, 20]);
+    }
+    let head = format!("ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n");
+    std::fs::write(&cloud, [head.as_bytes(), &body].concat()).unwrap();
+    let out = d.join("m.ply");
+    ok(&["mesh", s(&cloud), "-o", s(&out)]);
+    let c = pss_io::cloud::read_mesh(&out)
+        .unwrap()
+        .0
+        .color
+        .expect("the cloud's colours");
+    assert!(
+        c.iter().all(|&c| c == [200, 10, 20]),
+        "every vertex the cloud's red"
+    );
+    for (args, why) in [
+        (vec!["--color", "quality"], "a mesh's vertices have none"),
+        (vec!["--color", "value"], "samples a volume"),
+    ] {
+        let mut all = vec!["mesh", s(&cloud), "-o", s(&out)];
+        all.extend(args);
+        let o = pss(&all);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains(why), "{}", stderr(&o));
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn extract_preview_info_and_world_units() {
     let d = dir("preview");
@@ -1233,7 +1304,14 @@ fn las_world_coordinates_survive_convert_project_and_render() {
         .unwrap();
     let offs: Vec<f64> = (0..n)
         .map(|i| {
-            let r = &bytes[head + 36 * i..];
+            // x y z double, normal float, and the cloud's colours (LAS:
+            // RGB or intensity) as red green blue
+            let rec = if text.contains("property uchar red\n") {
+                39
+            } else {
+                36
+            };
+            let r = &bytes[head + rec * i..];
             let f = |k: usize| f64::from_le_bytes(r[8 * k..8 * k + 8].try_into().unwrap());
             let (x, y) = (f(0) - 500000.123, f(1) - 4100000.456);
             assert!(

@@ -70,6 +70,12 @@ pub struct MeshArgs {
     /// stays Z up; glTF is Y up by its node.
     #[arg(long, value_enum)]
     up: Option<super::UpArg>,
+    /// What the vertices' colour shows (PLY red/green/blue, OBJ `v x y z r g b`, glTF COLOR_0) [default: constant: a cloud's own colours, each vertex its nearest sample's; else the default ivory, in glTF only]: value (a volume's value at the vertex, through --colormap) or normal (the unit normal as RGB).
+    #[arg(long, value_enum)]
+    color: Option<super::ColorArg>,
+    /// The colormap of --color value [default: viridis].
+    #[arg(long, value_enum)]
+    colormap: Option<super::ColormapArg>,
     #[command(flatten)]
     pss: PssArgs,
     #[command(flatten)]
@@ -213,6 +219,16 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
     }
     plan.check()?;
     let volume = is_volume_name(&a.input, &a.raw);
+    // refused before any work (mesh_colors says the same after it)
+    match a.color {
+        Some(super::ColorArg::Quality) => {
+            return Err(user("--color quality is the distance a point was projected; a mesh's vertices have none (use value or normal)"))
+        }
+        Some(super::ColorArg::Value) if !volume => {
+            return Err(user("--color value samples a volume; this mesh is of a cloud (use normal, or constant for the cloud's own colours)"))
+        }
+        _ => {}
+    }
     APPLIES.check(
         given,
         a.input.display(),
@@ -227,7 +243,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
     )?;
     let t = Instant::now();
     let mut origin = [0.0; 3];
-    let m = if a.marching_cubes {
+    if a.marching_cubes {
         let iso = a
             .pss
             .iso
@@ -245,7 +261,9 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                 a.input.display()
             )));
         }
-        pss_core::mesh::marching_cubes(&vol, iso as f32)
+        let m = pss_core::mesh::marching_cubes(&vol, iso as f32);
+        let colors = mesh_colors(&a, &m, Paint::Volume(&vol))?;
+        finish_mesh(&a, &m, t, None, origin, colors)
     } else {
         let backend = a.backend.open()?;
         if volume {
@@ -266,7 +284,8 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                     m.pos.len()
                 );
             }
-            return finish_mesh(&a, &m, t, None, [0.0; 3]);
+            let colors = mesh_colors(&a, &m, Paint::Volume(&vol))?;
+            return finish_mesh(&a, &m, t, None, [0.0; 3], colors);
         }
         if !(a.cell.is_finite() && a.cell >= 0.1 && a.cell <= 16.0) {
             return Err(user(format!(
@@ -374,10 +393,19 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                     seen.join(", and ")
                 );
             }
-            return finish_mesh(&a, &m, t, serde_json::to_value(&st).ok(), cloud.origin);
+            let colors = mesh_colors(&a, &m, Paint::Samples(&cloud.pos, cloud.color.as_deref()))?;
+            return finish_mesh(
+                &a,
+                &m,
+                t,
+                serde_json::to_value(&st).ok(),
+                cloud.origin,
+                colors,
+            );
         }
         let cloud = read_cloud_with(&a.input, &a.las)?;
         origin = cloud.origin;
+        let had_color = cloud.color.is_some();
         let pts = {
             check_cloud_memory(&a.input, &cloud)?;
             let opts = pss::project::ProjectOptions {
@@ -394,14 +422,16 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
             drop(cloud);
             pts
         };
-        pss::meshing::mesh_points(&pts).ok_or_else(|| {
+        let m = pss::meshing::mesh_points(&pts).ok_or_else(|| {
             user(format!(
                 "{}: the points have no spacing to mesh with",
                 a.input.display()
             ))
-        })?
-    };
-    finish_mesh(&a, &m, t, None, origin)
+        })?;
+        let own = had_color.then_some(pts.color.as_slice());
+        let colors = mesh_colors(&a, &m, Paint::Samples(&pts.pos, own))?;
+        finish_mesh(&a, &m, t, None, origin, colors)
+    }
 }
 
 /// Says how many vertices moved back toward their marching-cubes
@@ -420,6 +450,68 @@ fn untangled_note(input: &std::path::Path, n: usize) {
     }
 }
 
+/// Where a mesh's vertex colours come from.
+enum Paint<'a> {
+    /// A volume: `--color value` samples it.
+    Volume(&'a dyn pss_core::VolumeSource),
+    /// A cloud's samples and their colours (none: the default ivory).
+    Samples(&'a [[f32; 3]], Option<&'a [[u8; 3]]>),
+}
+
+/// The vertices' colours for `--color` (`None`: the writers' default, no
+/// colour in PLY and OBJ, ivory COLOR_0 in glTF).
+fn mesh_colors(
+    a: &MeshArgs,
+    m: &pss_core::mesh::Mesh,
+    from: Paint,
+) -> Result<Option<Vec<[u8; 3]>>> {
+    use super::{ColorArg, ColormapArg};
+    let map = match a.colormap.unwrap_or(ColormapArg::Viridis) {
+        ColormapArg::Viridis => pss::color::Colormap::Viridis,
+        ColormapArg::Magma => pss::color::Colormap::Magma,
+        ColormapArg::Grey => pss::color::Colormap::Grey,
+    };
+    match (a.color.unwrap_or(ColorArg::Constant), from) {
+        (ColorArg::Quality, _) => Err(user(
+            "--color quality is the distance a point was projected; a mesh's vertices have none (use value or normal)",
+        )),
+        (ColorArg::Normal, _) => Ok(Some(
+            m.nrm
+                .iter()
+                .map(|n| n.map(|x| (((x as f64 + 1.0) * 0.5).clamp(0.0, 1.0) * 255.0).round() as u8))
+                .collect(),
+        )),
+        (ColorArg::Value, Paint::Volume(vol)) => {
+            let Some((lo, hi)) = vol.value_range() else {
+                return Ok(None);
+            };
+            let span = (hi as f64 - lo as f64).max(f64::MIN_POSITIVE);
+            Ok(Some(
+                m.pos
+                    .iter()
+                    .map(|p| map.at((pss::color::sample(vol, *p) - lo as f64) / span))
+                    .collect(),
+            ))
+        }
+        (ColorArg::Value, Paint::Samples(..)) => Err(user(
+            "--color value samples a volume; this mesh is of a cloud (use normal, or constant for the cloud's own colours)",
+        )),
+        (ColorArg::Constant, Paint::Samples(pos, Some(color))) if !pos.is_empty() => {
+            let tree = pss_core::kdtree::KdTree::new(pos);
+            Ok(Some(
+                m.pos
+                    .iter()
+                    .map(|p| {
+                        let i = tree.nearest(p, 1, u32::MAX).first().copied().unwrap_or(0);
+                        color[i as usize]
+                    })
+                    .collect(),
+            ))
+        }
+        (ColorArg::Constant, _) => Ok(None),
+    }
+}
+
 /// Writes the mesh to every output and reports its quality.
 fn finish_mesh(
     a: &MeshArgs,
@@ -427,12 +519,20 @@ fn finish_mesh(
     t: Instant,
     mesher: Option<serde_json::Value>,
     origin: [f64; 3],
+    colors: Option<Vec<[u8; 3]>>,
 ) -> Result<()> {
     let mesh_s = t.elapsed().as_secs_f64();
     let q = m.quality();
     let tw = Instant::now();
     for o in &a.output {
-        pss_io::meshio::write_mesh_up(o, m, origin, a.compress, a.up == Some(super::UpArg::Y))?;
+        pss_io::meshio::write_mesh_colored(
+            o,
+            m,
+            colors.as_deref(),
+            origin,
+            a.compress,
+            a.up == Some(super::UpArg::Y),
+        )?;
     }
     let write_s = tw.elapsed().as_secs_f64();
     let r = q.edges;

@@ -84,7 +84,7 @@ fn attrs(kind: GltfKind) -> Vec<Attr> {
             elem: 12,
         },
     ];
-    if kind != GltfKind::Mesh {
+    {
         // glTF colours are linear: the points' sRGB colours decoded, in 16
         // bits so dark tones keep their steps
         v.push(Attr {
@@ -194,7 +194,7 @@ impl GltfSink {
         let names: &[&str] = match kind {
             GltfKind::Points => &["position", "normal", "color", "radius", "quality"],
             GltfKind::Discs => &["position", "normal", "color", "indices"],
-            GltfKind::Mesh => &["position", "normal", "indices"],
+            GltfKind::Mesh => &["position", "normal", "color", "indices"],
             GltfKind::Instanced => &["translation", "rotation", "scale", "color"],
         };
         Ok(GltfSink {
@@ -839,6 +839,18 @@ pub fn write_mesh_with(
     origin: [f64; 3],
     compress: bool,
 ) -> Result<(), WriteError> {
+    write_mesh_colored(path, mesh, None, origin, compress)
+}
+
+/// [`write_mesh_with`] with sRGB vertex colours as COLOR_0 (linear, 16-bit;
+/// `None`: every vertex the default ivory, as points without colours).
+pub fn write_mesh_colored(
+    path: &Path,
+    mesh: &pss_core::mesh::Mesh,
+    colors: Option<&[[u8; 3]]>,
+    origin: [f64; 3],
+    compress: bool,
+) -> Result<(), WriteError> {
     let mut s = Box::new(
         GltfSink::create(path, GltfKind::Mesh)?
             .at(origin)
@@ -850,7 +862,12 @@ pub fn write_mesh_with(
     }
     s.spool.append(0, &crate::le::le_bytes(&pos))?;
     s.spool.append(1, &crate::le::le_bytes(&mesh.nrm))?;
-    s.spool.append(2, &crate::le::le_bytes(&mesh.tri))?;
+    let rgb = match colors {
+        Some(c) => linear_rgba(c),
+        None => linear_rgba(&vec![pss_core::DEFAULT_COLOR; mesh.pos.len()]),
+    };
+    s.spool.append(2, &crate::le::le_bytes(&rgb))?;
+    s.spool.append(3, &crate::le::le_bytes(&mesh.tri))?;
     s.points = mesh.pos.len();
     s.mesh_indices = 3 * mesh.tri.len();
     s.finish()

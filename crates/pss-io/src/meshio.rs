@@ -43,6 +43,24 @@ pub fn write_mesh_up(
     gltf_compress: bool,
     y_up: bool,
 ) -> Result<(), WriteError> {
+    write_mesh_colored(path, mesh, None, origin, gltf_compress, y_up)
+}
+
+/// [`write_mesh_up`] with sRGB vertex colours (one per vertex): PLY `uchar
+/// red green blue` after the normal, OBJ `v x y z r g b` (0..1, as MeshLab
+/// and Blender read it), glTF COLOR_0 (linear). Without colours PLY and
+/// OBJ carry none and glTF's COLOR_0 is the default ivory, as points'.
+pub fn write_mesh_colored(
+    path: &Path,
+    mesh: &Mesh,
+    colors: Option<&[[u8; 3]]>,
+    origin: [f64; 3],
+    gltf_compress: bool,
+    y_up: bool,
+) -> Result<(), WriteError> {
+    if let Some(c) = colors {
+        assert_eq!(c.len(), mesh.pos.len(), "one colour per vertex");
+    }
     let name = path.to_string_lossy().to_lowercase();
     if y_up && name.ends_with(".obj") {
         use crate::text::z_to_y_up;
@@ -51,13 +69,30 @@ pub fn write_mesh_up(
             nrm: mesh.nrm.iter().map(|&n| z_to_y_up(n)).collect(),
             tri: mesh.tri.clone(),
         };
-        return write_mesh_up(path, &turned, z_to_y_up(origin), gltf_compress, false);
+        return write_mesh_colored(
+            path,
+            &turned,
+            colors,
+            z_to_y_up(origin),
+            gltf_compress,
+            false,
+        );
     }
     let world = origin != [0.0; 3];
     let at = |p: &[f32; 3]| [0, 1, 2].map(|a| origin[a] + p[a] as f64);
     if name.ends_with(".glb") || name.ends_with(".gltf") {
-        return crate::gltf::write_mesh_with(path, mesh, origin, gltf_compress);
+        return crate::gltf::write_mesh_colored(path, mesh, colors, origin, gltf_compress);
     }
+    let rgb = |i: usize| colors.map(|c| c[i]);
+    let obj_rgb = |i: usize| match rgb(i) {
+        Some(c) => format!(
+            " {:?} {:?} {:?}",
+            c[0] as f32 / 255.0,
+            c[1] as f32 / 255.0,
+            c[2] as f32 / 255.0
+        ),
+        None => String::new(),
+    };
     if name.ends_with(".ply") {
         let ty = if world { "double" } else { "float" };
         return write_atomic(path, |w| {
@@ -65,13 +100,18 @@ pub fn write_mesh_up(
                 w,
                 "ply\nformat binary_little_endian 1.0\ncomment written by pss {}\nelement vertex {}\n\
                  property {ty} x\nproperty {ty} y\nproperty {ty} z\n\
-                 property float nx\nproperty float ny\nproperty float nz\n\
+                 property float nx\nproperty float ny\nproperty float nz\n{}\
                  element face {}\nproperty list uchar int vertex_indices\nend_header\n",
                 env!("CARGO_PKG_VERSION"),
                 mesh.pos.len(),
+                if colors.is_some() {
+                    "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+                } else {
+                    ""
+                },
                 mesh.tri.len()
             )?;
-            for (p, n) in mesh.pos.iter().zip(&mesh.nrm) {
+            for (i, (p, n)) in mesh.pos.iter().zip(&mesh.nrm).enumerate() {
                 if world {
                     for v in at(p) {
                         w.write_all(&v.to_le_bytes())?;
@@ -83,6 +123,9 @@ pub fn write_mesh_up(
                 }
                 for v in n {
                     w.write_all(&v.to_le_bytes())?;
+                }
+                if let Some(c) = rgb(i) {
+                    w.write_all(&c)?;
                 }
             }
             for t in &mesh.tri {
@@ -97,18 +140,19 @@ pub fn write_mesh_up(
     if name.ends_with(".obj") {
         return write_atomic(path, |w| {
             writeln!(w, "# written by pss {}", env!("CARGO_PKG_VERSION"))?;
-            for (p, n) in mesh.pos.iter().zip(&mesh.nrm) {
+            for (i, (p, n)) in mesh.pos.iter().zip(&mesh.nrm).enumerate() {
+                let c = obj_rgb(i);
                 if world {
                     let q = at(p);
                     writeln!(
                         w,
-                        "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
+                        "v {:?} {:?} {:?}{c}\nvn {:?} {:?} {:?}",
                         q[0], q[1], q[2], n[0], n[1], n[2]
                     )?;
                 } else {
                     writeln!(
                         w,
-                        "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
+                        "v {:?} {:?} {:?}{c}\nvn {:?} {:?} {:?}",
                         p[0], p[1], p[2], n[0], n[1], n[2]
                     )?;
                 }

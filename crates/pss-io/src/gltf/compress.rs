@@ -425,7 +425,7 @@ pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
         )?;
         map.insert(Valid(Semantic::Normals), a);
     }
-    if kind != GltfKind::Mesh {
+    {
         let col: Vec<[u16; 4]> = spool.read(2)?;
         let a = doc.attribute(
             &col,
@@ -463,7 +463,7 @@ pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
         map.insert(Valid(Semantic::Extras("QUALITY".into())), a);
     }
     let idx = if indices > 0 {
-        let part = if kind == GltfKind::Mesh { 2 } else { 3 };
+        let part = 3;
         let idx: Vec<u32> = spool.read(part)?;
         Some(doc.triangles(&idx, verts)?)
     } else {
