@@ -6,7 +6,7 @@ use ply_rs::parser::Parser;
 use ply_rs::ply::{DefaultElement, Property};
 use pss_core::PointSet;
 use pss_io::gltf::{GltfKind, DISC_SIDES};
-use pss_io::ply::{PlyKind, SH_C0, SPLAT_FLATNESS, SPLAT_OPACITY};
+use pss_io::ply::{PlyKind, SPLAT_FLATNESS, SPLAT_OPACITY};
 use pss_io::sink::{self, OutputFormat};
 use std::path::{Path, PathBuf};
 
@@ -155,7 +155,9 @@ fn gaussian_splat_ply_encodes_discs_of_the_point_radius() {
         let alpha = 1.0 / (1.0 + (-fl(e, "opacity")).exp());
         assert!((alpha - SPLAT_OPACITY).abs() < 1e-5);
         for (k, name) in ["f_dc_0", "f_dc_1", "f_dc_2"].iter().enumerate() {
-            let c = (fl(e, name) * SH_C0 + 0.5) * 255.0;
+            // the 3DGS viewers' decoding of the DC term: the zeroth real
+            // spherical harmonic, 1 / (2 sqrt(pi)) = 0.28209479
+            let c = (fl(e, name) * 0.282_094_8 + 0.5) * 255.0;
             assert!(
                 (c - pts.color[i][k] as f32).abs() < 1e-2,
                 "colour {k} of vertex {i}"

@@ -163,10 +163,26 @@ fn check_gltf(path: &std::path::Path, pts: &PointSet) {
         .iter()
         .zip(&pts.quality)
         .all(|(a, b)| a.to_bits() == b.to_bits()));
-    // the node turns Z-up into Y-up
+    // the node turns Z-up into Y-up: -90 degrees about x, the quaternion
+    // (x, y, z, w) = (-sin 45, 0, 0, cos 45), taking +z to +y and +y to -z
     let node = doc.nodes().next().unwrap();
     let (_, r, _) = node.transform().decomposed();
-    assert_eq!(r, pss_io::gltf::Z_UP_TO_Y_UP);
+    let half = std::f32::consts::FRAC_1_SQRT_2;
+    assert_eq!(r, [-half, 0.0, 0.0, half]);
+    let turn = |v: [f32; 3]| {
+        let q = glam::Quat::from_array(r);
+        (q * glam::Vec3::from_array(v)).to_array()
+    };
+    for (v, want) in [
+        ([0.0, 0.0, 1.0], [0.0, 1.0, 0.0]),
+        ([0.0, 1.0, 0.0], [0.0, 0.0, -1.0]),
+    ] {
+        let got = turn(v);
+        assert!(
+            (0..3).all(|a| (got[a] - want[a]).abs() < 1e-6),
+            "{v:?} turns to {got:?}, not {want:?}"
+        );
+    }
 }
 
 fn bytemuck_cast(b: &[u8]) -> &[f32] {
