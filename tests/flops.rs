@@ -64,3 +64,28 @@ fn flops_are_counted_through_the_twins() {
         assert_eq!(again, one, "work on other threads leaked into the count");
     }
 }
+
+/// One count by hand from the kernel's source: `exp_neg` in
+/// kernels-cl/common/pss_math.h (per lane; `select`, the integer work on k
+/// and the conversion are not counted, see pss_core::cpu::flops):
+///
+/// ```text
+/// t  = fmax(x * EXP_NEG_LOG2E, -64)          * fmax                 2
+/// kf = (t + 12582912) - 12582912             + -                    2
+/// f  = t - kf                                -                      1
+/// f2 = f * f;  f4 = f2 * f2                  * *                    2
+/// a  = 1 + P1 * f                            + *                    2
+/// b  = P2 + P3 * f                           + *                    2
+/// c  = P4 + P5 * f                           + *                    2
+/// p  = (a + f2 * b) + f4 * (c + f2 * P6)     * + * + * +            6
+/// p * as_float((k + 127) << 23)              *                      1
+///                                                          total   20
+/// ```
+///
+/// (The count was 22 until this test: the polynomial was taken for 16.)
+#[test]
+fn exp_neg_flops_are_the_hand_count() {
+    assert_eq!(cpu::flops::EXP_NEG, 20);
+    // and the range fit's lanes count it once each: weight, w d, covariance
+    assert_eq!(cpu::flops::FIT_PASS1_LANE, 1 + 20 + 3 + 12);
+}

@@ -131,8 +131,9 @@ pub const RANGE_ROW_SPAN: u64 = 9;
 /// `FOR_RANGE`, per lane of a float8 step: offset (3) and squared length (5).
 pub const RANGE_LANE: u64 = 8;
 /// `exp_neg`: argument scale, clamp, rounding (2), fraction, the Estrin
-/// polynomial (16), the scale by 2^k.
-pub const EXP_NEG: u64 = 1 + 1 + 2 + 1 + 16 + 1;
+/// polynomial (f2, f4, three pairs of 2 and the 6 that join them: 14),
+/// the scale by 2^k (`tests/flops.rs` holds the count by hand).
+pub const EXP_NEG: u64 = 1 + 1 + 2 + 1 + 14 + 1;
 /// `local_fit` first pass, per lane: weight (1 + exp_neg), w d (3)
 /// and the covariance sums (12).
 pub const FIT_PASS1_LANE: u64 = 1 + EXP_NEG + 3 + 12;
