@@ -404,6 +404,68 @@ fn mesh_colours() {
         c.iter().all(|&c| c == [200, 10, 20]),
         "every vertex the cloud's red"
     );
+    // curvature: a torus's outer equator (both curvatures convex) brighter
+    // in grey than its inner one (a saddle), on the mesh as on the points
+    let tm = d.join("c.ply");
+    let tp = d.join("p.ply");
+    ok(&[
+        "mesh",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "--color",
+        "curvature",
+        "--colormap",
+        "grey",
+        "-o",
+        s(&tm),
+    ]);
+    ok(&[
+        "extract",
+        s(&vol),
+        "--iso",
+        "127.5",
+        "--color",
+        "curvature",
+        "--colormap",
+        "grey",
+        "-o",
+        s(&tp),
+    ]);
+    for file in [&tm, &tp] {
+        let (c, pos) = match pss_io::cloud::read_mesh(file) {
+            Ok((m, _)) => (m.color.clone().unwrap(), m.pos.clone()),
+            Err(_) => {
+                let m = pss_io::cloud::read(file).unwrap();
+                (m.color.clone().unwrap(), m.pos.clone())
+            }
+        };
+        let n = pos.len() as f32;
+        let centre = [0, 1].map(|a| pos.iter().map(|p| p[a]).sum::<f32>() / n);
+        let rho: Vec<f32> = pos
+            .iter()
+            .map(|p| (p[0] - centre[0]).hypot(p[1] - centre[1]))
+            .collect();
+        let (lo, hi) = rho
+            .iter()
+            .fold((f32::MAX, 0f32), |(a, b), &r| (a.min(r), b.max(r)));
+        let mean = |f: &dyn Fn(f32) -> bool| {
+            let v: Vec<f64> = rho
+                .iter()
+                .zip(&c)
+                .filter(|(r, _)| f(**r))
+                .map(|(_, c)| c[0] as f64)
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        let outer = mean(&|r| r > hi - 0.05 * (hi - lo));
+        let inner = mean(&|r| r < lo + 0.05 * (hi - lo));
+        assert!(
+            outer > inner + 40.0,
+            "{}: outer {outer}, inner {inner}",
+            file.display()
+        );
+    }
     for (args, why) in [
         (vec!["--color", "quality"], "a mesh's vertices have none"),
         (vec!["--color", "value"], "samples a volume"),

@@ -70,10 +70,10 @@ pub struct MeshArgs {
     /// stays Z up; glTF is Y up by its node.
     #[arg(long, value_enum)]
     up: Option<super::UpArg>,
-    /// What the vertices' colour shows (PLY red/green/blue, OBJ `v x y z r g b`, glTF COLOR_0) [default: constant: a cloud's own colours, each vertex its nearest sample's; else the default ivory, in glTF only]: value (a volume's value at the vertex, through --colormap) or normal (the unit normal as RGB).
+    /// What the vertices' colour shows (PLY red/green/blue, OBJ `v x y z r g b`, glTF COLOR_0) [default: constant: a cloud's own colours, each vertex its nearest sample's; else the default ivory, in glTF only]: value (a volume's value at the vertex, through --colormap), normal (the unit normal as RGB) or curvature (the mean curvature, through --colormap).
     #[arg(long, value_enum)]
     color: Option<super::ColorArg>,
-    /// The colormap of --color value [default: viridis].
+    /// The colormap of --color value and curvature [default: viridis].
     #[arg(long, value_enum)]
     colormap: Option<super::ColormapArg>,
     #[command(flatten)]
@@ -228,6 +228,14 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
             return Err(user("--color value samples a volume; this mesh is of a cloud (use normal, or constant for the cloud's own colours)"))
         }
         _ => {}
+    }
+    if a.colormap.is_some()
+        && !matches!(
+            a.color,
+            Some(super::ColorArg::Value | super::ColorArg::Curvature)
+        )
+    {
+        return Err(user("--colormap applies to --color value or curvature"));
     }
     APPLIES.check(
         given,
@@ -481,6 +489,7 @@ fn mesh_colors(
                 .map(|n| n.map(|x| (((x as f64 + 1.0) * 0.5).clamp(0.0, 1.0) * 255.0).round() as u8))
                 .collect(),
         )),
+        (ColorArg::Curvature, _) => Ok(Some(pss::color::curvature_colors(&m.pos, &m.nrm, map))),
         (ColorArg::Value, Paint::Volume(vol)) => {
             let Some((lo, hi)) = vol.value_range() else {
                 return Ok(None);

@@ -490,6 +490,8 @@ pub enum ColorArg {
     Quality,
     /// the unit normal as RGB
     Normal,
+    /// the mean curvature (a quadric fitted to the 16 nearest points), through --colormap: flat mid-map, convex above, concave below
+    Curvature,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
@@ -539,7 +541,7 @@ pub struct OutputArgs {
     /// What the points' colour shows (PLY colour, glTF COLOR_0) [default: constant].
     #[arg(long, value_enum)]
     color: Option<ColorArg>,
-    /// The colormap of --color value and quality [default: viridis].
+    /// The colormap of --color value, quality and curvature [default: viridis].
     #[arg(long, value_enum)]
     colormap: Option<ColormapArg>,
     /// The up axis of the text outputs (.xyz, .obj, .off): z (pss's, the
@@ -596,9 +598,14 @@ impl OutputArgs {
             )));
         }
         if self.colormap.is_some()
-            && !matches!(self.color, Some(ColorArg::Value | ColorArg::Quality))
+            && !matches!(
+                self.color,
+                Some(ColorArg::Value | ColorArg::Quality | ColorArg::Curvature)
+            )
         {
-            return Err(user("--colormap applies to --color value or quality"));
+            return Err(user(
+                "--colormap applies to --color value, quality or curvature",
+            ));
         }
         if self.sh_degree.is_some() && !self.format.contains(&PlyFormatArg::Gaussian) {
             return Err(user("--sh-degree applies to --format 3dgs"));
@@ -635,6 +642,7 @@ impl OutputArgs {
             ColorArg::Value => ColorBy::Value,
             ColorArg::Quality => ColorBy::Quality,
             ColorArg::Normal => ColorBy::Normal,
+            ColorArg::Curvature => ColorBy::Curvature,
         };
         let map = match self.colormap.unwrap_or(ColormapArg::Viridis) {
             ColormapArg::Viridis => Colormap::Viridis,

@@ -1,7 +1,7 @@
 //! Colouring points (`--color`, `--colormap`): a constant, the volume's
 //! value at the point (trilinear), the projection's quality (distance
-//! moved), or the normal; scalars through a perceptual colormap (the
-//! `colorous` crate: viridis, magma, or grey).
+//! moved), the normal, or the mean curvature; scalars through a perceptual
+//! colormap (the `colorous` crate: viridis, magma, or grey).
 
 use pss_core::{PointSet, VolumeSource};
 
@@ -16,6 +16,107 @@ pub enum ColorBy {
     Quality,
     /// The unit normal as RGB (`(n + 1) / 2`).
     Normal,
+    /// The mean curvature ([`mean_curvature`]): flat at the colormap's
+    /// middle, convex (bending away from the normal) above, concave below,
+    /// the 95th percentile of its magnitude at the ends.
+    Curvature,
+}
+
+/// Neighbours of each point in [`mean_curvature`]'s fits (itself included).
+pub const CURVATURE_NEIGHBOURS: usize = 16;
+
+/// The mean curvature at each point (1 / world length; positive where the
+/// surface bends away from the normal, as a sphere with outward normals):
+/// a quadric `z = a x^2 + b x y + c y^2 + d x + e y` fitted by least squares
+/// to its [`CURVATURE_NEIGHBOURS`] nearest points in the frame of its
+/// normal, `H = -(a + c)`. NaN where the fit is singular (fewer than six
+/// points, all in a line) or the normal is zero.
+pub fn mean_curvature(pos: &[[f32; 3]], nrm: &[[f32; 3]]) -> Vec<f32> {
+    use rayon::prelude::*;
+    let tree = pss_core::kdtree::KdTree::new(pos);
+    pos.par_iter()
+        .zip(nrm)
+        .map(|(p, n)| {
+            if n.iter().all(|&x| x == 0.0) {
+                return f32::NAN;
+            }
+            let (u, v) = pss_core::cpu::common::tangents(*n);
+            let nb = tree.nearest(p, CURVATURE_NEIGHBOURS, u32::MAX);
+            if nb.len() < 6 {
+                return f32::NAN;
+            }
+            // normal equations of the five coefficients, in f64
+            let mut m = [[0f64; 6]; 5];
+            for &j in &nb {
+                let q = pos[j as usize];
+                let d = [0, 1, 2].map(|a| q[a] as f64 - p[a] as f64);
+                let dot =
+                    |w: [f32; 3]| d[0] * w[0] as f64 + d[1] * w[1] as f64 + d[2] * w[2] as f64;
+                let (x, y, z) = (dot(u), dot(v), dot(*n));
+                let row = [x * x, x * y, y * y, x, y];
+                for r in 0..5 {
+                    for c in 0..5 {
+                        m[r][c] += row[r] * row[c];
+                    }
+                    m[r][5] += row[r] * z;
+                }
+            }
+            match solve5(m) {
+                Some(k) => (-(k[0] + k[2])) as f32,
+                None => f32::NAN,
+            }
+        })
+        .collect()
+}
+
+/// Gaussian elimination with partial pivoting of an augmented 5x6 system;
+/// `None` when singular (a pivot under 1e-12 of the largest entry).
+fn solve5(mut m: [[f64; 6]; 5]) -> Option<[f64; 5]> {
+    let scale = m.iter().flatten().fold(0f64, |a, &b| a.max(b.abs()));
+    if !(scale > 0.0) {
+        return None;
+    }
+    for col in 0..5 {
+        let piv = (col..5).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
+        if m[piv][col].abs() < 1e-12 * scale {
+            return None;
+        }
+        m.swap(col, piv);
+        for r in 0..5 {
+            if r != col {
+                let f = m[r][col] / m[col][col];
+                for c in col..6 {
+                    m[r][c] -= f * m[col][c];
+                }
+            }
+        }
+    }
+    Some([0, 1, 2, 3, 4].map(|r| m[r][5] / m[r][r]))
+}
+
+/// The colormap's parameter of each curvature: 0.5 flat, the 95th
+/// percentile of |H| at 0 and 1 (NaN: flat).
+fn curvature_params(h: &[f32]) -> Vec<f64> {
+    let mut mag: Vec<f32> = h
+        .iter()
+        .filter(|x| x.is_finite())
+        .map(|x| x.abs())
+        .collect();
+    let top = if mag.is_empty() {
+        0.0
+    } else {
+        let k = ((mag.len() - 1) as f64 * 0.95) as usize;
+        *mag.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1 as f64
+    };
+    h.iter()
+        .map(|&x| {
+            if x.is_finite() && top > 0.0 {
+                0.5 + 0.5 * (x as f64 / top).clamp(-1.0, 1.0)
+            } else {
+                0.5
+            }
+        })
+        .collect()
 }
 
 /// The colormap of scalar colourings.
@@ -55,6 +156,12 @@ pub fn apply(
         ColorBy::Normal => {
             for (c, n) in pts.color.iter_mut().zip(&pts.nrm) {
                 *c = n.map(|x| (((x as f64 + 1.0) * 0.5).clamp(0.0, 1.0) * 255.0).round() as u8);
+            }
+        }
+        ColorBy::Curvature => {
+            let t = curvature_params(&mean_curvature(&pts.pos, &pts.nrm));
+            for (c, t) in pts.color.iter_mut().zip(t) {
+                *c = map.at(t);
             }
         }
         ColorBy::Quality => {
@@ -146,5 +253,61 @@ mod tests {
         assert_eq!(pts.color[1], Colormap::Grey.at(1.0));
         apply(&mut pts, ColorBy::Normal, Colormap::Grey, None, 1.0);
         assert_eq!(pts.color, vec![[128, 128, 255], [0, 128, 128]]);
+    }
+}
+
+/// Colours of [`ColorBy::Curvature`] for points `pos` with normals `nrm` (a
+/// mesh's vertices too).
+pub fn curvature_colors(pos: &[[f32; 3]], nrm: &[[f32; 3]], map: Colormap) -> Vec<[u8; 3]> {
+    curvature_params(&mean_curvature(pos, nrm))
+        .into_iter()
+        .map(|t| map.at(t))
+        .collect()
+}
+
+#[cfg(test)]
+mod curvature_tests {
+    use super::*;
+
+    fn sphere(r: f32, n: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        (0..n)
+            .map(|i| {
+                let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+                let t = std::f32::consts::PI * (3.0 - 5f32.sqrt()) * i as f32;
+                let q = (1.0 - z * z).sqrt();
+                let d = [q * t.cos(), q * t.sin(), z];
+                (d.map(|x| r * x), d)
+            })
+            .unzip()
+    }
+
+    /// A sphere of radius 2 with outward normals: H = 1/2 everywhere; its
+    /// normals turned in: -1/2; a plane: 0.
+    #[test]
+    fn mean_curvature_of_a_sphere_and_a_plane() {
+        let (pos, nrm) = sphere(2.0, 4000);
+        let h = mean_curvature(&pos, &nrm);
+        assert!(h.iter().all(|&x| (x - 0.5).abs() < 0.02), "{:?}", &h[..8]);
+        let inward: Vec<[f32; 3]> = nrm.iter().map(|n| n.map(|x| -x)).collect();
+        let h = mean_curvature(&pos, &inward);
+        assert!(h.iter().all(|&x| (x + 0.5).abs() < 0.02));
+        let plane: Vec<[f32; 3]> = (0..900)
+            .map(|i| [(i % 30) as f32 * 0.1, (i / 30) as f32 * 0.1, 1.0])
+            .collect();
+        let up = vec![[0.0, 0.0, 1.0]; plane.len()];
+        assert!(mean_curvature(&plane, &up).iter().all(|x| x.abs() < 1e-4));
+        // a line: no fit
+        let line: Vec<[f32; 3]> = (0..30).map(|i| [i as f32, 0.0, 0.0]).collect();
+        assert!(mean_curvature(&line, &vec![[0.0, 0.0, 1.0]; 30])
+            .iter()
+            .all(|x| x.is_nan()));
+        // the colours: a plane mid-map, the sphere's halves (one convex,
+        // one concave) at the two ends
+        let mut pos2 = pos.clone();
+        pos2.extend(pos.iter().map(|p| [p[0] + 10.0, p[1], p[2]]));
+        let mut nrm2 = nrm.clone();
+        nrm2.extend(inward);
+        let t = curvature_params(&mean_curvature(&pos2, &nrm2));
+        assert!(t[..4000].iter().all(|&x| x > 0.99) && t[4000..].iter().all(|&x| x < 0.01));
     }
 }
