@@ -6,7 +6,7 @@ use super::*;
 pub struct ConvertArgs {
     /// Points: .ply (any layout, its radius and colours kept), .off, .obj, .xyz / .xyzn, optionally .gz; .las / .laz (lidar: RGB or intensity as colour, world coordinates kept in double); - reads standard input (its format from its content).
     input: PathBuf,
-    /// .ply (surfel, or --format 3dgs|cloudcompare: one --format per .ply in their order), .glb / .gltf (--splats points|discs|instanced), .xyz / .xyzn (Open3D), .obj, .off; repeat for several.
+    /// .ply (surfel, or --format 3dgs|cloudcompare: one --format per .ply in their order), .glb / .gltf (--splats points|discs|instanced), .xyzn (Open3D's points with normals) / .xyz (CloudCompare, MeshLab), .obj / .off (MeshLab, Blender; Open3D's point reader takes neither); repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     #[command(flatten)]

@@ -6,7 +6,7 @@ use super::*;
 pub struct ExtractArgs {
     /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw).
     input: PathBuf,
-    /// Output points: .ply (splat PLY: --format, one per .ply in their order), .glb or .gltf (+ .bin), or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
+    /// Output points: .ply (splat PLY: --format, one per .ply in their order), .glb or .gltf (+ .bin), or .xyzn (Open3D's points with normals) / .xyz (CloudCompare, MeshLab), .obj / .off (MeshLab, Blender; Open3D's point reader takes neither) (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     #[command(flatten)]

@@ -6,7 +6,7 @@ use super::*;
 pub struct ProjectArgs {
     /// Point cloud: .ply (ascii or binary; a mesh's vertices), .off, .obj, .xyz; optionally .gz; .las / .laz (lidar; outputs in its world coordinates); - reads standard input (its format from its content).
     input: PathBuf,
-    /// Output points: .ply (--format, one per .ply in their order), .glb or .gltf, or .xyz / .xyzn (Open3D), .obj, .off (positions and normals as text); repeat for several.
+    /// Output points: .ply (--format, one per .ply in their order), .glb or .gltf, or .xyzn (Open3D's points with normals) / .xyz (CloudCompare, MeshLab), .obj / .off (MeshLab, Blender; Open3D's point reader takes neither) (positions and normals as text); repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     /// Smoothing length h in world units [default: 2.5x the mean sample spacing].
