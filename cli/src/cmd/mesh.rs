@@ -381,7 +381,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
                 if st.extra_components > 0 {
                     seen.push(format!(
                         "the mesh has {} components more than the cloud has separate parts ({})",
-                        st.extra_components, st.pieces
+                        st.extra_components, st.parts
                     ));
                 }
                 if st.density_spread >= pss::meshing::DENSITY_WARN {

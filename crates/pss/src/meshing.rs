@@ -601,6 +601,11 @@ pub struct ImplicitStats {
     /// for their bands to touch), and those whose normals were turned to
     /// face away from the piece's centre.
     pub pieces: usize,
+    /// The cloud's separate parts: the pieces, or the parts of the
+    /// neighbour graph of [`MIN_PART_SAMPLES`] samples or more when more
+    /// (nested walls are one piece, two parts); `extra_components` counts
+    /// the mesh's components beyond them.
+    pub parts: usize,
     pub turned_pieces: usize,
     /// Pieces whose marching-cubes mesh enclosed a negative volume (its
     /// normals' orientation had the wrong sign), turned.
@@ -1115,6 +1120,7 @@ fn implicit_mesh_at(
         collapsed,
         folds,
         pieces: npieces,
+        parts: npieces.max(graph_parts),
         turned_pieces: turned,
         inside_out,
         open_long: fills.long,
@@ -1191,6 +1197,7 @@ fn mesh_groups(
         st.collapsed += s.collapsed;
         st.folds += s.folds;
         st.pieces += s.pieces;
+        st.parts += s.parts;
         st.turned_pieces += s.turned_pieces;
         st.inside_out += s.inside_out;
         st.open_long += s.open_long;
