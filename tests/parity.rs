@@ -453,3 +453,214 @@ fn float_literals_are_found() {
         ["1.44269504f", ".5f", "2", "6.931e-1f", "1e6f", "3."]
     );
 }
+
+/// The inputs of the math probe: 384 items of 16 floats, uniform in [-1, 1]
+/// times a scale that cycles through 1, 3, 0.1, 0 (all zero), 1e-20, 1e-39
+/// (subnormal), 1e15, 1e30 and -7; `exp_neg`'s lanes (0..8) kept in its
+/// domain (x <= 0, some up to 88); the first 40 items' lanes are edge cases
+/// of `exp_neg` (0, -0, subnormals, the cut at -64 ln 2, -inf, NaN, ..).
+fn math_probe_inputs() -> Vec<f32> {
+    use cpu::math_probe::MATH_PROBE_IN;
+    const SCALES: [f32; 9] = [1.0, 3.0, 0.1, 0.0, 1e-20, 1e-39, 1e15, 1e30, -7.0];
+    const EDGES: [f32; 40] = [
+        0.0,
+        -0.0,
+        -1e-45,
+        -1e-38,
+        -1e-7,
+        -0.25,
+        -0.5,
+        -std::f32::consts::LN_2,
+        -1.0,
+        -2.5,
+        -10.0,
+        -30.0,
+        -44.3,
+        -44.36,
+        -44.361_42,
+        -44.4,
+        -44.5,
+        -60.0,
+        -87.3,
+        -88.8,
+        -100.0,
+        -1e10,
+        -1e30,
+        -f32::MAX,
+        f32::NEG_INFINITY,
+        f32::NAN,
+        1e-7,
+        0.5,
+        1.0,
+        10.0,
+        44.0,
+        80.0,
+        88.0,
+        88.7,
+        -3.0e-3,
+        -0.693,
+        -1.5,
+        -5.0,
+        -17.5,
+        -40.0,
+    ];
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut uniform = || {
+        // xorshift64*: 24 bits to [-1, 1]
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        let r = state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 40;
+        r as f32 / (1u32 << 23) as f32 - 1.0
+    };
+    let items = 384;
+    let mut x = Vec::with_capacity(items * MATH_PROBE_IN);
+    for i in 0..items {
+        let scale = SCALES[i % SCALES.len()];
+        for k in 0..MATH_PROBE_IN {
+            let mut v = uniform() * scale;
+            if k < 8 {
+                v = if i < EDGES.len() {
+                    EDGES[(i + 7 * k) % EDGES.len()]
+                } else if i % 5 == 0 {
+                    v.abs().min(88.0)
+                } else {
+                    -v.abs()
+                };
+            }
+            x.push(v);
+        }
+    }
+    x
+}
+
+/// The shared math (exp_neg, inverse_power, the Cholesky solvers of the
+/// fits, ray_poly, dbrent) on a few hundred varied inputs through the
+/// `math_probe` kernel and its twin: the same bits on PoCL, within a bound
+/// in ULPs elsewhere (exp_neg, with no division or sqrt, within 2; the rest,
+/// where a device's 2.5 ULP division and 3 ULP sqrt meet ill-conditioned
+/// systems, within 2^16 ULPs of each group's largest value, and the same
+/// flags).
+#[test]
+fn parity_math_probe() {
+    use cpu::math_probe::{MATH_PROBE_IN, MATH_PROBE_OUT};
+    let x = math_probe_inputs();
+    let n = x.len() / MATH_PROBE_IN;
+    let params = Params {
+        h: 1.5,
+        a1: 0.25,
+        b: 3.0,
+        eps_t: 1e-4,
+        ..Default::default()
+    };
+    let mut want = vec![0f32; n * MATH_PROBE_OUT];
+    cpu::math_probe(&x, &params, &mut want);
+    let at = |v: &[f32], i: usize, k: usize| v[i * MATH_PROBE_OUT + k];
+    // the probe reaches the functions' branches: results and refusals
+    for (flag, what) in [
+        (12, "inverse_power"),
+        (17, "poly4_solve"),
+        (28, "sym10_solve"),
+        (38, "sym9_solve"),
+    ] {
+        let ok = (0..n).filter(|&i| at(&want, i, flag) == 1.0).count();
+        assert!(ok > n / 4 && ok < n, "{what}: {ok} of {n} items solved");
+    }
+    let hits = (0..n).filter(|&i| at(&want, i, 41).is_finite()).count();
+    assert!(hits > n / 10 && hits < n, "ray_poly: {hits} of {n} hits");
+    let moved = (0..n).filter(|&i| at(&want, i, 42) != 0.0).count();
+    assert!(moved > n / 4, "dbrent: {moved} of {n} moved");
+    // (first output, count, flag) of each group of outputs
+    let groups: [(usize, usize, Option<usize>); 8] = [
+        (0, 9, None),
+        (9, 3, Some(12)),
+        (13, 4, Some(17)),
+        (18, 10, Some(28)),
+        (29, 9, Some(38)),
+        (39, 2, None),
+        (41, 1, None),
+        (42, 1, None),
+    ];
+    for rt in runtimes() {
+        let dev = rt.info.label();
+        let got = stages::math_probe(&rt, &params, &x).unwrap();
+        assert_eq!(got.len(), want.len());
+        let what = |k: usize| match k {
+            0..=8 => "exp_neg",
+            9..=12 => "inverse_power",
+            13..=17 => "poly4_solve",
+            18..=28 => "sym10_solve",
+            29..=38 => "sym9_solve",
+            39 | 40 => "ray_poly_roots",
+            41 => "ray_poly",
+            _ => "dbrent",
+        };
+        if rt.info.is_pocl() {
+            // bit for bit, but a NaN is any NaN: IEEE 754 and OpenCL leave
+            // its sign and payload to the implementation, and which of two
+            // NaN operands an add or fmin passes on follows the compiler's
+            // operand order (ray_poly_roots' two roots of an infinite ray
+            // are NaNs of either sign, in either order)
+            let pairs = || (0..n).flat_map(|i| (0..MATH_PROBE_OUT).map(move |k| (i, k)));
+            let bits = |i: usize, k: usize| (at(&got, i, k).to_bits(), at(&want, i, k).to_bits());
+            let nans = pairs()
+                .filter(|&(i, k)| {
+                    bits(i, k).0 != bits(i, k).1
+                        && at(&got, i, k).is_nan()
+                        && at(&want, i, k).is_nan()
+                })
+                .count();
+            let differ: Vec<(usize, usize)> = pairs()
+                .filter(|&(i, k)| {
+                    bits(i, k).0 != bits(i, k).1
+                        && !(at(&got, i, k).is_nan() && at(&want, i, k).is_nan())
+                })
+                .collect();
+            eprintln!("math_probe on {dev}: {} of {} outputs not bit-identical, {nans} NaNs of another sign", differ.len(), want.len());
+            if let Some(&(i, k)) = differ.first() {
+                panic!(
+                    "{dev}: {} outputs differ from the twin; first item {i} output {k} ({}): device {:e} ({:#x}) twin {:e} ({:#x}), inputs {:?}",
+                    differ.len(),
+                    what(k),
+                    at(&got, i, k),
+                    at(&got, i, k).to_bits(),
+                    at(&want, i, k),
+                    at(&want, i, k).to_bits(),
+                    &x[i * MATH_PROBE_IN..(i + 1) * MATH_PROBE_IN]
+                );
+            }
+            continue;
+        }
+        for i in 0..n {
+            for &(first, len, flag) in &groups {
+                if let Some(f) = flag {
+                    assert_eq!(
+                        at(&got, i, f),
+                        at(&want, i, f),
+                        "{dev}: item {i}: {} flag",
+                        what(f)
+                    );
+                }
+                let bound = if first == 0 { 2.0 } else { (1u32 << 16) as f32 };
+                let scale = (first..first + len)
+                    .map(|k| at(&want, i, k).abs())
+                    .filter(|v| v.is_finite())
+                    .fold(f32::MIN_POSITIVE, f32::max);
+                let ulp = f32::from_bits(scale.to_bits() + 1) - scale;
+                for k in first..first + len {
+                    let (g, w) = (at(&got, i, k), at(&want, i, k));
+                    let ulps = if g.is_finite() && w.is_finite() {
+                        ((g - w).abs() / ulp).max(0.0).min(ulp_diff(g, w) as f32)
+                    } else {
+                        ulp_diff(g, w) as f32
+                    };
+                    assert!(
+                        ulps <= bound,
+                        "{dev}: item {i} output {k} ({}): device {g:e} twin {w:e}: {ulps} ULPs > {bound}",
+                        what(k)
+                    );
+                }
+            }
+        }
+    }
+}

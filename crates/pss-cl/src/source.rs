@@ -25,6 +25,11 @@ const FILES: &[(&str, &str)] = &[
     ("grid.cl", include_str!("../../../kernels-cl/grid.cl")),
     ("layout.cl", include_str!("../../../kernels-cl/layout.cl")),
     ("peak.cl", include_str!("../../../kernels-cl/peak.cl")),
+    // after the files whose functions it probes
+    (
+        "math_probe.cl",
+        include_str!("../../../kernels-cl/math_probe.cl"),
+    ),
 ];
 
 /// The constants that the kernels and their CPU twins share, written once in
@@ -65,6 +70,11 @@ pub fn shared_constants() -> Vec<(&'static str, String)> {
         ("HEADLIGHT", f(cpu::render::HEADLIGHT)),
         ("PEAK_CHAINS", cpu::peak::PEAK_CHAINS.to_string()),
         ("EXP_NEG_LOG2E", f(cpu::common::EXP_NEG_LOG2E)),
+        ("MATH_PROBE_IN", cpu::math_probe::MATH_PROBE_IN.to_string()),
+        (
+            "MATH_PROBE_OUT",
+            cpu::math_probe::MATH_PROBE_OUT.to_string(),
+        ),
     ];
     let names = [
         "EXP_NEG_P1",

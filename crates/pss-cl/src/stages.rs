@@ -963,6 +963,42 @@ pub fn fma_peak(rt: &Runtime, items: usize, rounds: u32) -> Result<(Vec<[f32; 4]
     Ok((host, secs))
 }
 
+/// Runs the `math_probe` kernel (`math_probe.cl`) on the items of `x`
+/// ([`pss_core::cpu::math_probe::MATH_PROBE_IN`] floats each) with the
+/// parameters `params` (h, a1, b, eps_t) and returns its outputs
+/// ([`pss_core::cpu::math_probe::MATH_PROBE_OUT`] floats per item), as the
+/// twin [`pss_core::cpu::math_probe()`] computes them.
+pub fn math_probe(rt: &Runtime, params: &Params, x: &[f32]) -> Result<Vec<f32>, ClError> {
+    use pss_core::cpu::math_probe::{MATH_PROBE_IN, MATH_PROBE_OUT};
+    assert_eq!(x.len() % MATH_PROBE_IN, 0, "math_probe: whole items");
+    let n = x.len() / MATH_PROBE_IN;
+    let mut host = vec![0f32; n * MATH_PROBE_OUT];
+    if n == 0 {
+        return Ok(host);
+    }
+    let e = rt.err();
+    let q = rt.queue.clone();
+    let x_b = upload(&q, x).map_err(&e)?;
+    let params_b = upload_params(&q, params).map_err(&e)?;
+    let out = Buffer::<f32>::builder()
+        .queue(q.clone())
+        .flags(flags::MEM_WRITE_ONLY)
+        .len(n * MATH_PROBE_OUT)
+        .build()
+        .map_err(&e)?;
+    let k = kernel!(
+        rt,
+        "math_probe",
+        n.div_ceil(LOCAL_SIZE) * LOCAL_SIZE,
+        [x = &x_b, P = &params_b, out = &out, count = n as u32]
+    )?;
+    // SAFETY: items below n read their MATH_PROBE_IN floats of x and write
+    // their MATH_PROBE_OUT of out (n items each); the rest return at once.
+    unsafe { k.enq().map_err(&e)? };
+    out.read(&mut host[..]).enq().map_err(&e)?;
+    Ok(host)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -201,6 +201,10 @@ pub mod stages {
     pub fn fma_peak(rt: &Runtime, _: usize, _: u32) -> Result<(Vec<[f32; 4]>, f64), ClError> {
         match rt.never {}
     }
+
+    pub fn math_probe(rt: &Runtime, _: &Params, _: &[f32]) -> Result<Vec<f32>, ClError> {
+        match rt.never {}
+    }
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ pub mod common;
 pub mod corrector;
 pub mod flops;
 pub mod grid;
+pub mod math_probe;
 pub mod peak;
 pub mod predictor;
 pub mod project;
@@ -16,6 +17,7 @@ pub mod refine;
 pub mod render;
 
 pub use corrector::{correct_one, corrector};
+pub use math_probe::math_probe;
 pub use predictor::{predict_one, predictor};
 pub use project::{project, project_one};
 pub use refine::{refine, refine_one};
