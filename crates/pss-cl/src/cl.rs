@@ -161,11 +161,15 @@ fn binary_cache_path(d: Device, source: &str, options: &str) -> Option<std::path
             )
         })
         .unwrap_or_default();
+    // PoCL's work-group method shapes the kernels it compiles from the
+    // binary: a binary is kept per method too
+    let method = std::env::var("POCL_WORK_GROUP_METHOD").unwrap_or_default();
     let mut h = Fnv::new();
     for part in [
         env!("CARGO_PKG_VERSION"),
         source,
         options,
+        &method,
         &text(DI::Name),
         &text(DI::Version),
         &text(DI::DriverVersion),
