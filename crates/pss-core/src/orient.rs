@@ -120,12 +120,12 @@ pub const MIN_ENCLOSER: usize = 200;
 
 /// Directions of the rays [`nest_parts`] casts from a part to find what
 /// encloses it: the 6 axes and the 8 diagonals.
-const NEST_DIRS: usize = 14;
+pub const NEST_DIRS: usize = 14;
 
 /// Rays of the [`NEST_DIRS`] that must meet a part for it to enclose a
 /// point: all but one, so that one ray through a hole in a scanned shell
 /// does not open it.
-const NEST_HITS: usize = NEST_DIRS - 1;
+pub const NEST_HITS: usize = NEST_DIRS - 1;
 
 /// Turns the normals of parts nested inside others an odd number of times
 /// (the even-odd rule): [`orient_normals`] turns every connected part of the
