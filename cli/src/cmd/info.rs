@@ -45,7 +45,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
         applies: |c| !c.cloud,
         why: "is for volumes; this is a point cloud",
     }],
-    everywhere: &[],
+    everywhere: &[&["--json"]],
 };
 
 pub fn info(a: InfoArgs, given: &Given) -> Result<()> {

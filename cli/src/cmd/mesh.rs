@@ -185,7 +185,7 @@ pub(super) const APPLIES: Table<Ctx> = Table {
             why: "puts --refine-h and --edge-h in world units, and neither is given",
         },
     ],
-    everywhere: &[&["--output", "--stats", "--compress", "--up"]],
+    everywhere: &[&["--output", "--stats", "--compress", "--up", "--color", "--colormap"]],
 };
 
 pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
