@@ -262,6 +262,29 @@ fn the_kernel_cache_is_written_read_and_mended() {
         std::fs::read(&made[0]).unwrap().len() > 1000,
         "the corrupt entry replaced"
     );
+    // old entries (other versions, other drivers) beyond 16 are pruned, the
+    // oldest first, when an entry is written
+    let old = std::time::SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_600_000_000);
+    for i in 0..20u64 {
+        let p = cache.join(format!("{i:016x}.bin"));
+        std::fs::write(&p, b"old").unwrap();
+        let f = std::fs::File::options().write(true).open(&p).unwrap();
+        f.set_modified(old + std::time::Duration::from_secs(i))
+            .unwrap();
+    }
+    std::fs::remove_file(&made[0]).unwrap();
+    assert_eq!(run("d.ply"), first);
+    let left = entries();
+    assert_eq!(left.len(), 16, "{left:?}");
+    assert!(left.contains(&made[0]), "the new entry kept");
+    assert!(
+        !left.contains(&cache.join(format!("{:016x}.bin", 4))),
+        "the oldest removed"
+    );
+    assert!(
+        left.contains(&cache.join(format!("{:016x}.bin", 5))),
+        "the newer kept"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -247,9 +247,34 @@ fn store_binary(program: &Program, path: &std::path::Path) {
         CALL.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
     ));
     if std::fs::write(&tmp, &bin).is_ok() && std::fs::rename(&tmp, path).is_ok() {
+        prune_cache(dir);
         return;
     }
     let _ = std::fs::remove_file(&tmp);
+}
+
+/// Entries the kernel cache keeps: each pss version or driver makes new
+/// ones; the least recently written beyond these are removed.
+const CACHE_ENTRIES: usize = 16;
+
+/// Removes the oldest `.bin` entries of the cache beyond [`CACHE_ENTRIES`].
+fn prune_cache(dir: &std::path::Path) {
+    let Ok(read) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut bins: Vec<(std::time::SystemTime, std::path::PathBuf)> = read
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "bin"))
+        .filter_map(|p| Some((std::fs::metadata(&p).ok()?.modified().ok()?, p)))
+        .collect();
+    if bins.len() <= CACHE_ENTRIES {
+        return;
+    }
+    bins.sort();
+    for (_, p) in &bins[..bins.len() - CACHE_ENTRIES] {
+        let _ = std::fs::remove_file(p);
+    }
 }
 
 /// One device, ready to run the kernels of `kernels-cl/`.

@@ -439,32 +439,24 @@ pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
         map.insert(Valid(Semantic::Colors(0)), a);
     }
     if kind == GltfKind::Points {
-        let r: Vec<f32> = spool.read(3)?;
-        let a = doc.attribute(
-            &r,
-            ComponentType::F32,
-            Type::Scalar,
-            false,
-            None,
-            Some(json::buffer::Target::ArrayBuffer),
-            None,
-        )?;
-        map.insert(Valid(Semantic::Extras("RADIUS".into())), a);
-        let q: Vec<f32> = spool.read(4)?;
-        let a = doc.attribute(
-            &q,
-            ComponentType::F32,
-            Type::Scalar,
-            false,
-            None,
-            Some(json::buffer::Target::ArrayBuffer),
-            None,
-        )?;
-        map.insert(Valid(Semantic::Extras("QUALITY".into())), a);
+        // the points' scalars: _RADIUS and _QUALITY, as float
+        for (part, name) in [(3, "RADIUS"), (4, "QUALITY")] {
+            let v: Vec<f32> = spool.read(part)?;
+            let a = doc.attribute(
+                &v,
+                ComponentType::F32,
+                Type::Scalar,
+                false,
+                None,
+                Some(json::buffer::Target::ArrayBuffer),
+                None,
+            )?;
+            map.insert(Valid(Semantic::Extras(name.into())), a);
+        }
     }
     let idx = if indices > 0 {
-        let part = 3;
-        let idx: Vec<u32> = spool.read(part)?;
+        // after position, normal and colour
+        let idx: Vec<u32> = spool.read(3)?;
         Some(doc.triangles(&idx, verts)?)
     } else {
         None
