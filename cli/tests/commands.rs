@@ -262,6 +262,26 @@ fn the_kernel_cache_is_written_read_and_mended() {
         std::fs::read(&made[0]).unwrap().len() > 1000,
         "the corrupt entry replaced"
     );
+    // an entry cut short or overwritten in its middle (PoCL aborted on
+    // such a binary: an assertion in its deserializer) is refused by its
+    // length and hash before the driver sees it, and rebuilt
+    let good = std::fs::read(&made[0]).unwrap();
+    let mut holed = good.clone();
+    let mid = holed.len() / 2;
+    holed[mid..mid + 4096].fill(0);
+    for bad in [
+        good[..1000].to_vec(),
+        good[..good.len() / 2].to_vec(),
+        holed,
+    ] {
+        std::fs::write(&made[0], &bad).unwrap();
+        assert_eq!(run("e.ply"), first, "a damaged entry: built from source");
+        let now = std::fs::read(&made[0]).unwrap();
+        assert!(
+            now != bad && now.len() > 1000,
+            "the damaged entry rewritten"
+        );
+    }
     // old entries (other versions, other drivers) beyond 16 are pruned, the
     // oldest first, when an entry is written
     let old = std::time::SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_600_000_000);

@@ -222,7 +222,7 @@ pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
     // refused before any work (mesh_colors says the same after it)
     match a.color {
         Some(super::ColorArg::Quality) => {
-            return Err(user("--color quality is the distance a point was projected; a mesh's vertices have none (use value or normal)"))
+            return Err(user("--color quality is the distance a point was projected; a mesh's vertices have none (use normal or curvature, or value on a volume)"))
         }
         Some(super::ColorArg::Value) if !volume => {
             return Err(user("--color value samples a volume; this mesh is of a cloud (use normal, or constant for the cloud's own colours)"))
@@ -481,7 +481,7 @@ fn mesh_colors(
     };
     match (a.color.unwrap_or(ColorArg::Constant), from) {
         (ColorArg::Quality, _) => Err(user(
-            "--color quality is the distance a point was projected; a mesh's vertices have none (use value or normal)",
+            "--color quality is the distance a point was projected; a mesh's vertices have none (use normal or curvature, or value on a volume)",
         )),
         (ColorArg::Normal, _) => Ok(Some(
             m.nrm

@@ -137,7 +137,14 @@ fn build_program(
 fn binary_cache_path(d: Device, source: &str, options: &str) -> Option<std::path::PathBuf> {
     let dir = match std::env::var_os("PSS_KERNEL_CACHE") {
         Some(v) if v == "off" => return None,
-        Some(v) if !v.is_empty() => std::path::PathBuf::from(v),
+        Some(v) if !v.is_empty() => {
+            // `~/...` as a shell would have it (a quoted value keeps it)
+            let v = std::path::PathBuf::from(v);
+            match (v.strip_prefix("~"), std::env::var_os("HOME")) {
+                (Ok(rest), Some(home)) => std::path::Path::new(&home).join(rest),
+                _ => v,
+            }
+        }
         _ => std::env::var_os("XDG_CACHE_HOME")
             .filter(|v| !v.is_empty())
             .map(std::path::PathBuf::from)
@@ -205,7 +212,14 @@ fn cached_program(
     path: &std::path::Path,
     options: &str,
 ) -> Option<Program> {
-    let bin = std::fs::read(path).ok()?;
+    let Some(bin) = read_entry(path) else {
+        // missing, or damaged (cut short, overwritten): a driver handed a
+        // damaged binary may abort (PoCL asserts in its deserializer)
+        if path.exists() {
+            let _ = std::fs::remove_file(path);
+        }
+        return None;
+    };
     let built = Program::builder()
         .binaries(&[&bin])
         .devices(d)
@@ -218,6 +232,42 @@ fn cached_program(
             None
         }
     }
+}
+
+/// An entry's first bytes; then the payload's length (u64) and FNV-1a hash
+/// (u64), little-endian, then the payload (the driver's binary).
+const ENTRY_MAGIC: &[u8; 8] = b"PSSKBIN1";
+
+/// Largest entry read (a driver's binary of these kernels is about 1 MB).
+const MAX_ENTRY: u64 = 256 << 20;
+
+/// A cache entry of `bin`: [`ENTRY_MAGIC`], its length and hash, `bin`.
+fn entry_bytes(bin: &[u8]) -> Vec<u8> {
+    let mut h = Fnv::new();
+    h.write(bin);
+    let mut out = Vec::with_capacity(bin.len() + 24);
+    out.extend_from_slice(ENTRY_MAGIC);
+    out.extend_from_slice(&(bin.len() as u64).to_le_bytes());
+    out.extend_from_slice(&h.0.to_le_bytes());
+    out.extend_from_slice(bin);
+    out
+}
+
+/// The payload of the entry at `path` when it is a regular file of at most
+/// [`MAX_ENTRY`] bytes whose magic, length and hash hold; else `None`
+/// (a FIFO or a device in its place is not opened).
+fn read_entry(path: &std::path::Path) -> Option<Vec<u8>> {
+    let meta = std::fs::metadata(path).ok()?;
+    if !meta.is_file() || meta.len() > MAX_ENTRY || meta.len() < 24 {
+        return None;
+    }
+    let bytes = std::fs::read(path).ok()?;
+    let (head, bin) = bytes.split_at_checked(24)?;
+    let len = u64::from_le_bytes(head[8..16].try_into().ok()?);
+    let hash = u64::from_le_bytes(head[16..24].try_into().ok()?);
+    let mut h = Fnv::new();
+    h.write(bin);
+    (&head[..8] == ENTRY_MAGIC && len == bin.len() as u64 && hash == h.0).then(|| bin.to_vec())
 }
 
 /// Writes the program's binary for its one device to `path` (a temporary
@@ -246,7 +296,7 @@ fn store_binary(program: &Program, path: &std::path::Path) {
         std::process::id(),
         CALL.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
     ));
-    if std::fs::write(&tmp, &bin).is_ok() && std::fs::rename(&tmp, path).is_ok() {
+    if std::fs::write(&tmp, entry_bytes(&bin)).is_ok() && std::fs::rename(&tmp, path).is_ok() {
         prune_cache(dir);
         return;
     }
