@@ -1074,6 +1074,23 @@ fn bad_las_files_name_the_file_and_the_problem() {
         &patched(&laz, 107, &u32::MAX.to_le_bytes()),
     ));
     assert!(e.contains("memory") || e.contains("points"), "{e}");
+    // uncompressed points the file cannot hold: truncation, said before
+    // memory (4e9 points claimed in a file of kilobytes)
+    let e = kind(
+        &put(
+            "count.las",
+            &patched(
+                &patched(&laz, 104, &[laz[104] & 0x7f]),
+                107,
+                &u32::MAX.to_le_bytes(),
+            ),
+        ),
+        |k| matches!(k, K::Truncated(_)),
+    );
+    assert!(
+        e.contains("truncated") && e.contains("4294967295 points"),
+        "{e}"
+    );
     let e = err(&put(
         "vlrs.laz",
         &patched(&laz, 100, &70000u32.to_le_bytes()),
@@ -1150,4 +1167,20 @@ fn bad_las_files_name_the_file_and_the_problem() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("not a LAS/LAZ file"), "{e}");
+}
+
+/// PLY colours named `diffuse_red/green/blue` (some scanners' and older
+/// tools' names) are the points' colours, as `red/green/blue` are.
+#[test]
+fn ply_diffuse_colours_are_colours() {
+    let p = std::env::temp_dir().join(format!("pss-readers-diffuse-{}.ply", std::process::id()));
+    let mut text = String::from("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nproperty uchar diffuse_red\nproperty uchar diffuse_green\nproperty uchar diffuse_blue\nend_header\n");
+    text.push_str("0 0 0 10 20 30\n1 0 0 40 50 60\n0 1 0 70 80 90\n");
+    std::fs::write(&p, text).unwrap();
+    let c = pss_io::cloud::read(&p).unwrap();
+    let _ = std::fs::remove_file(&p);
+    assert_eq!(
+        c.color.unwrap(),
+        vec![[10, 20, 30], [40, 50, 60], [70, 80, 90]]
+    );
 }

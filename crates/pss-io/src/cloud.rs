@@ -960,9 +960,10 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         _ => None,
     };
     let color = match (
-        find("red").or(find("r")),
-        find("green").or(find("g")),
-        find("blue").or(find("b")),
+        // `diffuse_*`: what some scanners' and older tools' PLY names them
+        find("red").or(find("r")).or(find("diffuse_red")),
+        find("green").or(find("g")).or(find("diffuse_green")),
+        find("blue").or(find("b")).or(find("diffuse_blue")),
     ) {
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
         _ => None,

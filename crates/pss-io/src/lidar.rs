@@ -225,6 +225,17 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
             }
         }
     }
+    // a count the file cannot hold is truncation, said before memory (a
+    // header claiming 4e9 points in a file of 100 said it needed 150 GiB)
+    if !compressed {
+        let need = count as u128 * record as u128;
+        if data as u128 + need > len as u128 {
+            return Err(InputError::truncated(path, format!(
+                "truncated: {count} points of {record} bytes need {need} bytes after offset {data}, the file has {}",
+                len - data
+            )));
+        }
+    }
     let mem = count as u128 * 40;
     if let Some(avail) = crate::available_memory() {
         if mem > avail as u128 {
@@ -239,13 +250,6 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
         }
     }
     if !compressed {
-        let need = count as u128 * record as u128;
-        if data as u128 + need > len as u128 {
-            return Err(InputError::truncated(path, format!(
-                "truncated: {count} points of {record} bytes need {need} bytes after offset {data}, the file has {}",
-                len - data
-            )));
-        }
         return Ok(Checked {
             count,
             file_len: len,
