@@ -808,7 +808,9 @@ mod tests {
                 .to_string()
         };
         assert!(patch(107, &1000u32.to_le_bytes()).contains("truncated"));
-        assert!(patch(107, &u32::MAX.to_le_bytes()).contains("memory available"));
+        // more points than the file holds: truncation, before memory
+        let e = patch(107, &u32::MAX.to_le_bytes());
+        assert!(e.contains("truncated") && !e.contains("memory"), "{e}");
         assert!(patch(96, &u32::MAX.to_le_bytes()).contains("offset to point data"));
         assert!(patch(105, &3u16.to_le_bytes()).contains("record length"));
         assert!(patch(131, &0f64.to_le_bytes()).contains("scale"));
