@@ -473,22 +473,13 @@ fn mesh_colors(
     m: &pss_core::mesh::Mesh,
     from: Paint,
 ) -> Result<Option<Vec<[u8; 3]>>> {
-    use super::{ColorArg, ColormapArg};
-    let map = match a.colormap.unwrap_or(ColormapArg::Viridis) {
-        ColormapArg::Viridis => pss::color::Colormap::Viridis,
-        ColormapArg::Magma => pss::color::Colormap::Magma,
-        ColormapArg::Grey => pss::color::Colormap::Grey,
-    };
+    use super::ColorArg;
+    let map = super::ColormapArg::colormap(a.colormap);
     match (a.color.unwrap_or(ColorArg::Constant), from) {
         (ColorArg::Quality, _) => Err(user(
             "--color quality is the distance a point was projected; a mesh's vertices have none (use normal or curvature, or value on a volume)",
         )),
-        (ColorArg::Normal, _) => Ok(Some(
-            m.nrm
-                .iter()
-                .map(|n| n.map(|x| (((x as f64 + 1.0) * 0.5).clamp(0.0, 1.0) * 255.0).round() as u8))
-                .collect(),
-        )),
+        (ColorArg::Normal, _) => Ok(Some(m.nrm.iter().map(|&n| pss::color::normal_rgb(n)).collect())),
         (ColorArg::Curvature, _) => Ok(Some(pss::color::curvature_colors(&m.pos, &m.nrm, map))),
         (ColorArg::Value, Paint::Volume(vol)) => {
             let Some((lo, hi)) = vol.value_range() else {

@@ -501,6 +501,18 @@ pub enum ColormapArg {
     Grey,
 }
 
+impl ColormapArg {
+    /// `--colormap`'s map (viridis when not given).
+    pub fn colormap(arg: Option<ColormapArg>) -> pss::color::Colormap {
+        use pss::color::Colormap;
+        match arg.unwrap_or(ColormapArg::Viridis) {
+            ColormapArg::Viridis => Colormap::Viridis,
+            ColormapArg::Magma => Colormap::Magma,
+            ColormapArg::Grey => Colormap::Grey,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum SplatsArg {
     /// glTF POINTS with POSITION, NORMAL, COLOR_0, _RADIUS
@@ -631,7 +643,7 @@ impl OutputArgs {
     /// The colouring asked for; `volume` says whether the command has one
     /// (`--color value` needs it).
     pub fn coloring(&self, volume: bool) -> Result<(pss::color::ColorBy, pss::color::Colormap)> {
-        use pss::color::{ColorBy, Colormap};
+        use pss::color::ColorBy;
         let by = match self.color.unwrap_or(ColorArg::Constant) {
             ColorArg::Constant => ColorBy::Constant,
             ColorArg::Value if !volume => {
@@ -644,12 +656,7 @@ impl OutputArgs {
             ColorArg::Normal => ColorBy::Normal,
             ColorArg::Curvature => ColorBy::Curvature,
         };
-        let map = match self.colormap.unwrap_or(ColormapArg::Viridis) {
-            ColormapArg::Viridis => Colormap::Viridis,
-            ColormapArg::Magma => Colormap::Magma,
-            ColormapArg::Grey => Colormap::Grey,
-        };
-        Ok((by, map))
+        Ok((by, ColormapArg::colormap(self.colormap)))
     }
 
     /// How each of `outputs` is written (checked by [`Self::check`]): a

@@ -155,7 +155,7 @@ pub fn apply(
         ColorBy::Constant => {}
         ColorBy::Normal => {
             for (c, n) in pts.color.iter_mut().zip(&pts.nrm) {
-                *c = n.map(|x| (((x as f64 + 1.0) * 0.5).clamp(0.0, 1.0) * 255.0).round() as u8);
+                *c = normal_rgb(*n);
             }
         }
         ColorBy::Curvature => {
@@ -178,6 +178,11 @@ pub fn apply(
             }
         }
     }
+}
+
+/// A unit normal as sRGB, `(n + 1) / 2` per axis ([`ColorBy::Normal`]).
+pub fn normal_rgb(n: [f32; 3]) -> [u8; 3] {
+    n.map(|x| (((x as f64 + 1.0) * 0.5).clamp(0.0, 1.0) * 255.0).round() as u8)
 }
 
 /// The volume's value at world point `p`, trilinear over the finite

@@ -747,30 +747,16 @@ fn refine_items(
 /// Keeps the valid items (`nrm.w == 1`): positions, normals and moved distances.
 fn compact(mut p: Vec<[f32; 4]>, mut n: Vec<[f32; 4]>) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
     // in place: no second pair of arrays grown point by point
-    let mut kept = 0;
-    for i in 0..p.len().min(n.len()) {
-        if n[i][3] == 1.0 {
-            p[kept] = p[i];
-            n[kept] = n[i];
-            kept += 1;
-        }
-    }
-    p.truncate(kept);
-    n.truncate(kept);
+    p = kept_sources(p, &n);
+    n.retain(|m| m[3] == 1.0);
     (p, n)
 }
 
 /// The entries of `src` (indices of the candidates) whose point `n` keeps
 /// (`n[3] == 1`), in order: what [`compact`] keeps of the same points.
-fn kept_sources(mut src: Vec<u32>, n: &[[f32; 4]]) -> Vec<u32> {
-    let mut kept = 0;
-    for i in 0..src.len().min(n.len()) {
-        if n[i][3] == 1.0 {
-            src[kept] = src[i];
-            kept += 1;
-        }
-    }
-    src.truncate(kept);
+fn kept_sources<T>(mut src: Vec<T>, n: &[[f32; 4]]) -> Vec<T> {
+    let mut valid = n.iter().map(|m| m[3] == 1.0);
+    src.retain(|_| valid.next().unwrap_or(false));
     src
 }
 
