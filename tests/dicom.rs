@@ -23,7 +23,7 @@ const WRITER: &str = r#"
 import sys, os, copy, numpy as np, pydicom
 from pydicom.dataset import Dataset, FileMetaDataset
 from pydicom.uid import (ExplicitVRLittleEndian, DeflatedExplicitVRLittleEndian, ImplicitVRLittleEndian, RLELossless,
-                         JPEG2000Lossless, generate_uid, CTImageStorage)
+                         JPEG2000Lossless, JPEGLosslessSV1, generate_uid, CTImageStorage)
 from pydicom.sequence import Sequence
 
 out = sys.argv[1]
@@ -96,6 +96,20 @@ img.SetSpacing((SX, SY, SZ))
 img.SetOrigin((X0, Y0, float(zs[-1])))
 sitk.WriteImage(img, os.path.join(out, "phantom.nrrd"))
 
+# pydicom 3.0 predates JPEG XL's transfer syntaxes: taught the one written
+from pydicom._uid_dict import UID_dictionary
+UID_dictionary["1.2.840.10008.1.2.4.110"] = ("JPEG XL Lossless", "Transfer Syntax", "", "", "JPEGXLLossless")
+JPEGXL_LOSSLESS = pydicom.uid.UID("1.2.840.10008.1.2.4.110")
+from pydicom.encaps import encapsulate
+
+def encode(ts, frame):
+    import imagecodecs
+    if ts == JPEG2000Lossless:
+        return imagecodecs.jpeg2k_encode(frame, level=0, codecformat="J2K", reversible=True)
+    if ts == JPEGLosslessSV1:
+        return imagecodecs.jpeg8_encode(frame.astype(np.uint16), lossless=True, predictor=1, bitspersample=16)
+    return imagecodecs.jpegxl_encode(frame.astype(np.uint16), lossless=True)
+
 # one multi-frame file: the row direction reversed (x decreasing along a
 # row), frames in shuffled order, positions per frame
 def multiframe(ts, name, positions=True):
@@ -125,6 +139,12 @@ def multiframe(ts, name, positions=True):
         ds.file_meta.TransferSyntaxUID = ExplicitVRLittleEndian
         ds.PixelData = frames.tobytes()
         ds.compress(RLELossless, frames)
+    elif ts in (JPEG2000Lossless, JPEGXL_LOSSLESS, JPEGLosslessSV1):
+        # imagecodecs' OpenJPEG (a bare J2K codestream), libjxl (its box
+        # container) and libjpeg-turbo (lossless, predictor 1), lossless;
+        # the phantom's stored values are all positive
+        ds.PixelData = encapsulate([encode(ts, f) for f in frames], has_bot=True)
+        ds["PixelData"].VR = "OB"
     else:
         ds.PixelData = frames.tobytes()
     save(ds, os.path.join(out, name))
@@ -133,6 +153,9 @@ multiframe(ExplicitVRLittleEndian, "multiframe.dcm")
 multiframe(RLELossless, "multiframe_rle")
 multiframe(DeflatedExplicitVRLittleEndian, "multiframe_deflated.dcm")
 multiframe(ExplicitVRLittleEndian, "mf_nopos.dcm", positions=False)
+multiframe(JPEG2000Lossless, "multiframe_j2k.dcm")
+multiframe(JPEGXL_LOSSLESS, "multiframe_jxl.dcm")
+multiframe(JPEGLosslessSV1, "multiframe_ljpeg.dcm")
 
 # hostile folders, a few slices each
 def folder(name, slices):
@@ -174,13 +197,20 @@ d = folder("cut_header", [slice_ds(S1, k, zs[k], E) for k in range(3)])
 p = os.path.join(d, "s1")
 data = open(p, "rb").read()
 open(p, "wb").write(data[:300])
-j2k = [slice_ds(S1, k, zs[k], E) for k in range(3)]
-from pydicom.encaps import encapsulate
-for ds in j2k:
-    ds.file_meta.TransferSyntaxUID = JPEG2000Lossless
-    ds.PixelData = encapsulate([b"\xff\x4f\xff\x51" + b"\0" * 60])
-    ds["PixelData"].VR = "OB"
-folder("jpeg2000", j2k)
+# compressed frames whose own header disagrees with the file's: an empty
+# JPEG 2000 SIZ; real codestreams of 64 x 48 pixels in files of 40 x 36
+def coded(name, ts, payload):
+    sl = [slice_ds(S1, k, zs[k], E) for k in range(3)]
+    for ds in sl:
+        ds.file_meta.TransferSyntaxUID = ts
+        ds.PixelData = encapsulate([payload])
+        ds["PixelData"].VR = "OB"
+    folder(name, sl)
+big = (np.arange(64 * 48).reshape(48, 64) % 1000).astype(np.int16)
+coded("jpeg2000", JPEG2000Lossless, b"\xff\x4f\xff\x51" + b"\0" * 60)
+coded("j2k_size", JPEG2000Lossless, encode(JPEG2000Lossless, big))
+coded("jxl_size", JPEGXL_LOSSLESS, encode(JPEGXL_LOSSLESS, big))
+coded("jpeg_size", JPEGLosslessSV1, encode(JPEGLosslessSV1, big))
 
 # sample types: uint8 MONOCHROME1 (read as stored), uint16 with 12 bits
 # stored and junk above them (masked), int16 with 12 bits stored (sign
@@ -211,7 +241,7 @@ const R: f64 = 8.0;
 
 fn write(name: &str) -> PathBuf {
     let d = dir(name);
-    run_python(WRITER, &d, "pydicom");
+    run_python(WRITER, &d, "pydicom and imagecodecs");
     d
 }
 
@@ -262,6 +292,9 @@ fn a_pydicom_ct_series_reads_in_hounsfield_units_with_its_geometry() {
         "multiframe.dcm",
         "multiframe_rle",
         "multiframe_deflated.dcm",
+        "multiframe_j2k.dcm",
+        "multiframe_jxl.dcm",
+        "multiframe_ljpeg.dcm",
     ] {
         let m = read(&d.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         same(&nrrd, &m, f);
@@ -364,6 +397,47 @@ fn mutated_files_never_panic() {
     }
     eprintln!("{ok} mutants read, {refused} refused");
     assert!(refused > 100, "{refused} refused");
+    // compressed frames changed in their codestreams (the file's second
+    // half) or cut short: the decoders (openjp2, jxl-oxide, jpeg-decoder)
+    // refuse or read, never panic, never allocate a hostile picture
+    for f in [
+        "multiframe_j2k.dcm",
+        "multiframe_jxl.dcm",
+        "multiframe_ljpeg.dcm",
+    ] {
+        let src = std::fs::read(d.join(f)).unwrap();
+        let (mut ok, mut refused) = (0, 0);
+        for t in 0..150 {
+            let mut b = src.clone();
+            let half = b.len() / 2;
+            if t % 5 == 4 {
+                b.truncate(half + (next() as usize) % half);
+            } else {
+                for _ in 0..1 + next() % 8 {
+                    let at = half + (next() as usize) % half;
+                    b[at] = next() as u8;
+                }
+            }
+            std::fs::write(&m, &b).unwrap();
+            let t0 = std::time::Instant::now();
+            let r = std::panic::catch_unwind(|| pss_io::dicom::read_packed(&m));
+            assert!(
+                t0.elapsed().as_secs_f64() < 2.0,
+                "{f} mutant {t} took {:?}",
+                t0.elapsed()
+            );
+            match r {
+                Err(_) => panic!("{f} mutant {t} panicked"),
+                Ok(Ok(_)) => ok += 1,
+                Ok(Err(e)) => {
+                    assert_eq!(e.to_string().lines().count(), 1, "{f} mutant {t}: {e}");
+                    refused += 1;
+                }
+            }
+        }
+        eprintln!("{f}: {ok} mutants read, {refused} refused");
+        assert!(refused > 10, "{f}: {refused} refused");
+    }
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -412,7 +486,19 @@ fn hostile_series_are_refused_with_one_line() {
             "cut_header",
             "truncated: element (0002,0012) declares 28 bytes",
         ),
-        ("jpeg2000", "JPEG 2000"),
+        ("jpeg2000", "a JPEG 2000 SIZ marker with an empty image"),
+        (
+            "j2k_size",
+            "a frame of 64 x 48 pixels, the header says Columns 40 x Rows 36",
+        ),
+        (
+            "jxl_size",
+            "a frame of 64 x 48 pixels, the header says Columns 40 x Rows 36",
+        ),
+        (
+            "jpeg_size",
+            "a frame of 64 x 48 pixels, the header says Columns 40 x Rows 36",
+        ),
         ("mf_nopos.dcm", "without a position for each frame"),
     ] {
         let e = read(&d.join(name))

@@ -19,8 +19,10 @@
 //! signed per PixelRepresentation (bits above BitsStored masked or
 //! sign-extended). Transfer syntaxes: implicit and explicit VR little
 //! endian, deflated explicit little endian, RLE lossless, JPEG baseline,
-//! extended and lossless (pure-Rust decoders); JPEG 2000, JPEG-LS, JPEG XL,
-//! video and big endian are refused naming the syntax. Multi-frame files
+//! extended and lossless, JPEG 2000 (lossless and lossy, and HTJ2K) and
+//! JPEG XL (all pure-Rust decoders: `jpeg-decoder`, `openjp2`,
+//! `jxl-oxide`); JPEG-LS, video and big endian are refused naming the
+//! syntax. Multi-frame files
 //! (NumberOfFrames) need per-frame positions
 //! (PerFrameFunctionalGroupsSequence / PlanePositionSequence); orientation,
 //! spacing and rescaling come from the top level or the shared (else the
@@ -55,7 +57,7 @@ use std::path::{Path, PathBuf};
 type Tag = dicom_object::Tag;
 
 /// Transfer syntaxes read: (UID, name).
-const ACCEPTED: [(&str, &str); 8] = [
+const ACCEPTED: [(&str, &str); 16] = [
     ("1.2.840.10008.1.2", "Implicit VR Little Endian"),
     ("1.2.840.10008.1.2.1", "Explicit VR Little Endian"),
     (
@@ -67,6 +69,14 @@ const ACCEPTED: [(&str, &str); 8] = [
     ("1.2.840.10008.1.2.4.51", "JPEG Extended"),
     ("1.2.840.10008.1.2.4.57", "JPEG Lossless"),
     ("1.2.840.10008.1.2.4.70", "JPEG Lossless SV1"),
+    ("1.2.840.10008.1.2.4.90", "JPEG 2000 Lossless"),
+    ("1.2.840.10008.1.2.4.91", "JPEG 2000"),
+    ("1.2.840.10008.1.2.4.201", "HTJ2K Lossless"),
+    ("1.2.840.10008.1.2.4.202", "HTJ2K Lossless RPCL"),
+    ("1.2.840.10008.1.2.4.203", "HTJ2K"),
+    ("1.2.840.10008.1.2.4.110", "JPEG XL Lossless"),
+    ("1.2.840.10008.1.2.4.111", "JPEG XL JPEG Recompression"),
+    ("1.2.840.10008.1.2.4.112", "JPEG XL"),
 ];
 
 /// Whether `path` is a regular file with the DICOM preamble and magic
@@ -881,6 +891,29 @@ fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
             ));
         }
     }
+    // each compressed frame's own size, before a decoder allocates it
+    let frags = elem(&obj, tags::PIXEL_DATA).and_then(|e| e.value().fragments());
+    for frag in frags.unwrap_or(&[]) {
+        let bad =
+            |what: String| InputError::format(f, format!("{} pixel data: {what}", ts_name(&h.ts)));
+        match codestream_size(frag) {
+            None => {}
+            Some(Err(what)) => return Err(bad(what.to_string())),
+            Some(Ok((w, r, c))) => {
+                if w != h.cols as u64 || r != h.rows as u64 {
+                    return Err(bad(format!(
+                        "a frame of {w} x {r} pixels, the header says Columns {} x Rows {}",
+                        h.cols, h.rows
+                    )));
+                }
+                if c > 1 {
+                    return Err(bad(format!(
+                        "a frame of {c} components, the header says 1 sample per pixel"
+                    )));
+                }
+            }
+        }
+    }
     let dec = obj.decode_pixel_data().map_err(|e| {
         InputError::decode(
             f,
@@ -941,4 +974,161 @@ fn fix_bits(bytes: &mut [u8], bits: u16, stored: u16, signed: bool) {
             }
         }
     }
+}
+
+/// The picture size (columns, rows, components) a compressed frame's own
+/// header declares: JPEG (its SOF segment), JPEG 2000 (the SIZ marker of a
+/// codestream, bare or in a JP2 `jp2c` box) and JPEG XL (the SizeHeader of
+/// a codestream, bare or in a `jxlc` / first `jxlp` box; components 0, not
+/// read). `None` for a fragment that starts with none of them (a frame's
+/// continuation); `Err` for a header cut short. Read before the decoder
+/// sees the fragment: decoders allocate the picture their header declares,
+/// so a hostile 60000 x 60000 codestream in a file of 4 x 3 pixels would be
+/// a 14 GB allocation.
+fn codestream_size(frag: &[u8]) -> Option<Result<(u64, u64, u64), &'static str>> {
+    const BOX_JP2: &[u8] = b"\0\0\0\x0cjP  \r\n\x87\n";
+    const BOX_JXL: &[u8] = b"\0\0\0\x0cJXL \r\n\x87\n";
+    let be16 = |b: &[u8], i: usize| {
+        b.get(i..i + 2)
+            .map(|s| u16::from_be_bytes([s[0], s[1]]) as u64)
+    };
+    let be32 = |b: &[u8], i: usize| {
+        b.get(i..i + 4)
+            .map(|s| u32::from_be_bytes([s[0], s[1], s[2], s[3]]) as u64)
+    };
+    // the payload's start and kind of the first box of one of `kinds`
+    let find_box = |b: &[u8], kinds: &[&[u8; 4]]| -> Result<(usize, [u8; 4]), &'static str> {
+        let mut i = 0usize;
+        while i + 8 <= b.len() {
+            let size = be32(b, i).unwrap_or(0);
+            let kind: [u8; 4] = b[i + 4..i + 8].try_into().unwrap_or([0; 4]);
+            let (head, len) = match size {
+                0 => (8, (b.len() - i) as u64),
+                1 => match b.get(i + 8..i + 16) {
+                    Some(s) => (16, u64::from_be_bytes(s.try_into().unwrap_or([0; 8]))),
+                    None => return Err("a box header cut short"),
+                },
+                n => (8, n),
+            };
+            if kinds.iter().any(|k| **k == kind) {
+                return Ok((i + head, kind));
+            }
+            if len < head as u64 {
+                return Err("a box shorter than its header");
+            }
+            i = match i.checked_add(len as usize) {
+                Some(n) => n,
+                None => break,
+            };
+        }
+        Err("no codestream box")
+    };
+    let j2k = |b: &[u8]| -> Result<(u64, u64, u64), &'static str> {
+        // FF4F (SOC), FF51 (SIZ), Lsiz, Rsiz, Xsiz, Ysiz, XOsiz, YOsiz,
+        // XTsiz, YTsiz, XTOsiz, YTOsiz, Csiz
+        let cut = "a JPEG 2000 SIZ marker cut short";
+        let g = |i: usize| be32(b, 8 + 4 * i).ok_or(cut);
+        let (x, y, xo, yo) = (g(0)?, g(1)?, g(2)?, g(3)?);
+        let (xt, yt, xto, yto) = (g(4)?, g(5)?, g(6)?, g(7)?);
+        let comps = be16(b, 40).ok_or(cut)?;
+        if x <= xo || y <= yo || xt == 0 || yt == 0 || xto > xo || yto > yo {
+            return Err("a JPEG 2000 SIZ marker with an empty image or tile");
+        }
+        let tiles = (x - xto).div_ceil(xt) * (y - yto).div_ceil(yt);
+        if tiles > 65535 {
+            return Err("a JPEG 2000 codestream of more than 65535 tiles");
+        }
+        Ok((x - xo, y - yo, comps))
+    };
+    let jxl = |b: &[u8]| -> Result<(u64, u64, u64), &'static str> {
+        // the SizeHeader after the signature FF0A, bits least significant first
+        let mut pos = 16usize;
+        let mut bits = |n: usize| -> Result<u64, &'static str> {
+            let mut v = 0u64;
+            for k in 0..n {
+                let byte = *b.get(pos / 8).ok_or("a JPEG XL size header cut short")?;
+                v |= (((byte >> (pos % 8)) & 1) as u64) << k;
+                pos += 1;
+            }
+            Ok(v)
+        };
+        let small = bits(1)? == 1;
+        let dim = |bits: &mut dyn FnMut(usize) -> Result<u64, &'static str>| {
+            if small {
+                Ok((bits(5)? + 1) * 8)
+            } else {
+                let n = [9, 13, 18, 30][bits(2)? as usize];
+                Ok(bits(n)? + 1)
+            }
+        };
+        let y = dim(&mut bits)?;
+        let ratio = bits(3)?;
+        let x = match ratio {
+            0 => dim(&mut bits)?,
+            r => {
+                let (num, den) =
+                    [(1, 1), (12, 10), (4, 3), (3, 2), (16, 9), (5, 4), (2, 1)][r as usize - 1];
+                y * num / den
+            }
+        };
+        Ok((x, y, 0))
+    };
+    if frag.starts_with(&[0xFF, 0xD8]) {
+        // JPEG: segments up to a SOF (C0-CF but C4 DHT, C8 JPG, CC DAC)
+        let mut i = 2usize;
+        loop {
+            let (Some(&ff), Some(&m)) = (frag.get(i), frag.get(i + 1)) else {
+                return Some(Err("a JPEG header with no SOF segment"));
+            };
+            if ff != 0xFF {
+                return Some(Err("a JPEG header with no SOF segment"));
+            }
+            if m == 0xFF {
+                i += 1; // fill byte
+                continue;
+            }
+            if (0xC0..=0xCF).contains(&m) && ![0xC4, 0xC8, 0xCC].contains(&m) {
+                let (Some(h), Some(w), Some(&c)) =
+                    (be16(frag, i + 5), be16(frag, i + 7), frag.get(i + 9))
+                else {
+                    return Some(Err("a JPEG SOF segment cut short"));
+                };
+                return Some(Ok((w, h, c as u64)));
+            }
+            if m == 0xDA || m == 0xD9 {
+                return Some(Err("a JPEG header with no SOF segment"));
+            }
+            let Some(len) = be16(frag, i + 2) else {
+                return Some(Err("a JPEG header with no SOF segment"));
+            };
+            i += 2 + len as usize;
+        }
+    }
+    if frag.starts_with(&[0xFF, 0x4F, 0xFF, 0x51]) {
+        return Some(j2k(frag));
+    }
+    if frag.starts_with(&[0xFF, 0x0A]) {
+        return Some(jxl(frag));
+    }
+    if frag.starts_with(BOX_JP2) {
+        return Some(find_box(frag, &[b"jp2c"]).and_then(|(i, _)| {
+            let cs = &frag[i..];
+            if cs.starts_with(&[0xFF, 0x4F, 0xFF, 0x51]) {
+                j2k(cs)
+            } else {
+                Err("a jp2c box without a JPEG 2000 codestream")
+            }
+        }));
+    }
+    if frag.starts_with(BOX_JXL) {
+        return Some(find_box(frag, &[b"jxlc", b"jxlp"]).and_then(|(i, kind)| {
+            let cs = &frag[(i + if &kind == b"jxlp" { 4 } else { 0 }).min(frag.len())..];
+            if cs.starts_with(&[0xFF, 0x0A]) {
+                jxl(cs)
+            } else {
+                Err("a JPEG XL box without a codestream")
+            }
+        }));
+    }
+    None
 }
