@@ -1552,6 +1552,31 @@ fn info_describes_a_point_cloud() {
         ts.contains("points:  8\n") && ts.contains("faces:   12\n"),
         "{ts}"
     );
+    // a face naming a vertex past the last: said, not counted as none
+    let bad = d.join("bad_face.ply");
+    std::fs::write(
+        &bad,
+        std::fs::read_to_string(&off)
+            .unwrap()
+            .replacen("3 0 1 3\n", "3 0 1 9\n", 1),
+    )
+    .unwrap();
+    let out = String::from_utf8(ok(&["info", s(&bad)]).stdout).unwrap();
+    assert!(
+        out.contains("points:  8\n")
+            && out.contains("faces:   not read: face 0 names vertex 9, but there are 8\n"),
+        "{out}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_slice(&ok(&["info", "--json", s(&bad)]).stdout).unwrap();
+    assert_eq!(j["faces"], 0, "{j}");
+    assert!(
+        j["faces_error"]
+            .as_str()
+            .unwrap()
+            .contains("names vertex 9"),
+        "{j}"
+    );
     let xyz = d.join("p.xyz");
     std::fs::write(
         &xyz,

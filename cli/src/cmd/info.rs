@@ -6,7 +6,7 @@ use super::*;
 pub struct InfoArgs {
     /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw); or a point cloud: .ply, .off, .obj, .xyz (optionally .gz) (points, attributes, bounds, mean spacing, faces), .las / .laz (also version, format, scale, offset, classes); - reads a cloud from standard input.
     input: PathBuf,
-    /// Print what the file holds as one JSON object on standard output instead of text: kind (volume, cloud, las), file, and the fields the text shows (dims, spacing, origin, type, range; points, faces, attributes, bounds, mean spacing; LAS version, format, scale, offset, classes).
+    /// Print what the file holds as one JSON object on standard output instead of text: kind (volume, cloud, las), file, and the fields the text shows (dims, spacing, origin, type, range; points, faces (and faces_error, why faces the file has were not read), attributes, bounds, mean spacing; LAS version, format, scale, offset, classes).
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -144,9 +144,20 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
     // a PLY mesh, read once as one: its vertices are the cloud, and its
     // faces counted (standard input's from its bytes)
     let mesh = match &raw {
-        Some(b) if b.starts_with(b"ply") => pss_io::cloud::mesh_from_bytes(&a.input, b).ok(),
-        None if ply_file => pss_io::cloud::read_mesh(&a.input).ok(),
+        Some(b) if b.starts_with(b"ply") => Some(pss_io::cloud::mesh_from_bytes(&a.input, b)),
+        None if ply_file => Some(pss_io::cloud::read_mesh(&a.input)),
         _ => None,
+    };
+    // faces the file has but that cannot be kept (an index past the
+    // vertices, vertices not finite) are said, not counted as none
+    let (mesh, faces_error) = match mesh {
+        Some(Ok(m)) => (Some(m), None),
+        Some(Err(e)) => {
+            let why = e.kind.to_string();
+            let none = [pss_io::cloud::NO_FACE_ELEMENT, pss_io::cloud::NO_TRIANGLES];
+            (None, (!none.contains(&why.as_str())).then_some(why))
+        }
+        None => (None, None),
     };
     let (c, faces) = match (mesh, raw) {
         (Some((c, t)), _) => (c, t.len()),
@@ -169,6 +180,9 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
     }
     if faces > 0 {
         let _ = writeln!(text, "faces:   {faces}");
+    }
+    if let Some(why) = &faces_error {
+        let _ = writeln!(text, "faces:   not read: {why}");
     }
     let mut attrs = Vec::new();
     if c.nrm.is_some() {
@@ -221,6 +235,7 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
         "points": c.len(),
         "dropped_nan": c.dropped_nan,
         "faces": faces,
+        "faces_error": faces_error,
         "attributes": attrs,
         "mean_spacing": spacing.map(num),
     });

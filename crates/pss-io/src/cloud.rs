@@ -1283,6 +1283,14 @@ pub fn read_mesh(path: &Path) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
     })
 }
 
+/// The problem [`read_mesh`] names for a PLY without a `face` element (a
+/// point cloud, not a mesh).
+pub const NO_FACE_ELEMENT: &str = "PLY has no face element";
+
+/// The problem [`read_mesh`] names for a PLY whose `face` element holds no
+/// polygon of three vertices or more.
+pub const NO_TRIANGLES: &str = "PLY has no triangles";
+
 /// [`read_mesh`] of a PLY's (inflated) bytes (standard input's, read
 /// whole), named `path` in errors.
 pub fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]>), InputError> {
@@ -1307,7 +1315,7 @@ pub fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]
         .elements
         .iter()
         .position(|e| e.name == "face")
-        .ok_or_else(|| InputError::format(path, "PLY has no face element"))?;
+        .ok_or_else(|| InputError::format(path, NO_FACE_ELEMENT))?;
     let li = h.elements[fi]
         .props
         .iter()
@@ -1424,7 +1432,7 @@ pub fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]
         }
     }
     if tri.is_empty() {
-        return Err(InputError::format(path, "PLY has no triangles"));
+        return Err(InputError::format(path, NO_TRIANGLES));
     }
     Ok((cloud, tri))
 }
