@@ -40,6 +40,33 @@ fn ply_and_obj_outputs_load_in_meshlab() {
         s.finish().unwrap();
         spec.push(serde_json::json!({"file": p, "vertices": pts.len(), "faces": 0, "normals": true, "radius": pts.radius[0]}));
     }
+    // coloured points (normals as RGB): MeshLab reads each point's colour
+    // from PLY, OBJ (v x y z r g b) and OFF (CNOFF)
+    let mut colored = pts.clone();
+    pss::color::apply(
+        &mut colored,
+        pss::color::ColorBy::Normal,
+        pss::color::Colormap::Viridis,
+        None,
+        1.0,
+    );
+    let colors: Vec<[u8; 3]> = colored.color.clone();
+    assert!(colors.iter().any(|c| *c != colors[0]), "one colour only");
+    for name in ["c.ply", "c.obj", "c.off"] {
+        let p = tmp(name);
+        let mut s = pss_io::sink::open(
+            &p,
+            OutputFormat {
+                colors: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        s.push(&colored).unwrap();
+        s.finish().unwrap();
+        // (MeshLab drops the normals of an OBJ without faces)
+        spec.push(serde_json::json!({"file": p, "vertices": pts.len(), "faces": 0, "normals": !name.ends_with(".obj"), "colors": colors}));
+    }
     let m = pss_core::mesh::marching_cubes(&vol, 127.5);
     for name in ["m.ply", "m.obj"] {
         let p = tmp(name);

@@ -1,7 +1,8 @@
 """Loads files in MeshLab (PyPI pymeshlab) and checks what pss wrote survived.
 
 usage: meshlab_check.py SPEC.json
-SPEC: [{"file": ..., "vertices": N, "faces": F, "normals": bool, "radius": R or null}]
+SPEC: [{"file": ..., "vertices": N, "faces": F, "normals": bool, "radius": R or null,
+        "colors": [[r, g, b], ...] (0..255, one per vertex) or absent}]
 Prints one line per file and exits 1 on the first mismatch.
 """
 import json
@@ -35,6 +36,12 @@ def main():
         for k in ("vertices", "faces", "normals"):
             if k in s and s[k] != got[k]:
                 print(f"{s['file']}: {k} {got[k]} != {s[k]}", file=sys.stderr)
+                sys.exit(1)
+        if s.get("colors") is not None:
+            got_c = np.round(m.vertex_color_matrix()[:, :3] * 255.0).astype(int)
+            want_c = np.array(s["colors"], dtype=int)
+            if got_c.shape != want_c.shape or np.abs(got_c - want_c).max() > 0:
+                print(f"{s['file']}: colours differ from what pss wrote (first {got_c[:2].tolist()}, want {want_c[:2].tolist()})", file=sys.stderr)
                 sys.exit(1)
         if s.get("radius") is not None and abs(got["radius"] - s["radius"]) > 1e-6 * max(1.0, abs(s["radius"])):
             print(f"{s['file']}: radius {got['radius']} != {s['radius']}", file=sys.stderr)

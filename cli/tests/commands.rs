@@ -893,11 +893,42 @@ fn points_are_coloured_by_normal_or_value() {
             vec!["project", s(&cloud), "-o", "x.ply", "--colormap", "magma"],
             "--colormap applies",
         ),
+        (
+            vec!["project", s(&cloud), "-o", "x.xyz", "--color", "normal"],
+            ".xyz has no colour column",
+        ),
     ] {
         let o = common::pss(&args);
         assert_eq!(o.status.code(), Some(2), "{args:?}");
         assert!(stderr(&o).contains(msg), "{}", stderr(&o));
     }
+    // the text formats with a place for colour carry it (and read it
+    // back); .xyz beside them is written without, and said so
+    let (obj, off, xyz) = (d.join("n.obj"), d.join("n.off"), d.join("n.xyz"));
+    let o = ok(&[
+        "convert",
+        s(&out),
+        "-o",
+        s(&obj),
+        "-o",
+        s(&off),
+        "-o",
+        s(&xyz),
+    ]);
+    assert!(
+        stderr(&o).contains("the points' colours are not written"),
+        "{}",
+        stderr(&o)
+    );
+    let want = pss_io::cloud::read(&out).unwrap().color.unwrap();
+    for f in [&obj, &off] {
+        let got = pss_io::cloud::read(f).unwrap().color;
+        assert_eq!(got.as_ref(), Some(&want), "{}", f.display());
+    }
+    assert!(std::fs::read_to_string(&off)
+        .unwrap()
+        .starts_with("CNOFF\n"));
+    assert_eq!(pss_io::cloud::read(&xyz).unwrap().color, None);
 }
 
 /// `pss mesh CLOUD --stats` writes the mesh's quality: a sphere cloud meshes

@@ -838,6 +838,7 @@ fn write(
             Some(d) => return Err(value_error(format!("sh_degree must be 0 to 3, got {d}"))),
         },
         y_up,
+        colors: color.is_some(),
     };
     if pos.iter().any(|p| !p.iter().all(|x| x.is_finite())) {
         return Err(value_error("points must be finite"));

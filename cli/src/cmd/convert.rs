@@ -111,7 +111,12 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
         );
     }
     pss::color::apply(&mut pts, color_by, colormap, None, 1.0);
-    for (o, f) in a.output.iter().zip(a.out.formats(&a.output)) {
+    for (o, mut f) in a.output.iter().zip(a.out.formats(&a.output)) {
+        // a coloured cloud's colours are its own too (not pss's default)
+        f.colors |= cloud
+            .color
+            .as_ref()
+            .is_some_and(|c| c.iter().any(|&x| x != pss_core::DEFAULT_COLOR));
         write_points(o, &pts, f, cloud.origin)?;
     }
     write_stats(

@@ -632,6 +632,13 @@ impl OutputArgs {
                 "--compress compresses glTF outputs, but no output is a .glb or .gltf",
             ));
         }
+        let colored = !matches!(self.color, None | Some(ColorArg::Constant));
+        let no_place = |o: &PathBuf| pss_io::text::TextSink::holds_colors(o) == Some(false);
+        if colored && !outputs.is_empty() && outputs.iter().all(no_place) {
+            return Err(user(
+                "--color colours the points, but .xyz has no colour column (its readers take six columns as normals): write .ply, .glb, .obj or .off",
+            ));
+        }
         if self.up.is_some() && !outputs.iter().any(|o| is_text_output(o)) {
             return Err(user(
                 "--up sets the text outputs' up axis, but no output is a .xyz, .obj or .off (PLY stays Z up, glTF is Y up by its node)",
@@ -693,6 +700,7 @@ impl OutputArgs {
             gltf_compress: self.compress,
             sh_degree: self.sh_degree.unwrap_or(pss_io::ply::DEFAULT_SH_DEGREE),
             y_up: self.up == Some(UpArg::Y),
+            colors: !matches!(self.color, None | Some(ColorArg::Constant)),
         }
     }
 }
@@ -712,6 +720,12 @@ pub fn write_points(
             "pss: {}: 3DGS positions are relative to the cloud's origin {:?} (named in the PLY's comment; splat viewers take float x y z)",
             path.display(),
             origin
+        );
+    }
+    if format.colors && pss_io::text::TextSink::holds_colors(path) == Some(false) {
+        crate::note!(
+            "pss: {}: .xyz holds positions and normals only: the points' colours are not written (.ply, .glb, .obj and .off carry them)",
+            path.display()
         );
     }
     let mut sink = pss_io::sink::open_at(path, format, origin)?;

@@ -81,7 +81,12 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     }
     stats.seconds.read = read_s;
     let t = Instant::now();
-    for (o, f) in a.output.iter().zip(a.out.formats(&a.output)) {
+    for (o, mut f) in a.output.iter().zip(a.out.formats(&a.output)) {
+        // a coloured cloud's colours are its own too (not pss's default)
+        f.colors |= cloud
+            .color
+            .as_ref()
+            .is_some_and(|c| c.iter().any(|&x| x != pss_core::DEFAULT_COLOR));
         write_points(o, &result.points, f, cloud.origin)?;
     }
     stats.seconds.write = t.elapsed().as_secs_f64();

@@ -580,6 +580,8 @@ fn read_obj(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let mut cloud = Cloud::default();
     let mut normals: Vec<[f32; 3]> = Vec::new();
     let mut xyz64: Vec<[f64; 3]> = Vec::new();
+    // `v x y z r g b` (MeshLab's, pss's): the colour of each vertex kept
+    let mut rgb: Vec<Option<[f32; 3]>> = Vec::new();
     for (i, line) in t.lines().enumerate() {
         let mut toks = line.split_whitespace();
         match toks.next() {
@@ -596,6 +598,13 @@ fn read_obj(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                 cloud.push([v[0], v[1], v[2]], None, None);
                 if cloud.len() > kept {
                     xyz64.push(f64_triple(&rest[..3]));
+                    rgb.push(match rest.len() {
+                        6 | 7 => {
+                            let c = floats(path, i + 1, &rest[3..6])?;
+                            Some([c[0], c[1], c[2]])
+                        }
+                        _ => None,
+                    });
                 }
             }
             Some("vn") => {
@@ -620,11 +629,30 @@ fn read_obj(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         for (p, n) in cloud.pos.iter().zip(&normals) {
             c.push(*p, Some(*n), None);
         }
+        c.color = channels(&rgb);
         rebase(&mut c, &xyz64);
         return Ok(c);
     }
+    cloud.color = channels(&rgb);
     rebase(&mut cloud, &xyz64);
     Ok(cloud)
+}
+
+/// Per-vertex colours of a text format, when every vertex has one: 0..1
+/// floats (every channel of the file at most 1) or 0..255, rounded and
+/// clamped (NaN as 0).
+fn channels(rgb: &[Option<[f32; 3]>]) -> Option<Vec<[u8; 3]>> {
+    if rgb.is_empty() || rgb.iter().any(|c| c.is_none()) {
+        return None;
+    }
+    let unit = rgb.iter().flatten().flatten().all(|&x| !(x > 1.0));
+    let k = if unit { 255.0 } else { 1.0 };
+    Some(
+        rgb.iter()
+            .flatten()
+            .map(|c| c.map(|x| (x * k).round().clamp(0.0, 255.0) as u8))
+            .collect(),
+    )
 }
 
 /// The first three tokens in f64 (already parsed as f32, so they parse).
@@ -642,18 +670,20 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let (_, first) = lines
         .next()
         .ok_or_else(|| InputError::format(path, "empty file"))?;
-    let has_normals = first.starts_with("NOFF") || first.starts_with("CNOFF");
     let mut rest_of_first: Vec<&str> = first.split_whitespace().skip(1).collect();
-    if !first
+    let Some(prefix) = first
         .split_whitespace()
         .next()
-        .is_some_and(|w| w.ends_with("OFF"))
-    {
+        .and_then(|w| w.strip_suffix("OFF"))
+    else {
         return Err(InputError::not_format(
             path,
             "not an OFF file (first line must be OFF)",
         ));
-    }
+    };
+    // [ST][C][N][4][n]OFF: each vertex x y z [nx ny nz] [r g b [a]] [s t]
+    let has_normals = prefix.contains('N');
+    let has_colors = prefix.contains('C');
     if rest_of_first.is_empty() {
         let (_, l) = lines
             .next()
@@ -675,6 +705,7 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         cloud.nrm = Some(Vec::new());
     }
     let mut xyz64: Vec<[f64; 3]> = Vec::new();
+    let mut rgb: Vec<Option<[f32; 3]>> = Vec::new();
     for _ in 0..nv {
         let (no, l) = lines.next().ok_or_else(|| {
             InputError::truncated(
@@ -699,8 +730,19 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
         );
         if cloud.len() > kept {
             xyz64.push(f64_triple(&toks[..3]));
+            if has_colors {
+                // (a colour-map index instead of r g b is not read)
+                rgb.push(match toks.get(need..need + 3) {
+                    Some(t) => {
+                        let c = floats(path, no, t)?;
+                        Some([c[0], c[1], c[2]])
+                    }
+                    None => None,
+                });
+            }
         }
     }
+    cloud.color = channels(&rgb);
     rebase(&mut cloud, &xyz64);
     Ok(cloud)
 }
@@ -1566,6 +1608,32 @@ mod tests {
         let bad = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 1 1\n3 0 1 1\n";
         let e = read_bytes(Path::new("a.ply"), bad).unwrap_err().to_string();
         assert!(e.contains("vertex 2: 4 values"), "{e}");
+    }
+
+    /// Vertex colours in OBJ (`v x y z r g b`, 0..1 or 0..255) and OFF
+    /// (`COFF` / `CNOFF`, after the normals) are read; a file where one
+    /// vertex lacks them, or a plain `NOFF`, has none.
+    #[test]
+    fn text_formats_read_vertex_colours() {
+        let obj = b"v 0 0 0 1 0 0.5\nv 1 0 0 0 0.2 1\nvn 0 0 1\nvn 0 0 1\n";
+        let c = read_bytes(Path::new("a.obj"), obj).unwrap();
+        assert_eq!(c.color, Some(vec![[255, 0, 128], [0, 51, 255]]));
+        assert!(c.nrm.is_some());
+        let obj255 = b"v 0 0 0 255 0 128\nv 1 0 0 0 51 255\n";
+        let c = read_bytes(Path::new("a.obj"), obj255).unwrap();
+        assert_eq!(c.color, Some(vec![[255, 0, 128], [0, 51, 255]]));
+        let partial = b"v 0 0 0 1 0 0.5\nv 1 0 0\n";
+        assert_eq!(read_bytes(Path::new("a.obj"), partial).unwrap().color, None);
+        let off = b"CNOFF\n2 0 0\n0 0 0 0 0 1 255 0 128 255\n1 0 0 0 0 1 0 51 255 255\n";
+        let c = read_bytes(Path::new("a.off"), off).unwrap();
+        assert_eq!(c.color, Some(vec![[255, 0, 128], [0, 51, 255]]));
+        assert_eq!(c.nrm.as_ref().unwrap()[1], [0.0, 0.0, 1.0]);
+        let coff = b"COFF\n2 0 0\n0 0 0 1 0 0.5 1\n1 0 0 0 0.2 1 1\n";
+        let c = read_bytes(Path::new("a.off"), coff).unwrap();
+        assert_eq!(c.color, Some(vec![[255, 0, 128], [0, 51, 255]]));
+        assert!(c.nrm.is_none());
+        let noff = b"NOFF\n1 0 0\n0 0 0 0 0 1\n";
+        assert_eq!(read_bytes(Path::new("a.off"), noff).unwrap().color, None);
     }
 
     /// A cloud in UTM coordinates (eastings 5e5, northings 4.1e6, a few

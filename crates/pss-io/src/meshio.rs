@@ -86,10 +86,10 @@ pub fn write_mesh_colored(
     let rgb = |i: usize| colors.map(|c| c[i]);
     let obj_rgb = |i: usize| match rgb(i) {
         Some(c) => format!(
-            " {:?} {:?} {:?}",
-            c[0] as f32 / 255.0,
-            c[1] as f32 / 255.0,
-            c[2] as f32 / 255.0
+            " {} {} {}",
+            crate::text::obj_unit(c[0]),
+            crate::text::obj_unit(c[1]),
+            crate::text::obj_unit(c[2])
         ),
         None => String::new(),
     };

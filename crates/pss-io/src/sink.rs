@@ -37,6 +37,10 @@ pub struct OutputFormat {
     /// `(x, z, -y)`, normals alike (a rotation: faces keep their winding).
     /// PLY stays Z up; glTF is Y up by its node.
     pub y_up: bool,
+    /// The points' colours are their own (a `--color`, or the input's):
+    /// the text formats with a place for them write them (OBJ `v x y z r g
+    /// b`, OFF `CNOFF`); PLY and glTF always carry colour.
+    pub colors: bool,
 }
 
 impl Default for OutputFormat {
@@ -48,6 +52,7 @@ impl Default for OutputFormat {
             gltf_compress: false,
             sh_degree: crate::ply::DEFAULT_SH_DEGREE,
             y_up: false,
+            colors: false,
         }
     }
 }
@@ -88,7 +93,9 @@ pub fn open_at(
                 .compressed(format.gltf_compress),
         ))
     } else if let Some(text) = crate::text::TextSink::create(path) {
-        Ok(Box::new(text?.at(origin).y_up(format.y_up)))
+        Ok(Box::new(
+            text?.at(origin).y_up(format.y_up).colors(format.colors),
+        ))
     } else {
         Err(WriteError::new(
             path,

@@ -1,6 +1,10 @@
 //! Plain-text point outputs: XYZ (`x y z nx ny nz`), OBJ (`v` and `vn`
 //! lines) and OFF (`NOFF`: positions and normals), for Open3D, CloudCompare
-//! and scripts. Written atomically, whole ([`write()`]) or batch by batch
+//! and scripts. Points with colours of their own ([`TextSink::colors`])
+//! carry them where the format has a place: OBJ as `v x y z r g b` (0..1,
+//! sRGB, as MeshLab and Blender read it), OFF as `CNOFF` (`x y z nx ny nz
+//! r g b a`, 0..255); XYZ has none (its readers take six columns as
+//! normals). Written atomically, whole ([`write()`]) or batch by batch
 //! through a spool file ([`TextSink`]); floats print in their shortest
 //! round-trip form.
 
@@ -38,48 +42,66 @@ pub fn is_text(path: &Path) -> bool {
     kind_of(path).is_some()
 }
 
-fn header(w: &mut dyn Write, kind: Text, n: usize) -> std::io::Result<()> {
+fn header(w: &mut dyn Write, kind: Text, n: usize, colors: bool) -> std::io::Result<()> {
     match kind {
         Text::Obj => writeln!(w, "# written by pss {}", env!("CARGO_PKG_VERSION")),
-        Text::Off => writeln!(w, "NOFF\n{n} 0 0"),
+        Text::Off => writeln!(w, "{}NOFF\n{n} 0 0", if colors { "C" } else { "" }),
         Text::Xyz => Ok(()),
     }
 }
 
-fn body(w: &mut dyn Write, kind: Text, pts: &PointSet, origin: [f64; 3]) -> std::io::Result<()> {
-    if origin != [0.0; 3] {
-        // world coordinates in f64: the f32 offsets from the origin added back
-        for i in 0..pts.len() {
-            let (p, n) = (pts.pos[i], pts.nrm[i]);
-            let q = [0, 1, 2].map(|a| origin[a] + p[a] as f64);
-            match kind {
-                Text::Xyz | Text::Off => writeln!(
-                    w,
-                    "{:?} {:?} {:?} {:?} {:?} {:?}",
-                    q[0], q[1], q[2], n[0], n[1], n[2]
-                )?,
-                Text::Obj => writeln!(
-                    w,
-                    "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
-                    q[0], q[1], q[2], n[0], n[1], n[2]
-                )?,
-            }
-        }
-        return Ok(());
-    }
+/// An 8-bit channel as OBJ's 0..1, rounded up at the sixth decimal, so
+/// that readers which truncate `x 255` (MeshLab) and readers which round
+/// it both get the channel back.
+pub fn obj_unit(c: u8) -> String {
+    format!("{:.6}", (c as f64 / 255.0 * 1e6).ceil() / 1e6)
+}
+
+fn body(
+    w: &mut dyn Write,
+    kind: Text,
+    pts: &PointSet,
+    origin: [f64; 3],
+    colors: bool,
+) -> std::io::Result<()> {
     for i in 0..pts.len() {
         let (p, n) = (pts.pos[i], pts.nrm[i]);
+        // world coordinates in f64 (the f32 offsets from the origin added
+        // back) when there is an origin, else the f32 positions as stored
+        let q = [0, 1, 2].map(|a| origin[a] + p[a] as f64);
+        let (x, y, z) = if origin != [0.0; 3] {
+            (
+                format!("{:?}", q[0]),
+                format!("{:?}", q[1]),
+                format!("{:?}", q[2]),
+            )
+        } else {
+            (
+                format!("{:?}", p[0]),
+                format!("{:?}", p[1]),
+                format!("{:?}", p[2]),
+            )
+        };
+        let c = pts.color.get(i).copied().unwrap_or(pss_core::DEFAULT_COLOR);
         match kind {
-            Text::Xyz | Text::Off => writeln!(
+            Text::Xyz => writeln!(w, "{x} {y} {z} {:?} {:?} {:?}", n[0], n[1], n[2])?,
+            Text::Off if colors => writeln!(
                 w,
-                "{:?} {:?} {:?} {:?} {:?} {:?}",
-                p[0], p[1], p[2], n[0], n[1], n[2]
+                "{x} {y} {z} {:?} {:?} {:?} {} {} {} 255",
+                n[0], n[1], n[2], c[0], c[1], c[2]
             )?,
-            Text::Obj => writeln!(
+            Text::Off => writeln!(w, "{x} {y} {z} {:?} {:?} {:?}", n[0], n[1], n[2])?,
+            Text::Obj if colors => writeln!(
                 w,
-                "v {:?} {:?} {:?}\nvn {:?} {:?} {:?}",
-                p[0], p[1], p[2], n[0], n[1], n[2]
+                "v {x} {y} {z} {} {} {}\nvn {:?} {:?} {:?}",
+                obj_unit(c[0]),
+                obj_unit(c[1]),
+                obj_unit(c[2]),
+                n[0],
+                n[1],
+                n[2]
             )?,
+            Text::Obj => writeln!(w, "v {x} {y} {z}\nvn {:?} {:?} {:?}", n[0], n[1], n[2])?,
         }
     }
     Ok(())
@@ -92,6 +114,7 @@ pub struct TextSink {
     kind: Text,
     origin: [f64; 3],
     y_up: bool,
+    colors: bool,
     spool: Spool,
     count: usize,
     buf: Vec<u8>,
@@ -105,6 +128,7 @@ impl TextSink {
             kind,
             origin: [0.0; 3],
             y_up: false,
+            colors: false,
             spool,
             count: 0,
             buf: Vec::new(),
@@ -122,6 +146,19 @@ impl TextSink {
         self.y_up = on;
         self
     }
+
+    /// Writes each point's colour where the format has a place (OBJ, OFF;
+    /// [`crate::sink::OutputFormat::colors`]).
+    pub fn colors(mut self, on: bool) -> TextSink {
+        self.colors = on;
+        self
+    }
+
+    /// Whether the format `path` names has a place for colours (`.obj`,
+    /// `.off`; not `.xyz`); `None` for names of no text format.
+    pub fn holds_colors(path: &Path) -> Option<bool> {
+        kind_of(path).map(|k| k != Text::Xyz)
+    }
 }
 
 /// Z up to Y up: `(x, y, z)` -> `(x, z, -y)`, a rotation about x.
@@ -133,25 +170,33 @@ impl PointSink for TextSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         self.buf.clear();
         if self.y_up {
-            // (the text formats write positions and normals only)
+            // (the text formats write positions, normals and colours only)
             let turned = PointSet {
                 pos: pts.pos.iter().map(|&p| z_to_y_up(p)).collect(),
                 nrm: pts.nrm.iter().map(|&n| z_to_y_up(n)).collect(),
+                color: pts.color.clone(),
                 ..Default::default()
             };
-            body(&mut self.buf, self.kind, &turned, z_to_y_up(self.origin))
-                .expect("writing to memory");
+            body(
+                &mut self.buf,
+                self.kind,
+                &turned,
+                z_to_y_up(self.origin),
+                self.colors,
+            )
+            .expect("writing to memory");
         } else {
-            body(&mut self.buf, self.kind, pts, self.origin).expect("writing to memory");
+            body(&mut self.buf, self.kind, pts, self.origin, self.colors)
+                .expect("writing to memory");
         }
         self.count += pts.len();
         self.spool.append(0, &self.buf)
     }
 
     fn finish(self: Box<Self>) -> Result<(), WriteError> {
-        let (kind, count) = (self.kind, self.count);
+        let (kind, count, colors) = (self.kind, self.count, self.colors);
         self.spool.finish(|w, parts| {
-            header(w, kind, count)?;
+            header(w, kind, count, colors)?;
             parts.copy(0, w)
         })
     }
@@ -161,7 +206,7 @@ impl PointSink for TextSink {
 pub fn write(path: &Path, pts: &PointSet) -> Option<Result<(), WriteError>> {
     let kind = kind_of(path)?;
     Some(write_atomic(path, |w| {
-        header(w, kind, pts.len())?;
-        body(w, kind, pts, [0.0; 3])
+        header(w, kind, pts.len(), false)?;
+        body(w, kind, pts, [0.0; 3], false)
     }))
 }
