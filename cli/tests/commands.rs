@@ -386,6 +386,32 @@ fn convert_stats_count_what_was_estimated() {
         (Some(0), Some(0))
     );
     assert_eq!(j["colours_given"], true);
+    // the spacing is measured though the radii were given
+    let sp2 = j["spacing"].as_f64().unwrap();
+    assert!((sp2 - sp).abs() < 1e-6 * sp, "{sp2} vs {sp}");
+    // one point converts: facing +z, radius 0, both said
+    let one = d.join("one.xyz");
+    std::fs::write(&one, "1 2 3\n").unwrap();
+    let (one_ply, st3) = (d.join("one.ply"), d.join("one.json"));
+    let o = ok(&["convert", s(&one), "-o", s(&one_ply), "--stats", s(&st3)]);
+    assert!(
+        stderr(&o).contains("1 point is too few to estimate normals")
+            && stderr(&o).contains("the radii it lacks are 0"),
+        "{}",
+        stderr(&o)
+    );
+    let c = pss_io::cloud::read(&one_ply).unwrap();
+    assert_eq!(c.nrm, Some(vec![[0.0, 0.0, 1.0]]));
+    let j = json(&st3);
+    assert_eq!(
+        (
+            j["normals_estimated"].as_u64(),
+            j["normals_facing_z"].as_u64()
+        ),
+        (Some(0), Some(1)),
+        "{j}"
+    );
+    assert_eq!(j["spacing"], serde_json::Value::Null, "{j}");
     let _ = std::fs::remove_dir_all(&d);
 }
 

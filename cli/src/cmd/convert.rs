@@ -28,10 +28,14 @@ struct ConvertStats {
     points: usize,
     /// Points whose normal was estimated (the input had none, or zero).
     normals_estimated: usize,
+    /// Points written facing +z: the input had no normal for them and too
+    /// few points to estimate one.
+    normals_facing_z: usize,
     /// Points whose radius was set to the mean spacing (none or <= 0 given).
     radii_from_spacing: usize,
-    /// The mean sample spacing those radii took (0 when none needed it).
-    spacing: f32,
+    /// The cloud's mean sample spacing, which the radii the input lacked
+    /// took (null when too few distinct points to measure one).
+    spacing: Option<f32>,
     /// Whether the input held colours (else the default grey).
     colours_given: bool,
     seconds: f64,
@@ -66,7 +70,18 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
         .radius
         .as_ref()
         .is_none_or(|v| v.iter().any(|&r| r <= 0.0));
-    let estimated = if needs_normals {
+    // too few points for a fit: written facing +z, and said
+    let too_few = needs_normals && cloud.len() < pss::project::MIN_POINTS;
+    if too_few {
+        crate::note!(
+            "pss: {}: {} point{} too few to estimate normals ({} needed): written facing +z (give normals, x y z nx ny nz, to keep your own)",
+            a.input.display(),
+            cloud.len(),
+            if cloud.len() == 1 { " is" } else { "s are" },
+            pss::project::MIN_POINTS
+        );
+    }
+    let estimated = if needs_normals && !too_few {
         let backend = a.backend.open()?;
         Some({
             let pb = progress_bar();
@@ -78,11 +93,17 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     } else {
         None
     };
-    let spacing = if needs_radius {
-        pss::project::mean_spacing(&cloud.pos).unwrap_or(0.0) as f32
-    } else {
-        0.0
-    };
+    let measured = (needs_radius || a.stats.is_some())
+        .then(|| pss::project::mean_spacing(&cloud.pos))
+        .flatten()
+        .map(|s| s as f32);
+    let spacing = measured.unwrap_or(0.0);
+    if needs_radius && measured.is_none() {
+        crate::note!(
+            "pss: {}: too few distinct points to measure a spacing: the radii it lacks are 0 (give a radius property to size the splats)",
+            a.input.display()
+        );
+    }
     let n = cloud.len();
     let (mut normals_estimated, mut radii_from_spacing) = (0, 0);
     let mut pts = pss_core::PointSet::default();
@@ -125,9 +146,10 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
             input: a.input.display().to_string(),
             outputs: a.output.iter().map(|o| o.display().to_string()).collect(),
             points: n,
-            normals_estimated,
+            normals_estimated: if too_few { 0 } else { normals_estimated },
+            normals_facing_z: if too_few { normals_estimated } else { 0 },
             radii_from_spacing,
-            spacing,
+            spacing: measured,
             colours_given: cloud.color.is_some(),
             seconds: t0.elapsed().as_secs_f64(),
         },
@@ -135,7 +157,7 @@ pub fn convert(a: ConvertArgs) -> Result<()> {
     crate::info!(
         "wrote {n} points to {}{}",
         names(&a.output),
-        if needs_normals {
+        if needs_normals && !too_few {
             " (normals estimated)"
         } else {
             ""

@@ -1,7 +1,8 @@
 //! Colouring points (`--color`, `--colormap`): a constant, the volume's
 //! value at the point (trilinear), the projection's quality (distance
-//! moved), the normal, or the mean curvature; scalars through a perceptual
-//! colormap (the `colorous` crate: viridis, magma, or grey).
+//! moved), the normal, or the mean curvature; scalars through a colormap
+//! (the perceptual viridis or magma of the `colorous` crate, or a linear
+//! grey).
 
 use pss_core::{PointSet, VolumeSource};
 
@@ -134,7 +135,13 @@ impl Colormap {
         let c = match self {
             Colormap::Viridis => colorous::VIRIDIS.eval_continuous(t),
             Colormap::Magma => colorous::MAGMA.eval_continuous(t),
-            Colormap::Grey => colorous::GREYS.eval_continuous(1.0 - t),
+            // linear in the stored sRGB byte, as a scan viewer's grey
+            // window shows values (colorous' GREYS, a ColorBrewer scale,
+            // put the middle at 150)
+            Colormap::Grey => {
+                let v = (t * 255.0).round() as u8;
+                return [v; 3];
+            }
         };
         [c.r, c.g, c.b]
     }
@@ -229,6 +236,11 @@ mod tests {
             assert_eq!(m.at(-1.0), m.at(0.0));
             assert_eq!(m.at(f64::NAN), m.at(0.0));
         }
+        // grey is linear in the byte: black, the middle at 128, white
+        assert_eq!(
+            [0.0, 0.5, 1.0].map(|t| Colormap::Grey.at(t)),
+            [[0; 3], [128; 3], [255; 3]]
+        );
         // a ramp along x: the value at x = 1.25 voxels is 1.25 * slope
         let vol = Volume {
             dims: [4, 3, 2],
