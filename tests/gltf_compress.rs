@@ -263,6 +263,8 @@ struct Found {
     bound: f64,
     normal_deg: f64,
     rotation_deg: f64,
+    /// A mesh's packed vertex k is the plain file's vertex `perm[k]`.
+    perm: Option<Vec<usize>>,
 }
 
 /// Compares a compressed file with the plain one, attribute by attribute.
@@ -299,11 +301,68 @@ fn compare(plain: &Path, packed: &Path) -> Found {
     assert_eq!(names(pa), names(pb), "the same attributes");
     let (na, ma) = a.mesh_node();
     let (nb, mb) = b.mesh_node();
-    let mut found = Found::default();
+    // a compressed mesh is written in another vertex order (the vertex
+    // cache's): packed vertex k is plain vertex perm[k], the one at its
+    // position (within the quantization's half step), a bijection
+    let perm: Option<Vec<usize>> = pa.get("indices").map(|_| {
+        let acc = &a.json["accessors"][us(&pa["attributes"]["POSITION"])];
+        let side = (0..3)
+            .map(|c| acc["max"][c].as_f64().unwrap() - acc["min"][c].as_f64().unwrap())
+            .fold(0.0, f64::max);
+        let bound = side / 65535.0 / 2.0 * (1.0 + 1e-5);
+        let wa: Vec<glam::DVec3> = a
+            .accessor(us(&pa["attributes"]["POSITION"]))
+            .iter()
+            .map(|p| world(&ma, p))
+            .collect();
+        let wb: Vec<glam::DVec3> = b
+            .accessor(us(&pb["attributes"]["POSITION"]))
+            .iter()
+            .map(|p| world(&mb, p))
+            .collect();
+        assert_eq!(wa.len(), wb.len(), "the same vertex count");
+        let mut by_x: Vec<usize> = (0..wa.len()).collect();
+        by_x.sort_by(|&i, &j| wa[i].x.total_cmp(&wa[j].x));
+        let mut taken = vec![false; wa.len()];
+        let perm: Vec<usize> = wb
+            .iter()
+            .enumerate()
+            .map(|(k, q)| {
+                let from = by_x.partition_point(|&i| wa[i].x < q.x - bound);
+                let near: Vec<usize> = by_x[from..]
+                    .iter()
+                    .take_while(|&&i| wa[i].x <= q.x + bound)
+                    .copied()
+                    .filter(|&i| (wa[i] - *q).abs().max_element() <= bound)
+                    .collect();
+                assert_eq!(
+                    near.len(),
+                    1,
+                    "packed vertex {k}: {} plain ones at it",
+                    near.len()
+                );
+                assert!(!taken[near[0]], "plain vertex {} twice", near[0]);
+                taken[near[0]] = true;
+                near[0]
+            })
+            .collect();
+        perm
+    });
+    let mut found = Found {
+        perm: perm.clone(),
+        ..Default::default()
+    };
     for name in names(pa) {
         let va = a.accessor(us(&pa["attributes"][&name]));
-        let vb = b.accessor(us(&pb["attributes"][&name]));
+        let mut vb = b.accessor(us(&pb["attributes"][&name]));
         assert_eq!(va.len(), vb.len(), "{name}: the same count");
+        if let Some(perm) = &perm {
+            let mut plain_order = vb.clone();
+            for (k, v) in vb.into_iter().enumerate() {
+                plain_order[perm[k]] = v;
+            }
+            vb = plain_order;
+        }
         match name.as_str() {
             "POSITION" if na.get("extensions").is_none() => {
                 // the bound from the plain file's box: half a step of its
@@ -335,23 +394,28 @@ fn compare(plain: &Path, packed: &Path) -> Found {
             _ => assert_eq!(va, vb, "{name}: exact"),
         }
     }
-    if pa.get("indices").is_some() {
-        // the triangle codec keeps every triangle, in order, but may start
-        // it at another corner (its winding kept)
-        let tris = |g: &Gltf, p: &Value| -> Vec<[u64; 3]> {
+    if let Some(perm) = &perm {
+        // the same triangles, each with its winding (the codec may start
+        // one at another corner, the vertex cache reorders them): the sets
+        // compared in the plain file's vertex numbers
+        let tris = |g: &Gltf, p: &Value, map: &dyn Fn(u64) -> u64| -> Vec<[u64; 3]> {
             let i: Vec<u64> = g
                 .accessor(us(&p["indices"]))
                 .iter()
-                .map(|v| v[0] as u64)
+                .map(|v| map(v[0] as u64))
                 .collect();
-            i.chunks_exact(3)
+            let mut t: Vec<[u64; 3]> = i
+                .chunks_exact(3)
                 .map(|t| {
                     let k = (0..3).min_by_key(|&k| t[k]).unwrap();
                     [t[k], t[(k + 1) % 3], t[(k + 2) % 3]]
                 })
-                .collect()
+                .collect();
+            t.sort_unstable();
+            t
         };
-        let (ta, tb) = (tris(&a, pa), tris(&b, pb));
+        let ta = tris(&a, pa, &|v| v);
+        let tb = tris(&b, pb, &|v| perm[v as usize] as u64);
         assert_eq!(ta.len(), tb.len(), "triangles");
         if let Some(k) = (0..ta.len()).find(|&k| ta[k] != tb[k]) {
             panic!("triangle {k}: {:?} / {:?}", ta[k], tb[k]);
@@ -495,6 +559,8 @@ fn three_js_loads_compressed_glb_with_its_meshopt_decoder() {
         if !name.ends_with(".glb") {
             continue;
         }
+        // (a mesh's vertices in the packed file's order)
+        let perm = compare(&plain, &packed).perm;
         let a = read(&plain);
         let pa = a.primitive();
         let verts = us(&a.json["accessors"][us(&pa["attributes"]["POSITION"])]["count"]);
@@ -510,7 +576,10 @@ fn three_js_loads_compressed_glb_with_its_meshopt_decoder() {
             }
             None => {
                 let p = a.accessor(us(&pa["attributes"]["POSITION"]));
-                (p.len(), Box::new(move |i| world(&m, &p[i])))
+                (
+                    p.len(),
+                    Box::new(move |i| world(&m, &p[perm.as_ref().map_or(i, |q| q[i])])),
+                )
             }
         };
         let picks = [0, n / 3, n - 1];

@@ -856,6 +856,24 @@ pub fn write_mesh_colored(
             .at(origin)
             .compressed(compress),
     );
+    // compressed: in the vertex cache's and fetch order (a smaller file,
+    // the same triangles)
+    let reordered;
+    let (mesh, colors) = if compress && !mesh.tri.is_empty() {
+        let (tri, order) = compress::mesh_order(&mesh.tri, mesh.pos.len());
+        let pick = |v: &[[f32; 3]]| order.iter().map(|&o| v[o as usize]).collect();
+        reordered = (
+            pss_core::mesh::Mesh {
+                pos: pick(&mesh.pos),
+                nrm: pick(&mesh.nrm),
+                tri,
+            },
+            colors.map(|c| order.iter().map(|&o| c[o as usize]).collect::<Vec<_>>()),
+        );
+        (&reordered.0, reordered.1.as_deref())
+    } else {
+        (mesh, colors)
+    };
     let pos = s.locals(&mesh.pos);
     for p in &pos {
         s.grow(*p);

@@ -348,6 +348,36 @@ fn octahedral(nrm: &[[f32; 3]]) -> Vec<[i16; 4]> {
 }
 
 /// Writes a compressed points, discs or mesh file, or the instanced one.
+/// The order a compressed mesh is written in: triangles reordered for the
+/// post-transform vertex cache (meshoptimizer's `optimizeVertexCache`), then
+/// vertices numbered in the order those triangles first use them (the
+/// fetch order, written here rather than by the crate's remap, whose table
+/// is cut short when a vertex is unused); unused vertices keep their place
+/// at the end. Both codecs then see neighbours next to each other: the
+/// index codec's deltas and the vertex codec's byte deltas shrink. Returns
+/// the new triangles and, for each new vertex, its old index.
+pub(crate) fn mesh_order(tri: &[[u32; 3]], vertices: usize) -> (Vec<[u32; 3]>, Vec<u32>) {
+    let flat: &[u32] = bytemuck::cast_slice(tri);
+    let cached = meshopt::optimize_vertex_cache(flat, vertices);
+    let mut new_of = vec![u32::MAX; vertices];
+    let mut order: Vec<u32> = Vec::with_capacity(vertices);
+    let mut take = |v: usize, order: &mut Vec<u32>| {
+        if new_of[v] == u32::MAX {
+            new_of[v] = order.len() as u32;
+            order.push(v as u32);
+        }
+        new_of[v]
+    };
+    let out: Vec<[u32; 3]> = cached
+        .chunks_exact(3)
+        .map(|t| [0, 1, 2].map(|k| take(t[k] as usize, &mut order)))
+        .collect();
+    for v in 0..vertices {
+        take(v, &mut order);
+    }
+    (out, order)
+}
+
 pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
     if sink.kind == GltfKind::Instanced {
         return finish_instanced(sink);
