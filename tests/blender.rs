@@ -141,7 +141,7 @@ fn add_on(path: &Path, render: &Path) -> std::collections::HashMap<String, Vec<f
     for l in text.lines() {
         let w: Vec<&str> = l.split_whitespace().collect();
         match w.first() {
-            Some(&"POINTS") | Some(&"DISCS") => {
+            Some(&"POINTS") | Some(&"DISCS") | Some(&"BOUNDS") => {
                 facts.insert(
                     w[0].to_string(),
                     w[1..].iter().map(|x| x.parse().unwrap()).collect(),
@@ -207,14 +207,26 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
             ((c + 0.055) / 1.055).powf(2.4)
         }
     };
-    for (name, kind) in [
-        ("s.ply", pss_io::ply::PlyKind::Surfel),
-        ("g.ply", pss_io::ply::PlyKind::Gaussian),
+    use pss_io::gltf::GltfKind;
+    use pss_io::ply::PlyKind;
+    let (lo, hi) = pts.bounds().unwrap();
+    for (name, ply, gltf) in [
+        ("s.ply", PlyKind::Surfel, GltfKind::Points),
+        ("g.ply", PlyKind::Gaussian, GltfKind::Points),
+        ("p.glb", PlyKind::Surfel, GltfKind::Points),
+        ("p.gltf", PlyKind::Surfel, GltfKind::Points),
+        ("i.glb", PlyKind::Surfel, GltfKind::Instanced),
     ] {
         let p = tmp(name);
-        let mut sink = Box::new(pss_io::ply::PlySink::create(&p, kind, false).unwrap());
+        let format = pss_io::sink::OutputFormat {
+            ply,
+            gltf,
+            ..Default::default()
+        };
+        let mut sink = pss_io::sink::open(&p, format).unwrap();
         sink.push(&pts).unwrap();
         sink.finish().unwrap();
+        let kind = ply;
         let png = tmp(&format!("{name}.png"));
         let _ = std::fs::remove_file(&png);
         let f = add_on(&p, &png);
@@ -229,8 +241,25 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         );
         let nl = &f["pss_normal_length"];
         assert!(nl[0] > 0.999 && nl[1] < 1.001, "{at}: normals");
+        // where pss put them, Z up (glTF's Y up and its nodes undone)
+        let b = &f["BOUNDS"];
+        for a in 0..3 {
+            assert!(
+                (b[a] - lo[a] as f64).abs() < 1e-4 && (b[3 + a] - hi[a] as f64).abs() < 1e-4,
+                "{at}: bounds {b:?}, pss's {lo:?} {hi:?}"
+            );
+        }
         let col = &f["Col"];
-        if kind == pss_io::ply::PlyKind::Surfel {
+        if name.ends_with(".glb") || name.ends_with(".gltf") {
+            // glTF's linear colour, as written (16-bit)
+            assert!(col[0] < 1e-3 && (col[1] - lin(1.0)).abs() < 1e-3, "{at}: colour");
+            if name.starts_with('p') {
+                assert!(
+                    close(f["quality"][0], q0) && close(f["quality"][1], q1),
+                    "{at}: quality"
+                );
+            }
+        } else if kind == pss_io::ply::PlyKind::Surfel {
             assert!(
                 close(f["quality"][0], q0) && close(f["quality"][1], q1),
                 "{at}: quality"
@@ -251,7 +280,8 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         );
     }
     // a file it cannot read: one ERROR line naming it and a non-zero exit
-    // (Blender itself exits 0 after a script's traceback)
+    // (Blender itself exits 0 after a script's traceback); a compressed
+    // glTF is refused naming its codec
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let empty = tmp("empty.ply");
     std::fs::write(
@@ -259,21 +289,37 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
     )
     .unwrap();
+    let packed = tmp("c.glb");
+    let mut sink = pss_io::sink::open(
+        &packed,
+        pss_io::sink::OutputFormat {
+            gltf_compress: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    sink.push(&pts).unwrap();
+    sink.finish().unwrap();
     let site = venv_site(&root);
-    let o = std::process::Command::new("blender")
-        .args(["-b", "--factory-startup", "--python"])
-        .arg(root.join("tools/blender/pss_import.py"))
-        .arg("--")
-        .arg(&empty)
-        .env("PYTHONPATH", &site)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(!o.status.success(), "{text}");
-    assert!(
-        text.lines().any(|l| l.starts_with("ERROR")
-            && l.contains("empty.ply")
-            && l.contains("no (finite) vertices")),
-        "{text}"
-    );
+    for (file, why) in [
+        (&empty, "no (finite) vertices"),
+        (&packed, "compressed glTF (EXT_meshopt_compression) is not read"),
+    ] {
+        let o = std::process::Command::new("blender")
+            .args(["-b", "--factory-startup", "--python"])
+            .arg(root.join("tools/blender/pss_import.py"))
+            .arg("--")
+            .arg(file)
+            .env("PYTHONPATH", &site)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(!o.status.success(), "{text}");
+        let name = file.file_name().unwrap().to_str().unwrap();
+        assert!(
+            text.lines()
+                .any(|l| l.starts_with("ERROR") && l.contains(name) && l.contains(why)),
+            "{text}"
+        );
+    }
 }

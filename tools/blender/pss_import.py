@@ -2,10 +2,12 @@
 
 Blender's own importers drop what pss writes per point: its PLY importer
 keeps bare vertices (no radius, quality or normal), its glTF importer loads
-POINTS as loose vertices with the colour on an empty corner layer. This
-add-on reads pss's PLY outputs itself (surfel PLY as `pss extract` /
-`pss project` write it, 3DGS PLY from `--format 3dgs`, and any PLY of
-vertices with x, y, z) into a mesh of vertices with point attributes:
+POINTS as loose vertices with the colour on an empty corner layer and the
+instanced discs as one disc at the origin. This add-on reads pss's outputs
+itself (surfel PLY as `pss extract` / `pss project` write it, 3DGS PLY from
+`--format 3dgs`, any PLY of vertices with x, y, z, and glTF points or
+instanced discs, `.glb` or `.gltf`, uncompressed: `--compress`'s meshopt
+codec is refused) into a mesh of vertices with point attributes:
 
     pss_normal  FLOAT_VECTOR  the surface normal
     radius      FLOAT         the splat radius (3DGS: the largest scale)
@@ -17,15 +19,15 @@ of its radius facing its normal, coloured by `Col` (its material reads the
 attribute). Positions keep the file's units and its Z up (Blender's).
 
 As an add-on: Edit > Preferences > Add-ons > Install..., pick this file,
-enable "Import-Export: pss points"; then File > Import > pss points (.ply).
+enable "Import-Export: pss points"; then File > Import > pss points (.ply, .glb).
 
 Headless, as a script (what the tests run, Debian's Blender 3.4):
 
     blender -b --factory-startup --python tools/blender/pss_import.py -- \\
-        FILE.ply [--no-discs] [--disc-vertices N] [--render OUT.png] [--size W H] [--blend OUT.blend]
+        FILE.ply|FILE.glb|FILE.gltf [--no-discs] [--disc-vertices N] [--render OUT.png] [--size W H] [--blend OUT.blend]
 
-prints one line per fact (POINTS, ATTR name min max, DISCS faces, RENDER
-path) and exits non-zero on a file it cannot read.
+prints one line per fact (POINTS, BOUNDS min max, ATTR name min max,
+DISCS faces, RENDER path) and exits non-zero on a file it cannot read.
 """
 
 bl_info = {
@@ -33,7 +35,7 @@ bl_info = {
     "author": "pss",
     "version": (0, 1, 0),
     "blender": (3, 4, 0),
-    "location": "File > Import > pss points (.ply)",
+    "location": "File > Import > pss points (.ply, .glb)",
     "description": "Import pss point clouds (surfel or 3DGS PLY) with normals, radius, "
     "quality and colour, drawn as discs by geometry nodes",
     "category": "Import-Export",
@@ -173,6 +175,169 @@ def read_ply(path):
     raise PlyError(f"{path}: no vertex element")
 
 
+_GLTF_TYPES = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
+_GLTF_COMPS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+def _node_matrix(node):
+    """A glTF node's local matrix (column vectors), from `matrix` or TRS."""
+    if "matrix" in node:
+        return np.array(node["matrix"], np.float64).reshape(4, 4).T
+    t = np.array(node.get("translation", [0, 0, 0]), np.float64)
+    x, y, z, w = node.get("rotation", [0, 0, 0, 1])
+    r = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+    m = np.eye(4)
+    m[:3, :3] = r * np.array(node.get("scale", [1, 1, 1]), np.float64)[None, :]
+    m[:3, 3] = t
+    return m
+
+
+def read_gltf(path):
+    """pss's glTF points (`.glb`, or `.gltf` with its `.bin` or data URI):
+    POINTS primitives (POSITION, NORMAL, COLOR_0, _RADIUS, _QUALITY) or the
+    instanced discs (EXT_mesh_gpu_instancing: TRANSLATION, ROTATION, SCALE,
+    _COLOR_0), through their nodes' transforms and back to Z up (glTF is Y
+    up). Returns what `points_of` does. Compressed files (`--compress`:
+    EXT_meshopt_compression) are refused: Blender reads neither codec.
+    """
+    import base64
+    import json
+    import struct
+    import urllib.parse
+
+    with open(path, "rb") as f:
+        data = f.read()
+    buffers = []
+    if data[:4] == b"glTF":
+        if len(data) < 20:
+            raise PlyError(f"{path}: a .glb cut short in its header")
+        n, kind = struct.unpack_from("<II", data, 12)
+        if kind != 0x4E4F534A or 20 + n > len(data):
+            raise PlyError(f"{path}: a .glb without its JSON chunk")
+        doc = json.loads(data[20:20 + n])
+        at = 20 + n
+        if at + 8 <= len(data):
+            m, kind = struct.unpack_from("<II", data, at)
+            if kind == 0x004E4942:
+                buffers.append(data[at + 8:at + 8 + m])
+    else:
+        try:
+            doc = json.loads(data)
+        except ValueError as e:
+            raise PlyError(f"{path}: not a glTF file ({e})") from None
+    required = doc.get("extensionsRequired", [])
+    for ext in ("EXT_meshopt_compression", "KHR_draco_mesh_compression"):
+        if ext in required:
+            raise PlyError(f"{path}: compressed glTF ({ext}) is not read: import the file "
+                           "written without --compress, or the PLY")
+    for k, b in enumerate(doc.get("buffers", [])):
+        uri = b.get("uri")
+        if uri is None:
+            if k >= len(buffers):
+                raise PlyError(f"{path}: buffer {k} has no data")
+            continue
+        if uri.startswith("data:"):
+            buffers.append(base64.b64decode(uri.split(",", 1)[1]))
+        else:
+            with open(os.path.join(os.path.dirname(path), urllib.parse.unquote(uri)), "rb") as f:
+                buffers.append(f.read())
+
+    def accessor(i):
+        a = doc["accessors"][i]
+        if "sparse" in a or "bufferView" not in a:
+            raise PlyError(f"{path}: accessor {i} is sparse or has no buffer view")
+        dt = np.dtype("<" + _GLTF_TYPES[a["componentType"]])
+        comps, count = _GLTF_COMPS[a["type"]], a["count"]
+        bv = doc["bufferViews"][a["bufferView"]]
+        buf = buffers[bv.get("buffer", 0)]
+        off = bv.get("byteOffset", 0) + a.get("byteOffset", 0)
+        stride = bv.get("byteStride", dt.itemsize * comps)
+        end = off + stride * max(count - 1, 0) + dt.itemsize * comps
+        if count and end > min(len(buf), bv.get("byteOffset", 0) + bv["byteLength"]):
+            raise PlyError(f"{path}: accessor {i} runs past its buffer")
+        v = np.ndarray((count, comps), dt, buf, off, (stride, dt.itemsize)).astype(np.float64)
+        if a.get("normalized"):
+            v = np.maximum(v / float(np.iinfo(dt).max), -1.0)
+        return v
+
+    # each node's world matrix, then Y up back to Blender's Z up
+    nodes = doc.get("nodes", [])
+    parent = {c: k for k, nd in enumerate(nodes) for c in nd.get("children", [])}
+
+    def world(k):
+        m = _node_matrix(nodes[k])
+        while k in parent:
+            k = parent[k]
+            m = _node_matrix(nodes[k]) @ m
+        return m
+
+    y_to_z = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], np.float64)
+    for k, nd in enumerate(nodes):
+        if "mesh" not in nd:
+            continue
+        m = y_to_z @ world(k)
+        lin = m[:3, :3]
+        unit = abs(np.linalg.det(lin)) ** (1.0 / 3.0)
+        nrm_m = np.linalg.inv(lin).T
+        inst = nd.get("extensions", {}).get("EXT_mesh_gpu_instancing")
+        prim = doc["meshes"][nd["mesh"]]["primitives"][0]
+        attrs = prim.get("attributes", {})
+        if inst is not None:
+            ia = inst["attributes"]
+            t = accessor(ia["TRANSLATION"])
+            q = accessor(ia["ROTATION"]) if "ROTATION" in ia else np.tile([0, 0, 0, 1.0], (len(t), 1))
+            sc = accessor(ia["SCALE"]) if "SCALE" in ia else np.ones((len(t), 3))
+            x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+            # each disc's normal: its rotation of +z
+            local_n = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], 1)
+            pos = t @ lin.T + m[:3, 3]
+            nrm = local_n @ nrm_m.T
+            radius = (sc[:, :2].max(1) * unit).astype(np.float32)
+            quality = None
+            c = accessor(ia["_COLOR_0"]) if "_COLOR_0" in ia else None
+        elif prim.get("mode", 4) == 0 and "POSITION" in attrs:
+            pos = accessor(attrs["POSITION"]) @ lin.T + m[:3, 3]
+            nrm = accessor(attrs["NORMAL"]) @ nrm_m.T if "NORMAL" in attrs else None
+            radius = (accessor(attrs["_RADIUS"])[:, 0] * unit).astype(np.float32) if "_RADIUS" in attrs else None
+            quality = accessor(attrs["_QUALITY"])[:, 0].astype(np.float32) if "_QUALITY" in attrs else None
+            c = accessor(attrs["COLOR_0"]) if "COLOR_0" in attrs else None
+        else:
+            continue
+        n = len(pos)
+        finite = np.isfinite(pos).all(1)
+        if n == 0 or not finite.any():
+            raise PlyError(f"{path}: the file has no (finite) vertices")
+        if nrm is not None:
+            nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
+            nrm = nrm.astype(np.float32)
+        rgba = None
+        if c is not None:  # glTF colours are linear already
+            rgba = np.concatenate([c[:, :3], c[:, 3:4] if c.shape[1] == 4 else np.ones((n, 1))], 1)
+            rgba = rgba.astype(np.float32)
+        keep = lambda a: None if a is None else a[finite]
+        return (pos[finite], keep(nrm), keep(radius), keep(quality), keep(rgba),
+                int((~finite).sum()))
+    raise PlyError(f"{path}: no points in the glTF (pss writes POINTS or instanced discs; "
+                   "a mesh of triangles imports with Blender's own glTF importer)")
+
+
+def read_points(path):
+    """`points_of` of a PLY, or `read_gltf` of a .glb / .gltf."""
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if head == b"glTF" or path.lower().endswith((".glb", ".gltf")):
+        return read_gltf(path)
+    v = read_ply(path)
+    try:
+        return points_of(v)
+    except PlyError as e:
+        raise PlyError(f"{path}: {e}") from None
+
+
 def srgb_to_linear(c):
     c = np.clip(c, 0.0, 1.0)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
@@ -294,12 +459,8 @@ def add_discs(obj, vertices=8, default_radius=None):
 
 
 def import_points(path, discs=True, disc_vertices=8, context=None):
-    """Reads a pss PLY into a new object in the scene; returns the object."""
-    v = read_ply(path)
-    try:
-        pos, nrm, radius, quality, rgba, dropped = points_of(v)
-    except PlyError as e:
-        raise PlyError(f"{path}: {e}") from None
+    """Reads a pss PLY or glTF into a new object in the scene; returns it."""
+    pos, nrm, radius, quality, rgba, dropped = read_points(path)
     n = len(pos)
     name = os.path.splitext(os.path.basename(path))[0]
     mesh = bpy.data.meshes.new(name)
@@ -347,13 +508,13 @@ def import_points(path, discs=True, disc_vertices=8, context=None):
 if bpy is not None:
 
     class ImportPssPoints(bpy.types.Operator, ImportHelper):
-        """Import a pss point cloud (surfel or 3DGS PLY) drawn as discs"""
+        """Import a pss point cloud (surfel or 3DGS PLY, glTF points) drawn as discs"""
 
         bl_idname = "import_scene.pss_points"
         bl_label = "Import pss points"
         bl_options = {"REGISTER", "UNDO"}
         filename_ext = ".ply"
-        filter_glob: bpy.props.StringProperty(default="*.ply", options={"HIDDEN"})
+        filter_glob: bpy.props.StringProperty(default="*.ply;*.glb;*.gltf", options={"HIDDEN"})
         discs: bpy.props.BoolProperty(
             name="Discs", description="Draw each point as a disc of its radius", default=True)
         disc_vertices: bpy.props.IntProperty(
@@ -372,7 +533,7 @@ if bpy is not None:
             return {"FINISHED"}
 
     def _menu(self, context):
-        self.layout.operator(ImportPssPoints.bl_idname, text="pss points (.ply)")
+        self.layout.operator(ImportPssPoints.bl_idname, text="pss points (.ply, .glb)")
 
     def register():
         bpy.utils.register_class(ImportPssPoints)
@@ -442,6 +603,10 @@ def _main(argv):
         return 2
     mesh = obj.data
     print("POINTS", len(mesh.vertices))
+    co = np.empty(3 * len(mesh.vertices), np.float32)
+    mesh.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3).astype(np.float64) + np.array(obj.location)
+    print("BOUNDS", *[float(x) for x in co.min(0)], *[float(x) for x in co.max(0)])
     if obj["pss_dropped_non_finite"]:
         print("DROPPED", obj["pss_dropped_non_finite"], "vertices with a non-finite coordinate")
     for name in ("radius", "quality"):
