@@ -252,7 +252,10 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         let col = &f["Col"];
         if name.ends_with(".glb") || name.ends_with(".gltf") {
             // glTF's linear colour, as written (16-bit)
-            assert!(col[0] < 1e-3 && (col[1] - lin(1.0)).abs() < 1e-3, "{at}: colour");
+            assert!(
+                col[0] < 1e-3 && (col[1] - lin(1.0)).abs() < 1e-3,
+                "{at}: colour"
+            );
             if name.starts_with('p') {
                 assert!(
                     close(f["quality"][0], q0) && close(f["quality"][1], q1),
@@ -303,7 +306,10 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
     let site = venv_site(&root);
     for (file, why) in [
         (&empty, "no (finite) vertices"),
-        (&packed, "compressed glTF (EXT_meshopt_compression) is not read"),
+        (
+            &packed,
+            "compressed glTF (EXT_meshopt_compression) is not read",
+        ),
     ] {
         let o = std::process::Command::new("blender")
             .args(["-b", "--factory-startup", "--python"])

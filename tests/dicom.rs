@@ -535,3 +535,65 @@ fn hostile_series_are_refused_with_one_line() {
     assert_eq!(e.lines().count(), 1, "{e}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// pydicom's own test files (shipped in its wheel: an MR slice written
+/// explicit, implicit, RLE and JPEG 2000 lossless; a CT slice; a lossy
+/// JPEG 2000 CT of 14 stored bits) read as pydicom decodes them (its
+/// pixel_array through Pillow's OpenJPEG), sample for sample; its big
+/// endian and JPEG-LS files refused naming the syntax.
+#[test]
+fn pydicom_test_files_read_as_pydicom_decodes_them() {
+    let d = dir("pydicom_files");
+    run_python(
+        r#"
+import sys, os, shutil, warnings
+import pydicom
+from pydicom.data import get_testdata_file
+warnings.simplefilter("ignore")
+out = sys.argv[1]
+for f in ["MR_small.dcm", "MR_small_implicit.dcm", "MR_small_RLE.dcm",
+          "MR_small_jp2klossless.dcm", "CT_small.dcm", "693_J2KI.dcm",
+          "MR_small_bigendian.dcm", "MR_small_jpeg_ls_lossless.dcm"]:
+    p = get_testdata_file(f)
+    shutil.copy(p, os.path.join(out, f))
+    if "bigendian" in f or "jpeg_ls" in f:
+        continue
+    a = pydicom.dcmread(p).pixel_array
+    open(os.path.join(out, f + ".raw"), "wb").write(a.astype(a.dtype.newbyteorder("<")).tobytes())
+"#,
+        &d,
+        "pydicom and Pillow",
+    );
+    let mr = std::fs::read(d.join("MR_small.dcm.raw")).unwrap();
+    for f in [
+        "MR_small.dcm",
+        "MR_small_implicit.dcm",
+        "MR_small_RLE.dcm",
+        "MR_small_jp2klossless.dcm",
+        "CT_small.dcm",
+        "693_J2KI.dcm",
+    ] {
+        let v = pss_io::dicom::read_packed(&d.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        let want = std::fs::read(d.join(format!("{f}.raw"))).unwrap();
+        assert_eq!(v.stored, pss_core::DType::I16, "{f}");
+        assert_eq!(v.bytes.len(), want.len(), "{f}");
+        if let Some(k) = (0..want.len()).find(|&k| v.bytes[k] != want[k]) {
+            panic!("{f}: byte {k} differs from pydicom's pixel_array");
+        }
+        if f.starts_with("MR_small") {
+            assert_eq!(v.bytes, mr, "{f}: the same MR slice");
+            assert_eq!(v.dims, [64, 64, 1], "{f}");
+        }
+    }
+    for (f, why) in [
+        ("MR_small_bigendian.dcm", "Explicit VR Big Endian"),
+        ("MR_small_jpeg_ls_lossless.dcm", "JPEG-LS"),
+    ] {
+        let e = read(&d.join(f)).unwrap_err();
+        assert!(
+            e.contains(why) && e.contains("is not decoded by pss"),
+            "{f}: {e}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
