@@ -176,7 +176,6 @@ fn add_on(path: &Path, render: &Path) -> std::collections::HashMap<String, Vec<f
 /// (Cycles) with the object in the frame.
 #[test]
 fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
-    use pss_io::sink::PointSink;
     let vol = pss_core::synth::Spec::cube(pss_core::synth::Shape::Torus, 32).sample();
     let mut opts = pss::ExtractOptions::iso(127.5);
     opts.refine = Some(Default::default());
@@ -210,12 +209,16 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
     use pss_io::gltf::GltfKind;
     use pss_io::ply::PlyKind;
     let (lo, hi) = pts.bounds().unwrap();
-    for (name, ply, gltf) in [
-        ("s.ply", PlyKind::Surfel, GltfKind::Points),
-        ("g.ply", PlyKind::Gaussian, GltfKind::Points),
-        ("p.glb", PlyKind::Surfel, GltfKind::Points),
-        ("p.gltf", PlyKind::Surfel, GltfKind::Points),
-        ("i.glb", PlyKind::Surfel, GltfKind::Instanced),
+    // (a 3DGS PLY of a cloud in UTM coordinates keeps float positions
+    // relative to the origin its comment names: put back)
+    let utm = [500_000.25, 4_100_000.5, 12.0];
+    for (name, ply, gltf, origin) in [
+        ("s.ply", PlyKind::Surfel, GltfKind::Points, [0.0; 3]),
+        ("g.ply", PlyKind::Gaussian, GltfKind::Points, [0.0; 3]),
+        ("u.ply", PlyKind::Gaussian, GltfKind::Points, utm),
+        ("p.glb", PlyKind::Surfel, GltfKind::Points, [0.0; 3]),
+        ("p.gltf", PlyKind::Surfel, GltfKind::Points, [0.0; 3]),
+        ("i.glb", PlyKind::Surfel, GltfKind::Instanced, [0.0; 3]),
     ] {
         let p = tmp(name);
         let format = pss_io::sink::OutputFormat {
@@ -223,7 +226,7 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
             gltf,
             ..Default::default()
         };
-        let mut sink = pss_io::sink::open(&p, format).unwrap();
+        let mut sink = pss_io::sink::open_at(&p, format, origin).unwrap();
         sink.push(&pts).unwrap();
         sink.finish().unwrap();
         let kind = ply;
@@ -244,9 +247,10 @@ fn the_blender_add_on_imports_pss_points_as_discs_with_their_attributes() {
         // where pss put them, Z up (glTF's Y up and its nodes undone)
         let b = &f["BOUNDS"];
         for a in 0..3 {
+            let (l, h) = (lo[a] as f64 + origin[a], hi[a] as f64 + origin[a]);
             assert!(
-                (b[a] - lo[a] as f64).abs() < 1e-4 && (b[3 + a] - hi[a] as f64).abs() < 1e-4,
-                "{at}: bounds {b:?}, pss's {lo:?} {hi:?}"
+                (b[a] - l).abs() < 1e-4 && (b[3 + a] - h).abs() < 1e-4,
+                "{at}: bounds {b:?}, pss's {lo:?} {hi:?} + {origin:?}"
             );
         }
         let col = &f["Col"];

@@ -112,7 +112,7 @@ def encode(ts, frame):
 
 # one multi-frame file: the row direction reversed (x decreasing along a
 # row), frames in shuffled order, positions per frame
-def multiframe(ts, name, positions=True):
+def multiframe(ts, name, positions=True, split=1):
     ds = base("1.2.826.0.1.3680043.8.498.11", "multi-frame", ts)
     ds.NumberOfFrames = NZ
     order = rng.permutation(NZ)
@@ -143,7 +143,9 @@ def multiframe(ts, name, positions=True):
         # imagecodecs' OpenJPEG (a bare J2K codestream), libjxl (its box
         # container) and libjpeg-turbo (lossless, predictor 1), lossless;
         # the phantom's stored values are all positive
-        ds.PixelData = encapsulate([encode(ts, f) for f in frames], has_bot=True)
+        # split: each frame in that many fragments, without an offset table
+        ds.PixelData = encapsulate([encode(ts, f) for f in frames], has_bot=split == 1,
+                                   fragments_per_frame=split)
         ds["PixelData"].VR = "OB"
     else:
         ds.PixelData = frames.tobytes()
@@ -156,6 +158,7 @@ multiframe(ExplicitVRLittleEndian, "mf_nopos.dcm", positions=False)
 multiframe(JPEG2000Lossless, "multiframe_j2k.dcm")
 multiframe(JPEGXL_LOSSLESS, "multiframe_jxl.dcm")
 multiframe(JPEGLosslessSV1, "multiframe_ljpeg.dcm")
+multiframe(JPEG2000Lossless, "multiframe_j2k_split.dcm", split=3)
 
 # hostile folders, a few slices each
 def folder(name, slices):
@@ -211,6 +214,16 @@ coded("jpeg2000", JPEG2000Lossless, b"\xff\x4f\xff\x51" + b"\0" * 60)
 coded("j2k_size", JPEG2000Lossless, encode(JPEG2000Lossless, big))
 coded("jxl_size", JPEGXL_LOSSLESS, encode(JPEGXL_LOSSLESS, big))
 coded("jpeg_size", JPEGLosslessSV1, encode(JPEGLosslessSV1, big))
+# frames of 8-bit samples in files of 16 (the decoders would scale them by
+# 257), a 3-channel JPEG XL, an RLE frame of two segments the first of
+# which runs to the end (dicom-rs' decoder indexed past it: a panic)
+import imagecodecs
+small8 = (np.arange(40 * 36).reshape(36, 40) % 200).astype(np.uint8)
+coded("jxl_8bit", JPEGXL_LOSSLESS, imagecodecs.jpegxl_encode(small8, lossless=True))
+coded("ljpeg_8bit", JPEGLosslessSV1, imagecodecs.jpeg8_encode(small8, lossless=True, predictor=1))
+coded("jxl_rgb", JPEGXL_LOSSLESS, imagecodecs.jpegxl_encode(np.stack([small8.astype(np.uint16)] * 3, -1), lossless=True))
+garbage = np.random.default_rng(3).bytes(300)
+coded("rle_garbage", RLELossless, b"\x02\0\0\0\x40\0\0\0" + b"\0" * 56 + garbage)
 
 # sample types: uint8 MONOCHROME1 (read as stored), uint16 with 12 bits
 # stored and junk above them (masked), int16 with 12 bits stored (sign
@@ -295,6 +308,7 @@ fn a_pydicom_ct_series_reads_in_hounsfield_units_with_its_geometry() {
         "multiframe_j2k.dcm",
         "multiframe_jxl.dcm",
         "multiframe_ljpeg.dcm",
+        "multiframe_j2k_split.dcm",
     ] {
         let m = read(&d.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         same(&nrrd, &m, f);
@@ -498,6 +512,22 @@ fn hostile_series_are_refused_with_one_line() {
         (
             "jpeg_size",
             "a frame of 64 x 48 pixels, the header says Columns 40 x Rows 36",
+        ),
+        (
+            "jxl_8bit",
+            "a JPEG XL frame of 8-bit samples, the header says BitsAllocated 16",
+        ),
+        (
+            "ljpeg_8bit",
+            "a JPEG frame of 8-bit precision, the header says BitsAllocated 16",
+        ),
+        (
+            "jxl_rgb",
+            "a JPEG XL frame of 3 channels, the header says 1 sample per pixel",
+        ),
+        (
+            "rle_garbage",
+            "the compressed data are corrupt or cut short",
         ),
         ("mf_nopos.dcm", "without a position for each frame"),
     ] {

@@ -251,13 +251,31 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            note!("pss: {e:#}");
+            note!("pss: {}", one_line(&e));
             let user = e
                 .chain()
                 .any(|c| c.is::<UserError>() || c.is::<pss_io::InputError>());
             ExitCode::from(if user { 2 } else { 1 })
         }
     }
+}
+
+/// The error and its causes on one line, a cause whose text an outer one
+/// already holds said once (an input error quotes its library's error,
+/// which the chain holds again: "Could not decode pixel data: Could not
+/// decode pixel data: ...").
+fn one_line(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for c in e.chain() {
+        let t = c.to_string();
+        if msg.is_empty() {
+            msg = t;
+        } else if !msg.contains(&t) {
+            msg.push_str(": ");
+            msg.push_str(&t);
+        }
+    }
+    msg
 }
 
 #[cfg(test)]

@@ -105,8 +105,14 @@ def read_ply(path):
     lines = data[:end].decode("ascii", "replace").splitlines()
     fmt = None
     elements = []  # (name, count, [(prop, type or None for list)])
+    origin = None  # a 3DGS PLY's positions are relative to it (its comment)
     for line in lines[1:]:
         w = line.split()
+        if len(w) >= 6 and w[:3] == ["comment", "pss", "origin"]:
+            try:
+                origin = np.array([float(x) for x in w[3:6]], np.float64)
+            except ValueError:
+                raise PlyError(f"{path}: bad origin comment {line!r}") from None
         if not w or w[0] in ("comment", "obj_info"):
             continue
         if w[0] == "format":
@@ -152,7 +158,8 @@ def read_ply(path):
                     vals = np.array(cells, dtype=np.float64).reshape(count, len(props))
                 except ValueError as e:
                     raise PlyError(f"{path}: a vertex value is not a number ({e})") from None
-                return {p: vals[:, k].astype(t) for k, (p, t) in enumerate(props)}
+                v = {p: vals[:, k].astype(t) for k, (p, t) in enumerate(props)}
+                return _with_origin(v, origin)
             row += count
     order = "<" if fmt == "binary_little_endian" else ">"
     offset = body
@@ -170,7 +177,8 @@ def read_ply(path):
                     f"{path}: the header promises {count} vertices of {dt.itemsize} bytes, "
                     f"the file holds {(len(data) - offset) // max(dt.itemsize, 1)}")
             a = np.frombuffer(data, dtype=dt, count=count, offset=offset)
-            return {p: a[p].astype(a[p].dtype.newbyteorder("=")) for p, _ in props}
+            v = {p: a[p].astype(a[p].dtype.newbyteorder("=")) for p, _ in props}
+            return _with_origin(v, origin)
         offset += dt.itemsize * count
     raise PlyError(f"{path}: no vertex element")
 
@@ -336,6 +344,16 @@ def read_points(path):
         return points_of(v)
     except PlyError as e:
         raise PlyError(f"{path}: {e}") from None
+
+
+def _with_origin(v, origin):
+    """Positions written relative to `origin` (a 3DGS PLY's `comment pss
+    origin X Y Z`: splat viewers take float x y z) put back in world
+    coordinates, in double."""
+    if origin is not None and all(k in v for k in ("x", "y", "z")):
+        for k, o in zip(("x", "y", "z"), origin):
+            v[k] = v[k].astype(np.float64) + o
+    return v
 
 
 def srgb_to_linear(c):

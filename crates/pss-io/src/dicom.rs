@@ -706,9 +706,8 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
             return Err(InputError::unsupported(
                 &h.file,
                 format!(
-                    "transfer syntax {} is not decoded by pss (read: {})",
-                    ts_name(&h.ts),
-                    ACCEPTED.map(|(_, n)| n).join(", ")
+                    "transfer syntax {} is not decoded by pss (read: uncompressed little endian, deflated, RLE, JPEG baseline, extended 8-bit and lossless, JPEG 2000 and HTJ2K, JPEG XL)",
+                    ts_name(&h.ts)
                 ),
             ));
         }
@@ -816,15 +815,24 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
             h.len as u128
         };
         if want > bound {
+            let compressed = h.ts.contains(".1.2.4.") || h.ts.ends_with(".1.2.5");
             return Err(InputError::truncated(
                 &h.file,
                 format!(
-                    "truncated: Rows {} x Columns {} x BitsAllocated {} x {} frame(s) = {want} bytes of pixel data, more than the file's {} bytes can hold",
+                    "truncated: Rows {} x Columns {} x BitsAllocated {} x {} frame(s) = {want} bytes of pixel data, more than the file's {} bytes can hold{}",
                     h.rows,
                     h.cols,
                     h.bits,
                     h.positions.len(),
-                    h.len
+                    h.len,
+                    if compressed {
+                        format!(
+                            " at the {} codec's best ratio (a header the data cannot fill)",
+                            ts_name(&h.ts)
+                        )
+                    } else {
+                        String::new()
+                    }
                 ),
             ));
         }
@@ -866,7 +874,7 @@ fn assemble(path: &Path, heads: Vec<Head>) -> Result<PackedVolume, InputError> {
 /// The decoded pixel data of a file (all its frames), checked to hold them.
 fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
     let f = &h.file;
-    let obj = OpenFileOptions::new()
+    let mut obj = OpenFileOptions::new()
         .open_file(f)
         .map_err(|e| InputError::decode(f, "cannot read the DICOM data (truncated?)", e))?;
     if elem(&obj, tags::PIXEL_DATA).is_none() {
@@ -899,7 +907,26 @@ fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
         match codestream_size(frag) {
             None => {}
             Some(Err(what)) => return Err(bad(what.to_string())),
-            Some(Ok((w, r, c))) => {
+            Some(Ok((w, r, c, depth))) => {
+                // the decoders rescale a depth other than the file's to
+                // its full range (8-bit JPEG or JPEG XL in 16 bits: x 257)
+                let jpeg = [".4.50", ".4.51", ".4.57", ".4.70"]
+                    .iter()
+                    .any(|t| h.ts.ends_with(t));
+                if jpeg && h.ts.ends_with(".4.51") && depth > 8 {
+                    return Err(bad(format!(
+                        "a {depth}-bit lossy JPEG frame: jpeg-decoder reads 8-bit lossy and 2-16-bit lossless JPEG"
+                    )));
+                }
+                if jpeg && (depth > h.bits as u64 || (h.bits > 8) != (depth > 8)) {
+                    return Err(bad(format!(
+                        "a JPEG frame of {depth}-bit precision, the header says BitsAllocated {} (the decoder would rescale the values)",
+                        h.bits
+                    )));
+                }
+                if h.ts.contains(".4.11") {
+                    jxl_check(h, frag).map_err(bad)?;
+                }
                 if w != h.cols as u64 || r != h.rows as u64 {
                     return Err(bad(format!(
                         "a frame of {w} x {r} pixels, the header says Columns {} x Rows {}",
@@ -914,13 +941,54 @@ fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
             }
         }
     }
-    let dec = obj.decode_pixel_data().map_err(|e| {
-        InputError::decode(
-            f,
-            format!("cannot decode the pixel data ({})", ts_name(&h.ts)),
-            e,
-        )
-    })?;
+    // frames split over several fragments without a basic offset table
+    // (which dicom-rs needs to find them): the table rebuilt from the
+    // fragments that start a codestream, when there is one per frame
+    let frames = h.positions.len();
+    let table = elem(&obj, tags::PIXEL_DATA).and_then(|e| {
+        let v = e.value();
+        let frags = v.fragments()?;
+        if frames < 2 || frags.len() <= frames || v.offset_table().is_some_and(|t| !t.is_empty()) {
+            return None;
+        }
+        let (mut table, mut at) = (Vec::new(), 0u64);
+        for frag in frags {
+            if codestream_size(frag).is_some() {
+                table.push(u32::try_from(at).ok()?);
+            } else if table.is_empty() {
+                return None;
+            }
+            at += 8 + frag.len() as u64;
+        }
+        (table.len() == frames).then_some(table)
+    });
+    if let Some(table) = table {
+        obj.update_value(tags::PIXEL_DATA, |v| {
+            if let Some(t) = v.offset_table_mut() {
+                t.clear();
+                t.extend(table.iter().copied());
+            }
+        });
+    }
+    // the codecs on hostile data: an error, never a panic of the command
+    // (dicom-rs' RLE decoder indexed past a segment cut short)
+    let dec = crate::guard::decoding(|| obj.decode_pixel_data())
+        .ok_or_else(|| {
+            InputError::format(
+                f,
+                format!(
+                    "cannot decode the pixel data ({}): the compressed data are corrupt or cut short",
+                    ts_name(&h.ts)
+                ),
+            )
+        })?
+        .map_err(|e| {
+            InputError::decode(
+                f,
+                format!("cannot decode the pixel data ({})", ts_name(&h.ts)),
+                e,
+            )
+        })?;
     let data = dec.into_data();
     if data.len() < want {
         return Err(InputError::truncated(
@@ -976,7 +1044,37 @@ fn fix_bits(bytes: &mut [u8], bits: u16, stored: u16, signed: bool) {
     }
 }
 
-/// The picture size (columns, rows, components) a compressed frame's own
+/// A JPEG XL frame's sample depth and channels against the file's header
+/// (through jxl-oxide's own header reader): the decoder writes every depth
+/// scaled to BitsAllocated's full range and every channel.
+fn jxl_check(h: &Head, frag: &[u8]) -> Result<(), String> {
+    let img = jxl_oxide::JxlImage::builder()
+        .read(frag)
+        .map_err(|e| format!("an unreadable JPEG XL header ({e})"))?;
+    let md = &img.image_header().metadata;
+    let bits = md.bit_depth.bits_per_sample();
+    let float = matches!(md.bit_depth, jxl_oxide::image::BitDepth::FloatSample { .. });
+    if bits != h.bits as u32 || float {
+        return Err(format!(
+            "a JPEG XL frame of {bits}-bit{} samples, the header says BitsAllocated {} (the decoder would rescale the values)",
+            if float { " float" } else { "" },
+            h.bits
+        ));
+    }
+    if !md.grayscale() || !md.ec_info.is_empty() {
+        return Err(format!(
+            "a JPEG XL frame of {} channels, the header says 1 sample per pixel",
+            img.pixel_format().channels() + md.ec_info.len()
+        ));
+    }
+    Ok(())
+}
+
+/// A compressed frame's own header: columns, rows, components, sample
+/// depth in bits (0 where not read).
+type Frame = (u64, u64, u64, u64);
+
+/// The picture size (columns, rows, components, depth) a compressed frame's own
 /// header declares: JPEG (its SOF segment), JPEG 2000 (the SIZ marker of a
 /// codestream, bare or in a JP2 `jp2c` box) and JPEG XL (the SizeHeader of
 /// a codestream, bare or in a `jxlc` / first `jxlp` box; components 0, not
@@ -985,7 +1083,7 @@ fn fix_bits(bytes: &mut [u8], bits: u16, stored: u16, signed: bool) {
 /// sees the fragment: decoders allocate the picture their header declares,
 /// so a hostile 60000 x 60000 codestream in a file of 4 x 3 pixels would be
 /// a 14 GB allocation.
-fn codestream_size(frag: &[u8]) -> Option<Result<(u64, u64, u64), &'static str>> {
+fn codestream_size(frag: &[u8]) -> Option<Result<Frame, &'static str>> {
     const BOX_JP2: &[u8] = b"\0\0\0\x0cjP  \r\n\x87\n";
     const BOX_JXL: &[u8] = b"\0\0\0\x0cJXL \r\n\x87\n";
     let be16 = |b: &[u8], i: usize| {
@@ -1023,7 +1121,7 @@ fn codestream_size(frag: &[u8]) -> Option<Result<(u64, u64, u64), &'static str>>
         }
         Err("no codestream box")
     };
-    let j2k = |b: &[u8]| -> Result<(u64, u64, u64), &'static str> {
+    let j2k = |b: &[u8]| -> Result<Frame, &'static str> {
         // FF4F (SOC), FF51 (SIZ), Lsiz, Rsiz, Xsiz, Ysiz, XOsiz, YOsiz,
         // XTsiz, YTsiz, XTOsiz, YTOsiz, Csiz
         let cut = "a JPEG 2000 SIZ marker cut short";
@@ -1038,9 +1136,11 @@ fn codestream_size(frag: &[u8]) -> Option<Result<(u64, u64, u64), &'static str>>
         if tiles > 65535 {
             return Err("a JPEG 2000 codestream of more than 65535 tiles");
         }
-        Ok((x - xo, y - yo, comps))
+        // Ssiz of the first component: its depth less one (bit 7 the sign)
+        let depth = b.get(42).map_or(0, |&d| (d & 0x7F) as u64 + 1);
+        Ok((x - xo, y - yo, comps, depth))
     };
-    let jxl = |b: &[u8]| -> Result<(u64, u64, u64), &'static str> {
+    let jxl = |b: &[u8]| -> Result<Frame, &'static str> {
         // the SizeHeader after the signature FF0A, bits least significant first
         let mut pos = 16usize;
         let mut bits = |n: usize| -> Result<u64, &'static str> {
@@ -1071,7 +1171,7 @@ fn codestream_size(frag: &[u8]) -> Option<Result<(u64, u64, u64), &'static str>>
                 y * num / den
             }
         };
-        Ok((x, y, 0))
+        Ok((x, y, 0, 0))
     };
     if frag.starts_with(&[0xFF, 0xD8]) {
         // JPEG: segments up to a SOF (C0-CF but C4 DHT, C8 JPG, CC DAC)
@@ -1088,12 +1188,15 @@ fn codestream_size(frag: &[u8]) -> Option<Result<(u64, u64, u64), &'static str>>
                 continue;
             }
             if (0xC0..=0xCF).contains(&m) && ![0xC4, 0xC8, 0xCC].contains(&m) {
-                let (Some(h), Some(w), Some(&c)) =
-                    (be16(frag, i + 5), be16(frag, i + 7), frag.get(i + 9))
-                else {
+                let (Some(&p), Some(h), Some(w), Some(&c)) = (
+                    frag.get(i + 4),
+                    be16(frag, i + 5),
+                    be16(frag, i + 7),
+                    frag.get(i + 9),
+                ) else {
                     return Some(Err("a JPEG SOF segment cut short"));
                 };
-                return Some(Ok((w, h, c as u64)));
+                return Some(Ok((w, h, c as u64, p as u64)));
             }
             if m == 0xDA || m == 0xD9 {
                 return Some(Err("a JPEG header with no SOF segment"));

@@ -48,6 +48,7 @@ pub mod atomic;
 pub mod cloud;
 pub mod dicom;
 pub mod gltf;
+mod guard;
 pub mod le;
 pub mod lidar;
 pub mod meshio;

@@ -324,36 +324,11 @@ fn check(path: &Path, b: &[u8]) -> Result<Checked, InputError> {
     })
 }
 
-thread_local! {
-    static CAUGHT: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
-    static DECODING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-    static LAST_PANIC: std::cell::RefCell<String> = const { std::cell::RefCell::new(String::new()) };
-}
-
-/// How many panics of the `las`/`laz` decoders [`read`] has caught on this
-/// thread (each became an error naming the file), and the last one's
-/// message: for the fuzz tests, which count them.
+/// How many panics of the `las`/`laz` (and DICOM) decoders the readers
+/// have caught on this thread (each became an error naming the file), and
+/// the last one's message: for the fuzz tests, which count them.
 pub fn caught_panics() -> (u64, String) {
-    (
-        CAUGHT.with(|c| c.get()),
-        LAST_PANIC.with(|p| p.borrow().clone()),
-    )
-}
-
-/// A panic hook that keeps a decoder's panic off stderr (the command says
-/// one line instead) and passes every other panic to the hook before it.
-fn quiet_decoder_panics() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let before = std::panic::take_hook();
-        std::panic::set_hook(Box::new(move |info| {
-            if DECODING.with(|d| d.get()) {
-                LAST_PANIC.with(|p| p.replace(info.to_string()));
-            } else {
-                before(info)
-            }
-        }));
-    });
+    crate::guard::caught_panics()
 }
 
 /// The LAZ chunks as the decoder will walk them, checked before it does:
@@ -508,19 +483,13 @@ pub fn read_info(
         return Ok((Cloud::default(), info(&[0; 256], "none")));
     }
     // the decoders on hostile data: an error, never a panic of the command
-    quiet_decoder_panics();
-    DECODING.with(|d| d.set(true));
-    let decoded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        decode(path, bytes, &h, opts)
-    }));
-    DECODING.with(|d| d.set(false));
-    let (cloud, seen, colour) = decoded.unwrap_or_else(|_| {
-        CAUGHT.with(|c| c.set(c.get() + 1));
-        Err(InputError::format(
-            path,
-            "corrupt point data (the LAS/LAZ decoder failed)",
-        ))
-    })?;
+    let (cloud, seen, colour) = crate::guard::decoding(|| decode(path, bytes, &h, opts))
+        .unwrap_or_else(|| {
+            Err(InputError::format(
+                path,
+                "corrupt point data (the LAS/LAZ decoder failed)",
+            ))
+        })?;
     let i = info(&seen, &colour);
     Ok((cloud, i))
 }
