@@ -1597,7 +1597,7 @@ fn info_describes_a_point_cloud() {
     std::fs::write(&off, text).unwrap();
     let out = String::from_utf8(ok(&["info", s(&off)]).stdout).unwrap();
     assert!(out.contains("points:  8\n"), "{out}");
-    assert!(out.contains("faces:   12\n"), "{out}");
+    assert!(out.contains("faces:   12 triangles"), "{out}");
     assert!(out.contains("holds:   positions\n"), "{out}");
     assert!(out.contains("bounds:  [0, 1] x [0, 1] x [0, 2]"), "{out}");
     assert!(out.contains("size:    1 x 1 x 2"), "{out}");
@@ -1606,7 +1606,7 @@ fn info_describes_a_point_cloud() {
     let o = pss_stdin(&["info", "-"], &std::fs::read(&off).unwrap());
     let ts = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(
-        ts.contains("points:  8\n") && ts.contains("faces:   12\n"),
+        ts.contains("points:  8\n") && ts.contains("faces:   12 triangles"),
         "{ts}"
     );
     // a face naming a vertex past the last: said, not counted as none

@@ -6,7 +6,7 @@ use super::*;
 pub struct InfoArgs {
     /// Volume: .nrrd, .nhdr, .nii, .nii.gz, .mha, .mhd, .vti, .vtk, .tif/.tiff (or a folder of TIFF slices), DICOM (a folder of slices or one file), or raw (--dims/--dtype, or a name like vol_256x256x128_uint8.raw); or a point cloud: .ply, .off, .obj, .xyz (optionally .gz) (points, attributes, bounds, mean spacing, faces), .las / .laz (also version, format, scale, offset, classes); - reads a cloud from standard input.
     input: PathBuf,
-    /// Print what the file holds as one JSON object on standard output instead of text: kind (volume, cloud, las), file, and the fields the text shows (dims, spacing, origin, type, range; points, faces (and faces_error, why faces the file has were not read), attributes, bounds, mean spacing; LAS version, format, scale, offset, classes).
+    /// Print what the file holds as one JSON object on standard output instead of text: kind (volume, cloud, las), file, and the fields the text shows (dims, spacing, origin, type, range; points, faces (as triangles, polygons split into fans; faces_error, why faces the file has were not read), attributes, bounds, mean spacing; LAS version, format, scale, offset, classes).
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -179,7 +179,7 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
         );
     }
     if faces > 0 {
-        let _ = writeln!(text, "faces:   {faces}");
+        let _ = writeln!(text, "faces:   {faces} triangles (polygons split into fans)");
     }
     if let Some(why) = &faces_error {
         let _ = writeln!(text, "faces:   not read: {why}");
