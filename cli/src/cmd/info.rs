@@ -179,7 +179,10 @@ fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
         );
     }
     if faces > 0 {
-        let _ = writeln!(text, "faces:   {faces} triangles (polygons split into fans)");
+        let _ = writeln!(
+            text,
+            "faces:   {faces} triangles (polygons split into fans)"
+        );
     }
     if let Some(why) = &faces_error {
         let _ = writeln!(text, "faces:   not read: {why}");

@@ -25,6 +25,7 @@ pub mod orient;
 mod params;
 mod points;
 pub mod synth;
+pub mod union_find;
 mod volume;
 pub mod weights;
 

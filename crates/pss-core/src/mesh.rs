@@ -72,28 +72,17 @@ impl Mesh {
     /// duplicate faces, coincident and unreferenced vertices, connected
     /// components (of the referenced vertices) and the Euler characteristic
     /// `V - E + F` (2 per closed genus-0 component).
-    /// The piece (edge-connected component) of every vertex, named by one
-    /// of its vertices (union-find over the triangles); an unreferenced
+    /// The piece (edge-connected component) of every vertex, named by its
+    /// smallest vertex (union-find over the triangles); an unreferenced
     /// vertex is a piece of its own.
     pub fn vertex_pieces(&self) -> Vec<u32> {
-        let mut parent: Vec<u32> = (0..self.pos.len() as u32).collect();
-        fn root(p: &mut [u32], mut i: u32) -> u32 {
-            while p[i as usize] != i {
-                p[i as usize] = p[p[i as usize] as usize];
-                i = p[i as usize];
-            }
-            i
-        }
+        let mut sets = crate::union_find::UnionFind::new(self.pos.len());
         for t in &self.tri {
-            let r0 = root(&mut parent, t[0]);
             for &k in &t[1..] {
-                let rk = root(&mut parent, k);
-                parent[rk as usize] = r0;
+                sets.union(t[0] as usize, k as usize);
             }
         }
-        (0..self.pos.len() as u32)
-            .map(|i| root(&mut parent, i))
-            .collect()
+        sets.names()
     }
 
     /// Edges shorter than `min_len` (each counted once where two faces
@@ -134,24 +123,13 @@ impl Mesh {
                 let mut ids: Vec<u32> = link.iter().flatten().copied().collect();
                 ids.sort_unstable();
                 ids.dedup();
-                let mut parent: Vec<usize> = (0..ids.len()).collect();
-                fn root(p: &mut [usize], mut x: usize) -> usize {
-                    while p[x] != x {
-                        p[x] = p[p[x]];
-                        x = p[x];
-                    }
-                    x
-                }
+                let mut sets = crate::union_find::UnionFind::new(ids.len());
                 for e in link.iter() {
                     let a = ids.binary_search(&e[0]).unwrap();
                     let b = ids.binary_search(&e[1]).unwrap();
-                    let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
-                    parent[ra] = rb;
+                    sets.union(a, b);
                 }
-                (0..ids.len())
-                    .filter(|&i| root(&mut parent, i) == i)
-                    .count()
-                    > 1
+                sets.count() > 1
             })
             .count()
     }

@@ -147,26 +147,15 @@ pub fn nest_parts(
     use rayon::prelude::*;
     let n = pos.len();
     // the connected parts of the symmetric graph
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(p: &mut [u32], mut a: u32) -> u32 {
-        while p[a as usize] != a {
-            p[a as usize] = p[p[a as usize] as usize];
-            a = p[a as usize];
-        }
-        a
-    }
+    let mut sets = crate::union_find::UnionFind::new(n);
     for (i, nb) in neighbours.iter().enumerate() {
         for &j in nb {
-            let (a, b) = (find(&mut parent, i as u32), find(&mut parent, j));
-            if a != b {
-                parent[a.max(b) as usize] = a.min(b);
-            }
+            sets.union(i, j as usize);
         }
     }
     let mut parts: std::collections::BTreeMap<u32, Vec<u32>> = Default::default();
-    for i in 0..n as u32 {
-        let r = find(&mut parent, i);
-        parts.entry(r).or_default().push(i);
+    for (i, r) in sets.names().into_iter().enumerate() {
+        parts.entry(r).or_default().push(i as u32);
     }
     let parts: Vec<Vec<u32>> = parts.into_values().collect();
     let sizes: Vec<usize> = parts.iter().map(|m| m.len()).collect();

@@ -1275,14 +1275,7 @@ fn scale_groups(pos: &[[f32; 3]], isolated: &[bool], local: &[f32], cell: f32) -
         }
         cell_of[i] = id;
     }
-    let mut parent: Vec<usize> = (0..members.len()).collect();
-    fn root(parent: &mut [usize], mut x: usize) -> usize {
-        while parent[x] != x {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        x
-    }
+    let mut sets = pss_core::union_find::UnionFind::new(members.len());
     let mut levels: Vec<i32> = ids.keys().map(|k| k.0).collect();
     levels.sort_unstable();
     levels.dedup();
@@ -1290,8 +1283,7 @@ fn scale_groups(pos: &[[f32; 3]], isolated: &[bool], local: &[f32], cell: f32) -
         for d in 0..27 {
             let o = [d % 3, d / 3 % 3, d / 9].map(|x| x as i64 - 1);
             if let Some(&other) = ids.get(&(l, [c[0] + o[0], c[1] + o[1], c[2] + o[2]])) {
-                let (a, b) = (root(&mut parent, id), root(&mut parent, other));
-                parent[a.max(b)] = a.min(b);
+                sets.union(id, other);
             }
         }
         // the coarser levels' cells within both reaches of this cell's samples
@@ -1306,7 +1298,7 @@ fn scale_groups(pos: &[[f32; 3]], isolated: &[bool], local: &[f32], cell: f32) -
                         let Some(&other) = ids.get(&(lb, [x, y, z])) else {
                             continue;
                         };
-                        if root(&mut parent, id) == root(&mut parent, other) {
+                        if sets.find(id) == sets.find(other) {
                             continue;
                         }
                         let near = members[other].iter().any(|&j| {
@@ -1317,8 +1309,7 @@ fn scale_groups(pos: &[[f32; 3]], isolated: &[bool], local: &[f32], cell: f32) -
                             d2 < r * r
                         });
                         if near {
-                            let (a, b) = (root(&mut parent, id), root(&mut parent, other));
-                            parent[a.max(b)] = a.min(b);
+                            sets.union(id, other);
                         }
                     }
                 }
@@ -1332,7 +1323,7 @@ fn scale_groups(pos: &[[f32; 3]], isolated: &[bool], local: &[f32], cell: f32) -
         if cell_of[i] == usize::MAX {
             continue;
         }
-        let r = root(&mut parent, cell_of[i]);
+        let r = sets.find(cell_of[i]);
         let n = pieces.len();
         let k = *piece_of.entry(r).or_insert(n);
         if k == n {
@@ -1443,20 +1434,12 @@ fn band_pieces(pos: &[[f32; 3]], isolated: &[bool], size: f32) -> Vec<Vec<usize>
         }
     }
     // union-find over the occupied cells
-    let mut parent: Vec<usize> = (0..cells.len()).collect();
-    fn root(parent: &mut [usize], mut x: usize) -> usize {
-        while parent[x] != x {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        x
-    }
+    let mut sets = pss_core::union_find::UnionFind::new(cells.len());
     for (c, &id) in &cells {
         for d in 0..27 {
             let o = [d % 3, d / 3 % 3, d / 9].map(|x| x as i64 - 1);
             if let Some(&other) = cells.get(&[c[0] + o[0], c[1] + o[1], c[2] + o[2]]) {
-                let (a, b) = (root(&mut parent, id), root(&mut parent, other));
-                parent[a.max(b)] = a.min(b);
+                sets.union(id, other);
             }
         }
     }
@@ -1466,7 +1449,7 @@ fn band_pieces(pos: &[[f32; 3]], isolated: &[bool], size: f32) -> Vec<Vec<usize>
         if isolated[i] {
             continue;
         }
-        let r = root(&mut parent, cells[&key(p)]);
+        let r = sets.find(cells[&key(p)]);
         let n = pieces.len();
         let k = *piece_of.entry(r).or_insert(n);
         if k == n {

@@ -936,14 +936,7 @@ pub fn lattice_parts(pos: &[[f32; 3]]) -> Vec<Vec<u32>> {
         let next = slot.len();
         of_point.push(*slot.entry(k).or_insert(next));
     }
-    let mut up: Vec<usize> = (0..slot.len()).collect();
-    fn root(up: &mut [usize], mut i: usize) -> usize {
-        while up[i] != i {
-            up[i] = up[up[i]];
-            i = up[i];
-        }
-        i
-    }
+    let mut sets = pss_core::union_find::UnionFind::new(slot.len());
     let mut cells: Vec<([i64; 3], usize)> = slot.iter().map(|(k, &v)| (*k, v)).collect();
     cells.sort_unstable();
     for &(k, v) in &cells {
@@ -951,8 +944,7 @@ pub fn lattice_parts(pos: &[[f32; 3]]) -> Vec<Vec<u32>> {
             for dy in -1..=1 {
                 for dx in -1..=1 {
                     if let Some(&w) = slot.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
-                        let (a, b) = (root(&mut up, v), root(&mut up, w));
-                        up[a.max(b)] = a.min(b);
+                        sets.union(v, w);
                     }
                 }
             }
@@ -961,7 +953,7 @@ pub fn lattice_parts(pos: &[[f32; 3]]) -> Vec<Vec<u32>> {
     let mut part_of: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
     let mut parts: Vec<Vec<u32>> = Vec::new();
     for (i, &c) in of_point.iter().enumerate() {
-        let r = root(&mut up, c);
+        let r = sets.find(c);
         let next = parts.len();
         let k = *part_of.entry(r).or_insert(next);
         if k == parts.len() {
