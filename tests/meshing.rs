@@ -252,6 +252,8 @@ fn implicit_mesher_ignores_strays_and_repeats_and_keeps_sheets_open() {
         if name == "strays" {
             assert_eq!(st.strays, 3, "{st:?}");
         }
+        // a closed surface has no border to peel from
+        assert_eq!(st.peeled, 0, "{name}: {st:?}");
     }
     // a flat 60 x 60 lattice: an open disc, its vertices on the plane
     let plane: Vec<[f32; 3]> = (0..3600)
@@ -265,10 +267,12 @@ fn implicit_mesher_ignores_strays_and_repeats_and_keeps_sheets_open() {
         "{q:?} {st:?}"
     );
     assert!(q.edges.boundary > 0, "an open sheet keeps its border");
-    // on the plane, reaching at most 4 spacings (0.1) past the lattice's border
+    // on the plane, reaching at most 2 spacings (0.1) past the lattice's
+    // border (the band reached 4: its faces past the data are peeled)
+    assert!(st.peeled > 0, "{st:?}");
     for p in &m.pos {
         assert!(
-            p[2].abs() < 0.01 && p[0] > -0.4 && p[0] < 6.3 && p[1] > -0.4 && p[1] < 6.3,
+            p[2].abs() < 0.01 && p[0] > -0.2 && p[0] < 6.1 && p[1] > -0.2 && p[1] < 6.1,
             "vertex {p:?} off the sheet"
         );
     }

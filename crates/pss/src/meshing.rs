@@ -582,6 +582,9 @@ pub struct ImplicitStats {
     /// Pieces dropped: under [`SPECK`] of the largest piece's faces and
     /// inside its bounding box.
     pub specks: usize,
+    /// Faces past an open sheet's data taken off its border
+    /// ([`PEEL_SPACINGS`]).
+    pub peeled: usize,
     /// Stray samples left out ([`ISOLATED`], and
     /// [`crate::project::drop_strays`]'s).
     pub strays: usize,
@@ -1024,6 +1027,21 @@ fn implicit_mesh_at(
     // them (129 pairs on the horse: Open3D judged it not watertight) go
     // back toward marching cubes' places
     let (mut untangled, left) = pss_core::mesh::untangle(&mut mesh.pos, &base, &mesh.tri, None);
+    // an open sheet's faces past its data's edge
+    let mut base = base;
+    let peeled = {
+        let (samples, spacing): (Vec<[f32; 3]>, Vec<f32>) = (0..spos.len())
+            .filter(|&i| !isolated[i])
+            .map(|i| (spos[i], local[i]))
+            .unzip();
+        peel_beyond_data(
+            &mut mesh,
+            &samples,
+            &spacing,
+            opts.max_hole as f32,
+            Some(&mut base),
+        )
+    };
 
     for v in &mut mesh.pos {
         *v = norm.to_world(*v);
@@ -1114,6 +1132,7 @@ fn implicit_mesh_at(
         unprojected,
         holes,
         specks,
+        peeled,
         strays,
         bent,
         untangled,
@@ -1191,6 +1210,7 @@ fn mesh_groups(
         st.unprojected += s.unprojected;
         st.holes += s.holes;
         st.specks += s.specks;
+        st.peeled += s.peeled;
         st.strays += s.strays;
         st.bent += s.bent;
         st.untangled += s.untangled;
@@ -1678,7 +1698,6 @@ pub const SPECK: f64 = 0.01;
 /// off the surface), and the vertices no face uses (`carry`, a value per
 /// vertex, renumbered alike); returns how many pieces.
 fn drop_specks(mesh: &mut Mesh, margin: f32, carry: Option<&mut Vec<[f32; 3]>>) -> usize {
-    let n = mesh.pos.len();
     let piece = mesh.vertex_pieces();
     let root: Vec<u32> = mesh.tri.iter().map(|t| piece[t[0] as usize]).collect();
     let mut faces: HashMap<u32, usize> = HashMap::new();
@@ -1720,7 +1739,14 @@ fn drop_specks(mesh: &mut Mesh, margin: f32, carry: Option<&mut Vec<[f32; 3]>>) 
         .filter(|(_, r)| !dropped.contains(r))
         .map(|(t, _)| *t)
         .collect();
-    // renumber the vertices still used (and `carry`, a value per vertex)
+    keep_faces(mesh, keep, carry);
+    dropped.len()
+}
+
+/// `mesh` reduced to the faces `keep`, the vertices they use renumbered in
+/// the order they first appear (and `carry`, a value per vertex, alike).
+fn keep_faces(mesh: &mut Mesh, keep: Vec<[u32; 3]>, carry: Option<&mut Vec<[f32; 3]>>) {
+    let n = mesh.pos.len();
     let mut map = vec![u32::MAX; n];
     let (mut pos, mut nrm, mut kept) = (Vec::new(), Vec::new(), Vec::new());
     for t in &keep {
@@ -1741,7 +1767,122 @@ fn drop_specks(mesh: &mut Mesh, margin: f32, carry: Option<&mut Vec<[f32; 3]>>) 
     mesh.tri = keep.iter().map(|t| t.map(|v| map[v as usize])).collect();
     mesh.pos = pos;
     mesh.nrm = nrm;
-    dropped.len()
+}
+
+/// How far past the data an open border's faces may reach, in local
+/// spacings (the 8th neighbour's distance, about 1.4 sample spacings on a
+/// sheet): [`peel_beyond_data`]. Chosen on a jittered plane (3 spacings
+/// past its edge before, 1-2 after), a lidar tile (the las crate's
+/// `32-1-472-150-76.laz`: 2-4 -> 1-2.9, its 2 components kept) and the
+/// closed scans (horse, decimated dragon, autzen: not a face taken); 0.75
+/// cut the lidar tile into 10 components.
+pub const PEEL_SPACINGS: f32 = 1.0;
+
+/// Faces at an open border beyond the data: the band carries the implicit
+/// surface up to [`BAND_CELLS`] cells past the last samples of an open
+/// sheet (a plane, a lidar tile: 3 spacings on every side). From each
+/// border loop the hole fill will not close (longer than `max_hole`,
+/// kernel units), inward, every face with a vertex farther than
+/// [`PEEL_SPACINGS`] local spacings (of the nearest sample) from every
+/// sample is taken off, until the border runs along the data; a closed
+/// part has no border, a gap the surface bridged none either, and a hole
+/// the fill will close keeps its faces, so none of them loses one.
+/// `samples` and `local` in the mesh's units; returns the faces taken.
+fn peel_beyond_data(
+    mesh: &mut Mesh,
+    samples: &[[f32; 3]],
+    local: &[f32],
+    max_hole: f32,
+    carry: Option<&mut Vec<[f32; 3]>>,
+) -> usize {
+    if samples.is_empty() || mesh.tri.is_empty() {
+        return 0;
+    }
+    let tree = pss_core::kdtree::KdTree::new(samples);
+    let far: Vec<bool> = mesh
+        .pos
+        .iter()
+        .map(|p| {
+            let Some(&j) = tree.nearest(p, 1, u32::MAX).first() else {
+                return true;
+            };
+            let q = samples[j as usize];
+            let d2: f32 = (0..3).map(|a| (p[a] - q[a]).powi(2)).sum();
+            let reach = PEEL_SPACINGS * local[j as usize];
+            !(d2 <= reach * reach)
+        })
+        .collect();
+    // the faces of every undirected edge
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let mut faces_of: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
+    for (f, t) in mesh.tri.iter().enumerate() {
+        for k in 0..3 {
+            faces_of
+                .entry(key(t[k], t[(k + 1) % 3]))
+                .or_default()
+                .push(f as u32);
+        }
+    }
+    let reaches_out = |t: &[u32; 3]| t.iter().any(|&v| far[v as usize]);
+    let mut gone = vec![false; mesh.tri.len()];
+    // the borders (edges of one face), joined into loops by their vertices:
+    // a loop the hole fill will close (at most `max_hole` long) keeps its
+    // faces, which the fill spans; the others are open sheets' edges
+    let border: Vec<(u32, u32)> = faces_of
+        .iter()
+        .filter(|(_, f)| f.len() == 1)
+        .map(|(&e, _)| e)
+        .collect();
+    let mut loops = pss_core::union_find::UnionFind::new(mesh.pos.len());
+    for &(a, b) in &border {
+        loops.union(a as usize, b as usize);
+    }
+    let mut length: HashMap<usize, f32> = HashMap::new();
+    for &(a, b) in &border {
+        let (p, q) = (mesh.pos[a as usize], mesh.pos[b as usize]);
+        let l = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>().sqrt();
+        *length.entry(loops.find(a as usize)).or_default() += l;
+    }
+    let open_edge = |e: (u32, u32), loops: &mut pss_core::union_find::UnionFind| {
+        length[&loops.find(e.0 as usize)] > max_hole
+    };
+    // faces on an open border to begin with
+    let mut queue: Vec<u32> = Vec::new();
+    for &e in &border {
+        if open_edge(e, &mut loops) {
+            let f = faces_of[&e][0];
+            if reaches_out(&mesh.tri[f as usize]) {
+                queue.push(f);
+            }
+        }
+    }
+    let mut taken = 0;
+    while let Some(f) = queue.pop() {
+        if std::mem::replace(&mut gone[f as usize], true) {
+            continue;
+        }
+        taken += 1;
+        // its neighbours are on the border now
+        let t = mesh.tri[f as usize];
+        for k in 0..3 {
+            for &g in &faces_of[&key(t[k], t[(k + 1) % 3])] {
+                if !gone[g as usize] && reaches_out(&mesh.tri[g as usize]) {
+                    queue.push(g);
+                }
+            }
+        }
+    }
+    if taken > 0 {
+        let keep: Vec<[u32; 3]> = mesh
+            .tri
+            .iter()
+            .zip(&gone)
+            .filter(|(_, &g)| !g)
+            .map(|(t, _)| *t)
+            .collect();
+        keep_faces(mesh, keep, carry);
+    }
+    taken
 }
 
 /// Twice the area of triangle `t`, squared, in f64.
