@@ -222,6 +222,19 @@ small8 = (np.arange(40 * 36).reshape(36, 40) % 200).astype(np.uint8)
 coded("jxl_8bit", JPEGXL_LOSSLESS, imagecodecs.jpegxl_encode(small8, lossless=True))
 coded("ljpeg_8bit", JPEGLosslessSV1, imagecodecs.jpeg8_encode(small8, lossless=True, predictor=1))
 coded("jxl_rgb", JPEGXL_LOSSLESS, imagecodecs.jpegxl_encode(np.stack([small8.astype(np.uint16)] * 3, -1), lossless=True))
+# a 3000 x 3000 frame (18 MB), flat but for a patch of noise, in ~60 kB:
+# beyond dicom-rs' 64:1 guard, within pss's own bound of 1024:1
+img = np.full((3000, 3000), 100, np.int16)
+img[:200, :200] = np.random.default_rng(5).integers(0, 1024, (200, 200))
+flat = encode(JPEG2000Lossless, img)
+assert 18_000_000 // 1024 < len(flat) < 18_000_000 // 64, len(flat)
+sl = [slice_ds(S1, k, zs[k], E) for k in range(2)]
+for ds in sl:
+    ds.Rows, ds.Columns = 3000, 3000
+    ds.file_meta.TransferSyntaxUID = JPEG2000Lossless
+    ds.PixelData = encapsulate([flat])
+    ds["PixelData"].VR = "OB"
+folder("flat_3000", sl)
 garbage = np.random.default_rng(3).bytes(300)
 coded("rle_garbage", RLELossless, b"\x02\0\0\0\x40\0\0\0" + b"\0" * 56 + garbage)
 
@@ -528,6 +541,10 @@ fn hostile_series_are_refused_with_one_line() {
         (
             "rle_garbage",
             "the compressed data are corrupt or cut short",
+        ),
+        (
+            "flat_3000",
+            "compressed beyond 64:1, which dicom-rs does not decode",
         ),
         ("mf_nopos.dcm", "without a position for each frame"),
     ] {

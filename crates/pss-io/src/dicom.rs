@@ -941,6 +941,23 @@ fn pixels(h: &Head) -> Result<Vec<u8>, InputError> {
             }
         }
     }
+    // dicom-rs decodes no frame of 16 MiB or more from less than 1/64 of
+    // its size (RLE 1/32): said as such, not as its "could not allocate"
+    if let Some(frags) = frags {
+        let frame = h.frame_bytes() as usize;
+        let ratio = if h.ts.ends_with(".1.2.5") { 32 } else { 64 };
+        let per_frame = frags.iter().map(|f| f.len()).sum::<usize>() / h.positions.len().max(1);
+        if frame >= 16 << 20 && per_frame < frame / ratio {
+            return Err(InputError::unsupported(
+                f,
+                format!(
+                    "{} pixel data: frames of {} MiB from about {per_frame} bytes each, compressed beyond {ratio}:1, which dicom-rs does not decode (its guard against hostile files)",
+                    ts_name(&h.ts),
+                    frame >> 20
+                ),
+            ));
+        }
+    }
     // frames split over several fragments without a basic offset table
     // (which dicom-rs needs to find them): the table rebuilt from the
     // fragments that start a codestream, when there is one per frame
