@@ -26,7 +26,7 @@
 
 use crate::lidar::LasOptions;
 use crate::{available_memory, InputError, Source};
-use pss_core::Cloud;
+use pss_core::{Cloud, DType};
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
@@ -747,69 +747,27 @@ fn read_off(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     Ok(cloud)
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Ty {
-    I8,
-    U8,
-    I16,
-    U16,
-    I32,
-    U32,
-    F32,
-    F64,
-}
-
-impl Ty {
-    fn parse(s: &str) -> Option<Ty> {
-        Some(match s {
-            "char" | "int8" => Ty::I8,
-            "uchar" | "uint8" => Ty::U8,
-            "short" | "int16" => Ty::I16,
-            "ushort" | "uint16" => Ty::U16,
-            "int" | "int32" => Ty::I32,
-            "uint" | "uint32" => Ty::U32,
-            "float" | "float32" => Ty::F32,
-            "double" | "float64" => Ty::F64,
-            _ => return None,
-        })
-    }
-    fn size(self) -> usize {
-        match self {
-            Ty::I8 | Ty::U8 => 1,
-            Ty::I16 | Ty::U16 => 2,
-            Ty::I32 | Ty::U32 | Ty::F32 => 4,
-            Ty::F64 => 8,
-        }
-    }
-    fn read(self, b: &[u8], big: bool) -> f64 {
-        macro_rules! g {
-            ($t:ty, $n:expr) => {{
-                let a: [u8; $n] = b[..$n].try_into().unwrap();
-                (if big {
-                    <$t>::from_be_bytes(a)
-                } else {
-                    <$t>::from_le_bytes(a)
-                }) as f64
-            }};
-        }
-        match self {
-            Ty::I8 => b[0] as i8 as f64,
-            Ty::U8 => b[0] as f64,
-            Ty::I16 => g!(i16, 2),
-            Ty::U16 => g!(u16, 2),
-            Ty::I32 => g!(i32, 4),
-            Ty::U32 => g!(u32, 4),
-            Ty::F32 => g!(f32, 4),
-            Ty::F64 => g!(f64, 8),
-        }
-    }
+/// A PLY property type by its name (`char` .. `double`, `int8` ..
+/// `float64`), as the sample type the volumes use.
+fn ply_type(name: &str) -> Option<DType> {
+    Some(match name {
+        "char" | "int8" => DType::I8,
+        "uchar" | "uint8" => DType::U8,
+        "short" | "int16" => DType::I16,
+        "ushort" | "uint16" => DType::U16,
+        "int" | "int32" => DType::I32,
+        "uint" | "uint32" => DType::U32,
+        "float" | "float32" => DType::F32,
+        "double" | "float64" => DType::F64,
+        _ => return None,
+    })
 }
 
 #[derive(Debug)]
 enum Prop {
-    Scalar(String, Ty),
+    Scalar(String, DType),
     /// A list: the count's type (an integer type) and the values' type.
-    List(Ty, Ty),
+    List(DType, DType),
 }
 
 struct Element {
@@ -947,9 +905,9 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
                     .ok_or_else(|| InputError::format(path, "property before any element"))?;
                 let bad = || InputError::format(path, format!("bad property line {l:?}"));
                 if t.get(1) == Some(&"list") {
-                    let c = Ty::parse(t.get(2).ok_or_else(bad)?).ok_or_else(bad)?;
-                    let v = Ty::parse(t.get(3).ok_or_else(bad)?).ok_or_else(bad)?;
-                    if matches!(c, Ty::F32 | Ty::F64) {
+                    let c = ply_type(t.get(2).ok_or_else(bad)?).ok_or_else(bad)?;
+                    let v = ply_type(t.get(3).ok_or_else(bad)?).ok_or_else(bad)?;
+                    if matches!(c, DType::F32 | DType::F64) {
                         return Err(InputError::format(
                             path,
                             format!("{l:?}: a list count must have an integer type"),
@@ -957,7 +915,7 @@ fn parse_ply_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, InputError> 
                     }
                     e.props.push(Prop::List(c, v));
                 } else {
-                    let ty = Ty::parse(t.get(1).ok_or_else(bad)?).ok_or_else(|| {
+                    let ty = ply_type(t.get(1).ok_or_else(bad)?).ok_or_else(|| {
                         InputError::format(path, format!("unknown PLY type in {l:?}"))
                     })?;
                     e.props
@@ -1068,10 +1026,10 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
     let mut xyz64: Vec<[f64; 3]> = Vec::with_capacity(nv.min(bytes.len() / 8));
     let mut vals = vec![0f64; elements[vi].props.len()];
     // float colours in 0..1; 16-bit ones (PDAL's, LAS-derived) in 0..65535
-    let to_color = |v: f64, ty: Ty| -> u8 {
+    let to_color = |v: f64, ty: DType| -> u8 {
         match ty {
-            Ty::F32 | Ty::F64 => (v.clamp(0.0, 1.0) * 255.0).round() as u8,
-            Ty::U16 | Ty::I16 => (v.clamp(0.0, 65535.0) / 257.0).round() as u8,
+            DType::F32 | DType::F64 => (v.clamp(0.0, 1.0) * 255.0).round() as u8,
+            DType::U16 | DType::I16 => (v.clamp(0.0, 65535.0) / 257.0).round() as u8,
             _ => v.clamp(0.0, 255.0) as u8,
         }
     };
@@ -1217,13 +1175,13 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<Cloud, InputError> {
                         Prop::Scalar(_, t) => {
                             need(at, t.size(), r)?;
                             if ei == vi {
-                                vals[pi] = t.read(&bytes[at..], big);
+                                vals[pi] = t.value_at(&bytes[at..], big);
                             }
                             at += t.size();
                         }
                         Prop::List(c, v) => {
                             need(at, c.size(), r)?;
-                            let n = c.read(&bytes[at..], big);
+                            let n = c.value_at(&bytes[at..], big);
                             if n < 0.0 {
                                 return Err(InputError::format(
                                     path,
@@ -1441,7 +1399,7 @@ pub fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]
                             if at + c.size() > bytes.len() {
                                 return Err(short());
                             }
-                            let n = c.read(&bytes[at..], big);
+                            let n = c.value_at(&bytes[at..], big);
                             if n < 0.0 {
                                 return Err(InputError::format(
                                     path,
@@ -1457,7 +1415,7 @@ pub fn mesh_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Cloud, Vec<[u32; 3]
                                 poly.clear();
                                 poly.extend(
                                     (0..n as usize)
-                                        .map(|m| v.read(&bytes[at + m * v.size()..], big)),
+                                        .map(|m| v.value_at(&bytes[at + m * v.size()..], big)),
                                 );
                             }
                             at += len;
@@ -1542,7 +1500,7 @@ fn push_vertex(
     radius: Option<usize>,
     gauss: Option<&Gauss>,
     props: &[Prop],
-    to_color: impl Fn(f64, Ty) -> u8,
+    to_color: impl Fn(f64, DType) -> u8,
 ) {
     let p = xyz.map(|i| vals[i] as f32);
     if p.iter().all(|x| x.is_finite()) {
