@@ -1771,7 +1771,7 @@ fn keep_faces(mesh: &mut Mesh, keep: Vec<[u32; 3]>, carry: Option<&mut Vec<[f32;
 
 /// How far past the data an open border's faces may reach, in local
 /// spacings (the 8th neighbour's distance, about 1.4 sample spacings on a
-/// sheet): [`peel_beyond_data`]. Chosen on a jittered plane (3 spacings
+/// sheet): `peel_beyond_data`. Chosen on a jittered plane (3 spacings
 /// past its edge before, 1-2 after), a lidar tile (the las crate's
 /// `32-1-472-150-76.laz`: 2-4 -> 1-2.9, its 2 components kept) and the
 /// closed scans (horse, decimated dragon, autzen: not a face taken); 0.75
