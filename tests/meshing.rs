@@ -270,6 +270,8 @@ fn implicit_mesher_ignores_strays_and_repeats_and_keeps_sheets_open() {
     // on the plane, reaching at most 2 spacings (0.1) past the lattice's
     // border (the band reached 4: its faces past the data are peeled)
     assert!(st.peeled > 0, "{st:?}");
+    // peeling leaves no corner joined by a vertex alone
+    assert_eq!(q.non_manifold_vertices, 0, "{q:?}");
     for p in &m.pos {
         assert!(
             p[2].abs() < 0.01 && p[0] > -0.2 && p[0] < 6.1 && p[1] > -0.2 && p[1] < 6.1,

@@ -1857,10 +1857,45 @@ fn peel_beyond_data(
         }
     }
     let mut taken = 0;
+    // the faces around each vertex, and into how many fans (faces joined
+    // through an edge at the vertex) those still there fall, `skip` aside
+    let mut around: Vec<Vec<u32>> = vec![Vec::new(); mesh.pos.len()];
+    for (f, t) in mesh.tri.iter().enumerate() {
+        for &v in t {
+            around[v as usize].push(f as u32);
+        }
+    }
+    let fans = |v: u32, skip: u32, gone: &[bool]| -> usize {
+        let fs: Vec<[u32; 3]> = around[v as usize]
+            .iter()
+            .filter(|&&g| g != skip && !gone[g as usize])
+            .map(|&g| mesh.tri[g as usize])
+            .collect();
+        let mut sets = pss_core::union_find::UnionFind::new(fs.len());
+        for i in 0..fs.len() {
+            for j in i + 1..fs.len() {
+                // two faces at v share an edge there when they share
+                // another corner
+                if fs[i].iter().any(|&x| x != v && fs[j].contains(&x)) {
+                    sets.union(i, j);
+                }
+            }
+        }
+        sets.count()
+    };
     while let Some(f) = queue.pop() {
-        if std::mem::replace(&mut gone[f as usize], true) {
+        if gone[f as usize] {
             continue;
         }
+        // not where it would leave a corner joined by a vertex alone (two
+        // fans: a non-manifold vertex)
+        let t = mesh.tri[f as usize];
+        if t.iter()
+            .any(|&v| fans(v, f, &gone) > 1 && fans(v, u32::MAX, &gone) <= 1)
+        {
+            continue;
+        }
+        gone[f as usize] = true;
         taken += 1;
         // its neighbours are on the border now
         let t = mesh.tri[f as usize];
