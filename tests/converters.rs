@@ -339,6 +339,16 @@ fn instanced_discs_carry_one_transform_per_point() {
     );
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
     assert_eq!(doc["extensionsUsed"][0], "EXT_mesh_gpu_instancing");
+    // the splat material of the disc glb (glTF's default is a rough metal)
+    let pbr = &doc["materials"][0]["pbrMetallicRoughness"];
+    assert_eq!(
+        (
+            pbr["metallicFactor"].as_f64(),
+            pbr["roughnessFactor"].as_f64()
+        ),
+        (Some(0.0), Some(0.8)),
+        "{pbr}"
+    );
     let inst = &doc["nodes"][0]["extensions"]["EXT_mesh_gpu_instancing"]["attributes"];
     let bin = std::fs::read(path.with_extension("bin")).unwrap();
     let read = |name: &str, comps: usize| -> Vec<f32> {

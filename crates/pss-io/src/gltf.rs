@@ -544,26 +544,9 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     let mut map = BTreeMap::new();
     map.insert(Valid(json::mesh::Semantic::Positions), a_pos);
     map.insert(Valid(json::mesh::Semantic::Normals), a_nrm);
-    let material = root.push(json::Material {
-        double_sided: true,
-        name: Some("pss splat".into()),
-        ..Default::default()
-    });
-    let mesh = root.push(json::Mesh {
-        extensions: Default::default(),
-        extras: Default::default(),
-        name: Some("pss splat disc".into()),
-        primitives: vec![json::mesh::Primitive {
-            attributes: map,
-            extensions: Default::default(),
-            extras: Default::default(),
-            indices: Some(a_idx),
-            material: Some(material),
-            mode: Valid(json::mesh::Mode::Triangles),
-            targets: None,
-        }],
-        weights: None,
-    });
+    // the splat material of the other kinds (metallic 0, roughness 0.8;
+    // glTF's default is a metal of roughness 1)
+    let mesh = push_mesh(&mut root, GltfKind::Instanced, map, Some(a_idx));
     let mut others = serde_json::Map::new();
     others.insert(
         "EXT_mesh_gpu_instancing".into(),
