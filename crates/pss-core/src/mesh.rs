@@ -70,16 +70,40 @@ impl Mesh {
     /// Everything that keeps a mesh from being a clean closed surface, for
     /// the command's report and the tests: edges by use, zero-area and
     /// duplicate faces, coincident and unreferenced vertices, connected
-    /// components (of the referenced vertices) and the Euler characteristic
+    /// components (faces joined through edges: [`Self::face_pieces`]) and the Euler characteristic
     /// `V - E + F` (2 per closed genus-0 component).
-    /// The piece (edge-connected component) of every vertex, named by its
-    /// smallest vertex (union-find over the triangles); an unreferenced
-    /// vertex is a piece of its own.
+    /// The piece of every vertex (vertices joined by a face, so two
+    /// pieces touching at one vertex are one), named by its smallest vertex
+    /// (union-find over the triangles); an unreferenced vertex is a piece
+    /// of its own. [`Self::face_pieces`] counts as MeshLab and Open3D do.
     pub fn vertex_pieces(&self) -> Vec<u32> {
         let mut sets = crate::union_find::UnionFind::new(self.pos.len());
         for t in &self.tri {
             for &k in &t[1..] {
                 sets.union(t[0] as usize, k as usize);
+            }
+        }
+        sets.names()
+    }
+
+    /// The component of every face: faces joined through a shared edge
+    /// (as MeshLab's and Open3D's connected components; pieces touching at
+    /// a vertex alone are apart), named by the smallest face of each.
+    pub fn face_pieces(&self) -> Vec<u32> {
+        let mut sets = crate::union_find::UnionFind::new(self.tri.len());
+        let mut first: std::collections::HashMap<(u32, u32), usize> =
+            std::collections::HashMap::with_capacity(self.tri.len() * 2);
+        for (f, t) in self.tri.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                match first.entry((a.min(b), a.max(b))) {
+                    std::collections::hash_map::Entry::Occupied(e) => {
+                        sets.union(*e.get(), f);
+                    }
+                    std::collections::hash_map::Entry::Vacant(e) => {
+                        e.insert(f);
+                    }
+                }
             }
         }
         sets.names()
@@ -168,9 +192,11 @@ impl Mesh {
             .collect();
         at.sort_unstable();
         let coincident_vertices = at.windows(2).filter(|w| w[0] == w[1]).count();
-        let piece = self.vertex_pieces();
-        let components = (0..self.pos.len())
-            .filter(|&i| used[i] && piece[i] == i as u32)
+        let piece = self.face_pieces();
+        let components = piece
+            .iter()
+            .enumerate()
+            .filter(|&(f, &p)| p == f as u32)
             .count();
         let referenced = self.pos.len() - unreferenced;
         MeshQuality {
@@ -1193,6 +1219,33 @@ pub fn marching_cubes(vol: &Volume, iso: f32) -> Mesh {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two triangles that share one vertex are two components (MeshLab's
+    /// count); sharing an edge, one.
+    #[test]
+    fn components_are_joined_through_edges() {
+        let pos = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            [0.0, -1.0, 0.0],
+        ];
+        let bowtie = Mesh {
+            pos: pos.clone(),
+            nrm: vec![[0.0, 0.0, 1.0]; 5],
+            tri: vec![[0, 1, 2], [0, 3, 4]],
+        };
+        assert_eq!(bowtie.face_pieces(), vec![0, 1]);
+        assert_eq!(bowtie.quality().components, 2);
+        let strip = Mesh {
+            pos,
+            nrm: vec![[0.0, 0.0, 1.0]; 5],
+            tri: vec![[0, 1, 2], [0, 2, 3]],
+        };
+        assert_eq!(strip.face_pieces(), vec![0, 0]);
+        assert_eq!(strip.quality().components, 1);
+    }
     use crate::synth::{Shape, Spec};
 
     #[test]

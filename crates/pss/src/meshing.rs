@@ -1087,9 +1087,7 @@ fn implicit_mesh_at(
     untangled += back;
     // more components than pieces: bubbles or fragments kept
     let components = {
-        let piece = mesh.vertex_pieces();
-        let roots: std::collections::HashSet<u32> =
-            mesh.tri.iter().map(|t| piece[t[0] as usize]).collect();
+        let roots: std::collections::HashSet<u32> = mesh.face_pieces().into_iter().collect();
         roots.len()
     };
     let density_spread = pieces
@@ -1698,8 +1696,7 @@ pub const SPECK: f64 = 0.01;
 /// off the surface), and the vertices no face uses (`carry`, a value per
 /// vertex, renumbered alike); returns how many pieces.
 fn drop_specks(mesh: &mut Mesh, margin: f32, carry: Option<&mut Vec<[f32; 3]>>) -> usize {
-    let piece = mesh.vertex_pieces();
-    let root: Vec<u32> = mesh.tri.iter().map(|t| piece[t[0] as usize]).collect();
+    let root: Vec<u32> = mesh.face_pieces();
     let mut faces: HashMap<u32, usize> = HashMap::new();
     let mut bbox: HashMap<u32, ([f32; 3], [f32; 3])> = HashMap::new();
     for (t, &r) in mesh.tri.iter().zip(&root) {
