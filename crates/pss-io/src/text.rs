@@ -53,8 +53,14 @@ fn header(w: &mut dyn Write, kind: Text, n: usize, colors: bool) -> std::io::Res
 /// An 8-bit channel as OBJ's 0..1, rounded up at the sixth decimal, so
 /// that readers which truncate `x 255` (MeshLab) and readers which round
 /// it both get the channel back.
-pub fn obj_unit(c: u8) -> String {
-    format!("{:.6}", (c as f64 / 255.0 * 1e6).ceil() / 1e6)
+pub fn obj_unit(c: u8) -> impl std::fmt::Display {
+    struct Unit(u8);
+    impl std::fmt::Display for Unit {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "{:.6}", (self.0 as f64 / 255.0 * 1e6).ceil() / 1e6)
+        }
+    }
+    Unit(c)
 }
 
 fn body(
@@ -66,42 +72,38 @@ fn body(
 ) -> std::io::Result<()> {
     for i in 0..pts.len() {
         let (p, n) = (pts.pos[i], pts.nrm[i]);
+        if kind == Text::Obj {
+            w.write_all(b"v ")?;
+        }
         // world coordinates in f64 (the f32 offsets from the origin added
         // back) when there is an origin, else the f32 positions as stored
-        let q = [0, 1, 2].map(|a| origin[a] + p[a] as f64);
-        let (x, y, z) = if origin != [0.0; 3] {
-            (
-                format!("{:?}", q[0]),
-                format!("{:?}", q[1]),
-                format!("{:?}", q[2]),
-            )
+        if origin != [0.0; 3] {
+            let q = [0, 1, 2].map(|a| origin[a] + p[a] as f64);
+            write!(w, "{:?} {:?} {:?}", q[0], q[1], q[2])?;
         } else {
-            (
-                format!("{:?}", p[0]),
-                format!("{:?}", p[1]),
-                format!("{:?}", p[2]),
-            )
-        };
+            write!(w, "{:?} {:?} {:?}", p[0], p[1], p[2])?;
+        }
         let c = pts.color.get(i).copied().unwrap_or(pss_core::DEFAULT_COLOR);
         match kind {
-            Text::Xyz => writeln!(w, "{x} {y} {z} {:?} {:?} {:?}", n[0], n[1], n[2])?,
-            Text::Off if colors => writeln!(
-                w,
-                "{x} {y} {z} {:?} {:?} {:?} {} {} {} 255",
-                n[0], n[1], n[2], c[0], c[1], c[2]
-            )?,
-            Text::Off => writeln!(w, "{x} {y} {z} {:?} {:?} {:?}", n[0], n[1], n[2])?,
-            Text::Obj if colors => writeln!(
-                w,
-                "v {x} {y} {z} {} {} {}\nvn {:?} {:?} {:?}",
-                obj_unit(c[0]),
-                obj_unit(c[1]),
-                obj_unit(c[2]),
-                n[0],
-                n[1],
-                n[2]
-            )?,
-            Text::Obj => writeln!(w, "v {x} {y} {z}\nvn {:?} {:?} {:?}", n[0], n[1], n[2])?,
+            Text::Xyz | Text::Off => {
+                write!(w, " {:?} {:?} {:?}", n[0], n[1], n[2])?;
+                if kind == Text::Off && colors {
+                    write!(w, " {} {} {} 255", c[0], c[1], c[2])?;
+                }
+                writeln!(w)?;
+            }
+            Text::Obj => {
+                if colors {
+                    write!(
+                        w,
+                        " {} {} {}",
+                        obj_unit(c[0]),
+                        obj_unit(c[1]),
+                        obj_unit(c[2])
+                    )?;
+                }
+                writeln!(w, "\nvn {:?} {:?} {:?}", n[0], n[1], n[2])?;
+            }
         }
     }
     Ok(())
