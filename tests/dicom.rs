@@ -372,6 +372,26 @@ fn a_pydicom_ct_series_reads_in_hounsfield_units_with_its_geometry() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// Reads the mutant `m` (`what` in messages): within `limit` seconds, no
+/// panic, read or refused with one line; whether it was refused.
+fn judge(m: &std::path::Path, what: &str, limit: f64) -> bool {
+    let t0 = std::time::Instant::now();
+    let r = std::panic::catch_unwind(|| pss_io::dicom::read_packed(m));
+    assert!(
+        t0.elapsed().as_secs_f64() < limit,
+        "{what} took {:?}",
+        t0.elapsed()
+    );
+    match r {
+        Err(_) => panic!("{what} panicked"),
+        Ok(Ok(_)) => false,
+        Ok(Err(e)) => {
+            assert_eq!(e.to_string().lines().count(), 1, "{what}: {e}");
+            true
+        }
+    }
+}
+
 /// Mutants of a slice file (bytes changed, cut short) are read or refused
 /// with one line, never a panic, and quickly (no buffer of a hostile length).
 #[test]
@@ -404,22 +424,12 @@ fn mutated_files_never_panic() {
             }
         }
         std::fs::write(&m, &b).unwrap();
-        let t0 = std::time::Instant::now();
-        let r = std::panic::catch_unwind(|| pss_io::dicom::read_packed(&m));
         // a declared length past the end is refused before the crate
         // allocates it (it zeroes a buffer of that length first: seconds)
-        assert!(
-            t0.elapsed().as_secs_f64() < 1.0,
-            "mutant {t} took {:?}",
-            t0.elapsed()
-        );
-        match r {
-            Err(_) => panic!("mutant {t} panicked"),
-            Ok(Ok(_)) => ok += 1,
-            Ok(Err(e)) => {
-                assert_eq!(e.to_string().lines().count(), 1, "mutant {t}: {e}");
-                refused += 1;
-            }
+        if judge(&m, &format!("mutant {t}"), 1.0) {
+            refused += 1;
+        } else {
+            ok += 1;
         }
     }
     eprintln!("{ok} mutants read, {refused} refused");
@@ -446,20 +456,10 @@ fn mutated_files_never_panic() {
                 }
             }
             std::fs::write(&m, &b).unwrap();
-            let t0 = std::time::Instant::now();
-            let r = std::panic::catch_unwind(|| pss_io::dicom::read_packed(&m));
-            assert!(
-                t0.elapsed().as_secs_f64() < 2.0,
-                "{f} mutant {t} took {:?}",
-                t0.elapsed()
-            );
-            match r {
-                Err(_) => panic!("{f} mutant {t} panicked"),
-                Ok(Ok(_)) => ok += 1,
-                Ok(Err(e)) => {
-                    assert_eq!(e.to_string().lines().count(), 1, "{f} mutant {t}: {e}");
-                    refused += 1;
-                }
+            if judge(&m, &format!("{f} mutant {t}"), 2.0) {
+                refused += 1;
+            } else {
+                ok += 1;
             }
         }
         eprintln!("{f}: {ok} mutants read, {refused} refused");
