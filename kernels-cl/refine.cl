@@ -1,11 +1,13 @@
 // Refinement on the field values (docs/ALGORITHM.md section 4b), after the
 // paper's stages: per point r, fit
-//     V(x) - f ~ c0 + g.(x - r) + (x - r)^T H (x - r) / 2
-// (10 coefficients, x scaled by 1/h) by weighted least squares over the
-// voxels within rho = 2h of r, weights exp(-|x - r|^2 / h^2), then step to
-// the zero along the gradient, r -= c0 g / |g|^2, and refit, P->pred_iters
-// times. The normal is -g / |g| (from high to low values). It removes the
-// pull of a plane fitted to voxel centres in a shell towards the convex side.
+//     V(x) - f ~ c0 + g.(x - r) + (x - r)^T H (x - r) / 2 + e x_n^2 |x_t|^2 + cubic
+// (21 coefficients, x scaled by 1/h; refine_fit3) by weighted least squares
+// over the voxels within rho = 2h of r, weights exp(-|x - r|^2 / h^2), then
+// step to the zero along the quadric's own gradient, r -= c0 g / |g|^2, and
+// refit, P->pred_iters times. The normal is -g / |g| (from high to low
+// values). It removes the pull of a plane fitted to voxel centres in a shell
+// towards the convex side. refine_fit (the quadric alone) serves the volume
+// ray cast (raycast.cl).
 // CPU twin: crates/pss-core/src/cpu/refine.rs.
 //
 // v      the volume's values (NaN for missing voxels), padded by LANES
@@ -528,23 +530,228 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
     return 1;
 }
 
-// Refines r (first normal n0 unused: the fit gives the gradient; bend_out
-// the last fit's value Hessian over the slope); 0 when a
+// REFINE3_TERMS, REFINE3_PACKED, REFINE_CUBIC_PIVOT: from Rust
+// (pss_cl::source::shared_constants)
+
+// Solves the cubic fit's normal equations A c = b (A packed by rows, its
+// terms the quadric's 10, the bend term, then the cubic's 10) by Cholesky,
+// on as many leading terms as are well posed: a pivot of the quadric's not
+// positive (relative to its diagonal, as sym10_solve) fails the fit; one of
+// the bend term's below REFINE_CUBIC_PIVOT of its diagonal leaves the
+// quadric alone, one of the cubic's the quadric and the bend term (the
+// leading rows of the factor are the smaller systems' own factors). Returns
+// the terms solved for (10, 11 or 21; 0 on failure), the others 0; cq the
+// quadric's own solution (the leading 10 terms alone, from the same factor).
+inline int sym21_solve(const float* a, const float* b, float* c, float* cq) {
+    float l[REFINE3_TERMS][REFINE3_TERMS];
+    float inv[REFINE3_TERMS];
+    int k = REFINE3_TERMS;
+    for (int i = 0; i < REFINE3_TERMS && k == REFINE3_TERMS; ++i) {
+        for (int j = 0; j <= i; ++j) {
+            float s = a[sym_at(REFINE3_TERMS, j, i)];
+            for (int m = 0; m < j; ++m) s -= l[i][m] * l[j][m];
+            if (i == j) {
+                float tol = i < REFINE_TERMS ? 1e-6f : REFINE_CUBIC_PIVOT;
+                if (!(s > tol * a[sym_at(REFINE3_TERMS, i, i)])) {
+                    k = i < REFINE_TERMS ? 0 : (i == REFINE_TERMS ? REFINE_TERMS : REFINE_TERMS + 1);
+                    break;
+                }
+                l[i][i] = sqrt(s);
+                inv[i] = 1.f / l[i][i];
+            } else {
+                l[i][j] = s * inv[j];
+            }
+        }
+    }
+    if (k == 0) return 0;
+    float y[REFINE3_TERMS];
+    for (int i = 0; i < k; ++i) {
+        float s = b[i];
+        for (int m = 0; m < i; ++m) s -= l[i][m] * y[m];
+        y[i] = s * inv[i];
+    }
+    for (int i = 0; i < REFINE3_TERMS; ++i) c[i] = 0.f;
+    for (int i = k - 1; i >= 0; --i) {
+        float s = y[i];
+        for (int m = i + 1; m < k; ++m) s -= l[m][i] * c[m];
+        c[i] = s * inv[i];
+    }
+    for (int i = REFINE_TERMS - 1; i >= 0; --i) {
+        float s = y[i];
+        for (int m = i + 1; m < REFINE_TERMS; ++m) s -= l[m][i] * cq[m];
+        cq[i] = s * inv[i];
+    }
+    for (int i = 0; i < k; ++i)
+        if (!isfinite(c[i])) return 0;
+    for (int i = 0; i < REFINE_TERMS; ++i)
+        if (!isfinite(cq[i])) return 0;
+    return k;
+}
+
+// The refinement's fit of V - f around r (docs/ALGORITHM.md section 4b):
+// refine_fit's quadric, the bend term x_n^2 |x_t|^2 (x_n along n, x_t
+// across it: the values' third derivative across the surface times its
+// curvature, which the quadric's constant would otherwise absorb as a pull
+// towards the concave side growing as h^3), and the full cubic, x scaled
+// by 1/h. Coefficients c: 1, x, y, z, x^2, y^2, z^2, xy, xz, yz, the bend
+// term, x^3, x^2 y, x^2 z, x y^2, x y z, x z^2, y^3, y^2 z, y z^2, z^3.
+// Returns the terms fitted (sym21_solve; 0: fewer than P->min_neighbours
+// finite voxels or a singular quadric), cq the quadric's own coefficients
+// (its gradient and Hessian vary less than the cubic's). As refine_fit, the rows keep per
+// lane the weighted moments of x (to x^6, f x^0..3), and of the bend term
+// T (w T x^0..3, w T^2, w T f), summed into the slice's and the ball's.
+inline int refine_fit3(__global const float* v, __constant const Params* P, float iso,
+                       float inv_scale, float3 r, float3 n, float* c, float* cq) {
+    int3 lo, hi;
+    ball_box(r, P->rho, P, &lo, &hi);
+    float rho2 = P->rho * P->rho;
+    float inv_h = 1.f / P->h;
+    float inv_h2 = inv_h * inv_h;
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    // the exponents of x, y, z in each term (the bend term's, index 10, unused)
+    const int ex[REFINE3_TERMS] = {0, 1, 0, 0, 2, 0, 0, 1, 1, 0, 0, 3, 2, 2, 1, 1, 1, 0, 0, 0, 0};
+    const int ey[REFINE3_TERMS] = {0, 0, 1, 0, 0, 2, 0, 1, 0, 1, 0, 0, 1, 0, 2, 1, 0, 3, 2, 1, 0};
+    const int ez[REFINE3_TERMS] = {0, 0, 0, 1, 0, 0, 2, 0, 1, 1, 0, 0, 0, 1, 0, 1, 2, 0, 1, 2, 3};
+    float mw[84], mf[20], mt[20];
+    float mtt = 0.f, mtf = 0.f;
+    for (int m = 0; m < 84; ++m) mw[m] = 0.f;
+    for (int m = 0; m < 20; ++m) { mf[m] = 0.f; mt[m] = 0.f; }
+    int8 inside = 0;
+    for (int k = lo.z; k <= hi.z; ++k) {
+    float dz = (float)k * P->spacing.z - r.z;
+    if (dz * dz >= rho2) continue;
+    float z = dz * inv_h;
+    float sw[28], sf[10], st[10];
+    float stt = 0.f, stf = 0.f;
+    for (int m = 0; m < 28; ++m) sw[m] = 0.f;
+    for (int m = 0; m < 10; ++m) { sf[m] = 0.f; st[m] = 0.f; }
+    for (int j = lo.y; j <= hi.y; ++j) {
+        float dy = (float)j * P->spacing.y - r.y;
+        if (dy * dy + dz * dz >= rho2) continue;
+        float y = dy * inv_h;
+        // the row's part of x . n and |x|^2
+        float yzn = n.y * y + n.z * z;
+        float yz2 = y * y + z * z;
+        size_t row = voxel_index(0, j, k, P);
+        float8 m0 = 0.f, m1 = 0.f, m2 = 0.f, m3 = 0.f, m4 = 0.f, m5 = 0.f, m6 = 0.f;
+        float8 f0 = 0.f, f1 = 0.f, f2 = 0.f, f3 = 0.f;
+        float8 t0 = 0.f, t1 = 0.f, t2 = 0.f, t3 = 0.f, tt = 0.f, tf = 0.f;
+        for (int i = lo.x; i <= hi.x; i += LANES) {
+            float8 vi = vload8(0, v + row + (size_t)i);
+            float8 px = convert_float8((int8)(i) + lane) * P->spacing.x;
+            float8 dx = px - r.x;
+            float8 dd = dx * dx + dy * dy + dz * dz;
+            int8 in = isless(dd, (float8)(rho2)) & isfinite(vi) & (lane <= (int8)(hi.x - i));
+            float8 wt = select((float8)(0.f), exp_neg(-dd * inv_h2), in);
+            float8 f = select((float8)(0.f), (vi - iso) * inv_scale, in);
+            float8 x = dx * inv_h;
+            float8 w1 = wt * x, w2 = w1 * x, w3 = w2 * x, w4 = w3 * x, w5 = w4 * x;
+            m0 += wt; m1 += w1; m2 += w2; m3 += w3; m4 += w4; m5 += w5; m6 += w5 * x;
+            f0 += wt * f; f1 += w1 * f; f2 += w2 * f; f3 += w3 * f;
+            float8 xn = n.x * x + yzn;
+            float8 xn2 = xn * xn;
+            float8 t = xn2 * (x * x + yz2 - xn2);
+            float8 wt1 = wt * t;
+            t0 += wt1; t1 += w1 * t; t2 += w2 * t; t3 += w3 * t;
+            tt += wt1 * t; tf += wt1 * f;
+            inside += in;
+        }
+        float mx[7] = {lanes_sum(m0), lanes_sum(m1), lanes_sum(m2), lanes_sum(m3),
+                       lanes_sum(m4), lanes_sum(m5), lanes_sum(m6)};
+        float fx[4] = {lanes_sum(f0), lanes_sum(f1), lanes_sum(f2), lanes_sum(f3)};
+        float tx[4] = {lanes_sum(t0), lanes_sum(t1), lanes_sum(t2), lanes_sum(t3)};
+        stt += lanes_sum(tt);
+        stf += lanes_sum(tf);
+        float yp[7];
+        yp[0] = 1.f;
+#pragma unroll
+        for (int a = 1; a < 7; ++a) yp[a] = yp[a - 1] * y;
+        int m = 0;
+#pragma unroll
+        for (int e = 0; e <= 6; ++e)
+#pragma unroll
+            for (int a = 0; a <= 6 - e; ++a) { sw[m] += yp[a] * mx[e]; ++m; }
+        m = 0;
+#pragma unroll
+        for (int e = 0; e <= 3; ++e)
+#pragma unroll
+            for (int a = 0; a <= 3 - e; ++a) {
+                sf[m] += yp[a] * fx[e];
+                st[m] += yp[a] * tx[e];
+                ++m;
+            }
+    }
+    float zp[7];
+    zp[0] = 1.f;
+#pragma unroll
+    for (int a = 1; a < 7; ++a) zp[a] = zp[a - 1] * z;
+    int m = 0, s = 0;
+#pragma unroll
+    for (int e = 0; e <= 6; ++e)
+#pragma unroll
+        for (int a = 0; a <= 6 - e; ++a) {
+#pragma unroll
+            for (int cz = 0; cz <= 6 - e - a; ++cz) { mw[m] += zp[cz] * sw[s]; ++m; }
+            ++s;
+        }
+    m = 0;
+    s = 0;
+#pragma unroll
+    for (int e = 0; e <= 3; ++e)
+#pragma unroll
+        for (int a = 0; a <= 3 - e; ++a) {
+#pragma unroll
+            for (int cz = 0; cz <= 3 - e - a; ++cz) {
+                mf[m] += zp[cz] * sf[s];
+                mt[m] += zp[cz] * st[s];
+                ++m;
+            }
+            ++s;
+        }
+    mtt += stt;
+    mtf += stf;
+    }
+    if (lanes_count(inside) < P->min_neighbours) return 0;
+    // the normal equations: entry (p, q) the moment of the pair's exponents
+    // (the bend term's from its own sums), entry p of the right-hand side
+    // f's moment of term p
+    float a[REFINE3_PACKED], b[REFINE3_TERMS];
+    int m = 0;
+    for (int p = 0; p < REFINE3_TERMS; ++p) {
+        for (int q = p; q < REFINE3_TERMS; ++q) {
+            if (p == REFINE_TERMS && q == REFINE_TERMS) a[m] = mtt;
+            else if (p == REFINE_TERMS) a[m] = mt[mom3_at(3, ex[q], ey[q], ez[q])];
+            else if (q == REFINE_TERMS) a[m] = mt[mom3_at(3, ex[p], ey[p], ez[p])];
+            else a[m] = mw[mom3_at(6, ex[p] + ex[q], ey[p] + ey[q], ez[p] + ez[q])];
+            ++m;
+        }
+        b[p] = p == REFINE_TERMS ? mtf : mf[mom3_at(3, ex[p], ey[p], ez[p])];
+    }
+    return sym21_solve(a, b, c, cq);
+}
+
+// Refines r (n0 the first fit's normal for the bend term, later fits the
+// last gradient's; bend_out the last fit's value Hessian over the slope);
+// 0 when a
 // fit fails, the gradient vanishes, r leaves the ball of radius rho around
 // where it started, or the data do not reach the iso-value near the final
 // point: its trilinear value, at the fit's slope, lies more than 2h from
 // the iso-value (a plateau near it, where the quadric found a zero the
 // values lack).
 inline int refine_one(__global const float* v, __constant const Params* P, float iso,
-                      float inv_scale, float3 r0, float3* p_out, float3* n_out,
+                      float inv_scale, float3 r0, float3 n0, float3* p_out, float3* n_out,
                       Sym3* bend_out) {
     float inv_h = 1.f / P->h;
     float3 r = r0;
     float3 g = (float3)(0.f);
+    // the bend term's normal: unit, or 0 (the term then left out)
+    float nl = sqrt(n0.x * n0.x + n0.y * n0.y + n0.z * n0.z);
+    float3 n = nl > 0.f && isfinite(nl) ? (float3)(n0.x / nl, n0.y / nl, n0.z / nl) : (float3)(0.f);
     Sym3 hess = sym3_zero();
     for (int it = 0; it < P->pred_iters; ++it) {
-        float c[REFINE_TERMS];
-        if (!refine_fit(v, P, iso, inv_scale, r, c)) return 0;
+        // the value from the whole fit, the slope and bend from the quadric's
+        float c3[REFINE3_TERMS], c[REFINE_TERMS];
+        if (!refine_fit3(v, P, iso, inv_scale, r, n, c3, c)) return 0;
         float inv_h2 = inv_h * inv_h;
         hess.xx = 2.f * c[4] * inv_h2;
         hess.yy = 2.f * c[5] * inv_h2;
@@ -555,10 +762,12 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
         g = (float3)(c[1] * inv_h, c[2] * inv_h, c[3] * inv_h);
         float g2 = g.x * g.x + g.y * g.y + g.z * g.z;
         if (!(g2 > 0.f)) return 0;
-        float s = c[0] / g2;
+        float s = c3[0] / g2;
         r = (float3)(r.x - s * g.x, r.y - s * g.y, r.z - s * g.z);
         float3 d = r - r0;
         if (!(d.x * d.x + d.y * d.y + d.z * d.z <= P->rho * P->rho)) return 0;
+        float il = 1.f / sqrt(g2);
+        n = (float3)(g.x * il, g.y * il, g.z * il);
     }
     float gl = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
     float fv = trilinear(v, P, r);
@@ -582,9 +791,8 @@ __kernel void refine(__global const float* v, __constant const Params* P,
     if (gid >= count) return;
     float3 r = pos[gid].xyz;
     float3 p, n;
-    (void)nrm;
     Sym3 bend;
-    int ok = refine_one(v, P, iso, inv_scale, r, &p, &n, &bend);
+    int ok = refine_one(v, P, iso, inv_scale, r, nrm[gid].xyz, &p, &n, &bend);
     float flag = 1.f;  // 2: placed by the step fit
     if (ok && edge_ht > 0.f) {
         float3 ep, en;

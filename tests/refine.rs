@@ -142,6 +142,79 @@ fn refinement_on_noisy_volumes() {
     }
 }
 
+/// Smooth volumes (edges of 2-4 voxels), where the fit's bend and cubic
+/// terms and the wider windows they allow pay (docs/ALGORITHM.md section
+/// 4b, session 19): clean, a tenth of marching cubes' RMS; at 3% noise a
+/// quarter, the target (session 18's quadric: 0.38x clean, 0.31x
+/// and 0.33x noisy on these volumes).
+#[test]
+fn smooth_volumes_beat_marching_cubes_by_far() {
+    let iso = [1.0; 3];
+    for (name, spec, share) in [
+        (
+            "sphere blur 4 clean",
+            case(Shape::Sphere, 64, iso, 4.0, 0.0, DType::F32),
+            0.1,
+        ),
+        (
+            "sphere blur 2 noise 3%",
+            case(Shape::Sphere, 64, iso, 2.0, 0.03, DType::F32),
+            0.25,
+        ),
+        (
+            "torus blur 2 noise 3%",
+            case(Shape::Torus, 64, iso, 2.0, 0.03, DType::F32),
+            0.25,
+        ),
+    ] {
+        let (_, r, mcv, _) = measure(&spec, &Backend::Cpu);
+        eprintln!(
+            "{name}: refine rms {:.4} p95n {:.2} | MC rms {mcv:.4}",
+            r.0, r.2
+        );
+        assert!(
+            r.0 <= share * mcv,
+            "{name}: refined rms {} > {share} x marching cubes {mcv}",
+            r.0
+        );
+        assert!(r.2 <= 5.0, "{name}: normal p95 {} > 5 degrees", r.2);
+    }
+}
+
+/// The curvature that bounds the refinement's width (`refine_width`): the
+/// probes' lower quartile of the largest principal curvature is the exact
+/// one within 10% on a sphere (1/R) and a torus (its tube's 1/r), clean and
+/// at 6% noise, and one candidate in about [`KAPPA_EVERY`] is probed.
+#[test]
+fn curvature_probes_measure_the_surface() {
+    for (shape, exact) in [
+        (Shape::Sphere, 1.0 / (0.3 * 63.0)),
+        (Shape::Torus, 1.0 / (0.12 * 63.0)),
+    ] {
+        for noise in [0.0, 0.06] {
+            let spec = case(shape, 64, [1.0; 3], 2.0, noise, DType::F32);
+            let vol = spec.sample();
+            let samples =
+                pss::extract::noise_samples(&vol, &ExtractOptions::iso(127.5), None).unwrap();
+            let mut k: Vec<f32> = samples
+                .iter()
+                .map(|s| s[2])
+                .filter(|k| k.is_finite())
+                .collect();
+            let every = samples.len() as f64 / k.len() as f64;
+            k.sort_by(f32::total_cmp);
+            let q25 = k[k.len() / 4] as f64;
+            eprintln!("{shape:?} noise {noise}: kappa q25 {q25:.4} (exact {exact:.4}), one in {every:.1} probed");
+            assert!(
+                (q25 / exact - 1.0).abs() < 0.1,
+                "{shape:?} {noise}: {q25} vs {exact}"
+            );
+            let want = pss::extract::KAPPA_EVERY as f64;
+            assert!(every > 0.7 * want && every < 1.4 * want, "one in {every}");
+        }
+    }
+}
+
 /// The `refine` kernel against `cpu::refine` item by item on every OpenCL
 /// device: bit for bit on PoCL (no fused multiply-adds, same lane order).
 /// The quadratic alone on a smooth torus, then with the step fit on a sharp
@@ -254,32 +327,37 @@ fn step_fit_places_sharp_edges() {
         s.profile = Profile::Erf;
         s
     };
-    // name, volume, largest RMS (voxels) with the step fit and largest
-    // share of marching cubes' RMS
-    for (name, spec, most, share) in [
+    // name, volume, largest RMS (voxels) with the step fit, largest share
+    // of marching cubes' RMS, largest share of the fit's own RMS without it
+    // (an erf edge one voxel wide: the fit's cubic follows it as well)
+    for (name, spec, most, share, gain) in [
         (
             "sphere tanh 0.5 clean",
             case(Shape::Sphere, 48, iso, 0.5, 0.0, DType::F32),
             0.004,
             0.15,
+            0.75,
         ),
         (
             "torus erf 1 clean",
             erf(case(Shape::Torus, 56, iso, 1.0, 0.0, DType::F32)),
             0.006,
             0.5,
+            1.05,
         ),
         (
             "sphere erf 0.5 noise 3%",
             erf(case(Shape::Sphere, 48, iso, 0.5, 0.03, DType::F32)),
             0.02,
             0.3,
+            0.75,
         ),
         (
             "torus tanh 0.5 aniso noise 3%",
             case(Shape::Torus, 56, [1.0, 1.0, 1.6], 0.5, 0.03, DType::F32),
             0.03,
             0.35,
+            0.75,
         ),
     ] {
         let vol = spec.sample();
@@ -318,8 +396,8 @@ fn step_fit_places_sharp_edges() {
             e_on.0
         );
         assert!(
-            e_on.0 < 0.75 * e_off.0,
-            "{name}: rms {} not below 0.75 x the quadratic's {}",
+            e_on.0 < gain * e_off.0,
+            "{name}: rms {} not below {gain} x the fit's own {}",
             e_on.0,
             e_off.0
         );
@@ -442,4 +520,91 @@ fn gyroid_folds() {
             r.0
         );
     }
+}
+
+/// The accuracy sweep behind docs/ALGORITHM.md sections 4b-4c and
+/// BENCHMARKS.md (not a check: run by hand, `cargo test --release --test
+/// refine accuracy_sweep -- --ignored --nocapture`). 64^3 float32 spheres,
+/// tori and gyroids (`PSS_SWEEP_SHAPES`, default `sphere,torus`), edges of
+/// 0.5-4 voxels, isotropic and thick-slice spacings, noise 0-9%; per volume
+/// the refinement's RMS distance to the exact surface (voxels), the points
+/// the step fit placed, its h, and marching cubes' RMS. `PSS_SWEEP_H` fixes
+/// h (voxels), `PSS_SWEEP_EDGE=off` skips the step fit, `PSS_SWEEP_BLURS`
+/// `PSS_SWEEP_NOISES` and `PSS_SWEEP_SPACINGS` (`sx:sy:sz,...`) pick the
+/// rows.
+#[test]
+#[ignore]
+fn accuracy_sweep() {
+    let env = |k: &str| std::env::var(k).ok();
+    let list = |k: &str, d: &str| -> Vec<String> {
+        env(k)
+            .unwrap_or(d.into())
+            .split(',')
+            .map(str::to_owned)
+            .collect()
+    };
+    let h = env("PSS_SWEEP_H").map(|s| s.parse::<f64>().unwrap());
+    let edge = env("PSS_SWEEP_EDGE").is_none_or(|s| s != "off");
+    let shapes = list("PSS_SWEEP_SHAPES", "sphere,torus");
+    let blurs: Vec<f64> = list("PSS_SWEEP_BLURS", "0.5,1,2,4")
+        .iter()
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let noises: Vec<f64> = list("PSS_SWEEP_NOISES", "0,0.03,0.06,0.09")
+        .iter()
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let spacings: Vec<[f64; 3]> = list("PSS_SWEEP_SPACINGS", "1:1:1,0.5:0.5:1.25,1:1:2")
+        .iter()
+        .map(|s| {
+            let v: Vec<f64> = s.split(':').map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let (mut logs, mut n) = (0.0, 0);
+    for sp in spacings {
+        for shape in &shapes {
+            let shape = match shape.as_str() {
+                "sphere" => Shape::Sphere,
+                "torus" => Shape::Torus,
+                "gyroid" => Shape::Gyroid,
+                s => panic!("shape {s}"),
+            };
+            for &blur in &blurs {
+                for &noise in &noises {
+                    let spec = case(shape, 64, sp, blur, noise, DType::F32);
+                    let vol = spec.sample();
+                    let unit = vol.voxel_unit();
+                    let opts = ExtractOptions {
+                        refine: Some(RefineOptions {
+                            h,
+                            edge,
+                            ..Default::default()
+                        }),
+                        ..ExtractOptions::iso(127.5)
+                    };
+                    let e = extract(&vol, &opts, &Backend::Cpu, &|_, _, _| {}).unwrap();
+                    let r = errors(&spec, &e.points, unit);
+                    let mcv = rms_of(&spec, &mc::edge_vertices(&vol, 127.5), unit);
+                    println!(
+                        "{sp:?} {shape:?} blur {blur} noise {noise}: rms {:.4} p95n {:.2} | MC {mcv:.4} ratio {:.3} | h {:.2} edge {} of {} unrefined {} p99 {:.3}",
+                        r.0,
+                        r.2,
+                        r.0 / mcv,
+                        e.stats.refine_h.unwrap_or(f64::NAN) / unit,
+                        e.stats.edge_fitted,
+                        e.stats.output_points,
+                        e.stats.unrefined,
+                        r.1
+                    );
+                    logs += (r.0 / mcv).ln();
+                    n += 1;
+                }
+            }
+        }
+    }
+    println!(
+        "geometric mean of the ratios: {:.4}",
+        (logs / n as f64).exp()
+    );
 }

@@ -638,7 +638,7 @@ fn noise_samples<'py>(
         guarded(|| pss::extract::noise_samples(&vol, &opts, Some((z0, z1))).map_err(extract_error))
     })?;
     let n = samples.len();
-    let a = Array2::from_shape_vec((n, 2), samples.into_iter().flatten().collect())
+    let a = Array2::from_shape_vec((n, 3), samples.into_iter().flatten().collect())
         .map_err(runtime_error)?;
     Ok(a.into_pyarray(py))
 }
@@ -677,10 +677,11 @@ fn refine_widths(
 ) -> PyResult<(f64, f64, f64, f64)> {
     let ro = samples.readonly();
     let a = ro.as_array();
-    if a.ncols() != 2 {
-        return Err(value_error("samples must be (N, 2)"));
+    if a.ncols() != 3 {
+        return Err(value_error("samples must be (N, 3)"));
     }
-    let v: Vec<[f32; 2]> = a.rows().into_iter().map(|r| [r[0], r[1]]).collect();
+    let v: Vec<pss::extract::NoiseSample> =
+        a.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
     let sp = [spacing.0, spacing.1, spacing.2];
     let (h, eh, nu) = pss::extract::refine_widths(&v, sp);
     Ok((h, eh, nu, pss_core::voxel_unit(sp)))

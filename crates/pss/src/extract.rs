@@ -445,47 +445,163 @@ pub(crate) struct Refine {
     pub(crate) inv_scale: f32,
 }
 
-/// The refinement's width from the volume's noise and spacing
-/// (docs/ALGORITHM.md section 4b): `h = b + min(4 nu, 2.75) (1.25 / b)^2`
-/// voxels, `b = max(1.25, s)` with `s` the coarsest spacing in voxel units
-/// (so the fit's ball of radius 2h spans three slices or more along every
-/// axis wherever it sits; on anisotropic volumes a narrower ball leaves the
-/// fit singular and the point unrefined), where `nu` is
-/// the noise's standard deviation over the median gradient magnitude at the
+/// The refinement's width from the volume's noise, spacing and curvature
+/// (docs/ALGORITHM.md section 4b): `h = max(b, min(b + min(8 nu, 2.75),
+/// 0.45 / kappa))` voxels, `b = max(1.25, s)` with `s` the coarsest spacing
+/// in voxel units (so the fit's ball of radius 2h spans three slices or more
+/// along every axis wherever it sits; on anisotropic volumes a narrower ball
+/// leaves the fit singular and the point unrefined), where `nu` is the
+/// noise's standard deviation over the median gradient magnitude at the
 /// voxels nearest the points `near` (kernel units: the candidates, or a
-/// mesh's vertices), a voxel's position noise in voxels. The noise is the
-/// median absolute response of the `[1, -2, 1]^3` filter there (which a
-/// field smooth at the voxel scale does not excite) over 0.6745 sqrt(216).
-/// The noise's share shrinks with `b^2`: a wider floor's ball already
-/// averages `(b / 1.25)^2` times as many voxels per unit of surface.
-/// Returns (h, nu); at most 200,000 points are looked at.
-pub fn refine_width(vol: &Volume, near: &[[f32; 4]], params: &Params) -> (f64, f64) {
+/// mesh's vertices), a voxel's position noise in voxels, and `kappa` the
+/// lower quartile of the surface's largest curvature (1/voxels) that quadric
+/// fits at one in [`KAPPA_EVERY`] of those voxels measure: wider windows
+/// average more noise, but a window wider than about half the radius of
+/// curvature follows the surface no more (the torus' tube, the gyroid's
+/// folds). The
+/// noise is the median absolute response of the `[1, -2, 1]^3` filter there
+/// (which a field smooth at the voxel scale does not excite) over 0.6745
+/// sqrt(216). Returns (h, nu); at most 200,000 points are looked at.
+pub fn refine_width(vol: &Volume, near: &[[f32; 4]], params: &Params, iso: f32) -> (f64, f64) {
     use rayon::prelude::*;
     let stride = near.len().div_ceil(MAX_NOISE_SAMPLES).max(1);
-    let samples: Vec<[f32; 2]> = near
+    let probe = value_scale(vol, iso)
+        .ok()
+        .map(|inv| KappaProbe::new(vol, 0, params, iso, inv));
+    let samples: Vec<NoiseSample> = near
         .par_iter()
         .step_by(stride)
-        .map(|q| noise_sample(vol, 0, vol.dims[2], q, params))
+        .map(|q| noise_sample(vol, 0, vol.dims[2], q, params, probe.as_ref()))
         .collect();
-    width_from_noise(&samples, 1, vol.kernel_spacing())
+    width_from_noise(&samples, vol.kernel_spacing())
 }
 
 /// Points [`refine_width`] looks at, at most.
 const MAX_NOISE_SAMPLES: usize = 200_000;
 
+/// What [`refine_width`] reads at a point: the `[1, -2, 1]^3` filter's
+/// absolute response, the Sobel gradient's length and the surface's largest
+/// curvature (NaN where not measured).
+pub type NoiseSample = [f32; 3];
+
+/// One voxel in this many (by a hash of its indices, so a slab's own
+/// candidates give the whole's sample) has its curvature measured.
+pub const KAPPA_EVERY: u32 = 8;
+
+/// [`refine_width`]'s noise slope: `h` grows by this many voxels per voxel
+/// of position noise.
+const NOISE_SLOPE: f64 = 8.0;
+
+/// [`refine_width`]'s curvature bound: `h` at most this share of the radius
+/// of curvature (the lower quartile's; 0.5 made the clean gyroid's sharp
+/// folds 2.1x marching cubes' RMS, 0.4 the noisy torus' worse).
+const KAPPA_SHARE: f64 = 0.45;
+
+/// Curvature measurements that [`refine_width`] needs before it bounds h.
+const KAPPA_MIN_SAMPLES: usize = 16;
+
+/// The curvature probe's fit: a quadric of width `b + 0.75` voxels
+/// ([`refine_width`]'s floor `b`), in the frame of a slab (slices `at ..`
+/// of `nz`) that holds its ball around every candidate of its core.
+struct KappaProbe {
+    params: Params,
+    iso: f32,
+    inv_scale: f32,
+}
+
+impl KappaProbe {
+    /// The probe for the slab `vol` (slices `at ..` of the whole), the
+    /// values scaled by `inv_scale` ([`value_scale`]; a power of two, so
+    /// the curvatures are the same bits whatever the slab's range).
+    fn new(vol: &Volume, at: usize, params: &Params, iso: f32, inv_scale: f32) -> KappaProbe {
+        let h = kappa_probe_h(vol.kernel_spacing());
+        let [nx, ny, nz] = vol.dims;
+        KappaProbe {
+            params: Params {
+                dims: [nx as i32, ny as i32, nz as i32, at as i32],
+                h: h as f32,
+                rho: (2.0 * h * (1.0 - 5e-6)) as f32,
+                min_neighbours: 20,
+                ..*params
+            },
+            iso,
+            inv_scale,
+        }
+    }
+
+    /// The largest principal curvature's size (1/voxels) of the level set
+    /// through `r` (kernel units), from the quadric's Hessian over its
+    /// slope in the tangent plane; NaN where the fit fails.
+    fn kappa(&self, data: &[f32], r: glam::Vec3) -> f32 {
+        let Some(c) =
+            pss_core::cpu::refine::refine_fit(data, &self.params, self.iso, self.inv_scale, r)
+        else {
+            return f32::NAN;
+        };
+        let g = glam::Vec3::new(c[1], c[2], c[3]);
+        let gl = g.length();
+        if !(gl > 0.0) {
+            return f32::NAN;
+        }
+        let hm = glam::Mat3::from_cols(
+            glam::Vec3::new(2.0 * c[4], c[7], c[8]),
+            glam::Vec3::new(c[7], 2.0 * c[5], c[9]),
+            glam::Vec3::new(c[8], c[9], 2.0 * c[6]),
+        );
+        let (t1, t2) = pss_core::cpu::common::frame_tangents(g / gl);
+        let (k11, k12, k22) = (t1.dot(hm * t1), t1.dot(hm * t2), t2.dot(hm * t2));
+        let mean = 0.5 * (k11 + k22);
+        let dev = (0.25 * (k11 - k22) * (k11 - k22) + k12 * k12).sqrt();
+        // scaled coordinates (x / h): the curvature in 1/voxels
+        (mean.abs() + dev) / gl / self.params.h
+    }
+}
+
+/// The curvature probe's h (voxels) for a volume of kernel spacing `sp`.
+fn kappa_probe_h(sp: [f32; 3]) -> f64 {
+    let coarsest = sp.iter().fold(0.0f64, |m, &s| m.max(s as f64));
+    coarsest.max(1.25) + 0.75
+}
+
+/// Slices the curvature probe's ball reaches beyond its centre's.
+fn kappa_probe_halo(sp: [f32; 3]) -> usize {
+    (2.0 * kappa_probe_h(sp) / sp[2] as f64).ceil() as usize + 1
+}
+
+/// Whether the voxel `(i, j, k)` (the whole volume's indices) is one of the
+/// [`KAPPA_EVERY`] whose curvature is measured.
+fn kappa_voxel(i: usize, j: usize, k: usize) -> bool {
+    let h = (i as u32).wrapping_mul(0x9E37_79B1)
+        ^ (j as u32).wrapping_mul(0x85EB_CA77)
+        ^ (k as u32).wrapping_mul(0xC2B2_AE3D);
+    (h ^ (h >> 15)).wrapping_mul(0x2C1B_3C6D) >> 16 & (KAPPA_EVERY - 1) == 0
+}
+
 /// What [`refine_width`] reads at the voxel nearest `q` (kernel units) of
 /// the slab `vol` (slices `at ..` of a volume `nz` slices deep): the
 /// `[1, -2, 1]^3` filter's absolute response and the Sobel gradient's
-/// length, as float32; NaN at the volume's border and where the gradient
-/// vanishes.
-fn noise_sample(vol: &Volume, at: usize, nz: usize, q: &[f32; 4], params: &Params) -> [f32; 2] {
+/// length, as float32 (NaN at the volume's border and where the gradient
+/// vanishes), and with `probe` at one voxel in [`KAPPA_EVERY`] the surface's
+/// largest curvature (NaN elsewhere).
+fn noise_sample(
+    vol: &Volume,
+    at: usize,
+    nz: usize,
+    q: &[f32; 4],
+    params: &Params,
+    probe: Option<&KappaProbe>,
+) -> NoiseSample {
     let [nx, ny, _] = vol.dims;
     let ks = vol.kernel_spacing();
     let idx = [0, 1, 2].map(|a| (q[a] as f64 / params.spacing[a] as f64).round() as usize);
     let [i, j, k] = idx;
     if i == 0 || j == 0 || k == 0 || i + 1 >= nx || j + 1 >= ny || k + 1 >= nz {
-        return [f32::NAN; 2];
+        return [f32::NAN; 3];
     }
+    let kappa = match probe {
+        Some(p) if kappa_voxel(i, j, k) => p.kappa(&vol.data, glam::Vec3::new(q[0], q[1], q[2])),
+        _ => f32::NAN,
+    };
     let k = k - at;
     const D: [f64; 3] = [1.0, -2.0, 1.0];
     let mut hp = 0.0;
@@ -500,9 +616,9 @@ fn noise_sample(vol: &Volume, at: usize, nz: usize, q: &[f32; 4], params: &Param
     let g = weights::sobel_gradient_in(vol, i, j, k, ks);
     let slope = g.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
     if hp.is_finite() && slope > 0.0 {
-        [hp.abs() as f32, slope as f32]
+        [hp.abs() as f32, slope as f32, kappa]
     } else {
-        [f32::NAN; 2]
+        [f32::NAN; 3]
     }
 }
 
@@ -515,7 +631,7 @@ pub fn noise_samples(
     vol: &dyn VolumeSource,
     opts: &ExtractOptions,
     core: Option<(usize, usize)>,
-) -> Result<Vec<[f32; 2]>, ExtractError> {
+) -> Result<Vec<NoiseSample>, ExtractError> {
     let (params, surface, _) = resolve(vol, opts)?;
     if !matches!(surface, Surface::Iso { .. } | Surface::IsoDistance { .. }) {
         return Err(ExtractError::NeedsIso { by: IsoUse::Refine });
@@ -549,40 +665,51 @@ pub fn gradient_max(vol: &dyn VolumeSource, core: (usize, usize)) -> f32 {
 /// any order) for a volume of spacing `spacing`: `(h, edge_h, nu)`, the
 /// quadratic's and the step fit's widths in voxels and the noise over the
 /// slope, as [`extract`] chooses them.
-pub fn refine_widths(samples: &[[f32; 2]], spacing: [f64; 3]) -> (f64, f64, f64) {
+pub fn refine_widths(samples: &[NoiseSample], spacing: [f64; 3]) -> (f64, f64, f64) {
     let u = pss_core::voxel_unit(spacing);
     let ks = spacing.map(|s| (s / u) as f32);
-    let (h, nu) = width_from_noise(samples, 1, ks);
+    let (h, nu) = width_from_noise(samples, ks);
     (h, edge_width(nu), nu)
 }
 
-/// The most [`refine_width`] adds to its floor for noise (voxels, at the
-/// isotropic floor 1.25: h up to 4).
+/// The most [`refine_width`] adds to its floor for noise (voxels).
 const NOISE_SHARE_MAX: f64 = 2.75;
 
-/// [`refine_width`] from the samples of [`noise_sample`], every `stride`-th,
-/// for a volume of kernel spacing `sp`.
-fn width_from_noise(samples: &[[f32; 2]], stride: usize, sp: [f32; 3]) -> (f64, f64) {
+/// [`refine_width`] from the samples of [`noise_sample`] for a volume of
+/// kernel spacing `sp`: (h, nu).
+fn width_from_noise(samples: &[NoiseSample], sp: [f32; 3]) -> (f64, f64) {
     let coarsest = sp.iter().fold(0.0f64, |m, &s| m.max(s as f64));
     let base = coarsest.max(1.25);
-    let kept: Vec<[f32; 2]> = samples
-        .iter()
-        .step_by(stride.max(1))
-        .filter(|s| s[0].is_finite() && s[1].is_finite())
-        .copied()
-        .collect();
-    if kept.is_empty() {
-        return (base, 0.0);
-    }
     let median = |mut v: Vec<f32>| {
         let m = v.len() / 2;
         *v.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1 as f64
     };
+    let kept: Vec<&NoiseSample> = samples
+        .iter()
+        .filter(|s| s[0].is_finite() && s[1].is_finite())
+        .collect();
+    if kept.is_empty() {
+        return (base, 0.0);
+    }
     let noise = median(kept.iter().map(|s| s[0]).collect()) / 0.6745 / 216f64.sqrt();
     let slope = median(kept.iter().map(|s| s[1]).collect());
     let nu = noise / slope;
-    let share = (4.0 * nu).clamp(0.0, NOISE_SHARE_MAX) * (1.25 / base).powi(2);
-    (base + share, nu)
+    let mut h = base + (NOISE_SLOPE * nu).clamp(0.0, NOISE_SHARE_MAX);
+    let mut kappas: Vec<f32> = kept
+        .iter()
+        .map(|s| s[2])
+        .filter(|k| k.is_finite())
+        .collect();
+    if kappas.len() >= KAPPA_MIN_SAMPLES {
+        // the lower quartile: the curvature most of the surface has or exceeds
+        // less (the gyroid's range is 0.2-0.46 per voxel, a torus' 0.12-0.15)
+        let q = kappas.len() / 4;
+        let kappa = *kappas.select_nth_unstable_by(q, |a, b| a.total_cmp(b)).1 as f64;
+        if kappa > 0.0 {
+            h = h.min(KAPPA_SHARE / kappa);
+        }
+    }
+    (h.max(base), nu)
 }
 
 /// A watertight mesh of the iso-surface: marching cubes' topology (closed,
@@ -624,7 +751,7 @@ pub fn refined_marching_cubes(
     };
     let near = weights::compute_with_progress(vol, surface, progress).pos;
     let Some(r) = refine_params(vol, &ropts, &params, surface, || {
-        refine_width(vol, &near, &params)
+        refine_width(vol, &near, &params, iso as f32)
     })?
     else {
         unreachable!("the refinement was asked for")
@@ -1146,7 +1273,7 @@ struct Sweep {
     zero_gradient: usize,
     no_crossing: usize,
     edge_voxels: usize,
-    noise: Vec<[f32; 2]>,
+    noise: Vec<NoiseSample>,
     slabs: usize,
 }
 
@@ -1169,7 +1296,27 @@ fn sweep_weights(
     // first, `VolumeSource::data_start`) have no candidates: not swept
     let bz = pss_core::candidates::BZ as usize;
     let start = vol.data_start().saturating_sub(halo) / bz * bz;
-    let plan = plan_slabs(dims, (start, dims[2]), max_memory, halo, SWEEP_BYTES, bz)?;
+    // the noise samples' curvature probes read a ball around each candidate
+    let ks = [0, 1, 2].map(|a| params.spacing[a]);
+    let probe_of = match surface {
+        Surface::Iso { value, .. } | Surface::IsoDistance { value, .. } if noise => {
+            value_scale(vol, value).ok().map(|inv| (value, inv))
+        }
+        _ => None,
+    };
+    let read_halo = if probe_of.is_some() {
+        halo.max(kappa_probe_halo(ks))
+    } else {
+        halo
+    };
+    let plan = plan_slabs(
+        dims,
+        (start, dims[2]),
+        max_memory,
+        read_halo,
+        SWEEP_BYTES,
+        bz,
+    )?;
     let local = |b: &Brick| (b.core.0 - b.slab.0, b.core.1 - b.slab.0);
     // the gradient modes normalise by the largest gradient of the whole
     let grad_max = match surface {
@@ -1212,11 +1359,15 @@ fn sweep_weights(
         if noise {
             use rayon::prelude::*;
             let at = out.noise.len();
-            out.noise.resize(at + w.pos.len(), [0.0; 2]);
+            let probe =
+                probe_of.map(|(iso, inv)| KappaProbe::new(&slab, b.slab.0, params, iso, inv));
+            out.noise.resize(at + w.pos.len(), [0.0; 3]);
             out.noise[at..]
                 .par_iter_mut()
                 .zip(&w.pos)
-                .for_each(|(s, q)| *s = noise_sample(&slab, b.slab.0, nz, q, params));
+                .for_each(|(s, q)| {
+                    *s = noise_sample(&slab, b.slab.0, nz, q, params, probe.as_ref())
+                });
         }
         if out.pos.is_empty() {
             // the first (often the only) slab's arrays, moved
@@ -1325,11 +1476,11 @@ pub fn extract_each(
     // (every candidate's sample: a median over a set, so slabs that each
     // measure their own candidates give the whole's widths, `noise_samples`)
     let refine = refine_params(vol, opts, &params, surface, || {
-        width_from_noise(&wts.noise, 1, vol.kernel_spacing())
+        width_from_noise(&wts.noise, vol.kernel_spacing())
     })?;
     // what the bricks may take: the limit less the candidates held meanwhile
     stats.weight_slabs = wts.slabs;
-    stats.candidate_bytes = (wts.pos.len() * 32 + wts.noise.len() * 8 + cands.bytes()) as u64;
+    stats.candidate_bytes = (wts.pos.len() * 32 + wts.noise.len() * 12 + cands.bytes()) as u64;
     let brick_memory = match opts.max_memory {
         Some(m) if m <= stats.candidate_bytes => {
             return Err(ExtractError::CandidatesTooLarge {

@@ -1024,7 +1024,7 @@ pub fn raycast_volume(
     // width from the noise at the candidates as extraction chooses it; the
     // predictor's frames without (`pred_iters` 0)
     let refine = crate::extract::refine_params(vol, opts, &params, surface, || {
-        crate::extract::refine_width(vol, &wts.pos, &params)
+        crate::extract::refine_width(vol, &wts.pos, &params, iso)
     })?;
     let (qparams, inv_scale) = match &refine {
         Some(r) => (r.params, r.inv_scale),

@@ -218,6 +218,268 @@ pub fn refine_fit(
     sym10_solve(&a, &b)
 }
 
+/// Terms of the refinement's fit ([`refine_fit3`]): the quadric's 10, the
+/// bend term `x_n^2 |x_t|^2`, the cubic's 10.
+pub const REFINE3_TERMS: usize = 21;
+/// Entries of its symmetric normal matrix (upper triangle, by rows).
+pub const REFINE3_PACKED: usize = REFINE3_TERMS * (REFINE3_TERMS + 1) / 2;
+/// A pivot of the bend or cubic terms below this fraction of its diagonal
+/// leaves them out of the fit ([`sym21_solve`]): on slices thicker than
+/// about h the ball holds three planes or fewer along that axis, where `z^3`
+/// is `z` times a constant. A well-sampled ball's pivots are 0.1 or more.
+pub const REFINE_CUBIC_PIVOT: f32 = 1e-4;
+
+/// Twin of `sym21_solve`: Cholesky of the packed normal equations of
+/// [`refine_fit3`] on as many leading terms as are well posed (a quadric
+/// pivot not positive fails, as [`sym10_solve`]; one of the bend term's
+/// below [`REFINE_CUBIC_PIVOT`] of its diagonal leaves the quadric, one of
+/// the cubic's the quadric and the bend term): the terms solved for (10, 11
+/// or 21), the coefficients (the others 0) and the quadric's own solution
+/// (the leading 10 terms alone, from the same factor).
+pub fn sym21_solve(a: &[f32; REFINE3_PACKED], b: &[f32; REFINE3_TERMS]) -> Option<Fit3> {
+    const N: usize = REFINE3_TERMS;
+    let mut l = [[0f32; N]; N];
+    let mut inv = [0f32; N];
+    let mut k = N;
+    'rows: for i in 0..N {
+        for j in 0..=i {
+            let mut s = a[sym_at(N, j, i)];
+            for m in 0..j {
+                s -= l[i][m] * l[j][m];
+            }
+            if i == j {
+                let tol = if i < REFINE_TERMS {
+                    1e-6
+                } else {
+                    REFINE_CUBIC_PIVOT
+                };
+                if !(s > tol * a[sym_at(N, i, i)]) {
+                    k = match i {
+                        i if i < REFINE_TERMS => return None,
+                        REFINE_TERMS => REFINE_TERMS,
+                        _ => REFINE_TERMS + 1,
+                    };
+                    break 'rows;
+                }
+                l[i][i] = s.sqrt();
+                inv[i] = 1.0 / l[i][i];
+            } else {
+                l[i][j] = s * inv[j];
+            }
+        }
+    }
+    let mut y = [0f32; N];
+    for i in 0..k {
+        let mut s = b[i];
+        for m in 0..i {
+            s -= l[i][m] * y[m];
+        }
+        y[i] = s * inv[i];
+    }
+    let mut c = [0f32; N];
+    for i in (0..k).rev() {
+        let mut s = y[i];
+        for m in i + 1..k {
+            s -= l[m][i] * c[m];
+        }
+        c[i] = s * inv[i];
+    }
+    let mut cq = [0f32; REFINE_TERMS];
+    for i in (0..REFINE_TERMS).rev() {
+        let mut s = y[i];
+        for m in i + 1..REFINE_TERMS {
+            s -= l[m][i] * cq[m];
+        }
+        cq[i] = s * inv[i];
+    }
+    (c[..k].iter().all(|x| x.is_finite()) && cq.iter().all(|x| x.is_finite())).then_some(Fit3 {
+        terms: k,
+        c,
+        quadric: cq,
+    })
+}
+
+/// [`refine_fit3`]'s solution: the terms fitted, their coefficients and the
+/// quadric's own (its gradient and Hessian vary less than the cubic's).
+#[derive(Clone, Copy, Debug)]
+pub struct Fit3 {
+    pub terms: usize,
+    pub c: [f32; REFINE3_TERMS],
+    pub quadric: [f32; REFINE_TERMS],
+}
+
+/// Twin of `refine_fit3`: the refinement's fit of `V - f` around `r`, the
+/// quadric of [`refine_fit`], the bend term `x_n^2 |x_t|^2` (`x_n` along the
+/// unit `n`, or no term with `n` 0) and the full cubic (x scaled by 1/h;
+/// coefficients 1, x, y, z, x^2, y^2, z^2, xy, xz, yz, the bend term,
+/// x^3, x^2 y, x^2 z, x y^2, x y z, x z^2, y^3, y^2 z, y z^2, z^3), the
+/// terms fitted as [`sym21_solve`]. Per row the lanes' moments of x to x^6,
+/// of f x^0..3 and of the bend term T (w T x^0..3, w T^2, w T f), summed
+/// into the slice's and the ball's as [`refine_fit`] does.
+pub fn refine_fit3(
+    v: &[f32],
+    p: &Params,
+    iso: f32,
+    inv_scale: f32,
+    r: Vec3,
+    n: Vec3,
+) -> Option<Fit3> {
+    const N: usize = REFINE3_TERMS;
+    const B: usize = REFINE_TERMS;
+    const EX: [usize; N] = [
+        0, 1, 0, 0, 2, 0, 0, 1, 1, 0, 0, 3, 2, 2, 1, 1, 1, 0, 0, 0, 0,
+    ];
+    const EY: [usize; N] = [
+        0, 0, 1, 0, 0, 2, 0, 1, 0, 1, 0, 0, 1, 0, 2, 1, 0, 3, 2, 1, 0,
+    ];
+    const EZ: [usize; N] = [
+        0, 0, 0, 1, 0, 0, 2, 0, 1, 1, 0, 0, 0, 1, 0, 1, 2, 0, 1, 2, 3,
+    ];
+    let (lo, hi) = ball_box(r, p.rho, p);
+    let rho2 = p.rho * p.rho;
+    let inv_h = 1.0 / p.h;
+    let inv_h2 = inv_h * inv_h;
+    let mut mw = [0f32; 84];
+    let mut mf = [0f32; 20];
+    let mut mt = [0f32; 20];
+    let (mut mtt, mut mtf) = (0f32, 0f32);
+    let mut inside = 0usize;
+    for k in lo.z..=hi.z {
+        let dz = k as f32 * p.spacing[2] - r.z;
+        if dz * dz >= rho2 {
+            continue;
+        }
+        let z = dz * inv_h;
+        let mut sw = [0f32; 28];
+        let mut sf = [0f32; 10];
+        let mut st = [0f32; 10];
+        let (mut stt, mut stf) = (0f32, 0f32);
+        for j in lo.y..=hi.y {
+            let dy = j as f32 * p.spacing[1] - r.y;
+            if dy * dy + dz * dz >= rho2 {
+                continue;
+            }
+            let y = dy * inv_h;
+            let yzn = n.y * y + n.z * z;
+            let yz2 = y * y + z * z;
+            let row = voxel_index(0, j, k, p);
+            let mut mm = [[0f32; LANES]; 7];
+            let mut fm = [[0f32; LANES]; 4];
+            let mut tm = [[0f32; LANES]; 6];
+            for i in (lo.x..=hi.x).step_by(LANES) {
+                for l in 0..LANES {
+                    let on_row = i + (l as i32) <= hi.x;
+                    let vi = if on_row { v[row + i as usize + l] } else { 0.0 };
+                    let px = (i + l as i32) as f32 * p.spacing[0];
+                    let dx = px - r.x;
+                    let dd = dx * dx + dy * dy + dz * dz;
+                    let is_in = dd < rho2 && vi.is_finite() && on_row;
+                    let wt = if is_in { exp_neg(-dd * inv_h2) } else { 0.0 };
+                    let f = if is_in { (vi - iso) * inv_scale } else { 0.0 };
+                    let x = dx * inv_h;
+                    let w1 = wt * x;
+                    let w2 = w1 * x;
+                    let w3 = w2 * x;
+                    let w4 = w3 * x;
+                    let w5 = w4 * x;
+                    for (e, we) in [wt, w1, w2, w3, w4, w5, w5 * x].into_iter().enumerate() {
+                        mm[e][l] += we;
+                    }
+                    fm[0][l] += wt * f;
+                    fm[1][l] += w1 * f;
+                    fm[2][l] += w2 * f;
+                    fm[3][l] += w3 * f;
+                    let xn = n.x * x + yzn;
+                    let xn2 = xn * xn;
+                    let t = xn2 * (x * x + yz2 - xn2);
+                    let wt1 = wt * t;
+                    tm[0][l] += wt1;
+                    tm[1][l] += w1 * t;
+                    tm[2][l] += w2 * t;
+                    tm[3][l] += w3 * t;
+                    tm[4][l] += wt1 * t;
+                    tm[5][l] += wt1 * f;
+                    inside += is_in as usize;
+                }
+            }
+            let mx = mm.map(|m| lanes_sum(&m as &Lanes));
+            let fx = fm.map(|m| lanes_sum(&m as &Lanes));
+            let tx = tm.map(|m| lanes_sum(&m as &Lanes));
+            stt += tx[4];
+            stf += tx[5];
+            let mut yp = [1f32; 7];
+            for a in 1..7 {
+                yp[a] = yp[a - 1] * y;
+            }
+            let mut m = 0;
+            for e in 0..=6 {
+                for a in 0..=6 - e {
+                    sw[m] += yp[a] * mx[e];
+                    m += 1;
+                }
+            }
+            m = 0;
+            for e in 0..=3 {
+                for a in 0..=3 - e {
+                    sf[m] += yp[a] * fx[e];
+                    st[m] += yp[a] * tx[e];
+                    m += 1;
+                }
+            }
+        }
+        let mut zp = [1f32; 7];
+        for a in 1..7 {
+            zp[a] = zp[a - 1] * z;
+        }
+        let (mut m, mut s) = (0, 0);
+        for e in 0..=6 {
+            for a in 0..=6 - e {
+                for c in 0..=6 - e - a {
+                    mw[m] += zp[c] * sw[s];
+                    m += 1;
+                }
+                s += 1;
+            }
+        }
+        (m, s) = (0, 0);
+        for e in 0..=3 {
+            for a in 0..=3 - e {
+                for c in 0..=3 - e - a {
+                    mf[m] += zp[c] * sf[s];
+                    mt[m] += zp[c] * st[s];
+                    m += 1;
+                }
+                s += 1;
+            }
+        }
+        mtt += stt;
+        mtf += stf;
+    }
+    if (inside as i32) < p.min_neighbours {
+        return None;
+    }
+    let mut a = [0f32; REFINE3_PACKED];
+    let mut b = [0f32; N];
+    let mut m = 0;
+    for pi in 0..N {
+        for q in pi..N {
+            a[m] = match (pi, q) {
+                (B, B) => mtt,
+                (B, q) => mt[mom3_at(3, EX[q], EY[q], EZ[q])],
+                (pi, B) => mt[mom3_at(3, EX[pi], EY[pi], EZ[pi])],
+                _ => mw[mom3_at(6, EX[pi] + EX[q], EY[pi] + EY[q], EZ[pi] + EZ[q])],
+            };
+            m += 1;
+        }
+        b[pi] = if pi == B {
+            mtf
+        } else {
+            mf[mom3_at(3, EX[pi], EY[pi], EZ[pi])]
+        };
+    }
+    sym21_solve(&a, &b)
+}
+
 /// Twin of `refine_one`: the refined point and its normal (from high to low
 /// values), `None` when a fit fails, the gradient vanishes, the point
 /// leaves the ball of radius rho around where it started, or its trilinear
@@ -231,8 +493,9 @@ pub fn refine_one(
     inv_scale: f32,
     edge: Edge,
     r0: Vec3,
+    n0: Vec3,
 ) -> Option<(Vec3, Vec3, bool)> {
-    let (r, n, bend) = refine_quadric(v, p, iso, inv_scale, r0)?;
+    let (r, n, bend) = refine_quadric(v, p, iso, inv_scale, r0, n0)?;
     if edge.ht > 0.0 {
         if let Some((q, m)) = edge_one(v, p, iso, edge, r, n, bend) {
             return Some((q, m, true));
@@ -251,13 +514,23 @@ pub fn refine_quadric(
     iso: f32,
     inv_scale: f32,
     r0: Vec3,
+    n0: Vec3,
 ) -> Option<(Vec3, Vec3, Sym3)> {
     let inv_h = 1.0 / p.h;
     let mut r = r0;
     let mut g = Vec3::ZERO;
+    // the bend term's normal: unit, or 0 (the term then left out)
+    let nl = (n0.x * n0.x + n0.y * n0.y + n0.z * n0.z).sqrt();
+    let mut n = if nl > 0.0 && nl.is_finite() {
+        Vec3::new(n0.x / nl, n0.y / nl, n0.z / nl)
+    } else {
+        Vec3::ZERO
+    };
     let mut hess = Sym3::default();
     for _ in 0..p.pred_iters {
-        let c = refine_fit(v, p, iso, inv_scale, r)?;
+        // the value from the whole fit, the slope and bend from the quadric's
+        let fit = refine_fit3(v, p, iso, inv_scale, r, n)?;
+        let c = fit.quadric;
         let inv_h2 = inv_h * inv_h;
         hess = Sym3 {
             xx: 2.0 * c[4] * inv_h2,
@@ -272,12 +545,14 @@ pub fn refine_quadric(
         if !(g2 > 0.0) {
             return None;
         }
-        let s = c[0] / g2;
+        let s = fit.c[0] / g2;
         r = Vec3::new(r.x - s * g.x, r.y - s * g.y, r.z - s * g.z);
         let d = r - r0;
         if !(d.x * d.x + d.y * d.y + d.z * d.z <= p.rho * p.rho) {
             return None;
         }
+        let il = 1.0 / g2.sqrt();
+        n = Vec3::new(g.x * il, g.y * il, g.z * il);
     }
     let gl = (g.x * g.x + g.y * g.y + g.z * g.z).sqrt();
     // the data must reach the iso-value near the point (not a plateau near it)
@@ -311,8 +586,8 @@ pub fn refine(
     out_p: &mut [[f32; 4]],
     out_n: &mut [[f32; 4]],
 ) {
-    per_point_flagged(pos, nrm, out_p, out_n, |r, _, _| {
-        refine_one(v, p, iso, inv_scale, edge, r)
+    per_point_flagged(pos, nrm, out_p, out_n, |r, n, _| {
+        refine_one(v, p, iso, inv_scale, edge, r, n)
             .map(|(q, n, stepped)| (q, n, if stepped { 2.0 } else { 1.0 }))
     });
 }
@@ -789,6 +1064,76 @@ mod tests {
             }
         }
         assert!(seen.iter().all(|&s| s));
+    }
+
+    /// A field that is a cubic polynomial around `r` is fitted exactly
+    /// (every coefficient, the bend term 0) with all 21 terms; on slices so
+    /// thick that the ball holds three of them the cubic terms are left out
+    /// and the quadric part still fits; the quadric's own solution is the
+    /// 10-term fit's.
+    #[test]
+    fn the_cubic_fit_recovers_a_cubic_and_drops_terms_on_thick_slices() {
+        const EX: [i32; 20] = [0, 1, 0, 0, 2, 0, 0, 1, 1, 0, 3, 2, 2, 1, 1, 1, 0, 0, 0, 0];
+        const EY: [i32; 20] = [0, 0, 1, 0, 0, 2, 0, 1, 0, 1, 0, 1, 0, 2, 1, 0, 3, 2, 1, 0];
+        const EZ: [i32; 20] = [0, 0, 0, 1, 0, 0, 2, 0, 1, 1, 0, 0, 1, 0, 1, 2, 0, 1, 2, 3];
+        // coefficients of the field in units of x / h (the fit's frame)
+        let coef: [f64; 20] = std::array::from_fn(|t| ((t * 37 + 11) % 17) as f64 / 17.0 - 0.4);
+        let h = 2.0f32;
+        let r = Vec3::new(8.3, 7.6, 8.1);
+        let field = |sz: f32, n: [i32; 3]| {
+            let mut v = Vec::new();
+            for k in 0..n[2] {
+                for j in 0..n[1] {
+                    for i in 0..n[0] {
+                        let x = [i as f32 - r.x, j as f32 - r.y, k as f32 * sz - r.z]
+                            .map(|d| d as f64 / h as f64);
+                        let f: f64 = (0..20)
+                            .map(|t| {
+                                coef[t] * x[0].powi(EX[t]) * x[1].powi(EY[t]) * x[2].powi(EZ[t])
+                            })
+                            .sum();
+                        v.push((10.0 + f) as f32);
+                    }
+                }
+            }
+            v
+        };
+        let params = |sz: f32, n: [i32; 3]| Params {
+            dims: [n[0], n[1], n[2], 0],
+            spacing: [1.0, 1.0, sz, 0.0],
+            h,
+            rho: 2.0 * h * (1.0 - 5e-6),
+            min_neighbours: 20,
+            ..Default::default()
+        };
+        let n = [17, 17, 17];
+        let v = field(1.0, n);
+        let fit = refine_fit3(&v, &params(1.0, n), 10.0, 1.0, r, Vec3::Z).unwrap();
+        assert_eq!(fit.terms, REFINE3_TERMS);
+        // the fit's order: the quadric, the bend term, the cubic
+        let at = |t: usize| if t < 10 { t } else { t + 1 };
+        for t in 0..20 {
+            let want = coef[t];
+            assert!(
+                (fit.c[at(t)] as f64 - want).abs() < 2e-3,
+                "term {t}: {} vs {want}",
+                fit.c[at(t)]
+            );
+        }
+        assert!(fit.c[10].abs() < 2e-3, "bend term {}", fit.c[10]);
+        let quadric = refine_fit(&v, &params(1.0, n), 10.0, 1.0, r).unwrap();
+        for t in 0..REFINE_TERMS {
+            assert!(
+                (fit.quadric[t] - quadric[t]).abs() < 1e-4,
+                "quadric term {t}"
+            );
+        }
+        // slices 3 apart: the ball of radius 4 holds three planes
+        let n = [17, 17, 6];
+        let v = field(3.0, n);
+        let fit = refine_fit3(&v, &params(3.0, n), 10.0, 1.0, r, Vec3::Z).unwrap();
+        assert!(fit.terms < REFINE3_TERMS, "{} terms", fit.terms);
+        assert!(fit.c[11..].iter().all(|&c| c == 0.0));
     }
 
     #[test]
