@@ -530,7 +530,7 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
     return 1;
 }
 
-// REFINE3_TERMS, REFINE3_PACKED, REFINE_CUBIC_PIVOT: from Rust
+// REFINE3_TERMS, REFINE3_PACKED, REFINE_CUBIC_PIVOT, REFINE_CUBIC_SPAN: from Rust
 // (pss_cl::source::shared_constants)
 
 // Solves the cubic fit's normal equations A c = b (A packed by rows, its
@@ -743,15 +743,27 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
                       Sym3* bend_out) {
     float inv_h = 1.f / P->h;
     float3 r = r0;
+    // the bend and cubic terms where the ball spans REFINE_CUBIC_SPAN
+    // spacings or more along every axis (fewer planes: the cubic follows
+    // the sampling of a sharp edge)
+    float smax = fmax(P->spacing.x, fmax(P->spacing.y, P->spacing.z));
+    int quadric_only = !(P->rho >= REFINE_CUBIC_SPAN * smax);
     float3 g = (float3)(0.f);
     // the bend term's normal: unit, or 0 (the term then left out)
     float nl = sqrt(n0.x * n0.x + n0.y * n0.y + n0.z * n0.z);
     float3 n = nl > 0.f && isfinite(nl) ? (float3)(n0.x / nl, n0.y / nl, n0.z / nl) : (float3)(0.f);
     Sym3 hess = sym3_zero();
     for (int it = 0; it < P->pred_iters; ++it) {
-        // the value from the whole fit, the slope and bend from the quadric's
+        // the value from the whole fit, the slope and bend from the quadric's;
+        // the first of several rounds fits the quadric alone (it only has to
+        // bring the point near the zero)
         float c3[REFINE3_TERMS], c[REFINE_TERMS];
-        if (!refine_fit3(v, P, iso, inv_scale, r, n, c3, c)) return 0;
+        if (quadric_only || (it == 0 && P->pred_iters > 1)) {
+            if (!refine_fit(v, P, iso, inv_scale, r, c)) return 0;
+            for (int t = 0; t < REFINE_TERMS; ++t) c3[t] = c[t];
+        } else if (!refine_fit3(v, P, iso, inv_scale, r, n, c3, c)) {
+            return 0;
+        }
         float inv_h2 = inv_h * inv_h;
         hess.xx = 2.f * c[4] * inv_h2;
         hess.yy = 2.f * c[5] * inv_h2;
@@ -762,12 +774,23 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
         g = (float3)(c[1] * inv_h, c[2] * inv_h, c[3] * inv_h);
         float g2 = g.x * g.x + g.y * g.y + g.z * g.z;
         if (!(g2 > 0.f)) return 0;
-        float s = c3[0] / g2;
-        r = (float3)(r.x - s * g.x, r.y - s * g.y, r.z - s * g.z);
-        float3 d = r - r0;
-        if (!(d.x * d.x + d.y * d.y + d.z * d.z <= P->rho * P->rho)) return 0;
         float il = 1.f / sqrt(g2);
         n = (float3)(g.x * il, g.y * il, g.z * il);
+        if (quadric_only || (it == 0 && P->pred_iters > 1)) {
+            // the quadric's own step
+            float sq = c[0] / g2;
+            r = (float3)(r.x - sq * g.x, r.y - sq * g.y, r.z - sq * g.z);
+        } else {
+            // Newton along the quadric's direction with the whole fit's
+            // slope there (the quadric's own slope is biased low across a
+            // tanh edge, which made the steps converge slowly)
+            float sl = (c3[1] * n.x + c3[2] * n.y + c3[3] * n.z) * inv_h;
+            if (!(sl > 0.f)) sl = g2 * il;
+            float s = c3[0] / sl;
+            r = (float3)(r.x - s * n.x, r.y - s * n.y, r.z - s * n.z);
+        }
+        float3 d = r - r0;
+        if (!(d.x * d.x + d.y * d.y + d.z * d.z <= P->rho * P->rho)) return 0;
     }
     float gl = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
     float fv = trilinear(v, P, r);

@@ -50,6 +50,7 @@ pub fn shared_constants() -> Vec<(&'static str, String)> {
         ("REFINE3_TERMS", cpu::refine::REFINE3_TERMS.to_string()),
         ("REFINE3_PACKED", cpu::refine::REFINE3_PACKED.to_string()),
         ("REFINE_CUBIC_PIVOT", f(cpu::refine::REFINE_CUBIC_PIVOT)),
+        ("REFINE_CUBIC_SPAN", f(cpu::refine::REFINE_CUBIC_SPAN)),
         ("EDGE_TERMS", cpu::refine::EDGE_TERMS.to_string()),
         ("EDGE_PACKED", cpu::refine::EDGE_PACKED.to_string()),
         ("EDGE_PASSES", cpu::refine::EDGE_PASSES.to_string()),

@@ -447,7 +447,8 @@ pub(crate) struct Refine {
 
 /// The refinement's width from the volume's noise, spacing and curvature
 /// (docs/ALGORITHM.md section 4b): `h = max(b, min(b + min(8 nu, 2.75),
-/// 0.45 / kappa))` voxels, `b = max(1.25, s)` with `s` the coarsest spacing
+/// 0.55 / kappa))` voxels (where that ball is too narrow for the cubic,
+/// thick slices, the quadric's `b + min(4 nu, 2.75) (1.25 / b)^2`), `b = max(1.25, s)` with `s` the coarsest spacing
 /// in voxel units (so the fit's ball of radius 2h spans three slices or more
 /// along every axis wherever it sits; on anisotropic volumes a narrower ball
 /// leaves the fit singular and the point unrefined), where `nu` is the
@@ -486,16 +487,16 @@ pub type NoiseSample = [f32; 3];
 
 /// One voxel in this many (by a hash of its indices, so a slab's own
 /// candidates give the whole's sample) has its curvature measured.
-pub const KAPPA_EVERY: u32 = 8;
+pub const KAPPA_EVERY: u32 = 32;
 
 /// [`refine_width`]'s noise slope: `h` grows by this many voxels per voxel
 /// of position noise.
 const NOISE_SLOPE: f64 = 8.0;
 
 /// [`refine_width`]'s curvature bound: `h` at most this share of the radius
-/// of curvature (the lower quartile's; 0.5 made the clean gyroid's sharp
-/// folds 2.1x marching cubes' RMS, 0.4 the noisy torus' worse).
-const KAPPA_SHARE: f64 = 0.45;
+/// of curvature (the lower quartile's): 0.45 suits the sphere and torus
+/// best, 0.55 the noisy gyroid (docs/ALGORITHM.md section 4b).
+const KAPPA_SHARE: f64 = 0.55;
 
 /// Curvature measurements that [`refine_width`] needs before it bounds h.
 const KAPPA_MIN_SAMPLES: usize = 16;
@@ -695,6 +696,14 @@ fn width_from_noise(samples: &[NoiseSample], sp: [f32; 3]) -> (f64, f64) {
     let slope = median(kept.iter().map(|s| s[1]).collect());
     let nu = noise / slope;
     let mut h = base + (NOISE_SLOPE * nu).clamp(0.0, NOISE_SHARE_MAX);
+    // a ball too narrow for the cubic (thick slices: the kernel fits the
+    // quadric alone) takes the quadric's own width, session 11's rule
+    if !cubic_fits(h, coarsest) {
+        return (
+            base + (4.0 * nu).clamp(0.0, NOISE_SHARE_MAX) * (1.25 / base).powi(2),
+            nu,
+        );
+    }
     let mut kappas: Vec<f32> = kept
         .iter()
         .map(|s| s[2])
@@ -709,7 +718,23 @@ fn width_from_noise(samples: &[NoiseSample], sp: [f32; 3]) -> (f64, f64) {
             h = h.min(KAPPA_SHARE / kappa);
         }
     }
-    (h.max(base), nu)
+    let h = h.max(base);
+    if cubic_fits(h, coarsest) {
+        (h, nu)
+    } else {
+        (
+            base + (4.0 * nu).clamp(0.0, NOISE_SHARE_MAX) * (1.25 / base).powi(2),
+            nu,
+        )
+    }
+}
+
+/// Whether the refinement at width `h` (voxels) fits the bend and cubic
+/// terms on a volume whose coarsest spacing is `coarsest` voxels (as the
+/// kernel decides, `REFINE_CUBIC_SPAN`).
+fn cubic_fits(h: f64, coarsest: f64) -> bool {
+    let rho = (2.0 * h * (1.0 - 5e-6)) as f32;
+    rho >= pss_core::cpu::refine::REFINE_CUBIC_SPAN * coarsest as f32
 }
 
 /// A watertight mesh of the iso-surface: marching cubes' topology (closed,

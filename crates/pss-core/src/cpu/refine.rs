@@ -229,6 +229,14 @@ pub const REFINE3_PACKED: usize = REFINE3_TERMS * (REFINE3_TERMS + 1) / 2;
 /// is `z` times a constant. A well-sampled ball's pivots are 0.1 or more.
 pub const REFINE_CUBIC_PIVOT: f32 = 1e-4;
 
+/// The refinement fits the bend and cubic terms only where its ball's radius
+/// is at least this many of the coarsest spacings (five planes or more
+/// along every axis wherever the point sits): on thicker slices the cubic
+/// followed a sharp edge's sampling (a clean torus, edge 1 voxel, spacing 1,
+/// 1, 2: 0.035 voxel RMS against the quadric's 0.007). Just under 2.5, so
+/// that `h` = 1.25 on isotropic voxels (`rho` shrunk by 5e-6) passes.
+pub const REFINE_CUBIC_SPAN: f32 = 2.49;
+
 /// Twin of `sym21_solve`: Cholesky of the packed normal equations of
 /// [`refine_fit3`] on as many leading terms as are well posed (a quadric
 /// pivot not positive fails, as [`sym10_solve`]; one of the bend term's
@@ -504,10 +512,9 @@ pub fn refine_one(
     Some((r, n, false))
 }
 
-/// Twin of `refine_quadric`: the quadratic's fit-and-step iterations of
-/// [`refine_one`]: the point, its normal and the value Hessian over the
-/// slope (the level set's curvature seen along the tangents) of the last
-/// fit.
+/// Twin of `refine_one`'s fit-and-step iterations: the point, the normal
+/// and the value Hessian over the slope (the level set's curvature seen
+/// along the tangents) of the last fit.
 pub fn refine_quadric(
     v: &[f32],
     p: &Params,
@@ -518,6 +525,11 @@ pub fn refine_quadric(
 ) -> Option<(Vec3, Vec3, Sym3)> {
     let inv_h = 1.0 / p.h;
     let mut r = r0;
+    // the bend and cubic terms where the ball spans REFINE_CUBIC_SPAN
+    // spacings or more along every axis (fewer planes: the cubic follows the
+    // sampling of a sharp edge)
+    let smax = p.spacing[0].max(p.spacing[1].max(p.spacing[2]));
+    let quadric_only = !(p.rho >= REFINE_CUBIC_SPAN * smax);
     let mut g = Vec3::ZERO;
     // the bend term's normal: unit, or 0 (the term then left out)
     let nl = (n0.x * n0.x + n0.y * n0.y + n0.z * n0.z).sqrt();
@@ -527,9 +539,23 @@ pub fn refine_quadric(
         Vec3::ZERO
     };
     let mut hess = Sym3::default();
-    for _ in 0..p.pred_iters {
-        // the value from the whole fit, the slope and bend from the quadric's
-        let fit = refine_fit3(v, p, iso, inv_scale, r, n)?;
+    for it in 0..p.pred_iters {
+        // the value from the whole fit, the slope and bend from the quadric's;
+        // the first of several rounds fits the quadric alone (it only has to
+        // bring the point near the zero: the same RMS on the sweep, 40% less
+        // work)
+        let fit = if quadric_only || (it == 0 && p.pred_iters > 1) {
+            let q = refine_fit(v, p, iso, inv_scale, r)?;
+            let mut c = [0f32; REFINE3_TERMS];
+            c[..REFINE_TERMS].copy_from_slice(&q);
+            Fit3 {
+                terms: REFINE_TERMS,
+                c,
+                quadric: q,
+            }
+        } else {
+            refine_fit3(v, p, iso, inv_scale, r, n)?
+        };
         let c = fit.quadric;
         let inv_h2 = inv_h * inv_h;
         hess = Sym3 {
@@ -545,14 +571,28 @@ pub fn refine_quadric(
         if !(g2 > 0.0) {
             return None;
         }
-        let s = fit.c[0] / g2;
-        r = Vec3::new(r.x - s * g.x, r.y - s * g.y, r.z - s * g.z);
+        let il = 1.0 / g2.sqrt();
+        n = Vec3::new(g.x * il, g.y * il, g.z * il);
+        if quadric_only || (it == 0 && p.pred_iters > 1) {
+            // the quadric's own step
+            let sq = c[0] / g2;
+            r = Vec3::new(r.x - sq * g.x, r.y - sq * g.y, r.z - sq * g.z);
+        } else {
+            // Newton along the quadric's direction with the whole fit's
+            // slope there (the quadric's own slope is biased low across a
+            // tanh edge, which made the steps converge slowly)
+            let c3 = fit.c;
+            let mut sl = (c3[1] * n.x + c3[2] * n.y + c3[3] * n.z) * inv_h;
+            if !(sl > 0.0) {
+                sl = g2 * il;
+            }
+            let s = c3[0] / sl;
+            r = Vec3::new(r.x - s * n.x, r.y - s * n.y, r.z - s * n.z);
+        }
         let d = r - r0;
         if !(d.x * d.x + d.y * d.y + d.z * d.z <= p.rho * p.rho) {
             return None;
         }
-        let il = 1.0 / g2.sqrt();
-        n = Vec3::new(g.x * il, g.y * il, g.z * il);
     }
     let gl = (g.x * g.x + g.y * g.y + g.z * g.z).sqrt();
     // the data must reach the iso-value near the point (not a plateau near it)
