@@ -735,7 +735,7 @@ inline int refine_fit3(__global const float* v, __constant const Params* P, floa
 // 0 when a
 // fit fails, the gradient vanishes, r leaves the ball of radius rho around
 // where it started, or the data do not reach the iso-value near the final
-// point: its trilinear value, at the fit's slope, lies more than 2h from
+// point: its trilinear value, at the fit's slope, lies more than h from
 // the iso-value (a plateau near it, where the quadric found a zero the
 // values lack).
 inline int refine_one(__global const float* v, __constant const Params* P, float iso,
@@ -794,7 +794,7 @@ inline int refine_one(__global const float* v, __constant const Params* P, float
     }
     float gl = sqrt(g.x * g.x + g.y * g.y + g.z * g.z);
     float fv = trilinear(v, P, r);
-    if (isfinite(fv) && !(fabs((fv - iso) * inv_scale) <= 2.f * P->h * gl)) return 0;
+    if (isfinite(fv) && !(fabs((fv - iso) * inv_scale) <= P->h * gl)) return 0;
     *p_out = r;
     *n_out = (float3)(-g.x / gl, -g.y / gl, -g.z / gl);
     bend_out->xx = hess.xx / gl;

@@ -491,7 +491,7 @@ pub fn refine_fit3(
 /// Twin of `refine_one`: the refined point and its normal (from high to low
 /// values), `None` when a fit fails, the gradient vanishes, the point
 /// leaves the ball of radius rho around where it started, or its trilinear
-/// value lies more than 2h (at the fit's slope) from the iso-value. Then,
+/// value lies more than h (at the fit's slope) from the iso-value. Then,
 /// with `edge.ht > 0`, the edge profile's fit ([`edge_one`]) where it
 /// holds; the third value tells whether it did.
 pub fn refine_one(
@@ -597,7 +597,7 @@ pub fn refine_quadric(
     let gl = (g.x * g.x + g.y * g.y + g.z * g.z).sqrt();
     // the data must reach the iso-value near the point (not a plateau near it)
     let fv = trilinear(v, p, r);
-    if fv.is_finite() && !(((fv - iso) * inv_scale).abs() <= 2.0 * p.h * gl) {
+    if fv.is_finite() && !(((fv - iso) * inv_scale).abs() <= p.h * gl) {
         return None;
     }
     let bend = Sym3 {
