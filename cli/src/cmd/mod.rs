@@ -296,7 +296,7 @@ pub struct PssArgs {
     #[arg(long, default_value_t = 0.5, requires = "gradient")]
     pub threshold: f64,
     /// predictor: stop after the WLS predictor; corrector: predictor then MLS corrector
-    /// (the paper); refine: then a quadratic fit to the values around each point
+    /// (the paper); refine: then a cubic fit to the values around each point
     /// [default: refine for --iso, corrector for --gradient].
     #[arg(long, value_enum)]
     pub stage: Option<StageArg>,
@@ -335,9 +335,9 @@ pub struct PssArgs {
     /// the paper runs 3).
     #[arg(long, default_value_t = pss::extract::CORR_ITERS, value_parser = iterations)]
     pub corr_iters: u32,
-    /// --stage refine: Gaussian width of the quadratic fit to the values, in
+    /// --stage refine: Gaussian width of the cubic fit to the values, in
     /// voxels (world units with --world); the fit takes the voxels within 2h
-    /// [default: from the volume's noise, 1.25 voxels on clean isotropic data, up to 4 on noisy].
+    /// [default: from the volume's noise and curvature, 1.25 voxels on clean isotropic data, up to 4 on noisy].
     #[arg(long)]
     pub refine_h: Option<f64>,
     /// --stage refine: fit-and-step iterations (1 to 64; a third moves no
