@@ -215,6 +215,29 @@ fn curvature_probes_measure_the_surface() {
     }
 }
 
+/// At 30% noise the fits near the border extrapolate: the refinement took
+/// points up to 5 voxels out of the volume (a new user's trial); now a
+/// point it would take more than half a voxel out keeps its corrector
+/// position (which lies within a voxel of the box).
+#[test]
+fn very_noisy_volumes_keep_their_points_inside() {
+    let spec = case(Shape::Sphere, 64, [1.0; 3], 2.0, 0.3, DType::F32);
+    let vol = spec.sample();
+    let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
+    let end = 63.0 * vol.spacing[0] as f32 + vol.origin[0] as f32;
+    let worst = e
+        .points
+        .pos
+        .iter()
+        .flat_map(|p| p.iter().map(|&x| (-x).max(x - end)))
+        .fold(f32::NEG_INFINITY, f32::max);
+    eprintln!(
+        "30% noise: {} points, farthest {worst:.2} voxel outside",
+        e.points.pos.len()
+    );
+    assert!(worst <= 1.0, "a point {worst} voxel outside the volume");
+}
+
 /// The `refine` kernel against `cpu::refine` item by item on every OpenCL
 /// device: bit for bit on PoCL (no fused multiply-adds, same lane order).
 /// The quadratic alone on a smooth torus, then with the step fit on a sharp

@@ -782,7 +782,8 @@ pub fn refined_marching_cubes(
         unreachable!("the refinement was asked for")
     };
     drop(near);
-    let (rpos, rnrm, _, _) = run_refine(backend, &r, &vol.data, &pos, &nrm, None, progress)?;
+    let (rpos, rnrm, _, _) =
+        run_refine(backend, &r, vol.dims, &vol.data, &pos, &nrm, None, progress)?;
     let mut kept = 0;
     // marching cubes' own positions are distinct; a refined vertex that lands
     // on a position already taken keeps its own, so no two vertices coincide
@@ -815,14 +816,17 @@ pub fn refined_marching_cubes(
 }
 
 /// Runs the refinement over all points in chunks, on the backend. A point it
-/// cannot refine is tried again from `retry(i)` for point `i` when given
+/// cannot refine, or would take more than half a voxel out of the volume
+/// (dims `whole`, kernel units from 0), is tried again from `retry(i)` for
+/// point `i` when given
 /// (its candidate voxel, which lies within the band); one that fails again
 /// keeps its input position and normal (quality 0) and is counted (the third
 /// value); the fourth counts the points the step fit placed.
-#[allow(clippy::type_complexity)]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn run_refine(
     backend: &Backend,
     r: &Refine,
+    whole: [usize; 3],
     values: &[f32],
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
@@ -831,7 +835,21 @@ fn run_refine(
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize, usize), ClError> {
     let n = pos.len();
     let (mut out_p, mut out_n) = refine_items(backend, r, values, pos, nrm, progress)?;
-    // out_n.w: 0 failed, 1 refined, 2 placed by the step fit
+    // out_n.w: 0 failed, 1 refined, 2 placed by the step fit; a point the
+    // fit took more than half a voxel out of the volume failed (very noisy
+    // volumes: fits near the border extrapolate)
+    let outside = |q: &[f32; 4]| {
+        (0..3).any(|a| {
+            let s = r.params.spacing[a];
+            let end = (whole[a] as f32 - 1.0) * s;
+            !(q[a] >= -0.5 * s && q[a] <= end + 0.5 * s)
+        })
+    };
+    for i in 0..n {
+        if out_n[i][3] != 0.0 && outside(&out_p[i]) {
+            out_n[i][3] = 0.0;
+        }
+    }
     if let Some(start) = retry {
         let failed: Vec<usize> = (0..n).filter(|&i| out_n[i][3] == 0.0).collect();
         if !failed.is_empty() {
@@ -839,7 +857,7 @@ fn run_refine(
             let sn: Vec<[f32; 4]> = failed.iter().map(|&i| nrm[i]).collect();
             let (rp, rn) = refine_items(backend, r, values, &sp, &sn, progress)?;
             for (k, &i) in failed.iter().enumerate() {
-                if rn[k][3] != 0.0 {
+                if rn[k][3] != 0.0 && !outside(&rp[k]) {
                     // quality: the distance from the point refined, as for the others
                     let d = [0, 1, 2].map(|a| (rp[k][a] - pos[i][a]) as f64);
                     let moved = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() as f32;
@@ -1626,6 +1644,7 @@ pub fn extract_each(
             (bpp, bpn, unrefined, stepped) = run_refine(
                 backend,
                 &rb,
+                vol.dims(),
                 &v.data,
                 &bpp,
                 &bpn,
