@@ -77,6 +77,37 @@ inline int mom3_at(int deg, int e, int a, int c) {
     return m + c;
 }
 
+// p = 1, x, x^2, .. (n powers, each the last times x).
+inline void powers(float x, float* p, int n) {
+    p[0] = 1.f;
+#pragma unroll
+    for (int a = 1; a < n; ++a) p[a] = p[a - 1] * x;
+}
+
+// A row's moments of x (row[e], x^e) into the slice's moments of x and y
+// (x^e y^a, e + a <= deg, by e then a) by the row's powers of y.
+inline void fold_y(float* slice, const float* row, const float* yp, int deg) {
+    int m = 0;
+#pragma unroll
+    for (int e = 0; e <= deg; ++e)
+#pragma unroll
+        for (int a = 0; a <= deg - e; ++a) { slice[m] += yp[a] * row[e]; ++m; }
+}
+
+// A slice's moments of x and y into the ball's moments of x, y, z (ordered
+// as mom3_at) by the slice's powers of z.
+inline void fold_z(float* ball, const float* slice, const float* zp, int deg) {
+    int m = 0, s = 0;
+#pragma unroll
+    for (int e = 0; e <= deg; ++e)
+#pragma unroll
+        for (int a = 0; a <= deg - e; ++a) {
+#pragma unroll
+            for (int cz = 0; cz <= deg - e - a; ++cz) { ball[m] += zp[cz] * slice[s]; ++m; }
+            ++s;
+        }
+}
+
 // The quadratic fit of V - f around r: coefficients c (x scaled by 1/h, the
 // values less iso times inv_scale, a power of two near 1 over the data's
 // range, so neither 1e30 nor 1e-30 leaves float32's range in the normal
@@ -134,44 +165,15 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
         }
         float mx[5] = {lanes_sum(m0), lanes_sum(m1), lanes_sum(m2), lanes_sum(m3), lanes_sum(m4)};
         float fx[3] = {lanes_sum(f0), lanes_sum(f1), lanes_sum(f2)};
-        float y = dy * inv_h;
-        float y2 = y * y;
-        float y3 = y2 * y;
-        float yp[5] = {1.f, y, y2, y3, y3 * y};
-        int m = 0;
-#pragma unroll
-        for (int e = 0; e <= 4; ++e)
-#pragma unroll
-            for (int a = 0; a <= 4 - e; ++a) { sw[m] += yp[a] * mx[e]; ++m; }
-        m = 0;
-#pragma unroll
-        for (int e = 0; e <= 2; ++e)
-#pragma unroll
-            for (int a = 0; a <= 2 - e; ++a) { sf[m] += yp[a] * fx[e]; ++m; }
+        float yp[5];
+        powers(dy * inv_h, yp, 5);
+        fold_y(sw, mx, yp, 4);
+        fold_y(sf, fx, yp, 2);
     }
-    float z = dz * inv_h;
-    float z2 = z * z;
-    float z3 = z2 * z;
-    float zp[5] = {1.f, z, z2, z3, z3 * z};
-    int m = 0, s = 0;
-#pragma unroll
-    for (int e = 0; e <= 4; ++e)
-#pragma unroll
-        for (int a = 0; a <= 4 - e; ++a) {
-#pragma unroll
-            for (int cz = 0; cz <= 4 - e - a; ++cz) { mw[m] += zp[cz] * sw[s]; ++m; }
-            ++s;
-        }
-    m = 0;
-    s = 0;
-#pragma unroll
-    for (int e = 0; e <= 2; ++e)
-#pragma unroll
-        for (int a = 0; a <= 2 - e; ++a) {
-#pragma unroll
-            for (int cz = 0; cz <= 2 - e - a; ++cz) { mf[m] += zp[cz] * sf[s]; ++m; }
-            ++s;
-        }
+    float zp[5];
+    powers(dz * inv_h, zp, 5);
+    fold_z(mw, sw, zp, 4);
+    fold_z(mf, sf, zp, 2);
     }
     if (lanes_count(inside) < P->min_neighbours) return 0;
     // the normal equations: entry (p, q) is the moment of the pair's
@@ -663,51 +665,16 @@ inline int refine_fit3(__global const float* v, __constant const Params* P, floa
         stt += lanes_sum(tt);
         stf += lanes_sum(tf);
         float yp[7];
-        yp[0] = 1.f;
-#pragma unroll
-        for (int a = 1; a < 7; ++a) yp[a] = yp[a - 1] * y;
-        int m = 0;
-#pragma unroll
-        for (int e = 0; e <= 6; ++e)
-#pragma unroll
-            for (int a = 0; a <= 6 - e; ++a) { sw[m] += yp[a] * mx[e]; ++m; }
-        m = 0;
-#pragma unroll
-        for (int e = 0; e <= 3; ++e)
-#pragma unroll
-            for (int a = 0; a <= 3 - e; ++a) {
-                sf[m] += yp[a] * fx[e];
-                st[m] += yp[a] * tx[e];
-                ++m;
-            }
+        powers(y, yp, 7);
+        fold_y(sw, mx, yp, 6);
+        fold_y(sf, fx, yp, 3);
+        fold_y(st, tx, yp, 3);
     }
     float zp[7];
-    zp[0] = 1.f;
-#pragma unroll
-    for (int a = 1; a < 7; ++a) zp[a] = zp[a - 1] * z;
-    int m = 0, s = 0;
-#pragma unroll
-    for (int e = 0; e <= 6; ++e)
-#pragma unroll
-        for (int a = 0; a <= 6 - e; ++a) {
-#pragma unroll
-            for (int cz = 0; cz <= 6 - e - a; ++cz) { mw[m] += zp[cz] * sw[s]; ++m; }
-            ++s;
-        }
-    m = 0;
-    s = 0;
-#pragma unroll
-    for (int e = 0; e <= 3; ++e)
-#pragma unroll
-        for (int a = 0; a <= 3 - e; ++a) {
-#pragma unroll
-            for (int cz = 0; cz <= 3 - e - a; ++cz) {
-                mf[m] += zp[cz] * sf[s];
-                mt[m] += zp[cz] * st[s];
-                ++m;
-            }
-            ++s;
-        }
+    powers(z, zp, 7);
+    fold_z(mw, sw, zp, 6);
+    fold_z(mf, sf, zp, 3);
+    fold_z(mt, st, zp, 3);
     mtt += stt;
     mtf += stf;
     }

@@ -38,8 +38,26 @@ pub fn sym10_solve(
 /// `sym9_solve`) run these operations in this order.
 pub fn sym_solve<const N: usize>(a: &[f32], b: &[f32; N]) -> Option<[f32; N]> {
     assert_eq!(a.len(), N * (N + 1) / 2);
+    let (rows, l, inv) = cholesky::<N>(a, |_| 1e-6);
+    if rows < N {
+        return None;
+    }
+    let y = forward(&l, &inv, b, N);
+    let mut c = [0f32; N];
+    back(&l, &inv, &y, &mut c, N);
+    c.iter().all(|x| x.is_finite()).then_some(c)
+}
+
+/// The Cholesky factor of the packed symmetric `N x N` matrix `a`, row by
+/// row until the first pivot `i` not above `tol(i)` of its diagonal: the
+/// rows factored (`N` when all were), the factor and each pivot's
+/// reciprocal (taken once). The kernels' solvers run these operations in
+/// this order.
+fn cholesky<const N: usize>(
+    a: &[f32],
+    tol: impl Fn(usize) -> f32,
+) -> (usize, [[f32; N]; N], [f32; N]) {
     let mut l = [[0f32; N]; N];
-    // each pivot's reciprocal, taken once
     let mut inv = [0f32; N];
     for i in 0..N {
         for j in 0..=i {
@@ -48,8 +66,8 @@ pub fn sym_solve<const N: usize>(a: &[f32], b: &[f32; N]) -> Option<[f32; N]> {
                 s -= l[i][k] * l[j][k];
             }
             if i == j {
-                if !(s > 1e-6 * a[sym_at(N, i, i)]) {
-                    return None;
+                if !(s > tol(i) * a[sym_at(N, i, i)]) {
+                    return (i, l, inv);
                 }
                 l[i][i] = s.sqrt();
                 inv[i] = 1.0 / l[i][i];
@@ -58,23 +76,31 @@ pub fn sym_solve<const N: usize>(a: &[f32], b: &[f32; N]) -> Option<[f32; N]> {
             }
         }
     }
+    (N, l, inv)
+}
+
+/// Forward substitution `L y = b` over the leading `k` unknowns.
+fn forward<const N: usize>(l: &[[f32; N]; N], inv: &[f32; N], b: &[f32], k: usize) -> [f32; N] {
     let mut y = [0f32; N];
-    for i in 0..N {
+    for i in 0..k {
         let mut s = b[i];
-        for k in 0..i {
-            s -= l[i][k] * y[k];
+        for m in 0..i {
+            s -= l[i][m] * y[m];
         }
         y[i] = s * inv[i];
     }
-    let mut c = [0f32; N];
-    for i in (0..N).rev() {
+    y
+}
+
+/// Back substitution `L^T c = y` over the leading `k` unknowns (`c[..k]`).
+fn back<const N: usize>(l: &[[f32; N]; N], inv: &[f32; N], y: &[f32; N], c: &mut [f32], k: usize) {
+    for i in (0..k).rev() {
         let mut s = y[i];
-        for k in i + 1..N {
-            s -= l[k][i] * c[k];
+        for m in i + 1..k {
+            s -= l[m][i] * c[m];
         }
         c[i] = s * inv[i];
     }
-    c.iter().all(|x| x.is_finite()).then_some(c)
 }
 
 /// Twin of `mom3_at`: index of the moment `x^e y^a z^c` (`e + a + c <=
@@ -88,6 +114,43 @@ pub fn mom3_at(deg: usize, e: usize, a: usize, c: usize) -> usize {
         m += deg - e - a2 + 1;
     }
     m + c
+}
+
+/// Twin of `powers`: `1, x, x^2, ..` (each the last times x).
+fn powers<const M: usize>(x: f32) -> [f32; M] {
+    let mut p = [1f32; M];
+    for a in 1..M {
+        p[a] = p[a - 1] * x;
+    }
+    p
+}
+
+/// Twin of `fold_y`: a row's moments of x (`row[e]`, x^e) into the slice's
+/// moments of x and y (`x^e y^a`, `e + a <= deg`, by e then a) by the row's
+/// powers of y.
+fn fold_y(slice: &mut [f32], row: &[f32], yp: &[f32], deg: usize) {
+    let mut m = 0;
+    for e in 0..=deg {
+        for a in 0..=deg - e {
+            slice[m] += yp[a] * row[e];
+            m += 1;
+        }
+    }
+}
+
+/// Twin of `fold_z`: a slice's moments of x and y into the ball's moments
+/// of x, y, z (ordered as [`mom3_at`]) by the slice's powers of z.
+fn fold_z(ball: &mut [f32], slice: &[f32], zp: &[f32], deg: usize) {
+    let (mut m, mut s) = (0, 0);
+    for e in 0..=deg {
+        for a in 0..=deg - e {
+            for c in 0..=deg - e - a {
+                ball[m] += zp[c] * slice[s];
+                m += 1;
+            }
+            s += 1;
+        }
+    }
 }
 
 /// Twin of `refine_fit`: the quadratic's coefficients around `r` (x scaled
@@ -156,49 +219,13 @@ pub fn refine_fit(
             }
             let mx = mm.map(|m| lanes_sum(&m as &Lanes));
             let fx = fm.map(|m| lanes_sum(&m as &Lanes));
-            let y = dy * inv_h;
-            let y2 = y * y;
-            let y3 = y2 * y;
-            let yp = [1.0, y, y2, y3, y3 * y];
-            let mut m = 0;
-            for e in 0..=4 {
-                for a in 0..=4 - e {
-                    sw[m] += yp[a] * mx[e];
-                    m += 1;
-                }
-            }
-            m = 0;
-            for e in 0..=2 {
-                for a in 0..=2 - e {
-                    sf[m] += yp[a] * fx[e];
-                    m += 1;
-                }
-            }
+            let yp: [f32; 5] = powers(dy * inv_h);
+            fold_y(&mut sw, &mx, &yp, 4);
+            fold_y(&mut sf, &fx, &yp, 2);
         }
-        let z = dz * inv_h;
-        let z2 = z * z;
-        let z3 = z2 * z;
-        let zp = [1.0, z, z2, z3, z3 * z];
-        let (mut m, mut s) = (0, 0);
-        for e in 0..=4 {
-            for a in 0..=4 - e {
-                for c in 0..=4 - e - a {
-                    mw[m] += zp[c] * sw[s];
-                    m += 1;
-                }
-                s += 1;
-            }
-        }
-        (m, s) = (0, 0);
-        for e in 0..=2 {
-            for a in 0..=2 - e {
-                for c in 0..=2 - e - a {
-                    mf[m] += zp[c] * sf[s];
-                    m += 1;
-                }
-                s += 1;
-            }
-        }
+        let zp: [f32; 5] = powers(dz * inv_h);
+        fold_z(&mut mw, &sw, &zp, 4);
+        fold_z(&mut mf, &sf, &zp, 2);
     }
     if (inside as i32) < p.min_neighbours {
         return None;
@@ -246,60 +273,25 @@ pub const REFINE_CUBIC_SPAN: f32 = 2.49;
 /// (the leading 10 terms alone, from the same factor).
 pub fn sym21_solve(a: &[f32; REFINE3_PACKED], b: &[f32; REFINE3_TERMS]) -> Option<Fit3> {
     const N: usize = REFINE3_TERMS;
-    let mut l = [[0f32; N]; N];
-    let mut inv = [0f32; N];
-    let mut k = N;
-    'rows: for i in 0..N {
-        for j in 0..=i {
-            let mut s = a[sym_at(N, j, i)];
-            for m in 0..j {
-                s -= l[i][m] * l[j][m];
-            }
-            if i == j {
-                let tol = if i < REFINE_TERMS {
-                    1e-6
-                } else {
-                    REFINE_CUBIC_PIVOT
-                };
-                if !(s > tol * a[sym_at(N, i, i)]) {
-                    k = match i {
-                        i if i < REFINE_TERMS => return None,
-                        REFINE_TERMS => REFINE_TERMS,
-                        _ => REFINE_TERMS + 1,
-                    };
-                    break 'rows;
-                }
-                l[i][i] = s.sqrt();
-                inv[i] = 1.0 / l[i][i];
-            } else {
-                l[i][j] = s * inv[j];
-            }
+    let tol = |i: usize| {
+        if i < REFINE_TERMS {
+            1e-6
+        } else {
+            REFINE_CUBIC_PIVOT
         }
-    }
-    let mut y = [0f32; N];
-    for i in 0..k {
-        let mut s = b[i];
-        for m in 0..i {
-            s -= l[i][m] * y[m];
-        }
-        y[i] = s * inv[i];
-    }
+    };
+    let (rows, l, inv) = cholesky::<N>(a, tol);
+    let k = match rows {
+        N => N,
+        i if i < REFINE_TERMS => return None,
+        REFINE_TERMS => REFINE_TERMS,
+        _ => REFINE_TERMS + 1,
+    };
+    let y = forward(&l, &inv, b, k);
     let mut c = [0f32; N];
-    for i in (0..k).rev() {
-        let mut s = y[i];
-        for m in i + 1..k {
-            s -= l[m][i] * c[m];
-        }
-        c[i] = s * inv[i];
-    }
+    back(&l, &inv, &y, &mut c, k);
     let mut cq = [0f32; REFINE_TERMS];
-    for i in (0..REFINE_TERMS).rev() {
-        let mut s = y[i];
-        for m in i + 1..REFINE_TERMS {
-            s -= l[m][i] * cq[m];
-        }
-        cq[i] = s * inv[i];
-    }
+    back(&l, &inv, &y, &mut cq, REFINE_TERMS);
     (c[..k].iter().all(|x| x.is_finite()) && cq.iter().all(|x| x.is_finite())).then_some(Fit3 {
         terms: k,
         c,
@@ -415,51 +407,15 @@ pub fn refine_fit3(
             let tx = tm.map(|m| lanes_sum(&m as &Lanes));
             stt += tx[4];
             stf += tx[5];
-            let mut yp = [1f32; 7];
-            for a in 1..7 {
-                yp[a] = yp[a - 1] * y;
-            }
-            let mut m = 0;
-            for e in 0..=6 {
-                for a in 0..=6 - e {
-                    sw[m] += yp[a] * mx[e];
-                    m += 1;
-                }
-            }
-            m = 0;
-            for e in 0..=3 {
-                for a in 0..=3 - e {
-                    sf[m] += yp[a] * fx[e];
-                    st[m] += yp[a] * tx[e];
-                    m += 1;
-                }
-            }
+            let yp: [f32; 7] = powers(y);
+            fold_y(&mut sw, &mx, &yp, 6);
+            fold_y(&mut sf, &fx, &yp, 3);
+            fold_y(&mut st, &tx, &yp, 3);
         }
-        let mut zp = [1f32; 7];
-        for a in 1..7 {
-            zp[a] = zp[a - 1] * z;
-        }
-        let (mut m, mut s) = (0, 0);
-        for e in 0..=6 {
-            for a in 0..=6 - e {
-                for c in 0..=6 - e - a {
-                    mw[m] += zp[c] * sw[s];
-                    m += 1;
-                }
-                s += 1;
-            }
-        }
-        (m, s) = (0, 0);
-        for e in 0..=3 {
-            for a in 0..=3 - e {
-                for c in 0..=3 - e - a {
-                    mf[m] += zp[c] * sf[s];
-                    mt[m] += zp[c] * st[s];
-                    m += 1;
-                }
-                s += 1;
-            }
-        }
+        let zp: [f32; 7] = powers(z);
+        fold_z(&mut mw, &sw, &zp, 6);
+        fold_z(&mut mf, &sf, &zp, 3);
+        fold_z(&mut mt, &st, &zp, 3);
         mtt += stt;
         mtf += stf;
     }
