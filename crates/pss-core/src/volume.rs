@@ -35,26 +35,7 @@ impl DType {
     /// The one sample at the start of `b` (at least [`Self::size`] bytes),
     /// in f64 (exact for every type).
     pub fn value_at(self, b: &[u8], big_endian: bool) -> f64 {
-        macro_rules! g {
-            ($t:ty, $n:expr) => {{
-                let a: [u8; $n] = b[..$n].try_into().unwrap();
-                (if big_endian {
-                    <$t>::from_be_bytes(a)
-                } else {
-                    <$t>::from_le_bytes(a)
-                }) as f64
-            }};
-        }
-        match self {
-            DType::I8 => b[0] as i8 as f64,
-            DType::U8 => b[0] as f64,
-            DType::I16 => g!(i16, 2),
-            DType::U16 => g!(u16, 2),
-            DType::I32 => g!(i32, 4),
-            DType::U32 => g!(u32, 4),
-            DType::F32 => g!(f32, 4),
-            DType::F64 => g!(f64, 8),
-        }
+        self.decode_one(&b[..self.size()], big_endian)
     }
 
     /// Short name as used by `--dtype` and raw file names (`u8`, `f32`, ...).
