@@ -193,7 +193,7 @@ inline int refine_fit(__global const float* v, __constant const Params* P, float
 }
 
 // EDGE_TERMS, EDGE_PACKED, EDGE_PASSES, EDGE_NORMAL, EDGE_QMAX, EDGE_YMAX,
-// EDGE_MIN, EDGE_MAX, EDGE_SHARP, EDGE_BEND, EDGE_HT_MIN, EDGE_MOVE, EDGE_RECENTRE: from
+// EDGE_MIN, EDGE_MAX, EDGE_SHARP, EDGE_WMIN, EDGE_BEND, EDGE_HT_MIN, EDGE_MOVE, EDGE_RECENTRE: from
 // Rust (pss_cl::source::shared_constants)
 
 // Index of (p, q), p <= q, in the upper triangle of an n x n matrix packed
@@ -437,7 +437,7 @@ inline float sharpest_bend(Sym3 b, float3 t1, float3 t2) {
 // window first moved onto the step where the slabs place it more than
 // EDGE_RECENTRE off); the profile's iso-crossing and the fitted surface's
 // normal. 0 (keep the quadratic's point) with too few voxels, no step down
-// along n, a wide edge, a width above wmax, an iso-value near a plateau of
+// along n, a wide edge, a width above wmax or below EDGE_WMIN, an iso-value near a plateau of
 // the fit, a strong bend, or a move beyond EDGE_MOVE.
 inline int edge_one(__global const float* v, __constant const Params* P, float iso, float ht_max,
                     float wmax, float3 r, float3 n, Sym3 bend, float3* p_out,
@@ -509,7 +509,8 @@ inline int edge_one(__global const float* v, __constant const Params* P, float i
         }
     }
     float y = -x[0] / x[1];
-    if (!(fabs(y) <= EDGE_YMAX) || !(1.f / x[2] <= wmax)) return 0;
+    float width = 1.f / x[2];
+    if (!(fabs(y) <= EDGE_YMAX) || !(width <= wmax) || !(width >= EDGE_WMIN)) return 0;
     // the fitted surface's sharpest bend: the window must stay well inside
     // its radius of curvature for the height's quadratic to hold
     float fitted = sym2_max_abs(x[6] * inv_ht * inv_ht, x[7] * inv_ht * inv_ht,

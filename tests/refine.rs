@@ -556,7 +556,8 @@ fn gyroid_folds() {
 /// the step fit placed, its h, and marching cubes' RMS. `PSS_SWEEP_H` fixes
 /// h (voxels), `PSS_SWEEP_EDGE=off` skips the step fit, `PSS_SWEEP_BLURS`
 /// `PSS_SWEEP_NOISES` and `PSS_SWEEP_SPACINGS` (`sx:sy:sz,...`) pick the
-/// rows.
+/// rows, `PSS_SWEEP_PROFILE` the edge (`tanh`, `erf`, `mask`);
+/// `PSS_SWEEP_STAGE=corrector` stops where the paper stops.
 #[test]
 #[ignore]
 fn accuracy_sweep() {
@@ -570,7 +571,14 @@ fn accuracy_sweep() {
     };
     let h = env("PSS_SWEEP_H").map(|s| s.parse::<f64>().unwrap());
     let edge = env("PSS_SWEEP_EDGE").is_none_or(|s| s != "off");
+    let refine = env("PSS_SWEEP_STAGE").is_none_or(|s| s == "refine");
     let shapes = list("PSS_SWEEP_SHAPES", "sphere,torus");
+    let profile = match env("PSS_SWEEP_PROFILE").as_deref() {
+        None | Some("tanh") => Profile::Tanh,
+        Some("erf") => Profile::Erf,
+        Some("mask") => Profile::Mask,
+        Some(p) => panic!("profile {p}"),
+    };
     let blurs: Vec<f64> = list("PSS_SWEEP_BLURS", "0.5,1,2,4")
         .iter()
         .map(|s| s.parse().unwrap())
@@ -597,11 +605,14 @@ fn accuracy_sweep() {
             };
             for &blur in &blurs {
                 for &noise in &noises {
-                    let spec = case(shape, 64, sp, blur, noise, DType::F32);
+                    let spec = Spec {
+                        profile,
+                        ..case(shape, 64, sp, blur, noise, DType::F32)
+                    };
                     let vol = spec.sample();
                     let unit = vol.voxel_unit();
                     let opts = ExtractOptions {
-                        refine: Some(RefineOptions {
+                        refine: refine.then_some(RefineOptions {
                             h,
                             edge,
                             ..Default::default()
@@ -612,11 +623,12 @@ fn accuracy_sweep() {
                     let r = errors(&spec, &e.points, unit);
                     let mcv = rms_of(&spec, &mc::edge_vertices(&vol, 127.5), unit);
                     println!(
-                        "{sp:?} {shape:?} blur {blur} noise {noise}: rms {:.4} p95n {:.2} | MC {mcv:.4} ratio {:.3} | h {:.2} edge {} of {} unrefined {} p99 {:.3}",
+                        "{sp:?} {shape:?} blur {blur} noise {noise}: rms {:.4} p95n {:.2} | MC {mcv:.4} ratio {:.3} | h {:.2} nu {:.3} edge {} of {} unrefined {} p99 {:.3}",
                         r.0,
                         r.2,
                         r.0 / mcv,
                         e.stats.refine_h.unwrap_or(f64::NAN) / unit,
+                        e.stats.noise_to_slope.unwrap_or(f64::NAN),
                         e.stats.edge_fitted,
                         e.stats.output_points,
                         e.stats.unrefined,
@@ -632,4 +644,77 @@ fn accuracy_sweep() {
         "geometric mean of the ratios: {:.4}",
         (logs / n as f64).exp()
     );
+}
+
+/// Label masks (0 / 255, as a segmentation writes them) and noisy sharp
+/// steps: the step fit's profile cannot place a step narrower than a third
+/// of a voxel (it falls between two samples), so the quadratic's point
+/// stands (`EDGE_WMIN`): within 0.4x marching cubes' RMS, where the step
+/// fit took the noisy mask sphere to 0.70x.
+#[test]
+fn label_masks_keep_the_quadrics_points() {
+    for (shape, noise) in [
+        (Shape::Sphere, 0.0),
+        (Shape::Sphere, 0.06),
+        (Shape::Torus, 0.06),
+    ] {
+        let spec = Spec {
+            profile: Profile::Mask,
+            ..case(shape, 64, [1.0; 3], 1.0, noise, DType::F32)
+        };
+        let vol = spec.sample();
+        let unit = vol.voxel_unit();
+        let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
+        let (rms, _, p95n) = errors(&spec, &e.points, unit);
+        let mcv = rms_of(&spec, &mc::edge_vertices(&vol, 127.5), unit);
+        eprintln!(
+            "{shape:?} mask, noise {noise}: rms {rms:.4} (MC {mcv:.4}), normals p95 {p95n:.2}, {} of {} by the step fit",
+            e.stats.edge_fitted, e.stats.output_points
+        );
+        assert!(
+            rms <= 0.4 * mcv,
+            "{shape:?} mask noise {noise}: rms {rms} against MC {mcv}"
+        );
+        assert!(
+            p95n <= 5.0,
+            "{shape:?} mask noise {noise}: normals p95 {p95n}"
+        );
+    }
+}
+
+/// A volume two slices deep (a disk's edge across them): no fit holds
+/// (the ball spans two slices), so every point goes to the values' own
+/// crossing along its normal, within 0.05 voxel of the exact circle (the
+/// paper's points reached 0.30).
+#[test]
+fn two_slice_volumes_place_their_points_on_the_values() {
+    let (n, nz) = (40, 2);
+    let (cx, cy, radius) = (20.3f64, 19.7, 12.0);
+    let off = |p: [f64; 3]| ((p[0] - cx).powi(2) + (p[1] - cy).powi(2)).sqrt() - radius;
+    let data: Vec<f32> = (0..n * n * nz)
+        .map(|idx| {
+            let (i, j) = (idx % n, (idx / n) % n);
+            (127.5 * (1.0 - off([i as f64, j as f64, 0.0]).tanh())) as f32
+        })
+        .collect();
+    let vol = pss_core::Volume {
+        dims: [n, n, nz],
+        spacing: [1.0; 3],
+        origin: [0.0; 3],
+        data,
+        dtype: DType::F32,
+    };
+    let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
+    let worst = e
+        .points
+        .pos
+        .iter()
+        .map(|p| off([p[0] as f64, p[1] as f64, p[2] as f64]).abs())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "two slices: {} points, {} unrefined, worst {worst:.4} voxel off the circle",
+        e.stats.output_points, e.stats.unrefined
+    );
+    assert_eq!(e.stats.unrefined, e.stats.output_points);
+    assert!(worst <= 0.05, "a point {worst} voxel off the circle");
 }

@@ -325,6 +325,105 @@ fn a_memory_limit_below_the_samples_is_refused() {
     assert!(!out.exists());
 }
 
+/// A memory limit that holds the samples but not a slab of slices: each
+/// message names the total `--max-memory` its stage takes, to the byte (a
+/// trial's first message named a minimum that was not enough), and
+/// following them the run succeeds (the weights' slabs, then the candidates
+/// and bricks, each known only once the stage before has run).
+#[test]
+fn a_memory_limit_too_small_for_a_slab_names_the_total() {
+    let d = dir("max-memory-brick");
+    let vol = d.join("ml.nrrd");
+    let o = pss(&["synth", "marschner-lobb", "-o", s(&vol), "--size", "64"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = d.join("out.ply");
+    let run = |limit: u64| {
+        pss(&[
+            "extract",
+            s(&vol),
+            "--iso",
+            "127.5",
+            "-o",
+            s(&out),
+            "--max-memory",
+            &limit.to_string(),
+        ])
+    };
+    let named = |e: &str| -> Option<(u64, bool)> {
+        let exact = e.contains("that needs --max-memory ");
+        let key = if exact {
+            "that needs --max-memory "
+        } else {
+            "give more than "
+        };
+        let n = e.split(key).nth(1)?.split(' ').next()?.parse().ok()?;
+        Some((n, exact))
+    };
+    let mut limit = 64 * 64 * 64 + (256u64 << 20) + 100_000;
+    for round in 0.. {
+        assert!(round < 4, "no success after {round} messages");
+        let o = run(limit);
+        if o.status.success() {
+            break;
+        }
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert_eq!(e.trim().lines().count(), 1, "{e}");
+        assert!(!out.exists());
+        let (n, exact) = named(&e).unwrap_or_else(|| panic!("no total named: {e}"));
+        assert!(n > limit, "{n} named at a limit of {limit}: {e}");
+        if exact {
+            // one byte less fails the same stage
+            let o = run(n - 1);
+            let e1 = stderr(&o);
+            assert_eq!(o.status.code(), Some(2), "{} bytes ran: {e1}", n - 1);
+            assert_eq!(named(&e1).map(|x| x.0), Some(n), "{e1}");
+            limit = n;
+        } else {
+            limit = n + 1;
+        }
+    }
+    assert!(out.exists());
+}
+
+/// Samples near float32's largest overflow the gradients: one line naming
+/// the file and the values' size, exit 2 (it said "no candidate voxels").
+#[test]
+fn values_near_the_float_limit_are_refused() {
+    let d = dir("huge-values");
+    let raw = d.join("vol.bin");
+    let n = 16usize;
+    let mut bytes = Vec::with_capacity(n * n * n * 4);
+    for idx in 0..n * n * n {
+        let (i, j, k) = (idx % n, (idx / n) % n, idx / (n * n));
+        let r = [i, j, k].map(|c| c as f32 - 7.3);
+        let inside = r.iter().map(|c| c * c).sum::<f32>() < 25.0;
+        bytes.extend_from_slice(&(if inside { 3e38f32 } else { 0.0 }).to_le_bytes());
+    }
+    std::fs::write(&raw, bytes).unwrap();
+    let out = d.join("out.ply");
+    let o = pss(&[
+        "extract",
+        s(&raw),
+        "--dims",
+        "16,16,16",
+        "--dtype",
+        "f32",
+        "--iso",
+        "1e38",
+        "-o",
+        s(&out),
+    ]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains(s(&raw)) && e.contains("values reach 3e38"),
+        "{e}"
+    );
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    assert!(!out.exists());
+}
+
 #[test]
 fn signals_remove_every_temporary_file() {
     let d = dir("signals");

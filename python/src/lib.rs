@@ -482,7 +482,7 @@ fn extract<'py>(
         warn(
             py,
             &format!(
-                "{} of {} points ({:.1}%) kept their corrector position: the refinement's fit failed there; a larger refine_h may refine them",
+                "{} of {} points ({:.1}%) were not refined (the fit failed there; they lie on the values' own crossing nearest them, or where the paper's stages left them); a larger refine_h may refine them",
                 st.unrefined,
                 st.output_points,
                 100.0 * st.unrefined as f64 / st.output_points.max(1) as f64

@@ -76,6 +76,7 @@ pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
     };
     APPLIES.check(given, a.input.display(), &ctx)?;
     let mut opts = a.pss.options()?;
+    let total_memory = opts.max_memory;
     let (backend, ((input, limit), read_s)) = a.backend.open_while(|| {
         let t = Instant::now();
         read_within(&a.input, &a.raw, opts.max_memory).map(|r| (r, t.elapsed().as_secs_f64()))
@@ -126,7 +127,24 @@ pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
         write_s += t.elapsed().as_secs_f64();
         Ok(())
     });
-    let mut stats = result.map_err(blame(&a.input, "extracting"))?;
+    // a memory limit too small for a slab or the candidates: the total
+    // --max-memory it takes (the library's is what the samples and the
+    // runtime leave of it)
+    let held = total_memory.zip(opts.max_memory).map(|(t, left)| t - left);
+    let result = result.map_err(|e| match (&e, held) {
+        (pss::ExtractError::BrickTooLarge { least, .. }, Some(held)) => user(format!(
+            "{}: {e}; that needs --max-memory {} or more",
+            a.input.display(),
+            held + least
+        )),
+        (pss::ExtractError::CandidatesTooLarge { bytes, .. }, Some(held)) => user(format!(
+            "{}: {e}; give more than {} (and room for a brick of slices on top)",
+            a.input.display(),
+            held + bytes
+        )),
+        _ => blame(&a.input, "extracting")(e),
+    });
+    let mut stats = result?;
     stats.input = a.input.display().to_string();
     stats.seconds.read = read_s;
     let t = Instant::now();
@@ -144,9 +162,9 @@ pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
     stats.seconds.write = write_s + t.elapsed().as_secs_f64();
     write_stats(a.side.stats.as_deref(), &stats)?;
     if stats.unrefined * 100 > stats.output_points {
-        // the points are written, at the corrector's positions: worth saying
+        // the points are written, off the fit: worth saying
         crate::note!(
-            "pss: {}: {} of {} points ({:.1}%) kept their corrector position: the refinement's quadratic fit (h = {:.2} voxels) finds no zero of the values within 2h of them (thin features, sheets closer than 2h, values that near the iso-value without crossing it); --stage corrector keeps the paper's points everywhere",
+            "pss: {}: {} of {} points ({:.1}%) were not refined: the refinement's fit (h = {:.2} voxels) finds no zero of the values within 2h of them (thin features, sheets closer than 2h, volumes under 3 slices deep, values that near the iso-value without crossing it); they lie on the values' own crossing nearest them along their normal, or where the paper's stages left them; --stage corrector keeps the paper's points everywhere",
             a.input.display(),
             stats.unrefined,
             stats.output_points,

@@ -167,7 +167,7 @@ fn read_within(path: &Path, raw: &RawArgs, total: Option<u64>) -> Result<(Input,
     let held = vol.bytes.len() as u64 + RUNTIME_HEADROOM as u64;
     if total <= held {
         return Err(user(format!(
-            "{}: --max-memory {total} does not hold the volume's {} bytes of samples and the runtime's {} MiB; give more than {held}, plus room for the extraction's weight slabs and candidates",
+            "{}: --max-memory {total} does not hold the volume's {} bytes of samples and the runtime's {} MiB; give more than {held}, and room for the extraction's weight slabs, candidates and bricks on top (a later message names what they take)",
             path.display(),
             vol.bytes.len(),
             RUNTIME_HEADROOM >> 20,

@@ -26,7 +26,8 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 2.0)]
     blur: f64,
     /// Sphere and torus: the edge's profile, tanh or erf (a step blurred by
-    /// a Gaussian, as a scanner's point spread blurs it).
+    /// a Gaussian, as a scanner's point spread blurs it), or mask (255
+    /// inside, 0 outside, as a segmentation writes it; --blur unused).
     #[arg(long, value_enum, default_value_t = ProfileArg::Tanh)]
     profile: ProfileArg,
     /// Stored type (u8 by default; f32 keeps the noise unquantised).
@@ -38,6 +39,7 @@ pub struct SynthArgs {
 enum ProfileArg {
     Tanh,
     Erf,
+    Mask,
 }
 
 /// What decides where synth's flags apply.
@@ -72,6 +74,11 @@ pub fn synth(a: SynthArgs, given: &Given) -> Result<()> {
     })?;
     let noise = given.has("--noise");
     APPLIES.check(given, &a.shape, &Ctx { shape, noise })?;
+    if a.profile == ProfileArg::Mask && given.has("--blur") {
+        return Err(user(
+            "--blur is unused with --profile mask (its edge is a step)",
+        ));
+    }
     if !(4..=2048).contains(&a.size) {
         return Err(user(format!("--size {} must lie in [4, 2048]", a.size)));
     }
@@ -108,6 +115,7 @@ pub fn synth(a: SynthArgs, given: &Given) -> Result<()> {
         profile: match a.profile {
             ProfileArg::Tanh => pss_core::synth::Profile::Tanh,
             ProfileArg::Erf => pss_core::synth::Profile::Erf,
+            ProfileArg::Mask => pss_core::synth::Profile::Mask,
         },
     };
     Plan::new()

@@ -60,6 +60,7 @@ pub fn shared_constants() -> Vec<(&'static str, String)> {
         ("EDGE_MIN", cpu::refine::EDGE_MIN.to_string()),
         ("EDGE_MAX", cpu::refine::EDGE_MAX.to_string()),
         ("EDGE_SHARP", f(cpu::refine::EDGE_SHARP)),
+        ("EDGE_WMIN", f(cpu::refine::EDGE_WMIN)),
         ("EDGE_BEND", f(cpu::refine::EDGE_BEND)),
         ("EDGE_MOVE", f(cpu::refine::EDGE_MOVE)),
         ("EDGE_RECENTRE", f(cpu::refine::EDGE_RECENTRE)),

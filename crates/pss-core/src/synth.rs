@@ -64,8 +64,8 @@ pub struct Spec {
     pub profile: Profile,
 }
 
-/// The profile of a sphere's or torus's edge across its surface, both with
-/// slope `1 / w` at the surface (`w` the edge width).
+/// The profile of a sphere's or torus's edge across its surface, tanh and
+/// erf with slope `1 / w` at the surface (`w` the edge width).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Profile {
     /// `(1 - tanh(d / w)) / 2`.
@@ -75,6 +75,9 @@ pub enum Profile {
     /// Gaussian (a scanner's point spread), whose tails fall faster than
     /// tanh's.
     Erf,
+    /// A label mask: 255 inside, 0 outside (the width unused), as a
+    /// segmentation writes it.
+    Mask,
 }
 
 /// `erf(x)` to 1.2e-7 (the complementary function's Chebyshev fit of
@@ -183,6 +186,8 @@ impl Spec {
                 match self.profile {
                     Profile::Tanh => 127.5 * (1.0 - d.tanh()),
                     Profile::Erf => 127.5 * (1.0 - erf(d * std::f64::consts::PI.sqrt() / 2.0)),
+                    Profile::Mask if d < 0.0 => 255.0,
+                    Profile::Mask => 0.0,
                 }
             }
             Shape::Bucky => {

@@ -157,12 +157,25 @@ pub enum ExtractError {
     IsoOutsideRange { value: f64, min: f32, max: f32 },
     #[error("the volume has no finite samples")]
     NoData,
+    /// Samples beyond [`MAX_ABS_VALUE`] in size.
+    #[error("values reach {largest:e}, beyond the {MAX_ABS_VALUE:e} that float32 gradients and fits hold (sums of tens of differences overflow); rescale the volume")]
+    ValuesTooLarge { largest: f32 },
     #[error(
         "no candidate voxels found (try another --iso, a wider --tau, or a lower --threshold)"
     )]
     NoCandidates,
-    #[error("a brick of {need} bytes (one slice plus a halo of {halo} slices each side) exceeds the memory limit of {limit} bytes")]
-    BrickTooLarge { need: u64, halo: usize, limit: u64 },
+    /// A slab of slices the memory limit does not hold; `least` the
+    /// `max_memory` that holds it (the weights' slabs take half of it, the
+    /// bricks what the candidates leave).
+    #[error("a {what} of {need} bytes (one slice plus a halo of {halo} slices each side) exceeds the memory limit of {limit} bytes")]
+    BrickTooLarge {
+        /// "brick" or "weight slab".
+        what: &'static str,
+        need: u64,
+        halo: usize,
+        limit: u64,
+        least: u64,
+    },
     #[error("the candidates take {bytes} bytes, more than the memory limit of {limit} bytes; give a larger --max-memory")]
     CandidatesTooLarge { bytes: u64, limit: u64 },
     /// The surface is not an iso-surface where `by` needs one.
@@ -224,6 +237,11 @@ impl ExtractError {
     }
 }
 
+/// The largest sample size extraction takes: float32's largest over 64
+/// (a Sobel gradient sums 32 weighted samples; values near 3e38 overflowed
+/// it to infinity and left no candidate).
+pub const MAX_ABS_VALUE: f32 = f32::MAX / 64.0;
+
 /// Seconds per stage.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Seconds {
@@ -254,8 +272,15 @@ pub struct Stats {
     pub dropped_predictor: usize,
     pub dropped_corrector: usize,
     /// Points the refinement could not improve (its fit failed, or it would
-    /// have moved them beyond 2h): kept as the paper's stages left them.
+    /// have moved them beyond 2h): moved to the trilinear values' crossing
+    /// with the iso-value nearest them (or else their candidate voxel) along
+    /// their normal, within 1.5 coarsest spacings, or else kept as the
+    /// paper's stages left them.
     pub unrefined: usize,
+    /// Refined points left out for sitting on another's very position (a
+    /// mirror-symmetric volume folds two candidates onto one point: the
+    /// MNI template's midline), within a brick.
+    pub duplicates: usize,
     pub dropped: usize,
     pub output_points: usize,
     /// z slabs the volume was processed in (1 when it fit at once).
@@ -871,8 +896,22 @@ fn run_refine(
     for i in 0..n {
         if out_n[i][3] == 0.0 {
             unrefined += 1;
-            out_p[i] = [pos[i][0], pos[i][1], pos[i][2], 0.0];
-            out_n[i] = [nrm[i][0], nrm[i][1], nrm[i][2], 1.0];
+            // the values' own crossing along the normal, from the point or
+            // else its candidate voxel; where neither has one near, the
+            // paper's point
+            let near = |q: &[f32; 4]| snap_to_crossing(values, &r.params, r.iso, q, &nrm[i]);
+            let snapped = near(&pos[i]).or_else(|| retry.and_then(|start| near(&start(i))));
+            (out_p[i], out_n[i]) = match snapped {
+                Some((q, m)) => {
+                    let d = [0, 1, 2].map(|a| (q[a] - pos[i][a]) as f64);
+                    let moved = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() as f32;
+                    ([q[0], q[1], q[2], moved], [m[0], m[1], m[2], 1.0])
+                }
+                None => (
+                    [pos[i][0], pos[i][1], pos[i][2], 0.0],
+                    [nrm[i][0], nrm[i][1], nrm[i][2], 1.0],
+                ),
+            };
         } else if out_n[i][3] == 2.0 {
             stepped += 1;
             out_n[i][3] = 1.0;
@@ -880,6 +919,74 @@ fn run_refine(
     }
     Ok((out_p, out_n, unrefined, stepped))
 }
+
+/// The crossing of the trilinear values with `iso` nearest `q` (kernel
+/// units) along the line of `n`, within [`SNAP_REACH`] coarsest spacings,
+/// with the values' own normal there (down their gradient); `None` where
+/// that line crosses no iso-value so near, or `n` is no direction.
+fn snap_to_crossing(
+    values: &[f32],
+    params: &Params,
+    iso: f32,
+    q: &[f32; 4],
+    n: &[f32; 4],
+) -> Option<(glam::Vec3, glam::Vec3)> {
+    use glam::Vec3;
+    use pss_core::cpu::common::trilinear;
+    let d = Vec3::new(n[0], n[1], n[2]).try_normalize()?;
+    let [sx, sy, sz, _] = params.spacing;
+    let [nx, ny, nz, at] = params.dims;
+    // the line's samples held within the slab (a point a hair outside it,
+    // a normal that leaves it at a grazing angle)
+    let lo = Vec3::new(0.0, 0.0, at as f32 * sz);
+    let hi = Vec3::new(
+        (nx - 1) as f32 * sx,
+        (ny - 1) as f32 * sy,
+        (at + nz - 1) as f32 * sz,
+    );
+    let o = Vec3::new(q[0], q[1], q[2]);
+    let at_s = |s: f32| (o + s * d).clamp(lo, hi);
+    let value = |s: f32| trilinear(values, params, at_s(s));
+    let step = 0.25 * sx.min(sy).min(sz);
+    let steps = (SNAP_REACH * sx.max(sy).max(sz) / step).ceil() as i32;
+    // outward from q, both ways by turns: the nearest crossing first
+    for k in 1..=steps {
+        for sign in [1.0f32, -1.0] {
+            let (mut sa, mut sb) = (sign * (k - 1) as f32 * step, sign * k as f32 * step);
+            let (mut va, vb) = (value(sa), value(sb));
+            if !(va.is_finite() && vb.is_finite() && (va - iso) * (vb - iso) <= 0.0 && va != vb) {
+                continue;
+            }
+            for _ in 0..16 {
+                let sm = 0.5 * (sa + sb);
+                let vm = value(sm);
+                if !((vm - iso) * (va - iso) > 0.0) {
+                    sb = sm;
+                } else {
+                    (sa, va) = (sm, vm);
+                }
+            }
+            let p = at_s(0.5 * (sa + sb));
+            // down the values' slope, one-sided at the slab's faces
+            let mut g = Vec3::ZERO;
+            for a in 0..3 {
+                let mut e = Vec3::ZERO;
+                e[a] = 0.5 * params.spacing[a];
+                let (p1, p0) = ((p + e).clamp(lo, hi), (p - e).clamp(lo, hi));
+                if p1[a] > p0[a] {
+                    g[a] = (trilinear(values, params, p1) - trilinear(values, params, p0))
+                        / (p1[a] - p0[a]);
+                }
+            }
+            let m = -g.try_normalize()?;
+            return Some((p, m));
+        }
+    }
+    None
+}
+
+/// How far [`snap_to_crossing`] looks, in coarsest spacings.
+const SNAP_REACH: f32 = 1.5;
 
 /// The refinement kernel (or its twin) over `pos`, in chunks.
 #[allow(clippy::type_complexity)]
@@ -912,6 +1019,22 @@ fn refine_items(
             run_items(&k, "refine", pos, nrm, progress)?
         }
     })
+}
+
+/// Leaves out the points whose position another before them has, bit for
+/// bit (normals and the moved distance kept from the first); how many.
+fn drop_duplicates(p: &mut Vec<[f32; 4]>, n: &mut Vec<[f32; 4]>) -> usize {
+    let mut seen = std::collections::HashSet::with_capacity(p.len());
+    let keep: Vec<bool> = p
+        .iter()
+        .map(|q| seen.insert([q[0].to_bits(), q[1].to_bits(), q[2].to_bits()]))
+        .collect();
+    let before = p.len();
+    let mut k = keep.iter();
+    p.retain(|_| *k.next().unwrap_or(&true));
+    let mut k = keep.iter();
+    n.retain(|_| *k.next().unwrap_or(&true));
+    before - p.len()
 }
 
 /// Keeps the valid items (`nrm.w == 1`): positions, normals and moved distances.
@@ -1071,6 +1194,11 @@ pub fn resolve(
             option: "a1",
             msg: format!("--a1 {} must lie in [0, 1]", opts.a1),
         });
+    }
+    // gradients and moments sum tens of samples' differences in float32
+    let largest = min.abs().max(max.abs());
+    if !(largest <= MAX_ABS_VALUE) {
+        return Err(ExtractError::ValuesTooLarge { largest });
     }
     let (surface, k, tau) = match (opts.surface, opts.band) {
         (SurfaceOpt::Iso(v), Band::Distance) => {
@@ -1280,10 +1408,13 @@ fn plan_slabs(
     }
     let slices = (limit as f64 / (bytes * plane as f64)).floor() as usize;
     if slices < 2 * halo + align {
+        let need = slab_bytes(2 * halo + align);
         return Err(ExtractError::BrickTooLarge {
-            need: slab_bytes(2 * halo + align),
+            what: "brick",
+            need,
             halo,
             limit,
+            least: need,
         });
     }
     let core = (slices - 2 * halo) / align * align;
@@ -1505,7 +1636,19 @@ pub fn extract_each(
         noise,
         opts.gradient_max,
         progress,
-    )?;
+    )
+    .map_err(|e| match e {
+        ExtractError::BrickTooLarge {
+            need, halo, limit, ..
+        } => ExtractError::BrickTooLarge {
+            what: "weight slab",
+            need,
+            halo,
+            limit,
+            least: 2 * need,
+        },
+        e => e,
+    })?;
     let cands = &wts.cands;
     stats.seconds.weights = t.elapsed().as_secs_f64();
     stats.candidates = wts.pos.len();
@@ -1554,7 +1697,7 @@ pub fn extract_each(
                 reach,
                 4.0 + per_voxel,
                 bricks_range,
-            )?
+            )
         }
         // the refinement reads 2 h_r around points up to rho + b + 2 h_r from
         // their candidate, and keeps the values (on the host and the device)
@@ -1572,9 +1715,21 @@ pub fn extract_each(
                 reach as f64,
                 8.0 + per_voxel,
                 bricks_range,
-            )?
+            )
         }
-    };
+    }
+    .map_err(|e| match e {
+        ExtractError::BrickTooLarge {
+            need, halo, limit, ..
+        } => ExtractError::BrickTooLarge {
+            what: "brick",
+            need,
+            halo,
+            limit,
+            least: need + stats.candidate_bytes,
+        },
+        e => e,
+    })?;
     if let Some(r) = &refine {
         stats.refine_h = Some(r.params.h as f64 * vol.voxel_unit());
         stats.edge_h = (r.edge.ht > 0.0).then(|| r.edge.ht as f64 * vol.voxel_unit());
@@ -1651,6 +1806,7 @@ pub fn extract_each(
                 Some(&candidate),
                 progress,
             )?;
+            stats.duplicates += drop_duplicates(&mut bpp, &mut bpn);
             stats.seconds.refine += t.elapsed().as_secs_f64();
             stats.unrefined += unrefined;
             stats.edge_fitted += stepped;
@@ -1671,7 +1827,7 @@ pub fn extract_each(
             color: vec![pss_core::DEFAULT_COLOR; bpp.len()],
         })?;
     }
-    stats.dropped = stats.dropped_predictor + stats.dropped_corrector;
+    stats.dropped = stats.dropped_predictor + stats.dropped_corrector + stats.duplicates;
     if stats.output_points == 0 && vol.dims().iter().any(|&d| d < 4) {
         return Err(ExtractError::TooSmall {
             candidates: stats.candidates,

@@ -642,6 +642,13 @@ pub const EDGE_MAX: usize = 1024;
 /// less (and [`Edge::wmax`] then holds the fitted width).
 pub const EDGE_SHARP: f32 = 0.46;
 
+/// No fit's point stands whose fitted width is below this (voxel units):
+/// a step narrower than a third of a voxel falls between two samples,
+/// where no profile places it, and the fits then followed the noise and
+/// the staircase (a noisy label mask 0.145 voxel RMS with them, 0.068
+/// without; docs/ALGORITHM.md section 4c).
+pub const EDGE_WMIN: f32 = 0.35;
+
 /// The edge profile fit's settings: `ht` its tangential Gaussian width
 /// (voxel units; 0 turns it off), `wmax` the widest edge it is taken for.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -916,7 +923,7 @@ fn edge_pass(
 /// slabs place it more than [`EDGE_RECENTRE`] off), and returns the
 /// profile's iso-crossing with the fitted surface's normal. `None` (keep the
 /// quadratic's point) with too few voxels, no step down along `n`, a wide
-/// edge, a failed fit, a width above `edge.wmax`, an iso-value near a
+/// edge, a failed fit, a width above `edge.wmax` or below [`EDGE_WMIN`], an iso-value near a
 /// plateau of the fit, a strong bend, or a move beyond [`EDGE_MOVE`].
 pub fn edge_one(
     v: &[f32],
@@ -1005,7 +1012,8 @@ pub fn edge_one(
     // the iso-value's place on the fitted step: tanh(z) = y by Newton from
     // z = y (tanh is concave there, so z rises to the root)
     let y = -x[0] / x[1];
-    if !(y.abs() <= EDGE_YMAX) || !(1.0 / x[2] <= edge.wmax) {
+    let width = 1.0 / x[2];
+    if !(y.abs() <= EDGE_YMAX) || !(width <= edge.wmax) || !(width >= EDGE_WMIN) {
         return None;
     }
     // the fitted surface's sharpest bend: the window must stay well inside
