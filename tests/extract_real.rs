@@ -174,3 +174,51 @@ fn mni_brain_mesh_has_no_slivers() {
         "{short} edges under {min} left (marching cubes {mc_short})"
     );
 }
+
+/// The MNI template is left-right symmetric: candidates either side of its
+/// midline fold onto one refined point (83 of them at iso 90 bit for bit,
+/// 81 more 7.6e-6 voxel apart). The output keeps one of each (no two points
+/// within 1e-3 voxel), and counts the others.
+#[test]
+fn mni_brain_points_are_distinct() {
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    let vol = pss_io::read_volume(&p, &RawOptions::default()).unwrap();
+    let o = ExtractOptions {
+        refine: Some(pss::RefineOptions::default()),
+        ..ExtractOptions::iso(90.0)
+    };
+    let backend = runtimes()
+        .into_iter()
+        .next()
+        .map(|r| Backend::OpenCl(Box::new(r)))
+        .unwrap_or(Backend::Cpu);
+    let e = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
+    // pairs within 1e-3 voxel (1 mm voxels): sorted along x, each point
+    // against those after it within that of its x
+    let mut pts = e.points.pos.clone();
+    pts.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    let eps = 1e-3f32;
+    let mut repeated = 0;
+    for (i, p) in pts.iter().enumerate() {
+        for q in pts[i + 1..].iter().take_while(|q| q[0] - p[0] <= eps) {
+            if (0..3).map(|a| (p[a] - q[a]).powi(2)).sum::<f32>() <= eps * eps {
+                repeated += 1;
+            }
+        }
+    }
+    eprintln!(
+        "{} points, {} duplicates left out, {repeated} repeated",
+        e.stats.output_points, e.stats.duplicates
+    );
+    assert_eq!(repeated, 0, "pairs of points within {eps} voxel");
+    assert!(
+        e.stats.duplicates > 0,
+        "the midline's folded points were not seen"
+    );
+    assert_eq!(
+        e.stats.output_points + e.stats.dropped,
+        e.stats.candidates,
+        "every candidate a point or counted as dropped"
+    );
+}

@@ -65,6 +65,24 @@ fn flops_are_counted_through_the_twins() {
     }
 }
 
+/// One count by hand from the kernel's source: `camera_ray` in
+/// kernels-cl/render.cl (the integer pixel indices and their conversions
+/// not counted):
+///
+/// ```text
+/// x = (2 (pi + 0.5) / W - 1) eye.w u.w       + * / - * *            6
+/// y = (1 - 2 (pj + 0.5) / H) eye.w           + * / - *              5
+/// w + x u + y v                              3 * 3 * 3 + 3 +       12
+/// normalize: dot, sqrt, 3 divides            3 * 2 + sqrt 3 /       9
+///                                                          total   32
+/// ```
+///
+/// (The count was 35 until this test.)
+#[test]
+fn camera_ray_flops_are_the_hand_count() {
+    assert_eq!(cpu::flops::CAMERA_RAY, 32);
+}
+
 /// One count by hand from the kernel's source: `exp_neg` in
 /// kernels-cl/common/pss_math.h (per lane; `select`, the integer work on k
 /// and the conversion are not counted, see pss_core::cpu::flops):

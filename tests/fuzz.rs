@@ -1297,28 +1297,6 @@ fn watchdog() {
     });
 }
 
-thread_local! {
-    static FUZZING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn quiet_panics() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let default = std::panic::take_hook();
-        std::panic::set_hook(Box::new(move |info| {
-            if FUZZING.with(|f| f.get()) {
-                LAST_PANIC.with(|p| p.replace(info.to_string()));
-            } else {
-                default(info)
-            }
-        }));
-    });
-}
-
-thread_local! {
-    static LAST_PANIC: std::cell::RefCell<String> = const { std::cell::RefCell::new(String::new()) };
-}
-
 fn findings_dir() -> PathBuf {
     let d = std::env::temp_dir().join("pss-fuzz-findings");
     std::fs::create_dir_all(&d).unwrap();
@@ -1327,7 +1305,6 @@ fn findings_dir() -> PathBuf {
 
 fn run(index: usize, t: &Target) -> Stats {
     watchdog();
-    quiet_panics();
     let seed: u64 = std::env::var("PSS_FUZZ_SEED")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -1352,16 +1329,14 @@ fn run(index: usize, t: &Target) -> Stats {
         let base = LIVE.with(|l| l.get());
         PEAK.with(|p| p.set(base));
         LIMIT.with(|l| l.set(limit));
-        FUZZING.with(|f| f.set(true));
         STARTED.store(
             epoch().elapsed().as_millis().max(1) as u64,
             Ordering::Relaxed,
         );
         let start = Instant::now();
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (t.read)(&inp, &mut sub)));
+        let r = pss_io::guard::quietly(|| (t.read)(&inp, &mut sub));
         let took = start.elapsed();
         STARTED.store(0, Ordering::Relaxed);
-        FUZZING.with(|f| f.set(false));
         LIMIT.with(|l| l.set(usize::MAX));
         let biggest = BIGGEST.with(|b| b.get());
         let peak = PEAK.with(|p| p.get()) - base;
@@ -1379,10 +1354,7 @@ fn run(index: usize, t: &Target) -> Stats {
                 None
             }
             Ok(Err(bad)) => Some(bad),
-            Err(_) => Some(format!(
-                "panic: {}",
-                LAST_PANIC.with(|p| p.borrow().clone())
-            )),
+            Err(msg) => Some(format!("panic: {msg}")),
         };
         if problem.is_none() && biggest > limit {
             problem = Some(format!(

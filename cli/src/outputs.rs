@@ -65,6 +65,27 @@ fn lower_name(p: &Path) -> String {
         .unwrap_or_default()
 }
 
+/// Which of `exts` (lower case, with the dot) the file name of `p` ends
+/// with, whatever its case: the longest (`.nii.gz` before `.gz`).
+pub fn ext_in(p: &Path, exts: &[&'static str]) -> Option<&'static str> {
+    let name = lower_name(p);
+    exts.iter()
+        .filter(|e| name.ends_with(**e))
+        .max_by_key(|e| e.len())
+        .copied()
+}
+
+/// [`ext_in`] of the name without a trailing `.gz` (the readers take
+/// gzipped clouds: `scan.las.gz`).
+pub fn ext_in_unzipped(p: &Path, exts: &[&'static str]) -> Option<&'static str> {
+    let name = lower_name(p);
+    let base = name.strip_suffix(".gz").unwrap_or(&name);
+    exts.iter()
+        .filter(|e| base.ends_with(**e))
+        .max_by_key(|e| e.len())
+        .copied()
+}
+
 /// The data files a detached NRRD header names (single file or `LIST`);
 /// relative names are relative to the header's directory.
 fn nhdr_data_files(header: &Path) -> Vec<PathBuf> {

@@ -420,6 +420,8 @@ fn values_near_the_float_limit_are_refused() {
         e.contains(s(&raw)) && e.contains("values reach 3e38"),
         "{e}"
     );
+    // a raw file's other byte order reads so: the message asks
+    assert!(e.contains("--endian"), "{e}");
     assert_eq!(e.trim().lines().count(), 1, "{e}");
     assert!(!out.exists());
 }

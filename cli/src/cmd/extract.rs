@@ -142,6 +142,23 @@ pub fn extract(a: ExtractArgs, given: &Given) -> Result<()> {
             a.input.display(),
             held + bytes
         )),
+        // a raw file's wrong byte order reads as huge values
+        (pss::ExtractError::ValuesTooLarge { .. }, _)
+            if !a.input.is_dir()
+                && crate::outputs::ext_in_unzipped(
+                    &a.input,
+                    &[
+                        ".nrrd", ".nhdr", ".nii", ".mha", ".mhd", ".vti", ".vtk", ".dcm", ".tif",
+                        ".tiff",
+                    ],
+                )
+                .is_none() =>
+        {
+            user(format!(
+                "{}: {e} (read as a headerless raw volume: is its byte order, --endian, right?)",
+                a.input.display()
+            ))
+        }
         _ => blame(&a.input, "extracting")(e),
     });
     let mut stats = result?;

@@ -1,6 +1,7 @@
 //! `pss info`: what a volume file or a point cloud holds.
 
 use super::*;
+use crate::outputs::ext_in_unzipped;
 
 #[derive(Args)]
 pub struct InfoArgs {
@@ -49,22 +50,19 @@ pub(super) const APPLIES: Table<Ctx> = Table {
 };
 
 pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
-    let lower = a.input.to_string_lossy().to_lowercase();
     // (gzipped too: `scan.las.gz`, as the readers take it)
-    let unzipped = lower.strip_suffix(".gz").unwrap_or(&lower);
-    let las = unzipped.ends_with(".las") || unzipped.ends_with(".laz");
+    let las = ext_in_unzipped(&a.input, &[".las", ".laz"]).is_some();
     // `-`: a cloud on standard input (its format from its content)
     let cloud = las
         || a.input.as_os_str() == "-"
-        || !is_volume_name(&a.input, &a.raw) && {
-            let base = lower.strip_suffix(".gz").unwrap_or(&lower);
-            [".ply", ".off", ".obj", ".xyz", ".xyzn", ".pts", ".txt"]
-                .iter()
-                .any(|e| base.ends_with(e))
-        };
+        || !is_volume_name(&a.input, &a.raw)
+            && ext_in_unzipped(
+                &a.input,
+                &[".ply", ".off", ".obj", ".xyz", ".xyzn", ".pts", ".txt"],
+            )
+            .is_some();
     APPLIES.check(given, a.input.display(), &Ctx { cloud })?;
-    let base = lower.strip_suffix(".gz").unwrap_or(&lower);
-    if base.ends_with(".glb") || base.ends_with(".gltf") {
+    if ext_in_unzipped(&a.input, &[".glb", ".gltf"]).is_some() {
         return Err(user(format!(
             "{}: glTF is an output of pss, not an input: info reads volumes and .ply, .off, .obj, .xyz, .las and .laz clouds",
             a.input.display()
@@ -136,11 +134,7 @@ pub fn info(a: InfoArgs, given: &Given) -> Result<()> {
 /// `pss info` of a PLY, OFF, OBJ or XYZ cloud (or mesh: its vertices).
 /// `raw`: standard input's bytes (else the file is read).
 fn cloud_info(a: &InfoArgs, raw: Option<Vec<u8>>) -> Result<()> {
-    let lower = a.input.to_string_lossy().to_lowercase();
-    let ply_file = lower
-        .strip_suffix(".gz")
-        .unwrap_or(&lower)
-        .ends_with(".ply");
+    let ply_file = ext_in_unzipped(&a.input, &[".ply"]).is_some();
     // a PLY mesh, read once as one: its vertices are the cloud, and its
     // faces counted (standard input's from its bytes)
     let mesh = match &raw {

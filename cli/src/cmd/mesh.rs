@@ -1,6 +1,7 @@
 //! `pss mesh`: triangle meshes of a volume or a cloud.
 
 use super::*;
+use crate::outputs::ext_in;
 
 #[derive(Args)]
 // extraction's flags as a volume's mesh and a cloud's take them: the
@@ -190,21 +191,16 @@ pub(super) const APPLIES: Table<Ctx> = Table {
 
 pub fn mesh(a: MeshArgs, given: &Given) -> Result<()> {
     if a.compress
-        && !a.output.iter().any(|o| {
-            let n = o.to_string_lossy().to_lowercase();
-            n.ends_with(".glb") || n.ends_with(".gltf")
-        })
+        && !a
+            .output
+            .iter()
+            .any(|o| ext_in(o, &[".glb", ".gltf"]).is_some())
     {
         return Err(user(
             "--compress compresses glTF outputs, but no output is a .glb or .gltf",
         ));
     }
-    if a.up.is_some()
-        && !a
-            .output
-            .iter()
-            .any(|o| o.to_string_lossy().to_lowercase().ends_with(".obj"))
-    {
+    if a.up.is_some() && !a.output.iter().any(|o| ext_in(o, &[".obj"]).is_some()) {
         return Err(user(
             "--up sets the .obj outputs' up axis, but no output is a .obj (PLY stays Z up, glTF is Y up by its node)",
         ));

@@ -75,7 +75,7 @@ pub struct RawArgs {
     dtype: Option<DType>,
     /// Voxel spacing (world units): a raw volume's, or replacing the file's
     /// (TIFF stacks without one, a wrong header).
-    #[arg(long, value_parser = parse3::<f64>, value_name = "SX,SY,SZ")]
+    #[arg(long, value_parser = parse3::<f64>, value_name = "SX,SY,SZ", allow_hyphen_values = true)]
     spacing: Option<[f64; 3]>,
     /// Volume origin (world units): a raw volume's, or replacing the file's.
     #[arg(long, value_parser = parse3::<f64>, value_name = "X,Y,Z", allow_hyphen_values = true)]
@@ -584,10 +584,11 @@ impl OutputArgs {
     /// without a PLY output, `--splats` or `--compress` without a glTF one;
     /// and a repeated `--format` whose count is not the PLY outputs'.
     pub fn check(&self, outputs: &[PathBuf]) -> Result<()> {
-        let has = |exts: &[&str]| {
+        // (a name with no extension at all is written as PLY)
+        let has = |exts: &[&'static str]| {
             outputs.iter().any(|o| {
                 let n = o.to_string_lossy().to_lowercase();
-                exts.iter().any(|e| n.ends_with(e))
+                crate::outputs::ext_in(o, exts).is_some()
                     || (exts.contains(&".ply") && !n.ends_with(".glb") && !n.contains('.'))
             })
         };

@@ -19,7 +19,7 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Voxel spacing.
-    #[arg(long, value_parser = parse3::<f64>, default_value = "1,1,1", value_name = "SX,SY,SZ")]
+    #[arg(long, value_parser = parse3::<f64>, default_value = "1,1,1", value_name = "SX,SY,SZ", allow_hyphen_values = true)]
     spacing: [f64; 3],
     /// Sphere and torus: edge width of the profile in voxels (its slope at
     /// the surface is 1/width; wider is smoother).
@@ -135,10 +135,10 @@ pub fn synth(a: SynthArgs, given: &Given) -> Result<()> {
 }
 
 fn write_volume(path: &Path, vol: &Volume, dtype: DType) -> Result<()> {
-    let name = path.to_string_lossy().to_lowercase();
-    if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+    let ext = crate::outputs::ext_in(path, crate::outputs::VOLUME.exts);
+    if matches!(ext, Some(".nii" | ".nii.gz")) {
         pss_io::nifti::write(path, vol, dtype, false)?;
-    } else if name.ends_with(".nhdr") {
+    } else if ext == Some(".nhdr") {
         let data = path.with_extension("raw");
         pss_io::nrrd::write(
             path,
@@ -148,7 +148,7 @@ fn write_volume(path: &Path, vol: &Volume, dtype: DType) -> Result<()> {
             false,
             Some(&data),
         )?;
-    } else if name.ends_with(".nrrd") {
+    } else if ext == Some(".nrrd") {
         pss_io::nrrd::write(path, vol, dtype, pss_io::nrrd::Encoding::Gzip, false, None)?;
     } else {
         return Err(user(format!(

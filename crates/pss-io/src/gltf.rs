@@ -20,7 +20,7 @@
 //! rotated frame), the buffers hold the f32 positions relative to that.
 
 use crate::atomic::write_atomic;
-use crate::sink::{PointSink, Spool};
+use crate::spool::{PointSink, Spool};
 use crate::WriteError;
 use gltf_json as json;
 use json::accessor::{ComponentType, Type};
@@ -45,16 +45,37 @@ pub const Z_UP_TO_Y_UP: [f32; 4] = [
 /// Rim vertices of a disc.
 pub const DISC_SIDES: usize = 6;
 
-/// Which glTF geometry.
+/// How a point sink draws its points in glTF.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GltfKind {
+    /// POINTS primitives with normals, colours, radii and quality.
     Points,
+    /// A disc of [`DISC_SIDES`] triangles per point, one mesh.
     Discs,
-    /// A triangle mesh (`write_mesh`): POSITION, NORMAL, indices.
-    Mesh,
     /// One disc mesh drawn once per point with `EXT_mesh_gpu_instancing`
     /// (per-instance TRANSLATION, ROTATION, SCALE and `_COLOR_0`).
     Instanced,
+}
+
+/// What a [`GltfSink`] writes: a point sink's kind, or a triangle mesh
+/// ([`write_mesh`]: POSITION, NORMAL, COLOR_0, indices), which no point
+/// sink offers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Geometry {
+    Points,
+    Discs,
+    Mesh,
+    Instanced,
+}
+
+impl From<GltfKind> for Geometry {
+    fn from(k: GltfKind) -> Geometry {
+        match k {
+            GltfKind::Points => Geometry::Points,
+            GltfKind::Discs => Geometry::Discs,
+            GltfKind::Instanced => Geometry::Instanced,
+        }
+    }
 }
 
 /// One vertex attribute as laid out in the buffer.
@@ -66,7 +87,7 @@ struct Attr {
     elem: usize,
 }
 
-fn attrs(kind: GltfKind) -> Vec<Attr> {
+fn attrs(kind: Geometry) -> Vec<Attr> {
     use json::mesh::Semantic::*;
     let mut v = vec![
         Attr {
@@ -95,7 +116,7 @@ fn attrs(kind: GltfKind) -> Vec<Attr> {
             elem: 8,
         });
     }
-    if kind == GltfKind::Points {
+    if kind == Geometry::Points {
         v.push(Attr {
             semantic: Extras("RADIUS".into()),
             ct: ComponentType::F32,
@@ -175,7 +196,7 @@ fn linear_rgba(c: &[[u8; 3]]) -> Vec<[u16; 4]> {
 /// discs); `finish` writes the document and the binary buffer.
 pub struct GltfSink {
     path: std::path::PathBuf,
-    kind: GltfKind,
+    kind: Geometry,
     spool: Spool,
     points: usize,
     mesh_indices: usize,
@@ -191,11 +212,16 @@ pub struct GltfSink {
 
 impl GltfSink {
     pub fn create(path: &Path, kind: GltfKind) -> Result<GltfSink, WriteError> {
+        GltfSink::create_as(path, kind.into())
+    }
+
+    /// A sink of `kind`, a mesh's too.
+    fn create_as(path: &Path, kind: Geometry) -> Result<GltfSink, WriteError> {
         let names: &[&str] = match kind {
-            GltfKind::Points => &["position", "normal", "color", "radius", "quality"],
-            GltfKind::Discs => &["position", "normal", "color", "indices"],
-            GltfKind::Mesh => &["position", "normal", "color", "indices"],
-            GltfKind::Instanced => &["translation", "rotation", "scale", "color"],
+            Geometry::Points => &["position", "normal", "color", "radius", "quality"],
+            Geometry::Discs => &["position", "normal", "color", "indices"],
+            Geometry::Mesh => &["position", "normal", "color", "indices"],
+            Geometry::Instanced => &["translation", "rotation", "scale", "color"],
         };
         Ok(GltfSink {
             path: path.to_path_buf(),
@@ -257,17 +283,17 @@ impl GltfSink {
 
     fn vertices(&self) -> usize {
         match self.kind {
-            GltfKind::Points | GltfKind::Mesh | GltfKind::Instanced => self.points,
-            GltfKind::Discs => self.points * (DISC_SIDES + 1),
+            Geometry::Points | Geometry::Mesh | Geometry::Instanced => self.points,
+            Geometry::Discs => self.points * (DISC_SIDES + 1),
         }
     }
 
     fn indices(&self) -> usize {
         match self.kind {
-            GltfKind::Points => 0,
-            GltfKind::Discs => self.points * 3 * DISC_SIDES,
-            GltfKind::Mesh => self.mesh_indices,
-            GltfKind::Instanced => 0,
+            Geometry::Points => 0,
+            Geometry::Discs => self.points * 3 * DISC_SIDES,
+            Geometry::Mesh => self.mesh_indices,
+            Geometry::Instanced => 0,
         }
     }
 }
@@ -275,13 +301,9 @@ impl GltfSink {
 impl PointSink for GltfSink {
     fn push(&mut self, pts: &PointSet) -> Result<(), WriteError> {
         match self.kind {
-            GltfKind::Mesh => {
-                return Err(WriteError::new(
-                    &self.path,
-                    crate::WriteErrorKind::Unfit("a mesh output takes a mesh, not points".into()),
-                ))
-            }
-            GltfKind::Instanced => {
+            // only write_mesh makes a mesh's sink, and pushes no points
+            Geometry::Mesh => unreachable!("a mesh's glTF sink takes no points"),
+            Geometry::Instanced => {
                 let pos = self.locals(&pts.pos);
                 for p in &pos {
                     self.grow(*p);
@@ -301,7 +323,7 @@ impl PointSink for GltfSink {
                 self.spool
                     .append(3, &crate::le::le_bytes(&linear_rgba(&pts.color)))?;
             }
-            GltfKind::Points => {
+            Geometry::Points => {
                 let pos = self.locals(&pts.pos);
                 for p in &pos {
                     self.grow(*p);
@@ -313,7 +335,7 @@ impl PointSink for GltfSink {
                 self.spool.append(3, &crate::le::le_bytes(&pts.radius))?;
                 self.spool.append(4, &crate::le::le_bytes(&pts.quality))?;
             }
-            GltfKind::Discs => {
+            Geometry::Discs => {
                 let k = DISC_SIDES + 1;
                 let mut pos = Vec::with_capacity(pts.len() * k);
                 let mut nrm = Vec::with_capacity(pts.len() * k);
@@ -357,7 +379,7 @@ impl PointSink for GltfSink {
         if self.compress {
             return compress::finish(*self);
         }
-        if self.kind == GltfKind::Instanced {
+        if self.kind == Geometry::Instanced {
             return finish_instanced(*self);
         }
         let verts = self.vertices();
@@ -380,7 +402,7 @@ impl PointSink for GltfSink {
         let bin_len: usize = attributes.iter().map(|a| a.elem * verts).sum::<usize>() + 4 * indices;
         let parts = attributes.len() + (indices > 0) as usize;
         let copy_all = |w: &mut std::io::BufWriter<std::fs::File>,
-                        p: &mut crate::sink::Parts|
+                        p: &mut crate::spool::Parts|
          -> std::io::Result<()> {
             for i in 0..parts {
                 p.copy(i, w)?;
@@ -546,7 +568,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     map.insert(Valid(json::mesh::Semantic::Normals), a_nrm);
     // the splat material of the other kinds (metallic 0, roughness 0.8;
     // glTF's default is a metal of roughness 1)
-    let mesh = push_mesh(&mut root, GltfKind::Instanced, map, Some(a_idx));
+    let mesh = push_mesh(&mut root, Geometry::Instanced, map, Some(a_idx));
     let mut others = serde_json::Map::new();
     others.insert(
         "EXT_mesh_gpu_instancing".into(),
@@ -562,7 +584,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     });
     set_scene(&mut root, node);
     let copy_all = |w: &mut std::io::BufWriter<std::fs::File>,
-                    p: &mut crate::sink::Parts|
+                    p: &mut crate::spool::Parts|
      -> std::io::Result<()> {
         w.write_all(&head)?;
         for i in 0..4 {
@@ -586,7 +608,7 @@ fn emit<F>(
 where
     F: FnOnce(
         &mut std::io::BufWriter<std::fs::File>,
-        &mut crate::sink::Parts,
+        &mut crate::spool::Parts,
     ) -> std::io::Result<()>,
 {
     let err = |kind: crate::WriteErrorKind| WriteError::new(path, kind);
@@ -655,7 +677,7 @@ pub(crate) fn percent_encode(name: &[u8]) -> String {
 
 /// The document: attributes one after another in the buffer, then indices.
 fn document(
-    kind: GltfKind,
+    kind: Geometry,
     verts: usize,
     indices: usize,
     (lo, hi): ([f32; 3], [f32; 3]),
@@ -737,15 +759,15 @@ fn document(
 /// The material (none for points) and the mesh of one primitive of `kind`.
 fn push_mesh(
     root: &mut json::Root,
-    kind: GltfKind,
+    kind: Geometry,
     attributes: BTreeMap<
         json::validation::Checked<json::mesh::Semantic>,
         json::Index<json::Accessor>,
     >,
     indices: Option<json::Index<json::Accessor>>,
 ) -> json::Index<json::Mesh> {
-    let splat = matches!(kind, GltfKind::Discs | GltfKind::Instanced);
-    let material = (kind != GltfKind::Points).then(|| {
+    let splat = matches!(kind, Geometry::Discs | Geometry::Instanced);
+    let material = (kind != Geometry::Points).then(|| {
         root.push(json::Material {
             double_sided: splat,
             name: Some(if splat { "pss splat" } else { "pss surface" }.into()),
@@ -762,10 +784,10 @@ fn push_mesh(
         extras: Default::default(),
         name: Some(
             match kind {
-                GltfKind::Points => "pss points",
-                GltfKind::Discs => "pss splat discs",
-                GltfKind::Mesh => "pss mesh",
-                GltfKind::Instanced => "pss splat disc",
+                Geometry::Points => "pss points",
+                Geometry::Discs => "pss splat discs",
+                Geometry::Mesh => "pss mesh",
+                Geometry::Instanced => "pss splat disc",
             }
             .into(),
         ),
@@ -775,7 +797,7 @@ fn push_mesh(
             extras: Default::default(),
             indices,
             material,
-            mode: Valid(if kind == GltfKind::Points {
+            mode: Valid(if kind == Geometry::Points {
                 json::mesh::Mode::Points
             } else {
                 json::mesh::Mode::Triangles
@@ -835,7 +857,7 @@ pub fn write_mesh_colored(
     compress: bool,
 ) -> Result<(), WriteError> {
     let mut s = Box::new(
-        GltfSink::create(path, GltfKind::Mesh)?
+        GltfSink::create_as(path, Geometry::Mesh)?
             .at(origin)
             .compressed(compress),
     );

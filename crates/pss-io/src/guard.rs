@@ -1,7 +1,8 @@
 //! Third-party decoders (LAS/LAZ, DICOM's pixel codecs) on hostile data:
 //! a panic inside one becomes `None` (the reader turns it into a one-line
 //! error naming the file), its message kept off stderr and counted for
-//! the fuzz tests.
+//! the fuzz tests, which run every reader under the same hook
+//! ([`quietly`]).
 
 use std::cell::{Cell, RefCell};
 
@@ -36,14 +37,42 @@ fn quiet_decoder_panics() {
     });
 }
 
-/// Runs a decoder: `None` when it panicked.
+/// Runs a decoder: `None` when it panicked (counted in [`caught_panics`]).
 pub(crate) fn decoding<T>(f: impl FnOnce() -> T) -> Option<T> {
-    quiet_decoder_panics();
-    let was = DECODING.with(|d| d.replace(true));
-    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
-    DECODING.with(|d| d.set(was));
+    let r = quietly(f);
     if r.is_err() {
         CAUGHT.with(|c| c.set(c.get() + 1));
     }
     r.ok()
+}
+
+/// Runs `f` with a panic inside it kept off stderr: `Err` with the panic's
+/// message when it panicked (the fuzz tests judge every reader so).
+pub fn quietly<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    quiet_decoder_panics();
+    let was = DECODING.with(|d| d.replace(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    DECODING.with(|d| d.set(was));
+    r.map_err(|_| LAST_PANIC.with(|p| p.borrow().clone()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn panics_become_errors_with_their_message() {
+        assert_eq!(quietly(|| 7), Ok(7));
+        let e = quietly(|| -> u8 { panic!("a hostile frame") }).unwrap_err();
+        assert!(e.contains("a hostile frame"), "{e}");
+        let before = caught_panics().0;
+        assert!(decoding(|| -> u8 { panic!("inner") }).is_none());
+        // nested: the decoder's panic is caught and counted, the outer run is fine
+        assert_eq!(
+            quietly(|| decoding(|| -> u8 { panic!("nested") })),
+            Ok(None)
+        );
+        assert_eq!(caught_panics().0, before + 2);
+        assert!(caught_panics().1.contains("nested"));
+    }
 }

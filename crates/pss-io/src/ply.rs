@@ -21,7 +21,7 @@
 //!   degree-0 spherical harmonic `f_dc = (c - 0.5) / 0.28209479`.
 
 use crate::atomic::write_atomic;
-use crate::sink::{PointSink, Spool};
+use crate::spool::{PointSink, Spool};
 use crate::WriteError;
 use pss_core::PointSet;
 use std::io::Write;

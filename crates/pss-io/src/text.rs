@@ -9,7 +9,7 @@
 //! round-trip form.
 
 use crate::atomic::write_atomic;
-use crate::sink::{PointSink, Spool};
+use crate::spool::{PointSink, Spool};
 use crate::WriteError;
 use pss_core::PointSet;
 use std::io::Write;

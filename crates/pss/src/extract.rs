@@ -167,7 +167,7 @@ pub enum ExtractError {
     /// A slab of slices the memory limit does not hold; `least` the
     /// `max_memory` that holds it (the weights' slabs take half of it, the
     /// bricks what the candidates leave).
-    #[error("a {what} of {need} bytes (one slice plus a halo of {halo} slices each side) exceeds the memory limit of {limit} bytes")]
+    #[error("a {what} of {need} bytes (one slice plus a halo of {halo} slices each side) does not fit in the {limit} bytes the memory limit leaves for it")]
     BrickTooLarge {
         /// "brick" or "weight slab".
         what: &'static str,
@@ -207,7 +207,7 @@ pub enum ExtractError {
     },
     /// Every candidate was dropped on a volume a few voxels thick: no h
     /// can help there.
-    #[error("all {candidates} candidates were dropped: the volume is {}x{}x{} voxels, too few along an axis for the fits (at least 4 each)", dims[0], dims[1], dims[2])]
+    #[error("all {candidates} candidates were dropped: the volume is {}x{}x{} voxels, too few along an axis for the fits (under 4 along an axis, they may give no point)", dims[0], dims[1], dims[2])]
     TooSmall { candidates: usize, dims: [usize; 3] },
     #[error(transparent)]
     Cl(#[from] ClError),
@@ -277,7 +277,7 @@ pub struct Stats {
     /// their normal, within 1.5 coarsest spacings, or else kept as the
     /// paper's stages left them.
     pub unrefined: usize,
-    /// Refined points left out for sitting on another's very position (a
+    /// Refined points left out for lying within 1e-3 voxel of another (a
     /// mirror-symmetric volume folds two candidates onto one point: the
     /// MNI template's midline), within a brick.
     pub duplicates: usize,
@@ -857,7 +857,7 @@ fn run_refine(
     nrm: &[[f32; 4]],
     retry: Option<&dyn Fn(usize) -> [f32; 4]>,
     progress: &dyn Fn(&str, usize, usize),
-) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, usize, usize), ClError> {
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<bool>, usize), ClError> {
     let n = pos.len();
     let (mut out_p, mut out_n) = refine_items(backend, r, values, pos, nrm, progress)?;
     // out_n.w: 0 failed, 1 refined, 2 placed by the step fit; a point the
@@ -892,10 +892,10 @@ fn run_refine(
             }
         }
     }
-    let (mut unrefined, mut stepped) = (0, 0);
+    let (mut unrefined, mut stepped) = (vec![false; n], 0);
     for i in 0..n {
         if out_n[i][3] == 0.0 {
-            unrefined += 1;
+            unrefined[i] = true;
             // the values' own crossing along the normal, from the point or
             // else its candidate voxel; where neither has one near, the
             // paper's point
@@ -1021,21 +1021,48 @@ fn refine_items(
     })
 }
 
-/// Leaves out the points whose position another before them has, bit for
-/// bit (normals and the moved distance kept from the first); how many.
-fn drop_duplicates(p: &mut Vec<[f32; 4]>, n: &mut Vec<[f32; 4]>) -> usize {
-    let mut seen = std::collections::HashSet::with_capacity(p.len());
-    let keep: Vec<bool> = p
-        .iter()
-        .map(|q| seen.insert([q[0].to_bits(), q[1].to_bits(), q[2].to_bits()]))
-        .collect();
+/// Leaves out the points within [`DUPLICATE_EPS`] voxel of another before
+/// them (normals, the moved distance and `flag` kept from the first);
+/// how many. Positions in kernel units.
+fn drop_duplicates(p: &mut Vec<[f32; 4]>, n: &mut Vec<[f32; 4]>, flag: &mut Vec<bool>) -> usize {
+    use std::collections::HashMap;
+    let cell = |q: &[f32; 4]| [0, 1, 2].map(|a| (q[a] / DUPLICATE_EPS).floor() as i64);
+    let mut seen: HashMap<[i64; 3], Vec<usize>> = HashMap::with_capacity(p.len());
+    let mut keep = vec![true; p.len()];
+    for (i, q) in p.iter().enumerate() {
+        let c = cell(q);
+        let near = (0..27).any(|k| {
+            let d = [k % 3, (k / 3) % 3, k / 9].map(|x| x as i64 - 1);
+            seen.get(&[c[0] + d[0], c[1] + d[1], c[2] + d[2]])
+                .is_some_and(|v| {
+                    v.iter().any(|&j| {
+                        let r = p[j];
+                        (0..3).map(|a| (q[a] - r[a]).powi(2)).sum::<f32>()
+                            <= DUPLICATE_EPS * DUPLICATE_EPS
+                    })
+                })
+        });
+        if near {
+            keep[i] = false;
+        } else {
+            seen.entry(c).or_default().push(i);
+        }
+    }
     let before = p.len();
+    for v in [&mut *p, &mut *n] {
+        let mut k = keep.iter();
+        v.retain(|_| *k.next().unwrap_or(&true));
+    }
     let mut k = keep.iter();
-    p.retain(|_| *k.next().unwrap_or(&true));
-    let mut k = keep.iter();
-    n.retain(|_| *k.next().unwrap_or(&true));
+    flag.retain(|_| *k.next().unwrap_or(&true));
     before - p.len()
 }
+
+/// Points nearer than this (voxels) to one kept are left out as duplicates:
+/// a mirror-symmetric volume folds candidates either side of its plane onto
+/// one point, bit for bit or within float rounding (the MNI template at iso
+/// 90: 83 identical, 81 more pairs 7.6e-6 voxel apart).
+const DUPLICATE_EPS: f32 = 1e-3;
 
 /// Keeps the valid items (`nrm.w == 1`): positions, normals and moved distances.
 fn compact(mut p: Vec<[f32; 4]>, mut n: Vec<[f32; 4]>) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
@@ -1793,7 +1820,7 @@ pub fn extract_each(
             let mut rb = *r;
             rb.params.dims = bp.dims;
             let v = vol.slab(slab.0, slab.1);
-            let (unrefined, stepped);
+            let (mut unrefined, stepped);
             // a failed point's candidate voxel
             let candidate = |i: usize| pos[src[i] as usize];
             (bpp, bpn, unrefined, stepped) = run_refine(
@@ -1806,9 +1833,9 @@ pub fn extract_each(
                 Some(&candidate),
                 progress,
             )?;
-            stats.duplicates += drop_duplicates(&mut bpp, &mut bpn);
+            stats.duplicates += drop_duplicates(&mut bpp, &mut bpn, &mut unrefined);
             stats.seconds.refine += t.elapsed().as_secs_f64();
-            stats.unrefined += unrefined;
+            stats.unrefined += unrefined.iter().filter(|&&u| u).count();
             stats.edge_fitted += stepped;
             stats.moved_refine += bpp.iter().filter(|q| q[3] > eps).count();
         }

@@ -147,8 +147,9 @@ pub const FIT_FIXED: u64 = 3 + 6 * 7 + INVERSE_POWER + FRAME_TANGENTS + 14 * 7 +
 pub const PROJECT_STEP: u64 = 6;
 
 // render.cl
-/// `camera_ray`: x, y and the normalised direction.
-pub const CAMERA_RAY: u64 = 35;
+/// `camera_ray`: x (6), y (5), `w + x u + y v` (12) and its normalising
+/// (dot 5, sqrt, 3 divides); counted by hand in tests/flops.rs.
+pub const CAMERA_RAY: u64 = 32;
 /// `first_hit` set-up: the grid box slab test and the DDA start.
 pub const FIRST_HIT_SETUP: u64 = 30;
 /// `first_hit`, per cell the DDA visits.

@@ -28,7 +28,7 @@
 //! EXT_meshopt_compression (and KHR_mesh_quantization where positions are
 //! quantized) are required extensions.
 
-use super::{bin_uri, emit, push_mesh, translation, unit_disc, GltfKind, GltfSink, Z_UP_TO_Y_UP};
+use super::{bin_uri, emit, push_mesh, translation, unit_disc, Geometry, GltfSink, Z_UP_TO_Y_UP};
 use crate::WriteError;
 use gltf_json as json;
 use json::accessor::{ComponentType, Type};
@@ -237,7 +237,7 @@ impl Doc {
     /// Writes the file: the fallback buffer sized, the extensions declared.
     fn finish(
         mut self,
-        spool: crate::sink::Spool,
+        spool: crate::spool::Spool,
         glb: bool,
         quantized: bool,
     ) -> Result<(), WriteError> {
@@ -279,7 +279,7 @@ impl Doc {
             root["nodes"][node][key] = v.iter().map(|&x| x as f64).collect();
         }
         let copy = |w: &mut std::io::BufWriter<std::fs::File>,
-                    _: &mut crate::sink::Parts|
+                    _: &mut crate::spool::Parts|
          -> std::io::Result<()> { w.write_all(&bin) };
         emit(&path, spool, &root, bin.len(), glb, copy)
     }
@@ -379,7 +379,7 @@ pub(crate) fn mesh_order(tri: &[[u32; 3]], vertices: usize) -> (Vec<[u32; 3]>, V
 }
 
 pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
-    if sink.kind == GltfKind::Instanced {
+    if sink.kind == Geometry::Instanced {
         return finish_instanced(sink);
     }
     let verts = sink.vertices();
@@ -468,7 +468,7 @@ pub(super) fn finish(sink: GltfSink) -> Result<(), WriteError> {
         )?;
         map.insert(Valid(Semantic::Colors(0)), a);
     }
-    if kind == GltfKind::Points {
+    if kind == Geometry::Points {
         // the points' scalars: _RADIUS and _QUALITY, as float
         for (part, name) in [(3, "RADIUS"), (4, "QUALITY")] {
             let v: Vec<f32> = spool.read(part)?;
@@ -581,7 +581,7 @@ fn finish_instanced(sink: GltfSink) -> Result<(), WriteError> {
     let mut map = BTreeMap::new();
     map.insert(Valid(json::mesh::Semantic::Positions), a_pos);
     map.insert(Valid(json::mesh::Semantic::Normals), a_nrm);
-    let mesh = push_mesh(&mut doc.root, GltfKind::Instanced, map, Some(a_idx));
+    let mesh = push_mesh(&mut doc.root, Geometry::Instanced, map, Some(a_idx));
     let mut others = serde_json::Map::new();
     others.insert(
         "EXT_mesh_gpu_instancing".into(),
