@@ -718,3 +718,64 @@ fn two_slice_volumes_place_their_points_on_the_values() {
     assert_eq!(e.stats.unrefined, e.stats.output_points);
     assert!(worst <= 0.05, "a point {worst} voxel off the circle");
 }
+
+/// Masks of plates two voxels thick (both faces within the fits' balls): a
+/// refined point the fit took off its candidate's own sheet goes to the
+/// values' crossing nearest its candidate. Before, the axis-aligned plate
+/// had every point on its lower face, the tilted one 43% on its upper and
+/// 184 normals facing in.
+#[test]
+fn thin_plates_keep_both_faces() {
+    let n = 48usize;
+    for (thick, tilt, mask, most) in [(2.0f64, 0.0f64, true, 1.6), (2.0, 0.3, true, 1.1)] {
+        let nl = (1.0 + tilt * tilt).sqrt();
+        let nn = [tilt / nl, 0.0, 1.0 / nl];
+        let c = [23.7, 23.3, 23.6];
+        let sd = |p: [f64; 3]| (0..3).map(|a| (p[a] - c[a]) * nn[a]).sum::<f64>();
+        let data: Vec<f32> = (0..n * n * n)
+            .map(|idx| {
+                let (i, j, k) = (idx % n, (idx / n) % n, idx / (n * n));
+                let d = sd([i as f64, j as f64, k as f64]).abs() - thick / 2.0;
+                match (mask, d < 0.0) {
+                    (true, true) => 255.0,
+                    (true, false) => 0.0,
+                    _ => (127.5 * (1.0 - (d / 0.6).tanh())) as f32,
+                }
+            })
+            .collect();
+        let vol = pss_core::Volume {
+            dims: [n; 3],
+            spacing: [1.0; 3],
+            origin: [0.0; 3],
+            data,
+            dtype: DType::F32,
+        };
+        let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
+        let face = |p: [f64; 3]| sd(p).abs() - thick / 2.0;
+        let (mut above, mut s2, mut inward) = (0, 0.0, 0);
+        for (p, m) in e.points.pos.iter().zip(&e.points.nrm) {
+            let q = [p[0] as f64, p[1] as f64, p[2] as f64];
+            above += (sd(q) > 0.0) as usize;
+            s2 += face(q).powi(2);
+            let out = (0..3).map(|a| m[a] as f64 * nn[a]).sum::<f64>() * sd(q);
+            inward += (out < 0.0) as usize;
+        }
+        let np = e.points.pos.len();
+        let rms = (s2 / np as f64).sqrt();
+        let v = mc::edge_vertices(&vol, 127.5);
+        let mcv = (v.iter().map(|p| face(*p).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+        eprintln!(
+            "plate {thick} thick, tilt {tilt}, mask {mask}: {np} points, {above} above the middle, rms {rms:.4} (Flying Edges {mcv:.4}), {inward} normals facing in, {} off their sheet",
+            e.stats.off_sheet
+        );
+        assert!(
+            inward * 100 <= np,
+            "plate {thick}: {inward} of {np} normals face in"
+        );
+        assert!(rms <= most * mcv, "plate {thick}: rms {rms} against {mcv}");
+        assert!(
+            above * 10 >= np * 4 && above * 10 <= np * 6,
+            "plate {thick}: {above} of {np} points on its upper face"
+        );
+    }
+}

@@ -12,7 +12,7 @@ thread_local! {
     static LAST_PANIC: RefCell<String> = const { RefCell::new(String::new()) };
 }
 
-/// How many decoder panics [`decoding`] has caught on this thread, and the
+/// How many decoder panics the readers have caught on this thread, and the
 /// last one's message.
 pub fn caught_panics() -> (u64, String) {
     (

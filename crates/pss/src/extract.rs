@@ -277,6 +277,11 @@ pub struct Stats {
     /// their normal, within 1.5 coarsest spacings, or else kept as the
     /// paper's stages left them.
     pub unrefined: usize,
+    /// Refined points farther than a voxel (4 nu, when more) from the
+    /// values' crossing nearest their candidate, put there: the fit took
+    /// them onto another sheet (the other face of a thin plate, the far
+    /// bank of a sulcus).
+    pub off_sheet: usize,
     /// Refined points left out for lying within 1e-3 voxel of another (a
     /// mirror-symmetric volume folds two candidates onto one point: the
     /// MNI template's midline), within a brick.
@@ -857,7 +862,7 @@ fn run_refine(
     nrm: &[[f32; 4]],
     retry: Option<&dyn Fn(usize) -> [f32; 4]>,
     progress: &dyn Fn(&str, usize, usize),
-) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<bool>, usize), ClError> {
+) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<Placed>, usize), ClError> {
     let n = pos.len();
     let (mut out_p, mut out_n) = refine_items(backend, r, values, pos, nrm, progress)?;
     // out_n.w: 0 failed, 1 refined, 2 placed by the step fit; a point the
@@ -892,15 +897,19 @@ fn run_refine(
             }
         }
     }
-    let (mut unrefined, mut stepped) = (vec![false; n], 0);
+    let (mut unrefined, mut stepped) = (vec![Placed::Refined; n], 0);
     for i in 0..n {
         if out_n[i][3] == 0.0 {
-            unrefined[i] = true;
-            // the values' own crossing along the normal, from the point or
-            // else its candidate voxel; where neither has one near, the
+            unrefined[i] = Placed::Unrefined;
+            // the values' own crossing along the normal, from its candidate
+            // voxel (in the band, within about a voxel of its own sheet;
+            // the paper's point may sit between two: a plate two voxels
+            // thick), else from the point; where neither has one near, the
             // paper's point
             let near = |q: &[f32; 4]| snap_to_crossing(values, &r.params, r.iso, q, &nrm[i]);
-            let snapped = near(&pos[i]).or_else(|| retry.and_then(|start| near(&start(i))));
+            let snapped = retry
+                .and_then(|start| near(&start(i)))
+                .or_else(|| near(&pos[i]));
             (out_p[i], out_n[i]) = match snapped {
                 Some((q, m)) => {
                     let d = [0, 1, 2].map(|a| (q[a] - pos[i][a]) as f64);
@@ -915,6 +924,32 @@ fn run_refine(
         } else if out_n[i][3] == 2.0 {
             stepped += 1;
             out_n[i][3] = 1.0;
+        }
+    }
+    // a point the fit took off its candidate's own sheet (a plate thinner
+    // than the fit's ball: onto the other face, or between the two) goes to
+    // the values' crossing nearest the candidate; only where the noise
+    // leaves that crossing near the surface
+    let nu = r.noise_to_slope.unwrap_or(0.0) as f32;
+    if let (Some(start), true) = (retry, nu <= AGREE_NU_MAX) {
+        let [sx, sy, sz, _] = r.params.spacing;
+        let far = AGREE_MIN.max(4.0 * nu) * sx.max(sy).max(sz);
+        for i in 0..n {
+            if unrefined[i] != Placed::Refined {
+                continue;
+            }
+            let Some((q, m)) = snap_to_crossing(values, &r.params, r.iso, &start(i), &out_n[i])
+            else {
+                continue;
+            };
+            let d = (0..3).map(|a| (q[a] - out_p[i][a]).powi(2)).sum::<f32>();
+            if d > far * far {
+                let dd = [0, 1, 2].map(|a| (q[a] - pos[i][a]) as f64);
+                let moved = (dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]).sqrt() as f32;
+                out_p[i] = [q[0], q[1], q[2], moved];
+                out_n[i] = [m[0], m[1], m[2], 1.0];
+                unrefined[i] = Placed::OffSheet;
+            }
         }
     }
     Ok((out_p, out_n, unrefined, stepped))
@@ -985,6 +1020,34 @@ fn snap_to_crossing(
     None
 }
 
+/// A refined point farther than `max(AGREE_MIN, 4 nu)` coarsest spacings
+/// from the values' crossing nearest its candidate voxel (along its normal)
+/// left its candidate's sheet, and takes that crossing instead, on volumes
+/// whose noise over slope `nu` is at most [`AGREE_NU_MAX`] (docs/ALGORITHM.md
+/// section 4b: a mask plate two voxels thick had every point on one face;
+/// at 0.25 a tilted plate 1.5 voxels thick went 0.309 -> 0.070 voxel RMS,
+/// but a third of the MNI brain's points moved onto the trilinear values'
+/// crossings, whose texture the fits smooth).
+const AGREE_MIN: f32 = 1.0;
+
+/// The noisiest volume (noise over slope) whose refined points are held to
+/// their candidate's crossing ([`AGREE_MIN`]): at 9% noise on blur-4 edges
+/// (`nu` 0.4) the crossings follow the noise, and the rule cost the sphere
+/// 0.057 -> 0.071 voxel RMS.
+const AGREE_NU_MAX: f32 = 0.3;
+
+/// Where the refinement left a point ([`run_refine`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Placed {
+    /// By its fit (or the step fit).
+    Refined,
+    /// Its fit failed twice: at the values' crossing, or the paper's point.
+    Unrefined,
+    /// Its fit left its candidate's sheet: at the values' crossing nearest
+    /// the candidate ([`AGREE_MIN`]).
+    OffSheet,
+}
+
 /// How far [`snap_to_crossing`] looks, in coarsest spacings.
 const SNAP_REACH: f32 = 1.5;
 
@@ -1024,7 +1087,7 @@ fn refine_items(
 /// Leaves out the points within [`DUPLICATE_EPS`] voxel of another before
 /// them (normals, the moved distance and `flag` kept from the first);
 /// how many. Positions in kernel units.
-fn drop_duplicates(p: &mut Vec<[f32; 4]>, n: &mut Vec<[f32; 4]>, flag: &mut Vec<bool>) -> usize {
+fn drop_duplicates<T>(p: &mut Vec<[f32; 4]>, n: &mut Vec<[f32; 4]>, flag: &mut Vec<T>) -> usize {
     use std::collections::HashMap;
     let cell = |q: &[f32; 4]| [0, 1, 2].map(|a| (q[a] / DUPLICATE_EPS).floor() as i64);
     let mut seen: HashMap<[i64; 3], Vec<usize>> = HashMap::with_capacity(p.len());
@@ -1835,7 +1898,11 @@ pub fn extract_each(
             )?;
             stats.duplicates += drop_duplicates(&mut bpp, &mut bpn, &mut unrefined);
             stats.seconds.refine += t.elapsed().as_secs_f64();
-            stats.unrefined += unrefined.iter().filter(|&&u| u).count();
+            stats.unrefined += unrefined
+                .iter()
+                .filter(|&&u| u == Placed::Unrefined)
+                .count();
+            stats.off_sheet += unrefined.iter().filter(|&&u| u == Placed::OffSheet).count();
             stats.edge_fitted += stepped;
             stats.moved_refine += bpp.iter().filter(|q| q[3] > eps).count();
         }
