@@ -682,41 +682,55 @@ fn label_masks_keep_the_quadrics_points() {
     }
 }
 
-/// A volume two slices deep (a disk's edge across them): no fit holds
-/// (the ball spans two slices), so every point goes to the values' own
-/// crossing along its normal, within 0.05 voxel of the exact circle (the
-/// paper's points reached 0.30).
+/// Volumes one and two slices deep (a disk's edge across them): no fit
+/// holds (the ball spans under three slices), so every point goes to the
+/// values' own crossing along its normal, or down their slope where the
+/// normal is the slices' (one slice), within 0.05 voxel of the exact circle
+/// with its normal within 5 degrees of the radial direction (the paper's
+/// points reached 0.30 voxel; one slice had every normal along z).
 #[test]
-fn two_slice_volumes_place_their_points_on_the_values() {
-    let (n, nz) = (40, 2);
+fn thin_volumes_place_their_points_on_the_values() {
+    let n = 40;
     let (cx, cy, radius) = (20.3f64, 19.7, 12.0);
     let off = |p: [f64; 3]| ((p[0] - cx).powi(2) + (p[1] - cy).powi(2)).sqrt() - radius;
-    let data: Vec<f32> = (0..n * n * nz)
-        .map(|idx| {
-            let (i, j) = (idx % n, (idx / n) % n);
-            (127.5 * (1.0 - off([i as f64, j as f64, 0.0]).tanh())) as f32
-        })
-        .collect();
-    let vol = pss_core::Volume {
-        dims: [n, n, nz],
-        spacing: [1.0; 3],
-        origin: [0.0; 3],
-        data,
-        dtype: DType::F32,
-    };
-    let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
-    let worst = e
-        .points
-        .pos
-        .iter()
-        .map(|p| off([p[0] as f64, p[1] as f64, p[2] as f64]).abs())
-        .fold(0.0, f64::max);
-    eprintln!(
-        "two slices: {} points, {} unrefined, worst {worst:.4} voxel off the circle",
-        e.stats.output_points, e.stats.unrefined
-    );
-    assert_eq!(e.stats.unrefined, e.stats.output_points);
-    assert!(worst <= 0.05, "a point {worst} voxel off the circle");
+    for nz in [1, 2] {
+        let data: Vec<f32> = (0..n * n * nz)
+            .map(|idx| {
+                let (i, j) = (idx % n, (idx / n) % n);
+                (127.5 * (1.0 - off([i as f64, j as f64, 0.0]).tanh())) as f32
+            })
+            .collect();
+        let vol = pss_core::Volume {
+            dims: [n, n, nz],
+            spacing: [1.0; 3],
+            origin: [0.0; 3],
+            data,
+            dtype: DType::F32,
+        };
+        let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
+        let (mut worst, mut worst_angle) = (0.0f64, 0.0f64);
+        for (p, m) in e.points.pos.iter().zip(&e.points.nrm) {
+            let q = [p[0] as f64, p[1] as f64, p[2] as f64];
+            worst = worst.max(off(q).abs());
+            let (dx, dy) = (q[0] - cx, q[1] - cy);
+            let l = (dx * dx + dy * dy).sqrt();
+            let c = (m[0] as f64 * dx + m[1] as f64 * dy) / l;
+            worst_angle = worst_angle.max(c.clamp(-1.0, 1.0).acos().to_degrees());
+        }
+        eprintln!(
+            "{nz} slices: {} points, {} unrefined, worst {worst:.4} voxel off the circle, normals within {worst_angle:.1} degrees",
+            e.stats.output_points, e.stats.unrefined
+        );
+        assert_eq!(e.stats.unrefined, e.stats.output_points);
+        assert!(
+            worst <= 0.05,
+            "{nz} slices: a point {worst} voxel off the circle"
+        );
+        assert!(
+            worst_angle <= 5.0,
+            "{nz} slices: a normal {worst_angle} degrees off"
+        );
+    }
 }
 
 /// Masks of plates two voxels thick (both faces within the fits' balls): a

@@ -907,9 +907,17 @@ fn run_refine(
             // thick), else from the point; where neither has one near, the
             // paper's point
             let near = |q: &[f32; 4]| snap_to_crossing(values, &r.params, r.iso, q, &nrm[i]);
+            // (and where the normal crosses nothing, down the values'
+            // slope: a volume one slice deep, whose fitted normal is the
+            // slice's)
+            let down = |q: &[f32; 4]| {
+                let g = slab_gradient(values, &r.params, glam::Vec3::new(q[0], q[1], q[2]));
+                snap_to_crossing(values, &r.params, r.iso, q, &[g.x, g.y, g.z, 0.0])
+            };
             let snapped = retry
-                .and_then(|start| near(&start(i)))
-                .or_else(|| near(&pos[i]));
+                .and_then(|start| near(&start(i)).or_else(|| down(&start(i))))
+                .or_else(|| near(&pos[i]))
+                .or_else(|| down(&pos[i]));
             (out_p[i], out_n[i]) = match snapped {
                 Some((q, m)) => {
                     let d = [0, 1, 2].map(|a| (q[a] - pos[i][a]) as f64);
@@ -1002,18 +1010,7 @@ fn snap_to_crossing(
                 }
             }
             let p = at_s(0.5 * (sa + sb));
-            // down the values' slope, one-sided at the slab's faces
-            let mut g = Vec3::ZERO;
-            for a in 0..3 {
-                let mut e = Vec3::ZERO;
-                e[a] = 0.5 * params.spacing[a];
-                let (p1, p0) = ((p + e).clamp(lo, hi), (p - e).clamp(lo, hi));
-                if p1[a] > p0[a] {
-                    g[a] = (trilinear(values, params, p1) - trilinear(values, params, p0))
-                        / (p1[a] - p0[a]);
-                }
-            }
-            let m = -g.try_normalize()?;
+            let m = -slab_gradient(values, params, p).try_normalize()?;
             return Some((p, m));
         }
     }
@@ -1046,6 +1043,32 @@ enum Placed {
     /// Its fit left its candidate's sheet: at the values' crossing nearest
     /// the candidate ([`AGREE_MIN`]).
     OffSheet,
+}
+
+/// The trilinear values' gradient at `p` (kernel units) of the slab
+/// `values` (`params.dims`), central differences half a spacing either
+/// side, one-sided at the slab's faces (0 along an axis one sample deep).
+fn slab_gradient(values: &[f32], params: &Params, p: glam::Vec3) -> glam::Vec3 {
+    use glam::Vec3;
+    let [sx, sy, sz, _] = params.spacing;
+    let [nx, ny, nz, at] = params.dims;
+    let lo = Vec3::new(0.0, 0.0, at as f32 * sz);
+    let hi = Vec3::new(
+        (nx - 1) as f32 * sx,
+        (ny - 1) as f32 * sy,
+        (at + nz - 1) as f32 * sz,
+    );
+    let mut g = Vec3::ZERO;
+    for a in 0..3 {
+        let mut e = Vec3::ZERO;
+        e[a] = 0.5 * params.spacing[a];
+        let (p1, p0) = ((p + e).clamp(lo, hi), (p - e).clamp(lo, hi));
+        if p1[a] > p0[a] {
+            let at = |q| pss_core::cpu::common::trilinear(values, params, q);
+            g[a] = (at(p1) - at(p0)) / (p1[a] - p0[a]);
+        }
+    }
+    g
 }
 
 /// How far [`snap_to_crossing`] looks, in coarsest spacings.
