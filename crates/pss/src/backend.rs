@@ -1,4 +1,8 @@
+use pss_cl::stages::{CloudStages, RefineStage, VolumeStages};
 use pss_cl::{ClError, Runtime};
+use pss_core::candidates::Candidates;
+use pss_core::cpu::{self, refine::Edge};
+use pss_core::{CloudParams, Params};
 
 /// What `--backend` asks for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -58,6 +62,23 @@ impl Backend {
         }
     }
 
+    /// The most a brick's buffers may take on the device: half its global
+    /// memory, within its largest allocation (`None` on the CPU).
+    pub fn brick_memory(&self) -> Option<u64> {
+        match self {
+            Backend::Cpu => None,
+            Backend::OpenCl(rt) => Some((rt.info.global_mem / 2).min(rt.info.max_alloc)),
+        }
+    }
+
+    /// The backend's per-item kernels.
+    pub fn items(&self) -> &dyn ItemKernels {
+        match self {
+            Backend::Cpu => &CpuTwins,
+            Backend::OpenCl(rt) => rt.as_ref(),
+        }
+    }
+
     /// `cpu` or `opencl`.
     pub fn kind(&self) -> &'static str {
         match self {
@@ -96,6 +117,135 @@ where
 {
     fn run(&self, in0: Items, in1: Items, out0: ItemsMut, out1: ItemsMut) -> Result<(), ClError> {
         self(in0, in1, out0, out1)
+    }
+}
+
+/// A boxed [`ItemKernel`] borrowing its inputs.
+pub type BoxedItems<'a> = Box<dyn ItemKernel + 'a>;
+
+/// The per-item kernels of a backend, each made ready on its shared inputs
+/// (on OpenCL uploaded once, for every chunk [`run_items`] gives it): the
+/// CPU twins (`pss_core::cpu`) and the OpenCL stages (`pss_cl::stages`)
+/// implement it, and [`Backend::items`] is the one place that picks. Item
+/// positions and outputs as each kernel's twin documents them.
+pub trait ItemKernels {
+    /// The predictor and corrector on a volume's (or brick's) candidates;
+    /// both share one upload.
+    fn volume<'a>(
+        &'a self,
+        params: &'a Params,
+        cands: &'a Candidates,
+    ) -> Result<(BoxedItems<'a>, BoxedItems<'a>), ClError>;
+
+    /// The refinement (section 4b, with the step fit of `edge`) on a slab's
+    /// values.
+    fn refine<'a>(
+        &'a self,
+        params: &'a Params,
+        values: &'a [f32],
+        iso: f32,
+        inv_scale: f32,
+        edge: Edge,
+    ) -> Result<BoxedItems<'a>, ClError>;
+
+    /// The projection onto a cloud's PSS (its grid's lanes and cell starts).
+    fn project<'a>(
+        &'a self,
+        params: &'a CloudParams,
+        lanes: &'a [f32],
+        start: &'a [u32],
+    ) -> Result<BoxedItems<'a>, ClError>;
+}
+
+/// The CPU twins as [`ItemKernels`].
+pub struct CpuTwins;
+
+impl ItemKernels for CpuTwins {
+    fn volume<'a>(
+        &'a self,
+        params: &'a Params,
+        cands: &'a Candidates,
+    ) -> Result<(BoxedItems<'a>, BoxedItems<'a>), ClError> {
+        let predictor = move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
+            cpu::predictor(cands, params, a, b, c, d);
+            Ok(())
+        };
+        let corrector = move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
+            cpu::corrector(cands, params, a, b, c, d);
+            Ok(())
+        };
+        Ok((Box::new(predictor), Box::new(corrector)))
+    }
+
+    fn refine<'a>(
+        &'a self,
+        params: &'a Params,
+        values: &'a [f32],
+        iso: f32,
+        inv_scale: f32,
+        edge: Edge,
+    ) -> Result<BoxedItems<'a>, ClError> {
+        Ok(Box::new(
+            move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
+                cpu::refine(values, params, iso, inv_scale, edge, a, b, c, d);
+                Ok(())
+            },
+        ))
+    }
+
+    fn project<'a>(
+        &'a self,
+        params: &'a CloudParams,
+        lanes: &'a [f32],
+        start: &'a [u32],
+    ) -> Result<BoxedItems<'a>, ClError> {
+        Ok(Box::new(
+            move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
+                cpu::project(lanes, start, params, a, b, c, d);
+                Ok(())
+            },
+        ))
+    }
+}
+
+/// The OpenCL stages as [`ItemKernels`].
+impl ItemKernels for Runtime {
+    fn volume<'a>(
+        &'a self,
+        params: &'a Params,
+        cands: &'a Candidates,
+    ) -> Result<(BoxedItems<'a>, BoxedItems<'a>), ClError> {
+        let s = std::rc::Rc::new(VolumeStages::new(self, params, cands)?);
+        let t = s.clone();
+        let predictor = move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.predictor(a, b, c, d);
+        let corrector = move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| t.corrector(a, b, c, d);
+        Ok((Box::new(predictor), Box::new(corrector)))
+    }
+
+    fn refine<'a>(
+        &'a self,
+        params: &'a Params,
+        values: &'a [f32],
+        iso: f32,
+        inv_scale: f32,
+        edge: Edge,
+    ) -> Result<BoxedItems<'a>, ClError> {
+        let s = RefineStage::new(self, params, values, iso, inv_scale, edge)?;
+        Ok(Box::new(
+            move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.refine(a, b, c, d),
+        ))
+    }
+
+    fn project<'a>(
+        &'a self,
+        params: &'a CloudParams,
+        lanes: &'a [f32],
+        start: &'a [u32],
+    ) -> Result<BoxedItems<'a>, ClError> {
+        let s = CloudStages::new(self, params, lanes, start)?;
+        Ok(Box::new(
+            move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.project(a, b, c, d),
+        ))
     }
 }
 

@@ -1,11 +1,10 @@
-use crate::backend::{run_items, ItemKernel, Items, ItemsMut};
+use crate::backend::run_items;
 use crate::Backend;
-use pss_cl::stages::VolumeStages;
 use pss_cl::ClError;
 use pss_core::candidates::{Candidates, CandidatesBuilder};
 use pss_core::cpu::refine::{Edge, EDGE_HT_MAX, EDGE_MAX, EDGE_NORMAL, EDGE_QMAX};
 use pss_core::weights::{self, Surface};
-use pss_core::{cpu, Params, PointSet, Volume, VolumeSource};
+use pss_core::{Params, PointSet, Volume, VolumeSource};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -326,37 +325,6 @@ pub struct Stats {
 pub struct Extraction {
     pub points: PointSet,
     pub stats: Stats,
-}
-
-/// The predictor or the corrector of a brick as a kernel: on the device
-/// when its stages were made there (`stages`, from an OpenCL backend),
-/// else the CPU twins over the same candidates.
-fn volume_kernel<'a>(
-    stages: Option<&'a VolumeStages>,
-    which: Stage,
-    cands: &'a Candidates,
-    params: &'a Params,
-) -> Box<dyn ItemKernel + 'a> {
-    match (stages, which) {
-        (Some(s), Stage::Predictor) => {
-            Box::new(move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.predictor(a, b, c, d))
-        }
-        (Some(s), Stage::Corrector) => {
-            Box::new(move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.corrector(a, b, c, d))
-        }
-        (None, Stage::Predictor) => {
-            Box::new(move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
-                cpu::predictor(cands, params, a, b, c, d);
-                Ok(())
-            })
-        }
-        (None, Stage::Corrector) => {
-            Box::new(move |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
-                cpu::corrector(cands, params, a, b, c, d);
-                Ok(())
-            })
-        }
-    }
 }
 
 /// The refinement's parameters (kernel units) and iso-value, when it runs:
@@ -1091,20 +1059,10 @@ fn refine_items(
         edge,
         ..
     } = *r;
-    Ok(match backend {
-        Backend::OpenCl(rt) => {
-            let s = pss_cl::stages::RefineStage::new(rt, params, values, iso, inv_scale, edge)?;
-            let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.refine(a, b, c, d);
-            run_items(&k, "refine", pos, nrm, progress)?
-        }
-        Backend::Cpu => {
-            let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
-                cpu::refine(values, params, iso, inv_scale, edge, a, b, c, d);
-                Ok(())
-            };
-            run_items(&k, "refine", pos, nrm, progress)?
-        }
-    })
+    let k = backend
+        .items()
+        .refine(params, values, iso, inv_scale, edge)?;
+    run_items(&*k, "refine", pos, nrm, progress)
 }
 
 /// Leaves out the points within [`DUPLICATE_EPS`] voxel of another before
@@ -1476,10 +1434,7 @@ fn plan_bricks_for(
     bytes: f64,
     range: (usize, usize),
 ) -> Result<Vec<Brick>, ExtractError> {
-    let limit = max_memory.or(match backend {
-        Backend::OpenCl(rt) => Some((rt.info.global_mem / 2).min(rt.info.max_alloc)),
-        Backend::Cpu => None,
-    });
+    let limit = max_memory.or(backend.brick_memory());
     let halo = (reach / params.spacing[2] as f64).ceil() as usize + 1;
     // no slab reaches below the range's start: the slices that hold samples
     // start there (a placed slab's; the absent ones are missing, so reading
@@ -1876,12 +1831,8 @@ pub fn extract_each(
         let mut bp = params;
         bp.dims[2] = (slab.1 - slab.0) as i32;
         bp.dims[3] = slab.0 as i32;
-        let stages = match backend {
-            Backend::OpenCl(rt) => Some(VolumeStages::new(rt, &bp, w)?),
-            Backend::Cpu => None,
-        };
+        let (predictor, corrector) = backend.items().volume(&bp, w)?;
         let t = Instant::now();
-        let predictor = volume_kernel(stages.as_ref(), Stage::Predictor, w, &bp);
         let (pp, pn) = run_items(&*predictor, "predictor", pos, nrm, progress)?;
         // which candidate each point comes from (the refinement's second start)
         let mut src = kept_sources((0..pos.len() as u32).collect(), &pn);
@@ -1892,7 +1843,6 @@ pub fn extract_each(
         if opts.stage == Stage::Corrector {
             let t = Instant::now();
             let before = bpp.len();
-            let corrector = volume_kernel(stages.as_ref(), Stage::Corrector, w, &bp);
             let (cp, cn) = run_items(&*corrector, "corrector", &bpp, &bpn, progress)?;
             src = kept_sources(src, &cn);
             (bpp, bpn) = compact(cp, cn);

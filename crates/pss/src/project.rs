@@ -2,12 +2,11 @@
 //! (ALGORITHM.md section 6, steps 2-3 iterated), on the chosen backend, with
 //! range queries on the uniform grid.
 
-use crate::backend::{run_items, Items, ItemsMut};
+use crate::backend::run_items;
 use crate::{Backend, Normalise};
-use pss_cl::stages::CloudStages;
 use pss_cl::ClError;
 use pss_core::grid::Grid;
-use pss_core::{cpu, Cloud, CloudParams, PointSet};
+use pss_core::{Cloud, CloudParams, PointSet};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -790,20 +789,8 @@ pub fn project_chunks(
     label: &str,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>), ProjectError> {
-    Ok(match backend {
-        Backend::OpenCl(rt) => {
-            let s = CloudStages::new(rt, params, lanes, start)?;
-            let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| s.project(a, b, c, d);
-            run_items(&k, label, pos, hint, progress)?
-        }
-        Backend::Cpu => {
-            let k = |a: Items, b: Items, c: ItemsMut, d: ItemsMut| {
-                cpu::project(lanes, start, params, a, b, c, d);
-                Ok(())
-            };
-            run_items(&k, label, pos, hint, progress)?
-        }
-    })
+    let k = backend.items().project(params, lanes, start)?;
+    Ok(run_items(&*k, label, pos, hint, progress)?)
 }
 
 /// [`project_chunks`] with an adaptive smoothing length: the query of point
