@@ -89,20 +89,8 @@ fn mni_brain_extracts_on_every_backend() {
 /// refine is tried again from its candidate voxel, which lies in the band.
 #[test]
 fn mni_brain_refined_points_lie_on_the_value_surface() {
-    let p =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
-    let vol = pss_io::read_volume(&p, &RawOptions::default()).unwrap();
     let iso = 130.0;
-    let o = ExtractOptions {
-        refine: Some(pss::RefineOptions::default()),
-        ..ExtractOptions::iso(iso)
-    };
-    let backend = runtimes()
-        .into_iter()
-        .next()
-        .map(|r| Backend::OpenCl(Box::new(r)))
-        .unwrap_or(Backend::Cpu);
-    let e = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
+    let (vol, e) = refined_brain(iso);
     let n = e.points.pos.len();
     assert!(
         e.stats.unrefined * 100 <= n,
@@ -181,19 +169,7 @@ fn mni_brain_mesh_has_no_slivers() {
 /// within 1e-3 voxel), and counts the others.
 #[test]
 fn mni_brain_points_are_distinct() {
-    let p =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
-    let vol = pss_io::read_volume(&p, &RawOptions::default()).unwrap();
-    let o = ExtractOptions {
-        refine: Some(pss::RefineOptions::default()),
-        ..ExtractOptions::iso(90.0)
-    };
-    let backend = runtimes()
-        .into_iter()
-        .next()
-        .map(|r| Backend::OpenCl(Box::new(r)))
-        .unwrap_or(Backend::Cpu);
-    let e = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
+    let (_, e) = refined_brain(90.0);
     // pairs within 1e-3 voxel (1 mm voxels): sorted along x, each point
     // against those after it within that of its x
     let mut pts = e.points.pos.clone();
@@ -221,4 +197,23 @@ fn mni_brain_points_are_distinct() {
         e.stats.candidates,
         "every candidate a point or counted as dropped"
     );
+}
+
+/// The MNI brain and its refined extraction at `iso` (the default stage)
+/// on the first OpenCL device, or the CPU twins without one.
+fn refined_brain(iso: f64) -> (pss_core::Volume, pss::Extraction) {
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/cache/mni152_t1_197x233x189_u8.nii.gz");
+    let vol = pss_io::read_volume(&p, &RawOptions::default()).unwrap();
+    let o = ExtractOptions {
+        refine: Some(pss::RefineOptions::default()),
+        ..ExtractOptions::iso(iso)
+    };
+    let backend = runtimes()
+        .into_iter()
+        .next()
+        .map(|r| Backend::OpenCl(Box::new(r)))
+        .unwrap_or(Backend::Cpu);
+    let e = extract(&vol, &o, &backend, &|_, _, _| {}).unwrap();
+    (vol, e)
 }

@@ -366,17 +366,12 @@ fn a_memory_limit_too_small_for_a_slab_names_the_total() {
         if o.status.success() {
             break;
         }
-        let e = stderr(&o);
-        assert_eq!(o.status.code(), Some(2), "{e}");
-        assert_eq!(e.trim().lines().count(), 1, "{e}");
-        assert!(!out.exists());
+        let e = refusal(&o, &out);
         let (n, exact) = named(&e).unwrap_or_else(|| panic!("no total named: {e}"));
         assert!(n > limit, "{n} named at a limit of {limit}: {e}");
         if exact {
             // one byte less fails the same stage
-            let o = run(n - 1);
-            let e1 = stderr(&o);
-            assert_eq!(o.status.code(), Some(2), "{} bytes ran: {e1}", n - 1);
+            let e1 = refusal(&run(n - 1), &out);
             assert_eq!(named(&e1).map(|x| x.0), Some(n), "{e1}");
             limit = n;
         } else {
@@ -414,16 +409,13 @@ fn values_near_the_float_limit_are_refused() {
         "-o",
         s(&out),
     ]);
-    let e = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{e}");
+    let e = refusal(&o, &out);
     assert!(
         e.contains(s(&raw)) && e.contains("values reach 3e38"),
         "{e}"
     );
     // a raw file's other byte order reads so: the message asks
     assert!(e.contains("--endian"), "{e}");
-    assert_eq!(e.trim().lines().count(), 1, "{e}");
-    assert!(!out.exists());
 }
 
 #[test]

@@ -57,6 +57,16 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }
 
+/// A refusal as every bad input gets one: exit 2, one line on stderr, and
+/// no file at `out`; the line.
+pub fn refusal(o: &Output, out: &Path) -> String {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    assert!(!out.exists(), "{} written: {e}", out.display());
+    e
+}
+
 /// The positions of a `.glb` or a `.gltf` (+ its `.bin`) point or mesh
 /// file, as the first primitive's POSITION accessor holds them (the file's
 /// Z-up coordinates: the node rotates them), and the first node's rotation

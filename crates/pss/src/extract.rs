@@ -946,15 +946,9 @@ fn snap_to_crossing(
     use pss_core::cpu::common::trilinear;
     let d = Vec3::new(n[0], n[1], n[2]).try_normalize()?;
     let [sx, sy, sz, _] = params.spacing;
-    let [nx, ny, nz, at] = params.dims;
     // the line's samples held within the slab (a point a hair outside it,
     // a normal that leaves it at a grazing angle)
-    let lo = Vec3::new(0.0, 0.0, at as f32 * sz);
-    let hi = Vec3::new(
-        (nx - 1) as f32 * sx,
-        (ny - 1) as f32 * sy,
-        (at + nz - 1) as f32 * sz,
-    );
+    let (lo, hi) = slab_box(params);
     let o = Vec3::new(q[0], q[1], q[2]);
     let at_s = |s: f32| (o + s * d).clamp(lo, hi);
     let value = |s: f32| trilinear(values, params, at_s(s));
@@ -1013,19 +1007,26 @@ enum Placed {
     OffSheet,
 }
 
+/// The corners (kernel units) of the slab's voxel centres: slices
+/// `params.dims[3] ..` of `params.dims[2]`.
+fn slab_box(params: &Params) -> (glam::Vec3, glam::Vec3) {
+    let [sx, sy, sz, _] = params.spacing;
+    let [nx, ny, nz, at] = params.dims;
+    let lo = glam::Vec3::new(0.0, 0.0, at as f32 * sz);
+    let hi = glam::Vec3::new(
+        (nx - 1) as f32 * sx,
+        (ny - 1) as f32 * sy,
+        (at + nz - 1) as f32 * sz,
+    );
+    (lo, hi)
+}
+
 /// The trilinear values' gradient at `p` (kernel units) of the slab
 /// `values` (`params.dims`), central differences half a spacing either
 /// side, one-sided at the slab's faces (0 along an axis one sample deep).
 fn slab_gradient(values: &[f32], params: &Params, p: glam::Vec3) -> glam::Vec3 {
     use glam::Vec3;
-    let [sx, sy, sz, _] = params.spacing;
-    let [nx, ny, nz, at] = params.dims;
-    let lo = Vec3::new(0.0, 0.0, at as f32 * sz);
-    let hi = Vec3::new(
-        (nx - 1) as f32 * sx,
-        (ny - 1) as f32 * sy,
-        (at + nz - 1) as f32 * sz,
-    );
+    let (lo, hi) = slab_box(params);
     let mut g = Vec3::ZERO;
     for a in 0..3 {
         let mut e = Vec3::ZERO;
