@@ -793,3 +793,33 @@ fn thin_plates_keep_both_faces() {
         );
     }
 }
+
+/// A label mask extracted away from its mid value (0 / 255 at iso 25.5 and
+/// 191.25): the wide fit's level set of the step moves with the level, and
+/// points that land among voxels of one value (on no surface of the data)
+/// go to the values' crossing nearest their candidate. A trial measured the
+/// sphere 1.68 voxels out at iso 25.5 (Flying Edges 0.27); now within 1.6x
+/// Flying Edges' RMS.
+#[test]
+fn label_masks_away_from_their_mid_value_stay_on_the_data() {
+    for iso in [25.5, 191.25] {
+        let spec = Spec {
+            profile: Profile::Mask,
+            ..case(Shape::Sphere, 64, [1.0; 3], 1.0, 0.0, DType::U8)
+        };
+        let vol = spec.sample();
+        let unit = vol.voxel_unit();
+        let o = ExtractOptions {
+            refine: Some(RefineOptions::default()),
+            ..ExtractOptions::iso(iso)
+        };
+        let e = extract(&vol, &o, &Backend::Cpu, &|_, _, _| {}).unwrap();
+        let (rms, _, _) = errors(&spec, &e.points, unit);
+        let mcv = rms_of(&spec, &mc::edge_vertices(&vol, iso as f32), unit);
+        eprintln!(
+            "mask at iso {iso}: rms {rms:.3} (Flying Edges {mcv:.3}), {} of {} off their sheet",
+            e.stats.off_sheet, e.stats.output_points
+        );
+        assert!(rms <= 1.6 * mcv, "iso {iso}: rms {rms} against {mcv}");
+    }
+}

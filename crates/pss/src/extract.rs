@@ -907,11 +907,17 @@ fn run_refine(
     // the values' crossing nearest the candidate; only where the noise
     // leaves that crossing near the surface
     let nu = r.noise_to_slope.unwrap_or(0.0) as f32;
-    if let (Some(start), true) = (retry, nu <= AGREE_NU_MAX) {
+    if let Some(start) = retry {
         let [sx, sy, sz, _] = r.params.spacing;
         let far = AGREE_MIN.max(4.0 * nu) * sx.max(sy).max(sz);
         for i in 0..n {
             if unrefined[i] != Placed::Refined {
+                continue;
+            }
+            // (whatever the noise: a point among voxels of one value, a
+            // label mask's plateau, is on no surface of the data)
+            let flat = flat_cell(values, &r.params, &out_p[i]).is_some_and(|v| v != r.iso);
+            if !(flat || nu <= AGREE_NU_MAX) {
                 continue;
             }
             let Some((q, m)) = snap_to_crossing(values, &r.params, r.iso, &start(i), &out_n[i])
@@ -919,7 +925,7 @@ fn run_refine(
                 continue;
             };
             let d = (0..3).map(|a| (q[a] - out_p[i][a]).powi(2)).sum::<f32>();
-            if d > far * far {
+            if flat || d > far * far {
                 let dd = [0, 1, 2].map(|a| (q[a] - pos[i][a]) as f64);
                 let moved = (dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]).sqrt() as f32;
                 out_p[i] = [q[0], q[1], q[2], moved];
@@ -1005,6 +1011,27 @@ enum Placed {
     /// Its fit left its candidate's sheet: at the values' crossing nearest
     /// the candidate ([`AGREE_MIN`]).
     OffSheet,
+}
+
+/// The value the eight voxels around `q` (kernel units) all hold, if they
+/// do (a plateau of a label mask, where no other iso-surface of the values
+/// passes); `None` outside the slab or next to a missing voxel.
+fn flat_cell(values: &[f32], params: &Params, q: &[f32; 4]) -> Option<f32> {
+    use pss_core::cpu::common::voxel_index;
+    let [nx, ny, nz, at] = params.dims;
+    let g = [0, 1, 2].map(|a| (q[a] / params.spacing[a]).floor() as i32);
+    let lo = [0, 0, at];
+    let hi = [nx - 1, ny - 1, at + nz - 1];
+    if (0..3).any(|a| g[a] < lo[a] || g[a] > hi[a]) {
+        return None;
+    }
+    let first = values[voxel_index(g[0], g[1], g[2], params)];
+    let one = (0..8).all(|c| {
+        let v = [c & 1, (c >> 1) & 1, c >> 2];
+        let [i, j, k] = [0, 1, 2].map(|a| (g[a] + v[a]).min(hi[a]));
+        values[voxel_index(i, j, k, params)] == first
+    });
+    (one && first.is_finite()).then_some(first)
 }
 
 /// The corners (kernel units) of the slab's voxel centres: slices
