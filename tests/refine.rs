@@ -823,3 +823,20 @@ fn label_masks_away_from_their_mid_value_stay_on_the_data() {
         assert!(rms <= 1.6 * mcv, "iso {iso}: rms {rms} against {mcv}");
     }
 }
+
+/// Very noisy smooth edges (9% noise on tanh edges of 4 voxels, noise over
+/// slope 0.4): the values' crossings follow the noise, so refined points
+/// are not held to them (`AGREE_NU_MAX`); held, two points went to noise
+/// crossings voxels off the sphere and its RMS rose from 0.057 to 0.071.
+#[test]
+fn very_noisy_smooth_edges_keep_their_fitted_points() {
+    let spec = case(Shape::Sphere, 64, [1.0; 3], 4.0, 0.09, DType::F32);
+    let vol = spec.sample();
+    let e = extract(&vol, &options(true), &Backend::Cpu, &|_, _, _| {}).unwrap();
+    let (rms, _, _) = errors(&spec, &e.points, vol.voxel_unit());
+    eprintln!(
+        "sphere blur 4, 9% noise: rms {rms:.4}, {} off their sheet",
+        e.stats.off_sheet
+    );
+    assert!(rms <= 0.062, "rms {rms}");
+}
