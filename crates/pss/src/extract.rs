@@ -828,7 +828,7 @@ fn run_refine(
     values: &[f32],
     pos: &[[f32; 4]],
     nrm: &[[f32; 4]],
-    retry: Option<&dyn Fn(usize) -> [f32; 4]>,
+    retry: Option<&(dyn Fn(usize) -> [f32; 4] + Sync)>,
     progress: &dyn Fn(&str, usize, usize),
 ) -> Result<(Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<Placed>, usize), ClError> {
     let n = pos.len();
@@ -908,24 +908,29 @@ fn run_refine(
     // leaves that crossing near the surface
     let nu = r.noise_to_slope.unwrap_or(0.0) as f32;
     if let Some(start) = retry {
+        use rayon::prelude::*;
         let [sx, sy, sz, _] = r.params.spacing;
         let far = AGREE_MIN.max(4.0 * nu) * sx.max(sy).max(sz);
-        for i in 0..n {
-            if unrefined[i] != Placed::Refined {
-                continue;
-            }
-            // (whatever the noise: a point among voxels of one value, a
-            // label mask's plateau, is on no surface of the data)
-            let flat = flat_cell(values, &r.params, &out_p[i]).is_some_and(|v| v != r.iso);
-            if !(flat || nu <= AGREE_NU_MAX) {
-                continue;
-            }
-            let Some((q, m)) = snap_to_crossing(values, &r.params, r.iso, &start(i), &out_n[i])
-            else {
-                continue;
-            };
-            let d = (0..3).map(|a| (q[a] - out_p[i][a]).powi(2)).sum::<f32>();
-            if flat || d > far * far {
+        // (on rayon's threads: the kernels have finished)
+        let moved: Vec<Option<(glam::Vec3, glam::Vec3)>> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                if unrefined[i] != Placed::Refined {
+                    return None;
+                }
+                // (whatever the noise: a point among voxels of one value, a
+                // label mask's plateau, is on no surface of the data)
+                let flat = flat_cell(values, &r.params, &out_p[i]).is_some_and(|v| v != r.iso);
+                if !(flat || nu <= AGREE_NU_MAX) {
+                    return None;
+                }
+                let (q, m) = snap_to_crossing(values, &r.params, r.iso, &start(i), &out_n[i])?;
+                let d = (0..3).map(|a| (q[a] - out_p[i][a]).powi(2)).sum::<f32>();
+                (flat || d > far * far).then_some((q, m))
+            })
+            .collect();
+        for (i, mv) in moved.into_iter().enumerate() {
+            if let Some((q, m)) = mv {
                 let dd = [0, 1, 2].map(|a| (q[a] - pos[i][a]) as f64);
                 let moved = (dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]).sqrt() as f32;
                 out_p[i] = [q[0], q[1], q[2], moved];
@@ -1093,31 +1098,30 @@ fn refine_items(
     run_items(&*k, "refine", pos, nrm, progress)
 }
 
-/// Leaves out the points within [`DUPLICATE_EPS`] voxel of another before
-/// them (normals, the moved distance and `flag` kept from the first);
-/// how many. Positions in kernel units.
-fn drop_duplicates<T>(p: &mut Vec<[f32; 4]>, n: &mut Vec<[f32; 4]>, flag: &mut Vec<T>) -> usize {
-    use std::collections::HashMap;
-    let cell = |q: &[f32; 4]| [0, 1, 2].map(|a| (q[a] / DUPLICATE_EPS).floor() as i64);
-    let mut seen: HashMap<[i64; 3], Vec<usize>> = HashMap::with_capacity(p.len());
+/// Leaves out, of each pair of points within [`DUPLICATE_EPS`] voxel of
+/// each other, the later one (normals, the moved distance and `flag` kept
+/// from the earlier); how many. Positions in kernel units; the pairs found
+/// along the points sorted by x (a surface puts a few within any thin slab).
+fn drop_duplicates<T: Send>(
+    p: &mut Vec<[f32; 4]>,
+    n: &mut Vec<[f32; 4]>,
+    flag: &mut Vec<T>,
+) -> usize {
+    use rayon::prelude::*;
+    let mut order: Vec<u32> = (0..p.len() as u32).collect();
+    order.par_sort_unstable_by(|&a, &b| p[a as usize][0].total_cmp(&p[b as usize][0]));
     let mut keep = vec![true; p.len()];
-    for (i, q) in p.iter().enumerate() {
-        let c = cell(q);
-        let near = (0..27).any(|k| {
-            let d = [k % 3, (k / 3) % 3, k / 9].map(|x| x as i64 - 1);
-            seen.get(&[c[0] + d[0], c[1] + d[1], c[2] + d[2]])
-                .is_some_and(|v| {
-                    v.iter().any(|&j| {
-                        let r = p[j];
-                        (0..3).map(|a| (q[a] - r[a]).powi(2)).sum::<f32>()
-                            <= DUPLICATE_EPS * DUPLICATE_EPS
-                    })
-                })
-        });
-        if near {
-            keep[i] = false;
-        } else {
-            seen.entry(c).or_default().push(i);
+    let eps2 = DUPLICATE_EPS * DUPLICATE_EPS;
+    for (k, &a) in order.iter().enumerate() {
+        let q = p[a as usize];
+        for &b in order[k + 1..]
+            .iter()
+            .take_while(|&&b| p[b as usize][0] - q[0] <= DUPLICATE_EPS)
+        {
+            let r = p[b as usize];
+            if (0..3).map(|c| (q[c] - r[c]).powi(2)).sum::<f32>() <= eps2 {
+                keep[a.max(b) as usize] = false;
+            }
         }
     }
     let before = p.len();
