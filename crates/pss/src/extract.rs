@@ -1478,6 +1478,26 @@ fn plan_bricks_for(
     Ok(plan)
 }
 
+/// [`plan_slabs`]' refusal of a slab the limit does not hold, told what the
+/// slab is and the `max_memory` that holds one of `need` bytes.
+fn slab_refusal(
+    what: &'static str,
+    least: impl Fn(u64) -> u64,
+) -> impl Fn(ExtractError) -> ExtractError {
+    move |e| match e {
+        ExtractError::BrickTooLarge {
+            need, halo, limit, ..
+        } => ExtractError::BrickTooLarge {
+            what,
+            need,
+            halo,
+            limit,
+            least: least(need),
+        },
+        e => e,
+    }
+}
+
 /// Splits the slices `range` of a `dims` volume into z slabs of at most
 /// `limit` bytes at `bytes` per voxel, each a core and `halo` slices either
 /// side (fewer at the volume's ends), cores a multiple of `align` slices
@@ -1737,18 +1757,8 @@ pub fn extract_each(
         opts.gradient_max,
         progress,
     )
-    .map_err(|e| match e {
-        ExtractError::BrickTooLarge {
-            need, halo, limit, ..
-        } => ExtractError::BrickTooLarge {
-            what: "weight slab",
-            need,
-            halo,
-            limit,
-            least: 2 * need,
-        },
-        e => e,
-    })?;
+    // (they take half the limit)
+    .map_err(slab_refusal("weight slab", |need| 2 * need))?;
     let cands = &wts.cands;
     stats.seconds.weights = t.elapsed().as_secs_f64();
     stats.candidates = wts.pos.len();
@@ -1767,6 +1777,7 @@ pub fn extract_each(
     // what the bricks may take: the limit less the candidates held meanwhile
     stats.weight_slabs = wts.slabs;
     stats.candidate_bytes = (wts.pos.len() * 32 + wts.noise.len() * 12 + cands.bytes()) as u64;
+    let candidate_bytes = stats.candidate_bytes;
     let brick_memory = match opts.max_memory {
         Some(m) if m <= stats.candidate_bytes => {
             return Err(ExtractError::CandidatesTooLarge {
@@ -1818,18 +1829,8 @@ pub fn extract_each(
             )
         }
     }
-    .map_err(|e| match e {
-        ExtractError::BrickTooLarge {
-            need, halo, limit, ..
-        } => ExtractError::BrickTooLarge {
-            what: "brick",
-            need,
-            halo,
-            limit,
-            least: need + stats.candidate_bytes,
-        },
-        e => e,
-    })?;
+    // (they take what the candidates leave)
+    .map_err(slab_refusal("brick", |need| need + candidate_bytes))?;
     if let Some(r) = &refine {
         stats.refine_h = Some(r.params.h as f64 * vol.voxel_unit());
         stats.edge_h = (r.edge.ht > 0.0).then(|| r.edge.ht as f64 * vol.voxel_unit());
