@@ -22,7 +22,8 @@ pub struct RawOptions {
     pub big_endian: bool,
 }
 
-/// Dims and type from a name like `engine_256x256x128_uint8.raw`.
+/// Dims and type from a name like `engine_256x256x128_uint8.raw` (words
+/// split by `_`, `-` or spaces; `x` or `X` between the dims).
 pub fn from_name(path: &Path) -> (Option<[usize; 3]>, Option<DType>) {
     let name = path
         .file_name()
@@ -31,8 +32,8 @@ pub fn from_name(path: &Path) -> (Option<[usize; 3]>, Option<DType>) {
     let stem = name.split('.').next().unwrap_or("");
     let mut dims = None;
     let mut dtype = None;
-    for tok in stem.split(['_', '-']) {
-        let parts: Vec<&str> = tok.split('x').collect();
+    for tok in stem.split(['_', '-', ' ']) {
+        let parts: Vec<&str> = tok.split(['x', 'X']).collect();
         if parts.len() == 3 {
             if let (Ok(a), Ok(b), Ok(c)) = (parts[0].parse(), parts[1].parse(), parts[2].parse()) {
                 dims = Some([a, b, c]);
@@ -132,4 +133,23 @@ fn read_source(
     check_samples(path, &vol)?;
     check_geometry(path, &vol)?;
     Ok(vol)
+}
+
+#[cfg(test)]
+mod name_tests {
+    use super::*;
+
+    #[test]
+    fn dims_and_type_come_from_the_name_however_it_is_spelt() {
+        for name in [
+            "engine_256x256x128_uint8.raw",
+            "engine 256x256x128 uint8.raw",
+            "engine-256X256X128-uint8.raw",
+        ] {
+            let (dims, dtype) = from_name(Path::new(name));
+            assert_eq!(dims, Some([256, 256, 128]), "{name}");
+            assert_eq!(dtype, Some(DType::U8), "{name}");
+        }
+        assert_eq!(from_name(Path::new("vol.bin")), (None, None));
+    }
 }
