@@ -68,7 +68,11 @@ fn lower_name(p: &Path) -> String {
 /// Which of `exts` (lower case, with the dot) the file name of `p` ends
 /// with, whatever its case: the longest (`.nii.gz` before `.gz`).
 pub fn ext_in(p: &Path, exts: &[&'static str]) -> Option<&'static str> {
-    let name = lower_name(p);
+    longest_ending(&lower_name(p), exts)
+}
+
+/// The longest of `exts` that `name` ends with.
+fn longest_ending(name: &str, exts: &[&'static str]) -> Option<&'static str> {
     exts.iter()
         .filter(|e| name.ends_with(**e))
         .max_by_key(|e| e.len())
@@ -79,11 +83,7 @@ pub fn ext_in(p: &Path, exts: &[&'static str]) -> Option<&'static str> {
 /// gzipped clouds: `scan.las.gz`).
 pub fn ext_in_unzipped(p: &Path, exts: &[&'static str]) -> Option<&'static str> {
     let name = lower_name(p);
-    let base = name.strip_suffix(".gz").unwrap_or(&name);
-    exts.iter()
-        .filter(|e| base.ends_with(**e))
-        .max_by_key(|e| e.len())
-        .copied()
+    longest_ending(name.strip_suffix(".gz").unwrap_or(&name), exts)
 }
 
 /// The data files a detached NRRD header names (single file or `LIST`);

@@ -857,9 +857,7 @@ fn run_refine(
             for (k, &i) in failed.iter().enumerate() {
                 if rn[k][3] != 0.0 && !outside(&rp[k]) {
                     // quality: the distance from the point refined, as for the others
-                    let d = [0, 1, 2].map(|a| (rp[k][a] - pos[i][a]) as f64);
-                    let moved = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() as f32;
-                    out_p[i] = [rp[k][0], rp[k][1], rp[k][2], moved];
+                    out_p[i] = moved_from(&pos[i], [rp[k][0], rp[k][1], rp[k][2]]);
                     out_n[i] = rn[k];
                 }
             }
@@ -887,11 +885,7 @@ fn run_refine(
                 .or_else(|| near(&pos[i]))
                 .or_else(|| down(&pos[i]));
             (out_p[i], out_n[i]) = match snapped {
-                Some((q, m)) => {
-                    let d = [0, 1, 2].map(|a| (q[a] - pos[i][a]) as f64);
-                    let moved = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() as f32;
-                    ([q[0], q[1], q[2], moved], [m[0], m[1], m[2], 1.0])
-                }
+                Some((q, m)) => (moved_from(&pos[i], q.into()), [m[0], m[1], m[2], 1.0]),
                 None => (
                     [pos[i][0], pos[i][1], pos[i][2], 0.0],
                     [nrm[i][0], nrm[i][1], nrm[i][2], 1.0],
@@ -931,9 +925,7 @@ fn run_refine(
             .collect();
         for (i, mv) in moved.into_iter().enumerate() {
             if let Some((q, m)) = mv {
-                let dd = [0, 1, 2].map(|a| (q[a] - pos[i][a]) as f64);
-                let moved = (dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]).sqrt() as f32;
-                out_p[i] = [q[0], q[1], q[2], moved];
+                out_p[i] = moved_from(&pos[i], q.into());
                 out_n[i] = [m[0], m[1], m[2], 1.0];
                 unrefined[i] = Placed::OffSheet;
             }
@@ -1005,6 +997,14 @@ const AGREE_MIN: f32 = 1.0;
 /// (`nu` 0.4) the crossings follow the noise, and the rule cost the sphere
 /// 0.057 -> 0.071 voxel RMS.
 const AGREE_NU_MAX: f32 = 0.3;
+
+/// `q` with, as `w`, its distance from `from` (the point the refinement
+/// started at: the quality every refined point carries).
+fn moved_from(from: &[f32; 4], q: [f32; 3]) -> [f32; 4] {
+    let d = [0, 1, 2].map(|a| (q[a] - from[a]) as f64);
+    let moved = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() as f32;
+    [q[0], q[1], q[2], moved]
+}
 
 /// Where the refinement left a point ([`run_refine`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
